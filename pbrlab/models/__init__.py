@@ -1,0 +1,23 @@
+"""What the reactor does: light, kinetics and parameters (no control, no I/O)."""
+
+from typing import Protocol
+
+from numpy.typing import ArrayLike, NDArray
+
+from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
+from .simplified import SimplifiedModel
+from .takache import TakacheModel
+
+
+class GrowthModel(Protocol):
+    """Anything with a specific and a volumetric growth rate of (X, q0)."""
+
+    def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> NDArray:
+        """mu [h^-1]."""
+
+    def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> NDArray:
+        """r_X [kg m^-3 h^-1]."""
+
+
+__all__ = ["GrowthModel", "PlantParams", "SimplifiedModel", "SimplifiedParams", "TakacheModel",
+           "SECONDS_PER_HOUR"]

@@ -1,0 +1,100 @@
+"""Radiative transfer in the rectangular reactor.
+
+Two models of the light field, both broadcasting over numpy arrays:
+
+* the Pottier et al. (2005) two-flux profile G(z) of the plant (eq. 5), with the
+  optical properties of Table 1;
+* the Beer-Lambert mean light G_bar of the simplified model (eq. 13), in closed form.
+
+Depth z is in m (0 at the lit surface, L at the back), X in kg m^-3, the incident
+light q0 and every irradiance in µmol m^-2 s^-1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import exprel
+
+from .params import PlantParams, SimplifiedParams
+
+Array = NDArray[np.float64]
+
+
+def optical_properties(q0: ArrayLike, p: PlantParams) -> tuple[Array, Array]:
+    """Mass absorption and scattering coefficients Ea(q0), Es(q0) of Table 1.
+
+    Parameters
+    ----------
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], >= 0.
+    p : PlantParams
+        Plant parameters; the fits use the natural logarithm and are evaluated at
+        q0 clipped to [p.q0_fit_min, p.q0_fit_max] (see :class:`PlantParams`).
+
+    Returns
+    -------
+    Ea, Es : ndarray
+        [m^2 kg^-1], shape of ``q0``.
+    """
+    lq = np.log(np.clip(np.asarray(q0, dtype=float), p.q0_fit_min, p.q0_fit_max))
+    return p.Ea_intercept + p.Ea_slope * lq, p.Es_intercept + p.Es_slope * lq
+
+
+def two_flux_constants(q0: ArrayLike, p: PlantParams) -> tuple[Array, Array]:
+    """Extinction per unit biomass kappa and linear scattering modulus alpha.
+
+    The two-flux extinction coefficient of eq. (5) is delta = X * kappa.
+
+    Returns
+    -------
+    kappa : ndarray
+        sqrt(Ea (Ea + 2 b Es)) [m^2 kg^-1].
+    alpha : ndarray
+        sqrt(Ea / (Ea + 2 b Es)) [-], in (0, 1].
+    """
+    Ea, Es = optical_properties(q0, p)
+    total = Ea + 2.0 * p.b * Es
+    return np.sqrt(Ea * total), np.sqrt(Ea / total)
+
+
+def irradiance(z: ArrayLike, X: ArrayLike, q0: ArrayLike, p: PlantParams) -> Array:
+    """Two-flux local irradiance G(z) of eq. (5) [µmol m^-2 s^-1].
+
+    Written with exp(-delta z) and exp(-delta (2L - z)) only, which is the printed
+    formula multiplied above and below by exp(-delta L): it cannot overflow, and
+    it stays positive and decreasing in z for any X >= 0.
+
+    Parameters
+    ----------
+    z : array_like
+        Depth [m], in [0, L].
+    X : array_like
+        Biomass concentration [kg m^-3], >= 0.
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], >= 0.
+    p : PlantParams
+
+    Returns
+    -------
+    ndarray
+        G(z), shape of ``broadcast(z, X, q0)``.
+    """
+    z = np.asarray(z, dtype=float)
+    q0 = np.asarray(q0, dtype=float)
+    kappa, alpha = two_flux_constants(q0, p)
+    delta = np.asarray(X, dtype=float) * kappa
+    den = (1.0 + alpha) ** 2 - (1.0 - alpha) ** 2 * np.exp(-2.0 * delta * p.L)
+    num = (1.0 + alpha) * np.exp(-delta * z) - (1.0 - alpha) * np.exp(-delta * (2.0 * p.L - z))
+    return 2.0 * q0 * num / den
+
+
+def mean_light_beer_lambert(X: ArrayLike, q0: ArrayLike, p: SimplifiedParams) -> Array:
+    """Mean light G_bar of the simplified model, eq. (13), in closed form [µmol m^-2 s^-1].
+
+    G_bar = (1/L) int_0^L q0 exp(-k X z) dz = q0 (1 - exp(-k X L)) / (k X L), with
+    k = (1 + alpha_hat) Ea_hat / (2 alpha_hat); ``scipy.special.exprel`` gives the
+    X -> 0 limit G_bar = q0 without cancellation.
+    """
+    k = (1.0 + p.alpha_hat) * p.Ea_hat / (2.0 * p.alpha_hat)
+    return np.asarray(q0, dtype=float) * exprel(-k * np.asarray(X, dtype=float) * p.L)

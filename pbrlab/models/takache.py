@@ -1,0 +1,250 @@
+"""The plant: Takache et al. (2012) kinetics averaged over the reactor depth (eqs. 1-5).
+
+J_O2(z) = rho_m K/(K + G) Phi Ea G - J_resp K_R/(K_R + G)               (eq. 4)
+<J_O2>  = (1/L) int_0^L J_O2(z) dz                                       (eq. 3)
+r_X     = <J_O2> M_x X / nu_O2-X  (x 3600 s/h)                           (eq. 2)
+
+Closed form of the depth average
+--------------------------------
+Since K G/(K + G) = K - K^2/(K + G), both Monod-type terms reduce to the mean
+I(c) = <1/(c + G)> for c = K and c = K_R:
+
+    <J_O2> = rho_m Phi Ea K (1 - K I(K)) - J_resp K_R I(K_R).
+
+With w = exp(-delta z) the two-flux profile is G = a w - b'/w, where
+a = 2 q0 (1+alpha)/den, b' = 2 q0 (1-alpha) E^2/den, E = exp(-delta L) and
+den = (1+alpha)^2 - (1-alpha)^2 E^2. Then dz = -dw/(delta w) and
+
+    I(c) = 1/(delta L) int_E^1 dw / (a w^2 + c w - b')
+         = log(1 + x) / (delta L s),   s = sqrt(c^2 + 4 a b'),
+
+a logarithm of a rational function of E. It is evaluated without cancellation,
+overflow or 0/0:
+
+* the negative root of the quadratic enters only through sums of positive
+  terms, m = c + s and R = (2aE + m)/((G_L + c)(2a + m)), with the back-face
+  light G_L = 4 alpha q0 E/den computed directly (never as a difference);
+* for delta L <= 1, I = log1p(x)/x * exprel(-delta L) * R/E with x = (1-E) s R/E,
+  which has the exact limits X -> 0 (I = 1/(c + q0)) and q0 -> 0 (I = 1/c,
+  respiration only, never nan);
+* for delta L > 1, I = (delta L + log(E + (1-E) s R))/(delta L s), which only
+  uses E = exp(-delta L) and so survives any X (E may underflow to 0).
+
+Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept
+for cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import integrate
+from scipy.special import exprel
+
+from . import light
+from ._state import as_state
+from .params import SECONDS_PER_HOUR, PlantParams
+
+Array = NDArray[np.float64]
+
+
+def _logrel(x: Array) -> Array:
+    """log1p(x)/x, equal to 1 at x = 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.log1p(x) / x
+    return np.where(x == 0.0, 1.0, r)
+
+
+def _mean_inverse(c: float, dL: Array, E: Array, s4ab: Array, a2: Array, a2E: Array, G_L: Array) -> Array:
+    """I(c) = <1/(c + G)> [m^2 s µmol^-1] from the shared light quantities (see module doc)."""
+    s = np.sqrt(c * c + s4ab)
+    m = c + s
+    R = (a2E + m) / ((G_L + c) * (a2 + m))
+    sR = s * R
+    far = np.log((1.0 - E) * sR + E)
+    far += dL
+    with np.errstate(divide="ignore", invalid="ignore"):  # dL = 0 is replaced just below
+        far /= dL * s
+    small = dL <= 1.0
+    if np.any(small):  # thin cultures: the 0/0-free form (rare in practice, so done on the subset)
+        d, e, sr = dL[small], E[small], sR[small]
+        x = (1.0 - e) * sr / e
+        far[small] = _logrel(x) * exprel(-d) * (sr / s[small]) / e
+    return far
+
+
+def mean_oxygen_rate_kernel(X: Array, q0: Array, p: PlantParams) -> Array:
+    """Exact <J_O2> [mol kg^-1 s^-1] for float arrays X, q0 >= 0 (not checked), same shape.
+
+    Follows the module docstring; the optics and the light quantities shared by the two
+    means I(K) and I(K_R) are computed once.
+    """
+    Ea, Es = light.optical_properties(q0, p)
+    tot = Ea + (2.0 * p.b) * Es
+    kappa = np.sqrt(Ea * tot)
+    alpha = np.sqrt(Ea / tot)
+    dL = X * (kappa * p.L)
+    E = np.exp(-dL)
+    E2 = E * E
+    ap, am = 1.0 + alpha, 1.0 - alpha
+    f = (2.0 * q0) / (ap * ap - (am * am) * E2)
+    a2 = 2.0 * f * ap          # 2a
+    a2E = a2 * E               # 2aE
+    G_L = 2.0 * alpha * f * E  # 4 alpha q0 E / den
+    s4ab = a2 * a2 * (am / ap) * E2  # 4 a b'
+    I_K = _mean_inverse(p.K, dL, E, s4ab, a2, a2E, G_L)
+    I_R = _mean_inverse(p.K_R, dL, E, s4ab, a2, a2E, G_L)
+    return (p.rho_m * p.Phi * p.K) * Ea * (1.0 - p.K * I_K) - (p.J_resp * p.K_R) * I_R
+
+
+_CHUNK = 1 << 15
+
+
+def _chunked(kernel, X: Array, q0: Array, p: PlantParams) -> Array:
+    """Apply an elementwise kernel to broadcast X, q0 in cache-sized chunks."""
+    X, q0 = np.broadcast_arrays(X, q0)
+    if X.size <= 2 * _CHUNK:
+        return kernel(np.array(X, dtype=float, ndmin=1), np.array(q0, dtype=float, ndmin=1),
+                      p).reshape(X.shape)
+    Xf, qf = X.ravel(), q0.ravel()
+    out = np.empty(Xf.shape)
+    for i in range(0, Xf.size, _CHUNK):
+        out[i:i + _CHUNK] = kernel(Xf[i:i + _CHUNK], qf[i:i + _CHUNK], p)
+    return out.reshape(X.shape)
+
+
+@dataclasses.dataclass(frozen=True, init=False)
+class TakacheModel:
+    """The photobioreactor plant of Section II: two-flux light, Takache kinetics.
+
+    Parameters
+    ----------
+    params : PlantParams, optional
+        Table 1 values by default.
+    **overrides
+        Field values of :class:`PlantParams` to change, e.g. ``TakacheModel(K=100.0)``.
+
+    Examples
+    --------
+    >>> m = TakacheModel()
+    >>> float(m.growth_rate(0.38, 600.0))  # kg m^-3 h^-1   # doctest: +SKIP
+    """
+
+    params: PlantParams
+
+    def __init__(self, params: PlantParams | None = None, **overrides: float) -> None:
+        p = params if params is not None else PlantParams()
+        if overrides:
+            p = dataclasses.replace(p, **overrides)
+        object.__setattr__(self, "params", p)
+
+    # -- light -------------------------------------------------------------------------
+    def irradiance(self, z: ArrayLike, X: ArrayLike, q0: ArrayLike) -> Array:
+        """Local irradiance G(z) [µmol m^-2 s^-1] at depth z [m]; see :func:`light.irradiance`."""
+        X, q0 = as_state(X, q0)
+        z = np.asarray(z, dtype=float)
+        if not np.all((z >= 0.0) & (z <= self.params.L)):
+            raise ValueError(f"z must lie in [0, L] = [0, {self.params.L:g}] m")
+        return light.irradiance(z, X, q0, self.params)
+
+    def local_oxygen_rate(self, G: ArrayLike, q0: ArrayLike) -> Array:
+        """J_O2 of eq. (4) [mol kg^-1 s^-1] at local irradiance G [µmol m^-2 s^-1].
+
+        ``q0`` [µmol m^-2 s^-1] sets the acclimated absorption Ea(q0).
+        """
+        p = self.params
+        G = np.asarray(G, dtype=float)
+        Ea, _ = light.optical_properties(q0, p)
+        return p.rho_m * p.K / (p.K + G) * p.Phi * Ea * G - p.J_resp * p.K_R / (p.K_R + G)
+
+    # -- depth averages ----------------------------------------------------------------
+    def mean_oxygen_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
+        """Depth-averaged <J_O2> of eq. (3), exact closed form [mol kg^-1 s^-1].
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0 (0 gives the respiration-only rate).
+
+        Returns
+        -------
+        ndarray
+            Shape ``broadcast(X, q0)``.
+        """
+        X, q0 = as_state(X, q0)
+        return self._mean_oxygen_rate(X, q0)
+
+    def _mean_oxygen_rate(self, X: Array, q0: Array) -> Array:
+        return _chunked(mean_oxygen_rate_kernel, X, q0, self.params)
+
+    def mean_oxygen_rate_quadrature(self, X: ArrayLike, q0: ArrayLike, method: str = "gauss",
+                                    n: int = 64) -> Array:
+        """<J_O2> by numerical quadrature over z [mol kg^-1 s^-1], for cross-checks.
+
+        Parameters
+        ----------
+        X, q0 : array_like
+            As in :meth:`mean_oxygen_rate`.
+        method : {"gauss", "quad"}
+            ``"gauss"``: n-point Gauss-Legendre on [0, L], vectorized (memory ~ 8 n
+            bytes per pair). ``"quad"``: ``scipy.integrate.quad`` per pair at
+            epsrel 1e-13, epsabs 0 (slow; a reference).
+        n : int
+            Number of Gauss-Legendre nodes.
+        """
+        X, q0 = as_state(X, q0)
+        p = self.params
+        X, q0 = np.broadcast_arrays(X, q0)
+        if method == "gauss":
+            if int(n) < 1:
+                raise ValueError(f"n must be a positive integer, got {n!r}")
+            nodes, weights = np.polynomial.legendre.leggauss(int(n))
+            z = 0.5 * p.L * (nodes + 1.0)
+            G = light.irradiance(z, X[..., None], q0[..., None], p)
+            J = self.local_oxygen_rate(G, q0[..., None])
+            return 0.5 * (J @ weights)
+        if method == "quad":
+            out = np.empty(X.shape)
+            for idx in np.ndindex(X.shape):
+                x, q = float(X[idx]), float(q0[idx])
+                # The light is confined to a layer of depth ~1/delta near z = 0: give quad
+                # that scale as a break point so that it resolves it.
+                kappa = float(light.two_flux_constants(q, p)[0])
+                pts = [z for z in (3.0 / max(x * kappa, 1e-300),) if 0.0 < z < p.L]
+                val, _ = integrate.quad(self._local_rate_at, 0.0, p.L, args=(x, q), epsabs=0.0,
+                                        epsrel=1e-13, limit=500, points=pts or None)
+                out[idx] = val / p.L
+            return out
+        raise ValueError(f"method must be 'gauss' or 'quad', got {method!r}")
+
+    def _local_rate_at(self, z: float, X: float, q0: float) -> float:
+        return float(self.local_oxygen_rate(light.irradiance(z, X, q0, self.params), q0))
+
+    # -- growth ------------------------------------------------------------------------
+    def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
+        """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture)."""
+        X, q0 = as_state(X, q0)
+        p = self.params
+        return self._mean_oxygen_rate(X, q0) * (p.M_x / p.nu_O2X * SECONDS_PER_HOUR)
+
+    def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
+        """Volumetric growth rate r_X of eq. (2) [kg m^-3 h^-1].
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+
+        Returns
+        -------
+        ndarray
+            r_X, shape ``broadcast(X, q0)``. Negative where respiration wins.
+        """
+        X, q0 = as_state(X, q0)
+        return self.specific_growth_rate(X, q0) * X

@@ -1,0 +1,1 @@
+"""Figures and the reproduce report. matplotlib is imported only inside this package."""

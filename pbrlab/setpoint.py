@@ -1,0 +1,127 @@
+"""Steady states and the productivity-optimal setpoint map X*(q0), D*(q0) (Section III.B, Fig. 1).
+
+At constant light a steady state of dX/dt = r_X(X, q0) - D X with X > 0 has
+D = mu(X, q0) = r_X/X, and its productivity is P = D X = r_X(X, q0). The map
+maximizes P over the steady states whose dilution rate respects
+D_min <= D <= D_max:
+
+1. the compensation concentration X_c, where mu(X_c) = 0 (D = 0), bounds the
+   steady states from above; it is bracketed and found with
+   ``scipy.optimize.elementwise`` (``bracket_root`` / ``find_root``);
+2. where mu(0) > D_max, the washout-side bound X_lo solves mu(X_lo) = D_max;
+3. r_X, unimodal on [X_lo, X_c], is maximized there with Chandrupatla's
+   bracketing minimizer (``scipy.optimize.elementwise.find_minimum``).
+
+All steps work elementwise over an array of q0; no grid is used.
+Where mu(0, q0) <= D_min, no culture can be kept (the light does not beat
+respiration at D_min): the map returns X = D = P = 0 there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import elementwise as ew
+
+from .models import GrowthModel
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """The productivity-optimal steady state at each q0.
+
+    Attributes
+    ----------
+    q0 : ndarray
+        Incident light [µmol m^-2 s^-1].
+    X : ndarray
+        Optimal biomass concentration X* [kg m^-3].
+    D : ndarray
+        Dilution rate D* = mu(X*) that holds X* [h^-1].
+    P : ndarray
+        Productivity P* = D* X* = r_X(X*) [kg m^-3 h^-1].
+    X_max : ndarray
+        Largest steady state (D = D_min), the compensation concentration [kg m^-3].
+    """
+
+    q0: Array
+    X: Array
+    D: Array
+    P: Array
+    X_max: Array
+
+
+def _root(f, xl, xr, args):
+    res = ew.find_root(f, (xl, xr), args=args, tolerances={"xrtol": 4 * np.finfo(float).eps})
+    return np.where(res.success, res.x, np.nan)
+
+
+def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
+                     D_max: float = 0.5) -> Setpoint:
+    """Steady state of maximal productivity P = D X at constant light.
+
+    Parameters
+    ----------
+    model : GrowthModel
+        E.g. :class:`~pbrlab.TakacheModel` or :class:`~pbrlab.SimplifiedModel`.
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], >= 0; any shape.
+    D_min, D_max : float
+        Bounds on the dilution rate [h^-1], 0 <= D_min < D_max (paper: 0 and 0.5).
+
+    Returns
+    -------
+    Setpoint
+        Arrays of the shape of ``q0``.
+
+    Raises
+    ------
+    ValueError
+        On negative or non-finite q0, or bad bounds.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    if not np.all(np.isfinite(q0) & (q0 >= 0.0)):
+        raise ValueError("q0 must be finite and >= 0 µmol m^-2 s^-1")
+    if not (np.isfinite(D_min) and np.isfinite(D_max) and 0.0 <= D_min < D_max):
+        raise ValueError(f"need 0 <= D_min < D_max (h^-1), got D_min={D_min!r}, D_max={D_max!r}")
+    shape = q0.shape
+    q = q0.ravel()
+
+    def excess(X, q, level):  # mu(X) - level, decreasing in X
+        return model.specific_growth_rate(np.maximum(X, 0.0), q) - level
+
+    def neg_rate(X, q):
+        return -model.growth_rate(np.maximum(X, 0.0), q)
+
+    mu_zero = excess(np.zeros_like(q), q, 0.0)
+    alive = mu_zero > D_min
+    X_opt = np.zeros_like(q)
+    X_c = np.zeros_like(q)
+    if np.any(alive):
+        qa = q[alive]
+        br = ew.bracket_root(excess, 0.0, 1.0, xmin=0.0, args=(qa, D_min))
+        Xc = _root(excess, br.bracket[0], br.bracket[1], (qa, D_min))
+        Xc = np.where(br.success, Xc, np.nan)
+        # washout-side bound: D = mu(X) must not exceed D_max
+        X_lo = np.zeros_like(qa)
+        hot = mu_zero[alive] > D_max
+        if np.any(hot):
+            X_lo[hot] = _root(excess, 0.0, Xc[hot], (qa[hot], D_max))
+        # bracket the maximum of r_X inside [X_lo, X_c]; at X_lo the gradient decides
+        span = Xc - X_lo
+        xm = X_lo + 0.382 * span
+        bm = ew.bracket_minimum(neg_rate, xm, xl0=X_lo + 0.1 * span, xmin=X_lo, xmax=Xc,
+                                args=(qa,))
+        res = ew.find_minimum(neg_rate, bm.bracket, args=(qa,),
+                              tolerances={"xrtol": 1e-12, "xatol": 1e-15})
+        Xa = np.where(res.success, res.x, X_lo)  # bracket failing at xmin: optimum on the D bound
+        X_opt[alive] = np.where(np.isfinite(Xc), Xa, np.nan)
+        X_c[alive] = Xc
+    D = np.where(X_opt > 0.0, model.specific_growth_rate(np.nan_to_num(X_opt), q), 0.0)
+    D = np.where(np.isfinite(X_opt), D, np.nan)
+    return Setpoint(q0=q0, X=X_opt.reshape(shape), D=D.reshape(shape),
+                    P=(D * X_opt).reshape(shape), X_max=X_c.reshape(shape))
