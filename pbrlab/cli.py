@@ -97,6 +97,102 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
     return 0
 
 
+CONTROLLERS = ("model-based", "model-free", "pi")
+_ONLY = {"mu0": "model-based", "lam": "model-based", "a": "model-free", "Kp": "model-free",
+         "tau": "model-free", "tau_c": "pi"}
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _make_controller(args: argparse.Namespace):
+    from .control import Bounds, LinearizingController, ModelFreeController, PIController
+    from .models import SimplifiedModel
+
+    for key, owner in _ONLY.items():
+        if getattr(args, key) is not None and args.controller != owner:
+            flag = "--" + key.replace("_", "-").replace("lam", "lambda")
+            raise UsageError(f"{flag} applies to the {owner} controller only, not {args.controller}")
+    bounds = Bounds(args.D_min, args.D_max)
+    if args.controller == "model-based":
+        model = SimplifiedModel() if args.mu0 is None else SimplifiedModel(mu0=args.mu0)
+        return LinearizingController(model, lam=1.0 if args.lam is None else args.lam, bounds=bounds)
+    if args.controller == "model-free":
+        kw = {k: getattr(args, k) for k in ("a", "Kp", "tau") if getattr(args, k) is not None}
+        return ModelFreeController(Ts=args.Ts, bounds=bounds, **kw)
+    return PIController(tau_c=1.0 if args.tau_c is None else args.tau_c, Ts=args.Ts, bounds=bounds)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .control import Bounds
+    from .io import check_output_dir, output_dir, trajectory_units, write_json, write_trajectory_csv
+    from .metrics import run_metrics
+    from .scenarios import get_scenario
+    from .simulate import simulate
+
+    out = Path(args.out) if args.out else Path(f"{args.scenario}_{args.controller}")
+    try:
+        scenario = get_scenario(args.scenario)
+        if not (math.isfinite(args.noise) and 0.0 <= args.noise < 1.0):
+            raise ValueError(f"--noise must be a fraction of X in [0, 1), got {args.noise!r}")
+        if args.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        if not (math.isfinite(args.Ts) and args.Ts > 0):
+            raise ValueError(f"--Ts must be finite and > 0 h, got {args.Ts!r}")
+        controller = _make_controller(args)
+        bounds = Bounds(args.D_min, args.D_max)
+        check_output_dir(out)
+        tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
+                      label=args.controller)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    metrics = run_metrics(tr, scenario.phases()).to_dict()
+    with output_dir(out) as tmp:
+        write_trajectory_csv(tr, tmp / "trajectory.csv")
+        write_json({"label": tr.label, "scenario": tr.scenario, "settings": dict(tr.settings),
+                    "units": trajectory_units(tr), "metrics": metrics}, tmp / "metrics.json")
+    if args.json:
+        from .io import _clean
+
+        print(json.dumps(_clean(metrics), indent=2))
+    else:
+        print(f"{tr.scenario}, {args.controller}: IAE {metrics['IAE'] * 1e3:.2f} g m^-3 h, "
+              f"washout {metrics['washout']}")
+        for p in metrics["phases"]:
+            print(f"  phase {p['start']:g}-{p['end']:g} h, y_ref {p['y_ref']:.4f}: offset "
+                  f"{p['offset_pct']:+.3f} %, settling {p['settling_time']:.1f} h")
+    print(f"wrote {out}/trajectory.csv and metrics.json", file=sys.stderr)
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .io import check_output_dir, output_dir
+
+    out = Path(args.out)
+    try:
+        check_output_dir(out)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    from .report.reproduce import write_reproduction
+    from .study.paper import run_study
+
+    def say(msg: str) -> None:
+        print(f"pbrlab reproduce: {msg}", file=sys.stderr, flush=True)
+
+    study = run_study(say)
+    with output_dir(out) as tmp:
+        seconds = write_reproduction(study, tmp, say)
+    say(f"compute {study.seconds['total']:.1f} s, figures and files {seconds:.1f} s")
+    for c in study.claims:
+        print(f"[{c.verdict:>13}] {c.claim}")
+    print(f"report: {out / 'report.html'} (and report.md)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``pbrlab`` command."""
     parser = _Parser(prog="pbrlab", description="Photobioreactor control: models, "
@@ -114,6 +210,28 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--csv", action="store_true", help="print CSV")
     p.add_argument("--plot", metavar="FILE.png", help="draw Fig. 1 (both models) to FILE")
     p.set_defaults(func=_cmd_setpoints)
+
+    p = sub.add_parser("simulate", help="one closed loop of a named scenario")
+    p.add_argument("scenario", help="light-step, light-step-model or daylight")
+    p.add_argument("--controller", choices=CONTROLLERS, default="model-free")
+    p.add_argument("--mu0", type=_number, help="mu0 of the model-based controller's model [h^-1]")
+    p.add_argument("--lambda", dest="lam", type=_number, help="model-based error decay rate [h^-1]")
+    p.add_argument("--a", type=_number, help="iP input gain (default -0.2)")
+    p.add_argument("--Kp", type=_number, help="iP gain [h^-1] (default 5)")
+    p.add_argument("--tau", type=_number, help="iP estimation window [h] (default 1.5 = 15 Ts)")
+    p.add_argument("--tau-c", dest="tau_c", type=_number, help="PI closed-loop time constant [h]")
+    p.add_argument("--noise", type=_number, default=0.01, help="noise std as a fraction of X (0.01)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (0)")
+    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (0.1 = 6 min)")
+    p.add_argument("--D-min", dest="D_min", type=_number, default=0.0, help="lower bound on D [h^-1]")
+    p.add_argument("--D-max", dest="D_max", type=_number, default=0.5, help="upper bound on D [h^-1]")
+    p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="the paper's figures, runs and claims, with a report")
+    p.add_argument("--out", metavar="DIR", default="results", help="output folder (default results)")
+    p.set_defaults(func=_cmd_reproduce)
     return parser
 
 

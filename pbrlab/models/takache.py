@@ -37,6 +37,7 @@ for cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -52,9 +53,8 @@ Array = NDArray[np.float64]
 
 def _logrel(x: Array) -> Array:
     """log1p(x)/x, equal to 1 at x = 0."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.log1p(x) / x
-    return np.where(x == 0.0, 1.0, r)
+    zero = x == 0.0
+    return np.where(zero, 1.0, np.log1p(x) / np.where(zero, 1.0, x))
 
 
 def _mean_inverse(c: float, dL: Array, E: Array, s4ab: Array, a2: Array, a2E: Array, G_L: Array) -> Array:
@@ -65,10 +65,9 @@ def _mean_inverse(c: float, dL: Array, E: Array, s4ab: Array, a2: Array, a2E: Ar
     sR = s * R
     far = np.log((1.0 - E) * sR + E)
     far += dL
-    with np.errstate(divide="ignore", invalid="ignore"):  # dL = 0 is replaced just below
-        far /= dL * s
+    far /= np.maximum(dL, 1e-300) * s  # dL = 0 belongs to the thin branch, replaced just below
     small = dL <= 1.0
-    if np.any(small):  # thin cultures: the 0/0-free form (rare in practice, so done on the subset)
+    if small.any():  # thin cultures: the 0/0-free form (rare in practice, so done on the subset)
         d, e, sr = dL[small], E[small], sR[small]
         x = (1.0 - e) * sr / e
         far[small] = _logrel(x) * exprel(-d) * (sr / s[small]) / e
@@ -103,11 +102,17 @@ _CHUNK = 1 << 15
 
 
 def _chunked(kernel, X: Array, q0: Array, p: PlantParams) -> Array:
-    """Apply an elementwise kernel to broadcast X, q0 in cache-sized chunks."""
+    """Apply an elementwise kernel to broadcast X, q0 in cache-sized chunks.
+
+    The kernel's intermediates all carry the shape of X * kappa(q0), so small inputs
+    need no explicit broadcasting.
+    """
+    shape = np.broadcast_shapes(X.shape, q0.shape)
+    if math.prod(shape) <= 2 * _CHUNK:
+        if not shape:
+            return kernel(X.reshape(1), q0.reshape(1), p).reshape(())
+        return kernel(X, q0, p)
     X, q0 = np.broadcast_arrays(X, q0)
-    if X.size <= 2 * _CHUNK:
-        return kernel(np.array(X, dtype=float, ndmin=1), np.array(q0, dtype=float, ndmin=1),
-                      p).reshape(X.shape)
     Xf, qf = X.ravel(), q0.ravel()
     out = np.empty(Xf.shape)
     for i in range(0, Xf.size, _CHUNK):

@@ -1,0 +1,9 @@
+"""What decides D from measurements: the controller protocol and three designs."""
+
+from .base import Bounds, Controller, Sample
+from .linearizing import LinearizingController
+from .model_free import ModelFreeController, estimate_F, estimator_weights
+from .pi import PIController
+
+__all__ = ["Bounds", "Controller", "LinearizingController", "ModelFreeController", "PIController",
+           "Sample", "estimate_F", "estimator_weights"]

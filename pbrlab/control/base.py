@@ -1,0 +1,87 @@
+"""The controller protocol: ``reset()`` and ``step(sample) -> D``; no clock inside.
+
+A controller sees one :class:`Sample` per sampling instant and returns the dilution
+rate D [h^-1] to hold until the next one (zero-order hold). Every controller of
+pbrlab returns a finite D within its bounds, whatever the sample holds (nan and
+inf included).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What a controller sees at one sampling instant.
+
+    Attributes
+    ----------
+    t : float
+        Time [h].
+    y : float
+        Measured biomass concentration [kg m^-3] (may be noisy, nan or inf).
+    y_ref : float
+        Reference [kg m^-3].
+    y_ref_dot : float
+        Known time derivative of the reference [kg m^-3 h^-1]; 0 between steps.
+    q0 : float
+        Measured incident light [µmol m^-2 s^-1]; nan if not measured.
+    u_prev : float or None
+        Dilution rate actually applied over the previous interval [h^-1], when the
+        actuator reports it; None means "what the controller itself returned".
+    """
+
+    t: float
+    y: float
+    y_ref: float
+    y_ref_dot: float = 0.0
+    q0: float = math.nan
+    u_prev: float | None = None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A sampled-data controller of the dilution rate."""
+
+    def reset(self) -> None:
+        """Forget all history (as at t = 0)."""
+
+    def step(self, sample: Sample) -> float:
+        """Return D [h^-1], within the controller's bounds, to apply until the next sample."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Actuator bounds on the dilution rate, D_min <= D <= D_max [h^-1] (paper: 0 and 0.5)."""
+
+    D_min: float = 0.0
+    D_max: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("D_min", "D_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0 h^-1, got {v!r}")
+        if not self.D_min < self.D_max:
+            raise ValueError(f"D bounds reversed: need D_min < D_max, got D_min={self.D_min!r}, "
+                             f"D_max={self.D_max!r} h^-1")
+
+    def clip(self, u: float, fallback: float) -> float:
+        """u clipped to the bounds; a non-finite u gives ``fallback`` (clipped too)."""
+        if not math.isfinite(u):
+            u = fallback
+        return min(max(u, self.D_min), self.D_max)
+
+
+def check_positive(name: str, value: float, unit: str) -> float:
+    """Return float(value), or raise ValueError unless it is finite and > 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number > 0 {unit}, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be finite and > 0 {unit}, got {value!r}")
+    return v

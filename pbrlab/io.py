@@ -1,0 +1,99 @@
+"""Files of a run: trajectory CSV, metrics JSON, and output folders that are never half-written.
+
+An output folder is assembled under a hidden temporary name beside its destination and
+renamed into place only when complete; a failure (or Ctrl-C) leaves no folder that looks
+finished. A destination that exists is replaced only if it is an earlier pbrlab output
+(it holds the marker file ``.pbrlab``); any other existing, non-empty folder is refused.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .simulate import UNITS, Trajectory
+
+MARKER = ".pbrlab"
+
+
+def check_output_dir(path: str | Path) -> Path:
+    """Raise ValueError if ``path`` cannot receive a pbrlab output folder (before any work)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise ValueError(f"output path {str(path)!r} exists and is not a directory")
+        if any(path.iterdir()) and not (path / MARKER).exists():
+            raise ValueError(f"output directory {str(path)!r} is not empty and is not a pbrlab "
+                             "output; choose another --out")
+    parent = path.resolve().parent
+    if not parent.is_dir():
+        raise ValueError(f"parent directory {str(parent)!r} of --out does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"cannot write in {str(parent)!r}")
+    return path
+
+
+@contextmanager
+def output_dir(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary folder; on success it replaces ``path`` atomically (same filesystem)."""
+    path = check_output_dir(path)
+    parent = path.resolve().parent
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=parent))
+    try:
+        yield tmp
+        (tmp / MARKER).write_text("written by pbrlab\n")
+        old = None
+        if path.exists():
+            old = parent / f".{path.name}.old-{os.getpid()}"
+            path.rename(old)
+        tmp.rename(path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _clean(obj):
+    """JSON-ready copy: numpy scalars to Python, nan/inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(obj: object, path: str | Path) -> None:
+    """Write strict JSON (nan and inf become null)."""
+    Path(path).write_text(json.dumps(_clean(obj), indent=2) + "\n")
+
+
+def write_trajectory_csv(tr: Trajectory, path: str | Path) -> None:
+    """Write ``t, q0, X, y, y_ref, D`` [+ extras] with full precision.
+
+    Units: t [h], q0 [µmol m^-2 s^-1], X, y, y_ref [kg m^-3], D [h^-1], F_est [kg m^-3 h^-1].
+    """
+    cols = tr.columns()
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(list(cols))
+        for row in zip(*cols.values()):
+            w.writerow(["" if not math.isfinite(v) else repr(float(v)) for v in row])
+
+
+def trajectory_units(tr: Trajectory) -> dict[str, str]:
+    """Units of each CSV column."""
+    return {k: UNITS.get(k, "") for k in tr.columns()}

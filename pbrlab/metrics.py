@@ -1,0 +1,161 @@
+"""Performance figures of a closed-loop run, per run and per constant-reference phase.
+
+All figures are computed on the *true* biomass X (the simulator knows it), not on the
+noisy measurement, with the error e = X - y_ref:
+
+* ``IAE`` = int |e| dt [kg m^-3 h], ``ISE`` = int e^2 dt [kg^2 m^-6 h] (trapezoid on the samples);
+* ``offset`` = mean e over the last 5 h of the phase [kg m^-3]; ``offset_pct`` = 100 offset/y_ref;
+* ``reach_time``: first time after the phase start with |e| <= 2 % of y_ref [h];
+  ``settling_time``: time after which |e| stays within 2 % of y_ref to the phase end [h]
+  (nan if it never does);
+* ``overshoot_pct``: largest excursion past the reference, in % of the initial error
+  |e(start)| (nan when that error is within the 2 % band: there is no step to overshoot);
+* ``total_variation_D`` = sum |D_k+1 - D_k| [h^-1], actuator wear;
+* ``time_at_bound`` [h]: time with D on D_min or D_max;
+* ``harvested`` = int D X dt [kg m^-3] (biomass taken out per m^3 of reactor),
+  ``productivity`` = harvested / phase length [kg m^-3 h^-1];
+* ``batch_time`` [h, whole run only]: length of the initial stretch with D = D_min;
+* ``washout``: X fell below ``washout_threshold`` (default 0.01 kg m^-3).
+
+A phase covers the samples t_start <= t < t_end (the last phase includes the horizon),
+so a reference step at a sampling instant belongs to the phase it starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .simulate import Trajectory
+
+BAND = 0.02
+LAST_HOURS = 5.0
+
+
+@dataclass(frozen=True)
+class PhaseMetrics:
+    """Figures of one constant-reference phase; see the module docstring for units."""
+
+    start: float
+    end: float
+    y_ref: float
+    IAE: float
+    ISE: float
+    offset: float
+    offset_pct: float
+    reach_time: float
+    settling_time: float
+    overshoot_pct: float
+    total_variation_D: float
+    time_at_bound: float
+    harvested: float
+    productivity: float
+    washout: bool
+
+    def to_dict(self) -> dict:
+        """Plain dict (JSON-ready; nan stays float nan)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Whole-run figures and the per-phase breakdown."""
+
+    label: str
+    scenario: str
+    IAE: float
+    ISE: float
+    total_variation_D: float
+    time_at_bound: float
+    harvested: float
+    productivity: float
+    batch_time: float
+    washout: bool
+    phases: tuple[PhaseMetrics, ...]
+
+    def to_dict(self) -> dict:
+        """Plain dict with the phases as a list of dicts."""
+        d = asdict(self)
+        d["phases"] = [p.to_dict() for p in self.phases]
+        return d
+
+
+def _trapz(f: np.ndarray, t: np.ndarray) -> float:
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def _harvest(tr: Trajectory, sel: slice) -> float:
+    # D_k is held on [t_k, t_k+1); X on the interval by the trapezoid rule
+    t, X, D = tr.t[sel], tr.X[sel], tr.D[sel]
+    return float(np.sum(D[:-1] * 0.5 * (X[1:] + X[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def _at_bound(D: np.ndarray, D_min: float, D_max: float, Ts: float) -> float:
+    return float(np.sum((np.abs(D - D_min) < 1e-12) | (np.abs(D - D_max) < 1e-12)) * Ts)
+
+
+def phase_metrics(tr: Trajectory, start: float, end: float, last: bool = False,
+                  washout_threshold: float = 0.01) -> PhaseMetrics:
+    """Figures of the phase start <= t < end (t <= end if ``last``) of one run."""
+    t = tr.t
+    tol = 1e-9 * tr.Ts
+    idx = np.nonzero((t >= start - tol) & ((t <= end + tol) if last else (t < end - tol)))[0]
+    sel = slice(idx[0], idx[-1] + 1)
+    tt, X, r = t[sel], tr.X[sel], tr.y_ref[sel]
+    D = tr.D[sel][:-1] if last else tr.D[sel]  # the D chosen at the horizon is never applied
+    e = X - r
+    ref = float(r[0])
+    band = BAND * abs(ref)
+    inside = np.abs(e) <= band
+    reach = float(tt[np.argmax(inside)] - start) if inside.any() else math.nan
+    outside = np.nonzero(~inside)[0]
+    if not inside[-1]:
+        settle = math.nan
+    else:
+        settle = 0.0 if outside.size == 0 else float(tt[outside[-1] + 1] - start)
+    e0 = float(e[0])
+    overshoot = (100.0 * max(0.0, float(np.max(-math.copysign(1.0, e0) * e))) / abs(e0)
+                 if abs(e0) > band else math.nan)
+    # the last 5 h: [end - 5, end) for an inner phase, (end - 5, end] for the last one
+    tail = tt > end - LAST_HOURS + tol if last else tt >= end - LAST_HOURS - tol
+    offset = float(np.mean(e[tail]))
+    settings = tr.settings
+    harvested = _harvest(tr, slice(sel.start, sel.stop + (0 if last else 1)))
+    length = float(end - start)
+    return PhaseMetrics(
+        start=float(start), end=float(end), y_ref=ref, IAE=_trapz(np.abs(e), tt), ISE=_trapz(e * e, tt),
+        offset=offset, offset_pct=100.0 * offset / ref, reach_time=reach, settling_time=settle,
+        overshoot_pct=overshoot, total_variation_D=float(np.sum(np.abs(np.diff(D)))),
+        time_at_bound=_at_bound(D, settings.get("D_min", 0.0), settings.get("D_max", 0.5), tr.Ts),
+        harvested=harvested, productivity=harvested / length,
+        washout=bool(np.min(X) < washout_threshold))
+
+
+def run_metrics(tr: Trajectory, phases: list[tuple[float, float]],
+                washout_threshold: float = 0.01) -> RunMetrics:
+    """Whole-run and per-phase figures of a trajectory.
+
+    Parameters
+    ----------
+    tr : Trajectory
+    phases : list of (start, end)
+        Constant-reference phases [h], e.g. ``Scenario.phases()``.
+    washout_threshold : float
+        X below which the culture counts as washed out [kg m^-3].
+    """
+    ph = tuple(phase_metrics(tr, a, b, last=(i == len(phases) - 1), washout_threshold=washout_threshold)
+               for i, (a, b) in enumerate(phases))
+    e = tr.X - tr.y_ref
+    D_min = tr.settings.get("D_min", 0.0)
+    active = np.nonzero(np.abs(tr.D - D_min) > 1e-12)[0]
+    batch = float(tr.t[active[0]]) if active.size else float(tr.t[-1])
+    harvested = _harvest(tr, slice(None))
+    duration = float(tr.t[-1] - tr.t[0])
+    return RunMetrics(
+        label=tr.label, scenario=tr.scenario, IAE=_trapz(np.abs(e), tr.t), ISE=_trapz(e * e, tr.t),
+        total_variation_D=float(np.sum(np.abs(np.diff(tr.D[:-1])))),
+        time_at_bound=_at_bound(tr.D[:-1], D_min, tr.settings.get("D_max", 0.5), tr.Ts),
+        harvested=harvested, productivity=harvested / duration, batch_time=batch,
+        washout=bool(np.min(tr.X) < washout_threshold), phases=ph)

@@ -1,0 +1,181 @@
+"""The paper's cases: light profiles, references, initial state and horizon (named, versioned).
+
+Profiles are functions of continuous time t [h], vectorized, and right-continuous:
+a step at t_s takes its new value at t_s itself. The paper writes q0 = 600 for
+0 < t <= 30 h; the two conventions differ only at the instant t = 30 h, which is a
+sampling instant: the controller sampled at 30 h sees the new light and reference,
+and the plant gets the new light over the interval that follows.
+
+Scenarios
+---------
+``light-step`` (v1, case 1 of Section IV.A)
+    q0 = 600 µmol m^-2 s^-1 for t < 30 h, 100 after; y_ref = 0.38 then 0.17 kg m^-3,
+    the values the paper's text reads off its Fig. 1; X(0) = 0.17 kg m^-3; 50 h.
+``light-step-model`` (v1)
+    The same light, with y_ref = X*(600) then X*(100) from the plant's own
+    setpoint map (:func:`pbrlab.optimal_setpoint` on :class:`pbrlab.TakacheModel`).
+``daylight`` (v1, case 2 of Section IV.B)
+    y_ref = 0.175 kg m^-3 and a 24 h day/night cycle. The paper does not give the
+    profile beyond its night level of 100 µmol m^-2 s^-1; we use a clear-sky
+    half-sine day between sunrise at 6 h and sunset at 18 h (12 h of daylight),
+    rising from the night level to a noon peak of 1000 µmol m^-2 s^-1 (the top of
+    the paper's Fig. 1 range, and of the range of the Ea/Es fits), starting at
+    midnight. All of it is a parameter of :class:`DaylightProfile`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class StepProfile:
+    """Piecewise-constant, right-continuous signal: ``values[i]`` from ``times[i-1]`` on.
+
+    Attributes
+    ----------
+    values : tuple of float
+        Levels, one more than ``times``.
+    times : tuple of float
+        Switching instants [h], increasing.
+    """
+
+    values: tuple[float, ...]
+    times: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.values) != len(self.times) + 1:
+            raise ValueError("StepProfile needs one more value than switching times")
+        if any(not math.isfinite(v) for v in self.values + self.times):
+            raise ValueError("StepProfile values and times must be finite")
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise ValueError("StepProfile times must increase")
+
+    def __call__(self, t: ArrayLike) -> Array:
+        idx = np.searchsorted(np.asarray(self.times), np.asarray(t, dtype=float), side="right")
+        return np.asarray(self.values, dtype=float)[idx]
+
+    def derivative(self, t: ArrayLike) -> Array:
+        """Zero between steps (steps carry no derivative to feed forward)."""
+        return np.zeros_like(np.asarray(t, dtype=float))
+
+
+@dataclass(frozen=True)
+class DaylightProfile:
+    """Day/night light: night level, half-sine day between sunrise and sunset.
+
+    q0(t) = q_night + (q_peak - q_night) sin(pi (h - sunrise)/(sunset - sunrise))
+    for the hour of the day h = t mod period within [sunrise, sunset]; q_night otherwise.
+
+    Attributes
+    ----------
+    q_night : float
+        Night level [µmol m^-2 s^-1] (paper: 100).
+    q_peak : float
+        Noon level [µmol m^-2 s^-1] (our choice: 1000).
+    sunrise, sunset : float
+        Hours of the day [h] (6 and 18).
+    period : float
+        Length of a day [h] (24).
+    """
+
+    q_night: float = 100.0
+    q_peak: float = 1000.0
+    sunrise: float = 6.0
+    sunset: float = 18.0
+    period: float = 24.0
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.q_night <= self.q_peak and math.isfinite(self.q_peak)):
+            raise ValueError(f"need 0 <= q_night <= q_peak (finite), got {self.q_night!r}, {self.q_peak!r}")
+        if not (0 <= self.sunrise < self.sunset <= self.period and math.isfinite(self.period)):
+            raise ValueError("need 0 <= sunrise < sunset <= period (h)")
+
+    def __call__(self, t: ArrayLike) -> Array:
+        h = np.mod(np.asarray(t, dtype=float), self.period)
+        phase = (h - self.sunrise) / (self.sunset - self.sunrise)
+        day = np.sin(np.pi * np.clip(phase, 0.0, 1.0))
+        return self.q_night + (self.q_peak - self.q_night) * day
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop experiment: what the plant sees and what the controller must track.
+
+    Attributes
+    ----------
+    name : str
+    version : int
+        Bumped whenever the scenario's numbers change.
+    light : callable
+        q0(t) [µmol m^-2 s^-1], t [h], vectorized.
+    reference : StepProfile
+        y_ref(t) [kg m^-3]; its switching times split the run into constant-reference
+        phases for the metrics.
+    X0 : float
+        Initial biomass [kg m^-3].
+    duration : float
+        Horizon [h].
+    description : str
+    """
+
+    name: str
+    version: int
+    light: Callable[[ArrayLike], Array]
+    reference: StepProfile
+    X0: float = 0.17
+    duration: float = 50.0
+    description: str = ""
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def phases(self) -> list[tuple[float, float]]:
+        """Constant-reference phases [(start, end)] in h, covering [0, duration]."""
+        edges = [0.0] + [t for t in self.reference.times if 0.0 < t < self.duration] + [self.duration]
+        return list(zip(edges[:-1], edges[1:]))
+
+
+def light_step(reference: tuple[float, float] = (0.38, 0.17)) -> Scenario:
+    """Case 1: q0 600 -> 100 µmol m^-2 s^-1 at 30 h, y_ref switching with it."""
+    return Scenario("light-step", 1, StepProfile((600.0, 100.0), (30.0,)),
+                    StepProfile(tuple(float(r) for r in reference), (30.0,)),
+                    description="light step 600 -> 100 at 30 h; y_ref 0.38 -> 0.17 (paper's text)")
+
+
+def light_step_model() -> Scenario:
+    """Case 1 with y_ref from the plant's own setpoint map X*(600), X*(100)."""
+    from .models import TakacheModel
+    from .setpoint import optimal_setpoint
+
+    X = optimal_setpoint(TakacheModel(), [600.0, 100.0]).X
+    sc = light_step((float(X[0]), float(X[1])))
+    return Scenario("light-step-model", 1, sc.light, sc.reference,
+                    description=f"light step 600 -> 100 at 30 h; y_ref = plant X* = {X[0]:.4f} -> "
+                                f"{X[1]:.4f}")
+
+
+def daylight(profile: DaylightProfile | None = None) -> Scenario:
+    """Case 2: constant y_ref = 0.175 kg m^-3 under a day/night cycle."""
+    return Scenario("daylight", 1, profile or DaylightProfile(), StepProfile((0.175,)),
+                    description="day/night cycle (night 100, noon 1000, sun 6-18 h); y_ref 0.175")
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "light-step": light_step,
+    "light-step-model": light_step_model,
+    "daylight": daylight,
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    """The named scenario; ValueError naming the allowed names otherwise."""
+    try:
+        return SCENARIOS[name]()
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None

@@ -1,0 +1,1 @@
+"""Many runs: the paper study (and, later, batch engine, sweeps, stores)."""
