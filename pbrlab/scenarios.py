@@ -101,7 +101,7 @@ class DaylightProfile:
     def __call__(self, t: ArrayLike) -> Array:
         h = np.mod(np.asarray(t, dtype=float), self.period)
         phase = (h - self.sunrise) / (self.sunset - self.sunrise)
-        day = np.sin(np.pi * np.clip(phase, 0.0, 1.0))
+        day = np.where((phase > 0.0) & (phase < 1.0), np.sin(np.pi * phase), 0.0)
         return self.q_night + (self.q_peak - self.q_night) * day
 
 

@@ -227,12 +227,13 @@ class ModelFreeController:
             self.F_est = math.nan
             return self._last  # D_init at start-up; the held D after a restart
         u = np.fromiter(self._u, float, m)
-        if self.estimator == "algebraic":
-            c, d = self._w[m]
-            F = -6.0 / (m * self.Ts) ** 3 * (c @ np.fromiter(self._y, float, m + 1) + self.a * (d @ u))
-        else:
-            g = np.fromiter(self._g, float, m + 1)
-            F = (0.5 * (g[0] + g[-1]) + g[1:-1].sum() - self.a * u.sum()) / m
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd y: F non-finite, D held below
+            if self.estimator == "algebraic":
+                c, d = self._w[m]
+                F = -6.0 / (m * self.Ts) ** 3 * (c @ np.fromiter(self._y, float, m + 1) + self.a * (d @ u))
+            else:
+                g = np.fromiter(self._g, float, m + 1)
+                F = (0.5 * (g[0] + g[-1]) + g[1:-1].sum() - self.a * u.sum()) / m
         self.F_est = float(F)
         raw = -(self.F_est - sample.y_ref_dot + self.Kp * e) / self.a
         self._last = self.bounds.clip(raw, self._last)

@@ -1,0 +1,91 @@
+"""`pbrlab simulate` and `pbrlab reproduce` from the command line."""
+
+import csv
+import json
+
+import pytest
+
+from pbrlab.cli import main
+
+
+def test_simulate_writes_trajectory_and_metrics(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "light-step", "--controller", "model-based", "--mu0", "0.07",
+                 "--out", str(out), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    rows = list(csv.reader(open(out / "trajectory.csv")))
+    assert rows[0][:6] == ["t", "q0", "X", "y", "y_ref", "D"]
+    assert len(rows) == 502 and float(rows[-1][0]) == 50.0
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["metrics"]["IAE"] == metrics["IAE"]
+    assert saved["units"]["D"] == "h^-1" and saved["settings"]["controller"]["model.mu0"] == 0.07
+    assert metrics["phases"][0]["offset_pct"] > 1.0  # mu0 too low: X above the reference
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_simulate_model_free_has_F_est(tmp_path, capsys):
+    out = tmp_path / "mf"
+    assert main(["simulate", "daylight", "--noise", "0", "--seed", "3", "--out", str(out)]) == 0
+    header = open(out / "trajectory.csv").readline().strip().split(",")
+    assert header[-1] == "F_est"
+    assert "offset" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["simulate", "nowhere"], "nowhere"),
+    (["simulate", "light-step", "--controller", "mpc"], "mpc"),
+    (["simulate", "light-step", "--noise", "-0.1"], "-0.1"),
+    (["simulate", "light-step", "--noise", "nan"], "nan"),
+    (["simulate", "light-step", "--Ts", "0"], "Ts"),
+    (["simulate", "light-step", "--Ts", "-1"], "Ts"),
+    (["simulate", "light-step", "--tau", "0.1"], "tau"),
+    (["simulate", "light-step", "--D-min", "0.4", "--D-max", "0.2"], "reversed"),
+    (["simulate", "light-step", "--D-max", "inf"], "D_max"),
+    (["simulate", "light-step", "--controller", "model-based", "--mu0", "-1"], "mu0"),
+    (["simulate", "light-step", "--controller", "model-based", "--lambda", "0"], "lambda"),
+    (["simulate", "light-step", "--mu0", "0.1"], "model-based"),
+    (["simulate", "light-step", "--Kp", "abc"], "abc"),
+    (["simulate", "light-step", "--seed", "-3"], "seed"),
+])
+def test_simulate_bad_input_one_line_exit_2_nothing_written(argv, needle, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("pbrlab: error:") and needle in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refuses_a_foreign_nonempty_directory(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert main(["simulate", "light-step", "--out", str(tmp_path)]) == 2
+    assert "not a pbrlab output" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_rerun_replaces_an_earlier_output(tmp_path):
+    out = tmp_path / "r"
+    assert main(["simulate", "light-step", "--out", str(out)]) == 0
+    assert main(["simulate", "light-step", "--controller", "pi", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["settings"]["controller"]["kind"] == "PIController"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_reproduce_end_to_end(tmp_path, capsys):
+    out = tmp_path / "results"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "[1/3] light-step" in captured.err  # progress
+    for name in ("report.md", "report.html", "setpoints.csv", "study.json",
+                 "figures/fig1_setpoints.png", "figures/fig2_block_diagram.png", "figures/fig3_light_step.png",
+                 "figures/fig4_light.png", "figures/fig5_daylight.png",
+                 "runs/light-step/model-free/trajectory.csv", "runs/daylight/pi/metrics.json",
+                 "runs/light-step/model-based-mu0-0.07/trajectory.csv"):
+        assert (out / name).is_file(), name
+    study = json.loads((out / "study.json").read_text())
+    verdicts = {c["claim"]: c["verdict"] for c in study["claims"]}
+    assert len(verdicts) == 5 and set(verdicts.values()) <= {"holds", "does not hold", "partly"}
+    report = (out / "report.md").read_text()
+    assert "Sign of a" in report and "a = -0.2" in report and "| claim |" in report
+    # the erratum run with the printed a = +0.2 washes out
+    assert study["metrics"]["light-step"]["model-free-a+0.2"]["washout"] is True
+    assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")

@@ -1,0 +1,104 @@
+"""The sampled-data simulator: accuracy against solve_ivp, determinism, noise streams, checks."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pbrlab import TakacheModel
+from pbrlab.control import Bounds, LinearizingController, ModelFreeController, PIController
+from pbrlab.metrics import run_metrics
+from pbrlab.scenarios import Scenario, StepProfile, get_scenario
+from pbrlab.simulate import simulate, simulate_many
+
+
+@pytest.mark.parametrize("name", ["light-step", "daylight"])
+def test_plant_integration_matches_solve_ivp(name):
+    # Replay the recorded ZOH input with solve_ivp (DOP853, rtol 1e-11) interval by interval.
+    sc = get_scenario(name)
+    plant = TakacheModel()
+    tr = simulate(sc, ModelFreeController(), noise=0.01)
+    x, X = sc.X0, [sc.X0]
+    for k in range(tr.t.size - 1):
+        t0, D = tr.t[k], tr.D[k]
+
+        def f(t, x, t0=t0, D=D):
+            q = sc.light(min(max(t, t0 + 1e-9), t0 + tr.Ts - 1e-9))  # the open interval
+            return (plant.specific_growth_rate(x, q) - D) * x
+
+        x = solve_ivp(f, (t0, t0 + tr.Ts), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1]
+        X.append(x)
+    np.testing.assert_allclose(tr.X, X, rtol=1e-8, atol=0)
+
+
+def test_same_seed_identical_arrays():
+    sc = get_scenario("light-step")
+    a = simulate(sc, ModelFreeController(), seed=7)
+    b = simulate(sc, ModelFreeController(), seed=7)
+    for k in ("X", "y", "D", "q0", "y_ref"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    np.testing.assert_array_equal(a.F_est, b.F_est)
+    c = simulate(sc, ModelFreeController(), seed=8)
+    assert not np.array_equal(a.y, c.y)
+
+
+def test_noise_stream_is_the_seeded_generator():
+    sc = get_scenario("daylight")
+    tr = simulate(sc, PIController(), noise=0.03, seed=11)
+    eps = np.random.default_rng(11).standard_normal(tr.t.size)
+    np.testing.assert_allclose(tr.y / tr.X - 1.0, 0.03 * eps, rtol=1e-9, atol=1e-15)
+
+
+def test_side_by_side_runs_equal_single_runs():
+    sc = get_scenario("light-step")
+    ctrls = [ModelFreeController(), LinearizingController(), PIController()]
+    many = simulate_many(sc, ctrls, noise=[0.01, 0.0, 0.02], seed=[1, 2, 3])
+    for c, n, s, tr in zip([ModelFreeController(), LinearizingController(), PIController()],
+                           [0.01, 0.0, 0.02], [1, 2, 3], many):
+        one = simulate(sc, c, noise=n, seed=s)
+        np.testing.assert_array_equal(one.X, tr.X)
+        np.testing.assert_array_equal(one.D, tr.D)
+
+
+def test_zero_noise_measures_the_state():
+    tr = simulate(get_scenario("light-step"), PIController(), noise=0.0)
+    np.testing.assert_array_equal(tr.y, tr.X)
+
+
+def test_model_free_offset_free_on_light_step_without_noise():
+    sc = get_scenario("light-step")
+    m = run_metrics(simulate(sc, ModelFreeController(), noise=0.0), sc.phases())
+    assert all(abs(p.offset_pct) < 0.5 for p in m.phases)
+
+
+def test_dilution_within_simulator_bounds_and_zoh():
+    b = Bounds(0.0, 0.3)
+    tr = simulate(get_scenario("light-step"), ModelFreeController(bounds=Bounds(0.0, 0.5)), bounds=b)
+    assert tr.D.min() >= 0.0 and tr.D.max() <= 0.3  # the actuator clips a controller's wider bounds
+    assert tr.D.max() == 0.3
+
+
+def test_light_step_acts_from_the_sampling_instant():
+    tr = simulate(get_scenario("light-step"), PIController(), noise=0.0)
+    k = int(round(30.0 / tr.Ts))
+    assert tr.q0[k - 1] == 600.0 and tr.q0[k] == 100.0
+    assert tr.y_ref[k - 1] == 0.38 and tr.y_ref[k] == 0.17
+
+
+@pytest.mark.parametrize("kw,match", [({"Ts": 0.0}, "Ts"), ({"Ts": -0.1}, "Ts"), ({"Ts": 0.07}, "whole"),
+                                      ({"noise": -0.01}, "noise"), ({"noise": float("nan")}, "noise"),
+                                      ({"n_sub": 0}, "n_sub")])
+def test_bad_settings(kw, match):
+    with pytest.raises(ValueError, match=match):
+        simulate(get_scenario("light-step"), PIController(Ts=kw.get("Ts", 0.1) if kw.get("Ts", 0.1) > 0
+                                                          else 0.1), **kw)
+
+
+def test_controller_built_for_another_period():
+    with pytest.raises(ValueError, match="Ts"):
+        simulate(get_scenario("light-step"), ModelFreeController(Ts=0.05), Ts=0.1)
+
+
+def test_bad_initial_state():
+    sc = Scenario("x", 1, StepProfile((600.0,)), StepProfile((0.3,)), X0=-1.0, duration=1.0)
+    with pytest.raises(ValueError, match="X0"):
+        simulate(sc, PIController())
