@@ -53,7 +53,7 @@ def main(n: int = 1_000_000) -> None:
     print(f"{n} (X, q0) pairs; accuracy vs quad (epsrel 1e-13) on {k} of them")
     print(f"{'method':<20}{'evals/s':>14}{'max rel err':>14}{'speed vs GL64':>15}")
     for name, rate, err in rows:
-        print(f"{name:<20}{rate:14.3e}{err:14.1e}{rate / rows[1][1]:14.1f}x")
+        print(f"{name:<20}{rate:14.3e}{err:14.1e}{rate / rows[1][1]:14.3g}x")
 
 
 if __name__ == "__main__":

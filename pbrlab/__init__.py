@@ -5,10 +5,15 @@ model-free control designs for improving microalgae growth in a closed
 photobioreactor". Units: h, kg m^-3, µmol m^-2 s^-1, h^-1 throughout.
 """
 
+from .control import Bounds, LinearizingController, ModelFreeController, PIController, Sample
+from .metrics import run_metrics
 from .models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
+from .scenarios import get_scenario
 from .setpoint import Setpoint, optimal_setpoint
+from .simulate import Trajectory, simulate, simulate_many
 
 __version__ = "0.1.0"
 
-__all__ = ["PlantParams", "Setpoint", "SimplifiedModel", "SimplifiedParams", "TakacheModel",
-           "optimal_setpoint"]
+__all__ = ["Bounds", "LinearizingController", "ModelFreeController", "PIController", "PlantParams", "Sample",
+           "Setpoint", "SimplifiedModel", "SimplifiedParams", "TakacheModel", "Trajectory", "get_scenario",
+           "optimal_setpoint", "run_metrics", "simulate", "simulate_many"]

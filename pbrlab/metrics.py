@@ -9,7 +9,8 @@ noisy measurement, with the error e = X - y_ref:
   ``settling_time``: time after which |e| stays within 2 % of y_ref to the phase end [h]
   (nan if it never does);
 * ``overshoot_pct``: largest excursion past the reference, in % of the initial error
-  |e(start)| (nan when that error is within the 2 % band: there is no step to overshoot);
+  |e(start)|; defined only for a phase that starts with a step, |e(start)| > 10 % of y_ref
+  (nan otherwise: relative to a small initial error it would measure noise);
 * ``total_variation_D`` = sum |D_k+1 - D_k| [h^-1], actuator wear;
 * ``time_at_bound`` [h]: time with D on D_min or D_max;
 * ``harvested`` = int D X dt [kg m^-3] (biomass taken out per m^3 of reactor),
@@ -31,6 +32,7 @@ import numpy as np
 from .simulate import Trajectory
 
 BAND = 0.02
+STEP = 0.10  # a phase "starts with a step" when |e(start)| exceeds this fraction of y_ref
 LAST_HOURS = 5.0
 
 
@@ -117,7 +119,7 @@ def phase_metrics(tr: Trajectory, start: float, end: float, last: bool = False,
         settle = 0.0 if outside.size == 0 else float(tt[outside[-1] + 1] - start)
     e0 = float(e[0])
     overshoot = (100.0 * max(0.0, float(np.max(-math.copysign(1.0, e0) * e))) / abs(e0)
-                 if abs(e0) > band else math.nan)
+                 if abs(e0) > STEP * abs(ref) else math.nan)
     # the last 5 h: [end - 5, end) for an inner phase, (end - 5, end] for the last one
     tail = tt > end - LAST_HOURS + tol if last else tt >= end - LAST_HOURS - tol
     offset = float(np.mean(e[tail]))

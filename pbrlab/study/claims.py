@@ -77,7 +77,7 @@ def check_claims(study: PaperStudy) -> list[Claim]:
     rt = {k: m["light-step"][k].phases[1].reach_time for k in MAIN}
     out.append(Claim("After the step at 30 h the new reference is reached after about 5 h.", "IV.A",
                      f"first time within 2 % of y_ref after 30 h in {REACH_RANGE[0]}-{REACH_RANGE[1]} h",
-                     ", ".join(f"{k}: {v:.1f} h" for k, v in rt.items()),
+                     ", ".join(f"{k}: {v:.1f} h" if v == v else f"{k}: never" for k, v in rt.items()),
                      _verdict([REACH_RANGE[0] <= v <= REACH_RANGE[1] for v in rt.values()])))
 
     # 5. model-free performs better on the day/night cycle
