@@ -10,11 +10,15 @@ import csv
 import io
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+MAX_POINTS = 100_000
+"""Most q0 values `pbrlab setpoints` computes in one call."""
 
 
 class UsageError(Exception):
@@ -49,12 +53,14 @@ def _q0_values(args: argparse.Namespace) -> np.ndarray:
             raise UsageError(f"--range values must be finite, got {args.range!r}")
         if step <= 0 or stop < start:
             raise UsageError(f"--range needs STEP > 0 and STOP >= START, got {args.range!r}")
-        n = int(math.floor((stop - start) / step + 1e-9)) + 1
-        q = start + step * np.arange(n)
-    bad = [v for v in q if not (math.isfinite(v) and v >= 0)]
+        count = (stop - start) / step
+        if count > MAX_POINTS:
+            raise UsageError(f"--range {args.range!r} gives {count + 1:.3g} values; at most {MAX_POINTS}")
+        q = start + step * np.arange(int(math.floor(count + 1e-9)) + 1)
+    bad = [float(v) for v in q if not (math.isfinite(v) and v >= 0)]
     if bad:
-        raise UsageError(f"q0 must be finite and >= 0 µmol m^-2 s^-1, got {bad[0]!r}")
-    return q
+        raise UsageError(f"q0 must be finite and >= 0 µmol m^-2 s^-1, got {bad[0]:g}")
+    return q + 0.0  # -0 reads as 0
 
 
 def _cmd_setpoints(args: argparse.Namespace) -> int:
@@ -68,8 +74,19 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
             raise UsageError(f"--plot must name a .png, .svg or .pdf file, got {args.plot!r}")
         if not plot.parent.is_dir():
             raise UsageError(f"--plot: directory {str(plot.parent)!r} does not exist")
+        if plot.is_dir():
+            raise UsageError(f"--plot: {args.plot!r} is a directory")
+        probe = plot.with_name(f".{plot.name}.probe")
+        try:  # before any work: can the figure be written there at all?
+            probe.touch()
+            probe.unlink()
+        except OSError as exc:
+            raise UsageError(f"--plot: cannot write in {str(plot.parent)!r}: {exc.strerror}") from None
     models = {"plant": TakacheModel(), "simplified": SimplifiedModel()}
-    sp = optimal_setpoint(models[args.model], q0)
+    try:
+        sp = optimal_setpoint(models[args.model], q0)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     rows = [{"q0": float(q), "X": float(x), "D": float(d), "P": float(p)}
             for q, x, d, p in zip(sp.q0, sp.X, sp.D, sp.P)]
     if args.json:
@@ -109,15 +126,14 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
-def _make_controller(args: argparse.Namespace):
-    from .control import Bounds, LinearizingController, ModelFreeController, PIController
+def _make_controller(args: argparse.Namespace, bounds):
+    from .control import LinearizingController, ModelFreeController, PIController
     from .models import SimplifiedModel
 
     for key, owner in _ONLY.items():
         if getattr(args, key) is not None and args.controller != owner:
             flag = "--" + key.replace("_", "-").replace("lam", "lambda")
             raise UsageError(f"{flag} applies to the {owner} controller only, not {args.controller}")
-    bounds = Bounds(args.D_min, args.D_max)
     if args.controller == "model-based":
         model = SimplifiedModel() if args.mu0 is None else SimplifiedModel(mu0=args.mu0)
         return LinearizingController(model, lam=1.0 if args.lam is None else args.lam, bounds=bounds)
@@ -129,11 +145,13 @@ def _make_controller(args: argparse.Namespace):
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .control import Bounds
-    from .io import check_output_dir, output_dir, trajectory_units, write_json, write_trajectory_csv
+    from .io import check_output_dir, output_dir, to_jsonable, write_run
     from .metrics import run_metrics
     from .scenarios import get_scenario
     from .simulate import simulate
 
+    if args.out is not None and not args.out.strip():
+        raise UsageError("--out must name a directory, got an empty string")
     out = Path(args.out) if args.out else Path(f"{args.scenario}_{args.controller}")
     try:
         scenario = get_scenario(args.scenario)
@@ -143,8 +161,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
         if not (math.isfinite(args.Ts) and args.Ts > 0):
             raise ValueError(f"--Ts must be finite and > 0 h, got {args.Ts!r}")
-        controller = _make_controller(args)
         bounds = Bounds(args.D_min, args.D_max)
+        controller = _make_controller(args, bounds)
         check_output_dir(out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
                       label=args.controller)
@@ -152,13 +170,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     metrics = run_metrics(tr, scenario.phases()).to_dict()
     with output_dir(out) as tmp:
-        write_trajectory_csv(tr, tmp / "trajectory.csv")
-        write_json({"label": tr.label, "scenario": tr.scenario, "settings": dict(tr.settings),
-                    "units": trajectory_units(tr), "metrics": metrics}, tmp / "metrics.json")
+        write_run(tr, metrics, tmp)
     if args.json:
-        from .io import _clean
-
-        print(json.dumps(_clean(metrics), indent=2))
+        print(json.dumps(to_jsonable(metrics), indent=2))
     else:
         print(f"{tr.scenario}, {args.controller}: IAE {metrics['IAE'] * 1e3:.2f} g m^-3 h, "
               f"washout {metrics['washout']}")
@@ -172,6 +186,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .io import check_output_dir, output_dir
 
+    if not args.out.strip():
+        raise UsageError("--out must name a directory, got an empty string")
     out = Path(args.out)
     try:
         check_output_dir(out)
@@ -243,6 +259,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"pbrlab: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the user named cannot be written
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"pbrlab: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pbrlab: interrupted; nothing was left half-written", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .simulate import UNITS, Trajectory
+from .simulate import Trajectory
 
 MARKER = ".pbrlab"
 
@@ -36,9 +36,11 @@ def check_output_dir(path: str | Path) -> Path:
                              "output; choose another --out")
     parent = path.resolve().parent
     if not parent.is_dir():
-        raise ValueError(f"parent directory {str(parent)!r} of --out does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"cannot write in {str(parent)!r}")
+        raise ValueError(f"parent directory {str(parent)!r} of the output does not exist")
+    try:  # the only sure test of writability (root ignores mode bits; some file systems refuse)
+        Path(tempfile.mkdtemp(prefix=f".{path.name}.probe-", dir=parent)).rmdir()
+    except OSError as exc:
+        raise ValueError(f"cannot create a folder in {str(parent)!r}: {exc.strerror}") from None
     return path
 
 
@@ -63,12 +65,12 @@ def output_dir(path: str | Path) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _clean(obj):
+def to_jsonable(obj):
     """JSON-ready copy: numpy scalars to Python, nan/inf to None."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [to_jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
         obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
@@ -78,7 +80,7 @@ def _clean(obj):
 
 def write_json(obj: object, path: str | Path) -> None:
     """Write strict JSON (nan and inf become null)."""
-    Path(path).write_text(json.dumps(_clean(obj), indent=2) + "\n")
+    Path(path).write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
 
 
 def write_trajectory_csv(tr: Trajectory, path: str | Path) -> None:
@@ -94,6 +96,9 @@ def write_trajectory_csv(tr: Trajectory, path: str | Path) -> None:
             w.writerow(["" if not math.isfinite(v) else repr(float(v)) for v in row])
 
 
-def trajectory_units(tr: Trajectory) -> dict[str, str]:
-    """Units of each CSV column."""
-    return {k: UNITS.get(k, "") for k in tr.columns()}
+def write_run(tr: Trajectory, metrics: dict, folder: str | Path) -> None:
+    """``folder/trajectory.csv`` and ``folder/metrics.json`` (label, scenario, settings, units, metrics)."""
+    folder = Path(folder)
+    write_trajectory_csv(tr, folder / "trajectory.csv")
+    write_json({"label": tr.label, "scenario": tr.scenario, "settings": dict(tr.settings), "units": tr.units,
+                "metrics": metrics}, folder / "metrics.json")

@@ -18,8 +18,9 @@ noisy measurement, with the error e = X - y_ref:
 * ``batch_time`` [h, whole run only]: length of the initial stretch with D = D_min;
 * ``washout``: X fell below ``washout_threshold`` (default 0.01 kg m^-3).
 
-A phase covers the samples t_start <= t < t_end (the last phase includes the horizon),
-so a reference step at a sampling instant belongs to the phase it starts.
+A phase owns the sample intervals that start in [t_start, t_end); a reference step at
+a sampling instant belongs to the phase it starts. The run's integrals, pump movement
+and harvest are the sums of its phases'.
 """
 
 from __future__ import annotations
@@ -88,29 +89,25 @@ def _trapz(f: np.ndarray, t: np.ndarray) -> float:
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t))) if t.size > 1 else 0.0
 
 
-def _harvest(tr: Trajectory, sel: slice) -> float:
-    # D_k is held on [t_k, t_k+1); X on the interval by the trapezoid rule
-    t, X, D = tr.t[sel], tr.X[sel], tr.D[sel]
-    return float(np.sum(D[:-1] * 0.5 * (X[1:] + X[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = 0.01) -> PhaseMetrics:
+    """Figures of the phase [start, end] of one run (reference constant inside it).
 
-
-def _at_bound(D: np.ndarray, D_min: float, D_max: float, Ts: float) -> float:
-    return float(np.sum((np.abs(D - D_min) < 1e-12) | (np.abs(D - D_max) < 1e-12)) * Ts)
-
-
-def phase_metrics(tr: Trajectory, start: float, end: float, last: bool = False,
-                  washout_threshold: float = 0.01) -> PhaseMetrics:
-    """Figures of the phase start <= t < end (t <= end if ``last``) of one run."""
-    t = tr.t
+    The phase owns the sample intervals [t_k, t_k+1) that start in [start, end): its
+    integrals run from ``start`` to ``end`` with the phase's own reference (so the phases
+    of a run add up to the run), its pump movement includes the jump of D at its start,
+    and its event times (reach, settle, overshoot) use the samples start <= t_k < end,
+    plus t = end for the last phase.
+    """
+    t, n = tr.t, tr.t.size - 1
     tol = 1e-9 * tr.Ts
-    idx = np.nonzero((t >= start - tol) & ((t <= end + tol) if last else (t < end - tol)))[0]
-    sel = slice(idx[0], idx[-1] + 1)
-    tt, X, r = t[sel], tr.X[sel], tr.y_ref[sel]
-    D = tr.D[sel][:-1] if last else tr.D[sel]  # the D chosen at the horizon is never applied
-    e = X - r
-    ref = float(r[0])
+    i0 = int(np.searchsorted(t, start - tol))
+    i1 = min(int(np.searchsorted(t, end - tol)), n)  # the sample at `end` (or the horizon)
+    ref = float(tr.y_ref[i0])
+    tt, X = t[i0:i1 + 1], tr.X[i0:i1 + 1]
+    e = X - ref  # the phase's reference up to and including its end point
+    events = slice(0, len(tt) if i1 == n else len(tt) - 1)
     band = BAND * abs(ref)
-    inside = np.abs(e) <= band
+    inside = np.abs(e[events]) <= band
     reach = float(tt[np.argmax(inside)] - start) if inside.any() else math.nan
     outside = np.nonzero(~inside)[0]
     if not inside[-1]:
@@ -118,46 +115,42 @@ def phase_metrics(tr: Trajectory, start: float, end: float, last: bool = False,
     else:
         settle = 0.0 if outside.size == 0 else float(tt[outside[-1] + 1] - start)
     e0 = float(e[0])
-    overshoot = (100.0 * max(0.0, float(np.max(-math.copysign(1.0, e0) * e))) / abs(e0)
+    overshoot = (100.0 * max(0.0, float(np.max(-math.copysign(1.0, e0) * e[events]))) / abs(e0)
                  if abs(e0) > STEP * abs(ref) else math.nan)
-    # the last 5 h: [end - 5, end) for an inner phase, (end - 5, end] for the last one
-    tail = tt > end - LAST_HOURS + tol if last else tt >= end - LAST_HOURS - tol
+    tail = (tt >= end - LAST_HOURS - tol) & (tt < end - tol)  # the last 5 h, [end - 5, end)
     offset = float(np.mean(e[tail]))
-    settings = tr.settings
-    harvested = _harvest(tr, slice(sel.start, sel.stop + (0 if last else 1)))
-    length = float(end - start)
+    D = tr.D[i0:i1]  # applied on the phase's intervals
+    jumps = np.abs(np.diff(tr.D[max(i0 - 1, 0):i1]))
+    D_min, D_max = tr.settings.get("D_min", 0.0), tr.settings.get("D_max", 0.5)
+    harvested = float(np.sum(D * 0.5 * (X[1:] + X[:-1]) * np.diff(tt)))
     return PhaseMetrics(
         start=float(start), end=float(end), y_ref=ref, IAE=_trapz(np.abs(e), tt), ISE=_trapz(e * e, tt),
-        offset=offset, offset_pct=100.0 * offset / ref, reach_time=reach, settling_time=settle,
-        overshoot_pct=overshoot, total_variation_D=float(np.sum(np.abs(np.diff(D)))),
-        time_at_bound=_at_bound(D, settings.get("D_min", 0.0), settings.get("D_max", 0.5), tr.Ts),
-        harvested=harvested, productivity=harvested / length,
+        offset=offset, offset_pct=100.0 * offset / ref if ref != 0 else math.nan, reach_time=reach,
+        settling_time=settle, overshoot_pct=overshoot, total_variation_D=float(np.sum(jumps)),
+        time_at_bound=float(np.sum((np.abs(D - D_min) < 1e-12) | (np.abs(D - D_max) < 1e-12)) * tr.Ts),
+        harvested=harvested, productivity=harvested / float(end - start),
         washout=bool(np.min(X) < washout_threshold))
 
 
 def run_metrics(tr: Trajectory, phases: list[tuple[float, float]],
                 washout_threshold: float = 0.01) -> RunMetrics:
-    """Whole-run and per-phase figures of a trajectory.
+    """Whole-run and per-phase figures of a trajectory; the run's integrals are sums over phases.
 
     Parameters
     ----------
     tr : Trajectory
     phases : list of (start, end)
-        Constant-reference phases [h], e.g. ``Scenario.phases()``.
+        Constant-reference phases [h] covering the run, e.g. ``Scenario.phases()``.
     washout_threshold : float
         X below which the culture counts as washed out [kg m^-3].
     """
-    ph = tuple(phase_metrics(tr, a, b, last=(i == len(phases) - 1), washout_threshold=washout_threshold)
-               for i, (a, b) in enumerate(phases))
-    e = tr.X - tr.y_ref
+    ph = tuple(phase_metrics(tr, a, b, washout_threshold=washout_threshold) for a, b in phases)
     D_min = tr.settings.get("D_min", 0.0)
     active = np.nonzero(np.abs(tr.D - D_min) > 1e-12)[0]
     batch = float(tr.t[active[0]]) if active.size else float(tr.t[-1])
-    harvested = _harvest(tr, slice(None))
-    duration = float(tr.t[-1] - tr.t[0])
+    harvested = sum(p.harvested for p in ph)
     return RunMetrics(
-        label=tr.label, scenario=tr.scenario, IAE=_trapz(np.abs(e), tr.t), ISE=_trapz(e * e, tr.t),
-        total_variation_D=float(np.sum(np.abs(np.diff(tr.D[:-1])))),
-        time_at_bound=_at_bound(tr.D[:-1], D_min, tr.settings.get("D_max", 0.5), tr.Ts),
-        harvested=harvested, productivity=harvested / duration, batch_time=batch,
+        label=tr.label, scenario=tr.scenario, IAE=sum(p.IAE for p in ph), ISE=sum(p.ISE for p in ph),
+        total_variation_D=sum(p.total_variation_D for p in ph), time_at_bound=sum(p.time_at_bound for p in ph),
+        harvested=harvested, productivity=harvested / float(tr.t[-1] - tr.t[0]), batch_time=batch,
         washout=bool(np.min(tr.X) < washout_threshold), phases=ph)

@@ -27,10 +27,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from .models import TakacheModel
+from .setpoint import optimal_setpoint
 
 Array = NDArray[np.float64]
 
@@ -133,7 +136,11 @@ class Scenario:
     X0: float = 0.17
     duration: float = 50.0
     description: str = ""
-    meta: dict = field(default_factory=dict, compare=False)
+
+    def breakpoints(self) -> list[float]:
+        """Instants [h] in (0, duration) where the light or the reference steps."""
+        times = set(self.reference.times) | set(getattr(self.light, "times", ()))
+        return sorted(t for t in times if 0.0 < t < self.duration)
 
     def phases(self) -> list[tuple[float, float]]:
         """Constant-reference phases [(start, end)] in h, covering [0, duration]."""
@@ -150,9 +157,6 @@ def light_step(reference: tuple[float, float] = (0.38, 0.17)) -> Scenario:
 
 def light_step_model() -> Scenario:
     """Case 1 with y_ref from the plant's own setpoint map X*(600), X*(100)."""
-    from .models import TakacheModel
-    from .setpoint import optimal_setpoint
-
     X = optimal_setpoint(TakacheModel(), [600.0, 100.0]).X
     sc = light_step((float(X[0]), float(X[1])))
     return Scenario("light-step-model", 1, sc.light, sc.reference,

@@ -5,16 +5,19 @@ D = mu(X, q0) = r_X/X, and its productivity is P = D X = r_X(X, q0). The map
 maximizes P over the steady states whose dilution rate respects
 D_min <= D <= D_max:
 
-1. the compensation concentration X_c, where mu(X_c) = 0 (D = 0), bounds the
-   steady states from above; it is bracketed and found with
-   ``scipy.optimize.elementwise`` (``bracket_root`` / ``find_root``);
-2. where mu(0) > D_max, the washout-side bound X_lo solves mu(X_lo) = D_max;
-3. r_X, unimodal on [X_lo, X_c], is maximized there with Chandrupatla's
+1. the peak of mu(X) is located (X = 0 for the plant, whose mu only falls; X > 0 for
+   the simplified model at strong light, where its Haldane term inhibits thin cultures);
+   r_X = mu X grows while mu does, so the optimum lies on the falling side;
+2. the compensation concentration X_c, where mu(X_c) = D_min, bounds the steady
+   states from above; it is bracketed and found with ``scipy.optimize.elementwise``
+   (``bracket_root`` / ``find_root``);
+3. where the peak of mu exceeds D_max, the washout-side bound X_lo solves mu(X_lo) = D_max;
+4. r_X, unimodal on [X_lo, X_c], is maximized there with Chandrupatla's
    bracketing minimizer (``scipy.optimize.elementwise.find_minimum``).
 
 All steps work elementwise over an array of q0; no grid is used.
-Where mu(0, q0) <= D_min, no culture can be kept (the light does not beat
-respiration at D_min): the map returns X = D = P = 0 there.
+Where mu(X, q0) <= D_min for every X, no culture can be kept (the light does not
+beat respiration at D_min): the map returns X = D = P = 0 there.
 """
 
 from __future__ import annotations
@@ -60,6 +63,18 @@ def _root(f, xl, xr, args):
     return np.where(res.success, res.x, np.nan)
 
 
+def _peak_of_mu(neg_mu, q: Array) -> Array:
+    """Where mu(X) peaks: 0 for a monotone mu (the plant), > 0 under photoinhibition.
+
+    The simplified model's Haldane term makes mu rise with X while the mean light is
+    above sqrt(K_I K_II), then fall; the plant's mu only falls.
+    """
+    zero = np.zeros_like(q)
+    bm = ew.bracket_minimum(neg_mu, zero + 1e-3, xl0=zero, xmin=0.0, args=(q,))
+    res = ew.find_minimum(neg_mu, bm.bracket, args=(q,), tolerances={"xrtol": 1e-12, "xatol": 1e-15})
+    return np.where(bm.success, np.where(res.success, res.x, np.nan), np.where(bm.status == -1, 0.0, np.nan))
+
+
 def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
                      D_max: float = 0.5) -> Setpoint:
     """Steady state of maximal productivity P = D X at constant light.
@@ -91,34 +106,41 @@ def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
     shape = q0.shape
     q = q0.ravel()
 
-    def excess(X, q, level):  # mu(X) - level, decreasing in X
+    def excess(X, q, level):  # mu(X) - level
         return model.specific_growth_rate(np.maximum(X, 0.0), q) - level
+
+    def neg_mu(X, q):
+        return -model.specific_growth_rate(np.maximum(X, 0.0), q)
 
     def neg_rate(X, q):
         return -model.growth_rate(np.maximum(X, 0.0), q)
 
-    mu_zero = excess(np.zeros_like(q), q, 0.0)
-    alive = mu_zero > D_min
-    X_opt = np.zeros_like(q)
-    X_c = np.zeros_like(q)
+    X_peak = _peak_of_mu(neg_mu, q)
+    mu_peak = -neg_mu(X_peak, q)
+    alive = mu_peak > D_min
+    X_opt = np.where(np.isnan(mu_peak), np.nan, 0.0)
+    X_c = X_opt.copy()
     if np.any(alive):
-        qa = q[alive]
-        br = ew.bracket_root(excess, 0.0, 1.0, xmin=0.0, args=(qa, D_min))
-        Xc = _root(excess, br.bracket[0], br.bracket[1], (qa, D_min))
-        Xc = np.where(br.success, Xc, np.nan)
-        # washout-side bound: D = mu(X) must not exceed D_max
-        X_lo = np.zeros_like(qa)
-        hot = mu_zero[alive] > D_max
+        qa, Xp, mp = q[alive], X_peak[alive], mu_peak[alive]
+        # compensation: the largest steady state, mu(X_c) = D_min on the falling side of mu
+        br = ew.bracket_root(excess, Xp, Xp + 1.0, xmin=Xp, args=(qa, D_min))
+        Xc = np.where(br.success, _root(excess, br.bracket[0], br.bracket[1], (qa, D_min)), np.nan)
+        # washout-side bound: D = mu(X) <= D_max, again on the falling side (r_X = mu X grows
+        # on the rising side, so the optimum is never there)
+        X_lo = Xp.copy()
+        hot = mp > D_max
         if np.any(hot):
-            X_lo[hot] = _root(excess, 0.0, Xc[hot], (qa[hot], D_max))
+            X_lo[hot] = _root(excess, Xp[hot], Xc[hot], (qa[hot], D_max))
         # bracket the maximum of r_X inside [X_lo, X_c]; at X_lo the gradient decides
         span = Xc - X_lo
-        xm = X_lo + 0.382 * span
-        bm = ew.bracket_minimum(neg_rate, xm, xl0=X_lo + 0.1 * span, xmin=X_lo, xmax=Xc,
+        bm = ew.bracket_minimum(neg_rate, X_lo + 0.382 * span, xl0=X_lo + 0.1 * span, xmin=X_lo, xmax=Xc,
                                 args=(qa,))
         res = ew.find_minimum(neg_rate, bm.bracket, args=(qa,),
                               tolerances={"xrtol": 1e-12, "xatol": 1e-15})
-        Xa = np.where(res.success, res.x, X_lo)  # bracket failing at xmin: optimum on the D bound
+        # bracket_minimum status -1: the bracket ran into a limit, which (unimodal r_X, and
+        # r_X(X_c) = D_min X_c small) is X_lo: the optimum sits on the D_max bound. Other failures: nan.
+        Xa = np.where(bm.success, np.where(res.success, res.x, np.nan),
+                      np.where(bm.status == -1, X_lo, np.nan))
         X_opt[alive] = np.where(np.isfinite(Xc), Xa, np.nan)
         X_c[alive] = Xc
     D = np.where(X_opt > 0.0, model.specific_growth_rate(np.nan_to_num(X_opt), q), 0.0)

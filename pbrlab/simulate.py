@@ -9,10 +9,12 @@ integrated with the light a known function of continuous time.
 Accuracy
 --------
 Between samples the plant is integrated with the classical 4th-order Runge-Kutta
-scheme on ``n_sub`` equal substeps of each interval (default 4, h = 1.5 min). Its
-global error on X is below 1e-9 relative for the paper's cases; a test holds it to
-``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-11) at 1e-8. The light is evaluated on
-the open sample interval, so a light step at a sampling instant is seen exactly.
+scheme on ``n_sub`` equal substeps of each interval (default: substeps of at most
+H_MAX = 1.5 min, and at least 4 per interval). Its global error on X is about 1e-10
+relative for the paper's cases; a test holds it to ``scipy.integrate.solve_ivp``
+(DOP853, rtol 1e-11) at 1e-8. Steps of the light or of the reference must fall on
+sampling instants (checked): the light is evaluated on the open sample interval, so
+such a step is seen exactly, and RK4 never straddles a discontinuity.
 
 Randomness
 ----------
@@ -35,6 +37,11 @@ from .models import GrowthModel, TakacheModel
 from .scenarios import Scenario
 
 Array = NDArray[np.float64]
+
+H_MAX = 0.025
+"""Largest RK4 substep [h] when ``n_sub`` is not given."""
+MAX_SAMPLES = 1_000_000
+"""Most sampling instants one run may have (horizon / Ts)."""
 
 UNITS = {"t": "h", "q0": "umol m^-2 s^-1", "X": "kg m^-3", "y": "kg m^-3", "y_ref": "kg m^-3",
          "D": "h^-1", "F_est": "kg m^-3 h^-1"}
@@ -90,6 +97,11 @@ class Trajectory:
         """Sampling period [h]."""
         return float(self.t[1] - self.t[0])
 
+    @property
+    def units(self) -> dict[str, str]:
+        """Unit of each column of :meth:`columns`."""
+        return {k: UNITS.get(k, "") for k in self.columns()}
+
     def columns(self) -> dict[str, Array]:
         """The arrays by column name, in file order: t, q0, X, y, y_ref, D, then extras."""
         return {"t": self.t, "q0": self.q0, "X": self.X, "y": self.y, "y_ref": self.y_ref,
@@ -125,7 +137,7 @@ def _per_run(value, n: int, name: str) -> list:
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                   plant: GrowthModel | None = None, noise: float | Sequence[float] = 0.01,
                   seed: int | Sequence[int] = 0, Ts: float = 0.1, bounds: Bounds | None = None,
-                  n_sub: int = 4, labels: Sequence[str] | None = None) -> list[Trajectory]:
+                  n_sub: int | None = None, labels: Sequence[str] | None = None) -> list[Trajectory]:
     """Run several closed loops of one scenario side by side (the plant is vectorized over them).
 
     Parameters
@@ -144,8 +156,8 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
         Sampling period [h] (paper: 0.1 h = 6 min); the horizon must be a whole number of Ts.
     bounds : Bounds
         Actuator bounds on D [h^-1] (default 0 <= D <= 0.5).
-    n_sub : int
-        RK4 substeps per sample interval, >= 1.
+    n_sub : int, optional
+        RK4 substeps per sample interval, >= 1; default max(4, ceil(Ts / H_MAX)).
     labels : sequence of str, optional
         Names of the runs.
 
@@ -154,11 +166,20 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     list of Trajectory
     """
     Ts = check_positive("Ts", Ts, "h")
-    n = round(scenario.duration / Ts)
+    steps = scenario.duration / Ts
+    if steps > MAX_SAMPLES:
+        raise ValueError(f"horizon / Ts = {steps:.3g} samples; at most {MAX_SAMPLES} (raise Ts)")
+    n = round(steps)
     if n < 1 or abs(n * Ts - scenario.duration) > 1e-9 * scenario.duration:
         raise ValueError(f"the horizon {scenario.duration:g} h must be a whole number of Ts = {Ts:g} h")
+    for tb in scenario.breakpoints():
+        if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
+            raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
+    if n_sub is None:
+        n_sub = max(4, math.ceil(Ts / H_MAX - 1e-9))
     if int(n_sub) != n_sub or n_sub < 1:
         raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
+    n_sub = int(n_sub)
     if not (math.isfinite(scenario.X0) and scenario.X0 > 0):
         raise ValueError(f"X0 must be finite and > 0 kg m^-3, got {scenario.X0!r}")
     N = len(controllers)
@@ -213,7 +234,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
 
 def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel | None = None,
              noise: float = 0.01, seed: int = 0, Ts: float = 0.1, bounds: Bounds | None = None,
-             n_sub: int = 4, label: str | None = None) -> Trajectory:
+             n_sub: int | None = None, label: str | None = None) -> Trajectory:
     """Run one closed loop; see :func:`simulate_many` for the parameters.
 
     Returns

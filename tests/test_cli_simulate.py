@@ -82,8 +82,10 @@ def test_reproduce_end_to_end(tmp_path, capsys):
                  "runs/light-step/model-based-mu0-0.07/trajectory.csv"):
         assert (out / name).is_file(), name
     study = json.loads((out / "study.json").read_text())
-    verdicts = {c["claim"]: c["verdict"] for c in study["claims"]}
-    assert len(verdicts) == 5 and set(verdicts.values()) <= {"holds", "does not hold", "partly"}
+    verdicts = [c["verdict"] for c in study["claims"]]
+    assert len(verdicts) == 5 and set(verdicts) <= {"holds", "does not hold"}
+    # the two claims the controller tests establish independently (offset-free iP; mu0-sensitive law)
+    assert verdicts[0] == "holds" and verdicts[1] == "holds"
     report = (out / "report.md").read_text()
     assert "Sign of a" in report and "a = -0.2" in report and "| claim |" in report
     # the erratum run with the printed a = +0.2 washes out

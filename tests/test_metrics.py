@@ -62,3 +62,27 @@ def test_washout_flag():
     X = 0.2 * np.exp(-0.3 * t)
     m = run_metrics(traj(X, np.full_like(t, 0.5)), [(0.0, 50.0)])
     assert m.washout and m.phases[0].washout
+
+
+def test_phases_add_up_and_the_boundary_jump_belongs_to_the_new_phase():
+    # X sits 0.005 above 0.38 then 0.01 below 0.17; D steps from 0.1 to 0.4 at the 30 h boundary
+    r = np.where(t < 30, 0.38, 0.17)
+    X = np.where(t < 30, 0.385, 0.16)
+    X[t == 30.0] = 0.385  # the state is continuous: the step is in the reference only
+    D = np.where(t < 30, 0.1, 0.4)
+    m = run_metrics(traj(X, D, r), [(0.0, 30.0), (30.0, 50.0)])
+    p1, p2 = m.phases
+    assert p1.IAE == pytest.approx(0.005 * 30)  # up to 30 h with its own reference 0.38
+    assert p2.IAE == pytest.approx(0.01 * 19.9 + 0.5 * 0.1 * (0.215 + 0.01))
+    assert m.IAE == pytest.approx(p1.IAE + p2.IAE) and m.ISE == pytest.approx(p1.ISE + p2.ISE)
+    assert p1.total_variation_D == 0.0 and p2.total_variation_D == pytest.approx(0.3)
+    assert m.total_variation_D == pytest.approx(0.3)
+    assert p1.harvested == pytest.approx(0.1 * 0.385 * 30)
+    assert m.harvested == pytest.approx(p1.harvested + p2.harvested)
+    assert p1.offset == pytest.approx(0.005) and p2.offset == pytest.approx(-0.01)
+    assert p1.reach_time == 0.0 and math.isnan(p2.reach_time)  # 0.01 is outside 2 % of 0.17
+
+
+def test_zero_reference_gives_nan_percentages():
+    m = run_metrics(traj(np.full_like(t, 0.01), np.zeros_like(t), 0.0), [(0.0, 50.0)])
+    assert math.isnan(m.phases[0].offset_pct) and m.phases[0].offset == pytest.approx(0.01)

@@ -41,6 +41,27 @@ def test_dilution_bound_is_respected():
     assert float(capped.X) > float(free.X)  # the bound forces a denser culture
 
 
+def grid_optimum(model, q0, D_min=0.0, D_max=0.5):
+    """Reference by brute force: the best steady state on a fine grid of X."""
+    X = np.linspace(1e-4, 40.0, 800_001)
+    mu = model.specific_growth_rate(X, q0)
+    P = np.where((mu >= D_min) & (mu <= D_max), mu * X, -np.inf)
+    return X[np.argmax(P)], P.max()
+
+
+@pytest.mark.parametrize("q0,kw", [(3000.0, {}), (5000.0, {}), (4000.0, {"D_max": 0.02}),
+                                   (4000.0, {"D_min": 0.02}), (10000.0, {"D_max": 0.025})])
+def test_photoinhibited_simplified_model_against_grid(q0, kw):
+    # above G_bar = sqrt(K_I K_II) ~ 245 the Haldane term makes mu rise with X before it falls
+    m = SimplifiedModel()
+    sp = optimal_setpoint(m, q0, **kw)
+    X_ref, P_ref = grid_optimum(m, q0, **kw)
+    # the grid (spacing 5e-5) brackets the optimum; the optimizer may only do better than it
+    assert float(sp.X) == pytest.approx(X_ref, abs=1e-4)
+    assert P_ref <= float(sp.P) * (1 + 1e-12) and float(sp.P) == pytest.approx(P_ref, rel=1e-5)
+    assert kw.get("D_min", 0.0) - 1e-12 <= float(sp.D) <= kw.get("D_max", 0.5) + 1e-12
+
+
 def test_darkness_has_no_productive_steady_state():
     sp = optimal_setpoint(TakacheModel(), [0.0, 600.0])
     assert sp.X[0] == 0 and sp.D[0] == 0 and sp.P[0] == 0 and sp.X[1] > 0

@@ -11,23 +11,35 @@ from pbrlab.scenarios import Scenario, StepProfile, get_scenario
 from pbrlab.simulate import simulate, simulate_many
 
 
-@pytest.mark.parametrize("name", ["light-step", "daylight"])
-def test_plant_integration_matches_solve_ivp(name):
+@pytest.mark.parametrize("name,ctrl,Ts", [("light-step", ModelFreeController, 0.1),
+                                          ("daylight", ModelFreeController, 0.1),
+                                          ("daylight", LinearizingController, 0.5)])
+def test_plant_integration_matches_solve_ivp(name, ctrl, Ts):
     # Replay the recorded ZOH input with solve_ivp (DOP853, rtol 1e-11) interval by interval.
+    # The light is taken from the profile directly: constant on each interval for the step
+    # (its value at the interval's midpoint), the continuous q0(t) for the day/night cycle.
     sc = get_scenario(name)
     plant = TakacheModel()
-    tr = simulate(sc, ModelFreeController(), noise=0.01)
+    kw = {"Ts": Ts} if ctrl is ModelFreeController else {}
+    tr = simulate(sc, ctrl(**kw), noise=0.01, Ts=Ts)
     x, X = sc.X0, [sc.X0]
     for k in range(tr.t.size - 1):
         t0, D = tr.t[k], tr.D[k]
+        q_mid = sc.light(t0 + Ts / 2)
 
-        def f(t, x, t0=t0, D=D):
-            q = sc.light(min(max(t, t0 + 1e-9), t0 + tr.Ts - 1e-9))  # the open interval
+        def f(t, x, D=D, q_mid=q_mid):
+            q = q_mid if name == "light-step" else sc.light(t)
             return (plant.specific_growth_rate(x, q) - D) * x
 
-        x = solve_ivp(f, (t0, t0 + tr.Ts), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1]
+        x = solve_ivp(f, (t0, t0 + Ts), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1]
         X.append(x)
     np.testing.assert_allclose(tr.X, X, rtol=1e-8, atol=0)
+
+
+def test_steps_off_the_sampling_grid_are_refused():
+    sc = Scenario("x", 1, StepProfile((600.0, 100.0), (30.05,)), StepProfile((0.3,)), duration=50.0)
+    with pytest.raises(ValueError, match="30.05"):
+        simulate(sc, PIController())
 
 
 def test_same_seed_identical_arrays():

@@ -63,8 +63,13 @@ class Bounds:
     def __post_init__(self) -> None:
         for name in ("D_min", "D_max"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                x = math.nan
+            if not (math.isfinite(x) and x >= 0):
                 raise ValueError(f"{name} must be finite and >= 0 h^-1, got {v!r}")
+            object.__setattr__(self, name, x)
         if not self.D_min < self.D_max:
             raise ValueError(f"D bounds reversed: need D_min < D_max, got D_min={self.D_min!r}, "
                              f"D_max={self.D_max!r} h^-1")

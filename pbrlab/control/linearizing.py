@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..models import GrowthModel, SimplifiedModel
 from .base import Bounds, Sample, check_positive
 
@@ -35,8 +37,9 @@ class LinearizingController:
 
     * y <= 0: D = D_min. The law's limit as y -> 0+ is -inf (for y_ref > 0), i.e.
       no dilution: the safe action for a culture that looks empty.
-    * non-finite y or q0: the previous D is held (D_min before the first good sample);
-      a negative measured q0 is read as darkness (0).
+    * non-finite y or q0, or a sample outside the model's domain: the previous D is
+      held (D_min before the first good sample); a negative measured q0 is read as
+      darkness (0).
     """
 
     def __init__(self, model: GrowthModel | None = None, lam: float = 1.0,
@@ -58,7 +61,11 @@ class LinearizingController:
         if y <= 0.0:
             u = self.bounds.D_min
         else:
-            mu = float(self.model.specific_growth_rate(y, max(q0, 0.0)))
-            u = mu + (self.lam * (y - sample.y_ref) - sample.y_ref_dot) / y
+            try:
+                with np.errstate(all="ignore"):  # absurd samples give a non-finite u, handled by clip
+                    mu = float(self.model.specific_growth_rate(y, max(q0, 0.0)))
+                    u = mu + (self.lam * (y - sample.y_ref) - sample.y_ref_dot) / y
+            except ValueError:  # a sample outside the model's domain (e.g. y > 1e4 kg m^-3)
+                return self._last
         self._last = self.bounds.clip(u, self._last)
         return self._last

@@ -36,7 +36,8 @@ F_est = -(6/tau^3) (c . y + a d . u):
   y' = F + a u with F constant and u piecewise constant (what a ZOH produces).
 * ``quadrature="trapezoid"``: the trapezoid rule on each interval. For constant u
   its bias is exactly (2 F + 3 a u)/n^2 on n intervals (the integrand's second
-  derivative is -(4 F + 6 a u)), i.e. about 1 % of F at n = 15.
+  derivative is -(4 F + 6 a u)); at a steady state (F = -a u) that is -F/n^2,
+  0.44 % of F at the paper's n = 15.
 
 The estimator is fed the *applied* (saturated) D: the iP's own clipped output, or
 ``Sample.u_prev`` when the actuator reports what it did.
@@ -67,6 +68,8 @@ from numpy.typing import NDArray
 
 from .base import Bounds, Sample, check_positive
 
+MAX_WINDOW = 10_000
+"""Most sample intervals in the estimation window (tau / Ts)."""
 QUADRATURES = ("simpson", "trapezoid")
 ESTIMATORS = ("algebraic", "closed-loop")
 
@@ -169,13 +172,19 @@ class ModelFreeController:
     def __init__(self, a: float = -0.2, Kp: float = 5.0, tau: float = 1.5, Ts: float = 0.1,
                  quadrature: str = "simpson", estimator: str = "algebraic",
                  bounds: Bounds | None = None, D_init: float | None = None) -> None:
-        if not (isinstance(a, int | float) and math.isfinite(a) and a != 0):
+        try:
+            self.a = float(a)
+        except (TypeError, ValueError):
+            self.a = math.nan
+        if not (math.isfinite(self.a) and self.a != 0):
             raise ValueError(f"a must be finite and nonzero, got {a!r}")
-        self.a = float(a)
         self.Kp = check_positive("Kp", Kp, "h^-1")
         self.Ts = check_positive("Ts", Ts, "h")
         tau = check_positive("tau", tau, "h")
-        n = round(tau / self.Ts)
+        n = tau / self.Ts
+        if n > MAX_WINDOW:
+            raise ValueError(f"tau / Ts = {n:.3g} samples; the window may hold at most {MAX_WINDOW}")
+        n = round(n)
         if n < 2 or abs(n * self.Ts - tau) > 1e-6 * tau:
             raise ValueError(f"tau must be a whole number >= 2 of sampling periods Ts = {self.Ts:g} h, "
                              f"got tau = {tau!r} h")
@@ -189,8 +198,7 @@ class ModelFreeController:
         self.bounds = bounds if bounds is not None else Bounds()
         self.D_init = self.bounds.clip(self.bounds.D_min if D_init is None else float(D_init),
                                        self.bounds.D_min)
-        # weights for every window length m = 2..n (start-up uses the shorter ones)
-        self._w = {m: estimator_weights(m, self.Ts, quadrature) for m in range(2, n + 1)}
+        self._w_full = estimator_weights(n, self.Ts, quadrature)  # shorter windows only at start-up
         self.reset()
 
     def reset(self) -> None:
@@ -229,7 +237,7 @@ class ModelFreeController:
         u = np.fromiter(self._u, float, m)
         with np.errstate(over="ignore", invalid="ignore"):  # absurd y: F non-finite, D held below
             if self.estimator == "algebraic":
-                c, d = self._w[m]
+                c, d = self._w_full if m == self.n else estimator_weights(m, self.Ts, self.quadrature)
                 F = -6.0 / (m * self.Ts) ** 3 * (c @ np.fromiter(self._y, float, m + 1) + self.a * (d @ u))
             else:
                 g = np.fromiter(self._g, float, m + 1)

@@ -5,13 +5,19 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+X_MAX = 1e4
+"""Largest biomass accepted [kg m^-3]: ten times the density of water, far beyond any culture."""
+Q0_MAX = 1e6
+"""Largest incident light accepted [µmol m^-2 s^-1]: some 500 times full sunlight."""
+
 
 def as_state(X: ArrayLike, q0: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return X and q0 as float arrays, raising ValueError on negative or non-finite entries."""
+    """Return X and q0 as float arrays; ValueError unless 0 <= X <= X_MAX and 0 <= q0 <= Q0_MAX."""
     X = np.asarray(X, dtype=float)
     q0 = np.asarray(q0, dtype=float)
-    for name, v, unit in (("X", X, "kg m^-3"), ("q0", q0, "µmol m^-2 s^-1")):
-        if not (v.min(initial=0.0) >= 0.0 and np.isfinite(v).all()):
-            bad = v[~(np.isfinite(v) & (v >= 0.0))].flat[0] if v.ndim else v
-            raise ValueError(f"{name} must be finite and >= 0 {unit}, got {float(bad)!r}")
+    for name, v, hi, unit in (("X", X, X_MAX, "kg m^-3"), ("q0", q0, Q0_MAX, "µmol m^-2 s^-1")):
+        if not (v.min(initial=0.0) >= 0.0 and v.max(initial=0.0) <= hi):  # nan fails both
+            ok = (v >= 0.0) & (v <= hi)
+            bad = v[~ok].flat[0] if v.ndim else v
+            raise ValueError(f"{name} must lie in [0, {hi:g}] {unit}, got {float(bad)!r}")
     return X, q0

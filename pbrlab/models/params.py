@@ -20,7 +20,7 @@ converted to hours once, with :data:`SECONDS_PER_HOUR`, when r_X is formed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 SECONDS_PER_HOUR = 3600.0
 """The one unit conversion of the plant model: J_O2 [mol kg^-1 s^-1] -> per hour."""
@@ -162,8 +162,3 @@ class SimplifiedParams:
         _check(self, "alpha_hat", low=0.0, low_open=True, high=1.0)
         for name in ("Ea_hat", "K_I", "K_II", "L"):
             _check(self, name, low=0.0, low_open=True)
-
-
-def field_names(cls: type) -> tuple[str, ...]:
-    """Names of the fields of a parameter dataclass, in declaration order."""
-    return tuple(f.name for f in fields(cls))

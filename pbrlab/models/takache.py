@@ -83,7 +83,7 @@ def mean_oxygen_rate_kernel(X: Array, q0: Array, p: PlantParams) -> Array:
     Ea, Es = light.optical_properties(q0, p)
     tot = Ea + (2.0 * p.b) * Es
     kappa = np.sqrt(Ea * tot)
-    alpha = np.sqrt(Ea / tot)
+    alpha = Ea / kappa  # = sqrt(Ea / tot)
     dL = X * (kappa * p.L)
     E = np.exp(-dL)
     E2 = E * E

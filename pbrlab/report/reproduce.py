@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..io import trajectory_units, write_json, write_trajectory_csv
+from ..io import write_json, write_run
 from ..metrics import RunMetrics
 from ..models import SimplifiedModel, TakacheModel
 from ..study.paper import MU0_VALUES, NOISE, SEED, PaperStudy
@@ -45,10 +45,7 @@ def write_runs(study: PaperStudy, root: Path) -> None:
         for key, tr in runs.items():
             d = root / "runs" / sc / key
             d.mkdir(parents=True)
-            write_trajectory_csv(tr, d / "trajectory.csv")
-            write_json({"label": tr.label, "scenario": tr.scenario, "settings": dict(tr.settings),
-                        "units": trajectory_units(tr), "metrics": study.metrics[sc][key].to_dict()},
-                       d / "metrics.json")
+            write_run(tr, study.metrics[sc][key].to_dict(), d)
     with open(root / "setpoints.csv", "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["model", "q0", "X", "D", "P"])

@@ -20,7 +20,7 @@ MAIN = (*MB, "model-free", "pi")
 
 @dataclass
 class Claim:
-    """One claim of the paper, checked: ``verdict`` is 'holds', 'does not hold' or 'partly'."""
+    """One claim of the paper, checked: ``verdict`` is 'holds' or 'does not hold'."""
 
     claim: str
     where: str
@@ -30,7 +30,8 @@ class Claim:
 
 
 def _verdict(flags: list[bool]) -> str:
-    return "holds" if all(flags) else ("does not hold" if not any(flags) else "partly")
+    """A claim holds only if it holds in every case it speaks of; the evidence says which fail."""
+    return "holds" if all(flags) else "does not hold"
 
 
 def check_claims(study: PaperStudy) -> list[Claim]:

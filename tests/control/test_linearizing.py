@@ -32,7 +32,8 @@ def test_error_decays_as_exp_minus_lambda_t():
         e = tr.X - tr.y_ref
         dev = np.max(np.abs(e - e[0] * np.exp(-tr.t)))
         devs.append(dev / abs(e[0]))
-    assert devs[1] < 0.005  # lambda Ts / 2 * max(t e^-t) = 0.0009 at Ts = 0.005 h
+    # first-order prediction: lambda Ts / 2 * max_t (lambda t e^-lambda t) = 0.0025 / e = 0.00092
+    assert devs[1] < 1.1 * 0.0025 / np.e
     assert devs[1] / devs[0] == pytest.approx(0.5, abs=0.05)
 
 

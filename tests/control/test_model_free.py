@@ -49,7 +49,9 @@ def test_weights_ignore_a_constant_output_level():
     for q in ("simpson", "trapezoid"):
         c, d = estimator_weights(15, Ts, q)
         assert abs(c.sum()) < 1e-15  # int (tau - 2 sigma) dsigma = 0
-        assert d.sum() == pytest.approx((15 * Ts) ** 3 / 6, rel=1e-12 if q == "simpson" else 1e-2)
+        # int sigma (tau - sigma) = tau^3/6; the trapezoid rule misses tau h^2/6 of it (w'' = -2)
+        exact = (15 * Ts) ** 3 / 6 * (1.0 if q == "simpson" else 1 - 1 / 15**2)
+        assert d.sum() == pytest.approx(exact, rel=1e-12)
 
 
 def run_ultra_local(ctrl, F, a_true, y0, y_ref, steps, actuator=lambda u: u):

@@ -33,9 +33,10 @@ def test_irradiance_tends_to_q0_as_X_vanishes(q0):
 @given(q0=q0_st, eps=st.floats(1e-12, 1e-6))
 def test_rate_continuous_at_zero_biomass(q0, eps):
     mu0 = M.specific_growth_rate(0.0, q0)
-    # d mu / dX is bounded (|dmu/dX| < 1 h^-1 per kg/m3 for these parameters)
+    # no jump between the X = 0 limit and the thin-culture branch: |dmu/dX| stays below
+    # kappa L mu-scale ~ 1 h^-1 per kg/m3 here, so a jump of more than eps would show
     assert abs(M.specific_growth_rate(eps, q0) - mu0) <= 1.0 * eps
-    assert abs(M.growth_rate(eps, q0)) <= 1.0 * eps
+    assert abs(M.growth_rate(eps, q0) / eps - mu0) <= 1.0 * eps
 
 
 @settings(max_examples=200)
