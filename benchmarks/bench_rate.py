@@ -4,7 +4,8 @@ Run:  python benchmarks/bench_rate.py [N]     (default N = 10^6 pairs)
 
 All three are timed in one run on the same random (X, q0) pairs, X in [0.01, 5] kg m^-3,
 q0 in [50, 1500] µmol m^-2 s^-1; accuracy is measured against quad (epsrel 1e-13) on a
-subset, and separately on 100 dense cultures, X in [5, 50] kg m^-3. The figures are ratios measured side by side: the machine is shared and noisy.
+subset, and separately on 100 dense cultures, X in [5, 50] kg m^-3. The figures are
+ratios measured side by side: the machine is shared and noisy.
 """
 
 from __future__ import annotations
