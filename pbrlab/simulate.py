@@ -134,6 +134,26 @@ def _per_run(value, n: int, name: str) -> list:
     return [value] * n
 
 
+def _sampling_grid(scenario: Scenario, Ts: float, n_sub: int | None) -> tuple[int, int]:
+    """Number of sample intervals and of RK4 substeps; ValueError on a grid that does not fit."""
+    steps = scenario.duration / Ts
+    if steps > MAX_SAMPLES:
+        raise ValueError(f"horizon / Ts = {steps:.3g} samples; at most {MAX_SAMPLES} (raise Ts)")
+    n = round(steps)
+    if n < 1 or abs(n * Ts - scenario.duration) > 1e-9 * scenario.duration:
+        raise ValueError(f"the horizon {scenario.duration:g} h must be a whole number of Ts = {Ts:g} h")
+    for tb in scenario.breakpoints():
+        if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
+            raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
+    if n_sub is None:
+        n_sub = max(4, math.ceil(Ts / H_MAX - 1e-9))
+    if int(n_sub) != n_sub or n_sub < 1:
+        raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
+    if not (math.isfinite(scenario.X0) and scenario.X0 > 0):
+        raise ValueError(f"X0 must be finite and > 0 kg m^-3, got {scenario.X0!r}")
+    return n, int(n_sub)
+
+
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                   plant: GrowthModel | None = None, noise: float | Sequence[float] = 0.01,
                   seed: int | Sequence[int] = 0, Ts: float = 0.1, bounds: Bounds | None = None,
@@ -166,22 +186,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     list of Trajectory
     """
     Ts = check_positive("Ts", Ts, "h")
-    steps = scenario.duration / Ts
-    if steps > MAX_SAMPLES:
-        raise ValueError(f"horizon / Ts = {steps:.3g} samples; at most {MAX_SAMPLES} (raise Ts)")
-    n = round(steps)
-    if n < 1 or abs(n * Ts - scenario.duration) > 1e-9 * scenario.duration:
-        raise ValueError(f"the horizon {scenario.duration:g} h must be a whole number of Ts = {Ts:g} h")
-    for tb in scenario.breakpoints():
-        if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
-            raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
-    if n_sub is None:
-        n_sub = max(4, math.ceil(Ts / H_MAX - 1e-9))
-    if int(n_sub) != n_sub or n_sub < 1:
-        raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
-    n_sub = int(n_sub)
-    if not (math.isfinite(scenario.X0) and scenario.X0 > 0):
-        raise ValueError(f"X0 must be finite and > 0 kg m^-3, got {scenario.X0!r}")
+    n, n_sub = _sampling_grid(scenario, Ts, n_sub)
     N = len(controllers)
     noises = [float(s) for s in _per_run(noise, N, "noise")]
     for s in noises:
