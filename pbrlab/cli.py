@@ -142,27 +142,34 @@ def _make_controller(args: argparse.Namespace, bounds):
     return PIController(tau_c=1.0 if args.tau_c is None else args.tau_c, Ts=args.Ts, bounds=bounds)
 
 
+def _output_path(text: str) -> Path:
+    """The --out folder, checked before any work (UsageError otherwise)."""
+    from .io import check_output_dir
+
+    if not text.strip():
+        raise UsageError("--out must name a directory, got an empty string")
+    try:
+        return check_output_dir(text)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .control import Bounds
-    from .io import check_output_dir, output_dir, to_jsonable, write_run
+    from .io import output_dir, to_jsonable, write_run
     from .metrics import run_metrics
     from .scenarios import get_scenario
     from .simulate import simulate
 
-    if args.out is not None and not args.out.strip():
-        raise UsageError("--out must name a directory, got an empty string")
-    out = Path(args.out) if args.out else Path(f"{args.scenario}_{args.controller}")
     try:
         scenario = get_scenario(args.scenario)
         if not (math.isfinite(args.noise) and 0.0 <= args.noise < 1.0):
             raise ValueError(f"--noise must be a fraction of X in [0, 1), got {args.noise!r}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
-        if not (math.isfinite(args.Ts) and args.Ts > 0):
-            raise ValueError(f"--Ts must be finite and > 0 h, got {args.Ts!r}")
         bounds = Bounds(args.D_min, args.D_max)
-        controller = _make_controller(args, bounds)
-        check_output_dir(out)
+        controller = _make_controller(args, bounds)  # checks Ts and the tunings
+        out = _output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
                       label=args.controller)
     except ValueError as exc:
@@ -183,15 +190,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .io import check_output_dir, output_dir
+    from .io import output_dir
 
-    if not args.out.strip():
-        raise UsageError("--out must name a directory, got an empty string")
-    out = Path(args.out)
-    try:
-        check_output_dir(out)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    out = _output_path(args.out)
     from .report.reproduce import write_reproduction
     from .study.paper import run_study
 

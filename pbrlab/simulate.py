@@ -206,6 +206,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     y_ref = scenario.reference(t)
     y_ref_dot = scenario.reference.derivative(t)
     eps = np.stack([np.random.default_rng(s).standard_normal(n + 1) for s in seeds]) if N else np.zeros((0, n + 1))
+    gain = 1.0 + np.asarray(noises)[:, None] * eps  # y = X (1 + noise eps)
     X = np.empty((N, n + 1))
     Y = np.empty((N, n + 1))
     D = np.empty((N, n + 1))
@@ -219,7 +220,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     applied: list[float | None] = [None] * N
     for k in range(n + 1):
         X[:, k] = x
-        Y[:, k] = x * (1.0 + np.asarray(noises) * eps[:, k])
+        Y[:, k] = x * gain[:, k]
         for i, c in enumerate(controllers):
             u = c.step(Sample(t[k], float(Y[i, k]), float(y_ref[k]), float(y_ref_dot[k]), float(q0[k]),
                               applied[i]))
