@@ -9,10 +9,14 @@ integrated with the light a known function of continuous time.
 Accuracy
 --------
 Between samples the plant is integrated with the classical 4th-order Runge-Kutta
-scheme on ``n_sub`` equal substeps of each interval (default: substeps of at most
-H_MAX = 1.5 min, and at least 4 per interval). Its global error on X is about 1e-10
-relative for the paper's cases; a test holds it to ``scipy.integrate.solve_ivp``
-(DOP853, rtol 1e-11) at 1e-8. Steps of the light or of the reference must fall on
+scheme in the log coordinate xi = ln X, on ``n_sub`` equal substeps of each interval
+(default: substeps of at most H_MAX_STEP = 0.1 h under piecewise-constant light, and
+H_MAX = 0.05 h under light that varies within an interval). In xi the balance reads
+dxi/dt = mu(X, q0) - D: the held D is a constant term that RK4 integrates exactly, so
+the step error comes from mu(X) alone, whose stiffness |X dmu/dX| is about 0.1 h^-1
+whatever the pump does; X also stays positive by construction. The global error on X
+is below 1e-10 relative for the paper's cases; a test holds it to
+``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-11) at 1e-8. Steps of the light or of the reference must fall on
 sampling instants (checked): the light is evaluated on the open sample interval, so
 such a step is seen exactly, and RK4 never straddles a discontinuity.
 
@@ -34,12 +38,14 @@ from numpy.typing import NDArray
 
 from .control.base import Bounds, Controller, Sample, check_positive
 from .models import GrowthModel, TakacheModel
-from .scenarios import Scenario
+from .scenarios import Scenario, StepProfile
 
 Array = NDArray[np.float64]
 
-H_MAX = 0.025
-"""Largest RK4 substep [h] when ``n_sub`` is not given."""
+H_MAX = 0.05
+"""Largest RK4 substep [h] when ``n_sub`` is not given and the light varies in time."""
+H_MAX_STEP = 0.1
+"""Largest RK4 substep [h] when ``n_sub`` is not given and the light is piecewise constant."""
 MAX_SAMPLES = 1_000_000
 """Most sampling instants one run may have (horizon / Ts)."""
 
@@ -109,20 +115,18 @@ class Trajectory:
 
 
 def _rk4_interval(plant: GrowthModel, X: Array, D: Array, q_stage: Array, h: float) -> Array:
-    """Integrate dX/dt = mu(X, q0) X - D X over one sample interval.
+    """Integrate dX/dt = mu(X, q0) X - D X over one sample interval (RK4 in ln X).
 
     ``q_stage`` holds the light at the 2 n_sub + 1 half-substep times of the interval.
     """
-    def f(x, q):
-        return (plant.specific_growth_rate(x, q) - D) * x
-
-    for j in range(0, q_stage.size - 1, 2):
+    mu = plant.specific_growth_rate
+    for j in range(0, q_stage.size - 1, 2):  # RK4 on dxi/dt = mu - D, xi = ln X
         q_a, q_m, q_b = q_stage[j], q_stage[j + 1], q_stage[j + 2]
-        k1 = f(X, q_a)
-        k2 = f(X + 0.5 * h * k1, q_m)
-        k3 = f(X + 0.5 * h * k2, q_m)
-        k4 = f(X + h * k3, q_b)
-        X = X + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k1 = mu(X, q_a) - D
+        k2 = mu(X * np.exp(0.5 * h * k1), q_m) - D
+        k3 = mu(X * np.exp(0.5 * h * k2), q_m) - D
+        k4 = mu(X * np.exp(h * k3), q_b) - D
+        X = X * np.exp(h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
     return X
 
 
@@ -146,7 +150,8 @@ def _sampling_grid(scenario: Scenario, Ts: float, n_sub: int | None) -> tuple[in
         if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
             raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
     if n_sub is None:
-        n_sub = max(4, math.ceil(Ts / H_MAX - 1e-9))
+        h_max = H_MAX_STEP if isinstance(scenario.light, StepProfile) else H_MAX
+        n_sub = max(1, math.ceil(Ts / h_max - 1e-9))
     if int(n_sub) != n_sub or n_sub < 1:
         raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
     if not (math.isfinite(scenario.X0) and scenario.X0 > 0):
@@ -177,7 +182,8 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     bounds : Bounds
         Actuator bounds on D [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
-        RK4 substeps per sample interval, >= 1; default max(4, ceil(Ts / H_MAX)).
+        RK4 substeps per sample interval, >= 1; default ceil(Ts / H_MAX_STEP) under
+        piecewise-constant light, ceil(Ts / H_MAX) otherwise.
     labels : sequence of str, optional
         Names of the runs.
 
