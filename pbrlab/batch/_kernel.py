@@ -96,6 +96,20 @@ def _clip(u, fallback, lo, hi):
     return min(max(u, lo), hi)
 
 
+@nb.njit(fastmath={"reassoc", "contract"}, **_jit)
+def _dot(w, v, start, m):
+    """sum_j w[j] v[start + j], j < m (reassociated, so it vectorizes)."""
+    acc = 0.0
+    for j in range(m):
+        acc += w[j] * v[start + j]
+    return acc
+
+
+GROUP = 8
+"""Runs a thread advances side by side: their independent chains of exp/log/sqrt/division
+overlap in the CPU pipeline, where one run alone waits on each result in turn."""
+
+
 @nb.njit(parallel=True, **_jit)
 def run_batch(kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot,
               r_end, n_sub, D_min, D_max, k_tail, k_phase, Wy, Wu, record, X_out, Y_out, D_out, F_out, out):
@@ -106,155 +120,178 @@ def run_batch(kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q
     of interval k is measured against; ``k_tail``/``k_phase``: first sample of the offset
     window and of the last phase; ``Wy``/``Wu`` (2, n_max+1, n_max+1): estimator weights
     by quadrature and window length. Trajectories go to the ``*_out`` arrays if ``record``.
+    Each thread takes GROUP runs at a time and walks their time loops in lockstep.
     """
     N = kind.size
     n = t.size - 1
     Ts = t[1] - t[0]
     h = Ts / n_sub
     n_max = Wu.shape[2]
-    for i in nb.prange(N):
-        P = plant[i]
-        M = model[i]
-        kd = kind[i]
-        lam, a, Kp, tau_c = tune[i, C_LAM], tune[i, C_A], tune[i, C_KP], tune[i, C_TAUC]
-        nw, qd, s = nwin[i], quad[i], noise[i]
-        Ti = 4.0 * (tau_c + 0.5 * Ts)
-        yb = np.empty(n_max + 1)
-        ub = np.empty(n_max)
-        ny = 0
-        nu = 0
-        last = D_min
-        integral = D_min
-        F = math.nan
-        x = X0[i]
+    G = GROUP
+    for grp in nb.prange((N + G - 1) // G):
+        i0 = grp * G
+        gn = min(G, N - i0)
+        x = np.empty(G)
+        xa = np.empty(G)
+        D = np.empty(G)
+        last = np.full(G, D_min)
+        integral = np.full(G, D_min)
+        F = np.full(G, math.nan)
+        Ti = np.empty(G)
+        yb = np.empty((G, 2 * n_max + 2))
+        ub = np.empty((G, 2 * n_max))
+        ny = np.zeros(G, np.int64)
+        nu = np.zeros(G, np.int64)
+        wy = np.zeros(G, np.int64)
+        wu = np.zeros(G, np.int64)
+        Ea = np.empty(G)
+        kap = np.empty(G)
+        alp = np.empty(G)
+        k1 = np.empty(G)
+        k2 = np.empty(G)
+        k3 = np.empty(G)
+        k4 = np.empty(G)
+        acc = np.zeros((G, 8))  # iae, ise, harvested, tv, at_bound, off_sum, off_pct, D_prev
+        x_min = np.empty(G)
+        batch_t = np.full(G, t[n])
+        active = np.zeros(G, np.bool_)
+        reach = np.full(G, math.nan)
+        last_out = np.full(G, -1, np.int64)
+        for g in range(gn):
+            x[g] = X0[i0 + g]
+            x_min[g] = x[g]
+            Ti[g] = 4.0 * (tune[i0 + g, C_TAUC] + 0.5 * Ts)
         q_prev = -1.0
-        Ea = kappa = alpha = 0.0
-        iae = ise = harvested = tv = 0.0
-        at_bound = 0
-        x_min = x
-        batch_t = t[n]
-        active = False
-        off_sum = off_pct = 0.0
-        reach = math.nan
-        last_out = -1
-        D_prev = 0.0
         for k in range(n + 1):
-            y = x * (1.0 + s * eps[i, k])
             r = y_ref[k]
             rdot = y_ref_dot[k]
-            if kd == MODEL_BASED:
-                q = q_samp[k]
-                if math.isfinite(y) and math.isfinite(q):
-                    q = max(q, 0.0)
-                    if y <= 0.0:
-                        last = D_min
-                    elif y <= X_MAX and q <= Q0_MAX:
-                        u = model_mu(y, q, M) + (lam * (y - r) - rdot) / y
-                        last = _clip(u, last, D_min, D_max)
-            elif kd == MODEL_FREE:
-                if ny > 0:  # the input held since the last stored sample
-                    if nu == nw:
-                        for j in range(nu - 1):
-                            ub[j] = ub[j + 1]
-                        nu -= 1
-                    ub[nu] = last
-                    nu += 1
-                if not math.isfinite(y):
-                    ny = nu = 0
-                else:
-                    if ny == nw + 1:
-                        for j in range(ny - 1):
-                            yb[j] = yb[j + 1]
-                        ny -= 1
-                    yb[ny] = y
-                    ny += 1
-                    m = nu
-                    if m < 2:
-                        F = math.nan
+            for g in range(gn):
+                i = i0 + g
+                y = x[g] * (1.0 + noise[i] * eps[i, k])
+                kd = kind[i]
+                if kd == MODEL_BASED:
+                    q = q_samp[k]
+                    if math.isfinite(y) and math.isfinite(q):
+                        q = max(q, 0.0)
+                        if y <= 0.0:
+                            last[g] = D_min
+                        elif y <= X_MAX and q <= Q0_MAX:
+                            u = model_mu(y, q, model[i]) + (tune[i, C_LAM] * (y - r) - rdot) / y
+                            last[g] = _clip(u, last[g], D_min, D_max)
+                elif kd == MODEL_FREE:
+                    # windows in doubled rings: value j sits at j and j + size, so the
+                    # oldest-first window is one contiguous slice
+                    nw = nwin[i]
+                    if ny[g] > 0:  # the input held since the last stored sample
+                        ub[g, wu[g]] = last[g]
+                        ub[g, wu[g] + nw] = last[g]
+                        wu[g] = (wu[g] + 1) % nw
+                        nu[g] = min(nu[g] + 1, nw)
+                    if not math.isfinite(y):
+                        ny[g] = 0
+                        nu[g] = 0
                     else:
-                        cy = 0.0
-                        for j in range(m + 1):
-                            cy += Wy[qd, m, j] * yb[j]
-                        du = 0.0
-                        for j in range(m):
-                            du += Wu[qd, m, j] * ub[j]
-                        F = -6.0 / (m * Ts) ** 3 * (cy + a * du)
-                        raw = -(F - rdot + Kp * (y - r)) / a
-                        last = _clip(raw, last, D_min, D_max)
-            else:  # PI with conditional integration
-                if math.isfinite(y) and math.isfinite(r) and r > 0.0:
+                        yb[g, wy[g]] = y
+                        yb[g, wy[g] + nw + 1] = y
+                        wy[g] = (wy[g] + 1) % (nw + 1)
+                        ny[g] = min(ny[g] + 1, nw + 1)
+                        m = nu[g]
+                        if m < 2:
+                            F[g] = math.nan
+                        else:
+                            qd = quad[i]
+                            sy = (wy[g] - ny[g]) % (nw + 1)
+                            su = (wu[g] - m) % nw
+                            a = tune[i, C_A]
+                            F[g] = -6.0 / (m * Ts) ** 3 * (_dot(Wy[qd, m], yb[g], sy, m + 1)
+                                                           + a * _dot(Wu[qd, m], ub[g], su, m))
+                            raw = -(F[g] - rdot + tune[i, C_KP] * (y - r)) / a
+                            last[g] = _clip(raw, last[g], D_min, D_max)
+                elif math.isfinite(y) and math.isfinite(r) and r > 0.0:  # PI, conditional integration
                     e = y - r
-                    Kc = 1.0 / (r * (tau_c + 0.5 * Ts))
-                    trial = integral + Kc * Ts / Ti * e
+                    Kc = 1.0 / (r * (tune[i, C_TAUC] + 0.5 * Ts))
+                    trial = integral[g] + Kc * Ts / Ti[g] * e
                     raw = Kc * e + trial
                     if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
-                        integral = min(max(trial, D_min), D_max)
-                    last = _clip(Kc * e + integral, last, D_min, D_max)
-            D = last
-            if record:
-                X_out[i, k] = x
-                Y_out[i, k] = y
-                D_out[i, k] = D
-                F_out[i, k] = F
-            # -- metrics at the sample
-            if not active and abs(D - D_min) > 1e-12:
-                active = True
-                batch_t = t[k]
-            x_min = min(x_min, x)
-            if k >= k_tail and k < n:
-                off_sum += x - r
-                off_pct += (x - r) / r
-            if k >= k_phase:
-                if abs(x - r) <= BAND * abs(r):
-                    if math.isnan(reach):
-                        reach = t[k] - t[k_phase]
-                else:
-                    last_out = k
+                        integral[g] = min(max(trial, D_min), D_max)
+                    last[g] = _clip(Kc * e + integral[g], last[g], D_min, D_max)
+                d = last[g]
+                D[g] = d
+                if record:
+                    X_out[i, k] = x[g]
+                    Y_out[i, k] = y
+                    D_out[i, k] = d
+                    F_out[i, k] = F[g]
+                # -- figures at the sample
+                xg = x[g]
+                if not active[g] and abs(d - D_min) > 1e-12:
+                    active[g] = True
+                    batch_t[g] = t[k]
+                x_min[g] = min(x_min[g], xg)
+                if k >= k_tail and k < n:
+                    acc[g, 5] += xg - r
+                    acc[g, 6] += (xg - r) / r
+                if k >= k_phase:
+                    if abs(xg - r) <= BAND * abs(r):
+                        if math.isnan(reach[g]):
+                            reach[g] = t[k] - t[k_phase]
+                    else:
+                        last_out[g] = k
+                if k >= 1 and k < n:
+                    acc[g, 3] += abs(d - acc[g, 7])
+                acc[g, 7] = d
+                xa[g] = xg
             if k == n:
                 break
-            if k >= 1:
-                tv += abs(D - D_prev)
-            D_prev = D
             # -- the plant over [t_k, t_k+1): RK4 in ln X, D held
-            xa = x
             for j in range(n_sub):
                 qa, qm, qb = q_stage[k, 2 * j], q_stage[k, 2 * j + 1], q_stage[k, 2 * j + 2]
                 if qa != q_prev:
-                    Ea, kappa, alpha = optics(qa, P)
+                    for g in range(gn):
+                        Ea[g], kap[g], alp[g] = optics(qa, plant[i0 + g])
                     q_prev = qa
-                k1 = plant_mu(x, qa, Ea, kappa, alpha, P) - D
+                for g in range(gn):
+                    k1[g] = plant_mu(x[g], qa, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
                 if qm != q_prev:
-                    Ea, kappa, alpha = optics(qm, P)
+                    for g in range(gn):
+                        Ea[g], kap[g], alp[g] = optics(qm, plant[i0 + g])
                     q_prev = qm
-                k2 = plant_mu(x * math.exp(0.5 * h * k1), qm, Ea, kappa, alpha, P) - D
-                k3 = plant_mu(x * math.exp(0.5 * h * k2), qm, Ea, kappa, alpha, P) - D
+                for g in range(gn):
+                    k2[g] = plant_mu(x[g] * math.exp(0.5 * h * k1[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+                for g in range(gn):
+                    k3[g] = plant_mu(x[g] * math.exp(0.5 * h * k2[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
                 if qb != q_prev:
-                    Ea, kappa, alpha = optics(qb, P)
+                    for g in range(gn):
+                        Ea[g], kap[g], alp[g] = optics(qb, plant[i0 + g])
                     q_prev = qb
-                k4 = plant_mu(x * math.exp(h * k3), qb, Ea, kappa, alpha, P) - D
-                x = x * math.exp(h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+                for g in range(gn):
+                    k4[g] = plant_mu(x[g] * math.exp(h * k3[g]), qb, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+                for g in range(gn):
+                    x[g] = x[g] * math.exp(h / 6.0 * (k1[g] + 2.0 * k2[g] + 2.0 * k3[g] + k4[g]))
             dt = t[k + 1] - t[k]
-            ea, eb = xa - r, x - r_end[k]
-            iae += 0.5 * (abs(ea) + abs(eb)) * dt
-            ise += 0.5 * (ea * ea + eb * eb) * dt
-            harvested += D * 0.5 * (xa + x) * dt
-            if abs(D - D_min) < 1e-12 or abs(D - D_max) < 1e-12:
-                at_bound += 1
-        o = out[i]
+            for g in range(gn):
+                ea, eb = xa[g] - r, x[g] - r_end[k]
+                acc[g, 0] += 0.5 * (abs(ea) + abs(eb)) * dt
+                acc[g, 1] += 0.5 * (ea * ea + eb * eb) * dt
+                acc[g, 2] += D[g] * 0.5 * (xa[g] + x[g]) * dt
+                if abs(D[g] - D_min) < 1e-12 or abs(D[g] - D_max) < 1e-12:
+                    acc[g, 4] += 1.0
         cnt = n - k_tail
-        o[IAE], o[ISE], o[TV_D] = iae, ise, tv
-        o[OFFSET] = off_sum / cnt if cnt > 0 else math.nan
-        o[OFFSET_PCT] = 100.0 * off_pct / cnt if cnt > 0 else math.nan
-        o[REACH] = reach
-        inside_end = last_out != n
-        o[SETTLE] = math.nan if not inside_end else (0.0 if last_out < 0 else t[last_out + 1] - t[k_phase])
-        o[AT_BOUND] = at_bound * Ts
-        o[HARVESTED] = harvested
-        o[PRODUCTIVITY] = harvested / (t[n] - t[0])
-        o[BATCH_TIME] = batch_t
-        o[WASHOUT] = 1.0 if x_min < WASHOUT_X else 0.0
-        o[X_MIN] = x_min
-        o[X_FINAL] = x
+        for g in range(gn):
+            o = out[i0 + g]
+            o[IAE], o[ISE], o[TV_D] = acc[g, 0], acc[g, 1], acc[g, 3]
+            o[OFFSET] = acc[g, 5] / cnt if cnt > 0 else math.nan
+            o[OFFSET_PCT] = 100.0 * acc[g, 6] / cnt if cnt > 0 else math.nan
+            o[REACH] = reach[g]
+            lo = last_out[g]
+            o[SETTLE] = math.nan if lo == n else (0.0 if lo < 0 else t[lo + 1] - t[k_phase])
+            o[AT_BOUND] = acc[g, 4] * Ts
+            o[HARVESTED] = acc[g, 2]
+            o[PRODUCTIVITY] = acc[g, 2] / (t[n] - t[0])
+            o[BATCH_TIME] = batch_t[g]
+            o[WASHOUT] = 1.0 if x_min[g] < WASHOUT_X else 0.0
+            o[X_MIN] = x_min[g]
+            o[X_FINAL] = x[g]
 
 
 def estimator_tables(n_max: int, Ts: float, weights) -> tuple[np.ndarray, np.ndarray]:
