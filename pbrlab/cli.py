@@ -209,6 +209,44 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if args.dask is not None and args.workers > 1:
+        raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
+    from .sweep.runner import check_out, run_sweep
+    from .sweep.spec import SpecError, load_spec
+
+    out = None
+
+    def started(done: int, total: int) -> None:
+        if done:
+            print(f"pbrlab sweep: resuming {out}: {done} of {total} chunks done, computing {total - done}",
+                  file=sys.stderr, flush=True)
+
+    try:
+        spec = load_spec(args.spec)
+        out = _sweep_out(f"results/sweep-{spec.name}" if args.out is None else args.out)
+        check_out(spec, out, resume=args.resume)  # before anything is created
+        res = run_sweep(spec, out, workers=args.workers, dask_address=args.dask, resume=args.resume,
+                        progress=not args.no_progress, on_start=started)
+    except (SpecError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        where = f"; the chunks finished so far stay in {out}, continue with --resume" if out is not None else ""
+        print(f"pbrlab: interrupted{where}", file=sys.stderr)
+        return 130
+    again = "" if len(res.computed) == len(spec.chunks()) else f" ({res.runs_computed} computed now)"
+    print(f"sweep {spec.name}: {res.table.num_rows} runs in {out}{again}, {res.seconds:.1f} s")
+    return 0
+
+
+def _sweep_out(text: str) -> Path:
+    if not text.strip():
+        raise UsageError("--out must name a directory, got an empty string")
+    return Path(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``pbrlab`` command."""
     parser = _Parser(prog="pbrlab", description="Photobioreactor control: models, "
@@ -248,6 +286,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="the paper's figures, runs and claims, with a report")
     p.add_argument("--out", metavar="DIR", default="results", help="output folder (default results)")
     p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("sweep", help="a sweep of many runs from a TOML spec, stored as Parquet chunks")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep's spec file")
+    p.add_argument("--out", metavar="DIR", help="output folder (default results/sweep-NAME)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes (1: this process)")
+    p.add_argument("--dask", metavar="ADDRESS", help="compute on the Dask scheduler at ADDRESS (tcp://host:8786)")
+    p.add_argument("--resume", action="store_true", help="finish the sweep already in --out (same spec)")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
     return parser
 
 

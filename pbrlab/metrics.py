@@ -4,7 +4,8 @@ All figures are computed on the *true* biomass X (the simulator knows it), not o
 noisy measurement, with the error e = X - y_ref:
 
 * ``IAE`` = int |e| dt [kg m^-3 h], ``ISE`` = int e^2 dt [kg^2 m^-6 h] (trapezoid on the samples);
-* ``offset`` = mean e over the last 5 h of the phase [kg m^-3]; ``offset_pct`` = 100 offset/y_ref;
+* ``offset`` = mean e over the last 5 h of the phase [kg m^-3]; ``offset_pct`` = the mean of
+  100 e/y_ref there (100 offset/y_ref for a constant reference);
 * ``reach_time``: first time after the phase start with |e| <= 2 % of y_ref [h];
   ``settling_time``: time after which |e| stays within 2 % of y_ref to the phase end [h]
   (nan if it never does);
@@ -90,7 +91,7 @@ def _trapz(f: np.ndarray, t: np.ndarray) -> float:
 
 
 def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = 0.01) -> PhaseMetrics:
-    """Figures of the phase [start, end] of one run (reference constant inside it).
+    """Figures of the phase [start, end] of one run (reference continuous inside it).
 
     The phase owns the sample intervals [t_k, t_k+1) that start in [start, end): its
     integrals run from ``start`` to ``end`` with the phase's own reference (so the phases
@@ -104,10 +105,12 @@ def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: f
     i1 = min(int(np.searchsorted(t, end - tol)), n)  # the sample at `end` (or the horizon)
     ref = float(tr.y_ref[i0])
     tt, X = t[i0:i1 + 1], tr.X[i0:i1 + 1]
-    e = X - ref  # the phase's reference up to and including its end point
+    # the phase's own reference up to and including its end point: at a step (i1 < n) the
+    # end point keeps the value before the step (the reference is continuous inside a phase)
+    r = np.append(tr.y_ref[i0:i1], tr.y_ref[i1] if i1 == n else tr.y_ref[i1 - 1])
+    e = X - r
     events = slice(0, len(tt) if i1 == n else len(tt) - 1)
-    band = BAND * abs(ref)
-    inside = np.abs(e[events]) <= band
+    inside = np.abs(e[events]) <= BAND * np.abs(r[events])
     reach = float(tt[np.argmax(inside)] - start) if inside.any() else math.nan
     outside = np.nonzero(~inside)[0]
     if not inside[-1]:
@@ -119,13 +122,14 @@ def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: f
                  if abs(e0) > STEP * abs(ref) else math.nan)
     tail = (tt >= end - LAST_HOURS - tol) & (tt < end - tol)  # the last 5 h, [end - 5, end)
     offset = float(np.mean(e[tail]))
+    offset_pct = 100.0 * float(np.mean(e[tail] / r[tail])) if np.all(r[tail] != 0) else math.nan
     D = tr.D[i0:i1]  # applied on the phase's intervals
     jumps = np.abs(np.diff(tr.D[max(i0 - 1, 0):i1]))
     D_min, D_max = tr.settings.get("D_min", 0.0), tr.settings.get("D_max", 0.5)
     harvested = float(np.sum(D * 0.5 * (X[1:] + X[:-1]) * np.diff(tt)))
     return PhaseMetrics(
         start=float(start), end=float(end), y_ref=ref, IAE=_trapz(np.abs(e), tt), ISE=_trapz(e * e, tt),
-        offset=offset, offset_pct=100.0 * offset / ref if ref != 0 else math.nan, reach_time=reach,
+        offset=offset, offset_pct=offset_pct, reach_time=reach,
         settling_time=settle, overshoot_pct=overshoot, total_variation_D=float(np.sum(jumps)),
         time_at_bound=float(np.sum((np.abs(D - D_min) < 1e-12) | (np.abs(D - D_max) < 1e-12)) * tr.Ts),
         harvested=harvested, productivity=harvested / float(end - start),

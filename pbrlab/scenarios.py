@@ -21,10 +21,15 @@ Scenarios
     rising from the night level to a noon peak of 1000 µmol m^-2 s^-1 (the top of
     the paper's Fig. 1 range, and of the range of the Ea/Es fits), starting at
     midnight. All of it is a parameter of :class:`DaylightProfile`.
+``daylight-followed`` (v1, past the paper)
+    The same light, with y_ref following the productivity-optimal setpoint
+    X*(q0(t)) of the plant as closely as the culture can (the fastest growth with
+    D = D_min, the fastest dilution with D = D_max); see :mod:`pbrlab.reference`.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -68,6 +73,50 @@ class StepProfile:
     def derivative(self, t: ArrayLike) -> Array:
         """Zero between steps (steps carry no derivative to feed forward)."""
         return np.zeros_like(np.asarray(t, dtype=float))
+
+
+@dataclass(frozen=True)
+class TabulatedProfile:
+    """Piecewise-linear signal through (knots[i], values[i]), held constant outside the knots.
+
+    A smooth reference has no steps, so it makes one phase for the metrics
+    (``times`` is empty); its derivative is the slope of the segment [knots[i],
+    knots[i+1]) (right-continuous, like the values of :class:`StepProfile`), 0 outside.
+
+    Attributes
+    ----------
+    knots : tuple of float
+        Increasing instants [h], at least two.
+    values : tuple of float
+        Values at the knots (e.g. kg m^-3), finite.
+    """
+
+    knots: tuple[float, ...]
+    values: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.knots) != len(self.values) or len(self.knots) < 2:
+            raise ValueError("TabulatedProfile needs as many values as knots, and at least two")
+        if any(not math.isfinite(v) for v in self.values + self.knots):
+            raise ValueError("TabulatedProfile knots and values must be finite")
+        if any(b <= a for a, b in zip(self.knots, self.knots[1:])):
+            raise ValueError("TabulatedProfile knots must increase")
+
+    @property
+    def times(self) -> tuple[float, ...]:
+        """Step instants: none (the signal is continuous)."""
+        return ()
+
+    def __call__(self, t: ArrayLike) -> Array:
+        return np.interp(np.asarray(t, dtype=float), self.knots, self.values)
+
+    def derivative(self, t: ArrayLike) -> Array:
+        """Slope [unit h^-1] of the segment that starts at or before t; 0 outside the knots."""
+        k, v = np.asarray(self.knots), np.asarray(self.values)
+        slope = np.append(np.diff(v) / np.diff(k), 0.0)
+        t = np.asarray(t, dtype=float)
+        idx = np.searchsorted(k, t, side="right") - 1
+        return np.where(idx < 0, 0.0, slope[np.clip(idx, 0, slope.size - 1)])
 
 
 @dataclass(frozen=True)
@@ -119,9 +168,9 @@ class Scenario:
         Bumped whenever the scenario's numbers change.
     light : callable
         q0(t) [µmol m^-2 s^-1], t [h], vectorized.
-    reference : StepProfile
-        y_ref(t) [kg m^-3]; its switching times split the run into constant-reference
-        phases for the metrics.
+    reference : StepProfile or TabulatedProfile
+        y_ref(t) [kg m^-3] with its ``derivative``; its switching times (``times``)
+        split the run into phases for the metrics.
     X0 : float
         Initial biomass [kg m^-3].
     duration : float
@@ -132,7 +181,7 @@ class Scenario:
     name: str
     version: int
     light: Callable[[ArrayLike], Array]
-    reference: StepProfile
+    reference: StepProfile | TabulatedProfile
     X0: float = 0.17
     duration: float = 50.0
     description: str = ""
@@ -170,10 +219,26 @@ def daylight(profile: DaylightProfile | None = None) -> Scenario:
                     description="day/night cycle (night 100, noon 1000, sun 6-18 h); y_ref 0.175")
 
 
+@functools.cache
+def daylight_followed() -> Scenario:
+    """Case 2 with y_ref following the optimal setpoint X*(q0(t)) as closely as the culture can.
+
+    See :func:`pbrlab.reference.attainable_reference` (plant of Table 1, Ts = 0.1 h,
+    0 <= D <= 0.5); computed once per process.
+    """
+    from .reference import attainable_reference
+
+    base = daylight()
+    ref = attainable_reference(base)
+    return Scenario("daylight-followed", 1, base.light, ref.profile, base.X0, base.duration,
+                    description="day/night cycle; y_ref follows X*(q0(t)) as fast as 0 <= D <= 0.5 allows")
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "light-step": light_step,
     "light-step-model": light_step_model,
     "daylight": daylight,
+    "daylight-followed": daylight_followed,
 }
 
 

@@ -39,7 +39,7 @@ WASHOUT_X = 0.01          # kg m^-3 (pbrlab.metrics default)
 _jit = dict(cache=True, nogil=True, error_model="numpy")
 
 
-@nb.njit(inline="always", **_jit)
+@nb.njit(**_jit)
 def _mean_inverse(c, dL, E, s4ab, a2, a2E, G_L):
     """I(c) = <1/(c + G)>, the two branches of pbrlab.models.takache._mean_inverse."""
     s = math.sqrt(c * c + s4ab)
@@ -54,7 +54,7 @@ def _mean_inverse(c, dL, E, s4ab, a2, a2E, G_L):
     return lr * ex * (sR / s) / E
 
 
-@nb.njit(inline="always", **_jit)
+@nb.njit(**_jit)
 def plant_mu(X, q0, Ea, kappa, alpha, P):
     """Specific growth rate mu(X, q0) of the plant [h^-1] from its optics at q0."""
     dL = X * (kappa * P[P_L])
@@ -71,7 +71,7 @@ def plant_mu(X, q0, Ea, kappa, alpha, P):
     return (P[P_C1] * Ea * (1.0 - P[P_K] * I_K) - P[P_C2] * I_R) * P[P_CONV]
 
 
-@nb.njit(inline="always", **_jit)
+@nb.njit(**_jit)
 def optics(q0, P):
     """(Ea, kappa, alpha) at incident light q0 (pbrlab.models.light.two_flux_constants)."""
     lq = math.log(min(max(q0, P[P_QMIN]), P[P_QMAX]))
@@ -81,7 +81,7 @@ def optics(q0, P):
     return Ea, kappa, Ea / kappa
 
 
-@nb.njit(inline="always", **_jit)
+@nb.njit(**_jit)
 def model_mu(y, q0, M):
     """Specific growth rate of the simplified model [h^-1] (pbrlab.models.SimplifiedModel)."""
     x = -M[M_K] * y * M[M_L]
@@ -89,7 +89,7 @@ def model_mu(y, q0, M):
     return M[M_MU0] * G / (M[M_KI] + G + G * G / M[M_KII]) - M[M_MUR]
 
 
-@nb.njit(inline="always", **_jit)
+@nb.njit(**_jit)
 def _clip(u, fallback, lo, hi):
     if not math.isfinite(u):
         u = fallback
@@ -110,6 +110,180 @@ GROUP = 8
 overlap in the CPU pipeline, where one run alone waits on each result in turn."""
 
 
+@nb.njit(**_jit)
+def _group(i0, kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, r_end,
+           n_sub, D_min, D_max, k_tail, k_phase, Wy, Wu, record, X_out, Y_out, D_out, F_out, out):
+    """Runs i0 .. i0 + GROUP - 1 (fewer at the end), their time loops in lockstep."""
+    N = kind.size
+    n = t.size - 1
+    Ts = t[1] - t[0]
+    h = Ts / n_sub
+    n_max = Wu.shape[2]
+    G = GROUP
+    gn = min(G, N - i0)
+    x = np.empty(G)
+    xa = np.empty(G)
+    D = np.empty(G)
+    last = np.full(G, D_min)
+    integral = np.full(G, D_min)
+    F = np.full(G, math.nan)
+    Ti = np.empty(G)
+    yb = np.empty((G, 2 * n_max + 2))
+    ub = np.empty((G, 2 * n_max))
+    ny = np.zeros(G, np.int64)
+    nu = np.zeros(G, np.int64)
+    wy = np.zeros(G, np.int64)
+    wu = np.zeros(G, np.int64)
+    Ea = np.empty(G)
+    kap = np.empty(G)
+    alp = np.empty(G)
+    k1 = np.empty(G)
+    k2 = np.empty(G)
+    k3 = np.empty(G)
+    k4 = np.empty(G)
+    acc = np.zeros((G, 8))  # iae, ise, harvested, tv, at_bound, off_sum, off_pct, D_prev
+    x_min = np.empty(G)
+    batch_t = np.full(G, t[n])
+    active = np.zeros(G, np.bool_)
+    reach = np.full(G, math.nan)
+    last_out = np.full(G, -1, np.int64)
+    for g in range(gn):
+        x[g] = X0[i0 + g]
+        x_min[g] = x[g]
+        Ti[g] = 4.0 * (tune[i0 + g, C_TAUC] + 0.5 * Ts)
+    q_prev = -1.0
+    for k in range(n + 1):
+        r = y_ref[k]
+        rdot = y_ref_dot[k]
+        for g in range(gn):
+            i = i0 + g
+            y = x[g] * (1.0 + noise[i] * eps[i, k])
+            kd = kind[i]
+            if kd == MODEL_BASED:
+                q = q_samp[k]
+                if math.isfinite(y) and math.isfinite(q):
+                    q = max(q, 0.0)
+                    if y <= 0.0:
+                        last[g] = D_min
+                    elif y <= X_MAX and q <= Q0_MAX:
+                        u = model_mu(y, q, model[i]) + (tune[i, C_LAM] * (y - r) - rdot) / y
+                        last[g] = _clip(u, last[g], D_min, D_max)
+            elif kd == MODEL_FREE:
+                # windows in doubled rings: value j sits at j and j + size, so the
+                # oldest-first window is one contiguous slice
+                nw = nwin[i]
+                if ny[g] > 0:  # the input held since the last stored sample
+                    ub[g, wu[g]] = last[g]
+                    ub[g, wu[g] + nw] = last[g]
+                    wu[g] = (wu[g] + 1) % nw
+                    nu[g] = min(nu[g] + 1, nw)
+                if not math.isfinite(y):
+                    ny[g] = 0
+                    nu[g] = 0
+                else:
+                    yb[g, wy[g]] = y
+                    yb[g, wy[g] + nw + 1] = y
+                    wy[g] = (wy[g] + 1) % (nw + 1)
+                    ny[g] = min(ny[g] + 1, nw + 1)
+                    m = nu[g]
+                    if m < 2:
+                        F[g] = math.nan
+                    else:
+                        qd = quad[i]
+                        sy = (wy[g] - ny[g]) % (nw + 1)
+                        su = (wu[g] - m) % nw
+                        a = tune[i, C_A]
+                        F[g] = -6.0 / (m * Ts) ** 3 * (_dot(Wy[qd, m], yb[g], sy, m + 1)
+                                                       + a * _dot(Wu[qd, m], ub[g], su, m))
+                        raw = -(F[g] - rdot + tune[i, C_KP] * (y - r)) / a
+                        last[g] = _clip(raw, last[g], D_min, D_max)
+            elif math.isfinite(y) and math.isfinite(r) and r > 0.0:  # PI, conditional integration
+                e = y - r
+                Kc = 1.0 / (r * (tune[i, C_TAUC] + 0.5 * Ts))
+                trial = integral[g] + Kc * Ts / Ti[g] * e
+                raw = Kc * e + trial
+                if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
+                    integral[g] = min(max(trial, D_min), D_max)
+                last[g] = _clip(Kc * e + integral[g], last[g], D_min, D_max)
+            d = last[g]
+            D[g] = d
+            if record:
+                X_out[i, k] = x[g]
+                Y_out[i, k] = y
+                D_out[i, k] = d
+                F_out[i, k] = F[g]
+            # -- figures at the sample
+            xg = x[g]
+            if not active[g] and abs(d - D_min) > 1e-12:
+                active[g] = True
+                batch_t[g] = t[k]
+            x_min[g] = min(x_min[g], xg)
+            if k >= k_tail and k < n:
+                acc[g, 5] += xg - r
+                acc[g, 6] += (xg - r) / r
+            if k >= k_phase:
+                if abs(xg - r) <= BAND * abs(r):
+                    if math.isnan(reach[g]):
+                        reach[g] = t[k] - t[k_phase]
+                else:
+                    last_out[g] = k
+            if k >= 1 and k < n:
+                acc[g, 3] += abs(d - acc[g, 7])
+            acc[g, 7] = d
+            xa[g] = xg
+        if k == n:
+            break
+        # -- the plant over [t_k, t_k+1): RK4 in ln X, D held
+        for j in range(n_sub):
+            qa, qm, qb = q_stage[k, 2 * j], q_stage[k, 2 * j + 1], q_stage[k, 2 * j + 2]
+            if qa != q_prev:
+                for g in range(gn):
+                    Ea[g], kap[g], alp[g] = optics(qa, plant[i0 + g])
+                q_prev = qa
+            for g in range(gn):
+                k1[g] = plant_mu(x[g], qa, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+            if qm != q_prev:
+                for g in range(gn):
+                    Ea[g], kap[g], alp[g] = optics(qm, plant[i0 + g])
+                q_prev = qm
+            for g in range(gn):
+                k2[g] = plant_mu(x[g] * math.exp(0.5 * h * k1[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+            for g in range(gn):
+                k3[g] = plant_mu(x[g] * math.exp(0.5 * h * k2[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+            if qb != q_prev:
+                for g in range(gn):
+                    Ea[g], kap[g], alp[g] = optics(qb, plant[i0 + g])
+                q_prev = qb
+            for g in range(gn):
+                k4[g] = plant_mu(x[g] * math.exp(h * k3[g]), qb, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
+            for g in range(gn):
+                x[g] = x[g] * math.exp(h / 6.0 * (k1[g] + 2.0 * k2[g] + 2.0 * k3[g] + k4[g]))
+        dt = t[k + 1] - t[k]
+        for g in range(gn):
+            ea, eb = xa[g] - r, x[g] - r_end[k]
+            acc[g, 0] += 0.5 * (abs(ea) + abs(eb)) * dt
+            acc[g, 1] += 0.5 * (ea * ea + eb * eb) * dt
+            acc[g, 2] += D[g] * 0.5 * (xa[g] + x[g]) * dt
+            if abs(D[g] - D_min) < 1e-12 or abs(D[g] - D_max) < 1e-12:
+                acc[g, 4] += 1.0
+    cnt = n - k_tail
+    for g in range(gn):
+        o = out[i0 + g]
+        o[IAE], o[ISE], o[TV_D] = acc[g, 0], acc[g, 1], acc[g, 3]
+        o[OFFSET] = acc[g, 5] / cnt if cnt > 0 else math.nan
+        o[OFFSET_PCT] = 100.0 * acc[g, 6] / cnt if cnt > 0 else math.nan
+        o[REACH] = reach[g]
+        lo = last_out[g]
+        o[SETTLE] = math.nan if lo == n else (0.0 if lo < 0 else t[lo + 1] - t[k_phase])
+        o[AT_BOUND] = acc[g, 4] * Ts
+        o[HARVESTED] = acc[g, 2]
+        o[PRODUCTIVITY] = acc[g, 2] / (t[n] - t[0])
+        o[BATCH_TIME] = batch_t[g]
+        o[WASHOUT] = 1.0 if x_min[g] < WASHOUT_X else 0.0
+        o[X_MIN] = x_min[g]
+        o[X_FINAL] = x[g]
+
+
 @nb.njit(parallel=True, **_jit)
 def run_batch(kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot,
               r_end, n_sub, D_min, D_max, k_tail, k_phase, Wy, Wu, record, X_out, Y_out, D_out, F_out, out):
@@ -122,176 +296,11 @@ def run_batch(kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q
     by quadrature and window length. Trajectories go to the ``*_out`` arrays if ``record``.
     Each thread takes GROUP runs at a time and walks their time loops in lockstep.
     """
-    N = kind.size
-    n = t.size - 1
-    Ts = t[1] - t[0]
-    h = Ts / n_sub
-    n_max = Wu.shape[2]
     G = GROUP
-    for grp in nb.prange((N + G - 1) // G):
-        i0 = grp * G
-        gn = min(G, N - i0)
-        x = np.empty(G)
-        xa = np.empty(G)
-        D = np.empty(G)
-        last = np.full(G, D_min)
-        integral = np.full(G, D_min)
-        F = np.full(G, math.nan)
-        Ti = np.empty(G)
-        yb = np.empty((G, 2 * n_max + 2))
-        ub = np.empty((G, 2 * n_max))
-        ny = np.zeros(G, np.int64)
-        nu = np.zeros(G, np.int64)
-        wy = np.zeros(G, np.int64)
-        wu = np.zeros(G, np.int64)
-        Ea = np.empty(G)
-        kap = np.empty(G)
-        alp = np.empty(G)
-        k1 = np.empty(G)
-        k2 = np.empty(G)
-        k3 = np.empty(G)
-        k4 = np.empty(G)
-        acc = np.zeros((G, 8))  # iae, ise, harvested, tv, at_bound, off_sum, off_pct, D_prev
-        x_min = np.empty(G)
-        batch_t = np.full(G, t[n])
-        active = np.zeros(G, np.bool_)
-        reach = np.full(G, math.nan)
-        last_out = np.full(G, -1, np.int64)
-        for g in range(gn):
-            x[g] = X0[i0 + g]
-            x_min[g] = x[g]
-            Ti[g] = 4.0 * (tune[i0 + g, C_TAUC] + 0.5 * Ts)
-        q_prev = -1.0
-        for k in range(n + 1):
-            r = y_ref[k]
-            rdot = y_ref_dot[k]
-            for g in range(gn):
-                i = i0 + g
-                y = x[g] * (1.0 + noise[i] * eps[i, k])
-                kd = kind[i]
-                if kd == MODEL_BASED:
-                    q = q_samp[k]
-                    if math.isfinite(y) and math.isfinite(q):
-                        q = max(q, 0.0)
-                        if y <= 0.0:
-                            last[g] = D_min
-                        elif y <= X_MAX and q <= Q0_MAX:
-                            u = model_mu(y, q, model[i]) + (tune[i, C_LAM] * (y - r) - rdot) / y
-                            last[g] = _clip(u, last[g], D_min, D_max)
-                elif kd == MODEL_FREE:
-                    # windows in doubled rings: value j sits at j and j + size, so the
-                    # oldest-first window is one contiguous slice
-                    nw = nwin[i]
-                    if ny[g] > 0:  # the input held since the last stored sample
-                        ub[g, wu[g]] = last[g]
-                        ub[g, wu[g] + nw] = last[g]
-                        wu[g] = (wu[g] + 1) % nw
-                        nu[g] = min(nu[g] + 1, nw)
-                    if not math.isfinite(y):
-                        ny[g] = 0
-                        nu[g] = 0
-                    else:
-                        yb[g, wy[g]] = y
-                        yb[g, wy[g] + nw + 1] = y
-                        wy[g] = (wy[g] + 1) % (nw + 1)
-                        ny[g] = min(ny[g] + 1, nw + 1)
-                        m = nu[g]
-                        if m < 2:
-                            F[g] = math.nan
-                        else:
-                            qd = quad[i]
-                            sy = (wy[g] - ny[g]) % (nw + 1)
-                            su = (wu[g] - m) % nw
-                            a = tune[i, C_A]
-                            F[g] = -6.0 / (m * Ts) ** 3 * (_dot(Wy[qd, m], yb[g], sy, m + 1)
-                                                           + a * _dot(Wu[qd, m], ub[g], su, m))
-                            raw = -(F[g] - rdot + tune[i, C_KP] * (y - r)) / a
-                            last[g] = _clip(raw, last[g], D_min, D_max)
-                elif math.isfinite(y) and math.isfinite(r) and r > 0.0:  # PI, conditional integration
-                    e = y - r
-                    Kc = 1.0 / (r * (tune[i, C_TAUC] + 0.5 * Ts))
-                    trial = integral[g] + Kc * Ts / Ti[g] * e
-                    raw = Kc * e + trial
-                    if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
-                        integral[g] = min(max(trial, D_min), D_max)
-                    last[g] = _clip(Kc * e + integral[g], last[g], D_min, D_max)
-                d = last[g]
-                D[g] = d
-                if record:
-                    X_out[i, k] = x[g]
-                    Y_out[i, k] = y
-                    D_out[i, k] = d
-                    F_out[i, k] = F[g]
-                # -- figures at the sample
-                xg = x[g]
-                if not active[g] and abs(d - D_min) > 1e-12:
-                    active[g] = True
-                    batch_t[g] = t[k]
-                x_min[g] = min(x_min[g], xg)
-                if k >= k_tail and k < n:
-                    acc[g, 5] += xg - r
-                    acc[g, 6] += (xg - r) / r
-                if k >= k_phase:
-                    if abs(xg - r) <= BAND * abs(r):
-                        if math.isnan(reach[g]):
-                            reach[g] = t[k] - t[k_phase]
-                    else:
-                        last_out[g] = k
-                if k >= 1 and k < n:
-                    acc[g, 3] += abs(d - acc[g, 7])
-                acc[g, 7] = d
-                xa[g] = xg
-            if k == n:
-                break
-            # -- the plant over [t_k, t_k+1): RK4 in ln X, D held
-            for j in range(n_sub):
-                qa, qm, qb = q_stage[k, 2 * j], q_stage[k, 2 * j + 1], q_stage[k, 2 * j + 2]
-                if qa != q_prev:
-                    for g in range(gn):
-                        Ea[g], kap[g], alp[g] = optics(qa, plant[i0 + g])
-                    q_prev = qa
-                for g in range(gn):
-                    k1[g] = plant_mu(x[g], qa, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
-                if qm != q_prev:
-                    for g in range(gn):
-                        Ea[g], kap[g], alp[g] = optics(qm, plant[i0 + g])
-                    q_prev = qm
-                for g in range(gn):
-                    k2[g] = plant_mu(x[g] * math.exp(0.5 * h * k1[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
-                for g in range(gn):
-                    k3[g] = plant_mu(x[g] * math.exp(0.5 * h * k2[g]), qm, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
-                if qb != q_prev:
-                    for g in range(gn):
-                        Ea[g], kap[g], alp[g] = optics(qb, plant[i0 + g])
-                    q_prev = qb
-                for g in range(gn):
-                    k4[g] = plant_mu(x[g] * math.exp(h * k3[g]), qb, Ea[g], kap[g], alp[g], plant[i0 + g]) - D[g]
-                for g in range(gn):
-                    x[g] = x[g] * math.exp(h / 6.0 * (k1[g] + 2.0 * k2[g] + 2.0 * k3[g] + k4[g]))
-            dt = t[k + 1] - t[k]
-            for g in range(gn):
-                ea, eb = xa[g] - r, x[g] - r_end[k]
-                acc[g, 0] += 0.5 * (abs(ea) + abs(eb)) * dt
-                acc[g, 1] += 0.5 * (ea * ea + eb * eb) * dt
-                acc[g, 2] += D[g] * 0.5 * (xa[g] + x[g]) * dt
-                if abs(D[g] - D_min) < 1e-12 or abs(D[g] - D_max) < 1e-12:
-                    acc[g, 4] += 1.0
-        cnt = n - k_tail
-        for g in range(gn):
-            o = out[i0 + g]
-            o[IAE], o[ISE], o[TV_D] = acc[g, 0], acc[g, 1], acc[g, 3]
-            o[OFFSET] = acc[g, 5] / cnt if cnt > 0 else math.nan
-            o[OFFSET_PCT] = 100.0 * acc[g, 6] / cnt if cnt > 0 else math.nan
-            o[REACH] = reach[g]
-            lo = last_out[g]
-            o[SETTLE] = math.nan if lo == n else (0.0 if lo < 0 else t[lo + 1] - t[k_phase])
-            o[AT_BOUND] = acc[g, 4] * Ts
-            o[HARVESTED] = acc[g, 2]
-            o[PRODUCTIVITY] = acc[g, 2] / (t[n] - t[0])
-            o[BATCH_TIME] = batch_t[g]
-            o[WASHOUT] = 1.0 if x_min[g] < WASHOUT_X else 0.0
-            o[X_MIN] = x_min[g]
-            o[X_FINAL] = x[g]
+    for grp in nb.prange((kind.size + G - 1) // G):
+        _group(grp * G, kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, q_stage, y_ref,
+               y_ref_dot, r_end, n_sub, D_min, D_max, k_tail, k_phase, Wy, Wu, record, X_out, Y_out, D_out,
+               F_out, out)
 
 
 def estimator_tables(n_max: int, Ts: float, weights) -> tuple[np.ndarray, np.ndarray]:

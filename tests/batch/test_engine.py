@@ -44,7 +44,7 @@ def _single_runs(sc, noise, Ts=0.1):
     return trs
 
 
-@pytest.mark.parametrize("name", ["light-step", "daylight"])
+@pytest.mark.parametrize("name", ["light-step", "daylight", "daylight-followed"])
 @pytest.mark.parametrize("noise", [0.0, 0.02])
 def test_batch_equals_single_runs(name, noise):
     # Without noise X agrees to 1e-9 relative; with noise, run i draws the stream of seed i,
@@ -61,7 +61,7 @@ def test_batch_equals_single_runs(name, noise):
     assert np.min(_single_runs(sc, noise)[6].X) < 0.01
 
 
-@pytest.mark.parametrize("name", ["light-step", "daylight"])
+@pytest.mark.parametrize("name", ["light-step", "daylight", "daylight-followed"])
 def test_batch_metrics_equal_run_metrics(name):
     sc = get_scenario(name)
     res = simulate_batch({**RUNS, "noise": [0.01] * 7}, sc)

@@ -1,0 +1,116 @@
+"""A reference that follows the optimal setpoint X*(q0(t)) as closely as the culture can.
+
+Under a changing light the productivity-optimal concentration X*(q0) of
+:func:`pbrlab.optimal_setpoint` moves (at noon it is some three times its night value),
+but the culture cannot jump: with the pump at D_min it grows at most at its own
+rate, with the pump at D_max it is diluted at most at D_max. The attainable
+reference is the trajectory of the plant under the pump sequence that, on each sample
+interval, brings X(t_k+1) as close as the bounds allow to X*(q0(t_k+1)):
+
+    D_k = argmin over D_min <= D <= D_max of |X(t_k+1; X_k, D) - X*(q0(t_k+1))|.
+
+X(t_k+1; X_k, D) is the plant's flow over the interval (the simulator's RK4 in ln X,
+the same light), decreasing in D, so D_k is a bound or the root of a monotone
+function (``scipy.optimize.brentq``). It is the best any controller could do with
+perfect knowledge and no noise; a closed loop tracking it is judged against it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import brentq
+
+from .control.base import Bounds, check_positive
+from .models import GrowthModel, TakacheModel
+from .scenarios import Scenario, TabulatedProfile
+from .setpoint import optimal_setpoint
+from .simulate import _rk4_interval, _sampling_grid
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class AttainableReference:
+    """The attainable reference of a scenario's light.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    target : ndarray, shape (n+1,)
+        X*(q0(t_k)) [kg m^-3].
+    X : ndarray, shape (n+1,)
+        The attainable trajectory [kg m^-3] (X[0] = the scenario's X0).
+    D : ndarray, shape (n,)
+        The pump sequence that produces it [h^-1].
+    profile : TabulatedProfile
+        X as a piecewise-linear reference y_ref(t) (its slope is the y_ref' the
+        controllers see).
+    """
+
+    t: Array
+    target: Array
+    X: Array
+    D: Array
+    profile: TabulatedProfile
+
+    @property
+    def harvested(self) -> float:
+        """Biomass taken out over the horizon, int D X dt [kg m^-3] (trapezoid, as the metrics)."""
+        return float(np.sum(self.D * 0.5 * (self.X[1:] + self.X[:-1]) * np.diff(self.t)))
+
+
+def attainable_reference(scenario: Scenario, plant: GrowthModel | None = None, Ts: float = 0.1,
+                         bounds: Bounds | None = None, n_sub: int | None = None) -> AttainableReference:
+    """The trajectory closest to X*(q0(t)) the culture can follow (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its light, X0 and horizon are used (its reference is ignored).
+    plant : GrowthModel, optional
+        Default :class:`~pbrlab.TakacheModel` (Table 1); also gives X*(q0).
+    Ts : float
+        Sampling period [h].
+    bounds : Bounds
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    n_sub : int, optional
+        RK4 substeps per interval (default as :func:`pbrlab.simulate.simulate`).
+
+    Returns
+    -------
+    AttainableReference
+    """
+    plant = plant if plant is not None else TakacheModel()
+    bounds = bounds if bounds is not None else Bounds()
+    Ts = check_positive("Ts", Ts, "h")
+    n, n_sub = _sampling_grid(scenario, Ts, n_sub)
+    t = Ts * np.arange(n + 1)
+    target = optimal_setpoint(plant, np.asarray(scenario.light(t), dtype=float), D_min=bounds.D_min,
+                              D_max=bounds.D_max).X
+    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
+    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9
+    h = Ts / n_sub
+    X = np.empty(n + 1)
+    D = np.empty(n)
+    X[0] = scenario.X0
+    for k in range(n):
+        q = np.asarray(scenario.light(t[k] + Ts * frac), dtype=float)
+        x0 = np.array([X[k]])
+
+        def miss(d: float, q=q, x0=x0, goal=target[k + 1]) -> float:  # X(t_k+1; D) - X*(t_k+1)
+            return float(_rk4_interval(plant, x0, np.array([d]), q, h)[0]) - goal
+
+        if miss(bounds.D_min) <= 0.0:
+            d = bounds.D_min
+        elif miss(bounds.D_max) >= 0.0:
+            d = bounds.D_max
+        else:
+            d = brentq(miss, bounds.D_min, bounds.D_max, xtol=1e-14, rtol=1e-13)
+        D[k] = d
+        X[k + 1] = _rk4_interval(plant, x0, np.array([d]), q, h)[0]
+    profile = TabulatedProfile(tuple(float(v) for v in t), tuple(float(v) for v in X))
+    return AttainableReference(t=t, target=target, X=X, D=D, profile=profile)

@@ -1,0 +1,200 @@
+"""Running sweeps: the Parquet store, every execution mode, and resume after a real ``kill -9``."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from pbrlab.batch import METRICS
+from pbrlab.cli import main
+from pbrlab.sweep.runner import run_sweep
+from pbrlab.sweep.spec import load_spec, parse_spec
+from pbrlab.sweep.store import SweepStore, load_results, read_manifest
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ROOT / "examples" / "small.toml"
+
+# Slow enough to be killed between its first and last chunk (20 chunks of 300 runs).
+KILL_SPEC = """\
+[sweep]
+name = "kill"
+scenario = "light-step"
+Ts = 0.1
+seeds = 2000
+chunk = 300
+
+[[controller]]
+kind = "model-based"
+
+[[controller]]
+kind = "model-free"
+
+[[controller]]
+kind = "pi"
+"""
+
+
+@pytest.fixture(scope="module")
+def small():
+    return load_spec(SMALL)
+
+
+@pytest.fixture(scope="module")
+def reference(small, tmp_path_factory):
+    """The small sweep, computed once in this process (this also compiles the engine)."""
+    out = tmp_path_factory.mktemp("ref") / "small"
+    res = run_sweep(small, out, progress=False)
+    return res
+
+
+def same(a: pa.Table, b: pa.Table) -> bool:
+    """Bit-identical tables: ``Table.equals``, except that a NaN equals the same NaN (no-settling runs)."""
+    if a.equals(b):
+        return True
+    if a.schema != b.schema or a.num_rows != b.num_rows:
+        return False
+    for name in a.column_names:
+        x, y = a.column(name), b.column(name)
+        if x.null_count or y.null_count:
+            return False
+        x, y = x.to_numpy(), y.to_numpy()
+        if x.dtype.kind == "f":
+            x, y = x.view(np.uint64), y.view(np.uint64)
+        if not np.array_equal(x, y):
+            return False
+    return True
+
+
+def _stamps(folder: Path) -> dict[str, tuple[int, int]]:
+    return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in folder.glob("chunk-*.parquet")}
+
+
+def test_in_process_sweep_has_every_run_once_with_its_metrics(small, reference):
+    t = reference.table
+    assert t.num_rows == small.n_runs == 36
+    assert np.array_equal(t.column("run").to_numpy(), np.arange(small.n_runs))
+    assert set(METRICS) <= set(t.column_names)
+    assert set(small.rows(0, 1)) <= set(t.column_names)
+    assert t.column("washout").type == "bool"
+    assert sorted(reference.computed) == list(range(len(small.chunks())))
+    man = read_manifest(reference.out)
+    assert man["digest"] == small.digest and man["n_runs"] == 36 and man["n_chunks"] == 5
+    assert parse_spec(man["spec"]).digest == small.digest
+    assert sorted(p.name for p in (reference.out / "chunks").iterdir()) == [
+        f"chunk-{i:06d}.parquet" for i in range(5)]
+    assert same(load_results(reference.out), t)
+    # rows and metrics match the spec's own decoding, run by run
+    rows = small.rows(0, small.n_runs)
+    assert t.column("label").to_pylist() == rows["label"].tolist()
+    assert np.array_equal(t.column("model.mu0").to_numpy(), rows["model.mu0"])
+    iae = t.column("IAE").to_numpy()
+    assert np.isfinite(iae).all() and (iae > 0).all()
+
+
+def test_two_worker_processes_give_the_identical_table(small, reference, tmp_path):
+    res = run_sweep(small, tmp_path / "w2", workers=2, progress=False)
+    assert same(res.table, reference.table)
+
+
+def test_existing_output_is_refused_without_resume(small, reference):
+    before = _stamps(reference.out / "chunks")
+    with pytest.raises(ValueError, match="use --resume or another --out"):
+        run_sweep(small, reference.out, progress=False)
+    assert _stamps(reference.out / "chunks") == before
+
+
+def test_resume_with_a_changed_spec_is_refused_and_touches_nothing(small, reference):
+    data = small.to_dict()
+    data["grid"]["noise"] = [0.0, 0.02]
+    changed = parse_spec(data)
+    assert changed.n_runs == small.n_runs and changed.digest != small.digest
+    before = _stamps(reference.out / "chunks")
+    with pytest.raises(ValueError, match="digest"):
+        run_sweep(changed, reference.out, resume=True, progress=False)
+    assert _stamps(reference.out / "chunks") == before
+
+
+def test_resume_redoes_bad_and_missing_chunks_only(small, reference, tmp_path, capsys):
+    out = tmp_path / "small"
+    shutil.copytree(reference.out, out)
+    chunks = out / "chunks"
+    (chunks / "chunk-000001.parquet").unlink()
+    shutil.copy(chunks / "chunk-000000.parquet", chunks / "chunk-000003.parquet")  # wrong run ids
+    (chunks / ".tmp-chunk-000002.parquet.123.abcd").write_bytes(b"half a file")  # a write cut short
+    assert SweepStore(out, small).done_chunks() == {0, 2, 4}
+    with pytest.raises(ValueError, match="incomplete"):
+        load_results(out)
+    assert load_results(out, partial=True).num_rows == 8 * 2 + 4
+    kept = {k: v for k, v in _stamps(chunks).items() if k != "chunk-000003.parquet"}
+    capsys.readouterr()
+    res = run_sweep(small, out, resume=True, progress=True)
+    assert sorted(res.computed) == [1, 3] and res.runs_computed == 16
+    assert same(res.table, reference.table)
+    assert {k: _stamps(chunks)[k] for k in kept} == kept
+    assert not list(chunks.glob(".tmp-*"))
+    bar = capsys.readouterr().err
+    assert "20/36" in bar and "36/36" in bar and "run/s" in bar  # resumed runs count as done
+    again = run_sweep(small, out, resume=True, progress=False)  # nothing left to do
+    assert again.computed == [] and same(again.table, reference.table)
+
+
+def test_resume_after_kill_9_computes_only_the_missing_chunks(reference, tmp_path, capsys):
+    spec_path = tmp_path / "kill.toml"
+    spec_path.write_text(KILL_SPEC)
+    spec = load_spec(spec_path)
+    n_chunks = len(spec.chunks())
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "pbrlab", "sweep", str(spec_path), "--out", str(out),
+                             "--no-progress"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    chunks = out / "chunks"
+    deadline = time.monotonic() + 120
+    try:
+        while not (chunks.is_dir() and any(chunks.glob("chunk-*.parquet"))):
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "no chunk written in time"
+            time.sleep(0.005)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    survived = _stamps(chunks)
+    assert 1 <= len(survived) < n_chunks
+    for name in survived:  # a chunk file is complete or absent, never half-written
+        index = int(name[6:12])
+        c = spec.chunks()[index]
+        assert np.array_equal(pq.read_table(chunks / name).column("run").to_numpy(), np.arange(c.start, c.stop))
+
+    capsys.readouterr()
+    assert main(["sweep", str(spec_path), "--out", str(out), "--resume", "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    done = len(survived)
+    assert f"{done} of {n_chunks} chunks done, computing {n_chunks - done}" in captured.err
+    assert f"sweep kill: {spec.n_runs} runs in {out}" in captured.out
+    after = _stamps(chunks)
+    assert {k: after[k] for k in survived} == survived  # the survivors were not rewritten
+    assert len(after) == n_chunks
+
+    resumed = load_results(out)
+    full = run_sweep(spec, tmp_path / "uninterrupted", progress=False).table
+    assert np.array_equal(resumed.column("run").to_numpy(), np.arange(spec.n_runs))  # none lost, none twice
+    assert same(resumed, full)
+
+
+def test_dask_cluster_gives_the_rows_of_local_mode(small, reference, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        res = run_sweep(small, tmp_path / "dask", dask_address=cluster.scheduler_address, progress=False)
+    assert same(res.table, reference.table)
+    assert sorted(res.computed) == list(range(len(small.chunks())))
