@@ -40,14 +40,8 @@ _jit = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @nb.njit(**_jit)
-def _mean_inverse(c, dL, E, s4ab, a2, a2E, G_L):
-    """I(c) = <1/(c + G)>, the two branches of pbrlab.models.takache._mean_inverse."""
-    s = math.sqrt(c * c + s4ab)
-    m = c + s
-    R = (a2E + m) / ((G_L + c) * (a2 + m))
-    sR = s * R
-    if dL > 1.0:
-        return (math.log((1.0 - E) * sR + E) + dL) / (dL * s)
+def _near(s, sR, dL, E):
+    """I(c) on the thin-culture branch (dL <= 1) of pbrlab.models.takache._mean_inverse."""
     x = (1.0 - E) * sR / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)
@@ -56,7 +50,11 @@ def _mean_inverse(c, dL, E, s4ab, a2, a2E, G_L):
 
 @nb.njit(**_jit)
 def plant_mu(X, q0, Ea, kappa, alpha, P):
-    """Specific growth rate mu(X, q0) of the plant [h^-1] from its optics at q0."""
+    """Specific growth rate mu(X, q0) of the plant [h^-1] from its optics at q0.
+
+    The closed form of pbrlab.models.takache, I(c) = <1/(c + G)> for c = K and K_R; on
+    the usual branch (dL > 1) one division serves both means.
+    """
     dL = X * (kappa * P[P_L])
     E = math.exp(-dL)
     E2 = E * E
@@ -66,9 +64,19 @@ def plant_mu(X, q0, Ea, kappa, alpha, P):
     a2E = a2 * E
     G_L = 2.0 * alpha * f * E
     s4ab = a2 * a2 * (am / ap) * E2
-    I_K = _mean_inverse(P[P_K], dL, E, s4ab, a2, a2E, G_L)
-    I_R = _mean_inverse(P[P_KR], dL, E, s4ab, a2, a2E, G_L)
-    return (P[P_C1] * Ea * (1.0 - P[P_K] * I_K) - P[P_C2] * I_R) * P[P_CONV]
+    K, KR = P[P_K], P[P_KR]
+    sK = math.sqrt(K * K + s4ab)
+    sR = math.sqrt(KR * KR + s4ab)
+    RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
+    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
+    if dL > 1.0:
+        inv = 1.0 / (dL * sK * sR)
+        I_K = (math.log((1.0 - E) * RK + E) + dL) * sR * inv
+        I_R = (math.log((1.0 - E) * RR + E) + dL) * sK * inv
+    else:
+        I_K = _near(sK, RK, dL, E)
+        I_R = _near(sR, RR, dL, E)
+    return (P[P_C1] * Ea * (1.0 - K * I_K) - P[P_C2] * I_R) * P[P_CONV]
 
 
 @nb.njit(**_jit)
@@ -201,10 +209,11 @@ def _group(i0, kind, plant, model, tune, nwin, quad, X0, noise, eps, t, q_samp, 
                 e = y - r
                 Kc = 1.0 / (r * (tune[i, C_TAUC] + 0.5 * Ts))
                 trial = integral[g] + Kc * Ts / Ti[g] * e
-                raw = Kc * e + trial
-                if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
-                    integral[g] = min(max(trial, D_min), D_max)
-                last[g] = _clip(Kc * e + integral[g], last[g], D_min, D_max)
+                if math.isfinite(trial):  # else the gain overflowed (y_ref ~ 0): hold
+                    raw = Kc * e + trial
+                    if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
+                        integral[g] = min(max(trial, D_min), D_max)
+                    last[g] = _clip(Kc * e + integral[g], last[g], D_min, D_max)
             d = last[g]
             D[g] = d
             if record:

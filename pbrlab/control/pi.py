@@ -45,7 +45,8 @@ class PIController:
     Notes
     -----
     A non-finite y holds the previous D and freezes the integral; y_ref <= 0 is
-    rejected at the sample as it has no meaning for a turbidostat (D_min is held).
+    rejected at the sample as it has no meaning for a turbidostat (D_min is held),
+    and so is a y_ref so small that the integral update overflows.
     """
 
     def __init__(self, tau_c: float = 1.0, Ts: float = 0.1, bounds: Bounds | None = None,
@@ -74,6 +75,8 @@ class PIController:
         e = y - r
         Kc = self.gain(r)
         trial = self.integral + Kc * self.Ts / self.Ti * e
+        if not math.isfinite(trial):  # y_ref so small (or e so large) that the gain overflows
+            return self._last
         raw = Kc * e + trial
         lo, hi = self.bounds.D_min, self.bounds.D_max
         if not ((raw > hi and e > 0) or (raw < lo and e < 0)):

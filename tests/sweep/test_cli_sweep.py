@@ -67,7 +67,8 @@ def test_sweep_writes_the_default_folder_then_refuses_to_overwrite_it(tmp_path, 
     lines = captured.out.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"sweep small: 36 runs in {out}, ") and lines[0].endswith(" s")
     assert captured.err == ""  # --no-progress
-    assert sorted(p.name for p in out.iterdir()) == [".pbrlab", "chunks", "manifest.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".pbrlab", "chunks", "figures", "manifest.json", "summary.json",
+                                                     "summary.md"]
     assert len(list((out / "chunks").glob("chunk-*.parquet"))) == 5
     assert np.array_equal(load_results(out).column("run").to_numpy(), np.arange(36))
 
