@@ -91,3 +91,13 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     # the erratum run with the printed a = +0.2 washes out
     assert study["metrics"]["light-step"]["model-free-a+0.2"]["washout"] is True
     assert (out / "report.html").read_text().startswith("<!DOCTYPE html>")
+    # past the paper: the robustness sweep's store and the followed-setpoint study
+    from pbrlab.sweep.store import load_results
+
+    table = load_results(out / "sweeps" / "robustness")
+    assert table.num_rows == 3 * 21 * 11 * 100
+    assert sorted(set(table.column("label").to_pylist())) == ["model-based", "model-free", "pi"]
+    assert "Past the paper: where each design" in report and "following X*(q0(t))" in report
+    for rel in ("figures/fig8_followed_setpoint.png", "sweeps/robustness/figures/success_model_mu0_noise.png",
+                "sweeps/robustness/summary.md"):
+        assert (out / rel).is_file(), rel

@@ -122,3 +122,33 @@ def light_figure(t: np.ndarray, q0: np.ndarray) -> Figure:
     ax.grid(alpha=0.3)
     fig.suptitle("Fig. 4 - incident light, day/night case (night 100, noon 1000, sun 6-18 h)")
     return fig
+
+
+def followed_figure(study) -> Figure:
+    """X and D on the day/night cycle: constant y_ref = 0.175 vs the followed X*(q0(t)).
+
+    ``study`` is a :class:`pbrlab.study.beyond.FollowedStudy`.
+    """
+    fig = Figure(figsize=(10, 6.2), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    ref = study.reference
+    axes[0].plot(ref.t, ref.target, ":", color="k", lw=1.2, label="X*(q$_0$(t)), plant")
+    axes[0].plot(ref.t, ref.X, "--", color="k", lw=1.2, label="attainable reference")
+    axes[0].axhline(0.175, color="0.5", lw=1.0, ls="--", label="constant reference 0.175")
+    styles = {"daylight": ":", "daylight-followed": "-"}
+    for (name, kind), (t, X, D) in study.trajectories.items():
+        if kind == "pi":
+            continue
+        lab = f"{kind}, {'followed' if name == 'daylight-followed' else 'constant'}"
+        (line,) = axes[0].plot(t, X, styles[name], lw=1.2, label=lab)
+        axes[1].step(t, D, where="post", ls=styles[name], lw=0.9, color=line.get_color(), label=lab)
+    axes[1].step(ref.t[:-1], ref.D, where="post", color="k", lw=1.0, label="perfect-knowledge pump")
+    axes[0].set_ylabel("X [kg m$^{-3}$]")
+    axes[1].set_ylabel("D [h$^{-1}$]")
+    axes[1].set_xlabel("t [h]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    fig.suptitle(f"Day/night cycle: following X*(q$_0$(t)) vs a constant reference ({study.noise:.0%} noise, "
+                 "seed 0)")
+    return fig

@@ -16,6 +16,7 @@ from ..metrics import RunMetrics
 from ..models import SimplifiedModel, TakacheModel
 from ..study.paper import MU0_VALUES, NOISE, SEED, PaperStudy
 from . import figures
+from .beyond import Beyond, beyond_section, run_beyond
 from .document import Document
 
 FIG3_KEYS = ("model-based-mu0-0.14", "model-based-mu0-0.21", "model-based-mu0-0.07", "model-free", "pi")
@@ -85,7 +86,7 @@ def draw_figures(study: PaperStudy, root: Path) -> list[str]:
     return [f"figures/{n}" for n in todo]
 
 
-def build_report(study: PaperStudy, figs: list[str], plot_seconds: float) -> Document:
+def build_report(study: PaperStudy, figs: list[str], plot_seconds: float, beyond: Beyond | None = None) -> Document:
     """The report: figures, metrics tables, the claims checked, what the paper does not say."""
     m = study.metrics
     doc = Document("pbrlab reproduce: model-based vs model-free control of a microalgae PBR")
@@ -176,13 +177,19 @@ def build_report(study: PaperStudy, figs: list[str], plot_seconds: float) -> Doc
         f"**Robustness values**: mu0 in {MU0_VALUES} h^-1 for the model-based law; the iP does not see mu0.",
     ])
 
+    if beyond is not None:
+        beyond_section(doc, beyond)
+
     doc.heading("Timing")
+    extra = "" if beyond is None else (f"; the two studies past the paper ({beyond.runs} + "
+                                       f"{6 * beyond.followed.seeds} closed loops) {beyond.seconds:.1f} s")
     doc.para(f"Compute {study.seconds['total']:.1f} s (setpoints {study.seconds['setpoints']:.2f} s), "
-             f"figures and files {plot_seconds:.1f} s.")
+             f"figures and files {plot_seconds:.1f} s{extra}.")
     doc.heading("Files")
     doc.para("`runs/<scenario>/<run>/trajectory.csv` (t [h], q0 [µmol m^-2 s^-1], X, y, y_ref [kg m^-3], "
              "D [h^-1], F_est [kg m^-3 h^-1]) and `metrics.json` for every run; `setpoints.csv`; "
-             "`study.json` (all metrics and claims).")
+             "`study.json` (all metrics and claims); `sweeps/robustness/` (the robustness sweep: manifest, "
+             "Parquet chunks with one row per run, summary.md/json and figures).")
     return doc
 
 
@@ -194,7 +201,8 @@ def write_reproduction(study: PaperStudy, root: Path, say: Callable[[str], None]
         say("run data written; drawing figures ...")
     figs = draw_figures(study, root)
     plot_seconds = time.perf_counter() - t0
-    doc = build_report(study, figs, plot_seconds)
+    beyond = run_beyond(root, say)
+    doc = build_report(study, figs, plot_seconds, beyond)
     (root / "report.md").write_text(doc.markdown())
     (root / "report.html").write_text(doc.html())
     return time.perf_counter() - t0
