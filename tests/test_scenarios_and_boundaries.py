@@ -68,7 +68,8 @@ def test_model_free_controller_imports_no_model():
 
 
 @pytest.mark.parametrize("path", sorted([*(PKG / "models").glob("*.py"), *(PKG / "control").glob("*.py"),
-                                         PKG / "simulate.py", PKG / "setpoint.py", PKG / "metrics.py"]))
+                                         *(PKG / "batch").glob("*.py"), PKG / "simulate.py", PKG / "setpoint.py",
+                                         PKG / "metrics.py", PKG / "reference.py", PKG / "scenarios.py"]))
 def test_core_imports_no_plotting_or_cli(path):
     names = imports(path)
     assert not any(n.startswith(("matplotlib", "argparse")) or "cli" in n or "report" in n for n in names)

@@ -254,8 +254,9 @@ def draw_sweep_figures(table: pa.Table, stats: Mapping[str, np.ndarray] | None, 
                        out_dir: str | Path, *, offset_tol_pct: float = 1.0) -> list[Path]:
     """Draw the figures that suit the swept axes into ``out_dir`` (PNG); return their paths.
 
-    Offset against ``model.mu0`` (else the first numeric axis), a success map over the first
-    two numeric axes if there are two, and the distribution of the offset always.
+    Offset against ``model.mu0`` (else the first numeric axis), maps of the success share, the
+    mean |offset| and the mean IAE over the first two numeric axes if there are two, and the
+    distribution of the offset always.
 
     Parameters
     ----------
@@ -291,8 +292,10 @@ def draw_sweep_figures(table: pa.Table, stats: Mapping[str, np.ndarray] | None, 
         figs.append((f"offset_vs_{_slug(param)}.png", offset_vs_param(grouped(["label", param]), param)))
     if len(numeric) >= 2:
         x, y = numeric[:2]
-        figs.append((f"success_{_slug(x)}_{_slug(y)}.png",
-                     heatmap(grouped(["label", x, y]), x, y, "success", offset_tol_pct=offset_tol_pct)))
+        cells = grouped(["label", x, y])
+        for value in ("success", "abs_offset", "IAE"):
+            figs.append((f"{value}_{_slug(x)}_{_slug(y)}.png",
+                         heatmap(cells, x, y, value, offset_tol_pct=offset_tol_pct)))
     figs.append(("distribution_offset_pct.png", distributions(table, "offset_pct")))
     paths = []
     for name, fig in figs:

@@ -146,7 +146,8 @@ def test_runner_writes_summary(small):
         assert f"| {label} | 12 | {pct:.1f} |" in md
     assert "## Per cell (label x model.mu0 x noise)" in md and "noise [fraction of X]" in md
     names = sorted(p.name for p in (out / "figures").iterdir())
-    assert names == ["distribution_offset_pct.png", "offset_vs_model_mu0.png", "success_model_mu0_noise.png"]
+    assert names == ["IAE_model_mu0_noise.png", "abs_offset_model_mu0_noise.png", "distribution_offset_pct.png",
+                     "offset_vs_model_mu0.png", "success_model_mu0_noise.png"]
     for name in names:
         check_png(out / "figures" / name)
     data = json.loads((out / "summary.json").read_text())
@@ -223,6 +224,7 @@ def test_figure_functions(hand, tmp_path):
         sf.heatmap(cell_stats(t, ["label", "model.mu0", "noise"]), "model.mu0", "noise", "nope")
     paths = sf.draw_sweep_figures(t, by_mu, ["model.mu0", "noise"], tmp_path / "f")
     assert [p.name for p in paths] == ["offset_vs_model_mu0.png", "success_model_mu0_noise.png",
+                                       "abs_offset_model_mu0_noise.png", "IAE_model_mu0_noise.png",
                                        "distribution_offset_pct.png"]
     for p in paths:
         check_png(p)
