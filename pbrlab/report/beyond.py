@@ -121,7 +121,8 @@ def beyond_section(doc: Document, b: Beyond) -> None:
         "simplified model and the plant (the offset is a model error that the choice of mu0 offsets only in "
         "part), and it narrows as the noise grows.",
         f"Model-free (iP): independent of mu0; every run succeeds up to {_pct(_max_noise(r, 'model-free'))} % "
-        f"noise. Its gain from measurement to D is Kp/|a| = 25 m^3/kg, so at 1 % noise it moves the pump "
+        f"noise. Its proportional gain alone, from measurement to D, is Kp/|a| = 25 h^-1 per kg/m3 (the PI's "
+        "is about 2.5 at y_ref = 0.38), and the estimate of F adds more, so at 1 % noise it moves the pump "
         f"{tv['model-free']:.1f} h^-1 against {tv['model-based']:.1f} (model-based) and {tv['pi']:.1f} (PI); at "
         "higher noise D keeps hitting its bounds and the clipping biases X (see the offset figure).",
         f"PI: independent of mu0; every run succeeds up to {_pct(_max_noise(r, 'pi'))} % noise.",
