@@ -11,8 +11,10 @@ interval, brings X(t_k+1) as close as the bounds allow to X*(q0(t_k+1)):
 
 X(t_k+1; X_k, D) is the plant's flow over the interval (the simulator's RK4 in ln X,
 the same light), decreasing in D, so D_k is a bound or the root of a monotone
-function (``scipy.optimize.brentq``). It is the best any controller could do with
-perfect knowledge and no noise; a closed loop tracking it is judged against it.
+function (``scipy.optimize.brentq``). It is the closest tracking of X*(q0(t)) a
+controller with perfect knowledge and no noise achieves, interval by interval (a
+greedy choice, not the optimum of productivity over the day); a closed loop tracking
+it is judged against it.
 """
 
 from __future__ import annotations

@@ -16,9 +16,12 @@ dxi/dt = mu(X, q0) - D: the held D is a constant term that RK4 integrates exactl
 the step error comes from mu(X) alone, whose stiffness |X dmu/dX| is about 0.1 h^-1
 whatever the pump does; X also stays positive by construction. The global error on X
 is below 1e-10 relative for the paper's cases; a test holds it to
-``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-11) at 1e-8. Steps of the light or of the reference must fall on
-sampling instants (checked): the light is evaluated on the open sample interval, so
-such a step is seen exactly, and RK4 never straddles a discontinuity.
+``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-11) at 1e-8. The default substeps are
+sized for growth rates of the Table 1 plant's order (mu up to ~0.2 h^-1); for much
+faster kinetics (e.g. Phi five times larger) pass a larger ``n_sub``. Steps of the
+light or of the reference must fall on sampling instants (checked): the light is
+evaluated on the open sample interval, so such a step is seen exactly, and RK4 never
+straddles a discontinuity.
 
 Randomness
 ----------

@@ -24,8 +24,9 @@ def test_bench_batch_quick(capsys):
     assert "| method |" in printed and "(ii) solve_ivp" in printed
     # the engine is the single-run simulator's arithmetic, and close to RK45 at rtol 1e-8
     assert out["engine_vs_i"] < 1e-9
-    assert out["engine_vs_ii"] < 1e-5
-    assert out["single_vs_ii"] < 1e-5
+    # (ii) is RK45 at rtol 1e-8 per interval: its own error bounds the deviation (5e-11 measured)
+    assert out["engine_vs_ii"] < 1e-7
+    assert out["single_vs_ii"] < 1e-7
     if not math.isnan(out["control_vs_ii"]):  # python-control installed: same RK45 as (ii)
         assert out["control_vs_ii"] < 1e-6
     assert out["X_engine"].shape == (2, 501) and out["X_ii"].shape == (1, 501) and out["X_i"].shape == (2, 501)

@@ -8,6 +8,9 @@ two paths to each other (noise-free X to 1e-9 relative, the same noise streams).
 
 Packed parameter columns are listed by the ``P_*``, ``M_*`` and ``C_*`` indices below;
 :mod:`pbrlab.batch.engine` fills them from the frozen parameter dataclasses.
+
+Units as everywhere in pbrlab: X, y in kg m^-3, q0 in µmol m^-2 s^-1, t and Ts in h,
+D and mu in h^-1; Ea in m^2 kg^-1, kappa in m^2 kg^-1, alpha dimensionless.
 """
 
 from __future__ import annotations

@@ -74,7 +74,11 @@ productivity, batch time and washout are whole-run figures as in
 from the start of the phase) belong to the last constant-reference phase."""
 
 CHUNK = 4096
-"""Runs per kernel call: bounds the noise array at CHUNK (n + 1) doubles."""
+"""Runs per kernel call (fewer for long horizons, see NOISE_BUDGET)."""
+NOISE_BUDGET = 1 << 23
+"""Most noise draws held at once (64 MiB): a kernel call takes at most NOISE_BUDGET / (n + 1) runs."""
+WINDOW_TABLE_MAX = 1000
+"""Most samples of the iP window the weight tables hold (tau / Ts, after capping at the horizon)."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,8 @@ class BatchResult:
         Sampling period [h].
     n_sub : int
         RK4 substeps per interval.
+    D_min, D_max : float
+        Actuator bounds [h^-1].
     """
 
     metrics: dict[str, np.ndarray]
@@ -109,6 +115,8 @@ class BatchResult:
     scenario: str
     Ts: float
     n_sub: int
+    D_min: float = 0.0
+    D_max: float = 0.5
 
     @property
     def N(self) -> int:
@@ -121,7 +129,7 @@ class BatchResult:
             raise ValueError("trajectories were not recorded; call simulate_batch(..., record=True)")
         return Trajectory(t=self.t, q0=self.q0, X=self.X[i], y=self.y[i], y_ref=self.y_ref, D=self.D[i],
                           extras={"F_est": self.F_est[i]}, scenario=self.scenario, label=f"run {i}",
-                          settings={"Ts": self.Ts, "n_sub": self.n_sub})
+                          settings={"Ts": self.Ts, "n_sub": self.n_sub, "D_min": self.D_min, "D_max": self.D_max})
 
 
 def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype) -> np.ndarray:
@@ -152,7 +160,7 @@ def _params(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int) ->
     return cols
 
 
-def _pack(runs: Mapping[str, ArrayLike], Ts: float, X0_default: float) -> dict[str, np.ndarray]:
+def _pack(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: float) -> dict[str, np.ndarray]:
     unknown = sorted(set(runs) - set(RUN_COLUMNS))
     if unknown:
         raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, quadrature, "
@@ -188,7 +196,8 @@ def _pack(runs: Mapping[str, ArrayLike], Ts: float, X0_default: float) -> dict[s
     ok = (nwin >= 2) & (nwin <= MAX_WINDOW) & (np.abs(nwin * Ts - tune["tau"]) <= 1e-6 * np.abs(tune["tau"]))
     _check("tau", tune["tau"], ok | (kinds != K.MODEL_FREE),
            f"tau must be a whole number from 2 to {MAX_WINDOW} of Ts = {Ts:g} h")
-    nwin = np.where(kinds == K.MODEL_FREE, nwin, 2)
+    # a window longer than the run never evicts a sample: n intervals behave exactly as more
+    nwin = np.where(kinds == K.MODEL_FREE, np.minimum(nwin, max(n, 2)), 2)
 
     pl = _params(runs, "plant", PlantParams, PLANT_FIELDS, N)
     g = {k: pl[:, j] for j, k in enumerate(PLANT_FIELDS)}
@@ -256,7 +265,7 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     Bounds(D_min, D_max)  # checks
     if int(chunk) != chunk or chunk < 1:
         raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
-    p = _pack(runs, Ts, float(sc.X0))
+    p = _pack(runs, Ts, n, float(sc.X0))
     N = p["kind"].size
 
     t = Ts * np.arange(n + 1)
@@ -275,13 +284,17 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     k_phase = int(round(start / Ts))
     k_tail = max(k_phase, int(np.searchsorted(t, sc.duration - LAST_HOURS - 1e-9 * Ts)))
     n_max = int(max(2, p["nwin"].max(initial=2)))
+    if n_max > WINDOW_TABLE_MAX:
+        raise ValueError(f"tau / Ts = {n_max} samples (on a horizon of {n}); the batch engine's iP windows "
+                         f"hold at most {WINDOW_TABLE_MAX}: raise Ts or shorten tau")
     Wy, Wu = K.estimator_tables(n_max, Ts, estimator_weights)
 
     out = np.empty((N, K.N_METRICS))
     shape = (N, n + 1) if record else (1, 1)
     X_out, Y_out, D_out, F_out = (np.full(shape, np.nan) for _ in range(4))
-    for a in range(0, N, int(chunk)):
-        b = min(N, a + int(chunk))
+    step = max(1, min(int(chunk), NOISE_BUDGET // (n + 1)))  # the noise array stays under NOISE_BUDGET doubles
+    for a in range(0, N, step):
+        b = min(N, a + step)
         eps = np.zeros((b - a, n + 1))
         for j in np.nonzero(p["noise"][a:b] > 0)[0]:
             eps[j] = np.random.default_rng(p["seed"][a + j]).standard_normal(n + 1)
@@ -294,7 +307,8 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     metrics["washout"] = metrics["washout"] > 0.5
     rec = (lambda arr: arr) if record else (lambda arr: None)
     return BatchResult(metrics=metrics, t=t, q0=q0, y_ref=y_ref, X=rec(X_out), y=rec(Y_out), D=rec(D_out),
-                       F_est=rec(F_out), scenario=f"{sc.name}/v{sc.version}", Ts=Ts, n_sub=n_sub)
+                       F_est=rec(F_out), scenario=f"{sc.name}/v{sc.version}", Ts=Ts, n_sub=n_sub,
+                       D_min=float(D_min), D_max=float(D_max))
 
 
 __all__ = ["CHUNK", "KINDS", "METRICS", "RUN_COLUMNS", "TUNINGS", "BatchResult", "simulate_batch"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,14 +19,18 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from ..batch.engine import WINDOW_TABLE_MAX
 from ..control.base import Bounds
 from ..control.model_free import ModelFreeController
+from ..models._state import X_MAX
 from ..models.params import PlantParams, SimplifiedParams
 from ..scenarios import SCENARIOS, get_scenario
 from ..simulate import _sampling_grid
 
 MAX_RUNS = 10**8
 """Most runs in one sweep."""
+MAX_AXIS_VALUES = 10_000
+"""Most values of one grid axis (a denser sampling is what [random] is for)."""
 DEFAULT_CHUNK = 4096
 """Runs per chunk unless [sweep] chunk says otherwise."""
 DEFAULT_NOISE = 0.01
@@ -148,8 +153,8 @@ class Reader:
                 self.fail(where, f"{form} needs [lo, hi, n], got {arg!r}")
             lo, hi = (self.number(f"{where} {form}", x) for x in arg[:2])
             n = arg[2]
-            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_RUNS:
-                self.fail(where, f"{form} needs an integer n in [1, {MAX_RUNS}], got n = {n!r}")
+            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AXIS_VALUES:
+                self.fail(where, f"{form} needs an integer n in [1, {MAX_AXIS_VALUES}], got n = {n!r}")
             if lo > hi:
                 self.fail(where, f"{form} needs lo <= hi, got [{arg[0]!r}, {arg[1]!r}]")
             if lo == hi and n > 1:
@@ -181,8 +186,8 @@ class Reader:
         """Fail unless ``v`` is an allowed value of the axis."""
         if axis == "noise" and v < 0:
             self.fail(where, f"noise must be >= 0 (a fraction of X), got {v!r}")
-        if axis == "X0" and v <= 0:
-            self.fail(where, f"X0 must be > 0 kg m^-3, got {v!r}")
+        if axis == "X0" and not 0 < v <= X_MAX:
+            self.fail(where, f"X0 must lie in (0, {X_MAX:g}] kg m^-3, got {v!r}")
         if "." in axis:
             prefix, name = axis.split(".", 1)
             try:
@@ -271,6 +276,9 @@ class Reader:
                 ModelFreeController(tau=x, Ts=ts)
             except ValueError as exc:
                 self.fail(where, str(exc))
+            if x / ts > WINDOW_TABLE_MAX + 0.5:
+                self.fail(where, f"tau / Ts = {x / ts:.0f} samples at Ts = {ts:g} h; the batch engine's iP "
+                                 f"windows hold at most {WINDOW_TABLE_MAX}")
 
     def controllers(self, v: Any, Ts: tuple[float, ...]) -> list[tuple[str, str | None, str, Tunings]]:
         if v is None or isinstance(v, Mapping) or not isinstance(v, list | tuple) or not v:
@@ -281,7 +289,7 @@ class Reader:
             where = f"[[controller]] #{i}"
             self.table(where, entry, None)
             kind = entry.get("kind")
-            if kind not in TUNINGS:
+            if not isinstance(kind, str) or kind not in TUNINGS:
                 self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, TUNINGS))}, got {kind!r}")
             allowed = ("kind", "label") + TUNINGS[kind]
             for k in entry:
@@ -319,6 +327,9 @@ class Reader:
         name = sw.get("name", Path(self.source).stem)
         if not (isinstance(name, str) and name.strip()):
             self.fail("[sweep] name", f"must be a non-empty string, got {name!r}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name) or ".." in name:
+            self.fail("[sweep] name", f"must be letters, digits, '.', '_' or '-' (it names the default folder "
+                                      f"results/sweep-NAME), got {name!r}")
         if "scenario" not in sw:
             self.fail("[sweep]", f"scenario is required: a name or a list of names among {', '.join(SCENARIOS)}")
         scenarios = self.items("[sweep] scenario", sw["scenario"])

@@ -9,7 +9,6 @@ only the rest. The engine is deterministic, so a spec gives the same rows in eve
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import signal
 import sys
@@ -25,7 +24,10 @@ import pyarrow as pa
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
 from .store import MANIFEST, SweepStore, check_manifest, is_sweep_store, load_results, read_manifest
 
-_SUMMARY_MODULE = "pbrlab.sweep.summary"
+
+class SweepRefused(ValueError):
+    """The sweep cannot start as asked (its folder, its Dask scheduler, another sweep on it); one line."""
+
 
 
 @dataclass(frozen=True)
@@ -93,41 +95,58 @@ def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool
     """Check, before any work, that ``out`` can receive this sweep; return whether it resumes one.
 
     Without ``resume`` the folder must be absent or empty. With ``resume`` it may also hold
-    an earlier store of the same spec (same digest). Raises ValueError with one line otherwise.
+    an earlier store of the same spec (same digest). Raises :class:`SweepRefused` (a
+    ValueError, one line) otherwise.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"output path {str(out)!r} exists and is not a directory")
+        raise SweepRefused(f"output path {str(out)!r} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
         if not is_sweep_store(out):
-            raise ValueError(f"output directory {str(out)!r} is not empty and is not a pbrlab sweep; "
-                             "choose another --out")
+            raise SweepRefused(f"output directory {str(out)!r} is not empty and is not a pbrlab sweep; "
+                               "choose another --out")
         if not resume:
-            raise ValueError(f"output directory {str(out)!r} already holds pbrlab results; "
-                             "use --resume or another --out")
+            raise SweepRefused(f"output directory {str(out)!r} already holds pbrlab results; "
+                               "use --resume or another --out")
         if not (out / MANIFEST).is_file():
-            raise ValueError(f"{str(out)!r} is a pbrlab output but not a sweep (no {MANIFEST}); "
-                             "use another --out")
-        check_manifest(read_manifest(out), spec, out)
+            raise SweepRefused(f"{str(out)!r} is a pbrlab output but not a sweep (no {MANIFEST}); "
+                               "use another --out")
+        try:
+            check_manifest(read_manifest(out), spec, out)
+        except ValueError as exc:  # another spec, schema or version; an unreadable manifest
+            raise SweepRefused(str(exc)) from None
         if not os.access(out, os.W_OK):
-            raise ValueError(f"cannot write in {str(out)!r}")
+            raise SweepRefused(f"cannot write in {str(out)!r}")
         return True
     base = _nearest_existing(out)
     if not base.is_dir():
-        raise ValueError(f"{str(base)!r} is not a directory; cannot create {str(out)!r} there")
+        raise SweepRefused(f"{str(base)!r} is not a directory; cannot create {str(out)!r} there")
     try:  # the only sure test of writability
         Path(tempfile.mkdtemp(prefix=f".{out.name}.probe-", dir=base)).rmdir()
     except OSError as exc:
-        raise ValueError(f"cannot create a folder in {str(base)!r}: {exc.strerror}") from None
+        raise SweepRefused(f"cannot create a folder in {str(base)!r}: {exc.strerror}") from None
     return False
 
 
 def _init_worker(threads: int) -> None:
-    """Process-pool initializer: share the cores among workers; leave Ctrl-C to the parent."""
+    """Process-pool initializer: share the cores among workers; leave Ctrl-C to the parent.
+
+    A worker whose parent dies (``kill -9``) ends itself within a second instead of living on.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import threading
+
     import numba
 
     numba.set_num_threads(threads)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="pbrlab-parent-watch", daemon=True).start()
 
 
 def _in_process(spec_dict: dict, todo: list[int]) -> Iterator[tuple[int, pa.Table]]:
@@ -159,12 +178,12 @@ def connect_dask(address: str):
     try:
         from dask.distributed import Client
     except ImportError:
-        raise ValueError("--dask needs dask.distributed: pip install 'pbrlab[dask]'") from None
+        raise SweepRefused("--dask needs dask.distributed: pip install 'pbrlab[dask]'") from None
     try:
         return Client(address, timeout="10s")
     except Exception as exc:  # noqa: BLE001 (timeouts, bad addresses, refused connections alike)
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"cannot connect to the Dask scheduler at {address!r}: {text}") from None
+        raise SweepRefused(f"cannot connect to the Dask scheduler at {address!r}: {text}") from None
 
 
 def _dask(client, spec_dict: dict, todo: list[int], digest: str) -> Iterator[tuple[int, pa.Table]]:
@@ -182,11 +201,10 @@ def _dask(client, spec_dict: dict, todo: list[int], digest: str) -> Iterator[tup
 
 
 def _write_summary(table: pa.Table, spec: SweepSpec, out: Path) -> None:
-    """Call ``pbrlab.sweep.summary.write_summary`` if that module exists (a later addition)."""
-    if importlib.util.find_spec(_SUMMARY_MODULE) is None:
-        return
-    module = importlib.import_module(_SUMMARY_MODULE)
-    module.write_summary(table, spec, out)
+    """summary.md, summary.json and the figures (:func:`pbrlab.sweep.summary.write_summary`)."""
+    from .summary import write_summary
+
+    write_summary(table, spec, out)
 
 
 def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1, dask_address: str | None = None,
@@ -227,8 +245,10 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     out = Path(out)
     resuming = check_out(spec, out, resume=resume)
     client = connect_dask(dask_address) if dask_address is not None else None  # before creating anything
+    lock = None
     try:
         store = SweepStore.open(out, spec) if resuming else SweepStore.create(out, spec)
+        lock = _lock(out)  # one sweep at a time writes a store (it also removes stale temp files)
         done = store.done_chunks()
         todo = [c.index for c in store.chunks if c.index not in done]
         if on_start is not None:
@@ -237,10 +257,28 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     finally:
         if client is not None:
             client.close()
+        if lock is not None:
+            lock.close()
     table = load_results(out)
     _write_summary(table, spec, out)
     runs = sum(store.chunks[i].stop - store.chunks[i].start for i in computed)
     return SweepResult(table, out, computed, runs, time.perf_counter() - t0)
+
+
+def _lock(out: Path):
+    """An exclusive lock on the store's manifest, held until the returned file is closed."""
+    fh = open(out / MANIFEST, "rb")  # noqa: SIM115 (held open: the lock lives as long as it)
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        return fh
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise SweepRefused(f"another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose "
+                           "another --out") from None
+    return fh
 
 
 def _compute(store: SweepStore, todo: list[int], workers: int, client, progress: bool) -> list[int]:

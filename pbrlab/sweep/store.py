@@ -192,6 +192,9 @@ def check_manifest(manifest: dict, spec: SweepSpec, root: str | Path) -> None:
     if manifest.get("schema_version") != SCHEMA_VERSION:
         raise ValueError(f"{str(root)!r} was written with chunk schema {manifest.get('schema_version')!r}, "
                          f"this pbrlab reads {SCHEMA_VERSION}; use another --out")
+    if manifest.get("pbrlab_version") != _version():
+        raise ValueError(f"{str(root)!r} was written by pbrlab {manifest.get('pbrlab_version')!r}, this is "
+                         f"{_version()}: its rows and new ones could differ; use another --out")
     if manifest.get("digest") != spec.digest:
         raise ValueError(f"{str(root)!r} holds sweep {manifest.get('name')!r} with digest "
                          f"{str(manifest.get('digest'))[:12]}, not this spec ({spec.digest[:12]}); "

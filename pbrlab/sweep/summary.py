@@ -329,7 +329,8 @@ def cell_axes(table: pa.Table, axes: Sequence[str]) -> list[str]:
 def _fmt(v: Any, spec: str) -> str:
     if isinstance(v, float | np.floating) and not math.isfinite(v):
         return "-"
-    return format(v, spec) if spec else str(v)
+    numeric = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_)
+    return format(v, spec) if spec and numeric else str(v)  # text axes (scenario, label) print as they are
 
 
 def _rows(stats: Mapping[str, np.ndarray], cols: Sequence[tuple[str, str, float]]) -> list[list[str]]:

@@ -151,3 +151,25 @@ def test_bad_batch_settings():
         simulate_batch({"controller": ["pi"]}, D_min=0.5, D_max=0.1)
     with pytest.raises(ValueError, match="unknown scenario"):
         simulate_batch({"controller": ["pi"]}, "nope")
+
+
+def test_a_window_longer_than_the_run_is_the_whole_run():
+    # tau beyond the horizon never evicts a sample: capped at the horizon, exactly the single-run iP
+    sc = get_scenario("light-step")
+    res = simulate_batch({"controller": ["model-free"] * 2, "tau": [100.0, 50.0], "noise": [0.0, 0.0]}, sc,
+                         record=True)
+    np.testing.assert_array_equal(res.X[0], res.X[1])
+    tr = simulate_many(sc, [ModelFreeController(tau=100.0)], noise=0.0)[0]
+    np.testing.assert_allclose(res.X[0], tr.X, rtol=1e-9)
+    with pytest.raises(ValueError, match="windows hold at most 1000"):
+        simulate_batch({"controller": ["model-free"], "tau": [0.2]}, sc, Ts=0.0001)
+
+
+def test_trajectory_of_a_batch_run_gives_its_metrics():
+    sc = get_scenario("light-step")
+    res = simulate_batch({"controller": ["pi", "model-based"]}, sc, D_min=0.05, D_max=0.4, record=True)
+    for i in range(2):
+        m = run_metrics(res.trajectory(i), sc.phases())
+        assert m.time_at_bound == pytest.approx(res.metrics["time_at_bound"][i], rel=1e-12)
+        assert m.batch_time == res.metrics["batch_time"][i]
+    assert res.metrics["time_at_bound"][0] > 0

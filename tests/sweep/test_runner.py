@@ -198,3 +198,40 @@ def test_dask_cluster_gives_the_rows_of_local_mode(small, reference, tmp_path):
         res = run_sweep(small, tmp_path / "dask", dask_address=cluster.scheduler_address, progress=False)
     assert same(res.table, reference.table)
     assert sorted(res.computed) == list(range(len(small.chunks())))
+
+
+def test_a_second_sweep_on_the_same_folder_is_refused(small, tmp_path):
+    from pbrlab.sweep.runner import SweepRefused, _lock
+
+    out = tmp_path / "busy"
+    run_sweep(small, out, progress=False)
+    held = _lock(out)  # as a running sweep holds it
+    try:
+        with pytest.raises(SweepRefused, match="another pbrlab sweep is writing"):
+            run_sweep(small, out, resume=True, progress=False)
+    finally:
+        held.close()
+    assert run_sweep(small, out, resume=True, progress=False).computed == []
+
+
+def test_summary_of_a_sweep_over_scenarios(tmp_path):
+    spec = parse_spec({"sweep": {"name": "two", "scenario": ["light-step", "daylight"], "seeds": 2, "chunk": 4},
+                       "grid": {"noise": [0.0, 0.01]}, "controller": [{"kind": "pi"}]})
+    res = run_sweep(spec, tmp_path / "two", progress=False)
+    assert res.table.num_rows == 8
+    md = (tmp_path / "two" / "summary.md").read_text()
+    assert "light-step" in md and "daylight" in md
+
+
+def test_resume_refuses_a_store_of_another_pbrlab_version(small, tmp_path):
+    import json
+
+    from pbrlab.sweep.runner import SweepRefused
+
+    out = tmp_path / "old"
+    run_sweep(small, out, progress=False)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["pbrlab_version"] = "0.0.1"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(SweepRefused, match="written by pbrlab '0.0.1'"):
+        run_sweep(small, out, resume=True, progress=False)
