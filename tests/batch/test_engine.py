@@ -51,14 +51,15 @@ def test_batch_equals_single_runs(name, noise):
     # so the noisy trajectories agree just as closely.
     sc = get_scenario(name)
     res = simulate_batch({**RUNS, "noise": [noise] * 7}, sc, record=True)
-    for i, tr in enumerate(_single_runs(sc, noise)):
+    singles = _single_runs(sc, noise)
+    for i, tr in enumerate(singles):
         np.testing.assert_allclose(res.X[i], tr.X, rtol=1e-9, atol=0)
         np.testing.assert_allclose(res.y[i], tr.y, rtol=1e-9, atol=0)
         np.testing.assert_allclose(res.D[i], tr.D, rtol=0, atol=1e-9)
         if "F_est" in tr.extras:
             np.testing.assert_allclose(res.F_est[i], tr.F_est, rtol=1e-7, atol=1e-12)
     assert res.metrics["washout"][6]  # the printed a = +0.2 washes out, in both paths
-    assert np.min(_single_runs(sc, noise)[6].X) < 0.01
+    assert np.min(singles[6].X) < 0.01
 
 
 @pytest.mark.parametrize("name", ["light-step", "daylight", "daylight-followed"])
