@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
-from pbrlab import TakacheModel
 from pbrlab.control import Bounds, LinearizingController, ModelFreeController, PIController
 from pbrlab.metrics import run_metrics
 from pbrlab.scenarios import Scenario, StepProfile, get_scenario
 from pbrlab.simulate import simulate, simulate_many
+from tests.replay import replay_solve_ivp
 
 
 @pytest.mark.parametrize("name,ctrl,Ts", [("light-step", ModelFreeController, 0.1),
@@ -16,23 +15,10 @@ from pbrlab.simulate import simulate, simulate_many
                                           ("daylight", LinearizingController, 0.5)])
 def test_plant_integration_matches_solve_ivp(name, ctrl, Ts):
     # Replay the recorded ZOH input with solve_ivp (DOP853, rtol 1e-11) interval by interval.
-    # The light is taken from the profile directly: constant on each interval for the step
-    # (its value at the interval's midpoint), the continuous q0(t) for the day/night cycle.
     sc = get_scenario(name)
-    plant = TakacheModel()
     kw = {"Ts": Ts} if ctrl is ModelFreeController else {}
     tr = simulate(sc, ctrl(**kw), noise=0.01, Ts=Ts)
-    x, X = sc.X0, [sc.X0]
-    for k in range(tr.t.size - 1):
-        t0, D = tr.t[k], tr.D[k]
-        q_mid = sc.light(t0 + Ts / 2)
-
-        def f(t, x, D=D, q_mid=q_mid):
-            q = q_mid if name == "light-step" else sc.light(t)
-            return (plant.specific_growth_rate(x, q) - D) * x
-
-        x = solve_ivp(f, (t0, t0 + Ts), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1]
-        X.append(x)
+    X = replay_solve_ivp(sc, tr.t, tr.D)
     np.testing.assert_allclose(tr.X, X, rtol=1e-8, atol=0)
 
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from pbrlab import TakacheModel
 from pbrlab.batch import METRICS, simulate_batch
@@ -11,6 +10,7 @@ from pbrlab.metrics import run_metrics
 from pbrlab.models import SimplifiedModel
 from pbrlab.scenarios import get_scenario
 from pbrlab.simulate import simulate_many
+from tests.replay import replay_solve_ivp
 
 # Runs that differ in every kind of column the engine takes, and the same runs as controller objects.
 RUNS = {
@@ -84,20 +84,9 @@ def test_batch_metrics_equal_run_metrics(name):
 def test_batch_plant_matches_solve_ivp(name, Ts):
     # Replay the recorded ZOH D of a noisy model-free run with DOP853 at rtol 1e-11.
     sc = get_scenario(name)
-    plant = TakacheModel()
     res = simulate_batch({"controller": ["model-free"], "tau": [1.5 if Ts == 0.1 else 2 * Ts], "seed": [4]},
                          sc, Ts, record=True)
-    x, X = sc.X0, [sc.X0]
-    for k in range(res.t.size - 1):
-        t0, D = res.t[k], res.D[0, k]
-        q_mid = sc.light(t0 + Ts / 2)
-
-        def f(t, x, D=D, q_mid=q_mid):
-            q = q_mid if name == "light-step" else sc.light(t)
-            return (plant.specific_growth_rate(x, q) - D) * x
-
-        x = solve_ivp(f, (t0, t0 + Ts), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1]
-        X.append(x)
+    X = replay_solve_ivp(sc, res.t, res.D[0])
     np.testing.assert_allclose(res.X[0], X, rtol=1e-8, atol=0)
 
 
