@@ -9,6 +9,7 @@ only the rest. The engine is deterministic, so a spec gives the same rows in eve
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -55,6 +56,18 @@ class SweepResult:
     seconds: float = 0.0
 
 
+_LAST: dict[str, SweepSpec] = {}
+
+
+def _parsed(spec_dict: dict) -> SweepSpec:
+    """parse_spec, once per spec in a worker process (validation and chunk list are not free)."""
+    key = json.dumps(spec_dict, sort_keys=True)
+    if key not in _LAST:
+        _LAST.clear()
+        _LAST[key] = parse_spec(spec_dict)
+    return _LAST[key]
+
+
 def compute_chunk(spec_dict: dict, index: int) -> pa.Table:
     """Simulate chunk ``index`` of the sweep ``spec_dict``; picklable, for process pools and Dask workers.
 
@@ -72,7 +85,7 @@ def compute_chunk(spec_dict: dict, index: int) -> pa.Table:
     """
     from ..batch import simulate_batch
 
-    spec = parse_spec(spec_dict)
+    spec = _parsed(spec_dict)
     chunk = spec.chunks()[index]
     rows = spec.rows(chunk.start, chunk.stop)
     res = simulate_batch(engine_columns(rows), chunk.scenario, chunk.Ts, D_min=spec.D_min, D_max=spec.D_max)
