@@ -29,7 +29,7 @@ from .control.base import Bounds, check_positive
 from .models import GrowthModel, TakacheModel
 from .scenarios import Scenario, TabulatedProfile
 from .setpoint import optimal_setpoint
-from .simulate import _rk4_interval, _sampling_grid
+from .simulate import _rk4_interval, _sampling_grid, stage_light
 
 Array = NDArray[np.float64]
 
@@ -93,14 +93,12 @@ def attainable_reference(scenario: Scenario, plant: GrowthModel | None = None, T
     t = Ts * np.arange(n + 1)
     target = optimal_setpoint(plant, np.asarray(scenario.light(t), dtype=float), D_min=bounds.D_min,
                               D_max=bounds.D_max).X
-    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
-    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9
     h = Ts / n_sub
     X = np.empty(n + 1)
     D = np.empty(n)
     X[0] = scenario.X0
     for k in range(n):
-        q = np.asarray(scenario.light(t[k] + Ts * frac), dtype=float)
+        q = stage_light(scenario, t[k], Ts, n_sub)
         x0 = np.array([X[k]])
 
         def miss(d: float, q=q, x0=x0, goal=target[k + 1]) -> float:  # X(t_k+1; D) - X*(t_k+1)

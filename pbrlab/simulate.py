@@ -37,7 +37,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .control.base import Bounds, Controller, Sample, check_positive
 from .models import GrowthModel, TakacheModel
@@ -133,6 +133,17 @@ def _rk4_interval(plant: GrowthModel, X: Array, D: Array, q_stage: Array, h: flo
     return X
 
 
+def stage_light(scenario: Scenario, t0: ArrayLike, Ts: float, n_sub: int) -> Array:
+    """Light [µmol m^-2 s^-1] at the 2 n_sub + 1 half-substep times of the intervals starting at t0 [h].
+
+    The end points are taken just inside the open interval (t0, t0 + Ts), so a light step
+    at a sampling instant acts on the interval after it. Shape ``shape(t0) + (2 n_sub + 1,)``.
+    """
+    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
+    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9
+    return np.asarray(scenario.light(np.asarray(t0, dtype=float)[..., None] + Ts * frac), dtype=float)
+
+
 def _per_run(value, n: int, name: str) -> list:
     if isinstance(value, Sequence) and not isinstance(value, str):
         if len(value) != n:
@@ -223,8 +234,6 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     for c in controllers:
         c.reset()
     h = Ts / n_sub
-    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
-    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9  # the open interval: steps at sampling instants act after them
     x = np.full(N, float(scenario.X0))
     applied: list[float | None] = [None] * N
     for k in range(n + 1):
@@ -237,7 +246,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
             for name, arr in diag[i].items():
                 arr[k] = getattr(c, name)
         if k < n:
-            x = _rk4_interval(plant, x, D[:, k], np.asarray(scenario.light(t[k] + Ts * frac), float), h)
+            x = _rk4_interval(plant, x, D[:, k], stage_light(scenario, t[k], Ts, n_sub), h)
     name = f"{scenario.name}/v{scenario.version}"
     return [Trajectory(t=t, q0=q0, X=X[i], y=Y[i], y_ref=y_ref, D=D[i], extras=diag[i], scenario=name,
                        label=labels[i],

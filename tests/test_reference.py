@@ -6,7 +6,7 @@ import pytest
 from pbrlab import TakacheModel, optimal_setpoint
 from pbrlab.reference import attainable_reference
 from pbrlab.scenarios import TabulatedProfile, get_scenario
-from pbrlab.simulate import _rk4_interval
+from pbrlab.simulate import _rk4_interval, stage_light
 
 
 def test_tabulated_profile_values_and_right_continuous_slopes():
@@ -27,10 +27,8 @@ def test_reference_is_the_plant_under_its_own_pump_sequence(ref):
     # Replaying D_k through the plant reproduces X exactly; D stays within its bounds.
     sc, plant = get_scenario("daylight"), TakacheModel()
     assert ref.D.min() >= 0.0 and ref.D.max() <= 0.5
-    frac = np.linspace(0.0, 1.0, 5)
-    frac[0], frac[-1] = 1e-9, 1 - 1e-9
     for k in range(0, ref.D.size, 37):
-        x1 = _rk4_interval(plant, np.array([ref.X[k]]), np.array([ref.D[k]]), sc.light(ref.t[k] + 0.1 * frac), 0.05)
+        x1 = _rk4_interval(plant, np.array([ref.X[k]]), np.array([ref.D[k]]), stage_light(sc, ref.t[k], 0.1, 2), 0.05)
         assert x1[0] == pytest.approx(ref.X[k + 1], rel=1e-12)
 
 

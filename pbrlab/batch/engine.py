@@ -34,7 +34,7 @@ from ..control.model_free import MAX_WINDOW, estimator_weights
 from ..metrics import LAST_HOURS
 from ..models.params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
 from ..scenarios import Scenario, get_scenario
-from ..simulate import Trajectory, _sampling_grid
+from ..simulate import Trajectory, _sampling_grid, stage_light
 from . import _kernel as K
 
 Array = NDArray[np.float64]
@@ -270,9 +270,7 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
 
     t = Ts * np.arange(n + 1)
     q0 = np.asarray(sc.light(t), dtype=float)
-    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
-    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9  # as simulate_many: steps at sampling instants act after them
-    q_stage = np.asarray(sc.light(t[:-1, None] + Ts * frac[None, :]), dtype=float)
+    q_stage = stage_light(sc, t[:-1], Ts, n_sub)  # the light simulate_many gives RK4
     y_ref = np.asarray(sc.reference(t), dtype=float)
     y_ref_dot = np.asarray(sc.reference.derivative(t), dtype=float)
     r_end = y_ref[1:].copy()  # the error at an interval's end uses its phase's reference
