@@ -214,7 +214,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     if args.dask is not None and args.workers > 1:
         raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
-    from .sweep.runner import SweepRefused, check_out, run_sweep
+    from .sweep.runner import SweepRefused, run_sweep
     from .sweep.spec import SpecError, load_spec
 
     out = None
@@ -227,8 +227,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         spec = load_spec(args.spec)
         out = _sweep_out(f"results/sweep-{spec.name}" if args.out is None else args.out)
-        check_out(spec, out, resume=args.resume)  # before anything is created
-        # past this point only a refusal (Dask, a concurrent sweep) is the user's; anything else is a bug
+        # run_sweep checks the folder, the Dask scheduler and the lock before it writes anything: those
+        # refusals are the user's to mend; anything else raised while computing is a bug
         res = run_sweep(spec, out, workers=args.workers, dask_address=args.dask, resume=args.resume,
                         progress=not args.no_progress, on_start=started)
     except (SpecError, SweepRefused) as exc:

@@ -12,9 +12,10 @@ import csv
 import json
 import math
 import os
+import secrets
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -63,6 +64,44 @@ def output_dir(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+TMP_PREFIX = ".tmp-"
+"""Start of the name of a file being written by :func:`replace_atomically`."""
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # not supported everywhere (e.g. Windows); the rename is still atomic
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def replace_atomically(path: str | Path, write: Callable[[str], object]) -> Path:
+    """Call ``write(tmp)`` on a fresh temporary file beside ``path``, flush it to disk, rename it to ``path``.
+
+    ``path`` is never half-written: it is the old file or the complete new one. The
+    temporary name starts with :data:`TMP_PREFIX`; it is removed if ``write`` fails.
+    """
+    path = Path(path)
+    tmp = str(path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{secrets.token_hex(4)}"))
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # mode as umask allows, unlike mkstemp
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    _fsync_dir(path.parent)
+    return path
 
 
 def to_jsonable(obj):

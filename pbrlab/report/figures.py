@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..io import replace_atomically
 from ..setpoint import Setpoint
 from ..simulate import Trajectory
 from ..study.paper import PAPER_TEXT_SETPOINTS
@@ -15,12 +16,7 @@ from ..study.paper import PAPER_TEXT_SETPOINTS
 def save(fig: Figure, path: str | Path) -> None:
     """Write a figure through a temporary file, so that ``path`` is never half-written."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.part")
-    try:
-        fig.savefig(tmp, dpi=100, format=path.suffix.lstrip(".") or "png")
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=100, format=path.suffix.lstrip(".") or "png"))
 
 
 def setpoint_figure(maps: dict[str, Setpoint]) -> Figure:

@@ -19,7 +19,8 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..batch.engine import WINDOW_TABLE_MAX
+from ..batch.engine import RUN_COLUMNS, WINDOW_TABLE_MAX
+from ..batch.engine import TUNINGS as ENGINE_TUNINGS
 from ..control.base import Bounds
 from ..control.model_free import ModelFreeController
 from ..models._state import X_MAX
@@ -33,12 +34,12 @@ MAX_AXIS_VALUES = 10_000
 """Most values of one grid axis (a denser sampling is what [random] is for)."""
 DEFAULT_CHUNK = 4096
 """Runs per chunk unless [sweep] chunk says otherwise."""
-DEFAULT_NOISE = 0.01
-"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise``."""
+DEFAULT_NOISE = float(RUN_COLUMNS["noise"])
+"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the engine's default)."""
 TUNINGS: dict[str, tuple[str, ...]] = {"model-based": ("lam",), "model-free": ("a", "Kp", "tau"), "pi": ("tau_c",)}
 """Tuning keys of each controller kind, in row order."""
-TUNING_DEFAULTS: dict[str, float] = {"lam": 1.0, "a": -0.2, "Kp": 5.0, "tau": 1.5, "tau_c": 1.0}
-"""Tunings [lam h^-1, a h^-1, Kp h^-1, tau h, tau_c h] of an entry that does not set them."""
+TUNING_DEFAULTS: dict[str, float] = dict(ENGINE_TUNINGS)
+"""Tunings [lam h^-1, a h^-1, Kp h^-1, tau h, tau_c h] of an entry that does not set them (the engine's)."""
 PARAMS = {"plant": PlantParams, "model": SimplifiedParams}
 _SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max")
 _TOP_KEYS = ("sweep", "grid", "random", "controller")
@@ -266,21 +267,22 @@ class Reader:
                     combo = ", ".join(f"{prefix}.{k} = {x!r}" for k, x in zip(swept, corner))
                     self.fail("[grid]/[random]", f"the combination {combo} is not allowed: {exc}")
 
-    def tuning(self, where: str, name: str, x: float, Ts: tuple[float, ...]) -> None:
+    def tuning(self, where: str, name: str, x: float, horizon: Mapping[float, int]) -> None:
+        """Check one tuning value; tau against every Ts (``horizon``: Ts -> most intervals of a run)."""
         if name == "a" and x == 0:
             self.fail(where, f"a must be finite and != 0 h^-1, got {x!r}")
         if name != "a" and x <= 0:
             self.fail(where, f"{name} must be > 0 {_UNITS[name]}, got {x!r}")
-        for ts in Ts if name == "tau" else ():
+        for ts, n in horizon.items() if name == "tau" else ():
             try:
                 ModelFreeController(tau=x, Ts=ts)
             except ValueError as exc:
                 self.fail(where, str(exc))
-            if x / ts > WINDOW_TABLE_MAX + 0.5:
+            if min(round(x / ts), n) > WINDOW_TABLE_MAX:  # the engine's rule: windows are capped at the run
                 self.fail(where, f"tau / Ts = {x / ts:.0f} samples at Ts = {ts:g} h; the batch engine's iP "
                                  f"windows hold at most {WINDOW_TABLE_MAX}")
 
-    def controllers(self, v: Any, Ts: tuple[float, ...]) -> list[tuple[str, str | None, str, Tunings]]:
+    def controllers(self, v: Any, horizon: Mapping[float, int]) -> list[tuple[str, str | None, str, Tunings]]:
         if v is None or isinstance(v, Mapping) or not isinstance(v, list | tuple) or not v:
             self.fail("[[controller]]", f"at least one [[controller]] entry is required (an array of tables), "
                                         f"got {v!r}")
@@ -304,7 +306,7 @@ class Reader:
             for t in TUNINGS[kind]:
                 vals = self.values(f"{where} {t}", entry.get(t, TUNING_DEFAULTS[t]))
                 for x in vals:
-                    self.tuning(f"{where} {t}", t, x, Ts)
+                    self.tuning(f"{where} {t}", t, x, horizon)
                 tunings.append((t, vals))
             raw.append((kind, label, tuple(tunings)))
         unlabelled = [kind for kind, label, _ in raw if label is None]
@@ -342,11 +344,12 @@ class Reader:
         for ts in Ts:
             if ts <= 0:
                 self.fail("[sweep] Ts", f"must be > 0 h, got {ts!r}")
+        horizon: dict[float, int] = dict.fromkeys(Ts, 0)  # most sample intervals of a run, per Ts
         for s in scenarios:
             scenario = get_scenario(s)
             for ts in Ts:
                 try:
-                    _sampling_grid(scenario, ts, None)
+                    horizon[ts] = max(horizon[ts], _sampling_grid(scenario, ts, None)[0])
                 except ValueError as exc:
                     self.fail("[sweep] Ts", f"Ts = {ts!r} h does not fit scenario {s!r}: {exc}")
         seeds = self.seeds(sw.get("seeds", 1))
@@ -360,7 +363,7 @@ class Reader:
         grid = self.grid(data.get("grid", {}))
         random, samples = self.random(data.get("random"), grid)
         self.combinations(grid, random)
-        entries = self.controllers(data.get("controller"), tuple(Ts))
+        entries = self.controllers(data.get("controller"), horizon)
         n_combos = sum(math.prod(len(v) for _, v in e[3]) for e in entries)
         sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, len(seeds)]
         if math.prod(sizes) > MAX_RUNS:

@@ -261,7 +261,8 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     lock = None
     try:
         store = SweepStore.open(out, spec) if resuming else SweepStore.create(out, spec)
-        lock = _lock(out)  # one sweep at a time writes a store (it also removes stale temp files)
+        lock = _lock(out)  # one sweep at a time writes a store
+        store.clean()  # temporary files of an interrupted writer: no writer runs now
         done = store.done_chunks()
         todo = [c.index for c in store.chunks if c.index not in done]
         if on_start is not None:

@@ -172,12 +172,19 @@ class SweepSpec:
 
     def chunks(self) -> list[Chunk]:
         """Contiguous chunks covering runs 0..n_runs, each of one (scenario, Ts) and at most chunk_size runs."""
+        cached = self.__dict__.get("_chunk_cache")  # a frozen spec: its chunks are built once
+        if cached is None:
+            cached = self._chunk_list()
+            object.__setattr__(self, "_chunk_cache", cached)
+        return list(cached)
+
+    def _chunk_list(self) -> tuple[Chunk, ...]:
         *_, block = self._layout
         out: list[Chunk] = []
         for b, (sc, Ts) in enumerate(itertools.product(self._scenarios, self._Ts)):
             for lo in range(b * block, (b + 1) * block, self.chunk_size):
                 out.append(Chunk(len(out), lo, min(lo + self.chunk_size, (b + 1) * block), sc, Ts))
-        return out
+        return tuple(out)
 
     def rows(self, start: int, stop: int) -> dict[str, np.ndarray]:
         """Columns of the runs with ids in [start, stop), decoded from the ids alone.

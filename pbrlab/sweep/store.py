@@ -17,22 +17,19 @@ are removed when the store is opened.
 from __future__ import annotations
 
 import json
-import os
-import secrets
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..io import MARKER
+from ..io import MARKER, TMP_PREFIX, replace_atomically
 from .spec import Chunk, SweepSpec
 
 SCHEMA_VERSION = 1
 """Version of the chunk files' layout; a store written with another version is not resumed."""
 MANIFEST = "manifest.json"
 CHUNKS = "chunks"
-_TMP_PREFIX = ".tmp-"
 
 
 def _version() -> str:
@@ -44,35 +41,6 @@ def _version() -> str:
 def chunk_name(index: int) -> str:
     """File name of chunk ``index``: ``chunk-000042.parquet``."""
     return f"chunk-{index:06d}.parquet"
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # not supported everywhere (e.g. Windows); the rename is still atomic
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _replace_atomically(folder: Path, name: str, write) -> Path:
-    """Call ``write(tmp_path)``, flush it to disk, rename it to ``folder/name``; return that path."""
-    tmp = str(folder / f"{_TMP_PREFIX}{name}.{os.getpid()}.{secrets.token_hex(4)}")
-    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # mode as umask allows, unlike mkstemp
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, folder / name)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    _fsync_dir(folder)
-    return folder / name
 
 
 def manifest_of(spec: SweepSpec) -> dict:
@@ -127,7 +95,7 @@ class SweepStore:
             raise ValueError(f"output directory {str(root)!r} is not empty")
         root.mkdir(parents=True, exist_ok=True)
         text = json.dumps(manifest_of(spec), indent=2) + "\n"
-        _replace_atomically(root, MANIFEST, lambda p: Path(p).write_text(text))
+        replace_atomically(root / MANIFEST, lambda p: Path(p).write_text(text))
         (root / CHUNKS).mkdir(exist_ok=True)
         (root / MARKER).write_text("written by pbrlab sweep\n")
         return cls(root, spec)
@@ -147,8 +115,8 @@ class SweepStore:
         return self.folder / chunk_name(index)
 
     def clean(self) -> None:
-        """Remove temporary files left by an interrupted write."""
-        for p in self.folder.glob(f"{_TMP_PREFIX}*"):
+        """Remove temporary files left by an interrupted write (only while holding the store's lock)."""
+        for p in self.folder.glob(f"{TMP_PREFIX}*"):
             try:
                 p.unlink()
             except FileNotFoundError:
@@ -170,8 +138,7 @@ class SweepStore:
         return bool(np.array_equal(run, np.arange(chunk.start, chunk.stop)))
 
     def done_chunks(self) -> set[int]:
-        """Indices of the chunks whose files are complete and valid (temporary leftovers are removed)."""
-        self.clean()
+        """Indices of the chunks whose files are complete and valid."""
         return {c.index for c in self.chunks if self.is_done(c.index)}
 
     def write_chunk(self, index: int, table: pa.Table) -> Path:
@@ -183,7 +150,7 @@ class SweepStore:
         if not np.array_equal(run, np.arange(chunk.start, chunk.stop)):
             raise ValueError(f"chunk {index}: the table's runs are not {chunk.start}..{chunk.stop - 1}")
         table = table.replace_schema_metadata({"pbrlab.digest": self.spec.digest, "pbrlab.chunk": str(index)})
-        return _replace_atomically(self.folder, chunk_name(index),
+        return replace_atomically(self.folder / chunk_name(index),
                                    lambda p: pq.write_table(table, p, compression="zstd"))
 
 

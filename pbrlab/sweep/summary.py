@@ -15,15 +15,15 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import re
-import secrets
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+
+from ..io import replace_atomically, to_jsonable
 
 STATS = ("n", "offset_pct_mean", "offset_pct_std", "offset_pct_min", "offset_pct_max", "offset_pct_p5",
          "offset_pct_p95", "abs_offset_pct_mean", "abs_offset_pct_median", "abs_offset_pct_max", "IAE_mean",
@@ -305,19 +305,6 @@ def with_unit(name: str) -> str:
 # ----------------------------------------------------------------------------------------- writing
 
 
-def _write_atomically(path: Path, data: str | bytes) -> None:
-    """Write ``path`` through a temporary file in its folder and ``os.replace``: never half-written."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.part")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def cell_axes(table: pa.Table, axes: Sequence[str]) -> list[str]:
     """The swept axes that vary within some label (tunings already spelled in the labels are left out)."""
     if table.num_rows == 0:
@@ -397,24 +384,15 @@ def write_summary(table: pa.Table, spec: Any, out: str | Path, *, offset_tol_pct
                "offset_tol_pct": float(offset_tol_pct), "units": units, "per_label": _columns(per_label),
                "cells": _columns(cells) if show_cells else None,
                "marginals": {a: _columns(s) for a, s in marginals.items()}, "figures": rel}
-    _write_atomically(out / "summary.json", json.dumps(_jsonable(summary), indent=1, allow_nan=False) + "\n")
+    text = json.dumps(to_jsonable(summary), indent=1, allow_nan=False) + "\n"
+    replace_atomically(out / "summary.json", lambda p: Path(p).write_text(text))
     md = _markdown(summary, per_label, cells if show_cells else None, marginals, axes, offset_tol_pct)
-    _write_atomically(out / "summary.md", md)
+    replace_atomically(out / "summary.md", lambda p: Path(p).write_text(md))
     return out / "summary.md"
 
 
 def _columns(stats: Mapping[str, np.ndarray]) -> dict[str, list]:
     return {k: np.asarray(v).tolist() for k, v in stats.items()}
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _markdown(summary: dict, per_label: dict, cells: dict | None, marginals: dict, axes: list[str],

@@ -277,7 +277,6 @@ def test_errors_are_one_line(path: tuple, value, match: str) -> None:
 
 @pytest.mark.parametrize(("entry", "match"), [
     ({"kind": "model-free", "tau": 0.15}, r"#3 tau: tau must be a whole number >= 2 of sampling periods Ts = 0.1 h"),
-    ({"kind": "model-free", "tau": 150.0}, r"#3 tau: tau / Ts = 1500 samples at Ts = 0.1 h; the batch engine's iP"),
     ({"kind": "model-free", "tau": 0.1}, r"whole number >= 2 .* got tau = 0.1 h"),
     ({"kind": "model-free", "a": 0.0}, r"#3 a: a must be finite and != 0"),
     ({"kind": "model-free", "Kp": -5.0}, r"#3 Kp: Kp must be > 0 h\^-1, got -5.0"),
@@ -359,3 +358,15 @@ def test_every_combination_exactly_once(grid: dict, n_seeds: int, samples: int, 
         assert len(set(rows["plant.K_R"].tolist())) == samples
     stitched = {k: np.concatenate([spec.rows(c.start, c.stop)[k] for c in spec.chunks()]) for k in rows}
     assert_same_rows(stitched, rows)
+
+
+def test_tau_follows_the_engine_window_rule() -> None:
+    # The engine caps an iP window at the run (a longer one never evicts a sample), then allows
+    # WINDOW_TABLE_MAX samples: a 150 h tau is fine on 500 intervals, 15 h is too long at Ts = 0.01 h.
+    data = base()
+    data["controller"].append({"kind": "model-free", "tau": 150.0})
+    assert parse_spec(data).n_runs == 18
+    data["sweep"]["Ts"] = 0.01
+    data["controller"][-1]["tau"] = 15.0
+    with pytest.raises(SpecError, match=r"#3 tau: tau / Ts = 1500 samples at Ts = 0.01 h; the batch engine"):
+        parse_spec(data)
