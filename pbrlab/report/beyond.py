@@ -157,7 +157,8 @@ def beyond_section(doc: Document, b: Beyond) -> None:
     off = 12.0 * np.sum(dt[day & (ref.D <= 1e-12)]) / np.sum(dt[day])  # pump-off hours per 12 h day
     doc.para(f"Following X*(q0(t)) instead of holding 0.175: {gains}. The attainable reference is close to a "
              f"daily batch: the pump is off for {off:.1f} h of each 12 h day while the culture grows as fast as it "
-             f"can (X peaks at {ref.X.max():.3f} kg/m3, the noon optimum is {ref.target.max():.3f}), and X is "
-             f"diluted back at dusk to the night optimum {ref.target.min():.3f} kg/m3, which it then holds. "
+             f"can (X peaks at {ref.X.max():.3f} kg/m3, the noon optimum is {ref.target.max():.3f}); in the late "
+             "afternoon the falling optimum meets it, and the pump follows X* down to the night optimum "
+             f"{ref.target.min():.3f} kg/m3, which the culture then holds. "
              "This is the best *following* of the static map, not the dynamic optimum of productivity (an "
              "optimal-control problem over the day, which pbrlab does not solve).")
