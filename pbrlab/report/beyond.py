@@ -29,6 +29,7 @@ class Beyond:
 
     region: dict
     noise_table: list[list[str]]
+    bias_table: list[list[str]]
     followed: FollowedStudy
     figures: dict[str, str]
     runs: int
@@ -53,7 +54,8 @@ def run_beyond(root: Path, say: Callable[[str], None] | None = None) -> Beyond:
     for rel in figs.values():
         if not (root / rel).is_file():
             raise RuntimeError(f"expected figure {rel} was not drawn")
-    return Beyond(region=region, noise_table=_noise_table(region), followed=followed, figures=figs,
+    return Beyond(region=region, noise_table=_noise_table(region), bias_table=_bias_table(res.table),
+                  followed=followed, figures=figs,
                   runs=spec.n_runs, seconds=time.perf_counter() - t0)
 
 
@@ -67,6 +69,22 @@ def _noise_table(region: dict) -> list[list[str]]:
             n = d["n"][j]
             row += [f"{100 * np.sum(d['success'][j] * n) / np.sum(n):.0f}",
                     f"{np.sum(d['pump_movement'][j] * n) / np.sum(n):.1f}"]
+        rows.append(row)
+    return rows
+
+
+def _bias_table(table) -> list[list[str]]:
+    """Per controller and noise level (0, 1, 3, 5 %): mean and sd of the offset [%], time D sits on a bound [h]."""
+    label = np.asarray(table.column("label").to_pylist())
+    noise = table.column("noise").to_numpy()
+    offset = table.column("offset_pct").to_numpy()
+    at_bound = table.column("time_at_bound").to_numpy()
+    rows = []
+    for kind in KINDS:
+        row = [kind]
+        for s in (0.0, 0.01, 0.03, 0.05):
+            m = (label == kind) & np.isclose(noise, s)
+            row.append(f"{np.mean(offset[m]):+.2f} ± {np.std(offset[m]):.2f} / {np.mean(at_bound[m]):.0f} h")
         rows.append(row)
     return rows
 
@@ -127,6 +145,11 @@ def beyond_section(doc: Document, b: Beyond) -> None:
         "higher noise D keeps hitting its bounds and the clipping biases X (see the offset figure).",
         f"PI: independent of mu0; every run succeeds up to {_pct(_max_noise(r, 'pi'))} % noise.",
     ])
+    doc.para("Offset [%] as mean ± sd over mu0 and seeds, and the time D spends on a bound (of 50 h, the "
+             "initial batch phase included), by noise level. Offsets drift low as noise grows, and they drift "
+             "further the more time D spends on a bound. One reading of this: D cannot go below 0, so noise "
+             "that is clipped there raises the mean dilution.")
+    doc.table(["controller", "no noise", "1 %", "3 %", "5 %"], b.bias_table)
     doc.image(b.figures["distribution"], "distribution of the offsets, all cells")
 
     f = b.followed
