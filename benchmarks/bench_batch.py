@@ -150,11 +150,11 @@ def time_baseline(fn: Callable[[str, int, float], Array | None], n_runs: int) ->
 
 
 # -- engine ------------------------------------------------------------------------------------------------------
-def engine_call(n_runs: int, record: bool):
-    """One ``simulate_batch`` call on ``run_set(n_runs)``."""
+def engine_call(n_runs: int, record: bool, start: int = 0):
+    """One ``simulate_batch`` call on ``run_set(n_runs, start)``."""
     from pbrlab.batch import simulate_batch
 
-    return simulate_batch(run_set(n_runs), SCENARIO, TS, record=record)
+    return simulate_batch(run_set(n_runs, start), SCENARIO, TS, record=record)
 
 
 def best_of(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
@@ -201,13 +201,9 @@ def child(n_runs: int, chunk: int) -> dict:
     rss_base = peak_rss_mib()
     iae = np.empty(n_runs)
     t0 = time.perf_counter()
-    from pbrlab.batch import simulate_batch
-
     for start in range(0, n_runs, chunk):
         m = min(chunk, n_runs - start)
-        res = simulate_batch(run_set(m, start), SCENARIO, TS, record=False)
-        key = "IAE" if "IAE" in res.metrics else next(iter(res.metrics))
-        iae[start:start + m] = np.asarray(res.metrics[key], dtype=float).reshape(m, -1)[:, 0]
+        iae[start:start + m] = engine_call(m, record=False, start=start).metrics["IAE"]
     wall = time.perf_counter() - t0
     return {"runs": n_runs, "chunk": chunk, "wall_s": wall, "compile_s": t_compile, "rss_base_mib": rss_base,
             "rss_peak_mib": peak_rss_mib(), "mean_metric": float(np.nanmean(iae))}

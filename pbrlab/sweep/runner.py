@@ -213,13 +213,6 @@ def _dask(client, spec_dict: dict, todo: list[int], digest: str) -> Iterator[tup
         client.cancel([f for f in futures if not f.done()])
 
 
-def _write_summary(table: pa.Table, spec: SweepSpec, out: Path) -> None:
-    """summary.md, summary.json and the figures (:func:`pbrlab.sweep.summary.write_summary`)."""
-    from .summary import write_summary
-
-    write_summary(table, spec, out)
-
-
 def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1, dask_address: str | None = None,
               resume: bool = False, progress: bool = True,
               on_start: Callable[[int, int], None] | None = None) -> SweepResult:
@@ -274,7 +267,9 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
         if lock is not None:
             lock.close()
     table = load_results(out)
-    _write_summary(table, spec, out)
+    from .summary import write_summary  # summary.md, summary.json and the figures
+
+    write_summary(table, spec, out)
     runs = sum(store.chunks[i].stop - store.chunks[i].start for i in computed)
     return SweepResult(table, out, computed, runs, time.perf_counter() - t0)
 
