@@ -33,6 +33,7 @@ import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,6 +58,7 @@ class StepProfile:
 
     values: tuple[float, ...]
     times: tuple[float, ...] = ()
+    piecewise_constant: ClassVar[bool] = True  # constant on every sample interval (pbrlab.sampling)
 
     def __post_init__(self) -> None:
         if len(self.values) != len(self.times) + 1:

@@ -41,7 +41,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .control.base import Bounds, Controller, Sample, check_positive
 from .models import GrowthModel, TakacheModel
-from .scenarios import Scenario, StepProfile
+from .sampling import sampling_grid
+from .scenarios import Scenario
 
 Array = NDArray[np.float64]
 
@@ -153,24 +154,8 @@ def _per_run(value, n: int, name: str) -> list:
 
 
 def _sampling_grid(scenario: Scenario, Ts: float, n_sub: int | None) -> tuple[int, int]:
-    """Number of sample intervals and of RK4 substeps; ValueError on a grid that does not fit."""
-    steps = scenario.duration / Ts
-    if steps > MAX_SAMPLES:
-        raise ValueError(f"horizon / Ts = {steps:.3g} samples; at most {MAX_SAMPLES} (raise Ts)")
-    n = round(steps)
-    if n < 1 or abs(n * Ts - scenario.duration) > 1e-9 * scenario.duration:
-        raise ValueError(f"the horizon {scenario.duration:g} h must be a whole number of Ts = {Ts:g} h")
-    for tb in scenario.breakpoints():
-        if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
-            raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
-    if n_sub is None:
-        h_max = H_MAX_STEP if isinstance(scenario.light, StepProfile) else H_MAX
-        n_sub = max(1, math.ceil(Ts / h_max - 1e-9))
-    if int(n_sub) != n_sub or n_sub < 1:
-        raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
-    if not (math.isfinite(scenario.X0) and scenario.X0 > 0):
-        raise ValueError(f"X0 must be finite and > 0 kg m^-3, got {scenario.X0!r}")
-    return n, int(n_sub)
+    g = sampling_grid(scenario, Ts, n_sub)
+    return g.n, g.n_sub
 
 
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,

@@ -4,6 +4,7 @@ from typing import Protocol
 
 from numpy.typing import ArrayLike, NDArray
 
+from .domain import Q0_MAX, X_MAX
 from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
 from .simplified import SimplifiedModel
 from .takache import TakacheModel
@@ -20,4 +21,4 @@ class GrowthModel(Protocol):
 
 
 __all__ = ["GrowthModel", "PlantParams", "SimplifiedModel", "SimplifiedParams", "TakacheModel",
-           "SECONDS_PER_HOUR"]
+           "SECONDS_PER_HOUR", "Q0_MAX", "X_MAX"]

@@ -4,6 +4,11 @@ A variant is made with :func:`dataclasses.replace`, which re-runs the checks::
 
     >>> import dataclasses
     >>> p = dataclasses.replace(PlantParams(), K=100.0)
+    >>> p.K
+    100.0
+
+The unit of each field is in its metadata (``dataclasses.fields(PlantParams)[0].metadata["unit"]``
+is ``"m"``).
 
 Every field is checked in ``__post_init__``: a non-finite or non-physical value
 raises :class:`ValueError` naming the field and what is allowed.
@@ -20,7 +25,7 @@ converted to hours once, with :data:`SECONDS_PER_HOUR`, when r_X is formed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 SECONDS_PER_HOUR = 3600.0
 """The one unit conversion of the plant model: J_O2 [mol kg^-1 s^-1] -> per hour."""
@@ -89,21 +94,21 @@ class PlantParams:
         Maximum energetic yield [-]. Table 1: 0.8.
     """
 
-    L: float = 0.05
-    b: float = 0.08
-    Ea_intercept: float = 337.0
-    Ea_slope: float = -28.0
-    Es_intercept: float = 708.0
-    Es_slope: float = 28.9
-    q0_fit_min: float = 100.0
-    q0_fit_max: float = 1000.0
-    K: float = 120.0
-    K_R: float = 6.0
-    Phi: float = 1.12e-7
-    J_resp: float = 3.19e-4
-    nu_O2X: float = 1.183
-    M_x: float = 0.024
-    rho_m: float = 0.8
+    L: float = field(default=0.05, metadata={"unit": "m"})
+    b: float = field(default=0.08, metadata={"unit": "-"})
+    Ea_intercept: float = field(default=337.0, metadata={"unit": "m^2 kg^-1"})
+    Ea_slope: float = field(default=-28.0, metadata={"unit": "m^2 kg^-1"})
+    Es_intercept: float = field(default=708.0, metadata={"unit": "m^2 kg^-1"})
+    Es_slope: float = field(default=28.9, metadata={"unit": "m^2 kg^-1"})
+    q0_fit_min: float = field(default=100.0, metadata={"unit": "µmol m^-2 s^-1"})
+    q0_fit_max: float = field(default=1000.0, metadata={"unit": "µmol m^-2 s^-1"})
+    K: float = field(default=120.0, metadata={"unit": "µmol m^-2 s^-1"})
+    K_R: float = field(default=6.0, metadata={"unit": "µmol m^-2 s^-1"})
+    Phi: float = field(default=1.12e-7, metadata={"unit": "mol µmol^-1"})
+    J_resp: float = field(default=3.19e-4, metadata={"unit": "mol kg^-1 s^-1"})
+    nu_O2X: float = field(default=1.183, metadata={"unit": "-"})
+    M_x: float = field(default=0.024, metadata={"unit": "kg C-mol^-1"})
+    rho_m: float = field(default=0.8, metadata={"unit": "-"})
 
     def __post_init__(self) -> None:
         for name in ("L", "K", "K_R", "Phi", "nu_O2X", "M_x", "q0_fit_min"):
@@ -148,13 +153,13 @@ class SimplifiedParams:
         Reactor depth [m]; the same 0.05 as Table 1.
     """
 
-    mu0: float = 0.14
-    mu_r: float = 0.013
-    alpha_hat: float = 0.71
-    Ea_hat: float = 151.0
-    K_I: float = 120.0
-    K_II: float = 500.0
-    L: float = 0.05
+    mu0: float = field(default=0.14, metadata={"unit": "h^-1"})
+    mu_r: float = field(default=0.013, metadata={"unit": "h^-1"})
+    alpha_hat: float = field(default=0.71, metadata={"unit": "-"})
+    Ea_hat: float = field(default=151.0, metadata={"unit": "m^2 kg^-1"})
+    K_I: float = field(default=120.0, metadata={"unit": "µmol m^-2 s^-1"})
+    K_II: float = field(default=500.0, metadata={"unit": "µmol m^-2 s^-1"})
+    L: float = field(default=0.05, metadata={"unit": "m"})
 
     def __post_init__(self) -> None:
         _check(self, "mu0", low=0.0)

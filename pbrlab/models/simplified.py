@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import light
-from ._state import as_state
+from .domain import as_state
 from .params import SimplifiedParams
 
 Array = NDArray[np.float64]

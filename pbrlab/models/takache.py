@@ -45,7 +45,7 @@ from scipy import integrate
 from scipy.special import exprel
 
 from . import light
-from ._state import as_state
+from .domain import as_state
 from .params import SECONDS_PER_HOUR, PlantParams
 
 Array = NDArray[np.float64]

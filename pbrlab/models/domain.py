@@ -1,4 +1,4 @@
-"""Argument checks shared by the growth models (arrays of X and q0)."""
+"""The growth models' domain: the largest X and q0 accepted, and the one check of (X, q0) arrays."""
 
 from __future__ import annotations
 
