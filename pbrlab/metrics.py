@@ -22,20 +22,251 @@ noisy measurement, with the error e = X - y_ref:
 A phase owns the sample intervals that start in [t_start, t_end); a reference step at
 a sampling instant belongs to the phase it starts. The run's integrals, pump movement
 and harvest are the sums of its phases'.
+
+One accumulator
+---------------
+The figures are formed by one compiled accumulator (:func:`acc_sample`,
+:func:`acc_interval`, :func:`phase_figures`) driven sample by sample along a
+:class:`Plan` of the phases: the batch engine drives it on the fly inside its time loop,
+:func:`run_metrics` drives it over a stored trajectory (:func:`accumulate`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
+import numba as nb
 import numpy as np
+from numpy.typing import NDArray
 
-from .simulate import Trajectory
+from .trajectory import Trajectory
 
 BAND = 0.02
-STEP = 0.10  # a phase "starts with a step" when |e(start)| exceeds this fraction of y_ref
+"""Reach / settling band, a fraction of y_ref."""
+STEP = 0.10
+"""A phase "starts with a step" when |e(start)| exceeds this fraction of y_ref (overshoot defined)."""
 LAST_HOURS = 5.0
+"""Length of the window of the offset at the end of a phase [h]."""
+WASHOUT_X = 0.01
+"""X below which a culture counts as washed out [kg m^-3]."""
+AT_BOUND_TOL = 1e-12
+"""|D - bound| below which D counts as on a bound [h^-1]."""
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+# accumulator slots of one phase
+(A_IAE, A_ISE, A_HARV, A_TV, A_BOUND, A_OFF, A_OFFP, A_NTAIL, A_RZERO, A_REACH, A_LASTOUT, A_E0, A_R0, A_OVER,
+ A_XMIN) = range(15)
+NACC = 15
+# figures of one phase, in the order of PhaseMetrics after (start, end, y_ref)
+(F_IAE, F_ISE, F_OFFSET, F_OFFSET_PCT, F_REACH, F_SETTLE, F_OVERSHOOT, F_TV, F_BOUND, F_HARV, F_PROD, F_WASHOUT,
+ F_XMIN) = range(13)
+NFIG = 13
+# run-level slots
+R_XMIN, R_BATCH, R_ACTIVE, R_XFINAL = range(4)
+NRUN = 4
+
+
+@nb.njit(**_JIT)
+def acc_start(A, x, r):
+    """Open a phase at its first sample: X [kg m^-3], reference r [kg m^-3]."""
+    A[:] = 0.0
+    A[A_REACH] = math.nan
+    A[A_LASTOUT] = -1.0
+    A[A_E0] = x - r
+    A[A_R0] = r
+    A[A_OVER] = -math.inf
+    A[A_XMIN] = math.inf
+
+
+@nb.njit(**_JIT)
+def acc_sample(A, k, t_k, x, r, D, D_prev, jump, tail):
+    """An event sample k at t_k [h] of the phase; ``jump``: count |D - D_prev|; ``tail``: in the offset window."""
+    A[A_XMIN] = min(A[A_XMIN], x)
+    e = x - r
+    if jump:
+        A[A_TV] += abs(D - D_prev)
+    if tail:
+        A[A_OFF] += e
+        A[A_OFFP] += e / r
+        A[A_NTAIL] += 1.0
+        if r == 0.0:
+            A[A_RZERO] = 1.0
+    if abs(e) <= BAND * abs(r):
+        if math.isnan(A[A_REACH]):
+            A[A_REACH] = t_k
+    else:
+        A[A_LASTOUT] = k
+    A[A_OVER] = max(A[A_OVER], -math.copysign(1.0, A[A_E0]) * e)
+
+
+@nb.njit(**_JIT)
+def acc_interval(A, dt, x0, r0, x1, r1, D, D_min, D_max):
+    """One sample interval of the phase: X and reference at both ends, D held [h^-1], length dt [h]."""
+    ea, eb = x0 - r0, x1 - r1
+    A[A_IAE] += 0.5 * (abs(ea) + abs(eb)) * dt
+    A[A_ISE] += 0.5 * (ea * ea + eb * eb) * dt
+    A[A_HARV] += D * 0.5 * (x0 + x1) * dt
+    if abs(D - D_min) < AT_BOUND_TOL or abs(D - D_max) < AT_BOUND_TOL:
+        A[A_BOUND] += 1.0
+
+
+@nb.njit(**_JIT)
+def acc_run(R, k, t_k, x, D, D_min):
+    """Run-level figures at sample k: least X, the end of the initial stretch at D_min (batch time), last X."""
+    if k == 0:
+        R[R_XMIN] = x
+        R[R_ACTIVE] = 0.0
+        R[R_BATCH] = math.nan
+    R[R_XMIN] = min(R[R_XMIN], x)
+    R[R_XFINAL] = x
+    if R[R_ACTIVE] == 0.0 and abs(D - D_min) > AT_BOUND_TOL:
+        R[R_ACTIVE] = 1.0
+        R[R_BATCH] = t_k
+
+
+@nb.njit(**_JIT)
+def phase_figures(A, t, last_event, start, end, Ts, washout_x, out):
+    """The figures of a closed phase into ``out`` (NFIG), F_* order."""
+    n = A[A_NTAIL]
+    out[F_IAE], out[F_ISE] = A[A_IAE], A[A_ISE]
+    out[F_OFFSET] = A[A_OFF] / n if n > 0 else math.nan
+    out[F_OFFSET_PCT] = 100.0 * A[A_OFFP] / n if (n > 0 and A[A_RZERO] == 0.0) else math.nan
+    out[F_REACH] = A[A_REACH] - start
+    lo = int(A[A_LASTOUT])
+    out[F_SETTLE] = math.nan if lo == last_event else (0.0 if lo < 0 else t[lo + 1] - start)
+    e0 = A[A_E0]
+    out[F_OVERSHOOT] = 100.0 * max(0.0, A[A_OVER]) / abs(e0) if abs(e0) > STEP * abs(A[A_R0]) else math.nan
+    out[F_TV], out[F_BOUND], out[F_HARV] = A[A_TV], A[A_BOUND] * Ts, A[A_HARV]
+    out[F_PROD] = A[A_HARV] / (end - start)
+    out[F_WASHOUT] = 1.0 if A[A_XMIN] < washout_x else 0.0
+    out[F_XMIN] = A[A_XMIN]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Where each sample of a run stands in its phases: what the accumulator needs, built once per grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    r : ndarray, shape (n+1,)
+        Reference at each sample as its phase sees it [kg m^-3].
+    r_next : ndarray, shape (n,)
+        Reference the end of interval k is measured against (its phase's own) [kg m^-3].
+    phase : ndarray of int, shape (n+1,)
+        Phase of each event sample (-1: none).
+    first : ndarray of bool, shape (n+1,)
+        First sample of its phase.
+    closes : ndarray of int, shape (n+1,)
+        Phase whose end point this sample is, besides its own (-1: none).
+    jump, tail : ndarray of bool, shape (n+1,)
+        Count the pump's jump into this sample; sample in its phase's offset window.
+    bounds : ndarray, shape (P, 4)
+        Per phase: start [h], end [h], index of its last event sample, index of its end sample.
+    """
+
+    t: NDArray[np.float64]
+    r: NDArray[np.float64]
+    r_next: NDArray[np.float64]
+    phase: NDArray[np.int64]
+    first: NDArray[np.bool_]
+    closes: NDArray[np.int64]
+    jump: NDArray[np.bool_]
+    tail: NDArray[np.bool_]
+    bounds: NDArray[np.float64]
+
+    @property
+    def n_phases(self) -> int:
+        """Number of phases P."""
+        return int(self.bounds.shape[0])
+
+
+def make_plan(t: NDArray, y_ref: NDArray, phases: Sequence[tuple[float, float]]) -> Plan:
+    """The :class:`Plan` of phases [(start, end)] [h] on samples t [h] with reference y_ref [kg m^-3].
+
+    Phases must be ordered and must not overlap (they may leave gaps); the reference is taken as
+    continuous inside a phase, so a phase whose end is a step keeps the value before it.
+    """
+    t = np.asarray(t, dtype=float)
+    y_ref = np.asarray(y_ref, dtype=float)
+    n = t.size - 1
+    tol = 1e-9 * (t[1] - t[0]) if n else 0.0
+    r, r_next = y_ref.copy(), np.empty(max(n, 0))
+    r_next[:] = y_ref[1:]
+    phase = np.full(n + 1, -1, np.int64)
+    closes = np.full(n + 1, -1, np.int64)
+    first = np.zeros(n + 1, np.bool_)
+    jump = np.zeros(n + 1, np.bool_)
+    tail = np.zeros(n + 1, np.bool_)
+    bounds = np.empty((len(phases), 4))
+    prev_end = 0
+    for p, (start, end) in enumerate(phases):
+        if not end > start:
+            raise ValueError(f"phase {p}: need end > start [h], got ({start!r}, {end!r})")
+        i0 = int(np.searchsorted(t, start - tol))
+        i1 = min(int(np.searchsorted(t, end - tol)), n)
+        if i0 < prev_end or i0 >= i1:
+            raise ValueError(f"phase {p} ({start:g}, {end:g}) h overlaps another or holds no sample interval")
+        prev_end = i1
+        last = i1 == n
+        r_end = y_ref[i1] if last else y_ref[i1 - 1]
+        r_next[i1 - 1] = r_end
+        stop = i1 + 1 if last else i1
+        phase[i0:stop] = p
+        first[i0] = True
+        if not last:
+            closes[i1] = p
+        k = np.arange(i0, stop)
+        jump[i0:stop] = (k >= 1) & (k < i1)
+        tail[i0:i1] = t[i0:i1] >= end - LAST_HOURS - tol
+        bounds[p] = (start, end, stop - 1, i1)
+    return Plan(t, r, r_next, phase, first, closes, jump, tail, bounds)
+
+
+@nb.njit(**_JIT)
+def plan_sample(A, R, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
+    """Feed sample k (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to the accumulators of its phases."""
+    acc_run(R, k, t[k], x, D, D_min)
+    c = closes[k]
+    if c >= 0:
+        A[c, A_XMIN] = min(A[c, A_XMIN], x)
+    p = phase[k]
+    if p >= 0:
+        if first[k]:
+            acc_start(A[p], x, r[k])
+        acc_sample(A[p], k, t[k], x, r[k], D, D_prev, jump[k], tail[k])
+
+
+@nb.njit(**_JIT)
+def plan_interval(A, k, x0, x1, D, t, r, r_next, phase, D_min, D_max):
+    """Feed interval k (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase."""
+    p = phase[k]
+    if p >= 0:
+        acc_interval(A[p], t[k + 1] - t[k], x0, r[k], x1, r_next[k], D, D_min, D_max)
+
+
+@nb.njit(**_JIT)
+def plan_figures(A, R, t, bounds, Ts, washout_x, out):
+    """Close every phase: its figures into out[p] (NFIG)."""
+    for p in range(bounds.shape[0]):
+        phase_figures(A[p], t, int(bounds[p, 2]), bounds[p, 0], bounds[p, 1], Ts, washout_x, out[p])
+
+
+@nb.njit(**_JIT)
+def accumulate(X, D, t, r, r_next, phase, first, closes, jump, tail, bounds, D_min, D_max, washout_x, out, run):
+    """Drive the accumulator over a stored run: X, D (n+1) -> out (P, NFIG), run (NRUN)."""
+    n = t.size - 1
+    A = np.zeros((bounds.shape[0], NACC))
+    for k in range(n + 1):
+        plan_sample(A, run, k, X[k], D[k], D[k - 1] if k > 0 else D[0], t, r, phase, first, closes, jump, tail,
+                    D_min)
+        if k < n:
+            plan_interval(A, k, X[k], X[k + 1], D[k], t, r, r_next, phase, D_min, D_max)
+    plan_figures(A, run, t, bounds, t[1] - t[0], washout_x, out)
 
 
 @dataclass(frozen=True)
@@ -86,75 +317,90 @@ class RunMetrics:
         return d
 
 
-def _trapz(f: np.ndarray, t: np.ndarray) -> float:
-    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+RUN_FIGURES = {
+    "IAE": "kg m^-3 h", "ISE": "kg^2 m^-6 h", "offset": "kg m^-3", "offset_pct": "%",
+    "reach_time": "h", "settling_time": "h", "total_variation_D": "h^-1", "time_at_bound": "h",
+    "harvested": "kg m^-3", "productivity": "kg m^-3 h^-1", "batch_time": "h", "washout": "",
+    "X_min": "kg m^-3", "X_final": "kg m^-3",
+}
+"""Per-run figures of the batch engine and their units. IAE, ISE, pump movement, time at a bound,
+harvest, productivity, batch time and washout are whole-run figures as in :func:`run_metrics`;
+``offset``, ``offset_pct``, ``reach_time`` and ``settling_time`` belong to the last phase."""
 
 
-def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = 0.01) -> PhaseMetrics:
-    """Figures of the phase [start, end] of one run (reference continuous inside it).
+def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT_X) -> dict[str, NDArray]:
+    """The :data:`RUN_FIGURES` of N runs from their phase figures ``out`` (N, P, NFIG) and ``run`` (N, NRUN).
+
+    Whole-run integrals, pump movement and harvest are sums over the phases; t [h] gives the horizon.
+    """
+    s = out.sum(axis=1)
+    harvested = s[:, F_HARV]
+    last = out[:, -1]
+    batch = np.where(np.isnan(run[:, R_BATCH]), t[-1], run[:, R_BATCH])
+    return {"IAE": s[:, F_IAE], "ISE": s[:, F_ISE], "offset": last[:, F_OFFSET], "offset_pct": last[:, F_OFFSET_PCT],
+            "reach_time": last[:, F_REACH], "settling_time": last[:, F_SETTLE], "total_variation_D": s[:, F_TV],
+            "time_at_bound": s[:, F_BOUND], "harvested": harvested, "productivity": harvested / (t[-1] - t[0]),
+            "batch_time": batch, "washout": run[:, R_XMIN] < washout_x, "X_min": run[:, R_XMIN],
+            "X_final": run[:, R_XFINAL]}
+
+
+def _figures(tr: Trajectory, phases: Sequence[tuple[float, float]],
+             washout_threshold: float) -> tuple[NDArray, NDArray, Plan]:
+    plan = make_plan(tr.t, tr.y_ref, phases)
+    out = np.empty((plan.n_phases, NFIG))
+    run = np.empty(NRUN)
+    D_min, D_max = float(tr.settings.get("D_min", 0.0)), float(tr.settings.get("D_max", 0.5))
+    accumulate(np.ascontiguousarray(tr.X, dtype=float), np.ascontiguousarray(tr.D, dtype=float), plan.t, plan.r,
+               plan.r_next, plan.phase, plan.first, plan.closes, plan.jump, plan.tail, plan.bounds, D_min, D_max,
+               float(washout_threshold), out, run)
+    return out, run, plan
+
+
+def _phase(row: NDArray, start: float, end: float, y_ref: float) -> PhaseMetrics:
+    return PhaseMetrics(
+        start=float(start), end=float(end), y_ref=float(y_ref), IAE=float(row[F_IAE]), ISE=float(row[F_ISE]),
+        offset=float(row[F_OFFSET]), offset_pct=float(row[F_OFFSET_PCT]), reach_time=float(row[F_REACH]),
+        settling_time=float(row[F_SETTLE]), overshoot_pct=float(row[F_OVERSHOOT]),
+        total_variation_D=float(row[F_TV]), time_at_bound=float(row[F_BOUND]), harvested=float(row[F_HARV]),
+        productivity=float(row[F_PROD]), washout=bool(row[F_WASHOUT]))
+
+
+def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = WASHOUT_X) -> PhaseMetrics:
+    """Figures of the phase [start, end] [h] of one run (reference continuous inside it).
 
     The phase owns the sample intervals [t_k, t_k+1) that start in [start, end): its
     integrals run from ``start`` to ``end`` with the phase's own reference (so the phases
     of a run add up to the run), its pump movement includes the jump of D at its start,
     and its event times (reach, settle, overshoot) use the samples start <= t_k < end,
-    plus t = end for the last phase.
+    plus t = end for the last phase. ``washout_threshold`` is in kg m^-3.
     """
-    t, n = tr.t, tr.t.size - 1
-    tol = 1e-9 * tr.Ts
-    i0 = int(np.searchsorted(t, start - tol))
-    i1 = min(int(np.searchsorted(t, end - tol)), n)  # the sample at `end` (or the horizon)
-    ref = float(tr.y_ref[i0])
-    tt, X = t[i0:i1 + 1], tr.X[i0:i1 + 1]
-    # the phase's own reference up to and including its end point: at a step (i1 < n) the
-    # end point keeps the value before the step (the reference is continuous inside a phase)
-    r = np.append(tr.y_ref[i0:i1], tr.y_ref[i1] if i1 == n else tr.y_ref[i1 - 1])
-    e = X - r
-    events = slice(0, len(tt) if i1 == n else len(tt) - 1)
-    inside = np.abs(e[events]) <= BAND * np.abs(r[events])
-    reach = float(tt[np.argmax(inside)] - start) if inside.any() else math.nan
-    outside = np.nonzero(~inside)[0]
-    if not inside[-1]:
-        settle = math.nan
-    else:
-        settle = 0.0 if outside.size == 0 else float(tt[outside[-1] + 1] - start)
-    e0 = float(e[0])
-    overshoot = (100.0 * max(0.0, float(np.max(-math.copysign(1.0, e0) * e[events]))) / abs(e0)
-                 if abs(e0) > STEP * abs(ref) else math.nan)
-    tail = (tt >= end - LAST_HOURS - tol) & (tt < end - tol)  # the last 5 h, [end - 5, end)
-    offset = float(np.mean(e[tail]))
-    offset_pct = 100.0 * float(np.mean(e[tail] / r[tail])) if np.all(r[tail] != 0) else math.nan
-    D = tr.D[i0:i1]  # applied on the phase's intervals
-    jumps = np.abs(np.diff(tr.D[max(i0 - 1, 0):i1]))
-    D_min, D_max = tr.settings.get("D_min", 0.0), tr.settings.get("D_max", 0.5)
-    harvested = float(np.sum(D * 0.5 * (X[1:] + X[:-1]) * np.diff(tt)))
-    return PhaseMetrics(
-        start=float(start), end=float(end), y_ref=ref, IAE=_trapz(np.abs(e), tt), ISE=_trapz(e * e, tt),
-        offset=offset, offset_pct=offset_pct, reach_time=reach,
-        settling_time=settle, overshoot_pct=overshoot, total_variation_D=float(np.sum(jumps)),
-        time_at_bound=float(np.sum((np.abs(D - D_min) < 1e-12) | (np.abs(D - D_max) < 1e-12)) * tr.Ts),
-        harvested=harvested, productivity=harvested / float(end - start),
-        washout=bool(np.min(X) < washout_threshold))
+    out, _, plan = _figures(tr, [(start, end)], washout_threshold)
+    return _phase(out[0], start, end, plan.r[int(np.searchsorted(plan.t, start - 1e-9 * tr.Ts))])
 
 
-def run_metrics(tr: Trajectory, phases: list[tuple[float, float]],
-                washout_threshold: float = 0.01) -> RunMetrics:
+def run_metrics(tr: Trajectory, phases: Sequence[tuple[float, float]],
+                washout_threshold: float = WASHOUT_X) -> RunMetrics:
     """Whole-run and per-phase figures of a trajectory; the run's integrals are sums over phases.
 
     Parameters
     ----------
     tr : Trajectory
-    phases : list of (start, end)
-        Constant-reference phases [h] covering the run, e.g. ``Scenario.phases()``.
+        The run.
+    phases : sequence of (start, end)
+        Constant-reference phases [h], ordered and not overlapping, e.g. ``Scenario.phases()``.
     washout_threshold : float
         X below which the culture counts as washed out [kg m^-3].
+
+    Returns
+    -------
+    RunMetrics
     """
-    ph = tuple(phase_metrics(tr, a, b, washout_threshold=washout_threshold) for a, b in phases)
-    D_min = tr.settings.get("D_min", 0.0)
-    active = np.nonzero(np.abs(tr.D - D_min) > 1e-12)[0]
-    batch = float(tr.t[active[0]]) if active.size else float(tr.t[-1])
-    harvested = sum(p.harvested for p in ph)
+    out, run, plan = _figures(tr, phases, washout_threshold)
+    ph = tuple(_phase(out[p], a, b, plan.r[int(np.searchsorted(plan.t, a - 1e-9 * tr.Ts))])
+               for p, (a, b) in enumerate(phases))
+    w = whole_run(out[None], run[None], plan.t, washout_threshold)
     return RunMetrics(
-        label=tr.label, scenario=tr.scenario, IAE=sum(p.IAE for p in ph), ISE=sum(p.ISE for p in ph),
-        total_variation_D=sum(p.total_variation_D for p in ph), time_at_bound=sum(p.time_at_bound for p in ph),
-        harvested=harvested, productivity=harvested / float(tr.t[-1] - tr.t[0]), batch_time=batch,
-        washout=bool(np.min(tr.X) < washout_threshold), phases=ph)
+        label=tr.label, scenario=tr.scenario, IAE=float(w["IAE"][0]), ISE=float(w["ISE"][0]),
+        total_variation_D=float(w["total_variation_D"][0]), time_at_bound=float(w["time_at_bound"][0]),
+        harvested=float(w["harvested"][0]), productivity=float(w["productivity"][0]),
+        batch_time=float(w["batch_time"][0]), washout=bool(w["washout"][0]), phases=ph)

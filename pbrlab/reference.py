@@ -20,16 +20,17 @@ it is judged against it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
-from .control.base import Bounds, check_positive
+from .control.base import Bounds
 from .models import GrowthModel, TakacheModel
-from .scenarios import Scenario, TabulatedProfile
+from .models.flow import flow
+from .sampling import sampling_grid, stage_light
 from .setpoint import optimal_setpoint
-from .simulate import _rk4_interval, _sampling_grid, stage_light
 
 Array = NDArray[np.float64]
 
@@ -48,16 +49,12 @@ class AttainableReference:
         The attainable trajectory [kg m^-3] (X[0] = the scenario's X0).
     D : ndarray, shape (n,)
         The pump sequence that produces it [h^-1].
-    profile : TabulatedProfile
-        X as a piecewise-linear reference y_ref(t) (its slope is the y_ref' the
-        controllers see).
     """
 
     t: Array
     target: Array
     X: Array
     D: Array
-    profile: TabulatedProfile
 
     @property
     def harvested(self) -> float:
@@ -65,19 +62,19 @@ class AttainableReference:
         return float(np.sum(self.D * 0.5 * (self.X[1:] + self.X[:-1]) * np.diff(self.t)))
 
 
-def attainable_reference(scenario: Scenario, plant: GrowthModel | None = None, Ts: float = 0.1,
+def attainable_reference(case: Any, plant: GrowthModel | None = None, Ts: float = 0.1,
                          bounds: Bounds | None = None, n_sub: int | None = None) -> AttainableReference:
     """The trajectory closest to X*(q0(t)) the culture can follow (see the module docstring).
 
     Parameters
     ----------
-    scenario : Scenario
-        Its light, X0 and horizon are used (its reference is ignored).
-    plant : GrowthModel, optional
+    case : Scenario
+        Its light, X0, horizon and steps are used (any reference is ignored); see :mod:`pbrlab.sampling`.
+    plant : TakacheModel or SimplifiedModel, optional
         Default :class:`~pbrlab.TakacheModel` (Table 1); also gives X*(q0).
     Ts : float
         Sampling period [h].
-    bounds : Bounds
+    bounds : Bounds, optional
         Pump bounds [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
         RK4 substeps per interval (default as :func:`pbrlab.simulate.simulate`).
@@ -87,22 +84,24 @@ def attainable_reference(scenario: Scenario, plant: GrowthModel | None = None, T
     AttainableReference
     """
     plant = plant if plant is not None else TakacheModel()
+    P = getattr(plant, "packed", None)
+    if P is None:
+        raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel (the compiled plant step), "
+                         f"got {type(plant).__name__}")
     bounds = bounds if bounds is not None else Bounds()
-    Ts = check_positive("Ts", Ts, "h")
-    n, n_sub = _sampling_grid(scenario, Ts, n_sub)
-    t = Ts * np.arange(n + 1)
-    target = optimal_setpoint(plant, np.asarray(scenario.light(t), dtype=float), D_min=bounds.D_min,
+    grid = sampling_grid(case, Ts, n_sub)
+    t = grid.t
+    target = optimal_setpoint(plant, np.asarray(case.light(t), dtype=float), D_min=bounds.D_min,
                               D_max=bounds.D_max).X
-    h = Ts / n_sub
-    X = np.empty(n + 1)
-    D = np.empty(n)
-    X[0] = scenario.X0
-    for k in range(n):
-        q = stage_light(scenario, t[k], Ts, n_sub)
-        x0 = np.array([X[k]])
+    X = np.empty(grid.n + 1)
+    D = np.empty(grid.n)
+    X[0] = case.X0
+    stages = stage_light(case.light, t[:-1], grid.Ts, grid.n_sub)
+    for k in range(grid.n):
+        q = stages[k]
 
-        def miss(d: float, q=q, x0=x0, goal=target[k + 1]) -> float:  # X(t_k+1; D) - X*(t_k+1)
-            return float(_rk4_interval(plant, x0, np.array([d]), q, h)[0]) - goal
+        def miss(d: float, q=q, x0=X[k], goal=target[k + 1]) -> float:  # X(t_k+1; D) - X*(t_k+1)
+            return flow(x0, d, q, grid.h, P) - goal
 
         if miss(bounds.D_min) <= 0.0:
             d = bounds.D_min
@@ -111,6 +110,5 @@ def attainable_reference(scenario: Scenario, plant: GrowthModel | None = None, T
         else:
             d = brentq(miss, bounds.D_min, bounds.D_max, xtol=1e-14, rtol=1e-13)
         D[k] = d
-        X[k + 1] = _rk4_interval(plant, x0, np.array([d]), q, h)[0]
-    profile = TabulatedProfile(tuple(float(v) for v in t), tuple(float(v) for v in X))
-    return AttainableReference(t=t, target=target, X=X, D=D, profile=profile)
+        X[k + 1] = flow(X[k], d, q, grid.h, P)
+    return AttainableReference(t=t, target=target, X=X, D=D)

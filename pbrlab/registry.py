@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .control import Bounds, Controller, LinearizingController, ModelFreeController, PIController
+from .control.base import check_nonzero, check_positive
 from .models import PlantParams, SimplifiedModel, SimplifiedParams
 
 
@@ -54,15 +55,7 @@ class Tuning:
 
     def check(self, value: Any) -> float:
         """Return ``value`` as a float; ValueError naming the tuning unless it obeys the rule."""
-        try:
-            v = float(value)
-        except (TypeError, ValueError, OverflowError):
-            v = math.nan
-        ok = math.isfinite(v) and (v > 0 if self.rule == "positive" else v != 0)
-        if not ok:
-            what = "> 0" if self.rule == "positive" else "nonzero"
-            raise ValueError(f"{self.name} must be finite and {what} {self.unit}, got {value!r}")
-        return v
+        return (check_positive if self.rule == "positive" else check_nonzero)(self.name, value, self.unit)
 
 
 TUNINGS: dict[str, Tuning] = {t.name: t for t in (

@@ -25,6 +25,11 @@ Scenarios
     The same light, with y_ref following the productivity-optimal setpoint
     X*(q0(t)) of the plant as closely as the culture can (the fastest growth with
     D = D_min, the fastest dilution with D = D_max); see :mod:`pbrlab.reference`.
+    It depends on the settings of the runs: ``get_scenario("daylight-followed", Ts=...,
+    bounds=..., plant=...)`` builds the reference for that sampling period, those pump
+    bounds and that (nominal) plant; the defaults are Ts = 0.1 h, 0 <= D <= 0.5 and Table 1.
+    A sweep that varies the plant's parameters keeps the reference of the nominal plant: the
+    operator designs the reference with the model they have, not with the true plant.
 """
 
 from __future__ import annotations
@@ -38,7 +43,10 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .control.base import Bounds
 from .models import TakacheModel
+from .reference import attainable_reference
+from .sampling import check_Ts
 from .setpoint import optimal_setpoint
 
 Array = NDArray[np.float64]
@@ -221,32 +229,76 @@ def daylight(profile: DaylightProfile | None = None) -> Scenario:
                     description="day/night cycle (night 100, noon 1000, sun 6-18 h); y_ref 0.175")
 
 
-@functools.cache
-def daylight_followed() -> Scenario:
+@functools.lru_cache(maxsize=16)
+def _followed(Ts: float, bounds: Bounds, plant: TakacheModel) -> Scenario:
+    base = daylight()
+    ref = attainable_reference(base, plant=plant, Ts=Ts, bounds=bounds)
+    profile = TabulatedProfile(tuple(float(v) for v in ref.t), tuple(float(v) for v in ref.X))
+    return Scenario("daylight-followed", 1, base.light, profile, base.X0, base.duration,
+                    description=f"day/night cycle; y_ref follows X*(q0(t)) as fast as {bounds.D_min:g} <= D <= "
+                                f"{bounds.D_max:g} allows (Ts = {Ts:g} h)")
+
+
+def daylight_followed(Ts: float = 0.1, bounds: Bounds | None = None, plant: TakacheModel | None = None) -> Scenario:
     """Case 2 with y_ref following the optimal setpoint X*(q0(t)) as closely as the culture can.
 
-    See :func:`pbrlab.reference.attainable_reference` (plant of Table 1, Ts = 0.1 h,
-    0 <= D <= 0.5); computed once per process.
+    Parameters
+    ----------
+    Ts : float
+        Sampling period [h] the reference is built for.
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    plant : TakacheModel, optional
+        The (nominal) plant whose X* and dynamics the reference follows (default Table 1).
+
+    Returns
+    -------
+    Scenario
+        See :func:`pbrlab.reference.attainable_reference`; built once per process and settings.
     """
-    from .reference import attainable_reference
-
-    base = daylight()
-    ref = attainable_reference(base)
-    return Scenario("daylight-followed", 1, base.light, ref.profile, base.X0, base.duration,
-                    description="day/night cycle; y_ref follows X*(q0(t)) as fast as 0 <= D <= 0.5 allows")
+    return _followed(check_Ts(Ts), bounds if bounds is not None else Bounds(),
+                     plant if plant is not None else TakacheModel())
 
 
-SCENARIOS: dict[str, Callable[[], Scenario]] = {
-    "light-step": light_step,
-    "light-step-model": light_step_model,
-    "daylight": daylight,
+def _fixed(make: Callable[[], Scenario]) -> Callable[..., Scenario]:
+    def build(Ts: float = 0.1, bounds: Bounds | None = None, plant: TakacheModel | None = None) -> Scenario:
+        return make()
+    return build
+
+
+SCENARIOS: dict[str, Callable[..., Scenario]] = {
+    "light-step": _fixed(light_step),
+    "light-step-model": _fixed(light_step_model),
+    "daylight": _fixed(daylight),
     "daylight-followed": daylight_followed,
 }
+"""Named scenarios; each builder takes the run settings Ts [h], bounds and plant (most ignore them)."""
 
 
-def get_scenario(name: str) -> Scenario:
-    """The named scenario; ValueError naming the allowed names otherwise."""
-    try:
-        return SCENARIOS[name]()
-    except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}") from None
+def get_scenario(name: str, *, Ts: float = 0.1, bounds: Bounds | None = None,
+                 plant: TakacheModel | None = None) -> Scenario:
+    """The named scenario, built for the run settings it depends on.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`SCENARIOS`.
+    Ts : float
+        Sampling period [h] (``daylight-followed`` builds its reference for it).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (idem).
+    plant : TakacheModel, optional
+        Nominal plant (idem).
+
+    Returns
+    -------
+    Scenario
+
+    Examples
+    --------
+    >>> get_scenario("light-step").phases()
+    [(0.0, 30.0), (30.0, 50.0)]
+    """
+    if not isinstance(name, str) or name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+    return SCENARIOS[name](Ts=Ts, bounds=bounds, plant=plant)

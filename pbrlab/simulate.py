@@ -9,9 +9,10 @@ integrated with the light a known function of continuous time.
 Accuracy
 --------
 Between samples the plant is integrated with the classical 4th-order Runge-Kutta
-scheme in the log coordinate xi = ln X, on ``n_sub`` equal substeps of each interval
-(default: substeps of at most H_MAX_STEP = 0.1 h under piecewise-constant light, and
-H_MAX = 0.05 h under light that varies within an interval). In xi the balance reads
+scheme in the log coordinate xi = ln X (:func:`pbrlab.models.flow.advance`), on ``n_sub``
+equal substeps of each interval (default, :func:`pbrlab.sampling.sampling_grid`: substeps of
+at most H_MAX_STEP = 0.1 h under piecewise-constant light, and H_MAX = 0.05 h under light
+that varies within an interval). In xi the balance reads
 dxi/dt = mu(X, q0) - D: the held D is a constant term that RK4 integrates exactly, so
 the step error comes from mu(X) alone, whose stiffness |X dmu/dX| is about 0.1 h^-1
 whatever the pump does; X also stays positive by construction. The global error on X
@@ -23,6 +24,15 @@ light or of the reference must fall on sampling instants (checked): the light is
 evaluated on the open sample interval, so such a step is seen exactly, and RK4 never
 straddles a discontinuity.
 
+One engine
+----------
+The built-in controllers (:class:`~pbrlab.control.LinearizingController` on a built-in
+model, :class:`~pbrlab.control.ModelFreeController`, :class:`~pbrlab.control.PIController`)
+run in the compiled loop of :mod:`pbrlab.loop`, as a batch of one (or of N for
+:func:`simulate_many`): the very code of :func:`pbrlab.batch.simulate_batch`. Any other
+controller (a user's own) is stepped from Python, while the plant advances with the same
+compiled step; the two paths give identical trajectories.
+
 Randomness
 ----------
 Run i draws its whole noise sequence up front, ``numpy.random.default_rng(seed_i)
@@ -33,116 +43,23 @@ beside it, and the same seed gives identical arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from .control.base import Bounds, Controller, Sample, check_positive
-from .models import GrowthModel, TakacheModel
-from .sampling import sampling_grid
+from . import loop
+from .control import Bounds, Controller, LinearizingController, ModelFreeController, PIController, Sample
+from .control.base import clip
+from .metrics import NFIG, NRUN, WASHOUT_X, make_plan
+from .models import GrowthModel, SimplifiedModel, TakacheModel
+from .models.flow import advance
+from .registry import check_noise, check_seed
+from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
+from .trajectory import UNITS, Trajectory
 
-Array = NDArray[np.float64]
-
-H_MAX = 0.05
-"""Largest RK4 substep [h] when ``n_sub`` is not given and the light varies in time."""
-H_MAX_STEP = 0.1
-"""Largest RK4 substep [h] when ``n_sub`` is not given and the light is piecewise constant."""
-MAX_SAMPLES = 1_000_000
-"""Most sampling instants one run may have (horizon / Ts)."""
-
-UNITS = {"t": "h", "q0": "umol m^-2 s^-1", "X": "kg m^-3", "y": "kg m^-3", "y_ref": "kg m^-3",
-         "D": "h^-1", "F_est": "kg m^-3 h^-1"}
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """One closed-loop run. Arrays have one entry per sampling instant t_k = k Ts, k = 0..n.
-
-    Attributes
-    ----------
-    t : ndarray
-        Time [h].
-    q0 : ndarray
-        Incident light at t_k [µmol m^-2 s^-1].
-    X : ndarray
-        True biomass concentration [kg m^-3].
-    y : ndarray
-        Measured biomass concentration [kg m^-3].
-    y_ref : ndarray
-        Reference [kg m^-3].
-    D : ndarray
-        Dilution rate applied over [t_k, t_k+1) [h^-1] (the last entry is what the
-        controller chose at the horizon).
-    extras : dict of ndarray
-        Controller diagnostics, e.g. ``F_est`` [kg m^-3 h^-1] for the model-free iP.
-    scenario : str
-        Name and version, e.g. ``"light-step/v1"``.
-    label : str
-        What produced the run, e.g. ``"model-based mu0=0.07"``.
-    settings : dict
-        Simulation and controller settings (noise, seed, Ts, tunings).
-    """
-
-    t: Array
-    q0: Array
-    X: Array
-    y: Array
-    y_ref: Array
-    D: Array
-    extras: Mapping[str, Array] = field(default_factory=dict)
-    scenario: str = ""
-    label: str = ""
-    settings: Mapping[str, object] = field(default_factory=dict)
-
-    @property
-    def F_est(self) -> Array | None:
-        """Estimate of F [kg m^-3 h^-1] of the model-free controller, else None."""
-        return self.extras.get("F_est")
-
-    @property
-    def Ts(self) -> float:
-        """Sampling period [h]."""
-        return float(self.t[1] - self.t[0])
-
-    @property
-    def units(self) -> dict[str, str]:
-        """Unit of each column of :meth:`columns`."""
-        return {k: UNITS.get(k, "") for k in self.columns()}
-
-    def columns(self) -> dict[str, Array]:
-        """The arrays by column name, in file order: t, q0, X, y, y_ref, D, then extras."""
-        return {"t": self.t, "q0": self.q0, "X": self.X, "y": self.y, "y_ref": self.y_ref,
-                "D": self.D, **self.extras}
-
-
-def _rk4_interval(plant: GrowthModel, X: Array, D: Array, q_stage: Array, h: float) -> Array:
-    """Integrate dX/dt = mu(X, q0) X - D X over one sample interval (RK4 in ln X).
-
-    ``q_stage`` holds the light at the 2 n_sub + 1 half-substep times of the interval.
-    """
-    mu = plant.specific_growth_rate
-    for j in range(0, q_stage.size - 1, 2):  # RK4 on dxi/dt = mu - D, xi = ln X
-        q_a, q_m, q_b = q_stage[j], q_stage[j + 1], q_stage[j + 2]
-        k1 = mu(X, q_a) - D
-        k2 = mu(X * np.exp(0.5 * h * k1), q_m) - D
-        k3 = mu(X * np.exp(0.5 * h * k2), q_m) - D
-        k4 = mu(X * np.exp(h * k3), q_b) - D
-        X = X * np.exp(h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
-    return X
-
-
-def stage_light(scenario: Scenario, t0: ArrayLike, Ts: float, n_sub: int) -> Array:
-    """Light [µmol m^-2 s^-1] at the 2 n_sub + 1 half-substep times of the intervals starting at t0 [h].
-
-    The end points are taken just inside the open interval (t0, t0 + Ts), so a light step
-    at a sampling instant acts on the interval after it. Shape ``shape(t0) + (2 n_sub + 1,)``.
-    """
-    frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
-    frac[0], frac[-1] = 1e-9, 1.0 - 1e-9
-    return np.asarray(scenario.light(np.asarray(t0, dtype=float)[..., None] + Ts * frac), dtype=float)
+__all__ = ["UNITS", "Trajectory", "case_of", "describe", "simulate", "simulate_many"]
 
 
 def _per_run(value, n: int, name: str) -> list:
@@ -153,32 +70,88 @@ def _per_run(value, n: int, name: str) -> list:
     return [value] * n
 
 
-def _sampling_grid(scenario: Scenario, Ts: float, n_sub: int | None) -> tuple[int, int]:
-    g = sampling_grid(scenario, Ts, n_sub)
-    return g.n, g.n_sub
+def packed_plant(plant: GrowthModel | None) -> NDArray[np.float64]:
+    """The packed parameters of a plant the compiled step can run (Table 1 by default); ValueError otherwise."""
+    plant = plant if plant is not None else TakacheModel()
+    if type(plant) not in (TakacheModel, SimplifiedModel):
+        raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel (the compiled plant step), "
+                         f"got {type(plant).__name__}")
+    return plant.packed
+
+
+def case_of(scenario: Scenario, grid: Grid, bounds: Bounds) -> loop.Case:
+    """The shared part of the runs of ``scenario`` on ``grid`` with the loop's ``bounds``."""
+    t = grid.t
+    return loop.Case(t=t, q0=np.asarray(scenario.light(t), dtype=float),
+                     y_ref=np.asarray(scenario.reference(t), dtype=float),
+                     y_ref_dot=np.asarray(scenario.reference.derivative(t), dtype=float),
+                     q_stage=stage_light(scenario.light, t[:-1], grid.Ts, grid.n_sub), h=grid.h,
+                     D_min=bounds.D_min, D_max=bounds.D_max, plan=make_plan(t, scenario.reference(t), scenario.phases()),
+                     washout_x=WASHOUT_X)
+
+
+def _pack_controller(runs: loop.Runs, i: int, c: Controller) -> bool:
+    """Row i of ``runs`` for a built-in controller; False for any other (it is stepped from Python)."""
+    if type(c) is LinearizingController and c.packed is not None:
+        runs.kind[i], runs.tune[i, loop.T_LAM], runs.model[i] = loop.MODEL_BASED, c.lam, c.packed
+    elif type(c) is ModelFreeController:
+        runs.kind[i] = loop.MODEL_FREE
+        runs.tune[i, loop.T_A], runs.tune[i, loop.T_KP], runs.tune[i, loop.T_DINIT] = c.a, c.Kp, c.D_init
+        runs.ints[i] = (c.n, c.quadrature == "trapezoid", c.estimator == "closed-loop")
+    elif type(c) is PIController:
+        runs.kind[i], runs.tune[i, loop.T_TAUC], runs.tune[i, loop.T_DINIT] = loop.PI, c.tau_c, c.D_init
+    else:
+        return False
+    runs.tune[i, loop.T_DMIN], runs.tune[i, loop.T_DMAX] = c.bounds.D_min, c.bounds.D_max
+    return True
+
+
+def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.Case, eps: NDArray,
+                 X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]]) -> None:
+    """The loop with the controllers stepped from Python and the compiled plant step."""
+    N, n = len(controllers), case.t.size - 1
+    x = runs.X0.copy()
+    lc = np.full((N, 4), math.nan)
+    work = np.empty((4, N))
+    applied: list[float | None] = [None] * N
+    lo, hi = case.D_min, case.D_max
+    for c in controllers:
+        c.reset()
+    for k in range(n + 1):
+        X[:, k] = x
+        Y[:, k] = x * (1.0 + runs.noise * eps[:, k])
+        for i, c in enumerate(controllers):
+            u = c.step(Sample(float(case.t[k]), float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
+                              float(case.q0[k]), applied[i]))
+            D[i, k] = applied[i] = clip(float(u), lo, lo, hi)
+            for name, arr in diag[i].items():
+                arr[k] = getattr(c, name)
+        if k < n:
+            advance(x, D[:, k].copy(), case.q_stage[k], case.h, runs.plant, lc, work, N)
 
 
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                   plant: GrowthModel | None = None, noise: float | Sequence[float] = 0.01,
                   seed: int | Sequence[int] = 0, Ts: float = 0.1, bounds: Bounds | None = None,
                   n_sub: int | None = None, labels: Sequence[str] | None = None) -> list[Trajectory]:
-    """Run several closed loops of one scenario side by side (the plant is vectorized over them).
+    """Run several closed loops of one scenario side by side.
 
     Parameters
     ----------
     scenario : Scenario
         Light, reference, X0 and horizon.
     controllers : sequence of Controller
-        One per run; each is ``reset()`` first.
-    plant : GrowthModel, optional
+        One per run; each is ``reset()`` first (the built-in ones run compiled and are left as they
+        were).
+    plant : TakacheModel or SimplifiedModel, optional
         Default :class:`~pbrlab.TakacheModel` (Table 1).
     noise : float or sequence of float
-        Standard deviation of the measurement noise as a fraction of X (0.01 = 1 %), >= 0.
+        Standard deviation of the measurement noise as a fraction of X (0.01 = 1 %), in [0, 1).
     seed : int or sequence of int
-        Seed of each run's noise stream.
+        Seed of each run's noise stream, an integer in [0, 2**63 - 1].
     Ts : float
         Sampling period [h] (paper: 0.1 h = 6 min); the horizon must be a whole number of Ts.
-    bounds : Bounds
+    bounds : Bounds, optional
         Actuator bounds on D [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
         RK4 substeps per sample interval, >= 1; default ceil(Ts / H_MAX_STEP) under
@@ -190,54 +163,39 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     -------
     list of Trajectory
     """
-    Ts = check_positive("Ts", Ts, "h")
-    n, n_sub = _sampling_grid(scenario, Ts, n_sub)
+    grid = sampling_grid(scenario, check_Ts(Ts), n_sub)
     N = len(controllers)
-    noises = [float(s) for s in _per_run(noise, N, "noise")]
-    for s in noises:
-        if not (math.isfinite(s) and s >= 0):
-            raise ValueError(f"noise must be finite and >= 0 (a fraction of X), got {s!r}")
-    seeds = _per_run(seed, N, "seed")
+    noises = [check_noise(s) for s in _per_run(noise, N, "noise")]
+    seeds = [check_seed(s) for s in _per_run(seed, N, "seed")]
     labels = list(labels) if labels is not None else [type(c).__name__ for c in controllers]
     for c in controllers:
         cTs = getattr(c, "Ts", None)
-        if cTs is not None and abs(cTs - Ts) > 1e-12 * Ts:
-            raise ValueError(f"{type(c).__name__} was built for Ts = {cTs:g} h, the loop samples at {Ts:g} h")
-    plant = plant if plant is not None else TakacheModel()
+        if cTs is not None and abs(cTs - grid.Ts) > 1e-12 * grid.Ts:
+            raise ValueError(f"{type(c).__name__} was built for Ts = {cTs:g} h, the loop samples at {grid.Ts:g} h")
+    P = packed_plant(plant)
     bounds = bounds if bounds is not None else Bounds()
-
-    t = Ts * np.arange(n + 1)
-    q0 = np.asarray(scenario.light(t), dtype=float)
-    y_ref = scenario.reference(t)
-    y_ref_dot = scenario.reference.derivative(t)
-    eps = np.stack([np.random.default_rng(s).standard_normal(n + 1) for s in seeds]) if N else np.zeros((0, n + 1))
-    gain = 1.0 + np.asarray(noises)[:, None] * eps  # y = X (1 + noise eps)
-    X = np.empty((N, n + 1))
-    Y = np.empty((N, n + 1))
-    D = np.empty((N, n + 1))
+    case = case_of(scenario, grid, bounds)
+    runs = loop.empty_runs(N)
+    runs.plant[:], runs.X0[:] = P, float(scenario.X0)
+    runs.noise[:], runs.seed[:] = noises, seeds
+    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)])
+    n = grid.n
+    eps = loop.noise_draws(runs, n)
+    X, Y, D, F = (np.full((N, n + 1), np.nan) for _ in range(4))
     diag = [{name: np.full(n + 1, np.nan) for name in getattr(c, "diagnostics", ())} for c in controllers]
-    for c in controllers:
-        c.reset()
-    h = Ts / n_sub
-    x = np.full(N, float(scenario.X0))
-    applied: list[float | None] = [None] * N
-    for k in range(n + 1):
-        X[:, k] = x
-        Y[:, k] = x * gain[:, k]
-        for i, c in enumerate(controllers):
-            u = c.step(Sample(t[k], float(Y[i, k]), float(y_ref[k]), float(y_ref_dot[k]), float(q0[k]),
-                              applied[i]))
-            D[i, k] = applied[i] = bounds.clip(float(u), bounds.D_min)
-            for name, arr in diag[i].items():
-                arr[k] = getattr(c, name)
-        if k < n:
-            x = _rk4_interval(plant, x, D[:, k], stage_light(scenario, t[k], Ts, n_sub), h)
+    if compiled:
+        loop.run_loops(runs, case, eps, True, np.empty((N, case.plan.n_phases, NFIG)), np.empty((N, NRUN)),
+                       (X, Y, D, F))
+        diag = [{"F_est": F[i]} if runs.kind[i] == loop.MODEL_FREE else {} for i in range(N)]
+    else:
+        _python_loop(controllers, runs, case, eps, X, Y, D, diag)
     name = f"{scenario.name}/v{scenario.version}"
-    return [Trajectory(t=t, q0=q0, X=X[i], y=Y[i], y_ref=y_ref, D=D[i], extras=diag[i], scenario=name,
-                       label=labels[i],
-                       settings={"noise": noises[i], "seed": seeds[i], "Ts": Ts, "n_sub": int(n_sub),
+    plant_params = dict(vars((plant or TakacheModel()).params))
+    return [Trajectory(t=case.t, q0=case.q0, X=X[i], y=Y[i], y_ref=case.y_ref, D=D[i], extras=diag[i],
+                       scenario=name, label=labels[i],
+                       settings={"noise": noises[i], "seed": seeds[i], "Ts": grid.Ts, "n_sub": grid.n_sub,
                                  "D_min": bounds.D_min, "D_max": bounds.D_max, "X0": scenario.X0,
-                                 "controller": describe(controllers[i])})
+                                 "controller": describe(controllers[i]), "plant": plant_params})
             for i in range(N)]
 
 
@@ -246,9 +204,37 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
              n_sub: int | None = None, label: str | None = None) -> Trajectory:
     """Run one closed loop; see :func:`simulate_many` for the parameters.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Light, reference, X0 and horizon.
+    controller : Controller
+        The controller (``reset()`` first).
+    plant : TakacheModel or SimplifiedModel, optional
+        Default Table 1.
+    noise : float
+        Measurement noise, a fraction of X in [0, 1).
+    seed : int
+        Seed of the noise stream.
+    Ts : float
+        Sampling period [h].
+    bounds : Bounds, optional
+        Actuator bounds [h^-1].
+    n_sub : int, optional
+        RK4 substeps per interval.
+    label : str, optional
+        Name of the run.
+
     Returns
     -------
     Trajectory
+
+    Examples
+    --------
+    >>> from pbrlab import ModelFreeController, get_scenario
+    >>> tr = simulate(get_scenario("light-step"), ModelFreeController(), seed=0)
+    >>> tr.X.shape, round(float(tr.X[-1]), 4)  # 501 samples; X [kg m^-3] at 50 h
+    ((501,), 0.1699)
     """
     return simulate_many(scenario, [controller], plant=plant, noise=noise, seed=seed, Ts=Ts,
                          bounds=bounds, n_sub=n_sub, labels=None if label is None else [label])[0]
@@ -258,7 +244,7 @@ def describe(controller: Controller) -> dict[str, object]:
     """The controller's kind and its scalar settings, for the record."""
     out: dict[str, object] = {"kind": type(controller).__name__}
     for key, value in vars(controller).items():
-        if key.startswith("_") or key in ("F_est", "integral"):
+        if key.startswith("_") or key in ("F_est", "integral", "packed"):
             continue
         if isinstance(value, bool | int | float | str):
             out[key] = value
@@ -268,3 +254,5 @@ def describe(controller: Controller) -> dict[str, object]:
             out["model"] = type(value).__name__
             out.update({f"model.{k}": v for k, v in vars(value.params).items()})
     return out
+
+

@@ -1,5 +1,5 @@
-"""The batch engine: thousands of closed loops at once (compiled with numba)."""
+"""The batch engine: thousands of closed loops at once (the compiled loop of pbrlab.loop)."""
 
-from .engine import CHUNK, KINDS, METRICS, RUN_COLUMNS, TUNINGS, BatchResult, simulate_batch
+from .engine import CHUNK, METRICS, RUN_COLUMNS, BatchResult, pack_runs, simulate_batch
 
-__all__ = ["CHUNK", "KINDS", "METRICS", "RUN_COLUMNS", "TUNINGS", "BatchResult", "simulate_batch"]
+__all__ = ["CHUNK", "METRICS", "RUN_COLUMNS", "BatchResult", "pack_runs", "simulate_batch"]

@@ -12,6 +12,11 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba as nb
+
+JIT = dict(cache=True, nogil=True, error_model="numpy")
+"""Compile options of the control laws (as pbrlab.models.kernels.JIT; control/ may not import a model)."""
+
 
 @dataclass(frozen=True)
 class Sample:
@@ -75,18 +80,36 @@ class Bounds:
                              f"D_max={self.D_max!r} h^-1")
 
     def clip(self, u: float, fallback: float) -> float:
-        """u clipped to the bounds; a non-finite u gives ``fallback`` (clipped too)."""
-        if not math.isfinite(u):
-            u = fallback
-        return min(max(u, self.D_min), self.D_max)
+        """u clipped to the bounds [h^-1]; a non-finite u gives ``fallback`` (clipped too)."""
+        return clip(float(u), float(fallback), self.D_min, self.D_max)
 
 
-def check_positive(name: str, value: float, unit: str) -> float:
-    """Return float(value), or raise ValueError unless it is finite and > 0."""
+@nb.njit(**JIT)
+def clip(u, fallback, lo, hi):
+    """u clipped to [lo, hi]; a non-finite u gives ``fallback`` (clipped too). The one saturation of D."""
+    if not math.isfinite(u):
+        u = fallback
+    return min(max(u, lo), hi)
+
+
+def _real(value: object) -> float:
     try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0 {unit}, got {value!r}") from None
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def check_positive(name: str, value: object, unit: str) -> float:
+    """Return float(value), or raise ValueError naming ``name`` [``unit``] unless it is finite and > 0."""
+    v = _real(value)
     if not (math.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be finite and > 0 {unit}, got {value!r}")
+    return v
+
+
+def check_nonzero(name: str, value: object, unit: str) -> float:
+    """Return float(value), or raise ValueError naming ``name`` [``unit``] unless it is finite and != 0."""
+    v = _real(value)
+    if not (math.isfinite(v) and v != 0):
+        raise ValueError(f"{name} must be finite and nonzero {unit}, got {value!r}")
     return v

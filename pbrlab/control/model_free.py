@@ -56,22 +56,173 @@ a restart. Until the window of tau is full it
 uses the algebraic formula on the shorter window it has (tau_m = m Ts, m >= 2).
 A non-finite y, or a gap between samples other than Ts, holds the previous D and
 restarts the window.
+
+One compiled step
+-----------------
+The estimator and the law are one compiled function, :func:`ip_step`, on an explicit state
+(:func:`new_state`): the class below and the batch engine both call it. The weights are
+those of :func:`estimator_weights` (one compiled filler, :func:`fill_weights`).
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 
+import numba as nb
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from .base import Bounds, Sample, check_positive
+from .base import JIT, Bounds, Sample, check_nonzero, check_positive, clip
 
 MAX_WINDOW = 10_000
 """Most sample intervals in the estimation window (tau / Ts)."""
 QUADRATURES = ("simpson", "trapezoid")
 ESTIMATORS = ("algebraic", "closed-loop")
+
+# integer state: stored samples, stored inputs, ring heads, window length of the cached weights
+NY, NU, WY, WU, WM = range(5)
+N_INT = 5
+# float state: held D, last estimate of F, time of the last sample; then the rings and weights
+LAST, F_EST, T_LAST = range(3)
+
+
+@nb.njit(**JIT)
+def buffer_size(n):
+    """Length of the float state of an iP whose window holds up to n intervals."""
+    return 3 + 8 * n + 5  # y and g rings 2 (n + 1) each, u ring 2 n, weights (n + 1) + n
+
+
+def new_state(n: int, D_init: float) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """A fresh (start-up) state for windows of up to n intervals, holding D_init [h^-1]."""
+    ist = np.zeros(N_INT, np.int64)
+    buf = np.zeros(buffer_size(n))
+    reset_state(ist, buf, D_init)
+    return ist, buf
+
+
+@nb.njit(**JIT)
+def reset_state(ist, buf, D_init):
+    """Return a state to start-up: empty window, D_init [h^-1] held."""
+    ist[:] = 0
+    buf[LAST] = D_init
+    buf[F_EST] = math.nan
+    buf[T_LAST] = math.nan
+
+
+@nb.njit(**JIT)
+def fill_weights(n, Ts, trapezoid, c, d):
+    """c[0..n] and d[0..n-1] of :func:`estimator_weights` for n intervals of Ts [h], in place."""
+    tau = n * Ts
+    for j in range(n + 1):
+        c[j] = 0.0
+    for j in range(n):
+        s0 = Ts * j
+        s1 = s0 + Ts
+        sm = 0.5 * (s0 + s1)
+        if trapezoid:
+            c[j] += Ts / 2 * (tau - 2 * s0)
+            c[j + 1] += Ts / 2 * (tau - 2 * s1)
+            d[j] = Ts / 2 * (s0 * (tau - s0) + s1 * (tau - s1))
+        else:  # int (tau - 2s) l(s) ds with l linear: Simpson is exact (quadratic integrand)
+            c[j] += Ts / 6 * ((tau - 2 * s0) + 2 * (tau - 2 * sm))
+            c[j + 1] += Ts / 6 * (2 * (tau - 2 * sm) + (tau - 2 * s1))
+            d[j] = Ts / 6 * (s0 * (tau - s0) + 4 * (sm * (tau - sm)) + s1 * (tau - s1))
+
+
+@nb.njit(fastmath={"reassoc", "contract"}, **JIT)
+def _dot(w, v, start, m):
+    """sum_j w[j] v[start + j], j < m (reassociated, so it vectorizes)."""
+    acc = 0.0
+    for j in range(m):
+        acc += w[j] * v[start + j]
+    return acc
+
+
+@nb.njit(**JIT)
+def algebraic_estimate(y, sy, u, su, m, a, Ts, c, d):
+    """F_est = -(6/tau^3) (c . y + a d . u) [kg m^-3 h^-1] on m intervals, y from y[sy], u from u[su] (oldest first)."""
+    return -6.0 / (m * Ts) ** 3 * (_dot(c, y, sy, m + 1) + a * _dot(d, u, su, m))
+
+
+@nb.njit(**JIT)
+def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapezoid, closed_loop, D_min, D_max):
+    """One sample of the iP: update the window, estimate F, return D [h^-1] (the state is updated in place).
+
+    Parameters
+    ----------
+    ist, buf : ndarray
+        The state (:func:`new_state` with capacity ``cap`` >= nw intervals).
+    y : float
+        Measured output [kg m^-3] (non-finite: hold D, restart the window).
+    t : float
+        Sample time [h]; a gap other than Ts to the previous sample restarts the window.
+    u_prev : float
+        D applied over the previous interval [h^-1]; nan: the D this controller returned.
+    y_ref, y_ref_dot : float
+        Reference [kg m^-3] and its derivative [kg m^-3 h^-1].
+    a, Kp, Ts : float
+        Input gain [kg m^-3], gain [h^-1], sampling period [h].
+    nw : int
+        Window length in intervals (tau / Ts).
+    trapezoid, closed_loop : bool
+        Quadrature (else Simpson) and estimator form (else algebraic).
+    D_min, D_max : float
+        Bounds [h^-1].
+    """
+    oy, ou = 3, 3 + 2 * (cap + 1)
+    og, oc = ou + 2 * cap, ou + 2 * cap + 2 * (cap + 1)
+    od = oc + cap + 1
+    last = buf[LAST]
+    tl = buf[T_LAST]
+    if not math.isnan(tl) and abs(t - tl - Ts) > 1e-6 * Ts:  # a gap or a repeat: the window must be uniform
+        ist[NY] = 0
+        ist[NU] = 0
+    elif ist[NY] > 0:  # the input held since the last stored sample
+        applied = last if math.isnan(u_prev) else u_prev
+        if not math.isfinite(applied):
+            applied = last
+        buf[ou + ist[WU]] = applied
+        buf[ou + ist[WU] + nw] = applied
+        ist[WU] = (ist[WU] + 1) % nw
+        ist[NU] = min(ist[NU] + 1, nw)
+    buf[T_LAST] = t
+    if not math.isfinite(y):
+        ist[NY] = 0
+        ist[NU] = 0
+        return last
+    e = y - y_ref
+    # rings doubled: value j sits at j and j + size, so the oldest-first window is one slice
+    buf[oy + ist[WY]] = y
+    buf[oy + ist[WY] + nw + 1] = y
+    g = y_ref_dot - Kp * e
+    buf[og + ist[WY]] = g
+    buf[og + ist[WY] + nw + 1] = g
+    ist[WY] = (ist[WY] + 1) % (nw + 1)
+    ist[NY] = min(ist[NY] + 1, nw + 1)
+    m = ist[NU]
+    if m < 2:
+        buf[F_EST] = math.nan
+        return last  # D_init at start-up; the held D after a restart
+    sy = oy + (ist[WY] - ist[NY]) % (nw + 1)
+    su = ou + (ist[WU] - m) % nw
+    if closed_loop:
+        sg = sy - oy + og
+        inner = 0.0
+        for j in range(1, m):
+            inner += buf[sg + j]
+        usum = 0.0
+        for j in range(m):
+            usum += buf[su + j]
+        F = (0.5 * (buf[sg] + buf[sg + m]) + inner - a * usum) / m
+    else:
+        if ist[WM] != m:
+            fill_weights(m, Ts, trapezoid, buf[oc:oc + m + 1], buf[od:od + m])
+            ist[WM] = m
+        F = algebraic_estimate(buf, sy, buf, su, m, a, Ts, buf[oc:], buf[od:])
+    buf[F_EST] = F
+    last = clip(-(F - y_ref_dot + Kp * e) / a, last, D_min, D_max)
+    buf[LAST] = last
+    return last
 
 
 def estimator_weights(n: int, Ts: float, quadrature: str = "simpson") -> tuple[NDArray, NDArray]:
@@ -95,26 +246,12 @@ def estimator_weights(n: int, Ts: float, quadrature: str = "simpson") -> tuple[N
     """
     if quadrature not in QUADRATURES:
         raise ValueError(f"quadrature must be one of {QUADRATURES}, got {quadrature!r}")
-    tau = n * Ts
-    s0 = Ts * np.arange(n)
-    s1 = s0 + Ts
-    sm = 0.5 * (s0 + s1)
-    def w(s):
-        return s * (tau - s)
-    c = np.zeros(n + 1)
-    if quadrature == "simpson":
-        # int_interval (tau - 2s) l(s) ds with l linear: Simpson is exact (quadratic integrand)
-        c[:-1] += Ts / 6 * ((tau - 2 * s0) + 2 * (tau - 2 * sm))
-        c[1:] += Ts / 6 * (2 * (tau - 2 * sm) + (tau - 2 * s1))
-        d = Ts / 6 * (w(s0) + 4 * w(sm) + w(s1))
-    else:
-        c[:-1] += Ts / 2 * (tau - 2 * s0)
-        c[1:] += Ts / 2 * (tau - 2 * s1)
-        d = Ts / 2 * (w(s0) + w(s1))
+    c, d = np.empty(n + 1), np.empty(n)
+    fill_weights(int(n), float(Ts), quadrature == "trapezoid", c, d)
     return c, d
 
 
-def estimate_F(y: NDArray, u: NDArray, a: float, Ts: float, quadrature: str = "simpson") -> float:
+def estimate_F(y: ArrayLike, u: ArrayLike, a: float, Ts: float, quadrature: str = "simpson") -> float:
     """Algebraic estimate of F [kg m^-3 h^-1] from y_0..y_n and u_0..u_{n-1} (oldest first).
 
     Parameters
@@ -124,17 +261,24 @@ def estimate_F(y: NDArray, u: NDArray, a: float, Ts: float, quadrature: str = "s
     u : array_like, shape (n,)
         Applied inputs [h^-1], u_j held over [t_j, t_j+1).
     a : float
-        Input gain of the ultra-local model [kg m^-3 h^-1 per h^-1].
+        Input gain of the ultra-local model [kg m^-3] (kg m^-3 h^-1 per h^-1 of D).
     Ts : float
         Sampling period [h].
+    quadrature : {"simpson", "trapezoid"}
+        Quadrature of the window integral.
+
+    Returns
+    -------
+    float
+        The estimate of F [kg m^-3 h^-1].
     """
-    y = np.asarray(y, dtype=float)
-    u = np.asarray(u, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
+    u = np.ascontiguousarray(u, dtype=float)
     n = u.size
     if n < 1 or y.size != n + 1:
         raise ValueError(f"need n >= 1 inputs and n + 1 outputs, got {u.size} and {y.size}")
     c, d = estimator_weights(n, Ts, quadrature)
-    return float(-6.0 / (n * Ts) ** 3 * (c @ y + a * (d @ u)))
+    return float(algebraic_estimate(y, 0, u, 0, n, float(a), float(Ts), c, d))
 
 
 class ModelFreeController:
@@ -143,21 +287,20 @@ class ModelFreeController:
     Parameters
     ----------
     a : float
-        Input gain of the ultra-local model, != 0 (default -0.2: the paper's 0.2 with
-        the sign of dy'/dD = -X; see the module docstring).
+        Input gain of the ultra-local model [kg m^-3] (kg m^-3 h^-1 per h^-1 of D), != 0
+        (default -0.2: the paper's 0.2 with the sign of dy'/dD = -X; see the module docstring).
     Kp : float
         Proportional gain [h^-1], > 0 (paper: 5).
     tau : float
-        Estimation window [h], >= 2 Ts (paper: 15 Ts = 1.5 h); rounded to a whole
-        number of samples.
+        Estimation window [h], >= 2 Ts (paper: 15 Ts = 1.5 h); a whole number of samples.
     Ts : float
         Sampling period [h], > 0 (paper: 0.1 h = 6 min).
     quadrature : {"simpson", "trapezoid"}
         Quadrature of the window integral (algebraic estimator).
     estimator : {"algebraic", "closed-loop"}
         Form of the estimator of F.
-    bounds : Bounds
-        Actuator bounds [h^-1].
+    bounds : Bounds, optional
+        Actuator bounds [h^-1] (default 0 <= D <= 0.5).
     D_init : float, optional
         Output while the window holds fewer than 2 intervals [h^-1]; default D_min.
 
@@ -165,6 +308,13 @@ class ModelFreeController:
     ----------
     F_est : float
         The last estimate of F [kg m^-3 h^-1] (nan before the first one).
+
+    Examples
+    --------
+    >>> from pbrlab.control import Sample
+    >>> c = ModelFreeController()
+    >>> [c.step(Sample(t=0.1 * k, y=0.2, y_ref=0.17)) for k in range(2)]  # start-up: D_init [h^-1]
+    [0.0, 0.0]
     """
 
     diagnostics = ("F_est",)
@@ -172,12 +322,7 @@ class ModelFreeController:
     def __init__(self, a: float = -0.2, Kp: float = 5.0, tau: float = 1.5, Ts: float = 0.1,
                  quadrature: str = "simpson", estimator: str = "algebraic",
                  bounds: Bounds | None = None, D_init: float | None = None) -> None:
-        try:
-            self.a = float(a)
-        except (TypeError, ValueError):
-            self.a = math.nan
-        if not (math.isfinite(self.a) and self.a != 0):
-            raise ValueError(f"a must be finite and nonzero, got {a!r}")
+        self.a = check_nonzero("a", a, "kg m^-3")
         self.Kp = check_positive("Kp", Kp, "h^-1")
         self.Ts = check_positive("Ts", Ts, "h")
         tau = check_positive("tau", tau, "h")
@@ -198,51 +343,21 @@ class ModelFreeController:
         self.bounds = bounds if bounds is not None else Bounds()
         self.D_init = self.bounds.clip(self.bounds.D_min if D_init is None else float(D_init),
                                        self.bounds.D_min)
-        self._w_full = estimator_weights(n, self.Ts, quadrature)  # shorter windows only at start-up
-        self.reset()
+        self._ist, self._buf = new_state(n, self.D_init)
+
+    @property
+    def F_est(self) -> float:
+        """The last estimate of F [kg m^-3 h^-1] (nan before the first one)."""
+        return float(self._buf[F_EST])
 
     def reset(self) -> None:
         """Empty the window and return to start-up."""
-        self._y: deque[float] = deque(maxlen=self.n + 1)
-        self._u: deque[float] = deque(maxlen=self.n)
-        self._g: deque[float] = deque(maxlen=self.n + 1)  # closed-loop form: y_ref' - Kp e
-        self._t: float | None = None
-        self._last = self.D_init
-        self.F_est = math.nan
-
-    def _restart(self) -> None:
-        self._y.clear()
-        self._u.clear()
-        self._g.clear()
+        reset_state(self._ist, self._buf, self.D_init)
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one measurement sample."""
-        y, t = sample.y, sample.t
-        if self._t is not None and abs(t - self._t - self.Ts) > 1e-6 * self.Ts:
-            self._restart()  # a gap or a repeat: the window must be uniform
-        elif self._y:  # the input held since the last stored sample
-            applied = self._last if sample.u_prev is None else sample.u_prev
-            self._u.append(applied if math.isfinite(applied) else self._last)
-        self._t = t
-        if not math.isfinite(y):
-            self._restart()
-            return self._last
-        e = y - sample.y_ref
-        self._y.append(y)
-        self._g.append(sample.y_ref_dot - self.Kp * e)
-        m = len(self._u)  # == len(self._y) - 1 intervals of valid data
-        if m < 2:
-            self.F_est = math.nan
-            return self._last  # D_init at start-up; the held D after a restart
-        u = np.fromiter(self._u, float, m)
-        with np.errstate(over="ignore", invalid="ignore"):  # absurd y: F non-finite, D held below
-            if self.estimator == "algebraic":
-                c, d = self._w_full if m == self.n else estimator_weights(m, self.Ts, self.quadrature)
-                F = -6.0 / (m * self.Ts) ** 3 * (c @ np.fromiter(self._y, float, m + 1) + self.a * (d @ u))
-            else:
-                g = np.fromiter(self._g, float, m + 1)
-                F = (0.5 * (g[0] + g[-1]) + g[1:-1].sum() - self.a * u.sum()) / m
-        self.F_est = float(F)
-        raw = -(self.F_est - sample.y_ref_dot + self.Kp * e) / self.a
-        self._last = self.bounds.clip(raw, self._last)
-        return self._last
+        u_prev = math.nan if sample.u_prev is None else float(sample.u_prev)
+        b = self.bounds
+        return ip_step(self._ist, self._buf, self.n, float(sample.y), float(sample.t), u_prev, float(sample.y_ref),
+                       float(sample.y_ref_dot), self.a, self.Kp, self.Ts, self.n, self.quadrature == "trapezoid",
+                       self.estimator == "closed-loop", b.D_min, b.D_max)

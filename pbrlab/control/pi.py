@@ -19,13 +19,50 @@ Anti-windup
 Conditional integration (clamping): the integral is not updated on a sample where
 the unsaturated output lies beyond a bound and the error would push it further.
 The integral is kept in units of D, so a change of Kc never bumps the output.
+
+The law is one compiled step, :func:`pi_step`, on the state [integral, last D]: the class
+and the batch engine both call it.
 """
 
 from __future__ import annotations
 
 import math
 
-from .base import Bounds, Sample, check_positive
+import numba as nb
+import numpy as np
+
+from .base import JIT, Bounds, Sample, check_positive, clip
+
+INTEGRAL, LAST = 0, 1
+
+
+@nb.njit(**JIT)
+def pi_gain(y_ref, tau_c, Ts):
+    """Kc = 1 / (y_ref (tau_c + Ts/2)) [h^-1 per kg m^-3] (SIMC on the integrating balance; inf at y_ref = 0)."""
+    return 1.0 / (y_ref * (tau_c + 0.5 * Ts))
+
+
+@nb.njit(**JIT)
+def pi_step(st, y, y_ref, tau_c, Ts, D_min, D_max):
+    """One sample of the PI: return D [h^-1] and update the state st = [integral, last D] in place.
+
+    A non-finite y or y_ref, y_ref <= 0, or an integral update that overflows (y_ref so small that
+    the gain is huge) holds the last D and freezes the integral.
+    """
+    last = st[LAST]
+    if not (math.isfinite(y) and math.isfinite(y_ref)) or y_ref <= 0.0:
+        return last
+    e = y - y_ref
+    Kc = pi_gain(y_ref, tau_c, Ts)
+    trial = st[INTEGRAL] + Kc * Ts / (4.0 * (tau_c + 0.5 * Ts)) * e
+    if not math.isfinite(trial):
+        return last
+    raw = Kc * e + trial
+    if not ((raw > D_max and e > 0) or (raw < D_min and e < 0)):
+        st[INTEGRAL] = min(max(trial, D_min), D_max)
+    last = clip(Kc * e + st[INTEGRAL], last, D_min, D_max)
+    st[LAST] = last
+    return last
 
 
 class PIController:
@@ -37,16 +74,23 @@ class PIController:
         Desired closed-loop time constant [h], > 0 (default 1).
     Ts : float
         Sampling period [h], > 0.
-    bounds : Bounds
-        Actuator bounds [h^-1].
-    D_init : float
+    bounds : Bounds, optional
+        Actuator bounds [h^-1] (default 0 <= D <= 0.5).
+    D_init : float, optional
         Initial value of the integral term [h^-1] (default D_min).
 
     Notes
     -----
     A non-finite y holds the previous D and freezes the integral; y_ref <= 0 is
-    rejected at the sample as it has no meaning for a turbidostat (D_min is held),
+    rejected at the sample as it has no meaning for a turbidostat (the last D is held),
     and so is a y_ref so small that the integral update overflows.
+
+    Examples
+    --------
+    >>> from pbrlab.control import Sample
+    >>> c = PIController()
+    >>> round(c.step(Sample(t=0.0, y=0.2, y_ref=0.17)), 4)  # h^-1
+    0.1721
     """
 
     def __init__(self, tau_c: float = 1.0, Ts: float = 0.1, bounds: Bounds | None = None,
@@ -56,30 +100,24 @@ class PIController:
         self.bounds = bounds if bounds is not None else Bounds()
         self.D_init = self.bounds.D_min if D_init is None else float(D_init)
         self.Ti = 4.0 * (self.tau_c + 0.5 * self.Ts)
+        self._st = np.zeros(2)
         self.reset()
+
+    @property
+    def integral(self) -> float:
+        """The integral term [h^-1]."""
+        return float(self._st[INTEGRAL])
 
     def gain(self, y_ref: float) -> float:
         """Kc [h^-1 per kg m^-3] at reference y_ref [kg m^-3] (SIMC on the integrating balance)."""
-        return 1.0 / (y_ref * (self.tau_c + 0.5 * self.Ts))
+        return float(pi_gain(float(y_ref), self.tau_c, self.Ts))
 
     def reset(self) -> None:
         """Reset the integral to D_init."""
-        self.integral = self.bounds.clip(self.D_init, self.bounds.D_min)
-        self._last = self.integral
+        self._st[INTEGRAL] = self.bounds.clip(self.D_init, self.bounds.D_min)
+        self._st[LAST] = self._st[INTEGRAL]
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one measurement sample."""
-        y, r = sample.y, sample.y_ref
-        if not (math.isfinite(y) and math.isfinite(r)) or r <= 0.0:
-            return self._last
-        e = y - r
-        Kc = self.gain(r)
-        trial = self.integral + Kc * self.Ts / self.Ti * e
-        if not math.isfinite(trial):  # y_ref so small (or e so large) that the gain overflows
-            return self._last
-        raw = Kc * e + trial
-        lo, hi = self.bounds.D_min, self.bounds.D_max
-        if not ((raw > hi and e > 0) or (raw < lo and e < 0)):
-            self.integral = min(max(trial, lo), hi)
-        self._last = self.bounds.clip(Kc * e + self.integral, self._last)
-        return self._last
+        b = self.bounds
+        return pi_step(self._st, float(sample.y), float(sample.y_ref), self.tau_c, self.Ts, b.D_min, b.D_max)

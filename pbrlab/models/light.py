@@ -1,6 +1,7 @@
 """Radiative transfer in the rectangular reactor.
 
-Two models of the light field, both broadcasting over numpy arrays:
+Two models of the light field, both broadcasting over numpy arrays (the optics and the
+Beer-Lambert mean are served by the compiled functions of :mod:`pbrlab.models.kernels`):
 
 * the Pottier et al. (2005) two-flux profile G(z) of the plant (eq. 5), with the
   optical properties of Table 1;
@@ -14,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import exprel
 
+from . import kernels
 from .params import PlantParams, SimplifiedParams
 
 Array = NDArray[np.float64]
@@ -37,8 +38,7 @@ def optical_properties(q0: ArrayLike, p: PlantParams) -> tuple[Array, Array]:
     Ea, Es : ndarray
         [m^2 kg^-1], shape of ``q0``.
     """
-    lq = np.log(np.clip(np.asarray(q0, dtype=float), p.q0_fit_min, p.q0_fit_max))
-    return p.Ea_intercept + p.Ea_slope * lq, p.Es_intercept + p.Es_slope * lq
+    return kernels.optics_ufunc(np.asarray(q0, dtype=float), kernels.pack(p))
 
 
 def two_flux_constants(q0: ArrayLike, p: PlantParams) -> tuple[Array, Array]:
@@ -53,9 +53,8 @@ def two_flux_constants(q0: ArrayLike, p: PlantParams) -> tuple[Array, Array]:
     alpha : ndarray
         sqrt(Ea / (Ea + 2 b Es)) [-], in (0, 1].
     """
-    Ea, Es = optical_properties(q0, p)
-    total = Ea + 2.0 * p.b * Es
-    return np.sqrt(Ea * total), np.sqrt(Ea / total)
+    _, kappa, alpha = kernels.light_constants_ufunc(np.asarray(q0, dtype=float), kernels.pack(p))
+    return kappa, alpha
 
 
 def irradiance(z: ArrayLike, X: ArrayLike, q0: ArrayLike, p: PlantParams) -> Array:
@@ -93,8 +92,7 @@ def mean_light_beer_lambert(X: ArrayLike, q0: ArrayLike, p: SimplifiedParams) ->
     """Mean light G_bar of the simplified model, eq. (13), in closed form [µmol m^-2 s^-1].
 
     G_bar = (1/L) int_0^L q0 exp(-k X z) dz = q0 (1 - exp(-k X L)) / (k X L), with
-    k = (1 + alpha_hat) Ea_hat / (2 alpha_hat); ``scipy.special.exprel`` gives the
-    X -> 0 limit G_bar = q0 without cancellation.
+    k = (1 + alpha_hat) Ea_hat / (2 alpha_hat); ``expm1`` gives the X -> 0 limit G_bar = q0
+    without cancellation (:func:`pbrlab.models.kernels.mean_light`).
     """
-    k = (1.0 + p.alpha_hat) * p.Ea_hat / (2.0 * p.alpha_hat)
-    return np.asarray(q0, dtype=float) * exprel(-k * np.asarray(X, dtype=float) * p.L)
+    return kernels.mean_light_ufunc(np.asarray(X, dtype=float), np.asarray(q0, dtype=float), kernels.pack(p))

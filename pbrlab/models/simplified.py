@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import light
+from . import kernels
 from .domain import as_state
 from .params import SimplifiedParams
 
@@ -36,19 +36,29 @@ class SimplifiedModel:
         if overrides:
             p = dataclasses.replace(p, **overrides)
         object.__setattr__(self, "params", p)
+        object.__setattr__(self, "_packed", kernels.pack(p))
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The parameters as the compiled kernels take them (:func:`pbrlab.models.kernels.pack`)."""
+        return self._packed
+
+    @property
+    def k(self) -> float:
+        """Extinction per unit biomass k = (1 + alpha_hat) Ea_hat / (2 alpha_hat) [m^2 kg^-1] of eq. (13)."""
+        return float(self._packed[kernels.M_K])
 
     def mean_light(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """G_bar of eq. (13) [µmol m^-2 s^-1], exact; X [kg m^-3], q0 [µmol m^-2 s^-1]."""
         X, q0 = as_state(X, q0)
-        return light.mean_light_beer_lambert(X, q0, self.params)
+        return kernels.mean_light_ufunc(X, q0, self._packed)
 
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """mu = r_X / X [h^-1] for X [kg m^-3] >= 0 and q0 [µmol m^-2 s^-1] >= 0."""
-        p = self.params
-        G = self.mean_light(X, q0)
-        return p.mu0 * G / (p.K_I + G + G * G / p.K_II) - p.mu_r
+        X, q0 = as_state(X, q0)
+        return kernels.mu_ufunc(X, q0, self._packed)
 
     def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """Volumetric growth rate r_X of eq. (12) [kg m^-3 h^-1], broadcasting over X and q0."""
         X, q0 = as_state(X, q0)
-        return self.specific_growth_rate(X, q0) * X
+        return kernels.rate_ufunc(X, q0, self._packed)

@@ -30,94 +30,26 @@ overflow or 0/0:
 * for delta L > 1, I = (delta L + log(E + (1-E) s R))/(delta L s), which only
   uses E = exp(-delta L) and so survives any X (E may underflow to 0).
 
-Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept
-for cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`).
+The closed form is compiled once, in :func:`pbrlab.models.kernels.mean_oxygen_rate`; the
+array methods below are served by it (numba ufuncs broadcasting over X and q0).
+Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept as
+independent cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`): they integrate
+the local rate of eq. (4) over the two-flux profile of eq. (5) numerically.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import integrate
-from scipy.special import exprel
 
-from . import light
+from . import kernels, light
 from .domain import as_state
-from .params import SECONDS_PER_HOUR, PlantParams
+from .params import PlantParams
 
 Array = NDArray[np.float64]
-
-
-def _logrel(x: Array) -> Array:
-    """log1p(x)/x, equal to 1 at x = 0."""
-    zero = x == 0.0
-    return np.where(zero, 1.0, np.log1p(x) / np.where(zero, 1.0, x))
-
-
-def _mean_inverse(c: float, dL: Array, E: Array, s4ab: Array, a2: Array, a2E: Array, G_L: Array) -> Array:
-    """I(c) = <1/(c + G)> [m^2 s µmol^-1] from the shared light quantities (see module doc)."""
-    s = np.sqrt(c * c + s4ab)
-    m = c + s
-    R = (a2E + m) / ((G_L + c) * (a2 + m))
-    sR = s * R
-    far = np.log((1.0 - E) * sR + E)
-    far += dL
-    far /= np.maximum(dL, 1e-300) * s  # dL = 0 belongs to the thin branch, replaced just below
-    small = dL <= 1.0
-    if small.any():  # thin cultures: the 0/0-free form (rare in practice, so done on the subset)
-        d, e, sr = dL[small], E[small], sR[small]
-        x = (1.0 - e) * sr / e
-        far[small] = _logrel(x) * exprel(-d) * (sr / s[small]) / e
-    return far
-
-
-def mean_oxygen_rate_kernel(X: Array, q0: Array, p: PlantParams) -> Array:
-    """Exact <J_O2> [mol kg^-1 s^-1] for float arrays X, q0 >= 0 (not checked), same shape.
-
-    Follows the module docstring; the optics and the light quantities shared by the two
-    means I(K) and I(K_R) are computed once.
-    """
-    Ea, Es = light.optical_properties(q0, p)
-    tot = Ea + (2.0 * p.b) * Es
-    kappa = np.sqrt(Ea * tot)
-    alpha = Ea / kappa  # = sqrt(Ea / tot)
-    dL = X * (kappa * p.L)
-    E = np.exp(-dL)
-    E2 = E * E
-    ap, am = 1.0 + alpha, 1.0 - alpha
-    f = (2.0 * q0) / (ap * ap - (am * am) * E2)
-    a2 = 2.0 * f * ap          # 2a
-    a2E = a2 * E               # 2aE
-    G_L = 2.0 * alpha * f * E  # 4 alpha q0 E / den
-    s4ab = a2 * a2 * (am / ap) * E2  # 4 a b'
-    I_K = _mean_inverse(p.K, dL, E, s4ab, a2, a2E, G_L)
-    I_R = _mean_inverse(p.K_R, dL, E, s4ab, a2, a2E, G_L)
-    return (p.rho_m * p.Phi * p.K) * Ea * (1.0 - p.K * I_K) - (p.J_resp * p.K_R) * I_R
-
-
-_CHUNK = 1 << 15
-
-
-def _chunked(kernel, X: Array, q0: Array, p: PlantParams) -> Array:
-    """Apply an elementwise kernel to broadcast X, q0 in cache-sized chunks.
-
-    The kernel's intermediates all carry the shape of X * kappa(q0), so small inputs
-    need no explicit broadcasting.
-    """
-    shape = np.broadcast_shapes(X.shape, q0.shape)
-    if math.prod(shape) <= 2 * _CHUNK:
-        if not shape:
-            return kernel(X.reshape(1), q0.reshape(1), p).reshape(())
-        return kernel(X, q0, p)
-    X, q0 = np.broadcast_arrays(X, q0)
-    Xf, qf = X.ravel(), q0.ravel()
-    out = np.empty(Xf.shape)
-    for i in range(0, Xf.size, _CHUNK):
-        out[i:i + _CHUNK] = kernel(Xf[i:i + _CHUNK], qf[i:i + _CHUNK], p)
-    return out.reshape(X.shape)
 
 
 @dataclasses.dataclass(frozen=True, init=False)
@@ -134,7 +66,10 @@ class TakacheModel:
     Examples
     --------
     >>> m = TakacheModel()
-    >>> float(m.growth_rate(0.38, 600.0))  # kg m^-3 h^-1   # doctest: +SKIP
+    >>> round(float(m.growth_rate(0.38, 600.0)), 6)  # kg m^-3 h^-1
+    0.019759
+    >>> m.specific_growth_rate([0.1, 0.2], 600.0).shape
+    (2,)
     """
 
     params: PlantParams
@@ -144,6 +79,12 @@ class TakacheModel:
         if overrides:
             p = dataclasses.replace(p, **overrides)
         object.__setattr__(self, "params", p)
+        object.__setattr__(self, "_packed", kernels.pack(p))
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The parameters as the compiled kernels take them (:func:`pbrlab.models.kernels.pack`)."""
+        return self._packed
 
     # -- light -------------------------------------------------------------------------
     def irradiance(self, z: ArrayLike, X: ArrayLike, q0: ArrayLike) -> Array:
@@ -181,10 +122,7 @@ class TakacheModel:
             Shape ``broadcast(X, q0)``.
         """
         X, q0 = as_state(X, q0)
-        return self._mean_oxygen_rate(X, q0)
-
-    def _mean_oxygen_rate(self, X: Array, q0: Array) -> Array:
-        return _chunked(mean_oxygen_rate_kernel, X, q0, self.params)
+        return kernels.mean_oxygen_rate_ufunc(X, q0, self._packed)
 
     def mean_oxygen_rate_quadrature(self, X: ArrayLike, q0: ArrayLike, method: str = "gauss",
                                     n: int = 64) -> Array:
@@ -233,8 +171,7 @@ class TakacheModel:
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture)."""
         X, q0 = as_state(X, q0)
-        p = self.params
-        return self._mean_oxygen_rate(X, q0) * (p.M_x / p.nu_O2X * SECONDS_PER_HOUR)
+        return kernels.mu_ufunc(X, q0, self._packed)
 
     def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """Volumetric growth rate r_X of eq. (2) [kg m^-3 h^-1].
@@ -252,4 +189,4 @@ class TakacheModel:
             r_X, shape ``broadcast(X, q0)``. Negative where respiration wins.
         """
         X, q0 = as_state(X, q0)
-        return self.specific_growth_rate(X, q0) * X
+        return kernels.rate_ufunc(X, q0, self._packed)
