@@ -25,8 +25,8 @@ from numpy.typing import NDArray
 
 from .control.base import clip
 from .control.linearizing import linearizing_step
-from .control.model_free import buffer_size, ip_step, reset_state
 from .control.model_free import F_EST as IP_F_EST
+from .control.model_free import buffer_size, ip_step, reset_state
 from .control.pi import pi_step
 from .metrics import NACC, NFIG, NRUN, Plan, plan_figures, plan_interval, plan_sample
 from .models.flow import advance

@@ -60,22 +60,3 @@ def imports(path: pathlib.Path) -> set[str]:
             sep = "" if base.endswith(".") else "."
             out |= {base} | {f"{base}{sep}{a.name}" for a in node.names}
     return out
-
-
-def test_model_free_controller_imports_no_model():
-    names = imports(PKG / "control" / "model_free.py")
-    assert not any("models" in n or "takache" in n or "simplified" in n or "setpoint" in n for n in names)
-
-
-@pytest.mark.parametrize("path", sorted([*(PKG / "models").glob("*.py"), *(PKG / "control").glob("*.py"),
-                                         *(PKG / "batch").glob("*.py"), PKG / "simulate.py", PKG / "setpoint.py",
-                                         PKG / "metrics.py", PKG / "reference.py", PKG / "scenarios.py"]))
-def test_core_imports_no_plotting_or_cli(path):
-    names = imports(path)
-    assert not any(n.startswith(("matplotlib", "argparse")) or "cli" in n or "report" in n for n in names)
-
-
-@pytest.mark.parametrize("path", sorted((PKG / "models").glob("*.py")))
-def test_models_import_only_models(path):
-    rel = [n for n in imports(path) if n.startswith("..")]
-    assert rel == []

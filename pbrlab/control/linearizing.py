@@ -84,7 +84,7 @@ class LinearizingController:
     def __init__(self, model: GrowthModel | None = None, lam: float = 1.0,
                  bounds: Bounds | None = None) -> None:
         self.model = model if model is not None else SimplifiedModel()
-        self.lam = check_positive("lam", lam, "h^-1")
+        self.lam = check_positive("lambda", lam, "h^-1")
         self.bounds = bounds if bounds is not None else Bounds()
         # the built-in models run compiled; a user's model (or a subclass) is called in Python
         self.packed = self.model.packed if type(self.model) in (SimplifiedModel, TakacheModel) else None

@@ -151,8 +151,8 @@ def test_a_window_longer_than_the_run_is_the_whole_run():
     np.testing.assert_array_equal(res.X[0], res.X[1])
     tr = simulate_many(sc, [ModelFreeController(tau=100.0)], noise=0.0)[0]
     np.testing.assert_allclose(res.X[0], tr.X, rtol=1e-9)
-    with pytest.raises(ValueError, match="windows hold at most 1000"):
-        simulate_batch({"controller": ["model-free"], "tau": [0.2]}, sc, Ts=0.0001)
+    with pytest.raises(ValueError, match="whole number from 2 to 10000"):
+        simulate_batch({"controller": ["model-free"], "tau": [2.0]}, sc, Ts=0.0001)
 
 
 def test_trajectory_of_a_batch_run_gives_its_metrics():

@@ -94,8 +94,7 @@ def test_growing_window_at_start_up():
 
 def test_nonfinite_sample_holds_and_restarts():
     ctrl = ModelFreeController(Ts=Ts)
-    run_ultra_local(ctrl, 0.01, -0.2, 0.30, 0.30, 30)
-    last = ctrl._last
+    last = run_ultra_local(ctrl, 0.01, -0.2, 0.30, 0.30, 30)[-1][0]
     assert ctrl.step(Sample(30 * Ts, float("nan"), 0.30)) == last
     assert ctrl.step(Sample(31 * Ts, 0.30, 0.30)) == last  # window refilling: hold
     assert math.isnan(ctrl.F_est)
