@@ -16,7 +16,8 @@ that varies within an interval). In xi the balance reads
 dxi/dt = mu(X, q0) - D: the held D is a constant term that RK4 integrates exactly, so
 the step error comes from mu(X) alone, whose stiffness |X dmu/dX| is about 0.1 h^-1
 whatever the pump does; X also stays positive by construction. The global error on X
-is below 1e-10 relative for the paper's cases; a test holds it to
+is about 1e-10 relative for the paper's cases (2e-9 measured over the 50 h of the
+attainable daylight reference); a test holds it to
 ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-11) at 1e-8. The default substeps are
 sized for growth rates of the Table 1 plant's order (mu up to ~0.2 h^-1); for much
 faster kinetics (e.g. Phi five times larger) pass a larger ``n_sub``. Steps of the
@@ -86,8 +87,8 @@ def case_of(scenario: Scenario, grid: Grid, bounds: Bounds) -> loop.Case:
                      y_ref=np.asarray(scenario.reference(t), dtype=float),
                      y_ref_dot=np.asarray(scenario.reference.derivative(t), dtype=float),
                      q_stage=stage_light(scenario.light, t[:-1], grid.Ts, grid.n_sub), h=grid.h,
-                     D_min=bounds.D_min, D_max=bounds.D_max, plan=make_plan(t, scenario.reference(t), scenario.phases()),
-                     washout_x=WASHOUT_X)
+                     D_min=bounds.D_min, D_max=bounds.D_max,
+                     plan=make_plan(t, scenario.reference(t), scenario.phases()), washout_x=WASHOUT_X)
 
 
 def _pack_controller(runs: loop.Runs, i: int, c: Controller) -> bool:

@@ -155,9 +155,10 @@ class TakacheModel:
             for idx in np.ndindex(X.shape):
                 x, q = float(X[idx]), float(q0[idx])
                 # The light is confined to a layer of depth ~1/delta near z = 0: give quad
-                # that scale as a break point so that it resolves it.
+                # break points at multiples of that scale so that it resolves the layer and its tail.
                 kappa = float(light.two_flux_constants(q, p)[0])
-                pts = [z for z in (3.0 / max(x * kappa, 1e-300),) if 0.0 < z < p.L]
+                scales = np.array([0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0])
+                pts = [float(z) for z in scales / max(x * kappa, 1e-300) if 0.0 < z < p.L]
                 val, _ = integrate.quad(self._local_rate_at, 0.0, p.L, args=(x, q), epsabs=0.0,
                                         epsrel=1e-13, limit=500, points=pts or None)
                 out[idx] = val / p.L
