@@ -1,70 +1,137 @@
-"""Throughput of the batch engine against three per-run baselines, measured side by side.
+"""Throughput of the batch engine against per-run baselines, measured side by side.
 
-Run:  python benchmarks/bench_batch.py [--runs 10000] [--subset 4] [--subset-single 20] [--memory] [--million]
+Run:  python benchmarks/bench_batch.py [--runs 10000] [--subset-lean 10] [--subset 4] [--subset-single 20]
+                                       [--no-slow] [--memory] [--million]
 
 Workload (issue 4): runs of ``light-step`` (50 h, Ts = 0.1 h: 500 intervals, 501 samples),
-alternately model-free (``ModelFreeController()``) and model-based
-(``LinearizingController()``), 1 % measurement noise; run i has seed i, so that
-``eps = default_rng(i).standard_normal(501)`` and y_k = X_k (1 + 0.01 eps_k), exactly as
-:func:`pbrlab.simulate.simulate` draws it. Plant ``TakacheModel()``, 0 <= D <= 0.5.
+alternately model-free and model-based, built with the defaults of :data:`pbrlab.registry.KINDS`
+(the engine gets the same :data:`pbrlab.registry.TUNINGS` defaults as explicit columns), 1 %
+measurement noise; run i has seed i, so that ``eps = default_rng(i).standard_normal(501)`` and
+y_k = X_k (1 + 0.01 eps_k), exactly as :func:`pbrlab.simulate.simulate` draws it. Plant
+``TakacheModel()``, 0 <= D <= 0.5.
 
 Methods, all timed in this one process on the same runs:
 
 * the engine, ``pbrlab.batch.simulate_batch`` on all ``--runs`` runs, with trajectories
-  (``record=True``) and metrics only; numba is compiled (warmed up) first and the compile
-  time is reported on its own;
+  (``record=True``) and metrics only (the headline, timed alternately with the lean loop, best
+  of ``--repeat`` each); numba is compiled (warmed up) first and the compile time is reported
+  on its own;
+* **lean** (the reference of the speed-up and deviation columns): a Python loop over the
+  sample intervals, the same controllers fed one :class:`~pbrlab.Sample` per sampling instant
+  through their public ``step()``, D held (ZOH), and dX/dt = r_X(X, q0) - D X integrated over
+  each interval by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-8, atol 1e-12) on
+  :func:`lean_rate`, the closed form of :mod:`pbrlab.models.takache` transcribed for one float
+  with :mod:`math` (no numpy, no argument checks);
 * (i) the single-run simulator ``pbrlab.simulate.simulate`` called in a loop;
-* (ii) a per-run loop a user would write: the pbrlab controller objects fed one
-  :class:`~pbrlab.Sample` per sampling instant, D held (ZOH) and the plant
-  dX/dt = r_X(X, q0) - D X integrated over each sample interval by
-  ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-8, atol 1e-12) on the project's scalar rate
-  ``TakacheModel().growth_rate(x, q0)``;
+* (ii) the lean loop with the public ``TakacheModel().growth_rate(x, q0)`` as the rate (each
+  call pays the public API's argument checks and array handling);
 * (iii) the same loop with the plant a continuous-time python-control ``nlsys`` and one
   ``control.input_output_response`` call per sample interval (see :func:`python_control_loop`).
 
-The slow baselines run on the first runs of the set (``--subset``, ``--subset-single``)
-and are scaled per run. Accuracy: max |X - X_ii| / X_ii over all samples of the runs that
-(ii) simulated, the same seeds for every method. ``--memory`` and ``--million`` run the
-engine in a fresh subprocess (no trajectories, chunks of ``--chunk`` runs) and report its
-peak RSS (see :func:`peak_rss_mib`), and the peak after import and compilation alone.
-The machine may be shared and noisy: compare ratios from one run.
+The baselines run on the first runs of the set (``--subset-lean``, ``--subset``,
+``--subset-single``) and are scaled per run. Accuracy: max |X - X_lean| / X_lean over all
+samples of the runs both simulated, the same seeds for every method. ``--memory`` and
+``--million`` run the engine in a fresh subprocess (no trajectories, chunks of ``--chunk`` runs)
+and report its peak RSS (see ``procstats.peak_rss_mib``), and the peak after import and compilation
+alone. The machine may be shared and noisy: compare ratios from one run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
+import math
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from pbrlab import Bounds, LinearizingController, ModelFreeController, Sample, TakacheModel, get_scenario, simulate
+from pbrlab import Bounds, Sample, TakacheModel, get_scenario, simulate
+from pbrlab.models import SECONDS_PER_HOUR, PlantParams
+from pbrlab.registry import TUNINGS, get_kind
+
+if str(Path(__file__).resolve().parent) not in sys.path:  # also when loaded by path (the smoke test)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+from procstats import best_of, peak_rss_mib  # noqa: E402  (next to this script)
 
 SCENARIO = "light-step"
 TS = 0.1
 NOISE = 0.01
-KINDS = ("model-free", "model-based")
+KINDS = tuple(get_kind(k).name for k in ("model-free", "model-based"))
+"""Controller kinds of the workload, alternating (names checked against :data:`pbrlab.registry.KINDS`)."""
 RTOL, ATOL = 1e-8, 1e-12
+GOAL_SPEEDUP, GOAL_WALL_10K = 2000.0, 0.7
+"""Issue 8 goals: engine runs/s over the lean loop's; wall time [s] of 10^4 runs."""
 
 Array = NDArray[np.float64]
 
 
 def make_controller(kind: str):
-    """The default controller of a kind: ``ModelFreeController()`` or ``LinearizingController()``."""
-    return ModelFreeController(Ts=TS) if kind == "model-free" else LinearizingController()
+    """The default controller of a kind, from :data:`pbrlab.registry.KINDS`, sampled at TS."""
+    return get_kind(kind).make(Ts=TS)
 
 
 def run_set(n_runs: int, start: int = 0, noise: float = NOISE) -> dict[str, np.ndarray]:
-    """The engine's parameter table of runs start..start+n_runs-1: run i is KINDS[i % 2] with seed i."""
+    """The engine's run table of runs start..start+n_runs-1: run i is KINDS[i % 2] with seed i.
+
+    Every tuning column holds its :data:`pbrlab.registry.TUNINGS` default, the values
+    :func:`make_controller` builds the baselines' controllers with.
+    """
     seed = np.arange(start, start + n_runs)
     return {"controller": np.where(seed % 2 == 0, KINDS[0], KINDS[1]), "seed": seed,
-            "noise": np.full(n_runs, float(noise))}
+            "noise": np.full(n_runs, float(noise)), **{k: np.full(n_runs, t.default) for k, t in TUNINGS.items()}}
+
+
+# -- the lean scalar rate ----------------------------------------------------------------------------------------
+def lean_rate(p: PlantParams) -> Callable[[float, float], float]:
+    """r_X(x, q0) [kg m^-3 h^-1] for one float each: :mod:`pbrlab.models.takache`'s closed form with ``math``.
+
+    The same formulas as ``mean_oxygen_rate_kernel`` (see that module's docstring): I(c) = <1/(c + G)>
+    from the shared light quantities, the thin-culture form for delta L <= 1, then
+    <J_O2> = rho_m Phi Ea K (1 - K I(K)) - J_resp K_R I(K_R) and r_X = <J_O2> x M_x / nu_O2-X x 3600.
+    Arguments are not checked (x, q0 >= 0 assumed).
+    """
+    L, b2, K, KR = p.L, 2.0 * p.b, p.K, p.K_R
+    qmin, qmax = p.q0_fit_min, p.q0_fit_max
+    eai, eas, esi, ess = p.Ea_intercept, p.Ea_slope, p.Es_intercept, p.Es_slope
+    c1, c2 = p.rho_m * p.Phi * K, p.J_resp * KR
+    conv = p.M_x / p.nu_O2X * SECONDS_PER_HOUR
+    log, log1p, sqrt, exp, expm1 = math.log, math.log1p, math.sqrt, math.exp, math.expm1
+
+    def mean_inverse(c: float, dL: float, E: float, s4ab: float, a2: float, a2E: float, G_L: float) -> float:
+        s = sqrt(c * c + s4ab)
+        m = c + s
+        sR = s * (a2E + m) / ((G_L + c) * (a2 + m))
+        if dL > 1.0:
+            return (log((1.0 - E) * sR + E) + dL) / (dL * s)
+        x = (1.0 - E) * sR / E
+        logrel = log1p(x) / x if x != 0.0 else 1.0
+        exprel = expm1(-dL) / -dL if dL != 0.0 else 1.0
+        return logrel * exprel * (sR / s) / E
+
+    def rate(x: float, q0: float) -> float:
+        lq = log(min(max(q0, qmin), qmax))
+        Ea = eai + eas * lq
+        tot = Ea + b2 * (esi + ess * lq)
+        kappa = sqrt(Ea * tot)
+        alpha = Ea / kappa
+        dL = x * kappa * L
+        E = exp(-dL)
+        E2 = E * E
+        ap, am = 1.0 + alpha, 1.0 - alpha
+        f = 2.0 * q0 / (ap * ap - am * am * E2)
+        a2 = 2.0 * f * ap
+        a2E, G_L, s4ab = a2 * E, 2.0 * alpha * f * E, a2 * a2 * (am / ap) * E2
+        J = (c1 * Ea * (1.0 - K * mean_inverse(K, dL, E, s4ab, a2, a2E, G_L))
+             - c2 * mean_inverse(KR, dL, E, s4ab, a2, a2E, G_L))
+        return J * conv * x
+
+    return rate
 
 
 # -- baselines ---------------------------------------------------------------------------------------------------
@@ -74,29 +141,44 @@ def user_loop(kind: str, seed: int, noise: float,
 
     The light of ``light-step`` is constant on each sample interval (its step falls on a
     sampling instant), so the plant gets the interval's value q0(t_k + Ts/2) as a constant input.
+    The scenario's signals and the noise are drawn up front, as floats.
     """
     sc = get_scenario(SCENARIO)
     n = round(sc.duration / TS)
-    t = TS * np.arange(n + 1)
-    q0 = sc.light(t)
-    y_ref = sc.reference(t)
-    eps = np.random.default_rng(seed).standard_normal(n + 1)
+    t_arr = TS * np.arange(n + 1)
+    t, q0, q_mid = t_arr.tolist(), sc.light(t_arr).tolist(), sc.light(t_arr + TS / 2).tolist()
+    y_ref, y_ref_dot = sc.reference(t_arr).tolist(), sc.reference.derivative(t_arr).tolist()
+    gain = (1.0 + noise * np.random.default_rng(seed).standard_normal(n + 1)).tolist()
     bounds = Bounds()
     ctrl = make_controller(kind)
     ctrl.reset()
-    X = np.empty(n + 1)
+    X = [0.0] * (n + 1)
     x, applied = float(sc.X0), None
     for k in range(n + 1):
         X[k] = x
-        u = ctrl.step(Sample(float(t[k]), x * (1.0 + noise * eps[k]), float(y_ref[k]), 0.0, float(q0[k]), applied))
+        u = ctrl.step(Sample(t[k], x * gain[k], y_ref[k], y_ref_dot[k], q0[k], applied))
         applied = bounds.clip(float(u), bounds.D_min)
         if k < n:
-            x = advance(x, applied, float(sc.light(t[k] + TS / 2)), float(t[k]), float(t[k + 1]))
-    return X
+            x = advance(x, applied, q_mid[k], t[k], t[k + 1])
+    return np.array(X)
+
+
+def lean_loop(kind: str, seed: int, noise: float = NOISE) -> Array:
+    """The lean baseline: ``solve_ivp`` (RK45, rtol 1e-8, atol 1e-12) per interval on :func:`lean_rate`."""
+    rate = lean_rate(PlantParams())
+
+    def advance(x: float, D: float, q: float, t0: float, t1: float) -> float:
+        def rhs(t: float, y: Array) -> list[float]:
+            v = float(y[0])
+            return [rate(v, q) - D * v]
+
+        return float(solve_ivp(rhs, (t0, t1), [x], method="RK45", rtol=RTOL, atol=ATOL).y[0, -1])
+
+    return user_loop(kind, seed, noise, advance)
 
 
 def solve_ivp_loop(kind: str, seed: int, noise: float = NOISE) -> Array:
-    """Baseline (ii): ``solve_ivp`` (RK45, rtol 1e-8, atol 1e-12) per sample interval."""
+    """Baseline (ii): the lean loop with the public ``TakacheModel().growth_rate`` as the rate."""
     plant = TakacheModel()
 
     def advance(x: float, D: float, q: float, t0: float, t1: float) -> float:
@@ -157,40 +239,12 @@ def engine_call(n_runs: int, record: bool, start: int = 0):
     return simulate_batch(run_set(n_runs, start), SCENARIO, TS, record=record)
 
 
-def best_of(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Best wall time [s] of ``repeat`` calls and the last result."""
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
 def max_rel_dev(X: Array | None, ref: Array | None) -> float:
     """max |X - ref| / ref over the runs both hold (the first rows)."""
     if X is None or ref is None:
         return float("nan")
     k = min(len(X), len(ref))
     return float(np.max(np.abs(X[:k] / ref[:k] - 1.0))) if k else float("nan")
-
-
-def peak_rss_mib() -> float:
-    """Peak resident set size of this process [MiB].
-
-    Linux keeps ``ru_maxrss`` across ``exec``: a child started by a process that already
-    held 500 MiB reports at least that. The high-water mark of the process's own address
-    space, ``VmHWM`` in /proc/self/status, starts afresh at exec; it is used where it
-    exists, ``getrusage(RUSAGE_SELF).ru_maxrss`` (KiB on Linux) elsewhere.
-    """
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def child(n_runs: int, chunk: int) -> dict:
@@ -227,7 +281,7 @@ def _fmt(v: float | None, spec: str) -> str:
 
 def table(rows: Sequence[dict]) -> str:
     """The figures as a markdown table."""
-    head = ("| method | runs measured | runs/s | time per run | speed-up vs (ii) | max rel dev X vs (ii) "
+    head = ("| method | runs measured | runs/s | time per run | speed-up vs lean | max rel dev X vs lean "
             "| max rel dev X vs (i) | peak RSS |")
     lines = [head, "|" + "---|" * 8]
     for r in rows:
@@ -236,7 +290,7 @@ def table(rows: Sequence[dict]) -> str:
                                       if spr < 1 else f"{spr:.2f} s")
         rss = r.get("peak_rss")
         lines.append(f"| {r['method']} | {r['runs']} | {_fmt(r['runs_per_s'], '.3g')} | {per} "
-                     f"| {_fmt(r['speedup'], '.3g')}x | {_fmt(r['dev_ii'], '.1e')} | {_fmt(r['dev_i'], '.1e')} "
+                     f"| {_fmt(r['speedup'], '.3g')}x | {_fmt(r['dev_lean'], '.1e')} | {_fmt(r['dev_i'], '.1e')} "
                      f"| {rss or '—'} |")
     return "\n".join(lines)
 
@@ -245,10 +299,13 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=None, help="engine runs (default 10000; 8 with --quick)")
+    p.add_argument("--subset-lean", type=int, default=None,
+                   help="runs for the lean solve_ivp loop (default 10; 2 with --quick)")
     p.add_argument("--subset", type=int, default=None, help="runs for (ii) and (iii) (default 4; 1 with --quick)")
     p.add_argument("--subset-single", type=int, default=None,
                    help="runs for (i), the single-run simulator (default 20; 2 with --quick)")
     p.add_argument("--repeat", type=int, default=None, help="engine timings: best of (default 3; 1 with --quick)")
+    p.add_argument("--no-slow", action="store_true", help="skip (ii) and (iii), the baselines through the public rate")
     p.add_argument("--memory", action="store_true", help="peak RSS of 10^5 runs (no trajectories), fresh process")
     p.add_argument("--memory-runs", type=int, default=100_000, help=argparse.SUPPRESS)  # smaller in the smoke test
     p.add_argument("--million", action="store_true", help="also 10^6 runs in chunks, fresh process")
@@ -258,13 +315,15 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     a = p.parse_args(argv)
     quick = a.quick
     a.runs = a.runs if a.runs is not None else (8 if quick else 10_000)
+    a.subset_lean = a.subset_lean if a.subset_lean is not None else (2 if quick else 10)
     a.subset = a.subset if a.subset is not None else (1 if quick else 4)
     a.subset_single = a.subset_single if a.subset_single is not None else (2 if quick else 20)
     a.repeat = a.repeat if a.repeat is not None else (1 if quick else 3)
-    if min(a.runs, a.subset, a.subset_single, a.repeat, a.chunk, a.memory_runs) < 1:
+    if min(a.runs, a.subset_lean, a.subset, a.subset_single, a.repeat, a.chunk, a.memory_runs) < 1:
         p.error("sizes must be >= 1")
-    if a.runs < max(a.subset, a.subset_single):
-        p.error("--runs must be at least --subset and --subset-single (the baselines rerun the first runs)")
+    if a.runs < max(a.subset_lean, a.subset, a.subset_single):
+        p.error("--runs must be at least --subset-lean, --subset and --subset-single (the baselines rerun the "
+                "first runs)")
     return a
 
 
@@ -274,11 +333,13 @@ def main(argv: Sequence[str] | None = None) -> dict:
     Returns
     -------
     dict
-        ``rows`` (one dict per method: method, runs, runs_per_s, s_per_run, speedup,
-        dev_ii, dev_i, peak_rss), ``compile_s``, the accuracy figures ``engine_vs_ii``,
-        ``engine_vs_i``, ``single_vs_ii``, ``control_vs_ii`` (nan where not run),
-        the X of the baselines' runs (``X_engine``, ``X_i``, ``X_ii``), and ``memory`` / ``million``
-        (the subprocess figures, or None). The reference of a deviation column has None there.
+        ``rows`` (one dict per method: method, runs, runs_per_s, s_per_run, speedup (over the lean
+        loop), dev_lean, dev_i, peak_rss), ``compile_s``, ``headline`` (engine runs/s, metrics only,
+        over the lean loop's), ``wall_s`` (the engine's best wall time [s] for ``--runs`` runs, metrics
+        only), the accuracy figures ``engine_vs_lean``, ``engine_vs_i``, ``single_vs_lean``,
+        ``ii_vs_lean``, ``control_vs_lean`` (nan where not run), the X of the baselines' runs
+        (``X_engine``, ``X_lean``, ``X_i``, ``X_ii``), and ``memory`` / ``million`` (the subprocess
+        figures, or None). The reference of a deviation column has None there.
     """
     a = parse(argv)
     if a.child:
@@ -292,40 +353,48 @@ def main(argv: Sequence[str] | None = None) -> dict:
     engine_call(2, record=False)
     t_compile = time.perf_counter() - t0
     t_rec, res = best_of(lambda: engine_call(a.runs, True), a.repeat)
-    t_met, _ = best_of(lambda: engine_call(a.runs, False), a.repeat)
     X_eng = np.asarray(res.X)
-    rss_engine = peak_rss_mib()  # import, compile and the engine's timings so far (trajectories kept)
+    rss_engine = peak_rss_mib()  # import, compile and the engine's timing so far (trajectories kept)
+    # the headline pair, alternating (best of each): the engine's metrics-only call and the lean loop
+    t_met = t_lean = float("inf")
+    for _ in range(a.repeat):
+        t_met = min(t_met, best_of(lambda: engine_call(a.runs, False), 1)[0])
+        t, X_lean = time_baseline(lean_loop, a.subset_lean)
+        t_lean = min(t_lean, t)
 
-    # baselines on the first runs of the same set
-    t_ii, X_ii = time_baseline(solve_ivp_loop, a.subset)
-    t_iii, X_iii = time_baseline(python_control_loop, a.subset)
+    # the other baselines on the first runs of the same set
     t_i, X_i = time_baseline(single_run_loop, a.subset_single)
+    nan = (float("nan"), None)
+    t_ii, X_ii = nan if a.no_slow else time_baseline(solve_ivp_loop, a.subset)
+    t_iii, X_iii = nan if a.no_slow else time_baseline(python_control_loop, a.subset)
 
-    rate_ii = a.subset / t_ii
-    figures = {"engine_vs_ii": max_rel_dev(X_eng, X_ii), "engine_vs_i": max_rel_dev(X_eng, X_i),
-               "single_vs_ii": max_rel_dev(X_i, X_ii), "control_vs_ii": max_rel_dev(X_iii, X_ii)}
+    rate_lean = a.subset_lean / t_lean
+    figures = {"engine_vs_lean": max_rel_dev(X_eng, X_lean), "engine_vs_i": max_rel_dev(X_eng, X_i),
+               "single_vs_lean": max_rel_dev(X_i, X_lean), "ii_vs_lean": max_rel_dev(X_ii, X_lean),
+               "control_vs_lean": max_rel_dev(X_iii, X_lean)}
 
-    def row(method: str, runs: int, wall: float, dev_ii: float | None, dev_i: float | None,
+    def row(method: str, runs: int, wall: float, dev_lean: float | None, dev_i: float | None,
             peak: str | None = None) -> dict:
         rate = runs / wall
         return {"method": method, "runs": runs, "runs_per_s": rate, "s_per_run": wall / runs,
-                "speedup": rate / rate_ii, "dev_ii": dev_ii, "dev_i": dev_i, "peak_rss": peak}
+                "speedup": rate / rate_lean, "dev_lean": dev_lean, "dev_i": dev_i, "peak_rss": peak}
 
-    rows = [row("engine, record=True", a.runs, t_rec, figures["engine_vs_ii"], figures["engine_vs_i"],
+    rows = [row("engine, record=True", a.runs, t_rec, figures["engine_vs_lean"], figures["engine_vs_i"],
                 f"{rss_engine:.0f} MiB (this process so far)"),
             row("engine, metrics only", a.runs, t_met, float("nan"), float("nan")),
-            row("(i) pbrlab.simulate loop", a.subset_single, t_i, figures["single_vs_ii"], None),
-            row("(ii) solve_ivp RK45 loop", a.subset, t_ii, None, figures["single_vs_ii"]),
-            row("(iii) python-control loop", a.subset, t_iii, figures["control_vs_ii"],
-                max_rel_dev(X_iii, X_i))]
-    if X_iii is None:
-        rows.pop()
+            row("lean: solve_ivp RK45 loop, scalar math rate", a.subset_lean, t_lean, None, figures["single_vs_lean"]),
+            row("(i) pbrlab.simulate loop", a.subset_single, t_i, figures["single_vs_lean"], None)]
+    if X_ii is not None:
+        rows.append(row("(ii) solve_ivp RK45 loop, public growth_rate", a.subset, t_ii, figures["ii_vs_lean"],
+                        max_rel_dev(X_ii, X_i)))
+    if X_iii is not None:
+        rows.append(row("(iii) python-control loop", a.subset, t_iii, figures["control_vs_lean"],
+                        max_rel_dev(X_iii, X_i)))
     memory = million = None
     if a.memory:
         memory = run_child(a.memory_runs, a.chunk)
         rows.append(row(f"engine, {a.memory_runs:,} runs, metrics only, fresh process", memory["runs"],
-                        memory["wall_s"],
-                        float("nan"), float("nan"),
+                        memory["wall_s"], float("nan"), float("nan"),
                         f"{memory['rss_peak_mib']:.0f} MiB (after import+compile {memory['rss_base_mib']:.0f})"))
     if a.million:
         million = run_child(1_000_000, a.chunk)
@@ -333,15 +402,20 @@ def main(argv: Sequence[str] | None = None) -> dict:
                         million["wall_s"], float("nan"), float("nan"),
                         f"{million['rss_peak_mib']:.0f} MiB (after import+compile {million['rss_base_mib']:.0f})"))
 
-    print(f"{SCENARIO}, Ts {TS} h, 501 samples per run, {NOISE:.0%} noise, model-free/model-based alternating; "
+    headline = rows[1]["speedup"]
+    print(f"{SCENARIO}, Ts {TS} h, 501 samples per run, {NOISE:.0%} noise, {'/'.join(KINDS)} alternating; "
           f"engine compile (first calls; less when numba's cache holds it) {t_compile:.2f} s, "
           f"engine best of {a.repeat}")
     print(table(rows))
-    print(f"accuracy on the same seeds: engine vs (ii) {figures['engine_vs_ii']:.1e}, engine vs (i) "
-          f"{figures['engine_vs_i']:.1e}, (i) vs (ii) {figures['single_vs_ii']:.1e}, (iii) vs (ii) "
-          f"{figures['control_vs_ii']:.1e}  (max |X - X_ref| / X_ref)")
-    return {"rows": rows, "compile_s": t_compile, **figures, "memory": memory, "million": million,
-            "X_engine": X_eng[:max(a.subset, a.subset_single)], "X_ii": X_ii, "X_i": X_i}
+    print(f"accuracy on the same seeds (max |X - X_ref| / X_ref): engine vs lean {figures['engine_vs_lean']:.1e}, "
+          f"engine vs (i) {figures['engine_vs_i']:.1e}, (i) vs lean {figures['single_vs_lean']:.1e}, "
+          f"(ii) vs lean {figures['ii_vs_lean']:.1e}, (iii) vs lean {figures['control_vs_lean']:.1e}")
+    print(f"headline: engine (metrics only) {headline:.0f}x the lean solve_ivp loop (goal >= {GOAL_SPEEDUP:.0f}x); "
+          f"{a.runs:,} runs in {t_met:.3f} s" + (f" (goal < {GOAL_WALL_10K} s)" if a.runs == 10_000 else
+                                                  " (the goal is for 10,000 runs)"))
+    k = max(a.subset_lean, a.subset, a.subset_single)
+    return {"rows": rows, "compile_s": t_compile, "headline": headline, "wall_s": t_met, **figures,
+            "memory": memory, "million": million, "X_engine": X_eng[:k], "X_lean": X_lean, "X_ii": X_ii, "X_i": X_i}
 
 
 if __name__ == "__main__":

@@ -23,17 +23,18 @@ def timed(fn, repeat=3):
 
 def main() -> None:
     t0 = time.perf_counter()
-    from pbrlab import LinearizingController, ModelFreeController, PIController, get_scenario, simulate
+    from pbrlab import get_scenario, simulate
+    from pbrlab.registry import KINDS
 
     t_import = time.perf_counter() - t0
     sc = get_scenario("light-step")
     print(f"import pbrlab: {t_import:.2f} s")
-    print("one 50 h closed loop (light-step, 500 samples, 1 % noise), best of 3:")
-    for name, make in (("model-based", LinearizingController), ("model-free", ModelFreeController),
-                       ("pi", PIController)):
-        print(f"  {name:<12} {timed(lambda make=make: simulate(sc, make())):.3f} s")
+    print("one 50 h closed loop (light-step, 500 samples, 1 % noise, default tunings of pbrlab.registry), best of 3:")
+    for name, kind in KINDS.items():
+        print(f"  {name:<12} {timed(lambda kind=kind: simulate(sc, kind.make())):.3f} s")
 
-    from pbrlab.report.reproduce import write_reproduction
+    from pbrlab.report.reproduce import SWEEP_DIR, write_reproduction
+    from pbrlab.study.beyond import run_beyond
     from pbrlab.study.paper import run_study
 
     t0 = time.perf_counter()
@@ -45,7 +46,7 @@ def main() -> None:
         t0 = time.perf_counter()
         import matplotlib  # noqa: F401  (counted with plotting)
 
-        write_reproduction(study, root)
+        write_reproduction(study, root, beyond=run_beyond(root / SWEEP_DIR))
         t_plot = time.perf_counter() - t0
     n_runs = sum(len(r) for r in study.runs.values())
     print(f"pbrlab reproduce: paper study {t_compute:.2f} s ({n_runs} closed loops + setpoint map); "

@@ -1,69 +1,203 @@
-"""Rate evaluations per second: closed form vs 64-point Gauss-Legendre vs scipy quad.
+"""Growth-rate evaluations per second: the public closed form against a lean 64-point Gauss-Legendre.
 
-Run:  python benchmarks/bench_rate.py [N]     (default N = 10^6 pairs)
+Run:  python benchmarks/bench_rate.py [--pairs N] [--repeat R] [--quad-pairs K] [--chunk C] [--json]
 
-All three are timed in one run on the same random (X, q0) pairs, X in [0.01, 5] kg m^-3,
-q0 in [50, 1500] µmol m^-2 s^-1; accuracy is measured against quad (epsrel 1e-13) on a
-subset, and separately on 100 dense cultures, X in [5, 50] kg m^-3. The figures are
-ratios measured side by side: the machine is shared and noisy.
+All methods are timed in one run, alternating (R rounds; the best round of each is kept),
+on the same N random pairs (default 10^6), X in [0.01, 5] kg m^-3, q0 in [50, 1500]
+µmol m^-2 s^-1. The headline ratio is the public ``TakacheModel().growth_rate(X, q0)``
+(closed form, argument checks included) against :func:`gl64_growth_rate`, the lean
+baseline: the two-flux G(z) of eq. (5) and the local rate J_O2 of eq. (4) at the 64
+Gauss-Legendre nodes, for chunks of pairs at once, averaged over the depth (eq. 3) as one
+matrix product with the weights, numpy only, no argument checks. Also timed: the public
+``mean_oxygen_rate`` and ``mean_oxygen_rate_quadrature(..., "gauss", 64)``.
+
+Accuracy: max relative error of each method against ``scipy.integrate.quad`` (epsrel 1e-13,
+through ``mean_oxygen_rate_quadrature(..., "quad")``) on the first K pairs, and on 100 dense
+cultures, X in [5, 50] kg m^-3, where the light is confined to a thin layer that fixed nodes
+miss. The machine may be shared and noisy: compare the ratios of one run, not absolute rates.
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
+import json
 import time
 import warnings
+from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pbrlab import TakacheModel
+from pbrlab.models import SECONDS_PER_HOUR, PlantParams
+
+Array = NDArray[np.float64]
+
+X_RANGE = (0.01, 5.0)
+"""Biomass of the random pairs [kg m^-3]."""
+Q0_RANGE = (50.0, 1500.0)
+"""Incident light of the random pairs [µmol m^-2 s^-1]."""
+DENSE_RANGE = (5.0, 50.0)
+"""Biomass of the dense-culture accuracy check [kg m^-3]."""
+GL_CHUNK = 1024
+"""Pairs per matrix product of the lean GL-64 (the fastest of 256..16384 measured here)."""
 
 
-def best_of(fn, repeat=3):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
+def gl64_growth_rate(X: Array, q0: Array, p: PlantParams, chunk: int = GL_CHUNK) -> Array:
+    """r_X [kg m^-3 h^-1] by 64-point Gauss-Legendre over the depth: the lean baseline.
+
+    Per chunk of pairs: the optics Ea, Es (Table 1 fits at q0 clipped to the fit range),
+    kappa, alpha and delta = X kappa; G at the nodes z_i as
+    2 q0 [(1+alpha) e^{-delta z} - (1-alpha) e^{-2 delta L} / e^{-delta z}] / den (eq. 5; the
+    second exponential is the first one's reciprocal times e^{-2 delta L}, one exp per node);
+    J_O2 of eq. (4); then <J_O2> = J @ (w / 2) and r_X = <J_O2> X M_x / nu_O2-X x 3600.
+
+    Parameters
+    ----------
+    X, q0 : ndarray
+        1-D float arrays of equal length [kg m^-3], [µmol m^-2 s^-1], not checked.
+        Valid while delta L < 700 (X below about 50 kg m^-3 with Table 1 optics), where
+        e^{-delta z} stays a normal float.
+    p : PlantParams
+    chunk : int
+        Pairs per matrix product.
+
+    Returns
+    -------
+    ndarray
+        r_X, shape of X.
+    """
+    nodes, weights = np.polynomial.legendre.leggauss(64)
+    z = 0.5 * p.L * (nodes + 1.0)
+    w = 0.5 * weights
+    A0, B = p.rho_m * p.K * p.Phi, p.J_resp * p.K_R
+    conv = p.M_x / p.nu_O2X * SECONDS_PER_HOUR
+    out = np.empty(X.size)
+    for i in range(0, X.size, chunk):
+        x, q = X[i:i + chunk], q0[i:i + chunk]
+        lq = np.log(np.clip(q, p.q0_fit_min, p.q0_fit_max))
+        Ea = p.Ea_intercept + p.Ea_slope * lq
+        Es = p.Es_intercept + p.Es_slope * lq
+        kappa = np.sqrt(Ea * (Ea + 2.0 * p.b * Es))
+        alpha = Ea / kappa
+        d = x * kappa
+        ap, am = 1.0 + alpha, 1.0 - alpha
+        E2 = np.exp(-2.0 * p.L * d)
+        f = 2.0 * q / (ap * ap - am * am * E2)
+        G = np.exp(np.multiply.outer(-d, z))             # e^{-delta z}, (m, 64)
+        back = np.reciprocal(G)
+        back *= (f * am * E2)[:, None]                   # (1-alpha) f e^{-delta (2L - z)}
+        G *= (f * ap)[:, None]
+        G -= back                                        # G(z) of eq. (5)
+        J = G + p.K
+        np.divide(G, J, out=J)
+        J *= (A0 * Ea)[:, None]                          # rho_m K Phi Ea G / (K + G)
+        G += p.K_R
+        np.divide(B, G, out=G)
+        J -= G                                           # - J_resp K_R / (K_R + G): eq. (4)
+        out[i:i + chunk] = (J @ w) * (conv * x)
+    return out
 
 
-def main(n: int = 1_000_000) -> None:
-    m = TakacheModel()
-    rng = np.random.default_rng(0)
-    X = rng.uniform(0.01, 5.0, n)
-    q0 = rng.uniform(50.0, 1500.0, n)
+def quad_growth_rate(m: TakacheModel, X: Array, q0: Array) -> Array:
+    """r_X [kg m^-3 h^-1] from ``scipy.integrate.quad`` (epsrel 1e-13): the accuracy reference."""
+    p = m.params
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        J = m.mean_oxygen_rate_quadrature(X, q0, "quad")
+    return J * (p.M_x / p.nu_O2X * SECONDS_PER_HOUR) * X
 
-    t_cf, cf = best_of(lambda: m.mean_oxygen_rate(X, q0))
 
-    def gauss_chunked():
-        out = np.empty(n)
-        for i in range(0, n, 20_000):
-            out[i:i + 20_000] = m.mean_oxygen_rate_quadrature(X[i:i + 20_000], q0[i:i + 20_000], "gauss", 64)
+def max_rel_err(r: Array, ref: Array) -> float:
+    """max |r / ref - 1|."""
+    return float(np.max(np.abs(r / ref - 1.0)))
+
+
+def methods(m: TakacheModel, chunk: int) -> dict[str, Callable[[Array, Array], Array]]:
+    """The timed methods, by name; each maps (X, q0) to r_X [kg m^-3 h^-1]."""
+    p = m.params
+    conv = p.M_x / p.nu_O2X * SECONDS_PER_HOUR
+
+    def gl_public(X: Array, q0: Array) -> Array:
+        out = np.empty(X.size)
+        for i in range(0, X.size, 20_000):  # the public path holds 64 nodes per pair at once
+            s = slice(i, i + 20_000)
+            out[s] = m.mean_oxygen_rate_quadrature(X[s], q0[s], "gauss", 64) * (conv * X[s])
         return out
 
-    t_gl, gl = best_of(gauss_chunked, repeat=1)
-    k = 300
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        t_q, ref = best_of(lambda: m.mean_oxygen_rate_quadrature(X[:k], q0[:k], "quad"), repeat=1)
-    err_cf = np.max(np.abs(cf[:k] / ref - 1))
-    err_gl = np.max(np.abs(gl[:k] / ref - 1))
-    # dense cultures, where the light is confined to a thin layer and fixed nodes miss it
-    Xd, qd = rng.uniform(5.0, 50.0, 100), rng.uniform(50.0, 1500.0, 100)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ref_d = m.mean_oxygen_rate_quadrature(Xd, qd, "quad")
-    dense = {"closed form": np.max(np.abs(m.mean_oxygen_rate(Xd, qd) / ref_d - 1)),
-             "Gauss-Legendre 64": np.max(np.abs(m.mean_oxygen_rate_quadrature(Xd, qd, "gauss", 64) / ref_d - 1))}
-    rows = [("closed form", n / t_cf, err_cf), ("Gauss-Legendre 64", n / t_gl, err_gl),
-            ("scipy quad", k / t_q, 0.0)]
-    print(f"{n} (X, q0) pairs; accuracy vs quad (epsrel 1e-13) on {k} of them")
-    print(f"{'method':<20}{'evals/s':>14}{'max rel err':>14}{'  (X in 5..50)':>15}{'speed vs GL64':>15}")
-    for name, rate, err in rows:
-        d = f"{dense[name]:15.1e}" if name in dense else f"{'':15}"
-        print(f"{name:<20}{rate:14.3e}{err:14.1e}{d}{rate / rows[1][1]:14.3g}x")
+    return {"growth_rate (public, closed form)": m.growth_rate,
+            "mean_oxygen_rate (public) x X": lambda X, q0: m.mean_oxygen_rate(X, q0) * (conv * X),
+            "lean GL-64": lambda X, q0: gl64_growth_rate(X, q0, p, chunk),
+            "GL-64 via mean_oxygen_rate_quadrature": gl_public}
+
+
+def parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    """Command-line options."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=float, default=1e6, help="random (X, q0) pairs (default 10^6)")
+    ap.add_argument("--repeat", type=int, default=3, help="alternating rounds, best kept (default 3)")
+    ap.add_argument("--quad-pairs", type=int, default=300, help="pairs checked against quad (default 300)")
+    ap.add_argument("--dense-pairs", type=int, default=100, help="dense cultures checked against quad (default 100)")
+    ap.add_argument("--chunk", type=int, default=GL_CHUNK, help=f"pairs per GL-64 product (default {GL_CHUNK})")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    a = ap.parse_args(argv)
+    a.pairs = int(a.pairs)
+    if min(a.pairs, a.repeat, a.quad_pairs, a.dense_pairs, a.chunk) < 1 or a.quad_pairs > a.pairs:
+        ap.error("sizes must be >= 1, and --quad-pairs at most --pairs")
+    return a
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    """Run the benchmark, print the table and return the figures.
+
+    Returns
+    -------
+    dict
+        ``rows``: per method its name, ``evals_per_s``, ``err`` (vs quad, X in [0.01, 5]),
+        ``err_dense`` (X in [5, 50]) and ``vs_gl`` (speed over the lean GL-64); ``quad_evals_per_s``;
+        ``headline``: growth_rate's speed over the lean GL-64; ``pairs``, ``quad_pairs``.
+    """
+    a = parse(argv)
+    m = TakacheModel()
+    rng = np.random.default_rng(0)
+    pairs = rng.uniform((X_RANGE[0], Q0_RANGE[0]), (X_RANGE[1], Q0_RANGE[1]), (a.pairs, 2))
+    X, q0 = pairs[:, 0].copy(), pairs[:, 1].copy()  # row by row: the first K pairs do not depend on N
+    fns = methods(m, a.chunk)
+    best = dict.fromkeys(fns, float("inf"))
+    out: dict[str, Array] = {}
+    for fn in fns.values():  # warm-up (first-call costs, e.g. a compile cache load), untimed
+        fn(X[:8], q0[:8])
+    for _ in range(a.repeat):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            out[name] = fn(X, q0)
+            best[name] = min(best[name], time.perf_counter() - t0)
+    k = a.quad_pairs
+    t0 = time.perf_counter()
+    ref = quad_growth_rate(m, X[:k], q0[:k])
+    t_quad = time.perf_counter() - t0
+    Xd, qd = rng.uniform(*DENSE_RANGE, a.dense_pairs), rng.uniform(*Q0_RANGE, a.dense_pairs)
+    ref_d = quad_growth_rate(m, Xd, qd)
+    gl_rate = a.pairs / best["lean GL-64"]
+    rows = [{"method": name, "evals_per_s": a.pairs / best[name], "err": max_rel_err(out[name][:k], ref),
+             "err_dense": max_rel_err(fn(Xd, qd), ref_d), "vs_gl": a.pairs / best[name] / gl_rate}
+            for name, fn in fns.items()]
+    fig = {"pairs": a.pairs, "quad_pairs": k, "rows": rows, "quad_evals_per_s": k / t_quad,
+           "headline": rows[0]["vs_gl"]}
+
+    print(f"{a.pairs:,} (X, q0) pairs, X in {X_RANGE} kg m^-3, q0 in {Q0_RANGE} µmol m^-2 s^-1; best of "
+          f"{a.repeat} alternating rounds; error vs quad (epsrel 1e-13) on {k} pairs and on {a.dense_pairs} "
+          f"dense cultures, X in {DENSE_RANGE}")
+    print("| method | evaluations/s | max rel err vs quad | same, X in [5, 50] | speed vs lean GL-64 |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['method']} | {r['evals_per_s']:.3g} | {r['err']:.1e} | {r['err_dense']:.1e} | {r['vs_gl']:.3g}x |")
+    print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x |")
+    print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= 30x)")
+    if a.json:
+        print(json.dumps(fig))
+    return fig
 
 
 if __name__ == "__main__":
-    main(int(float(sys.argv[1])) if len(sys.argv) > 1 else 1_000_000)
+    main()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import inspect
 import io
 import json
 import math
@@ -15,6 +16,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from .control import Bounds
+from .models import SimplifiedParams
+from .registry import KINDS, NOISE_DEFAULT, NOISE_MAX, TUNINGS, check_noise, check_seed, get_kind, unit
 
 MAX_POINTS = 100_000
 """Most q0 values `pbrlab setpoints` computes in one call."""
@@ -56,10 +61,7 @@ def _q0_values(args: argparse.Namespace) -> np.ndarray:
         if count > MAX_POINTS:
             raise UsageError(f"--range {args.range!r} gives {count + 1:.3g} values; at most {MAX_POINTS}")
         q = start + step * np.arange(int(math.floor(count + 1e-9)) + 1)
-    bad = [float(v) for v in q if not (math.isfinite(v) and v >= 0)]
-    if bad:
-        raise UsageError(f"q0 must be finite and >= 0 µmol m^-2 s^-1, got {bad[0]:g}")
-    return q + 0.0  # -0 reads as 0
+    return q + 0.0  # -0 reads as 0; optimal_setpoint checks the values (0 <= q0 <= pbrlab.models.Q0_MAX)
 
 
 def _cmd_setpoints(args: argparse.Namespace) -> int:
@@ -105,17 +107,11 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
             print(f"{r['q0']:15.1f} {r['X']:11.4f} {r['D']:9.4f} {r['P']:13.6f}")
     if args.plot is not None:
         from .report.figures import save, setpoint_figure
+        from .study.paper import setpoint_maps
 
-        grid = np.linspace(100.0, 1000.0, 91)
-        maps = {name: optimal_setpoint(m, grid) for name, m in models.items()}
-        save(setpoint_figure(maps), args.plot)
+        save(setpoint_figure(setpoint_maps()), args.plot)
         print(f"wrote {args.plot}", file=sys.stderr)
     return 0
-
-
-CONTROLLERS = ("model-based", "model-free", "pi")
-_ONLY = {"mu0": "model-based", "lam": "model-based", "a": "model-free", "Kp": "model-free",
-         "tau": "model-free", "tau_c": "pi"}
 
 
 def _number(text: str) -> float:
@@ -125,29 +121,42 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+def _model_kinds() -> tuple[str, ...]:
+    """The controller kinds built on a growth model (those whose class takes one): --mu0 applies to them."""
+    return tuple(name for name, kind in KINDS.items() if "model" in inspect.signature(kind.cls).parameters)
+
+
 def _make_controller(args: argparse.Namespace, bounds):
-    from .control import LinearizingController, ModelFreeController, PIController
     from .models import SimplifiedModel
 
-    for key, owner in _ONLY.items():
-        if getattr(args, key) is not None and args.controller != owner:
-            flag = "--" + key.replace("_", "-").replace("lam", "lambda")
-            raise UsageError(f"{flag} applies to the {owner} controller only, not {args.controller}")
-    if args.controller == "model-based":
-        model = SimplifiedModel() if args.mu0 is None else SimplifiedModel(mu0=args.mu0)
-        return LinearizingController(model, lam=1.0 if args.lam is None else args.lam, bounds=bounds)
-    if args.controller == "model-free":
-        kw = {k: getattr(args, k) for k in ("a", "Kp", "tau") if getattr(args, k) is not None}
-        return ModelFreeController(Ts=args.Ts, bounds=bounds, **kw)
-    return PIController(tau_c=1.0 if args.tau_c is None else args.tau_c, Ts=args.Ts, bounds=bounds)
+    kind = get_kind(args.controller)
+    for name, tuning in TUNINGS.items():
+        if getattr(args, name) is not None and name not in kind.tunings:
+            owners = " or ".join(k for k, v in KINDS.items() if name in v.tunings)
+            raise UsageError(f"{tuning.flag} applies to the {owners} controller only, not {args.controller}")
+    model = None
+    if args.mu0 is not None:
+        if args.controller not in _model_kinds():
+            raise UsageError(f"--mu0 applies to the {' or '.join(_model_kinds())} controller only, "
+                             f"not {args.controller}")
+        model = SimplifiedModel(mu0=args.mu0)
+    return kind.make(Ts=args.Ts, bounds=bounds, model=model, **{name: getattr(args, name) for name in kind.tunings})
 
 
 def _output_path(text: str) -> Path:
-    """The --out folder, checked before any work (UsageError otherwise)."""
+    """The --out folder, checked before any work (UsageError otherwise).
+
+    The folder is assembled aside and renamed into place, so it cannot be the current folder or
+    one above it.
+    """
     from .io import check_output_dir
 
     if not text.strip():
         raise UsageError("--out must name a directory, got an empty string")
+    here = Path.cwd().resolve()
+    if Path(text).resolve() in (here, *here.parents):
+        raise UsageError(f"--out {text!r} is the current folder or one above it; name a folder to create "
+                         "(or an earlier pbrlab output to replace)")
     try:
         return check_output_dir(text)
     except ValueError as exc:
@@ -155,7 +164,6 @@ def _output_path(text: str) -> Path:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .control import Bounds
     from .io import output_dir, to_jsonable, write_run
     from .metrics import run_metrics
     from .scenarios import get_scenario
@@ -163,10 +171,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     try:
         scenario = get_scenario(args.scenario)
-        if not (math.isfinite(args.noise) and 0.0 <= args.noise < 1.0):
-            raise ValueError(f"--noise must be a fraction of X in [0, 1), got {args.noise!r}")
-        if args.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        for flag, check, value in (("--noise", check_noise, args.noise), ("--seed", check_seed, args.seed)):
+            try:
+                check(value)  # the one rule of pbrlab.registry, as for sweeps
+            except ValueError as exc:
+                raise ValueError(f"{flag}: {exc}") from None
         bounds = Bounds(args.D_min, args.D_max)
         controller = _make_controller(args, bounds)  # checks Ts and the tunings
         out = _output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
@@ -193,7 +202,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .io import output_dir
 
     out = _output_path(args.out)
-    from .report.reproduce import write_reproduction
+    from .report.reproduce import SWEEP_DIR, write_reproduction
+    from .study.beyond import run_beyond
     from .study.paper import run_study
 
     def say(msg: str) -> None:
@@ -201,7 +211,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     study = run_study(say)
     with output_dir(out) as tmp:
-        seconds = write_reproduction(study, tmp, say)
+        beyond = run_beyond(tmp / SWEEP_DIR, say)  # the sweep's store is part of the reproduction
+        seconds = write_reproduction(study, tmp, say, beyond)
     say(f"compute {study.seconds['total']:.1f} s, figures and files {seconds:.1f} s")
     for c in study.claims:
         print(f"[{c.verdict:>13}] {c.claim}")
@@ -214,6 +225,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     if args.dask is not None and args.workers > 1:
         raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
+    from .report.sweep_figures import draw_summary_figures
     from .sweep.runner import SweepRefused, run_sweep
     from .sweep.spec import SpecError, load_spec
 
@@ -231,6 +243,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         # refusals are the user's to mend; anything else raised while computing is a bug
         res = run_sweep(spec, out, workers=args.workers, dask_address=args.dask, resume=args.resume,
                         progress=not args.no_progress, on_start=started)
+        draw_summary_figures(res.table, spec, out)  # the run wrote data and text; the figures join them
     except (SpecError, SweepRefused) as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
@@ -267,19 +280,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_setpoints)
 
     p = sub.add_parser("simulate", help="one closed loop of a named scenario")
-    p.add_argument("scenario", help="light-step, light-step-model or daylight")
-    p.add_argument("--controller", choices=CONTROLLERS, default="model-free")
-    p.add_argument("--mu0", type=_number, help="mu0 of the model-based controller's model [h^-1]")
-    p.add_argument("--lambda", dest="lam", type=_number, help="model-based error decay rate [h^-1]")
-    p.add_argument("--a", type=_number, help="iP input gain (default -0.2)")
-    p.add_argument("--Kp", type=_number, help="iP gain [h^-1] (default 5)")
-    p.add_argument("--tau", type=_number, help="iP estimation window [h] (default 1.5 = 15 Ts)")
-    p.add_argument("--tau-c", dest="tau_c", type=_number, help="PI closed-loop time constant [h]")
-    p.add_argument("--noise", type=_number, default=0.01, help="noise std as a fraction of X (0.01)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (0)")
-    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (0.1 = 6 min)")
-    p.add_argument("--D-min", dest="D_min", type=_number, default=0.0, help="lower bound on D [h^-1]")
-    p.add_argument("--D-max", dest="D_max", type=_number, default=0.5, help="upper bound on D [h^-1]")
+    p.add_argument("scenario", help="scenario name, e.g. light-step (a wrong name lists them all)")
+    p.add_argument("--controller", choices=list(KINDS), default="model-free")
+    p.add_argument("--mu0", type=_number, help=f"mu0 of the {' and '.join(_model_kinds())} controller's model "
+                   f"[{unit('model.mu0')}] (default {SimplifiedParams().mu0:g})")
+    for name, t in TUNINGS.items():
+        owners = " and ".join(k for k, v in KINDS.items() if name in v.tunings)
+        p.add_argument(t.flag, dest=name, type=_number, help=f"{owners}: {t.description} [{t.unit}] "
+                       f"(default {t.default:g})")
+    p.add_argument("--noise", type=_number, default=NOISE_DEFAULT,
+                   help=f"noise std as a fraction of X, in [0, {NOISE_MAX:g}) (default {NOISE_DEFAULT:g})")
+    p.add_argument("--seed", type=int, default=0, help="noise seed, an integer in [0, 2**63 - 1] (default 0)")
+    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (default 0.1 = 6 min)")
+    p.add_argument("--D-min", dest="D_min", type=_number, default=Bounds().D_min,
+                   help=f"lower bound on D [h^-1] (default {Bounds().D_min:g})")
+    p.add_argument("--D-max", dest="D_max", type=_number, default=Bounds().D_max,
+                   help=f"upper bound on D [h^-1] (default {Bounds().D_max:g})")
     p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_simulate)

@@ -1,19 +1,49 @@
 """Files of a run: trajectory CSV, metrics JSON, and output folders that are never half-written.
 
-An output folder is assembled under a hidden temporary name beside its destination and
-renamed into place only when complete; a failure (or Ctrl-C) leaves no folder that looks
-finished. A destination that exists is replaced only if it is an earlier pbrlab output
-(it holds the marker file ``.pbrlab``); any other existing, non-empty folder is refused.
+Output folders (:func:`output_dir`)
+-----------------------------------
+An output folder is assembled under a hidden name beside its destination,
+``.NAME.partial-HOST-PID-XXXXXXXX`` (HOST: a hash of the host name, PID: the writer's process),
+and put in place only when complete:
+
+* **No destination yet**: one rename that never replaces anything (Linux ``renameat2`` with
+  ``RENAME_NOREPLACE``; elsewhere :func:`os.rename`). A folder that appeared meanwhile is judged
+  as below.
+* **An earlier pbrlab output** (it holds the marker file ``.pbrlab``) **or an empty folder**: on
+  Linux, one ``renameat2(RENAME_EXCHANGE)`` swaps the two folders, so at every instant the
+  destination is the whole old output or the whole new one; the old one, now under the hidden
+  name, is then removed. Where that call is missing or refused (other systems, kernels before
+  3.15, file systems without the flag) it falls back to two renames, the old folder to
+  ``.NAME.old-HOST-PID-XXXXXXXX`` and the new one to NAME: between the two (microseconds) the
+  destination does not exist, and a crash right there leaves the old output under the ``.old``
+  name, where the next run to that destination removes it.
+* **Anything else** (a file, a non-empty folder without the marker) is refused, before any work
+  (:func:`check_output_dir`) and again just before the swap.
+
+A failure or Ctrl-C removes the hidden folder. A writer killed outright (``kill -9``) leaves it;
+the next :func:`output_dir` to the same destination removes every hidden folder of it whose
+writer, on this host, is no longer running (POSIX; a live writer's folder is left alone).
+
+A destination that is a symlink to a folder is written into its target, and the link is kept.
+The current directory and the folders holding it (``.``, ``..``, ``/``) and mount points cannot
+be replaced by a rename, and are refused before any work.
 """
 
 from __future__ import annotations
 
 import csv
+import ctypes
+import errno
+import functools
+import hashlib
 import json
 import math
 import os
+import re
 import secrets
 import shutil
+import socket
+import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -21,46 +51,189 @@ from pathlib import Path
 
 import numpy as np
 
-from .simulate import Trajectory
+from .trajectory import Trajectory
 
 MARKER = ".pbrlab"
+"""Name of the file that marks a folder as a pbrlab output (replaceable by the next one)."""
+
+
+def _destination(path: Path) -> Path:
+    """The folder that an output to ``path`` replaces: ``path`` with every symlink resolved."""
+    return Path(os.path.realpath(path))
 
 
 def check_output_dir(path: str | Path) -> Path:
-    """Raise ValueError if ``path`` cannot receive a pbrlab output folder (before any work)."""
+    """Check, before any work, that ``path`` can receive a pbrlab output folder; return it as given.
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination: absent, an empty folder, an earlier pbrlab output, or a symlink to one
+        of those (the output then goes into the link's target).
+
+    Raises
+    ------
+    ValueError
+        One line naming ``path``: it is a file, a non-empty folder that is not a pbrlab output,
+        the current directory or a folder that holds it, a mount point, a symlink that resolves
+        to nothing (a loop), or its parent does not exist or cannot be written.
+    """
     path = Path(path)
-    if path.exists():
-        if not path.is_dir():
+    real = _destination(path)
+    cwd = Path.cwd().resolve()
+    if real == cwd or real in cwd.parents:
+        raise ValueError(f"output folder {str(path)!r} is the current directory or holds it, and the output replaces "
+                         "the whole folder; choose a folder of its own, such as --out out")
+    if real.is_symlink():
+        raise ValueError(f"output path {str(path)!r} is a symlink that resolves to nothing (a loop)")
+    if real.exists():
+        if not real.is_dir():
             raise ValueError(f"output path {str(path)!r} exists and is not a directory")
-        if any(path.iterdir()) and not (path / MARKER).exists():
+        if os.path.ismount(real):
+            raise ValueError(f"output folder {str(path)!r} is a mount point, which a rename cannot replace; "
+                             "choose a folder inside it")
+        if any(real.iterdir()) and not (real / MARKER).exists():
             raise ValueError(f"output directory {str(path)!r} is not empty and is not a pbrlab "
                              "output; choose another --out")
-    parent = path.resolve().parent
+    parent = real.parent
     if not parent.is_dir():
         raise ValueError(f"parent directory {str(parent)!r} of the output does not exist")
     try:  # the only sure test of writability (root ignores mode bits; some file systems refuse)
-        Path(tempfile.mkdtemp(prefix=f".{path.name}.probe-", dir=parent)).rmdir()
+        Path(tempfile.mkdtemp(prefix=f".{real.name}.probe-", dir=parent)).rmdir()
     except OSError as exc:
         raise ValueError(f"cannot create a folder in {str(parent)!r}: {exc.strerror}") from None
     return path
 
 
+@functools.cache
+def _host() -> str:
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+def _writer() -> str:
+    """``HOST-PID`` of this process, as written into the hidden names of :func:`output_dir`."""
+    return f"{_host()}-{os.getpid()}"
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` of this host may still run (True when it cannot be told)."""
+    if os.name != "posix" or pid == os.getpid():
+        return True  # no signal 0 on Windows (os.kill would end the process)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # EPERM: it runs, as another user
+        return True
+    return True
+
+
+def remove_stale(path: str | Path) -> list[Path]:
+    """Remove the hidden folders that killed writers left beside the destination ``path``; return them.
+
+    Only the ``.NAME.partial-*`` and ``.NAME.old-*`` folders of :func:`output_dir` written on this
+    host by a process that no longer runs are removed.
+    """
+    real = _destination(Path(path))
+    pattern = re.compile(re.escape(f".{real.name}.") + r"(?:partial|old)-([0-9a-f]{8})-([0-9]+)-")
+    removed = []
+    try:
+        entries = list(real.parent.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        m = pattern.match(p.name)
+        if m and m[1] == _host() and not _running(int(m[2])) and p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
+_AT_FDCWD = -100
+_RENAME_NOREPLACE = 1
+_RENAME_EXCHANGE = 2
+
+
+@functools.cache
+def _renameat2_function():
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2  # glibc >= 2.28, musl >= 1.2.5
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def _renameat2(src: Path, dst: Path, flags: int) -> bool:
+    """Linux ``renameat2(src, dst, flags)``; False where it is unavailable here, OSError if it fails."""
+    fn = _renameat2_function()
+    if fn is None:
+        return False
+    if fn(_AT_FDCWD, os.fsencode(src), _AT_FDCWD, os.fsencode(dst), flags) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):  # old kernel, or a file system without the flag
+        return False
+    raise OSError(err, os.strerror(err), os.fspath(src), None, os.fspath(dst))
+
+
+def _check_replaceable(real: Path) -> None:
+    if not real.is_dir() or (any(real.iterdir()) and not (real / MARKER).exists()):
+        raise FileExistsError(errno.EEXIST, "appeared during the run and is not a pbrlab output; nothing was "
+                              "replaced", str(real))
+
+
+def _put_in_place(tmp: Path, real: Path) -> None:
+    """Make the complete folder ``tmp`` the destination ``real`` (see the module doc)."""
+    for _ in range(3):  # the destination may appear or vanish between a look and a rename
+        if os.path.lexists(real):
+            _check_replaceable(real)
+            if _renameat2(tmp, real, _RENAME_EXCHANGE):
+                return  # tmp now holds the old output; output_dir removes it
+            old = real.with_name(f".{real.name}.old-{_writer()}-{secrets.token_hex(4)}")
+            real.rename(old)  # the documented gap: no destination until the next rename
+            tmp.rename(real)
+            shutil.rmtree(old, ignore_errors=True)
+            return
+        try:
+            if not _renameat2(tmp, real, _RENAME_NOREPLACE):
+                tmp.rename(real)  # POSIX: replaces only an empty folder that appeared meanwhile
+            return
+        except OSError as exc:
+            if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                raise
+    raise FileExistsError(errno.EEXIST, "kept changing during the swap; nothing was replaced", str(real))
+
+
 @contextmanager
 def output_dir(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder; on success it replaces ``path`` atomically (same filesystem)."""
+    """Yield an empty hidden folder beside ``path``; when the block ends without error, it becomes ``path``.
+
+    See the module doc for what is atomic where, and for the hidden folders of killed writers,
+    which this removes first.
+
+    Parameters
+    ----------
+    path : str or Path
+        Checked by :func:`check_output_dir`; a symlink is written through (its target replaced).
+
+    Yields
+    ------
+    Path
+        The folder to write the output into.
+    """
     path = check_output_dir(path)
-    parent = path.resolve().parent
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=parent))
+    real = _destination(path)
+    remove_stale(real)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{real.name}.partial-{_writer()}-", dir=real.parent))
     try:
         yield tmp
         (tmp / MARKER).write_text("written by pbrlab\n")
-        old = None
-        if path.exists():
-            old = parent / f".{path.name}.old-{os.getpid()}"
-            path.rename(old)
-        tmp.rename(path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        _put_in_place(tmp, real)
+        _fsync_dir(real.parent)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)

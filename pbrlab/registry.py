@@ -36,7 +36,7 @@ class Tuning:
     name : str
         Column and keyword name (``lam``, ``a``, ``Kp``, ``tau``, ``tau_c``).
     default : float
-        The paper's value (``a``: its sign corrected, see :mod:`pbrlab.control.model_free`).
+        The paper's value, in [unit] (``a``: its sign corrected, see :mod:`pbrlab.control.model_free`).
     unit : str
         Unit of the value.
     rule : {"positive", "nonzero"}
@@ -44,6 +44,7 @@ class Tuning:
     flag : str
         Command-line flag.
     description : str
+        What the tuning does.
     """
 
     name: str
@@ -54,7 +55,13 @@ class Tuning:
     description: str
 
     def check(self, value: Any) -> float:
-        """Return ``value`` as a float; ValueError naming the tuning unless it obeys the rule."""
+        """Return ``value`` as a float; ValueError naming the tuning unless it obeys the rule.
+
+        Parameters
+        ----------
+        value : float
+            The value, in the tuning's unit [see ``unit``].
+        """
         return (check_positive if self.rule == "positive" else check_nonzero)(self.name, value, self.unit)
 
 
@@ -78,12 +85,13 @@ class ControllerKind:
     name : str
         ``"model-based"``, ``"model-free"`` or ``"pi"``.
     code : int
-        Its code in the compiled engine.
+        Its code in the compiled engine (dimensionless).
     tunings : tuple of str
         Names in :data:`TUNINGS`, in row order.
     cls : type
         The controller class.
     description : str
+        What the design is.
     """
 
     name: str
@@ -109,7 +117,7 @@ class ControllerKind:
         model : SimplifiedModel, optional
             Growth model of the model-based law (Table 2 by default).
         **tunings : float
-            Values for names of :attr:`tunings`.
+            Values for names of :attr:`tunings`, each in its unit [see :data:`TUNINGS`].
         """
         unknown = sorted(set(tunings) - set(self.tunings))
         if unknown:
@@ -136,7 +144,13 @@ KINDS: dict[str, ControllerKind] = {k.name: k for k in (
 
 
 def get_kind(name: str) -> ControllerKind:
-    """The kind called ``name``; ValueError naming the allowed kinds otherwise."""
+    """The kind called ``name``; ValueError naming the allowed kinds otherwise.
+
+    Parameters
+    ----------
+    name : str
+        ``"model-based"``, ``"model-free"`` or ``"pi"``.
+    """
     try:
         return KINDS[name]
     except (KeyError, TypeError):
@@ -152,7 +166,13 @@ SEED_MAX = 2**63 - 1
 
 
 def check_noise(value: Any) -> float:
-    """The measurement noise as a float; ValueError unless 0 <= noise < :data:`NOISE_MAX`."""
+    """The measurement noise as a float; ValueError unless 0 <= noise < :data:`NOISE_MAX`.
+
+    Parameters
+    ----------
+    value : float
+        Standard deviation of the noise, a fraction of X.
+    """
     try:
         v = float(value)
     except (TypeError, ValueError, OverflowError):
@@ -163,7 +183,13 @@ def check_noise(value: Any) -> float:
 
 
 def check_seed(value: Any) -> int:
-    """The noise seed as an int; ValueError unless it is an integer in [0, :data:`SEED_MAX`]."""
+    """The noise seed as an int; ValueError unless it is an integer in [0, :data:`SEED_MAX`].
+
+    Parameters
+    ----------
+    value : int
+        The seed (dimensionless).
+    """
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value <= SEED_MAX:
         raise ValueError(f"seed must be an integer in [0, 2**63 - 1], got {value!r}")
     return int(value)
@@ -183,7 +209,13 @@ RUN_UNITS: dict[str, str] = {
 
 
 def unit(column: str) -> str:
-    """Unit of a run column; ValueError for an unknown one."""
+    """Unit of a run column; ValueError for an unknown one.
+
+    Parameters
+    ----------
+    column : str
+        A run column, e.g. ``"plant.K"`` or ``"tau"``.
+    """
     try:
         return RUN_UNITS[column]
     except KeyError:

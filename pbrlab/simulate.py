@@ -149,13 +149,13 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     noise : float or sequence of float
         Standard deviation of the measurement noise as a fraction of X (0.01 = 1 %), in [0, 1).
     seed : int or sequence of int
-        Seed of each run's noise stream, an integer in [0, 2**63 - 1].
+        Seed of each run's noise stream, an integer in [0, 2**63 - 1] (dimensionless).
     Ts : float
         Sampling period [h] (paper: 0.1 h = 6 min); the horizon must be a whole number of Ts.
     bounds : Bounds, optional
         Actuator bounds on D [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
-        RK4 substeps per sample interval, >= 1; default ceil(Ts / H_MAX_STEP) under
+        RK4 substeps per sample interval (a count), >= 1; default ceil(Ts / H_MAX_STEP) under
         piecewise-constant light, ceil(Ts / H_MAX) otherwise.
     labels : sequence of str, optional
         Names of the runs.
@@ -216,13 +216,13 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
     noise : float
         Measurement noise, a fraction of X in [0, 1).
     seed : int
-        Seed of the noise stream.
+        Seed of the noise stream (an integer, dimensionless).
     Ts : float
         Sampling period [h].
     bounds : Bounds, optional
         Actuator bounds [h^-1].
     n_sub : int, optional
-        RK4 substeps per interval.
+        RK4 substeps per interval (a count).
     label : str, optional
         Name of the run.
 

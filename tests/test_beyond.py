@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pbrlab.study.beyond import followed_setpoint_study, robustness_spec
 from pbrlab.sweep.spec import load_spec
@@ -32,3 +33,34 @@ def test_followed_study_accounts_for_every_run():
     by = {(r["scenario"], r["controller"]): r for r in f.rows}
     a, b = by["daylight", "pi"]["net"], by["daylight-followed", "pi"]["net"]
     assert f.gain_pct("pi", "net") == 100 * (b - a) / a
+
+
+def test_robustness_study_runs_into_the_folder_it_is_given(tmp_path):
+    from pbrlab.study.beyond import BIAS_NOISE_LEVELS, CONTROLLERS, robustness_study
+    from pbrlab.sweep.store import load_results
+
+    spec = robustness_spec(mu0_points=3, noise_points=6, seeds=2)  # noise 0, 1, ..., 5 %
+    r = robustness_study(tmp_path / "sweep", spec)
+    assert r.out == tmp_path / "sweep" and (r.out / "summary.md").is_file()
+    assert not (r.out / "figures").exists()  # computed, not drawn
+    assert r.table.num_rows == spec.n_runs == 3 * 6 * 2 * 3
+    assert load_results(r.out).column("offset_pct").to_pylist() == r.table.column("offset_pct").to_pylist()
+    # the shares and means the report prints, recomputed straight from the rows
+    label = np.asarray(r.table.column("label").to_pylist())
+    noise = r.table.column("noise").to_numpy()
+    off = r.table.column("offset_pct").to_numpy()
+    ok = (np.abs(off) < 1.0) & ~r.table.column("washout").to_numpy()
+    tv = r.table.column("total_variation_D").to_numpy()
+    assert [row["noise"] for row in r.noise_rows] == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
+    for row in r.noise_rows:
+        for kind in CONTROLLERS:
+            m = (label == kind) & np.isclose(noise, row["noise"])
+            assert row["success_pct"][kind] == pytest.approx(100 * ok[m].mean(), rel=1e-12)
+            assert row["pump_movement"][kind] == pytest.approx(tv[m].mean(), rel=1e-12)
+    for row in r.bias_rows:
+        for level, s in zip(row["levels"], BIAS_NOISE_LEVELS):
+            m = (label == row["controller"]) & np.isclose(noise, s)
+            assert level["offset_mean"] == pytest.approx(off[m].mean(), rel=1e-12)
+    for kind in CONTROLLERS:
+        pm = r.per_kind[kind]["pump_movement"]
+        assert len(pm) == 6 and pm[r.one_pct] == pytest.approx(r.noise_rows[1]["pump_movement"][kind], rel=1e-12)

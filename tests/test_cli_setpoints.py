@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from pbrlab import TakacheModel, optimal_setpoint
+from pbrlab import SimplifiedModel, TakacheModel, optimal_setpoint
 from pbrlab.cli import main
 
 
@@ -26,7 +26,8 @@ def test_plot_writes_png(tmp_path, capsys):
     out = tmp_path / "fig1.png"
     assert main(["setpoints", "--q0", "100", "--plot", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not list(tmp_path.glob(".*part"))
+    # nothing else in the folder: no temporary file (pbrlab.io.TMP_PREFIX) and no write probe left behind
+    assert [p.name for p in tmp_path.iterdir()] == ["fig1.png"]
 
 
 @pytest.mark.parametrize("argv,needle", [
@@ -46,3 +47,29 @@ def test_bad_arguments_one_line_exit_2(argv, needle, capsys, tmp_path):
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1
     assert err.startswith("pbrlab: error:") and needle in err
+
+
+@pytest.mark.parametrize("model", ["plant", "simplified"])
+@pytest.mark.parametrize("q0", ["0", "1e-320", "1e6"])
+def test_every_q0_of_the_domain_gives_a_row(model, q0, capsys):
+    assert main(["setpoints", "--model", model, "--q0", q0, "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["rows"]
+    m = TakacheModel() if model == "plant" else SimplifiedModel()
+    sp = optimal_setpoint(m, float(q0))
+    assert [row["X"], row["D"], row["P"]] == [float(sp.X), float(sp.D), float(sp.P)]
+    if float(q0) < 1.0:  # darkness: no culture can be kept
+        assert row["X"] == row["D"] == row["P"] == 0.0
+    else:
+        assert row["X"] > 0 and 0 < row["D"] <= 0.5
+
+
+def test_range_from_darkness(capsys):
+    assert main(["setpoints", "--model", "simplified", "--range", "0:1000:100", "--csv"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 12 and lines[1] == "0.0,0.0,0.0,0.0"
+
+
+def test_light_above_the_domain_is_refused(capsys):
+    assert main(["setpoints", "--model", "simplified", "--q0", "600,1e7"]) == 2
+    err = capsys.readouterr().err
+    assert err == "pbrlab: error: q0 must be finite and in [0, 1e+06] µmol m^-2 s^-1, got 10000000.0\n"

@@ -46,6 +46,12 @@ def test_simulate_model_free_has_F_est(tmp_path, capsys):
     (["simulate", "light-step", "--mu0", "0.1"], "model-based"),
     (["simulate", "light-step", "--Kp", "abc"], "abc"),
     (["simulate", "light-step", "--seed", "-3"], "seed"),
+    (["simulate", "light-step", "--noise", "1"], "[0, 1)"),  # the sweeps' rule (pbrlab.registry.check_noise)
+    (["simulate", "light-step", "--seed", str(10**40)], "2**63 - 1"),
+    (["simulate", "light-step", "--seed", str(2**63)], "2**63 - 1"),
+    (["simulate", "light-step", "--controller", "pi", "--a", "-0.3"], "--a applies to the model-free"),
+    (["simulate", "light-step", "--controller", "model-based", "--tau-c", "2"], "--tau-c applies to the pi"),
+    (["simulate", "light-step", "--controller", "pi", "--lambda", "2"], "--lambda applies to the model-based"),
 ])
 def test_simulate_bad_input_one_line_exit_2_nothing_written(argv, needle, tmp_path, capsys):
     out = tmp_path / "o"
@@ -53,6 +59,57 @@ def test_simulate_bad_input_one_line_exit_2_nothing_written(argv, needle, tmp_pa
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and err.startswith("pbrlab: error:") and needle in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_every_tuning_of_the_registry_has_its_flag_unit_and_default(capsys):
+    from pbrlab.registry import TUNINGS
+
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for t in TUNINGS.values():
+        assert f"{t.flag} " in text and f"[{t.unit}] (default {t.default:g})" in text
+    assert "[kg m^-3] (default -0.2)" in text  # the iP's a is in kg m^-3
+
+
+def _no_simulation(monkeypatch):
+    """Make the command fail loudly if it simulates (the module, not pbrlab.simulate the function)."""
+    import importlib
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("simulated before the output folder was checked")
+
+    monkeypatch.setattr(importlib.import_module("pbrlab.simulate"), "simulate", refuse)
+
+
+@pytest.mark.parametrize("out", [".", ".."])
+def test_out_of_the_current_folder_is_refused_before_any_work(out, tmp_path, monkeypatch, capsys):
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    _no_simulation(monkeypatch)
+    assert main(["simulate", "light-step", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error: --out") and "current folder" in err and len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == [work] and list(work.iterdir()) == []
+
+
+def test_default_out_is_checked_before_any_work(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "light-step_pi").mkdir()
+    (tmp_path / "light-step_pi" / "notes.txt").write_text("mine")
+    _no_simulation(monkeypatch)
+    assert main(["simulate", "light-step", "--controller", "pi"]) == 2
+    assert "'light-step_pi' is not empty and is not a pbrlab output" in capsys.readouterr().err
+    assert [p.name for p in (tmp_path / "light-step_pi").iterdir()] == ["notes.txt"]
+
+
+def test_default_out_is_written(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "light-step", "--controller", "pi", "--seed", str(2**63 - 1)]) == 0
+    assert sorted(p.name for p in (tmp_path / "light-step_pi").iterdir()) == [".pbrlab", "metrics.json",
+                                                                              "trajectory.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["light-step_pi"]
 
 
 def test_refuses_a_foreign_nonempty_directory(tmp_path, capsys):

@@ -6,7 +6,7 @@ import pytest
 from pbrlab import TakacheModel, optimal_setpoint
 from pbrlab.reference import attainable_reference
 from pbrlab.scenarios import TabulatedProfile, get_scenario
-from pbrlab.simulate import _rk4_interval, stage_light
+from tests.replay import QuadratureRate, replay_interval
 
 
 def test_tabulated_profile_values_and_right_continuous_slopes():
@@ -24,12 +24,15 @@ def ref():
 
 
 def test_reference_is_the_plant_under_its_own_pump_sequence(ref):
-    # Replaying D_k through the plant reproduces X exactly; D stays within its bounds.
-    sc, plant = get_scenario("daylight"), TakacheModel()
+    # Every 5th interval replayed from X_k under D_k by solve_ivp (DOP853, rtol 1e-11) on a rate from
+    # Gauss-Legendre quadrature of eq. (4), not the closed form the reference is built on: X_k+1 is
+    # met within 1e-8, the simulator's documented accuracy against solve_ivp (3.8e-10 measured).
+    sc = get_scenario("daylight")
     assert ref.D.min() >= 0.0 and ref.D.max() <= 0.5
-    for k in range(0, ref.D.size, 37):
-        x1 = _rk4_interval(plant, np.array([ref.X[k]]), np.array([ref.D[k]]), stage_light(sc, ref.t[k], 0.1, 2), 0.05)
-        assert x1[0] == pytest.approx(ref.X[k + 1], rel=1e-12)
+    rate = QuadratureRate()
+    for k in range(0, ref.D.size, 5):
+        x1 = replay_interval(sc, ref.X[k], ref.t[k], ref.t[k + 1], ref.D[k], rate)
+        assert x1 == pytest.approx(ref.X[k + 1], rel=1e-8, abs=0), k
 
 
 def test_reference_is_as_close_to_the_target_as_the_bounds_allow(ref):

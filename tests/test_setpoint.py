@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from pbrlab import SimplifiedModel, TakacheModel, optimal_setpoint
+from pbrlab.models import Q0_MAX, X_MAX
 
 MODELS = [TakacheModel(), SimplifiedModel(), SimplifiedModel(mu0=0.21)]
 Q0 = np.array([100.0, 250.0, 600.0, 1000.0])
@@ -11,10 +13,15 @@ Q0 = np.array([100.0, 250.0, 600.0, 1000.0])
 
 @pytest.mark.parametrize("model", MODELS)
 def test_setpoint_is_a_steady_state(model):
+    # independent of the map's arithmetic: an adaptive ODE solver started at X* with the pump at D*
+    # stays at X* (the optimum lies on the falling side of mu, where the steady state is stable)
     sp = optimal_setpoint(model, Q0)
-    np.testing.assert_allclose(model.growth_rate(sp.X, Q0), sp.D * sp.X, rtol=1e-14)
-    np.testing.assert_allclose(sp.P, sp.D * sp.X, rtol=1e-15)
     assert np.all((sp.D > 0) & (sp.D <= 0.5))
+    for q, X, D in zip(Q0, sp.X, sp.D):
+        sol = solve_ivp(lambda t, x, q=q, D=D: model.growth_rate(x, q) - D * x, (0.0, 100.0), [X], method="DOP853",
+                        rtol=1e-12, atol=1e-15, dense_output=False)
+        assert sol.success
+        np.testing.assert_allclose(sol.y[0], X, rtol=1e-9)
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -83,3 +90,55 @@ def test_bad_bounds(kw):
 def test_bad_q0():
     with pytest.raises(ValueError, match="q0"):
         optimal_setpoint(TakacheModel(), [100.0, -5.0])
+
+
+def grid_reference(model, q0, D_min=0.0, D_max=0.5):
+    """Best steady state by brute force over the whole domain: r_X = mu X on 200,001 log-spaced X in
+    [1e-6, X_MAX] (relative spacing 1.2e-4) and X = 0, kept where D_min <= mu <= D_max; (0, 0) if no
+    culture grows there."""
+    X = np.concatenate(([0.0], np.logspace(-6.0, np.log10(X_MAX), 200_001)))
+    mu = model.specific_growth_rate(X, q0)
+    P = np.where((mu >= D_min) & (mu <= D_max), mu * X, -np.inf)
+    i = int(np.argmax(P))
+    return (X[i], P[i]) if P[i] > 0 else (0.0, 0.0)
+
+
+EDGE_Q0 = [0.0, 1e-320, 1e-3, 1.0, 50.0, 100.0, 600.0, 1000.0, 1e4, 1e5, Q0_MAX]
+
+
+@pytest.mark.parametrize("model", MODELS, ids=["plant", "simplified", "simplified-mu0-0.21"])
+def test_every_q0_of_the_domain_against_a_grid(model):
+    # q0 = 0 up to Q0_MAX, subnormal light included: a result everywhere, the grid's best steady state
+    sp = optimal_setpoint(model, EDGE_Q0)
+    assert np.all(np.isfinite(sp.X) & np.isfinite(sp.D) & np.isfinite(sp.P) & np.isfinite(sp.X_max))
+    for q, X, D, P in zip(EDGE_Q0, sp.X, sp.D, sp.P):
+        X_ref, P_ref = grid_reference(model, q)
+        if P_ref == 0.0:  # no culture can be kept
+            assert X == D == P == 0.0, q
+            continue
+        assert P_ref <= P * (1 + 1e-12), q  # the optimizer may only do better than the grid
+        assert P == pytest.approx(P_ref, rel=1e-6), q
+        assert X == pytest.approx(X_ref, rel=1e-3), q
+        assert 0.0 < D <= 0.5
+
+
+def test_no_culture_in_the_dark_for_either_model():
+    for model in (TakacheModel(), SimplifiedModel()):
+        sp = optimal_setpoint(model, [0.0, 1e-320])
+        assert np.all(sp.X == 0) and np.all(sp.D == 0) and np.all(sp.P == 0) and np.all(sp.X_max == 0)
+
+
+def test_the_better_end_when_D_min_binds():
+    # mu0 = 0.07 with D_min = 0.02: r_X grows up to the compensation concentration, where D = D_min
+    m = SimplifiedModel(mu0=0.07)
+    sp = optimal_setpoint(m, 600.0, D_min=0.02)
+    X_ref, P_ref = grid_reference(m, 600.0, D_min=0.02)
+    assert float(sp.X) == pytest.approx(X_ref, rel=1e-3) and float(sp.D) == pytest.approx(0.02, rel=1e-9)
+    assert P_ref <= float(sp.P) * (1 + 1e-12) and float(sp.P) == pytest.approx(P_ref, rel=1e-3)
+
+
+@pytest.mark.parametrize("q0", [Q0_MAX * (1 + 1e-15), 1e7, np.inf])
+def test_light_above_the_domain_is_one_clear_line(q0):
+    with pytest.raises(ValueError, match=r"^q0 must be finite and in \[0, 1e\+06\] µmol m\^-2 s\^-1, got ") as exc:
+        optimal_setpoint(SimplifiedModel(), [600.0, q0])
+    assert "\n" not in str(exc.value)

@@ -85,7 +85,7 @@ class BatchResult:
     Ts : float
         Sampling period [h].
     n_sub : int
-        RK4 substeps per interval.
+        RK4 substeps per interval (a count).
     D_min, D_max : float
         Actuator bounds [h^-1].
     columns : dict of ndarray
@@ -113,7 +113,13 @@ class BatchResult:
         return int(self.metrics["IAE"].size)
 
     def settings(self, i: int) -> dict[str, object]:
-        """What produced run i: controller and its tuning, seed, noise, X0, plant and model parameters, grid."""
+        """What produced run i: controller and its tuning, seed, noise, X0, plant and model parameters, grid.
+
+        Parameters
+        ----------
+        i : int
+            Index of the run (a count from 0).
+        """
         c = {k: v[i].item() if isinstance(v[i], np.generic) else v[i] for k, v in self.columns.items()}
         kind = KINDS[str(c["controller"])]
         ctrl: dict[str, object] = {"kind": kind.name, **{k: c[k] for k in kind.tunings}}
@@ -126,7 +132,13 @@ class BatchResult:
                 "plant": {k: c[f"plant.{k}"] for k in PLANT_FIELDS}}
 
     def trajectory(self, i: int) -> Trajectory:
-        """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``)."""
+        """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``).
+
+        Parameters
+        ----------
+        i : int
+            Index of the run (a count from 0).
+        """
         if self.X is None:
             raise ValueError("trajectories were not recorded; call simulate_batch(..., record=True)")
         extras = {"F_est": self.F_est[i]} if self.columns["controller"][i] == "model-free" else {}
@@ -174,7 +186,21 @@ def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int) ->
 
 def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: float,
               bounds: Bounds) -> tuple[loop.Runs, dict[str, np.ndarray]]:
-    """Check a run table and pack it for :func:`pbrlab.loop.run_loops`; also return the filled-in columns."""
+    """Check a run table and pack it for :func:`pbrlab.loop.run_loops`; also return the filled-in columns.
+
+    Parameters
+    ----------
+    runs : mapping of str to array_like
+        The run table (see :func:`simulate_batch`).
+    Ts : float
+        Sampling period [h].
+    n : int
+        Sample intervals of a run (a count).
+    X0_default : float
+        Initial biomass of runs that do not set X0 [kg m^-3].
+    bounds : Bounds
+        The batch's bounds on D [h^-1].
+    """
     unknown = sorted(set(runs) - set(RUN_COLUMNS))
     if unknown:
         raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, quadrature, "
@@ -248,11 +274,11 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     D_min, D_max : float
         Actuator bounds [h^-1].
     n_sub : int, optional
-        RK4 substeps per interval (default as :func:`pbrlab.simulate.simulate`).
+        RK4 substeps per interval (a count; default as :func:`pbrlab.simulate.simulate`).
     record : bool
         Keep the trajectories X, y, D, F_est (memory 32 N (n + 1) bytes).
     chunk : int
-        Runs per kernel call, >= 1.
+        Runs per kernel call (a count), >= 1.
 
     Returns
     -------

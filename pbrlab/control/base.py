@@ -55,12 +55,26 @@ class Controller(Protocol):
         """Forget all history (as at t = 0)."""
 
     def step(self, sample: Sample) -> float:
-        """Return D [h^-1], within the controller's bounds, to apply until the next sample."""
+        """Return D [h^-1], within the controller's bounds, to apply until the next sample.
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (t [h], y [kg m^-3], y_ref [kg m^-3], ...).
+        """
 
 
 @dataclass(frozen=True)
 class Bounds:
-    """Actuator bounds on the dilution rate, D_min <= D <= D_max [h^-1] (paper: 0 and 0.5)."""
+    """Actuator bounds on the dilution rate, D_min <= D <= D_max (paper: 0 and 0.5).
+
+    Parameters
+    ----------
+    D_min : float
+        Lower bound [h^-1], >= 0.
+    D_max : float
+        Upper bound [h^-1], > D_min.
+    """
 
     D_min: float = 0.0
     D_max: float = 0.5
@@ -80,7 +94,15 @@ class Bounds:
                              f"D_max={self.D_max!r} h^-1")
 
     def clip(self, u: float, fallback: float) -> float:
-        """u clipped to the bounds [h^-1]; a non-finite u gives ``fallback`` (clipped too)."""
+        """u clipped to the bounds; a non-finite u gives ``fallback`` (clipped too).
+
+        Parameters
+        ----------
+        u : float
+            Dilution rate asked for [h^-1].
+        fallback : float
+            Dilution rate [h^-1] used when u is not finite.
+        """
         return clip(float(u), float(fallback), self.D_min, self.D_max)
 
 

@@ -95,7 +95,13 @@ class LinearizingController:
         self._last = self.bounds.D_min
 
     def step(self, sample: Sample) -> float:
-        """D [h^-1] for one measurement sample."""
+        """D [h^-1] for one measurement sample.
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (t [h], y [kg m^-3], y_ref [kg m^-3], ...).
+        """
         y, q0 = float(sample.y), float(sample.q0)
         b = self.bounds
         if self.packed is not None:

@@ -231,7 +231,7 @@ def estimator_weights(n: int, Ts: float, quadrature: str = "simpson") -> tuple[N
     Parameters
     ----------
     n : int
-        Number of sample intervals in the window (>= 1).
+        Number of sample intervals in the window (a count, >= 1).
     Ts : float
         Sampling period [h].
     quadrature : {"simpson", "trapezoid"}
@@ -355,7 +355,13 @@ class ModelFreeController:
         reset_state(self._ist, self._buf, self.D_init)
 
     def step(self, sample: Sample) -> float:
-        """D [h^-1] for one measurement sample."""
+        """D [h^-1] for one measurement sample.
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (t [h], y [kg m^-3], y_ref [kg m^-3], ...).
+        """
         u_prev = math.nan if sample.u_prev is None else float(sample.u_prev)
         b = self.bounds
         return ip_step(self._ist, self._buf, self.n, float(sample.y), float(sample.t), u_prev, float(sample.y_ref),

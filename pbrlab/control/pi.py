@@ -109,7 +109,13 @@ class PIController:
         return float(self._st[INTEGRAL])
 
     def gain(self, y_ref: float) -> float:
-        """Kc [h^-1 per kg m^-3] at reference y_ref [kg m^-3] (SIMC on the integrating balance)."""
+        """Kc [h^-1 per kg m^-3] (SIMC on the integrating balance).
+
+        Parameters
+        ----------
+        y_ref : float
+            Reference [kg m^-3].
+        """
         return float(pi_gain(float(y_ref), self.tau_c, self.Ts))
 
     def reset(self) -> None:
@@ -118,6 +124,12 @@ class PIController:
         self._st[LAST] = self._st[INTEGRAL]
 
     def step(self, sample: Sample) -> float:
-        """D [h^-1] for one measurement sample."""
+        """D [h^-1] for one measurement sample.
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (t [h], y [kg m^-3], y_ref [kg m^-3], ...).
+        """
         b = self.bounds
         return pi_step(self._st, float(sample.y), float(sample.y_ref), self.tau_c, self.Ts, b.D_min, b.D_max)

@@ -26,7 +26,8 @@ class SimplifiedModel:
     params : SimplifiedParams, optional
         Table 2 values by default.
     **overrides
-        Fields of :class:`SimplifiedParams` to change, e.g. ``SimplifiedModel(mu0=0.21)``.
+        Fields of :class:`SimplifiedParams` to change, each in its field's unit [see the metadata],
+        e.g. ``SimplifiedModel(mu0=0.21)``.
     """
 
     params: SimplifiedParams
@@ -49,16 +50,40 @@ class SimplifiedModel:
         return float(self._packed[kernels.M_K])
 
     def mean_light(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """G_bar of eq. (13) [µmol m^-2 s^-1], exact; X [kg m^-3], q0 [µmol m^-2 s^-1]."""
+        """G_bar of eq. (13) [µmol m^-2 s^-1], exact.
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+        """
         X, q0 = as_state(X, q0)
         return kernels.mean_light_ufunc(X, q0, self._packed)
 
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """mu = r_X / X [h^-1] for X [kg m^-3] >= 0 and q0 [µmol m^-2 s^-1] >= 0."""
+        """mu = r_X / X [h^-1].
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+        """
         X, q0 = as_state(X, q0)
         return kernels.mu_ufunc(X, q0, self._packed)
 
     def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """Volumetric growth rate r_X of eq. (12) [kg m^-3 h^-1], broadcasting over X and q0."""
+        """Volumetric growth rate r_X of eq. (12) [kg m^-3 h^-1], broadcasting over X and q0.
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+        """
         X, q0 = as_state(X, q0)
         return kernels.rate_ufunc(X, q0, self._packed)

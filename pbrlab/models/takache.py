@@ -61,7 +61,8 @@ class TakacheModel:
     params : PlantParams, optional
         Table 1 values by default.
     **overrides
-        Field values of :class:`PlantParams` to change, e.g. ``TakacheModel(K=100.0)``.
+        Field values of :class:`PlantParams` to change, each in its field's unit [see the metadata],
+        e.g. ``TakacheModel(K=100.0)``.
 
     Examples
     --------
@@ -88,7 +89,17 @@ class TakacheModel:
 
     # -- light -------------------------------------------------------------------------
     def irradiance(self, z: ArrayLike, X: ArrayLike, q0: ArrayLike) -> Array:
-        """Local irradiance G(z) [µmol m^-2 s^-1] at depth z [m]; see :func:`light.irradiance`."""
+        """Local irradiance G(z) [µmol m^-2 s^-1] at depth z [m]; see :func:`light.irradiance`.
+
+        Parameters
+        ----------
+        z : array_like
+            Depth [m], in [0, L].
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+        """
         X, q0 = as_state(X, q0)
         z = np.asarray(z, dtype=float)
         if not np.all((z >= 0.0) & (z <= self.params.L)):
@@ -96,9 +107,14 @@ class TakacheModel:
         return light.irradiance(z, X, q0, self.params)
 
     def local_oxygen_rate(self, G: ArrayLike, q0: ArrayLike) -> Array:
-        """J_O2 of eq. (4) [mol kg^-1 s^-1] at local irradiance G [µmol m^-2 s^-1].
+        """J_O2 of eq. (4) [mol kg^-1 s^-1] at a local irradiance.
 
-        ``q0`` [µmol m^-2 s^-1] sets the acclimated absorption Ea(q0).
+        Parameters
+        ----------
+        G : array_like
+            Local irradiance [µmol m^-2 s^-1].
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1]; sets the acclimated absorption Ea(q0).
         """
         p = self.params
         G = np.asarray(G, dtype=float)
@@ -130,14 +146,16 @@ class TakacheModel:
 
         Parameters
         ----------
-        X, q0 : array_like
-            As in :meth:`mean_oxygen_rate`.
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
         method : {"gauss", "quad"}
             ``"gauss"``: n-point Gauss-Legendre on [0, L], vectorized (memory ~ 8 n
             bytes per pair). ``"quad"``: ``scipy.integrate.quad`` per pair at
             epsrel 1e-13, epsabs 0 (slow; a reference).
         n : int
-            Number of Gauss-Legendre nodes.
+            Number of Gauss-Legendre nodes (a count).
         """
         X, q0 = as_state(X, q0)
         p = self.params
@@ -170,7 +188,15 @@ class TakacheModel:
 
     # -- growth ------------------------------------------------------------------------
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture)."""
+        """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture).
+
+        Parameters
+        ----------
+        X : array_like
+            Biomass concentration [kg m^-3], >= 0.
+        q0 : array_like
+            Incident light [µmol m^-2 s^-1], >= 0.
+        """
         X, q0 = as_state(X, q0)
         return kernels.mu_ufunc(X, q0, self._packed)
 

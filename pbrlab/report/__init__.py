@@ -1,1 +1,4 @@
-"""Figures and the reproduce report. matplotlib is imported only inside this package."""
+"""Figures and the reproduce report: rendering only (the studies are computed in :mod:`pbrlab.study`).
+
+matplotlib is imported only inside this package.
+"""

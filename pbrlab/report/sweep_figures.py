@@ -1,5 +1,9 @@
 """Figures of a sweep: offset against a swept parameter, success maps, metric distributions.
 
+:func:`draw_summary_figures` draws those that suit a finished sweep beside its summary and lists
+them there; ``pbrlab sweep`` calls it after :func:`pbrlab.sweep.runner.run_sweep`, which writes
+only data and text.
+
 Drawn with matplotlib's object API (no pyplot, no global state), as :mod:`pbrlab.report.figures`;
 matplotlib is imported only when a figure is drawn. The statistics come from
 :func:`pbrlab.sweep.summary.cell_stats`.
@@ -11,12 +15,21 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
 
-from ..sweep.summary import MAX_LEVELS, axis_unit, binned, cell_stats, group_columns, group_rows
+from ..sweep.summary import (
+    MAX_LEVELS,
+    axis_unit,
+    binned,
+    cell_axes,
+    cell_stats,
+    group_columns,
+    group_rows,
+    write_summary,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -304,5 +317,38 @@ def draw_sweep_figures(table: pa.Table, stats: Mapping[str, np.ndarray] | None, 
     return paths
 
 
-__all__ = ["HEATMAP_VALUES", "MAX_PANELS", "distributions", "draw_sweep_figures", "heatmap", "label_of",
-           "offset_vs_param"]
+def draw_summary_figures(table: pa.Table, spec: Any, out: str | Path, *, offset_tol_pct: float = 1.0) -> list[Path]:
+    """Draw the figures of a finished sweep into ``out/figures`` and list them in its summary.
+
+    The figures are those of :func:`draw_sweep_figures` over the axes that vary within a label
+    (:func:`pbrlab.sweep.summary.cell_axes`); ``summary.md`` and ``summary.json`` are then
+    rewritten by :func:`pbrlab.sweep.summary.write_summary` with their paths. A sweep without
+    runs gets no figures.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        All runs of the sweep (``SweepResult.table``).
+    spec : SweepSpec
+        The sweep; its ``name`` and ``axes`` are used.
+    out : str or Path
+        The sweep's output folder.
+    offset_tol_pct : float
+        Success threshold on |offset_pct| [%].
+
+    Returns
+    -------
+    list of Path
+        The figures drawn, in the order listed.
+    """
+    out = Path(out)
+    if not table.num_rows:
+        return []
+    axes = cell_axes(table, list(spec.axes))
+    paths = draw_sweep_figures(table, None, axes, out / "figures", offset_tol_pct=offset_tol_pct)
+    write_summary(table, spec, out, offset_tol_pct=offset_tol_pct, figures=[p.relative_to(out) for p in paths])
+    return paths
+
+
+__all__ = ["HEATMAP_VALUES", "MAX_PANELS", "distributions", "draw_summary_figures", "draw_sweep_figures", "heatmap",
+           "label_of", "offset_vs_param"]

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from .paper import PaperStudy
+from ..metrics import RunMetrics
 
 OFFSET_FREE_PCT = 0.5   # |offset| below this, in % of y_ref, counts as offset-free (no noise)
 OFFSET_FREE_NOISY_PCT = 1.0  # ... and with 1 % measurement noise (the 5 h mean still wanders)
@@ -34,9 +33,12 @@ def _verdict(flags: list[bool]) -> str:
     return "holds" if all(flags) else "does not hold"
 
 
-def check_claims(study: PaperStudy) -> list[Claim]:
-    """Evaluate each claim; the evidence string carries the numbers."""
-    m = study.metrics
+def check_claims(metrics: Mapping[str, Mapping[str, RunMetrics]]) -> list[Claim]:
+    """Evaluate each claim on the study's metrics (scenario -> run key -> RunMetrics).
+
+    The evidence string of each claim carries the numbers it was judged on.
+    """
+    m = metrics
     out = []
 
     # 1. model-free control is offset-free

@@ -11,10 +11,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from ..control import Bounds, Controller, LinearizingController, ModelFreeController, PIController
+from ..control import Bounds, Controller
 from ..metrics import RunMetrics, run_metrics
 from ..models import SimplifiedModel, TakacheModel
+from ..registry import TUNINGS, get_kind
 from ..scenarios import Scenario, get_scenario
 from ..setpoint import Setpoint, optimal_setpoint
 from ..simulate import Trajectory, simulate_many
@@ -27,7 +29,14 @@ PAPER_TEXT_SETPOINTS = {100.0: 0.17, 600.0: 0.38}
 """X* [kg m^-3] the paper's text reads off its Fig. 1, at q0 [µmol m^-2 s^-1]."""
 
 NOISE = 0.01
+"""Measurement noise of the paper's runs (standard deviation as a fraction of X)."""
 SEED = 0
+"""Noise seed of every run (the same noise stream for every controller)."""
+A_AS_PRINTED = 0.2
+"""The iP's input gain as the paper prints it [kg m^-3]; the default of :data:`pbrlab.registry.TUNINGS` has its
+sign corrected (see :mod:`pbrlab.control.model_free`)."""
+SETPOINT_GRID = np.linspace(100.0, 1000.0, 91)
+"""q0 [µmol m^-2 s^-1] of the setpoint map (Fig. 1)."""
 
 
 @dataclass(frozen=True)
@@ -41,18 +50,21 @@ class RunSpec:
 
 
 def controller_specs(Ts: float = 0.1, bounds: Bounds | None = None) -> list[RunSpec]:
-    """The paper's controllers, the PI baseline, and the variants the report discusses."""
+    """The paper's controllers at the default tunings of :mod:`pbrlab.registry`, the PI baseline, and
+    the variants the report discusses."""
     b = bounds or Bounds()
+    mb, mf, pi = get_kind("model-based"), get_kind("model-free"), get_kind("pi")
+    a, tau_c = TUNINGS["a"].default, TUNINGS["tau_c"].default
     specs = [RunSpec(f"model-based-mu0-{m:.2f}", f"model-based, mu0={m:.2f}",
-                     lambda m=m: LinearizingController(SimplifiedModel(mu0=m), lam=1.0, bounds=b))
+                     lambda m=m: mb.make(model=SimplifiedModel(mu0=m), bounds=b))
              for m in MU0_VALUES]
     specs += [
-        RunSpec("model-free", "model-free iP, a=-0.2", lambda: ModelFreeController(Ts=Ts, bounds=b)),
-        RunSpec("pi", "PI (SIMC, tau_c=1 h)", lambda: PIController(Ts=Ts, bounds=b)),
-        RunSpec("model-free-a+0.2", "model-free iP, a=+0.2 (as printed)",
-                lambda: ModelFreeController(a=0.2, Ts=Ts, bounds=b)),
+        RunSpec("model-free", f"model-free iP, a={a:g}", lambda: mf.make(Ts=Ts, bounds=b)),
+        RunSpec("pi", f"PI (SIMC, tau_c={tau_c:g} {TUNINGS['tau_c'].unit})", lambda: pi.make(Ts=Ts, bounds=b)),
+        RunSpec(f"model-free-a{A_AS_PRINTED:+g}", f"model-free iP, a={A_AS_PRINTED:+g} (as printed)",
+                lambda: mf.make(Ts=Ts, bounds=b, a=A_AS_PRINTED)),
         RunSpec("model-free-closed-loop", "model-free iP, closed-loop estimator",
-                lambda: ModelFreeController(estimator="closed-loop", Ts=Ts, bounds=b)),
+                lambda: mf.cls(estimator="closed-loop", Ts=Ts, bounds=b, **mf.defaults())),
     ]
     quiet = [RunSpec(f"{s.key}-noise-free", f"{s.label}, no noise", s.make, 0.0)
              for s in specs if s.key in ("model-based-mu0-0.14", "model-free", "pi")]
@@ -88,13 +100,22 @@ def setpoint_table() -> list[dict]:
     return rows
 
 
+def setpoint_maps(q0: ArrayLike = SETPOINT_GRID) -> dict[str, Setpoint]:
+    """Fig. 1: the productivity-optimal setpoints of the plant (Table 1) and the simplified model (Table 2).
+
+    Parameters
+    ----------
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1]; :data:`SETPOINT_GRID` by default.
+    """
+    return {"plant": optimal_setpoint(TakacheModel(), q0), "simplified": optimal_setpoint(SimplifiedModel(), q0)}
+
+
 def run_study(progress: Callable[[str], None] | None = None, Ts: float = 0.1) -> PaperStudy:
     """Compute the whole study (about a second per scenario on a laptop core)."""
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
-    grid = np.linspace(100.0, 1000.0, 91)
-    maps = {"plant": optimal_setpoint(TakacheModel(), grid),
-            "simplified": optimal_setpoint(SimplifiedModel(), grid)}
+    maps = setpoint_maps()
     table = setpoint_table()
     seconds = {"setpoints": time.perf_counter() - t0}
     say("setpoint map done")
@@ -115,7 +136,7 @@ def run_study(progress: Callable[[str], None] | None = None, Ts: float = 0.1) ->
         seconds[name] = time.perf_counter() - t1
         say(f"[{i}/{len(names)}] {name}: done in {seconds[name]:.1f} s")
     study = PaperStudy(maps, table, scenarios, runs, metrics)
-    study.claims = check_claims(study)
+    study.claims = check_claims(study.metrics)
     seconds["total"] = time.perf_counter() - t0
     study.seconds = seconds
     return study

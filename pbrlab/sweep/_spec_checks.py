@@ -1,9 +1,15 @@
 """The checks behind :func:`pbrlab.sweep.spec.parse_spec`: every failure is one :class:`SpecError` line.
 
 Each check names the key, the bad value and what is allowed, and runs before anything is
-simulated: types, ranges, the physical checks of :class:`~pbrlab.models.params.PlantParams`
-and :class:`~pbrlab.models.params.SimplifiedParams`, the sampling grid of each scenario and
-the window of the model-free controller.
+simulated: types, ranges, the physical checks of :class:`~pbrlab.models.PlantParams`
+and :class:`~pbrlab.models.SimplifiedParams`, the sampling grid of each scenario
+(:func:`pbrlab.sampling.sampling_grid`) and the window of the model-free controller.
+
+The controller kinds, their tunings, defaults, units and rules, and the rules of the noise
+and of the seeds are those of :mod:`pbrlab.registry`, the one table that ``simulate``, the
+engine and the CLI read too. Sizes are checked by arithmetic alone (a range of 10^12 seeds
+is never iterated), and a value is quoted in a message shortened (:func:`show`), so a huge
+integer or a deeply nested list still gives one short line.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ import dataclasses
 import itertools
 import math
 import re
+import reprlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,27 +26,22 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..batch.engine import RUN_COLUMNS, WINDOW_TABLE_MAX
-from ..batch.engine import TUNINGS as ENGINE_TUNINGS
-from ..control.base import Bounds
-from ..control.model_free import ModelFreeController
-from ..models._state import X_MAX
-from ..models.params import PlantParams, SimplifiedParams
+from ..control import Bounds, ModelFreeController
+from ..models import X_MAX, PlantParams, SimplifiedParams
+from ..registry import KINDS, NOISE_DEFAULT, TUNINGS, check_noise, check_seed, unit
+from ..sampling import sampling_grid
 from ..scenarios import SCENARIOS, get_scenario
-from ..simulate import _sampling_grid
 
 MAX_RUNS = 10**8
 """Most runs in one sweep."""
+MAX_CHUNKS = 100_000
+"""Most chunk files in one sweep (raise ``[sweep] chunk`` for more runs)."""
 MAX_AXIS_VALUES = 10_000
 """Most values of one grid axis (a denser sampling is what [random] is for)."""
 DEFAULT_CHUNK = 4096
 """Runs per chunk unless [sweep] chunk says otherwise."""
-DEFAULT_NOISE = float(RUN_COLUMNS["noise"])
-"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the engine's default)."""
-TUNINGS: dict[str, tuple[str, ...]] = {"model-based": ("lam",), "model-free": ("a", "Kp", "tau"), "pi": ("tau_c",)}
-"""Tuning keys of each controller kind, in row order."""
-TUNING_DEFAULTS: dict[str, float] = dict(ENGINE_TUNINGS)
-"""Tunings [lam h^-1, a h^-1, Kp h^-1, tau h, tau_c h] of an entry that does not set them (the engine's)."""
+DEFAULT_NOISE = NOISE_DEFAULT
+"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the registry's default)."""
 PARAMS = {"plant": PlantParams, "model": SimplifiedParams}
 _SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max")
 _TOP_KEYS = ("sweep", "grid", "random", "controller")
@@ -47,6 +49,28 @@ _TOP_KEYS = ("sweep", "grid", "random", "controller")
 
 class SpecError(ValueError):
     """An invalid sweep spec: one line naming the key, the bad value and what is allowed."""
+
+
+class _Short(reprlib.Repr):
+    """``repr`` cut short: a few items and levels of a container, no integer spelled out past 40 digits."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxlevel, self.maxstring, self.maxother = 3, 60, 60
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() <= 128:
+            return repr(x)
+        digits = math.floor((x.bit_length() - 1) * math.log10(2)) + 1  # of |x|, within one
+        return f"{'-' if x < 0 else ''}<an integer of about {digits} digits>"
+
+
+_SHORT = _Short()
+
+
+def show(v: Any) -> str:
+    """``repr(v)`` shortened for a message: safe for huge integers and deeply nested lists."""
+    return _SHORT.repr(v)
 
 
 def fmt(v: float) -> str:
@@ -69,7 +93,7 @@ class Checked:
     Ts : tuple of float
         Sampling periods [h].
     seeds : range or tuple of int
-        Noise seeds.
+        Noise seeds (each obeys :func:`pbrlab.registry.check_seed`).
     chunk, seed : int
         Runs per chunk; seed of the random draws.
     bounds : Bounds
@@ -95,7 +119,15 @@ class Checked:
     samples: int
     entries: list[tuple[str, str | None, str, Tunings]]
 
-_UNITS = {"lam": "h^-1", "Kp": "h^-1", "tau": "h", "tau_c": "h"}
+
+def n_seeds(seeds: range | tuple[int, ...]) -> int:
+    """Number of seeds, by arithmetic (``len`` of a range fails past ``sys.maxsize``)."""
+    return seeds.stop - seeds.start if isinstance(seeds, range) else len(seeds)
+
+
+def owner(key: str) -> str | None:
+    """The controller kind that has the tuning ``key``, if any."""
+    return next((k.name for k in KINDS.values() if key in k.tunings), None)
 
 
 class Reader:
@@ -113,22 +145,22 @@ class Reader:
 
     def table(self, where: str, v: Any, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
         if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {v!r}")
+            self.fail(where, f"must be a table, got {show(v)}")
         for k in v:
             if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {k!r}; allowed keys: {', '.join(allowed)}")
+                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
         return v
 
     def number(self, where: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):
-            self.fail(where, f"must be a number, got {v!r}")
+            self.fail(where, f"must be a number, got {show(v)}")
         if not math.isfinite(float(v) if abs(v) < 1e300 else math.inf):
-            self.fail(where, f"must be finite, got {v!r}")
+            self.fail(where, f"must be finite, got {show(v)}")
         return float(v)
 
     def integer(self, where: str, v: Any, low: int) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            self.fail(where, f"must be an integer >= {low}, got {v!r}")
+            self.fail(where, f"must be an integer >= {low}, got {show(v)}")
         return int(v)
 
     def items(self, where: str, v: Any) -> list[Any]:
@@ -140,28 +172,29 @@ class Reader:
 
     def distinct(self, where: str, vals: list[Any]) -> None:
         if len(set(vals)) != len(vals):
-            dup = next(x for i, x in enumerate(vals) if x in vals[:i])
-            self.fail(where, f"values must be distinct, {dup!r} appears twice")
+            seen: set[Any] = set()
+            dup = next(x for x in vals if x in seen or seen.add(x))
+            self.fail(where, f"values must be distinct, {show(dup)} appears twice")
 
     def values(self, where: str, v: Any) -> tuple[float, ...]:
         """A number, a list of numbers, {linspace = [lo, hi, n]} or {geomspace = [lo, hi, n]}."""
         if isinstance(v, Mapping):
             if len(v) != 1 or next(iter(v)) not in ("linspace", "geomspace"):
                 self.fail(where, f"a table value must be {{linspace = [lo, hi, n]}} or {{geomspace = [lo, hi, n]}}, "
-                                 f"got {dict(v)!r}")
+                                 f"got {show(dict(v))}")
             ((form, arg),) = v.items()
             if not isinstance(arg, list | tuple) or len(arg) != 3:
-                self.fail(where, f"{form} needs [lo, hi, n], got {arg!r}")
+                self.fail(where, f"{form} needs [lo, hi, n], got {show(arg)}")
             lo, hi = (self.number(f"{where} {form}", x) for x in arg[:2])
             n = arg[2]
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AXIS_VALUES:
-                self.fail(where, f"{form} needs an integer n in [1, {MAX_AXIS_VALUES}], got n = {n!r}")
+                self.fail(where, f"{form} needs an integer n in [1, {MAX_AXIS_VALUES}], got n = {show(n)}")
             if lo > hi:
-                self.fail(where, f"{form} needs lo <= hi, got [{arg[0]!r}, {arg[1]!r}]")
+                self.fail(where, f"{form} needs lo <= hi, got [{show(arg[0])}, {show(arg[1])}]")
             if lo == hi and n > 1:
                 self.fail(where, f"{form} with lo == hi needs n = 1, got n = {n}")
             if form == "geomspace" and lo <= 0:
-                self.fail(where, f"geomspace needs lo > 0, got [{arg[0]!r}, {arg[1]!r}]")
+                self.fail(where, f"geomspace needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
             vals = (np.linspace if form == "linspace" else np.geomspace)(lo, hi, n).tolist()
         else:
             vals = [self.number(where, x) for x in self.items(where, v)]
@@ -175,20 +208,23 @@ class Reader:
         prefix, _, name = key.partition(".")
         if prefix in PARAMS and name in {f.name for f in dataclasses.fields(PARAMS[prefix])}:
             return
-        owner = [kind for kind, names in TUNINGS.items() if key in names]
-        if owner:
-            self.fail(self.key(table, key), f"{key} is a tuning of {owner[0]} controllers; set it in a "
-                                            f"[[controller]] entry with kind = {owner[0]!r}")
+        kind = owner(key)
+        if kind is not None:
+            self.fail(self.key(table, key), f"{key} is a tuning of {kind} controllers; set it in a "
+                                            f"[[controller]] entry with kind = {kind!r}")
         fields = {p: ", ".join(f.name for f in dataclasses.fields(c)) for p, c in PARAMS.items()}
         self.fail(self.key(table, key), f"unknown key; allowed keys: {extra}noise, X0, plant.<field> "
                                         f"({fields['plant']}), model.<field> ({fields['model']})")
 
     def physical(self, where: str, axis: str, v: float) -> None:
-        """Fail unless ``v`` is an allowed value of the axis."""
-        if axis == "noise" and v < 0:
-            self.fail(where, f"noise must be >= 0 (a fraction of X), got {v!r}")
+        """Fail unless ``v`` is an allowed value of the axis (noise: :func:`pbrlab.registry.check_noise`)."""
+        if axis == "noise":
+            try:
+                check_noise(v)
+            except ValueError as exc:
+                self.fail(where, str(exc))
         if axis == "X0" and not 0 < v <= X_MAX:
-            self.fail(where, f"X0 must lie in (0, {X_MAX:g}] kg m^-3, got {v!r}")
+            self.fail(where, f"X0 must lie in (0, {X_MAX:g}] {unit('X0')}, got {v!r}")
         if "." in axis:
             prefix, name = axis.split(".", 1)
             try:
@@ -235,15 +271,15 @@ class Reader:
             if key in grid:
                 self.fail(where, "is a [grid] axis too; an axis is either gridded or random")
             if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in ("uniform", "loguniform"):
-                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {w!r}")
+                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
             ((dist, arg),) = w.items()
             if not isinstance(arg, list | tuple) or len(arg) != 2:
-                self.fail(where, f"{dist} needs [lo, hi], got {arg!r}")
+                self.fail(where, f"{dist} needs [lo, hi], got {show(arg)}")
             lo, hi = (self.number(f"{where} {dist}", x) for x in arg)
             if dist == "loguniform" and lo <= 0:
-                self.fail(where, f"loguniform needs lo > 0, got [{arg[0]!r}, {arg[1]!r}]")
+                self.fail(where, f"loguniform needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
             if lo >= hi:
-                self.fail(where, f"{dist} needs lo < hi, got [{arg[0]!r}, {arg[1]!r}]")
+                self.fail(where, f"{dist} needs lo < hi, got [{show(arg[0])}, {show(arg[1])}]")
             for x in (lo, hi):
                 self.physical(where, key, x)
             out[key] = (dist, lo, hi)
@@ -267,46 +303,46 @@ class Reader:
                     combo = ", ".join(f"{prefix}.{k} = {x!r}" for k, x in zip(swept, corner))
                     self.fail("[grid]/[random]", f"the combination {combo} is not allowed: {exc}")
 
-    def tuning(self, where: str, name: str, x: float, horizon: Mapping[float, int]) -> None:
-        """Check one tuning value; tau against every Ts (``horizon``: Ts -> most intervals of a run)."""
-        if name == "a" and x == 0:
-            self.fail(where, f"a must be finite and != 0 h^-1, got {x!r}")
-        if name != "a" and x <= 0:
-            self.fail(where, f"{name} must be > 0 {_UNITS[name]}, got {x!r}")
-        for ts, n in horizon.items() if name == "tau" else ():
+    def tuning(self, where: str, name: str, x: float, Ts: tuple[float, ...]) -> None:
+        """Check one tuning value by its rule in :data:`pbrlab.registry.TUNINGS`; tau against every Ts by
+        the controller's own window rule, which the batch engine applies too."""
+        try:
+            TUNINGS[name].check(x)
+        except ValueError as exc:
+            self.fail(where, str(exc))
+        for ts in Ts if name == "tau" else ():
             try:
                 ModelFreeController(tau=x, Ts=ts)
             except ValueError as exc:
                 self.fail(where, str(exc))
-            if min(round(x / ts), n) > WINDOW_TABLE_MAX:  # the engine's rule: windows are capped at the run
-                self.fail(where, f"tau / Ts = {x / ts:.0f} samples at Ts = {ts:g} h; the batch engine's iP "
-                                 f"windows hold at most {WINDOW_TABLE_MAX}")
 
-    def controllers(self, v: Any, horizon: Mapping[float, int]) -> list[tuple[str, str | None, str, Tunings]]:
+    def controllers(self, v: Any, Ts: tuple[float, ...]) -> list[tuple[str, str | None, str, Tunings]]:
         if v is None or isinstance(v, Mapping) or not isinstance(v, list | tuple) or not v:
             self.fail("[[controller]]", f"at least one [[controller]] entry is required (an array of tables), "
-                                        f"got {v!r}")
+                                        f"got {show(v)}")
         raw = []
         for i, entry in enumerate(v, 1):
             where = f"[[controller]] #{i}"
             self.table(where, entry, None)
             kind = entry.get("kind")
-            if not isinstance(kind, str) or kind not in TUNINGS:
-                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, TUNINGS))}, got {kind!r}")
-            allowed = ("kind", "label") + TUNINGS[kind]
+            if not isinstance(kind, str) or kind not in KINDS:
+                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, KINDS))}, got {show(kind)}")
+            names = KINDS[kind].tunings
+            allowed = ("kind", "label") + names
             for k in entry:
                 if k not in allowed:
-                    owner = [o for o, names in TUNINGS.items() if k in names]
-                    hint = f"{k} is a tuning of {owner[0]} controllers; " if owner else ""
-                    self.fail(where, f"unknown key {k!r} for kind {kind!r}; {hint}allowed keys: {', '.join(allowed)}")
+                    other = owner(k)
+                    hint = f"{k} is a tuning of {other} controllers; " if other else ""
+                    self.fail(where, f"unknown key {show(k)} for kind {kind!r}; {hint}allowed keys: "
+                                     f"{', '.join(allowed)}")
             label = entry.get("label")
             if label is not None and not (isinstance(label, str) and label.strip()):
-                self.fail(f"{where} label", f"must be a non-empty string, got {label!r}")
+                self.fail(f"{where} label", f"must be a non-empty string, got {show(label)}")
             tunings = []
-            for t in TUNINGS[kind]:
-                vals = self.values(f"{where} {t}", entry.get(t, TUNING_DEFAULTS[t]))
+            for t in names:
+                vals = self.values(f"{where} {t}", entry.get(t, TUNINGS[t].default))
                 for x in vals:
-                    self.tuning(f"{where} {t}", t, x, horizon)
+                    self.tuning(f"{where} {t}", t, x, Ts)
                 tunings.append((t, vals))
             raw.append((kind, label, tuple(tunings)))
         unlabelled = [kind for kind, label, _ in raw if label is None]
@@ -314,7 +350,7 @@ class Reader:
         for i, (kind, label, tunings) in enumerate(raw, 1):
             base = label
             if base is None:  # the kind, and the fixed non-default tunings when the kind is not alone
-                fixed = [f"{t}={fmt(vs[0])}" for t, vs in tunings if len(vs) == 1 and vs[0] != TUNING_DEFAULTS[t]]
+                fixed = [f"{t}={fmt(vs[0])}" for t, vs in tunings if len(vs) == 1 and vs[0] != TUNINGS[t].default]
                 base = " ".join([kind] + (fixed if unlabelled.count(kind) > 1 else []))
             if base in seen:
                 self.fail(f"[[controller]] #{i} label", f"{base!r} is also the label of entry #{seen[base]}; "
@@ -328,33 +364,33 @@ class Reader:
         sw = self.table("[sweep]", data.get("sweep", {}), _SWEEP_KEYS)
         name = sw.get("name", Path(self.source).stem)
         if not (isinstance(name, str) and name.strip()):
-            self.fail("[sweep] name", f"must be a non-empty string, got {name!r}")
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name) or ".." in name:
-            self.fail("[sweep] name", f"must be letters, digits, '.', '_' or '-' (it names the default folder "
-                                      f"results/sweep-NAME), got {name!r}")
+            self.fail("[sweep] name", f"must be a non-empty string, got {show(name)}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}", name) or ".." in name:
+            self.fail("[sweep] name", f"must be at most 200 letters, digits, '.', '_' or '-' (it names the default "
+                                      f"folder results/sweep-NAME), got {show(name)}")
         if "scenario" not in sw:
             self.fail("[sweep]", f"scenario is required: a name or a list of names among {', '.join(SCENARIOS)}")
         scenarios = self.items("[sweep] scenario", sw["scenario"])
         for s in scenarios:
             if not isinstance(s, str) or s not in SCENARIOS:
-                self.fail("[sweep] scenario", f"unknown scenario {s!r}; allowed: {', '.join(SCENARIOS)}")
+                self.fail("[sweep] scenario", f"unknown scenario {show(s)}; allowed: {', '.join(SCENARIOS)}")
         self.distinct("[sweep] scenario", scenarios)
         Ts = [self.number("[sweep] Ts", x) for x in self.items("[sweep] Ts", sw.get("Ts", 0.1))]
         self.distinct("[sweep] Ts", Ts)
         for ts in Ts:
             if ts <= 0:
                 self.fail("[sweep] Ts", f"must be > 0 h, got {ts!r}")
-        horizon: dict[float, int] = dict.fromkeys(Ts, 0)  # most sample intervals of a run, per Ts
         for s in scenarios:
             scenario = get_scenario(s)
             for ts in Ts:
                 try:
-                    horizon[ts] = max(horizon[ts], _sampling_grid(scenario, ts, None)[0])
+                    sampling_grid(scenario, ts)
                 except ValueError as exc:
                     self.fail("[sweep] Ts", f"Ts = {ts!r} h does not fit scenario {s!r}: {exc}")
         seeds = self.seeds(sw.get("seeds", 1))
         chunk = self.integer("[sweep] chunk", sw.get("chunk", DEFAULT_CHUNK), 1)
         seed = self.integer("[sweep] seed", sw.get("seed", 0), 0)
+        self.seed_rule("[sweep] seed", seed)
         D = {k: self.number(f"[sweep] {k}", sw.get(k, d)) for k, d in (("D_min", 0.0), ("D_max", 0.5))}
         try:
             bounds = Bounds(**D)
@@ -363,16 +399,23 @@ class Reader:
         grid = self.grid(data.get("grid", {}))
         random, samples = self.random(data.get("random"), grid)
         self.combinations(grid, random)
-        entries = self.controllers(data.get("controller"), horizon)
+        entries = self.controllers(data.get("controller"), tuple(Ts))
         n_combos = sum(math.prod(len(v) for _, v in e[3]) for e in entries)
-        sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, len(seeds)]
-        if math.prod(sizes) > MAX_RUNS:
-            self.fail("sweep", f"{math.prod(sizes)} runs (scenarios x Ts x controllers x grid x samples x seeds = "
+        sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, n_seeds(seeds)]
+        n_runs = math.prod(sizes)
+        if n_runs > MAX_RUNS:
+            self.fail("sweep", f"{n_runs} runs (scenarios x Ts x controllers x grid x samples x seeds = "
                                f"{' x '.join(map(str, sizes))}); at most {MAX_RUNS}")
+        blocks = len(scenarios) * len(Ts)  # a chunk holds runs of one (scenario, Ts) block
+        n_chunks = blocks * -(-(n_runs // blocks) // chunk)
+        if n_chunks > MAX_CHUNKS:
+            self.fail("[sweep] chunk", f"chunk = {chunk} cuts the {n_runs} runs into {n_chunks} chunk files; at most "
+                                       f"{MAX_CHUNKS} (raise chunk)")
         return Checked(name, tuple(scenarios), tuple(Ts), seeds, chunk, seed, bounds, grid, random, samples, entries)
 
     def seeds(self, v: Any) -> range | tuple[int, ...]:
-        """An int n (seeds 0..n-1), a list of distinct ints >= 0, or {start, count}."""
+        """An int n (seeds 0..n-1), a list of distinct ints, or {start, count}; each seed obeys
+        :func:`pbrlab.registry.check_seed`. A range is checked at its ends, never iterated."""
         where = "[sweep] seeds"
         if isinstance(v, Mapping):
             self.table(where, v, ("start", "count"))
@@ -383,10 +426,18 @@ class Reader:
         elif isinstance(v, list | tuple):
             vals = [self.integer(where, x, 0) for x in self.items(where, v)]
             self.distinct(where, vals)
-            contiguous = vals == list(range(vals[0], vals[0] + len(vals)))
+            contiguous = all(b == a + 1 for a, b in zip(vals, vals[1:]))
             seeds = range(vals[0], vals[0] + len(vals)) if contiguous else tuple(vals)
         else:
             seeds = range(self.integer(where, v, 1))
-        if max(seeds) >= 2**63:
-            self.fail(where, f"seeds must be < 2**63, got {max(seeds)}")
+        for s in (seeds.start, seeds.stop - 1) if isinstance(seeds, range) else seeds:
+            self.seed_rule(where, s)
         return seeds
+
+    def seed_rule(self, where: str, s: int) -> None:
+        """Fail unless ``s`` passes :func:`pbrlab.registry.check_seed`."""
+        try:
+            check_seed(s)
+        except ValueError as exc:  # the registry quotes the value in full: too long past 128 bits
+            self.fail(where, str(exc) if s.bit_length() <= 128 else
+                      f"seed must be an integer in [0, 2**63 - 1], got {show(s)}")

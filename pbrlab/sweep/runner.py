@@ -5,30 +5,54 @@ Arrow table); this process writes every file, so Dask workers need no shared fil
 Each finished chunk is written atomically as soon as it arrives, so an interrupted sweep
 (Ctrl-C, ``kill -9``, a lost node) keeps its finished chunks and ``resume=True`` computes
 only the rest. The engine is deterministic, so a spec gives the same rows in every mode.
+
+One sweep at a time writes a store. :func:`run_sweep` takes the store's lock
+(``OUT/.pbrlab.lock``, a :class:`filelock.FileLock`: ``flock`` on POSIX, the Windows lock on
+Windows, a lock by the file's existence where neither exists) before it creates or inspects
+the store, and holds it until the summary is written; a second sweep on the same folder is
+refused at once (:class:`SweepRefused`), whether the first is creating, computing or
+summarizing. A folder that no sweep has claimed (no lock file: a user's folder, an older
+store) is judged before anything is written in it.
+
+Local workers (``workers > 1``) are processes of this module's own
+(:class:`multiprocessing.Process`, spawned), fed chunk indices through a queue: their handles
+are kept, so they are stopped with :meth:`~multiprocessing.Process.terminate` on Ctrl-C, on a
+failed chunk, or when the caller stops, and a worker that dies (``kill -9``, out of memory)
+ends the sweep with :class:`WorkerDied` instead of a wait for a chunk that never comes.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import pickle
+import queue
 import signal
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+from filelock import BaseFileLock, FileLock, SoftFileLock, Timeout
 
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
-from .store import MANIFEST, SweepStore, check_manifest, is_sweep_store, load_results, read_manifest
+from .store import LOCK, MANIFEST, SweepStore, check_manifest, is_empty, is_sweep_store, load_results, read_manifest
+
+LOCK_CLASS: type[BaseFileLock] = FileLock
+"""The lock of a store: filelock's best one for this platform (a test may put ``SoftFileLock``)."""
 
 
 class SweepRefused(ValueError):
     """The sweep cannot start as asked (its folder, its Dask scheduler, another sweep on it); one line."""
 
+
+class WorkerDied(ChildProcessError):
+    """A local worker process ended before its chunk was done (killed, out of memory, crashed); one line."""
 
 
 @dataclass(frozen=True)
@@ -107,14 +131,15 @@ def _nearest_existing(path: Path) -> Path:
 def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool:
     """Check, before any work, that ``out`` can receive this sweep; return whether it resumes one.
 
-    Without ``resume`` the folder must be absent or empty. With ``resume`` it may also hold
-    an earlier store of the same spec (same digest). Raises :class:`SweepRefused` (a
-    ValueError, one line) otherwise.
+    Without ``resume`` the folder must be absent or empty (the lock file aside). With ``resume``
+    it may also hold an earlier store of the same spec (same digest). Raises
+    :class:`SweepRefused` (a ValueError, one line) otherwise. What it sees is final only under
+    the store's lock (:func:`run_sweep` calls it again once it holds the lock).
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SweepRefused(f"output path {str(out)!r} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
+    if out.is_dir() and not is_empty(out):
         if not is_sweep_store(out):
             raise SweepRefused(f"output directory {str(out)!r} is not empty and is not a pbrlab sweep; "
                                "choose another --out")
@@ -142,7 +167,7 @@ def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool
 
 
 def _init_worker(threads: int) -> None:
-    """Process-pool initializer: share the cores among workers; leave Ctrl-C to the parent.
+    """Set up a local worker process: share the cores among workers; leave Ctrl-C to the parent.
 
     A worker whose parent dies (``kill -9``) ends itself within a second instead of living on.
     """
@@ -167,23 +192,87 @@ def _in_process(spec_dict: dict, todo: list[int]) -> Iterator[tuple[int, pa.Tabl
         yield index, compute_chunk(spec_dict, index)
 
 
-def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tuple[int, pa.Table]]:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    threads = max(1, (os.cpu_count() or 1) // workers)
-    pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=mp.get_context("spawn"),
-                               initializer=_init_worker, initargs=(threads,))
+def _sendable(exc: BaseException) -> BaseException:
+    """``exc`` with the worker's traceback as a note, or a RuntimeError of its text if it does not pickle."""
+    text = "".join(traceback.format_exception(exc))
     try:
-        futures = {pool.submit(compute_chunk, spec_dict, i): i for i in todo}
-        for fut in as_completed(futures):
-            yield futures[fut], fut.result()
-    except BaseException:  # Ctrl-C, a failed chunk, or the caller stopped: stop the workers now
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
-        raise
+        pickle.loads(pickle.dumps(exc))
+    except Exception:  # noqa: BLE001 (any failure to pickle)
+        exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+    exc.add_note(f"raised in a sweep worker process:\n{text}")
+    return exc
+
+
+def _pool_worker(spec_dict: dict, threads: int, tasks, results) -> None:
+    """Body of a local worker: compute the chunk indices read from ``tasks`` until None, send each table back."""
+    _init_worker(threads)
+    for index in iter(tasks.get, None):
+        try:
+            table = compute_chunk(spec_dict, index)
+        except BaseException as exc:  # noqa: BLE001 (sent to the parent, which raises it)
+            results.put((index, None, _sendable(exc)))
+            return
+        results.put((index, table, None))
+
+
+def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tuple[int, pa.Table]]:
+    """Compute the chunks ``todo`` in ``workers`` spawned processes; yield ``(index, table)`` as each finishes.
+
+    The worker processes are kept as :class:`multiprocessing.Process` handles (no pool object),
+    so they are stopped by public API alone: on Ctrl-C, a failed chunk, a dead worker or a caller
+    that stops iterating, every worker still running is terminated (SIGTERM) and joined.
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    n = min(workers, len(todo))
+    threads = max(1, (os.cpu_count() or 1) // n)
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for index in [*todo, *[None] * n]:
+        tasks.put(index)
+    procs = [ctx.Process(target=_pool_worker, args=(spec_dict, threads, tasks, results), daemon=True,
+                         name=f"pbrlab-sweep-worker-{k}") for k in range(n)]
+    started: list = []
+    left, grace = len(todo), 5  # grace: polls after every worker ended, for a result still in the pipe
+    try:
+        for p in procs:
+            p.start()
+            started.append(p)
+        while left:
+            try:
+                index, table, exc = results.get(timeout=0.2)
+            except queue.Empty:
+                _check_workers(procs)
+                grace -= all(p.exitcode == 0 for p in procs)
+                if grace < 0:
+                    raise WorkerDied("the sweep workers ended with chunks left undone; the chunks finished so far "
+                                     "are kept: continue with --resume") from None
+                continue
+            if exc is not None:
+                raise exc
+            left -= 1
+            yield index, table
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for p in started:
+            if left:  # stopped early: the workers still have chunks; stop them now
+                p.terminate()
+        for p in started:
+            p.join(timeout=10.0)
+            if p.is_alive():
+                p.kill()
+                p.join()
+        tasks.cancel_join_thread()  # indices nobody will read must not hold this process at exit
+        tasks.close()
+        results.close()
+
+
+def _check_workers(procs: list) -> None:
+    """Raise WorkerDied if a worker process ended abnormally."""
+    for p in procs:
+        if p.exitcode not in (None, 0):
+            how = f"was killed by signal {-p.exitcode}" if p.exitcode < 0 else f"exited with status {p.exitcode}"
+            raise WorkerDied(f"sweep worker process {p.pid} {how} before its chunk was done; the chunks finished "
+                             "so far are kept: continue with --resume")
 
 
 def connect_dask(address: str):
@@ -249,45 +338,57 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     if dask_address is not None and workers > 1:
         raise ValueError("use either Dask or local worker processes, not both")
     out = Path(out)
-    resuming = check_out(spec, out, resume=resume)
+    try:  # before anything is written: a folder that no sweep has claimed stays as it is
+        check_out(spec, out, resume=resume)
+    except SweepRefused:
+        if not (out / LOCK).exists():  # claimed by a sweep: judged again under its lock, below
+            raise
     client = connect_dask(dask_address) if dask_address is not None else None  # before creating anything
     lock = None
     try:
+        lock = _lock(out)  # one sweep at a time creates, inspects and writes a store
+        resuming = check_out(spec, out, resume=resume)  # what the lock's holder sees is final
         store = SweepStore.open(out, spec) if resuming else SweepStore.create(out, spec)
-        lock = _lock(out)  # one sweep at a time writes a store
         store.clean()  # temporary files of an interrupted writer: no writer runs now
         done = store.done_chunks()
         todo = [c.index for c in store.chunks if c.index not in done]
         if on_start is not None:
             on_start(len(done), len(store.chunks))
         computed = _compute(store, todo, workers, client, progress)
+        if client is not None:
+            client.close()
+            client = None
+        table = load_results(out)
+        from .summary import write_summary  # summary.md, summary.json and the figures
+
+        write_summary(table, spec, out)
     finally:
         if client is not None:
             client.close()
         if lock is not None:
-            lock.close()
-    table = load_results(out)
-    from .summary import write_summary  # summary.md, summary.json and the figures
-
-    write_summary(table, spec, out)
+            lock.release()
     runs = sum(store.chunks[i].stop - store.chunks[i].start for i in computed)
     return SweepResult(table, out, computed, runs, time.perf_counter() - t0)
 
 
-def _lock(out: Path):
-    """An exclusive lock on the store's manifest, held until the returned file is closed."""
-    fh = open(out / MANIFEST, "rb")  # noqa: SIM115 (held open: the lock lives as long as it)
+def _lock(out: Path) -> BaseFileLock:
+    """Make the folder ``out`` if needed and take its store's lock; SweepRefused at once if another holds it.
+
+    Release the returned lock with ``release()``.
+    """
+    path = out / LOCK
     try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
-        return fh
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.close()
-        raise SweepRefused(f"another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose "
-                           "another --out") from None
-    return fh
+        out.mkdir(parents=True, exist_ok=True)
+        lock = LOCK_CLASS(str(path), timeout=0)
+        lock.acquire()
+    except Timeout:
+        stale = (f"; if none runs, a killed one left {str(path)!r}: remove it" if issubclass(LOCK_CLASS, SoftFileLock)
+                 else "")
+        raise SweepRefused(f"another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose another "
+                           f"--out{stale}") from None
+    except OSError as exc:
+        raise SweepRefused(f"cannot lock {str(path)!r}: {exc.strerror or exc}") from None
+    return lock
 
 
 def _compute(store: SweepStore, todo: list[int], workers: int, client, progress: bool) -> list[int]:

@@ -19,6 +19,7 @@ import hashlib
 import itertools
 import json
 import math
+import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -27,17 +28,18 @@ from typing import Any
 
 import numpy as np
 
+from ..registry import KINDS, TUNINGS
 from ._spec_checks import (
     DEFAULT_CHUNK,
     DEFAULT_NOISE,
+    MAX_CHUNKS,
     MAX_RUNS,
-    TUNING_DEFAULTS,
-    TUNINGS,
     Checked,
     Reader,
     SpecError,
     Tunings,
     fmt,
+    n_seeds,
 )
 
 _LABEL_COLUMNS = ("run", "scenario", "Ts", "label")
@@ -123,9 +125,9 @@ class SweepSpec:
     name : str
         Name of the sweep (default: the stem of the file name).
     n_runs : int
-        Number of closed-loop runs.
+        Number of closed-loop runs (a count).
     chunk_size : int
-        Most runs per :class:`Chunk`.
+        Most runs per :class:`Chunk` (a count).
     digest : str
         SHA-256 hex digest of the canonical JSON of :meth:`to_dict`.
     D_min, D_max : float
@@ -151,7 +153,7 @@ class SweepSpec:
     def _layout(self) -> tuple[np.ndarray, int, int, int]:
         """Cumulative entry sizes, runs per controller combination, per sample, per (scenario, Ts) block."""
         cum = np.cumsum([0] + [e.size for e in self._entries])
-        per_sample = len(self._seeds)
+        per_sample = n_seeds(self._seeds)
         inner = math.prod(len(v) for _, v in self._grid) * self._draws.shape[1] * per_sample
         return cum, inner, per_sample, int(cum[-1]) * inner
 
@@ -160,7 +162,7 @@ class SweepSpec:
         """Swept columns, outermost first: scenario and Ts if several, varying tunings, grid axes with
         more than one value, random axes."""
         out = [name for name, vals in (("scenario", self._scenarios), ("Ts", self._Ts)) if len(vals) > 1]
-        for t in TUNING_DEFAULTS:
+        for t in TUNINGS:
             vals = {v for e in self._entries for name, vs in e.tunings if name == t for v in vs}
             if len(vals) > 1:
                 out.append(t)
@@ -192,7 +194,7 @@ class SweepSpec:
         Parameters
         ----------
         start, stop : int
-            Run ids, 0 <= start <= stop <= n_runs.
+            Run ids (a count from 0), 0 <= start <= stop <= n_runs.
 
         Returns
         -------
@@ -200,8 +202,9 @@ class SweepSpec:
             1-D arrays of length stop - start: ``run`` (int64), ``scenario`` (str), ``Ts`` [h],
             ``label`` (str), ``controller`` (kind, str), ``seed`` (int64), ``noise`` (fraction of X),
             the tunings of every kind in the sweep (the default on rows of other kinds: ``lam``
-            [h^-1], ``a`` [h^-1], ``Kp`` [h^-1], ``tau`` [h], ``tau_c`` [h]), then each grid and
-            random axis (``plant.<field>``, ``model.<field>``, ``X0`` [kg m^-3]).
+            [h^-1], ``a`` [kg m^-3], ``Kp`` [h^-1], ``tau`` [h], ``tau_c`` [h]; see
+            :data:`pbrlab.registry.TUNINGS`), then each grid and random axis (``plant.<field>``,
+            ``model.<field>``, ``X0`` [kg m^-3]; units in :data:`pbrlab.registry.RUN_UNITS`).
         """
         if not (isinstance(start, int | np.integer) and isinstance(stop, int | np.integer)
                 and 0 <= start <= stop <= self.n_runs):
@@ -219,8 +222,8 @@ class SweepSpec:
         cols: dict[str, np.ndarray] = {"run": run, "scenario": np.asarray(self._scenarios)[i_sc],
                                        "Ts": np.asarray(self._Ts, dtype=float)[i_ts]}
         label = np.empty(run.shape, dtype=object)
-        tunings = {t: np.full(run.shape, TUNING_DEFAULTS[t]) for kind in TUNINGS if kind in kinds
-                   for t in TUNINGS[kind]}
+        tunings = {t: np.full(run.shape, TUNINGS[t].default) for kind in KINDS if kind in kinds
+                   for t in KINDS[kind].tunings}
         for j, e in enumerate(self._entries):
             mask = i_entry == j
             if mask.any():
@@ -245,15 +248,36 @@ def engine_columns(rows: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and check a TOML sweep spec; unreadable files and TOML syntax errors raise :class:`SpecError`."""
+    """Read and check a TOML sweep spec.
+
+    Parameters
+    ----------
+    path : str or Path
+        The spec's file.
+
+    Raises
+    ------
+    SpecError
+        One line: an empty path, a folder, an unreadable file, invalid TOML (values nested too
+        deeply or an integer too long for Python included), or any check of :func:`parse_spec`.
+    """
+    if not str(path).strip():
+        raise SpecError("the sweep spec path is empty; name a TOML file such as examples/small.toml")
     p = Path(path)
+    if p.is_dir():
+        raise SpecError(f"{p}: is a directory; name the sweep spec's TOML file")
     try:
         with p.open("rb") as f:
             data = tomllib.load(f)
     except OSError as exc:
         raise SpecError(f"{p}: cannot read the sweep spec: {exc.strerror or exc}") from None
+    except RecursionError:  # tomllib descends one Python frame per level of [[[...]]] or {a = {...}}
+        raise SpecError(f"{p}: invalid TOML: values nested too deeply") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"{p}: invalid TOML: {exc}".replace("\n", " ")) from None
+    except ValueError:  # int() past sys.get_int_max_str_digits(): tomllib lets it through
+        raise SpecError(f"{p}: invalid TOML: an integer of more than {sys.get_int_max_str_digits()} "
+                        "digits") from None
     return parse_spec(data, source=str(p))
 
 
@@ -284,7 +308,7 @@ def _frozen(values: Any, dtype: Any = float) -> np.ndarray:
 def _build(c: Checked) -> SweepSpec:
     """Assemble a checked spec: canonical form, digest and random draws."""
     seeds = c.seeds
-    seed_form: Any = {"start": seeds.start, "count": len(seeds)} if isinstance(seeds, range) else list(seeds)
+    seed_form: Any = {"start": seeds.start, "count": n_seeds(seeds)} if isinstance(seeds, range) else list(seeds)
     canon: dict[str, Any] = {"sweep": {"name": c.name, "scenario": list(c.scenarios), "Ts": list(c.Ts),
                                        "seeds": seed_form, "chunk": c.chunk, "seed": c.seed,
                                        "D_min": c.bounds.D_min, "D_max": c.bounds.D_max},
@@ -303,7 +327,7 @@ def _build(c: Checked) -> SweepSpec:
     draws.setflags(write=False)
     entries = tuple(_Entry(*e) for e in c.entries)
     n_runs = len(c.scenarios) * len(c.Ts) * sum(e.size for e in entries) \
-        * math.prod(len(v) for v in c.grid.values()) * c.samples * len(seeds)
+        * math.prod(len(v) for v in c.grid.values()) * c.samples * n_seeds(seeds)
     return SweepSpec(name=c.name, n_runs=n_runs, chunk_size=c.chunk, digest=hashlib.sha256(text.encode()).hexdigest(),
                      D_min=c.bounds.D_min, D_max=c.bounds.D_max, _canonical=text, _scenarios=c.scenarios, _Ts=c.Ts,
                      _entries=entries, _grid=tuple((a, _frozen(v)) for a, v in c.grid.items()),
@@ -311,5 +335,5 @@ def _build(c: Checked) -> SweepSpec:
                      _seeds=seeds if isinstance(seeds, range) else _frozen(seeds, np.int64))
 
 
-__all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_RUNS", "TUNINGS", "TUNING_DEFAULTS", "Chunk", "SpecError",
-           "SweepSpec", "engine_columns", "load_spec", "parse_spec"]
+__all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_CHUNKS", "MAX_RUNS", "Chunk", "SpecError", "SweepSpec",
+           "engine_columns", "load_spec", "parse_spec"]

@@ -2,6 +2,7 @@
 
 Layout of an output folder ``OUT``::
 
+    OUT/.pbrlab.lock               the lock of the one sweep writing OUT; made first, before anything is looked at
     OUT/.pbrlab                    marker: a pbrlab output (see :mod:`pbrlab.io`)
     OUT/manifest.json              spec, digest, run and chunk counts, versions; written first
     OUT/chunks/chunk-000000.parquet
@@ -12,6 +13,11 @@ renamed into place with :func:`os.replace`, so a process killed at any instant (
 ``kill -9``) leaves each chunk file either whole or missing. A chunk file counts as done
 only if it reads back with exactly its chunk's run ids, in order; leftover temporary files
 are removed when the store is opened.
+
+Only the process holding the lock file :data:`LOCK` (see :mod:`pbrlab.sweep.runner`) looks
+at, creates or writes a store. With ``flock`` (Linux, macOS) the lock file stays after the
+sweep, as every flock-based lock must (removing it would let two processes lock two different
+files of the same name); the lock itself ends with its process, even under ``kill -9``.
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ SCHEMA_VERSION = 1
 """Version of the chunk files' layout; a store written with another version is not resumed."""
 MANIFEST = "manifest.json"
 CHUNKS = "chunks"
+LOCK = ".pbrlab.lock"
+"""The lock file of a store; a folder that holds only it counts as empty."""
 
 
 def _version() -> str:
@@ -64,6 +72,11 @@ def read_manifest(out: str | Path) -> dict:
     return data
 
 
+def is_empty(out: str | Path) -> bool:
+    """Whether the folder ``out`` holds nothing but, perhaps, the lock file :data:`LOCK`."""
+    return all(p.name == LOCK for p in Path(out).iterdir())
+
+
 def is_sweep_store(out: str | Path) -> bool:
     """Whether ``out`` looks like a sweep output folder (it has a manifest or the pbrlab marker)."""
     out = Path(out)
@@ -89,9 +102,9 @@ class SweepStore:
 
     @classmethod
     def create(cls, root: str | Path, spec: SweepSpec) -> SweepStore:
-        """Make the folder (it must be absent or empty) and write the manifest, then the marker."""
+        """Make the folder (it must be absent or empty but for :data:`LOCK`), write the manifest, then the marker."""
         root = Path(root)
-        if root.exists() and any(root.iterdir()):
+        if root.exists() and not is_empty(root):
             raise ValueError(f"output directory {str(root)!r} is not empty")
         root.mkdir(parents=True, exist_ok=True)
         text = json.dumps(manifest_of(spec), indent=2) + "\n"

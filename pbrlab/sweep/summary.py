@@ -6,16 +6,15 @@ runs differ only by the noise seed and by the columns not grouped on. A run *suc
 reference phase) and it did not wash out; a NaN offset counts as a failure.
 
 Everything here is vectorized over the rows (``np.unique`` codes, ``np.bincount`` sums and
-one sort per percentile metric), so a table of 10^6 runs takes about a second. No plotting
-here: :func:`write_summary` imports :mod:`pbrlab.report.sweep_figures` only to draw.
+one sort per percentile metric), so a table of 10^6 runs takes about a second. Nothing here
+draws: :func:`write_summary` writes data and text only, and lists the figures a caller above
+this layer has drawn (``pbrlab sweep`` draws them with :mod:`pbrlab.report.sweep_figures`).
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import math
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..io import replace_atomically, to_jsonable
+from ..registry import RUN_UNITS
 
 STATS = ("n", "offset_pct_mean", "offset_pct_std", "offset_pct_min", "offset_pct_max", "offset_pct_p5",
          "offset_pct_p95", "abs_offset_pct_mean", "abs_offset_pct_median", "abs_offset_pct_max", "IAE_mean",
@@ -42,8 +42,8 @@ MAX_LEVELS = 25
 BINS = 10
 """Number of equal-width bins of such an axis."""
 
-_AXIS_UNITS = {"Ts": "h", "noise": "fraction of X", "X0": "kg m^-3", "lam": "h^-1", "a": "h^-1", "Kp": "h^-1",
-               "tau": "h", "tau_c": "h", "seed": ""}
+_AXIS_UNITS = {"Ts": "h"}
+"""Units of the sweep-level columns that are not run columns of :data:`pbrlab.registry.RUN_UNITS`."""
 _METRICS_USED = ("offset_pct", "IAE", "total_variation_D", "washout")
 
 
@@ -277,23 +277,12 @@ def robustness_region(table: pa.Table | Mapping[str, Any], x: str, y: str, *,
 # ------------------------------------------------------------------------------------------- units
 
 
-@functools.cache
-def _param_units() -> dict[str, str]:
-    """Units of ``plant.<field>`` and ``model.<field>``, read from the parameter classes' docstrings."""
-    from ..models.params import PlantParams, SimplifiedParams
-
-    out = {}
-    for prefix, cls in (("plant", PlantParams), ("model", SimplifiedParams)):
-        for names, text in re.findall(r"^\s*([\w, ]+) : float\n((?:\s{8}.*\n?)+)", cls.__doc__ or "", re.M):
-            unit = re.search(r"\[([^\]]*)\]", text)
-            for name in names.split(","):
-                out[f"{prefix}.{name.strip()}"] = unit.group(1) if unit else ""
-    return out
-
-
 def axis_unit(name: str) -> str:
-    """Unit of a row column (``model.mu0`` -> ``h^-1``, ``noise`` -> ``fraction of X``); ``""`` if unknown."""
-    return _AXIS_UNITS.get(name) or _param_units().get(name, "")
+    """Unit of a row column (``model.mu0`` -> ``h^-1``, ``noise`` -> ``fraction of X``); ``""`` if unknown.
+
+    Read from :data:`pbrlab.registry.RUN_UNITS` (tunings and the parameter classes' field metadata).
+    """
+    return RUN_UNITS.get(name) or _AXIS_UNITS.get(name, "")
 
 
 def with_unit(name: str) -> str:
@@ -339,8 +328,8 @@ _CELL_HEAD = ["runs", "success [%]", "mean offset [%]", "offset p5 [%]", "offset
 
 
 def write_summary(table: pa.Table, spec: Any, out: str | Path, *, offset_tol_pct: float = 1.0,
-                  figures: bool = True) -> Path:
-    """Write ``out/summary.md``, ``out/summary.json`` and ``out/figures/*.png`` for a finished sweep.
+                  figures: Sequence[str | Path] = ()) -> Path:
+    """Write ``out/summary.md`` and ``out/summary.json`` for a finished sweep (no drawing).
 
     Parameters
     ----------
@@ -352,8 +341,11 @@ def write_summary(table: pa.Table, spec: Any, out: str | Path, *, offset_tol_pct
         The sweep's output folder.
     offset_tol_pct : float
         Success threshold on ``|offset_pct|`` [%].
-    figures : bool
-        Draw the figures (:func:`pbrlab.report.sweep_figures.draw_sweep_figures`).
+    figures : sequence of str or Path
+        Figures already drawn for the sweep, relative to ``out`` (or absolute paths inside it),
+        listed in both files; ``pbrlab sweep`` draws them with
+        ``pbrlab.report.sweep_figures.draw_summary_figures``, which calls this function again
+        with their paths.
 
     Returns
     -------
@@ -373,12 +365,7 @@ def write_summary(table: pa.Table, spec: Any, out: str | Path, *, offset_tol_pct
     show_cells = len(axes) <= 2 and len(cells["n"]) <= MAX_CELL_ROWS
     marginals = {} if show_cells else {a: cell_stats(binned(table, a), ["label", a], offset_tol_pct=offset_tol_pct)
                                        for a in axes}
-    paths: list[Path] = []
-    if figures and table.num_rows:
-        from ..report.sweep_figures import draw_sweep_figures
-
-        paths = draw_sweep_figures(table, cells, axes, out / "figures", offset_tol_pct=offset_tol_pct)
-    rel = [p.relative_to(out).as_posix() if p.is_relative_to(out) else p.name for p in paths]
+    rel = [(p.relative_to(out.absolute()) if p.is_absolute() else p).as_posix() for p in map(Path, figures)]
     units = {a: axis_unit(a) for a in axes} | {k: STAT_UNITS[k] for k in STATS}
     summary = {"name": spec.name, "n_runs": int(table.num_rows), "axes": list(spec.axes), "cell_axes": axes,
                "offset_tol_pct": float(offset_tol_pct), "units": units, "per_label": _columns(per_label),
@@ -395,27 +382,30 @@ def _columns(stats: Mapping[str, np.ndarray]) -> dict[str, list]:
     return {k: np.asarray(v).tolist() for k, v in stats.items()}
 
 
+def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """A Markdown table and the blank line after it (``|`` in a cell escaped)."""
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head),
+            *("| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows), ""]
+
+
 def _markdown(summary: dict, per_label: dict, cells: dict | None, marginals: dict, axes: list[str],
               tol: float) -> str:
-    from ..report.document import Document
-
-    doc = Document(f"Sweep summary: {summary['name']}")
     swept = ", ".join(with_unit(a) for a in summary["axes"]) or "none"
-    doc.para(f"{summary['n_runs']} runs; swept axes: {swept}. A run succeeds when its mean relative error over "
-             f"the last 5 h is below {tol:g} % (abs. offset_pct < {tol:g} %) and it does not wash out.")
-    doc.heading("Per controller")
-    doc.table(_LABEL_HEAD, _rows(per_label, _LABEL_COLS))
+    lines = [f"# Sweep summary: {summary['name']}", "",
+             f"{summary['n_runs']} runs; swept axes: {swept}. A run succeeds when its mean relative error over "
+             f"the last 5 h is below {tol:g} % (abs. offset_pct < {tol:g} %) and it does not wash out.", "",
+             "## Per controller", "", *_table(_LABEL_HEAD, _rows(per_label, _LABEL_COLS))]
     if cells is not None and axes:
-        doc.heading("Per cell (" + " x ".join(["label", *axes]) + ")")
-        doc.table(["label", *map(with_unit, axes), *_CELL_HEAD],
-                  _rows(cells, [("label", "", 1), *((a, "g", 1) for a in axes), *_CELL_COLS]))
+        lines += ["## Per cell (" + " x ".join(["label", *axes]) + ")", "",
+                  *_table(["label", *map(with_unit, axes), *_CELL_HEAD],
+                          _rows(cells, [("label", "", 1), *((a, "g", 1) for a in axes), *_CELL_COLS]))]
     for a, stats in marginals.items():
-        doc.heading(f"Marginal over {a} (all other axes pooled)")
-        doc.table(["label", with_unit(a), *_CELL_HEAD], _rows(stats, [("label", "", 1), (a, "g", 1), *_CELL_COLS]))
+        lines += [f"## Marginal over {a} (all other axes pooled)", "",
+                  *_table(["label", with_unit(a), *_CELL_HEAD], _rows(stats, [("label", "", 1), (a, "g", 1),
+                                                                           *_CELL_COLS]))]
     if summary["figures"]:
-        doc.heading("Figures")
-        doc.bullets([f"[{Path(f).name}]({f})" for f in summary["figures"]])
-    return doc.markdown()
+        lines += ["## Figures", "", *(f"- [{Path(f).name}]({f})" for f in summary["figures"]), ""]
+    return "\n".join(lines)
 
 
 __all__ = ["BINS", "MAX_CELL_ROWS", "MAX_LEVELS", "STATS", "STAT_UNITS", "axis_unit", "binned", "cell_axes",

@@ -64,10 +64,12 @@ def test_irradiance_matches_printed_formula():
 
 
 def test_units_of_the_growth_rate():
-    # r_X = <J_O2> [mol/kg/s] * M_x [kg/mol] * X [kg/m3] / nu * 3600 s/h
-    X, q0 = 0.38, 600.0
-    expected = M.mean_oxygen_rate(X, q0) * P.M_x * X / P.nu_O2X * 3600.0
-    assert M.growth_rate(X, q0) == pytest.approx(expected, rel=1e-15)
+    # By hand from Table 1 in a thin culture (X -> 0), where the light is q0 at every depth and the
+    # depth average of eq. (3) is eq. (4) at G = q0: Ea(600) = 337 - 28 ln 600 = 157.88597 m^2/kg,
+    # J_O2 = 0.8 * 120/720 * 1.12e-7 mol/µmol * 157.88597 m^2/kg * 600 µmol/m^2/s - 3.19e-4 * 6/606
+    #      = 1.4114999e-3 mol/kg/s, and eq. (2): mu = J_O2 * 0.024 kg/mol / 1.183 * 3600 s/h = 0.10308841 h^-1.
+    assert M.specific_growth_rate(0.0, 600.0) == pytest.approx(0.10308841, rel=1e-7)
+    assert M.growth_rate(1e-9, 600.0) == pytest.approx(0.10308841e-9, rel=1e-7)  # r_X = mu X [kg m^-3 h^-1]
     # a plausible specific growth rate for C. reinhardtii: 0.05..0.15 h^-1 at low X
     assert 0.05 < M.specific_growth_rate(1e-3, 600.0) < 0.15
 

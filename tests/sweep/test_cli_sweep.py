@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 
 import pbrlab.sweep.runner as runner
 from pbrlab.cli import main
-from pbrlab.sweep.store import load_results
+from pbrlab.sweep.store import LOCK, load_results
 
 SMALL = str(Path(__file__).resolve().parents[2] / "examples" / "small.toml")
 
@@ -67,8 +68,14 @@ def test_sweep_writes_the_default_folder_then_refuses_to_overwrite_it(tmp_path, 
     lines = captured.out.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"sweep small: 36 runs in {out}, ") and lines[0].endswith(" s")
     assert captured.err == ""  # --no-progress
-    assert sorted(p.name for p in out.iterdir()) == [".pbrlab", "chunks", "figures", "manifest.json", "summary.json",
-                                                     "summary.md"]
+    assert sorted(p.name for p in out.iterdir()) == sorted([".pbrlab", LOCK, "chunks", "figures", "manifest.json",
+                                                            "summary.json", "summary.md"])
+    # the figures the command draws after the run, listed in the summary
+    figures = sorted(p.name for p in (out / "figures").iterdir())
+    assert figures == ["IAE_model_mu0_noise.png", "abs_offset_model_mu0_noise.png", "distribution_offset_pct.png",
+                       "offset_vs_model_mu0.png", "success_model_mu0_noise.png"]
+    assert sorted(json.loads((out / "summary.json").read_text())["figures"]) == [f"figures/{f}" for f in figures]
+    assert "## Figures" in (out / "summary.md").read_text()
     assert len(list((out / "chunks").glob("chunk-*.parquet"))) == 5
     assert np.array_equal(load_results(out).column("run").to_numpy(), np.arange(36))
 

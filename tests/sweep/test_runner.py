@@ -210,7 +210,7 @@ def test_a_second_sweep_on_the_same_folder_is_refused(small, tmp_path):
         with pytest.raises(SweepRefused, match="another pbrlab sweep is writing"):
             run_sweep(small, out, resume=True, progress=False)
     finally:
-        held.close()
+        held.release()
     assert run_sweep(small, out, resume=True, progress=False).computed == []
 
 

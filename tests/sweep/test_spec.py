@@ -244,12 +244,13 @@ ERRORS = [
     (("sweep", "chunk"), 0, r"\[sweep\] chunk: must be an integer >= 1, got 0"),
     (("grid", "plant.b"), [0.5, 2.0], r'\[grid\] "plant.b": 2.0 is not allowed: PlantParams.b must be finite'),
     (("grid", "model.alpha_hat"), 0.0, r'"model.alpha_hat": 0.0 is not allowed: SimplifiedParams.alpha_hat'),
-    (("grid", "noise"), [-0.01, 0.0], r"\[grid\] noise: noise must be >= 0 \(a fraction of X\), got -0.01"),
+    (("grid", "noise"), [-0.01, 0.0], r"\[grid\] noise: noise must be a fraction of X in \[0, 1\), got -0.01"),
     (("grid", "X0"), [0.0, 0.2], r"\[grid\] X0: X0 must lie in \(0, 10000\] kg m\^-3, got 0.0"),
     (("grid", "X0"), [2e4], r"\[grid\] X0: X0 must lie in \(0, 10000\] kg m\^-3, got 20000.0"),
     (("grid", "noise"), {"linspace": [0.0, 0.1, 10**8]}, r"linspace needs an integer n in \[1, 10000\]"),
     (("controller", 0, "kind"), ["pi"], r"#1 kind: must be one of 'model-based', 'model-free', 'pi', got \['pi'\]"),
-    (("sweep", "name"), "../../etc", r"\[sweep\] name: must be letters, digits"),
+    (("sweep", "name"), "../../etc", r"\[sweep\] name: must be at most 200 letters, digits"),
+    (("sweep", "name"), "x" * 201, r"\[sweep\] name: must be at most 200 letters, .*got 'xxx"),
     (("sweep", "Ts"), -0.1, r"\[sweep\] Ts: must be > 0 h, got -0.1"),
     (("sweep", "Ts"), 0.3, r"Ts = 0.3 h does not fit scenario 'light-step': the horizon 50 h must be a whole number"),
     (("sweep", "Ts"), 50 / 3, r"a step of the scenario at t = 30 h is not a sampling instant"),
@@ -259,8 +260,8 @@ ERRORS = [
     (("controller",), [], r"at least one \[\[controller\]\] entry is required"),
     (("controller",), {"kind": "pi"}, r"at least one \[\[controller\]\] entry is required"),
     (("controller", 0, "kind"), "mpc", r"#1 kind: must be one of 'model-based', 'model-free', 'pi', got 'mpc'"),
-    (("controller", 0, "lam"), 0.0, r"#1 lam: lam must be > 0 h\^-1, got 0.0"),
-    (("controller", 1, "tau_c"), [1.0, -1.0], r"#2 tau_c: tau_c must be > 0 h, got -1.0"),
+    (("controller", 0, "lam"), 0.0, r"#1 lam: lam must be finite and > 0 h\^-1, got 0.0"),
+    (("controller", 1, "tau_c"), [1.0, -1.0], r"#2 tau_c: tau_c must be finite and > 0 h, got -1.0"),
     (("controller", 1, "label"), "model-based", r"#2 label: 'model-based' is also the label of entry #1"),
     (("sweep", "seeds"), 10**8, r"spec: sweep: 600000000 runs .* = 1 x 1 x 2 x 3 x 1 x 100000000\); at most"),
 ]
@@ -278,8 +279,8 @@ def test_errors_are_one_line(path: tuple, value, match: str) -> None:
 @pytest.mark.parametrize(("entry", "match"), [
     ({"kind": "model-free", "tau": 0.15}, r"#3 tau: tau must be a whole number >= 2 of sampling periods Ts = 0.1 h"),
     ({"kind": "model-free", "tau": 0.1}, r"whole number >= 2 .* got tau = 0.1 h"),
-    ({"kind": "model-free", "a": 0.0}, r"#3 a: a must be finite and != 0"),
-    ({"kind": "model-free", "Kp": -5.0}, r"#3 Kp: Kp must be > 0 h\^-1, got -5.0"),
+    ({"kind": "model-free", "a": 0.0}, r"#3 a: a must be finite and nonzero kg m\^-3, got 0.0"),
+    ({"kind": "model-free", "Kp": -5.0}, r"#3 Kp: Kp must be finite and > 0 h\^-1, got -5.0"),
     ({"kind": "model-free", "Kp": "5"}, r"#3 Kp: must be a number, got '5'"),
 ])
 def test_model_free_tuning_errors(entry: dict, match: str) -> None:
@@ -360,13 +361,212 @@ def test_every_combination_exactly_once(grid: dict, n_seeds: int, samples: int, 
     assert_same_rows(stitched, rows)
 
 
-def test_tau_follows_the_engine_window_rule() -> None:
-    # The engine caps an iP window at the run (a longer one never evicts a sample), then allows
-    # WINDOW_TABLE_MAX samples: a 150 h tau is fine on 500 intervals, 15 h is too long at Ts = 0.01 h.
+def test_tau_follows_the_window_rule_of_the_controller_and_engine() -> None:
+    # One rule: tau / Ts at most pbrlab.control.model_free.MAX_WINDOW samples (the batch engine's limit too).
+    from pbrlab.control.model_free import MAX_WINDOW
+
     data = base()
-    data["controller"].append({"kind": "model-free", "tau": 150.0})
-    assert parse_spec(data).n_runs == 18
     data["sweep"]["Ts"] = 0.01
-    data["controller"][-1]["tau"] = 15.0
-    with pytest.raises(SpecError, match=r"#3 tau: tau / Ts = 1500 samples at Ts = 0.01 h; the batch engine"):
+    data["controller"].append({"kind": "model-free", "tau": MAX_WINDOW * 0.01})
+    assert parse_spec(data).n_runs == 18
+    data["controller"][-1]["tau"] = (MAX_WINDOW + 1) * 0.01
+    with pytest.raises(SpecError, match=rf"#3 tau: tau / Ts = .* samples; the window may hold at most {MAX_WINDOW}$"):
         parse_spec(data)
+
+
+# --- the registry's rules; examples unchanged -----------------------------------------------------
+
+def test_examples_keep_their_digests_and_rows() -> None:
+    # Reference: digests and a SHA-256 of every row column (name, dtype, bytes) computed by pbrlab at commit
+    # fbf2313, whose spec checks kept their own tables of kinds, tunings and defaults. Reading them from
+    # pbrlab.registry must leave every existing spec, its stores and its rows as they were.
+    import hashlib
+
+    pinned = {"robustness": ("ab373f31f490d201476549d7630f9528e5534c1da2f39665424393e933ec89bc",
+                             "a885fcc21b24d14941e835553c16ce6004ee41ab525c310ef6f22fa72baf0814"),
+              "small": ("d80e239168833b2965eee6cd087632e223bcc56be239458e722120d0c099cc13",
+                        "0d8cd8738ff118e6ab42ca77b91ee6a4c30ecd77d47895e7cb836658ff8c6ed1")}
+    for name, (digest, rows_sha) in pinned.items():
+        spec = load_spec(EXAMPLES / f"{name}.toml")
+        h = hashlib.sha256()
+        for k, v in spec.rows(0, spec.n_runs).items():
+            h.update(k.encode())
+            h.update(str(v.dtype).encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        assert (spec.digest, h.hexdigest()) == (digest, rows_sha), name
+
+
+def test_kinds_tunings_and_defaults_come_from_the_registry() -> None:
+    from pbrlab.registry import KINDS, TUNINGS
+
+    data = base()
+    data["controller"] = [{"kind": k} for k in KINDS]
+    spec = parse_spec(data)
+    rows = spec.rows(0, spec.n_runs)
+    for name, t in TUNINGS.items():  # every kind is present: every tuning column, at its registry default
+        np.testing.assert_array_equal(rows[name], t.default, err_msg=name)
+    data["controller"] = [{"kind": "mpc"}]
+    with pytest.raises(SpecError, match="must be one of " + ", ".join(f"'{k}'" for k in KINDS)):
+        parse_spec(data)
+    for kind in KINDS.values():
+        for name in kind.tunings:
+            with pytest.raises(ValueError) as rule:
+                TUNINGS[name].check(0.0)
+            data["controller"] = [{"kind": kind.name, name: 0.0}]
+            with pytest.raises(SpecError) as info:
+                parse_spec(data)
+            assert str(info.value).endswith(f"#1 {name}: {rule.value}"), (name, str(info.value))
+            assert TUNINGS[name].unit in str(info.value)
+
+
+@pytest.mark.parametrize("table", ["grid", "random"])
+def test_noise_obeys_the_registry_rule(table: str) -> None:
+    from pbrlab.registry import check_noise
+
+    with pytest.raises(ValueError) as rule:
+        check_noise(1.0)
+    data = base()
+    if table == "grid":
+        data["grid"]["noise"] = [0.5, 1.0]  # simulate refuses a noise of 1: so must a sweep
+    else:
+        data["random"] = {"samples": 2, "noise": {"uniform": [0.5, 1.0]}}
+    with pytest.raises(SpecError) as info:
+        parse_spec(data)
+    assert str(info.value).endswith(f"noise: {rule.value}")
+    data["grid"]["noise"] = [0.0, 0.99]
+    data.pop("random", None)
+    assert parse_spec(data).n_runs == 24
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("seeds", [2**63]), ("seeds", [0, 5, 2**63]), ("seeds", {"start": 2**63 - 2, "count": 3}),
+    ("seeds", {"start": 2**63, "count": 1}), ("seed", 2**63),
+])
+def test_seeds_obey_the_registry_rule(key: str, value) -> None:
+    from pbrlab.registry import check_seed
+
+    with pytest.raises(ValueError) as rule:
+        check_seed(2**63)
+    data = base()
+    data["sweep"][key] = value
+    with pytest.raises(SpecError) as info:
+        parse_spec(data)
+    assert str(info.value) == f"spec: [sweep] {key}: {rule.value}"  # each case's first bad seed is 2**63
+    data["sweep"][key] = [2**63 - 1] if key == "seeds" else 2**63 - 1  # the largest seed is fine
+    assert parse_spec(data).n_runs == 6 * (1 if key == "seeds" else 2)
+
+
+# --- sizes by arithmetic, short messages -----------------------------------------------------------
+
+_HUGE = """\
+import json, sys, time
+from pbrlab.sweep.spec import SpecError, parse_spec
+
+for expr in json.loads(sys.argv[2]):
+    data = json.loads(sys.argv[1])
+    data["sweep"]["seeds"] = eval(expr)  # a Python literal of the test, such as 10**12
+    t = time.perf_counter()
+    try:
+        parse_spec(data)
+        print(json.dumps(["accepted", 0.0]))
+    except SpecError as exc:
+        print(json.dumps([str(exc), time.perf_counter() - t]))
+"""
+
+_TOO_MANY = "at most 100000000"
+_TOO_LARGE = "seed must be an integer in [0, 2**63 - 1], got "
+_HUGE_CASES = [("10**9", _TOO_MANY), ("10**12", _TOO_MANY), ("2**63", _TOO_MANY), ("10**30", _TOO_LARGE),
+               ("{'start': 0, 'count': 2**63}", _TOO_MANY), ("{'start': 10, 'count': 10**18}", _TOO_MANY),
+               ("10**5000", _TOO_LARGE + "<an integer of about 5000 digits>"),
+               ("[10**5000]", _TOO_LARGE + "<an integer of about 5000 digits>"),
+               ("-(10**5000)", "must be an integer >= 1, got -<an integer of about 5000 digits>")]
+
+
+def test_huge_seed_counts_are_refused_at_once() -> None:
+    # Before, a max() over range(seeds) took 24 s for 10^9 seeds and hung for 10^12 (or for ever): run in a
+    # child process with a deadline, so that a regression fails instead of hanging the suite.
+    import subprocess
+    import sys
+
+    exprs = [e for e, _ in _HUGE_CASES]
+    proc = subprocess.run([sys.executable, "-c", _HUGE, json.dumps(base()), json.dumps(exprs)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    results = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert len(results) == len(_HUGE_CASES)
+    for (expr, words), (message, seconds) in zip(_HUGE_CASES, results):
+        assert message.startswith("spec: ") and words in message, (expr, message)
+        assert seconds < 0.5 and len(message) < 300, (expr, seconds, message)
+
+
+def test_chunk_files_are_bounded() -> None:
+    data = base()
+    data["sweep"]["seeds"] = 10**6
+    data["sweep"]["chunk"] = 1
+    with pytest.raises(SpecError, match=r"\[sweep\] chunk: chunk = 1 cuts the 6000000 runs into 6000000 chunk files; "
+                                        r"at most 100000 \(raise chunk\)"):
+        parse_spec(data)
+    data["sweep"]["chunk"] = 60
+    assert len(parse_spec(data).chunks()) == 100_000
+
+
+def test_deeply_nested_values_give_a_short_line() -> None:
+    deep: list = [0.1]
+    for _ in range(5000):
+        deep = [deep]
+    data = base()
+    data["sweep"]["Ts"] = deep
+    with pytest.raises(SpecError, match=r"^spec: \[sweep\] Ts: must be a number, got \[\[\[\[\.\.\.\]\]\]\]$"):
+        parse_spec(data)
+
+
+@pytest.mark.parametrize(("text", "words"), ids=["arrays", "tables", "integer"], argvalues=[
+    ("x = " + "[" * 500 + "]" * 500 + "\n", "invalid TOML: values nested too deeply"),
+    ("x = " + "{a = " * 500 + "1" + "}" * 500 + "\n", "invalid TOML: values nested too deeply"),
+    ("x = " + "1" * 4301 + "\n", "invalid TOML: an integer of more than 4300 digits"),
+])
+def test_toml_beyond_python_limits_is_one_line(tmp_path: Path, capsys, text: str, words: str) -> None:
+    from pbrlab.cli import main
+
+    path = tmp_path / "odd.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(SpecError, match=f"^{path}: {words}$"):
+        load_spec(path)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err == f"pbrlab: error: {path}: {words}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["odd.toml"]
+
+
+def test_empty_and_folder_paths_are_refused(tmp_path: Path, monkeypatch, capsys) -> None:
+    from pbrlab.cli import main
+
+    with pytest.raises(SpecError, match="^the sweep spec path is empty; name a TOML file"):
+        load_spec("")
+    with pytest.raises(SpecError, match=f"^{tmp_path}: is a directory; name the sweep spec's TOML file$"):
+        load_spec(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    for arg, words in [("", "the sweep spec path is empty"), (".", ".: is a directory")]:
+        assert main(["sweep", arg]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"pbrlab: error: {words}") and err.count("\n") == 1, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_private_name_is_imported_across_packages() -> None:
+    # shared/DESIGN.md: what another package needs is public. The sweep once imported
+    # simulate._sampling_grid and models._state.X_MAX.
+    import ast
+
+    root = Path(__file__).resolve().parents[2] / "pbrlab"
+    for path in [*sorted((root / "sweep").glob("*.py")), root / "io.py"]:
+        package = ["pbrlab", *path.parent.relative_to(root).parts]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or not (node.level or (node.module or "").startswith("pbrlab")):
+                continue
+            base_parts = package[:len(package) - node.level + 1] if node.level else []
+            module = [*base_parts, *(node.module or "").split(".")] if node.module else base_parts
+            if module[:len(package)] == package and len(module) <= len(package) + 1:
+                continue  # its own package (a private sibling module is fine)
+            names = [*module[1:], *(a.name for a in node.names if not a.name.endswith("__"))]  # __version__ is public
+            assert not any(n.startswith("_") for n in names), f"{path.name}: from {'.'.join(module)} import ..."

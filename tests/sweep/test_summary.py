@@ -13,9 +13,19 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
+from pbrlab.io import TMP_PREFIX
 from pbrlab.report import sweep_figures as sf
 from pbrlab.sweep.runner import run_sweep
-from pbrlab.sweep.summary import STATS, binned, cell_axes, cell_stats, group_rows, robustness_region, write_summary
+from pbrlab.sweep.summary import (
+    STATS,
+    axis_unit,
+    binned,
+    cell_axes,
+    cell_stats,
+    group_rows,
+    robustness_region,
+    write_summary,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -53,8 +63,13 @@ def check_png(path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """The 36-run example sweep; the runner writes its summary."""
+    """The 36-run example sweep; the runner writes its summary (data and text only)."""
     return run_sweep(ROOT / "examples" / "small.toml", tmp_path_factory.mktemp("s") / "small", progress=False)
+
+
+def no_temporary_files(folder: Path) -> None:
+    """Nothing left by pbrlab.io.replace_atomically (its temporary names start with TMP_PREFIX)."""
+    assert not [p for p in folder.rglob("*") if p.name.startswith(TMP_PREFIX)]
 
 
 def test_cell_stats_hand_computed(hand):
@@ -114,25 +129,38 @@ def test_grouping_keeps_every_row_once(small):
 
 
 def test_write_summary_hand_table(hand, tmp_path):
-    path = write_summary(hand, SimpleNamespace(name="hand", axes=["model.mu0"]), tmp_path)
+    spec = SimpleNamespace(name="hand", axes=["model.mu0"])
+    path = write_summary(hand, spec, tmp_path)
     assert path == tmp_path / "summary.md"
     md = path.read_text()
     assert "# Sweep summary: hand" in md and "9 runs" in md
     assert "| label | runs | success [%] |" in md
     assert "| B | 3 | 66.7 | 0.600 | 0.900 | 0.0 |" in md and "| A | 6 | 50.0 |" in md
     assert "model.mu0 [h^-1]" in md and "| A | 0.2 | 2 | 50.0 |" in md
+    assert "Figures" not in md  # the summary draws nothing
     data = json.loads((tmp_path / "summary.json").read_text(), parse_constant=pytest.fail)
     assert data["per_label"]["label"] == ["B", "A"] and data["per_label"]["success"][1] == 0.5
     assert data["per_label"]["offset_pct_mean"][0] == pytest.approx(-0.3)
     assert data["cells"]["n"] == [3, 4, 2] and data["units"]["IAE_mean"] == "kg m^-3 h"
+    assert data["figures"] == []
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["summary.json", "summary.md"]
+    # the report draws the figures beside it and lists them in both files
+    paths = sf.draw_summary_figures(hand, spec, tmp_path)
+    data = json.loads((tmp_path / "summary.json").read_text())
     assert data["figures"] == ["figures/offset_vs_model_mu0.png", "figures/distribution_offset_pct.png"]
+    assert [tmp_path / f for f in data["figures"]] == paths
+    md2 = (tmp_path / "summary.md").read_text()
+    assert md2.startswith(md) and md2[len(md):].startswith("\n## Figures\n")
     for f in data["figures"]:
         check_png(tmp_path / f)
-        assert f"({f})" in md
+    assert md2.endswith("## Figures\n\n- [offset_vs_model_mu0.png](figures/offset_vs_model_mu0.png)\n"
+                        "- [distribution_offset_pct.png](figures/distribution_offset_pct.png)\n")
     assert sorted(p.name for p in tmp_path.rglob("*")) == sorted(
         ["summary.md", "summary.json", "figures", "offset_vs_model_mu0.png", "distribution_offset_pct.png"])
-    write_summary(hand, SimpleNamespace(name="hand", axes=["model.mu0"]), tmp_path)  # a rerun replaces them
-    assert (tmp_path / "summary.md").read_text() == md
+    sf.draw_summary_figures(hand, spec, tmp_path)  # a rerun replaces them
+    assert (tmp_path / "summary.md").read_text() == md2
+    write_summary(hand, spec, tmp_path, figures=[tmp_path / "figures" / "x.png", "figures/y.png"])
+    assert json.loads((tmp_path / "summary.json").read_text())["figures"] == ["figures/x.png", "figures/y.png"]
 
 
 def test_runner_writes_summary(small):
@@ -145,14 +173,32 @@ def test_runner_writes_summary(small):
         pct = 100 * np.mean((np.abs(off[m]) < 1.0) & ~wash[m])
         assert f"| {label} | 12 | {pct:.1f} |" in md
     assert "## Per cell (label x model.mu0 x noise)" in md and "noise [fraction of X]" in md
+    assert not (out / "figures").exists()  # the runner draws nothing
+    data = json.loads((out / "summary.json").read_text())
+    assert data["n_runs"] == 36 and data["cell_axes"] == ["model.mu0", "noise"] and data["figures"] == []
+    no_temporary_files(out)
+
+
+def test_summary_figures_of_a_sweep(small, tmp_path):
+    out = tmp_path / "small"
+    paths = sf.draw_summary_figures(small.table, SimpleNamespace(name="small", axes=["model.mu0", "noise"]), out)
     names = sorted(p.name for p in (out / "figures").iterdir())
     assert names == ["IAE_model_mu0_noise.png", "abs_offset_model_mu0_noise.png", "distribution_offset_pct.png",
                      "offset_vs_model_mu0.png", "success_model_mu0_noise.png"]
+    assert sorted(p.name for p in paths) == names
     for name in names:
         check_png(out / "figures" / name)
     data = json.loads((out / "summary.json").read_text())
-    assert data["n_runs"] == 36 and data["cell_axes"] == ["model.mu0", "noise"]
-    assert not [p for p in out.rglob("*.part")]
+    assert sorted(data["figures"]) == sorted(f"figures/{n}" for n in names)
+    no_temporary_files(out)
+
+
+def test_units_come_from_the_registry():
+    from pbrlab.registry import RUN_UNITS
+
+    assert axis_unit("a") == RUN_UNITS["a"] == "kg m^-3"
+    assert axis_unit("plant.K") == "µmol m^-2 s^-1" and axis_unit("model.mu0") == "h^-1"
+    assert axis_unit("Ts") == "h" and axis_unit("noise") == "fraction of X" and axis_unit("nothing") == ""
 
 
 def test_many_axes_give_marginals_and_binned_random_axes(tmp_path):
@@ -172,6 +218,7 @@ def test_many_axes_give_marginals_and_binned_random_axes(tmp_path):
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data["cells"] is None and len(data["marginals"]["plant.K"]["n"]) == 20
     assert sum(data["marginals"]["noise"]["n"]) == n
+    sf.draw_summary_figures(t, SimpleNamespace(name="m", axes=["model.mu0", "noise", "plant.K"]), tmp_path)
     check_png(tmp_path / "figures" / "success_model_mu0_noise.png")
 
 
