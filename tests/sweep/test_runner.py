@@ -235,3 +235,161 @@ def test_resume_refuses_a_store_of_another_pbrlab_version(small, tmp_path):
     (out / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(SweepRefused, match="written by pbrlab '0.0.1'"):
         run_sweep(small, out, resume=True, progress=False)
+
+
+# --- one sweep per store, from its first instant ---------------------------------------------------
+
+TINY = """\
+[sweep]
+name = "race"
+scenario = "light-step"
+seeds = 1
+
+[[controller]]
+kind = "pi"
+"""
+
+# `python -m pbrlab sweep ...`, with a start line: each process imports first, says it is ready, waits
+# for the other, then runs the command (pbrlab.cli.main, as `-m pbrlab` does), so that the two sweeps
+# reach the folder within a millisecond of each other instead of a noisy second apart.
+RACER = """\
+import sys, time
+from pathlib import Path
+import pbrlab.sweep.runner  # noqa: F401 (imported before the start line)
+from pbrlab.cli import main
+ready, other = Path(sys.argv[1]), Path(sys.argv[2])
+ready.touch()
+deadline = time.monotonic() + 60
+while not other.exists() and time.monotonic() < deadline:
+    time.sleep(0.0002)
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def test_two_sweeps_started_together_on_a_new_folder(reference, tmp_path):
+    # Before, about one round in twelve ended in a traceback ("output directory ... is not empty", from
+    # the store) and others in a refusal calling the sweep being created "not a pbrlab sweep". Now the
+    # lock is taken before the folder is looked at: each round has one sweep that succeeds and one clean
+    # refusal, "another pbrlab sweep is writing" while the first runs, or "already holds pbrlab results"
+    # had the first finished before the second looked (without --resume a second success is impossible).
+    spec = tmp_path / "race.toml"
+    spec.write_text(TINY)
+    seen = []
+    for r in range(10):
+        out = tmp_path / f"out{r}"
+        flags = [tmp_path / f"ready-{r}-{k}" for k in range(2)]
+        procs = [subprocess.Popen([sys.executable, "-c", RACER, str(flags[k]), str(flags[1 - k]), "sweep", str(spec),
+                                   "--out", str(out), "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for k in range(2)]
+        results = []
+        try:
+            for p in procs:
+                stdout, stderr = p.communicate(timeout=300)
+                results.append((p.returncode, stdout, stderr))
+        finally:
+            for p in procs:
+                p.kill()
+                p.wait()
+        assert sorted(rc for rc, _, _ in results) == [0, 2], results
+        ((_, won, won_err),) = [x for x in results if x[0] == 0]
+        ((_, lost, lost_err),) = [x for x in results if x[0] == 2]
+        assert won.startswith(f"sweep race: 1 runs in {out}, ") and "Traceback" not in won_err, results
+        lines = lost_err.splitlines()
+        assert lost == "" and len(lines) == 1, results
+        busy = (f"pbrlab: error: another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose "
+                "another --out")
+        done = f"pbrlab: error: output directory {str(out)!r} already holds pbrlab results; use --resume"
+        assert lines[0] == busy or lines[0].startswith(done), lines[0]
+        seen.append(lines[0] == busy)
+        assert load_results(out).num_rows == 1 and (out / "summary.md").is_file()
+    assert any(seen)  # the two sweeps did overlap
+
+
+def test_a_folder_holding_only_a_lock_file_counts_as_empty(small, reference, tmp_path):
+    out = tmp_path / "claimed"
+    out.mkdir()
+    (out / ".pbrlab.lock").touch()  # a sweep killed right after it took the lock
+    assert same(run_sweep(small, out, progress=False).table, reference.table)
+
+
+def test_where_fcntl_is_missing_the_lock_still_excludes(small, reference, tmp_path, monkeypatch):
+    # filelock's FileLock is flock where fcntl exists and a lock by the file's existence where it does
+    # not; the runner refuses the same way with either, and says how to clear a lock left by a kill.
+    from filelock import SoftFileLock
+
+    import pbrlab.sweep.runner as runner
+
+    monkeypatch.setattr(runner, "LOCK_CLASS", SoftFileLock)
+    out = tmp_path / "soft"
+    run_sweep(small, out, progress=False)
+    held = runner._lock(out)
+    try:
+        with pytest.raises(runner.SweepRefused, match=r"^another pbrlab sweep is writing .*; if none runs, a killed "
+                                                      r"one left '.*\.pbrlab\.lock': remove it$"):
+            run_sweep(small, out, resume=True, progress=False)
+    finally:
+        held.release()
+    assert run_sweep(small, out, resume=True, progress=False).computed == []
+
+
+# --- local workers: our own process handles --------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def slow(tmp_path_factory):
+    path = tmp_path_factory.mktemp("slow") / "kill.toml"
+    path.write_text(KILL_SPEC)
+    return load_spec(path)
+
+
+def _workers_of(gen, before: set) -> list:
+    import multiprocessing as mp
+
+    next(gen)  # the workers have started and one chunk is done
+    return [p for p in mp.active_children() if p not in before]
+
+
+def test_workers_stop_when_the_caller_stops(slow, reference):
+    import multiprocessing as mp
+
+    from pbrlab.sweep.runner import _local_pool
+
+    before = set(mp.active_children())
+    gen = _local_pool(slow.to_dict(), [c.index for c in slow.chunks()], 2)
+    workers = _workers_of(gen, before)
+    assert len(workers) == 2 and all(p.is_alive() for p in workers)
+    t0 = time.monotonic()
+    gen.close()  # as the runner does on Ctrl-C or a failed write
+    assert time.monotonic() - t0 < 10
+    assert all(p.exitcode is not None for p in workers)
+    assert set(mp.active_children()) <= before
+
+
+def test_a_failed_chunk_stops_the_workers_and_raises_its_error(slow, reference):
+    import multiprocessing as mp
+
+    from pbrlab.sweep.runner import _local_pool
+
+    before = set(mp.active_children())
+    with pytest.raises(IndexError) as info:  # chunk 10**6 does not exist: compute_chunk fails in the worker
+        list(_local_pool(slow.to_dict(), [0, 10**6, *range(1, 10)], 2))
+    assert any("raised in a sweep worker process" in note for note in info.value.__notes__)
+    assert set(mp.active_children()) <= before
+
+
+def test_a_killed_worker_ends_the_sweep_with_one_line(slow, reference):
+    import multiprocessing as mp
+
+    from pbrlab.sweep.runner import WorkerDied, _local_pool
+
+    before = set(mp.active_children())
+    gen = _local_pool(slow.to_dict(), [c.index for c in slow.chunks()], 2)
+    workers = _workers_of(gen, before)
+    os.kill(workers[0].pid, signal.SIGKILL)  # as the out-of-memory killer would
+    t0 = time.monotonic()
+    with pytest.raises(WorkerDied) as info:
+        for _ in gen:  # the other worker's chunks still arrive; then the loss is noticed
+            assert time.monotonic() - t0 < 60
+    assert str(info.value) == (f"sweep worker process {workers[0].pid} was killed by signal 9 before its chunk was "
+                               "done; the chunks finished so far are kept: continue with --resume")
+    assert isinstance(info.value, OSError)  # the CLI prints an OSError as one line, exit status 2
+    assert set(mp.active_children()) <= before
