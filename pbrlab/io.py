@@ -132,7 +132,18 @@ def remove_stale(path: str | Path) -> list[Path]:
     """Remove the hidden folders that killed writers left beside the destination ``path``; return them.
 
     Only the ``.NAME.partial-*`` and ``.NAME.old-*`` folders of :func:`output_dir` written on this
-    host by a process that no longer runs are removed.
+    host by a process that no longer runs are removed (a live writer's, another host's and those
+    of pbrlab versions that wrote no process id are kept).
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination (symlinks resolved, as :func:`output_dir` does).
+
+    Returns
+    -------
+    list of Path
+        The folders removed.
     """
     real = _destination(Path(path))
     pattern = re.compile(re.escape(f".{real.name}.") + r"(?:partial|old)-([0-9a-f]{8})-([0-9]+)-")

@@ -329,6 +329,14 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     -------
     SweepResult
         The table of all runs (sorted by run), the folder and what this call computed.
+
+    Raises
+    ------
+    SweepRefused
+        Before any work, one line: ``out`` is a file, a folder that is not this sweep's, a store
+        another sweep is writing (its lock is held), or the Dask scheduler cannot be reached.
+    WorkerDied
+        A local worker process ended before its chunk was done; the chunks written stay.
     """
     t0 = time.perf_counter()
     if not isinstance(spec, SweepSpec):

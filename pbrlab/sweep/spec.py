@@ -258,14 +258,17 @@ def load_spec(path: str | Path) -> SweepSpec:
     Raises
     ------
     SpecError
-        One line: an empty path, a folder, an unreadable file, invalid TOML (values nested too
-        deeply or an integer too long for Python included), or any check of :func:`parse_spec`.
+        One line: an empty path, a folder or a device, an unreadable file, invalid TOML (values
+        nested too deeply or an integer too long for Python included), or any check of
+        :func:`parse_spec`.
     """
     if not str(path).strip():
         raise SpecError("the sweep spec path is empty; name a TOML file such as examples/small.toml")
     p = Path(path)
     if p.is_dir():
         raise SpecError(f"{p}: is a directory; name the sweep spec's TOML file")
+    if p.exists() and not p.is_file():  # a device or a pipe would be read for ever
+        raise SpecError(f"{p}: is not a regular file; name the sweep spec's TOML file")
     try:
         with p.open("rb") as f:
             data = tomllib.load(f)

@@ -545,6 +545,8 @@ def test_empty_and_folder_paths_are_refused(tmp_path: Path, monkeypatch, capsys)
         load_spec("")
     with pytest.raises(SpecError, match=f"^{tmp_path}: is a directory; name the sweep spec's TOML file$"):
         load_spec(tmp_path)
+    with pytest.raises(SpecError, match="^/dev/null: is not a regular file; name the sweep spec's TOML file$"):
+        load_spec("/dev/null")
     monkeypatch.chdir(tmp_path)
     for arg, words in [("", "the sweep spec path is empty"), (".", ".: is a directory")]:
         assert main(["sweep", arg]) == 2
