@@ -1,0 +1,139 @@
+"""Export a live run's historian to the files that pbrlab's offline tools read (``pbrlab log export``).
+
+``trajectory.csv`` has the columns ``simulate --out`` writes (``t, q0, X, y, y_ref, D[, F_est]``),
+written by the same :func:`pbrlab.io.write_trajectory_csv` from a :class:`pbrlab.Trajectory`:
+
+* ``X`` (the true biomass) is not measured on a live reactor: its column is empty (nan). The
+  figures of :mod:`pbrlab.metrics` computed on X are then nan; give ``y`` as X
+  (``dataclasses.replace(tr, X=tr.y)``) to compute them on the measurement.
+* ``D`` is ``D_applied``: the dilution rate in force over [t_k, t_k+1) once tick k wrote its
+  command (the written one, or the one before if the write was refused), as ``simulate``'s D is
+  the actuator's; ``D_asked`` and ``D_written`` are in ``ticks.csv``.
+* ``F_est`` is there when the controller reported it (the model-free iP).
+* A missed tick (an outage) is a row with t and nothing else, so the outage shows.
+
+Beside it: ``ticks.csv`` (every column of the historian's tick table, as stored; ``diag`` as
+JSON), ``alarms.csv``, ``audit.csv`` and ``settings.json`` (the run's settings, the ``meta`` table,
+plus the schema version). The folder is written atomically by :func:`pbrlab.io.output_dir`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
+from ..trajectory import UNITS, Trajectory
+from .historian import SCHEMA_VERSION, RunLog
+
+TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
+
+
+def _cell(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    if isinstance(v, bytes):
+        return v.hex()
+    return str(v)
+
+
+def _write_table(log: RunLog, name: str, path: Path) -> None:
+    cols, rows = log.table(name)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(cols)
+        w.writerows([_cell(v) for v in row] for row in rows)
+
+
+def trajectory(log: RunLog) -> Trajectory:
+    """The run of a historian as a :class:`pbrlab.Trajectory` (X nan; see the module doc).
+
+    Parameters
+    ----------
+    log : RunLog
+        The historian, opened read-only.
+
+    Returns
+    -------
+    Trajectory
+        One entry per tick row (missed ones included); ``settings`` are the run's settings.
+    """
+    ticks = log.ticks()
+    meta = log.meta
+
+    def col(name: str) -> np.ndarray:
+        return np.array([getattr(tk, name) for tk in ticks], dtype=float)
+
+    extra_names = [n for n in UNITS if n not in TRAJECTORY_BASE and any(n in tk.diag for tk in ticks)]
+    extras = {n: np.array([tk.diag.get(n, math.nan) for tk in ticks], dtype=float) for n in extra_names}
+    return Trajectory(t=col("t"), q0=col("q0"), X=np.full(len(ticks), math.nan), y=col("y"), y_ref=col("y_ref"),
+                      D=col("D_applied"), extras=extras, scenario=str(meta.get("scenario", "")),
+                      label=str(meta.get("controller", "live")), settings=meta)
+
+
+def export(db: str | Path, out_dir: str | Path) -> Path:
+    """Write a historian's run into the folder ``out_dir``, atomically; return ``out_dir``.
+
+    Parameters
+    ----------
+    db : str or Path
+        The historian (a pbrlab SQLite file; it may still be written by a runtime).
+    out_dir : str or Path
+        The output folder: absent, empty or an earlier pbrlab output (replaced whole).
+
+    Returns
+    -------
+    Path
+        ``out_dir``, holding ``trajectory.csv``, ``ticks.csv``, ``alarms.csv``, ``audit.csv`` and
+        ``settings.json``.
+
+    Raises
+    ------
+    ValueError
+        One line: ``db`` does not exist, or ``out_dir`` cannot receive the output. Nothing is written.
+    SchemaError
+        ``db`` is not a pbrlab historian of this schema version. Nothing is written.
+    """
+    out = check_output_dir(out_dir)
+    with RunLog(db) as log, log.snapshot(), output_dir(out) as tmp:
+        write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
+        for name in ("ticks", "alarms", "audit"):
+            _write_table(log, name, tmp / f"{name}.csv")
+        write_json({"schema_version": SCHEMA_VERSION, "settings": log.meta}, tmp / "settings.json")
+    return Path(out)
+
+
+def read_trajectory(folder: str | Path) -> Trajectory:
+    """Read back a ``trajectory.csv`` (of ``simulate --out`` or of :func:`export`) as a :class:`pbrlab.Trajectory`.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder holding ``trajectory.csv`` (and, from :func:`export`, ``settings.json``).
+
+    Returns
+    -------
+    Trajectory
+        Empty cells read as nan; ``settings`` from ``settings.json`` where there is one.
+    """
+    folder = Path(folder)
+    with open(folder / "trajectory.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    missing = [c for c in TRAJECTORY_BASE if c not in header]
+    if missing:
+        raise ValueError(f"{str(folder / 'trajectory.csv')!r} is not a pbrlab trajectory: column(s) "
+                         f"{', '.join(missing)} missing")
+    data = {c: np.array([float(r[i]) if r[i] else math.nan for r in body], dtype=float) for i, c in enumerate(header)}
+    settings_file = folder / "settings.json"
+    settings = json.loads(settings_file.read_text())["settings"] if settings_file.exists() else {}
+    return Trajectory(**{c: data[c] for c in TRAJECTORY_BASE},
+                      extras={c: v for c, v in data.items() if c not in TRAJECTORY_BASE},
+                      scenario=str(settings.get("scenario", "")), label=str(settings.get("controller", "")),
+                      settings=settings)
