@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_live import CommandError
+from .cli_live import add_commands as add_live_commands
 from .control import Bounds
 from .models import SimplifiedParams
 from .registry import KINDS, NOISE_DEFAULT, NOISE_MAX, TUNINGS, check_noise, check_seed, get_kind, unit
@@ -312,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="finish the sweep already in --out (same spec)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
+    add_live_commands(sub)
     return parser
 
 
@@ -320,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except UsageError as exc:
+    except (UsageError, CommandError) as exc:
         print(f"pbrlab: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file the user named cannot be written
