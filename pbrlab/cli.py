@@ -257,6 +257,22 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from .tune import ResumeMismatch, TuneRefused, TuneSpecError, tune_main
+
+    if args.out is not None and not args.out.strip():
+        raise UsageError("--out must name a directory, got an empty string")
+    try:
+        tune_main(args.spec, args.out, resume=args.resume)
+    except (TuneSpecError, TuneRefused, ResumeMismatch) as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print("pbrlab: interrupted; the finished generations stay in the store, continue with --resume",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
 def _sweep_out(text: str) -> Path:
     if not text.strip():
         raise UsageError("--out must name a directory, got an empty string")
@@ -314,6 +330,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="finish the sweep already in --out (same spec)")
     p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("tune", help="robust auto-tuning of controllers by CMA-ES over many batch runs")
+    p.add_argument("spec", metavar="SPEC.toml", help="the tune's spec file (see examples/tune.toml)")
+    p.add_argument("--out", metavar="DIR", help="store and result folder (default results/tune-NAME)")
+    p.add_argument("--resume", action="store_true", help="continue the tune already in --out (same spec)")
+    p.set_defaults(func=_cmd_tune)
     add_live_commands(sub)
     return parser
 
