@@ -60,7 +60,7 @@ from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
 from .trajectory import UNITS, Trajectory
 
-__all__ = ["UNITS", "Trajectory", "case_of", "describe", "simulate", "simulate_many"]
+__all__ = ["UNITS", "PlantStepper", "Trajectory", "case_of", "describe", "simulate", "simulate_many"]
 
 
 def _per_run(value, n: int, name: str) -> list:
@@ -107,28 +107,128 @@ def _pack_controller(runs: loop.Runs, i: int, c: Controller) -> bool:
     return True
 
 
+class PlantStepper:
+    """The plant side of the closed loop, one sample interval at a time (the plant of :func:`simulate`).
+
+    Same grid (:func:`~pbrlab.sampling.sampling_grid`), same light stages, same noise stream for a seed
+    (:func:`pbrlab.loop.noise_draws`), same RK4 step (:func:`pbrlab.models.flow.advance`) and the same
+    actuator clip as :func:`simulate`: stepping it with a controller's D reproduces ``simulate``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Light, reference, X0 and horizon.
+    plant : TakacheModel or SimplifiedModel, optional
+        Default Table 1.
+    noise : float
+        Measurement noise, a fraction of X in [0, 1).
+    seed : int
+        Seed of the noise stream (dimensionless).
+    Ts : float
+        Sampling period [h].
+    bounds : Bounds, optional
+        Pump bounds on D [h^-1] (default 0 <= D <= 0.5).
+    n_sub : int, optional
+        RK4 substeps per interval (a count).
+
+    Examples
+    --------
+    >>> from pbrlab import get_scenario
+    >>> p = PlantStepper(get_scenario("light-step"), seed=0)
+    >>> p.k, p.t, p.advance(0.9), p.k   # D clipped to 0.5 h^-1
+    (0, 0.0, 0.5, 1)
+    """
+
+    def __init__(self, scenario: Scenario, *, plant: GrowthModel | None = None, noise: float = 0.01,
+                 seed: int = 0, Ts: float = 0.1, bounds: Bounds | None = None, n_sub: int | None = None) -> None:
+        grid = sampling_grid(scenario, check_Ts(Ts), n_sub)
+        runs = loop.empty_runs(1)
+        runs.plant[:], runs.X0[:] = packed_plant(plant), float(scenario.X0)
+        runs.noise[:], runs.seed[:] = check_noise(noise), check_seed(seed)
+        case = case_of(scenario, grid, bounds if bounds is not None else Bounds())
+        self._setup(runs, case, loop.noise_draws(runs, grid.n))
+
+    @classmethod
+    def of_runs(cls, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64]) -> PlantStepper:
+        """N packed runs side by side on ``case`` with their noise draws ``eps`` (N, n+1)."""
+        self = cls.__new__(cls)
+        self._setup(runs, case, eps)
+        return self
+
+    def _setup(self, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64]) -> None:
+        self.runs, self.case, self.eps = runs, case, eps
+        self.n = case.t.size - 1
+        self.k = 0
+        self.x = runs.X0.astype(float).copy()
+        self._lc = np.full((runs.N, 4), math.nan)
+        self._work = np.empty((4, runs.N))
+
+    @property
+    def Ts(self) -> float:
+        """Sampling period [h]."""
+        return float(self.case.t[1] - self.case.t[0])
+
+    @property
+    def t(self) -> float:
+        """Time of the current sample t_k [h]."""
+        return float(self.case.t[self.k])
+
+    @property
+    def done(self) -> bool:
+        """True at the horizon (no interval left)."""
+        return self.k >= self.n
+
+    @property
+    def X(self) -> float:
+        """Biomass of run 0 at t_k [kg m^-3]."""
+        return float(self.x[0])
+
+    @property
+    def y(self) -> NDArray[np.float64]:
+        """Measured biomass of every run at t_k, X (1 + noise eps_k) [kg m^-3]."""
+        return self.x * (1.0 + self.runs.noise * self.eps[:, self.k])
+
+    def measurement(self) -> tuple[float, float, float, float]:
+        """Run 0 at t_k: y [kg m^-3], q0 [µmol m^-2 s^-1], y_ref [kg m^-3], y_ref_dot [kg m^-3 h^-1]."""
+        k, c = self.k, self.case
+        return float(self.y[0]), float(c.q0[k]), float(c.y_ref[k]), float(c.y_ref_dot[k])
+
+    def clip(self, D: float | NDArray) -> NDArray[np.float64]:
+        """D [h^-1] of each run clipped to the pump bounds (a non-finite D gives D_min), like simulate's actuator."""
+        lo, hi = self.case.D_min, self.case.D_max
+        return np.array([clip(float(u), lo, lo, hi) for u in np.broadcast_to(D, (self.runs.N,))])
+
+    def advance(self, D: float | NDArray) -> float | NDArray[np.float64]:
+        """Hold D [h^-1] (clipped) over [t_k, t_k+1] and move to sample k+1; returns the D applied."""
+        if self.done:
+            raise RuntimeError(f"the plant is at its horizon t = {self.t:g} h")
+        d = self.clip(D)
+        advance(self.x, d.copy(), self.case.q_stage[self.k], self.case.h, self.runs.plant, self._lc, self._work,
+                self.runs.N)
+        self.k += 1
+        return float(d[0]) if np.ndim(D) == 0 else d
+
+
 def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.Case, eps: NDArray,
                  X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]]) -> None:
-    """The loop with the controllers stepped from Python and the compiled plant step."""
-    N, n = len(controllers), case.t.size - 1
-    x = runs.X0.copy()
-    lc = np.full((N, 4), math.nan)
-    work = np.empty((4, N))
-    applied: list[float | None] = [None] * N
-    lo, hi = case.D_min, case.D_max
+    """The loop with the controllers stepped from Python and the plant of :class:`PlantStepper`."""
+    plant = PlantStepper.of_runs(runs, case, eps)
+    applied: list[float | None] = [None] * len(controllers)
     for c in controllers:
         c.reset()
-    for k in range(n + 1):
-        X[:, k] = x
-        Y[:, k] = x * (1.0 + runs.noise * eps[:, k])
+    while True:
+        k = plant.k
+        X[:, k], Y[:, k] = plant.x, plant.y
+        u = [c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
+                           float(case.q0[k]), applied[i])) for i, c in enumerate(controllers)]
+        D[:, k] = plant.clip(np.array([float(v) for v in u]))
+        applied = [float(d) for d in D[:, k]]
         for i, c in enumerate(controllers):
-            u = c.step(Sample(float(case.t[k]), float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
-                              float(case.q0[k]), applied[i]))
-            D[i, k] = applied[i] = clip(float(u), lo, lo, hi)
             for name, arr in diag[i].items():
                 arr[k] = getattr(c, name)
-        if k < n:
-            advance(x, D[:, k].copy(), case.q_stage[k], case.h, runs.plant, lc, work, N)
+        if plant.done:
+            break
+        plant.advance(D[:, k])
 
 
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,

@@ -1,0 +1,288 @@
+"""Faults on demand for the virtual reactor: what its sensor, pump and network do wrong, and when.
+
+Each fault has a ``start`` and a ``duration`` in h of simulated time and acts at the samples t_k with
+start <= t_k < start + duration. They come from Python (the frozen dataclasses below) or from a
+FAULTS.toml file (:func:`load_faults`)::
+
+    [[fault]]
+    kind = "spike"        # dropout | bad | uncertain | stuck | spike | drift | pump | delay | restart
+    start = 10.0          # h of simulated time
+    duration = 0.1        # h
+    magnitude = 0.5       # kind-specific keys, see each class
+
+What a client sees (the server applies them through :class:`FaultPlan`):
+
+- ``dropout``: Biomass/SensorValue gets no update (value, status and timestamp stay those of the last one);
+- ``bad``: published with a Bad status (default BadSensorFailure) and no value (asyncua stores null);
+- ``uncertain``: published with its value and an Uncertain status (default UncertainSensorNotAccurate);
+- ``stuck``: the value of the fault's first sample, repeated, with a Good status and fresh timestamps;
+- ``spike``: y (1 + magnitude) at every sample of the window (one Ts long for a single spike);
+- ``drift``: y + rate (t - start), rate in kg m^-3 h^-1;
+- ``pump``: the pump applies ``D`` [h^-1] if given, else factor x the D asked (factor 0: no flow);
+  DilutionRate/CurrentValue shows it;
+- ``delay``: the value published at t_k is the measurement of t_k - lag, with that sample's SourceTimestamp;
+- ``restart``: at ``start`` the server stops listening for ``wall`` seconds of wall time and comes back with the
+  same address space and plant state (``duration`` is not used).
+
+Faults compose in that order (delay, stuck, drift, spike, uncertain, bad, dropout).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections import deque
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+BAD_SENSOR_FAILURE = 0x808C0000
+"""OPC UA StatusCode BadSensorFailure."""
+UNCERTAIN_NOT_ACCURATE = 0x40930000
+"""OPC UA StatusCode UncertainSensorNotAccurate."""
+_EPS = 1e-9
+
+
+def _number(kind: str, name: str, value: Any, *, low: float = 0.0, strict: bool = False) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (value <= low if strict else value < low):
+        rel = ">" if strict else ">="
+        raise ValueError(f"fault {kind!r}: {name} must be a finite number {rel} {low:g}, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault acting over [start, start + duration) of simulated time.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length [h], >= 0.
+    """
+
+    start: float
+    duration: float = 0.0
+    kind: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "status":
+                if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 2**32:
+                    raise ValueError(f"fault {self.kind!r}: status must be an OPC UA StatusCode (int), got {v!r}")
+            elif f.name == "D" and v is None:
+                continue
+            elif f.name not in ("start", "duration"):
+                strict = f.name in ("lag", "wall")
+                _number(self.kind, f.name, v, low=-math.inf if f.name in ("rate", "magnitude") else 0.0,
+                        strict=strict)
+            else:
+                _number(self.kind, f.name, v)
+
+    def active(self, t: float) -> bool:
+        """True at simulated time t [h] inside [start, start + duration)."""
+        return self.start - _EPS <= t < self.start + self.duration - _EPS
+
+
+@dataclass(frozen=True)
+class Dropout(Fault):
+    """No update of the biomass measurement."""
+
+    kind: ClassVar[str] = "dropout"
+
+
+@dataclass(frozen=True)
+class BadStatus(Fault):
+    """The biomass measurement has a Bad status (``status``, default BadSensorFailure) and no value."""
+
+    status: int = BAD_SENSOR_FAILURE
+    kind: ClassVar[str] = "bad"
+
+
+@dataclass(frozen=True)
+class Uncertain(Fault):
+    """The biomass measurement has an Uncertain status (``status``, default UncertainSensorNotAccurate)."""
+
+    status: int = UNCERTAIN_NOT_ACCURATE
+    kind: ClassVar[str] = "uncertain"
+
+
+@dataclass(frozen=True)
+class Stuck(Fault):
+    """The biomass measurement repeats its value of the first sample of the window."""
+
+    kind: ClassVar[str] = "stuck"
+
+
+@dataclass(frozen=True)
+class Spike(Fault):
+    """The biomass measurement times 1 + ``magnitude`` (dimensionless, default 0.5)."""
+
+    magnitude: float = 0.5
+    kind: ClassVar[str] = "spike"
+
+
+@dataclass(frozen=True)
+class Drift(Fault):
+    """The biomass measurement plus ``rate`` (t - start); rate in kg m^-3 h^-1 (default 0.01)."""
+
+    rate: float = 0.01
+    kind: ClassVar[str] = "drift"
+
+
+@dataclass(frozen=True)
+class Pump(Fault):
+    """The pump applies ``D`` [h^-1] if given, else ``factor`` x the D asked (default 0: no flow)."""
+
+    factor: float = 0.0
+    D: float | None = None
+    kind: ClassVar[str] = "pump"
+
+
+@dataclass(frozen=True)
+class Delay(Fault):
+    """The biomass published at t_k is the measurement of t_k - ``lag`` [h] (> 0, default 0.3)."""
+
+    lag: float = 0.3
+    kind: ClassVar[str] = "delay"
+
+
+@dataclass(frozen=True)
+class Restart(Fault):
+    """The server stops listening at ``start`` for ``wall`` seconds of wall time (> 0, default 1)."""
+
+    wall: float = 1.0
+    kind: ClassVar[str] = "restart"
+
+
+FAULT_KINDS: dict[str, type[Fault]] = {c.kind: c for c in (Dropout, BadStatus, Uncertain, Stuck, Spike, Drift,
+                                                             Pump, Delay, Restart)}
+"""The fault classes by the ``kind`` of FAULTS.toml."""
+
+
+def faults_from_dict(data: dict[str, Any], source: str = "faults") -> tuple[Fault, ...]:
+    """Faults from a parsed table ``{"fault": [{kind, start, duration, ...}, ...]}``; ValueError naming a bad one."""
+    extra = set(data) - {"fault"}
+    if extra:
+        raise ValueError(f"{source}: unknown key {sorted(extra)[0]!r}; allowed: [[fault]] tables")
+    items = data.get("fault", [])
+    if not isinstance(items, list) or not all(isinstance(i, dict) for i in items):
+        raise ValueError(f"{source}: 'fault' must be an array of tables ([[fault]])")
+    out = []
+    for n, item in enumerate(items, 1):
+        kind = item.get("kind")
+        if kind not in FAULT_KINDS:
+            raise ValueError(f"{source}: fault {n}: kind must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")
+        cls = FAULT_KINDS[kind]
+        allowed = [f.name for f in fields(cls)]
+        for key in item:
+            if key != "kind" and key not in allowed:
+                raise ValueError(f"{source}: fault {n} ({kind}): unknown key {key!r}; allowed: {', '.join(allowed)}")
+        if "start" not in item:
+            raise ValueError(f"{source}: fault {n} ({kind}): 'start' (h of simulated time) is required")
+        try:
+            out.append(cls(**{k: v for k, v in item.items() if k != "kind"}))
+        except ValueError as e:
+            raise ValueError(f"{source}: fault {n}: {e}") from None
+    return tuple(out)
+
+
+def load_faults(path: str | Path) -> tuple[Fault, ...]:
+    """The faults of a FAULTS.toml file; ValueError (one line) for a missing or malformed file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ValueError(f"cannot read the faults file {str(p)!r}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{p.name}: not valid TOML: {e}") from None
+    return faults_from_dict(data, p.name)
+
+
+@dataclass(frozen=True)
+class SensorOut:
+    """What the biomass sensor publishes at one sample: value [kg m^-3] (None: no value), status, source sample."""
+
+    value: float | None
+    status: int
+    k_source: int
+
+
+class FaultPlan:
+    """The faults of one run applied sample by sample (the server's side; see the module docstring).
+
+    Parameters
+    ----------
+    faults : sequence of Fault
+    Ts : float
+        Sampling period [h].
+    """
+
+    def __init__(self, faults: tuple[Fault, ...] | list[Fault], Ts: float) -> None:
+        self.faults = tuple(faults)
+        self.Ts = Ts
+        lags = [round(f.lag / Ts) for f in self.faults if isinstance(f, Delay)]
+        self._hist: deque[tuple[int, float]] = deque(maxlen=max(lags, default=0) + 1)
+        self._stuck: dict[int, float] = {}
+        self._active: set[int] = set()
+
+    def sensor(self, k: int, t: float, y: float) -> SensorOut | None:
+        """What the sensor publishes at sample k (t [h], measured y [kg m^-3]); None for no update."""
+        self._hist.append((k, y))
+        act = [(i, f) for i, f in enumerate(self.faults) if f.active(t)]
+        value: float | None = y
+        ks, status = k, 0
+        for _, f in act:
+            if isinstance(f, Delay):
+                ks, value = self._hist[max(0, len(self._hist) - 1 - round(f.lag / self.Ts))]
+        for i, f in act:
+            if isinstance(f, Stuck):
+                value = self._stuck.setdefault(i, value)
+        for i in list(self._stuck):
+            if not self.faults[i].active(t):
+                del self._stuck[i]
+        for _, f in act:
+            if isinstance(f, Drift):
+                value = value + f.rate * (t - f.start)
+        for _, f in act:
+            if isinstance(f, Spike):
+                value = value * (1.0 + f.magnitude)
+        for _, f in act:
+            if isinstance(f, Uncertain):
+                status = f.status
+        for _, f in act:
+            if isinstance(f, BadStatus):
+                value, status = None, f.status
+        if any(isinstance(f, Dropout) for _, f in act):
+            return None
+        return SensorOut(value, status, ks)
+
+    def pump(self, t: float, D: float) -> float:
+        """D [h^-1] the pump applies over the interval starting at t [h] when D is asked."""
+        for f in self.faults:
+            if isinstance(f, Pump) and f.active(t):
+                D = f.D if f.D is not None else f.factor * D
+        return D
+
+    def transitions(self, t: float) -> list[tuple[Fault, str]]:
+        """Faults that start ("start") or end ("end") at the sample t [h], in order; restarts only start."""
+        out = []
+        for i, f in enumerate(self.faults):
+            now = f.active(t) or (isinstance(f, Restart) and f.start - _EPS <= t)
+            if now and i not in self._active:
+                self._active.add(i)
+                out.append((f, "start"))
+            elif not now and i in self._active and not isinstance(f, Restart):
+                self._active.discard(i)
+                out.append((f, "end"))
+        return out
+
+
+__all__ = ["BAD_SENSOR_FAILURE", "FAULT_KINDS", "UNCERTAIN_NOT_ACCURATE", "BadStatus", "Delay", "Drift", "Dropout",
+           "Fault", "FaultPlan", "Pump", "Restart", "SensorOut", "Spike", "Stuck", "Uncertain", "faults_from_dict",
+           "load_faults"]

@@ -1,0 +1,296 @@
+"""Security of the live link: lab certificates, the server's policy and users, the client's credentials.
+
+When security is configured the virtual reactor offers one endpoint only, Basic256Sha256 with
+SignAndEncrypt; a client must present a certificate found in the server's trusted directory, and may
+log in with a user name and password from the users file (salted scrypt hashes, never the password)
+to write, or anonymously to read only. asyncua gives the user name "admin" administrator rights by
+default; here no login is ever an administrator (``allow_remote_admin`` is off and every user has the
+User role). No password is ever logged.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import ipaddress
+import logging
+import os
+import secrets
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from asyncua import ua
+from asyncua.crypto import security_policies, uacrypto
+from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
+from asyncua.crypto.truststore import TrustStore
+from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+log = logging.getLogger("pbrlab.live")
+
+SERVER_URI = "urn:pbrlab:virtual-reactor:server"
+"""Application URI of the virtual reactor (in its certificate's subject alternative names)."""
+CLIENT_URI = "urn:pbrlab:live:client"
+"""Default application URI of a pbrlab client."""
+_SCRYPT = {"n": 2**14, "r": 8, "p": 1}
+
+
+def hash_password(password: str, *, salt: bytes | None = None) -> str:
+    """A salted scrypt hash of ``password``: ``scrypt$n$r$p$salt$hash`` (base64 fields)."""
+    salt = salt if salt is not None else secrets.token_bytes(16)
+    dk = hashlib.scrypt(password.encode("utf-8"), salt=salt, dklen=32, **_SCRYPT)
+    b64 = base64.b64encode
+    return f"scrypt${_SCRYPT['n']}${_SCRYPT['r']}${_SCRYPT['p']}${b64(salt).decode()}${b64(dk).decode()}"
+
+
+def verify_password(password: str, stored: str) -> bool:
+    """True when ``password`` matches the hash ``stored`` (constant-time comparison)."""
+    try:
+        scheme, n, r, p, salt, dk = stored.split("$")
+        if scheme != "scrypt":
+            return False
+        got = hashlib.scrypt(password.encode("utf-8"), salt=base64.b64decode(salt), n=int(n), r=int(r), p=int(p),
+                             dklen=len(base64.b64decode(dk)))
+    except (ValueError, TypeError):
+        return False
+    return hmac.compare_digest(got, base64.b64decode(dk))
+
+
+def write_users(path: str | Path, users: Mapping[str, str]) -> Path:
+    """Write a users file (TOML ``[users] name = "hash"``) from ``{name: password}``, atomically, mode 0600."""
+    lines = ["# pbrlab live users: salted scrypt hashes (never the passwords)", "[users]"]
+    for name, password in users.items():
+        if not name or not name.replace("-", "").replace("_", "").replace(".", "").isalnum():
+            raise ValueError(f"user name must be letters, digits, '-', '_' or '.', got {name!r}")
+        lines.append(f'"{name}" = "{hash_password(password)}"')
+    return _atomic(Path(path), ("\n".join(lines) + "\n").encode(), 0o600)
+
+
+def load_users(path: str | Path) -> dict[str, str]:
+    """``{name: hash}`` of a users file; ValueError (one line) when it is missing or malformed."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ValueError(f"cannot read the users file {str(p)!r}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{p.name}: not valid TOML: {e}") from None
+    users = data.get("users")
+    if not isinstance(users, dict) or not all(isinstance(v, str) and v.startswith("scrypt$") for v in users.values()):
+        raise ValueError(f"{p.name}: needs a [users] table of name = \"scrypt$...\" hashes")
+    return dict(users)
+
+
+def _atomic(path: Path, data: bytes, mode: int) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+    return path
+
+
+def make_certificate(directory: str | Path, name: str, *, application_uri: str, client: bool = False,
+                     hosts: tuple[str, ...] = ("localhost", "127.0.0.1"), days: int = 3650) -> tuple[Path, Path]:
+    """Make a self-signed certificate and key pair for a lab (the backend of ``pbrlab live certs``).
+
+    Parameters
+    ----------
+    directory : path
+        Where ``NAME-cert.der`` and ``NAME-key.pem`` (mode 0600) are written (atomically).
+    name : str
+        Common name and file stem.
+    application_uri : str
+        The application URI (put in the subject alternative names, as OPC UA requires).
+    client : bool
+        A client certificate (extended key usage clientAuth) rather than a server one (serverAuth).
+    hosts : tuple of str
+        DNS names and IP addresses of the host, for the subject alternative names.
+    days : int
+        Validity [days].
+
+    Returns
+    -------
+    (Path, Path)
+        The certificate (DER) and the private key (PEM).
+    """
+    from asyncua.crypto import cert_gen
+    from cryptography import x509
+    from cryptography.hazmat.primitives.serialization import Encoding
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    san: list[x509.GeneralName] = [x509.UniformResourceIdentifier(application_uri)]
+    for h in hosts:
+        try:
+            san.append(x509.IPAddress(ipaddress.ip_address(h)))
+        except ValueError:
+            san.append(x509.DNSName(h))
+    usage = ExtendedKeyUsageOID.CLIENT_AUTH if client else ExtendedKeyUsageOID.SERVER_AUTH
+    key = cert_gen.generate_private_key()
+    cert = cert_gen.generate_self_signed_app_certificate(key, name, {"organizationName": "pbrlab"}, san, [usage],
+                                                         days=days)
+    d = Path(directory)
+    key_path = _atomic(d / f"{name}-key.pem", cert_gen.dump_private_key_as_pem(key), 0o600)
+    cert_path = _atomic(d / f"{name}-cert.der", cert.public_bytes(Encoding.DER), 0o644)
+    return cert_path, key_path
+
+
+@dataclass(frozen=True)
+class SecurityConfig:
+    """Security of the virtual reactor.
+
+    Parameters
+    ----------
+    cert, key : Path
+        The server's certificate (DER or PEM) and private key (PEM).
+    trusted : Path
+        Directory of the trusted client certificates (``*.der``, ``*.pem``; certificates only, no keys).
+    users : Path, optional
+        Users file (:func:`write_users`); without it, only anonymous reading is possible.
+    application_uri : str
+        The server's application URI (must be in its certificate).
+    """
+
+    cert: Path
+    key: Path
+    trusted: Path
+    users: Path | None = None
+    application_uri: str = SERVER_URI
+
+    def __post_init__(self) -> None:
+        for name in ("cert", "key"):
+            p = Path(getattr(self, name))
+            if not p.is_file():
+                raise ValueError(f"security: {name} file {str(p)!r} does not exist")
+            object.__setattr__(self, name, p)
+        t = Path(self.trusted)
+        if not t.is_dir():
+            raise ValueError(f"security: trusted certificates directory {str(t)!r} does not exist")
+        object.__setattr__(self, "trusted", t)
+        if self.users is not None:
+            object.__setattr__(self, "users", Path(self.users))
+            load_users(self.users)
+
+
+class PasswordUsers:
+    """asyncua user manager: a known user with the right password gets the User role, anonymous the Anonymous role."""
+
+    def __init__(self, users: Mapping[str, str]) -> None:
+        self._users = dict(users)
+
+    def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
+                 certificate: Any = None) -> User | None:
+        if username is None:
+            return User(role=UserRole.Anonymous)
+        stored = self._users.get(username)
+        if stored is None or password is None or not verify_password(password, stored):
+            log.warning("login refused for user %r", username)
+            return None
+        return User(role=UserRole.User, name=username)
+
+
+class ReadOnlyAnonymous(PermissionRuleset):
+    """Users may use every service a client needs; anonymous ones all of them but Write."""
+
+    def __init__(self) -> None:
+        ids = set(map(ua.NodeId, USER_TYPES))
+        self._allowed = {UserRole.User: ids,
+                         UserRole.Anonymous: ids - {ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary)}}
+
+    def check_validity(self, user: User, action_type_id: ua.NodeId, body: Any) -> bool:
+        return action_type_id in self._allowed.get(user.role, set())
+
+
+async def apply_server_security(server: Any, cfg: SecurityConfig | None) -> None:
+    """Set up an asyncua ``Server`` (after ``init()``, before ``start()``): no security, or Basic256Sha256."""
+    server.iserver.allow_remote_admin = False
+    if cfg is None:
+        server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
+        return
+    await server.set_application_uri(cfg.application_uri)
+    await server.load_certificate(str(cfg.cert))
+    await server.load_private_key(str(cfg.key))
+    server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt],
+                               permission_ruleset=ReadOnlyAnonymous())
+    store = TrustStore([cfg.trusted], [])
+    await store.load()
+    server.set_certificate_validator(CertificateValidator(
+        CertificateValidatorOptions.TRUSTED_VALIDATION | CertificateValidatorOptions.PEER_CLIENT, store))
+    server.iserver.user_manager = PasswordUsers(load_users(cfg.users) if cfg.users is not None else {})
+    server.set_identity_tokens([ua.AnonymousIdentityToken, ua.UserNameIdentityToken])
+
+
+def is_anonymous(user: Any) -> bool:
+    """True for a session without a login."""
+    return getattr(user, "role", None) == UserRole.Anonymous
+
+
+@dataclass(frozen=True)
+class ClientSecurity:
+    """A client's credentials: its certificate and key, the server's certificate, a user name and password.
+
+    Parameters
+    ----------
+    cert, key : Path
+        The client's certificate (DER or PEM; its URI names the client) and private key (PEM).
+    server_cert : Path, optional
+        The server's certificate (else taken from the server's endpoint description).
+    user : str, optional
+        User name (else anonymous).
+    password : str, optional
+        Password (never shown in the repr nor logged).
+    """
+
+    cert: Path
+    key: Path
+    server_cert: Path | None = None
+    user: str | None = None
+    password: str | None = field(default=None, repr=False)
+
+
+class _NoSessionActivation(logging.Filter):
+    """Drops asyncua's DEBUG dump of ActivateSessionRequest, which holds the user's password."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "ActivateSession" not in str(record.msg) and not any("ActivateSession" in type(a).__name__
+                                                                    for a in (record.args or ()))
+
+
+_REDACT = _NoSessionActivation()
+
+
+async def configure_client(client: Any, cfg: ClientSecurity) -> None:
+    """Set an asyncua ``Client`` (before ``connect()``) to Basic256Sha256 SignAndEncrypt with ``cfg``'s credentials.
+
+    Also keeps asyncua's client from logging the session activation (its DEBUG dump holds the password).
+    """
+    from cryptography import x509
+
+    for name in ("asyncua.client.ua_client.UASocketProtocol", "asyncua.client.ua_client.UaClient"):
+        lg = logging.getLogger(name)
+        if _REDACT not in lg.filters:
+            lg.addFilter(_REDACT)
+
+    cert = await uacrypto.load_certificate(str(cfg.cert))
+    try:
+        uris = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value.get_values_for_type(
+            x509.UniformResourceIdentifier)
+    except x509.ExtensionNotFound:
+        uris = []
+    if uris:
+        client.application_uri = uris[0]
+    await client.set_security(security_policies.SecurityPolicyBasic256Sha256, str(cfg.cert), str(cfg.key),
+                              server_certificate=None if cfg.server_cert is None else str(cfg.server_cert),
+                              mode=ua.MessageSecurityMode.SignAndEncrypt)
+    if cfg.user is not None:
+        client.set_user(cfg.user)
+        client.set_password(cfg.password or "")
+
+
+__all__ = ["CLIENT_URI", "SERVER_URI", "ClientSecurity", "PasswordUsers", "ReadOnlyAnonymous", "SecurityConfig",
+           "apply_server_security", "configure_client", "hash_password", "is_anonymous", "load_users",
+           "make_certificate", "verify_password", "write_users"]

@@ -1,0 +1,512 @@
+"""The virtual reactor: the Table 1 plant (:class:`pbrlab.simulate.PlantStepper`) served over OPC UA by asyncua.
+
+Address space (namespace ``urn:pbrlab:virtual-reactor``, under Objects/Reactor): Biomass/SensorValue
+(y [kg m^-3], EURange), Light/SensorValue (q0 [µmol m^-2 s^-1]), DilutionRate/TargetValue (D asked [h^-1],
+writable, EURange), DilutionRate/CurrentValue (D the pump applies [h^-1]), Reference/TargetValue (y_ref
+[kg m^-3], writable), Reference/Rate (y_ref_dot [kg m^-3 h^-1]), Mode ("auto" | "manual", writable), Clock
+(t [h]), Tick (k), SamplingPeriod (Ts [h]). Every value of sample k carries SourceTimestamp = epoch + t_k;
+Clock and Tick are written last. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
+Tick and SimTime) emitted by the Reactor object: ``watchdog``, ``watchdog-clear``, ``refused-write``,
+``late-command``, ``deadline``, ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``horizon``.
+
+Writes are checked per item at the server's write service: a DilutionRate/TargetValue outside
+[D_min, D_max] is refused with BadOutOfRange, a value that is not a Double with BadTypeMismatch (Mode: not a
+String, or not "auto"/"manual"; Reference: not a Double in (0, X_MAX]); the other items of the request go
+through. With security on, an anonymous session may read but not write (BadUserAccessDenied).
+
+Time: ``speed`` K (simulated time runs K times wall time; 1 is real time) or ``lockstep`` (the plant advances
+over [t_k, t_k+1] once the command for tick k arrived, or at the wall ``deadline``, after which the previous D
+holds; a command whose SourceTimestamp is before t_k is late: logged, an event, not applied; one with no
+SourceTimestamp counts for the current tick). Watchdog: with no accepted write of TargetValue for ``watchdog``
+h of simulated time the pump goes to ``safe_D`` until the next one. The pump starts at ``safe_D``. At the
+horizon the plant stops and the last sample stays published.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ipaddress
+import logging
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+from asyncua import Server, ua
+from asyncua.crypto.permission_rules import UserRole
+
+from ..control import Bounds
+from ..models import X_MAX, GrowthModel
+from ..registry import check_noise, check_seed
+from ..sampling import check_Ts, sampling_grid
+from ..scenarios import SCENARIOS, Scenario, get_scenario
+from ..simulate import PlantStepper
+from .faults import Fault, FaultPlan, Restart, load_faults
+from .security import SecurityConfig, apply_server_security, is_anonymous
+
+log = logging.getLogger("pbrlab.live")
+
+NAMESPACE = "urn:pbrlab:virtual-reactor"
+"""Namespace URI of the reactor's nodes (look its index up by URI)."""
+ALARM_TYPE = "ReactorAlarmType"
+"""Browse name of the reactor's event type (a BaseEventType with Code, Tick, SimTime)."""
+PATHS = {"biomass": ("Biomass", "SensorValue"), "light": ("Light", "SensorValue"),
+         "d_target": ("DilutionRate", "TargetValue"), "d_current": ("DilutionRate", "CurrentValue"),
+         "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
+         "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",)}
+"""Browse path under Objects/Reactor of each logical node."""
+_WRITABLE = ("d_target", "reference", "mode")
+
+
+def _positive(name: str, value: Any, unit: str) -> float:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    if not ok:
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """Settings of the virtual reactor (``pbrlab serve-plant``), checked when built (ValueError naming the bad value).
+
+    Parameters
+    ----------
+    endpoint : str
+        ``opc.tcp://HOST:PORT[/path]``; port 0 binds a free port. A non-loopback HOST must be written out
+        (and without security gets a warning in the log).
+    scenario : str or Scenario
+        A named scenario (:data:`pbrlab.scenarios.SCENARIOS`) or one built in Python.
+    speed : float, optional
+        Simulated time per wall time (1: real time, the default unless ``lockstep``).
+    lockstep : bool
+        Advance one interval per command (or deadline) instead of on a clock.
+    deadline : float
+        Lockstep: wall seconds to wait for the command of a tick.
+    seed : int
+        Seed of the noise stream.
+    noise : float
+        Measurement noise, a fraction of X in [0, 1).
+    Ts : float
+        Sampling period [h].
+    faults : path or sequence of Fault
+        A FAULTS.toml file or the faults themselves (:mod:`pbrlab.live.faults`).
+    watchdog : float, optional
+        h of simulated time without a write of TargetValue before the pump goes to ``safe_D``; None: off.
+    safe_D : float
+        Safe dilution rate [h^-1] (also the pump's D until the first command).
+    security : SecurityConfig, optional
+        Basic256Sha256 SignAndEncrypt, trusted client certificates, users; None: no security.
+    bounds : Bounds
+        Pump bounds [h^-1].
+    """
+
+    endpoint: str = "opc.tcp://127.0.0.1:4840"
+    scenario: str | Scenario = "light-step"
+    speed: float | None = None
+    lockstep: bool = False
+    deadline: float = 10.0
+    seed: int = 0
+    noise: float = 0.01
+    Ts: float = 0.1
+    faults: str | Path | Sequence[Fault] | None = None
+    watchdog: float | None = 1.0
+    safe_D: float = 0.0
+    security: SecurityConfig | None = None
+    bounds: Bounds = field(default_factory=Bounds)
+
+    def __post_init__(self) -> None:
+        u = urlparse(self.endpoint) if isinstance(self.endpoint, str) else None
+        try:
+            port = u.port if u is not None else None
+        except ValueError:
+            u = None
+        if u is None or u.scheme != "opc.tcp" or not u.hostname or port is None:
+            raise ValueError(f"endpoint must be opc.tcp://HOST:PORT, got {self.endpoint!r}")
+        if not isinstance(self.scenario, Scenario) and self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from {', '.join(SCENARIOS)}")
+        if self.lockstep and self.speed is not None:
+            raise ValueError(f"choose speed or lockstep, not both (got speed={self.speed!r} and lockstep)")
+        if self.speed is not None:
+            _positive("speed", self.speed, "(simulated time per wall time)")
+        _positive("deadline", self.deadline, "s")
+        check_seed(self.seed)
+        check_noise(self.noise)
+        object.__setattr__(self, "Ts", check_Ts(self.Ts))
+        if self.watchdog is not None:
+            _positive("watchdog", self.watchdog, "h")
+        if not isinstance(self.bounds, Bounds):
+            raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {self.bounds!r}")
+        sd = self.safe_D
+        if not (isinstance(sd, int | float) and not isinstance(sd, bool) and self.bounds.D_min <= sd
+                <= self.bounds.D_max):
+            raise ValueError(f"safe_D must be within [{self.bounds.D_min:g}, {self.bounds.D_max:g}] h^-1, got {sd!r}")
+        if self.faults is None:
+            faults: tuple[Fault, ...] = ()
+        elif isinstance(self.faults, str | Path):
+            faults = load_faults(self.faults)
+        else:
+            faults = tuple(self.faults)
+            bad = [f for f in faults if not isinstance(f, Fault)]
+            if bad:
+                raise ValueError(f"faults must be pbrlab.live.faults.Fault objects, got {bad[0]!r}")
+        object.__setattr__(self, "faults", faults)
+        if self.security is not None and not isinstance(self.security, SecurityConfig):
+            raise ValueError(f"security must be a SecurityConfig, got {type(self.security).__name__}")
+        sampling_grid(self.make_scenario(), self.Ts)
+
+    @property
+    def loopback(self) -> bool:
+        """True when the endpoint's host is a loopback address or ``localhost``."""
+        host = urlparse(self.endpoint).hostname or ""
+        try:
+            return ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            return host == "localhost"
+
+    def make_scenario(self) -> Scenario:
+        """The scenario, built for Ts and the bounds."""
+        if isinstance(self.scenario, Scenario):
+            return self.scenario
+        return get_scenario(self.scenario, Ts=self.Ts, bounds=self.bounds)
+
+
+def exposure_warning(config: ServerConfig) -> str | None:
+    """The warning for a non-loopback endpoint without security; None otherwise."""
+    if config.loopback or config.security is not None:
+        return None
+    return f"serving {config.endpoint} on a non-loopback address without security: anyone on the network may write"
+
+
+@dataclass(frozen=True)
+class AlarmRecord:
+    """One event the reactor emitted: code, sample k, simulated time t [h], message, severity (1..1000)."""
+
+    code: str
+    k: int
+    t: float
+    message: str
+    severity: int
+
+
+class VirtualReactor:
+    """The plant as an OPC UA server; ``async with VirtualReactor(cfg) as r: ...`` (or ``start()`` / ``stop()``).
+
+    Parameters
+    ----------
+    config : ServerConfig, optional
+    plant : TakacheModel or SimplifiedModel, optional
+        Default Table 1.
+    """
+
+    def __init__(self, config: ServerConfig | None = None, *, plant: GrowthModel | None = None) -> None:
+        self.config = cfg = config if config is not None else ServerConfig()
+        self.stepper = PlantStepper(cfg.make_scenario(), plant=plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
+                                    bounds=cfg.bounds)
+        self.fault_plan = FaultPlan(cfg.faults, cfg.Ts)
+        self.alarms: deque[AlarmRecord] = deque(maxlen=10_000)
+        self.late = 0
+        self.missed = 0
+        self.epoch = datetime.now(UTC).replace(microsecond=0)
+        self.finished = asyncio.Event()
+        self._D = self._applied = float(cfg.safe_D)
+        self._last_write = 0.0
+        self._tripped = False
+        self._op_ref: float | None = None
+        self._mode = "auto"
+        self._cmd = asyncio.Event()
+        self._server: Server | None = None
+        self._nodes: dict[str, Any] = {}
+        self._checks: dict[tuple[int, Any], str] = {}
+        self._tasks: list[asyncio.Task] = []
+        self._port = 0
+
+    # -- public --------------------------------------------------------------------------------------------
+
+    @property
+    def endpoint(self) -> str:
+        """The endpoint URL, with the port actually bound."""
+        u = urlparse(self.config.endpoint)
+        host = u.hostname or ""
+        host = f"[{host}]" if ":" in host else host
+        return f"opc.tcp://{host}:{self._port or u.port}{u.path}"
+
+    @property
+    def k(self) -> int:
+        """Current sample index."""
+        return self.stepper.k
+
+    @property
+    def t(self) -> float:
+        """Current simulated time [h]."""
+        return self.stepper.t
+
+    @property
+    def D(self) -> float:
+        """D in force [h^-1] (last accepted command, or safe_D after the watchdog)."""
+        return self._D
+
+    @property
+    def last_command(self) -> float:
+        """Simulated time [h] of the last accepted command (0 before any)."""
+        return self._last_write
+
+    def stamp(self, k: int) -> datetime:
+        """SourceTimestamp of sample k: epoch + k Ts."""
+        return self.epoch + timedelta(microseconds=round(k * self.config.Ts * 3.6e9))
+
+    async def __aenter__(self) -> VirtualReactor:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def start(self) -> None:
+        """Build the address space, publish sample 0 and listen."""
+        cfg = self.config
+        server = self._server = Server()
+        await server.init()
+        server.set_endpoint(cfg.endpoint)
+        server.set_server_name("pbrlab virtual reactor")
+        await apply_server_security(server, cfg.security)
+        warning = exposure_warning(cfg)
+        if warning is not None:
+            log.warning(warning)
+        await self._build(server)
+        self._install_hook(server)
+        await self._publish()
+        await server.start()
+        self._port = server.bserver.port
+        log.info("virtual reactor at %s (%s)", self.endpoint,
+                 "lockstep" if cfg.lockstep else f"speed {cfg.speed or 1.0:g}")
+        await self._transitions()
+        self._tasks.append(asyncio.create_task(self._run()))
+
+    async def stop(self) -> None:
+        """Stop the clock and the server."""
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+        self._tasks.clear()
+        if self._server is not None:
+            tick = self._server.iserver.time_task   # asyncua's 1 s server-time loop: do not wait out its sleep
+            if tick is not None:
+                tick.cancel()
+                try:
+                    await tick
+                except asyncio.CancelledError:
+                    pass
+                self._server.iserver.time_task = None
+            await self._server.stop()
+            self._server = None
+
+    async def restart(self, wall: float) -> None:
+        """Stop listening for ``wall`` seconds, then listen again on the same port (address space and plant kept)."""
+        bs = self._server.bserver
+        await bs.stop()
+        log.warning("server restart: not listening for %g s", wall)
+        await asyncio.sleep(wall)
+        bs.port = self._port
+        await bs.start()
+        await self._alarm("fault-end", f"restart: listening again at {self.endpoint}", 300)
+
+    # -- address space -------------------------------------------------------------------------------------
+
+    async def _build(self, server: Server) -> None:
+        cfg = self.config
+        idx = await server.register_namespace(NAMESPACE)
+        reactor = self._reactor = await server.nodes.objects.add_object(idx, "Reactor")
+        parents: dict[str, Any] = {}
+        D, S, I64 = ua.VariantType.Double, ua.VariantType.String, ua.VariantType.Int64
+        kinds = {"mode": (S, "auto"), "tick": (I64, 0), "period": (D, cfg.Ts)}
+        for name, path in PATHS.items():
+            parent = reactor
+            if len(path) == 2:
+                if path[0] not in parents:
+                    parents[path[0]] = await reactor.add_object(idx, path[0])
+                parent = parents[path[0]]
+            vt, v0 = kinds.get(name, (D, 0.0))
+            node = self._nodes[name] = await parent.add_variable(idx, path[-1], ua.Variant(v0, vt))
+            if name in _WRITABLE:
+                await node.set_writable()
+                self._checks[(node.nodeid.NamespaceIndex, node.nodeid.Identifier)] = name
+        lo, hi = cfg.bounds.D_min, cfg.bounds.D_max
+        for name, rng in (("biomass", (0.0, X_MAX)), ("reference", (0.0, X_MAX)), ("d_target", (lo, hi)),
+                          ("d_current", (lo, hi))):
+            await self._nodes[name].add_property(idx, "EURange", ua.Range(*rng),
+                                                 datatype=ua.NodeId(ua.ObjectIds.Range))
+        etype = await server.create_custom_event_type(idx, ALARM_TYPE, ua.ObjectIds.BaseEventType,
+                                                      [("Code", S), ("Tick", I64), ("SimTime", D)])
+        self._evgen = await server.get_event_generator(etype, reactor)
+
+    async def _write(self, name: str, value: Any, vtype: ua.VariantType, k: int, status: int = 0) -> None:
+        variant = ua.Variant(value, vtype) if value is not None else ua.Variant()
+        dv = ua.DataValue(variant, ua.StatusCode(status), SourceTimestamp=self.stamp(k),
+                          ServerTimestamp=datetime.now(UTC))
+        await self._server.write_attribute_value(self._nodes[name].nodeid, dv)
+
+    async def _publish(self) -> None:
+        """Publish sample k: biomass (faults applied), light, reference, rate, d_current, then clock and tick."""
+        st, D = self.stepper, ua.VariantType.Double
+        k, t = st.k, st.t
+        y, q0, y_ref, y_ref_dot = st.measurement()
+        if self._op_ref is not None:
+            y_ref, y_ref_dot = self._op_ref, 0.0
+        out = self.fault_plan.sensor(k, t, y)
+        if out is not None:
+            await self._write("biomass", out.value, D, out.k_source, out.status)
+        for name, v in (("light", q0), ("reference", y_ref), ("reference_rate", y_ref_dot),
+                        ("d_current", self._applied)):
+            await self._write(name, v, D, k)
+        await self._write("clock", t, D, k)
+        await self._write("tick", k, ua.VariantType.Int64, k)
+
+    async def _alarm(self, code: str, message: str, severity: int = 500) -> None:
+        self.alarms.append(AlarmRecord(code, self.k, self.t, message, severity))
+        log.log(logging.WARNING if severity >= 500 else logging.INFO, "%s at t = %g h: %s", code, self.t, message)
+        ev = self._evgen.event
+        ev.Code, ev.Tick, ev.SimTime, ev.Severity = code, self.k, self.t, severity
+        await self._evgen.trigger(message=message)
+
+    # -- writes --------------------------------------------------------------------------------------------
+
+    def _install_hook(self, server: Server) -> None:
+        service = server.iserver.attribute_service
+        original = service.write
+
+        async def write(params: ua.WriteParameters, user: Any = None) -> list[ua.StatusCode]:
+            if user is None or user.role == UserRole.Admin:  # the server's own session
+                return await original(params) if user is None else await original(params, user=user)
+            items = params.NodesToWrite
+            results: list[ua.StatusCode | None] = [None] * len(items)
+            passed, commits = [], {}
+            for i, wv in enumerate(items):
+                name = self._checks.get((wv.NodeId.NamespaceIndex, wv.NodeId.Identifier))
+                if name is None or wv.AttributeId != ua.AttributeIds.Value:
+                    passed.append(i)
+                    continue
+                status = await self._check(name, wv.Value, user)
+                if status is None:
+                    passed.append(i)
+                    commits[i] = name
+                else:
+                    results[i] = ua.StatusCode(status)
+            if passed:
+                sub = ua.WriteParameters(NodesToWrite=[items[i] for i in passed])
+                for i, r in zip(passed, await original(sub, user=user)):
+                    results[i] = r
+                    if i in commits and r.is_good():
+                        await self._commit(commits[i], items[i].Value.Value.Value)
+            return results
+
+        service.write = write
+
+    async def _check(self, name: str, dv: ua.DataValue, user: Any) -> int | None:
+        """None to let the write through; else the status to answer (0: Good, but not applied)."""
+        if self.config.security is not None and is_anonymous(user):
+            return await self._refuse(name, ua.StatusCodes.BadUserAccessDenied, "anonymous session")
+        var = dv.Value
+        want = ua.VariantType.String if name == "mode" else ua.VariantType.Double
+        if var is None or var.VariantType != want or var.is_array:
+            got = "nothing" if var is None else var.VariantType.name
+            return await self._refuse(name, ua.StatusCodes.BadTypeMismatch, f"a {got}, not a {want.name}")
+        v = var.Value
+        if name == "mode":
+            if v not in ("auto", "manual"):
+                return await self._refuse(name, ua.StatusCodes.BadOutOfRange, f"{v!r} is not 'auto' or 'manual'")
+            return None
+        lo, hi = (self.config.bounds.D_min, self.config.bounds.D_max) if name == "d_target" else (0.0, X_MAX)
+        if not (math.isfinite(v) and lo <= v <= hi and (name == "d_target" or v > 0)):
+            return await self._refuse(name, ua.StatusCodes.BadOutOfRange, f"{v!r} outside [{lo:g}, {hi:g}]")
+        if name == "d_target" and self.config.lockstep:
+            if self.stepper.done:
+                log.info("command D = %g h^-1 after the horizon: ignored", v)
+                return 0
+            if dv.SourceTimestamp is not None:
+                kc = round((dv.SourceTimestamp - self.epoch).total_seconds() / (self.config.Ts * 3600.0))
+                if kc < self.k:
+                    self.late += 1
+                    await self._alarm("late-command", f"command D = {v:g} h^-1 for tick {kc} arrived at tick "
+                                      f"{self.k}: not applied", 500)
+                    return 0
+        return None
+
+    async def _refuse(self, name: str, status: int, why: str) -> int:
+        code = ua.StatusCode(status).name
+        await self._alarm("refused-write", f"write to {'/'.join(PATHS[name])} refused ({code}): {why}", 300)
+        return status
+
+    async def _commit(self, name: str, v: Any) -> None:
+        if name == "d_target":
+            self._D, self._last_write = float(v), self.t
+            if self._tripped:
+                self._tripped = False
+                await self._alarm("watchdog-clear", f"command D = {v:g} h^-1 received: watchdog cleared", 300)
+            self._cmd.set()
+        elif name == "reference":
+            self._op_ref = float(v)
+            await self._alarm("reference", f"operator reference {v:g} kg m^-3", 200)
+        else:
+            old, self._mode = self._mode, v
+            await self._alarm("mode", f"mode {old} -> {v}", 200)
+
+    # -- time ----------------------------------------------------------------------------------------------
+
+    async def _run(self) -> None:
+        cfg, st = self.config, self.stepper
+        loop = asyncio.get_running_loop()
+        if cfg.lockstep:
+            while not st.done:
+                try:
+                    await asyncio.wait_for(self._cmd.wait(), cfg.deadline)
+                except TimeoutError:
+                    self.missed += 1
+                    await self._alarm("deadline", f"no command for tick {st.k} within {cfg.deadline:g} s: "
+                                      f"D = {self._D:g} h^-1 holds", 300)
+                self._cmd.clear()
+                await self._step()
+        else:
+            period = cfg.Ts * 3600.0 / (cfg.speed or 1.0)
+            t0 = loop.time()
+            while not st.done:
+                await asyncio.sleep(max(0.0, t0 + (st.k + 1) * period - loop.time()))
+                await self._step()
+
+    async def _step(self) -> None:
+        st = self.stepper
+        self._applied = st.advance(self.fault_plan.pump(st.t, self._D))
+        wd = self.config.watchdog
+        if wd is not None and not self._tripped and st.t - self._last_write >= wd - 1e-9:
+            self._tripped, self._D = True, float(self.config.safe_D)
+            await self._alarm("watchdog", f"no command for {st.t - self._last_write:g} h: pump to safe D = "
+                              f"{self._D:g} h^-1", 700)
+        await self._transitions()
+        await self._publish()
+        if st.done:
+            await self._alarm("horizon", f"horizon t = {st.t:g} h reached: the plant stops", 200)
+            self.finished.set()
+
+    async def _transitions(self) -> None:
+        for f, what in self.fault_plan.transitions(self.t):
+            await self._alarm(f"fault-{what}", f"{f.kind} fault {what}s ({f})", 600)
+            if isinstance(f, Restart):
+                self._tasks.append(asyncio.create_task(self.restart(f.wall)))
+
+
+async def serve(config: ServerConfig) -> None:
+    """Run the virtual reactor until cancelled (Ctrl-C); the backend of ``pbrlab serve-plant``."""
+    async with VirtualReactor(config) as reactor:
+        print(f"pbrlab virtual reactor at {reactor.endpoint}", flush=True)
+        await asyncio.Event().wait()
+
+
+__all__ = ["ALARM_TYPE", "NAMESPACE", "PATHS", "AlarmRecord", "ServerConfig", "VirtualReactor", "exposure_warning",
+           "serve"]

@@ -1,0 +1,293 @@
+"""The virtual reactor (pbrlab.live.server) driven by a raw asyncua client over loopback, port 0.
+
+Every wait is bounded in wall time (``run``'s limit, ``Probe.wait_tick``'s timeout) and every loop in count.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+
+import numpy as np
+import pytest
+from asyncua import Client, ua
+
+from pbrlab import LinearizingController, ModelFreeController, SimplifiedModel, get_scenario, simulate
+from pbrlab.control import PIController, Sample
+from pbrlab.live.server import ALARM_TYPE, NAMESPACE, PATHS, ServerConfig, VirtualReactor, exposure_warning
+from pbrlab.scenarios import Scenario, StepProfile
+from pbrlab.simulate import PlantStepper
+
+D_, I64, S_ = ua.VariantType.Double, ua.VariantType.Int64, ua.VariantType.String
+LOCAL = "opc.tcp://127.0.0.1:0"
+
+
+def run(coro, limit: float = 25.0):
+    """Run one test body with a wall-time bound."""
+    return asyncio.run(asyncio.wait_for(coro, limit))
+
+
+class Events:
+    """Subscription handler that keeps the reactor's events (Code, Message)."""
+
+    def __init__(self) -> None:
+        self.got: list[tuple[str, str]] = []
+
+    def event_notification(self, event) -> None:
+        self.got.append((event.Code, event.Message.Text))
+
+    def codes(self) -> list[str]:
+        return [c for c, _ in self.got]
+
+
+class Probe:
+    """A raw asyncua client on the reactor's nodes, resolved by browse path in the namespace looked up by URI."""
+
+    def __init__(self, client: Client) -> None:
+        self.c = client
+
+    async def resolve(self) -> Probe:
+        self.idx = await self.c.get_namespace_index(NAMESPACE)
+        self.reactor = await self.c.nodes.objects.get_child(f"{self.idx}:Reactor")
+        self.n = {k: await self.reactor.get_child([f"{self.idx}:{p}" for p in path]) for k, path in PATHS.items()}
+        return self
+
+    async def read(self, *names: str) -> dict[str, ua.DataValue]:
+        dvs = await self.c.uaclient.read_attributes([self.n[k].nodeid for k in names], ua.AttributeIds.Value)
+        return dict(zip(names, dvs))
+
+    async def write(self, name: str, value, vtype=D_, source=None) -> int:
+        dv = ua.DataValue(ua.Variant(value, vtype), SourceTimestamp=source)
+        (st,) = await self.c.uaclient.write_attributes([self.n[name].nodeid], [dv], ua.AttributeIds.Value)
+        return st.value
+
+    async def wait_tick(self, k: int, timeout: float = 5.0) -> None:
+        end = time.monotonic() + timeout
+        for _ in range(100_000):
+            if (await self.n["tick"].read_value()) >= k:
+                return
+            if time.monotonic() > end:
+                break
+            await asyncio.sleep(0.001)
+        raise AssertionError(f"tick {k} not reached within {timeout} s")
+
+    async def events(self) -> Events:
+        h = Events()
+        sub = await self.c.create_subscription(10, h)
+        etype = await self.c.nodes.base_event_type.get_child(f"{self.idx}:{ALARM_TYPE}")
+        await sub.subscribe_events(self.reactor, etype)
+        return h
+
+
+async def wait_for(cond, timeout: float = 3.0) -> bool:
+    """Poll cond() until true (bounded)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        await asyncio.sleep(0.01)
+    return cond()
+
+
+async def drive(probe: Probe, controller, ticks: int) -> tuple[list[float], list[float]]:
+    """Step ``controller`` on the reactor for ``ticks`` samples in lockstep; return y and D per sample."""
+    ys, Ds = [], []
+    controller.reset()
+    for k in range(ticks):
+        await probe.wait_tick(k)
+        r = await probe.read("biomass", "light", "reference", "reference_rate", "d_current", "clock", "tick")
+        assert r["tick"].Value.Value == k
+        assert len({dv.SourceTimestamp for dv in r.values()}) == 1      # one sample, one stamp
+        y = r["biomass"].Value.Value
+        u = controller.step(Sample(r["clock"].Value.Value, y, r["reference"].Value.Value,
+                                   r["reference_rate"].Value.Value, r["light"].Value.Value,
+                                   r["d_current"].Value.Value if k > 0 else None))
+        D = min(max(float(u), 0.0), 0.5)
+        assert await probe.write("d_target", D, source=r["biomass"].SourceTimestamp) == 0
+        ys.append(y)
+        Ds.append(D)
+    return ys, Ds
+
+
+@pytest.mark.parametrize("make", [ModelFreeController, PIController,
+                                  lambda: LinearizingController(SimplifiedModel(mu0=0.07))],
+                         ids=["model-free", "pi", "model-based"])
+def test_lockstep_reproduces_simulate(make):
+    """Lockstep + the same controller and seed: y and D equal simulate()'s (the compiled loop) to 1e-9."""
+    n, seed = 501, 7
+    ref = simulate(get_scenario("light-step"), make(), seed=seed, noise=0.01)
+
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, lockstep=True, deadline=5.0, seed=seed, noise=0.01)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            ys, Ds = await drive(await Probe(c).resolve(), make(), n)
+            assert r.missed == 0 and r.late == 0
+            return ys, Ds
+    ys, Ds = run(body())
+    np.testing.assert_allclose(ys, ref.y[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(Ds, ref.D[:n], rtol=0, atol=1e-9)
+    assert np.ptp(Ds) > 1e-3     # the controller did act
+
+
+def test_plant_stepper_is_simulates_plant():
+    """PlantStepper under simulate's D sequence gives simulate's X and y exactly (same grid, RK4, noise)."""
+    sc = get_scenario("light-step")
+    ref = simulate(sc, ModelFreeController(), seed=3)
+    p = PlantStepper(sc, seed=3)
+    X, Y = [p.X], [p.measurement()[0]]
+    for k in range(p.n):
+        assert p.advance(ref.D[k]) == ref.D[k]
+        X.append(p.X)
+        Y.append(p.measurement()[0])
+    assert p.done and p.t == pytest.approx(50.0)
+    np.testing.assert_array_equal(X, ref.X)
+    np.testing.assert_array_equal(Y, ref.y)
+    with pytest.raises(RuntimeError):
+        p.advance(0.1)
+
+
+def test_address_space_types_ranges_and_stamps():
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, lockstep=True, Ts=0.2)) as r, \
+                Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            assert p.idx != 2 or await c.get_namespace_array()   # looked up by URI, whatever the index
+            r0 = await p.read(*PATHS)
+            types = {k: dv.Value.VariantType for k, dv in r0.items()}
+            assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64}
+            assert r0["period"].Value.Value == 0.2 and r0["mode"].Value.Value == "auto"
+            assert r0["light"].Value.Value == 600.0 and r0["reference"].Value.Value == 0.38
+            assert {r0[k].SourceTimestamp for k in PATHS if k not in ("period", "mode", "d_target")} == {r.epoch}
+            eu = await p.n["d_target"].get_child(f"{p.idx}:EURange")
+            rng = await eu.read_value()
+            assert (rng.Low, rng.High) == (0.0, 0.5)
+            st = await p.write("clock", 3.0)          # read-only
+            assert st == ua.StatusCodes.BadUserAccessDenied
+            assert await p.write("d_target", 0.25) == 0    # no SourceTimestamp: counts for the current tick
+            await p.wait_tick(1)
+            r1 = await p.read(*PATHS)
+            assert r1["clock"].Value.Value == pytest.approx(0.2) and r1["tick"].Value.Value == 1
+            assert r1["d_current"].Value.Value == 0.25
+            assert r1["biomass"].SourceTimestamp == r.stamp(1) == r.epoch + (r.stamp(1) - r.epoch)
+            assert (r1["clock"].SourceTimestamp - r.epoch).total_seconds() == pytest.approx(720.0)
+    run(body())
+
+
+def test_refusals_are_per_item_and_emit_events():
+    """One Write request: each bad item gets its own status, the good ones go through; an operator reference holds."""
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, lockstep=True)) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            ev = await p.events()
+            items = [("d_target", 0.9, D_), ("d_target", -0.1, D_), ("d_target", 1, I64), ("d_target", "0.2", S_),
+                     ("d_target", math.nan, D_), ("mode", "sideways", S_), ("mode", 1.0, D_),
+                     ("reference", -1.0, D_), ("reference", 0.3, ua.VariantType.Float), ("mode", "manual", S_),
+                     ("d_target", 0.2, D_)]
+            dvs = [ua.DataValue(ua.Variant(v, t)) for _, v, t in items]
+            st = await c.uaclient.write_attributes([p.n[k].nodeid for k, _, _ in items], dvs, ua.AttributeIds.Value)
+            S = ua.StatusCodes
+            assert [s.value for s in st] == [S.BadOutOfRange, S.BadOutOfRange, S.BadTypeMismatch, S.BadTypeMismatch,
+                                             S.BadOutOfRange, S.BadOutOfRange, S.BadTypeMismatch, S.BadOutOfRange,
+                                             S.BadTypeMismatch, 0, 0]
+            got = await p.read("d_target", "mode")
+            assert got["d_target"].Value.Value == 0.2 and got["mode"].Value.Value == "manual"
+            assert await wait_for(lambda: ev.codes().count("refused-write") == 9)
+            assert "mode" in ev.codes()
+            assert r.D == 0.2
+            await p.wait_tick(1)                                    # the good D was tick 0's command
+            assert await p.write("reference", 0.3) == 0           # an operator's reference holds, rate 0
+            assert await p.write("d_target", 0.2) == 0
+            await p.wait_tick(2)
+            got = await p.read("reference", "reference_rate")
+            assert (got["reference"].Value.Value, got["reference_rate"].Value.Value) == (0.3, 0.0)
+            assert got["reference"].SourceTimestamp == r.stamp(2)
+    run(body())
+
+
+def test_watchdog_puts_the_pump_to_safe_D():
+    """One command at t = 0, then silence: from the sample at t >= watchdog the pump runs at safe_D."""
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, lockstep=True, deadline=0.05, watchdog=0.3, safe_D=0.05)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            ev = await p.events()
+            assert await p.write("d_target", 0.3) == 0
+            k0, cur = round(r.last_command / 0.1), []      # its tick (the 0.05 s deadline may have passed 0)
+            for k in range(k0 + 1, k0 + 7):
+                await p.wait_tick(k)
+                cur.append((await p.read("d_current"))["d_current"].Value.Value)
+            assert cur[:3] == [0.3, 0.3, 0.3] and cur[3:] == [0.05, 0.05, 0.05]
+            assert await wait_for(lambda: "watchdog" in ev.codes())
+            assert r.missed >= 5 + k0
+            assert await p.write("d_target", 0.2) == 0     # a command clears it
+            assert await wait_for(lambda: "watchdog-clear" in ev.codes())
+    run(body())
+
+
+def test_late_command_is_logged_not_applied(caplog):
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, lockstep=True)) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            ev = await p.events()
+            assert await p.write("d_target", 0.2, source=r.stamp(0)) == 0
+            await p.wait_tick(1)
+            assert await p.write("d_target", 0.4, source=r.stamp(0)) == 0       # for tick 0, at tick 1
+            assert r.late == 1 and r.D == 0.2
+            assert (await p.read("d_target"))["d_target"].Value.Value == 0.2
+            assert await wait_for(lambda: "late-command" in ev.codes())
+            assert r.k == 1      # a late command does not advance the plant
+    with caplog.at_level(logging.WARNING, logger="pbrlab.live"):
+        run(body())
+    assert any("late-command" in m for m in caplog.messages)
+
+
+def test_speed_runs_the_clock_at_K_times_wall_time():
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, speed=36_000.0)) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            t0 = time.monotonic()
+            await p.wait_tick(30)
+            wall = time.monotonic() - t0
+            got = await p.read("clock", "tick", "biomass")
+            assert got["tick"].Value.Value == round(got["clock"].Value.Value / 0.1)
+            assert got["biomass"].SourceTimestamp == r.stamp(got["tick"].Value.Value)
+            return wall
+    wall = run(body())
+    assert 0.25 < wall < 1.5      # 30 samples of 0.1 h at 36000x: 0.3 s
+
+
+def test_horizon_stops_the_plant_and_ignores_commands():
+    sc = Scenario("short", 1, StepProfile((600.0,)), StepProfile((0.38,)), X0=0.17, duration=0.5)
+
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, scenario=sc, lockstep=True, deadline=0.02)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            await asyncio.wait_for(r.finished.wait(), 3.0)
+            assert (await p.read("tick"))["tick"].Value.Value == 5
+            assert await p.write("d_target", 0.3) == 0
+            await asyncio.sleep(0.1)
+            assert r.k == 5 and r.D == 0.0 and r.alarms[-1].code == "horizon"
+    run(body())
+
+
+def test_config_is_checked_up_front():
+    for kw, word in [({"endpoint": "http://x:1"}, "endpoint"), ({"endpoint": "opc.tcp://h"}, "endpoint"),
+                     ({"scenario": "nope"}, "nope"), ({"speed": 2.0, "lockstep": True}, "speed"),
+                     ({"speed": -1.0}, "speed"), ({"deadline": 0}, "deadline"), ({"noise": 2.0}, "noise"),
+                     ({"Ts": 0.07}, "Ts"), ({"safe_D": 0.9}, "safe_D"), ({"watchdog": -1.0}, "watchdog"),
+                     ({"seed": -1}, "seed"), ({"faults": "/nonexistent/FAULTS.toml"}, "FAULTS.toml")]:
+        with pytest.raises(ValueError, match=word) as e:
+            ServerConfig(**kw)
+        assert "\n" not in str(e.value)
+
+
+def test_non_loopback_must_be_explicit_and_warns_without_security():
+    assert ServerConfig().loopback and ServerConfig(endpoint="opc.tcp://localhost:4840").loopback
+    assert "127.0.0.1" in ServerConfig().endpoint
+    lan = ServerConfig(endpoint="opc.tcp://0.0.0.0:4840")
+    assert not lan.loopback
+    assert "without security" in exposure_warning(lan)
+    assert exposure_warning(ServerConfig()) is None
