@@ -7,8 +7,76 @@ A user's mistake raises :class:`CommandError`, which ``pbrlab`` prints on one li
 from __future__ import annotations
 
 import argparse
+import asyncio
+import getpass
+import os
 import sys
 from pathlib import Path
+
+PASSWORD_ENV = "PBRLAB_OPCUA_PASSWORD"
+"""Environment variable that holds an OPC UA user's password (never a command-line argument)."""
+
+
+def _password(user: str | None, what: str) -> str | None:
+    """The password of ``user`` from PASSWORD_ENV, else asked on the terminal; None without a user."""
+    if user is None:
+        return None
+    pw = os.environ.get(PASSWORD_ENV)
+    if pw is None:
+        if not sys.stdin.isatty():
+            raise CommandError(f"{what}: set {PASSWORD_ENV} to the password of user {user!r} (no terminal to ask on)")
+        pw = getpass.getpass(f"password of {user!r}: ")
+    if not pw:
+        raise CommandError(f"{what}: the password of user {user!r} is empty")
+    return pw
+
+
+def _cmd_certs(args: argparse.Namespace) -> int:
+    from .io import check_output_dir, output_dir
+    from .live.security import make_lab
+
+    if not str(args.out).strip():
+        raise CommandError("--out must name a directory, got an empty string")
+    try:
+        out = check_output_dir(args.out)
+        users = {u: _password(u, "live certs") for u in args.user}
+        with output_dir(out) as tmp:
+            make_lab(tmp, users=users, hosts=tuple(args.host))
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    print(f"wrote {out}: server-cert.der, client-cert.der, server/ and client/ (keys, mode 0600), trusted/"
+          + (", users.toml" if users else ""), file=sys.stderr)
+    return 0
+
+
+def _cmd_serve_plant(args: argparse.Namespace) -> int:
+    import logging
+
+    from .live.security import lab_server_security
+    from .live.server import ServerConfig, exposure_warning, serve
+
+    try:
+        security = lab_server_security(args.security) if args.security is not None else None
+        cfg = ServerConfig(endpoint=args.endpoint, scenario=args.scenario, speed=args.speed, lockstep=args.lockstep,
+                           deadline=args.deadline, seed=args.seed, noise=args.noise, Ts=args.Ts, faults=args.faults,
+                           watchdog=None if args.watchdog == 0 else args.watchdog, safe_D=args.safe_D,
+                           security=security)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for name in ("asyncua", "asyncua.server", "asyncua.client"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    warning = exposure_warning(cfg)
+    if warning:
+        print(f"pbrlab serve-plant: warning: {warning}", file=sys.stderr)
+    try:
+        asyncio.run(serve(cfg))
+    except OSError as exc:  # the port is taken, the host is not ours
+        raise CommandError(f"cannot serve at {args.endpoint}: {exc.strerror or exc}") from None
+    except KeyboardInterrupt:
+        print("pbrlab serve-plant: stopped", file=sys.stderr)
+        return 130
+    return 0
 
 
 class CommandError(Exception):
@@ -28,8 +96,44 @@ def _cmd_log_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add the live commands to the ``pbrlab`` parser's subcommands."""
+    p = sub.add_parser("serve-plant", help="the virtual reactor: the Table 1 plant as an OPC UA server")
+    p.add_argument("--endpoint", default="opc.tcp://127.0.0.1:4840",
+                   help="opc.tcp://HOST:PORT to listen on (default loopback, port 4840; port 0: a free one)")
+    p.add_argument("--scenario", default="light-step", help="the scenario whose light and reference it plays")
+    t = p.add_mutually_exclusive_group()
+    t.add_argument("--speed", type=_number, help="simulated time per wall time (default 1: real time)")
+    t.add_argument("--lockstep", action="store_true", help="advance one sample interval per command (or deadline)")
+    p.add_argument("--deadline", type=_number, default=10.0, help="lockstep: wall seconds to wait for a command")
+    p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise (default 0)")
+    p.add_argument("--noise", type=_number, default=0.01, help="noise std as a fraction of X (default 0.01)")
+    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (default 0.1)")
+    p.add_argument("--faults", metavar="FAULTS.toml", help="faults to play (see pbrlab.live.faults)")
+    p.add_argument("--watchdog", type=_number, default=1.0,
+                   help="h without a command before the pump goes to --safe-D (0: off; default 1)")
+    p.add_argument("--safe-D", dest="safe_D", type=_number, default=0.0, help="safe dilution rate [h^-1]")
+    p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs`: Basic256Sha256 "
+                   "SignAndEncrypt, trusted client certificates, users")
+    p.set_defaults(func=_cmd_serve_plant)
+
+    p = sub.add_parser("live", help="live-operation utilities")
+    lv = p.add_subparsers(dest="live_command", metavar="certs", required=True, parser_class=type(p))
+    q = lv.add_parser("certs", help="a lab's self-signed certificates, trusted folder and users file")
+    q.add_argument("--out", metavar="DIR", required=True, help="the folder to create")
+    q.add_argument("--user", action="append", default=[], metavar="NAME",
+                   help=f"a user who may write (repeatable); the password comes from ${PASSWORD_ENV} or a prompt")
+    q.add_argument("--host", action="append", default=["localhost", "127.0.0.1"],
+                   help="a DNS name or IP address of the server host, for its certificate (repeatable)")
+    q.set_defaults(func=_cmd_certs)
+
     p = sub.add_parser("log", help="a live run's historian (RUN.sqlite)")
     logs = p.add_subparsers(dest="log_command", metavar="export", required=True, parser_class=type(p))
     q = logs.add_parser("export", help="write trajectory.csv (as simulate does), ticks, alarms and audit tables")

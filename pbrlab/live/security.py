@@ -291,6 +291,75 @@ async def configure_client(client: Any, cfg: ClientSecurity) -> None:
         client.set_password(cfg.password or "")
 
 
-__all__ = ["CLIENT_URI", "SERVER_URI", "ClientSecurity", "PasswordUsers", "ReadOnlyAnonymous", "SecurityConfig",
+
+
+
+LAB_FILES = {"server_cert": "server-cert.der", "server_key": "server/server-key.pem", "client_cert": "client-cert.der",
+             "client_key": "client/client-key.pem", "trusted": "trusted", "users": "users.toml"}
+"""Layout of a lab security folder made by :func:`make_lab` (``pbrlab live certs``), relative to it."""
+
+
+def make_lab(directory: str | Path, *, users: Mapping[str, str] | None = None, hosts: tuple[str, ...] = (
+        "localhost", "127.0.0.1"), days: int = 3650) -> Path:
+    """Make a lab's security folder: a server pair, a client pair, the trusted directory and a users file.
+
+    The keys sit in their own subfolders (``server/``, ``client/``, mode 0600) and the client's certificate
+    is copied into ``trusted/``, which holds certificates only (asyncua's trust store reads every file there).
+    Give the server the whole folder (``serve-plant --security DIR``) and a client ``client-cert.der``,
+    ``client/client-key.pem`` and ``server-cert.der`` (``control --security DIR``).
+
+    Parameters
+    ----------
+    directory : path
+        The folder to fill (created).
+    users : mapping of str to str, optional
+        ``{user name: password}`` for the users file (only salted hashes are written).
+    hosts : tuple of str
+        DNS names and IP addresses of the server host, for its certificate.
+    days : int
+        Validity of both certificates [days].
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    d = Path(directory)
+    cert, _ = make_certificate(d / "server", "server", application_uri=SERVER_URI, hosts=hosts, days=days)
+    os.replace(cert, d / LAB_FILES["server_cert"])
+    cert, _ = make_certificate(d / "client", "client", application_uri=CLIENT_URI, client=True, days=days)
+    os.replace(cert, d / LAB_FILES["client_cert"])
+    (d / "trusted").mkdir(exist_ok=True)
+    _atomic(d / "trusted" / "client-cert.der", (d / LAB_FILES["client_cert"]).read_bytes(), 0o644)
+    if users:
+        write_users(d / LAB_FILES["users"], users)
+    return d
+
+
+def lab_server_security(directory: str | Path) -> SecurityConfig:
+    """The server's :class:`SecurityConfig` from a folder made by :func:`make_lab` (ValueError if incomplete)."""
+    d = Path(directory)
+    users = d / LAB_FILES["users"]
+    return SecurityConfig(cert=d / LAB_FILES["server_cert"], key=d / LAB_FILES["server_key"],
+                          trusted=d / LAB_FILES["trusted"], users=users if users.exists() else None)
+
+
+def lab_client_security(directory: str | Path, *, user: str | None = None,
+                        password: str | None = None) -> ClientSecurity:
+    """A client's :class:`ClientSecurity` from a folder made by :func:`make_lab` (ValueError if incomplete)."""
+    d = Path(directory)
+    paths = {k: d / LAB_FILES[k] for k in ("client_cert", "client_key", "server_cert")}
+    for name, p in paths.items():
+        if not p.is_file():
+            raise ValueError(f"security: {name.replace('_', ' ')} file {str(p)!r} does not exist "
+                             "(make the folder with `pbrlab live certs`)")
+    if (user is None) != (password is None):
+        raise ValueError("security: give both a user name and a password, or neither")
+    return ClientSecurity(cert=paths["client_cert"], key=paths["client_key"], server_cert=paths["server_cert"],
+                          user=user, password=password)
+
+
+__all__ = ["LAB_FILES", "lab_client_security", "lab_server_security", "make_lab",
+           "CLIENT_URI", "SERVER_URI", "ClientSecurity", "PasswordUsers", "ReadOnlyAnonymous", "SecurityConfig",
            "apply_server_security", "configure_client", "hash_password", "is_anonymous", "load_users",
            "make_certificate", "verify_password", "write_users"]
