@@ -96,6 +96,22 @@ def _cmd_log_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dashboard(args: argparse.Namespace) -> int:
+    from .dashboard import hash_password, read_password, serve_dashboard
+
+    if args.password_file is not None and not args.allow_writes:
+        raise CommandError("--password-file needs --allow-writes")
+    try:
+        pw_hash = hash_password(read_password(args.password_file)) if args.allow_writes else None
+        serve_dashboard(args.db, port=args.port, allow_writes=args.allow_writes, password_hash=pw_hash,
+                        endpoint=args.endpoint)
+    except ValueError as exc:  # SchemaError is a ValueError
+        raise CommandError(str(exc)) from None
+    except OSError as exc:  # the port is taken
+        raise CommandError(f"cannot serve the dashboard on port {args.port}: {exc.strerror or exc}") from None
+    return 0
+
+
 def _number(text: str) -> float:
     try:
         return float(text)
@@ -123,6 +139,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs`: Basic256Sha256 "
                    "SignAndEncrypt, trusted client certificates, users")
     p.set_defaults(func=_cmd_serve_plant)
+
+    p = sub.add_parser("dashboard", help="a live web page of a run's historian, on loopback")
+    p.add_argument("db", metavar="RUN.sqlite", type=Path, help="the run's historian")
+    p.add_argument("--port", type=int, default=0, help="TCP port on 127.0.0.1 (default: a free one, printed)")
+    p.add_argument("--endpoint", help="OPC UA endpoint of the running controller's reactor, shown on the page")
+    p.add_argument("--allow-writes", action="store_true", help="accept mode and reference requests, which the "
+                   "runtime applies and audits (password from $PBRLAB_DASHBOARD_PASSWORD or --password-file)")
+    p.add_argument("--password-file", type=Path, help="file whose first line is the write password")
+    p.set_defaults(func=_cmd_dashboard)
 
     p = sub.add_parser("live", help="live-operation utilities")
     lv = p.add_subparsers(dest="live_command", metavar="certs", required=True, parser_class=type(p))

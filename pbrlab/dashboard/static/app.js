@@ -1,0 +1,156 @@
+// pbrlab live dashboard: follows the run's historian through server-sent events (/api/stream).
+// Every value is written with textContent (never as HTML). window.pbrlabDashboard exposes the state to tests.
+"use strict";
+(() => {
+  const MAX_POINTS = 20000;  // points kept in the charts (the latest)
+  const MAX_ROWS = 20;       // last samples in the table
+  const MAX_EVENTS = 200;    // alarms and audit rows kept
+  const S = { t: [], X: [], y: [], y_ref: [], D_asked: [], D_applied: [], q0: [], last: [], alarms: [], audit: [],
+              requests: new Map(), nTicks: 0, lastK: -1, updates: 0, info: null, cursor: null };
+  const $ = (id) => document.getElementById(id);
+
+  function fmt(v, key) {
+    if (v === null || v === undefined) return "–";
+    if (key === "t" && typeof v === "number") return v.toFixed(3);
+    if (key === "wall" && typeof v === "string") return v.slice(0, 19).replace("T", " ");
+    if (typeof v === "number") return Number.isInteger(v) ? String(v) : v.toPrecision(4);
+    return String(v);
+  }
+  function cell(tr, key, v, cls) {
+    const td = document.createElement("td");
+    td.textContent = fmt(v, key);
+    td.dataset.value = v === null || v === undefined ? "" : String(v);
+    if (cls) td.className = cls;
+    tr.appendChild(td);
+    return td;
+  }
+  function fill(tableId, rows, columns, rowClass) {
+    const body = $(tableId).tBodies[0];
+    const out = [];
+    for (const r of rows) {
+      const tr = document.createElement("tr");
+      if (rowClass) tr.className = rowClass(r);
+      for (const [key, cls] of columns) cell(tr, key, r[key], typeof cls === "function" ? cls(r) : cls);
+      out.push(tr);
+    }
+    body.replaceChildren(...out);
+  }
+
+  const series = (label, stroke, dash) => ({ label, stroke, width: 1.5, dash, spanGaps: false, points: { show: false } });
+  function chart(id, lines, yLabel) {
+    const el = $(id);
+    const opts = { width: Math.max(300, el.clientWidth - 12), height: 230, scales: { x: { time: false } },
+                   series: [{ label: "t [h]" }, ...lines], axes: [{ label: "t [h]" }, { label: yLabel }] };
+    return new uPlot(opts, [[], ...lines.map(() => [])], el);
+  }
+  const charts = {
+    x: chart("chart-x", [series("X", "#888", [6, 4]), series("y", "#1f5fbf"), series("y_ref", "#c0392b", [4, 3])],
+             "kg m^-3"),
+    d: chart("chart-d", [series("D asked", "#8e44ad", [4, 3]), series("D applied", "#1d7a46")], "h^-1"),
+    q: chart("chart-q", [series("q0", "#d68910")], "µmol m^-2 s^-1"),
+  };
+  function redraw() {
+    const data = { x: [S.t, S.X, S.y, S.y_ref], d: [S.t, S.D_asked, S.D_applied], q: [S.t, S.q0] };
+    for (const [name, u] of Object.entries(charts)) {
+      u.setData(data[name]);
+      u.root.parentElement.dataset.points = String(u.data[0].length);
+    }
+  }
+  window.addEventListener("resize", () => {
+    for (const u of Object.values(charts)) u.setSize({ width: Math.max(300, u.root.parentElement.clientWidth - 12), height: 230 });
+  });
+
+  const verdictClass = (r) => r.verdict === "good" ? "verdict-good" : r.verdict === "missed" ? "verdict-missed" : "verdict-bad";
+  function apply(msg) {
+    S.cursor = msg.cursor;
+    for (const tk of msg.ticks) {
+      if (tk.k <= S.lastK) continue;  // already shown (a resumed stream)
+      S.lastK = tk.k;
+      S.nTicks += 1;
+      for (const key of ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0"]) {
+        S[key].push(tk[key] === undefined ? null : tk[key]);
+        if (S[key].length > MAX_POINTS) S[key].shift();
+      }
+      S.last.push(tk);
+      if (S.last.length > MAX_ROWS) S.last.shift();
+    }
+    S.alarms = S.alarms.concat(msg.alarms).slice(-MAX_EVENTS);
+    S.audit = S.audit.concat(msg.audit).slice(-MAX_EVENTS);
+    for (const r of msg.requests) S.requests.set(r.id, r);
+    S.updates += 1;
+    render(msg.ticks.length > 0);
+  }
+  function render(newTicks) {
+    if (newTicks) redraw();
+    const last = S.last[S.last.length - 1];
+    $("n-ticks").textContent = String(S.nTicks);
+    $("last-k").textContent = last ? String(last.k) : "–";
+    $("last-t").textContent = last ? fmt(last.t, "t") : "–";
+    $("last-verdict").textContent = last ? last.verdict : "–";
+    fill("samples", S.last.slice().reverse(), [["k"], ["t"], ["y"], ["y_ref"], ["D_asked"], ["D_applied"], ["q0"],
+         ["verdict", verdictClass], ["mode", "text"], ["response", "text"]]);
+    fill("alarms", S.alarms.slice().reverse(), [["k"], ["t"], ["wall", "text"], ["code", "text"], ["severity"],
+         ["message", "text"]], (r) => (r.severity >= 700 ? "severity-high" : ""));
+    fill("audit", S.audit.slice().reverse(), [["k"], ["t"], ["wall", "text"], ["who", "text"], ["action", "text"],
+         ["old", "text"], ["new", "text"]]);
+    const reqs = [...S.requests.values()].sort((a, b) => b.id - a.id);
+    fill("requests", reqs.map((r) => ({ ...r, result: r.result === null ? "pending" : r.result })),
+         [["id"], ["wall", "text"], ["who", "text"], ["action", "text"], ["value", "text"], ["result", "text"]]);
+    document.body.dataset.updates = String(S.updates);
+  }
+
+  function setStatus(s) {
+    const el = $("status");
+    el.textContent = s;
+    el.className = `status ${s}`;
+  }
+  function connect() {
+    const es = new EventSource("/api/stream");
+    es.addEventListener("update", (ev) => apply(JSON.parse(ev.data)));
+    es.onopen = () => setStatus("live");
+    es.onerror = () => setStatus("reconnecting");
+  }
+
+  async function send(action, value) {
+    const out = $("op-result");
+    const body = { who: $("op-who").value, password: $("op-password").value, action, value };
+    let res, data;
+    try {
+      res = await fetch("/api/request", { method: "POST", headers: { "Content-Type": "application/json" },
+                                          body: JSON.stringify(body) });
+      data = await res.json();
+    } catch (err) {
+      out.textContent = `request not sent: ${err}`;
+      out.className = "result refused";
+      return;
+    }
+    if (res.status === 201) {
+      out.textContent = `request #${data.id} sent: ${data.action} = ${data.value} (applied by the runtime at its next tick)`;
+      out.className = "result ok";
+    } else {
+      out.textContent = `refused (${res.status}): ${data.error}`;
+      out.className = "result refused";
+    }
+    out.dataset.status = String(res.status);
+  }
+
+  async function start() {
+    const info = await (await fetch("/api/info")).json();
+    S.info = info;
+    const m = info.meta || {};
+    $("run").textContent = `${info.db} · ${m.scenario ?? "?"} · ${m.controller ?? "?"}`;
+    const endpoint = info.endpoint || m.endpoint;
+    $("endpoint").textContent = endpoint ? `watching ${endpoint}` : "";
+    if (info.endpoint_mismatch) {
+      $("warning").textContent = `this run was recorded from ${m.endpoint}, not from ${info.endpoint}`;
+      $("warning").hidden = false;
+    }
+    $("operator").hidden = !info.allow_writes;
+    $("readonly").hidden = info.allow_writes;
+    $("op-send-mode").addEventListener("click", () => send("mode", $("op-mode").value));
+    $("op-send-reference").addEventListener("click", () => send("reference", $("op-reference").value));
+    connect();
+  }
+  window.pbrlabDashboard = { state: S, charts, chartLength: () => charts.x.data[0].length };
+  start();
+})();

@@ -1,0 +1,254 @@
+"""Operator requests: the dashboard's way to ask the runtime for a mode or reference change.
+
+The dashboard never writes the reactor. With writes allowed it inserts a request (who, action,
+value, wall time) into the ``requests`` table of the run's historian file; the runtime side
+polls :func:`pending`, hands each request to the runtime's operator queue (which applies it at the
+next tick and writes it to the audit log) and closes it with :func:`mark_done`.
+
+Table ``requests`` (created if absent, beside the historian's tables; the historian's schema
+version is unchanged): ``id`` (insertion order), ``wall`` (UTC ISO 8601, when it was asked),
+``who``, ``action`` (``"mode"`` or ``"reference"``), ``value`` (JSON: ``"auto"``/``"manual"``, or
+y_ref in kg m^-3), ``done_wall`` and ``result`` (NULL while pending). Every call is one short
+transaction on its own connection, with a busy timeout, so that it never holds up the runtime's
+writes to the same WAL file for long.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from collections.abc import Iterable, Iterator
+from contextlib import closing, contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from .historian import MODES, _open_checked, utc_now
+
+__all__ = ["ACTIONS", "Request", "check_request", "history", "mark_done", "pending", "submit"]
+
+ACTIONS = ("mode", "reference")
+"""Actions a request may carry."""
+BUSY_TIMEOUT_MS = 5000
+"""How long a call waits for the runtime's transaction to end before giving up [ms]."""
+MAX_WHO = 64
+"""Longest user name accepted [characters]."""
+X_MAX_REFERENCE = 10.0
+"""Largest reference accepted [kg m^-3] (far above any biomass the reactor reaches)."""
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS requests (id INTEGER PRIMARY KEY, wall TEXT NOT NULL, who TEXT NOT NULL,
+    action TEXT NOT NULL CHECK (action IN ('mode', 'reference')), value TEXT NOT NULL, done_wall TEXT, result TEXT)
+"""
+
+
+@dataclass(frozen=True)
+class Request:
+    """One operator request as stored.
+
+    Attributes
+    ----------
+    id : int
+        Its number, in insertion order [count].
+    wall : str
+        When it was asked, UTC ISO 8601.
+    who : str
+        The operator's name.
+    action : str
+        ``"mode"`` or ``"reference"``.
+    value : str or float
+        ``"auto"`` / ``"manual"``, or the reference y_ref [kg m^-3].
+    done_wall : str or None
+        When it was handled (None while pending), UTC ISO 8601.
+    result : str or None
+        What the runtime side did with it, e.g. ``"queued"`` or ``"refused: ..."`` (None while pending).
+    """
+
+    id: int
+    wall: str
+    who: str
+    action: str
+    value: str | float
+    done_wall: str | None = None
+    result: str | None = None
+
+
+def check_request(who: object, action: object, value: object) -> tuple[str, str, str | float]:
+    """Check one request; return it normalized, or raise ValueError with one line naming the bad value.
+
+    Parameters
+    ----------
+    who : str
+        The operator's name: 1 to :data:`MAX_WHO` printable characters.
+    action : str
+        One of :data:`ACTIONS`.
+    value : str or float
+        For ``"mode"``: ``"auto"`` or ``"manual"``; for ``"reference"``: y_ref in (0, :data:`X_MAX_REFERENCE`]
+        [kg m^-3] (a number, or a string holding one).
+
+    Returns
+    -------
+    tuple of (str, str, str or float)
+        ``(who, action, value)``, ``who`` stripped and a reference as a float.
+    """
+    if not isinstance(who, str) or not who.strip() or len(who.strip()) > MAX_WHO or not who.strip().isprintable():
+        raise ValueError(f"who = {who!r} is not allowed; allowed: a user name of 1 to {MAX_WHO} printable characters")
+    if action not in ACTIONS:
+        raise ValueError(f"action = {action!r} is not allowed; allowed: {', '.join(ACTIONS)}")
+    if action == "mode":
+        if value not in MODES:
+            raise ValueError(f"mode = {value!r} is not allowed; allowed: {', '.join(MODES)}")
+        return who.strip(), action, str(value)
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        ref = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        ref = math.nan
+    if not (0.0 < ref <= X_MAX_REFERENCE):
+        raise ValueError(f"reference = {value!r} is not allowed; allowed: a number in (0, {X_MAX_REFERENCE}] kg m^-3")
+    return who.strip(), action, ref
+
+
+def _connect(db: str | Path) -> sqlite3.Connection:
+    """A read-write connection to the historian ``db`` (schema checked), busy timeout set, autocommit."""
+    conn = _open_checked(Path(db), readonly=False)
+    conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+    return conn
+
+
+@contextmanager
+def _immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+    """One write transaction (``BEGIN IMMEDIATE``), or the caller's if one is open."""
+    if conn.in_transaction:
+        yield conn
+        return
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        yield conn
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+    conn.execute("COMMIT")
+
+
+def _has_table(conn: sqlite3.Connection) -> bool:
+    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'").fetchone() is not None
+
+
+def submit(db: str | Path, who: str, action: str, value: str | float) -> int:
+    """Insert one operator request into the historian ``db`` (one transaction); return its id.
+
+    Parameters
+    ----------
+    db : str or Path
+        The run's historian file (written by a runtime or not).
+    who : str
+        The operator's name.
+    action : str
+        ``"mode"`` or ``"reference"``.
+    value : str or float
+        ``"auto"`` / ``"manual"``, or y_ref [kg m^-3].
+
+    Returns
+    -------
+    int
+        The request's id.
+
+    Raises
+    ------
+    ValueError
+        A bad request (see :func:`check_request`), a missing file, or a database that stays locked
+        longer than :data:`BUSY_TIMEOUT_MS`; nothing is inserted.
+    SchemaError
+        ``db`` is not a pbrlab historian.
+    """
+    who, action, value = check_request(who, action, value)
+    try:
+        with closing(_connect(db)) as conn, _immediate(conn):
+            conn.execute(_SCHEMA)
+            cur = conn.execute("INSERT INTO requests (wall, who, action, value) VALUES (?, ?, ?, ?)",
+                               (utc_now(), who, action, json.dumps(value)))
+            return int(cur.lastrowid)
+    except sqlite3.Error as exc:
+        raise ValueError(f"request not stored in {str(db)!r}: {exc}") from None
+
+
+def _rows(conn: sqlite3.Connection, where: str, args: tuple) -> list[Request]:
+    if not _has_table(conn):
+        return []
+    cur = conn.execute(f"SELECT id, wall, who, action, value, done_wall, result FROM requests {where}", args)
+    return [Request(id=r[0], wall=r[1], who=r[2], action=r[3], value=json.loads(r[4]), done_wall=r[5], result=r[6])
+            for r in cur]
+
+
+def pending(db: str | Path) -> list[Request]:
+    """The requests not yet handled, oldest first (none if the table does not exist yet).
+
+    Parameters
+    ----------
+    db : str or Path
+        The run's historian file.
+
+    Returns
+    -------
+    list of Request
+        In insertion order.
+    """
+    with closing(_connect(db)) as conn:
+        return _rows(conn, "WHERE done_wall IS NULL ORDER BY id", ())
+
+
+def history(db: str | Path, after: int = 0, limit: int = 1000) -> list[Request]:
+    """Every request (pending or handled) with an id above ``after``, oldest first, at most ``limit``.
+
+    Parameters
+    ----------
+    db : str or Path
+        The run's historian file.
+    after : int
+        Only ids above this one [count].
+    limit : int
+        At most this many [count].
+
+    Returns
+    -------
+    list of Request
+        In insertion order.
+    """
+    with closing(_connect(db)) as conn:
+        return _rows(conn, "WHERE id > ? ORDER BY id LIMIT ?", (int(after), int(limit)))
+
+
+def mark_done(conn_or_db: sqlite3.Connection | str | Path, ids: Iterable[int], result: str) -> int:
+    """Close the pending requests ``ids`` with ``result`` (one transaction); return how many were closed.
+
+    Parameters
+    ----------
+    conn_or_db : sqlite3.Connection or str or Path
+        An open connection to the historian (its open transaction is used if there is one), or its file.
+    ids : iterable of int
+        The requests' ids; one already closed or unknown is left alone.
+    result : str
+        What was done, e.g. ``"queued"``, ``"applied"``, ``"refused: <reason>"``.
+
+    Returns
+    -------
+    int
+        Requests closed by this call [count].
+    """
+    if not isinstance(result, str) or not result.strip():
+        raise ValueError(f"result = {result!r} is not allowed; allowed: a non-empty string")
+    ids = [int(i) for i in ids]
+    own = not isinstance(conn_or_db, sqlite3.Connection)
+    conn = _connect(conn_or_db) if own else conn_or_db
+    try:
+        if not ids or not _has_table(conn):
+            return 0
+        with _immediate(conn):
+            cur = conn.executemany("UPDATE requests SET done_wall = ?, result = ? WHERE id = ? AND done_wall IS NULL",
+                                   [(utc_now(), result, i) for i in ids])
+            return cur.rowcount
+    finally:
+        if own:
+            conn.close()

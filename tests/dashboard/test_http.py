@@ -1,0 +1,165 @@
+"""The dashboard's endpoints over plain HTTP (urllib against the served app): rows, stream, refusals of writes."""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+import urllib.error
+import urllib.request
+from contextlib import closing
+
+import pytest
+
+from pbrlab.dashboard import create_app, hash_password, read_password, start_dashboard, verify_password
+from pbrlab.dashboard.app import STATIC
+from pbrlab.live.historian import RunLog, SchemaError
+from pbrlab.live.requests import history, pending
+
+from .conftest import ENDPOINT, PASSWORD, N, alarms_of, tick
+
+
+def get(url: str, headers: dict | None = None) -> tuple[int, dict, bytes]:
+    try:
+        with urllib.request.urlopen(urllib.request.Request(url, headers=headers or {}), timeout=10) as r:
+            return r.status, dict(r.headers), r.read()
+    except urllib.error.HTTPError as exc:
+        return exc.code, dict(exc.headers), exc.read()
+
+
+def post(url: str, body: object, headers: dict | None = None) -> tuple[int, dict]:
+    data = body if isinstance(body, bytes) else json.dumps(body).encode()
+    req = urllib.request.Request(url + "api/request", data=data, method="POST",
+                                 headers={"Content-Type": "application/json", **(headers or {})})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read())
+
+
+def test_rows_are_the_historians(dashboard, run):
+    status, _, body = get(dashboard.url + "api/rows")
+    assert status == 200
+    data = json.loads(body)
+    with RunLog(run.path) as log:
+        ticks, alarms, audit = log.ticks(), log.alarms(), log.audit()
+    assert [r["k"] for r in data["ticks"]] == list(range(N))
+    for got, want in zip(data["ticks"], ticks):
+        for name in ("t", "y", "y_ref", "q0", "D_asked", "D_applied", "D_written", "verdict", "mode", "response"):
+            assert got[name] == getattr(want, name), name
+        assert got["X"] is None  # not measured live
+        assert got["diag"] == {"F_est": want.diag["F_est"]}
+    assert [(a["k"], a["code"], a["message"]) for a in data["alarms"]] == [(a.k, a.code, a.message) for a in alarms]
+    assert [(a["who"], a["action"], a["new"]) for a in data["audit"]] == [(a.who, a.action, a.new) for a in audit]
+    assert data["cursor"] == f"{N - 1}:{len(alarms)}:{len(audit)}:-1:-1"
+    # incremental: nothing new, then exactly the rows added
+    assert json.loads(get(dashboard.url + "api/rows?after=" + data["cursor"])[2])["ticks"] == []
+    run.record(tick(N), state=None, alarms=alarms_of(N) or alarms_of(3))
+    new = json.loads(get(dashboard.url + "api/rows?after=" + data["cursor"])[2])
+    assert [r["k"] for r in new["ticks"]] == [N] and len(new["alarms"]) == 1
+
+
+def test_info_page_and_assets(dashboard):
+    info = json.loads(get(dashboard.url + "api/info")[2])
+    assert info["allow_writes"] is True and info["endpoint"] == ENDPOINT and info["endpoint_mismatch"] is False
+    assert info["meta"]["scenario"] == "light-step" and "password" not in json.dumps(info).lower()
+    status, headers, page = get(dashboard.url)
+    assert status == 200 and "script-src 'self'" in headers["content-security-policy"]
+    sources = re.findall(rb'(?:src|href)="([^"]+)"', page)
+    assert sources and all(s.startswith(b"/static/") for s in sources)  # nothing from a CDN
+    for s in sources:
+        assert get(dashboard.url + s.decode().lstrip("/"))[0] == 200
+    assert (STATIC / "uPlot.LICENSE").read_text().startswith("The MIT License")
+
+
+def test_stream_sends_the_rows_then_the_new_ones(dashboard, run):
+    with urllib.request.urlopen(dashboard.url + "api/stream", timeout=10) as s:
+        assert s.headers["content-type"].startswith("text/event-stream")
+
+        def event() -> tuple[str, dict]:
+            lines = []
+            for _ in range(100):  # bounded: one event is a few lines
+                line = s.readline().decode().rstrip("\n")
+                if line == "" and any(x.startswith("data:") for x in lines):
+                    break
+                lines.append(line)
+            ident = next(x[4:] for x in lines if x.startswith("id: "))
+            return ident, json.loads(next(x[6:] for x in lines if x.startswith("data: ")))
+
+        ident, first = event()
+        assert len(first["ticks"]) == N and ident == first["cursor"]
+        run.record(tick(N), state=None)
+        ident, second = event()
+        assert [r["k"] for r in second["ticks"]] == [N] and ident.startswith(f"{N}:")
+    # a browser that reconnects gives its last event id and gets only what came after it
+    run.record(tick(N + 1), state=None)
+    with urllib.request.urlopen(urllib.request.Request(dashboard.url + "api/stream",
+                                                       headers={"Last-Event-ID": ident}), timeout=10) as s:
+        data = next(json.loads(x[6:]) for x in (s.readline().decode() for _ in range(20)) if x.startswith("data: "))
+    assert [r["k"] for r in data["ticks"]] == [N + 1]
+
+
+def test_writes_need_the_password(dashboard, run):
+    good = {"who": "ann", "action": "reference", "value": 0.4}
+    assert post(dashboard.url, good) == (401, {"error": "wrong or missing password"})
+    assert post(dashboard.url, {**good, "password": PASSWORD + "x"})[0] == 401
+    assert post(dashboard.url, {**good, "password": PASSWORD[:-1]})[0] == 401
+    assert post(dashboard.url, {**good, "password": PASSWORD}, {"Origin": "http://evil.example"})[0] == 403
+    assert post(dashboard.url, b"who=ann", {"Content-Type": "application/x-www-form-urlencoded"})[0] == 415
+    status, body = post(dashboard.url, {**good, "value": -1, "password": PASSWORD})
+    assert status == 400 and body["error"].startswith("reference = -1 is not allowed")
+    assert history(run.path) == []  # nothing inserted by any refused write
+    status, body = post(dashboard.url, {**good, "password": PASSWORD})
+    assert (status, body) == (201, {"id": 1, "who": "ann", "action": "reference", "value": 0.4})
+    status, body = post(dashboard.url, {"who": "bob", "action": "mode", "value": "manual", "password": PASSWORD})
+    assert status == 201
+    assert [(r.who, r.action, r.value) for r in pending(run.path)] == [
+        ("ann", "reference", 0.4), ("bob", "mode", "manual")]
+
+
+def test_read_only_by_default(readonly_dashboard, run):
+    assert json.loads(get(readonly_dashboard.url + "api/info")[2])["allow_writes"] is False
+    status, body = post(readonly_dashboard.url, {"who": "ann", "action": "mode", "value": "manual", "password": "x"})
+    assert status == 403 and "read-only" in body["error"]
+    with closing(sqlite3.connect(run.path)) as conn:  # no requests table was even created
+        assert conn.execute("SELECT 1 FROM sqlite_master WHERE name = 'requests'").fetchone() is None
+
+
+def test_only_loopback_hosts(readonly_dashboard):
+    assert get(readonly_dashboard.url + "api/info", {"Host": "attacker.example:80"})[0] == 403
+    assert get(readonly_dashboard.url + "api/info", {"Host": "localhost"})[0] == 200
+
+
+def test_refusals_at_start(run, tmp_path, password_hash):
+    with pytest.raises(ValueError, match="loopback only"):
+        start_dashboard(run.path, host="0.0.0.0")
+    with pytest.raises(ValueError, match="writes need a password"):
+        create_app(run.path, allow_writes=True)
+    with pytest.raises(ValueError, match="password_hash is not a hash"):
+        create_app(run.path, allow_writes=True, password_hash="plain text")
+    with pytest.raises(ValueError, match="without a user name or password"):
+        create_app(run.path, endpoint="opc.tcp://user:pw@127.0.0.1:4840")
+    with pytest.raises(ValueError, match="does not exist"):
+        create_app(tmp_path / "missing.sqlite")
+    (tmp_path / "x.sqlite").write_bytes(b"not sqlite at all" * 10)
+    with pytest.raises(SchemaError):
+        create_app(tmp_path / "x.sqlite")
+    with start_dashboard(run.path, endpoint="opc.tcp://10.0.0.9:4840") as other:  # not the run's reactor: flagged
+        assert json.loads(get(other.url + "api/info")[2])["endpoint_mismatch"] is True
+
+
+def test_passwords(tmp_path):
+    h = hash_password(PASSWORD)
+    assert PASSWORD not in h and h != hash_password(PASSWORD)  # salted
+    assert verify_password(PASSWORD, h) and not verify_password(PASSWORD + " ", h) and not verify_password(None, h)
+    with pytest.raises(ValueError, match="at least 8"):
+        hash_password("short")
+    assert read_password(environ={"PBRLAB_DASHBOARD_PASSWORD": PASSWORD}) == PASSWORD
+    f = tmp_path / "pw"
+    f.write_text(PASSWORD + "\n")
+    assert read_password(f, environ={}) == PASSWORD
+    with pytest.raises(ValueError, match=r"set \$PBRLAB_DASHBOARD_PASSWORD or give --password-file"):
+        read_password(environ={})
+    with pytest.raises(ValueError, match="cannot read the password file"):
+        read_password(tmp_path / "none", environ={})
