@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import inspect
 import io
 import json
 import math
@@ -17,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli_live import CommandError
+from .cli_live import CommandError, add_controller_arguments, make_controller, number
 from .cli_live import add_commands as add_live_commands
 from .control import Bounds
-from .models import SimplifiedParams
-from .registry import KINDS, NOISE_DEFAULT, NOISE_MAX, TUNINGS, check_noise, check_seed, get_kind, unit
+from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed
 
 MAX_POINTS = 100_000
 """Most q0 values `pbrlab setpoints` computes in one call."""
@@ -116,35 +114,6 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
     return 0
 
 
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
-def _model_kinds() -> tuple[str, ...]:
-    """The controller kinds built on a growth model (those whose class takes one): --mu0 applies to them."""
-    return tuple(name for name, kind in KINDS.items() if "model" in inspect.signature(kind.cls).parameters)
-
-
-def _make_controller(args: argparse.Namespace, bounds):
-    from .models import SimplifiedModel
-
-    kind = get_kind(args.controller)
-    for name, tuning in TUNINGS.items():
-        if getattr(args, name) is not None and name not in kind.tunings:
-            owners = " or ".join(k for k, v in KINDS.items() if name in v.tunings)
-            raise UsageError(f"{tuning.flag} applies to the {owners} controller only, not {args.controller}")
-    model = None
-    if args.mu0 is not None:
-        if args.controller not in _model_kinds():
-            raise UsageError(f"--mu0 applies to the {' or '.join(_model_kinds())} controller only, "
-                             f"not {args.controller}")
-        model = SimplifiedModel(mu0=args.mu0)
-    return kind.make(Ts=args.Ts, bounds=bounds, model=model, **{name: getattr(args, name) for name in kind.tunings})
-
-
 def _output_path(text: str) -> Path:
     """The --out folder, checked before any work (UsageError otherwise).
 
@@ -179,7 +148,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 raise ValueError(f"{flag}: {exc}") from None
         bounds = Bounds(args.D_min, args.D_max)
-        controller = _make_controller(args, bounds)  # checks Ts and the tunings
+        controller = make_controller(args, bounds)  # checks Ts and the tunings
         out = _output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
                       label=args.controller)
@@ -299,20 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="one closed loop of a named scenario")
     p.add_argument("scenario", help="scenario name, e.g. light-step (a wrong name lists them all)")
-    p.add_argument("--controller", choices=list(KINDS), default="model-free")
-    p.add_argument("--mu0", type=_number, help=f"mu0 of the {' and '.join(_model_kinds())} controller's model "
-                   f"[{unit('model.mu0')}] (default {SimplifiedParams().mu0:g})")
-    for name, t in TUNINGS.items():
-        owners = " and ".join(k for k, v in KINDS.items() if name in v.tunings)
-        p.add_argument(t.flag, dest=name, type=_number, help=f"{owners}: {t.description} [{t.unit}] "
-                       f"(default {t.default:g})")
-    p.add_argument("--noise", type=_number, default=NOISE_DEFAULT,
+    add_controller_arguments(p)
+    p.add_argument("--noise", type=number, default=NOISE_DEFAULT,
                    help=f"noise std as a fraction of X, in [0, {NOISE_MAX:g}) (default {NOISE_DEFAULT:g})")
     p.add_argument("--seed", type=int, default=0, help="noise seed, an integer in [0, 2**63 - 1] (default 0)")
-    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (default 0.1 = 6 min)")
-    p.add_argument("--D-min", dest="D_min", type=_number, default=Bounds().D_min,
+    p.add_argument("--Ts", type=number, default=0.1, help="sampling period [h] (default 0.1 = 6 min)")
+    p.add_argument("--D-min", dest="D_min", type=number, default=Bounds().D_min,
                    help=f"lower bound on D [h^-1] (default {Bounds().D_min:g})")
-    p.add_argument("--D-max", dest="D_max", type=_number, default=Bounds().D_max,
+    p.add_argument("--D-max", dest="D_max", type=number, default=Bounds().D_max,
                    help=f"upper bound on D [h^-1] (default {Bounds().D_max:g})")
     p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")

@@ -9,9 +9,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import getpass
+import inspect
+import logging
 import os
 import sys
 from pathlib import Path
+
+from .control import Bounds, Controller
+from .models import SimplifiedModel, SimplifiedParams
+from .registry import KINDS, TUNINGS, get_kind, unit
 
 PASSWORD_ENV = "PBRLAB_OPCUA_PASSWORD"
 """Environment variable that holds an OPC UA user's password (never a command-line argument)."""
@@ -49,9 +55,13 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_serve_plant(args: argparse.Namespace) -> int:
-    import logging
+def _log_to_stderr() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for name in ("asyncua", "asyncua.server", "asyncua.client"):
+        logging.getLogger(name).setLevel(logging.WARNING)
 
+
+def _cmd_serve_plant(args: argparse.Namespace) -> int:
     from .live.security import lab_server_security
     from .live.server import ServerConfig, exposure_warning, serve
 
@@ -63,9 +73,7 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
                            security=security)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    for name in ("asyncua", "asyncua.server", "asyncua.client"):
-        logging.getLogger(name).setLevel(logging.WARNING)
+    _log_to_stderr()
     warning = exposure_warning(cfg)
     if warning:
         print(f"pbrlab serve-plant: warning: {warning}", file=sys.stderr)
@@ -96,6 +104,78 @@ def _cmd_log_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _without_credentials(url: str) -> str:
+    from urllib.parse import urlsplit, urlunsplit
+
+    u = urlsplit(url)
+    if u.username is None and u.password is None:
+        return url
+    return urlunsplit(u._replace(netloc=u.hostname + (f":{u.port}" if u.port else "")))
+
+
+def _cmd_control(args: argparse.Namespace) -> int:
+    from .live.historian import Historian
+    from .live.nodes import DEFAULT_NODES, load_nodes
+    from .live.opcua import OpcUaTransport
+    from .live.requests import forward
+    from .live.runtime import OperatorAction, RuntimeConfig, load_runtime_config, run
+    from .live.security import lab_client_security
+    from .live.transport import TransportError
+
+    if (args.ticks is not None) + (args.hours is not None) > 1:
+        raise CommandError("give --ticks or --hours, not both")
+    if args.user is not None and args.security is None:
+        raise CommandError("--user needs --security DIR (a password never travels unencrypted)")
+    try:
+        cfg = load_runtime_config(args.runtime) if args.runtime is not None else RuntimeConfig()
+        if args.Ts is None:
+            args.Ts = cfg.Ts
+        elif args.runtime is not None and abs(args.Ts - cfg.Ts) > 1e-12 * cfg.Ts:
+            raise CommandError(f"--Ts {args.Ts:g} h differs from Ts = {cfg.Ts:g} h in {args.runtime}")
+        else:
+            from dataclasses import replace
+            cfg = replace(cfg, Ts=args.Ts)
+        controller = make_controller(args, cfg.safety.bounds)
+        nodes = load_nodes(args.config) if args.config is not None else DEFAULT_NODES
+        security = (lab_client_security(args.security, user=args.user, password=_password(args.user, "control"))
+                    if args.security is not None else None)
+        transport = OpcUaTransport(args.endpoint, nodes, security=security, insecure=args.insecure)
+        meta = {"endpoint": _without_credentials(args.endpoint),
+                "controller": args.controller, "Ts": repr(cfg.Ts),
+                "tunings": {n: repr(getattr(controller, n, None)) for n in get_kind(args.controller).tunings},
+                "nodes": str(args.config or "default (virtual reactor)"),
+                "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off"}
+        historian = Historian(args.db, resume=args.resume, meta=meta)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    _log_to_stderr()
+
+    async def main() -> object:
+        queue: asyncio.Queue = asyncio.Queue()
+        bridge = asyncio.create_task(forward(args.db, queue, OperatorAction))
+        try:
+            return await run(transport, controller, historian, cfg, ticks=args.ticks, until=args.hours,
+                             resume=args.resume, operator=queue)
+        finally:
+            bridge.cancel()
+
+    try:
+        summary = asyncio.run(main())
+    except (TransportError, ValueError) as exc:
+        if not args.resume and historian.last() is None:  # refused before its first tick: leave nothing behind
+            historian.close()
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{args.db}{suffix}").unlink(missing_ok=True)
+        raise CommandError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"pbrlab control: stopped; every tick so far is in {args.db}, go on with --resume", file=sys.stderr)
+        return 130
+    finally:
+        historian.close()
+    print(f"pbrlab control: {summary}", file=sys.stderr)
+    return 0
+
+
 def _cmd_dashboard(args: argparse.Namespace) -> int:
     from .dashboard import hash_password, read_password, serve_dashboard
 
@@ -112,11 +192,44 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
     return 0
 
 
-def _number(text: str) -> float:
+def number(text: str) -> float:
+    """An argparse type: a float, or a one-line refusal."""
     try:
         return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _model_kinds() -> tuple[str, ...]:
+    """The controller kinds built on a growth model (those whose class takes one): --mu0 applies to them."""
+    return tuple(name for name, kind in KINDS.items() if "model" in inspect.signature(kind.cls).parameters)
+
+
+def add_controller_arguments(p: argparse.ArgumentParser) -> None:
+    """--controller, --mu0 and every tuning of the registry (shared by ``simulate`` and ``control``)."""
+    p.add_argument("--controller", choices=list(KINDS), default="model-free")
+    p.add_argument("--mu0", type=number, help=f"mu0 of the {' and '.join(_model_kinds())} controller's model "
+                   f"[{unit('model.mu0')}] (default {SimplifiedParams().mu0:g})")
+    for name, t in TUNINGS.items():
+        owners = " and ".join(k for k, v in KINDS.items() if name in v.tunings)
+        p.add_argument(t.flag, dest=name, type=number, help=f"{owners}: {t.description} [{t.unit}] "
+                       f"(default {t.default:g})")
+
+
+def make_controller(args: argparse.Namespace, bounds: Bounds) -> Controller:
+    """The controller named by the arguments of :func:`add_controller_arguments` (CommandError if mismatched)."""
+    kind = get_kind(args.controller)
+    for name, tuning in TUNINGS.items():
+        if getattr(args, name) is not None and name not in kind.tunings:
+            owners = " or ".join(k for k, v in KINDS.items() if name in v.tunings)
+            raise CommandError(f"{tuning.flag} applies to the {owners} controller only, not {args.controller}")
+    model = None
+    if args.mu0 is not None:
+        if args.controller not in _model_kinds():
+            raise CommandError(f"--mu0 applies to the {' or '.join(_model_kinds())} controller only, "
+                               f"not {args.controller}")
+        model = SimplifiedModel(mu0=args.mu0)
+    return kind.make(Ts=args.Ts, bounds=bounds, model=model, **{name: getattr(args, name) for name in kind.tunings})
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -126,19 +239,34 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="opc.tcp://HOST:PORT to listen on (default loopback, port 4840; port 0: a free one)")
     p.add_argument("--scenario", default="light-step", help="the scenario whose light and reference it plays")
     t = p.add_mutually_exclusive_group()
-    t.add_argument("--speed", type=_number, help="simulated time per wall time (default 1: real time)")
+    t.add_argument("--speed", type=number, help="simulated time per wall time (default 1: real time)")
     t.add_argument("--lockstep", action="store_true", help="advance one sample interval per command (or deadline)")
-    p.add_argument("--deadline", type=_number, default=10.0, help="lockstep: wall seconds to wait for a command")
+    p.add_argument("--deadline", type=number, default=10.0, help="lockstep: wall seconds to wait for a command")
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise (default 0)")
-    p.add_argument("--noise", type=_number, default=0.01, help="noise std as a fraction of X (default 0.01)")
-    p.add_argument("--Ts", type=_number, default=0.1, help="sampling period [h] (default 0.1)")
+    p.add_argument("--noise", type=number, default=0.01, help="noise std as a fraction of X (default 0.01)")
+    p.add_argument("--Ts", type=number, default=0.1, help="sampling period [h] (default 0.1)")
     p.add_argument("--faults", metavar="FAULTS.toml", help="faults to play (see pbrlab.live.faults)")
-    p.add_argument("--watchdog", type=_number, default=1.0,
+    p.add_argument("--watchdog", type=number, default=1.0,
                    help="h without a command before the pump goes to --safe-D (0: off; default 1)")
-    p.add_argument("--safe-D", dest="safe_D", type=_number, default=0.0, help="safe dilution rate [h^-1]")
+    p.add_argument("--safe-D", dest="safe_D", type=number, default=0.0, help="safe dilution rate [h^-1]")
     p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs`: Basic256Sha256 "
                    "SignAndEncrypt, trusted client certificates, users")
     p.set_defaults(func=_cmd_serve_plant)
+
+    p = sub.add_parser("control", help="run a controller against a reactor over OPC UA, with a historian")
+    p.add_argument("--endpoint", default="opc.tcp://127.0.0.1:4840", help="the reactor's OPC UA endpoint")
+    add_controller_arguments(p)
+    p.add_argument("--Ts", type=number, help="sampling period [h] (default: the runtime config's, 0.1)")
+    p.add_argument("--config", metavar="NODES.toml", help="node mapping (default: the virtual reactor's)")
+    p.add_argument("--runtime", metavar="RUNTIME.toml", help="quality gate, safety layer, resume window, reconnect")
+    p.add_argument("--db", metavar="RUN.sqlite", default="run.sqlite", help="the historian (default run.sqlite)")
+    p.add_argument("--resume", action="store_true", help="go on from the historian's last tick")
+    p.add_argument("--ticks", type=int, help="stop after this many ticks")
+    p.add_argument("--hours", type=number, help="stop at this time of the reactor's clock [h]")
+    p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs` (client side)")
+    p.add_argument("--user", help=f"user name; the password comes from ${PASSWORD_ENV} or a prompt")
+    p.add_argument("--insecure", action="store_true", help="allow a non-loopback endpoint without security")
+    p.set_defaults(func=_cmd_control)
 
     p = sub.add_parser("dashboard", help="a live web page of a run's historian, on loopback")
     p.add_argument("db", metavar="RUN.sqlite", type=Path, help="the run's historian")

@@ -15,17 +15,58 @@ writes to the same WAL file for long.
 
 from __future__ import annotations
 
+import asyncio
 import json
+import logging
 import math
 import sqlite3
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from .historian import MODES, _open_checked, utc_now
 
-__all__ = ["ACTIONS", "Request", "check_request", "history", "mark_done", "pending", "submit"]
+
+async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
+                  poll: float = 0.5, log: logging.Logger | None = None) -> None:
+    """Hand the pending requests of ``db`` to a runtime's operator queue, until cancelled.
+
+    Each request is closed as ``"queued"`` once it is in the queue (the runtime applies it at its next tick and
+    writes it to the audit log), or as ``"refused: ..."`` when ``make_action`` refuses it.
+
+    Parameters
+    ----------
+    db : str or Path
+        The historian the runtime writes (the dashboard submits requests into it).
+    queue : asyncio.Queue
+        The runtime's operator queue (:func:`pbrlab.live.runtime.run`).
+    make_action : callable
+        ``make_action(action, value, who)`` -> the queue's item (e.g. :class:`pbrlab.live.runtime.OperatorAction`);
+        ValueError refuses the request.
+    poll : float
+        Wall time between two looks at the table [s], > 0.
+    log : logging.Logger, optional
+        Where refusals and failures are logged.
+    """
+    if not (isinstance(poll, int | float) and 0 < poll < float("inf")):
+        raise ValueError(f"poll = {poll!r} is not allowed; allowed: a finite number of seconds > 0")
+    log = log or logging.getLogger("pbrlab.live")
+    while True:
+        try:
+            for r in await asyncio.to_thread(pending, db):
+                try:
+                    queue.put_nowait(make_action(r.action, r.value, r.who))
+                    result = "queued"
+                except ValueError as exc:
+                    result = f"refused: {exc}"
+                    log.warning("operator request %d of %s refused: %s", r.id, r.who, exc)
+                await asyncio.to_thread(mark_done, db, [r.id], result)
+        except sqlite3.Error as exc:  # a busy or locked file: look again at the next poll
+            log.warning("operator requests not read: %s", exc)
+        await asyncio.sleep(poll)
+
+__all__ = ["ACTIONS", "Request", "check_request", "forward", "history", "mark_done", "pending", "submit"]
 
 ACTIONS = ("mode", "reference")
 """Actions a request may carry."""
