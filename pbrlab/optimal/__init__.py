@@ -1,0 +1,17 @@
+"""The dynamic optimum of productivity: optimal pump policies on a scenario's light (CasADi, IPOPT).
+
+:func:`make_problem` states one of three problems (net production, harvest with X(T) >= X(0), the
+periodic 24 h regime) on the simulator's grid and RK4 scheme; :func:`solve` solves it by direct
+multiple shooting with IPOPT and exact derivatives, :func:`solve_adjoint` by an independent single
+shooting with an adjoint gradient and L-BFGS-B; :func:`compare` sets the optimum beside the
+bound int P*(q0(t)) dt, the greedy follower of X*(q0(t)) and constant setpoints. :class:`Playback`
+replays a policy through :func:`pbrlab.simulate`.
+"""
+
+from .adjoint import solve as solve_adjoint
+from .compare import Comparison, compare, evaluate, hold
+from .problem import OBJECTIVES, Optimum, Playback, Problem, make_problem
+from .shooting import solve
+
+__all__ = ["OBJECTIVES", "Comparison", "Optimum", "Playback", "Problem", "compare", "evaluate", "hold",
+           "make_problem", "solve", "solve_adjoint"]

@@ -1,0 +1,260 @@
+"""The optimal-control problems of productivity on a scenario's light, and their result object.
+
+A problem holds the pump piecewise constant, one D_k per sample interval [t_k, t_k+1), within
+D_min <= D_k <= D_max, on the simulator's grid and light stages (:func:`pbrlab.sampling.sampling_grid`,
+:func:`pbrlab.sampling.stage_light`), and the plant advances by the simulator's RK4 in ln X
+(:mod:`pbrlab.models.flow`). The harvest H = int D X dt = sum_k D_k int_k X dt [kg m^-3] is the RK4
+quadrature of X on the same stages (4th order, like the states). It is *not* the trapezoid on the
+samples of :mod:`pbrlab.metrics` (``run_metrics(...).harvested``, reported beside it as
+``harvested_trapezoid``): the trapezoid overestimates int X dt on the convex decay under a high D
+by about Ts^2 (D - mu)^2 / 12, a bonus an optimiser exploits by pulsing the pump between 0 and D_max
+where the true optimum holds a singular arc. Three objectives:
+
+``"net"``
+    maximise the net production H + X(T) - X(0) [kg m^-3] from the scenario's X(0);
+``"harvest"``
+    maximise H subject to X(T) >= X(0);
+``"periodic"``
+    the periodic regime over one period of the light (default 24 h): X(T) = X(0) with X(0) free,
+    maximise H; its productivity per day is H 24 h / T.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..control import Bounds, Sample
+from ..models import GrowthModel, TakacheModel
+from ..sampling import check_Ts, sampling_grid, stage_light
+from ..scenarios import Scenario
+
+Array = NDArray[np.float64]
+OBJECTIVES = ("net", "harvest", "periodic")
+"""The objectives a :class:`Problem` may have (see the module docstring)."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One optimal-control problem on a sampling grid (build it with :func:`make_problem`).
+
+    Attributes
+    ----------
+    objective : str
+        One of :data:`OBJECTIVES`.
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    q_stage : ndarray, shape (n, 2 n_sub + 1)
+        Light at the RK4 half-substeps of each interval [µmol m^-2 s^-1].
+    h : float
+        RK4 substep [h].
+    X0 : float
+        Initial biomass [kg m^-3] (for ``"periodic"`` only a first guess).
+    D_min, D_max : float
+        Pump bounds [h^-1].
+    P : ndarray
+        Packed plant (:func:`pbrlab.models.kernels.pack`), dimensionless vector of parameters.
+    scenario : str
+        Name and version of the scenario whose light it is.
+    """
+
+    objective: str
+    t: Array
+    q_stage: Array
+    h: float
+    X0: float
+    D_min: float
+    D_max: float
+    P: Array
+    scenario: str = ""
+
+    @property
+    def n(self) -> int:
+        """Number of sample intervals (a count)."""
+        return int(self.t.size - 1)
+
+    @property
+    def Ts(self) -> float:
+        """Sampling period [h]."""
+        return float(self.t[1] - self.t[0])
+
+    @property
+    def horizon(self) -> float:
+        """Length of the horizon [h]."""
+        return float(self.t[-1] - self.t[0])
+
+
+def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1, bounds: Bounds | None = None,
+                 plant: GrowthModel | None = None, n_sub: int | None = None, period: float = 24.0) -> Problem:
+    """The problem of ``objective`` on the light of ``scenario``; ValueError on a bad setting.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its light, X0, horizon and steps (its reference is ignored), e.g. ``get_scenario("daylight")``.
+    objective : str
+        ``"net"``, ``"harvest"`` or ``"periodic"`` (module docstring).
+    Ts : float
+        Sampling period [h]: one value of D per interval.
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    plant : TakacheModel or SimplifiedModel, optional
+        The model optimised on (default Table 1).
+    n_sub : int, optional
+        RK4 substeps per interval (a count), default as :func:`pbrlab.simulate.simulate`.
+    period : float
+        Horizon of the ``"periodic"`` problem [h] (the light's period, 24 h for ``daylight``).
+
+    Returns
+    -------
+    Problem
+    """
+    if not isinstance(objective, str) or objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    plant = plant if plant is not None else TakacheModel()
+    P = getattr(plant, "packed", None)
+    if P is None:
+        raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel, got {type(plant).__name__}")
+    bounds = bounds if bounds is not None else Bounds()
+    case = scenario
+    if objective == "periodic":
+        try:
+            T = float(period)
+        except (TypeError, ValueError):
+            T = math.nan
+        if not (math.isfinite(T) and T > 0):
+            raise ValueError(f"period must be finite and > 0 h, got {period!r}")
+        case = dataclasses.replace(scenario, duration=T)
+    grid = sampling_grid(case, check_Ts(Ts), n_sub)
+    t = grid.t
+    return Problem(objective=objective, t=t, q_stage=stage_light(case.light, t[:-1], grid.Ts, grid.n_sub),
+                   h=grid.h, X0=float(case.X0), D_min=bounds.D_min, D_max=bounds.D_max,
+                   P=np.array(P, dtype=float), scenario=f"{scenario.name}/v{scenario.version}")
+
+
+@dataclass(frozen=True)
+class Optimum:
+    """The solution of a :class:`Problem`.
+
+    Attributes
+    ----------
+    objective : str
+        The problem's objective.
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    D : ndarray, shape (n,)
+        Optimal dilution rate held over [t_k, t_k+1) [h^-1].
+    X : ndarray, shape (n+1,)
+        Biomass at the samples [kg m^-3] (the optimiser's states).
+    value : float
+        The objective [kg m^-3]: net production, harvest, or the harvest of one period.
+    harvested : float
+        H = int D X dt by the RK4 quadrature [kg m^-3].
+    harvested_trapezoid : float
+        The same by the trapezoid on the samples, as ``run_metrics`` [kg m^-3].
+    status : str
+        The solver's return status (e.g. ``"Solve_Succeeded"``).
+    method : str
+        What solved it.
+    iterations : int
+        Solver iterations (a count).
+    solve_time : float
+        Wall-clock time of the solve [s].
+    """
+
+    objective: str
+    t: Array
+    D: Array
+    X: Array
+    value: float
+    harvested: float
+    harvested_trapezoid: float
+    status: str
+    method: str
+    iterations: int
+    solve_time: float
+
+    @property
+    def net(self) -> float:
+        """Net production H + X(T) - X(0) [kg m^-3]."""
+        return float(self.harvested + self.X[-1] - self.X[0])
+
+    @property
+    def per_day(self) -> float:
+        """Net production per day of horizon [kg m^-3 d^-1] (the periodic productivity for ``"periodic"``)."""
+        return float(self.net * 24.0 / (self.t[-1] - self.t[0]))
+
+
+def harvest_of(t: Array, D: Array, X: Array) -> float:
+    """H = sum_k D_k (X_k + X_k+1) / 2 (t_k+1 - t_k) [kg m^-3], the trapezoid of :mod:`pbrlab.metrics`.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    D : ndarray, shape (n,)
+        Dilution rates held [h^-1].
+    X : ndarray, shape (n+1,)
+        Biomass at the samples [kg m^-3].
+    """
+    t, D, X = (np.asarray(a, dtype=float) for a in (t, D, X))
+    return float(np.sum(D[: t.size - 1] * 0.5 * (X[1:] + X[:-1]) * np.diff(t)))
+
+
+def make_optimum(problem: Problem, D: Array, X: Array, harvested: float, **info) -> Optimum:
+    """The :class:`Optimum` of ``problem`` for the policy D [h^-1], states X [kg m^-3] and harvest [kg m^-3].
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    D : ndarray, shape (n,)
+        Dilution rates [h^-1].
+    X : ndarray, shape (n+1,)
+        Biomass at the samples [kg m^-3].
+    harvested : float
+        int D X dt by the RK4 quadrature [kg m^-3].
+    **info
+        ``status``, ``method``, ``iterations`` and ``solve_time`` of :class:`Optimum`.
+    """
+    D, X = np.asarray(D, dtype=float).copy(), np.asarray(X, dtype=float).copy()
+    value = harvested + float(X[-1] - X[0]) if problem.objective == "net" else float(harvested)
+    return Optimum(objective=problem.objective, t=problem.t.copy(), D=D, X=X, value=float(value),
+                   harvested=float(harvested), harvested_trapezoid=harvest_of(problem.t, D, X), **info)
+
+
+class Playback:
+    """A controller that plays back a sequence of D, one per sample (for replay through ``simulate``).
+
+    Parameters
+    ----------
+    D : array_like
+        Dilution rates [h^-1], D[k] returned at the k-th call of :meth:`step` after :meth:`reset`;
+        the last value is held after the end.
+    """
+
+    def __init__(self, D) -> None:
+        self.D = np.asarray(D, dtype=float).ravel()
+        if self.D.size == 0 or not np.all(np.isfinite(self.D)):
+            raise ValueError("Playback needs a non-empty sequence of finite D [h^-1]")
+        self._k = 0
+
+    def reset(self) -> None:
+        """Start again from D[0]."""
+        self._k = 0
+
+    def step(self, sample: Sample) -> float:
+        """The next D [h^-1] of the sequence (the sample is ignored).
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (unused).
+        """
+        d = float(self.D[min(self._k, self.D.size - 1)])
+        self._k += 1
+        return d

@@ -1,0 +1,179 @@
+"""Direct multiple shooting in CasADi with IPOPT and exact derivatives.
+
+The decision variables are the states xi_k = ln X_k at the samples (k = 0..n) and the pump
+D_k (k = 0..n-1); each interval is the simulator's step (:func:`pbrlab.models.flow.advance`)
+written symbolically with the same stages, substeps and light (:func:`interval_function`), and
+the defects xi_k+1 - Phi(xi_k, D_k) are equality constraints. The rate is the CasADi expression
+of :mod:`pbrlab.optimal.rate`. IPOPT runs with the exact Hessian of the Lagrangian, silent
+(print_level 0, no banner, no timing); any outcome but a converged one is one RuntimeError line.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..models import X_MAX
+from ..models.flow import flow
+from . import rate
+from .problem import Optimum, Problem, make_optimum
+
+XI_MIN = math.log(1e-8)
+"""Lower bound on ln X of the states [ln kg m^-3]: 1e-8 kg m^-3, far below any washout."""
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
+    """Phi(xi, D, q) -> (xi at the interval's end, int X dt): one step of :func:`pbrlab.models.flow.advance`.
+
+    The step is the simulator's, written symbolically; int X dt over the interval [kg m^-3 h] is
+    the RK4 quadrature on the same stages (the stage values of X weighted 1, 2, 2, 1).
+
+    Parameters
+    ----------
+    P : ndarray
+        Packed plant, dimensionless vector of parameters.
+    n_sub : int
+        RK4 substeps per interval (a count).
+    h : float
+        Substep [h].
+
+    Returns
+    -------
+    casadi.Function
+        Inputs xi = ln X [ln kg m^-3], D [h^-1] and the 2 n_sub + 1 stage lights q [µmol m^-2 s^-1].
+    """
+    xi, D = ca.SX.sym("xi"), ca.SX.sym("D")
+    q = ca.SX.sym("q", 2 * n_sub + 1)
+    x = ca.exp(xi)
+    out, area = xi, 0.0
+    for j in range(n_sub):
+        qa, qm, qb = q[2 * j], q[2 * j + 1], q[2 * j + 2]
+        k1 = rate.mu(x, qa, P) - D
+        x2 = x * ca.exp(0.5 * h * k1)
+        k2 = rate.mu(x2, qm, P) - D
+        x3 = x * ca.exp(0.5 * h * k2)
+        k3 = rate.mu(x3, qm, P) - D
+        x4 = x * ca.exp(h * k3)
+        k4 = rate.mu(x4, qb, P) - D
+        area = area + h / 6.0 * (x + 2.0 * x2 + 2.0 * x3 + x4)
+        incr = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = x * ca.exp(incr)
+        out = out + incr
+    return ca.Function("Phi", [xi, D, q], [out, area], ["xi", "D", "q"], ["xi_next", "area"])
+
+
+def forward(problem: Problem, D: ArrayLike, X0: float | None = None) -> np.ndarray:
+    """X at the samples [kg m^-3] under the held D [h^-1], by the compiled flow (the simulator's step).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (grid, light, plant).
+    D : array_like, shape (n,)
+        Dilution rates [h^-1].
+    X0 : float, optional
+        Initial biomass [kg m^-3] (default the problem's).
+    """
+    D = np.asarray(D, dtype=float)
+    X = np.empty(problem.n + 1)
+    X[0] = problem.X0 if X0 is None else float(X0)
+    for k in range(problem.n):
+        X[k + 1] = flow(X[k], float(D[k]), problem.q_stage[k], problem.h, problem.P)
+    return X
+
+
+def _check_guess(problem: Problem, D0: ArrayLike | None) -> np.ndarray:
+    if D0 is None:
+        return np.full(problem.n, problem.D_min + 0.2 * (problem.D_max - problem.D_min))
+    D0 = np.asarray(D0, dtype=float).ravel()
+    if D0.size != problem.n or not np.all(np.isfinite(D0)):
+        raise ValueError(f"D0 must hold {problem.n} finite dilution rates [h^-1], got {D0.size}")
+    return np.clip(D0, problem.D_min, problem.D_max)
+
+
+def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, constr_tol: float = 1e-13,
+          max_iter: int = 3000) -> Optimum:
+    """The optimum of ``problem`` by direct multiple shooting (CasADi, IPOPT, exact Hessian).
+
+    Parameters
+    ----------
+    problem : Problem
+        From :func:`pbrlab.optimal.make_problem`.
+    D0 : array_like, optional
+        First guess of D, shape (n,) [h^-1] (default D_min + 0.2 (D_max - D_min)); the states start
+        on its forward simulation.
+    tol : float
+        IPOPT's optimality tolerance ``tol`` (dimensionless); ``acceptable_tol`` is 10 tol.
+    constr_tol : float
+        IPOPT's ``constr_viol_tol`` and ``acceptable_constr_viol_tol`` on the defects of ln X
+        [ln kg m^-3]: n of them add up to the replay's error in X, relative.
+    max_iter : int
+        Most IPOPT iterations (a count).
+
+    Returns
+    -------
+    Optimum
+
+    Raises
+    ------
+    ValueError
+        On a bad guess, or when ``"harvest"`` is infeasible (even D = D_min ends below X(0)).
+    RuntimeError
+        When IPOPT does not converge (one line with its status).
+    """
+    n, obj = problem.n, problem.objective
+    D0 = _check_guess(problem, D0)
+    if obj == "harvest":
+        top = forward(problem, np.full(n, problem.D_min))[-1]
+        if not top >= problem.X0:
+            raise ValueError(f"infeasible: X(T) >= X(0) = {problem.X0:g} kg m^-3 cannot hold, even D = D_min ends at "
+                             f"X(T) = {top:.6g} kg m^-3")
+    n_sub = (problem.q_stage.shape[1] - 1) // 2
+    Phi = interval_function(problem.P, n_sub, problem.h).map(n)
+    xi = ca.MX.sym("xi", n + 1)
+    D = ca.MX.sym("D", n)
+    ends, area = Phi(xi[:n].T, D.T, ca.DM(problem.q_stage.T))
+    X = ca.exp(xi)
+    H = ca.dot(D, area.T)
+    J = H + X[n] - X[0] if obj == "net" else H
+    g = [xi[1:] - ends.T]
+    lbg, ubg = [0.0] * n, [0.0] * n
+    if obj == "harvest":
+        g.append(xi[n] - math.log(problem.X0))
+        lbg.append(0.0)
+        ubg.append(math.inf)
+    elif obj == "periodic":
+        g.append(xi[n] - xi[0])
+        lbg.append(0.0)
+        ubg.append(0.0)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
+            "ipopt.acceptable_tol": 10.0 * tol,
+            "ipopt.constr_viol_tol": constr_tol, "ipopt.acceptable_constr_viol_tol": constr_tol,
+            "ipopt.max_iter": int(max_iter), "ipopt.hessian_approximation": "exact"}
+    solver = ca.nlpsol("optimum", "ipopt", {"x": ca.vertcat(xi, D), "f": -J, "g": ca.vertcat(*g)}, opts)
+    lo_xi = np.full(n + 1, XI_MIN)
+    hi_xi = np.full(n + 1, math.log(X_MAX))
+    if obj != "periodic":
+        lo_xi[0] = hi_xi[0] = math.log(problem.X0)
+    Xg = np.maximum(forward(problem, D0), 1e-6)
+    w0 = np.concatenate([np.clip(np.log(Xg), lo_xi, hi_xi), D0])
+    lbx = np.concatenate([lo_xi, np.full(n, problem.D_min)])
+    ubx = np.concatenate([hi_xi, np.full(n, problem.D_max)])
+    start = time.perf_counter()
+    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg))
+    elapsed = time.perf_counter() - start
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    if status not in SOLVED:
+        raise RuntimeError(f"IPOPT did not solve the {obj} problem on {problem.scenario or 'this light'}: "
+                           f"{status} after {stats.get('iter_count', '?')} iterations")
+    w = np.array(sol["x"]).ravel()
+    Xo, Do = np.exp(w[: n + 1]), np.clip(w[n + 1:], problem.D_min, problem.D_max)
+    Hq = float(np.dot(Do, np.array(Phi(np.log(Xo[:n])[None, :], Do[None, :], problem.q_stage.T)[1]).ravel()))
+    return make_optimum(problem, Do, Xo, Hq, status=status, method="multiple shooting, IPOPT",
+                        iterations=int(stats.get("iter_count", -1)), solve_time=elapsed)
