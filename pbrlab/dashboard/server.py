@@ -83,7 +83,13 @@ class RunningDashboard:
             raise RuntimeError(f"the dashboard did not start within {START_TIMEOUT_S} s")
 
     def stop(self, timeout: float = 10.0) -> None:
-        """Stop serving (the open streams end within one poll) and wait for the thread [s]."""
+        """Stop serving (the open streams end within one poll) and wait for the server's thread to end.
+
+        Parameters
+        ----------
+        timeout : float
+            Longest wait for the thread [s], >= 0; the socket is closed after it either way.
+        """
         self._server.stop_streams.set()
         self._server.should_exit = True
         self._thread.join(timeout)

@@ -60,7 +60,7 @@ class Fault:
     start : float
         Start [h of simulated time], >= 0.
     duration : float
-        Length [h], >= 0.
+        Length of the window [h], >= 0 (0: the fault never acts).
     """
 
     start: float
@@ -83,20 +83,49 @@ class Fault:
                 _number(self.kind, f.name, v)
 
     def active(self, t: float) -> bool:
-        """True at simulated time t [h] inside [start, start + duration)."""
+        """Whether the fault acts at simulated time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Simulated time [h].
+
+        Returns
+        -------
+        bool
+            True when start <= t < start + duration (to within 1e-9 h).
+        """
         return self.start - _EPS <= t < self.start + self.duration - _EPS
 
 
 @dataclass(frozen=True)
 class Dropout(Fault):
-    """No update of the biomass measurement."""
+    """No update of the biomass measurement (value, status and timestamp stay those of the last one).
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    """
 
     kind: ClassVar[str] = "dropout"
 
 
 @dataclass(frozen=True)
 class BadStatus(Fault):
-    """The biomass measurement has a Bad status (``status``, default BadSensorFailure) and no value."""
+    """The biomass measurement has a Bad status and no value.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    status : int
+        OPC UA StatusCode published [-], an integer in [0, 2**32) (default :data:`BAD_SENSOR_FAILURE`).
+    """
 
     status: int = BAD_SENSOR_FAILURE
     kind: ClassVar[str] = "bad"
@@ -104,7 +133,17 @@ class BadStatus(Fault):
 
 @dataclass(frozen=True)
 class Uncertain(Fault):
-    """The biomass measurement has an Uncertain status (``status``, default UncertainSensorNotAccurate)."""
+    """The biomass measurement keeps its value but has an Uncertain status.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    status : int
+        OPC UA StatusCode published [-], an integer in [0, 2**32) (default :data:`UNCERTAIN_NOT_ACCURATE`).
+    """
 
     status: int = UNCERTAIN_NOT_ACCURATE
     kind: ClassVar[str] = "uncertain"
@@ -112,14 +151,32 @@ class Uncertain(Fault):
 
 @dataclass(frozen=True)
 class Stuck(Fault):
-    """The biomass measurement repeats its value of the first sample of the window."""
+    """The biomass measurement repeats its value of the first sample of the window (Good status, fresh timestamps).
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    """
 
     kind: ClassVar[str] = "stuck"
 
 
 @dataclass(frozen=True)
 class Spike(Fault):
-    """The biomass measurement times 1 + ``magnitude`` (dimensionless, default 0.5)."""
+    """The biomass measurement times 1 + ``magnitude`` at every sample of the window.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    magnitude : float
+        Relative jump, a fraction of y (dimensionless, any finite value; default 0.5).
+    """
 
     magnitude: float = 0.5
     kind: ClassVar[str] = "spike"
@@ -127,7 +184,17 @@ class Spike(Fault):
 
 @dataclass(frozen=True)
 class Drift(Fault):
-    """The biomass measurement plus ``rate`` (t - start); rate in kg m^-3 h^-1 (default 0.01)."""
+    """The biomass measurement plus ``rate`` (t - start).
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    rate : float
+        Drift rate [kg m^-3 h^-1], any finite value (default 0.01).
+    """
 
     rate: float = 0.01
     kind: ClassVar[str] = "drift"
@@ -135,7 +202,20 @@ class Drift(Fault):
 
 @dataclass(frozen=True)
 class Pump(Fault):
-    """The pump applies ``D`` [h^-1] if given, else ``factor`` x the D asked (default 0: no flow)."""
+    """The pump applies ``D`` if given, else ``factor`` x the D asked; DilutionRate/CurrentValue shows it.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    factor : float
+        Multiplier of the D asked (dimensionless, >= 0; default 0: no flow).
+    D : float, optional
+        Dilution rate the pump applies instead [h^-1], >= 0 (clipped to the bounds by the plant); None (the
+        default): ``factor`` x the D asked.
+    """
 
     factor: float = 0.0
     D: float | None = None
@@ -144,7 +224,17 @@ class Pump(Fault):
 
 @dataclass(frozen=True)
 class Delay(Fault):
-    """The biomass published at t_k is the measurement of t_k - ``lag`` [h] (> 0, default 0.3)."""
+    """The biomass published at t_k is the measurement of t_k - ``lag``, with that sample's SourceTimestamp.
+
+    Parameters
+    ----------
+    start : float
+        Start [h of simulated time], >= 0.
+    duration : float
+        Length of the window [h], >= 0 (0: the fault never acts).
+    lag : float
+        Delay [h], > 0 (default 0.3); rounded to a whole number of sampling periods.
+    """
 
     lag: float = 0.3
     kind: ClassVar[str] = "delay"
@@ -152,7 +242,17 @@ class Delay(Fault):
 
 @dataclass(frozen=True)
 class Restart(Fault):
-    """The server stops listening at ``start`` for ``wall`` seconds of wall time (> 0, default 1)."""
+    """The server stops listening at ``start`` for ``wall`` seconds, then comes back with the same state.
+
+    Parameters
+    ----------
+    start : float
+        When the server stops listening [h of simulated time], >= 0.
+    duration : float
+        Not used [h], >= 0.
+    wall : float
+        How long the server does not listen [s of wall time], > 0 (default 1).
+    """
 
     wall: float = 1.0
     kind: ClassVar[str] = "restart"
@@ -164,7 +264,26 @@ FAULT_KINDS: dict[str, type[Fault]] = {c.kind: c for c in (Dropout, BadStatus, U
 
 
 def faults_from_dict(data: dict[str, Any], source: str = "faults") -> tuple[Fault, ...]:
-    """Faults from a parsed table ``{"fault": [{kind, start, duration, ...}, ...]}``; ValueError naming a bad one."""
+    """Faults from a parsed FAULTS.toml table.
+
+    Parameters
+    ----------
+    data : dict
+        ``{"fault": [{"kind": ..., "start": ..., "duration": ..., ...}, ...]}``; each kind one of
+        :data:`FAULT_KINDS`, with the fields of its class as keys.
+    source : str
+        Name of where ``data`` came from, at the start of an error message.
+
+    Returns
+    -------
+    tuple of Fault
+        The faults, in the order of the table.
+
+    Raises
+    ------
+    ValueError
+        One line naming the bad fault (its number), key or value.
+    """
     extra = set(data) - {"fault"}
     if extra:
         raise ValueError(f"{source}: unknown key {sorted(extra)[0]!r}; allowed: [[fault]] tables")
@@ -191,7 +310,23 @@ def faults_from_dict(data: dict[str, Any], source: str = "faults") -> tuple[Faul
 
 
 def load_faults(path: str | Path) -> tuple[Fault, ...]:
-    """The faults of a FAULTS.toml file; ValueError (one line) for a missing or malformed file."""
+    """The faults of a FAULTS.toml file (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The FAULTS.toml file.
+
+    Returns
+    -------
+    tuple of Fault
+        The faults, in the order of the file.
+
+    Raises
+    ------
+    ValueError
+        One line for a missing, unreadable or malformed file, or a bad fault.
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -206,7 +341,18 @@ def load_faults(path: str | Path) -> tuple[Fault, ...]:
 
 @dataclass(frozen=True)
 class SensorOut:
-    """What the biomass sensor publishes at one sample: value [kg m^-3] (None: no value), status, source sample."""
+    """What the biomass sensor publishes at one sample.
+
+    Parameters
+    ----------
+    value : float or None
+        The biomass value [kg m^-3]; None: no value (a Bad status).
+    status : int
+        OPC UA StatusCode [-] (0: Good).
+    k_source : int
+        Index of the sample whose measurement and SourceTimestamp are published (a count; below k under a
+        :class:`Delay`).
+    """
 
     value: float | None
     status: int
@@ -219,6 +365,7 @@ class FaultPlan:
     Parameters
     ----------
     faults : sequence of Fault
+        The run's faults (:mod:`pbrlab.live.faults`), acting at the samples inside their windows.
     Ts : float
         Sampling period [h].
     """
@@ -232,7 +379,22 @@ class FaultPlan:
         self._active: set[int] = set()
 
     def sensor(self, k: int, t: float, y: float) -> SensorOut | None:
-        """What the sensor publishes at sample k (t [h], measured y [kg m^-3]); None for no update."""
+        """What the sensor publishes at sample ``k``; call once per sample, in order.
+
+        Parameters
+        ----------
+        k : int
+            Sample index (a count, >= 0).
+        t : float
+            Simulated time of the sample [h].
+        y : float
+            Measured biomass, noise included [kg m^-3].
+
+        Returns
+        -------
+        SensorOut or None
+            What to publish; None under a :class:`Dropout` (no update).
+        """
         self._hist.append((k, y))
         act = [(i, f) for i, f in enumerate(self.faults) if f.active(t)]
         value: float | None = y
@@ -263,14 +425,39 @@ class FaultPlan:
         return SensorOut(value, status, ks)
 
     def pump(self, t: float, D: float) -> float:
-        """D [h^-1] the pump applies over the interval starting at t [h] when D is asked."""
+        """The dilution rate the pump applies over the interval starting at ``t`` when ``D`` is asked.
+
+        Parameters
+        ----------
+        t : float
+            Simulated time at the start of the interval [h].
+        D : float
+            Dilution rate asked [h^-1].
+
+        Returns
+        -------
+        float
+            Dilution rate applied [h^-1] (``D`` unless a :class:`Pump` fault acts).
+        """
         for f in self.faults:
             if isinstance(f, Pump) and f.active(t):
                 D = f.D if f.D is not None else f.factor * D
         return D
 
     def transitions(self, t: float) -> list[tuple[Fault, str]]:
-        """Faults that start ("start") or end ("end") at the sample t [h], in order; restarts only start."""
+        """Faults that start or end at the sample at ``t``; call once per sample, in order.
+
+        Parameters
+        ----------
+        t : float
+            Simulated time of the sample [h].
+
+        Returns
+        -------
+        list of (Fault, str)
+            Each fault whose state changed, in the plan's order, with ``"start"`` or ``"end"``;
+            a :class:`Restart` only starts.
+        """
         out = []
         for i, f in enumerate(self.faults):
             now = f.active(t) or (isinstance(f, Restart) and f.start - _EPS <= t)

@@ -39,7 +39,20 @@ _SCRYPT = {"n": 2**14, "r": 8, "p": 1}
 
 
 def hash_password(password: str, *, salt: bytes | None = None) -> str:
-    """A salted scrypt hash of ``password``: ``scrypt$n$r$p$salt$hash`` (base64 fields)."""
+    """A salted scrypt hash of ``password``, as stored in a users file.
+
+    Parameters
+    ----------
+    password : str
+        The password (UTF-8 encoded before hashing).
+    salt : bytes, optional
+        The salt; None (the default): 16 random bytes. Give one only to reproduce a hash.
+
+    Returns
+    -------
+    str
+        ``scrypt$n$r$p$salt$hash`` (salt and hash in base64).
+    """
     salt = salt if salt is not None else secrets.token_bytes(16)
     dk = hashlib.scrypt(password.encode("utf-8"), salt=salt, dklen=32, **_SCRYPT)
     b64 = base64.b64encode
@@ -47,7 +60,20 @@ def hash_password(password: str, *, salt: bytes | None = None) -> str:
 
 
 def verify_password(password: str, stored: str) -> bool:
-    """True when ``password`` matches the hash ``stored`` (constant-time comparison)."""
+    """Whether ``password`` matches a hash made by :func:`hash_password` (constant-time comparison).
+
+    Parameters
+    ----------
+    password : str
+        The password to check.
+    stored : str
+        The stored hash, ``scrypt$n$r$p$salt$hash``.
+
+    Returns
+    -------
+    bool
+        True on a match; False otherwise, also for a malformed ``stored``.
+    """
     try:
         scheme, n, r, p, salt, dk = stored.split("$")
         if scheme != "scrypt":
@@ -60,7 +86,26 @@ def verify_password(password: str, stored: str) -> bool:
 
 
 def write_users(path: str | Path, users: Mapping[str, str]) -> Path:
-    """Write a users file (TOML ``[users] name = "hash"``) from ``{name: password}``, atomically, mode 0600."""
+    """Write a users file (TOML ``[users] "name" = "hash"``), atomically, with mode 0600.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write (its folder is created; an existing file is replaced).
+    users : mapping of str to str
+        ``{user name: password}``; a name is letters, digits, ``-``, ``_`` or ``.``. Only salted scrypt
+        hashes (:func:`hash_password`) are written.
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ValueError
+        A user name with other characters (nothing is written).
+    """
     lines = ["# pbrlab live users: salted scrypt hashes (never the passwords)", "[users]"]
     for name, password in users.items():
         if not name or not name.replace("-", "").replace("_", "").replace(".", "").isalnum():
@@ -70,7 +115,23 @@ def write_users(path: str | Path, users: Mapping[str, str]) -> Path:
 
 
 def load_users(path: str | Path) -> dict[str, str]:
-    """``{name: hash}`` of a users file; ValueError (one line) when it is missing or malformed."""
+    """The users of a users file made by :func:`write_users`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The users file.
+
+    Returns
+    -------
+    dict of str to str
+        ``{user name: scrypt hash}``.
+
+    Raises
+    ------
+    ValueError
+        One line when the file is missing, not TOML, or has no ``[users]`` table of scrypt hashes.
+    """
     p = Path(path)
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
@@ -177,13 +238,40 @@ class SecurityConfig:
 
 
 class PasswordUsers:
-    """asyncua user manager: a known user with the right password gets the User role, anonymous the Anonymous role."""
+    """asyncua user manager: a known user with the right password gets the User role, anonymous the Anonymous role.
+
+    No login gets the Admin role; a refused login is logged with its user name, never its password.
+
+    Parameters
+    ----------
+    users : mapping of str to str
+        ``{user name: scrypt hash}``, as :func:`load_users` returns.
+    """
 
     def __init__(self, users: Mapping[str, str]) -> None:
         self._users = dict(users)
 
     def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
                  certificate: Any = None) -> User | None:
+        """The user of a session (asyncua calls it on ActivateSession).
+
+        Parameters
+        ----------
+        iserver : asyncua.server.internal_server.InternalServer
+            The server (not used).
+        username : str, optional
+            User name of the login; None: an anonymous session.
+        password : str, optional
+            Password of the login.
+        certificate : object, optional
+            The client's certificate (not used: the secure channel has checked it already).
+
+        Returns
+        -------
+        asyncua.crypto.permission_rules.User or None
+            A User-role user for a known name with the right password, an Anonymous-role one without a
+            user name; None (login refused) otherwise.
+        """
         if username is None:
             return User(role=UserRole.Anonymous)
         stored = self._users.get(username)
@@ -202,11 +290,45 @@ class ReadOnlyAnonymous(PermissionRuleset):
                          UserRole.Anonymous: ids - {ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary)}}
 
     def check_validity(self, user: User, action_type_id: ua.NodeId, body: Any) -> bool:
+        """Whether ``user`` may send a request of type ``action_type_id`` (asyncua calls it per request).
+
+        Parameters
+        ----------
+        user : asyncua.crypto.permission_rules.User
+            The session's user (from :meth:`PasswordUsers.get_user`).
+        action_type_id : asyncua.ua.NodeId
+            The binary encoding id of the request (e.g. WriteRequest_Encoding_DefaultBinary).
+        body : object
+            The request (not used).
+
+        Returns
+        -------
+        bool
+            True for a User-role user and a request a client needs, or an Anonymous one and any of them
+            but Write; False otherwise (Admin included).
+        """
         return action_type_id in self._allowed.get(user.role, set())
 
 
 async def apply_server_security(server: Any, cfg: SecurityConfig | None) -> None:
-    """Set up an asyncua ``Server`` (after ``init()``, before ``start()``): no security, or Basic256Sha256."""
+    """Set up the security of an asyncua ``Server`` (after ``init()``, before ``start()``).
+
+    Remote administrator rights are always off.
+
+    Parameters
+    ----------
+    server : asyncua.Server
+        The server to configure.
+    cfg : SecurityConfig or None
+        Basic256Sha256 SignAndEncrypt only, with the trusted client certificates, the users file
+        (:class:`PasswordUsers`) and anonymous sessions read-only (:class:`ReadOnlyAnonymous`);
+        None: the NoSecurity policy only.
+
+    Raises
+    ------
+    ValueError
+        The users file of ``cfg`` is missing or malformed.
+    """
     server.iserver.allow_remote_admin = False
     if cfg is None:
         server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
@@ -225,7 +347,18 @@ async def apply_server_security(server: Any, cfg: SecurityConfig | None) -> None
 
 
 def is_anonymous(user: Any) -> bool:
-    """True for a session without a login."""
+    """Whether a session's user logged in anonymously.
+
+    Parameters
+    ----------
+    user : object
+        The session's user (asyncua's ``User``, or None for the server's own session).
+
+    Returns
+    -------
+    bool
+        True for the Anonymous role; False otherwise (None included).
+    """
     return getattr(user, "role", None) == UserRole.Anonymous
 
 
@@ -267,6 +400,14 @@ async def configure_client(client: Any, cfg: ClientSecurity) -> None:
     """Set an asyncua ``Client`` (before ``connect()``) to Basic256Sha256 SignAndEncrypt with ``cfg``'s credentials.
 
     Also keeps asyncua's client from logging the session activation (its DEBUG dump holds the password).
+
+    Parameters
+    ----------
+    client : asyncua.Client
+        The client to configure; its application URI is set to the first URI in the subject alternative
+        names of ``cfg.cert``, if any.
+    cfg : ClientSecurity
+        The client's certificate and key, the server's certificate, and the login (None: anonymous).
     """
     from cryptography import x509
 
@@ -289,9 +430,6 @@ async def configure_client(client: Any, cfg: ClientSecurity) -> None:
     if cfg.user is not None:
         client.set_user(cfg.user)
         client.set_password(cfg.password or "")
-
-
-
 
 
 LAB_FILES = {"server_cert": "server-cert.der", "server_key": "server/server-key.pem", "client_cert": "client-cert.der",
@@ -337,7 +475,17 @@ def make_lab(directory: str | Path, *, users: Mapping[str, str] | None = None, h
 
 
 def lab_server_security(directory: str | Path) -> SecurityConfig:
-    """The server's :class:`SecurityConfig` from a folder made by :func:`make_lab` (ValueError if incomplete)."""
+    """The server's :class:`SecurityConfig` from a folder made by :func:`make_lab` (ValueError if incomplete).
+
+    Parameters
+    ----------
+    directory : path
+        The lab folder (``pbrlab live certs --out DIR``).
+
+    Returns
+    -------
+    SecurityConfig
+    """
     d = Path(directory)
     users = d / LAB_FILES["users"]
     return SecurityConfig(cert=d / LAB_FILES["server_cert"], key=d / LAB_FILES["server_key"],
@@ -346,7 +494,19 @@ def lab_server_security(directory: str | Path) -> SecurityConfig:
 
 def lab_client_security(directory: str | Path, *, user: str | None = None,
                         password: str | None = None) -> ClientSecurity:
-    """A client's :class:`ClientSecurity` from a folder made by :func:`make_lab` (ValueError if incomplete)."""
+    """A client's :class:`ClientSecurity` from a folder made by :func:`make_lab` (ValueError if incomplete).
+
+    Parameters
+    ----------
+    directory : path
+        The lab folder (``pbrlab live certs --out DIR``).
+    user, password : str, optional
+        Credentials of a user of the server's users file (both or neither; else anonymous, read-only).
+
+    Returns
+    -------
+    ClientSecurity
+    """
     d = Path(directory)
     paths = {k: d / LAB_FILES[k] for k in ("client_cert", "client_key", "server_cert")}
     for name, p in paths.items():

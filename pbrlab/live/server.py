@@ -81,13 +81,14 @@ class ServerConfig:
     scenario : str or Scenario
         A named scenario (:data:`pbrlab.scenarios.SCENARIOS`) or one built in Python.
     speed : float, optional
-        Simulated time per wall time (1: real time, the default unless ``lockstep``).
+        Simulated time per wall time (dimensionless, > 0; 1: real time); None (the default): 1 unless
+        ``lockstep``. Not with ``lockstep``.
     lockstep : bool
         Advance one interval per command (or deadline) instead of on a clock.
     deadline : float
-        Lockstep: wall seconds to wait for the command of a tick.
+        Lockstep: how long to wait for the command of a tick [s of wall time], > 0.
     seed : int
-        Seed of the noise stream.
+        Seed of the noise stream, an integer in [0, 2**63 - 1] (dimensionless).
     noise : float
         Measurement noise, a fraction of X in [0, 1).
     Ts : float
@@ -95,9 +96,10 @@ class ServerConfig:
     faults : path or sequence of Fault
         A FAULTS.toml file or the faults themselves (:mod:`pbrlab.live.faults`).
     watchdog : float, optional
-        h of simulated time without a write of TargetValue before the pump goes to ``safe_D``; None: off.
+        Simulated time without an accepted write of TargetValue before the pump goes to ``safe_D``
+        [h], > 0; None: no watchdog.
     safe_D : float
-        Safe dilution rate [h^-1] (also the pump's D until the first command).
+        Safe dilution rate [h^-1], within ``bounds`` (also the pump's D until the first command).
     security : SecurityConfig, optional
         Basic256Sha256 SignAndEncrypt, trusted client certificates, users; None: no security.
     bounds : Bounds
@@ -175,7 +177,18 @@ class ServerConfig:
 
 
 def exposure_warning(config: ServerConfig) -> str | None:
-    """The warning for a non-loopback endpoint without security; None otherwise."""
+    """The warning to log for a server that anyone on the network may write to.
+
+    Parameters
+    ----------
+    config : ServerConfig
+        The server's settings.
+
+    Returns
+    -------
+    str or None
+        One line for a non-loopback endpoint without security; None otherwise.
+    """
     if config.loopback or config.security is not None:
         return None
     return f"serving {config.endpoint} on a non-loopback address without security: anyone on the network may write"
@@ -183,7 +196,22 @@ def exposure_warning(config: ServerConfig) -> str | None:
 
 @dataclass(frozen=True)
 class AlarmRecord:
-    """One event the reactor emitted: code, sample k, simulated time t [h], message, severity (1..1000)."""
+    """One event the reactor emitted (also sent to clients as a ``ReactorAlarmType`` event).
+
+    Parameters
+    ----------
+    code : str
+        What happened: ``watchdog``, ``watchdog-clear``, ``refused-write``, ``late-command``, ``deadline``,
+        ``fault-start``, ``fault-end``, ``mode``, ``reference`` or ``horizon``.
+    k : int
+        Sample index when it was emitted (a count).
+    t : float
+        Simulated time when it was emitted [h].
+    message : str
+        One line for a person.
+    severity : int
+        OPC UA event severity [-], 1 (lowest) to 1000.
+    """
 
     code: str
     k: int
@@ -198,8 +226,9 @@ class VirtualReactor:
     Parameters
     ----------
     config : ServerConfig, optional
+        The reactor's settings; None: ``ServerConfig()`` (loopback, scenario ``light-step``, real time).
     plant : TakacheModel or SimplifiedModel, optional
-        Default Table 1.
+        The plant's model; None: the Takache model with the Table 1 parameters.
     """
 
     def __init__(self, config: ServerConfig | None = None, *, plant: GrowthModel | None = None) -> None:
@@ -255,7 +284,18 @@ class VirtualReactor:
         return self._last_write
 
     def stamp(self, k: int) -> datetime:
-        """SourceTimestamp of sample k: epoch + k Ts."""
+        """The SourceTimestamp of sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Sample index (a count).
+
+        Returns
+        -------
+        datetime
+            ``epoch`` + k Ts of simulated time, in UTC (to the microsecond).
+        """
         return self.epoch + timedelta(microseconds=round(k * self.config.Ts * 3.6e9))
 
     async def __aenter__(self) -> VirtualReactor:
@@ -309,7 +349,15 @@ class VirtualReactor:
             self._server = None
 
     async def restart(self, wall: float) -> None:
-        """Stop listening for ``wall`` seconds, then listen again on the same port (address space and plant kept)."""
+        """Stop listening, wait, then listen again on the same port (address space and plant kept).
+
+        Emits a ``fault-end`` alarm once listening again.
+
+        Parameters
+        ----------
+        wall : float
+            How long not to listen [s of wall time], > 0.
+        """
         bs = self._server.bserver
         await bs.stop()
         log.warning("server restart: not listening for %g s", wall)
@@ -502,7 +550,15 @@ class VirtualReactor:
 
 
 async def serve(config: ServerConfig) -> None:
-    """Run the virtual reactor until cancelled (Ctrl-C); the backend of ``pbrlab serve-plant``."""
+    """Run the virtual reactor until cancelled (Ctrl-C); the backend of ``pbrlab serve-plant``.
+
+    Prints one line with the endpoint once the server listens.
+
+    Parameters
+    ----------
+    config : ServerConfig
+        The reactor's settings.
+    """
     async with VirtualReactor(config) as reactor:
         print(f"pbrlab virtual reactor at {reactor.endpoint}", flush=True)
         await asyncio.Event().wait()
