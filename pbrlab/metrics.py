@@ -186,7 +186,7 @@ class Plan:
 
 
 def make_plan(t: NDArray, y_ref: NDArray, phases: Sequence[tuple[float, float]]) -> Plan:
-    """The :class:`Plan` of phases [(start, end)] [h] on samples t [h] with reference y_ref [kg m^-3].
+    """The :class:`Plan` of phases ``[(start, end)]`` [h] on samples t [h] with reference y_ref [kg m^-3].
 
     Phases must be ordered and must not overlap (they may leave gaps); the reference is taken as
     continuous inside a phase, so a phase whose end is a step keeps the value before it.
@@ -366,7 +366,7 @@ def _phase(row: NDArray, start: float, end: float, y_ref: float) -> PhaseMetrics
 
 
 def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = WASHOUT_X) -> PhaseMetrics:
-    """Figures of the phase [start, end] [h] of one run (reference continuous inside it).
+    """Figures of the phase ``[start, end]`` [h] of one run (reference continuous inside it).
 
     The phase owns the sample intervals [t_k, t_k+1) that start in [start, end): its
     integrals run from ``start`` to ``end`` with the phase's own reference (so the phases
