@@ -8,9 +8,12 @@ photobioreactor". Units: h, kg m^-3, µmol m^-2 s^-1, h^-1 throughout.
 from .control import Bounds, LinearizingController, ModelFreeController, PIController, Sample
 from .metrics import run_metrics
 from .models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
+from .registration import register_envs as _register_envs
 from .scenarios import get_scenario
 from .setpoint import Setpoint, optimal_setpoint
 from .simulate import Trajectory, simulate, simulate_many
+
+_register_envs()  # gymnasium.make("pbrlab/PBR-v0") after `import pbrlab` (gymnasium 1.x has no plugin entry points)
 
 __version__ = "0.1.0"
 

@@ -123,6 +123,25 @@ class PIController:
         self._st[INTEGRAL] = self.bounds.clip(self.D_init, self.bounds.D_min)
         self._st[LAST] = self._st[INTEGRAL]
 
+    def track(self, sample: Sample, D: float) -> None:
+        """Follow D [h^-1] applied by someone else (manual mode): bumpless transfer back to automatic.
+
+        The integral is set to D - Kc e (within the bounds: the anti-windup keeps it there) and the
+        last D to D, so that the next step moves D only by the new error's terms.
+
+        Parameters
+        ----------
+        sample : Sample
+            The sample the controller was just stepped on (y, y_ref [kg m^-3]).
+        D : float
+            The dilution rate the operator applies [h^-1].
+        """
+        y, y_ref, b = float(sample.y), float(sample.y_ref), self.bounds
+        if not (math.isfinite(y) and math.isfinite(y_ref) and math.isfinite(D)) or y_ref <= 0.0:
+            return
+        self._st[INTEGRAL] = clip(float(D) - self.gain(y_ref) * (y - y_ref), b.D_min, b.D_min, b.D_max)
+        self._st[LAST] = clip(float(D), b.D_min, b.D_min, b.D_max)
+
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one measurement sample.
 

@@ -32,7 +32,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from ..control import Bounds, Controller, PIController, Sample
+from ..control import Bounds, Controller, Sample
 from ..metrics import WASHOUT_X
 from ..models import X_MAX
 from .gate import Gate, Hold, Notice, Verdict
@@ -350,12 +350,13 @@ def track(controller: Controller, sample: Sample, D: float) -> None:
     """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
 
     A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
-    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI's
-    integral is set back so that its output would be D (I = D - Kc e, clipped to its bounds), so that at the
-    switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new -- as long as D - Kc e lies within the
-    bounds: the PI keeps its integral there (its anti-windup), so after a manual stretch that drove the error far,
-    the switch is not bumpless (``SafetyConfig.max_rate`` bounds the step). The model-based law has no state:
-    at the switch it gives the law's D for the sample (bound the step with ``SafetyConfig.max_rate``).
+    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
+    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
+    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
+    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
+    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
+    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
+    with ``SafetyConfig.max_rate``).
 
     Parameters
     ----------
@@ -369,13 +370,6 @@ def track(controller: Controller, sample: Sample, D: float) -> None:
     own = getattr(controller, "track", None)
     if callable(own):
         own(sample, D)
-    elif type(controller) is PIController and math.isfinite(sample.y) and sample.y_ref > 0:
-        # PIController has no public setter of its integral: reset() to an initial integral of D - Kc e
-        # (public attributes only), then give D_init back.
-        keep = controller.D_init
-        controller.D_init = D - controller.gain(sample.y_ref) * (sample.y - sample.y_ref)
-        controller.reset()
-        controller.D_init = keep
 
 
 def _value(r: Reading | None) -> float:

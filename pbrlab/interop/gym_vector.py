@@ -1,0 +1,178 @@
+"""N photobioreactors as one Gymnasium vector environment, stepped together in compiled code.
+
+:class:`PBRVectorEnv` follows :class:`gymnasium.vector.VectorEnv`: ``reset`` and ``step`` take and
+return batches (observations (N, 4), actions (N, 1) or (N,), rewards, terminations and
+truncations (N,)), and a sub-environment whose episode ended is reset on the *next* step
+(``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP``, Gymnasium's default: that step
+ignores its action and returns its first observation with reward 0).
+
+Each sub-environment is a :class:`pbrlab.interop.gym.PBREnv` (same spaces, rewards, washout and
+horizon), on its own scenario, plant and time; one call of the compiled kernel of
+:mod:`pbrlab.interop.gym` advances all of them with :func:`pbrlab.models.flow.advance` (numba
+threads). Episodes are drawn with the vector env's own ``np_random``, vectorized: the scenario, noise
+level, plant parameters and X0 as :class:`~pbrlab.interop.gym.EnvRanges` says. The measurement
+noise is drawn each step for all N at once, ``np_random.standard_normal(N)`` (one stream for the
+batch, not a per-episode ``noise_seed``): the same seed gives the same batch of episodes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from ..control import Bounds
+from ..sampling import check_Ts
+from .gym import (
+    EnvRanges,
+    Reactors,
+    Tables,
+    action_space,
+    check_options,
+    check_reward,
+    draw_episodes,
+    make_tables,
+    observation_space,
+    packed_plant,
+)
+
+Array = NDArray[np.float64]
+VECTOR_OPTIONS = ("scenario", "noise", "plant", "X0")
+"""Keys ``reset(options=...)`` accepts (they fix that reset's episodes of every sub-environment)."""
+
+
+class PBRVectorEnv(VectorEnv):
+    """N reactors stepped at once; see the module docstring.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of reactors N, >= 1.
+    reward : {"tracking", "productivity"}
+        As :class:`~pbrlab.interop.gym.PBREnv`.
+    ranges : EnvRanges, optional
+        What each reset draws from (default ``EnvRanges()``).
+    Ts : float
+        Sampling period [h] (one step).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    washout_penalty : float
+        Reward lost per remaining step on washout, >= 0.
+    parallel : bool
+        Spread the reactors over numba's threads (default True).
+    render_mode : None
+        No rendering.
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, reward: str = "tracking", ranges: EnvRanges | None = None,
+                 Ts: float = 0.1, bounds: Bounds | None = None, washout_penalty: float = 1.0,
+                 parallel: bool = True, render_mode: str | None = None) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"PBRVectorEnv renders nothing: render_mode must be None, got {render_mode!r}")
+        self._productivity, self.washout_penalty = check_reward(reward, washout_penalty)
+        self.reward_kind = reward
+        self.ranges = ranges if ranges is not None else EnvRanges()
+        if not isinstance(self.ranges, EnvRanges):
+            raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
+        self.num_envs = int(num_envs)
+        self.Ts = check_Ts(Ts)
+        self.bounds = bounds if bounds is not None else Bounds()
+        self.parallel = bool(parallel)
+        self.render_mode = None
+        self.single_observation_space = observation_space(self.bounds)
+        self.single_action_space = action_space(self.bounds)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._names: list[Any] = list(self.ranges.scenarios)
+        self._tables: Tables = make_tables(self._names, self.Ts, self.bounds)
+        self._r = Reactors(self.num_envs)
+        self._all = np.arange(self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, bool)
+        self._started = False
+
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        """Labels of the scenario rows (``scenario_index`` points into them)."""
+        return self._tables.names
+
+    @property
+    def scenario_index(self) -> NDArray[np.int64]:
+        """Scenario row of each reactor's episode."""
+        return self._r.scen.copy()
+
+    @property
+    def packed_plants(self) -> Array:
+        """Packed plant of each reactor's episode (N, NPACK), as :func:`pbrlab.models.kernels.pack` lays it out."""
+        return self._r.P.copy()
+
+    @property
+    def true_X(self) -> Array:
+        """True biomass X of each reactor [kg m^-3] at its current sample."""
+        return self._r.x.copy()
+
+    @property
+    def t(self) -> Array:
+        """Time of each reactor's current sample since its episode began [h]."""
+        return self._r.k * self.Ts
+
+    def _row(self, scenario: Any) -> int:
+        if scenario not in self._names:
+            self._tables = make_tables(self._names + [scenario], self.Ts, self.bounds)
+            self._names.append(scenario)
+        return self._names.index(scenario)
+
+    def _start(self, idx: NDArray[np.int64], opts: dict[str, Any]) -> None:
+        m = idx.size
+        d = draw_episodes(self.np_random, m, self.ranges)
+        scen = np.full(m, self._row(opts["scenario"])) if "scenario" in opts else d["scenario"]
+        noise = np.full(m, opts["noise"]) if "noise" in opts else d["noise"]
+        if "plant" in opts:
+            P = np.tile(packed_plant(opts["plant"]), (m, 1))
+        else:
+            fields = d["plant"]
+            P = np.array([packed_plant({f: float(v[j]) for f, v in fields.items()}) for j in range(m)])
+            P = P.reshape(m, -1)
+        X0 = np.where(np.isfinite(d["X0"]), d["X0"], self._tables.X0[scen])
+        if "X0" in opts:
+            X0 = np.full(m, float(opts["X0"]))
+        eps0 = self.np_random.standard_normal(m)
+        self._r.start(idx, scen, X0, noise, P, eps0, self._tables)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Array, dict]:
+        """Start an episode in every reactor; (observations (N, 4), info {})."""
+        super().reset(seed=seed)
+        opts = check_options(options, VECTOR_OPTIONS)
+        self._start(self._all, opts)
+        self._autoreset[:] = False
+        self._started = True
+        return self._r.obs.copy(), {}
+
+    def step(self, actions: Any) -> tuple[Array, Array, NDArray[np.bool_], NDArray[np.bool_], dict]:
+        """One interval for every running reactor (next-step autoreset for those that ended)."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        D = np.asarray(actions, dtype=float)
+        if D.size != self.num_envs:
+            raise ValueError(f"actions must hold one D [h^-1] per reactor ({self.num_envs}), got shape {D.shape}")
+        D = np.ascontiguousarray(D.reshape(self.num_envs))
+        eps = self.np_random.standard_normal(self.num_envs)
+        if self._autoreset.any():
+            run = np.flatnonzero(~self._autoreset)
+            self._start(np.flatnonzero(self._autoreset), {})
+        else:
+            run = self._all
+        r = self._r
+        r.step(run, D, eps, self._tables, self.Ts, self.bounds, self._productivity, self.washout_penalty,
+               self.parallel)
+        self._autoreset = r.term | r.trunc
+        return r.obs.copy(), r.rew.copy(), r.term.copy(), r.trunc.copy(), {}
+
+
+__all__ = ["VECTOR_OPTIONS", "PBRVectorEnv"]
