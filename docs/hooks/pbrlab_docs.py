@@ -85,9 +85,25 @@ def _claims_table() -> str:
     return "\n".join(rows)
 
 
+def _margins_table() -> str:
+    """Gain and phase margins of the linearized sampled-data loops at the paper's setpoints (pbrlab.interop.lti)."""
+    from pbrlab.interop.lti import margins_table
+
+    rows = ["| setpoint | q0 [µmol m^-2 s^-1] | y_ref [kg m^-3] | loop | tuning | gain margin [-] (dB) | "
+            "phase margin [deg] | stable |", "|---|---|---|---|---|---|---|---|"]
+    for r in margins_table():
+        tuning = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in r["tuning"].items())
+        rows.append(f"| {r['setpoint']} | {r['q0']:g} | {r['y_ref']:g} | {r['loop']} | {tuning} | "
+                    f"{r['gain_margin']:.2f} ({r['gain_margin_dB']:.1f}) | {r['phase_margin_deg']:.1f} | "
+                    f"{'yes' if r['stable'] else 'no'} |")
+    return "\n".join(rows)
+
+
 def on_page_markdown(markdown: str, page, config, files) -> str:
     if "<!-- pbrlab:" not in markdown:
         return markdown
+    if "<!-- pbrlab:margins -->" in markdown:
+        markdown = markdown.replace("<!-- pbrlab:margins -->", _margins_table())
     s = _study["seconds"]
     timing = (f"This build computed the study in {s['total']:.1f} s and drew the figures in "
               f"{_study['draw'] - s['total']:.1f} s.")
