@@ -5,6 +5,7 @@ model-free control designs for improving microalgae growth in a closed
 photobioreactor". Units: h, kg m^-3, µmol m^-2 s^-1, h^-1 throughout.
 """
 
+from . import numba_cache  # noqa: F401, I001  (first: a writable compile cache before any compiled function)
 from .control import Bounds, LinearizingController, ModelFreeController, PIController, Sample
 from .metrics import run_metrics
 from .models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel

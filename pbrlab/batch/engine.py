@@ -173,7 +173,10 @@ def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int) ->
     """(N, NPACK) packed parameters and the columns; every distinct row is checked by the dataclass."""
     cols = {k: _column(runs, f"{prefix}.{k}", N, float) for k in fields}
     table = np.stack([cols[k] for k in fields], axis=1) if N else np.zeros((0, len(fields)))
-    rows, inverse = np.unique(table, axis=0, return_inverse=True)
+    if N and np.all(table == table[0]):  # one parameter set (the common case): no sort of the rows
+        rows, inverse = table[:1], np.zeros(N, np.int64)
+    else:
+        rows, inverse = np.unique(table, axis=0, return_inverse=True)
     packs = []
     for row in rows:
         try:

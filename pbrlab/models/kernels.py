@@ -1,9 +1,9 @@
 """The growth models as compiled scalar functions (numba): the one implementation of each formula.
 
 Every path of pbrlab evaluates the kinetics here: the array methods of
-:class:`~pbrlab.models.TakacheModel` and :class:`~pbrlab.models.SimplifiedModel` (through the
-ufuncs at the end of this module), the RK4 flow of :mod:`pbrlab.models.flow`, the
-model-based law and the batch engine.
+:class:`~pbrlab.models.TakacheModel` and :class:`~pbrlab.models.SimplifiedModel` (through
+:func:`evaluate`: the ufuncs at the end of this module, or parallel chunks for large inputs),
+the RK4 flow of :mod:`pbrlab.models.flow`, the model-based law and the batch engine.
 
 Packed parameters
 -----------------
@@ -157,7 +157,73 @@ def mu_checked(X, q0, P):
     return math.nan
 
 
-# -- array front ends (numpy broadcasting over X and q0, the parameters as the core dimension) --------------
+# -- array front ends --------------------------------------------------------------------------------------
+# Small inputs go through the ufuncs below (numpy broadcasting over X and q0, the parameters as the core
+# dimension); from PAR_MIN values on, :func:`evaluate` fills the flattened broadcast in parallel chunks.
+# Both call the same scalar functions above, so they give the same bits.
+MU, RATE, JO2, GBAR = range(4)
+"""What :func:`evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1], G_bar."""
+PAR_MIN = 8192
+"""Values from which :func:`evaluate` runs on all numba threads (fewer: the serial ufuncs)."""
+_PAR_CHUNK = 4096
+
+
+@nb.njit(**JIT)
+def _fill(what, X, q0, P, out, lo, hi):
+    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays; the light constants are reused while q0 repeats."""
+    q_last = math.nan
+    Ea = kappa = alpha = 0.0
+    for i in range(lo, hi):
+        x, q = X[i], q0[i]
+        if what == GBAR:
+            out[i] = mean_light(x, q, P)
+            continue
+        if q != q_last:
+            Ea, kappa, alpha = light_constants(q, P)
+            q_last = q
+        if what == JO2:
+            out[i] = mean_oxygen_rate(x, q, Ea, kappa, alpha, P)
+        elif what == RATE:
+            out[i] = mu_with(x, q, Ea, kappa, alpha, P) * x
+        else:
+            out[i] = mu_with(x, q, Ea, kappa, alpha, P)
+
+
+@nb.njit(parallel=True, **JIT)
+def _fill_parallel(what, X, q0, P, out):
+    n = X.size
+    for c in nb.prange((n + _PAR_CHUNK - 1) // _PAR_CHUNK):
+        _fill(what, X, q0, P, out, c * _PAR_CHUNK, min(n, (c + 1) * _PAR_CHUNK))
+
+
+def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``what`` (:data:`MU`, :data:`RATE`, :data:`JO2` or :data:`GBAR`) of the packed model P over broadcast(X, q0).
+
+    Parameters
+    ----------
+    what : int
+        Which quantity, a dimensionless code: :data:`MU`, :data:`RATE`, :data:`JO2` or :data:`GBAR`.
+    X, q0 : ndarray of float
+        Biomass [kg m^-3] and incident light [µmol m^-2 s^-1], inside the model domain (not checked).
+    P : ndarray
+        Packed model (:func:`pack`; each entry in the unit given there).
+
+    Returns
+    -------
+    ndarray
+        Shape ``broadcast(X, q0)``; as the ufuncs give it below :data:`PAR_MIN` values.
+    """
+    shape = np.broadcast_shapes(np.shape(X), np.shape(q0))
+    n = math.prod(shape)
+    if n < PAR_MIN:
+        return _UFUNCS[what](X, q0, P)
+    Xf = np.ascontiguousarray(np.broadcast_to(X, shape), dtype=np.float64).reshape(-1)
+    qf = np.ascontiguousarray(np.broadcast_to(q0, shape), dtype=np.float64).reshape(-1)
+    out = np.empty(n)
+    _fill_parallel(what, Xf, qf, np.ascontiguousarray(P, dtype=np.float64), out)
+    return out.reshape(shape)
+
+
 @nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
 def mu_ufunc(X, q0, P, out):
     """mu [h^-1] elementwise (ufunc)."""
@@ -193,3 +259,6 @@ def optics_ufunc(q0, P, Ea, Es):
 def light_constants_ufunc(q0, P, Ea, kappa, alpha):
     """(Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]) of the plant elementwise (ufunc)."""
     Ea[0], kappa[0], alpha[0] = light_constants(q0, P)
+
+
+_UFUNCS = {MU: mu_ufunc, RATE: rate_ufunc, JO2: mean_oxygen_rate_ufunc, GBAR: mean_light_ufunc}

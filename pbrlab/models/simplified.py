@@ -60,7 +60,7 @@ class SimplifiedModel:
             Incident light [µmol m^-2 s^-1], >= 0.
         """
         X, q0 = as_state(X, q0)
-        return kernels.mean_light_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.GBAR, X, q0, self._packed)
 
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """mu = r_X / X [h^-1].
@@ -73,7 +73,7 @@ class SimplifiedModel:
             Incident light [µmol m^-2 s^-1], >= 0.
         """
         X, q0 = as_state(X, q0)
-        return kernels.mu_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.MU, X, q0, self._packed)
 
     def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """Volumetric growth rate r_X of eq. (12) [kg m^-3 h^-1], broadcasting over X and q0.
@@ -86,4 +86,4 @@ class SimplifiedModel:
             Incident light [µmol m^-2 s^-1], >= 0.
         """
         X, q0 = as_state(X, q0)
-        return kernels.rate_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.RATE, X, q0, self._packed)

@@ -31,7 +31,8 @@ overflow or 0/0:
   uses E = exp(-delta L) and so survives any X (E may underflow to 0).
 
 The closed form is compiled once, in :func:`pbrlab.models.kernels.mean_oxygen_rate`; the
-array methods below are served by it (numba ufuncs broadcasting over X and q0).
+array methods below are served by it (:func:`pbrlab.models.kernels.evaluate`: numba ufuncs broadcasting
+over X and q0, parallel chunks of the flattened broadcast for large inputs).
 Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept as
 independent cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`): they integrate
 the local rate of eq. (4) over the two-flux profile of eq. (5) numerically.
@@ -138,7 +139,7 @@ class TakacheModel:
             Shape ``broadcast(X, q0)``.
         """
         X, q0 = as_state(X, q0)
-        return kernels.mean_oxygen_rate_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.JO2, X, q0, self._packed)
 
     def mean_oxygen_rate_quadrature(self, X: ArrayLike, q0: ArrayLike, method: str = "gauss",
                                     n: int = 64) -> Array:
@@ -198,7 +199,7 @@ class TakacheModel:
             Incident light [µmol m^-2 s^-1], >= 0.
         """
         X, q0 = as_state(X, q0)
-        return kernels.mu_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.MU, X, q0, self._packed)
 
     def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """Volumetric growth rate r_X of eq. (2) [kg m^-3 h^-1].
@@ -216,4 +217,4 @@ class TakacheModel:
             r_X, shape ``broadcast(X, q0)``. Negative where respiration wins.
         """
         X, q0 = as_state(X, q0)
-        return kernels.rate_ufunc(X, q0, self._packed)
+        return kernels.evaluate(kernels.RATE, X, q0, self._packed)
