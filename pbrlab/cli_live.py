@@ -57,8 +57,7 @@ def _cmd_certs(args: argparse.Namespace) -> int:
 
 def _log_to_stderr() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    for name in ("asyncua", "asyncua.server", "asyncua.client"):
-        logging.getLogger(name).setLevel(logging.WARNING)
+    logging.getLogger("asyncua").setLevel(logging.ERROR)  # its warnings would precede our one-line errors
 
 
 def _cmd_serve_plant(args: argparse.Namespace) -> int:

@@ -47,7 +47,6 @@ MODES = ("auto", "manual")
 RESPONSES = ("control", "hold", "safe", "manual")
 _SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
 _URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 _TABLES = ("meta", "ticks", "checkpoints", "alarms", "audit")
 
 _SCHEMA = f"""
@@ -241,10 +240,10 @@ def _open_checked(path: Path, *, readonly: bool) -> sqlite3.Connection:
         raise ValueError(f"no historian at {str(path)!r}: the file does not exist")
     if not path.is_file():
         raise SchemaError(f"{str(path)!r} is not a pbrlab historian: it is not a file")
-    with open(path, "rb") as fh:
-        head = fh.read(len(_SQLITE_MAGIC))
-    if head != _SQLITE_MAGIC:
-        raise SchemaError(f"{str(path)!r} is not a pbrlab historian: not an SQLite database")
+    # The file is opened by SQLite only: a plain open() and close() of it in this process would drop every
+    # POSIX lock the process holds on it (SQLite's included), and another connection closing then would
+    # checkpoint and delete the WAL under a runtime still writing into it. A file that is not a database
+    # fails SQLite's first read below (DatabaseError), which is reported the same way.
     conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode={'ro' if readonly else 'rw'}", uri=True,
                            isolation_level=None, check_same_thread=False)
     try:
@@ -260,7 +259,8 @@ def _open_checked(path: Path, *, readonly: bool) -> sqlite3.Connection:
             raise SchemaError(f"{str(path)!r} is a damaged pbrlab historian: table(s) {', '.join(missing)} missing")
     except sqlite3.DatabaseError as exc:
         conn.close()
-        raise SchemaError(f"{str(path)!r} is not a readable pbrlab historian: {exc}") from None
+        what = "not an SQLite database" if "not a database" in str(exc) else str(exc)
+        raise SchemaError(f"{str(path)!r} is not a pbrlab historian: {what}") from None
     except BaseException:
         conn.close()
         raise
@@ -498,8 +498,12 @@ class Historian(RunLog):
                              [(None, None, wall, "pbrlab", f"setting:{k}", old.get(k), v) for k, v in changed.items()])
 
     def record(self, tick: TickRecord, *, state: bytes | None, alarms: Sequence[Alarm] = (),
-               audit: Sequence[Audit] = ()) -> None:
+               audit: Sequence[Audit] = (), applied_before: float | None = None) -> None:
         """Store one tick in ONE durable transaction: its row, the checkpoint, its alarms and audit rows.
+
+        A tick's ``D_applied`` is what the runtime knows when it records it (the D written and accepted);
+        what the pump did over [t_k, t_k+1] is known only at tick k+1, which passes it as ``applied_before``
+        to correct row k in the same transaction.
 
         Parameters
         ----------
@@ -512,6 +516,9 @@ class Historian(RunLog):
             Alarms raised at this tick.
         audit : sequence of Audit
             Actions taken at this tick.
+        applied_before : float, optional
+            The D the pump reports it applied over the interval before this tick [h^-1]; stored as the
+            ``D_applied`` of tick k - 1 when that row is a recorded tick (not a missed one).
 
         Raises
         ------
@@ -525,7 +532,14 @@ class Historian(RunLog):
         if tick.mode not in MODES or tick.response not in RESPONSES:
             raise ValueError(f"tick k={tick.k}: mode {tick.mode!r} / response {tick.response!r}; allowed "
                              f"{', '.join(MODES)} / {', '.join(RESPONSES)}")
-        self._write(tick.k, [tick], state, alarms, audit)
+        before = None
+        if applied_before is not None:
+            try:
+                before = float(applied_before)
+            except (TypeError, ValueError):
+                raise ValueError(f"tick k={tick.k}: applied_before {applied_before!r} is not a number") from None
+            before = before if math.isfinite(before) else None
+        self._write(tick.k, [tick], state, alarms, audit, before)
 
     def record_missed(self, ks: Sequence[int], t: Sequence[float], reason: str, *, alarms: Sequence[Alarm] = (),
                       audit: Sequence[Audit] = ()) -> None:
@@ -569,7 +583,7 @@ class Historian(RunLog):
         self._write(None, [], None, alarms, audit)
 
     def _write(self, k: int | None, ticks: Sequence[TickRecord], state: bytes | None, alarms: Sequence[Alarm],
-               audit: Sequence[Audit]) -> None:
+               audit: Sequence[Audit], applied_before: float | None = None) -> None:
         conn = self._conn
         try:
             rows = [_tick_row(tk) for tk in ticks]
@@ -584,6 +598,9 @@ class Historian(RunLog):
             with _transaction(conn):
                 conn.executemany(f"INSERT INTO ticks ({', '.join(_TICK_FIELDS)}) VALUES "
                                  f"({', '.join('?' * len(_TICK_FIELDS))})", rows)
+                if applied_before is not None and rows:
+                    conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
+                                 (applied_before, rows[0][0] - 1))
                 if state is not None:
                     conn.execute("INSERT INTO checkpoints (k, state) VALUES (?, ?)", (k, state))
                     conn.execute("DELETE FROM checkpoints WHERE k NOT IN (SELECT k FROM checkpoints ORDER BY k DESC "

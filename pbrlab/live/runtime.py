@@ -562,7 +562,7 @@ async def run(transport: Transport, controller: Controller, historian: Any, conf
         _int("ticks", ticks, 0)
     _num("until", until, lo=0.0, unit="h", none=True)
     if ticks is None and until is None:
-        log.info("no ticks or until given: running until the plant's clock stops")
+        log.debug("no ticks or until given: running until the plant's clock stops")
     await transport.connect()
     try:
         L = _Loop(transport, controller, historian, config, log, operator)
@@ -817,7 +817,7 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
                      q0=q0, y_ref=y_ref, y_ref_dot=y_ref_dot, verdict=v.verdict, D_asked=D_asked,
                      D_applied=D_applied, D_written=D_written, mode=L.mode, response=response, diag=diag)
     audit = [a if a.k is not None else replace(a, k=k, t=t) for a in L.pending_audit]  # start/resume: first tick
-    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit)
+    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=current_D)
     L.alarms += len(L.pending_alarms)
     L.pending_alarms, L.pending_audit = [], []
 
