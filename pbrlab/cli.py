@@ -242,6 +242,21 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .report.economic import economic_main
+
+    if args.seeds < 1 or args.workers < 1:
+        raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
+    out = _output_path("results/economic" if args.out is None else args.out)
+    try:
+        economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers,
+                      say=lambda m: print(f"pbrlab study economic: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"report: {out / 'economic.html'} (and economic.md)")
+    return 0
+
+
 def _sweep_out(text: str) -> Path:
     if not text.strip():
         raise UsageError("--out must name a directory, got an empty string")
@@ -299,6 +314,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="store and result folder (default results/tune-NAME)")
     p.add_argument("--resume", action="store_true", help="continue the tune already in --out (same spec)")
     p.set_defaults(func=_cmd_tune)
+
+    p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
+    st = p.add_subparsers(dest="study", metavar="economic", required=True, parser_class=_Parser)
+    q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
+    q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
+                   "(default examples/tune.toml)")
+    q.add_argument("--seeds", type=int, default=20, help="noise seeds per MPC model (default 20)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.set_defaults(func=_cmd_study)
     add_live_commands(sub)
     return parser
 

@@ -5,13 +5,16 @@ periodic 24 h regime) on the simulator's grid and RK4 scheme; :func:`solve` solv
 multiple shooting with IPOPT and exact derivatives, :func:`solve_adjoint` by an independent single
 shooting with an adjoint gradient and L-BFGS-B; :func:`compare` sets the optimum beside the
 bound int P*(q0(t)) dt, the greedy follower of X*(q0(t)) and constant setpoints. :class:`Playback`
-replays a policy through :func:`pbrlab.simulate`.
+replays a policy through :func:`pbrlab.simulate`. :class:`EconomicMPC` re-solves the net-production
+problem over a receding horizon from the state and growth bias estimated by :class:`BiasEKF`.
 """
 
 from .adjoint import solve as solve_adjoint
 from .compare import Comparison, compare, evaluate, hold
+from .estimator import BiasEKF
+from .mpc import EconomicMPC
 from .problem import OBJECTIVES, Optimum, Playback, Problem, make_problem
 from .shooting import solve
 
-__all__ = ["OBJECTIVES", "Comparison", "Optimum", "Playback", "Problem", "compare", "evaluate", "hold",
-           "make_problem", "solve", "solve_adjoint"]
+__all__ = ["OBJECTIVES", "BiasEKF", "Comparison", "EconomicMPC", "Optimum", "Playback", "Problem", "compare",
+           "evaluate", "hold", "make_problem", "solve", "solve_adjoint"]

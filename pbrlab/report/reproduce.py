@@ -196,6 +196,13 @@ def build_report(study: PaperStudy, figs: list[str], plot_seconds: float, beyond
             raise ValueError("the studies past the paper need their figures (pbrlab.report.beyond.draw_beyond)")
         beyond_section(doc, beyond, beyond_figs)
 
+    doc.heading("Past the paper: the dynamic optimum, an economic MPC, tuned designs")
+    doc.para("How far the greedy follower of X*(q0(t)) is from the true optimum of net production, whether an "
+             "economic MPC gets there under 1 % noise with the plant's model and with the simplified model, and "
+             "the controllers' tunings chosen by CMA-ES against the paper's, with their Pareto fronts: these take "
+             "some 15 minutes, so they are a study of their own, `pbrlab study economic --out results/economic` "
+             "(its page: `results/economic/economic.html`).")
+
     doc.heading("Timing")
     extra = "" if beyond is None else (f"; the two studies past the paper ({beyond.runs} + "
                                        f"{6 * beyond.followed.seeds} closed loops) {beyond.seconds:.1f} s")

@@ -1,0 +1,222 @@
+"""A state and growth-bias estimator for the economic MPC: an extended Kalman filter on ln X.
+
+The filter's state is z = (xi, b): xi = ln X [ln kg m^-3] and an additive bias b [h^-1] on the
+model's specific growth rate, so that the model it predicts with reads
+
+    d xi / dt = mu_model(X, q0(t)) + b - D,        d b / dt = w_b (a random walk).
+
+With D and b held over an interval the pair (D, b) enters only through D - b, so the prediction is
+the simulator's own step (:func:`pbrlab.models.flow.flow`, RK4 in ln X) run with D - b; its
+Jacobian in (xi, b) is a central difference of that step (step 1e-5: error ~1e-10). The
+measurement y = X (1 + s eps) is linear in ln y: ln y = xi + s eps to first order, so the update is
+that of a linear Kalman filter (Joseph form). A measurement that is not a finite positive number,
+or whose innovation lies beyond ``gate`` standard deviations, is not used; after ``max_rejects``
+gated measurements in a row the filter takes the next valid one as its new start (re-acquisition).
+A clock that stands still or runs backward skips the prediction; a gap longer than ``max_gap``
+re-acquires as well. Units: t [h], X and y [kg m^-3], D and b [h^-1].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from ..control.base import check_positive
+from ..models import X_MAX, GrowthModel
+from ..models.flow import flow
+from ..sampling import stage_light
+
+XI_MIN = math.log(1e-8)
+"""Lowest ln X the filter holds [ln kg m^-3]."""
+XI_MAX = math.log(X_MAX)
+"""Highest ln X the filter holds [ln kg m^-3]."""
+FD_STEP = 1e-5
+"""Step of the central differences of the prediction in xi [-] and b [h^-1]."""
+
+
+def packed_of(model: GrowthModel) -> np.ndarray:
+    """The packed parameters of a built-in model (ValueError for any other), dimensionless vector.
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel
+        The model.
+    """
+    P = getattr(model, "packed", None)
+    if P is None:
+        raise ValueError(f"model must be a TakacheModel or a SimplifiedModel, got {type(model).__name__}")
+    return np.asarray(P, dtype=float)
+
+
+class BiasEKF:
+    """Extended Kalman filter on (ln X, growth bias) over a model and a known light (module docstring).
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel
+        The model it predicts with (need not be the plant).
+    light : callable
+        q0(t) [µmol m^-2 s^-1] of t [h], vectorized (e.g. ``scenario.light``).
+    h_max : float
+        Largest RK4 substep of the prediction [h].
+    noise : float
+        Standard deviation of the measurement noise, a fraction of X (floored at 1e-4).
+    q_xi : float
+        Process noise intensity on ln X [h^-1] (variance per hour).
+    q_b : float
+        Process noise intensity on the bias [h^-3] (variance of b [h^-2] per hour).
+    sd_xi0, sd_b0 : float
+        Initial standard deviations of ln X [-] and of b [h^-1].
+    b_max : float
+        |b| is held at most this [h^-1].
+    X0 : float
+        Start [kg m^-3] when the first samples carry no valid measurement.
+    gate : float
+        Innovations beyond this many standard deviations are not used (dimensionless).
+    max_rejects : int
+        Gated measurements in a row after which the filter re-acquires (a count).
+    max_gap : float
+        A gap between samples longer than this [h] re-acquires.
+    """
+
+    def __init__(self, model: GrowthModel, light: Callable, *, h_max: float = 0.05, noise: float = 0.01,
+                 q_xi: float = 1e-6, q_b: float = 1e-4, sd_xi0: float = 0.1, sd_b0: float = 0.02,
+                 b_max: float = 0.2, X0: float = 0.2, gate: float = 6.0, max_rejects: int = 5,
+                 max_gap: float = 24.0) -> None:
+        if not callable(light):
+            raise ValueError(f"light must be a function q0(t) [µmol m^-2 s^-1], got {light!r}")
+        self.P_model = packed_of(model)
+        self.light = light
+        self.h_max = check_positive("h_max", h_max, "h")
+        self.R = max(float(noise), 1e-4) ** 2
+        if not (math.isfinite(self.R) and float(noise) >= 0):
+            raise ValueError(f"noise must be a finite fraction >= 0, got {noise!r}")
+        self.q_xi, self.q_b = check_positive("q_xi", q_xi, "h^-1"), check_positive("q_b", q_b, "h^-3")
+        self.P0 = np.diag([check_positive("sd_xi0", sd_xi0, "") ** 2, check_positive("sd_b0", sd_b0, "h^-1") ** 2])
+        self.b_max = check_positive("b_max", b_max, "h^-1")
+        self.X0 = check_positive("X0", X0, "kg m^-3")
+        self.gate = check_positive("gate", gate, "standard deviations")
+        if isinstance(max_rejects, bool) or int(max_rejects) != max_rejects or max_rejects < 1:
+            raise ValueError(f"max_rejects must be an integer >= 1, got {max_rejects!r}")
+        self.max_rejects = int(max_rejects)
+        self.max_gap = check_positive("max_gap", max_gap, "h")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: no estimate until the next :meth:`update`."""
+        self.z = np.array([math.log(self.X0), 0.0])
+        self.cov = self.P0.copy()
+        self.t: float | None = None
+        self.rejects = 0
+        self.started = False
+        self.used = 0
+        self.rejected = 0
+
+    @property
+    def X(self) -> float:
+        """Estimate of X [kg m^-3]."""
+        return math.exp(self.z[0])
+
+    @property
+    def bias(self) -> float:
+        """Estimate of the growth bias b [h^-1]."""
+        return float(self.z[1])
+
+    def _step(self, xi: float, b: float, D: float, q: np.ndarray, h: float) -> float:
+        return math.log(max(flow(math.exp(xi), D - b, q, h, self.P_model), 1e-300))
+
+    def predict(self, t0: float, dt: float, D: float) -> None:
+        """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X, bias b).
+
+        Parameters
+        ----------
+        t0 : float
+            Start of the interval [h].
+        dt : float
+            Its length [h], > 0.
+        D : float
+            Dilution rate held over it [h^-1].
+        """
+        n = max(1, math.ceil(dt / self.h_max - 1e-9))
+        q = stage_light(self.light, np.array([t0]), dt, n)[0]
+        h = dt / n
+        xi, b = float(self.z[0]), float(self.z[1])
+        f = self._step(xi, b, D, q, h)
+        e = FD_STEP
+        F = np.array([[(self._step(xi + e, b, D, q, h) - self._step(xi - e, b, D, q, h)) / (2 * e),
+                       (self._step(xi, b + e, D, q, h) - self._step(xi, b - e, D, q, h)) / (2 * e)],
+                      [0.0, 1.0]])
+        self.z = np.array([min(max(f, XI_MIN), XI_MAX), b])
+        self.cov = F @ self.cov @ F.T + np.diag([self.q_xi, self.q_b]) * dt
+
+    def _start(self, xi: float) -> None:
+        self.z = np.array([xi, 0.0])
+        self.cov = self.P0.copy()
+        self.rejects = 0
+        self.started = True
+
+    def correct(self, y: float) -> bool:
+        """Use the measurement y [kg m^-3]; False if it was not used (invalid or gated).
+
+        Parameters
+        ----------
+        y : float
+            Measured biomass [kg m^-3].
+        """
+        ly = math.log(y) if (isinstance(y, float) and math.isfinite(y) and y > 0.0) else math.nan
+        if not XI_MIN <= ly <= XI_MAX:
+            return False
+        if not self.started or self.rejects >= self.max_rejects:
+            self._start(ly)
+            self.used += 1
+            return True
+        nu = ly - self.z[0]
+        S = self.cov[0, 0] + self.R
+        if nu * nu > self.gate * self.gate * S:
+            self.rejects += 1
+            self.rejected += 1
+            return False
+        K = self.cov[:, 0] / S
+        IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
+        self.cov = IKH @ self.cov @ IKH.T + self.R * np.outer(K, K)
+        z = self.z + K * nu
+        self.z = np.array([min(max(z[0], XI_MIN), XI_MAX), min(max(z[1], -self.b_max), self.b_max)])
+        self.rejects = 0
+        self.used += 1
+        return True
+
+    def update(self, t: float, y: float, D_prev: float) -> tuple[float, float]:
+        """Predict to t [h] under the D held since the last update [h^-1], then use y [kg m^-3].
+
+        Parameters
+        ----------
+        t : float
+            Time of the sample [h]; a non-finite t changes nothing.
+        y : float
+            Measured biomass [kg m^-3] (nan, inf or <= 0: not used).
+        D_prev : float
+            Dilution rate held since the previous update [h^-1].
+
+        Returns
+        -------
+        tuple of float
+            Estimates of X [kg m^-3] and of the bias b [h^-1].
+        """
+        t = float(t)
+        if not math.isfinite(t):
+            return self.X, self.bias
+        if self.t is not None and self.started:
+            dt = t - self.t
+            if dt > self.max_gap:
+                self.started = False  # too long without a sample: start again from the next valid one
+                self.cov = self.P0.copy()
+            elif dt > 0.0 and math.isfinite(D_prev):
+                self.predict(self.t, dt, D_prev)
+        self.t = t
+        self.correct(float(y))
+        return self.X, self.bias
+
+
+__all__ = ["BiasEKF", "packed_of"]

@@ -1,0 +1,286 @@
+"""An economic MPC of net production: the dynamic optimum re-solved over a receding horizon.
+
+At a sample t (every ``every`` samples) :class:`EconomicMPC` maximises, over the next N = horizon / Ts
+intervals, the net production int D X dt + X(t + horizon) - X(t) of the problem ``"net"`` of
+:mod:`pbrlab.optimal.problem`, on the same RK4-in-ln-X intervals and RK4 quadrature of int X dt
+(:func:`pbrlab.optimal.shooting.interval_function`), by direct multiple shooting with IPOPT and exact
+derivatives, from its estimate of the state; it applies the first move and keeps the plan's later
+moves for the samples between two solves. The estimate (X, growth bias b) comes from
+:class:`pbrlab.optimal.estimator.BiasEKF` on noisy y; the model predicts with mu_model + b.
+
+The NLP is built once (in the constructor) with parameters: ln X(t), b, the light at the RK4 stages
+of the horizon (from the forecast q0(t)), and per-interval weights that let a known end of the run
+shorten the horizon (``end``: intervals past it are fixed at D_min and weigh nothing, and X is
+valued at the end). Each solve is warm-started from the previous plan shifted by the samples
+elapsed (primal and dual values, IPOPT's warm-start point); the first from the forward simulation
+of a constant D.
+
+Nothing is raised into the loop: a solver that fails, stops at ``max_iter``, runs past its time
+limit (IPOPT's ``max_cpu_time`` and ``max_wall_time``, by default one sampling period) or raises,
+makes the controller hold a safe D: the last good plan's move for this sample, else ``safe_D``
+(default D_min). Solves, failures, time-outs, IPOPT's statuses and solve times are counted in the
+controller's attributes; per sample, ``X_est``, ``bias_est``, ``solve_time`` and ``solve_failed`` are
+recorded by :func:`pbrlab.simulate` as the trajectory's extras (:attr:`EconomicMPC.diagnostics`).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from ..control import Bounds, Sample
+from ..control.base import check_positive
+from ..models import X_MAX, GrowthModel, TakacheModel
+from ..models.flow import flow
+from ..sampling import H_MAX, H_MAX_STEP, check_Ts, stage_light
+from .estimator import BiasEKF, packed_of
+from .shooting import SOLVED, XI_MIN, interval_function
+
+TIMEOUTS = ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
+"""IPOPT statuses counted as time-outs."""
+
+
+def _count(name: str, value: object, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+class EconomicMPC:
+    """Economic MPC of net production with an EKF of ln X and growth bias (module docstring).
+
+    Parameters
+    ----------
+    light : callable or Scenario
+        The light forecast q0(t) [µmol m^-2 s^-1] of t [h], vectorized, or a scenario (its ``light``).
+    model : TakacheModel or SimplifiedModel, optional
+        The model it predicts with (default Table 1, the plant).
+    Ts : float
+        Sampling period [h].
+    horizon : float
+        Prediction horizon [h], a whole number of Ts (12 to 24 h for the day/night light).
+    every : int
+        Re-solve every this many samples (a count); between solves it plays the plan.
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    n_sub : int, optional
+        RK4 substeps per interval of the prediction (a count); default as the simulator's
+        (:func:`pbrlab.sampling.sampling_grid`).
+    end : float, optional
+        Known end of the run [h]: the horizon shrinks to it (default: always receding).
+    noise : float
+        Measurement noise the estimator assumes (fraction of X).
+    safe_D : float, optional
+        D held [h^-1] on a failed solve when no plan is left (default D_min).
+    max_iter : int
+        Most IPOPT iterations per solve (a count).
+    tol : float
+        IPOPT's tolerance (dimensionless).
+    time_limit : float, optional
+        IPOPT's ``max_cpu_time`` and ``max_wall_time`` [s] (default Ts in seconds).
+    estimator : dict, optional
+        Keyword arguments of :class:`~pbrlab.optimal.estimator.BiasEKF` (its ``noise`` and
+        ``h_max`` come from here).
+    """
+
+    diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed")
+    """Attributes :func:`pbrlab.simulate` records at every sample."""
+
+    def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float = 0.1,
+                 horizon: float = 24.0, every: int = 1, bounds: Bounds | None = None, n_sub: int | None = None,
+                 end: float | None = None, noise: float = 0.01, safe_D: float | None = None, max_iter: int = 200,
+                 tol: float = 1e-8, time_limit: float | None = None, estimator: dict | None = None) -> None:
+        forecast = getattr(light, "light", light)
+        if not callable(forecast):
+            raise ValueError(f"light must be a function q0(t) [µmol m^-2 s^-1] or a scenario, got {light!r}")
+        self.light = forecast
+        self.model = model if model is not None else TakacheModel()
+        self.Ts = check_Ts(Ts)
+        self.horizon = check_positive("horizon", horizon, "h")
+        N = round(self.horizon / self.Ts)
+        if N < 1 or abs(N * self.Ts - self.horizon) > 1e-9 * self.horizon:
+            raise ValueError(f"horizon must be a whole number of Ts = {self.Ts:g} h, got {horizon!r}")
+        self.N = N
+        self.every = _count("every", every, 1)
+        self.bounds = bounds if bounds is not None else Bounds()
+        if n_sub is None:
+            h_max = H_MAX_STEP if getattr(forecast, "piecewise_constant", False) else H_MAX
+            n_sub = max(1, math.ceil(self.Ts / h_max - 1e-9))
+        self.n_sub = _count("n_sub", n_sub, 1)
+        self.end = None if end is None else check_positive("end", end, "h")
+        self.safe_D = self.bounds.D_min if safe_D is None else float(safe_D)
+        if not self.bounds.D_min <= self.safe_D <= self.bounds.D_max:
+            raise ValueError(f"safe_D must lie within [{self.bounds.D_min:g}, {self.bounds.D_max:g}] h^-1, "
+                             f"got {safe_D!r}")
+        self.max_iter = _count("max_iter", max_iter, 1)
+        self.tol = check_positive("tol", tol, "")
+        self.time_limit = 3600.0 * self.Ts if time_limit is None else check_positive("time_limit", time_limit, "s")
+        self.noise = float(noise)
+        self.P_model = packed_of(self.model)
+        self.estimator = BiasEKF(self.model, self.light, h_max=self.Ts / self.n_sub, noise=noise,
+                                 **(estimator or {}))
+        self._build()
+        self.reset()
+
+    # -- the NLP, built once ------------------------------------------------------------------------------
+    def _build(self) -> None:
+        N, ns = self.N, self.n_sub
+        self._nq = 2 * ns + 1
+        Phi = interval_function(self.P_model, ns, self.Ts / ns).map(N)
+        xi0, b = ca.MX.sym("xi0"), ca.MX.sym("b")
+        Q = ca.MX.sym("q", self._nq, N)
+        w, e = ca.MX.sym("w", N), ca.MX.sym("e", N)
+        xi, D = ca.MX.sym("xi", N), ca.MX.sym("D", N)
+        ends, area = Phi(ca.vertcat(xi0, xi[: N - 1]).T, (D - b).T, Q)
+        J = ca.dot(w * D, area.T) + ca.dot(e, ca.exp(xi))
+        nlp = {"x": ca.vertcat(xi, D), "f": -J, "g": xi - ends.T, "p": ca.vertcat(xi0, b, ca.vec(Q), w, e)}
+        base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.tol,
+                "ipopt.acceptable_tol": 100.0 * self.tol, "ipopt.max_iter": self.max_iter,
+                "ipopt.max_cpu_time": self.time_limit, "ipopt.max_wall_time": self.time_limit,
+                "ipopt.hessian_approximation": "exact", "error_on_fail": False}
+        warm = base | {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
+        self._cold = ca.nlpsol("mpc_cold", "ipopt", nlp, base)
+        self._warm = ca.nlpsol("mpc_warm", "ipopt", nlp, warm)
+
+    def __deepcopy__(self, memo: dict) -> EconomicMPC:
+        """A copy with its own state that shares the (stateless) solvers."""
+        new = copy.copy(self)
+        memo[id(self)] = new
+        for key, value in vars(self).items():
+            if key not in ("_cold", "_warm", "model", "light"):
+                setattr(new, key, copy.deepcopy(value, memo))
+        return new
+
+    # -- state ------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the estimate, the plan and the counters (as at t = 0)."""
+        self.estimator.reset()
+        self._plan: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last_D: float = self.safe_D
+        self._since = 0
+        self.solves = 0
+        self.failures = 0
+        self.timeouts = 0
+        self.statuses: Counter = Counter()
+        self.solve_times: list[float] = []
+        self.X_est = math.nan
+        self.bias_est = math.nan
+        self.solve_time = math.nan
+        self.solve_failed = 0.0
+
+    @property
+    def last_status(self) -> str | None:
+        """IPOPT's status of the latest solve (None before the first)."""
+        return getattr(self, "_last_status", None)
+
+    def _planned(self, t: float) -> float | None:
+        """The last good plan's move for the interval starting at t [h]; None if the plan does not cover it."""
+        if self._plan is None:
+            return None
+        j = round((t - self._plan[0]) / self.Ts)
+        if 0 <= j < self.N and abs(t - self._plan[0] - j * self.Ts) <= 1e-6 * self.Ts:
+            return float(self._plan[1][j])
+        return None
+
+    def _weights(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Harvest and terminal weights and the D bounds of each interval of the horizon from t [h]."""
+        N = self.N
+        m = N if self.end is None else min(N, round((self.end - t) / self.Ts))
+        m = N if m < 1 else m
+        w = np.zeros(N)
+        w[:m] = 1.0
+        e = np.zeros(N)
+        e[m - 1] = 1.0
+        lo = np.full(N, self.bounds.D_min)
+        hi = np.where(w > 0, self.bounds.D_max, self.bounds.D_min)
+        return w, e, lo, hi
+
+    def _guess(self, t: float, xi0: float, b: float, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+        """Primal start and duals (or None): the previous plan shifted, else a forward simulation."""
+        if self._plan is not None:
+            t0, D, xi, lx, lg = self._plan
+            s = round((t - t0) / self.Ts)
+            if 0 < s < self.N and abs(t - t0 - s * self.Ts) <= 1e-6 * self.Ts:
+                def shift(a: np.ndarray) -> np.ndarray:
+                    return np.concatenate([a[s:], np.repeat(a[-1:], s)])
+                D0 = np.clip(shift(D), lo, hi)
+                lxD = shift(lx[self.N:])
+                return np.concatenate([shift(xi), D0]), (np.concatenate([shift(lx[: self.N]), lxD]), shift(lg))
+        D0 = np.clip(np.full(self.N, self.bounds.D_min + 0.2 * (self.bounds.D_max - self.bounds.D_min)), lo, hi)
+        xs, x = np.empty(self.N), math.exp(xi0)
+        for k in range(self.N):
+            x = min(max(flow(x, float(D0[k]) - b, q[k], self.Ts / self.n_sub, self.P_model), 1e-8), X_MAX)
+            xs[k] = math.log(x)
+        return np.concatenate([xs, D0]), None
+
+    def _solve(self, t: float, xi0: float, b: float) -> float | None:
+        """Solve the horizon from t [h]; the first move [h^-1], or None on a failure (counted)."""
+        q = stage_light(self.light, t + self.Ts * np.arange(self.N), self.Ts, self.n_sub)
+        w, e, lo, hi = self._weights(t)
+        x0, duals = self._guess(t, xi0, b, q, lo, hi)
+        p = np.concatenate([[xi0, b], q.ravel(), w, e])
+        lbx = np.concatenate([np.full(self.N, XI_MIN), lo])
+        ubx = np.concatenate([np.full(self.N, math.log(X_MAX)), hi])
+        start = time.perf_counter()
+        status = "exception"
+        try:
+            solver = self._cold if duals is None else self._warm
+            kw = {} if duals is None else {"lam_x0": duals[0], "lam_g0": duals[1]}
+            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, **kw)
+            status = str(solver.stats().get("return_status", "unknown"))
+        except Exception as exc:  # the loop never sees a solver's exception
+            status = f"exception: {type(exc).__name__}"
+        self.solve_time = time.perf_counter() - start
+        self.solve_times.append(self.solve_time)
+        self.solves += 1
+        self.statuses[status] += 1
+        self._last_status = status
+        if status in SOLVED:
+            wv = np.array(sol["x"]).ravel()
+            D = np.clip(wv[self.N:], self.bounds.D_min, self.bounds.D_max)
+            if np.all(np.isfinite(wv)):
+                self._plan = (t, D, wv[: self.N], np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel())
+                return float(D[0])
+        self.failures += 1
+        self.timeouts += status in TIMEOUTS
+        self.solve_failed = 1.0
+        return None
+
+    def step(self, sample: Sample) -> float:
+        """Estimate, re-solve if due, and return the D [h^-1] for [t, t + Ts) (never raises).
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement: t [h], y [kg m^-3]; ``u_prev`` [h^-1] if the pump reports it.
+        """
+        self.solve_time, self.solve_failed = math.nan, 0.0
+        u = sample.u_prev
+        applied = float(u) if u is not None and math.isfinite(float(u)) else self._last_D
+        applied = min(max(applied, self.bounds.D_min), self.bounds.D_max)
+        t = float(sample.t)
+        if not math.isfinite(t):
+            D = self._last_D
+        else:
+            self.X_est, self.bias_est = self.estimator.update(t, float(sample.y), applied)
+            planned = self._planned(t)
+            due = self._plan is None or self._since % self.every == 0 or planned is None
+            D = None
+            if due and self.estimator.started:
+                D = self._solve(t, math.log(self.X_est), self.bias_est)
+                self._since = 0
+            if D is None:
+                D = planned if planned is not None else self.safe_D
+            self._since += 1
+        self._last_D = self.bounds.clip(D, self.safe_D)
+        return self._last_D
+
+
+__all__ = ["TIMEOUTS", "EconomicMPC"]

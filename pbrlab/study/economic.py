@@ -1,0 +1,277 @@
+"""The economic study past the paper (computed here, drawn in :mod:`pbrlab.report.economic`).
+
+* The dynamic optimum of net production on ``daylight`` (50 h, Ts = 0.1 h) beside the bound
+  int P*(q0(t)) dt, the greedy follower of X*(q0(t)) and constant setpoints
+  (:func:`pbrlab.optimal.compare`, cross-checked from one first guess).
+* The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, 24 h receding horizon, re-solved every
+  5 samples) in closed loop on ``daylight`` under 1 % noise, 20 seeds, with each model: the plant
+  (Table 1) and the simplified model of Table 2 at mu0 = 0.07, 0.14 and 0.21 h^-1. Net production is
+  the RK4 quadrature of the plant's X under the D applied (as the optimum's), as a share of the optimum.
+* The tuned designs against the paper's tunings: read from a finished tune (``pbrlab tune``), or
+  run here from a spec.
+
+:func:`run_economic` computes all three into a folder it is given (the tune's store goes there).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import WASHOUT_X
+from ..models import SimplifiedModel, TakacheModel
+from ..optimal import Comparison, compare, evaluate, make_problem
+from ..optimal.mpc import EconomicMPC
+from ..reference import attainable_reference
+from ..scenarios import get_scenario
+from ..setpoint import optimal_setpoint
+from ..simulate import simulate
+from ..tune import run_tune
+
+SCENARIO = "daylight"
+MODELS: dict[str, tuple[str, float | None]] = {"plant": ("plant", None), "simplified mu0=0.07": ("simplified", 0.07),
+                                                "simplified mu0=0.14": ("simplified", 0.14),
+                                                "simplified mu0=0.21": ("simplified", 0.21)}
+"""The MPC's models by label: the plant (Table 1) or the simplified model (Table 2) at mu0 [h^-1]."""
+DEFAULT_TUNE_SPEC = Path(__file__).resolve().parents[2] / "examples" / "tune.toml"
+"""The tune spec run when no tune is given (present in a source checkout)."""
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Settings of the closed-loop MPC runs.
+
+    Attributes
+    ----------
+    seeds : int
+        Noise seeds per model (a count), 0..seeds-1.
+    noise : float
+        Measurement noise (fraction of X).
+    Ts : float
+        Sampling period [h].
+    horizon : float
+        MPC horizon [h].
+    every : int
+        Re-solve every this many samples (a count).
+    n_sub : int
+        RK4 substeps per interval of the MPC's prediction (a count).
+    duration : float, optional
+        Horizon of the run [h] (default the scenario's 50 h).
+    """
+
+    seeds: int = 20
+    noise: float = 0.01
+    Ts: float = 0.1
+    horizon: float = 24.0
+    every: int = 5
+    n_sub: int = 1
+    duration: float | None = None
+
+
+def _scenario(s: MPCSettings):
+    sc = get_scenario(SCENARIO)
+    if s.duration is not None:
+        sc = dataclasses.replace(sc, duration=float(s.duration))
+    return sc
+
+
+def _model(label: str):
+    kind, mu0 = MODELS[label]
+    return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=mu0)
+
+
+def mpc_run(label: str, seed: int, s: MPCSettings) -> dict:
+    """One closed loop of the MPC with model ``label`` and noise seed ``seed``; its figures (a dict).
+
+    Parameters
+    ----------
+    label : str
+        A key of :data:`MODELS`.
+    seed : int
+        Noise seed (dimensionless).
+    s : MPCSettings
+        The settings.
+    """
+    sc = _scenario(s)
+    c = EconomicMPC(sc, _model(label), Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
+    t0 = time.perf_counter()
+    tr = simulate(sc, c, noise=s.noise, Ts=s.Ts, seed=seed)
+    wall = time.perf_counter() - t0
+    X, H = evaluate(make_problem(sc, "net", Ts=s.Ts), tr.D[:-1])
+    return {"model": label, "seed": seed, "net": float(H + X[-1] - X[0]), "harvested": float(H),
+            "D_min": float(tr.D.min()), "D_max": float(tr.D.max()),
+            "in_bounds": bool(np.all((tr.D >= c.bounds.D_min) & (tr.D <= c.bounds.D_max))),
+            "X_min": float(tr.X.min()), "washout": bool(tr.X.min() < WASHOUT_X), "solves": c.solves,
+            "failures": c.failures, "timeouts": c.timeouts, "solve_time_mean": float(np.mean(c.solve_times)),
+            "solve_time_max": float(np.max(c.solve_times)), "wall": wall,
+            "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(),
+                           "X_est": list(map(float, tr.extras["X_est"])),
+                           "bias_est": list(map(float, tr.extras["bias_est"]))} if seed == 0 else None}
+
+
+def _job(args: tuple[str, int, MPCSettings]) -> dict:
+    return mpc_run(*args)
+
+
+def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None) -> dict:
+    """Closed loops of every model of :data:`MODELS` over ``s.seeds`` seeds; per-model summary rows.
+
+    Parameters
+    ----------
+    s : MPCSettings
+        The settings.
+    optimum_net : float
+        Net production of the dynamic optimum on the same case [kg m^-3] (the reference of the share).
+    workers : int
+        Processes (a count); 1 runs in this process.
+    say : callable, optional
+        Progress, one line each.
+    """
+    jobs = [(label, seed, s) for label in MODELS for seed in range(s.seeds)]
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            runs = list(ex.map(_job, jobs))
+    else:
+        runs = []
+        for j in jobs:
+            runs.append(_job(j))
+            if say is not None and j[1] == s.seeds - 1:
+                say(f"economic MPC, model {j[0]}: {s.seeds} seeds done")
+    rows, trajectories = [], {}
+    for label in MODELS:
+        mine = [r for r in runs if r["model"] == label]
+        share = np.array([r["net"] / optimum_net for r in mine])
+        rows.append({"model": label, "runs": len(mine), "share_mean": float(share.mean()),
+                     "share_sd": float(share.std()), "share_min": float(share.min()), "share_max": float(share.max()),
+                     "net_mean": float(np.mean([r["net"] for r in mine])),
+                     "in_bounds": all(r["in_bounds"] for r in mine), "washouts": sum(r["washout"] for r in mine),
+                     "X_min": min(r["X_min"] for r in mine), "solves": sum(r["solves"] for r in mine),
+                     "failures": sum(r["failures"] for r in mine), "timeouts": sum(r["timeouts"] for r in mine),
+                     "solve_time_mean": float(np.average([r["solve_time_mean"] for r in mine],
+                                                         weights=[r["solves"] for r in mine])),
+                     "solve_time_max": max(r["solve_time_max"] for r in mine)})
+        trajectories[label] = next((r["trajectory"] for r in mine if r["trajectory"] is not None), None)
+    return {"rows": rows, "runs": [{k: v for k, v in r.items() if k != "trajectory"} for r in runs],
+            "trajectories": trajectories}
+
+
+def read_tune(result: str | Path) -> dict:
+    """A finished tune's ``summary.json`` and ``pareto.csv`` (its ``result`` folder, or the store above it).
+
+    Parameters
+    ----------
+    result : str or Path
+        The tune's result folder (``OUT/result``) or its store ``OUT``.
+
+    Raises
+    ------
+    ValueError
+        One line if the folder holds no finished tune.
+    """
+    folder = Path(result)
+    if not (folder / "summary.json").is_file() and (folder / "result" / "summary.json").is_file():
+        folder = folder / "result"
+    if not ((folder / "summary.json").is_file() and (folder / "pareto.csv").is_file()):
+        raise ValueError(f"tune folder {str(result)!r} holds no summary.json and pareto.csv of a finished tune")
+    summary = json.loads((folder / "summary.json").read_text())
+    with open(folder / "pareto.csv", newline="") as fh:
+        pareto = list(csv.DictReader(fh))
+    fronts: dict[str, list[tuple[float, float]]] = {}
+    for row in pareto:
+        fronts.setdefault(row["design"], []).append((float(row["TV"]), float(row["J"])))
+    designs = [{"label": d["label"], "kind": d["kind"], "paper": d["paper"], "validation": d["validation"]}
+               for d in summary["designs"]]
+    return {"name": summary["name"], "objective": summary["objective"], "scenarios": summary["scenarios"],
+            "folder": str(folder), "designs": designs, "pareto": {k: sorted(v) for k, v in fronts.items()}}
+
+
+@dataclass(frozen=True)
+class EconomicStudy:
+    """The three parts of the economic study (module docstring).
+
+    Attributes
+    ----------
+    comparison : Comparison
+        The dynamic optimum beside the bound and the simpler policies.
+    greedy : dict
+        ``t`` [h], ``X`` [kg m^-3], ``D`` [h^-1] of the greedy follower and ``X_star`` = X*(q0(t)) [kg m^-3].
+    mpc : dict
+        :func:`mpc_study`'s rows, runs and seed-0 trajectories.
+    settings : MPCSettings
+        The settings of the closed-loop runs.
+    tune : dict or None
+        :func:`read_tune` of the tune (None when none was given or found).
+    seconds : dict
+        Wall-clock time of each part [s].
+    """
+
+    comparison: Comparison
+    greedy: dict
+    mpc: dict
+    settings: MPCSettings
+    tune: dict | None
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def optimum_net(self) -> float:
+        """Net production of the dynamic optimum [kg m^-3]."""
+        return float(self.comparison.net["optimum"])
+
+
+def run_economic(folder: str | Path, *, settings: MPCSettings | None = None, tune: str | Path | None = None,
+                 workers: int = 1, say: Callable[[str], None] | None = None) -> EconomicStudy:
+    """Compute the economic study; a tune spec (``.toml``) is run into ``folder/tune``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        An existing folder that receives the tune's store when a spec is run.
+    settings : MPCSettings, optional
+        The closed-loop runs (default 20 seeds, 1 % noise, 24 h horizon, every 5 samples).
+    tune : str or Path, optional
+        A finished tune's folder, or a tune spec to run; default ``examples/tune.toml`` if present.
+    workers : int
+        Processes for the MPC runs (a count).
+    say : callable, optional
+        Progress, one line each.
+    """
+    s = settings if settings is not None else MPCSettings()
+    seconds = {}
+    t0 = time.perf_counter()
+    if say:
+        say("dynamic optimum of daylight (IPOPT, one adjoint cross-check per problem) ...")
+    sc = _scenario(s)
+    comp = compare(SCENARIO, Ts=s.Ts, guesses=(0.1,), greedy_guess=False) if s.duration is None else None
+    if comp is None:
+        raise ValueError("the economic study compares on the whole daylight case; duration must be None")
+    ref = attainable_reference(sc, Ts=s.Ts)
+    greedy = {"t": ref.t, "X": ref.X, "D": ref.D, "X_star": optimal_setpoint(TakacheModel(), sc.light(ref.t)).X}
+    seconds["optimum"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if say:
+        say(f"economic MPC: {len(MODELS)} models x {s.seeds} seeds on daylight ...")
+    mpc = mpc_study(s, comp.net["optimum"], workers=workers, say=say)
+    seconds["mpc"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    spec = Path(tune) if tune is not None else (DEFAULT_TUNE_SPEC if DEFAULT_TUNE_SPEC.is_file() else None)
+    tuned = None
+    if spec is not None and spec.suffix == ".toml":
+        if say:
+            say(f"tune {spec.name} ...")
+        tuned = read_tune(run_tune(spec, Path(folder) / "tune", say=say).result)
+    elif spec is not None:
+        tuned = read_tune(spec)
+    seconds["tune"] = time.perf_counter() - t0
+    return EconomicStudy(comparison=comp, greedy=greedy, mpc=mpc, settings=s, tune=tuned, seconds=seconds)
+
+
+__all__ = ["DEFAULT_TUNE_SPEC", "MODELS", "EconomicStudy", "MPCSettings", "mpc_run", "mpc_study", "read_tune",
+           "run_economic"]
