@@ -176,7 +176,7 @@ def create_app(db: str | Path, *, allow_writes: bool = False, password_hash: str
             return _error(415, "send the request as application/json")
         try:
             body = json.loads(await request.body())
-        except ValueError:
+        except (ValueError, RecursionError):  # RecursionError: JSON nested deeper than Python's stack
             body = None
         if not isinstance(body, dict):
             return _error(400, "the request must be a JSON object {who, action, value, password}")

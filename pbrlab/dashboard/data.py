@@ -24,6 +24,8 @@ EVENTS_WINDOW = 500
 """Alarms, audit rows and requests sent to a page that connects afresh (the latest ones) [count]."""
 BATCH = 5000
 """Most rows of one table sent in one update [count]."""
+CURSOR_MAX = 2**63 - 1
+"""Largest part of a cursor (the largest SQLite integer)."""
 
 
 @dataclass(frozen=True)
@@ -46,12 +48,16 @@ class Cursor:
 
     @classmethod
     def parse(cls, text: str | None) -> Cursor:
-        """The cursor written by ``str(cursor)``; a fresh one for None, an empty or a malformed text."""
+        """The cursor written by ``str(cursor)``; a fresh one for None, an empty or a malformed text.
+
+        Each part must lie in [-1, 2**63) (:data:`CURSOR_MAX`: SQLite's integers are 64-bit signed);
+        one outside reads as malformed.
+        """
         try:
             parts = [int(p) for p in (text or "").split(":")]
         except ValueError:
             return cls()
-        if len(parts) != 5 or min(parts) < -1:
+        if len(parts) != 5 or min(parts) < -1 or max(parts) > CURSOR_MAX:
             return cls()
         return cls(*parts)
 

@@ -3,8 +3,9 @@
 :class:`PBREnv` is one reactor under one of pbrlab's scenarios, sampled every Ts [h]:
 
 * **action**: the dilution rate D [h^-1], a ``Box(D_min, D_max, (1,), float64)``, held over the
-  sample interval (zero-order hold); a value outside the bounds is clipped to them, a non-finite
-  one reads D_min (as :func:`pbrlab.simulate` treats a controller's output);
+  sample interval (zero-order hold): a real number or numeric array of shape (1,) or () (anything
+  else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them,
+  a non-finite one reads D_min (as :func:`pbrlab.simulate` treats a controller's output);
 * **observation**: ``[y, q0, y_ref, time of day]``, a ``Box`` of float64 (the closed loop's own
   precision, so that an episode equals a :func:`pbrlab.simulate` run to the last bit): the measured
   biomass y = X (1 + noise eps) [kg m^-3], the incident light q0 [µmol m^-2 s^-1], the reference
@@ -19,7 +20,7 @@
 ``reset(seed=..., options=...)`` draws the episode from :class:`EnvRanges` through
 ``self.np_random`` only: the scenario, the noise level, the plant parameters (uniform within
 their ranges), X0 if a range is given, and the seed of the noise stream. ``options`` fixes any
-of them (``scenario``, ``noise``, ``plant``, ``X0``, ``noise_seed``); the draws are made all the
+of them (``scenario``, ``noise``, ``plant``, ``X0`` in (0, X_MAX], ``noise_seed``); the draws are made all the
 same, so fixing one leaves the others as they were. The noise of an episode is
 ``numpy.random.default_rng(noise_seed).standard_normal(n + 1)``, the stream of
 ``pbrlab.simulate(..., seed=noise_seed)``; with the same scenario, noise, plant and seed an
@@ -35,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -84,7 +86,7 @@ class EnvRanges:
         listed keep Table 1. Default K in [100, 140] µmol m^-2 s^-1 and Phi in [1.0e-7, 1.25e-7]
         mol µmol^-1 (about +-17 % and +-11 % around Table 1).
     X0 : (float, float) or None
-        Range of the initial biomass [kg m^-3]; None keeps the scenario's X0.
+        Range of the initial biomass [kg m^-3], within (0, X_MAX]; None keeps the scenario's X0.
     """
 
     scenarios: tuple[str, ...] = ("light-step", "light-step-model", "daylight")
@@ -108,7 +110,7 @@ class EnvRanges:
             PlantParams(**{p[0]: p[corner] for p in plant})
         object.__setattr__(self, "plant", plant)
         if self.X0 is not None:
-            object.__setattr__(self, "X0", _range("X0", self.X0, 0.0, math.inf, lower_open=True))
+            object.__setattr__(self, "X0", _range("X0", self.X0, 0.0, X_MAX, lower_open=True))
 
     @classmethod
     def fixed(cls, scenario: str = "light-step", noise: float = 0.01, plant: Mapping[str, float] | None = None,
@@ -359,6 +361,34 @@ def draw_episodes(rng: np.random.Generator, m: int, ranges: EnvRanges) -> dict[s
     return out
 
 
+def check_bounds(bounds: Any) -> Bounds:
+    """``bounds`` (None: the paper's 0 <= D <= 0.5 h^-1); ValueError unless it is a :class:`~pbrlab.control.Bounds`."""
+    if bounds is None:
+        return Bounds()
+    if not isinstance(bounds, Bounds):
+        raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {bounds!r}")
+    return bounds
+
+
+def check_X0(X0: Any) -> float:
+    """The initial biomass as a float; ValueError unless it is a real number with 0 < X0 <= X_MAX [kg m^-3]."""
+    if isinstance(X0, bool | np.bool_) or not isinstance(X0, numbers.Real) or not 0.0 < float(X0) <= X_MAX:
+        raise ValueError(f"option X0 must be a number in (0, {X_MAX:g}] kg m^-3, got {X0!r}")
+    return float(X0)
+
+
+def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) -> Array:
+    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``."""
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError):
+        a = np.asarray(None)
+    if a.dtype.kind not in "iuf" or a.shape not in shapes:
+        raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} [h^-1], "
+                         f"got {action!r}")
+    return a.astype(float)
+
+
 def check_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = OPTIONS) -> dict[str, Any]:
     """The reset options, checked: scenario (name or Scenario), noise, plant (mapping, PlantParams), X0, noise_seed."""
     opts = dict(options or {})
@@ -373,12 +403,13 @@ def check_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = 
             p = dataclasses.asdict(p)
         if not isinstance(p, Mapping):
             raise ValueError(f"option plant must map PlantParams fields to values, got {p!r}")
+        bad = [f for f in p if f not in PLANT_FIELDS]
+        if bad:
+            raise ValueError(f"option plant: {bad[0]!r} is not a PlantParams field; allowed: {', '.join(PLANT_FIELDS)}")
         PlantParams(**p)
         opts["plant"] = dict(p)
     if "X0" in opts:
-        X0 = opts["X0"]
-        if not (isinstance(X0, int | float) and math.isfinite(X0) and X0 > 0):
-            raise ValueError(f"option X0 must be finite and > 0 kg m^-3, got {X0!r}")
+        opts["X0"] = check_X0(opts["X0"])
     if "noise_seed" in opts:
         opts["noise_seed"] = check_seed(opts["noise_seed"])
     return opts
@@ -418,7 +449,7 @@ class PBREnv(gymnasium.Env):
         if not isinstance(self.ranges, EnvRanges):
             raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
         self.Ts = check_Ts(Ts)
-        self.bounds = bounds if bounds is not None else Bounds()
+        self.bounds = check_bounds(bounds)
         if render_mode is not None:
             raise ValueError(f"PBREnv renders nothing: render_mode must be None, got {render_mode!r}")
         self.render_mode = None
@@ -463,9 +494,7 @@ class PBREnv(gymnasium.Env):
         r = self._r
         if r.term[0] or r.trunc[0]:
             raise RuntimeError("the episode has ended: call reset()")
-        D = np.asarray(action, dtype=float).reshape(-1)
-        if D.size != 1:
-            raise ValueError(f"the action is one dilution rate D [h^-1], got {action!r}")
+        D = check_action(action, ((1,), ()), "the action, one dilution rate D,").reshape(1)
         k = int(r.k[0])
         r.step(self._idx, D, self._eps[k + 1:k + 2], self._tables, self.Ts, self.bounds, self._productivity,
                self.washout_penalty, False)
@@ -560,6 +589,7 @@ class PolicyController:
 
 
 __all__ = ["DAY", "OBSERVATION", "OPTIONS", "REWARDS", "ControllerPolicy", "EnvRanges", "PBREnv", "PolicyController",
-           "Tables", "action_space", "draw_episodes", "make_tables", "observation_space", "scenario_case"]
+           "Tables", "action_space", "check_X0", "check_action", "check_bounds", "draw_episodes", "make_tables",
+           "observation_space", "scenario_case"]
 
 register_envs()  # so that gymnasium.make("pbrlab.interop.gym:pbrlab/PBR-v0") works without `import pbrlab`

@@ -1,7 +1,7 @@
 """N photobioreactors as one Gymnasium vector environment, stepped together in compiled code.
 
 :class:`PBRVectorEnv` follows :class:`gymnasium.vector.VectorEnv`: ``reset`` and ``step`` take and
-return batches (observations (N, 4), actions (N, 1) or (N,), rewards, terminations and
+return batches (observations (N, 4), actions of shape (N, 1) or (N,) (real numbers), rewards, terminations and
 truncations (N,)), and a sub-environment whose episode ended is reset on the *next* step
 (``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP``, Gymnasium's default: that step
 ignores its action and returns its first observation with reward 0).
@@ -31,6 +31,8 @@ from .gym import (
     Reactors,
     Tables,
     action_space,
+    check_action,
+    check_bounds,
     check_options,
     check_reward,
     draw_episodes,
@@ -83,7 +85,7 @@ class PBRVectorEnv(VectorEnv):
             raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
         self.num_envs = int(num_envs)
         self.Ts = check_Ts(Ts)
-        self.bounds = bounds if bounds is not None else Bounds()
+        self.bounds = check_bounds(bounds)
         self.parallel = bool(parallel)
         self.render_mode = None
         self.single_observation_space = observation_space(self.bounds)
@@ -158,10 +160,9 @@ class PBRVectorEnv(VectorEnv):
         """One interval for every running reactor (next-step autoreset for those that ended)."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        D = np.asarray(actions, dtype=float)
-        if D.size != self.num_envs:
-            raise ValueError(f"actions must hold one D [h^-1] per reactor ({self.num_envs}), got shape {D.shape}")
-        D = np.ascontiguousarray(D.reshape(self.num_envs))
+        N = self.num_envs
+        D = np.ascontiguousarray(check_action(actions, ((N,), (N, 1)), f"actions, one D per reactor ({N}),")
+                                 .reshape(N))
         eps = self.np_random.standard_normal(self.num_envs)
         if self._autoreset.any():
             run = np.flatnonzero(~self._autoreset)

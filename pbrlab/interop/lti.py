@@ -3,20 +3,26 @@
 * :func:`nonlinear_system`: the plant (:class:`~pbrlab.TakacheModel`) or the simplified model as a
   ``control.nlsys``: state X [kg m^-3], inputs D [h^-1] and q0 [µmol m^-2 s^-1], output X, with
   dX/dt = mu(X, q0) X - D X from the compiled kernel :func:`pbrlab.models.kernels.mu`; time in h.
-* :func:`linearize`: ``control.linearize`` at a steady state (X, D = mu(X, q0), q0), by default the
+* :func:`linearize`: the linearization at a steady state (X, D = mu(X, q0), q0), by default the
   productivity optimum X*(q0) of Fig. 1 (:func:`pbrlab.optimal_setpoint`); :func:`transfer_function`
   its D -> X transfer function, -X / (s - a) with a = dr_X/dX - D (at X*, dr_X/dX = 0: a = -D*).
-  python-control differentiates forward with one step for all variables; here the state part takes
-  a step of :data:`EPS_X` and the input part one of :data:`EPS_U` (D enters linearly; the curvature
-  in q0 is tiny), which holds both to about 1e-7 relative. At the ends of the Ea/Es fit range
-  (q0 = 100 and 1000 µmol m^-2 s^-1) r_X has a kink in q0; the q0 column is the right derivative.
+  python-control differentiates forward with one absolute step for all variables, which loses A
+  where it is small (thin cultures: A = X dmu/dX -> 0 with X). Here A is taken in that form,
+  X dmu/dX (exact at the steady state, where D = mu: no cancellation), dmu/dX by a 4th-order central
+  difference with a step :data:`EPS_X` times X: about 1e-12 / X relative (rounding), so 1e-9 at X = 0.01
+  and 1e-7 at X = 1e-5 (against 4th-order central differences of r_X, tests/interop); the output
+  is the state, C = 1 and D = 0 exactly; the D column of B is -X exactly (D enters linearly); the q0
+  column is python-control's forward difference with a step :data:`EPS_U` (the curvature in q0 is
+  tiny: about 1e-7 relative). At the ends of the Ea/Es fit range (q0 = 100 and 1000 µmol m^-2 s^-1)
+  r_X has a kink in q0; the q0 column is the right derivative. The steady state must be one a
+  chemostat can hold: 0 < X <= X_MAX and D = mu(X, q0) >= 0 (within the actuator bounds where given).
 * The sampled-data loops, linearized at their closed-loop equilibrium (:class:`Loop`): the plant
   discretized with a zero-order hold over Ts (``control.c2d``), the controller as a discrete-time
   transfer function C(z) from the measured y to D (dD = C dy), and the loop gain L = -C G (so
   that 1 + L = 0 gives the closed-loop poles, the convention of ``control.stability_margins``):
 
-  - :func:`model_based_loop`: eq. (11) on the simplified model, a static gain C = dD/dy (from
-    ``control.linearize`` of the law), at the equilibrium the law's model mismatch leaves
+  - :func:`model_based_loop`: eq. (11) on the simplified model, a static gain C = dD/dy (the law's
+    derivative, by the central difference used for A), at the equilibrium the law's model mismatch leaves
     (mu_plant(X) = mu_model(X) + lam (X - y_ref) / X);
   - :func:`pi_loop`: C(z) = Kc + (Kc Ts / Ti) z / (z - 1) (the integral is updated before the output,
     :func:`pbrlab.control.pi.pi_step`), at X = y_ref;
@@ -39,16 +45,16 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 
-from ..control import PIController, estimator_weights
+from ..control import Bounds, PIController, estimator_weights
 from ..control.base import check_nonzero, check_positive
-from ..models import GrowthModel, SimplifiedModel, TakacheModel
+from ..models import X_MAX, GrowthModel, SimplifiedModel, TakacheModel
 from ..models.kernels import mu
 from ..registry import TUNINGS
 from ..sampling import check_Ts
 from ..setpoint import optimal_setpoint
 
-EPS_X = 1e-8
-"""Forward-difference step of the state X [kg m^-3] in :func:`linearize`."""
+EPS_X = 1e-3
+"""Central-difference step in X, relative to X, of dmu/dX in :func:`linearize` (and of the model-based law)."""
 N_FREQ = 2001
 """Frequencies of the response on which :meth:`Loop.margins` finds the crossovers (log-spaced)."""
 EPS_U = 1e-4
@@ -91,17 +97,62 @@ def nonlinear_system(model: GrowthModel | None = None, name: str = "pbr") -> con
     return control.nlsys(rhs, lambda t, x, u, params: x, inputs=["D", "q0"], outputs=["X"], states=["X"], name=name)
 
 
-def steady_state(model: GrowthModel | None, q0: float, X: float | None = None) -> tuple[float, float]:
-    """(X [kg m^-3], D = mu(X, q0) [h^-1]): X given, or the model's productivity optimum X*(q0) of Fig. 1."""
+def _derivative(f, x: float) -> float:
+    """df/dx at x > 0 by the 4th-order central difference with the step EPS_X x (error ~ h^4 f^(5) / 30)."""
+    h = EPS_X * x
+    return (8.0 * (f(x + h) - f(x - h)) - (f(x + 2.0 * h) - f(x - 2.0 * h))) / (12.0 * h)
+
+
+def steady_state(model: GrowthModel | None, q0: float, X: float | None = None,
+                 bounds: Bounds | None = None) -> tuple[float, float]:
+    """(X [kg m^-3], D = mu(X, q0) [h^-1]): X given, or the model's productivity optimum X*(q0) of Fig. 1.
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel, optional
+        Default the plant of Table 1.
+    q0 : float
+        Light [µmol m^-2 s^-1], > 0.
+    X : float, optional
+        Biomass [kg m^-3], 0 < X <= X_MAX; default X*(q0) (within ``bounds``).
+    bounds : Bounds, optional
+        Actuator bounds D must respect; default only D >= 0.
+
+    Raises
+    ------
+    ValueError
+        On a bad q0 or X, where no productive setpoint exists at q0 (X not given), or where
+        D = mu(X, q0) is negative (X above the compensation point) or outside ``bounds``.
+    """
     q0 = check_positive("q0", q0, "µmol m^-2 s^-1")
+    P = _packed(model)
     model = model if model is not None else TakacheModel()
+    if bounds is not None and not isinstance(bounds, Bounds):
+        raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {type(bounds).__name__}")
+    lo, hi = (bounds.D_min, bounds.D_max) if bounds is not None else (0.0, math.inf)
     if X is None:
-        X = float(optimal_setpoint(model, q0).X)
-    X = check_positive("X", X, "kg m^-3")
-    return X, float(mu(X, q0, _packed(model)))
+        X = float(optimal_setpoint(model, q0, **({"D_min": lo, "D_max": hi} if bounds is not None else {})).X)
+        if not X > 0.0:
+            raise ValueError(f"no productive setpoint at q0 = {q0:g} µmol m^-2 s^-1 (X*(q0) = 0: the light does "
+                             f"not beat respiration); give X")
+    else:
+        try:
+            x = check_positive("X", X, "kg m^-3")
+        except ValueError:
+            x = math.nan
+        if not x <= X_MAX:
+            raise ValueError(f"X must be finite and in (0, {X_MAX:g}] kg m^-3, got {X!r}")
+        X = x
+    D = float(mu(X, q0, P))
+    if not lo <= D <= hi:
+        where = "< 0: X is above the compensation point" if D < 0.0 else f"outside [{lo:g}, {hi:g}] h^-1"
+        raise ValueError(f"no steady state a chemostat can hold at X = {X:g} kg m^-3, q0 = {q0:g} µmol m^-2 s^-1: "
+                         f"D = mu(X, q0) = {D:.6g} h^-1 {where}")
+    return X, D
 
 
-def linearize(model: GrowthModel | None = None, q0: float = 600.0, X: float | None = None) -> control.StateSpace:
+def linearize(model: GrowthModel | None = None, q0: float = 600.0, X: float | None = None,
+              bounds: Bounds | None = None) -> control.StateSpace:
     """The model linearized at the steady state (X, D = mu(X, q0), q0): A = dr_X/dX - D, B = [-X, dr_X/dq0].
 
     Parameters
@@ -111,18 +162,21 @@ def linearize(model: GrowthModel | None = None, q0: float = 600.0, X: float | No
     q0 : float
         Light [µmol m^-2 s^-1], > 0.
     X : float, optional
-        Biomass [kg m^-3]; default the model's X*(q0).
+        Biomass [kg m^-3], 0 < X <= X_MAX; default the model's X*(q0).
+    bounds : Bounds, optional
+        Actuator bounds the steady state's D must respect (:func:`steady_state`); default D >= 0.
 
     Returns
     -------
     control.StateSpace
         Continuous time (h), state X, inputs D and q0, output X (deviations).
     """
-    X, D = steady_state(model, q0, X)
+    X, D = steady_state(model, q0, X, bounds)
+    P = _packed(model)
     sys_ = nonlinear_system(model)
-    ax = control.linearize(sys_, [X], [D, q0], eps=EPS_X)
-    au = control.linearize(sys_, [X], [D, q0], eps=EPS_U)
-    return control.ss(ax.A, au.B, ax.C, au.D, inputs=["D", "q0"], outputs=["X"], states=["X"],
+    A = X * _derivative(lambda x: mu(x, q0, P), X)  # dr_X/dX - D = X dmu/dX where D = mu(X)
+    Bq = float(control.linearize(sys_, [X], [D, q0], eps=EPS_U).B[0, 1])
+    return control.ss([[A]], [[-X, Bq]], [[1.0]], [[0.0, 0.0]], inputs=["D", "q0"], outputs=["X"], states=["X"],
                       name=f"{sys_.name}_lin")
 
 
@@ -211,13 +265,14 @@ class Loop:
                 "spectral_radius": rho}
 
 
-def _plant(plant: GrowthModel | None, q0: float, X: float, Ts: float) -> tuple[float, control.TransferFunction]:
-    Xe, De = steady_state(plant, q0, X)
+def _plant(plant: GrowthModel | None, q0: float, X: float, Ts: float,
+           bounds: Bounds | None) -> tuple[float, control.TransferFunction]:
+    Xe, De = steady_state(plant, q0, X, bounds if bounds is not None else Bounds())
     return De, control.c2d(transfer_function(plant, q0, Xe), Ts, method="zoh")
 
 
 def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, lam: float | None = None,
-                     plant: GrowthModel | None = None, Ts: float = 0.1) -> Loop:
+                     plant: GrowthModel | None = None, Ts: float = 0.1, bounds: Bounds | None = None) -> Loop:
     """The model-based law's loop (eq. 11, y_ref' = 0) at its equilibrium; see the module docstring.
 
     Parameters
@@ -234,6 +289,9 @@ def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, 
         Table 1 by default.
     Ts : float
         Sampling period [h].
+    bounds : Bounds, optional
+        Actuator bounds the equilibrium's D must lie in (default the paper's, 0 and 0.5 h^-1); a
+        ValueError names X, q0 and D otherwise (for every loop).
     """
     Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
     lam = check_positive("lambda", TUNINGS["lam"].default if lam is None else lam, "h^-1")
@@ -244,23 +302,21 @@ def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, 
         return mu(y, q0, Pm) + lam * (y - y_ref) / y
 
     X = brentq(lambda x: mu(x, q0, Pp) - law(x), 1e-3 * y_ref, 1e2 * y_ref, xtol=1e-15, rtol=1e-15)
-    static = control.nlsys(None, lambda t, x, u, params: np.array([law(float(u[0]))]), inputs=["y"],
-                           outputs=["D"], name="model-based law")
-    K = float(control.linearize(static, [], [X], eps=EPS_X).D[0, 0])
-    De, G = _plant(plant, q0, X, Ts)
+    K = _derivative(law, X)
+    De, G = _plant(plant, q0, X, Ts, bounds)
     return Loop("model-based", q0, y_ref, X, De, G, control.tf([K], [1.0], Ts),
                 {"lam": lam, "model": type(model).__name__, **({"model.mu0": model.params.mu0}
                                                                 if isinstance(model, SimplifiedModel) else {})})
 
 
 def pi_loop(q0: float, y_ref: float, tau_c: float | None = None, plant: GrowthModel | None = None,
-            Ts: float = 0.1) -> Loop:
+            Ts: float = 0.1, bounds: Bounds | None = None) -> Loop:
     """The PI's loop (SIMC gain Kc(y_ref), Ti = 4 (tau_c + Ts/2)) at X = y_ref; see the module docstring."""
     Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
     c = PIController(tau_c=TUNINGS["tau_c"].default if tau_c is None else tau_c, Ts=Ts)
     Kc = c.gain(y_ref)
     b = Kc * Ts / c.Ti
-    De, G = _plant(plant, q0, y_ref, Ts)
+    De, G = _plant(plant, q0, y_ref, Ts, bounds)
     return Loop("pi", q0, y_ref, y_ref, De, G, control.tf([Kc + b, -Kc], [1.0, -1.0], Ts), {"tau_c": c.tau_c})
 
 
@@ -275,7 +331,8 @@ def ip_controller(a: float, Kp: float, n: int, Ts: float, quadrature: str = "sim
 
 
 def ip_loop(q0: float, y_ref: float, a: float | None = None, Kp: float | None = None, tau: float | None = None,
-            plant: GrowthModel | None = None, Ts: float = 0.1, quadrature: str = "simpson") -> Loop:
+            plant: GrowthModel | None = None, Ts: float = 0.1, quadrature: str = "simpson",
+            bounds: Bounds | None = None) -> Loop:
     """The iP's loop with its estimator window (tau / Ts intervals) at X = y_ref; see the module docstring."""
     Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
     a = check_nonzero("a", TUNINGS["a"].default if a is None else a, "kg m^-3")
@@ -284,7 +341,7 @@ def ip_loop(q0: float, y_ref: float, a: float | None = None, Kp: float | None = 
     n = round(tau / Ts)
     if n < 2 or abs(n * Ts - tau) > 1e-6 * tau:
         raise ValueError(f"tau must be a whole number >= 2 of Ts = {Ts:g} h, got {tau!r} h")
-    De, G = _plant(plant, q0, y_ref, Ts)
+    De, G = _plant(plant, q0, y_ref, Ts, bounds)
     return Loop("model-free", q0, y_ref, y_ref, De, G, ip_controller(a, Kp, n, Ts, quadrature),
                 {"a": a, "Kp": Kp, "tau": n * Ts})
 

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
 from ..models.kernels import JIT, light_constants, mu_with
-from .problem import Optimum, Problem, make_optimum
+from .problem import Optimum, Problem, check_feasible, make_optimum
 
 CTOL = 1e-10
 """Residual of the constraint on ln X(T) [ln kg m^-3] at which the augmented Lagrangian stops."""
@@ -127,8 +127,10 @@ def periodic_start(D: np.ndarray, xi0: float, q_stage: np.ndarray, h: float, P: 
     """
     for _ in range(60):
         xiN, sx = sweep(D, xi0, q_stage, h, P, False)[3:6:2]
+        if not (math.isfinite(xiN) and sx < 1.0):  # sx >= 1: no Newton step (and 1 - sx may be 0)
+            return math.nan
         step = (xiN - xi0) / (1.0 - sx)
-        if not (math.isfinite(step) and sx < 1.0):
+        if not math.isfinite(step):
             return math.nan
         xi0 += max(min(step, 2.0), -2.0)
         if abs(step) < 1e-13 * max(1.0, abs(xi0)):
@@ -175,9 +177,13 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
 
     Raises
     ------
+    ValueError
+        On a bad guess, or when the constraint cannot hold (:func:`pbrlab.optimal.problem.check_feasible`,
+        the same line as :func:`pbrlab.optimal.solve`): ``"harvest"`` where even D = D_min ends below
+        X(0), ``"periodic"`` without a periodic orbit.
     RuntimeError
-        When L-BFGS-B stops on an error, no periodic orbit exists, or X(T) >= X(0) is not met to
-        :data:`CTOL` after ``outer`` rounds.
+        When L-BFGS-B stops on an error, ends on a policy without a periodic orbit, or X(T) >= X(0) is
+        not met to :data:`CTOL` after ``outer`` rounds.
     """
     n, obj = problem.n, problem.objective
     if D0 is None:
@@ -185,6 +191,7 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
     D0 = np.clip(np.asarray(D0, dtype=float).ravel(), problem.D_min, problem.D_max)
     if D0.size != n or not np.all(np.isfinite(D0)):
         raise ValueError(f"D0 must hold {n} finite dilution rates [h^-1]")
+    check_feasible(problem)
     qs, h, P = problem.q_stage, problem.h, problem.P
     xi0 = math.log(problem.X0)
     bounds = [(problem.D_min, problem.D_max)] * n
@@ -204,8 +211,10 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
             x0 = periodic_start(z, guess[0], qs, h, P)
             if not math.isfinite(x0):  # washout: the only orbit is X = 0, no harvest
                 return 0.0, np.zeros(n)
-            guess[0] = x0
             J, gD, gx, _, sD, sx = sweep(z, x0, qs, h, P, False)[:6]
+            if not sx < 1.0:  # no isolated orbit at x0 (the implicit function theorem fails): as washout
+                return 0.0, np.zeros(n)
+            guess[0] = x0
             return -J, -(gD + gx * sD / (1.0 - sx))
 
         res = _minimize(fun, D0, bounds, opts)

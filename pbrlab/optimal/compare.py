@@ -5,8 +5,13 @@ of :mod:`pbrlab.optimal.problem` by multiple shooting (IPOPT), cross-checks each
 L-BFGS-B from several first guesses, replays the optimal D through :func:`pbrlab.simulate` (noise
 0), and evaluates on the same quadrature the net production of
 
-* the upper bound int P*(q0(t)) dt (the productivity of the optimal setpoint at each instant; a
-  culture can never beat it, since its net production is int r_X(X, q0) dt <= int max_X r_X dt);
+* the bound int P*(q0(t)) dt, P* the productivity of the optimal setpoint at each instant within
+  the pump bounds (:func:`setpoint_bound`). A culture's net production is int r_X(X, q0) dt <=
+  int max_X r_X(X, q0) dt over all X > 0; P*(q0) equals max_X r_X(X, q0) wherever the unconstrained
+  optimum's D = mu(X) lies in [D_min, D_max] (at the default 0 and 0.5 h^-1 always for the models
+  of Tables 1 and 2: their mu stays below 0.12 h^-1) and is below it where a bound caps it. So it
+  bounds every policy's net production where the bounds do not cap P*; where they do, a policy
+  may exceed it (it can pass through the X of max r_X that no allowed steady state holds);
 * the greedy follower of X*(q0(t)) (:func:`pbrlab.reference.attainable_reference`, the reference
   of ``daylight-followed``);
 * holding X = 0.175 kg m^-3 (the paper's setpoint) as closely as the bounds allow, and the best
@@ -85,6 +90,9 @@ def hold(problem: Problem, X_target: float) -> np.ndarray:
 def setpoint_bound(scenario, plant: GrowthModel, bounds: Bounds, t: np.ndarray, nodes: int = 8) -> float:
     """int P*(q0(t)) dt over [t_0, t_n] [kg m^-3], Gauss-Legendre with ``nodes`` nodes (a count) per interval.
 
+    P* is the setpoint map's within ``bounds`` (D_min <= D* <= D_max); it equals max_X r_X, and the
+    integral bounds any culture's net production, only where the bounds do not cap it (module docstring).
+
     Parameters
     ----------
     scenario : Scenario
@@ -155,7 +163,10 @@ class Comparison:
         max |X_simulate - X_optimum| / X_optimum over the samples, per problem (dimensionless).
     net : dict of str to float
         Net production over the horizon [kg m^-3] of "bound", "optimum", "greedy", "hold 0.175" and
-        "best constant".
+        "best constant". "bound" is int P*(q0(t)) dt with P* the optimal steady state within the pump
+        bounds (:func:`setpoint_bound`): an upper bound on every policy's net production where those
+        bounds do not cap P* (at the default 0 <= D <= 0.5 h^-1 they never do for the models of Tables 1 and
+        2), not where they do.
     best_constant_X : float
         The constant X [kg m^-3] whose holding produces most.
     structure : dict

@@ -29,13 +29,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..control import Bounds, Sample
-from ..models import GrowthModel, TakacheModel
+from ..models import X_MAX, GrowthModel, TakacheModel
+from ..models.flow import advance
+from ..models.kernels import NPACK
 from ..sampling import check_Ts, sampling_grid, stage_light
 from ..scenarios import Scenario
 
 Array = NDArray[np.float64]
 OBJECTIVES = ("net", "harvest", "periodic")
 """The objectives a :class:`Problem` may have (see the module docstring)."""
+X_LOW = 1e-8
+"""Smallest biomass of the optimizers' states [kg m^-3] (far below any washout); X0 must lie in [X_LOW, X_MAX]."""
+ORBIT_STARTS = 97
+"""X(0) on a log grid over [X_LOW, X_MAX] (a count) at which :func:`check_feasible` looks for growth over a period."""
 
 
 @dataclass(frozen=True)
@@ -112,14 +118,31 @@ def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1,
     Returns
     -------
     Problem
+
+    Raises
+    ------
+    ValueError
+        On a bad objective, scenario, plant, bounds, Ts, n_sub or period, or the scenario's X0 outside
+        [:data:`X_LOW`, X_MAX] kg m^-3.
     """
     if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario must be a pbrlab Scenario (e.g. get_scenario('daylight')), got {scenario!r}")
     plant = plant if plant is not None else TakacheModel()
     P = getattr(plant, "packed", None)
     if P is None:
         raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel, got {type(plant).__name__}")
     bounds = bounds if bounds is not None else Bounds()
+    if not isinstance(bounds, Bounds):
+        raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {bounds!r}")
+    try:
+        X0 = float(scenario.X0)
+    except (TypeError, ValueError):
+        X0 = math.nan
+    if not X_LOW <= X0 <= X_MAX:
+        raise ValueError(f"X0 = {scenario.X0!r} kg m^-3 of scenario {scenario.name}/v{scenario.version} is not "
+                         f"allowed; allowed: {X_LOW:g} to {X_MAX:g} kg m^-3 (the optimizers' states)")
     case = scenario
     if objective == "periodic":
         try:
@@ -132,8 +155,49 @@ def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1,
     grid = sampling_grid(case, check_Ts(Ts), n_sub)
     t = grid.t
     return Problem(objective=objective, t=t, q_stage=stage_light(case.light, t[:-1], grid.Ts, grid.n_sub),
-                   h=grid.h, X0=float(case.X0), D_min=bounds.D_min, D_max=bounds.D_max,
+                   h=grid.h, X0=X0, D_min=bounds.D_min, D_max=bounds.D_max,
                    P=np.array(P, dtype=float), scenario=f"{scenario.name}/v{scenario.version}")
+
+
+def end_under_D_min(problem: Problem, X0: Array) -> Array:
+    """X(T) [kg m^-3] from each X(0) of ``X0`` [kg m^-3] under D = D_min throughout (the simulator's step)."""
+    x = np.array(X0, dtype=float).ravel()
+    m = x.size
+    P = np.tile(problem.P, (m, 1)).reshape(m, NPACK)
+    lc, work, D = np.full((m, 4), np.nan), np.empty((4, m)), np.full(m, problem.D_min)
+    for k in range(problem.n):
+        advance(x, D, problem.q_stage[k], problem.h, P, lc, work, m)
+    return x
+
+
+def check_feasible(problem: Problem) -> None:
+    """ValueError (one line) where the constraint of ``problem`` cannot hold under any D within its bounds.
+
+    D = D_min grows every culture most (d ln X/dt = mu - D), so X(T) >= X(0) can hold under some
+    policy only if it holds under D_min. ``"harvest"``: from the problem's X(0). ``"periodic"``: a
+    periodic orbit X(T) = X(0) > 0 needs X(T) >= X(0) under D_min from some X(0); it is looked for on
+    :data:`ORBIT_STARTS` values over [:data:`X_LOW`, X_MAX] kg m^-3 (the optimizers' states), which
+    finds none in the dark, say, or where D_min exceeds every growth rate. ``"net"`` has no constraint.
+    Both solvers call it before solving.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    """
+    if problem.objective == "harvest":
+        top = float(end_under_D_min(problem, [problem.X0])[0])
+        if not top >= problem.X0:
+            raise ValueError(f"infeasible: X(T) >= X(0) = {problem.X0:g} kg m^-3 cannot hold, even D = D_min ends at "
+                             f"X(T) = {top:.6g} kg m^-3")
+    elif problem.objective == "periodic":
+        starts = np.geomspace(X_LOW, X_MAX, ORBIT_STARTS)
+        growth = np.log(end_under_D_min(problem, starts) / starts)
+        if not np.nanmax(growth, initial=-math.inf) >= 0.0:
+            raise ValueError(f"no periodic orbit X(T) = X(0) > 0 on {problem.scenario or 'this light'}: even "
+                             f"D = D_min = {problem.D_min:g} h^-1 shrinks every X(0) in [{X_LOW:g}, {X_MAX:g}] "
+                             f"kg m^-3 over the {problem.horizon:g} h period (at best X(T)/X(0) = "
+                             f"{math.exp(np.nanmax(growth, initial=-math.inf)):.6g})")
 
 
 @dataclass(frozen=True)

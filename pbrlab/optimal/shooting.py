@@ -20,10 +20,10 @@ from numpy.typing import ArrayLike
 from ..models import X_MAX
 from ..models.flow import flow
 from . import rate
-from .problem import Optimum, Problem, make_optimum
+from .problem import X_LOW, Optimum, Problem, check_feasible, make_optimum
 
-XI_MIN = math.log(1e-8)
-"""Lower bound on ln X of the states [ln kg m^-3]: 1e-8 kg m^-3, far below any washout."""
+XI_MIN = math.log(X_LOW)
+"""Lower bound on ln X of the states [ln kg m^-3]: :data:`~pbrlab.optimal.problem.X_LOW` = 1e-8 kg m^-3."""
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -122,17 +122,14 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
     Raises
     ------
     ValueError
-        On a bad guess, or when ``"harvest"`` is infeasible (even D = D_min ends below X(0)).
+        On a bad guess, or when the constraint cannot hold (:func:`pbrlab.optimal.problem.check_feasible`:
+        ``"harvest"`` where even D = D_min ends below X(0), ``"periodic"`` without a periodic orbit).
     RuntimeError
         When IPOPT does not converge (one line with its status).
     """
     n, obj = problem.n, problem.objective
     D0 = _check_guess(problem, D0)
-    if obj == "harvest":
-        top = forward(problem, np.full(n, problem.D_min))[-1]
-        if not top >= problem.X0:
-            raise ValueError(f"infeasible: X(T) >= X(0) = {problem.X0:g} kg m^-3 cannot hold, even D = D_min ends at "
-                             f"X(T) = {top:.6g} kg m^-3")
+    check_feasible(problem)
     n_sub = (problem.q_stage.shape[1] - 1) // 2
     Phi = interval_function(problem.P, n_sub, problem.h).map(n)
     xi = ca.MX.sym("xi", n + 1)

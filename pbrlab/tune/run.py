@@ -8,7 +8,10 @@ For each design of the spec, in order:
    Pareto sweep), each generation persisted as it completes (:mod:`pbrlab.tune.store`);
 3. the best feasible candidate of every search, and the paper's tuning, are run again on the
    validation runs (seeds and plant draws that no search saw); the share of the gain over the paper
-   that survives is gain on validation / gain on tuning;
+   that survives is gain on validation / gain on tuning. CMA-ES never evaluates its start, so where
+   the paper's tuning is a point of the design (fixed columns at the paper's values, each searched
+   one inside its box) and within the search's budget, it is a candidate too: a search reports it
+   (``"candidate": "paper"``) where nothing it evaluated does better, never a worse tuning;
 4. the Pareto front (mean pump movement, objective) is the non-dominated set of all feasible
    candidates the design's searches evaluated (the budget sweep and everything it passed through).
 
@@ -31,7 +34,7 @@ from ..io import output_dir
 from .objective import RunSet, evaluate, mean_tv, objective, score
 from .pareto import pareto_front
 from .search import Generation, cma_seed, minimize
-from .spec import Design, TuneSpec, load_tune_spec
+from .spec import Design, TuneSpec, load_tune_spec, paper_value
 from .store import TuneStore
 
 Evaluator = Callable[[Design, list[dict[str, float]], RunSet], list[dict[str, dict[str, float]]]]
@@ -129,6 +132,7 @@ def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator
     per = spec.runs_per_candidate()
     base = evaluator(d, [{}], tuning)[0]
     counts["runs"] += per
+    paper = _paper_candidate(spec, d, base)
     searches = []
     for si, budget in enumerate(d.budgets()):
         def f(U: list[list[float]], budget: float | None = budget) -> tuple[list[float], list[dict]]:
@@ -151,17 +155,36 @@ def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator
         evals = [(g.index, k, info) for g in res.generations for k, info in enumerate(g.info)]
         feasible = [e for e in evals if e[2]["feasible"]]
         best = min(feasible, key=lambda e: e[2]["J"], default=None)
+        if paper is not None and score(base, base, spec.objective, budget)[2] and (
+                best is None or not best[2]["J"] < paper["J"]):
+            best = (None, "paper", paper)  # CMA-ES never evaluates x0: the paper, when no candidate beats it
+        stop = {k: str(v) for k, v in res.stop.items()}
         searches.append({"budget": budget, "generations": len(res.generations), "evaluations": len(evals),
-                         "stop": {k: str(v) for k, v in res.stop.items()}, "feasible_evaluations": len(feasible),
+                         "stop": stop, "feasible_evaluations": len(feasible),
                          "best": None if best is None else {"generation": best[0], "candidate": best[1]} | best[2],
                          "all": evals})
         if say is not None:
             what = "no feasible candidate" if best is None else (
                 f"best {spec.objective} {best[2]['J']:.4g} at TV {best[2]['TV']:.3g} h^-1, "
-                + ", ".join(f"{k}={v:.4g}" for k, v in best[2]["params"].items()))
+                + ", ".join(f"{k}={v:.4g}" for k, v in best[2]["params"].items())
+                + (f" (the paper's tuning (J {paper['J']:.4g}): no candidate beat it)" if best[1] == "paper" else ""))
+            why = ", ".join(f"{k}={v}" for k, v in stop.items()) or "generation limit"
             say(f"tune {spec.name}: {d.label} search {si} (budget {budget if budget is not None else 'none'}): "
-                f"{len(res.generations)} generations ({res.resumed} resumed), {what}")
+                f"{len(res.generations)} generations ({res.resumed} resumed, stop: {why}), {what}")
     return _validate(spec, d, base, searches, tuning, held_out, evaluator, counts)
+
+
+def _paper_candidate(spec: TuneSpec, d: Design, base: dict) -> dict | None:
+    """The paper's tuning as an evaluated candidate of design ``d`` (its stats ``base``), None outside its space.
+
+    It is a point of the design when every fixed column holds the paper's value and every searched
+    one's box holds it; a search then reports it where no candidate it evaluated does better.
+    """
+    params = {k: paper_value(k) for k in d.fixed} | d.paper()
+    if any(d.fixed[k] != params[k] for k in d.fixed) or any(p.coordinate(params[p.name]) is None for p in d.params):
+        return None
+    return _clean({"params": params, "J": objective(base, base, spec.objective), "TV": mean_tv(base),
+                   "feasible": True, "stats": base})
 
 
 def _validate(spec: TuneSpec, d: Design, base: dict, searches: list[dict], tuning: RunSet, held_out: RunSet,

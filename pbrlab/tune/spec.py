@@ -25,7 +25,7 @@ A spec is a TOML file (``pbrlab tune SPEC.toml``; see ``examples/tune.toml``)::
     [design.search]                           # name = [lo, hi]; searched on a log scale
     a = [-0.6, -0.05]
     Kp = [1.0, 20.0]
-    tau = [0.5, 3.0]                          # rounded to a whole number of Ts
+    tau = [0.5, 3.0]                          # rounded to a whole number of Ts, within the horizon
 
 :func:`load_tune_spec` checks everything before anything runs; a mistake is one
 :class:`TuneSpecError` line naming the key, the bad value and what is allowed.
@@ -432,7 +432,8 @@ class _Reader:
         except ValueError as exc:
             self.fail("[tune] D_min/D_max", str(exc))
         draws, samples, vsamples = self.draws(data.get("draws"))
-        designs = self.designs(data.get("design"), Ts)
+        horizon = min(((s, float(get_scenario(s).duration)) for s in scen), key=lambda p: p[1])
+        designs = self.designs(data.get("design"), Ts, horizon)
         spec = TuneSpec(name, tuple(scen), Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
                         bounds, draws, samples, vsamples, designs)
         pop = popsize or max(4 + int(3 * math.log(max(len(d.params) for d in designs))), 2)
@@ -483,7 +484,7 @@ class _Reader:
                 self.fail("[draws]", f"the corner {combo} is not allowed: {exc}")
         return out, samples, vsamples
 
-    def designs(self, v: Any, Ts: float) -> tuple[Design, ...]:
+    def designs(self, v: Any, Ts: float, horizon: tuple[str, float]) -> tuple[Design, ...]:
         if not isinstance(v, list) or not v:
             self.fail("[[design]]", f"at least one [[design]] entry is required (an array of tables), got {_show(v)}")
         out: list[Design] = []
@@ -522,7 +523,7 @@ class _Reader:
                 if not (lo < hi and lo * hi > 0):
                     self.fail(w, f"needs lo < hi of one sign, neither 0 (a log-scale search), got {_show(box)}")
                 for x in (lo, hi):
-                    self.value(w, k, x, Ts)
+                    self.value(w, k, x, Ts, horizon)
                 step = Ts if k == "tau" else 0.0
                 if step and math.floor(hi / Ts + 1e-9) < math.ceil(lo / Ts - 1e-9):
                     self.fail(w, f"holds no whole multiple of Ts = {Ts:g} h")
@@ -531,32 +532,36 @@ class _Reader:
             for k in names:
                 if k in entry:
                     fixed[k] = self.number(f"{where} {k}", entry[k])
-                    self.value(f"{where} {k}", k, fixed[k], Ts)
+                    self.value(f"{where} {k}", k, fixed[k], Ts, horizon)
             budget = None
             if "tv_budget" in entry:
                 budget = self.number(f"{where} tv_budget", entry["tv_budget"])
                 if budget <= 0:
                     self.fail(f"{where} tv_budget", f"must be > 0 h^-1, got {budget!r}")
             pareto = entry.get("pareto", [])
-            if not isinstance(pareto, list) or len(set(map(repr, pareto))) < len(pareto) or len(pareto) > 100:
+            if not isinstance(pareto, list) or len(pareto) > 100:
                 self.fail(f"{where} pareto", f"must be a list of at most 100 distinct budgets [h^-1], "
                                              f"got {_show(pareto)}")
-            pareto = [self.number(f"{where} pareto", x) for x in pareto]
+            shown, pareto = _show(pareto), [self.number(f"{where} pareto", x) for x in pareto]
+            if len(set(pareto)) < len(pareto):  # compared as numbers: 10 and 10.0 are one budget
+                self.fail(f"{where} pareto", f"must be a list of at most 100 distinct budgets [h^-1], got {shown}")
             if any(x <= 0 for x in pareto):
                 self.fail(f"{where} pareto", f"budgets must be > 0 h^-1, got {_show(pareto)}")
             out.append(Design(kind, label, fixed, tuple(params), budget, tuple(pareto)))
         return tuple(out)
 
-    def value(self, where: str, name: str, x: float, Ts: float) -> None:
-        """Fail unless ``x`` is an allowed value of the column ``name``."""
+    def value(self, where: str, name: str, x: float, Ts: float, horizon: tuple[str, float]) -> None:
+        """Fail unless ``x`` is an allowed value of the column ``name`` (tau: a window within the ``horizon``)."""
         try:
             if name in TUNINGS:
                 TUNINGS[name].check(x)
                 if name == "tau":
-                    steps = round(x / Ts)
-                    if not 2 <= steps <= MAX_WINDOW:
+                    steps, (scen, T) = round(x / Ts), horizon
+                    top = min(MAX_WINDOW, math.floor(T / Ts + 1e-9))
+                    if not 2 <= steps <= top:
+                        why = f" (the {T:g} h horizon of {scen})" if top < MAX_WINDOW else ""
                         raise ValueError(f"tau = {x!r} h rounds to {steps} samples of Ts = {Ts:g} h; "
-                                         f"allowed 2 to {MAX_WINDOW}")
+                                         f"allowed 2 to {top}{why}")
                     ModelFreeController(tau=steps * Ts, Ts=Ts)
             else:
                 dataclasses.replace(SimplifiedParams(), **{name.split(".", 1)[1]: x})

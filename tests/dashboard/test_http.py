@@ -163,3 +163,25 @@ def test_passwords(tmp_path):
         read_password(environ={})
     with pytest.raises(ValueError, match="cannot read the password file"):
         read_password(tmp_path / "none", environ={})
+
+
+@pytest.mark.parametrize("after", ["99999999999999999999:-1:-1:-1:-1", f"{2**63}:0:0:0:0", f"0:0:0:0:{2**64}",
+                                   "-99999999999999999999:-1:-1:-1:-1"])
+def test_a_cursor_out_of_range_reads_as_fresh(dashboard, after):
+    # sqlite integers are 64-bit: a part outside [-1, 2**63) is malformed, the page gets the latest windows
+    status, _, body = get(dashboard.url + "api/rows?after=" + after)
+    assert status == 200 and [r["k"] for r in json.loads(body)["ticks"]] == list(range(N))
+    with urllib.request.urlopen(urllib.request.Request(dashboard.url + "api/stream",
+                                                       headers={"Last-Event-ID": after}), timeout=10) as s:
+        data = next(json.loads(x[6:]) for x in (s.readline().decode() for _ in range(20)) if x.startswith("data: "))
+    assert [r["k"] for r in data["ticks"]] == list(range(N))
+    top = json.loads(get(dashboard.url + f"api/rows?after={2**63 - 1}:-1:-1:-1:-1")[2])  # the largest, in range
+    assert top["ticks"] == [] and top["cursor"].startswith(f"{2**63 - 1}:")
+
+
+@pytest.mark.parametrize("body", [b"[" * 100_000 + b"]" * 100_000,
+                                  b'{"who": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"])
+def test_deeply_nested_json_is_a_bad_request(dashboard, run, body):
+    status, reply = post(dashboard.url, body)
+    assert status == 400 and reply["error"].startswith("the request must be a JSON object")
+    assert history(run.path) == []

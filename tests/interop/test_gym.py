@@ -26,6 +26,7 @@ from pbrlab.interop import ENV_ID
 from pbrlab.interop.gym import ControllerPolicy, EnvRanges, PBREnv, PolicyController
 from pbrlab.interop.gym_vector import PBRVectorEnv
 from pbrlab.metrics import WASHOUT_X
+from pbrlab.models import X_MAX
 from pbrlab.models.kernels import P_K
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks"
@@ -88,10 +89,50 @@ def test_reset_draws_within_the_ranges_and_options_fix_them():
 
 @pytest.mark.parametrize("options, match", [({"noise": 1.5}, "noise"), ({"plant": {"K": -1.0}}, "K"),
                                             ({"scenario": "nope"}, "scenario"), ({"speed": 1}, "speed"),
-                                            ({"noise_seed": -1}, "seed"), ({"X0": 0.0}, "X0")])
+                                            ({"noise_seed": -1}, "seed"), ({"X0": 0.0}, "X0"),
+                                            ({"X0": 1e5}, r"X0 must be .* in \(0, 10000\]"), ({"X0": True}, "X0"),
+                                            ({"X0": "0.2"}, "X0"), ({"plant": {"Q": 1}}, "'Q'.*allowed: .*K"),
+                                            ({"plant": 5}, "plant")])
 def test_bad_reset_options_are_one_clear_error(options, match):
     with pytest.raises(ValueError, match=match):
         PBREnv().reset(seed=0, options=options)
+    if "noise_seed" not in options:
+        with pytest.raises(ValueError, match=match):
+            PBRVectorEnv(2).reset(seed=0, options=options)
+
+
+def test_reset_X0_up_to_X_MAX_keeps_the_observation_in_its_space():
+    env = PBREnv()
+    for X0 in (X_MAX, np.float64(0.2), np.float32(0.2), 1):
+        obs, _ = env.reset(seed=0, options={"X0": X0, "noise": 0.0})
+        assert env.observation_space.contains(obs) and obs[0] == float(X0)
+
+
+@pytest.mark.parametrize("action", [None, "0.1", [True], np.array([0.1 + 0j]), [0.1, 0.2], [], [[0.1], [0.1]],
+                                    np.array([[[0.1]]]), {"D": 0.1}])
+def test_bad_actions_are_one_clear_error(action):
+    env = PBREnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
+
+
+def test_good_actions_of_every_accepted_shape():
+    env = PBREnv()
+    for a in (0.1, np.float32(0.1), [0.1], np.array([0.1]), 0, np.array(np.nan)):  # nan reads D_min (documented)
+        env.reset(seed=0)
+        assert env.step(a)[4]["D_applied"] == (0.0 if np.isnan(a) else float(np.float64(np.squeeze(a))))
+
+
+@pytest.mark.parametrize("actions", [np.full((2, 2), 0.1), np.full(3, 0.1), np.full((4, 1, 1), 0.1),
+                                     np.full(4, "0.1"), np.full(4, True), None, np.full((1, 4), 0.1)])
+def test_vector_env_bad_actions_are_one_clear_error(actions):
+    venv = PBRVectorEnv(4)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="actions"):
+        venv.step(actions)
+    for good in (np.full(4, 0.1), np.full((4, 1), 0.1), [0.1] * 4):
+        assert venv.step(good)[1].shape == (4,)
 
 
 def test_bad_arguments_are_one_clear_error():
@@ -105,6 +146,11 @@ def test_bad_arguments_are_one_clear_error():
         EnvRanges(noise=(0.1, 0.0))
     with pytest.raises(ValueError, match="num_envs"):
         PBRVectorEnv(0)
+    with pytest.raises(ValueError, match=r"EnvRanges.X0 must satisfy 0 < low <= high <= 10000"):
+        EnvRanges(X0=(0.1, 1e5))
+    for make in (PBREnv, PBRVectorEnv):
+        with pytest.raises(ValueError, match=r"bounds must be a pbrlab.control.Bounds, got \(0, 0.5\)"):
+            make(bounds=(0, 0.5))
 
 
 CONTROLLERS = [lambda: ModelFreeController(), lambda: LinearizingController(SimplifiedModel(mu0=0.07)),

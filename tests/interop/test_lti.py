@@ -17,8 +17,9 @@ from pbrlab import (
     optimal_setpoint,
     simulate,
 )
-from pbrlab.control import Sample
+from pbrlab.control import Bounds, Sample
 from pbrlab.interop import lti
+from pbrlab.models import X_MAX
 from pbrlab.scenarios import Scenario, StepProfile
 
 MODELS = [TakacheModel(), TakacheModel(K=100.0), SimplifiedModel(), SimplifiedModel(mu0=0.21)]
@@ -176,3 +177,44 @@ def test_ip_margins_over_window_and_gain():
     assert g["stable"].shape == (2, 3)
     assert g["stable"][:, :2].all()
     assert not g["stable"][:, 2].any()  # Kp Ts = 2: the error dynamics e+ = (1 - Kp Ts) e sit on the unit circle
+
+
+@pytest.mark.parametrize("model, q0, X", [
+    (TakacheModel(), 600.0, 1e-2), (TakacheModel(), 600.0, 1e-3), (TakacheModel(), 600.0, 1e-5),
+    (SimplifiedModel(), 600.0, 1e-2), (SimplifiedModel(), 600.0, 1e-5),
+    (SimplifiedModel(mu0=0.21), 1e6, 0.99 * X_MAX),  # mu(X, 1e6) > 0 up to X_MAX: a steady state near the edge
+], ids=["plant 1e-2", "plant 1e-3", "plant 1e-5", "simplified 1e-2", "simplified 1e-5", "simplified near X_MAX"])
+def test_linearization_is_accurate_for_thin_and_dense_cultures(model, q0, X):
+    # A = dr_X/dX - D is small where mu is nearly flat (thin cultures: A ~ X dmu/dX): a step relative to X is needed
+    lin = lti.linearize(model, q0, X)
+    D = float(model.specific_growth_rate(X, q0))
+    assert D > 0.0
+    A_ref = richardson(lambda x: float(model.growth_rate(x, q0)), X, 1e-4 * X) - D
+    assert lin.A[0, 0] == pytest.approx(A_ref, rel=1e-6)
+    assert lin.B[0, 0] == -X
+    assert lin.C[0, 0] == 1.0 and lin.D[0, 0] == 0.0  # the output is the state: exactly
+
+
+@pytest.mark.parametrize("call", [
+    lambda: lti.steady_state(None, 100.0, X=5.0),  # beyond the compensation point: mu < 0
+    lambda: lti.linearize(None, 100.0, X=5.0),
+    lambda: lti.pi_loop(100.0, 3.0),
+    lambda: lti.ip_loop(100.0, 3.0),
+    lambda: lti.model_based_loop(100.0, 3.0, model=TakacheModel()),
+], ids=["steady_state", "linearize", "pi", "ip", "model-based"])
+def test_equilibrium_with_negative_dilution_is_refused(call):
+    with pytest.raises(ValueError, match=r"X = .* q0 = .* D = .*"):
+        call()
+
+
+def test_equilibrium_outside_bounds_and_domain_is_refused():
+    X, D = lti.steady_state(None, 600.0, X=0.38)
+    assert D > 0.05
+    with pytest.raises(ValueError, match=r"X = 0.38 kg m\^-3, q0 = 600 .*D = .*outside \[0, 0.05\]"):
+        lti.steady_state(None, 600.0, X=0.38, bounds=Bounds(0.0, 0.05))
+    with pytest.raises(ValueError, match=r"X must be finite and in \(0, 10000\] kg m\^-3, got 20000.0"):
+        lti.linearize(None, 600.0, X=2e4)
+    with pytest.raises(ValueError, match=r"no productive setpoint at q0 = 5 .*give X"):
+        lti.linearize(q0=5.0)
+    with pytest.raises(ValueError, match="model must be"):
+        lti.linearize(model="x")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from pbrlab import TakacheModel, get_scenario, optimal_setpoint, simulate
+from pbrlab.control import Bounds
 from pbrlab.optimal import Playback, evaluate, make_problem, solve, solve_adjoint
 from pbrlab.scenarios import Scenario, StepProfile
 
@@ -100,3 +101,34 @@ def test_bad_settings():
         make_problem(sc, "periodic", period=-1.0)
     with pytest.raises(ValueError, match="D0 must hold"):
         solve(make_problem(sc, "net"), np.zeros(3))
+
+
+@pytest.mark.parametrize("solver", [solve, solve_adjoint], ids=["ipopt", "adjoint"])
+def test_no_periodic_orbit_and_infeasible_harvest_are_the_same_error_for_both_solvers(solver):
+    # in the dark mu < 0 at every X (respiration): X(T) < X(0) for every X(0) even at D = D_min = 0
+    dark = _case(StepProfile((0.0,)), duration=2.0)
+    with pytest.raises(ValueError, match=r"no periodic orbit X\(T\) = X\(0\) > 0 on test/v1: even D = D_min = 0 "):
+        solver(make_problem(dark, "periodic", Ts=0.5, period=2.0))
+    night = dataclasses.replace(get_scenario("light-step"), light=StepProfile((0.0,)), duration=5.0)
+    with pytest.raises(ValueError, match="no periodic orbit"):  # the adjoint divided by 1 - dxi_N/dxi_0 = 0 here
+        solver(make_problem(night, "periodic", Ts=0.1, period=5.0))
+    with pytest.raises(ValueError, match=r"infeasible: X\(T\) >= X\(0\) = 0.3 kg m\^-3 cannot hold, even D = D_min "
+                                         r"ends at X\(T\) = 0.2863"):  # 0.3 exp(-2 h x 0.0233 h^-1)
+        solver(make_problem(dark, "harvest", Ts=0.5))
+    # the bounds alone may make them so: a pump that never stops (D_min = 0.3 h^-1 above any growth rate)
+    lit = _case(StepProfile((600.0,)), duration=2.0)
+    with pytest.raises(ValueError, match="no periodic orbit"):
+        solver(make_problem(lit, "periodic", Ts=0.5, period=2.0, bounds=Bounds(0.3, 0.5)))
+    assert solver(make_problem(lit, "periodic", Ts=0.5, period=2.0, bounds=Bounds(0.1, 0.5))).X[0] > 0.0
+
+
+def test_make_problem_checks_X0_bounds_and_scenario_up_front():
+    sc = get_scenario("daylight")
+    for X0 in (0.0, 1e-9, 2e4, float("nan")):
+        with pytest.raises(ValueError, match=r"X0 = .* of scenario daylight/v1 is not allowed; allowed: 1e-08 to 1"):
+            make_problem(dataclasses.replace(sc, X0=X0))
+    assert make_problem(dataclasses.replace(sc, X0=1e-8, duration=1.0)).X0 == 1e-8
+    with pytest.raises(ValueError, match=r"bounds must be a pbrlab.control.Bounds, got \(0, 0.5\)"):
+        make_problem(sc, bounds=(0, 0.5))
+    with pytest.raises(ValueError, match="scenario must be a pbrlab Scenario"):
+        make_problem("daylight")

@@ -26,6 +26,13 @@ def _terms(P, x, q):
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: f"{type(m).__name__}")
 def test_casadi_rate_matches_compiled(model):
+    """|mu_casadi - mu_compiled| <= 1e-13 (|growth term| + |respiration term|) on the whole grid, and <= 1e-13 |mu|
+    where |mu| >= 1e-2 of that sum.
+
+    mu is the difference of the two terms (:func:`_terms`): where they cancel (near the compensation
+    point) mu itself is small and only the scale of the terms bounds a rounding difference; the tolerance
+    is relative to their sum there, plainly relative to mu elsewhere.
+    """
     x, q = (a.ravel() for a in np.meshgrid(X, Q))
     P = model.packed
     got = np.array(rate.mu_function(P)(x[None, :], q[None, :])).ravel()

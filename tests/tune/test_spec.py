@@ -86,6 +86,9 @@ BAD = {
     "negative tau_c": ("design/1/search", {"tau_c": [-1.0, -0.5]}, "search tau_c: tau_c must be"),
     "budget": ("design/0/pareto", [10.0, -1.0], "budgets must be > 0 h^-1"),
     "label twice": ("design/1/label", "model-free", "is the label of another design"),
+    "pareto twice, int and float": ("design/0/pareto", [10, 10.0], "at most 100 distinct budgets"),
+    "pareto twice, float and float": ("design/0/pareto", [6.0, 6.0], "at most 100 distinct budgets"),
+    "tau beyond the horizon": ("design/0/tau", 60.0, "allowed 2 to 500 (the 50 h horizon of light-step)"),
 }
 
 
@@ -103,6 +106,10 @@ def test_tau_box_without_a_multiple_of_Ts_and_bad_files(tmp_path):
     data = _set(small(), "design/0/search", {"tau": [0.51, 0.59]})
     _set(data, "design/0/tau", _DEL)
     with pytest.raises(TuneSpecError, match="holds no whole multiple of Ts"):
+        parse_tune_spec(data)
+    data = _set(small(), "design/0/search", {"tau": [1.0, 80.0]})  # a window longer than the 50 h light step
+    _set(data, "design/0/tau", _DEL)
+    with pytest.raises(TuneSpecError, match=r"search tau: tau = 80.0 h .*allowed 2 to 500 \(the 50 h horizon"):
         parse_tune_spec(data)
     bad = tmp_path / "bad.toml"
     bad.write_text("[tune\n")

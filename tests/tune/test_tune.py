@@ -234,3 +234,25 @@ def test_lost_productivity_is_zero_for_the_paper_and_signed(tmp_path):
     for b in bests:  # J = P_net(paper) - P_net(candidate) on the same runs [kg m^-3 h^-1]
         expected = np.mean([d["baseline"][sc]["P_net"] - b["stats"][sc]["P_net"] for sc in spec.scenarios])
         assert b["J"] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_a_search_never_reports_worse_than_the_papers_tuning_inside_its_box(tmp_path):
+    # the evaluator's minimum is the paper's tuning (a = -0.2 kg m^-3, Kp = 5 h^-1, TUNINGS): IAE / IAE_paper >= 1,
+    # and = 1 there only; 3 generations of 4 never hit it, so the paper itself must be the reported best
+    lines: list[str] = []
+    res = run_tune(parse_tune_spec(_spec()), tmp_path / "t", evaluator=_quadratic_evaluator(-0.2, 5.0, []),
+                   say=lines.append)
+    d = res.summary["designs"][0]
+    assert d["paper"] == {"a": -0.2, "Kp": 5.0}
+    for s in d["searches"]:
+        assert all(e["J"] > 1.0 for _, _, e in s["all"])  # every candidate CMA-ES evaluated is worse
+        assert s["best"]["candidate"] == "paper" and s["best"]["J"] == 1.0
+        assert s["best"]["params"] == {"tau": 1.5, "a": -0.2, "Kp": 5.0}
+    assert [v["J_tuning"] for v in d["validation"][1:]] == [1.0, 1.0]
+    assert all("the paper's tuning (J 1)" in line and "stop: " in line for line in lines)
+    # outside the box the paper is no candidate: the search's own best is reported
+    data = _spec()
+    data["design"][0]["search"]["a"] = [-0.6, -0.3]
+    res = run_tune(parse_tune_spec(data), tmp_path / "u", evaluator=_quadratic_evaluator(-0.2, 5.0, []))
+    searches = res.summary["designs"][0]["searches"]
+    assert all(s["best"]["candidate"] != "paper" and s["best"]["J"] > 1.0 for s in searches)
