@@ -43,6 +43,9 @@ def _cmd_certs(args: argparse.Namespace) -> int:
 
     if not str(args.out).strip():
         raise CommandError("--out must name a directory, got an empty string")
+    if Path(args.out).exists() and not args.force:
+        raise CommandError(f"--out {args.out}: the folder exists; its keys are what a deployed lab trusts. "
+                           "Choose another folder, or --force to make new keys in its place")
     try:
         out = check_output_dir(args.out)
         users = {u: _password(u, "live certs") for u in args.user}
@@ -57,7 +60,8 @@ def _cmd_certs(args: argparse.Namespace) -> int:
 
 def _log_to_stderr() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    logging.getLogger("asyncua").setLevel(logging.ERROR)  # its warnings would precede our one-line errors
+    # asyncua logs tracebacks of what we report on one line (a busy port, every lost link): keep them out
+    logging.getLogger("asyncua").setLevel(logging.CRITICAL)
 
 
 def _cmd_serve_plant(args: argparse.Namespace) -> int:
@@ -109,7 +113,7 @@ def _without_credentials(url: str) -> str:
     u = urlsplit(url)
     if u.username is None and u.password is None:
         return url
-    return urlunsplit(u._replace(netloc=u.hostname + (f":{u.port}" if u.port else "")))
+    return urlunsplit(u._replace(netloc=u.netloc.rpartition("@")[2]))
 
 
 def _cmd_control(args: argparse.Namespace) -> int:
@@ -160,11 +164,11 @@ def _cmd_control(args: argparse.Namespace) -> int:
 
     try:
         summary = asyncio.run(main())
+        if summary.ticks == 0 and not args.resume and args.ticks != 0:
+            raise ValueError(f"no tick ran (stopped: {summary.stopped}, {summary.missed} missed)")
     except (TransportError, ValueError) as exc:
         if not args.resume and historian.last() is None:  # refused before its first tick: leave nothing behind
-            historian.close()
-            for suffix in ("", "-wal", "-shm"):
-                Path(f"{args.db}{suffix}").unlink(missing_ok=True)
+            historian.remove()
         raise CommandError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"pbrlab control: stopped; every tick so far is in {args.db}, go on with --resume", file=sys.stderr)
@@ -279,7 +283,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("live", help="live-operation utilities")
     lv = p.add_subparsers(dest="live_command", metavar="certs", required=True, parser_class=type(p))
     q = lv.add_parser("certs", help="a lab's self-signed certificates, trusted folder and users file")
-    q.add_argument("--out", metavar="DIR", required=True, help="the folder to create")
+    q.add_argument("--out", metavar="DIR", required=True, help="the folder to create (not an existing one)")
+    q.add_argument("--force", action="store_true", help="replace an existing folder (new keys: redeploy them)")
     q.add_argument("--user", action="append", default=[], metavar="NAME",
                    help=f"a user who may write (repeatable); the password comes from ${PASSWORD_ENV} or a prompt")
     q.add_argument("--host", action="append", default=["localhost", "127.0.0.1"],

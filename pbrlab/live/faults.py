@@ -43,11 +43,18 @@ UNCERTAIN_NOT_ACCURATE = 0x40930000
 _EPS = 1e-9
 
 
+LIMITS = {"rate": 100.0, "magnitude": 100.0, "factor": 100.0, "D": 100.0, "wall": 3600.0}
+"""Largest magnitude of a fault's values (rate kg m^-3 h^-1, magnitude and factor dimensionless, D h^-1, wall s):
+far past any plant, yet never an overflow to inf in what the server publishes."""
+
+
 def _number(kind: str, name: str, value: Any, *, low: float = 0.0, strict: bool = False) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (value <= low if strict else value < low):
+    high = LIMITS.get(name, math.inf)
+    if not ok or (value <= low if strict else value < low) or abs(value) > high:
         rel = ">" if strict else ">="
-        raise ValueError(f"fault {kind!r}: {name} must be a finite number {rel} {low:g}, got {value!r}")
+        lim = f" and within +-{high:g}" if math.isfinite(high) else ""
+        raise ValueError(f"fault {kind!r}: {name} must be a finite number {rel} {low:g}{lim}, got {value!r}")
     return float(value)
 
 
@@ -332,6 +339,8 @@ def load_faults(path: str | Path) -> tuple[Fault, ...]:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ValueError(f"cannot read the faults file {str(p)!r}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{p.name}: not UTF-8 text (byte {e.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

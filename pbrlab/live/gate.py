@@ -26,7 +26,11 @@ Verdicts, checked in this order (the first that applies is the verdict)
     Hampel: \\|y - median\\| > ``hampel_k`` * 1.4826 * MAD over the previous ``hampel_window`` fresh values
     (off while the window is not full, when MAD = 0, or when ``hampel_window`` = 0). Every fresh finite
     value enters the window, outliers included, so that a true level shift is accepted after about half
-    a window.
+    a window. The window looks back only (the median of the previous values, not a centred one): a steady
+    trend puts y about (w + 1) / 2 samples of slope away from the median, and with a small MAD (little
+    noise) that trips the test on a ramp that is not an outlier. It is off by default; when turned on, size
+    ``hampel_k`` and ``hampel_window`` so that the plant's fastest slope over half a window stays within k
+    robust standard deviations.
 ``good``
     None of the above.
 

@@ -19,6 +19,14 @@ user_version`` = :data:`SCHEMA_VERSION` its schema; any other file is refused wi
 checkpoints, pruned in the tick's transaction), ``alarms`` and ``audit`` (in insertion order,
 column ``id``), ``meta`` (key, JSON value: the run's settings). A nan is stored as NULL.
 No secret is ever stored: :meth:`Historian.__init__` refuses a setting whose name looks like one.
+
+One writer
+----------
+A :class:`Historian` holds an exclusive lock on a side file (``RUN.sqlite.lock``, ``flock``, holding the
+writer's pid, removed at :meth:`Historian.close`) from its opening to its close: a second runtime on the same
+file is refused before it touches the plant. Readers (:class:`RunLog`: the export, the dashboard) take no
+lock. The lock is never taken on the database file itself: closing any descriptor of that file would drop
+SQLite's POSIX locks.
 """
 
 from __future__ import annotations
@@ -36,6 +44,11 @@ from dataclasses import dataclass, field, fields
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # Windows: filelock's lock (no pid in the message)
+    fcntl = None
 
 SCHEMA_VERSION = 1
 """Version of the file's schema (``PRAGMA user_version``)."""
@@ -387,6 +400,60 @@ class RunLog:
         return _tick(d), state
 
 
+class _WriterLock:
+    """The exclusive lock of one historian's writer on ``path + ".lock"`` (ValueError naming the holder)."""
+
+    def __init__(self, db: Path) -> None:
+        self.path = Path(f"{db}.lock")
+        self._fd: int | None = None
+        self._other = None
+        if fcntl is None:
+            from filelock import FileLock, Timeout
+
+            self._other = FileLock(str(self.path), timeout=0)
+            try:
+                self._other.acquire()
+            except Timeout:
+                raise ValueError(f"historian {str(db)!r} is in use by another runtime") from None
+            return
+        for _ in range(5):  # bounded: another writer may unlink the file between our open and our lock
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise ValueError(f"cannot lock historian {str(db)!r}: {exc.strerror or exc}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
+                os.close(fd)
+                raise ValueError(f"historian {str(db)!r} is in use by another runtime (pid {holder}); stop it "
+                                 "first, or choose another file") from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # we locked a file its last writer had unlinked: take the new one
+        else:
+            raise ValueError(f"cannot lock historian {str(db)!r}: its lock file keeps changing")
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._fd = fd
+
+    def release(self, *, unlink: bool = True) -> None:
+        """Release the lock (idempotent), removing the lock file first (a writer that opened it meanwhile sees
+        that it locked an unlinked file, and takes a new one)."""
+        if self._other is not None:
+            self._other.release()  # filelock removes its file where that is safe
+            self._other = None
+        if self._fd is not None:
+            if unlink:
+                self.path.unlink(missing_ok=True)
+            os.close(self._fd)
+            self._fd = None
+
+
 class Historian(RunLog):
     """The historian a runtime writes: one transaction per tick, durable at each commit (see the module doc).
 
@@ -431,6 +498,32 @@ class Historian(RunLog):
         path = self.path
         if not path.parent.is_dir():
             raise ValueError(f"folder {str(path.parent)!r} of the historian does not exist")
+        self._lock = _WriterLock(path)
+        try:
+            return self._connect_locked()
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def close(self) -> None:
+        """Close the file and release the writer's lock."""
+        try:
+            super().close()
+        finally:
+            lock = getattr(self, "_lock", None)
+            if lock is not None:
+                lock.release()
+
+    def remove(self) -> None:
+        """Close and delete the historian's files (the database, its WAL, its lock): a run refused before its first
+        tick leaves nothing behind."""
+        super().close()
+        for suffix in ("", "-wal", "-shm"):
+            Path(f"{self.path}{suffix}").unlink(missing_ok=True)
+        self._lock.release()
+
+    def _connect_locked(self) -> sqlite3.Connection:
+        path = self.path
         exists = path.exists() and not (path.is_file() and path.stat().st_size == 0)
         if exists and not self._resume:
             raise ValueError(f"historian {str(path)!r} already exists; resume it (--resume) or choose another file")

@@ -53,6 +53,14 @@ _LINK_CODES = frozenset({
     _S.BadNoCommunication, _S.BadTimeout, _S.BadRequestTimeout, _S.BadServerHalted,
 })
 _PUBLISH_MS = 10.0
+_NUMERIC = {getattr(ua.ObjectIds, n): n for n in ("SByte", "Byte", "Int16", "UInt16", "Int32", "UInt32", "Int64",
+                                                  "UInt64", "Float", "Double", "Duration", "Number", "Integer",
+                                                  "UInteger", "Decimal")}
+"""DataTypes (namespace 0) that a numeric node may have."""
+_NUMBER_NAMES = ("biomass", "d_target", "clock", "light", "d_current", "reference", "reference_rate", "tick",
+                 "period")
+_WRITTEN = ("d_target", "mode", "reference")
+_CURRENT_WRITE = 0x02
 
 
 def is_loopback(host: str) -> bool:
@@ -163,6 +171,9 @@ class OpcUaTransport:
             port = parts.port
         except ValueError:
             port = -1
+        if parts.username is not None or parts.password is not None:
+            raise ValueError(f"endpoint {_safe_url(endpoint)!r} carries a user name or password; give --user and "
+                             "$PBRLAB_OPCUA_PASSWORD (security settings), not the URL")
         if port is None or not 0 < port < 65536:
             raise ValueError(f"endpoint {_safe_url(endpoint)!r} has no valid port; allowed: opc.tcp://host:1..65535")
         if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not 0 < timeout < math.inf:
@@ -339,13 +350,47 @@ class OpcUaTransport:
                 ids.pop(name)
         if missing:
             raise TransportError(f"{self._where}: mapped node(s) not on the server: {', '.join(missing)}")
-        self._ids = ids
         types = {n: dv.Value.Value for n, dv in zip(checked, kinds)}
+        await self._check_types(client, ids, types, targets)
+        self._ids = ids
         self._float = {n for n, t in types.items() if t == _FLOAT}
         self._string = {n for n, t in types.items() if t == _STRING}
         self._names_of = {}
         for name, nid in ids.items():
             self._names_of.setdefault(nid, []).append(name)
+
+    async def _check_types(self, client: Client, ids: dict[str, ua.NodeId], types: dict[str, Any],
+                           targets: dict[str, Any]) -> None:
+        """Refuse a mapped node of the wrong DataType, or a node the runtime writes that this session cannot."""
+        wrong = []
+        for name, t in types.items():
+            nid = t if isinstance(t, ua.NodeId) else None
+            builtin = nid is not None and nid.NamespaceIndex == 0 and isinstance(nid.Identifier, int)
+            if name == "mode":
+                if not (builtin and nid.Identifier == ua.ObjectIds.String):
+                    wrong.append(f"mode ({targets[name]}) is a {await self._type_name(client, nid)}, not a String")
+            elif name in _NUMBER_NAMES and not (builtin and nid.Identifier in _NUMERIC):
+                hint = " (the clock must be a Double: h since the run's start)" if name == "clock" else ""
+                wrong.append(f"{name} ({targets[name]}) is a {await self._type_name(client, nid)}, not a number{hint}")
+        if wrong:
+            raise TransportError(f"{self._where}: mapped node(s) of the wrong type: {'; '.join(wrong)}")
+        written = [n for n in _WRITTEN if n in ids]
+        levels = await client.uaclient.read_attributes([ids[n] for n in written], ua.AttributeIds.UserAccessLevel)
+        ro = [f"{n} ({targets[n]})" for n, dv in zip(written, levels)
+              if dv.StatusCode is not None and dv.StatusCode.is_good() and isinstance(dv.Value.Value, int)
+              and not dv.Value.Value & _CURRENT_WRITE]
+        if ro:
+            raise TransportError(f"{self._where}: mapped node(s) this session may not write: {', '.join(ro)}; "
+                                 "the runtime writes them (map writable nodes, or log in as a user who may write)")
+
+    @staticmethod
+    async def _type_name(client: Client, nid: ua.NodeId | None) -> str:
+        if nid is None:
+            return "node without a DataType"
+        try:
+            return (await client.get_node(nid).read_browse_name()).Name
+        except Exception:  # noqa: BLE001 - a name is only for the message
+            return nid.to_string()
 
     def _id(self, name: str) -> ua.NodeId:
         if name not in self.nodes:

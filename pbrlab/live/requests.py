@@ -64,6 +64,8 @@ async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[s
                 await asyncio.to_thread(mark_done, db, [r.id], result)
         except sqlite3.Error as exc:  # a busy or locked file: look again at the next poll
             log.warning("operator requests not read: %s", exc)
+        except Exception as exc:  # noqa: BLE001 - the bridge outlives one bad poll (a removed file, a full queue)
+            log.warning("operator requests not read (%s: %s); trying again", type(exc).__name__, exc)
         await asyncio.sleep(poll)
 
 __all__ = ["ACTIONS", "Request", "check_request", "forward", "history", "mark_done", "pending", "submit"]

@@ -28,7 +28,7 @@ import pickle
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from datetime import datetime
+from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,8 @@ READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current",
 """The names read at each tick (those the transport maps)."""
 MODES = ("auto", "manual")
 ACTIONS = ("mode", "reference", "manual-D")
+EPOCH_TOL = 0.5
+"""Largest change of a clock's epoch (source time - clock) that is still the same plant run [s]."""
 
 
 def _num(where: str, value: object, *, lo: float = -math.inf, lo_open: bool = False, unit: str = "",
@@ -177,10 +179,14 @@ class RuntimeConfig:
         Largest age of a checkpoint that a resume restores [h], >= 0 (server's clock).
     reference : float or None
         y_ref [kg m^-3] when the transport maps no reference node (or it reads Bad); None: the node is required.
-    wait_timeout : float
-        Wall time to wait for the clock's next update [s], > 0; after it, a clock that stood still ends the run.
+    wait_timeout : float or None
+        How long the clock may go without an update before the run stops as ``clock-stopped`` [s of wall time],
+        > 0. Every newer clock reading restarts the wait, and once the clock has moved the limit is at least
+        3 Ts at the pace the clock was seen to move (so a slow plant is never taken for a stopped one); before
+        that, it is this value. None (the default): 30 s, and 3 Ts of wall time at real time (3 Ts 3600 s)
+        before the clock was seen to move.
     reconnect_tries : int
-        Reconnect attempts after a lost link before :func:`run` gives up (TransportError) [count], >= 1.
+        Reconnect attempts per outage before :func:`run` gives up (TransportError) [count], >= 1.
     backoff : float
         First reconnect delay [s], > 0; doubled at each try up to ``backoff_max`` [s].
     backoff_max : float
@@ -194,7 +200,7 @@ class RuntimeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     resume_window: float = 1.0
     reference: float | None = None
-    wait_timeout: float = 30.0
+    wait_timeout: float | None = None
     reconnect_tries: int = 8
     backoff: float = 0.5
     backoff_max: float = 30.0
@@ -207,7 +213,7 @@ class RuntimeConfig:
                 raise ValueError(f"{name} = {getattr(self, name)!r} is not allowed; allowed: a {cls.__name__}")
         _num("resume_window", self.resume_window, lo=0.0, unit="h")
         _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
-        _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s")
+        _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s", none=True)
         _int("reconnect_tries", self.reconnect_tries, 1)
         _num("backoff", self.backoff, lo=0.0, lo_open=True, unit="s")
         _num("backoff_max", self.backoff_max, lo=self.backoff, unit="s")
@@ -412,6 +418,10 @@ class _Loop:
     ref_seen: float = math.nan
     ref_override: float | None = None
     clock_src: datetime | None = None
+    clock_max: float = math.nan  # the largest clock seen [h]
+    clock_wall: tuple[float, float] | None = None  # (event loop time [s], clock [h]) of the last update waited for
+    pace: float | None = None  # wall time per clock time seen [s per h]
+    epoch: datetime | None = None  # source time - clock of the plant run
     gap: str = "clock jump"  # why ticks the clock passed were missed
     reconnects: int = 0
     alarms: int = 0
@@ -444,11 +454,16 @@ class _Loop:
                                         None if new is None else str(new)))
         self.log.info("audit: %s set %s %s -> %s at t = %.6g h", who, action, old, new, t)
 
-    async def reconnect(self, why: str) -> None:
-        """Reconnect with exponential backoff; TransportError after ``reconnect_tries`` failed attempts."""
+    async def reconnect(self, why: str, used: int = 0) -> int:
+        """Reconnect with exponential backoff; return the attempts used so far in this outage.
+
+        ``used`` attempts were already spent on this outage (by the same :meth:`call`): an outage gets
+        ``reconnect_tries`` attempts in all, after which TransportError.
+        """
         c = self.cfg
         self.gap = "connection lost"
-        for i in range(c.reconnect_tries):
+        self.clock_wall = None  # the wall time of the outage says nothing of the clock's pace
+        for i in range(used, c.reconnect_tries):
             delay = min(c.backoff_max, c.backoff * 2.0 ** i)
             self.log.warning("link lost (%s); reconnect %d of %d in %.3g s", why, i + 1, c.reconnect_tries, delay)
             await asyncio.sleep(delay)
@@ -458,30 +473,67 @@ class _Loop:
                 pass
             try:
                 await self.transport.connect()
+                if "clock" in self.mapped:  # the server may be a new one: its clock says (ValueError)
+                    self.check_clock((await self.transport.read(["clock"])).get("clock"))
             except TransportError as exc:
                 why = str(exc)
                 continue
             self.reconnects += 1
             self.log.warning("reconnected after %d attempt(s)", i + 1)
-            return
+            return i + 1
         raise TransportError(f"link lost ({why}); {c.reconnect_tries} reconnect attempts failed")
 
     async def call(self, op):
-        """Await ``op()``, reconnecting on ConnectionLost until it succeeds (or reconnecting gives up)."""
+        """Await ``op()``, reconnecting on ConnectionLost; ``reconnect_tries`` attempts in all for one outage."""
+        used = 0
         for _ in range(self.cfg.reconnect_tries + 1):
             try:
                 return await op()
             except ConnectionLost as exc:
-                await self.reconnect(str(exc))
-        return await op()
+                used = await self.reconnect(str(exc), used)
+        raise TransportError(f"link lost again after each of {self.cfg.reconnect_tries} reconnects")
+
+    def still_limit(self) -> float:
+        """How long the clock may go without an update [s of wall time] (see RuntimeConfig.wait_timeout)."""
+        c = self.cfg
+        base = 30.0 if c.wait_timeout is None else float(c.wait_timeout)
+        if self.pace is None:
+            return max(base, 3.0 * c.Ts * 3600.0) if c.wait_timeout is None else base
+        return max(base, 3.0 * c.Ts * self.pace)
+
+    def check_clock(self, r: Reading | None, wall: float | None = None) -> None:
+        """Follow the clock: its pace, and a plant run that restarted (ValueError, after an alarm)."""
+        v = _good(r)
+        if r is None or not math.isfinite(v):
+            return
+        tol = 1e-6 * self.cfg.Ts
+        epoch = None if r.source_time is None else r.source_time - timedelta(hours=v)
+        why = None
+        if math.isfinite(self.clock_max) and v < self.clock_max - tol:
+            why = f"the server's clock went back from {self.clock_max:.6g} h to {v:.6g} h"
+        elif epoch is not None and self.epoch is not None and abs((epoch - self.epoch).total_seconds()) > EPOCH_TOL:
+            why = (f"the server's clock now counts from {epoch.isoformat()}, not {self.epoch.isoformat()} "
+                   "(source time - clock changed)")
+        if why is not None:
+            msg = f"{why}: a new plant run (server restarted?); run stopped, start a new historian for it"
+            self.pending_alarms.append(Alarm(None, math.nan, utc_now(), "plant-reset", 900, msg[:300]))
+            self.log.error(msg)
+            raise ValueError(msg)
+        self.epoch = epoch if self.epoch is None else self.epoch
+        if wall is not None and (self.clock_wall is None or v > self.clock_wall[1] + tol):
+            if self.clock_wall is not None:
+                self.pace = (wall - self.clock_wall[0]) / (v - self.clock_wall[1])  # wall s per h of the clock
+            self.clock_wall = (wall, v)
+        self.clock_max = max(self.clock_max, v) if math.isfinite(self.clock_max) else v
 
     async def wait_clock(self, target: float) -> Reading | None:
-        """The first clock reading >= target [h]; None when the clock stood still for wait_timeout."""
+        """The first clock reading >= target [h]; None when the clock had no update for :meth:`still_limit`."""
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.cfg.wait_timeout
         tol = 1e-9 * self.cfg.Ts
+        last = loop.time()  # wall time of the last update of the clock (or of the start of the wait)
+        last_value = math.nan
         for _ in range(1_000_000):
-            left = deadline - loop.time()
+            left = last + self.still_limit() - loop.time()
             if left <= 0:
                 return None
             r = await self.call(lambda left=left: self.transport.wait_update("clock", self.clock_src, left))
@@ -491,10 +543,13 @@ class _Loop:
             if r.source_time is not None:
                 newer = self.clock_src is None or r.source_time > self.clock_src
                 self.clock_src = r.source_time if newer else self.clock_src
-            else:
+            else:  # no timestamp: a new value is an update
+                newer = math.isfinite(v) and v != last_value
                 await asyncio.sleep(min(0.05, max(left, 0.0)))
+            if newer:
+                last, last_value = loop.time(), v
+            self.check_clock(r, last if newer else None)
             if v >= target - tol:
-                deadline = loop.time() + self.cfg.wait_timeout
                 return r
         return None
 
@@ -546,7 +601,9 @@ async def run(transport: Transport, controller: Controller, historian: Any, conf
     Raises
     ------
     ValueError
-        Bad arguments (one line), a server period other than Ts, a checkpoint of another controller type.
+        Bad arguments (one line), a server period other than Ts, a checkpoint of another controller type, a
+        new plant run behind the endpoint (a clock that went back or changed epoch; on resume, a clock before
+        the historian's last tick): a ``plant-reset`` alarm is recorded first.
     TransportError
         The plant could not be reached, or the link was lost and every reconnect attempt failed.
     """
@@ -584,6 +641,7 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
     period = _good(rd.get("period"))
     if math.isfinite(period) and abs(period - cfg.Ts) > 1e-9 * cfg.Ts:
         raise ValueError(f"the server samples every {period:g} h, the runtime was configured with Ts = {cfg.Ts:g} h")
+    L.check_clock(rd.get("clock"))
     clock = _good(rd.get("clock"))
     if not math.isfinite(clock):
         clock = 0.0
@@ -596,6 +654,9 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
         L.audit(None, math.nan, "pbrlab", "start", None, name)
         return "no", clock
     rec = last[0]
+    if math.isfinite(_good(rd.get("clock"))) and clock < rec.t - 1e-6 * cfg.Ts:
+        raise ValueError(f"the server's clock reads {clock:.6g} h, before the historian's last tick k={rec.k} "
+                         f"(t = {rec.t:.6g} h): a new plant run, not this one; start a new historian (--db)")
     L.k, L.gap = rec.k + 1, "runtime down"
     ck = L.historian.checkpoint() if hasattr(L.historian, "checkpoint") else (last if last[1] else None)
     if ck is not None and ck[1] is not None and clock - ck[0].t <= cfg.resume_window + 1e-9 * cfg.Ts:
@@ -644,7 +705,7 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
             break
         r = await L.wait_clock(L.k * Ts)
         if r is None:
-            msg = f"the server's clock stood still for {cfg.wait_timeout:g} s before tick {L.k}; run stopped"
+            msg = f"the server's clock stood still for {L.still_limit():g} s before tick {L.k}; run stopped"
             L.log.warning(msg)
             L.pending_alarms.append(Alarm(None, math.nan, utc_now(), "clock-stopped", 500, msg))
             stopped = "clock-stopped"
@@ -655,6 +716,7 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
         await _operator(L, L.k, L.k * Ts)
         rd = await L.call(lambda: L.transport.read(L.names))
         clock = rd.get("clock", r)
+        L.check_clock(clock)
         t_c = _good(clock)
         if not math.isfinite(t_c):
             clock, t_c = r, _good(r)
@@ -662,11 +724,11 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
             stopped = "until"
             break
         L.gap = "clock jump"
-        await _tick(L, rd, clock, t_c)
-        first = L.k if first is None else first
-        last_k = L.k
+        if await _tick(L, rd, clock, t_c):
+            first = L.k if first is None else first
+            last_k = L.k
+            done += 1
         L.k += 1
-        done += 1
     return RunSummary(done, L.missed, first, last_k, L.alarms, L.reconnects, resumed, stopped, dict(L.verdicts),
                       L.controller)
 
@@ -691,15 +753,22 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
     """Apply the operator actions queued since the last tick (each one audited)."""
     for a in L.drain():
         if a.action == "mode":
-            if "mode" in L.writable:
-                await L.call(lambda a=a: L.transport.write("mode", a.value))
+            code = await L.call(lambda a=a: L.transport.write("mode", a.value)) if "mode" in L.writable else 0
+            if code != 0:
+                L.audit(k, t, a.who, "mode", L.mode, f"refused 0x{code:08X} ({a.value})")
+                continue
             old, L.mode = L.mode, str(a.value)
             L.mode_seen = L.mode
             L.audit(k, t, a.who, "mode", old, L.mode)
         elif a.action == "reference":
             old = L.ref_seen if math.isfinite(L.ref_seen) else (L.ref_override or L.cfg.reference)
+            code = 0
             if "reference" in L.writable:
-                await L.call(lambda a=a: L.transport.write("reference", float(a.value)))
+                code = await L.call(lambda a=a: L.transport.write("reference", float(a.value)))
+            if code != 0:
+                L.audit(k, t, a.who, "reference", old, f"refused 0x{code:08X} ({a.value})")
+                continue
+            if "reference" in L.writable:
                 L.ref_seen = float(a.value)
             L.ref_override = float(a.value)
             L.audit(k, t, a.who, "reference", old, a.value)
@@ -710,7 +779,26 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
             L.manual_D = (float(a.value), a.who)  # written at this tick, answering its sample
 
 
-async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> None:
+class _Late(Exception):
+    """The link came back after the interval a command was for had ended (the command is not sent)."""
+
+
+async def _write_D(L: _Loop, D: float, clock: Reading, t: float) -> int:
+    """Write d_target for the sample at t [h]; _Late when a reconnect took past t + Ts (a stale command)."""
+    before = L.reconnects
+
+    async def op() -> int:
+        if L.reconnects != before and "clock" in L.mapped:
+            now = _good((await L.transport.read(["clock"])).get("clock"))
+            if math.isfinite(now) and now >= t + L.cfg.Ts - 1e-9 * L.cfg.Ts:
+                raise _Late(f"clock {now:.6g} h")
+        return await L.transport.write("d_target", D, clock.source_time)
+
+    return await L.call(op)
+
+
+async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> bool:
+    """Run tick L.k; False when it was recorded as missed instead (its command went stale in an outage)."""
     cfg, k = L.cfg, L.k
     t = k * cfg.Ts
     yb = rd.get("biomass")
@@ -795,7 +883,16 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
         for n in (*notices, *lim.alarms):
             L.alarm(k, t, n)
         D_written = lim.D
-        code = await L.call(lambda: L.transport.write("d_target", D_written, clock.source_time))
+        try:
+            code = await _write_D(L, D_written, clock, t)
+        except _Late as exc:
+            L.log.warning("tick %d missed: the link came back at %s, past its interval; D = %.6g h^-1 not sent",
+                          k, exc, D_written)
+            L.historian.record_missed([k], [t], "connection lost", alarms=L.pending_alarms)
+            L.alarms += len(L.pending_alarms)
+            L.pending_alarms = []
+            L.applied, L.written, L.missed = prior, None, L.missed + 1
+            return False
         if code == 0:
             D_applied, L.written = D_written, D_written
         else:
@@ -820,4 +917,5 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
     L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=current_D)
     L.alarms += len(L.pending_alarms)
     L.pending_alarms, L.pending_audit = [], []
+    return True
 

@@ -16,8 +16,9 @@ through. With security on, an anonymous session may read but not write (BadUserA
 
 Time: ``speed`` K (simulated time runs K times wall time; 1 is real time) or ``lockstep`` (the plant advances
 over [t_k, t_k+1] once the command for tick k arrived, or at the wall ``deadline``, after which the previous D
-holds; a command whose SourceTimestamp is before t_k is late: logged, an event, not applied; one with no
-SourceTimestamp counts for the current tick). Watchdog: with no accepted write of TargetValue for ``watchdog``
+holds; a command whose SourceTimestamp is before t_k is late: logged, an event, not applied and answered
+BadInvalidTimestamp; one with no SourceTimestamp counts for the current tick; after the horizon a command is
+answered BadInvalidState). Watchdog: with no accepted write of TargetValue for ``watchdog``
 h of simulated time the pump goes to ``safe_D`` until the next one. The pump starts at ``safe_D``. At the
 horizon the plant stops and the last sample stays published.
 """
@@ -458,7 +459,7 @@ class VirtualReactor:
         service.write = write
 
     async def _check(self, name: str, dv: ua.DataValue, user: Any) -> int | None:
-        """None to let the write through; else the status to answer (0: Good, but not applied)."""
+        """None to let the write through; else the Bad status to answer (the write is not applied)."""
         if self.config.security is not None and is_anonymous(user):
             return await self._refuse(name, ua.StatusCodes.BadUserAccessDenied, "anonymous session")
         var = dv.Value
@@ -476,15 +477,15 @@ class VirtualReactor:
             return await self._refuse(name, ua.StatusCodes.BadOutOfRange, f"{v!r} outside [{lo:g}, {hi:g}]")
         if name == "d_target" and self.config.lockstep:
             if self.stepper.done:
-                log.info("command D = %g h^-1 after the horizon: ignored", v)
-                return 0
+                log.info("command D = %g h^-1 after the horizon: refused", v)
+                return ua.StatusCodes.BadInvalidState
             if dv.SourceTimestamp is not None:
                 kc = round((dv.SourceTimestamp - self.epoch).total_seconds() / (self.config.Ts * 3600.0))
                 if kc < self.k:
                     self.late += 1
                     await self._alarm("late-command", f"command D = {v:g} h^-1 for tick {kc} arrived at tick "
                                       f"{self.k}: not applied", 500)
-                    return 0
+                    return ua.StatusCodes.BadInvalidTimestamp
         return None
 
     async def _refuse(self, name: str, status: int, why: str) -> int:

@@ -130,7 +130,9 @@ def test_lockstep_light_step_reproduces_simulate(tmp_path, kind):
     np.testing.assert_allclose(D, off.D, rtol=0, atol=1e-9)
     # the D the pump applied over each interval is the D written for it, and the historian says so
     np.testing.assert_allclose([res.plant.applied[k] for k in range(n - 1)], D[:-1], rtol=0, atol=1e-9)
-    np.testing.assert_allclose([r.D_applied for r in rows], D, rtol=0, atol=1e-9)
+    # the last sample is the horizon: its command is refused (BadInvalidState), the pump keeps the D before it
+    np.testing.assert_allclose([r.D_applied for r in rows], [*D[:-1], D[-2]], rtol=0, atol=1e-9)
+    assert [a.code for a in res.alarms if a.k == n - 1] == ["write-refused"]
     np.testing.assert_allclose([r.t for r in rows], off.t, rtol=0, atol=1e-12)
     for name, arr in off.extras.items():  # the iP's F_est, as simulate reports it
         np.testing.assert_allclose([r.diag[name] for r in rows], arr, rtol=0, atol=1e-9)

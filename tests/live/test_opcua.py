@@ -110,7 +110,7 @@ def test_endpoint_checks_are_one_line():
     with pytest.raises(ValueError) as err:
         OpcUaTransport("opc.tcp://plc.lab.example:4840")
     assert "not loopback" in str(err.value) and "insecure" in str(err.value) and "\n" not in str(err.value)
-    with pytest.raises(ValueError, match="not loopback"):
+    with pytest.raises(ValueError, match="carries a user name or password"):
         OpcUaTransport("opc.tcp://user:secret@10.0.0.5:4840")
     try:
         OpcUaTransport("opc.tcp://user:secret@10.0.0.5:4840")

@@ -22,6 +22,8 @@ from pbrlab.simulate import PlantStepper
 
 D_, I64, S_ = ua.VariantType.Double, ua.VariantType.Int64, ua.VariantType.String
 LOCAL = "opc.tcp://127.0.0.1:0"
+BAD_INVALID_STATE, BAD_INVALID_TIMESTAMP = ua.StatusCodes.BadInvalidState, ua.StatusCodes.BadInvalidTimestamp
+HORIZON_K = 500  # light-step: 50 h at Ts = 0.1 h
 
 
 def run(coro, limit: float = 25.0):
@@ -105,7 +107,9 @@ async def drive(probe: Probe, controller, ticks: int) -> tuple[list[float], list
                                    r["reference_rate"].Value.Value, r["light"].Value.Value,
                                    r["d_current"].Value.Value if k > 0 else None))
         D = min(max(float(u), 0.0), 0.5)
-        assert await probe.write("d_target", D, source=r["biomass"].SourceTimestamp) == 0
+        code = await probe.write("d_target", D, source=r["biomass"].SourceTimestamp)
+        # the last sample of the scenario is its horizon: a command for it is refused (the plant has stopped)
+        assert code == (BAD_INVALID_STATE if k == HORIZON_K else 0)
         ys.append(y)
         Ds.append(D)
     return ys, Ds
@@ -233,7 +237,7 @@ def test_late_command_is_logged_not_applied(caplog):
             ev = await p.events()
             assert await p.write("d_target", 0.2, source=r.stamp(0)) == 0
             await p.wait_tick(1)
-            assert await p.write("d_target", 0.4, source=r.stamp(0)) == 0       # for tick 0, at tick 1
+            assert await p.write("d_target", 0.4, source=r.stamp(0)) == BAD_INVALID_TIMESTAMP  # tick 0, at 1
             assert r.late == 1 and r.D == 0.2
             assert (await p.read("d_target"))["d_target"].Value.Value == 0.2
             assert await wait_for(lambda: "late-command" in ev.codes())
@@ -267,7 +271,7 @@ def test_horizon_stops_the_plant_and_ignores_commands():
             p = await Probe(c).resolve()
             await asyncio.wait_for(r.finished.wait(), 3.0)
             assert (await p.read("tick"))["tick"].Value.Value == 5
-            assert await p.write("d_target", 0.3) == 0
+            assert await p.write("d_target", 0.3) == BAD_INVALID_STATE   # after the horizon: refused
             await asyncio.sleep(0.1)
             assert r.k == 5 and r.D == 0.0 and r.alarms[-1].code == "horizon"
     run(body())
