@@ -25,9 +25,10 @@ from pathlib import Path
 
 from pbrlab import get_scenario
 from pbrlab.live import faults as F
+from pbrlab.live.config import GateConfig, RuntimeConfig
 from pbrlab.live.historian import Historian, RunLog
 from pbrlab.live.opcua import OpcUaTransport
-from pbrlab.live.runtime import GateConfig, RuntimeConfig, run
+from pbrlab.live.runtime import run
 from pbrlab.live.server import ServerConfig, VirtualReactor
 from pbrlab.registry import get_kind
 

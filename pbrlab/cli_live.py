@@ -117,11 +117,12 @@ def _without_credentials(url: str) -> str:
 
 
 def _cmd_control(args: argparse.Namespace) -> int:
+    from .live.config import RuntimeConfig, load_runtime_config
     from .live.historian import Historian
     from .live.nodes import DEFAULT_NODES, load_nodes
     from .live.opcua import OpcUaTransport
     from .live.requests import forward
-    from .live.runtime import OperatorAction, RuntimeConfig, load_runtime_config, run
+    from .live.runtime import OperatorAction, run
     from .live.security import lab_client_security
     from .live.transport import TransportError
 

@@ -20,6 +20,7 @@ import pytest
 
 from pbrlab import get_scenario, run_metrics, simulate, simulate_many
 from pbrlab.control import Sample
+from pbrlab.live.config import GateConfig, RuntimeConfig
 from pbrlab.live.export import export, read_trajectory
 from pbrlab.live.faults import (
     BAD_SENSOR_FAILURE,
@@ -36,7 +37,7 @@ from pbrlab.live.faults import (
 )
 from pbrlab.live.historian import Historian, RunLog
 from pbrlab.live.opcua import OpcUaTransport
-from pbrlab.live.runtime import GateConfig, RuntimeConfig, run
+from pbrlab.live.runtime import run
 from pbrlab.live.server import ServerConfig, VirtualReactor
 from pbrlab.registry import KINDS, get_kind
 

@@ -18,12 +18,13 @@ import pytest
 
 from pbrlab import ModelFreeController, get_scenario
 from pbrlab.live import runtime as rt
+from pbrlab.live.config import RuntimeConfig
 from pbrlab.live.faults import Drift, Pump, load_faults
 from pbrlab.live.historian import Historian, RunLog
 from pbrlab.live.memory import BAD_OUT_OF_RANGE, EPOCH, MemoryPlant, MemoryTransport
 from pbrlab.live.nodes import load_nodes
 from pbrlab.live.opcua import OpcUaTransport
-from pbrlab.live.runtime import OperatorAction, RuntimeConfig, run
+from pbrlab.live.runtime import OperatorAction, run
 from pbrlab.live.server import ServerConfig, VirtualReactor
 from pbrlab.live.transport import ConnectionLost, Reading, TransportError
 

@@ -15,9 +15,10 @@ import pytest
 
 from pbrlab import get_scenario, simulate
 from pbrlab.control import Bounds, Sample, estimate_F
+from pbrlab.live.config import GateConfig, RuntimeConfig, SafetyConfig, load_runtime_config
 from pbrlab.live.historian import Historian
 from pbrlab.live.memory import MemoryPlant, MemoryTransport
-from pbrlab.live.runtime import GateConfig, OperatorAction, RuntimeConfig, SafetyConfig, load_runtime_config, run
+from pbrlab.live.runtime import OperatorAction, run
 from pbrlab.live.transport import Reading, TransportError
 from pbrlab.registry import KINDS, get_kind
 

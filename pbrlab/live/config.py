@@ -1,0 +1,249 @@
+"""Settings of the live runtime: the quality gate, the safety layer and the loop (frozen, checked up front).
+
+:class:`RuntimeConfig` holds a :class:`GateConfig` and a :class:`SafetyConfig`; :func:`load_runtime_config`
+reads them from a TOML file (``pbrlab control --runtime RUNTIME.toml``). Every bad value is one ValueError
+line naming it and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from ..control import Bounds
+from ..metrics import WASHOUT_X
+from ..models import X_MAX
+
+__all__ = ["GateConfig", "RuntimeConfig", "SafetyConfig", "load_runtime_config"]
+
+
+def _num(where: str, value: object, *, lo: float = -math.inf, lo_open: bool = False, unit: str = "",
+         none: bool = False) -> float | None:
+    if value is None and none:
+        return None
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(float(value))
+    if ok:
+        v = float(value)
+        ok = v > lo if lo_open else v >= lo
+    if not ok:
+        rel = f"> {lo:g}" if lo_open else f">= {lo:g}"
+        raise ValueError(f"{where} = {value!r} is not allowed; allowed: a finite number {rel}"
+                         f"{' ' + unit if unit else ''}{' or none' if none else ''}")
+    return float(value)
+
+
+def _int(where: str, value: object, lo: int, *, zero: bool = False) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not (value >= lo or (zero and value == 0)):
+        off = " or 0 (off)" if zero else ""
+        raise ValueError(f"{where} = {value!r} is not allowed; allowed: an integer >= {lo}{off}")
+    return value
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """Settings of the quality gate (:mod:`pbrlab.live.gate`).
+
+    Parameters
+    ----------
+    stale_after : float or None
+        Largest age of a sample's source timestamp [h], > 0; None: 2 Ts.
+    stuck_n : int
+        Identical values that make a stuck sensor [count] (0 = off, else >= 2).
+    hampel_window : int
+        Values of the Hampel window [count] (0 = off, else >= 3).
+    hampel_k : float
+        Hampel threshold in robust standard deviations (dimensionless), > 0.
+    y_range : tuple of float
+        Plausible biomass (lo, hi) [kg m^-3], 0 <= lo < hi.
+    accept_uncertain : bool
+        Let an Uncertain status through to the other checks (default: reject it as ``bad-status``).
+    hold_max : float
+        Longest hold of D after the last tick that controlled [h], >= 0.
+    safe_D : float
+        D after the hold [h^-1], >= 0 (clipped to the safety bounds).
+    """
+
+    stale_after: float | None = None
+    stuck_n: int = 0
+    hampel_window: int = 0
+    hampel_k: float = 3.0
+    y_range: tuple[float, float] = (0.0, X_MAX)
+    accept_uncertain: bool = False
+    hold_max: float = 1.0
+    safe_D: float = 0.0
+
+    def __post_init__(self) -> None:
+        _num("gate.stale_after", self.stale_after, lo=0.0, lo_open=True, unit="h", none=True)
+        n = _int("gate.stuck_n", self.stuck_n, 2, zero=True)
+        w = _int("gate.hampel_window", self.hampel_window, 3, zero=True)
+        _num("gate.hampel_k", self.hampel_k, lo=0.0, lo_open=True)
+        r = self.y_range
+        if not (isinstance(r, tuple | list) and len(r) == 2 and all(isinstance(v, int | float) and not isinstance(
+                v, bool) for v in r) and 0 <= r[0] < r[1] and not math.isnan(r[1])):
+            raise ValueError(f"gate.y_range = {r!r} is not allowed; allowed: [lo, hi] kg m^-3 with 0 <= lo < hi")
+        object.__setattr__(self, "y_range", (float(r[0]), float(r[1])))
+        if not isinstance(self.accept_uncertain, bool):
+            raise ValueError(f"gate.accept_uncertain = {self.accept_uncertain!r} is not allowed; allowed: true, false")
+        _num("gate.hold_max", self.hold_max, lo=0.0, unit="h")
+        _num("gate.safe_D", self.safe_D, lo=0.0, unit="h^-1")
+        object.__setattr__(self, "stuck_n", n)
+        object.__setattr__(self, "hampel_window", w)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Settings of the safety layer (:mod:`pbrlab.live.safety`).
+
+    Parameters
+    ----------
+    bounds : Bounds
+        Bounds on the D written [h^-1] (default 0..0.5, simulate's actuator).
+    max_rate : float or None
+        Largest rate of change of D [h^-1 per h], > 0; None: off.
+    washout_X : float or None
+        Washout guard: below this good biomass [kg m^-3] D <= washout_D; None: off. Default
+        :data:`pbrlab.metrics.WASHOUT_X` (0.01), the level the metrics call washout.
+    washout_D : float
+        Largest D while the guard is on [h^-1], >= 0.
+    pump_tol : float
+        Tolerance between D written and D reported [h^-1], >= 0.
+    pump_ticks : int
+        Consecutive disagreeing ticks that raise a pump-failure alarm [count], >= 1.
+    """
+
+    bounds: Bounds = field(default_factory=Bounds)
+    max_rate: float | None = None
+    washout_X: float | None = WASHOUT_X
+    washout_D: float = 0.0
+    pump_tol: float = 1e-6
+    pump_ticks: int = 3
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.bounds, Bounds):
+            raise ValueError(f"safety.bounds = {self.bounds!r} is not allowed; allowed: a pbrlab.control.Bounds")
+        _num("safety.max_rate", self.max_rate, lo=0.0, lo_open=True, unit="h^-1 per h", none=True)
+        _num("safety.washout_X", self.washout_X, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
+        _num("safety.washout_D", self.washout_D, lo=0.0, unit="h^-1")
+        _num("safety.pump_tol", self.pump_tol, lo=0.0, unit="h^-1")
+        _int("safety.pump_ticks", self.pump_ticks, 1)
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Settings of :func:`run`.
+
+    Parameters
+    ----------
+    Ts : float
+        Sampling period [h], > 0 (the server's, when it publishes one, must agree).
+    gate : GateConfig
+        Quality gate.
+    safety : SafetyConfig
+        Safety layer.
+    resume_window : float
+        Largest age of a checkpoint that a resume restores [h], >= 0 (server's clock).
+    reference : float or None
+        y_ref [kg m^-3] when the transport maps no reference node (or it reads Bad); None: the node is required.
+    wait_timeout : float or None
+        How long the clock may go without an update before the run stops as ``clock-stopped`` [s of wall time],
+        > 0. Every newer clock reading restarts the wait, and once the clock has moved the limit is at least
+        3 Ts at the pace the clock was seen to move (so a slow plant is never taken for a stopped one); before
+        that, it is this value. None (the default): 30 s, and 3 Ts of wall time at real time (3 Ts 3600 s)
+        before the clock was seen to move.
+    reconnect_tries : int
+        Reconnect attempts per outage before :func:`run` gives up (TransportError) [count], >= 1.
+    backoff : float
+        First reconnect delay [s], > 0; doubled at each try up to ``backoff_max`` [s].
+    backoff_max : float
+        Longest reconnect delay [s], >= backoff.
+    who : str
+        Audit name of changes seen on the transport (it cannot tell who made them).
+    """
+
+    Ts: float = 0.1
+    gate: GateConfig = field(default_factory=GateConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    resume_window: float = 1.0
+    reference: float | None = None
+    wait_timeout: float | None = None
+    reconnect_tries: int = 8
+    backoff: float = 0.5
+    backoff_max: float = 30.0
+    who: str = "opcua"
+
+    def __post_init__(self) -> None:
+        _num("Ts", self.Ts, lo=0.0, lo_open=True, unit="h")
+        for name, cls in (("gate", GateConfig), ("safety", SafetyConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} = {getattr(self, name)!r} is not allowed; allowed: a {cls.__name__}")
+        _num("resume_window", self.resume_window, lo=0.0, unit="h")
+        _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
+        _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s", none=True)
+        _int("reconnect_tries", self.reconnect_tries, 1)
+        _num("backoff", self.backoff, lo=0.0, lo_open=True, unit="s")
+        _num("backoff_max", self.backoff_max, lo=self.backoff, unit="s")
+        if not isinstance(self.who, str) or not self.who.strip():
+            raise ValueError(f"who = {self.who!r} is not allowed; allowed: a non-empty name")
+
+    @property
+    def stale_after(self) -> float:
+        """The gate's stale limit [h] (2 Ts unless set)."""
+        return 2.0 * self.Ts if self.gate.stale_after is None else float(self.gate.stale_after)
+
+
+def load_runtime_config(path: str | Path) -> RuntimeConfig:
+    """Read a :class:`RuntimeConfig` from a TOML file.
+
+    Top-level keys are those of RuntimeConfig; ``[gate]`` those of GateConfig; ``[safety]`` those of
+    SafetyConfig with ``D_min`` / ``D_max`` [h^-1] for its bounds. A missing key takes its default.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+
+    Raises
+    ------
+    ValueError
+        An unreadable file, malformed TOML, an unknown key or a bad value (one line naming it).
+    """
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read the runtime config ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return _from_mapping(data)
+    except ValueError as exc:
+        raise ValueError(f"{p}: {exc}") from None
+
+
+def _from_mapping(data: Mapping[str, Any]) -> RuntimeConfig:
+    def pick(table: Mapping[str, Any], cls: type, where: str, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+        if not isinstance(table, Mapping):
+            raise ValueError(f"{where} must be a table, got {table!r}")
+        allowed = {f.name for f in fields(cls)} | set(extra)
+        unknown = sorted(set(table) - allowed)
+        if unknown:
+            raise ValueError(f"{where + '.' if where else ''}{unknown[0]}: unknown key; allowed: "
+                             f"{', '.join(sorted(allowed))}")
+        return dict(table)
+
+    top = pick(data, RuntimeConfig, "")
+    gate = GateConfig(**pick(top.pop("gate", {}), GateConfig, "gate"))
+    sk = pick(top.pop("safety", {}), SafetyConfig, "safety", ("D_min", "D_max"))
+    if "bounds" in sk:
+        raise ValueError("safety.bounds: give D_min and D_max [h^-1] instead")
+    lim = {k: sk.pop(k) for k in ("D_min", "D_max") if k in sk}
+    bounds = Bounds(**lim) if lim else Bounds()
+    try:
+        return RuntimeConfig(gate=gate, safety=SafetyConfig(bounds=bounds, **sk), **top)
+    except TypeError as exc:  # a table where a value belongs
+        raise ValueError(str(exc)) from None
