@@ -3,6 +3,7 @@
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from pbrlab import get_scenario
@@ -25,13 +26,27 @@ def test_mpc_study_keeps_bounds_and_never_beats_the_optimum(short):
     opt, mpc = short
     assert [r["model"] for r in mpc["rows"]] == list(MODELS)
     for r in mpc["rows"]:
-        assert r["runs"] == 2 and r["in_bounds"] and r["washouts"] == 0
+        assert r["runs"] == 2 and r["D_raw_outside"] == 0 and r["washouts"] == 0
         # no policy on this grid beats the dynamic optimum of the same plant (IPOPT's tolerance aside)
         assert r["share_max"] <= 1 + 1e-7
         assert r["solve_time_max"] >= r["solve_time_mean"] > 0
     plant = mpc["rows"][0]
     assert plant["share_mean"] > 0.97  # the right model under 1 % noise stays close to the optimum
     assert mpc["trajectories"]["plant"]["t"][-1] == 12.0
+
+
+def test_mpc_study_spread_lowest_X_and_raw_moves(short):
+    """sd over seeds with ddof = 1 (a sample sd); lowest X over t > 0 (X0 is the scenario's, no result);
+    D_raw (the solver's move before the clip) outside the bounds, counted per run and summed per model."""
+    opt, mpc = short
+    for r in mpc["rows"]:
+        mine = [x for x in mpc["runs"] if x["model"] == r["model"]]
+        assert r["share_sd"] == pytest.approx(np.std([x["net"] / opt.value for x in mine], ddof=1), rel=1e-12)
+        assert r["D_raw_outside"] == sum(x["D_raw_outside"] for x in mine)
+        tr = mpc["trajectories"][r["model"]]
+        raw = np.array(tr["D_raw"])
+        assert mine[0]["D_raw_outside"] == int(np.sum((raw < 0.0) | (raw > 0.5)))
+        assert mine[0]["X_min"] == min(tr["X"][1:]) and mine[0]["X_min"] != tr["X"][0]
 
 
 def _tune_folder(tmp_path):
@@ -75,6 +90,28 @@ def test_the_report_renders_every_part(short, tmp_path):
 def test_economic_main_refuses_bad_settings_before_any_work(tmp_path, kw, match):
     with pytest.raises(ValueError, match=match):
         economic_main(tmp_path / "out", say=lambda s: None, **kw)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("default", [False, True])
+def test_a_bad_tune_spec_is_refused_before_any_work(tmp_path, monkeypatch, default):
+    """A spec that does not load (given, or the default examples/tune.toml) is one line before the optimum."""
+    import pbrlab.study.economic as eco
+
+    def computed(*a, **kw):
+        raise AssertionError("the study started computing")
+
+    monkeypatch.setattr(eco, "compare", computed)
+    monkeypatch.setattr(eco, "mpc_study", computed)
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[tune]\nname = "x"\nscenario = "nope"\n')
+    if default:
+        monkeypatch.setattr(eco, "DEFAULT_TUNE_SPEC", bad)
+    with pytest.raises(ValueError, match="bad.toml"):
+        economic_main(tmp_path / "out", say=lambda s: None, tune=None if default else bad)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(ValueError, match="holds no summary.json"):
+        economic_main(tmp_path / "out", say=lambda s: None, tune=tmp_path)
     assert not (tmp_path / "out").exists()
 
 

@@ -12,8 +12,12 @@ measurement y = X (1 + s eps) is linear in ln y: ln y = xi + s eps to first orde
 that of a linear Kalman filter (Joseph form). A measurement that is not a finite positive number,
 or whose innovation lies beyond ``gate`` standard deviations, is not used; after ``max_rejects``
 gated measurements in a row the filter takes the next valid one as its new start (re-acquisition).
-A clock that stands still or runs backward skips the prediction; a gap longer than ``max_gap``
-re-acquires as well. Units: t [h], X and y [kg m^-3], D and b [h^-1].
+The filter's clock never runs backward: a sample at or before the latest time seen skips the
+prediction (its measurement is still used) and leaves that time as it is, so the next prediction
+starts from the latest time; a gap longer than ``max_gap`` re-acquires as well. A prediction that is
+not finite (a gap of nan in the light forecast) keeps z and inflates its covariance by
+(:data:`HOLD_RATE` dt)^2 on ln X; a z that is not finite (however it came to be) is restarted from the
+next valid measurement. Units: t [h], X and y [kg m^-3], D and b [h^-1].
 """
 
 from __future__ import annotations
@@ -34,6 +38,28 @@ XI_MAX = math.log(X_MAX)
 """Highest ln X the filter holds [ln kg m^-3]."""
 FD_STEP = 1e-5
 """Step of the central differences of the prediction in xi [-] and b [h^-1]."""
+HOLD_RATE = 0.5
+"""Growth rate [h^-1] of unknown sign assumed while a prediction is not finite: ln X's variance grows by
+(HOLD_RATE dt)^2 over such an interval of dt [h]."""
+SETTINGS = ("q_xi", "q_b", "sd_xi0", "sd_b0", "b_max", "X0", "gate", "max_rejects", "max_gap")
+"""The keyword settings of :class:`BiasEKF` besides h_max and noise."""
+
+
+def check_noise_fraction(noise: object) -> float:
+    """Return float(noise), or raise one ValueError line unless it is a finite fraction >= 0.
+
+    Parameters
+    ----------
+    noise : float
+        Measurement noise, a fraction of X (dimensionless).
+    """
+    try:
+        v = float(noise)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"noise must be a finite fraction >= 0 of X, got {noise!r}")
+    return v
 
 
 def packed_of(model: GrowthModel) -> np.ndarray:
@@ -90,15 +116,14 @@ class BiasEKF:
         self.P_model = packed_of(model)
         self.light = light
         self.h_max = check_positive("h_max", h_max, "h")
-        self.R = max(float(noise), 1e-4) ** 2
-        if not (math.isfinite(self.R) and float(noise) >= 0):
-            raise ValueError(f"noise must be a finite fraction >= 0, got {noise!r}")
+        self.R = max(check_noise_fraction(noise), 1e-4) ** 2
         self.q_xi, self.q_b = check_positive("q_xi", q_xi, "h^-1"), check_positive("q_b", q_b, "h^-3")
         self.P0 = np.diag([check_positive("sd_xi0", sd_xi0, "") ** 2, check_positive("sd_b0", sd_b0, "h^-1") ** 2])
         self.b_max = check_positive("b_max", b_max, "h^-1")
         self.X0 = check_positive("X0", X0, "kg m^-3")
         self.gate = check_positive("gate", gate, "standard deviations")
-        if isinstance(max_rejects, bool) or int(max_rejects) != max_rejects or max_rejects < 1:
+        ok = isinstance(max_rejects, int | float | np.integer | np.floating) and not isinstance(max_rejects, bool)
+        if not (ok and math.isfinite(max_rejects) and int(max_rejects) == max_rejects and max_rejects >= 1):
             raise ValueError(f"max_rejects must be an integer >= 1, got {max_rejects!r}")
         self.max_rejects = int(max_rejects)
         self.max_gap = check_positive("max_gap", max_gap, "h")
@@ -143,13 +168,20 @@ class BiasEKF:
         q = stage_light(self.light, np.array([t0]), dt, n)[0]
         h = dt / n
         xi, b = float(self.z[0]), float(self.z[1])
+        Q = np.diag([self.q_xi, self.q_b]) * dt
+        if not (np.all(np.isfinite(q)) and math.isfinite(D)):
+            self.cov = self.cov + Q + np.diag([(HOLD_RATE * dt) ** 2, 0.0])  # no prediction: z kept
+            return
         f = self._step(xi, b, D, q, h)
         e = FD_STEP
         F = np.array([[(self._step(xi + e, b, D, q, h) - self._step(xi - e, b, D, q, h)) / (2 * e),
                        (self._step(xi, b + e, D, q, h) - self._step(xi, b - e, D, q, h)) / (2 * e)],
                       [0.0, 1.0]])
+        if not (math.isfinite(f) and np.all(np.isfinite(F))):
+            self.cov = self.cov + Q + np.diag([(HOLD_RATE * dt) ** 2, 0.0])
+            return
         self.z = np.array([min(max(f, XI_MIN), XI_MAX), b])
-        self.cov = F @ self.cov @ F.T + np.diag([self.q_xi, self.q_b]) * dt
+        self.cov = F @ self.cov @ F.T + Q
 
     def _start(self, xi: float) -> None:
         self.z = np.array([xi, 0.0])
@@ -168,7 +200,8 @@ class BiasEKF:
         ly = math.log(y) if (isinstance(y, float) and math.isfinite(y) and y > 0.0) else math.nan
         if not XI_MIN <= ly <= XI_MAX:
             return False
-        if not self.started or self.rejects >= self.max_rejects:
+        sane = np.all(np.isfinite(self.z)) and np.all(np.isfinite(self.cov))
+        if not self.started or self.rejects >= self.max_rejects or not sane:
             self._start(ly)
             self.used += 1
             return True
@@ -193,9 +226,10 @@ class BiasEKF:
         Parameters
         ----------
         t : float
-            Time of the sample [h]; a non-finite t changes nothing.
+            Time of the sample [h]; a non-finite t changes nothing; one at or before the latest time seen
+            skips the prediction and leaves the filter's clock where it was.
         y : float
-            Measured biomass [kg m^-3] (nan, inf or <= 0: not used).
+            Measured biomass [kg m^-3] (nan, inf, <= 0 or not a number: not used).
         D_prev : float
             Dilution rate held since the previous update [h^-1].
 
@@ -204,7 +238,7 @@ class BiasEKF:
         tuple of float
             Estimates of X [kg m^-3] and of the bias b [h^-1].
         """
-        t = float(t)
+        t, y = _float(t), _float(y)
         if not math.isfinite(t):
             return self.X, self.bias
         if self.t is not None and self.started:
@@ -212,11 +246,19 @@ class BiasEKF:
             if dt > self.max_gap:
                 self.started = False  # too long without a sample: start again from the next valid one
                 self.cov = self.P0.copy()
-            elif dt > 0.0 and math.isfinite(D_prev):
-                self.predict(self.t, dt, D_prev)
-        self.t = t
-        self.correct(float(y))
+            elif dt > 0.0:
+                self.predict(self.t, dt, _float(D_prev))
+        if self.t is None or t > self.t:
+            self.t = t
+        self.correct(y)
         return self.X, self.bias
 
 
-__all__ = ["BiasEKF", "packed_of"]
+def _float(v: object) -> float:
+    try:
+        return float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+__all__ = ["FD_STEP", "HOLD_RATE", "SETTINGS", "XI_MAX", "XI_MIN", "BiasEKF", "check_noise_fraction", "packed_of"]

@@ -15,12 +15,26 @@ valued at the end). Each solve is warm-started from the previous plan shifted by
 elapsed (primal and dual values, IPOPT's warm-start point); the first from the forward simulation
 of a constant D.
 
-Nothing is raised into the loop: a solver that fails, stops at ``max_iter``, runs past its time
-limit (IPOPT's ``max_cpu_time`` and ``max_wall_time``, by default one sampling period) or raises,
-makes the controller hold a safe D: the last good plan's move for this sample, else ``safe_D``
-(default D_min). Solves, failures, time-outs, IPOPT's statuses and solve times are counted in the
-controller's attributes; per sample, ``X_est``, ``bias_est``, ``solve_time`` and ``solve_failed`` are
+Nothing is raised into the loop. A warm solve that fails other than by a time-out is retried once
+cold (from the forward simulation; this removes IPOPT's ``Maximum_Iterations_Exceeded`` of warm
+starts far from the new optimum), so one step may take up to twice the time limit (IPOPT's
+``max_cpu_time`` and ``max_wall_time``, by default half a sampling period: a step stays within Ts). A
+solve that still fails, stops at ``max_iter``, times out or raises; a forecast that raises or is not
+finite (status ``"bad forecast"``: IPOPT is not called; an estimate that is not finite likewise,
+``"bad estimate"``); an estimator update that raises (status ``"estimator exception: ..."``: the
+estimate is kept, its clock moves to the sample) -- each makes the
+controller hold a safe D: the last good plan's move for this sample, else ``safe_D`` (default D_min).
+A sample's t, y or u_prev that is not a number counts as nan.
+
+Counters: ``solves`` (steps that called IPOPT), ``retries`` (warm failures retried cold), ``failures``
+(steps whose solve, forecast or estimator failed), ``timeouts``, ``statuses`` (IPOPT's status of every
+call, and the statuses above) and ``solve_times`` (per solving step, a retry included [s]). Per
+sample, ``X_est``, ``bias_est``, ``solve_time``, ``solve_failed`` and ``D_raw`` (the move before the
+clip to the bounds [h^-1]: IPOPT's own value, which may pass a bound by its bound relaxation) are
 recorded by :func:`pbrlab.simulate` as the trajectory's extras (:attr:`EconomicMPC.diagnostics`).
+
+The controller pickles without its solvers (they are rebuilt on load, about 0.05 s), so a checkpoint
+is a few kB; :func:`copy.deepcopy` shares them.
 """
 
 from __future__ import annotations
@@ -39,11 +53,35 @@ from ..control.base import check_positive
 from ..models import X_MAX, GrowthModel, TakacheModel
 from ..models.flow import flow
 from ..sampling import H_MAX, H_MAX_STEP, check_Ts, stage_light
-from .estimator import BiasEKF, packed_of
+from .estimator import SETTINGS, BiasEKF, check_noise_fraction, packed_of
 from .shooting import SOLVED, XI_MIN, interval_function
 
 TIMEOUTS = ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
 """IPOPT statuses counted as time-outs."""
+MAX_INTERVALS = 10_000
+"""Most intervals N = horizon / Ts of the NLP (a count)."""
+BAD_FORECAST = "bad forecast"
+"""Status of a step whose light forecast over the horizon is not finite (IPOPT not called)."""
+_SOLVERS = ("_cold", "_warm")
+
+
+def _float(v: object) -> float:
+    try:
+        return float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def _probe(light: Callable) -> None:
+    """ValueError (one line) unless light(t) of a vector t of 3 times [h] gives 3 numbers."""
+    try:
+        q = np.asarray(light(np.zeros(3)), dtype=float)
+    except Exception as exc:  # noqa: BLE001 - any failure of the user's function is one line
+        raise ValueError(f"light(t) must return q0 [µmol m^-2 s^-1] for an array t [h]: light(np.zeros(3)) "
+                         f"raised {type(exc).__name__}: {exc}".replace("\n", " ")) from None
+    if q.shape != (3,):
+        raise ValueError(f"light(t) must return q0 [µmol m^-2 s^-1] of the shape of t (vectorized): "
+                         f"light(np.zeros(3)) has shape {q.shape}")
 
 
 def _count(name: str, value: object, low: int) -> int:
@@ -66,7 +104,8 @@ class EconomicMPC:
     horizon : float
         Prediction horizon [h], a whole number of Ts (12 to 24 h for the day/night light).
     every : int
-        Re-solve every this many samples (a count); between solves it plays the plan.
+        Re-solve every this many samples (a count); between solves it plays the plan. A plan covers N
+        samples, so ``every`` > N re-solves when the plan runs out, every N samples.
     bounds : Bounds, optional
         Pump bounds [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
@@ -75,7 +114,7 @@ class EconomicMPC:
     end : float, optional
         Known end of the run [h]: the horizon shrinks to it (default: always receding).
     noise : float
-        Measurement noise the estimator assumes (fraction of X).
+        Measurement noise the estimator assumes (a fraction of X, >= 0).
     safe_D : float, optional
         D held [h^-1] on a failed solve when no plan is left (default D_min).
     max_iter : int
@@ -83,13 +122,20 @@ class EconomicMPC:
     tol : float
         IPOPT's tolerance (dimensionless).
     time_limit : float, optional
-        IPOPT's ``max_cpu_time`` and ``max_wall_time`` [s] (default Ts in seconds).
+        IPOPT's ``max_cpu_time`` and ``max_wall_time`` [s] per call (default 0.5 Ts in seconds: a step
+        with its cold retry stays within one sampling period).
     estimator : dict, optional
-        Keyword arguments of :class:`~pbrlab.optimal.estimator.BiasEKF` (its ``noise`` and
-        ``h_max`` come from here).
+        Keyword arguments of :class:`~pbrlab.optimal.estimator.BiasEKF` (:data:`~pbrlab.optimal.estimator.SETTINGS`;
+        its ``noise`` and ``h_max`` come from here and may not be given).
+
+    Raises
+    ------
+    ValueError
+        One line naming a bad argument (a light that is not a vectorized function of t, a horizon that is
+        not a whole number of Ts or has more than :data:`MAX_INTERVALS` intervals, ...).
     """
 
-    diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed")
+    diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed", "D_raw")
     """Attributes :func:`pbrlab.simulate` records at every sample."""
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float = 0.1,
@@ -99,6 +145,7 @@ class EconomicMPC:
         forecast = getattr(light, "light", light)
         if not callable(forecast):
             raise ValueError(f"light must be a function q0(t) [µmol m^-2 s^-1] or a scenario, got {light!r}")
+        _probe(forecast)
         self.light = forecast
         self.model = model if model is not None else TakacheModel()
         self.Ts = check_Ts(Ts)
@@ -106,6 +153,9 @@ class EconomicMPC:
         N = round(self.horizon / self.Ts)
         if N < 1 or abs(N * self.Ts - self.horizon) > 1e-9 * self.horizon:
             raise ValueError(f"horizon must be a whole number of Ts = {self.Ts:g} h, got {horizon!r}")
+        if N > MAX_INTERVALS:
+            raise ValueError(f"horizon / Ts must be at most {MAX_INTERVALS} intervals, got {horizon!r} h / "
+                             f"{self.Ts:g} h = {N}")
         self.N = N
         self.every = _count("every", every, 1)
         self.bounds = bounds if bounds is not None else Bounds()
@@ -120,11 +170,16 @@ class EconomicMPC:
                              f"got {safe_D!r}")
         self.max_iter = _count("max_iter", max_iter, 1)
         self.tol = check_positive("tol", tol, "")
-        self.time_limit = 3600.0 * self.Ts if time_limit is None else check_positive("time_limit", time_limit, "s")
-        self.noise = float(noise)
+        self.time_limit = 1800.0 * self.Ts if time_limit is None else check_positive("time_limit", time_limit, "s")
+        self.noise = check_noise_fraction(noise)
         self.P_model = packed_of(self.model)
-        self.estimator = BiasEKF(self.model, self.light, h_max=self.Ts / self.n_sub, noise=noise,
-                                 **(estimator or {}))
+        est = dict(estimator or {})
+        for key in est:
+            if key in ("noise", "h_max"):
+                raise ValueError(f"estimator must not set {key} (the MPC sets it: noise={noise!r}, h_max = Ts / n_sub)")
+            if key not in SETTINGS:
+                raise ValueError(f"estimator has no setting {key!r}; allowed: {', '.join(SETTINGS)}")
+        self.estimator = BiasEKF(self.model, self.light, h_max=self.Ts / self.n_sub, noise=self.noise, **est)
         self._build()
         self.reset()
 
@@ -151,12 +206,21 @@ class EconomicMPC:
 
     def __deepcopy__(self, memo: dict) -> EconomicMPC:
         """A copy with its own state that shares the (stateless) solvers."""
-        new = copy.copy(self)
+        new = object.__new__(type(self))
         memo[id(self)] = new
         for key, value in vars(self).items():
-            if key not in ("_cold", "_warm", "model", "light"):
-                setattr(new, key, copy.deepcopy(value, memo))
+            shared = key in (*_SOLVERS, "model", "light")
+            setattr(new, key, value if shared else copy.deepcopy(value, memo))
         return new
+
+    def __getstate__(self) -> dict:
+        """The state without the IPOPT solvers (a few kB instead of MB)."""
+        return {k: v for k, v in vars(self).items() if k not in _SOLVERS}
+
+    def __setstate__(self, state: dict) -> None:
+        """Restore the state and rebuild the solvers (the same NLP: the same moves)."""
+        self.__dict__.update(state)
+        self._build()
 
     # -- state ------------------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -166,6 +230,7 @@ class EconomicMPC:
         self._last_D: float = self.safe_D
         self._since = 0
         self.solves = 0
+        self.retries = 0
         self.failures = 0
         self.timeouts = 0
         self.statuses: Counter = Counter()
@@ -174,6 +239,7 @@ class EconomicMPC:
         self.bias_est = math.nan
         self.solve_time = math.nan
         self.solve_failed = 0.0
+        self.D_raw = math.nan
 
     @property
     def last_status(self) -> str | None:
@@ -202,9 +268,10 @@ class EconomicMPC:
         hi = np.where(w > 0, self.bounds.D_max, self.bounds.D_min)
         return w, e, lo, hi
 
-    def _guess(self, t: float, xi0: float, b: float, q: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-        """Primal start and duals (or None): the previous plan shifted, else a forward simulation."""
-        if self._plan is not None:
+    def _guess(self, t: float, xi0: float, b: float, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               warm: bool = True):
+        """Primal start and duals (or None): the previous plan shifted (if ``warm``), else a forward simulation."""
+        if warm and self._plan is not None:
             t0, D, xi, lx, lg = self._plan
             s = round((t - t0) / self.Ts)
             if 0 < s < self.N and abs(t - t0 - s * self.Ts) <= 1e-6 * self.Ts:
@@ -220,34 +287,60 @@ class EconomicMPC:
             xs[k] = math.log(x)
         return np.concatenate([xs, D0]), None
 
+    def _ipopt(self, solver, x0: np.ndarray, duals, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray):
+        """One IPOPT call: (status, solution or None); an exception is a status."""
+        try:
+            kw = {} if duals is None else {"lam_x0": duals[0], "lam_g0": duals[1]}
+            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, **kw)
+            status = str(solver.stats().get("return_status", "unknown"))
+        except Exception as exc:  # noqa: BLE001 - the loop never sees a solver's exception
+            status, sol = f"exception: {type(exc).__name__}", None
+        self.statuses[status] += 1
+        return status, sol
+
+    def _fail(self, status: str) -> None:
+        self.statuses[status] += 1
+        self._last_status = status
+        self.failures += 1
+        self.timeouts += status in TIMEOUTS
+        self.solve_failed = 1.0
+
     def _solve(self, t: float, xi0: float, b: float) -> float | None:
-        """Solve the horizon from t [h]; the first move [h^-1], or None on a failure (counted)."""
-        q = stage_light(self.light, t + self.Ts * np.arange(self.N), self.Ts, self.n_sub)
+        """Solve the horizon from t [h]; the first move before the clip [h^-1], or None on a failure (counted)."""
+        try:
+            q = stage_light(self.light, t + self.Ts * np.arange(self.N), self.Ts, self.n_sub)
+            if q.shape != (self.N, self._nq):
+                raise ValueError(f"the forecast has shape {q.shape}, not {(self.N, self._nq)}")
+        except Exception as exc:  # noqa: BLE001 - a forecast that raises is a failed step, not the loop's
+            self._fail(f"forecast exception: {type(exc).__name__}")
+            return None
+        if not np.all(np.isfinite(q)):
+            self._fail(BAD_FORECAST)
+            return None
+        if not (math.isfinite(xi0) and math.isfinite(b)):
+            self._fail("bad estimate")
+            return None
         w, e, lo, hi = self._weights(t)
-        x0, duals = self._guess(t, xi0, b, q, lo, hi)
         p = np.concatenate([[xi0, b], q.ravel(), w, e])
         lbx = np.concatenate([np.full(self.N, XI_MIN), lo])
         ubx = np.concatenate([np.full(self.N, math.log(X_MAX)), hi])
         start = time.perf_counter()
-        status = "exception"
-        try:
-            solver = self._cold if duals is None else self._warm
-            kw = {} if duals is None else {"lam_x0": duals[0], "lam_g0": duals[1]}
-            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, **kw)
-            status = str(solver.stats().get("return_status", "unknown"))
-        except Exception as exc:  # the loop never sees a solver's exception
-            status = f"exception: {type(exc).__name__}"
+        x0, duals = self._guess(t, xi0, b, q, lo, hi)
+        status, sol = self._ipopt(self._cold if duals is None else self._warm, x0, duals, p, lbx, ubx)
+        if duals is not None and status not in SOLVED and status not in TIMEOUTS:
+            self.retries += 1
+            x0, _ = self._guess(t, xi0, b, q, lo, hi, warm=False)
+            status, sol = self._ipopt(self._cold, x0, None, p, lbx, ubx)
         self.solve_time = time.perf_counter() - start
         self.solve_times.append(self.solve_time)
         self.solves += 1
-        self.statuses[status] += 1
         self._last_status = status
         if status in SOLVED:
             wv = np.array(sol["x"]).ravel()
-            D = np.clip(wv[self.N:], self.bounds.D_min, self.bounds.D_max)
             if np.all(np.isfinite(wv)):
-                self._plan = (t, D, wv[: self.N], np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel())
-                return float(D[0])
+                self._plan = (t, wv[self.N:], wv[: self.N], np.array(sol["lam_x"]).ravel(),
+                              np.array(sol["lam_g"]).ravel())
+                return float(wv[self.N])
         self.failures += 1
         self.timeouts += status in TIMEOUTS
         self.solve_failed = 1.0
@@ -259,28 +352,44 @@ class EconomicMPC:
         Parameters
         ----------
         sample : Sample
-            The measurement: t [h], y [kg m^-3]; ``u_prev`` [h^-1] if the pump reports it.
+            The measurement: t [h], y [kg m^-3]; ``u_prev`` [h^-1] if the pump reports it. A value
+            that is not a number counts as nan.
         """
         self.solve_time, self.solve_failed = math.nan, 0.0
-        u = sample.u_prev
-        applied = float(u) if u is not None and math.isfinite(float(u)) else self._last_D
+        u = _float(sample.u_prev)
+        applied = u if math.isfinite(u) else self._last_D
         applied = min(max(applied, self.bounds.D_min), self.bounds.D_max)
-        t = float(sample.t)
+        t = _float(sample.t)
         if not math.isfinite(t):
             D = self._last_D
         else:
-            self.X_est, self.bias_est = self.estimator.update(t, float(sample.y), applied)
             planned = self._planned(t)
-            due = self._plan is None or self._since % self.every == 0 or planned is None
             D = None
-            if due and self.estimator.started:
-                D = self._solve(t, math.log(self.X_est), self.bias_est)
-                self._since = 0
+            est = self.estimator
+            saved = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(est).items()}
+            try:
+                self.X_est, self.bias_est = est.update(t, _float(sample.y), applied)
+                ok = True
+            except Exception as exc:  # noqa: BLE001 - the estimate is kept, the failure counted
+                vars(est).update(saved)
+                est.t = t if est.t is None or t > est.t else est.t  # the failed interval is not predicted
+                self._fail(f"estimator exception: {type(exc).__name__}")
+                ok = False
+            due = self._plan is None or self._since % self.every == 0 or planned is None
+            if ok and due and est.started:
+                try:
+                    D = self._solve(t, math.log(self.X_est), self.bias_est)
+                except Exception as exc:  # noqa: BLE001 - a last guard: whatever failed, the loop goes on
+                    self._fail(f"exception: {type(exc).__name__}")
+                    D = None
+            if due and (est.started or not ok):
+                self._since = 0  # a failed step, like a failed solve, plays the plan until the next solve
             if D is None:
                 D = planned if planned is not None else self.safe_D
             self._since += 1
+        self.D_raw = float(D)
         self._last_D = self.bounds.clip(D, self.safe_D)
         return self._last_D
 
 
-__all__ = ["TIMEOUTS", "EconomicMPC"]
+__all__ = ["BAD_FORECAST", "MAX_INTERVALS", "TIMEOUTS", "EconomicMPC"]

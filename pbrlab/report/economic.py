@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..io import check_output_dir, output_dir
-from ..study.economic import EconomicStudy, MPCSettings, run_economic
+from ..study.economic import EconomicStudy, MPCSettings, load_tune, run_economic
 from .document import Document
 from .figures import save
 
@@ -145,12 +145,17 @@ def economic_document(st: EconomicStudy, figs: dict[str, str]) -> Document:
     doc.para(f"`EconomicMPC`: {s.horizon:g} h receding horizon, re-solved every {s.every} samples (Ts = {s.Ts:g} h, "
              f"{s.n_sub} RK4 substep(s) per interval in the prediction), EKF of ln X and an additive bias on mu; "
              f"{100 * s.noise:g} % noise, {s.seeds} seeds per model. Share = net production / the optimum's "
-             f"({st.optimum_net:.5f} kg m^-3).")
-    doc.table(["model", "share mean [%]", "sd [%]", "min..max [%]", "D in bounds", "washouts", "min X [kg m^-3]",
-               "solves", "failures", "solve time mean / max [s]", "Ts [s]"],
+             f"({st.optimum_net:.5f} kg m^-3); sd = sample standard deviation over seeds (ddof = 1). The applied "
+             "D is in its bounds by construction (clipped by the MPC and the simulator); the column D_raw counts "
+             "the samples where the MPC's own move, before that clip, left the bounds. Min X is over t > 0. "
+             "Solve time per solving step (a failed warm start retried cold counts in the same step); a failed "
+             "step holds the plan's move or a safe D.")
+    doc.table(["model", "share mean [%]", "sd [%]", "min..max [%]", "D_raw outside bounds", "washouts",
+               "min X, t > 0 [kg m^-3]", "solves", "cold retries", "failures", "solve time mean / max [s]",
+               "Ts [s]"],
               [[r["model"], f"{100 * r['share_mean']:.2f}", f"{100 * r['share_sd']:.2f}",
-                f"{100 * r['share_min']:.2f}..{100 * r['share_max']:.2f}", "yes" if r["in_bounds"] else "NO",
-                r["washouts"], f"{r['X_min']:.4f}", r["solves"], r["failures"],
+                f"{100 * r['share_min']:.2f}..{100 * r['share_max']:.2f}", r["D_raw_outside"],
+                r["washouts"], f"{r['X_min']:.4f}", r["solves"], r["retries"], r["failures"],
                 f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}", f"{3600 * s.Ts:g}"]
                for r in st.mpc["rows"]])
     doc.image(figs["shares"], "Net production per policy as a share of the bound int P*(q0(t)) dt")
@@ -184,7 +189,8 @@ def economic_main(out: str | Path | None = None, say: Callable[[str], None] = pr
     say : callable
         Progress lines.
     tune : str or Path, optional
-        A finished tune's folder or a tune spec (default ``examples/tune.toml`` if present).
+        A finished tune's folder or a tune spec (default ``examples/tune.toml`` if present), checked
+        before anything is computed.
     seeds : int
         Noise seeds per MPC model (a count, >= 1).
     workers : int
@@ -198,12 +204,11 @@ def economic_main(out: str | Path | None = None, say: Callable[[str], None] = pr
     for name, v in (("seeds", seeds), ("workers", workers)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-    if tune is not None and not Path(tune).exists():
-        raise ValueError(f"tune {str(tune)!r} does not exist (give a tune's result folder or a .toml spec)")
+    loaded = load_tune(tune)  # a bad spec or folder is one line here, before any work
     out = Path("results/economic" if out is None else out)
     check_output_dir(out)
     with output_dir(out) as tmp:
-        st = run_economic(tmp, settings=MPCSettings(seeds=seeds), tune=tune, workers=workers, say=say)
+        st = run_economic(tmp, settings=MPCSettings(seeds=seeds), tune=loaded, workers=workers, say=say)
         (tmp / "figures").mkdir()
         figs = {"optimum": "figures/optimum.png", "shares": "figures/shares.png", "pareto": "figures/pareto.png"}
         save(optimum_figure(st), tmp / figs["optimum"])
@@ -221,7 +226,9 @@ def economic_main(out: str | Path | None = None, say: Callable[[str], None] = pr
         (tmp / "economic.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     for r in st.mpc["rows"]:
         say(f"MPC {r['model']}: {100 * r['share_mean']:.2f} ± {100 * r['share_sd']:.2f} % of the optimum, "
-            f"{r['washouts']} washouts, solve {r['solve_time_mean']:.3f} s mean / {r['solve_time_max']:.3f} s max")
+            f"{r['washouts']} washouts, lowest X (t > 0) {r['X_min']:.4f} kg m^-3, {r['failures']} failed solves "
+            f"({r['retries']} cold retries), D_raw outside bounds {r['D_raw_outside']}, solve "
+            f"{r['solve_time_mean']:.3f} s mean / {r['solve_time_max']:.3f} s max (Ts {3600 * st.settings.Ts:g} s)")
     say(f"economic study in {out}")
     return out
 

@@ -6,11 +6,16 @@
 * The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, 24 h receding horizon, re-solved every
   5 samples) in closed loop on ``daylight`` under 1 % noise, 20 seeds, with each model: the plant
   (Table 1) and the simplified model of Table 2 at mu0 = 0.07, 0.14 and 0.21 h^-1. Net production is
-  the RK4 quadrature of the plant's X under the D applied (as the optimum's), as a share of the optimum.
+  the RK4 quadrature of the plant's X under the D applied (as the optimum's), as a share of the optimum
+  (mean and sample standard deviation over seeds, ddof = 1; 0 for a single seed). The applied D lies
+  in its bounds by construction (the MPC and :func:`pbrlab.simulate` clip it), so what is reported is
+  the MPC's move before the clip (``D_raw``): how many samples it left the bounds. The lowest X is
+  taken over t > 0 (X(0) is the scenario's X0, not a result).
 * The tuned designs against the paper's tunings: read from a finished tune (``pbrlab tune``), or
   run here from a spec.
 
-:func:`run_economic` computes all three into a folder it is given (the tune's store goes there).
+:func:`run_economic` computes all three into a folder it is given (the tune's store goes there); the
+tune is loaded (:func:`load_tune`) before anything is computed, so a bad spec is one line at once.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from ..reference import attainable_reference
 from ..scenarios import get_scenario
 from ..setpoint import optimal_setpoint
 from ..simulate import simulate
-from ..tune import run_tune
+from ..tune import TuneSpec, load_tune_spec, run_tune
 
 SCENARIO = "daylight"
 MODELS: dict[str, tuple[str, float | None]] = {"plant": ("plant", None), "simplified mu0=0.07": ("simplified", 0.07),
@@ -106,13 +111,18 @@ def mpc_run(label: str, seed: int, s: MPCSettings) -> dict:
     tr = simulate(sc, c, noise=s.noise, Ts=s.Ts, seed=seed)
     wall = time.perf_counter() - t0
     X, H = evaluate(make_problem(sc, "net", Ts=s.Ts), tr.D[:-1])
+    raw = np.asarray(tr.extras["D_raw"], dtype=float)
+    outside = (raw < c.bounds.D_min) | (raw > c.bounds.D_max)
+    excess = np.maximum(c.bounds.D_min - raw, raw - c.bounds.D_max)
+    X_min = float(tr.X[1:].min())
     return {"model": label, "seed": seed, "net": float(H + X[-1] - X[0]), "harvested": float(H),
             "D_min": float(tr.D.min()), "D_max": float(tr.D.max()),
-            "in_bounds": bool(np.all((tr.D >= c.bounds.D_min) & (tr.D <= c.bounds.D_max))),
-            "X_min": float(tr.X.min()), "washout": bool(tr.X.min() < WASHOUT_X), "solves": c.solves,
+            "D_raw_outside": int(np.sum(outside | ~np.isfinite(raw))),
+            "D_raw_excess": float(max(0.0, np.nanmax(excess))) if np.any(np.isfinite(excess)) else 0.0,
+            "X_min": X_min, "washout": bool(X_min < WASHOUT_X), "solves": c.solves, "retries": c.retries,
             "failures": c.failures, "timeouts": c.timeouts, "solve_time_mean": float(np.mean(c.solve_times)),
             "solve_time_max": float(np.max(c.solve_times)), "wall": wall,
-            "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(),
+            "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(), "D_raw": raw.tolist(),
                            "X_est": list(map(float, tr.extras["X_est"])),
                            "bias_est": list(map(float, tr.extras["bias_est"]))} if seed == 0 else None}
 
@@ -123,6 +133,10 @@ def _job(args: tuple[str, int, MPCSettings]) -> dict:
 
 def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None) -> dict:
     """Closed loops of every model of :data:`MODELS` over ``s.seeds`` seeds; per-model summary rows.
+
+    A row's ``share_sd`` is the sample standard deviation over seeds (ddof = 1; 0 for one seed);
+    ``X_min`` the lowest X over t > 0 [kg m^-3]; ``D_raw_outside`` the samples whose move before the
+    clip left the bounds (a count) and ``D_raw_excess`` by how much at most [h^-1].
 
     Parameters
     ----------
@@ -150,10 +164,13 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
         mine = [r for r in runs if r["model"] == label]
         share = np.array([r["net"] / optimum_net for r in mine])
         rows.append({"model": label, "runs": len(mine), "share_mean": float(share.mean()),
-                     "share_sd": float(share.std()), "share_min": float(share.min()), "share_max": float(share.max()),
+                     "share_sd": float(share.std(ddof=1)) if share.size > 1 else 0.0,
+                     "share_min": float(share.min()), "share_max": float(share.max()),
                      "net_mean": float(np.mean([r["net"] for r in mine])),
-                     "in_bounds": all(r["in_bounds"] for r in mine), "washouts": sum(r["washout"] for r in mine),
+                     "D_raw_outside": sum(r["D_raw_outside"] for r in mine),
+                     "D_raw_excess": max(r["D_raw_excess"] for r in mine), "washouts": sum(r["washout"] for r in mine),
                      "X_min": min(r["X_min"] for r in mine), "solves": sum(r["solves"] for r in mine),
+                     "retries": sum(r["retries"] for r in mine),
                      "failures": sum(r["failures"] for r in mine), "timeouts": sum(r["timeouts"] for r in mine),
                      "solve_time_mean": float(np.average([r["solve_time_mean"] for r in mine],
                                                          weights=[r["solves"] for r in mine])),
@@ -226,9 +243,34 @@ class EconomicStudy:
         return float(self.comparison.net["optimum"])
 
 
-def run_economic(folder: str | Path, *, settings: MPCSettings | None = None, tune: str | Path | None = None,
-                 workers: int = 1, say: Callable[[str], None] | None = None) -> EconomicStudy:
-    """Compute the economic study; a tune spec (``.toml``) is run into ``folder/tune``.
+def load_tune(tune: str | Path | TuneSpec | dict | None) -> TuneSpec | dict | None:
+    """The tune of the study, checked before any work: a spec (``.toml``: :func:`pbrlab.tune.load_tune_spec`),
+    a finished tune (a folder: :func:`read_tune`), or None; default ``examples/tune.toml`` if present.
+
+    Parameters
+    ----------
+    tune : str, Path, TuneSpec, dict or None
+        A spec's file, a finished tune's folder, an already loaded spec or :func:`read_tune` dict.
+
+    Raises
+    ------
+    ValueError
+        One line: a path that does not exist, a spec that does not load, a folder with no finished tune.
+    """
+    if isinstance(tune, TuneSpec | dict):
+        return tune
+    spec = Path(tune) if tune is not None else (DEFAULT_TUNE_SPEC if DEFAULT_TUNE_SPEC.is_file() else None)
+    if spec is None:
+        return None
+    if not spec.exists():
+        raise ValueError(f"tune {str(spec)!r} does not exist (give a tune's result folder or a .toml spec)")
+    return load_tune_spec(spec) if spec.suffix == ".toml" else read_tune(spec)
+
+
+def run_economic(folder: str | Path, *, settings: MPCSettings | None = None,
+                 tune: str | Path | TuneSpec | dict | None = None, workers: int = 1,
+                 say: Callable[[str], None] | None = None) -> EconomicStudy:
+    """Compute the economic study; a tune spec is run into ``folder/tune``.
 
     Parameters
     ----------
@@ -236,14 +278,16 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None, tun
         An existing folder that receives the tune's store when a spec is run.
     settings : MPCSettings, optional
         The closed-loop runs (default 20 seeds, 1 % noise, 24 h horizon, every 5 samples).
-    tune : str or Path, optional
-        A finished tune's folder, or a tune spec to run; default ``examples/tune.toml`` if present.
+    tune : str, Path, TuneSpec or dict, optional
+        A finished tune's folder, a tune spec to run, or either loaded (:func:`load_tune`, checked
+        first); default ``examples/tune.toml`` if present.
     workers : int
         Processes for the MPC runs (a count).
     say : callable, optional
         Progress, one line each.
     """
     s = settings if settings is not None else MPCSettings()
+    loaded = load_tune(tune)
     seconds = {}
     t0 = time.perf_counter()
     if say:
@@ -261,17 +305,14 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None, tun
     mpc = mpc_study(s, comp.net["optimum"], workers=workers, say=say)
     seconds["mpc"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    spec = Path(tune) if tune is not None else (DEFAULT_TUNE_SPEC if DEFAULT_TUNE_SPEC.is_file() else None)
-    tuned = None
-    if spec is not None and spec.suffix == ".toml":
+    tuned = loaded
+    if isinstance(loaded, TuneSpec):
         if say:
-            say(f"tune {spec.name} ...")
-        tuned = read_tune(run_tune(spec, Path(folder) / "tune", say=say).result)
-    elif spec is not None:
-        tuned = read_tune(spec)
+            say(f"tune {loaded.name} ...")
+        tuned = read_tune(run_tune(loaded, Path(folder) / "tune", say=say).result)
     seconds["tune"] = time.perf_counter() - t0
     return EconomicStudy(comparison=comp, greedy=greedy, mpc=mpc, settings=s, tune=tuned, seconds=seconds)
 
 
-__all__ = ["DEFAULT_TUNE_SPEC", "MODELS", "EconomicStudy", "MPCSettings", "mpc_run", "mpc_study", "read_tune",
-           "run_economic"]
+__all__ = ["DEFAULT_TUNE_SPEC", "MODELS", "EconomicStudy", "MPCSettings", "load_tune", "mpc_run", "mpc_study",
+           "read_tune", "run_economic"]
