@@ -11,14 +11,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from .domain import as_state
+from .packed import PackedModel
 from .params import SimplifiedParams
 
 Array = NDArray[np.float64]
 
 
 @dataclasses.dataclass(frozen=True, init=False)
-class SimplifiedModel:
+class SimplifiedModel(PackedModel):
     """The simplified growth model the model-based controller is built on.
 
     Parameters
@@ -30,19 +30,8 @@ class SimplifiedModel:
         e.g. ``SimplifiedModel(mu0=0.21)``.
     """
 
+    PARAMS = SimplifiedParams
     params: SimplifiedParams
-
-    def __init__(self, params: SimplifiedParams | None = None, **overrides: float) -> None:
-        p = params if params is not None else SimplifiedParams()
-        if overrides:
-            p = dataclasses.replace(p, **overrides)
-        object.__setattr__(self, "params", p)
-        object.__setattr__(self, "_packed", kernels.pack(p))
-
-    @property
-    def packed(self) -> np.ndarray:
-        """The parameters as the compiled kernels take them (:func:`pbrlab.models.kernels.pack`)."""
-        return self._packed
 
     @property
     def k(self) -> float:
@@ -59,31 +48,4 @@ class SimplifiedModel:
         q0 : array_like
             Incident light [µmol m^-2 s^-1], >= 0.
         """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.GBAR, X, q0, self._packed)
-
-    def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """mu = r_X / X [h^-1].
-
-        Parameters
-        ----------
-        X : array_like
-            Biomass concentration [kg m^-3], >= 0.
-        q0 : array_like
-            Incident light [µmol m^-2 s^-1], >= 0.
-        """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.MU, X, q0, self._packed)
-
-    def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """Volumetric growth rate r_X of eq. (12) [kg m^-3 h^-1], broadcasting over X and q0.
-
-        Parameters
-        ----------
-        X : array_like
-            Biomass concentration [kg m^-3], >= 0.
-        q0 : array_like
-            Incident light [µmol m^-2 s^-1], >= 0.
-        """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.RATE, X, q0, self._packed)
+        return self._evaluate(kernels.GBAR, X, q0)

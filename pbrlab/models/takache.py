@@ -48,13 +48,14 @@ from scipy import integrate
 
 from . import kernels, light
 from .domain import as_state
+from .packed import PackedModel
 from .params import PlantParams
 
 Array = NDArray[np.float64]
 
 
 @dataclasses.dataclass(frozen=True, init=False)
-class TakacheModel:
+class TakacheModel(PackedModel):
     """The photobioreactor plant of Section II: two-flux light, Takache kinetics.
 
     Parameters
@@ -74,19 +75,8 @@ class TakacheModel:
     (2,)
     """
 
+    PARAMS = PlantParams
     params: PlantParams
-
-    def __init__(self, params: PlantParams | None = None, **overrides: float) -> None:
-        p = params if params is not None else PlantParams()
-        if overrides:
-            p = dataclasses.replace(p, **overrides)
-        object.__setattr__(self, "params", p)
-        object.__setattr__(self, "_packed", kernels.pack(p))
-
-    @property
-    def packed(self) -> np.ndarray:
-        """The parameters as the compiled kernels take them (:func:`pbrlab.models.kernels.pack`)."""
-        return self._packed
 
     # -- light -------------------------------------------------------------------------
     def irradiance(self, z: ArrayLike, X: ArrayLike, q0: ArrayLike) -> Array:
@@ -138,8 +128,7 @@ class TakacheModel:
         ndarray
             Shape ``broadcast(X, q0)``.
         """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.JO2, X, q0, self._packed)
+        return self._evaluate(kernels.JO2, X, q0)
 
     def mean_oxygen_rate_quadrature(self, X: ArrayLike, q0: ArrayLike, method: str = "gauss",
                                     n: int = 64) -> Array:
@@ -186,35 +175,3 @@ class TakacheModel:
 
     def _local_rate_at(self, z: float, X: float, q0: float) -> float:
         return float(self.local_oxygen_rate(light.irradiance(z, X, q0, self.params), q0))
-
-    # -- growth ------------------------------------------------------------------------
-    def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture).
-
-        Parameters
-        ----------
-        X : array_like
-            Biomass concentration [kg m^-3], >= 0.
-        q0 : array_like
-            Incident light [µmol m^-2 s^-1], >= 0.
-        """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.MU, X, q0, self._packed)
-
-    def growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
-        """Volumetric growth rate r_X of eq. (2) [kg m^-3 h^-1].
-
-        Parameters
-        ----------
-        X : array_like
-            Biomass concentration [kg m^-3], >= 0.
-        q0 : array_like
-            Incident light [µmol m^-2 s^-1], >= 0.
-
-        Returns
-        -------
-        ndarray
-            r_X, shape ``broadcast(X, q0)``. Negative where respiration wins.
-        """
-        X, q0 = as_state(X, q0)
-        return kernels.evaluate(kernels.RATE, X, q0, self._packed)
