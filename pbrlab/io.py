@@ -45,6 +45,7 @@ import shutil
 import socket
 import sys
 import tempfile
+import tomllib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -55,6 +56,58 @@ from .trajectory import Trajectory
 
 MARKER = ".pbrlab"
 """Name of the file that marks a folder as a pbrlab output (replaceable by the next one)."""
+
+
+class TomlSyntaxError(ValueError):
+    """A file that is not valid TOML: ``detail`` says why (one line); ``str()`` is ``PATH: invalid TOML: detail``."""
+
+    def __init__(self, path: Path, detail: str) -> None:
+        self.path, self.detail = path, detail
+        super().__init__(f"{path}: invalid TOML: {detail}")
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """The document of the TOML file ``path`` (a spec, a mapping, a settings file), every failure one line.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file is, for the messages (e.g. ``"sweep spec"``).
+
+    Returns
+    -------
+    dict
+        The document.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read: a directory, a device or pipe (never read: it could block for ever), a missing
+        or unreadable file (``PATH: cannot read the WHAT: reason``).
+    TomlSyntaxError
+        A ValueError: not UTF-8, not TOML, values nested too deeply (tomllib recurses once per level) or an
+        integer too long for Python.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory; name the {what}'s TOML file")
+    if p.exists() and not p.is_file():
+        raise ValueError(f"{p}: is not a regular file; name the {what}'s TOML file")
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except OSError as exc:
+        raise ValueError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
+    except RecursionError:
+        raise TomlSyntaxError(p, "values nested too deeply") from None
+    except UnicodeDecodeError as exc:
+        raise TomlSyntaxError(p, f"not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise TomlSyntaxError(p, str(exc).replace("\n", " ")) from None
+    except ValueError:  # int() past sys.get_int_max_str_digits(): tomllib lets it through
+        raise TomlSyntaxError(p, f"an integer of more than {sys.get_int_max_str_digits()} digits") from None
 
 
 def _destination(path: Path) -> Path:

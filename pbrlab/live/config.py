@@ -8,13 +8,13 @@ line naming it and what is allowed.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from ..control import Bounds
+from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
 from ..models import X_MAX
 
@@ -213,12 +213,9 @@ def load_runtime_config(path: str | Path) -> RuntimeConfig:
     """
     p = Path(path)
     try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ValueError(f"{p}: cannot read the runtime config ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML ({exc})") from None
+        data = read_toml(p, "runtime config")
+    except TomlSyntaxError as exc:
+        raise ValueError(f"{p}: not valid TOML ({exc.detail})") from None
     try:
         return _from_mapping(data)
     except ValueError as exc:

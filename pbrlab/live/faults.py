@@ -30,11 +30,12 @@ Faults compose in that order (delay, stuck, drift, spike, uncertain, bad, dropou
 from __future__ import annotations
 
 import math
-import tomllib
 from collections import deque
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, ClassVar
+
+from ..io import TomlSyntaxError, read_toml
 
 BAD_SENSOR_FAILURE = 0x808C0000
 """OPC UA StatusCode BadSensorFailure."""
@@ -336,15 +337,9 @@ def load_faults(path: str | Path) -> tuple[Fault, ...]:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"cannot read the faults file {str(p)!r}: {e.strerror}") from None
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{p.name}: not UTF-8 text (byte {e.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{p.name}: not valid TOML: {e}") from None
+        data = read_toml(p, "faults file")
+    except TomlSyntaxError as e:
+        raise ValueError(f"{p.name}: not valid TOML: {e.detail}") from None
     return faults_from_dict(data, p.name)
 
 

@@ -25,11 +25,12 @@ NodeIdText(text='i=2258')
 from __future__ import annotations
 
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
+
+from ..io import TomlSyntaxError, read_toml
 
 __all__ = ["REQUIRED", "OPTIONAL", "NAMES", "NodeMap", "BrowsePath", "NodeIdText", "DEFAULT_NODES", "load_nodes"]
 
@@ -206,11 +207,9 @@ def load_nodes(path: str | Path) -> NodeMap:
     """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"node mapping {path}: cannot read it ({exc.strerror or exc})") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"node mapping {path}: not valid TOML ({exc})") from None
+        data = read_toml(path, "node mapping")
+    except TomlSyntaxError as exc:
+        raise ValueError(f"node mapping {path}: not valid TOML ({exc.detail})") from None
     extra = [k for k in data if k not in ("namespace", "nodes")]
     if extra:
         raise ValueError(f"node mapping {path}: unknown key {extra[0]!r}; allowed: namespace, nodes")

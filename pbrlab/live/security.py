@@ -17,7 +17,6 @@ import ipaddress
 import logging
 import os
 import secrets
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,8 @@ from asyncua.crypto import security_policies, uacrypto
 from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
 from asyncua.crypto.truststore import TrustStore
 from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+from ..io import TomlSyntaxError, read_toml
 
 log = logging.getLogger("pbrlab.live")
 
@@ -134,11 +135,9 @@ def load_users(path: str | Path) -> dict[str, str]:
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ValueError(f"cannot read the users file {str(p)!r}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{p.name}: not valid TOML: {e}") from None
+        data = read_toml(p, "users file")
+    except TomlSyntaxError as e:
+        raise ValueError(f"{p.name}: not valid TOML: {e.detail}") from None
     users = data.get("users")
     if not isinstance(users, dict) or not all(isinstance(v, str) and v.startswith("scrypt$") for v in users.values()):
         raise ValueError(f"{p.name}: needs a [users] table of name = \"scrypt$...\" hashes")

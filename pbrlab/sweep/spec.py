@@ -19,8 +19,6 @@ import hashlib
 import itertools
 import json
 import math
-import sys
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io import read_toml
 from ..registry import KINDS, TUNINGS
 from ._spec_checks import (
     DEFAULT_CHUNK,
@@ -265,22 +264,10 @@ def load_spec(path: str | Path) -> SweepSpec:
     if not str(path).strip():
         raise SpecError("the sweep spec path is empty; name a TOML file such as examples/small.toml")
     p = Path(path)
-    if p.is_dir():
-        raise SpecError(f"{p}: is a directory; name the sweep spec's TOML file")
-    if p.exists() and not p.is_file():  # a device or a pipe would be read for ever
-        raise SpecError(f"{p}: is not a regular file; name the sweep spec's TOML file")
     try:
-        with p.open("rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise SpecError(f"{p}: cannot read the sweep spec: {exc.strerror or exc}") from None
-    except RecursionError:  # tomllib descends one Python frame per level of [[[...]]] or {a = {...}}
-        raise SpecError(f"{p}: invalid TOML: values nested too deeply") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{p}: invalid TOML: {exc}".replace("\n", " ")) from None
-    except ValueError:  # int() past sys.get_int_max_str_digits(): tomllib lets it through
-        raise SpecError(f"{p}: invalid TOML: an integer of more than {sys.get_int_max_str_digits()} "
-                        "digits") from None
+        data = read_toml(p, "sweep spec")
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     return parse_spec(data, source=str(p))
 
 

@@ -39,7 +39,6 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +48,7 @@ import numpy as np
 
 from ..control import Bounds, ModelFreeController
 from ..control.model_free import MAX_WINDOW
+from ..io import read_toml
 from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, NOISE_DEFAULT, SEED_MAX, TUNINGS, check_noise
 from ..sampling import sampling_grid
@@ -310,14 +310,9 @@ def load_tune_spec(path: str | Path) -> TuneSpec:
     if not str(path).strip() or not p.is_file():
         raise TuneSpecError(f"{p}: is not a readable TOML file; name a tune spec such as examples/tune.toml")
     try:
-        with p.open("rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise TuneSpecError(f"{p}: cannot read the tune spec: {exc.strerror or exc}") from None
-    except RecursionError:
-        raise TuneSpecError(f"{p}: invalid TOML: values nested too deeply") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as exc:
-        raise TuneSpecError(f"{p}: invalid TOML: {exc}".replace("\n", " ")) from None
+        data = read_toml(p, "tune spec")
+    except ValueError as exc:
+        raise TuneSpecError(str(exc)) from None
     return parse_tune_spec(data, source=str(p))
 
 
