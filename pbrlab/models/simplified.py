@@ -33,6 +33,9 @@ class SimplifiedModel(PackedModel):
     PARAMS = SimplifiedParams
     params: SimplifiedParams
 
+    def __init__(self, params: SimplifiedParams | None = None, **overrides: float) -> None:
+        super().__init__(params, **overrides)
+
     @property
     def k(self) -> float:
         """Extinction per unit biomass k = (1 + alpha_hat) Ea_hat / (2 alpha_hat) [m^2 kg^-1] of eq. (13)."""

@@ -78,6 +78,9 @@ class TakacheModel(PackedModel):
     PARAMS = PlantParams
     params: PlantParams
 
+    def __init__(self, params: PlantParams | None = None, **overrides: float) -> None:
+        super().__init__(params, **overrides)
+
     # -- light -------------------------------------------------------------------------
     def irradiance(self, z: ArrayLike, X: ArrayLike, q0: ArrayLike) -> Array:
         """Local irradiance G(z) [µmol m^-2 s^-1] at depth z [m]; see :func:`light.irradiance`.

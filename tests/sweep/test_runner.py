@@ -383,11 +383,14 @@ def test_a_killed_worker_ends_the_sweep_with_one_line(slow, reference):
 
     before = set(mp.active_children())
     gen = _local_pool(slow.to_dict(), [c.index for c in slow.chunks()], 2)
-    workers = _workers_of(gen, before)
-    os.kill(workers[0].pid, signal.SIGKILL)  # as the out-of-memory killer would
+    workers = sorted(_workers_of(gen, before), key=lambda p: p.name)  # the runner checks them in this order
+    # Both are killed, as the out-of-memory killer would: one worker alone may still be importing pbrlab when
+    # the other has done the first chunk, and a worker that dies holding no chunk loses nothing.
+    for p in workers:
+        os.kill(p.pid, signal.SIGKILL)
     t0 = time.monotonic()
     with pytest.raises(WorkerDied) as info:
-        for _ in gen:  # the other worker's chunks still arrive; then the loss is noticed
+        for _ in gen:  # chunks already in the pipe still arrive; then the loss is noticed
             assert time.monotonic() - t0 < 60
     assert str(info.value) == (f"sweep worker process {workers[0].pid} was killed by signal 9 before its chunk was "
                                "done; the chunks finished so far are kept: continue with --resume")
