@@ -27,6 +27,7 @@ import json
 import os
 import pickle
 import queue
+import shutil
 import signal
 import sys
 import tempfile
@@ -203,16 +204,33 @@ def _sendable(exc: BaseException) -> BaseException:
     return exc
 
 
-def _pool_worker(spec_dict: dict, threads: int, tasks, results) -> None:
-    """Body of a local worker: compute the chunk indices read from ``tasks`` until None, send each table back."""
+def _pool_worker(spec_dict: dict, threads: int, tasks, results, folder: str) -> None:
+    """Body of a local worker: compute the chunk indices read from ``tasks`` until None, hand each table back.
+
+    A table goes through an Arrow file in ``folder`` and only its name through the ``results`` pipe: a message
+    that small is written to the pipe at once, so a worker killed at any moment never leaves half a message
+    that would block the parent's read for ever.
+    """
     _init_worker(threads)
     for index in iter(tasks.get, None):
         try:
             table = compute_chunk(spec_dict, index)
+            path = os.path.join(folder, f"chunk-{index}.arrow")
+            with pa.OSFile(path + ".tmp", "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
+                writer.write_table(table)
+            os.replace(path + ".tmp", path)
         except BaseException as exc:  # noqa: BLE001 (sent to the parent, which raises it)
             results.put((index, None, _sendable(exc)))
             return
-        results.put((index, table, None))
+        results.put((index, path, None))
+
+
+def _read_chunk(path: str) -> pa.Table:
+    """The table a worker left in ``path`` (the file is removed)."""
+    with pa.OSFile(path, "rb") as source:
+        table = pa.ipc.open_file(source).read_all()
+    os.unlink(path)
+    return table
 
 
 def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tuple[int, pa.Table]]:
@@ -230,7 +248,8 @@ def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tupl
     tasks, results = ctx.Queue(), ctx.Queue()
     for index in [*todo, *[None] * n]:
         tasks.put(index)
-    procs = [ctx.Process(target=_pool_worker, args=(spec_dict, threads, tasks, results), daemon=True,
+    folder = tempfile.mkdtemp(prefix="pbrlab-sweep-chunks-")
+    procs = [ctx.Process(target=_pool_worker, args=(spec_dict, threads, tasks, results, folder), daemon=True,
                          name=f"pbrlab-sweep-worker-{k}") for k in range(n)]
     started: list = []
     left, grace = len(todo), 5  # grace: polls after every worker ended, for a result still in the pipe
@@ -240,7 +259,7 @@ def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tupl
             started.append(p)
         while left:
             try:
-                index, table, exc = results.get(timeout=0.2)
+                index, path, exc = results.get(timeout=0.2)
             except queue.Empty:
                 _check_workers(procs)
                 grace -= all(p.exitcode == 0 for p in procs)
@@ -251,7 +270,7 @@ def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tupl
             if exc is not None:
                 raise exc
             left -= 1
-            yield index, table
+            yield index, _read_chunk(path)
     finally:
         for p in started:
             if left:  # stopped early: the workers still have chunks; stop them now
@@ -264,6 +283,7 @@ def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tupl
         tasks.cancel_join_thread()  # indices nobody will read must not hold this process at exit
         tasks.close()
         results.close()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _check_workers(procs: list) -> None:
