@@ -66,7 +66,18 @@ def wait_for(what, description: str, timeout: float = WAIT_S):
 
 
 def text(driver, css: str) -> str:
-    return driver.find_element("css selector", css).text
+    """The rendered text of the first element matching ``css`` (read in the page: never a stale element)."""
+    return row_texts(driver, css)[0]
+
+
+def row_texts(driver, css: str) -> list[str]:
+    """The rendered texts of every element matching ``css``, read in one script.
+
+    The page rebuilds its tables on every event; looking an element up and then asking for its text are two
+    driver calls, between which the row may be replaced (StaleElementReferenceException, seen in CI).
+    """
+    return driver.execute_script(
+        r"return [...document.querySelectorAll(arguments[0])].map(e => e.innerText.replace(/\s+/g, ' ').trim())", css)
 
 
 def sample_rows(driver) -> list[dict[str, str]]:
@@ -125,9 +136,9 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     y = d.execute_script("return window.pbrlabDashboard.charts.x.data[2]")
     assert y == [tick(k).y for k in range(N)]
     n_alarms = sum(len(alarms_of(k)) for k in range(N))
-    assert len(d.find_elements("css selector", "#alarms tbody tr")) == n_alarms
+    assert len(row_texts(d, "#alarms tbody tr")) == n_alarms
     assert "refused by the gate" in text(d, "#alarms tbody tr:first-child")
-    audit = [r.text for r in d.find_elements("css selector", "#audit tbody tr")]
+    audit = row_texts(d, "#audit tbody tr")
     assert len(audit) == 2 and "ann reference 0.3000 0.3200" in audit[0] and "start" in audit[1]
     assert not d.find_element("css selector", "#operator").get_attribute("hidden")
     d.save_screenshot(str(shots / "dashboard-run.png"))
@@ -138,7 +149,7 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     wait_for(lambda: text(d, "#n-ticks") == str(N + 5), "the 5 new ticks")
     assert_samples(d, N + 4)
     assert chart_points(d) == [N + 5] * 3
-    assert len(d.find_elements("css selector", "#alarms tbody tr")) == n_alarms + sum(
+    assert len(row_texts(d, "#alarms tbody tr")) == n_alarms + sum(
         len(alarms_of(k)) for k in range(N, N + 5))
     assert text(d, "#last-k") == str(N + 4)
     d.save_screenshot(str(shots / "dashboard-updated.png"))
@@ -156,7 +167,7 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     assert [(r.who, r.action, r.value) for r in pending(run.path)] == [
         ("ann", "reference", 0.5), ("ann", "mode", "manual")]
     mark_done(run.path, [1], "queued")
-    wait_for(lambda: [r.text.split()[-1] for r in d.find_elements("css selector", "#requests tbody tr")]
+    wait_for(lambda: [r.split()[-1] for r in row_texts(d, "#requests tbody tr")]
              == ["pending", "queued"], "the requests, one pending and one queued")
     d.save_screenshot(str(shots / "dashboard-requests.png"))
 

@@ -233,7 +233,9 @@ def test_security_end_to_end(tmp_path):
     os.replace(cert, other / "client-cert.der")
     assert Path(key) == other / "client" / "client-key.pem"
     db = tmp_path / "run.sqlite"
-    with serve_plant("--lockstep", "--deadline", "0.5", "--security", str(lab), log=tmp_path / "server.log") as ep:
+    # a long lockstep deadline: the plant waits for each command, so a runtime slowed by a loaded machine is
+    # never late (with 0.5 s, one tick of 40 was once refused as late in CI: BadInvalidTimestamp)
+    with serve_plant("--lockstep", "--deadline", "60", "--security", str(lab), log=tmp_path / "server.log") as ep:
         base = ["control", "--endpoint", ep, "--controller", "pi", "--security", str(lab)]
         # a wrong password: one line, status 2, nothing written
         bad = pbrlab(*base, "--user", "alice", "--db", str(tmp_path / "bad.sqlite"), "--ticks", "5",
