@@ -65,6 +65,7 @@ def _q0_values(args: argparse.Namespace) -> np.ndarray:
 
 
 def _cmd_setpoints(args: argparse.Namespace) -> int:
+    from .io import probe_writable
     from .models import SimplifiedModel, TakacheModel
     from .setpoint import optimal_setpoint
 
@@ -77,10 +78,8 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
             raise UsageError(f"--plot: directory {str(plot.parent)!r} does not exist")
         if plot.is_dir():
             raise UsageError(f"--plot: {args.plot!r} is a directory")
-        probe = plot.with_name(f".{plot.name}.probe")
         try:  # before any work: can the figure be written there at all?
-            probe.touch()
-            probe.unlink()
+            probe_writable(plot.parent)
         except OSError as exc:
             raise UsageError(f"--plot: cannot write in {str(plot.parent)!r}: {exc.strerror}") from None
     models = {"plant": TakacheModel(), "simplified": SimplifiedModel()}

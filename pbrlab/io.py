@@ -57,6 +57,24 @@ from .trajectory import Trajectory
 MARKER = ".pbrlab"
 """Name of the file that marks a folder as a pbrlab output (replaceable by the next one)."""
 
+PROBE_PREFIX = ".pbrlab.probe-"
+"""Start of the name of the folder :func:`probe_writable` makes and removes at once (never a user's file)."""
+
+
+def probe_writable(folder: str | Path) -> None:
+    """Make and remove a hidden folder in ``folder``: the only sure test that something can be created there.
+
+    Mode bits do not tell (root ignores them; read-only mounts, ACLs and some file systems refuse anyway).
+    The probe's name starts with :data:`PROBE_PREFIX`, so that a folder judged empty while another process
+    probes it still counts as empty.
+
+    Raises
+    ------
+    OSError
+        Nothing can be created in ``folder``.
+    """
+    Path(tempfile.mkdtemp(prefix=PROBE_PREFIX, dir=folder)).rmdir()
+
 
 class TomlSyntaxError(ValueError):
     """A file that is not valid TOML: ``detail`` says why (one line); ``str()`` is ``PATH: invalid TOML: detail``."""
@@ -151,8 +169,8 @@ def check_output_dir(path: str | Path) -> Path:
     parent = real.parent
     if not parent.is_dir():
         raise ValueError(f"parent directory {str(parent)!r} of the output does not exist")
-    try:  # the only sure test of writability (root ignores mode bits; some file systems refuse)
-        Path(tempfile.mkdtemp(prefix=f".{real.name}.probe-", dir=parent)).rmdir()
+    try:
+        probe_writable(parent)
     except OSError as exc:
         raise ValueError(f"cannot create a folder in {str(parent)!r}: {exc.strerror}") from None
     return path

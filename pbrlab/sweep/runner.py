@@ -41,6 +41,7 @@ import numpy as np
 import pyarrow as pa
 from filelock import BaseFileLock, FileLock, SoftFileLock, Timeout
 
+from ..io import probe_writable
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
 from .store import LOCK, MANIFEST, SweepStore, check_manifest, is_empty, is_sweep_store, load_results, read_manifest
 
@@ -160,8 +161,8 @@ def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool
     base = _nearest_existing(out)
     if not base.is_dir():
         raise SweepRefused(f"{str(base)!r} is not a directory; cannot create {str(out)!r} there")
-    try:  # the only sure test of writability
-        Path(tempfile.mkdtemp(prefix=f".{out.name}.probe-", dir=base)).rmdir()
+    try:  # base may be out itself, judged empty by another sweep meanwhile: the probe's name does not count
+        probe_writable(base)
     except OSError as exc:
         raise SweepRefused(f"cannot create a folder in {str(base)!r}: {exc.strerror}") from None
     return False

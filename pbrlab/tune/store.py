@@ -17,14 +17,13 @@ tune reads the longest run of consecutive generations of each search and replays
 from __future__ import annotations
 
 import json
-import tempfile
 from pathlib import Path
 
 import cma
 import numpy as np
 from filelock import FileLock, Timeout
 
-from ..io import MARKER, TMP_PREFIX, replace_atomically
+from ..io import MARKER, TMP_PREFIX, probe_writable, replace_atomically
 from .search import Generation
 from .spec import TuneSpec
 
@@ -103,7 +102,7 @@ class TuneStore:
             if not parent.is_dir():
                 raise TuneRefused(f"cannot create {str(root)!r}: {str(parent)!r} is not a directory")
             try:
-                Path(tempfile.mkdtemp(prefix=f".{root.name}.probe-", dir=parent)).rmdir()
+                probe_writable(parent)
             except OSError as exc:
                 raise TuneRefused(f"cannot create a folder in {str(parent)!r}: {exc.strerror}") from None
         root.mkdir(parents=True, exist_ok=True)

@@ -312,6 +312,34 @@ def test_a_folder_holding_only_a_lock_file_counts_as_empty(small, reference, tmp
     assert same(run_sweep(small, out, progress=False).table, reference.table)
 
 
+def test_another_sweeps_writability_probe_does_not_make_a_claimed_folder_non_empty(small, reference, tmp_path,
+                                                                                    monkeypatch):
+    # The race the test above caught about one round in four: the second sweep judges the folder before
+    # taking the lock and, the folder existing (made by the first one's lock), probed writability *inside* it,
+    # while the first one, holding the lock, found it "not empty" (a traceback from SweepStore.create).
+    import pbrlab.io as pio
+    from pbrlab.sweep.runner import check_out
+    from pbrlab.sweep.store import is_empty
+
+    out = tmp_path / "claimed"
+    out.mkdir()
+    (out / ".pbrlab.lock").touch()
+    seen = []
+    mkdtemp = pio.tempfile.mkdtemp
+
+    def probing(*args, **kwargs):  # what the lock holder sees while the other sweep's probe exists
+        made = mkdtemp(*args, **kwargs)
+        seen.append((Path(made).parent == out, is_empty(out)))
+        return made
+
+    monkeypatch.setattr(pio.tempfile, "mkdtemp", probing)
+    assert check_out(small, out) is False
+    assert seen == [(True, True)]
+    monkeypatch.undo()
+    (out / (pio.PROBE_PREFIX + "left")).mkdir()  # caught mid-probe: the sweep takes the folder
+    assert same(run_sweep(small, out, progress=False).table, reference.table)
+
+
 def test_where_fcntl_is_missing_the_lock_still_excludes(small, reference, tmp_path, monkeypatch):
     # filelock's FileLock is flock where fcntl exists and a lock by the file's existence where it does
     # not; the runner refuses the same way with either, and says how to clear a lock left by a kill.
