@@ -6,7 +6,8 @@ The file is in WAL mode with ``synchronous=FULL``: every commit is flushed to di
 the write-ahead log) before :meth:`Historian.record` returns, so a ``kill -9`` of the runtime
 or a power cut never loses a tick that was committed (``NORMAL`` would only keep the database
 consistent, and could drop the last ticks on a power cut). Each tick is ONE transaction: its
-row, the controller's checkpoint, its alarms and its audit rows are all stored or none is; a
+row, the controller's checkpoint, its alarms and its audit rows (and the closing of the operator
+requests those rows answer) are all stored or none is; a
 tick index recorded twice is refused and its transaction rolled back whole. A tick the runtime
 could not run (an outage) is a row with the verdict ``"missed"`` and no sample.
 
@@ -201,7 +202,11 @@ class Audit:
     old : str, float, int or None
         Value before, in the unit of what changed (y_ref [kg m^-3], D [h^-1]; mode: a string).
     new : str, float, int or None
-        Value after, in the same unit [as old].
+        Value after, in the same unit [as old]; ``"refused ..."`` when the change was refused.
+    request : int or None
+        The operator request (:mod:`pbrlab.live.requests`) this row answers: the transaction that stores the
+        row also closes that request (:func:`close_requests`), so a request is applied once and closed with
+        it, or neither. Not a column of ``audit``; None when read back.
     """
 
     k: int | None
@@ -211,6 +216,28 @@ class Audit:
     action: str
     old: str | float | int | None = None
     new: str | float | int | None = None
+    request: int | None = None
+
+    @property
+    def result(self) -> str:
+        """What the answered request's row says: ``"applied at k=K"`` or ``"refused at k=K: ..."``."""
+        new = "" if self.new is None else str(self.new)
+        at = f"at k={self.k}" if self.k is not None else "at start-up"
+        return f"refused {at}: {new[len('refused '):]}" if new.startswith("refused") else f"applied {at}"
+
+
+def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) -> int:
+    """Close the pending operator requests ``closes`` (``(id, result)`` pairs) in the caller's transaction.
+
+    The ``requests`` table is :mod:`pbrlab.live.requests`'s; a file without it closes nothing. A request
+    already closed, or unknown, is left alone. Returns how many were closed [count].
+    """
+    if not closes or conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'"
+                                  ).fetchone() is None:
+        return 0
+    now = utc_now()
+    return sum(conn.execute("UPDATE requests SET done_wall = ?, result = ? WHERE id = ? AND done_wall IS NULL",
+                            (now, result, operator.index(i))).rowcount for i, result in closes)
 
 
 def _null(x: float | None) -> float | None:
@@ -685,6 +712,7 @@ class Historian(RunLog):
                           for a in alarms]
             audit_rows = [(_index(a.k), _null(float(a.t)), a.wall, a.who, a.action, _null(a.old), _null(a.new))
                           for a in audit]
+            closes = [(operator.index(a.request), a.result) for a in audit if a.request is not None]
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:
@@ -702,6 +730,7 @@ class Historian(RunLog):
                                  alarm_rows)
                 conn.executemany("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
                                  audit_rows)
+                close_requests(conn, closes)
         except sqlite3.IntegrityError as exc:
             if "ticks.k" in str(exc):
                 ks = [r[0] for r in rows]

@@ -2,8 +2,11 @@
 
 The dashboard never writes the reactor. With writes allowed it inserts a request (who, action,
 value, wall time) into the ``requests`` table of the run's historian file; the runtime side
-polls :func:`pending`, hands each request to the runtime's operator queue (which applies it at the
-next tick and writes it to the audit log) and closes it with :func:`mark_done`.
+polls :func:`pending` and hands each request, once, to the runtime's operator queue. The runtime
+applies it at its next tick and closes it in that tick's transaction (``"applied at k=K"`` or
+``"refused at k=K: ..."``, beside its audit row): a request is applied and closed together, or
+neither, so a runtime killed in between finds it still pending when it resumes on the same file, and
+applies it then. A request the runtime side refuses outright is closed ``"refused: ..."`` at once.
 
 Table ``requests`` (created if absent, beside the historian's tables; the historian's schema
 version is unchanged): ``id`` (insertion order), ``wall`` (UTC ISO 8601, when it was asked),
@@ -25,15 +28,16 @@ from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from .historian import MODES, _open_checked, utc_now
+from .historian import MODES, _open_checked, close_requests, utc_now
 
 
 async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
                   poll: float = 0.5, log: logging.Logger | None = None) -> None:
     """Hand the pending requests of ``db`` to a runtime's operator queue, until cancelled.
 
-    Each request is closed as ``"queued"`` once it is in the queue (the runtime applies it at its next tick and
-    writes it to the audit log), or as ``"refused: ..."`` when ``make_action`` refuses it.
+    Each pending request is queued once by this bridge, as ``make_action(action, value, who, id)``; the runtime
+    closes it in the transaction of the tick that applies it (module docstring). One that ``make_action``
+    refuses is closed ``"refused: ..."`` here.
 
     Parameters
     ----------
@@ -42,8 +46,8 @@ async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[s
     queue : asyncio.Queue
         The runtime's operator queue (:func:`pbrlab.live.runtime.run`).
     make_action : callable
-        ``make_action(action, value, who)`` -> the queue's item (e.g. :class:`pbrlab.live.runtime.OperatorAction`);
-        ValueError refuses the request.
+        ``make_action(action, value, who, request_id)`` -> the queue's item (e.g.
+        :class:`pbrlab.live.runtime.OperatorAction`); ValueError refuses the request.
     poll : float
         Wall time between two looks at the table [s], > 0.
     log : logging.Logger, optional
@@ -52,16 +56,20 @@ async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[s
     if not (isinstance(poll, int | float) and 0 < poll < float("inf")):
         raise ValueError(f"poll = {poll!r} is not allowed; allowed: a finite number of seconds > 0")
     log = log or logging.getLogger("pbrlab.live")
+    queued: set[int] = set()  # handed to this runtime; pending in the file until its tick closes them
     while True:
         try:
             for r in await asyncio.to_thread(pending, db):
+                if r.id in queued:
+                    continue
                 try:
-                    queue.put_nowait(make_action(r.action, r.value, r.who))
-                    result = "queued"
+                    item = make_action(r.action, r.value, r.who, r.id)
                 except ValueError as exc:
-                    result = f"refused: {exc}"
                     log.warning("operator request %d of %s refused: %s", r.id, r.who, exc)
-                await asyncio.to_thread(mark_done, db, [r.id], result)
+                    await asyncio.to_thread(mark_done, db, [r.id], f"refused: {exc}")
+                    continue
+                queue.put_nowait(item)
+                queued.add(r.id)
         except sqlite3.Error as exc:  # a busy or locked file: look again at the next poll
             log.warning("operator requests not read: %s", exc)
         except Exception as exc:  # noqa: BLE001 - the bridge outlives one bad poll (a removed file, a full queue)
@@ -104,7 +112,7 @@ class Request:
     done_wall : str or None
         When it was handled (None while pending), UTC ISO 8601.
     result : str or None
-        What the runtime side did with it, e.g. ``"queued"`` or ``"refused: ..."`` (None while pending).
+        What the runtime did with it, e.g. ``"applied at k=12"`` or ``"refused: ..."`` (None while pending).
     """
 
     id: int
@@ -273,7 +281,7 @@ def mark_done(conn_or_db: sqlite3.Connection | str | Path, ids: Iterable[int], r
     ids : iterable of int
         The requests' ids; one already closed or unknown is left alone.
     result : str
-        What was done, e.g. ``"queued"``, ``"applied"``, ``"refused: <reason>"``.
+        What was done, e.g. ``"applied at k=12"``, ``"refused: <reason>"``.
 
     Returns
     -------
@@ -286,12 +294,10 @@ def mark_done(conn_or_db: sqlite3.Connection | str | Path, ids: Iterable[int], r
     own = not isinstance(conn_or_db, sqlite3.Connection)
     conn = _connect(conn_or_db) if own else conn_or_db
     try:
-        if not ids or not _has_table(conn):
+        if not ids:
             return 0
         with _immediate(conn):
-            cur = conn.executemany("UPDATE requests SET done_wall = ?, result = ? WHERE id = ? AND done_wall IS NULL",
-                                   [(utc_now(), result, i) for i in ids])
-            return cur.rowcount
+            return close_requests(conn, [(i, result) for i in ids])
     finally:
         if own:
             conn.close()

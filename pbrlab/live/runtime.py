@@ -60,11 +60,15 @@ class OperatorAction:
         The new value: the mode's name, y_ref [kg m^-3] or D [h^-1].
     who : str
         The operator's name (written to the audit log).
+    request : int, optional
+        The dashboard request it comes from (:mod:`pbrlab.live.requests`): the tick that applies (or refuses)
+        the action closes that request in its own transaction.
     """
 
     action: str
     value: float | str
     who: str
+    request: int | None = None
 
     def __post_init__(self) -> None:
         if self.action not in ACTIONS:
@@ -197,7 +201,7 @@ class _Loop:
     pending_audit: list[Audit] = field(default_factory=list)
     verdicts: dict[str, int] = field(default_factory=dict)
     error_streak: bool = False
-    manual_D: tuple[float, str] | None = None
+    manual_D: tuple[float, str, int | None] | None = None
     unpicklable: bool = False
 
     def __post_init__(self) -> None:
@@ -216,9 +220,10 @@ class _Loop:
         self.pending_alarms.append(Alarm(k, t, utc_now(), n.code, n.severity, n.message))
         (self.log.warning if n.severity >= 500 else self.log.info)("alarm %s at t = %.6g h: %s", n.code, t, n.message)
 
-    def audit(self, k: int | None, t: float, who: str, action: str, old: object, new: object) -> None:
+    def audit(self, k: int | None, t: float, who: str, action: str, old: object, new: object,
+              request: int | None = None) -> None:
         self.pending_audit.append(Audit(k, t, utc_now(), who, action, None if old is None else str(old),
-                                        None if new is None else str(new)))
+                                        None if new is None else str(new), request))
         self.log.info("audit: %s set %s %s -> %s at t = %.6g h", who, action, old, new, t)
 
     async def reconnect(self, why: str, used: int = 0) -> int:
@@ -522,28 +527,28 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
         if a.action == "mode":
             code = await L.call(lambda a=a: L.transport.write("mode", a.value)) if "mode" in L.writable else 0
             if code != 0:
-                L.audit(k, t, a.who, "mode", L.mode, f"refused 0x{code:08X} ({a.value})")
+                L.audit(k, t, a.who, "mode", L.mode, f"refused 0x{code:08X} ({a.value})", a.request)
                 continue
             old, L.mode = L.mode, str(a.value)
             L.mode_seen = L.mode
-            L.audit(k, t, a.who, "mode", old, L.mode)
+            L.audit(k, t, a.who, "mode", old, L.mode, a.request)
         elif a.action == "reference":
             old = L.ref_seen if math.isfinite(L.ref_seen) else (L.ref_override or L.cfg.reference)
             code = 0
             if "reference" in L.writable:
                 code = await L.call(lambda a=a: L.transport.write("reference", float(a.value)))
             if code != 0:
-                L.audit(k, t, a.who, "reference", old, f"refused 0x{code:08X} ({a.value})")
+                L.audit(k, t, a.who, "reference", old, f"refused 0x{code:08X} ({a.value})", a.request)
                 continue
             if "reference" in L.writable:
                 L.ref_seen = float(a.value)
             L.ref_override = float(a.value)
-            L.audit(k, t, a.who, "reference", old, a.value)
+            L.audit(k, t, a.who, "reference", old, a.value, a.request)
         elif L.mode != "manual":
             L.log.warning("manual-D %s by %s refused: the runtime is in auto mode", a.value, a.who)
-            L.audit(k, t, a.who, "manual-D", None, f"refused in auto ({a.value})")
+            L.audit(k, t, a.who, "manual-D", None, f"refused in auto ({a.value})", a.request)
         else:
-            L.manual_D = (float(a.value), a.who)  # written at this tick, answering its sample
+            L.manual_D = (float(a.value), a.who, a.request)  # written at this tick, answering its sample
 
 
 class _Late(Exception):
@@ -632,9 +637,9 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
             L.alarm(k, t, n)
         D_applied = prior if prior is not None else math.nan
         if L.manual_D is not None:
-            (D_m, who), L.manual_D = L.manual_D, None
+            (D_m, who, request), L.manual_D = L.manual_D, None
             code = await L.call(lambda: L.transport.write("d_target", D_m, clock.source_time))
-            L.audit(k, t, who, "manual-D", prior, D_m if code == 0 else f"refused 0x{code:08X} ({D_m})")
+            L.audit(k, t, who, "manual-D", prior, D_m if code == 0 else f"refused 0x{code:08X} ({D_m})", request)
             if code == 0:
                 D_written = D_applied = D_m
         if ok and math.isfinite(D_applied):

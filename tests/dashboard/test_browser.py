@@ -166,9 +166,9 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     assert send(d, "mode", "manual", who="ann", password=PASSWORD) == 201
     assert [(r.who, r.action, r.value) for r in pending(run.path)] == [
         ("ann", "reference", 0.5), ("ann", "mode", "manual")]
-    mark_done(run.path, [1], "queued")
+    mark_done(run.path, [1], "applied at k=12")
     wait_for(lambda: [r.split()[-1] for r in row_texts(d, "#requests tbody tr")]
-             == ["pending", "queued"], "the requests, one pending and one queued")
+             == ["pending", "k=12"], "the requests, one pending and one applied")
     d.save_screenshot(str(shots / "dashboard-requests.png"))
 
 

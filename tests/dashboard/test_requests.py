@@ -26,15 +26,15 @@ def test_submit_pending_mark_done(run):
     assert [(r.id, r.who, r.action, r.value, r.result) for r in got] == [
         (1, "ann", "mode", "manual", None), (2, "bob", "reference", 0.45, None)]
     assert got[0].wall.endswith("+00:00")
-    assert mark_done(run.path, [a], "queued") == 1
-    assert mark_done(run.path, [a], "queued again") == 0  # a closed request stays as it was
+    assert mark_done(run.path, [a], "applied at k=3") == 1
+    assert mark_done(run.path, [a], "applied again") == 0  # a closed request stays as it was
     assert [r.id for r in pending(run.path)] == [b]
     with closing(sqlite3.connect(run.path, isolation_level=None)) as conn:  # the runtime's own connection
         conn.execute("BEGIN IMMEDIATE")
         assert mark_done(conn, [b, 99], "refused: out of range") == 1
         conn.execute("COMMIT")
     assert pending(run.path) == []
-    assert [(r.id, r.result) for r in history(run.path)] == [(1, "queued"), (2, "refused: out of range")]
+    assert [(r.id, r.result) for r in history(run.path)] == [(1, "applied at k=3"), (2, "refused: out of range")]
     assert [r.id for r in history(run.path, after=1)] == [2]
 
 
