@@ -43,6 +43,7 @@ import re
 import secrets
 import shutil
 import socket
+import stat
 import sys
 import tempfile
 import tomllib
@@ -74,6 +75,23 @@ def probe_writable(folder: str | Path) -> None:
         Nothing can be created in ``folder``.
     """
     Path(tempfile.mkdtemp(prefix=PROBE_PREFIX, dir=folder)).rmdir()
+
+
+def is_probe(path: str | Path) -> bool:
+    """Whether ``path`` is a probe of :func:`probe_writable` (perhaps another process's, there for an instant).
+
+    That is an empty folder whose name starts with :data:`PROBE_PREFIX`, or such a name already gone; a file
+    or a folder holding anything is not one, whatever its name.
+    """
+    path = Path(path)
+    if not path.name.startswith(PROBE_PREFIX):
+        return False
+    try:
+        if not stat.S_ISDIR(path.lstat().st_mode):
+            return False
+        return next(path.iterdir(), None) is None
+    except FileNotFoundError:  # removed between the caller's listing and this look
+        return True
 
 
 class TomlSyntaxError(ValueError):
@@ -163,7 +181,7 @@ def check_output_dir(path: str | Path) -> Path:
         if os.path.ismount(real):
             raise ValueError(f"output folder {str(path)!r} is a mount point, which a rename cannot replace; "
                              "choose a folder inside it")
-        if any(real.iterdir()) and not (real / MARKER).exists():
+        if any(not is_probe(p) for p in real.iterdir()) and not (real / MARKER).exists():
             raise ValueError(f"output directory {str(path)!r} is not empty and is not a pbrlab "
                              "output; choose another --out")
     parent = real.parent

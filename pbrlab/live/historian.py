@@ -204,9 +204,9 @@ class Audit:
     new : str, float, int or None
         Value after, in the same unit [as old]; ``"refused ..."`` when the change was refused.
     request : int or None
-        The operator request (:mod:`pbrlab.live.requests`) this row answers: the transaction that stores the
-        row also closes that request (:func:`close_requests`), so a request is applied once and closed with
-        it, or neither. Not a column of ``audit``; None when read back.
+        The id of the operator request (:mod:`pbrlab.live.requests`) this row answers [count]: the transaction
+        that stores the row also closes that request (:func:`close_requests`), so a request is closed with its
+        audit row or not at all. Not a column of ``audit``; None when read back.
     """
 
     k: int | None
@@ -227,10 +227,22 @@ class Audit:
 
 
 def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) -> int:
-    """Close the pending operator requests ``closes`` (``(id, result)`` pairs) in the caller's transaction.
+    """Close pending operator requests in the caller's open transaction.
 
     The ``requests`` table is :mod:`pbrlab.live.requests`'s; a file without it closes nothing. A request
-    already closed, or unknown, is left alone. Returns how many were closed [count].
+    already closed, or unknown, is left alone.
+
+    Parameters
+    ----------
+    conn : sqlite3.Connection
+        A connection to the historian, inside the transaction that the closing belongs to.
+    closes : sequence of (int, str)
+        ``(id, result)`` pairs: the request's id [count] and what was done, e.g. ``"applied at k=12"``.
+
+    Returns
+    -------
+    int
+        Requests closed [count].
     """
     if not closes or conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'"
                                   ).fetchone() is None:
@@ -238,6 +250,12 @@ def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) 
     now = utc_now()
     return sum(conn.execute("UPDATE requests SET done_wall = ?, result = ? WHERE id = ? AND done_wall IS NULL",
                             (now, result, operator.index(i))).rowcount for i, result in closes)
+
+
+def _request_id(i: object) -> int:
+    if isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= 2**63 - 1:
+        raise ValueError(f"request = {i!r} is not a request id (an integer in [1, 2^63 - 1])")
+    return i
 
 
 def _null(x: float | None) -> float | None:
@@ -712,7 +730,7 @@ class Historian(RunLog):
                           for a in alarms]
             audit_rows = [(_index(a.k), _null(float(a.t)), a.wall, a.who, a.action, _null(a.old), _null(a.new))
                           for a in audit]
-            closes = [(operator.index(a.request), a.result) for a in audit if a.request is not None]
+            closes = [(_request_id(a.request), a.result) for a in audit if a.request is not None]
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:

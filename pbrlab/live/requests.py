@@ -3,10 +3,12 @@
 The dashboard never writes the reactor. With writes allowed it inserts a request (who, action,
 value, wall time) into the ``requests`` table of the run's historian file; the runtime side
 polls :func:`pending` and hands each request, once, to the runtime's operator queue. The runtime
-applies it at its next tick and closes it in that tick's transaction (``"applied at k=K"`` or
-``"refused at k=K: ..."``, beside its audit row): a request is applied and closed together, or
-neither, so a runtime killed in between finds it still pending when it resumes on the same file, and
-applies it then. A request the runtime side refuses outright is closed ``"refused: ..."`` at once.
+applies it at its next tick and closes it in the transaction that stores its audit row (that tick's,
+as a rule): ``"applied at k=K"`` or ``"refused at k=K: ..."``. A request is never closed without its
+audit row, nor audited without being closed. It is applied at least once: a runtime killed after
+writing the plant but before that commit finds the request still pending when it resumes on the same
+file, and writes the same value again (mode and reference are set-to-value). A request the runtime
+side refuses outright is closed ``"refused: ..."`` at once.
 
 Table ``requests`` (created if absent, beside the historian's tables; the historian's schema
 version is unchanged): ``id`` (insertion order), ``wall`` (UTC ISO 8601, when it was asked),

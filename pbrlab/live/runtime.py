@@ -43,6 +43,8 @@ READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current",
 """The names read at each tick (those the transport maps)."""
 MODES = ("auto", "manual")
 ACTIONS = ("mode", "reference", "manual-D")
+REQUEST_MAX = 2**63 - 1
+"""Largest request id (SQLite's INTEGER PRIMARY KEY) [count]."""
 EPOCH_TOL = 0.5
 """Largest change of a clock's epoch (source time - clock) that is still the same plant run [s]."""
 
@@ -61,8 +63,8 @@ class OperatorAction:
     who : str
         The operator's name (written to the audit log).
     request : int, optional
-        The dashboard request it comes from (:mod:`pbrlab.live.requests`): the tick that applies (or refuses)
-        the action closes that request in its own transaction.
+        The id of the dashboard request it comes from (:mod:`pbrlab.live.requests`), 1 to 2^63 - 1 [count]:
+        the transaction that stores the action's audit row closes that request.
     """
 
     action: str
@@ -81,6 +83,10 @@ class OperatorAction:
             _num("manual-D", self.value, lo=0.0, unit="h^-1")
         if not isinstance(self.who, str) or not self.who.strip():
             raise ValueError(f"who = {self.who!r} is not allowed; allowed: a non-empty user name")
+        if self.request is not None and (isinstance(self.request, bool) or not isinstance(self.request, int)
+                                         or not 1 <= self.request <= REQUEST_MAX):
+            raise ValueError(f"request = {self.request!r} is not allowed; allowed: None or a request id, an integer "
+                             f"in [1, {REQUEST_MAX}]")
 
 
 @dataclass(frozen=True)
@@ -548,7 +554,16 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
             L.log.warning("manual-D %s by %s refused: the runtime is in auto mode", a.value, a.who)
             L.audit(k, t, a.who, "manual-D", None, f"refused in auto ({a.value})", a.request)
         else:
+            _drop_manual_D(L, k, t, f"superseded by {a.value} of {a.who}")
             L.manual_D = (float(a.value), a.who, a.request)  # written at this tick, answering its sample
+
+
+def _drop_manual_D(L: _Loop, k: int, t: float, why: str) -> None:
+    """Audit a manual D that will not be written (and close its request) as refused, and forget it."""
+    if L.manual_D is not None:
+        (D_m, who, request), L.manual_D = L.manual_D, None
+        L.log.warning("manual-D %s by %s not written: %s", D_m, who, why)
+        L.audit(k, t, who, "manual-D", None, f"refused: {why} ({D_m})", request)
 
 
 class _Late(Exception):
@@ -649,6 +664,7 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
                 L.log.exception("controller %s failed to track D = %.6g h^-1", type(L.controller).__name__, D_applied)
         L.written = None
     else:
+        _drop_manual_D(L, k, t, "the mode is auto at this tick")  # never applied later, stale, on a next manual
         response, D_hold, notices = L.hold.step(t, ok, prior, why)
         lim = L.safety.step(D_asked if response == "control" else D_hold, y=y if v.usable else math.nan,
                             D_prev=prior, written_prev=L.written, current=current_D)

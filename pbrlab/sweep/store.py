@@ -29,7 +29,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..io import MARKER, PROBE_PREFIX, TMP_PREFIX, replace_atomically
+from ..io import MARKER, TMP_PREFIX, is_probe, replace_atomically
 from .spec import Chunk, SweepSpec
 
 SCHEMA_VERSION = 1
@@ -73,9 +73,9 @@ def read_manifest(out: str | Path) -> dict:
 
 
 def is_empty(out: str | Path) -> bool:
-    """Whether the folder ``out`` holds nothing but, perhaps, the lock file :data:`LOCK` (and a writability
-    probe of another process, :data:`pbrlab.io.PROBE_PREFIX`, there for an instant)."""
-    return all(p.name == LOCK or p.name.startswith(PROBE_PREFIX) for p in Path(out).iterdir())
+    """Whether the folder ``out`` holds nothing but, perhaps, the lock file :data:`LOCK` (and another process's
+    writability probe, :func:`pbrlab.io.is_probe`, there for an instant)."""
+    return all(p.name == LOCK or is_probe(p) for p in Path(out).iterdir())
 
 
 def is_sweep_store(out: str | Path) -> bool:

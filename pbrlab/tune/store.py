@@ -92,11 +92,11 @@ class TuneStore:
             version's store, a store without ``resume``, or a store another tune holds.
         """
         root = Path(root)
-        if root.exists() and not root.is_dir():
-            raise TuneRefused(f"output path {str(root)!r} exists and is not a directory")
-        if root.is_dir() and any(p.name != LOCK for p in root.iterdir()) and not (root / MANIFEST).is_file():
-            raise TuneRefused(f"output directory {str(root)!r} is not empty and holds no pbrlab tune; "
-                              "choose another --out")
+        try:  # before anything is written: a folder no tune has claimed stays as it is
+            cls._judge(root)
+        except TuneRefused:
+            if not (root / LOCK).exists():  # claimed by a tune, perhaps writing its manifest: judged under its lock
+                raise
         if not root.exists():
             parent = root.absolute().parent
             if not parent.is_dir():
@@ -113,6 +113,7 @@ class TuneStore:
             raise TuneRefused(f"another pbrlab tune is writing {str(root)!r}; wait for it or choose another "
                               "--out") from None
         try:
+            cls._judge(root)  # what the lock's holder sees is final
             if (root / MANIFEST).is_file():
                 cls._check(root, spec, resume)
             else:
@@ -126,6 +127,15 @@ class TuneStore:
         for p in (root / SEARCHES).glob(f"*/*/{TMP_PREFIX}*"):
             p.unlink(missing_ok=True)
         return store
+
+    @staticmethod
+    def _judge(root: Path) -> None:
+        """TuneRefused when ``root`` is a file, or a folder holding something but no tune (the lock aside)."""
+        if root.exists() and not root.is_dir():
+            raise TuneRefused(f"output path {str(root)!r} exists and is not a directory")
+        if root.is_dir() and any(p.name != LOCK for p in root.iterdir()) and not (root / MANIFEST).is_file():
+            raise TuneRefused(f"output directory {str(root)!r} is not empty and holds no pbrlab tune; "
+                              "choose another --out")
 
     @staticmethod
     def _check(root: Path, spec: TuneSpec, resume: bool) -> None:

@@ -71,13 +71,15 @@ def text(driver, css: str) -> str:
 
 
 def row_texts(driver, css: str) -> list[str]:
-    """The rendered texts of every element matching ``css``, read in one script.
+    """The rendered texts of every element matching ``css``, read in one script ("" for one not rendered).
 
     The page rebuilds its tables on every event; looking an element up and then asking for its text are two
-    driver calls, between which the row may be replaced (StaleElementReferenceException, seen in CI).
+    driver calls, between which the row may be replaced (StaleElementReferenceException, seen in CI). As
+    selenium's ``.text``, a hidden element reads as "" (``innerText`` alone would give its text).
     """
     return driver.execute_script(
-        r"return [...document.querySelectorAll(arguments[0])].map(e => e.innerText.replace(/\s+/g, ' ').trim())", css)
+        r"return [...document.querySelectorAll(arguments[0])].map(e => e.checkVisibility() ? "
+        r"e.innerText.replace(/\s+/g, ' ').trim() : '')", css)
 
 
 def sample_rows(driver) -> list[dict[str, str]]:

@@ -338,6 +338,14 @@ def test_another_sweeps_writability_probe_does_not_make_a_claimed_folder_non_emp
     monkeypatch.undo()
     (out / (pio.PROBE_PREFIX + "left")).mkdir()  # caught mid-probe: the sweep takes the folder
     assert same(run_sweep(small, out, progress=False).table, reference.table)
+    mine = tmp_path / "mine"  # a user's folder or file that only looks like a probe is theirs
+    (mine / (pio.PROBE_PREFIX + "data")).mkdir(parents=True)
+    (mine / (pio.PROBE_PREFIX + "data") / "x.csv").write_text("1")
+    (tmp_path / "mine2").mkdir()
+    (tmp_path / "mine2" / (pio.PROBE_PREFIX + "notes.txt")).write_text("keep")
+    assert not is_empty(mine) and not is_empty(tmp_path / "mine2")
+    with pytest.raises(ValueError, match="is not empty and is not a pbrlab sweep"):
+        run_sweep(small, mine, progress=False)
 
 
 def test_where_fcntl_is_missing_the_lock_still_excludes(small, reference, tmp_path, monkeypatch):

@@ -139,6 +139,28 @@ def test_folders_refused_before_anything_is_written(tmp_path):
         run_tune(parse_tune_spec(other), tmp_path / "t", resume=True)
 
 
+def test_a_tune_writing_its_manifest_is_reported_busy_not_foreign(tmp_path):
+    # Two tunes started together: the second looked while the first, holding the lock, had only its
+    # temporary manifest written, and was told the folder "holds no pbrlab tune". It is judged under the lock.
+    from filelock import FileLock
+
+    from pbrlab.io import TMP_PREFIX
+    from pbrlab.tune.store import LOCK
+
+    root = tmp_path / "t"
+    root.mkdir()
+    held = FileLock(str(root / LOCK), timeout=0)
+    held.acquire()
+    try:
+        (root / f"{TMP_PREFIX}manifest.json").write_text("{")  # the first tune, mid-write
+        with pytest.raises(TuneRefused, match="another pbrlab tune is writing"):
+            _run(tmp_path, "t")
+    finally:
+        held.release()
+    with pytest.raises(TuneRefused, match="holds no pbrlab tune"):  # no tune holds it: the leftover is foreign
+        _run(tmp_path, "t")
+
+
 def test_washout_makes_a_candidate_infeasible_on_the_real_engine():
     data = _spec()
     data["design"][0]["search"] = {"a": [0.05, 0.5]}  # a > 0: the iP pushes D the wrong way (README) and washes out
