@@ -252,9 +252,15 @@ def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) 
                             (now, result, operator.index(i))).rowcount for i, result in closes)
 
 
-def _request_id(i: object) -> int:
-    if isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= 2**63 - 1:
-        raise ValueError(f"request = {i!r} is not a request id (an integer in [1, 2^63 - 1])")
+REQUEST_MAX = 2**63 - 1
+"""Largest operator request id (an SQLite INTEGER PRIMARY KEY) [count]."""
+
+
+def check_request_id(i: object) -> int:
+    """Return ``i`` if it is an operator request id (an int in [1, :data:`REQUEST_MAX`]), else ValueError."""
+    if isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= REQUEST_MAX:
+        raise ValueError(f"request = {i!r} is not allowed; allowed: None or a request id, an integer in "
+                         f"[1, {REQUEST_MAX}]")
     return i
 
 
@@ -730,7 +736,7 @@ class Historian(RunLog):
                           for a in alarms]
             audit_rows = [(_index(a.k), _null(float(a.t)), a.wall, a.who, a.action, _null(a.old), _null(a.new))
                           for a in audit]
-            closes = [(_request_id(a.request), a.result) for a in audit if a.request is not None]
+            closes = [(check_request_id(a.request), a.result) for a in audit if a.request is not None]
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:

@@ -32,7 +32,7 @@ from typing import Any
 from ..control import Controller, Sample
 from .config import RuntimeConfig, _int, _num
 from .gate import Gate, Hold, Notice, Verdict
-from .historian import Alarm, Audit, TickRecord, utc_now
+from .historian import Alarm, Audit, TickRecord, check_request_id, utc_now
 from .safety import Safety
 from .transport import ConnectionLost, Reading, Transport, TransportError
 
@@ -43,8 +43,6 @@ READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current",
 """The names read at each tick (those the transport maps)."""
 MODES = ("auto", "manual")
 ACTIONS = ("mode", "reference", "manual-D")
-REQUEST_MAX = 2**63 - 1
-"""Largest request id (SQLite's INTEGER PRIMARY KEY) [count]."""
 EPOCH_TOL = 0.5
 """Largest change of a clock's epoch (source time - clock) that is still the same plant run [s]."""
 
@@ -83,10 +81,8 @@ class OperatorAction:
             _num("manual-D", self.value, lo=0.0, unit="h^-1")
         if not isinstance(self.who, str) or not self.who.strip():
             raise ValueError(f"who = {self.who!r} is not allowed; allowed: a non-empty user name")
-        if self.request is not None and (isinstance(self.request, bool) or not isinstance(self.request, int)
-                                         or not 1 <= self.request <= REQUEST_MAX):
-            raise ValueError(f"request = {self.request!r} is not allowed; allowed: None or a request id, an integer "
-                             f"in [1, {REQUEST_MAX}]")
+        if self.request is not None:
+            check_request_id(self.request)
 
 
 @dataclass(frozen=True)
