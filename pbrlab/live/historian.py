@@ -226,6 +226,11 @@ class Audit:
         return f"refused {at}: {new[len('refused '):]}" if new.startswith("refused") else f"applied {at}"
 
 
+def has_requests_table(conn: sqlite3.Connection) -> bool:
+    """Whether the historian behind ``conn`` holds the ``requests`` table of :mod:`pbrlab.live.requests`."""
+    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'").fetchone() is not None
+
+
 def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) -> int:
     """Close pending operator requests in the caller's open transaction.
 
@@ -244,8 +249,7 @@ def close_requests(conn: sqlite3.Connection, closes: Sequence[tuple[int, str]]) 
     int
         Requests closed [count].
     """
-    if not closes or conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'"
-                                  ).fetchone() is None:
+    if not closes or not has_requests_table(conn):
         return 0
     now = utc_now()
     return sum(conn.execute("UPDATE requests SET done_wall = ?, result = ? WHERE id = ? AND done_wall IS NULL",

@@ -30,7 +30,7 @@ from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from .historian import MODES, _open_checked, close_requests, utc_now
+from .historian import MODES, _open_checked, close_requests, has_requests_table, utc_now
 
 
 async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
@@ -185,10 +185,6 @@ def _immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     conn.execute("COMMIT")
 
 
-def _has_table(conn: sqlite3.Connection) -> bool:
-    return conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'").fetchone() is not None
-
-
 def submit(db: str | Path, who: str, action: str, value: str | float) -> int:
     """Insert one operator request into the historian ``db`` (one transaction); return its id.
 
@@ -228,7 +224,7 @@ def submit(db: str | Path, who: str, action: str, value: str | float) -> int:
 
 
 def _rows(conn: sqlite3.Connection, where: str, args: tuple) -> list[Request]:
-    if not _has_table(conn):
+    if not has_requests_table(conn):
         return []
     cur = conn.execute(f"SELECT id, wall, who, action, value, done_wall, result FROM requests {where}", args)
     return [Request(id=r[0], wall=r[1], who=r[2], action=r[3], value=json.loads(r[4]), done_wall=r[5], result=r[6])

@@ -203,7 +203,7 @@ class _Loop:
     pending_audit: list[Audit] = field(default_factory=list)
     verdicts: dict[str, int] = field(default_factory=dict)
     error_streak: bool = False
-    manual_D: tuple[float, str, int | None] | None = None
+    manual_D: OperatorAction | None = None  # a manual-D action to write at this tick
     unpicklable: bool = False
 
     def __post_init__(self) -> None:
@@ -551,15 +551,15 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
             L.audit(k, t, a.who, "manual-D", None, f"refused in auto ({a.value})", a.request)
         else:
             _drop_manual_D(L, k, t, f"superseded by {a.value} of {a.who}")
-            L.manual_D = (float(a.value), a.who, a.request)  # written at this tick, answering its sample
+            L.manual_D = a  # written at this tick, answering its sample
 
 
 def _drop_manual_D(L: _Loop, k: int, t: float, why: str) -> None:
     """Audit a manual D that will not be written (and close its request) as refused, and forget it."""
     if L.manual_D is not None:
-        (D_m, who, request), L.manual_D = L.manual_D, None
-        L.log.warning("manual-D %s by %s not written: %s", D_m, who, why)
-        L.audit(k, t, who, "manual-D", None, f"refused: {why} ({D_m})", request)
+        a, L.manual_D = L.manual_D, None
+        L.log.warning("manual-D %s by %s not written: %s", a.value, a.who, why)
+        L.audit(k, t, a.who, "manual-D", None, f"refused: {why} ({float(a.value)})", a.request)
 
 
 class _Late(Exception):
@@ -648,9 +648,10 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
             L.alarm(k, t, n)
         D_applied = prior if prior is not None else math.nan
         if L.manual_D is not None:
-            (D_m, who, request), L.manual_D = L.manual_D, None
+            a, L.manual_D = L.manual_D, None
+            D_m = float(a.value)
             code = await L.call(lambda: L.transport.write("d_target", D_m, clock.source_time))
-            L.audit(k, t, who, "manual-D", prior, D_m if code == 0 else f"refused 0x{code:08X} ({D_m})", request)
+            L.audit(k, t, a.who, "manual-D", prior, D_m if code == 0 else f"refused 0x{code:08X} ({D_m})", a.request)
             if code == 0:
                 D_written = D_applied = D_m
         if ok and math.isfinite(D_applied):
