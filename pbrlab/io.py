@@ -356,15 +356,17 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def replace_atomically(path: str | Path, write: Callable[[str], object]) -> Path:
+def replace_atomically(path: str | Path, write: Callable[[str], object], *, mode: int = 0o666) -> Path:
     """Call ``write(tmp)`` on a fresh temporary file beside ``path``, flush it to disk, rename it to ``path``.
 
     ``path`` is never half-written: it is the old file or the complete new one. The
-    temporary name starts with :data:`TMP_PREFIX`; it is removed if ``write`` fails.
+    temporary name starts with :data:`TMP_PREFIX`; it is removed if ``write`` fails. The file is
+    created with ``mode`` (as the umask allows; e.g. ``0o600`` for a private key) before anything is
+    written to it.
     """
     path = Path(path)
     tmp = str(path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{secrets.token_hex(4)}"))
-    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # mode as umask allows, unlike mkstemp
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode))  # mode as umask allows, unlike mkstemp
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:

@@ -265,6 +265,10 @@ class Restart(Fault):
     wall: float = 1.0
     kind: ClassVar[str] = "restart"
 
+    def active(self, t: float) -> bool:
+        """Whether the restart has happened by simulated time ``t`` [h] (it only starts: from ``start`` on)."""
+        return self.start - _EPS <= t
+
 
 FAULT_KINDS: dict[str, type[Fault]] = {c.kind: c for c in (Dropout, BadStatus, Uncertain, Stuck, Spike, Drift,
                                                              Pump, Delay, Restart)}
@@ -377,8 +381,8 @@ class FaultPlan:
     def __init__(self, faults: tuple[Fault, ...] | list[Fault], Ts: float) -> None:
         self.faults = tuple(faults)
         self.Ts = Ts
-        lags = [round(f.lag / Ts) for f in self.faults if isinstance(f, Delay)]
-        self._hist: deque[tuple[int, float]] = deque(maxlen=max(lags, default=0) + 1)
+        self._lag = {i: round(f.lag / Ts) for i, f in enumerate(self.faults) if isinstance(f, Delay)}  # [samples]
+        self._hist: deque[tuple[int, float]] = deque(maxlen=max(self._lag.values(), default=0) + 1)
         self._stuck: dict[int, float] = {}
         self._active: set[int] = set()
 
@@ -403,9 +407,9 @@ class FaultPlan:
         act = [(i, f) for i, f in enumerate(self.faults) if f.active(t)]
         value: float | None = y
         ks, status = k, 0
-        for _, f in act:
+        for i, f in act:
             if isinstance(f, Delay):
-                ks, value = self._hist[max(0, len(self._hist) - 1 - round(f.lag / self.Ts))]
+                ks, value = self._hist[max(0, len(self._hist) - 1 - self._lag[i])]
         for i, f in act:
             if isinstance(f, Stuck):
                 value = self._stuck.setdefault(i, value)
@@ -464,11 +468,11 @@ class FaultPlan:
         """
         out = []
         for i, f in enumerate(self.faults):
-            now = f.active(t) or (isinstance(f, Restart) and f.start - _EPS <= t)
+            now = f.active(t)
             if now and i not in self._active:
                 self._active.add(i)
                 out.append((f, "start"))
-            elif not now and i in self._active and not isinstance(f, Restart):
+            elif not now and i in self._active:
                 self._active.discard(i)
                 out.append((f, "end"))
         return out

@@ -31,14 +31,13 @@ from datetime import UTC, datetime, timedelta
 from ..control import Bounds
 from ..scenarios import Scenario
 from ..simulate import PlantStepper
+from .nodes import NAMES
 from .transport import ConnectionLost, Reading
 
 __all__ = ["EPOCH", "MemoryPlant", "MemoryTransport", "NAMES", "BAD_OUT_OF_RANGE", "BAD_TYPE_MISMATCH"]
 
 EPOCH = datetime(2026, 1, 1, tzinfo=UTC)
 """Source time of t = 0 (UTC)."""
-NAMES = ("biomass", "d_target", "clock", "light", "d_current", "reference", "reference_rate", "mode", "tick",
-         "period")
 BAD_OUT_OF_RANGE = 0x803C0000
 BAD_TYPE_MISMATCH = 0x80740000
 BAD_WAITING = 0x80320000
@@ -66,15 +65,18 @@ class MemoryPlant:
         self.bounds = bounds if bounds is not None else Bounds()
         self.epoch = epoch
         self.D = math.nan  # D in force (the last accepted TargetValue); nan before any
-        self.last_applied = math.nan  # D the pump applied over the last interval
         self.mode = "auto"
         self.reference: float | None = None  # an operator's reference (then the rate is 0)
-        self.commanded = False  # a command arrived for the current sample
         self.late = 0  # commands for an earlier sample (ignored)
         self.pump: Callable[[int, float], float] | None = None
         self._jump = 0
         self.applied: list[float] = []  # D applied over each interval
         self.X: list[float] = [self.stepper.X]
+
+    @property
+    def last_applied(self) -> float:
+        """D the pump applied over the last interval [h^-1] (nan before the first)."""
+        return self.applied[-1] if self.applied else math.nan
 
     @property
     def k(self) -> int:
@@ -145,8 +147,7 @@ class MemoryPlant:
             D = self.D if math.isfinite(self.D) else self.bounds.D_min
             if self.pump is not None:
                 D = self.pump(self.k, D)
-            self.last_applied = self.stepper.advance(D)
-            self.applied.append(self.last_applied)
+            self.applied.append(self.stepper.advance(D))
             self.X.append(self.stepper.X)
         self._jump = 0
         return True

@@ -42,6 +42,16 @@ NAMES: tuple[str, ...] = REQUIRED + OPTIONAL
 """Every logical name, required first."""
 
 VIRTUAL_REACTOR_URI = "urn:pbrlab:virtual-reactor"
+"""Namespace URI of the virtual reactor's nodes (:mod:`pbrlab.live.server`)."""
+PATHS: dict[str, tuple[str, ...]] = {
+    "biomass": ("Biomass", "SensorValue"), "light": ("Light", "SensorValue"),
+    "d_target": ("DilutionRate", "TargetValue"), "d_current": ("DilutionRate", "CurrentValue"),
+    "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
+    "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",)}
+"""Browse path under Objects/Reactor of each logical name in the virtual reactor (the server builds them in this
+order)."""
+WRITABLE: tuple[str, ...] = ("d_target", "mode", "reference")
+"""Logical names a client may write (the others are read-only)."""
 
 _NODE_ID = re.compile(
     r"(?:ns=\d+;|nsu=[^;]+;)?"
@@ -172,18 +182,7 @@ class NodeMap:
         return name in self._targets
 
 
-DEFAULT_NODES = NodeMap(VIRTUAL_REACTOR_URI, {
-    "biomass": "Reactor/Biomass/SensorValue",
-    "d_target": "Reactor/DilutionRate/TargetValue",
-    "clock": "Reactor/Clock",
-    "light": "Reactor/Light/SensorValue",
-    "d_current": "Reactor/DilutionRate/CurrentValue",
-    "reference": "Reactor/Reference/TargetValue",
-    "reference_rate": "Reactor/Reference/Rate",
-    "mode": "Reactor/Mode",
-    "tick": "Reactor/Tick",
-    "period": "Reactor/SamplingPeriod",
-})
+DEFAULT_NODES = NodeMap(VIRTUAL_REACTOR_URI, {name: "/".join(("Reactor", *PATHS[name])) for name in NAMES})
 """The address space of the virtual reactor (:mod:`pbrlab.live.server`)."""
 
 

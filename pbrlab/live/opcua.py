@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import inspect
-import ipaddress
 import itertools
 import logging
 import math
@@ -35,8 +34,8 @@ from urllib.parse import urlsplit
 from asyncua import Client, ua
 from asyncua.client.ua_client import UaClientState
 
-from pbrlab.live.nodes import DEFAULT_NODES, BrowsePath, NodeMap
-from pbrlab.live.transport import ConnectionLost, Reading, TransportError
+from pbrlab.live.nodes import DEFAULT_NODES, NAMES, WRITABLE, BrowsePath, NodeMap
+from pbrlab.live.transport import ConnectionLost, Reading, TransportError, is_loopback
 
 __all__ = ["OpcUaTransport", "is_loopback"]
 
@@ -45,7 +44,6 @@ _log = logging.getLogger("pbrlab.live.opcua")
 _OBJECTS = ua.NodeId(ua.ObjectIds.ObjectsFolder)
 _HIERARCHICAL = ua.NodeId(ua.ObjectIds.HierarchicalReferences)
 _FLOAT = ua.NodeId(ua.ObjectIds.Float)
-_STRING = ua.NodeId(ua.ObjectIds.String)
 _S = ua.StatusCodes
 _LINK_CODES = frozenset({
     _S.BadConnectionClosed, _S.BadSecureChannelClosed, _S.BadSecureChannelIdInvalid, _S.BadSessionClosed,
@@ -57,35 +55,9 @@ _NUMERIC = {getattr(ua.ObjectIds, n): n for n in ("SByte", "Byte", "Int16", "UIn
                                                   "UInt64", "Float", "Double", "Duration", "Number", "Integer",
                                                   "UInteger", "Decimal")}
 """DataTypes (namespace 0) that a numeric node may have."""
-_NUMBER_NAMES = ("biomass", "d_target", "clock", "light", "d_current", "reference", "reference_rate", "tick",
-                 "period")
-_WRITTEN = ("d_target", "mode", "reference")
+_NUMBER_NAMES = tuple(n for n in NAMES if n != "mode")
+_WRITTEN = WRITABLE
 _CURRENT_WRITE = 0x02
-
-
-def is_loopback(host: str) -> bool:
-    """Whether a host of an endpoint URL is this machine's loopback (no name is looked up).
-
-    Parameters
-    ----------
-    host : str
-        A host name or an address (``[::1]`` brackets allowed).
-
-    Returns
-    -------
-    bool
-
-    Examples
-    --------
-    >>> is_loopback("127.0.0.1"), is_loopback("::1"), is_loopback("localhost"), is_loopback("plc.lab")
-    (True, True, True, False)
-    """
-    if host.lower() in ("localhost", "localhost.localdomain"):
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
 
 
 def _utc(t: datetime | None) -> datetime | None:
@@ -192,7 +164,6 @@ class OpcUaTransport:
         self._up = False
         self._ids: dict[str, ua.NodeId] = {}
         self._float: set[str] = set()
-        self._string: set[str] = set()
         self._watched: list[str] = []
         self._sub: Any = None
         self._latest: dict[str, ua.DataValue] = {}
@@ -354,7 +325,6 @@ class OpcUaTransport:
         await self._check_types(client, ids, types, targets)
         self._ids = ids
         self._float = {n for n, t in types.items() if t == _FLOAT}
-        self._string = {n for n, t in types.items() if t == _STRING}
         self._names_of = {}
         for name, nid in ids.items():
             self._names_of.setdefault(nid, []).append(name)

@@ -28,7 +28,7 @@ from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User,
 from asyncua.crypto.truststore import TrustStore
 from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 
-from ..io import TomlSyntaxError, read_toml
+from ..io import TomlSyntaxError, read_toml, replace_atomically
 
 log = logging.getLogger("pbrlab.live")
 
@@ -146,12 +146,7 @@ def load_users(path: str | Path) -> dict[str, str]:
 
 def _atomic(path: Path, data: bytes, mode: int) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
-    return path
+    return replace_atomically(path, lambda tmp: Path(tmp).write_bytes(data), mode=mode)
 
 
 def make_certificate(directory: str | Path, name: str, *, application_uri: str, client: bool = False,

@@ -26,7 +26,6 @@ horizon the plant stops and the last sample stays published.
 from __future__ import annotations
 
 import asyncio
-import ipaddress
 import logging
 import math
 from collections import deque
@@ -47,20 +46,16 @@ from ..sampling import check_Ts, sampling_grid
 from ..scenarios import SCENARIOS, Scenario, get_scenario
 from ..simulate import PlantStepper
 from .faults import Fault, FaultPlan, Restart, load_faults
+from .nodes import PATHS, VIRTUAL_REACTOR_URI, WRITABLE
 from .security import SecurityConfig, apply_server_security, is_anonymous
+from .transport import is_loopback
 
 log = logging.getLogger("pbrlab.live")
 
-NAMESPACE = "urn:pbrlab:virtual-reactor"
+NAMESPACE = VIRTUAL_REACTOR_URI
 """Namespace URI of the reactor's nodes (look its index up by URI)."""
 ALARM_TYPE = "ReactorAlarmType"
 """Browse name of the reactor's event type (a BaseEventType with Code, Tick, SimTime)."""
-PATHS = {"biomass": ("Biomass", "SensorValue"), "light": ("Light", "SensorValue"),
-         "d_target": ("DilutionRate", "TargetValue"), "d_current": ("DilutionRate", "CurrentValue"),
-         "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
-         "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",)}
-"""Browse path under Objects/Reactor of each logical node."""
-_WRITABLE = ("d_target", "reference", "mode")
 
 
 def _positive(name: str, value: Any, unit: str) -> float:
@@ -164,11 +159,7 @@ class ServerConfig:
     @property
     def loopback(self) -> bool:
         """True when the endpoint's host is a loopback address or ``localhost``."""
-        host = urlparse(self.endpoint).hostname or ""
-        try:
-            return ipaddress.ip_address(host).is_loopback
-        except ValueError:
-            return host == "localhost"
+        return is_loopback(urlparse(self.endpoint).hostname or "")
 
     def make_scenario(self) -> Scenario:
         """The scenario, built for Ts and the bounds."""
@@ -372,7 +363,7 @@ class VirtualReactor:
     async def _build(self, server: Server) -> None:
         cfg = self.config
         idx = await server.register_namespace(NAMESPACE)
-        reactor = self._reactor = await server.nodes.objects.add_object(idx, "Reactor")
+        reactor = await server.nodes.objects.add_object(idx, "Reactor")
         parents: dict[str, Any] = {}
         D, S, I64 = ua.VariantType.Double, ua.VariantType.String, ua.VariantType.Int64
         kinds = {"mode": (S, "auto"), "tick": (I64, 0), "period": (D, cfg.Ts)}
@@ -384,7 +375,7 @@ class VirtualReactor:
                 parent = parents[path[0]]
             vt, v0 = kinds.get(name, (D, 0.0))
             node = self._nodes[name] = await parent.add_variable(idx, path[-1], ua.Variant(v0, vt))
-            if name in _WRITABLE:
+            if name in WRITABLE:
                 await node.set_writable()
                 self._checks[(node.nodeid.NamespaceIndex, node.nodeid.Identifier)] = name
         lo, hi = cfg.bounds.D_min, cfg.bounds.D_max

@@ -21,12 +21,13 @@ Examples
 
 from __future__ import annotations
 
+import ipaddress
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Reading", "TransportError", "ConnectionLost", "Transport", "severity"]
+__all__ = ["Reading", "TransportError", "ConnectionLost", "Transport", "is_loopback", "severity"]
 
 
 def severity(status: int) -> int:
@@ -169,3 +170,28 @@ class Transport(Protocol):
             None if none came within `timeout`.
         """
         ...
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a host of an endpoint URL is this machine's loopback (no name is looked up).
+
+    Parameters
+    ----------
+    host : str
+        A host name or an address (``[::1]`` brackets allowed).
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> is_loopback("127.0.0.1"), is_loopback("::1"), is_loopback("localhost"), is_loopback("plc.lab")
+    (True, True, True, False)
+    """
+    if host.lower() in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
