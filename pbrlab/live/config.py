@@ -78,8 +78,8 @@ class GateConfig:
 
     def __post_init__(self) -> None:
         _num("gate.stale_after", self.stale_after, lo=0.0, lo_open=True, unit="h", none=True)
-        n = _int("gate.stuck_n", self.stuck_n, 2, zero=True)
-        w = _int("gate.hampel_window", self.hampel_window, 3, zero=True)
+        _int("gate.stuck_n", self.stuck_n, 2, zero=True)
+        _int("gate.hampel_window", self.hampel_window, 3, zero=True)
         _num("gate.hampel_k", self.hampel_k, lo=0.0, lo_open=True)
         r = self.y_range
         if not (isinstance(r, tuple | list) and len(r) == 2 and all(isinstance(v, int | float) and not isinstance(
@@ -90,8 +90,6 @@ class GateConfig:
             raise ValueError(f"gate.accept_uncertain = {self.accept_uncertain!r} is not allowed; allowed: true, false")
         _num("gate.hold_max", self.hold_max, lo=0.0, unit="h")
         _num("gate.safe_D", self.safe_D, lo=0.0, unit="h^-1")
-        object.__setattr__(self, "stuck_n", n)
-        object.__setattr__(self, "hampel_window", w)
 
 
 @dataclass(frozen=True)
@@ -239,7 +237,7 @@ def _from_mapping(data: Mapping[str, Any]) -> RuntimeConfig:
     if "bounds" in sk:
         raise ValueError("safety.bounds: give D_min and D_max [h^-1] instead")
     lim = {k: sk.pop(k) for k in ("D_min", "D_max") if k in sk}
-    bounds = Bounds(**lim) if lim else Bounds()
+    bounds = Bounds(**lim)
     try:
         return RuntimeConfig(gate=gate, safety=SafetyConfig(bounds=bounds, **sk), **top)
     except TypeError as exc:  # a table where a value belongs

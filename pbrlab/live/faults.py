@@ -266,7 +266,18 @@ class Restart(Fault):
     kind: ClassVar[str] = "restart"
 
     def active(self, t: float) -> bool:
-        """Whether the restart has happened by simulated time ``t`` [h] (it only starts: from ``start`` on)."""
+        """Whether the restart has happened by simulated time ``t`` (it only starts: from ``start`` on).
+
+        Parameters
+        ----------
+        t : float
+            Simulated time [h].
+
+        Returns
+        -------
+        bool
+            True when t >= start (to within 1e-9 h).
+        """
         return self.start - _EPS <= t
 
 

@@ -60,6 +60,8 @@ import statistics
 from collections import deque
 from dataclasses import dataclass
 
+from .transport import severity
+
 VERDICTS = ("good", "bad-status", "no-update", "stale", "range", "stuck", "outlier")
 RESPONSES = ("control", "hold", "safe", "manual")
 HAMPEL_SCALE = 1.4826
@@ -158,14 +160,14 @@ class Gate:
         """
         y = float(y)
         alarms: list[Notice] = []
-        severity = (int(status) >> 30) & 3
+        sev = severity(status)
         verdict = "good"
-        if severity >= 2 or (severity == 1 and not self.accept_uncertain):
+        if sev >= 2 or (sev == 1 and not self.accept_uncertain):
             verdict = "bad-status"
         elif not math.isfinite(y) or (math.isfinite(self._last_source) and math.isfinite(source)
                                       and not source > self._last_source + 1e-9):  # 1e-9 h: rounding
             verdict = "no-update"
-        if severity == 1 and self.accept_uncertain:
+        if sev == 1 and self.accept_uncertain:
             alarms.append(Notice("uncertain", 300, f"biomass reading Uncertain (status 0x{int(status):08X}), used"))
         if verdict == "good":
             if math.isfinite(source):

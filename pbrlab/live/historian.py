@@ -46,6 +46,8 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from .gate import RESPONSES
+
 try:
     import fcntl
 except ImportError:  # Windows: filelock's lock (no pid in the message)
@@ -58,7 +60,6 @@ APPLICATION_ID = 0x50425248
 VERDICTS = ("good", "bad-status", "stale", "stuck", "outlier", "range", "no-update")
 """Gate verdicts that :meth:`Historian.record` accepts (missed ticks: :meth:`Historian.record_missed`)."""
 MODES = ("auto", "manual")
-RESPONSES = ("control", "hold", "safe", "manual")
 _SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
 _URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
 _TABLES = ("meta", "ticks", "checkpoints", "alarms", "audit")

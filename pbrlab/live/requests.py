@@ -25,12 +25,12 @@ import json
 import logging
 import math
 import sqlite3
-from collections.abc import Callable, Iterable, Iterator
-from contextlib import closing, contextmanager
+from collections.abc import Callable, Iterable
+from contextlib import AbstractContextManager, closing, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from .historian import MODES, _open_checked, close_requests, has_requests_table, utc_now
+from .historian import MODES, _open_checked, _transaction, close_requests, has_requests_table, utc_now
 
 
 async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
@@ -170,19 +170,9 @@ def _connect(db: str | Path) -> sqlite3.Connection:
     return conn
 
 
-@contextmanager
-def _immediate(conn: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
-    """One write transaction (``BEGIN IMMEDIATE``), or the caller's if one is open."""
-    if conn.in_transaction:
-        yield conn
-        return
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        yield conn
-    except BaseException:
-        conn.execute("ROLLBACK")
-        raise
-    conn.execute("COMMIT")
+def _immediate(conn: sqlite3.Connection) -> AbstractContextManager:
+    """One write transaction (the historian's ``BEGIN IMMEDIATE``), or the caller's if one is open."""
+    return nullcontext() if conn.in_transaction else _transaction(conn)
 
 
 def submit(db: str | Path, who: str, action: str, value: str | float) -> int:

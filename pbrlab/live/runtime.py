@@ -32,7 +32,7 @@ from typing import Any
 from ..control import Controller, Sample
 from .config import RuntimeConfig, _int, _num
 from .gate import Gate, Hold, Notice, Verdict
-from .historian import Alarm, Audit, TickRecord, check_request_id, utc_now
+from .historian import MODES, Alarm, Audit, TickRecord, check_request_id, utc_now
 from .safety import Safety
 from .transport import ConnectionLost, Reading, Transport, TransportError
 
@@ -41,7 +41,6 @@ __all__ = ["OperatorAction", "RunSummary", "run", "track"]  # settings: pbrlab.l
 LOG = logging.getLogger("pbrlab.live")
 READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current", "mode")
 """The names read at each tick (those the transport maps)."""
-MODES = ("auto", "manual")
 ACTIONS = ("mode", "reference", "manual-D")
 EPOCH_TOL = 0.5
 """Largest change of a clock's epoch (source time - clock) that is still the same plant run [s]."""
@@ -153,7 +152,7 @@ def track(controller: Controller, sample: Sample, D: float) -> None:
 
 def _value(r: Reading | None) -> float:
     """The float value of a Good (or Uncertain) reading, nan otherwise."""
-    if r is None or (int(r.status) & 0xFFFFFFFF) >> 30 >= 2 or isinstance(r.value, str):
+    if r is None or r.quality == "bad" or isinstance(r.value, str):
         return math.nan
     try:
         return float(r.value)
@@ -163,7 +162,7 @@ def _value(r: Reading | None) -> float:
 
 def _good(r: Reading | None) -> float:
     """The float value of a Good reading, nan otherwise."""
-    return _value(r) if r is not None and (int(r.status) & 0xFFFFFFFF) >> 30 == 0 else math.nan
+    return _value(r) if r is not None and r.quality == "good" else math.nan
 
 
 @dataclass

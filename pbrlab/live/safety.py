@@ -129,7 +129,7 @@ class Safety:
         if self._washout and D > self.washout_D:
             D = self.washout_D
             rules.append("washout")
-        clipped = min(max(D, b.D_min), b.D_max)
+        clipped = b.clip(D, b.D_min)  # D is finite here
         if clipped != D:
             rules.append("bounds")
         alarms.extend(self._pump(written_prev, current))
