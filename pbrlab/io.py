@@ -40,6 +40,7 @@ import json
 import math
 import os
 import re
+import reprlib
 import secrets
 import shutil
 import socket
@@ -92,6 +93,28 @@ def is_probe(path: str | Path) -> bool:
         return next(path.iterdir(), None) is None
     except FileNotFoundError:  # removed between the caller's listing and this look
         return True
+
+
+class _Short(reprlib.Repr):
+    """``repr`` cut short: a few items and levels of a container, no integer spelled out past 40 digits."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxlevel, self.maxstring, self.maxother = 3, 60, 60
+
+    def repr_int(self, x: int, level: int) -> str:
+        if x.bit_length() <= 128:
+            return repr(x)
+        digits = math.floor((x.bit_length() - 1) * math.log10(2)) + 1  # of |x|, within one
+        return f"{'-' if x < 0 else ''}<an integer of about {digits} digits>"
+
+
+_SHORT = _Short()
+
+
+def show(v: object) -> str:
+    """``repr(v)`` shortened for a message: safe for huge integers and deeply nested lists."""
+    return _SHORT.repr(v)
 
 
 class TomlSyntaxError(ValueError):

@@ -70,6 +70,26 @@ def check_Ts(Ts: Any) -> float:
     return v
 
 
+def default_n_sub(light: object, Ts: float) -> int:
+    """RK4 sub-steps per sample interval when none is given: steps of at most H_MAX_STEP h under piecewise-constant
+    light (``light.piecewise_constant``), else H_MAX h.
+
+    Parameters
+    ----------
+    light : callable
+        The light q0(t) [µmol m^-2 s^-1] of the case.
+    Ts : float
+        Sampling period [h], > 0.
+
+    Returns
+    -------
+    int
+        Sub-steps per interval [count], >= 1.
+    """
+    h_max = H_MAX_STEP if getattr(light, "piecewise_constant", False) else H_MAX
+    return max(1, math.ceil(Ts / h_max - 1e-9))
+
+
 def sampling_grid(case: Any, Ts: float, n_sub: int | None = None) -> Grid:
     """The grid of ``case`` at period ``Ts`` [h]; ValueError on a grid that does not fit.
 
@@ -98,8 +118,7 @@ def sampling_grid(case: Any, Ts: float, n_sub: int | None = None) -> Grid:
         if abs(tb / Ts - round(tb / Ts)) > 1e-9 * max(1.0, tb / Ts):
             raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
     if n_sub is None:
-        h_max = H_MAX_STEP if getattr(case.light, "piecewise_constant", False) else H_MAX
-        n_sub = max(1, math.ceil(Ts / h_max - 1e-9))
+        n_sub = default_n_sub(case.light, Ts)
     if isinstance(n_sub, bool) or int(n_sub) != n_sub or n_sub < 1:
         raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
     if not (math.isfinite(case.X0) and case.X0 > 0):

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
 from ..models.kernels import JIT, light_constants, mu_with
-from .problem import Optimum, Problem, check_feasible, make_optimum
+from .problem import X_LOW, Optimum, Problem, check_feasible, check_guess, make_optimum
 
 CTOL = 1e-10
 """Residual of the constraint on ln X(T) [ln kg m^-3] at which the augmented Lagrangian stops."""
@@ -135,7 +135,7 @@ def periodic_start(D: np.ndarray, xi0: float, q_stage: np.ndarray, h: float, P: 
         xi0 += max(min(step, 2.0), -2.0)
         if abs(step) < 1e-13 * max(1.0, abs(xi0)):
             return xi0
-        if xi0 < math.log(1e-8):
+        if xi0 < math.log(X_LOW):
             return math.nan
     return math.nan
 
@@ -186,11 +186,7 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
         not met to :data:`CTOL` after ``outer`` rounds.
     """
     n, obj = problem.n, problem.objective
-    if D0 is None:
-        D0 = np.full(n, problem.D_min + 0.2 * (problem.D_max - problem.D_min))
-    D0 = np.clip(np.asarray(D0, dtype=float).ravel(), problem.D_min, problem.D_max)
-    if D0.size != n or not np.all(np.isfinite(D0)):
-        raise ValueError(f"D0 must hold {n} finite dilution rates [h^-1]")
+    D0 = check_guess(problem, D0)
     check_feasible(problem)
     qs, h, P = problem.q_stage, problem.h, problem.P
     xi0 = math.log(problem.X0)

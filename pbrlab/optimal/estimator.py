@@ -31,8 +31,9 @@ from ..control.base import check_positive
 from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
 from ..sampling import stage_light
+from .problem import X_LOW
 
-XI_MIN = math.log(1e-8)
+XI_MIN = math.log(X_LOW)
 """Lowest ln X the filter holds [ln kg m^-3]."""
 XI_MAX = math.log(X_MAX)
 """Highest ln X the filter holds [ln kg m^-3]."""

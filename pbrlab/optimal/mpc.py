@@ -52,8 +52,9 @@ from ..control import Bounds, Sample
 from ..control.base import check_positive
 from ..models import X_MAX, GrowthModel, TakacheModel
 from ..models.flow import flow
-from ..sampling import H_MAX, H_MAX_STEP, check_Ts, stage_light
+from ..sampling import check_Ts, default_n_sub, stage_light
 from .estimator import SETTINGS, BiasEKF, check_noise_fraction, packed_of
+from .problem import X_LOW
 from .shooting import SOLVED, XI_MIN, interval_function
 
 TIMEOUTS = ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
@@ -160,8 +161,7 @@ class EconomicMPC:
         self.every = _count("every", every, 1)
         self.bounds = bounds if bounds is not None else Bounds()
         if n_sub is None:
-            h_max = H_MAX_STEP if getattr(forecast, "piecewise_constant", False) else H_MAX
-            n_sub = max(1, math.ceil(self.Ts / h_max - 1e-9))
+            n_sub = default_n_sub(forecast, self.Ts)
         self.n_sub = _count("n_sub", n_sub, 1)
         self.end = None if end is None else check_positive("end", end, "h")
         self.safe_D = self.bounds.D_min if safe_D is None else float(safe_D)
@@ -283,7 +283,7 @@ class EconomicMPC:
         D0 = np.clip(np.full(self.N, self.bounds.D_min + 0.2 * (self.bounds.D_max - self.bounds.D_min)), lo, hi)
         xs, x = np.empty(self.N), math.exp(xi0)
         for k in range(self.N):
-            x = min(max(flow(x, float(D0[k]) - b, q[k], self.Ts / self.n_sub, self.P_model), 1e-8), X_MAX)
+            x = min(max(flow(x, float(D0[k]) - b, q[k], self.Ts / self.n_sub, self.P_model), X_LOW), X_MAX)
             xs[k] = math.log(x)
         return np.concatenate([xs, D0]), None
 

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..control import Bounds, Sample
 from ..models import X_MAX, GrowthModel, TakacheModel
@@ -168,6 +168,29 @@ def end_under_D_min(problem: Problem, X0: Array) -> Array:
     for k in range(problem.n):
         advance(x, D, problem.q_stage[k], problem.h, P, lc, work, m)
     return x
+
+
+def check_guess(problem: Problem, D0: ArrayLike | None) -> np.ndarray:
+    """The first guess of a solver: ``D0`` checked and clipped to the bounds, or 20 % into them when None.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    D0 : array_like, optional
+        Dilution rate of each interval [h^-1], shape (n,).
+
+    Returns
+    -------
+    ndarray
+        Shape (n,) [h^-1].
+    """
+    if D0 is None:
+        return np.full(problem.n, problem.D_min + 0.2 * (problem.D_max - problem.D_min))
+    D0 = np.asarray(D0, dtype=float).ravel()
+    if D0.size != problem.n or not np.all(np.isfinite(D0)):
+        raise ValueError(f"D0 must hold {problem.n} finite dilution rates [h^-1], got {D0.size}")
+    return np.clip(D0, problem.D_min, problem.D_max)
 
 
 def check_feasible(problem: Problem) -> None:

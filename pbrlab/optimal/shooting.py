@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 from ..models import X_MAX
 from ..models.flow import flow
 from . import rate
-from .problem import X_LOW, Optimum, Problem, check_feasible, make_optimum
+from .problem import X_LOW, Optimum, Problem, check_feasible, check_guess, make_optimum
 
 XI_MIN = math.log(X_LOW)
 """Lower bound on ln X of the states [ln kg m^-3]: :data:`~pbrlab.optimal.problem.X_LOW` = 1e-8 kg m^-3."""
@@ -87,15 +87,6 @@ def forward(problem: Problem, D: ArrayLike, X0: float | None = None) -> np.ndarr
     return X
 
 
-def _check_guess(problem: Problem, D0: ArrayLike | None) -> np.ndarray:
-    if D0 is None:
-        return np.full(problem.n, problem.D_min + 0.2 * (problem.D_max - problem.D_min))
-    D0 = np.asarray(D0, dtype=float).ravel()
-    if D0.size != problem.n or not np.all(np.isfinite(D0)):
-        raise ValueError(f"D0 must hold {problem.n} finite dilution rates [h^-1], got {D0.size}")
-    return np.clip(D0, problem.D_min, problem.D_max)
-
-
 def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, constr_tol: float = 1e-13,
           max_iter: int = 3000) -> Optimum:
     """The optimum of ``problem`` by direct multiple shooting (CasADi, IPOPT, exact Hessian).
@@ -128,7 +119,7 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
         When IPOPT does not converge (one line with its status).
     """
     n, obj = problem.n, problem.objective
-    D0 = _check_guess(problem, D0)
+    D0 = check_guess(problem, D0)
     check_feasible(problem)
     n_sub = (problem.q_stage.shape[1] - 1) // 2
     Phi = interval_function(problem.P, n_sub, problem.h).map(n)

@@ -18,7 +18,6 @@ import dataclasses
 import itertools
 import math
 import re
-import reprlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from ..control import Bounds, ModelFreeController
+from ..io import show
 from ..models import X_MAX, PlantParams, SimplifiedParams
 from ..registry import KINDS, NOISE_DEFAULT, TUNINGS, check_noise, check_seed, unit
 from ..sampling import sampling_grid
@@ -49,28 +49,6 @@ _TOP_KEYS = ("sweep", "grid", "random", "controller")
 
 class SpecError(ValueError):
     """An invalid sweep spec: one line naming the key, the bad value and what is allowed."""
-
-
-class _Short(reprlib.Repr):
-    """``repr`` cut short: a few items and levels of a container, no integer spelled out past 40 digits."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.maxlevel, self.maxstring, self.maxother = 3, 60, 60
-
-    def repr_int(self, x: int, level: int) -> str:
-        if x.bit_length() <= 128:
-            return repr(x)
-        digits = math.floor((x.bit_length() - 1) * math.log10(2)) + 1  # of |x|, within one
-        return f"{'-' if x < 0 else ''}<an integer of about {digits} digits>"
-
-
-_SHORT = _Short()
-
-
-def show(v: Any) -> str:
-    """``repr(v)`` shortened for a message: safe for huge integers and deeply nested lists."""
-    return _SHORT.repr(v)
 
 
 def fmt(v: float) -> str:

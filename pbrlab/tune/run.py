@@ -23,14 +23,12 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from ..io import output_dir
+from ..io import output_dir, to_jsonable
 from .objective import RunSet, evaluate, mean_tv, objective, score
 from .pareto import pareto_front
 from .search import Generation, cma_seed, minimize
@@ -67,17 +65,6 @@ class TuneResult:
     runs: int
     resumed: int
     seconds: float
-
-
-def _clean(obj: Any) -> Any:
-    """``obj`` with non-finite floats as None (JSON has no nan)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
 
 
 def run_tune(spec: TuneSpec | str | Path, out: str | Path, *, resume: bool = False,
@@ -120,7 +107,7 @@ def run_tune(spec: TuneSpec | str | Path, out: str | Path, *, resume: bool = Fal
                    "tuning_seeds": [spec.seeds.start, spec.seeds.stop - 1],
                    "validation_seeds": [spec.validation_seeds.start, spec.validation_seeds.stop - 1],
                    "designs": designs}
-        summary = _clean(summary)
+        summary = to_jsonable(summary)
         with output_dir(out / RESULT) as tmp:
             _write_outputs(tmp, summary)
     return TuneResult(out, out / RESULT, summary, counts["runs"], counts["resumed"], time.perf_counter() - t0)
@@ -142,7 +129,7 @@ def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator
             scored = [score(s, base, spec.objective, budget) for s in stats]
             infos = [{"params": c, "J": J, "TV": mean_tv(s), "feasible": ok, "stats": s}
                      for c, s, (_, J, ok) in zip(cands, stats, scored)]
-            return [sc for sc, _, _ in scored], _clean(infos)
+            return [sc for sc, _, _ in scored], to_jsonable(infos)
 
         def persist(g: Generation, si: int = si) -> None:
             store.write(d.label, si, g)
@@ -183,7 +170,7 @@ def _paper_candidate(spec: TuneSpec, d: Design, base: dict) -> dict | None:
     params = {k: paper_value(k) for k in d.fixed} | d.paper()
     if any(d.fixed[k] != params[k] for k in d.fixed) or any(p.coordinate(params[p.name]) is None for p in d.params):
         return None
-    return _clean({"params": params, "J": objective(base, base, spec.objective), "TV": mean_tv(base),
+    return to_jsonable({"params": params, "J": objective(base, base, spec.objective), "TV": mean_tv(base),
                    "feasible": True, "stats": base})
 
 
@@ -217,10 +204,8 @@ def _validate(spec: TuneSpec, d: Design, base: dict, searches: list[dict], tunin
 
 
 def _write_outputs(folder: Path, summary: dict) -> None:
-    slim = json.loads(json.dumps(summary))
-    for d in slim["designs"]:
-        for s in d["searches"]:
-            s.pop("all")
+    slim = summary | {"designs": [d | {"searches": [{k: v for k, v in s.items() if k != "all"} for s in d["searches"]]}
+                                  for d in summary["designs"]]}
     (folder / "summary.json").write_text(json.dumps(slim, indent=2, allow_nan=False) + "\n")
     names = sorted({k for d in summary["designs"] for s in d["searches"] for _, _, e in s["all"] for k in e["params"]})
     with open(folder / "evaluations.csv", "w", newline="") as fh:

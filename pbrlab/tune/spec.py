@@ -48,7 +48,7 @@ import numpy as np
 
 from ..control import Bounds, ModelFreeController
 from ..control.model_free import MAX_WINDOW
-from ..io import read_toml
+from ..io import read_toml, show
 from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, NOISE_DEFAULT, SEED_MAX, TUNINGS, check_noise
 from ..sampling import sampling_grid
@@ -336,11 +336,6 @@ def parse_tune_spec(data: Mapping[str, Any], source: str = "spec") -> TuneSpec:
     return dataclasses.replace(spec, digest=hashlib.sha256(text.encode()).hexdigest())
 
 
-def _show(v: Any) -> str:
-    text = repr(v)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
 class _Reader:
     """The checks of :func:`parse_tune_spec`; every failure is one TuneSpecError line."""
 
@@ -352,21 +347,21 @@ class _Reader:
 
     def table(self, where: str, v: Any, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
         if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {_show(v)}")
+            self.fail(where, f"must be a table, got {show(v)}")
         for k in v:
             if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {_show(k)}; allowed keys: {', '.join(allowed)}")
+                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
         return v
 
     def number(self, where: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v) if abs(v) < 1e300
                                                                                            else math.inf):
-            self.fail(where, f"must be a finite number, got {_show(v)}")
+            self.fail(where, f"must be a finite number, got {show(v)}")
         return float(v)
 
     def integer(self, where: str, v: Any, low: int, high: int = SEED_MAX) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-            self.fail(where, f"must be an integer in [{low}, {high}], got {_show(v)}")
+            self.fail(where, f"must be an integer in [{low}, {high}], got {show(v)}")
         return int(v)
 
     def seeds(self, where: str, v: Any) -> range:
@@ -387,13 +382,13 @@ class _Reader:
         t = self.table("[tune]", data.get("tune", {}), _TUNE_KEYS)
         name = t.get("name", Path(self.source).stem)
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", name) or ".." in name:
-            self.fail("[tune] name", f"must be 1 to 100 letters, digits, '.', '_' or '-', got {_show(name)}")
+            self.fail("[tune] name", f"must be 1 to 100 letters, digits, '.', '_' or '-', got {show(name)}")
         if "scenario" not in t:
             self.fail("[tune]", f"scenario is required: a name or a list of names among {', '.join(SCENARIOS)}")
         scen = t["scenario"] if isinstance(t["scenario"], list) else [t["scenario"]]
         if not scen or any(not isinstance(s, str) or s not in SCENARIOS for s in scen) or len(set(scen)) < len(scen):
             self.fail("[tune] scenario", f"must be distinct names among {', '.join(SCENARIOS)}, "
-                                         f"got {_show(t['scenario'])}")
+                                         f"got {show(t['scenario'])}")
         Ts = self.number("[tune] Ts", t.get("Ts", 0.1))
         if Ts <= 0:
             self.fail("[tune] Ts", f"must be > 0 h, got {Ts!r}")
@@ -408,7 +403,7 @@ class _Reader:
             self.fail("[tune] noise", str(exc))
         objective = t.get("objective", "IAE")
         if objective not in OBJECTIVES:
-            self.fail("[tune] objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got {_show(objective)}")
+            self.fail("[tune] objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got {show(objective)}")
         seeds = self.seeds("[tune] seeds", t.get("seeds", 4))
         val = self.seeds("[tune] validation_seeds", t.get("validation_seeds", {"start": 10**6, "count": len(seeds)}))
         if val.start < seeds.stop and seeds.start < val.stop:
@@ -460,13 +455,13 @@ class _Reader:
                 self.fail(where, f"unknown key; allowed: samples, validation_samples, "
                                  f"plant.<field> ({', '.join(fields)})")
             if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in ("uniform", "loguniform"):
-                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {_show(w)}")
+                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
             ((dist, arg),) = w.items()
             if not isinstance(arg, list) or len(arg) != 2:
-                self.fail(where, f"{dist} needs [lo, hi], got {_show(arg)}")
+                self.fail(where, f"{dist} needs [lo, hi], got {show(arg)}")
             lo, hi = (self.number(where, x) for x in arg)
             if not lo < hi or (dist == "loguniform" and lo <= 0):
-                self.fail(where, f"{dist} needs {'0 < ' if dist == 'loguniform' else ''}lo < hi, got {_show(arg)}")
+                self.fail(where, f"{dist} needs {'0 < ' if dist == 'loguniform' else ''}lo < hi, got {show(arg)}")
             out[k] = (dist, lo, hi)
         if not out:
             self.fail("[draws]", "needs at least one plant.<field> besides samples")
@@ -481,24 +476,24 @@ class _Reader:
 
     def designs(self, v: Any, Ts: float, horizon: tuple[str, float]) -> tuple[Design, ...]:
         if not isinstance(v, list) or not v:
-            self.fail("[[design]]", f"at least one [[design]] entry is required (an array of tables), got {_show(v)}")
+            self.fail("[[design]]", f"at least one [[design]] entry is required (an array of tables), got {show(v)}")
         out: list[Design] = []
         for i, entry in enumerate(v, 1):
             where = f"[[design]] #{i}"
             self.table(where, entry, None)
             kind = entry.get("kind")
             if kind not in KINDS:
-                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, KINDS))}, got {_show(kind)}")
+                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, KINDS))}, got {show(kind)}")
             names = KINDS[kind].tunings
             searchable = names + (tuple(f"model.{f.name}" for f in dataclasses.fields(SimplifiedParams))
                                   if kind == "model-based" else ())
             for k in entry:
                 if k not in _DESIGN_KEYS + names:
-                    self.fail(where, f"unknown key {_show(k)} for kind {kind!r}; allowed keys: "
+                    self.fail(where, f"unknown key {show(k)} for kind {kind!r}; allowed keys: "
                                      f"{', '.join(_DESIGN_KEYS + names)}")
             label = entry.get("label", kind)
             if not isinstance(label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,59}", label):
-                self.fail(f"{where} label", f"must be 1 to 60 letters, digits, '.', '_' or '-', got {_show(label)}")
+                self.fail(f"{where} label", f"must be 1 to 60 letters, digits, '.', '_' or '-', got {show(label)}")
             if label in [d.label for d in out]:
                 self.fail(f"{where} label", f"{label!r} is the label of another design; give each a distinct label")
             search = entry.get("search")
@@ -513,10 +508,10 @@ class _Reader:
                 if k in entry:
                     self.fail(w, f"{k} is also fixed in the entry; either fix it or search it")
                 if not isinstance(box, list) or len(box) != 2:
-                    self.fail(w, f"must be [lo, hi], got {_show(box)}")
+                    self.fail(w, f"must be [lo, hi], got {show(box)}")
                 lo, hi = (self.number(w, x) for x in box)
                 if not (lo < hi and lo * hi > 0):
-                    self.fail(w, f"needs lo < hi of one sign, neither 0 (a log-scale search), got {_show(box)}")
+                    self.fail(w, f"needs lo < hi of one sign, neither 0 (a log-scale search), got {show(box)}")
                 for x in (lo, hi):
                     self.value(w, k, x, Ts, horizon)
                 step = Ts if k == "tau" else 0.0
@@ -536,12 +531,12 @@ class _Reader:
             pareto = entry.get("pareto", [])
             if not isinstance(pareto, list) or len(pareto) > 100:
                 self.fail(f"{where} pareto", f"must be a list of at most 100 distinct budgets [h^-1], "
-                                             f"got {_show(pareto)}")
-            shown, pareto = _show(pareto), [self.number(f"{where} pareto", x) for x in pareto]
+                                             f"got {show(pareto)}")
+            shown, pareto = show(pareto), [self.number(f"{where} pareto", x) for x in pareto]
             if len(set(pareto)) < len(pareto):  # compared as numbers: 10 and 10.0 are one budget
                 self.fail(f"{where} pareto", f"must be a list of at most 100 distinct budgets [h^-1], got {shown}")
             if any(x <= 0 for x in pareto):
-                self.fail(f"{where} pareto", f"budgets must be > 0 h^-1, got {_show(pareto)}")
+                self.fail(f"{where} pareto", f"budgets must be > 0 h^-1, got {show(pareto)}")
             out.append(Design(kind, label, fixed, tuple(params), budget, tuple(pareto)))
         return tuple(out)
 

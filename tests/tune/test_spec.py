@@ -117,3 +117,12 @@ def test_tau_box_without_a_multiple_of_Ts_and_bad_files(tmp_path):
         load_tune_spec(bad)
     with pytest.raises(TuneSpecError, match="not a readable TOML file"):
         load_tune_spec(tmp_path)
+
+
+def test_a_huge_integer_is_named_in_one_line_not_spelled_out():
+    # the tune spec's own message helper spelled the value with repr(): past 4300 digits Python refuses, and
+    # the user got a bare ValueError about int conversion; the shared io.show names it as sweeps do
+    spec = tomllib.loads(SMALL.read_text())
+    spec["tune"]["seeds"] = 10**5000
+    with pytest.raises(TuneSpecError, match=r"^spec: \[tune\] seeds: .*got <an integer of about 5000 digits>$"):
+        parse_tune_spec(spec)
