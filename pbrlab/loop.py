@@ -90,11 +90,26 @@ def empty_runs(N: int) -> Runs:
                 np.zeros((N, N_INT), np.int64), np.zeros(N), np.zeros(N), np.zeros(N, np.int64))
 
 
+def noise_stream(seed: int, noise: float, n: int) -> NDArray[np.float64]:
+    """eps (n+1,) of one run: ``numpy.random.default_rng(seed).standard_normal(n + 1)``, zeros when noise is 0.
+
+    Parameters
+    ----------
+    seed : int
+        The run's noise seed.
+    noise : float
+        Relative measurement noise [-] (only whether it is > 0 matters here).
+    n : int
+        Samples of the run [count]; the stream has n + 1 values.
+    """
+    return np.random.default_rng(int(seed)).standard_normal(n + 1) if noise > 0 else np.zeros(n + 1)
+
+
 def noise_draws(runs: Runs, n: int) -> NDArray[np.float64]:
-    """eps (N, n+1): run i's ``numpy.random.default_rng(seed_i).standard_normal(n + 1)``, zeros where noise is 0."""
+    """eps (N, n+1): :func:`noise_stream` of each run."""
     eps = np.zeros((runs.N, n + 1))
     for j in np.nonzero(runs.noise > 0)[0]:
-        eps[j] = np.random.default_rng(int(runs.seed[j])).standard_normal(n + 1)
+        eps[j] = noise_stream(runs.seed[j], runs.noise[j], n)
     return eps
 
 

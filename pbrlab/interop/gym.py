@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 
 from ..control import Bounds, Controller, Sample
 from ..control.base import clip
+from ..loop import GROUP, noise_stream
 from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
 from ..models import Q0_MAX, X_MAX, PlantParams
 from ..models.flow import advance
@@ -219,8 +220,6 @@ def make_tables(scenarios: list[str | Scenario], Ts: float, bounds: Bounds) -> T
                   np.array([c.h for _, c in pairs]), np.array([float(sc.X0) for sc, _ in pairs]))
 
 
-GROUP = 8
-"""Reactors on the same scenario row and sample that one call of ``advance`` moves side by side (as the engine)."""
 
 
 @nb.njit(**JIT)
@@ -328,10 +327,13 @@ class Reactors:
         self.rew[idx], self.term[idx], self.trunc[idx] = 0.0, False, False
 
     def step(self, idx: NDArray[np.int64], D: Array, eps: Array, tables: Tables, Ts: float, bounds: Bounds,
-             productivity: bool, penalty: float, parallel: bool) -> None:
-        """Advance reactors ``idx`` over one interval each (D, eps of shape (N,)); fills obs, rew, term, trunc."""
+             productivity: bool, penalty: float, parallel: bool, plan: tuple | None = None) -> None:
+        """Advance reactors ``idx`` over one interval each (D, eps of shape (N,)); fills obs, rew, term, trunc.
+
+        ``plan`` is :func:`plan_groups`'s answer when the caller knows it (one reactor: always one group of one).
+        """
         kernel = step_parallel if parallel else step_serial
-        order, start, length = plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
+        order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
         kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.xs, self.Ds,
                self.Ps, self.lcs, self.work, self.acc, self.applied, tables.n, tables.q0, tables.y_ref, tables.q_stage,
                tables.n_stage, tables.h, Ts, bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew,
@@ -457,6 +459,7 @@ class PBREnv(gymnasium.Env):
         self.observation_space = observation_space(self.bounds)
         self._r = Reactors(1)
         self._idx = np.zeros(1, np.int64)
+        self._plan = (self._idx, self._idx, np.ones(1, np.int64))  # plan_groups of one reactor: one group of one
         self._tables: Tables | None = None
         self._eps = np.zeros(1)
         self.episode: dict[str, Any] = {}
@@ -473,7 +476,7 @@ class PBREnv(gymnasium.Env):
         self._tables = make_tables([scenario], self.Ts, self.bounds)
         X0 = float(opts.get("X0", d["X0"][0] if math.isfinite(d["X0"][0]) else self._tables.X0[0]))
         n = int(self._tables.n[0])
-        self._eps = np.random.default_rng(seed_n).standard_normal(n + 1) if noise > 0 else np.zeros(n + 1)
+        self._eps = noise_stream(seed_n, noise, n)
         self._r.start(self._idx, np.zeros(1, np.int64), np.array([X0]), np.array([noise]),
                       packed_plant(plant)[None, :], self._eps[:1], self._tables)
         self.episode = {"scenario": self._tables.names[0], "noise": noise, "noise_seed": seed_n, "plant": plant,
@@ -497,7 +500,7 @@ class PBREnv(gymnasium.Env):
         D = check_action(action, ((1,), ()), "the action, one dilution rate D,").reshape(1)
         k = int(r.k[0])
         r.step(self._idx, D, self._eps[k + 1:k + 2], self._tables, self.Ts, self.bounds, self._productivity,
-               self.washout_penalty, False)
+               self.washout_penalty, False, self._plan)
         return (r.obs[0].copy(), float(r.rew[0]), bool(r.term[0]), bool(r.trunc[0]),
                 self._info(float(r.applied[0])))
 

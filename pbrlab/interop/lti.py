@@ -47,6 +47,7 @@ from scipy.optimize import brentq
 
 from ..control import Bounds, PIController, estimator_weights
 from ..control.base import check_nonzero, check_positive
+from ..control.linearizing import linearizing_law
 from ..models import X_MAX, GrowthModel, SimplifiedModel, TakacheModel
 from ..models.kernels import mu
 from ..registry import TUNINGS
@@ -298,8 +299,8 @@ def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, 
     model = model if model is not None else SimplifiedModel()
     Pp, Pm = _packed(plant), _packed(model)
 
-    def law(y):
-        return mu(y, q0, Pm) + lam * (y - y_ref) / y
+    def law(y):  # eq. (11) at a constant reference, unclipped: the law the loop runs, linearized
+        return linearizing_law(mu(y, q0, Pm), y, q0, y_ref, 0.0, lam, math.nan, -math.inf, math.inf)
 
     X = brentq(lambda x: mu(x, q0, Pp) - law(x), 1e-3 * y_ref, 1e2 * y_ref, xtol=1e-15, rtol=1e-15)
     K = _derivative(law, X)
