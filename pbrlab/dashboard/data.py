@@ -16,7 +16,7 @@ from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..live.historian import RunLog
+from ..live.historian import RunLog, has_requests_table
 
 WINDOW = 5000
 """Ticks sent to a page that connects afresh (the latest ones) [count]."""
@@ -123,8 +123,7 @@ def read_since(db: str | Path, cur: Cursor) -> tuple[dict[str, list[dict[str, ob
             ticks = [_tick(r) for r in _latest(conn, "ticks", "k", cur.k, fresh, WINDOW)]
             alarms = [dict(r) for r in _latest(conn, "alarms", "id", cur.alarm, fresh, EVENTS_WINDOW)]
             audit = [dict(r) for r in _latest(conn, "audit", "id", cur.audit, fresh, EVENTS_WINDOW)]
-            has_requests = conn.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'requests'"
-                                        ).fetchone() is not None
+            has_requests = has_requests_table(conn)
             requests, last_request, done = [], cur.request, cur.done
             if has_requests:
                 last_request, done = conn.execute(

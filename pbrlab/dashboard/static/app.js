@@ -61,19 +61,19 @@
   });
 
   const verdictClass = (r) => r.verdict === "good" ? "verdict-good" : r.verdict === "missed" ? "verdict-missed" : "verdict-bad";
+  const SERIES = ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0"];
   function apply(msg) {
     S.cursor = msg.cursor;
     for (const tk of msg.ticks) {
       if (tk.k <= S.lastK) continue;  // already shown (a resumed stream)
       S.lastK = tk.k;
       S.nTicks += 1;
-      for (const key of ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0"]) {
-        S[key].push(tk[key] === undefined ? null : tk[key]);
-        if (S[key].length > MAX_POINTS) S[key].shift();
-      }
+      for (const key of SERIES) S[key].push(tk[key] === undefined ? null : tk[key]);
       S.last.push(tk);
-      if (S.last.length > MAX_ROWS) S.last.shift();
     }
+    // trimmed once per message, not per tick (a shift is O(n): a batch of thousands of ticks made millions)
+    for (const key of SERIES) if (S[key].length > MAX_POINTS) S[key].splice(0, S[key].length - MAX_POINTS);
+    if (S.last.length > MAX_ROWS) S.last.splice(0, S.last.length - MAX_ROWS);
     S.alarms = S.alarms.concat(msg.alarms).slice(-MAX_EVENTS);
     S.audit = S.audit.concat(msg.audit).slice(-MAX_EVENTS);
     for (const r of msg.requests) S.requests.set(r.id, r);
