@@ -107,6 +107,14 @@ def _pack_controller(runs: loop.Runs, i: int, c: Controller) -> bool:
     return True
 
 
+def _runs(scenario: Scenario, P: NDArray[np.float64], noises: list[float], seeds: list[int]) -> loop.Runs:
+    """The engine's columns of len(noises) runs of ``scenario`` on the packed plant P (controllers to be packed)."""
+    runs = loop.empty_runs(len(noises))
+    runs.plant[:], runs.X0[:] = P, float(scenario.X0)
+    runs.noise[:], runs.seed[:] = noises, seeds
+    return runs
+
+
 class PlantStepper:
     """The plant side of the closed loop, one sample interval at a time (the plant of :func:`simulate`).
 
@@ -142,9 +150,7 @@ class PlantStepper:
     def __init__(self, scenario: Scenario, *, plant: GrowthModel | None = None, noise: float = 0.01,
                  seed: int = 0, Ts: float = 0.1, bounds: Bounds | None = None, n_sub: int | None = None) -> None:
         grid = sampling_grid(scenario, check_Ts(Ts), n_sub)
-        runs = loop.empty_runs(1)
-        runs.plant[:], runs.X0[:] = packed_plant(plant), float(scenario.X0)
-        runs.noise[:], runs.seed[:] = check_noise(noise), check_seed(seed)
+        runs = _runs(scenario, packed_plant(plant), [check_noise(noise)], [check_seed(seed)])
         case = case_of(scenario, grid, bounds if bounds is not None else Bounds())
         self._setup(runs, case, loop.noise_draws(runs, grid.n))
 
@@ -159,7 +165,7 @@ class PlantStepper:
         self.runs, self.case, self.eps = runs, case, eps
         self.n = case.t.size - 1
         self.k = 0
-        self.x = runs.X0.astype(float).copy()
+        self.x = runs.X0.astype(float)  # a copy
         self._lc = np.full((runs.N, 4), math.nan)
         self._work = np.empty((4, runs.N))
 
@@ -276,9 +282,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     P = packed_plant(plant)
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)
-    runs = loop.empty_runs(N)
-    runs.plant[:], runs.X0[:] = P, float(scenario.X0)
-    runs.noise[:], runs.seed[:] = noises, seeds
+    runs = _runs(scenario, P, noises, seeds)
     compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)])
     n = grid.n
     eps = loop.noise_draws(runs, n)
