@@ -353,6 +353,21 @@ def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
     return reward == "productivity", p
 
 
+def env_settings(owner: str, reward: Any, washout_penalty: Any, ranges: Any, Ts: Any, bounds: Any,
+                 render_mode: Any) -> tuple[bool, float, EnvRanges, float, Bounds]:
+    """The settings both envs take, checked: (productivity?, penalty, ranges, Ts [h], bounds).
+
+    ValueError naming the first bad one (``owner`` names the env in the render_mode message).
+    """
+    if render_mode is not None:
+        raise ValueError(f"{owner} renders nothing: render_mode must be None, got {render_mode!r}")
+    productivity, penalty = check_reward(reward, washout_penalty)
+    ranges = ranges if ranges is not None else EnvRanges()
+    if not isinstance(ranges, EnvRanges):
+        raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
+    return productivity, penalty, ranges, check_Ts(Ts), check_bounds(bounds)
+
+
 def draw_episodes(rng: np.random.Generator, m: int, ranges: EnvRanges) -> dict[str, Any]:
     """m episodes drawn from ``ranges`` with ``rng``: scenario row, noise, plant fields, X0 (nan: default), seed."""
     out: dict[str, Any] = {"scenario": rng.integers(0, len(ranges.scenarios), m),
@@ -445,15 +460,9 @@ class PBREnv(gymnasium.Env):
 
     def __init__(self, reward: str = "tracking", ranges: EnvRanges | None = None, Ts: float = 0.1,
                  bounds: Bounds | None = None, washout_penalty: float = 1.0, render_mode: str | None = None) -> None:
-        self._productivity, self.washout_penalty = check_reward(reward, washout_penalty)
+        self._productivity, self.washout_penalty, self.ranges, self.Ts, self.bounds = env_settings(
+            "PBREnv", reward, washout_penalty, ranges, Ts, bounds, render_mode)
         self.reward_kind = reward
-        self.ranges = ranges if ranges is not None else EnvRanges()
-        if not isinstance(self.ranges, EnvRanges):
-            raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
-        self.Ts = check_Ts(Ts)
-        self.bounds = check_bounds(bounds)
-        if render_mode is not None:
-            raise ValueError(f"PBREnv renders nothing: render_mode must be None, got {render_mode!r}")
         self.render_mode = None
         self.action_space = action_space(self.bounds)
         self.observation_space = observation_space(self.bounds)

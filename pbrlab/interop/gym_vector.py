@@ -25,17 +25,15 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from ..control import Bounds
-from ..sampling import check_Ts
 from .gym import (
     EnvRanges,
     Reactors,
     Tables,
     action_space,
     check_action,
-    check_bounds,
     check_options,
-    check_reward,
     draw_episodes,
+    env_settings,
     make_tables,
     observation_space,
     packed_plant,
@@ -76,16 +74,10 @@ class PBRVectorEnv(VectorEnv):
                  parallel: bool = True, render_mode: str | None = None) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"PBRVectorEnv renders nothing: render_mode must be None, got {render_mode!r}")
-        self._productivity, self.washout_penalty = check_reward(reward, washout_penalty)
+        self._productivity, self.washout_penalty, self.ranges, self.Ts, self.bounds = env_settings(
+            "PBRVectorEnv", reward, washout_penalty, ranges, Ts, bounds, render_mode)
         self.reward_kind = reward
-        self.ranges = ranges if ranges is not None else EnvRanges()
-        if not isinstance(self.ranges, EnvRanges):
-            raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
         self.num_envs = int(num_envs)
-        self.Ts = check_Ts(Ts)
-        self.bounds = check_bounds(bounds)
         self.parallel = bool(parallel)
         self.render_mode = None
         self.single_observation_space = observation_space(self.bounds)
