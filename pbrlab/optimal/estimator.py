@@ -249,10 +249,31 @@ class BiasEKF:
                 self.cov = self.P0.copy()
             elif dt > 0.0:
                 self.predict(self.t, dt, _float(D_prev))
-        if self.t is None or t > self.t:
-            self.t = t
+        self._see(t)
         self.correct(y)
         return self.X, self.bias
+
+    def _see(self, t: float) -> None:
+        """The estimator's clock moves to t [h], never back."""
+        if self.t is None or t > self.t:
+            self.t = t
+
+    def snapshot(self) -> dict:
+        """A copy of the estimator's whole state, for :meth:`restore`."""
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(self).items()}
+
+    def restore(self, saved: dict, t: float) -> None:
+        """Put back the state of :meth:`snapshot` after a failed update at t (the clock still moves to t).
+
+        Parameters
+        ----------
+        saved : dict
+            What :meth:`snapshot` returned before the update.
+        t : float
+            Time of the failed update [h]; its interval is not predicted again.
+        """
+        vars(self).update(saved)
+        self._see(t)
 
 
 def _float(v: object) -> float:

@@ -53,7 +53,7 @@ from ..control.base import check_positive
 from ..models import X_MAX, GrowthModel, TakacheModel
 from ..models.flow import flow
 from ..sampling import check_Ts, default_n_sub, stage_light
-from .estimator import SETTINGS, BiasEKF, check_noise_fraction, packed_of
+from .estimator import SETTINGS, BiasEKF, _float, check_noise_fraction, packed_of
 from .problem import X_LOW
 from .shooting import SOLVED, XI_MIN, interval_function
 
@@ -65,12 +65,6 @@ BAD_FORECAST = "bad forecast"
 """Status of a step whose light forecast over the horizon is not finite (IPOPT not called)."""
 _SOLVERS = ("_cold", "_warm")
 
-
-def _float(v: object) -> float:
-    try:
-        return float(v)  # type: ignore[arg-type]
-    except (TypeError, ValueError, OverflowError):
-        return math.nan
 
 
 def _probe(light: Callable) -> None:
@@ -301,6 +295,9 @@ class EconomicMPC:
     def _fail(self, status: str) -> None:
         self.statuses[status] += 1
         self._last_status = status
+        self._count_failure(status)
+
+    def _count_failure(self, status: str) -> None:
         self.failures += 1
         self.timeouts += status in TIMEOUTS
         self.solve_failed = 1.0
@@ -341,9 +338,7 @@ class EconomicMPC:
                 self._plan = (t, wv[self.N:], wv[: self.N], np.array(sol["lam_x"]).ravel(),
                               np.array(sol["lam_g"]).ravel())
                 return float(wv[self.N])
-        self.failures += 1
-        self.timeouts += status in TIMEOUTS
-        self.solve_failed = 1.0
+        self._count_failure(status)
         return None
 
     def step(self, sample: Sample) -> float:
@@ -356,9 +351,7 @@ class EconomicMPC:
             that is not a number counts as nan.
         """
         self.solve_time, self.solve_failed = math.nan, 0.0
-        u = _float(sample.u_prev)
-        applied = u if math.isfinite(u) else self._last_D
-        applied = min(max(applied, self.bounds.D_min), self.bounds.D_max)
+        applied = self.bounds.clip(_float(sample.u_prev), self._last_D)  # the pump's D, else the last one asked
         t = _float(sample.t)
         if not math.isfinite(t):
             D = self._last_D
@@ -366,13 +359,12 @@ class EconomicMPC:
             planned = self._planned(t)
             D = None
             est = self.estimator
-            saved = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in vars(est).items()}
+            saved = est.snapshot()
             try:
                 self.X_est, self.bias_est = est.update(t, _float(sample.y), applied)
                 ok = True
             except Exception as exc:  # noqa: BLE001 - the estimate is kept, the failure counted
-                vars(est).update(saved)
-                est.t = t if est.t is None or t > est.t else est.t  # the failed interval is not predicted
+                est.restore(saved, t)  # the failed interval is not predicted again
                 self._fail(f"estimator exception: {type(exc).__name__}")
                 ok = False
             due = self._plan is None or self._since % self.every == 0 or planned is None
