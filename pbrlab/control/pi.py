@@ -139,8 +139,8 @@ class PIController:
         y, y_ref, b = float(sample.y), float(sample.y_ref), self.bounds
         if not (math.isfinite(y) and math.isfinite(y_ref) and math.isfinite(D)) or y_ref <= 0.0:
             return
-        self._st[INTEGRAL] = clip(float(D) - self.gain(y_ref) * (y - y_ref), b.D_min, b.D_min, b.D_max)
-        self._st[LAST] = clip(float(D), b.D_min, b.D_min, b.D_max)
+        self._st[INTEGRAL] = b.clip(float(D) - self.gain(y_ref) * (y - y_ref), b.D_min)
+        self._st[LAST] = b.clip(float(D), b.D_min)
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one measurement sample.

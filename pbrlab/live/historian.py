@@ -497,15 +497,14 @@ class _WriterLock:
         os.write(fd, str(os.getpid()).encode())
         self._fd = fd
 
-    def release(self, *, unlink: bool = True) -> None:
+    def release(self) -> None:
         """Release the lock (idempotent), removing the lock file first (a writer that opened it meanwhile sees
         that it locked an unlinked file, and takes a new one)."""
         if self._other is not None:
             self._other.release()  # filelock removes its file where that is safe
             self._other = None
         if self._fd is not None:
-            if unlink:
-                self.path.unlink(missing_ok=True)
+            self.path.unlink(missing_ok=True)
             os.close(self._fd)
             self._fd = None
 

@@ -80,8 +80,7 @@ class Safety:
         """Forget the episodes in progress (washout, rate limiting, pump disagreement)."""
         self._washout = False
         self._rate = False
-        self._pump_n = 0
-        self._pump_failed = False
+        self._pump_n = 0  # ticks in a row the pump did not follow; failed while >= pump_ticks
 
     def step(self, D: float, *, y: float, D_prev: float | None, written_prev: float | None = None,
              current: float | None = None) -> Limited:
@@ -139,12 +138,11 @@ class Safety:
         if written is None or current is None or not math.isfinite(written):
             return []
         off = not (math.isfinite(current) and abs(current - written) <= self.pump_tol)
+        was_failed = self._pump_n >= self.pump_ticks
         self._pump_n = self._pump_n + 1 if off else 0
-        if self._pump_n >= self.pump_ticks and not self._pump_failed:
-            self._pump_failed = True
+        if off and self._pump_n == self.pump_ticks:
             return [Notice("pump-failure", 900, f"pump reports D = {current:.6g} h^-1 against {written:.6g} "
                                                 f"written, {self._pump_n} ticks in a row")]
-        if not off and self._pump_failed:
-            self._pump_failed = False
+        if not off and was_failed:
             return [Notice("pump-recovered", 200, f"pump follows the command again (D = {current:.6g} h^-1)")]
         return []
