@@ -48,9 +48,10 @@ import stat
 import sys
 import tempfile
 import tomllib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -115,6 +116,36 @@ _SHORT = _Short()
 def show(v: object) -> str:
     """``repr(v)`` shortened for a message: safe for huge integers and deeply nested lists."""
     return _SHORT.repr(v)
+
+
+class SpecReader:
+    """The shared checks of a spec reader (sweep, tune): each failure is one :attr:`error` line prefixed by the
+    source, ``SOURCE: WHERE: MESSAGE``; values in messages go through :func:`show`.
+
+    Parameters
+    ----------
+    source : str
+        What the spec was read from (a file name), first in every message.
+    """
+
+    error: type[ValueError] = ValueError
+    """The exception raised (a subclass sets its own)."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, msg: str) -> NoReturn:
+        """Raise :attr:`error` naming ``where`` and ``msg`` on one line."""
+        raise self.error(f"{self.source}: {where}: {msg}".replace("\n", " ")) from None
+
+    def table(self, where: str, v: object, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
+        """``v`` if it is a table whose keys are all in ``allowed`` (None: any key)."""
+        if not isinstance(v, Mapping):
+            self.fail(where, f"must be a table, got {show(v)}")
+        for k in v:
+            if allowed is not None and k not in allowed:
+                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
+        return v
 
 
 class TomlSyntaxError(ValueError):

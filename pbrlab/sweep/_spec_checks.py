@@ -21,12 +21,12 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
 from ..control import Bounds, ModelFreeController
-from ..io import show
+from ..io import SpecReader, show
 from ..models import X_MAX, PlantParams, SimplifiedParams
 from ..registry import KINDS, NOISE_DEFAULT, TUNINGS, check_noise, check_seed, unit
 from ..sampling import sampling_grid
@@ -108,26 +108,14 @@ def owner(key: str) -> str | None:
     return next((k.name for k in KINDS.values() if key in k.tunings), None)
 
 
-class Reader:
+class Reader(SpecReader):
     """The checks of :func:`parse_spec`: each failure is one SpecError line prefixed by the source."""
 
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, msg: str) -> NoReturn:
-        raise SpecError(f"{self.source}: {where}: {msg}".replace("\n", " ")) from None
+    error = SpecError
 
     @staticmethod
     def key(table: str, key: str) -> str:
         return f'{table} "{key}"' if "." in key else f"{table} {key}"
-
-    def table(self, where: str, v: Any, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
-        if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {show(v)}")
-        for k in v:
-            if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
-        return v
 
     def number(self, where: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):

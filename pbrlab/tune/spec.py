@@ -42,13 +42,13 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
 from ..control import Bounds, ModelFreeController
 from ..control.model_free import MAX_WINDOW
-from ..io import read_toml, show
+from ..io import SpecReader, read_toml, show
 from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, NOISE_DEFAULT, SEED_MAX, TUNINGS, check_noise
 from ..sampling import sampling_grid
@@ -336,22 +336,10 @@ def parse_tune_spec(data: Mapping[str, Any], source: str = "spec") -> TuneSpec:
     return dataclasses.replace(spec, digest=hashlib.sha256(text.encode()).hexdigest())
 
 
-class _Reader:
+class _Reader(SpecReader):
     """The checks of :func:`parse_tune_spec`; every failure is one TuneSpecError line."""
 
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, msg: str) -> NoReturn:
-        raise TuneSpecError(f"{self.source}: {where}: {msg}".replace("\n", " "))
-
-    def table(self, where: str, v: Any, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
-        if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {show(v)}")
-        for k in v:
-            if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
-        return v
+    error = TuneSpecError
 
     def number(self, where: str, v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v) if abs(v) < 1e300
