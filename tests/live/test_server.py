@@ -251,15 +251,18 @@ def test_speed_runs_the_clock_at_K_times_wall_time():
     async def body():
         async with VirtualReactor(ServerConfig(endpoint=LOCAL, speed=36_000.0)) as r, Client(r.endpoint) as c:
             p = await Probe(c).resolve()
+            # timed from a tick seen, not from the start: connecting and resolving took 0.14 s of the 0.3 s on a
+            # loaded CI machine, and the wall time came out 0.16 s
+            k0 = (await p.read("tick"))["tick"].Value.Value
             t0 = time.monotonic()
-            await p.wait_tick(30)
+            await p.wait_tick(k0 + 30)
             wall = time.monotonic() - t0
             got = await p.read("clock", "tick", "biomass")
             assert got["tick"].Value.Value == round(got["clock"].Value.Value / 0.1)
             assert got["biomass"].SourceTimestamp == r.stamp(got["tick"].Value.Value)
             return wall
     wall = run(body())
-    assert 0.25 < wall < 1.5      # 30 samples of 0.1 h at 36000x: 0.3 s
+    assert 0.25 < wall < 1.5      # 30 samples of 0.1 h at 36000x: 0.3 s (0.29 s at least from a tick seen)
 
 
 def test_horizon_stops_the_plant_and_ignores_commands():
