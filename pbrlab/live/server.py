@@ -11,8 +11,10 @@ Tick and SimTime) emitted by the Reactor object: ``watchdog``, ``watchdog-clear`
 
 Writes are checked per item at the server's write service: a DilutionRate/TargetValue outside
 [D_min, D_max] is refused with BadOutOfRange, a value that is not a Double with BadTypeMismatch (Mode: not a
-String, or not "auto"/"manual"; Reference: not a Double in (0, X_MAX]); the other items of the request go
-through. With security on, an anonymous session may read but not write (BadUserAccessDenied).
+String, or not "auto"/"manual"; Reference: not a Double in (0, X_MAX]), a value whose DataValue carries a Bad or
+Uncertain status with BadWriteNotSupported (the last good value holds); each refusal is logged and emitted as a
+``refused-write`` event; the other items of the request go through. With security on, an anonymous session
+may read but not write (BadUserAccessDenied).
 
 Time: ``speed`` K (simulated time runs K times wall time; 1 is real time) or ``lockstep`` (the plant advances
 over [t_k, t_k+1] once the command for tick k arrived, or at the wall ``deadline``, after which the previous D
@@ -56,6 +58,13 @@ NAMESPACE = VIRTUAL_REACTOR_URI
 """Namespace URI of the reactor's nodes (look its index up by URI)."""
 ALARM_TYPE = "ReactorAlarmType"
 """Browse name of the reactor's event type (a BaseEventType with Code, Tick, SimTime)."""
+
+
+def _status_name(code: int) -> str:
+    try:
+        return ua.StatusCode(code).name
+    except Exception:  # noqa: BLE001 - a code asyncua has no name for
+        return f"0x{code:08X}"
 
 
 def _positive(name: str, value: Any, unit: str) -> float:
@@ -453,6 +462,11 @@ class VirtualReactor:
         """None to let the write through; else the Bad status to answer (the write is not applied)."""
         if self.config.security is not None and is_anonymous(user):
             return await self._refuse(name, ua.StatusCodes.BadUserAccessDenied, "anonymous session")
+        status = dv.StatusCode
+        if status is not None and not status.is_good():  # a value the writer itself calls Bad or Uncertain
+            return await self._refuse(name, ua.StatusCodes.BadWriteNotSupported,
+                                      f"the value carries status {_status_name(status.value)}; only a Good value "
+                                      "is applied (the last good one holds)")
         var = dv.Value
         want = ua.VariantType.String if name == "mode" else ua.VariantType.Double
         if var is None or var.VariantType != want or var.is_array:

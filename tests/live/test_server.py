@@ -298,3 +298,28 @@ def test_non_loopback_must_be_explicit_and_warns_without_security():
     assert not lan.loopback
     assert "without security" in exposure_warning(lan)
     assert exposure_warning(ServerConfig()) is None
+
+
+def test_a_command_with_a_bad_or_uncertain_status_is_refused_and_logged(caplog):
+    """Issue 16, item 1: a D (or mode, reference) written with a non-Good status is refused with
+    BadWriteNotSupported and logged; the last good D holds (before: answered Good and applied)."""
+    S = ua.StatusCodes
+
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, lockstep=True)) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            assert await p.write("d_target", 0.2) == 0
+            await p.wait_tick(1)
+            items = [("d_target", 0.3, D_, S.BadSensorFailure), ("d_target", 0.4, D_, S.UncertainSensorNotAccurate),
+                     ("reference", 0.3, D_, S.BadSensorFailure), ("mode", "manual", S_, S.UncertainInitialValue)]
+            dvs = [ua.DataValue(ua.Variant(v, t), StatusCode=ua.StatusCode(code)) for _, v, t, code in items]
+            st = await c.uaclient.write_attributes([p.n[k].nodeid for k, *_ in items], dvs, ua.AttributeIds.Value)
+            assert [s.value for s in st] == [S.BadWriteNotSupported] * 4
+            got = await p.read("d_target", "reference", "mode")
+            assert got["d_target"].StatusCode.is_good() and got["d_target"].Value.Value == 0.2
+            assert got["reference"].Value.Value == 0.38 and got["mode"].Value.Value == "auto"
+            assert r.D == 0.2 and r.k == 1             # refused commands do not advance the plant either
+            assert [a.code for a in r.alarms].count("refused-write") == 4
+    with caplog.at_level(logging.INFO, logger="pbrlab.live"):
+        run(body())
+    assert any("BadSensorFailure" in m and "DilutionRate/TargetValue" in m for m in caplog.messages)
