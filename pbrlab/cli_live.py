@@ -15,6 +15,7 @@ import os
 import sys
 from pathlib import Path
 
+from . import config
 from .control import Bounds, Controller
 from .models import SimplifiedModel, SimplifiedParams
 from .registry import KINDS, TUNINGS, get_kind, unit
@@ -71,7 +72,8 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
     try:
         security = lab_server_security(args.security) if args.security is not None else None
         cfg = ServerConfig(endpoint=args.endpoint, scenario=args.scenario, speed=args.speed, lockstep=args.lockstep,
-                           deadline=args.deadline, seed=args.seed, noise=args.noise, Ts=args.Ts, faults=args.faults,
+                           deadline=args.deadline, start_wait=args.start_wait, seed=args.seed, noise=args.noise,
+                           Ts=args.Ts, faults=args.faults,
                            watchdog=None if args.watchdog == 0 else args.watchdog, safe_D=args.safe_D,
                            security=security)
     except ValueError as exc:
@@ -246,6 +248,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--speed", type=number, help="simulated time per wall time (default 1: real time)")
     t.add_argument("--lockstep", action="store_true", help="advance one sample interval per command (or deadline)")
     p.add_argument("--deadline", type=number, default=10.0, help="lockstep: wall seconds to wait for a command")
+    p.add_argument("--start-wait", dest="start_wait", type=number, metavar="S",
+                   help="--speed: hold the clock at t = 0 until the first command, at most S wall seconds "
+                   f"(0: start at once; default {config.get('live.start_wait'):g})")
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise (default 0)")
     p.add_argument("--noise", type=number, default=0.01, help="noise std as a fraction of X (default 0.01)")
     p.add_argument("--Ts", type=number, default=0.1, help="sampling period [h] (default 0.1)")

@@ -16,6 +16,7 @@ key                       value        meaning
 ``loop.D_max``            0.5 h^-1     upper pump bound (the paper's 0.5)
 ``sampling.h_max``        0.05 h       longest RK4 sub-step under light that varies in an interval
 ``sampling.h_max_step``   0.1 h        longest RK4 sub-step under piecewise-constant light
+``live.start_wait``       600 s        virtual reactor at a speed: longest hold of t = 0 for a first command
 ========================  ===========  ==========================================================
 
 The tunings of the controller kinds (``"model-free.Kp"``, ...) are registered by their laws
@@ -46,6 +47,7 @@ _BUILT_IN: dict[str, Any] = {
     "loop.D_max": 0.5,
     "sampling.h_max": 0.05,
     "sampling.h_max_step": 0.1,
+    "live.start_wait": 600.0,
 }
 
 _registered: dict[str, Any] = {}

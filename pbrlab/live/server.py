@@ -7,7 +7,7 @@ writable, EURange), DilutionRate/CurrentValue (D the pump applies [h^-1]), Refer
 (t [h]), Tick (k), SamplingPeriod (Ts [h]). Every value of sample k carries SourceTimestamp = epoch + t_k;
 Clock and Tick are written last. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
 Tick and SimTime) emitted by the Reactor object: ``watchdog``, ``watchdog-clear``, ``refused-write``,
-``late-command``, ``deadline``, ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``horizon``.
+``late-command``, ``deadline``, ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``start``, ``horizon``.
 
 Writes are checked per item at the server's write service: a DilutionRate/TargetValue outside
 [D_min, D_max] is refused with BadOutOfRange, a value that is not a Double with BadTypeMismatch (Mode: not a
@@ -20,8 +20,11 @@ Time: ``speed`` K (simulated time runs K times wall time; 1 is real time) or ``l
 over [t_k, t_k+1] once the command for tick k arrived, or at the wall ``deadline``, after which the previous D
 holds; a command whose SourceTimestamp is before t_k is late: logged, an event, not applied and answered
 BadInvalidTimestamp; one with no SourceTimestamp counts for the current tick; after the horizon a command is
-answered BadInvalidState). Watchdog: with no accepted write of TargetValue for ``watchdog``
-h of simulated time the pump goes to ``safe_D`` until the next one. The pump starts at ``safe_D``. At the
+answered BadInvalidState). With ``speed``, the clock holds t = 0 until the first accepted command (as a real
+plant's run starts when its operator starts it), at most ``start_wait`` s of wall time; then it starts anyway (a
+``start`` event). Watchdog: from the first accepted command on, with no accepted write of TargetValue for
+``watchdog`` h of simulated time the pump goes to ``safe_D`` until the next one (before any command, the pump is at
+``safe_D`` already: the watchdog does not fire before a client came). The pump starts at ``safe_D``. At the
 horizon the plant stops and the last sample stays published.
 """
 
@@ -41,6 +44,8 @@ from urllib.parse import urlparse
 from asyncua import Server, ua
 from asyncua.crypto.permission_rules import UserRole
 
+from ..checks import nonnegative
+from ..config import get as get_default
 from ..control import Bounds
 from ..models import X_MAX, GrowthModel
 from ..registry import check_noise, check_seed
@@ -92,6 +97,9 @@ class ServerConfig:
         Advance one interval per command (or deadline) instead of on a clock.
     deadline : float
         Lockstep: how long to wait for the command of a tick [s of wall time], > 0.
+    start_wait : float
+        Speed mode: the longest the clock holds t = 0 waiting for the first command [s of wall time], >= 0
+        (0: the clock starts at once); None: ``config.get("live.start_wait")``, 600 s. Not used in lockstep.
     seed : int
         Seed of the noise stream, an integer in [0, 2**63 - 1] (dimensionless).
     noise : float
@@ -116,6 +124,7 @@ class ServerConfig:
     speed: float | None = None
     lockstep: bool = False
     deadline: float = 10.0
+    start_wait: float | None = None
     seed: int = 0
     noise: float = 0.01
     Ts: float = 0.1
@@ -140,6 +149,8 @@ class ServerConfig:
         if self.speed is not None:
             _positive("speed", self.speed, "(simulated time per wall time)")
         _positive("deadline", self.deadline, "s")
+        object.__setattr__(self, "start_wait", nonnegative("start_wait", get_default("live.start_wait",
+                                                                                     self.start_wait), "s"))
         check_seed(self.seed)
         check_noise(self.noise)
         object.__setattr__(self, "Ts", check_Ts(self.Ts))
@@ -203,7 +214,7 @@ class AlarmRecord:
     ----------
     code : str
         What happened: ``watchdog``, ``watchdog-clear``, ``refused-write``, ``late-command``, ``deadline``,
-        ``fault-start``, ``fault-end``, ``mode``, ``reference`` or ``horizon``.
+        ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``start`` or ``horizon``.
     k : int
         Sample index when it was emitted (a count).
     t : float
@@ -244,6 +255,7 @@ class VirtualReactor:
         self.finished = asyncio.Event()
         self._D = self._applied = float(cfg.safe_D)
         self._last_write = 0.0
+        self._commanded = False  # an accepted command came (the watchdog is armed)
         self._tripped = False
         self._op_ref: float | None = None
         self._mode = "auto"
@@ -500,7 +512,7 @@ class VirtualReactor:
 
     async def _commit(self, name: str, v: Any) -> None:
         if name == "d_target":
-            self._D, self._last_write = float(v), self.t
+            self._D, self._last_write, self._commanded = float(v), self.t, True
             if self._tripped:
                 self._tripped = False
                 await self._alarm("watchdog-clear", f"command D = {v:g} h^-1 received: watchdog cleared", 300)
@@ -529,6 +541,13 @@ class VirtualReactor:
                 await self._step()
         else:
             period = cfg.Ts * 3600.0 / (cfg.speed or 1.0)
+            if cfg.start_wait > 0 and not self._commanded:
+                try:
+                    await asyncio.wait_for(self._cmd.wait(), cfg.start_wait)
+                except TimeoutError:
+                    await self._alarm("start", f"no command within {cfg.start_wait:g} s of wall time: the clock "
+                                      "starts without a client (the pump at safe D)", 500)
+            self._cmd.clear()
             t0 = loop.time()
             while not st.done:
                 await asyncio.sleep(max(0.0, t0 + (st.k + 1) * period - loop.time()))
@@ -538,7 +557,7 @@ class VirtualReactor:
         st = self.stepper
         self._applied = st.advance(self.fault_plan.pump(st.t, self._D))
         wd = self.config.watchdog
-        if wd is not None and not self._tripped and st.t - self._last_write >= wd - 1e-9:
+        if wd is not None and self._commanded and not self._tripped and st.t - self._last_write >= wd - 1e-9:
             self._tripped, self._D = True, float(self.config.safe_D)
             await self._alarm("watchdog", f"no command for {st.t - self._last_write:g} h: pump to safe D = "
                               f"{self._D:g} h^-1", 700)

@@ -251,6 +251,7 @@ def test_speed_runs_the_clock_at_K_times_wall_time():
     async def body():
         async with VirtualReactor(ServerConfig(endpoint=LOCAL, speed=36_000.0)) as r, Client(r.endpoint) as c:
             p = await Probe(c).resolve()
+            assert await p.write("d_target", 0.1) == 0     # the clock holds t = 0 until a first command
             # timed from a tick seen, not from the start: connecting and resolving took 0.14 s of the 0.3 s on a
             # loaded CI machine, and the wall time came out 0.16 s
             k0 = (await p.read("tick"))["tick"].Value.Value
@@ -285,7 +286,8 @@ def test_config_is_checked_up_front():
                      ({"scenario": "nope"}, "nope"), ({"speed": 2.0, "lockstep": True}, "speed"),
                      ({"speed": -1.0}, "speed"), ({"deadline": 0}, "deadline"), ({"noise": 2.0}, "noise"),
                      ({"Ts": 0.07}, "Ts"), ({"safe_D": 0.9}, "safe_D"), ({"watchdog": -1.0}, "watchdog"),
-                     ({"seed": -1}, "seed"), ({"faults": "/nonexistent/FAULTS.toml"}, "FAULTS.toml")]:
+                     ({"seed": -1}, "seed"), ({"start_wait": -1.0}, "start_wait"),
+                     ({"faults": "/nonexistent/FAULTS.toml"}, "FAULTS.toml")]:
         with pytest.raises(ValueError, match=word) as e:
             ServerConfig(**kw)
         assert "\n" not in str(e.value)
@@ -323,3 +325,44 @@ def test_a_command_with_a_bad_or_uncertain_status_is_refused_and_logged(caplog):
     with caplog.at_level(logging.INFO, logger="pbrlab.live"):
         run(body())
     assert any("BadSensorFailure" in m and "DilutionRate/TargetValue" in m for m in caplog.messages)
+
+
+def test_speed_holds_t0_until_a_first_command():
+    """Issue 16, item 4: at a speed the clock holds t = 0 until the first command (before: it ran from the start,
+    and a controller started later met a culture left uncontrolled); the watchdog does not fire meanwhile."""
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, speed=3600.0, watchdog=0.3, start_wait=60.0)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            await asyncio.sleep(0.6)                  # 6 samples' worth of wall time at 3600x, past the watchdog
+            got = await p.read("tick", "clock")
+            assert (got["tick"].Value.Value, got["clock"].Value.Value) == (0, 0.0) and r.k == 0
+            assert "watchdog" not in [a.code for a in r.alarms]
+            assert await p.write("d_target", 0.25) == 0
+            await p.wait_tick(1)
+            assert (await p.read("d_current"))["d_current"].Value.Value == 0.25   # the first interval ran with it
+    run(body())
+
+
+def test_speed_start_wait_bounds_the_hold_and_the_watchdog_waits_for_a_client():
+    """The hold ends after start_wait (a ``start`` event); with no client ever, the watchdog stays silent."""
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, speed=36_000.0, watchdog=0.2, start_wait=0.2)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            await p.wait_tick(20)
+            codes = [a.code for a in r.alarms]
+            assert codes.count("start") == 1 and "watchdog" not in codes
+    run(body())
+
+
+def test_lockstep_watchdog_is_armed_by_the_first_command():
+    """No command yet: the deadlines pass, the pump stays at safe_D, and no watchdog alarm (no client came)."""
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, lockstep=True, deadline=0.01, watchdog=0.3, safe_D=0.05)
+        async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            await p.wait_tick(8)
+            assert "watchdog" not in [a.code for a in r.alarms]
+            assert (await p.read("d_current"))["d_current"].Value.Value == 0.05
+    run(body())
