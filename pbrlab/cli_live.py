@@ -72,8 +72,8 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
     try:
         security = lab_server_security(args.security) if args.security is not None else None
         cfg = ServerConfig(endpoint=args.endpoint, scenario=args.scenario, speed=args.speed, lockstep=args.lockstep,
-                           deadline=args.deadline, start_wait=args.start_wait, seed=args.seed, noise=args.noise,
-                           Ts=args.Ts, faults=args.faults,
+                           deadline=args.deadline, start_wait=args.start_wait, linger=args.linger, seed=args.seed,
+                           noise=args.noise, Ts=args.Ts, faults=args.faults,
                            watchdog=None if args.watchdog == 0 else args.watchdog, safe_D=args.safe_D,
                            security=security)
     except ValueError as exc:
@@ -83,12 +83,13 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
     if warning:
         print(f"pbrlab serve-plant: warning: {warning}", file=sys.stderr)
     try:
-        asyncio.run(serve(cfg))
+        horizon = asyncio.run(serve(cfg, announce=lambda line: print(line, flush=True)))
     except OSError as exc:  # the port is taken, the host is not ours
         raise CommandError(f"cannot serve at {args.endpoint}: {exc.strerror or exc}") from None
     except KeyboardInterrupt:
         print("pbrlab serve-plant: stopped", file=sys.stderr)
         return 130
+    print(f"pbrlab serve-plant: the plant reached its horizon t = {horizon:g} h; stopped", file=sys.stderr)
     return 0
 
 
@@ -251,6 +252,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start-wait", dest="start_wait", type=number, metavar="S",
                    help="--speed: hold the clock at t = 0 until the first command, at most S wall seconds "
                    f"(0: start at once; default {config.get('live.start_wait'):g})")
+    p.add_argument("--linger", type=number, metavar="S",
+                   help="after the horizon (Reactor/Finished = True), serve the last sample S wall seconds more, "
+                   f"then exit (default {config.get('live.linger'):g})")
     p.add_argument("--seed", type=int, default=0, help="seed of the measurement noise (default 0)")
     p.add_argument("--noise", type=number, default=0.01, help="noise std as a fraction of X (default 0.01)")
     p.add_argument("--Ts", type=number, default=0.1, help="sampling period [h] (default 0.1)")

@@ -17,6 +17,7 @@ key                       value        meaning
 ``sampling.h_max``        0.05 h       longest RK4 sub-step under light that varies in an interval
 ``sampling.h_max_step``   0.1 h        longest RK4 sub-step under piecewise-constant light
 ``live.start_wait``       600 s        virtual reactor at a speed: longest hold of t = 0 for a first command
+``live.linger``           60 s         virtual reactor: how long it goes on serving after its horizon
 ========================  ===========  ==========================================================
 
 The tunings of the controller kinds (``"model-free.Kp"``, ...) are registered by their laws
@@ -48,6 +49,7 @@ _BUILT_IN: dict[str, Any] = {
     "sampling.h_max": 0.05,
     "sampling.h_max_step": 0.1,
     "live.start_wait": 600.0,
+    "live.linger": 60.0,
 }
 
 _registered: dict[str, Any] = {}

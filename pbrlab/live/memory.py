@@ -2,9 +2,10 @@
 
 :class:`MemoryPlant` is the plant of :func:`pbrlab.simulate.simulate` (:class:`pbrlab.simulate.PlantStepper`:
 same grid, RK4, noise stream and pump clip) published the way the virtual reactor publishes it: every value
-of sample k with the source timestamp ``epoch + t_k``. It advances one interval as soon as the command for
-sample k arrives (lockstep), or, when none came, as soon as a client waits for the next sample (the
-deadline of the virtual reactor, with no wall time): the D in force then holds.
+of sample k with the source timestamp ``epoch + t_k``, and ``finished`` 1.0 once the horizon is reached (0.0
+before; an OPC UA client reads the virtual reactor's Boolean Reactor/Finished as these numbers). It advances
+one interval as soon as the command for sample k arrives (lockstep), or, when none came, as soon as a client
+waits for the next sample (the deadline of the virtual reactor, with no wall time): the D in force then holds.
 
 :class:`MemoryTransport` implements :class:`pbrlab.live.transport.Transport` over it, with hooks that make
 faults on demand: readings rewritten per tick (``tamper``), a pump that does something else (``pump``), a
@@ -165,7 +166,8 @@ class MemoryPlant:
         cur = r(self.last_applied) if math.isfinite(self.last_applied) else r(math.nan, BAD_WAITING)
         return {"biomass": r(y), "light": r(q0), "reference": r(y_ref), "reference_rate": r(y_ref_dot),
                 "d_current": cur, "d_target": r(self.D) if math.isfinite(self.D) else r(math.nan, BAD_WAITING),
-                "mode": r(self.mode), "clock": r(self.t), "tick": r(float(self.k)), "period": r(self.stepper.Ts)}
+                "mode": r(self.mode), "clock": r(self.t), "tick": r(float(self.k)), "period": r(self.stepper.Ts),
+                "finished": r(float(self.stepper.done))}
 
 
 class MemoryTransport:

@@ -36,8 +36,10 @@ __all__ = ["REQUIRED", "OPTIONAL", "NAMES", "NodeMap", "BrowsePath", "NodeIdText
 
 REQUIRED: tuple[str, ...] = ("biomass", "d_target", "clock")
 """Logical names every mapping must give."""
-OPTIONAL: tuple[str, ...] = ("light", "d_current", "reference", "reference_rate", "mode", "tick", "period")
-"""Logical names a mapping may give."""
+OPTIONAL: tuple[str, ...] = ("light", "d_current", "reference", "reference_rate", "mode", "tick", "period",
+                              "finished")
+"""Logical names a mapping may give. ``finished`` is a Boolean node: False while the plant runs, True once it
+reached its horizon (no sample will follow the one published); a PLC without one simply does not map it."""
 NAMES: tuple[str, ...] = REQUIRED + OPTIONAL
 """Every logical name, required first."""
 
@@ -47,7 +49,7 @@ PATHS: dict[str, tuple[str, ...]] = {
     "biomass": ("Biomass", "SensorValue"), "light": ("Light", "SensorValue"),
     "d_target": ("DilutionRate", "TargetValue"), "d_current": ("DilutionRate", "CurrentValue"),
     "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
-    "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",)}
+    "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",), "finished": ("Finished",)}
 """Browse path under Objects/Reactor of each logical name in the virtual reactor (the server builds them in this
 order)."""
 WRITABLE: tuple[str, ...] = ("d_target", "mode", "reference")

@@ -55,7 +55,7 @@ _NUMERIC = {getattr(ua.ObjectIds, n): n for n in ("SByte", "Byte", "Int16", "UIn
                                                   "UInt64", "Float", "Double", "Duration", "Number", "Integer",
                                                   "UInteger", "Decimal")}
 """DataTypes (namespace 0) that a numeric node may have."""
-_NUMBER_NAMES = tuple(n for n in NAMES if n != "mode")
+_NUMBER_NAMES = tuple(n for n in NAMES if n not in ("mode", "finished"))
 _WRITTEN = WRITABLE
 _CURRENT_WRITE = 0x02
 
@@ -339,6 +339,8 @@ class OpcUaTransport:
             if name == "mode":
                 if not (builtin and nid.Identifier == ua.ObjectIds.String):
                     wrong.append(f"mode ({targets[name]}) is a {await self._type_name(client, nid)}, not a String")
+            elif name == "finished" and not (builtin and nid.Identifier == ua.ObjectIds.Boolean):
+                wrong.append(f"finished ({targets[name]}) is a {await self._type_name(client, nid)}, not a Boolean")
             elif name in _NUMBER_NAMES and not (builtin and nid.Identifier in _NUMERIC):
                 hint = " (the clock must be a Double: h since the run's start)" if name == "clock" else ""
                 wrong.append(f"{name} ({targets[name]}) is a {await self._type_name(client, nid)}, not a number{hint}")

@@ -4,8 +4,10 @@ Address space (namespace ``urn:pbrlab:virtual-reactor``, under Objects/Reactor):
 (y [kg m^-3], EURange), Light/SensorValue (q0 [µmol m^-2 s^-1]), DilutionRate/TargetValue (D asked [h^-1],
 writable, EURange), DilutionRate/CurrentValue (D the pump applies [h^-1]), Reference/TargetValue (y_ref
 [kg m^-3], writable), Reference/Rate (y_ref_dot [kg m^-3 h^-1]), Mode ("auto" | "manual", writable), Clock
-(t [h]), Tick (k), SamplingPeriod (Ts [h]). Every value of sample k carries SourceTimestamp = epoch + t_k;
-Clock and Tick are written last. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
+(t [h]), Tick (k), SamplingPeriod (Ts [h]), Finished (Boolean: False while the plant runs, True once it reached its
+horizon). Every value of sample k carries SourceTimestamp = epoch + t_k; Clock and Tick are written last, and at
+the horizon Finished = True after them (stamped with the last sample's time): a client that reads Finished True
+knows that the sample it has is the last one. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
 Tick and SimTime) emitted by the Reactor object: ``watchdog``, ``watchdog-clear``, ``refused-write``,
 ``late-command``, ``deadline``, ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``start``, ``horizon``.
 
@@ -100,6 +102,9 @@ class ServerConfig:
     start_wait : float
         Speed mode: the longest the clock holds t = 0 waiting for the first command [s of wall time], >= 0
         (0: the clock starts at once); None: ``config.get("live.start_wait")``, 600 s. Not used in lockstep.
+    linger : float
+        :func:`serve`: how long to go on serving after the horizon, so that clients read the last sample and
+        Finished = True [s of wall time], >= 0; None: ``config.get("live.linger")``, 60 s.
     seed : int
         Seed of the noise stream, an integer in [0, 2**63 - 1] (dimensionless).
     noise : float
@@ -125,6 +130,7 @@ class ServerConfig:
     lockstep: bool = False
     deadline: float = 10.0
     start_wait: float | None = None
+    linger: float | None = None
     seed: int = 0
     noise: float = 0.01
     Ts: float = 0.1
@@ -151,6 +157,7 @@ class ServerConfig:
         _positive("deadline", self.deadline, "s")
         object.__setattr__(self, "start_wait", nonnegative("start_wait", get_default("live.start_wait",
                                                                                      self.start_wait), "s"))
+        object.__setattr__(self, "linger", nonnegative("linger", get_default("live.linger", self.linger), "s"))
         check_seed(self.seed)
         check_noise(self.noise)
         object.__setattr__(self, "Ts", check_Ts(self.Ts))
@@ -332,6 +339,7 @@ class VirtualReactor:
         await self._build(server)
         self._install_hook(server)
         await self._publish()
+        await self._write("finished", self.stepper.done, ua.VariantType.Boolean, self.k)
         await server.start()
         self._port = server.bserver.port
         log.info("virtual reactor at %s (%s)", self.endpoint,
@@ -387,7 +395,8 @@ class VirtualReactor:
         reactor = await server.nodes.objects.add_object(idx, "Reactor")
         parents: dict[str, Any] = {}
         D, S, I64 = ua.VariantType.Double, ua.VariantType.String, ua.VariantType.Int64
-        kinds = {"mode": (S, "auto"), "tick": (I64, 0), "period": (D, cfg.Ts)}
+        kinds = {"mode": (S, "auto"), "tick": (I64, 0), "period": (D, cfg.Ts),
+                 "finished": (ua.VariantType.Boolean, False)}
         for name, path in PATHS.items():
             parent = reactor
             if len(path) == 2:
@@ -564,6 +573,7 @@ class VirtualReactor:
         await self._transitions()
         await self._publish()
         if st.done:
+            await self._write("finished", True, ua.VariantType.Boolean, st.k)
             await self._alarm("horizon", f"horizon t = {st.t:g} h reached: the plant stops", 200)
             self.finished.set()
 
@@ -574,19 +584,32 @@ class VirtualReactor:
                 self._tasks.append(asyncio.create_task(self.restart(f.wall)))
 
 
-async def serve(config: ServerConfig) -> None:
-    """Run the virtual reactor until cancelled (Ctrl-C); the backend of ``pbrlab serve-plant``.
+async def serve(config: ServerConfig, announce: Any = print) -> float:
+    """Run the virtual reactor to its horizon and ``config.linger`` s past it; the backend of ``pbrlab serve-plant``.
 
-    Prints one line with the endpoint once the server listens.
+    Announces one line with the endpoint once the server listens, and one when the horizon is reached (Finished
+    is True then; the server goes on serving the last sample for ``config.linger`` s so that clients read it).
+    Ctrl-C (cancellation) stops it earlier.
 
     Parameters
     ----------
     config : ServerConfig
         The reactor's settings.
+    announce : callable
+        Called with each line to show (default :func:`print`).
+
+    Returns
+    -------
+    float
+        The horizon reached [h of simulated time].
     """
     async with VirtualReactor(config) as reactor:
-        print(f"pbrlab virtual reactor at {reactor.endpoint}", flush=True)
-        await asyncio.Event().wait()
+        announce(f"pbrlab virtual reactor at {reactor.endpoint}")
+        await reactor.finished.wait()
+        announce(f"pbrlab virtual reactor: horizon t = {reactor.t:g} h reached (Reactor/Finished = True); serving the "
+                 f"last sample {config.linger:g} s more for the clients, then exiting")
+        await asyncio.sleep(config.linger)
+        return reactor.t
 
 
 __all__ = ["ALARM_TYPE", "NAMESPACE", "PATHS", "AlarmRecord", "ServerConfig", "VirtualReactor", "exposure_warning",

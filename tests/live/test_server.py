@@ -160,7 +160,8 @@ def test_address_space_types_ranges_and_stamps():
             assert p.idx != 2 or await c.get_namespace_array()   # looked up by URI, whatever the index
             r0 = await p.read(*PATHS)
             types = {k: dv.Value.VariantType for k, dv in r0.items()}
-            assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64}
+            assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64, "finished": ua.VariantType.Boolean}
+            assert r0["finished"].Value.Value is False
             assert r0["period"].Value.Value == 0.2 and r0["mode"].Value.Value == "auto"
             assert r0["light"].Value.Value == 600.0 and r0["reference"].Value.Value == 0.38
             assert {r0[k].SourceTimestamp for k in PATHS if k not in ("period", "mode", "d_target")} == {r.epoch}
@@ -274,7 +275,9 @@ def test_horizon_stops_the_plant_and_ignores_commands():
         async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
             p = await Probe(c).resolve()
             await asyncio.wait_for(r.finished.wait(), 3.0)
-            assert (await p.read("tick"))["tick"].Value.Value == 5
+            got = await p.read("tick", "finished")
+            assert got["tick"].Value.Value == 5
+            assert got["finished"].Value.Value is True and got["finished"].SourceTimestamp == r.stamp(5)
             assert await p.write("d_target", 0.3) == BAD_INVALID_STATE   # after the horizon: refused
             await asyncio.sleep(0.1)
             assert r.k == 5 and r.D == 0.0 and r.alarms[-1].code == "horizon"
@@ -366,3 +369,70 @@ def test_lockstep_watchdog_is_armed_by_the_first_command():
             assert "watchdog" not in [a.code for a in r.alarms]
             assert (await p.read("d_current"))["d_current"].Value.Value == 0.05
     run(body())
+
+
+SHORT = Scenario("short", 1, StepProfile((600.0,)), StepProfile((0.38,)), X0=0.17, duration=0.5)
+
+
+def test_finished_node_through_the_runtime_transports():
+    """Issue 16, item 5 (plant half): Reactor/Finished reads False, then True at the horizon, through pbrlab's
+    OPC UA transport with the default mapping (a Boolean node it must accept) and through the in-memory plant."""
+    from pbrlab.live.memory import MemoryPlant, MemoryTransport
+    from pbrlab.live.nodes import DEFAULT_NODES, OPTIONAL
+    from pbrlab.live.opcua import OpcUaTransport
+
+    assert "finished" in OPTIONAL and "finished" in DEFAULT_NODES and PATHS["finished"] == ("Finished",)
+
+    async def body():
+        cfg = ServerConfig(endpoint=LOCAL, scenario=SHORT, lockstep=True, deadline=60.0, watchdog=None)
+        async with VirtualReactor(cfg) as r:
+            tr = OpcUaTransport(r.endpoint, timeout=5.0)
+            await tr.connect()
+            try:
+                first = (await tr.read(["finished", "clock"]))
+                assert first["finished"].value == 0.0 and first["finished"].quality == "good"
+                for k in range(5):
+                    clock = (await tr.read(["clock"]))["clock"]
+                    assert await tr.write("d_target", 0.1, source_time=clock.source_time) == 0
+                    await asyncio.wait_for(_until(lambda k=k: r.k > k), 5.0)
+                await asyncio.wait_for(r.finished.wait(), 5.0)
+                last = await tr.read(["finished", "tick"])
+                assert last["finished"].value == 1.0 and last["tick"].value == 5.0
+            finally:
+                await tr.close()
+        mt = MemoryTransport(MemoryPlant(SHORT, seed=0))
+        await mt.connect()
+        assert (await mt.read(["finished"]))["finished"].value == 0.0
+        for _ in range(5):
+            assert await mt.write("d_target", 0.1) == 0
+        assert (await mt.read(["finished"]))["finished"].value == 1.0
+    run(body())
+
+
+async def _until(cond) -> None:
+    while not cond():
+        await asyncio.sleep(0.005)
+
+
+def test_serve_returns_after_the_horizon_and_the_linger():
+    """serve() (the backend of serve-plant) ends after the horizon plus ``linger`` instead of serving forever."""
+    from pbrlab.live.server import serve
+
+    lines: list[str] = []
+    cfg = ServerConfig(endpoint=LOCAL, scenario=SHORT, lockstep=True, deadline=0.01, linger=0.1, watchdog=None)
+    assert run(serve(cfg, announce=lines.append)) == pytest.approx(0.5)
+    assert len(lines) == 2 and lines[0].startswith("pbrlab virtual reactor at opc.tcp://127.0.0.1:")
+    assert "horizon t = 0.5 h reached" in lines[1] and "Finished" in lines[1]
+    assert ServerConfig().linger == 60.0 and ServerConfig().start_wait == 600.0   # config.get("live.*")
+
+
+def test_serve_plant_exits_0_after_its_horizon():
+    """``pbrlab serve-plant`` exits with status 0 once its horizon and --linger passed (before: it never exited)."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "pbrlab", "serve-plant", "--endpoint", LOCAL, "--lockstep",
+                        "--deadline", "0.002", "--watchdog", "0", "--linger", "0"], capture_output=True, text=True,
+                       timeout=240, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "horizon t = 50 h reached" in p.stdout and "reached its horizon t = 50 h; stopped" in p.stderr
