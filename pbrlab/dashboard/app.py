@@ -4,12 +4,16 @@ Routes
 ------
 ``GET /``                  the page (``static/index.html``); its scripts and styles are served from ``/static``.
 ``GET /api/info``          the run's settings, whether writes are allowed, the endpoint watched.
-``GET /api/rows?after=C``  the rows added since cursor ``C`` (all the latest windows without one), as JSON.
+``GET /api/rows?after=C``  the rows added since cursor ``C`` (all the latest windows without one), as JSON, with
+                           ``running``: whether a runtime holds the historian's writer lock now.
 ``GET /api/stream``        server-sent events: one ``update`` event (the same JSON) whenever rows were added,
-                           the event id being the cursor (a reconnecting browser resumes from ``Last-Event-ID``).
+                           the event id being the cursor (a reconnecting browser resumes from ``Last-Event-ID``),
+                           for other clients; the page itself polls ``/api/rows`` (a request that never ends
+                           would keep a headless browser's page from settling).
 ``POST /api/request``      an operator request ``{"who", "action", "value", "password"}`` (JSON): 403 when
                            writes are off or the request comes from another origin, 401 on a wrong password,
-                           429 after too many wrong ones, 400 on a bad value, 201 ``{"id"}`` once inserted
+                           429 after too many wrong ones, 400 on a bad value (a reference must be a JSON
+                           number: ``"0.2"`` is refused), 201 ``{"id"}`` once inserted
                            into the ``requests`` table (:mod:`pbrlab.live.requests`).
 
 Only a ``Host`` of the loopback address is served (no DNS rebinding); the page allows scripts from
@@ -32,9 +36,10 @@ from starlette.responses import FileResponse, Response, StreamingResponse
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
+from ..checks import show
 from ..live import requests as live_requests
 from .auth import check_hash, verify_password
-from .data import Cursor, check_historian, read_since
+from .data import Cursor, check_historian, read_since, writer_running
 
 STATIC = Path(__file__).parent / "static"
 POLL_S = 0.5
@@ -144,21 +149,23 @@ def create_app(db: str | Path, *, allow_writes: bool = False, password_hash: str
 
     async def api_rows(request: Request) -> Response:
         rows, cur = await run_in_threadpool(read_since, db, Cursor.parse(request.query_params.get("after")))
-        return _json({"cursor": str(cur), **rows})
+        return _json({"cursor": str(cur), "running": writer_running(db), **rows})
 
     async def api_stream(request: Request) -> Response:
         start = Cursor.parse(request.headers.get("last-event-id") or request.query_params.get("after"))
 
         async def events():
-            cur, first = start, True
+            cur, first, running = start, True, None
             loop = asyncio.get_running_loop()
             end, beat = loop.time() + STREAM_S, loop.time()
             yield "retry: 1000\n\n"
             while not stop.is_set() and loop.time() < end:
                 rows, new = await run_in_threadpool(read_since, db, cur)
-                if first or new != cur:
-                    cur, first, beat = new, False, loop.time()
-                    yield f"id: {cur}\nevent: update\ndata: {json.dumps({'cursor': str(cur), **rows})}\n\n"
+                now_running = writer_running(db)
+                if first or new != cur or now_running != running:
+                    cur, first, beat, running = new, False, loop.time(), now_running
+                    data = json.dumps({"cursor": str(cur), "running": running, **rows})
+                    yield f"id: {cur}\nevent: update\ndata: {data}\n\n"
                 elif loop.time() - beat > KEEPALIVE_S:
                     beat = loop.time()
                     yield ": keepalive\n\n"
@@ -186,8 +193,12 @@ def create_app(db: str | Path, *, allow_writes: bool = False, password_hash: str
         if not await run_in_threadpool(verify_password, body.get("password"), password_hash):
             failures.append(now)
             return _error(401, "wrong or missing password")
+        value = body.get("value")
+        if body.get("action") == "reference" and (isinstance(value, bool) or not isinstance(value, int | float)):
+            return _error(400, f"reference = {show(value)} is not allowed; allowed: a JSON number in kg m^-3 "
+                          "(not a string, not a bool)")
         try:
-            who, action, value = live_requests.check_request(body.get("who"), body.get("action"), body.get("value"))
+            who, action, value = live_requests.check_request(body.get("who"), body.get("action"), value)
         except ValueError as exc:
             return _error(400, str(exc))
         try:

@@ -68,6 +68,39 @@ def check_historian(db: str | Path) -> dict[str, object]:
         return log.meta
 
 
+def writer_running(db: str | Path) -> bool:
+    """Whether a runtime writes the historian ``db`` now: its writer lock file (``RUN.sqlite.lock``,
+    :class:`pbrlab.live.historian.Historian`) exists and names a live process.
+
+    A runtime that closed its historian removed the file; one killed left it behind, naming a process that is
+    gone. The process is looked up on this machine (the dashboard serves loopback only, beside the runtime).
+
+    Parameters
+    ----------
+    db : str or Path
+        The historian file.
+
+    Returns
+    -------
+    bool
+        True while the writer's process lives.
+    """
+    try:
+        with open(f"{db}.lock", "rb") as f:
+            text = f.read(32).decode("ascii", "replace").strip()
+    except OSError:
+        return False
+    if not text.isdigit() or not 0 < int(text) < 2**31:
+        return False
+    try:
+        os.kill(int(text), 0)
+    except PermissionError:  # alive, another user's
+        return True
+    except (OSError, OverflowError):
+        return False
+    return True
+
+
 def _connect(db: Path) -> sqlite3.Connection:
     # like RunLog: read-write where allowed (nothing is written, query_only), so that no empty -wal/-shm is left
     writable = os.access(db, os.W_OK) and os.access(db.parent, os.W_OK)

@@ -491,8 +491,13 @@ class VirtualReactor:
         var = dv.Value
         want = ua.VariantType.String if name == "mode" else ua.VariantType.Double
         if var is None or var.VariantType != want or var.is_array:
-            got = "nothing" if var is None else var.VariantType.name
-            return await self._refuse(name, ua.StatusCodes.BadTypeMismatch, f"a {got}, not a {want.name}")
+            if var is None or var.VariantType == ua.VariantType.Null:
+                got = "no value"
+            elif var.is_array:
+                got = f"an array of {var.VariantType.name}"
+            else:
+                got = f"a {var.VariantType.name}"
+            return await self._refuse(name, ua.StatusCodes.BadTypeMismatch, f"{got}, not a single {want.name}")
         v = var.Value
         if name == "mode":
             if v not in ("auto", "manual"):

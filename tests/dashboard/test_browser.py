@@ -187,3 +187,54 @@ def test_read_only_page(browser, readonly_dashboard, run, shots):
         f"'{PASSWORD}'}})}}).then(r => done(r.status), e => done(String(e)));")
     assert status == 403 and history(run.path) == []
     d.save_screenshot(str(shots / "dashboard-read-only.png"))
+
+
+def test_header_placeholders_and_stopped_after_the_controller_exited(browser, tmp_path, shots):
+    """Issue 16, item 7: a setting the historian lacks reads "... not recorded" (before: "?"), and the status
+    says "stopped" once the runtime closed the historian (before: "live" for ever)."""
+    from pbrlab.dashboard import start_dashboard
+    from pbrlab.live.historian import Historian
+
+    h = Historian(tmp_path / "bare.sqlite", meta={"Ts": 0.1})
+    for k in range(3):
+        h.record(tick(k), state=None)
+    try:
+        with start_dashboard(h.path, poll=0.05) as dash:
+            d = browser
+            d.get(dash.url)
+            wait_for(lambda: text(d, "#n-ticks") == "3", "the 3 ticks of the run")
+            header = text(d, "#run")
+            assert "scenario not recorded" in header and "controller not recorded" in header and "?" not in header
+            wait_for(lambda: text(d, "#status") == "live", "live while the runtime holds the historian")
+            h.close()
+            wait_for(lambda: text(d, "#status").startswith("stopped"), "stopped once the runtime closed it")
+            assert d.execute_script("return document.getElementById('status').dataset.state") == "stopped"
+            d.save_screenshot(str(shots / "dashboard-stopped.png"))
+    finally:
+        h.close()
+
+
+def test_the_page_finishes_loading_with_the_stream_open(readonly_dashboard, tmp_path):
+    """Issue 16, item 7: the page follows the run by short polls, so a headless screenshot with a virtual time
+    budget ends (before: its EventSource, a request that never ends, held chromium's virtual time, which waited for
+    ever; opening it after the load event was not enough). The 90 s limit is only a hang guard; chromium needs a
+    few seconds."""
+    import subprocess
+
+    shot = tmp_path / "budget.png"
+    p = subprocess.run([CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                        "--no-first-run", "--disable-extensions", "--window-size=1200,900",
+                        "--virtual-time-budget=3000", f"--screenshot={shot}", readonly_dashboard.url],
+                       capture_output=True, text=True, timeout=90, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr[-1500:]
+    assert shot.is_file() and shot.stat().st_size > 1000
+
+
+def test_the_reference_is_sent_as_a_number(browser, dashboard, run):
+    """The page sends the reference field as a JSON number (the server refuses a string since issue 16)."""
+    d = browser
+    d.get(dashboard.url)
+    wait_for(lambda: text(d, "#n-ticks") == str(N), f"the {N} ticks of the run")
+    assert send(d, "reference", "0.45", who="ann", password=PASSWORD) == 201
+    assert [(r.action, r.value) for r in pending(run.path)] == [("reference", 0.45)]
+    assert send(d, "reference", "", who="ann", password=PASSWORD) == 400     # empty: null, refused

@@ -185,3 +185,45 @@ def test_deeply_nested_json_is_a_bad_request(dashboard, run, body):
     status, reply = post(dashboard.url, body)
     assert status == 400 and reply["error"].startswith("the request must be a JSON object")
     assert history(run.path) == []
+
+
+def test_a_reference_given_as_a_string_or_a_bool_is_refused(dashboard, run):
+    """Issue 16, item 7: ``"value": "0.2"`` is a 400 (before: read as 0.2 and inserted); nothing is inserted."""
+    for value in ("0.2", True, None, [0.2]):
+        status, body = post(dashboard.url, {"who": "ann", "action": "reference", "value": value,
+                                            "password": PASSWORD})
+        assert status == 400 and "JSON number" in body["error"], (value, body)
+    assert history(run.path) == []
+    assert post(dashboard.url, {"who": "ann", "action": "reference", "value": 0.2, "password": PASSWORD})[0] == 201
+
+
+def test_rows_and_stream_say_whether_a_runtime_writes(tmp_path):
+    """``running``: True while a Historian holds the file (its lock names a live pid), False once it closed or
+    when its lock names a process that is gone (a killed runtime); the stream sends an update when it changes."""
+    import os
+
+    from .conftest import make_run
+
+    h = make_run(tmp_path / "run.sqlite", 3)
+    with start_dashboard(h.path, poll=0.05) as dash:
+        assert json.loads(get(dash.url + "api/rows")[2])["running"] is True
+        with urllib.request.urlopen(dash.url + "api/stream", timeout=10) as s:
+            datas = []
+            for _ in range(200):  # bounded: two events of a few lines each
+                line = s.readline().decode()
+                if line.startswith("data: "):
+                    datas.append(json.loads(line[6:]))
+                    if len(datas) == 1:
+                        h.close()
+                    else:
+                        break
+        assert [d["running"] for d in datas] == [True, False] and datas[1]["ticks"] == []
+        assert json.loads(get(dash.url + "api/rows")[2])["running"] is False
+        dead = os.fork()
+        if dead == 0:
+            os._exit(0)
+        os.waitpid(dead, 0)
+        (tmp_path / "run.sqlite.lock").write_text(str(dead))  # what a runtime killed with -9 leaves
+        assert json.loads(get(dash.url + "api/rows")[2])["running"] is False
+        (tmp_path / "run.sqlite.lock").write_text(str(os.getpid()))
+        assert json.loads(get(dash.url + "api/rows")[2])["running"] is True

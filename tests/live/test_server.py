@@ -436,3 +436,16 @@ def test_serve_plant_exits_0_after_its_horizon():
                        timeout=240, stdin=subprocess.DEVNULL)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "horizon t = 50 h reached" in p.stdout and "reached its horizon t = 50 h; stopped" in p.stderr
+
+
+def test_a_double_array_is_refused_with_a_message_that_names_the_array(caplog):
+    """Issue 16, item 7: the log said "a Double, not a Double" for a Double array."""
+    async def body():
+        async with VirtualReactor(ServerConfig(endpoint=LOCAL, lockstep=True)) as r, Client(r.endpoint) as c:
+            p = await Probe(c).resolve()
+            assert await p.write("d_target", [0.1, 0.2]) == ua.StatusCodes.BadTypeMismatch
+            assert r.D == 0.0
+            return [a.message for a in r.alarms if a.code == "refused-write"]
+    with caplog.at_level(logging.INFO, logger="pbrlab.live"):
+        (msg,) = run(body())
+    assert "an array of Double, not a single Double" in msg

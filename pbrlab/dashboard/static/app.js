@@ -1,4 +1,6 @@
-// pbrlab live dashboard: follows the run's historian through server-sent events (/api/stream).
+// pbrlab live dashboard: follows the run's historian by short polls of /api/rows?after=CURSOR (every poll_s).
+// Not an EventSource: a request that never ends keeps a headless browser's virtual time (and a screenshot taken
+// with --virtual-time-budget) waiting for ever; short requests let the page finish loading and settle.
 // Every value is written with textContent (never as HTML). window.pbrlabDashboard exposes the state to tests.
 "use strict";
 (() => {
@@ -6,7 +8,9 @@
   const MAX_ROWS = 20;       // last samples in the table
   const MAX_EVENTS = 200;    // alarms and audit rows kept
   const S = { t: [], X: [], y: [], y_ref: [], D_asked: [], D_applied: [], q0: [], last: [], alarms: [], audit: [],
-              requests: new Map(), nTicks: 0, lastK: -1, updates: 0, info: null, cursor: null };
+              requests: new Map(), nTicks: 0, lastK: -1, updates: 0, info: null, cursor: null, running: null,
+              open: false };
+  const MISSING = "not recorded";  // a setting the historian lacks (the header never shows "?")
   const $ = (id) => document.getElementById(id);
 
   function fmt(v, key) {
@@ -64,6 +68,7 @@
   const SERIES = ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0"];
   function apply(msg) {
     S.cursor = msg.cursor;
+    if (typeof msg.running === "boolean") S.running = msg.running;
     for (const tk of msg.ticks) {
       if (tk.k <= S.lastK) continue;  // already shown (a resumed stream)
       S.lastK = tk.k;
@@ -97,18 +102,37 @@
     fill("requests", reqs.map((r) => ({ ...r, result: r.result === null ? "pending" : r.result })),
          [["id"], ["wall", "text"], ["who", "text"], ["action", "text"], ["value", "text"], ["result", "text"]]);
     document.body.dataset.updates = String(S.updates);
+    showStatus();
   }
 
-  function setStatus(s) {
+  // "live" only while the stream is open AND a runtime writes the historian; "stopped" once it exited
+  function showStatus() {
+    const s = !S.open ? (S.updates ? "reconnecting" : "connecting") : S.running === false ? "stopped" : "live";
     const el = $("status");
-    el.textContent = s;
+    el.textContent = s === "stopped" ? "stopped (no controller writing this run)" : s;
     el.className = `status ${s}`;
+    el.dataset.state = s;
+  }
+  let pollMs = 500;
+  async function poll() {
+    let again = pollMs;
+    try {
+      const res = await fetch(S.cursor === null ? "/api/rows" : `/api/rows?after=${encodeURIComponent(S.cursor)}`);
+      if (!res.ok) throw new Error(`HTTP ${res.status}`);
+      const msg = await res.json();
+      const changed = msg.cursor !== S.cursor || msg.running !== S.running || !S.updates;
+      S.open = true;
+      if (changed) apply(msg); else showStatus();
+      if (msg.ticks.length >= 5000 || msg.alarms.length >= 5000) again = 0;  // a full batch: more is waiting
+    } catch (err) {
+      S.open = false;
+      showStatus();
+      again = Math.max(pollMs, 1000);
+    }
+    setTimeout(poll, again);
   }
   function connect() {
-    const es = new EventSource("/api/stream");
-    es.addEventListener("update", (ev) => apply(JSON.parse(ev.data)));
-    es.onopen = () => setStatus("live");
-    es.onerror = () => setStatus("reconnecting");
+    poll();
   }
 
   async function send(action, value) {
@@ -137,8 +161,10 @@
   async function start() {
     const info = await (await fetch("/api/info")).json();
     S.info = info;
+    if (typeof info.poll_s === "number" && info.poll_s > 0) pollMs = Math.round(info.poll_s * 1000);
     const m = info.meta || {};
-    $("run").textContent = `${info.db} · ${m.scenario ?? "?"} · ${m.controller ?? "?"}`;
+    const shown = (v, what) => (v === null || v === undefined || v === "" ? `${what} ${MISSING}` : String(v));
+    $("run").textContent = `${info.db} · ${shown(m.scenario, "scenario")} · ${shown(m.controller, "controller")}`;
     const endpoint = info.endpoint || m.endpoint;
     $("endpoint").textContent = endpoint ? `watching ${endpoint}` : "";
     if (info.endpoint_mismatch) {
@@ -148,9 +174,15 @@
     $("operator").hidden = !info.allow_writes;
     $("readonly").hidden = info.allow_writes;
     $("op-send-mode").addEventListener("click", () => send("mode", $("op-mode").value));
-    $("op-send-reference").addEventListener("click", () => send("reference", $("op-reference").value));
-    connect();
+    // a number, never the input's text: the server refuses a string ("0.2"); an empty field sends null (refused)
+    $("op-send-reference").addEventListener("click", () => {
+      const v = $("op-reference").valueAsNumber;
+      send("reference", Number.isFinite(v) ? v : null);
+    });
   }
   window.pbrlabDashboard = { state: S, charts, chartLength: () => charts.x.data[0].length };
-  start();
+  // polling starts once the settings are read and the page has loaded
+  const loaded = new Promise((ok) => (document.readyState === "complete" ? ok()
+                                     : window.addEventListener("load", ok, { once: true })));
+  Promise.all([start(), loaded]).then(connect, connect);
 })();
