@@ -40,7 +40,13 @@ def _password(user: str | None, what: str) -> str | None:
 
 def _cmd_certs(args: argparse.Namespace) -> int:
     from .io import check_output_dir, output_dir
-    from .live.security import make_lab
+    from .live.security import check_host, make_lab
+
+    for host in args.host:  # before a folder is made or a password asked for
+        try:
+            check_host("--host", host)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
 
     if not str(args.out).strip():
         raise CommandError("--out must name a directory, got an empty string")
@@ -246,7 +252,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="opc.tcp://HOST:PORT to listen on (default loopback, port 4840; port 0: a free one)")
     p.add_argument("--scenario", default="light-step", help="the scenario whose light and reference it plays")
     t = p.add_mutually_exclusive_group()
-    t.add_argument("--speed", type=number, help="simulated time per wall time (default 1: real time)")
+    t.add_argument("--speed", type=number, help="simulated time per wall time, 0.001 to 1e5 (default 1: real time)")
     t.add_argument("--lockstep", action="store_true", help="advance one sample interval per command (or deadline)")
     p.add_argument("--deadline", type=number, default=10.0, help="lockstep: wall seconds to wait for a command")
     p.add_argument("--start-wait", dest="start_wait", type=number, metavar="S",

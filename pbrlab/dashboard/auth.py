@@ -11,6 +11,7 @@ import hashlib
 import hmac
 import os
 import secrets
+import stat
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -19,6 +20,39 @@ PASSWORD_ENV = "PBRLAB_DASHBOARD_PASSWORD"
 MIN_LENGTH = 8
 """Shortest password accepted [characters]."""
 _N, _R, _P = 2**14, 8, 1  # scrypt cost: about 20-50 ms a check
+MAX_FILE_BYTES = 4096
+"""Most bytes read from a password file (its first line is the password; :func:`verify_password` takes at most
+1024 characters)."""
+
+
+def _read_first_line(path: str | Path) -> str:
+    """The first line of the regular file ``path``, read without blocking and bounded (ValueError otherwise).
+
+    Opened with O_NONBLOCK, so that a FIFO never blocks the open; its kind is then checked on the descriptor
+    (no race with a rename), and at most :data:`MAX_FILE_BYTES` are read: ``/dev/zero`` or a FIFO no longer hang.
+    """
+    where = f"the password file {str(path)!r}"
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except OSError as exc:
+        raise ValueError(f"cannot read {where}: {exc.strerror}") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ValueError(f"{where} is not a regular file (a device, a FIFO or a folder); allowed: a file whose "
+                             "first line is the password")
+        data = os.read(fd, MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"cannot read {where}: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    first = data.split(b"\n", 1)[0].rstrip(b"\r")
+    if len(first) > MAX_FILE_BYTES - 1 or (len(data) > MAX_FILE_BYTES and b"\n" not in data):
+        raise ValueError(f"{where}: its first line is longer than {MAX_FILE_BYTES - 1} bytes; allowed: a file "
+                         "whose first line is the password")
+    try:
+        return first.decode()
+    except UnicodeDecodeError:
+        raise ValueError(f"{where}: its first line is not UTF-8 text") from None
 
 
 def hash_password(password: str) -> str:
@@ -86,7 +120,8 @@ def read_password(password_file: str | Path | None = None, environ: Mapping[str,
     Parameters
     ----------
     password_file : str or Path, optional
-        A file whose first line is the password (readable only by its owner, preferably).
+        A regular file whose first line is the password (readable only by its owner, preferably); a device or a
+        FIFO is refused, and at most :data:`MAX_FILE_BYTES` are read.
     environ : mapping, optional
         The environment (default ``os.environ``).
 
@@ -102,11 +137,7 @@ def read_password(password_file: str | Path | None = None, environ: Mapping[str,
     """
     env = os.environ if environ is None else environ
     if password_file is not None:
-        try:
-            lines = Path(password_file).read_text().splitlines()
-        except OSError as exc:
-            raise ValueError(f"cannot read the password file {str(password_file)!r}: {exc.strerror}") from None
-        password = lines[0] if lines else ""
+        password = _read_first_line(password_file)
         where = f"the password file {str(password_file)!r}"
     else:
         password = env.get(PASSWORD_ENV, "")

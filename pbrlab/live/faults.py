@@ -29,12 +29,12 @@ Faults compose in that order (delay, stuck, drift, spike, uncertain, bad, dropou
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
+from ..checks import choice, integer, real
 from ..io import TomlSyntaxError, read_toml
 
 BAD_SENSOR_FAILURE = 0x808C0000
@@ -44,19 +44,39 @@ UNCERTAIN_NOT_ACCURATE = 0x40930000
 _EPS = 1e-9
 
 
-LIMITS = {"rate": 100.0, "magnitude": 100.0, "factor": 100.0, "D": 100.0, "wall": 3600.0}
-"""Largest magnitude of a fault's values (rate kg m^-3 h^-1, magnitude and factor dimensionless, D h^-1, wall s):
-far past any plant, yet never an overflow to inf in what the server publishes."""
+LIMITS = {"rate": 100.0, "magnitude": 100.0, "factor": 100.0, "D": 100.0, "wall": 3600.0, "lag": 1e4,
+          "start": 1e9, "duration": 1e9}
+"""Largest magnitude of a fault's values (rate kg m^-3 h^-1, magnitude and factor dimensionless, D h^-1, wall s,
+lag, start and duration h): far past any plant, yet never an overflow (to inf in what the server publishes, or of
+a buffer's length)."""
+_UNITS = {"rate": "kg m^-3 h^-1", "D": "h^-1", "wall": "s", "lag": "h", "start": "h", "duration": "h"}
+_SIGNED = ("rate", "magnitude")
+_STRICT = ("lag", "wall")
+_SEVERITY = {"bad": (2, "Bad (0x8... or 0xC...)"), "uncertain": (1, "Uncertain (0x4...)")}
+"""The severity (``status >> 30``) a ``bad`` and an ``uncertain`` fault's status must have, and its wording."""
 
 
-def _number(kind: str, name: str, value: Any, *, low: float = 0.0, strict: bool = False) -> float:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    high = LIMITS.get(name, math.inf)
-    if not ok or (value <= low if strict else value < low) or abs(value) > high:
-        rel = ">" if strict else ">="
-        lim = f" and within +-{high:g}" if math.isfinite(high) else ""
-        raise ValueError(f"fault {kind!r}: {name} must be a finite number {rel} {low:g}{lim}, got {value!r}")
-    return float(value)
+def _number(kind: str, name: str, value: Any) -> float:
+    """A fault's number checked by :func:`pbrlab.checks.real` (ValueError, its message prefixed by the fault)."""
+    high = LIMITS.get(name)
+    try:
+        return real(name, value, _UNITS.get(name, ""), low=-high if name in _SIGNED else 0.0,
+                    low_open=name in _STRICT, high=high)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"fault {kind!r}: {exc}") from None
+
+
+def _status(kind: str, value: Any) -> int:
+    """An OPC UA StatusCode of the severity its fault kind publishes (ValueError otherwise)."""
+    try:
+        code = integer("status", value, low=0, high=2**32 - 1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"fault {kind!r}: {exc} (an OPC UA StatusCode)") from None
+    want, words = _SEVERITY.get(kind, (None, ""))
+    if want is not None and min(code >> 30, 2) != want:
+        raise ValueError(f"fault {kind!r}: status must be an OPC UA StatusCode of severity {words}, got "
+                         f"0x{code:08X} (severity {('Good', 'Uncertain', 'Bad', 'Bad')[code >> 30]})")
+    return code
 
 
 @dataclass(frozen=True)
@@ -79,15 +99,8 @@ class Fault:
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name == "status":
-                if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 2**32:
-                    raise ValueError(f"fault {self.kind!r}: status must be an OPC UA StatusCode (int), got {v!r}")
-            elif f.name == "D" and v is None:
-                continue
-            elif f.name not in ("start", "duration"):
-                strict = f.name in ("lag", "wall")
-                _number(self.kind, f.name, v, low=-math.inf if f.name in ("rate", "magnitude") else 0.0,
-                        strict=strict)
-            else:
+                _status(self.kind, v)
+            elif not (f.name == "D" and v is None):
                 _number(self.kind, f.name, v)
 
     def active(self, t: float) -> bool:
@@ -132,7 +145,8 @@ class BadStatus(Fault):
     duration : float
         Length of the window [h], >= 0 (0: the fault never acts).
     status : int
-        OPC UA StatusCode published [-], an integer in [0, 2**32) (default :data:`BAD_SENSOR_FAILURE`).
+        OPC UA StatusCode published [-], a Bad one (severity ``status >> 30`` of 2 or 3; default
+        :data:`BAD_SENSOR_FAILURE`).
     """
 
     status: int = BAD_SENSOR_FAILURE
@@ -150,7 +164,8 @@ class Uncertain(Fault):
     duration : float
         Length of the window [h], >= 0 (0: the fault never acts).
     status : int
-        OPC UA StatusCode published [-], an integer in [0, 2**32) (default :data:`UNCERTAIN_NOT_ACCURATE`).
+        OPC UA StatusCode published [-], an Uncertain one (severity ``status >> 30`` of 1; default
+        :data:`UNCERTAIN_NOT_ACCURATE`).
     """
 
     status: int = UNCERTAIN_NOT_ACCURATE
@@ -241,7 +256,8 @@ class Delay(Fault):
     duration : float
         Length of the window [h], >= 0 (0: the fault never acts).
     lag : float
-        Delay [h], > 0 (default 0.3); rounded to a whole number of sampling periods.
+        Delay [h], > 0 and at most 1e4 h (default 0.3); rounded to a whole number of sampling periods, of which
+        it must make at least one (:class:`FaultPlan` refuses a lag of Ts / 2 or less).
     """
 
     lag: float = 0.3
@@ -315,9 +331,10 @@ def faults_from_dict(data: dict[str, Any], source: str = "faults") -> tuple[Faul
         raise ValueError(f"{source}: 'fault' must be an array of tables ([[fault]])")
     out = []
     for n, item in enumerate(items, 1):
-        kind = item.get("kind")
-        if kind not in FAULT_KINDS:
-            raise ValueError(f"{source}: fault {n}: kind must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")
+        try:
+            kind = choice("kind", item.get("kind"), FAULT_KINDS)
+        except (TypeError, ValueError) as e:  # a list or a table is not a kind (nor hashable)
+            raise ValueError(f"{source}: fault {n}: {e}") from None
         cls = FAULT_KINDS[kind]
         allowed = [f.name for f in fields(cls)]
         for key in item:
@@ -391,8 +408,13 @@ class FaultPlan:
 
     def __init__(self, faults: tuple[Fault, ...] | list[Fault], Ts: float) -> None:
         self.faults = tuple(faults)
-        self.Ts = Ts
+        self.Ts = Ts = real("Ts", Ts, "h", low=0.0, low_open=True)
         self._lag = {i: round(f.lag / Ts) for i, f in enumerate(self.faults) if isinstance(f, Delay)}  # [samples]
+        short = [(i, f) for i, f in enumerate(self.faults) if isinstance(f, Delay) and self._lag[i] < 1]
+        if short:
+            i, f = short[0]
+            raise ValueError(f"fault {i + 1} ('delay'): lag = {f.lag:g} h rounds to 0 samples of Ts = {Ts:g} h "
+                             f"(no delay); allowed: a lag > Ts / 2 = {Ts / 2:g} h (it is rounded to whole samples)")
         self._hist: deque[tuple[int, float]] = deque(maxlen=max(self._lag.values(), default=0) + 1)
         self._stuck: dict[int, float] = {}
         self._active: set[int] = set()

@@ -16,6 +16,7 @@ import hmac
 import ipaddress
 import logging
 import os
+import re
 import secrets
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User,
 from asyncua.crypto.truststore import TrustStore
 from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
 
+from ..checks import show
 from ..io import TomlSyntaxError, read_toml, replace_atomically
 
 log = logging.getLogger("pbrlab.live")
@@ -149,6 +151,49 @@ def _atomic(path: Path, data: bytes, mode: int) -> Path:
     return replace_atomically(path, lambda tmp: Path(tmp).write_bytes(data), mode=mode)
 
 
+_LABEL = re.compile(r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?")
+_HOST_RULE = ("a DNS name (dot-separated labels of 1 to 63 ASCII letters, digits or '-', not starting or ending "
+              "with '-', the last not all digits; 253 characters at most; an international name in its xn-- form) "
+              "or an IP address")
+
+
+def check_host(name: str, host: Any) -> str:
+    """``host`` if it is a DNS name or an IP address; ValueError naming ``name`` and the rule otherwise.
+
+    Parameters
+    ----------
+    name : str
+        What the value is, first in the message (``"host"``, ``"endpoint host"``).
+    host : str
+        A DNS name (``plc.lab``, ``localhost``) or an IPv4 / IPv6 address (``[::1]`` brackets allowed).
+
+    Returns
+    -------
+    str
+        ``host`` unchanged.
+
+    Examples
+    --------
+    >>> check_host("host", "plc-1.lab"), check_host("host", "::1")
+    ('plc-1.lab', '::1')
+    >>> check_host("host", "999.1.1.1")
+    Traceback (most recent call last):
+    ...
+    ValueError: host must be a DNS name (dot-separated labels ...) or an IP address, got '999.1.1.1'
+    """
+    if isinstance(host, str):
+        bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+        try:
+            ipaddress.ip_address(bare)
+            return host
+        except ValueError:
+            pass
+        labels = host[:-1].split(".") if host.endswith(".") else host.split(".")
+        if (0 < len(host) <= 253 and all(_LABEL.fullmatch(lb) for lb in labels) and not labels[-1].isdigit()):
+            return host
+    raise ValueError(f"{name} must be {_HOST_RULE}, got {show(host)}")
+
+
 def make_certificate(directory: str | Path, name: str, *, application_uri: str, client: bool = False,
                      hosts: tuple[str, ...] = ("localhost", "127.0.0.1"), days: int = 3650) -> tuple[Path, Path]:
     """Make a self-signed certificate and key pair for a lab (the backend of ``pbrlab live certs``).
@@ -164,7 +209,8 @@ def make_certificate(directory: str | Path, name: str, *, application_uri: str, 
     client : bool
         A client certificate (extended key usage clientAuth) rather than a server one (serverAuth).
     hosts : tuple of str
-        DNS names and IP addresses of the host, for the subject alternative names.
+        DNS names and IP addresses of the host, for the subject alternative names (each checked by
+        :func:`check_host`: ValueError for ``'a b'``, ``''``, ``'*'``, ``'999.1.1.1'``, a newline).
     days : int
         Validity [days].
 
@@ -178,6 +224,10 @@ def make_certificate(directory: str | Path, name: str, *, application_uri: str, 
     from cryptography.hazmat.primitives.serialization import Encoding
     from cryptography.x509.oid import ExtendedKeyUsageOID
 
+    if isinstance(hosts, str) or not hosts:
+        raise ValueError(f"hosts must be a non-empty tuple of host names, got {show(hosts)}")
+    for h in hosts:
+        check_host("host", h)
     san: list[x509.GeneralName] = [x509.UniformResourceIdentifier(application_uri)]
     for h in hosts:
         try:
@@ -447,7 +497,8 @@ def make_lab(directory: str | Path, *, users: Mapping[str, str] | None = None, h
     users : mapping of str to str, optional
         ``{user name: password}`` for the users file (only salted hashes are written).
     hosts : tuple of str
-        DNS names and IP addresses of the server host, for its certificate.
+        DNS names and IP addresses of the server host, for its certificate (each checked by :func:`check_host`,
+        before anything is written).
     days : int
         Validity of both certificates [days].
 
@@ -456,6 +507,8 @@ def make_lab(directory: str | Path, *, users: Mapping[str, str] | None = None, h
     Path
         The folder.
     """
+    for h in hosts if isinstance(hosts, tuple | list) else (hosts,):
+        check_host("host", h)
     d = Path(directory)
     cert, _ = make_certificate(d / "server", "server", application_uri=SERVER_URI, hosts=hosts, days=days)
     os.replace(cert, d / LAB_FILES["server_cert"])
@@ -515,5 +568,5 @@ def lab_client_security(directory: str | Path, *, user: str | None = None,
 
 __all__ = ["LAB_FILES", "lab_client_security", "lab_server_security", "make_lab",
            "CLIENT_URI", "SERVER_URI", "ClientSecurity", "PasswordUsers", "ReadOnlyAnonymous", "SecurityConfig",
-           "apply_server_security", "configure_client", "hash_password", "is_anonymous", "load_users",
+           "apply_server_security", "check_host", "configure_client", "hash_password", "is_anonymous", "load_users",
            "make_certificate", "verify_password", "write_users"]

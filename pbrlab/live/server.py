@@ -46,7 +46,7 @@ from urllib.parse import urlparse
 from asyncua import Server, ua
 from asyncua.crypto.permission_rules import UserRole
 
-from ..checks import nonnegative
+from ..checks import real
 from ..config import get as get_default
 from ..control import Bounds
 from ..models import X_MAX, GrowthModel
@@ -56,7 +56,7 @@ from ..scenarios import SCENARIOS, Scenario, get_scenario
 from ..simulate import PlantStepper
 from .faults import Fault, FaultPlan, Restart, load_faults
 from .nodes import PATHS, VIRTUAL_REACTOR_URI, WRITABLE
-from .security import SecurityConfig, apply_server_security, is_anonymous
+from .security import SecurityConfig, apply_server_security, check_host, is_anonymous
 from .transport import is_loopback
 
 log = logging.getLogger("pbrlab.live")
@@ -74,11 +74,11 @@ def _status_name(code: int) -> str:
         return f"0x{code:08X}"
 
 
-def _positive(name: str, value: Any, unit: str) -> float:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value > 0
-    if not ok:
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-    return float(value)
+SPEED_RANGE = (1e-3, 1e5)
+"""Speeds allowed (simulated time per wall time): a Ts of 0.1 h then lasts 100 h to 3.6 ms of wall time (faster,
+the server could not publish each sample; slower, a run would never visibly tick)."""
+WALL_MAX_S = 1e6
+"""Longest wall-time setting allowed (deadline, start_wait, linger) [s], about 11.6 days."""
 
 
 @dataclass(frozen=True)
@@ -93,18 +93,18 @@ class ServerConfig:
     scenario : str or Scenario
         A named scenario (:data:`pbrlab.scenarios.SCENARIOS`) or one built in Python.
     speed : float, optional
-        Simulated time per wall time (dimensionless, > 0; 1: real time); None (the default): 1 unless
-        ``lockstep``. Not with ``lockstep``.
+        Simulated time per wall time (dimensionless, within :data:`SPEED_RANGE`, 0.001 to 1e5; 1: real time);
+        None (the default): 1 unless ``lockstep``. Not with ``lockstep``.
     lockstep : bool
         Advance one interval per command (or deadline) instead of on a clock.
     deadline : float
-        Lockstep: how long to wait for the command of a tick [s of wall time], > 0.
+        Lockstep: how long to wait for the command of a tick [s of wall time], > 0 and <= 1e6.
     start_wait : float
         Speed mode: the longest the clock holds t = 0 waiting for the first command [s of wall time], >= 0
-        (0: the clock starts at once); None: ``config.get("live.start_wait")``, 600 s. Not used in lockstep.
+        (0: the clock starts at once), <= 1e6; None: ``config.get("live.start_wait")``, 600 s. Not used in lockstep.
     linger : float
         :func:`serve`: how long to go on serving after the horizon, so that clients read the last sample and
-        Finished = True [s of wall time], >= 0; None: ``config.get("live.linger")``, 60 s.
+        Finished = True [s of wall time], >= 0 and <= 1e6; None: ``config.get("live.linger")``, 60 s.
     seed : int
         Seed of the noise stream, an integer in [0, 2**63 - 1] (dimensionless).
     noise : float
@@ -115,7 +115,7 @@ class ServerConfig:
         A FAULTS.toml file or the faults themselves (:mod:`pbrlab.live.faults`).
     watchdog : float, optional
         Simulated time without an accepted write of TargetValue before the pump goes to ``safe_D``
-        [h], > 0; None: no watchdog.
+        [h], > 0 and <= 1e6; None: no watchdog.
     safe_D : float
         Safe dilution rate [h^-1], within ``bounds`` (also the pump's D until the first command).
     security : SecurityConfig, optional
@@ -148,21 +148,22 @@ class ServerConfig:
             u = None
         if u is None or u.scheme != "opc.tcp" or not u.hostname or port is None:
             raise ValueError(f"endpoint must be opc.tcp://HOST:PORT, got {self.endpoint!r}")
+        check_host("the endpoint's HOST", u.hostname)  # a 64-character label failed in idna, a traceback
         if not isinstance(self.scenario, Scenario) and self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from {', '.join(SCENARIOS)}")
         if self.lockstep and self.speed is not None:
             raise ValueError(f"choose speed or lockstep, not both (got speed={self.speed!r} and lockstep)")
         if self.speed is not None:
-            _positive("speed", self.speed, "(simulated time per wall time)")
-        _positive("deadline", self.deadline, "s")
-        object.__setattr__(self, "start_wait", nonnegative("start_wait", get_default("live.start_wait",
-                                                                                     self.start_wait), "s"))
-        object.__setattr__(self, "linger", nonnegative("linger", get_default("live.linger", self.linger), "s"))
+            real("speed", self.speed, "(simulated time per wall time)", low=SPEED_RANGE[0], high=SPEED_RANGE[1])
+        real("deadline", self.deadline, "s", low=0.0, low_open=True, high=WALL_MAX_S)
+        for name in ("start_wait", "linger"):
+            value = real(name, get_default(f"live.{name}", getattr(self, name)), "s", low=0.0, high=WALL_MAX_S)
+            object.__setattr__(self, name, value)
         check_seed(self.seed)
         check_noise(self.noise)
         object.__setattr__(self, "Ts", check_Ts(self.Ts))
         if self.watchdog is not None:
-            _positive("watchdog", self.watchdog, "h")
+            real("watchdog", self.watchdog, "h", low=0.0, low_open=True, high=WALL_MAX_S)
         if not isinstance(self.bounds, Bounds):
             raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {self.bounds!r}")
         sd = self.safe_D
@@ -179,6 +180,7 @@ class ServerConfig:
             if bad:
                 raise ValueError(f"faults must be pbrlab.live.faults.Fault objects, got {bad[0]!r}")
         object.__setattr__(self, "faults", faults)
+        FaultPlan(faults, self.Ts)  # what only the sampling period decides (a delay of 0 samples), refused now
         if self.security is not None and not isinstance(self.security, SecurityConfig):
             raise ValueError(f"security must be a SecurityConfig, got {type(self.security).__name__}")
         sampling_grid(self.make_scenario(), self.Ts)
@@ -617,5 +619,5 @@ async def serve(config: ServerConfig, announce: Any = print) -> float:
         return reactor.t
 
 
-__all__ = ["ALARM_TYPE", "NAMESPACE", "PATHS", "AlarmRecord", "ServerConfig", "VirtualReactor", "exposure_warning",
-           "serve"]
+__all__ = ["ALARM_TYPE", "NAMESPACE", "PATHS", "SPEED_RANGE", "WALL_MAX_S", "AlarmRecord", "ServerConfig",
+           "VirtualReactor", "exposure_warning", "serve"]

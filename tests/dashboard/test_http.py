@@ -227,3 +227,82 @@ def test_rows_and_stream_say_whether_a_runtime_writes(tmp_path):
         assert json.loads(get(dash.url + "api/rows")[2])["running"] is False
         (tmp_path / "run.sqlite.lock").write_text(str(os.getpid()))
         assert json.loads(get(dash.url + "api/rows")[2])["running"] is True
+
+
+def _in_thread(fn, timeout: float = 20.0):
+    """fn() in a daemon thread with a hang guard: (result or exception) once done; the test fails on a hang."""
+    import threading
+
+    box: list = []
+    th = threading.Thread(target=lambda: box.append(_call(fn)), daemon=True)
+    th.start()
+    th.join(timeout)
+    assert box, f"hung for {timeout} s"
+    return box[0]
+
+
+def _call(fn):
+    try:
+        return fn()
+    except Exception as exc:  # noqa: BLE001 - the test inspects it
+        return exc
+
+
+def test_a_password_file_must_be_a_regular_file_read_bounded(tmp_path, capsys):
+    """Issue 16, item 14: /dev/zero and a FIFO hung ``dashboard --allow-writes --password-file``; now refused."""
+    import os
+
+    from pbrlab.cli import main
+
+    from .conftest import make_run
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in ("/dev/zero", fifo, tmp_path):
+        got = _in_thread(lambda path=path: read_password(path))
+        assert isinstance(got, ValueError) and "not a regular file" in str(got), got
+    long = tmp_path / "long"
+    long.write_bytes(b"x" * 10**6)          # one line of a megabyte: refused, not read whole
+    got = _in_thread(lambda: read_password(long))
+    assert isinstance(got, ValueError) and "longer than" in str(got)
+    good = tmp_path / "pw"
+    good.write_text(PASSWORD + "\nsecond line\n")
+    assert read_password(good) == PASSWORD
+    h = make_run(tmp_path / "run.sqlite", 2)
+    h.close()
+    code = _in_thread(lambda: main(["dashboard", str(h.path), "--allow-writes", "--password-file", str(fifo)]))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "not a regular file" in err and err.count("\n") == 1, err
+
+
+def test_dashboard_refuses_a_historian_with_a_renamed_column_or_a_corrupted_page(tmp_path, capsys):
+    """Issue 16, items 13 and 15: a renamed column was served (and failed in every stream later); a corrupted page
+    gave sqlite3.DatabaseError. Now one line naming the damage, exit status 2."""
+    from pbrlab.cli import main
+
+    from .conftest import make_run
+
+    h = make_run(tmp_path / "renamed.sqlite", 3)
+    h.close()
+    with closing(sqlite3.connect(h.path)) as conn:
+        conn.execute("ALTER TABLE ticks RENAME COLUMN y TO y_measured")
+        conn.commit()
+    with pytest.raises(SchemaError, match="table ticks has no column y"):
+        create_app(h.path)
+    assert main(["dashboard", str(h.path)]) == 2
+    err = capsys.readouterr().err
+    assert "damaged pbrlab historian: table ticks has no column y" in err and err.count("\n") == 1, err
+
+    h = make_run(tmp_path / "corrupt.sqlite", 400)
+    h.close()
+    with closing(sqlite3.connect(h.path)) as conn:
+        page = conn.execute("PRAGMA page_size").fetchone()[0]
+        n = conn.execute("PRAGMA page_count").fetchone()[0]
+    assert n > 4
+    with open(h.path, "r+b") as f:     # a page in the middle of the ticks' tree (not the header, page 1)
+        f.seek(page * (n // 2))
+        f.write(b"\xa5" * page)
+    assert main(["dashboard", str(h.path)]) == 2
+    err = capsys.readouterr().err
+    assert "pbrlab: error: " in err and "damaged pbrlab historian" in err and err.count("\n") == 1, err

@@ -60,9 +60,17 @@ def test_load_faults_toml(tmp_path):
     ('[[fault]]\nkind = "flood"\nstart = 1.0\n', "kind must be one of dropout, bad"),
     ('[[fault]]\nkind = "spike"\nstart = 1.0\nsize = 2\n', "unknown key 'size'; allowed: start, duration, magnitude"),
     ('[[fault]]\nkind = "drift"\nduration = 1.0\n', "'start' (h of simulated time) is required"),
-    ('[[fault]]\nkind = "stuck"\nstart = 1.0\nduration = -2\n', "duration must be a finite number >= 0, got -2"),
-    ('[[fault]]\nkind = "delay"\nstart = 1.0\nlag = 0\n', "lag must be a finite number > 0, got 0"),
-    ('[[fault]]\nkind = "pump"\nstart = "soon"\n', "start must be a finite number >= 0, got 'soon'"),
+    ('[[fault]]\nkind = "stuck"\nstart = 1.0\nduration = -2\n', "duration must be finite and >= 0"),
+    ('[[fault]]\nkind = "delay"\nstart = 1.0\nlag = 0\n', "lag must be finite and > 0"),
+    ('[[fault]]\nkind = "pump"\nstart = "soon"\n', "start must be a real number >= 0"),
+    # issue 16, items 13 and 15: a traceback (unhashable kind, an overflowing buffer) or nonsense accepted before
+    ('[[fault]]\nkind = ["spike"]\nstart = 1.0\n', "kind must be one of dropout, bad"),
+    ('[[fault]]\nkind = {a = 1}\nstart = 1.0\n', "kind must be one of dropout, bad"),
+    ('[[fault]]\nkind = "delay"\nstart = 1.0\nlag = 1e300\n', "lag must be finite and > 0 and <= 10000 h"),
+    ('[[fault]]\nkind = "bad"\nstart = 1.0\nstatus = 0\n', "status must be an OPC UA StatusCode of severity Bad"),
+    ('[[fault]]\nkind = "uncertain"\nstart = 1.0\nstatus = 2156658688\n', "severity Uncertain (0x4...), got "
+     "0x808C0000 (severity Bad)"),
+    ('[[fault]]\nkind = "bad"\nstart = 1.0\nstatus = 1.5\n', "status must be an integer"),
     ('[faults]\nkind = "pump"\n', "unknown key 'faults'"),
 ])
 def test_malformed_faults_file_is_one_line(tmp_path, text, words):
@@ -73,6 +81,35 @@ def test_malformed_faults_file_is_one_line(tmp_path, text, words):
     assert words in str(e.value) and "\n" not in str(e.value)
     with pytest.raises(ValueError, match="FAULTS.toml"):
         ServerConfig(faults=p)
+
+
+def test_a_delay_of_zero_samples_is_refused_up_front(tmp_path):
+    """Issue 16, item 15: a lag that rounds to 0 samples was accepted (no delay at all); now ServerConfig refuses it
+    (one line), and the CLI answers with status 2."""
+    from pbrlab.cli import main
+
+    with pytest.raises(ValueError, match=r"lag = 0.04 h rounds to 0 samples of Ts = 0.1 h"):
+        FaultPlan([Delay(1.0, 1.0, lag=0.04)], 0.1)
+    with pytest.raises(ValueError, match="rounds to 0 samples"):
+        ServerConfig(faults=(Delay(1.0, 1.0, lag=0.04),))
+    assert FaultPlan([Delay(1.0, 1.0, lag=0.06)], 0.1)._lag == {0: 1}             # rounds to one sample
+    ServerConfig(faults=(Delay(1.0, 1.0, lag=0.1),))                             # one sample: accepted
+    p = tmp_path / "FAULTS.toml"
+    p.write_text('[[fault]]\nkind = "delay"\nstart = 1.0\nlag = 0.01\n', encoding="utf-8")
+    assert main(["serve-plant", "--faults", str(p)]) == 2
+
+
+@pytest.mark.parametrize("text", ['[[fault]]\nkind = ["spike"]\nstart = 1.0\n',
+                                  '[[fault]]\nkind = "delay"\nstart = 1.0\nlag = 1e300\n'])
+def test_serve_plant_with_a_bad_faults_file_is_one_line_exit_2(tmp_path, capsys, text):
+    """Issue 16, item 13: these were tracebacks (TypeError: unhashable type; OverflowError in deque)."""
+    from pbrlab.cli import main
+
+    p = tmp_path / "FAULTS.toml"
+    p.write_text(text, encoding="utf-8")
+    assert main(["serve-plant", "--endpoint", "opc.tcp://127.0.0.1:0", "--faults", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error: FAULTS.toml: fault 1") and err.count("\n") == 1, err
 
 
 def test_fault_plan_sensor_rules():

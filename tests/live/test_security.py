@@ -116,3 +116,30 @@ def test_refusals_and_acceptance(lab, caplog):
 
 def _debug_where(caplog):
     return [(r.name, r.getMessage()[:300]) for r in caplog.records if PASSWORD in r.getMessage()]
+
+
+@pytest.mark.parametrize("host", ["a b", "", "*", "999.1.1.1", "plc\nlab", "a" * 64 + ".example", "-plc.lab",
+                                  "plc_1.lab", "1.2.3"])
+def test_live_certs_refuses_a_host_that_is_no_name_nor_address(tmp_path, capsys, host):
+    """Issue 16, item 15: these were written into the server certificate; now one line, exit 2, nothing made."""
+    from pbrlab.cli import main
+    from pbrlab.live.security import check_host
+
+    with pytest.raises(ValueError, match="must be a DNS name"):
+        check_host("host", host)
+    out = tmp_path / "lab"
+    assert main(["live", "certs", "--out", str(out), f"--host={host}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error: --host must be a DNS name") and err.count("\n") == 1, err
+    assert not out.exists()
+    with pytest.raises(ValueError, match="host must be"):
+        make_certificate(tmp_path / "c", "x", application_uri=SERVER_URI, hosts=("localhost", host))
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("host", ["localhost", "127.0.0.1", "::1", "plc-1.lab.example", "xn--bcher-kva.example",
+                                  "reactor."])
+def test_host_names_and_addresses_pass(host):
+    from pbrlab.live.security import check_host
+
+    assert check_host("host", host) == host

@@ -449,3 +449,21 @@ def test_a_double_array_is_refused_with_a_message_that_names_the_array(caplog):
     with caplog.at_level(logging.INFO, logger="pbrlab.live"):
         (msg,) = run(body())
     assert "an array of Double, not a single Double" in msg
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--speed", "1e308"], "speed must be finite and >= 0.001 and <= 100000"),   # the horizon came in 0.2 s
+    (["--speed", "1e-308"], "speed must be finite and >= 0.001 and <= 100000"),  # never ticked
+    (["--endpoint", f"opc.tcp://{'a' * 64}.example:0"], "the endpoint's HOST must be a DNS name"),  # idna traceback
+    (["--endpoint", "opc.tcp://a b:0"], "the endpoint's HOST must be a DNS name"),
+    (["--lockstep", "--deadline", "1e300"], "deadline must be finite and > 0 and <= 1e+06 s"),
+    (["--start-wait", "-1"], "start_wait must be finite and >= 0"),
+    (["--linger", "nan"], "linger must be finite"),
+])
+def test_serve_plant_refuses_nonsense_in_one_line(capsys, args, words):
+    """Issue 16, items 13 and 15: one line, exit status 2 (before: accepted, or a UnicodeError traceback)."""
+    from pbrlab.cli import main
+
+    assert main(["serve-plant", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error: ") and words in err and err.count("\n") == 1, err
