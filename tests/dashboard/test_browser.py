@@ -202,7 +202,7 @@ def test_header_placeholders_and_stopped_after_the_controller_exited(browser, tm
         with start_dashboard(h.path, poll=0.05) as dash:
             d = browser
             d.get(dash.url)
-            wait_for(lambda: text(d, "#n-ticks") == "3", "the 3 ticks of the run")
+            wait_for(lambda: row_texts(d, "#n-ticks") == ["3"], "the 3 ticks of the run")
             header = text(d, "#run")
             assert "scenario not recorded" in header and "controller not recorded" in header and "?" not in header
             wait_for(lambda: text(d, "#status") == "live", "live while the runtime holds the historian")
@@ -234,7 +234,7 @@ def test_the_reference_is_sent_as_a_number(browser, dashboard, run):
     """The page sends the reference field as a JSON number (the server refuses a string since issue 16)."""
     d = browser
     d.get(dashboard.url)
-    wait_for(lambda: text(d, "#n-ticks") == str(N), f"the {N} ticks of the run")
+    wait_for(lambda: row_texts(d, "#n-ticks") == [str(N)], f"the {N} ticks of the run")
     assert send(d, "reference", "0.45", who="ann", password=PASSWORD) == 201
     assert [(r.action, r.value) for r in pending(run.path)] == [("reference", 0.45)]
     assert send(d, "reference", "", who="ann", password=PASSWORD) == 400     # empty: null, refused

@@ -303,7 +303,7 @@ def test_security_end_to_end(tmp_path):
 @pytest.fixture(scope="module")
 def plain_server(tmp_path_factory):
     log = tmp_path_factory.mktemp("server") / "server.log"
-    with serve_plant("--lockstep", "--deadline", "0.5", log=log) as ep:
+    with serve_plant("--lockstep", "--deadline", "0.5", "--linger", "3600", log=log) as ep:
         yield ep
 
 

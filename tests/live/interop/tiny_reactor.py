@@ -32,6 +32,7 @@ LAYOUT = {
     "clock": ("Reactor/Clock", ua.VariantType.Double, 0.0, False),
     "tick": ("Reactor/Tick", ua.VariantType.Int64, 0, False),
     "period": ("Reactor/SamplingPeriod", ua.VariantType.Double, 0.1, False),
+    "finished": ("Reactor/Finished", ua.VariantType.Boolean, False, False),
 }
 
 
