@@ -13,8 +13,10 @@ FAULTS.toml file (:func:`load_faults`)::
 What a client sees (the server applies them through :class:`FaultPlan`):
 
 - ``dropout``: Biomass/SensorValue gets no update (value, status and timestamp stay those of the last one);
-- ``bad``: published with a Bad status (default BadSensorFailure) and no value (asyncua stores null);
-- ``uncertain``: published with its value and an Uncertain status (default UncertainSensorNotAccurate);
+- ``bad``: published with a Bad status (default BadSensorFailure; a Good or Uncertain one is refused) and no
+  value (asyncua stores null);
+- ``uncertain``: published with its value and an Uncertain status (default UncertainSensorNotAccurate; a Good
+  or Bad one is refused);
 - ``stuck``: the value of the fault's first sample, repeated, with a Good status and fresh timestamps;
 - ``spike``: y (1 + magnitude) at every sample of the window (one Ts long for a single spike);
 - ``drift``: y + rate (t - start), rate in kg m^-3 h^-1;

@@ -36,7 +36,7 @@ import asyncio
 import logging
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -591,7 +591,7 @@ class VirtualReactor:
                 self._tasks.append(asyncio.create_task(self.restart(f.wall)))
 
 
-async def serve(config: ServerConfig, announce: Any = print) -> float:
+async def serve(config: ServerConfig, announce: Callable[[str], object] = print) -> float:
     """Run the virtual reactor to its horizon and ``config.linger`` s past it; the backend of ``pbrlab serve-plant``.
 
     Announces one line with the endpoint once the server listens, and one when the horizon is reached (Finished

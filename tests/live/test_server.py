@@ -129,7 +129,7 @@ def test_lockstep_reproduces_simulate(make):
             ys, Ds = await drive(await Probe(c).resolve(), make(), n)
             assert r.missed == 0 and r.late == 0
             return ys, Ds
-    ys, Ds = run(body())
+    ys, Ds = run(body(), 240.0)   # a hang guard only: 501 ticks took 25 s on a loaded machine (2 s when idle)
     np.testing.assert_allclose(ys, ref.y[:n], rtol=0, atol=1e-9)
     np.testing.assert_allclose(Ds, ref.D[:n], rtol=0, atol=1e-9)
     assert np.ptp(Ds) > 1e-3     # the controller did act
