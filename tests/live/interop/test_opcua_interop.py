@@ -200,7 +200,7 @@ def test_generic_client_browses_reads_and_writes_the_virtual_reactor():
             ep = reactor.endpoint
             listing = await _tool("uals", "-u", ep, "-n", "i=85", "-l", "-d", "4")
             for name in ("Reactor", "Biomass", "SensorValue", "DilutionRate", "TargetValue", "CurrentValue",
-                         "Reference", "Rate", "Mode", "Clock", "Tick", "SamplingPeriod"):
+                         "Reference", "Rate", "Mode", "Clock", "Tick", "SamplingPeriod", "Finished"):
                 assert re.search(rf"\d+:{name}\b", listing), f"uals did not list {name}"
             ns_line = await _tool("uaread", "-u", ep, "-n", "i=2255")
             uris = re.findall(r"'([^']*)'", ns_line)
