@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from . import jit as nb
 from .control.base import clip
 from .control.linearizing import linearizing_step
 from .control.model_free import F_EST as IP_F_EST

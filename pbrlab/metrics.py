@@ -37,10 +37,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from . import jit as nb
 from .trajectory import Trajectory
 
 BAND = 0.02

@@ -1,16 +1,18 @@
-"""Where numba keeps pbrlab's compiled functions; imported first by ``pbrlab/__init__.py``.
+"""Where numba keeps pbrlab's compiled functions; :func:`numba_cache_dir` runs before pbrlab imports numba.
 
 numba's ``cache=True`` writes next to the package (``__pycache__``), else to the user-wide
 cache (``$XDG_CACHE_HOME/numba``, by default ``~/.cache/numba``): a read-only install works
 through the second. Where neither can be written (a read-only install run without a writable
-home) numba refuses to decorate, and ``import pbrlab`` would fail; then, and only if
+home) numba refuses to decorate, and pbrlab's first compiled function would fail; then, and only if
 ``NUMBA_CACHE_DIR`` is unset, the cache goes to ``<tempdir>/pbrlab-numba-cache-<uid>``
-(:data:`FALLBACK`). This runs before any compiled function of pbrlab is defined.
+(:data:`FALLBACK`). :func:`pbrlab.jit.load` calls it before it imports numba and builds pbrlab's
+compiled functions (``import pbrlab`` itself loads neither numba nor this check).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 
 FALLBACK = os.path.join(tempfile.gettempdir(), f"pbrlab-numba-cache-{os.getuid() if hasattr(os, 'getuid') else 0}")
@@ -36,10 +38,8 @@ def numba_cache_dir() -> str | None:
     if _writable(tree) or _writable(user):
         return None
     os.environ["NUMBA_CACHE_DIR"] = FALLBACK
-    from numba.core import config
+    if "numba" in sys.modules:  # numba read the variable when it was imported (by the user, before pbrlab)
+        from numba.core import config
 
-    config.CACHE_DIR = FALLBACK  # numba reads the variable once, when it is first imported
+        config.CACHE_DIR = FALLBACK
     return FALLBACK
-
-
-numba_cache_dir()

@@ -1,11 +1,23 @@
-"""Registration of pbrlab's environments with Gymnasium, done by ``import pbrlab`` (gymnasium 1.x has no plugin
-entry points). It imports nothing of pbrlab and the environment modules only when an environment is made, so it
+"""Registration of pbrlab's environments with Gymnasium, without importing gymnasium on ``import pbrlab``.
+
+Gymnasium 1.x has no plugin entry points (its ``make`` imports only the module named in the
+``"module:env-id"`` form), so a package registers its ids when it is imported. ``import pbrlab``
+calls :func:`register_when_imported`: if gymnasium is already imported the ids are registered at
+once, else a one-shot import hook registers them right after gymnasium's own import finishes. So
+``import gymnasium, pbrlab`` and ``import pbrlab, gymnasium`` both give ``gymnasium.make("pbrlab/PBR-v0")``,
+and a process that never imports gymnasium never loads it. ``gymnasium.make("pbrlab:pbrlab/PBR-v0")``
+works without importing pbrlab first.
+
+It imports nothing of pbrlab and the environment modules only when an environment is made, so it
 sits at the bottom of the layers.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
+from types import ModuleType
+from typing import Any
 
 ENV_ID = "pbrlab/PBR-v0"
 """Gymnasium id of :class:`~pbrlab.interop.gym.PBREnv` (vector entry point: PBRVectorEnv)."""
@@ -18,9 +30,9 @@ def register_envs() -> bool:
     :class:`~pbrlab.interop.gym.PBREnv`, and ``gymnasium.make_vec("pbrlab/PBR-v0", num_envs=N,
     vectorization_mode="vector_entry_point")`` a :class:`~pbrlab.interop.gym_vector.PBRVectorEnv`.
     The environment modules are imported only when an environment is made. Calling it again does
-    nothing.
+    nothing. It imports gymnasium; :func:`register_when_imported` does not.
     """
-    if importlib.util.find_spec("gymnasium") is None:
+    if "gymnasium" not in sys.modules and importlib.util.find_spec("gymnasium") is None:
         return False
     import gymnasium
 
@@ -30,5 +42,62 @@ def register_envs() -> bool:
     return True
 
 
+class _Registering:
+    """The loader of gymnasium, wrapped: its module is executed, then pbrlab's ids are registered."""
 
-__all__ = ["ENV_ID", "register_envs"]
+    def __init__(self, loader: Any) -> None:
+        self.loader = loader
+
+    def create_module(self, spec: Any) -> ModuleType | None:
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module: ModuleType) -> None:
+        try:
+            self.loader.exec_module(module)
+        finally:  # the module keeps its own loader, as if nothing had come between
+            module.__loader__ = self.loader
+            if module.__spec__ is not None:
+                module.__spec__.loader = self.loader
+        register_envs()
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "loader":
+            raise AttributeError(name)
+        return getattr(self.loader, name)
+
+
+class _WhenImported:
+    """A one-shot finder on ``sys.meta_path``: it answers for gymnasium only, with the registering loader."""
+
+    def find_spec(self, fullname: str, path: Any = None, target: Any = None) -> Any:
+        if fullname != "gymnasium":
+            return None
+        _unhook()
+        spec = importlib.util.find_spec(fullname)  # the other finders'
+        if spec is not None and spec.loader is not None and hasattr(spec.loader, "exec_module"):
+            spec.loader = _Registering(spec.loader)
+        return spec
+
+
+_HOOK = _WhenImported()
+
+
+def _unhook() -> None:
+    while _HOOK in sys.meta_path:
+        sys.meta_path.remove(_HOOK)
+
+
+def register_when_imported() -> bool:
+    """Register ``pbrlab/PBR-v0`` now if gymnasium is imported, else as soon as it is; never imports it.
+
+    Returns True if the id is registered now, False if the registration waits for gymnasium's import.
+    """
+    if "gymnasium" in sys.modules:
+        _unhook()
+        return register_envs()
+    if _HOOK not in sys.meta_path:
+        sys.meta_path.insert(0, _HOOK)
+    return False
+
+
+__all__ = ["ENV_ID", "register_envs", "register_when_imported"]

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-import numba as nb
+from .. import jit as nb
 
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 """Compile options of the control laws (as pbrlab.models.kernels.JIT; control/ may not import a model)."""

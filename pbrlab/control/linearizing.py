@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .. import jit as nb
 from ..models import GrowthModel, SimplifiedModel, TakacheModel
 from ..models.kernels import mu_checked
 from .base import JIT, Bounds, Sample, check_positive, clip

@@ -68,10 +68,10 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import jit as nb
 from .base import JIT, Bounds, Sample, check_nonzero, check_positive, clip
 
 MAX_WINDOW = 10_000

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .. import jit as nb
 from .base import JIT, Bounds, Sample, check_positive, clip
 
 INTEGRAL, LAST = 0, 1

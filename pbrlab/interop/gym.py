@@ -42,11 +42,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
-import numba as nb
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from .. import jit as nb
 from ..control import Bounds, Controller, Sample
 from ..control.base import clip
 from ..loop import GROUP, noise_stream

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .. import jit as nb
 from .kernels import JIT, NPACK, light_constants, mu_with
 
 

@@ -31,9 +31,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
+from .. import jit as nb
 from .domain import Q0_MAX, X_MAX
 from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
 

@@ -44,7 +44,6 @@ import dataclasses
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import integrate
 
 from . import kernels, light
 from .domain import as_state
@@ -162,6 +161,8 @@ class TakacheModel(PackedModel):
             J = self.local_oxygen_rate(G, q0[..., None])
             return 0.5 * (J @ weights)
         if method == "quad":
+            from scipy import integrate  # here: a reference path, and scipy.integrate is slow to import
+
             out = np.empty(X.shape)
             for idx in np.ndindex(X.shape):
                 x, q = float(X[idx]), float(q0[idx])

@@ -18,11 +18,11 @@ from __future__ import annotations
 import math
 import time
 
-import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
+from .. import jit as nb
 from ..models.kernels import JIT, light_constants, mu_with
 from .problem import X_LOW, Optimum, Problem, check_feasible, check_guess, make_optimum
 
