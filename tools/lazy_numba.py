@@ -25,10 +25,8 @@ LINE = re.compile(r"^import numba(?: as (?P<alias>\w+))?[ \t]*(?P<comment>#.*)?$
 LEFT = re.compile(r"^(?P<indent>[ \t]*)(?:import numba\b|from numba\b).*$", re.MULTILINE)
 
 
-def convert(path: Path) -> tuple[str, list[str]]:
-    """The converted text of ``path`` and the numba imports left in it (line: text)."""
-    text = path.read_text()
-    depth = len(path.relative_to(PACKAGE).parts) - 1
+def convert(text: str, depth: int) -> tuple[str, list[str]]:
+    """``text``, a module ``depth`` packages below pbrlab (0: pbrlab/x.py), converted; the numba imports left in it."""
     dots = "." * (depth + 1)
 
     def repl(m: re.Match) -> str:
@@ -36,7 +34,7 @@ def convert(path: Path) -> tuple[str, list[str]]:
         return f"from {dots} import jit as {m['alias'] or 'numba'}{comment}"
 
     new = LINE.sub(repl, text)
-    left = [f"{new[:m.start()].count(chr(10)) + 1}: {m.group(0).strip()}" for m in LEFT.finditer(new)]
+    left = [f"{new[:m.start()].count(chr(10)) + 1}: {m.group(0).strip()}" for m in LEFT.finditer(new)]  # line: text
     return new, left
 
 
@@ -47,7 +45,7 @@ def main(argv: list[str]) -> int:
     for path in sorted(PACKAGE.rglob("*.py")):
         if path.name in SKIP and path.parent == PACKAGE:
             continue
-        new, left = convert(path)
+        new, left = convert(path.read_text(), len(path.relative_to(PACKAGE).parts) - 1)
         rel = path.relative_to(ROOT)
         notes += [f"{rel}:{line} (left as is)" for line in left]
         if new != path.read_text():
