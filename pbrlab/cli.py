@@ -10,6 +10,7 @@ import csv
 import io
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,6 +25,24 @@ from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed
 MAX_POINTS = 100_000
 """Most q0 values `pbrlab setpoints` computes in one call."""
 
+EXTRAS = {"asyncua": "live", "cryptography": "live", "casadi": "optimal", "gymnasium": "gym", "control": "lti",
+          "starlette": "dashboard", "uvicorn": "dashboard", "dask": "dask", "distributed": "dask"}
+"""The top-level module of each optional stack and the extra of pyproject.toml that installs it."""
+
+
+def missing_extra(exc: ModuleNotFoundError) -> str | None:
+    """The one-line advice for a module of an optional stack that is not installed; None for any other module.
+
+    Parameters
+    ----------
+    exc : ModuleNotFoundError
+        The failed import (its ``name`` is the module that was looked for).
+    """
+    top = (exc.name or "").partition(".")[0]
+    if top not in EXTRAS:
+        return None
+    return f"this command needs {top}, which is not installed: pip install 'pbrlab[{EXTRAS[top]}]'"
+
 
 class UsageError(Exception):
     """A bad command-line value: reported on one line, exit status 2."""
@@ -32,6 +51,27 @@ class UsageError(Exception):
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, not the usage block
         raise UsageError(message)
+
+
+def _check_mu0(value: float) -> None:
+    """``--mu0`` by the rule of ``SimplifiedParams.mu0``, named by the flag the user typed (UsageError otherwise)."""
+    from .models import SimplifiedParams
+
+    try:
+        SimplifiedParams(mu0=value)
+    except (TypeError, ValueError) as exc:
+        field, text = f"{SimplifiedParams.__name__}.mu0", str(exc)
+        raise UsageError(text.replace(field, "--mu0", 1) if field in text else f"--mu0: {text}") from None
+
+
+def _explain_defaults(parser: argparse.ArgumentParser) -> None:
+    """Give ``--controller`` (added without a help by the shared controller arguments) a help that shows its default."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _explain_defaults(sub)
+        elif "--controller" in action.option_strings and action.help is None and action.default is not None:
+            action.help = f"the controller kind (default {action.default})"
 
 
 def _floats(text: str, what: str, sep: str = ",") -> list[float]:
@@ -124,7 +164,7 @@ def _output_path(text: str) -> Path:
     if not text.strip():
         raise UsageError("--out must name a directory, got an empty string")
     here = Path.cwd().resolve()
-    if Path(text).resolve() in (here, *here.parents):
+    if Path(os.path.realpath(text)) in (here, *here.parents):  # realpath: a symlink loop is check_output_dir's
         raise UsageError(f"--out {text!r} is the current folder or one above it; name a folder to create "
                          "(or an earlier pbrlab output to replace)")
     try:
@@ -324,6 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study)
     add_live_commands(sub)
+    _explain_defaults(parser)
     return parser
 
 
@@ -331,9 +372,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pbrlab`` console script; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
+        if getattr(args, "mu0", None) is not None:  # simulate, control: the flag named, not the model's field
+            _check_mu0(args.mu0)
         return args.func(args)
     except (UsageError, CommandError) as exc:
         print(f"pbrlab: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional stack (an extra) is not installed
+        advice = missing_extra(exc)
+        if advice is None:
+            raise
+        print(f"pbrlab: error: {advice}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file the user named cannot be written
         where = f": {exc.filename}" if exc.filename else ""

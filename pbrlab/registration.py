@@ -32,7 +32,7 @@ def register_envs() -> bool:
     The environment modules are imported only when an environment is made. Calling it again does
     nothing. It imports gymnasium; :func:`register_when_imported` does not.
     """
-    if "gymnasium" not in sys.modules and importlib.util.find_spec("gymnasium") is None:
+    if importlib.util.find_spec("gymnasium") is None:  # not installed (or blocked: None in sys.modules)
         return False
     import gymnasium
 
@@ -92,7 +92,7 @@ def register_when_imported() -> bool:
 
     Returns True if the id is registered now, False if the registration waits for gymnasium's import.
     """
-    if "gymnasium" in sys.modules:
+    if sys.modules.get("gymnasium") is not None:
         _unhook()
         return register_envs()
     if _HOOK not in sys.meta_path:

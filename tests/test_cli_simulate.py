@@ -158,3 +158,48 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     for rel in ("figures/fig8_followed_setpoint.png", "sweeps/robustness/figures/success_model_mu0_noise.png",
                 "sweeps/robustness/summary.md"):
         assert (out / rel).is_file(), rel
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "light-step", "--controller", "model-based", "--mu0", "-1"],
+    ["simulate", "light-step", "--controller", "model-based", "--mu0", "nan"],
+    ["control", "--controller", "model-based", "--mu0", "-1"],  # refused before any connection
+])
+def test_a_bad_mu0_names_the_flag_typed_not_the_dataclass_field(argv, tmp_path, monkeypatch, capsys):
+    """Issue 16, item 10: the message names --mu0, as the user typed it, not SimplifiedParams.mu0."""
+    monkeypatch.chdir(tmp_path)
+    _no_simulation(monkeypatch)
+    assert main([*argv, *(["--out", str(tmp_path / "o")] if argv[0] == "simulate" else ["--db", "r.sqlite"])]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error: --mu0 must be") and len(err.strip().splitlines()) == 1, err
+    assert "SimplifiedParams" not in err and argv[-1] in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("command", ["simulate", "control"])
+def test_the_help_shows_the_default_controller(command, capsys):
+    """Issue 16, item 10: `pbrlab simulate` without --controller runs the default kind; the help says which."""
+    from pbrlab.cli import build_parser
+
+    default = next(a.default for a in build_parser()._subparsers._group_actions[0].choices[command]._actions
+                   if a.dest == "controller")
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"(default {default})" in text.split("--controller {")[-1].split("--mu0 MU0")[0]  # its own help
+
+
+@pytest.mark.parametrize("command", ["simulate", "reproduce"])
+@pytest.mark.parametrize("where", ["loop", "loop/inner", "a"])
+def test_out_through_a_symlink_loop_is_one_line_exit_2(command, where, tmp_path, monkeypatch, capsys):
+    """Issue 16, item 13: `--out` that is (or goes through) a symlink loop: one line, exit 2, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "loop").symlink_to("loop")
+    (tmp_path / "a").symlink_to("b")
+    (tmp_path / "b").symlink_to("a")
+    _no_simulation(monkeypatch)
+    argv = [command, *(["light-step"] if command == "simulate" else []), "--out", where]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pbrlab: error:") and len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err and sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "loop"]
