@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -54,14 +55,16 @@ def help_commands() -> list[list[str]]:
     return out
 
 
-def timed(argv: list[str], cwd: Path) -> tuple[float, str]:
-    """Wall time [s] of one fresh process and its stdout; fails loudly if the process does."""
+def timed(argv: list[str], cwd: Path) -> tuple[float, float, str]:
+    """Wall and CPU (user + system) time [s] of one fresh process, and its stdout; fails loudly if it fails."""
+    u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=600)
     dt = time.perf_counter() - t0
+    u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"{' '.join(argv)} exited {r.returncode}:\n{r.stderr[-2000:]}")
-    return dt, r.stdout
+    return dt, (u1.ru_utime - u0.ru_utime) + (u1.ru_stime - u0.ru_stime), r.stdout
 
 
 def main() -> None:
@@ -80,35 +83,37 @@ def main() -> None:
                                        "import pbrlab": [sys.executable, "-c", CHILD_IMPORT]}
         for path in helps:
             cases[" ".join(["pbrlab", *path, "--help"])] = [*pbrlab, *path, "--help"]
-        walls: dict[str, list[float]] = {k: [] for k in cases}
-        walls["pbrlab simulate light-step (first, warm cache)"] = []
+        sim = "pbrlab simulate light-step (first, warm cache)"
+        walls: dict[str, list[float]] = {k: [] for k in [*cases, sim]}
+        cpus: dict[str, list[float]] = {k: [] for k in walls}
         inside: list[float] = []
         for i in range(args.rounds):
-            for name, argv in cases.items():
-                dt, out = timed(argv, work)
+            run = [*pbrlab, "simulate", "light-step", "--out", str(work / f"r{i}")]
+            for name, argv in [*cases.items(), (sim, run)]:
+                dt, cpu, out = timed(argv, work)
                 walls[name].append(dt)
+                cpus[name].append(cpu)
                 if name == "import pbrlab":
                     inside.append(float(out.strip().splitlines()[-1]))
-            dt, _ = timed([*pbrlab, "simulate", "light-step", "--out", str(work / f"run{i}")], work)
-            walls["pbrlab simulate light-step (first, warm cache)"].append(dt)
     load1 = os.getloadavg()
     rows = []
     for name, values in walls.items():
         goal = (IMPORT_GOAL if name == "import pbrlab" else SIMULATE_GOAL if name.startswith("pbrlab simulate light")
                 else HELP_GOAL if name.endswith("--help") else None)
-        rows.append({"what": name, "median_s": statistics.median(values), "min_s": min(values), "goal_s": goal})
+        rows.append({"what": name, "median_s": statistics.median(values), "min_s": min(values),
+                     "cpu_median_s": statistics.median(cpus[name]), "goal_s": goal})
     result = {"rounds": args.rounds, "import_statement_median_s": statistics.median(inside),
               "loadavg_1min_before_after": [load0[0], load1[0]], "cpus": os.cpu_count(), "rows": rows}
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"start-up, median (min) of {args.rounds} fresh processes; load average {load0[0]:.2f} before, "
-          f"{load1[0]:.2f} after, {os.cpu_count()} CPUs")
+    print(f"start-up, wall time median (min) of {args.rounds} fresh processes, and their median CPU time (user + "
+          f"system); load average {load0[0]:.2f} before, {load1[0]:.2f} after, {os.cpu_count()} CPUs")
     width = max(len(r["what"]) for r in rows)
     for r in rows:
         goal = "" if r["goal_s"] is None else (f"  goal <= {r['goal_s']:g} s: "
                                                 + ("met" if r["median_s"] <= r["goal_s"] else "NOT met"))
-        print(f"  {r['what']:<{width}}  {r['median_s']:6.3f} s ({r['min_s']:.3f}){goal}")
+        print(f"  {r['what']:<{width}}  {r['median_s']:6.3f} s ({r['min_s']:.3f}), cpu {r['cpu_median_s']:.3f} s{goal}")
     print(f"  the `import pbrlab` statement itself: {result['import_statement_median_s']:.3f} s (median)")
 
 

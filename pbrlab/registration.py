@@ -75,7 +75,7 @@ class _WhenImported:
         _unhook()
         spec = importlib.util.find_spec(fullname)  # the other finders'
         if spec is not None and spec.loader is not None and hasattr(spec.loader, "exec_module"):
-            spec.loader = _Registering(spec.loader)
+            spec.loader = _Registering(spec.loader)  # type: ignore[assignment]  # a Loader by its methods
         return spec
 
 
