@@ -5,9 +5,18 @@ built-in controller is a batch of one) and :func:`pbrlab.batch.simulate_batch`. 
 walks its own time loop in compiled code (numba); :func:`run_loops` takes runs GROUP at a
 time per thread (``prange``), their time loops in lockstep so that the independent
 exp/log/sqrt chains of the group overlap in the CPU pipeline. Nothing here is a formula of
-its own: the plant step is :func:`pbrlab.models.flow.advance`, the laws are
-:func:`~pbrlab.control.linearizing.linearizing_step`, :func:`~pbrlab.control.model_free.ip_step`
-and :func:`~pbrlab.control.pi.pi_step`, the figures are the accumulator of :mod:`pbrlab.metrics`.
+its own: the plant step is :func:`pbrlab.models.flow.advance`, the controllers are the compiled
+steps of the registered laws (:mod:`pbrlab.control.law`, :data:`pbrlab.registry.LAWS`), the
+figures are the accumulator of :mod:`pbrlab.metrics`.
+
+Static dispatch
+---------------
+numba calls a law's step only if it knows the function when it compiles the loop. The loop's
+source is therefore generated from the registered laws (:func:`dispatch_source`: one branch per
+law, on its code), written once to a file named by the digest of that source and imported
+(:func:`engine`), so numba compiles it once and caches it on disk like any module of pbrlab;
+registering a law changes the source, hence the file: the new set compiles once too. Every law's
+state is flat: a float and an int row per run in two arrays of the group.
 
 At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
 applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
@@ -16,32 +25,26 @@ holds it over [t_k, t_k+1); the iP is told the D applied.
 
 from __future__ import annotations
 
-import math
+import hashlib
+import importlib
+import importlib.util
+import os
+import sys
+import tempfile
+import types
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from .control.base import clip
-from .control.linearizing import linearizing_step
-from .control.model_free import F_EST as IP_F_EST
-from .control.model_free import buffer_size, ip_step, reset_state
-from .control.pi import pi_step
-from .metrics import NACC, NFIG, NRUN, Plan, plan_figures, plan_interval, plan_sample
-from .models.flow import advance
-from .models.kernels import JIT, NPACK
-from .registry import KINDS
-
-MODEL_BASED, MODEL_FREE, PI = (KINDS[k].code for k in ("model-based", "model-free", "pi"))
-# float tuning columns and integer settings of a run
-T_LAM, T_A, T_KP, T_TAUC, T_DMIN, T_DMAX, T_DINIT = range(7)
-N_TUNE = 7
-I_NWIN, I_TRAP, I_CLOSED = range(3)
-N_INT = 3
+from .metrics import NFIG, NRUN, Plan
+from .models.kernels import NPACK
+from .registry import LAWS, version
 
 GROUP = 8
 """Runs a thread advances side by side."""
+# the controller's own bounds and start: columns of Runs.lim
+L_DMIN, L_DMAX, L_DINIT = range(3)
 
 
 @dataclass
@@ -51,13 +54,19 @@ class Runs:
     Attributes
     ----------
     kind : ndarray of int, shape (N,)
-        Controller code (:data:`pbrlab.registry.KINDS`).
-    plant, model : ndarray, shape (N, NPACK)
-        Packed plant, packed model of the model-based law (:func:`pbrlab.models.kernels.pack`).
-    tune : ndarray, shape (N, N_TUNE)
-        lam [h^-1], a [kg m^-3], Kp [h^-1], tau_c [h], the controller's D_min, D_max and D_init [h^-1].
-    ints : ndarray of int, shape (N, N_INT)
-        iP window (intervals), trapezoid rule (0/1), closed-loop estimator (0/1).
+        Controller code (the index of its law in :data:`pbrlab.registry.LAWS`).
+    plant : ndarray, shape (N, NPACK)
+        Packed plant (:func:`pbrlab.models.kernels.pack`).
+    fp : ndarray, shape (N, W)
+        The law's float parameters (its own layout, :mod:`pbrlab.control.law`), zero-padded.
+    ip : ndarray of int, shape (N, V)
+        The law's int parameters, zero-padded.
+    n_fs, n_is : ndarray of int, shape (N,)
+        Sizes of the law's float and int state.
+    lim : ndarray, shape (N, 3)
+        The controller's D_min, D_max and D_init [h^-1].
+    diag : ndarray of int, shape (N,)
+        Index in the float state of the diagnostic recorded with the trajectory (-1: none).
     X0, noise : ndarray, shape (N,)
         Initial biomass [kg m^-3]; noise standard deviation (fraction of X).
     seed : ndarray of int, shape (N,)
@@ -66,9 +75,12 @@ class Runs:
 
     kind: NDArray[np.int64]
     plant: NDArray[np.float64]
-    model: NDArray[np.float64]
-    tune: NDArray[np.float64]
-    ints: NDArray[np.int64]
+    fp: NDArray[np.float64]
+    ip: NDArray[np.int64]
+    n_fs: NDArray[np.int64]
+    n_is: NDArray[np.int64]
+    lim: NDArray[np.float64]
+    diag: NDArray[np.int64]
     X0: NDArray[np.float64]
     noise: NDArray[np.float64]
     seed: NDArray[np.int64]
@@ -79,15 +91,52 @@ class Runs:
         return int(self.kind.size)
 
     def rows(self, a: int, b: int) -> Runs:
-        """Runs a..b-1."""
-        return Runs(*(getattr(self, f)[a:b] for f in ("kind", "plant", "model", "tune", "ints", "X0", "noise",
-                                                         "seed")))
+        """Runs a..b-1.
+
+        Parameters
+        ----------
+        a, b : int
+            First and one past the last run (counts).
+        """
+        return Runs(*(getattr(self, f)[a:b] for f in _FIELDS))
+
+    def put(self, i: int | slice | NDArray[np.int64], code: int, packed) -> None:
+        """Write the rows ``i`` of one law (``code``) from its :class:`~pbrlab.control.law.Packed`.
+
+        Parameters
+        ----------
+        i : int, slice or ndarray of int
+            The rows.
+        code : int
+            The law's code.
+        packed : Packed
+            Its parameters and state sizes.
+        """
+        law = LAWS[code]
+        self.kind[i] = code
+        self.fp[i, :law.n_fp] = packed.fp
+        self.ip[i, :law.n_ip] = packed.ip
+        self.n_fs[i], self.n_is[i] = packed.n_fs, packed.n_is
+        self.lim[i, L_DINIT] = packed.D_init
+        self.diag[i] = law.diagnostic[1] if law.diagnostic is not None else -1
+
+
+_FIELDS = ("kind", "plant", "fp", "ip", "n_fs", "n_is", "lim", "diag", "X0", "noise", "seed")
 
 
 def empty_runs(N: int) -> Runs:
-    """N runs with every column zero (to be filled)."""
-    return Runs(np.zeros(N, np.int64), np.zeros((N, NPACK)), np.zeros((N, NPACK)), np.zeros((N, N_TUNE)),
-                np.zeros((N, N_INT), np.int64), np.zeros(N), np.zeros(N), np.zeros(N, np.int64))
+    """N runs with every column zero (to be filled), sized for every registered law.
+
+    Parameters
+    ----------
+    N : int
+        Number of runs (a count).
+    """
+    W = max([law.n_fp for law in LAWS] + [1])
+    V = max([law.n_ip for law in LAWS] + [1])
+    return Runs(np.zeros(N, np.int64), np.zeros((N, NPACK)), np.zeros((N, W)), np.zeros((N, V), np.int64),
+                np.ones(N, np.int64), np.ones(N, np.int64), np.zeros((N, 3)), np.full(N, -1, np.int64), np.zeros(N),
+                np.zeros(N), np.zeros(N, np.int64))
 
 
 def noise_stream(seed: int, noise: float, n: int) -> NDArray[np.float64]:
@@ -106,34 +155,57 @@ def noise_stream(seed: int, noise: float, n: int) -> NDArray[np.float64]:
 
 
 def noise_draws(runs: Runs, n: int) -> NDArray[np.float64]:
-    """eps (N, n+1): :func:`noise_stream` of each run."""
+    """eps (N, n+1): :func:`noise_stream` of each run.
+
+    Parameters
+    ----------
+    runs : Runs
+        The runs (their seeds and noise levels).
+    n : int
+        Sample intervals per run (a count).
+    """
     eps = np.zeros((runs.N, n + 1))
     for j in np.nonzero(runs.noise > 0)[0]:
         eps[j] = noise_stream(runs.seed[j], runs.noise[j], n)
     return eps
 
 
+# -- the compiled loop, its dispatch generated from the registered laws ----------------------------------
+_TEMPLATE = '''"""The compiled closed loop of pbrlab for the laws {names}: generated by pbrlab.loop (do not edit)."""
+import math
+
+import numba as nb
+import numpy as np
+
+from pbrlab.control.base import clip
+from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
+from pbrlab.models.flow import advance
+from pbrlab.models.kernels import JIT
+
+{imports}
+GROUP = {group}
+
+
 @nb.njit(**JIT)
-def _group(i0, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, h, D_min, D_max,
-           r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record, X_out, Y_out, D_out, F_out, out,
-           run_out):
-    """Runs i0 .. i0 + GROUP - 1 (fewer at the end), their time loops in lockstep."""
+def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, h, D_min,
+          D_max, r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record, X_out, Y_out, D_out, F_out,
+          out, run_out):
     N = kind.size
     n = t.size - 1
     Ts = t[1] - t[0]
     G = GROUP
     gn = min(G, N - i0)
-    cap = 2
+    nf = 1
+    ni = 1
     for g in range(gn):
-        cap = max(cap, ints[i0 + g, I_NWIN])
+        nf = max(nf, NFS[i0 + g])
+        ni = max(ni, NIS[i0 + g])
     x = np.empty(G)
     xa = np.empty(G)
     D = np.empty(G)
     applied = np.full(G, math.nan)
-    last = np.empty(G)
-    ist = np.zeros((G, 5), np.int64)
-    buf = np.zeros((G, buffer_size(cap)))
-    st = np.zeros((G, 2))
+    FS = np.zeros((G, nf))
+    IS = np.zeros((G, ni), np.int64)
     lc = np.full((G, 4), math.nan)
     work = np.empty((4, G))
     A = np.zeros((G, bounds.shape[0], NACC))
@@ -141,27 +213,19 @@ def _group(i0, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
-        lo, hi = tune[i, T_DMIN], tune[i, T_DMAX]
-        last[g] = lo
-        init = clip(tune[i, T_DINIT], lo, lo, hi)
-        reset_state(ist[g], buf[g], init)
-        st[g, 0] = init
-        st[g, 1] = init
+        lo, hi = LIM[i, 0], LIM[i, 1]
+        init = clip(LIM[i, 2], lo, lo, hi)
+        kd = kind[i]
+{reset}
     for k in range(n + 1):
-        rk, rdot = y_ref[k], y_ref_dot[k]
+        rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
         for g in range(gn):
             i = i0 + g
             y = x[g] * (1.0 + noise[i] * eps[i, k])
             kd = kind[i]
-            lo, hi = tune[i, T_DMIN], tune[i, T_DMAX]
-            if kd == MODEL_BASED:
-                u = linearizing_step(y, q_samp[k], rk, rdot, tune[i, T_LAM], M[i], last[g], lo, hi)
-                last[g] = u
-            elif kd == MODEL_FREE:
-                u = ip_step(ist[g], buf[g], cap, y, t[k], applied[g], rk, rdot, tune[i, T_A], tune[i, T_KP], Ts,
-                            ints[i, I_NWIN], ints[i, I_TRAP] != 0, ints[i, I_CLOSED] != 0, lo, hi)
-            else:
-                u = pi_step(st[g], y, rk, tune[i, T_TAUC], Ts, lo, hi)
+            lo, hi = LIM[i, 0], LIM[i, 1]
+            u = math.nan
+{step}
             d = clip(u, D_min, D_min, D_max)
             plan_sample(A[g], R[g], k, x[g], d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
                         D_min)
@@ -172,7 +236,8 @@ def _group(i0, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref
                 X_out[i, k] = x[g]
                 Y_out[i, k] = y
                 D_out[i, k] = d
-                F_out[i, k] = buf[g, IP_F_EST] if kd == MODEL_FREE else math.nan
+                j = DIAG[i]
+                F_out[i, k] = FS[g, j] if j >= 0 else math.nan
         if k == n:
             break
         advance(x, D, q_stage[k], h, P[i0:i0 + gn], lc, work, gn)
@@ -184,12 +249,117 @@ def _group(i0, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref
 
 
 @nb.njit(parallel=True, **JIT)
-def _run(kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, h, D_min, D_max, r, r_next,
-         phase, first, closes, jump, tail, bounds, washout_x, record, X_out, Y_out, D_out, F_out, out, run_out):
+def run(kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, h, D_min, D_max,
+        r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record, X_out, Y_out, D_out, F_out, out,
+        run_out):
     for grp in nb.prange((kind.size + GROUP - 1) // GROUP):
-        _group(grp * GROUP, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref, y_ref_dot, h, D_min,
-               D_max, r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record, X_out, Y_out, D_out,
-               F_out, out, run_out)
+        group(grp * GROUP, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage, y_ref,
+              y_ref_dot, h, D_min, D_max, r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record,
+              X_out, Y_out, D_out, F_out, out, run_out)
+'''
+
+
+def _where(fn) -> tuple[str, str] | None:
+    """(module, name) by which ``fn`` (a numba function) can be imported, or None."""
+    py = getattr(fn, "py_func", fn)
+    mod, name = getattr(py, "__module__", None), getattr(py, "__qualname__", "")
+    if not mod or mod == "__main__" or "." in name or "<" in name:
+        return None
+    try:
+        return (mod, name) if getattr(importlib.import_module(mod), name, None) is fn else None
+    except ImportError:
+        return None
+
+
+def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
+    """The source of the compiled loop for ``laws`` (default the registered ones) and the globals it needs
+    besides its imports (the law functions that cannot be imported by name; empty in the usual case).
+
+    Parameters
+    ----------
+    laws : sequence of Law, optional
+        The laws, in code order.
+    """
+    laws = list(LAWS if laws is None else laws)
+    imports, extra, reset, step = [], {}, [], []
+    for c, law in enumerate(laws):
+        for fn, alias in ((law.step, f"_step{c}"), (law.reset, f"_reset{c}")):
+            w = _where(fn)
+            if w is None:
+                extra[alias] = fn
+            else:
+                imports.append(f"from {w[0]} import {w[1]} as {alias}")
+        kw = "if" if c == 0 else "elif"
+        reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FP[i], IP[i], init)")
+        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FP[i], IP[i], y, tk, "
+                    f"applied[g], qk, rk, rdot, Ts, lo, hi)")
+    if not laws:
+        reset, step = ["        pass"], ["            pass"]
+    src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports), group=GROUP,
+                           reset="\n".join(reset), step="\n".join(step))
+    return src, extra
+
+
+def _cache_folder() -> str:
+    """Where the generated loop is written (and numba caches it): next to the package, else the user's cache."""
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "laws")
+    for folder in (os.environ.get("PBRLAB_LOOP_DIR"), here,
+                   os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "pbrlab", "laws"),
+                   os.path.join(tempfile.gettempdir(), f"pbrlab-laws-{os.getuid() if hasattr(os, 'getuid') else 0}")):
+        if not folder:
+            continue
+        try:
+            os.makedirs(folder, exist_ok=True)
+            tempfile.TemporaryFile(dir=folder).close()
+            return folder
+        except OSError:
+            continue
+    raise OSError("no writable folder for pbrlab's generated loop; set PBRLAB_LOOP_DIR")
+
+
+def _build(laws) -> types.ModuleType:
+    """The module of the compiled loop for ``laws``: written to a file and imported (numba caches it on disk),
+    or, when a law function cannot be imported by name, compiled from the source in memory (not cached)."""
+    src, extra = dispatch_source(laws)
+    digest = hashlib.sha256(src.encode()).hexdigest()[:16]
+    name = f"pbrlab_loop_{digest}"
+    if name in sys.modules:
+        return sys.modules[name]
+    if extra:  # a law defined where it cannot be imported from (a script, a closure): compiled, not cached
+        mod = types.ModuleType(name)
+        mod.__dict__.update(extra)
+        exec(compile(src.replace("cache=True", "cache=False").replace("**JIT)", "**{**JIT, 'cache': False})"),
+                     f"<{name}>", "exec"), mod.__dict__)
+        sys.modules[name] = mod
+        return mod
+    path = os.path.join(_cache_folder(), f"{name}.py")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            same = fh.read() == src
+    except OSError:
+        same = False
+    if not same:  # written once (a rewrite would change the file's time and void numba's cache)
+        tmp = f"{path}.{os.getpid()}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(src)
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_engine: dict[int, types.ModuleType] = {}
+
+
+def engine() -> types.ModuleType:
+    """The compiled loop of the registered laws (built when the law set changes)."""
+    v = version()
+    if v not in _engine:
+        _engine.clear()
+        _engine[v] = _build(LAWS)
+    return _engine[v]
 
 
 @dataclass(frozen=True)
@@ -233,10 +403,11 @@ def run_loops(runs: Runs, case: Case, eps: NDArray, record: bool, out: NDArray, 
     if traj is None:
         traj = tuple(np.empty((1, 1)) for _ in range(4))
     pl = case.plan
-    _run(runs.kind, runs.plant, runs.model, runs.tune, runs.ints, runs.X0, runs.noise, eps, case.t, case.q0,
-         case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min, case.D_max, pl.r, pl.r_next, pl.phase,
-         pl.first, pl.closes, pl.jump, pl.tail, pl.bounds, case.washout_x, bool(record), *traj, out, run_out)
+    engine().run(runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0,
+                 runs.noise, eps, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min,
+                 case.D_max, pl.r, pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail, pl.bounds,
+                 case.washout_x, bool(record), *traj, out, run_out)
 
 
-__all__ = ["GROUP", "MODEL_BASED", "MODEL_FREE", "NFIG", "NRUN", "PI", "Case", "Runs", "empty_runs", "noise_draws",
-           "run_loops"]
+__all__ = ["GROUP", "NFIG", "NRUN", "Case", "Runs", "dispatch_source", "empty_runs", "engine", "noise_draws",
+           "noise_stream", "run_loops"]

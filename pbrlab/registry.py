@@ -1,163 +1,154 @@
-"""Controller kinds, their default tunings with units, and the run-level rules: the one table.
+"""The list of controller laws, and the run-level rules: the one table.
 
 The command line, the batch engine, the sweep specs, the studies and the benchmarks all
 read this module; none of them writes a default, a unit or a range of its own.
 
-* :data:`KINDS`: ``"model-based"`` (:class:`~pbrlab.control.LinearizingController` on a
-  :class:`~pbrlab.models.SimplifiedModel`), ``"model-free"``
-  (:class:`~pbrlab.control.ModelFreeController`), ``"pi"`` (:class:`~pbrlab.control.PIController`).
-* :data:`TUNINGS`: each tuning's default, unit and rule.
+* :data:`LAWS`: the registered :class:`~pbrlab.control.law.Law` objects, in code order: the
+  built-in ``"model-based"`` (:mod:`pbrlab.control.linearizing`), ``"model-free"``
+  (:mod:`pbrlab.control.model_free`) and ``"pi"`` (:mod:`pbrlab.control.pi`), then those added with
+  :func:`register` (a law from outside pbrlab: one file and one call).
+* :data:`KINDS`: the laws by name; :data:`TUNINGS`: every law's tunings by name (default, unit,
+  rule); :data:`RUN_UNITS`: the unit of every run column. All three are live views of
+  :data:`LAWS`: a registered law shows in them at once.
 * :func:`check_noise`, :func:`check_seed`: the one rule for the measurement noise and
   the noise seed of a run, wherever a run is described.
 * :func:`unit`: the unit of any run column (tunings, ``plant.<field>``, ``model.<field>``,
-  ``noise``, ``X0``), read from :data:`TUNINGS` and the parameter dataclasses' field metadata.
+  ``noise``, ``X0``), read from the laws and the parameter dataclasses' field metadata.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
 from typing import Any
 
-from .control import Bounds, Controller, LinearizingController, ModelFreeController, PIController
-from .control.base import check_nonzero, check_positive
-from .models import PlantParams, SimplifiedModel, SimplifiedParams
+from . import checks, config
+from .control import linearizing, model_free, pi
+from .control.law import Law, Tuning
+from .models import PlantParams, SimplifiedParams
+
+ControllerKind = Law
+"""The former name of a controller kind (a :class:`~pbrlab.control.law.Law`)."""
+
+LAWS: list[Law] = [linearizing.LAW, model_free.LAW, pi.LAW]
+"""The registered laws; a law's code in the compiled engine is its index here."""
+
+_version = [0]
 
 
-@dataclass(frozen=True)
-class Tuning:
-    """One tuning parameter of a controller kind.
+def version() -> int:
+    """A number that changes whenever a law is registered (the engine recompiles its dispatch on a change)."""
+    return _version[0]
 
-    Attributes
+
+def register(law: Law) -> Law:
+    """Add ``law`` to :data:`LAWS` (and so to :data:`KINDS`, :data:`TUNINGS`, every front end); return it.
+
+    Registering the same object again is a no-op. ValueError if another law has its name, or if one of
+    its tunings shares a name with another law's tuning but not its default, unit and rule (a run
+    column means one thing).
+
+    Parameters
     ----------
-    name : str
-        Column and keyword name (``lam``, ``a``, ``Kp``, ``tau``, ``tau_c``).
-    default : float
-        The paper's value, in [unit] (``a``: its sign corrected, see :mod:`pbrlab.control.model_free`).
-    unit : str
-        Unit of the value.
-    rule : {"positive", "nonzero"}
-        What a value must be besides finite.
-    flag : str
-        Command-line flag.
-    description : str
-        What the tuning does.
+    law : Law
+        The law (see :mod:`pbrlab.control.law`).
     """
-
-    name: str
-    default: float
-    unit: str
-    rule: str
-    flag: str
-    description: str
-
-    def check(self, value: Any) -> float:
-        """Return ``value`` as a float; ValueError naming the tuning unless it obeys the rule.
-
-        Parameters
-        ----------
-        value : float
-            The value, in the tuning's unit [see ``unit``].
-        """
-        return (check_positive if self.rule == "positive" else check_nonzero)(self.name, value, self.unit)
-
-
-TUNINGS: dict[str, Tuning] = {t.name: t for t in (
-    Tuning("lam", 1.0, "h^-1", "positive", "--lambda", "error decay rate of the model-based law"),
-    Tuning("a", -0.2, "kg m^-3", "nonzero", "--a",
-           "input gain of the iP's ultra-local model, kg m^-3 h^-1 per h^-1 of D"),
-    Tuning("Kp", 5.0, "h^-1", "positive", "--Kp", "proportional gain of the iP"),
-    Tuning("tau", 1.5, "h", "positive", "--tau", "estimation window of the iP (a whole number >= 2 of Ts)"),
-    Tuning("tau_c", 1.0, "h", "positive", "--tau-c", "closed-loop time constant of the PI (SIMC)"),
-)}
-"""Every tuning of every kind, with its default and unit."""
+    if not isinstance(law, Law):
+        raise TypeError(f"register needs a pbrlab.control.law.Law, got {checks.show(law)}")
+    if any(existing is law for existing in LAWS):
+        return law
+    if law.name in KINDS:
+        raise ValueError(f"a controller kind {law.name!r} is already registered")
+    reserved = set(_BASE_COLUMNS) | {"model"}
+    for t in law.params:
+        other = TUNINGS.get(t.name)
+        if t.name in reserved or t.name.startswith(("plant.", "model.")):
+            raise ValueError(f"tuning {t.name!r} of {law.name!r} is the name of a run column")
+        if other is not None and (other.default, other.unit, other.rule) != (t.default, t.unit, t.rule):
+            raise ValueError(f"tuning {t.name!r} of {law.name!r} differs from the tuning of that name already "
+                             f"registered ({other.default!r} {other.unit}, {other.rule})")
+    for opt in law.options:
+        if opt in reserved or opt in TUNINGS:
+            raise ValueError(f"option {opt!r} of {law.name!r} is the name of a run column")
+    LAWS.append(law)
+    _version[0] += 1
+    return law
 
 
-@dataclass(frozen=True)
-class ControllerKind:
-    """A built-in controller design.
+class _Kinds(Mapping):
+    """The registered laws by name (a live view of :data:`LAWS`)."""
 
-    Attributes
-    ----------
-    name : str
-        ``"model-based"``, ``"model-free"`` or ``"pi"``.
-    code : int
-        Its code in the compiled engine (dimensionless).
-    tunings : tuple of str
-        Names in :data:`TUNINGS`, in row order.
-    cls : type
-        The controller class.
-    description : str
-        What the design is.
-    """
+    def __getitem__(self, name: str) -> Law:
+        for law in LAWS:
+            if law.name == name:
+                return law
+        raise KeyError(name)
 
-    name: str
-    code: int
-    tunings: tuple[str, ...]
-    cls: type
-    description: str
+    def __iter__(self) -> Iterator[str]:
+        return iter([law.name for law in LAWS])
 
-    def defaults(self) -> dict[str, float]:
-        """Default tunings of this kind."""
-        return {k: TUNINGS[k].default for k in self.tunings}
+    def __len__(self) -> int:
+        return len(LAWS)
 
-    def make(self, *, Ts: float = 0.1, bounds: Bounds | None = None, model: SimplifiedModel | None = None,
-             **tunings: float) -> Controller:
-        """A controller of this kind; tunings not given take their defaults.
-
-        Parameters
-        ----------
-        Ts : float
-            Sampling period [h] (model-free and PI).
-        bounds : Bounds, optional
-            Actuator bounds [h^-1].
-        model : SimplifiedModel, optional
-            Growth model of the model-based law (Table 2 by default).
-        **tunings : float
-            Values for names of :attr:`tunings`, each in its unit [see :data:`TUNINGS`].
-        """
-        unknown = sorted(set(tunings) - set(self.tunings))
-        if unknown:
-            raise ValueError(f"{unknown[0]} is not a tuning of {self.name} controllers; "
-                             f"allowed: {', '.join(self.tunings)}")
-        kw = self.defaults() | {k: v for k, v in tunings.items() if v is not None}
-        return _MAKERS[self.name](kw, Ts, bounds, model)
+    def __repr__(self) -> str:
+        return f"KINDS({', '.join(self)})"
 
 
-_MAKERS: dict[str, Callable[[dict, float, Bounds | None, SimplifiedModel | None], Controller]] = {
-    "model-based": lambda kw, Ts, b, m: LinearizingController(m, bounds=b, **kw),
-    "model-free": lambda kw, Ts, b, m: ModelFreeController(Ts=Ts, bounds=b, **kw),
-    "pi": lambda kw, Ts, b, m: PIController(Ts=Ts, bounds=b, **kw),
-}
+class _Tunings(Mapping):
+    """Every tuning of every registered law, by name (a live view of :data:`LAWS`)."""
 
-KINDS: dict[str, ControllerKind] = {k.name: k for k in (
-    ControllerKind("model-based", 0, ("lam",), LinearizingController,
-                   "input-output feedback linearization on the simplified model (eq. 11)"),
-    ControllerKind("model-free", 1, ("a", "Kp", "tau"), ModelFreeController,
-                   "intelligent proportional controller with the algebraic estimator of F (eq. 15)"),
-    ControllerKind("pi", 2, ("tau_c",), PIController, "PI tuned by SIMC on the integrating mass balance"),
-)}
-"""The built-in controller kinds, by name."""
+    def _table(self) -> dict[str, Tuning]:
+        out: dict[str, Tuning] = {}
+        for law in LAWS:
+            for t in law.params:
+                out.setdefault(t.name, t)
+        return out
+
+    def __getitem__(self, name: str) -> Tuning:
+        return self._table()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
+
+    def __repr__(self) -> str:
+        return f"TUNINGS({', '.join(self)})"
 
 
-def get_kind(name: str) -> ControllerKind:
+KINDS: Mapping[str, Law] = _Kinds()
+"""The controller kinds, by name (live)."""
+TUNINGS: Mapping[str, Tuning] = _Tunings()
+"""Every tuning of every kind, with its default and unit (live)."""
+
+
+def get_kind(name: str) -> Law:
     """The kind called ``name``; ValueError naming the allowed kinds otherwise.
 
     Parameters
     ----------
     name : str
-        ``"model-based"``, ``"model-free"`` or ``"pi"``.
+        ``"model-based"``, ``"model-free"``, ``"pi"`` or a registered kind.
     """
     try:
         return KINDS[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(KINDS)}") from None
+        raise ValueError(f"unknown controller {checks.show(name)}; choose from {', '.join(KINDS)}") from None
 
 
-NOISE_DEFAULT = 0.01
+def code(name: str) -> int:
+    """The engine's code of the kind ``name`` (its index in :data:`LAWS`).
+
+    Parameters
+    ----------
+    name : str
+        A kind of :data:`KINDS`.
+    """
+    law = get_kind(name)
+    return next(i for i, x in enumerate(LAWS) if x is law)
+
+NOISE_DEFAULT = config.get("loop.noise")
 """Measurement noise of a run that does not say (standard deviation as a fraction of X)."""
 NOISE_MAX = 1.0
 """Noise must stay below this fraction of X: at 1 a sixth of the samples would read y < 0."""
@@ -174,12 +165,9 @@ def check_noise(value: Any) -> float:
         Standard deviation of the noise, a fraction of X.
     """
     try:
-        v = float(value)
-    except (TypeError, ValueError, OverflowError):
-        v = math.nan
-    if not (math.isfinite(v) and 0.0 <= v < NOISE_MAX):
-        raise ValueError(f"noise must be a fraction of X in [0, {NOISE_MAX:g}), got {value!r}")
-    return v
+        return checks.real("noise", value, "(a fraction of X)", low=0.0, high=NOISE_MAX, high_open=True)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def check_seed(value: Any) -> int:
@@ -190,21 +178,39 @@ def check_seed(value: Any) -> int:
     value : int
         The seed (dimensionless).
     """
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not 0 <= value <= SEED_MAX:
-        raise ValueError(f"seed must be an integer in [0, 2**63 - 1], got {value!r}")
-    return int(value)
+    try:
+        return checks.integer("seed", value, low=0, high=SEED_MAX)
+    except (TypeError, ValueError):
+        raise ValueError(f"seed must be an integer in [0, 2**63 - 1], got {checks.show(value)}") from None
 
 
 def _field_units(cls: type) -> dict[str, str]:
     return {f.name: f.metadata["unit"] for f in dataclasses.fields(cls)}
 
 
-RUN_UNITS: dict[str, str] = {
-    "controller": "", "seed": "", "noise": "fraction of X", "X0": "kg m^-3", "quadrature": "",
-    **{k: t.unit for k, t in TUNINGS.items()},
-    **{f"plant.{k}": u for k, u in _field_units(PlantParams).items()},
-    **{f"model.{k}": u for k, u in _field_units(SimplifiedParams).items()},
-}
+_BASE_COLUMNS = {"controller": "", "seed": "", "noise": "fraction of X", "X0": "kg m^-3"}
+
+
+class _RunUnits(Mapping):
+    """The unit of every run column (a live view of :data:`LAWS`)."""
+
+    def _table(self) -> dict[str, str]:
+        return {**_BASE_COLUMNS, **{opt: "" for law in LAWS for opt in law.options},
+                **{k: t.unit for k, t in TUNINGS.items()},
+                **{f"plant.{k}": u for k, u in _field_units(PlantParams).items()},
+                **{f"model.{k}": u for k, u in _field_units(SimplifiedParams).items()}}
+
+    def __getitem__(self, column: str) -> str:
+        return self._table()[column]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
+
+
+RUN_UNITS: Mapping[str, str] = _RunUnits()
 """Unit of every run column (``""``: a name or a dimensionless count)."""
 
 
@@ -222,5 +228,5 @@ def unit(column: str) -> str:
         raise ValueError(f"unknown run column {column!r}") from None
 
 
-__all__ = ["KINDS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS", "ControllerKind", "Tuning",
-           "check_noise", "check_seed", "get_kind", "unit"]
+__all__ = ["KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS", "ControllerKind", "Law",
+           "Tuning", "check_noise", "check_seed", "code", "get_kind", "register", "unit", "version"]

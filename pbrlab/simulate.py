@@ -49,18 +49,19 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import loop
-from .control import Bounds, Controller, LinearizingController, ModelFreeController, PIController, Sample
+from . import checks, config, loop
+from .control import Bounds, Controller, Sample
 from .control.base import clip
 from .metrics import NFIG, NRUN, WASHOUT_X, make_plan
 from .models import GrowthModel, SimplifiedModel, TakacheModel
 from .models.flow import advance
-from .registry import check_noise, check_seed
+from .registry import LAWS, check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
-from .trajectory import UNITS, Trajectory
+from .trajectory import UNITS, RunSettings, Trajectory
 
-__all__ = ["UNITS", "PlantStepper", "Trajectory", "case_of", "describe", "simulate", "simulate_many"]
+__all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "describe", "law_of", "run_settings",
+           "simulate", "simulate_many"]
 
 
 def _per_run(value, n: int, name: str) -> list:
@@ -69,6 +70,14 @@ def _per_run(value, n: int, name: str) -> list:
             raise ValueError(f"{name} must have one entry per controller ({n}), got {len(value)}")
         return list(value)
     return [value] * n
+
+
+N_SUB_MAX = 10**5
+"""Most RK4 substeps per interval a caller may ask for."""
+
+
+def _n_sub(n_sub: object) -> int | None:
+    return None if n_sub is None else checks.integer("n_sub", n_sub, low=1, high=N_SUB_MAX)
 
 
 def packed_plant(plant: GrowthModel | None) -> NDArray[np.float64]:
@@ -91,19 +100,28 @@ def case_of(scenario: Scenario, grid: Grid, bounds: Bounds) -> loop.Case:
                      plan=make_plan(t, scenario.reference(t), scenario.phases()), washout_x=WASHOUT_X)
 
 
+def law_of(controller: object):
+    """(code, law) of the registered law whose controller class ``controller`` is exactly, else (-1, None).
+
+    Parameters
+    ----------
+    controller : Controller
+        Any controller.
+    """
+    for c, law in enumerate(LAWS):
+        if type(controller) is law.cls:
+            return c, law
+    return -1, None
+
+
 def _pack_controller(runs: loop.Runs, i: int, c: Controller) -> bool:
-    """Row i of ``runs`` for a built-in controller; False for any other (it is stepped from Python)."""
-    if type(c) is LinearizingController and c.packed is not None:
-        runs.kind[i], runs.tune[i, loop.T_LAM], runs.model[i] = loop.MODEL_BASED, c.lam, c.packed
-    elif type(c) is ModelFreeController:
-        runs.kind[i] = loop.MODEL_FREE
-        runs.tune[i, loop.T_A], runs.tune[i, loop.T_KP], runs.tune[i, loop.T_DINIT] = c.a, c.Kp, c.D_init
-        runs.ints[i] = (c.n, c.quadrature == "trapezoid", c.estimator == "closed-loop")
-    elif type(c) is PIController:
-        runs.kind[i], runs.tune[i, loop.T_TAUC], runs.tune[i, loop.T_DINIT] = loop.PI, c.tau_c, c.D_init
-    else:
+    """Row i of ``runs`` for a controller a law packs; False for any other (it is stepped from Python)."""
+    code, law = law_of(c)
+    packed = law.pack_controller(c) if law is not None else None
+    if packed is None:
         return False
-    runs.tune[i, loop.T_DMIN], runs.tune[i, loop.T_DMAX] = c.bounds.D_min, c.bounds.D_max
+    runs.put(slice(i, i + 1), code, packed)
+    runs.lim[i, loop.L_DMIN], runs.lim[i, loop.L_DMAX] = c.bounds.D_min, c.bounds.D_max
     return True
 
 
@@ -147,10 +165,12 @@ class PlantStepper:
     (0, 0.0, 0.5, 1)
     """
 
-    def __init__(self, scenario: Scenario, *, plant: GrowthModel | None = None, noise: float = 0.01,
-                 seed: int = 0, Ts: float = 0.1, bounds: Bounds | None = None, n_sub: int | None = None) -> None:
-        grid = sampling_grid(scenario, check_Ts(Ts), n_sub)
-        runs = _runs(scenario, packed_plant(plant), [check_noise(noise)], [check_seed(seed)])
+    def __init__(self, scenario: Scenario, *, plant: GrowthModel | None = None, noise: float | None = None,
+                 seed: int | None = None, Ts: float | None = None, bounds: Bounds | None = None,
+                 n_sub: int | None = None) -> None:
+        grid = sampling_grid(scenario, check_Ts(config.get("loop.Ts", Ts)), _n_sub(n_sub))
+        runs = _runs(scenario, packed_plant(plant), [check_noise(config.get("loop.noise", noise))],
+                     [check_seed(config.get("loop.seed", seed))])
         case = case_of(scenario, grid, bounds if bounds is not None else Bounds())
         self._setup(runs, case, loop.noise_draws(runs, grid.n))
 
@@ -238,8 +258,8 @@ def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.
 
 
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
-                  plant: GrowthModel | None = None, noise: float | Sequence[float] = 0.01,
-                  seed: int | Sequence[int] = 0, Ts: float = 0.1, bounds: Bounds | None = None,
+                  plant: GrowthModel | None = None, noise: float | Sequence[float] | None = None,
+                  seed: int | Sequence[int] | None = None, Ts: float | None = None, bounds: Bounds | None = None,
                   n_sub: int | None = None, labels: Sequence[str] | None = None) -> list[Trajectory]:
     """Run several closed loops of one scenario side by side.
 
@@ -270,10 +290,10 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     -------
     list of Trajectory
     """
-    grid = sampling_grid(scenario, check_Ts(Ts), n_sub)
+    grid = sampling_grid(scenario, check_Ts(config.get("loop.Ts", Ts)), _n_sub(n_sub))
     N = len(controllers)
-    noises = [check_noise(s) for s in _per_run(noise, N, "noise")]
-    seeds = [check_seed(s) for s in _per_run(seed, N, "seed")]
+    noises = [check_noise(s) for s in _per_run(config.get("loop.noise", noise), N, "noise")]
+    seeds = [check_seed(s) for s in _per_run(config.get("loop.seed", seed), N, "seed")]
     labels = list(labels) if labels is not None else [type(c).__name__ for c in controllers]
     for c in controllers:
         cTs = getattr(c, "Ts", None)
@@ -291,21 +311,22 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     if compiled:
         loop.run_loops(runs, case, eps, True, np.empty((N, case.plan.n_phases, NFIG)), np.empty((N, NRUN)),
                        (X, Y, D, F))
-        diag = [{"F_est": F[i]} if runs.kind[i] == loop.MODEL_FREE else {} for i in range(N)]
+        diag = [{LAWS[runs.kind[i]].diagnostic[0]: F[i]} if runs.diag[i] >= 0 else {} for i in range(N)]
     else:
         _python_loop(controllers, runs, case, eps, X, Y, D, diag)
     name = f"{scenario.name}/v{scenario.version}"
     plant_params = dict(vars((plant or TakacheModel()).params))
     return [Trajectory(t=case.t, q0=case.q0, X=X[i], y=Y[i], y_ref=case.y_ref, D=D[i], extras=diag[i],
                        scenario=name, label=labels[i],
-                       settings={"noise": noises[i], "seed": seeds[i], "Ts": grid.Ts, "n_sub": grid.n_sub,
-                                 "D_min": bounds.D_min, "D_max": bounds.D_max, "X0": scenario.X0,
-                                 "controller": describe(controllers[i]), "plant": plant_params})
+                       settings=run_settings(controllers[i], noise=noises[i], seed=seeds[i], Ts=grid.Ts,
+                                             n_sub=grid.n_sub, bounds=bounds, X0=float(scenario.X0),
+                                             plant=plant_params))
             for i in range(N)]
 
 
 def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel | None = None,
-             noise: float = 0.01, seed: int = 0, Ts: float = 0.1, bounds: Bounds | None = None,
+             noise: float | None = None, seed: int | None = None, Ts: float | None = None,
+             bounds: Bounds | None = None,
              n_sub: int | None = None, label: str | None = None) -> Trajectory:
     """Run one closed loop; see :func:`simulate_many` for the parameters.
 
@@ -346,8 +367,20 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
 
 
 def describe(controller: Controller) -> dict[str, object]:
-    """The controller's kind and its scalar settings, for the record."""
-    out: dict[str, object] = {"kind": type(controller).__name__}
+    """The controller's kind and its settings, for the record (the ``controller`` entry of :class:`RunSettings`).
+
+    A registered law's controller gives its kind name and the law's settings; any other its class
+    name and its scalar attributes.
+
+    Parameters
+    ----------
+    controller : Controller
+        Any controller.
+    """
+    _, law = law_of(controller)
+    if law is not None and law.settings is not None:
+        return {"kind": law.name, **law.settings(controller)}
+    out: dict[str, object] = {"kind": law.name if law is not None else type(controller).__name__}
     for key, value in vars(controller).items():
         if key.startswith("_") or key in ("F_est", "integral", "packed"):
             continue
@@ -361,3 +394,30 @@ def describe(controller: Controller) -> dict[str, object]:
     return out
 
 
+def run_settings(controller: Controller, *, noise: float, seed: int, Ts: float, n_sub: int, bounds: Bounds,
+                 X0: float, plant: dict[str, float]) -> RunSettings:
+    """The :class:`RunSettings` of one run of ``controller``.
+
+    Parameters
+    ----------
+    controller : Controller
+        The run's controller.
+    noise : float
+        Measurement noise, a fraction of X.
+    seed : int
+        Noise seed (dimensionless).
+    Ts : float
+        Sampling period [h].
+    n_sub : int
+        RK4 substeps per interval (a count).
+    bounds : Bounds
+        The loop's pump bounds [h^-1].
+    X0 : float
+        Initial biomass [kg m^-3].
+    plant : dict of str to float
+        The plant's parameters.
+    """
+    d = describe(controller)
+    kind = str(d.pop("kind"))
+    return RunSettings(controller=kind, tunings=d, noise=float(noise), seed=int(seed), Ts=float(Ts), n_sub=int(n_sub),
+                       D_min=bounds.D_min, D_max=bounds.D_max, X0=float(X0), plant=dict(plant))

@@ -6,8 +6,9 @@ report); a live run's historian exports the same columns.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +18,70 @@ Array = NDArray[np.float64]
 UNITS = {"t": "h", "q0": "umol m^-2 s^-1", "X": "kg m^-3", "y": "kg m^-3", "y_ref": "kg m^-3",
          "D": "h^-1", "F_est": "kg m^-3 h^-1"}
 """Unit of each trajectory column."""
+
+
+@dataclass(frozen=True)
+class RunSettings(Mapping):
+    """What produced a run: the one record, identical from ``simulate``, ``simulate_batch``, a sweep row,
+    a Gymnasium episode and a live run's export.
+
+    It reads as the mapping of its :meth:`to_dict` form (``settings["controller"]["kind"]``), so a
+    :class:`Trajectory`'s ``settings`` and the JSON written beside it keep their shape.
+
+    Attributes
+    ----------
+    controller : str
+        The controller's kind (a name of :data:`pbrlab.registry.KINDS`), or the class name of a
+        controller that is not a registered law.
+    tunings : mapping
+        The controller's settings: its tunings in their units, its options (the iP's quadrature and
+        estimator), its model's name and fields (``model.<field>``).
+    noise : float
+        Measurement noise, a fraction of X.
+    seed : int
+        Seed of the noise stream (dimensionless).
+    Ts : float
+        Sampling period [h].
+    n_sub : int
+        RK4 substeps per interval (a count).
+    D_min, D_max : float
+        The loop's pump bounds [h^-1].
+    X0 : float
+        Initial biomass [kg m^-3].
+    plant : mapping of str to float
+        The plant's parameters (fields of :class:`~pbrlab.models.PlantParams`), in their units.
+    extra : mapping
+        Anything else the producer records (a live run's endpoint, ...).
+    """
+
+    controller: str
+    tunings: Mapping[str, Any] = field(default_factory=dict)
+    noise: float = float("nan")
+    seed: int | None = None
+    Ts: float = float("nan")
+    n_sub: int | None = None
+    D_min: float = float("nan")
+    D_max: float = float("nan")
+    X0: float = float("nan")
+    plant: Mapping[str, float] = field(default_factory=dict)
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The plain-dict form (JSON-ready): noise, seed, Ts, n_sub, D_min, D_max, X0, controller, plant, extras."""
+        return {"noise": self.noise, "seed": self.seed, "Ts": self.Ts, "n_sub": self.n_sub, "D_min": self.D_min,
+                "D_max": self.D_max, "X0": self.X0, "controller": {"kind": self.controller, **self.tunings},
+                "plant": dict(self.plant), **self.extra}
+
+    def __getitem__(self, key: str) -> Any:
+        return self.to_dict()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.to_dict())
+
+    def __len__(self) -> int:
+        return len(self.to_dict())
+
+    __hash__ = None  # type: ignore[assignment]  # mutable mappings inside
 
 
 @dataclass(frozen=True)
@@ -44,8 +109,8 @@ class Trajectory:
         Name and version, e.g. ``"light-step/v1"``.
     label : str
         What produced the run, e.g. ``"model-based mu0=0.07"``.
-    settings : dict
-        Simulation and controller settings (noise, seed, Ts, tunings).
+    settings : RunSettings or dict
+        What produced the run (:class:`RunSettings`; a mapping of noise, seed, Ts, controller, ...).
     """
 
     t: Array

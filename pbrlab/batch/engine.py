@@ -20,41 +20,62 @@ controller's bounds are the batch's.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import loop
+from .. import checks, config, loop
 from ..control.base import Bounds
-from ..control.model_free import MAX_WINDOW
 from ..metrics import NFIG, NRUN, RUN_FIGURES, whole_run
-from ..models import X_MAX, PlantParams, SimplifiedParams
+from ..models import X_MAX, PlantParams, SimplifiedModel, SimplifiedParams
 from ..models.kernels import pack
-from ..registry import KINDS, NOISE_DEFAULT, NOISE_MAX, SEED_MAX, TUNINGS
+from ..registry import KINDS, LAWS, NOISE_MAX, SEED_MAX, TUNINGS
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import Scenario, get_scenario
-from ..simulate import case_of
-from ..trajectory import Trajectory
+from ..simulate import case_of, run_settings
+from ..trajectory import RunSettings, Trajectory
 
 Array = NDArray[np.float64]
 
 PLANT_FIELDS = tuple(f.name for f in dataclasses.fields(PlantParams))
 MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(SimplifiedParams))
-QUADRATURES = ("simpson", "trapezoid")
-ESTIMATORS = ("algebraic", "closed-loop")
 
-RUN_COLUMNS: dict[str, object] = {
-    "controller": None, "seed": 0, "noise": NOISE_DEFAULT, "X0": None, "quadrature": "simpson",
-    "estimator": "algebraic", **{k: t.default for k, t in TUNINGS.items()},
-    **{f"plant.{k}": getattr(PlantParams(), k) for k in PLANT_FIELDS},
-    **{f"model.{k}": getattr(SimplifiedParams(), k) for k in MODEL_FIELDS},
-}
+
+def _options() -> dict[str, tuple[str, ...]]:
+    """The string columns of the registered laws and their allowed values (first: the default)."""
+    out: dict[str, tuple[str, ...]] = {}
+    for law in LAWS:
+        out.update(law.options)
+    return out
+
+
+class _RunColumns(Mapping):
+    """The accepted run columns and their defaults (a live view of the registered laws)."""
+
+    def _table(self) -> dict[str, object]:
+        return {"controller": None, "seed": config.get("loop.seed"), "noise": config.get("loop.noise"), "X0": None,
+                **{k: v[0] for k, v in _options().items()},
+                **{k: config.get(f"{law.name}.{k}") for law in LAWS for k in law.tunings},
+                **{f"plant.{k}": getattr(PlantParams(), k) for k in PLANT_FIELDS},
+                **{f"model.{k}": getattr(SimplifiedParams(), k) for k in MODEL_FIELDS}}
+
+    def __getitem__(self, name: str) -> object:
+        return self._table()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._table())
+
+    def __len__(self) -> int:
+        return len(self._table())
+
+
+RUN_COLUMNS: Mapping[str, object] = _RunColumns()
 """Accepted run columns and their defaults (``controller`` is required; X0 defaults to
-the scenario's; tunings from :data:`pbrlab.registry.TUNINGS`). ``plant.<field>`` /
-``model.<field>`` set a field of :class:`~pbrlab.models.PlantParams` /
-:class:`~pbrlab.models.SimplifiedParams` (the model-based controller's growth model)."""
+the scenario's; tunings and options from the registered laws, :data:`pbrlab.registry.LAWS`).
+``plant.<field>`` / ``model.<field>`` set a field of :class:`~pbrlab.models.PlantParams` /
+:class:`~pbrlab.models.SimplifiedParams` (the growth model of a law that uses one)."""
 
 METRICS = RUN_FIGURES
 """Per-run figures and their units (:data:`pbrlab.metrics.RUN_FIGURES`)."""
@@ -63,8 +84,6 @@ CHUNK = 4096
 """Runs per kernel call (fewer for long horizons, see NOISE_BUDGET)."""
 NOISE_BUDGET = 1 << 23
 """Most noise draws held at once (64 MiB): a kernel call takes at most NOISE_BUDGET / (n + 1) runs."""
-WINDOW_TABLE_MAX = MAX_WINDOW
-"""Most samples of an iP window in the engine (the controller's own limit; the windows are O(tau/Ts) each)."""
 
 
 @dataclass(frozen=True)
@@ -120,16 +139,26 @@ class BatchResult:
         i : int
             Index of the run (a count from 0).
         """
+        return self.run_settings(i).to_dict()
+
+    def run_settings(self, i: int) -> RunSettings:
+        """What produced run i, as a :class:`~pbrlab.trajectory.RunSettings` (that of ``simulate`` for that run).
+
+        Parameters
+        ----------
+        i : int
+            Index of the run (a count from 0).
+        """
+        i = checks.integer("i", i, low=0, high=self.N - 1)
         c = {k: v[i].item() if isinstance(v[i], np.generic) else v[i] for k, v in self.columns.items()}
-        kind = KINDS[str(c["controller"])]
-        ctrl: dict[str, object] = {"kind": kind.name, **{k: c[k] for k in kind.tunings}}
-        if kind.name == "model-free":
-            ctrl.update(quadrature=c["quadrature"], estimator=c["estimator"])
-        if kind.name == "model-based":
-            ctrl.update({f"model.{k}": c[f"model.{k}"] for k in MODEL_FIELDS})
-        return {"noise": c["noise"], "seed": c["seed"], "Ts": self.Ts, "n_sub": self.n_sub, "D_min": self.D_min,
-                "D_max": self.D_max, "X0": c["X0"], "controller": ctrl,
-                "plant": {k: c[f"plant.{k}"] for k in PLANT_FIELDS}}
+        law = KINDS[str(c["controller"])]
+        values = {k: c[k] for k in (*law.tunings, *law.options)}
+        model = SimplifiedModel(SimplifiedParams(**{k: c[f"model.{k}"] for k in MODEL_FIELDS})) if law.uses_model \
+            else None
+        controller = law.make(Ts=self.Ts, bounds=Bounds(self.D_min, self.D_max), model=model, **values)
+        return run_settings(controller, noise=c["noise"], seed=c["seed"], Ts=self.Ts, n_sub=self.n_sub,
+                            bounds=Bounds(self.D_min, self.D_max), X0=c["X0"],
+                            plant={k: c[f"plant.{k}"] for k in PLANT_FIELDS})
 
     def trajectory(self, i: int) -> Trajectory:
         """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``).
@@ -141,7 +170,8 @@ class BatchResult:
         """
         if self.X is None:
             raise ValueError("trajectories were not recorded; call simulate_batch(..., record=True)")
-        extras = {"F_est": self.F_est[i]} if self.columns["controller"][i] == "model-free" else {}
+        law = KINDS[str(self.columns["controller"][i])]
+        extras = {law.diagnostic[0]: self.F_est[i]} if law.diagnostic is not None else {}
         return Trajectory(t=self.t, q0=self.q0, X=self.X[i], y=self.y[i], y_ref=self.y_ref, D=self.D[i],
                           extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i))
 
@@ -204,10 +234,13 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
     bounds : Bounds
         The batch's bounds on D [h^-1].
     """
-    unknown = sorted(set(runs) - set(RUN_COLUMNS))
+    allowed = dict(RUN_COLUMNS)
+    options = _options()
+    unknown = sorted(set(runs) - set(allowed))
     if unknown:
-        raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, quadrature, "
-                         f"estimator, {', '.join(TUNINGS)}, plant.<PlantParams field>, model.<SimplifiedParams field>")
+        raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, "
+                         f"{', '.join([*options, *TUNINGS])}, plant.<PlantParams field>, "
+                         "model.<SimplifiedParams field>")
     if "controller" not in runs:
         raise ValueError(f"the run table needs a 'controller' column ({', '.join(KINDS)})")
     N = np.asarray(runs["controller"]).reshape(-1).size
@@ -215,10 +248,8 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
         if np.ndim(col) != 1 or len(col) != N:
             raise ValueError(f"run column {name!r} must be 1-D with one entry per run ({N}), "
                              f"got shape {np.shape(col)}")
-    ctrl, kinds = _names(runs, "controller", tuple(KINDS), N)
-    kinds = np.array([KINDS[c].code for c in ctrl], dtype=np.int64) if N else kinds
-    quad_names, quad = _names(runs, "quadrature", QUADRATURES, N)
-    est_names, est = _names(runs, "estimator", ESTIMATORS, N)
+    ctrl, codes = _names(runs, "controller", tuple(KINDS), N)
+    opt = {k: _names(runs, k, allowed_values, N)[0] for k, allowed_values in options.items()}
     seed_raw = np.asarray(runs.get("seed", np.zeros(N, dtype=np.int64)))
     if N and seed_raw.dtype.kind not in "iu":
         raise ValueError(f"run column 'seed' must hold integers in [0, 2**63 - 1], got dtype {seed_raw.dtype}")
@@ -235,30 +266,25 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
     for k, t in TUNINGS.items():
         ok = np.isfinite(tune[k]) & ((tune[k] > 0) if t.rule == "positive" else (tune[k] != 0))
         _check(k, tune[k], ok, f"must be finite and {'> 0' if t.rule == 'positive' else 'nonzero'} {t.unit}")
-    steps = tune["tau"] / Ts
-    nwin = np.rint(np.where(np.isfinite(steps), np.minimum(steps, MAX_WINDOW + 1), 0)).astype(np.int64)
-    ok = (nwin >= 2) & (nwin <= MAX_WINDOW) & (np.abs(nwin * Ts - tune["tau"]) <= 1e-6 * np.abs(tune["tau"]))
-    _check("tau", tune["tau"], ok | (kinds != loop.MODEL_FREE),
-           f"tau must be a whole number from 2 to {MAX_WINDOW} of Ts = {Ts:g} h")
-    # a window longer than the run never evicts a sample: n intervals behave exactly as more
-    nwin = np.where(kinds == loop.MODEL_FREE, np.minimum(nwin, max(n, 2)), 2)
 
     out = loop.empty_runs(N)
-    out.kind[:], out.X0[:], out.noise[:], out.seed[:] = kinds, X0, noise, seed
+    out.X0[:], out.noise[:], out.seed[:] = X0, noise, seed
     out.plant[:], plant_cols = _packed(runs, "plant", PlantParams, PLANT_FIELDS, N)
-    out.model[:], model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N)
-    T = out.tune
-    T[:, loop.T_LAM], T[:, loop.T_A], T[:, loop.T_KP], T[:, loop.T_TAUC] = (tune["lam"], tune["a"], tune["Kp"],
-                                                                            tune["tau_c"])
-    T[:, loop.T_DMIN], T[:, loop.T_DMAX], T[:, loop.T_DINIT] = bounds.D_min, bounds.D_max, bounds.D_min
-    out.ints[:, loop.I_NWIN], out.ints[:, loop.I_TRAP], out.ints[:, loop.I_CLOSED] = nwin, quad, est
-    columns = {"controller": ctrl, "seed": seed, "noise": noise, "X0": X0, "quadrature": quad_names,
-               "estimator": est_names, **tune, **plant_cols, **model_cols}
+    model, model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N)
+    out.lim[:, loop.L_DMIN], out.lim[:, loop.L_DMAX] = bounds.D_min, bounds.D_max
+    columns = {"controller": ctrl, "seed": seed, "noise": noise, "X0": X0, **opt, **tune, **plant_cols,
+               **model_cols}
+    for code, law in enumerate(LAWS):
+        rows = np.nonzero(codes == code)[0]
+        if rows.size == 0:
+            continue
+        cols = {k: v[rows] for k, v in columns.items()} | ({"model": model[rows]} if law.uses_model else {})
+        out.put(rows, code, law.pack_columns(cols, Ts, n, np.full(rows.size, bounds.D_min)))
     return out, columns
 
 
-def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float = 0.1, *,
-                   D_min: float = 0.0, D_max: float = 0.5, n_sub: int | None = None,
+def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float | None = None,
+                   *, D_min: float | None = None, D_max: float | None = None, n_sub: int | None = None,
                    record: bool = False, chunk: int = CHUNK) -> BatchResult:
     """Simulate N sampled-data closed loops of one scenario at once.
 
@@ -294,12 +320,14 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     >>> res.metrics["offset_pct"].shape
     (3,)
     """
-    Ts = check_Ts(Ts)
-    bounds = Bounds(D_min, D_max)
+    Ts = check_Ts(config.get("loop.Ts", Ts))
+    bounds = Bounds(config.get("loop.D_min", D_min), config.get("loop.D_max", D_max))
+    record = checks.flag("record", record)
+    if n_sub is not None:
+        n_sub = checks.integer("n_sub", n_sub, low=1, high=10**5)
     sc = get_scenario(scenario, Ts=Ts, bounds=bounds) if isinstance(scenario, str) else scenario
     grid = sampling_grid(sc, Ts, n_sub)
-    if isinstance(chunk, bool) or int(chunk) != chunk or chunk < 1:
-        raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+    chunk = checks.integer("chunk", chunk, low=1)
     n = grid.n
     packed, columns = pack_runs(runs, Ts, n, float(sc.X0), bounds)
     N = packed.N

@@ -14,6 +14,8 @@ from typing import Protocol, runtime_checkable
 
 import numba as nb
 
+from .. import checks
+
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 """Compile options of the control laws (as pbrlab.models.kernels.JIT; control/ may not import a model)."""
 
@@ -81,14 +83,7 @@ class Bounds:
 
     def __post_init__(self) -> None:
         for name in ("D_min", "D_max"):
-            v = getattr(self, name)
-            try:
-                x = float(v)
-            except (TypeError, ValueError):
-                x = math.nan
-            if not (math.isfinite(x) and x >= 0):
-                raise ValueError(f"{name} must be finite and >= 0 h^-1, got {v!r}")
-            object.__setattr__(self, name, x)
+            object.__setattr__(self, name, checks.nonnegative(name, getattr(self, name), "h^-1"))
         if not self.D_min < self.D_max:
             raise ValueError(f"D bounds reversed: need D_min < D_max, got D_min={self.D_min!r}, "
                              f"D_max={self.D_max!r} h^-1")
@@ -114,24 +109,31 @@ def clip(u, fallback, lo, hi):
     return min(max(u, lo), hi)
 
 
-def _real(value: object) -> float:
-    try:
-        return float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError, OverflowError):
-        return math.nan
-
-
 def check_positive(name: str, value: object, unit: str) -> float:
-    """Return float(value), or raise ValueError naming ``name`` [``unit``] unless it is finite and > 0."""
-    v = _real(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0 {unit}, got {value!r}")
-    return v
+    """:func:`pbrlab.checks.positive` (kept for the callers of this name).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : float
+        The value, in ``unit``.
+    unit : str
+        Its unit.
+    """
+    return checks.positive(name, value, unit)
 
 
 def check_nonzero(name: str, value: object, unit: str) -> float:
-    """Return float(value), or raise ValueError naming ``name`` [``unit``] unless it is finite and != 0."""
-    v = _real(value)
-    if not (math.isfinite(v) and v != 0):
-        raise ValueError(f"{name} must be finite and nonzero {unit}, got {value!r}")
-    return v
+    """:func:`pbrlab.checks.nonzero` (kept for the callers of this name).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : float
+        The value, in ``unit``.
+    unit : str
+        Its unit.
+    """
+    return checks.nonzero(name, value, unit)

@@ -14,7 +14,8 @@ import numbers
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
 
-from .base import Bounds, Controller, Sample, check_positive
+from .. import checks
+from .base import Bounds, Controller, Sample
 
 __all__ = ["ControllerCheckError", "check_controller"]
 
@@ -112,10 +113,13 @@ def _run(controller: Controller, samples: Sequence[Sample], label: str, bounds: 
         except Exception as exc:  # any exception breaks the protocol: report it with the sample
             raise ControllerCheckError(f"{_name(controller)}.step raised {type(exc).__name__}: {exc} at {where}; "
                                        "the protocol promises a finite D for any sample") from exc
-        x = float(D) if isinstance(D, numbers.Real) and not isinstance(D, bool) else math.nan
+        try:
+            x = float(D) if isinstance(D, numbers.Real) and not isinstance(D, bool) else math.nan
+        except OverflowError:  # an int past the float range (10**400)
+            x = math.inf
         if not math.isfinite(x):
-            raise ControllerCheckError(f"{_name(controller)}.step returned D = {D!r} at {where}; D must be a "
-                                       "finite number [h^-1]")
+            raise ControllerCheckError(f"{_name(controller)}.step returned D = {checks.show(D)} at {where}; D must "
+                                       "be a finite number [h^-1]")
         if not bounds.D_min <= x <= bounds.D_max:
             raise ControllerCheckError(f"{_name(controller)}.step returned D = {D!r} h^-1 at {where}; D must lie "
                                        f"within [{bounds.D_min:g}, {bounds.D_max:g}] h^-1")
@@ -214,9 +218,9 @@ def check_controller(controller: Controller, *, Ts: float = 0.1, bounds: Bounds 
     """
     if not (callable(getattr(controller, "reset", None)) and callable(getattr(controller, "step", None))):
         raise TypeError(f"a controller needs reset() and step(sample) -> D; {_name(controller)} lacks them")
-    Ts = check_positive("Ts", Ts, "h")
-    y_ref = check_positive("y_ref", y_ref, "kg m^-3")
-    q0 = check_positive("q0", q0, "µmol m^-2 s^-1")
+    Ts = checks.positive("Ts", Ts, "h")
+    y_ref = checks.positive("y_ref", y_ref, "kg m^-3")
+    q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
     n_min = WARM_UP + BURST + AFTER
     if isinstance(n_samples, bool) or not isinstance(n_samples, numbers.Integral) or n_samples < n_min:
         raise ValueError(f"n_samples must be an integer >= {n_min}, got {n_samples!r}")

@@ -72,7 +72,9 @@ import numba as nb
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import JIT, Bounds, Sample, check_nonzero, check_positive, clip
+from .. import checks, config
+from .base import JIT, Bounds, Sample, clip
+from .law import Law, Packed, Tuning, one_run
 
 MAX_WINDOW = 10_000
 """Most sample intervals in the estimation window (tau / Ts)."""
@@ -225,6 +227,26 @@ def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapez
     return last
 
 
+def window(tau: object, Ts: float) -> int:
+    """The window tau / Ts as a whole number of intervals in [2, MAX_WINDOW]; TypeError / ValueError otherwise.
+
+    Parameters
+    ----------
+    tau : float
+        Estimation window [h].
+    Ts : float
+        Sampling period [h].
+    """
+    tau = checks.positive("tau", tau, "h")
+    n = tau / Ts
+    if n > MAX_WINDOW:
+        raise ValueError(f"tau / Ts = {n:.3g} samples; the window may hold at most {MAX_WINDOW}")
+    n = round(n)
+    if n < 2 or abs(n * Ts - tau) > 1e-6 * tau:
+        raise ValueError(f"tau must be a whole number >= 2 of sampling periods Ts = {Ts:g} h, got tau = {tau!r} h")
+    return n
+
+
 def estimator_weights(n: int, Ts: float, quadrature: str = "simpson") -> tuple[NDArray, NDArray]:
     """Weights c (n+1) and d (n) with F_est = -(6/tau^3) (c . y + a d . u), tau = n Ts.
 
@@ -288,13 +310,15 @@ class ModelFreeController:
     ----------
     a : float
         Input gain of the ultra-local model [kg m^-3] (kg m^-3 h^-1 per h^-1 of D), != 0
-        (default -0.2: the paper's 0.2 with the sign of dy'/dD = -X; see the module docstring).
-    Kp : float
-        Proportional gain [h^-1], > 0 (paper: 5).
-    tau : float
-        Estimation window [h], >= 2 Ts (paper: 15 Ts = 1.5 h); a whole number of samples.
-    Ts : float
-        Sampling period [h], > 0 (paper: 0.1 h = 6 min).
+        (default ``config`` ``model-free.a``, -0.2: the paper's 0.2 with the sign of dy'/dD = -X; see the
+        module docstring).
+    Kp : float, optional
+        Proportional gain [h^-1], > 0 (default ``model-free.Kp``, the paper's 5).
+    tau : float, optional
+        Estimation window [h], >= 2 Ts (default ``model-free.tau``, the paper's 15 Ts = 1.5 h); a whole number
+        of samples.
+    Ts : float, optional
+        Sampling period [h], > 0 (default ``loop.Ts``, the paper's 0.1 h = 6 min).
     quadrature : {"simpson", "trapezoid"}
         Quadrature of the window integral (algebraic estimator).
     estimator : {"algebraic", "closed-loop"}
@@ -319,31 +343,22 @@ class ModelFreeController:
 
     diagnostics = ("F_est",)
 
-    def __init__(self, a: float = -0.2, Kp: float = 5.0, tau: float = 1.5, Ts: float = 0.1,
-                 quadrature: str = "simpson", estimator: str = "algebraic",
+    def __init__(self, a: float | None = None, Kp: float | None = None, tau: float | None = None,
+                 Ts: float | None = None, quadrature: str = "simpson", estimator: str = "algebraic",
                  bounds: Bounds | None = None, D_init: float | None = None) -> None:
-        self.a = check_nonzero("a", a, "kg m^-3")
-        self.Kp = check_positive("Kp", Kp, "h^-1")
-        self.Ts = check_positive("Ts", Ts, "h")
-        tau = check_positive("tau", tau, "h")
-        n = tau / self.Ts
-        if n > MAX_WINDOW:
-            raise ValueError(f"tau / Ts = {n:.3g} samples; the window may hold at most {MAX_WINDOW}")
-        n = round(n)
-        if n < 2 or abs(n * self.Ts - tau) > 1e-6 * tau:
-            raise ValueError(f"tau must be a whole number >= 2 of sampling periods Ts = {self.Ts:g} h, "
-                             f"got tau = {tau!r} h")
-        self.n = n
-        self.tau = n * self.Ts
-        if quadrature not in QUADRATURES:
-            raise ValueError(f"quadrature must be one of {QUADRATURES}, got {quadrature!r}")
-        if estimator not in ESTIMATORS:
-            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
-        self.quadrature, self.estimator = quadrature, estimator
+        self.a = checks.nonzero("a", config.get("model-free.a", a), "kg m^-3")
+        self.Kp = checks.positive("Kp", config.get("model-free.Kp", Kp), "h^-1")
+        self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        self.n = window(config.get("model-free.tau", tau), self.Ts)
+        self.tau = self.n * self.Ts
+        self.quadrature = checks.choice("quadrature", quadrature, QUADRATURES)
+        self.estimator = checks.choice("estimator", estimator, ESTIMATORS)
+        if bounds is not None and not isinstance(bounds, Bounds):
+            raise TypeError(f"bounds must be a pbrlab.control.Bounds, got {checks.show(bounds)}")
         self.bounds = bounds if bounds is not None else Bounds()
-        self.D_init = self.bounds.clip(self.bounds.D_min if D_init is None else float(D_init),
+        self.D_init = self.bounds.clip(self.bounds.D_min if D_init is None else checks.real("D_init", D_init, "h^-1"),
                                        self.bounds.D_min)
-        self._ist, self._buf = new_state(n, self.D_init)
+        self._ist, self._buf = new_state(self.n, self.D_init)
 
     @property
     def F_est(self) -> float:
@@ -367,3 +382,107 @@ class ModelFreeController:
         return ip_step(self._ist, self._buf, self.n, float(sample.y), float(sample.t), u_prev, float(sample.y_ref),
                        float(sample.y_ref_dot), self.a, self.Kp, self.Ts, self.n, self.quadrature == "trapezoid",
                        self.estimator == "closed-loop", b.D_min, b.D_max)
+
+
+# -- the law ---------------------------------------------------------------------------------------------
+@nb.njit(**JIT)
+def ip_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
+    """:func:`ip_step` in the law signature (:mod:`pbrlab.control.law`): fs the float state of a window of
+    ip[0] intervals, ist the int state; fp = [a, Kp], ip = [window, trapezoid, closed-loop]."""
+    return ip_step(ist, fs, ip[0], y, t, u_prev, y_ref, y_ref_dot, fp[0], fp[1], Ts, ip[0], ip[1] != 0, ip[2] != 0,
+                   D_min, D_max)
+
+
+@nb.njit(**JIT)
+def ip_law_reset(fs, ist, fp, ip, D_init):
+    """Start-up state (:func:`reset_state`) holding D_init [h^-1]."""
+    reset_state(ist, fs, D_init)
+
+
+def _pack_controller(c: object) -> Packed | None:
+    if type(c) is not ModelFreeController:
+        return None
+    return one_run([c.a, c.Kp], [c.n, c.quadrature == "trapezoid", c.estimator == "closed-loop"],
+                   buffer_size(c.n), N_INT, c.D_init)
+
+
+def _pack_columns(columns, Ts, n, D_init) -> Packed:
+    tau = np.asarray(columns["tau"], float)
+    steps = tau / Ts
+    nwin = np.rint(np.minimum(steps, MAX_WINDOW + 1)).astype(np.int64)
+    ok = (nwin >= 2) & (nwin <= MAX_WINDOW) & (np.abs(nwin * Ts - tau) <= 1e-6 * np.abs(tau))
+    if not ok.all():
+        raise ValueError(f"run column 'tau': {checks.show(tau[~ok][0])} is not allowed; tau must be a whole number "
+                         f"from 2 to {MAX_WINDOW} of Ts = {Ts:g} h")
+    nwin = np.minimum(nwin, max(n, 2))  # a window longer than the run never evicts a sample: n behaves as more
+    N = tau.size
+    ip = np.stack([nwin, np.asarray(columns["quadrature"]) == "trapezoid",
+                   np.asarray(columns["estimator"]) == "closed-loop"], axis=1).astype(np.int64).reshape(N, 3)
+    fp = np.stack([np.asarray(columns["a"], float), np.asarray(columns["Kp"], float)], axis=1).reshape(N, 2)
+    return Packed(fp, ip, 3 + 8 * nwin + 5, np.full(N, N_INT, np.int64), D_init)
+
+
+def ip_controller_tf(a: float, Kp: float, n: int, Ts: float, quadrature: str = "simpson"):
+    """(num, den) of the iP's C(z) with a full window of n intervals (dD = C dy), descending powers of z.
+
+    Parameters
+    ----------
+    a : float
+        Input gain [kg m^-3], != 0.
+    Kp : float
+        Gain [h^-1], > 0.
+    n : int
+        Window (intervals), >= 1.
+    Ts : float
+        Sampling period [h], > 0.
+    quadrature : {"simpson", "trapezoid"}
+        Quadrature of the window integral.
+    """
+    a, Kp = checks.nonzero("a", a, "kg m^-3"), checks.positive("Kp", Kp, "h^-1")
+    n, Ts = checks.integer("n", n, low=1, high=MAX_WINDOW), checks.positive("Ts", Ts, "h")
+    c, d = estimator_weights(n, Ts, checks.choice("quadrature", quadrature, QUADRATURES))
+    g = 6.0 / (n * Ts) ** 3
+    num = g * c[::-1]
+    num[0] -= Kp
+    den = np.concatenate([[a], -a * g * d[::-1]])
+    return num, den
+
+
+def ip_linearization(q0: float, y_ref: float, Ts: float, plant_mu, a: float | None = None, Kp: float | None = None,
+                     tau: float | None = None, quadrature: str = "simpson"):
+    """(X = y_ref, num, den, tunings) of the iP with its full window at X = y_ref.
+
+    Parameters
+    ----------
+    q0 : float
+        Light [µmol m^-2 s^-1] (unused: the iP knows no model).
+    y_ref : float
+        Reference [kg m^-3].
+    Ts : float
+        Sampling period [h].
+    plant_mu : callable
+        mu(X) of the plant [h^-1] (unused).
+    a, Kp, tau : float, optional
+        Tunings [kg m^-3], [h^-1], [h].
+    quadrature : {"simpson", "trapezoid"}
+        Quadrature of the window integral.
+    """
+    a = checks.nonzero("a", config.get("model-free.a", a), "kg m^-3")
+    Kp = checks.positive("Kp", config.get("model-free.Kp", Kp), "h^-1")
+    n = window(config.get("model-free.tau", tau), Ts)
+    num, den = ip_controller_tf(a, Kp, n, Ts, quadrature)
+    return y_ref, num, den, {"a": a, "Kp": Kp, "tau": n * Ts}
+
+
+LAW = Law(
+    name="model-free", description="intelligent proportional controller with the algebraic estimator of F (eq. 15)",
+    params=(Tuning("a", -0.2, "kg m^-3", "nonzero", "--a",
+                   "input gain of the iP's ultra-local model (kg m^-3 h^-1 of dy/dt per h^-1 of D)"),
+            Tuning("Kp", 5.0, "h^-1", "positive", "--Kp", "proportional gain of the iP"),
+            Tuning("tau", 1.5, "h", "positive", "--tau", "estimation window of the iP (a whole number >= 2 of Ts)")),
+    cls=ModelFreeController, step=ip_law_step, reset=ip_law_reset, n_fp=2, n_ip=3,
+    pack_controller=_pack_controller, pack_columns=_pack_columns,
+    options={"quadrature": QUADRATURES, "estimator": ESTIMATORS}, diagnostic=("F_est", F_EST),
+    settings=lambda c: {"a": c.a, "Kp": c.Kp, "tau": c.tau, "quadrature": c.quadrature, "estimator": c.estimator},
+    linearization=ip_linearization)
+"""The iP as a controller kind."""

@@ -31,7 +31,9 @@ import math
 import numba as nb
 import numpy as np
 
-from .base import JIT, Bounds, Sample, check_positive, clip
+from .. import checks, config
+from .base import JIT, Bounds, Sample, clip
+from .law import Law, Packed, Tuning, one_run
 
 INTEGRAL, LAST = 0, 1
 
@@ -71,9 +73,9 @@ class PIController:
     Parameters
     ----------
     tau_c : float
-        Desired closed-loop time constant [h], > 0 (default 1).
-    Ts : float
-        Sampling period [h], > 0.
+        Desired closed-loop time constant [h], > 0 (default ``config`` ``pi.tau_c``, 1 h).
+    Ts : float, optional
+        Sampling period [h], > 0 (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
         Actuator bounds [h^-1] (default 0 <= D <= 0.5).
     D_init : float, optional
@@ -93,12 +95,14 @@ class PIController:
     0.1721
     """
 
-    def __init__(self, tau_c: float = 1.0, Ts: float = 0.1, bounds: Bounds | None = None,
+    def __init__(self, tau_c: float | None = None, Ts: float | None = None, bounds: Bounds | None = None,
                  D_init: float | None = None) -> None:
-        self.tau_c = check_positive("tau_c", tau_c, "h")
-        self.Ts = check_positive("Ts", Ts, "h")
+        self.tau_c = checks.positive("tau_c", config.get("pi.tau_c", tau_c), "h")
+        self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        if bounds is not None and not isinstance(bounds, Bounds):
+            raise TypeError(f"bounds must be a pbrlab.control.Bounds, got {checks.show(bounds)}")
         self.bounds = bounds if bounds is not None else Bounds()
-        self.D_init = self.bounds.D_min if D_init is None else float(D_init)
+        self.D_init = self.bounds.D_min if D_init is None else checks.real("D_init", D_init, "h^-1")
         self.Ti = 4.0 * (self.tau_c + 0.5 * self.Ts)
         self._st = np.zeros(2)
         self.reset()
@@ -152,3 +156,60 @@ class PIController:
         """
         b = self.bounds
         return pi_step(self._st, float(sample.y), float(sample.y_ref), self.tau_c, self.Ts, b.D_min, b.D_max)
+
+
+# -- the law ---------------------------------------------------------------------------------------------
+@nb.njit(**JIT)
+def pi_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
+    """:func:`pi_step` in the law signature (:mod:`pbrlab.control.law`): fs = [integral, last D], fp = [tau_c]."""
+    return pi_step(fs, y, y_ref, fp[0], Ts, D_min, D_max)
+
+
+@nb.njit(**JIT)
+def pi_law_reset(fs, ist, fp, ip, D_init):
+    """Start-up state: the integral and the last D at D_init [h^-1]."""
+    fs[INTEGRAL] = D_init
+    fs[LAST] = D_init
+
+
+def _pack_controller(c: object) -> Packed | None:
+    if type(c) is not PIController:
+        return None
+    return one_run([c.tau_c], np.zeros(0, np.int64), 2, 0, c.D_init)
+
+
+def _pack_columns(columns, Ts, n, D_init) -> Packed:
+    N = D_init.size
+    return Packed(np.asarray(columns["tau_c"], float).reshape(N, 1), np.zeros((N, 0), np.int64),
+                  np.full(N, 2, np.int64), np.zeros(N, np.int64), D_init)
+
+
+def pi_linearization(q0: float, y_ref: float, Ts: float, plant_mu, tau_c: float | None = None):
+    """(X = y_ref, num, den, tunings) of C(z) = Kc + (Kc Ts / Ti) z / (z - 1), the integral updated first.
+
+    Parameters
+    ----------
+    q0 : float
+        Light [µmol m^-2 s^-1] (unused: the PI knows no model).
+    y_ref : float
+        Reference [kg m^-3], > 0.
+    Ts : float
+        Sampling period [h].
+    plant_mu : callable
+        mu(X) of the plant at q0 [h^-1] (unused).
+    tau_c : float, optional
+        Closed-loop time constant [h].
+    """
+    c = PIController(tau_c=tau_c, Ts=Ts)
+    Kc = c.gain(y_ref)
+    b = Kc * Ts / c.Ti
+    return y_ref, [Kc + b, -Kc], [1.0, -1.0], {"tau_c": c.tau_c}
+
+
+LAW = Law(
+    name="pi", description="PI tuned by SIMC on the integrating mass balance",
+    params=(Tuning("tau_c", 1.0, "h", "positive", "--tau-c", "closed-loop time constant of the PI (SIMC)"),),
+    cls=PIController, step=pi_law_step, reset=pi_law_reset, n_fp=1, n_ip=0,
+    pack_controller=_pack_controller, pack_columns=_pack_columns,
+    settings=lambda c: {"tau_c": c.tau_c}, linearization=pi_linearization)
+"""The PI as a controller kind."""

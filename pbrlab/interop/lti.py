@@ -14,7 +14,8 @@
   is the state, C = 1 and D = 0 exactly; the D column of B is -X exactly (D enters linearly); the q0
   column is python-control's forward difference with a step :data:`EPS_U` (the curvature in q0 is
   tiny: about 1e-7 relative). At the ends of the Ea/Es fit range (q0 = 100 and 1000 µmol m^-2 s^-1)
-  r_X has a kink in q0; the q0 column is the right derivative. The steady state must be one a
+  r_X has a kink in q0; the q0 column is the derivative on the side inside the range (the left one at
+  the upper end, a backward difference of the same step). The steady state must be one a
   chemostat can hold: 0 < X <= X_MAX and D = mu(X, q0) >= 0 (within the actuator bounds where given).
 * The sampled-data loops, linearized at their closed-loop equilibrium (:class:`Loop`): the plant
   discretized with a zero-order hold over Ts (``control.c2d``), the controller as a discrete-time
@@ -43,19 +44,18 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from scipy.optimize import brentq
 
-from ..control import Bounds, PIController, estimator_weights
-from ..control.base import check_nonzero, check_positive
-from ..control.linearizing import linearizing_law
+from .. import checks, config
+from ..control import Bounds
+from ..control.law import EPS_X, derivative
+from ..control.model_free import ip_controller_tf
 from ..models import X_MAX, GrowthModel, SimplifiedModel, TakacheModel
 from ..models.kernels import mu
-from ..registry import TUNINGS
+from ..registry import get_kind
 from ..sampling import check_Ts
 from ..setpoint import optimal_setpoint
 
-EPS_X = 1e-3
-"""Central-difference step in X, relative to X, of dmu/dX in :func:`linearize` (and of the model-based law)."""
+check_positive = checks.positive
 N_FREQ = 2001
 """Frequencies of the response on which :meth:`Loop.margins` finds the crossovers (log-spaced)."""
 EPS_U = 1e-4
@@ -96,12 +96,6 @@ def nonlinear_system(model: GrowthModel | None = None, name: str = "pbr") -> con
         return np.array([(mu(X, float(u[1]), P) - float(u[0])) * X])
 
     return control.nlsys(rhs, lambda t, x, u, params: x, inputs=["D", "q0"], outputs=["X"], states=["X"], name=name)
-
-
-def _derivative(f, x: float) -> float:
-    """df/dx at x > 0 by the 4th-order central difference with the step EPS_X x (error ~ h^4 f^(5) / 30)."""
-    h = EPS_X * x
-    return (8.0 * (f(x + h) - f(x - h)) - (f(x + 2.0 * h) - f(x - 2.0 * h))) / (12.0 * h)
 
 
 def steady_state(model: GrowthModel | None, q0: float, X: float | None = None,
@@ -173,10 +167,16 @@ def linearize(model: GrowthModel | None = None, q0: float = 600.0, X: float | No
         Continuous time (h), state X, inputs D and q0, output X (deviations).
     """
     X, D = steady_state(model, q0, X, bounds)
+    q0 = float(q0)
     P = _packed(model)
     sys_ = nonlinear_system(model)
-    A = X * _derivative(lambda x: mu(x, q0, P), X)  # dr_X/dX - D = X dmu/dX where D = mu(X)
-    Bq = float(control.linearize(sys_, [X], [D, q0], eps=EPS_U).B[0, 1])
+    A = X * derivative(lambda x: mu(x, q0, P), X)  # dr_X/dX - D = X dmu/dX where D = mu(X)
+    q_max = (model if model is not None else TakacheModel()).params.__dict__.get("q0_fit_max", math.inf)
+    if q0 <= q_max < q0 + EPS_U:  # the optics are held flat above the fit range: the side inside it
+        f = sys_.updfcn
+        Bq = float((f(0.0, [X], [D, q0], None)[0] - f(0.0, [X], [D, q0 - EPS_U], None)[0]) / EPS_U)
+    else:
+        Bq = float(control.linearize(sys_, [X], [D, q0], eps=EPS_U).B[0, 1])
     return control.ss([[A]], [[-X, Bq]], [[1.0]], [[0.0, 0.0]], inputs=["D", "q0"], outputs=["X"], states=["X"],
                       name=f"{sys_.name}_lin")
 
@@ -272,8 +272,43 @@ def _plant(plant: GrowthModel | None, q0: float, X: float, Ts: float,
     return De, control.c2d(transfer_function(plant, q0, Xe), Ts, method="zoh")
 
 
+def law_loop(kind: str, q0: float, y_ref: float, plant: GrowthModel | None = None, Ts: float | None = None,
+             bounds: Bounds | None = None, **settings: object) -> Loop:
+    """The loop of the controller kind ``kind`` at its equilibrium, from its law's linearization.
+
+    Parameters
+    ----------
+    kind : str
+        A kind of :data:`pbrlab.registry.KINDS` whose law offers a linearization.
+    q0 : float
+        Light [µmol m^-2 s^-1], > 0.
+    y_ref : float
+        Reference [kg m^-3], > 0.
+    plant : TakacheModel or SimplifiedModel, optional
+        Table 1 by default.
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
+    bounds : Bounds, optional
+        Actuator bounds the equilibrium's D must lie in (default the paper's, 0 and 0.5 h^-1); a
+        ValueError names X, q0 and D otherwise.
+    **settings : object
+        The law's tunings and options (defaults from :mod:`pbrlab.config`).
+    """
+    law = get_kind(kind)
+    if law.linearization is None:
+        raise ValueError(f"the {law.name} law offers no linearization")
+    Ts, y_ref = check_Ts(config.get("loop.Ts", Ts)), checks.positive("y_ref", y_ref, "kg m^-3")
+    q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
+    Pp = _packed(plant)
+    X, num, den, record = law.linearization(q0, y_ref, Ts, lambda x: mu(x, q0, Pp), **settings)
+    for name, coeffs in (("numerator", num), ("denominator", den)):
+        checks.reals(f"the {law.name} controller's {name}", coeffs)
+    De, G = _plant(plant, q0, X, Ts, bounds)
+    return Loop(law.name, q0, y_ref, X, De, G, control.tf(list(num), list(den), Ts), record)
+
+
 def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, lam: float | None = None,
-                     plant: GrowthModel | None = None, Ts: float = 0.1, bounds: Bounds | None = None) -> Loop:
+                     plant: GrowthModel | None = None, Ts: float | None = None, bounds: Bounds | None = None) -> Loop:
     """The model-based law's loop (eq. 11, y_ref' = 0) at its equilibrium; see the module docstring.
 
     Parameters
@@ -285,66 +320,83 @@ def model_based_loop(q0: float, y_ref: float, model: GrowthModel | None = None, 
     model : SimplifiedModel or TakacheModel, optional
         The law's model (Table 2 by default; the plant itself gives the perfect-model law).
     lam : float, optional
-        lambda [h^-1] (default :data:`pbrlab.registry.TUNINGS` ``lam``).
+        lambda [h^-1] (default ``config`` ``model-based.lam``).
     plant : TakacheModel, optional
         Table 1 by default.
-    Ts : float
+    Ts : float, optional
         Sampling period [h].
     bounds : Bounds, optional
         Actuator bounds the equilibrium's D must lie in (default the paper's, 0 and 0.5 h^-1); a
         ValueError names X, q0 and D otherwise (for every loop).
     """
-    Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
-    lam = check_positive("lambda", TUNINGS["lam"].default if lam is None else lam, "h^-1")
-    model = model if model is not None else SimplifiedModel()
-    Pp, Pm = _packed(plant), _packed(model)
-
-    def law(y):  # eq. (11) at a constant reference, unclipped: the law the loop runs, linearized
-        return linearizing_law(mu(y, q0, Pm), y, q0, y_ref, 0.0, lam, math.nan, -math.inf, math.inf)
-
-    X = brentq(lambda x: mu(x, q0, Pp) - law(x), 1e-3 * y_ref, 1e2 * y_ref, xtol=1e-15, rtol=1e-15)
-    K = _derivative(law, X)
-    De, G = _plant(plant, q0, X, Ts, bounds)
-    return Loop("model-based", q0, y_ref, X, De, G, control.tf([K], [1.0], Ts),
-                {"lam": lam, "model": type(model).__name__, **({"model.mu0": model.params.mu0}
-                                                                if isinstance(model, SimplifiedModel) else {})})
+    return law_loop("model-based", q0, y_ref, plant, Ts, bounds, lam=lam, model=model)
 
 
 def pi_loop(q0: float, y_ref: float, tau_c: float | None = None, plant: GrowthModel | None = None,
-            Ts: float = 0.1, bounds: Bounds | None = None) -> Loop:
-    """The PI's loop (SIMC gain Kc(y_ref), Ti = 4 (tau_c + Ts/2)) at X = y_ref; see the module docstring."""
-    Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
-    c = PIController(tau_c=TUNINGS["tau_c"].default if tau_c is None else tau_c, Ts=Ts)
-    Kc = c.gain(y_ref)
-    b = Kc * Ts / c.Ti
-    De, G = _plant(plant, q0, y_ref, Ts, bounds)
-    return Loop("pi", q0, y_ref, y_ref, De, G, control.tf([Kc + b, -Kc], [1.0, -1.0], Ts), {"tau_c": c.tau_c})
+            Ts: float | None = None, bounds: Bounds | None = None) -> Loop:
+    """The PI's loop (SIMC gain Kc(y_ref), Ti = 4 (tau_c + Ts/2)) at X = y_ref; see the module docstring.
+
+    Parameters
+    ----------
+    q0 : float
+        Light [µmol m^-2 s^-1].
+    y_ref : float
+        Reference [kg m^-3].
+    tau_c : float, optional
+        Closed-loop time constant [h].
+    plant : TakacheModel, optional
+        Table 1 by default.
+    Ts : float, optional
+        Sampling period [h].
+    bounds : Bounds, optional
+        Actuator bounds [h^-1].
+    """
+    return law_loop("pi", q0, y_ref, plant, Ts, bounds, tau_c=tau_c)
 
 
 def ip_controller(a: float, Kp: float, n: int, Ts: float, quadrature: str = "simpson") -> control.TransferFunction:
-    """C(z) of the iP with a full window of n intervals (dD = C dy), a [kg m^-3], Kp [h^-1], Ts [h]."""
-    c, d = estimator_weights(n, Ts, quadrature)
-    g = 6.0 / (n * Ts) ** 3
-    num = g * c[::-1]
-    num[0] -= Kp
-    den = np.concatenate([[a], -a * g * d[::-1]])
-    return control.tf(num, den, Ts)
+    """C(z) of the iP with a full window of n intervals (dD = C dy), a [kg m^-3], Kp [h^-1], Ts [h].
+
+    Parameters
+    ----------
+    a : float
+        Input gain [kg m^-3], != 0.
+    Kp : float
+        Gain [h^-1], > 0.
+    n : int
+        Window (intervals), >= 1.
+    Ts : float
+        Sampling period [h], > 0.
+    quadrature : {"simpson", "trapezoid"}
+        Quadrature of the window integral.
+    """
+    num, den = ip_controller_tf(a, Kp, n, Ts, quadrature)
+    return control.tf(num, den, float(Ts))
 
 
 def ip_loop(q0: float, y_ref: float, a: float | None = None, Kp: float | None = None, tau: float | None = None,
-            plant: GrowthModel | None = None, Ts: float = 0.1, quadrature: str = "simpson",
+            plant: GrowthModel | None = None, Ts: float | None = None, quadrature: str = "simpson",
             bounds: Bounds | None = None) -> Loop:
-    """The iP's loop with its estimator window (tau / Ts intervals) at X = y_ref; see the module docstring."""
-    Ts, y_ref = check_Ts(Ts), check_positive("y_ref", y_ref, "kg m^-3")
-    a = check_nonzero("a", TUNINGS["a"].default if a is None else a, "kg m^-3")
-    Kp = check_positive("Kp", TUNINGS["Kp"].default if Kp is None else Kp, "h^-1")
-    tau = check_positive("tau", TUNINGS["tau"].default if tau is None else tau, "h")
-    n = round(tau / Ts)
-    if n < 2 or abs(n * Ts - tau) > 1e-6 * tau:
-        raise ValueError(f"tau must be a whole number >= 2 of Ts = {Ts:g} h, got {tau!r} h")
-    De, G = _plant(plant, q0, y_ref, Ts, bounds)
-    return Loop("model-free", q0, y_ref, y_ref, De, G, ip_controller(a, Kp, n, Ts, quadrature),
-                {"a": a, "Kp": Kp, "tau": n * Ts})
+    """The iP's loop with its estimator window (tau / Ts intervals) at X = y_ref; see the module docstring.
+
+    Parameters
+    ----------
+    q0 : float
+        Light [µmol m^-2 s^-1].
+    y_ref : float
+        Reference [kg m^-3].
+    a, Kp, tau : float, optional
+        Tunings [kg m^-3], [h^-1], [h].
+    plant : TakacheModel, optional
+        Table 1 by default.
+    Ts : float, optional
+        Sampling period [h].
+    quadrature : {"simpson", "trapezoid"}
+        Quadrature of the window integral.
+    bounds : Bounds, optional
+        Actuator bounds [h^-1].
+    """
+    return law_loop("model-free", q0, y_ref, plant, Ts, bounds, a=a, Kp=Kp, tau=tau, quadrature=quadrature)
 
 
 def margins_table(plant: GrowthModel | None = None, Ts: float = 0.1,
@@ -380,5 +432,6 @@ def ip_margins(q0: float = 600.0, y_ref: float = 0.38, windows: Sequence[int] = 
     return {"windows": np.asarray(windows), "Kp": np.asarray(Kps, float), **out}
 
 
-__all__ = ["EPS_U", "EPS_X", "MODEL_MU0", "SETPOINTS", "Loop", "ip_controller", "ip_loop", "ip_margins", "linearize",
-           "margins_table", "model_based_loop", "nonlinear_system", "pi_loop", "steady_state", "transfer_function"]
+__all__ = ["EPS_U", "EPS_X", "MODEL_MU0", "SETPOINTS", "Loop", "ip_controller", "ip_loop", "ip_margins", "law_loop",
+           "linearize", "margins_table", "model_based_loop", "nonlinear_system", "pi_loop", "steady_state",
+           "transfer_function"]
