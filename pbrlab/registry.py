@@ -165,9 +165,9 @@ def check_noise(value: Any) -> float:
         Standard deviation of the noise, a fraction of X.
     """
     try:
-        return checks.real("noise", value, "(a fraction of X)", low=0.0, high=NOISE_MAX, high_open=True)
-    except TypeError as exc:
-        raise ValueError(str(exc)) from None
+        return checks.real("noise", value, low=0.0, high=NOISE_MAX, high_open=True)
+    except (TypeError, ValueError):
+        raise ValueError(f"noise must be a fraction of X in [0, {NOISE_MAX:g}), got {checks.show(value)}") from None
 
 
 def check_seed(value: Any) -> int:

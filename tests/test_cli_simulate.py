@@ -123,7 +123,7 @@ def test_rerun_replaces_an_earlier_output(tmp_path):
     out = tmp_path / "r"
     assert main(["simulate", "light-step", "--out", str(out)]) == 0
     assert main(["simulate", "light-step", "--controller", "pi", "--out", str(out)]) == 0
-    assert json.loads((out / "metrics.json").read_text())["settings"]["controller"]["kind"] == "PIController"
+    assert json.loads((out / "metrics.json").read_text())["settings"]["controller"]["kind"] == "pi"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
 
 

@@ -87,7 +87,7 @@ class Tuning:
         Parameters
         ----------
         values : array_like
-            The values, in the tuning's unit.
+            The values, in the tuning's unit [see ``unit``].
         """
         arr = checks.reals(self.name, values, self.unit, low=0.0 if self.rule == "positive" else None,
                            low_open=True)
@@ -138,7 +138,7 @@ class Law:
     step, reset : numba function
         The compiled step and reset (the signatures of the module docstring).
     n_fp, n_ip : int
-        Float and int parameters per run (counts).
+        Float and int parameters per run [count].
     pack_controller : callable
         ``controller -> Packed`` of one run, or None when that controller cannot run compiled.
     pack_columns : callable
@@ -218,7 +218,7 @@ class Law:
         model : SimplifiedModel, optional
             Growth model of a law that uses one (Table 2 by default).
         **tunings : float or str
-            Values for names of :attr:`tunings`, each in its unit, or of :attr:`options`.
+            Values for names of :attr:`tunings`, each in its unit [see :class:`Tuning`], or of :attr:`options`.
         """
         from .. import config
 
