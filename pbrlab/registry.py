@@ -30,7 +30,9 @@ from .models import PlantParams, SimplifiedParams
 ControllerKind = Law
 """The former name of a controller kind (a :class:`~pbrlab.control.law.Law`)."""
 
-LAWS: list[Law] = [linearizing.LAW, model_free.LAW, pi.LAW]
+BUILT_IN: tuple[Law, ...] = (linearizing.LAW, model_free.LAW, pi.LAW)
+"""The laws of pbrlab itself."""
+LAWS: list[Law] = list(BUILT_IN)
 """The registered laws; a law's code in the compiled engine is its index here."""
 
 _version = [0]
@@ -73,6 +75,21 @@ def register(law: Law) -> Law:
     LAWS.append(law)
     _version[0] += 1
     return law
+
+
+def unregister(name: str) -> None:
+    """Remove the law called ``name`` that :func:`register` added (a test's or a session's; built-in laws stay).
+
+    Parameters
+    ----------
+    name : str
+        The kind's name.
+    """
+    law = get_kind(name)
+    if any(law is b for b in BUILT_IN):
+        raise ValueError(f"{name!r} is a built-in controller kind")
+    LAWS.remove(law)
+    _version[0] += 1
 
 
 class _Kinds(Mapping):
@@ -228,5 +245,6 @@ def unit(column: str) -> str:
         raise ValueError(f"unknown run column {column!r}") from None
 
 
-__all__ = ["KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS", "ControllerKind", "Law",
-           "Tuning", "check_noise", "check_seed", "code", "get_kind", "register", "unit", "version"]
+__all__ = ["BUILT_IN", "KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS",
+           "ControllerKind", "Law", "Tuning", "check_noise", "check_seed", "code", "get_kind", "register", "unit",
+           "unregister", "version"]
