@@ -16,9 +16,10 @@ uniformly in [100, 140] µmol m^-2 s^-1 per episode (``EnvRanges`` below), a con
   and the same K draws (controller, noise and figures in the compiled loop), counted as plant steps =
   runs x sample intervals (500 per run).
 
-Each is timed ``--repeat`` times, alternating, and the best kept; numba is compiled first. Goals (issue
-11): vector env within 3x of the engine's plant steps per second, and at least 100x the SyncVectorEnv.
-The machine may be shared and noisy: compare the ratios of one run.
+Each is timed ``--repeat`` times, alternating, and the best kept; numba is compiled first. Goal (issue
+11): vector env within 3x of the engine's plant steps per second; the ratio to the SyncVectorEnv is
+printed as measured (no goal is claimed for it). The machine may be shared and noisy: compare the ratios
+of one run.
 """
 
 from __future__ import annotations

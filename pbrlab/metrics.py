@@ -365,19 +365,6 @@ def _phase(row: NDArray, start: float, end: float, y_ref: float) -> PhaseMetrics
         productivity=float(row[F_PROD]), washout=bool(row[F_WASHOUT]))
 
 
-def phase_metrics(tr: Trajectory, start: float, end: float, washout_threshold: float = WASHOUT_X) -> PhaseMetrics:
-    """Figures of the phase ``[start, end]`` [h] of one run (reference continuous inside it).
-
-    The phase owns the sample intervals [t_k, t_k+1) that start in [start, end): its
-    integrals run from ``start`` to ``end`` with the phase's own reference (so the phases
-    of a run add up to the run), its pump movement includes the jump of D at its start,
-    and its event times (reach, settle, overshoot) use the samples start <= t_k < end,
-    plus t = end for the last phase. ``washout_threshold`` is in kg m^-3.
-    """
-    out, _, plan = _figures(tr, [(start, end)], washout_threshold)
-    return _phase(out[0], start, end, plan.r[int(np.searchsorted(plan.t, start - 1e-9 * tr.Ts))])
-
-
 def run_metrics(tr: Trajectory, phases: Sequence[tuple[float, float]],
                 washout_threshold: float = WASHOUT_X) -> RunMetrics:
     """Whole-run and per-phase figures of a trajectory; the run's integrals are sums over phases.

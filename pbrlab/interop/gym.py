@@ -4,8 +4,9 @@
 
 * **action**: the dilution rate D [h^-1], a ``Box(D_min, D_max, (1,), float64)``, held over the
   sample interval (zero-order hold): a real number or numeric array of shape (1,) or () (anything
-  else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them,
-  a non-finite one reads D_min (as :func:`pbrlab.simulate` treats a controller's output);
+  else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them
+  (+inf reads D_max, -inf D_min); nan is a ValueError (a policy that emits nan has failed: no D is
+  made up for it);
 * **observation**: ``[y, q0, y_ref, time of day]``, a ``Box`` of float64 (the closed loop's own
   precision, so that an episode equals a :func:`pbrlab.simulate` run to the last bit): the measured
   biomass y = X (1 + noise eps) [kg m^-3], the incident light q0 [µmol m^-2 s^-1], the reference
@@ -395,7 +396,8 @@ def check_X0(X0: Any) -> float:
 
 
 def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) -> Array:
-    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``."""
+    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``
+    with no nan (an infinity is kept as the largest float of its sign: the step clips it to the bound)."""
     try:
         a = np.asarray(action)
     except (TypeError, ValueError):
@@ -403,7 +405,10 @@ def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) ->
     if a.dtype.kind not in "iuf" or a.shape not in shapes:
         raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} [h^-1], "
                          f"got {action!r}")
-    return a.astype(float)
+    a = a.astype(float)
+    if np.isnan(a).any():
+        raise ValueError(f"{what} must not be nan [h^-1] (+-inf read as the bounds), got {action!r}")
+    return np.where(np.isinf(a), np.copysign(np.finfo(float).max, a), a)  # the kernel clips it to the bound
 
 
 def check_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = OPTIONS) -> dict[str, Any]:

@@ -13,6 +13,15 @@ threads). Episodes are drawn with the vector env's own ``np_random``, vectorized
 level, plant parameters and X0 as :class:`~pbrlab.interop.gym.EnvRanges` says. The measurement
 noise is drawn each step for all N at once, ``np_random.standard_normal(N)`` (one stream for the
 batch, not a per-episode ``noise_seed``): the same seed gives the same batch of episodes.
+
+Not the episodes of N single envs
+---------------------------------
+``PBRVectorEnv(N).reset(seed=s)`` does **not** reproduce ``SyncVectorEnv`` over N
+:class:`~pbrlab.interop.gym.PBREnv` reset with seeds s, s+1, ...: the single env draws each
+episode and its noise stream (``noise_seed``) from its own generator, the vector env draws all N
+episodes and each step's noise from one batch generator. The plant step, the rewards and the
+clipping are the same, so the two agree in distribution, not draw for draw. To compare with
+single envs draw for draw, fix the episode in both (``options``) and drive the single envs.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from .. import checks
 from ..control import Bounds
 from .gym import (
     EnvRanges,
@@ -40,6 +50,8 @@ from .gym import (
 )
 
 Array = NDArray[np.float64]
+NUM_ENVS_MAX = 10**6
+"""Most reactors of one vector env (each holds about 0.4 kB of state)."""
 VECTOR_OPTIONS = ("scenario", "noise", "plant", "X0")
 """Keys ``reset(options=...)`` accepts (they fix that reset's episodes of every sub-environment)."""
 
@@ -50,7 +62,7 @@ class PBRVectorEnv(VectorEnv):
     Parameters
     ----------
     num_envs : int
-        Number of reactors N, >= 1.
+        Number of reactors N, a count in [1, :data:`NUM_ENVS_MAX`].
     reward : {"tracking", "productivity"}
         As :class:`~pbrlab.interop.gym.PBREnv`.
     ranges : EnvRanges, optional
@@ -72,8 +84,10 @@ class PBRVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, reward: str = "tracking", ranges: EnvRanges | None = None,
                  Ts: float = 0.1, bounds: Bounds | None = None, washout_penalty: float = 1.0,
                  parallel: bool = True, render_mode: str | None = None) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        try:
+            checks.integer("num_envs", num_envs, low=1, high=NUM_ENVS_MAX)
+        except TypeError as exc:
+            raise ValueError(str(exc)) from None
         self._productivity, self.washout_penalty, self.ranges, self.Ts, self.bounds = env_settings(
             "PBRVectorEnv", reward, washout_penalty, ranges, Ts, bounds, render_mode)
         self.reward_kind = reward

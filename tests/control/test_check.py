@@ -129,6 +129,12 @@ class ReturnsNone(Clipped):
         super().step(s)
 
 
+class ReturnsHugeInt(Clipped):
+    def step(self, s):
+        super().step(s)
+        return 10**400  # issue 16, item 16: float(10**400) escaped as an OverflowError
+
+
 class ResetRaises(Clipped):
     def reset(self):
         if hasattr(self, "last"):
@@ -152,6 +158,8 @@ BROKEN = {
                                                      r"sequence 'repeated time'"),
     "returns text": (ReturnsText, r"returned D = '0\.1' at sample 0 .*must be a finite number"),
     "returns None": (ReturnsNone, r"returned D = None at sample 0 "),
+    "returns 10**400": (ReturnsHugeInt, r"returned D = <an integer of about 400 digits> at sample 0 .*must be a "
+                                         r"finite number"),
     "reset raises": (ResetRaises, r"ResetRaises\.reset\(\) raised RuntimeError: cannot reset"),
 }
 

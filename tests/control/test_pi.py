@@ -84,3 +84,12 @@ def test_output_within_bounds(y, r):
         D = pi.step(Sample(k * 0.1, v, r))
         assert math.isfinite(D) and 0.0 <= D <= 0.5
     assert np.isfinite(pi.integral)
+
+
+@pytest.mark.parametrize("kw,error", [({"tau_c": True}, TypeError), ({"tau_c": "1"}, TypeError),
+                                      ({"Ts": True}, TypeError), ({"tau_c": float("nan")}, ValueError),
+                                      ({"D_init": "0.1"}, TypeError)])
+def test_tunings_are_checked_by_the_one_rule(kw, error):
+    # issue 15, item 6: PIController(tau_c=True) gave tau_c = 1.0
+    with pytest.raises(error, match=next(iter(kw))):
+        PIController(**kw)

@@ -119,9 +119,30 @@ def test_bad_actions_are_one_clear_error(action):
 
 def test_good_actions_of_every_accepted_shape():
     env = PBREnv()
-    for a in (0.1, np.float32(0.1), [0.1], np.array([0.1]), 0, np.array(np.nan)):  # nan reads D_min (documented)
+    for a in (0.1, np.float32(0.1), [0.1], np.array([0.1]), 0):
         env.reset(seed=0)
-        assert env.step(a)[4]["D_applied"] == (0.0 if np.isnan(a) else float(np.float64(np.squeeze(a))))
+        assert env.step(a)[4]["D_applied"] == float(np.float64(np.squeeze(a)))
+
+
+def test_an_infinite_action_is_the_bound_and_nan_an_error():
+    # issue 16, item 16: step(inf) applied D = 0 (the non-finite fallback) and step(nan) D = 0 silently
+    env = PBREnv()
+    env.reset(seed=0)
+    assert env.step(np.inf)[4]["D_applied"] == env.bounds.D_max
+    assert env.step(-np.inf)[4]["D_applied"] == env.bounds.D_min
+    with pytest.raises(ValueError, match="nan"):
+        env.step(np.nan)
+    venv = PBRVectorEnv(2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="nan"):
+        venv.step(np.array([0.1, np.nan]))
+
+
+@pytest.mark.parametrize("num_envs", [2**63, 10**9])
+def test_a_huge_vector_env_is_refused_naming_the_bound(num_envs):
+    # issue 16, item 16: 2**63 gave an OverflowError, 10**9 a MemoryError
+    with pytest.raises(ValueError, match=r"num_envs must be an integer >= 1 and <= 1000000"):
+        PBRVectorEnv(num_envs)
 
 
 @pytest.mark.parametrize("actions", [np.full((2, 2), 0.1), np.full(3, 0.1), np.full((4, 1, 1), 0.1),

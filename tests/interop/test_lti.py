@@ -218,3 +218,33 @@ def test_equilibrium_outside_bounds_and_domain_is_refused():
         lti.linearize(q0=5.0)
     with pytest.raises(ValueError, match="model must be"):
         lti.linearize(model="x")
+
+
+def test_linearize_at_the_upper_edge_of_the_fit_range_takes_the_side_inside():
+    # issue 16, item 12: at q0 = 1000 the q0 column was the right derivative (1.0034e-5, optics held flat
+    # above the fit range); the left one, inside the range, is 8.64e-6 (a backward difference of 1e-3 here)
+    from pbrlab.models.kernels import mu
+
+    P = TakacheModel().packed
+    lin = lti.linearize(q0=1000.0)
+    X = float(lin.B[0, 0]) * -1.0
+    left = X * (mu(X, 1000.0, P) - mu(X, 1000.0 - 1e-3, P)) / 1e-3
+    assert lin.B[0, 1] == pytest.approx(left, rel=1e-4)
+    assert lin.B[0, 1] == pytest.approx(8.64e-6, rel=2e-3)
+
+
+@pytest.mark.parametrize("call,error,match", [
+    (lambda: lti.linearize(q0="600"), TypeError, "q0 must be a real number"),
+    (lambda: lti.ip_controller(-0.2, 5.0, 0, 0.1), ValueError, "n must be an integer >= 1"),
+    (lambda: lti.ip_controller(-0.2, 5.0, 15, 0.0), ValueError, "Ts must be finite and > 0"),
+    (lambda: lti.ip_controller(float("nan"), 5.0, 15, 0.1), ValueError, "a must be finite"),
+    (lambda: lti.ip_controller(-0.2, float("nan"), 15, 0.1), ValueError, "Kp must be finite"),
+    (lambda: lti.pi_loop(600.0, 0.38, tau_c=float("nan")), ValueError, "tau_c must be finite"),
+    (lambda: lti.model_based_loop(600.0, 0.38, lam=True), TypeError, "lambda must be a real number"),
+])
+def test_bad_inputs_name_the_argument(call, error, match):
+    # issue 16, item 16: a string q0 gave a many-line numba TypingError, n = 0 or Ts = 0 a ZeroDivisionError,
+    # nan gains a transfer function of nans
+    with pytest.raises(error, match=match) as exc:
+        call()
+    assert "\n" not in str(exc.value)
