@@ -58,7 +58,8 @@ from ..models.kernels import JIT, NPACK, pack
 from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import SCENARIOS, Scenario, get_scenario
-from ..simulate import case_of
+from ..simulate import case_of, run_settings
+from ..trajectory import RunSettings
 from . import register_envs
 
 DAY = 24.0
@@ -496,6 +497,25 @@ class PBREnv(gymnasium.Env):
         self.episode = {"scenario": self._tables.names[0], "noise": noise, "noise_seed": seed_n, "plant": plant,
                         "X0": X0, "Ts": self.Ts, "n": n}
         return self._r.obs[0].copy(), self._info(None) | {"episode": dict(self.episode)}
+
+    def run_settings(self, controller: Controller | None = None) -> RunSettings:
+        """What produces the current episode, as :class:`~pbrlab.trajectory.RunSettings`: with the controller
+        driving it (through :class:`ControllerPolicy`) the record :func:`pbrlab.simulate` gives that run.
+
+        Parameters
+        ----------
+        controller : Controller, optional
+            The controller behind the policy; None records the controller as ``"policy"``.
+        """
+        if self._tables is None:
+            raise RuntimeError("call reset() before run_settings()")
+        ep = self.episode
+        kw = dict(noise=ep["noise"], seed=ep["noise_seed"], Ts=self.Ts, n_sub=int(self._tables.n_stage[0] - 1) // 2,
+                  bounds=self.bounds, X0=ep["X0"], plant=dataclasses.asdict(PlantParams(**ep["plant"])))
+        if controller is not None:
+            return run_settings(controller, **kw)
+        b = kw.pop("bounds")
+        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw)
 
     def _info(self, applied: float | None) -> dict[str, Any]:
         k = int(self._r.k[0])

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
-from ..trajectory import UNITS, Trajectory
+from ..trajectory import UNITS, RunSettings, Trajectory
 from .historian import SCHEMA_VERSION, RunLog
 
 TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
@@ -66,6 +66,7 @@ def trajectory(log: RunLog) -> Trajectory:
     """
     ticks = log.ticks()
     meta = log.meta
+    settings = run_settings(meta)
 
     def col(name: str) -> np.ndarray:
         return np.array([getattr(tk, name) for tk in ticks], dtype=float)
@@ -74,7 +75,33 @@ def trajectory(log: RunLog) -> Trajectory:
     extras = {n: np.array([tk.diag.get(n, math.nan) for tk in ticks], dtype=float) for n in extra_names}
     return Trajectory(t=col("t"), q0=col("q0"), X=np.full(len(ticks), math.nan), y=col("y"), y_ref=col("y_ref"),
                       D=col("D_applied"), extras=extras, scenario=str(meta.get("scenario", "")),
-                      label=str(meta.get("controller", "live")), settings=meta)
+                      label=str(meta.get("controller", "live")), settings=settings)
+
+
+def _number(v: object) -> object:
+    try:
+        return float(v) if isinstance(v, str) else v  # the runtime records its numbers as repr strings
+    except ValueError:
+        return v
+
+
+def _kind(controller: object) -> object:
+    return controller.get("kind", "") if isinstance(controller, dict) else controller
+
+
+def run_settings(meta: dict) -> RunSettings:
+    """The :class:`~pbrlab.trajectory.RunSettings` of a live run from its historian's ``meta`` (the rest in ``extra``).
+
+    Parameters
+    ----------
+    meta : dict
+        The run's meta table (controller kind, Ts [h], tunings, endpoint, ...).
+    """
+    rest = {k: v for k, v in meta.items() if k not in ("controller", "tunings", "Ts", "noise", "seed")}
+    tunings = meta.get("tunings") or {}
+    return RunSettings(controller=str(meta.get("controller", "live")),
+                       tunings={k: _number(v) for k, v in dict(tunings).items()},
+                       Ts=float(_number(meta.get("Ts", math.nan))), extra=rest)
 
 
 def export(db: str | Path, out_dir: str | Path) -> Path:
@@ -105,7 +132,8 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
         write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
         for name in ("ticks", "alarms", "audit"):
             _write_table(log, name, tmp / f"{name}.csv")
-        write_json({"schema_version": SCHEMA_VERSION, "settings": log.meta}, tmp / "settings.json")
+        write_json({"schema_version": SCHEMA_VERSION, "settings": run_settings(log.meta).to_dict()},
+                   tmp / "settings.json")
     return Path(out)
 
 
@@ -135,5 +163,5 @@ def read_trajectory(folder: str | Path) -> Trajectory:
     settings = json.loads(settings_file.read_text())["settings"] if settings_file.exists() else {}
     return Trajectory(**{c: data[c] for c in TRAJECTORY_BASE},
                       extras={c: v for c, v in data.items() if c not in TRAJECTORY_BASE},
-                      scenario=str(settings.get("scenario", "")), label=str(settings.get("controller", "")),
+                      scenario=str(settings.get("scenario", "")), label=str(_kind(settings.get("controller", ""))),
                       settings=settings)

@@ -104,6 +104,9 @@ def test_the_gym_env_runs_the_law_as_simulate_does():
         assert not term
     tr = simulate(get_scenario("light-step"), ProportionalController(), seed=4)
     np.testing.assert_array_equal(np.array(X), tr.X)
+    # one record of what produced the run, from the env as from simulate
+    assert env.run_settings(policy.controller) == tr.settings
+    assert env.run_settings()["controller"] == {"kind": "policy"}
 
 
 def test_lti_closes_the_loop_of_the_law():

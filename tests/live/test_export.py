@@ -108,7 +108,7 @@ def test_an_offline_tool_reads_the_export(tmp_path, simulated):
     assert run_metrics(sim, sc.phases()).IAE == expected["IAE"] and sim.F_est is not None
     with make_run(tmp_path / "run.sqlite", f_est=True) as h:
         tr = read_trajectory(export(h.path, tmp_path / "out"))
-    assert tr.settings["controller"] == "model-free" and tr.scenario == "light-step/v1"
+    assert tr.settings["controller"]["kind"] == "model-free" and tr.scenario == "light-step/v1"
     phases = [(0.0, tr.t[-1])]
     m = run_metrics(tr, phases)
     assert m.total_variation_D == pytest.approx(np.abs(np.diff(tr.D)).sum(), rel=1e-12)  # sum |D_k+1 - D_k|
