@@ -399,7 +399,7 @@ def ip_loop(q0: float, y_ref: float, a: float | None = None, Kp: float | None = 
     return law_loop("model-free", q0, y_ref, plant, Ts, bounds, a=a, Kp=Kp, tau=tau, quadrature=quadrature)
 
 
-def margins_table(plant: GrowthModel | None = None, Ts: float = 0.1,
+def margins_table(plant: GrowthModel | None = None, Ts: float | None = None,
                   setpoints: Sequence[tuple[str, float, float]] = SETPOINTS) -> list[dict[str, object]]:
     """Margins of the three loops at the paper's tunings and setpoints: one row per (setpoint, loop).
 
@@ -420,8 +420,9 @@ def margins_table(plant: GrowthModel | None = None, Ts: float = 0.1,
 
 def ip_margins(q0: float = 600.0, y_ref: float = 0.38, windows: Sequence[int] = (2, 3, 5, 10, 15, 20, 30),
                Kps: Sequence[float] = (1.0, 2.0, 5.0, 10.0, 20.0), a: float | None = None,
-               plant: GrowthModel | None = None, Ts: float = 0.1) -> dict[str, np.ndarray]:
+               plant: GrowthModel | None = None, Ts: float | None = None) -> dict[str, np.ndarray]:
     """The iP's margins over windows n (intervals; tau = n Ts) x Kp [h^-1]: arrays of shape (len(windows), len(Kps))."""
+    Ts = check_Ts(config.get("loop.Ts", Ts))
     keys = ("gain_margin", "phase_margin_deg", "spectral_radius", "stable")
     out = {k: np.zeros((len(windows), len(Kps)), dtype=bool if k == "stable" else float) for k in keys}
     for i, n in enumerate(windows):
