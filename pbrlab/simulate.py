@@ -27,12 +27,15 @@ straddles a discontinuity.
 
 One engine
 ----------
-The built-in controllers (:class:`~pbrlab.control.LinearizingController` on a built-in
-model, :class:`~pbrlab.control.ModelFreeController`, :class:`~pbrlab.control.PIController`)
-run in the compiled loop of :mod:`pbrlab.loop`, as a batch of one (or of N for
-:func:`simulate_many`): the very code of :func:`pbrlab.batch.simulate_batch`. Any other
-controller (a user's own) is stepped from Python, while the plant advances with the same
-compiled step; the two paths give identical trajectories.
+A controller whose class is that of a registered law (:data:`pbrlab.registry.LAWS`: the
+built-in :class:`~pbrlab.control.LinearizingController` on a built-in model,
+:class:`~pbrlab.control.ModelFreeController`, :class:`~pbrlab.control.PIController`, and any
+law added with :func:`pbrlab.registry.register`) is packed by its law and runs in the compiled
+loop of :mod:`pbrlab.loop`, as a batch of one (or of N for :func:`simulate_many`): the very code
+of :func:`pbrlab.batch.simulate_batch`. Any other controller (a user's own) is stepped from
+Python, while the plant advances with the same compiled step; the two paths give identical
+trajectories. Every run records what produced it as a :class:`~pbrlab.trajectory.RunSettings`
+(``Trajectory.settings``), the record ``simulate_batch`` gives the same run.
 
 Randomness
 ----------

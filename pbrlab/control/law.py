@@ -143,7 +143,9 @@ class Law:
         ``controller -> Packed`` of one run, or None when that controller cannot run compiled.
     pack_columns : callable
         ``(columns, Ts, n, D_init) -> Packed`` of N runs: columns maps every run column (tunings
-        checked, defaults filled) to an array of N; Ts [h]; n sample intervals per run; D_init (N,) [h^-1].
+        checked, defaults filled) to an array of N, and, for a law that ``uses_model``, ``"model"`` to the
+        packed models (N, NPACK) of the ``model.<field>`` columns; Ts [h]; n sample intervals per run;
+        D_init (N,) [h^-1]. A ValueError names a run column whose value the law cannot take.
     options : mapping of str to tuple of str
         String run columns of the law and their allowed values, the first the default
         (``quadrature``, ``estimator`` of the iP).

@@ -25,7 +25,9 @@ of them (``scenario``, ``noise``, ``plant``, ``X0`` in (0, X_MAX], ``noise_seed`
 same, so fixing one leaves the others as they were. The noise of an episode is
 ``numpy.random.default_rng(noise_seed).standard_normal(n + 1)``, the stream of
 ``pbrlab.simulate(..., seed=noise_seed)``; with the same scenario, noise, plant and seed an
-episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run of that controller.
+episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run of that controller,
+and :meth:`PBREnv.run_settings` its record (:class:`~pbrlab.trajectory.RunSettings`), equal to
+that run's ``Trajectory.settings``.
 
 The plant step is pbrlab's one step, :func:`pbrlab.models.flow.advance`, on the grid and stage
 light of :func:`pbrlab.simulate.case_of`; the compiled kernel below steps any number of reactors,
