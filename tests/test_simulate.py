@@ -100,3 +100,15 @@ def test_bad_initial_state():
     sc = Scenario("x", 1, StepProfile((600.0,)), StepProfile((0.3,)), X0=-1.0, duration=1.0)
     with pytest.raises(ValueError, match="X0"):
         simulate(sc, PIController())
+
+
+@pytest.mark.parametrize("n_sub,error", [(10**9, ValueError), (0, ValueError), (True, TypeError), (2.0, TypeError)])
+def test_substeps_are_a_bounded_count(n_sub, error):
+    # issue 16, item 16: n_sub was unbounded (10**9 substeps a sample: a hang)
+    from pbrlab import PIController, get_scenario, simulate
+    from pbrlab.batch import simulate_batch
+
+    with pytest.raises(error, match="n_sub"):
+        simulate(get_scenario("light-step"), PIController(), n_sub=n_sub)
+    with pytest.raises(error, match="n_sub"):
+        simulate_batch({"controller": ["pi"]}, n_sub=n_sub)

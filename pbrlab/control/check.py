@@ -26,6 +26,8 @@ AFTER = 10
 """Good samples after a hostile one (recovery must stay finite and within bounds too)."""
 BURST = 20
 """Length of a run of lost measurements (y = nan), after which good samples return."""
+N_SAMPLES_MAX = 10**6
+"""Most nominal samples :func:`check_controller` feeds (a count)."""
 IRREGULAR = (1.0, 0.5, 1.7, 1.0, 3.0, 0.01, 1.0, 25.0, 1.0, 0.999999)
 """Gaps between samples [multiples of Ts] of the irregular-time sequence."""
 
@@ -223,7 +225,9 @@ def check_controller(controller: Controller, *, Ts: float = 0.1, bounds: Bounds 
     q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
     n_min = WARM_UP + BURST + AFTER
     if isinstance(n_samples, bool) or not isinstance(n_samples, numbers.Integral) or n_samples < n_min:
-        raise ValueError(f"n_samples must be an integer >= {n_min}, got {n_samples!r}")
+        raise ValueError(f"n_samples must be an integer >= {n_min}, got {checks.show(n_samples)}")
+    if n_samples > N_SAMPLES_MAX:  # issue 16: unbounded sizes
+        raise ValueError(f"n_samples must be an integer <= {N_SAMPLES_MAX}, got {checks.show(n_samples)}")
     if bounds is None:
         own = getattr(controller, "bounds", None)
         bounds = own if isinstance(own, Bounds) else Bounds()

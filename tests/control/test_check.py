@@ -210,6 +210,7 @@ def test_without_bounds_attribute_the_paper_bounds_apply():
     ({"q0": math.inf}, ValueError, "q0 must be finite and > 0"),
     ({"n_samples": 10}, ValueError, "n_samples must be an integer >= 60, got 10"),
     ({"n_samples": 50.0}, ValueError, "n_samples must be an integer"),
+    ({"n_samples": 10**12}, ValueError, "n_samples must be an integer <= 1000000"),  # was a hang (10**12 samples)
     ({"bounds": (0.0, 0.5)}, TypeError, "bounds must be a pbrlab.control.Bounds"),
 ])
 def test_bad_arguments_of_the_check(kwargs, error, match):
