@@ -4,8 +4,9 @@
 
 * **action**: the dilution rate D [h^-1], a ``Box(D_min, D_max, (1,), float64)``, held over the
   sample interval (zero-order hold): a real number or numeric array of shape (1,) or () (anything
-  else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them,
-  a non-finite one reads D_min (as :func:`pbrlab.simulate` treats a controller's output);
+  else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them
+  (+inf reads D_max, -inf D_min); nan is a ValueError (a policy that emits nan has failed: no D is
+  made up for it);
 * **observation**: ``[y, q0, y_ref, time of day]``, a ``Box`` of float64 (the closed loop's own
   precision, so that an episode equals a :func:`pbrlab.simulate` run to the last bit): the measured
   biomass y = X (1 + noise eps) [kg m^-3], the incident light q0 [µmol m^-2 s^-1], the reference
@@ -24,7 +25,9 @@ of them (``scenario``, ``noise``, ``plant``, ``X0`` in (0, X_MAX], ``noise_seed`
 same, so fixing one leaves the others as they were. The noise of an episode is
 ``numpy.random.default_rng(noise_seed).standard_normal(n + 1)``, the stream of
 ``pbrlab.simulate(..., seed=noise_seed)``; with the same scenario, noise, plant and seed an
-episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run of that controller.
+episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run of that controller,
+and :meth:`PBREnv.run_settings` its record (:class:`~pbrlab.trajectory.RunSettings`), equal to
+that run's ``Trajectory.settings``.
 
 The plant step is pbrlab's one step, :func:`pbrlab.models.flow.advance`, on the grid and stage
 light of :func:`pbrlab.simulate.case_of`; the compiled kernel below steps any number of reactors,
@@ -57,7 +60,8 @@ from ..models.kernels import JIT, NPACK, pack
 from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import SCENARIOS, Scenario, get_scenario
-from ..simulate import case_of
+from ..simulate import case_of, run_settings
+from ..trajectory import RunSettings
 from . import register_envs
 
 DAY = 24.0
@@ -395,7 +399,8 @@ def check_X0(X0: Any) -> float:
 
 
 def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) -> Array:
-    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``."""
+    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``
+    with no nan (an infinity is kept as the largest float of its sign: the step clips it to the bound)."""
     try:
         a = np.asarray(action)
     except (TypeError, ValueError):
@@ -403,7 +408,10 @@ def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) ->
     if a.dtype.kind not in "iuf" or a.shape not in shapes:
         raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} [h^-1], "
                          f"got {action!r}")
-    return a.astype(float)
+    a = a.astype(float)
+    if np.isnan(a).any():
+        raise ValueError(f"{what} must not be nan [h^-1] (+-inf read as the bounds), got {action!r}")
+    return np.where(np.isinf(a), np.copysign(np.finfo(float).max, a), a)  # the kernel clips it to the bound
 
 
 def check_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = OPTIONS) -> dict[str, Any]:
@@ -491,6 +499,25 @@ class PBREnv(gymnasium.Env):
         self.episode = {"scenario": self._tables.names[0], "noise": noise, "noise_seed": seed_n, "plant": plant,
                         "X0": X0, "Ts": self.Ts, "n": n}
         return self._r.obs[0].copy(), self._info(None) | {"episode": dict(self.episode)}
+
+    def run_settings(self, controller: Controller | None = None) -> RunSettings:
+        """What produces the current episode, as :class:`~pbrlab.trajectory.RunSettings`: with the controller
+        driving it (through :class:`ControllerPolicy`) the record :func:`pbrlab.simulate` gives that run.
+
+        Parameters
+        ----------
+        controller : Controller, optional
+            The controller behind the policy; None records the controller as ``"policy"``.
+        """
+        if self._tables is None:
+            raise RuntimeError("call reset() before run_settings()")
+        ep = self.episode
+        kw = dict(noise=ep["noise"], seed=ep["noise_seed"], Ts=self.Ts, n_sub=int(self._tables.n_stage[0] - 1) // 2,
+                  bounds=self.bounds, X0=ep["X0"], plant=dataclasses.asdict(PlantParams(**ep["plant"])))
+        if controller is not None:
+            return run_settings(controller, **kw)
+        b = kw.pop("bounds")
+        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw)
 
     def _info(self, applied: float | None) -> dict[str, Any]:
         k = int(self._r.k[0])

@@ -129,6 +129,12 @@ class ReturnsNone(Clipped):
         super().step(s)
 
 
+class ReturnsHugeInt(Clipped):
+    def step(self, s):
+        super().step(s)
+        return 10**400  # issue 16, item 16: float(10**400) escaped as an OverflowError
+
+
 class ResetRaises(Clipped):
     def reset(self):
         if hasattr(self, "last"):
@@ -152,6 +158,8 @@ BROKEN = {
                                                      r"sequence 'repeated time'"),
     "returns text": (ReturnsText, r"returned D = '0\.1' at sample 0 .*must be a finite number"),
     "returns None": (ReturnsNone, r"returned D = None at sample 0 "),
+    "returns 10**400": (ReturnsHugeInt, r"returned D = <an integer of about 400 digits> at sample 0 .*must be a "
+                                         r"finite number"),
     "reset raises": (ResetRaises, r"ResetRaises\.reset\(\) raised RuntimeError: cannot reset"),
 }
 
@@ -202,6 +210,7 @@ def test_without_bounds_attribute_the_paper_bounds_apply():
     ({"q0": math.inf}, ValueError, "q0 must be finite and > 0"),
     ({"n_samples": 10}, ValueError, "n_samples must be an integer >= 60, got 10"),
     ({"n_samples": 50.0}, ValueError, "n_samples must be an integer"),
+    ({"n_samples": 10**12}, ValueError, "n_samples must be an integer <= 1000000"),  # was a hang (10**12 samples)
     ({"bounds": (0.0, 0.5)}, TypeError, "bounds must be a pbrlab.control.Bounds"),
 ])
 def test_bad_arguments_of_the_check(kwargs, error, match):
