@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .. import checks, config
 from .. import jit as nb
@@ -193,6 +192,8 @@ def linearizing_linearization(q0: float, y_ref: float, Ts: float, plant_mu, lam:
 
     def law(y):  # eq. (11) at a constant reference, unclipped: the law the loop runs, linearized
         return linearizing_law(mu(y, q0, Pm), y, q0, y_ref, 0.0, lam, math.nan, -math.inf, math.inf)
+
+    from scipy.optimize import brentq  # only for a linearization (kept off the CLI's start-up)
 
     X = brentq(lambda x: plant_mu(x) - law(x), 1e-3 * y_ref, 1e2 * y_ref, xtol=1e-15, rtol=1e-15)
     record = {"lam": lam, "model": type(model).__name__,
