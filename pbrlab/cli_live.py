@@ -130,6 +130,10 @@ def _cmd_control(args: argparse.Namespace) -> int:
         raise CommandError("give --ticks or --hours, not both")
     if args.user is not None and args.security is None:
         raise CommandError("--user needs --security DIR (a password never travels unencrypted)")
+    db = Path(args.db)
+    if args.resume and (not db.is_file() or db.stat().st_size == 0):
+        what = "does not exist" if not db.exists() else "is empty" if db.is_file() else "is not a file"
+        raise CommandError(f"--resume: nothing to resume, {args.db} {what}; start a new run without --resume")
     try:
         cfg = load_runtime_config(args.runtime) if args.runtime is not None else RuntimeConfig()
         if args.Ts is None:

@@ -27,7 +27,7 @@ from numpydoc.validate import Validator, validate
 PUBLIC = ("pbrlab", "pbrlab.control", "pbrlab.batch", "pbrlab.registry", "pbrlab.sweep", "pbrlab.models", "pbrlab.tune",
           "pbrlab.live.historian", "pbrlab.live.export", "pbrlab.live.requests", "pbrlab.live.security",
           "pbrlab.live.server", "pbrlab.live.faults", "pbrlab.dashboard", "pbrlab.live.runtime", "pbrlab.live.config",
-          "pbrlab.live.gate",
+          "pbrlab.live.gate", "pbrlab.live.tick",
           "pbrlab.live.safety", "pbrlab.live.memory", "pbrlab.optimal", "pbrlab.live.transport", "pbrlab.live.nodes",
           "pbrlab.live.opcua", "pbrlab.study.economic", "pbrlab.report.economic")
 UNIT = re.compile(r"\[(?:-|[A-Za-zµ%°][^\]]*)\]|\b(?:dimensionless|fraction|count)\b")

@@ -52,7 +52,9 @@ class GateConfig:
     stale_after : float or None
         Largest age of a sample's source timestamp [h], > 0; None: 2 Ts.
     stuck_n : int
-        Identical values that make a stuck sensor [count] (0 = off, else >= 2).
+        Identical values in a row that make a stuck sensor [count] (0 = off, else >= 2). On by default: 3
+        fresh samples equal bit for bit are taken for a frozen sensor (a noisy measurement never repeats
+        exactly); a plant whose measurement is noise-free and may stand still should set 0.
     hampel_window : int
         Values of the Hampel window [count] (0 = off, else >= 3).
     hampel_k : float
@@ -68,7 +70,7 @@ class GateConfig:
     """
 
     stale_after: float | None = None
-    stuck_n: int = 0
+    stuck_n: int = 3
     hampel_window: int = 0
     hampel_k: float = 3.0
     y_range: tuple[float, float] = (0.0, X_MAX)

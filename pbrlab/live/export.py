@@ -22,13 +22,14 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sqlite3
 from pathlib import Path
 
 import numpy as np
 
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
 from ..trajectory import UNITS, Trajectory
-from .historian import SCHEMA_VERSION, RunLog
+from .historian import SCHEMA_VERSION, RunLog, SchemaError
 
 TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
 
@@ -101,11 +102,14 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
         ``db`` is not a pbrlab historian of this schema version. Nothing is written.
     """
     out = check_output_dir(out_dir)
-    with RunLog(db) as log, log.snapshot(), output_dir(out) as tmp:
-        write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
-        for name in ("ticks", "alarms", "audit"):
-            _write_table(log, name, tmp / f"{name}.csv")
-        write_json({"schema_version": SCHEMA_VERSION, "settings": log.meta}, tmp / "settings.json")
+    try:
+        with RunLog(db) as log, log.snapshot(), output_dir(out) as tmp:
+            write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
+            for name in ("ticks", "alarms", "audit"):
+                _write_table(log, name, tmp / f"{name}.csv")
+            write_json({"schema_version": SCHEMA_VERSION, "settings": log.meta}, tmp / "settings.json")
+    except sqlite3.DatabaseError as exc:  # a page found damaged past the check at open (output_dir wrote nothing)
+        raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: {exc}; nothing was written") from None
     return Path(out)
 
 

@@ -21,7 +21,8 @@ Verdicts, checked in this order (the first that applies is the verdict)
 ``range``
     y outside ``y_range`` [kg m^-3] (inclusive bounds).
 ``stuck``
-    The last ``stuck_n`` fresh values (this one included) are identical (``stuck_n`` = 0: off).
+    The last ``stuck_n`` fresh values (this one included) are identical (``stuck_n`` = 0: off; the runtime's
+    default, :class:`pbrlab.live.config.GateConfig`, is 3: a noisy measurement never repeats bit for bit).
 ``outlier``
     Hampel: \\|y - median\\| > ``hampel_k`` * 1.4826 * MAD over the previous ``hampel_window`` fresh values
     (off while the window is not full, when MAD = 0, or when ``hampel_window`` = 0). Every fresh finite

@@ -30,7 +30,7 @@ from contextlib import AbstractContextManager, closing, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from .historian import MODES, _open_checked, _transaction, close_requests, has_requests_table, utc_now
+from .historian import MODES, close_requests, has_requests_table, open_checked, transaction, utc_now
 
 
 async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
@@ -165,14 +165,14 @@ def check_request(who: object, action: object, value: object) -> tuple[str, str,
 
 def _connect(db: str | Path) -> sqlite3.Connection:
     """A read-write connection to the historian ``db`` (schema checked), busy timeout set, autocommit."""
-    conn = _open_checked(Path(db), readonly=False)
+    conn = open_checked(Path(db), readonly=False)
     conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
     return conn
 
 
 def _immediate(conn: sqlite3.Connection) -> AbstractContextManager:
     """One write transaction (the historian's ``BEGIN IMMEDIATE``), or the caller's if one is open."""
-    return nullcontext() if conn.in_transaction else _transaction(conn)
+    return nullcontext() if conn.in_transaction else transaction(conn)
 
 
 def submit(db: str | Path, who: str, action: str, value: str | float) -> int:

@@ -3,13 +3,22 @@
 :func:`run` ticks on the server's clock: tick k runs when the clock reaches k Ts, never twice, never
 overlapping the next; a clock that jumps past ticks has them recorded as missed. Each tick:
 
-1. read biomass, light, reference, reference_rate, d_current, mode and clock in one round trip;
-2. the quality gate (:mod:`pbrlab.live.gate`) judges the biomass sample;
-3. on a good sample the controller is stepped with ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev)``, u_prev the D
-   the pump reported over the last interval (None on the first tick of a run or after a restart from scratch);
-   on a bad one it is not stepped and the gate's hold / safe D answers;
-4. the safety layer (:mod:`pbrlab.live.safety`) limits D; D is written with the sample's source timestamp;
-5. one historian transaction: the tick row, ``pickle.dumps(controller)``, alarms and audit rows.
+1. read biomass, light, reference, reference_rate, d_current, mode, clock (and the plant's ``finished`` flag,
+   when mapped) in one round trip;
+2. :func:`pbrlab.live.tick.decide`, a pure function of the readings and the state carried from tick to tick
+   (no I/O, no clock, no await): the quality gate (:mod:`pbrlab.live.gate`) judges the biomass sample; on a
+   good sample the controller is stepped with ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev)``, u_prev the D the
+   pump reported over the last interval (None on the first tick of a run or after a restart from scratch);
+   on a bad one it is not stepped and the gate's hold / safe D answers; the safety layer
+   (:mod:`pbrlab.live.safety`) limits D;
+3. one historian transaction, write-ahead: the tick row with the D as sent, ``pickle.dumps(controller)``,
+   alarms and audit rows are committed *before* D is written (with the sample's source timestamp), so a kill
+   between the write and the commit cannot lose a command the plant applied. The pump's answer settles the
+   row (a refused write: D_applied is the D before; a command gone stale in an outage: the row becomes a
+   missed one), and the next tick sets its D_applied from the pump's feedback (d_current).
+
+The shell (:func:`run`) does only I/O: read, write, record, reconnect, wait on the clock.
+It stops with ``stopped="plant-finished"`` (no alarm) when the plant publishes that its run ended.
 
 A controller that raises (or returns a non-finite D) is answered like a bad sample (hold, then safe D) with a
 ``controller-error`` alarm: the loop never dies of it. In ``manual`` mode the runtime writes nothing; the
@@ -29,11 +38,11 @@ from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
 from typing import Any
 
-from ..control import Controller, Sample
+from ..control import Controller
 from .config import RuntimeConfig, _int, _num
-from .gate import Gate, Hold, Notice, Verdict
-from .historian import MODES, Alarm, Audit, TickRecord, check_request_id, utc_now
-from .safety import Safety
+from .gate import Notice
+from .historian import MODES, Alarm, Audit, HistorianProtocol, TickRecord, check_request_id, utc_now
+from .tick import Decision, Readings, Settled, TickState, decide, settle, track
 from .transport import ConnectionLost, Reading, Transport, TransportError
 
 __all__ = ["OperatorAction", "RunSummary", "run", "track"]  # settings: pbrlab.live.config (imported here too)
@@ -41,6 +50,10 @@ __all__ = ["OperatorAction", "RunSummary", "run", "track"]  # settings: pbrlab.l
 LOG = logging.getLogger("pbrlab.live")
 READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current", "mode")
 """The names read at each tick (those the transport maps)."""
+FINISHED = "finished"
+"""The logical name of the plant's "run ended" flag (a Boolean, True at its horizon), read when mapped."""
+FINISHED_POLL = 1.0
+"""How often the flag is read while the clock stands still [s of wall time]."""
 ACTIONS = ("mode", "reference", "manual-D")
 EPOCH_TOL = 0.5
 """Largest change of a clock's epoch (source time - clock) that is still the same plant run [s]."""
@@ -105,7 +118,9 @@ class RunSummary:
     resumed : str
         ``"no"``, ``"restored"`` (checkpoint restored) or ``"reset"`` (past the window, started from scratch).
     stopped : str
-        ``"ticks"``, ``"until"`` or ``"clock-stopped"`` (the server's clock stood still for wait_timeout).
+        ``"ticks"``, ``"until"``, ``"clock-stopped"`` (the server's clock stood still for wait_timeout, an
+        alarm) or ``"plant-finished"`` (the plant published that its run ended: its ``finished`` node, a
+        Boolean, read True; no alarm).
     verdicts : dict of str to int
         Count of each gate verdict.
     controller : Controller
@@ -124,32 +139,6 @@ class RunSummary:
     controller: Any = field(repr=False, compare=False)
 
 
-def track(controller: Controller, sample: Sample, D: float) -> None:
-    """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
-
-    A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
-    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
-    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
-    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
-    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
-    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
-    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
-    with ``SafetyConfig.max_rate``).
-
-    Parameters
-    ----------
-    controller : Controller
-        The controller.
-    sample : Sample
-        The sample it was just stepped on.
-    D : float
-        The D the operator applies [h^-1].
-    """
-    own = getattr(controller, "track", None)
-    if callable(own):
-        own(sample, D)
-
-
 def _value(r: Reading | None) -> float:
     """The float value of a Good (or Uncertain) reading, nan otherwise."""
     if r is None or r.quality == "bad" or isinstance(r.value, str):
@@ -158,6 +147,11 @@ def _value(r: Reading | None) -> float:
         return float(r.value)
     except (TypeError, ValueError):
         return math.nan
+
+
+def _finished(r: Reading | None) -> bool:
+    """Whether a reading of the plant's ``finished`` flag says that its run ended (a Good True)."""
+    return r is not None and r.quality == "good" and (r.value is True or r.value == 1)
 
 
 def _good(r: Reading | None) -> float:
@@ -171,24 +165,15 @@ class _Loop:
 
     transport: Transport
     controller: Controller
-    historian: Any
+    historian: HistorianProtocol
     cfg: RuntimeConfig
     log: logging.Logger
     operator: asyncio.Queue | None
     names: tuple[str, ...] = ()
     mapped: set[str] = field(default_factory=set)
     writable: set[str] = field(default_factory=set)
-    gate: Gate = field(init=False)
-    hold: Hold = field(init=False)
-    safety: Safety = field(init=False)
+    s: TickState = field(init=False)  # what decide() and settle() carry from tick to tick
     k: int = 0
-    applied: float | None = None  # D applied over the last interval [h^-1] (None: unknown / first tick)
-    fresh: bool = True  # first tick of a run or after a restart from scratch: u_prev None
-    written: float | None = None  # D written for the last interval (pump check)
-    mode: str = "auto"
-    mode_seen: str | None = None
-    ref_seen: float = math.nan
-    ref_override: float | None = None
     clock_src: datetime | None = None
     clock_max: float = math.nan  # the largest clock seen [h]
     clock_wall: tuple[float, float] | None = None  # (event loop time [s], clock [h]) of the last update waited for
@@ -200,19 +185,14 @@ class _Loop:
     missed: int = 0
     pending_alarms: list[Alarm] = field(default_factory=list)
     pending_audit: list[Audit] = field(default_factory=list)
-    verdicts: dict[str, int] = field(default_factory=dict)
-    error_streak: bool = False
-    manual_D: OperatorAction | None = None  # a manual-D action to write at this tick
     unpicklable: bool = False
+    finished: bool = False  # the plant published that its run ended
 
     def __post_init__(self) -> None:
-        c, g, s = self.cfg, self.cfg.gate, self.cfg.safety
-        self.gate = Gate(c.stale_after, g.stuck_n, g.hampel_window, g.hampel_k, g.y_range, g.accept_uncertain)
-        self.hold = Hold(g.hold_max, s.bounds.clip(g.safe_D, s.bounds.D_min))
-        self.safety = Safety(s.bounds, c.Ts, s.max_rate, s.washout_X, s.washout_D, s.pump_tol, s.pump_ticks)
+        self.s = TickState(self.controller, self.cfg)
         mapped = getattr(self.transport, "nodes", None)
-        self.mapped = {n for n in (*READ, "period") if mapped is None or n in mapped}
-        self.names = tuple(n for n in READ if n in self.mapped)
+        self.mapped = {n for n in (*READ, "period", FINISHED) if mapped is None or n in mapped}
+        self.names = tuple(n for n in (*READ, FINISHED) if n in self.mapped)
         self.writable = {n for n in ("reference", "mode") if n in self.mapped}
 
     # -- helpers -----------------------------------------------------------------------------------------
@@ -309,8 +289,13 @@ class _Loop:
             left = last + self.still_limit() - loop.time()
             if left <= 0:
                 return None
-            r = await self.call(lambda left=left: self.transport.wait_update("clock", self.clock_src, left))
+            wait = min(left, FINISHED_POLL) if FINISHED in self.mapped else left
+            r = await self.call(lambda wait=wait: self.transport.wait_update("clock", self.clock_src, wait))
             if r is None:
+                if FINISHED in self.mapped and _finished((await self.call(
+                        lambda: self.transport.read([FINISHED]))).get(FINISHED)):
+                    self.finished = True
+                    return None
                 continue
             v = _good(r)
             if r.source_time is not None:
@@ -341,7 +326,7 @@ class _Loop:
         return out
 
 
-async def run(transport: Transport, controller: Controller, historian: Any, config: RuntimeConfig, *,
+async def run(transport: Transport, controller: Controller, historian: HistorianProtocol, config: RuntimeConfig, *,
               ticks: int | None = None, until: float | None = None, resume: bool = False,
               operator: asyncio.Queue | None = None, log: logging.Logger = LOG) -> RunSummary:
     """Run ``controller`` against the plant behind ``transport``, recording every tick in ``historian``.
@@ -352,8 +337,9 @@ async def run(transport: Transport, controller: Controller, historian: Any, conf
         The plant (connected here; closed on return).
     controller : Controller
         Any controller of the :mod:`pbrlab.control` protocol (``reset()``, ``step(sample)``).
-    historian : Historian
-        Where ticks, checkpoints, alarms and audit rows go (:class:`pbrlab.live.historian.Historian`).
+    historian : HistorianProtocol
+        Where ticks, checkpoints, alarms and audit rows go (:class:`pbrlab.live.historian.Historian`, or any
+        object of :class:`pbrlab.live.historian.HistorianProtocol`).
     config : RuntimeConfig
         Settings.
     ticks : int, optional
@@ -397,7 +383,8 @@ async def run(transport: Transport, controller: Controller, historian: Any, conf
     try:
         L = _Loop(transport, controller, historian, config, log, operator)
         if config.reference is None and "reference" not in L.names:
-            raise ValueError("the transport maps no reference node; give RuntimeConfig.reference [kg m^-3]")
+            raise ValueError("the transport maps no reference node; give the reference y_ref [kg m^-3] in the "
+                             "runtime config (RUNTIME.toml: reference = 0.38; Python: RuntimeConfig(reference=...))")
         return await _main(L, ticks, until, resume)
     finally:
         try:
@@ -419,10 +406,10 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
     if not math.isfinite(clock):
         clock = 0.0
     k_now = max(0, math.ceil(clock / cfg.Ts - 1e-9))
-    name = type(L.controller).__name__
+    name = type(L.s.controller).__name__
     last = L.historian.last() if resume else None
     if last is None:
-        L.controller.reset()
+        L.s.controller.reset()
         L.k = k_now
         L.audit(None, math.nan, "pbrlab", "start", None, name)
         return "no", clock
@@ -431,21 +418,21 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
         raise ValueError(f"the server's clock reads {clock:.6g} h, before the historian's last tick k={rec.k} "
                          f"(t = {rec.t:.6g} h): a new plant run, not this one; start a new historian (--db)")
     L.k, L.gap = rec.k + 1, "runtime down"
-    ck = L.historian.checkpoint() if hasattr(L.historian, "checkpoint") else (last if last[1] else None)
+    ck = L.historian.checkpoint()
     if ck is not None and ck[1] is not None and clock - ck[0].t <= cfg.resume_window + 1e-9 * cfg.Ts:
         restored = pickle.loads(ck[1])  # our own historian's checkpoint (pickle.dumps of the controller)
-        if type(restored) is not type(L.controller):
+        if type(restored) is not type(L.s.controller):
             raise ValueError(f"the historian's checkpoint is a {type(restored).__name__}, not a {name}; "
                              "resume with the controller that wrote it")
-        L.controller = restored
-        L.applied = None if math.isnan(rec.D_applied) else float(rec.D_applied)
-        L.fresh = False
-        L.mode = rec.mode if rec.mode in MODES else "auto"
+        L.controller = L.s.controller = restored
+        L.s.applied = None if math.isnan(rec.D_applied) else float(rec.D_applied)
+        L.s.fresh = False
+        L.s.mode = rec.mode if rec.mode in MODES else "auto"
         L.audit(None, math.nan, "pbrlab", "resume", f"k={rec.k}", f"restored checkpoint of k={ck[0].k}")
         L.log.info("resume: restored the checkpoint of tick %d (t = %.6g h, clock %.6g h)", ck[0].k, ck[0].t, clock)
         return "restored", clock
     age = clock - ck[0].t if ck is not None else math.inf
-    L.controller.reset()
+    L.s.controller.reset()
     why = "no checkpoint" if ck is None else f"checkpoint {age:.4g} h old > resume_window {cfg.resume_window:g} h"
     L.audit(None, math.nan, "pbrlab", "resume", f"k={rec.k}", f"reset ({why})")
     L.log.warning("resume: %s; starting %s from scratch", why, name)
@@ -460,7 +447,7 @@ async def _main(L: _Loop, ticks: int | None, until: float | None, resume: bool) 
         L.pending_alarms.append(Alarm(None, math.nan, utc_now(), "link-lost", 1000, str(exc)[:300]))
         raise
     finally:  # what no tick recorded (an operator action before the clock stopped, the reason of a stop)
-        if (L.pending_alarms or L.pending_audit) and hasattr(L.historian, "add_events"):
+        if L.pending_alarms or L.pending_audit:
             L.historian.add_events(alarms=L.pending_alarms, audit=L.pending_audit)
 
 
@@ -477,6 +464,10 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
             stopped = "until"
             break
         r = await L.wait_clock(L.k * Ts)
+        if r is None and L.finished:
+            L.log.info("the plant published that its run ended (before tick %d); run stopped", L.k)
+            stopped = "plant-finished"
+            break
         if r is None:
             msg = f"the server's clock stood still for {L.still_limit():g} s before tick {L.k}; run stopped"
             L.log.warning(msg)
@@ -502,8 +493,12 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
             last_k = L.k
             done += 1
         L.k += 1
-    return RunSummary(done, L.missed, first, last_k, L.alarms, L.reconnects, resumed, stopped, dict(L.verdicts),
-                      L.controller)
+        if _finished(rd.get(FINISHED)):
+            L.log.info("the plant published that its run ended (at tick %d); run stopped", L.k - 1)
+            L.finished, stopped = True, "plant-finished"
+            break
+    return RunSummary(done, L.missed, first, last_k, L.alarms, L.reconnects, resumed, stopped, dict(L.s.verdicts),
+                      L.s.controller)
 
 
 def _skip(L: _Loop, t_c: float, k_until: int | None) -> bool:
@@ -518,7 +513,7 @@ def _skip(L: _Loop, t_c: float, k_until: int | None) -> bool:
         L.historian.record_missed(ks, [j * Ts for j in ks], reason)
         L.log.warning("ticks %d..%d missed (%s)", ks[0], ks[-1], reason)
         L.missed += len(ks)
-        L.k, L.written = kc, None
+        L.k, L.s.written = kc, None
     return k_until is not None and L.k > k_until
 
 
@@ -528,13 +523,13 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
         if a.action == "mode":
             code = await L.call(lambda a=a: L.transport.write("mode", a.value)) if "mode" in L.writable else 0
             if code != 0:
-                L.audit(k, t, a.who, "mode", L.mode, f"refused 0x{code:08X} ({a.value})", a.request)
+                L.audit(k, t, a.who, "mode", L.s.mode, f"refused 0x{code:08X} ({a.value})", a.request)
                 continue
-            old, L.mode = L.mode, str(a.value)
-            L.mode_seen = L.mode
-            L.audit(k, t, a.who, "mode", old, L.mode, a.request)
+            old, L.s.mode = L.s.mode, str(a.value)
+            L.s.mode_seen = L.s.mode
+            L.audit(k, t, a.who, "mode", old, L.s.mode, a.request)
         elif a.action == "reference":
-            old = L.ref_seen if math.isfinite(L.ref_seen) else (L.ref_override or L.cfg.reference)
+            old = L.s.ref_seen if math.isfinite(L.s.ref_seen) else (L.s.ref_override or L.cfg.reference)
             code = 0
             if "reference" in L.writable:
                 code = await L.call(lambda a=a: L.transport.write("reference", float(a.value)))
@@ -542,21 +537,21 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
                 L.audit(k, t, a.who, "reference", old, f"refused 0x{code:08X} ({a.value})", a.request)
                 continue
             if "reference" in L.writable:
-                L.ref_seen = float(a.value)
-            L.ref_override = float(a.value)
+                L.s.ref_seen = float(a.value)
+            L.s.ref_override = float(a.value)
             L.audit(k, t, a.who, "reference", old, a.value, a.request)
-        elif L.mode != "manual":
+        elif L.s.mode != "manual":
             L.log.warning("manual-D %s by %s refused: the runtime is in auto mode", a.value, a.who)
             L.audit(k, t, a.who, "manual-D", None, f"refused in auto ({a.value})", a.request)
         else:
             _drop_manual_D(L, k, t, f"superseded by {a.value} of {a.who}")
-            L.manual_D = a  # written at this tick, answering its sample
+            L.s.manual_D = a  # written at this tick, answering its sample
 
 
 def _drop_manual_D(L: _Loop, k: int, t: float, why: str) -> None:
     """Audit a manual D that will not be written (and close its request) as refused, and forget it."""
-    if L.manual_D is not None:
-        a, L.manual_D = L.manual_D, None
+    if L.s.manual_D is not None:
+        a, L.s.manual_D = L.s.manual_D, None
         L.log.warning("manual-D %s by %s not written: %s", a.value, a.who, why)
         L.audit(k, t, a.who, "manual-D", None, f"refused: {why} ({float(a.value)})", a.request)
 
@@ -579,127 +574,102 @@ async def _write_D(L: _Loop, D: float, clock: Reading, t: float) -> int:
     return await L.call(op)
 
 
-async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> bool:
-    """Run tick L.k; False when it was recorded as missed instead (its command went stale in an outage)."""
-    cfg, k = L.cfg, L.k
-    t = k * cfg.Ts
+def _readings(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> Readings:
+    """The plain values of one tick's read (what :func:`pbrlab.live.tick.decide` takes)."""
     yb = rd.get("biomass")
-    y = _value(yb)
-    status = int(yb.status) if yb is not None else 0x80000000
     source = math.nan
     if yb is not None and yb.source_time is not None and clock.source_time is not None:
         source = t_c + (yb.source_time - clock.source_time).total_seconds() / 3600.0
-    v: Verdict = L.gate.step(y, status, source, t_c)
-    # mode and reference as the plant shows them (changes there are audited as "opcua")
     m = rd.get("mode")
-    if m is not None and m.quality == "good" and m.value in MODES:
-        if L.mode_seen is not None and m.value != L.mode_seen:
-            L.audit(k, t, cfg.who, "mode", L.mode, m.value)
-            L.mode = str(m.value)
-        elif L.mode_seen is None:
-            L.mode = str(m.value)
-        L.mode_seen = str(m.value)
-    y_ref, y_ref_dot = _good(rd.get("reference")), _good(rd.get("reference_rate"))
-    if math.isfinite(y_ref):
-        if math.isfinite(L.ref_seen) and y_ref != L.ref_seen:
-            L.audit(k, t, cfg.who, "reference", L.ref_seen, y_ref)
-        L.ref_seen = y_ref
-    else:  # no (good) reference node: the operator's, the config's, or the last one the node showed
-        y_ref = next((r for r in (L.ref_override, cfg.reference, L.ref_seen) if r is not None and math.isfinite(r)),
-                     math.nan)
-        y_ref_dot = 0.0
-    if not math.isfinite(y_ref_dot):
-        y_ref_dot = 0.0
-    q0 = _good(rd.get("light"))
     current = _good(rd.get("d_current"))
-    current_D = current if math.isfinite(current) else None
-    prior = current_D if current_D is not None else L.applied  # D applied over the last interval
-    u_prev = None if L.fresh else prior
-    D_asked, diag, ok, why = math.nan, {}, False, v.verdict
-    sample = Sample(t, y, y_ref, y_ref_dot, q0, u_prev)
-    if v.usable and not math.isfinite(y_ref):
-        why = "no reference"
-        if not L.error_streak:
-            L.alarm(k, t, Notice("no-reference", 700, "the reference node reads Bad and no fallback is known"))
-        L.error_streak = True
-    elif v.usable:
-        try:
-            D_asked = float(L.controller.step(sample))
-            if not math.isfinite(D_asked):
-                raise ValueError(f"step returned D = {D_asked!r}")
-            ok, L.error_streak = True, False
-        except Exception as exc:  # noqa: BLE001 - a live loop never dies of a controller's error
-            L.log.exception("controller %s failed at t = %.6g h", type(L.controller).__name__, t)
-            if not L.error_streak:
-                L.alarm(k, t, Notice("controller-error", 700, f"{type(exc).__name__}: {exc}"[:300]))
-            L.error_streak, why = True, "controller error"
-        for name in getattr(L.controller, "diagnostics", ()):
-            try:
-                diag[name] = float(getattr(L.controller, name))
-            except Exception:  # noqa: BLE001
-                diag[name] = math.nan
-    for n in v.alarms:
+    return Readings(k=L.k, t_clock=t_c, y=_value(yb), status=int(yb.status) if yb is not None else 0x80000000,
+                    source=source, q0=_good(rd.get("light")), reference=_good(rd.get("reference")),
+                    reference_rate=_good(rd.get("reference_rate")),
+                    current=current if math.isfinite(current) else None,
+                    mode=str(m.value) if m is not None and m.quality == "good" and m.value in MODES else None)
+
+
+def _notify(L: _Loop, k: int, t: float, notices: tuple[Notice, ...],
+            audits: tuple[tuple[Any, ...], ...] = ()) -> None:
+    for n in notices:
         L.alarm(k, t, n)
-    D_written = math.nan
-    if L.mode == "manual":
-        response = "manual"
-        for n in L.hold.step(t, True, prior)[2]:
-            L.alarm(k, t, n)
-        D_applied = prior if prior is not None else math.nan
-        if L.manual_D is not None:
-            a, L.manual_D = L.manual_D, None
-            D_m = float(a.value)
+    for a in audits:
+        L.audit(k, t, *a)
+
+
+async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> bool:
+    """Run tick L.k (read done: decide, record, write); False when it was recorded as missed instead.
+
+    In auto mode the tick is recorded write-ahead: its row (the D as sent, presumed applied), checkpoint,
+    alarms and audit rows are committed before D is written, so a kill between the two never loses the
+    command; the answer settles the row (a refused write, a command gone stale in an outage) and the next
+    tick settles its D_applied from the pump's feedback.
+    """
+    s = L.s
+    rds = _readings(L, rd, clock, t_c)
+    d = decide(rds, s)
+    k, t = d.k, d.t
+    if d.error is not None:
+        L.log.error("controller %s failed at t = %.6g h: %s: %s", type(s.controller).__name__, t,
+                    type(d.error).__name__, d.error)
+    _notify(L, k, t, d.notices, d.audits)
+    yb = rd.get("biomass")
+    y_source = None if yb is None or yb.source_time is None else yb.source_time.isoformat()
+    if d.mode == "manual":
+        code = None
+        if d.write is not None:
+            D_m = d.write
             code = await L.call(lambda: L.transport.write("d_target", D_m, clock.source_time))
-            L.audit(k, t, a.who, "manual-D", prior, D_m if code == 0 else f"refused 0x{code:08X} ({D_m})", a.request)
-            if code == 0:
-                D_written = D_applied = D_m
-        if ok and math.isfinite(D_applied):
-            try:
-                track(L.controller, sample, D_applied)
-            except Exception:  # noqa: BLE001 - a user's track() must not stop the loop either
-                L.log.exception("controller %s failed to track D = %.6g h^-1", type(L.controller).__name__, D_applied)
-        L.written = None
-    else:
-        _drop_manual_D(L, k, t, "the mode is auto at this tick")  # never applied later, stale, on a next manual
-        response, D_hold, notices = L.hold.step(t, ok, prior, why)
-        lim = L.safety.step(D_asked if response == "control" else D_hold, y=y if v.usable else math.nan,
-                            D_prev=prior, written_prev=L.written, current=current_D)
-        for n in (*notices, *lim.alarms):
-            L.alarm(k, t, n)
-        D_written = lim.D
-        try:
-            code = await _write_D(L, D_written, clock, t)
-        except _Late as exc:
-            L.log.warning("tick %d missed: the link came back at %s, past its interval; D = %.6g h^-1 not sent",
-                          k, exc, D_written)
-            L.historian.record_missed([k], [t], "connection lost", alarms=L.pending_alarms)
-            L.alarms += len(L.pending_alarms)
-            L.pending_alarms = []
-            L.applied, L.written, L.missed = prior, None, L.missed + 1
-            return False
-        if code == 0:
-            D_applied, L.written = D_written, D_written
-        else:
-            L.alarm(k, t, Notice("write-refused", 700, f"d_target = {D_written:.6g} h^-1 refused (0x{code:08X})"))
-            D_applied, L.written = (prior if prior is not None else math.nan), None
-    L.applied = None if math.isnan(D_applied) else D_applied
-    L.fresh = False
-    L.verdicts[v.verdict] = L.verdicts.get(v.verdict, 0) + 1
+        out = settle(s, d, code)
+        if out.error is not None:
+            L.log.error("controller %s failed to track D = %.6g h^-1: %s", type(s.controller).__name__,
+                        out.D_applied, out.error)
+        _notify(L, k, t, out.notices, out.audits)
+        _record(L, d, out, rds, y_source)
+        return True
+    out = settle(s, d, 0)  # write-ahead: recorded as sent, settled below by the pump's answer
+    _record(L, d, out, rds, y_source)
     try:
-        state = pickle.dumps(L.controller)
+        code = await _write_D(L, d.write, clock, t)
+    except _Late as exc:
+        L.log.warning("tick %d missed: the link came back at %s, past its interval; D = %.6g h^-1 not sent",
+                      k, exc, d.write)
+        s.applied = d.prior
+        s.written = None
+        s.verdicts[d.verdict.verdict] -= 1
+        L.missed += 1
+        L.historian.settle(k, missed="connection lost", alarms=_take_alarms(L))
+        return False
+    if code != 0:
+        refused = settle(s, d, code)
+        _notify(L, k, t, refused.notices)
+        L.historian.settle(k, D_applied=refused.D_applied, alarms=_take_alarms(L))
+    return True
+
+
+def _take_alarms(L: _Loop) -> list[Alarm]:
+    """The pending alarms, counted as recorded (the caller records them)."""
+    out, L.pending_alarms = L.pending_alarms, []
+    L.alarms += len(out)
+    return out
+
+
+def _record(L: _Loop, d: Decision, out: Settled, rds: Readings, y_source: str | None) -> None:
+    """One historian transaction for the tick: its row, the checkpoint, alarms and audit rows."""
+    s = L.s
+    try:
+        state = pickle.dumps(s.controller)
     except Exception as exc:  # noqa: BLE001 - a user's controller that cannot be pickled runs without checkpoints
         state = None
         if not L.unpicklable:
-            L.log.warning("controller %s cannot be pickled (%s): no checkpoints", type(L.controller).__name__, exc)
-            L.alarm(k, t, Notice("no-checkpoint", 400, f"controller cannot be pickled ({type(exc).__name__})"))
+            L.log.warning("controller %s cannot be pickled (%s): no checkpoints", type(s.controller).__name__, exc)
+            L.alarm(d.k, d.t, Notice("no-checkpoint", 400, f"controller cannot be pickled ({type(exc).__name__})"))
         L.unpicklable = True
-    rec = TickRecord(k=k, t=t, wall=utc_now(), y=y, y_status=status,
-                     y_source=None if yb is None or yb.source_time is None else yb.source_time.isoformat(),
-                     q0=q0, y_ref=y_ref, y_ref_dot=y_ref_dot, verdict=v.verdict, D_asked=D_asked,
-                     D_applied=D_applied, D_written=D_written, mode=L.mode, response=response, diag=diag)
-    audit = [a if a.k is not None else replace(a, k=k, t=t) for a in L.pending_audit]  # start/resume: first tick
-    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=current_D)
+    sm = d.sample
+    rec = TickRecord(k=d.k, t=d.t, wall=utc_now(), y=rds.y, y_status=rds.status, y_source=y_source, q0=rds.q0,
+                     y_ref=sm.y_ref, y_ref_dot=sm.y_ref_dot, verdict=d.verdict.verdict, D_asked=d.D_asked,
+                     D_applied=out.D_applied, D_written=out.D_written, mode=d.mode, response=d.response, diag=d.diag)
+    audit = [a if a.k is not None else replace(a, k=d.k, t=d.t) for a in L.pending_audit]  # start/resume: first tick
+    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=rds.current)
     L.alarms += len(L.pending_alarms)
     L.pending_alarms, L.pending_audit = [], []
-    return True
-

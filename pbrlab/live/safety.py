@@ -13,8 +13,12 @@ the order they act on the D the controller (or the gate's hold) asks for:
 
 **Pump failure**: CurrentValue (the D the pump reports over the last interval) differs from the D written
 for that interval by more than ``pump_tol`` [h^-1] on ``pump_ticks`` consecutive ticks: alarm
-``pump-failure`` (once per episode; ``pump-recovered`` when they agree again). The runtime feeds the
-controller the reported D (``Sample.u_prev``), never the one it asked for.
+``pump-failure`` (once per episode; ``pump-recovered`` when they agree again). Agreement counts only on
+evidence: a tick whose written D is 0 (within ``pump_tol``) -- which a pump applying a fraction of the command
+meets as well -- or, while the pump disagreed, the D it then reported -- which a stuck pump meets -- neither
+recovers nor breaks a run of disagreeing ticks, so one continuous fault raises one alarm, not failure,
+"recovered", failure ... The runtime feeds the controller the reported D (``Sample.u_prev``), never the
+one it asked for.
 
 The defaults (bounds 0..0.5 h^-1 as simulate's actuator, no rate limit, no washout guard, pump check on)
 leave a clean run unchanged.
@@ -81,6 +85,7 @@ class Safety:
         self._washout = False
         self._rate = False
         self._pump_n = 0  # ticks in a row the pump did not follow; failed while >= pump_ticks
+        self._pump_off = math.nan  # the D the pump last reported while it did not follow [h^-1]
 
     def step(self, D: float, *, y: float, D_prev: float | None, written_prev: float | None = None,
              current: float | None = None) -> Limited:
@@ -138,11 +143,23 @@ class Safety:
         if written is None or current is None or not math.isfinite(written):
             return []
         off = not (math.isfinite(current) and abs(current - written) <= self.pump_tol)
+        if not off and not self._evidence(written):
+            return []  # a command that a failing pump would have met too says nothing either way
         was_failed = self._pump_n >= self.pump_ticks
         self._pump_n = self._pump_n + 1 if off else 0
+        if off:
+            self._pump_off = current
         if off and self._pump_n == self.pump_ticks:
             return [Notice("pump-failure", 900, f"pump reports D = {current:.6g} h^-1 against {written:.6g} "
                                                 f"written, {self._pump_n} ticks in a row")]
         if not off and was_failed:
             return [Notice("pump-recovered", 200, f"pump follows the command again (D = {current:.6g} h^-1)")]
         return []
+
+    def _evidence(self, written: float) -> bool:
+        """Whether the pump agreeing on ``written`` shows that it follows: not for a D of 0 (which a pump applying
+        a fraction of the command meets too), nor, while it disagreed, for the D it then reported (which a stuck
+        pump meets)."""
+        tol = self.pump_tol
+        stuck = self._pump_n > 0 and math.isfinite(self._pump_off) and abs(written - self._pump_off) <= tol
+        return abs(written) > tol and not stuck

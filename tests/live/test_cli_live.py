@@ -143,14 +143,15 @@ def test_kill9_three_times_then_resume(tmp_path):
                                                          stdout=asyncio.subprocess.DEVNULL,
                                                          stderr=asyncio.subprocess.PIPE, env=env())
                 if at is None:
-                    _, err = await asyncio.wait_for(p.communicate(), 60)
+                    _, err = await asyncio.wait_for(p.communicate(), 300)  # a hang guard
                     assert p.returncode == 0, err.decode()
                     break
-                # the moment is told by the plant's tick (the runtime answers each one): a reader of the historian
-                # while it is written can hide its commits (see test_a_reader_polling_the_historian_...)
-                k0 = reactor.k
-                for _ in range(3000):  # 20 ms polls, 60 s at most
-                    if reactor.k - k0 >= at - done_before or p.returncode is not None:
+                # the moment is told by the plant's ticks that a command answered (not those its deadline passed
+                # while the runtime started, slower on a loaded machine): a reader of the historian while it is
+                # written can hide its commits (see test_a_reader_polling_the_historian_...)
+                answered0 = reactor.k - reactor.missed
+                for _ in range(15000):  # 20 ms polls, 300 s at most: a hang guard
+                    if reactor.k - reactor.missed - answered0 >= at - done_before or p.returncode is not None:
                         break
                     await asyncio.sleep(0.02)
                 assert p.returncode is None, (await p.stderr.read()).decode()
@@ -159,7 +160,7 @@ def test_kill9_three_times_then_resume(tmp_path):
                 assert p.returncode == -signal.SIGKILL
             return plant
 
-    plant = asyncio.run(asyncio.wait_for(body(), 130))
+    plant = asyncio.run(asyncio.wait_for(body(), 900))  # a hang guard: the run takes about a minute
     with RunLog(db) as log:
         rows, audit = log.ticks(), log.audit()
     ks = [r.k for r in rows]
@@ -367,3 +368,24 @@ def test_serve_plant_refuses_a_malformed_faults_file(tmp_path, text, expect):
     p = pbrlab("serve-plant", "--endpoint", f"opc.tcp://127.0.0.1:{free_port()}", "--lockstep", "--faults",
                str(tmp_path / "FAULTS.toml"), timeout=30)
     assert expect in error_line(p) and p.stdout == ""  # never listened
+
+
+# -- issue 16, item 17: a failed command leaves every file as it found it ------------------------------------------
+
+
+def test_resume_with_nothing_to_resume_refuses_and_leaves_no_file(tmp_path):
+    db = tmp_path / "new.sqlite"
+    line = error_line(pbrlab("control", "--endpoint", f"opc.tcp://127.0.0.1:{free_port()}", "--db", str(db),
+                             "--resume"))
+    assert "nothing to resume" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_empty_db_file_is_left_as_found_when_the_connect_fails(tmp_path):
+    db = tmp_path / "empty.sqlite"
+    db.touch(mode=0o640)
+    db.chmod(0o640)
+    p = pbrlab("control", "--endpoint", f"opc.tcp://127.0.0.1:{free_port()}", "--db", str(db))
+    assert p.returncode == 2, p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["empty.sqlite"]
+    assert db.stat().st_size == 0 and db.stat().st_mode & 0o777 == 0o640

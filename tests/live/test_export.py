@@ -147,3 +147,64 @@ def test_bad_input_is_one_line_and_nothing_is_written(tmp_path):
         assert "\n" not in str(exc.value)
         assert sorted(p.name for p in tmp_path.iterdir()) == before
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
+
+
+# -- issue 16, item 13: a damaged historian is refused on one line, and nothing is written into it ------------------
+
+
+def _damage(path: Path, how: str) -> None:
+    if how == "corrupted page":
+        size = path.stat().st_size
+        page = 4096
+        assert size >= 3 * page, size  # the ticks table spans pages past the first
+        with open(path, "r+b") as fh:
+            fh.seek(2 * page)
+            fh.write(b"\xa5" * page)
+        return
+    sql = {"lost column": "ALTER TABLE ticks DROP COLUMN y_source",
+           "renamed column": "ALTER TABLE ticks RENAME COLUMN y TO biomass",
+           "gained column": "ALTER TABLE ticks ADD COLUMN z REAL"}[how]
+    with closing(sqlite3.connect(path)) as conn:
+        conn.execute(sql)
+        conn.commit()
+        conn.execute("PRAGMA journal_mode = DELETE")
+
+
+DAMAGE = ("lost column", "renamed column", "gained column", "corrupted page")
+
+
+@pytest.fixture
+def damaged(tmp_path, request):
+    path = tmp_path / "run.sqlite"
+    h = make_run(path, f_est=True)
+    for k in range(N, 400):  # enough rows for several pages
+        h.record(TickRecord(k=k, t=Ts * k, wall=utc_now(), y=0.3, y_status=0, D_applied=0.1), state=None)
+    h.close()
+    _damage(path, request.param)
+    return path, request.param
+
+
+@pytest.mark.parametrize("damaged", DAMAGE, indirect=True)
+def test_a_damaged_historian_is_refused_by_export_and_by_resume_untouched(damaged, tmp_path):
+    path, how = damaged
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    with pytest.raises(SchemaError, match="damaged pbrlab historian") as e:
+        export(path, tmp_path / "out")
+    assert "\n" not in str(e.value)
+    with pytest.raises(SchemaError, match="damaged pbrlab historian"):
+        Historian(path, resume=True, meta={"controller": "other"})  # a changed setting would add an audit row
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("damaged", DAMAGE[:1] + DAMAGE[3:], indirect=True)
+def test_log_export_and_control_resume_of_a_damaged_historian_exit_2(damaged, tmp_path):
+    path, how = damaged
+    before = path.read_bytes()
+    for args in (["log", "export", str(path), "--out", str(tmp_path / "out")],
+                 ["control", "--endpoint", "opc.tcp://127.0.0.1:1", "--db", str(path), "--resume"]):
+        p = subprocess.run([sys.executable, "-m", "pbrlab", *args], capture_output=True, text=True, timeout=120,
+                           stdin=subprocess.DEVNULL)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and "damaged pbrlab historian" in lines[0], p.stderr
+    assert path.read_bytes() == before

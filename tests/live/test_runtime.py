@@ -29,8 +29,8 @@ FAST = dict(backoff=0.001, backoff_max=0.004)
 
 
 def go(transport, controller, historian, config=None, **kw):
-    """run(...) bounded to 60 s of wall time."""
-    return asyncio.run(asyncio.wait_for(run(transport, controller, historian, config or RuntimeConfig(), **kw), 60))
+    """run(...) bounded to 300 s of wall time (a hang guard: a run takes a few seconds)."""
+    return asyncio.run(asyncio.wait_for(run(transport, controller, historian, config or RuntimeConfig(), **kw), 300))
 
 
 def setup(tmp_path, kind="pi", *, name="run.sqlite", tamper=None, names=None, **plant_kw):
@@ -258,7 +258,8 @@ class Const:
 
 def test_washout_guard(tmp_path):
     def bio(k, r):
-        return Reading(0.005, 0, r.source_time, r.server_time) if 100 <= k <= 102 else r
+        # a noisy low reading (three equal values would be a stuck sensor for the default gate)
+        return Reading(0.005 + 1e-4 * (k - 100), 0, r.source_time, r.server_time) if 100 <= k <= 102 else r
     plant, tr, c, h = setup(tmp_path, "pi", tamper=Once(bio=bio))
     go(tr, Const(0.2), h, ticks=110)
     rows = rows_of(h)
@@ -504,3 +505,77 @@ def test_track_leaves_pi_settings_alone():
     track(c, Sample(1.0, 0.4, 0.38), 0.3)
     assert (c.bounds, c.D_init) == before
     assert c.integral == pytest.approx(0.3 - c.gain(0.38) * 0.02, abs=1e-15)
+
+
+# -- issue 16: write-ahead, plant-finished, no reference node ------------------------------------------------------
+
+
+class Killed(Exception):
+    """Stands for a kill -9 of the runtime right after the plant took a command (nothing after it runs)."""
+
+
+class KilledAfterWrite(MemoryTransport):
+    """The plant takes the d_target write of tick ``at``, then the runtime dies."""
+
+    def __init__(self, plant, at):
+        super().__init__(plant)
+        self.at = at
+
+    async def write(self, name, value, source_time=None):
+        k = self.plant.k
+        code = await super().write(name, value, source_time)
+        if name == "d_target" and k == self.at and not getattr(self, "_done", False):
+            self._done = True
+            raise Killed(f"killed after the write of tick {k}")
+        return code
+
+
+def test_a_kill_between_the_write_and_the_commit_keeps_the_command(tmp_path):
+    """Issue 16, item 6: the command is recorded (write-ahead) before it is written; the next tick settles
+    D_applied from the pump's feedback. Before, tick K was lost and a resume recorded it as missed with no D."""
+    plant = MemoryPlant(get_scenario("light-step"), seed=SEED)
+    K = 150
+    tr = KilledAfterWrite(plant, at=K)
+    with Historian(tmp_path / "run.sqlite") as h:
+        with pytest.raises(Killed):
+            go(tr, get_kind("pi").make(), h, ticks=200)
+        row = rows_of(h)[K]
+        assert row.verdict == "good" and row.D_written == plant.applied[K] > 0  # the D the plant took, on record
+        plant.applied[K] = 0.5 * plant.applied[K]  # the pump applied another D: only its feedback says so
+        s = go(tr, get_kind("pi").make(), h, RuntimeConfig(resume_window=10.0), ticks=3, resume=True)
+        rows = rows_of(h)
+    assert s.resumed == "restored" and s.first_k == K + 1
+    assert rows[K].D_applied == plant.applied[K] != rows[K].D_written  # settled from d_current at tick K + 1
+    assert [k for k, r in rows.items() if r.verdict == "missed"] == []
+
+
+class Finishing(MemoryTransport):
+    """A plant that publishes ``finished`` (True once its stepper reached the horizon)."""
+
+    def __init__(self, plant):
+        super().__init__(plant)
+        self.nodes = self.nodes | {"finished"}
+
+    async def read(self, names):
+        out = await super().read([n for n in names if n != "finished"])
+        if "finished" in names:
+            out["finished"] = Reading(bool(self.plant.stepper.done), 0, None, None)
+        return out
+
+
+def test_the_runtime_stops_when_the_plant_publishes_that_it_finished(tmp_path):
+    """Issue 16, item 5: at the horizon the run stops as plant-finished, with no alarm (before: clock-stopped
+    after the wait, and an alarm)."""
+    plant = MemoryPlant(get_scenario("light-step"), seed=SEED)
+    with Historian(tmp_path / "run.sqlite") as h:
+        s = go(Finishing(plant), get_kind("pi").make(), h, RuntimeConfig(wait_timeout=30.0))
+        alarms = h.alarms()
+    assert s.stopped == "plant-finished" and alarms == [] and s.alarms == 0
+    assert s.last_k == round(get_scenario("light-step").duration / TS)
+
+
+def test_no_reference_node_names_the_runtime_toml_key(tmp_path):
+    """Issue 16, item 8: the refusal says how to give the reference in RUNTIME.toml."""
+    plant, tr, c, h = setup(tmp_path, names=("biomass", "d_target", "clock"))
+    with h, pytest.raises(ValueError, match=r"RUNTIME\.toml: reference = "):
+        go(tr, c, h, ticks=3)

@@ -1,0 +1,211 @@
+"""The records of a historian (a tick, an alarm, an audit row) and their row form in SQLite.
+
+Part of :mod:`pbrlab.live.historian` (the schema is in :mod:`.schema`, the writer in :mod:`.writer`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import operator
+import sqlite3
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from datetime import UTC, datetime
+
+VERDICTS = ("good", "bad-status", "stale", "stuck", "outlier", "range", "no-update")
+"""Gate verdicts that :meth:`Historian.record` accepts (missed ticks: :meth:`Historian.record_missed`)."""
+MODES = ("auto", "manual")
+
+
+def utc_now() -> str:
+    """The wall time now, UTC, ISO 8601 (the ``wall`` of a row)."""
+    return datetime.now(UTC).isoformat()
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """One tick of the runtime as stored in the historian.
+
+    Attributes
+    ----------
+    k : int
+        Sample index, t = k Ts [count].
+    t : float
+        Simulated (server) time of the sample [h].
+    wall : str
+        Wall time of the tick, UTC ISO 8601.
+    y : float
+        Measured biomass, nan when there is none [kg m^-3].
+    y_status : int or None
+        OPC UA status code of ``y`` (0 good) [-].
+    y_source : str or None
+        Source timestamp of ``y``, ISO 8601.
+    q0 : float
+        Incident light [µmol m^-2 s^-1].
+    y_ref : float
+        Reference [kg m^-3].
+    y_ref_dot : float
+        Its time derivative [kg m^-3 h^-1].
+    verdict : str
+        The quality gate's verdict, one of :data:`VERDICTS` (``"missed"`` for a missed tick).
+    D_asked : float
+        Dilution rate the controller asked [h^-1].
+    D_applied : float
+        Dilution rate the pump reported [h^-1].
+    D_written : float
+        Dilution rate written for [t_k, t_k+1), after the safety layer [h^-1].
+    mode : str or None
+        ``"auto"`` or ``"manual"`` (None for a missed tick).
+    response : str or None
+        ``"control"``, ``"hold"``, ``"safe"`` or ``"manual"`` (None for a missed tick).
+    diag : dict of str to float
+        Controller diagnostics, e.g. ``{"F_est": ...}`` [kg m^-3 h^-1].
+    reason : str or None
+        Why a tick was missed (None otherwise).
+    """
+
+    k: int
+    t: float
+    wall: str
+    y: float = math.nan
+    y_status: int | None = None
+    y_source: str | None = None
+    q0: float = math.nan
+    y_ref: float = math.nan
+    y_ref_dot: float = math.nan
+    verdict: str = "good"
+    D_asked: float = math.nan
+    D_applied: float = math.nan
+    D_written: float = math.nan
+    mode: str | None = "auto"
+    response: str | None = "control"
+    diag: Mapping[str, float] = field(default_factory=dict)
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """An alarm raised at a tick (or outside any, ``k`` None).
+
+    Attributes
+    ----------
+    k : int or None
+        Tick index [count].
+    t : float
+        Time [h] (nan when not tied to a sample).
+    wall : str
+        Wall time, UTC ISO 8601.
+    code : str
+        Short code, e.g. ``"hold"``, ``"pump-failure"``.
+    severity : int
+        OPC UA severity, 1..1000 [-].
+    message : str
+        One line for the operator.
+    """
+
+    k: int | None
+    t: float
+    wall: str
+    code: str
+    severity: int
+    message: str
+
+
+@dataclass(frozen=True)
+class Audit:
+    """An operator's (or the runtime's) action.
+
+    Attributes
+    ----------
+    k : int or None
+        Tick index at which it took effect [count].
+    t : float
+        Time [h] (nan when not tied to a sample).
+    wall : str
+        Wall time, UTC ISO 8601.
+    who : str
+        User name, or ``"pbrlab"`` for the runtime itself.
+    action : str
+        ``"mode"``, ``"reference"``, ``"manual-D"``, ``"start"``, ``"resume"``, ``"setting"``, ...
+    old : str, float, int or None
+        Value before, in the unit of what changed (y_ref [kg m^-3], D [h^-1]; mode: a string).
+    new : str, float, int or None
+        Value after, in the same unit [as old]; ``"refused ..."`` when the change was refused.
+    request : int or None
+        The id of the operator request (:mod:`pbrlab.live.requests`) this row answers [count]: the transaction
+        that stores the row also closes that request (:func:`close_requests`), so a request is closed with its
+        audit row or not at all. Not a column of ``audit``; None when read back.
+    """
+
+    k: int | None
+    t: float
+    wall: str
+    who: str
+    action: str
+    old: str | float | int | None = None
+    new: str | float | int | None = None
+    request: int | None = None
+
+    @property
+    def result(self) -> str:
+        """What the answered request's row says: ``"applied at k=K"`` or ``"refused at k=K: ..."``."""
+        new = "" if self.new is None else str(self.new)
+        at = f"at k={self.k}" if self.k is not None else "at start-up"
+        return f"refused {at}: {new[len('refused '):]}" if new.startswith("refused") else f"applied {at}"
+
+
+
+REQUEST_MAX = 2**63 - 1
+"""Largest operator request id (an SQLite INTEGER PRIMARY KEY) [count]."""
+
+
+def check_request_id(i: object) -> int:
+    """Return ``i`` if it is an operator request id (an int in [1, :data:`REQUEST_MAX`]), else ValueError.
+
+    Parameters
+    ----------
+    i : object
+        The id to check [count].
+    """
+    if isinstance(i, bool) or not isinstance(i, int) or not 1 <= i <= REQUEST_MAX:
+        raise ValueError(f"request = {i!r} is not allowed; allowed: None or a request id, an integer in "
+                         f"[1, {REQUEST_MAX}]")
+    return i
+
+
+def _null(x: float | None) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else float(x)
+
+
+
+def _tick(row: sqlite3.Row) -> TickRecord:
+    d = dict(row)
+    for name in _FLOAT_FIELDS:
+        d[name] = _nan(d[name])
+    d["diag"] = {key: _nan(v) for key, v in json.loads(d["diag"] or "{}").items()}
+    return TickRecord(**d)
+
+
+
+_TICK_FIELDS = [f.name for f in fields(TickRecord)]
+_FLOAT_FIELDS = {"t", "y", "q0", "y_ref", "y_ref_dot", "D_asked", "D_applied", "D_written"}
+
+
+def _index(k: int | None) -> int | None:
+    return None if k is None else operator.index(k)
+
+
+def _tick_row(tk: TickRecord) -> list[object]:
+    """The values of one row of ``ticks``: numbers as Python int / float (numpy's too), nan as NULL, diag as JSON."""
+    d = {n: getattr(tk, n) for n in _TICK_FIELDS}
+    d["k"], d["y_status"] = operator.index(tk.k), _index(tk.y_status)
+    for n in _FLOAT_FIELDS:
+        d[n] = _null(float(d[n]))
+    d["diag"] = json.dumps({str(key): _null(float(v)) for key, v in tk.diag.items()})
+    return [d[n] for n in _TICK_FIELDS]
+

@@ -1,0 +1,377 @@
+"""The live tick as a pure decision: what one tick's readings make the runtime do.
+
+:func:`decide` takes the plain values one tick read (:class:`Readings`) and the state that carries from
+tick to tick (:class:`TickState`: the controller, the quality gate, the hold, the safety layer and the
+few values the loop remembers) and returns a :class:`Decision`: the gate's verdict, the controller's D,
+the response (control, hold, safe, manual), the D to write after the safety layer, and the alarms and audit
+rows the tick raised. :func:`settle` then says what the tick did once the write was answered (or presumed
+accepted, for the write-ahead record of :mod:`pbrlab.live.runtime`).
+
+Neither does any I/O, reads a clock or awaits: the async shell (:func:`pbrlab.live.runtime.run`) reads the
+plant, calls them, writes D and records. They update ``state`` in place (the controller is stepped, the
+gate's history grows), so that the same readings from the same state give the same decisions: the tests of
+the gate, hold and safety logic over fault sequences (bad status, stale, stuck, outliers, pump failure)
+call :func:`decide` alone, without a server.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..control import Controller, Sample
+from .config import RuntimeConfig
+from .gate import Gate, Hold, Notice, Verdict
+from .historian import MODES
+from .safety import Safety
+
+__all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
+
+
+def track(controller: Controller, sample: Sample, D: float) -> None:
+    """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
+
+    A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
+    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
+    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
+    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
+    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
+    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
+    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
+    with ``SafetyConfig.max_rate``).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller.
+    sample : Sample
+        The sample it was just stepped on.
+    D : float
+        The D the operator applies [h^-1].
+    """
+    own = getattr(controller, "track", None)
+    if callable(own):
+        own(sample, D)
+
+
+@dataclass(frozen=True)
+class Readings:
+    """What one tick read from the plant, as plain values (the shell converts the transport's readings).
+
+    Parameters
+    ----------
+    k : int
+        Tick index, t = k Ts [count].
+    t_clock : float
+        The server's clock at the read [h].
+    y : float
+        Biomass [kg m^-3] (nan: none, or a Bad reading).
+    status : int
+        OPC UA status code of y [count: a 32-bit code] (0 = Good).
+    source : float
+        Source time of y on the run's clock [h] (nan: unknown).
+    q0 : float
+        Incident light [µmol m^-2 s^-1] (nan: none).
+    reference : float
+        y_ref as the reference node shows it [kg m^-3] (nan: no node, or not Good).
+    reference_rate : float
+        Its time derivative [kg m^-3 h^-1] (nan: none).
+    current : float or None
+        D the pump reports over the last interval [h^-1] (None: not measured).
+    mode : str or None
+        The mode the plant shows (``"auto"`` / ``"manual"``; None: no node, or not Good).
+    """
+
+    k: int
+    t_clock: float
+    y: float
+    status: int
+    source: float = math.nan
+    q0: float = math.nan
+    reference: float = math.nan
+    reference_rate: float = math.nan
+    current: float | None = None
+    mode: str | None = None
+
+
+@dataclass
+class TickState:
+    """What carries from one tick to the next (updated in place by :func:`decide` and :func:`settle`).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller (stepped by :func:`decide`).
+    cfg : RuntimeConfig
+        The runtime's settings (the gate, hold and safety layer are built from it).
+
+    Attributes
+    ----------
+    gate, hold, safety : Gate, Hold, Safety
+        The quality gate, the hold and the safety layer, built from ``cfg``.
+    applied : float or None
+        D applied over the last interval [h^-1] (None: unknown, or the first tick).
+    fresh : bool
+        First tick of a run or after a restart from scratch (u_prev None).
+    written : float or None
+        D written for the last interval [h^-1] (None: none; no pump check).
+    mode : str
+        ``"auto"`` or ``"manual"``.
+    mode_seen, ref_seen : str or None, float
+        The mode and reference [kg m^-3] the plant showed last (changes are audited).
+    ref_override : float or None
+        The operator's reference [kg m^-3] when the plant has no reference node.
+    error_streak : bool
+        The controller (or the reference) failed on the last usable tick (its alarm was raised).
+    manual_D : OperatorAction or None
+        An operator's manual D (:class:`pbrlab.live.runtime.OperatorAction`) to write at this tick.
+    verdicts : dict of str to int
+        Count of each gate verdict [count].
+    """
+
+    controller: Controller
+    cfg: RuntimeConfig
+    gate: Gate = field(init=False)
+    hold: Hold = field(init=False)
+    safety: Safety = field(init=False)
+    applied: float | None = field(default=None, init=False)
+    fresh: bool = field(default=True, init=False)
+    written: float | None = field(default=None, init=False)
+    mode: str = field(default="auto", init=False)
+    mode_seen: str | None = field(default=None, init=False)
+    ref_seen: float = field(default=math.nan, init=False)
+    ref_override: float | None = field(default=None, init=False)
+    error_streak: bool = field(default=False, init=False)
+    manual_D: Any = field(default=None, init=False)
+    verdicts: dict[str, int] = field(default_factory=dict, init=False)
+
+    def __post_init__(self) -> None:
+        c, g, s = self.cfg, self.cfg.gate, self.cfg.safety
+        self.gate = Gate(c.stale_after, g.stuck_n, g.hampel_window, g.hampel_k, g.y_range, g.accept_uncertain)
+        self.hold = Hold(g.hold_max, s.bounds.clip(g.safe_D, s.bounds.D_min))
+        self.safety = Safety(s.bounds, c.Ts, s.max_rate, s.washout_X, s.washout_D, s.pump_tol, s.pump_ticks)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What :func:`decide` made of one tick.
+
+    Attributes
+    ----------
+    k : int
+        Tick index [count].
+    t : float
+        Tick time k Ts [h].
+    verdict : Verdict
+        The gate's verdict on the biomass sample.
+    sample : Sample
+        The sample the controller was (or would have been) stepped on.
+    D_asked : float
+        The controller's D [h^-1] (nan when it was not stepped or failed).
+    diag : dict of str to float
+        The controller's diagnostics after the step.
+    response : str
+        ``control``, ``hold``, ``safe`` or ``manual``.
+    mode : str
+        The mode at this tick (``auto`` / ``manual``).
+    write : float or None
+        The D to write to the pump for [t_k, t_k+1) [h^-1], after the safety layer; None: nothing to write
+        (manual mode without an operator's D).
+    manual : object
+        The operator's manual-D action that ``write`` answers (manual mode), else None.
+    prior : float or None
+        The D applied over the last interval [h^-1] (None: unknown).
+    stepped : bool
+        True when the controller gave a usable D.
+    notices : tuple of Notice
+        Alarms raised by the tick.
+    audits : tuple of tuple
+        Audit rows ``(who, action, old, new, request)`` raised by the tick (changes seen on the plant, a manual D
+        refused in auto mode).
+    error : BaseException or None
+        What the controller raised (for the shell's log).
+    """
+
+    k: int
+    t: float
+    verdict: Verdict
+    sample: Sample
+    D_asked: float
+    diag: dict[str, float]
+    response: str
+    mode: str
+    write: float | None
+    manual: Any
+    prior: float | None
+    stepped: bool
+    notices: tuple[Notice, ...] = ()
+    audits: tuple[tuple[str, str, object, object, int | None], ...] = ()
+    error: BaseException | None = None
+
+
+@dataclass(frozen=True)
+class Settled:
+    """What one tick did, once its write was answered (see :func:`settle`).
+
+    Attributes
+    ----------
+    D_applied : float
+        The D applied over [t_k, t_k+1) as known now [h^-1] (nan: unknown); the next tick corrects it from
+        the pump's feedback.
+    D_written : float
+        The D sent to the pump [h^-1] (nan: none).
+    notices : tuple of Notice
+        Alarms raised by the answer (a refused write).
+    audits : tuple of tuple
+        Audit rows ``(who, action, old, new, request)`` (the operator's manual D).
+    error : BaseException or None
+        What the controller's ``track`` raised (for the shell's log).
+    """
+
+    D_applied: float
+    D_written: float
+    notices: tuple[Notice, ...] = ()
+    audits: tuple[tuple[str, str, object, object, int | None], ...] = ()
+    error: BaseException | None = None
+
+
+def _finite(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
+
+
+def decide(readings: Readings, state: TickState) -> Decision:
+    """The decision of one tick: quality gate, controller step, hold, safety layer (no I/O, no clock, no await).
+
+    Parameters
+    ----------
+    readings : Readings
+        What the tick read.
+    state : TickState
+        What carries from tick to tick; updated in place (the controller stepped, the gate, hold and safety
+        layer advanced, the mode and reference as the plant shows them).
+
+    Returns
+    -------
+    Decision
+    """
+    cfg, s, k = state.cfg, state, readings.k
+    t = k * cfg.Ts
+    r = readings
+    notices: list[Notice] = []
+    audits: list[tuple[str, str, object, object, int | None]] = []
+    v: Verdict = s.gate.step(r.y, r.status, r.source, r.t_clock)
+    # mode and reference as the plant shows them (changes there are audited under cfg.who)
+    if r.mode in MODES:
+        if s.mode_seen is not None and r.mode != s.mode_seen:
+            audits.append((cfg.who, "mode", s.mode, r.mode, None))
+            s.mode = str(r.mode)
+        elif s.mode_seen is None:
+            s.mode = str(r.mode)
+        s.mode_seen = str(r.mode)
+    y_ref, y_ref_dot = r.reference, r.reference_rate
+    if math.isfinite(y_ref):
+        if math.isfinite(s.ref_seen) and y_ref != s.ref_seen:
+            audits.append((cfg.who, "reference", s.ref_seen, y_ref, None))
+        s.ref_seen = y_ref
+    else:  # no (good) reference node: the operator's, the config's, or the last one the node showed
+        y_ref = next((x for x in (s.ref_override, cfg.reference, s.ref_seen) if x is not None and math.isfinite(x)),
+                     math.nan)
+        y_ref_dot = 0.0
+    if not math.isfinite(y_ref_dot):
+        y_ref_dot = 0.0
+    current = _finite(r.current)
+    prior = current if current is not None else s.applied  # D applied over the last interval
+    sample = Sample(t, r.y, y_ref, y_ref_dot, r.q0, None if s.fresh else prior)
+    D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
+    if v.usable and not math.isfinite(y_ref):
+        why = "no reference"
+        if not s.error_streak:
+            notices.append(Notice("no-reference", 700, "the reference node reads Bad and no fallback is known"))
+        s.error_streak = True
+    elif v.usable:
+        try:
+            D_asked = float(s.controller.step(sample))
+            if not math.isfinite(D_asked):
+                raise ValueError(f"step returned D = {D_asked!r}")
+            ok, s.error_streak = True, False
+        except Exception as exc:  # noqa: BLE001 - a live loop never dies of a controller's error
+            error = exc
+            if not s.error_streak:
+                notices.append(Notice("controller-error", 700, f"{type(exc).__name__}: {exc}"[:300]))
+            s.error_streak, why = True, "controller error"
+        for name in getattr(s.controller, "diagnostics", ()):
+            try:
+                diag[name] = float(getattr(s.controller, name))
+            except Exception:  # noqa: BLE001
+                diag[name] = math.nan
+    notices.extend(v.alarms)
+    manual, write = None, None
+    if s.mode == "manual":
+        response = "manual"
+        notices.extend(s.hold.step(t, True, prior)[2])
+        if s.manual_D is not None:
+            manual, s.manual_D = s.manual_D, None
+            write = float(manual.value)
+    else:
+        if s.manual_D is not None:  # never applied later, stale, on a next manual
+            a, s.manual_D = s.manual_D, None
+            audits.append((a.who, "manual-D", None, f"refused: the mode is auto at this tick ({float(a.value)})",
+                           a.request))
+        response, D_hold, held = s.hold.step(t, ok, prior, why)
+        lim = s.safety.step(D_asked if response == "control" else D_hold, y=r.y if v.usable else math.nan,
+                            D_prev=prior, written_prev=s.written, current=current)
+        notices.extend((*held, *lim.alarms))
+        write = lim.D
+    s.verdicts[v.verdict] = s.verdicts.get(v.verdict, 0) + 1
+    return Decision(k, t, v, sample, D_asked, diag, response, s.mode, write, manual, prior, ok, tuple(notices),
+                    tuple(audits), error)
+
+
+def settle(state: TickState, d: Decision, code: int | None) -> Settled:
+    """What the tick did once its write was answered; updates ``state`` (the D applied, the D written).
+
+    Parameters
+    ----------
+    state : TickState
+        The state :func:`decide` updated for ``d``.
+    d : Decision
+        The tick's decision.
+    code : int or None
+        The pump's answer to the write of ``d.write`` [count: an OPC UA status code] (0 accepted; presumed 0
+        for the write-ahead record); None when nothing was written.
+
+    Returns
+    -------
+    Settled
+    """
+    s = state
+    prior = d.prior if d.prior is not None else math.nan
+    notices: list[Notice] = []
+    audits: list[tuple[str, str, object, object, int | None]] = []
+    D_written, error = math.nan, None
+    if d.mode == "manual":
+        D_applied = prior
+        if d.manual is not None and d.write is not None:
+            a = d.manual
+            audits.append((a.who, "manual-D", d.prior, d.write if code == 0 else f"refused 0x{code:08X} ({d.write})",
+                           a.request))
+            if code == 0:
+                D_written = D_applied = d.write
+        if d.stepped and math.isfinite(D_applied):
+            try:
+                track(s.controller, d.sample, D_applied)
+            except Exception as exc:  # noqa: BLE001 - a user's track() must not stop the loop either
+                error = exc
+        s.written = None
+    elif code == 0 and d.write is not None:
+        D_written = D_applied = d.write
+        s.written = d.write
+    else:
+        D_written = math.nan if d.write is None else d.write
+        if d.write is not None:
+            notices.append(Notice("write-refused", 700, f"d_target = {d.write:.6g} h^-1 refused (0x{code or 0:08X})"))
+        D_applied, s.written = prior, None
+    s.applied = None if math.isnan(D_applied) else D_applied
+    s.fresh = False
+    return Settled(D_applied, D_written, tuple(notices), tuple(audits), error)
