@@ -117,25 +117,30 @@ def test_pump_failure_is_raised_after_pump_ticks_disagreeing_ticks():
 
 
 class Switching(Fixed):
-    """A controller whose D alternates between D_CTRL and 0 (a model-free law cut by the washout guard, say)."""
+    """A controller whose D is D_CTRL, cut to 0 on every ``every``-th sample (a washout guard biting, say)."""
+
+    def __init__(self, every):
+        super().__init__()
+        self.every = every
 
     def step(self, sample):
         self.samples.append(sample)
-        return D_CTRL if len(self.samples) % 2 else 0.0
+        return 0.0 if len(self.samples) % self.every == 0 else D_CTRL
 
 
-def test_pump_failure_does_not_flap_on_ticks_where_d_is_zero():
+@pytest.mark.parametrize("every", [2, 5])  # 5: before, failure, "recovered" at each D = 0, failure ... (flapping)
+def test_pump_failure_does_not_flap_on_ticks_where_d_is_zero(every):
     """Issue 16, item 3: a pump applying half of the command agrees with a command of 0; that is no recovery."""
-    s = TickState(Switching(), RuntimeConfig(Ts=TS, reference=0.38))
+    s = TickState(Switching(every), RuntimeConfig(Ts=TS, reference=0.38))
     codes = []
     written = None
-    for k in range(30):
-        current = None if written is None else (0.5 * written if k < 20 else written)  # the fault ends at k = 20
+    for k in range(40):
+        current = None if written is None else (0.5 * written if k < 30 else written)  # the fault ends at k = 30
         d, out = tick(s, rd(k, current=current))
         written = d.write
         codes += [(k, c) for c in alarm_codes(d, out) if c.startswith("pump")]
-    assert [c for _, c in codes] == ["pump-failure", "pump-recovered"]  # one episode, not three
-    assert codes[1][0] >= 20
+    assert [c for _, c in codes] == ["pump-failure", "pump-recovered"]  # one episode, not several
+    assert codes[1][0] >= 30
 
 
 def test_a_stuck_pump_agreeing_on_its_own_value_is_no_recovery():
