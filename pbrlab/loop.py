@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import jit
 from .metrics import NFIG, NRUN, Plan
 from .models.kernels import NPACK
 from .registry import LAWS, version
@@ -267,9 +268,11 @@ def _where(fn) -> tuple[str, str] | None:
     if not mod or mod == "__main__" or "." in name or "<" in name:
         return None
     try:
-        return (mod, name) if getattr(importlib.import_module(mod), name, None) is fn else None
+        found = getattr(importlib.import_module(mod), name, None)
     except ImportError:
         return None
+    # the same function, whether ``fn`` or the module holds numba's dispatcher or pbrlab.jit's stand-in for it
+    return (mod, name) if found is fn or getattr(found, "py_func", None) is py else None
 
 
 def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
@@ -375,6 +378,7 @@ def engine() -> types.ModuleType:
     """The compiled loop of the registered laws (built when the law set changes)."""
     v = version()
     if v not in _engine:
+        jit.load()  # numba itself in the generated module, as eager numba would give it (one cache entry)
         _engine.clear()
         _engine[v] = _build(LAWS)
     return _engine[v]
