@@ -14,6 +14,9 @@ configuration, faults, the Gymnasium environments):
   refused: a count is a count), inside bounds; sizes are always bounded from above.
 * :func:`choice`: one of a fixed set of strings.
 * :func:`flag`: a ``bool`` and nothing else.
+* :func:`instance`: an object of a given class (a ``Bounds``, a model), TypeError otherwise.
+* :func:`numeric`: an array of real numbers whatever their values (the type half of :func:`reals`,
+  for a caller that words its own rule on the values).
 
 Failures raise :class:`TypeError` for a value of the wrong type and :class:`ValueError` for
 a value of the right type outside what is allowed, both with the message
@@ -265,6 +268,45 @@ def flag(name: str, value: Any) -> bool:
     return bool(value)
 
 
+def instance(name: str, value: Any, types: type | tuple[type, ...], what: str) -> Any:
+    """``value`` if it is an instance of ``types``; TypeError naming ``name`` and ``what`` otherwise.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : object
+        The value.
+    types : type or tuple of type
+        The classes allowed.
+    what : str
+        What is allowed, in words (e.g. ``"a pbrlab.control.Bounds"``).
+    """
+    if not isinstance(value, types):
+        raise _fail(TypeError, name, what, value)
+    return value
+
+
+def numeric(name: str, values: Any, *, shape: tuple[int, ...] | None = None,
+            max_size: int = SIZE_MAX) -> NDArray[np.float64]:
+    """``values`` as a float array of real numbers (no bools, no strings), nan and inf included.
+
+    The type half of :func:`reals`, for a caller that states its own rule on the values.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    values : array_like
+        Real numbers.
+    shape : tuple of int, optional
+        The shape required.
+    max_size : int
+        Most entries allowed.
+    """
+    return _array(name, values, shape, max_size).astype(float, copy=False)
+
+
 def _array(name: str, values: Any, shape: tuple[int, ...] | None, max_size: int) -> np.ndarray:
     """``values`` as a numeric ndarray (bool, string and other entries refused), of ``shape``, at most max_size."""
     try:
@@ -318,7 +360,7 @@ def reals(name: str, values: Any, unit: str = "", *, low: float | None = None, l
     if high is not None:
         ok &= (arr < high) if high_open else (arr <= high)
     if not ok.all():
-        idx = np.unravel_index(int(np.argmin(ok)), arr.shape) if arr.ndim else ()
+        idx = tuple(int(i) for i in np.unravel_index(int(np.argmin(ok)), arr.shape)) if arr.ndim else ()
         at = f" at index {idx[0] if len(idx) == 1 else idx}" if arr.ndim else ""
         raise ValueError(f"every entry of {name} must be {_rule('', low, low_open, high, high_open, finite, unit)}, "
                          f"got {show(arr[idx])}{at}")
@@ -360,5 +402,5 @@ def integers(name: str, values: Any, *, low: int | None = None, high: int | None
     return arr
 
 
-__all__ = ["SIZE_MAX", "choice", "flag", "fraction", "integer", "integers", "nonnegative", "nonzero", "positive",
-           "real", "reals", "show"]
+__all__ = ["SIZE_MAX", "choice", "flag", "fraction", "instance", "integer", "integers", "nonnegative", "nonzero",
+           "numeric", "positive", "real", "reals", "show"]

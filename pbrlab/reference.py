@@ -23,16 +23,64 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
+from . import checks, config
 from .control.base import Bounds
-from .models import GrowthModel, TakacheModel
+from .models import Q0_MAX, GrowthModel, TakacheModel
 from .models.flow import flow
-from .sampling import sampling_grid, stage_light
+from .sampling import check_case, check_Ts, sampling_grid, stage_light
 from .setpoint import optimal_setpoint
 
 Array = NDArray[np.float64]
+
+
+def check_bounds(bounds: object, name: str = "bounds") -> Bounds:
+    """``bounds``, or the default pump bounds (``config`` ``loop.D_min``, ``loop.D_max``) for None;
+    TypeError unless it is a :class:`~pbrlab.control.Bounds` (a tuple is refused: Bounds(D_min, D_max)).
+
+    Parameters
+    ----------
+    bounds : Bounds, optional
+        Pump bounds [h^-1].
+    name : str
+        The argument's name in the message.
+    """
+    if bounds is None:
+        return Bounds(config.get("loop.D_min"), config.get("loop.D_max"))
+    return checks.instance(name, bounds, Bounds, "a pbrlab.control.Bounds, e.g. Bounds(0.0, 0.5)")
+
+
+def check_plant(plant: object, name: str = "plant") -> tuple[GrowthModel, NDArray[np.float64]]:
+    """(plant, its packed parameters): Table 1 for None; TypeError unless a built-in model (the compiled step).
+
+    Parameters
+    ----------
+    plant : TakacheModel or SimplifiedModel, optional
+        The model.
+    name : str
+        The argument's name in the message.
+    """
+    plant = plant if plant is not None else TakacheModel()
+    P = getattr(plant, "packed", None)
+    if P is None:
+        raise TypeError(f"{name} must be a TakacheModel or a SimplifiedModel (the compiled plant step), "
+                        f"got {checks.show(plant)}")
+    return plant, np.asarray(P, dtype=float)  # type: ignore[return-value]
+
+
+def check_stages(q: ArrayLike, name: str = "light") -> NDArray[np.float64]:
+    """The light at the RK4 stages [µmol m^-2 s^-1]; ValueError unless every value is finite, 0 to Q0_MAX.
+
+    Parameters
+    ----------
+    q : array_like
+        Stage lights, as :func:`pbrlab.sampling.stage_light` returns them.
+    name : str
+        Whose light it is, in the message.
+    """
+    return checks.reals(f"the light q0(t) of {name} (at its RK4 stages)", q, "µmol m^-2 s^-1", low=0.0, high=Q0_MAX)
 
 
 @dataclass(frozen=True)
@@ -62,7 +110,7 @@ class AttainableReference:
         return float(np.sum(self.D * 0.5 * (self.X[1:] + self.X[:-1]) * np.diff(self.t)))
 
 
-def attainable_reference(case: Any, plant: GrowthModel | None = None, Ts: float = 0.1,
+def attainable_reference(case: Any, plant: GrowthModel | None = None, Ts: float | None = None,
                          bounds: Bounds | None = None, n_sub: int | None = None) -> AttainableReference:
     """The trajectory closest to X*(q0(t)) the culture can follow (see the module docstring).
 
@@ -72,31 +120,36 @@ def attainable_reference(case: Any, plant: GrowthModel | None = None, Ts: float 
         Its light, X0, horizon and steps are used (any reference is ignored); see :mod:`pbrlab.sampling`.
     plant : TakacheModel or SimplifiedModel, optional
         Default :class:`~pbrlab.TakacheModel` (Table 1); also gives X*(q0).
-    Ts : float
-        Sampling period [h].
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
-        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+        Pump bounds [h^-1] (default ``config`` ``loop.D_min`` <= D <= ``loop.D_max``, 0 and 0.5).
     n_sub : int, optional
         RK4 substeps per interval (default as :func:`pbrlab.simulate.simulate`).
 
     Returns
     -------
     AttainableReference
+
+    Raises
+    ------
+    TypeError
+        On an argument of the wrong type (a string Ts, a tuple for bounds, ...).
+    ValueError
+        On a bad value, a light that is not finite or negative among them.
     """
-    plant = plant if plant is not None else TakacheModel()
-    P = getattr(plant, "packed", None)
-    if P is None:
-        raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel (the compiled plant step), "
-                         f"got {type(plant).__name__}")
-    bounds = bounds if bounds is not None else Bounds()
+    check_case(case)
+    plant, P = check_plant(plant)
+    Ts = check_Ts(Ts)
+    bounds = check_bounds(bounds)
     grid = sampling_grid(case, Ts, n_sub)
     t = grid.t
-    target = optimal_setpoint(plant, np.asarray(case.light(t), dtype=float), D_min=bounds.D_min,
-                              D_max=bounds.D_max).X
+    stages = check_stages(stage_light(case.light, t[:-1], grid.Ts, grid.n_sub), "case")
+    target = optimal_setpoint(plant, check_stages(np.asarray(case.light(t), dtype=float), "case"),
+                              D_min=bounds.D_min, D_max=bounds.D_max).X
     X = np.empty(grid.n + 1)
     D = np.empty(grid.n)
     X[0] = case.X0
-    stages = stage_light(case.light, t[:-1], grid.Ts, grid.n_sub)
     for k in range(grid.n):
         q = stages[k]
 

@@ -20,12 +20,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-H_MAX = 0.05
-"""Largest RK4 substep [h] when ``n_sub`` is not given and the light varies in time."""
-H_MAX_STEP = 0.1
-"""Largest RK4 substep [h] when ``n_sub`` is not given and the light is piecewise constant."""
+from . import checks, config
+
+H_MAX = config.get("sampling.h_max")
+"""Largest RK4 substep [h] when ``n_sub`` is not given and the light varies in time (``config`` ``sampling.h_max``)."""
+H_MAX_STEP = config.get("sampling.h_max_step")
+"""Largest RK4 substep [h] when ``n_sub`` is not given and the light is piecewise constant
+(``config`` ``sampling.h_max_step``)."""
 MAX_SAMPLES = 1_000_000
 """Most sampling instants one run may have (horizon / Ts)."""
+MAX_N_SUB = 10_000
+"""Most RK4 substeps per sample interval (a count)."""
+MAX_STAGES = 10_000_000
+"""Most RK4 substeps of one run, intervals times substeps (a count): its stage lights fill 2 x 8 bytes each."""
 EDGE = 1e-9
 """Fraction of Ts inside the open interval at which its end points read the light."""
 
@@ -59,15 +66,49 @@ class Grid:
         return self.Ts / self.n_sub
 
 
-def check_Ts(Ts: Any) -> float:
-    """Return Ts [h] as a float; ValueError unless it is finite and > 0."""
-    try:
-        v = float(Ts)
-    except (TypeError, ValueError):
-        raise ValueError(f"Ts must be a number > 0 h, got {Ts!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"Ts must be finite and > 0 h, got {Ts!r}")
-    return v
+def check_Ts(Ts: Any = None) -> float:
+    """Ts [h] as a float (None: the default ``config`` ``loop.Ts``); TypeError unless a real number, ValueError
+    unless finite and > 0.
+
+    A bool or a string is refused (:func:`pbrlab.checks.positive`): ``Ts="0.1"`` is not read as 0.1.
+
+    Parameters
+    ----------
+    Ts : float, optional
+        Sampling period [h].
+    """
+    return checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+
+
+def check_n_sub(n_sub: Any) -> int:
+    """``n_sub`` as an int; TypeError unless an integer, ValueError unless 1 <= n_sub <= :data:`MAX_N_SUB`.
+
+    Parameters
+    ----------
+    n_sub : int
+        RK4 substeps per sample interval (a count).
+    """
+    return checks.integer("n_sub", n_sub, low=1, high=MAX_N_SUB)
+
+
+def check_case(case: Any) -> Any:
+    """``case`` itself; TypeError unless it has what a case needs, ValueError on a bad horizon or X0.
+
+    Parameters
+    ----------
+    case : Scenario
+        See the module docstring: ``duration`` [h] finite and > 0, ``X0`` [kg m^-3] finite and > 0,
+        ``light`` callable, ``breakpoints()``.
+    """
+    for attr in ("duration", "X0", "light", "breakpoints"):
+        if not hasattr(case, attr):
+            raise TypeError(f"case must be a scenario (duration, X0, light, breakpoints), got {checks.show(case)}: "
+                            f"it has no {attr}")
+    if not callable(case.light) or not callable(case.breakpoints):
+        raise TypeError(f"case.light and case.breakpoints must be callable, got {checks.show(case.light)}")
+    checks.positive("duration", case.duration, "h")
+    checks.positive("X0", case.X0, "kg m^-3")
+    return case
 
 
 def default_n_sub(light: object, Ts: float) -> int:
@@ -86,28 +127,33 @@ def default_n_sub(light: object, Ts: float) -> int:
     int
         Sub-steps per interval [count], >= 1.
     """
+    Ts = check_Ts(Ts)
     h_max = H_MAX_STEP if getattr(light, "piecewise_constant", False) else H_MAX
     return max(1, math.ceil(Ts / h_max - 1e-9))
 
 
-def sampling_grid(case: Any, Ts: float, n_sub: int | None = None) -> Grid:
+def sampling_grid(case: Any, Ts: float | None = None, n_sub: int | None = None) -> Grid:
     """The grid of ``case`` at period ``Ts`` [h]; ValueError on a grid that does not fit.
 
     Parameters
     ----------
     case : Scenario
         See the module docstring.
-    Ts : float
-        Sampling period [h]; the horizon and every step must be whole multiples of it.
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``); the horizon and every step must be whole
+        multiples of it.
     n_sub : int, optional
-        RK4 substeps per interval, >= 1; default ceil(Ts / H_MAX_STEP) under piecewise-constant
-        light, ceil(Ts / H_MAX) otherwise.
+        RK4 substeps per interval, 1 to :data:`MAX_N_SUB`; default ceil(Ts / H_MAX_STEP) under
+        piecewise-constant light, ceil(Ts / H_MAX) otherwise. At most :data:`MAX_STAGES` substeps in all.
 
     Returns
     -------
     Grid
     """
     Ts = check_Ts(Ts)
+    if n_sub is not None:
+        n_sub = check_n_sub(n_sub)
+    check_case(case)
     steps = case.duration / Ts
     if steps > MAX_SAMPLES:
         raise ValueError(f"horizon / Ts = {steps:.3g} samples; at most {MAX_SAMPLES} (raise Ts)")
@@ -119,10 +165,9 @@ def sampling_grid(case: Any, Ts: float, n_sub: int | None = None) -> Grid:
             raise ValueError(f"a step of the scenario at t = {tb:g} h is not a sampling instant of Ts = {Ts:g} h")
     if n_sub is None:
         n_sub = default_n_sub(case.light, Ts)
-    if isinstance(n_sub, bool) or int(n_sub) != n_sub or n_sub < 1:
-        raise ValueError(f"n_sub must be an integer >= 1, got {n_sub!r}")
-    if not (math.isfinite(case.X0) and case.X0 > 0):
-        raise ValueError(f"X0 must be finite and > 0 kg m^-3, got {case.X0!r}")
+    if n * n_sub > MAX_STAGES:
+        raise ValueError(f"n_sub must keep the run within {MAX_STAGES} RK4 substeps, got n_sub = {n_sub} on "
+                         f"{n} intervals = {n * n_sub} (lower n_sub or raise Ts)")
     return Grid(Ts, n, int(n_sub))
 
 

@@ -35,7 +35,6 @@ Scenarios
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
@@ -43,13 +42,21 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import checks
 from .control.base import Bounds
-from .models import TakacheModel
-from .reference import attainable_reference
-from .sampling import check_Ts
+from .models import Q0_MAX, TakacheModel
+from .reference import attainable_reference, check_bounds, check_plant
+from .sampling import MAX_SAMPLES, check_Ts
 from .setpoint import optimal_setpoint
 
 Array = NDArray[np.float64]
+
+
+def _seq(name: str, v: object) -> object:
+    """``v`` unless it is a string or a mapping (which numpy would read as one value or an object)."""
+    if isinstance(v, str | bytes | dict) or not hasattr(v, "__len__"):
+        raise TypeError(f"{name} must be a sequence of numbers, got {checks.show(v)}")
+    return v
 
 
 @dataclass(frozen=True)
@@ -69,12 +76,15 @@ class StepProfile:
     piecewise_constant: ClassVar[bool] = True  # constant on every sample interval (pbrlab.sampling)
 
     def __post_init__(self) -> None:
-        if len(self.values) != len(self.times) + 1:
-            raise ValueError("StepProfile needs one more value than switching times")
-        if any(not math.isfinite(v) for v in self.values + self.times):
-            raise ValueError("StepProfile values and times must be finite")
-        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+        values = checks.reals("StepProfile values", _seq("StepProfile values", self.values), max_size=MAX_SAMPLES)
+        times = checks.reals("StepProfile times", _seq("StepProfile times", self.times), "h", max_size=MAX_SAMPLES)
+        if values.ndim != 1 or times.ndim != 1 or values.size != times.size + 1:
+            raise ValueError(f"StepProfile needs one more value than switching times, got {values.size} values "
+                             f"and {times.size} times")
+        if np.any(np.diff(times) <= 0):
             raise ValueError("StepProfile times must increase")
+        object.__setattr__(self, "values", tuple(float(v) for v in values))
+        object.__setattr__(self, "times", tuple(float(v) for v in times))
 
     def __call__(self, t: ArrayLike) -> Array:
         idx = np.searchsorted(np.asarray(self.times), np.asarray(t, dtype=float), side="right")
@@ -105,12 +115,17 @@ class TabulatedProfile:
     values: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        if len(self.knots) != len(self.values) or len(self.knots) < 2:
-            raise ValueError("TabulatedProfile needs as many values as knots, and at least two")
-        if any(not math.isfinite(v) for v in self.values + self.knots):
-            raise ValueError("TabulatedProfile knots and values must be finite")
-        if any(b <= a for a, b in zip(self.knots, self.knots[1:])):
+        knots = checks.reals("TabulatedProfile knots", _seq("TabulatedProfile knots", self.knots), "h",
+                             max_size=MAX_SAMPLES + 1)
+        values = checks.reals("TabulatedProfile values", _seq("TabulatedProfile values", self.values),
+                              max_size=MAX_SAMPLES + 1)
+        if knots.ndim != 1 or values.shape != knots.shape or knots.size < 2:
+            raise ValueError(f"TabulatedProfile needs as many values as knots, and at least two, got "
+                             f"{values.size} values and {knots.size} knots")
+        if np.any(np.diff(knots) <= 0):
             raise ValueError("TabulatedProfile knots must increase")
+        object.__setattr__(self, "knots", tuple(float(v) for v in knots))
+        object.__setattr__(self, "values", tuple(float(v) for v in values))
 
     @property
     def times(self) -> tuple[float, ...]:
@@ -155,10 +170,15 @@ class DaylightProfile:
     period: float = 24.0
 
     def __post_init__(self) -> None:
-        if not (0 <= self.q_night <= self.q_peak and math.isfinite(self.q_peak)):
-            raise ValueError(f"need 0 <= q_night <= q_peak (finite), got {self.q_night!r}, {self.q_peak!r}")
-        if not (0 <= self.sunrise < self.sunset <= self.period and math.isfinite(self.period)):
-            raise ValueError("need 0 <= sunrise < sunset <= period (h)")
+        for name, unit in (("q_night", "µmol m^-2 s^-1"), ("q_peak", "µmol m^-2 s^-1"), ("sunrise", "h"),
+                           ("sunset", "h"), ("period", "h")):
+            object.__setattr__(self, name, checks.nonnegative(name, getattr(self, name), unit))
+        if not self.q_night <= self.q_peak <= Q0_MAX:
+            raise ValueError(f"need 0 <= q_night <= q_peak <= {Q0_MAX:g} µmol m^-2 s^-1, got {self.q_night!r}, "
+                             f"{self.q_peak!r}")
+        if not (0 <= self.sunrise < self.sunset <= self.period):
+            raise ValueError(f"need 0 <= sunrise < sunset <= period (h), got {self.sunrise!r}, {self.sunset!r}, "
+                             f"{self.period!r}")
 
     def __call__(self, t: ArrayLike) -> Array:
         h = np.mod(np.asarray(t, dtype=float), self.period)
@@ -208,9 +228,16 @@ class Scenario:
 
 
 def light_step(reference: tuple[float, float] = (0.38, 0.17)) -> Scenario:
-    """Case 1: q0 600 -> 100 µmol m^-2 s^-1 at 30 h, y_ref switching with it."""
+    """Case 1: q0 600 -> 100 µmol m^-2 s^-1 at 30 h, y_ref switching with it.
+
+    Parameters
+    ----------
+    reference : tuple of float
+        y_ref before and after the step [kg m^-3], each finite and > 0.
+    """
+    ref = checks.reals("reference", _seq("reference", reference), "kg m^-3", low=0.0, low_open=True, shape=(2,))
     return Scenario("light-step", 1, StepProfile((600.0, 100.0), (30.0,)),
-                    StepProfile(tuple(float(r) for r in reference), (30.0,)),
+                    StepProfile(tuple(float(r) for r in ref), (30.0,)),
                     description="light step 600 -> 100 at 30 h; y_ref 0.38 -> 0.17 (paper's text)")
 
 
@@ -224,7 +251,15 @@ def light_step_model() -> Scenario:
 
 
 def daylight(profile: DaylightProfile | None = None) -> Scenario:
-    """Case 2: constant y_ref = 0.175 kg m^-3 under a day/night cycle."""
+    """Case 2: constant y_ref = 0.175 kg m^-3 under a day/night cycle.
+
+    Parameters
+    ----------
+    profile : DaylightProfile, optional
+        The light (default :class:`DaylightProfile`'s: night 100, noon 1000 µmol m^-2 s^-1).
+    """
+    if profile is not None:
+        checks.instance("profile", profile, DaylightProfile, "a DaylightProfile")
     return Scenario("daylight", 1, profile or DaylightProfile(), StepProfile((0.175,)),
                     description="day/night cycle (night 100, noon 1000, sun 6-18 h); y_ref 0.175")
 
@@ -239,15 +274,16 @@ def _followed(Ts: float, bounds: Bounds, plant: TakacheModel) -> Scenario:
                                 f"{bounds.D_max:g} allows (Ts = {Ts:g} h)")
 
 
-def daylight_followed(Ts: float = 0.1, bounds: Bounds | None = None, plant: TakacheModel | None = None) -> Scenario:
+def daylight_followed(Ts: float | None = None, bounds: Bounds | None = None,
+                      plant: TakacheModel | None = None) -> Scenario:
     """Case 2 with y_ref following the optimal setpoint X*(q0(t)) as closely as the culture can.
 
     Parameters
     ----------
-    Ts : float
-        Sampling period [h] the reference is built for.
+    Ts : float, optional
+        Sampling period [h] the reference is built for (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
-        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+        Pump bounds [h^-1] (default ``config`` ``loop.D_min`` <= D <= ``loop.D_max``).
     plant : TakacheModel, optional
         The (nominal) plant whose X* and dynamics the reference follows (default Table 1).
 
@@ -256,12 +292,11 @@ def daylight_followed(Ts: float = 0.1, bounds: Bounds | None = None, plant: Taka
     Scenario
         See :func:`pbrlab.reference.attainable_reference`; built once per process and settings.
     """
-    return _followed(check_Ts(Ts), bounds if bounds is not None else Bounds(),
-                     plant if plant is not None else TakacheModel())
+    return _followed(check_Ts(Ts), check_bounds(bounds), check_plant(plant)[0])
 
 
 def _fixed(make: Callable[[], Scenario]) -> Callable[..., Scenario]:
-    def build(Ts: float = 0.1, bounds: Bounds | None = None, plant: TakacheModel | None = None) -> Scenario:
+    def build(Ts: float | None = None, bounds: Bounds | None = None, plant: TakacheModel | None = None) -> Scenario:
         return make()
     return build
 
@@ -275,7 +310,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
 """Named scenarios; each builder takes the run settings Ts [h], bounds and plant (most ignore them)."""
 
 
-def get_scenario(name: str, *, Ts: float = 0.1, bounds: Bounds | None = None,
+def get_scenario(name: str, *, Ts: float | None = None, bounds: Bounds | None = None,
                  plant: TakacheModel | None = None) -> Scenario:
     """The named scenario, built for the run settings it depends on.
 
@@ -283,8 +318,8 @@ def get_scenario(name: str, *, Ts: float = 0.1, bounds: Bounds | None = None,
     ----------
     name : str
         One of :data:`SCENARIOS`.
-    Ts : float
-        Sampling period [h] (``daylight-followed`` builds its reference for it).
+    Ts : float, optional
+        Sampling period [h] (``daylight-followed`` builds its reference for it; default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
         Pump bounds [h^-1] (idem).
     plant : TakacheModel, optional
@@ -299,6 +334,9 @@ def get_scenario(name: str, *, Ts: float = 0.1, bounds: Bounds | None = None,
     >>> get_scenario("light-step").phases()
     [(0.0, 30.0), (30.0, 50.0)]
     """
-    if not isinstance(name, str) or name not in SCENARIOS:
-        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a scenario's name, one of {', '.join(SCENARIOS)}, got {checks.show(name)}")
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {checks.show(name)}; choose from {', '.join(SCENARIOS)}")
+    Ts, bounds, plant = check_Ts(Ts), check_bounds(bounds), check_plant(plant)[0]
     return SCENARIOS[name](Ts=Ts, bounds=bounds, plant=plant)

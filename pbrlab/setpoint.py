@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import elementwise as ew
 
+from . import checks, config
 from .models import Q0_MAX, X_MAX, GrowthModel
 
 Array = NDArray[np.float64]
@@ -90,8 +91,39 @@ def _peak_of_mu(neg_mu, q: Array) -> Array:
     return np.minimum(X, X_MAX)
 
 
-def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
-                     D_max: float = 0.5) -> Setpoint:
+def check_model(model: object, name: str = "model") -> GrowthModel:
+    """``model`` itself; TypeError unless it has the growth rates of a :class:`~pbrlab.models.GrowthModel`.
+
+    Parameters
+    ----------
+    model : GrowthModel
+        E.g. :class:`~pbrlab.TakacheModel`.
+    name : str
+        The argument's name in the message.
+    """
+    if not all(callable(getattr(model, f, None)) for f in ("specific_growth_rate", "growth_rate")):
+        raise TypeError(f"{name} must be a growth model (specific_growth_rate and growth_rate of X, q0), e.g. "
+                        f"TakacheModel(), got {checks.show(model)}")
+    return model  # type: ignore[return-value]
+
+
+def check_D_bounds(D_min: object, D_max: object) -> tuple[float, float]:
+    """(D_min, D_max) [h^-1] as floats (None: ``config`` ``loop.D_min`` / ``loop.D_max``); 0 <= D_min < D_max.
+
+    Parameters
+    ----------
+    D_min, D_max : float, optional
+        Bounds on the dilution rate [h^-1].
+    """
+    lo = checks.nonnegative("D_min", config.get("loop.D_min", D_min), "h^-1")
+    hi = checks.nonnegative("D_max", config.get("loop.D_max", D_max), "h^-1")
+    if not lo < hi:
+        raise ValueError(f"need 0 <= D_min < D_max (h^-1), got D_min={D_min!r}, D_max={D_max!r}")
+    return lo, hi
+
+
+def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float | None = None,
+                     D_max: float | None = None) -> Setpoint:
     """Steady state of maximal productivity P = D X at constant light.
 
     Parameters
@@ -100,8 +132,9 @@ def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
         E.g. :class:`~pbrlab.TakacheModel` or :class:`~pbrlab.SimplifiedModel`.
     q0 : array_like
         Incident light [µmol m^-2 s^-1], 0 <= q0 <= :data:`~pbrlab.models.Q0_MAX`; any shape.
-    D_min, D_max : float
-        Bounds on the dilution rate [h^-1], 0 <= D_min < D_max (paper: 0 and 0.5).
+    D_min, D_max : float, optional
+        Bounds on the dilution rate [h^-1], 0 <= D_min < D_max (default ``config`` ``loop.D_min`` and
+        ``loop.D_max``: the paper's 0 and 0.5).
 
     Returns
     -------
@@ -112,14 +145,16 @@ def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float = 0.0,
     ------
     ValueError
         On q0 that is not finite or lies outside [0, Q0_MAX], or on bad bounds.
+    TypeError
+        On a model without growth rates, q0 that is not numbers (strings, bools), bounds that are not.
     """
-    q0 = np.asarray(q0, dtype=float)
+    check_model(model)
+    q0 = checks.numeric("q0", q0)
     ok = np.isfinite(q0) & (q0 >= 0.0) & (q0 <= Q0_MAX)
     if not np.all(ok):
         bad = float(q0[~ok].flat[0] if q0.ndim else q0)
         raise ValueError(f"q0 must be finite and in [0, {Q0_MAX:g}] µmol m^-2 s^-1, got {bad!r}")
-    if not (np.isfinite(D_min) and np.isfinite(D_max) and 0.0 <= D_min < D_max):
-        raise ValueError(f"need 0 <= D_min < D_max (h^-1), got D_min={D_min!r}, D_max={D_max!r}")
+    D_min, D_max = check_D_bounds(D_min, D_max)
     shape = q0.shape
     q = q0.ravel()
 

@@ -23,8 +23,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize
 
+from .. import checks
 from ..models.kernels import JIT, light_constants, mu_with
-from .problem import X_LOW, Optimum, Problem, check_feasible, check_guess, make_optimum
+from .problem import MAX_ITER, X_LOW, Optimum, Problem, check_feasible, check_guess, check_problem, make_optimum
+
+MAX_OUTER = 1000
+"""Most augmented-Lagrangian rounds (a count)."""
 
 CTOL = 1e-10
 """Residual of the constraint on ln X(T) [ln kg m^-3] at which the augmented Lagrangian stops."""
@@ -164,11 +168,12 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
         First guess of D, shape (n,) [h^-1] (default D_min + 0.2 (D_max - D_min)); for ``"periodic"``
         halved towards D_min until a periodic orbit exists.
     gtol : float
-        L-BFGS-B's ``gtol`` on the projected gradient [kg m^-3 h]; ``ftol`` is 1e-15 (dimensionless).
+        L-BFGS-B's ``gtol`` on the projected gradient [kg m^-3 h], finite and > 0; ``ftol`` is 1e-15
+        (dimensionless).
     max_iter : int
-        Most L-BFGS-B iterations per (inner) solve (a count).
+        Most L-BFGS-B iterations per (inner) solve (a count, 1 to :data:`~pbrlab.optimal.problem.MAX_ITER`).
     outer : int
-        Most augmented-Lagrangian rounds for ``"harvest"`` (a count).
+        Most augmented-Lagrangian rounds for ``"harvest"`` (a count, 1 to :data:`MAX_OUTER`).
 
     Returns
     -------
@@ -177,14 +182,20 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, gtol: float = 1e-11,
 
     Raises
     ------
+    TypeError
+        On an argument of the wrong type (a problem that is not a Problem, a string or a bool for a number).
     ValueError
-        On a bad guess, or when the constraint cannot hold (:func:`pbrlab.optimal.problem.check_feasible`,
-        the same line as :func:`pbrlab.optimal.solve`): ``"harvest"`` where even D = D_min ends below
-        X(0), ``"periodic"`` without a periodic orbit.
+        On a bad guess or setting (gtol <= 0 or nan, max_iter or outer < 1), or when the constraint cannot
+        hold (:func:`pbrlab.optimal.problem.check_feasible`, the same line as :func:`pbrlab.optimal.solve`):
+        ``"harvest"`` where even D = D_min ends below X(0), ``"periodic"`` without a periodic orbit.
     RuntimeError
         When L-BFGS-B stops on an error, ends on a policy without a periodic orbit, or X(T) >= X(0) is
         not met to :data:`CTOL` after ``outer`` rounds.
     """
+    check_problem(problem)
+    gtol = checks.positive("gtol", gtol, "kg m^-3 h")
+    max_iter = checks.integer("max_iter", max_iter, low=1, high=MAX_ITER)
+    outer = checks.integer("outer", outer, low=1, high=MAX_OUTER)
     n, obj = problem.n, problem.objective
     D0 = check_guess(problem, D0)
     check_feasible(problem)

@@ -28,15 +28,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
+from .. import checks
 from ..control import Bounds
-from ..models import GrowthModel, TakacheModel
+from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
-from ..reference import attainable_reference
-from ..scenarios import get_scenario
-from ..setpoint import optimal_setpoint
+from ..reference import attainable_reference, check_bounds, check_plant
+from ..sampling import check_Ts
+from ..scenarios import SCENARIOS, Scenario, get_scenario
+from ..setpoint import check_D_bounds, optimal_setpoint
 from ..simulate import simulate
 from . import adjoint, shooting
-from .problem import Optimum, Playback, Problem, make_problem
+from .problem import X_LOW, Optimum, Playback, Problem, check_policy, check_problem, check_X0, make_problem
+
+MAX_NODES = 64
+"""Most Gauss-Legendre nodes per interval of :func:`setpoint_bound` (a count)."""
+MAX_GUESSES = 100
+"""Most first guesses of :func:`compare` (a count)."""
 
 AT_BOUND = 1e-6
 """|D - bound| [h^-1] below which an interval of an optimum counts as on a bound."""
@@ -50,12 +57,21 @@ def evaluate(problem: Problem, D: np.ndarray, X0: float | None = None) -> tuple[
     problem : Problem
         Grid, light and plant.
     D : ndarray, shape (n,)
-        Dilution rates [h^-1].
+        Dilution rates [h^-1], each finite and within the problem's [D_min, D_max].
     X0 : float, optional
-        Initial biomass [kg m^-3] (default the problem's).
+        Initial biomass [kg m^-3] (default the problem's), in [X_LOW, X_MAX].
+
+    Raises
+    ------
+    TypeError
+        On a problem that is not a Problem, or D or X0 that are not numbers.
+    ValueError
+        On D of the wrong length or outside the bounds (nan included), or X0 outside [X_LOW, X_MAX].
     """
-    xi0 = math.log(problem.X0 if X0 is None else X0)
-    out = adjoint.sweep(np.asarray(D, dtype=float), xi0, problem.q_stage, problem.h, problem.P, False)
+    check_problem(problem)
+    D = check_policy(problem, D)
+    xi0 = math.log(problem.X0 if X0 is None else check_X0(X0))
+    out = adjoint.sweep(D, xi0, problem.q_stage, problem.h, problem.P, False)
     return out[6], float(out[7])
 
 
@@ -67,8 +83,10 @@ def hold(problem: Problem, X_target: float) -> np.ndarray:
     problem : Problem
         Grid, light and plant.
     X_target : float
-        Concentration to hold [kg m^-3].
+        Concentration to hold [kg m^-3], in [X_LOW, X_MAX].
     """
+    check_problem(problem)
+    X_target = checks.real("X_target", X_target, "kg m^-3", low=X_LOW, high=X_MAX)
     D = np.empty(problem.n)
     x = problem.X0
     for k in range(problem.n):
@@ -102,11 +120,17 @@ def setpoint_bound(scenario, plant: GrowthModel, bounds: Bounds, t: np.ndarray, 
     bounds : Bounds
         Pump bounds [h^-1] of the setpoint map.
     t : ndarray
-        Sampling instants [h]: the light's kinks and steps fall on them.
+        Sampling instants [h], increasing: the light's kinks and steps fall on them.
     nodes : int
-        Gauss-Legendre nodes per interval (a count).
+        Gauss-Legendre nodes per interval (a count, 1 to :data:`MAX_NODES`).
     """
-    x, w = np.polynomial.legendre.leggauss(int(nodes))
+    checks.instance("scenario", scenario, Scenario, "a pbrlab Scenario")
+    _, _ = check_plant(plant)
+    bounds = check_bounds(bounds)
+    t = checks.reals("t", t, "h")
+    if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError(f"t must be increasing sampling instants [h], at least two, got shape {t.shape}")
+    x, w = np.polynomial.legendre.leggauss(checks.integer("nodes", nodes, low=1, high=MAX_NODES))
     a, b = t[:-1, None], t[1:, None]
     tq = 0.5 * (a + b) + 0.5 * (b - a) * x
     P = optimal_setpoint(plant, np.asarray(scenario.light(tq), dtype=float), D_min=bounds.D_min,
@@ -132,6 +156,9 @@ def structure(opt: Optimum, X_star: np.ndarray, D_min: float, D_max: float) -> d
         ``hours`` at each of "D_min", "D_max", "arc" [h]; ``arcs``: the stretches (start [h], end [h],
         kind); ``arc_gap``: median and max of |X - X*| / X* on the arc's samples (dimensionless).
     """
+    checks.instance("opt", opt, Optimum, "an Optimum of pbrlab.optimal.solve")
+    X_star = checks.reals("X_star", X_star, "kg m^-3", low=0.0, low_open=True, shape=opt.X.shape)
+    D_min, D_max = check_D_bounds(D_min, D_max)
     kind = np.where(opt.D <= D_min + AT_BOUND, "D_min", np.where(opt.D >= D_max - AT_BOUND, "D_max", "arc"))
     Ts = np.diff(opt.t)
     hours = {k: float(np.sum(Ts[kind == k])) for k in ("D_min", "D_max", "arc")}
@@ -191,7 +218,7 @@ class Comparison:
         return {k: v / self.net["bound"] for k, v in self.net.items()}
 
 
-def compare(name: str = "daylight", *, Ts: float = 0.1, bounds: Bounds | None = None,
+def compare(name: str = "daylight", *, Ts: float | None = None, bounds: Bounds | None = None,
             plant: GrowthModel | None = None, guesses: tuple[float, ...] = (0.1, 0.0, 0.25),
             greedy_guess: bool = True) -> Comparison:
     """Solve, cross-check, replay and compare (module docstring) on the scenario ``name``.
@@ -200,14 +227,15 @@ def compare(name: str = "daylight", *, Ts: float = 0.1, bounds: Bounds | None = 
     ----------
     name : str
         A scenario of :func:`pbrlab.get_scenario`.
-    Ts : float
-        Sampling period [h].
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
-        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+        Pump bounds [h^-1] (default ``config`` ``loop.D_min`` <= D <= ``loop.D_max``, 0 and 0.5).
     plant : TakacheModel or SimplifiedModel, optional
         Default Table 1.
     guesses : tuple of float
-        Constant first guesses of D for the adjoint method [h^-1].
+        Constant first guesses of D for the adjoint method [h^-1], each finite and >= 0 (at most
+        :data:`MAX_GUESSES`).
     greedy_guess : bool
         Also start the adjoint method from the greedy follower's D.
 
@@ -215,22 +243,26 @@ def compare(name: str = "daylight", *, Ts: float = 0.1, bounds: Bounds | None = 
     -------
     Comparison
     """
-    plant = plant if plant is not None else TakacheModel()
-    bounds = bounds if bounds is not None else Bounds()
+    checks.choice("name", name, SCENARIOS)
+    Ts = check_Ts(Ts)
+    plant, _ = check_plant(plant)
+    bounds = check_bounds(bounds)
+    guesses = tuple(float(g) for g in checks.reals("guesses", guesses, "h^-1", low=0.0, max_size=MAX_GUESSES).ravel())
+    greedy_guess = checks.flag("greedy_guess", greedy_guess)
     sc = get_scenario(name, Ts=Ts, bounds=bounds, plant=plant)
     ref = attainable_reference(sc, plant=plant, Ts=Ts, bounds=bounds)
-    optima, checks, agreement, replay, times = {}, {}, {}, {}, {}
+    optima, cross, agreement, replay, times = {}, {}, {}, {}, {}
     for obj in ("net", "harvest", "periodic"):
         pr = make_problem(sc, obj, Ts=Ts, bounds=bounds, plant=plant)
         opt = shooting.solve(pr)
         optima[obj], times[f"ipopt {obj}"] = opt, opt.solve_time
         starts = [np.full(pr.n, float(g)) for g in guesses] + ([ref.D[: pr.n]] if greedy_guess else [])
-        checks[obj] = []
+        cross[obj] = []
         for i, D0 in enumerate(starts):
             chk = adjoint.solve(pr, D0)
-            checks[obj].append(chk)
+            cross[obj].append(chk)
             times[f"adjoint {obj} #{i}"] = chk.solve_time
-        agreement[obj] = max(abs(c.value - opt.value) / abs(opt.value) for c in checks[obj])
+        agreement[obj] = max(abs(c.value - opt.value) / abs(opt.value) for c in cross[obj])
         case = sc if obj != "periodic" else dataclasses.replace(sc, duration=pr.horizon, X0=float(opt.X[0]))
         tr = simulate(case, Playback(opt.D), plant=plant, noise=0.0, Ts=Ts, bounds=bounds)
         replay[obj] = float(np.max(np.abs(tr.X - opt.X) / opt.X))
@@ -248,6 +280,6 @@ def compare(name: str = "daylight", *, Ts: float = 0.1, bounds: Bounds | None = 
                               D_max=bounds.D_max).X
     net = {"bound": setpoint_bound(sc, plant, bounds, pr.t), "optimum": optima["net"].value,
            "greedy": net_of(ref.D), "hold 0.175": net_of(hold(pr, 0.175)), "best constant": -float(best.fun)}
-    return Comparison(scenario=f"{sc.name}/v{sc.version}", optima=optima, checks=checks, agreement=agreement,
+    return Comparison(scenario=f"{sc.name}/v{sc.version}", optima=optima, checks=cross, agreement=agreement,
                       replay_error=replay, net=net, best_constant_X=float(best.x),
                       structure=structure(optima["net"], X_star, bounds.D_min, bounds.D_max), times=times)

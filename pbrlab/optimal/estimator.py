@@ -27,9 +27,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..control.base import check_positive
+from .. import checks, config
 from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
+from ..reference import check_plant
 from ..sampling import stage_light
 from .problem import X_LOW
 
@@ -46,35 +47,27 @@ SETTINGS = ("q_xi", "q_b", "sd_xi0", "sd_b0", "b_max", "X0", "gate", "max_reject
 """The keyword settings of :class:`BiasEKF` besides h_max and noise."""
 
 
-def check_noise_fraction(noise: object) -> float:
-    """Return float(noise), or raise one ValueError line unless it is a finite fraction >= 0.
+def check_noise_fraction(noise: object = None) -> float:
+    """``noise`` as a float (None: ``config`` ``loop.noise``); TypeError unless a real number, ValueError
+    unless finite and >= 0.
 
     Parameters
     ----------
-    noise : float
+    noise : float, optional
         Measurement noise, a fraction of X (dimensionless).
     """
-    try:
-        v = float(noise)  # type: ignore[arg-type]
-    except (TypeError, ValueError, OverflowError):
-        v = math.nan
-    if not (math.isfinite(v) and v >= 0):
-        raise ValueError(f"noise must be a finite fraction >= 0 of X, got {noise!r}")
-    return v
+    return checks.nonnegative("noise", config.get("loop.noise", noise), "(a fraction of X)")
 
 
 def packed_of(model: GrowthModel) -> np.ndarray:
-    """The packed parameters of a built-in model (ValueError for any other), dimensionless vector.
+    """The packed parameters of a built-in model (TypeError for any other), dimensionless vector.
 
     Parameters
     ----------
-    model : TakacheModel or SimplifiedModel
-        The model.
+    model : TakacheModel or SimplifiedModel, optional
+        The model (None: Table 1).
     """
-    P = getattr(model, "packed", None)
-    if P is None:
-        raise ValueError(f"model must be a TakacheModel or a SimplifiedModel, got {type(model).__name__}")
-    return np.asarray(P, dtype=float)
+    return check_plant(model, "model")[1]
 
 
 class BiasEKF:
@@ -86,10 +79,11 @@ class BiasEKF:
         The model it predicts with (need not be the plant).
     light : callable
         q0(t) [µmol m^-2 s^-1] of t [h], vectorized (e.g. ``scenario.light``).
-    h_max : float
-        Largest RK4 substep of the prediction [h].
-    noise : float
-        Standard deviation of the measurement noise, a fraction of X (floored at 1e-4).
+    h_max : float, optional
+        Largest RK4 substep of the prediction [h] (default ``config`` ``sampling.h_max``).
+    noise : float, optional
+        Standard deviation of the measurement noise, a fraction of X (floored at 1e-4; default ``config``
+        ``loop.noise``).
     q_xi : float
         Process noise intensity on ln X [h^-1] (variance per hour).
     q_b : float
@@ -108,26 +102,23 @@ class BiasEKF:
         A gap between samples longer than this [h] re-acquires.
     """
 
-    def __init__(self, model: GrowthModel, light: Callable, *, h_max: float = 0.05, noise: float = 0.01,
+    def __init__(self, model: GrowthModel, light: Callable, *, h_max: float | None = None, noise: float | None = None,
                  q_xi: float = 1e-6, q_b: float = 1e-4, sd_xi0: float = 0.1, sd_b0: float = 0.02,
                  b_max: float = 0.2, X0: float = 0.2, gate: float = 6.0, max_rejects: int = 5,
                  max_gap: float = 24.0) -> None:
         if not callable(light):
-            raise ValueError(f"light must be a function q0(t) [µmol m^-2 s^-1], got {light!r}")
+            raise TypeError(f"light must be a function q0(t) [µmol m^-2 s^-1], got {checks.show(light)}")
         self.P_model = packed_of(model)
         self.light = light
-        self.h_max = check_positive("h_max", h_max, "h")
+        self.h_max = checks.positive("h_max", config.get("sampling.h_max", h_max), "h")
         self.R = max(check_noise_fraction(noise), 1e-4) ** 2
-        self.q_xi, self.q_b = check_positive("q_xi", q_xi, "h^-1"), check_positive("q_b", q_b, "h^-3")
-        self.P0 = np.diag([check_positive("sd_xi0", sd_xi0, "") ** 2, check_positive("sd_b0", sd_b0, "h^-1") ** 2])
-        self.b_max = check_positive("b_max", b_max, "h^-1")
-        self.X0 = check_positive("X0", X0, "kg m^-3")
-        self.gate = check_positive("gate", gate, "standard deviations")
-        ok = isinstance(max_rejects, int | float | np.integer | np.floating) and not isinstance(max_rejects, bool)
-        if not (ok and math.isfinite(max_rejects) and int(max_rejects) == max_rejects and max_rejects >= 1):
-            raise ValueError(f"max_rejects must be an integer >= 1, got {max_rejects!r}")
-        self.max_rejects = int(max_rejects)
-        self.max_gap = check_positive("max_gap", max_gap, "h")
+        self.q_xi, self.q_b = checks.positive("q_xi", q_xi, "h^-1"), checks.positive("q_b", q_b, "h^-3")
+        self.P0 = np.diag([checks.positive("sd_xi0", sd_xi0) ** 2, checks.positive("sd_b0", sd_b0, "h^-1") ** 2])
+        self.b_max = checks.positive("b_max", b_max, "h^-1")
+        self.X0 = checks.real("X0", X0, "kg m^-3", low=X_LOW, high=X_MAX)
+        self.gate = checks.positive("gate", gate, "standard deviations")
+        self.max_rejects = checks.integer("max_rejects", max_rejects, low=1)
+        self.max_gap = checks.positive("max_gap", max_gap, "h")
         self.reset()
 
     def reset(self) -> None:

@@ -48,19 +48,22 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from .. import checks
 from ..control import Bounds, Sample
-from ..control.base import check_positive
-from ..models import X_MAX, GrowthModel, TakacheModel
+from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
+from ..reference import check_bounds, check_plant
 from ..sampling import check_Ts, default_n_sub, stage_light
-from .estimator import SETTINGS, BiasEKF, _float, check_noise_fraction, packed_of
-from .problem import X_LOW
-from .shooting import SOLVED, XI_MIN, interval_function
+from .estimator import SETTINGS, BiasEKF, _float, check_noise_fraction
+from .problem import MAX_ITER, X_LOW
+from .shooting import MAX_NLP_SUBSTEPS, SOLVED, XI_MIN, interval_function
 
 TIMEOUTS = ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded")
 """IPOPT statuses counted as time-outs."""
 MAX_INTERVALS = 10_000
 """Most intervals N = horizon / Ts of the NLP (a count)."""
+MAX_STAGES = 100_000
+"""Most RK4 substeps of the NLP's horizon, N n_sub (a count): its stage lights are parameters of every solve."""
 BAD_FORECAST = "bad forecast"
 """Status of a step whose light forecast over the horizon is not finite (IPOPT not called)."""
 _SOLVERS = ("_cold", "_warm")
@@ -79,12 +82,6 @@ def _probe(light: Callable) -> None:
                          f"light(np.zeros(3)) has shape {q.shape}")
 
 
-def _count(name: str, value: object, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 class EconomicMPC:
     """Economic MPC of net production with an EKF of ln X and growth bias (module docstring).
 
@@ -94,8 +91,8 @@ class EconomicMPC:
         The light forecast q0(t) [µmol m^-2 s^-1] of t [h], vectorized, or a scenario (its ``light``).
     model : TakacheModel or SimplifiedModel, optional
         The model it predicts with (default Table 1, the plant).
-    Ts : float
-        Sampling period [h].
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
     horizon : float
         Prediction horizon [h], a whole number of Ts (12 to 24 h for the day/night light).
     every : int
@@ -104,12 +101,13 @@ class EconomicMPC:
     bounds : Bounds, optional
         Pump bounds [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
-        RK4 substeps per interval of the prediction (a count); default as the simulator's
-        (:func:`pbrlab.sampling.sampling_grid`).
+        RK4 substeps per interval of the prediction (a count, at most
+        :data:`~pbrlab.optimal.shooting.MAX_NLP_SUBSTEPS`, and N n_sub at most :data:`MAX_STAGES`);
+        default as the simulator's (:func:`pbrlab.sampling.sampling_grid`).
     end : float, optional
         Known end of the run [h]: the horizon shrinks to it (default: always receding).
-    noise : float
-        Measurement noise the estimator assumes (a fraction of X, >= 0).
+    noise : float, optional
+        Measurement noise the estimator assumes (a fraction of X, >= 0; default ``config`` ``loop.noise``).
     safe_D : float, optional
         D held [h^-1] on a failed solve when no plan is left (default D_min).
     max_iter : int
@@ -125,26 +123,28 @@ class EconomicMPC:
 
     Raises
     ------
+    TypeError
+        One line naming an argument of the wrong type (a light that is not a function, a string or a bool
+        for a number, bounds that are not a Bounds, ...).
     ValueError
         One line naming a bad argument (a light that is not a vectorized function of t, a horizon that is
-        not a whole number of Ts or has more than :data:`MAX_INTERVALS` intervals, ...).
+        not a whole number of Ts or has more than :data:`MAX_INTERVALS` intervals, n_sub too large, ...).
     """
 
     diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed", "D_raw")
     """Attributes :func:`pbrlab.simulate` records at every sample."""
 
-    def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float = 0.1,
+    def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
                  horizon: float = 24.0, every: int = 1, bounds: Bounds | None = None, n_sub: int | None = None,
-                 end: float | None = None, noise: float = 0.01, safe_D: float | None = None, max_iter: int = 200,
-                 tol: float = 1e-8, time_limit: float | None = None, estimator: dict | None = None) -> None:
+                 end: float | None = None, noise: float | None = None, safe_D: float | None = None,
+                 max_iter: int = 200, tol: float = 1e-8, time_limit: float | None = None,
+                 estimator: dict | None = None) -> None:
         forecast = getattr(light, "light", light)
         if not callable(forecast):
-            raise ValueError(f"light must be a function q0(t) [µmol m^-2 s^-1] or a scenario, got {light!r}")
-        _probe(forecast)
-        self.light = forecast
-        self.model = model if model is not None else TakacheModel()
+            raise TypeError(f"light must be a function q0(t) [µmol m^-2 s^-1] or a scenario, got {checks.show(light)}")
+        self.model, self.P_model = check_plant(model, "model")
         self.Ts = check_Ts(Ts)
-        self.horizon = check_positive("horizon", horizon, "h")
+        self.horizon = checks.positive("horizon", horizon, "h")
         N = round(self.horizon / self.Ts)
         if N < 1 or abs(N * self.Ts - self.horizon) > 1e-9 * self.horizon:
             raise ValueError(f"horizon must be a whole number of Ts = {self.Ts:g} h, got {horizon!r}")
@@ -152,21 +152,28 @@ class EconomicMPC:
             raise ValueError(f"horizon / Ts must be at most {MAX_INTERVALS} intervals, got {horizon!r} h / "
                              f"{self.Ts:g} h = {N}")
         self.N = N
-        self.every = _count("every", every, 1)
-        self.bounds = bounds if bounds is not None else Bounds()
+        self.every = checks.integer("every", every, low=1)
+        self.bounds = check_bounds(bounds)
         if n_sub is None:
-            n_sub = default_n_sub(forecast, self.Ts)
-        self.n_sub = _count("n_sub", n_sub, 1)
-        self.end = None if end is None else check_positive("end", end, "h")
-        self.safe_D = self.bounds.D_min if safe_D is None else float(safe_D)
+            n_sub = min(default_n_sub(forecast, self.Ts), MAX_NLP_SUBSTEPS)
+        self.n_sub = checks.integer("n_sub", n_sub, low=1, high=MAX_NLP_SUBSTEPS)
+        if N * self.n_sub > MAX_STAGES:
+            raise ValueError(f"n_sub must keep the horizon within {MAX_STAGES} RK4 substeps, got n_sub = "
+                             f"{self.n_sub} on N = {N} intervals = {N * self.n_sub}")
+        self.end = None if end is None else checks.positive("end", end, "h")
+        self.safe_D = self.bounds.D_min if safe_D is None else checks.real("safe_D", safe_D, "h^-1")
         if not self.bounds.D_min <= self.safe_D <= self.bounds.D_max:
             raise ValueError(f"safe_D must lie within [{self.bounds.D_min:g}, {self.bounds.D_max:g}] h^-1, "
                              f"got {safe_D!r}")
-        self.max_iter = _count("max_iter", max_iter, 1)
-        self.tol = check_positive("tol", tol, "")
-        self.time_limit = 1800.0 * self.Ts if time_limit is None else check_positive("time_limit", time_limit, "s")
+        self.max_iter = checks.integer("max_iter", max_iter, low=1, high=MAX_ITER)
+        self.tol = checks.positive("tol", tol)
+        self.time_limit = (1800.0 * self.Ts if time_limit is None
+                           else checks.positive("time_limit", time_limit, "s"))
         self.noise = check_noise_fraction(noise)
-        self.P_model = packed_of(self.model)
+        if estimator is not None:
+            checks.instance("estimator", estimator, dict, f"a dict of settings of BiasEKF ({', '.join(SETTINGS)})")
+        _probe(forecast)
+        self.light = forecast
         est = dict(estimator or {})
         for key in est:
             if key in ("noise", "h_max"):

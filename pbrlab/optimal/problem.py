@@ -28,11 +28,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import checks
 from ..control import Bounds, Sample
-from ..models import X_MAX, GrowthModel, TakacheModel
+from ..models import X_MAX, GrowthModel
 from ..models.flow import advance
 from ..models.kernels import NPACK
-from ..sampling import check_Ts, sampling_grid, stage_light
+from ..reference import check_bounds, check_plant, check_stages
+from ..sampling import MAX_SAMPLES, check_n_sub, check_Ts, sampling_grid, stage_light
 from ..scenarios import Scenario
 
 Array = NDArray[np.float64]
@@ -40,6 +42,8 @@ OBJECTIVES = ("net", "harvest", "periodic")
 """The objectives a :class:`Problem` may have (see the module docstring)."""
 X_LOW = 1e-8
 """Smallest biomass of the optimizers' states [kg m^-3] (far below any washout); X0 must lie in [X_LOW, X_MAX]."""
+MAX_ITER = 1_000_000
+"""Most iterations a solver may be given (a count)."""
 ORBIT_STARTS = 97
 """X(0) on a log grid over [X_LOW, X_MAX] (a count) at which :func:`check_feasible` looks for growth over a period."""
 
@@ -94,9 +98,34 @@ class Problem:
         return float(self.t[-1] - self.t[0])
 
 
-def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1, bounds: Bounds | None = None,
-                 plant: GrowthModel | None = None, n_sub: int | None = None, period: float = 24.0) -> Problem:
-    """The problem of ``objective`` on the light of ``scenario``; ValueError on a bad setting.
+def check_problem(problem: object) -> Problem:
+    """``problem`` itself; TypeError unless it is a :class:`Problem` (from :func:`make_problem`).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    """
+    return checks.instance("problem", problem, Problem, "a Problem of pbrlab.optimal.make_problem")
+
+
+def check_X0(X0: object, name: str = "X0") -> float:
+    """``X0`` [kg m^-3] as a float; TypeError unless a real number, ValueError outside [X_LOW, X_MAX].
+
+    Parameters
+    ----------
+    X0 : float
+        Initial biomass [kg m^-3].
+    name : str
+        The argument's name in the message.
+    """
+    return checks.real(name, X0, "kg m^-3", low=X_LOW, high=X_MAX)
+
+
+def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float | None = None,
+                 bounds: Bounds | None = None, plant: GrowthModel | None = None, n_sub: int | None = None,
+                 period: float = 24.0) -> Problem:
+    """The problem of ``objective`` on the light of ``scenario``; TypeError or ValueError on a bad setting.
 
     Parameters
     ----------
@@ -104,16 +133,17 @@ def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1,
         Its light, X0, horizon and steps (its reference is ignored), e.g. ``get_scenario("daylight")``.
     objective : str
         ``"net"``, ``"harvest"`` or ``"periodic"`` (module docstring).
-    Ts : float
-        Sampling period [h]: one value of D per interval.
+    Ts : float, optional
+        Sampling period [h]: one value of D per interval (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
-        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+        Pump bounds [h^-1] (default ``config`` ``loop.D_min`` <= D <= ``loop.D_max``, 0 and 0.5).
     plant : TakacheModel or SimplifiedModel, optional
         The model optimised on (default Table 1).
     n_sub : int, optional
-        RK4 substeps per interval (a count), default as :func:`pbrlab.simulate.simulate`.
+        RK4 substeps per interval (a count, 1 to :data:`pbrlab.sampling.MAX_N_SUB`), default as
+        :func:`pbrlab.simulate.simulate`.
     period : float
-        Horizon of the ``"periodic"`` problem [h] (the light's period, 24 h for ``daylight``).
+        Horizon of the ``"periodic"`` problem [h] (the light's period, 24 h for ``daylight``), finite and > 0.
 
     Returns
     -------
@@ -121,42 +151,33 @@ def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float = 0.1,
 
     Raises
     ------
+    TypeError
+        On an argument of the wrong type: a scenario that is not a Scenario, bounds that are not a Bounds
+        (a tuple), a plant that is not a built-in model, a string or a bool for a number.
     ValueError
-        On a bad objective, scenario, plant, bounds, Ts, n_sub or period, or the scenario's X0 outside
-        [:data:`X_LOW`, X_MAX] kg m^-3.
+        On a bad objective, Ts, n_sub or period, a light that is not finite or lies outside [0, Q0_MAX]
+        µmol m^-2 s^-1 at some RK4 stage, or the scenario's X0 outside [:data:`X_LOW`, X_MAX] kg m^-3.
     """
-    if not isinstance(objective, str) or objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
-    if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario must be a pbrlab Scenario (e.g. get_scenario('daylight')), got {scenario!r}")
-    plant = plant if plant is not None else TakacheModel()
-    P = getattr(plant, "packed", None)
-    if P is None:
-        raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel, got {type(plant).__name__}")
-    bounds = bounds if bounds is not None else Bounds()
-    if not isinstance(bounds, Bounds):
-        raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {bounds!r}")
+    checks.choice("objective", objective, OBJECTIVES)
+    checks.instance("scenario", scenario, Scenario, "a pbrlab Scenario (e.g. get_scenario('daylight'))")
+    plant, P = check_plant(plant)
+    bounds = check_bounds(bounds)
+    Ts = check_Ts(Ts)
+    if n_sub is not None:
+        n_sub = check_n_sub(n_sub)
+    T = checks.real("period", period, "h", low=0.0, low_open=True, high=MAX_SAMPLES * Ts)
     try:
-        X0 = float(scenario.X0)
+        X0 = check_X0(scenario.X0)
     except (TypeError, ValueError):
-        X0 = math.nan
-    if not X_LOW <= X0 <= X_MAX:
-        raise ValueError(f"X0 = {scenario.X0!r} kg m^-3 of scenario {scenario.name}/v{scenario.version} is not "
-                         f"allowed; allowed: {X_LOW:g} to {X_MAX:g} kg m^-3 (the optimizers' states)")
-    case = scenario
-    if objective == "periodic":
-        try:
-            T = float(period)
-        except (TypeError, ValueError):
-            T = math.nan
-        if not (math.isfinite(T) and T > 0):
-            raise ValueError(f"period must be finite and > 0 h, got {period!r}")
-        case = dataclasses.replace(scenario, duration=T)
-    grid = sampling_grid(case, check_Ts(Ts), n_sub)
+        raise ValueError(f"X0 = {checks.show(scenario.X0)} kg m^-3 of scenario {scenario.name}/v{scenario.version} "
+                         f"is not allowed; allowed: {X_LOW:g} to {X_MAX:g} kg m^-3 (the optimizers' states)") from None
+    case = dataclasses.replace(scenario, duration=T) if objective == "periodic" else scenario
+    grid = sampling_grid(case, Ts, n_sub)
     t = grid.t
-    return Problem(objective=objective, t=t, q_stage=stage_light(case.light, t[:-1], grid.Ts, grid.n_sub),
-                   h=grid.h, X0=X0, D_min=bounds.D_min, D_max=bounds.D_max,
-                   P=np.array(P, dtype=float), scenario=f"{scenario.name}/v{scenario.version}")
+    q_stage = check_stages(stage_light(case.light, t[:-1], grid.Ts, grid.n_sub),
+                           f"{scenario.name}/v{scenario.version}")
+    return Problem(objective=objective, t=t, q_stage=q_stage, h=grid.h, X0=X0, D_min=bounds.D_min,
+                   D_max=bounds.D_max, P=P.copy(), scenario=f"{scenario.name}/v{scenario.version}")
 
 
 def end_under_D_min(problem: Problem, X0: Array) -> Array:
@@ -185,12 +206,32 @@ def check_guess(problem: Problem, D0: ArrayLike | None) -> np.ndarray:
     ndarray
         Shape (n,) [h^-1].
     """
+    check_problem(problem)
     if D0 is None:
         return np.full(problem.n, problem.D_min + 0.2 * (problem.D_max - problem.D_min))
-    D0 = np.asarray(D0, dtype=float).ravel()
-    if D0.size != problem.n or not np.all(np.isfinite(D0)):
+    D0 = checks.reals("D0", D0, "h^-1", max_size=MAX_SAMPLES).ravel()
+    if D0.size != problem.n:
         raise ValueError(f"D0 must hold {problem.n} finite dilution rates [h^-1], got {D0.size}")
     return np.clip(D0, problem.D_min, problem.D_max)
+
+
+def check_policy(problem: Problem, D: ArrayLike, name: str = "D") -> np.ndarray:
+    """A policy of ``problem``: shape (n,), every D_k [h^-1] finite and within [D_min, D_max].
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    D : array_like
+        Dilution rate of each interval [h^-1], shape (n,).
+    name : str
+        The argument's name in the message.
+    """
+    D = checks.reals(name, D, "h^-1", low=problem.D_min, high=problem.D_max, max_size=MAX_SAMPLES)
+    if D.shape != (problem.n,):
+        raise ValueError(f"{name} must hold one dilution rate [h^-1] per interval, shape ({problem.n},), "
+                         f"got shape {D.shape}")
+    return D
 
 
 def check_feasible(problem: Problem) -> None:
@@ -324,10 +365,10 @@ class Playback:
         the last value is held after the end.
     """
 
-    def __init__(self, D) -> None:
-        self.D = np.asarray(D, dtype=float).ravel()
-        if self.D.size == 0 or not np.all(np.isfinite(self.D)):
-            raise ValueError("Playback needs a non-empty sequence of finite D [h^-1]")
+    def __init__(self, D: ArrayLike) -> None:
+        self.D = checks.reals("D", D, "h^-1", low=0.0, max_size=MAX_SAMPLES).ravel()
+        if self.D.size == 0:
+            raise ValueError("Playback needs a non-empty sequence of finite D [h^-1], got none")
         self._k = 0
 
     def reset(self) -> None:

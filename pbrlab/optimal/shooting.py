@@ -17,14 +17,29 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import checks
 from ..models import X_MAX
 from ..models.flow import flow
 from . import rate
-from .problem import X_LOW, Optimum, Problem, check_feasible, check_guess, make_optimum
+from .problem import (
+    MAX_ITER,
+    X_LOW,
+    Optimum,
+    Problem,
+    check_feasible,
+    check_guess,
+    check_policy,
+    check_problem,
+    check_X0,
+    make_optimum,
+)
 
 XI_MIN = math.log(X_LOW)
 """Lower bound on ln X of the states [ln kg m^-3]: :data:`~pbrlab.optimal.problem.X_LOW` = 1e-8 kg m^-3."""
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+MAX_NLP_SUBSTEPS = 1000
+"""Most RK4 substeps per interval written symbolically (:func:`interval_function`, a count): each one is
+some 400 nodes of the CasADi graph."""
 
 
 def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
@@ -38,15 +53,17 @@ def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
     P : ndarray
         Packed plant, dimensionless vector of parameters.
     n_sub : int
-        RK4 substeps per interval (a count).
+        RK4 substeps per interval (a count, 1 to :data:`MAX_NLP_SUBSTEPS`).
     h : float
-        Substep [h].
+        Substep [h], finite and > 0.
 
     Returns
     -------
     casadi.Function
         Inputs xi = ln X [ln kg m^-3], D [h^-1] and the 2 n_sub + 1 stage lights q [µmol m^-2 s^-1].
     """
+    n_sub = checks.integer("n_sub", n_sub, low=1, high=MAX_NLP_SUBSTEPS)
+    h = checks.positive("h", h, "h")
     xi, D = ca.SX.sym("xi"), ca.SX.sym("D")
     q = ca.SX.sym("q", 2 * n_sub + 1)
     x = ca.exp(xi)
@@ -79,9 +96,10 @@ def forward(problem: Problem, D: ArrayLike, X0: float | None = None) -> np.ndarr
     X0 : float, optional
         Initial biomass [kg m^-3] (default the problem's).
     """
-    D = np.asarray(D, dtype=float)
+    check_problem(problem)
+    D = check_policy(problem, D)
     X = np.empty(problem.n + 1)
-    X[0] = problem.X0 if X0 is None else float(X0)
+    X[0] = problem.X0 if X0 is None else check_X0(X0)
     for k in range(problem.n):
         X[k + 1] = flow(X[k], float(D[k]), problem.q_stage[k], problem.h, problem.P)
     return X
@@ -99,12 +117,12 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
         First guess of D, shape (n,) [h^-1] (default D_min + 0.2 (D_max - D_min)); the states start
         on its forward simulation.
     tol : float
-        IPOPT's optimality tolerance ``tol`` (dimensionless); ``acceptable_tol`` is 10 tol.
+        IPOPT's optimality tolerance ``tol`` (dimensionless, finite and > 0); ``acceptable_tol`` is 10 tol.
     constr_tol : float
         IPOPT's ``constr_viol_tol`` and ``acceptable_constr_viol_tol`` on the defects of ln X
-        [ln kg m^-3]: n of them add up to the replay's error in X, relative.
+        [ln kg m^-3], finite and > 0: n of them add up to the replay's error in X, relative.
     max_iter : int
-        Most IPOPT iterations (a count).
+        Most IPOPT iterations (a count, 1 to :data:`~pbrlab.optimal.problem.MAX_ITER`).
 
     Returns
     -------
@@ -112,12 +130,19 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
 
     Raises
     ------
+    TypeError
+        On an argument of the wrong type (a problem that is not a Problem, a string or a bool for a number).
     ValueError
-        On a bad guess, or when the constraint cannot hold (:func:`pbrlab.optimal.problem.check_feasible`:
-        ``"harvest"`` where even D = D_min ends below X(0), ``"periodic"`` without a periodic orbit).
+        On a bad guess or setting (a tolerance <= 0 or nan, max_iter < 1), or when the constraint cannot
+        hold (:func:`pbrlab.optimal.problem.check_feasible`: ``"harvest"`` where even D = D_min ends below
+        X(0), ``"periodic"`` without a periodic orbit).
     RuntimeError
         When IPOPT does not converge (one line with its status).
     """
+    check_problem(problem)
+    tol = checks.positive("tol", tol)
+    constr_tol = checks.positive("constr_tol", constr_tol, "ln kg m^-3")
+    max_iter = checks.integer("max_iter", max_iter, low=1, high=MAX_ITER)
     n, obj = problem.n, problem.objective
     D0 = check_guess(problem, D0)
     check_feasible(problem)
