@@ -128,7 +128,7 @@ def test_make_problem_checks_X0_bounds_and_scenario_up_front():
         with pytest.raises(ValueError, match=r"X0 = .* of scenario daylight/v1 is not allowed; allowed: 1e-08 to 1"):
             make_problem(dataclasses.replace(sc, X0=X0))
     assert make_problem(dataclasses.replace(sc, X0=1e-8, duration=1.0)).X0 == 1e-8
-    with pytest.raises(ValueError, match=r"bounds must be a pbrlab.control.Bounds, got \(0, 0.5\)"):
+    with pytest.raises(TypeError, match=r"bounds must be a pbrlab.control.Bounds, .*got \(0, 0.5\)"):
         make_problem(sc, bounds=(0, 0.5))
-    with pytest.raises(ValueError, match="scenario must be a pbrlab Scenario"):
+    with pytest.raises(TypeError, match="scenario must be a pbrlab Scenario"):
         make_problem("daylight")
