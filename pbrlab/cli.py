@@ -172,7 +172,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .io import output_dir
 
     out = _output_path(args.out)
-    from .report.reproduce import SWEEP_DIR, write_reproduction
+    from .report.reproduce import SWEEP_DIR, timing, write_reproduction
     from .study.beyond import run_beyond
     from .study.paper import run_study
 
@@ -183,7 +183,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     with output_dir(out) as tmp:
         beyond = run_beyond(tmp / SWEEP_DIR, say)  # the sweep's store is part of the reproduction
         seconds = write_reproduction(study, tmp, say, beyond)
-    say(f"compute {study.seconds['total']:.1f} s, figures and files {seconds:.1f} s")
+    say(timing(study, beyond, seconds))
     for c in study.claims:
         print(f"[{c.verdict:>13}] {c.claim}")
     print(f"report: {out / 'report.html'} (and report.md)")

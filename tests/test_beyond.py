@@ -64,3 +64,49 @@ def test_robustness_study_runs_into_the_folder_it_is_given(tmp_path):
     for kind in CONTROLLERS:
         pm = r.per_kind[kind]["pump_movement"]
         assert len(pm) == 6 and pm[r.one_pct] == pytest.approx(r.noise_rows[1]["pump_movement"][kind], rel=1e-12)
+
+
+# -- the report's friction (issue 16 item 9) ------------------------------------------------------------------------
+def test_the_compute_time_printed_counts_the_studies_past_the_paper():
+    from types import SimpleNamespace
+
+    from pbrlab.report.reproduce import timing
+
+    # a warm run: the paper's runs 0.2 s, the robustness map and the followed setpoint 21.8 s
+    study = SimpleNamespace(seconds={"total": 0.2, "setpoints": 0.01})
+    beyond = SimpleNamespace(seconds=21.8, runs=69300, followed=SimpleNamespace(seeds=20))
+    line = timing(study, beyond, 3.0)
+    assert line.startswith("compute 22.0 s (the paper's runs 0.2 s, the studies past the paper 21.8 s)"), line
+    assert line.endswith("figures and files 3.0 s")
+    assert "69300 + 120 closed loops" in timing(study, beyond, 3.0, detail=True)
+    assert timing(study, None, 1.0).startswith("compute 0.2 s (the paper's runs 0.2 s)")
+
+
+def test_fig1_gives_the_productivity_in_kg():
+    from pbrlab import TakacheModel
+    from pbrlab.report.figures import setpoint_figure
+    from pbrlab.setpoint import optimal_setpoint
+
+    sp = optimal_setpoint(TakacheModel(), [100.0, 600.0])
+    fig = setpoint_figure({"plant": sp})
+    ax = fig.axes[2]
+    assert "kg m" in ax.get_ylabel() and "[g m" not in ax.get_ylabel()
+    np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), sp.P)  # kg m^-3 h^-1, as Setpoint.P
+
+
+@pytest.mark.parametrize("light", [False, True], ids=["fig3-7", "fig5"])
+def test_the_response_legend_covers_no_panel(light):
+    from types import SimpleNamespace
+
+    from pbrlab.report.figures import response_figure
+
+    t = np.linspace(0.0, 50.0, 501)
+    runs = {f"run {i}": SimpleNamespace(t=t, X=0.17 + 0.01 * i + 0.2 * (t > 30), D=np.full(t.size, 0.05 * i),
+                                        y_ref=0.17 + 0.2 * (t > 30), q0=np.full(t.size, 600.0)) for i in range(5)}
+    fig = response_figure(runs, "title", light=light)
+    fig.draw_without_rendering()  # runs the constrained layout, as saving does
+    legends = fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert len(legends) == 1 and len(legends[0].get_texts()) == 6  # the reference and the five runs
+    box = legends[0].get_window_extent()
+    for ax in fig.axes:
+        assert not box.overlaps(ax.get_window_extent()), "the legend lies over a panel"

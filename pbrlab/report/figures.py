@@ -27,10 +27,10 @@ def setpoint_figure(maps: dict[str, Setpoint]) -> Figure:
     for (label, sp), ls in zip(maps.items(), styles):
         axes[0].plot(sp.q0, sp.X, ls, label=label)
         axes[1].plot(sp.q0, sp.D, ls, label=label)
-        axes[2].plot(sp.q0, sp.P * 1e3, ls, label=label)
+        axes[2].plot(sp.q0, sp.P, ls, label=label)
     axes[0].plot(list(PAPER_TEXT_SETPOINTS), list(PAPER_TEXT_SETPOINTS.values()), "ko",
                  mfc="none", label="paper's text")
-    for ax, ylab in zip(axes, ("X* [kg m$^{-3}$]", "D* [h$^{-1}$]", "P* = D*X* [g m$^{-3}$ h$^{-1}$]")):
+    for ax, ylab in zip(axes, ("X* [kg m$^{-3}$]", "D* [h$^{-1}$]", "P* = D*X* [kg m$^{-3}$ h$^{-1}$]")):
         ax.set_xlabel("q$_0$ [µmol m$^{-2}$ s$^{-1}$]")
         ax.set_ylabel(ylab)
         ax.grid(alpha=0.3)
@@ -86,7 +86,10 @@ def _box(x: float, y: float, w: float, h: float):
 
 
 def response_figure(runs: dict[str, Trajectory], title: str, light: bool = False) -> Figure:
-    """Fig. 3/5: X (with reference) and D panels, one line per run; optionally q0."""
+    """Fig. 3/5: X (with reference) and D panels, one line per run; optionally q0.
+
+    The legend sits outside the panels, to their right, so it covers no curve.
+    """
     n = 3 if light else 2
     fig = Figure(figsize=(10, 2.6 * n + 0.6), layout="constrained")
     axes = fig.subplots(n, 1, sharex=True)
@@ -103,7 +106,7 @@ def response_figure(runs: dict[str, Trajectory], title: str, light: bool = False
     axes[-1].set_xlabel("t [h]")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=2)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     fig.suptitle(title)
     return fig
 

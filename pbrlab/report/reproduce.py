@@ -204,16 +204,39 @@ def build_report(study: PaperStudy, figs: list[str], plot_seconds: float, beyond
              "(its page: `results/economic/economic.html`).")
 
     doc.heading("Timing")
-    extra = "" if beyond is None else (f"; the two studies past the paper ({beyond.runs} + "
-                                       f"{6 * beyond.followed.seeds} closed loops) {beyond.seconds:.1f} s")
-    doc.para(f"Compute {study.seconds['total']:.1f} s (setpoints {study.seconds['setpoints']:.2f} s), "
-             f"figures and files {plot_seconds:.1f} s{extra}.")
+    doc.para(timing(study, beyond, plot_seconds, detail=True) + ".")
     doc.heading("Files")
     doc.para("`runs/<scenario>/<run>/trajectory.csv` (t [h], q0 [µmol m^-2 s^-1], X, y, y_ref [kg m^-3], "
              "D [h^-1], F_est [kg m^-3 h^-1]) and `metrics.json` for every run; `setpoints.csv`; "
              f"`study.json` (all metrics and claims); `{SWEEP_DIR}/` (the robustness sweep: manifest, "
              "Parquet chunks with one row per run, summary.md/json and figures).")
     return doc
+
+
+def timing(study: PaperStudy, beyond: BeyondStudy | None, files_seconds: float, *, detail: bool = False) -> str:
+    """One line of where a reproduction's time went: compute (the paper's study and the studies past it), then
+    figures and files [s].
+
+    Parameters
+    ----------
+    study : PaperStudy
+        The paper's study, with its ``seconds``.
+    beyond : BeyondStudy, optional
+        The studies past the paper (the robustness map and the followed setpoint), with their ``seconds``.
+    files_seconds : float
+        Time spent writing figures, data and the report [s].
+    detail : bool
+        Also name the setpoints' time and the closed loops of the studies past the paper.
+    """
+    paper = float(study.seconds["total"])
+    past = 0.0 if beyond is None else float(beyond.seconds)
+    parts = [f"the paper's runs {paper:.1f} s"]
+    if detail:
+        parts[0] += f" (setpoints {study.seconds['setpoints']:.2f} s)"
+    if beyond is not None:
+        loops = f" ({beyond.runs} + {6 * beyond.followed.seeds} closed loops)" if detail else ""
+        parts.append(f"the studies past the paper{loops} {past:.1f} s")
+    return f"compute {paper + past:.1f} s ({', '.join(parts)}), figures and files {files_seconds:.1f} s"
 
 
 def write_reproduction(study: PaperStudy, root: Path, say: Callable[[str], None] | None = None,
