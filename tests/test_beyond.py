@@ -110,3 +110,6 @@ def test_the_response_legend_covers_no_panel(light):
     box = legends[0].get_window_extent()
     for ax in fig.axes:
         assert not box.overlaps(ax.get_window_extent()), "the legend lies over a panel"
+    title = fig.get_suptitle()
+    texts = [t for t in fig.texts if t.get_text() == title]
+    assert len(texts) == 1 and not box.overlaps(texts[0].get_window_extent()), "the legend lies over the title"

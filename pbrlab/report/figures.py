@@ -88,7 +88,7 @@ def _box(x: float, y: float, w: float, h: float):
 def response_figure(runs: dict[str, Trajectory], title: str, light: bool = False) -> Figure:
     """Fig. 3/5: X (with reference) and D panels, one line per run; optionally q0.
 
-    The legend sits outside the panels, to their right, so it covers no curve.
+    The legend sits outside the panels, below them, so it covers no curve and no title.
     """
     n = 3 if light else 2
     fig = Figure(figsize=(10, 2.6 * n + 0.6), layout="constrained")
@@ -106,7 +106,7 @@ def response_figure(runs: dict[str, Trajectory], title: str, light: bool = False
     axes[-1].set_xlabel("t [h]")
     for ax in axes:
         ax.grid(alpha=0.3)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
     fig.suptitle(title)
     return fig
 
