@@ -113,3 +113,28 @@ def test_the_response_legend_covers_no_panel(light):
     title = fig.get_suptitle()
     texts = [t for t in fig.texts if t.get_text() == title]
     assert len(texts) == 1 and not box.overlaps(texts[0].get_window_extent()), "the legend lies over the title"
+
+
+@pytest.mark.parametrize("call, exc, match", [
+    (lambda: followed_setpoint_study(seeds=10**9), ValueError, r"^seeds must be an integer >= 1 and <= 10000"),
+    (lambda: followed_setpoint_study(seeds=2.0), TypeError, r"^seeds must be an integer"),
+    (lambda: followed_setpoint_study(noise="0.01"), TypeError, r"^noise must be a real number >= 0"),
+    (lambda: followed_setpoint_study(noise=float("nan")), ValueError, r"^noise must be finite and >= 0"),
+], ids=["seeds huge", "seeds float", "noise string", "noise nan"])
+def test_the_studies_check_their_arguments_up_front(call, exc, match):
+    with pytest.raises(exc, match=match):
+        call()
+
+
+def test_the_paper_study_checks_its_arguments_up_front():
+    from pbrlab.study.paper import controller_specs, run_study
+
+    with pytest.raises(TypeError, match=r"^Ts must be a real number > 0 h, got '0.1'$"):
+        controller_specs("0.1")
+    with pytest.raises(TypeError, match=r"^bounds must be a pbrlab.control.Bounds"):
+        controller_specs(bounds=(0.0, 0.5))
+    with pytest.raises(TypeError, match=r"^Ts must .*\(a bool\)$"):
+        run_study(Ts=True)
+    with pytest.raises(TypeError, match=r"^progress must be a function"):
+        run_study("verbose")
+    assert [s.key for s in controller_specs()] == [s.key for s in controller_specs(0.1)]  # config's Ts = 0.1 h

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from .. import checks, config
 from ..batch import simulate_batch
 from ..reference import AttainableReference, attainable_reference
 from ..registry import KINDS
@@ -29,6 +30,9 @@ from ..scenarios import DaylightProfile, get_scenario
 from ..sweep.runner import run_sweep
 from ..sweep.spec import SweepSpec, parse_spec
 from ..sweep.summary import robustness_region
+
+MAX_SEEDS = 10_000
+"""Most noise seeds per controller and scenario of :func:`followed_setpoint_study` (a count)."""
 
 CONTROLLERS: tuple[str, ...] = tuple(KINDS)
 """The designs compared, by kind name of :data:`pbrlab.registry.KINDS`, each at its default tunings."""
@@ -199,16 +203,18 @@ class FollowedStudy:
         return 100.0 * (b - a) / a
 
 
-def followed_setpoint_study(seeds: int = 20, noise: float = 0.01) -> FollowedStudy:
+def followed_setpoint_study(seeds: int = 20, noise: float | None = None) -> FollowedStudy:
     """Run the three controllers on ``daylight`` and ``daylight-followed``, ``seeds`` noise streams each.
 
     Parameters
     ----------
     seeds : int
-        Noise seeds per controller and scenario (count).
-    noise : float
-        Measurement noise (standard deviation as a fraction of X).
+        Noise seeds per controller and scenario (count, 1 to :data:`MAX_SEEDS`).
+    noise : float, optional
+        Measurement noise (standard deviation as a fraction of X; default ``config`` ``loop.noise``).
     """
+    seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
+    noise = checks.nonnegative("noise", config.get("loop.noise", noise), "(a fraction of X)")
     daylight = get_scenario("daylight")
     ref = attainable_reference(daylight)
     kinds = np.repeat(CONTROLLERS, seeds)

@@ -13,10 +13,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import checks
 from ..control import Bounds, Controller
 from ..metrics import RunMetrics, run_metrics
 from ..models import SimplifiedModel, TakacheModel
+from ..reference import check_bounds
 from ..registry import TUNINGS, get_kind
+from ..sampling import check_Ts
 from ..scenarios import Scenario, get_scenario
 from ..setpoint import Setpoint, optimal_setpoint
 from ..simulate import Trajectory, simulate_many
@@ -49,10 +52,18 @@ class RunSpec:
     noise: float = NOISE
 
 
-def controller_specs(Ts: float = 0.1, bounds: Bounds | None = None) -> list[RunSpec]:
+def controller_specs(Ts: float | None = None, bounds: Bounds | None = None) -> list[RunSpec]:
     """The paper's controllers at the default tunings of :mod:`pbrlab.registry`, the PI baseline, and
-    the variants the report discusses."""
-    b = bounds or Bounds()
+    the variants the report discusses.
+
+    Parameters
+    ----------
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default ``config`` ``loop.D_min`` <= D <= ``loop.D_max``).
+    """
+    Ts, b = check_Ts(Ts), check_bounds(bounds)
     mb, mf, pi = get_kind("model-based"), get_kind("model-free"), get_kind("pi")
     a, tau_c = TUNINGS["a"].default, TUNINGS["tau_c"].default
     specs = [RunSpec(f"model-based-mu0-{m:.2f}", f"model-based, mu0={m:.2f}",
@@ -111,8 +122,19 @@ def setpoint_maps(q0: ArrayLike = SETPOINT_GRID) -> dict[str, Setpoint]:
     return {"plant": optimal_setpoint(TakacheModel(), q0), "simplified": optimal_setpoint(SimplifiedModel(), q0)}
 
 
-def run_study(progress: Callable[[str], None] | None = None, Ts: float = 0.1) -> PaperStudy:
-    """Compute the whole study (about a second per scenario on a laptop core)."""
+def run_study(progress: Callable[[str], None] | None = None, Ts: float | None = None) -> PaperStudy:
+    """Compute the whole study (about a second per scenario on a laptop core).
+
+    Parameters
+    ----------
+    progress : callable, optional
+        Progress messages, one line each.
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
+    """
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a function of one message, got {checks.show(progress)}")
+    Ts = check_Ts(Ts)
     say = progress or (lambda _msg: None)
     t0 = time.perf_counter()
     maps = setpoint_maps()
