@@ -177,7 +177,22 @@ def stage_light(light: Any, t0: ArrayLike, Ts: float, n_sub: int) -> NDArray[np.
     The end points are taken just inside the open interval (t0, t0 + Ts) (:data:`EDGE`), so a
     light step at a sampling instant acts on the interval after it. Shape
     ``shape(t0) + (2 n_sub + 1,)``.
+
+    Parameters
+    ----------
+    light : callable
+        q0(t) [µmol m^-2 s^-1] of t [h], vectorized.
+    t0 : array_like
+        Starts of the intervals [h].
+    Ts : float
+        Sampling period [h], finite and > 0.
+    n_sub : int
+        RK4 substeps per interval (a count, 1 to :data:`MAX_N_SUB`).
     """
+    if not callable(light):
+        raise TypeError(f"light must be a function q0(t) [µmol m^-2 s^-1] of t [h], got {checks.show(light)}")
+    Ts, n_sub = check_Ts(Ts), check_n_sub(n_sub)
+    t0 = checks.numeric("t0", t0, max_size=MAX_STAGES)
     frac = np.linspace(0.0, 1.0, 2 * n_sub + 1)
     frac[0], frac[-1] = EDGE, 1.0 - EDGE
-    return np.asarray(light(np.asarray(t0, dtype=float)[..., None] + Ts * frac), dtype=float)
+    return np.asarray(light(t0[..., None] + Ts * frac), dtype=float)

@@ -153,3 +153,18 @@ def test_check_Ts_reads_the_default_from_the_config():
         assert get_scenario("light-step").duration == 50.0
     finally:
         config.reset_defaults()
+
+
+def test_stage_light_checks_its_arguments():
+    from pbrlab.sampling import stage_light
+
+    sc = get_scenario("light-step")
+    assert stage_light(sc.light, [0.0, 30.0], 0.1, 2).tolist() == [[600.0] * 5, [100.0] * 5]  # the step at 30 h
+    with pytest.raises(TypeError, match=r"^light must be a function"):
+        stage_light(600.0, [0.0], 0.1, 2)
+    with pytest.raises(TypeError, match=r"^n_sub must be an integer"):
+        stage_light(sc.light, [0.0], 0.1, 2.0)
+    with pytest.raises(ValueError, match=r"^n_sub must be an integer >= 1 and <= 10000, got 10000000$"):
+        stage_light(sc.light, [0.0], 0.1, 10**7)
+    with pytest.raises(TypeError, match=r"^t0 must hold numbers"):
+        stage_light(sc.light, ["0"], 0.1, 2)
