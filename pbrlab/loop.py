@@ -29,7 +29,7 @@ from .control.model_free import F_EST as IP_F_EST
 from .control.model_free import buffer_size, ip_step, reset_state
 from .control.pi import pi_step
 from .metrics import NACC, NFIG, NRUN, Plan, plan_figures, plan_interval, plan_sample
-from .models.flow import advance
+from .models.flow import advance, scratch
 from .models.kernels import JIT, NPACK
 from .registry import KINDS
 
@@ -40,8 +40,8 @@ N_TUNE = 7
 I_NWIN, I_TRAP, I_CLOSED = range(3)
 N_INT = 3
 
-GROUP = 8
-"""Runs a thread advances side by side."""
+GROUP = 64
+"""Runs a thread advances side by side (the plant's SIMD lanes, :data:`pbrlab.models.kernels.W`)."""
 
 
 @dataclass
@@ -134,8 +134,7 @@ def _group(i0, kind, P, M, tune, ints, X0, noise, eps, t, q_samp, q_stage, y_ref
     ist = np.zeros((G, 5), np.int64)
     buf = np.zeros((G, buffer_size(cap)))
     st = np.zeros((G, 2))
-    lc = np.full((G, 4), math.nan)
-    work = np.empty((4, G))
+    lc, work = scratch(G)
     A = np.zeros((G, bounds.shape[0], NACC))
     R = np.zeros((G, NRUN))
     for g in range(gn):

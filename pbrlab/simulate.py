@@ -43,7 +43,6 @@ beside it, and the same seed gives identical arrays.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,7 +53,7 @@ from .control import Bounds, Controller, LinearizingController, ModelFreeControl
 from .control.base import clip
 from .metrics import NFIG, NRUN, WASHOUT_X, make_plan
 from .models import GrowthModel, SimplifiedModel, TakacheModel
-from .models.flow import advance
+from .models.flow import advance, scratch
 from .registry import check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
@@ -166,8 +165,7 @@ class PlantStepper:
         self.n = case.t.size - 1
         self.k = 0
         self.x = runs.X0.astype(float)  # a copy
-        self._lc = np.full((runs.N, 4), math.nan)
-        self._work = np.empty((4, runs.N))
+        self._lc, self._work = scratch(runs.N)
 
     @property
     def Ts(self) -> float:

@@ -52,7 +52,7 @@ from ..control.base import clip
 from ..loop import GROUP, noise_stream
 from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
 from ..models import Q0_MAX, X_MAX, PlantParams
-from ..models.flow import advance
+from ..models.flow import advance, scratch
 from ..models.kernels import JIT, NPACK, pack
 from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
@@ -261,16 +261,16 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work
         Ds[g] = clip(D[i], D_min, D_min, D_max)
         xs[g] = x[i]
         Ps[g, :] = P[i]
-        lcs[g, :] = lc[i]
+        lcs[:, g] = lc[:, i]
     s, kk = scen[order[a]], k[order[a]]
     b = a + gn
-    advance(xs[a:b], Ds[a:b], q_stage[s, kk, :n_stage[s]], h[s], Ps[a:b], lcs[a:b], work[:, a:b], gn)
+    advance(xs[a:b], Ds[a:b], q_stage[s, kk, :n_stage[s]], h[s], Ps[a:b], lcs[:, a:b], work[:, a:b], gn)
     k1 = kk + 1
     r1 = y_ref[s, k1]
     for g in range(a, b):
         i = order[g]
         x0, x1, d = x[i], xs[g], Ds[g]
-        lc[i, :] = lcs[g]
+        lc[:, i] = lcs[:, g]
         x[i], k[i], applied[i] = x1, k1, d
         if productivity:
             acc[i, :] = 0.0
@@ -310,9 +310,8 @@ class Reactors:
         self.x, self.noise, self.applied = np.zeros(N), np.zeros(N), np.zeros(N)
         self.k, self.scen = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self.P = np.tile(pack(PlantParams()), (N, 1))
-        self.lc = np.full((N, 4), math.nan)
-        self.work, self.acc = np.zeros((4, N)), np.zeros((N, NACC))
-        self.xs, self.Ds, self.Ps, self.lcs = np.zeros(N), np.zeros(N), np.zeros((N, NPACK)), np.zeros((N, 4))
+        (self.lc, self.work), self.acc = scratch(N), np.zeros((N, NACC))
+        self.xs, self.Ds, self.Ps, self.lcs = np.zeros(N), np.zeros(N), np.zeros((N, NPACK)), scratch(N)[0]
         self.obs = np.zeros((N, len(OBSERVATION)))
         self.rew = np.zeros(N)
         self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
@@ -321,7 +320,7 @@ class Reactors:
               eps0: Array, tables: Tables) -> None:
         """Put reactors ``idx`` at the first sample of their scenario rows, measured with noise eps0."""
         self.scen[idx], self.k[idx], self.x[idx], self.noise[idx], self.P[idx] = scen, 0, X0, noise, P
-        self.lc[idx] = math.nan
+        self.lc[:, idx] = math.nan
         self.obs[idx, 0] = X0 * (1.0 + noise * eps0)
         self.obs[idx, 1], self.obs[idx, 2], self.obs[idx, 3] = tables.q0[scen, 0], tables.y_ref[scen, 0], 0.0
         self.rew[idx], self.term[idx], self.trunc[idx] = 0.0, False, False

@@ -6,9 +6,11 @@ and X stays positive by construction. Each interval is split into ``n_sub`` equa
 substeps of length h; the light is read at the 2 n_sub + 1 half-substep instants
 (``q_stage``, built by :func:`pbrlab.sampling.stage_light`).
 
-:func:`advance` moves a group of runs in lockstep (their independent exp/log/sqrt chains
-overlap in the CPU pipeline); the simulator, the batch engine and the attainable
-reference all call it. Units: X [kg m^-3], D [h^-1], h [h], q0 [µmol m^-2 s^-1].
+:func:`advance` moves a group of runs in lockstep, one SIMD lane per run: each RK4 stage is one
+call of :func:`pbrlab.models.kernels.rates` over the group and one loop of exps
+(:func:`pbrlab.models.vmath.exp`), both vectorized. A run gets the same bits alone and in a group
+of any size. The simulator, the batch engine, the Gymnasium envs and the attainable reference all
+call it, with the scratch of :func:`scratch`. Units: X [kg m^-3], D [h^-1], h [h], q0 [µmol m^-2 s^-1].
 """
 
 from __future__ import annotations
@@ -18,16 +20,36 @@ import math
 import numba as nb
 import numpy as np
 
-from .kernels import JIT, NPACK, light_constants, mu_with
+from .kernels import C_Q, NLC, NPACK, put_rows, rates
+from .vmath import JIT, exp
+
+NWORK = 4
+"""Rows of the scratch ``work`` of :func:`advance`: stage X, rate, RK4 sum, light."""
+_Y, _M, _ACC, _QV = range(NWORK)
 
 
 @nb.njit(**JIT)
-def _constants(q, P, lc, gn):
-    """Refresh the light constants of runs 0..gn-1 whose cached light (lc[g, 0]) is not q."""
+def scratch(G):
+    """(lc, work) for :func:`advance` of up to G runs: the light-constant cache (NLC, G), nan, and (NWORK, G).
+
+    Parameters
+    ----------
+    G : int
+        Runs of the group (a count).
+    """
+    return np.full((NLC, G), math.nan), np.empty((NWORK, G))
+
+
+@nb.njit(**JIT)
+def _refresh(q, P, lc, qv, gn):
+    """Make lc's columns 0..gn-1 the constants at light q unless they are (lc[C_Q] is the light they belong to)."""
+    stale = False
     for g in range(gn):
-        if lc[g, 0] != q:
-            lc[g, 1], lc[g, 2], lc[g, 3] = light_constants(q, P[g])
-            lc[g, 0] = q
+        stale |= lc[C_Q, g] != q
+    if stale:
+        for g in range(gn):
+            qv[g] = q
+        put_rows(lc, qv, P, gn, False)
 
 
 @nb.njit(**JIT)
@@ -46,36 +68,44 @@ def advance(x, D, q_stage, h, P, lc, work, gn):
         Substep [h].
     P : ndarray, shape (G, NPACK)
         Packed plant of each run (:func:`pbrlab.models.kernels.pack`).
-    lc : ndarray, shape (G, 4)
-        Cache of the light constants: the light they belong to, then Ea, kappa, alpha.
-        Start it with nan in column 0.
-    work : ndarray, shape (4, G)
-        Scratch.
+    lc : ndarray, shape (NLC, G)
+        Cache of each run's constants (:func:`pbrlab.models.kernels.put_rows`), one column per run; row
+        ``C_Q`` holds the light they belong to. Start it with nan (:func:`scratch`); keep it with its runs.
+    work : ndarray, shape (NWORK, G)
+        Scratch (:func:`scratch`).
     gn : int
         Number of runs to advance.
     """
-    k1, k2, k3, k4 = work[0], work[1], work[2], work[3]
+    y, m, acc, qv = work[_Y], work[_M], work[_ACC], work[_QV]
     for j in range((q_stage.size - 1) // 2):
         qa, qm, qb = q_stage[2 * j], q_stage[2 * j + 1], q_stage[2 * j + 2]
-        _constants(qa, P, lc, gn)
+        _refresh(qa, P, lc, qv, gn)
+        rates(x, lc, gn, m)
         for g in range(gn):
-            k1[g] = mu_with(x[g], qa, lc[g, 1], lc[g, 2], lc[g, 3], P[g]) - D[g]
-        _constants(qm, P, lc, gn)
+            k = m[g] - D[g]
+            acc[g] = k
+            y[g] = x[g] * exp(0.5 * h * k)
+        _refresh(qm, P, lc, qv, gn)
+        rates(y, lc, gn, m)
         for g in range(gn):
-            k2[g] = mu_with(x[g] * math.exp(0.5 * h * k1[g]), qm, lc[g, 1], lc[g, 2], lc[g, 3], P[g]) - D[g]
+            k = m[g] - D[g]
+            acc[g] = acc[g] + 2.0 * k
+            y[g] = x[g] * exp(0.5 * h * k)
+        rates(y, lc, gn, m)
         for g in range(gn):
-            k3[g] = mu_with(x[g] * math.exp(0.5 * h * k2[g]), qm, lc[g, 1], lc[g, 2], lc[g, 3], P[g]) - D[g]
-        _constants(qb, P, lc, gn)
+            k = m[g] - D[g]
+            acc[g] = acc[g] + 2.0 * k
+            y[g] = x[g] * exp(h * k)
+        _refresh(qb, P, lc, qv, gn)
+        rates(y, lc, gn, m)
         for g in range(gn):
-            k4[g] = mu_with(x[g] * math.exp(h * k3[g]), qb, lc[g, 1], lc[g, 2], lc[g, 3], P[g]) - D[g]
-        for g in range(gn):
-            x[g] = x[g] * math.exp(h / 6.0 * (k1[g] + 2.0 * k2[g] + 2.0 * k3[g] + k4[g]))
+            x[g] = x[g] * exp(h / 6.0 * (acc[g] + (m[g] - D[g])))
 
 
 @nb.njit(**JIT)
 def flow(X0, D, q_stage, h, P):
     """X [kg m^-3] at the end of one interval from X0 [kg m^-3] under D [h^-1] (one run of :func:`advance`)."""
     x = np.array([X0])
-    lc = np.full((1, 4), np.nan)
-    advance(x, np.array([D]), q_stage, h, P.reshape(1, NPACK), lc, np.empty((4, 1)), 1)
+    lc, work = scratch(1)
+    advance(x, np.array([D]), q_stage, h, P.reshape(1, NPACK), lc, work, 1)
     return x[0]

@@ -1,34 +1,43 @@
-"""The growth models as compiled scalar functions (numba): the one implementation of each formula.
+"""The growth models as compiled functions (numba): the one implementation of each formula.
 
 Every path of pbrlab evaluates the kinetics here: the array methods of
 :class:`~pbrlab.models.TakacheModel` and :class:`~pbrlab.models.SimplifiedModel` (through
-:func:`evaluate`: the ufuncs at the end of this module, or parallel chunks for large inputs),
-the RK4 flow of :mod:`pbrlab.models.flow`, the model-based law and the batch engine.
+:func:`evaluate`), the RK4 flow of :mod:`pbrlab.models.flow`, the model-based law and the batch
+engine. The rate of many runs (or many array entries) is evaluated in SIMD lanes by
+:func:`rates`: a loop over lanes of plain arithmetic, with the exp and log of
+:mod:`pbrlab.models.vmath` (at most 1 ulp, vectorizable), so that LLVM runs 4 or 8 lanes per
+instruction. A lane gives the same bits whatever the number of lanes beside it, and the same
+bits as the scalar :func:`mu`: the arithmetic is the same IEEE operations in the same order.
 
 Packed parameters
 -----------------
 A growth model travels into compiled code as one float vector of length :data:`NPACK`
 made by :func:`pack` (the only place that reads the parameter dataclasses); its first
-entry is the model's kind, :data:`TAKACHE` or :data:`SIMPLIFIED`:
+entry is the model's kind, :data:`TAKACHE` or :data:`SIMPLIFIED`. The layout is derived from the
+dataclass: entry 1 + i is the i-th field of :class:`~pbrlab.models.PlantParams` (or of
+:class:`~pbrlab.models.SimplifiedParams`), in the order of :func:`dataclasses.fields`, then the
+derived products of :data:`DERIVED` (the plant's ``C1`` = rho_m Phi K [mol kg^-1 s^-1 per
+m^2 kg^-1 ...], ``C2`` = J_resp K_R and ``CONV`` = M_x / nu_O2X * 3600, which turns
+<J_O2> [mol kg^-1 s^-1] into mu [h^-1]; the simplified model's ``k`` = (1 + alpha_hat) Ea_hat /
+(2 alpha_hat) [m^2 kg^-1]). :data:`PLANT_INDEX` and :data:`SIMPLIFIED_INDEX` map each name to its
+entry; adding a parameter is adding its field (with its unit and check in the metadata).
 
-* Takache plant (Table 1): ``L, b, Ea_intercept, Ea_slope, Es_intercept, Es_slope,
-  q0_fit_min, q0_fit_max, K, K_R``, then the products ``rho_m Phi K``, ``J_resp K_R`` and
-  the conversion ``M_x / nu_O2X * 3600`` from <J_O2> [mol kg^-1 s^-1] to mu [h^-1];
-* simplified model (Table 2): ``mu0, mu_r, k, L, K_I, K_II`` with
-  k = (1 + alpha_hat) Ea_hat / (2 alpha_hat) [m^2 kg^-1].
-
-Light constants
----------------
+Rows of constants
+-----------------
 The optics of the plant depend on q0 only; :func:`light_constants` returns them
-(Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]) so that a caller that evaluates mu at many X
-under one light computes them once. For the simplified model they are unused zeros.
+(Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]). What the rate needs of (q0, plant) is one column
+of :data:`NLC` values (:func:`put_row`; rows ``C_*``), computed once per light, so that the
+per-X part (:func:`rates`) is an exp, two logs, two square roots and three divisions.
 
-The closed form of the depth average is derived in :mod:`pbrlab.models.takache`.
+The closed form of the depth average is derived in :mod:`pbrlab.models.takache`; here it is
+scaled by den = (1 + alpha)^2 - (1 - alpha)^2 E^2, which cancels from every ratio, so that only
+R_K, R_R and the common factor of I_K and I_R are divisions.
 Units: X [kg m^-3], q0 [µmol m^-2 s^-1], mu [h^-1], <J_O2> [mol kg^-1 s^-1].
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba as nb
@@ -36,45 +45,95 @@ import numpy as np
 
 from .domain import Q0_MAX, X_MAX
 from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
+from .vmath import JIT, exp, log
 
 TAKACHE, SIMPLIFIED = 0.0, 1.0
 """Kind codes in entry 0 of a packed model."""
-NPACK = 14
-"""Length of a packed model."""
-# Takache entries
-P_L, P_B, P_EAI, P_EAS, P_ESI, P_ESS, P_QMIN, P_QMAX, P_K, P_KR, P_C1, P_C2, P_CONV = range(1, 14)
-# simplified-model entries
-M_MU0, M_MUR, M_K, M_L, M_KI, M_KII = range(1, 7)
 
-JIT = dict(cache=True, nogil=True, error_model="numpy")
-"""Options of every compiled function of pbrlab (cached on disk; numpy semantics for 1/0)."""
+DERIVED = {
+    PlantParams: {"C1": lambda p: p.rho_m * p.Phi * p.K,
+                  "C2": lambda p: p.J_resp * p.K_R,
+                  "CONV": lambda p: p.M_x / p.nu_O2X * SECONDS_PER_HOUR},
+    SimplifiedParams: {"k": lambda s: (1.0 + s.alpha_hat) * s.Ea_hat / (2.0 * s.alpha_hat)},
+}
+"""The derived products packed after the fields of each parameter class: name -> function of the dataclass."""
+
+
+def _layout(cls: type) -> dict[str, int]:
+    names = [f.name for f in dataclasses.fields(cls)] + list(DERIVED[cls])
+    return {name: 1 + i for i, name in enumerate(names)}
+
+
+PLANT_INDEX = _layout(PlantParams)
+"""Entry of each field (and derived product) of :class:`PlantParams` in a packed plant."""
+SIMPLIFIED_INDEX = _layout(SimplifiedParams)
+"""Entry of each field (and derived product) of :class:`SimplifiedParams` in a packed simplified model."""
+_KIND = {PlantParams: (TAKACHE, PLANT_INDEX), SimplifiedParams: (SIMPLIFIED, SIMPLIFIED_INDEX)}
+NPACK = 1 + max(len(PLANT_INDEX), len(SIMPLIFIED_INDEX))
+"""Length of a packed model."""
+
+# the entries the kernels read (names of the layout above)
+P_L, P_B, P_EAI, P_EAS, P_ESI, P_ESS, P_QMIN, P_QMAX, P_K, P_KR, P_C1, P_C2, P_CONV = (
+    PLANT_INDEX[n] for n in ("L", "b", "Ea_intercept", "Ea_slope", "Es_intercept", "Es_slope", "q0_fit_min",
+                             "q0_fit_max", "K", "K_R", "C1", "C2", "CONV"))
+M_MU0, M_MUR, M_K, M_L, M_KI, M_KII = (SIMPLIFIED_INDEX[n] for n in ("mu0", "mu_r", "k", "L", "K_I", "K_II"))
 
 
 def pack(params: PlantParams | SimplifiedParams) -> np.ndarray:
-    """The packed vector (length :data:`NPACK`) of a model's parameters; the one reader of the dataclasses."""
+    """The packed vector (length :data:`NPACK`) of a model's parameters; the one reader of the dataclasses.
+
+    Parameters
+    ----------
+    params : PlantParams or SimplifiedParams
+        The parameters, each field in the unit of its metadata.
+    """
+    try:
+        kind, index = _KIND[type(params)]
+    except KeyError:
+        raise TypeError(f"cannot pack {type(params).__name__}: PlantParams or SimplifiedParams expected") from None
     P = np.zeros(NPACK)
-    if isinstance(params, PlantParams):
-        p = params
-        P[0] = TAKACHE
-        P[1:11] = (p.L, p.b, p.Ea_intercept, p.Ea_slope, p.Es_intercept, p.Es_slope, p.q0_fit_min, p.q0_fit_max,
-                   p.K, p.K_R)
-        P[P_C1] = p.rho_m * p.Phi * p.K
-        P[P_C2] = p.J_resp * p.K_R
-        P[P_CONV] = p.M_x / p.nu_O2X * SECONDS_PER_HOUR
-    elif isinstance(params, SimplifiedParams):
-        s = params
-        P[0] = SIMPLIFIED
-        P[1:7] = (s.mu0, s.mu_r, (1.0 + s.alpha_hat) * s.Ea_hat / (2.0 * s.alpha_hat), s.L, s.K_I, s.K_II)
-    else:
-        raise TypeError(f"cannot pack {type(params).__name__}: PlantParams or SimplifiedParams expected")
+    P[0] = kind
+    for f in dataclasses.fields(params):
+        P[index[f.name]] = getattr(params, f.name)
+    for name, fn in DERIVED[type(params)].items():
+        P[index[name]] = fn(params)
     return P
+
+
+# -- the rows of constants of (q0, model) -------------------------------------------------------------------------
+C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_QA, C_QG, C_CR, C_K, C_KR, C_A, C_B = range(12)
+"""Rows of a column of constants: the light q0 they belong to, the kind, then for the plant kappa L [m^2 kg^-1 m],
+(1 + alpha)^2, (1 - alpha)^2, 4 q0 (1 + alpha), 4 q0 alpha [µmol m^-2 s^-1], (1 - alpha)/(1 + alpha), K, K_R,
+rho_m Phi K Ea s and J_resp K_R s (s the scale: CONV for mu [h^-1], 1 for <J_O2>)."""
+S_MU0, S_KI, S_KII, S_MUR = C_AP2, C_AM2, C_QA, C_QG
+"""Rows of the simplified model's column (its C_KL is k L): mu0 [h^-1], K_I, K_II [µmol m^-2 s^-1], mu_r [h^-1]."""
+NLC = 12
+"""Rows of a column of constants."""
+MU, RATE, JO2, GBAR = range(4)
+"""What :func:`evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1], G_bar."""
+W = 64
+"""Lanes: the runs (or array entries) that :func:`rates` evaluates side by side."""
+
+
+@nb.njit(inline="always", **JIT)
+def _fit(q0, qmin, qmax, eai, eas, esi, ess):
+    """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax]."""
+    lq = log(min(max(q0, qmin), qmax))
+    return eai + eas * lq, esi + ess * lq
+
+
+@nb.njit(inline="always", **JIT)
+def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
+    """(Ea, kappa, alpha): kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
+    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess)
+    kappa = math.sqrt(Ea * (Ea + (2.0 * b) * Es))
+    return Ea, kappa, Ea / kappa
 
 
 @nb.njit(**JIT)
 def optics(q0, P):
     """(Ea, Es) [m^2 kg^-1] of the Table 1 fits at q0, held outside [q0_fit_min, q0_fit_max]."""
-    lq = math.log(min(max(q0, P[P_QMIN]), P[P_QMAX]))
-    return P[P_EAI] + P[P_EAS] * lq, P[P_ESI] + P[P_ESS] * lq
+    return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS])
 
 
 @nb.njit(**JIT)
@@ -82,64 +141,160 @@ def light_constants(q0, P):
     """(Ea, kappa, alpha) at q0 for the plant (kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa)."""
     if P[0] != TAKACHE:
         return 0.0, 0.0, 0.0
-    Ea, Es = optics(q0, P)
-    kappa = math.sqrt(Ea * (Ea + (2.0 * P[P_B]) * Es))
-    return Ea, kappa, Ea / kappa
+    return _light(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B])
+
+
+@nb.njit(inline="always", **JIT)
+def _plant_row(q0, Ea, kappa, alpha, L, K, KR, C1, C2, scale):
+    """The plant's constants C_KL .. C_B of one light."""
+    ap, am = 1.0 + alpha, 1.0 - alpha
+    return kappa * L, ap * ap, am * am, 4.0 * q0 * ap, 4.0 * q0 * alpha, am / ap, K, KR, C1 * Ea * scale, C2 * scale
 
 
 @nb.njit(**JIT)
-def _thin(s, sR, dL, E):
-    """I(c) s on the thin-culture branch dL <= 1, free of 0/0 (see pbrlab.models.takache)."""
-    x = (1.0 - E) * sR / E
+def _optics_row(q0, P, jo2):
+    Ea, kappa, alpha = light_constants(q0, P)
+    return _plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0 if jo2 else P[P_CONV])
+
+
+@nb.njit(**JIT)
+def put_row(C, j, q0, P, jo2):
+    """Column j of C (NLC, m): the constants of the packed model P at q0 [µmol m^-2 s^-1].
+
+    The column gives mu [h^-1], or <J_O2> [mol kg^-1 s^-1] when ``jo2`` (the scale s of C_A, C_B).
+    """
+    C[C_Q, j] = q0
+    C[C_KIND, j] = P[0]
+    if P[0] == TAKACHE:
+        (C[C_KL, j], C[C_AP2, j], C[C_AM2, j], C[C_QA, j], C[C_QG, j], C[C_CR, j], C[C_K, j], C[C_KR, j],
+         C[C_A, j], C[C_B, j]) = _optics_row(q0, P, jo2)
+    else:
+        C[C_KL, j] = P[M_K] * P[M_L]
+        C[S_MU0, j], C[S_KI, j], C[S_KII, j], C[S_MUR, j] = P[M_MU0], P[M_KI], P[M_KII], P[M_MUR]
+
+
+@nb.njit(**JIT)
+def put_rows(C, q, P, n, jo2):
+    """Columns 0..n-1 of C: run g's packed model P[g] at the light q[g], vectorized over the plant's runs.
+
+    Each column is what :func:`put_row` writes (the same arithmetic, in lanes).
+    """
+    for g in range(n):
+        Ea, kappa, alpha = _light(q[g], P[g, P_QMIN], P[g, P_QMAX], P[g, P_EAI], P[g, P_EAS], P[g, P_ESI],
+                                  P[g, P_ESS], P[g, P_B])
+        row = _plant_row(q[g], Ea, kappa, alpha, P[g, P_L], P[g, P_K], P[g, P_KR], P[g, P_C1], P[g, P_C2],
+                         1.0 if jo2 else P[g, P_CONV])
+        C[C_Q, g], C[C_KIND, g] = q[g], P[g, 0]
+        C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_QA, g], C[C_QG, g] = row[0], row[1], row[2], row[3], row[4]
+        C[C_CR, g], C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g] = row[5], row[6], row[7], row[8], row[9]
+    for g in range(n):
+        if P[g, 0] != TAKACHE:
+            put_row(C, g, q[g], P[g], jo2)
+
+
+# -- the rate of one X, given its column ----------------------------------------------------------------------------
+@nb.njit(inline="always", **JIT)
+def _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR):
+    """The shared quantities of the depth average, scaled by den (see the module docstring)."""
+    dL = X * KL
+    E = exp(-dL)
+    E2 = E * E
+    den = AP2 - AM2 * E2
+    Kd, Rd = K * den, KR * den
+    u = QA * QA * CR * E2  # (2 a)^2 (1-alpha)/(1+alpha) E^2 den^2, a the forward amplitude
+    tK = math.sqrt(Kd * Kd + u)  # s_K den
+    tR = math.sqrt(Rd * Rd + u)
+    QAE, GLd = QA * E, QG * E  # 2 a E den, G_L den
+    RK = tK * (QAE + Kd + tK) / ((GLd + Kd) * (QA + Kd + tK))
+    RR = tR * (QAE + Rd + tR) / ((GLd + Rd) * (QA + Rd + tR))
+    return dL, E, den, tK, tR, RK, RR
+
+
+@nb.njit(inline="always", **JIT)
+def _thick(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B):
+    """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0)."""
+    dL, E, den, tK, tR, RK, RR = _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR)
+    inv = den / (dL * tK * tR)
+    I_K = (log((1.0 - E) * RK + E) + dL) * tR * inv
+    I_R = (log((1.0 - E) * RR + E) + dL) * tK * inv
+    return A * (1.0 - K * I_K) - B * I_R
+
+
+@nb.njit(**JIT)
+def _thin(t, R, dL, E, den):
+    """I(c) on the thin-culture branch dL <= 1, free of 0/0 (see pbrlab.models.takache); t = s den."""
+    x = (1.0 - E) * R / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)
-    return lr * ex * (sR / s) / E
+    return lr * ex * (R * den / t) / E
 
 
 @nb.njit(**JIT)
-def mean_oxygen_rate(X, q0, Ea, kappa, alpha, P):
-    """Exact depth average <J_O2> [mol kg^-1 s^-1] of the plant at X, q0 with its light constants.
+def _jo2(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B):
+    """<J_O2> s at X from the plant's column (both branches)."""
+    if X * KL > 1.0:
+        return _thick(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B)
+    dL, E, den, tK, tR, RK, RR = _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR)
+    return A * (1.0 - K * _thin(tK, RK, dL, E, den)) - B * _thin(tR, RR, dL, E, den)
 
-    I(c) = <1/(c + G)> for c = K and K_R; on the usual branch (dL > 1) one division serves both.
+
+@nb.njit(**JIT)
+def _gbar(X, q0, kL):
+    """Beer-Lambert mean light q0 (1 - exp(-k X L)) / (k X L) (eq. 13), kL = k L."""
+    x = -(kL * X)
+    return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
+
+
+@nb.njit(**JIT)
+def _haldane(X, q0, kL, mu0, KI, KII, mur):
+    G = _gbar(X, q0, kL)
+    return mu0 * G / (KI + G + G * G / KII) - mur
+
+
+@nb.njit(**JIT)
+def _column(X, C, j):
+    """mu (or <J_O2>, by the column's scale) at X from column j of C, any kind and branch (scalar)."""
+    if C[C_KIND, j] == TAKACHE:
+        return _jo2(X, C[C_KL, j], C[C_AP2, j], C[C_AM2, j], C[C_QA, j], C[C_QG, j], C[C_CR, j], C[C_K, j],
+                    C[C_KR, j], C[C_A, j], C[C_B, j])
+    return _haldane(X, C[C_Q, j], C[C_KL, j], C[S_MU0, j], C[S_KI, j], C[S_KII, j], C[S_MUR, j])
+
+
+@nb.njit(**JIT)
+def rates(X, C, n, out):
+    """out[g] = mu (or <J_O2>) at X[g] from column g of C, g < n: the lanes, vectorized.
+
+    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
+    lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
+    :func:`_column`, so each lane's result depends on its own column and X only.
     """
-    dL = X * (kappa * P[P_L])
-    E = math.exp(-dL)
-    E2 = E * E
-    ap, am = 1.0 + alpha, 1.0 - alpha
-    f = (2.0 * q0) / (ap * ap - (am * am) * E2)
-    a2 = 2.0 * f * ap
-    a2E = a2 * E
-    G_L = 2.0 * alpha * f * E
-    s4ab = a2 * a2 * (am / ap) * E2
-    K, KR = P[P_K], P[P_KR]
-    sK = math.sqrt(K * K + s4ab)
-    sR = math.sqrt(KR * KR + s4ab)
-    RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
-    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
-    if dL > 1.0:
-        inv = 1.0 / (dL * sK * sR)
-        I_K = (math.log((1.0 - E) * RK + E) + dL) * sR * inv
-        I_R = (math.log((1.0 - E) * RR + E) + dL) * sK * inv
-    else:
-        I_K = _thin(sK, RK, dL, E)
-        I_R = _thin(sR, RR, dL, E)
-    return P[P_C1] * Ea * (1.0 - K * I_K) - P[P_C2] * I_R
+    for g in range(n):
+        out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_QA, g], C[C_QG, g], C[C_CR, g], C[C_K, g],
+                        C[C_KR, g], C[C_A, g], C[C_B, g])
+    for g in range(n):
+        if not (C[C_KIND, g] == TAKACHE and X[g] * C[C_KL, g] > 1.0):
+            out[g] = _column(X[g], C, g)
+
+
+# -- scalar front ends (one light, one X) --------------------------------------------------------------------------
+@nb.njit(**JIT)
+def mean_oxygen_rate(X, q0, Ea, kappa, alpha, P):
+    """Exact depth average <J_O2> [mol kg^-1 s^-1] of the plant at X, q0 with its light constants."""
+    return _jo2(X, *_plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0))
 
 
 @nb.njit(**JIT)
 def mean_light(X, q0, P):
     """Beer-Lambert mean light G_bar = q0 (1 - exp(-k X L)) / (k X L) [µmol m^-2 s^-1] (eq. 13)."""
-    x = -P[M_K] * X * P[M_L]
-    return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
+    return _gbar(X, q0, P[M_K] * P[M_L])
 
 
 @nb.njit(**JIT)
 def mu_with(X, q0, Ea, kappa, alpha, P):
     """Specific growth rate mu [h^-1] of the packed model P, given its light constants at q0."""
     if P[0] == TAKACHE:
-        return mean_oxygen_rate(X, q0, Ea, kappa, alpha, P) * P[P_CONV]
-    G = mean_light(X, q0, P)
-    return P[M_MU0] * G / (P[M_KI] + G + G * G / P[M_KII]) - P[M_MUR]
+        return _jo2(X, *_plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[P_CONV]))
+    return _haldane(X, q0, P[M_K] * P[M_L], P[M_MU0], P[M_KI], P[M_KII], P[M_MUR])
 
 
 @nb.njit(**JIT)
@@ -157,36 +312,55 @@ def mu_checked(X, q0, P):
     return math.nan
 
 
-# -- array front ends --------------------------------------------------------------------------------------
-# Small inputs go through the ufuncs below (numpy broadcasting over X and q0, the parameters as the core
-# dimension); from PAR_MIN values on, :func:`evaluate` fills the flattened broadcast in parallel chunks.
-# Both call the same scalar functions above, so they give the same bits.
-MU, RATE, JO2, GBAR = range(4)
-"""What :func:`evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1], G_bar."""
+# -- array front end ---------------------------------------------------------------------------------------------
 PAR_MIN = 8192
-"""Values from which :func:`evaluate` runs on all numba threads (fewer: the serial ufuncs)."""
+"""Values from which :func:`evaluate` runs on all numba threads (fewer: one thread)."""
 _PAR_CHUNK = 4096
 
 
 @nb.njit(**JIT)
+def _one(what, X, q0, P):
+    """``what`` at one (X, q0), scalar: :func:`mu` or :func:`mean_oxygen_rate` (both branches, both kinds)."""
+    if what == JO2:
+        Ea, kappa, alpha = light_constants(q0, P)
+        return mean_oxygen_rate(X, q0, Ea, kappa, alpha, P)
+    return mu(X, q0, P)
+
+
+@nb.njit(**JIT)
 def _fill(what, X, q0, P, out, lo, hi):
-    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays; the light constants are reused while q0 repeats."""
-    q_last = math.nan
-    Ea = kappa = alpha = 0.0
-    for i in range(lo, hi):
-        x, q = X[i], q0[i]
-        if what == GBAR:
-            out[i] = mean_light(x, q, P)
-            continue
-        if q != q_last:
-            Ea, kappa, alpha = light_constants(q, P)
-            q_last = q
-        if what == JO2:
-            out[i] = mean_oxygen_rate(x, q, Ea, kappa, alpha, P)
-        elif what == RATE:
-            out[i] = mu_with(x, q, Ea, kappa, alpha, P) * x
-        else:
-            out[i] = mu_with(x, q, Ea, kappa, alpha, P)
+    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays, in lanes.
+
+    The plant's usual branch runs as in :func:`rates`, the column of each entry's light made on the fly
+    (:func:`_light`, :func:`_plant_row`) rather than stored; thin cultures and the simplified model are
+    redone by the scalar :func:`_one`. Every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
+    """
+    if what == GBAR:
+        for i in range(lo, hi):
+            out[i] = mean_light(X[i], q0[i], P)
+        return
+    if P[0] != TAKACHE:
+        for i in range(lo, hi):
+            out[i] = _one(what, X[i], q0[i], P) * (X[i] if what == RATE else 1.0)
+        return
+    scale = 1.0 if what == JO2 else P[P_CONV]
+    qmin, qmax, eai, eas, esi, ess, b = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
+    L, K, KR, C1, C2 = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2]
+    thin = np.empty(W, np.bool_)
+    for a in range(lo, hi, W):
+        n = min(W, hi - a)
+        for g in range(n):
+            x, q = X[a + g], q0[a + g]
+            Ea, kappa, alpha = _light(q, qmin, qmax, eai, eas, esi, ess, b)
+            KL, AP2, AM2, QA, QG, CR, Kc, KRc, A, B = _plant_row(q, Ea, kappa, alpha, L, K, KR, C1, C2, scale)
+            out[a + g] = _thick(x, KL, AP2, AM2, QA, QG, CR, Kc, KRc, A, B)
+            thin[g] = not x * KL > 1.0
+        for g in range(n):
+            if thin[g]:
+                out[a + g] = _one(what, X[a + g], q0[a + g], P)
+        if what == RATE:
+            for g in range(n):
+                out[a + g] *= X[a + g]
 
 
 @nb.njit(parallel=True, **JIT)
@@ -211,36 +385,26 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
     Returns
     -------
     ndarray
-        Shape ``broadcast(X, q0)``; as the ufuncs give it below :data:`PAR_MIN` values.
+        Shape ``broadcast(X, q0)`` (a numpy scalar for scalar inputs); the bits of :func:`mu` at each entry.
     """
     shape = np.broadcast_shapes(np.shape(X), np.shape(q0))
     n = math.prod(shape)
-    if n < PAR_MIN:
-        return _UFUNCS[what](X, q0, P)
     Xf = np.ascontiguousarray(np.broadcast_to(X, shape), dtype=np.float64).reshape(-1)
     qf = np.ascontiguousarray(np.broadcast_to(q0, shape), dtype=np.float64).reshape(-1)
+    Pc = np.ascontiguousarray(P, dtype=np.float64)
     out = np.empty(n)
-    _fill_parallel(what, Xf, qf, np.ascontiguousarray(P, dtype=np.float64), out)
-    return out.reshape(shape)
+    if n < PAR_MIN:
+        _fill(what, Xf, qf, Pc, out, 0, n)
+    else:
+        _fill_parallel(what, Xf, qf, Pc, out)
+    return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 
+# -- ufuncs (numpy broadcasting over X and q0, the parameters as the core dimension) -------------------------------
 @nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
 def mu_ufunc(X, q0, P, out):
     """mu [h^-1] elementwise (ufunc)."""
     out[0] = mu(X, q0, P)
-
-
-@nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
-def rate_ufunc(X, q0, P, out):
-    """r_X = mu X [kg m^-3 h^-1] elementwise (ufunc)."""
-    out[0] = mu(X, q0, P) * X
-
-
-@nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
-def mean_oxygen_rate_ufunc(X, q0, P, out):
-    """<J_O2> [mol kg^-1 s^-1] of the plant elementwise (ufunc)."""
-    Ea, kappa, alpha = light_constants(q0, P)
-    out[0] = mean_oxygen_rate(X, q0, Ea, kappa, alpha, P)
 
 
 @nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
@@ -259,6 +423,3 @@ def optics_ufunc(q0, P, Ea, Es):
 def light_constants_ufunc(q0, P, Ea, kappa, alpha):
     """(Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]) of the plant elementwise (ufunc)."""
     Ea[0], kappa[0], alpha[0] = light_constants(q0, P)
-
-
-_UFUNCS = {MU: mu_ufunc, RATE: rate_ufunc, JO2: mean_oxygen_rate_ufunc, GBAR: mean_light_ufunc}

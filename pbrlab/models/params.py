@@ -7,11 +7,13 @@ A variant is made with :func:`dataclasses.replace`, which re-runs the checks::
     >>> p.K
     100.0
 
-The unit of each field is in its metadata (``dataclasses.fields(PlantParams)[0].metadata["unit"]``
-is ``"m"``).
+Each field carries its unit and its rule in its metadata (``dataclasses.fields(PlantParams)[0].metadata``
+is ``{"unit": "m", "rule": {"low": 0.0, "low_open": True}}``): a parameter is added in one place,
+its field, and :func:`pbrlab.models.kernels.pack` lays it out from the fields.
 
-Every field is checked in ``__post_init__``: a non-finite or non-physical value
-raises :class:`ValueError` naming the field and what is allowed.
+Every field is checked in ``__post_init__`` by :func:`pbrlab.checks.real` with its rule: a non-finite
+or non-physical value raises :class:`ValueError` (a bool or a string :class:`TypeError`) naming the
+field and what is allowed.
 
 Units
 -----
@@ -25,30 +27,27 @@ converted to hours once, with :data:`SECONDS_PER_HOUR`, when r_X is formed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from ..checks import real
 
 SECONDS_PER_HOUR = 3600.0
 """The one unit conversion of the plant model: J_O2 [mol kg^-1 s^-1] -> per hour."""
 
 
-def _check(obj: object, name: str, *, low: float | None = None, low_open: bool = False,
-           high: float | None = None, high_open: bool = False) -> None:
-    value = getattr(obj, name)
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{type(obj).__name__}.{name} must be a real number, got {value!r}") from None
-    bad = not math.isfinite(x)
-    if low is not None:
-        bad |= x <= low if low_open else x < low
-    if high is not None:
-        bad |= x >= high if high_open else x > high
-    if bad:
-        lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
-        hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
-        allowed = " and ".join(s for s in (lo, hi) if s) or "finite"
-        raise ValueError(f"{type(obj).__name__}.{name} must be finite and {allowed}, got {value!r}")
-    object.__setattr__(obj, name, x)
+def _field(default: float, unit: str, **rule: float | bool) -> Any:
+    """A field with its default, unit and rule (keywords of :func:`pbrlab.checks.real`) in its metadata."""
+    return field(default=default, metadata={"unit": unit, "rule": rule})
+
+
+def _check_fields(obj: object) -> None:
+    """Every field of the dataclass ``obj`` through :func:`pbrlab.checks.real` with its metadata; stored as float."""
+    for f in fields(obj):  # type: ignore[arg-type]
+        unit = f.metadata["unit"]
+        x = real(f"{type(obj).__name__}.{f.name}", getattr(obj, f.name), "" if unit == "-" else unit,
+                        **f.metadata["rule"])
+        object.__setattr__(obj, f.name, x)
 
 
 @dataclass(frozen=True)
@@ -94,31 +93,25 @@ class PlantParams:
         Maximum energetic yield [-]. Table 1: 0.8.
     """
 
-    L: float = field(default=0.05, metadata={"unit": "m"})
-    b: float = field(default=0.08, metadata={"unit": "-"})
-    Ea_intercept: float = field(default=337.0, metadata={"unit": "m^2 kg^-1"})
-    Ea_slope: float = field(default=-28.0, metadata={"unit": "m^2 kg^-1"})
-    Es_intercept: float = field(default=708.0, metadata={"unit": "m^2 kg^-1"})
-    Es_slope: float = field(default=28.9, metadata={"unit": "m^2 kg^-1"})
-    q0_fit_min: float = field(default=100.0, metadata={"unit": "µmol m^-2 s^-1"})
-    q0_fit_max: float = field(default=1000.0, metadata={"unit": "µmol m^-2 s^-1"})
-    K: float = field(default=120.0, metadata={"unit": "µmol m^-2 s^-1"})
-    K_R: float = field(default=6.0, metadata={"unit": "µmol m^-2 s^-1"})
-    Phi: float = field(default=1.12e-7, metadata={"unit": "mol µmol^-1"})
-    J_resp: float = field(default=3.19e-4, metadata={"unit": "mol kg^-1 s^-1"})
-    nu_O2X: float = field(default=1.183, metadata={"unit": "-"})
-    M_x: float = field(default=0.024, metadata={"unit": "kg C-mol^-1"})
-    rho_m: float = field(default=0.8, metadata={"unit": "-"})
+    L: float = _field(0.05, "m", low=0.0, low_open=True)
+    b: float = _field(0.08, "-", low=0.0, high=1.0)
+    Ea_intercept: float = _field(337.0, "m^2 kg^-1")
+    Ea_slope: float = _field(-28.0, "m^2 kg^-1")
+    Es_intercept: float = _field(708.0, "m^2 kg^-1")
+    Es_slope: float = _field(28.9, "m^2 kg^-1")
+    q0_fit_min: float = _field(100.0, "µmol m^-2 s^-1", low=0.0, low_open=True)
+    q0_fit_max: float = _field(1000.0, "µmol m^-2 s^-1")
+    K: float = _field(120.0, "µmol m^-2 s^-1", low=0.0, low_open=True)
+    K_R: float = _field(6.0, "µmol m^-2 s^-1", low=0.0, low_open=True)
+    Phi: float = _field(1.12e-7, "mol µmol^-1", low=0.0, low_open=True)
+    J_resp: float = _field(3.19e-4, "mol kg^-1 s^-1", low=0.0)
+    nu_O2X: float = _field(1.183, "-", low=0.0, low_open=True)
+    M_x: float = _field(0.024, "kg C-mol^-1", low=0.0, low_open=True)
+    rho_m: float = _field(0.8, "-", low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
-        for name in ("L", "K", "K_R", "Phi", "nu_O2X", "M_x", "q0_fit_min"):
-            _check(self, name, low=0.0, low_open=True)
-        _check(self, "b", low=0.0, high=1.0)
-        _check(self, "rho_m", low=0.0, high=1.0)
-        _check(self, "J_resp", low=0.0)
-        for name in ("Ea_intercept", "Ea_slope", "Es_intercept", "Es_slope"):
-            _check(self, name)
-        _check(self, "q0_fit_max", low=self.q0_fit_min)
+        _check_fields(self)
+        real("PlantParams.q0_fit_max", self.q0_fit_max, "µmol m^-2 s^-1", low=self.q0_fit_min)
         for q in (self.q0_fit_min, self.q0_fit_max):
             ea = self.Ea_intercept + self.Ea_slope * math.log(q)
             es = self.Es_intercept + self.Es_slope * math.log(q)
@@ -153,17 +146,13 @@ class SimplifiedParams:
         Reactor depth [m]; the same 0.05 as Table 1.
     """
 
-    mu0: float = field(default=0.14, metadata={"unit": "h^-1"})
-    mu_r: float = field(default=0.013, metadata={"unit": "h^-1"})
-    alpha_hat: float = field(default=0.71, metadata={"unit": "-"})
-    Ea_hat: float = field(default=151.0, metadata={"unit": "m^2 kg^-1"})
-    K_I: float = field(default=120.0, metadata={"unit": "µmol m^-2 s^-1"})
-    K_II: float = field(default=500.0, metadata={"unit": "µmol m^-2 s^-1"})
-    L: float = field(default=0.05, metadata={"unit": "m"})
+    mu0: float = _field(0.14, "h^-1", low=0.0)
+    mu_r: float = _field(0.013, "h^-1", low=0.0)
+    alpha_hat: float = _field(0.71, "-", low=0.0, low_open=True, high=1.0)
+    Ea_hat: float = _field(151.0, "m^2 kg^-1", low=0.0, low_open=True)
+    K_I: float = _field(120.0, "µmol m^-2 s^-1", low=0.0, low_open=True)
+    K_II: float = _field(500.0, "µmol m^-2 s^-1", low=0.0, low_open=True)
+    L: float = _field(0.05, "m", low=0.0, low_open=True)
 
     def __post_init__(self) -> None:
-        _check(self, "mu0", low=0.0)
-        _check(self, "mu_r", low=0.0)
-        _check(self, "alpha_hat", low=0.0, low_open=True, high=1.0)
-        for name in ("Ea_hat", "K_I", "K_II", "L"):
-            _check(self, name, low=0.0, low_open=True)
+        _check_fields(self)

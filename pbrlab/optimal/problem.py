@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..control import Bounds, Sample
 from ..models import X_MAX, GrowthModel, TakacheModel
-from ..models.flow import advance
+from ..models.flow import advance, scratch
 from ..models.kernels import NPACK
 from ..sampling import check_Ts, sampling_grid, stage_light
 from ..scenarios import Scenario
@@ -164,7 +164,7 @@ def end_under_D_min(problem: Problem, X0: Array) -> Array:
     x = np.array(X0, dtype=float).ravel()
     m = x.size
     P = np.tile(problem.P, (m, 1)).reshape(m, NPACK)
-    lc, work, D = np.full((m, 4), np.nan), np.empty((4, m)), np.full(m, problem.D_min)
+    (lc, work), D = scratch(m), np.full(m, problem.D_min)
     for k in range(problem.n):
         advance(x, D, problem.q_stage[k], problem.h, P, lc, work, m)
     return x
