@@ -65,8 +65,8 @@ NOISE = 0.01
 KINDS = tuple(get_kind(k).name for k in ("model-free", "model-based"))
 """Controller kinds of the workload, alternating (names checked against :data:`pbrlab.registry.KINDS`)."""
 RTOL, ATOL = 1e-8, 1e-12
-GOAL_SPEEDUP, GOAL_WALL_10K = 2000.0, 0.7
-"""Issue 8 goals: engine runs/s over the lean loop's; wall time [s] of 10^4 runs."""
+GOAL_SPEEDUP, GOAL_WALL_10K, GOAL_MEMORY_MIB = 3000.0, 0.35, 1024.0
+"""Issue 15 goals: engine runs/s over the lean loop's; wall time [s] of 10^4 runs; peak RSS [MiB] of 10^6 runs."""
 
 Array = NDArray[np.float64]
 
@@ -272,6 +272,28 @@ def run_child(n_runs: int, chunk: int) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def noise_figures(n_runs: int, repeat: int) -> dict:
+    """The noise draws of the workload (seeds 0..n_runs-1, 501 samples): compiled against numpy's loop, best of each."""
+    from pbrlab.noise import noise_draws
+
+    sc = get_scenario(SCENARIO)
+    n = round(sc.duration / TS)
+    seeds = np.arange(n_runs)
+    noise_draws(seeds[:2], NOISE, n)  # compile (or load the cache)
+    t_c = t_l = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        eps = noise_draws(seeds, NOISE, n)
+        t_c = min(t_c, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        ref = np.zeros((n_runs, n + 1))
+        for i in range(n_runs):
+            ref[i] = np.random.default_rng(i).standard_normal(n + 1)
+        t_l = min(t_l, time.perf_counter() - t0)
+    return {"samples": n + 1, "compiled_s": t_c, "loop_s": t_l, "speedup": t_l / t_c,
+            "equal": bool(np.array_equal(eps, ref))}
+
+
 # -- report ------------------------------------------------------------------------------------------------------
 def _fmt(v: float | None, spec: str) -> str:
     if v is None:
@@ -306,8 +328,8 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="runs for (i), the single-run simulator (default 20; 2 with --quick)")
     p.add_argument("--repeat", type=int, default=None, help="engine timings: best of (default 3; 1 with --quick)")
     p.add_argument("--no-slow", action="store_true", help="skip (ii) and (iii), the baselines through the public rate")
-    p.add_argument("--memory", action="store_true", help="peak RSS of 10^5 runs (no trajectories), fresh process")
-    p.add_argument("--memory-runs", type=int, default=100_000, help=argparse.SUPPRESS)  # smaller in the smoke test
+    p.add_argument("--memory", action="store_true", help="peak RSS of 10^6 runs (no trajectories), fresh process")
+    p.add_argument("--memory-runs", type=int, default=1_000_000, help=argparse.SUPPRESS)  # smaller in the smoke test
     p.add_argument("--million", action="store_true", help="also 10^6 runs in chunks, fresh process")
     p.add_argument("--chunk", type=int, default=100_000, help="chunk size for --memory/--million (default 10^5)")
     p.add_argument("--quick", action="store_true", help="tiny sizes, for the smoke test")
@@ -402,6 +424,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
                         million["wall_s"], float("nan"), float("nan"),
                         f"{million['rss_peak_mib']:.0f} MiB (after import+compile {million['rss_base_mib']:.0f})"))
 
+    noise = noise_figures(a.runs, a.repeat)
     headline = rows[1]["speedup"]
     print(f"{SCENARIO}, Ts {TS} h, 501 samples per run, {NOISE:.0%} noise, {'/'.join(KINDS)} alternating; "
           f"engine compile (first calls; less when numba's cache holds it) {t_compile:.2f} s, "
@@ -413,8 +436,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"headline: engine (metrics only) {headline:.0f}x the lean solve_ivp loop (goal >= {GOAL_SPEEDUP:.0f}x); "
           f"{a.runs:,} runs in {t_met:.3f} s" + (f" (goal < {GOAL_WALL_10K} s)" if a.runs == 10_000 else
                                                   " (the goal is for 10,000 runs)"))
+    print(f"noise draws of {a.runs:,} runs x {noise['samples']} samples: compiled (pbrlab.noise) "
+          f"{noise['compiled_s']:.3f} s, numpy default_rng loop {noise['loop_s']:.3f} s, {noise['speedup']:.1f}x; "
+          f"bit-identical: {noise['equal']}")
+    if memory is not None:
+        print(f"memory: {memory['runs']:,} runs without trajectories, peak RSS {memory['rss_peak_mib']:.0f} MiB "
+              f"(goal <= {GOAL_MEMORY_MIB:.0f} MiB for 10^6 runs)")
     k = max(a.subset_lean, a.subset, a.subset_single)
-    return {"rows": rows, "compile_s": t_compile, "headline": headline, "wall_s": t_met, **figures,
+    return {"rows": rows, "noise": noise, "compile_s": t_compile, "headline": headline, "wall_s": t_met, **figures,
             "memory": memory, "million": million, "X_engine": X_eng[:k], "X_lean": X_lean, "X_ii": X_ii, "X_i": X_i}
 
 

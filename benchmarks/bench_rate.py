@@ -41,6 +41,8 @@ DENSE_RANGE = (5.0, 50.0)
 """Biomass of the dense-culture accuracy check [kg m^-3]."""
 GL_CHUNK = 1024
 """Pairs per matrix product of the lean GL-64 (the fastest of 256..16384 measured here)."""
+GOAL = 50.0
+"""Speed of the public growth_rate over the lean GL-64 asked by issue 15."""
 
 
 def gl64_growth_rate(X: Array, q0: Array, p: PlantParams, chunk: int = GL_CHUNK) -> Array:
@@ -193,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     for r in rows:
         print(f"| {r['method']} | {r['evals_per_s']:.3g} | {r['err']:.1e} | {r['err_dense']:.1e} | {r['vs_gl']:.3g}x |")
     print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x |")
-    print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= 30x)")
+    print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= {GOAL:g}x, issue 15)")
     if a.json:
         print(json.dumps(fig))
     return fig

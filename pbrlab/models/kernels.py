@@ -407,12 +407,6 @@ def mu_ufunc(X, q0, P, out):
     out[0] = mu(X, q0, P)
 
 
-@nb.guvectorize(["void(float64, float64, float64[:], float64[:])"], "(),(),(n)->()", cache=True)
-def mean_light_ufunc(X, q0, P, out):
-    """G_bar [µmol m^-2 s^-1] of the simplified model elementwise (ufunc)."""
-    out[0] = mean_light(X, q0, P)
-
-
 @nb.guvectorize(["void(float64, float64[:], float64[:], float64[:])"], "(),(n)->(),()", cache=True)
 def optics_ufunc(q0, P, Ea, Es):
     """(Ea, Es) [m^2 kg^-1] elementwise (ufunc)."""

@@ -1,11 +1,9 @@
 """Radiative transfer in the rectangular reactor.
 
-Two models of the light field, both broadcasting over numpy arrays (the optics and the
-Beer-Lambert mean are served by the compiled functions of :mod:`pbrlab.models.kernels`):
-
-* the Pottier et al. (2005) two-flux profile G(z) of the plant (eq. 5), with the
-  optical properties of Table 1;
-* the Beer-Lambert mean light G_bar of the simplified model (eq. 13), in closed form.
+The Pottier et al. (2005) two-flux profile G(z) of the plant (eq. 5), with the optical
+properties of Table 1, broadcasting over numpy arrays (the optics are served by the compiled
+functions of :mod:`pbrlab.models.kernels`). The Beer-Lambert mean light G_bar of the simplified
+model (eq. 13) is :meth:`pbrlab.models.SimplifiedModel.mean_light`.
 
 Depth z is in m (0 at the lit surface, L at the back), X in kg m^-3, the incident
 light q0 and every irradiance in µmol m^-2 s^-1.
@@ -17,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from .params import PlantParams, SimplifiedParams
+from .params import PlantParams
 
 Array = NDArray[np.float64]
 
@@ -87,12 +85,3 @@ def irradiance(z: ArrayLike, X: ArrayLike, q0: ArrayLike, p: PlantParams) -> Arr
     num = (1.0 + alpha) * np.exp(-delta * z) - (1.0 - alpha) * np.exp(-delta * (2.0 * p.L - z))
     return 2.0 * q0 * num / den
 
-
-def mean_light_beer_lambert(X: ArrayLike, q0: ArrayLike, p: SimplifiedParams) -> Array:
-    """Mean light G_bar of the simplified model, eq. (13), in closed form [µmol m^-2 s^-1].
-
-    G_bar = (1/L) int_0^L q0 exp(-k X z) dz = q0 (1 - exp(-k X L)) / (k X L), with
-    k = (1 + alpha_hat) Ea_hat / (2 alpha_hat); ``expm1`` gives the X -> 0 limit G_bar = q0
-    without cancellation (:func:`pbrlab.models.kernels.mean_light`).
-    """
-    return kernels.mean_light_ufunc(np.asarray(X, dtype=float), np.asarray(q0, dtype=float), kernels.pack(p))

@@ -4,8 +4,10 @@ Reference: the growth rates as pbrlab computed them before the lanes (the commit
 formulas of pbrlab.models.takache), transcribed here in plain Python with math.exp and math.log: the
 depth average with f = 2 q0 / den, one division for I_K and I_R on the usual branch, the thin-culture
 form for delta L <= 1, then mu = <J_O2> M_x / nu_O2X * 3600. The lanes must agree within 1e-12 of the
-value, or within 1e-15 of the scale of the terms that make it (photosynthesis and respiration, which
-cancel at the compensation point: there only the scale is meaningful).
+value, or within 1e-15 of the scale of the terms that make it, where these cancel: mu is the sum of
+rho_m Phi K Ea, -rho_m Phi K Ea K I(K) and -J_resp K_R I(K_R) (times M_x / nu_O2X * 3600); in weak light the
+first two nearly cancel (K I(K) -> 1), at the compensation point all three do, and an ulp of I(K) then
+moves mu by up to K / q0 ulps of mu, in either formula. Measured: at most 4.5e-16 of the scale.
 """
 
 import dataclasses
@@ -19,7 +21,7 @@ from pbrlab.models.params import SECONDS_PER_HOUR
 
 
 def _reference_terms(X: float, q0: float, p: PlantParams) -> tuple[float, float]:
-    """(photosynthesis, respiration) terms of mu [h^-1] by the formulas before the lanes."""
+    """(mu, the sum of the magnitudes of its terms) [h^-1] by the formulas before the lanes."""
     lq = math.log(min(max(q0, p.q0_fit_min), p.q0_fit_max))
     Ea, Es = p.Ea_intercept + p.Ea_slope * lq, p.Es_intercept + p.Es_slope * lq
     kappa = math.sqrt(Ea * (Ea + 2.0 * p.b * Es))
@@ -49,14 +51,17 @@ def _reference_terms(X: float, q0: float, p: PlantParams) -> tuple[float, float]
     else:
         I_K, I_R = thin(sK, RK), thin(sR, RR)
     conv = p.M_x / p.nu_O2X * SECONDS_PER_HOUR
-    return p.rho_m * p.Phi * K * Ea * (1.0 - K * I_K) * conv, p.J_resp * KR * I_R * conv
+    A, B = p.rho_m * p.Phi * K * Ea, p.J_resp * KR
+    return (A * (1.0 - K * I_K) - B * I_R) * conv, (A + A * K * I_K + B * I_R) * conv
 
 
 def _reference_simplified(X: float, q0: float, s: SimplifiedParams) -> tuple[float, float]:
+    """(mu, the sum of the magnitudes of its terms) [h^-1] of eqs. (12)-(13) as before the lanes."""
     k = (1.0 + s.alpha_hat) * s.Ea_hat / (2.0 * s.alpha_hat)
     x = -k * X * s.L
     G = q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
-    return s.mu0 * G / (s.K_I + G + G * G / s.K_II), s.mu_r
+    growth = s.mu0 * G / (s.K_I + G + G * G / s.K_II)
+    return growth - s.mu_r, growth + s.mu_r
 
 
 X_GRID = np.concatenate([[0.0, 1e-300, 1e-12, 1e-6], np.geomspace(1e-4, 1e4, 60), np.linspace(0.05, 2.0, 25)])
@@ -67,8 +72,7 @@ SIMPLE = [SimplifiedParams(), SimplifiedParams(mu0=0.21, alpha_hat=0.4), Simplif
 
 
 def _check(new: np.ndarray, terms: np.ndarray) -> None:
-    ref = terms[..., 0] - terms[..., 1]
-    scale = np.abs(terms[..., 0]) + np.abs(terms[..., 1])
+    ref, scale = terms[:, 0], terms[:, 1]
     bad = np.abs(new - ref) > np.maximum(1e-12 * np.abs(ref), 1e-15 * scale)
     assert not bad.any(), (new[bad][:3], ref[bad][:3])
 

@@ -59,8 +59,8 @@ def test_log_within_one_ulp():
 
 
 def test_special_values_as_the_c_library():
-    x = np.array([0.0, -0.0, 1.0, np.inf, -np.inf, np.nan, 800.0, -800.0, 709.79, -745.14, 5e-324, -1.0])
+    x = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 800.0, -800.0, 709.79, -745.14, 5e-324])
+    y = np.array([0.0, -0.0, 1.0, np.inf, -np.inf, np.nan, -1.0, -5e-324])
     with np.errstate(all="ignore"):
         np.testing.assert_array_equal(_exp(x), np.exp(x))
-        np.testing.assert_array_equal(_log(x), np.log(x))
-    assert _log(np.array([1.0]))[0] == 0.0 and _exp(np.array([0.0]))[0] == 1.0
+        np.testing.assert_array_equal(_log(y), np.log(y))
