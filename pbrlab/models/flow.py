@@ -80,24 +80,24 @@ def advance(x, D, q_stage, h, P, lc, work, gn):
     for j in range((q_stage.size - 1) // 2):
         qa, qm, qb = q_stage[2 * j], q_stage[2 * j + 1], q_stage[2 * j + 2]
         _refresh(qa, P, lc, qv, gn)
-        rates(x, lc, gn, m)
+        rates(x, lc, gn, m, P, False)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = k
             y[g] = x[g] * exp(0.5 * h * k)
         _refresh(qm, P, lc, qv, gn)
-        rates(y, lc, gn, m)
+        rates(y, lc, gn, m, P, False)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = acc[g] + 2.0 * k
             y[g] = x[g] * exp(0.5 * h * k)
-        rates(y, lc, gn, m)
+        rates(y, lc, gn, m, P, False)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = acc[g] + 2.0 * k
             y[g] = x[g] * exp(h * k)
         _refresh(qb, P, lc, qv, gn)
-        rates(y, lc, gn, m)
+        rates(y, lc, gn, m, P, False)
         for g in range(gn):
             x[g] = x[g] * exp(h / 6.0 * (acc[g] + (m[g] - D[g])))
 

@@ -26,12 +26,13 @@ Rows of constants
 -----------------
 The optics of the plant depend on q0 only; :func:`light_constants` returns them
 (Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]). What the rate needs of (q0, plant) is one column
-of :data:`NLC` values (:func:`put_row`; rows ``C_*``), computed once per light, so that the
-per-X part (:func:`rates`) is an exp, two logs, two square roots and three divisions.
+of :data:`NLC` values (:func:`put_rows`; rows ``C_*``), computed once per light, so that the
+per-X part (:func:`rates`) is an exp, two logs, two square roots and four divisions.
 
-The closed form of the depth average is derived in :mod:`pbrlab.models.takache`; here it is
-scaled by den = (1 + alpha)^2 - (1 - alpha)^2 E^2, which cancels from every ratio, so that only
-R_K, R_R and the common factor of I_K and I_R are divisions.
+The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
+(delta L > 1) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
+(delta L <= 1, log1p and expm1) and the simplified model are scalar, with the C library's functions
+throughout, as the growth rates were computed before the lanes (bit for bit).
 Units: X [kg m^-3], q0 [µmol m^-2 s^-1], mu [h^-1], <J_O2> [mol kg^-1 s^-1].
 """
 
@@ -101,39 +102,43 @@ def pack(params: PlantParams | SimplifiedParams) -> np.ndarray:
 
 
 # -- the rows of constants of (q0, model) -------------------------------------------------------------------------
-C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_QA, C_QG, C_CR, C_K, C_KR, C_A, C_B = range(12)
+C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_2Q, C_AP, C_CR, C_2AL, C_K, C_KR, C_A, C_B, C_S = range(14)
 """Rows of a column of constants: the light q0 they belong to, the kind, then for the plant kappa L [m^2 kg^-1 m],
-(1 + alpha)^2, (1 - alpha)^2, 4 q0 (1 + alpha), 4 q0 alpha [µmol m^-2 s^-1], (1 - alpha)/(1 + alpha), K, K_R,
-rho_m Phi K Ea s and J_resp K_R s (s the scale: CONV for mu [h^-1], 1 for <J_O2>)."""
-S_MU0, S_KI, S_KII, S_MUR = C_AP2, C_AM2, C_QA, C_QG
-"""Rows of the simplified model's column (its C_KL is k L): mu0 [h^-1], K_I, K_II [µmol m^-2 s^-1], mu_r [h^-1]."""
-NLC = 12
+(1 + alpha)^2, (1 - alpha)^2, 2 q0 [µmol m^-2 s^-1], 1 + alpha, (1 - alpha)/(1 + alpha), 2 alpha, K, K_R
+[µmol m^-2 s^-1], rho_m Phi K Ea, J_resp K_R [mol kg^-1 s^-1] and the scale s (CONV for mu [h^-1], 1 for <J_O2>)."""
+NLC = 14
 """Rows of a column of constants."""
 MU, RATE, JO2, GBAR = range(4)
 """What :func:`evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1], G_bar."""
 W = 64
-"""Lanes: the runs (or array entries) that :func:`rates` evaluates side by side."""
+"""Lanes: the array entries that :func:`evaluate` takes side by side (the runs of a group: pbrlab.loop.GROUP)."""
 
 
 @nb.njit(inline="always", **JIT)
-def _fit(q0, qmin, qmax, eai, eas, esi, ess):
-    """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax]."""
-    lq = log(min(max(q0, qmin), qmax))
+def _fit(q0, qmin, qmax, eai, eas, esi, ess, libm):
+    """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax] (``libm``: the C library's log)."""
+    c = min(max(q0, qmin), qmax)
+    lq = math.log(c) if libm else log(c)
     return eai + eas * lq, esi + ess * lq
 
 
 @nb.njit(inline="always", **JIT)
-def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
+def _light(q0, qmin, qmax, eai, eas, esi, ess, b, libm):
     """(Ea, kappa, alpha): kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
-    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess)
+    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess, libm)
     kappa = math.sqrt(Ea * (Ea + (2.0 * b) * Es))
     return Ea, kappa, Ea / kappa
+
+
+@nb.njit(inline="always", **JIT)
+def _light_of(q0, P, libm):
+    return _light(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B], libm)
 
 
 @nb.njit(**JIT)
 def optics(q0, P):
     """(Ea, Es) [m^2 kg^-1] of the Table 1 fits at q0, held outside [q0_fit_min, q0_fit_max]."""
-    return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS])
+    return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], False)
 
 
 @nb.njit(**JIT)
@@ -141,160 +146,141 @@ def light_constants(q0, P):
     """(Ea, kappa, alpha) at q0 for the plant (kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa)."""
     if P[0] != TAKACHE:
         return 0.0, 0.0, 0.0
-    return _light(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B])
+    return _light_of(q0, P, False)
 
 
 @nb.njit(inline="always", **JIT)
 def _plant_row(q0, Ea, kappa, alpha, L, K, KR, C1, C2, scale):
-    """The plant's constants C_KL .. C_B of one light."""
+    """The plant's constants C_KL .. C_S of one light."""
     ap, am = 1.0 + alpha, 1.0 - alpha
-    return kappa * L, ap * ap, am * am, 4.0 * q0 * ap, 4.0 * q0 * alpha, am / ap, K, KR, C1 * Ea * scale, C2 * scale
+    return kappa * L, ap * ap, am * am, 2.0 * q0, ap, am / ap, 2.0 * alpha, K, KR, C1 * Ea, C2, scale
 
 
-@nb.njit(**JIT)
-def _optics_row(q0, P, jo2):
-    Ea, kappa, alpha = light_constants(q0, P)
+@nb.njit(inline="always", **JIT)
+def _row_of(q0, Ea, kappa, alpha, P, jo2):
     return _plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0 if jo2 else P[P_CONV])
 
 
 @nb.njit(**JIT)
-def put_row(C, j, q0, P, jo2):
-    """Column j of C (NLC, m): the constants of the packed model P at q0 [µmol m^-2 s^-1].
-
-    The column gives mu [h^-1], or <J_O2> [mol kg^-1 s^-1] when ``jo2`` (the scale s of C_A, C_B).
-    """
-    C[C_Q, j] = q0
-    C[C_KIND, j] = P[0]
-    if P[0] == TAKACHE:
-        (C[C_KL, j], C[C_AP2, j], C[C_AM2, j], C[C_QA, j], C[C_QG, j], C[C_CR, j], C[C_K, j], C[C_KR, j],
-         C[C_A, j], C[C_B, j]) = _optics_row(q0, P, jo2)
-    else:
-        C[C_KL, j] = P[M_K] * P[M_L]
-        C[S_MU0, j], C[S_KI, j], C[S_KII, j], C[S_MUR, j] = P[M_MU0], P[M_KI], P[M_KII], P[M_MUR]
-
-
-@nb.njit(**JIT)
 def put_rows(C, q, P, n, jo2):
-    """Columns 0..n-1 of C: run g's packed model P[g] at the light q[g], vectorized over the plant's runs.
+    """Columns 0..n-1 of C (NLC, m): run g's packed model P[g] at the light q[g] [µmol m^-2 s^-1], in lanes.
 
-    Each column is what :func:`put_row` writes (the same arithmetic, in lanes).
+    The columns give mu [h^-1], or <J_O2> [mol kg^-1 s^-1] when ``jo2``. A column of the simplified model
+    holds its light and kind only (its rate is scalar: :func:`rates`).
     """
     for g in range(n):
-        Ea, kappa, alpha = _light(q[g], P[g, P_QMIN], P[g, P_QMAX], P[g, P_EAI], P[g, P_EAS], P[g, P_ESI],
-                                  P[g, P_ESS], P[g, P_B])
-        row = _plant_row(q[g], Ea, kappa, alpha, P[g, P_L], P[g, P_K], P[g, P_KR], P[g, P_C1], P[g, P_C2],
-                         1.0 if jo2 else P[g, P_CONV])
+        Ea, kappa, alpha = _light_of(q[g], P[g], False)
+        row = _row_of(q[g], Ea, kappa, alpha, P[g], jo2)
         C[C_Q, g], C[C_KIND, g] = q[g], P[g, 0]
-        C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_QA, g], C[C_QG, g] = row[0], row[1], row[2], row[3], row[4]
-        C[C_CR, g], C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g] = row[5], row[6], row[7], row[8], row[9]
-    for g in range(n):
-        if P[g, 0] != TAKACHE:
-            put_row(C, g, q[g], P[g], jo2)
+        C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g] = row[0], row[1], row[2], row[3], row[4]
+        C[C_CR, g], C[C_2AL, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7], row[8]
+        C[C_A, g], C[C_B, g], C[C_S, g] = row[9], row[10], row[11]
 
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
-def _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR):
-    """The shared quantities of the depth average, scaled by den (see the module docstring)."""
+def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
+    """The shared quantities of the depth average (see pbrlab.models.takache)."""
     dL = X * KL
-    E = exp(-dL)
+    E = math.exp(-dL) if libm else exp(-dL)
     E2 = E * E
-    den = AP2 - AM2 * E2
-    Kd, Rd = K * den, KR * den
-    u = QA * QA * CR * E2  # (2 a)^2 (1-alpha)/(1+alpha) E^2 den^2, a the forward amplitude
-    tK = math.sqrt(Kd * Kd + u)  # s_K den
-    tR = math.sqrt(Rd * Rd + u)
-    QAE, GLd = QA * E, QG * E  # 2 a E den, G_L den
-    RK = tK * (QAE + Kd + tK) / ((GLd + Kd) * (QA + Kd + tK))
-    RR = tR * (QAE + Rd + tR) / ((GLd + Rd) * (QA + Rd + tR))
-    return dL, E, den, tK, tR, RK, RR
+    f = Q2 / (AP2 - AM2 * E2)
+    a2 = 2.0 * f * AP
+    a2E, G_L, s4ab = a2 * E, A2L * f * E, a2 * a2 * CR * E2
+    sK = math.sqrt(K * K + s4ab)
+    sR = math.sqrt(KR * KR + s4ab)
+    RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
+    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
+    return dL, E, sK, sR, RK, RR
 
 
 @nb.njit(inline="always", **JIT)
-def _thick(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B):
-    """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0)."""
-    dL, E, den, tK, tR, RK, RR = _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR)
-    inv = den / (dL * tK * tR)
-    I_K = (log((1.0 - E) * RK + E) + dL) * tR * inv
-    I_R = (log((1.0 - E) * RR + E) + dL) * tK * inv
-    return A * (1.0 - K * I_K) - B * I_R
+def _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
+    """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0), vectorizable."""
+    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, False)
+    inv = 1.0 / (dL * sK * sR)
+    I_K = (log((1.0 - E) * RK + E) + dL) * sR * inv
+    I_R = (log((1.0 - E) * RR + E) + dL) * sK * inv
+    return (A * (1.0 - K * I_K) - B * I_R) * S
 
 
 @nb.njit(**JIT)
-def _thin(t, R, dL, E, den):
-    """I(c) on the thin-culture branch dL <= 1, free of 0/0 (see pbrlab.models.takache); t = s den."""
+def _thin(s, R, dL, E):
+    """I(c) on the thin-culture branch dL <= 1, free of 0/0 (see pbrlab.models.takache)."""
     x = (1.0 - E) * R / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)
-    return lr * ex * (R * den / t) / E
+    return lr * ex * (R / s) / E
 
 
 @nb.njit(**JIT)
-def _jo2(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B):
-    """<J_O2> s at X from the plant's column (both branches)."""
-    if X * KL > 1.0:
-        return _thick(X, KL, AP2, AM2, QA, QG, CR, K, KR, A, B)
-    dL, E, den, tK, tR, RK, RR = _parts(X, KL, AP2, AM2, QA, QG, CR, K, KR)
-    return A * (1.0 - K * _thin(tK, RK, dL, E, den)) - B * _thin(tR, RR, dL, E, den)
+def _thin_rate(X, q0, P, jo2):
+    """<J_O2> s of the plant on the thin-culture branch, scalar, with the C library's exp and log throughout."""
+    Ea, kappa, alpha = _light_of(q0, P, True)
+    KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
+    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, True)
+    return (A * (1.0 - K * _thin(sK, RK, dL, E)) - B * _thin(sR, RR, dL, E)) * S
 
 
 @nb.njit(**JIT)
-def _gbar(X, q0, kL):
-    """Beer-Lambert mean light q0 (1 - exp(-k X L)) / (k X L) (eq. 13), kL = k L."""
-    x = -(kL * X)
-    return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
-
-
-@nb.njit(**JIT)
-def _haldane(X, q0, kL, mu0, KI, KII, mur):
-    G = _gbar(X, q0, kL)
-    return mu0 * G / (KI + G + G * G / KII) - mur
-
-
-@nb.njit(**JIT)
-def _column(X, C, j):
-    """mu (or <J_O2>, by the column's scale) at X from column j of C, any kind and branch (scalar)."""
-    if C[C_KIND, j] == TAKACHE:
-        return _jo2(X, C[C_KL, j], C[C_AP2, j], C[C_AM2, j], C[C_QA, j], C[C_QG, j], C[C_CR, j], C[C_K, j],
-                    C[C_KR, j], C[C_A, j], C[C_B, j])
-    return _haldane(X, C[C_Q, j], C[C_KL, j], C[S_MU0, j], C[S_KI, j], C[S_KII, j], C[S_MUR, j])
-
-
-@nb.njit(**JIT)
-def rates(X, C, n, out):
-    """out[g] = mu (or <J_O2>) at X[g] from column g of C, g < n: the lanes, vectorized.
-
-    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
-    lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
-    :func:`_column`, so each lane's result depends on its own column and X only.
-    """
-    for g in range(n):
-        out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_QA, g], C[C_QG, g], C[C_CR, g], C[C_K, g],
-                        C[C_KR, g], C[C_A, g], C[C_B, g])
-    for g in range(n):
-        if not (C[C_KIND, g] == TAKACHE and X[g] * C[C_KL, g] > 1.0):
-            out[g] = _column(X[g], C, g)
-
-
-# -- scalar front ends (one light, one X) --------------------------------------------------------------------------
-@nb.njit(**JIT)
-def mean_oxygen_rate(X, q0, Ea, kappa, alpha, P):
-    """Exact depth average <J_O2> [mol kg^-1 s^-1] of the plant at X, q0 with its light constants."""
-    return _jo2(X, *_plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0))
+def _haldane(X, q0, P):
+    """mu [h^-1] of the simplified model (eqs. 12-13), scalar."""
+    G = mean_light(X, q0, P)
+    return P[M_MU0] * G / (P[M_KI] + G + G * G / P[M_KII]) - P[M_MUR]
 
 
 @nb.njit(**JIT)
 def mean_light(X, q0, P):
     """Beer-Lambert mean light G_bar = q0 (1 - exp(-k X L)) / (k X L) [µmol m^-2 s^-1] (eq. 13)."""
-    return _gbar(X, q0, P[M_K] * P[M_L])
+    x = -P[M_K] * X * P[M_L]
+    return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
+
+
+@nb.njit(**JIT)
+def _scalar(X, q0, P, jo2):
+    """The slow path of a lane: the thin branch (dL <= 1) of the plant, or the simplified model."""
+    if P[0] == TAKACHE:
+        return _thin_rate(X, q0, P, jo2)
+    return _haldane(X, q0, P)
+
+
+@nb.njit(**JIT)
+def rates(X, C, n, out, P, jo2):
+    """out[g] = mu (or <J_O2> when ``jo2``, as the columns were made) at X[g] from column g of C and P[g], g < n.
+
+    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
+    lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
+    :func:`_scalar`, so each lane's result depends on its own column, model and X only.
+    """
+    for g in range(n):
+        out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g], C[C_2AL, g],
+                        C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+    for g in range(n):
+        if not (C[C_KIND, g] == TAKACHE and X[g] * C[C_KL, g] > 1.0):
+            out[g] = _scalar(X[g], C[C_Q, g], P[g], jo2)
+
+
+# -- scalar front ends (one light, one X) --------------------------------------------------------------------------
+@nb.njit(**JIT)
+def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
+    KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
+    if X * KL > 1.0:
+        return _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
+    return _thin_rate(X, q0, P, jo2)
+
+
+@nb.njit(**JIT)
+def mean_oxygen_rate(X, q0, Ea, kappa, alpha, P):
+    """Exact depth average <J_O2> [mol kg^-1 s^-1] of the plant at X, q0 with its light constants."""
+    return _jo2(X, q0, Ea, kappa, alpha, P, True)
 
 
 @nb.njit(**JIT)
 def mu_with(X, q0, Ea, kappa, alpha, P):
     """Specific growth rate mu [h^-1] of the packed model P, given its light constants at q0."""
     if P[0] == TAKACHE:
-        return _jo2(X, *_plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[P_CONV]))
-    return _haldane(X, q0, P[M_K] * P[M_L], P[M_MU0], P[M_KI], P[M_KII], P[M_MUR])
+        return _jo2(X, q0, Ea, kappa, alpha, P, False)
+    return _haldane(X, q0, P)
 
 
 @nb.njit(**JIT)
@@ -319,45 +305,31 @@ _PAR_CHUNK = 4096
 
 
 @nb.njit(**JIT)
-def _one(what, X, q0, P):
-    """``what`` at one (X, q0), scalar: :func:`mu` or :func:`mean_oxygen_rate` (both branches, both kinds)."""
-    if what == JO2:
-        Ea, kappa, alpha = light_constants(q0, P)
-        return mean_oxygen_rate(X, q0, Ea, kappa, alpha, P)
-    return mu(X, q0, P)
-
-
-@nb.njit(**JIT)
 def _fill(what, X, q0, P, out, lo, hi):
     """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays, in lanes.
 
     The plant's usual branch runs as in :func:`rates`, the column of each entry's light made on the fly
-    (:func:`_light`, :func:`_plant_row`) rather than stored; thin cultures and the simplified model are
-    redone by the scalar :func:`_one`. Every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
+    rather than stored; thin cultures and the simplified model are redone by the scalar :func:`_scalar`.
+    Every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
     """
     if what == GBAR:
         for i in range(lo, hi):
             out[i] = mean_light(X[i], q0[i], P)
         return
-    if P[0] != TAKACHE:
-        for i in range(lo, hi):
-            out[i] = _one(what, X[i], q0[i], P) * (X[i] if what == RATE else 1.0)
-        return
-    scale = 1.0 if what == JO2 else P[P_CONV]
-    qmin, qmax, eai, eas, esi, ess, b = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
-    L, K, KR, C1, C2 = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2]
+    jo2 = what == JO2
+    takache = P[0] == TAKACHE
     thin = np.empty(W, np.bool_)
     for a in range(lo, hi, W):
         n = min(W, hi - a)
         for g in range(n):
             x, q = X[a + g], q0[a + g]
-            Ea, kappa, alpha = _light(q, qmin, qmax, eai, eas, esi, ess, b)
-            KL, AP2, AM2, QA, QG, CR, Kc, KRc, A, B = _plant_row(q, Ea, kappa, alpha, L, K, KR, C1, C2, scale)
-            out[a + g] = _thick(x, KL, AP2, AM2, QA, QG, CR, Kc, KRc, A, B)
-            thin[g] = not x * KL > 1.0
+            Ea, kappa, alpha = _light_of(q, P, False)
+            KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q, Ea, kappa, alpha, P, jo2)
+            out[a + g] = _thick(x, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
+            thin[g] = not (takache and x * KL > 1.0)
         for g in range(n):
             if thin[g]:
-                out[a + g] = _one(what, X[a + g], q0[a + g], P)
+                out[a + g] = _scalar(X[a + g], q0[a + g], P, jo2)
         if what == RATE:
             for g in range(n):
                 out[a + g] *= X[a + g]

@@ -30,9 +30,10 @@ overflow or 0/0:
 * for delta L > 1, I = (delta L + log(E + (1-E) s R))/(delta L s), which only
   uses E = exp(-delta L) and so survives any X (E may underflow to 0).
 
-The closed form is compiled once, in :func:`pbrlab.models.kernels.mean_oxygen_rate`; the
-array methods below are served by it (:func:`pbrlab.models.kernels.evaluate`: numba ufuncs broadcasting
-over X and q0, parallel chunks of the flattened broadcast for large inputs).
+The closed form is compiled once, in :mod:`pbrlab.models.kernels`; the array methods below are
+served by it (:func:`pbrlab.models.kernels.evaluate`: the flattened broadcast of X and q0 in SIMD
+lanes, on all numba threads for large inputs), with the bits of the scalar
+:func:`pbrlab.models.kernels.mu` at every entry.
 Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept as
 independent cross-checks (:meth:`TakacheModel.mean_oxygen_rate_quadrature`): they integrate
 the local rate of eq. (4) over the two-flux profile of eq. (5) numerically.
