@@ -318,13 +318,16 @@ def _fill(what, X, q0, P, out, lo, hi):
         return
     jo2 = what == JO2
     takache = P[0] == TAKACHE
+    # the model's entries as locals: loads that the stores to ``out`` cannot alias, so the loop vectorizes
+    qmin, qmax, eai, eas, esi, ess, bb = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
+    L, K0, KR0, C1, C2, scale = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0 if jo2 else P[P_CONV]
     thin = np.empty(W, np.bool_)
     for a in range(lo, hi, W):
         n = min(W, hi - a)
         for g in range(n):
             x, q = X[a + g], q0[a + g]
-            Ea, kappa, alpha = _light_of(q, P, False)
-            KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q, Ea, kappa, alpha, P, jo2)
+            Ea, kappa, alpha = _light(q, qmin, qmax, eai, eas, esi, ess, bb, False)
+            KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _plant_row(q, Ea, kappa, alpha, L, K0, KR0, C1, C2, scale)
             out[a + g] = _thick(x, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
             thin[g] = not (takache and x * KL > 1.0)
         for g in range(n):
