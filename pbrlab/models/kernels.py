@@ -306,37 +306,27 @@ _PAR_CHUNK = 4096
 
 @nb.njit(**JIT)
 def _fill(what, X, q0, P, out, lo, hi):
-    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays, in lanes.
+    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays, W entries at a time in lanes.
 
-    The plant's usual branch runs as in :func:`rates` (lanes), the column of each entry's light made on the
-    fly rather than stored; thin cultures and the simplified model are done by the scalar :func:`_scalar`.
-    Every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
+    Each chunk of W entries is one :func:`put_rows` (the columns of their lights) and one :func:`rates`,
+    the code of the plant step; every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
     """
     if what == GBAR:
         for i in range(lo, hi):
             out[i] = mean_light(X[i], q0[i], P)
         return
     jo2 = what == JO2
-    takache = P[0] == TAKACHE
-    # the model's entries as locals: loads that the stores to ``out`` cannot alias, so the loop vectorizes
-    qmin, qmax, eai, eas, esi, ess, bb = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
-    L, K0, KR0, C1, C2, scale = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0 if jo2 else P[P_CONV]
-    if not takache:
-        for i in range(lo, hi):
-            out[i] = _scalar(X[i], q0[i], P, jo2) * (X[i] if what == RATE else 1.0)
-        return
-    for i in range(lo, hi):
-        x, q = X[i], q0[i]
-        Ea, kappa, alpha = _light(q, qmin, qmax, eai, eas, esi, ess, bb, False)
-        KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _plant_row(q, Ea, kappa, alpha, L, K0, KR0, C1, C2, scale)
-        r = _thick(x, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
-        out[i] = r if x * KL > 1.0 else math.nan  # nan: a thin culture, redone below (r is finite in the domain)
-    for i in range(lo, hi):
-        if out[i] != out[i]:
-            out[i] = _scalar(X[i], q0[i], P, jo2)
-    if what == RATE:
-        for i in range(lo, hi):
-            out[i] *= X[i]
+    C = np.empty((NLC, W))
+    Pw = np.empty((W, P.size))
+    for g in range(W):
+        Pw[g, :] = P
+    r = np.empty(W)
+    for a in range(lo, hi, W):
+        n = min(W, hi - a)
+        put_rows(C, q0[a:a + n], Pw, n, jo2)
+        rates(X[a:a + n], C, n, r, Pw, jo2)
+        for g in range(n):
+            out[a + g] = r[g] * X[a + g] if what == RATE else r[g]
 
 
 @nb.njit(parallel=True, **JIT)
