@@ -37,7 +37,7 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-__all__ = ["guvectorize", "is_loaded", "load", "njit", "prange", "vectorize"]
+__all__ = ["guvectorize", "intrinsic", "is_loaded", "load", "njit", "prange", "vectorize"]
 
 _LOCK = threading.RLock()
 _PENDING: list[LazyDispatcher] = []  # lazy njit stand-ins not built yet, in definition order
@@ -70,7 +70,7 @@ class LazyDispatcher:
     @property
     def eager(self) -> bool:
         """Whether numba compiles this one when it decorates it (signatures given, or a ufunc)."""
-        return self._decorator != "njit" or bool(self._args)
+        return self._decorator in ("guvectorize", "vectorize") or (self._decorator == "njit" and bool(self._args))
 
     def build(self) -> Any:
         """The real dispatcher (numba loaded and, once built, swapped into pbrlab's modules)."""
@@ -108,9 +108,20 @@ def _by_name(module: str, qualname: str) -> Any:
     return obj
 
 
-def _decorate(stub: LazyDispatcher) -> Any:
+def _numba_decorator(name: str) -> Any:
+    """numba's decorator called ``name`` (``intrinsic`` lives in ``numba.extending``)."""
     assert _numba is not None
-    decorator = getattr(_numba, stub._decorator)
+    if name == "intrinsic":
+        from numba.extending import intrinsic
+
+        return intrinsic
+    return getattr(_numba, name)
+
+
+def _decorate(stub: LazyDispatcher) -> Any:
+    decorator = _numba_decorator(stub._decorator)
+    if stub._decorator == "intrinsic":
+        return decorator(stub.py_func)
     return decorator(*stub._args, **stub._options)(stub.py_func)
 
 
@@ -169,7 +180,9 @@ def _stand_in(decorator: str, args: tuple, options: dict) -> Callable[..., Any] 
     def wrap(func: Callable[..., Any]) -> Any:
         with _LOCK:
             if _numba is not None:
-                return getattr(_numba, decorator)(*args, **options)(func)
+                if decorator == "intrinsic":
+                    return _numba_decorator(decorator)(func)
+                return _numba_decorator(decorator)(*args, **options)(func)
             stub = LazyDispatcher(func, decorator, args, options)
             if not stub.eager:
                 _PENDING.append(stub)
@@ -217,6 +230,18 @@ def vectorize(*args: Any, **options: Any) -> Any:
         numba's options.
     """
     return _stand_in("vectorize", args, options)
+
+
+def intrinsic(func: Callable[..., Any]) -> Any:
+    """``numba.extending.intrinsic``, lazily (bare ``@intrinsic``): built with the other stand-ins.
+
+    Parameters
+    ----------
+    func : callable
+        The typing function ``func(typingctx, *args) -> (signature, codegen)``; it may import llvmlite and
+        numba's types in its body (it runs when numba compiles a caller).
+    """
+    return _stand_in("intrinsic", (), {})(func)
 
 
 prange = range

@@ -42,7 +42,7 @@ from .metrics import NFIG, NRUN, Plan
 from .models.kernels import NPACK
 from .registry import LAWS, version
 
-GROUP = 8
+GROUP = 64
 """Runs a thread advances side by side."""
 # the controller's own bounds and start: columns of Runs.lim
 L_DMIN, L_DMAX, L_DINIT = range(3)
@@ -156,7 +156,7 @@ def noise_stream(seed: int, noise: float, n: int) -> NDArray[np.float64]:
 
 
 def noise_draws(runs: Runs, n: int) -> NDArray[np.float64]:
-    """eps (N, n+1): :func:`noise_stream` of each run.
+    """eps (N, n+1): :func:`noise_stream` of each run, bit for bit, drawn in compiled code (:mod:`pbrlab.noise`).
 
     Parameters
     ----------
@@ -165,10 +165,10 @@ def noise_draws(runs: Runs, n: int) -> NDArray[np.float64]:
     n : int
         Sample intervals per run (a count).
     """
-    eps = np.zeros((runs.N, n + 1))
-    for j in np.nonzero(runs.noise > 0)[0]:
-        eps[j] = noise_stream(runs.seed[j], runs.noise[j], n)
-    return eps
+    jit.load()  # numba, with its compile cache's folder set, before pbrlab.noise (compiled code) is imported
+    from .noise import noise_draws as draws
+
+    return draws(runs.seed, runs.noise, n)
 
 
 # -- the compiled loop, its dispatch generated from the registered laws ----------------------------------
@@ -181,7 +181,7 @@ import numpy as np
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
 from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
-from pbrlab.models.flow import advance
+from pbrlab.models.flow import advance, scratch
 from pbrlab.models.kernels import JIT
 
 {imports}
@@ -208,8 +208,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     applied = np.full(G, math.nan)
     FS = np.zeros((G, nf))
     IS = np.zeros((G, ni), np.int64)
-    lc = np.full((G, 4), math.nan)
-    work = np.empty((4, G))
+    lc, work = scratch(G)
     A = np.zeros((G, bounds.shape[0], NACC))
     R = np.zeros((G, NRUN))
     for g in range(gn):

@@ -20,7 +20,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "pbrlab"
-SKIP = {"jit.py", "numba_cache.py"}  # the lazy loader itself and the cache folder it sets first
+SKIP = {"jit.py", "numba_cache.py", "noise.py"}  # the lazy loader, the cache folder it sets first, and
+# pbrlab.noise, which reads numba's ziggurat tables: imported only by loop.noise_draws, after jit.load()
 LINE = re.compile(r"^import numba(?: as (?P<alias>\w+))?[ \t]*(?P<comment>#.*)?$", re.MULTILINE)
 LEFT = re.compile(r"^(?P<indent>[ \t]*)(?:import numba\b|from numba\b).*$", re.MULTILINE)
 
