@@ -97,8 +97,10 @@ class TuneStore:
         except TuneRefused:
             if not (root / LOCK).exists():  # claimed by a tune, perhaps writing its manifest: judged under its lock
                 raise
-        if not root.exists():
+        if not root.exists():  # made with its missing parents, as a sweep's folder (results/ need not exist)
             parent = root.absolute().parent
+            while not parent.exists() and parent != parent.parent:
+                parent = parent.parent
             if not parent.is_dir():
                 raise TuneRefused(f"cannot create {str(root)!r}: {str(parent)!r} is not a directory")
             try:
