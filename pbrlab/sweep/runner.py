@@ -39,18 +39,14 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-from filelock import BaseFileLock, FileLock, SoftFileLock, Timeout
+from filelock import BaseFileLock, FileLock
 
-from ..io import probe_writable
+from ..jobs.store import LOCK, take_lock
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
-from .store import LOCK, MANIFEST, SweepStore, check_manifest, is_empty, is_sweep_store, load_results, read_manifest
+from .store import SweepRefused, SweepStore, load_results
 
 LOCK_CLASS: type[BaseFileLock] = FileLock
 """The lock of a store: filelock's best one for this platform (a test may put ``SoftFileLock``)."""
-
-
-class SweepRefused(ValueError):
-    """The sweep cannot start as asked (its folder, its Dask scheduler, another sweep on it); one line."""
 
 
 class WorkerDied(ChildProcessError):
@@ -123,49 +119,23 @@ def compute_chunk(spec_dict: dict, index: int) -> pa.Table:
     return pa.table(columns)
 
 
-def _nearest_existing(path: Path) -> Path:
-    path = path.absolute()
-    while not path.exists() and path != path.parent:
-        path = path.parent
-    return path
-
-
 def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool:
     """Check, before any work, that ``out`` can receive this sweep; return whether it resumes one.
 
-    Without ``resume`` the folder must be absent or empty (the lock file aside). With ``resume``
-    it may also hold an earlier store of the same spec (same digest). Raises
-    :class:`SweepRefused` (a ValueError, one line) otherwise. What it sees is final only under
-    the store's lock (:func:`run_sweep` calls it again once it holds the lock).
+    The store's own judgement (:meth:`pbrlab.jobs.store.Store.check`): without ``resume`` the folder
+    must be absent or empty (the lock file aside); with ``resume`` it may also hold an earlier store of
+    the same spec (same digest). Raises :class:`SweepRefused` (a ValueError, one line) otherwise.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    out : str or Path
+        The folder.
+    resume : bool
+        Accept an earlier store of the same spec.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise SweepRefused(f"output path {str(out)!r} exists and is not a directory")
-    if out.is_dir() and not is_empty(out):
-        if not is_sweep_store(out):
-            raise SweepRefused(f"output directory {str(out)!r} is not empty and is not a pbrlab sweep; "
-                               "choose another --out")
-        if not resume:
-            raise SweepRefused(f"output directory {str(out)!r} already holds pbrlab results; "
-                               "use --resume or another --out")
-        if not (out / MANIFEST).is_file():
-            raise SweepRefused(f"{str(out)!r} is a pbrlab output but not a sweep (no {MANIFEST}); "
-                               "use another --out")
-        try:
-            check_manifest(read_manifest(out), spec, out)
-        except ValueError as exc:  # another spec, schema or version; an unreadable manifest
-            raise SweepRefused(str(exc)) from None
-        if not os.access(out, os.W_OK):
-            raise SweepRefused(f"cannot write in {str(out)!r}")
-        return True
-    base = _nearest_existing(out)
-    if not base.is_dir():
-        raise SweepRefused(f"{str(base)!r} is not a directory; cannot create {str(out)!r} there")
-    try:  # base may be out itself, judged empty by another sweep meanwhile: the probe's name does not count
-        probe_writable(base)
-    except OSError as exc:
-        raise SweepRefused(f"cannot create a folder in {str(base)!r}: {exc.strerror}") from None
-    return False
+    return SweepStore.check(out, spec, resume=resume)
 
 
 def _init_worker(threads: int) -> None:
@@ -367,18 +337,12 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     if dask_address is not None and workers > 1:
         raise ValueError("use either Dask or local worker processes, not both")
     out = Path(out)
-    try:  # before anything is written: a folder that no sweep has claimed stays as it is
-        check_out(spec, out, resume=resume)
-    except SweepRefused:
-        if not (out / LOCK).exists():  # claimed by a sweep: judged again under its lock, below
-            raise
+    if not (out / LOCK).exists():  # a folder no sweep has claimed is judged before Dask and any write
+        SweepStore.check(out, spec, resume=resume)
     client = connect_dask(dask_address) if dask_address is not None else None  # before creating anything
-    lock = None
+    store = None
     try:
-        lock = _lock(out)  # one sweep at a time creates, inspects and writes a store
-        resuming = check_out(spec, out, resume=resume)  # what the lock's holder sees is final
-        store = SweepStore.open(out, spec) if resuming else SweepStore.create(out, spec)
-        store.clean()  # temporary files of an interrupted writer: no writer runs now
+        store = SweepStore.open(out, spec, resume=resume, lock_class=LOCK_CLASS)  # one sweep at a time
         done = store.done_chunks()
         todo = [c.index for c in store.chunks if c.index not in done]
         if on_start is not None:
@@ -394,30 +358,22 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     finally:
         if client is not None:
             client.close()
-        if lock is not None:
-            lock.release()
+        if store is not None:
+            store.close()
     runs = sum(store.chunks[i].stop - store.chunks[i].start for i in computed)
     return SweepResult(table, out, computed, runs, time.perf_counter() - t0)
 
 
 def _lock(out: Path) -> BaseFileLock:
-    """Make the folder ``out`` if needed and take its store's lock; SweepRefused at once if another holds it.
+    """Make the folder ``out`` if needed and take its store's lock (:data:`LOCK_CLASS`); SweepRefused at once if
+    another holds it. Release the returned lock with ``release()``.
 
-    Release the returned lock with ``release()``.
+    Parameters
+    ----------
+    out : Path
+        The sweep's folder.
     """
-    path = out / LOCK
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        lock = LOCK_CLASS(str(path), timeout=0)
-        lock.acquire()
-    except Timeout:
-        stale = (f"; if none runs, a killed one left {str(path)!r}: remove it" if issubclass(LOCK_CLASS, SoftFileLock)
-                 else "")
-        raise SweepRefused(f"another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose another "
-                           f"--out{stale}") from None
-    except OSError as exc:
-        raise SweepRefused(f"cannot lock {str(path)!r}: {exc.strerror or exc}") from None
-    return lock
+    return take_lock(out, "sweep", SweepRefused, LOCK_CLASS)
 
 
 def _compute(store: SweepStore, todo: list[int], workers: int, client, progress: bool) -> list[int]:
