@@ -230,8 +230,12 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
     if args.out is not None and not args.out.strip():
         raise UsageError("--out must name a directory, got an empty string")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if args.dask is not None and args.workers > 1:
+        raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
     try:
-        tune_main(args.spec, args.out, resume=args.resume)
+        tune_main(args.spec, args.out, resume=args.resume, workers=args.workers, dask_address=args.dask)
     except (TuneSpecError, TuneRefused, ResumeMismatch) as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
@@ -312,6 +316,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", metavar="SPEC.toml", help="the tune's spec file (see examples/tune.toml)")
     p.add_argument("--out", metavar="DIR", help="store and result folder (default results/tune-NAME)")
     p.add_argument("--resume", action="store_true", help="continue the tune already in --out (same spec)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="local worker processes sharing each generation's candidates (1: this process)")
+    p.add_argument("--dask", metavar="ADDRESS", help="evaluate the candidates on the Dask scheduler at ADDRESS "
+                   "(tcp://host:8786)")
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")

@@ -14,25 +14,18 @@ refused at once (:class:`SweepRefused`), whether the first is creating, computin
 summarizing. A folder that no sweep has claimed (no lock file: a user's folder, an older
 store) is judged before anything is written in it.
 
-Local workers (``workers > 1``) are processes of this module's own
-(:class:`multiprocessing.Process`, spawned), fed chunk indices through a queue: their handles
-are kept, so they are stopped with :meth:`~multiprocessing.Process.terminate` on Ctrl-C, on a
-failed chunk, or when the caller stops, and a worker that dies (``kill -9``, out of memory)
-ends the sweep with :class:`WorkerDied` instead of a wait for a chunk that never comes.
+Chunks are spread by the one runner of sweeps and tunes (:mod:`pbrlab.jobs.runner`): local
+workers (``workers > 1``) are spawned processes of a :class:`~pbrlab.jobs.runner.LocalPool`, fed
+chunk indices through a queue and stopped on Ctrl-C, on a failed chunk, or when the caller stops; a
+worker that dies (``kill -9``, out of memory) ends the sweep with :class:`WorkerDied` instead of a
+wait for a chunk that never comes.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import pickle
-import queue
-import shutil
-import signal
 import sys
-import tempfile
 import time
-import traceback
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,16 +34,14 @@ import numpy as np
 import pyarrow as pa
 from filelock import BaseFileLock, FileLock
 
+from ..jobs import runner as jobs_runner
+from ..jobs.runner import LocalPool, WorkerDied, dask_map, in_process
 from ..jobs.store import LOCK, take_lock
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
 from .store import SweepRefused, SweepStore, load_results
 
 LOCK_CLASS: type[BaseFileLock] = FileLock
 """The lock of a store: filelock's best one for this platform (a test may put ``SoftFileLock``)."""
-
-
-class WorkerDied(ChildProcessError):
-    """A local worker process ended before its chunk was done (killed, out of memory, crashed); one line."""
 
 
 @dataclass(frozen=True)
@@ -138,159 +129,35 @@ def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool
     return SweepStore.check(out, spec, resume=resume)
 
 
-def _init_worker(threads: int) -> None:
-    """Set up a local worker process: share the cores among workers; leave Ctrl-C to the parent.
-
-    A worker whose parent dies (``kill -9``) ends itself within a second instead of living on.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import threading
-
-    import numba
-
-    numba.set_num_threads(threads)
-    parent = os.getppid()
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="pbrlab-parent-watch", daemon=True).start()
-
-
-def _in_process(spec_dict: dict, todo: list[int]) -> Iterator[tuple[int, pa.Table]]:
-    for index in todo:
-        yield index, compute_chunk(spec_dict, index)
-
-
-def _sendable(exc: BaseException) -> BaseException:
-    """``exc`` with the worker's traceback as a note, or a RuntimeError of its text if it does not pickle."""
-    text = "".join(traceback.format_exception(exc))
-    try:
-        pickle.loads(pickle.dumps(exc))
-    except Exception:  # noqa: BLE001 (any failure to pickle)
-        exc = RuntimeError(f"{type(exc).__name__}: {exc}")
-    exc.add_note(f"raised in a sweep worker process:\n{text}")
-    return exc
-
-
-def _pool_worker(spec_dict: dict, threads: int, tasks, results, folder: str) -> None:
-    """Body of a local worker: compute the chunk indices read from ``tasks`` until None, hand each table back.
-
-    A table goes through an Arrow file in ``folder`` and only its name through the ``results`` pipe: a message
-    that small is written to the pipe at once, so a worker killed at any moment never leaves half a message
-    that would block the parent's read for ever.
-    """
-    _init_worker(threads)
-    for index in iter(tasks.get, None):
-        try:
-            table = compute_chunk(spec_dict, index)
-            path = os.path.join(folder, f"chunk-{index}.arrow")
-            with pa.OSFile(path + ".tmp", "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
-                writer.write_table(table)
-            os.replace(path + ".tmp", path)
-        except BaseException as exc:  # noqa: BLE001 (sent to the parent, which raises it)
-            results.put((index, None, _sendable(exc)))
-            return
-        results.put((index, path, None))
-
-
-def _read_chunk(path: str) -> pa.Table:
-    """The table a worker left in ``path`` (the file is removed)."""
-    with pa.OSFile(path, "rb") as source:
-        table = pa.ipc.open_file(source).read_all()
-    os.unlink(path)
-    return table
-
-
 def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tuple[int, pa.Table]]:
-    """Compute the chunks ``todo`` in ``workers`` spawned processes; yield ``(index, table)`` as each finishes.
+    """Compute the chunks ``todo`` in ``workers`` spawned processes (:class:`pbrlab.jobs.runner.LocalPool`);
+    yield ``(index, table)`` as each finishes.
 
-    The worker processes are kept as :class:`multiprocessing.Process` handles (no pool object),
-    so they are stopped by public API alone: on Ctrl-C, a failed chunk, a dead worker or a caller
-    that stops iterating, every worker still running is terminated (SIGTERM) and joined.
+    On Ctrl-C, a failed chunk, a dead worker or a caller that stops iterating, every worker still
+    running is terminated (SIGTERM) and joined.
+
+    Parameters
+    ----------
+    spec_dict : dict
+        ``SweepSpec.to_dict()`` of the sweep.
+    todo : list of int
+        Chunk indices.
+    workers : int
+        Most worker processes (a count).
     """
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    n = min(workers, len(todo))
-    threads = max(1, (os.cpu_count() or 1) // n)
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for index in [*todo, *[None] * n]:
-        tasks.put(index)
-    folder = tempfile.mkdtemp(prefix="pbrlab-sweep-chunks-")
-    procs = [ctx.Process(target=_pool_worker, args=(spec_dict, threads, tasks, results, folder), daemon=True,
-                         name=f"pbrlab-sweep-worker-{k}") for k in range(n)]
-    started: list = []
-    left, grace = len(todo), 5  # grace: polls after every worker ended, for a result still in the pipe
-    try:
-        for p in procs:
-            p.start()
-            started.append(p)
-        while left:
-            try:
-                index, path, exc = results.get(timeout=0.2)
-            except queue.Empty:
-                _check_workers(procs)
-                grace -= all(p.exitcode == 0 for p in procs)
-                if grace < 0:
-                    raise WorkerDied("the sweep workers ended with chunks left undone; the chunks finished so far "
-                                     "are kept: continue with --resume") from None
-                continue
-            if exc is not None:
-                raise exc
-            left -= 1
-            yield index, _read_chunk(path)
-    finally:
-        for p in started:
-            if left:  # stopped early: the workers still have chunks; stop them now
-                p.terminate()
-        for p in started:
-            p.join(timeout=10.0)
-            if p.is_alive():
-                p.kill()
-                p.join()
-        tasks.cancel_join_thread()  # indices nobody will read must not hold this process at exit
-        tasks.close()
-        results.close()
-        shutil.rmtree(folder, ignore_errors=True)
-
-
-def _check_workers(procs: list) -> None:
-    """Raise WorkerDied if a worker process ended abnormally."""
-    for p in procs:
-        if p.exitcode not in (None, 0):
-            how = f"was killed by signal {-p.exitcode}" if p.exitcode < 0 else f"exited with status {p.exitcode}"
-            raise WorkerDied(f"sweep worker process {p.pid} {how} before its chunk was done; the chunks finished "
-                             "so far are kept: continue with --resume")
+    with LocalPool(compute_chunk, spec_dict, min(workers, len(todo)), "sweep", "chunk", "chunks") as pool:
+        yield from pool.map([(i, i) for i in todo])
 
 
 def connect_dask(address: str):
-    """A ``dask.distributed.Client`` of the scheduler at ``address``; ValueError (one line) if it fails."""
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise SweepRefused("--dask needs dask.distributed: pip install 'pbrlab[dask]'") from None
-    try:
-        return Client(address, timeout="10s")
-    except Exception as exc:  # noqa: BLE001 (timeouts, bad addresses, refused connections alike)
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise SweepRefused(f"cannot connect to the Dask scheduler at {address!r}: {text}") from None
+    """A ``dask.distributed.Client`` of the scheduler at ``address``; SweepRefused (one line) if it fails.
 
-
-def _dask(client, spec_dict: dict, todo: list[int], digest: str) -> Iterator[tuple[int, pa.Table]]:
-    from dask.distributed import as_completed
-
-    futures = {client.submit(compute_chunk, spec_dict, i, key=f"pbrlab-chunk-{digest[:12]}-{i}"): i
-               for i in todo}
-    try:
-        for fut in as_completed(list(futures)):
-            table = fut.result()
-            yield futures[fut], table
-            fut.release()
-    finally:
-        client.cancel([f for f in futures if not f.done()])
+    Parameters
+    ----------
+    address : str
+        The scheduler's address (``tcp://host:8786``).
+    """
+    return jobs_runner.connect_dask(address, SweepRefused)
 
 
 def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1, dask_address: str | None = None,
@@ -388,11 +255,11 @@ def _compute(store: SweepStore, todo: list[int], workers: int, client, progress:
     if not todo:
         results = ()
     elif client is not None:
-        results = _dask(client, spec_dict, todo, spec.digest)
+        results = dask_map(client, compute_chunk, spec_dict, [(i, i) for i in todo], f"pbrlab-chunk-{spec.digest[:12]}")
     elif workers > 1 and len(todo) > 1:
         results = _local_pool(spec_dict, todo, workers)
     else:
-        results = _in_process(spec_dict, todo)
+        results = in_process(compute_chunk, spec_dict, [(i, i) for i in todo])
     written = []
     with tqdm(total=spec.n_runs, initial=spec.n_runs - left, unit="run", desc=f"sweep {spec.name}",
               file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1) as bar:
@@ -401,3 +268,7 @@ def _compute(store: SweepStore, todo: list[int], workers: int, client, progress:
             written.append(index)
             bar.update(size[index])
     return written
+
+
+__all__ = ["LOCK_CLASS", "SweepRefused", "SweepResult", "WorkerDied", "check_out", "compute_chunk", "connect_dask",
+           "run_sweep"]

@@ -17,23 +17,34 @@ For each design of the spec, in order:
 
 Outputs go to ``OUT/result`` through :func:`pbrlab.io.output_dir` (whole or absent):
 ``summary.json``, ``summary.md``, ``evaluations.csv``, ``pareto.csv`` and ``validation.csv``.
+
+The candidates of a generation (and the tunings of a validation) are spread by the one runner of
+sweeps and tunes (:mod:`pbrlab.jobs.runner`) as a sweep spreads its chunks: ``workers`` local
+processes, or a Dask cluster (``dask_address``); each task is :func:`evaluate_task` on a share of the
+candidates. The engine's runs are independent of one another, so the stored generations and the
+summary are those of the in-process run, bit for bit.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import secrets
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from .. import checks
 from ..io import output_dir, to_jsonable
+from ..jobs.runner import LocalPool, connect_dask, dask_map
 from .objective import RunSet, evaluate, mean_tv, objective, score
 from .pareto import pareto_front
 from .search import Generation, cma_seed, minimize
-from .spec import Design, TuneSpec, load_tune_spec, paper_value
-from .store import TuneStore
+from .spec import Design, TuneSpec, load_tune_spec, paper_value, parse_tune_spec
+from .store import LOCK, TuneRefused, TuneStore
 
 Evaluator = Callable[[Design, list[dict[str, float]], RunSet], list[dict[str, dict[str, float]]]]
 RESULT = "result"
@@ -67,9 +78,71 @@ class TuneResult:
     seconds: float
 
 
+_PARSED: dict[str, TuneSpec] = {}
+
+
+def evaluate_task(spec_dict: dict, arg: tuple[str, bool, list[dict[str, float]]]) -> list[dict[str, dict[str, float]]]:
+    """One task of a spread evaluation: :func:`pbrlab.tune.objective.evaluate` of some candidates of a design.
+
+    Picklable, for local worker processes and Dask workers.
+
+    Parameters
+    ----------
+    spec_dict : dict
+        ``TuneSpec.to_dict()`` of the tune (parsed once per process).
+    arg : (str, bool, list of dict)
+        The design's label, whether these are the validation runs, and the candidates' run columns.
+
+    Returns
+    -------
+    list of dict
+        The stats of each candidate, as :func:`~pbrlab.tune.objective.evaluate` returns them.
+    """
+    key = json.dumps(spec_dict, sort_keys=True)
+    if key not in _PARSED:
+        _PARSED.clear()
+        _PARSED[key] = parse_tune_spec(spec_dict)
+    spec = _PARSED[key]
+    label, validation, candidates = arg
+    design = next(d for d in spec.designs if d.label == label)
+    return evaluate(design, candidates, RunSet(spec, validation=validation))
+
+
+@contextmanager
+def _spread(spec: TuneSpec, workers: int, client) -> Iterator[Evaluator]:
+    """An evaluator that spreads the candidates over ``workers`` local processes or the Dask ``client``."""
+    payload = spec.to_dict()
+    calls = iter(range(1 << 62))
+    token = f"pbrlab-tune-{spec.digest[:12]}-{secrets.token_hex(4)}"
+
+    def split(candidates: list[dict[str, float]], parts: int) -> list[list[dict[str, float]]]:
+        n = min(parts, len(candidates))
+        bounds = [len(candidates) * k // n for k in range(n + 1)]
+        return [candidates[bounds[k]:bounds[k + 1]] for k in range(n)]
+
+    def gather(results: Iterator[tuple[Any, list]], n: int) -> list[dict[str, dict[str, float]]]:
+        got = dict(results)
+        return [stats for k in range(n) for stats in got[k]]
+
+    if client is not None:
+        def ev(d: Design, candidates: list[dict[str, float]], runs: RunSet) -> list[dict[str, dict[str, float]]]:
+            tasks = [(k, (d.label, runs.validation, [c])) for k, c in enumerate(candidates)]
+            return gather(dask_map(client, evaluate_task, payload, tasks, f"{token}-{next(calls)}"), len(tasks))
+
+        yield ev
+        return
+    with LocalPool(evaluate_task, payload, workers, "tune", "candidate", "generations") as pool:
+        def ev(d: Design, candidates: list[dict[str, float]], runs: RunSet) -> list[dict[str, dict[str, float]]]:
+            tasks = [(k, (d.label, runs.validation, part)) for k, part in enumerate(split(candidates, workers))]
+            return gather(pool.map(tasks), len(tasks))
+
+        yield ev
+
+
 def run_tune(spec: TuneSpec | str | Path, out: str | Path, *, resume: bool = False,
-             say: Callable[[str], None] | None = None, evaluator: Evaluator = evaluate,
-             on_generation: Callable[[str, int, Generation], None] | None = None) -> TuneResult:
+             say: Callable[[str], None] | None = None, evaluator: Evaluator | None = None,
+             on_generation: Callable[[str, int, Generation], None] | None = None, workers: int = 1,
+             dask_address: str | None = None) -> TuneResult:
     """Tune every design of ``spec``, storing each generation in ``out``; return the summary.
 
     Parameters
@@ -77,40 +150,65 @@ def run_tune(spec: TuneSpec | str | Path, out: str | Path, *, resume: bool = Fal
     spec : TuneSpec, str or Path
         The tune, or its TOML file.
     out : str or Path
-        Output folder: absent or empty, or (with ``resume``) an earlier store of this spec.
+        Output folder: absent (made with its parents) or empty, or (with ``resume``) an earlier store of
+        this spec.
     resume : bool
         Continue the tune in ``out``: its stored generations are replayed, not recomputed.
     say : callable, optional
         Receives one line of progress per search.
-    evaluator : callable
+    evaluator : callable, optional
         ``evaluator(design, candidates, runs)`` -> stats per candidate (default :func:`pbrlab.tune.objective.evaluate`,
-        the batch engine; a test may pass a synthetic one).
+        the batch engine; a test may pass a synthetic one, which runs in this process).
     on_generation : callable, optional
         Called as ``on_generation(design_label, search, generation)`` after each new generation is stored.
+    workers : int
+        Local worker processes that share the candidates of each generation (1: this process).
+    dask_address : str, optional
+        Address of a Dask scheduler (``tcp://host:8786``) to evaluate the candidates on instead.
 
     Raises
     ------
     TuneSpecError, TuneRefused, ResumeMismatch
-        One line each (all ValueError): a bad spec, an unusable folder, a store that cannot be replayed.
+        One line each (all ValueError): a bad spec, an unusable folder or Dask scheduler, a store that
+        cannot be replayed.
     """
     t0 = time.perf_counter()
+    workers = checks.integer("workers", workers, low=1, high=4096)
+    if dask_address is not None and workers > 1:
+        raise ValueError("use either Dask or local worker processes, not both")
+    spread = workers > 1 or dask_address is not None
+    if evaluator is not None and spread:
+        raise ValueError("a custom evaluator runs in this process only: give workers = 1 and no dask_address")
     if not isinstance(spec, TuneSpec):
         spec = load_tune_spec(spec)
     out = Path(out)
     counts = {"runs": 0, "resumed": 0}
-    with TuneStore.open(out, spec, resume=resume) as store:
-        designs = [_tune_design(spec, store, d, i, evaluator, counts, say, on_generation)
-                   for i, d in enumerate(spec.designs)]
-        summary = {"name": spec.name, "digest": spec.digest, "objective": spec.objective,
-                   "scenarios": list(spec.scenarios), "runs_per_candidate": spec.runs_per_candidate(),
-                   "validation_runs_per_candidate": spec.runs_per_candidate(True),
-                   "tuning_seeds": [spec.seeds.start, spec.seeds.stop - 1],
-                   "validation_seeds": [spec.validation_seeds.start, spec.validation_seeds.stop - 1],
-                   "designs": designs}
-        summary = to_jsonable(summary)
-        with output_dir(out / RESULT) as tmp:
-            _write_outputs(tmp, summary)
+    if not (out / LOCK).exists():  # a folder no tune has claimed is judged before Dask and any write
+        TuneStore.check(out, spec, resume=resume)
+    client = connect_dask(dask_address, TuneRefused) if dask_address is not None else None
+    try:
+        with TuneStore.open(out, spec, resume=resume) as store, \
+                (_spread(spec, workers, client) if spread else _here(evaluator or evaluate)) as ev:
+            designs = [_tune_design(spec, store, d, i, ev, counts, say, on_generation)
+                       for i, d in enumerate(spec.designs)]
+            summary = {"name": spec.name, "digest": spec.digest, "objective": spec.objective,
+                       "scenarios": list(spec.scenarios), "runs_per_candidate": spec.runs_per_candidate(),
+                       "validation_runs_per_candidate": spec.runs_per_candidate(True),
+                       "tuning_seeds": [spec.seeds.start, spec.seeds.stop - 1],
+                       "validation_seeds": [spec.validation_seeds.start, spec.validation_seeds.stop - 1],
+                       "designs": designs}
+            summary = to_jsonable(summary)
+            with output_dir(out / RESULT) as tmp:
+                _write_outputs(tmp, summary)
+    finally:
+        if client is not None:
+            client.close()
     return TuneResult(out, out / RESULT, summary, counts["runs"], counts["resumed"], time.perf_counter() - t0)
+
+
+@contextmanager
+def _here(evaluator: Evaluator) -> Iterator[Evaluator]:
+    yield evaluator
 
 
 def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator: Evaluator, counts: dict,
@@ -268,7 +366,7 @@ def summary_markdown(summary: dict) -> str:
 
 
 def tune_main(spec_path: str | Path, out: str | Path | None = None, *, resume: bool = False,
-              say: Callable[[str], None] = print) -> Path:
+              say: Callable[[str], None] = print, workers: int = 1, dask_address: str | None = None) -> Path:
     """The ``pbrlab tune`` command: run the tune of ``spec_path`` into ``out``; return the result folder.
 
     Parameters
@@ -281,6 +379,10 @@ def tune_main(spec_path: str | Path, out: str | Path | None = None, *, resume: b
         Continue the tune already in ``out``.
     say : callable
         Receives the progress and summary lines.
+    workers : int
+        Local worker processes that share each generation's candidates (1: this process).
+    dask_address : str, optional
+        A Dask scheduler to evaluate the candidates on instead.
 
     Raises
     ------
@@ -291,7 +393,7 @@ def tune_main(spec_path: str | Path, out: str | Path | None = None, *, resume: b
     if out is not None and not str(out).strip():
         raise ValueError("--out must name a directory, got an empty string")
     folder = Path(f"results/tune-{spec.name}" if out is None else out)
-    res = run_tune(spec, folder, resume=resume, say=say)
+    res = run_tune(spec, folder, resume=resume, say=say, workers=workers, dask_address=dask_address)
     for d in res.summary["designs"]:
         for v in d["validation"][1:]:
             kept = "n/a (no gain on tuning)" if v["survived"] is None else f"{100 * v['survived']:.0f} %"
@@ -303,4 +405,4 @@ def tune_main(spec_path: str | Path, out: str | Path | None = None, *, resume: b
     return res.result
 
 
-__all__ = ["RESULT", "TuneResult", "run_tune", "summary_markdown", "tune_main"]
+__all__ = ["RESULT", "TuneResult", "evaluate_task", "run_tune", "summary_markdown", "tune_main"]
