@@ -40,7 +40,6 @@ import json
 import math
 import os
 import re
-import reprlib
 import secrets
 import shutil
 import socket
@@ -48,13 +47,13 @@ import stat
 import sys
 import tempfile
 import tomllib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, NoReturn
 
 import numpy as np
 
+from .checks import show
 from .trajectory import Trajectory
 
 MARKER = ".pbrlab"
@@ -94,58 +93,6 @@ def is_probe(path: str | Path) -> bool:
         return next(path.iterdir(), None) is None
     except FileNotFoundError:  # removed between the caller's listing and this look
         return True
-
-
-class _Short(reprlib.Repr):
-    """``repr`` cut short: a few items and levels of a container, no integer spelled out past 40 digits."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.maxlevel, self.maxstring, self.maxother = 3, 60, 60
-
-    def repr_int(self, x: int, level: int) -> str:
-        if x.bit_length() <= 128:
-            return repr(x)
-        digits = math.floor((x.bit_length() - 1) * math.log10(2)) + 1  # of |x|, within one
-        return f"{'-' if x < 0 else ''}<an integer of about {digits} digits>"
-
-
-_SHORT = _Short()
-
-
-def show(v: object) -> str:
-    """``repr(v)`` shortened for a message: safe for huge integers and deeply nested lists."""
-    return _SHORT.repr(v)
-
-
-class SpecReader:
-    """The shared checks of a spec reader (sweep, tune): each failure is one :attr:`error` line prefixed by the
-    source, ``SOURCE: WHERE: MESSAGE``; values in messages go through :func:`show`.
-
-    Parameters
-    ----------
-    source : str
-        What the spec was read from (a file name), first in every message.
-    """
-
-    error: type[ValueError] = ValueError
-    """The exception raised (a subclass sets its own)."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, msg: str) -> NoReturn:
-        """Raise :attr:`error` naming ``where`` and ``msg`` on one line."""
-        raise self.error(f"{self.source}: {where}: {msg}".replace("\n", " ")) from None
-
-    def table(self, where: str, v: object, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
-        """``v`` if it is a table whose keys are all in ``allowed`` (None: any key)."""
-        if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {show(v)}")
-        for k in v:
-            if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
-        return v
 
 
 class TomlSyntaxError(ValueError):
@@ -470,3 +417,8 @@ def write_run(tr: Trajectory, metrics: dict, folder: str | Path) -> None:
     write_trajectory_csv(tr, folder / "trajectory.csv")
     write_json({"label": tr.label, "scenario": tr.scenario, "settings": dict(tr.settings), "units": tr.units,
                 "metrics": metrics}, folder / "metrics.json")
+
+
+__all__ = ["MARKER", "PROBE_PREFIX", "TMP_PREFIX", "TomlSyntaxError", "check_output_dir", "is_probe", "output_dir",
+           "probe_writable", "read_toml", "remove_stale", "replace_atomically", "show", "to_jsonable",
+           "write_json", "write_run", "write_trajectory_csv"]

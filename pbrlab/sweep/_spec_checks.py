@@ -1,60 +1,43 @@
 """The checks behind :func:`pbrlab.sweep.spec.parse_spec`: every failure is one :class:`SpecError` line.
 
-Each check names the key, the bad value and what is allowed, and runs before anything is
-simulated: types, ranges, the physical checks of :class:`~pbrlab.models.PlantParams`
-and :class:`~pbrlab.models.SimplifiedParams`, the sampling grid of each scenario
-(:func:`pbrlab.sampling.sampling_grid`) and the window of the model-free controller.
-
-The controller kinds, their tunings, defaults, units and rules, and the rules of the noise
-and of the seeds are those of :mod:`pbrlab.registry`, the one table that ``simulate``, the
-engine and the CLI read too. Sizes are checked by arithmetic alone (a range of 10^12 seeds
-is never iterated), and a value is quoted in a message shortened (:func:`show`), so a huge
-integer or a deeply nested list still gives one short line.
+The fields a sweep shares with a tune (name, scenarios, Ts, seeds, bounds, noise, draws, tunings)
+are those of :mod:`pbrlab.jobs.fields`, the one vocabulary of spec fields; this module composes them
+into a sweep's tables and adds what only a sweep has (the [grid] axes, the [[controller]] entries, the
+run and chunk counts). Each check names the key, the bad value and what is allowed, and runs before
+anything is simulated. Sizes are checked by arithmetic alone (a range of 10^12 seeds is never
+iterated).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ..control import Bounds, ModelFreeController
-from ..io import SpecReader, show
-from ..models import X_MAX, PlantParams, SimplifiedParams
-from ..registry import KINDS, NOISE_DEFAULT, TUNINGS, check_noise, check_seed, unit
-from ..sampling import sampling_grid
-from ..scenarios import SCENARIOS, get_scenario
+from .. import config
+from ..control import Bounds
+from ..jobs.fields import MAX_AXIS_VALUES, PARAMS, SpecReader, fmt, n_seeds, owner, show
+from ..models import X_MAX
+from ..registry import KINDS, TUNINGS, unit
+from ..scenarios import SCENARIOS
 
 MAX_RUNS = 10**8
 """Most runs in one sweep."""
 MAX_CHUNKS = 100_000
 """Most chunk files in one sweep (raise ``[sweep] chunk`` for more runs)."""
-MAX_AXIS_VALUES = 10_000
-"""Most values of one grid axis (a denser sampling is what [random] is for)."""
 DEFAULT_CHUNK = 4096
 """Runs per chunk unless [sweep] chunk says otherwise."""
-DEFAULT_NOISE = NOISE_DEFAULT
-"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the registry's default)."""
-PARAMS = {"plant": PlantParams, "model": SimplifiedParams}
+DEFAULT_NOISE = config.get("loop.noise")
+"""Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the table of defaults')."""
 _SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max")
 _TOP_KEYS = ("sweep", "grid", "random", "controller")
 
 
 class SpecError(ValueError):
     """An invalid sweep spec: one line naming the key, the bad value and what is allowed."""
-
-
-def fmt(v: float) -> str:
-    """Short text of a number: ``%g`` when exact, the full repr otherwise."""
-    short = f"{v:g}"
-    return short if float(short) == v else repr(v)
 
 
 Tunings = tuple[tuple[str, tuple[float, ...]], ...]
@@ -98,74 +81,11 @@ class Checked:
     entries: list[tuple[str, str | None, str, Tunings]]
 
 
-def n_seeds(seeds: range | tuple[int, ...]) -> int:
-    """Number of seeds, by arithmetic (``len`` of a range fails past ``sys.maxsize``)."""
-    return seeds.stop - seeds.start if isinstance(seeds, range) else len(seeds)
-
-
-def owner(key: str) -> str | None:
-    """The controller kind that has the tuning ``key``, if any."""
-    return next((k.name for k in KINDS.values() if key in k.tunings), None)
-
-
 class Reader(SpecReader):
     """The checks of :func:`parse_spec`: each failure is one SpecError line prefixed by the source."""
 
     error = SpecError
-
-    @staticmethod
-    def key(table: str, key: str) -> str:
-        return f'{table} "{key}"' if "." in key else f"{table} {key}"
-
-    def number(self, where: str, v: Any) -> float:
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            self.fail(where, f"must be a number, got {show(v)}")
-        if not math.isfinite(float(v) if abs(v) < 1e300 else math.inf):
-            self.fail(where, f"must be finite, got {show(v)}")
-        return float(v)
-
-    def integer(self, where: str, v: Any, low: int) -> int:
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            self.fail(where, f"must be an integer >= {low}, got {show(v)}")
-        return int(v)
-
-    def items(self, where: str, v: Any) -> list[Any]:
-        if isinstance(v, list | tuple):
-            if not v:
-                self.fail(where, "must not be an empty list")
-            return list(v)
-        return [v]
-
-    def distinct(self, where: str, vals: list[Any]) -> None:
-        if len(set(vals)) != len(vals):
-            seen: set[Any] = set()
-            dup = next(x for x in vals if x in seen or seen.add(x))
-            self.fail(where, f"values must be distinct, {show(dup)} appears twice")
-
-    def values(self, where: str, v: Any) -> tuple[float, ...]:
-        """A number, a list of numbers, {linspace = [lo, hi, n]} or {geomspace = [lo, hi, n]}."""
-        if isinstance(v, Mapping):
-            if len(v) != 1 or next(iter(v)) not in ("linspace", "geomspace"):
-                self.fail(where, f"a table value must be {{linspace = [lo, hi, n]}} or {{geomspace = [lo, hi, n]}}, "
-                                 f"got {show(dict(v))}")
-            ((form, arg),) = v.items()
-            if not isinstance(arg, list | tuple) or len(arg) != 3:
-                self.fail(where, f"{form} needs [lo, hi, n], got {show(arg)}")
-            lo, hi = (self.number(f"{where} {form}", x) for x in arg[:2])
-            n = arg[2]
-            if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_AXIS_VALUES:
-                self.fail(where, f"{form} needs an integer n in [1, {MAX_AXIS_VALUES}], got n = {show(n)}")
-            if lo > hi:
-                self.fail(where, f"{form} needs lo <= hi, got [{show(arg[0])}, {show(arg[1])}]")
-            if lo == hi and n > 1:
-                self.fail(where, f"{form} with lo == hi needs n = 1, got n = {n}")
-            if form == "geomspace" and lo <= 0:
-                self.fail(where, f"geomspace needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
-            vals = (np.linspace if form == "linspace" else np.geomspace)(lo, hi, n).tolist()
-        else:
-            vals = [self.number(where, x) for x in self.items(where, v)]
-        self.distinct(where, vals)
-        return tuple(vals)
+    what = "sweep"
 
     def axis(self, table: str, key: str, extra: str = "") -> None:
         """Fail unless ``key`` names a sweepable axis."""
@@ -183,34 +103,14 @@ class Reader(SpecReader):
                                         f"({fields['plant']}), model.<field> ({fields['model']})")
 
     def physical(self, where: str, axis: str, v: float) -> None:
-        """Fail unless ``v`` is an allowed value of the axis (noise: :func:`pbrlab.registry.check_noise`)."""
+        """Fail unless ``v`` is an allowed value of the axis (noise: :func:`pbrlab.registry.check_noise`; X0; a
+        parameter column: its dataclass's check)."""
         if axis == "noise":
-            try:
-                check_noise(v)
-            except ValueError as exc:
-                self.fail(where, str(exc))
+            self.noise(where, v)
         if axis == "X0" and not 0 < v <= X_MAX:
             self.fail(where, f"X0 must lie in (0, {X_MAX:g}] {unit('X0')}, got {v!r}")
         if "." in axis:
-            prefix, name = axis.split(".", 1)
-            try:
-                dataclasses.replace(PARAMS[prefix](), **{name: v})
-            except ValueError as exc:
-                self.fail(where, f"{v!r} is not allowed: {exc}")
-
-    def flat(self, where: str, v: Any) -> list[tuple[str, Any]]:
-        """Entries of [grid]/[random]; the dotted-key form plant.K = ... reads as "plant.K"."""
-        out: list[tuple[str, Any]] = []
-        for k, w in self.table(where, v, None).items():
-            if k in PARAMS and isinstance(w, Mapping):
-                out += [(f"{k}.{name}", x) for name, x in w.items()]
-            else:
-                out.append((k, w))
-        keys = [k for k, _ in out]
-        for i, k in enumerate(keys):
-            if k in keys[:i]:
-                self.fail(self.key(where, k), "given twice")
-        return out
+            super().physical(where, axis, v)
 
     def grid(self, v: Any) -> dict[str, tuple[float, ...]]:
         grid: dict[str, tuple[float, ...]] = {}
@@ -236,51 +136,13 @@ class Reader(SpecReader):
             self.axis("[random]", key, extra="samples, ")
             if key in grid:
                 self.fail(where, "is a [grid] axis too; an axis is either gridded or random")
-            if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in ("uniform", "loguniform"):
-                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
-            ((dist, arg),) = w.items()
-            if not isinstance(arg, list | tuple) or len(arg) != 2:
-                self.fail(where, f"{dist} needs [lo, hi], got {show(arg)}")
-            lo, hi = (self.number(f"{where} {dist}", x) for x in arg)
-            if dist == "loguniform" and lo <= 0:
-                self.fail(where, f"loguniform needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
-            if lo >= hi:
-                self.fail(where, f"{dist} needs lo < hi, got [{show(arg[0])}, {show(arg[1])}]")
+            dist, lo, hi = self.distribution(where, w)
             for x in (lo, hi):
                 self.physical(where, key, x)
             out[key] = (dist, lo, hi)
         if not out:
             self.fail("[random]", "needs at least one axis besides samples")
         return out, samples
-
-    def combinations(self, grid: Mapping[str, tuple[float, ...]],
-                     random: Mapping[str, tuple[str, float, float]]) -> None:
-        """Check the corners of the box of swept parameters: the joint checks (fit ranges) are
-        bilinear, so the box is valid when its corners are."""
-        box = {a: (min(v), max(v)) for a, v in grid.items()} | {a: (lo, hi) for a, (_, lo, hi) in random.items()}
-        for prefix, cls in PARAMS.items():
-            swept = {a.split(".", 1)[1]: sorted(set(r)) for a, r in box.items() if a.startswith(prefix + ".")}
-            if len(swept) < 2:
-                continue
-            for corner in itertools.product(*swept.values()):
-                try:
-                    cls(**dict(zip(swept, corner)))
-                except ValueError as exc:
-                    combo = ", ".join(f"{prefix}.{k} = {x!r}" for k, x in zip(swept, corner))
-                    self.fail("[grid]/[random]", f"the combination {combo} is not allowed: {exc}")
-
-    def tuning(self, where: str, name: str, x: float, Ts: tuple[float, ...]) -> None:
-        """Check one tuning value by its rule in :data:`pbrlab.registry.TUNINGS`; tau against every Ts by
-        the controller's own window rule, which the batch engine applies too."""
-        try:
-            TUNINGS[name].check(x)
-        except ValueError as exc:
-            self.fail(where, str(exc))
-        for ts in Ts if name == "tau" else ():
-            try:
-                ModelFreeController(tau=x, Ts=ts)
-            except ValueError as exc:
-                self.fail(where, str(exc))
 
     def controllers(self, v: Any, Ts: tuple[float, ...]) -> list[tuple[str, str | None, str, Tunings]]:
         if v is None or isinstance(v, Mapping) or not isinstance(v, list | tuple) or not v:
@@ -290,9 +152,7 @@ class Reader(SpecReader):
         for i, entry in enumerate(v, 1):
             where = f"[[controller]] #{i}"
             self.table(where, entry, None)
-            kind = entry.get("kind")
-            if not isinstance(kind, str) or kind not in KINDS:
-                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, KINDS))}, got {show(kind)}")
+            kind = self.kind(f"{where} kind", entry.get("kind"))
             names = KINDS[kind].tunings
             allowed = ("kind", "label") + names
             for k in entry:
@@ -308,7 +168,7 @@ class Reader(SpecReader):
             for t in names:
                 vals = self.values(f"{where} {t}", entry.get(t, TUNINGS[t].default))
                 for x in vals:
-                    self.tuning(f"{where} {t}", t, x, Ts)
+                    self.tuning(f"{where} {t}", kind, t, x, Ts)
                 tunings.append((t, vals))
             raw.append((kind, label, tuple(tunings)))
         unlabelled = [kind for kind, label, _ in raw if label is None]
@@ -328,44 +188,20 @@ class Reader(SpecReader):
     def spec(self, data: Any) -> Checked:
         self.table("top level", data, _TOP_KEYS)
         sw = self.table("[sweep]", data.get("sweep", {}), _SWEEP_KEYS)
-        name = sw.get("name", Path(self.source).stem)
-        if not (isinstance(name, str) and name.strip()):
-            self.fail("[sweep] name", f"must be a non-empty string, got {show(name)}")
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,199}", name) or ".." in name:
-            self.fail("[sweep] name", f"must be at most 200 letters, digits, '.', '_' or '-' (it names the default "
-                                      f"folder results/sweep-NAME), got {show(name)}")
+        name = self.name("[sweep] name", sw.get("name", Path(self.source).stem))
         if "scenario" not in sw:
             self.fail("[sweep]", f"scenario is required: a name or a list of names among {', '.join(SCENARIOS)}")
-        scenarios = self.items("[sweep] scenario", sw["scenario"])
-        for s in scenarios:
-            if not isinstance(s, str) or s not in SCENARIOS:
-                self.fail("[sweep] scenario", f"unknown scenario {show(s)}; allowed: {', '.join(SCENARIOS)}")
-        self.distinct("[sweep] scenario", scenarios)
-        Ts = [self.number("[sweep] Ts", x) for x in self.items("[sweep] Ts", sw.get("Ts", 0.1))]
-        self.distinct("[sweep] Ts", Ts)
-        for ts in Ts:
-            if ts <= 0:
-                self.fail("[sweep] Ts", f"must be > 0 h, got {ts!r}")
-        for s in scenarios:
-            scenario = get_scenario(s)
-            for ts in Ts:
-                try:
-                    sampling_grid(scenario, ts)
-                except ValueError as exc:
-                    self.fail("[sweep] Ts", f"Ts = {ts!r} h does not fit scenario {s!r}: {exc}")
-        seeds = self.seeds(sw.get("seeds", 1))
+        scenarios = self.scenarios("[sweep] scenario", sw["scenario"])
+        Ts = self.sampling_periods("[sweep] Ts", sw.get("Ts"), scenarios)
+        seeds = self.seeds("[sweep] seeds", sw.get("seeds", 1))
         chunk = self.integer("[sweep] chunk", sw.get("chunk", DEFAULT_CHUNK), 1)
-        seed = self.integer("[sweep] seed", sw.get("seed", 0), 0)
-        self.seed_rule("[sweep] seed", seed)
-        D = {k: self.number(f"[sweep] {k}", sw.get(k, d)) for k, d in (("D_min", 0.0), ("D_max", 0.5))}
-        try:
-            bounds = Bounds(**D)
-        except ValueError as exc:
-            self.fail("[sweep] D_min/D_max", str(exc))
+        seed = self.seed("[sweep] seed", sw.get("seed", 0))
+        bounds = self.bounds("[sweep]", sw)
         grid = self.grid(data.get("grid", {}))
         random, samples = self.random(data.get("random"), grid)
-        self.combinations(grid, random)
-        entries = self.controllers(data.get("controller"), tuple(Ts))
+        self.combinations("[grid]/[random]", {a: (min(v), max(v)) for a, v in grid.items()}
+                          | {a: (lo, hi) for a, (_, lo, hi) in random.items()})
+        entries = self.controllers(data.get("controller"), Ts)
         n_combos = sum(math.prod(len(v) for _, v in e[3]) for e in entries)
         sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, n_seeds(seeds)]
         n_runs = math.prod(sizes)
@@ -377,33 +213,8 @@ class Reader(SpecReader):
         if n_chunks > MAX_CHUNKS:
             self.fail("[sweep] chunk", f"chunk = {chunk} cuts the {n_runs} runs into {n_chunks} chunk files; at most "
                                        f"{MAX_CHUNKS} (raise chunk)")
-        return Checked(name, tuple(scenarios), tuple(Ts), seeds, chunk, seed, bounds, grid, random, samples, entries)
+        return Checked(name, scenarios, Ts, seeds, chunk, seed, bounds, grid, random, samples, entries)
 
-    def seeds(self, v: Any) -> range | tuple[int, ...]:
-        """An int n (seeds 0..n-1), a list of distinct ints, or {start, count}; each seed obeys
-        :func:`pbrlab.registry.check_seed`. A range is checked at its ends, never iterated."""
-        where = "[sweep] seeds"
-        if isinstance(v, Mapping):
-            self.table(where, v, ("start", "count"))
-            if "count" not in v:
-                self.fail(where, "needs count, as in {start = 0, count = 100}")
-            start = self.integer(f"{where} start", v.get("start", 0), 0)
-            seeds: range | tuple[int, ...] = range(start, start + self.integer(f"{where} count", v["count"], 1))
-        elif isinstance(v, list | tuple):
-            vals = [self.integer(where, x, 0) for x in self.items(where, v)]
-            self.distinct(where, vals)
-            contiguous = all(b == a + 1 for a, b in zip(vals, vals[1:]))
-            seeds = range(vals[0], vals[0] + len(vals)) if contiguous else tuple(vals)
-        else:
-            seeds = range(self.integer(where, v, 1))
-        for s in (seeds.start, seeds.stop - 1) if isinstance(seeds, range) else seeds:
-            self.seed_rule(where, s)
-        return seeds
 
-    def seed_rule(self, where: str, s: int) -> None:
-        """Fail unless ``s`` passes :func:`pbrlab.registry.check_seed`."""
-        try:
-            check_seed(s)
-        except ValueError as exc:  # the registry quotes the value in full: too long past 128 bits
-            self.fail(where, str(exc) if s.bit_length() <= 128 else
-                      f"seed must be an integer in [0, 2**63 - 1], got {show(s)}")
+__all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_AXIS_VALUES", "MAX_CHUNKS", "MAX_RUNS", "Checked", "Reader",
+           "SpecError", "Tunings", "fmt", "n_seeds", "owner", "show"]

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..io import read_toml
+from ..jobs.fields import draw
 from ..registry import KINDS, TUNINGS
 from ._spec_checks import (
     DEFAULT_CHUNK,
@@ -311,9 +312,7 @@ def _build(c: Checked) -> SweepSpec:
     rng = np.random.default_rng(c.seed)
     draws = np.empty((len(c.random), c.samples))
     for j, (dist, lo, hi) in enumerate(c.random.values()):
-        u = rng.random(c.samples)
-        x = lo + (hi - lo) * u if dist == "uniform" else np.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * u)
-        draws[j] = np.clip(x, lo, hi)
+        draws[j] = draw(rng, dist, lo, hi, c.samples)
     draws.setflags(write=False)
     entries = tuple(_Entry(*e) for e in c.entries)
     n_runs = len(c.scenarios) * len(c.Ts) * sum(e.size for e in entries) \

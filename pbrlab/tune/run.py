@@ -162,7 +162,7 @@ def run_tune(spec: TuneSpec | str | Path, out: str | Path, *, resume: bool = Fal
     on_generation : callable, optional
         Called as ``on_generation(design_label, search, generation)`` after each new generation is stored.
     workers : int
-        Local worker processes that share the candidates of each generation (1: this process).
+        Local worker processes that share the candidates of each generation (a count; 1: this process).
     dask_address : str, optional
         Address of a Dask scheduler (``tcp://host:8786``) to evaluate the candidates on instead.
 
@@ -380,7 +380,7 @@ def tune_main(spec_path: str | Path, out: str | Path | None = None, *, resume: b
     say : callable
         Receives the progress and summary lines.
     workers : int
-        Local worker processes that share each generation's candidates (1: this process).
+        Local worker processes that share each generation's candidates (a count; 1: this process).
     dask_address : str, optional
         A Dask scheduler to evaluate the candidates on instead.
 

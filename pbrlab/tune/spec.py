@@ -35,10 +35,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import itertools
 import json
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,12 +44,12 @@ from typing import Any
 
 import numpy as np
 
-from ..control import Bounds, ModelFreeController
+from ..control import Bounds
 from ..control.model_free import MAX_WINDOW
-from ..io import SpecReader, read_toml, show
+from ..io import read_toml
+from ..jobs.fields import SpecReader, draw, n_seeds, show
 from ..models import PlantParams, SimplifiedParams
-from ..registry import KINDS, NOISE_DEFAULT, SEED_MAX, TUNINGS, check_noise
-from ..sampling import sampling_grid
+from ..registry import KINDS, TUNINGS, get_kind
 from ..scenarios import SCENARIOS, get_scenario
 
 OBJECTIVES = ("IAE", "lost_productivity")
@@ -60,6 +58,8 @@ OBJECTIVES = ("IAE", "lost_productivity")
 [kg m^-3 h^-1] (0 = the paper; negative is better than the paper)."""
 MAX_RUNS = 10**8
 """Most closed-loop runs of one tune (searches and validation together)."""
+MAX_SAMPLES = 10**6
+"""Most plant draws of the tuning or of the validation runs."""
 _TUNE_KEYS = ("name", "scenario", "Ts", "noise", "objective", "seeds", "validation_seeds", "generations", "popsize",
               "sigma0", "seed", "D_min", "D_max")
 _DESIGN_KEYS = ("kind", "label", "search", "tv_budget", "pareto")
@@ -270,12 +270,7 @@ class TuneSpec:
         """
         n = self.validation_samples if validation else self.samples
         rng = np.random.default_rng([self.seed, int(validation)])
-        out = {}
-        for k, (dist, lo, hi) in self.draws.items():
-            u = rng.random(n)
-            x = lo + (hi - lo) * u if dist == "uniform" else np.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * u)
-            out[k] = np.clip(x, lo, hi)
-        return out
+        return {k: draw(rng, dist, lo, hi, n) for k, (dist, lo, hi) in self.draws.items()}
 
     def runs_per_candidate(self, validation: bool = False) -> int:
         """Closed-loop runs that evaluate one candidate (a count): scenarios x seeds x draws.
@@ -286,7 +281,7 @@ class TuneSpec:
             Count the validation runs instead of the tuning runs.
         """
         seeds = self.validation_seeds if validation else self.seeds
-        return len(self.scenarios) * len(seeds) * (self.validation_samples if validation else self.samples)
+        return len(self.scenarios) * n_seeds(seeds) * (self.validation_samples if validation else self.samples)
 
 
 def _range_dict(r: range) -> dict[str, int]:
@@ -336,64 +331,39 @@ def parse_tune_spec(data: Mapping[str, Any], source: str = "spec") -> TuneSpec:
     return dataclasses.replace(spec, digest=hashlib.sha256(text.encode()).hexdigest())
 
 
+def uses_model(kind: str) -> bool:
+    """Whether controllers of ``kind`` hold a growth model (whose ``model.<field>`` columns a tune may search).
+
+    Read from the kind's own controller (:meth:`pbrlab.registry.ControllerKind.make`), not from a list.
+
+    Parameters
+    ----------
+    kind : str
+        A name of :data:`pbrlab.registry.KINDS`.
+    """
+    return hasattr(get_kind(kind).make(), "model")
+
+
 class _Reader(SpecReader):
-    """The checks of :func:`parse_tune_spec`; every failure is one TuneSpecError line."""
+    """The checks of :func:`parse_tune_spec`, composed of the spec fields of :mod:`pbrlab.jobs.fields`; every
+    failure is one TuneSpecError line."""
 
     error = TuneSpecError
-
-    def number(self, where: str, v: Any) -> float:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v) if abs(v) < 1e300
-                                                                                           else math.inf):
-            self.fail(where, f"must be a finite number, got {show(v)}")
-        return float(v)
-
-    def integer(self, where: str, v: Any, low: int, high: int = SEED_MAX) -> int:
-        if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-            self.fail(where, f"must be an integer in [{low}, {high}], got {show(v)}")
-        return int(v)
-
-    def seeds(self, where: str, v: Any) -> range:
-        if isinstance(v, Mapping):
-            self.table(where, v, ("start", "count"))
-            if "count" not in v:
-                self.fail(where, "needs count, as in {start = 1000, count = 12}")
-            start = self.integer(f"{where} start", v.get("start", 0), 0)
-            count = self.integer(f"{where} count", v["count"], 1, 10**6)
-        else:
-            start, count = 0, self.integer(where, v, 1, 10**6)
-        if start + count - 1 > SEED_MAX:
-            self.fail(where, f"the last seed {start + count - 1} exceeds 2**63 - 1")
-        return range(start, start + count)
+    what = "tune"
 
     def spec(self, data: Any) -> TuneSpec:
         self.table("top level", data, ("tune", "draws", "design"))
         t = self.table("[tune]", data.get("tune", {}), _TUNE_KEYS)
-        name = t.get("name", Path(self.source).stem)
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}", name) or ".." in name:
-            self.fail("[tune] name", f"must be 1 to 100 letters, digits, '.', '_' or '-', got {show(name)}")
+        name = self.name("[tune] name", t.get("name", Path(self.source).stem))
         if "scenario" not in t:
             self.fail("[tune]", f"scenario is required: a name or a list of names among {', '.join(SCENARIOS)}")
-        scen = t["scenario"] if isinstance(t["scenario"], list) else [t["scenario"]]
-        if not scen or any(not isinstance(s, str) or s not in SCENARIOS for s in scen) or len(set(scen)) < len(scen):
-            self.fail("[tune] scenario", f"must be distinct names among {', '.join(SCENARIOS)}, "
-                                         f"got {show(t['scenario'])}")
-        Ts = self.number("[tune] Ts", t.get("Ts", 0.1))
-        if Ts <= 0:
-            self.fail("[tune] Ts", f"must be > 0 h, got {Ts!r}")
-        for s in scen:
-            try:
-                sampling_grid(get_scenario(s), Ts)
-            except ValueError as exc:
-                self.fail("[tune] Ts", f"Ts = {Ts!r} h does not fit scenario {s!r}: {exc}")
-        try:
-            noise = check_noise(self.number("[tune] noise", t.get("noise", NOISE_DEFAULT)))
-        except ValueError as exc:
-            self.fail("[tune] noise", str(exc))
-        objective = t.get("objective", "IAE")
-        if objective not in OBJECTIVES:
-            self.fail("[tune] objective", f"must be one of {', '.join(map(repr, OBJECTIVES))}, got {show(objective)}")
-        seeds = self.seeds("[tune] seeds", t.get("seeds", 4))
-        val = self.seeds("[tune] validation_seeds", t.get("validation_seeds", {"start": 10**6, "count": len(seeds)}))
+        scen = self.scenarios("[tune] scenario", t["scenario"])
+        (Ts,) = self.sampling_periods("[tune] Ts", t.get("Ts"), scen, many=False)
+        noise = self.noise("[tune] noise", t.get("noise"))
+        objective = self.choice("[tune] objective", t.get("objective", "IAE"), OBJECTIVES)
+        seeds = self.seeds("[tune] seeds", t.get("seeds", 4), lists=False)  # bounded by MAX_RUNS, below
+        val = self.seeds("[tune] validation_seeds", t.get("validation_seeds", {"start": 10**6,
+                                                                               "count": n_seeds(seeds)}), lists=False)
         if val.start < seeds.stop and seeds.start < val.stop:
             self.fail("[tune] validation_seeds", f"seeds {val.start}..{val.stop - 1} overlap the tuning seeds "
                                                  f"{seeds.start}..{seeds.stop - 1}; validation needs seeds it was "
@@ -403,16 +373,12 @@ class _Reader(SpecReader):
         sigma0 = self.number("[tune] sigma0", t.get("sigma0", 0.3))
         if not 0 < sigma0 <= 0.5:
             self.fail("[tune] sigma0", f"must lie in (0, 0.5] (a step in the unit box), got {sigma0!r}")
-        seed = self.integer("[tune] seed", t.get("seed", 0), 0, 2**32 - 1)
-        try:
-            bounds = Bounds(self.number("[tune] D_min", t.get("D_min", 0.0)),
-                            self.number("[tune] D_max", t.get("D_max", 0.5)))
-        except ValueError as exc:
-            self.fail("[tune] D_min/D_max", str(exc))
+        seed = self.seed("[tune] seed", t.get("seed", 0))
+        bounds = self.bounds("[tune]", t)
         draws, samples, vsamples = self.draws(data.get("draws"))
         horizon = min(((s, float(get_scenario(s).duration)) for s in scen), key=lambda p: p[1])
         designs = self.designs(data.get("design"), Ts, horizon)
-        spec = TuneSpec(name, tuple(scen), Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
+        spec = TuneSpec(name, scen, Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
                         bounds, draws, samples, vsamples, designs)
         pop = popsize or max(4 + int(3 * math.log(max(len(d.params) for d in designs))), 2)
         total = sum(len(d.budgets()) * (generations * pop * spec.runs_per_candidate()
@@ -425,41 +391,24 @@ class _Reader(SpecReader):
     def draws(self, v: Any) -> tuple[dict[str, tuple[str, float, float]], int, int]:
         if v is None:
             return {}, 1, 1
-        flat: dict[str, Any] = {}
-        for k, w in self.table("[draws]", v, None).items():
-            if k == "plant" and isinstance(w, Mapping):
-                flat.update({f"plant.{n}": x for n, x in w.items()})
-            else:
-                flat[k] = w
+        flat = dict(self.flat("[draws]", v))
         if "samples" not in flat:
             self.fail("[draws]", "samples is required, an integer >= 1")
-        samples = self.integer("[draws] samples", flat.pop("samples"), 1, 10**6)
-        vsamples = self.integer("[draws] validation_samples", flat.pop("validation_samples", samples), 1, 10**6)
+        samples = self.integer("[draws] samples", flat.pop("samples"), 1, MAX_SAMPLES)
+        vsamples = self.integer("[draws] validation_samples", flat.pop("validation_samples", samples), 1, MAX_SAMPLES)
         fields = [f.name for f in dataclasses.fields(PlantParams)]
         out: dict[str, tuple[str, float, float]] = {}
         for k, w in flat.items():
-            where = f'[draws] "{k}"'
+            where = self.key("[draws]", k)
             if not k.startswith("plant.") or k[6:] not in fields:
                 self.fail(where, f"unknown key; allowed: samples, validation_samples, "
                                  f"plant.<field> ({', '.join(fields)})")
-            if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in ("uniform", "loguniform"):
-                self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
-            ((dist, arg),) = w.items()
-            if not isinstance(arg, list) or len(arg) != 2:
-                self.fail(where, f"{dist} needs [lo, hi], got {show(arg)}")
-            lo, hi = (self.number(where, x) for x in arg)
-            if not lo < hi or (dist == "loguniform" and lo <= 0):
-                self.fail(where, f"{dist} needs {'0 < ' if dist == 'loguniform' else ''}lo < hi, got {show(arg)}")
-            out[k] = (dist, lo, hi)
+            out[k] = self.distribution(where, w)
+            for x in out[k][1:]:
+                self.physical(where, k, x)
         if not out:
             self.fail("[draws]", "needs at least one plant.<field> besides samples")
-        names = [k[6:] for k in out]
-        for corner in itertools.product(*[(lo, hi) for _, lo, hi in out.values()]):
-            try:
-                PlantParams(**dict(zip(names, corner)))
-            except ValueError as exc:
-                combo = ", ".join(f"plant.{n} = {x!r}" for n, x in zip(names, corner))
-                self.fail("[draws]", f"the corner {combo} is not allowed: {exc}")
+        self.combinations("[draws]", {k: (lo, hi) for k, (_, lo, hi) in out.items()})
         return out, samples, vsamples
 
     def designs(self, v: Any, Ts: float, horizon: tuple[str, float]) -> tuple[Design, ...]:
@@ -469,19 +418,15 @@ class _Reader(SpecReader):
         for i, entry in enumerate(v, 1):
             where = f"[[design]] #{i}"
             self.table(where, entry, None)
-            kind = entry.get("kind")
-            if kind not in KINDS:
-                self.fail(f"{where} kind", f"must be one of {', '.join(map(repr, KINDS))}, got {show(kind)}")
+            kind = self.kind(f"{where} kind", entry.get("kind"))
             names = KINDS[kind].tunings
             searchable = names + (tuple(f"model.{f.name}" for f in dataclasses.fields(SimplifiedParams))
-                                  if kind == "model-based" else ())
+                                  if uses_model(kind) else ())
             for k in entry:
                 if k not in _DESIGN_KEYS + names:
                     self.fail(where, f"unknown key {show(k)} for kind {kind!r}; allowed keys: "
                                      f"{', '.join(_DESIGN_KEYS + names)}")
-            label = entry.get("label", kind)
-            if not isinstance(label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,59}", label):
-                self.fail(f"{where} label", f"must be 1 to 60 letters, digits, '.', '_' or '-', got {show(label)}")
+            label = self.name(f"{where} label", entry.get("label", kind))  # it names the folder of its searches
             if label in [d.label for d in out]:
                 self.fail(f"{where} label", f"{label!r} is the label of another design; give each a distinct label")
             search = entry.get("search")
@@ -501,7 +446,7 @@ class _Reader(SpecReader):
                 if not (lo < hi and lo * hi > 0):
                     self.fail(w, f"needs lo < hi of one sign, neither 0 (a log-scale search), got {show(box)}")
                 for x in (lo, hi):
-                    self.value(w, k, x, Ts, horizon)
+                    self.value(w, kind, k, x, Ts, horizon)
                 step = Ts if k == "tau" else 0.0
                 if step and math.floor(hi / Ts + 1e-9) < math.ceil(lo / Ts - 1e-9):
                     self.fail(w, f"holds no whole multiple of Ts = {Ts:g} h")
@@ -510,7 +455,7 @@ class _Reader(SpecReader):
             for k in names:
                 if k in entry:
                     fixed[k] = self.number(f"{where} {k}", entry[k])
-                    self.value(f"{where} {k}", k, fixed[k], Ts, horizon)
+                    self.value(f"{where} {k}", kind, k, fixed[k], Ts, horizon)
             budget = None
             if "tv_budget" in entry:
                 budget = self.number(f"{where} tv_budget", entry["tv_budget"])
@@ -528,24 +473,26 @@ class _Reader(SpecReader):
             out.append(Design(kind, label, fixed, tuple(params), budget, tuple(pareto)))
         return tuple(out)
 
-    def value(self, where: str, name: str, x: float, Ts: float, horizon: tuple[str, float]) -> None:
-        """Fail unless ``x`` is an allowed value of the column ``name`` (tau: a window within the ``horizon``)."""
+    def value(self, where: str, kind: str, name: str, x: float, Ts: float, horizon: tuple[str, float]) -> None:
+        """Fail unless ``x`` is an allowed value of the column ``name`` of a design of ``kind``: a tuning by its
+        rule and the kind's constructor (:meth:`~pbrlab.jobs.fields.SpecReader.tuning`; tau, which a search
+        rounds to whole samples, rounded first and within the ``horizon``), a model column by its dataclass."""
+        if name not in TUNINGS:
+            self.physical(where, name, x)
+            return
         try:
-            if name in TUNINGS:
-                TUNINGS[name].check(x)
-                if name == "tau":
-                    steps, (scen, T) = round(x / Ts), horizon
-                    top = min(MAX_WINDOW, math.floor(T / Ts + 1e-9))
-                    if not 2 <= steps <= top:
-                        why = f" (the {T:g} h horizon of {scen})" if top < MAX_WINDOW else ""
-                        raise ValueError(f"tau = {x!r} h rounds to {steps} samples of Ts = {Ts:g} h; "
-                                         f"allowed 2 to {top}{why}")
-                    ModelFreeController(tau=steps * Ts, Ts=Ts)
-            else:
-                dataclasses.replace(SimplifiedParams(), **{name.split(".", 1)[1]: x})
+            TUNINGS[name].check(x)
         except ValueError as exc:
             self.fail(where, str(exc))
+        if name == "tau":  # the iP's window: a search rounds it to a whole number of samples
+            steps, (scen, T) = round(x / Ts), horizon
+            top = min(MAX_WINDOW, math.floor(T / Ts + 1e-9))
+            if not 2 <= steps <= top:
+                why = f" (the {T:g} h horizon of {scen})" if top < MAX_WINDOW else ""
+                self.fail(where, f"tau = {x!r} h rounds to {steps} samples of Ts = {Ts:g} h; allowed 2 to {top}{why}")
+            x = steps * Ts
+        self.tuning(where, kind, name, x, (Ts,))
 
 
-__all__ = ["MAX_RUNS", "OBJECTIVES", "Design", "Param", "TuneSpec", "TuneSpecError", "load_tune_spec",
-           "parse_tune_spec", "paper_value"]
+__all__ = ["MAX_RUNS", "MAX_SAMPLES", "OBJECTIVES", "Design", "Param", "TuneSpec", "TuneSpecError", "load_tune_spec",
+           "parse_tune_spec", "paper_value", "uses_model"]

@@ -69,7 +69,7 @@ BAD = {
     "unknown tune key": ("tune/generation", 3, "unknown key 'generation'"),
     "objective": ("tune/objective", "ISE", "[tune] objective: must be one of 'IAE', 'lost_productivity', got 'ISE'"),
     "overlapping validation seeds": ("tune/validation_seeds", {"start": 1, "count": 4}, "overlap the tuning seeds"),
-    "scenario": ("tune/scenario", "night", "[tune] scenario: must be distinct names"),
+    "scenario": ("tune/scenario", "night", "[tune] scenario: unknown scenario 'night'; allowed: light-step"),
     "noise": ("tune/noise", 1.5, "noise must be a fraction of X"),
     "popsize": ("tune/popsize", 1, "[tune] popsize: must be an integer in [2, 10000], got 1"),
     "sigma0": ("tune/sigma0", 0.0, "[tune] sigma0: must lie in (0, 0.5]"),
