@@ -14,47 +14,34 @@ refused at once (:class:`SweepRefused`), whether the first is creating, computin
 summarizing. A folder that no sweep has claimed (no lock file: a user's folder, an older
 store) is judged before anything is written in it.
 
-Local workers (``workers > 1``) are processes of this module's own
-(:class:`multiprocessing.Process`, spawned), fed chunk indices through a queue: their handles
-are kept, so they are stopped with :meth:`~multiprocessing.Process.terminate` on Ctrl-C, on a
-failed chunk, or when the caller stops, and a worker that dies (``kill -9``, out of memory)
-ends the sweep with :class:`WorkerDied` instead of a wait for a chunk that never comes.
+Chunks are spread by the one runner of sweeps and tunes (:mod:`pbrlab.jobs.runner`): local
+workers (``workers > 1``) are spawned processes of a :class:`~pbrlab.jobs.runner.LocalPool`, fed
+chunk indices through a queue and stopped on Ctrl-C, on a failed chunk, or when the caller stops; a
+worker that dies (``kill -9``, out of memory) ends the sweep with :class:`WorkerDied` instead of a
+wait for a chunk that never comes.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import pickle
-import queue
-import shutil
-import signal
 import sys
-import tempfile
 import time
-import traceback
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-from filelock import BaseFileLock, FileLock, SoftFileLock, Timeout
+from filelock import BaseFileLock, FileLock
 
-from ..io import probe_writable
+from ..jobs import runner as jobs_runner
+from ..jobs.runner import LocalPool, WorkerDied, dask_map, in_process
+from ..jobs.store import LOCK, take_lock
 from .spec import SweepSpec, engine_columns, load_spec, parse_spec
-from .store import LOCK, MANIFEST, SweepStore, check_manifest, is_empty, is_sweep_store, load_results, read_manifest
+from .store import SweepRefused, SweepStore, load_results
 
 LOCK_CLASS: type[BaseFileLock] = FileLock
 """The lock of a store: filelock's best one for this platform (a test may put ``SoftFileLock``)."""
-
-
-class SweepRefused(ValueError):
-    """The sweep cannot start as asked (its folder, its Dask scheduler, another sweep on it); one line."""
-
-
-class WorkerDied(ChildProcessError):
-    """A local worker process ended before its chunk was done (killed, out of memory, crashed); one line."""
 
 
 @dataclass(frozen=True)
@@ -123,204 +110,54 @@ def compute_chunk(spec_dict: dict, index: int) -> pa.Table:
     return pa.table(columns)
 
 
-def _nearest_existing(path: Path) -> Path:
-    path = path.absolute()
-    while not path.exists() and path != path.parent:
-        path = path.parent
-    return path
-
-
 def check_out(spec: SweepSpec, out: str | Path, *, resume: bool = False) -> bool:
     """Check, before any work, that ``out`` can receive this sweep; return whether it resumes one.
 
-    Without ``resume`` the folder must be absent or empty (the lock file aside). With ``resume``
-    it may also hold an earlier store of the same spec (same digest). Raises
-    :class:`SweepRefused` (a ValueError, one line) otherwise. What it sees is final only under
-    the store's lock (:func:`run_sweep` calls it again once it holds the lock).
+    The store's own judgement (:meth:`pbrlab.jobs.store.Store.check`): without ``resume`` the folder
+    must be absent or empty (the lock file aside); with ``resume`` it may also hold an earlier store of
+    the same spec (same digest). Raises :class:`SweepRefused` (a ValueError, one line) otherwise.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    out : str or Path
+        The folder.
+    resume : bool
+        Accept an earlier store of the same spec.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise SweepRefused(f"output path {str(out)!r} exists and is not a directory")
-    if out.is_dir() and not is_empty(out):
-        if not is_sweep_store(out):
-            raise SweepRefused(f"output directory {str(out)!r} is not empty and is not a pbrlab sweep; "
-                               "choose another --out")
-        if not resume:
-            raise SweepRefused(f"output directory {str(out)!r} already holds pbrlab results; "
-                               "use --resume or another --out")
-        if not (out / MANIFEST).is_file():
-            raise SweepRefused(f"{str(out)!r} is a pbrlab output but not a sweep (no {MANIFEST}); "
-                               "use another --out")
-        try:
-            check_manifest(read_manifest(out), spec, out)
-        except ValueError as exc:  # another spec, schema or version; an unreadable manifest
-            raise SweepRefused(str(exc)) from None
-        if not os.access(out, os.W_OK):
-            raise SweepRefused(f"cannot write in {str(out)!r}")
-        return True
-    base = _nearest_existing(out)
-    if not base.is_dir():
-        raise SweepRefused(f"{str(base)!r} is not a directory; cannot create {str(out)!r} there")
-    try:  # base may be out itself, judged empty by another sweep meanwhile: the probe's name does not count
-        probe_writable(base)
-    except OSError as exc:
-        raise SweepRefused(f"cannot create a folder in {str(base)!r}: {exc.strerror}") from None
-    return False
-
-
-def _init_worker(threads: int) -> None:
-    """Set up a local worker process: share the cores among workers; leave Ctrl-C to the parent.
-
-    A worker whose parent dies (``kill -9``) ends itself within a second instead of living on.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import threading
-
-    import numba
-
-    numba.set_num_threads(threads)
-    parent = os.getppid()
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="pbrlab-parent-watch", daemon=True).start()
-
-
-def _in_process(spec_dict: dict, todo: list[int]) -> Iterator[tuple[int, pa.Table]]:
-    for index in todo:
-        yield index, compute_chunk(spec_dict, index)
-
-
-def _sendable(exc: BaseException) -> BaseException:
-    """``exc`` with the worker's traceback as a note, or a RuntimeError of its text if it does not pickle."""
-    text = "".join(traceback.format_exception(exc))
-    try:
-        pickle.loads(pickle.dumps(exc))
-    except Exception:  # noqa: BLE001 (any failure to pickle)
-        exc = RuntimeError(f"{type(exc).__name__}: {exc}")
-    exc.add_note(f"raised in a sweep worker process:\n{text}")
-    return exc
-
-
-def _pool_worker(spec_dict: dict, threads: int, tasks, results, folder: str) -> None:
-    """Body of a local worker: compute the chunk indices read from ``tasks`` until None, hand each table back.
-
-    A table goes through an Arrow file in ``folder`` and only its name through the ``results`` pipe: a message
-    that small is written to the pipe at once, so a worker killed at any moment never leaves half a message
-    that would block the parent's read for ever.
-    """
-    _init_worker(threads)
-    for index in iter(tasks.get, None):
-        try:
-            table = compute_chunk(spec_dict, index)
-            path = os.path.join(folder, f"chunk-{index}.arrow")
-            with pa.OSFile(path + ".tmp", "wb") as sink, pa.ipc.new_file(sink, table.schema) as writer:
-                writer.write_table(table)
-            os.replace(path + ".tmp", path)
-        except BaseException as exc:  # noqa: BLE001 (sent to the parent, which raises it)
-            results.put((index, None, _sendable(exc)))
-            return
-        results.put((index, path, None))
-
-
-def _read_chunk(path: str) -> pa.Table:
-    """The table a worker left in ``path`` (the file is removed)."""
-    with pa.OSFile(path, "rb") as source:
-        table = pa.ipc.open_file(source).read_all()
-    os.unlink(path)
-    return table
+    return SweepStore.check(out, spec, resume=resume)
 
 
 def _local_pool(spec_dict: dict, todo: list[int], workers: int) -> Iterator[tuple[int, pa.Table]]:
-    """Compute the chunks ``todo`` in ``workers`` spawned processes; yield ``(index, table)`` as each finishes.
+    """Compute the chunks ``todo`` in ``workers`` spawned processes (:class:`pbrlab.jobs.runner.LocalPool`);
+    yield ``(index, table)`` as each finishes.
 
-    The worker processes are kept as :class:`multiprocessing.Process` handles (no pool object),
-    so they are stopped by public API alone: on Ctrl-C, a failed chunk, a dead worker or a caller
-    that stops iterating, every worker still running is terminated (SIGTERM) and joined.
+    On Ctrl-C, a failed chunk, a dead worker or a caller that stops iterating, every worker still
+    running is terminated (SIGTERM) and joined.
+
+    Parameters
+    ----------
+    spec_dict : dict
+        ``SweepSpec.to_dict()`` of the sweep.
+    todo : list of int
+        Chunk indices.
+    workers : int
+        Most worker processes (a count).
     """
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    n = min(workers, len(todo))
-    threads = max(1, (os.cpu_count() or 1) // n)
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for index in [*todo, *[None] * n]:
-        tasks.put(index)
-    folder = tempfile.mkdtemp(prefix="pbrlab-sweep-chunks-")
-    procs = [ctx.Process(target=_pool_worker, args=(spec_dict, threads, tasks, results, folder), daemon=True,
-                         name=f"pbrlab-sweep-worker-{k}") for k in range(n)]
-    started: list = []
-    left, grace = len(todo), 5  # grace: polls after every worker ended, for a result still in the pipe
-    try:
-        for p in procs:
-            p.start()
-            started.append(p)
-        while left:
-            try:
-                index, path, exc = results.get(timeout=0.2)
-            except queue.Empty:
-                _check_workers(procs)
-                grace -= all(p.exitcode == 0 for p in procs)
-                if grace < 0:
-                    raise WorkerDied("the sweep workers ended with chunks left undone; the chunks finished so far "
-                                     "are kept: continue with --resume") from None
-                continue
-            if exc is not None:
-                raise exc
-            left -= 1
-            yield index, _read_chunk(path)
-    finally:
-        for p in started:
-            if left:  # stopped early: the workers still have chunks; stop them now
-                p.terminate()
-        for p in started:
-            p.join(timeout=10.0)
-            if p.is_alive():
-                p.kill()
-                p.join()
-        tasks.cancel_join_thread()  # indices nobody will read must not hold this process at exit
-        tasks.close()
-        results.close()
-        shutil.rmtree(folder, ignore_errors=True)
-
-
-def _check_workers(procs: list) -> None:
-    """Raise WorkerDied if a worker process ended abnormally."""
-    for p in procs:
-        if p.exitcode not in (None, 0):
-            how = f"was killed by signal {-p.exitcode}" if p.exitcode < 0 else f"exited with status {p.exitcode}"
-            raise WorkerDied(f"sweep worker process {p.pid} {how} before its chunk was done; the chunks finished "
-                             "so far are kept: continue with --resume")
+    with LocalPool(compute_chunk, spec_dict, min(workers, len(todo)), "sweep", "chunk", "chunks") as pool:
+        yield from pool.map([(i, i) for i in todo])
 
 
 def connect_dask(address: str):
-    """A ``dask.distributed.Client`` of the scheduler at ``address``; ValueError (one line) if it fails."""
-    try:
-        from dask.distributed import Client
-    except ImportError:
-        raise SweepRefused("--dask needs dask.distributed: pip install 'pbrlab[dask]'") from None
-    try:
-        return Client(address, timeout="10s")
-    except Exception as exc:  # noqa: BLE001 (timeouts, bad addresses, refused connections alike)
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise SweepRefused(f"cannot connect to the Dask scheduler at {address!r}: {text}") from None
+    """A ``dask.distributed.Client`` of the scheduler at ``address``; SweepRefused (one line) if it fails.
 
-
-def _dask(client, spec_dict: dict, todo: list[int], digest: str) -> Iterator[tuple[int, pa.Table]]:
-    from dask.distributed import as_completed
-
-    futures = {client.submit(compute_chunk, spec_dict, i, key=f"pbrlab-chunk-{digest[:12]}-{i}"): i
-               for i in todo}
-    try:
-        for fut in as_completed(list(futures)):
-            table = fut.result()
-            yield futures[fut], table
-            fut.release()
-    finally:
-        client.cancel([f for f in futures if not f.done()])
+    Parameters
+    ----------
+    address : str
+        The scheduler's address (``tcp://host:8786``).
+    """
+    return jobs_runner.connect_dask(address, SweepRefused)
 
 
 def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1, dask_address: str | None = None,
@@ -367,18 +204,12 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     if dask_address is not None and workers > 1:
         raise ValueError("use either Dask or local worker processes, not both")
     out = Path(out)
-    try:  # before anything is written: a folder that no sweep has claimed stays as it is
-        check_out(spec, out, resume=resume)
-    except SweepRefused:
-        if not (out / LOCK).exists():  # claimed by a sweep: judged again under its lock, below
-            raise
+    if not (out / LOCK).exists():  # a folder no sweep has claimed is judged before Dask and any write
+        SweepStore.check(out, spec, resume=resume)
     client = connect_dask(dask_address) if dask_address is not None else None  # before creating anything
-    lock = None
+    store = None
     try:
-        lock = _lock(out)  # one sweep at a time creates, inspects and writes a store
-        resuming = check_out(spec, out, resume=resume)  # what the lock's holder sees is final
-        store = SweepStore.open(out, spec) if resuming else SweepStore.create(out, spec)
-        store.clean()  # temporary files of an interrupted writer: no writer runs now
+        store = SweepStore.open(out, spec, resume=resume, lock_class=LOCK_CLASS)  # one sweep at a time
         done = store.done_chunks()
         todo = [c.index for c in store.chunks if c.index not in done]
         if on_start is not None:
@@ -394,30 +225,22 @@ def run_sweep(spec: SweepSpec | str | Path, out: str | Path, *, workers: int = 1
     finally:
         if client is not None:
             client.close()
-        if lock is not None:
-            lock.release()
+        if store is not None:
+            store.close()
     runs = sum(store.chunks[i].stop - store.chunks[i].start for i in computed)
     return SweepResult(table, out, computed, runs, time.perf_counter() - t0)
 
 
 def _lock(out: Path) -> BaseFileLock:
-    """Make the folder ``out`` if needed and take its store's lock; SweepRefused at once if another holds it.
+    """Make the folder ``out`` if needed and take its store's lock (:data:`LOCK_CLASS`); SweepRefused at once if
+    another holds it. Release the returned lock with ``release()``.
 
-    Release the returned lock with ``release()``.
+    Parameters
+    ----------
+    out : Path
+        The sweep's folder.
     """
-    path = out / LOCK
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        lock = LOCK_CLASS(str(path), timeout=0)
-        lock.acquire()
-    except Timeout:
-        stale = (f"; if none runs, a killed one left {str(path)!r}: remove it" if issubclass(LOCK_CLASS, SoftFileLock)
-                 else "")
-        raise SweepRefused(f"another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose another "
-                           f"--out{stale}") from None
-    except OSError as exc:
-        raise SweepRefused(f"cannot lock {str(path)!r}: {exc.strerror or exc}") from None
-    return lock
+    return take_lock(out, "sweep", SweepRefused, LOCK_CLASS)
 
 
 def _compute(store: SweepStore, todo: list[int], workers: int, client, progress: bool) -> list[int]:
@@ -432,11 +255,11 @@ def _compute(store: SweepStore, todo: list[int], workers: int, client, progress:
     if not todo:
         results = ()
     elif client is not None:
-        results = _dask(client, spec_dict, todo, spec.digest)
+        results = dask_map(client, compute_chunk, spec_dict, [(i, i) for i in todo], f"pbrlab-chunk-{spec.digest[:12]}")
     elif workers > 1 and len(todo) > 1:
         results = _local_pool(spec_dict, todo, workers)
     else:
-        results = _in_process(spec_dict, todo)
+        results = in_process(compute_chunk, spec_dict, [(i, i) for i in todo])
     written = []
     with tqdm(total=spec.n_runs, initial=spec.n_runs - left, unit="run", desc=f"sweep {spec.name}",
               file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1) as bar:
@@ -445,3 +268,7 @@ def _compute(store: SweepStore, todo: list[int], workers: int, client, progress:
             written.append(index)
             bar.update(size[index])
     return written
+
+
+__all__ = ["LOCK_CLASS", "SweepRefused", "SweepResult", "WorkerDied", "check_out", "compute_chunk", "connect_dask",
+           "run_sweep"]
