@@ -133,7 +133,7 @@ def real(name: str, value: Any, unit: str = "", *, low: float | None = None, low
     try:
         x = float(value)
     except OverflowError:  # an int beyond the float range
-        x = math.inf if value > 0 else -math.inf
+        x = -math.inf if value < 0 else math.inf
     ok = math.isfinite(x) if finite else not math.isnan(x)
     if ok and low is not None:
         ok = x > low if low_open else x >= low

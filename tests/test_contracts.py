@@ -299,3 +299,36 @@ def test_private_rule_catches_each_form(name, tmp_path):
         assert len(new) == 1 and next(iter(new)).startswith(f"{module}:{line}:"), (new, code)
     else:
         assert new == set(), (new, code)
+
+
+# -- .importlinter names no file outside the repository ------------------------------------------------
+
+
+def paths_outside(config: Path, root: Path) -> list[str]:
+    """Every value token of ``config`` that names a file or folder outside ``root`` (absolute, ``~``, or ``..``)."""
+    cp = configparser.ConfigParser()
+    cp.read(config, encoding="utf-8")
+    out = []
+    for section in cp.sections():
+        for key, value in cp[section].items():
+            for token in re.split(r"[\s,]+", value):
+                if "/" not in token and "\\" not in token and not token.startswith("~"):
+                    continue  # a module name, a contract name's word, a keyword
+                p = Path(token).expanduser()
+                if p.is_absolute() or not (root / p).resolve().is_relative_to(root.resolve()):
+                    out.append(f"[{section}] {key}: {token}")
+    return out
+
+
+def test_importlinter_names_no_file_outside_the_repo():
+    assert paths_outside(CONFIG, ROOT) == []
+
+
+def test_a_path_outside_the_repo_is_found(tmp_path):
+    """The check above sees an absolute path, a home-relative one and one that climbs out."""
+    cfg = tmp_path / ".importlinter"
+    cfg.write_text("[importlinter]\nroot_package = pbrlab\ncache_dir = /var/cache/il\n"
+                   "[importlinter:contract:x]\nname = x\nsource_modules = ~/a ../b c/d\n", encoding="utf-8")
+    assert paths_outside(cfg, tmp_path) == ["[importlinter] cache_dir: /var/cache/il",
+                                            "[importlinter:contract:x] source_modules: ~/a",
+                                            "[importlinter:contract:x] source_modules: ../b"]
