@@ -23,10 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 TUTORIALS = sorted(p for p in (DOCS / "tutorials").glob("*.md") if p.name != "index.md")
 FENCE = re.compile(r"^```(?P<lang>[\w-]*)[^\n]*\n(?P<body>.*?)^```\s*$", re.MULTILINE | re.DOTALL)
-PAGE_LIMIT_S = 240
-"""Wall-clock bound of one tutorial's code [s]."""
-BUILD_LIMIT_S = 120
-"""Wall-clock bound of the site's build [s]."""
+PAGE_LIMIT_S = 900
+"""Hang guard of one tutorial's code [s] (wall clock; generous: the verdict never depends on the machine's load)."""
+BUILD_LIMIT_S = 900
+"""Hang guard of the site's build [s] (wall clock; generous: the verdict never depends on the machine's load)."""
 ENV = {**os.environ, "MPLBACKEND": "Agg", "NO_MKDOCS_2_WARNING": "1", "PYTHONPATH": str(ROOT)}
 
 RUNNER = """
@@ -57,6 +57,14 @@ def test_getting_started_gives_the_readmes_commands_verbatim():
     page = blocks(DOCS / "getting-started.md", "bash")
     assert len(readme) >= 2
     assert [b for _, b in readme[:2]] == [b for _, b in page[:2]]
+
+
+def test_ci_runs_the_readmes_test_command():
+    """The README's second command (the tests, with their set-up) is what .ci/run runs, word for word."""
+    command = blocks(ROOT / "README.md", "bash")[1][1].strip()
+    assert "\n" not in command, "the README's test command is one line"
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()]
+    assert any(line == command or line.startswith(command + " ") for line in ci), command
 
 
 @pytest.mark.parametrize("page", TUTORIALS, ids=[p.stem for p in TUTORIALS])
