@@ -4,8 +4,8 @@
 * ``interop``: every test under tests/live/interop/ (they need node-opcua, installed by ``npm ci``).
 * ``browser``: every test of tests/dashboard/test_browser.py (Debian's chromium and chromedriver).
 * ``slow``: the tests listed in :data:`SLOW` (a test file, or a file and a test name without its
-  parameters), each measured over about 5 s alone on an idle 2-core machine with
-  ``pytest -m "" --durations=0``; and every test of a file listed there.
+  parameters; a file stands for every test in it), each measured over 4 s of wall time in a full
+  run (``pytest -m "" --durations``) on a loaded 2-core machine.
 
 A bare ``pytest -q`` runs every test but the slow, browser and interop ones (``addopts`` in
 pyproject.toml); ``bash scripts/test`` (the README's test command, run by .ci/run) and
@@ -20,8 +20,51 @@ import pytest
 
 TESTS = Path(__file__).resolve().parent
 
-SLOW: frozenset[str] = frozenset()
-"""Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``."""
+SLOW: frozenset[str] = frozenset({
+    # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
+    # machine shared with 7 other test runs (load 9-11), so each figure is several times its idle time;
+    # listed from 4 s up (a whole file where each of its tests was over 4 s)
+    "interop/test_lti.py::test_ip_margins_over_window_and_gain",  # 4 s
+    "interop/test_lti.py::test_margins_table_for_the_papers_tunings",  # 12 s
+    "live/test_cli_live.py",  # 71 s
+    "live/test_end_to_end.py",  # 61 s
+    "live/test_faults.py::test_malformed_faults_file_is_one_line",  # 27 s
+    "live/test_historian.py::test_other_files_get_one_schema_line_and_are_untouched",  # 25 s
+    "live/test_opcua.py::test_default_mapping_against_the_virtual_reactor_in_lockstep",  # 24 s
+    "live/test_opcua.py::test_missing_nodes_are_named_with_their_paths",  # 6 s
+    "live/test_opcua.py::test_reconnect_after_the_server_restarts",  # 32 s
+    "live/test_opcua.py::test_security_through_the_transport",  # 16 s
+    "live/test_opcua.py::test_statuses_and_timestamps_come_through",  # 10 s
+    "live/test_opcua.py::test_wait_update_hears_a_stuck_value_and_a_persistent_bad_status",  # 10 s
+    "live/test_opcua.py::test_writes_return_the_per_item_status",  # 10 s
+    "live/test_review_fixes.py::test_a_second_writer_in_another_process_is_refused",  # 10 s
+    "live/test_review_fixes.py::test_certs_refuse_an_existing_folder_unless_forced",  # 31 s
+    "live/test_review_fixes.py::test_mapped_nodes_of_the_wrong_type_or_access_are_refused",  # 19 s
+    "live/test_review_fixes.py::test_resume_against_a_fresh_server_is_refused",  # 11 s
+    "live/test_review_fixes.py::test_serve_plant_on_a_busy_port_is_one_line",  # 29 s
+    "live/test_review_fixes.py::test_the_default_mapping_still_connects",  # 19 s
+    "live/test_runtime.py::test_lockstep_light_step_reproduces_simulate",  # 4 s
+    "live/test_runtime.py::test_resume_within_the_window_restores_the_controller",  # 5 s
+    "live/test_security.py::test_refusals_and_acceptance",  # 21 s
+    "live/test_server.py::test_address_space_types_ranges_and_stamps",  # 14 s
+    "live/test_server.py::test_horizon_stops_the_plant_and_ignores_commands",  # 18 s
+    "live/test_server.py::test_late_command_is_logged_not_applied",  # 17 s
+    "live/test_server.py::test_lockstep_reproduces_simulate",  # 26 s
+    "live/test_server.py::test_refusals_are_per_item_and_emit_events",  # 19 s
+    "live/test_server.py::test_speed_runs_the_clock_at_K_times_wall_time",  # 14 s
+    "live/test_server.py::test_watchdog_puts_the_pump_to_safe_D",  # 15 s
+    "models/test_rate_reference.py::test_mean_oxygen_rate_against_quadrature",  # 25 s
+    "optimal/test_mpc.py::test_a_pickled_controller_is_small_and_restores_the_same_moves",  # 7 s
+    "optimal/test_mpc.py::test_a_solver_that_fails_holds_the_safe_D_and_is_counted",  # 6 s
+    "optimal/test_mpc.py::test_every_m_samples_plays_the_plan_between_solves",  # 8 s
+    "optimal/test_mpc.py::test_mpc_on_the_plant_without_noise_reaches_the_open_loop_optimum",  # 49 s
+    "optimal/test_mpc.py::test_the_mpc_keeps_the_controller_protocol",  # 32 s
+    "optimal/test_mpc.py::test_the_unclipped_move_is_recorded",  # 10 s
+    "optimal/test_optimal.py::test_brute_force_over_three_intervals",  # 5 s
+    "optimal/test_optimal.py::test_replay_through_simulate",  # 8 s
+})
+"""Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
+(``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
 
 BY_FOLDER = {"live": "live", "live/interop": "interop"}
 """Folder (relative to tests/) -> the marker every test under it gets."""
