@@ -34,7 +34,8 @@ def _defined(path: Path) -> set[str]:
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
             out.add(node.name)
         elif isinstance(node, ast.ClassDef):
-            out |= {f"{node.name}::{f.name}" for f in node.body if isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef)}
+            out |= {f"{node.name}::{f.name}" for f in node.body
+                    if isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef)}
     return out
 
 
