@@ -24,24 +24,34 @@ SLOW: frozenset[str] = frozenset({
     # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
     # machine shared with 7 other test runs (load 9-11), so each figure is several times its idle time;
     # listed from 4 s up (a whole file where each of its tests was over 4 s)
+    "interop/test_gym.py::test_check_env_passes",  # 34 s
+    "interop/test_gym.py::test_vector_env_bad_actions_are_one_clear_error",  # 28 s
     "interop/test_lti.py::test_ip_margins_over_window_and_gain",  # 4 s
     "interop/test_lti.py::test_margins_table_for_the_papers_tunings",  # 12 s
+    "live/interop/test_opcua_interop.py::test_generic_client_browses_reads_and_writes_the_virtual_reactor",  # 35 s
+    "live/interop/test_opcua_interop.py::test_node_opcua_client_browses_reads_and_writes_the_virtual_reactor",  # 22 s
+    "live/interop/test_opcua_interop.py::test_runtime_drives_a_node_opcua_plant_with_a_builtin_controller",  # 25 s
+    "live/interop/test_opcua_interop.py::test_transport_reads_and_writes_a_node_opcua_plant_through_a_mapping",  # 28 s
     "live/test_cli_live.py",  # 71 s
     "live/test_end_to_end.py",  # 61 s
+    "live/test_export.py::test_trajectory_columns_are_those_simulate_writes",  # 17 s
+    "live/test_faults.py::test_each_fault_is_seen_by_a_client",  # 12 s
     "live/test_faults.py::test_malformed_faults_file_is_one_line",  # 27 s
+    "live/test_faults.py::test_server_restart_keeps_address_space_and_plant",  # 16 s
+    "live/test_historian.py::test_kill_9_mid_stream_loses_no_committed_tick",  # 25 s
     "live/test_historian.py::test_other_files_get_one_schema_line_and_are_untouched",  # 25 s
-    "live/test_opcua.py::test_default_mapping_against_the_virtual_reactor_in_lockstep",  # 24 s
-    "live/test_opcua.py::test_missing_nodes_are_named_with_their_paths",  # 6 s
+    "live/test_opcua.py::test_default_mapping_against_the_virtual_reactor_in_lockstep",  # 25 s
+    "live/test_opcua.py::test_missing_nodes_are_named_with_their_paths",  # 15 s
     "live/test_opcua.py::test_reconnect_after_the_server_restarts",  # 32 s
     "live/test_opcua.py::test_security_through_the_transport",  # 16 s
-    "live/test_opcua.py::test_statuses_and_timestamps_come_through",  # 10 s
-    "live/test_opcua.py::test_wait_update_hears_a_stuck_value_and_a_persistent_bad_status",  # 10 s
-    "live/test_opcua.py::test_writes_return_the_per_item_status",  # 10 s
+    "live/test_opcua.py::test_statuses_and_timestamps_come_through",  # 12 s
+    "live/test_opcua.py::test_wait_update_hears_a_stuck_value_and_a_persistent_bad_status",  # 12 s
+    "live/test_opcua.py::test_writes_return_the_per_item_status",  # 15 s
     "live/test_review_fixes.py::test_a_second_writer_in_another_process_is_refused",  # 10 s
     "live/test_review_fixes.py::test_certs_refuse_an_existing_folder_unless_forced",  # 31 s
     "live/test_review_fixes.py::test_mapped_nodes_of_the_wrong_type_or_access_are_refused",  # 19 s
     "live/test_review_fixes.py::test_resume_against_a_fresh_server_is_refused",  # 11 s
-    "live/test_review_fixes.py::test_serve_plant_on_a_busy_port_is_one_line",  # 29 s
+    "live/test_review_fixes.py::test_serve_plant_on_a_busy_port_is_one_line",  # 30 s
     "live/test_review_fixes.py::test_the_default_mapping_still_connects",  # 19 s
     "live/test_runtime.py::test_lockstep_light_step_reproduces_simulate",  # 4 s
     "live/test_runtime.py::test_resume_within_the_window_restores_the_controller",  # 5 s
@@ -60,8 +70,32 @@ SLOW: frozenset[str] = frozenset({
     "optimal/test_mpc.py::test_mpc_on_the_plant_without_noise_reaches_the_open_loop_optimum",  # 49 s
     "optimal/test_mpc.py::test_the_mpc_keeps_the_controller_protocol",  # 32 s
     "optimal/test_mpc.py::test_the_unclipped_move_is_recorded",  # 10 s
+    "optimal/test_optimal.py::test_both_methods_agree",  # 18 s
     "optimal/test_optimal.py::test_brute_force_over_three_intervals",  # 5 s
     "optimal/test_optimal.py::test_replay_through_simulate",  # 8 s
+    "sweep/test_cli_sweep.py::test_ctrl_c_exits_130_and_keeps_finished_chunks_for_resume",  # 14 s
+    "sweep/test_cli_sweep.py::test_sweep_writes_the_default_folder_then_refuses_to_overwrite_it",  # 29 s
+    "sweep/test_runner.py::test_a_failed_chunk_stops_the_workers_and_raises_its_error",  # 12 s
+    "sweep/test_runner.py::test_a_killed_worker_ends_the_sweep_with_one_line",  # 10 s
+    "sweep/test_runner.py::test_dask_cluster_gives_the_rows_of_local_mode",  # 29 s
+    "sweep/test_runner.py::test_resume_after_kill_9_computes_only_the_missing_chunks",  # 24 s
+    "sweep/test_runner.py::test_two_sweeps_started_together_on_a_new_folder",  # 252 s
+    "sweep/test_runner.py::test_two_worker_processes_give_the_identical_table",  # 17 s
+    "sweep/test_runner.py::test_workers_stop_when_the_caller_stops",  # 17 s
+    "sweep/test_spec.py::test_every_combination_exactly_once",  # 4 s
+    "sweep/test_spec.py::test_huge_seed_counts_are_refused_at_once",  # 5 s
+    "sweep/test_summary.py::test_many_axes_give_marginals_and_binned_random_axes",  # 5 s
+    "sweep/test_summary.py::test_summary_figures_of_a_sweep",  # 5 s
+    "test_bench_batch.py::test_bench_versions_same_tree",  # 45 s
+    "test_cache.py::test_read_only_install_compiles_once",  # 7 s
+    "test_cli_simulate.py::test_reproduce_end_to_end",  # 39 s
+    "test_contracts.py::test_private_rule_catches_each_form",  # 5 s
+    "test_docs.py::test_site_builds_strict",  # 25 s
+    "test_docs.py::test_tutorial_code_runs",  # 8 s
+    "test_economic.py::test_mpc_study_keeps_bounds_and_never_beats_the_optimum",  # 13 s
+    "test_io.py::test_a_rerun_removes_the_partial_folder_of_a_killed_writer",  # 5 s
+    "test_reference.py::test_reference_is_the_plant_under_its_own_pump_sequence",  # 4 s
+    "tune/test_tune.py::test_resume_after_kill_9_gives_the_uninterrupted_result",  # 7 s
 })
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
