@@ -94,6 +94,7 @@ SLOW: frozenset[str] = frozenset({
     "test_docs.py::test_tutorial_code_runs",  # 8 s
     "test_economic.py::test_mpc_study_keeps_bounds_and_never_beats_the_optimum",  # 13 s
     "test_io.py::test_a_rerun_removes_the_partial_folder_of_a_killed_writer",  # 5 s
+    "test_markers.py::test_default_run_leaves_out_browser_and_interop_and_full_run_keeps_them",  # 14 s
     "test_reference.py::test_reference_is_the_plant_under_its_own_pump_sequence",  # 4 s
     "tune/test_tune.py::test_resume_after_kill_9_gives_the_uninterrupted_result",  # 7 s
 })
