@@ -1,10 +1,151 @@
-"""Settings of the whole test suite.
+"""The markers of the test suite, given by path and name here rather than in each test file.
 
-Hypothesis's default deadline (200 ms per example) makes a verdict depend on the machine's load and on
-what the first example pays for (numba is loaded, and a compiled function built, on first use): off.
+* ``live``: every test under tests/live/ (OPC UA over loopback, the live runtime, its historian).
+* ``interop``: every test under tests/live/interop/ (they need node-opcua, installed by ``npm ci``).
+* ``browser``: every test of tests/dashboard/test_browser.py (Debian's chromium and chromedriver).
+* ``slow``: the tests listed in :data:`SLOW` (a test file, or a file and a test name without its
+  parameters; a file stands for every test in it), each measured over 4 s of wall time in a full
+  run (``pytest -m "" --durations``) on a loaded 2-core machine.
+
+A bare ``pytest -q`` runs every test but the slow, browser and interop ones (``addopts`` in
+pyproject.toml); ``bash scripts/test`` (the README's test command, run by .ci/run) and
+``pytest -m ""`` run them all.
 """
 
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
 from hypothesis import settings
 
+TESTS = Path(__file__).resolve().parent
+
+SLOW: frozenset[str] = frozenset({
+    # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
+    # machine shared with 7 other test runs (load 9-11), so each figure is several times its idle time;
+    # listed from 4 s up (a whole file where each of its tests was over 4 s)
+    "interop/test_gym.py::test_check_env_passes",  # 34 s
+    "interop/test_gym.py::test_vector_env_bad_actions_are_one_clear_error",  # 28 s
+    "interop/test_lti.py::test_ip_margins_over_window_and_gain",  # 4 s
+    "interop/test_lti.py::test_margins_table_for_the_papers_tunings",  # 12 s
+    "live/interop/test_opcua_interop.py::test_generic_client_browses_reads_and_writes_the_virtual_reactor",  # 35 s
+    "live/interop/test_opcua_interop.py::test_node_opcua_client_browses_reads_and_writes_the_virtual_reactor",  # 22 s
+    "live/interop/test_opcua_interop.py::test_runtime_drives_a_node_opcua_plant_with_a_builtin_controller",  # 25 s
+    "live/interop/test_opcua_interop.py::test_transport_reads_and_writes_a_node_opcua_plant_through_a_mapping",  # 28 s
+    "live/test_cli_live.py",  # 71 s
+    "live/test_end_to_end.py",  # 61 s
+    "live/test_export.py::test_trajectory_columns_are_those_simulate_writes",  # 17 s
+    "live/test_faults.py::test_each_fault_is_seen_by_a_client",  # 12 s
+    "live/test_faults.py::test_malformed_faults_file_is_one_line",  # 27 s
+    "live/test_faults.py::test_server_restart_keeps_address_space_and_plant",  # 16 s
+    "live/test_historian.py::test_kill_9_mid_stream_loses_no_committed_tick",  # 25 s
+    "live/test_historian.py::test_other_files_get_one_schema_line_and_are_untouched",  # 25 s
+    "live/test_opcua.py::test_default_mapping_against_the_virtual_reactor_in_lockstep",  # 25 s
+    "live/test_opcua.py::test_missing_nodes_are_named_with_their_paths",  # 15 s
+    "live/test_opcua.py::test_reconnect_after_the_server_restarts",  # 32 s
+    "live/test_opcua.py::test_security_through_the_transport",  # 16 s
+    "live/test_opcua.py::test_statuses_and_timestamps_come_through",  # 12 s
+    "live/test_opcua.py::test_wait_update_hears_a_stuck_value_and_a_persistent_bad_status",  # 12 s
+    "live/test_opcua.py::test_writes_return_the_per_item_status",  # 15 s
+    "live/test_review_fixes.py::test_a_second_writer_in_another_process_is_refused",  # 10 s
+    "live/test_review_fixes.py::test_certs_refuse_an_existing_folder_unless_forced",  # 31 s
+    "live/test_review_fixes.py::test_mapped_nodes_of_the_wrong_type_or_access_are_refused",  # 19 s
+    "live/test_review_fixes.py::test_resume_against_a_fresh_server_is_refused",  # 11 s
+    "live/test_review_fixes.py::test_serve_plant_on_a_busy_port_is_one_line",  # 30 s
+    "live/test_review_fixes.py::test_the_default_mapping_still_connects",  # 19 s
+    "live/test_runtime.py::test_lockstep_light_step_reproduces_simulate",  # 4 s
+    "live/test_runtime.py::test_resume_within_the_window_restores_the_controller",  # 5 s
+    "live/test_security.py::test_refusals_and_acceptance",  # 21 s
+    "live/test_server.py::test_address_space_types_ranges_and_stamps",  # 14 s
+    "live/test_server.py::test_horizon_stops_the_plant_and_ignores_commands",  # 18 s
+    "live/test_server.py::test_late_command_is_logged_not_applied",  # 17 s
+    "live/test_server.py::test_lockstep_reproduces_simulate",  # 26 s
+    "live/test_server.py::test_refusals_are_per_item_and_emit_events",  # 19 s
+    "live/test_server.py::test_speed_runs_the_clock_at_K_times_wall_time",  # 14 s
+    "live/test_server.py::test_watchdog_puts_the_pump_to_safe_D",  # 15 s
+    "models/test_rate_reference.py::test_mean_oxygen_rate_against_quadrature",  # 25 s
+    "optimal/test_mpc.py::test_a_pickled_controller_is_small_and_restores_the_same_moves",  # 7 s
+    "optimal/test_mpc.py::test_a_solver_that_fails_holds_the_safe_D_and_is_counted",  # 6 s
+    "optimal/test_mpc.py::test_every_m_samples_plays_the_plan_between_solves",  # 8 s
+    "optimal/test_mpc.py::test_mpc_on_the_plant_without_noise_reaches_the_open_loop_optimum",  # 49 s
+    "optimal/test_mpc.py::test_the_mpc_keeps_the_controller_protocol",  # 32 s
+    "optimal/test_mpc.py::test_the_unclipped_move_is_recorded",  # 10 s
+    "optimal/test_optimal.py::test_both_methods_agree",  # 18 s
+    "optimal/test_optimal.py::test_brute_force_over_three_intervals",  # 5 s
+    "optimal/test_optimal.py::test_replay_through_simulate",  # 8 s
+    "sweep/test_cli_sweep.py::test_ctrl_c_exits_130_and_keeps_finished_chunks_for_resume",  # 14 s
+    "sweep/test_cli_sweep.py::test_sweep_writes_the_default_folder_then_refuses_to_overwrite_it",  # 29 s
+    "sweep/test_runner.py::test_a_failed_chunk_stops_the_workers_and_raises_its_error",  # 12 s
+    "sweep/test_runner.py::test_a_killed_worker_ends_the_sweep_with_one_line",  # 10 s
+    "sweep/test_runner.py::test_dask_cluster_gives_the_rows_of_local_mode",  # 29 s
+    "sweep/test_runner.py::test_resume_after_kill_9_computes_only_the_missing_chunks",  # 24 s
+    "sweep/test_runner.py::test_two_sweeps_started_together_on_a_new_folder",  # 252 s
+    "sweep/test_runner.py::test_two_worker_processes_give_the_identical_table",  # 17 s
+    "sweep/test_runner.py::test_workers_stop_when_the_caller_stops",  # 17 s
+    "sweep/test_spec.py::test_every_combination_exactly_once",  # 4 s
+    "sweep/test_spec.py::test_huge_seed_counts_are_refused_at_once",  # 5 s
+    "sweep/test_summary.py::test_many_axes_give_marginals_and_binned_random_axes",  # 5 s
+    "sweep/test_summary.py::test_summary_figures_of_a_sweep",  # 5 s
+    "test_bench_batch.py::test_bench_versions_same_tree",  # 45 s
+    "test_cache.py::test_read_only_install_compiles_once",  # 7 s
+    "test_cli_simulate.py::test_reproduce_end_to_end",  # 39 s
+    "test_contracts.py::test_private_rule_catches_each_form",  # 5 s
+    "test_docs.py::test_site_builds_strict",  # 25 s
+    "test_docs.py::test_tutorial_code_runs",  # 8 s
+    "test_economic.py::test_mpc_study_keeps_bounds_and_never_beats_the_optimum",  # 13 s
+    "test_io.py::test_a_rerun_removes_the_partial_folder_of_a_killed_writer",  # 5 s
+    "test_markers.py::test_default_run_leaves_out_browser_and_interop_and_full_run_keeps_them",  # 14 s
+    "test_reference.py::test_reference_is_the_plant_under_its_own_pump_sequence",  # 4 s
+    "tune/test_tune.py::test_resume_after_kill_9_gives_the_uninterrupted_result",  # 7 s
+})
+"""Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
+(``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
+
+BY_FOLDER = {"live": "live", "live/interop": "interop"}
+"""Folder (relative to tests/) -> the marker every test under it gets."""
+BY_FILE = {"dashboard/test_browser.py": "browser"}
+"""File (relative to tests/) -> the marker every test of it gets."""
+
+
+def _where(item: pytest.Item) -> tuple[str, str] | None:
+    """(file relative to tests/ in POSIX form, ``Class::test`` or ``test`` without parameters) of a test, else None."""
+    try:
+        rel = Path(str(item.path)).resolve().relative_to(TESTS).as_posix()
+    except ValueError:
+        return None
+    name = item.nodeid.split("::", 1)[1].split("[", 1)[0] if "::" in item.nodeid else ""
+    return rel, name
+
+
+def markers_of(rel: str, name: str) -> set[str]:
+    """The markers this file gives the test ``name`` of the file ``rel`` (relative to tests/)."""
+    out = {marker for folder, marker in BY_FOLDER.items() if rel.startswith(folder + "/")}
+    if rel in BY_FILE:
+        out.add(BY_FILE[rel])
+    if rel in SLOW or f"{rel}::{name}" in SLOW:
+        out.add("slow")
+    return out
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Add the markers of :func:`markers_of` to each collected test under tests/."""
+    for item in items:
+        where = _where(item)
+        if where is None:
+            continue
+        for marker in sorted(markers_of(*where)):
+            item.add_marker(marker)
+
+
+def pytest_report_header(config: pytest.Config) -> str | None:
+    """Say, when the default selection is in force, how to run every test."""
+    if config.getoption("markexpr", ""):
+        return f"markers: -m {config.getoption('markexpr')!r}; bash scripts/test or pytest -m \"\" runs every test"
+    return None
+
+
+# Hypothesis's default deadline (200 ms per example) makes a verdict depend on the machine's load and on
+# what the first example pays for (numba is loaded, and a compiled function built, on first use): off.
 settings.register_profile("pbrlab", deadline=None)
 settings.load_profile("pbrlab")
