@@ -16,7 +16,7 @@ from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..live.historian import RunLog, SchemaError, has_requests_table
+from ..live.historian import RunLog, has_requests_table
 
 WINDOW = 5000
 """Ticks sent to a page that connects afresh (the latest ones) [count]."""
@@ -26,12 +26,7 @@ BATCH = 5000
 """Most rows of one table sent in one update [count]."""
 CURSOR_MAX = 2**63 - 1
 """Largest part of a cursor (the largest SQLite integer)."""
-COLUMNS: dict[str, tuple[str, ...]] = {
-    "ticks": ("k", "t", "y", "y_ref", "q0", "verdict", "D_asked", "D_applied", "mode", "response", "diag"),
-    "alarms": ("id", "k", "t", "wall", "code", "severity", "message"),
-    "audit": ("id", "k", "t", "wall", "who", "action", "old", "new"),
-}
-"""The columns of the historian's tables that the dashboard reads (:func:`check_historian` checks them)."""
+
 
 
 @dataclass(frozen=True)
@@ -71,10 +66,9 @@ class Cursor:
 def check_historian(db: str | Path) -> dict[str, object]:
     """Check that ``db`` is a pbrlab historian the dashboard can read; return its settings.
 
-    Beyond the historian's own checks (:class:`pbrlab.live.historian.RunLog`: an SQLite file of this schema
-    version with its tables), the tables must hold the columns the dashboard reads (:data:`COLUMNS`; a
-    renamed or dropped one is refused here, not met as a failing stream later) and the file must pass
-    SQLite's ``quick_check`` (a corrupted page).
+    The historian's own check at open (:class:`pbrlab.live.historian.RunLog`: an SQLite file of this schema
+    version whose tables have exactly their columns, and which passes SQLite's ``quick_check``) refuses a
+    renamed or dropped column or a corrupted page here, not as a failing stream later.
 
     Parameters
     ----------
@@ -92,22 +86,7 @@ def check_historian(db: str | Path) -> dict[str, object]:
         One line (a :class:`~pbrlab.live.historian.SchemaError` for a file that is not a readable historian).
     """
     with RunLog(db) as log:
-        meta = log.meta
-    try:
-        with closing(_connect(Path(db))) as conn:
-            for table, want in COLUMNS.items():
-                have = {r[1] for r in conn.execute(f"PRAGMA table_info({table})")}
-                missing = [c for c in want if c not in have]
-                if missing:
-                    raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: table {table} has no column "
-                                      f"{', '.join(missing)} (the dashboard reads {', '.join(want)})")
-            problems = [r[0] for r in conn.execute("PRAGMA quick_check(3)")]
-    except sqlite3.DatabaseError as exc:
-        raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: {exc}") from None
-    if problems != ["ok"]:
-        raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: SQLite's quick_check found "
-                          f"{'; '.join(str(p) for p in problems)[:300]}")
-    return meta
+        return log.meta
 
 
 def writer_running(db: str | Path) -> bool:

@@ -288,11 +288,11 @@ def test_dashboard_refuses_a_historian_with_a_renamed_column_or_a_corrupted_page
     with closing(sqlite3.connect(h.path)) as conn:
         conn.execute("ALTER TABLE ticks RENAME COLUMN y TO y_measured")
         conn.commit()
-    with pytest.raises(SchemaError, match="table ticks has no column y"):
+    with pytest.raises(SchemaError, match=r"table ticks has lost column\(s\) y"):
         create_app(h.path)
     assert main(["dashboard", str(h.path)]) == 2
     err = capsys.readouterr().err
-    assert "damaged pbrlab historian: table ticks has no column y" in err and err.count("\n") == 1, err
+    assert "damaged pbrlab historian: table ticks has lost column(s) y" in err and err.count("\n") == 1, err
 
     h = make_run(tmp_path / "corrupt.sqlite", 400)
     h.close()
