@@ -332,10 +332,20 @@ def test_reconnect_with_backoff_loses_nothing_in_lockstep(tmp_path, caplog):
 
 
 def test_a_clock_that_stops_ends_the_run(tmp_path):
-    plant, tr, c, h = setup(tmp_path)
+    from pbrlab.live.memory import NAMES
+
+    # a plant that does not publish that it finished (no 'finished' node, as a PLC may have none)
+    plant, tr, c, h = setup(tmp_path, names=[n for n in NAMES if n != "finished"])
     s = go(tr, c, h, RuntimeConfig(wait_timeout=0.2))  # no ticks, no until: the horizon (50 h) ends it
     assert (s.stopped, s.ticks, s.last_k) == ("clock-stopped", 501, 500)
     assert codes(h) == [(None, "clock-stopped")]
+
+
+def test_a_plant_that_publishes_its_end_stops_the_run_without_an_alarm(tmp_path):
+    plant, tr, c, h = setup(tmp_path)  # the memory plant maps 'finished' (1.0 at its horizon)
+    s = go(tr, c, h, RuntimeConfig(wait_timeout=0.2))
+    assert (s.stopped, s.ticks, s.last_k) == ("plant-finished", 501, 500)
+    assert codes(h) == []
 
 
 def test_reconnect_gives_up_after_the_bounded_tries(tmp_path):
