@@ -99,6 +99,19 @@ def register(group: str, values: Mapping[str, Any]) -> None:
         _table.setdefault(key, v)
 
 
+def unregister(group: str) -> None:
+    """Forget the registered defaults of ``group`` (a controller kind taken out of the registry).
+
+    Parameters
+    ----------
+    group : str
+        The group, e.g. ``"toy-p"``.
+    """
+    for key in [k for k in _registered if k.split(".", 1)[0] == group]:
+        del _registered[key]
+        _table.pop(key, None)
+
+
 def set_defaults(**values: Any) -> None:
     """Change defaults for this process; keys are given with ``__`` for the dot (``loop__Ts=0.05``).
 
@@ -121,4 +134,4 @@ def reset_defaults() -> None:
     _table.update(_registered)
 
 
-__all__ = ["defaults", "get", "register", "reset_defaults", "set_defaults"]
+__all__ = ["defaults", "get", "register", "reset_defaults", "set_defaults", "unregister"]

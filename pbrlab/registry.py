@@ -69,9 +69,15 @@ def register(law: Law) -> Law:
         if other is not None and (other.default, other.unit, other.rule) != (t.default, t.unit, t.rule):
             raise ValueError(f"tuning {t.name!r} of {law.name!r} differs from the tuning of that name already "
                              f"registered ({other.default!r} {other.unit}, {other.rule})")
+    flags = {t.flag: t.name for other_law in LAWS for t in other_law.params}
+    for t in law.params:
+        if flags.get(t.flag, t.name) != t.name:
+            raise ValueError(f"flag {t.flag!r} of {law.name!r}'s tuning {t.name!r} is the flag of the tuning "
+                             f"{flags[t.flag]!r} already registered")
     for opt in law.options:
         if opt in reserved or opt in TUNINGS:
             raise ValueError(f"option {opt!r} of {law.name!r} is the name of a run column")
+    config.register(law.name, {t.name: t.default for t in law.params})  # again after an unregister
     LAWS.append(law)
     _version[0] += 1
     return law
@@ -89,6 +95,7 @@ def unregister(name: str) -> None:
     if any(law is b for b in BUILT_IN):
         raise ValueError(f"{name!r} is a built-in controller kind")
     LAWS.remove(law)
+    config.unregister(law.name)
     _version[0] += 1
 
 

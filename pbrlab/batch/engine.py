@@ -177,12 +177,10 @@ class BatchResult:
 
 
 def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype) -> np.ndarray:
+    """The float column ``name`` (its default where absent); TypeError for bools, strings or other non-numbers."""
     if name not in runs:
         return np.full(N, RUN_COLUMNS[name], dtype=dtype)
-    try:
-        return np.asarray(runs[name], dtype=dtype).reshape(N)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"run column {name!r} must hold {np.dtype(dtype).name} values") from None
+    return checks.numeric(f"run column {name!r}", runs[name]).astype(dtype).reshape(N)
 
 
 def _check(name: str, v: np.ndarray, ok: np.ndarray, allowed: str) -> None:
@@ -250,7 +248,7 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
                              f"got shape {np.shape(col)}")
     ctrl, codes = _names(runs, "controller", tuple(KINDS), N)
     opt = {k: _names(runs, k, allowed_values, N)[0] for k, allowed_values in options.items()}
-    seed_raw = np.asarray(runs.get("seed", np.zeros(N, dtype=np.int64)))
+    seed_raw = np.asarray(runs.get("seed", np.full(N, config.get("loop.seed"), dtype=np.int64)))
     if N and seed_raw.dtype.kind not in "iu":
         raise ValueError(f"run column 'seed' must hold integers in [0, 2**63 - 1], got dtype {seed_raw.dtype}")
     if N and seed_raw.dtype.kind == "u":

@@ -28,6 +28,7 @@ imports them by name, so that it can be compiled once and cached on disk).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -69,6 +70,8 @@ class Tuning:
 
     def __post_init__(self) -> None:
         checks.choice("Tuning.rule", self.rule, RULES)
+        if not (isinstance(self.flag, str) and re.fullmatch(r"--[A-Za-z][A-Za-z0-9-]*", self.flag)):
+            raise ValueError(f"Tuning.flag must look like --name (letters, digits, '-'), got {checks.show(self.flag)}")
         object.__setattr__(self, "default", self.check(self.default))
 
     def check(self, value: Any) -> float:

@@ -134,6 +134,20 @@ def test_bad_run_tables_are_one_clear_line(runs, match):
     assert "\n" not in str(exc.value)
 
 
+@pytest.mark.parametrize("runs,column", [
+    ({"controller": ["pi"], "tau_c": [True]}, "tau_c"),       # before: read as 1.0
+    ({"controller": ["pi"], "X0": [True]}, "X0"),
+    ({"controller": ["pi"], "X0": ["0.2"]}, "X0"),             # before: read as 0.2
+    ({"controller": ["pi"], "noise": [False]}, "noise"),
+    ({"controller": ["pi"], "plant.K": ["130"]}, "plant.K"),
+    ({"controller": ["model-based"], "model.mu0": [True]}, "model.mu0"),
+])
+def test_bools_and_strings_in_float_columns_are_a_type_error(runs, column):
+    with pytest.raises(TypeError, match=f"run column '{column}' must hold numbers") as exc:
+        simulate_batch(runs)
+    assert "\n" not in str(exc.value)
+
+
 def test_bad_batch_settings():
     with pytest.raises(ValueError, match="whole number of Ts"):
         simulate_batch({"controller": ["pi"]}, Ts=0.3)
