@@ -30,6 +30,10 @@ EXTRAS = {"asyncua": "live", "cryptography": "live", "casadi": "optimal", "gymna
 """The top-level module of each optional stack and the extra of pyproject.toml that installs it."""
 
 
+MAX_WORKERS = 4096
+"""Most local worker processes of a command (pbrlab.jobs.runner's bound)."""
+
+
 def missing_extra(exc: ModuleNotFoundError) -> str | None:
     """The one-line advice for a module of an optional stack that is not installed; None for any other module.
 
@@ -231,8 +235,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers must be an integer from 1 to {MAX_WORKERS}, got {args.workers}")
     if args.dask is not None and args.workers > 1:
         raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
     from .report.sweep_figures import draw_summary_figures
@@ -270,8 +274,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
     if args.out is not None and not args.out.strip():
         raise UsageError("--out must name a directory, got an empty string")
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers must be an integer from 1 to {MAX_WORKERS}, got {args.workers}")
     if args.dask is not None and args.workers > 1:
         raise UsageError("--dask and --workers > 1 exclude each other: the Dask cluster has its own workers")
     try:
@@ -288,7 +292,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 def _cmd_study(args: argparse.Namespace) -> int:
     from .report.economic import economic_main
 
-    if args.seeds < 1 or args.workers < 1:
+    if args.seeds < 1 or not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
     out = _output_path("results/economic" if args.out is None else args.out)
     try:

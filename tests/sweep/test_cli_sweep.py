@@ -48,7 +48,8 @@ def test_foreign_non_empty_out_is_refused_and_left_alone(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(("extra", "words"), [
-    (["--workers", "0"], "--workers must be >= 1"),
+    (["--workers", "0"], "--workers must be an integer from 1 to 4096"),
+    (["--workers", "5000"], "--workers must be an integer from 1 to 4096"),
     (["--workers", "two"], "--workers"),
     (["--dask", "tcp://127.0.0.1:8786", "--workers", "2"], "--dask and --workers"),
     (["--dask", "nonsense"], "cannot connect to the Dask scheduler"),

@@ -127,7 +127,8 @@ def test_spreading_refuses_what_it_cannot_do(tmp_path, capsys):
     assert not (tmp_path / "a").exists()  # refused before anything was written
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
-    for argv, words in ((["--workers", "0"], "--workers must be >= 1, got 0"),
+    for argv, words in ((["--workers", "0"], "--workers must be an integer from 1 to 4096, got 0"),
+                        (["--workers", "5000"], "--workers must be an integer from 1 to 4096, got 5000"),  # a traceback
                         (["--workers", "2", "--dask", "tcp://127.0.0.1:9"], "--dask and --workers > 1 exclude")):
         assert main(["tune", str(path), "--out", str(tmp_path / "b"), *argv]) == 2
         err = capsys.readouterr().err
