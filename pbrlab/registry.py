@@ -19,6 +19,7 @@ read this module; none of them writes a default, a unit or a range of its own.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -147,6 +148,43 @@ TUNINGS: Mapping[str, Tuning] = _Tunings()
 """Every tuning of every kind, with its default and unit (live)."""
 
 
+def plugins() -> list[tuple[str, str]]:
+    """(module, name) of every law registered beside the built-in ones, for a worker process to register too.
+
+    A sweep's or a tune's worker processes (local or Dask) start with the built-in laws only; they import
+    each module and register the law found under that name. ValueError for a law that cannot be imported
+    by name (defined in ``__main__``, a notebook or a closure): run it in one process (``workers=1``).
+    """
+    out = []
+    for law in LAWS:
+        if any(law is b for b in BUILT_IN):
+            continue
+        module = getattr(getattr(law.step, "py_func", law.step), "__module__", None)
+        space = vars(sys.modules[module]) if module in sys.modules and module != "__main__" else {}
+        name = next((k for k, v in space.items() if v is law), None)
+        if name is None:
+            raise ValueError(f"the controller kind {law.name!r} cannot be imported by worker processes (define its "
+                             "Law at the top level of an importable module), or run with one worker")
+        out.append((module, name))
+    return out
+
+
+def load_plugins(found: list[tuple[str, str]]) -> None:
+    """Register, in this process, the laws that :func:`plugins` listed in another.
+
+    Parameters
+    ----------
+    found : list of (str, str)
+        (module, name) of each law.
+    """
+    import importlib
+
+    for module, name in found:
+        law = getattr(importlib.import_module(module), name)
+        if law.name not in KINDS:
+            register(law)
+
+
 def get_kind(name: str) -> Law:
     """The kind called ``name``; ValueError naming the allowed kinds otherwise.
 
@@ -252,6 +290,6 @@ def unit(column: str) -> str:
         raise ValueError(f"unknown run column {column!r}") from None
 
 
-__all__ = ["BUILT_IN", "KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS",
+__all__ = ["BUILT_IN", "load_plugins", "plugins", "KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS",
            "ControllerKind", "Law", "Tuning", "check_noise", "check_seed", "code", "get_kind", "register", "unit",
            "unregister", "version"]

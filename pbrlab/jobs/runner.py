@@ -30,7 +30,7 @@ import traceback
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from typing import Any
 
-from .. import checks
+from .. import checks, registry
 
 Task = Callable[[Any, Any], Any]
 
@@ -82,9 +82,11 @@ def sendable(exc: BaseException, what: str) -> BaseException:
     return exc
 
 
-def _worker(fn: Task, payload: Any, threads: int, what: str, tasks, results, folder: str) -> None:
+def _worker(fn: Task, payload: Any, threads: int, what: str, tasks, results, folder: str,
+            laws: list[tuple[str, str]]) -> None:
     """Body of a local worker: compute the tasks ``(key, arg)`` read from ``tasks`` until None, hand each back."""
     init_worker(threads)
+    registry.load_plugins(laws)  # the laws the parent registered beside the built-in ones
     for key, arg in iter(tasks.get, None):
         try:
             result = fn(payload, arg)
@@ -133,8 +135,9 @@ class LocalPool:
         threads = max(1, (os.cpu_count() or 1) // self.workers)
         self._tasks, self._results = ctx.Queue(), ctx.Queue()
         self._folder = tempfile.mkdtemp(prefix=f"pbrlab-{what}-results-")
+        laws = registry.plugins()
         self._procs = [ctx.Process(target=_worker, args=(fn, payload, threads, what, self._tasks, self._results,
-                                                         self._folder),
+                                                         self._folder, laws),
                                    daemon=True, name=f"pbrlab-{what}-worker-{k}") for k in range(self.workers)]
         self._started: list = []
         self._clean = True  # every task handed out came back: the workers may be ended gently
@@ -250,6 +253,12 @@ def connect_dask(address: str, refused: type[ValueError]):
         raise refused(f"cannot connect to the Dask scheduler at {address!r}: {text}") from None
 
 
+def _with_laws(fn: Task, laws: list[tuple[str, str]], payload: Any, arg: Any) -> Any:
+    """``fn(payload, arg)`` on a Dask worker, after registering there the laws the client registered."""
+    registry.load_plugins(laws)
+    return fn(payload, arg)
+
+
 def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any]],
              prefix: str) -> Iterator[tuple[Hashable, Any]]:
     """Compute the tasks on the Dask cluster of ``client``; yield ``(key, result)`` as each finishes.
@@ -269,7 +278,8 @@ def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any
     """
     from dask.distributed import as_completed
 
-    futures = {client.submit(fn, payload, arg, key=f"{prefix}-{key}"): key for key, arg in tasks}
+    laws = registry.plugins()
+    futures = {client.submit(_with_laws, fn, laws, payload, arg, key=f"{prefix}-{key}"): key for key, arg in tasks}
     try:
         for fut in as_completed(list(futures)):
             result = fut.result()

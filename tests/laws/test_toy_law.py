@@ -76,6 +76,32 @@ def test_a_sweep_spec_runs_the_law(tmp_path):
     assert table["IAE"][i] == ref.metrics["IAE"][0]
 
 
+def test_worker_processes_register_the_law_too(tmp_path):
+    # review: with workers > 1 the spawned workers knew only the built-in laws ("must be one of ...")
+    from pbrlab.sweep import parse_spec
+    from pbrlab.sweep.runner import run_sweep
+
+    spec = parse_spec({"sweep": {"name": "toy", "scenario": "light-step", "Ts": 0.1, "seeds": 2, "chunk": 2},
+                       "controller": [{"kind": NAME, "kc": [1.0, 3.0]}, {"kind": "pi"}]})
+    one = run_sweep(spec, tmp_path / "one", progress=False).table.to_pydict()
+    two = run_sweep(spec, tmp_path / "two", workers=2, progress=False).table.to_pydict()
+    assert two.keys() == one.keys()
+    for k in one:  # the same runs, bit for bit (nan where a figure has none)
+        np.testing.assert_array_equal(np.asarray(two[k]), np.asarray(one[k]), err_msg=k)
+
+
+def test_a_law_workers_cannot_import_is_refused_by_name():
+    import dataclasses
+
+    law = dataclasses.replace(toy_law.LAW, name="toy-local")  # held by no module: a worker cannot import it
+    registry.register(law)
+    try:
+        with pytest.raises(ValueError, match="'toy-local' cannot be imported by worker processes"):
+            registry.plugins()
+    finally:
+        registry.unregister("toy-local")
+
+
 def test_the_tuner_tunes_the_law(tmp_path):
     from pbrlab.tune.run import run_tune
     from pbrlab.tune.spec import parse_tune_spec
