@@ -290,6 +290,6 @@ def unit(column: str) -> str:
         raise ValueError(f"unknown run column {column!r}") from None
 
 
-__all__ = ["BUILT_IN", "load_plugins", "plugins", "KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS",
-           "ControllerKind", "Law", "Tuning", "check_noise", "check_seed", "code", "get_kind", "register", "unit",
-           "unregister", "version"]
+__all__ = ["BUILT_IN", "KINDS", "LAWS", "NOISE_DEFAULT", "NOISE_MAX", "RUN_UNITS", "SEED_MAX", "TUNINGS",
+           "ControllerKind", "Law", "Tuning", "check_noise", "check_seed", "code", "get_kind", "load_plugins",
+           "plugins", "register", "unit", "unregister", "version"]
