@@ -197,56 +197,75 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     Ts = t[1] - t[0]
     G = GROUP
     gn = min(G, N - i0)
+    nph = bounds.shape[0]
     nf = 1
     ni = 1
     for g in range(gn):
         nf = max(nf, NFS[i0 + g])
         ni = max(ni, NIS[i0 + g])
+    # what is per run, read once into the group's own arrays (no shared array touched per sample)
     x = np.empty(G)
     xa = np.empty(G)
     D = np.empty(G)
     applied = np.full(G, math.nan)
+    kd_g = np.empty(G, np.int64)
+    lo_g = np.empty(G)
+    hi_g = np.empty(G)
+    nz_g = np.empty(G)
+    dg_g = np.full(G, -1, np.int64)
     FS = np.zeros((G, nf))
     IS = np.zeros((G, ni), np.int64)
+    FPg = np.zeros((G, FP.shape[1]))
+    IPg = np.zeros((G, IP.shape[1]), np.int64)
+    Pg = np.zeros((G, P.shape[1]))
     lc, work = scratch(G)
-    A = np.zeros((G, bounds.shape[0], NACC))
+    A = np.zeros((G * nph, NACC))
     R = np.zeros((G, NRUN))
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
-        lo, hi = LIM[i, 0], LIM[i, 1]
+        kd_g[g] = kind[i]
+        lo_g[g], hi_g[g] = LIM[i, 0], LIM[i, 1]
+        nz_g[g] = noise[i]
+        dg_g[g] = DIAG[i]
+        FPg[g, :] = FP[i]
+        IPg[g, :] = IP[i]
+        Pg[g, :] = P[i]
+        lo, hi = lo_g[g], hi_g[g]
         init = clip(LIM[i, 2], lo, lo, hi)
-        kd = kind[i]
+        kd = kd_g[g]
 {reset}
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
         for g in range(gn):
             i = i0 + g
-            y = x[g] * (1.0 + noise[i] * eps[i, k])
-            kd = kind[i]
-            lo, hi = LIM[i, 0], LIM[i, 1]
+            xg = x[g]
+            y = xg * (1.0 + nz_g[g] * eps[i, k])
+            kd = kd_g[g]
+            lo, hi = lo_g[g], hi_g[g]
             u = math.nan
 {step}
             d = clip(u, D_min, D_min, D_max)
-            plan_sample(A[g], R[g], k, x[g], d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
+            plan_sample(A, R, nph, g, k, xg, d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
                         D_min)
             D[g] = d
             applied[g] = d
-            xa[g] = x[g]
+            xa[g] = xg
             if record:
-                X_out[i, k] = x[g]
+                X_out[i, k] = xg
                 Y_out[i, k] = y
                 D_out[i, k] = d
-                j = DIAG[i]
+                j = dg_g[g]
                 F_out[i, k] = FS[g, j] if j >= 0 else math.nan
         if k == n:
             break
-        advance(x, D, q_stage[k], h, P[i0:i0 + gn], lc, work, gn)
+        advance(x, D, q_stage[k], h, Pg, lc, work, gn)
         for g in range(gn):
-            plan_interval(A[g], k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
+            plan_interval(A, nph, g, k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
     for g in range(gn):
-        plan_figures(A[g], R[g], t, bounds, Ts, washout_x, out[i0 + g])
-        run_out[i0 + g, :] = R[g]
+        plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
+        for c in range(NRUN):
+            run_out[i0 + g, c] = R[g, c]
 
 
 @nb.njit(parallel=True, **JIT)
@@ -293,8 +312,8 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
             else:
                 imports.append(f"from {w[0]} import {w[1]} as {alias}")
         kw = "if" if c == 0 else "elif"
-        reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FP[i], IP[i], init)")
-        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FP[i], IP[i], y, tk, "
+        reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
+        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
                     f"applied[g], qk, rk, rdot, Ts, lo, hi)")
     if not laws:
         reset, step = ["        pass"], ["            pass"]

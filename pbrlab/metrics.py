@@ -70,79 +70,84 @@ NRUN = 4
 
 
 @nb.njit(**_JIT)
-def acc_start(A, x, r):
-    """Open a phase at its first sample: X [kg m^-3], reference r [kg m^-3]."""
-    A[:] = 0.0
-    A[A_REACH] = math.nan
-    A[A_LASTOUT] = -1.0
-    A[A_E0] = x - r
-    A[A_R0] = r
-    A[A_OVER] = -math.inf
-    A[A_XMIN] = math.inf
+def acc_start(A, j, x, r):
+    """Open a phase (row j of the accumulators A) at its first sample: X [kg m^-3], reference r [kg m^-3]."""
+    for s in range(NACC):
+        A[j, s] = 0.0
+    A[j, A_REACH] = math.nan
+    A[j, A_LASTOUT] = -1.0
+    A[j, A_E0] = x - r
+    A[j, A_R0] = r
+    A[j, A_OVER] = -math.inf
+    A[j, A_XMIN] = math.inf
 
 
 @nb.njit(**_JIT)
-def acc_sample(A, k, t_k, x, r, D, D_prev, jump, tail):
-    """An event sample k at t_k [h] of the phase; ``jump``: count |D - D_prev|; ``tail``: in the offset window."""
-    A[A_XMIN] = min(A[A_XMIN], x)
+def acc_sample(A, j, k, t_k, x, r, D, D_prev, jump, tail):
+    """An event sample k at t_k [h] of the phase in row j of A; ``jump``: count |D - D_prev|; ``tail``: in the
+    offset window. X, r [kg m^-3], D [h^-1]."""
+    A[j, A_XMIN] = min(A[j, A_XMIN], x)
     e = x - r
     if jump:
-        A[A_TV] += abs(D - D_prev)
+        A[j, A_TV] += abs(D - D_prev)
     if tail:
-        A[A_OFF] += e
-        A[A_OFFP] += e / r
-        A[A_NTAIL] += 1.0
+        A[j, A_OFF] += e
+        A[j, A_OFFP] += e / r
+        A[j, A_NTAIL] += 1.0
         if r == 0.0:
-            A[A_RZERO] = 1.0
+            A[j, A_RZERO] = 1.0
     if abs(e) <= BAND * abs(r):
-        if math.isnan(A[A_REACH]):
-            A[A_REACH] = t_k
+        if math.isnan(A[j, A_REACH]):
+            A[j, A_REACH] = t_k
     else:
-        A[A_LASTOUT] = k
-    A[A_OVER] = max(A[A_OVER], -math.copysign(1.0, A[A_E0]) * e)
+        A[j, A_LASTOUT] = k
+    A[j, A_OVER] = max(A[j, A_OVER], -math.copysign(1.0, A[j, A_E0]) * e)
 
 
 @nb.njit(**_JIT)
-def acc_interval(A, dt, x0, r0, x1, r1, D, D_min, D_max):
-    """One sample interval of the phase: X and reference at both ends, D held [h^-1], length dt [h]."""
+def acc_interval(A, j, dt, x0, r0, x1, r1, D, D_min, D_max):
+    """One sample interval of the phase in row j of A: X and reference at both ends [kg m^-3], D held [h^-1],
+    length dt [h]."""
     ea, eb = x0 - r0, x1 - r1
-    A[A_IAE] += 0.5 * (abs(ea) + abs(eb)) * dt
-    A[A_ISE] += 0.5 * (ea * ea + eb * eb) * dt
-    A[A_HARV] += D * 0.5 * (x0 + x1) * dt
+    A[j, A_IAE] += 0.5 * (abs(ea) + abs(eb)) * dt
+    A[j, A_ISE] += 0.5 * (ea * ea + eb * eb) * dt
+    A[j, A_HARV] += D * 0.5 * (x0 + x1) * dt
     if abs(D - D_min) < AT_BOUND_TOL or abs(D - D_max) < AT_BOUND_TOL:
-        A[A_BOUND] += 1.0
+        A[j, A_BOUND] += 1.0
 
 
 @nb.njit(**_JIT)
-def acc_run(R, k, t_k, x, D, D_min):
-    """Run-level figures at sample k: least X, the end of the initial stretch at D_min (batch time), last X."""
+def acc_run(R, g, k, t_k, x, D, D_min):
+    """Run-level figures (row g of R) at sample k: least X, the end of the initial stretch at D_min (batch time),
+    last X."""
     if k == 0:
-        R[R_XMIN] = x
-        R[R_ACTIVE] = 0.0
-        R[R_BATCH] = math.nan
-    R[R_XMIN] = min(R[R_XMIN], x)
-    R[R_XFINAL] = x
-    if R[R_ACTIVE] == 0.0 and abs(D - D_min) > AT_BOUND_TOL:
-        R[R_ACTIVE] = 1.0
-        R[R_BATCH] = t_k
+        R[g, R_XMIN] = x
+        R[g, R_ACTIVE] = 0.0
+        R[g, R_BATCH] = math.nan
+    R[g, R_XMIN] = min(R[g, R_XMIN], x)
+    R[g, R_XFINAL] = x
+    if R[g, R_ACTIVE] == 0.0 and abs(D - D_min) > AT_BOUND_TOL:
+        R[g, R_ACTIVE] = 1.0
+        R[g, R_BATCH] = t_k
 
 
 @nb.njit(**_JIT)
-def phase_figures(A, t, last_event, start, end, Ts, washout_x, out):
-    """The figures of a closed phase into ``out`` (NFIG), F_* order."""
-    n = A[A_NTAIL]
-    out[F_IAE], out[F_ISE] = A[A_IAE], A[A_ISE]
-    out[F_OFFSET] = A[A_OFF] / n if n > 0 else math.nan
-    out[F_OFFSET_PCT] = 100.0 * A[A_OFFP] / n if (n > 0 and A[A_RZERO] == 0.0) else math.nan
-    out[F_REACH] = A[A_REACH] - start
-    lo = int(A[A_LASTOUT])
-    out[F_SETTLE] = math.nan if lo == last_event else (0.0 if lo < 0 else t[lo + 1] - start)
-    e0 = A[A_E0]
-    out[F_OVERSHOOT] = 100.0 * max(0.0, A[A_OVER]) / abs(e0) if abs(e0) > STEP * abs(A[A_R0]) else math.nan
-    out[F_TV], out[F_BOUND], out[F_HARV] = A[A_TV], A[A_BOUND] * Ts, A[A_HARV]
-    out[F_PROD] = A[A_HARV] / (end - start)
-    out[F_WASHOUT] = 1.0 if A[A_XMIN] < washout_x else 0.0
-    out[F_XMIN] = A[A_XMIN]
+def phase_figures(A, j, t, last_event, start, end, Ts, washout_x, out, o, p):
+    """The figures of the closed phase in row j of A into out[o, p] (NFIG), F_* order."""
+    n = A[j, A_NTAIL]
+    out[o, p, F_IAE], out[o, p, F_ISE] = A[j, A_IAE], A[j, A_ISE]
+    out[o, p, F_OFFSET] = A[j, A_OFF] / n if n > 0 else math.nan
+    out[o, p, F_OFFSET_PCT] = 100.0 * A[j, A_OFFP] / n if (n > 0 and A[j, A_RZERO] == 0.0) else math.nan
+    out[o, p, F_REACH] = A[j, A_REACH] - start
+    lo = int(A[j, A_LASTOUT])
+    out[o, p, F_SETTLE] = math.nan if lo == last_event else (0.0 if lo < 0 else t[lo + 1] - start)
+    e0 = A[j, A_E0]
+    out[o, p, F_OVERSHOOT] = (100.0 * max(0.0, A[j, A_OVER]) / abs(e0) if abs(e0) > STEP * abs(A[j, A_R0])
+                              else math.nan)
+    out[o, p, F_TV], out[o, p, F_BOUND], out[o, p, F_HARV] = A[j, A_TV], A[j, A_BOUND] * Ts, A[j, A_HARV]
+    out[o, p, F_PROD] = A[j, A_HARV] / (end - start)
+    out[o, p, F_WASHOUT] = 1.0 if A[j, A_XMIN] < washout_x else 0.0
+    out[o, p, F_XMIN] = A[j, A_XMIN]
 
 
 @dataclass(frozen=True)
@@ -228,45 +233,50 @@ def make_plan(t: NDArray, y_ref: NDArray, phases: Sequence[tuple[float, float]])
 
 
 @nb.njit(**_JIT)
-def plan_sample(A, R, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
-    """Feed sample k (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to the accumulators of its phases."""
-    acc_run(R, k, t[k], x, D, D_min)
+def plan_sample(A, R, n_phases, g, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
+    """Feed sample k of run g (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to its accumulators: rows
+    g n_phases .. g n_phases + n_phases - 1 of A (one per phase) and row g of R."""
+    acc_run(R, g, k, t[k], x, D, D_min)
+    j0 = g * n_phases
     c = closes[k]
     if c >= 0:
-        A[c, A_XMIN] = min(A[c, A_XMIN], x)
+        A[j0 + c, A_XMIN] = min(A[j0 + c, A_XMIN], x)
     p = phase[k]
     if p >= 0:
         if first[k]:
-            acc_start(A[p], x, r[k])
-        acc_sample(A[p], k, t[k], x, r[k], D, D_prev, jump[k], tail[k])
+            acc_start(A, j0 + p, x, r[k])
+        acc_sample(A, j0 + p, k, t[k], x, r[k], D, D_prev, jump[k], tail[k])
 
 
 @nb.njit(**_JIT)
-def plan_interval(A, k, x0, x1, D, t, r, r_next, phase, D_min, D_max):
-    """Feed interval k (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase."""
+def plan_interval(A, n_phases, g, k, x0, x1, D, t, r, r_next, phase, D_min, D_max):
+    """Feed interval k of run g (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase (row
+    g n_phases + phase[k] of A)."""
     p = phase[k]
     if p >= 0:
-        acc_interval(A[p], t[k + 1] - t[k], x0, r[k], x1, r_next[k], D, D_min, D_max)
+        acc_interval(A, g * n_phases + p, t[k + 1] - t[k], x0, r[k], x1, r_next[k], D, D_min, D_max)
 
 
 @nb.njit(**_JIT)
-def plan_figures(A, R, t, bounds, Ts, washout_x, out):
-    """Close every phase: its figures into out[p] (NFIG)."""
-    for p in range(bounds.shape[0]):
-        phase_figures(A[p], t, int(bounds[p, 2]), bounds[p, 0], bounds[p, 1], Ts, washout_x, out[p])
+def plan_figures(A, g, t, bounds, Ts, washout_x, out, o):
+    """Close every phase of run g (rows g P .. of A): its figures into out[o, p] (NFIG)."""
+    P = bounds.shape[0]
+    for p in range(P):
+        phase_figures(A, g * P + p, t, int(bounds[p, 2]), bounds[p, 0], bounds[p, 1], Ts, washout_x, out, o, p)
 
 
 @nb.njit(**_JIT)
 def accumulate(X, D, t, r, r_next, phase, first, closes, jump, tail, bounds, D_min, D_max, washout_x, out, run):
-    """Drive the accumulator over a stored run: X, D (n+1) -> out (P, NFIG), run (NRUN)."""
+    """Drive the accumulator over a stored run: X, D (n+1) -> out (1, P, NFIG), run (1, NRUN)."""
     n = t.size - 1
-    A = np.zeros((bounds.shape[0], NACC))
+    P = bounds.shape[0]
+    A = np.zeros((P, NACC))
     for k in range(n + 1):
-        plan_sample(A, run, k, X[k], D[k], D[k - 1] if k > 0 else D[0], t, r, phase, first, closes, jump, tail,
+        plan_sample(A, run, P, 0, k, X[k], D[k], D[k - 1] if k > 0 else D[0], t, r, phase, first, closes, jump, tail,
                     D_min)
         if k < n:
-            plan_interval(A, k, X[k], X[k + 1], D[k], t, r, r_next, phase, D_min, D_max)
-    plan_figures(A, run, t, bounds, t[1] - t[0], washout_x, out)
+            plan_interval(A, P, 0, k, X[k], X[k + 1], D[k], t, r, r_next, phase, D_min, D_max)
+    plan_figures(A, 0, t, bounds, t[1] - t[0], washout_x, out, 0)
 
 
 @dataclass(frozen=True)
@@ -347,13 +357,13 @@ def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT
 def _figures(tr: Trajectory, phases: Sequence[tuple[float, float]],
              washout_threshold: float) -> tuple[NDArray, NDArray, Plan]:
     plan = make_plan(tr.t, tr.y_ref, phases)
-    out = np.empty((plan.n_phases, NFIG))
-    run = np.empty(NRUN)
+    out = np.empty((1, plan.n_phases, NFIG))
+    run = np.empty((1, NRUN))
     D_min, D_max = float(tr.settings.get("D_min", 0.0)), float(tr.settings.get("D_max", 0.5))
     accumulate(np.ascontiguousarray(tr.X, dtype=float), np.ascontiguousarray(tr.D, dtype=float), plan.t, plan.r,
                plan.r_next, plan.phase, plan.first, plan.closes, plan.jump, plan.tail, plan.bounds, D_min, D_max,
                float(washout_threshold), out, run)
-    return out, run, plan
+    return out[0], run[0], plan
 
 
 def _phase(row: NDArray, start: float, end: float, y_ref: float) -> PhaseMetrics:

@@ -278,7 +278,7 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work
         x[i], k[i], applied[i] = x1, k1, d
         if productivity:
             acc[i, :] = 0.0
-            acc_interval(acc[i], Ts, x0, y_ref[s, kk], x1, r1, d, D_min, D_max)
+            acc_interval(acc, i, Ts, x0, y_ref[s, kk], x1, r1, d, D_min, D_max)
             r = acc[i, A_HARV]
         else:
             r = -abs(x1 - r1) / r1
