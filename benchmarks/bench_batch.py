@@ -33,7 +33,10 @@ The baselines run on the first runs of the set (``--subset-lean``, ``--subset``,
 samples of the runs both simulated, the same seeds for every method. ``--memory`` and
 ``--million`` run the engine in a fresh subprocess (no trajectories, chunks of ``--chunk`` runs)
 and report its peak RSS (see ``procstats.peak_rss_mib``), and the peak after import and compilation
-alone. The machine may be shared and noisy: compare ratios from one run.
+alone. The last line splits the engine's metrics-only call (:func:`breakdown`): the compiled loop, of which
+the plant step alone (:func:`plant_only`, the engine's applied D replayed) and the rest (laws and
+figures), the noise draws, and the Python around them. The machine may be shared and noisy: compare
+ratios from one run.
 """
 
 from __future__ import annotations
@@ -294,6 +297,95 @@ def noise_figures(n_runs: int, repeat: int) -> dict:
             "equal": bool(np.array_equal(eps, ref))}
 
 
+def plant_only(n_runs: int) -> Callable[[], float]:
+    """A compiled driver of the plant step alone over the workload's grid: ``n_runs`` runs in groups of
+    :data:`pbrlab.loop.GROUP` (threads as the engine) under the D the engine applied to them (replayed from its
+    trajectories, so the plant does the engine's work), no controller, noise or figures. Returns the call that
+    runs it once (compiled on the first call) and gives the sum of the final X [kg m^-3]."""
+    from pbrlab import jit, loop
+    from pbrlab.sampling import sampling_grid
+    from pbrlab.simulate import case_of, packed_plant
+
+    jit.load()
+    import numba
+
+    from pbrlab.models.flow import advance, scratch
+
+    @numba.njit(cache=False, nogil=True, error_model="numpy")
+    def group(i0, P, q_stage, h, n, X0, Dk, out):  # pragma: no cover - compiled; shaped as the engine's group
+        G = loop.GROUP
+        gn = min(G, P.shape[0] - i0)
+        x = np.full(G, X0)
+        D = np.zeros(G)
+        lc, work = scratch(G)
+        Pg = P[i0:i0 + gn].copy()
+        for k in range(n):
+            for g in range(gn):
+                D[g] = Dk[i0 + g, k]
+            advance(x, D, q_stage[k], h, Pg, lc, work, gn)
+        for g in range(gn):
+            out[i0 + g] = x[g]
+
+    @numba.njit(parallel=True, cache=False, nogil=True, error_model="numpy")
+    def drive(P, q_stage, h, n, X0, Dk, out):  # pragma: no cover - compiled
+        G = loop.GROUP
+        for grp in numba.prange((P.shape[0] + G - 1) // G):
+            group(grp * G, P, q_stage, h, n, X0, Dk, out)
+
+    sc = get_scenario(SCENARIO, Ts=TS, bounds=Bounds())
+    case = case_of(sc, sampling_grid(sc, TS), Bounds())
+    P = np.repeat(packed_plant(None)[None], n_runs, axis=0)
+    out = np.empty(n_runs)
+    n = case.t.size - 1
+    Dk = np.ascontiguousarray(engine_call(n_runs, True).D)
+
+    def call() -> float:
+        drive(P, case.q_stage, case.h, n, float(sc.X0), Dk, out)
+        return float(out.sum())
+
+    return call
+
+
+def breakdown(n_runs: int, repeat: int) -> dict:
+    """Where the engine's metrics-only time goes, best of ``repeat``: the whole ``simulate_batch`` call, the
+    compiled loop (:func:`pbrlab.loop.run_loops`), the noise draws (:func:`pbrlab.loop.noise_draws`), the
+    plant step alone (:func:`plant_only`); laws + figures = loop - plant; Python = call - loop - noise [s]."""
+    from pbrlab import loop
+
+    spent = {"loop": 0.0, "noise": 0.0}
+    run_loops, noise_draws = loop.run_loops, loop.noise_draws
+
+    def timed(name: str, fn: Callable) -> Callable:
+        def wrapped(*args, **kw):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kw)
+            finally:
+                spent[name] += time.perf_counter() - t0
+        return wrapped
+
+    best = {"call": math.inf, "loop": math.inf, "noise": math.inf, "plant": math.inf}
+    plant = plant_only(n_runs)
+    plant()  # compile
+    loop.run_loops, loop.noise_draws = timed("loop", run_loops), timed("noise", noise_draws)
+    try:
+        for _ in range(repeat):
+            spent["loop"] = spent["noise"] = 0.0
+            t0 = time.perf_counter()
+            engine_call(n_runs, False)
+            call = time.perf_counter() - t0
+            if call < best["call"]:
+                best.update(call=call, loop=spent["loop"], noise=spent["noise"])
+            t0 = time.perf_counter()
+            plant()
+            best["plant"] = min(best["plant"], time.perf_counter() - t0)
+    finally:
+        loop.run_loops, loop.noise_draws = run_loops, noise_draws
+    best["laws_figures"] = best["loop"] - best["plant"]
+    best["python"] = best["call"] - best["loop"] - best["noise"]
+    return best
+
+
 # -- report ------------------------------------------------------------------------------------------------------
 def _fmt(v: float | None, spec: str) -> str:
     if v is None:
@@ -425,6 +517,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
                         f"{million['rss_peak_mib']:.0f} MiB (after import+compile {million['rss_base_mib']:.0f})"))
 
     noise = noise_figures(a.runs, a.repeat)
+    parts = breakdown(a.runs, a.repeat)
     headline = rows[1]["speedup"]
     print(f"{SCENARIO}, Ts {TS} h, 501 samples per run, {NOISE:.0%} noise, {'/'.join(KINDS)} alternating; "
           f"engine compile (first calls; less when numba's cache holds it) {t_compile:.2f} s, "
@@ -439,11 +532,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"noise draws of {a.runs:,} runs x {noise['samples']} samples: compiled (pbrlab.noise) "
           f"{noise['compiled_s']:.3f} s, numpy default_rng loop {noise['loop_s']:.3f} s, {noise['speedup']:.1f}x; "
           f"bit-identical: {noise['equal']}")
+    print(f"where the time goes ({a.runs:,} runs, metrics only, best call of {a.repeat}): call {parts['call']:.3f} s ="
+          f" compiled loop {parts['loop']:.3f} s (plant step alone {parts['plant']:.3f} s, laws + figures "
+          f"{parts['laws_figures']:.3f} s) + noise draws {parts['noise']:.3f} s + Python {parts['python']:.3f} s")
     if memory is not None:
         print(f"memory: {memory['runs']:,} runs without trajectories, peak RSS {memory['rss_peak_mib']:.0f} MiB "
               f"(goal <= {GOAL_MEMORY_MIB:.0f} MiB for 10^6 runs)")
     k = max(a.subset_lean, a.subset, a.subset_single)
-    return {"rows": rows, "noise": noise, "compile_s": t_compile, "headline": headline, "wall_s": t_met, **figures,
+    return {"rows": rows, "noise": noise, "breakdown": parts, "compile_s": t_compile,
+            "headline": headline, "wall_s": t_met, **figures,
             "memory": memory, "million": million, "X_engine": X_eng[:k], "X_lean": X_lean, "X_ii": X_ii, "X_i": X_i}
 
 

@@ -18,6 +18,12 @@ law, on its code), written once to a file named by the digest of that source and
 registering a law changes the source, hence the file: the new set compiles once too. Every law's
 state is flat: a float and an int row per run in two arrays of the group.
 
+Per sample the loop touches only the group's own arrays: what is per run (the law's parameters, its
+bounds, the plant, the noise level) is copied into them once, the figures' accumulators are flat
+rows indexed by run and phase, and the laws' steps and the accumulators are inlined (numba's IR
+inliner): a compiled call of its own, or a view of a shared table, costs atomic increfs and decrefs
+at every sample, which were most of the loop's time outside the plant step (issue 15).
+
 At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
 applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
 holds it over [t_k, t_k+1); the iP is told the D applied.
@@ -184,6 +190,7 @@ from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
 from pbrlab.models.flow import advance, scratch
 from pbrlab.models.kernels import JIT
 
+_INLINE = {{**JIT, "cache": False}}
 {imports}
 GROUP = {group}
 
@@ -303,14 +310,18 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         The laws, in code order.
     """
     laws = list(LAWS if laws is None else laws)
-    imports, extra, reset, step = [], {}, [], []
+    imports, extra, reset, step, inline = [], {}, [], [], []
     for c, law in enumerate(laws):
         for fn, alias in ((law.step, f"_step{c}"), (law.reset, f"_reset{c}")):
             w = _where(fn)
             if w is None:
-                extra[alias] = fn
+                extra[f"{alias}_law"] = fn
             else:
-                imports.append(f"from {w[0]} import {w[1]} as {alias}")
+                imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
+        # the step is inlined into the loop (numba's IR inliner; the law's own dispatcher stays as it is): a
+        # call of its own costs the increfs and decrefs of its array arguments at every sample
+        inline.append(f"_step{c} = nb.njit(inline='always', **_INLINE)(getattr(_step{c}_law, 'py_func', "
+                      f"_step{c}_law))\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
@@ -319,7 +330,8 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         reset, step = ["        pass"], ["            pass"]
     modules = ["pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
-    src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports), group=GROUP,
+    src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
+                           group=GROUP,
                            reset="\n".join(reset), step="\n".join(step), sources=_fingerprint(modules))
     return src, extra
 

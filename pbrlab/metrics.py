@@ -55,6 +55,8 @@ AT_BOUND_TOL = 1e-12
 """|D - bound| below which D counts as on a bound [h^-1]."""
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+# The per-sample accumulators are inlined (numba's IR inliner) into whatever drives them: a call of its own
+# costs the increfs and decrefs of its array arguments at every sample, more than the figures' arithmetic.
 
 # accumulator slots of one phase
 (A_IAE, A_ISE, A_HARV, A_TV, A_BOUND, A_OFF, A_OFFP, A_NTAIL, A_RZERO, A_REACH, A_LASTOUT, A_E0, A_R0, A_OVER,
@@ -69,7 +71,7 @@ R_XMIN, R_BATCH, R_ACTIVE, R_XFINAL = range(4)
 NRUN = 4
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def acc_start(A, j, x, r):
     """Open a phase (row j of the accumulators A) at its first sample: X [kg m^-3], reference r [kg m^-3]."""
     for s in range(NACC):
@@ -82,7 +84,7 @@ def acc_start(A, j, x, r):
     A[j, A_XMIN] = math.inf
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def acc_sample(A, j, k, t_k, x, r, D, D_prev, jump, tail):
     """An event sample k at t_k [h] of the phase in row j of A; ``jump``: count |D - D_prev|; ``tail``: in the
     offset window. X, r [kg m^-3], D [h^-1]."""
@@ -104,7 +106,7 @@ def acc_sample(A, j, k, t_k, x, r, D, D_prev, jump, tail):
     A[j, A_OVER] = max(A[j, A_OVER], -math.copysign(1.0, A[j, A_E0]) * e)
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def acc_interval(A, j, dt, x0, r0, x1, r1, D, D_min, D_max):
     """One sample interval of the phase in row j of A: X and reference at both ends [kg m^-3], D held [h^-1],
     length dt [h]."""
@@ -116,7 +118,7 @@ def acc_interval(A, j, dt, x0, r0, x1, r1, D, D_min, D_max):
         A[j, A_BOUND] += 1.0
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def acc_run(R, g, k, t_k, x, D, D_min):
     """Run-level figures (row g of R) at sample k: least X, the end of the initial stretch at D_min (batch time),
     last X."""
@@ -232,7 +234,7 @@ def make_plan(t: NDArray, y_ref: NDArray, phases: Sequence[tuple[float, float]])
     return Plan(t, r, r_next, phase, first, closes, jump, tail, bounds)
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def plan_sample(A, R, n_phases, g, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
     """Feed sample k of run g (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to its accumulators: rows
     g n_phases .. g n_phases + n_phases - 1 of A (one per phase) and row g of R."""
@@ -248,7 +250,7 @@ def plan_sample(A, R, n_phases, g, k, x, D, D_prev, t, r, phase, first, closes, 
         acc_sample(A, j0 + p, k, t[k], x, r[k], D, D_prev, jump[k], tail[k])
 
 
-@nb.njit(**_JIT)
+@nb.njit(inline="always", **_JIT)
 def plan_interval(A, n_phases, g, k, x0, x1, D, t, r, r_next, phase, D_min, D_max):
     """Feed interval k of run g (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase (row
     g n_phases + phase[k] of A)."""
