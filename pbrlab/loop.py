@@ -190,7 +190,7 @@ from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
 from pbrlab.models.flow import advance, scratch
 from pbrlab.models.kernels import JIT
 
-_INLINE = {{**JIT, "cache": False}}
+from pbrlab.loop import inlined as _inlined
 {imports}
 GROUP = {group}
 
@@ -286,6 +286,43 @@ def run(kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage
 '''
 
 
+def inlined(fn: object) -> object:
+    """A copy of the compiled function ``fn`` that numba inlines into its callers (``inline='always'``), and so
+    are the compiled functions of pbrlab it calls, to any depth: the same Python code, hence the same bits.
+
+    Parameters
+    ----------
+    fn : numba dispatcher (or pbrlab.jit's stand-in)
+        The function (a law's step).
+    """
+    return _inline_tree(fn, {})
+
+
+def _inline_tree(fn, seen: dict):
+    """:func:`inlined`, ``seen`` holding the copies made so far (by Python function)."""
+    import numba
+
+    py = getattr(fn, "py_func", None)
+    if py is None or not isinstance(fn, (numba.core.registry.CPUDispatcher, jit.LazyDispatcher)):
+        return fn
+    if py in seen:
+        return seen[py]
+    glb = dict(py.__globals__)
+    seen[py] = None  # a cycle (recursion) keeps the plain call
+    for name in py.__code__.co_names:
+        g = glb.get(name)
+        if g is not None and getattr(getattr(g, "py_func", None), "__module__", "").startswith("pbrlab"):
+            sub = _inline_tree(g, seen)
+            if sub is not None:
+                glb[name] = sub
+    opts = {k: v for k, v in getattr(fn, "targetoptions", {}).items() if k in ("nogil", "error_model", "fastmath",
+                                                                                "boundscheck")}
+    copy = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+    copy.__qualname__, copy.__module__, copy.__doc__ = py.__qualname__, py.__module__, py.__doc__
+    seen[py] = numba.njit(inline="always", cache=False, **opts)(copy)
+    return seen[py]
+
+
 def _where(fn) -> tuple[str, str] | None:
     """(module, name) by which ``fn`` (a numba function) can be imported, or None."""
     py = getattr(fn, "py_func", fn)
@@ -320,8 +357,7 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
                 imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
         # the step is inlined into the loop (numba's IR inliner; the law's own dispatcher stays as it is): a
         # call of its own costs the increfs and decrefs of its array arguments at every sample
-        inline.append(f"_step{c} = nb.njit(inline='always', **_INLINE)(getattr(_step{c}_law, 'py_func', "
-                      f"_step{c}_law))\n_reset{c} = _reset{c}_law")
+        inline.append(f"_step{c} = _inlined(_step{c}_law)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
