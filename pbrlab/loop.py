@@ -18,6 +18,12 @@ law, on its code), written once to a file named by the digest of that source and
 registering a law changes the source, hence the file: the new set compiles once too. Every law's
 state is flat: a float and an int row per run in two arrays of the group.
 
+Per sample the loop touches only the group's own arrays: what is per run (the law's parameters, its
+bounds, the plant, the noise level) is copied into them once, the figures' accumulators are flat
+rows indexed by run and phase, and the laws' steps and the accumulators are inlined (numba's IR
+inliner): a compiled call of its own, or a view of a shared table, costs atomic increfs and decrefs
+at every sample, which were most of the loop's time outside the plant step (issue 15).
+
 At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
 applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
 holds it over [t_k, t_k+1); the iP is told the D applied.
@@ -184,6 +190,7 @@ from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
 from pbrlab.models.flow import advance, scratch
 from pbrlab.models.kernels import JIT
 
+from pbrlab.loop import inlined as _inlined
 {imports}
 GROUP = {group}
 
@@ -197,56 +204,75 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     Ts = t[1] - t[0]
     G = GROUP
     gn = min(G, N - i0)
+    nph = bounds.shape[0]
     nf = 1
     ni = 1
     for g in range(gn):
         nf = max(nf, NFS[i0 + g])
         ni = max(ni, NIS[i0 + g])
+    # what is per run, read once into the group's own arrays (no shared array touched per sample)
     x = np.empty(G)
     xa = np.empty(G)
     D = np.empty(G)
     applied = np.full(G, math.nan)
+    kd_g = np.empty(G, np.int64)
+    lo_g = np.empty(G)
+    hi_g = np.empty(G)
+    nz_g = np.empty(G)
+    dg_g = np.full(G, -1, np.int64)
     FS = np.zeros((G, nf))
     IS = np.zeros((G, ni), np.int64)
+    FPg = np.zeros((G, FP.shape[1]))
+    IPg = np.zeros((G, IP.shape[1]), np.int64)
+    Pg = np.zeros((G, P.shape[1]))
     lc, work = scratch(G)
-    A = np.zeros((G, bounds.shape[0], NACC))
+    A = np.zeros((G * nph, NACC))
     R = np.zeros((G, NRUN))
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
-        lo, hi = LIM[i, 0], LIM[i, 1]
+        kd_g[g] = kind[i]
+        lo_g[g], hi_g[g] = LIM[i, 0], LIM[i, 1]
+        nz_g[g] = noise[i]
+        dg_g[g] = DIAG[i]
+        FPg[g, :] = FP[i]
+        IPg[g, :] = IP[i]
+        Pg[g, :] = P[i]
+        lo, hi = lo_g[g], hi_g[g]
         init = clip(LIM[i, 2], lo, lo, hi)
-        kd = kind[i]
+        kd = kd_g[g]
 {reset}
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
         for g in range(gn):
             i = i0 + g
-            y = x[g] * (1.0 + noise[i] * eps[i, k])
-            kd = kind[i]
-            lo, hi = LIM[i, 0], LIM[i, 1]
+            xg = x[g]
+            y = xg * (1.0 + nz_g[g] * eps[i, k])
+            kd = kd_g[g]
+            lo, hi = lo_g[g], hi_g[g]
             u = math.nan
 {step}
             d = clip(u, D_min, D_min, D_max)
-            plan_sample(A[g], R[g], k, x[g], d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
+            plan_sample(A, R, nph, g, k, xg, d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
                         D_min)
             D[g] = d
             applied[g] = d
-            xa[g] = x[g]
+            xa[g] = xg
             if record:
-                X_out[i, k] = x[g]
+                X_out[i, k] = xg
                 Y_out[i, k] = y
                 D_out[i, k] = d
-                j = DIAG[i]
+                j = dg_g[g]
                 F_out[i, k] = FS[g, j] if j >= 0 else math.nan
         if k == n:
             break
-        advance(x, D, q_stage[k], h, P[i0:i0 + gn], lc, work, gn)
+        advance(x, D, q_stage[k], h, Pg, lc, work, gn)
         for g in range(gn):
-            plan_interval(A[g], k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
+            plan_interval(A, nph, g, k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
     for g in range(gn):
-        plan_figures(A[g], R[g], t, bounds, Ts, washout_x, out[i0 + g])
-        run_out[i0 + g, :] = R[g]
+        plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
+        for c in range(NRUN):
+            run_out[i0 + g, c] = R[g, c]
 
 
 @nb.njit(parallel=True, **JIT)
@@ -258,6 +284,43 @@ def run(kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage
               y_ref_dot, h, D_min, D_max, r, r_next, phase, first, closes, jump, tail, bounds, washout_x, record,
               X_out, Y_out, D_out, F_out, out, run_out)
 '''
+
+
+def inlined(fn: object) -> object:
+    """A copy of the compiled function ``fn`` that numba inlines into its callers (``inline='always'``), and so
+    are the compiled functions of pbrlab it calls, to any depth: the same Python code, hence the same bits.
+
+    Parameters
+    ----------
+    fn : numba dispatcher (or pbrlab.jit's stand-in)
+        The function (a law's step).
+    """
+    return _inline_tree(fn, {})
+
+
+def _inline_tree(fn, seen: dict):
+    """:func:`inlined`, ``seen`` holding the copies made so far (by Python function)."""
+    import numba
+
+    py = getattr(fn, "py_func", None)
+    if py is None or not isinstance(fn, (numba.core.registry.CPUDispatcher, jit.LazyDispatcher)):
+        return fn
+    if py in seen:
+        return seen[py]
+    glb = dict(py.__globals__)
+    seen[py] = None  # a cycle (recursion) keeps the plain call
+    for name in py.__code__.co_names:
+        g = glb.get(name)
+        if g is not None and getattr(getattr(g, "py_func", None), "__module__", "").startswith("pbrlab"):
+            sub = _inline_tree(g, seen)
+            if sub is not None:
+                glb[name] = sub
+    opts = {k: v for k, v in getattr(fn, "targetoptions", {}).items() if k in ("nogil", "error_model", "fastmath",
+                                                                                "boundscheck")}
+    copy = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+    copy.__qualname__, copy.__module__, copy.__doc__ = py.__qualname__, py.__module__, py.__doc__
+    seen[py] = numba.njit(inline="always", cache=False, **opts)(copy)
+    return seen[py]
 
 
 def _where(fn) -> tuple[str, str] | None:
@@ -284,23 +347,27 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         The laws, in code order.
     """
     laws = list(LAWS if laws is None else laws)
-    imports, extra, reset, step = [], {}, [], []
+    imports, extra, reset, step, inline = [], {}, [], [], []
     for c, law in enumerate(laws):
         for fn, alias in ((law.step, f"_step{c}"), (law.reset, f"_reset{c}")):
             w = _where(fn)
             if w is None:
-                extra[alias] = fn
+                extra[f"{alias}_law"] = fn
             else:
-                imports.append(f"from {w[0]} import {w[1]} as {alias}")
+                imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
+        # the step is inlined into the loop (numba's IR inliner; the law's own dispatcher stays as it is): a
+        # call of its own costs the increfs and decrefs of its array arguments at every sample
+        inline.append(f"_step{c} = _inlined(_step{c}_law)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
-        reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FP[i], IP[i], init)")
-        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FP[i], IP[i], y, tk, "
+        reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
+        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
                     f"applied[g], qk, rk, rdot, Ts, lo, hi)")
     if not laws:
         reset, step = ["        pass"], ["            pass"]
-    modules = ["pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
+    modules = ["pbrlab.loop", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
-    src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports), group=GROUP,
+    src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
+                           group=GROUP,
                            reset="\n".join(reset), step="\n".join(step), sources=_fingerprint(modules))
     return src, extra
 
