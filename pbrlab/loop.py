@@ -365,6 +365,7 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
     if not laws:
         reset, step = ["        pass"], ["            pass"]
     modules = ["pbrlab.loop", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
+               "pbrlab.models.vmath", "pbrlab.models.domain", "pbrlab.models.params",  # inlined or baked in
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
     src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
                            group=GROUP,
