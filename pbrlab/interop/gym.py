@@ -49,6 +49,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from .. import checks
 from .. import jit as nb
 from ..control import Bounds, Controller, Sample
 from ..control.base import clip
@@ -345,15 +346,8 @@ class Reactors:
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
     """(productivity?, penalty) from the env arguments; ValueError naming a bad one."""
-    if reward not in REWARDS:
-        raise ValueError(f"reward must be one of {', '.join(REWARDS)}, got {reward!r}")
-    try:
-        p = float(washout_penalty)
-    except (TypeError, ValueError):
-        p = math.nan
-    if not (math.isfinite(p) and p >= 0):
-        raise ValueError(f"washout_penalty must be finite and >= 0 (reward units per step), got {washout_penalty!r}")
-    return reward == "productivity", p
+    checks.choice("reward", reward, REWARDS)
+    return reward == "productivity", checks.nonnegative("washout_penalty", washout_penalty, "(reward units per step)")
 
 
 def env_settings(owner: str, reward: Any, washout_penalty: Any, ranges: Any, Ts: Any, bounds: Any,

@@ -277,3 +277,16 @@ def test_benchmark_script_runs_small():
     out = mod.main(["--envs", "16", "--steps", "3", "--sync-envs", "2", "--sync-steps", "3", "--repeat", "1",
                     "--json"])
     assert all(out[k] > 0 for k in ("vector_env_steps_per_s", "sync_env_steps_per_s", "engine_plant_steps_per_s"))
+
+
+@pytest.mark.parametrize("kw,exc,match", [
+    ({"washout_penalty": "1"}, TypeError, "washout_penalty must be a real number"),   # review: read as 1.0
+    ({"washout_penalty": True}, TypeError, "washout_penalty must be a real number"),  # review: read as 1.0
+    ({"washout_penalty": -1.0}, ValueError, "washout_penalty must be finite and >= 0"),
+    ({"reward": "profit"}, ValueError, "reward must be one of"),
+])
+def test_bad_env_settings_name_the_argument(kw, exc, match):
+    with pytest.raises(exc, match=match):
+        PBREnv(**kw)
+    with pytest.raises(exc, match=match):
+        PBRVectorEnv(2, **kw)
