@@ -127,7 +127,7 @@ def _without_credentials(url: str) -> str:
 
 def _cmd_control(args: argparse.Namespace) -> int:
     from .live.config import RuntimeConfig, load_runtime_config
-    from .live.historian import Historian
+    from .live.historian import Historian, RunLog
     from .live.nodes import DEFAULT_NODES, load_nodes
     from .live.opcua import OpcUaTransport
     from .live.requests import forward
@@ -162,17 +162,26 @@ def _cmd_control(args: argparse.Namespace) -> int:
                 "tunings": {n: repr(getattr(controller, n, None)) for n in get_kind(args.controller).tunings},
                 "nodes": str(args.config or "default (virtual reactor)"),
                 "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off"}
-        historian = Historian(args.db, resume=args.resume, meta=meta)
+        if args.resume:  # opened once the reactor answered (run() calls open_historian): checked now, not written
+            RunLog(args.db).close()
+            historian = None
+        else:  # a new file, made now (an existing one refused before any connect), removed if no tick ran
+            historian = Historian(args.db, meta=meta)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     _log_to_stderr()
+    opened = [] if historian is None else [historian]
+
+    def open_historian() -> Historian:
+        opened.append(Historian(args.db, resume=True, meta=meta))  # a changed setting is audited here
+        return opened[-1]
 
     async def main() -> object:
         queue: asyncio.Queue = asyncio.Queue()
         bridge = asyncio.create_task(forward(args.db, queue, OperatorAction))
         try:
-            return await run(transport, controller, historian, cfg, ticks=args.ticks, until=args.hours,
-                             resume=args.resume, operator=queue)
+            return await run(transport, controller, open_historian if historian is None else historian, cfg,
+                             ticks=args.ticks, until=args.hours, resume=args.resume, operator=queue)
         finally:
             bridge.cancel()
 
@@ -181,14 +190,15 @@ def _cmd_control(args: argparse.Namespace) -> int:
         if summary.ticks == 0 and not args.resume and args.ticks != 0:
             raise ValueError(f"no tick ran (stopped: {summary.stopped}, {summary.missed} missed)")
     except (TransportError, ValueError) as exc:
-        if not args.resume and historian.last() is None:  # refused before its first tick: leave nothing behind
-            historian.remove()
+        if historian is not None and historian.last() is None:  # a new run refused before its first tick
+            historian.remove()  # leave nothing behind
         raise CommandError(str(exc)) from None
     except KeyboardInterrupt:
         print(f"pbrlab control: stopped; every tick so far is in {args.db}, go on with --resume", file=sys.stderr)
         return 130
     finally:
-        historian.close()
+        for h in opened:
+            h.close()
     print(f"pbrlab control: {summary}", file=sys.stderr)
     return 0
 

@@ -477,7 +477,7 @@ def ip_linearization(q0: float, y_ref: float, Ts: float, plant_mu, a: float | No
 LAW = Law(
     name="model-free", description="intelligent proportional controller with the algebraic estimator of F (eq. 15)",
     params=(Tuning("a", -0.2, "kg m^-3", "nonzero", "--a",
-                   "input gain of the iP's ultra-local model (kg m^-3 h^-1 of dy/dt per h^-1 of D)"),
+                   "input gain a of the iP's ultra-local model dy/dt = F + a D"),
             Tuning("Kp", 5.0, "h^-1", "positive", "--Kp", "proportional gain of the iP"),
             Tuning("tau", 1.5, "h", "positive", "--tau", "estimation window of the iP (a whole number >= 2 of Ts)")),
     cls=ModelFreeController, step=ip_law_step, reset=ip_law_reset, n_fp=2, n_ip=3,

@@ -34,6 +34,7 @@ import asyncio
 import logging
 import math
 import pickle
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timedelta
 from typing import Any
@@ -326,7 +327,8 @@ class _Loop:
         return out
 
 
-async def run(transport: Transport, controller: Controller, historian: HistorianProtocol, config: RuntimeConfig, *,
+async def run(transport: Transport, controller: Controller,
+              historian: HistorianProtocol | Callable[[], HistorianProtocol], config: RuntimeConfig, *,
               ticks: int | None = None, until: float | None = None, resume: bool = False,
               operator: asyncio.Queue | None = None, log: logging.Logger = LOG) -> RunSummary:
     """Run ``controller`` against the plant behind ``transport``, recording every tick in ``historian``.
@@ -337,9 +339,12 @@ async def run(transport: Transport, controller: Controller, historian: Historian
         The plant (connected here; closed on return).
     controller : Controller
         Any controller of the :mod:`pbrlab.control` protocol (``reset()``, ``step(sample)``).
-    historian : HistorianProtocol
+    historian : HistorianProtocol or callable
         Where ticks, checkpoints, alarms and audit rows go (:class:`pbrlab.live.historian.Historian`, or any
-        object of :class:`pbrlab.live.historian.HistorianProtocol`).
+        object of :class:`pbrlab.live.historian.HistorianProtocol`); or a function of no argument that opens
+        it, called once the transport connected, so that a run whose connect fails has written nothing to it
+        (``pbrlab control --resume``: the settings a resume changes are audited only then). The caller closes
+        what it opened.
     config : RuntimeConfig
         Settings.
     ticks : int, optional
@@ -370,6 +375,9 @@ async def run(transport: Transport, controller: Controller, historian: Historian
         raise ValueError(f"config = {config!r} is not allowed; allowed: a RuntimeConfig")
     if not isinstance(controller, Controller):
         raise ValueError(f"controller {type(controller).__name__} has no reset() and step(sample)")
+    if not (isinstance(historian, HistorianProtocol) or callable(historian)):
+        raise ValueError(f"historian {type(historian).__name__} is neither a HistorianProtocol nor a function "
+                         "that opens one")
     cTs = getattr(controller, "Ts", None)
     if isinstance(cTs, int | float) and abs(cTs - config.Ts) > 1e-12 * config.Ts:
         raise ValueError(f"{type(controller).__name__} was built for Ts = {cTs:g} h, the runtime ticks at "
@@ -381,6 +389,8 @@ async def run(transport: Transport, controller: Controller, historian: Historian
         log.debug("no ticks or until given: running until the plant's clock stops")
     await transport.connect()
     try:
+        if not isinstance(historian, HistorianProtocol):
+            historian = historian()  # only now: nothing is written to it before the plant answered
         L = _Loop(transport, controller, historian, config, log, operator)
         if config.reference is None and "reference" not in L.names:
             raise ValueError("the transport maps no reference node; give the reference y_ref [kg m^-3] in the "

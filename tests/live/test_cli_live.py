@@ -389,3 +389,45 @@ def test_an_empty_db_file_is_left_as_found_when_the_connect_fails(tmp_path):
     assert p.returncode == 2, p.stderr
     assert sorted(x.name for x in tmp_path.iterdir()) == ["empty.sqlite"]
     assert db.stat().st_size == 0 and db.stat().st_mode & 0o777 == 0o640
+
+
+def test_a_failed_resume_with_changed_settings_leaves_the_db_as_found(tmp_path):
+    """Issue 17 leftover: the settings a resume changes are audited only once the reactor answered, so a resume
+    whose connect fails (nothing listens on the port) leaves the historian byte for byte as it was."""
+    from pbrlab.live.historian import TickRecord, utc_now
+
+    db = tmp_path / "run.sqlite"
+    with Historian(db, meta={"controller": "pi", "Ts": "0.1", "endpoint": "opc.tcp://127.0.0.1:4840"}) as h:
+        h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.3, y_status=0, y_source=None, q0=600.0, y_ref=0.38,
+                            y_ref_dot=0.0, verdict="good", D_asked=0.05, D_applied=0.05, D_written=0.05, mode="auto",
+                            response="control", diag={}), state=None)
+    before = db.read_bytes()
+    port = free_port()  # model-free at another endpoint: settings that differ from the file's
+    line = error_line(pbrlab("control", "--endpoint", f"opc.tcp://127.0.0.1:{port}", "--controller", "model-free",
+                             "--db", str(db), "--resume"))
+    assert "cannot connect" in line
+    assert db.read_bytes() == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["run.sqlite"]  # no -wal, -shm or lock left beside it
+    with RunLog(db) as log:
+        assert log.audit() == [] and log.meta["controller"] == "pi"
+
+
+@pytest.mark.parametrize("command", ["simulate", "control"])
+def test_a_tunings_help_gives_its_unit_once(command):
+    """Issue 16, item 10: ``--a`` read "... (kg m^-3 h^-1 of dy/dt per h^-1 of D) [kg m^-3]". Each tuning's help is
+    what it does, then its unit in brackets and its default, the unit stated nowhere else."""
+    import re
+
+    from pbrlab.registry import TUNINGS
+
+    p = pbrlab(command, "--help")
+    assert p.returncode == 0, p.stderr
+    text = " ".join(p.stdout.split())  # argparse wraps at the terminal's width
+    for name, t in TUNINGS.items():
+        start = text.index(f"{t.flag} {name.upper()} ")
+        entry = text[start:text.index(" --", start + len(t.flag) + 1)]
+        tail = f" [{t.unit}] (default {t.default:g})"
+        assert entry.endswith(tail), entry
+        assert not re.search(r"\^-|\[|\bkg\b|µmol", entry[:-len(tail)]), entry
+    a = text[text.index("--a A "):]
+    assert a.startswith("--a A model-free: input gain a of the iP's ultra-local model dy/dt = F + a D [kg m^-3]")
