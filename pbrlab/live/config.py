@@ -7,12 +7,12 @@ line naming it and what is allowed.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from .. import checks
 from ..control import Bounds
 from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
@@ -21,26 +21,36 @@ from ..models import X_MAX
 __all__ = ["GateConfig", "RuntimeConfig", "SafetyConfig", "load_runtime_config"]
 
 
-def _num(where: str, value: object, *, lo: float = -math.inf, lo_open: bool = False, unit: str = "",
+def _checked(rule: Callable[..., Any], name: str, value: Any, *args: Any, **kw: Any) -> Any:
+    """``rule(name, value, *args, **kw)`` of :mod:`pbrlab.checks`, a wrong type refused as a ValueError too.
+
+    A setting comes from a TOML file, a dashboard request or Python: every bad value is one ValueError line
+    (the module's contract, which ``pbrlab control`` and the request bridge rely on).
+    """
+    try:
+        return rule(name, value, *args, **kw)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def _num(where: str, value: object, *, lo: float | None = None, lo_open: bool = False, unit: str = "",
          none: bool = False) -> float | None:
+    """``value`` as a finite float >= lo (> lo with ``lo_open``) [unit]; None passes with ``none``."""
     if value is None and none:
         return None
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(float(value))
-    if ok:
-        v = float(value)
-        ok = v > lo if lo_open else v >= lo
-    if not ok:
-        rel = f"> {lo:g}" if lo_open else f">= {lo:g}"
-        raise ValueError(f"{where} = {value!r} is not allowed; allowed: a finite number {rel}"
-                         f"{' ' + unit if unit else ''}{' or none' if none else ''}")
-    return float(value)
+    return _checked(checks.real, where, value, unit, low=lo, low_open=lo_open)
 
 
 def _int(where: str, value: object, lo: int, *, zero: bool = False) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not (value >= lo or (zero and value == 0)):
-        off = " or 0 (off)" if zero else ""
-        raise ValueError(f"{where} = {value!r} is not allowed; allowed: an integer >= {lo}{off}")
-    return value
+    """``value`` as an integer >= lo (bounded above by :data:`pbrlab.checks.SIZE_MAX`); 0 (off) too with ``zero``."""
+    if not zero:
+        return _checked(checks.integer, where, value, low=lo)
+    v = _checked(checks.integer, where, value, high=None)
+    if v == 0:
+        return 0
+    if v < lo:
+        raise ValueError(f"{where} must be an integer >= {lo} or 0 (off), got {checks.show(value)}")
+    return _checked(checks.integer, where, v, low=lo)
 
 
 @dataclass(frozen=True)
@@ -83,13 +93,15 @@ class GateConfig:
         _int("gate.stuck_n", self.stuck_n, 2, zero=True)
         _int("gate.hampel_window", self.hampel_window, 3, zero=True)
         _num("gate.hampel_k", self.hampel_k, lo=0.0, lo_open=True)
-        r = self.y_range
-        if not (isinstance(r, tuple | list) and len(r) == 2 and all(isinstance(v, int | float) and not isinstance(
-                v, bool) for v in r) and 0 <= r[0] < r[1] and not math.isnan(r[1])):
-            raise ValueError(f"gate.y_range = {r!r} is not allowed; allowed: [lo, hi] kg m^-3 with 0 <= lo < hi")
-        object.__setattr__(self, "y_range", (float(r[0]), float(r[1])))
-        if not isinstance(self.accept_uncertain, bool):
-            raise ValueError(f"gate.accept_uncertain = {self.accept_uncertain!r} is not allowed; allowed: true, false")
+        r, rule = self.y_range, "[lo, hi] kg m^-3 with 0 <= lo < hi"
+        if not (isinstance(r, tuple | list) and len(r) == 2):
+            raise ValueError(f"gate.y_range must be {rule}, got {checks.show(r)}")
+        lo = _checked(checks.real, "gate.y_range lo", r[0], "kg m^-3", low=0.0)
+        hi = _checked(checks.real, "gate.y_range hi", r[1], "kg m^-3", low=0.0, finite=False)
+        if not lo < hi:
+            raise ValueError(f"gate.y_range must be {rule}, got {checks.show(r)}")
+        object.__setattr__(self, "y_range", (float(lo), float(hi)))
+        _checked(checks.flag, "gate.accept_uncertain", self.accept_uncertain)
         _num("gate.hold_max", self.hold_max, lo=0.0, unit="h")
         _num("gate.safe_D", self.safe_D, lo=0.0, unit="h^-1")
 
@@ -123,8 +135,7 @@ class SafetyConfig:
     pump_ticks: int = 3
 
     def __post_init__(self) -> None:
-        if not isinstance(self.bounds, Bounds):
-            raise ValueError(f"safety.bounds = {self.bounds!r} is not allowed; allowed: a pbrlab.control.Bounds")
+        _checked(checks.instance, "safety.bounds", self.bounds, Bounds, "a pbrlab.control.Bounds")
         _num("safety.max_rate", self.max_rate, lo=0.0, lo_open=True, unit="h^-1 per h", none=True)
         _num("safety.washout_X", self.washout_X, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
         _num("safety.washout_D", self.washout_D, lo=0.0, unit="h^-1")
@@ -178,8 +189,7 @@ class RuntimeConfig:
     def __post_init__(self) -> None:
         _num("Ts", self.Ts, lo=0.0, lo_open=True, unit="h")
         for name, cls in (("gate", GateConfig), ("safety", SafetyConfig)):
-            if not isinstance(getattr(self, name), cls):
-                raise ValueError(f"{name} = {getattr(self, name)!r} is not allowed; allowed: a {cls.__name__}")
+            _checked(checks.instance, name, getattr(self, name), cls, f"a {cls.__name__}")
         _num("resume_window", self.resume_window, lo=0.0, unit="h")
         _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
         _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s", none=True)
@@ -187,7 +197,7 @@ class RuntimeConfig:
         _num("backoff", self.backoff, lo=0.0, lo_open=True, unit="s")
         _num("backoff_max", self.backoff_max, lo=self.backoff, unit="s")
         if not isinstance(self.who, str) or not self.who.strip():
-            raise ValueError(f"who = {self.who!r} is not allowed; allowed: a non-empty name")
+            raise ValueError(f"who must be a non-empty name, got {checks.show(self.who)}")
 
     @property
     def stale_after(self) -> float:

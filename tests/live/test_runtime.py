@@ -134,6 +134,30 @@ def test_bad_settings_name_the_value(make, where):
         make()
 
 
+@pytest.mark.parametrize("make, message", [
+    # issue 15, item 6: the live settings say what pbrlab.checks says of the same value anywhere else
+    (lambda: RuntimeConfig(Ts=0.0), "Ts must be finite and > 0 h, got 0.0"),
+    (lambda: RuntimeConfig(Ts="0.1"), "Ts must be a real number > 0 h, got '0.1'"),
+    (lambda: RuntimeConfig(reference=True), "reference must be a real number > 0 kg m^-3, got True (a bool)"),
+    (lambda: RuntimeConfig(reconnect_tries=10**30), "reconnect_tries must be an integer >= 1 and <= 100000000, got"),
+    (lambda: GateConfig(stuck_n=1), "gate.stuck_n must be an integer >= 2 or 0 (off), got 1"),
+    (lambda: GateConfig(hampel_window=3.0), "gate.hampel_window must be an integer, got 3.0"),
+    (lambda: GateConfig(y_range=(0.0, True)), "gate.y_range hi must be a real number >= 0 kg m^-3, got True"),
+    (lambda: GateConfig(accept_uncertain=1), "gate.accept_uncertain must be True or False, got 1"),
+    (lambda: SafetyConfig(pump_tol=math.inf), "safety.pump_tol must be finite and >= 0 h^-1, got inf"),
+    (lambda: OperatorAction("reference", "0.3", "ann"), "reference must be a real number > 0 kg m^-3, got '0.3'"),
+])
+def test_settings_are_checked_by_the_one_checks_module(make, message):
+    with pytest.raises(ValueError) as exc:  # a wrong type too: every bad setting is one ValueError line
+        make()
+    assert str(exc.value).startswith(message)
+
+
+def test_settings_take_numpy_numbers():
+    c = RuntimeConfig(Ts=np.float64(0.2), gate=GateConfig(stuck_n=np.int64(4)), reconnect_tries=np.int32(2))
+    assert (c.Ts, c.gate.stuck_n, c.reconnect_tries) == (0.2, 4, 2)
+
+
 def test_load_runtime_config(tmp_path):
     p = tmp_path / "rt.toml"
     p.write_text('Ts = 0.1\nresume_window = 0.5\nreference = 0.2\n[gate]\nhold_max = 0.3\nstuck_n = 4\n'
@@ -143,7 +167,8 @@ def test_load_runtime_config(tmp_path):
     assert (c.gate.hold_max, c.gate.stuck_n, c.gate.y_range) == (0.3, 4, (0.0, 5.0))
     assert (c.safety.bounds, c.safety.max_rate, c.safety.washout_X) == (Bounds(0.0, 0.4), 1.0, 0.02)
     for text, msg in (("[gate]\nfoo = 1\n", "gate.foo: unknown key"), ("Ts = [\n", "not valid TOML"),
-                      ("[safety]\npump_ticks = 0\n", "safety.pump_ticks"), ("Tss = 0.1\n", "Tss: unknown key")):
+                      ("[safety]\npump_ticks = 0\n", "safety.pump_ticks"), ("Tss = 0.1\n", "Tss: unknown key"),
+                      ('Ts = "0.1"\n', "rt.toml: Ts must be a real number > 0 h, got '0.1'")):
         p.write_text(text)
         with pytest.raises(ValueError, match=msg):
             load_runtime_config(p)
