@@ -473,6 +473,10 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
         if k_until is not None and L.k > k_until:
             stopped = "until"
             break
+        if L.finished:  # published with the last tick's read (a bound the run reached there is named first)
+            L.log.info("the plant published that its run ended (at tick %d); run stopped", L.k - 1)
+            stopped = "plant-finished"
+            break
         r = await L.wait_clock(L.k * Ts)
         if r is None and L.finished:
             L.log.info("the plant published that its run ended (before tick %d); run stopped", L.k)
@@ -503,10 +507,7 @@ async def _ticks(L: _Loop, ticks: int | None, until: float | None, resumed: str)
             last_k = L.k
             done += 1
         L.k += 1
-        if _finished(rd.get(FINISHED)):
-            L.log.info("the plant published that its run ended (at tick %d); run stopped", L.k - 1)
-            L.finished, stopped = True, "plant-finished"
-            break
+        L.finished = L.finished or _finished(rd.get(FINISHED))
     return RunSummary(done, L.missed, first, last_k, L.alarms, L.reconnects, resumed, stopped, dict(L.s.verdicts),
                       L.s.controller)
 

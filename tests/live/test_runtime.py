@@ -357,7 +357,9 @@ def test_reconnect_with_backoff_loses_nothing_in_lockstep(tmp_path, caplog):
 
 
 def test_a_clock_that_stops_ends_the_run(tmp_path):
-    plant, tr, c, h = setup(tmp_path)
+    from pbrlab.live.memory import NAMES
+
+    plant, tr, c, h = setup(tmp_path, names=[n for n in NAMES if n != "finished"])  # a plant that never says it ended
     s = go(tr, c, h, RuntimeConfig(wait_timeout=0.2))  # no ticks, no until: the horizon (50 h) ends it
     assert (s.stopped, s.ticks, s.last_k) == ("clock-stopped", 501, 500)
     assert codes(h) == [(None, "clock-stopped")]
