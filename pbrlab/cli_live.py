@@ -172,18 +172,26 @@ def _cmd_control(args: argparse.Namespace) -> int:
     _log_to_stderr()
     opened = [] if historian is None else [historian]
 
-    def open_historian() -> Historian:
-        opened.append(Historian(args.db, resume=True, meta=meta))  # a changed setting is audited here
-        return opened[-1]
-
     async def main() -> object:
         queue: asyncio.Queue = asyncio.Queue()
-        bridge = asyncio.create_task(forward(args.db, queue, OperatorAction))
+        tasks: list[asyncio.Task] = []
+
+        def bridge() -> None:  # the dashboard's requests; closing a refused one writes the file: only once open
+            tasks.append(asyncio.create_task(forward(args.db, queue, OperatorAction)))
+
+        def open_historian() -> Historian:  # called by run() once the reactor answered
+            opened.append(Historian(args.db, resume=True, meta=meta))  # a changed setting is audited here
+            bridge()
+            return opened[-1]
+
+        if historian is not None:
+            bridge()
         try:
             return await run(transport, controller, open_historian if historian is None else historian, cfg,
                              ticks=args.ticks, until=args.hours, resume=args.resume, operator=queue)
         finally:
-            bridge.cancel()
+            for task in tasks:
+                task.cancel()
 
     try:
         summary = asyncio.run(main())
