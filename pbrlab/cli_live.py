@@ -159,6 +159,7 @@ def _cmd_control(args: argparse.Namespace) -> int:
         transport = OpcUaTransport(args.endpoint, nodes, security=security, insecure=args.insecure)
         meta = {"endpoint": _without_credentials(args.endpoint),
                 "controller": args.controller, "Ts": repr(cfg.Ts),
+                "D_min": repr(cfg.safety.bounds.D_min), "D_max": repr(cfg.safety.bounds.D_max),
                 "tunings": {n: repr(getattr(controller, n, None)) for n in get_kind(args.controller).tunings},
                 "nodes": str(args.config or "default (virtual reactor)"),
                 "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off"}

@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import config
 from . import jit as nb
 from .trajectory import Trajectory
 
@@ -356,12 +357,20 @@ def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT
             "X_final": run[:, R_XFINAL]}
 
 
+def _bound(settings, name: str) -> float:
+    """The pump bound ``name`` [h^-1] a run recorded; the default of ``pbrlab.config`` where it recorded none
+    (None, or nan: a live run's historian from before the bounds were recorded)."""
+    v = settings.get(name) if hasattr(settings, "get") else None
+    x = float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
+    return x if math.isfinite(x) else float(config.get(f"loop.{name}"))
+
+
 def _figures(tr: Trajectory, phases: Sequence[tuple[float, float]],
              washout_threshold: float) -> tuple[NDArray, NDArray, Plan]:
     plan = make_plan(tr.t, tr.y_ref, phases)
     out = np.empty((1, plan.n_phases, NFIG))
     run = np.empty((1, NRUN))
-    D_min, D_max = float(tr.settings.get("D_min", 0.0)), float(tr.settings.get("D_max", 0.5))
+    D_min, D_max = _bound(tr.settings, "D_min"), _bound(tr.settings, "D_max")
     accumulate(np.ascontiguousarray(tr.X, dtype=float), np.ascontiguousarray(tr.D, dtype=float), plan.t, plan.r,
                plan.r_next, plan.phase, plan.first, plan.closes, plan.jump, plan.tail, plan.bounds, D_min, D_max,
                float(washout_threshold), out, run)

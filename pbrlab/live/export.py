@@ -98,11 +98,13 @@ def run_settings(meta: dict) -> RunSettings:
     meta : dict
         The run's meta table (controller kind, Ts [h], tunings, endpoint, ...).
     """
-    rest = {k: v for k, v in meta.items() if k not in ("controller", "tunings", "Ts", "noise", "seed")}
+    known = ("controller", "tunings", "Ts", "noise", "seed", "D_min", "D_max")
+    rest = {k: v for k, v in meta.items() if k not in known}
     tunings = meta.get("tunings") or {}
     return RunSettings(controller=str(meta.get("controller", "live")),
                        tunings={k: _number(v) for k, v in dict(tunings).items()},
-                       Ts=float(_number(meta.get("Ts", math.nan))), extra=rest)
+                       Ts=float(_number(meta.get("Ts", math.nan))), D_min=float(_number(meta.get("D_min", math.nan))),
+                       D_max=float(_number(meta.get("D_max", math.nan))), extra=rest)
 
 
 def export(db: str | Path, out_dir: str | Path) -> Path:
