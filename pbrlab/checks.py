@@ -313,6 +313,9 @@ def _array(name: str, values: Any, shape: tuple[int, ...] | None, max_size: int)
         arr = np.asarray(values)
     except ValueError:  # ragged nesting
         raise TypeError(f"{name} must be an array of numbers, got {show(values)}") from None
+    if not isinstance(values, np.ndarray) and arr.dtype.kind in "iuf" and arr.size <= 100_000 and any(
+            isinstance(v, bool | np.bool_) for v in np.asarray(values, dtype=object).reshape(-1)):
+        raise TypeError(f"{name} must hold numbers only, got {show(values)}")  # [0, True] is not [0, 1]
     if arr.dtype.kind == "O":
         flat = arr.reshape(-1)
         if any(isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in flat):
