@@ -20,9 +20,10 @@ state is flat: a float and an int row per run in two arrays of the group.
 
 Per sample the loop touches only the group's own arrays: what is per run (the law's parameters, its
 bounds, the plant, the noise level) is copied into them once, the figures' accumulators are flat
-rows indexed by run and phase, and the laws' steps and the accumulators are inlined (numba's IR
-inliner): a compiled call of its own, or a view of a shared table, costs atomic increfs and decrefs
-at every sample, which were most of the loop's time outside the plant step (issue 15).
+rows indexed by run and phase, and the accumulators are inlined (numba's IR inliner): a compiled call
+of its own, or a view of a shared table, costs atomic increfs and decrefs at every sample, which were
+most of the loop's time outside the plant step (issue 15). A law's step is called, not inlined: an
+inlined copy came out of LLVM with other last bits than the step a Python loop calls.
 
 At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
 applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
@@ -37,6 +38,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+import threading
 import types
 from dataclasses import dataclass
 
@@ -190,7 +192,6 @@ from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
 from pbrlab.models.flow import advance, scratch
 from pbrlab.models.kernels import JIT
 
-from pbrlab.loop import inlined as _inlined
 {imports}
 GROUP = {group}
 
@@ -286,43 +287,6 @@ def run(kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q_stage
 '''
 
 
-def inlined(fn: object) -> object:
-    """A copy of the compiled function ``fn`` that numba inlines into its callers (``inline='always'``), and so
-    are the compiled functions of pbrlab it calls, to any depth: the same Python code, hence the same bits.
-
-    Parameters
-    ----------
-    fn : numba dispatcher (or pbrlab.jit's stand-in)
-        The function (a law's step).
-    """
-    return _inline_tree(fn, {})
-
-
-def _inline_tree(fn, seen: dict):
-    """:func:`inlined`, ``seen`` holding the copies made so far (by Python function)."""
-    import numba
-
-    py = getattr(fn, "py_func", None)
-    if py is None or not isinstance(fn, (numba.core.registry.CPUDispatcher, jit.LazyDispatcher)):
-        return fn
-    if py in seen:
-        return seen[py]
-    glb = dict(py.__globals__)
-    seen[py] = None  # a cycle (recursion) keeps the plain call
-    for name in py.__code__.co_names:
-        g = glb.get(name)
-        if g is not None and getattr(getattr(g, "py_func", None), "__module__", "").startswith("pbrlab"):
-            sub = _inline_tree(g, seen)
-            if sub is not None:
-                glb[name] = sub
-    opts = {k: v for k, v in getattr(fn, "targetoptions", {}).items() if k in ("nogil", "error_model", "fastmath",
-                                                                                "boundscheck")}
-    copy = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
-    copy.__qualname__, copy.__module__, copy.__doc__ = py.__qualname__, py.__module__, py.__doc__
-    seen[py] = numba.njit(inline="always", cache=False, **opts)(copy)
-    return seen[py]
-
-
 def _where(fn) -> tuple[str, str] | None:
     """(module, name) by which ``fn`` (a numba function) can be imported, or None."""
     py = getattr(fn, "py_func", fn)
@@ -355,9 +319,9 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
                 extra[f"{alias}_law"] = fn
             else:
                 imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
-        # the step is inlined into the loop (numba's IR inliner; the law's own dispatcher stays as it is): a
-        # call of its own costs the increfs and decrefs of its array arguments at every sample
-        inline.append(f"_step{c} = _inlined(_step{c}_law)\n_reset{c} = _reset{c}_law")
+        # the law's own dispatcher, not an inlined copy: inlined, LLVM's optimizations across the call gave other
+        # last bits (1e-15 in D for the iP) than the controller's step() gives a user's Python loop or the gym env
+        inline.append(f"_step{c} = _step{c}_law\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
@@ -434,16 +398,29 @@ def _build(laws) -> types.ModuleType:
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
-    spec.loader.exec_module(mod)
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        del sys.modules[name]  # never leave a half-run module for the next look-up
+        raise
     return mod
 
 
 _engine: dict[int, types.ModuleType] = {}
+_ENGINE_LOCK = threading.RLock()
 
 
 def engine() -> types.ModuleType:
-    """The compiled loop of the registered laws (built when the law set changes)."""
+    """The compiled loop of the registered laws (built when the law set changes; thread-safe)."""
     v = version()
+    mod = _engine.get(v)
+    if mod is not None:
+        return mod
+    with _ENGINE_LOCK:  # a Dask worker's threads: one builds, the others wait (a half-run module has no ``run``)
+        return _engine_locked(v)
+
+
+def _engine_locked(v: int) -> types.ModuleType:
     if v not in _engine:
         jit.load()  # numba itself in the generated module, as eager numba would give it (one cache entry)
         _engine.clear()

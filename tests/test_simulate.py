@@ -112,3 +112,19 @@ def test_substeps_are_a_bounded_count(n_sub, error):
         simulate(get_scenario("light-step"), PIController(), n_sub=n_sub)
     with pytest.raises(error, match="n_sub"):
         simulate_batch({"controller": ["pi"]}, n_sub=n_sub)
+
+
+@pytest.mark.parametrize("scenario", ["light-step", "daylight"])
+def test_the_compiled_loop_gives_the_bits_of_the_controllers_own_step(scenario):
+    # a subclass is not packed, so it runs in the Python loop on the controller's step(); the compiled loop must
+    # give the same bits (an inlined copy of the iP's step once differed by 1e-15 in D: the gym env and the
+    # docs' tutorial, which step the controller, then left simulate by an ulp)
+    from pbrlab import LinearizingController, ModelFreeController, PIController
+
+    sc = get_scenario(scenario)
+    for cls in (ModelFreeController, LinearizingController, PIController):
+        slow = type(f"Slow{cls.__name__}", (cls,), {})
+        a = simulate(sc, cls(), noise=0.01, seed=3)
+        b = simulate(sc, slow(), noise=0.01, seed=3)
+        np.testing.assert_array_equal(a.X, b.X, err_msg=cls.__name__)
+        np.testing.assert_array_equal(a.D, b.D, err_msg=cls.__name__)

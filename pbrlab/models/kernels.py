@@ -163,7 +163,7 @@ def _row_of(q0, Ea, kappa, alpha, P, jo2):
 
 @nb.njit(**JIT)
 def put_rows(C, q, P, n, jo2):
-    """Columns 0..n-1 of C (NLC, m): run g's packed model P[g] at the light q[g] [µmol m^-2 s^-1], in lanes.
+    """Columns 0..n-1 of C (NLC, m): run g's packed model P[g] at its light q[g] (µmol m^-2 s^-1), in lanes.
 
     The columns give mu [h^-1], or <J_O2> [mol kg^-1 s^-1] when ``jo2``. A column of the simplified model
     holds its light and kind only (its rate is scalar: :func:`rates`).
