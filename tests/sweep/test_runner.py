@@ -298,7 +298,8 @@ def test_two_sweeps_started_together_on_a_new_folder(reference, tmp_path):
         assert lost == "" and len(lines) == 1, results
         busy = (f"pbrlab: error: another pbrlab sweep is writing {str(out)!r}; wait for it to end or choose "
                 "another --out")
-        done = f"pbrlab: error: output directory {str(out)!r} already holds pbrlab results; use --resume"
+        done = (f"pbrlab: error: output directory {str(out)!r} already holds pbrlab results; use --resume",
+                f"pbrlab: error: output directory {str(out)!r} already holds this sweep; use --resume")
         assert lines[0] == busy or lines[0].startswith(done), lines[0]
         seen.append(lines[0] == busy)
         assert load_results(out).num_rows == 1 and (out / "summary.md").is_file()

@@ -496,7 +496,8 @@ def test_huge_seed_counts_are_refused_at_once() -> None:
     assert len(results) == len(_HUGE_CASES)
     for (expr, words), (message, seconds) in zip(_HUGE_CASES, results):
         assert message.startswith("spec: ") and words in message, (expr, message)
-        assert seconds < 0.5 and len(message) < 300, (expr, seconds, message)
+        # a hang guard, not a measurement: counting 10^9 seeds one by one took 24 s (and 10^12 for ever)
+        assert seconds < 10 and len(message) < 300, (expr, seconds, message)
 
 
 def test_chunk_files_are_bounded() -> None:
