@@ -106,33 +106,3 @@ def clip(u, fallback, lo, hi):
     if not math.isfinite(u):
         u = fallback
     return min(max(u, lo), hi)
-
-
-def check_positive(name: str, value: object, unit: str) -> float:
-    """:func:`pbrlab.checks.positive` (kept for the callers of this name).
-
-    Parameters
-    ----------
-    name : str
-        The argument's name.
-    value : float
-        The value, in ``unit``.
-    unit : str
-        Its unit.
-    """
-    return checks.positive(name, value, unit)
-
-
-def check_nonzero(name: str, value: object, unit: str) -> float:
-    """:func:`pbrlab.checks.nonzero` (kept for the callers of this name).
-
-    Parameters
-    ----------
-    name : str
-        The argument's name.
-    value : float
-        The value, in ``unit``.
-    unit : str
-        Its unit.
-    """
-    return checks.nonzero(name, value, unit)

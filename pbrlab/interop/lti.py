@@ -55,7 +55,6 @@ from ..registry import get_kind
 from ..sampling import check_Ts
 from ..setpoint import optimal_setpoint
 
-check_positive = checks.positive
 N_FREQ = 2001
 """Frequencies of the response on which :meth:`Loop.margins` finds the crossovers (log-spaced)."""
 EPS_U = 1e-4
@@ -119,7 +118,7 @@ def steady_state(model: GrowthModel | None, q0: float, X: float | None = None,
         On a bad q0 or X, where no productive setpoint exists at q0 (X not given), or where
         D = mu(X, q0) is negative (X above the compensation point) or outside ``bounds``.
     """
-    q0 = check_positive("q0", q0, "µmol m^-2 s^-1")
+    q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
     P = _packed(model)
     model = model if model is not None else TakacheModel()
     if bounds is not None and not isinstance(bounds, Bounds):
@@ -132,7 +131,7 @@ def steady_state(model: GrowthModel | None, q0: float, X: float | None = None,
                              f"not beat respiration); give X")
     else:
         try:
-            x = check_positive("X", X, "kg m^-3")
+            x = checks.positive("X", X, "kg m^-3")
         except ValueError:
             x = math.nan
         if not x <= X_MAX:
