@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli_live import CommandError, add_controller_arguments, make_controller, number
+from .cli_live import CommandError, add_controller_arguments, file_record, make_controller, model_flag, number
 from .cli_live import add_commands as add_live_commands
 from .control import Bounds
 from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed
@@ -191,12 +192,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             except ValueError as exc:
                 raise ValueError(f"{flag}: {exc}") from None
         bounds = Bounds(args.D_min, args.D_max)
-        controller = make_controller(args, bounds)  # checks Ts and the tunings
+        plant, law_model = model_flag("--plant", args.plant), model_flag("--model", args.model_file)
+        controller = make_controller(args, bounds, law_model)  # checks Ts and the tunings
         out = _output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
-                      label=args.controller)
+                      label=args.controller, plant=None if plant is None else plant.growth_model())
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    files = file_record(plant=plant, model=law_model)
+    if files:  # the run's settings record the files' paths and digests beside the parameters
+        tr = dataclasses.replace(tr, settings=dataclasses.replace(tr.settings, extra={**tr.settings.extra, **files}))
     metrics = run_metrics(tr, scenario.phases()).to_dict()
     with output_dir(out) as tmp:
         write_run(tr, metrics, tmp)
@@ -294,9 +299,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     if args.seeds < 1 or not 1 <= args.workers <= MAX_WORKERS:
         raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
+    model_flag("--model", args.model)  # checked before any work
     out = _output_path("results/economic" if args.out is None else args.out)
     try:
-        economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers,
+        economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers, model=args.model,
                       say=lambda m: print(f"pbrlab study economic: {m}", file=sys.stderr, flush=True))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -339,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"lower bound on D [h^-1] (default {Bounds().D_min:g})")
     p.add_argument("--D-max", dest="D_max", type=number, default=Bounds().D_max,
                    help=f"upper bound on D [h^-1] (default {Bounds().D_max:g})")
+    p.add_argument("--plant", metavar="MODEL.toml", help="the plant: a model file (default Table 1)")
     p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_simulate)
@@ -374,6 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default examples/tune.toml)")
     q.add_argument("--seeds", type=int, default=20, help="noise seeds per MPC model (default 20)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.add_argument("--model", metavar="MODEL.toml", help="a model file the MPC also runs with (beside the plant "
+                   "and the three simplified models)")
     q.set_defaults(func=_cmd_study)
     add_live_commands(sub)
     _explain_defaults(parser)

@@ -84,12 +84,14 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
                            security=security)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    plant = model_flag("--plant", args.plant)
     _log_to_stderr()
     warning = exposure_warning(cfg)
     if warning:
         print(f"pbrlab serve-plant: warning: {warning}", file=sys.stderr)
     try:
-        horizon = asyncio.run(serve(cfg, announce=lambda line: print(line, flush=True)))
+        horizon = asyncio.run(serve(cfg, announce=lambda line: print(line, flush=True),
+                                    plant=None if plant is None else plant.growth_model()))
     except OSError as exc:  # the port is taken, the host is not ours
         raise CommandError(f"cannot serve at {args.endpoint}: {exc.strerror or exc}") from None
     except KeyboardInterrupt:
@@ -152,7 +154,8 @@ def _cmd_control(args: argparse.Namespace) -> int:
         else:
             from dataclasses import replace
             cfg = replace(cfg, Ts=args.Ts)
-        controller = make_controller(args, cfg.safety.bounds)
+        law_model = model_flag("--model", args.model_file)
+        controller = make_controller(args, cfg.safety.bounds, law_model)
         nodes = load_nodes(args.config) if args.config is not None else DEFAULT_NODES
         security = (lab_client_security(args.security, user=args.user, password=_password(args.user, "control"))
                     if args.security is not None else None)
@@ -162,7 +165,8 @@ def _cmd_control(args: argparse.Namespace) -> int:
                 "D_min": repr(cfg.safety.bounds.D_min), "D_max": repr(cfg.safety.bounds.D_max),
                 "tunings": {n: repr(getattr(controller, n, None)) for n in get_kind(args.controller).tunings},
                 "nodes": str(args.config or "default (virtual reactor)"),
-                "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off"}
+                "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off",
+                **file_record(model=law_model)}
         if args.resume:  # opened once the reactor answered (run() calls open_historian): checked now, not written
             RunLog(args.db).close()
             historian = None
@@ -228,6 +232,41 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def model_flag(flag: str, path: str | None, model: str | None = None):
+    """The :class:`~pbrlab.modelfile.ModelFile` a ``--plant`` / ``--model`` flag names (None without one).
+
+    Parameters
+    ----------
+    flag : str
+        The flag, first in the message.
+    path : str, optional
+        The file.
+    model : str, optional
+        The model the command takes (``"takache"`` or ``"simplified"``); None: either.
+
+    Raises
+    ------
+    CommandError
+        One line: the file cannot be read, is not a model file, or holds another model.
+    """
+    from .modelfile import ModelFileError, read_model
+
+    if path is None:
+        return None
+    try:
+        mf = read_model(path)
+    except ModelFileError as exc:
+        raise CommandError(f"{flag}: {exc}") from None
+    if model is not None and mf.model != model:
+        raise CommandError(f"{flag}: {path}: model = {mf.model!r}; this takes a {model!r} model file")
+    return mf
+
+
+def file_record(**files) -> dict[str, dict[str, str | None]]:
+    """What a run records of the model files it read: ``{"plant_file": {"path", "sha256"}, ...}`` for each given."""
+    return {f"{k}_file": {"path": mf.path, "sha256": mf.sha256} for k, mf in files.items() if mf is not None}
+
+
 def number(text: str) -> float:
     """An argparse type: a float, or a one-line refusal."""
     try:
@@ -246,25 +285,36 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=list(KINDS), default="model-free")
     p.add_argument("--mu0", type=number, help=f"mu0 of the {' and '.join(_model_kinds())} controller's model "
                    f"[{unit('model.mu0')}] (default {SimplifiedParams().mu0:g})")
+    p.add_argument("--model", dest="model_file", metavar="MODEL.toml", help=f"a model file (takache or simplified) "
+                   f"for the {' and '.join(_model_kinds())} controller's model (default Table 2)")
     for name, t in TUNINGS.items():
         owners = " and ".join(k for k, v in KINDS.items() if name in v.tunings)
         p.add_argument(t.flag, dest=name, type=number, help=f"{owners}: {t.description} [{t.unit}] "
                        f"(default {t.default:g})")
 
 
-def make_controller(args: argparse.Namespace, bounds: Bounds) -> Controller:
-    """The controller named by the arguments of :func:`add_controller_arguments` (CommandError if mismatched)."""
+def make_controller(args: argparse.Namespace, bounds: Bounds, model_file_read=None) -> Controller:
+    """The controller named by the arguments of :func:`add_controller_arguments` (CommandError if mismatched).
+
+    ``model_file_read``: the ModelFile of ``--model`` when the caller has read it already (to record it).
+    """
     kind = get_kind(args.controller)
     for name, tuning in TUNINGS.items():
         if getattr(args, name) is not None and name not in kind.tunings:
             owners = " or ".join(k for k, v in KINDS.items() if name in v.tunings)
             raise CommandError(f"{tuning.flag} applies to the {owners} controller only, not {args.controller}")
     model = None
-    if args.mu0 is not None:
-        if args.controller not in _model_kinds():
-            raise CommandError(f"--mu0 applies to the {' or '.join(_model_kinds())} controller only, "
+    for flag, given in (("--mu0", args.mu0), ("--model", getattr(args, "model_file", None))):
+        if given is not None and args.controller not in _model_kinds():
+            raise CommandError(f"{flag} applies to the {' or '.join(_model_kinds())} controller only, "
                                f"not {args.controller}")
+    if args.mu0 is not None:
+        if getattr(args, "model_file", None) is not None:
+            raise CommandError("give --mu0 or --model, not both (set mu0 in the model file)")
         model = SimplifiedModel(mu0=args.mu0)
+    mf = model_file_read if model_file_read is not None else model_flag("--model", getattr(args, "model_file", None))
+    if mf is not None:
+        model = mf.growth_model()
     return kind.make(Ts=args.Ts, bounds=bounds, model=model, **{name: getattr(args, name) for name in kind.tunings})
 
 
@@ -293,6 +343,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--safe-D", dest="safe_D", type=number, default=0.0, help="safe dilution rate [h^-1]")
     p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs`: Basic256Sha256 "
                    "SignAndEncrypt, trusted client certificates, users")
+    p.add_argument("--plant", metavar="MODEL.toml", help="the plant: a model file (default Table 1)")
     p.set_defaults(func=_cmd_serve_plant)
 
     p = sub.add_parser("control", help="run a controller against a reactor over OPC UA, with a historian")

@@ -19,9 +19,14 @@ D_min, D_max            :meth:`SpecReader.bounds`: a :class:`~pbrlab.control.Bou
                         ``config "loop.D_min"``, ``"loop.D_max"``
 noise                   :meth:`SpecReader.noise`: :func:`pbrlab.registry.check_noise`; default
                         ``config "loop.noise"``
-draws                   :meth:`SpecReader.distribution` (``{uniform = [lo, hi]}``, ``{loguniform = ...}``),
+plant, model            :meth:`SpecReader.nominal`: the nominal plant (``plant``) or controller model
+                        (``model``): the path of a model file (:mod:`pbrlab.modelfile`; relative to the
+                        spec's folder) or a table of fields; each field not given keeps Table 1 / 2's value
+draws                   :meth:`SpecReader.distribution` (``{uniform = [lo, hi]}``, ``{loguniform = ...}``,
+                        ``{uniform = "interval"}``: the interval of that field in the nominal model file),
                         :meth:`SpecReader.physical` and :meth:`SpecReader.combinations` (the parameter
-                        dataclasses' own checks), :func:`draw` (the one formula of a draw)
+                        dataclasses' own checks, on the nominal parameters), :func:`draw` (the one formula
+                        of a draw)
 tunings                 :meth:`SpecReader.tuning`: the rule of :data:`pbrlab.registry.TUNINGS`, then the
                         kind's own constructor at every Ts (a window rule, say)
 ======================  ================================================================================
@@ -39,6 +44,7 @@ import itertools
 import math
 import re
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
@@ -46,6 +52,7 @@ import numpy as np
 from .. import checks, config
 from ..checks import show
 from ..control import Bounds
+from ..modelfile import ModelFile, ModelFileError, read_model
 from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, TUNINGS, check_noise, check_seed, get_kind
 from ..sampling import sampling_grid
@@ -57,8 +64,12 @@ MAX_AXIS_VALUES = 10_000
 """Most values of one list of numbers ({linspace}, {geomspace}, a grid axis)."""
 PARAMS = {"plant": PlantParams, "model": SimplifiedParams}
 """The parameter dataclasses whose fields a spec may set or draw (``plant.<field>``, ``model.<field>``)."""
+NOMINAL = {"plant": "takache", "model": "simplified"}
+"""The keys of a nominal parameter set (:meth:`SpecReader.nominal`) and the model of the model file each takes."""
 DISTRIBUTIONS = ("uniform", "loguniform")
 """The distributions of a draw."""
+INTERVAL = "interval"
+"""The bounds of a draw that are the interval of its field in the nominal model file (``{uniform = "interval"}``)."""
 _NAME = re.compile(rf"[A-Za-z0-9][A-Za-z0-9._-]{{0,{NAME_MAX - 1}}}")
 
 
@@ -135,6 +146,10 @@ class SpecReader:
 
     def __init__(self, source: str) -> None:
         self.source = source
+        self.files: dict[str, ModelFile] = {}
+        """The model files read by :meth:`nominal`, by key (``plant``, ``model``)."""
+        self.bases: dict[str, PlantParams | SimplifiedParams] = {}
+        """The nominal parameters by key, the base of :meth:`physical` and :meth:`combinations`."""
 
     # --- the frame --------------------------------------------------------------------------------
 
@@ -492,8 +507,60 @@ class SpecReader:
                 self.fail(self.key(where, k), "given twice")
         return out
 
-    def distribution(self, where: str, w: Any) -> tuple[str, float, float]:
+    def nominal(self, where: str, table: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+        """The nominal plant and controller model of ``table``'s keys ``plant`` and ``model`` (those given).
+
+        Each is the path of a model file (:func:`pbrlab.modelfile.read_model`; a relative path is read from the
+        spec's folder), whose ``model`` must be that of the key (:data:`NOMINAL`), or a table of fields (the
+        form a spec's ``to_dict`` writes); a field not given keeps Table 1 / Table 2's value. The files read are
+        kept in :attr:`files` (for draws from their intervals), the parameters in :attr:`bases`.
+
+        Parameters
+        ----------
+        where : str
+            The table (``[sweep]``).
+        table : Mapping
+            The table.
+
+        Returns
+        -------
+        dict
+            Key -> every field of its parameters [the field's unit].
+        """
+        out: dict[str, dict[str, float]] = {}
+        for key, model in NOMINAL.items():
+            if key not in table:
+                continue
+            v, w, cls = table[key], self.key(where, key), PARAMS[key]
+            if isinstance(v, str):
+                path = Path(v) if Path(v).is_absolute() else Path(self.source).parent / v
+                try:
+                    mf = read_model(path)
+                except ModelFileError as exc:
+                    self.fail(w, str(exc))
+                if mf.model != model:
+                    self.fail(w, f"{path} holds a {mf.model!r} model; {key} takes a {model!r} model file "
+                                 f"({cls.__name__})")
+                self.files[key], params = mf, mf.params
+            elif isinstance(v, Mapping):
+                names = tuple(f.name for f in dataclasses.fields(cls))
+                self.table(w, v, names)
+                try:
+                    params = cls(**{k: self.number(f"{w}.{k}", x) for k, x in v.items()})
+                except ValueError as exc:
+                    self.fail(w, str(exc))
+            else:
+                self.fail(w, f"must be the path of a {model!r} model file or a table of {cls.__name__} fields, "
+                             f"got {show(v)}")
+            self.bases[key] = params
+            out[key] = dataclasses.asdict(params)
+        return out
+
+    def distribution(self, where: str, w: Any, column: str | None = None) -> tuple[str, float, float]:
         """``(dist, lo, hi)`` of ``{uniform = [lo, hi]}`` or ``{loguniform = [lo, hi]}`` (lo < hi; lo > 0 in log).
+
+        ``{uniform = "interval"}`` (or loguniform) takes [lo, hi] from the ``[intervals]`` of the model file
+        that :meth:`nominal` read for the column's key (``plant.K``: the file of ``plant``).
 
         Parameters
         ----------
@@ -501,18 +568,43 @@ class SpecReader:
             The key.
         w : object
             The value.
+        column : str, optional
+            The column drawn (``plant.K``), for ``"interval"``.
         """
         if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in DISTRIBUTIONS:
             self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
         ((dist, arg),) = w.items()
+        if arg == INTERVAL and column is not None:
+            arg = list(self.interval(where, column))
         if not isinstance(arg, list | tuple) or len(arg) != 2:
-            self.fail(where, f"{dist} needs [lo, hi], got {show(arg)}")
+            self.fail(where, f"{dist} needs [lo, hi] or {INTERVAL!r} (a model file's), got {show(arg)}")
         lo, hi = (self.number(f"{where} {dist}", x) for x in arg)
         if dist == "loguniform" and lo <= 0:
             self.fail(where, f"loguniform needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
         if lo >= hi:
             self.fail(where, f"{dist} needs lo < hi, got [{show(arg[0])}, {show(arg[1])}]")
         return dist, lo, hi
+
+    def interval(self, where: str, column: str) -> tuple[float, float]:
+        """The interval of ``column``'s field in the model file of its key (``plant.K``: ``[intervals] K`` of the
+        file of ``plant``).
+
+        Parameters
+        ----------
+        where : str
+            The key.
+        column : str
+            ``plant.<field>`` or ``model.<field>``.
+        """
+        key, _, name = column.partition(".")
+        mf = self.files.get(key)
+        if mf is None:
+            self.fail(where, f"{INTERVAL!r} draws from the [intervals] of the model file named by {key} = \"FILE\" "
+                             f"in the spec's main table; no {key} model file is given")
+        if name not in mf.intervals:
+            has = ", ".join(mf.intervals) or "none"
+            self.fail(where, f"the model file {mf.path} has no interval for {name} (intervals: {has})")
+        return mf.intervals[name]
 
     def physical(self, where: str, column: str, v: float) -> None:
         """Fail unless ``v`` is an allowed value of a ``plant.<field>`` or ``model.<field>`` column (its
@@ -529,13 +621,13 @@ class SpecReader:
         """
         prefix, name = column.split(".", 1)
         try:
-            dataclasses.replace(PARAMS[prefix](), **{name: v})
+            dataclasses.replace(self.bases.get(prefix) or PARAMS[prefix](), **{name: v})
         except ValueError as exc:
             self.fail(where, f"{v!r} is not allowed: {exc}")
 
     def combinations(self, where: str, box: Mapping[str, tuple[float, float]]) -> None:
         """Check the corners of a box of parameter columns: the joint checks (fit ranges) are bilinear, so the
-        box is valid when its corners are.
+        box is valid when its corners are. The fields outside the box are the nominal ones (:attr:`bases`).
 
         Parameters
         ----------
@@ -550,7 +642,7 @@ class SpecReader:
                 continue
             for corner in itertools.product(*swept.values()):
                 try:
-                    cls(**dict(zip(swept, corner)))
+                    dataclasses.replace(self.bases.get(prefix) or cls(), **dict(zip(swept, corner)))
                 except ValueError as exc:
                     combo = ", ".join(f"{prefix}.{k} = {x!r}" for k, x in zip(swept, corner))
                     self.fail(where, f"the combination {combo} is not allowed: {exc}")
@@ -609,5 +701,5 @@ class SpecReader:
             self.fail(where, str(exc))
 
 
-__all__ = ["DISTRIBUTIONS", "MAX_AXIS_VALUES", "NAME_MAX", "PARAMS", "SpecReader", "draw", "fmt", "n_seeds",
-           "owner", "show"]
+__all__ = ["DISTRIBUTIONS", "INTERVAL", "MAX_AXIS_VALUES", "NAME_MAX", "NOMINAL", "PARAMS", "SpecReader", "draw",
+           "fmt", "n_seeds", "owner", "show"]

@@ -591,7 +591,8 @@ class VirtualReactor:
                 self._tasks.append(asyncio.create_task(self.restart(f.wall)))
 
 
-async def serve(config: ServerConfig, announce: Callable[[str], object] = print) -> float:
+async def serve(config: ServerConfig, announce: Callable[[str], object] = print, *,
+                plant: GrowthModel | None = None) -> float:
     """Run the virtual reactor to its horizon and ``config.linger`` s past it; the backend of ``pbrlab serve-plant``.
 
     Announces one line with the endpoint once the server listens, and one when the horizon is reached (Finished
@@ -604,13 +605,15 @@ async def serve(config: ServerConfig, announce: Callable[[str], object] = print)
         The reactor's settings.
     announce : callable
         Called with each line to show (default :func:`print`).
+    plant : TakacheModel or SimplifiedModel, optional
+        The plant's model (default the Takache model with the Table 1 parameters).
 
     Returns
     -------
     float
         The horizon reached [h of simulated time].
     """
-    async with VirtualReactor(config) as reactor:
+    async with VirtualReactor(config, plant=plant) as reactor:
         announce(f"pbrlab virtual reactor at {reactor.endpoint}")
         await reactor.finished.wait()
         announce(f"pbrlab virtual reactor: horizon t = {reactor.t:g} h reached (Reactor/Finished = True); serving the "

@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..io import check_output_dir, output_dir
+from ..modelfile import read_model
 from ..study.economic import EconomicStudy, MPCSettings, load_tune, run_economic
 from .document import Document
 from .figures import save
@@ -179,7 +180,8 @@ def economic_document(st: EconomicStudy, figs: dict[str, str]) -> Document:
 
 
 def economic_main(out: str | Path | None = None, say: Callable[[str], None] = print, *,
-                  tune: str | Path | None = None, seeds: int = 20, workers: int = 1) -> Path:
+                  tune: str | Path | None = None, seeds: int = 20, workers: int = 1,
+                  model: str | Path | None = None) -> Path:
     """The ``pbrlab study economic`` command: compute, draw and write the study into ``out``; return it.
 
     Parameters
@@ -195,6 +197,8 @@ def economic_main(out: str | Path | None = None, say: Callable[[str], None] = pr
         Noise seeds per MPC model (a count, >= 1).
     workers : int
         Processes for the MPC runs (a count, >= 1).
+    model : str or Path, optional
+        A model file (:mod:`pbrlab.modelfile`) the MPC also runs with, read before any work.
 
     Raises
     ------
@@ -205,10 +209,13 @@ def economic_main(out: str | Path | None = None, say: Callable[[str], None] = pr
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
     loaded = load_tune(tune)  # a bad spec or folder is one line here, before any work
+    if model is not None:
+        read_model(model)  # a ModelFileError (a ValueError, one line) before any work
     out = Path("results/economic" if out is None else out)
     check_output_dir(out)
     with output_dir(out) as tmp:
-        st = run_economic(tmp, settings=MPCSettings(seeds=seeds), tune=loaded, workers=workers, say=say)
+        settings = MPCSettings(seeds=seeds, model_file=None if model is None else str(model))
+        st = run_economic(tmp, settings=settings, tune=loaded, workers=workers, say=say)
         (tmp / "figures").mkdir()
         figs = {"optimum": "figures/optimum.png", "shares": "figures/shares.png", "pareto": "figures/pareto.png"}
         save(optimum_figure(st), tmp / figs["optimum"])

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics import WASHOUT_X
+from ..modelfile import read_model
 from ..models import SimplifiedModel, TakacheModel
 from ..optimal import Comparison, compare, evaluate, make_problem
 from ..optimal.mpc import EconomicMPC
@@ -70,6 +71,9 @@ class MPCSettings:
         RK4 substeps per interval of the MPC's prediction (a count).
     duration : float, optional
         Horizon of the run [h] (default the scenario's 50 h).
+    model_file : str, optional
+        A model file (:mod:`pbrlab.modelfile`) whose model the MPC also runs with, beside :data:`MODELS`,
+        as the model labelled :data:`FILE_LABEL`.
     """
 
     seeds: int = 20
@@ -79,6 +83,22 @@ class MPCSettings:
     every: int = 5
     n_sub: int = 1
     duration: float | None = None
+    model_file: str | None = None
+
+
+FILE_LABEL = "model file"
+"""Label of the MPC's model read from ``MPCSettings.model_file``."""
+
+
+def model_labels(s: MPCSettings) -> list[str]:
+    """The MPC's models of a study, by label: :data:`MODELS`, then :data:`FILE_LABEL` with a model file.
+
+    Parameters
+    ----------
+    s : MPCSettings
+        The settings.
+    """
+    return list(MODELS) + ([FILE_LABEL] if s.model_file is not None else [])
 
 
 def _scenario(s: MPCSettings):
@@ -88,7 +108,9 @@ def _scenario(s: MPCSettings):
     return sc
 
 
-def _model(label: str):
+def _model(label: str, s: MPCSettings):
+    if label == FILE_LABEL:
+        return read_model(s.model_file).growth_model()
     kind, mu0 = MODELS[label]
     return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=mu0)
 
@@ -99,14 +121,14 @@ def mpc_run(label: str, seed: int, s: MPCSettings) -> dict:
     Parameters
     ----------
     label : str
-        A key of :data:`MODELS`.
+        A label of :func:`model_labels`.
     seed : int
         Noise seed (dimensionless).
     s : MPCSettings
         The settings.
     """
     sc = _scenario(s)
-    c = EconomicMPC(sc, _model(label), Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
+    c = EconomicMPC(sc, _model(label, s), Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
     t0 = time.perf_counter()
     tr = simulate(sc, c, noise=s.noise, Ts=s.Ts, seed=seed)
     wall = time.perf_counter() - t0
@@ -132,7 +154,7 @@ def _job(args: tuple[str, int, MPCSettings]) -> dict:
 
 
 def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None) -> dict:
-    """Closed loops of every model of :data:`MODELS` over ``s.seeds`` seeds; per-model summary rows.
+    """Closed loops of every model of :func:`model_labels` over ``s.seeds`` seeds; per-model summary rows.
 
     A row's ``share_sd`` is the sample standard deviation over seeds (ddof = 1; 0 for one seed);
     ``X_min`` the lowest X over t > 0 [kg m^-3]; ``D_raw_outside`` the samples whose move before the
@@ -149,7 +171,7 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
     say : callable, optional
         Progress, one line each.
     """
-    jobs = [(label, seed, s) for label in MODELS for seed in range(s.seeds)]
+    jobs = [(label, seed, s) for label in model_labels(s) for seed in range(s.seeds)]
     if workers > 1:
         with ProcessPoolExecutor(workers) as ex:
             runs = list(ex.map(_job, jobs))
@@ -160,7 +182,7 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
             if say is not None and j[1] == s.seeds - 1:
                 say(f"economic MPC, model {j[0]}: {s.seeds} seeds done")
     rows, trajectories = [], {}
-    for label in MODELS:
+    for label in model_labels(s):
         mine = [r for r in runs if r["model"] == label]
         share = np.array([r["net"] / optimum_net for r in mine])
         rows.append({"model": label, "runs": len(mine), "share_mean": float(share.mean()),
@@ -301,7 +323,7 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None,
     seconds["optimum"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if say:
-        say(f"economic MPC: {len(MODELS)} models x {s.seeds} seeds on daylight ...")
+        say(f"economic MPC: {len(model_labels(s))} models x {s.seeds} seeds on daylight ...")
     mpc = mpc_study(s, comp.net["optimum"], workers=workers, say=say)
     seconds["mpc"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -314,5 +336,5 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None,
     return EconomicStudy(comparison=comp, greedy=greedy, mpc=mpc, settings=s, tune=tuned, seconds=seconds)
 
 
-__all__ = ["DEFAULT_TUNE_SPEC", "MODELS", "EconomicStudy", "MPCSettings", "load_tune", "mpc_run", "mpc_study",
-           "read_tune", "run_economic"]
+__all__ = ["DEFAULT_TUNE_SPEC", "FILE_LABEL", "MODELS", "EconomicStudy", "MPCSettings", "load_tune", "model_labels",
+           "mpc_run", "mpc_study", "read_tune", "run_economic"]

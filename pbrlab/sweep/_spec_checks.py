@@ -32,7 +32,7 @@ DEFAULT_CHUNK = 4096
 """Runs per chunk unless [sweep] chunk says otherwise."""
 DEFAULT_NOISE = config.get("loop.noise")
 """Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the table of defaults')."""
-_SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max")
+_SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max", "plant", "model")
 _TOP_KEYS = ("sweep", "grid", "random", "controller")
 
 
@@ -136,7 +136,7 @@ class Reader(SpecReader):
             self.axis("[random]", key, extra="samples, ")
             if key in grid:
                 self.fail(where, "is a [grid] axis too; an axis is either gridded or random")
-            dist, lo, hi = self.distribution(where, w)
+            dist, lo, hi = self.distribution(where, w, key)
             for x in (lo, hi):
                 self.physical(where, key, x)
             out[key] = (dist, lo, hi)
@@ -197,10 +197,15 @@ class Reader(SpecReader):
         chunk = self.integer("[sweep] chunk", sw.get("chunk", DEFAULT_CHUNK), 1)
         seed = self.seed("[sweep] seed", sw.get("seed", 0))
         bounds = self.bounds("[sweep]", sw)
+        nominal = self.nominal("[sweep]", sw)
         grid = self.grid(data.get("grid", {}))
         random, samples = self.random(data.get("random"), grid)
         self.combinations("[grid]/[random]", {a: (min(v), max(v)) for a, v in grid.items()}
                           | {a: (lo, hi) for a, (_, lo, hi) in random.items()})
+        for key, values in nominal.items():  # a field of the nominal plant or model that differs from Table 1 / 2
+            table = dataclasses.asdict(PARAMS[key]())  # and is not swept: an axis of one value, like any other
+            grid |= {f"{key}.{k}": (x,) for k, x in values.items()
+                     if x != table[k] and f"{key}.{k}" not in grid and f"{key}.{k}" not in random}
         entries = self.controllers(data.get("controller"), Ts)
         n_combos = sum(math.prod(len(v) for _, v in e[3]) for e in entries)
         sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, n_seeds(seeds)]

@@ -14,6 +14,7 @@ A spec is a TOML file (``pbrlab tune SPEC.toml``; see ``examples/tune.toml``)::
     popsize = 8                               # candidates per generation (a count; default CMA's 4 + 3 ln n)
     sigma0 = 0.3                              # initial step, in the unit box of the search
     seed = 2024                               # seeds CMA-ES and the plant draws
+    plant = "model-k130.toml"                 # optional: the nominal plant, a model file (or a table of fields)
     [draws]                                   # optional: plant parameters drawn per run
     samples = 4                               # draws for tuning
     validation_samples = 6                    # fresh draws for validation (another random stream)
@@ -61,7 +62,7 @@ MAX_RUNS = 10**8
 MAX_SAMPLES = 10**6
 """Most plant draws of the tuning or of the validation runs."""
 _TUNE_KEYS = ("name", "scenario", "Ts", "noise", "objective", "seeds", "validation_seeds", "generations", "popsize",
-              "sigma0", "seed", "D_min", "D_max")
+              "sigma0", "seed", "D_min", "D_max", "plant", "model")
 _DESIGN_KEYS = ("kind", "label", "search", "tv_budget", "pareto")
 
 
@@ -219,6 +220,9 @@ class TuneSpec:
         The controllers to tune, in file order.
     digest : str
         SHA-256 of the canonical JSON (:meth:`to_dict`).
+    nominal : dict
+        ``"plant"`` / ``"model"`` -> every field of the nominal plant / controller model [the field's unit], of
+        ``[tune] plant`` / ``model`` (:meth:`pbrlab.jobs.fields.SpecReader.nominal`); absent: Table 1 / 2.
     """
 
     name: str
@@ -238,6 +242,7 @@ class TuneSpec:
     validation_samples: int
     designs: tuple[Design, ...]
     digest: str = ""
+    nominal: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The normalized spec, JSON-able; :func:`parse_tune_spec` rebuilds an equal spec from it."""
@@ -247,6 +252,7 @@ class TuneSpec:
                 "sigma0": self.sigma0, "seed": self.seed, "D_min": self.bounds.D_min, "D_max": self.bounds.D_max}
         if self.popsize is not None:
             tune["popsize"] = self.popsize
+        tune |= {k: dict(v) for k, v in self.nominal.items()}
         out: dict[str, Any] = {"tune": tune}
         if self.draws:
             out["draws"] = {"samples": self.samples, "validation_samples": self.validation_samples} | {
@@ -261,7 +267,8 @@ class TuneSpec:
         """The plant parameter draws: column -> array of ``samples`` (or ``validation_samples``) values.
 
         Tuning and validation draw from two streams of ``numpy.random.default_rng([seed, 0 or 1])``,
-        one block of uniform numbers per parameter in file order.
+        one block of uniform numbers per parameter in file order. The fields of the nominal plant and
+        controller model (:attr:`nominal`) that are not drawn are columns of their one value.
 
         Parameters
         ----------
@@ -270,7 +277,8 @@ class TuneSpec:
         """
         n = self.validation_samples if validation else self.samples
         rng = np.random.default_rng([self.seed, int(validation)])
-        return {k: draw(rng, dist, lo, hi, n) for k, (dist, lo, hi) in self.draws.items()}
+        fixed = {f"{key}.{k}": np.full(n, x) for key, values in self.nominal.items() for k, x in values.items()}
+        return fixed | {k: draw(rng, dist, lo, hi, n) for k, (dist, lo, hi) in self.draws.items()}
 
     def runs_per_candidate(self, validation: bool = False) -> int:
         """Closed-loop runs that evaluate one candidate (a count): scenarios x seeds x draws.
@@ -375,11 +383,12 @@ class _Reader(SpecReader):
             self.fail("[tune] sigma0", f"must lie in (0, 0.5] (a step in the unit box), got {sigma0!r}")
         seed = self.seed("[tune] seed", t.get("seed", 0))
         bounds = self.bounds("[tune]", t)
+        nominal = self.nominal("[tune]", t)
         draws, samples, vsamples = self.draws(data.get("draws"))
         horizon = min(((s, float(get_scenario(s).duration)) for s in scen), key=lambda p: p[1])
         designs = self.designs(data.get("design"), Ts, horizon)
         spec = TuneSpec(name, scen, Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
-                        bounds, draws, samples, vsamples, designs)
+                        bounds, draws, samples, vsamples, designs, nominal=nominal)
         pop = popsize or max(4 + int(3 * math.log(max(len(d.params) for d in designs))), 2)
         total = sum(len(d.budgets()) * (generations * pop * spec.runs_per_candidate()
                                         + spec.runs_per_candidate(True)) for d in designs)
@@ -403,7 +412,7 @@ class _Reader(SpecReader):
             if not k.startswith("plant.") or k[6:] not in fields:
                 self.fail(where, f"unknown key; allowed: samples, validation_samples, "
                                  f"plant.<field> ({', '.join(fields)})")
-            out[k] = self.distribution(where, w)
+            out[k] = self.distribution(where, w, k)
             for x in out[k][1:]:
                 self.physical(where, k, x)
         if not out:
@@ -440,6 +449,8 @@ class _Reader(SpecReader):
                     self.fail(w, f"cannot be searched for kind {kind!r}; allowed: {', '.join(searchable)}")
                 if k in entry:
                     self.fail(w, f"{k} is also fixed in the entry; either fix it or search it")
+                if k.startswith("model.") and "model" in self.bases:
+                    self.fail(w, "[tune] model fixes the controller's model; search its fields without it")
                 if not isinstance(box, list) or len(box) != 2:
                     self.fail(w, f"must be [lo, hi], got {show(box)}")
                 lo, hi = (self.number(w, x) for x in box)
