@@ -35,6 +35,7 @@ SLOW: frozenset[str] = frozenset({
     "live/interop/test_opcua_interop.py::test_transport_reads_and_writes_a_node_opcua_plant_through_a_mapping",  # 28 s
     "live/test_cli_live.py",  # 71 s
     "live/test_end_to_end.py",  # 61 s
+    "live/test_modelfile_live.py",  # a served plant and a controller, subprocesses
     "live/test_export.py::test_trajectory_columns_are_those_simulate_writes",  # 17 s
     "live/test_faults.py::test_each_fault_is_seen_by_a_client",  # 12 s
     "live/test_faults.py::test_malformed_faults_file_is_one_line",  # 27 s
