@@ -164,3 +164,13 @@ def test_write_is_atomic_and_refusals_write_nothing(tmp_path):
         write_model(tmp_path / "no" / "such" / "m.toml", ModelFile("takache", PlantParams()))
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["m.toml"]
     assert not math.isnan(read_model(path).params.K)
+
+
+def test_the_example_is_the_issues_verification_plant():
+    """examples/model-k130.toml: Table 1 with K x 1.3, Phi x 0.8, J_resp x 1.2 (issue 17, item 7), the rest Table 1."""
+    mf = read_model(Path(__file__).resolve().parents[1] / "examples" / "model-k130.toml")
+    t1 = PlantParams()
+    changed = describe(mf)["changed"]
+    assert changed == pytest.approx({"K": 1.3 * t1.K, "Phi": 0.8 * t1.Phi, "J_resp": 1.2 * t1.J_resp}, rel=1e-12)
+    assert all(lo < getattr(mf.params, k) < hi for k, (lo, hi) in mf.intervals.items()) and set(mf.intervals) == set(
+        changed)
