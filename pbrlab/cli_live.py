@@ -262,9 +262,12 @@ def model_flag(flag: str, path: str | None, model: str | None = None):
     return mf
 
 
-def file_record(**files) -> dict[str, dict[str, str | None]]:
-    """What a run records of the model files it read: ``{"plant_file": {"path", "sha256"}, ...}`` for each given."""
-    return {f"{k}_file": {"path": mf.path, "sha256": mf.sha256} for k, mf in files.items() if mf is not None}
+def file_record(**files) -> dict[str, dict]:
+    """What a run records of the model files it read: ``{"plant_file": describe(...), ...}`` for each one given
+    (:func:`pbrlab.modelfile.describe`: path, sha256, model and the fields that differ from Table 1 / 2)."""
+    from .modelfile import describe
+
+    return {f"{k}_file": describe(mf) for k, mf in files.items() if mf is not None}
 
 
 def number(text: str) -> float:

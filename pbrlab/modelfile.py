@@ -29,6 +29,8 @@ The file (format ``pbrlab-model/1``)::
 
 Every other key or section is refused (a misspelt field would otherwise silently take its default). Every
 failure is one line, :class:`ModelFileError`: ``PATH: KEY: what is wrong and what is allowed``.
+:func:`parse_model` reads a document already in memory (a fit's) by the same rules; :func:`describe` is what a
+run records of a file it read.
 
 Examples
 --------
@@ -178,7 +180,9 @@ class ModelFile:
     def growth_model(self) -> TakacheModel | SimplifiedModel:
         """The model of these parameters: a :class:`~pbrlab.models.TakacheModel` or a
         :class:`~pbrlab.models.SimplifiedModel`."""
-        return MODELS[self.model](self.params)
+        if isinstance(self.params, PlantParams):
+            return TakacheModel(self.params)
+        return SimplifiedModel(self.params)
 
     def document(self) -> dict[str, Any]:
         """The TOML document :func:`write_model` writes: every field of ``params``, the intervals and the
@@ -227,13 +231,33 @@ def read_model(path: str | Path) -> ModelFile:
         raise ModelFileError(str(exc)) from None
     except OSError as exc:  # vanished or changed between the two reads
         raise ModelFileError(f"{p}: cannot read the model file: {exc.strerror or exc}") from None
+    return dataclasses.replace(parse_model(doc, str(p)), path=str(p), sha256=digest)
+
+
+def parse_model(doc: Mapping[str, Any], source: str = "model") -> ModelFile:
+    """The :class:`ModelFile` of a model file's document (the TOML as a mapping, or :meth:`ModelFile.document`).
+
+    Parameters
+    ----------
+    doc : Mapping
+        ``format``, ``model`` and the tables ``params``, ``intervals``, ``fit`` (see the module doc).
+    source : str
+        What the document came from, first in every message.
+
+    Raises
+    ------
+    ModelFileError
+        One line, ``SOURCE: KEY: ...``, as :func:`read_model`.
+    """
     try:
-        return _model_of(doc, str(p), digest)
+        return _model_of(doc)
     except (TypeError, ValueError) as exc:
-        raise ModelFileError(f"{p}: {exc}".replace("\n", " ")) from None
+        raise ModelFileError(f"{source}: {exc}".replace("\n", " ")) from None
 
 
-def _model_of(doc: dict[str, Any], path: str, digest: str) -> ModelFile:
+def _model_of(doc: Mapping[str, Any]) -> ModelFile:
+    if not isinstance(doc, Mapping):
+        raise ModelFileError(f"must be a table (a model file's document), got {show(doc)}")
     _unknown("file", doc, KEYS)
     for key in ("format", "model"):
         if key not in doc:
@@ -245,7 +269,7 @@ def _model_of(doc: dict[str, Any], path: str, digest: str) -> ModelFile:
     tables = {}
     for key in ("params", "intervals", "fit"):
         v = doc.get(key, {})
-        if not isinstance(v, dict):
+        if not isinstance(v, Mapping):
             raise ModelFileError(f"{key} must be a table ([{key}]), got {show(v)}")
         tables[key] = v
     _unknown("params", tables["params"], names)
@@ -254,7 +278,7 @@ def _model_of(doc: dict[str, Any], path: str, digest: str) -> ModelFile:
         params = cls(**values)
     except ValueError as exc:
         raise ModelFileError(f"params: {exc}") from None
-    return ModelFile(doc["model"], params, tables["intervals"], tables["fit"], path=path, sha256=digest)
+    return ModelFile(doc["model"], params, tables["intervals"], tables["fit"])
 
 
 def write_model(path: str | Path, mf: ModelFile) -> Path:
@@ -310,4 +334,4 @@ def describe(mf: ModelFile) -> dict[str, Any]:
 
 
 __all__ = ["FORMAT", "HEADER", "KEYS", "MODELS", "PARAMS", "ModelFile", "ModelFileError", "describe",
-           "read_model", "write_model"]
+           "parse_model", "read_model", "write_model"]

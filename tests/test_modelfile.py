@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pbrlab.modelfile import FORMAT, ModelFile, ModelFileError, describe, read_model, write_model
+from pbrlab.modelfile import FORMAT, ModelFile, ModelFileError, describe, parse_model, read_model, write_model
 from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
 
 CLASSES = {"takache": PlantParams, "simplified": SimplifiedParams}
@@ -174,3 +174,12 @@ def test_the_example_is_the_issues_verification_plant():
     assert changed == pytest.approx({"K": 1.3 * t1.K, "Phi": 0.8 * t1.Phi, "J_resp": 1.2 * t1.J_resp}, rel=1e-12)
     assert all(lo < getattr(mf.params, k) < hi for k, (lo, hi) in mf.intervals.items()) and set(mf.intervals) == set(
         changed)
+
+
+def test_parse_model_reads_a_document_as_the_file_would():
+    mf = ModelFile("simplified", SimplifiedParams(mu0=0.09), {"mu0": (0.08, 0.1)}, {"sigma": 0.01})
+    assert parse_model(mf.document()) == mf and parse_model(mf.document()).path is None
+    with pytest.raises(ModelFileError, match=r"^fit result: params.mu0 must be"):
+        parse_model({**mf.document(), "params": {"mu0": -1.0}}, "fit result")
+    with pytest.raises(ModelFileError, match="must be a table"):
+        parse_model([1, 2], "x")

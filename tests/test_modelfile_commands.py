@@ -56,7 +56,8 @@ def test_simulate_plant_file_is_the_plant_of_the_run(tmp_path, kfile, capsys):
     assert np.max(np.abs(X - table1.X)) > 1e-3  # K changed the run
     settings = json.loads((tmp_path / "a" / "metrics.json").read_text())["settings"]
     assert settings["plant"]["K"] == K_FILE
-    assert settings["plant_file"] == {"path": str(kfile), "sha256": hashlib.sha256(kfile.read_bytes()).hexdigest()}
+    assert settings["plant_file"] == {"path": str(kfile), "sha256": hashlib.sha256(kfile.read_bytes()).hexdigest(),
+                                      "model": "takache", "changed": {"K": K_FILE}}
 
 
 def test_simulate_model_file_is_the_laws_model(tmp_path, kfile, capsys):

@@ -37,4 +37,5 @@ def test_the_files_plant_served_and_the_files_model_controlling(tmp_path):
     np.testing.assert_allclose(y, off.y[:TICKS], rtol=0, atol=1e-9)  # the lockstep tolerance of test_end_to_end
     np.testing.assert_allclose(D, off.D[:TICKS], rtol=0, atol=1e-9)
     assert np.max(np.abs(y - table1.y[:TICKS])) > 1e-4  # the served plant is not Table 1's
-    assert meta["model_file"] == {"path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()}
+    assert meta["model_file"] == {"path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest(),
+                                  "model": "takache", "changed": {"K": K_FILE}}
