@@ -179,6 +179,10 @@ def test_economic_mpc_takes_a_model_files_model(kfile):
 
     mpc = EconomicMPC(get_scenario("daylight"), model=read_model(kfile).growth_model(), horizon=1.0)
     np.testing.assert_array_equal(mpc.P_model, TakacheModel(K=K_FILE).packed)
+    from pbrlab.optimal import make_problem
+
+    problem = make_problem(get_scenario("daylight"), plant=read_model(kfile).growth_model())
+    np.testing.assert_array_equal(problem.P, TakacheModel(K=K_FILE).packed)
 
 
 # --- the sweep's and the tune's spec keys -------------------------------------------------------------------------
