@@ -14,11 +14,15 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import config
 from .control import Bounds, Controller
 from .models import SimplifiedModel, SimplifiedParams
 from .registry import KINDS, TUNINGS, get_kind, unit
+
+if TYPE_CHECKING:
+    from .modelfile import ModelFile
 
 PASSWORD_ENV = "PBRLAB_OPCUA_PASSWORD"
 """Environment variable that holds an OPC UA user's password (never a command-line argument)."""
@@ -232,7 +236,7 @@ def _cmd_dashboard(args: argparse.Namespace) -> int:
     return 0
 
 
-def model_flag(flag: str, path: str | None, model: str | None = None):
+def model_flag(flag: str, path: str | None) -> ModelFile | None:
     """The :class:`~pbrlab.modelfile.ModelFile` a ``--plant`` / ``--model`` flag names (None without one).
 
     Parameters
@@ -240,14 +244,12 @@ def model_flag(flag: str, path: str | None, model: str | None = None):
     flag : str
         The flag, first in the message.
     path : str, optional
-        The file.
-    model : str, optional
-        The model the command takes (``"takache"`` or ``"simplified"``); None: either.
+        The file (a takache or a simplified model: every command that takes one runs either).
 
     Raises
     ------
     CommandError
-        One line: the file cannot be read, is not a model file, or holds another model.
+        One line: the file cannot be read or is not a valid model file.
     """
     from .modelfile import ModelFileError, read_model
 
@@ -257,12 +259,10 @@ def model_flag(flag: str, path: str | None, model: str | None = None):
         mf = read_model(path)
     except ModelFileError as exc:
         raise CommandError(f"{flag}: {exc}") from None
-    if model is not None and mf.model != model:
-        raise CommandError(f"{flag}: {path}: model = {mf.model!r}; this takes a {model!r} model file")
     return mf
 
 
-def file_record(**files) -> dict[str, dict]:
+def file_record(**files: ModelFile | None) -> dict[str, dict]:
     """What a run records of the model files it read: ``{"plant_file": describe(...), ...}`` for each one given
     (:func:`pbrlab.modelfile.describe`: path, sha256, model and the fields that differ from Table 1 / 2)."""
     from .modelfile import describe
@@ -296,7 +296,7 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
                        f"(default {t.default:g})")
 
 
-def make_controller(args: argparse.Namespace, bounds: Bounds, model_file_read=None) -> Controller:
+def make_controller(args: argparse.Namespace, bounds: Bounds, model_file_read: ModelFile | None = None) -> Controller:
     """The controller named by the arguments of :func:`add_controller_arguments` (CommandError if mismatched).
 
     ``model_file_read``: the ModelFile of ``--model`` when the caller has read it already (to record it).

@@ -2,7 +2,10 @@
 
 A spec names scenarios, sampling periods, controllers (whose tunings may be gridded),
 a cartesian grid of plant, model, noise and X0 values, random draws combined with the
-grid, and noise seeds. :func:`load_spec` reads it and checks everything before anything
+grid, and noise seeds. ``[sweep] plant = "FILE"`` (a model file, :mod:`pbrlab.modelfile`) is the
+nominal plant and ``model = "FILE"`` the nominal model of the model-based law: their fields that
+differ from Table 1 / 2 and are not swept become grid axes of one value; ``{uniform = "interval"}``
+draws a field over the file's interval (:meth:`pbrlab.jobs.fields.SpecReader.nominal`). :func:`load_spec` reads it and checks everything before anything
 runs; the :class:`SweepSpec` it returns decodes any slice of run ids into columns
 (:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a sweep of 10^7 runs is
 never materialized.
