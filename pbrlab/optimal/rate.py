@@ -27,7 +27,7 @@ def optics(q0, P: np.ndarray):
     ----------
     q0 : casadi.SX or casadi.MX or float
         Incident light [µmol m^-2 s^-1].
-    P : ndarray
+    P : ndarray or casadi.SX or casadi.MX
         Packed plant (:func:`pbrlab.models.kernels.pack`), dimensionless vector of parameters.
     """
     lq = ca.log(ca.fmin(ca.fmax(q0, P[K.P_QMIN]), P[K.P_QMAX]))
@@ -120,7 +120,32 @@ def mean_light(X, q0, P: np.ndarray):
     return q0 * ca.if_else(x == 0.0, 1.0, ca.expm1(x_safe) / x_safe)
 
 
-def mu(X, q0, P: np.ndarray):
+def kind_of(P) -> tuple[float, np.ndarray | ca.SX | ca.MX]:
+    """(kind code, P) of a packed model, numeric or symbolic; ValueError on a bad length or kind.
+
+    Parameters
+    ----------
+    P : ndarray or casadi.SX or casadi.MX
+        Packed model (:func:`pbrlab.models.kernels.pack`), dimensionless vector of length NPACK; a symbolic one
+        (the parameters of a fit as CasADi expressions) must hold its kind in entry 0 as a constant.
+    """
+    if isinstance(P, ca.SX | ca.MX):
+        if P.shape != (K.NPACK, 1):
+            raise ValueError(f"P must be a packed model of length {K.NPACK}, got shape {P.shape}")
+        if ca.symvar(P[0]):
+            raise ValueError("P[0] (the kind code) of a symbolic packed model must be a constant")
+        kind = float(ca.evalf(P[0]))
+    else:
+        P = np.asarray(P, dtype=float)
+        if P.shape != (K.NPACK,):
+            raise ValueError(f"P must be a packed model of length {K.NPACK}, got shape {P.shape}")
+        kind = float(P[0])
+    if kind not in (K.TAKACHE, K.SIMPLIFIED):
+        raise ValueError(f"P[0] must be the kind code {K.TAKACHE:g} or {K.SIMPLIFIED:g}, got {kind!r}")
+    return kind, P
+
+
+def mu(X, q0, P: np.ndarray | ca.SX | ca.MX):
     """Specific growth rate mu [h^-1] of the packed model P at (X, q0), a CasADi expression.
 
     Parameters
@@ -129,22 +154,19 @@ def mu(X, q0, P: np.ndarray):
         Biomass concentration [kg m^-3], >= 0.
     q0 : casadi.SX or casadi.MX or float
         Incident light [µmol m^-2 s^-1], >= 0.
-    P : ndarray
-        Packed model (:func:`pbrlab.models.kernels.pack`), dimensionless vector of parameters; its
-        kind (entry 0) picks the formula in Python, not in the graph.
+    P : ndarray or casadi.SX or casadi.MX
+        Packed model (:func:`pbrlab.models.kernels.pack`), dimensionless vector of parameters, or the same
+        layout as CasADi expressions (a fit's parameters: :func:`kind_of`); its kind (entry 0) picks the
+        formula in Python, not in the graph.
 
     Returns
     -------
     casadi.SX or casadi.MX
         mu [h^-1].
     """
-    P = np.asarray(P, dtype=float)
-    if P.shape != (K.NPACK,):
-        raise ValueError(f"P must be a packed model of length {K.NPACK}, got shape {P.shape}")
-    if P[0] == K.TAKACHE:
+    kind, P = kind_of(P)
+    if kind == K.TAKACHE:
         return mean_oxygen_rate(X, q0, P) * P[K.P_CONV]
-    if P[0] != K.SIMPLIFIED:
-        raise ValueError(f"P[0] must be the kind code {K.TAKACHE:g} or {K.SIMPLIFIED:g}, got {P[0]!r}")
     G = mean_light(X, q0, P)
     return P[K.M_MU0] * G / (P[K.M_KI] + G + G * G / P[K.M_KII]) - P[K.M_MUR]
 

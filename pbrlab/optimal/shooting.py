@@ -42,7 +42,7 @@ MAX_NLP_SUBSTEPS = 1000
 some 400 nodes of the CasADi graph."""
 
 
-def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
+def interval_function(P: np.ndarray | ca.SX, n_sub: int, h: float, theta: ca.SX | None = None) -> ca.Function:
     """Phi(xi, D, q) -> (xi at the interval's end, int X dt): one step of :func:`pbrlab.models.flow.advance`.
 
     The step is the simulator's, written symbolically; int X dt over the interval [kg m^-3 h] is
@@ -50,20 +50,29 @@ def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
 
     Parameters
     ----------
-    P : ndarray
-        Packed plant, dimensionless vector of parameters.
+    P : ndarray or casadi.SX
+        Packed plant, dimensionless vector of parameters; or the packed layout as SX expressions of the
+        symbols ``theta`` (a fit's parameters, :func:`pbrlab.optimal.rate.kind_of`).
     n_sub : int
         RK4 substeps per interval (a count, 1 to :data:`MAX_NLP_SUBSTEPS`).
     h : float
         Substep [h], finite and > 0.
+    theta : casadi.SX, optional
+        The symbols a symbolic P is made of (a column); required with a symbolic P, which it follows into
+        the Function as its fourth input ``theta``.
 
     Returns
     -------
     casadi.Function
-        Inputs xi = ln X [ln kg m^-3], D [h^-1] and the 2 n_sub + 1 stage lights q [µmol m^-2 s^-1].
+        Inputs xi = ln X [ln kg m^-3], D [h^-1] and the 2 n_sub + 1 stage lights q [µmol m^-2 s^-1]
+        (and ``theta`` with a symbolic P).
     """
     n_sub = checks.integer("n_sub", n_sub, low=1, high=MAX_NLP_SUBSTEPS)
     h = checks.positive("h", h, "h")
+    symbolic = isinstance(P, ca.SX)
+    if symbolic != (theta is not None):
+        raise ValueError("interval_function: a symbolic P needs theta, its symbols (and a numeric P none)")
+    rate.kind_of(P)
     xi, D = ca.SX.sym("xi"), ca.SX.sym("D")
     q = ca.SX.sym("q", 2 * n_sub + 1)
     x = ca.exp(xi)
@@ -81,6 +90,8 @@ def interval_function(P: np.ndarray, n_sub: int, h: float) -> ca.Function:
         incr = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         x = x * ca.exp(incr)
         out = out + incr
+    if symbolic:
+        return ca.Function("Phi", [xi, D, q, theta], [out, area], ["xi", "D", "q", "theta"], ["xi_next", "area"])
     return ca.Function("Phi", [xi, D, q], [out, area], ["xi", "D", "q"], ["xi_next", "area"])
 
 
