@@ -267,3 +267,6 @@ def _csv(path: Path) -> Experiment:
     # X is known only where a row gives it: with missing samples it is dropped (an Experiment's X is complete)
     X = grid["X"] if "X" in names and k[-1] == len(rows) - 1 else None
     return _experiment(path, float(t[0]), Ts, grid["y"], grid["D"][:-1], grid["q0"][:-1], X)
+
+
+__all__ = ["COLUMNS", "FitDataError", "read_experiment", "read_experiments"]

@@ -1,0 +1,196 @@
+"""The fit command of ``pbrlab``: ``pbrlab fit DATA... --model M --params A,B,...``.
+
+Thin like :mod:`pbrlab.cli`: parses, checks every value up front, reads the data (:mod:`pbrlab.fit.data`),
+calls :func:`pbrlab.fit.estimate.fit`, prints the summary table on stdout (progress on stderr) and writes the
+output folder through :func:`pbrlab.report.fit.write_fit`. A user's mistake prints one line,
+``pbrlab: error: ...``, exits with status 2 and writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from .registry import check_seed
+
+MAX_STARTS = 1000
+"""Most starting points of one fit (a count)."""
+
+
+class FitUsageError(ValueError):
+    """A bad value of ``pbrlab fit``: one line, exit status 2."""
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def parse_params(text: str, model: str) -> tuple[str, ...]:
+    """``--params A,B,...`` as the model's parameter names (FitUsageError naming an unknown one, with the model's).
+
+    Parameters
+    ----------
+    text : str
+        Comma-separated names of fields of PlantParams (``takache``) or SimplifiedParams (``simplified``).
+    model : str
+        ``"takache"`` or ``"simplified"``.
+    """
+    from .fit.predict import check_names
+
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise FitUsageError(f"--params {text!r}: a name is empty; give names separated by commas, e.g. K,Phi")
+    try:
+        return check_names(model, names)
+    except ValueError as exc:
+        raise FitUsageError(f"--params: {exc}") from None
+
+
+def parse_bounds(text: str | None, model: str, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    """``--bounds A=LO:HI,...`` checked: each a fitted parameter, LO < HI finite (> 0 for a positive parameter),
+    the start (the model's default value, Table 1 / Table 2) inside.
+
+    Parameters
+    ----------
+    text : str or None
+        The flag's value (None: the fit's default bounds).
+    model : str
+        ``"takache"`` or ``"simplified"``.
+    names : tuple of str
+        The fitted parameters.
+
+    Returns
+    -------
+    dict of str to (float, float)
+        The bounds given, in the unit of each parameter's field.
+    """
+    from .fit.predict import MODELS, transform
+
+    if text is None:
+        return {}
+    base = MODELS[model]()
+    out: dict[str, tuple[float, float]] = {}
+    for item in text.split(","):
+        name, eq, rng = (s.strip() for s in item.partition("="))
+        lo_hi = rng.split(":")
+        if not eq or len(lo_hi) != 2:
+            raise FitUsageError(f"--bounds: {item.strip()!r} is not NAME=LOW:HIGH (e.g. K=60:240)")
+        if name not in names:
+            raise FitUsageError(f"--bounds: {name!r} is not a fitted parameter; fitted: {', '.join(names)}")
+        if name in out:
+            raise FitUsageError(f"--bounds: {name!r} is bounded twice")
+        try:
+            lo, hi = float(lo_hi[0]), float(lo_hi[1])
+        except ValueError:
+            raise FitUsageError(f"--bounds {item.strip()}: LOW and HIGH must be numbers") from None
+        positive = transform(model, name) == "log"
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and (lo > 0 or not positive)):
+            need = "finite 0 < LOW < HIGH (fitted in log coordinates)" if positive else "finite LOW < HIGH"
+            raise FitUsageError(f"--bounds {item.strip()}: allowed: {need}")
+        start = getattr(base, name)
+        if not lo <= start <= hi:
+            table = "Table 1" if model == "takache" else "Table 2"
+            raise FitUsageError(f"--bounds {item.strip()} excludes the start {name} = {start:g} (the {model} model's "
+                                f"value, {table}); allowed: LOW <= {start:g} <= HIGH")
+        out[name] = (lo, hi)
+    return out
+
+
+def check_length(experiments: list, names: tuple[str, ...]) -> None:
+    """FitUsageError unless the good samples outnumber the unknowns: the parameters, sigma and each X0.
+
+    Parameters
+    ----------
+    experiments : list of Experiment
+        The data.
+    names : tuple of str
+        The fitted parameters.
+    """
+    import numpy as np
+
+    good = sum(int(np.count_nonzero(e.good)) for e in experiments)
+    unknowns = len(names) + 1 + len(experiments)
+    if good <= unknowns:
+        raise FitUsageError(f"the data are too short: {good} good sample(s) in {len(experiments)} experiment(s) for "
+                            f"{unknowns} unknowns ({len(names)} parameter(s), sigma and {len(experiments)} initial "
+                            f"state(s)); allowed: more than {unknowns} good samples")
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    try:
+        return _fit(args)
+    except FitUsageError as exc:
+        print(f"pbrlab: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _fit(args: argparse.Namespace) -> int:
+    from .fit.data import read_experiments
+    from .io import check_output_dir
+
+    names = parse_params(args.params, args.model)  # imports casadi first: a missing extra is the one line
+    bounds = parse_bounds(args.bounds, args.model, names)
+    try:
+        starts = None if args.starts is None else _count("--starts", args.starts)
+        seed = None if args.seed is None else check_seed(args.seed)
+        out = None if args.out is None else check_output_dir(args.out)
+        experiments = read_experiments(args.data)
+    except ValueError as exc:  # FitDataError, the seed or the output folder
+        raise FitUsageError(str(exc)) from None
+    check_length(experiments, names)
+
+    from .fit.estimate import fit
+    from .report.fit import FILES, text_table, write_fit
+
+    _say(f"fit: {args.model} model, {', '.join(names)}, {len(experiments)} experiment(s)")
+    try:
+        result = fit(experiments, model=args.model, params=names, bounds=bounds or None, starts=starts, seed=seed,
+                     profiles=not args.no_profiles, progress=_say)
+    except ValueError as exc:  # a value the fit itself refuses (the checks above catch what they can)
+        raise FitUsageError(f"fit: {exc}") from None
+    if out is not None:  # before the table: a folder that cannot be written is the error, not a half output
+        try:
+            write_fit(out, result, experiments, args.data)
+        except ValueError as exc:
+            raise FitUsageError(str(exc)) from None
+    print(text_table(result))
+    if out is not None:
+        _say(f"wrote {out}: {', '.join(f for f in FILES if (Path(out) / f).exists())}")
+    return 0
+
+
+def _count(flag: str, value: int) -> int:
+    if not 1 <= value <= MAX_STARTS:
+        raise FitUsageError(f"{flag} must be an integer in [1, {MAX_STARTS}], got {value}")
+    return value
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``fit`` to the ``pbrlab`` parser's subcommands.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The subcommands of the ``pbrlab`` parser.
+    """
+    p = sub.add_parser("fit", help="fit a model's parameters to a reactor's data (historians or CSVs)",
+                       description="Maximum likelihood of the named parameters (and sigma, and each experiment's "
+                       "initial state), standard errors, 95 % profile intervals, identifiability.")
+    p.add_argument("data", nargs="+", metavar="DATA",
+                   help="a historian (RUN.sqlite of `pbrlab control`) or a CSV with columns t, y, D, q0 (and X)")
+    p.add_argument("--model", choices=("takache", "simplified"), default="takache",
+                   help="takache (Table 1, default) or simplified (Table 2)")
+    p.add_argument("--params", required=True, metavar="A,B,...", help="the parameters to fit, e.g. K,Phi")
+    p.add_argument("--out", metavar="DIR", help="write summary.json, model.toml, the figures and fit.html here")
+    p.add_argument("--starts", type=int, metavar="N", help="starting points (default: the fit's)")
+    p.add_argument("--seed", type=int, metavar="S", help="seed of the starting points (default: the fit's)")
+    p.add_argument("--bounds", metavar="A=LO:HI,...", help="bounds of fitted parameters, in their units "
+                   "(default: the fit's); each must hold the start (the model's default value)")
+    p.add_argument("--no-profiles", dest="no_profiles", action="store_true",
+                   help="skip the profile likelihoods (no intervals; faster)")
+    p.set_defaults(func=_cmd_fit)
+
+
+__all__ = ["FitUsageError", "add_commands", "check_length", "parse_bounds", "parse_params"]
