@@ -66,6 +66,7 @@ nav:
       - The live reactor: tutorials/live-reactor.md
       - The Gymnasium environment: tutorials/gym.md
   - Modelling choices and errata: modelling.md
+  - Fitting a model to data: fit.md
   - Stability margins: margins.md
   - The live dashboard: dashboard.md
   - Figures of pbrlab reproduce: figures.md

@@ -9,7 +9,6 @@ output folder through :func:`pbrlab.report.fit.write_fit`. A user's mistake prin
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -48,16 +47,16 @@ def parse_params(text: str, model: str) -> tuple[str, ...]:
         raise FitUsageError(f"--params: {exc}") from None
 
 
-def parse_bounds(text: str | None, model: str, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
-    """``--bounds A=LO:HI,...`` checked: each a fitted parameter, LO < HI finite (> 0 for a positive parameter),
-    the start (the model's default value, Table 1 / Table 2) inside.
+def parse_bounds(text: str | None, names: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    """``--bounds A=LOW:HIGH,...`` as a mapping (FitUsageError for a malformed item, an unfitted or a repeated name).
+
+    The values' rules (finite, LOW < HIGH, > 0 for a parameter fitted in log coordinates, the start inside) are
+    :func:`pbrlab.fit.estimate.fit`'s, checked there before any work.
 
     Parameters
     ----------
     text : str or None
         The flag's value (None: the fit's default bounds).
-    model : str
-        ``"takache"`` or ``"simplified"``.
     names : tuple of str
         The fitted parameters.
 
@@ -66,13 +65,8 @@ def parse_bounds(text: str | None, model: str, names: tuple[str, ...]) -> dict[s
     dict of str to (float, float)
         The bounds given, in the unit of each parameter's field.
     """
-    from .fit.predict import MODELS, transform
-
-    if text is None:
-        return {}
-    base = MODELS[model]()
     out: dict[str, tuple[float, float]] = {}
-    for item in text.split(","):
+    for item in [] if text is None else text.split(","):
         name, eq, rng = (s.strip() for s in item.partition("="))
         lo_hi = rng.split(":")
         if not eq or len(lo_hi) != 2:
@@ -82,40 +76,10 @@ def parse_bounds(text: str | None, model: str, names: tuple[str, ...]) -> dict[s
         if name in out:
             raise FitUsageError(f"--bounds: {name!r} is bounded twice")
         try:
-            lo, hi = float(lo_hi[0]), float(lo_hi[1])
+            out[name] = (float(lo_hi[0]), float(lo_hi[1]))
         except ValueError:
             raise FitUsageError(f"--bounds {item.strip()}: LOW and HIGH must be numbers") from None
-        positive = transform(model, name) == "log"
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and (lo > 0 or not positive)):
-            need = "finite 0 < LOW < HIGH (fitted in log coordinates)" if positive else "finite LOW < HIGH"
-            raise FitUsageError(f"--bounds {item.strip()}: allowed: {need}")
-        start = getattr(base, name)
-        if not lo <= start <= hi:
-            table = "Table 1" if model == "takache" else "Table 2"
-            raise FitUsageError(f"--bounds {item.strip()} excludes the start {name} = {start:g} (the {model} model's "
-                                f"value, {table}); allowed: LOW <= {start:g} <= HIGH")
-        out[name] = (lo, hi)
     return out
-
-
-def check_length(experiments: list, names: tuple[str, ...]) -> None:
-    """FitUsageError unless the good samples outnumber the unknowns: the parameters, sigma and each X0.
-
-    Parameters
-    ----------
-    experiments : list of Experiment
-        The data.
-    names : tuple of str
-        The fitted parameters.
-    """
-    import numpy as np
-
-    good = sum(int(np.count_nonzero(e.good)) for e in experiments)
-    unknowns = len(names) + 1 + len(experiments)
-    if good <= unknowns:
-        raise FitUsageError(f"the data are too short: {good} good sample(s) in {len(experiments)} experiment(s) for "
-                            f"{unknowns} unknowns ({len(names)} parameter(s), sigma and {len(experiments)} initial "
-                            f"state(s)); allowed: more than {unknowns} good samples")
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
@@ -131,7 +95,7 @@ def _fit(args: argparse.Namespace) -> int:
     from .io import check_output_dir
 
     names = parse_params(args.params, args.model)  # imports casadi first: a missing extra is the one line
-    bounds = parse_bounds(args.bounds, args.model, names)
+    bounds = parse_bounds(args.bounds, names)
     try:
         starts = None if args.starts is None else _count("--starts", args.starts)
         seed = None if args.seed is None else check_seed(args.seed)
@@ -139,8 +103,6 @@ def _fit(args: argparse.Namespace) -> int:
         experiments = read_experiments(args.data)
     except ValueError as exc:  # FitDataError, the seed or the output folder
         raise FitUsageError(str(exc)) from None
-    check_length(experiments, names)
-
     from .fit.estimate import fit
     from .report.fit import FILES, text_table, write_fit
 
@@ -148,7 +110,7 @@ def _fit(args: argparse.Namespace) -> int:
     try:
         result = fit(experiments, model=args.model, params=names, bounds=bounds or None, starts=starts, seed=seed,
                      profiles=not args.no_profiles, progress=_say)
-    except ValueError as exc:  # a value the fit itself refuses (the checks above catch what they can)
+    except ValueError as exc:  # its checks, before any work: bounds, data too short for the unknowns
         raise FitUsageError(f"fit: {exc}") from None
     if out is not None:  # before the table: a folder that cannot be written is the error, not a half output
         try:
@@ -193,4 +155,4 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_fit)
 
 
-__all__ = ["FitUsageError", "add_commands", "check_length", "parse_bounds", "parse_params"]
+__all__ = ["FitUsageError", "add_commands", "parse_bounds", "parse_params"]

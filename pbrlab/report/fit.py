@@ -65,8 +65,8 @@ def summary_rows(result: Any) -> list[dict[str, Any]]:
 
 
 def fmt(x: float | None) -> str:
-    """A number as the table prints it (6 significant digits; ``n/a`` where not finite)."""
-    return "n/a" if x is None or not math.isfinite(x) else f"{x:.6g}"
+    """A number as the table prints it (6 significant digits; ``inf`` an unbounded se, ``n/a`` a nan or None)."""
+    return "n/a" if x is None or math.isnan(x) else f"{x:.6g}"
 
 
 def table(result: Any) -> tuple[list[str], list[list[str]]]:
@@ -135,10 +135,10 @@ def fit_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
         top.set_ylabel("X [kg m$^{-3}$]")
         top.set_title(e.name, fontsize=9)
         top.legend(fontsize=8)
-        bottom.step(e.t[:-1], e.D, where="post", color="tab:blue")
+        bottom.step(e.t, np.append(e.D, e.D[-1]), where="post", color="tab:blue")
         bottom.set_ylabel("D [h$^{-1}$]", color="tab:blue")
         light = bottom.twinx()
-        light.step(e.t[:-1], e.q0, where="post", color="tab:orange", lw=0.8)
+        light.step(e.t, np.append(e.q0, e.q0[-1]), where="post", color="tab:orange", lw=0.8)
         light.set_ylabel("q$_0$ [µmol m$^{-2}$ s$^{-1}$]", color="tab:orange")
         bottom.set_xlabel("t [h]")
         for a in (top, bottom):
@@ -161,7 +161,7 @@ def profile_figure(result: Any) -> Figure:
     rows = -(-p // cols)
     fig = Figure(figsize=(3.6 * cols, 3.0 * rows + 0.4), layout="constrained")
     axes = np.asarray(fig.subplots(rows, cols, squeeze=False)).ravel()
-    level = result.threshold - result.objective
+    level = result.threshold  # the rise above the best that bounds a 95 % interval
     for ax, name in zip(axes, result.names):
         grid, nll = result.profiles.get(name, (np.array([]), np.array([])))
         if len(grid):
@@ -285,7 +285,7 @@ def data_rows(paths: Sequence[str | Path], experiments: Sequence[Experiment]) ->
 
 
 def model_file(result: Any, data: Sequence[dict[str, Any]]) -> ModelFile:
-    """The model file of a fit: every parameter, the 95 % intervals of the identifiable ones, the provenance.
+    """The model file of a fit (:meth:`FitResult.model_file`'s mapping), with the data files' sha256 added.
 
     Parameters
     ----------
@@ -294,12 +294,9 @@ def model_file(result: Any, data: Sequence[dict[str, Any]]) -> ModelFile:
     data : sequence of dict
         Per data file (:func:`data_rows`): ``file`` and ``sha256`` are recorded.
     """
-    intervals = {n: tuple(iv) for n, iv in result.intervals.items() if iv is not None}
-    fit = {"data": [d["file"] for d in data], "sha256": [d["sha256"] for d in data], "params": list(result.names),
-           "objective": float(result.objective), "sigma": float(result.sigma),
-           "X0": [float(x) for x in result.X0], "not_identifiable": [n for n in result.names
-                                                                     if result.intervals.get(n) is None]}
-    return ModelFile(result.model, result.params, intervals=intervals, fit=fit)
+    m = result.model_file()
+    fit = {**m["fit"], "data": [d["file"] for d in data], "sha256": [d["sha256"] for d in data]}
+    return ModelFile(m["model"], result.params, intervals=m["intervals"], fit=fit)
 
 
 def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
