@@ -187,6 +187,51 @@ def packed_symbolic(model: str, names: Sequence[str], base: Params, theta: ca.SX
     return ca.vertcat(*entries)
 
 
+def substeps(Ts: float, n_sub: int | None = None) -> int:
+    """RK4 substeps per interval: ``n_sub`` checked, or the simulator's default under light held over each interval.
+
+    Parameters
+    ----------
+    Ts : float
+        Sampling period [h], > 0.
+    n_sub : int, optional
+        A count, 1 to :data:`~pbrlab.optimal.shooting.MAX_NLP_SUBSTEPS` (default
+        :func:`pbrlab.sampling.default_n_sub`: substeps of at most ``sampling.h_max_step``).
+    """
+    if n_sub is None:
+        n_sub = default_n_sub(HELD, Ts)
+    return checks.integer("n_sub", n_sub, low=1, high=MAX_NLP_SUBSTEPS)
+
+
+def step_function(model: str, names: Sequence[str], base: Params, Ts: float, n_sub: int) -> ca.Function:
+    """One sample interval of the simulator's step, ``step(xi, D, q0, theta) -> xi_next`` (SX), light held.
+
+    Parameters
+    ----------
+    model : str
+        ``"takache"`` or ``"simplified"``.
+    names : sequence of str
+        The parameters ``theta`` holds, p of them (fit coordinates, :func:`transform`).
+    base : PlantParams or SimplifiedParams
+        Every other parameter.
+    Ts : float
+        Sampling period [h], > 0.
+    n_sub : int
+        RK4 substeps per interval (a count).
+
+    Returns
+    -------
+    casadi.Function
+        xi = ln X [ln kg m^-3] at the interval's start, D [h^-1] and q0 [µmol m^-2 s^-1] held over it,
+        theta (p,) -> ln X at its end: :func:`pbrlab.optimal.shooting.interval_function` on the symbolic plant.
+    """
+    th = ca.SX.sym("theta", len(names))
+    Phi = interval_function(packed_symbolic(model, names, base, th), n_sub, Ts / n_sub, theta=th)
+    xi, D, q = ca.SX.sym("xi"), ca.SX.sym("D"), ca.SX.sym("q0")
+    out = ca.cse(Phi(xi, D, ca.repmat(q, 2 * n_sub + 1, 1), th)[0])  # the light's terms once per stage light
+    return ca.Function("step", [xi, D, q, th], [out], ["xi", "D", "q0", "theta"], ["xi_next"])
+
+
 def predictor(model: str, names: Sequence[str], base: Params, Ts: float, n: int,
               n_sub: int | None = None) -> ca.Function:
     """ln X at the n + 1 samples of an experiment as a CasADi Function ``predict`` of the parameters.
@@ -219,15 +264,9 @@ def predictor(model: str, names: Sequence[str], base: Params, Ts: float, n: int,
     base = check_base(model, base)
     Ts = checks.positive("Ts", Ts, "h")
     n = checks.integer("n", n, low=1, high=MAX_SAMPLES)
-    if n_sub is None:
-        n_sub = default_n_sub(HELD, Ts)
-    n_sub = checks.integer("n_sub", n_sub, low=1, high=MAX_NLP_SUBSTEPS)
+    n_sub = substeps(Ts, n_sub)
     p = len(names)
-    th = ca.SX.sym("theta", p)
-    Phi = interval_function(packed_symbolic(model, names, base, th), n_sub, Ts / n_sub, theta=th)
-    xi, D, q = ca.SX.sym("xi"), ca.SX.sym("D"), ca.SX.sym("q0")
-    step = ca.Function("step", [xi, D, q, th], [Phi(xi, D, ca.repmat(q, 2 * n_sub + 1, 1), th)[0]])
-    roll = step.mapaccum("roll", n)
+    roll = step_function(model, names, base, Ts, n_sub).mapaccum("roll", n)
     theta, lnX0 = ca.MX.sym("theta", p), ca.MX.sym("lnX0")
     Dm, qm = ca.MX.sym("D", n), ca.MX.sym("q0", n)
     ends = roll(lnX0, Dm.T, qm.T, ca.repmat(theta, 1, n))
@@ -278,4 +317,4 @@ def sensitivities(f: ca.Function, theta: ArrayLike, lnX0: float, D: ArrayLike,
 
 
 __all__ = ["FITTABLE", "MODELS", "check_base", "check_model", "check_names", "packed_symbolic", "predictor",
-           "sensitivities", "to_fit", "to_natural", "transform"]
+           "sensitivities", "step_function", "substeps", "to_fit", "to_natural", "transform"]
