@@ -106,7 +106,6 @@ def _fit(args: argparse.Namespace) -> int:
     from .fit.estimate import fit
     from .report.fit import FILES, text_table, write_fit
 
-    _say(f"fit: {args.model} model, {', '.join(names)}, {len(experiments)} experiment(s)")
     try:
         result = fit(experiments, model=args.model, params=names, bounds=bounds or None, starts=starts, seed=seed,
                      profiles=not args.no_profiles, progress=_say)

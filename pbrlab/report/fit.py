@@ -29,11 +29,14 @@ from .figures import save
 NOT_IDENTIFIABLE = "not identifiable"
 """What the table says where a profile does not close within the bounds (no interval is given)."""
 
+NOT_PROFILED = "no profile computed"
+"""What the table says of a parameter whose profile was not computed (``profiles=False``)."""
+
 RIDGE = 0.9
 """|correlation| from which the page names a pair of parameters as a ridge (known only through a combination)."""
 
 FILES = ("summary.json", "model.toml", "fit.png", "profiles.png", "residuals.png", "fit.md", "fit.html")
-"""What :func:`write_fit` writes."""
+"""What :func:`write_fit` writes (``profiles.png`` only where profiles were computed)."""
 
 
 def unit(result: Any, name: str) -> str:
@@ -53,14 +56,15 @@ def summary_rows(result: Any) -> list[dict[str, Any]]:
     -------
     list of dict
         Keys ``parameter``, ``value``, ``unit``, ``se`` (natural units, from the Fisher information),
-        ``interval`` ([low, high] or None) and ``identifiable``; what the table prints and ``summary.json`` holds.
+        ``interval`` ([low, high] or None), ``profiled`` (whether its profile was computed) and ``identifiable``;
+        what the table prints and ``summary.json`` holds.
     """
     rows = []
     for name in result.names:
         iv = result.intervals.get(name)
         rows.append({"parameter": name, "value": float(result.values[name]), "unit": unit(result, name),
                      "se": float(result.se[name]), "interval": None if iv is None else [float(iv[0]), float(iv[1])],
-                     "identifiable": bool(result.identifiable[name])})
+                     "profiled": name in result.profiles, "identifiable": bool(result.identifiable[name])})
     return rows
 
 
@@ -78,9 +82,12 @@ def table(result: Any) -> tuple[list[str], list[list[str]]]:
         :func:`pbrlab.fit.estimate.fit`'s result.
     """
     header = ["parameter", "value", "unit", "se", "95 % profile interval"]
-    rows = [[r["parameter"], fmt(r["value"]), r["unit"], fmt(r["se"]),
-             NOT_IDENTIFIABLE if r["interval"] is None else f"[{fmt(r['interval'][0])}, {fmt(r['interval'][1])}]"]
-            for r in summary_rows(result)]
+    def interval(r: dict[str, Any]) -> str:
+        if r["interval"] is not None:
+            return f"[{fmt(r['interval'][0])}, {fmt(r['interval'][1])}]"
+        return NOT_IDENTIFIABLE if r["profiled"] else NOT_PROFILED
+
+    rows = [[r["parameter"], fmt(r["value"]), r["unit"], fmt(r["se"]), interval(r)] for r in summary_rows(result)]
     rows.append(["sigma", fmt(result.sigma), "-", "", "noise: y = X (1 + sigma eps)"])
     rows.append(["objective", fmt(result.objective), "-", "", "negative log-likelihood at the best fit"])
     return header, rows
@@ -166,8 +173,11 @@ def profile_figure(result: Any) -> Figure:
         grid, nll = result.profiles.get(name, (np.array([]), np.array([])))
         if len(grid):
             ax.plot(grid, np.asarray(nll) - result.objective, "o-", ms=3)
-            if np.all(np.asarray(grid) > 0):
+            g = np.asarray(grid, dtype=float)
+            if np.all(g > 0) and g.max() > 10.0 * g.min():  # log where the profile spans over a decade
                 ax.set_xscale("log")
+            else:
+                ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
         ax.axhline(level, color="k", ls="--", lw=0.8, label="95 % (chi2(1) / 2)")
         ax.axvline(result.values[name], color="tab:red", lw=0.8, label="best fit")
         iv = result.intervals.get(name)
@@ -211,7 +221,7 @@ def residual_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
         lags = np.arange(len(ac))
         right.bar(lags, ac, width=0.6)
         band = 1.96 / math.sqrt(max(int(np.count_nonzero(np.isfinite(r))), 1))
-        right.axhspan(-band, band, color="0.8", alpha=0.6)
+        right.axhspan(-band, band, color="0.85", zorder=0)
         right.set_xlabel("lag [samples]")
         right.set_ylabel("autocorrelation")
         for a in (left, right):
@@ -248,17 +258,22 @@ def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[
     doc.heading("Uncertainty and identifiability")
     names = list(result.names)
     corr = np.asarray(result.corr, dtype=float)
-    doc.table(["", *names], [[a, *(fmt(corr[i, j]) for j in range(len(names)))] for i, a in enumerate(names)])
+    doc.table(["correlation", *names], [[a, *("n/a" if np.isnan(corr[i, j]) else f"{corr[i, j]:+.3f}"
+                                              for j in range(len(names)))] for i, a in enumerate(names)])
     pairs = ridges(result)
     if pairs:
         doc.para("Strong correlations: " + "; ".join(f"{a} and {b} ({c:+.3f})" for a, b, c in pairs)
                  + ". Their joint confidence region is a thin ridge: this data determines a combination of them "
                  "far better than each alone, and the single intervals do not show that ridge.")
-    lost = [n for n in names if result.intervals.get(n) is None]
+    lost = [n for n in names if n in result.profiles and result.intervals.get(n) is None]
     if lost:
         doc.para(f"{', '.join(lost)}: {NOT_IDENTIFIABLE} (the profile stays below the 95 % level up to a bound "
                  f"{', '.join(f'{n} in [{fmt(result.bounds[n][0])}, {fmt(result.bounds[n][1])}]' for n in lost)}).")
-    doc.image("profiles.png", "Profile likelihood of each parameter against the 95 % level")
+    if result.profiles:
+        doc.image("profiles.png", "Profile likelihood of each parameter against the 95 % level")
+    else:
+        doc.para(f"Profiles not computed: {NOT_PROFILED}, no intervals; identifiability read from the standard "
+                 "errors alone (an infinite one: an unidentified direction of the Fisher information).")
     doc.heading("Residuals")
     doc.para("Normalized residuals (y / X_fit - 1) / sigma should look like white noise of unit variance: no trend, "
              "autocorrelation inside the band beyond lag 0.")
@@ -323,7 +338,8 @@ def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
         write_json(summary, tmp / "summary.json")
         write_model(tmp / "model.toml", mf)
         save(fit_figure(result, experiments), tmp / "fit.png")
-        save(profile_figure(result), tmp / "profiles.png")
+        if result.profiles:
+            save(profile_figure(result), tmp / "profiles.png")
         save(residual_figure(result, experiments), tmp / "residuals.png")
         doc = fit_document(result, experiments, data)
         (tmp / "fit.md").write_text(doc.markdown())
@@ -331,5 +347,5 @@ def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
     return Path(out)
 
 
-__all__ = ["FILES", "NOT_IDENTIFIABLE", "fit_document", "fit_figure", "model_file", "profile_figure",
+__all__ = ["FILES", "NOT_IDENTIFIABLE", "NOT_PROFILED", "fit_document", "fit_figure", "model_file", "profile_figure",
            "residual_figure", "ridges", "summary_rows", "table", "text_table", "write_fit"]

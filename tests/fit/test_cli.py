@@ -12,12 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pbrlab.cli import main
-from pbrlab.fit.experiment import Experiment
-from pbrlab.models import PlantParams
-from pbrlab.report.fit import FILES, NOT_IDENTIFIABLE, text_table, write_fit
+pytest.importorskip("casadi")  # the fit's extra (pbrlab[optimal]); its absence is tested by hiding it
 
-pytest.importorskip("casadi")
+from pbrlab.cli import main  # noqa: E402
+from pbrlab.fit.estimate import FitResult  # noqa: E402
+from pbrlab.fit.experiment import Experiment  # noqa: E402
+from pbrlab.fit.uncertainty import THRESHOLD  # noqa: E402
+from pbrlab.models import PlantParams  # noqa: E402
+from pbrlab.report.fit import FILES, NOT_IDENTIFIABLE, NOT_PROFILED, text_table, write_fit  # noqa: E402
 
 
 def run(argv: list[str], capsys) -> tuple[int, str, str]:
@@ -47,8 +49,9 @@ BAD = {  # arguments after DATA -> what the one line names
     ("--params", "K,Kx"): "unknown parameter 'Kx'",
     ("--params", "K,K"): "named twice",
     ("--params", "K", "--model", "simplified"): "unknown parameter 'K' of the simplified model",
-    ("--params", "K", "--bounds", "K=130:240"): "excludes the start K = 120",
-    ("--params", "K", "--bounds", "K=0:240"): "0 < LOW < HIGH",
+    ("--params", "K", "--bounds", "K=130:240"): "exclude the start K = 120",
+    ("--params", "K", "--bounds", "K=0:240"): "must be > 0",
+    ("--params", "K", "--bounds", "K=240:60"): "low < high",
     ("--params", "K", "--bounds", "K=60"): "NAME=LOW:HIGH",
     ("--params", "K", "--bounds", "Phi=1e-9:1e-6"): "'Phi' is not a fitted parameter",
     ("--params", "K", "--bounds", "K=60:inf"): "finite",
@@ -72,7 +75,7 @@ def test_bad_data_and_too_short_data(tmp_path, data, capsys):
     short = tmp_path / "short.csv"
     short.write_text("t,y,D,q0\n0,0.3,0.1,600\n0.1,0.31,0.1,600\n0.2,0.32,0.1,600\n0.3,0.33,0.1,600\n")
     for files, part in (([bad], "bad.csv: row 3, column D"), ([data, tmp_path / "none.csv"], "none.csv"),
-                        ([short], "too short: 4 good sample(s) in 1 experiment(s) for 4 unknowns")):
+                        ([short], "too short: 4 finite samples for 2 parameters")):
         out = tmp_path / "out"
         rc, stdout, err = run(["fit", *map(str, files), "--params", "K,Phi", "--out", str(out)], capsys)
         assert rc == 2 and err.count("\n") == 1 and part in err, err
@@ -88,36 +91,21 @@ def test_missing_casadi_is_the_extras_advice(tmp_path, data, capsys, monkeypatch
     assert not (tmp_path / "out").exists()
 
 
-@dataclasses.dataclass(frozen=True)
-class StandIn:
-    """A FitResult of the shared API (pbrlab/fit: estimate.FitResult's fields), its numbers made up: the report
-    only draws and writes them, so its test needs no fit."""
-
-    model: str = "takache"
-    names: tuple[str, ...] = ("K", "Phi")
-    values: dict = dataclasses.field(default_factory=lambda: {"K": 150.0, "Phi": 8.1e-8})
-    params: PlantParams = PlantParams(K=150.0, Phi=8.1e-8)
-    sigma: float = 0.0102
-    X0: tuple[float, ...] = (0.31,)
-    objective: float = -123.456
-    starts: list = dataclasses.field(default_factory=lambda: [(-123.456, {"K": 150.0, "Phi": 8.1e-8}),
-                                                              (-120.0, {"K": 90.0, "Phi": 1.2e-7})])
-    se: dict = dataclasses.field(default_factory=lambda: {"K": 12.5, "Phi": 9.0e-9})
-    corr: np.ndarray = dataclasses.field(default_factory=lambda: np.array([[1.0, -0.97], [-0.97, 1.0]]))
-    intervals: dict = dataclasses.field(default_factory=lambda: {"K": (130.0, 175.0), "Phi": None})
-    identifiable: dict = dataclasses.field(default_factory=lambda: {"K": True, "Phi": False})
-    profiles: dict = dataclasses.field(default_factory=lambda: {
-        "K": (np.linspace(100, 200, 9), -123.456 + ((np.linspace(100, 200, 9) - 150) / 20) ** 2),
-        "Phi": (np.geomspace(6e-8, 1e-7, 7), np.full(7, -123.0))})
-    threshold: float = -123.456 + 1.92
-    residuals: list = dataclasses.field(default_factory=lambda: [np.sin(np.arange(41.0))])
-    autocorrelation: list = dataclasses.field(default_factory=lambda: [np.r_[1.0, 0.1 * np.ones(20)]])
-    predicted: list = dataclasses.field(default_factory=lambda: [0.3 + 0.1 * (1 - np.exp(-np.arange(41) / 15))])
-    experiments: tuple[str, ...] = ("run.csv",)
-    bounds: dict = dataclasses.field(default_factory=lambda: {"K": (60.0, 240.0), "Phi": (4e-8, 1e-7)})
-
-    def to_dict(self) -> dict:
-        return {"model": self.model, "values": self.values, "sigma": self.sigma}
+def made_up_result() -> FitResult:
+    """A FitResult of made-up numbers (K identified, Phi not, the two on a ridge): the report only draws and
+    writes what it is given, so its test needs no fit."""
+    kg = np.linspace(100, 200, 9)
+    return FitResult(
+        model="takache", names=("K", "Phi"), values={"K": 150.0, "Phi": 8.1e-8},
+        params=PlantParams(K=150.0, Phi=8.1e-8), sigma=0.0102, X0=(0.31,), objective=-123.456,
+        starts=[(-123.456, {"K": 150.0, "Phi": 8.1e-8}), (-120.0, {"K": 90.0, "Phi": 1.2e-7})],
+        se={"K": 12.5, "Phi": math.inf}, corr=np.array([[1.0, -0.97], [-0.97, 1.0]]),
+        intervals={"K": (130.0, 175.0), "Phi": None}, identifiable={"K": True, "Phi": False},
+        profiles={"K": (kg, -123.456 + ((kg - 150) / 20) ** 2),
+                  "Phi": (np.geomspace(6e-8, 1e-7, 7), np.full(7, -123.0))},
+        threshold=THRESHOLD, residuals=[np.sin(np.arange(41.0))], autocorrelation=[np.r_[1.0, 0.1 * np.ones(20)]],
+        predicted=[0.3 + 0.1 * (1 - np.exp(-np.arange(41) / 15))], experiments=("run.csv",),
+        bounds={"K": (60.0, 240.0), "Phi": (4e-8, 1e-7)})
 
 
 def numbers(table: str) -> dict[str, list[str]]:
@@ -128,24 +116,28 @@ def numbers(table: str) -> dict[str, list[str]]:
     return {r[0]: r[1:] for r in rows}
 
 
+def same(cell: str, value: float | None) -> bool:
+    """A printed cell (6 significant digits) is the JSON number (null: not finite, printed inf)."""
+    return cell == "inf" if value is None else float(cell) == float(f"{value:.6g}")
+
+
 def test_output_folder_of_a_fit(tmp_path, data):
     from pbrlab.fit.data import read_experiment
     from pbrlab.modelfile import read_model
 
-    r = StandIn()
+    r = made_up_result()
     out = write_fit(tmp_path / "out", r, [read_experiment(data)], [data])
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(FILES)
     s = json.loads((out / "summary.json").read_text())
     printed = numbers(text_table(r))
     for row in s["summary"]:
         cells = printed[row["parameter"]]
-        assert float(cells[0]) == float(f"{row['value']:.6g}") and float(cells[2]) == float(f"{row['se']:.6g}")
+        assert same(cells[0], row["value"]) and same(cells[2], row["se"])
         if row["interval"] is None:
-            assert cells[3] == NOT_IDENTIFIABLE and not row["identifiable"]
+            assert cells[3] == NOT_IDENTIFIABLE and not row["identifiable"] and cells[2] == "inf"
         else:
             assert cells[3] == f"[{row['interval'][0]:.6g}, {row['interval'][1]:.6g}]"
-    assert float(printed["sigma"][0]) == float(f"{s['sigma']:.6g}")
-    assert float(printed["objective"][0]) == float(f"{s['objective']:.6g}")
+    assert same(printed["sigma"][0], s["sigma"]) and same(printed["objective"][0], s["objective"])
     mf = read_model(out / "model.toml")
     assert mf.params == r.params and mf.intervals == {"K": (130.0, 175.0)}  # Phi: no interval it does not have
     assert mf.fit["data"] == ["run.csv"] and mf.fit["not_identifiable"] == ["Phi"]
@@ -153,3 +145,79 @@ def test_output_folder_of_a_fit(tmp_path, data):
     assert NOT_IDENTIFIABLE in page and "thin ridge" in page and "K and Phi (-0.970)" in page
     for png in ("fit.png", "profiles.png", "residuals.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_no_profiles_gives_no_interval_and_no_profile_figure(tmp_path, capsys):
+    from pbrlab.fit.synthetic import simulated_experiment
+    from pbrlab.modelfile import read_model
+
+    e = simulated_experiment(np.full(40, 0.05), np.full(40, 600.0), 0.3, Ts=0.1, noise=0.01, seed=3)
+    out = tmp_path / "out"
+    rc, stdout, err = run(["fit", str(write_csv(tmp_path / "sim.csv", e)), "--params", "K", "--starts", "1",
+                           "--no-profiles", "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert NOT_PROFILED in stdout and NOT_IDENTIFIABLE not in stdout
+    assert not [line for line in err.splitlines() if line.startswith("profile")]  # no profile was computed
+    row = json.loads((out / "summary.json").read_text())["summary"][0]
+    assert row["interval"] is None and not row["profiled"]
+    assert not (out / "profiles.png").exists() and read_model(out / "model.toml").intervals == {}
+    assert "profiles.png" not in (out / "fit.html").read_text()
+
+
+def to_historian(path: Path, e: Experiment, *, bad: dict[int, float]) -> Path:
+    """An experiment as the historian `pbrlab control` writes (through the live package's writer): one good tick
+    per sample, D_applied and q0 of its interval; ``bad``: ticks whose y is this wild value with a Bad status."""
+    from pbrlab.live.historian import Historian, TickRecord, utc_now
+
+    D, q0 = np.append(e.D, e.D[-1]), np.append(e.q0, e.q0[-1])
+    with Historian(path, meta={"controller": "pi", "Ts": repr(e.Ts)}) as h:
+        for k in range(e.n + 1):
+            wild = k in bad
+            h.record(TickRecord(k=k, t=e.t0 + k * e.Ts, wall=utc_now(), y=bad.get(k, float(e.y[k])),
+                                y_status=0x80000000 if wild else 0, q0=float(q0[k]), y_ref=0.4, y_ref_dot=0.0,
+                                verdict="bad-status" if wild else "good", D_asked=float(D[k]),
+                                D_applied=float(D[k]), D_written=float(D[k]), response="hold" if wild else "control"),
+                     state=None)
+    return path
+
+
+@pytest.mark.slow
+def test_a_real_fit_end_to_end(tmp_path, capsys):
+    """Two experiments simulated from a plant off Table 1 (K x1.3, J_resp x1.2; 1 % noise), one read from a
+    historian with Bad ticks of wild y (left out, or the fit would be far off), one from a CSV: every file is
+    written, the printed numbers are summary.json's, and the truth lies inside each 95 % interval given."""
+    from pbrlab.fit.synthetic import simulated_experiment
+    from pbrlab.modelfile import read_model
+    from pbrlab.models import TakacheModel
+
+    base = PlantParams()
+    truth = dataclasses.replace(base, K=1.3 * base.K, J_resp=1.2 * base.J_resp)
+    n = 120  # 12 h at Ts = 0.1 h
+    D = np.repeat([0.02, 0.06, 0.03, 0.08], n // 4)
+    q0 = np.tile(np.repeat([250.0, 1000.0], n // 8), 4)
+    exps = [simulated_experiment(D, q0, X0, plant=TakacheModel(truth), Ts=0.1, noise=0.01, seed=s, name=f"e{s}")
+            for s, X0 in ((1, 0.3), (2, 0.6))]
+    files = [to_historian(tmp_path / "run.sqlite", exps[0], bad={10: 9.0, 11: 0.001}),
+             write_csv(tmp_path / "run.csv", exps[1])]
+    out = tmp_path / "out"
+    rc, stdout, err = run(["fit", *map(str, files), "--params", "K,J_resp", "--starts", "2", "--seed", "1",
+                           "--out", str(out)], capsys)
+    assert rc == 0, err
+    assert "start 1/2" in err and "wrote" in err
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(FILES)
+    s = json.loads((out / "summary.json").read_text())
+    printed = numbers(stdout)
+    for row in s["summary"]:
+        cells = printed[row["parameter"]]
+        assert same(cells[0], row["value"]) and same(cells[2], row["se"])
+        if row["interval"] is not None:
+            assert cells[3] == f"[{row['interval'][0]:.6g}, {row['interval'][1]:.6g}]"
+            lo, hi = row["interval"]
+            assert lo <= getattr(truth, row["parameter"]) <= hi, row
+        else:
+            assert cells[3] == NOT_IDENTIFIABLE
+    assert same(printed["sigma"][0], s["sigma"]) and same(printed["objective"][0], s["objective"])
+    mf = read_model(out / "model.toml")
+    assert mf.params.K == s["summary"][0]["value"] and mf.fit["data"] == ["run.sqlite", "run.csv"]
+    assert [d["samples"] for d in s["data"]] == [n + 1 - 2, n + 1]  # the two Bad ticks are no samples
