@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_fit import add_commands as add_fit_commands
 from .cli_live import CommandError, add_controller_arguments, file_record, make_controller, model_flag, number
 from .cli_live import add_commands as add_live_commands
 from .control import Bounds
@@ -385,6 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "and the three simplified models)")
     q.set_defaults(func=_cmd_study)
     add_live_commands(sub)
+    add_fit_commands(sub)
     _explain_defaults(parser)
     return parser
 
