@@ -23,6 +23,7 @@ import pytest
 from pbrlab import TakacheModel
 from pbrlab.batch import simulate_batch
 from pbrlab.control import LinearizingController, ModelFreeController, PIController, Sample
+from pbrlab.control.extremum_seeking import ExtremumSeekingController
 from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams
 from pbrlab.registry import TUNINGS
 from pbrlab.scenarios import DaylightProfile, Scenario, StepProfile
@@ -43,9 +44,17 @@ PLANT_STEP = {  # field -> its perturbed value, in the units of PlantParams (Tab
 }
 MODEL_STEP = {"mu0": 0.18, "mu_r": 0.03, "alpha_hat": 0.6, "Ea_hat": 180.0, "K_I": 150.0, "K_II": 350.0,
               "L": 0.06}  # field -> its perturbed value, in the units of SimplifiedParams (defaults: Table 2)
-TUNING_STEP = {"lam": 2.0, "a": -0.3, "Kp": 3.0, "tau": 1.0, "tau_c": 0.5}  # h^-1, kg m^-3, h^-1, h, h
-TUNING_KIND = {"lam": "model-based", "a": "model-free", "Kp": "model-free", "tau": "model-free", "tau_c": "pi"}
-KINDS = ("model-based", "model-free", "pi")
+TUNING_STEP = {"lam": 2.0, "a": -0.3, "Kp": 3.0, "tau": 1.0, "tau_c": 0.5,  # h^-1, kg m^-3, h^-1, h, h
+               "q_scale": 400.0, "es_period": 2.4, "es_step": 0.5}  # µmol m^-2 s^-1, h, fraction
+TUNING_KIND = {"lam": "model-based", "a": "model-free", "Kp": "model-free", "tau": "model-free", "tau_c": "pi",
+               **{k: "extremum-seeking" for k in ("q_scale", "es_period", "es_step")}}
+KINDS = ("model-based", "model-free", "pi", "extremum-seeking")
+# The optimizer's trials made short enough for three within the 6 h cases (es_period [h]), its setpoint nearly flat in
+# the light (q_scale [µmol m^-2 s^-1]) and its step small (es_step, a fraction), so that its iP regulates (D > 0)
+# after each trial. Its gain and least step act only on a secant that falls between the step bounds, which these
+# cases do not give: tests/control/test_extremum_seeking.py holds them to the single run on days of light.
+BASE = {"es_period": 2.0, "q_scale": 1e4, "es_step": 0.1}
+ELSEWHERE = {"es_gain", "es_min_step"}
 NOISE = 0.02
 RTOL = 1e-9      # engine versus single run
 MOVES = 1e-5     # least max |X / X_nominal - 1| of a perturbation: 10^4 times RTOL
@@ -90,6 +99,8 @@ def _single_run(sc: Scenario, kind: str, column: str | None, value, Ts: float, n
         c = LinearizingController(model, **tune)
     elif kind == "model-free":
         c = ModelFreeController(Ts=Ts, **tune)
+    elif kind == "extremum-seeking":
+        c = ExtremumSeekingController(Ts=Ts, **{**BASE, **tune})
     else:
         c = PIController(Ts=Ts, **tune)
     return simulate(sc, UserController(c), plant=plant, noise=noise, seed=seed, Ts=Ts)
@@ -99,7 +110,7 @@ def _run_table(noise: float) -> dict[str, list]:
     """All perturbations as one run table; a row takes the default of every column it does not perturb."""
     defaults = {**{f"plant.{f.name}": f.default for f in dataclasses.fields(PlantParams)},
                 **{f"model.{f.name}": f.default for f in dataclasses.fields(SimplifiedParams)},
-                **{k: t.default for k, t in TUNINGS.items()}, "quadrature": "simpson"}
+                **{k: t.default for k, t in TUNINGS.items()}, **BASE, "quadrature": "simpson"}
     columns = [c for _, _, c, _ in PERTURBATIONS if c is not None]
     table: dict[str, list] = {"controller": [k for _, k, _, _ in PERTURBATIONS],
                               "seed": [100 + i for i in range(len(PERTURBATIONS))],
@@ -113,12 +124,13 @@ def test_every_field_and_tuning_is_perturbed():
     # a field added to a dataclass, or a tuning to the registry, fails here until it gets a perturbation
     assert set(PLANT_STEP) == {f.name for f in dataclasses.fields(PlantParams)}
     assert set(MODEL_STEP) == {f.name for f in dataclasses.fields(SimplifiedParams)}
-    assert set(TUNING_STEP) == set(TUNINGS)
+    assert set(TUNING_STEP) | ELSEWHERE == set(TUNINGS) and not ELSEWHERE & set(TUNING_STEP)
     for steps, cls in ((PLANT_STEP, PlantParams), (MODEL_STEP, SimplifiedParams)):
         for name, value in steps.items():
             assert getattr(cls(), name) != value
             cls(**{name: value})  # valid
     assert all(TUNINGS[k].default != v for k, v in TUNING_STEP.items())
+    assert all(BASE[k] != v for k, v in TUNING_STEP.items() if k in BASE)
 
 
 @pytest.mark.parametrize("Ts", [0.05, 0.1, 0.25])

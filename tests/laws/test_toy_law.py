@@ -38,7 +38,7 @@ def test_the_registry_views_show_the_law():
     assert NAME in registry.KINDS and registry.get_kind(NAME).tunings == ("kc", "D0")
     assert registry.TUNINGS["kc"].unit == "m^3 kg^-1 h^-1" and registry.unit("D0") == "h^-1"
     assert config.get(f"{NAME}.kc") == 2.0
-    assert "toy_step as _step3" in dispatch_source()[0]
+    assert f"toy_step as _step{registry.code(NAME)}" in dispatch_source()[0]
     with pytest.raises(ValueError, match="already registered"):
         registry.register(toy_law.Law(**{**vars(toy_law.LAW), "params": toy_law.LAW.params}))
     with pytest.raises(TypeError, match="kc"):
