@@ -182,12 +182,14 @@ def es_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, 
 def _check_es(es_period: object, es_step: object, es_min_step: object, Ts: float) -> tuple:
     """es_period [h], es_step and es_min_step (fractions) checked beyond their rules, scalars or arrays of runs
     (ValueError naming the first that breaks its range)."""
-    P = checks.reals("es_period", es_period, "h", low=MIN_SAMPLES * Ts, high=MAX_PERIOD)
-    step = checks.reals("es_step", es_step, "fraction of the setpoint", low=0.0, low_open=True, high=MAX_STEP)
-    least = checks.reals("es_min_step", es_min_step, "fraction of the setpoint", low=0.0, low_open=True)
-    if np.any(least > step):
-        raise ValueError(f"es_min_step must be at most es_step, got {checks.show(least[least > step].flat[0])} > "
-                         f"{checks.show(step[least > step].flat[0])}")
+    rule = checks.reals if any(np.ndim(v) for v in (es_period, es_step, es_min_step)) else checks.real
+    P = rule("es_period", es_period, "h", low=MIN_SAMPLES * Ts, high=MAX_PERIOD)
+    step = rule("es_step", es_step, "fraction of the setpoint", low=0.0, low_open=True, high=MAX_STEP)
+    least = rule("es_min_step", es_min_step, "fraction of the setpoint", low=0.0, low_open=True)
+    over = np.asarray(least > step)
+    if over.any():
+        lo, hi = (float(np.broadcast_to(v, over.shape)[over].flat[0]) for v in (least, step))
+        raise ValueError(f"es_min_step must be at most es_step, got {checks.show(lo)} > {checks.show(hi)}")
     return P, step, least
 
 
@@ -208,7 +210,8 @@ class ExtremumSeekingController:
     es_min_step : float, optional
         Least change [fraction of the setpoint], in (0, es_step] (default 0.05).
     a, Kp, tau : float, optional
-        The iP's tunings [kg m^-3], [h^-1], [h] (defaults those of ``model-free``).
+        The iP's tunings [kg m^-3], [h^-1], [h] (defaults ``extremum-seeking.a``, ``.Kp``, ``.tau``: the values
+        of the iP's, -0.2, 5 and 1.5).
     Ts : float, optional
         Sampling period [h] (default ``loop.Ts``).
     bounds : Bounds, optional
