@@ -41,7 +41,8 @@ each period is one trial of theta (iteration-domain extremum seeking):
 * theta stays within a factor :data:`THETA_RANGE` of theta_0.
 
 A gap in the samples that passes over the start of a period voids the measurement of the period under
-way and of the next (the search then starts again with a probe); a non-finite y is left out of the
+way and of the next (the search then starts again with a probe); a sample whose time goes back, or
+jumps by more than a period, adds no harvest; a non-finite y is left out of the
 sums (and the iP holds its D, see there). The iP is given no derivative of the setpoint (y_ref' = 0:
 the light is measured, not its rate), and a negative light counts as 0.
 
@@ -156,17 +157,18 @@ def es_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, 
         fs[T_LAST] = t
         fs[Y_LAST] = y
     elif math.isfinite(t):
+        P = fp[PERIOD]
         dt = t - fs[T_LAST]
-        if dt > 0.0:
+        if 0.0 < dt <= P:  # a step back or a jump of more than a period harvests nothing (the clock resyncs)
             u = u_prev if math.isfinite(u_prev) else ipf[LAST]
             y_now = y if good else fs[Y_LAST]
             fs[HARVEST] += u * 0.5 * (fs[Y_LAST] + y_now) * dt
-            fs[T_LAST] = t
-        P = fp[PERIOD]
-        w = P / WINDOW
-        day = int(math.floor((t - fs[T0] - w) / P + 1e-9)) + 1
-        if day > ist[DAY]:
-            _close_period(fs, ist, fp, day)
+        fs[T_LAST] = t
+        periods = (t - fs[T0] - P / WINDOW) / P + 1e-9
+        if periods < 1e15:  # a clock gone wild is no period's end (and the int stays defined)
+            day = int(math.floor(periods)) + 1
+            if day > ist[DAY]:
+                _close_period(fs, ist, fp, day)
         if good:
             fs[Y_LAST] = y
     if good and t - fs[T0] >= ist[DAY] * fp[PERIOD] - 1e-9 * fp[PERIOD]:

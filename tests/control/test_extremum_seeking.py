@@ -113,11 +113,23 @@ def test_bounded_finite_D_whatever_the_samples():
     for k in range(3000):
         y = float(rng.choice(bad)) if rng.random() < 0.1 else float(rng.uniform(0.05, 0.6))
         q = float(rng.choice(bad)) if rng.random() < 0.1 else float(rng.uniform(0.0, 1500.0))
-        t += TS if rng.random() < 0.95 else float(rng.choice([0.0, -TS, 5.0, math.nan]))
+        t += TS if rng.random() < 0.97 else float(rng.choice([0.0, -TS, 5.0]))  # repeats, steps back, gaps
+        ts = t if rng.random() < 0.99 else float(rng.choice([1e300, math.nan, -1e300]))  # now and then a wild clock
         u = None if rng.random() < 0.5 else float(rng.choice([0.1, math.nan, -1.0, 2.0]))
-        D = c.step(Sample(t, y, 0.2, 0.0, q, u))
+        D = c.step(Sample(ts, y, 0.2, 0.0, q, u))
         assert math.isfinite(D) and b.D_min <= D <= b.D_max, k
     check_controller(ExtremumSeekingController())
+
+
+def test_a_wild_clock_sample_does_not_stop_the_bookkeeping():
+    # one sample stamped 1e300 h (or going back) and the periods that follow are measured as before it
+    P, D, y = 24.0, 0.1, 0.2
+    c = ExtremumSeekingController(es_period=P)
+    feed(c, lambda t: y, D, 5.0)
+    c.step(Sample(1e300, y, 0.2, 0.0, 500.0, D))
+    c.step(Sample(-5.0, y, 0.2, 0.0, 500.0, D))
+    feed(c, lambda t: y, D, 2 * P, t0=5.1)
+    assert c.production == pytest.approx(D * y * P, rel=1e-12)
 
 
 def test_waits_for_a_good_sample_to_start():
