@@ -50,6 +50,8 @@ MAX_EXPERIMENTS = 1000
 """Most experiments of one fit (a count)."""
 MAX_STARTS = 1000
 """Most starting points of one fit (a count)."""
+PROFILE_ITER = 100
+"""Most IPOPT iterations of one warm-started profile point (a count)."""
 LNX_LOW = math.log(1e-6)
 """Lower bound of a fitted ln X0 [ln kg m^-3]."""
 
@@ -245,7 +247,8 @@ class Likelihood:
         self._keep.append(gn)  # the callbacks live as long as the solvers
         opts = dict(self.opts, grad_f=gn.grad_f, hess_lag=gn.hess_lag)
         if i is not None:  # warm-started from a neighbouring point of the profile
-            opts.update({"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes"})
+            opts.update({"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes",
+                         "ipopt.max_iter": min(int(self.opts["ipopt.max_iter"]), PROFILE_ITER)})
         return ca.nlpsol("fit" if i is None else f"profile{i}", "ipopt", {"x": x, "p": par, "f": self.nll(z)[0]},
                          opts)
 

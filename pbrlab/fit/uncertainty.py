@@ -36,6 +36,8 @@ LAGS = 20
 """Largest lag of the residuals' autocorrelation (a count of samples)."""
 MAX_POINTS = 40
 """Most grid points of one side of a profile (a count)."""
+MAX_FAILED = 4
+"""Most failed re-optimizations on one side of a profile before it is given no end (a count)."""
 SINGULAR = 1e-12
 """Eigenvalue of the scaled Fisher information (relative to its largest) below which a direction has no information."""
 
@@ -152,13 +154,13 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
     Each point starts where the others went with x[i] so far (``slope`` = dx/dx_i: the covariance's regression
     at first, then the secant of the last two points), along the ridge of a correlated pair.
     """
-    v, prev = float(x[i]), best
+    v, prev, failed = float(x[i]), best, 0
     for _ in range(MAX_POINTS):
         target = bound if sign * (bound - (v + sign * step)) <= 0.0 else v + sign * step
         obj, xs = solve(x + (target - v) * slope, i, target)
-        if not math.isfinite(obj):
-            step *= 0.5
-            if step < 1e-9 * max(1.0, abs(v)):
+        if not math.isfinite(obj):  # no optimum there: a shorter step, a few times, else no end on this side
+            failed, step = failed + 1, step * 0.5
+            if failed > MAX_FAILED:
                 return None
             continue
         points.append((target, obj, xs))
