@@ -45,7 +45,7 @@ from .predict import (
 )
 from .result import FitResult, assemble
 
-config.register("fit", {"starts": 6, "seed": 0, "max_iter": 300, "tol": 1e-9})
+config.register("fit", {"starts": 4, "seed": 0, "max_iter": 300, "tol": 1e-9})
 MAX_EXPERIMENTS = 1000
 """Most experiments of one fit (a count)."""
 MAX_STARTS = 1000

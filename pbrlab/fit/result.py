@@ -55,10 +55,12 @@ class FitResult:
         Correlation of the estimates (dimensionless; nan where a variance is not finite).
     intervals : dict of str to (float, float) or None
         95 % profile-likelihood intervals (natural units); None: the profile does not close within the bounds.
+        Empty for a fit without profiles.
     identifiable : dict of str to bool
-        Whether each parameter's profile closes on both sides.
+        Whether each parameter's profile closes on both sides (without profiles: whether its Fisher standard
+        error is finite).
     profiles : dict of str to (ndarray, ndarray)
-        Grid of each parameter (natural units) and its profile negative log-likelihood.
+        Grid of each parameter (natural units) and its profile negative log-likelihood; empty without profiles.
     threshold : float
         chi2(1, 0.95)/2: the rise above ``objective`` that bounds an interval (dimensionless).
     residuals : list of ndarray
