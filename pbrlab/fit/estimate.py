@@ -33,6 +33,7 @@ from .. import checks, config
 from ..models import X_MAX
 from ..optimal.shooting import SOLVED
 from .experiment import Experiment
+from .gauss_newton import GaussNewton, profiled_nll
 from .predict import (
     Params,
     check_base,
@@ -57,8 +58,8 @@ LNX_LOW = math.log(1e-6)
 
 
 def default_bounds(model: str, name: str, value: float, base: Params) -> tuple[float, float]:
-    """Default bounds of a parameter (natural units): a decade each way of ``value`` for a log parameter (within
-    its field's rule, q0_fit_max kept >= q0_fit_min), value +- |value|/2 (or +-1 at 0) for another.
+    """Default bounds of a parameter (natural units): a decade each way of ``value`` for a log parameter, value +-
+    |value|/2 (or +-1 at 0) for another; within its field's rule, and q0_fit_max >= q0_fit_min of ``base``.
 
     Parameters
     ----------
@@ -73,16 +74,17 @@ def default_bounds(model: str, name: str, value: float, base: Params) -> tuple[f
     """
     if transform(model, name) == "log":
         lo, hi = value / 10.0, value * 10.0
-        rule = next(f for f in dataclasses.fields(base) if f.name == name).metadata["rule"]
-        if rule.get("high") is not None:
-            hi = min(hi, rule["high"])
-        if name == "q0_fit_max":
-            lo = max(lo, base.q0_fit_min)
-        if name == "q0_fit_min":
-            hi = min(hi, base.q0_fit_max)
-        return lo, hi
-    half = abs(value) / 2.0 if value != 0.0 else 1.0
-    return value - half, value + half
+    else:
+        half = abs(value) / 2.0 if value != 0.0 else 1.0
+        lo, hi = value - half, value + half
+    rule = next(f for f in dataclasses.fields(base) if f.name == name).metadata["rule"]
+    lo = lo if rule.get("low") is None else max(lo, rule["low"])
+    hi = hi if rule.get("high") is None else min(hi, rule["high"])
+    if name == "q0_fit_max":  # the optics' fit range stays a range
+        lo = max(lo, base.q0_fit_min)
+    if name == "q0_fit_min":
+        hi = min(hi, base.q0_fit_max)
+    return lo, hi
 
 
 def _check_experiments(experiments: object) -> tuple[Experiment, ...]:
@@ -119,65 +121,6 @@ def _check_bounds(model: str, names: tuple[str, ...], base: Params, start: np.nd
             raise ValueError(f"bounds[{name!r}] = ({lo:g}, {hi:g}) exclude the start {name} = {v:g} (base)")
         out[name] = (float(lo), float(hi))
     return out
-
-
-class _Callback(ca.Callback):
-    """A CasADi function of (x, p[, lam_f, lam_g]) evaluated by a Python method (the Gauss-Newton terms)."""
-
-    def __init__(self, name: str, n_in: int, sizes: list[int], out: list[ca.Sparsity],
-                 fn: Callable[[list[np.ndarray]], list[np.ndarray]]) -> None:
-        ca.Callback.__init__(self)
-        self._sizes, self._out, self._fn = sizes, out, fn
-        self._nin = n_in
-        self.construct(name, {})
-
-    def get_n_in(self) -> int:
-        return self._nin
-
-    def get_n_out(self) -> int:
-        return len(self._out)
-
-    def get_sparsity_in(self, k: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(self._sizes[k], 1)
-
-    def get_sparsity_out(self, k: int) -> ca.Sparsity:
-        return self._out[k]
-
-    def eval(self, args: list) -> list:
-        return self._fn([np.array(a, dtype=float).ravel() for a in args])
-
-
-class _GaussNewton:
-    """The NLL's gradient N/Q J^T rho and Gauss-Newton Hessian N/Q J^T J (Q = rho^T rho) from one evaluation of
-    (rho, J) per point: IPOPT asks for both at each iterate, so the last point's are kept."""
-
-    def __init__(self, rho: ca.Function, N: int, nw: int, i: int | None) -> None:
-        self.rho, self.N, self.i = rho, N, i
-        self.keep = np.arange(nw) != (-1 if i is None else i)
-        self.x: np.ndarray | None = None
-        nx = nw - (i is not None)
-        npar = int(i is not None)
-        dense = ca.Sparsity.dense
-        self.grad_f = _Callback("nlp_grad_f", 2, [nx, npar], [dense(1, 1), dense(nx, 1)], self._grad)
-        self.hess_lag = _Callback("nlp_hess_l", 4, [nx, npar, 1, 0], [ca.Sparsity.upper(nx)], self._hess)
-
-    def _at(self, x: np.ndarray, par: np.ndarray) -> None:
-        z = np.concatenate([x, par]) if self.i is None else np.insert(x, self.i, par[0])
-        if self.x is None or not np.array_equal(self.x, z):
-            r, J = self.rho(z)
-            r, J = np.array(r).ravel(), np.array(J)[:, self.keep]
-            Q = float(r @ r)
-            self.x, self.f = z, 0.5 * self.N * (math.log(Q / self.N) + 1.0 + math.log(2.0 * math.pi))
-            self.g, self.H = (self.N / Q) * (J.T @ r), (self.N / Q) * (J.T @ J)
-
-    def _grad(self, args: list[np.ndarray]) -> list[np.ndarray]:
-        self._at(args[0], args[1])
-        return [np.array([[self.f]]), self.g]
-
-    def _hess(self, args: list[np.ndarray]) -> list[np.ndarray]:
-        self._at(args[0], args[1])
-        n = self.H.shape[0]  # the upper triangle, column by column (CasADi's order of its nonzeros)
-        return [ca.DM(ca.Sparsity.upper(n), args[2][0] * self.H.T[np.tril_indices(n)])]
 
 
 class Likelihood:
@@ -226,14 +169,13 @@ class Likelihood:
         r, lnXg = ca.vertcat(*r), ca.vertcat(*lnXg)
         N = self.N = r.size1()
         rho = ca.exp(ca.sum1(lnXg) / N) * r
-        Q = ca.sumsqr(rho)
-        nll = 0.5 * N * ca.log(Q / N) + 0.5 * N * (1.0 + math.log(2.0 * math.pi))
-        self.nll = ca.Function("nll", [w], [nll, ca.sqrt(ca.sumsqr(r) / N)], ["w"], ["nll", "sigma"])
+        self.nll = ca.Function("nll", [w], [profiled_nll(ca.sumsqr(rho), N, ca.log), ca.sqrt(ca.sumsqr(r) / N)],
+                               ["w"], ["nll", "sigma"])
         self.lnX = ca.Function("lnX", [w], lnX_all)
         self.rho = ca.Function("rho", [w], [rho, ca.jacobian(rho, w)], ["w"], ["rho", "J"])
         self.opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
                      "ipopt.acceptable_tol": 100.0 * tol, "ipopt.max_iter": int(max_iter)}
-        self._keep: list[_GaussNewton] = []
+        self._keep: list[GaussNewton] = []
         self.solver = self._solver(None)
         self._profile_solvers: dict[int, ca.Function] = {}
 
@@ -243,7 +185,7 @@ class Likelihood:
         x = ca.MX.sym("x", nw if i is None else nw - 1)
         par = ca.MX.sym("p", 0 if i is None else 1)
         z = x if i is None else ca.vertcat(x[:i], par, x[i:])
-        gn = _GaussNewton(self.rho, self.N, nw, i)
+        gn = GaussNewton(self.rho, self.N, nw, i)
         self._keep.append(gn)  # the callbacks live as long as the solvers
         opts = dict(self.opts, grad_f=gn.grad_f, hess_lag=gn.hess_lag)
         if i is not None:  # warm-started from a neighbouring point of the profile

@@ -1,0 +1,93 @@
+"""The gradient and Gauss-Newton Hessian of the profiled negative log-likelihood, for IPOPT.
+
+With sigma profiled out the NLL is (N/2)(ln(Q/N) + 1 + ln 2 pi) of Q = rho^T rho, rho = G (y/X - 1) at the
+samples (:mod:`pbrlab.fit.estimate`). Its gradient is (N/Q) J^T rho and its Gauss-Newton Hessian (N/Q) J^T J,
+J = d rho / d w, both from one evaluation of (rho, J) (exact: CasADi through the predictor); IPOPT takes them
+as its ``grad_f`` and ``hess_lag`` (:class:`GaussNewton`), the Hessian of the whole trajectory being ten
+times dearer per iteration for the same optimum.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+
+def profiled_nll(Q, N: int, log: Callable = math.log):
+    """The NLL with sigma profiled out, (N/2)(ln(Q/N) + 1 + ln 2 pi), of Q = sum of rho^2 (the module docstring).
+
+    Parameters
+    ----------
+    Q : float or casadi.MX
+        Sum of the squared residuals G (y/X - 1) [kg^2 m^-6].
+    N : int
+        Samples (a count).
+    log : callable
+        The logarithm to use (math.log, or casadi.log for a symbolic Q).
+    """
+    return 0.5 * N * (log(Q / N) + 1.0 + math.log(2.0 * math.pi))
+
+
+class Callback(ca.Callback):
+    """A CasADi function of (x, p[, lam_f, lam_g]) evaluated by a Python method (the Gauss-Newton terms)."""
+
+    def __init__(self, name: str, n_in: int, sizes: list[int], out: list[ca.Sparsity],
+                 fn: Callable[[list[np.ndarray]], list[np.ndarray]]) -> None:
+        ca.Callback.__init__(self)
+        self._sizes, self._out, self._fn = sizes, out, fn
+        self._nin = n_in
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return self._nin
+
+    def get_n_out(self) -> int:
+        return len(self._out)
+
+    def get_sparsity_in(self, k: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._sizes[k], 1)
+
+    def get_sparsity_out(self, k: int) -> ca.Sparsity:
+        return self._out[k]
+
+    def eval(self, args: list) -> list:
+        return self._fn([np.array(a, dtype=float).ravel() for a in args])
+
+
+class GaussNewton:
+    """The NLL's gradient N/Q J^T rho and Gauss-Newton Hessian N/Q J^T J (Q = rho^T rho) from one evaluation of
+    (rho, J) per point: IPOPT asks for both at each iterate, so the last point's are kept."""
+
+    def __init__(self, rho: ca.Function, N: int, nw: int, i: int | None) -> None:
+        self.rho, self.N, self.i = rho, N, i
+        self.keep = np.arange(nw) != (-1 if i is None else i)
+        self.x: np.ndarray | None = None
+        nx = nw - (i is not None)
+        npar = int(i is not None)
+        dense = ca.Sparsity.dense
+        self.grad_f = Callback("nlp_grad_f", 2, [nx, npar], [dense(1, 1), dense(nx, 1)], self._grad)
+        self.hess_lag = Callback("nlp_hess_l", 4, [nx, npar, 1, 0], [ca.Sparsity.upper(nx)], self._hess)
+
+    def _at(self, x: np.ndarray, par: np.ndarray) -> None:
+        z = np.concatenate([x, par]) if self.i is None else np.insert(x, self.i, par[0])
+        if self.x is None or not np.array_equal(self.x, z):
+            r, J = self.rho(z)
+            r, J = np.array(r).ravel(), np.array(J)[:, self.keep]
+            Q = float(r @ r)
+            self.x, self.f = z, profiled_nll(Q, self.N, math.log)
+            self.g, self.H = (self.N / Q) * (J.T @ r), (self.N / Q) * (J.T @ J)
+
+    def _grad(self, args: list[np.ndarray]) -> list[np.ndarray]:
+        self._at(args[0], args[1])
+        return [np.array([[self.f]]), self.g]
+
+    def _hess(self, args: list[np.ndarray]) -> list[np.ndarray]:
+        self._at(args[0], args[1])
+        n = self.H.shape[0]  # the upper triangle, column by column (CasADi's order of its nonzeros)
+        return [ca.DM(ca.Sparsity.upper(n), args[2][0] * self.H.T[np.tril_indices(n)])]
+
+
+__all__ = ["Callback", "GaussNewton", "profiled_nll"]
