@@ -184,7 +184,7 @@ class Likelihood:
         nw = self.p + self.m
         x = ca.MX.sym("x", nw if i is None else nw - 1)
         par = ca.MX.sym("p", 0 if i is None else 1)
-        z = x if i is None else ca.vertcat(x[:i], par, x[i:])
+        z = x if i is None else ca.vertcat(*(x[k] for k in range(i)), par, *(x[k] for k in range(i, nw - 1)))
         gn = GaussNewton(self.rho, self.N, nw, i)
         self._keep.append(gn)  # the callbacks live as long as the solvers
         opts = dict(self.opts, grad_f=gn.grad_f, hess_lag=gn.hess_lag)

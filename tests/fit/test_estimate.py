@@ -211,3 +211,13 @@ def test_too_short_data_and_bad_experiments_are_refused():
         fit([SHORT, 3], "takache", ("K",))
     with pytest.raises(ValueError, match="experiments must hold 1 to"):
         fit([], "takache", ("K",))
+
+
+def test_one_parameter_one_experiment_profile():
+    """The smallest profile (K and X0 alone, 12 h): its interval holds the estimate, and K (whose profile is
+    near-quadratic in ln K) has a half-width of 1.96 se to 10 %."""
+    plant = dataclasses.replace(BASE, K=1.3 * BASE.K)
+    r = fit(_experiment(DAYLIGHT[:120], plant=plant, D=D_STEPS[:120]), "takache", ("K",), starts=1)
+    lo, hi = r.intervals["K"]
+    assert lo < r.values["K"] < hi and r.identifiable["K"]
+    assert 0.5 * math.log(hi / lo) == pytest.approx(1.959964 * r.se["K"] / r.values["K"], rel=0.10)
