@@ -111,7 +111,6 @@ def test_q0_fit_max_is_not_identifiable_under_light_inside_the_fit_range():
     assert r.model_file()["fit"]["not_identifiable"] == ["q0_fit_max"]
 
 
-@pytest.mark.slow
 def test_simplified_model_fitted_to_takache_data():
     """The simplified model (mu0, mu_r; Table 2 elsewhere) on Table 1 plant data: the mu0 that best explains them,
     beside the paper's 0.14, explains them better than 0.14 does (mu_r and X0 refitted there)."""
