@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_design import add_commands as add_design_commands
 from .cli_live import CommandError, add_controller_arguments, make_controller, number
 from .cli_live import add_commands as add_live_commands
 from .control import Bounds
@@ -376,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study)
     add_live_commands(sub)
+    add_design_commands(sub)
     _explain_defaults(parser)
     return parser
 
