@@ -81,7 +81,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import math
 
-    from .fit.design import check_names, design
+    from .fit.design import design
+    from .fit.predict import check_names
     from .io import output_dir, write_json
 
     names = [p.strip() for p in args.params.split(",")]

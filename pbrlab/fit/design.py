@@ -40,18 +40,16 @@ from numpy.typing import NDArray
 from .. import checks, config
 from ..control import Bounds, LinearizingController
 from ..models import Q0_MAX, X_MAX, PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
-from ..optimal.problem import Playback
 from ..sampling import MAX_SAMPLES, check_Ts
 from ..scenarios import Scenario, StepProfile, get_scenario
 from ..simulate import simulate
 from .experiment import Experiment
-from .predict import FITTABLE, predictor, sensitivities, transform
+from .predict import check_base, check_model, check_names, predictor, sensitivities, to_fit, transform
+from .synthetic import held_light, simulated_experiment
 from .uncertainty import fisher_information
 
 Array = NDArray[np.float64]
 
-MODELS = ("takache", "simplified")
-"""The models a design is computed on (the keys of :data:`pbrlab.fit.predict.FITTABLE`)."""
 X_MIN = 0.05
 """Default lowest biomass of a designed experiment at every sample [kg m^-3]: five times the washout threshold
 of :mod:`pbrlab.metrics` (0.01), so that a model error of a few per cent cannot wash the culture out."""
@@ -176,40 +174,12 @@ class Design:
                 "starts": [list(s) for s in self.starts], "seconds": self.seconds}
 
 
-def check_names(model: str, params: Sequence[str]) -> tuple[str, ...]:
-    """``params`` as a tuple of distinct names that ``model`` may estimate (ValueError naming the first other).
-
-    Parameters
-    ----------
-    model : str
-        ``"takache"`` or ``"simplified"``.
-    params : sequence of str
-        Parameter names (fields of PlantParams or SimplifiedParams).
-    """
-    checks.choice("model", model, MODELS)
-    if isinstance(params, str) or not isinstance(params, Sequence) or not params:
-        raise TypeError(f"params must be a non-empty sequence of parameter names, got {checks.show(params)}")
-    names = tuple(params)
-    for p in names:
-        if not isinstance(p, str) or p not in FITTABLE[model]:
-            raise ValueError(f"params: {checks.show(p)} is not a parameter of the {model} model; "
-                             f"allowed: {', '.join(FITTABLE[model])}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"params must be distinct, got {', '.join(names)}")
-    return names
-
-
-def _base(model: str, base: PlantParams | SimplifiedParams | None) -> PlantParams | SimplifiedParams:
-    cls = PlantParams if model == "takache" else SimplifiedParams
-    return cls() if base is None else checks.instance("base", base, cls, f"a {cls.__name__} for the {model} model")
-
-
 def growth_model(model: str, base: PlantParams | SimplifiedParams) -> TakacheModel | SimplifiedModel:
     """The growth model of ``model`` (``"takache"`` or ``"simplified"``) at the parameters ``base``."""
-    return TakacheModel(base) if checks.choice("model", model, MODELS) == "takache" else SimplifiedModel(base)
+    return TakacheModel(base) if check_model(model) == "takache" else SimplifiedModel(base)
 
 
-def held_light(light: Callable | None, t: Array) -> Array:
+def sampled_light(light: Callable | None, t: Array) -> Array:
     """q0 held over each interval: light(t_k) for k = 0..n-1 [µmol m^-2 s^-1] (default the daylight cycle).
 
     Parameters
@@ -224,28 +194,6 @@ def held_light(light: Callable | None, t: Array) -> Array:
         raise TypeError(f"light must be a function q0(t) [µmol m^-2 s^-1] of t [h], got {checks.show(light)}")
     q = np.broadcast_to(np.asarray(light(t[:-1]), dtype=float), t[:-1].shape).copy()
     return checks.reals("light(t)", q, "µmol m^-2 s^-1", low=0.0, high=Q0_MAX)
-
-
-def experiment_scenario(q0: Array, Ts: float, X0: float, y_ref: float = Y_REF) -> Scenario:
-    """The scenario of an experiment: the light held over each interval (a step profile), y_ref, X0, n Ts h.
-
-    Parameters
-    ----------
-    q0 : ndarray, shape (n,)
-        Light held over each interval [µmol m^-2 s^-1].
-    Ts : float
-        Sampling period [h].
-    X0 : float
-        Initial biomass [kg m^-3].
-    y_ref : float
-        Constant reference [kg m^-3] (what a closed loop on it tracks).
-    """
-    q0 = checks.reals("q0", q0, "µmol m^-2 s^-1", low=0.0, high=Q0_MAX, max_size=MAX_SAMPLES).ravel()
-    Ts = check_Ts(Ts)
-    times = tuple(Ts * np.arange(1, q0.size))
-    return Scenario("experiment", 1, StepProfile(tuple(q0), times), StepProfile((float(y_ref),)),
-                    X0=checks.real("X0", X0, "kg m^-3", low=0.0, low_open=True, high=X_MAX),
-                    duration=Ts * q0.size, description="a calibration experiment: light held per interval")
 
 
 def reference_run(model: str, base: PlantParams | SimplifiedParams, q0: Array, Ts: float, X0: float,
@@ -267,15 +215,9 @@ def reference_run(model: str, base: PlantParams | SimplifiedParams, q0: Array, T
     bounds : Bounds
         Pump bounds [h^-1].
     """
-    sc = experiment_scenario(q0, Ts, X0)
+    sc = Scenario("constant reference", 1, held_light(q0, Ts), StepProfile((Y_REF,)), X0=X0, duration=q0.size * Ts)
     tr = simulate(sc, LinearizingController(bounds=bounds), plant=growth_model(model, base), Ts=Ts, bounds=bounds)
     return np.asarray(tr.D[:-1], dtype=float)
-
-
-def _coordinates(model: str, names: tuple[str, ...], base) -> tuple[dict[str, float], Array]:
-    values = {k: float(getattr(base, k)) for k in names}
-    theta = np.array([math.log(values[k]) if transform(model, k) == "log" else values[k] for k in names])
-    return values, theta
 
 
 def half_widths(model: str, names: tuple[str, ...], values: dict[str, float], F: Array) -> dict[str, float]:
@@ -365,7 +307,9 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
         When no start of IPOPT ends on a feasible design.
     """
     names = check_names(model, params)
-    base = _base(model, base)
+    if not names:
+        raise ValueError("params must name at least one parameter")
+    base = check_base(model, base)
     Ts = check_Ts(Ts)
     hours = checks.positive("hours", hours, "h")
     n = round(hours / Ts)
@@ -383,9 +327,10 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     rng = np.random.default_rng(checks.integer("seed", config.get("loop.seed", seed), low=0))
     sigma = checks.real("sigma", config.get("loop.noise", sigma), low=0.0, low_open=True, high=1.0, high_open=True)
     t = Ts * np.arange(n + 1)
-    q0 = held_light(light, t)
+    q0 = sampled_light(light, t)
     t_start = time.perf_counter()
-    values, theta = _coordinates(model, names, base)
+    values = {k: float(getattr(base, k)) for k in names}
+    theta = to_fit(model, names, list(values.values()))
     lnX0 = math.log(X0)
     f = predictor(model, names, base, Ts, n)
     D_ref = np.clip(reference_run(model, base, q0, Ts, X0, bounds), bounds.D_min, bounds.D_max)
@@ -435,37 +380,30 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
 
 
 def simulate_design(d: Design, which: str = "designed", *, plant: TakacheModel | SimplifiedModel | None = None,
-                    noise: float | None = None, seed: int | None = None, name: str | None = None) -> Experiment:
-    """The experiment of ``d``'s designed (or reference) D sequence simulated on ``plant``, as a fit reads it.
+                    noise: float | None = None, seed: int | None = None) -> Experiment:
+    """The experiment of ``d``'s designed (or reference) D sequence on ``plant``, open loop, as a fit reads it.
 
-    The light is held over each interval (a step profile, as the design assumed); the sequence is replayed
-    open loop (:class:`pbrlab.optimal.Playback`) by :func:`pbrlab.simulate`, whose noise is the fit's
-    (multiplicative, y = X (1 + noise eps)).
+    The light is held over each interval, as the design assumed (:func:`pbrlab.fit.synthetic.simulated_experiment`:
+    the simulator's plant and noise, y = X (1 + noise eps)).
 
     Parameters
     ----------
     d : Design
         The design.
     which : str
-        ``"designed"`` or ``"reference"``.
+        ``"designed"`` or ``"reference"`` (also the experiment's name).
     plant : TakacheModel or SimplifiedModel, optional
         The simulated plant (default the model of the design at its parameters).
     noise : float, optional
         Measurement noise, a fraction of X (default ``config`` ``loop.noise``).
     seed : int, optional
         Noise seed (default ``config`` ``loop.seed``).
-    name : str, optional
-        The experiment's name (default ``"designed"`` or ``"reference"``).
     """
     checks.instance("d", d, Design, "a Design of pbrlab.fit.design.design")
     D = d.D if checks.choice("which", which, ("designed", "reference")) == "designed" else d.D_ref
     plant = growth_model(d.model, d.base) if plant is None else plant
-    sc = experiment_scenario(d.q0, d.Ts, d.X0)
-    tr = simulate(sc, Playback(D), plant=plant, noise=noise, seed=seed, Ts=d.Ts,
-                  bounds=Bounds(float(min(D.min(), config.get("loop.D_min"))),
-                                float(max(D.max(), config.get("loop.D_max")))))
-    return Experiment(t0=0.0, Ts=d.Ts, y=tr.y, D=np.asarray(tr.D[:-1]), q0=d.q0, name=name or which, X=tr.X)
+    return simulated_experiment(D, d.q0, d.X0, plant=plant, Ts=d.Ts, noise=noise, seed=seed, name=which)
 
 
-__all__ = ["MODELS", "SEGMENT_HOURS", "STARTS", "X_MIN", "Design", "check_names", "design", "experiment_scenario",
-           "growth_model", "half_widths", "held_light", "reference_run", "simulate_design"]
+__all__ = ["SEGMENT_HOURS", "STARTS", "X_MIN", "Design", "design", "growth_model", "half_widths", "reference_run",
+           "sampled_light", "simulate_design"]
