@@ -305,6 +305,18 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study_calibration(args: argparse.Namespace) -> int:
+    from .report.calibration import calibration_main
+
+    if args.seeds < 1 or not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
+    out = _output_path("results/calibration" if args.out is None else args.out)
+    calibration_main(out, seeds=args.seeds, workers=args.workers,
+                     say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
+    print(f"report: {out / 'calibration.html'} (and calibration.md)")
+    return 0
+
+
 def _sweep_out(text: str) -> Path:
     if not text.strip():
         raise UsageError("--out must name a directory, got an empty string")
@@ -368,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
-    st = p.add_subparsers(dest="study", metavar="economic", required=True, parser_class=_Parser)
+    st = p.add_subparsers(dest="study", metavar="economic|calibration", required=True, parser_class=_Parser)
     q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
     q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
@@ -376,6 +388,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=20, help="noise seeds per MPC model (default 20)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study)
+    q = st.add_parser("calibration", help="the economic MPC on a model fitted to a designed experiment (~5 min)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/calibration)")
+    q.add_argument("--seeds", type=int, default=5, help="noise seeds per MPC model (default 5)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.set_defaults(func=_cmd_study_calibration)
     add_live_commands(sub)
     add_design_commands(sub)
     _explain_defaults(parser)

@@ -84,6 +84,8 @@ def _run(args: argparse.Namespace) -> int:
     from .fit.design import design
     from .fit.predict import check_names
     from .io import output_dir, write_json
+    from .report.calibration import design_figure
+    from .report.figures import save
 
     names = [p.strip() for p in args.params.split(",")]
     for flag, v in (("--hours", args.hours), ("--Ts", args.Ts), ("--X-min", args.X_min)):
@@ -104,18 +106,10 @@ def _run(args: argparse.Namespace) -> int:
         write_sequence(tmp / "design.csv", d.t, d.D, d.q0)
         write_sequence(tmp / "reference.csv", d.t, d.D_ref, d.q0)
         write_json(d.to_dict(), tmp / "summary.json")
-        try:
-            from .report.calibration import design_figure
-        except ModuleNotFoundError as exc:  # matplotlib is a core dependency; report.calibration may be absent
-            if exc.name not in ("pbrlab.report.calibration",):
-                raise
-        else:
-            from .report.figures import save
-
-            save(design_figure(d), tmp / "design.png")
+        save(design_figure(d), tmp / "design.png")
     print(_table(d))
-    print(f"wrote {out}/design.csv (t, D, q0: run it, then `pbrlab fit` the run), reference.csv, summary.json",
-          file=sys.stderr)
+    print(f"wrote {out}/design.csv (t, D, q0: run it, then `pbrlab fit` the run), reference.csv, summary.json, "
+          "design.png", file=sys.stderr)
     return 0
 
 

@@ -5,7 +5,10 @@
 of the chosen parameters and the nuisance ln X(0) (:func:`pbrlab.fit.uncertainty.fisher_information`,
 at the noise level ``loop.noise`` of :mod:`pbrlab.config`), at the parameters of ``base`` (a local
 design), within the pump bounds (``loop.D_min`` <= D <= ``loop.D_max``) and without washout
-(X >= ``X_min`` at every sample, one constraint each). The prediction is the simulator's RK4 in ln X
+(X >= ``X_min`` at every sample, one constraint each). The Fisher information is a quadratic form
+J^T M J of the sensitivities J = d ln X / d(theta, ln X0); the NLP reads M off the one formula as
+``fisher_information(I, sigma)`` (I the identity of the samples), so it is that formula, symbolic in D.
+The prediction is the simulator's RK4 in ln X
 (:func:`pbrlab.fit.predict.predictor`); its jacobian with respect to the parameters is a CasADi
 expression of D, so IPOPT gets the exact gradient of the objective and the exact jacobian of the
 constraints (the Hessian of the Lagrangian, a third derivative of the simulator, by IPOPT's
@@ -346,7 +349,9 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     lnX_u, J_u = Jf(ca.DM(theta), lnX0, ca.mtimes(S, u))
     d = np.sqrt(np.maximum(np.diag(F_ref), 1e-300))
     W = ca.DM(np.diag(1.0 / d))
-    F_u = fisher_information(J_u, sigma)
+    # the Fisher information is a quadratic form J^T M J of the sensitivities: M read off the one formula
+    M = ca.DM(fisher_information(np.eye(n + 1), sigma))
+    F_u = ca.mtimes([J_u.T, M, J_u])
     obj = -ca.log(ca.det(ca.mtimes([W, F_u, W])))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": MAX_ITER,
             "ipopt.tol": 1e-8, "ipopt.hessian_approximation": "limited-memory"}

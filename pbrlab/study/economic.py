@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics import WASHOUT_X
-from ..models import SimplifiedModel, TakacheModel
+from ..models import GrowthModel, SimplifiedModel, TakacheModel
 from ..optimal import Comparison, compare, evaluate, make_problem
 from ..optimal.mpc import EconomicMPC
 from ..reference import attainable_reference
@@ -93,20 +93,23 @@ def _model(label: str):
     return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=mu0)
 
 
-def mpc_run(label: str, seed: int, s: MPCSettings) -> dict:
+def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = None) -> dict:
     """One closed loop of the MPC with model ``label`` and noise seed ``seed``; its figures (a dict).
 
     Parameters
     ----------
     label : str
-        A key of :data:`MODELS`.
+        A key of :data:`MODELS`, or the name of ``model``.
     seed : int
         Noise seed (dimensionless).
     s : MPCSettings
         The settings.
+    model : TakacheModel or SimplifiedModel, optional
+        The MPC's model (default the one of :data:`MODELS` named ``label``).
     """
     sc = _scenario(s)
-    c = EconomicMPC(sc, _model(label), Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
+    c = EconomicMPC(sc, _model(label) if model is None else model, Ts=s.Ts, horizon=s.horizon, every=s.every,
+                    n_sub=s.n_sub, noise=s.noise)
     t0 = time.perf_counter()
     tr = simulate(sc, c, noise=s.noise, Ts=s.Ts, seed=seed)
     wall = time.perf_counter() - t0
@@ -127,12 +130,13 @@ def mpc_run(label: str, seed: int, s: MPCSettings) -> dict:
                            "bias_est": list(map(float, tr.extras["bias_est"]))} if seed == 0 else None}
 
 
-def _job(args: tuple[str, int, MPCSettings]) -> dict:
+def _job(args: tuple[str, int, MPCSettings, GrowthModel | None]) -> dict:
     return mpc_run(*args)
 
 
-def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None) -> dict:
-    """Closed loops of every model of :data:`MODELS` over ``s.seeds`` seeds; per-model summary rows.
+def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None,
+              models: dict[str, GrowthModel | None] | None = None) -> dict:
+    """Closed loops of every model of ``models`` (default :data:`MODELS`) over ``s.seeds`` seeds; per-model rows.
 
     A row's ``share_sd`` is the sample standard deviation over seeds (ddof = 1; 0 for one seed);
     ``X_min`` the lowest X over t > 0 [kg m^-3]; ``D_raw_outside`` the samples whose move before the
@@ -148,8 +152,12 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
         Processes (a count); 1 runs in this process.
     say : callable, optional
         Progress, one line each.
+    models : dict of str to GrowthModel or None, optional
+        The MPC's models by label, None for the one of :data:`MODELS` of that label (default :data:`MODELS`).
     """
-    jobs = [(label, seed, s) for label in MODELS for seed in range(s.seeds)]
+    models = dict.fromkeys(MODELS) if models is None else models
+    labels = list(models)
+    jobs = [(label, seed, s, models[label]) for label in labels for seed in range(s.seeds)]
     if workers > 1:
         with ProcessPoolExecutor(workers) as ex:
             runs = list(ex.map(_job, jobs))
@@ -160,7 +168,7 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
             if say is not None and j[1] == s.seeds - 1:
                 say(f"economic MPC, model {j[0]}: {s.seeds} seeds done")
     rows, trajectories = [], {}
-    for label in MODELS:
+    for label in labels:
         mine = [r for r in runs if r["model"] == label]
         share = np.array([r["net"] / optimum_net for r in mine])
         rows.append({"model": label, "runs": len(mine), "share_mean": float(share.mean()),

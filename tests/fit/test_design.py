@@ -79,6 +79,13 @@ def test_logdet_is_that_of_the_fisher_information_of_the_designed_sequence(small
                                     / max(d.half_width[k] / d.values[k] for k in d.names))
 
 
+def test_fisher_information_is_the_quadratic_form_the_design_optimizes():
+    """The NLP writes F = J^T M J with M = fisher_information(I, sigma): true of the one formula for any J."""
+    J = np.random.default_rng(3).normal(size=(30, 4))
+    M = fisher_information(np.eye(30), 0.02)
+    np.testing.assert_allclose(J.T @ M @ J, fisher_information(J, 0.02), rtol=1e-12)
+
+
 def test_design_is_deterministic_for_a_seed(small):
     again = design("simplified", ["mu0", "mu_r"], 10.0, **SMALL)
     np.testing.assert_array_equal(again.D, small.D)
