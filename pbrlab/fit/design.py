@@ -343,10 +343,9 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     S = ca.DM(np.eye(segments)[seg])
     u = ca.MX.sym("u", segments)
     th, l0 = ca.MX.sym("theta", len(names)), ca.MX.sym("lnX0")
-    Dn = ca.MX.sym("D", n)
-    lnX = f(th, l0, Dn, ca.DM(q0))
-    Jf = ca.Function("J", [th, l0, Dn], [lnX, ca.jacobian(lnX, ca.vertcat(th, l0))])
-    lnX_u, J_u = Jf(ca.DM(theta), lnX0, ca.mtimes(S, u))
+    lnX = f(th, l0, ca.mtimes(S, u), ca.DM(q0))
+    Jf = ca.Function("J", [th, l0, u], [lnX, ca.jacobian(lnX, ca.vertcat(th, l0))])
+    lnX_u, J_u = Jf(ca.DM(theta), lnX0, u)
     d = np.sqrt(np.maximum(np.diag(F_ref), 1e-300))
     W = ca.DM(np.diag(1.0 / d))
     # the Fisher information is a quadratic form J^T M J of the sensitivities: M read off the one formula
