@@ -67,6 +67,7 @@ nav:
       - The Gymnasium environment: tutorials/gym.md
   - Modelling choices and errata: modelling.md
   - Stability margins: margins.md
+  - Designing a calibration experiment: design.md
   - The live dashboard: dashboard.md
   - Figures of pbrlab reproduce: figures.md
   - API reference:
