@@ -96,8 +96,8 @@ def _run(args: argparse.Namespace) -> int:
         out = _out(DEFAULT_OUT if args.out is None else args.out)
         kw = {k: v for k, v in (("X_min", args.X_min), ("starts", args.starts)) if v is not None}
         say = (lambda m: None) if args.quiet else (lambda m: print(f"pbrlab design: {m}", file=sys.stderr, flush=True))
-        say("designing (IPOPT, several starts) ...")
-        d = design(args.model, names, args.hours, Ts=args.Ts, segments=args.segments, seed=args.seed, **kw)
+        d = design(args.model, names, args.hours, Ts=args.Ts, segments=args.segments, seed=args.seed, progress=say,
+                   **kw)
     except (TypeError, ValueError) as exc:
         raise _Refused(str(exc)) from None
     except RuntimeError as exc:

@@ -263,7 +263,7 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
            base: PlantParams | SimplifiedParams | None = None, light: Callable | None = None,
            D_bounds: Bounds | None = None, X_min: float = X_MIN, X0: float | None = None,
            segments: int | None = None, starts: int = STARTS, seed: int | None = None,
-           sigma: float | None = None) -> Design:
+           sigma: float | None = None, progress: Callable[[str], None] | None = None) -> Design:
     """The D-optimal experiment of ``hours`` h for ``params`` of ``model`` (module docstring).
 
     Parameters
@@ -296,6 +296,8 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
         Seed of the draws (default ``config`` ``loop.seed``).
     sigma : float, optional
         Noise level of the Fisher information, a fraction of X in (0, 1) (default ``config`` ``loop.noise``).
+    progress : callable, optional
+        Gets one short line when the arguments are checked and after each start.
 
     Returns
     -------
@@ -329,8 +331,12 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     starts = checks.integer("starts", starts, low=1, high=MAX_STARTS)
     rng = np.random.default_rng(checks.integer("seed", config.get("loop.seed", seed), low=0))
     sigma = checks.real("sigma", config.get("loop.noise", sigma), low=0.0, low_open=True, high=1.0, high_open=True)
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a callable of one line (str), got {checks.show(progress)}")
+    say = progress if progress is not None else (lambda line: None)
     t = Ts * np.arange(n + 1)
     q0 = sampled_light(light, t)
+    say(f"{n} intervals, {segments} segments, {starts} starts (IPOPT) ...")
     t_start = time.perf_counter()
     values = {k: float(getattr(base, k)) for k in names}
     theta = to_fit(model, names, list(values.values()))
@@ -368,6 +374,7 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
         ok = bool(np.all(X_d >= X_min * (1.0 - 1e-6)))
         value = _logdet(F_d) if ok else -math.inf
         tried.append((value, status))
+        say(f"start {len(tried)} of {starts}: log det {value:.4g} ({status})")
         if ok and (best is None or value > best[0]):
             best = (value, us, X_d, F_d)
     if best is None:

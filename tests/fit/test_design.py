@@ -115,6 +115,7 @@ def test_pump_bounds_are_kept():
     (dict(light="daylight"), TypeError, "light"),
     (dict(light=lambda t: -1.0 + 0 * t), ValueError, "light"),
     (dict(D_bounds=(0.0, 0.5)), TypeError, "D_bounds"),
+    (dict(progress="say"), TypeError, "progress"),
 ])
 def test_bad_arguments_are_one_line_naming_them(kw, exc, words):
     args = dict(model="simplified", params=["mu0"], hours=10.0, Ts=0.5, segments=4, starts=1)
@@ -162,7 +163,7 @@ def test_cli_design_writes_the_sequence_and_prints_the_table(tmp_path, capsys):
 def test_cli_design_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, monkeypatch, argv, words):
     monkeypatch.chdir(tmp_path)
     argv = list(argv) + ([] if "--out" in argv else ["--out", "d"])
-    assert main(["design", *argv, "--quiet"]) == 2
+    assert main(["design", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("pbrlab: error:") and words in err and "\n" not in err
     assert list(tmp_path.iterdir()) == []
