@@ -68,6 +68,7 @@ nav:
   - Modelling choices and errata: modelling.md
   - Fitting a model to data: fit.md
   - Stability margins: margins.md
+  - Designing a calibration experiment: design.md
   - The live dashboard: dashboard.md
   - Figures of pbrlab reproduce: figures.md
   - API reference:
