@@ -6,8 +6,8 @@ grid, and noise seeds. ``[sweep] plant = "FILE"`` (a model file, :mod:`pbrlab.mo
 nominal plant and ``model = "FILE"`` the nominal model of the model-based law: their fields that
 differ from Table 1 / 2 and are not swept become grid axes of one value; ``{uniform = "interval"}``
 draws a field over the file's interval (:meth:`pbrlab.jobs.fields.SpecReader.nominal`).
-:func:`load_spec` reads it and checks everything before anything runs; the :class:`SweepSpec` it returns decodes any slice of run ids into columns
-(:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a sweep of 10^7 runs is
+:func:`load_spec` reads it and checks everything before anything runs; the :class:`SweepSpec` it returns
+decodes any slice of run ids into columns (:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a sweep of 10^7 runs is
 never materialized.
 
 Row order, outermost to innermost: scenario, Ts, controller entry, that entry's tuning
