@@ -7,8 +7,8 @@ nominal plant and ``model = "FILE"`` the nominal model of the model-based law: t
 differ from Table 1 / 2 and are not swept become grid axes of one value; ``{uniform = "interval"}``
 draws a field over the file's interval (:meth:`pbrlab.jobs.fields.SpecReader.nominal`).
 :func:`load_spec` reads it and checks everything before anything runs; the :class:`SweepSpec` it returns
-decodes any slice of run ids into columns (:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a sweep of 10^7 runs is
-never materialized.
+decodes any slice of run ids into columns (:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a
+sweep of 10^7 runs is never materialized.
 
 Row order, outermost to innermost: scenario, Ts, controller entry, that entry's tuning
 grid (in the order lam; a, Kp, tau; tau_c), grid axes (file order), random sample, seed.
