@@ -7,7 +7,6 @@ A user's mistake raises :class:`CommandError`, which ``pbrlab`` prints on one li
 from __future__ import annotations
 
 import argparse
-import asyncio
 import getpass
 import inspect
 import logging
@@ -72,6 +71,8 @@ def _log_to_stderr() -> None:
 
 
 def _cmd_serve_plant(args: argparse.Namespace) -> int:
+    import asyncio  # here, as in _cmd_control: asyncio (and ssl) cost the help of every command 0.03-0.05 s
+
     from .live.security import lab_server_security
     from .live.server import ServerConfig, exposure_warning, serve
 
@@ -126,6 +127,8 @@ def _without_credentials(url: str) -> str:
 
 
 def _cmd_control(args: argparse.Namespace) -> int:
+    import asyncio
+
     from .live.config import RuntimeConfig, load_runtime_config
     from .live.historian import Historian, RunLog
     from .live.nodes import DEFAULT_NODES, load_nodes

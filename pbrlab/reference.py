@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from . import checks, config
 from .control.base import Bounds
@@ -138,6 +137,8 @@ def attainable_reference(case: Any, plant: GrowthModel | None = None, Ts: float 
     ValueError
         On a bad value, a light that is not finite or negative among them.
     """
+    from scipy.optimize import brentq  # here: scipy.optimize costs 0.5-1 s to import (kept off simulate's start-up)
+
     check_case(case)
     plant, P = check_plant(plant)
     Ts = check_Ts(Ts)

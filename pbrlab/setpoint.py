@@ -28,15 +28,21 @@ beat respiration at D_min; darkness, for instance): the map returns X = D = P = 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import elementwise as ew
 
 from . import checks, config
 from .models import Q0_MAX, X_MAX, GrowthModel
 
 Array = NDArray[np.float64]
+
+
+def _ew() -> ModuleType:  # scipy.optimize.elementwise, imported on first use (scipy.optimize costs 0.5-1 s to import)
+    from scipy.optimize import elementwise
+
+    return elementwise
 
 
 @dataclass(frozen=True)
@@ -66,7 +72,7 @@ class Setpoint:
 
 
 def _root(f, xl, xr, args):
-    res = ew.find_root(f, (xl, xr), args=args, tolerances={"xrtol": 4 * np.finfo(float).eps})
+    res = _ew().find_root(f, (xl, xr), args=args, tolerances={"xrtol": 4 * np.finfo(float).eps})
     return np.where(res.success, res.x, np.nan)
 
 
@@ -83,6 +89,7 @@ def _peak_of_mu(neg_mu, q: Array) -> Array:
     close (mu flat to the last bit, as in the dark, or still rising at X_MAX), the better
     end of the domain is the peak.
     """
+    ew = _ew()
     zero = np.zeros_like(q)
     bm = ew.bracket_minimum(neg_mu, zero + 1e-3, xl0=zero, xmin=0.0, args=(q,))
     res = ew.find_minimum(neg_mu, bm.bracket, args=(q,), tolerances={"xrtol": 1e-12, "xatol": 1e-15})
@@ -173,6 +180,7 @@ def optimal_setpoint(model: GrowthModel, q0: ArrayLike, *, D_min: float | None =
     X_opt = np.where(np.isnan(mu_peak), np.nan, 0.0)
     X_c = X_opt.copy()
     if np.any(alive):
+        ew = _ew()
         qa, Xp, mp = q[alive], X_peak[alive], mu_peak[alive]
         # compensation: the largest steady state, mu(X_c) = D_min on the falling side of mu; X_MAX
         # where mu stays above D_min up to the edge of the domain (the bracket cannot close there)

@@ -26,6 +26,9 @@ OPTIONAL = ("gymnasium", "asyncua", "casadi", "control", "starlette", "uvicorn",
 HEAVY = ("numba", "llvmlite", "scipy", "matplotlib", "pyarrow")
 """Core dependencies that the help of the command never needs (each costs 0.1-0.5 s to import)."""
 NAMES = HEAVY + OPTIONAL
+SIMULATE_NEVER = ("scipy.optimize", "scipy.integrate", "matplotlib", "pyarrow", "asyncio", *OPTIONAL)
+"""What the first ``pbrlab simulate`` never needs: numba and scipy.linalg (which numba imports for its BLAS) it
+does; scipy.optimize (0.5-1 s) only the setpoint map and the attainable reference use."""
 
 
 def child(code: str, *args: str, env: dict | None = None) -> dict:
@@ -83,13 +86,27 @@ def test_help_of_every_command_loads_no_compiled_code_nor_optional_stack():
     cmds = list(paths(build_parser(), []))
     texts = {" ".join(p): help_of(p) for p in cmds}
     print(json.dumps({"top": top, "after_top": after_top, "after_all": loaded(NAMES), "cmds": sorted(texts),
+                      "asyncio": "asyncio" in sys.modules,
                       "empty": [c for c, t in texts.items() if "usage: pbrlab" not in t]}))
     """, *NAMES)
     assert "usage: pbrlab" in out["top"] and "simulate" in out["top"]
     assert out["after_top"] == [], f"`pbrlab --help` loaded {out['after_top']}"
+    assert not out["asyncio"], "the help loaded asyncio (only the live commands need it, when they run)"
     assert {"simulate", "reproduce", "serve-plant", "live certs", "log export"} <= set(out["cmds"]), out["cmds"]
     assert out["empty"] == []
     assert out["after_all"] == [], f"the help of the commands loaded {out['after_all']}"
+
+
+def test_first_simulate_loads_only_what_it_uses(tmp_path):
+    out = child(LOADED + """
+    import contextlib, io
+    from pbrlab.cli import main
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        status = main(["simulate", "light-step", "--out", sys.argv[-1]])
+    print(json.dumps({"status": status, "loaded": loaded(NAMES[:-1])}))
+    """, *SIMULATE_NEVER, str(tmp_path / "run"))
+    assert out["status"] == 0 and (tmp_path / "run" / "metrics.json").is_file()
+    assert out["loaded"] == [], f"`pbrlab simulate light-step` loaded {out['loaded']}"
 
 
 RUNS = """
