@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 
 from pbrlab import TakacheModel
 from pbrlab.models import SECONDS_PER_HOUR, PlantParams
+from pbrlab.models.domain import as_state
 
 Array = NDArray[np.float64]
 
@@ -133,6 +135,13 @@ def methods(m: TakacheModel, chunk: int) -> dict[str, Callable[[Array, Array], A
             "GL-64 via mean_oxygen_rate_quadrature": gl_public}
 
 
+def numba_threads() -> int:
+    """The threads numba runs a parallel kernel on (the public growth_rate uses them from 8192 values)."""
+    from pbrlab import jit
+
+    return int(jit.get_num_threads())
+
+
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -166,14 +175,22 @@ def main(argv: Sequence[str] | None = None) -> dict:
     X, q0 = pairs[:, 0].copy(), pairs[:, 1].copy()  # row by row: the first K pairs do not depend on N
     fns = methods(m, a.chunk)
     best = dict.fromkeys(fns, float("inf"))
+    cpu = dict.fromkeys(fns, float("inf"))
     out: dict[str, Array] = {}
     for fn in fns.values():  # warm-up (first-call costs, e.g. a compile cache load), untimed
         fn(X[:8], q0[:8])
     for _ in range(a.repeat):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             out[name] = fn(X, q0)
             best[name] = min(best[name], time.perf_counter() - t0)
+            cpu[name] = min(cpu[name], time.process_time() - c0)
+    front = float("inf")
+    for _ in range(a.repeat):  # what the public call does besides the formula: checks, broadcasting, allocation
+        t0 = time.perf_counter()
+        Xc, qc = as_state(X, q0)
+        np.empty(np.broadcast_shapes(Xc.shape, qc.shape))
+        front = min(front, time.perf_counter() - t0)
     k = a.quad_pairs
     t0 = time.perf_counter()
     ref = quad_growth_rate(m, X[:k], q0[:k])
@@ -182,19 +199,26 @@ def main(argv: Sequence[str] | None = None) -> dict:
     ref_d = quad_growth_rate(m, Xd, qd)
     gl_rate = a.pairs / best["lean GL-64"]
     rows = [{"method": name, "evals_per_s": a.pairs / best[name], "err": max_rel_err(out[name][:k], ref),
-             "err_dense": max_rel_err(fn(Xd, qd), ref_d), "vs_gl": a.pairs / best[name] / gl_rate}
+             "err_dense": max_rel_err(fn(Xd, qd), ref_d), "vs_gl": a.pairs / best[name] / gl_rate,
+             "cpu_ns_per_eval": cpu[name] / a.pairs * 1e9, "cpu_vs_gl": cpu["lean GL-64"] / cpu[name]}
             for name, fn in fns.items()]
     fig = {"pairs": a.pairs, "quad_pairs": k, "rows": rows, "quad_evals_per_s": k / t_quad,
-           "headline": rows[0]["vs_gl"]}
+           "headline": rows[0]["vs_gl"], "front_end_s": front, "public_s": best[rows[0]["method"]],
+           "threads": numba_threads(), "loadavg": os.getloadavg()[0]}
 
     print(f"{a.pairs:,} (X, q0) pairs, X in {X_RANGE} kg m^-3, q0 in {Q0_RANGE} µmol m^-2 s^-1; best of "
           f"{a.repeat} alternating rounds; error vs quad (epsrel 1e-13) on {k} pairs and on {a.dense_pairs} "
           f"dense cultures, X in {DENSE_RANGE}")
-    print("| method | evaluations/s | max rel err vs quad | same, X in [5, 50] | speed vs lean GL-64 |")
-    print("|---|---|---|---|---|")
+    print(f"load average {fig['loadavg']:.2f} (1 min), {os.cpu_count()} CPUs, numba threads {fig['threads']}")
+    print("| method | evaluations/s | max rel err vs quad | same, X in [5, 50] | speed vs lean GL-64 "
+          "| CPU ns per evaluation (all threads) | CPU time vs lean GL-64 |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['method']} | {r['evals_per_s']:.3g} | {r['err']:.1e} | {r['err_dense']:.1e} | {r['vs_gl']:.3g}x |")
-    print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x |")
+        print(f"| {r['method']} | {r['evals_per_s']:.3g} | {r['err']:.1e} | {r['err_dense']:.1e} | {r['vs_gl']:.3g}x "
+              f"| {r['cpu_ns_per_eval']:.3g} | {r['cpu_vs_gl']:.3g}x |")
+    print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x | — | — |")
+    print(f"the public call's front end (domain checks, broadcasting, the output's allocation): {front * 1e3:.2f} ms "
+          f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled formula")
     print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= {GOAL:g}x, issue 15)")
     if a.json:
         print(json.dumps(fig))

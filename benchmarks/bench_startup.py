@@ -7,9 +7,18 @@ Each figure is the median (and the minimum) of R fresh processes (default 7), th
 turn within each round so that a burst of load on a shared machine spreads over all of them. The
 wall time of a process counts the interpreter's own start-up (printed as ``python -c pass``); for
 ``import pbrlab`` the time of the import statement inside the process is printed too. The compile
-cache is warmed by one run of ``pbrlab simulate`` that is not counted. The goals of issue 15: import
-<= 0.3 s, every help <= 0.4 s, the first simulate <= 1.5 s; the load average is printed beside them,
-as figures taken on a loaded machine are not the machine's.
+cache and the bytecode caches (``__pycache__/*.pyc``, written even where ``PYTHONDONTWRITEBYTECODE``
+is set, as any install has them after its first run) are warmed by one run of ``pbrlab simulate``
+that is not counted. The goals of issue 15: import <= 0.3 s, every help <= 0.4 s, the first simulate
+<= 1.5 s; the load average is printed beside them, as figures taken on a loaded machine are not the
+machine's.
+
+The floor of the first simulate is printed too: ``python -c "import numba"``, a process that only
+imports numba and builds its registries (``numba ready``: what the first compiled call of any
+function pays before its own code is loaded: numba's typing and lowering tables, and scipy.linalg,
+which numba imports to find BLAS), and the stages of the command inside one process (:data:`STAGES`:
+pbrlab's modules, numba, its registries, the command itself, whose compiled functions are loaded
+from the cache, and the same command again in that process, which loads nothing).
 """
 
 from __future__ import annotations
@@ -28,6 +37,44 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 IMPORT_GOAL, HELP_GOAL, SIMULATE_GOAL = 0.3, 0.4, 1.5  # s (issue 15, item 5)
 CHILD_IMPORT = "import time; t = time.perf_counter(); import pbrlab; print(time.perf_counter() - t)"
+NUMBA_READY = ("from numba.core.registry import cpu_target; "
+               "cpu_target.typing_context.refresh(); cpu_target.target_context.refresh()")
+"""numba's registries, built by the first compiled call (or cache load) of a process."""
+STAGES = """
+import contextlib, io, json, os, resource, sys, time
+
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+marks = [("start", time.perf_counter(), cpu())]
+def mark(name):
+    marks.append((name, time.perf_counter(), cpu()))
+
+from pbrlab.cli import main
+import pbrlab.io, pbrlab.metrics, pbrlab.scenarios, pbrlab.simulate
+mark("pbrlab's modules of the command (numpy, the parser, simulate, metrics, io)")
+import numba
+mark("import numba")
+from numba.core.registry import cpu_target
+cpu_target.typing_context.refresh(); cpu_target.target_context.refresh()
+mark("numba's registries (scipy.linalg among them)")
+from pbrlab import jit
+jit.load()
+mark("pbrlab's compiled functions declared to numba (no code loaded)")
+for i in (1, 2):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["simulate", "light-step", "--out", os.path.join(sys.argv[1], f"stage{i}")]) == 0
+    mark("the command: compiled functions loaded from the cache, the run, the files" if i == 1
+         else "the same command again in this process (nothing to load)")
+from numba.core.registry import CPUDispatcher
+loaded = [d for m in list(sys.modules.values()) if getattr(m, "__name__", "").startswith("pbrlab")
+          for d in vars(m).values() if isinstance(d, CPUDispatcher) and sum(d.stats.cache_hits.values())]
+print(json.dumps({"stages": [[n, t - marks[k][1], c - marks[k][2]] for k, (n, t, c) in enumerate(marks[1:])],
+                  "loaded": len({id(d) for d in loaded}),
+                  "misses": sum(sum(d.stats.cache_misses.values()) for d in loaded)}))
+"""
+"""The first simulate's stages inside one process: (name, wall [s], CPU [s]) each, and the compiled functions loaded."""
 
 
 def pbrlab_command() -> list[str]:
@@ -55,11 +102,11 @@ def help_commands() -> list[list[str]]:
     return out
 
 
-def timed(argv: list[str], cwd: Path) -> tuple[float, float, str]:
+def timed(argv: list[str], cwd: Path, env: dict[str, str] | None = None) -> tuple[float, float, str]:
     """Wall and CPU (user + system) time [s] of one fresh process, and its stdout; fails loudly if it fails."""
     u0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    r = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=600, env=env)
     dt = time.perf_counter() - t0
     u1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
@@ -78,8 +125,12 @@ def main() -> None:
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench-startup-") as tmp:
         work = Path(tmp)
-        timed([*pbrlab, "simulate", "light-step", "--out", str(work / "warm")], work)  # the compile cache, warm
+        warm = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        timed([*pbrlab, "simulate", "light-step", "--out", str(work / "warm")], work, warm)  # the caches, warm
+        timed([*pbrlab, "--help"], work, warm)
         cases: dict[str, list[str]] = {"python -c pass": [sys.executable, "-c", "pass"],
+                                       'python -c "import numba"': [sys.executable, "-c", "import numba"],
+                                       "numba ready (import + registries)": [sys.executable, "-c", NUMBA_READY],
                                        "import pbrlab": [sys.executable, "-c", CHILD_IMPORT]}
         for path in helps:
             cases[" ".join(["pbrlab", *path, "--help"])] = [*pbrlab, *path, "--help"]
@@ -87,10 +138,15 @@ def main() -> None:
         walls: dict[str, list[float]] = {k: [] for k in [*cases, sim]}
         cpus: dict[str, list[float]] = {k: [] for k in walls}
         inside: list[float] = []
+        stages: list[dict] = []
         for i in range(args.rounds):
             run = [*pbrlab, "simulate", "light-step", "--out", str(work / f"r{i}")]
-            for name, argv in [*cases.items(), (sim, run)]:
+            staged = [sys.executable, "-c", STAGES, str(work / f"s{i}")]
+            for name, argv in [*cases.items(), (sim, run), ("stages", staged)]:
                 dt, cpu, out = timed(argv, work)
+                if name == "stages":
+                    stages.append(json.loads(out.strip().splitlines()[-1]))
+                    continue
                 walls[name].append(dt)
                 cpus[name].append(cpu)
                 if name == "import pbrlab":
@@ -102,8 +158,16 @@ def main() -> None:
                 else HELP_GOAL if name.endswith("--help") else None)
         rows.append({"what": name, "median_s": statistics.median(values), "min_s": min(values),
                      "cpu_median_s": statistics.median(cpus[name]), "goal_s": goal})
+    names = [n for n, _, _ in stages[0]["stages"]]
+    stage_rows = [{"stage": n, "wall_median_s": statistics.median(s["stages"][k][1] for s in stages),
+                   "cpu_median_s": statistics.median(s["stages"][k][2] for s in stages)} for k, n in enumerate(names)]
+    med = {r["what"]: r["median_s"] for r in rows}
+    load_of_command = stage_rows[4]["wall_median_s"] - stage_rows[5]["wall_median_s"]
+    floor = med["numba ready (import + registries)"] + max(0.0, load_of_command)
     result = {"rounds": args.rounds, "import_statement_median_s": statistics.median(inside),
-              "loadavg_1min_before_after": [load0[0], load1[0]], "cpus": os.cpu_count(), "rows": rows}
+              "loadavg_1min_before_after": [load0[0], load1[0]], "cpus": os.cpu_count(), "rows": rows,
+              "stages": stage_rows, "compiled_functions_loaded": stages[0]["loaded"],
+              "cache_misses": max(s["misses"] for s in stages), "floor_s": floor}
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -115,6 +179,16 @@ def main() -> None:
                                                 + ("met" if r["median_s"] <= r["goal_s"] else "NOT met"))
         print(f"  {r['what']:<{width}}  {r['median_s']:6.3f} s ({r['min_s']:.3f}), cpu {r['cpu_median_s']:.3f} s{goal}")
     print(f"  the `import pbrlab` statement itself: {result['import_statement_median_s']:.3f} s (median)")
+    print(f"the first simulate inside one process, by stage (median of {args.rounds}; "
+          f"{result['compiled_functions_loaded']} compiled functions loaded from the cache, "
+          f"{result['cache_misses']} compiled afresh):")
+    width = max(len(r["stage"]) for r in stage_rows)
+    for r in stage_rows:
+        print(f"  {r['stage']:<{width}}  {r['wall_median_s']:6.3f} s, cpu {r['cpu_median_s']:.3f} s")
+    print(f"floor of the first simulate: numba ready in a fresh process "
+          f"{med['numba ready (import + registries)']:.3f} s + the cache loads of the command's compiled functions "
+          f"(its first call less its second) {load_of_command:.3f} s = {floor:.3f} s, against the goal of "
+          f"{SIMULATE_GOAL:g} s")
 
 
 if __name__ == "__main__":

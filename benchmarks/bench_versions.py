@@ -1,8 +1,10 @@
-"""Two source trees side by side: a base checkout (``--base DIR``) against the tree that holds this script.
+"""Two source trees side by side: a base (``--base REV`` or ``--base DIR``) against the tree that holds this script.
 
-Run:  python benchmarks/bench_versions.py --base DIR [--rounds 5] [--pairs 1e6] [--runs 10000] [--json]
+Run:  python benchmarks/bench_versions.py --base fbf2313 [--rounds 5] [--pairs 1e6] [--runs 10000] [--json]
 
-DIR is a checkout of the commit to compare with (for issue 8: the commit before it). Every
+The base is a commit of this repository (``git archive`` of it is unpacked once into the temporary
+folder, ``pbrlab-bench-base-<commit>``, and reused by later runs with its compile cache) or a
+checkout DIR of the commit to compare with (issue 15: fbf2313, before the redesign). Every
 measurement runs in a fresh interpreter (this one, ``sys.executable``) with ``PYTHONPATH=<tree>``,
 which checks that ``pbrlab`` was imported from that tree. One warm-up process per tree and
 measurement fills numba's compile cache and the bytecode caches first (its figures are printed
@@ -19,9 +21,12 @@ two ranges do not overlap. Measured, each in its own process:
   (best of 3);
 * ``batch``: ``pbrlab.batch.simulate_batch`` on ``--runs`` runs of ``light-step`` (model-free
   and model-based alternating, 1 % noise, seed i, metrics only; one call after a 2-run
-  warm-up), runs/s and the peak RSS of the process [MiB].
+  warm-up), runs/s (wall), the CPU time of the call (user + system of all numba's threads) and
+  the peak RSS of the process [MiB].
 
-The import time is the median over all processes. The answers are compared too: the largest
+The import time is the median over all processes. ``import + first simulate`` is the figure to
+compare for the start-up of a process: fbf2313 loads numba and its compiled functions at import,
+the current tree when a compiled function is first needed. The answers are compared too: the largest
 relative difference between the trees of the growth rates, of the simulated X and of the batch
 IAE and final X (0 when nothing changed). Only public names that both trees have are used.
 The machine may be shared and noisy: the ratios, measured alternately, are the figures to quote.
@@ -30,11 +35,14 @@ The machine may be shared and noisy: the ratios, measured alternately, are the f
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import statistics
 import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -69,6 +77,7 @@ def _child(what: str, n: int, tree: Path, kinds: Sequence[str]) -> dict:
         t0 = time.perf_counter()
         tr = call()
         out["simulate_first_s"] = time.perf_counter() - t0
+        out["startup_s"] = t_import + out["simulate_first_s"]
         out["simulate_repeat_s"] = best_of(call, 3)[0]
         out["answer"] = np.asarray(tr.X, dtype=float).tolist()
     elif what == "rate":
@@ -89,9 +98,10 @@ def _child(what: str, n: int, tree: Path, kinds: Sequence[str]) -> dict:
 
         simulate_batch(table(2), "light-step", 0.1)
         out["rss_after_warmup_mib"] = peak_rss_mib()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = simulate_batch(table(n), "light-step", 0.1)
         out["batch_runs_per_s"] = n / (time.perf_counter() - t0)
+        out["batch_cpu_s"] = time.process_time() - c0
         out["batch_peak_rss_mib"] = peak_rss_mib()
         out["answer"] = np.concatenate([res.metrics["IAE"][:SAMPLE], res.metrics["X_final"][:SAMPLE]]).tolist()
     else:
@@ -124,9 +134,11 @@ def max_rel_diff(a: Sequence[float], b: Sequence[float]) -> float:
 FIGURES = (  # key, label, higher is better
     ("import_s", "import pbrlab [s]", False),
     ("simulate_first_s", "first simulate(light-step, ModelFreeController(), seed=0) of a process [s]", False),
+    ("startup_s", "  import + first simulate [s]", False),
     ("simulate_repeat_s", "same call, repeated (best of 3) [s]", False),
     ("rate_evals_per_s", "growth_rate evaluations/s", True),
     ("batch_runs_per_s", "simulate_batch runs/s", True),
+    ("batch_cpu_s", "simulate_batch CPU time of the call (all threads) [s]", False),
     ("batch_peak_rss_mib", "simulate_batch peak RSS [MiB]", False),
     ("rss_after_warmup_mib", "  of which after import and a 2-run warm-up [MiB]", False),
 )
@@ -167,10 +179,39 @@ def report(summary: dict[str, dict], first: dict[str, dict[str, dict]], same: di
     return "\n".join(lines)
 
 
+def base_tree(rev: str) -> Path:
+    """The source tree of commit ``rev`` of this repository, unpacked once (``git archive``) and reused.
+
+    Parameters
+    ----------
+    rev : str
+        A revision git resolves to a commit (``fbf2313``, a branch, a tag).
+    """
+    r = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"], cwd=ROOT,
+                       capture_output=True, text=True)
+    if r.returncode:
+        raise ValueError(f"--base {rev!r}: neither a folder nor a commit of {ROOT}")
+    sha = r.stdout.strip()
+    tree = Path(tempfile.gettempdir()) / f"pbrlab-bench-base-{sha[:12]}"
+    if (tree / "pbrlab" / "__init__.py").is_file():
+        return tree
+    archive = subprocess.run(["git", "archive", "--format=tar", sha], cwd=ROOT, capture_output=True, check=True)
+    part = Path(tempfile.mkdtemp(prefix=f"{tree.name}-part-"))
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(part, filter="data")
+    try:
+        part.rename(tree)  # whole or not at all: a run stopped while unpacking leaves only the -part folder
+    except OSError:  # another run unpacked it meanwhile
+        if not (tree / "pbrlab" / "__init__.py").is_file():
+            raise
+    return tree
+
+
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--base", type=Path, help="checkout of the commit to compare with (required)")
+    p.add_argument("--base", help="the commit to compare with (a revision of this repository, e.g. fbf2313) or a "
+                   "checkout of it (required)")
     p.add_argument("--rounds", type=int, default=5, help="alternating rounds (default 5)")
     p.add_argument("--pairs", type=float, default=1e6, help="growth_rate pairs (default 10^6)")
     p.add_argument("--runs", type=int, default=10_000, help="simulate_batch runs (default 10^4)")
@@ -180,10 +221,16 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     if a.child:
         return a
     if a.base is None:
-        p.error("--base DIR is required (a checkout of the commit to compare with)")
-    if not (a.base / "pbrlab" / "__init__.py").is_file():
-        p.error(f"--base {a.base}: not a pbrlab source tree (no pbrlab/__init__.py in it)")
-    a.base = a.base.resolve()
+        p.error("--base REV|DIR is required (the commit to compare with, or a checkout of it)")
+    if Path(a.base).is_dir():
+        if not (Path(a.base) / "pbrlab" / "__init__.py").is_file():
+            p.error(f"--base {a.base}: not a pbrlab source tree (no pbrlab/__init__.py in it)")
+        a.base = Path(a.base).resolve()
+    else:
+        try:
+            a.base = base_tree(a.base)
+        except ValueError as exc:
+            p.error(str(exc))
     a.pairs = int(a.pairs)
     if min(a.rounds, a.pairs, a.runs) < 1 or a.runs < 2:
         p.error("--rounds and --pairs must be >= 1, --runs >= 2")

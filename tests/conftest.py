@@ -10,6 +10,13 @@
 A bare ``pytest -q`` runs every test but the slow, browser and interop ones (``addopts`` in
 pyproject.toml); ``bash scripts/test`` (the README's test command, run by .ci/run) and
 ``pytest -m ""`` run them all.
+
+``bash scripts/test`` spreads the tests over worker processes (pytest-xdist, ``--dist loadgroup``).
+Every test of a file in :data:`ONE_WORKER` gets the marker ``xdist_group(<file>)``, so that the file's
+tests run in one worker, in order: its module-scoped fixture (a sweep, an MPC study, a server, a lab
+of certificates) is then built once, not once per worker. Tests of other files may run side by side;
+none of them shares a fixed port, a fixed file or the compile cache's writer with another (servers
+bind random free ports, outputs go to tmp_path, numba writes each cache file whole and renames it).
 """
 
 from __future__ import annotations
@@ -102,6 +109,15 @@ SLOW: frozenset[str] = frozenset({
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
 
+ONE_WORKER: frozenset[str] = frozenset({
+    # the files (relative to tests/) whose module-scoped fixtures cost seconds to build
+    "dashboard/test_browser.py", "laws/test_toy_law.py", "live/test_cli_live.py", "live/test_export.py",
+    "live/test_security.py", "models/test_rate_reference.py", "optimal/test_mpc.py", "optimal/test_optimal.py",
+    "sweep/test_runner.py", "sweep/test_summary.py", "test_bench_batch.py", "test_economic.py",
+    "test_reference.py",
+})
+"""Files whose tests share one xdist worker (``--dist loadgroup``): ``xdist_group`` named by the file."""
+
 BY_FOLDER = {"live": "live", "live/interop": "interop"}
 """Folder (relative to tests/) -> the marker every test under it gets."""
 BY_FILE = {"dashboard/test_browser.py": "browser"}
@@ -136,6 +152,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             continue
         for marker in sorted(markers_of(*where)):
             item.add_marker(marker)
+        if where[0] in ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group(where[0]))
 
 
 def pytest_report_header(config: pytest.Config) -> str | None:

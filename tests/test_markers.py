@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import SLOW, TESTS, markers_of
+from .conftest import ONE_WORKER, SLOW, TESTS, markers_of
 
 ROOT = TESTS.parent
 
@@ -48,6 +48,20 @@ def test_every_slow_entry_names_a_test(entry):
     if name:
         assert name in _defined(path), f"{entry}: tests/{rel} defines no {name}"
         assert "slow" in markers_of(rel, name)
+
+
+@pytest.mark.parametrize("rel", sorted(ONE_WORKER))
+def test_every_one_worker_file_exists_and_has_a_module_fixture(rel):
+    """An entry of ONE_WORKER is there for its module-scoped fixture: a renamed file or a dropped fixture shows."""
+    path = TESTS / rel
+    assert path.is_file(), f"ONE_WORKER: no file tests/{rel}"
+    assert re.search(r"@pytest\.fixture\(scope=\"module\"", path.read_text(encoding="utf-8")), rel
+
+
+def test_the_readme_command_spreads_the_tests_over_workers():
+    text = (ROOT / "scripts" / "test").read_text(encoding="utf-8")
+    assert '-n "${PBRLAB_TEST_WORKERS:-auto}" --dist loadgroup' in text  # loadgroup: ONE_WORKER's groups hold
+    import xdist  # noqa: F401  (the test extra installs it)
 
 
 def _collected(*args: str) -> tuple[int, int]:
