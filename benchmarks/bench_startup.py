@@ -18,7 +18,8 @@ imports numba and builds its registries (``numba ready``: what the first compile
 function pays before its own code is loaded: numba's typing and lowering tables, and scipy.linalg,
 which numba imports to find BLAS), and the stages of the command inside one process (:data:`STAGES`:
 pbrlab's modules, numba, its registries, the command itself, whose compiled functions are loaded
-from the cache, and the same command again in that process, which loads nothing).
+from the cache, and the same command again in that process, which loads nothing). ``import numpy``
+and ``import scipy.linalg`` are timed alone as well: numba's registries import the second.
 """
 
 from __future__ import annotations
@@ -129,6 +130,8 @@ def main() -> None:
         timed([*pbrlab, "simulate", "light-step", "--out", str(work / "warm")], work, warm)  # the caches, warm
         timed([*pbrlab, "--help"], work, warm)
         cases: dict[str, list[str]] = {"python -c pass": [sys.executable, "-c", "pass"],
+                                       'python -c "import numpy"': [sys.executable, "-c", "import numpy"],
+                                       'python -c "import scipy.linalg"': [sys.executable, "-c", "import scipy.linalg"],
                                        'python -c "import numba"': [sys.executable, "-c", "import numba"],
                                        "numba ready (import + registries)": [sys.executable, "-c", NUMBA_READY],
                                        "import pbrlab": [sys.executable, "-c", CHILD_IMPORT]}

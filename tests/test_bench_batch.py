@@ -117,3 +117,19 @@ def test_bench_versions_same_tree(capsys):
         s = out["summary"][key]
         assert s["median"]["base"] > 0 and s["median"]["current"] > 0 and math.isfinite(s["ratio"])
     assert "| figure | base | current |" in capsys.readouterr().out
+
+
+def test_bench_versions_refuses_a_base_that_is_neither_a_folder_nor_a_commit(tmp_path, capsys):
+    bench = load("bench_versions")
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--base", "no-such-revision-of-pbrlab"])
+    assert exc.value.code == 2
+    assert "neither a folder nor a commit" in capsys.readouterr().err
+
+
+def test_bench_memory_quick():
+    # one child of 30 runs in calls of 10: the figures of a measurement, every run's IAE finite
+    bench = load("bench_memory")
+    r = bench.measure(30, 10)
+    assert r["runs"] == 30 and r["chunk"] == 10 and r["finite_iae"] == 30
+    assert r["maxrss_mib"] >= r["maxrss_after_warmup_mib"] > 0 and r["cpu_s"] > 0

@@ -296,3 +296,19 @@ def test_the_conversion_script(line, depth, converted):
     new, left = lazy_numba.convert(line, depth)
     assert new == converted
     assert left == (["2: import numba"] if "def f" in line else [])
+
+
+def test_bench_startup_stages_of_the_first_simulate(tmp_path):
+    """The stages child of benchmarks/bench_startup.py: every stage there, the command compiles nothing (warm)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_startup
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    subprocess.run([sys.executable, "-m", "pbrlab", "simulate", "light-step", "--out", str(tmp_path / "warm")],
+                   cwd=ROOT, capture_output=True, timeout=CHILD_TIMEOUT, check=True)  # the compile cache, warm
+    out = child(bench_startup.STAGES, str(tmp_path))
+    names = [name for name, _, _ in out["stages"]]
+    assert len(names) == 6 and names[1] == "import numba" and names[4].startswith("the command")
+    assert all(wall >= 0 and cpu >= 0 for _, wall, cpu in out["stages"])
+    assert out["loaded"] >= 1 and out["misses"] == 0, out
