@@ -63,9 +63,12 @@ mark("numba's registries (scipy.linalg among them)")
 from pbrlab import jit
 jit.load()
 mark("pbrlab's compiled functions declared to numba (no code loaded)")
+os.makedirs(sys.argv[1], exist_ok=True)
 for i in (1, 2):
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        assert main(["simulate", "light-step", "--out", os.path.join(sys.argv[1], f"stage{i}")]) == 0
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        status = main(["simulate", "light-step", "--out", os.path.join(sys.argv[1], f"stage{i}")])
+    assert status == 0, err.getvalue()
     mark("the command: compiled functions loaded from the cache, the run, the files" if i == 1
          else "the same command again in this process (nothing to load)")
 from numba.core.registry import CPUDispatcher
@@ -165,12 +168,16 @@ def main() -> None:
     stage_rows = [{"stage": n, "wall_median_s": statistics.median(s["stages"][k][1] for s in stages),
                    "cpu_median_s": statistics.median(s["stages"][k][2] for s in stages)} for k, n in enumerate(names)]
     med = {r["what"]: r["median_s"] for r in rows}
+    ready = "numba ready (import + registries)"
     load_of_command = stage_rows[4]["wall_median_s"] - stage_rows[5]["wall_median_s"]
-    floor = med["numba ready (import + registries)"] + max(0.0, load_of_command)
+    floor = med[ready] + max(0.0, load_of_command)
+    load_cpu = stage_rows[4]["cpu_median_s"] - stage_rows[5]["cpu_median_s"]
+    cpu_med = {r["what"]: r["cpu_median_s"] for r in rows}
+    floor_cpu = cpu_med[ready] + max(0.0, load_cpu)
     result = {"rounds": args.rounds, "import_statement_median_s": statistics.median(inside),
               "loadavg_1min_before_after": [load0[0], load1[0]], "cpus": os.cpu_count(), "rows": rows,
               "stages": stage_rows, "compiled_functions_loaded": stages[0]["loaded"],
-              "cache_misses": max(s["misses"] for s in stages), "floor_s": floor}
+              "cache_misses": max(s["misses"] for s in stages), "floor_s": floor, "floor_cpu_s": floor_cpu}
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -188,10 +195,10 @@ def main() -> None:
     width = max(len(r["stage"]) for r in stage_rows)
     for r in stage_rows:
         print(f"  {r['stage']:<{width}}  {r['wall_median_s']:6.3f} s, cpu {r['cpu_median_s']:.3f} s")
-    print(f"floor of the first simulate: numba ready in a fresh process "
-          f"{med['numba ready (import + registries)']:.3f} s + the cache loads of the command's compiled functions "
-          f"(its first call less its second) {load_of_command:.3f} s = {floor:.3f} s, against the goal of "
-          f"{SIMULATE_GOAL:g} s")
+    print(f"floor of the first simulate: numba ready in a fresh process {med[ready]:.3f} s (cpu {cpu_med[ready]:.3f}) "
+          f"+ the cache loads of the command's compiled functions (its first call less its second) "
+          f"{load_of_command:.3f} s (cpu {load_cpu:.3f}) = {floor:.3f} s (cpu {floor_cpu:.3f}), against the goal of "
+          f"{SIMULATE_GOAL:g} s (wall, on an idle machine, where it is close to the CPU time)")
 
 
 if __name__ == "__main__":

@@ -14,11 +14,11 @@ its range, and the ratio current/base of the medians, called better or worse onl
 two ranges do not overlap. Measured, each in its own process:
 
 * ``simulate``: ``import pbrlab`` [s]; the first ``simulate(get_scenario("light-step"),
-  ModelFreeController(), seed=0)`` of the process (compile cache warm) [s]; the same call
-  repeated (best of 3) [s];
+  ModelFreeController(), seed=0)`` of the process (compile cache warm) [s], and the CPU time of
+  the process up to its end; the same call repeated (best of 3) [s];
 * ``rate``: ``TakacheModel().growth_rate(X, q0)`` on ``--pairs`` random pairs (as
   ``bench_rate.py``: X in [0.01, 5] kg m^-3, q0 in [50, 1500] µmol m^-2 s^-1), evaluations/s
-  (best of 3);
+  (best of 3) and CPU time per evaluation;
 * ``batch``: ``pbrlab.batch.simulate_batch`` on ``--runs`` runs of ``light-step`` (model-free
   and model-based alternating, 1 % noise, seed i, metrics only; one call after a 2-run
   warm-up), runs/s (wall), the CPU time of the call (user + system of all numba's threads) and
@@ -29,7 +29,9 @@ compare for the start-up of a process: fbf2313 loads numba and its compiled func
 the current tree when a compiled function is first needed. The answers are compared too: the largest
 relative difference between the trees of the growth rates, of the simulated X and of the batch
 IAE and final X (0 when nothing changed). Only public names that both trees have are used.
-The machine may be shared and noisy: the ratios, measured alternately, are the figures to quote.
+The machine may be shared and noisy: the ratios, measured alternately, are the figures to quote, and
+the CPU times where the wall times' ranges overlap (a loaded machine stretches wall time, much less
+the CPU time of a single-threaded process).
 """
 
 from __future__ import annotations
@@ -78,6 +80,7 @@ def _child(what: str, n: int, tree: Path, kinds: Sequence[str]) -> dict:
         tr = call()
         out["simulate_first_s"] = time.perf_counter() - t0
         out["startup_s"] = t_import + out["simulate_first_s"]
+        out["startup_cpu_s"] = time.process_time()  # CPU of the process from its start (the interpreter's too)
         out["simulate_repeat_s"] = best_of(call, 3)[0]
         out["answer"] = np.asarray(tr.X, dtype=float).tolist()
     elif what == "rate":
@@ -85,8 +88,10 @@ def _child(what: str, n: int, tree: Path, kinds: Sequence[str]) -> dict:
         pairs = np.random.default_rng(0).uniform((0.01, 50.0), (5.0, 1500.0), (n, 2))
         X, q0 = pairs[:, 0].copy(), pairs[:, 1].copy()
         m.growth_rate(X[:8], q0[:8])
+        c0 = time.process_time()
         t, r = best_of(lambda: m.growth_rate(X, q0), 3)
         out["rate_evals_per_s"] = n / t
+        out["rate_cpu_ns"] = (time.process_time() - c0) / 3 / n * 1e9
         out["answer"] = np.asarray(r, dtype=float)[:SAMPLE].tolist()
     elif what == "batch":
         from pbrlab.batch import simulate_batch
@@ -135,8 +140,10 @@ FIGURES = (  # key, label, higher is better
     ("import_s", "import pbrlab [s]", False),
     ("simulate_first_s", "first simulate(light-step, ModelFreeController(), seed=0) of a process [s]", False),
     ("startup_s", "  import + first simulate [s]", False),
+    ("startup_cpu_s", "  CPU time of the process up to the end of its first simulate [s]", False),
     ("simulate_repeat_s", "same call, repeated (best of 3) [s]", False),
     ("rate_evals_per_s", "growth_rate evaluations/s", True),
+    ("rate_cpu_ns", "growth_rate CPU time per evaluation (all threads, mean of 3 calls) [ns]", False),
     ("batch_runs_per_s", "simulate_batch runs/s", True),
     ("batch_cpu_s", "simulate_batch CPU time of the call (all threads) [s]", False),
     ("batch_peak_rss_mib", "simulate_batch peak RSS [MiB]", False),
