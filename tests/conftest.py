@@ -105,6 +105,48 @@ SLOW: frozenset[str] = frozenset({
     "test_markers.py::test_default_run_leaves_out_browser_and_interop_and_full_run_keeps_them",  # 14 s
     "test_reference.py::test_reference_is_the_plant_under_its_own_pump_sequence",  # 4 s
     "tune/test_tune.py::test_resume_after_kill_9_gives_the_uninterrupted_result",  # 7 s
+    # measured again in a run of the default selection over 2 workers (pytest -n 2 --durations, JUnit times
+    # summed per test), load 5-7: the tests of 5 s and more added
+    "laws/test_toy_law.py::test_the_gym_env_runs_the_law_as_simulate_does",  # 68 s
+    "interop/test_gym.py::test_vector_env_steps_each_reactor_as_simulate_does",  # 43 s
+    "interop/test_gym.py::test_vector_env_same_seed_same_batch_and_washout_autoreset",  # 41 s
+    "test_bench_batch.py::test_bench_batch_quick",  # 40 s
+    "test_economic.py::test_mpc_study_spread_lowest_X_and_raw_moves",  # 39 s
+    "batch/test_every_parameter.py::test_engine_equals_single_run_for_every_parameter",  # 36 s
+    "models/test_rate_reference.py::test_growth_rates_against_quadrature",  # 31 s
+    "test_contracts.py::test_contract_breaks_on_the_import_it_forbids",  # 28 s
+    "test_readme.py::test_each_python_block_runs_on_its_own",  # 25 s
+    "laws/test_toy_law.py::test_compiled_equals_the_python_loop_and_the_batch_row",  # 24 s
+    "live/test_export.py::test_log_export_and_control_resume_of_a_damaged_historian_exit_2",  # 23 s
+    "live/test_server.py::test_serve_plant_exits_0_after_its_horizon",  # 20 s
+    "test_cli_extras.py::test_a_command_whose_extra_is_missing_says_which_install_brings_it",  # 17 s
+    "sweep/test_summary.py::test_figure_functions",  # 16 s
+    "tune/test_cli_tune.py::test_workers_spread_the_candidates_and_give_the_in_process_tune",  # 13 s
+    "live/test_server.py::test_a_double_array_is_refused_with_a_message_that_names_the_array",  # 13 s
+    "test_startup.py::test_gymnasium_registration_in_either_order_without_importing_it",  # 13 s
+    "live/test_server.py::test_a_command_with_a_bad_or_uncertain_status_is_refused_and_logged",  # 12 s
+    "test_cli_extras.py::test_core_commands_run_without_any_optional_stack",  # 12 s
+    "live/test_server.py::test_finished_node_through_the_runtime_transports",  # 12 s
+    "models/test_lanes.py::test_array_api_gives_the_bits_of_the_scalar_kernel",  # 12 s
+    "test_startup.py::test_lazy_numba_gives_the_bits_of_eager_numba_and_hits_the_cache",  # 12 s
+    "live/test_server.py::test_speed_start_wait_bounds_the_hold_and_the_watchdog_waits_for_a_client",  # 12 s
+    "laws/test_toy_law.py::test_worker_processes_register_the_law_too",  # 11 s
+    "live/test_server.py::test_speed_holds_t0_until_a_first_command",  # 11 s
+    "live/test_server.py::test_serve_returns_after_the_horizon_and_the_linger",  # 11 s
+    "test_startup.py::test_bench_startup_stages_of_the_first_simulate",  # 11 s
+    "live/test_export.py::test_an_offline_tool_reads_the_export",  # 10 s
+    "tune/test_cli_tune.py::test_spreading_refuses_what_it_cannot_do",  # 10 s
+    "test_bench_batch.py::test_bench_memory_quick",  # 10 s
+    "batch/test_engine.py::test_batch_plant_matches_solve_ivp",  # 10 s
+    "live/test_server.py::test_lockstep_watchdog_is_armed_by_the_first_command",  # 9 s
+    "test_cli_extras.py::test_the_modules_behind_reproduce_sweep_and_tune_import_without_any_optional_stack",  # 8 s
+    "batch/test_engine.py::test_batch_equals_single_runs",  # 8 s
+    "test_startup.py::test_stand_ins_forward_everything_and_probes_load_nothing",  # 7 s
+    "tune/test_cli_tune.py::test_dask_spreads_the_candidates_and_gives_the_in_process_tune",  # 7 s
+    "interop/test_lti.py::test_linearization_matches_finite_differences_of_the_rate",  # 6 s
+    "sweep/test_summary.py::test_write_summary_hand_table",  # 6 s
+    "test_simulate.py::test_plant_integration_matches_solve_ivp",  # 6 s
+    "live/test_runtime.py::test_each_verdict_holds_d_and_skips_the_controller",  # 5 s
 })
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
