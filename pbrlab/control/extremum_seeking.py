@@ -56,6 +56,7 @@ engine both call it, so the two give the same bits.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -181,7 +182,7 @@ def es_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, 
     return ip_step(ipi, ipf, nw, y, t, u_prev, xs, 0.0, fp[A], fp[KP], Ts, nw, ip[1] != 0, ip[2] != 0, D_min, D_max)
 
 
-def _check_es(es_period: object, es_step: object, es_min_step: object, Ts: float) -> tuple:
+def _check_es(es_period: Any, es_step: Any, es_min_step: Any, Ts: float) -> tuple:
     """es_period [h], es_step and es_min_step (fractions) checked beyond their rules, scalars or arrays of runs
     (ValueError naming the first that breaks its range)."""
     rule = checks.reals if any(np.ndim(v) for v in (es_period, es_step, es_min_step)) else checks.real

@@ -171,11 +171,11 @@ def _historian(path: Path) -> Experiment:
     if t0 is None:
         raise FitDataError(f"{path}: 0 good sample(s) of y; a fit needs at least 2")
     first = np.flatnonzero(np.isfinite(y))[0]
-    for name, v in (("D_applied", D), ("q0", q0)):
-        if not np.isfinite(v[first]):
+    for name, held in (("D_applied", D), ("q0", q0)):
+        if not np.isfinite(held[first]):
             raise FitDataError(f"{path}: tick k={k0 + first}, column {name}: not recorded at the first good sample; "
                                "allowed: a finite value there (the inputs before it are unknown)")
-        _hold(v)
+        _hold(held)
     return _experiment(path, t0, Ts, y, D[:-1], q0[:-1], None)
 
 
@@ -195,7 +195,7 @@ def _csv(path: Path) -> Experiment:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
             header = [c.strip() for c in next(reader, [])]
-            rows = []
+            rows: list[list[str]] = []
             for row in reader:
                 if len(rows) > MAX_SAMPLES:
                     raise FitDataError(f"{path}: more than {MAX_SAMPLES + 1} rows of data; at most {MAX_SAMPLES + 1}")
@@ -213,30 +213,30 @@ def _csv(path: Path) -> Experiment:
     if dup:
         raise FitDataError(f"{path}: row 1 (the header), column {dup[0]} appears twice; allowed: each column once")
     # each data row with its number as a spreadsheet shows it (the header is row 1); blank lines are no rows
-    rows = [(i + 2, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]
-    if len(rows) < 2:
-        raise FitDataError(f"{path}: {len(rows)} row(s) of data; a fit needs at least 2 good samples")
+    numbered = [(i + 2, r) for i, r in enumerate(rows) if any(c.strip() for c in r)]
+    if len(numbered) < 2:
+        raise FitDataError(f"{path}: {len(numbered)} row(s) of data; a fit needs at least 2 good samples")
     names = list(COLUMNS)
-    if "X" in header and any(header.index("X") < len(r) and r[header.index("X")].strip() for _, r in rows):
+    if "X" in header and any(header.index("X") < len(r) and r[header.index("X")].strip() for _, r in numbered):
         names.append("X")  # an X column left empty on every row (an export's) is no X
-    cols = {c: np.full(len(rows), np.nan) for c in names}
-    for i, (line, row) in enumerate(rows):
+    cols = {c: np.full(len(numbered), np.nan) for c in names}
+    for i, (number, row) in enumerate(numbered):
         for c in names:
             j = header.index(c)
             cell = row[j].strip() if j < len(row) else ""
             if cell == "":
                 if c == "t" or c == "X" or (c in ("D", "q0") and i == 0):
-                    raise _fail(path, f"row {line}", c, "")
+                    raise _fail(path, f"row {number}", c, "")
                 continue
             try:
                 v = float(cell)
             except ValueError:
-                raise _fail(path, f"row {line}", c, cell) from None
+                raise _fail(path, f"row {number}", c, cell) from None
             high = {"y": X_MAX, "X": X_MAX, "q0": Q0_MAX}.get(c, math.inf)
             if not math.isfinite(v) or (c != "t" and not 0.0 <= v <= high):
-                raise _fail(path, f"row {line}", c, cell)
+                raise _fail(path, f"row {number}", c, cell)
             cols[c][i] = v
-    line = [n for n, _ in rows]
+    line = [n for n, _ in numbered]
     t = cols["t"]
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
@@ -265,7 +265,7 @@ def _csv(path: Path) -> Experiment:
     for c in ("D", "q0"):
         _hold(grid[c])  # a row's input applies until the next row: over the gap and over an empty cell
     # X is known only where a row gives it: with missing samples it is dropped (an Experiment's X is complete)
-    X = grid["X"] if "X" in names and k[-1] == len(rows) - 1 else None
+    X = grid["X"] if "X" in names and k[-1] == len(numbered) - 1 else None
     return _experiment(path, float(t[0]), Ts, grid["y"], grid["D"][:-1], grid["q0"][:-1], X)
 
 

@@ -179,7 +179,12 @@ class Design:
 
 def growth_model(model: str, base: PlantParams | SimplifiedParams) -> TakacheModel | SimplifiedModel:
     """The growth model of ``model`` (``"takache"`` or ``"simplified"``) at the parameters ``base``."""
-    return TakacheModel(base) if check_model(model) == "takache" else SimplifiedModel(base)
+    kind = check_model(model)
+    if kind == "takache" and isinstance(base, PlantParams):
+        return TakacheModel(base)
+    if kind == "simplified" and isinstance(base, SimplifiedParams):
+        return SimplifiedModel(base)
+    raise TypeError(f"base must be the parameters of the {kind} model, got {checks.show(base)}")
 
 
 def sampled_light(light: Callable | None, t: Array) -> Array:
@@ -334,7 +339,7 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable of one line (str), got {checks.show(progress)}")
     say = progress if progress is not None else (lambda line: None)
-    t = Ts * np.arange(n + 1)
+    t = np.asarray(Ts * np.arange(n + 1), dtype=np.float64)
     q0 = sampled_light(light, t)
     say(f"{n} intervals, {segments} segments, {starts} starts (IPOPT) ...")
     t_start = time.perf_counter()
@@ -360,7 +365,7 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     obj = -ca.log(ca.det(ca.mtimes([W, F_u, W])))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": MAX_ITER,
             "ipopt.tol": 1e-8, "ipopt.hessian_approximation": "limited-memory"}
-    solver = ca.nlpsol("design", "ipopt", {"x": u, "f": obj, "g": lnX_u}, opts)
+    solver = ca.nlpsol("design", "ipopt", {"x": u, "f": obj, "g": lnX_u}, opts)  # type: ignore[dict-item, arg-type]
     guesses = [np.array([D_ref[seg == s].mean() for s in range(segments)])]
     high = min(bounds.D_max, bounds.D_min + 2.0 * max(float(D_ref.mean()), 1e-3))
     guesses += [rng.uniform(bounds.D_min, high, segments) for _ in range(starts - 1)]

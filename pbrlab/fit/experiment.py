@@ -83,7 +83,7 @@ class Experiment:
     @property
     def t(self) -> Array:
         """Sample times t0 + k Ts [h], shape (n + 1,)."""
-        return self.t0 + self.Ts * np.arange(self.n + 1)
+        return np.asarray(self.t0 + self.Ts * np.arange(self.n + 1), dtype=np.float64)
 
     @property
     def good(self) -> NDArray[np.bool_]:

@@ -19,6 +19,7 @@ import dataclasses
 import math
 import types
 from collections.abc import Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -98,7 +99,7 @@ def check_base(model: str, base: object) -> Params:
         return cls()
     if type(base) is not cls:
         raise TypeError(f"base must be a {cls.__name__} for the {model} model, got {checks.show(base)}")
-    return base
+    return base  # type: ignore[return-value]  # type(base) is cls, one of the two parameter classes
 
 
 def transform(model: str, name: str) -> str:
@@ -180,7 +181,7 @@ def packed_symbolic(model: str, names: Sequence[str], base: Params, theta: ca.SX
     view = types.SimpleNamespace(**values)
     for name, fn in K.DERIVED[type(base)].items():
         values[name] = fn(view)
-    entries: list[object] = [0.0] * K.NPACK
+    entries: list[Any] = [0.0] * K.NPACK
     entries[0] = _KIND[model]
     for name, i in _INDEX[model].items():
         entries[i] = values[name]

@@ -186,8 +186,8 @@ def assemble(like: Any, w: Array, best: float, tried: list, lo: Array, hi: Array
                     return assemble(like, w2, f2, tried, lo, hi, bounds, profiles, progress, _rounds - 1)
             grid = np.array([to_natural(model, (n,), [g])[0] for g in pr.grid])
             prof[n] = (grid, pr.nll)
-            intervals[n] = None if pr.interval is None else tuple(
-                float(to_natural(model, (n,), [e])[0]) for e in pr.interval)
+            intervals[n] = None if pr.interval is None else (float(to_natural(model, (n,), [pr.interval[0]])[0]),
+                                                             float(to_natural(model, (n,), [pr.interval[1]])[0]))
     predicted = [np.exp(v) for v in like.states(w)]
     residuals = [normalized_residuals(e.y, X, sigma) for e, X in zip(like.experiments, predicted, strict=True)]
     values = {n: float(v) for n, v in zip(names, nat, strict=True)}

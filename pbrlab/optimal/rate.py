@@ -14,13 +14,15 @@ derivative. Units: X [kg m^-3], q0 [µmol m^-2 s^-1], mu [h^-1].
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 
 from ..models import kernels as K
 
 
-def optics(q0, P: np.ndarray):
+def optics(q0, P: Any):
     """(Ea, Es) [m^2 kg^-1] of the Table 1 fits at q0 [µmol m^-2 s^-1], held outside the fit range.
 
     Parameters
@@ -34,7 +36,7 @@ def optics(q0, P: np.ndarray):
     return P[K.P_EAI] + P[K.P_EAS] * lq, P[K.P_ESI] + P[K.P_ESS] * lq
 
 
-def light_constants(q0, P: np.ndarray):
+def light_constants(q0, P: Any):
     """(Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]) of the plant at q0 [µmol m^-2 s^-1].
 
     Parameters
@@ -59,7 +61,7 @@ def _thin(s, sR, dL, E):
     return lr * ex * (sR / s) / E
 
 
-def mean_oxygen_rate(X, q0, P: np.ndarray):
+def mean_oxygen_rate(X, q0, P: Any):
     """Exact depth average <J_O2> [mol kg^-1 s^-1] of the plant (kernels.mean_oxygen_rate).
 
     Parameters
@@ -103,7 +105,7 @@ def mean_oxygen_rate(X, q0, P: np.ndarray):
     return P[K.P_C1] * Ea * (1.0 - Kc * I_K) - P[K.P_C2] * I_R
 
 
-def mean_light(X, q0, P: np.ndarray):
+def mean_light(X, q0, P: Any):
     """Beer-Lambert mean light G_bar [µmol m^-2 s^-1] of the simplified model (kernels.mean_light).
 
     Parameters

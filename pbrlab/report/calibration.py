@@ -66,7 +66,8 @@ def fit_figure(st: CalibrationStudy) -> Figure:
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax = fig.subplots()
     ax.plot(ex.t, ex.y, ".", ms=2.5, color="0.5", label="data (Table 1 plant, noise)")
-    ax.plot(ex.t, ex.X, "k-", lw=0.8, label="true X")
+    if ex.X is not None:
+        ax.plot(ex.t, ex.X, "k-", lw=0.8, label="true X")
     ax.plot(ex.t, np.asarray(res.predicted[0]), "-", label="fitted simplified model")
     ax.set_xlabel("t [h]")
     ax.set_ylabel("X [kg m$^{-3}$]")

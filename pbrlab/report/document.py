@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 
@@ -23,7 +24,7 @@ class Document:
     def bullets(self, items: list[str]) -> None:
         self.blocks.append(("ul", items))
 
-    def table(self, header: list[str], rows: list[list[object]]) -> None:
+    def table(self, header: Sequence[str], rows: Sequence[Sequence[object]]) -> None:
         self.blocks.append(("table", header, [[str(c) for c in r] for r in rows]))
 
     def image(self, path: str, caption: str) -> None:

@@ -23,6 +23,7 @@ from ..fit.design import Design, design, simulate_design
 from ..fit.estimate import fit as fit_experiments
 from ..fit.experiment import Experiment
 from ..fit.predict import check_names
+from ..fit.result import FitResult
 from ..models import SimplifiedModel, TakacheModel
 from ..optimal import make_problem, solve
 from .economic import MODELS, MPCSettings, _scenario, mpc_study
@@ -104,7 +105,7 @@ class CalibrationStudy:
     settings: CalibrationSettings
     design: Design
     experiment: Experiment
-    fit: object
+    fit: FitResult
     dropped: tuple[str, ...]
     model: SimplifiedModel
     optimum_net: float
@@ -156,7 +157,7 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     opt = solve(make_problem(_scenario(s.mpc), "net", Ts=s.mpc.Ts))
     seconds["optimum"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    model = SimplifiedModel(res.params)
+    model = SimplifiedModel(res.params)  # type: ignore[arg-type]  # a fit of the simplified model
     models = {FITTED: model, **dict.fromkeys(MODELS)}
     note(f"economic MPC: {len(models)} models x {s.mpc.seeds} seeds ...")
     mpc = mpc_study(s.mpc, opt.net, workers=workers, say=say, models=models)
