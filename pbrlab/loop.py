@@ -188,8 +188,9 @@ import numpy as np
 
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
-from pbrlab.metrics import NACC, NRUN, plan_figures, plan_interval, plan_sample
-from pbrlab.models.flow import advance, scratch
+from pbrlab.core import actuate, interval, measure
+from pbrlab.metrics import NACC, NRUN, plan_figures
+from pbrlab.models.flow import scratch
 from pbrlab.models.kernels import JIT
 
 {imports}
@@ -211,11 +212,13 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     for g in range(gn):
         nf = max(nf, NFS[i0 + g])
         ni = max(ni, NIS[i0 + g])
-    # what is per run, read once into the group's own arrays (no shared array touched per sample)
+    # what is per run, read once into the group's own arrays (no shared array touched per sample); the lanes of
+    # the core (pbrlab.core): X, X at the interval's start, D applied (nan before the first), the measurement
     x = np.empty(G)
     xa = np.empty(G)
-    D = np.empty(G)
-    applied = np.full(G, math.nan)
+    D = np.full(G, math.nan)
+    Y = np.empty(G)
+    U = np.empty(G)
     kd_g = np.empty(G, np.int64)
     lo_g = np.empty(G)
     hi_g = np.empty(G)
@@ -229,9 +232,11 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     lc, work = scratch(G)
     A = np.zeros((G * nph, NACC))
     R = np.zeros((G, NRUN))
+    fig = (A, R, nph, t, r, r_next, phase, first, closes, jump, tail)
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
+        Y[g] = measure(x[g], noise[i], eps[i, 0])
         kd_g[g] = kind[i]
         lo_g[g], hi_g[g] = LIM[i, 0], LIM[i, 1]
         nz_g[g] = noise[i]
@@ -246,30 +251,25 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
         for g in range(gn):
-            i = i0 + g
-            xg = x[g]
-            y = xg * (1.0 + nz_g[g] * eps[i, k])
+            y = Y[g]
             kd = kd_g[g]
             lo, hi = lo_g[g], hi_g[g]
             u = math.nan
 {step}
-            d = clip(u, D_min, D_min, D_max)
-            plan_sample(A, R, nph, g, k, xg, d, applied[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
-                        D_min)
-            D[g] = d
-            applied[g] = d
-            xa[g] = xg
+            U[g] = u
             if record:
-                X_out[i, k] = xg
+                i = i0 + g
+                X_out[i, k] = x[g]
                 Y_out[i, k] = y
-                D_out[i, k] = d
                 j = dg_g[g]
                 F_out[i, k] = FS[g, j] if j >= 0 else math.nan
+        actuate(k, U, D, x, gn, D_min, D_max, True, fig)
+        if record:
+            for g in range(gn):
+                D_out[i0 + g, k] = D[g]
         if k == n:
             break
-        advance(x, D, q_stage[k], h, Pg, lc, work, gn)
-        for g in range(gn):
-            plan_interval(A, nph, g, k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
+        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, True, fig)
     for g in range(gn):
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):
@@ -325,10 +325,10 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
-                    f"applied[g], qk, rk, rdot, Ts, lo, hi)")
+                    f"D[g], qk, rk, rdot, Ts, lo, hi)")
     if not laws:
         reset, step = ["        pass"], ["            pass"]
-    modules = ["pbrlab.loop", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
+    modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
                "pbrlab.models.vmath", "pbrlab.models.domain", "pbrlab.models.params",  # inlined or baked in
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
     src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),

@@ -53,10 +53,9 @@ from numpy.typing import NDArray
 
 from . import checks, config, loop
 from .control import Bounds, Controller, Sample
-from .control.base import clip
+from .core import Core
 from .metrics import NFIG, NRUN, WASHOUT_X, make_plan
 from .models import GrowthModel, SimplifiedModel, TakacheModel
-from .models.flow import advance, scratch
 from .registry import LAWS, check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
@@ -135,12 +134,13 @@ def _runs(scenario: Scenario, P: NDArray[np.float64], noises: list[float], seeds
     return runs
 
 
-class PlantStepper:
+class PlantStepper(Core):
     """The plant side of the closed loop, one sample interval at a time (the plant of :func:`simulate`).
 
-    Same grid (:func:`~pbrlab.sampling.sampling_grid`), same light stages, same noise stream for a seed
-    (:func:`pbrlab.loop.noise_draws`), same RK4 step (:func:`pbrlab.models.flow.advance`) and the same
-    actuator clip as :func:`simulate`: stepping it with a controller's D reproduces ``simulate``.
+    The :class:`pbrlab.core.Core` of one run of ``scenario``: same grid (:func:`~pbrlab.sampling.sampling_grid`),
+    same light stages, same noise stream for a seed (:func:`pbrlab.loop.noise_draws`), and the core's step
+    (the actuator's clip, the RK4 step, the measurement) that the compiled loop of :func:`simulate` takes:
+    stepping it with a controller's D reproduces ``simulate``.
 
     Parameters
     ----------
@@ -184,11 +184,9 @@ class PlantStepper:
         return self
 
     def _setup(self, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64]) -> None:
-        self.runs, self.case, self.eps = runs, case, eps
-        self.n = case.t.size - 1
-        self.k = 0
-        self.x = runs.X0.astype(float)  # a copy
-        self._lc, self._work = scratch(runs.N)
+        self.runs, self.case = runs, case
+        Core.__init__(self, runs.X0, runs.noise, eps, runs.plant, case.t, case.q_stage, case.h, case.D_min,
+                      case.D_max)
 
     @property
     def Ts(self) -> float:
@@ -201,44 +199,24 @@ class PlantStepper:
         return float(self.case.t[self.k])
 
     @property
-    def done(self) -> bool:
-        """True at the horizon (no interval left)."""
-        return self.k >= self.n
-
-    @property
     def X(self) -> float:
         """Biomass of run 0 at t_k [kg m^-3]."""
         return float(self.x[0])
-
-    @property
-    def y(self) -> NDArray[np.float64]:
-        """Measured biomass of every run at t_k, X (1 + noise eps_k) [kg m^-3]."""
-        return self.x * (1.0 + self.runs.noise * self.eps[:, self.k])
 
     def measurement(self) -> tuple[float, float, float, float]:
         """Run 0 at t_k: y [kg m^-3], q0 [µmol m^-2 s^-1], y_ref [kg m^-3], y_ref_dot [kg m^-3 h^-1]."""
         k, c = self.k, self.case
         return float(self.y[0]), float(c.q0[k]), float(c.y_ref[k]), float(c.y_ref_dot[k])
 
-    def clip(self, D: float | NDArray) -> NDArray[np.float64]:
-        """D [h^-1] of each run clipped to the pump bounds (a non-finite D gives D_min), like simulate's actuator."""
-        lo, hi = self.case.D_min, self.case.D_max
-        return np.array([clip(float(u), lo, lo, hi) for u in np.broadcast_to(D, (self.runs.N,))])
-
     def advance(self, D: float | NDArray) -> float | NDArray[np.float64]:
         """Hold D [h^-1] (clipped) over [t_k, t_k+1] and move to sample k+1; returns the D applied."""
-        if self.done:
-            raise RuntimeError(f"the plant is at its horizon t = {self.t:g} h")
-        d = self.clip(D)
-        advance(self.x, d.copy(), self.case.q_stage[self.k], self.case.h, self.runs.plant, self._lc, self._work,
-                self.runs.N)
-        self.k += 1
+        d = self.step(D)
         return float(d[0]) if np.ndim(D) == 0 else d
 
 
 def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.Case, eps: NDArray,
                  X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]]) -> None:
-    """The loop with the controllers stepped from Python and the plant of :class:`PlantStepper`."""
+    """The loop with the controllers stepped from Python on the core (:class:`PlantStepper`)."""
     plant = PlantStepper.of_runs(runs, case, eps)
     applied: list[float | None] = [None] * len(controllers)
     for c in controllers:
@@ -246,16 +224,16 @@ def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.
     while True:
         k = plant.k
         X[:, k], Y[:, k] = plant.x, plant.y
-        u = [c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
-                           float(case.q0[k]), applied[i])) for i, c in enumerate(controllers)]
-        D[:, k] = plant.clip(np.array([float(v) for v in u]))
-        applied = [float(d) for d in D[:, k]]
+        u = np.array([float(c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
+                                          float(case.q0[k]), applied[i]))) for i, c in enumerate(controllers)])
         for i, c in enumerate(controllers):
             for name, arr in diag[i].items():
                 arr[k] = getattr(c, name)
         if plant.done:
+            D[:, k] = plant.clip(u)
             break
-        plant.advance(D[:, k])
+        D[:, k] = plant.step(u)
+        applied = [float(d) for d in D[:, k]]
 
 
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,

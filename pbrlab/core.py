@@ -1,0 +1,235 @@
+"""The core: N reactors advanced over one sample interval (the pump, the plant in SIMD lanes, the noise, the figures).
+
+Between two decisions of their controllers, what happens to a set of reactors is always the same:
+
+1. :func:`actuate`, at sample k: the D each controller asked for is clipped to the loop's bounds (the
+   one saturation, :func:`pbrlab.control.base.clip`; a non-finite D gives D_min) and, if figures are
+   kept, sample k is fed to the accumulator of :mod:`pbrlab.metrics` (with the D applied before it);
+2. :func:`interval`, over [t_k, t_k+1): the plant, one SIMD lane per reactor
+   (:func:`pbrlab.models.flow.advance`, D held), the interval fed to the figures, and the measurement
+   at the new sample, y = X (1 + noise eps) (:func:`measure`, the one noise model).
+
+Three drivers call these two, and nothing else steps a plant:
+
+* the compiled loop of :mod:`pbrlab.loop` (``simulate`` of a registered law, ``simulate_batch``), on each
+  group of :data:`pbrlab.loop.GROUP` runs, the laws' compiled steps between the calls;
+* :class:`Core`, the same two steps from Python: the plant of a user's own controller in
+  :func:`pbrlab.simulate.simulate` (:class:`pbrlab.simulate.PlantStepper`) and of the live virtual reactor;
+* the compiled kernel of the Gymnasium envs (:mod:`pbrlab.interop.gym`, ``gym_vector``), on each group
+  of reactors at one scenario row and sample; their rewards are their own figures, formed from what the
+  core leaves in the lanes (X at both ends, D applied).
+
+A lane is entry g of the group's arrays: ``x`` (X [kg m^-3]), ``xa`` (X at the interval's start), ``D``
+(the D applied [h^-1], nan before the first), ``y`` (the last measurement [kg m^-3]), a row of the packed
+plant ``P`` and a column of the plant step's scratch (``lc``, ``work``: :func:`pbrlab.models.flow.scratch`).
+The figures travel as one tuple (:func:`no_figures` when a driver keeps none). Both steps are inlined
+into their drivers (numba's IR inliner), so a driver pays no call and no array reference counting per
+sample; the arithmetic is the same in every driver, hence the same bits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import jit as nb
+from .control.base import clip
+from .metrics import plan_interval, plan_sample
+from .models.flow import advance, scratch
+from .models.kernels import JIT
+
+Array = NDArray[np.float64]
+
+
+@nb.njit(inline="always", **JIT)
+def measure(x, noise, eps):
+    """The measurement y = X (1 + noise eps) [kg m^-3] of X [kg m^-3], noise a fraction of X, eps a standard normal
+    draw (scalars, or arrays of one shape)."""
+    return x * (1.0 + noise * eps)
+
+
+@nb.njit(**JIT)
+def no_figures():
+    """The figures' tuple of a driver that keeps none (never read: :func:`actuate` and :func:`interval` are told)."""
+    A = np.zeros((1, 1))
+    f = np.zeros(1)
+    i = np.zeros(1, np.int64)
+    b = np.zeros(1, np.bool_)
+    return A, A, 0, f, f, f, i, b, i, b, b
+
+
+@nb.njit(inline="always", **JIT)
+def actuate(k, u, D, x, gn, D_min, D_max, figures, fig):
+    """The pump at sample k: D[g] = u[g] clipped to [D_min, D_max] [h^-1] for lanes 0..gn-1.
+
+    Parameters
+    ----------
+    k : int
+        The sample (a count from 0).
+    u : ndarray, shape (>= gn,)
+        D each controller asked for [h^-1].
+    D : ndarray, shape (>= gn,)
+        In: the D applied over the last interval (read only by the figures, at k > 0); out: the D applied now.
+    x : ndarray, shape (>= gn,)
+        X at sample k [kg m^-3].
+    gn : int
+        Lanes (a count).
+    D_min, D_max : float
+        The loop's bounds [h^-1].
+    figures : bool
+        Feed sample k to the accumulators in ``fig``.
+    fig : tuple
+        ``(A, R, n_phases, t, r, r_next, phase, first, closes, jump, tail)``: the accumulators of
+        :mod:`pbrlab.metrics` (lane g owns rows g n_phases .. of A and row g of R) and the arrays of its
+        :class:`~pbrlab.metrics.Plan`.
+    """
+    A, R, nph, t, r, _, phase, first, closes, jump, tail = fig
+    for g in range(gn):
+        d = clip(u[g], D_min, D_min, D_max)
+        if figures:
+            plan_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
+                        D_min)
+        D[g] = d
+
+
+@nb.njit(inline="always", **JIT)
+def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, fig):
+    """The plant of lanes 0..gn-1 over interval k with D held, then their measurement at sample k+1.
+
+    Parameters
+    ----------
+    k : int
+        The interval [t_k, t_k+1) (a count from 0).
+    D : ndarray, shape (>= gn,)
+        D held [h^-1] (from :func:`actuate`).
+    x : ndarray, shape (>= gn,)
+        X [kg m^-3] at t_k; overwritten with X at t_k+1.
+    xa : ndarray, shape (>= gn,)
+        Out: X at t_k [kg m^-3].
+    y : ndarray, shape (>= gn,)
+        Out: the measurement at t_k+1 [kg m^-3].
+    eps : ndarray, shape (>= e0 + gn, > ke)
+        Standard normal draws: lane g reads ``eps[e0 + g, ke]``.
+    e0, ke : int
+        Row of lane 0 and column in ``eps``.
+    noise : ndarray, shape (>= gn,)
+        Noise level of each lane (a fraction of X).
+    q_stage : ndarray, shape (2 n_sub + 1,)
+        Light at the interval's RK4 half-substeps [µmol m^-2 s^-1].
+    h : float
+        RK4 substep [h].
+    P, lc, work : ndarray
+        Packed plant (G, NPACK) and the plant step's scratch (:func:`pbrlab.models.flow.advance`).
+    gn : int
+        Lanes (a count).
+    D_min, D_max : float
+        The loop's bounds [h^-1] (for the time-at-bound figure).
+    figures : bool
+        Feed the interval to the accumulators in ``fig`` (see :func:`actuate`).
+    fig : tuple
+        The figures (see :func:`actuate`).
+    """
+    A, _, nph, t, r, r_next, phase, _, _, _, _ = fig
+    for g in range(gn):
+        xa[g] = x[g]
+    advance(x, D, q_stage, h, P, lc, work, gn)
+    for g in range(gn):
+        if figures:
+            plan_interval(A, nph, g, k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
+        y[g] = measure(x[g], noise[g], eps[e0 + g, ke])
+
+
+@nb.njit(**JIT)
+def _start(x, y, X0, noise, eps):
+    for g in range(x.size):
+        x[g] = X0[g]
+        y[g] = measure(X0[g], noise[g], eps[g, 0])
+
+
+@nb.njit(**JIT)
+def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max, fig):
+    """:func:`actuate` at sample k, then, if ``more``, :func:`interval` k, for every lane (figures not kept)."""
+    gn = x.size
+    actuate(k, u, D, x, gn, D_min, D_max, False, fig)
+    if more:
+        interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, fig)
+
+
+class Core:
+    """N reactors stepped from Python, one sample interval per :meth:`step` (the driver of a Python controller).
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (N,)
+        Initial biomass [kg m^-3].
+    noise : ndarray, shape (N,)
+        Measurement noise of each reactor, a fraction of X.
+    eps : ndarray, shape (N, n+1)
+        Each reactor's standard normal draws, one per sample (:func:`pbrlab.loop.noise_draws`).
+    P : ndarray, shape (N, NPACK)
+        Packed plant of each reactor (:func:`pbrlab.models.kernels.pack`).
+    t : ndarray, shape (n+1,)
+        Sampling instants [h].
+    q_stage : ndarray, shape (n, 2 n_sub + 1)
+        Light at the RK4 half-substeps of each interval [µmol m^-2 s^-1].
+    h : float
+        RK4 substep [h].
+    D_min, D_max : float
+        The loop's pump bounds [h^-1].
+    """
+
+    def __init__(self, X0: Array, noise: Array, eps: Array, P: Array, t: Array, q_stage: Array, h: float,
+                 D_min: float, D_max: float) -> None:
+        self.noise = np.ascontiguousarray(noise, dtype=float)
+        self.eps = np.ascontiguousarray(eps, dtype=float)
+        self.P = np.ascontiguousarray(P, dtype=float)
+        self.times, self.q_stage, self.h = t, q_stage, float(h)
+        self.D_min, self.D_max = float(D_min), float(D_max)
+        N = self.noise.size
+        self.n = t.size - 1
+        self.k = 0
+        self.x, self.xa, self.y = np.empty(N), np.empty(N), np.empty(N)
+        self.D = np.full(N, math.nan)
+        self._lc, self._work = scratch(N)
+        self._fig = no_figures()
+        _start(self.x, self.y, np.ascontiguousarray(X0, dtype=float), self.noise, self.eps)
+
+    @property
+    def N(self) -> int:
+        """Number of reactors."""
+        return int(self.x.size)
+
+    @property
+    def done(self) -> bool:
+        """True at the horizon (no interval left)."""
+        return self.k >= self.n
+
+    def clip(self, u: float | Array) -> Array:
+        """D [h^-1] of each reactor as the pump applies it: u clipped to the bounds (a non-finite u gives D_min)."""
+        d = np.array(self.D)
+        _step(self.k, False, self._lanes(u), d, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage, self.h,
+              self.P, self._lc, self._work, self.D_min, self.D_max, self._fig)
+        return d
+
+    def step(self, u: float | Array) -> Array:
+        """Apply u [h^-1] (clipped, :meth:`clip`) over [t_k, t_k+1] and move to sample k+1; the D applied (N,).
+
+        Parameters
+        ----------
+        u : float or ndarray, shape (N,)
+            D each controller asked for [h^-1].
+        """
+        if self.done:
+            raise RuntimeError(f"the plant is at its horizon t = {float(self.times[self.k]):g} h")
+        _step(self.k, True, self._lanes(u), self.D, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage,
+              self.h, self.P, self._lc, self._work, self.D_min, self.D_max, self._fig)
+        self.k += 1
+        return self.D.copy()
+
+    def _lanes(self, u: float | Array) -> Array:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (self.N,)))
+
+
+__all__ = ["Core", "actuate", "interval", "measure", "no_figures"]
