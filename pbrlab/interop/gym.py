@@ -29,9 +29,10 @@ episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run o
 and :meth:`PBREnv.run_settings` its record (:class:`~pbrlab.trajectory.RunSettings`), equal to
 that run's ``Trajectory.settings``.
 
-The plant step is pbrlab's one step, :func:`pbrlab.models.flow.advance`, on the grid and stage
-light of :func:`pbrlab.simulate.case_of`; the compiled kernel below steps any number of reactors,
-each on its own scenario and time (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once).
+An interval is pbrlab's one step of N reactors, the core (:mod:`pbrlab.core`: the pump's clip, the plant
+in SIMD lanes, the measurement), on the grid and stage light of :func:`pbrlab.simulate.case_of`; the compiled
+kernel below drives it for any number of reactors, each on its own scenario and time, in groups that share a
+scenario row and a sample (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once).
 """
 
 from __future__ import annotations
@@ -52,11 +53,11 @@ from numpy.typing import NDArray
 from .. import checks
 from .. import jit as nb
 from ..control import Bounds, Controller, Sample
-from ..control.base import clip
+from ..core import actuate, interval, measure, no_figures
 from ..loop import GROUP, noise_stream
 from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
 from ..models import Q0_MAX, X_MAX, PlantParams
-from ..models.flow import advance, scratch
+from ..models.flow import scratch
 from ..models.kernels import JIT, NPACK, pack
 from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
@@ -258,23 +259,29 @@ def plan_groups(idx, scen, k, width):
 
 
 @nb.njit(**JIT)
-def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work, acc, applied, n, q0, y_ref, q_stage,
-           n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc):
-    """Reactors order[a:a+gn] (one scenario row and sample) over one interval; their observations and rewards."""
+def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, ns, Ds, Ps, lcs, work, acc, applied,
+           n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc):
+    """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
+    their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures)."""
+    fig = no_figures()  # made here: a parallel kernel's body takes no tuple of arrays
     for g in range(a, a + gn):
         i = order[g]
-        Ds[g] = clip(D[i], D_min, D_min, D_max)
+        us[g] = D[i]
         xs[g] = x[i]
+        es[g, 0] = eps[i]
+        ns[g] = noise[i]
         Ps[g, :] = P[i]
         lcs[:, g] = lc[:, i]
     s, kk = scen[order[a]], k[order[a]]
     b = a + gn
-    advance(xs[a:b], Ds[a:b], q_stage[s, kk, :n_stage[s]], h[s], Ps[a:b], lcs[:, a:b], work[:, a:b], gn)
+    actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fig)
+    interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], es[a:b], 0, 0, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
+             Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fig)
     k1 = kk + 1
     r1 = y_ref[s, k1]
     for g in range(a, b):
         i = order[g]
-        x0, x1, d = x[i], xs[g], Ds[g]
+        x0, x1, d = xas[g], xs[g], Ds[g]
         lc[:, i] = lcs[:, g]
         x[i], k[i], applied[i] = x1, k1, d
         if productivity:
@@ -287,7 +294,7 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work
         if washed:
             r -= penalty * (n[s] - kk)
         rew[i], term[i], trunc[i] = r, washed, k1 >= n[s] and not washed
-        obs[i, 0] = x1 * (1.0 + noise[i] * eps[i])
+        obs[i, 0] = ys[g]
         obs[i, 1] = q0[s, k1]
         obs[i, 2] = r1
         obs[i, 3] = (k1 * Ts) % 24.0
@@ -316,7 +323,12 @@ class Reactors:
         self.k, self.scen = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self.P = np.tile(pack(PlantParams()), (N, 1))
         (self.lc, self.work), self.acc = scratch(N), np.zeros((N, NACC))
-        self.xs, self.Ds, self.Ps, self.lcs = np.zeros(N), np.zeros(N), np.zeros((N, NPACK)), scratch(N)[0]
+        # the core's lanes, gathered in the kernel's order: asked D, X, X at the interval's start, measurement,
+        # noise draw, noise level, D applied, packed plant, the plant step's constants; no figures kept
+        self.us, self.xs, self.xas, self.ys, self.es, self.ns, self.Ds = (np.zeros(N), np.zeros(N), np.zeros(N),
+                                                                            np.zeros(N), np.zeros((N, 1)),
+                                                                            np.zeros(N), np.zeros(N))
+        self.Ps, self.lcs = np.zeros((N, NPACK)), scratch(N)[0]
         self.obs = np.zeros((N, len(OBSERVATION)))
         self.rew = np.zeros(N)
         self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
@@ -326,7 +338,7 @@ class Reactors:
         """Put reactors ``idx`` at the first sample of their scenario rows, measured with noise eps0."""
         self.scen[idx], self.k[idx], self.x[idx], self.noise[idx], self.P[idx] = scen, 0, X0, noise, P
         self.lc[:, idx] = math.nan
-        self.obs[idx, 0] = X0 * (1.0 + noise * eps0)
+        self.obs[idx, 0] = measure(np.asarray(X0, dtype=float), np.asarray(noise, dtype=float), eps0)
         self.obs[idx, 1], self.obs[idx, 2], self.obs[idx, 3] = tables.q0[scen, 0], tables.y_ref[scen, 0], 0.0
         self.rew[idx], self.term[idx], self.trunc[idx] = 0.0, False, False
 
@@ -338,10 +350,10 @@ class Reactors:
         """
         kernel = step_parallel if parallel else step_serial
         order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
-        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.xs, self.Ds,
-               self.Ps, self.lcs, self.work, self.acc, self.applied, tables.n, tables.q0, tables.y_ref, tables.q_stage,
-               tables.n_stage, tables.h, Ts, bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew,
-               self.term, self.trunc)
+        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.us, self.xs,
+               self.xas, self.ys, self.es, self.ns, self.Ds, self.Ps, self.lcs, self.work, self.acc, self.applied,
+               tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
+               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc)
 
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
