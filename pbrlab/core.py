@@ -2,9 +2,10 @@
 
 Between two decisions of their controllers, what happens to a set of reactors is always the same:
 
-1. :func:`actuate`, at sample k: the D each controller asked for is clipped to the loop's bounds (the
-   one saturation, :func:`pbrlab.control.base.clip`; a non-finite D gives D_min) and, if figures are
-   kept, sample k is fed to the accumulator of :mod:`pbrlab.metrics` (with the D applied before it);
+1. :func:`actuate` (lane by lane, :func:`pump`), at sample k: the D each controller asked for is clipped
+   to the loop's bounds (the one saturation, :func:`pbrlab.control.base.clip`; a non-finite D gives D_min)
+   and, if figures are kept, sample k is fed to the accumulator of :mod:`pbrlab.metrics` (with the D
+   applied before it);
 2. :func:`interval`, over [t_k, t_k+1): the plant, one SIMD lane per reactor
    (:func:`pbrlab.models.flow.advance`, D held), the interval fed to the figures, and the measurement
    at the new sample, y = X (1 + noise eps) (:func:`measure`, the one noise model).
@@ -12,7 +13,7 @@ Between two decisions of their controllers, what happens to a set of reactors is
 Three drivers call these two, and nothing else steps a plant:
 
 * the compiled loop of :mod:`pbrlab.loop` (``simulate`` of a registered law, ``simulate_batch``), on each
-  group of :data:`pbrlab.loop.GROUP` runs, the laws' compiled steps between the calls;
+  group of :data:`pbrlab.loop.GROUP` runs: a lane's law step, then its :func:`pump`; :func:`interval`;
 * :class:`Core`, the same two steps from Python: the plant of a user's own controller in
   :func:`pbrlab.simulate.simulate` (:class:`pbrlab.simulate.PlantStepper`) and of the live virtual reactor;
 * the compiled kernel of the Gymnasium envs (:mod:`pbrlab.interop.gym`, ``gym_vector``), on each group
@@ -22,9 +23,11 @@ Three drivers call these two, and nothing else steps a plant:
 A lane is entry g of the group's arrays: ``x`` (X [kg m^-3]), ``xa`` (X at the interval's start), ``D``
 (the D applied [h^-1], nan before the first), ``y`` (the last measurement [kg m^-3]), a row of the packed
 plant ``P`` and a column of the plant step's scratch (``lc``, ``work``: :func:`pbrlab.models.flow.scratch`).
-The figures travel as one tuple (:func:`no_figures` when a driver keeps none). Both steps are inlined
-into their drivers (numba's IR inliner), so a driver pays no call and no array reference counting per
-sample; the arithmetic is the same in every driver, hence the same bits.
+The figures are the accumulators and the plan's arrays (:func:`no_figures` gives stand-ins to a driver
+that keeps none). The steps are inlined into their drivers (numba's IR inliner), so a driver pays no call
+per sample; the arithmetic is the same in every driver, hence the same bits. :func:`row` hands a lane's
+row of a table to a compiled call without the reference counting of numba's own view (the compiled loop
+gives each law its state and parameters so, two atomic operations fewer per array and call).
 """
 
 from __future__ import annotations
@@ -43,6 +46,37 @@ from .models.kernels import JIT
 Array = NDArray[np.float64]
 
 
+@nb.intrinsic
+def row(typingctx, a, i):
+    """Row i of a C-contiguous 2-D array as a 1-D view that is not reference-counted (no meminfo).
+
+    For a row handed to a compiled call at every sample (a law's state and parameters): numba's own view
+    ``a[i]`` takes and drops a reference to ``a`` (two atomic operations) at each call. The view is valid while
+    ``a`` lives; i is not checked (0 <= i < a.shape[0]).
+    """
+    from numba import types
+    from numba.core import cgutils
+    from numba.np.arrayobj import make_array, populate_array
+
+    if not (isinstance(a, types.Array) and a.ndim == 2 and a.layout == "C" and isinstance(i, types.Integer)):
+        return None
+    rt = types.Array(a.dtype, 1, "C")
+
+    def codegen(context, builder, signature, args):
+        src = make_array(a)(context, builder, args[0])
+        shape = cgutils.unpack_tuple(builder, src.shape)
+        strides = cgutils.unpack_tuple(builder, src.strides)
+        idx = context.cast(builder, args[1], i, types.intp)
+        ptr = cgutils.get_item_pointer2(context, builder, src.data, shape, strides, "C",
+                                        [idx, context.get_constant(types.intp, 0)])
+        out = make_array(rt)(context, builder)
+        populate_array(out, data=ptr, shape=cgutils.pack_array(builder, [shape[1]]),
+                       strides=cgutils.pack_array(builder, [strides[1]]), itemsize=src.itemsize, meminfo=None)
+        return out._getvalue()
+
+    return rt(a, i), codegen
+
+
 @nb.njit(inline="always", **JIT)
 def measure(x, noise, eps):
     """The measurement y = X (1 + noise eps) [kg m^-3] of X [kg m^-3], noise a fraction of X, eps a standard normal
@@ -52,7 +86,8 @@ def measure(x, noise, eps):
 
 @nb.njit(**JIT)
 def no_figures():
-    """The figures' tuple of a driver that keeps none (never read: :func:`actuate` and :func:`interval` are told)."""
+    """Stand-ins ``(A, R, n_phases, t, r, r_next, phase, first, closes, jump, tail)`` for the figures' arguments of
+    :func:`actuate` and :func:`interval`, for a driver that keeps none (told by ``figures=False``, never read)."""
     A = np.zeros((1, 1))
     f = np.zeros(1)
     i = np.zeros(1, np.int64)
@@ -61,8 +96,17 @@ def no_figures():
 
 
 @nb.njit(inline="always", **JIT)
-def actuate(k, u, D, x, gn, D_min, D_max, figures, fig):
-    """The pump at sample k: D[g] = u[g] clipped to [D_min, D_max] [h^-1] for lanes 0..gn-1.
+def pump(k, g, u, D, x, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail):
+    """Lane g of :func:`actuate`: D[g] = u clipped to [D_min, D_max] [h^-1] (and sample k fed to the figures)."""
+    d = clip(u, D_min, D_min, D_max)
+    if figures:
+        plan_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, t, r, phase, first, closes, jump, tail, D_min)
+    D[g] = d
+
+
+@nb.njit(inline="always", **JIT)
+def actuate(k, u, D, x, gn, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail):
+    """The pump at sample k: D[g] = u[g] clipped to [D_min, D_max] [h^-1] for lanes 0..gn-1 (:func:`pump` each).
 
     Parameters
     ----------
@@ -79,23 +123,18 @@ def actuate(k, u, D, x, gn, D_min, D_max, figures, fig):
     D_min, D_max : float
         The loop's bounds [h^-1].
     figures : bool
-        Feed sample k to the accumulators in ``fig``.
-    fig : tuple
-        ``(A, R, n_phases, t, r, r_next, phase, first, closes, jump, tail)``: the accumulators of
-        :mod:`pbrlab.metrics` (lane g owns rows g n_phases .. of A and row g of R) and the arrays of its
-        :class:`~pbrlab.metrics.Plan`.
+        Feed sample k to the accumulators of :mod:`pbrlab.metrics` (the arguments that follow; unread otherwise).
+    A, R, nph, t, r, phase, first, closes, jump, tail
+        The accumulators (lane g owns rows g nph .. g nph + nph - 1 of A and row g of R), the number of phases
+        and the arrays of the :class:`~pbrlab.metrics.Plan`.
     """
-    A, R, nph, t, r, _, phase, first, closes, jump, tail = fig
     for g in range(gn):
-        d = clip(u[g], D_min, D_min, D_max)
-        if figures:
-            plan_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, t, r, phase, first, closes, jump, tail,
-                        D_min)
-        D[g] = d
+        pump(k, g, u[g], D, x, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail)
 
 
 @nb.njit(inline="always", **JIT)
-def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, fig):
+def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A, nph, t, r,
+             r_next, phase):
     """The plant of lanes 0..gn-1 over interval k with D held, then their measurement at sample k+1.
 
     Parameters
@@ -127,11 +166,10 @@ def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_
     D_min, D_max : float
         The loop's bounds [h^-1] (for the time-at-bound figure).
     figures : bool
-        Feed the interval to the accumulators in ``fig`` (see :func:`actuate`).
-    fig : tuple
-        The figures (see :func:`actuate`).
+        Feed the interval to the accumulators (the arguments that follow; unread otherwise).
+    A, nph, t, r, r_next, phase
+        The accumulators, the number of phases and the arrays of the plan (see :func:`actuate`).
     """
-    A, _, nph, t, r, r_next, phase, _, _, _, _ = fig
     for g in range(gn):
         xa[g] = x[g]
     advance(x, D, q_stage, h, P, lc, work, gn)
@@ -149,12 +187,14 @@ def _start(x, y, X0, noise, eps):
 
 
 @nb.njit(**JIT)
-def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max, fig):
+def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max):
     """:func:`actuate` at sample k, then, if ``more``, :func:`interval` k, for every lane (figures not kept)."""
     gn = x.size
-    actuate(k, u, D, x, gn, D_min, D_max, False, fig)
+    A, R, nph, t, r, r_next, phase, first, closes, jump, tail = no_figures()
+    actuate(k, u, D, x, gn, D_min, D_max, False, A, R, nph, t, r, phase, first, closes, jump, tail)
     if more:
-        interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, fig)
+        interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, A, nph,
+                 t, r, r_next, phase)
 
 
 class Core:
@@ -193,7 +233,6 @@ class Core:
         self.x, self.xa, self.y = np.empty(N), np.empty(N), np.empty(N)
         self.D = np.full(N, math.nan)
         self._lc, self._work = scratch(N)
-        self._fig = no_figures()
         _start(self.x, self.y, np.ascontiguousarray(X0, dtype=float), self.noise, self.eps)
 
     @property
@@ -210,7 +249,7 @@ class Core:
         """D [h^-1] of each reactor as the pump applies it: u clipped to the bounds (a non-finite u gives D_min)."""
         d = np.array(self.D)
         _step(self.k, False, self._lanes(u), d, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage, self.h,
-              self.P, self._lc, self._work, self.D_min, self.D_max, self._fig)
+              self.P, self._lc, self._work, self.D_min, self.D_max)
         return d
 
     def step(self, u: float | Array) -> Array:
@@ -224,7 +263,7 @@ class Core:
         if self.done:
             raise RuntimeError(f"the plant is at its horizon t = {float(self.times[self.k]):g} h")
         _step(self.k, True, self._lanes(u), self.D, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage,
-              self.h, self.P, self._lc, self._work, self.D_min, self.D_max, self._fig)
+              self.h, self.P, self._lc, self._work, self.D_min, self.D_max)
         self.k += 1
         return self.D.copy()
 
@@ -232,4 +271,4 @@ class Core:
         return np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (self.N,)))
 
 
-__all__ = ["Core", "actuate", "interval", "measure", "no_figures"]
+__all__ = ["Core", "actuate", "interval", "measure", "no_figures", "pump", "row"]

@@ -1,13 +1,15 @@
-"""The compiled sampled-data closed loop: plant, controller, noise and figures, many runs at once.
+"""The compiled sampled-data closed loop: the laws between two steps of the core, many runs at once.
 
 One engine serves every front end: :func:`pbrlab.simulate.simulate` (a single run of a
 built-in controller is a batch of one) and :func:`pbrlab.batch.simulate_batch`. Each run
 walks its own time loop in compiled code (numba); :func:`run_loops` takes runs GROUP at a
 time per thread (``prange``), their time loops in lockstep so that the independent
 exp/log/sqrt chains of the group overlap in the CPU pipeline. Nothing here is a formula of
-its own: the plant step is :func:`pbrlab.models.flow.advance`, the controllers are the compiled
-steps of the registered laws (:mod:`pbrlab.control.law`, :data:`pbrlab.registry.LAWS`), the
-figures are the accumulator of :mod:`pbrlab.metrics`.
+its own: what happens between two decisions (the pump's clip, the plant step in SIMD lanes, the
+measurement noise, the figures of :mod:`pbrlab.metrics`) is the core, :func:`pbrlab.core.actuate` and
+:func:`pbrlab.core.interval`, the very step a user's Python controller (:class:`pbrlab.core.Core`) and
+the Gymnasium envs drive; the controllers are the compiled steps of the registered laws
+(:mod:`pbrlab.control.law`, :data:`pbrlab.registry.LAWS`).
 
 Static dispatch
 ---------------
@@ -20,10 +22,11 @@ state is flat: a float and an int row per run in two arrays of the group.
 
 Per sample the loop touches only the group's own arrays: what is per run (the law's parameters, its
 bounds, the plant, the noise level) is copied into them once, the figures' accumulators are flat
-rows indexed by run and phase, and the accumulators are inlined (numba's IR inliner): a compiled call
-of its own, or a view of a shared table, costs atomic increfs and decrefs at every sample, which were
-most of the loop's time outside the plant step (issue 15). A law's step is called, not inlined: an
-inlined copy came out of LLVM with other last bits than the step a Python loop calls.
+rows indexed by run and phase, and the core's steps and the accumulators are inlined (numba's IR
+inliner): a compiled call of its own, or a view of a shared table, costs atomic increfs and decrefs at
+every sample, which were most of the loop's time outside the plant step (issue 15). A law's step is
+called, not inlined: an inlined copy came out of LLVM with other last bits than the step a Python loop
+calls.
 
 At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
 applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
@@ -188,7 +191,7 @@ import numpy as np
 
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
-from pbrlab.core import actuate, interval, measure
+from pbrlab.core import interval, measure, pump, row
 from pbrlab.metrics import NACC, NRUN, plan_figures
 from pbrlab.models.flow import scratch
 from pbrlab.models.kernels import JIT
@@ -218,7 +221,6 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     xa = np.empty(G)
     D = np.full(G, math.nan)
     Y = np.empty(G)
-    U = np.empty(G)
     kd_g = np.empty(G, np.int64)
     lo_g = np.empty(G)
     hi_g = np.empty(G)
@@ -232,7 +234,6 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     lc, work = scratch(G)
     A = np.zeros((G * nph, NACC))
     R = np.zeros((G, NRUN))
-    fig = (A, R, nph, t, r, r_next, phase, first, closes, jump, tail)
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
@@ -256,20 +257,18 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
             lo, hi = lo_g[g], hi_g[g]
             u = math.nan
 {step}
-            U[g] = u
+            pump(k, g, u, D, x, D_min, D_max, True, A, R, nph, t, r, phase, first, closes, jump, tail)
             if record:
                 i = i0 + g
                 X_out[i, k] = x[g]
                 Y_out[i, k] = y
                 j = dg_g[g]
                 F_out[i, k] = FS[g, j] if j >= 0 else math.nan
-        actuate(k, U, D, x, gn, D_min, D_max, True, fig)
-        if record:
-            for g in range(gn):
-                D_out[i0 + g, k] = D[g]
+                D_out[i, k] = D[g]
         if k == n:
             break
-        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, True, fig)
+        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, True, A, nph, t,
+                 r, r_next, phase)
     for g in range(gn):
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):
@@ -324,12 +323,13 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         inline.append(f"_step{c} = _step{c}_law\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
-        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(FS[g], IS[g], FPg[g], IPg[g], y, tk, "
-                    f"D[g], qk, rk, rdot, Ts, lo, hi)")
+        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(row(FS, g), row(IS, g), row(FPg, g), "
+                    f"row(IPg, g), y, tk, D[g], qk, rk, rdot, Ts, lo, hi)")
     if not laws:
         reset, step = ["        pass"], ["            pass"]
-    modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow", "pbrlab.models.kernels",
-               "pbrlab.models.vmath", "pbrlab.models.domain", "pbrlab.models.params",  # inlined or baked in
+    modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow",
+               "pbrlab.models.kernels", "pbrlab.models.vmath", "pbrlab.models.domain",
+               "pbrlab.models.params",  # inlined or baked in
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
     src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
                            group=GROUP,

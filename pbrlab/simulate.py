@@ -33,7 +33,8 @@ built-in :class:`~pbrlab.control.LinearizingController` on a built-in model,
 law added with :func:`pbrlab.registry.register`) is packed by its law and runs in the compiled
 loop of :mod:`pbrlab.loop`, as a batch of one (or of N for :func:`simulate_many`): the very code
 of :func:`pbrlab.batch.simulate_batch`. Any other controller (a user's own) is stepped from
-Python, while the plant advances with the same compiled step; the two paths give identical
+Python on the same core (:mod:`pbrlab.core`: the pump's clip, the plant step, the measurement;
+:class:`PlantStepper` is its :class:`~pbrlab.core.Core` for one run); the two paths give identical
 trajectories. Every run records what produced it as a :class:`~pbrlab.trajectory.RunSettings`
 (``Trajectory.settings``), the record ``simulate_batch`` gives the same run.
 

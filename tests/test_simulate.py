@@ -128,3 +128,34 @@ def test_the_compiled_loop_gives_the_bits_of_the_controllers_own_step(scenario):
         b = simulate(sc, slow(), noise=0.01, seed=3)
         np.testing.assert_array_equal(a.X, b.X, err_msg=cls.__name__)
         np.testing.assert_array_equal(a.D, b.D, err_msg=cls.__name__)
+
+
+def test_one_core_stepped_from_python_gives_the_compiled_loops_bits():
+    # issue 15, item 2: one core advances N reactors one interval; stepped from Python (Core, the plant of a user's
+    # controller) under the D the compiled loop applied, it gives that loop's X and y bit for bit, for every run
+    from pbrlab.batch import simulate_batch
+    from pbrlab.core import Core
+    from pbrlab.models import TakacheModel
+    from pbrlab.sampling import sampling_grid
+    from pbrlab.simulate import case_of
+
+    sc = get_scenario("daylight")
+    noise, seed = np.array([0.01, 0.02, 0.0]), np.array([1, 2, 3])
+    res = simulate_batch({"controller": ["model-free", "model-based", "pi"], "seed": seed, "noise": noise}, sc,
+                         record=True)
+    case = case_of(sc, sampling_grid(sc, res.Ts), Bounds())
+    n = case.t.size - 1
+    eps = np.array([np.random.default_rng(s).standard_normal(n + 1) for s in seed])  # the documented stream
+    core = Core(np.full(3, sc.X0), noise, eps, np.tile(TakacheModel().packed, (3, 1)), case.t, case.q_stage,
+                case.h, case.D_min, case.D_max)
+    X, y = [core.x.copy()], [core.y.copy()]
+    for k in range(n):
+        np.testing.assert_array_equal(core.step(res.D[:, k]), res.D[:, k])
+        X.append(core.x.copy()), y.append(core.y.copy())
+    assert core.done
+    np.testing.assert_array_equal(np.array(X).T, res.X)
+    np.testing.assert_array_equal(np.array(y).T, res.y)
+    # the pump: out of bounds is the bound, a non-finite D is D_min (pbrlab.control.base.clip)
+    np.testing.assert_array_equal(core.clip(np.array([0.7, -0.1, np.nan])), [case.D_max, case.D_min, case.D_min])
+    with pytest.raises(RuntimeError, match="horizon"):
+        core.step(0.1)

@@ -263,7 +263,7 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, 
            n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc):
     """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
     their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures)."""
-    fig = no_figures()  # made here: a parallel kernel's body takes no tuple of arrays
+    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()  # the env keeps its own figures (rewards)
     for g in range(a, a + gn):
         i = order[g]
         us[g] = D[i]
@@ -274,9 +274,9 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, 
         lcs[:, g] = lc[:, i]
     s, kk = scen[order[a]], k[order[a]]
     b = a + gn
-    actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fig)
+    actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fA, fR, fn, ft, fr, fph, ffi, fcl, fju, fta)
     interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], es[a:b], 0, 0, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
-             Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fig)
+             Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fA, fn, ft, fr, frn, fph)
     k1 = kk + 1
     r1 = y_ref[s, k1]
     for g in range(a, b):

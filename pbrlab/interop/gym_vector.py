@@ -8,10 +8,10 @@ ignores its action and returns its first observation with reward 0).
 
 Each sub-environment is a :class:`pbrlab.interop.gym.PBREnv` (same spaces, rewards, washout and
 horizon), on its own scenario, plant and time; one call of the compiled kernel of
-:mod:`pbrlab.interop.gym` advances all of them with :func:`pbrlab.models.flow.advance` (numba
-threads). Episodes are drawn with the vector env's own ``np_random``, vectorized: the scenario, noise
-level, plant parameters and X0 as :class:`~pbrlab.interop.gym.EnvRanges` says. The measurement
-noise is drawn each step for all N at once, ``np_random.standard_normal(N)`` (one stream for the
+:mod:`pbrlab.interop.gym` advances all of them by the core of :mod:`pbrlab.core` (the plant in SIMD
+lanes, numba threads over the groups). Episodes are drawn with the vector env's own ``np_random``,
+vectorized: the scenario, noise level, plant parameters and X0 as :class:`~pbrlab.interop.gym.EnvRanges`
+says. The measurement noise is drawn each step for all N at once, ``np_random.standard_normal(N)`` (one stream for the
 batch, not a per-episode ``noise_seed``): the same seed gives the same batch of episodes.
 
 Not the episodes of N single envs

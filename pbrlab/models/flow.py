@@ -9,8 +9,9 @@ substeps of length h; the light is read at the 2 n_sub + 1 half-substep instants
 :func:`advance` moves a group of runs in lockstep, one SIMD lane per run: each RK4 stage is one
 call of :func:`pbrlab.models.kernels.rates` over the group and one loop of exps
 (:func:`pbrlab.models.vmath.exp`), both vectorized. A run gets the same bits alone and in a group
-of any size. The simulator, the batch engine, the Gymnasium envs and the attainable reference all
-call it, with the scratch of :func:`scratch`. Units: X [kg m^-3], D [h^-1], h [h], q0 [µmol m^-2 s^-1].
+of any size. The core of N reactors (pbrlab.core: the compiled loop, a Python controller's plant, the
+Gymnasium envs), the attainable reference and the optimal control's shooting call it, with the scratch
+of :func:`scratch`. Units: X [kg m^-3], D [h^-1], h [h], q0 [µmol m^-2 s^-1].
 """
 
 from __future__ import annotations
