@@ -37,11 +37,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from . import checks
 from . import jit as nb
 from .control.base import clip
 from .metrics import plan_interval, plan_sample
 from .models.flow import advance, scratch
-from .models.kernels import JIT
+from .models.kernels import JIT, NPACK
 
 Array = NDArray[np.float64]
 
@@ -187,10 +188,11 @@ def _start(x, y, X0, noise, eps):
 
 
 @nb.njit(**JIT)
-def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max):
-    """:func:`actuate` at sample k, then, if ``more``, :func:`interval` k, for every lane (figures not kept)."""
+def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max, A, R, nph, t, r, r_next, phase,
+          first, closes, jump, tail):
+    """:func:`actuate` at sample k, then, if ``more``, :func:`interval` k, for every lane (figures not kept: the
+    stand-ins of :func:`no_figures`)."""
     gn = x.size
-    A, R, nph, t, r, r_next, phase, first, closes, jump, tail = no_figures()
     actuate(k, u, D, x, gn, D_min, D_max, False, A, R, nph, t, r, phase, first, closes, jump, tail)
     if more:
         interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, A, nph,
@@ -222,18 +224,31 @@ class Core:
 
     def __init__(self, X0: Array, noise: Array, eps: Array, P: Array, t: Array, q_stage: Array, h: float,
                  D_min: float, D_max: float) -> None:
-        self.noise = np.ascontiguousarray(noise, dtype=float)
-        self.eps = np.ascontiguousarray(eps, dtype=float)
-        self.P = np.ascontiguousarray(P, dtype=float)
-        self.times, self.q_stage, self.h = t, q_stage, float(h)
-        self.D_min, self.D_max = float(D_min), float(D_max)
-        N = self.noise.size
-        self.n = t.size - 1
+        X0 = checks.reals("X0", X0, "[kg m^-3]", low=0.0, low_open=True)
+        if X0.ndim != 1:
+            raise ValueError(f"X0 must be 1-D, one entry per reactor, got shape {X0.shape}")
+        N = X0.size
+        t = checks.reals("t", t, "[h]")
+        if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
+            raise ValueError(f"t must be increasing sampling instants [h], at least two, got shape {t.shape}")
+        n = t.size - 1
+        self.noise = np.ascontiguousarray(checks.reals("noise", noise, "(a fraction of X)", low=0.0, high=1.0,
+                                                       high_open=True, shape=(N,)))
+        self.eps = np.ascontiguousarray(checks.numeric("eps", eps, shape=(N, n + 1)))
+        self.P = np.ascontiguousarray(checks.reals("P", P, shape=(N, NPACK)))
+        q_stage = np.ascontiguousarray(checks.reals("q_stage", q_stage, "[µmol m^-2 s^-1]", low=0.0))
+        if q_stage.ndim != 2 or q_stage.shape[0] != n or q_stage.shape[1] % 2 != 1 or q_stage.shape[1] < 3:
+            raise ValueError(f"q_stage must have shape ({n}, 2 n_sub + 1) with n_sub >= 1, got {q_stage.shape}")
+        self.times, self.q_stage, self.h = t, q_stage, checks.positive("h", h, "[h]")
+        self.D_min = checks.real("D_min", D_min, "[h^-1]")
+        self.D_max = checks.real("D_max", D_max, "[h^-1]", low=self.D_min)
+        self.n = n
         self.k = 0
         self.x, self.xa, self.y = np.empty(N), np.empty(N), np.empty(N)
         self.D = np.full(N, math.nan)
         self._lc, self._work = scratch(N)
-        _start(self.x, self.y, np.ascontiguousarray(X0, dtype=float), self.noise, self.eps)
+        self._nofig = no_figures()
+        _start(self.x, self.y, X0, self.noise, self.eps)
 
     @property
     def N(self) -> int:
@@ -246,10 +261,16 @@ class Core:
         return self.k >= self.n
 
     def clip(self, u: float | Array) -> Array:
-        """D [h^-1] of each reactor as the pump applies it: u clipped to the bounds (a non-finite u gives D_min)."""
+        """D [h^-1] of each reactor as the pump applies it: u clipped to the bounds (a non-finite u gives D_min).
+
+        Parameters
+        ----------
+        u : float or ndarray, shape (N,)
+            D each controller asked for [h^-1].
+        """
         d = np.array(self.D)
         _step(self.k, False, self._lanes(u), d, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage, self.h,
-              self.P, self._lc, self._work, self.D_min, self.D_max)
+              self.P, self._lc, self._work, self.D_min, self.D_max, *self._nofig)
         return d
 
     def step(self, u: float | Array) -> Array:
@@ -263,12 +284,16 @@ class Core:
         if self.done:
             raise RuntimeError(f"the plant is at its horizon t = {float(self.times[self.k]):g} h")
         _step(self.k, True, self._lanes(u), self.D, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage,
-              self.h, self.P, self._lc, self._work, self.D_min, self.D_max)
+              self.h, self.P, self._lc, self._work, self.D_min, self.D_max, *self._nofig)
         self.k += 1
         return self.D.copy()
 
     def _lanes(self, u: float | Array) -> Array:
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(u, dtype=float), (self.N,)))
+        """u as the N lanes of the asked D (TypeError for a non-number, ValueError for another shape)."""
+        a = checks.numeric("u", u)
+        if a.shape not in ((), (self.N,)):
+            raise ValueError(f"u must be one D [h^-1] or one per reactor ({self.N}), got shape {a.shape}")
+        return np.ascontiguousarray(np.broadcast_to(a, (self.N,)))
 
 
 __all__ = ["Core", "actuate", "interval", "measure", "no_figures", "pump", "row"]

@@ -260,10 +260,11 @@ def plan_groups(idx, scen, k, width):
 
 @nb.njit(**JIT)
 def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, ns, Ds, Ps, lcs, work, acc, applied,
-           n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc):
+           n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc,
+           fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta):
     """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
-    their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures)."""
-    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()  # the env keeps its own figures (rewards)
+    their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures: the
+    core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep)."""
     for g in range(a, a + gn):
         i = order[g]
         us[g] = D[i]
@@ -328,7 +329,7 @@ class Reactors:
         self.us, self.xs, self.xas, self.ys, self.es, self.ns, self.Ds = (np.zeros(N), np.zeros(N), np.zeros(N),
                                                                             np.zeros(N), np.zeros((N, 1)),
                                                                             np.zeros(N), np.zeros(N))
-        self.Ps, self.lcs = np.zeros((N, NPACK)), scratch(N)[0]
+        self.Ps, self.lcs, self.nofig = np.zeros((N, NPACK)), scratch(N)[0], no_figures()
         self.obs = np.zeros((N, len(OBSERVATION)))
         self.rew = np.zeros(N)
         self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
@@ -353,7 +354,8 @@ class Reactors:
         kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.us, self.xs,
                self.xas, self.ys, self.es, self.ns, self.Ds, self.Ps, self.lcs, self.work, self.acc, self.applied,
                tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
-               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc)
+               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc,
+               *self.nofig)
 
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
