@@ -228,6 +228,12 @@ def make_tables(scenarios: list[str | Scenario], Ts: float, bounds: Bounds) -> T
 
 
 
+LANES = ("u", "x", "x_start", "y", "eps", "noise", "D")
+"""Rows of the gym kernel's lanes (:mod:`pbrlab.core`): D asked [h^-1], X and X at the interval's start [kg m^-3],
+the measurement [kg m^-3], the noise draw, the noise level (a fraction of X), the D applied [h^-1]."""
+_U, _X, _XA, _Y, _E, _NZ, _DA = range(len(LANES))
+
+
 @nb.njit(**JIT)
 def plan_groups(idx, scen, k, width):
     """``idx`` ordered by (scenario row, sample) and cut into groups of at most GROUP: (order, start, length)."""
@@ -259,34 +265,42 @@ def plan_groups(idx, scen, k, width):
 
 
 @nb.njit(**JIT)
-def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, ns, Ds, Ps, lcs, work, acc, applied,
-           n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc,
-           fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta):
+def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, eps, x, k, scen, noise, P, lc, lanes, Ps,
+           lcs, work, acc, applied, n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs,
+           rew, term, trunc):
     """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
     their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures: the
-    core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep)."""
+    core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep).
+    ``lanes`` holds the core's lanes in the order of the groups, one row each (:data:`LANES`). Rows and columns
+    are copied entry by entry: a slice (a view) takes and drops a reference to its array, atomic operations
+    that the threads contend for."""
+    us, xs, xas, ys, ns, Ds = lanes[_U], lanes[_X], lanes[_XA], lanes[_Y], lanes[_NZ], lanes[_DA]
     for g in range(a, a + gn):
         i = order[g]
         us[g] = D[i]
         xs[g] = x[i]
-        es[g, 0] = eps[i]
+        lanes[_E, g] = eps[i]
         ns[g] = noise[i]
-        Ps[g, :] = P[i]
-        lcs[:, g] = lc[:, i]
+        for c in range(P.shape[1]):
+            Ps[g, c] = P[i, c]
+        for c in range(lc.shape[0]):
+            lcs[c, g] = lc[c, i]
     s, kk = scen[order[a]], k[order[a]]
     b = a + gn
     actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fA, fR, fn, ft, fr, fph, ffi, fcl, fju, fta)
-    interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], es[a:b], 0, 0, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
+    interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], lanes.T, a, _E, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
              Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fA, fn, ft, fr, frn, fph)
     k1 = kk + 1
     r1 = y_ref[s, k1]
     for g in range(a, b):
         i = order[g]
         x0, x1, d = xas[g], xs[g], Ds[g]
-        lc[:, i] = lcs[:, g]
+        for c in range(lc.shape[0]):
+            lc[c, i] = lcs[c, g]
         x[i], k[i], applied[i] = x1, k1, d
         if productivity:
-            acc[i, :] = 0.0
+            for c in range(acc.shape[1]):
+                acc[i, c] = 0.0
             acc_interval(acc, i, Ts, x0, y_ref[s, kk], x1, r1, d, D_min, D_max)
             r = acc[i, A_HARV]
         else:
@@ -304,15 +318,17 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, us, xs, xas, ys, es, 
 @nb.njit(**JIT)
 def step_serial(order, start, length, *args):
     """:func:`_group` for every group of :func:`plan_groups`, one after the other."""
+    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
     for c in range(start.size):
-        _group(start[c], length[c], order, *args)
+        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
 
 
 @nb.njit(parallel=True, **JIT)
 def step_parallel(order, start, length, *args):
     """:func:`_group` for every group of :func:`plan_groups`, spread over numba's threads."""
+    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
     for c in nb.prange(start.size):
-        _group(start[c], length[c], order, *args)
+        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
 
 
 class Reactors:
@@ -324,12 +340,8 @@ class Reactors:
         self.k, self.scen = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self.P = np.tile(pack(PlantParams()), (N, 1))
         (self.lc, self.work), self.acc = scratch(N), np.zeros((N, NACC))
-        # the core's lanes, gathered in the kernel's order: asked D, X, X at the interval's start, measurement,
-        # noise draw, noise level, D applied, packed plant, the plant step's constants; no figures kept
-        self.us, self.xs, self.xas, self.ys, self.es, self.ns, self.Ds = (np.zeros(N), np.zeros(N), np.zeros(N),
-                                                                            np.zeros(N), np.zeros((N, 1)),
-                                                                            np.zeros(N), np.zeros(N))
-        self.Ps, self.lcs, self.nofig = np.zeros((N, NPACK)), scratch(N)[0], no_figures()
+        # the core's lanes (LANES), the packed plant and the plant step's constants, in the kernel's order
+        self.lanes, self.Ps, self.lcs = np.zeros((len(LANES), N)), np.zeros((N, NPACK)), scratch(N)[0]
         self.obs = np.zeros((N, len(OBSERVATION)))
         self.rew = np.zeros(N)
         self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
@@ -351,11 +363,10 @@ class Reactors:
         """
         kernel = step_parallel if parallel else step_serial
         order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
-        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.us, self.xs,
-               self.xas, self.ys, self.es, self.ns, self.Ds, self.Ps, self.lcs, self.work, self.acc, self.applied,
+        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.lanes,
+               self.Ps, self.lcs, self.work, self.acc, self.applied,
                tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
-               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc,
-               *self.nofig)
+               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc)
 
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
