@@ -186,9 +186,10 @@ def test_controller_as_policy_gives_the_simulate_trajectory(make, scenario):
     X, y, D, _, term, trunc = run_episode(env, ControllerPolicy(make()), seed=3, options=opts)
     tr = simulate(get_scenario(scenario), make(), plant=TakacheModel(K=110.0, Phi=1.1e-7), noise=0.02, seed=7)
     assert trunc and not term and X.size == tr.X.size
-    np.testing.assert_allclose(X, tr.X, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(y, tr.y, rtol=1e-9, atol=0)
-    np.testing.assert_allclose(D, tr.D[:-1], rtol=1e-9, atol=1e-15)  # the D of the last sample is never applied
+    # one core (pbrlab.core) steps the env and simulate's compiled loop: the same bits
+    np.testing.assert_array_equal(X, tr.X)
+    np.testing.assert_array_equal(y, tr.y)
+    np.testing.assert_array_equal(D, tr.D[:-1])  # the D of the last sample is never applied
 
 
 def proportional(obs):
@@ -246,7 +247,7 @@ def test_vector_env_steps_each_reactor_as_simulate_does():
     for i in range(N):
         sc = get_scenario(venv.scenarios[scen[i]].split("/")[0])
         tr = simulate(sc, LinearizingController(SimplifiedModel(mu0=0.07)), plant=TakacheModel(K=K[i]), noise=0.0)
-        np.testing.assert_allclose(X[:, i], tr.X, rtol=1e-9, atol=0)
+        np.testing.assert_array_equal(X[:, i], tr.X)  # one core: the same bits
     # next-step autoreset: the step after the end returns the first observation of a new episode, reward 0
     obs, r, term, trunc, _ = venv.step(np.zeros(N))
     assert not (term.any() or trunc.any()) and np.all(r == 0.0) and np.all(venv.t == 0.0)
