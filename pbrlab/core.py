@@ -98,7 +98,7 @@ def no_figures():
 
 @nb.njit(inline="always", **JIT)
 def pump(k, g, u, D, x, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail):
-    """Lane g of :func:`actuate`: D[g] = u clipped to the bounds D_min..D_max [h^-1] (and sample k fed to the figures)."""
+    """Lane g of :func:`actuate`: D[g] = u clipped to D_min..D_max [h^-1] (and sample k fed to the figures)."""
     d = clip(u, D_min, D_min, D_max)
     if figures:
         plan_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, t, r, phase, first, closes, jump, tail, D_min)
@@ -107,7 +107,7 @@ def pump(k, g, u, D, x, D_min, D_max, figures, A, R, nph, t, r, phase, first, cl
 
 @nb.njit(inline="always", **JIT)
 def actuate(k, u, D, x, gn, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail):
-    """The pump at sample k: D[g] = u[g] clipped to the bounds D_min..D_max [h^-1] for lanes 0..gn-1 (:func:`pump` each).
+    """The pump at sample k: D[g] = u[g] clipped to D_min..D_max [h^-1], lanes 0..gn-1 (:func:`pump` each).
 
     Parameters
     ----------
