@@ -29,9 +29,10 @@ episode driven by :class:`ControllerPolicy` is the :func:`pbrlab.simulate` run o
 and :meth:`PBREnv.run_settings` its record (:class:`~pbrlab.trajectory.RunSettings`), equal to
 that run's ``Trajectory.settings``.
 
-The plant step is pbrlab's one step, :func:`pbrlab.models.flow.advance`, on the grid and stage
-light of :func:`pbrlab.simulate.case_of`; the compiled kernel below steps any number of reactors,
-each on its own scenario and time (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once).
+An interval is pbrlab's one step of N reactors, the core (:mod:`pbrlab.core`: the pump's clip, the plant
+in SIMD lanes, the measurement), on the grid and stage light of :func:`pbrlab.simulate.case_of`; the compiled
+kernel below drives it for any number of reactors, each on its own scenario and time, in groups that share a
+scenario row and a sample (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once).
 """
 
 from __future__ import annotations
@@ -52,11 +53,11 @@ from numpy.typing import NDArray
 from .. import checks
 from .. import jit as nb
 from ..control import Bounds, Controller, Sample
-from ..control.base import clip
+from ..core import actuate, interval, measure, no_figures
 from ..loop import GROUP, noise_stream
 from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
 from ..models import Q0_MAX, X_MAX, PlantParams
-from ..models.flow import advance, scratch
+from ..models.flow import scratch
 from ..models.kernels import JIT, NPACK, pack
 from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
@@ -227,6 +228,12 @@ def make_tables(scenarios: list[str | Scenario], Ts: float, bounds: Bounds) -> T
 
 
 
+LANES = ("u", "x", "x_start", "y", "eps", "noise", "D")
+"""Rows of the gym kernel's lanes (:mod:`pbrlab.core`): D asked [h^-1], X and X at the interval's start [kg m^-3],
+the measurement [kg m^-3], the noise draw, the noise level (a fraction of X), the D applied [h^-1]."""
+_U, _X, _XA, _Y, _E, _NZ, _DA = range(len(LANES))
+
+
 @nb.njit(**JIT)
 def plan_groups(idx, scen, k, width):
     """``idx`` ordered by (scenario row, sample) and cut into groups of at most GROUP: (order, start, length)."""
@@ -258,27 +265,42 @@ def plan_groups(idx, scen, k, width):
 
 
 @nb.njit(**JIT)
-def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work, acc, applied, n, q0, y_ref, q_stage,
-           n_stage, h, Ts, D_min, D_max, productivity, penalty, obs, rew, term, trunc):
-    """Reactors order[a:a+gn] (one scenario row and sample) over one interval; their observations and rewards."""
+def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, eps, x, k, scen, noise, P, lc, lanes, Ps,
+           lcs, work, acc, applied, n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs,
+           rew, term, trunc):
+    """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
+    their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures: the
+    core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep).
+    ``lanes`` holds the core's lanes in the order of the groups, one row each (:data:`LANES`). Rows and columns
+    are copied entry by entry: a slice (a view) takes and drops a reference to its array, atomic operations
+    that the threads contend for."""
+    us, xs, xas, ys, ns, Ds = lanes[_U], lanes[_X], lanes[_XA], lanes[_Y], lanes[_NZ], lanes[_DA]
     for g in range(a, a + gn):
         i = order[g]
-        Ds[g] = clip(D[i], D_min, D_min, D_max)
+        us[g] = D[i]
         xs[g] = x[i]
-        Ps[g, :] = P[i]
-        lcs[:, g] = lc[:, i]
+        lanes[_E, g] = eps[i]
+        ns[g] = noise[i]
+        for c in range(P.shape[1]):
+            Ps[g, c] = P[i, c]
+        for c in range(lc.shape[0]):
+            lcs[c, g] = lc[c, i]
     s, kk = scen[order[a]], k[order[a]]
     b = a + gn
-    advance(xs[a:b], Ds[a:b], q_stage[s, kk, :n_stage[s]], h[s], Ps[a:b], lcs[:, a:b], work[:, a:b], gn)
+    actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fA, fR, fn, ft, fr, fph, ffi, fcl, fju, fta)
+    interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], lanes.T, a, _E, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
+             Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fA, fn, ft, fr, frn, fph)
     k1 = kk + 1
     r1 = y_ref[s, k1]
     for g in range(a, b):
         i = order[g]
-        x0, x1, d = x[i], xs[g], Ds[g]
-        lc[:, i] = lcs[:, g]
+        x0, x1, d = xas[g], xs[g], Ds[g]
+        for c in range(lc.shape[0]):
+            lc[c, i] = lcs[c, g]
         x[i], k[i], applied[i] = x1, k1, d
         if productivity:
-            acc[i, :] = 0.0
+            for c in range(acc.shape[1]):
+                acc[i, c] = 0.0
             acc_interval(acc, i, Ts, x0, y_ref[s, kk], x1, r1, d, D_min, D_max)
             r = acc[i, A_HARV]
         else:
@@ -287,7 +309,7 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work
         if washed:
             r -= penalty * (n[s] - kk)
         rew[i], term[i], trunc[i] = r, washed, k1 >= n[s] and not washed
-        obs[i, 0] = x1 * (1.0 + noise[i] * eps[i])
+        obs[i, 0] = ys[g]
         obs[i, 1] = q0[s, k1]
         obs[i, 2] = r1
         obs[i, 3] = (k1 * Ts) % 24.0
@@ -296,15 +318,17 @@ def _group(a, gn, order, D, eps, x, k, scen, noise, P, lc, xs, Ds, Ps, lcs, work
 @nb.njit(**JIT)
 def step_serial(order, start, length, *args):
     """:func:`_group` for every group of :func:`plan_groups`, one after the other."""
+    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
     for c in range(start.size):
-        _group(start[c], length[c], order, *args)
+        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
 
 
 @nb.njit(parallel=True, **JIT)
 def step_parallel(order, start, length, *args):
     """:func:`_group` for every group of :func:`plan_groups`, spread over numba's threads."""
+    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
     for c in nb.prange(start.size):
-        _group(start[c], length[c], order, *args)
+        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
 
 
 class Reactors:
@@ -316,7 +340,8 @@ class Reactors:
         self.k, self.scen = np.zeros(N, np.int64), np.zeros(N, np.int64)
         self.P = np.tile(pack(PlantParams()), (N, 1))
         (self.lc, self.work), self.acc = scratch(N), np.zeros((N, NACC))
-        self.xs, self.Ds, self.Ps, self.lcs = np.zeros(N), np.zeros(N), np.zeros((N, NPACK)), scratch(N)[0]
+        # the core's lanes (LANES), the packed plant and the plant step's constants, in the kernel's order
+        self.lanes, self.Ps, self.lcs = np.zeros((len(LANES), N)), np.zeros((N, NPACK)), scratch(N)[0]
         self.obs = np.zeros((N, len(OBSERVATION)))
         self.rew = np.zeros(N)
         self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
@@ -326,7 +351,7 @@ class Reactors:
         """Put reactors ``idx`` at the first sample of their scenario rows, measured with noise eps0."""
         self.scen[idx], self.k[idx], self.x[idx], self.noise[idx], self.P[idx] = scen, 0, X0, noise, P
         self.lc[:, idx] = math.nan
-        self.obs[idx, 0] = X0 * (1.0 + noise * eps0)
+        self.obs[idx, 0] = measure(np.asarray(X0, dtype=float), np.asarray(noise, dtype=float), eps0)
         self.obs[idx, 1], self.obs[idx, 2], self.obs[idx, 3] = tables.q0[scen, 0], tables.y_ref[scen, 0], 0.0
         self.rew[idx], self.term[idx], self.trunc[idx] = 0.0, False, False
 
@@ -338,10 +363,10 @@ class Reactors:
         """
         kernel = step_parallel if parallel else step_serial
         order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
-        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.xs, self.Ds,
-               self.Ps, self.lcs, self.work, self.acc, self.applied, tables.n, tables.q0, tables.y_ref, tables.q_stage,
-               tables.n_stage, tables.h, Ts, bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew,
-               self.term, self.trunc)
+        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.lanes,
+               self.Ps, self.lcs, self.work, self.acc, self.applied,
+               tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
+               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc)
 
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
