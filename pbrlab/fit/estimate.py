@@ -33,7 +33,7 @@ from .. import checks, config
 from ..models import X_MAX
 from ..optimal.shooting import SOLVED
 from .experiment import Experiment
-from .gauss_newton import GaussNewton, profiled_nll
+from .gauss_newton import GaussNewton, decrement, profiled_nll
 from .predict import (
     Params,
     check_base,
@@ -55,6 +55,15 @@ PROFILE_ITER = 100
 """Most IPOPT iterations of one warm-started profile point (a count)."""
 LNX_LOW = math.log(1e-6)
 """Lower bound of a fitted ln X0 [ln kg m^-3]."""
+TINY_STEP = "Search_Direction_Becomes_Too_Small"
+"""IPOPT's status where its step fell below the rounding of the variables before ``tol`` was met: at a well-fitted
+point the gradient's rounding floor (the largest curvature, ~N/sigma^2 along ln X0, times machine epsilon times
+|w|: 1e-8 for 500 samples at 1 %) lies above ``tol`` = 1e-9, so this is the usual end of a warm-started profile
+point. Such a point is accepted where the Gauss-Newton decrement certifies it (:data:`STATIONARY`)."""
+STATIONARY = 1e-8
+"""Largest Gauss-Newton decrement (:func:`pbrlab.fit.gauss_newton.decrement`, NLL units) of a point accepted
+as an optimum after a tiny step (:data:`TINY_STEP`): what a further step could gain, far below the 1.92 of an
+interval."""
 
 
 def default_bounds(model: str, name: str, value: float, base: Params) -> tuple[float, float]:
@@ -242,9 +251,25 @@ class Likelihood:
 
         w[keep] = np.array(sol["x"]).ravel()
         f = float(sol["f"])
-        if str(solver.stats().get("return_status")) not in SOLVED or not math.isfinite(f):
+        status = str(solver.stats().get("return_status"))
+        if not math.isfinite(f) or status not in SOLVED and not (status == TINY_STEP and self.stationary(w, keep)):
             return math.inf, w
         return f, w
+
+    def stationary(self, w: np.ndarray, free: np.ndarray | slice) -> bool:
+        """Whether w is an optimum over the ``free`` entries: their Gauss-Newton decrement is below
+        :data:`STATIONARY` (dimensionless). It ignores the bounds, so an entry held on one by its gradient is
+        not certified (the decrement counts the step past it): the test only errs towards a failure.
+
+        Parameters
+        ----------
+        w : ndarray, shape (p + m,)
+            Parameters (fit coordinates), then ln X0 [ln kg m^-3].
+        free : ndarray of bool or slice
+            The entries optimized (a profile holds one).
+        """
+        r, J = self.rho(w)
+        return decrement(np.array(r).ravel(), np.array(J)[:, free], self.N) < STATIONARY
 
     def jacobian(self, w: np.ndarray) -> np.ndarray:
         """d ln X / d(theta, ln X0 of each experiment) at the samples that exist, stacked, shape (N, p + m).

@@ -90,4 +90,29 @@ class GaussNewton:
         return [ca.DM(ca.Sparsity.upper(n), args[2][0] * self.H.T[np.tril_indices(n)])]
 
 
-__all__ = ["Callback", "GaussNewton", "profiled_nll"]
+def decrement(r: np.ndarray, J: np.ndarray, N: int) -> float:
+    """The NLL's Gauss-Newton decrement g^T H^+ g / 2 at a point: what a full Gauss-Newton step would still gain.
+
+    With g = (N/Q) J^T r and H = (N/Q) J^T J (Q = r^T r) it is (N / 2Q) |P r|^2, P the projection onto the
+    columns of J (least squares, so a direction the data carry no information on adds nothing).
+
+    Parameters
+    ----------
+    r : ndarray, shape (N,)
+        Residuals rho = G (y/X - 1) at the samples [kg m^-3].
+    J : ndarray, shape (N, v)
+        Their derivatives by the free variables (per unit of the fit coordinates).
+    N : int
+        Samples (a count).
+
+    Returns
+    -------
+    float
+        The decrement (dimensionless, NLL units), >= 0.
+    """
+    dx = np.linalg.lstsq(J, r, rcond=None)[0]
+    Pr = J @ dx
+    return float(0.5 * N * (Pr @ Pr) / (r @ r))
+
+
+__all__ = ["Callback", "GaussNewton", "decrement", "profiled_nll"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -13,6 +13,8 @@ from numpy.typing import NDArray
 
 from .predict import Params, to_natural, transform
 from .uncertainty import (
+    FAILED,
+    OPEN,
     THRESHOLD,
     autocorrelation,
     correlation,
@@ -54,11 +56,12 @@ class FitResult:
     corr : ndarray, shape (p, p)
         Correlation of the estimates (dimensionless; nan where a variance is not finite).
     intervals : dict of str to (float, float) or None
-        95 % profile-likelihood intervals (natural units); None: the profile does not close within the bounds.
+        95 % profile-likelihood intervals (natural units); None: a side did not close (``sides`` says how).
         Empty for a fit without profiles.
-    identifiable : dict of str to bool
-        Whether each parameter's profile closes on both sides (without profiles: whether its Fisher standard
-        error is finite).
+    identifiable : dict of str to bool or None
+        Whether each parameter's profile closes on both sides: False where a side is open (stays below the
+        threshold up to its bound), None where no side is open but one failed (the re-optimization did not
+        converge: not known). Without profiles: whether its Fisher standard error is finite.
     profiles : dict of str to (ndarray, ndarray)
         Grid of each parameter (natural units) and its profile negative log-likelihood; empty without profiles.
     threshold : float
@@ -73,6 +76,9 @@ class FitResult:
         The experiments' names.
     bounds : dict of str to (float, float)
         The bounds of each fitted parameter (natural units).
+    sides : dict of str to (str, str)
+        How the lower and upper side of each profile ended (:data:`pbrlab.fit.uncertainty.SIDES`: ``"closed"``,
+        ``"open"``, ``"failed"``); empty for a fit without profiles.
     """
 
     model: str
@@ -94,6 +100,7 @@ class FitResult:
     predicted: list[Array]
     experiments: tuple[str, ...]
     bounds: dict[str, tuple[float, float]]
+    sides: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able summary (non-finite numbers as None, arrays as lists)."""
@@ -116,7 +123,8 @@ class FitResult:
                 "residuals": [arr(r) for r in self.residuals],
                 "autocorrelation": [arr(a) for a in self.autocorrelation],
                 "predicted": [arr(x) for x in self.predicted],
-                "experiments": list(self.experiments), "bounds": {k: list(v) for k, v in self.bounds.items()}}
+                "experiments": list(self.experiments), "bounds": {k: list(v) for k, v in self.bounds.items()},
+                "sides": {k: list(v) for k, v in self.sides.items()}}
 
     def model_file(self) -> dict[str, Any]:
         """The mapping a model file (``pbrlab-model/1``) holds: every parameter, the intervals, the provenance."""
@@ -124,7 +132,8 @@ class FitResult:
                 "intervals": {k: list(v) for k, v in self.intervals.items() if v is not None},
                 "fit": {"data": list(self.experiments), "fitted": list(self.names), "objective": self.objective,
                         "sigma": self.sigma, "X0": list(self.X0),
-                        "not_identifiable": [k for k, ok in self.identifiable.items() if not ok]}}
+                        "not_identifiable": [k for k, ok in self.identifiable.items() if ok is False],
+                        "profile_failed": [k for k, v in self.sides.items() if FAILED in v]}}
 
 
 def _step(se: float, lo: float, hi: float) -> float:
@@ -168,6 +177,7 @@ def assemble(like: Any, w: Array, best: float, tried: list, lo: Array, hi: Array
     se = {n: float(s * v if transform(model, n) == "log" else s) for n, s, v in zip(names, se_fit, nat, strict=True)}
     intervals: dict[str, tuple[float, float] | None] = {}
     prof: dict[str, tuple[Array, Array]] = {}
+    sides: dict[str, tuple[str, str]] = {}
     if profiles:
         def solve(x0: Array, i: int, value: float) -> tuple[float, Array]:
             x = x0.copy()
@@ -186,6 +196,7 @@ def assemble(like: Any, w: Array, best: float, tried: list, lo: Array, hi: Array
                     return assemble(like, w2, f2, tried, lo, hi, bounds, profiles, progress, _rounds - 1)
             grid = np.array([to_natural(model, (n,), [g])[0] for g in pr.grid])
             prof[n] = (grid, pr.nll)
+            sides[n] = pr.sides
             intervals[n] = None if pr.interval is None else tuple(
                 float(to_natural(model, (n,), [e])[0]) for e in pr.interval)
     predicted = [np.exp(v) for v in like.states(w)]
@@ -196,8 +207,8 @@ def assemble(like: Any, w: Array, best: float, tried: list, lo: Array, hi: Array
         X0=tuple(float(math.exp(v)) for v in w[p:]), objective=float(best),
         starts=[(float(o), dict(zip(names, map(float, to_natural(model, names, x[:p]))))) for o, x in tried],
         se=se, corr=correlation(cov), intervals=intervals,
-        identifiable={n: intervals.get(n) is not None for n in names} if profiles else
-        {n: bool(math.isfinite(se[n])) for n in names},
+        identifiable={n: False if OPEN in sides[n] else None if FAILED in sides[n] else True for n in names}
+        if profiles else {n: bool(math.isfinite(se[n])) for n in names},
         profiles=prof, threshold=THRESHOLD, residuals=residuals,
         autocorrelation=[autocorrelation(r) for r in residuals], predicted=predicted,
-        experiments=tuple(e.name for e in like.experiments), bounds=dict(bounds))
+        experiments=tuple(e.name for e in like.experiments), bounds=dict(bounds), sides=sides)

@@ -12,8 +12,11 @@ I_theta - I_theta,sigma I_theta,sigma^T / I_sigma (:func:`fisher_information`).
 
 A profile likelihood (:func:`profile`) fixes one parameter on a grid and re-optimizes the others; its
 95 % interval is where the profile stays below the best negative log-likelihood plus
-chi2(1, 0.95)/2 (:data:`THRESHOLD`). A side on which the profile never rises that far within the bounds has
-no end: the parameter is not identifiable from these data.
+chi2(1, 0.95)/2 (:data:`THRESHOLD`). Each side ends one of three ways (:data:`SIDES`): ``"closed"``, the
+rise passed the threshold (the interval has that end); ``"open"``, the bound was reached below it (the profile
+has no end there: the parameter is not identifiable from these data); ``"failed"``, the re-optimization failed
+:data:`MAX_FAILED` + 1 times (or the grid ran out) before either, so the profile is unknown beyond its last point
+and nothing is said of identifiability on that side.
 """
 
 from __future__ import annotations
@@ -38,6 +41,10 @@ MAX_POINTS = 40
 """Most grid points of one side of a profile (a count)."""
 MAX_FAILED = 4
 """Most failed re-optimizations on one side of a profile before it is given no end (a count)."""
+CLOSED, OPEN, FAILED = "closed", "open", "failed"
+SIDES = (CLOSED, OPEN, FAILED)
+"""How a side of a profile ends (the module docstring): the rise passed the threshold, the bound was reached below
+it (not identifiable), the re-optimization failed (not computed)."""
 SINGULAR = 1e-12
 """Eigenvalue of the scaled Fisher information (relative to its largest) below which a direction has no information."""
 
@@ -125,15 +132,18 @@ class Profile:
     nll : ndarray, shape (m,)
         The profile negative log-likelihood at them (dimensionless).
     interval : tuple of float, or None
-        The 95 % interval in fit coordinates; None when a side does not close within the bounds.
+        The 95 % interval in fit coordinates; None unless both sides are ``"closed"``.
     best : tuple of (float, ndarray)
         The lowest (objective, variables) the profile met (lower than the fit's: a better optimum).
+    sides : tuple of str
+        How the (lower, upper) side ended, each one of :data:`SIDES`.
     """
 
     grid: Array
     nll: Array
     interval: tuple[float, float] | None
     best: tuple[float, Array]
+    sides: tuple[str, str] = (CLOSED, CLOSED)
 
 
 Solve = Callable[[Array, int, float], tuple[float, Array]]
@@ -148,8 +158,9 @@ def _crossing(v0: float, r0: float, v1: float, r1: float, level: float) -> float
 
 def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float, step: float,
           threshold: float, points: list, progress: Callable[[str], None] | None, label: str,
-          slope: Array) -> float | None:
-    """Step from x[i] towards ``bound`` until the rise passes ``threshold``; the crossing, or None at the bound.
+          slope: Array) -> tuple[str, float | None]:
+    """Step from x[i] towards ``bound`` until the rise passes ``threshold``: (:data:`CLOSED`, the crossing), or
+    (:data:`OPEN`, None) at the bound, or (:data:`FAILED`, None) where the re-optimizations fail.
 
     Each point starts where the others went with x[i] so far (``slope`` = dx/dx_i: the covariance's regression
     at first, then the secant of the last two points), along the ridge of a correlated pair.
@@ -161,7 +172,7 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
         if not math.isfinite(obj):  # no optimum there: a shorter step, a few times, else no end on this side
             failed, step = failed + 1, step * 0.5
             if failed > MAX_FAILED:
-                return None
+                return FAILED, None
             continue
         points.append((target, obj, xs))
         if progress is not None:
@@ -182,14 +193,14 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
                     hi_v, hi_r = mid, om - best
                 else:
                     lo_v, lo_r, x = mid, om - best, xm
-            return _crossing(lo_v, lo_r, hi_v, hi_r, threshold)
+            return CLOSED, _crossing(lo_v, lo_r, hi_v, hi_r, threshold)
         if target == bound:
-            return None
+            return OPEN, None
         rise = obj - prev
         step = step * 2.0 if rise < threshold / 8.0 else step * 0.5 if rise > threshold / 2.0 else step
         slope = (xs - x) / (target - v)
         v, prev, x = target, obj, xs
-    return None
+    return FAILED, None  # the grid ran out before the threshold or the bound
 
 
 def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float], best: float, step: float,
@@ -242,8 +253,9 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     grid = np.array([p[0] for p in points])
     nll = np.array([p[1] for p in points])
     k = int(np.argmin(nll))
-    interval = None if ends[0] is None or ends[1] is None else (float(ends[0]), float(ends[1]))
-    return Profile(grid, nll, interval, (float(nll[k]), points[k][2]))
+    (s_lo, e_lo), (s_hi, e_hi) = ends
+    interval = (float(e_lo), float(e_hi)) if s_lo == CLOSED and s_hi == CLOSED else None
+    return Profile(grid, nll, interval, (float(nll[k]), points[k][2]), (s_lo, s_hi))
 
 
 def normalized_residuals(y: ArrayLike, X: ArrayLike, sigma: float) -> Array:
@@ -289,5 +301,6 @@ def autocorrelation(r: ArrayLike, lags: int = LAGS) -> Array:
     return out
 
 
-__all__ = ["LAGS", "THRESHOLD", "Profile", "autocorrelation", "correlation", "covariance", "fisher_information",
+__all__ = ["CLOSED", "FAILED", "LAGS", "OPEN", "SIDES", "THRESHOLD", "Profile", "autocorrelation", "correlation",
+           "covariance", "fisher_information",
            "normalized_residuals", "profile"]

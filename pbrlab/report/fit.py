@@ -29,6 +29,10 @@ from .figures import save
 NOT_IDENTIFIABLE = "not identifiable"
 """What the table says where a profile does not close within the bounds (no interval is given)."""
 
+PROFILE_FAILED = "profile failed"
+"""What the table says where a side of the profile could not be computed (the re-optimization failed): no
+interval, and no claim on identifiability."""
+
 NOT_PROFILED = "no profile computed"
 """What the table says of a parameter whose profile was not computed (``profiles=False``)."""
 
@@ -64,7 +68,8 @@ def summary_rows(result: Any) -> list[dict[str, Any]]:
         iv = result.intervals.get(name)
         rows.append({"parameter": name, "value": float(result.values[name]), "unit": unit(result, name),
                      "se": float(result.se[name]), "interval": None if iv is None else [float(iv[0]), float(iv[1])],
-                     "profiled": name in result.profiles, "identifiable": bool(result.identifiable[name])})
+                     "profiled": name in result.profiles, "identifiable": result.identifiable[name],
+                     "sides": list(result.sides.get(name, ()))})
     return rows
 
 
@@ -85,7 +90,9 @@ def table(result: Any) -> tuple[list[str], list[list[str]]]:
     def interval(r: dict[str, Any]) -> str:
         if r["interval"] is not None:
             return f"[{fmt(r['interval'][0])}, {fmt(r['interval'][1])}]"
-        return NOT_IDENTIFIABLE if r["profiled"] else NOT_PROFILED
+        if not r["profiled"]:
+            return NOT_PROFILED
+        return PROFILE_FAILED if r["identifiable"] is None else NOT_IDENTIFIABLE
 
     rows = [[r["parameter"], fmt(r["value"]), r["unit"], fmt(r["se"]), interval(r)] for r in summary_rows(result)]
     rows.append(["sigma", fmt(result.sigma), "-", "", "noise: y = X (1 + sigma eps)"])
@@ -184,7 +191,8 @@ def profile_figure(result: Any) -> Figure:
         if iv is not None:
             ax.axvspan(iv[0], iv[1], color="tab:green", alpha=0.15, label="95 % interval")
         else:
-            ax.text(0.5, 0.9, NOT_IDENTIFIABLE if len(grid) else "no profile", transform=ax.transAxes,
+            said = NOT_IDENTIFIABLE if result.identifiable[name] is False else PROFILE_FAILED
+            ax.text(0.5, 0.9, said if len(grid) else "no profile", transform=ax.transAxes,
                     ha="center", color="tab:red")
         ax.set_xlabel(f"{name} [{unit(result, name)}]")
         ax.set_ylabel("profile NLL - best")
@@ -265,7 +273,12 @@ def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[
         doc.para("Strong correlations: " + "; ".join(f"{a} and {b} ({c:+.3f})" for a, b, c in pairs)
                  + ". Their joint confidence region is a thin ridge: this data determines a combination of them "
                  "far better than each alone, and the single intervals do not show that ridge.")
-    lost = [n for n in names if n in result.profiles and result.intervals.get(n) is None]
+    lost = [n for n in names if n in result.profiles and result.identifiable[n] is False]
+    failed = [n for n in names if n in result.profiles and result.identifiable[n] is None]
+    if failed:
+        doc.para(f"{', '.join(failed)}: {PROFILE_FAILED} (the re-optimization at a profile point did not converge "
+                 "on a side, so the profile is unknown beyond its last point): no interval, and no claim that the "
+                 "parameter is not identifiable.")
     if lost:
         doc.para(f"{', '.join(lost)}: {NOT_IDENTIFIABLE} (the profile stays below the 95 % level up to a bound "
                  f"{', '.join(f'{n} in [{fmt(result.bounds[n][0])}, {fmt(result.bounds[n][1])}]' for n in lost)}).")
@@ -347,5 +360,6 @@ def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
     return Path(out)
 
 
-__all__ = ["FILES", "NOT_IDENTIFIABLE", "NOT_PROFILED", "fit_document", "fit_figure", "model_file", "profile_figure",
+__all__ = ["FILES", "NOT_IDENTIFIABLE", "NOT_PROFILED", "PROFILE_FAILED",
+           "fit_document", "fit_figure", "model_file", "profile_figure",
            "residual_figure", "ridges", "summary_rows", "table", "text_table", "write_fit"]

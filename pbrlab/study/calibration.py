@@ -144,7 +144,7 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     names, dropped = list(s.params), []
     while True:
         res = fit_experiments([ex], model="simplified", params=tuple(names), starts=s.starts, seed=s.seed)
-        lost = [k for k in names if not res.identifiable[k] and k != "mu0"]
+        lost = [k for k in names if res.identifiable[k] is False and k != "mu0"]
         if not lost:
             break
         dropped += lost

@@ -10,11 +10,14 @@ import pytest
 from scipy.optimize import least_squares
 
 from pbrlab import get_scenario
+from pbrlab.fit.design import design, simulate_design
 from pbrlab.fit.estimate import default_bounds, fit
 from pbrlab.fit.experiment import Experiment
+from pbrlab.fit.gauss_newton import decrement
 from pbrlab.fit.predict import predictor, to_fit
 from pbrlab.fit.synthetic import simulated_experiment
 from pbrlab.models import PlantParams, SimplifiedParams, TakacheModel
+from pbrlab.report.fit import NOT_IDENTIFIABLE, PROFILE_FAILED, text_table
 
 TS, HOURS = 0.1, 50.0
 N = round(HOURS / TS)
@@ -220,3 +223,39 @@ def test_one_parameter_one_experiment_profile():
     lo, hi = r.intervals["K"]
     assert lo < r.values["K"] < hi and r.identifiable["K"]
     assert 0.5 * math.log(hi / lo) == pytest.approx(1.959964 * r.se["K"] / r.values["K"], rel=0.10)
+
+
+def test_gauss_newton_decrement_is_what_the_least_squares_step_gains():
+    """On linear residuals r - J dx the decrement (N / 2Q) |P r|^2 is (N/2)(Q - Q_min)/Q, Q_min the least-squares
+    minimum (numpy's lstsq); 0 at that minimum; a column that carries no information (zeros) changes nothing."""
+    rng = np.random.default_rng(4)
+    J, r = rng.normal(size=(60, 3)), rng.normal(size=60)
+    Q, Q_min = r @ r, float(np.linalg.lstsq(J, r, rcond=None)[1][0])
+    assert decrement(r, J, 60) == pytest.approx(30.0 * (Q - Q_min) / Q, rel=1e-12)
+    at_min = r - J @ np.linalg.lstsq(J, r, rcond=None)[0]
+    assert decrement(at_min, J, 60) < 1e-25
+    assert decrement(r, np.hstack([J, np.zeros((60, 1))]), 60) == pytest.approx(decrement(r, J, 60), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_profiles_close_on_a_designed_experiment():
+    """Data simulated under a D-optimal design for K, Phi, J_resp (50 h, 5 segments; Table 1, 1 % noise): the data
+    are informative (Fisher se 1-3 %), and each profile must close on both sides with the truth inside. Before
+    IPOPT's tiny-step ends were certified by the Gauss-Newton decrement, the re-optimization along the K and J_resp
+    profiles "failed" at points that were optima to rounding (gradient ~1e-9, decrement ~1e-24)."""
+    d = design("takache", ["K", "Phi", "J_resp"], 50.0, segments=5, starts=1)
+    r = fit([simulate_design(d, seed=0)], "takache", d.names, starts=1)
+    for name in d.names:
+        assert r.sides[name] == ("closed", "closed") and r.identifiable[name] is True, (name, r.sides[name])
+        lo, hi = r.intervals[name]
+        assert lo < getattr(BASE, name) < hi, f"{name}: truth {getattr(BASE, name):g} outside ({lo:g}, {hi:g})"
+        # near-quadratic there: the profile's half-width is 1.96 Fisher standard errors to 25 %
+        assert 0.5 * math.log(hi / lo) == pytest.approx(1.959964 * r.se[name] / r.values[name], rel=0.25)
+    assert r.model_file()["fit"]["profile_failed"] == [] and r.model_file()["fit"]["not_identifiable"] == []
+    # a side that could not be computed is said so, in the table and the model file, and not called unidentifiable
+    failed = dataclasses.replace(r, intervals={**r.intervals, "K": None}, identifiable={**r.identifiable, "K": None},
+                                 sides={**r.sides, "K": ("closed", "failed")})
+    row = next(line for line in text_table(failed).splitlines() if line.startswith("K "))
+    assert PROFILE_FAILED in row and NOT_IDENTIFIABLE not in text_table(failed)
+    mf = failed.model_file()["fit"]
+    assert mf["profile_failed"] == ["K"] and mf["not_identifiable"] == []

@@ -7,6 +7,10 @@ import pytest
 from scipy.stats import chi2
 
 from pbrlab.fit.uncertainty import (
+    CLOSED,
+    FAILED,
+    MAX_FAILED,
+    OPEN,
     THRESHOLD,
     autocorrelation,
     correlation,
@@ -81,6 +85,23 @@ def test_profile_of_a_quadratic_is_its_exact_interval():
 
     p = profile(flat_above, np.zeros(2), 0, (-5.0, 5.0), 0.0, 0.3)
     assert p.interval is None and p.grid.max() == 5.0 and THRESHOLD == pytest.approx(chi2.ppf(0.95, 1) / 2)
+    assert p.sides == (CLOSED, OPEN)
+
+
+def test_a_failed_reoptimization_is_a_failed_side_not_an_open_one():
+    """The quadratic of the test above, whose re-optimization fails (inf) above v = 0.2, short of the upper end
+    (+0.59): that side is "failed", not "open" (not identifiable), and the lower one still closes."""
+    se, calls = 0.3, []
+
+    def solve(x, i, value):
+        calls.append(value)
+        return (0.5 * value**2 / se**2 if value <= 0.2 else math.inf), np.array([value])
+
+    p = profile(solve, np.zeros(1), 0, (-5.0, 5.0), 0.0, 0.1)
+    half = math.sqrt(chi2.ppf(0.95, 1)) * se
+    assert p.sides == (CLOSED, FAILED) and p.interval is None
+    assert p.grid.min() < -half and p.grid.max() <= 0.2
+    assert sum(v > 0.2 for v in calls) == MAX_FAILED + 1  # each failure halves the step, then the side gives up
 
 
 def test_profile_reports_a_better_optimum_it_meets():
