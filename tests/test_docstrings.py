@@ -29,7 +29,10 @@ PUBLIC = ("pbrlab", "pbrlab.control", "pbrlab.batch", "pbrlab.registry", "pbrlab
           "pbrlab.live.server", "pbrlab.live.faults", "pbrlab.dashboard", "pbrlab.live.runtime", "pbrlab.live.config",
           "pbrlab.live.gate", "pbrlab.live.tick",
           "pbrlab.live.safety", "pbrlab.live.memory", "pbrlab.optimal", "pbrlab.live.transport", "pbrlab.live.nodes",
-          "pbrlab.live.opcua", "pbrlab.study.economic", "pbrlab.report.economic", "pbrlab.modelfile")
+          "pbrlab.live.opcua", "pbrlab.study.economic", "pbrlab.report.economic", "pbrlab.modelfile",
+          "pbrlab.fit", "pbrlab.fit.experiment", "pbrlab.fit.data", "pbrlab.fit.predict", "pbrlab.fit.estimate",
+          "pbrlab.fit.uncertainty", "pbrlab.fit.gauss_newton", "pbrlab.fit.result", "pbrlab.fit.synthetic",
+          "pbrlab.fit.design", "pbrlab.study.calibration", "pbrlab.report.calibration")
 UNIT = re.compile(r"\[(?:-|[A-Za-zµ%°][^\]]*)\]|\b(?:dimensionless|fraction|count)\b")
 NUMERIC_TYPES = {"float", "int", "integer", "number", "scalar", "real", "integral", "numbers.real", "numbers.integral",
                  "array_like", "array-like", "arraylike", "ndarray", "np.ndarray", "numpy.ndarray", "nd_array",

@@ -101,7 +101,8 @@ class Design:
     half_width, half_width_ref : dict of str to float
         Predicted 95 % half-width of each parameter under ``D`` and under ``D_ref`` (natural units).
     logdet, logdet_ref : float
-        log det of the Fisher information (parameters in fit coordinates and ln X(0)) under each.
+        log det of the Fisher information (parameters in fit coordinates and ln X(0)) under each, dimensionless
+        (the log of a determinant in those coordinates' units).
     sigma : float
         Noise level of the Fisher information (a fraction of X).
     X0 : float
@@ -178,7 +179,15 @@ class Design:
 
 
 def growth_model(model: str, base: PlantParams | SimplifiedParams) -> TakacheModel | SimplifiedModel:
-    """The growth model of ``model`` (``"takache"`` or ``"simplified"``) at the parameters ``base``."""
+    """The growth model of ``model`` at the parameters ``base``.
+
+    Parameters
+    ----------
+    model : str
+        ``"takache"`` or ``"simplified"``.
+    base : PlantParams or SimplifiedParams
+        Its parameters.
+    """
     return TakacheModel(base) if check_model(model) == "takache" else SimplifiedModel(base)
 
 
@@ -235,7 +244,8 @@ def half_widths(model: str, names: tuple[str, ...], values: dict[str, float], F:
     values : dict of str to float
         Their values (natural units).
     F : ndarray, shape (p + 1, p + 1)
-        Fisher information of the parameters in fit coordinates and ln X(0); inf where F is singular.
+        Fisher information of the parameters in fit coordinates and ln X(0), per squared unit of them
+        (dimensionless for a log parameter); inf where F is singular.
     """
     try:
         cov = np.linalg.inv(F)
@@ -293,7 +303,7 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     starts : int
         Starts of IPOPT (a count, 1 to :data:`MAX_STARTS`): the reference run's D, then random draws.
     seed : int, optional
-        Seed of the draws (default ``config`` ``loop.seed``).
+        Seed of the draws, dimensionless (default ``config`` ``loop.seed``).
     sigma : float, optional
         Noise level of the Fisher information, a fraction of X in (0, 1) (default ``config`` ``loop.noise``).
     progress : callable, optional
@@ -408,7 +418,7 @@ def simulate_design(d: Design, which: str = "designed", *, plant: TakacheModel |
     noise : float, optional
         Measurement noise, a fraction of X (default ``config`` ``loop.noise``).
     seed : int, optional
-        Noise seed (default ``config`` ``loop.seed``).
+        Noise seed, dimensionless (default ``config`` ``loop.seed``).
     """
     checks.instance("d", d, Design, "a Design of pbrlab.fit.design.design")
     D = d.D if checks.choice("which", which, ("designed", "reference")) == "designed" else d.D_ref

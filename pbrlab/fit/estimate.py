@@ -77,7 +77,7 @@ def default_bounds(model: str, name: str, value: float, base: Params) -> tuple[f
     name : str
         The parameter.
     value : float
-        Its base value, in its field's unit.
+        Its base value, in its field's unit (dimensionless where the field is).
     base : PlantParams or SimplifiedParams
         The base parameters (the other end of the optics' fit range).
     """
@@ -232,7 +232,7 @@ class Likelihood:
         w0 : ndarray, shape (p + m,)
             Start: parameters (fit coordinates), then ln X0 [ln kg m^-3] of each experiment.
         lbx, ubx : ndarray, shape (p + m,)
-            Bounds of w.
+            Bounds of w (as w: dimensionless or the field's unit, then ln kg m^-3).
         i : int, optional
             The entry of w held at w0[i] (a profile's; a count), the others optimized.
         """

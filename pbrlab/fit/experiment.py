@@ -89,3 +89,6 @@ class Experiment:
     def good(self) -> NDArray[np.bool_]:
         """Where a sample exists (y finite), shape (n + 1,)."""
         return np.isfinite(self.y)
+
+
+__all__ = ["MAX_SAMPLES", "Experiment"]

@@ -32,7 +32,21 @@ def profiled_nll(Q, N: int, log: Callable = math.log):
 
 
 class Callback(ca.Callback):
-    """A CasADi function of (x, p[, lam_f, lam_g]) evaluated by a Python method (the Gauss-Newton terms)."""
+    """A CasADi function of (x, p[, lam_f, lam_g]) evaluated by a Python method (the Gauss-Newton terms).
+
+    Parameters
+    ----------
+    name : str
+        The function's name (what IPOPT asks for: ``nlp_grad_f``, ``nlp_hess_l``).
+    n_in : int
+        Its inputs, a count.
+    sizes : list of int
+        The length of each dense column input (a count each).
+    out : list of casadi.Sparsity
+        The sparsity of each output.
+    fn : callable
+        Maps the inputs (flat ndarrays) to the outputs.
+    """
 
     def __init__(self, name: str, n_in: int, sizes: list[int], out: list[ca.Sparsity],
                  fn: Callable[[list[np.ndarray]], list[np.ndarray]]) -> None:
@@ -42,24 +56,59 @@ class Callback(ca.Callback):
         self.construct(name, {})
 
     def get_n_in(self) -> int:
+        """Inputs, a count (CasADi's hook)."""
         return self._nin
 
     def get_n_out(self) -> int:
+        """Outputs, a count (CasADi's hook)."""
         return len(self._out)
 
     def get_sparsity_in(self, k: int) -> ca.Sparsity:
+        """Input k's sparsity, dense (CasADi's hook).
+
+        Parameters
+        ----------
+        k : int
+            The input, a count (its index).
+        """
         return ca.Sparsity.dense(self._sizes[k], 1)
 
     def get_sparsity_out(self, k: int) -> ca.Sparsity:
+        """Output k's sparsity (CasADi's hook).
+
+        Parameters
+        ----------
+        k : int
+            The output, a count (its index).
+        """
         return self._out[k]
 
     def eval(self, args: list) -> list:
+        """The outputs at numeric inputs (CasADi's hook).
+
+        Parameters
+        ----------
+        args : list of casadi.DM
+            The inputs.
+        """
         return self._fn([np.array(a, dtype=float).ravel() for a in args])
 
 
 class GaussNewton:
     """The NLL's gradient N/Q J^T rho and Gauss-Newton Hessian N/Q J^T J (Q = rho^T rho) from one evaluation of
-    (rho, J) per point: IPOPT asks for both at each iterate, so the last point's are kept."""
+    (rho, J) per point: IPOPT asks for both at each iterate, so the last point's are kept.
+
+    Parameters
+    ----------
+    rho : casadi.Function
+        w -> (rho (N,) [kg m^-3], J = d rho / d w (N, nw)).
+    N : int
+        Samples, a count.
+    nw : int
+        Variables w, a count.
+    i : int or None
+        The entry of w a profile holds (the NLP's parameter; a count, its index), None for the fit.
+    """
 
     def __init__(self, rho: ca.Function, N: int, nw: int, i: int | None) -> None:
         self.rho, self.N, self.i = rho, N, i
@@ -101,7 +150,7 @@ def decrement(r: np.ndarray, J: np.ndarray, N: int) -> float:
     r : ndarray, shape (N,)
         Residuals rho = G (y/X - 1) at the samples [kg m^-3].
     J : ndarray, shape (N, v)
-        Their derivatives by the free variables (per unit of the fit coordinates).
+        Their derivatives by the free variables [kg m^-3 per unit of the fit coordinates].
     N : int
         Samples (a count).
 

@@ -80,7 +80,7 @@ def covariance(F: ArrayLike) -> Array:
     Parameters
     ----------
     F : array_like, shape (q, q)
-        Fisher information, symmetric, per squared unit of the parameters.
+        Fisher information, symmetric, per squared unit of the parameters (dimensionless for a log one).
 
     Returns
     -------
@@ -110,7 +110,8 @@ def correlation(C: ArrayLike) -> Array:
     Parameters
     ----------
     C : array_like, shape (q, q)
-        Covariance, in squared units of the parameters (inf/nan for an unidentified one).
+        Covariance, in squared units of the parameters (dimensionless for a log one; inf/nan for an unidentified
+        one).
     """
     C = np.asarray(C, dtype=float)
     s = np.sqrt(np.diag(C))
@@ -218,7 +219,7 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
         ``solve(x_start, i, value) -> (objective, x)``: the negative log-likelihood re-optimized over the other
         variables with variable i held at ``value`` (inf where it fails).
     x_best : array_like, shape (v,)
-        The fit's variables (fit coordinates).
+        The fit's variables (fit coordinates: dimensionless for a log parameter, else the field's unit).
     i : int
         The profiled variable (a count: its index).
     bounds : tuple of float
@@ -226,10 +227,11 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     best : float
         The fit's negative log-likelihood (dimensionless).
     step : float
-        First step, in the fit coordinate (a standard error's order), > 0.
+        First step, in the fit coordinate (dimensionless for a log parameter; a standard error's order), > 0.
     slope : array_like, shape (v,), optional
-        How the others move with variable i along the ridge at the optimum (fit coordinates per unit of it:
-        column i of the covariance over its diagonal entry); the first start of each side. Default: they stay.
+        How the others move with variable i along the ridge at the optimum (dimensionless: fit coordinates per
+        unit of it; column i of the covariance over its diagonal entry); the first start of each side. Default:
+        they stay.
     threshold : float
         Rise that ends an interval (dimensionless; default :data:`THRESHOLD`).
     progress : callable, optional

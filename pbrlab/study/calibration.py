@@ -83,6 +83,7 @@ class CalibrationStudy:
     Attributes
     ----------
     settings : CalibrationSettings
+        What was run.
     design : Design
         The designed experiment (and the constant-reference run beside it).
     experiment : Experiment
@@ -112,7 +113,13 @@ class CalibrationStudy:
     seconds: dict
 
     def share(self, label: str) -> float:
-        """Mean share of the optimum of the MPC on model ``label`` (dimensionless)."""
+        """Mean share of the optimum of the MPC on model ``label`` (dimensionless).
+
+        Parameters
+        ----------
+        label : str
+            A model of the MPC runs (their ``model`` column).
+        """
         return next(r["share_mean"] for r in self.mpc["rows"] if r["model"] == label)
 
 
