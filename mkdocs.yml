@@ -81,6 +81,7 @@ nav:
       - pbrlab.sweep: reference/sweep.md
       - pbrlab.tune: reference/tune.md
       - pbrlab.optimal: reference/optimal.md
+      - pbrlab.fit: reference/fit.md
       - pbrlab.live: reference/live.md
       - pbrlab.interop: reference/interop.md
       - Studies and figures: reference/study.md
