@@ -155,6 +155,7 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert table.num_rows == 3 * 21 * 11 * 100
     assert sorted(set(table.column("label").to_pylist())) == ["model-based", "model-free", "pi"]
     assert "Past the paper: where each design" in report and "following X*(q0(t))" in report
+    assert "`pbrlab study calibration --out results/calibration`" in report  # the loop closed on data (issue 17)
     for rel in ("figures/fig8_followed_setpoint.png", "sweeps/robustness/figures/success_model_mu0_noise.png",
                 "sweeps/robustness/summary.md"):
         assert (out / rel).is_file(), rel

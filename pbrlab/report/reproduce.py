@@ -202,6 +202,10 @@ def build_report(study: PaperStudy, figs: list[str], plot_seconds: float, beyond
              "the controllers' tunings chosen by CMA-ES against the paper's, with their Pareto fronts: these take "
              "some 15 minutes, so they are a study of their own, `pbrlab study economic --out results/economic` "
              "(its page: `results/economic/economic.html`).")
+    doc.para("That simplified model is Table 2's, unfitted; the loop closed on data, a designed experiment's on the "
+             "Table 1 plant (`pbrlab design`), the simplified model fitted to it (`pbrlab fit`) and the economic "
+             "MPC run on the fitted model beside the unfitted one, is `pbrlab study calibration --out "
+             "results/calibration` (its page: `results/calibration/calibration.html`).")
 
     doc.heading("Timing")
     doc.para(timing(study, beyond, plot_seconds, detail=True) + ".")
