@@ -127,7 +127,8 @@ def calibration_document(st: CalibrationStudy, figs: dict[str, str]) -> Document
     rows = []
     for k in res.names:
         iv = res.intervals.get(k)
-        rows.append([k, f"{res.values[k]:.4g}", "not identifiable" if iv is None else f"[{iv[0]:.4g}, {iv[1]:.4g}]",
+        said = "not identifiable" if res.identifiable[k] is False else "profile failed"  # no interval: why
+        rows.append([k, f"{res.values[k]:.4g}", said if iv is None else f"[{iv[0]:.4g}, {iv[1]:.4g}]",
                      f"{res.se[k]:.3g}"])
     doc.table(["parameter", "fitted", "95 % profile interval", "standard error"], rows)
     doc.image(figs["fit"], "The data, the true X and the fitted simplified model")
