@@ -40,7 +40,7 @@ LAGS = 20
 MAX_POINTS = 40
 """Most grid points of one side of a profile (a count)."""
 MAX_FAILED = 4
-"""Most failed re-optimizations on one side of a profile before it is given no end (a count)."""
+"""Most failed re-optimizations on one side of a profile before the side is reported failed (a count)."""
 CLOSED, OPEN, FAILED = "closed", "open", "failed"
 SIDES = (CLOSED, OPEN, FAILED)
 """How a side of a profile ends (the module docstring): the rise passed the threshold, the bound was reached below
@@ -170,7 +170,7 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
     for _ in range(MAX_POINTS):
         target = bound if sign * (bound - (v + sign * step)) <= 0.0 else v + sign * step
         obj, xs = solve(x + (target - v) * slope, i, target)
-        if not math.isfinite(obj):  # no optimum there: a shorter step, a few times, else no end on this side
+        if not math.isfinite(obj):  # not solved there: a shorter step, a few times, else the side failed
             failed, step = failed + 1, step * 0.5
             if failed > MAX_FAILED:
                 return FAILED, None
