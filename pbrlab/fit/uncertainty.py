@@ -12,8 +12,11 @@ I_theta - I_theta,sigma I_theta,sigma^T / I_sigma (:func:`fisher_information`).
 
 A profile likelihood (:func:`profile`) fixes one parameter on a grid and re-optimizes the others; its
 95 % interval is where the profile stays below the best negative log-likelihood plus
-chi2(1, 0.95)/2 (:data:`THRESHOLD`). A side on which the profile never rises that far within the bounds has
-no end: the parameter is not identifiable from these data.
+chi2(1, 0.95)/2 (:data:`THRESHOLD`). Each side ends one of three ways (:data:`SIDES`): ``"closed"``, the
+rise passed the threshold (the interval has that end); ``"open"``, the bound was reached below it (the profile
+has no end there: the parameter is not identifiable from these data); ``"failed"``, the re-optimization failed
+:data:`MAX_FAILED` + 1 times (or the grid ran out) before either, so the profile is unknown beyond its last point
+and nothing is said of identifiability on that side.
 """
 
 from __future__ import annotations
@@ -37,7 +40,11 @@ LAGS = 20
 MAX_POINTS = 40
 """Most grid points of one side of a profile (a count)."""
 MAX_FAILED = 4
-"""Most failed re-optimizations on one side of a profile before it is given no end (a count)."""
+"""Most failed re-optimizations on one side of a profile before the side is reported failed (a count)."""
+CLOSED, OPEN, FAILED = "closed", "open", "failed"
+SIDES = (CLOSED, OPEN, FAILED)
+"""How a side of a profile ends (the module docstring): the rise passed the threshold, the bound was reached below
+it (not identifiable), the re-optimization failed (not computed)."""
 SINGULAR = 1e-12
 """Eigenvalue of the scaled Fisher information (relative to its largest) below which a direction has no information."""
 
@@ -73,7 +80,7 @@ def covariance(F: ArrayLike) -> Array:
     Parameters
     ----------
     F : array_like, shape (q, q)
-        Fisher information, symmetric, per squared unit of the parameters.
+        Fisher information, symmetric, per squared unit of the parameters (dimensionless for a log one).
 
     Returns
     -------
@@ -103,7 +110,8 @@ def correlation(C: ArrayLike) -> Array:
     Parameters
     ----------
     C : array_like, shape (q, q)
-        Covariance, in squared units of the parameters (inf/nan for an unidentified one).
+        Covariance, in squared units of the parameters (dimensionless for a log one; inf/nan for an unidentified
+        one).
     """
     C = np.asarray(C, dtype=float)
     s = np.sqrt(np.diag(C))
@@ -125,15 +133,18 @@ class Profile:
     nll : ndarray, shape (m,)
         The profile negative log-likelihood at them (dimensionless).
     interval : tuple of float, or None
-        The 95 % interval in fit coordinates; None when a side does not close within the bounds.
+        The 95 % interval in fit coordinates; None unless both sides are ``"closed"``.
     best : tuple of (float, ndarray)
         The lowest (objective, variables) the profile met (lower than the fit's: a better optimum).
+    sides : tuple of str
+        How the (lower, upper) side ended, each one of :data:`SIDES`.
     """
 
     grid: Array
     nll: Array
     interval: tuple[float, float] | None
     best: tuple[float, Array]
+    sides: tuple[str, str] = (CLOSED, CLOSED)
 
 
 Solve = Callable[[Array, int, float], tuple[float, Array]]
@@ -148,8 +159,9 @@ def _crossing(v0: float, r0: float, v1: float, r1: float, level: float) -> float
 
 def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float, step: float,
           threshold: float, points: list, progress: Callable[[str], None] | None, label: str,
-          slope: Array) -> float | None:
-    """Step from x[i] towards ``bound`` until the rise passes ``threshold``; the crossing, or None at the bound.
+          slope: Array) -> tuple[str, float | None]:
+    """Step from x[i] towards ``bound`` until the rise passes ``threshold``: (:data:`CLOSED`, the crossing), or
+    (:data:`OPEN`, None) at the bound, or (:data:`FAILED`, None) where the re-optimizations fail.
 
     Each point starts where the others went with x[i] so far (``slope`` = dx/dx_i: the covariance's regression
     at first, then the secant of the last two points), along the ridge of a correlated pair.
@@ -158,10 +170,10 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
     for _ in range(MAX_POINTS):
         target = bound if sign * (bound - (v + sign * step)) <= 0.0 else v + sign * step
         obj, xs = solve(x + (target - v) * slope, i, target)
-        if not math.isfinite(obj):  # no optimum there: a shorter step, a few times, else no end on this side
+        if not math.isfinite(obj):  # not solved there: a shorter step, a few times, else the side failed
             failed, step = failed + 1, step * 0.5
             if failed > MAX_FAILED:
-                return None
+                return FAILED, None
             continue
         points.append((target, obj, xs))
         if progress is not None:
@@ -182,14 +194,14 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
                     hi_v, hi_r = mid, om - best
                 else:
                     lo_v, lo_r, x = mid, om - best, xm
-            return _crossing(lo_v, lo_r, hi_v, hi_r, threshold)
+            return CLOSED, _crossing(lo_v, lo_r, hi_v, hi_r, threshold)
         if target == bound:
-            return None
+            return OPEN, None
         rise = obj - prev
         step = step * 2.0 if rise < threshold / 8.0 else step * 0.5 if rise > threshold / 2.0 else step
         slope = (xs - x) / (target - v)
         v, prev, x = target, obj, xs
-    return None
+    return FAILED, None  # the grid ran out before the threshold or the bound
 
 
 def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float], best: float, step: float,
@@ -207,7 +219,7 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
         ``solve(x_start, i, value) -> (objective, x)``: the negative log-likelihood re-optimized over the other
         variables with variable i held at ``value`` (inf where it fails).
     x_best : array_like, shape (v,)
-        The fit's variables (fit coordinates).
+        The fit's variables (fit coordinates: dimensionless for a log parameter, else the field's unit).
     i : int
         The profiled variable (a count: its index).
     bounds : tuple of float
@@ -215,10 +227,11 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     best : float
         The fit's negative log-likelihood (dimensionless).
     step : float
-        First step, in the fit coordinate (a standard error's order), > 0.
+        First step, in the fit coordinate (dimensionless for a log parameter; a standard error's order), > 0.
     slope : array_like, shape (v,), optional
-        How the others move with variable i along the ridge at the optimum (fit coordinates per unit of it:
-        column i of the covariance over its diagonal entry); the first start of each side. Default: they stay.
+        How the others move with variable i along the ridge at the optimum (dimensionless: fit coordinates per
+        unit of it; column i of the covariance over its diagonal entry); the first start of each side. Default:
+        they stay.
     threshold : float
         Rise that ends an interval (dimensionless; default :data:`THRESHOLD`).
     progress : callable, optional
@@ -242,8 +255,9 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     grid = np.array([p[0] for p in points])
     nll = np.array([p[1] for p in points])
     k = int(np.argmin(nll))
-    interval = None if ends[0] is None or ends[1] is None else (float(ends[0]), float(ends[1]))
-    return Profile(grid, nll, interval, (float(nll[k]), points[k][2]))
+    (s_lo, e_lo), (s_hi, e_hi) = ends
+    interval = (float(e_lo), float(e_hi)) if s_lo == CLOSED and s_hi == CLOSED else None
+    return Profile(grid, nll, interval, (float(nll[k]), points[k][2]), (s_lo, s_hi))
 
 
 def normalized_residuals(y: ArrayLike, X: ArrayLike, sigma: float) -> Array:
@@ -289,5 +303,6 @@ def autocorrelation(r: ArrayLike, lags: int = LAGS) -> Array:
     return out
 
 
-__all__ = ["LAGS", "THRESHOLD", "Profile", "autocorrelation", "correlation", "covariance", "fisher_information",
+__all__ = ["CLOSED", "FAILED", "LAGS", "OPEN", "SIDES", "THRESHOLD", "Profile", "autocorrelation", "correlation",
+           "covariance", "fisher_information",
            "normalized_residuals", "profile"]

@@ -84,6 +84,7 @@ class CalibrationStudy:
     Attributes
     ----------
     settings : CalibrationSettings
+        What was run.
     design : Design
         The designed experiment (and the constant-reference run beside it).
     experiment : Experiment
@@ -113,7 +114,13 @@ class CalibrationStudy:
     seconds: dict
 
     def share(self, label: str) -> float:
-        """Mean share of the optimum of the MPC on model ``label`` (dimensionless)."""
+        """Mean share of the optimum of the MPC on model ``label`` (dimensionless).
+
+        Parameters
+        ----------
+        label : str
+            A model of the MPC runs (their ``model`` column).
+        """
         return next(r["share_mean"] for r in self.mpc["rows"] if r["model"] == label)
 
 
@@ -145,7 +152,7 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     names, dropped = list(s.params), []
     while True:
         res = fit_experiments([ex], model="simplified", params=tuple(names), starts=s.starts, seed=s.seed)
-        lost = [k for k in names if not res.identifiable[k] and k != "mu0"]
+        lost = [k for k in names if res.identifiable[k] is False and k != "mu0"]
         if not lost:
             break
         dropped += lost
