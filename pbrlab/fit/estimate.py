@@ -24,13 +24,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
 from scipy.stats import qmc
 
 from .. import checks, config
-from ..models import X_MAX
+from ..models import X_MAX, PlantParams
 from ..optimal.shooting import SOLVED
 from .experiment import Experiment
 from .gauss_newton import GaussNewton, decrement, profiled_nll
@@ -89,9 +90,9 @@ def default_bounds(model: str, name: str, value: float, base: Params) -> tuple[f
     rule = next(f for f in dataclasses.fields(base) if f.name == name).metadata["rule"]
     lo = lo if rule.get("low") is None else max(lo, rule["low"])
     hi = hi if rule.get("high") is None else min(hi, rule["high"])
-    if name == "q0_fit_max":  # the optics' fit range stays a range
+    if isinstance(base, PlantParams) and name == "q0_fit_max":  # the optics' fit range stays a range
         lo = max(lo, base.q0_fit_min)
-    if name == "q0_fit_min":
+    if isinstance(base, PlantParams) and name == "q0_fit_min":
         hi = min(hi, base.q0_fit_max)
     return lo, hi
 
@@ -168,14 +169,16 @@ class Likelihood:
                 cache[(e.Ts, e.n)] = predictor(model, names, base, e.Ts, e.n)
         self.predictors = [cache[(e.Ts, e.n)] for e in experiments]
         w = ca.MX.sym("w", p + m)
-        r, lnXg, lnX_all = [], [], []
+        rs: list[Any] = []
+        lnXs: list[Any] = []
+        lnX_all: list[Any] = []
         for j, (e, f) in enumerate(zip(experiments, self.predictors, strict=True)):
             lnX = f(w[:p], w[p + j], e.D, e.q0)
             lnX_all.append(lnX)
             good = np.flatnonzero(e.good)
-            r.append(e.y[good] * ca.exp(-lnX[good]) - 1.0)
-            lnXg.append(lnX[good])
-        r, lnXg = ca.vertcat(*r), ca.vertcat(*lnXg)
+            rs.append(e.y[good] * ca.exp(-lnX[good]) - 1.0)
+            lnXs.append(lnX[good])
+        r, lnXg = ca.vertcat(*rs), ca.vertcat(*lnXs)
         N = self.N = r.size1()
         rho = ca.exp(ca.sum1(lnXg) / N) * r
         self.nll = ca.Function("nll", [w], [profiled_nll(ca.sumsqr(rho), N, ca.log), ca.sqrt(ca.sumsqr(r) / N)],
@@ -199,9 +202,9 @@ class Likelihood:
         opts = dict(self.opts, grad_f=gn.grad_f, hess_lag=gn.hess_lag)
         if i is not None:  # warm-started from a neighbouring point of the profile
             opts.update({"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes",
-                         "ipopt.max_iter": min(int(self.opts["ipopt.max_iter"]), PROFILE_ITER)})
-        return ca.nlpsol("fit" if i is None else f"profile{i}", "ipopt", {"x": x, "p": par, "f": self.nll(z)[0]},
-                         opts)
+                         "ipopt.max_iter": min(int(self.opts["ipopt.max_iter"]), PROFILE_ITER)})  # type: ignore[call-overload]
+        return ca.nlpsol("fit" if i is None else f"profile{i}", "ipopt",
+                         {"x": x, "p": par, "f": self.nll(z)[0]}, opts)  # type: ignore[dict-item, arg-type]
 
     def objective(self, w: np.ndarray) -> tuple[float, float]:
         """(NLL, sigma) with sigma profiled out at w = (parameters, ln X0 of each experiment) (dimensionless).

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -83,7 +84,7 @@ class Callback(ca.Callback):
         """
         return self._out[k]
 
-    def eval(self, args: list) -> list:
+    def eval(self, args: Any) -> list:  # CasADi passes DMs or arrays
         """The outputs at numeric inputs (CasADi's hook).
 
         Parameters
@@ -133,7 +134,7 @@ class GaussNewton:
         self._at(args[0], args[1])
         return [np.array([[self.f]]), self.g]
 
-    def _hess(self, args: list[np.ndarray]) -> list[np.ndarray]:
+    def _hess(self, args: list[np.ndarray]) -> list[Any]:
         self._at(args[0], args[1])
         n = self.H.shape[0]  # the upper triangle, column by column (CasADi's order of its nonzeros)
         return [ca.DM(ca.Sparsity.upper(n), args[2][0] * self.H.T[np.tril_indices(n)])]

@@ -92,7 +92,7 @@ class FitResult:
     se: dict[str, float]
     corr: Array
     intervals: dict[str, tuple[float, float] | None]
-    identifiable: dict[str, bool]
+    identifiable: dict[str, bool | None]
     profiles: dict[str, tuple[Array, Array]]
     threshold: float
     residuals: list[Array]

@@ -256,7 +256,7 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     nll = np.array([p[1] for p in points])
     k = int(np.argmin(nll))
     (s_lo, e_lo), (s_hi, e_hi) = ends
-    interval = (float(e_lo), float(e_hi)) if s_lo == CLOSED and s_hi == CLOSED else None
+    interval = (float(e_lo), float(e_hi)) if s_lo == CLOSED and s_hi == CLOSED else None  # type: ignore[arg-type]
     return Profile(grid, nll, interval, (float(nll[k]), points[k][2]), (s_lo, s_hi))
 
 
