@@ -15,18 +15,32 @@ pyproject.toml); ``bash scripts/test`` (the README's test command, run by .ci/ru
 Every test of a file in :data:`ONE_WORKER` gets the marker ``xdist_group(<file>)``, so that the file's
 tests run in one worker, in order: its module-scoped fixture (a sweep, an MPC study, a server, a lab
 of certificates) is then built once, not once per worker. Tests of other files may run side by side;
-none of them shares a fixed port, a fixed file or the compile cache's writer with another (servers
-bind random free ports, outputs go to tmp_path, numba writes each cache file whole and renames it).
+none of them shares a fixed port or a fixed file with another (servers bind random free ports, outputs go
+to tmp_path).
+
+Each worker compiles into a numba cache of its own (``NUMBA_CACHE_DIR``, set here before anything imports
+numba, unless the caller set it; its children inherit it): numba's cache is not safe for processes that
+compile the same function at once. Two workers that each found an empty index both wrote overload 1 of
+``optics_ufunc`` for different signatures, each index then named the other's machine code, and every later
+process that loaded it died of a segmentation fault (seen in a fresh-clone run of ``bash scripts/test``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
 TESTS = Path(__file__).resolve().parent
+
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+if _WORKER and not os.environ.get("NUMBA_CACHE_DIR"):
+    _tree = hashlib.sha256(str(TESTS.parent).encode()).hexdigest()[:12]  # one cache per checkout and worker
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"pbrlab-test-numba-{_tree}", _WORKER)
 
 SLOW: frozenset[str] = frozenset({
     # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
