@@ -1,8 +1,8 @@
 """Two studies past the paper, computed with the batch engine and the sweep runner (no plotting here).
 
 * The robustness map: mu0 of the model-based law from 0.05 to 0.25 h^-1 (21 values),
-  noise from 0 to 5 % (11 values), 100 seeds each, for the three controllers at their
-  default tunings (:data:`pbrlab.registry.KINDS`), on the light step (69,300 runs). The same
+  noise from 0 to 5 % (11 values), 100 seeds each, for the paper's three controllers at their
+  default tunings (:data:`CONTROLLERS`), on the light step (69,300 runs). The same
   spec ships as ``examples/robustness.toml``; :func:`robustness_study` runs it with
   :func:`pbrlab.sweep.runner.run_sweep` into a folder it is given, so every run's row is kept.
 * Following X*(q0(t)) on the day/night cycle: the productivity of a reference that
@@ -34,8 +34,10 @@ from ..sweep.summary import robustness_region
 MAX_SEEDS = 10_000
 """Most noise seeds per controller and scenario of :func:`followed_setpoint_study` (a count)."""
 
-CONTROLLERS: tuple[str, ...] = tuple(KINDS)
-"""The designs compared, by kind name of :data:`pbrlab.registry.KINDS`, each at its default tunings."""
+CONTROLLERS: tuple[str, ...] = ("model-based", "model-free", "pi")
+"""The designs compared: the paper's three kinds (names of :data:`pbrlab.registry.KINDS`), each at its default
+tunings. A kind registered later (the extremum-seeking optimizer, a user's) has studies of its own: the map and
+its example spec stay the paper's."""
 OFFSET_TOL_PCT = 1.0
 """|offset| below which a run keeps the culture on target [%]."""
 BIAS_NOISE_LEVELS = (0.0, 0.01, 0.03, 0.05)

@@ -430,4 +430,5 @@ def test_a_tunings_help_gives_its_unit_once(command):
         assert entry.endswith(tail), entry
         assert not re.search(r"\^-|\[|\bkg\b|µmol", entry[:-len(tail)]), entry
     a = text[text.index("--a A "):]
-    assert a.startswith("--a A model-free: input gain a of the iP's ultra-local model dy/dt = F + a D [kg m^-3]")
+    assert a.startswith("--a A model-free and extremum-seeking: input gain a of the iP's ultra-local model "
+                        "dy/dt = F + a D [kg m^-3]")  # the two kinds whose law has the iP's tunings
