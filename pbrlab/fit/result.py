@@ -13,9 +13,11 @@ from numpy.typing import NDArray
 
 from .predict import Params, to_natural, transform
 from .uncertainty import (
+    BOUND,
     FAILED,
     OPEN,
     THRESHOLD,
+    at_bound,
     autocorrelation,
     correlation,
     covariance,
@@ -61,7 +63,8 @@ class FitResult:
     identifiable : dict of str to bool or None
         Whether each parameter's profile closes on both sides: False where a side is open (stays below the
         threshold up to its bound), None where no side is open but one failed (the re-optimization did not
-        converge: not known). Without profiles: whether its Fisher standard error is finite.
+        converge: not known) or the estimate sits on that side's bound (``at_bound``: not known either).
+        Without profiles: whether its Fisher standard error is finite.
     profiles : dict of str to (ndarray, ndarray)
         Grid of each parameter (natural units) and its profile negative log-likelihood; empty without profiles.
     threshold : float
@@ -78,7 +81,11 @@ class FitResult:
         The bounds of each fitted parameter (natural units).
     sides : dict of str to (str, str)
         How the lower and upper side of each profile ended (:data:`pbrlab.fit.uncertainty.SIDES`: ``"closed"``,
-        ``"open"``, ``"failed"``); empty for a fit without profiles.
+        ``"open"``, ``"failed"``, ``"bound"``); empty for a fit without profiles.
+    at_bound : dict of str to str
+        The fitted parameters whose estimate sits on a bound (:func:`pbrlab.fit.uncertainty.at_bound`), each
+        ``"lower"`` or ``"upper"``; with profiles or without. Every interval, standard error and X0 is then
+        conditional on that bound (:attr:`note`).
     """
 
     model: str
@@ -101,6 +108,16 @@ class FitResult:
     experiments: tuple[str, ...]
     bounds: dict[str, tuple[float, float]]
     sides: dict[str, tuple[str, str]] = field(default_factory=dict)
+    at_bound: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def note(self) -> str:
+        """One line where an estimate sits on a bound (the fit and every interval are conditional on it), else ""."""
+        if not self.at_bound:
+            return ""
+        on = ", ".join(f"{n} at its {side} bound {self.bounds[n][side == 'upper']:.6g}"
+                       for n, side in self.at_bound.items())
+        return f"intervals conditional on {on}; widen its bounds (--bounds) to free it"
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able summary (non-finite numbers as None, arrays as lists)."""
@@ -124,7 +141,8 @@ class FitResult:
                 "autocorrelation": [arr(a) for a in self.autocorrelation],
                 "predicted": [arr(x) for x in self.predicted],
                 "experiments": list(self.experiments), "bounds": {k: list(v) for k, v in self.bounds.items()},
-                "sides": {k: list(v) for k, v in self.sides.items()}}
+                "sides": {k: list(v) for k, v in self.sides.items()}, "at_bound": dict(self.at_bound),
+                "note": self.note}
 
     def model_file(self) -> dict[str, Any]:
         """The mapping a model file (``pbrlab-model/1``) holds: every parameter, the intervals, the provenance."""
@@ -133,7 +151,8 @@ class FitResult:
                 "fit": {"data": list(self.experiments), "fitted": list(self.names), "objective": self.objective,
                         "sigma": self.sigma, "X0": list(self.X0),
                         "not_identifiable": [k for k, ok in self.identifiable.items() if ok is False],
-                        "profile_failed": [k for k, v in self.sides.items() if FAILED in v]}}
+                        "profile_failed": [k for k, v in self.sides.items() if FAILED in v],
+                        "at_bound": dict(self.at_bound)}}
 
 
 def _step(se: float, lo: float, hi: float) -> float:
@@ -207,8 +226,10 @@ def assemble(like: Any, w: Array, best: float, tried: list, lo: Array, hi: Array
         X0=tuple(float(math.exp(v)) for v in w[p:]), objective=float(best),
         starts=[(float(o), dict(zip(names, map(float, to_natural(model, names, x[:p]))))) for o, x in tried],
         se=se, corr=correlation(cov), intervals=intervals,
-        identifiable={n: False if OPEN in sides[n] else None if FAILED in sides[n] else True for n in names}
-        if profiles else {n: bool(math.isfinite(se[n])) for n in names},
+        identifiable={n: False if OPEN in sides[n] else None if {FAILED, BOUND} & set(sides[n]) else True
+                      for n in names} if profiles else {n: bool(math.isfinite(se[n])) for n in names},
         profiles=prof, threshold=THRESHOLD, residuals=residuals,
         autocorrelation=[autocorrelation(r) for r in residuals], predicted=predicted,
-        experiments=tuple(e.name for e in like.experiments), bounds=dict(bounds), sides=sides)
+        experiments=tuple(e.name for e in like.experiments), bounds=dict(bounds), sides=sides,
+        at_bound={n: "lower" if on < 0 else "upper" for i, n in enumerate(names)
+                  if (on := at_bound(float(w[i]), (lo[i], hi[i])))})

@@ -16,7 +16,10 @@ chi2(1, 0.95)/2 (:data:`THRESHOLD`). Each side ends one of three ways (:data:`SI
 rise passed the threshold (the interval has that end); ``"open"``, the bound was reached below it (the profile
 has no end there: the parameter is not identifiable from these data); ``"failed"``, the re-optimization failed
 :data:`MAX_FAILED` + 1 times (or the grid ran out) before either, so the profile is unknown beyond its last point
-and nothing is said of identifiability on that side.
+and nothing is said of identifiability on that side; ``"bound"``, the estimate itself sits on that bound (within
+:data:`AT_BOUND`, :func:`at_bound`), so the profile cannot step that way: the bound, not the data, ends it there,
+which says neither that the parameter is identifiable nor that it is not (and every other parameter's profile is
+conditional on that bound).
 """
 
 from __future__ import annotations
@@ -41,10 +44,13 @@ MAX_POINTS = 40
 """Most grid points of one side of a profile (a count)."""
 MAX_FAILED = 4
 """Most failed re-optimizations on one side of a profile before the side is reported failed (a count)."""
-CLOSED, OPEN, FAILED = "closed", "open", "failed"
-SIDES = (CLOSED, OPEN, FAILED)
+CLOSED, OPEN, FAILED, BOUND = "closed", "open", "failed", "bound"
+SIDES = (CLOSED, OPEN, FAILED, BOUND)
 """How a side of a profile ends (the module docstring): the rise passed the threshold, the bound was reached below
-it (not identifiable), the re-optimization failed (not computed)."""
+it (not identifiable), the re-optimization failed (not computed), the estimate sits on the bound (not stepped)."""
+AT_BOUND = 1e-6
+"""Distance of an estimate from a bound, relative to the bounds' span in the fit coordinate, within which it is
+on the bound (dimensionless): IPOPT ends an active bound within ~1e-8 of it (its bound_relax_factor)."""
 SINGULAR = 1e-12
 """Eigenvalue of the scaled Fisher information (relative to its largest) below which a direction has no information."""
 
@@ -147,6 +153,22 @@ class Profile:
     sides: tuple[str, str] = (CLOSED, CLOSED)
 
 
+def at_bound(x: float, bounds: tuple[float, float]) -> int:
+    """Which bound the estimate x sits on: -1 the lower, +1 the upper, 0 neither (within :data:`AT_BOUND` of the
+    span hi - lo).
+
+    Parameters
+    ----------
+    x : float
+        The estimate, in its fit coordinate (dimensionless for a log parameter, else the field's unit).
+    bounds : tuple of float
+        (low, high) in the same coordinate, low < high.
+    """
+    lo, hi = (float(b) for b in bounds)
+    tol = AT_BOUND * (hi - lo)
+    return -1 if x - lo <= tol else 1 if hi - x <= tol else 0
+
+
 Solve = Callable[[Array, int, float], tuple[float, Array]]
 """solve(x_start, i, value) -> (objective, x): the others re-optimized with variable i held at value."""
 
@@ -207,7 +229,8 @@ def _side(solve: Solve, x: Array, i: int, sign: float, bound: float, best: float
 def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float], best: float, step: float,
             *, slope: ArrayLike | None = None, threshold: float = THRESHOLD,
             progress: Callable[[str], None] | None = None, label: str = "") -> Profile:
-    """The profile likelihood of variable i: stepped out each way (warm-started) until it rises past ``threshold``.
+    """The profile likelihood of variable i: stepped out each way (warm-started) until it rises past ``threshold``;
+    not towards a bound the estimate sits on (:func:`at_bound`; that side is ``"bound"``).
 
     The step starts at ``step`` and doubles where the profile is flat (a rise under threshold/8 per step),
     halves where it is steep (over threshold/2); a bracket that overshoots is bisected, and the end is
@@ -249,8 +272,10 @@ def profile(solve: Solve, x_best: ArrayLike, i: int, bounds: tuple[float, float]
     points: list = [(float(x_best[i]), best, x_best)]
     slope = np.zeros_like(x_best) if slope is None else np.where(np.isfinite(slope), slope, 0.0)
     slope[i] = 1.0
-    ends = [_side(solve, x_best, i, s, b, best, step, threshold, points, progress, label, slope)
-            for s, b in ((-1.0, lo), (1.0, hi))]
+    on = at_bound(float(x_best[i]), (lo, hi))  # a side the estimate sits on is not stepped: it is the bound's
+    ends = [(BOUND, None) if on == s else
+            _side(solve, x_best, i, s, b, best, step, threshold, points, progress, label, slope)
+            for s, b in ((-1, lo), (1, hi))]
     points.sort(key=lambda p: p[0])
     grid = np.array([p[0] for p in points])
     nll = np.array([p[1] for p in points])
@@ -303,6 +328,6 @@ def autocorrelation(r: ArrayLike, lags: int = LAGS) -> Array:
     return out
 
 
-__all__ = ["CLOSED", "FAILED", "LAGS", "OPEN", "SIDES", "THRESHOLD", "Profile", "autocorrelation", "correlation",
-           "covariance", "fisher_information",
+__all__ = ["AT_BOUND", "BOUND", "CLOSED", "FAILED", "LAGS", "OPEN", "SIDES", "THRESHOLD", "Profile", "at_bound",
+           "autocorrelation", "correlation", "covariance", "fisher_information",
            "normalized_residuals", "profile"]

@@ -124,11 +124,13 @@ def calibration_document(st: CalibrationStudy, figs: dict[str, str]) -> Document
     doc.heading("The fit")
     doc.para(f"The designed D replayed on the Table 1 plant with {100 * s.noise:g} % noise (seed {s.seed}); the "
              f"simplified model fitted by maximum likelihood (noise level estimated: {res.sigma:.4f})."
-             + (f" Not identifiable from these data, so dropped: {', '.join(st.dropped)}." if st.dropped else ""))
+             + (f" Not identifiable from these data, so dropped: {', '.join(st.dropped)}." if st.dropped else "")
+             + (f" Kept on its bound, so the fit is conditional on it: {res.note}." if res.note else ""))
     rows = []
     for k in res.names:
         iv = res.intervals.get(k)
-        said = "not identifiable" if res.identifiable[k] is False else "profile failed"  # no interval: why
+        said = (f"at its {res.at_bound[k]} bound" if k in res.at_bound else  # no interval: why
+                "not identifiable" if res.identifiable[k] is False else "profile failed")
         rows.append([k, f"{res.values[k]:.4g}", said if iv is None else f"[{iv[0]:.4g}, {iv[1]:.4g}]",
                      f"{res.se[k]:.3g}"])
     doc.table(["parameter", "fitted", "95 % profile interval", "standard error"], rows)

@@ -33,6 +33,10 @@ PROFILE_FAILED = "profile failed"
 """What the table says where a side of the profile could not be computed (the re-optimization failed): no
 interval, and no claim on identifiability."""
 
+AT_BOUND = "at its {} bound"
+"""What the table says of a parameter whose estimate sits on a bound (``{}``: lower or upper): no interval, no
+claim on identifiability, and every other interval conditional on that bound (:attr:`FitResult.note`)."""
+
 NOT_PROFILED = "no profile computed"
 """What the table says of a parameter whose profile was not computed (``profiles=False``)."""
 
@@ -69,7 +73,7 @@ def summary_rows(result: Any) -> list[dict[str, Any]]:
         rows.append({"parameter": name, "value": float(result.values[name]), "unit": unit(result, name),
                      "se": float(result.se[name]), "interval": None if iv is None else [float(iv[0]), float(iv[1])],
                      "profiled": name in result.profiles, "identifiable": result.identifiable[name],
-                     "sides": list(result.sides.get(name, ()))})
+                     "sides": list(result.sides.get(name, ())), "at_bound": result.at_bound.get(name)})
     return rows
 
 
@@ -88,6 +92,8 @@ def table(result: Any) -> tuple[list[str], list[list[str]]]:
     """
     header = ["parameter", "value", "unit", "se", "95 % profile interval"]
     def interval(r: dict[str, Any]) -> str:
+        if r["at_bound"] is not None and r["interval"] is None:
+            return AT_BOUND.format(r["at_bound"])
         if r["interval"] is not None:
             return f"[{fmt(r['interval'][0])}, {fmt(r['interval'][1])}]"
         if not r["profiled"]:
@@ -112,7 +118,7 @@ def text_table(result: Any) -> str:
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in [header, *rows]]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return "\n".join(lines + ([f"note: {result.note}"] if result.note else []))
 
 
 def ridges(result: Any) -> list[tuple[str, str, float]]:
@@ -191,7 +197,8 @@ def profile_figure(result: Any) -> Figure:
         if iv is not None:
             ax.axvspan(iv[0], iv[1], color="tab:green", alpha=0.15, label="95 % interval")
         else:
-            said = NOT_IDENTIFIABLE if result.identifiable[name] is False else PROFILE_FAILED
+            said = (AT_BOUND.format(result.at_bound[name]) if name in result.at_bound else
+                    NOT_IDENTIFIABLE if result.identifiable[name] is False else PROFILE_FAILED)
             ax.text(0.5, 0.9, said if len(grid) else "no profile", transform=ax.transAxes,
                     ha="center", color="tab:red")
         ax.set_xlabel(f"{name} [{unit(result, name)}]")
@@ -258,6 +265,8 @@ def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[
              f"within its bounds is **{NOT_IDENTIFIABLE}** from this data and gets no interval.")
     doc.heading("Parameters")
     doc.table(*table(result))
+    if result.note:
+        doc.para(f"**Note**: {result.note}.")
     doc.heading("Data")
     doc.table(["file", "good samples", "Ts [h]", "length [h]", "X0 fitted [kg m^-3]", "sha256"],
               [[d["file"], d["samples"], fmt(d["Ts"]), fmt(d["hours"]), fmt(x0), f"`{d['sha256'][:16]}`"]
@@ -274,7 +283,8 @@ def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[
                  + ". Their joint confidence region is a thin ridge: this data determines a combination of them "
                  "far better than each alone, and the single intervals do not show that ridge.")
     lost = [n for n in names if n in result.profiles and result.identifiable[n] is False]
-    failed = [n for n in names if n in result.profiles and result.identifiable[n] is None]
+    failed = [n for n in names if n in result.profiles and result.identifiable[n] is None
+              and n not in result.at_bound]
     if failed:
         doc.para(f"{', '.join(failed)}: {PROFILE_FAILED} (the re-optimization at a profile point did not converge "
                  "on a side, so the profile is unknown beyond its last point): no interval, and no claim that the "
@@ -360,6 +370,6 @@ def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
     return Path(out)
 
 
-__all__ = ["FILES", "NOT_IDENTIFIABLE", "NOT_PROFILED", "PROFILE_FAILED",
+__all__ = ["AT_BOUND", "FILES", "NOT_IDENTIFIABLE", "NOT_PROFILED", "PROFILE_FAILED",
            "fit_document", "fit_figure", "model_file", "profile_figure",
            "residual_figure", "ridges", "summary_rows", "table", "text_table", "write_fit"]

@@ -5,7 +5,13 @@
 2. Its data: the designed D replayed open loop on the Table 1 plant with 1 % noise
    (:func:`pbrlab.fit.design.simulate_design`).
 3. The fit: the simplified model's ``params`` by maximum likelihood (:func:`pbrlab.fit.fit`); a parameter
-   whose profile does not close within its bounds is dropped and the rest refitted (``mu0`` always stays).
+   whose profile does not close within its bounds (a side open: not identifiable) is dropped and the rest
+   refitted (``mu0`` always stays). One whose estimate sits on a bound (``FitResult.at_bound``, e.g. mu_r on its
+   default lower bound, a tenth of Table 2's, where the data want less respiration) is kept there, and the report
+   says the fit is conditional on it: that is the best model the bounds allow, where dropping it reset it to
+   Table 2's value, ten times farther from what the data want; widening the bound would move the estimate onto
+   the new one where the data want mu_r = 0 (on a light-step run of the plant it goes to 1e-7 h^-1 with a bound
+   there).
 4. The MPC: :func:`pbrlab.study.economic.mpc_study` on ``daylight`` with the fitted model beside the unfitted
    models of :data:`pbrlab.study.economic.MODELS` (the plant, the simplified model at mu0 = 0.07, 0.14,
    0.21 h^-1), the same seeds and settings; each share is of the dynamic optimum of net production on the
@@ -152,12 +158,15 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     names, dropped = list(s.params), []
     while True:
         res = fit_experiments([ex], model="simplified", params=tuple(names), starts=s.starts, seed=s.seed)
+        # a profile open on a side: not identifiable (one on its bound is not, and stays: the module docstring)
         lost = [k for k in names if res.identifiable[k] is False and k != "mu0"]
         if not lost:
             break
         dropped += lost
         names = [k for k in names if k not in lost]
         note(f"not identifiable from these data: {', '.join(lost)}; refitting {', '.join(names)}")
+    if res.note:
+        note(f"kept on its bound: {res.note}")
     seconds["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     note("dynamic optimum of the MPC's case (IPOPT) ...")
