@@ -115,15 +115,54 @@ def test_q0_fit_max_is_not_identifiable_under_light_inside_the_fit_range():
 
 
 def test_simplified_model_fitted_to_takache_data():
-    """The simplified model (mu0, mu_r; Table 2 elsewhere) on Table 1 plant data: the mu0 that best explains them,
-    beside the paper's 0.14, explains them better than 0.14 does (mu_r and X0 refitted there)."""
+    """The simplified model (mu0, mu_r; Table 2 elsewhere) on Table 1 plant data under daylight and D steps: the
+    mu0 that best explains them, beside the paper's 0.14, explains them better than 0.14 does (mu_r and X0
+    refitted there); both estimates lie inside their bounds (none is on a bound, so nothing is conditional on
+    one), while bounds that exclude the data's mu_r put it on one, said so, at a higher NLL."""
     exp = _experiment(DAYLIGHT, plant=BASE)
     r = fit(exp, "simplified", ("mu0", "mu_r"), starts=3, profiles=False)
     at_paper = fit(exp, "simplified", ("mu_r",), base=SimplifiedParams(mu0=0.14), starts=1, profiles=False)
-    lo, hi = r.bounds["mu0"]
-    assert lo < r.values["mu0"] < hi, f"mu0 = {r.values['mu0']:.4f} h^-1 (paper: 0.14)"
+    for name in ("mu0", "mu_r"):
+        lo, hi = r.bounds[name]
+        assert lo * (1 + 1e-3) < r.values[name] < hi * (1 - 1e-3), f"{name} = {r.values[name]:.4g} h^-1 on a bound"
+    assert r.at_bound == {} and r.note == ""
     assert r.objective < at_paper.objective, (f"mu0 = {r.values['mu0']:.4f} h^-1 (paper: 0.14): NLL {r.objective:.2f}"
                                               f" against {at_paper.objective:.2f} at 0.14")
+    top = 0.5 * (SimplifiedParams().mu_r + r.values["mu_r"])  # between Table 2's start and the free estimate
+    capped = fit(exp, "simplified", ("mu0", "mu_r"), bounds={"mu_r": (1e-3, top)}, starts=1, profiles=False)
+    assert capped.at_bound == {"mu_r": "upper"} and capped.values["mu_r"] == pytest.approx(top, rel=1e-6)
+    assert capped.objective > r.objective  # the bound binds: the free optimum lies beyond it
+    assert capped.note.startswith(f"intervals conditional on mu_r at its upper bound {top:.6g}")
+
+
+def test_an_estimate_on_its_bound_is_said_so_not_called_unidentifiable(tmp_path):
+    """The review's case: the simplified model's mu0, mu_r on a closed-loop light-step run of the Table 1 plant
+    (``pbrlab simulate light-step``). The data want less respiration than the default lower bound of mu_r (a
+    tenth of Table 2's 0.013): the estimate sits on it, its side of the profile is "bound" (not "open"), the table
+    says so in place of "not identifiable", and a note says mu0's interval is conditional on it. With the bound
+    widened the NLL is lower (the bound binds) and mu0 leaves that conditional interval."""
+    from pbrlab.cli import main
+    from pbrlab.fit.data import read_experiment
+    from pbrlab.report.fit import AT_BOUND
+
+    assert main(["simulate", "light-step", "--out", str(tmp_path / "s")]) == 0
+    exp = read_experiment(tmp_path / "s" / "trajectory.csv")
+    r = fit(exp, "simplified", ("mu0", "mu_r"))
+    lo = r.bounds["mu_r"][0]
+    assert lo == default_bounds("simplified", "mu_r", 0.013, SimplifiedParams())[0]
+    assert r.at_bound == {"mu_r": "lower"} and r.values["mu_r"] == pytest.approx(lo, rel=1e-6)
+    assert r.sides["mu_r"][0] == "bound" and r.identifiable["mu_r"] is None and r.intervals["mu_r"] is None
+    assert r.profiles["mu_r"][0].min() == pytest.approx(lo, rel=1e-6)  # not stepped below the estimate
+    assert r.identifiable["mu0"] is True and r.at_bound.get("mu0") is None
+    table = text_table(r)
+    row = next(line for line in table.splitlines() if line.startswith("mu_r "))
+    assert AT_BOUND.format("lower") in row and NOT_IDENTIFIABLE not in table and PROFILE_FAILED not in table
+    assert table.splitlines()[-1] == f"note: {r.note}" and f"mu_r at its lower bound {lo:.6g}" in r.note
+    assert r.model_file()["fit"]["at_bound"] == {"mu_r": "lower"} and r.model_file()["fit"]["not_identifiable"] == []
+    wide = fit(exp, "simplified", ("mu0", "mu_r"), bounds={"mu_r": (1e-7, 0.13)}, profiles=False)
+    assert wide.objective < r.objective - r.threshold and wide.values["mu_r"] < lo
+    a, b = r.intervals["mu0"]
+    assert not a <= wide.values["mu0"] <= b  # the conditional interval did not hold the freer optimum
 
 
 def test_ipopt_agrees_with_scipy_least_squares():

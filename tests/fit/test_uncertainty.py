@@ -7,11 +7,14 @@ import pytest
 from scipy.stats import chi2
 
 from pbrlab.fit.uncertainty import (
+    AT_BOUND,
+    BOUND,
     CLOSED,
     FAILED,
     MAX_FAILED,
     OPEN,
     THRESHOLD,
+    at_bound,
     autocorrelation,
     correlation,
     covariance,
@@ -102,6 +105,30 @@ def test_a_failed_reoptimization_is_a_failed_side_not_an_open_one():
     assert p.sides == (CLOSED, FAILED) and p.interval is None
     assert p.grid.min() < -half and p.grid.max() <= 0.2
     assert sum(v > 0.2 for v in calls) == MAX_FAILED + 1  # each failure halves the step, then the side gives up
+
+
+def test_an_estimate_on_its_bound_is_a_bound_side_not_an_open_one():
+    """The quadratic of the tests above cut off at its minimum by the lower bound (v >= 0): the estimate sits on
+    the bound, so that side is "bound" and never stepped (no solve below the estimate; an "open" side would have
+    called it not identifiable), and the upper side still closes (steps past sqrt(chi2(1, 0.95)) se)."""
+    se, calls = 0.3, []
+
+    def solve(x, i, value):
+        calls.append(value)
+        return 0.5 * value**2 / se**2, np.array([value])
+
+    half = math.sqrt(chi2.ppf(0.95, 1)) * se
+    for x_hat in (0.0, 0.5 * AT_BOUND * 5.0):  # on the bound, and within the tolerance of it (span 5)
+        calls.clear()
+        p = profile(solve, np.array([x_hat]), 0, (0.0, 5.0), 0.0, 0.1)
+        assert p.sides == (BOUND, CLOSED) and p.interval is None
+        assert min(calls) > x_hat and p.grid.min() == x_hat
+        assert p.grid.max() >= half
+    assert at_bound(0.0, (0.0, 5.0)) == -1 and at_bound(5.0, (0.0, 5.0)) == 1
+    assert at_bound(2.0 * AT_BOUND * 5.0, (0.0, 5.0)) == 0 and at_bound(2.5, (0.0, 5.0)) == 0
+    # mirrored: an estimate on the upper bound
+    p = profile(lambda x, i, v: (0.5 * v**2 / se**2, np.array([v])), np.array([0.0]), 0, (-5.0, 0.0), 0.0, 0.1)
+    assert p.sides == (CLOSED, BOUND) and p.grid.max() == 0.0 and p.grid.min() <= -half
 
 
 def test_profile_reports_a_better_optimum_it_meets():
