@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from pbrlab.cli import main
+from pbrlab.fit.data import read_experiment
 from pbrlab.fit.predict import predictor, to_fit
 from pbrlab.models import SimplifiedParams
 from pbrlab.report.calibration import calibration_main
-from pbrlab.study.calibration import FITTED, CalibrationSettings, run_calibration
+from pbrlab.study.calibration import FITTED, CalibrationSettings, fit_identifiable, run_calibration
 from pbrlab.study.economic import MODELS, MPCSettings
 
 SHORT = CalibrationSettings(params=("mu0", "mu_r"), hours=20.0, Ts=0.25, starts=1,
@@ -54,6 +55,21 @@ def test_the_mpc_runs_every_model_on_the_same_case(short):
         assert 0.0 < r["share_mean"] <= 1 + 1e-7  # no policy beats the dynamic optimum of the same plant
     assert st.share(FITTED) == st.mpc["rows"][0]["share_mean"]
     assert st.optimum_net > 0
+
+
+def test_a_parameter_on_its_bound_is_kept_there_not_dropped(tmp_path):
+    """mu_r on a closed-loop light-step run of the Table 1 plant sits on its default lower bound (the data want
+    less respiration): the study keeps it there and says the fit is conditional on it. Before, such a parameter
+    was called "not identifiable", dropped and reset to Table 2's 0.013, ten times farther from the data."""
+    assert main(["simulate", "light-step", "--out", str(tmp_path / "s")]) == 0
+    lines = []
+    res, dropped = fit_identifiable(read_experiment(tmp_path / "s" / "trajectory.csv"), ("mu0", "mu_r"), starts=1,
+                                    seed=0, say=lines.append)
+    assert dropped == () and res.names == ("mu0", "mu_r") and res.at_bound == {"mu_r": "lower"}
+    assert res.params.mu_r == pytest.approx(res.bounds["mu_r"][0], rel=1e-6) and res.params.mu_r < 0.013
+    assert lines == [f"kept on its bound: {res.note}"] and "mu_r at its lower bound" in res.note
+    with pytest.raises(TypeError, match="experiment"):
+        fit_identifiable("run.csv", ("mu0",), starts=1, seed=0)
 
 
 def test_settings_are_checked():

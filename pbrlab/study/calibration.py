@@ -130,6 +130,47 @@ class CalibrationStudy:
         return next(r["share_mean"] for r in self.mpc["rows"] if r["model"] == label)
 
 
+def fit_identifiable(experiment: Experiment, params: tuple[str, ...], *, starts: int, seed: int,
+                     say: Callable[[str], None] | None = None) -> tuple[FitResult, tuple[str, ...]]:
+    """The simplified model's ``params`` fitted to ``experiment``, less those not identifiable from it: a
+    parameter whose profile is open on a side is dropped (at its Table 2 value) and the rest refitted, ``mu0``
+    always kept; one whose estimate sits on a bound is kept there (the module docstring says why) and ``say``
+    gets the fit's note.
+
+    Parameters
+    ----------
+    experiment : Experiment
+        The data (X in kg m^-3, D in h^-1, q0 in µmol m^-2 s^-1).
+    params : tuple of str
+        The simplified model's parameters to fit (checked by :func:`pbrlab.fit.fit`).
+    starts : int
+        Starts of each fit (a count).
+    seed : int
+        Seed of their Latin hypercube (dimensionless).
+    say : callable, optional
+        Progress, one line each.
+
+    Returns
+    -------
+    tuple of (FitResult, tuple of str)
+        The last fit and the parameters dropped, in order.
+    """
+    checks.instance("experiment", experiment, Experiment, "an Experiment (pbrlab.fit.experiment)")
+    note = say if say is not None else (lambda m: None)
+    names, dropped = list(params), []
+    while True:
+        res = fit_experiments([experiment], model="simplified", params=tuple(names), starts=starts, seed=seed)
+        lost = [k for k in names if res.identifiable[k] is False and k != "mu0"]  # a side open, not on a bound
+        if not lost:
+            break
+        dropped += lost
+        names = [k for k in names if k not in lost]
+        note(f"not identifiable from these data: {', '.join(lost)}; refitting {', '.join(names)}")
+    if res.note:
+        note(f"kept on its bound: {res.note}")
+    return res, tuple(dropped)
+
+
 def run_calibration(settings: CalibrationSettings | None = None, *, workers: int = 1,
                     say: Callable[[str], None] | None = None) -> CalibrationStudy:
     """Compute the calibration study.
@@ -155,18 +196,7 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     seconds["design"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     note(f"fitting {', '.join(s.params)} to the Table 1 plant's data ...")
-    names, dropped = list(s.params), []
-    while True:
-        res = fit_experiments([ex], model="simplified", params=tuple(names), starts=s.starts, seed=s.seed)
-        # a profile open on a side: not identifiable (one on its bound is not, and stays: the module docstring)
-        lost = [k for k in names if res.identifiable[k] is False and k != "mu0"]
-        if not lost:
-            break
-        dropped += lost
-        names = [k for k in names if k not in lost]
-        note(f"not identifiable from these data: {', '.join(lost)}; refitting {', '.join(names)}")
-    if res.note:
-        note(f"kept on its bound: {res.note}")
+    res, dropped = fit_identifiable(ex, s.params, starts=s.starts, seed=s.seed, say=note)
     seconds["fit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     note("dynamic optimum of the MPC's case (IPOPT) ...")
@@ -178,8 +208,8 @@ def run_calibration(settings: CalibrationSettings | None = None, *, workers: int
     note(f"economic MPC: {len(models)} models x {s.mpc.seeds} seeds ...")
     mpc = mpc_study(s.mpc, opt.net, workers=workers, say=say, models=models)
     seconds["mpc"] = time.perf_counter() - t0
-    return CalibrationStudy(settings=s, design=d, experiment=ex, fit=res, dropped=tuple(dropped), model=model,
+    return CalibrationStudy(settings=s, design=d, experiment=ex, fit=res, dropped=dropped, model=model,
                             optimum_net=float(opt.net), mpc=mpc, seconds=seconds)
 
 
-__all__ = ["FITTED", "PARAMS", "CalibrationSettings", "CalibrationStudy", "run_calibration"]
+__all__ = ["FITTED", "PARAMS", "CalibrationSettings", "CalibrationStudy", "fit_identifiable", "run_calibration"]
