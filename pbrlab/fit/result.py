@@ -117,7 +117,8 @@ class FitResult:
             return ""
         on = ", ".join(f"{n} at its {side} bound {self.bounds[n][side == 'upper']:.6g}"
                        for n, side in self.at_bound.items())
-        return f"intervals conditional on {on}; widen its bounds (--bounds) to free it"
+        its, it = ("its", "it") if len(self.at_bound) == 1 else ("their", "them")
+        return f"intervals conditional on {on}; widen {its} bounds (--bounds) to free {it}"
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able summary (non-finite numbers as None, arrays as lists)."""

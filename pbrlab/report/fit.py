@@ -92,8 +92,8 @@ def table(result: Any) -> tuple[list[str], list[list[str]]]:
     """
     header = ["parameter", "value", "unit", "se", "95 % profile interval"]
     def interval(r: dict[str, Any]) -> str:
-        if r["at_bound"] is not None and r["interval"] is None:
-            return AT_BOUND.format(r["at_bound"])
+        if r["at_bound"] is not None and r["interval"] is None:  # and the other side open: both are said
+            return AT_BOUND.format(r["at_bound"]) + (f", {NOT_IDENTIFIABLE}" if r["identifiable"] is False else "")
         if r["interval"] is not None:
             return f"[{fmt(r['interval'][0])}, {fmt(r['interval'][1])}]"
         if not r["profiled"]:
