@@ -14,9 +14,6 @@ from pathlib import Path
 
 from .registry import check_seed
 
-MAX_STARTS = 1000
-"""Most starting points of one fit (a count)."""
-
 
 class FitUsageError(ValueError):
     """A bad value of ``pbrlab fit``: one line, exit status 2."""
@@ -91,29 +88,30 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
-    from .fit.data import read_experiments
+    from .fit.data import read_data
     from .io import check_output_dir
 
     names = parse_params(args.params, args.model)  # imports casadi first: a missing extra is the one line
     bounds = parse_bounds(args.bounds, names)
     try:
-        starts = None if args.starts is None else _count("--starts", args.starts)
         seed = None if args.seed is None else check_seed(args.seed)
+        if args.out is not None:
+            _keep_data(args.out, args.data)
         out = None if args.out is None else check_output_dir(args.out)
-        experiments = read_experiments(args.data)
+        data = read_data(args.data)  # each file hashed as it is read, before the fit
     except ValueError as exc:  # FitDataError, the seed or the output folder
         raise FitUsageError(str(exc)) from None
     from .fit.estimate import fit
     from .report.fit import FILES, text_table, write_fit
 
-    try:
-        result = fit(experiments, model=args.model, params=names, bounds=bounds or None, starts=starts, seed=seed,
-                     profiles=not args.no_profiles, progress=_say)
-    except ValueError as exc:  # its checks, before any work: bounds, data too short for the unknowns
+    try:  # the values' rules (starts, bounds, data too short for the unknowns) are fit()'s, checked before any work
+        result = fit([d.experiment for d in data], model=args.model, params=names, bounds=bounds or None,
+                     starts=args.starts, seed=seed, profiles=not args.no_profiles, progress=_say)
+    except (ValueError, RuntimeError) as exc:  # a bad value, or no start converged: one line, nothing written
         raise FitUsageError(f"fit: {exc}") from None
     if out is not None:  # before the table: a folder that cannot be written is the error, not a half output
         try:
-            write_fit(out, result, experiments, args.data)
+            write_fit(out, result, data)
         except ValueError as exc:
             raise FitUsageError(str(exc)) from None
     print(text_table(result))
@@ -122,10 +120,14 @@ def _fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def _count(flag: str, value: int) -> int:
-    if not 1 <= value <= MAX_STARTS:
-        raise FitUsageError(f"{flag} must be an integer in [1, {MAX_STARTS}], got {value}")
-    return value
+def _keep_data(out: str | Path, data: list[str]) -> None:
+    """Refuse an output folder that is or holds a data file: writing it replaces the folder whole."""
+    root = Path(out).resolve()
+    for d in data:
+        p = Path(d).resolve()
+        if p == root or root in p.parents:
+            raise FitUsageError(f"--out {out}: it {'is' if p == root else 'holds'} the data file {d}, which the "
+                                "output would replace; allowed: a folder that holds none of the data")
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:

@@ -204,6 +204,21 @@ def _format(where: str, v: Any) -> None:
                              + f"this pbrlab reads {FORMAT!r}")
 
 
+def file_sha256(path: str | Path) -> str:
+    """Hex digest (SHA-256) of a file's bytes, read in blocks of 1 MiB; OSError where it cannot be read.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def read_model(path: str | Path) -> ModelFile:
     """Read a model file (see the module doc for the format).
 
@@ -226,7 +241,7 @@ def read_model(path: str | Path) -> ModelFile:
     p = Path(path)
     try:
         doc = read_toml(p, "model file")
-        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        digest = file_sha256(p)
     except ValueError as exc:
         raise ModelFileError(str(exc)) from None
     except OSError as exc:  # vanished or changed between the two reads
@@ -333,5 +348,5 @@ def describe(mf: ModelFile) -> dict[str, Any]:
     return {"path": mf.path, "sha256": mf.sha256, "model": mf.model, "changed": changed}
 
 
-__all__ = ["FORMAT", "HEADER", "KEYS", "MODELS", "PARAMS", "ModelFile", "ModelFileError", "describe",
+__all__ = ["FORMAT", "HEADER", "KEYS", "MODELS", "PARAMS", "ModelFile", "ModelFileError", "describe", "file_sha256",
            "parse_model", "read_model", "write_model"]

@@ -32,6 +32,7 @@ it: the header is row 1) or tick, the column and what is allowed.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import sqlite3
 from collections.abc import Sequence
@@ -39,7 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks
+from ..modelfile import file_sha256
 from ..models import Q0_MAX, X_MAX
+from ..sampling import H_MAX_STEP
 from .experiment import MAX_SAMPLES, Experiment
 
 COLUMNS = ("t", "y", "D", "q0")
@@ -106,11 +110,74 @@ def read_experiments(paths: Sequence[str | Path]) -> list[Experiment]:
     list of Experiment
         One per file.
     """
+    return [read_experiment(p) for p in _check_paths(paths)]
+
+
+@dataclasses.dataclass(frozen=True)
+class DataFile:
+    """One data file as a fit read it: the path as given, its sha256 when read, and its experiment.
+
+    Attributes
+    ----------
+    path : str
+        The file's path as the caller gave it.
+    sha256 : str
+        Hex digest of the file's bytes, taken when it was read (before any fit: a historian that a runtime
+        still writes is hashed as it was then).
+    experiment : Experiment
+        What was read from it (named by the file's base name).
+    """
+
+    path: str
+    sha256: str
+    experiment: Experiment
+
+
+def read_data(paths: Sequence[str | Path]) -> list[DataFile]:
+    """Read several data files (:func:`read_experiment` of each), each hashed as it is read, in the order given.
+
+    Parameters
+    ----------
+    paths : sequence of str or Path
+        The files, 1 to :data:`MAX_FILES`.
+
+    Returns
+    -------
+    list of DataFile
+        One per file: the path as given, its sha256 and its experiment.
+    """
+    paths = _check_paths(paths)
+    out = []
+    for p in paths:
+        e = read_experiment(p)
+        try:
+            digest = file_sha256(p)
+        except OSError as exc:  # vanished between the two reads
+            raise FitDataError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+        out.append(DataFile(str(p), digest, e))
+    return out
+
+
+def _check_paths(paths: object) -> Sequence[str | Path]:
     if isinstance(paths, str | Path) or not isinstance(paths, Sequence):
         raise TypeError(f"paths must be a sequence of file names, got {paths!r}")
     if not 1 <= len(paths) <= MAX_FILES:
         raise ValueError(f"paths must name 1 to {MAX_FILES} files, got {len(paths)}")
-    return [read_experiment(p) for p in paths]
+    return paths
+
+
+def _check_Ts(path: Path, Ts: float, where: str) -> None:
+    """Refuse a sampling period longer than the fit's predictor integrates (its substeps are bounded)."""
+    from ..optimal.shooting import MAX_NLP_SUBSTEPS
+    from .predict import substeps
+
+    try:
+        substeps(Ts)
+    except ValueError:
+        raise FitDataError(f"{path}: {where}: Ts = {Ts:g} h is too long for the fit's predictor (at most "
+                           f"{MAX_NLP_SUBSTEPS * H_MAX_STEP:g} h: {MAX_NLP_SUBSTEPS} RK4 substeps of at most "
+                           f"{H_MAX_STEP:g} h per interval); "
+                           "allowed: a sampling period of at most that") from None
 
 
 def _fail(path: Path, where: str, column: str, value: object, rule: str | None = None) -> FitDataError:
@@ -131,7 +198,6 @@ def _experiment(path: Path, t0: float, Ts: float, y: np.ndarray, D: np.ndarray, 
 # --- historian --------------------------------------------------------------------------------------------------
 
 def _historian(path: Path) -> Experiment:
-    from ..live.export import run_settings
     from ..live.historian import RunLog, SchemaError
 
     try:
@@ -140,10 +206,16 @@ def _historian(path: Path) -> Experiment:
     except (SchemaError, ValueError, sqlite3.DatabaseError) as exc:
         raise FitDataError(f"{path}: an SQLite file but not a pbrlab historian ({exc}); allowed: the RUN.sqlite "
                            "of `pbrlab control`, or a CSV of t, y, D, q0") from None
-    Ts = run_settings(meta).Ts
-    if not (math.isfinite(Ts) and Ts > 0):
-        raise FitDataError(f"{path}: the run's settings hold no sampling period (meta Ts = {meta.get('Ts')!r}); "
+    if "Ts" not in meta:
+        raise FitDataError(f"{path}: the run's settings hold no sampling period (no meta Ts); "
                            "allowed: Ts > 0 h, as `pbrlab control` records it")
+    raw = meta["Ts"]
+    try:  # the runtime records its numbers as repr strings; a bool, a list or other text is no period
+        Ts = checks.positive("Ts", float(raw) if isinstance(raw, str) else raw, "h")
+    except (TypeError, ValueError):
+        raise FitDataError(f"{path}: meta Ts: got {checks.show(raw)}; allowed: a finite number > 0 h (or its "
+                           "repr string), as `pbrlab control` records it") from None
+    _check_Ts(path, Ts, "meta Ts")
     if not ticks:
         raise FitDataError(f"{path}: the historian holds no tick; a fit needs at least 2 good samples")
     k0 = ticks[0].k
@@ -259,6 +331,7 @@ def _csv(path: Path) -> Experiment:
     k = np.concatenate([[0], np.cumsum(whole.astype(np.int64))])
     # Ts over the whole span (the smallest step carries a decimal's rounding), to 12 digits: t is written in decimals
     Ts = float(f"{(t[-1] - t[0]) / k[-1]:.12g}")
+    _check_Ts(path, Ts, "column t")
     grid = {c: np.full(k[-1] + 1, np.nan) for c in names}
     for c in names:
         grid[c][k] = cols[c]
@@ -269,4 +342,4 @@ def _csv(path: Path) -> Experiment:
     return _experiment(path, float(t[0]), Ts, grid["y"], grid["D"][:-1], grid["q0"][:-1], X)
 
 
-__all__ = ["COLUMNS", "FitDataError", "read_experiment", "read_experiments"]
+__all__ = ["COLUMNS", "DataFile", "FitDataError", "read_data", "read_experiment", "read_experiments"]

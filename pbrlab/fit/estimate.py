@@ -47,7 +47,7 @@ from .predict import (
 )
 from .result import FitResult, assemble
 
-config.register("fit", {"starts": 4, "seed": 0, "max_iter": 300, "tol": 1e-9})
+config.register("fit", {"starts": 4, "seed": 0, "max_iter": 300, "tol": 1e-9, "sigma_min": 1e-6})
 MAX_EXPERIMENTS = 1000
 """Most experiments of one fit (a count)."""
 MAX_STARTS = 1000
@@ -61,6 +61,10 @@ TINY_STEP = "Search_Direction_Becomes_Too_Small"
 point the gradient's rounding floor (the largest curvature, ~N/sigma^2 along ln X0, times machine epsilon times
 |w|: 1e-8 for 500 samples at 1 %) lies above ``tol`` = 1e-9, so this is the usual end of a warm-started profile
 point. Such a point is accepted where the Gauss-Newton decrement certifies it (:data:`STATIONARY`)."""
+CERTIFIABLE = (TINY_STEP, "Maximum_Iterations_Exceeded")
+"""IPOPT's statuses of a point accepted where the Gauss-Newton decrement certifies it (:data:`STATIONARY`): a tiny
+step, or the iteration limit met while IPOPT creeps along the rounding floor of the gradient (noise-free data at
+the noise floor ``fit.sigma_min``, whose curvature N/sigma^2 puts that floor far above ``tol``)."""
 STATIONARY = 1e-8
 """Largest Gauss-Newton decrement (:func:`pbrlab.fit.gauss_newton.decrement`, NLL units) of a point accepted
 as an optimum after a tiny step (:data:`TINY_STEP`): what a further step could gain, far below the 1.92 of an
@@ -156,10 +160,17 @@ class Likelihood:
         Most IPOPT iterations of one solve (a count).
     tol : float
         IPOPT's tolerance (dimensionless).
+    sigma_min : float, optional
+        The noise floor, a relative standard deviation (dimensionless, default ``config`` ``fit.sigma_min``,
+        1e-6): the profiled sigma is held at sigma_min where the residuals are smaller, i.e. Q = rho^T rho at
+        floor = N (sigma_min G0)^2 at the least, G0 the geometric mean of the samples y
+        (:func:`pbrlab.fit.gauss_newton.profiled_nll`). So the NLL is bounded below where the data fit exactly
+        (noise-free data, whose sigma -> 0 drives ln Q to -inf and IPOPT to its iteration limit), and is
+        unchanged wherever the noise is above the floor (any real data: 1 % is 1e-2).
     """
 
     def __init__(self, experiments: Sequence[Experiment], model: str, names: tuple[str, ...], base: Params,
-                 max_iter: int, tol: float) -> None:
+                 max_iter: int, tol: float, sigma_min: float | None = None) -> None:
         self.experiments, self.model, self.names, self.base = tuple(experiments), model, names, base
         p, m = len(names), len(experiments)
         self.p, self.m = p, m
@@ -180,13 +191,21 @@ class Likelihood:
             lnXs.append(lnX[good])
         r, lnXg = ca.vertcat(*rs), ca.vertcat(*lnXs)
         N = self.N = r.size1()
-        rho = ca.exp(ca.sum1(lnXg) / N) * r
-        self.nll = ca.Function("nll", [w], [profiled_nll(ca.sumsqr(rho), N, ca.log), ca.sqrt(ca.sumsqr(r) / N)],
-                               ["w"], ["nll", "sigma"])
+        G = ca.exp(ca.sum1(lnXg) / N)
+        rho = G * r
+        s_min = checks.real("sigma_min", config.get("fit.sigma_min", sigma_min), low=0.0, high=0.1)
+        y = np.concatenate([e.y[e.good] for e in experiments])
+        y = y[y > 0.0]
+        G0 = math.exp(float(np.mean(np.log(y)))) if y.size else 1.0  # [kg m^-3]
+        self.floor = N * (s_min * G0) ** 2
+        Q = ca.sumsqr(rho)
+        self.nll = ca.Function("nll", [w], [profiled_nll(Q, N, ca.log, self.floor, ca.fmax),
+                                            ca.sqrt(ca.fmax(Q, self.floor) / N) / G], ["w"], ["nll", "sigma"])
         self.lnX = ca.Function("lnX", [w], lnX_all)
         self.rho = ca.Function("rho", [w], [rho, ca.jacobian(rho, w)], ["w"], ["rho", "J"])
         self.opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
-                     "ipopt.acceptable_tol": 100.0 * tol, "ipopt.max_iter": int(max_iter)}
+                     "ipopt.acceptable_tol": 100.0 * tol, "ipopt.max_iter": int(max_iter),
+                     "show_eval_warnings": False}  # a NaN at a trial point is IPOPT's to handle, not a line on stderr
         self._keep: list[GaussNewton] = []
         self.solver = self._solver(None)
         self._profile_solvers: dict[int, ca.Function] = {}
@@ -197,7 +216,7 @@ class Likelihood:
         x = ca.MX.sym("x", nw if i is None else nw - 1)
         par = ca.MX.sym("p", 0 if i is None else 1)
         z = x if i is None else ca.vertcat(*(x[k] for k in range(i)), par, *(x[k] for k in range(i, nw - 1)))
-        gn = GaussNewton(self.rho, self.N, nw, i)
+        gn = GaussNewton(self.rho, self.N, nw, i, self.floor)
         self._keep.append(gn)  # the callbacks live as long as the solvers
         opts = dict(self.opts, grad_f=gn.grad_f, hess_lag=gn.hess_lag)
         if i is not None:  # warm-started from a neighbouring point of the profile
@@ -255,7 +274,7 @@ class Likelihood:
         w[keep] = np.array(sol["x"]).ravel()
         f = float(sol["f"])
         status = str(solver.stats().get("return_status"))
-        if not math.isfinite(f) or status not in SOLVED and not (status == TINY_STEP and self.stationary(w, keep)):
+        if not math.isfinite(f) or status not in SOLVED and not (status in CERTIFIABLE and self.stationary(w, keep)):
             return math.inf, w
         return f, w
 
@@ -272,7 +291,7 @@ class Likelihood:
             The entries optimized (a profile holds one).
         """
         r, J = self.rho(w)
-        return decrement(np.array(r).ravel(), np.array(J)[:, free], self.N) < STATIONARY
+        return decrement(np.array(r).ravel(), np.array(J)[:, free], self.N, self.floor) < STATIONARY
 
     def jacobian(self, w: np.ndarray) -> np.ndarray:
         """d ln X / d(theta, ln X0 of each experiment) at the samples that exist, stacked, shape (N, p + m).

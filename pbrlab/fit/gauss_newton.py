@@ -17,8 +17,10 @@ import casadi as ca
 import numpy as np
 
 
-def profiled_nll(Q, N: int, log: Callable = math.log):
-    """The NLL with sigma profiled out, (N/2)(ln(Q/N) + 1 + ln 2 pi), of Q = sum of rho^2 (the module docstring).
+def profiled_nll(Q, N: int, log: Callable = math.log, floor: float = 0.0, fmax: Callable = max):
+    """The NLL with sigma profiled out, (N/2)(ln(Q/N) + 1 + ln 2 pi), of Q = sum of rho^2 (the module docstring);
+    with a noise floor, sigma^2 held at floor/N where Q < floor: (N/2)(ln(Qf/N) + Q/Qf + ln 2 pi), Qf = max(Q,
+    floor), the same where Q >= floor and with a continuous gradient across.
 
     Parameters
     ----------
@@ -28,8 +30,15 @@ def profiled_nll(Q, N: int, log: Callable = math.log):
         Samples (a count).
     log : callable
         The logarithm to use (math.log, or casadi.log for a symbolic Q).
+    floor : float
+        The least Q of the profiled sigma, >= 0 [kg^2 m^-6] (:class:`pbrlab.fit.estimate.Likelihood`), 0: none.
+    fmax : callable
+        The maximum to use (max, or casadi.fmax for a symbolic Q).
     """
-    return 0.5 * N * (log(Q / N) + 1.0 + math.log(2.0 * math.pi))
+    if floor == 0.0:
+        return 0.5 * N * (log(Q / N) + 1.0 + math.log(2.0 * math.pi))
+    Qf = fmax(Q, floor)
+    return 0.5 * N * (log(Qf / N) + Q / Qf + math.log(2.0 * math.pi))
 
 
 class Callback(ca.Callback):
@@ -109,10 +118,12 @@ class GaussNewton:
         Variables w, a count.
     i : int or None
         The entry of w a profile holds (the NLP's parameter; a count, its index), None for the fit.
+    floor : float
+        The least Q of the profiled sigma, >= 0 [kg^2 m^-6] (:func:`profiled_nll`), 0 for none.
     """
 
-    def __init__(self, rho: ca.Function, N: int, nw: int, i: int | None) -> None:
-        self.rho, self.N, self.i = rho, N, i
+    def __init__(self, rho: ca.Function, N: int, nw: int, i: int | None, floor: float = 0.0) -> None:
+        self.rho, self.N, self.i, self.floor = rho, N, i, float(floor)
         self.keep = np.arange(nw) != (-1 if i is None else i)
         self.x: np.ndarray | None = None
         nx = nw - (i is not None)
@@ -127,8 +138,9 @@ class GaussNewton:
             r, J = self.rho(z)
             r, J = np.array(r).ravel(), np.array(J)[:, self.keep]
             Q = float(r @ r)
-            self.x, self.f = z, profiled_nll(Q, self.N, math.log)
-            self.g, self.H = (self.N / Q) * (J.T @ r), (self.N / Q) * (J.T @ J)
+            Qf = max(Q, self.floor)  # below the floor sigma is held: the gradient's factor N/Q is N/floor
+            self.x, self.f = z, profiled_nll(Q, self.N, math.log, self.floor)
+            self.g, self.H = (self.N / Qf) * (J.T @ r), (self.N / Qf) * (J.T @ J)
 
     def _grad(self, args: list[np.ndarray]) -> list[np.ndarray]:
         self._at(args[0], args[1])
@@ -140,7 +152,7 @@ class GaussNewton:
         return [ca.DM(ca.Sparsity.upper(n), args[2][0] * self.H.T[np.tril_indices(n)])]
 
 
-def decrement(r: np.ndarray, J: np.ndarray, N: int) -> float:
+def decrement(r: np.ndarray, J: np.ndarray, N: int, floor: float = 0.0) -> float:
     """The NLL's Gauss-Newton decrement g^T H^+ g / 2 at a point: what a full Gauss-Newton step would still gain.
 
     With g = (N/Q) J^T r and H = (N/Q) J^T J (Q = r^T r) it is (N / 2Q) |P r|^2, P the projection onto the
@@ -154,6 +166,9 @@ def decrement(r: np.ndarray, J: np.ndarray, N: int) -> float:
         Their derivatives by the free variables [kg m^-3 per unit of the fit coordinates].
     N : int
         Samples (a count).
+    floor : float
+        The least Q of the profiled sigma, >= 0 [kg^2 m^-6] (:func:`profiled_nll`), 0 for none: Q is max(r^T r,
+        floor) above.
 
     Returns
     -------
@@ -162,7 +177,7 @@ def decrement(r: np.ndarray, J: np.ndarray, N: int) -> float:
     """
     dx = np.linalg.lstsq(J, r, rcond=None)[0]
     Pr = J @ dx
-    return float(0.5 * N * (Pr @ Pr) / (r @ r))
+    return float(0.5 * N * (Pr @ Pr) / max(float(r @ r), floor))
 
 
 __all__ = ["Callback", "GaussNewton", "decrement", "profiled_nll"]

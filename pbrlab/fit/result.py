@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..modelfile import FORMAT
 from .predict import Params, to_natural, transform
 from .uncertainty import (
     FAILED,
@@ -25,8 +26,6 @@ from .uncertainty import (
 )
 
 Array = NDArray[np.float64]
-FORMAT = "pbrlab-model/1"
-"""The model file format a fit writes (:meth:`FitResult.model_file`)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,7 +11,6 @@ the summary and the model file alike.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,7 +19,9 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..fit.data import DataFile
 from ..fit.experiment import Experiment
+from ..fit.result import FitResult
 from ..io import check_output_dir, output_dir, write_json
 from ..modelfile import ModelFile, write_model
 from .document import Document
@@ -43,12 +44,12 @@ FILES = ("summary.json", "model.toml", "fit.png", "profiles.png", "residuals.png
 """What :func:`write_fit` writes (``profiles.png`` only where profiles were computed)."""
 
 
-def unit(result: Any, name: str) -> str:
+def unit(result: FitResult, name: str) -> str:
     """The unit of a fitted parameter: its field's metadata (``-`` where dimensionless)."""
     return next(f.metadata["unit"] for f in dataclasses.fields(result.params) if f.name == name)
 
 
-def summary_rows(result: Any) -> list[dict[str, Any]]:
+def summary_rows(result: FitResult) -> list[dict[str, Any]]:
     """One row per fitted parameter: name, value, unit, se and the 95 % profile interval (None: not identifiable).
 
     Parameters
@@ -78,7 +79,7 @@ def fmt(x: float | None) -> str:
     return "n/a" if x is None or math.isnan(x) else f"{x:.6g}"
 
 
-def table(result: Any) -> tuple[list[str], list[list[str]]]:
+def table(result: FitResult) -> tuple[list[str], list[list[str]]]:
     """The summary table's header and rows as text: the parameters, then sigma and the objective.
 
     Parameters
@@ -100,7 +101,7 @@ def table(result: Any) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
-def text_table(result: Any) -> str:
+def text_table(result: FitResult) -> str:
     """The summary table as aligned text (what ``pbrlab fit`` prints on stdout).
 
     Parameters
@@ -115,7 +116,7 @@ def text_table(result: Any) -> str:
     return "\n".join(lines)
 
 
-def ridges(result: Any) -> list[tuple[str, str, float]]:
+def ridges(result: FitResult) -> list[tuple[str, str, float]]:
     """The pairs of fitted parameters whose correlation reaches :data:`RIDGE` in magnitude: (a, b, corr).
 
     Parameters
@@ -128,7 +129,7 @@ def ridges(result: Any) -> list[tuple[str, str, float]]:
             if np.isfinite(c[i, j]) and abs(c[i, j]) >= RIDGE]
 
 
-def fit_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
+def fit_figure(result: FitResult, experiments: Sequence[Experiment]) -> Figure:
     """Data against fit: per experiment the samples y and the fit's X (top), D and q0 held (bottom).
 
     Parameters
@@ -161,7 +162,7 @@ def fit_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
     return fig
 
 
-def profile_figure(result: Any) -> Figure:
+def profile_figure(result: FitResult) -> Figure:
     """The profile of each fitted parameter: profile negative log-likelihood above the best, the 95 % level,
     the interval (or "not identifiable" where the profile does not close within the bounds).
 
@@ -204,7 +205,7 @@ def profile_figure(result: Any) -> Figure:
     return fig
 
 
-def residual_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
+def residual_figure(result: FitResult, experiments: Sequence[Experiment]) -> Figure:
     """Normalized residuals against t per experiment (left) and their autocorrelation, lags 0..20, with the
     ±1.96 / sqrt(N) band of white noise (right).
 
@@ -238,7 +239,7 @@ def residual_figure(result: Any, experiments: Sequence[Experiment]) -> Figure:
     return fig
 
 
-def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[dict[str, Any]]) -> Document:
+def fit_document(result: FitResult, experiments: Sequence[Experiment], data: Sequence[dict[str, Any]]) -> Document:
     """The page of a fit (Markdown and HTML from one source).
 
     Parameters
@@ -297,22 +298,21 @@ def fit_document(result: Any, experiments: Sequence[Experiment], data: Sequence[
     return doc
 
 
-def sha256(path: str | Path) -> str:
-    """Hex digest of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+def data_rows(files: Sequence[DataFile]) -> list[dict[str, Any]]:
+    """Per data file: its base name, the path as given, the sha256 taken when it was read, the good samples, Ts [h]
+    and length [h] of its experiment.
+
+    Parameters
+    ----------
+    files : sequence of DataFile
+        The data as :func:`pbrlab.fit.data.read_data` read it.
+    """
+    return [{"file": f.experiment.name, "path": f.path, "sha256": f.sha256,
+             "samples": int(np.count_nonzero(f.experiment.good)), "Ts": f.experiment.Ts,
+             "hours": f.experiment.n * f.experiment.Ts} for f in files]
 
 
-def data_rows(paths: Sequence[str | Path], experiments: Sequence[Experiment]) -> list[dict[str, Any]]:
-    """Per data file: its name, sha256, the good samples, Ts [h] and length [h] of its experiment."""
-    return [{"file": e.name, "sha256": sha256(p), "samples": int(np.count_nonzero(e.good)), "Ts": e.Ts,
-             "hours": e.n * e.Ts} for p, e in zip(paths, experiments)]
-
-
-def model_file(result: Any, data: Sequence[dict[str, Any]]) -> ModelFile:
+def model_file(result: FitResult, data: Sequence[dict[str, Any]]) -> ModelFile:
     """The model file of a fit (:meth:`FitResult.model_file`'s mapping), with the data files' sha256 added.
 
     Parameters
@@ -320,15 +320,15 @@ def model_file(result: Any, data: Sequence[dict[str, Any]]) -> ModelFile:
     result : FitResult
         :func:`pbrlab.fit.estimate.fit`'s result.
     data : sequence of dict
-        Per data file (:func:`data_rows`): ``file`` and ``sha256`` are recorded.
+        Per data file (:func:`data_rows`): ``file`` (the base name), ``path`` (as given) and ``sha256`` are recorded.
     """
     m = result.model_file()
-    fit = {**m["fit"], "data": [d["file"] for d in data], "sha256": [d["sha256"] for d in data]}
+    fit = {**m["fit"], "data": [d["file"] for d in data], "paths": [d["path"] for d in data],
+           "sha256": [d["sha256"] for d in data]}
     return ModelFile(m["model"], result.params, intervals=m["intervals"], fit=fit)
 
 
-def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
-              paths: Sequence[str | Path]) -> Path:
+def write_fit(out: str | Path, result: FitResult, files: Sequence[DataFile]) -> Path:
     """Write a fit's files (:data:`FILES`) into the folder ``out``, whole or not at all; return ``out``.
 
     Parameters
@@ -337,13 +337,13 @@ def write_fit(out: str | Path, result: Any, experiments: Sequence[Experiment],
         The output folder: absent, empty or an earlier pbrlab output (replaced whole).
     result : FitResult
         The fit.
-    experiments : sequence of Experiment
-        The experiments, in its order.
-    paths : sequence of str or Path
-        Their data files (for the provenance: names and sha256).
+    files : sequence of DataFile
+        Its data, in its order (:func:`pbrlab.fit.data.read_data`: the experiments, and for the provenance the
+        paths and the sha256 taken when they were read).
     """
     out = check_output_dir(out)
-    data = data_rows(paths, experiments)
+    experiments = [f.experiment for f in files]
+    data = data_rows(files)
     mf = model_file(result, data)
     with output_dir(out) as tmp:
         summary = {"summary": summary_rows(result), "sigma": float(result.sigma),

@@ -37,5 +37,13 @@ def test_share_interval_is_clopper_pearson(bench_fit, hits, total):
 
 
 def test_cover_one_counts_the_truth(bench_fit):
+    """K alone fitted to data of the plant whose Phi and J_resp also differ from Table 1 (held at Table 1 in the
+    fit): the profile closes, but on a K far below the true 156 (about 100, se 1.4), so the interval misses it.
+    cover_one must say so (False, not None: the interval exists), as the interval compared by hand here shows."""
+    from pbrlab.fit import estimate
+
     out = bench_fit.cover_one((120, 1, ("K",)))
-    assert out["seed"] == 1 and set(out["covers"]) == {"K"} and out["covers"]["K"] in (True, False, None)
+    assert out["seed"] == 1 and out["covers"] == {"K": False}
+    r = estimate.fit(bench_fit.experiment(120, 1), "takache", ("K",))
+    lo, hi = r.intervals["K"]
+    assert hi < bench_fit.TRUE.K  # the truth above the interval: what False says

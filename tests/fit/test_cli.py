@@ -55,7 +55,8 @@ BAD = {  # arguments after DATA -> what the one line names
     ("--params", "K", "--bounds", "K=60"): "NAME=LOW:HIGH",
     ("--params", "K", "--bounds", "Phi=1e-9:1e-6"): "'Phi' is not a fitted parameter",
     ("--params", "K", "--bounds", "K=60:inf"): "finite",
-    ("--params", "K", "--starts", "0"): "--starts",
+    ("--params", "K", "--starts", "0"): "starts must be",  # fit()'s rule, the one place (1 to MAX_STARTS)
+    ("--params", "K", "--starts", "1001"): "starts must be",
     ("--params", "K", "--seed", "-3"): "seed",
 }
 
@@ -80,6 +81,87 @@ def test_bad_data_and_too_short_data(tmp_path, data, capsys):
         rc, stdout, err = run(["fit", *map(str, files), "--params", "K,Phi", "--out", str(out)], capsys)
         assert rc == 2 and err.count("\n") == 1 and part in err, err
         assert not out.exists()
+
+
+def test_no_start_converging_is_one_line(tmp_path, data, capsys):
+    """D = 1e300 h^-1 (allowed by the reader: finite, >= 0): IPOPT meets an invalid number at every start, fit()
+    raises RuntimeError; the CLI prints it as its one line, exit 2, nothing written."""
+    huge = tmp_path / "huge.csv"
+    huge.write_text(data.read_text().replace(",0.05,", ",1e300,"))
+    out = tmp_path / "out"
+    rc, stdout, err = run(["fit", str(huge), "--params", "K", "--starts", "1", "--no-profiles", "--out", str(out)],
+                          capsys)
+    lines = [line for line in err.splitlines() if not line.startswith("start ")]
+    assert rc == 2 and stdout == "" and lines == [lines[0]] and lines[0].startswith("pbrlab: error: fit: no start")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["holds", "is"])
+def test_out_that_holds_or_is_the_data_is_refused(tmp_path, data, capsys, where):
+    """--out replaces an earlier pbrlab output whole: one that holds a DATA file (a simulate output's
+    trajectory.csv) would delete it. One line, exit 2, the data untouched; --out naming the file itself likewise."""
+    from pbrlab.io import MARKER
+
+    if where == "holds":  # an earlier pbrlab output folder with the data in it
+        (tmp_path / MARKER).write_text("")
+    before = data.read_bytes()
+    out = tmp_path if where == "holds" else data
+    rc, stdout, err = run(["fit", str(data), "--params", "K", "--no-profiles", "--out", str(out)], capsys)
+    assert rc == 2 and stdout == "" and err.count("\n") == 1 and "the data file" in err, err
+    assert data.read_bytes() == before
+
+
+def test_no_casadi_warning_on_stderr(tmp_path, data, capfd):
+    """Bounds so wide that IPOPT tries points where the model gives NaN: its own business, no CasADi WARNING line."""
+    rc = main(["fit", str(data), "--params", "K", "--no-profiles", "--bounds", "K=1e-300:1e300"])
+    err = capfd.readouterr().err
+    assert rc in (0, 2) and "WARNING" not in err and "nlp_grad_f" not in err, err
+
+
+@pytest.mark.slow
+def test_noise_free_data_fit_at_the_noise_floor(tmp_path, capsys):
+    """Noise-free data of the very plant (config fit.sigma_min = 1e-6 bounds the likelihood): the fit converges,
+    sigma is the floor and the estimates are the truth (the simulator's parameters) to within 1e-4."""
+    from pbrlab.fit.synthetic import simulated_experiment
+    from pbrlab.models import TakacheModel
+
+    truth = dataclasses.replace(PlantParams(), K=1.3 * PlantParams().K, J_resp=1.2 * PlantParams().J_resp)
+    D = np.repeat([0.02, 0.06, 0.03, 0.08], 20)
+    q0 = np.tile(np.repeat([250.0, 1000.0], 10), 4)
+    e = simulated_experiment(D, q0, 0.3, plant=TakacheModel(truth), Ts=0.1, noise=0.0, seed=0)
+    out = tmp_path / "out"
+    rc, stdout, err = run(["fit", str(write_csv(tmp_path / "exact.csv", e)), "--params", "K,J_resp", "--starts", "2",
+                           "--no-profiles", "--out", str(out)], capsys)
+    assert rc == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sigma"] == pytest.approx(1e-6, rel=0.01)
+    values = {row["parameter"]: row["value"] for row in s["summary"]}
+    assert values["K"] == pytest.approx(truth.K, rel=1e-4) and values["J_resp"] == pytest.approx(truth.J_resp, rel=1e-4)
+
+
+def test_data_hashed_before_the_fit(tmp_path, data, capsys, monkeypatch):
+    """A data file that grows during the fit (a historian still written): model.toml records the sha256 of the bytes
+    that were read (hashlib of them), the path as given and the base name."""
+    import hashlib
+
+    import pbrlab.fit.estimate as estimate
+    from pbrlab.modelfile import read_model
+
+    digest = hashlib.sha256(data.read_bytes()).hexdigest()
+    real_fit = estimate.fit
+
+    def growing(*a, **kw):
+        with open(data, "a") as fh:
+            fh.write("4.1,0.4,0.05,600\n")
+        return real_fit(*a, **kw)
+
+    monkeypatch.setattr(estimate, "fit", growing)
+    out = tmp_path / "out"
+    rc, _, err = run(["fit", str(data), "--params", "K", "--starts", "1", "--no-profiles", "--out", str(out)], capsys)
+    assert rc == 0, err
+    mf = read_model(out / "model.toml")
+    assert mf.fit["sha256"] == [digest] and mf.fit["paths"] == [str(data)] and mf.fit["data"] == ["run.csv"]
+    assert json.loads((out / "summary.json").read_text())["data"][0]["sha256"] == digest
 
 
 def test_missing_casadi_is_the_extras_advice(tmp_path, data, capsys, monkeypatch):
@@ -122,11 +204,11 @@ def same(cell: str, value: float | None) -> bool:
 
 
 def test_output_folder_of_a_fit(tmp_path, data):
-    from pbrlab.fit.data import read_experiment
+    from pbrlab.fit.data import read_data
     from pbrlab.modelfile import read_model
 
     r = made_up_result()
-    out = write_fit(tmp_path / "out", r, [read_experiment(data)], [data])
+    out = write_fit(tmp_path / "out", r, read_data([data]))
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(FILES)
     s = json.loads((out / "summary.json").read_text())
     printed = numbers(text_table(r))

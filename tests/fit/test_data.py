@@ -163,6 +163,12 @@ def test_bad_historians(tmp_path):
     cases = {
         "neg.sqlite": (dict(bad={3: dict(D_applied=-0.01)}), ["tick k=3", "column D_applied", ">= 0"]),
         "nots.sqlite": (dict(meta={"controller": "pi"}), ["no sampling period"]),
+        # meta Ts checked by pbrlab.checks: a list, text that is no number, a bool (not 1 h), a period too long
+        "list.sqlite": (dict(meta={"Ts": [0.1]}), ["meta Ts", "[0.1]", "> 0 h"]),
+        "text.sqlite": (dict(meta={"Ts": "abc"}), ["meta Ts", "'abc'", "> 0 h"]),
+        "bool.sqlite": (dict(meta={"Ts": True}), ["meta Ts", "True", "> 0 h"]),
+        "zero.sqlite": (dict(meta={"Ts": "0.0"}), ["meta Ts", "> 0 h"]),
+        "long.sqlite": (dict(meta={"Ts": "1e6"}), ["meta Ts", "too long", "at most 100 h"]),
         "off.sqlite": (dict(bad={5: dict(t=0.9)}), ["tick k=5", "column t", "off the grid"]),
         "few.sqlite": (dict(bad={k: dict(verdict="stale", response="hold") for k in range(1, N)}),
                        ["1 good sample", "at least 2"]),
@@ -174,6 +180,30 @@ def test_bad_historians(tmp_path):
         assert "\n" not in msg and name in msg, msg
         for part in parts:
             assert part in msg, msg
+
+
+def test_a_csv_period_longer_than_the_predictor_takes_is_refused(tmp_path):
+    """Ts = 1e6 h: the file, column t and the longest period named, not the predictor's internal n_sub."""
+    p = tmp_path / "slow.csv"
+    p.write_text("t,y,D,q0\n0,0.3,0.1,600\n1e6,0.3,0.1,600\n2e6,0.31,0.1,600\n")
+    with pytest.raises(FitDataError) as exc:
+        read_experiment(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and "slow.csv: column t" in msg and "at most 100 h" in msg and "n_sub" not in msg, msg
+
+
+def test_read_data_hashes_each_file_as_it_is_read(tmp_path):
+    """The sha256 is the file's bytes when read (hashlib of them), kept with the path as given."""
+    import hashlib
+
+    from pbrlab.fit.data import read_data
+
+    p = tmp_path / "x.csv"
+    p.write_text("t,y,D,q0\n0,0.3,0.1,600\n0.1,0.31,0.1,600\n0.2,0.32,0.1,600\n")
+    digest = hashlib.sha256(p.read_bytes()).hexdigest()
+    (d,) = read_data([str(p)])
+    p.write_text(p.read_text() + "0.3,0.33,0.1,600\n")  # the file grows after the read: the record does not
+    assert d.path == str(p) and d.sha256 == digest and d.experiment.n == 2 and d.experiment.name == "x.csv"
 
 
 def test_arguments_are_checked():
