@@ -36,6 +36,9 @@ EXTRAS = {"asyncua": "live", "cryptography": "live", "casadi": "optimal", "gymna
 MAX_WORKERS = 4096
 """Most local worker processes of a command (pbrlab.jobs.runner's bound)."""
 
+MAX_STUDY_SEEDS = 10_000
+"""Most noise seeds per MPC model of ``pbrlab study`` (a count; each seed is one closed loop per model)."""
+
 
 def missing_extra(exc: ModuleNotFoundError) -> str | None:
     """The one-line advice for a module of an optional stack that is not installed; None for any other module.
@@ -296,11 +299,18 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study_counts(args: argparse.Namespace) -> None:
+    """The one rule for ``--seeds`` and ``--workers`` of ``pbrlab study economic`` and ``calibration``."""
+    if not 1 <= args.seeds <= MAX_STUDY_SEEDS:
+        raise UsageError(f"--seeds must be an integer from 1 to {MAX_STUDY_SEEDS}, got {args.seeds}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers must be an integer from 1 to {MAX_WORKERS}, got {args.workers}")
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .report.economic import economic_main
 
-    if args.seeds < 1 or not 1 <= args.workers <= MAX_WORKERS:
-        raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
+    _study_counts(args)
     model_flag("--model", args.model)  # checked before any work
     out = _output_path("results/economic" if args.out is None else args.out)
     try:
@@ -315,11 +325,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
 def _cmd_study_calibration(args: argparse.Namespace) -> int:
     from .report.calibration import calibration_main
 
-    if args.seeds < 1 or not 1 <= args.workers <= MAX_WORKERS:
-        raise UsageError(f"--seeds and --workers must be >= 1, got {args.seeds} and {args.workers}")
+    _study_counts(args)
     out = _output_path("results/calibration" if args.out is None else args.out)
-    calibration_main(out, seeds=args.seeds, workers=args.workers,
-                     say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
+    try:
+        calibration_main(out, seeds=args.seeds, workers=args.workers,
+                         say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
+    except (ValueError, RuntimeError) as exc:  # a bad folder or count; a fit or design that found no solution
+        raise UsageError(f"study calibration: {exc}") from None
     print(f"report: {out / 'calibration.html'} (and calibration.md)")
     return 0
 

@@ -90,3 +90,29 @@ def test_cli_refuses_bad_values_in_one_line_and_writes_nothing(tmp_path, capsys,
     err = capsys.readouterr().err.strip()
     assert err.startswith("pbrlab: error:") and words in err and "\n" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("study", ["economic", "calibration"])
+@pytest.mark.parametrize("argv, words", [
+    (["--seeds", "100000000"], "--seeds must be an integer from 1 to 10000, got 100000000"),
+    (["--workers", "100000"], "--workers must be an integer from 1 to 4096, got 100000"),
+])
+def test_both_studies_bound_seeds_and_workers_by_one_rule(tmp_path, capsys, monkeypatch, study, argv, words):
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", study, *argv, "--out", "c"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"pbrlab: error: {words}"
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("exc", [ValueError("seeds must be an integer >= 1, got 0"),
+                                 RuntimeError("no start of the fit converged")])
+def test_cli_reports_a_failed_calibration_in_one_line(tmp_path, capsys, monkeypatch, exc):
+    def fails(*args, **kwargs):
+        raise exc
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr("pbrlab.report.calibration.calibration_main", fails)
+    assert main(["study", "calibration", "--out", "c"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"pbrlab: error: study calibration: {exc}"
