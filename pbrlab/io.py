@@ -134,7 +134,8 @@ def read_toml(path: str | Path, what: str) -> dict:
         raise ValueError(f"{p}: is not a regular file; name the {what}'s TOML file")
     try:
         with p.open("rb") as f:
-            return tomllib.load(f)
+            data = f.read()
+        return tomllib.loads(data.decode("utf-8-sig"))  # a BOM is stripped, as the CSV readers do
     except OSError as exc:
         raise ValueError(f"{p}: cannot read the {what}: {exc.strerror or exc}") from None
     except RecursionError:

@@ -60,7 +60,7 @@ import numpy as np
 from . import checks
 from .checks import show
 from .io import read_toml, replace_atomically
-from .models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
+from .models import Q0_MAX, X_MAX, PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
 
 FORMAT = "pbrlab-model/1"
 """The format (and version) this pbrlab reads and writes."""
@@ -278,7 +278,27 @@ def _model_of(doc: Mapping[str, Any]) -> ModelFile:
         params = cls(**values)
     except ValueError as exc:
         raise ModelFileError(f"params: {exc}") from None
-    return ModelFile(doc["model"], params, tables["intervals"], tables["fit"])
+    mf = ModelFile(doc["model"], params, tables["intervals"], tables["fit"])
+    _finite_rate(mf)
+    return mf
+
+
+_PROBE_X = (0.0, 1e-3, 0.1, 1.0, 10.0, X_MAX)
+"""Biomass concentrations [kg m^-3] where a model file's growth rate must be finite (the model's domain)."""
+_PROBE_Q0 = (0.0, 1.0, 100.0, 1000.0, Q0_MAX)
+"""Incident light values [µmol m^-2 s^-1] where a model file's growth rate must be finite."""
+
+
+def _finite_rate(mf: ModelFile) -> None:
+    """Refuse parameters, each within its field's rule, whose growth rate overflows on the model's domain."""
+    X, q0 = (a.ravel() for a in np.meshgrid(_PROBE_X, _PROBE_Q0))
+    with np.errstate(all="ignore"):
+        r = np.asarray(mf.growth_model().growth_rate(X, q0), dtype=float)
+    bad = np.flatnonzero(~np.isfinite(r))
+    if bad.size:
+        i = bad[0]
+        raise ModelFileError(f"params: the growth rate is not finite ({r[i]!r}) at X = {X[i]:g} kg m^-3, "
+                             f"q0 = {q0[i]:g} umol m^-2 s^-1: a value is too large or too small for the model")
 
 
 def write_model(path: str | Path, mf: ModelFile) -> Path:

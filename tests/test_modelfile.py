@@ -183,3 +183,21 @@ def test_parse_model_reads_a_document_as_the_file_would():
         parse_model({**mf.document(), "params": {"mu0": -1.0}}, "fit result")
     with pytest.raises(ModelFileError, match="must be a table"):
         parse_model([1, 2], "x")
+
+
+def test_a_utf8_bom_is_read_as_the_csv_reader_reads_it(tmp_path):
+    body = f'format = "{FORMAT}"\nmodel = "takache"\n[params]\nK = 130.0\n'
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + body.encode("utf-8"))
+    assert read_model(path).params == PlantParams(K=130.0)
+
+
+@pytest.mark.parametrize("K", [1e308, 1e200])
+def test_a_file_whose_growth_rate_overflows_is_refused_naming_it(tmp_path, K):
+    # K = 1e308 is > 0 (its field's rule), yet the rate is not finite: simulate wrote NaN X from t = 0.1 h
+    assert not np.isfinite(TakacheModel(PlantParams(K=K)).growth_rate(1.0, 500.0))
+    path = _write(tmp_path / "k.toml", f'format = "{FORMAT}"\nmodel = "takache"\n[params]\nK = {K!r}\n')
+    with pytest.raises(ModelFileError) as e:
+        read_model(path)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: params: the growth rate is not finite"), msg
