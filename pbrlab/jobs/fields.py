@@ -532,6 +532,9 @@ class SpecReader:
             if key not in table:
                 continue
             v, w, cls = table[key], self.key(where, key), PARAMS[key]
+            allowed = f"the path of a {model!r} model file or a table of {cls.__name__} fields"
+            if isinstance(v, str) and not v.strip():
+                self.fail(w, f"must be {allowed}, got an empty string")
             if isinstance(v, str):
                 path = Path(v) if Path(v).is_absolute() else Path(self.source).parent / v
                 try:
@@ -545,13 +548,13 @@ class SpecReader:
             elif isinstance(v, Mapping):
                 names = tuple(f.name for f in dataclasses.fields(cls))
                 self.table(w, v, names)
+                values = {k: self.number(f"{w}.{k}", x) for k, x in v.items()}  # each fails with its own key
                 try:
-                    params = cls(**{k: self.number(f"{w}.{k}", x) for k, x in v.items()})
-                except ValueError as exc:
+                    params = cls(**values)
+                except ValueError as exc:  # a joint rule of the fields
                     self.fail(w, str(exc))
             else:
-                self.fail(w, f"must be the path of a {model!r} model file or a table of {cls.__name__} fields, "
-                             f"got {show(v)}")
+                self.fail(w, f"must be {allowed}, got {show(v)}")
             self.bases[key] = params
             out[key] = dataclasses.asdict(params)
         return out

@@ -20,6 +20,7 @@ from typing import Any
 from .. import config
 from ..control import Bounds
 from ..jobs.fields import MAX_AXIS_VALUES, PARAMS, SpecReader, fmt, n_seeds, owner, show
+from ..modelfile import describe
 from ..models import X_MAX
 from ..registry import KINDS, TUNINGS, unit
 from ..scenarios import SCENARIOS
@@ -66,6 +67,9 @@ class Checked:
     samples : int
         Random samples (1 without [random]).
     entries : list of (kind, label or None, resolved label, tunings)
+    files : dict
+        ``plant_file`` / ``model_file`` -> :func:`pbrlab.modelfile.describe` of the model file read (path,
+        sha256, model, changed fields), for the model files the spec names.
     """
 
     name: str
@@ -79,6 +83,7 @@ class Checked:
     random: dict[str, tuple[str, float, float]]
     samples: int
     entries: list[tuple[str, str | None, str, Tunings]]
+    files: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 class Reader(SpecReader):
@@ -218,7 +223,8 @@ class Reader(SpecReader):
         if n_chunks > MAX_CHUNKS:
             self.fail("[sweep] chunk", f"chunk = {chunk} cuts the {n_runs} runs into {n_chunks} chunk files; at most "
                                        f"{MAX_CHUNKS} (raise chunk)")
-        return Checked(name, scenarios, Ts, seeds, chunk, seed, bounds, grid, random, samples, entries)
+        files = {f"{key}_file": describe(mf) for key, mf in self.files.items()}  # as simulate records them
+        return Checked(name, scenarios, Ts, seeds, chunk, seed, bounds, grid, random, samples, entries, files)
 
 
 __all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_AXIS_VALUES", "MAX_CHUNKS", "MAX_RUNS", "Checked", "Reader",

@@ -135,6 +135,9 @@ class SweepSpec:
         SHA-256 hex digest of the canonical JSON of :meth:`to_dict`.
     D_min, D_max : float
         Actuator bounds on the dilution rate [h^-1] of every run.
+    model_files : Mapping
+        ``plant_file`` / ``model_file`` -> path, sha256, model and changed fields of each model file the spec
+        named (:func:`pbrlab.modelfile.describe`); empty for a spec rebuilt from its :meth:`to_dict`.
     """
 
     name: str
@@ -151,6 +154,7 @@ class SweepSpec:
     _random: tuple[str, ...] = field(repr=False, compare=False)
     _draws: np.ndarray = field(repr=False, compare=False)  # (len(_random), samples)
     _seeds: range | np.ndarray = field(repr=False, compare=False)
+    model_files: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def _layout(self) -> tuple[np.ndarray, int, int, int]:
@@ -324,7 +328,7 @@ def _build(c: Checked) -> SweepSpec:
                      D_min=c.bounds.D_min, D_max=c.bounds.D_max, _canonical=text, _scenarios=c.scenarios, _Ts=c.Ts,
                      _entries=entries, _grid=tuple((a, _frozen(v)) for a, v in c.grid.items()),
                      _random=tuple(c.random), _draws=draws,
-                     _seeds=seeds if isinstance(seeds, range) else _frozen(seeds, np.int64))
+                     _seeds=seeds if isinstance(seeds, range) else _frozen(seeds, np.int64), model_files=c.files)
 
 
 __all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_CHUNKS", "MAX_RUNS", "Chunk", "SpecError", "SweepSpec",

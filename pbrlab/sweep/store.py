@@ -67,14 +67,15 @@ class SweepStore(Store):
 
     @classmethod
     def manifest_extra(cls, spec: SweepSpec) -> dict:
-        """Run and chunk counts of the sweep.
+        """Run and chunk counts of the sweep and the model files its spec named (path, sha256, ...).
 
         Parameters
         ----------
         spec : SweepSpec
             The sweep.
         """
-        return {"n_runs": spec.n_runs, "chunk_size": spec.chunk_size, "n_chunks": len(spec.chunks())}
+        return {"n_runs": spec.n_runs, "chunk_size": spec.chunk_size, "n_chunks": len(spec.chunks()),
+                **spec.model_files}
 
     def path(self, index: int) -> Path:
         """Where chunk ``index`` lives.

@@ -575,3 +575,39 @@ def test_no_private_name_is_imported_across_packages() -> None:
                 continue  # its own package (a private sibling module is fine)
             names = [*module[1:], *(a.name for a in node.names if not a.name.endswith("__"))]  # __version__ is public
             assert not any(n.startswith("_") for n in names), f"{path.name}: from {'.'.join(module)} import ..."
+
+
+# --- the nominal plant of a model file -------------------------------------------------------------
+
+def test_a_bad_field_of_the_nominal_plant_is_named_once(tmp_path: Path) -> None:
+    spec = tmp_path / "c.toml"
+    spec.write_text('[sweep]\nscenario = "light-step"\nplant = {K = true}\n[[controller]]\nkind = "pi"\n',
+                    encoding="utf-8")
+    with pytest.raises(SpecError) as info:
+        load_spec(spec)
+    assert str(info.value) == f"{spec}: [sweep] plant.K: must be a number, got True"
+
+
+def test_an_empty_plant_path_says_what_is_allowed() -> None:
+    d = base()
+    d["sweep"]["plant"] = ""
+    with pytest.raises(SpecError) as info:
+        parse_spec(d, source="c.toml")
+    assert str(info.value) == ("c.toml: [sweep] plant: must be the path of a 'takache' model file or a table of "
+                               "PlantParams fields, got an empty string")
+
+
+def test_the_manifest_records_the_model_files_path_and_sha256(tmp_path: Path) -> None:
+    import hashlib
+
+    from pbrlab.sweep.store import manifest_of
+
+    model = tmp_path / "model-k130.toml"
+    model.write_bytes((EXAMPLES / "model-k130.toml").read_bytes())
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nscenario = "light-step"\nplant = "model-k130.toml"\n[[controller]]\nkind = "pi"\n',
+                    encoding="utf-8")
+    m = json.loads(json.dumps(manifest_of(load_spec(spec))))
+    assert m["plant_file"]["path"] == str(model)
+    assert m["plant_file"]["sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert m["plant_file"]["changed"]["K"] == 156.0 and "model_file" not in m
