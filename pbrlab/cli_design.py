@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import sys
 from pathlib import Path
 
@@ -26,9 +25,6 @@ def _out(text: str) -> Path:
 
     if not text.strip():
         raise _Refused("--out must name a directory, got an empty string")
-    here = Path.cwd().resolve()
-    if Path(os.path.realpath(text)) in (here, *here.parents):
-        raise _Refused(f"--out {text!r} is the current folder or one above it; name a folder to create")
     try:
         return check_output_dir(text)
     except ValueError as exc:
@@ -82,8 +78,10 @@ def _run(args: argparse.Namespace) -> int:
     import math
 
     from .fit.design import design
+    from .fit.estimate import check_starts
     from .fit.predict import check_names
     from .io import output_dir, write_json
+    from .registry import check_seed
     from .report.calibration import design_figure
     from .report.figures import save
 
@@ -94,9 +92,11 @@ def _run(args: argparse.Namespace) -> int:
     try:
         check_names(args.model, names)
         out = _out(DEFAULT_OUT if args.out is None else args.out)
-        kw = {k: v for k, v in (("X_min", args.X_min), ("starts", args.starts)) if v is not None}
+        starts = None if args.starts is None else check_starts(args.starts, "--starts")  # the fit's rules
+        seed = None if args.seed is None else check_seed(args.seed)
+        kw = {k: v for k, v in (("X_min", args.X_min), ("starts", starts)) if v is not None}
         say = (lambda m: None) if args.quiet else (lambda m: print(f"pbrlab design: {m}", file=sys.stderr, flush=True))
-        d = design(args.model, names, args.hours, Ts=args.Ts, segments=args.segments, seed=args.seed, progress=say,
+        d = design(args.model, names, args.hours, Ts=args.Ts, segments=args.segments, seed=seed, progress=say,
                    **kw)
     except (TypeError, ValueError) as exc:
         raise _Refused(str(exc)) from None

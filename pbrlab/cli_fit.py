@@ -96,8 +96,9 @@ def _fit(args: argparse.Namespace) -> int:
 
     names = parse_params(args.params, args.model)  # imports casadi first: a missing extra is the one line
     bounds = parse_bounds(args.bounds, names)
+    from .fit.estimate import check_starts
     try:
-        starts = None if args.starts is None else _count("--starts", args.starts)
+        starts = None if args.starts is None else check_starts(args.starts, "--starts")  # fit's and design's rule
         seed = None if args.seed is None else check_seed(args.seed)
         out = None if args.out is None else check_output_dir(args.out)
         experiments = read_experiments(args.data)

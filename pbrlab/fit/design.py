@@ -43,13 +43,15 @@ from numpy.typing import NDArray
 from .. import checks, config
 from ..control import Bounds, LinearizingController
 from ..models import Q0_MAX, X_MAX, PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel
+from ..registry import check_seed
 from ..sampling import MAX_SAMPLES, check_Ts
 from ..scenarios import Scenario, StepProfile, get_scenario
 from ..simulate import simulate
+from .estimate import check_starts
 from .experiment import Experiment
 from .predict import check_base, check_model, check_names, predictor, sensitivities, to_fit, transform
 from .synthetic import held_light, simulated_experiment
-from .uncertainty import fisher_information
+from .uncertainty import THRESHOLD, fisher_information
 
 Array = NDArray[np.float64]
 
@@ -62,10 +64,9 @@ MAX_SEGMENTS = 1000
 """Most segments of a design (a count)."""
 STARTS = 4
 """Default number of starts of the design (a count)."""
-MAX_STARTS = 100
-"""Most starts of a design (a count)."""
-Z95 = 1.959963984540054
-"""The 97.5 % quantile of the standard normal: a 95 % interval is +- Z95 standard errors."""
+Z95 = math.sqrt(2.0 * THRESHOLD)
+"""The 97.5 % quantile of the standard normal, sqrt(chi2(1, 0.95)) = 1.96 (the profile's :data:`THRESHOLD` is
+chi2(1, 0.95)/2): a 95 % interval is +- Z95 standard errors."""
 Y_REF = 0.175
 """Reference of the paper's constant-reference run (case 2, ``daylight``) [kg m^-3]."""
 MAX_ITER = 300
@@ -306,9 +307,11 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
         Segments of constant D (a count, 1 to min(n, :data:`MAX_SEGMENTS`); default one per
         :data:`SEGMENT_HOURS` h).
     starts : int
-        Starts of IPOPT (a count, 1 to :data:`MAX_STARTS`): the reference run's D, then random draws.
+        Starts of IPOPT (a count, 1 to :data:`pbrlab.fit.estimate.MAX_STARTS`, the fit's rule): the reference
+        run's D, then random draws.
     seed : int, optional
-        Seed of the draws, dimensionless (default ``config`` ``loop.seed``).
+        Seed of the draws, dimensionless, 0 to 2**63 - 1 (:func:`pbrlab.registry.check_seed`; default ``config``
+        ``loop.seed``).
     sigma : float, optional
         Noise level of the Fisher information, a fraction of X in (0, 1) (default ``config`` ``loop.noise``).
     progress : callable, optional
@@ -333,9 +336,11 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     Ts = check_Ts(Ts)
     hours = checks.positive("hours", hours, "h")
     n = round(hours / Ts)
-    if n < 1 or abs(n * Ts - hours) > 1e-9 * max(hours, 1.0) or n > MAX_SAMPLES:
-        raise ValueError(f"hours must be a whole number of sampling periods Ts = {Ts:g} h (at most {MAX_SAMPLES}), "
-                         f"got {hours!r}")
+    if n > MAX_SAMPLES:
+        raise ValueError(f"hours = {hours!r} is {n} samples of Ts = {Ts:g} h; at most {MAX_SAMPLES} samples, "
+                         f"i.e. hours <= {MAX_SAMPLES * Ts:g} at this Ts")
+    if n < 1 or abs(n * Ts - hours) > 1e-9 * max(hours, 1.0):
+        raise ValueError(f"hours must be a whole number of sampling periods Ts = {Ts:g} h, got {hours!r}")
     bounds = Bounds(config.get("loop.D_min"), config.get("loop.D_max")) if D_bounds is None else \
         checks.instance("D_bounds", D_bounds, Bounds, "a pbrlab.control.Bounds")
     X0 = checks.real("X0", get_scenario("daylight").X0 if X0 is None else X0, "kg m^-3", low=0.0, low_open=True,
@@ -343,8 +348,8 @@ def design(model: str, params: Sequence[str], hours: float, *, Ts: float | None 
     X_min = checks.real("X_min", X_min, "kg m^-3", low=0.0, low_open=True, high=X0, high_open=True)
     segments = max(1, round(hours / SEGMENT_HOURS)) if segments is None else segments
     segments = checks.integer("segments", segments, low=1, high=min(n, MAX_SEGMENTS))
-    starts = checks.integer("starts", starts, low=1, high=MAX_STARTS)
-    rng = np.random.default_rng(checks.integer("seed", config.get("loop.seed", seed), low=0))
+    starts = check_starts(starts)
+    rng = np.random.default_rng(check_seed(config.get("loop.seed", seed)))
     sigma = checks.real("sigma", config.get("loop.noise", sigma), low=0.0, low_open=True, high=1.0, high_open=True)
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable of one line (str), got {checks.show(progress)}")

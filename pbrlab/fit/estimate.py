@@ -33,6 +33,7 @@ from scipy.stats import qmc
 from .. import checks, config
 from ..models import X_MAX, PlantParams
 from ..optimal.shooting import SOLVED
+from ..registry import check_seed
 from .experiment import Experiment
 from .gauss_newton import GaussNewton, decrement, profiled_nll
 from .predict import (
@@ -51,7 +52,7 @@ config.register("fit", {"starts": 4, "seed": 0, "max_iter": 300, "tol": 1e-9})
 MAX_EXPERIMENTS = 1000
 """Most experiments of one fit (a count)."""
 MAX_STARTS = 1000
-"""Most starting points of one fit (a count)."""
+"""Most starting points of one fit or one design (:func:`pbrlab.fit.design.design`) (a count)."""
 PROFILE_ITER = 100
 """Most IPOPT iterations of one warm-started profile point (a count)."""
 LNX_LOW = math.log(1e-6)
@@ -291,6 +292,24 @@ class Likelihood:
         return np.vstack(rows)
 
 
+def check_starts(value: Any, name: str = "starts") -> int:
+    """The number of starts of a fit or a design: the one rule, an integer in [1, :data:`MAX_STARTS`].
+
+    Parameters
+    ----------
+    value : int
+        The count (dimensionless).
+    name : str
+        The argument's name in the message (``"starts"``, ``"--starts"``).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Not an integer (a bool is not), or out of [1, MAX_STARTS].
+    """
+    return checks.integer(name, value, low=1, high=MAX_STARTS)
+
+
 def fit(experiments: Experiment | Sequence[Experiment], model: str = "takache", params: Sequence[str] = ("K", "Phi"),
         *, base: Params | None = None, bounds: Mapping[str, tuple[float, float]] | None = None,
         starts: int | None = None, seed: int | None = None, profiles: bool = True,
@@ -340,8 +359,8 @@ def fit(experiments: Experiment | Sequence[Experiment], model: str = "takache", 
     values0 = [getattr(base, n) for n in names]
     theta0 = to_fit(model, names, values0)
     bnd = _check_bounds(model, names, base, np.array(values0), bounds)
-    starts = checks.integer("starts", config.get("fit.starts", starts), low=1, high=MAX_STARTS)
-    seed = checks.integer("seed", config.get("fit.seed", seed), low=0, high=2**63 - 1)
+    starts = check_starts(config.get("fit.starts", starts))
+    seed = check_seed(config.get("fit.seed", seed))
     profiles = checks.flag("profiles", profiles)
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable of one line (str), got {checks.show(progress)}")

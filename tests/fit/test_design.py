@@ -167,3 +167,50 @@ def test_cli_design_bad_input_is_one_line_exit_2_nothing_written(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert err.startswith("pbrlab: error:") and words in err and "\n" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_z95_is_derived_from_the_profiles_chi2():
+    from scipy.stats import norm
+
+    from pbrlab.fit.design import Z95
+    from pbrlab.fit.uncertainty import THRESHOLD
+
+    assert Z95 == math.sqrt(2.0 * THRESHOLD)  # one source: chi2(1, 0.95) = Z95**2
+    assert Z95 == pytest.approx(norm.ppf(0.975), rel=1e-13)  # the standard normal's 97.5 % quantile
+
+
+def test_design_and_fit_share_one_rule_for_starts_and_seed():
+    from pbrlab.fit.estimate import MAX_STARTS, check_starts
+
+    args = dict(Ts=0.5, segments=4)
+    with pytest.raises(ValueError) as fit_rule:
+        check_starts(MAX_STARTS + 1)
+    with pytest.raises(ValueError) as design_rule:
+        design("simplified", ["mu0"], 10.0, starts=MAX_STARTS + 1, **args)
+    assert str(design_rule.value) == str(fit_rule.value) and str(MAX_STARTS) in str(fit_rule.value)
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*63 - 1\]"):
+        design("simplified", ["mu0"], 10.0, starts=1, seed=2**63, **args)
+
+
+def test_cli_design_and_fit_refuse_starts_in_the_same_words(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["design", "--params", "K", "--hours", "10", "--starts", "1001", "--out", "d"]) == 2
+    design_err = capsys.readouterr().err.strip()
+    (tmp_path / "x.csv").write_text("t,X,D,q0\n0,1,0.01,100\n", encoding="utf-8")
+    assert main(["fit", "x.csv", "--params", "K", "--starts", "1001"]) == 2
+    fit_err = capsys.readouterr().err.strip()
+    assert "--starts" in design_err and design_err.partition("error: ")[2] == fit_err.partition("error: ")[2]
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--hours", "1e9"], "is 10000000000 samples of Ts = 0.1 h; at most 1000000 samples, i.e. hours <= 100000"),
+    (["--hours", "10", "--out", "."], "is the current directory or holds it"),  # io's check_output_dir
+])
+def test_cli_design_says_what_a_limit_counts(tmp_path, capsys, monkeypatch, argv, words):
+    monkeypatch.chdir(tmp_path)
+    argv = list(argv) + ([] if "--out" in argv else ["--out", "d"])
+    assert main(["design", "--params", "K", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pbrlab: error:") and words in err and "\n" not in err, err
+    assert list(tmp_path.iterdir()) == []
