@@ -138,8 +138,40 @@ def _close_period(fs, ist, fp, day):
 def es_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
     """One sample (the law signature of :mod:`pbrlab.control.law`): bookkeeping, then the iP on x_s.
 
-    fs, ist: the optimizer's state then the iP's (N_FS floats, N_IS ints first); fp = [a, Kp, q_scale,
-    es_period, es_gain, es_step, es_min_step]; ip = the iP's [window, trapezoid, closed-loop].
+    Parameters
+    ----------
+    fs : ndarray of float, shape (N_FS + the iP's float state,)
+        The optimizer's float state (theta's log, sums of the period [kg m^-3], times [h]) then the iP's; updated.
+    ist : ndarray of int, shape (N_IS + the iP's int state,)
+        The optimizer's int state (period index, sample counts) then the iP's; updated.
+    fp : ndarray of float, shape (7,)
+        ``[a, Kp, q_scale, es_period, es_gain, es_step, es_min_step]``: the iP's a [kg m^-3] and Kp [h^-1],
+        q_scale [µmol m^-2 s^-1], es_period [h], es_gain [dimensionless], es_step and es_min_step [fractions of
+        the setpoint].
+    ip : ndarray of int
+        The iP's integer parameters: intervals of its window (tau / Ts, a count), quadrature (1: trapezoid), closed loop
+        (0 or 1).
+    y : float
+        Measured biomass [kg m^-3] (nan: missing).
+    t : float
+        Sample time [h].
+    u_prev : float
+        D applied over the last interval [h^-1] (nan at the start).
+    q0 : float
+        Measured incident light [µmol m^-2 s^-1] (nan: not measured, counts as 0).
+    y_ref : float
+        Reference [kg m^-3]: read once, at the first good sample, for theta_0.
+    y_ref_dot : float
+        Its rate [kg m^-3 h^-1]: not read (the iP gets 0).
+    Ts : float
+        Sampling period [h].
+    D_min, D_max : float
+        Bounds of D [h^-1].
+
+    Returns
+    -------
+    float
+        The dilution rate D to apply [h^-1].
     """
     ipf = fs[N_FS:]
     ipi = ist[N_IS:]
