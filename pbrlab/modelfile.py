@@ -297,7 +297,7 @@ def _finite_rate(mf: ModelFile) -> None:
     bad = np.flatnonzero(~np.isfinite(r))
     if bad.size:
         i = bad[0]
-        raise ModelFileError(f"params: the growth rate is not finite ({r[i]!r}) at X = {X[i]:g} kg m^-3, "
+        raise ModelFileError(f"params: the growth rate is not finite ({float(r[i])!r}) at X = {X[i]:g} kg m^-3, "
                              f"q0 = {q0[i]:g} umol m^-2 s^-1: a value is too large or too small for the model")
 
 

@@ -200,4 +200,4 @@ def test_a_file_whose_growth_rate_overflows_is_refused_naming_it(tmp_path, K):
     with pytest.raises(ModelFileError) as e:
         read_model(path)
     msg = str(e.value)
-    assert "\n" not in msg and msg.startswith(f"{path}: params: the growth rate is not finite"), msg
+    assert "\n" not in msg and msg.startswith(f"{path}: params: the growth rate is not finite (nan) at X = "), msg
