@@ -93,7 +93,9 @@ def _fit(args: argparse.Namespace) -> int:
 
     names = parse_params(args.params, args.model)  # imports casadi first: a missing extra is the one line
     bounds = parse_bounds(args.bounds, names)
+    from .fit.estimate import check_starts
     try:
+        starts = None if args.starts is None else check_starts(args.starts, "--starts")  # fit's and design's rule
         seed = None if args.seed is None else check_seed(args.seed)
         if args.out is not None:
             _keep_data(args.out, args.data)
@@ -106,7 +108,7 @@ def _fit(args: argparse.Namespace) -> int:
 
     try:  # the values' rules (starts, bounds, data too short for the unknowns) are fit()'s, checked before any work
         result = fit([d.experiment for d in data], model=args.model, params=names, bounds=bounds or None,
-                     starts=args.starts, seed=seed, profiles=not args.no_profiles, progress=_say)
+                     starts=starts, seed=seed, profiles=not args.no_profiles, progress=_say)
     except (ValueError, RuntimeError) as exc:  # a bad value, or no start converged: one line, nothing written
         raise FitUsageError(f"fit: {exc}") from None
     if out is not None:  # before the table: a folder that cannot be written is the error, not a half output
