@@ -173,6 +173,7 @@ def _cmd_control(args: argparse.Namespace) -> int:
                 "tunings": {n: repr(getattr(controller, n, None)) for n in get_kind(args.controller).tunings},
                 "nodes": str(args.config or "default (virtual reactor)"),
                 "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off",
+                "reference": reference_mode(cfg.reference),
                 **file_record(model=law_model)}
         if args.resume:  # opened once the reactor answered (run() calls open_historian): checked now, not written
             RunLog(args.db).close()
@@ -221,6 +222,22 @@ def _cmd_control(args: argparse.Namespace) -> int:
             h.close()
     print(f"pbrlab control: {summary}", file=sys.stderr)
     return 0
+
+
+def reference_mode(reference: object) -> str:
+    """The reference of a runtime config in words (the historian's ``reference`` metadata, shown by the dashboard).
+
+    Parameters
+    ----------
+    reference : float, ReferenceSpec or None
+        ``RuntimeConfig.reference``.
+    """
+    if reference is None:
+        return "the plant's reference node"
+    describe = getattr(reference, "describe", None)
+    if callable(describe):
+        return describe() if reference.kind != "constant" else f"the plant's reference node, else {describe()}"
+    return f"the plant's reference node, else constant {reference:g} kg m^-3"
 
 
 def _cmd_dashboard(args: argparse.Namespace) -> int:

@@ -17,6 +17,7 @@ from ..control import Bounds
 from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
 from ..models import X_MAX
+from .references import ReferenceSpec, parse_reference
 
 __all__ = ["GateConfig", "RuntimeConfig", "SafetyConfig", "load_runtime_config"]
 
@@ -157,8 +158,11 @@ class RuntimeConfig:
         Safety layer.
     resume_window : float
         Largest age of a checkpoint that a resume restores [h], >= 0 (server's clock).
-    reference : float or None
-        y_ref [kg m^-3] when the transport maps no reference node (or it reads Bad); None: the node is required.
+    reference : float, ReferenceSpec or None
+        A number: y_ref [kg m^-3] when the transport maps no reference node (or it reads Bad). A
+        :class:`~pbrlab.live.references.ReferenceSpec` (``[reference]`` in RUNTIME.toml): a constant (a fallback
+        behind the node, like a number), a schedule, ``optimal`` X*(q0), ``attainable`` or ``mpc``, which the
+        runtime computes itself and follows whatever the node says. None: the node is required.
     wait_timeout : float or None
         How long the clock may go without an update before the run stops as ``clock-stopped`` [s of wall time],
         > 0. Every newer clock reading restarts the wait, and once the clock has moved the limit is at least
@@ -179,7 +183,7 @@ class RuntimeConfig:
     gate: GateConfig = field(default_factory=GateConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     resume_window: float = 1.0
-    reference: float | None = None
+    reference: float | ReferenceSpec | None = None
     wait_timeout: float | None = None
     reconnect_tries: int = 8
     backoff: float = 0.5
@@ -191,7 +195,8 @@ class RuntimeConfig:
         for name, cls in (("gate", GateConfig), ("safety", SafetyConfig)):
             _checked(checks.instance, name, getattr(self, name), cls, f"a {cls.__name__}")
         _num("resume_window", self.resume_window, lo=0.0, unit="h")
-        _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
+        if not isinstance(self.reference, ReferenceSpec):
+            _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
         _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s", none=True)
         _int("reconnect_tries", self.reconnect_tries, 1)
         _num("backoff", self.backoff, lo=0.0, lo_open=True, unit="s")
@@ -209,7 +214,9 @@ def load_runtime_config(path: str | Path) -> RuntimeConfig:
     """Read a :class:`RuntimeConfig` from a TOML file.
 
     Top-level keys are those of RuntimeConfig; ``[gate]`` those of GateConfig; ``[safety]`` those of
-    SafetyConfig with ``D_min`` / ``D_max`` [h^-1] for its bounds. A missing key takes its default.
+    SafetyConfig with ``D_min`` / ``D_max`` [h^-1] for its bounds; ``reference`` a number [kg m^-3] or a
+    ``[reference]`` table with a ``kind`` (:func:`pbrlab.live.references.parse_reference`; a relative ``model``
+    path is read from the file's folder). A missing key takes its default.
 
     Parameters
     ----------
@@ -227,12 +234,12 @@ def load_runtime_config(path: str | Path) -> RuntimeConfig:
     except TomlSyntaxError as exc:
         raise ValueError(f"{p}: not valid TOML ({exc.detail})") from None
     try:
-        return _from_mapping(data)
+        return _from_mapping(data, p.parent)
     except ValueError as exc:
         raise ValueError(f"{p}: {exc}") from None
 
 
-def _from_mapping(data: Mapping[str, Any]) -> RuntimeConfig:
+def _from_mapping(data: Mapping[str, Any], base: Path | None = None) -> RuntimeConfig:
     def pick(table: Mapping[str, Any], cls: type, where: str, extra: tuple[str, ...] = ()) -> dict[str, Any]:
         if not isinstance(table, Mapping):
             raise ValueError(f"{where} must be a table, got {table!r}")
@@ -244,6 +251,8 @@ def _from_mapping(data: Mapping[str, Any]) -> RuntimeConfig:
         return dict(table)
 
     top = pick(data, RuntimeConfig, "")
+    if isinstance(top.get("reference"), Mapping):
+        top["reference"] = parse_reference(dict(top["reference"]), base)
     gate = GateConfig(**pick(top.pop("gate", {}), GateConfig, "gate"))
     sk = pick(top.pop("safety", {}), SafetyConfig, "safety", ("D_min", "D_max"))
     if "bounds" in sk:

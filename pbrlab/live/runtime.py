@@ -43,6 +43,7 @@ from ..control import Controller
 from .config import RuntimeConfig, _int, _num
 from .gate import Notice
 from .historian import MODES, Alarm, Audit, HistorianProtocol, TickRecord, check_request_id, utc_now
+from .references import Checkpoint
 from .tick import Decision, Readings, Settled, TickState, decide, settle, track
 from .transport import ConnectionLost, Reading, Transport, TransportError
 
@@ -420,6 +421,8 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
     last = L.historian.last() if resume else None
     if last is None:
         L.s.controller.reset()
+        if L.s.reference is not None:
+            L.s.reference.reset()
         L.k = k_now
         L.audit(None, math.nan, "pbrlab", "start", None, name)
         return "no", clock
@@ -431,10 +434,14 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
     ck = L.historian.checkpoint()
     if ck is not None and ck[1] is not None and clock - ck[0].t <= cfg.resume_window + 1e-9 * cfg.Ts:
         restored = pickle.loads(ck[1])  # our own historian's checkpoint (pickle.dumps of the controller)
+        source = None
+        if isinstance(restored, Checkpoint):  # the controller with the state of a computed reference
+            restored, source = restored.controller, restored.reference
         if type(restored) is not type(L.s.controller):
             raise ValueError(f"the historian's checkpoint is a {type(restored).__name__}, not a {name}; "
                              "resume with the controller that wrote it")
         L.controller = L.s.controller = restored
+        _resume_reference(L, source)
         L.s.applied = None if math.isnan(rec.D_applied) else float(rec.D_applied)
         L.s.fresh = False
         L.s.mode = rec.mode if rec.mode in MODES else "auto"
@@ -443,10 +450,25 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
         return "restored", clock
     age = clock - ck[0].t if ck is not None else math.inf
     L.s.controller.reset()
+    if L.s.reference is not None:
+        L.s.reference.reset()
     why = "no checkpoint" if ck is None else f"checkpoint {age:.4g} h old > resume_window {cfg.resume_window:g} h"
     L.audit(None, math.nan, "pbrlab", "resume", f"k={rec.k}", f"reset ({why})")
     L.log.warning("resume: %s; starting %s from scratch", why, name)
     return "reset", clock
+
+
+def _resume_reference(L: _Loop, source: Any) -> None:
+    """Go on with the checkpointed state of the computed reference, when the config still asks for that one."""
+    now = L.s.reference
+    if now is None or not now.stateful:
+        return
+    if source is not None and getattr(source, "spec", None) == now.spec:
+        L.s.reference = source
+        return
+    why = "the checkpoint has none" if source is None else f"the checkpoint's is {source.spec.describe()}"
+    L.log.warning("resume: the %s reference starts from scratch (%s)", now.kind, why)
+    L.audit(None, math.nan, "pbrlab", "reference", why, f"{now.kind} reference started from scratch")
 
 
 async def _main(L: _Loop, ticks: int | None, until: float | None, resume: bool) -> RunSummary:
@@ -540,7 +562,7 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
             L.s.mode_seen = L.s.mode
             L.audit(k, t, a.who, "mode", old, L.s.mode, a.request)
         elif a.action == "reference":
-            old = L.s.ref_seen if math.isfinite(L.s.ref_seen) else (L.s.ref_override or L.cfg.reference)
+            old = L.s.ref_seen if math.isfinite(L.s.ref_seen) else (L.s.ref_override or L.s.fallback or _named(L))
             code = 0
             if "reference" in L.writable:
                 code = await L.call(lambda a=a: L.transport.write("reference", float(a.value)))
@@ -557,6 +579,11 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
         else:
             _drop_manual_D(L, k, t, f"superseded by {a.value} of {a.who}")
             L.s.manual_D = a  # written at this tick, answering its sample
+
+
+def _named(L: _Loop) -> str | None:
+    """The computed reference in words (None: none)."""
+    return None if L.s.reference is None else L.s.reference.spec.describe()
 
 
 def _drop_manual_D(L: _Loop, k: int, t: float, why: str) -> None:
@@ -669,7 +696,8 @@ def _record(L: _Loop, d: Decision, out: Settled, rds: Readings, y_source: str | 
     """One historian transaction for the tick: its row, the checkpoint, alarms and audit rows."""
     s = L.s
     try:
-        state = pickle.dumps(s.controller)
+        ref = s.reference
+        state = pickle.dumps(Checkpoint(s.controller, ref) if ref is not None and ref.stateful else s.controller)
     except Exception as exc:  # noqa: BLE001 - a user's controller that cannot be pickled runs without checkpoints
         state = None
         if not L.unpicklable:

@@ -24,6 +24,7 @@ from ..control import Controller, Sample
 from .config import RuntimeConfig
 from .gate import Gate, Hold, Notice, Verdict
 from .historian import MODES
+from .references import ReferenceSource, ReferenceSpec
 from .safety import Safety
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
@@ -121,7 +122,11 @@ class TickState:
     mode_seen, ref_seen : str or None, float
         The mode and reference [kg m^-3] the plant showed last (changes are audited).
     ref_override : float or None
-        The operator's reference [kg m^-3] when the plant has no reference node.
+        The operator's reference [kg m^-3] when the plant has no reference node (it wins over a computed one,
+        and over the MPC, which then no longer plans D).
+    reference : ReferenceSource or None
+        The reference the runtime computes (``cfg.reference`` a :class:`~pbrlab.live.references.ReferenceSpec`),
+        with its state (the measured light, the attainable trajectory, the MPC); None for a plain number.
     error_streak : bool
         The controller (or the reference) failed on the last usable tick (its alarm was raised).
     manual_D : OperatorAction or None
@@ -142,6 +147,7 @@ class TickState:
     mode_seen: str | None = field(default=None, init=False)
     ref_seen: float = field(default=math.nan, init=False)
     ref_override: float | None = field(default=None, init=False)
+    reference: ReferenceSource | None = field(default=None, init=False)
     error_streak: bool = field(default=False, init=False)
     manual_D: Any = field(default=None, init=False)
     verdicts: dict[str, int] = field(default_factory=dict, init=False)
@@ -151,7 +157,21 @@ class TickState:
         self.gate = Gate(c.stale_after, g.stuck_n, g.hampel_window, g.hampel_k, g.y_range, g.accept_uncertain)
         self.hold = Hold(g.hold_max, s.bounds.clip(g.safe_D, s.bounds.D_min))
         self.safety = Safety(s.bounds, c.Ts, s.max_rate, s.washout_X, s.washout_D, s.pump_tol, s.pump_ticks)
+        if isinstance(c.reference, ReferenceSpec):
+            self.reference = ReferenceSource(c.reference, c.Ts, s.bounds)
 
+    @property
+    def fallback(self) -> float | None:
+        """The constant y_ref [kg m^-3] of the config (a number, or a constant reference), else None."""
+        ref = self.cfg.reference
+        if isinstance(ref, ReferenceSpec):
+            return ref.value if ref.kind == "constant" else None
+        return ref
+
+    @property
+    def mpc_plans(self) -> bool:
+        """Whether the MPC of the reference plans D at this tick (no operator's reference overrides it)."""
+        return self.reference is not None and self.reference.plans_D and self.ref_override is None
 
 @dataclass(frozen=True)
 class Decision:
@@ -240,6 +260,17 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
+def _mpc_notice(src: ReferenceSource, D: float) -> tuple[Notice, ...]:
+    """An ``mpc-failed`` alarm at the first failed step of the MPC in a row (it holds its safe D)."""
+    mpc = src.mpc
+    failed = bool(getattr(mpc, "solve_failed", 0.0))
+    first, src.mpc_streak = failed and not src.mpc_streak, failed
+    if not first:
+        return ()
+    return (Notice("mpc-failed", 600, f"the economic MPC failed (status {mpc.last_status}, {mpc.failures} failures "
+                                      f"so far); it holds D = {D:.6g} h^-1"[:300]),)
+
+
 def decide(readings: Readings, state: TickState) -> Decision:
     """The decision of one tick: quality gate, controller step, hold, safety layer (no I/O, no clock, no await).
 
@@ -269,13 +300,20 @@ def decide(readings: Readings, state: TickState) -> Decision:
         elif s.mode_seen is None:
             s.mode = str(r.mode)
         s.mode_seen = str(r.mode)
+    src = s.reference
+    if src is not None:
+        src.observe(k, r.q0)
     y_ref, y_ref_dot = r.reference, r.reference_rate
     if math.isfinite(y_ref):
         if math.isfinite(s.ref_seen) and y_ref != s.ref_seen:
             audits.append((cfg.who, "reference", s.ref_seen, y_ref, None))
         s.ref_seen = y_ref
+    if math.isfinite(y_ref) and (src is None or src.follows_node):
+        pass  # the plant's reference node
+    elif src is not None and not src.follows_node and s.ref_override is None:  # computed here
+        y_ref, y_ref_dot = src.at(t, r.q0, r.y if v.usable else math.nan)
     else:  # no (good) reference node: the operator's, the config's, or the last one the node showed
-        y_ref = next((x for x in (s.ref_override, cfg.reference, s.ref_seen) if x is not None and math.isfinite(x)),
+        y_ref = next((x for x in (s.ref_override, s.fallback, s.ref_seen) if x is not None and math.isfinite(x)),
                      math.nan)
         y_ref_dot = 0.0
     if not math.isfinite(y_ref_dot):
@@ -284,14 +322,18 @@ def decide(readings: Readings, state: TickState) -> Decision:
     prior = current if current is not None else s.applied  # D applied over the last interval
     sample = Sample(t, r.y, y_ref, y_ref_dot, r.q0, None if s.fresh else prior)
     D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
-    if v.usable and not math.isfinite(y_ref):
+    planner = src.mpc if s.mpc_plans else None  # the MPC plans D: the controller is not stepped
+    if v.usable and planner is None and not math.isfinite(y_ref):
         why = "no reference"
         if not s.error_streak:
-            notices.append(Notice("no-reference", 700, "the reference node reads Bad and no fallback is known"))
+            notices.append(Notice("no-reference", 700, "the reference node reads Bad and no fallback is known"
+                                  if src is None or src.follows_node else
+                                  f"the {src.kind} reference cannot be computed at this tick (no light or biomass)"))
         s.error_streak = True
     elif v.usable:
+        stepper = s.controller if planner is None else planner
         try:
-            D_asked = float(s.controller.step(sample))
+            D_asked = float(stepper.step(sample))
             if not math.isfinite(D_asked):
                 raise ValueError(f"step returned D = {D_asked!r}")
             ok, s.error_streak = True, False
@@ -300,11 +342,13 @@ def decide(readings: Readings, state: TickState) -> Decision:
             if not s.error_streak:
                 notices.append(Notice("controller-error", 700, f"{type(exc).__name__}: {exc}"[:300]))
             s.error_streak, why = True, "controller error"
-        for name in getattr(s.controller, "diagnostics", ()):
+        for name in getattr(stepper, "diagnostics", ()):
             try:
-                diag[name] = float(getattr(s.controller, name))
+                diag[name] = float(getattr(stepper, name))
             except Exception:  # noqa: BLE001
                 diag[name] = math.nan
+        if planner is not None:
+            notices.extend(_mpc_notice(src, D_asked))
     notices.extend(v.alarms)
     manual, write = None, None
     if s.mode == "manual":

@@ -165,6 +165,8 @@
     const m = info.meta || {};
     const shown = (v, what) => (v === null || v === undefined || v === "" ? `${what} ${MISSING}` : String(v));
     $("run").textContent = `${info.db} · ${shown(m.scenario, "scenario")} · ${shown(m.controller, "controller")}`;
+    // the reference mode of the run (pbrlab control records it: the plant's node, a constant, a schedule, ...)
+    $("reference-mode").textContent = m.reference ? `reference: ${m.reference}` : "";
     const endpoint = info.endpoint || m.endpoint;
     $("endpoint").textContent = endpoint ? `watching ${endpoint}` : "";
     if (info.endpoint_mismatch) {

@@ -1,0 +1,431 @@
+"""References the live runtime computes itself: a constant, a schedule, X*(q0), the attainable reference, an MPC.
+
+``[reference]`` of RUNTIME.toml (:func:`pbrlab.live.config.load_runtime_config`) is a :class:`ReferenceSpec`;
+:class:`ReferenceSource` is its state in the pure decision (:class:`pbrlab.live.tick.TickState`), checkpointed
+with the controller (:class:`Checkpoint`) so that a resume goes on with it. The kinds:
+
+``constant``
+    y_ref = ``value`` [kg m^-3]. The plant's reference node, when mapped and Good, wins over it (the fallback
+    of ``reference = 0.38`` at the top level, which means the same).
+``schedule``
+    ``times`` [h] (strictly increasing, >= 0) and ``values`` [kg m^-3] (each in (0, X_MAX]); ``shape = "steps"``
+    holds ``values[i]`` from ``times[i]`` on (right-continuous, the first value before ``times[0]``), ``"ramps"``
+    interpolates linearly between the points (held flat past the ends), with its slope as y_ref_dot.
+``optimal``
+    y_ref = X*(q0) of the measured light, the productivity-optimal setpoint map
+    (:func:`pbrlab.setpoint.optimal_setpoint`) of ``model`` (a model file, :func:`pbrlab.modelfile.read_model`;
+    default Table 1) within the safety bounds on D.
+``attainable``
+    The attainable reference (:func:`pbrlab.reference.attainable_reference`) computed online, one interval at a
+    time: it starts at the first good biomass sample and moves each interval as close to X*(q0(t_k+1)) as the
+    pump bounds let the culture follow, under the forecast light (below); y_ref_dot is its slope.
+``mpc``
+    The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, ``model``, ``horizon``, ``every``, ``noise``)
+    plans D itself: the runtime's controller is not stepped (an operator's reference takes over from the MPC
+    and steps it again). y_ref is recorded as nan; the MPC's estimate and solve time are the tick's diagnostics.
+    A failed solve holds the MPC's safe D (the last plan's move, else D_min) and raises an ``mpc-failed`` alarm.
+
+The forecast light (:class:`LightForecast`) of ``attainable`` and ``mpc`` is what the runtime measured: the
+measured light up to the last tick, and beyond it the light measured a whole number of days before
+(yesterday's light as tomorrow's forecast) once a full day (``period`` h) has been measured; until then a
+clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``: ``q_night`` 100, ``q_peak``
+1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on the plant's clock (t = 0 is
+midnight). A tick without a light reading leaves a hole that the clear-sky shape fills.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .. import checks
+from ..control import Bounds, Controller
+from ..models import X_MAX, GrowthModel, TakacheModel
+from ..modelfile import read_model
+from ..reference import attainable_reference
+from ..scenarios import DaylightProfile, Scenario, StepProfile
+from ..setpoint import optimal_setpoint
+
+__all__ = ["KINDS", "SHAPES", "Checkpoint", "LightForecast", "ReferenceSource", "ReferenceSpec", "parse_reference"]
+
+KINDS = ("constant", "schedule", "optimal", "attainable", "mpc")
+"""The kinds of reference of ``[reference] kind``."""
+SHAPES = ("steps", "ramps")
+"""The shapes of a schedule."""
+MAX_POINTS = 100_000
+"""Most points of a schedule (a count)."""
+_USES_MODEL = ("optimal", "attainable", "mpc")
+_KEYS = {"constant": {"value"}, "schedule": {"times", "values", "shape"}, "optimal": {"model"},
+         "attainable": {"model", "clear_sky"}, "mpc": {"model", "clear_sky", "horizon", "every", "noise"}}
+
+
+def _fail(where: str, exc: Exception) -> ValueError:
+    return ValueError(f"{where}{exc}") if where else ValueError(str(exc))
+
+
+def _model(path: str | Path | None) -> tuple[GrowthModel, str]:
+    """The growth model of a model file (Table 1 for None) and how to name it; ValueError (one line) if unusable."""
+    if path is None:
+        return TakacheModel(), "Table 1"
+    if not isinstance(path, str | Path) or not str(path).strip():
+        raise ValueError(f"reference.model must be the path of a model file, got {checks.show(path)}")
+    try:
+        return read_model(path).growth_model(), str(path)
+    except ValueError as exc:  # ModelFileError: one line naming the file and the key
+        raise ValueError(f"reference.model: not a usable model file: {exc}") from None
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """What ``[reference]`` of RUNTIME.toml says (checked up front; see the module docstring).
+
+    Parameters
+    ----------
+    kind : {"constant", "schedule", "optimal", "attainable", "mpc"}
+        The kind of reference.
+    value : float, optional
+        The constant y_ref [kg m^-3], > 0 (``constant`` only, required there).
+    times : tuple of float
+        Schedule times [h], strictly increasing, >= 0 (``schedule``).
+    values : tuple of float
+        Schedule values [kg m^-3], each in (0, X_MAX], one per time (``schedule``).
+    shape : {"steps", "ramps"}
+        How the schedule goes from one point to the next.
+    model : str, optional
+        Path of a model file (``optimal``, ``attainable``, ``mpc``); None: Table 1.
+    clear_sky : DaylightProfile
+        The forecast light until a day has been measured (``attainable``, ``mpc``).
+    horizon : float
+        The MPC's prediction horizon [h], > 0, a whole number of Ts.
+    every : int
+        The MPC re-solves every this many ticks [count], >= 1.
+    noise : float, optional
+        The measurement noise the MPC's estimator assumes (a fraction of X; default ``config`` ``loop.noise``).
+
+    Raises
+    ------
+    ValueError
+        One line naming the bad value and what is allowed (a wrong type too: the runtime config's contract).
+    """
+
+    kind: str
+    value: float | None = None
+    times: tuple[float, ...] = ()
+    values: tuple[float, ...] = ()
+    shape: str = "steps"
+    model: str | None = None
+    clear_sky: DaylightProfile = field(default_factory=DaylightProfile)
+    horizon: float = 24.0
+    every: int = 1
+    noise: float | None = None
+    growth: GrowthModel | None = field(default=None, repr=False, compare=False)
+    """The model read from ``model`` (Table 1 for None), for the kinds that use one; set by the constructor."""
+
+    def __post_init__(self) -> None:
+        try:
+            self._check()
+        except TypeError as exc:
+            raise ValueError(str(exc)) from None
+
+    def _check(self) -> None:
+        if not isinstance(self.kind, str) or self.kind not in KINDS:
+            raise ValueError(f"reference.kind must be one of {', '.join(KINDS)}, got {checks.show(self.kind)}")
+        k = self.kind
+        if k == "constant":
+            if self.value is None:
+                raise ValueError("reference.value must be given for kind = 'constant' (y_ref [kg m^-3], > 0)")
+            checks.real("reference.value", self.value, "kg m^-3", low=0.0, low_open=True, high=X_MAX)
+        if k == "schedule":
+            self._check_schedule()
+        checks.instance("reference.clear_sky", self.clear_sky, DaylightProfile, "a DaylightProfile")
+        checks.real("reference.horizon", self.horizon, "h", low=0.0, low_open=True, high=24.0 * 365)
+        checks.integer("reference.every", self.every, low=1, high=10**6)
+        if self.noise is not None:
+            checks.real("reference.noise", self.noise, low=0.0, high=1.0, high_open=True)
+        if k in _USES_MODEL and self.growth is None:
+            growth, name = _model(self.model)
+            probe = optimal_setpoint(growth, np.array([self.clear_sky.q_peak, 1000.0])).X
+            if not np.any(probe > 0.0):
+                raise ValueError(f"reference.model: {name} keeps no culture at q0 = {self.clear_sky.q_peak:g} or "
+                                 "1000 µmol m^-2 s^-1 (X* = 0): not a usable model for an optimal reference")
+            object.__setattr__(self, "growth", growth)
+
+    def _check_schedule(self) -> None:
+        rule = "a list of numbers"
+        for name in ("times", "values"):
+            v = getattr(self, name)
+            if not isinstance(v, list | tuple) or not v:
+                raise ValueError(f"reference.{name} must be {rule} (at least one), got {checks.show(v)}")
+        t = checks.reals("reference.times", self.times, "h", low=0.0, max_size=MAX_POINTS)
+        x = checks.reals("reference.values", self.values, "kg m^-3", low=0.0, low_open=True, high=X_MAX,
+                         max_size=MAX_POINTS)
+        if t.shape != x.shape:
+            raise ValueError(f"reference.times and reference.values must have one value per time, got {t.size} "
+                             f"times and {x.size} values")
+        bad = np.flatnonzero(np.diff(t) <= 0.0)
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"reference.times must be strictly increasing [h], got {t[i]:g} then {t[i + 1]:g} "
+                             f"(times[{i}], times[{i + 1}])")
+        checks.choice("reference.shape", self.shape, SHAPES)
+        object.__setattr__(self, "times", tuple(float(v) for v in t))
+        object.__setattr__(self, "values", tuple(float(v) for v in x))
+
+    def describe(self) -> str:
+        """One line saying the reference, for the historian's metadata and the dashboard."""
+        k = self.kind
+        if k == "constant":
+            return f"constant {self.value:g} kg m^-3"
+        if k == "schedule":
+            pts = ", ".join(f"{v:g} from {t:g} h" for t, v in zip(self.times[:6], self.values[:6], strict=True))
+            return f"schedule ({self.shape}): {pts}{', ...' if len(self.times) > 6 else ''}"
+        model = self.model or "Table 1"
+        if k == "optimal":
+            return f"optimal: X*(q0) of the measured light, model {model}"
+        cs = self.clear_sky
+        sky = (f"forecast: yesterday's measured light, until a day is seen a clear sky (night {cs.q_night:g}, noon "
+               f"{cs.q_peak:g}, sun {cs.sunrise:g}-{cs.sunset:g} h)")
+        if k == "attainable":
+            return f"attainable: X*(q0) as closely as the culture can follow, model {model}; {sky}"
+        return f"mpc: economic MPC plans D, horizon {self.horizon:g} h, model {model}; {sky}"
+
+
+def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
+    """The :class:`ReferenceSpec` of a ``[reference]`` table of RUNTIME.toml.
+
+    Parameters
+    ----------
+    table : Mapping
+        ``kind`` and that kind's keys (``clear_sky`` a table of :class:`~pbrlab.scenarios.DaylightProfile`).
+    base : Path, optional
+        The folder a relative ``model`` path is read from (the RUNTIME.toml's).
+
+    Raises
+    ------
+    ValueError
+        An unknown kind or key, or a bad value (one line naming it and what is allowed).
+    """
+    if not isinstance(table, dict):
+        raise ValueError(f"reference must be a number [kg m^-3] or a table with a kind, got {checks.show(table)}")
+    kind = table.get("kind")
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise ValueError(f"reference.kind must be one of {', '.join(KINDS)}, got {checks.show(kind)}")
+    allowed = _KEYS[kind] | {"kind"}
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ValueError(f"reference.{unknown[0]}: unknown key for kind = {kind!r}; allowed: {', '.join(sorted(allowed))}")
+    kw = dict(table)
+    if "clear_sky" in kw:
+        sky = kw["clear_sky"]
+        names = {f.name for f in fields(DaylightProfile)}
+        if not isinstance(sky, dict) or set(sky) - names:
+            raise ValueError(f"reference.clear_sky must be a table of {', '.join(sorted(names))}, got {checks.show(sky)}")
+        try:
+            kw["clear_sky"] = DaylightProfile(**sky)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"reference.clear_sky.{exc}") from None
+    if isinstance(kw.get("model"), str) and base is not None and not Path(kw["model"]).is_absolute():
+        kw["model"] = str(base / kw["model"])
+    return ReferenceSpec(**kw)
+
+
+class LightForecast:
+    """The light forecast q0(t) [µmol m^-2 s^-1] from the light the runtime measured (see the module docstring).
+
+    Parameters
+    ----------
+    Ts : float
+        Sampling period [h], > 0.
+    clear_sky : DaylightProfile
+        The forecast until a full day has been measured.
+    """
+
+    def __init__(self, Ts: float, clear_sky: DaylightProfile) -> None:
+        self.Ts = checks.positive("Ts", Ts, "h")
+        self.clear_sky = checks.instance("clear_sky", clear_sky, DaylightProfile, "a DaylightProfile")
+        self.period = float(clear_sky.period)
+        self.day = max(1, round(self.period / self.Ts))
+        self._buf = np.full(2 * self.day + 2, np.nan)  # a ring of the last two days, by tick
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every measurement."""
+        self._buf[:] = np.nan
+        self.k_first: int | None = None
+        self.k_last: int | None = None
+
+    def record(self, k: int, q0: float) -> None:
+        """Remember the light q0 [µmol m^-2 s^-1] measured at tick k [count] (nan: none; k only moves forward)."""
+        if self.k_last is not None and k <= self.k_last:
+            if k == self.k_last and math.isfinite(q0):
+                self._buf[k % self._buf.size] = q0
+            return
+        n = self._buf.size
+        if self.k_last is not None:  # ticks in between (missed) have no light
+            for j in range(self.k_last + 1, min(k, self.k_last + 1 + n)):
+                self._buf[j % n] = np.nan
+        self._buf[k % n] = q0 if math.isfinite(q0) else np.nan
+        self.k_first = k if self.k_first is None else self.k_first
+        self.k_last = k
+
+    @property
+    def day_seen(self) -> bool:
+        """Whether a full day has been measured."""
+        return self.k_first is not None and self.k_last - self.k_first >= self.day
+
+    def _at(self, kk: NDArray[np.int64]) -> NDArray[np.float64]:
+        ok = (kk >= (self.k_first or 0)) & (kk <= (self.k_last or -1)) & (kk > (self.k_last or 0) - self._buf.size)
+        out = np.full(kk.shape, np.nan)
+        out[ok] = self._buf[kk[ok] % self._buf.size]
+        return out
+
+    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
+        """q0 at the times t [h] (any shape): measured up to the last tick, then yesterday's (or a clear sky)."""
+        t = np.asarray(t, dtype=float)
+        sky = np.asarray(self.clear_sky(t), dtype=float)
+        if self.k_last is None:
+            return sky
+        t_last = self.k_last * self.Ts
+        back = np.where(t > t_last + 1e-9 * self.Ts, np.ceil((t - t_last) / self.period - 1e-9), 0.0)
+        if not self.day_seen:
+            back = np.where(back > 0, np.inf, back)  # the future: clear sky until a day has been seen
+        ts = t - np.where(np.isfinite(back), back, 0.0) * self.period
+        kf = ts / self.Ts
+        k0 = np.floor(kf + 1e-9).astype(np.int64)
+        frac = np.clip(kf - k0, 0.0, 1.0)
+        a, b = self._at(k0), self._at(k0 + 1)
+        b = np.where(np.isfinite(b) & (frac > 1e-9), b, a)
+        q = (1.0 - frac) * a + frac * b
+        return np.where(np.isfinite(back) & np.isfinite(q), q, sky)
+
+
+@dataclass
+class Checkpoint:
+    """What a tick checkpoints when the reference has a state: the controller and the :class:`ReferenceSource`."""
+
+    controller: Controller
+    reference: ReferenceSource
+
+
+class ReferenceSource:
+    """The state of a computed reference in the pure decision (see the module docstring).
+
+    Parameters
+    ----------
+    spec : ReferenceSpec
+        What the runtime config says.
+    Ts : float
+        Sampling period [h], > 0.
+    bounds : Bounds
+        The safety bounds on D [h^-1] (those of X*(q0), of the attainable reference and of the MPC).
+    """
+
+    def __init__(self, spec: ReferenceSpec, Ts: float, bounds: Bounds) -> None:
+        self.spec = checks.instance("spec", spec, ReferenceSpec, "a ReferenceSpec")
+        self.Ts = checks.positive("Ts", Ts, "h")
+        self.bounds = checks.instance("bounds", bounds, Bounds, "a pbrlab.control.Bounds")
+        self.kind = spec.kind
+        self.forecast = LightForecast(self.Ts, spec.clear_sky) if spec.kind in ("attainable", "mpc") else None
+        self.mpc: Any = None
+        if spec.kind == "mpc":
+            from ..optimal.mpc import EconomicMPC  # here: casadi costs a second to import
+
+            self.mpc = EconomicMPC(self.forecast, spec.growth, Ts=self.Ts, horizon=spec.horizon, every=spec.every,
+                                   bounds=bounds, noise=spec.noise)
+        self._cache: tuple[float, float] = (math.nan, math.nan)
+        self.reset()
+
+    @property
+    def follows_node(self) -> bool:
+        """Whether the plant's reference node (when Good) wins over this reference (a constant only)."""
+        return self.kind == "constant"
+
+    @property
+    def plans_D(self) -> bool:
+        """Whether the reference is an MPC that plans D itself (the controller is not stepped)."""
+        return self.mpc is not None
+
+    @property
+    def stateful(self) -> bool:
+        """Whether the reference has a state to checkpoint."""
+        return self.kind in ("attainable", "mpc")
+
+    def reset(self) -> None:
+        """Forget the measured light, the attainable trajectory and the MPC's estimate and plan."""
+        if self.forecast is not None:
+            self.forecast.reset()
+        if self.mpc is not None:
+            self.mpc.reset()
+        self.X_att = math.nan  # the attainable reference at t_att [kg m^-3] (the next tick's)
+        self.t_att = math.nan
+        self.mpc_streak = False
+
+    def observe(self, k: int, q0: float) -> None:
+        """Record the light q0 [µmol m^-2 s^-1] measured at tick k [count]."""
+        if self.forecast is not None:
+            self.forecast.record(k, q0)
+
+    def optimal(self, q0: float) -> float:
+        """X*(q0) [kg m^-3] of the reference's model within the bounds (nan for a q0 that is not finite)."""
+        if not math.isfinite(q0):
+            return math.nan
+        if self._cache[0] != q0:
+            X = optimal_setpoint(self.spec.growth, np.array([q0]), D_min=self.bounds.D_min,
+                                 D_max=self.bounds.D_max).X
+            self._cache = (q0, float(X[0]))
+        return self._cache[1]
+
+    def _attain(self, t: float) -> float:
+        """The attainable reference moved one interval from t [h] (``attainable_reference`` of that interval)."""
+        light = self.forecast
+
+        def q(s: ArrayLike) -> NDArray[np.float64]:
+            return light(np.asarray(s, dtype=float) + t)
+
+        case = Scenario("live", 1, q, StepProfile((self.X_att,)), self.X_att, self.Ts)
+        return float(attainable_reference(case, self.spec.growth, Ts=self.Ts, bounds=self.bounds).X[-1])
+
+    def at(self, t: float, q0: float, y: float) -> tuple[float, float]:
+        """(y_ref [kg m^-3], y_ref_dot [kg m^-3 h^-1]) at the tick t [h]; nan when it cannot be said yet.
+
+        Parameters
+        ----------
+        t : float
+            The tick's time [h].
+        q0 : float
+            The light measured at the tick [µmol m^-2 s^-1] (nan: none).
+        y : float
+            The tick's good biomass sample [kg m^-3] (nan: none); starts the attainable reference.
+        """
+        s, k = self.spec, self.kind
+        if k == "constant":
+            return float(s.value), 0.0
+        if k == "schedule":
+            tt, vv = np.asarray(s.times), np.asarray(s.values)
+            if s.shape == "steps":
+                i = int(np.searchsorted(tt, t + 1e-9 * self.Ts, side="right")) - 1
+                return float(vv[max(i, 0)]), 0.0
+            i = int(np.searchsorted(tt, t, side="right"))
+            rate = 0.0 if i in (0, tt.size) else (vv[i] - vv[i - 1]) / (tt[i] - tt[i - 1])
+            return float(np.interp(t, tt, vv)), float(rate)
+        if k == "optimal":
+            return self.optimal(q0), 0.0
+        if k == "attainable":
+            stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
+            if stale and math.isfinite(self.X_att) and self.t_att < t < self.t_att + 2 * self.forecast.period:
+                for _ in range(round((t - self.t_att) / self.Ts)):  # ticks missed since: at most 2 days of them
+                    self.X_att, self.t_att = self._attain(self.t_att), self.t_att + self.Ts
+                stale = abs(t - self.t_att) > 1e-6 * self.Ts
+            if stale:
+                if not math.isfinite(y) or y <= 0.0:
+                    return math.nan, math.nan
+                self.X_att, self.t_att = float(y), t  # (re)started from the culture
+            X = self.X_att
+            self.X_att, self.t_att = self._attain(t), t + self.Ts  # where it goes by the next tick
+            return X, (self.X_att - X) / self.Ts
+        return math.nan, math.nan  # mpc: plans D, no reference
