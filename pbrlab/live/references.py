@@ -45,8 +45,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
 from ..control import Bounds, Controller
-from ..models import X_MAX, GrowthModel, TakacheModel
 from ..modelfile import read_model
+from ..models import X_MAX, GrowthModel, TakacheModel
 from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
 from ..setpoint import optimal_setpoint
@@ -218,13 +218,15 @@ def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
     allowed = _KEYS[kind] | {"kind"}
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ValueError(f"reference.{unknown[0]}: unknown key for kind = {kind!r}; allowed: {', '.join(sorted(allowed))}")
+        raise ValueError(f"reference.{unknown[0]}: unknown key for kind = {kind!r}; allowed: "
+                         f"{', '.join(sorted(allowed))}")
     kw = dict(table)
     if "clear_sky" in kw:
         sky = kw["clear_sky"]
         names = {f.name for f in fields(DaylightProfile)}
         if not isinstance(sky, dict) or set(sky) - names:
-            raise ValueError(f"reference.clear_sky must be a table of {', '.join(sorted(names))}, got {checks.show(sky)}")
+            raise ValueError(f"reference.clear_sky must be a table of {', '.join(sorted(names))}, got "
+                             f"{checks.show(sky)}")
         try:
             kw["clear_sky"] = DaylightProfile(**sky)
         except (TypeError, ValueError) as exc:

@@ -130,8 +130,9 @@ def test_the_forecast_is_clear_sky_until_a_day_then_yesterdays_light():
         f.record(k, 200.0 + k)  # a ramp over the rest of the day
     assert f.day_seen
     # tomorrow is today: 24 h earlier, the measured light, linearly between the ticks
-    np.testing.assert_allclose(f(np.array([24.5, 30.0, 36.05])), [300.0, 200.0 + 60, 200.0 + 120.5], rtol=0,
-                               atol=1e-9)
+    # (t = 36.05 h: half-way between k = 120 at 300 and k = 121 at 200 + 121)
+    np.testing.assert_allclose(f(np.array([24.5, 30.0, 36.05, 40.0])), [300.0, 300.0, 310.5, 200.0 + 160],
+                               rtol=0, atol=1e-9)
     f.record(242, math.nan)  # a tick without light, one missed: holes the clear sky fills
     np.testing.assert_array_equal(f(np.array([24.1, 24.2])), sky(np.array([24.1, 24.2])))
 
@@ -149,7 +150,7 @@ def test_a_failing_mpc_holds_its_safe_D_and_raises_an_alarm():
     mpc.light = lambda t: np.full(np.shape(t), np.nan)  # a forecast that is not finite: IPOPT is not called
     codes = []
     for k in (1, 2):
-        d = decide(Readings(k=k, t_clock=k * TS, y=0.2, status=0, q0=600.0), st)
+        d = decide(Readings(k=k, t_clock=k * TS, y=0.2 + 1e-3 * k, status=0, q0=600.0), st)  # not a stuck sensor
         settle(st, d, 0)
         codes.append([n.code for n in d.notices])
         assert d.diag["solve_failed"] == 1.0 and d.write == pytest.approx(mpc._planned(k * TS))  # the last plan's
@@ -207,8 +208,11 @@ def test_attainable_is_the_offline_attainable_reference_on_the_first_day(tmp_pat
     want = get_scenario("daylight-followed").reference
     s, rows, _ = _memory(tmp_path, ReferenceSpec("attainable"), 24.0)
     t = np.array([r.t for r in rows])
-    np.testing.assert_allclose([r.y_ref for r in rows], want(t), rtol=0, atol=1e-12)
-    np.testing.assert_allclose([r.y_ref_dot for r in rows][:-1], want.derivative(t[:-1]), rtol=0, atol=1e-9)
+    # to what X*(q0) is known to: a maximum of r_X, flat to machine precision within sqrt(eps) = 1.5e-8 of X*, so
+    # its bracket ends anywhere there (the live reference asks X* of one light at a time, the offline one of the
+    # whole day at once)
+    np.testing.assert_allclose([r.y_ref for r in rows], want(t), rtol=0, atol=1e-7)
+    np.testing.assert_allclose([r.y_ref_dot for r in rows][:-1], want.derivative(t[:-1]), rtol=0, atol=1e-6)
     assert s.alarms == 0
 
 
@@ -227,3 +231,11 @@ def test_a_resume_goes_on_with_the_attainable_reference(tmp_path):
     assert s.resumed == "restored"
     np.testing.assert_array_equal([r.y_ref for r in rows], [r.y_ref for r in whole])
     np.testing.assert_array_equal([r.D_applied for r in rows], [r.D_applied for r in whole])
+
+
+@pytest.mark.parametrize("name, kind", [("runtime-light-step.toml", "schedule"), ("runtime-mpc.toml", "mpc")])
+def test_the_examples_load(name, kind):
+    from pathlib import Path
+
+    cfg = load_runtime_config(Path(__file__).parents[2] / "examples" / name)
+    assert cfg.reference.kind == kind and cfg.reference.clear_sky == DaylightProfile()
