@@ -20,6 +20,11 @@ overlapping the next; a clock that jumps past ticks has them recorded as missed.
 The shell (:func:`run`) does only I/O: read, write, record, reconnect, wait on the clock.
 It stops with ``stopped="plant-finished"`` (no alarm) when the plant publishes that its run ended.
 
+The reference is the plant's reference node, or one the runtime computes itself (``RuntimeConfig.reference`` a
+:class:`~pbrlab.live.references.ReferenceSpec`: a constant, a schedule, X*(q0) of the measured light, the
+attainable reference, or an economic MPC that plans D itself); its state is part of the pure decision and of
+the checkpoint (:class:`~pbrlab.live.references.Checkpoint`), so a resume goes on with it.
+
 A controller that raises (or returns a non-finite D) is answered like a bad sample (hold, then safe D) with a
 ``controller-error`` alarm: the loop never dies of it. In ``manual`` mode the runtime writes nothing; the
 controller keeps being stepped with u_prev = the applied D so that it tracks the operator (bumpless transfer,
@@ -396,6 +401,10 @@ async def run(transport: Transport, controller: Controller,
         if config.reference is None and "reference" not in L.names:
             raise ValueError("the transport maps no reference node; give the reference y_ref [kg m^-3] in the "
                              "runtime config (RUNTIME.toml: reference = 0.38; Python: RuntimeConfig(reference=...))")
+        src = L.s.reference
+        if src is not None and src.kind in ("optimal", "attainable", "mpc") and "light" not in L.names:
+            raise ValueError(f"the transport maps no light node; the {src.kind} reference needs the measured light "
+                             "(map `light` in NODES.toml, or give a schedule or a constant reference)")
         return await _main(L, ticks, until, resume)
     finally:
         try:

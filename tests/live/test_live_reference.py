@@ -239,3 +239,50 @@ def test_the_examples_load(name, kind):
 
     cfg = load_runtime_config(Path(__file__).parents[2] / "examples" / name)
     assert cfg.reference.kind == kind and cfg.reference.clear_sky == DaylightProfile()
+
+
+def test_a_reference_of_the_light_needs_a_light_node(tmp_path):
+    plant = MemoryPlant(get_scenario("daylight"), seed=SEED)
+    tr = MemoryTransport(plant, names=("biomass", "d_target", "clock"))
+    h = Historian(tmp_path / "run.sqlite", meta={})
+    try:
+        with pytest.raises(ValueError, match="^the transport maps no light node; the optimal reference needs"):
+            asyncio.run(asyncio.wait_for(run(tr, get_kind("pi").make(), h,
+                                             RuntimeConfig(reference=ReferenceSpec("optimal")), ticks=3), LIMIT))
+        assert h.last() is None
+    finally:
+        h.close()
+
+
+class Untouched:
+    """A controller that records whether it was ever stepped (the MPC plans D instead)."""
+
+    Ts = TS
+
+    def __init__(self):
+        self.steps = 0
+
+    def reset(self):
+        pass
+
+    def step(self, sample):
+        self.steps += 1
+        return 0.1
+
+
+@pytest.mark.slow
+def test_the_mpc_plans_D_and_a_resume_goes_on_with_its_plan(tmp_path):
+    spec = ReferenceSpec("mpc", horizon=2.0)
+    _, whole, _ = _memory(tmp_path, spec, 2.0, noise=0.01, name="whole.sqlite", controller=Untouched())
+    sc = dataclasses.replace(get_scenario("daylight"), duration=2.0)
+    plant, c = MemoryPlant(sc, noise=0.01, seed=SEED), Untouched()
+    s1, _, _ = _memory(tmp_path, spec, 2.0, noise=0.01, plant=plant, ticks=8, controller=c)
+    with RunLog(tmp_path / "run.sqlite") as log:
+        ck = pickle.loads(log.checkpoint()[1])
+    assert isinstance(ck, Checkpoint) and ck.reference.mpc.solves == 8
+    assert ck.reference.mpc.light is ck.reference.forecast  # one forecast, pickled once
+    s2, rows, _ = _memory(tmp_path, spec, 2.0, noise=0.01, plant=plant, resume=True, controller=c)
+    assert (s1.alarms, s2.alarms, s2.resumed, c.steps) == (0, 0, "restored", 0)
+    assert all(math.isnan(r.y_ref) and r.diag["solve_failed"] == 0.0 for r in rows)
+    np.testing.assert_array_equal([r.D_applied for r in rows], [r.D_applied for r in whole])
+    np.testing.assert_array_equal([r.diag["X_est"] for r in rows], [r.diag["X_est"] for r in whole])
