@@ -286,3 +286,35 @@ def test_the_mpc_plans_D_and_a_resume_goes_on_with_its_plan(tmp_path):
     assert all(math.isnan(r.y_ref) and r.diag["solve_failed"] == 0.0 for r in rows)
     np.testing.assert_array_equal([r.D_applied for r in rows], [r.D_applied for r in whole])
     np.testing.assert_array_equal([r.diag["X_est"] for r in rows], [r.diag["X_est"] for r in whole])
+
+
+def test_the_reference_mode_is_recorded_in_words_for_the_dashboard():
+    from pbrlab.cli_live import reference_mode
+    from pbrlab.dashboard.app import STATIC
+
+    assert reference_mode(None) == "the plant's reference node"
+    assert reference_mode(0.38) == "the plant's reference node, else constant 0.38 kg m^-3"
+    assert reference_mode(ReferenceSpec("constant", value=0.2)) == ("the plant's reference node, else constant "
+                                                                    "0.2 kg m^-3")
+    assert reference_mode(ReferenceSpec("schedule", times=(0.0, 30.0), values=(0.38, 0.17))) == \
+        "schedule (steps): 0.38 from 0 h, 0.17 from 30 h"
+    assert reference_mode(ReferenceSpec("mpc")).startswith("mpc: economic MPC plans D, horizon 24 h, model Table 1; "
+                                                           "forecast: yesterday's measured light")
+    # the page shows the historian's meta "reference" (pbrlab control writes it) beside the run
+    assert 'id="reference-mode"' in (STATIC / "index.html").read_text(encoding="utf-8")
+    assert "m.reference" in (STATIC / "app.js").read_text(encoding="utf-8")
+
+
+def test_optimal_reads_its_model_file_relative_to_the_runtime_toml(tmp_path):
+    from pathlib import Path
+
+    from pbrlab.modelfile import read_model
+
+    src_file = Path(__file__).parents[2] / "examples" / "model-k130.toml"
+    (tmp_path / "m.toml").write_text(src_file.read_text(encoding="utf-8"), encoding="utf-8")
+    cfg = load_runtime_config(write(tmp_path, '[reference]\nkind = "optimal"\nmodel = "m.toml"\n'))
+    model = read_model(src_file).growth_model()
+    src = ReferenceSource(cfg.reference, TS, cfg.safety.bounds)
+    want = optimal_setpoint(model, np.array([700.0]), D_min=0.0, D_max=0.5).X[0]
+    table1 = optimal_setpoint(TakacheModel(), np.array([700.0]), D_min=0.0, D_max=0.5).X[0]
+    assert src.at(3.0, 700.0, math.nan) == (want, 0.0) and want != table1
