@@ -197,6 +197,11 @@ class RuntimeConfig:
         _num("resume_window", self.resume_window, lo=0.0, unit="h")
         if not isinstance(self.reference, ReferenceSpec):
             _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
+        elif self.reference.kind == "mpc":
+            n = round(self.reference.horizon / self.Ts)
+            if n < 1 or abs(n * self.Ts - self.reference.horizon) > 1e-9 * self.reference.horizon:
+                raise ValueError(f"reference.horizon must be a whole number of Ts = {self.Ts:g} h, got "
+                                 f"{self.reference.horizon:g} h")
         _num("wait_timeout", self.wait_timeout, lo=0.0, lo_open=True, unit="s", none=True)
         _int("reconnect_tries", self.reconnect_tries, 1)
         _num("backoff", self.backoff, lo=0.0, lo_open=True, unit="s")

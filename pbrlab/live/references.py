@@ -35,6 +35,7 @@ midnight). A tick without a light reading leaves a hole that the clear-sky shape
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -147,6 +148,9 @@ class ReferenceSpec:
         checks.integer("reference.every", self.every, low=1, high=10**6)
         if self.noise is not None:
             checks.real("reference.noise", self.noise, low=0.0, high=1.0, high_open=True)
+        if k == "mpc" and importlib.util.find_spec("casadi") is None:
+            raise ValueError("reference.kind = 'mpc' needs casadi, which is not installed: "
+                             "pip install 'pbrlab[optimal]'")
         if k in _USES_MODEL and self.growth is None:
             growth, name = _model(self.model)
             probe = optimal_setpoint(growth, np.array([self.clear_sky.q_peak, 1000.0])).X

@@ -68,6 +68,7 @@ def test_a_schedule_reads_from_the_runtime_toml(tmp_path):
     ('kind = "optimal"\ntimes = [0]', "reference.times: unknown key for kind = 'optimal'"),
     ('kind = "constant"', "reference.value must be given"),
     ('kind = "mpc"\nhorizon = 0', "reference.horizon must be"),
+    ('kind = "mpc"\nhorizon = 2.05', "reference.horizon must be a whole number of Ts = 0.1 h, got 2.05 h"),
     ('kind = "mpc"\nclear_sky = { q_night = 2000 }', "reference.clear_sky."),
 ])
 def test_bad_references_are_one_line_naming_the_value(tmp_path, text, message):
