@@ -319,3 +319,15 @@ def test_optimal_reads_its_model_file_relative_to_the_runtime_toml(tmp_path):
     want = optimal_setpoint(model, np.array([700.0]), D_min=0.0, D_max=0.5).X[0]
     table1 = optimal_setpoint(TakacheModel(), np.array([700.0]), D_min=0.0, D_max=0.5).X[0]
     assert src.at(3.0, 700.0, math.nan) == (want, 0.0) and want != table1
+
+
+@pytest.mark.slow
+def test_an_operators_reference_takes_over_from_the_mpc():
+    c = Untouched()
+    st = TickState(c, RuntimeConfig(reference=ReferenceSpec("mpc", horizon=2.0)))
+    d = decide(Readings(k=0, t_clock=0.0, y=0.2, status=0, q0=600.0), st)
+    settle(st, d, 0)
+    assert c.steps == 0 and "X_est" in d.diag and math.isnan(d.sample.y_ref)
+    st.ref_override = 0.3  # what the runtime sets for the operator's OperatorAction("reference", 0.3, ...)
+    d = decide(Readings(k=1, t_clock=TS, y=0.201, status=0, q0=600.0), st)
+    assert c.steps == 1 and d.D_asked == 0.1 and d.sample.y_ref == 0.3 and "X_est" not in d.diag
