@@ -22,7 +22,8 @@ with the controller (:class:`Checkpoint`) so that a resume goes on with it. The 
 ``mpc``
     The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, ``model``, ``horizon``, ``every``, ``noise``)
     plans D itself: the runtime's controller is not stepped (an operator's reference takes over from the MPC:
-    the controller is stepped on it again, from the state it had). y_ref is recorded as nan; the MPC's estimate and solve time are the tick's diagnostics.
+    the controller is stepped on it again, from the state it had). y_ref is recorded as nan; the MPC's estimate
+    and solve time are the tick's diagnostics.
     A failed solve holds the MPC's safe D (the last plan's move, else D_min) and raises an ``mpc-failed`` alarm.
 
 The forecast light (:class:`LightForecast`) of ``attainable`` and ``mpc`` is what the runtime measured: the
