@@ -18,6 +18,12 @@ key                       value        meaning
 ``sampling.h_max_step``   0.1 h        longest RK4 sub-step under piecewise-constant light
 ``live.start_wait``       600 s        virtual reactor at a speed: longest hold of t = 0 for a first command
 ``live.linger``           60 s         virtual reactor: how long it goes on serving after its horizon
+``light.q0_min``          100          LED range, lowest incident light [µmol m^-2 s^-1] (Table 1's fit range)
+``light.q0_max``          1000         LED range, highest incident light [µmol m^-2 s^-1] (Table 1's fit range)
+``light.q0_rate``         500          LED rate limit [µmol m^-2 s^-1 h^-1] (a choice: slower than acclimation)
+``light.efficiency``      2.5          LED photon efficiency [µmol J^-1] (a good horticultural LED panel)
+``price.electricity``     0.15         electricity price [cu kWh^-1] (cu: any currency unit)
+``price.biomass``         100          dry biomass price [cu kg^-1] (a high-value microalga's order)
 ========================  ===========  ==========================================================
 
 The tunings of the controller kinds (``"model-free.Kp"``, ...) are registered by their laws
@@ -50,6 +56,12 @@ _BUILT_IN: dict[str, Any] = {
     "sampling.h_max_step": 0.1,
     "live.start_wait": 600.0,
     "live.linger": 60.0,
+    "light.q0_min": 100.0,
+    "light.q0_max": 1000.0,
+    "light.q0_rate": 500.0,
+    "light.efficiency": 2.5,
+    "price.electricity": 0.15,
+    "price.biomass": 100.0,
 }
 
 _registered: dict[str, Any] = {}

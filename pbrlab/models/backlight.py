@@ -1,0 +1,156 @@
+"""The compensation irradiance and the back-light rule of the plant (Cornet, Pruvost and Takache's gamma = 1).
+
+The local rate of eq. (4), J_O2(G) = rho_m K/(K + G) Phi Ea G - J_resp K_R/(K_R + G), changes sign
+once, at the *compensation irradiance* G_c: below it respiration beats photosynthesis. With
+A = rho_m Phi Ea(q0) [mol kg^-1 s^-1 per µmol m^-2 s^-1] and B = J_resp, J_O2(G) = 0 reads
+
+    A K G^2 + K_R (A K - B) G - B K K_R = 0,
+
+whose positive root is G_c (computed without cancellation: 2 B K K_R / (a1 + sqrt(a1^2 + 4 A B K^2 K_R))
+where a1 = K_R (A K - B) > 0, the usual form otherwise). G_c depends on q0 only through the
+acclimated absorption Ea(q0) of Table 1.
+
+The culture is said to be at gamma = 1 when the light reaching the back of the reactor, G(L), equals
+G_c: no dark zone (where the culture respires) and no light transmitted unused. With the two-flux
+profile of eq. (5), G(L) = 4 alpha q0 E / ((1 + alpha)^2 - (1 - alpha)^2 E^2), E = exp(-kappa X L);
+G(L) = G_t is a quadratic in E whose root in (0, 1) is
+
+    E = G_t (1 + alpha)^2 / (2 alpha q0 + sqrt(4 alpha^2 q0^2 + G_t^2 (1 - alpha^2)^2)),
+
+so X_gamma = -ln(E) / (kappa L), in closed form (:func:`backlight_biomass`). A controller that holds
+G(L) at G_c with a photodiode behind the reactor needs no kinetic model; the productivity it gives
+is compared with the setpoint map in :mod:`pbrlab.light_value`.
+
+Units: X [kg m^-3], q0 and every irradiance [µmol m^-2 s^-1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .. import checks
+from . import light
+from .domain import Q0_MAX, as_state
+from .takache import TakacheModel
+
+Array = NDArray[np.float64]
+
+
+def _plant(plant: object) -> TakacheModel:
+    if plant is None:
+        return TakacheModel()
+    return checks.instance("plant", plant, TakacheModel, "a TakacheModel (the two-flux plant of Table 1)")
+
+
+def _light(name: str, q0: ArrayLike) -> Array:
+    return checks.reals(name, q0, "µmol m^-2 s^-1", low=0.0, high=Q0_MAX)
+
+
+def compensation_irradiance(q0: ArrayLike, plant: TakacheModel | None = None) -> Array:
+    """The local irradiance G_c where the local rate J_O2(G) of eq. (4) changes sign [µmol m^-2 s^-1].
+
+    Parameters
+    ----------
+    q0 : array_like
+        Incident light the culture is acclimated to [µmol m^-2 s^-1], in [0, Q0_MAX]; it sets Ea(q0)
+        (held outside the fit range, see :class:`~pbrlab.models.PlantParams`). Any shape.
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+
+    Returns
+    -------
+    ndarray
+        G_c, shape of ``q0``: 0 without respiration (J_resp = 0), inf without photosynthesis (rho_m = 0).
+
+    Raises
+    ------
+    TypeError
+        On a plant that is not a TakacheModel, or q0 that is not numbers.
+    ValueError
+        On q0 outside [0, Q0_MAX] or not finite.
+
+    Examples
+    --------
+    >>> round(float(compensation_irradiance(600.0)), 3)  # µmol m^-2 s^-1
+    9.448
+    """
+    m = _plant(plant)
+    q0 = _light("q0", q0)
+    p = m.params
+    Ea, _ = light.optical_properties(q0, p)
+    A = p.rho_m * p.Phi * Ea
+    B = p.J_resp
+    a1 = p.K_R * (A * p.K - B)
+    root = np.sqrt(a1 * a1 + 4.0 * A * B * p.K * p.K * p.K_R)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stable = 2.0 * B * p.K * p.K_R / (a1 + root)  # a1 > 0: no cancellation
+        usual = (root - a1) / (2.0 * A * p.K)  # a1 <= 0: no cancellation either
+    G = np.where(a1 > 0.0, stable, np.where(A > 0.0, usual, np.inf))
+    return G[()] if G.ndim == 0 else G
+
+
+def back_irradiance(X: ArrayLike, q0: ArrayLike, plant: TakacheModel | None = None) -> Array:
+    """The light transmitted at the back of the culture, G(L) of eq. (5) [µmol m^-2 s^-1].
+
+    What a photodiode behind the reactor reads; :func:`pbrlab.models.light.irradiance` at z = L.
+
+    Parameters
+    ----------
+    X : array_like
+        Biomass concentration [kg m^-3], in [0, X_MAX].
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], in [0, Q0_MAX].
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+
+    Returns
+    -------
+    ndarray
+        G(L), shape ``broadcast(X, q0)``; q0 at X = 0, falling in X.
+    """
+    m = _plant(plant)
+    X, q0 = as_state(X, q0)
+    return light.irradiance(m.params.L, X, q0, m.params)
+
+
+def backlight_biomass(q0: ArrayLike, plant: TakacheModel | None = None,
+                      G_back: ArrayLike | None = None) -> Array:
+    """The biomass X_gamma at which the back light G(L) equals ``G_back`` (default G_c(q0): gamma = 1) [kg m^-3].
+
+    Parameters
+    ----------
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], in [0, Q0_MAX].
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+    G_back : array_like, optional
+        The back light to hold [µmol m^-2 s^-1], >= 0, broadcastable with ``q0``; default
+        :func:`compensation_irradiance` at q0.
+
+    Returns
+    -------
+    ndarray
+        X_gamma, shape ``broadcast(q0, G_back)``; nan where G_back >= q0 (no culture transmits that
+        much), inf where G_back = 0 < q0.
+
+    Examples
+    --------
+    >>> round(float(backlight_biomass(600.0)), 4)  # kg m^-3
+    0.3786
+    """
+    m = _plant(plant)
+    q0 = _light("q0", q0)
+    p = m.params
+    G = compensation_irradiance(q0, m) if G_back is None else checks.reals(
+        "G_back", G_back, "µmol m^-2 s^-1", low=0.0)
+    kappa, alpha = light.two_flux_constants(q0, p)
+    s = 1.0 - alpha * alpha
+    E = G * (1.0 + alpha) ** 2 / (2.0 * alpha * q0 + np.sqrt(4.0 * alpha * alpha * q0 * q0 + (G * s) ** 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        X = -np.log(E) / (kappa * p.L)
+    X = np.where(G < q0, X, np.nan)
+    return X[()] if X.ndim == 0 else X
+
+
+__all__ = ["back_irradiance", "backlight_biomass", "compensation_irradiance"]
