@@ -24,14 +24,14 @@ from collections.abc import Iterator, Mapping
 from typing import Any
 
 from . import checks, config
-from .control import extremum_seeking, linearizing, model_free, pi
+from .control import extremum_seeking, growth_rate, linearizing, model_free, pi
 from .control.law import Law, Tuning
 from .models import PlantParams, SimplifiedParams
 
 ControllerKind = Law
 """The former name of a controller kind (a :class:`~pbrlab.control.law.Law`)."""
 
-BUILT_IN: tuple[Law, ...] = (linearizing.LAW, model_free.LAW, pi.LAW, extremum_seeking.LAW)
+BUILT_IN: tuple[Law, ...] = (linearizing.LAW, model_free.LAW, pi.LAW, extremum_seeking.LAW, growth_rate.LAW)
 """The laws of pbrlab itself."""
 LAWS: list[Law] = list(BUILT_IN)
 """The registered laws; a law's code in the compiled engine is its index here."""

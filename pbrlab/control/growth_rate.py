@@ -1,0 +1,208 @@
+"""Specific-growth-rate control without a model: mu estimated from y and D, D set to track a mu reference.
+
+Like the iP (:mod:`pbrlab.control.model_free`) this module knows no growth model: it sees y, the D
+applied and time.
+
+The estimator
+-------------
+The mass balance dX/dt = mu X - D X reads, in ln X,
+
+    d ln X / dt = mu - D,
+
+an ultra-local model y' = F + a u of the iP with y = ln X, F = mu, a = -1 and u = D. The estimate of
+mu is the iP's algebraic estimator of F (:func:`~pbrlab.control.model_free.ip_step`, Simpson's rule)
+on ln y over a window of ``tau_mu`` hours: the continuous least-squares slope of ln y + int D dt over
+the window, i.e. mu_hat = d ln y/dt + D filtered by a moving least-squares line (a finite-impulse-response
+differentiator, delay tau_mu / 2, exact for mu constant over the window and D held between samples).
+Under a relative measurement noise s (y = X (1 + s eps)) its standard deviation is about
+s sqrt(12 / (n^3 Ts^2)) for n = tau_mu / Ts intervals: 0.0021 h^-1 at s = 1 %, Ts = 0.1 h and the
+default tau_mu = 3 h, against mu ~ 0.05 h^-1 on the plant.
+
+The law
+-------
+    D = mu_ref + K_mu (mu_ref - mu_hat),
+
+the chemostat's feed-forward (at a steady state D = mu, so D = mu_ref holds the culture wherever
+mu = mu_ref) plus a proportional correction on the mu error. It is offset-free without an integrator:
+at any steady state D = mu, hence mu = mu_ref + K_mu (mu_ref - mu), i.e. mu = mu_ref. Near the
+equilibrium the error decays at (1 + K_mu) X |dmu/dX| (X |dmu/dX| ~ 0.04-0.1 h^-1 on the plant: the
+chemostat alone, K_mu = 0, takes a day), under the estimator's delay tau_mu / 2. A culture can only be
+held where mu_ref lies below the largest mu (that of a thin culture at the light); above it, it
+washes out, as any chemostat at D > mu_max.
+
+Start-up and bad samples
+------------------------
+Until the window holds ``tau_mu`` of valid samples (at start-up, after a non-finite y or a gap in the
+sampling), D = mu_ref: the chemostat at the reference, which drifts towards mu = mu_ref by itself. A
+non-finite mu_ref holds the last D. The D returned is clipped to the bounds; the estimator is fed the
+D applied (``Sample.u_prev`` when the actuator reports it, else the D returned).
+
+The reference
+-------------
+In the compiled engine (``simulate_batch``, sweeps, tune) mu_ref is a constant tuning [h^-1]. The
+Python controller also takes a function of time (a :class:`~pbrlab.scenarios.StepProfile`, for
+instance): it is then stepped from Python over the same compiled step, with mu_ref(t) at each sample.
+
+The IAE of mu tracking is computed after the run from the trajectory and the plant's mu(X, q0)
+(:func:`pbrlab.light_value` has no part in it; see :mod:`pbrlab.study.light`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from .. import checks, config
+from .. import jit as nb
+from .base import JIT, Bounds, Sample, clip
+from .law import Law, Packed, Tuning, one_run
+from .model_free import F_EST, MAX_WINDOW, N_INT, NU, buffer_size, ip_step, reset_state, window
+
+NAME = "growth-rate"
+
+
+@nb.njit(**JIT)
+def mu_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
+    """One sample of the mu law in the law signature (:mod:`pbrlab.control.law`).
+
+    fs = [the iP's estimator state for a window of ip[0] intervals (:func:`~pbrlab.control.model_free.buffer_size`),
+    then the last D returned]; ist the estimator's int state; fp = [mu_ref [h^-1], K_mu [-]]; ip = [window].
+    y [kg m^-3]; y_ref and q0 are not read. Returns D [h^-1].
+    """
+    n = ip[0]
+    last_at = buffer_size(n)
+    last = fs[last_at]
+    applied = u_prev if math.isfinite(u_prev) else last
+    ly = math.log(y) if y > 0.0 else math.nan  # non-finite: the estimator restarts its window
+    # the iP's step on d ln y/dt = mu - D (F = mu, a = -1, Kp = 0, unbounded): it returns its estimate of mu
+    ip_step(ist, fs, n, ly, t, applied, 0.0, 0.0, -1.0, 0.0, Ts, n, False, False, -math.inf, math.inf)
+    mu_ref, K = fp[0], fp[1]
+    if not math.isfinite(mu_ref):
+        return last
+    if ist[NU] < n:  # the window is not full yet: the chemostat at the reference
+        u = mu_ref
+    else:
+        u = mu_ref + K * (mu_ref - fs[F_EST])
+    last = clip(u, last, D_min, D_max)
+    fs[last_at] = last
+    return last
+
+
+@nb.njit(**JIT)
+def mu_law_reset(fs, ist, fp, ip, D_init):
+    """Start-up: an empty window, D_init [h^-1] held."""
+    reset_state(ist, fs, D_init)
+    fs[buffer_size(ip[0])] = D_init
+
+
+class GrowthRateController:
+    """D = mu_ref + K_mu (mu_ref - mu_hat), mu_hat the algebraic estimate of d ln y/dt + D (module docstring).
+
+    Parameters
+    ----------
+    mu_ref : float or callable, optional
+        Reference of the specific growth rate [h^-1], > 0 (default ``config`` ``growth-rate.mu_ref``,
+        0.05), or a function of time t [h] -> mu_ref [h^-1] (such a controller runs from Python).
+    K_mu : float, optional
+        Proportional gain on the mu error [-], > 0 (default ``growth-rate.K_mu``, 4).
+    tau_mu : float, optional
+        Estimation window [h], a whole number >= 2 of Ts (default ``growth-rate.tau_mu``, 3 h).
+    Ts : float, optional
+        Sampling period [h], > 0 (default ``loop.Ts``).
+    bounds : Bounds, optional
+        Actuator bounds [h^-1] (default 0 <= D <= 0.5).
+
+    Attributes
+    ----------
+    mu_est : float
+        The last estimate of mu [h^-1] (nan before the first one).
+
+    Examples
+    --------
+    >>> c = GrowthRateController(mu_ref=0.05)
+    >>> c.step(Sample(t=0.0, y=0.2, y_ref=0.0))  # start-up: the chemostat at mu_ref [h^-1]
+    0.05
+    """
+
+    diagnostics = ("mu_est",)
+
+    def __init__(self, mu_ref: float | Callable[[float], float] | None = None, K_mu: float | None = None,
+                 tau_mu: float | None = None, Ts: float | None = None, bounds: Bounds | None = None) -> None:
+        mu_ref = config.get(f"{NAME}.mu_ref", mu_ref)
+        self._profile = mu_ref if callable(mu_ref) else None
+        self.mu_ref = mu_ref if callable(mu_ref) else checks.positive("mu_ref", mu_ref, "h^-1")
+        self.K_mu = checks.positive("K_mu", config.get(f"{NAME}.K_mu", K_mu), "")
+        self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        self.n = window(config.get(f"{NAME}.tau_mu", tau_mu), self.Ts)
+        self.tau_mu = self.n * self.Ts
+        self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
+                                                                        "a pbrlab.control.Bounds")
+        self._fs = np.zeros(buffer_size(self.n) + 1)
+        self._is = np.zeros(N_INT, np.int64)
+        self._fp = np.array([math.nan if self._profile else self.mu_ref, self.K_mu])
+        self._ip = np.array([self.n], np.int64)
+        self.reset()
+
+    @property
+    def mu_est(self) -> float:
+        """The last estimate of mu [h^-1] (nan before the first one)."""
+        return float(self._fs[F_EST])
+
+    def reset(self) -> None:
+        """Empty the window and return to start-up."""
+        mu_law_reset(self._fs, self._is, self._fp, self._ip, self.bounds.D_min)
+
+    def step(self, sample: Sample) -> float:
+        """D [h^-1] for one measurement sample.
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement (t [h], y [kg m^-3]; y_ref is not read).
+        """
+        if self._profile is not None:
+            self._fp[0] = float(self._profile(float(sample.t)))
+        u_prev = math.nan if sample.u_prev is None else float(sample.u_prev)
+        b = self.bounds
+        return mu_law_step(self._fs, self._is, self._fp, self._ip, float(sample.y), float(sample.t), u_prev,
+                           float(sample.q0), float(sample.y_ref), float(sample.y_ref_dot), self.Ts, b.D_min, b.D_max)
+
+
+def _pack_controller(c: object) -> Packed | None:
+    if type(c) is not GrowthRateController or c._profile is not None:
+        return None
+    return one_run([c.mu_ref, c.K_mu], [c.n], buffer_size(c.n) + 1, N_INT, c.bounds.D_min)
+
+
+def _pack_columns(columns, Ts, n, D_init) -> Packed:
+    tau = np.asarray(columns["tau_mu"], float)
+    nwin = np.rint(np.minimum(tau / Ts, MAX_WINDOW + 1)).astype(np.int64)
+    ok = (nwin >= 2) & (nwin <= MAX_WINDOW) & (np.abs(nwin * Ts - tau) <= 1e-6 * np.abs(tau))
+    if not ok.all():
+        raise ValueError(f"run column 'tau_mu': {checks.show(tau[~ok][0])} is not allowed; tau_mu must be a whole "
+                         f"number from 2 to {MAX_WINDOW} of Ts = {Ts:g} h")
+    N = tau.size
+    fp = np.stack([np.asarray(columns["mu_ref"], float), np.asarray(columns["K_mu"], float)], axis=1).reshape(N, 2)
+    return Packed(fp, nwin.reshape(N, 1), buffer_size(nwin) + 1, np.full(N, N_INT, np.int64), D_init)
+
+
+def _settings(c: GrowthRateController) -> dict[str, object]:
+    ref = c.mu_ref if c._profile is None else type(c._profile).__name__
+    return {"mu_ref": ref, "K_mu": c.K_mu, "tau_mu": c.tau_mu}
+
+
+LAW = Law(
+    name=NAME, description="model-free specific-growth-rate control: D = mu_ref + K_mu (mu_ref - mu_hat), "
+                           "mu_hat the algebraic estimate of d ln y/dt + D",
+    params=(Tuning("mu_ref", 0.05, "h^-1", "positive", "--mu-ref", "reference of the specific growth rate"),
+            Tuning("K_mu", 4.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
+            Tuning("tau_mu", 3.0, "h", "positive", "--tau-mu",
+                   "estimation window of mu (a whole number >= 2 of Ts)")),
+    cls=GrowthRateController, step=mu_law_step, reset=mu_law_reset, n_fp=2, n_ip=1,
+    pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("mu_est", F_EST),
+    settings=_settings)
+"""Specific-growth-rate control as a controller kind."""
+
+__all__ = ["LAW", "NAME", "GrowthRateController", "mu_law_reset", "mu_law_step"]
