@@ -24,6 +24,7 @@ from pbrlab import TakacheModel
 from pbrlab.batch import simulate_batch
 from pbrlab.control import LinearizingController, ModelFreeController, PIController, Sample
 from pbrlab.control.extremum_seeking import ExtremumSeekingController
+from pbrlab.control.growth_rate import GrowthRateController
 from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams
 from pbrlab.registry import TUNINGS
 from pbrlab.scenarios import DaylightProfile, Scenario, StepProfile
@@ -45,10 +46,12 @@ PLANT_STEP = {  # field -> its perturbed value, in the units of PlantParams (Tab
 MODEL_STEP = {"mu0": 0.18, "mu_r": 0.03, "alpha_hat": 0.6, "Ea_hat": 180.0, "K_I": 150.0, "K_II": 350.0,
               "L": 0.06}  # field -> its perturbed value, in the units of SimplifiedParams (defaults: Table 2)
 TUNING_STEP = {"lam": 2.0, "a": -0.3, "Kp": 3.0, "tau": 1.0, "tau_c": 0.5,  # h^-1, kg m^-3, h^-1, h, h
-               "q_scale": 400.0, "es_period": 2.4, "es_step": 0.5}  # µmol m^-2 s^-1, h, fraction
+               "q_scale": 400.0, "es_period": 2.4, "es_step": 0.5,  # µmol m^-2 s^-1, h, fraction
+               "mu_ref": 0.03, "K_mu": 2.0, "tau_mu": 2.0}  # h^-1, -, h
 TUNING_KIND = {"lam": "model-based", "a": "model-free", "Kp": "model-free", "tau": "model-free", "tau_c": "pi",
-               **{k: "extremum-seeking" for k in ("q_scale", "es_period", "es_step")}}
-KINDS = ("model-based", "model-free", "pi", "extremum-seeking")
+               **{k: "extremum-seeking" for k in ("q_scale", "es_period", "es_step")},
+               **{k: "growth-rate" for k in ("mu_ref", "K_mu", "tau_mu")}}
+KINDS = ("model-based", "model-free", "pi", "extremum-seeking", "growth-rate")
 # The optimizer's trials made short enough for three within the 6 h cases (es_period [h]), its setpoint nearly flat in
 # the light (q_scale [µmol m^-2 s^-1]) and its step small (es_step, a fraction), so that its iP regulates (D > 0)
 # after each trial. Its gain and least step act only on a secant that falls between the step bounds, which these
@@ -101,6 +104,8 @@ def _single_run(sc: Scenario, kind: str, column: str | None, value, Ts: float, n
         c = ModelFreeController(Ts=Ts, **tune)
     elif kind == "extremum-seeking":
         c = ExtremumSeekingController(Ts=Ts, **{**BASE, **tune})
+    elif kind == "growth-rate":
+        c = GrowthRateController(Ts=Ts, **tune)
     else:
         c = PIController(Ts=Ts, **tune)
     return simulate(sc, UserController(c), plant=plant, noise=noise, seed=seed, Ts=Ts)
