@@ -42,13 +42,14 @@ def test_the_law_holds_mu_on_its_reference_without_offset():
     mu_ref = 0.045  # below the plant's mu of a thin culture at 600 (0.103 h^-1)
     tr = simulate(constant_light(hours=60.0), GrowthRateController(mu_ref=mu_ref), noise=0.0, seed=0)
     mu = PLANT.specific_growth_rate(tr.X, tr.q0)
-    assert mu[-1] == pytest.approx(mu_ref, rel=1e-12)  # offset-free: D = mu at a steady state
-    assert tr.D[-1] == pytest.approx(mu_ref, rel=1e-12)
+    # offset-free (D = mu at a steady state); the loop's damped oscillation has decayed to ~1e-9 at 60 h
+    assert mu[-1] == pytest.approx(mu_ref, rel=1e-8)
+    assert tr.D[-1] == pytest.approx(mu_ref, rel=1e-8)
     # its X is the steady state of the plant at D = mu_ref, found here by brentq on the plant's mu
     from scipy.optimize import brentq
 
     X_ss = brentq(lambda x: float(PLANT.specific_growth_rate(x, 600.0)) - mu_ref, 0.05, 2.0, xtol=1e-14)
-    assert tr.X[-1] == pytest.approx(X_ss, rel=1e-10)
+    assert tr.X[-1] == pytest.approx(X_ss, rel=1e-8)
 
 
 def test_compiled_equals_the_python_loop_and_the_batch_row():
@@ -61,7 +62,7 @@ def test_compiled_equals_the_python_loop_and_the_batch_row():
     res = simulate_batch({"controller": [NAME, NAME], "mu_ref": [0.045, 0.03], "seed": [3, 3]}, sc, record=True)
     np.testing.assert_array_equal(res.X[0], tr.X)
     assert not np.array_equal(res.X[1], tr.X)  # the reference matters
-    assert res.settings(0)["controller"] == {"kind": NAME, "mu_ref": 0.045, "K_mu": 4.0, "tau_mu": 3.0}
+    assert res.settings(0)["controller"] == {"kind": NAME, "mu_ref": 0.045, "K_mu": 8.0, "tau_mu": 3.0}
 
 
 def test_a_reference_profile_runs_from_python_and_steps():
@@ -75,10 +76,10 @@ def test_a_reference_profile_runs_from_python_and_steps():
 def test_start_up_bad_samples_and_bounds():
     c = GrowthRateController(mu_ref=0.05, tau_mu=0.3)
     assert c.step(Sample(0.0, 0.3, 0.0)) == 0.05  # start-up: the chemostat at mu_ref
-    for k in range(1, 5):  # d ln y/dt = 0.01 under D = 0.05 applied: mu = 0.06
-        D = c.step(Sample(0.1 * k, 0.3 * math.exp(0.01 * 0.1 * k), 0.0, u_prev=0.05))
-    assert c.mu_est == pytest.approx(0.06, rel=1e-12)
-    assert D == pytest.approx(0.05 + 4.0 * (0.05 - 0.06), rel=1e-12)  # D = mu_ref + K_mu (mu_ref - mu_hat)
+    for k in range(1, 5):  # d ln y/dt = 0.005 under D = 0.05 applied: mu = 0.055
+        D = c.step(Sample(0.1 * k, 0.3 * math.exp(0.005 * 0.1 * k), 0.0, u_prev=0.05))
+    assert c.mu_est == pytest.approx(0.055, rel=1e-12)
+    assert D == pytest.approx(0.05 + 8.0 * (0.05 - 0.055), rel=1e-12)  # D = mu_ref + K_mu (mu_ref - mu_hat)
     for bad in (math.nan, math.inf, -0.1, 0.0):
         assert c.step(Sample(0.6, bad, 0.0)) == 0.05  # the window restarts: mu_ref again
     hot = GrowthRateController(mu_ref=0.6, bounds=Bounds(0.0, 0.5))

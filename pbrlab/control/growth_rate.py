@@ -106,7 +106,7 @@ class GrowthRateController:
         Reference of the specific growth rate [h^-1], > 0 (default ``config`` ``growth-rate.mu_ref``,
         0.05), or a function of time t [h] -> mu_ref [h^-1] (such a controller runs from Python).
     K_mu : float, optional
-        Proportional gain on the mu error [-], > 0 (default ``growth-rate.K_mu``, 4).
+        Proportional gain on the mu error [-], > 0 (default ``growth-rate.K_mu``, 8).
     tau_mu : float, optional
         Estimation window [h], a whole number >= 2 of Ts (default ``growth-rate.tau_mu``, 3 h).
     Ts : float, optional
@@ -197,7 +197,7 @@ LAW = Law(
     name=NAME, description="model-free specific-growth-rate control: D = mu_ref + K_mu (mu_ref - mu_hat), "
                            "mu_hat the algebraic estimate of d ln y/dt + D",
     params=(Tuning("mu_ref", 0.05, "h^-1", "positive", "--mu-ref", "reference of the specific growth rate"),
-            Tuning("K_mu", 4.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
+            Tuning("K_mu", 8.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
             Tuning("tau_mu", 3.0, "h", "positive", "--tau-mu",
                    "estimation window of mu (a whole number >= 2 of Ts)")),
     cls=GrowthRateController, step=mu_law_step, reset=mu_law_reset, n_fp=2, n_ip=1,

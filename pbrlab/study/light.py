@@ -1,0 +1,238 @@
+"""Light and growth rate past the paper (computed here, drawn in :mod:`pbrlab.report.light`).
+
+* **The back-light rule at steady state**: at each light, the steady state where the back light G(L)
+  equals the compensation irradiance G_c (gamma = 1) against the productivity-optimal X*(q0)
+  (:func:`pbrlab.light_value.backlight_setpoint`), at q0 = 100, 600, 1000 and over the range.
+* **The value of light as an actuator**: the steady state of largest net value (biomass value minus the
+  LEDs' electricity, per m^2 of lit face and per m^3 of culture) over (X, q0) in the LED range
+  (:func:`pbrlab.light_value.optimal_light`) against the light held at the paper's 600 and at the top of
+  the range (:func:`pbrlab.light_value.fixed_light`), at three electricity prices.
+* **Specific-growth-rate control on the paper's case 1** (q0 600 -> 100 at 30 h): the references of mu
+  are those of the paper's X references on the plant, mu_ref = mu(0.38, 600) then mu(0.17, 100)
+  (:func:`case1_mu_references`). The model-free ``growth-rate`` law
+  (:mod:`pbrlab.control.growth_rate`) tracks them; the paper's iP, which regulates X on the X
+  references, is scored on the same mu figures (:func:`mu_figures`) for comparison.
+
+:func:`run_light` computes the three.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import checks, config
+from ..control.growth_rate import GrowthRateController
+from ..light_value import BacklightSetpoint, Prices, backlight_setpoint, fixed_light, optimal_light
+from ..metrics import LAST_HOURS
+from ..models import TakacheModel
+from ..registry import get_kind
+from ..scenarios import StepProfile, get_scenario
+from ..simulate import Trajectory, simulate
+
+LIGHTS = (100.0, 600.0, 1000.0)
+"""The lights of the back-light table [µmol m^-2 s^-1]."""
+ELECTRICITY_PRICES = (0.05, 0.15, 0.30)
+"""The three electricity prices [cu kWh^-1]: cheap, the default, dear."""
+FIXED_LIGHTS = (600.0, 1000.0)
+"""The lights held without light control [µmol m^-2 s^-1]: the paper's 600 and the LEDs' top."""
+CASE1 = "light-step"
+MAX_SEEDS = 10_000
+"""Most noise seeds of the case-1 runs (a count)."""
+
+
+def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The mu references of case 1: the plant's mu at the paper's X references and lights.
+
+    Parameters
+    ----------
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+
+    Returns
+    -------
+    mu_ref : (float, float)
+        mu(0.38, 600) and mu(0.17, 100) [h^-1], before and after the step.
+    times : (float,)
+        The step [h].
+    """
+    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, "a TakacheModel")
+    sc = get_scenario(CASE1)
+    t_step = sc.reference.times[0]
+    q = sc.light(np.array([0.0, t_step]))
+    X = sc.reference(np.array([0.0, t_step]))
+    mu = plant.specific_growth_rate(X, q)
+    return (float(mu[0]), float(mu[1])), (float(t_step),)
+
+
+def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
+               last_hours: float | None = None) -> dict[str, list[float]]:
+    """Figures of mu tracking, per phase of the run, from its trajectory and the plant's mu(X, q0).
+
+    The true mu_k = mu(X_k, q0_k) of the plant at each sample, e = mu - mu_ref:
+
+    * ``IAE_mu`` = int |e| dt [-] (h^-1 x h), trapezoid on the samples of the phase (as
+      :mod:`pbrlab.metrics` integrates);
+    * ``offset_mu`` = mean e over the last ``last_hours`` of the phase [h^-1], ``offset_mu_pct`` = 100
+      offset / mu_ref there [%];
+    * ``X_end`` = X at the phase's last sample [kg m^-3].
+
+    Parameters
+    ----------
+    tr : Trajectory
+        The run (t [h], X [kg m^-3], q0 [µmol m^-2 s^-1]).
+    mu_ref : StepProfile or float
+        The mu reference [h^-1]; its switching times split the run into phases.
+    plant : TakacheModel, optional
+        The plant the run used (Table 1 by default).
+    last_hours : float, optional
+        Window of the offset [h] (default :data:`pbrlab.metrics.LAST_HOURS`, 5 h).
+
+    Returns
+    -------
+    dict of str to list of float
+        ``start``, ``end`` [h] and each figure, one entry per phase.
+    """
+    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, "a TakacheModel")
+    ref = mu_ref if isinstance(mu_ref, StepProfile) else StepProfile((checks.real("mu_ref", mu_ref, "h^-1"),))
+    w = checks.positive("last_hours", LAST_HOURS if last_hours is None else last_hours, "h")
+    t, X, q0 = np.asarray(tr.t), np.asarray(tr.X), np.asarray(tr.q0)
+    mu = plant.specific_growth_rate(X, q0)
+    edges = [float(t[0]), *[s for s in ref.times if t[0] < s < t[-1]], float(t[-1])]
+    out: dict[str, list[float]] = {k: [] for k in ("start", "end", "IAE_mu", "offset_mu", "offset_mu_pct", "X_end")}
+    for a, b in zip(edges[:-1], edges[1:]):
+        r = float(ref(np.array([a]))[0])  # the phase's reference (a step profile is constant within it)
+        inside = (t >= a) & (t <= b)  # the phase's intervals: the sample at b closes the last one
+        e = mu[inside] - r
+        last = (t >= max(a, b - w)) & (t < b)
+        out["start"].append(a)
+        out["end"].append(b)
+        out["IAE_mu"].append(float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * np.diff(t[inside]))))
+        out["offset_mu"].append(float(np.mean(mu[last] - r)))
+        out["offset_mu_pct"].append(100.0 * out["offset_mu"][-1] / r)
+        out["X_end"].append(float(X[inside][-1]))
+    return out
+
+
+@dataclass(frozen=True)
+class LightStudy:
+    """The three studies of this module.
+
+    Attributes
+    ----------
+    backlight : BacklightSetpoint
+        At :data:`LIGHTS`.
+    backlight_range : BacklightSetpoint
+        Over 100..1000 µmol m^-2 s^-1 (19 lights, geometric).
+    value : list of dict
+        One row per electricity price: the optimum and the fixed lights (:class:`~pbrlab.light_value.LightOptimum`
+        fields), and the gain of light control.
+    prices : Prices
+        The biomass price and LED efficiency used (electricity varies).
+    mu_ref : (float, float)
+        The case-1 mu references [h^-1].
+    mu_rows : list of dict
+        Per design: mean and sample standard deviation (ddof = 1) over seeds of each phase's mu figures.
+    runs : dict of str to Trajectory
+        One run of each design (the first seed) for the figure.
+    noise, seeds : float, int
+        The case-1 runs' noise (a fraction of X) and seed count.
+    seconds : float
+        Wall time [s].
+    """
+
+    backlight: BacklightSetpoint
+    backlight_range: BacklightSetpoint
+    value: list[dict[str, Any]]
+    prices: Prices
+    mu_ref: tuple[float, float]
+    mu_rows: list[dict[str, Any]]
+    runs: dict[str, Trajectory] = field(default_factory=dict)
+    noise: float = 0.0
+    seeds: int = 1
+    seconds: float = 0.0
+
+
+def value_rows(prices: Prices | None = None, electricity: tuple[float, ...] = ELECTRICITY_PRICES,
+               fixed: tuple[float, ...] = FIXED_LIGHTS) -> list[dict[str, Any]]:
+    """The optimum of net value with light control and with the light held, at each electricity price.
+
+    Parameters
+    ----------
+    prices : Prices, optional
+        Biomass price [cu kg^-1] and LED efficiency [µmol J^-1] (``config`` defaults); its electricity price
+        is replaced by each of ``electricity``.
+    electricity : tuple of float
+        Electricity prices [cu kWh^-1], each >= 0.
+    fixed : tuple of float
+        Lights held without light control [µmol m^-2 s^-1].
+    """
+    base = Prices() if prices is None else checks.instance("prices", prices, Prices, "a pbrlab.light_value.Prices")
+    rows = []
+    for pe in checks.reals("electricity", electricity, "cu kWh^-1", low=0.0, max_size=100):
+        p = Prices(electricity=float(pe), biomass=base.biomass, efficiency=base.efficiency)
+        best = optimal_light(p)
+        held = {f"{q:g}": vars(fixed_light(float(q), p)) for q in fixed}
+        rows.append({"electricity": float(pe), "optimum": vars(best), "fixed": held,
+                     "gain_pct": {k: 100.0 * (best.value / h["value"] - 1.0) if h["value"] > 0 else float("nan")
+                                  for k, h in held.items()}})
+    return rows
+
+
+def _stats(values: list[list[float]]) -> tuple[list[float], list[float]]:
+    a = np.asarray(values, dtype=float)
+    sd = a.std(axis=0, ddof=1) if a.shape[0] > 1 else np.zeros(a.shape[1])
+    return a.mean(axis=0).tolist(), sd.tolist()
+
+
+def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightStudy:
+    """Compute the study.
+
+    Parameters
+    ----------
+    seeds : int
+        Noise seeds of the case-1 runs (a count, 1..MAX_SEEDS).
+    noise : float, optional
+        Measurement noise of the case-1 runs, a fraction of X (default ``config`` ``loop.noise``, 1 %).
+    say : callable, optional
+        Progress lines.
+    """
+    seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
+    noise = checks.fraction("noise", config.get("loop.noise", noise), high_open=True)
+    say = say or (lambda m: None)
+    t0 = time.perf_counter()
+    plant = TakacheModel()
+    bl = backlight_setpoint(LIGHTS, plant)
+    rng = backlight_setpoint(np.geomspace(100.0, 1000.0, 19), plant)
+    say("back-light rule: P_gamma / P* = " + ", ".join(f"{r:.4f} at {q:g}" for q, r in zip(bl.q0, bl.ratio)))
+    rows = value_rows()
+    say("net value of light: " + ", ".join(f"q0* = {r['optimum']['q0']:.0f} at {r['electricity']:g}/kWh"
+                                            for r in rows))
+    mu_ref, times = case1_mu_references(plant)
+    prof = StepProfile(mu_ref, times)
+    sc = get_scenario(CASE1)
+    designs = {"growth-rate (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
+               "model-free iP (X_ref, the paper)": lambda: get_kind("model-free").make()}
+    mu_rows, runs = [], {}
+    for name, make in designs.items():
+        figs = []
+        for s in range(seeds):
+            tr = simulate(sc, make(), plant=plant, noise=noise, seed=s)
+            if s == 0:
+                runs[name] = tr
+            figs.append(mu_figures(tr, prof, plant))
+        row: dict[str, Any] = {"design": name, "start": figs[0]["start"], "end": figs[0]["end"]}
+        for k in ("IAE_mu", "offset_mu", "offset_mu_pct", "X_end"):
+            row[k], row[f"{k}_sd"] = _stats([f[k] for f in figs])
+        mu_rows.append(row)
+        say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
+    return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
+                      mu_rows=mu_rows, runs=runs, noise=noise, seeds=seeds, seconds=time.perf_counter() - t0)
+
+
+__all__ = ["CASE1", "ELECTRICITY_PRICES", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
+           "mu_figures", "run_light", "value_rows"]
