@@ -322,6 +322,19 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study_light(args: argparse.Namespace) -> int:
+    from .report.light import light_main
+
+    _study_counts(args)
+    out = _output_path("results/light" if args.out is None else args.out)
+    try:
+        light_main(out, seeds=args.seeds, say=lambda m: print(f"pbrlab study light: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"report: {out / 'light.html'} (and light.md)")
+    return 0
+
+
 def _cmd_study_calibration(args: argparse.Namespace) -> int:
     from .report.calibration import calibration_main
 
@@ -400,7 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
-    st = p.add_subparsers(dest="study", metavar="economic|calibration", required=True, parser_class=_Parser)
+    st = p.add_subparsers(dest="study", metavar="economic|calibration|light", required=True, parser_class=_Parser)
     q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
     q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
@@ -415,6 +428,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=5, help="noise seeds per MPC model (default 5)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study_calibration)
+    q = st.add_parser("light", help="the back-light rule, the value of light, mu tracking on case 1 (~10 s)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/light)")
+    q.add_argument("--seeds", type=int, default=5, help="noise seeds of the case-1 runs (default 5)")
+    q.set_defaults(func=_cmd_study_light, workers=1)
     add_live_commands(sub)
     add_fit_commands(sub)
     add_design_commands(sub)

@@ -32,6 +32,7 @@ from ..metrics import LAST_HOURS
 from ..models import TakacheModel
 from ..registry import get_kind
 from ..scenarios import StepProfile, get_scenario
+from ..setpoint import optimal_setpoint
 from ..simulate import Trajectory, simulate
 
 LIGHTS = (100.0, 600.0, 1000.0)
@@ -139,6 +140,13 @@ class LightStudy:
         Per design: mean and sample standard deviation (ddof = 1) over seeds of each phase's mu figures.
     runs : dict of str to Trajectory
         One run of each design (the first seed) for the figure.
+    mu_runs : dict of str to ndarray
+        The plant's mu(X(t), q0(t)) [h^-1] of each of ``runs``.
+    value_curves : dict
+        ``q0`` [µmol m^-2 s^-1] (a grid of the LED range) and, per electricity price (its str), the net value
+        v*(q0) of X*(q0) [cu m^-2 h^-1].
+    mu_law : dict
+        The growth-rate law's tunings (``K_mu`` [-], ``tau_mu`` [h]).
     noise, seeds : float, int
         The case-1 runs' noise (a fraction of X) and seed count.
     seconds : float
@@ -152,6 +160,9 @@ class LightStudy:
     mu_ref: tuple[float, float]
     mu_rows: list[dict[str, Any]]
     runs: dict[str, Trajectory] = field(default_factory=dict)
+    mu_runs: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    value_curves: dict[str, Any] = field(default_factory=dict)
+    mu_law: dict[str, float] = field(default_factory=dict)
     noise: float = 0.0
     seeds: int = 1
     seconds: float = 0.0
@@ -210,6 +221,12 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     rng = backlight_setpoint(np.geomspace(100.0, 1000.0, 19), plant)
     say("back-light rule: P_gamma / P* = " + ", ".join(f"{r:.4f} at {q:g}" for q, r in zip(bl.q0, bl.ratio)))
     rows = value_rows()
+    grid = np.linspace(config.get("light.q0_min"), config.get("light.q0_max"), 46)
+    P = optimal_setpoint(plant, grid).P
+    curves: dict[str, Any] = {"q0": grid}
+    for pe in ELECTRICITY_PRICES:
+        p = Prices(electricity=pe)
+        curves[f"{pe:g}"] = p.biomass * plant.params.L * P - p.light_cost(grid)
     say("net value of light: " + ", ".join(f"q0* = {r['optimum']['q0']:.0f} at {r['electricity']:g}/kWh"
                                             for r in rows))
     mu_ref, times = case1_mu_references(plant)
@@ -217,13 +234,15 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     sc = get_scenario(CASE1)
     designs = {"growth-rate (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
                "model-free iP (X_ref, the paper)": lambda: get_kind("model-free").make()}
-    mu_rows, runs = [], {}
+    mu_rows, runs, mu_runs = [], {}, {}
+    law = designs["growth-rate (mu_ref)"]()
     for name, make in designs.items():
         figs = []
         for s in range(seeds):
             tr = simulate(sc, make(), plant=plant, noise=noise, seed=s)
             if s == 0:
                 runs[name] = tr
+                mu_runs[name] = plant.specific_growth_rate(tr.X, tr.q0)
             figs.append(mu_figures(tr, prof, plant))
         row: dict[str, Any] = {"design": name, "start": figs[0]["start"], "end": figs[0]["end"]}
         for k in ("IAE_mu", "offset_mu", "offset_mu_pct", "X_end"):
@@ -231,7 +250,9 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
         mu_rows.append(row)
         say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
-                      mu_rows=mu_rows, runs=runs, noise=noise, seeds=seeds, seconds=time.perf_counter() - t0)
+                      mu_rows=mu_rows, runs=runs, mu_runs=mu_runs, value_curves=curves, noise=noise,
+                      mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu},
+                      seeds=seeds, seconds=time.perf_counter() - t0)
 
 
 __all__ = ["CASE1", "ELECTRICITY_PRICES", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",

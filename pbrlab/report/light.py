@@ -1,0 +1,180 @@
+"""The light study drawn and written: the back-light rule, the value of light, mu tracking (``pbrlab study light``)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..io import check_output_dir, output_dir
+from ..study.light import LightStudy, run_light
+from .document import Document
+from .figures import save
+
+
+def backlight_figure(st: LightStudy) -> Figure:
+    """X_gamma and X*(q0) [kg m^-3], and P_gamma / P* [%], against q0.
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study.
+    """
+    b = st.backlight_range
+    fig = Figure(figsize=(9, 3.6), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.plot(b.q0, b.X, label="X_gamma: G(L) = G_c")
+    ax1.plot(b.q0, b.X_opt, "--", label="X*(q0): productivity optimum")
+    ax1.set(xlabel="q0 [µmol m^-2 s^-1]", ylabel="X [kg m^-3]", title="Steady states")
+    ax1.legend()
+    ax2.plot(b.q0, 100 * b.ratio, "o-")
+    ax2.set(xlabel="q0 [µmol m^-2 s^-1]", ylabel="P_gamma / P* [%]", title="The back-light rule's productivity")
+    return fig
+
+
+def value_figure(st: LightStudy) -> Figure:
+    """The net value v*(q0) of X*(q0) [cu m^-2 h^-1] at each electricity price, its optimum marked.
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study.
+    """
+    fig = Figure(figsize=(6, 3.8), layout="constrained")
+    ax = fig.subplots()
+    q = st.value_curves["q0"]
+    for r in st.value:
+        line, = ax.plot(q, st.value_curves[f"{r['electricity']:g}"], label=f"{r['electricity']:g} cu/kWh")
+        o = r["optimum"]
+        ax.plot([o["q0"]], [o["value"]], "o", color=line.get_color())
+    ax.set(xlabel="q0 [µmol m^-2 s^-1]", ylabel="net value [cu m^-2 h^-1]",
+           title=f"Net value at X*(q0) (biomass {st.prices.biomass:g} cu/kg, LEDs {st.prices.efficiency:g} µmol/J)")
+    ax.legend()
+    return fig
+
+
+def mu_figure(st: LightStudy) -> Figure:
+    """Case 1: the plant's mu(t) under each design against mu_ref, and X(t).
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study.
+    """
+    fig = Figure(figsize=(9, 3.6), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    first = next(iter(st.runs.values()))
+    ref = np.where(first.t < 30.0, st.mu_ref[0], st.mu_ref[1])
+    ax1.plot(first.t, ref, "k--", label="mu_ref")
+    for name, tr in st.runs.items():
+        ax1.plot(tr.t, st.mu_runs[name], label=name)
+        ax2.plot(tr.t, tr.X, label=name)
+    ax2.plot(first.t, first.y_ref, "k--", label="the paper's X_ref")
+    ax1.set(xlabel="t [h]", ylabel="mu [h^-1]", title="Specific growth rate (light 600 -> 100 at 30 h)")
+    ax2.set(xlabel="t [h]", ylabel="X [kg m^-3]", title="Biomass")
+    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8)
+    return fig
+
+
+def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
+    """The page of the study (Markdown and HTML from one source).
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study.
+    figs : dict of str to str
+        Figure paths relative to the page, by role (``backlight``, ``value``, ``mu``).
+    """
+    doc = Document("pbrlab study light: the back-light rule, the value of light, specific-growth-rate control")
+    b = st.backlight
+    doc.heading("The back-light rule at steady state")
+    doc.para("G_c: the local irradiance where J_O2(G) of eq. (4) changes sign (Table 1's kinetics, Ea acclimated "
+             "to q0). X_gamma: the biomass with G(L) = G_c (gamma = 1), D_gamma = mu(X_gamma) holds it. "
+             "X*, D*, P*: the productivity-optimal steady state (the setpoint map).")
+    doc.table(["q0 [µmol m^-2 s^-1]", "G_c [µmol m^-2 s^-1]", "X_gamma [kg m^-3]", "D_gamma [h^-1]",
+               "P_gamma [kg m^-3 h^-1]", "X* [kg m^-3]", "P* [kg m^-3 h^-1]", "P_gamma / P* [%]"],
+              [[f"{b.q0[i]:g}", f"{b.G_c[i]:.3f}", f"{b.X[i]:.4f}", f"{b.D[i]:.4f}", f"{b.P[i]:.5f}",
+                f"{b.X_opt[i]:.4f}", f"{b.P_opt[i]:.5f}", f"{100 * b.ratio[i]:.2f}"] for i in range(b.q0.size)])
+    doc.image(figs["backlight"], "X_gamma against X*(q0), and the productivity ratio over the range")
+    p = st.prices
+    doc.heading("The value of light as an actuator")
+    doc.para(f"Net value = biomass price x L x r_X - electricity price x q0 / (1000 eta), per m^2 of lit face and "
+             f"hour (per m^3 of culture: divided by L = 0.05 m); biomass {p.biomass:g} cu/kg, LEDs {p.efficiency:g} "
+             "µmol/J, LED range 100..1000 µmol m^-2 s^-1. With light control: the optimum over (X, q0); "
+             "without: X*(q0) at q0 held at 600 (the paper's) or 1000 (the LEDs' top).")
+    rows = []
+    for r in st.value:
+        o = r["optimum"]
+        rows.append([f"{r['electricity']:g}", f"{o['q0']:.0f}", f"{o['X']:.4f}", f"{o['D']:.4f}", f"{o['power']:.0f}",
+                     f"{o['value']:.4f}", f"{o['value_volume']:.3f}",
+                     *[f"{h['value']:.4f} ({r['gain_pct'][k]:+.1f} %)" for k, h in r["fixed"].items()]])
+    doc.table(["electricity [cu/kWh]", "q0 opt [µmol m^-2 s^-1]", "X opt [kg m^-3]", "D opt [h^-1]",
+               "LED power [W m^-2]", "value [cu m^-2 h^-1]", "value [cu m^-3 h^-1]",
+               *[f"held at {k} [cu m^-2 h^-1] (gain of control)" for k in st.value[0]["fixed"]]], rows)
+    doc.image(figs["value"], "Net value of the optimal steady state at each light, three electricity prices")
+    doc.heading("Specific-growth-rate control on case 1")
+    doc.para(f"Light 600 -> 100 µmol m^-2 s^-1 at 30 h. mu_ref = mu(0.38, 600) = {st.mu_ref[0]:.5f} then "
+             f"mu(0.17, 100) = {st.mu_ref[1]:.5f} h^-1 (the plant's mu at the paper's X references). The "
+             "growth-rate law (model-free: mu_hat the algebraic estimate of d ln y/dt + D over "
+             f"{st.mu_law['tau_mu']:g} h, D = mu_ref + {st.mu_law['K_mu']:g} (mu_ref - mu_hat)) tracks mu_ref; "
+             "the paper's iP regulates X on the X references "
+             f"and is scored on the same figures. {100 * st.noise:g} % noise, {st.seeds} seeds (mean ± sd, ddof = 1); "
+             "IAE_mu = int |mu - mu_ref| dt on the plant's true mu; offset over the last 5 h of each phase.")
+    rows = []
+    for r in st.mu_rows:
+        for i, (a, e) in enumerate(zip(r["start"], r["end"])):
+            rows.append([r["design"], f"{a:g}..{e:g}", f"{r['IAE_mu'][i]:.4f} ± {r['IAE_mu_sd'][i]:.4f}",
+                         f"{r['offset_mu_pct'][i]:+.2f} ± {r['offset_mu_pct_sd'][i]:.2f}",
+                         f"{r['X_end'][i]:.4f}"])
+    doc.table(["design", "phase [h]", "IAE_mu [-]", "mu offset [%]", "X at the phase end [kg m^-3]"], rows)
+    doc.image(figs["mu"], "mu(t) and X(t) of the first seed")
+    doc.para(f"Computed in {st.seconds:.1f} s.")
+    return doc
+
+
+def light_main(out: str | Path | None = None, say: Callable[[str], None] = print, *, seeds: int = 5) -> Path:
+    """The ``pbrlab study light`` command: compute, draw and write the study into ``out``; return it.
+
+    Parameters
+    ----------
+    out : str or Path, optional
+        Output folder (default ``results/light``), replaced whole or left untouched.
+    say : callable
+        Progress lines.
+    seeds : int
+        Noise seeds of the case-1 runs (a count, >= 1).
+
+    Raises
+    ------
+    ValueError
+        One line: a bad folder or count (the CLI prints it and exits with status 2).
+    """
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
+    out = Path("results/light" if out is None else out)
+    check_output_dir(out)
+    with output_dir(out) as tmp:
+        st = run_light(seeds=seeds, say=say)
+        (tmp / "figures").mkdir()
+        figs = {"backlight": "figures/backlight.png", "value": "figures/value.png", "mu": "figures/mu.png"}
+        save(backlight_figure(st), tmp / figs["backlight"])
+        save(value_figure(st), tmp / figs["value"])
+        save(mu_figure(st), tmp / figs["mu"])
+        doc = light_document(st, figs)
+        (tmp / "light.md").write_text(doc.markdown())
+        (tmp / "light.html").write_text(doc.html())
+        b = st.backlight
+        data = {"backlight": {k: np.asarray(getattr(b, k)).tolist() for k in vars(b)},
+                "value": st.value, "mu_ref": st.mu_ref, "mu": st.mu_rows, "noise": st.noise, "seeds": st.seeds,
+                "prices": vars(st.prices), "seconds": st.seconds}
+        (tmp / "light.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
+    say(f"light study in {out}")
+    return out
+
+
+__all__ = ["backlight_figure", "light_document", "light_main", "mu_figure", "value_figure"]

@@ -1,0 +1,72 @@
+"""Case 1 with mu as the regulated variable: its mu references, the figures of mu tracking, the study's run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbrlab import TakacheModel
+from pbrlab.scenarios import StepProfile
+from pbrlab.study.light import case1_mu_references, mu_figures, run_light
+from pbrlab.trajectory import Trajectory
+
+from .test_backlight import r_X
+
+PLANT = TakacheModel()
+
+
+def test_case1_mu_references_are_the_plants_mu_at_the_papers_X_references():
+    (mu1, mu2), times = case1_mu_references()
+    assert times == (30.0,)
+    # the paper's text: y_ref 0.38 at q0 = 600, 0.17 at q0 = 100; mu = r_X / X by quadrature of eqs. 2-5
+    assert mu1 == pytest.approx(r_X(0.38, 600.0) / 0.38, rel=1e-9)
+    assert mu2 == pytest.approx(r_X(0.17, 100.0) / 0.17, rel=1e-9)
+
+
+def _trajectory(X, step=True):
+    t = np.arange(X.size) * 0.1
+    q0 = np.where((t < 3.0) | (not step), 600.0, 100.0)
+    return Trajectory(t=t, q0=q0, X=X, y=X, y_ref=X, D=np.zeros_like(X))
+
+
+def test_mu_figures_by_hand():
+    ref = StepProfile((0.05, 0.03), (3.0,))
+    X = np.linspace(0.2, 0.4, 61)  # 6 h of samples, a step of the reference at 3 h
+    tr = _trajectory(X)
+    f = mu_figures(tr, ref, PLANT, last_hours=1.0)
+    mu = np.array([r_X(x, q) / x for x, q in zip(X, tr.q0)])  # the plant's mu by quadrature
+    e1, e2 = mu[:31] - 0.05, mu[30:] - 0.03  # phase 1 closes with the sample at 3 h, phase 2 starts there
+    assert f["start"] == [0.0, 3.0] and f["end"] == [3.0, 6.0]
+    assert f["IAE_mu"][0] == pytest.approx(np.trapezoid(np.abs(e1), dx=0.1), rel=1e-8)
+    assert f["IAE_mu"][1] == pytest.approx(np.trapezoid(np.abs(e2), dx=0.1), rel=1e-8)
+    assert f["offset_mu"][0] == pytest.approx(np.mean(mu[20:30] - 0.05), rel=1e-8)  # [2, 3) h
+    assert f["offset_mu_pct"][1] == pytest.approx(100 * np.mean(mu[50:60] - 0.03) / 0.03, rel=1e-8)
+    assert f["X_end"] == [X[30], X[-1]]
+    # a culture held exactly where mu = mu_ref has no error
+    held = mu_figures(_trajectory(np.full(61, 0.3), step=False), float(PLANT.specific_growth_rate(0.3, 600.0)), PLANT)
+    assert held["IAE_mu"] == [0.0] and held["offset_mu"] == [0.0]
+
+
+def test_mu_figures_refuse_bad_arguments():
+    tr = _trajectory(np.full(61, 0.3))
+    with pytest.raises(TypeError, match="plant"):
+        mu_figures(tr, 0.05, plant="Table 1")
+    with pytest.raises(ValueError, match="last_hours"):
+        mu_figures(tr, 0.05, last_hours=0.0)
+    with pytest.raises(TypeError, match="mu_ref"):
+        mu_figures(tr, "0.05")
+
+
+def test_the_study_tracks_mu_on_case_1():
+    st = run_light(seeds=1, noise=0.0)
+    assert st.mu_ref == case1_mu_references()[0]
+    row = {r["design"]: r for r in st.mu_rows}["growth-rate (mu_ref)"]
+    # without noise the law holds mu within 0.1 % of each reference over the last 5 h of each phase
+    assert all(abs(v) < 0.1 for v in row["offset_mu_pct"])
+    # and so brings X to the paper's X references, which it never sees (mu(X) is monotone: one X per mu)
+    assert row["X_end"][0] == pytest.approx(0.38, rel=1e-3) and row["X_end"][1] == pytest.approx(0.17, rel=1e-3)
+    noisy = run_light(seeds=2)  # under 1 % noise, the sample sd over seeds is reported
+    assert all(sd > 0 for r in noisy.mu_rows for sd in r["IAE_mu_sd"])
+    assert np.all(st.backlight.ratio > 0.997)
+    assert [r["electricity"] for r in st.value] == [0.05, 0.15, 0.30]
+    assert all(r["optimum"]["value"] >= max(h["value"] for h in r["fixed"].values()) for r in st.value)
