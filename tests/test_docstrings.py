@@ -32,7 +32,9 @@ PUBLIC = ("pbrlab", "pbrlab.control", "pbrlab.batch", "pbrlab.registry", "pbrlab
           "pbrlab.live.opcua", "pbrlab.study.economic", "pbrlab.report.economic", "pbrlab.modelfile",
           "pbrlab.fit", "pbrlab.fit.experiment", "pbrlab.fit.data", "pbrlab.fit.predict", "pbrlab.fit.estimate",
           "pbrlab.fit.uncertainty", "pbrlab.fit.gauss_newton", "pbrlab.fit.result", "pbrlab.fit.synthetic",
-          "pbrlab.fit.design", "pbrlab.study.calibration", "pbrlab.report.calibration")
+          "pbrlab.fit.design", "pbrlab.study.calibration", "pbrlab.report.calibration",
+          "pbrlab.models.backlight", "pbrlab.light_value", "pbrlab.control.growth_rate", "pbrlab.study.light",
+          "pbrlab.report.light")
 UNIT = re.compile(r"\[(?:-|[A-Za-zµ%°][^\]]*)\]|\b(?:dimensionless|fraction|count)\b")
 NUMERIC_TYPES = {"float", "int", "integer", "number", "scalar", "real", "integral", "numbers.real", "numbers.integral",
                  "array_like", "array-like", "arraylike", "ndarray", "np.ndarray", "numpy.ndarray", "nd_array",
