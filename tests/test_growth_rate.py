@@ -94,7 +94,7 @@ def test_the_registry_and_the_checks():
         GrowthRateController(mu_ref=True)
     with pytest.raises(ValueError, match="K_mu"):
         GrowthRateController(K_mu=0.0)
-    with pytest.raises(ValueError, match="tau"):
+    with pytest.raises(ValueError, match="tau_mu"):
         GrowthRateController(tau_mu=0.25)
     with pytest.raises(ValueError, match="tau_mu"):
         simulate_batch({"controller": [NAME], "tau_mu": [0.25]}, constant_light())

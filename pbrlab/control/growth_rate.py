@@ -135,7 +135,10 @@ class GrowthRateController:
         self.mu_ref = mu_ref if callable(mu_ref) else checks.positive("mu_ref", mu_ref, "h^-1")
         self.K_mu = checks.positive("K_mu", config.get(f"{NAME}.K_mu", K_mu), "")
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
-        self.n = window(config.get(f"{NAME}.tau_mu", tau_mu), self.Ts)
+        try:
+            self.n = window(config.get(f"{NAME}.tau_mu", tau_mu), self.Ts)
+        except ValueError as exc:  # the iP's rule of the window, named for this argument
+            raise ValueError(f"tau_mu: {exc}") from None
         self.tau_mu = self.n * self.Ts
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
                                                                         "a pbrlab.control.Bounds")
