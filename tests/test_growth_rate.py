@@ -42,14 +42,14 @@ def test_the_law_holds_mu_on_its_reference_without_offset():
     mu_ref = 0.045  # below the plant's mu of a thin culture at 600 (0.103 h^-1)
     tr = simulate(constant_light(hours=60.0), GrowthRateController(mu_ref=mu_ref), noise=0.0, seed=0)
     mu = PLANT.specific_growth_rate(tr.X, tr.q0)
-    # offset-free (D = mu at a steady state); the loop's damped oscillation has decayed to ~1e-9 at 60 h
-    assert mu[-1] == pytest.approx(mu_ref, rel=1e-8)
-    assert tr.D[-1] == pytest.approx(mu_ref, rel=1e-8)
+    # offset-free (D = mu at a steady state)
+    assert mu[-1] == pytest.approx(mu_ref, rel=1e-10)
+    assert tr.D[-1] == pytest.approx(mu_ref, rel=1e-10)
     # its X is the steady state of the plant at D = mu_ref, found here by brentq on the plant's mu
     from scipy.optimize import brentq
 
     X_ss = brentq(lambda x: float(PLANT.specific_growth_rate(x, 600.0)) - mu_ref, 0.05, 2.0, xtol=1e-14)
-    assert tr.X[-1] == pytest.approx(X_ss, rel=1e-8)
+    assert tr.X[-1] == pytest.approx(X_ss, rel=1e-10)
 
 
 def test_compiled_equals_the_python_loop_and_the_batch_row():
@@ -62,7 +62,7 @@ def test_compiled_equals_the_python_loop_and_the_batch_row():
     res = simulate_batch({"controller": [NAME, NAME], "mu_ref": [0.045, 0.03], "seed": [3, 3]}, sc, record=True)
     np.testing.assert_array_equal(res.X[0], tr.X)
     assert not np.array_equal(res.X[1], tr.X)  # the reference matters
-    assert res.settings(0)["controller"] == {"kind": NAME, "mu_ref": 0.045, "K_mu": 8.0, "tau_mu": 3.0}
+    assert res.settings(0)["controller"] == {"kind": NAME, "mu_ref": 0.045, "K_mu": 4.0, "tau_mu": 3.0}
 
 
 def test_a_reference_profile_runs_from_python_and_steps():
@@ -79,7 +79,7 @@ def test_start_up_bad_samples_and_bounds():
     for k in range(1, 5):  # d ln y/dt = 0.005 under D = 0.05 applied: mu = 0.055
         D = c.step(Sample(0.1 * k, 0.3 * math.exp(0.005 * 0.1 * k), 0.0, u_prev=0.05))
     assert c.mu_est == pytest.approx(0.055, rel=1e-12)
-    assert D == pytest.approx(0.05 + 8.0 * (0.05 - 0.055), rel=1e-12)  # D = mu_ref + K_mu (mu_ref - mu_hat)
+    assert D == pytest.approx(0.05 + 4.0 * (0.05 - 0.055), rel=1e-12)  # D = mu_ref + K_mu (mu_ref - mu_hat)
     for bad in (math.nan, math.inf, -0.1, 0.0):
         assert c.step(Sample(0.6, bad, 0.0)) == 0.05  # the window restarts: mu_ref again
     hot = GrowthRateController(mu_ref=0.6, bounds=Bounds(0.0, 0.5))
@@ -98,3 +98,29 @@ def test_the_registry_and_the_checks():
         GrowthRateController(tau_mu=0.25)
     with pytest.raises(ValueError, match="tau_mu"):
         simulate_batch({"controller": [NAME], "tau_mu": [0.25]}, constant_light())
+
+
+def test_the_linearization_is_the_compiled_steps_and_its_gain_margin_is_one_plus_one_over_K():
+    control = pytest.importorskip("control")
+    from pbrlab.control.growth_rate import mu_linearization
+    from pbrlab.interop import lti
+
+    mu_ref, Ts = 0.045, 0.1
+    X, num, den, rec = mu_linearization(600.0, 0.38, Ts, lambda x: float(PLANT.specific_growth_rate(x, 600.0)),
+                                        mu_ref=mu_ref)
+    assert float(PLANT.specific_growth_rate(X, 600.0)) == pytest.approx(mu_ref, rel=1e-12)
+    # the response of the compiled step to one sample of y raised by eps, at a steady state, against C(z)'s
+    c, eps, n = GrowthRateController(mu_ref=mu_ref), 1e-7, 90
+
+    def run(k_pert):
+        c.reset()
+        return np.array([c.step(Sample(k * Ts, X * (1 + (eps if k == k_pert else 0.0)), 0.0)) for k in range(n)])
+
+    response = (run(40) - run(-1))[40:] / (eps * X)
+    pulse = np.zeros(n - 40)
+    pulse[0] = 1.0
+    _, h = control.forced_response(control.tf(list(num), list(den), Ts), U=pulse)
+    np.testing.assert_allclose(response, h, rtol=0, atol=1e-6 * np.abs(h).max())
+    for K in (1.0, 4.0, 8.0):  # an algebraic loop of gain K (g - 1) under a pump gain g: margin 1 + 1/K
+        gm = lti.law_loop(NAME, 600.0, 0.38, mu_ref=mu_ref, K_mu=K).margins()["gain_margin"]
+        assert gm == pytest.approx(1.0 + 1.0 / K, rel=0.03)

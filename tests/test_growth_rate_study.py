@@ -60,9 +60,11 @@ def test_mu_figures_refuse_bad_arguments():
 def test_the_study_tracks_mu_on_case_1():
     st = run_light(seeds=1, noise=0.0)
     assert st.mu_ref == case1_mu_references()[0]
-    row = {r["design"]: r for r in st.mu_rows}["growth-rate (mu_ref)"]
-    # without noise the law holds mu within 0.1 % of each reference over the last 5 h of each phase
+    row = {r["design"]: r for r in st.mu_rows}["growth-rate K_mu=8 (mu_ref)"]
+    # without noise the fast law holds mu within 0.1 % of each reference over the last 5 h of each phase
     assert all(abs(v) < 0.1 for v in row["offset_mu_pct"])
+    slow = {r["design"]: r for r in st.mu_rows}["growth-rate K_mu=4 (mu_ref)"]
+    assert slow["IAE_mu"][1] > row["IAE_mu"][1]  # the default gain tracks the light step more slowly
     # and so brings X to the paper's X references, which it never sees (mu(X) is monotone: one X per mu)
     assert row["X_end"][0] == pytest.approx(0.38, rel=1e-3) and row["X_end"][1] == pytest.approx(0.17, rel=1e-3)
     noisy = run_light(seeds=2)  # under 1 % noise, the sample sd over seeds is reported

@@ -30,6 +30,13 @@ chemostat alone, K_mu = 0, takes a day), under the estimator's delay tau_mu / 2.
 held where mu_ref lies below the largest mu (that of a thin culture at the light); above it, it
 washes out, as any chemostat at D > mu_max.
 
+Robustness: the estimator adds the D the law commands, so a pump that delivers g times that D biases mu_hat
+by (1 - g) D and closes an algebraic loop of gain K_mu (g - 1): the loop's gain margin is 1 + 1/K_mu
+whatever the window (:func:`mu_linearization` with :func:`pbrlab.interop.lti.law_loop`; 1.25 at the default
+K_mu = 4: a pump 25 % stronger than it is told makes the loop oscillate). A larger K_mu tracks faster (8
+halves the lag after the paper's light step) with less margin; feed the measured flow as ``Sample.u_prev``
+where there is a flow meter.
+
 Start-up and bad samples
 ------------------------
 Until the window holds ``tau_mu`` of valid samples (at start-up, after a non-finite y or a gap in the
@@ -58,7 +65,7 @@ from .. import checks, config
 from .. import jit as nb
 from .base import JIT, Bounds, Sample, clip
 from .law import Law, Packed, Tuning, one_run
-from .model_free import F_EST, MAX_WINDOW, N_INT, NU, buffer_size, ip_step, reset_state, window
+from .model_free import F_EST, MAX_WINDOW, N_INT, NU, buffer_size, estimator_weights, ip_step, reset_state, window
 
 NAME = "growth-rate"
 
@@ -106,7 +113,7 @@ class GrowthRateController:
         Reference of the specific growth rate [h^-1], > 0 (default ``config`` ``growth-rate.mu_ref``,
         0.05), or a function of time t [h] -> mu_ref [h^-1] (such a controller runs from Python).
     K_mu : float, optional
-        Proportional gain on the mu error [-], > 0 (default ``growth-rate.K_mu``, 8).
+        Proportional gain on the mu error [-], > 0 (default ``growth-rate.K_mu``, 4).
     tau_mu : float, optional
         Estimation window [h], a whole number >= 2 of Ts (default ``growth-rate.tau_mu``, 3 h).
     Ts : float, optional
@@ -191,6 +198,41 @@ def _pack_columns(columns, Ts, n, D_init) -> Packed:
     return Packed(fp, nwin.reshape(N, 1), buffer_size(nwin) + 1, np.full(N, N_INT, np.int64), D_init)
 
 
+def mu_linearization(q0: float, y_ref: float, Ts: float, plant_mu, mu_ref: float | None = None,
+                     K_mu: float | None = None, tau_mu: float | None = None):
+    """(X, num, den, tunings) of the law's C(z) from y to D with a full window, at the X where mu(X) = mu_ref.
+
+    With F = -(6/tau^3) (c . ln y - d . D) (the iP's estimator, a = -1) and D = mu_ref + K_mu (mu_ref - F),
+    dD (1 + K_mu g d(z)) = K_mu g c(z) dy / X with g = 6/tau^3 and d ln y = dy / X, the newest sample first
+    (the iP's alignment: :func:`~pbrlab.control.model_free.ip_controller_tf`).
+
+    Parameters
+    ----------
+    q0 : float
+        Light [µmol m^-2 s^-1] (unused: the law knows no model).
+    y_ref : float
+        X reference [kg m^-3] (unused: the law regulates mu).
+    Ts : float
+        Sampling period [h].
+    plant_mu : callable
+        mu(X) of the plant at q0 [h^-1]; its root mu(X) = mu_ref is the equilibrium.
+    mu_ref, K_mu, tau_mu : float, optional
+        Tunings [h^-1], [-], [h].
+    """
+    from scipy.optimize import brentq  # here: scipy.optimize is slow to import
+
+    c0 = GrowthRateController(mu_ref=mu_ref, K_mu=K_mu, tau_mu=tau_mu, Ts=Ts)
+    if not plant_mu(1e-9) > c0.mu_ref:
+        raise ValueError(f"mu_ref = {c0.mu_ref:g} h^-1 is above the plant's largest mu at this light: no equilibrium")
+    hi = 1.0
+    while plant_mu(hi) > c0.mu_ref and hi < 1e3:
+        hi *= 2.0
+    X = brentq(lambda x: plant_mu(x) - c0.mu_ref, 1e-9, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+    c, d = estimator_weights(c0.n, Ts)
+    kg = c0.K_mu * 6.0 / (c0.n * Ts) ** 3
+    return X, kg * c[::-1] / X, np.concatenate([[1.0], kg * d[::-1]]), _settings(c0)
+
+
 def _settings(c: GrowthRateController) -> dict[str, object]:
     ref = c.mu_ref if c._profile is None else type(c._profile).__name__
     return {"mu_ref": ref, "K_mu": c.K_mu, "tau_mu": c.tau_mu}
@@ -200,12 +242,12 @@ LAW = Law(
     name=NAME, description="model-free specific-growth-rate control: D = mu_ref + K_mu (mu_ref - mu_hat), "
                            "mu_hat the algebraic estimate of d ln y/dt + D",
     params=(Tuning("mu_ref", 0.05, "h^-1", "positive", "--mu-ref", "reference of the specific growth rate"),
-            Tuning("K_mu", 8.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
+            Tuning("K_mu", 4.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
             Tuning("tau_mu", 3.0, "h", "positive", "--tau-mu",
                    "estimation window of mu (a whole number >= 2 of Ts)")),
     cls=GrowthRateController, step=mu_law_step, reset=mu_law_reset, n_fp=2, n_ip=1,
     pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("mu_est", F_EST),
-    settings=_settings)
+    settings=_settings, linearization=mu_linearization)
 """Specific-growth-rate control as a controller kind."""
 
-__all__ = ["LAW", "NAME", "GrowthRateController", "mu_law_reset", "mu_law_step"]
+__all__ = ["LAW", "NAME", "GrowthRateController", "mu_law_reset", "mu_law_step", "mu_linearization"]

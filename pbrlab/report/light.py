@@ -121,7 +121,9 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     doc.para(f"Light 600 -> 100 µmol m^-2 s^-1 at 30 h. mu_ref = mu(0.38, 600) = {st.mu_ref[0]:.5f} then "
              f"mu(0.17, 100) = {st.mu_ref[1]:.5f} h^-1 (the plant's mu at the paper's X references). The "
              "growth-rate law (model-free: mu_hat the algebraic estimate of d ln y/dt + D over "
-             f"{st.mu_law['tau_mu']:g} h, D = mu_ref + {st.mu_law['K_mu']:g} (mu_ref - mu_hat)) tracks mu_ref; "
+             f"{st.mu_law['tau_mu']:g} h, D = mu_ref + K_mu (mu_ref - mu_hat)) tracks mu_ref at its default "
+             f"K_mu = {st.mu_law['K_mu']:g} (gain margin 1 + 1/K_mu = {1 + 1 / st.mu_law['K_mu']:.3g}) and at "
+             "a faster K_mu = 8 (margin 1.125: a pump 12.5 % stronger than commanded makes it oscillate); "
              "the paper's iP regulates X on the X references "
              f"and is scored on the same figures. {100 * st.noise:g} % noise, {st.seeds} seeds (mean ± sd, ddof = 1); "
              "IAE_mu = int |mu - mu_ref| dt on the plant's true mu; offset over the last 5 h of each phase.")

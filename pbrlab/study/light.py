@@ -9,8 +9,8 @@
   the range (:func:`pbrlab.light_value.fixed_light`), at three electricity prices.
 * **Specific-growth-rate control on the paper's case 1** (q0 600 -> 100 at 30 h): the references of mu
   are those of the paper's X references on the plant, mu_ref = mu(0.38, 600) then mu(0.17, 100)
-  (:func:`case1_mu_references`). The model-free ``growth-rate`` law
-  (:mod:`pbrlab.control.growth_rate`) tracks them; the paper's iP, which regulates X on the X
+  (:func:`case1_mu_references`). The model-free ``growth-rate`` law (:mod:`pbrlab.control.growth_rate`)
+  tracks them, at its default gain and at :data:`FAST_K_MU`; the paper's iP, which regulates X on the X
   references, is scored on the same mu figures (:func:`mu_figures`) for comparison.
 
 :func:`run_light` computes the three.
@@ -44,6 +44,8 @@ FIXED_LIGHTS = (600.0, 1000.0)
 CASE1 = "light-step"
 MAX_SEEDS = 10_000
 """Most noise seeds of the case-1 runs (a count)."""
+FAST_K_MU = 8.0
+"""The faster gain of the growth-rate law run beside its default [-] (gain margin 1 + 1/K_mu = 1.125)."""
 
 
 def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -232,10 +234,11 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     mu_ref, times = case1_mu_references(plant)
     prof = StepProfile(mu_ref, times)
     sc = get_scenario(CASE1)
-    designs = {"growth-rate (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
+    law = GrowthRateController(mu_ref=prof)
+    designs = {f"growth-rate K_mu={law.K_mu:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
+               f"growth-rate K_mu={FAST_K_MU:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof, K_mu=FAST_K_MU),
                "model-free iP (X_ref, the paper)": lambda: get_kind("model-free").make()}
     mu_rows, runs, mu_runs = [], {}, {}
-    law = designs["growth-rate (mu_ref)"]()
     for name, make in designs.items():
         figs = []
         for s in range(seeds):
@@ -255,5 +258,5 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
                       seeds=seeds, seconds=time.perf_counter() - t0)
 
 
-__all__ = ["CASE1", "ELECTRICITY_PRICES", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
+__all__ = ["CASE1", "ELECTRICITY_PRICES", "FAST_K_MU", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
            "mu_figures", "run_light", "value_rows"]
