@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -124,3 +125,26 @@ def test_the_linearization_is_the_compiled_steps_and_its_gain_margin_is_one_plus
     for K in (1.0, 4.0, 8.0):  # an algebraic loop of gain K (g - 1) under a pump gain g: margin 1 + 1/K
         gm = lti.law_loop(NAME, 600.0, 0.38, mu_ref=mu_ref, K_mu=K).margins()["gain_margin"]
         assert gm == pytest.approx(1.0 + 1.0 / K, rel=0.03)
+
+
+class MiscalibratedPump:
+    """The law behind a pump that delivers g times the D it is told (the law sees only what it commanded)."""
+
+    def __init__(self, g, K_mu):
+        self.g, self.inner, self.bounds = g, GrowthRateController(mu_ref=0.045, K_mu=K_mu), Bounds()
+
+    def reset(self):
+        self.inner.reset()
+
+    def step(self, sample):
+        return self.g * self.inner.step(dataclasses.replace(sample, u_prev=None))
+
+
+@pytest.mark.parametrize("K_mu, g, settles", [(4.0, 1.1, True), (4.0, 1.2, True), (8.0, 1.1, False),
+                                               (4.0, 1.3, False)])
+def test_a_pump_stronger_than_1_plus_1_over_K_makes_the_loop_oscillate(K_mu, g, settles):
+    tr = simulate(constant_light(hours=150.0), MiscalibratedPump(g, K_mu), noise=0.0)
+    mu = PLANT.specific_growth_rate(tr.X, tr.q0)[-300:]  # the last 30 h
+    assert (np.ptp(mu) < 1e-3) == settles
+    if settles:  # biased: mu_hat = mu + (1 - g) D, so the culture settles at mu = g mu_ref
+        assert mu[-1] == pytest.approx(g * 0.045, rel=1e-3)
