@@ -101,6 +101,7 @@ def test_the_registry_and_the_checks():
         simulate_batch({"controller": [NAME], "tau_mu": [0.25]}, constant_light())
 
 
+@pytest.mark.slow
 def test_the_linearization_is_the_compiled_steps_and_its_gain_margin_is_one_plus_one_over_K():
     control = pytest.importorskip("control")
     from pbrlab.control.growth_rate import mu_linearization

@@ -57,6 +57,7 @@ def test_mu_figures_refuse_bad_arguments():
         mu_figures(tr, "0.05")
 
 
+@pytest.mark.slow
 def test_the_study_tracks_mu_on_case_1():
     st = run_light(seeds=1, noise=0.0)
     assert st.mu_ref == case1_mu_references()[0]

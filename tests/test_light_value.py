@@ -69,6 +69,7 @@ def test_the_optimum_over_X_and_q0(pe):
         assert o.value >= fixed_light(q, Prices(electricity=pe)).value - 1e-12
 
 
+@pytest.mark.slow
 def test_dearer_electricity_dims_the_lamps():
     q = [optimal_light(Prices(electricity=pe)).q0 for pe in PRICES]
     assert q[0] == 1000.0 and q[0] > q[1] > q[2] > 100.0  # cheap power: the LEDs at full range
