@@ -135,9 +135,9 @@ class Prices:
         Photon efficiency of the LEDs [µmol J^-1], > 0 (default ``light.efficiency``, 2.5).
     """
 
-    electricity: float | None = None
-    biomass: float | None = None
-    efficiency: float | None = None
+    electricity: float = None  # type: ignore[assignment]  # None: the config's default, set in __post_init__
+    biomass: float = None  # type: ignore[assignment]  # None: the config's default, set in __post_init__
+    efficiency: float = None  # type: ignore[assignment]  # None: the config's default, set in __post_init__
 
     def __post_init__(self) -> None:
         for name, key, check, unit in (("electricity", "price.electricity", checks.nonnegative, "cu kWh^-1"),

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -135,7 +136,7 @@ class GrowthRateController:
 
     diagnostics = ("mu_est",)
 
-    def __init__(self, mu_ref: float | Callable[[float], float] | None = None, K_mu: float | None = None,
+    def __init__(self, mu_ref: float | Callable[[Any], Any] | None = None, K_mu: float | None = None,
                  tau_mu: float | None = None, Ts: float | None = None, bounds: Bounds | None = None) -> None:
         mu_ref = config.get(f"{NAME}.mu_ref", mu_ref)
         self._profile = mu_ref if callable(mu_ref) else None

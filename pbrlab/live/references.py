@@ -283,7 +283,7 @@ class LightForecast:
     @property
     def day_seen(self) -> bool:
         """Whether a full day has been measured."""
-        return self.k_first is not None and self.k_last - self.k_first >= self.day
+        return self.k_first is not None and self.k_last is not None and self.k_last - self.k_first >= self.day
 
     def _at(self, kk: NDArray[np.int64]) -> NDArray[np.float64]:
         ok = (kk >= (self.k_first or 0)) & (kk <= (self.k_last or -1)) & (kk > (self.k_last or 0) - self._buf.size)
@@ -390,6 +390,7 @@ class ReferenceSource:
     def _attain(self, t: float) -> float:
         """The attainable reference moved one interval from t [h] (``attainable_reference`` of that interval)."""
         light = self.forecast
+        assert light is not None  # set for every kind that needs the light (attainable, mpc)
 
         def q(s: ArrayLike) -> NDArray[np.float64]:
             return light(np.asarray(s, dtype=float) + t)
@@ -423,6 +424,7 @@ class ReferenceSource:
         if k == "optimal":
             return self.optimal(q0), 0.0
         if k == "attainable":
+            assert self.forecast is not None  # set for every kind that needs the light
             stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
             if stale and math.isfinite(self.X_att) and self.t_att < t < self.t_att + 2 * self.forecast.period:
                 for _ in range(round((t - self.t_att) / self.Ts)):  # ticks missed since: at most 2 days of them

@@ -322,7 +322,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
     prior = current if current is not None else s.applied  # D applied over the last interval
     sample = Sample(t, r.y, y_ref, y_ref_dot, r.q0, None if s.fresh else prior)
     D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
-    planner = src.mpc if s.mpc_plans else None  # the MPC plans D: the controller is not stepped
+    planner = src.mpc if src is not None and s.mpc_plans else None  # the MPC plans D: the controller is not stepped
     if v.usable and planner is None and not math.isfinite(y_ref):
         why = "no reference"
         if not s.error_streak:
@@ -347,7 +347,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
                 diag[name] = float(getattr(stepper, name))
             except Exception:  # noqa: BLE001
                 diag[name] = math.nan
-        if planner is not None:
+        if planner is not None and src is not None:
             notices.extend(_mpc_notice(src, D_asked))
     notices.extend(v.alarms)
     manual, write = None, None

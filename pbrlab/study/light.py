@@ -48,7 +48,7 @@ FAST_K_MU = 8.0
 """The faster gain of the growth-rate law run beside its default [-] (gain margin 1 + 1/K_mu = 1.125)."""
 
 
-def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float, float], tuple[float, float]]:
+def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float, float], tuple[float]]:
     """The mu references of case 1: the plant's mu at the paper's X references and lights.
 
     Parameters
