@@ -7,6 +7,24 @@ home) numba refuses to decorate, and pbrlab's first compiled function would fail
 ``NUMBA_CACHE_DIR`` is unset, the cache goes to ``<tempdir>/pbrlab-numba-cache-<uid>``
 (:data:`FALLBACK`). :func:`pbrlab.jit.load` calls it before it imports numba and builds pbrlab's
 compiled functions (``import pbrlab`` itself loads neither numba nor this check).
+
+**Processes that compile at once** (``pbrlab sweep --workers N``, ``pbrlab tune --workers N``, dask workers
+on one host, two commands started together, test workers): numba's cache keeps, per compiled function, an
+index (``NAME.nbi``: signature -> data file) and one data file per signature (``NAME.N.nbc``). Saving a new
+signature reads the index, takes the first free number, writes the index, then the data, each write
+atomic but the whole not: two processes on a cold cache that save different signatures at once both
+take number 1, and the index of one ends naming the machine code of the other (a segmentation fault in
+every later process that loads it; seen in ``optics_ufunc``). :func:`lock_cache_writes`, called by
+:func:`pbrlab.jit.load` right after it imports numba, makes each save one step under a lock of the cache
+folder (:data:`LOCK_NAME`, a :class:`filelock.FileLock`: ``flock`` on POSIX, so a killed process
+releases it), reading the index again under the lock and writing the data before the index (a process
+that reads the index without the lock then never finds a number whose data is not yet written). Loads
+take no lock: each file is replaced atomically. A save that waits more than :data:`LOCK_TIMEOUT` is
+skipped (the function stays compiled in memory; the next process compiles and saves it). This is done
+rather than a cache folder per process (each process of every sweep would compile everything again,
+minutes of CPU; and a folder per worker number still races between two sweeps) or compiling in the
+parent before spawning (the parent does not know every signature its workers meet, and it would not
+cover two independent commands).
 """
 
 from __future__ import annotations
@@ -14,9 +32,16 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from typing import Any
 
 FALLBACK = os.path.join(tempfile.gettempdir(), f"pbrlab-numba-cache-{os.getuid() if hasattr(os, 'getuid') else 0}")
 """The compile cache used when neither numba's in-tree nor its user-wide cache is writable."""
+
+LOCK_NAME = "pbrlab-numba-index.lock"
+"""The lock file, one per cache folder, held while a process saves a compiled function there."""
+
+LOCK_TIMEOUT = 120.0
+"""The longest wait (s) for the lock of a cache folder; past it the save is skipped."""
 
 
 def _writable(folder: str) -> bool:
@@ -43,3 +68,49 @@ def numba_cache_dir() -> str | None:
 
         config.CACHE_DIR = FALLBACK
     return FALLBACK
+
+
+def _locked_save(self: Any, key: Any, data: Any) -> None:
+    """``IndexDataCacheFile.save`` as one step under the folder's lock: data written before the index."""
+    from filelock import FileLock, Timeout
+
+    try:
+        lock = FileLock(os.path.join(self._cache_path, LOCK_NAME), timeout=LOCK_TIMEOUT)
+        lock.acquire()
+    except Timeout:
+        return  # another process holds the folder for minutes: keep the compiled function in memory only
+    try:
+        overloads = self._load_index()
+        data_name = overloads.get(key)
+        if data_name is None:
+            taken = set(overloads.values())
+            data_name = next(name for name in map(self._data_name, range(1, len(taken) + 2)) if name not in taken)
+        self._save_data(data_name, data)
+        if overloads.get(key) != data_name:
+            overloads[key] = data_name
+            self._save_index(overloads)
+    finally:
+        lock.release()
+
+
+def lock_cache_writes() -> bool:
+    """Make numba's cache saves safe for processes that compile at once (see the module's text).
+
+    Called by :func:`pbrlab.jit.load` once numba is imported; idempotent. It replaces numba's
+    ``IndexDataCacheFile.save`` (every ``cache=True`` function of the process, pbrlab's or not, saves
+    through it) when that class has the private helpers it uses.
+
+    Returns
+    -------
+    bool
+        Whether numba's saves now go through the lock (False: this numba lacks the helpers; nothing changed).
+    """
+    from numba.core import caching
+
+    cls = caching.IndexDataCacheFile
+    if cls.save is _locked_save:
+        return True
+    if not all(hasattr(cls, name) for name in ("_load_index", "_save_index", "_save_data", "_data_name")):
+        return False
+    cls.save = _locked_save
+    return True

@@ -18,29 +18,20 @@ of certificates) is then built once, not once per worker. Tests of other files m
 none of them shares a fixed port or a fixed file with another (servers bind random free ports, outputs go
 to tmp_path).
 
-Each worker compiles into a numba cache of its own (``NUMBA_CACHE_DIR``, set here before anything imports
-numba, unless the caller set it; its children inherit it): numba's cache is not safe for processes that
-compile the same function at once. Two workers that each found an empty index both wrote overload 1 of
-``optics_ufunc`` for different signatures, each index then named the other's machine code, and every later
-process that loaded it died of a segmentation fault (seen in a fresh-clone run of ``bash scripts/test``).
+The workers share the package's numba cache, as a user's ``pbrlab sweep --workers N`` does: numba's saves are
+made safe for processes that compile at once by :func:`pbrlab.numba_cache.lock_cache_writes` (before it, two
+workers on a cold cache each wrote overload 1 of ``optics_ufunc`` for a different signature, and every later
+process that loaded it died of a segmentation fault; tests/test_numba_cache_race.py holds the mend).
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
 TESTS = Path(__file__).resolve().parent
-
-_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
-if _WORKER and not os.environ.get("NUMBA_CACHE_DIR"):
-    _tree = hashlib.sha256(str(TESTS.parent).encode()).hexdigest()[:12]  # one cache per checkout and worker
-    os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"pbrlab-test-numba-{_tree}", _WORKER)
 
 SLOW: frozenset[str] = frozenset({
     # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
@@ -111,6 +102,7 @@ SLOW: frozenset[str] = frozenset({
     "sweep/test_summary.py::test_summary_figures_of_a_sweep",  # 5 s
     "test_bench_batch.py::test_bench_versions_same_tree",  # 45 s
     "test_cache.py::test_read_only_install_compiles_once",  # 7 s
+    "test_numba_cache_race.py::test_processes_compiling_at_once_on_a_cold_cache_each_keep_their_own_signature",  # 12 s
     "test_cli_simulate.py::test_reproduce_end_to_end",  # 39 s
     "test_contracts.py::test_private_rule_catches_each_form",  # 5 s
     "test_docs.py::test_site_builds_strict",  # 25 s

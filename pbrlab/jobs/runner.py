@@ -14,6 +14,10 @@ caller stops, and a worker that dies (``kill -9``, out of memory) ends the run w
 instead of a wait for a result that never comes. A result goes back through a file (pickled, then
 renamed into place) and only the file's name through the pipe: a message that small is written at
 once, so a worker killed at any moment never leaves half a message that would block the parent.
+
+Workers on a cold compile cache compile the same functions at once, each into the one cache; numba's
+saves are made safe for that by :func:`pbrlab.numba_cache.lock_cache_writes`, which every process that
+loads numba through pbrlab (:func:`pbrlab.jit.load`, as :func:`init_worker` does) installs.
 """
 
 from __future__ import annotations
@@ -50,9 +54,9 @@ def init_worker(threads: int) -> None:
         Numba threads of this worker (a count).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import numba
+    from .. import jit
 
-    numba.set_num_threads(threads)
+    jit.load().set_num_threads(threads)  # numba through pbrlab: its cache folder, and saves safe across workers
     parent = os.getppid()
 
     def watch() -> None:
