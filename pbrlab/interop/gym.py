@@ -31,16 +31,16 @@ that run's ``Trajectory.settings``.
 
 An interval is pbrlab's one step of N reactors, the core (:mod:`pbrlab.core`: the pump's clip, the plant
 in SIMD lanes, the measurement), on the grid and stage light of :func:`pbrlab.simulate.case_of`; the compiled
-kernel below drives it for any number of reactors, each on its own scenario and time, in groups that share a
-scenario row and a sample (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once).
+kernel of :mod:`pbrlab.interop._gym_kernel` (:class:`Reactors`) drives it for any number of reactors, each on
+its own scenario and time, in groups that share a scenario row and a sample
+(:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once). The checks of the envs' arguments and
+options are in :mod:`pbrlab.interop._gym_checks`; every name of both stays importable from here.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -50,30 +50,30 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from .. import checks
-from .. import jit as nb
 from ..control import Bounds, Controller, Sample
-from ..core import actuate, interval, measure, no_figures
-from ..loop import GROUP, noise_stream
-from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
+from ..loop import noise_stream
 from ..models import Q0_MAX, X_MAX, PlantParams
-from ..models.flow import scratch
-from ..models.kernels import JIT, NPACK, pack
-from ..registry import NOISE_MAX, SEED_MAX, check_noise, check_seed
-from ..sampling import check_Ts, sampling_grid
-from ..scenarios import SCENARIOS, Scenario, get_scenario
-from ..simulate import case_of, run_settings
+from ..registry import NOISE_MAX, SEED_MAX
+from ..sampling import check_Ts
+from ..scenarios import SCENARIOS
+from ..simulate import run_settings
 from ..trajectory import RunSettings
 from . import register_envs
+from ._gym_checks import (
+    OPTIONS,
+    PLANT_FIELDS,
+    REWARDS,
+    check_action,
+    check_bounds,
+    check_options,
+    check_reward,
+    check_X0,
+    packed_plant,
+)
+from ._gym_kernel import OBSERVATION, Reactors, Tables, make_tables, plan_groups, scenario_case
 
 DAY = 24.0
 """Length of a day [h]: the observation's time of day is t mod DAY."""
-OBSERVATION = ("y", "q0", "y_ref", "time_of_day")
-"""Names of the observation's entries (kg m^-3, µmol m^-2 s^-1, kg m^-3, h)."""
-REWARDS = ("tracking", "productivity")
-OPTIONS = ("scenario", "noise", "plant", "X0", "noise_seed")
-"""Keys ``reset(options=...)`` accepts."""
-PLANT_FIELDS = tuple(f.name for f in dataclasses.fields(PlantParams))
 
 Array = NDArray[np.float64]
 
@@ -157,224 +157,6 @@ def action_space(bounds: Bounds) -> spaces.Box:
     return spaces.Box(low=bounds.D_min, high=bounds.D_max, shape=(1,), dtype=np.float64)
 
 
-# -- the episode tables and the compiled step --------------------------------------------------------------
-@dataclass(frozen=True)
-class Tables:
-    """The sampled scenarios of a set of reactors, padded to the longest: row s is scenario ``names[s]``.
-
-    Attributes
-    ----------
-    names : tuple of str
-        Scenario labels.
-    n : ndarray of int, shape (S,)
-        Sample intervals of each scenario.
-    q0, y_ref, y_ref_dot : ndarray, shape (S, n_max + 1)
-        Light [µmol m^-2 s^-1], reference [kg m^-3] and its slope [kg m^-3 h^-1] at the samples.
-    q_stage : ndarray, shape (S, n_max, L_max)
-        Light at the RK4 half-substeps of each interval (the first ``n_stage[s]`` entries).
-    n_stage : ndarray of int, shape (S,)
-        2 n_sub + 1 of each scenario.
-    h : ndarray, shape (S,)
-        RK4 substep [h].
-    X0 : ndarray, shape (S,)
-        Scenario's initial biomass [kg m^-3].
-    """
-
-    names: tuple[str, ...]
-    n: NDArray[np.int64]
-    q0: Array
-    y_ref: Array
-    y_ref_dot: Array
-    q_stage: Array
-    n_stage: NDArray[np.int64]
-    h: Array
-    X0: Array
-
-
-@functools.lru_cache(maxsize=64)
-def _named_case(name: str, Ts: float, bounds: Bounds):
-    sc = get_scenario(name, Ts=Ts, bounds=bounds)
-    return sc, case_of(sc, sampling_grid(sc, Ts), bounds)
-
-
-def scenario_case(scenario: str | Scenario, Ts: float, bounds: Bounds):
-    """(Scenario, :class:`pbrlab.loop.Case`) of a name or a Scenario at Ts [h] with ``bounds``, as simulate has it."""
-    if isinstance(scenario, str):
-        if scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
-        return _named_case(scenario, Ts, bounds)
-    if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario must be a name or a pbrlab Scenario, got {scenario!r}")
-    case = case_of(scenario, sampling_grid(scenario, Ts), bounds)
-    if not np.all(case.y_ref > 0):
-        raise ValueError(f"the reference of scenario {scenario.name!r} must stay > 0 kg m^-3 (tracking reward)")
-    return scenario, case
-
-
-def make_tables(scenarios: list[str | Scenario], Ts: float, bounds: Bounds) -> Tables:
-    """The :class:`Tables` of these scenarios at Ts [h] with ``bounds``."""
-    pairs = [scenario_case(s, Ts, bounds) for s in scenarios]
-    S = len(pairs)
-    n = np.array([c.t.size - 1 for _, c in pairs], np.int64)
-    L = np.array([c.q_stage.shape[1] for _, c in pairs], np.int64)
-    q0, yr, yd = (np.zeros((S, n.max() + 1)) for _ in range(3))
-    qs = np.zeros((S, n.max(), L.max()))
-    for s, (_, c) in enumerate(pairs):
-        q0[s, :n[s] + 1], yr[s, :n[s] + 1], yd[s, :n[s] + 1] = c.q0, c.y_ref, c.y_ref_dot
-        qs[s, :n[s], :L[s]] = c.q_stage
-    return Tables(tuple(f"{sc.name}/v{sc.version}" for sc, _ in pairs), n, q0, yr, yd, qs, L,
-                  np.array([c.h for _, c in pairs]), np.array([float(sc.X0) for sc, _ in pairs]))
-
-
-
-
-LANES = ("u", "x", "x_start", "y", "eps", "noise", "D")
-"""Rows of the gym kernel's lanes (:mod:`pbrlab.core`): D asked [h^-1], X and X at the interval's start [kg m^-3],
-the measurement [kg m^-3], the noise draw, the noise level (a fraction of X), the D applied [h^-1]."""
-_U, _X, _XA, _Y, _E, _NZ, _DA = range(len(LANES))
-
-
-@nb.njit(**JIT)
-def plan_groups(idx, scen, k, width):
-    """``idx`` ordered by (scenario row, sample) and cut into groups of at most GROUP: (order, start, length)."""
-    m = idx.size
-    keys = np.empty(m, np.int64)
-    top = 0
-    for j in range(m):
-        keys[j] = scen[idx[j]] * width + k[idx[j]]
-        top = max(top, keys[j])
-    first = np.zeros(top + 2, np.int64)
-    for j in range(m):
-        first[keys[j] + 1] += 1
-    n_groups = 0
-    for b in range(top + 1):
-        n_groups += (first[b + 1] + GROUP - 1) // GROUP
-        first[b + 1] += first[b]
-    order = np.empty(m, np.int64)
-    pos = first[:-1].copy()
-    for j in range(m):
-        order[pos[keys[j]]] = idx[j]
-        pos[keys[j]] += 1
-    start, length = np.empty(n_groups, np.int64), np.empty(n_groups, np.int64)
-    c = 0
-    for b in range(top + 1):
-        for a in range(first[b], first[b + 1], GROUP):
-            start[c], length[c] = a, min(GROUP, first[b + 1] - a)
-            c += 1
-    return order, start, length
-
-
-@nb.njit(**JIT)
-def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, eps, x, k, scen, noise, P, lc, lanes, Ps,
-           lcs, work, acc, applied, n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs,
-           rew, term, trunc):
-    """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
-    their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures: the
-    core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep).
-    ``lanes`` holds the core's lanes in the order of the groups, one row each (:data:`LANES`). Rows and columns
-    are copied entry by entry: a slice (a view) takes and drops a reference to its array, atomic operations
-    that the threads contend for."""
-    us, xs, xas, ys, ns, Ds = lanes[_U], lanes[_X], lanes[_XA], lanes[_Y], lanes[_NZ], lanes[_DA]
-    for g in range(a, a + gn):
-        i = order[g]
-        us[g] = D[i]
-        xs[g] = x[i]
-        lanes[_E, g] = eps[i]
-        ns[g] = noise[i]
-        for c in range(P.shape[1]):
-            Ps[g, c] = P[i, c]
-        for c in range(lc.shape[0]):
-            lcs[c, g] = lc[c, i]
-    s, kk = scen[order[a]], k[order[a]]
-    b = a + gn
-    actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fA, fR, fn, ft, fr, fph, ffi, fcl, fju, fta)
-    interval(kk, Ds[a:b], xs[a:b], xas[a:b], ys[a:b], lanes.T, a, _E, ns[a:b], q_stage[s, kk, :n_stage[s]], h[s],
-             Ps[a:b], lcs[:, a:b], work[:, a:b], gn, D_min, D_max, False, fA, fn, ft, fr, frn, fph)
-    k1 = kk + 1
-    r1 = y_ref[s, k1]
-    for g in range(a, b):
-        i = order[g]
-        x0, x1, d = xas[g], xs[g], Ds[g]
-        for c in range(lc.shape[0]):
-            lc[c, i] = lcs[c, g]
-        x[i], k[i], applied[i] = x1, k1, d
-        if productivity:
-            for c in range(acc.shape[1]):
-                acc[i, c] = 0.0
-            acc_interval(acc, i, Ts, x0, y_ref[s, kk], x1, r1, d, D_min, D_max)
-            r = acc[i, A_HARV]
-        else:
-            r = -abs(x1 - r1) / r1
-        washed = x1 < WASHOUT_X
-        if washed:
-            r -= penalty * (n[s] - kk)
-        rew[i], term[i], trunc[i] = r, washed, k1 >= n[s] and not washed
-        obs[i, 0] = ys[g]
-        obs[i, 1] = q0[s, k1]
-        obs[i, 2] = r1
-        obs[i, 3] = (k1 * Ts) % 24.0
-
-
-@nb.njit(**JIT)
-def step_serial(order, start, length, *args):
-    """:func:`_group` for every group of :func:`plan_groups`, one after the other."""
-    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
-    for c in range(start.size):
-        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
-
-
-@nb.njit(parallel=True, **JIT)
-def step_parallel(order, start, length, *args):
-    """:func:`_group` for every group of :func:`plan_groups`, spread over numba's threads."""
-    fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
-    for c in nb.prange(start.size):
-        _group(start[c], length[c], order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, *args)
-
-
-class Reactors:
-    """The state of N reactors (true X, sample index, scenario row, noise, packed plant) and their last outputs."""
-
-    def __init__(self, N: int) -> None:
-        self.N = N
-        self.x, self.noise, self.applied = np.zeros(N), np.zeros(N), np.zeros(N)
-        self.k, self.scen = np.zeros(N, np.int64), np.zeros(N, np.int64)
-        self.P = np.tile(pack(PlantParams()), (N, 1))
-        (self.lc, self.work), self.acc = scratch(N), np.zeros((N, NACC))
-        # the core's lanes (LANES), the packed plant and the plant step's constants, in the kernel's order
-        self.lanes, self.Ps, self.lcs = np.zeros((len(LANES), N)), np.zeros((N, NPACK)), scratch(N)[0]
-        self.obs = np.zeros((N, len(OBSERVATION)))
-        self.rew = np.zeros(N)
-        self.term, self.trunc = np.zeros(N, bool), np.zeros(N, bool)
-
-    def start(self, idx: NDArray[np.int64], scen: NDArray[np.int64], X0: Array, noise: Array, P: Array,
-              eps0: Array, tables: Tables) -> None:
-        """Put reactors ``idx`` at the first sample of their scenario rows, measured with noise eps0."""
-        self.scen[idx], self.k[idx], self.x[idx], self.noise[idx], self.P[idx] = scen, 0, X0, noise, P
-        self.lc[:, idx] = math.nan
-        self.obs[idx, 0] = measure(np.asarray(X0, dtype=float), np.asarray(noise, dtype=float), eps0)
-        self.obs[idx, 1], self.obs[idx, 2], self.obs[idx, 3] = tables.q0[scen, 0], tables.y_ref[scen, 0], 0.0
-        self.rew[idx], self.term[idx], self.trunc[idx] = 0.0, False, False
-
-    def step(self, idx: NDArray[np.int64], D: Array, eps: Array, tables: Tables, Ts: float, bounds: Bounds,
-             productivity: bool, penalty: float, parallel: bool, plan: tuple | None = None) -> None:
-        """Advance reactors ``idx`` over one interval each (D, eps of shape (N,)); fills obs, rew, term, trunc.
-
-        ``plan`` is :func:`plan_groups`'s answer when the caller knows it (one reactor: always one group of one).
-        """
-        kernel = step_parallel if parallel else step_serial
-        order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
-        kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.lanes,
-               self.Ps, self.lcs, self.work, self.acc, self.applied,
-               tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
-               bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc)
-
-
-def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
-    """(productivity?, penalty) from the env arguments; ValueError naming a bad one."""
-    checks.choice("reward", reward, REWARDS)
-    return reward == "productivity", checks.nonnegative("washout_penalty", washout_penalty, "(reward units per step)")
-
-
 def env_settings(owner: str, reward: Any, washout_penalty: Any, ranges: Any, Ts: Any, bounds: Any,
                  render_mode: Any) -> tuple[bool, float, EnvRanges, float, Bounds]:
     """The settings both envs take, checked: (productivity?, penalty, ranges, Ts [h], bounds).
@@ -398,69 +180,6 @@ def draw_episodes(rng: np.random.Generator, m: int, ranges: EnvRanges) -> dict[s
     out["X0"] = rng.uniform(*ranges.X0, m) if ranges.X0 is not None else np.full(m, np.nan)
     out["noise_seed"] = rng.integers(0, SEED_MAX, m, endpoint=True)
     return out
-
-
-def check_bounds(bounds: Any) -> Bounds:
-    """``bounds`` (None: the paper's 0 <= D <= 0.5 h^-1); ValueError unless it is a :class:`~pbrlab.control.Bounds`."""
-    if bounds is None:
-        return Bounds()
-    if not isinstance(bounds, Bounds):
-        raise ValueError(f"bounds must be a pbrlab.control.Bounds, got {bounds!r}")
-    return bounds
-
-
-def check_X0(X0: Any) -> float:
-    """The initial biomass as a float; ValueError unless it is a real number with 0 < X0 <= X_MAX [kg m^-3]."""
-    if isinstance(X0, bool | np.bool_) or not isinstance(X0, numbers.Real) or not 0.0 < float(X0) <= X_MAX:
-        raise ValueError(f"option X0 must be a number in (0, {X_MAX:g}] kg m^-3, got {X0!r}")
-    return float(X0)
-
-
-def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) -> Array:
-    """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``
-    with no nan (an infinity is kept as the largest float of its sign: the step clips it to the bound)."""
-    try:
-        a = np.asarray(action)
-    except (TypeError, ValueError):
-        a = np.asarray(None)
-    if a.dtype.kind not in "iuf" or a.shape not in shapes:
-        raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} [h^-1], "
-                         f"got {action!r}")
-    a = a.astype(float)
-    if np.isnan(a).any():
-        raise ValueError(f"{what} must not be nan [h^-1] (+-inf read as the bounds), got {action!r}")
-    return np.where(np.isinf(a), np.copysign(np.finfo(float).max, a), a)  # the kernel clips it to the bound
-
-
-def check_options(options: Mapping[str, Any] | None, allowed: tuple[str, ...] = OPTIONS) -> dict[str, Any]:
-    """The reset options, checked: scenario (name or Scenario), noise, plant (mapping, PlantParams), X0, noise_seed."""
-    opts = dict(options or {})
-    unknown = sorted(set(opts) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown reset option {unknown[0]!r}; allowed: {', '.join(allowed)}")
-    if "noise" in opts:
-        opts["noise"] = check_noise(opts["noise"])
-    if "plant" in opts:
-        p = opts["plant"]
-        if isinstance(p, PlantParams):
-            p = dataclasses.asdict(p)
-        if not isinstance(p, Mapping):
-            raise ValueError(f"option plant must map PlantParams fields to values, got {p!r}")
-        bad = [f for f in p if f not in PLANT_FIELDS]
-        if bad:
-            raise ValueError(f"option plant: {bad[0]!r} is not a PlantParams field; allowed: {', '.join(PLANT_FIELDS)}")
-        PlantParams(**p)
-        opts["plant"] = dict(p)
-    if "X0" in opts:
-        opts["X0"] = check_X0(opts["X0"])
-    if "noise_seed" in opts:
-        opts["noise_seed"] = check_seed(opts["noise_seed"])
-    return opts
-
-
-def packed_plant(fields: Mapping[str, float]) -> Array:
-    """The packed plant (:func:`pbrlab.models.kernels.pack`) of Table 1 with ``fields`` changed."""
-    return pack(PlantParams(**fields))
 
 
 class PBREnv(gymnasium.Env):
@@ -645,8 +364,9 @@ class PolicyController:
         return self._last
 
 
-__all__ = ["DAY", "OBSERVATION", "OPTIONS", "REWARDS", "ControllerPolicy", "EnvRanges", "PBREnv", "PolicyController",
-           "Tables", "action_space", "check_X0", "check_action", "check_bounds", "draw_episodes", "make_tables",
-           "observation_space", "scenario_case"]
+__all__ = ["DAY", "OBSERVATION", "OPTIONS", "PLANT_FIELDS", "REWARDS", "ControllerPolicy", "EnvRanges", "PBREnv",
+           "PolicyController", "Reactors", "Tables", "action_space", "check_X0", "check_action", "check_bounds",
+           "check_options", "check_reward", "draw_episodes", "env_settings", "make_tables", "observation_space",
+           "packed_plant", "plan_groups", "scenario_case"]
 
 register_envs()  # so that gymnasium.make("pbrlab.interop.gym:pbrlab/PBR-v0") works without `import pbrlab`

@@ -35,41 +35,33 @@ Every value is checked with :mod:`pbrlab.checks` (a bool or a string is no numbe
 line, ``SOURCE: WHERE: MESSAGE``, its value shortened by :func:`pbrlab.checks.show` (a huge integer or a
 deeply nested list still gives one short line). Kinds, tunings, units and rules are read from
 :mod:`pbrlab.registry` at each call, so a law registered from outside pbrlab flows through.
+
+:class:`SpecReader` is composed of its frame and plain values (:class:`pbrlab.jobs._values.ValueReader`:
+the failure line, numbers, lists, choices), its parameter fields (:class:`pbrlab.jobs._params.ParamFields`:
+plant, model, draws) and the run fields here (name, scenarios, Ts, seeds, bounds, noise, kinds, tunings);
+each name stays importable from here.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 import math
 import re
 from collections.abc import Mapping
-from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
-from .. import checks, config
+from .. import config
 from ..checks import show
 from ..control import Bounds
-from ..modelfile import ModelFile, ModelFileError, read_model
-from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, TUNINGS, check_noise, check_seed, get_kind
 from ..sampling import sampling_grid
 from ..scenarios import SCENARIOS, get_scenario
+from ._params import DISTRIBUTIONS, INTERVAL, NOMINAL, PARAMS, ParamFields
+from ._values import MAX_AXIS_VALUES, ValueReader
 
 NAME_MAX = 200
 """Most characters of a spec's name or a design's label (it names a folder)."""
-MAX_AXIS_VALUES = 10_000
-"""Most values of one list of numbers ({linspace}, {geomspace}, a grid axis)."""
-PARAMS = {"plant": PlantParams, "model": SimplifiedParams}
-"""The parameter dataclasses whose fields a spec may set or draw (``plant.<field>``, ``model.<field>``)."""
-NOMINAL = {"plant": "takache", "model": "simplified"}
-"""The keys of a nominal parameter set (:meth:`SpecReader.nominal`) and the model of the model file each takes."""
-DISTRIBUTIONS = ("uniform", "loguniform")
-"""The distributions of a draw."""
-INTERVAL = "interval"
-"""The bounds of a draw that are the interval of its field in the nominal model file (``{uniform = "interval"}``)."""
 _NAME = re.compile(rf"[A-Za-z0-9][A-Za-z0-9._-]{{0,{NAME_MAX - 1}}}")
 
 
@@ -128,10 +120,12 @@ def draw(rng: np.random.Generator, dist: str, lo: float, hi: float, n: int) -> n
     return np.clip(x, lo, hi)
 
 
-class SpecReader:
+class SpecReader(ParamFields):
     """The fields of a spec; a spec reader (sweep, tune) subclasses it and composes them.
 
-    Each failure is one :attr:`error` line prefixed by the source, ``SOURCE: WHERE: MESSAGE``.
+    Each failure is one :attr:`error` line prefixed by the source, ``SOURCE: WHERE: MESSAGE``. The frame and
+    the plain values come from :class:`~pbrlab.jobs._values.ValueReader`, the parameter fields (``plant``,
+    ``model``, draws) from :class:`~pbrlab.jobs._params.ParamFields`; the run fields are here.
 
     Parameters
     ----------
@@ -139,187 +133,7 @@ class SpecReader:
         What the spec was read from (a file name), first in every message.
     """
 
-    error: type[ValueError] = ValueError
-    """The exception raised (a subclass sets its own)."""
-    what: str = "spec"
-    """What the spec describes (``"sweep"``, ``"tune"``), in messages."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-        self.files: dict[str, ModelFile] = {}
-        """The model files read by :meth:`nominal`, by key (``plant``, ``model``)."""
-        self.bases: dict[str, PlantParams | SimplifiedParams] = {}
-        """The nominal parameters by key, the base of :meth:`physical` and :meth:`combinations`."""
-
-    # --- the frame --------------------------------------------------------------------------------
-
-    def fail(self, where: str, msg: str) -> NoReturn:
-        """Raise :attr:`error` naming ``where`` and ``msg`` on one line.
-
-        Parameters
-        ----------
-        where : str
-            The key (``[sweep] Ts``).
-        msg : str
-            What is wrong and what is allowed.
-        """
-        raise self.error(f"{self.source}: {where}: {msg}".replace("\n", " ")) from None
-
-    def table(self, where: str, v: object, allowed: tuple[str, ...] | None) -> Mapping[str, Any]:
-        """``v`` if it is a table whose keys are all in ``allowed`` (None: any key).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        allowed : tuple of str, optional
-            The keys allowed.
-        """
-        if not isinstance(v, Mapping):
-            self.fail(where, f"must be a table, got {show(v)}")
-        for k in v:
-            if allowed is not None and k not in allowed:
-                self.fail(where, f"unknown key {show(k)}; allowed keys: {', '.join(allowed)}")
-        return v
-
-    @staticmethod
-    def key(table: str, key: str) -> str:
-        """How a message names ``key`` of ``table`` (a dotted key quoted, as TOML writes it).
-
-        Parameters
-        ----------
-        table : str
-            The table (``[grid]``).
-        key : str
-            The key.
-        """
-        return f'{table} "{key}"' if "." in key else f"{table} {key}"
-
-    # --- numbers ----------------------------------------------------------------------------------
-
-    def number(self, where: str, v: Any) -> float:
-        """``v`` as a finite float (:func:`pbrlab.checks.real`).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        """
-        try:
-            return checks.real(where, v)
-        except TypeError:
-            self.fail(where, f"must be a number, got {show(v)}")
-        except ValueError:
-            self.fail(where, f"must be finite, got {show(v)}")
-
-    def integer(self, where: str, v: Any, low: int, high: int | None = None) -> int:
-        """``v`` as an int in [low, high] (:func:`pbrlab.checks.integer`; no bound above with ``high`` None).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        low : int
-            Least value.
-        high : int, optional
-            Largest value.
-        """
-        try:
-            return checks.integer(where, v, low=low, high=high)
-        except (TypeError, ValueError):
-            rule = f">= {low}" if high is None else f"in [{low}, {high}]"
-            self.fail(where, f"must be an integer {rule}, got {show(v)}")
-
-    def positive(self, where: str, v: Any, unit: str) -> float:
-        """``v`` as a finite float > 0 [``unit``].
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        unit : str
-            Its unit.
-        """
-        x = self.number(where, v)
-        if x <= 0:
-            self.fail(where, f"must be > 0 {unit}, got {show(v)}")
-        return x
-
-    def items(self, where: str, v: Any) -> list[Any]:
-        """``v`` as a list: a non-empty list as given, anything else as a list of one.
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        """
-        if isinstance(v, list | tuple):
-            if not v:
-                self.fail(where, "must not be an empty list")
-            return list(v)
-        return [v]
-
-    def distinct(self, where: str, vals: list[Any]) -> None:
-        """Fail if a value of ``vals`` appears twice (compared as values: 10 and 10.0 are one).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        vals : list
-            The values.
-        """
-        if len(set(vals)) != len(vals):
-            seen: set[Any] = set()
-            dup = next(x for x in vals if x in seen or seen.add(x))
-            self.fail(where, f"values must be distinct, {show(dup)} appears twice")
-
-    def values(self, where: str, v: Any) -> tuple[float, ...]:
-        """A number, a list of numbers, {linspace = [lo, hi, n]} or {geomspace = [lo, hi, n]}; distinct.
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        """
-        if isinstance(v, Mapping):
-            if len(v) != 1 or next(iter(v)) not in ("linspace", "geomspace"):
-                self.fail(where, f"a table value must be {{linspace = [lo, hi, n]}} or {{geomspace = [lo, hi, n]}}, "
-                                 f"got {show(dict(v))}")
-            ((form, arg),) = v.items()
-            if not isinstance(arg, list | tuple) or len(arg) != 3:
-                self.fail(where, f"{form} needs [lo, hi, n], got {show(arg)}")
-            lo, hi = (self.number(f"{where} {form}", x) for x in arg[:2])
-            n = arg[2]
-            try:
-                checks.integer("n", n, low=1, high=MAX_AXIS_VALUES)
-            except (TypeError, ValueError):
-                self.fail(where, f"{form} needs an integer n in [1, {MAX_AXIS_VALUES}], got n = {show(n)}")
-            if lo > hi:
-                self.fail(where, f"{form} needs lo <= hi, got [{show(arg[0])}, {show(arg[1])}]")
-            if lo == hi and n > 1:
-                self.fail(where, f"{form} with lo == hi needs n = 1, got n = {n}")
-            if form == "geomspace" and lo <= 0:
-                self.fail(where, f"geomspace needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
-            vals = (np.linspace if form == "linspace" else np.geomspace)(lo, hi, n).tolist()
-        else:
-            vals = [self.number(where, x) for x in self.items(where, v)]
-        self.distinct(where, vals)
-        return tuple(vals)
-
-    # --- the fields -------------------------------------------------------------------------------
+    # --- the run fields ---------------------------------------------------------------------------
 
     def name(self, where: str, v: Any) -> str:
         """A name that names a folder: 1 to :data:`NAME_MAX` letters, digits, '.', '_' or '-', no '..'.
@@ -485,188 +299,6 @@ class SpecReader:
         except ValueError as exc:
             self.fail(where, str(exc))
 
-    def flat(self, where: str, v: Any) -> list[tuple[str, Any]]:
-        """Entries of a table of parameters; the dotted-key form plant.K = ... reads as "plant.K".
-
-        Parameters
-        ----------
-        where : str
-            The table.
-        v : object
-            Its value.
-        """
-        out: list[tuple[str, Any]] = []
-        for k, w in self.table(where, v, None).items():
-            if k in PARAMS and isinstance(w, Mapping):
-                out += [(f"{k}.{name}", x) for name, x in w.items()]
-            else:
-                out.append((k, w))
-        keys = [k for k, _ in out]
-        for i, k in enumerate(keys):
-            if k in keys[:i]:
-                self.fail(self.key(where, k), "given twice")
-        return out
-
-    def nominal(self, where: str, table: Mapping[str, Any]) -> dict[str, dict[str, float]]:
-        """The nominal plant and controller model of ``table``'s keys ``plant`` and ``model`` (those given).
-
-        Each is the path of a model file (:func:`pbrlab.modelfile.read_model`; a relative path is read from the
-        spec's folder), whose ``model`` must be that of the key (:data:`NOMINAL`), or a table of fields (the
-        form a spec's ``to_dict`` writes); a field not given keeps Table 1 / Table 2's value. The files read are
-        kept in :attr:`files` (for draws from their intervals), the parameters in :attr:`bases`.
-
-        Parameters
-        ----------
-        where : str
-            The table (``[sweep]``).
-        table : Mapping
-            The table.
-
-        Returns
-        -------
-        dict
-            Key -> every field of its parameters [the field's unit].
-        """
-        out: dict[str, dict[str, float]] = {}
-        for key, model in NOMINAL.items():
-            if key not in table:
-                continue
-            v, w, cls = table[key], self.key(where, key), PARAMS[key]
-            allowed = f"the path of a {model!r} model file or a table of {cls.__name__} fields"
-            if isinstance(v, str) and not v.strip():
-                self.fail(w, f"must be {allowed}, got an empty string")
-            if isinstance(v, str):
-                path = Path(v) if Path(v).is_absolute() else Path(self.source).parent / v
-                try:
-                    mf = read_model(path)
-                except ModelFileError as exc:
-                    self.fail(w, str(exc))
-                if mf.model != model:
-                    self.fail(w, f"{path} holds a {mf.model!r} model; {key} takes a {model!r} model file "
-                                 f"({cls.__name__})")
-                self.files[key], params = mf, mf.params
-            elif isinstance(v, Mapping):
-                names = tuple(f.name for f in dataclasses.fields(cls))
-                self.table(w, v, names)
-                values = {k: self.number(f"{w}.{k}", x) for k, x in v.items()}  # each fails with its own key
-                try:
-                    params = cls(**values)
-                except ValueError as exc:  # a joint rule of the fields
-                    self.fail(w, str(exc))
-            else:
-                self.fail(w, f"must be {allowed}, got {show(v)}")
-            self.bases[key] = params
-            out[key] = dataclasses.asdict(params)
-        return out
-
-    def distribution(self, where: str, w: Any, column: str | None = None) -> tuple[str, float, float]:
-        """``(dist, lo, hi)`` of ``{uniform = [lo, hi]}`` or ``{loguniform = [lo, hi]}`` (lo < hi; lo > 0 in log).
-
-        ``{uniform = "interval"}`` (or loguniform) takes [lo, hi] from the ``[intervals]`` of the model file
-        that :meth:`nominal` read for the column's key (``plant.K``: the file of ``plant``).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        w : object
-            The value.
-        column : str, optional
-            The column drawn (``plant.K``), for ``"interval"``.
-        """
-        if not isinstance(w, Mapping) or len(w) != 1 or next(iter(w)) not in DISTRIBUTIONS:
-            self.fail(where, f"must be {{uniform = [lo, hi]}} or {{loguniform = [lo, hi]}}, got {show(w)}")
-        ((dist, arg),) = w.items()
-        if arg == INTERVAL and column is not None:
-            arg = list(self.interval(where, column))
-        if not isinstance(arg, list | tuple) or len(arg) != 2:
-            self.fail(where, f"{dist} needs [lo, hi] or {INTERVAL!r} (a model file's), got {show(arg)}")
-        lo, hi = (self.number(f"{where} {dist}", x) for x in arg)
-        if dist == "loguniform" and lo <= 0:
-            self.fail(where, f"loguniform needs lo > 0, got [{show(arg[0])}, {show(arg[1])}]")
-        if lo >= hi:
-            self.fail(where, f"{dist} needs lo < hi, got [{show(arg[0])}, {show(arg[1])}]")
-        return dist, lo, hi
-
-    def interval(self, where: str, column: str) -> tuple[float, float]:
-        """The interval of ``column``'s field in the model file of its key (``plant.K``: ``[intervals] K`` of the
-        file of ``plant``).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        column : str
-            ``plant.<field>`` or ``model.<field>``.
-        """
-        key, _, name = column.partition(".")
-        mf = self.files.get(key)
-        if mf is None:
-            self.fail(where, f"{INTERVAL!r} draws from the [intervals] of the model file named by {key} = \"FILE\" "
-                             f"in the spec's main table; no {key} model file is given")
-        if name not in mf.intervals:
-            has = ", ".join(mf.intervals) or "none"
-            self.fail(where, f"the model file {mf.path} has no interval for {name} (intervals: {has})")
-        return mf.intervals[name]
-
-    def physical(self, where: str, column: str, v: float) -> None:
-        """Fail unless ``v`` is an allowed value of a ``plant.<field>`` or ``model.<field>`` column (its
-        dataclass's own check).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        column : str
-            The column.
-        v : float
-            The value [unit of the column].
-        """
-        prefix, name = column.split(".", 1)
-        try:
-            dataclasses.replace(self.bases.get(prefix) or PARAMS[prefix](), **{name: v})
-        except ValueError as exc:
-            self.fail(where, f"{v!r} is not allowed: {exc}")
-
-    def combinations(self, where: str, box: Mapping[str, tuple[float, float]]) -> None:
-        """Check the corners of a box of parameter columns: the joint checks (fit ranges) are bilinear, so the
-        box is valid when its corners are. The fields outside the box are the nominal ones (:attr:`bases`).
-
-        Parameters
-        ----------
-        where : str
-            The tables, for the message.
-        box : Mapping
-            Column -> (least, largest value).
-        """
-        for prefix, cls in PARAMS.items():
-            swept = {a.split(".", 1)[1]: sorted(set(r)) for a, r in box.items() if a.startswith(prefix + ".")}
-            if len(swept) < 2:  # one column: its ends are checked by physical()
-                continue
-            for corner in itertools.product(*swept.values()):
-                try:
-                    dataclasses.replace(self.bases.get(prefix) or cls(), **dict(zip(swept, corner)))
-                except ValueError as exc:
-                    combo = ", ".join(f"{prefix}.{k} = {x!r}" for k, x in zip(swept, corner))
-                    self.fail(where, f"the combination {combo} is not allowed: {exc}")
-
-    def choice(self, where: str, v: Any, allowed: tuple[str, ...]) -> str:
-        """``v`` if it is one of the strings ``allowed`` (:func:`pbrlab.checks.choice`).
-
-        Parameters
-        ----------
-        where : str
-            The key.
-        v : object
-            The value.
-        allowed : tuple of str
-            The values allowed.
-        """
-        try:
-            return checks.choice(where, v, allowed)
-        except (TypeError, ValueError):
-            self.fail(where, f"must be one of {', '.join(map(repr, allowed))}, got {show(v)}")
-
     def kind(self, where: str, v: Any) -> str:
         """A controller kind of :data:`pbrlab.registry.KINDS` (read at each call: a registered law is one).
 
@@ -704,5 +336,5 @@ class SpecReader:
             self.fail(where, str(exc))
 
 
-__all__ = ["DISTRIBUTIONS", "INTERVAL", "MAX_AXIS_VALUES", "NAME_MAX", "NOMINAL", "PARAMS", "SpecReader", "draw",
-           "fmt", "n_seeds", "owner", "show"]
+__all__ = ["DISTRIBUTIONS", "INTERVAL", "MAX_AXIS_VALUES", "NAME_MAX", "NOMINAL", "PARAMS", "ParamFields", "SpecReader",
+           "ValueReader", "draw", "fmt", "n_seeds", "owner", "show"]
