@@ -20,6 +20,17 @@ which numba imports to find BLAS), and the stages of the command inside one proc
 pbrlab's modules, numba, its registries, the command itself, whose compiled functions are loaded
 from the cache, and the same command again in that process, which loads nothing). ``import numpy``
 and ``import scipy.linalg`` are timed alone as well: numba's registries import the second.
+
+**Why the floor is numba's** (printed as its parts, each a difference of two medians of fresh processes):
+the interpreter; numpy; numba's import; its registries, of which two are imports numba makes whatever the
+program: ``scipy.linalg`` (``numba.np.arraymath`` checks for BLAS through ``scipy.linalg.cython_blas``, and
+scipy 1.17's ``scipy.linalg`` clones numpy's namespace, which imports ``numpy.f2py``, ``numpy.ma`` and
+``numpy.testing``) and ``cffi.FFI()`` (numba's cffi support builds cffi's C parser, pycparser, whenever cffi
+is installed); then the cache loads of the command's compiled functions and pbrlab's own share. No numba
+setting (environment or ``numba.config``) skips a registry, and a registry cannot be loaded in part.
+A core install (``pip install pbrlab``, no extra) has neither cffi (brought by the ``live`` extra's
+cryptography) nor PyYAML (which numba's config imports when installed; brought by mkdocs and dask) nor
+colorama: the same first simulate with those three blocked (:data:`CORE_BLOCKED`) is that install's figure.
 """
 
 from __future__ import annotations
@@ -41,6 +52,12 @@ CHILD_IMPORT = "import time; t = time.perf_counter(); import pbrlab; print(time.
 NUMBA_READY = ("from numba.core.registry import cpu_target; "
                "cpu_target.typing_context.refresh(); cpu_target.target_context.refresh()")
 """numba's registries, built by the first compiled call (or cache load) of a process."""
+CORE_BLOCKED = ("cffi", "yaml", "colorama")
+"""Modules numba imports when they are installed that no core install of pbrlab has (they come with extras)."""
+BLOCK = f"import sys; sys.modules.update(dict.fromkeys({CORE_BLOCKED!r})); "
+"""A child's prefix that makes those modules unimportable (numba then takes them as absent)."""
+SIMULATE = "import sys; from pbrlab.cli import main; sys.exit(main(['simulate', 'light-step', '--out', sys.argv[1]]))"
+"""The first simulate, run from ``python -c`` (so that a prefix can block modules first)."""
 STAGES = """
 import contextlib, io, json, os, resource, sys, time
 
@@ -137,18 +154,24 @@ def main() -> None:
                                        'python -c "import scipy.linalg"': [sys.executable, "-c", "import scipy.linalg"],
                                        'python -c "import numba"': [sys.executable, "-c", "import numba"],
                                        "numba ready (import + registries)": [sys.executable, "-c", NUMBA_READY],
+                                       'python -c "import cffi; cffi.FFI()"': [sys.executable, "-c",
+                                                                               "import cffi; cffi.FFI()"],
+                                       "numba ready, cffi, yaml, colorama blocked": [sys.executable, "-c",
+                                                                                     BLOCK + NUMBA_READY],
                                        "import pbrlab": [sys.executable, "-c", CHILD_IMPORT]}
         for path in helps:
             cases[" ".join(["pbrlab", *path, "--help"])] = [*pbrlab, *path, "--help"]
         sim = "pbrlab simulate light-step (first, warm cache)"
-        walls: dict[str, list[float]] = {k: [] for k in [*cases, sim]}
+        core = "the same, cffi, yaml, colorama blocked (a core install)"
+        walls: dict[str, list[float]] = {k: [] for k in [*cases, sim, core]}
         cpus: dict[str, list[float]] = {k: [] for k in walls}
         inside: list[float] = []
         stages: list[dict] = []
         for i in range(args.rounds):
             run = [*pbrlab, "simulate", "light-step", "--out", str(work / f"r{i}")]
+            run_core = [sys.executable, "-c", BLOCK + SIMULATE, str(work / f"c{i}")]
             staged = [sys.executable, "-c", STAGES, str(work / f"s{i}")]
-            for name, argv in [*cases.items(), (sim, run), ("stages", staged)]:
+            for name, argv in [*cases.items(), (sim, run), (core, run_core), ("stages", staged)]:
                 dt, cpu, out = timed(argv, work)
                 if name == "stages":
                     stages.append(json.loads(out.strip().splitlines()[-1]))
@@ -160,7 +183,7 @@ def main() -> None:
     load1 = os.getloadavg()
     rows = []
     for name, values in walls.items():
-        goal = (IMPORT_GOAL if name == "import pbrlab" else SIMULATE_GOAL if name.startswith("pbrlab simulate light")
+        goal = (IMPORT_GOAL if name == "import pbrlab" else SIMULATE_GOAL if name in (sim, core)
                 else HELP_GOAL if name.endswith("--help") else None)
         rows.append({"what": name, "median_s": statistics.median(values), "min_s": min(values),
                      "cpu_median_s": statistics.median(cpus[name]), "goal_s": goal})
@@ -177,7 +200,8 @@ def main() -> None:
     result = {"rounds": args.rounds, "import_statement_median_s": statistics.median(inside),
               "loadavg_1min_before_after": [load0[0], load1[0]], "cpus": os.cpu_count(), "rows": rows,
               "stages": stage_rows, "compiled_functions_loaded": stages[0]["loaded"],
-              "cache_misses": max(s["misses"] for s in stages), "floor_s": floor, "floor_cpu_s": floor_cpu}
+              "cache_misses": max(s["misses"] for s in stages), "floor_s": floor, "floor_cpu_s": floor_cpu,
+              "floor_parts": floor_parts(med, cpu_med, load_of_command, load_cpu, sim)}
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -199,6 +223,36 @@ def main() -> None:
           f"+ the cache loads of the command's compiled functions (its first call less its second) "
           f"{load_of_command:.3f} s (cpu {load_cpu:.3f}) = {floor:.3f} s (cpu {floor_cpu:.3f}), against the goal of "
           f"{SIMULATE_GOAL:g} s (wall, on an idle machine, where it is close to the CPU time)")
+    print("the first simulate by part (differences of the medians above; wall, cpu):")
+    width = max(len(k) for k in result["floor_parts"])
+    for k, (w, c) in result["floor_parts"].items():
+        print(f"  {k:<{width}}  {w:6.3f} s, cpu {c:.3f} s")
+
+
+def floor_parts(wall: dict[str, float], cpu: dict[str, float], load_wall: float, load_cpu: float,
+                sim: str) -> dict[str, tuple[float, float]]:
+    """The first simulate's wall and CPU time [s] split into parts, each a difference of two medians."""
+    ready = "numba ready (import + registries)"
+    keys = {"python": "python -c pass", "numpy": 'python -c "import numpy"', "numba": 'python -c "import numba"',
+            "linalg": 'python -c "import scipy.linalg"', "cffi": 'python -c "import cffi; cffi.FFI()"'}
+
+    def part(a: str, b: str | None) -> tuple[float, float]:
+        return (wall[a] - (wall[b] if b else 0.0), cpu[a] - (cpu[b] if b else 0.0))
+
+    registries = part(ready, keys["numba"])
+    linalg, cffi = part(keys["linalg"], keys["numpy"]), part(keys["cffi"], keys["python"])
+    rest = (registries[0] - linalg[0] - cffi[0], registries[1] - linalg[1] - cffi[1])
+    loads = (max(0.0, load_wall), max(0.0, load_cpu))
+    own = (wall[sim] - wall[ready] - loads[0], cpu[sim] - cpu[ready] - loads[1])
+    return {"the interpreter (python -c pass)": part(keys["python"], None),
+            "numpy's import": part(keys["numpy"], keys["python"]),
+            "numba's import, less numpy": part(keys["numba"], keys["numpy"]),
+            "numba's registries": registries,
+            "  of which scipy.linalg (imported alone, less numpy)": linalg,
+            "  of which cffi.FFI() (alone, less the interpreter)": cffi,
+            "  the rest of numba's registries": rest,
+            "the cache loads of the command's compiled functions": loads,
+            "pbrlab's own share (its modules, the run, the files)": own}
 
 
 if __name__ == "__main__":
