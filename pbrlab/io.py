@@ -238,7 +238,7 @@ def remove_stale(path: str | Path) -> list[Path]:
     """
     real = _destination(Path(path))
     pattern = re.compile(re.escape(f".{real.name}.") + r"(?:partial|old)-([0-9a-f]{8})-([0-9]+)-")
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(real.parent.iterdir())
     except OSError:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,7 +58,7 @@ class Grid:
     @property
     def t(self) -> NDArray[np.float64]:
         """Sampling instants t_k = k Ts [h], shape (n+1,)."""
-        return self.Ts * np.arange(self.n + 1)
+        return cast(NDArray[np.float64], self.Ts * np.arange(self.n + 1))
 
     @property
     def h(self) -> float:

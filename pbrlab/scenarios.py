@@ -37,7 +37,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -292,7 +292,7 @@ def daylight_followed(Ts: float | None = None, bounds: Bounds | None = None,
     Scenario
         See :func:`pbrlab.reference.attainable_reference`; built once per process and settings.
     """
-    return _followed(check_Ts(Ts), check_bounds(bounds), check_plant(plant)[0])
+    return _followed(check_Ts(Ts), check_bounds(bounds), cast(TakacheModel, check_plant(plant)[0]))
 
 
 def _fixed(make: Callable[[], Scenario]) -> Callable[..., Scenario]:
@@ -338,5 +338,5 @@ def get_scenario(name: str, *, Ts: float | None = None, bounds: Bounds | None = 
         raise TypeError(f"name must be a scenario's name, one of {', '.join(SCENARIOS)}, got {checks.show(name)}")
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {checks.show(name)}; choose from {', '.join(SCENARIOS)}")
-    Ts, bounds, plant = check_Ts(Ts), check_bounds(bounds), check_plant(plant)[0]
+    Ts, bounds, plant = check_Ts(Ts), check_bounds(bounds), cast(TakacheModel, check_plant(plant)[0])
     return SCENARIOS[name](Ts=Ts, bounds=bounds, plant=plant)

@@ -13,6 +13,7 @@ import math
 import numbers
 from collections.abc import Iterator, Sequence
 from dataclasses import replace
+from typing import Any
 
 from .. import checks
 from .base import Bounds, Controller, Sample
@@ -36,10 +37,10 @@ class ControllerCheckError(AssertionError):
     """A controller broke the protocol; the message names the sample and what was wrong."""
 
 
-def _hostile(y_ref: float, q0: float, D_max: float) -> list[tuple[str, dict[str, float | None]]]:
+def _hostile(y_ref: float, q0: float, D_max: float) -> list[tuple[str, dict[str, Any]]]:
     """(label, fields of Sample to replace) for every hostile sample."""
     big, tiny = 1e300, 1e-323
-    cases: list[tuple[str, dict[str, float | None]]] = []
+    cases: list[tuple[str, dict[str, Any]]] = []
     for v in (math.nan, math.inf, -math.inf, 0.0, -y_ref, -big, big, tiny):
         cases.append((f"y = {v!r}", {"y": v}))
     for v in (0.0, tiny, -y_ref, big, math.inf, math.nan):

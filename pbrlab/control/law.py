@@ -181,7 +181,7 @@ class Law:
     uses_model: bool = False
     diagnostic: tuple[str, int] | None = None
     settings: Callable[[Any], dict[str, object]] | None = None
-    linearization: Callable[..., tuple[Any, Any]] | None = None
+    linearization: Callable[..., tuple[Any, Any, Any, Any]] | None = None
     make_controller: Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:

@@ -15,6 +15,7 @@ import sqlite3
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 from ..live.historian import RunLog, has_requests_table
 
@@ -139,9 +140,10 @@ def _clean(v: object) -> object:
 
 def _tick(row: sqlite3.Row) -> dict[str, object]:
     d = {key: _clean(row[key]) for key in row.keys()}
-    diag = json.loads(d.pop("diag") or "{}")
-    d["diag"] = {key: _clean(v) for key, v in diag.items()}
-    d["X"] = d["diag"].get("X")  # the true biomass is not measured live: null unless a virtual plant reports it
+    diag = json.loads(cast(str, d.pop("diag") or "{}"))
+    clean: dict[str, Any] = {key: _clean(v) for key, v in diag.items()}
+    d["diag"] = clean
+    d["X"] = clean.get("X")  # the true biomass is not measured live: null unless a virtual plant reports it
     return d
 
 
@@ -192,6 +194,6 @@ def read_since(db: str | Path, cur: Cursor) -> tuple[dict[str, list[dict[str, ob
                 r[key] = _clean(r[key])
     for r in requests:
         r["value"] = json.loads(r["value"])
-    new = Cursor(k=ticks[-1]["k"] if ticks else cur.k, alarm=alarms[-1]["id"] if alarms else cur.alarm,
+    new = Cursor(k=cast(int, ticks[-1]["k"]) if ticks else cur.k, alarm=alarms[-1]["id"] if alarms else cur.alarm,
                  audit=audit[-1]["id"] if audit else cur.audit, request=last_request, done=done)
     return {"ticks": ticks, "alarms": alarms, "audit": audit, "requests": requests}, new

@@ -43,7 +43,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
@@ -114,7 +114,7 @@ class EnvRanges:
                 raise ValueError(f"EnvRanges.plant: {f!r} is not a PlantParams field; "
                                  f"allowed: {', '.join(PLANT_FIELDS)}")
         for corner in (1, 2):  # the dataclass checks each corner of the box
-            PlantParams(**{p[0]: p[corner] for p in plant})
+            PlantParams(**{p[0]: cast(float, p[corner]) for p in plant})
         object.__setattr__(self, "plant", plant)
         if self.X0 is not None:
             object.__setattr__(self, "X0", _range("X0", self.X0, 0.0, X_MAX, lower_open=True))
@@ -258,7 +258,8 @@ class PBREnv(gymnasium.Env):
 
     def _info(self, applied: float | None) -> dict[str, Any]:
         k = int(self._r.k[0])
-        info = {"t": k * self.Ts, "k": k, "X": float(self._r.x[0]), "y_ref_dot": float(self._tables.y_ref_dot[0, k])}
+        tables = cast(Tables, self._tables)  # set by reset(), which every caller has run
+        info = {"t": k * self.Ts, "k": k, "X": float(self._r.x[0]), "y_ref_dot": float(tables.y_ref_dot[0, k])}
         if applied is not None:
             info["D_applied"] = applied
         return info
@@ -338,7 +339,7 @@ class PolicyController:
     def __init__(self, policy: Callable[[Array], Any], bounds: Bounds | None = None) -> None:
         if not callable(policy):
             raise ValueError(f"policy must be callable (obs -> D), got {policy!r}")
-        self.policy = policy
+        self.policy: Any = policy  # a callable, perhaps with reset()
         self.bounds = bounds if bounds is not None else Bounds()
         self._last = self.bounds.D_min
 

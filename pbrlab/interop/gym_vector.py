@@ -26,7 +26,7 @@ single envs draw for draw, fix the episode in both (``options``) and drive the s
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -128,7 +128,7 @@ class PBRVectorEnv(VectorEnv):
     @property
     def t(self) -> Array:
         """Time of each reactor's current sample since its episode began [h]."""
-        return self._r.k * self.Ts
+        return cast(Array, self._r.k * self.Ts)
 
     def _row(self, scenario: Any) -> int:
         if scenario not in self._names:

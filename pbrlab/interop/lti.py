@@ -41,6 +41,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import control
 import numpy as np
@@ -75,7 +76,7 @@ def _packed(model: GrowthModel | None) -> np.ndarray:
     model = model if model is not None else TakacheModel()
     if type(model) not in (TakacheModel, SimplifiedModel):
         raise ValueError(f"model must be a TakacheModel or a SimplifiedModel, got {type(model).__name__}")
-    return model.packed
+    return cast(TakacheModel | SimplifiedModel, model).packed
 
 
 def nonlinear_system(model: GrowthModel | None = None, name: str = "pbr") -> control.NonlinearIOSystem:
@@ -170,7 +171,8 @@ def linearize(model: GrowthModel | None = None, q0: float = 600.0, X: float | No
     P = _packed(model)
     sys_ = nonlinear_system(model)
     A = X * derivative(lambda x: mu(x, q0, P), X)  # dr_X/dX - D = X dmu/dX where D = mu(X)
-    q_max = (model if model is not None else TakacheModel()).params.__dict__.get("q0_fit_max", math.inf)
+    built = cast(TakacheModel | SimplifiedModel, model if model is not None else TakacheModel())
+    q_max = built.params.__dict__.get("q0_fit_max", math.inf)
     if q0 <= q_max < q0 + EPS_U:  # the optics are held flat above the fit range: the side inside it
         f = sys_.updfcn
         Bq = float((f(0.0, [X], [D, q0], None)[0] - f(0.0, [X], [D, q0 - EPS_U], None)[0]) / EPS_U)
@@ -407,7 +409,7 @@ def margins_table(plant: GrowthModel | None = None, Ts: float | None = None,
     label, q0 [µmol m^-2 s^-1], y_ref [kg m^-3], the loop and its tuning, the equilibrium X
     [kg m^-3] and D [h^-1], and the entries of :meth:`Loop.margins`.
     """
-    rows = []
+    rows: list[dict[str, object]] = []
     for label, q0, y_ref in setpoints:
         loops = [model_based_loop(q0, y_ref, SimplifiedModel(mu0=m), plant=plant, Ts=Ts) for m in MODEL_MU0]
         loops += [pi_loop(q0, y_ref, plant=plant, Ts=Ts), ip_loop(q0, y_ref, plant=plant, Ts=Ts)]

@@ -166,10 +166,11 @@ class ValueReader:
         vals : list
             The values.
         """
-        if len(set(vals)) != len(vals):
-            seen: set[Any] = set()
-            dup = next(x for x in vals if x in seen or seen.add(x))
-            self.fail(where, f"values must be distinct, {show(dup)} appears twice")
+        seen: set[Any] = set()
+        for x in vals:  # the first value seen twice
+            if x in seen:
+                self.fail(where, f"values must be distinct, {show(x)} appears twice")
+            seen.add(x)
 
     def values(self, where: str, v: Any) -> tuple[float, ...]:
         """A number, a list of numbers, {linspace = [lo, hi, n]} or {geomspace = [lo, hi, n]}; distinct.

@@ -77,12 +77,12 @@ def fmt(v: float) -> str:
     return short if float(short) == v else repr(v)
 
 
-def n_seeds(seeds: range | tuple[int, ...]) -> int:
+def n_seeds(seeds: range | tuple[int, ...] | np.ndarray) -> int:
     """Number of seeds, by arithmetic (``len`` of a range fails past ``sys.maxsize``).
 
     Parameters
     ----------
-    seeds : range or tuple of int
+    seeds : range, tuple of int or numpy.ndarray of int
         The seeds.
     """
     return seeds.stop - seeds.start if isinstance(seeds, range) else len(seeds)

@@ -32,11 +32,13 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Hashable, Iterator, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 from .. import checks, registry
 
 Task = Callable[[Any, Any], Any]
+K = TypeVar("K", bound=Hashable)
+"""The key of a task (a chunk index, a candidate's), given back with its result."""
 
 
 class WorkerDied(ChildProcessError):
@@ -159,7 +161,7 @@ class LocalPool:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def map(self, tasks: Sequence[tuple[Hashable, Any]]) -> Iterator[tuple[Hashable, Any]]:
+    def map(self, tasks: Sequence[tuple[K, Any]]) -> Iterator[tuple[K, Any]]:
         """Compute every ``(key, arg)`` of ``tasks``; yield ``(key, result)`` as each finishes (any order).
 
         Parameters
@@ -220,7 +222,7 @@ class LocalPool:
         shutil.rmtree(self._folder, ignore_errors=True)
 
 
-def in_process(fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any]]) -> Iterator[tuple[Hashable, Any]]:
+def in_process(fn: Task, payload: Any, tasks: Sequence[tuple[K, Any]]) -> Iterator[tuple[K, Any]]:
     """Compute the tasks here, in order; yield ``(key, result)``.
 
     Parameters
@@ -263,8 +265,8 @@ def _with_laws(fn: Task, laws: list[tuple[str, str]], payload: Any, arg: Any) ->
     return fn(payload, arg)
 
 
-def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any]],
-             prefix: str) -> Iterator[tuple[Hashable, Any]]:
+def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[K, Any]],
+             prefix: str) -> Iterator[tuple[K, Any]]:
     """Compute the tasks on the Dask cluster of ``client``; yield ``(key, result)`` as each finishes.
 
     Parameters

@@ -24,6 +24,7 @@ import json
 import math
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ def trajectory(log: RunLog) -> Trajectory:
                       label=str(meta.get("controller", "live")), settings=settings)
 
 
-def _number(v: object) -> object:
+def _number(v: Any) -> Any:
     try:
         return float(v) if isinstance(v, str) else v  # the runtime records its numbers as repr strings
     except ValueError:

@@ -34,7 +34,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 from ..checks import choice, integer, real
 from ..io import TomlSyntaxError, read_toml
@@ -62,7 +62,7 @@ def _number(kind: str, name: str, value: Any) -> float:
     """A fault's number checked by :func:`pbrlab.checks.real` (ValueError, its message prefixed by the fault)."""
     high = LIMITS.get(name)
     try:
-        return real(name, value, _UNITS.get(name, ""), low=-high if name in _SIGNED else 0.0,
+        return real(name, value, _UNITS.get(name, ""), low=-cast(float, high) if name in _SIGNED else 0.0,
                     low_open=name in _STRICT, high=high)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"fault {kind!r}: {exc}") from None
@@ -447,16 +447,16 @@ class FaultPlan:
                 ks, value = self._hist[max(0, len(self._hist) - 1 - self._lag[i])]
         for i, f in act:
             if isinstance(f, Stuck):
-                value = self._stuck.setdefault(i, value)
+                value = self._stuck.setdefault(i, cast(float, value))  # a number until a BadStatus, below
         for i in list(self._stuck):
             if not self.faults[i].active(t):
                 del self._stuck[i]
         for _, f in act:
             if isinstance(f, Drift):
-                value = value + f.rate * (t - f.start)
+                value = cast(float, value) + f.rate * (t - f.start)
         for _, f in act:
             if isinstance(f, Spike):
-                value = value * (1.0 + f.magnitude)
+                value = cast(float, value) * (1.0 + f.magnitude)
         for _, f in act:
             if isinstance(f, Uncertain):
                 status = f.status

@@ -28,6 +28,7 @@ import asyncio
 import math
 from collections.abc import Callable, Iterable, Sequence
 from datetime import UTC, datetime, timedelta
+from typing import cast
 
 from ..control import Bounds
 from ..scenarios import Scenario
@@ -148,7 +149,7 @@ class MemoryPlant:
             D = self.D if math.isfinite(self.D) else self.bounds.D_min
             if self.pump is not None:
                 D = self.pump(self.k, D)
-            self.applied.append(self.stepper.advance(D))
+            self.applied.append(cast(float, self.stepper.advance(D)))  # a float D: a float
             self.X.append(self.stepper.X)
         self._jump = 0
         return True

@@ -107,7 +107,7 @@ def _parse(name: str, raw: object, namespace: str | None) -> BrowsePath | NodeId
             if not _NODE_ID.fullmatch(text):
                 raise ValueError(f"{where} = {raw!r} is not a valid node id; allowed: {_FORMS}")
             return NodeIdText(text)
-        parts: list[object] = text.split("/")
+        parts: list[object] = [*text.split("/")]
     elif isinstance(raw, list | tuple) and raw:
         parts = list(raw)
     else:

@@ -290,18 +290,18 @@ class OpcUaTransport:
         missing: list[str] = []
         if paths:
             bpaths = []
-            for _, t in paths:
+            for _, bp in paths:
                 elements = [ua.RelativePathElement(ReferenceTypeId=_HIERARCHICAL, IsInverse=False, IncludeSubtypes=True,
                                                    TargetName=ua.QualifiedName(name, uris.index(uri)))
-                            for uri, name in t.segments]
+                            for uri, name in bp.segments]
                 bpaths.append(ua.BrowsePath(StartingNode=_OBJECTS, RelativePath=ua.RelativePath(Elements=elements)))
             results = await client.uaclient.translate_browsepaths_to_nodeids(bpaths)
-            for (name, t), res in zip(paths, results):
+            for (name, bp), res in zip(paths, results):
                 if res.StatusCode.is_good() and res.Targets:
                     tid = res.Targets[0].TargetId
                     ids[name] = ua.NodeId(tid.Identifier, tid.NamespaceIndex, tid.NodeIdType)
                 else:
-                    missing.append(f"{name} ({t})")
+                    missing.append(f"{name} ({bp})")
         for name, t in targets.items():
             if isinstance(t, BrowsePath):
                 continue
@@ -334,7 +334,7 @@ class OpcUaTransport:
         """Refuse a mapped node of the wrong DataType, or a node the runtime writes that this session cannot."""
         wrong = []
         for name, t in types.items():
-            nid = t if isinstance(t, ua.NodeId) else None
+            nid: Any = t if isinstance(t, ua.NodeId) else None
             builtin = nid is not None and nid.NamespaceIndex == 0 and isinstance(nid.Identifier, int)
             if name == "mode":
                 if not (builtin and nid.Identifier == ua.ObjectIds.String):

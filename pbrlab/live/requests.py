@@ -29,11 +29,12 @@ from collections.abc import Callable, Iterable
 from contextlib import AbstractContextManager, closing, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 from .historian import MODES, close_requests, has_requests_table, open_checked, transaction, utc_now
 
 
-async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str], object], *,
+async def forward(db: str | Path, queue: asyncio.Queue, make_action: Callable[[str, str | float, str, int], object], *,
                   poll: float = 0.5, log: logging.Logger | None = None) -> None:
     """Hand the pending requests of ``db`` to a runtime's operator queue, until cancelled.
 
@@ -208,7 +209,7 @@ def submit(db: str | Path, who: str, action: str, value: str | float) -> int:
             conn.execute(_SCHEMA)
             cur = conn.execute("INSERT INTO requests (wall, who, action, value) VALUES (?, ?, ?, ?)",
                                (utc_now(), who, action, json.dumps(value)))
-            return int(cur.lastrowid)
+            return int(cast(int, cur.lastrowid))  # an INSERT's row id
     except sqlite3.Error as exc:
         raise ValueError(f"request not stored in {str(db)!r}: {exc}") from None
 
@@ -280,7 +281,7 @@ def mark_done(conn_or_db: sqlite3.Connection | str | Path, ids: Iterable[int], r
         raise ValueError(f"result = {result!r} is not allowed; allowed: a non-empty string")
     ids = [int(i) for i in ids]
     own = not isinstance(conn_or_db, sqlite3.Connection)
-    conn = _connect(conn_or_db) if own else conn_or_db
+    conn = conn_or_db if isinstance(conn_or_db, sqlite3.Connection) else _connect(conn_or_db)
     try:
         if not ids:
             return 0

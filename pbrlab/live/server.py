@@ -40,8 +40,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import Any
-from urllib.parse import urlparse
+from typing import Any, cast
+from urllib.parse import ParseResult, urlparse
 
 from asyncua import Server, ua
 from asyncua.crypto.permission_rules import UserRole
@@ -141,7 +141,7 @@ class ServerConfig:
     bounds: Bounds = field(default_factory=Bounds)
 
     def __post_init__(self) -> None:
-        u = urlparse(self.endpoint) if isinstance(self.endpoint, str) else None
+        u: ParseResult | None = urlparse(self.endpoint) if isinstance(self.endpoint, str) else None
         try:
             port = u.port if u is not None else None
         except ValueError:
@@ -256,7 +256,7 @@ class VirtualReactor:
         self.config = cfg = config if config is not None else ServerConfig()
         self.stepper = PlantStepper(cfg.make_scenario(), plant=plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
                                     bounds=cfg.bounds)
-        self.fault_plan = FaultPlan(cfg.faults, cfg.Ts)
+        self.fault_plan = FaultPlan(cast(tuple[Fault, ...], cfg.faults), cfg.Ts)  # a tuple once the config is built
         self.alarms: deque[AlarmRecord] = deque(maxlen=10_000)
         self.late = 0
         self.missed = 0
@@ -381,7 +381,7 @@ class VirtualReactor:
         wall : float
             How long not to listen [s of wall time], > 0.
         """
-        bs = self._server.bserver
+        bs = cast(Server, self._server).bserver  # serving
         await bs.stop()
         log.warning("server restart: not listening for %g s", wall)
         await asyncio.sleep(wall)
@@ -423,7 +423,7 @@ class VirtualReactor:
         variant = ua.Variant(value, vtype) if value is not None else ua.Variant()
         dv = ua.DataValue(variant, ua.StatusCode(status), SourceTimestamp=self.stamp(k),
                           ServerTimestamp=datetime.now(UTC))
-        await self._server.write_attribute_value(self._nodes[name].nodeid, dv)
+        await cast(Server, self._server).write_attribute_value(self._nodes[name].nodeid, dv)
 
     async def _publish(self) -> None:
         """Publish sample k: biomass (faults applied), light, reference, rate, d_current, then clock and tick."""
@@ -557,7 +557,7 @@ class VirtualReactor:
                 await self._step()
         else:
             period = cfg.Ts * 3600.0 / (cfg.speed or 1.0)
-            if cfg.start_wait > 0 and not self._commanded:
+            if cast(float, cfg.start_wait) > 0 and not self._commanded:  # a number once the config is built
                 try:
                     await asyncio.wait_for(self._cmd.wait(), cfg.start_wait)
                 except TimeoutError:
@@ -571,7 +571,7 @@ class VirtualReactor:
 
     async def _step(self) -> None:
         st = self.stepper
-        self._applied = st.advance(self.fault_plan.pump(st.t, self._D))
+        self._applied = cast(float, st.advance(self.fault_plan.pump(st.t, self._D)))  # a float D: a float
         wd = self.config.watchdog
         if wd is not None and self._commanded and not self._tripped and st.t - self._last_write >= wd - 1e-9:
             self._tripped, self._D = True, float(self.config.safe_D)
@@ -618,7 +618,7 @@ async def serve(config: ServerConfig, announce: Callable[[str], object] = print,
         await reactor.finished.wait()
         announce(f"pbrlab virtual reactor: horizon t = {reactor.t:g} h reached (Reactor/Finished = True); serving the "
                  f"last sample {config.linger:g} s more for the clients, then exiting")
-        await asyncio.sleep(config.linger)
+        await asyncio.sleep(cast(float, config.linger))  # a number once the config is built
         return reactor.t
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,11 +23,12 @@ class PackedModel:
 
     PARAMS: ClassVar[type[PlantParams] | type[SimplifiedParams]]
     params: PlantParams | SimplifiedParams
+    _packed: np.ndarray  # set by __init__ (not a dataclass field: this base is no dataclass)
 
     def __init__(self, params: PlantParams | SimplifiedParams | None = None, **overrides: float) -> None:
         p = params if params is not None else self.PARAMS()
         if overrides:
-            p = dataclasses.replace(p, **overrides)
+            p = dataclasses.replace(cast(Any, p), **overrides)  # either dataclass: its own fields
         object.__setattr__(self, "params", p)
         object.__setattr__(self, "_packed", kernels.pack(p))
 

@@ -24,13 +24,14 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from .. import checks
 from ..control import Bounds
-from ..models import X_MAX, GrowthModel
+from ..models import X_MAX, GrowthModel, TakacheModel
 from ..models.flow import flow
 from ..reference import attainable_reference, check_bounds, check_plant
 from ..sampling import check_Ts
@@ -249,9 +250,13 @@ def compare(name: str = "daylight", *, Ts: float | None = None, bounds: Bounds |
     bounds = check_bounds(bounds)
     guesses = tuple(float(g) for g in checks.reals("guesses", guesses, "h^-1", low=0.0, max_size=MAX_GUESSES).ravel())
     greedy_guess = checks.flag("greedy_guess", greedy_guess)
-    sc = get_scenario(name, Ts=Ts, bounds=bounds, plant=plant)
+    sc = get_scenario(name, Ts=Ts, bounds=bounds, plant=cast(TakacheModel, plant))
     ref = attainable_reference(sc, plant=plant, Ts=Ts, bounds=bounds)
-    optima, cross, agreement, replay, times = {}, {}, {}, {}, {}
+    optima: dict[str, Any] = {}
+    cross: dict[str, Any] = {}
+    agreement: dict[str, Any] = {}
+    replay: dict[str, Any] = {}
+    times: dict[str, Any] = {}
     for obj in ("net", "harvest", "periodic"):
         pr = make_problem(sc, obj, Ts=Ts, bounds=bounds, plant=plant)
         opt = shooting.solve(pr)

@@ -180,7 +180,7 @@ def make_problem(scenario: Scenario, objective: str = "net", *, Ts: float | None
                    D_max=bounds.D_max, P=P.copy(), scenario=f"{scenario.name}/v{scenario.version}")
 
 
-def end_under_D_min(problem: Problem, X0: Array) -> Array:
+def end_under_D_min(problem: Problem, X0: ArrayLike) -> Array:
     """X(T) [kg m^-3] from each X(0) of ``X0`` [kg m^-3] under D = D_min throughout (the simulator's step)."""
     x = np.array(X0, dtype=float).ravel()
     m = x.size

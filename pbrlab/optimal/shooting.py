@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -91,7 +92,8 @@ def interval_function(P: np.ndarray | ca.SX, n_sub: int, h: float, theta: ca.SX 
         x = x * ca.exp(incr)
         out = out + incr
     if symbolic:
-        return ca.Function("Phi", [xi, D, q, theta], [out, area], ["xi", "D", "q", "theta"], ["xi_next", "area"])
+        return ca.Function("Phi", [xi, D, q, cast(ca.SX, theta)], [out, area], ["xi", "D", "q", "theta"],
+                           ["xi_next", "area"])
     return ca.Function("Phi", [xi, D, q], [out, area], ["xi", "D", "q"], ["xi_next", "area"])
 
 
@@ -175,11 +177,12 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
         g.append(xi[n] - xi[0])
         lbg.append(0.0)
         ubg.append(0.0)
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
+    opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
             "ipopt.acceptable_tol": 10.0 * tol,
             "ipopt.constr_viol_tol": constr_tol, "ipopt.acceptable_constr_viol_tol": constr_tol,
             "ipopt.max_iter": int(max_iter), "ipopt.hessian_approximation": "exact"}
-    solver = ca.nlpsol("optimum", "ipopt", {"x": ca.vertcat(xi, D), "f": -J, "g": ca.vertcat(*g)}, opts)
+    nlp: dict[str, Any] = {"x": ca.vertcat(xi, D), "f": -J, "g": ca.vertcat(*g)}
+    solver = ca.nlpsol("optimum", "ipopt", nlp, opts)
     lo_xi = np.full(n + 1, XI_MIN)
     hi_xi = np.full(n + 1, math.log(X_MAX))
     if obj != "periodic":

@@ -10,6 +10,7 @@ import json
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -136,9 +137,10 @@ def economic_document(st: EconomicStudy, figs: dict[str, str]) -> Document:
              f"{c.agreement['net']:.1e} relative); replayed through `simulate` to {c.replay_error['net']:.1e}.")
     doc.table(["policy", "net production [kg m^-3]", "share of the bound [%]"],
               [[k, f"{v:.5f}", f"{100 * c.share_of_bound[k]:.2f}"] for k, v in c.net.items()])
-    h = c.structure["hours"]
+    h = cast(dict[str, float], c.structure["hours"])
+    arc_gap = cast(Any, c.structure["arc_gap"])
     doc.para(f"Structure of the optimum: {h['D_min']:.1f} h at D_min, {h['D_max']:.1f} h at D_max, {h['arc']:.1f} h "
-             f"on a singular arc (median |X - X*| / X* there {c.structure['arc_gap'][0]:.1e}). Best constant X "
+             f"on a singular arc (median |X - X*| / X* there {arc_gap[0]:.1e}). Best constant X "
              f"{c.best_constant_X:.4f} kg m^-3. Periodic 24 h regime: {c.optima['periodic'].per_day:.4f} "
              f"kg m^-3 d^-1.")
     doc.image(figs["optimum"], "Optimal D(t) and X(t) against the greedy follower and X*(q0(t)), with the MPC")

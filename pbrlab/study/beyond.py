@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pyarrow as pa
@@ -226,19 +227,20 @@ def followed_setpoint_study(seeds: int = 20, noise: float | None = None) -> Foll
     for name in ("daylight", "daylight-followed"):
         res = simulate_batch(runs, name, record=True)
         m = res.metrics
-        net = m["harvested"] + res.X[:, -1] - res.X[:, 0]
+        X = cast(np.ndarray, res.X)  # recorded (record=True)
+        net = m["harvested"] + X[:, -1] - X[:, 0]
         for kind in CONTROLLERS:
             sel = kinds == kind
-            row = {"scenario": name, "controller": kind, "runs": int(sel.sum())}
+            row: dict[str, Any] = {"scenario": name, "controller": kind, "runs": int(sel.sum())}
             for key, v in (("harvested", m["harvested"]), ("net", net), ("productivity", m["productivity"]),
                            ("IAE", m["IAE"]), ("total_variation_D", m["total_variation_D"])):
                 row[key], row[f"{key}_sd"] = float(np.mean(v[sel])), float(np.std(v[sel]))
             row["washout"] = int(np.sum(m["washout"][sel]))
             rows.append(row)
             i = int(np.argmax(sel))
-            trajectories[name, kind] = (res.t, res.X[i], res.D[i])
+            trajectories[name, kind] = (res.t, X[i], cast(np.ndarray, res.D)[i])
     return FollowedStudy(reference=ref, rows=rows, trajectories=trajectories, noise=noise, seeds=seeds,
-                         reference_row=_reference_row(ref, daylight.light))
+                         reference_row=_reference_row(ref, cast(DaylightProfile, daylight.light)))
 
 
 def _reference_row(ref: AttainableReference, light: DaylightProfile) -> dict:

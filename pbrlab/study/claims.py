@@ -58,11 +58,11 @@ def check_claims(metrics: Mapping[str, Mapping[str, RunMetrics]]) -> list[Claim]
     # 2. model-based control shows an offset under mu0 mismatch
     rows, flags = [], []
     for sc in ("light-step", "daylight"):
-        offs = {k: [p.offset_pct for p in m[sc][k].phases] for k in MB}
-        lo, hi = offs["model-based-mu0-0.07"], offs["model-based-mu0-0.21"]
+        by_model = {k: [p.offset_pct for p in m[sc][k].phases] for k in MB}
+        lo, hi = by_model["model-based-mu0-0.07"], by_model["model-based-mu0-0.21"]
         flags.append(all(abs(a) > OFFSET_PCT and abs(b) > OFFSET_PCT and a * b < 0 for a, b in zip(lo, hi)))
         rows.append(f"{sc}: " + "; ".join(
-            f"mu0={k[-4:]}: " + ", ".join(f"{o:+.2f} %" for o in v) for k, v in offs.items()))
+            f"mu0={k[-4:]}: " + ", ".join(f"{o:+.2f} %" for o in v) for k, v in by_model.items()))
     out.append(Claim("The model-based controller is sensitive to mu0: its tracking shows an offset.",
                      "IV.A, IV.B", f"|offset| > {OFFSET_PCT} % of y_ref in every phase at mu0 = 0.07 and "
                      "0.21 h^-1, with opposite signs", "; ".join(rows)

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -110,9 +111,9 @@ def _scenario(s: MPCSettings):
 
 def _model(label: str, s: MPCSettings):
     if label == FILE_LABEL:
-        return read_model(s.model_file).growth_model()
+        return read_model(cast(str, s.model_file)).growth_model()  # a label of the file only when it is given
     kind, mu0 = MODELS[label]
-    return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=mu0)
+    return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=cast(float, mu0))  # a float for "simplified"
 
 
 def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = None) -> dict:
@@ -335,11 +336,13 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None,
     mpc = mpc_study(s, comp.net["optimum"], workers=workers, say=say)
     seconds["mpc"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    tuned = loaded
+    tuned: dict | None
     if isinstance(loaded, TuneSpec):
         if say:
             say(f"tune {loaded.name} ...")
         tuned = read_tune(run_tune(loaded, Path(folder) / "tune", say=say).result)
+    else:
+        tuned = loaded
     seconds["tune"] = time.perf_counter() - t0
     return EconomicStudy(comparison=comp, greedy=greedy, mpc=mpc, settings=s, tune=tuned, seconds=seconds)
 

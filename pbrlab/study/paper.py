@@ -66,9 +66,10 @@ def controller_specs(Ts: float | None = None, bounds: Bounds | None = None) -> l
     Ts, b = check_Ts(Ts), check_bounds(bounds)
     mb, mf, pi = get_kind("model-based"), get_kind("model-free"), get_kind("pi")
     a, tau_c = TUNINGS["a"].default, TUNINGS["tau_c"].default
-    specs = [RunSpec(f"model-based-mu0-{m:.2f}", f"model-based, mu0={m:.2f}",
-                     lambda m=m: mb.make(model=SimplifiedModel(mu0=m), bounds=b))
-             for m in MU0_VALUES]
+    def model_based(m: float) -> Callable[[], Controller]:
+        return lambda: mb.make(model=SimplifiedModel(mu0=m), bounds=b)
+
+    specs = [RunSpec(f"model-based-mu0-{m:.2f}", f"model-based, mu0={m:.2f}", model_based(m)) for m in MU0_VALUES]
     specs += [
         RunSpec("model-free", f"model-free iP, a={a:g}", lambda: mf.make(Ts=Ts, bounds=b)),
         RunSpec("pi", f"PI (SIMC, tau_c={tau_c:g} {TUNINGS['tau_c'].unit})", lambda: pi.make(Ts=Ts, bounds=b)),

@@ -177,17 +177,18 @@ class Reader(SpecReader):
                 tunings.append((t, vals))
             raw.append((kind, label, tuple(tunings)))
         unlabelled = [kind for kind, label, _ in raw if label is None]
-        entries, seen = [], {}
-        for i, (kind, label, tunings) in enumerate(raw, 1):
+        entries: list[tuple[str, str | None, str, tuple[tuple[str, tuple[float, ...]], ...]]] = []
+        seen: dict[str, int] = {}
+        for i, (kind, label, tuned) in enumerate(raw, 1):
             base = label
             if base is None:  # the kind, and the fixed non-default tunings when the kind is not alone
-                fixed = [f"{t}={fmt(vs[0])}" for t, vs in tunings if len(vs) == 1 and vs[0] != TUNINGS[t].default]
+                fixed = [f"{t}={fmt(vs[0])}" for t, vs in tuned if len(vs) == 1 and vs[0] != TUNINGS[t].default]
                 base = " ".join([kind] + (fixed if unlabelled.count(kind) > 1 else []))
             if base in seen:
                 self.fail(f"[[controller]] #{i} label", f"{base!r} is also the label of entry #{seen[base]}; "
                                                         "give each entry a distinct label")
             seen[base] = i
-            entries.append((kind, label, base, tunings))
+            entries.append((kind, label, base, tuned))
         return entries
 
     def spec(self, data: Any) -> Checked:

@@ -90,7 +90,7 @@ def group_rows(table: pa.Table | Mapping[str, Any], by: Sequence[str]) -> tuple[
     if missing:
         raise ValueError(f"no column {missing[0]!r} in the table (columns: {', '.join(table.column_names)})")
     flat = np.zeros(table.num_rows, dtype=np.int64)
-    levels = []
+    levels: list[np.ndarray] = []
     for name in by:
         codes, values = _codes(table.column(name))
         if math.prod(len(v) for v in levels) * max(len(values), 1) >= 2**62:
@@ -263,8 +263,9 @@ def robustness_region(table: pa.Table | Mapping[str, Any], x: str, y: str, *,
     labels: dict[str, dict[str, Any]] = {}
     for label in dict.fromkeys(stats["label"].tolist()):
         m = stats["label"] == label
-        grids = {"success": np.full((yv.size, xv.size), np.nan), "n": np.zeros((yv.size, xv.size), dtype=np.int64),
-                 "pump_movement": np.full((yv.size, xv.size), np.nan)}
+        grids: dict[str, Any] = {"success": np.full((yv.size, xv.size), np.nan),
+                                 "n": np.zeros((yv.size, xv.size), dtype=np.int64),
+                                 "pump_movement": np.full((yv.size, xv.size), np.nan)}
         for key, src in (("success", "success"), ("n", "n"), ("pump_movement", "total_variation_D_mean")):
             grids[key][iy[m], ix[m]] = stats[src][m]
         grids["all_success"] = (grids["n"] > 0) & (grids["success"] == 1.0)

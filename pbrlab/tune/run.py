@@ -239,7 +239,7 @@ def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator
         counts["resumed"] += res.resumed
         evals = [(g.index, k, info) for g in res.generations for k, info in enumerate(g.info)]
         feasible = [e for e in evals if e[2]["feasible"]]
-        best = min(feasible, key=lambda e: e[2]["J"], default=None)
+        best: tuple[int | None, int | str, dict] | None = min(feasible, key=lambda e: e[2]["J"], default=None)
         if paper is not None and score(base, base, spec.objective, budget)[2] and (
                 best is None or not best[2]["J"] < paper["J"]):
             best = (None, "paper", paper)  # CMA-ES never evaluates x0: the paper, when no candidate beats it
@@ -252,7 +252,7 @@ def _tune_design(spec: TuneSpec, store: TuneStore, d: Design, di: int, evaluator
             what = "no feasible candidate" if best is None else (
                 f"best {spec.objective} {best[2]['J']:.4g} at TV {best[2]['TV']:.3g} h^-1, "
                 + ", ".join(f"{k}={v:.4g}" for k, v in best[2]["params"].items())
-                + (f" (the paper's tuning (J {paper['J']:.4g}): no candidate beat it)" if best[1] == "paper" else ""))
+                + (f" (the paper's tuning (J {best[2]['J']:.4g}): no candidate beat it)" if best[1] == "paper" else ""))
             why = ", ".join(f"{k}={v}" for k, v in stop.items()) or "generation limit"
             say(f"tune {spec.name}: {d.label} search {si} (budget {budget if budget is not None else 'none'}): "
                 f"{len(res.generations)} generations ({res.resumed} resumed, stop: {why}), {what}")

@@ -38,10 +38,10 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -144,12 +144,12 @@ class Design:
     tv_budget: float | None
     pareto: tuple[float, ...]
 
-    def columns(self, u: np.ndarray) -> dict[str, float]:
+    def columns(self, u: Sequence[float] | np.ndarray) -> dict[str, float]:
         """Run columns of a point of the unit box.
 
         Parameters
         ----------
-        u : numpy.ndarray
+        u : sequence of float or numpy.ndarray
             The point, one entry per parameter (dimensionless, in [0, 1]).
         """
         return dict(self.fixed) | {p.name: p.value(float(x)) for p, x in zip(self.params, u)}
@@ -369,9 +369,9 @@ class _Reader(SpecReader):
         (Ts,) = self.sampling_periods("[tune] Ts", t.get("Ts"), scen, many=False)
         noise = self.noise("[tune] noise", t.get("noise"))
         objective = self.choice("[tune] objective", t.get("objective", "IAE"), OBJECTIVES)
-        seeds = self.seeds("[tune] seeds", t.get("seeds", 4), lists=False)  # bounded by MAX_RUNS, below
-        val = self.seeds("[tune] validation_seeds", t.get("validation_seeds", {"start": 10**6,
-                                                                               "count": n_seeds(seeds)}), lists=False)
+        seeds = cast(range, self.seeds("[tune] seeds", t.get("seeds", 4), lists=False))  # bounded by MAX_RUNS, below
+        val = cast(range, self.seeds("[tune] validation_seeds", t.get("validation_seeds", {"start": 10**6,
+                                                                               "count": n_seeds(seeds)}), lists=False))
         if val.start < seeds.stop and seeds.start < val.stop:
             self.fail("[tune] validation_seeds", f"seeds {val.start}..{val.stop - 1} overlap the tuning seeds "
                                                  f"{seeds.start}..{seeds.stop - 1}; validation needs seeds it was "

@@ -12,6 +12,7 @@ import sqlite3
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from datetime import UTC, datetime
+from typing import Any, TypeVar
 
 VERDICTS = ("good", "bad-status", "stale", "stuck", "outlier", "range", "no-update")
 """Gate verdicts that :meth:`Historian.record` accepts (missed ticks: :meth:`Historian.record_missed`)."""
@@ -174,7 +175,10 @@ def check_request_id(i: object) -> int:
     return i
 
 
-def _null(x: float | None) -> float | None:
+_T = TypeVar("_T")
+
+
+def _null(x: _T | None) -> _T | None:
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
 
 
@@ -183,7 +187,7 @@ def _nan(x: float | None) -> float:
 
 
 
-def _tick(row: sqlite3.Row) -> TickRecord:
+def _tick(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
     d = dict(row)
     for name in _FLOAT_FIELDS:
         d[name] = _nan(d[name])

@@ -15,6 +15,7 @@ import sqlite3
 from collections.abc import Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
+from typing import cast
 
 from ..gate import RESPONSES
 from .reader import RunLog
@@ -37,7 +38,7 @@ from .schema import _SCHEMA, open_checked, transaction
 try:
     import fcntl
 except ImportError:  # Windows: filelock's lock (no pid in the message)
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]
 
 _SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
 _URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
@@ -395,7 +396,7 @@ class Historian(RunLog):
         conn = self._conn
         try:
             rows = [_tick_row(tk) for tk in ticks]
-            k = rows[0][0] if rows else k
+            k = cast(int, rows[0][0]) if rows else k
             alarm_rows = _alarm_rows(alarms)
             audit_rows = [(_index(a.k), _null(float(a.t)), a.wall, a.who, a.action, _null(a.old), _null(a.new))
                           for a in audit]
@@ -408,7 +409,7 @@ class Historian(RunLog):
                                  f"({', '.join('?' * len(_TICK_FIELDS))})", rows)
                 if applied_before is not None and rows:
                     conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
-                                 (applied_before, rows[0][0] - 1))
+                                 (applied_before, cast(int, rows[0][0]) - 1))
                 if state is not None:
                     conn.execute("INSERT INTO checkpoints (k, state) VALUES (?, ?)", (k, state))
                     conn.execute("DELETE FROM checkpoints WHERE k NOT IN (SELECT k FROM checkpoints ORDER BY k DESC "
