@@ -18,10 +18,11 @@ of certificates) is then built once, not once per worker. Tests of other files m
 none of them shares a fixed port or a fixed file with another (servers bind random free ports, outputs go
 to tmp_path).
 
-The workers share the package's numba cache, as a user's ``pbrlab sweep --workers N`` does: numba's saves are
+The workers share the package's numba cache, as a user's ``pbrlab sweep --workers N`` does: numba's cache is
 made safe for processes that compile at once by :func:`pbrlab.numba_cache.lock_cache_writes` (before it, two
-workers on a cold cache each wrote overload 1 of ``optics_ufunc`` for a different signature, and every later
-process that loaded it died of a segmentation fault; tests/test_numba_cache_race.py holds the mend).
+workers on a cold cache left the kernel of ``optics_ufunc`` compiled by one and its gufunc wrapper by the
+other, and every later process that loaded them died of a segmentation fault; tests/test_numba_cache_race.py
+holds the mend).
 """
 
 from __future__ import annotations
@@ -103,6 +104,7 @@ SLOW: frozenset[str] = frozenset({
     "test_bench_batch.py::test_bench_versions_same_tree",  # 45 s
     "test_cache.py::test_read_only_install_compiles_once",  # 7 s
     "test_numba_cache_race.py::test_processes_compiling_at_once_on_a_cold_cache_each_keep_their_own_signature",  # 12 s
+    "test_numba_cache_race.py::test_a_gufunc_compiled_by_two_processes_loads_its_own_wrapper",  # 20 s
     "test_cli_simulate.py::test_reproduce_end_to_end",  # 39 s
     "test_contracts.py::test_private_rule_catches_each_form",  # 5 s
     "test_docs.py::test_site_builds_strict",  # 25 s
