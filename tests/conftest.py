@@ -156,6 +156,20 @@ SLOW: frozenset[str] = frozenset({
     "sweep/test_summary.py::test_write_summary_hand_table",  # 6 s
     "test_simulate.py::test_plant_integration_matches_solve_ivp",  # 6 s
     "live/test_runtime.py::test_each_verdict_holds_d_and_skips_the_controller",  # 5 s
+    # measured in a run of the default selection (pytest -n 2 --durations=30, load 8 on 2 cores: 1848 tests in
+    # 314 s): the tests of 5 s and more added
+    "test_economic.py::test_the_report_renders_every_part",  # 50 s (its module's study, built for it alone)
+    "fit/test_estimate.py::test_an_estimate_on_its_bound_is_said_so_not_called_unidentifiable",  # 12 s
+    "tune/test_tune.py::test_resume_after_an_interruption_gives_the_uninterrupted_result",  # 12 s
+    "test_startup.py::test_first_simulate_loads_only_what_it_uses",  # 11 s
+    "test_contracts.py::test_no_private_name_is_used_across_packages",  # 7 s
+    "fit/test_cli.py::test_data_hashed_before_the_fit",  # 7 s
+    "tune/test_tune.py::test_tune_main_writes_the_result_folder",  # 7 s
+    "fit/test_design.py::test_cli_design_writes_the_sequence_and_prints_the_table",  # 6 s
+    "tune/test_tune.py::test_folders_refused_before_anything_is_written",  # 6 s
+    "fit/test_cli.py::test_output_folder_of_a_fit",  # 6 s
+    "test_study_calibration.py::test_a_parameter_on_its_bound_is_kept_there_not_dropped",  # 5 s
+    "optimal/test_bad_inputs.py::test_the_inputs_that_hung_fail_at_once",  # 5 s
 })
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
