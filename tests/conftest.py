@@ -18,29 +18,21 @@ of certificates) is then built once, not once per worker. Tests of other files m
 none of them shares a fixed port or a fixed file with another (servers bind random free ports, outputs go
 to tmp_path).
 
-Each worker compiles into a numba cache of its own (``NUMBA_CACHE_DIR``, set here before anything imports
-numba, unless the caller set it; its children inherit it): numba's cache is not safe for processes that
-compile the same function at once. Two workers that each found an empty index both wrote overload 1 of
-``optics_ufunc`` for different signatures, each index then named the other's machine code, and every later
-process that loaded it died of a segmentation fault (seen in a fresh-clone run of ``bash scripts/test``).
+The workers share the package's numba cache, as a user's ``pbrlab sweep --workers N`` does: numba's cache is
+made safe for processes that compile at once by :func:`pbrlab.numba_cache.lock_cache_writes` (before it, two
+workers on a cold cache left the kernel of ``optics_ufunc`` compiled by one and its gufunc wrapper by the
+other, and every later process that loaded them died of a segmentation fault; tests/test_numba_cache_race.py
+holds the mend).
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
 TESTS = Path(__file__).resolve().parent
-
-_WORKER = os.environ.get("PYTEST_XDIST_WORKER")
-if _WORKER and not os.environ.get("NUMBA_CACHE_DIR"):
-    _tree = hashlib.sha256(str(TESTS.parent).encode()).hexdigest()[:12]  # one cache per checkout and worker
-    os.environ["NUMBA_CACHE_DIR"] = os.path.join(tempfile.gettempdir(), f"pbrlab-test-numba-{_tree}", _WORKER)
 
 SLOW: frozenset[str] = frozenset({
     # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
@@ -111,6 +103,8 @@ SLOW: frozenset[str] = frozenset({
     "sweep/test_summary.py::test_summary_figures_of_a_sweep",  # 5 s
     "test_bench_batch.py::test_bench_versions_same_tree",  # 45 s
     "test_cache.py::test_read_only_install_compiles_once",  # 7 s
+    "test_numba_cache_race.py::test_processes_compiling_at_once_on_a_cold_cache_each_keep_their_own_signature",  # 12 s
+    "test_numba_cache_race.py::test_a_gufunc_compiled_by_two_processes_loads_its_own_wrapper",  # 20 s
     "test_cli_simulate.py::test_reproduce_end_to_end",  # 39 s
     "test_contracts.py::test_private_rule_catches_each_form",  # 5 s
     "test_docs.py::test_site_builds_strict",  # 25 s
@@ -162,6 +156,20 @@ SLOW: frozenset[str] = frozenset({
     "sweep/test_summary.py::test_write_summary_hand_table",  # 6 s
     "test_simulate.py::test_plant_integration_matches_solve_ivp",  # 6 s
     "live/test_runtime.py::test_each_verdict_holds_d_and_skips_the_controller",  # 5 s
+    # measured in a run of the default selection (pytest -n 2 --durations=30, load 8 on 2 cores: 1848 tests in
+    # 314 s): the tests of 5 s and more added
+    "test_economic.py::test_the_report_renders_every_part",  # 50 s (its module's study, built for it alone)
+    "fit/test_estimate.py::test_an_estimate_on_its_bound_is_said_so_not_called_unidentifiable",  # 12 s
+    "tune/test_tune.py::test_resume_after_an_interruption_gives_the_uninterrupted_result",  # 12 s
+    "test_startup.py::test_first_simulate_loads_only_what_it_uses",  # 11 s
+    "test_contracts.py::test_no_private_name_is_used_across_packages",  # 7 s
+    "fit/test_cli.py::test_data_hashed_before_the_fit",  # 7 s
+    "tune/test_tune.py::test_tune_main_writes_the_result_folder",  # 7 s
+    "fit/test_design.py::test_cli_design_writes_the_sequence_and_prints_the_table",  # 6 s
+    "tune/test_tune.py::test_folders_refused_before_anything_is_written",  # 6 s
+    "fit/test_cli.py::test_output_folder_of_a_fit",  # 6 s
+    "test_study_calibration.py::test_a_parameter_on_its_bound_is_kept_there_not_dropped",  # 5 s
+    "optimal/test_bad_inputs.py::test_the_inputs_that_hung_fail_at_once",  # 5 s
 })
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""

@@ -14,6 +14,10 @@ caller stops, and a worker that dies (``kill -9``, out of memory) ends the run w
 instead of a wait for a result that never comes. A result goes back through a file (pickled, then
 renamed into place) and only the file's name through the pipe: a message that small is written at
 once, so a worker killed at any moment never leaves half a message that would block the parent.
+
+Workers on a cold compile cache compile the same functions at once, each into the one cache; numba's
+saves are made safe for that by :func:`pbrlab.numba_cache.lock_cache_writes`, which every process that
+loads numba through pbrlab (:func:`pbrlab.jit.load`, as :func:`init_worker` does) installs.
 """
 
 from __future__ import annotations
@@ -28,11 +32,13 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Hashable, Iterator, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 from .. import checks, registry
 
 Task = Callable[[Any, Any], Any]
+K = TypeVar("K", bound=Hashable)
+"""The key of a task (a chunk index, a candidate's), given back with its result."""
 
 
 class WorkerDied(ChildProcessError):
@@ -50,9 +56,9 @@ def init_worker(threads: int) -> None:
         Numba threads of this worker (a count).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import numba
+    from .. import jit
 
-    numba.set_num_threads(threads)
+    jit.load().set_num_threads(threads)  # numba through pbrlab: its cache folder, and saves safe across workers
     parent = os.getppid()
 
     def watch() -> None:
@@ -155,7 +161,7 @@ class LocalPool:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def map(self, tasks: Sequence[tuple[Hashable, Any]]) -> Iterator[tuple[Hashable, Any]]:
+    def map(self, tasks: Sequence[tuple[K, Any]]) -> Iterator[tuple[K, Any]]:
         """Compute every ``(key, arg)`` of ``tasks``; yield ``(key, result)`` as each finishes (any order).
 
         Parameters
@@ -216,7 +222,7 @@ class LocalPool:
         shutil.rmtree(self._folder, ignore_errors=True)
 
 
-def in_process(fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any]]) -> Iterator[tuple[Hashable, Any]]:
+def in_process(fn: Task, payload: Any, tasks: Sequence[tuple[K, Any]]) -> Iterator[tuple[K, Any]]:
     """Compute the tasks here, in order; yield ``(key, result)``.
 
     Parameters
@@ -259,8 +265,8 @@ def _with_laws(fn: Task, laws: list[tuple[str, str]], payload: Any, arg: Any) ->
     return fn(payload, arg)
 
 
-def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[Hashable, Any]],
-             prefix: str) -> Iterator[tuple[Hashable, Any]]:
+def dask_map(client, fn: Task, payload: Any, tasks: Sequence[tuple[K, Any]],
+             prefix: str) -> Iterator[tuple[K, Any]]:
     """Compute the tasks on the Dask cluster of ``client``; yield ``(key, result)`` as each finishes.
 
     Parameters
