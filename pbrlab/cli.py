@@ -300,7 +300,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _study_counts(args: argparse.Namespace) -> None:
-    """The one rule for ``--seeds`` and ``--workers`` of ``pbrlab study economic`` and ``calibration``."""
+    """The one rule for ``--seeds`` and ``--workers`` of ``pbrlab study economic``, ``calibration`` and ``adaptive``."""
     if not 1 <= args.seeds <= MAX_STUDY_SEEDS:
         raise UsageError(f"--seeds must be an integer from 1 to {MAX_STUDY_SEEDS}, got {args.seeds}")
     if not 1 <= args.workers <= MAX_WORKERS:
@@ -333,6 +333,20 @@ def _cmd_study_calibration(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError) as exc:  # a bad folder or count; a fit or design that found no solution
         raise UsageError(f"study calibration: {exc}") from None
     print(f"report: {out / 'calibration.html'} (and calibration.md)")
+    return 0
+
+
+def _cmd_study_adaptive(args: argparse.Namespace) -> int:
+    from .report.adaptive import adaptive_main
+
+    _study_counts(args)
+    out = _output_path("results/adaptive" if args.out is None else args.out)
+    try:
+        adaptive_main(out, seeds=args.seeds, workers=args.workers, fast=args.fast,
+                      say=lambda m: print(f"pbrlab study adaptive: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(f"study adaptive: {exc}") from None
+    print(f"report: {out / 'adaptive.html'} (and adaptive.md)")
     return 0
 
 
@@ -400,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
-    st = p.add_subparsers(dest="study", metavar="economic|calibration", required=True, parser_class=_Parser)
+    st = p.add_subparsers(dest="study", metavar="economic|calibration|adaptive", required=True, parser_class=_Parser)
     q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
     q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
@@ -415,6 +429,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=5, help="noise seeds per MPC model (default 5)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study_calibration)
+    q = st.add_parser("adaptive", help="every controller's share of the optimum, the adaptive MPC at each model error")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/adaptive)")
+    q.add_argument("--seeds", type=int, default=20, help="noise seeds per controller (default 20)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.add_argument("--fast", action="store_true", help="a small version for a smoke test (8 h, 4 days)")
+    q.set_defaults(func=_cmd_study_adaptive)
     add_live_commands(sub)
     add_fit_commands(sub)
     add_design_commands(sub)

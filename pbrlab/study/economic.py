@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import WASHOUT_X
+from ..metrics import WASHOUT_X, run_metrics
 from ..modelfile import read_model
 from ..models import GrowthModel, SimplifiedModel, TakacheModel
 from ..optimal import Comparison, compare, evaluate, make_problem
@@ -115,7 +115,14 @@ def _model(label: str, s: MPCSettings):
     return TakacheModel() if kind == "plant" else SimplifiedModel(mu0=mu0)
 
 
-def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = None) -> dict:
+def economic_mpc(scenario, model: GrowthModel, s: MPCSettings) -> EconomicMPC:
+    """The :class:`~pbrlab.optimal.mpc.EconomicMPC` of ``model`` on ``scenario``'s light with the settings ``s``
+    (the default ``make`` of :func:`mpc_run`)."""
+    return EconomicMPC(scenario, model, Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
+
+
+def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = None,
+            make: Callable | None = None) -> dict:
     """One closed loop of the MPC with model ``label`` and noise seed ``seed``; its figures (a dict).
 
     Parameters
@@ -128,10 +135,13 @@ def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = N
         The settings.
     model : TakacheModel or SimplifiedModel, optional
         The MPC's model (default the one of :data:`MODELS` named ``label``).
+    make : callable, optional
+        ``make(scenario, model, s)`` -> the controller, an MPC with ``bounds``, the counters and diagnostics of
+        :class:`~pbrlab.optimal.mpc.EconomicMPC` (default :func:`economic_mpc`); its ``estimates`` (a dict of
+        parameter estimates, if it has one) are kept at the end of the run.
     """
     sc = _scenario(s)
-    c = EconomicMPC(sc, _model(label, s) if model is None else model, Ts=s.Ts, horizon=s.horizon, every=s.every,
-                    n_sub=s.n_sub, noise=s.noise)
+    c = (economic_mpc if make is None else make)(sc, _model(label, s) if model is None else model, s)
     t0 = time.perf_counter()
     tr = simulate(sc, c, noise=s.noise, Ts=s.Ts, seed=seed)
     wall = time.perf_counter() - t0
@@ -147,17 +157,18 @@ def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = N
             "X_min": X_min, "washout": bool(X_min < WASHOUT_X), "solves": c.solves, "retries": c.retries,
             "failures": c.failures, "timeouts": c.timeouts, "solve_time_mean": float(np.mean(c.solve_times)),
             "solve_time_max": float(np.max(c.solve_times)), "wall": wall,
-            "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(), "D_raw": raw.tolist(),
-                           "X_est": list(map(float, tr.extras["X_est"])),
-                           "bias_est": list(map(float, tr.extras["bias_est"]))} if seed == 0 else None}
+            "total_variation_D": run_metrics(tr, sc.phases()).total_variation_D,
+            "estimates": {k: float(v) for k, v in getattr(c, "estimates", {}).items()},
+            "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(),
+                           **{k: list(map(float, v)) for k, v in tr.extras.items()}} if seed == 0 else None}
 
 
-def _job(args: tuple[str, int, MPCSettings, GrowthModel | None]) -> dict:
+def _job(args: tuple[str, int, MPCSettings, GrowthModel | None, Callable | None]) -> dict:
     return mpc_run(*args)
 
 
 def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callable[[str], None] | None = None,
-              models: dict[str, GrowthModel | None] | None = None) -> dict:
+              models: dict[str, GrowthModel | None] | None = None, make: Callable | None = None) -> dict:
     """Closed loops of every model of ``models`` (default :func:`model_labels`) over ``s.seeds`` seeds; per-model rows.
 
     A row's ``share_sd`` is the sample standard deviation over seeds (ddof = 1; 0 for one seed);
@@ -176,10 +187,12 @@ def mpc_study(s: MPCSettings, optimum_net: float, workers: int = 1, say: Callabl
         Progress, one line each.
     models : dict of str to GrowthModel or None, optional
         The MPC's models by label, None for the one of :data:`MODELS` of that label (default :func:`model_labels`).
+    make : callable, optional
+        The controller of each run (:func:`mpc_run`'s; picklable where ``workers`` > 1).
     """
     models = dict.fromkeys(model_labels(s)) if models is None else models
     labels = list(models)
-    jobs = [(label, seed, s, models[label]) for label in labels for seed in range(s.seeds)]
+    jobs = [(label, seed, s, models[label], make) for label in labels for seed in range(s.seeds)]
     if workers > 1:
         with ProcessPoolExecutor(workers) as ex:
             runs = list(ex.map(_job, jobs))
@@ -344,5 +357,5 @@ def run_economic(folder: str | Path, *, settings: MPCSettings | None = None,
     return EconomicStudy(comparison=comp, greedy=greedy, mpc=mpc, settings=s, tune=tuned, seconds=seconds)
 
 
-__all__ = ["DEFAULT_TUNE_SPEC", "FILE_LABEL", "MODELS", "EconomicStudy", "MPCSettings", "load_tune", "model_labels",
-           "mpc_run", "mpc_study", "read_tune", "run_economic"]
+__all__ = ["DEFAULT_TUNE_SPEC", "FILE_LABEL", "MODELS", "EconomicStudy", "MPCSettings", "economic_mpc", "load_tune",
+           "model_labels", "mpc_run", "mpc_study", "read_tune", "run_economic"]

@@ -1,0 +1,225 @@
+"""``pbrlab study adaptive``: the adaptive study rendered (figures, ``adaptive.md``, ``.html``, ``.json``, ``.csv``).
+
+The study is computed by :func:`pbrlab.study.adaptive.run_adaptive`; here it is drawn (matplotlib's object API)
+and written, all into one output folder made whole by :func:`pbrlab.io.output_dir`.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..io import check_output_dir, output_dir
+from ..models import TakacheModel
+from ..study.adaptive import AdaptiveSettings, AdaptiveStudy, run_adaptive
+from .document import Document
+from .figures import save
+
+CSV_COLUMNS = ("controller", "group", "case", "optimum", "runs", "share_mean", "share_sd", "share_min", "share_max",
+               "TV_mean", "TV_sd", "washouts", "X_min", "vs_mpc_mean", "vs_mpc_min")
+"""Columns of ``adaptive.csv``, one row per controller (shares as fractions, TV [h^-1], gains [points])."""
+_COLORS = {"paper's model-based law": "tab:orange", "iP": "tab:green", "perfect knowledge": "tab:gray",
+           "economic MPC": "tab:blue", "adaptive MPC": "tab:purple", "model-free optimizer": "tab:red"}
+
+
+def share_figure(st: AdaptiveStudy) -> Figure:
+    """Every controller's share of its optimum (bars, mean ± sd over seeds): the ``daylight`` case against the
+    dynamic optimum above, the optimizer's days against the periodic optimum per day below.
+
+    Parameters
+    ----------
+    st : AdaptiveStudy
+        The study, computed (:func:`pbrlab.study.adaptive.run_adaptive`).
+    """
+    parts = [[r for r in st.rows if r["optimum"] == o] for o in ("dynamic", "periodic")]
+    fig = Figure(figsize=(10, 0.32 * len(st.rows) + 2.2), layout="constrained")
+    axes = fig.subplots(2, 1, gridspec_kw={"height_ratios": [max(1, len(p)) for p in parts]})
+    for ax, rows, what in zip(axes, parts, ("the dynamic optimum", "the periodic optimum per day")):
+        names = [r["controller"] for r in rows]
+        ax.barh(names, [100 * r["share_mean"] for r in rows], xerr=[100 * r["share_sd"] for r in rows],
+                color=[_COLORS.get(r["group"], "tab:blue") for r in rows])
+        ax.invert_yaxis()
+        lo = min((100 * r["share_mean"] for r in rows), default=0.0)
+        ax.set_xlim(max(0.0, lo - 5), 101)
+        ax.axvline(100, color="k", lw=0.8)
+        ax.grid(alpha=0.3, axis="x")
+        ax.set_title(f"{rows[0]['case'] if rows else ''}: share of {what} [%]", fontsize=10)
+        ax.tick_params(axis="y", labelsize=8)
+    fig.suptitle(f"Net production of each controller, {100 * st.settings.noise:g} % noise, "
+                 f"{st.settings.seeds} seeds (mean ± sd)")
+    return fig
+
+
+def estimates_figure(st: AdaptiveStudy) -> Figure:
+    """The adaptive MPC's parameter estimates over time (seed 0), one panel per parameter, one line per model
+    error; Table 1's value (the plant's) dashed where the parameter is the plant's.
+
+    Parameters
+    ----------
+    st : AdaptiveStudy
+        The study, computed, with its adaptive rows.
+    """
+    names = sorted({n[4:] for tr in st.estimates.values() for n in tr if n.startswith("est_")})
+    fig = Figure(figsize=(10, 2.4 * max(1, (len(names) + 1) // 2) + 0.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(max(1, (len(names) + 1) // 2), 2 if len(names) > 1 else 1, squeeze=False))
+    truth = vars(TakacheModel().params)
+    for ax, name in zip(axes.ravel(), names):
+        for label, tr in st.estimates.items():
+            if f"est_{name}" in tr:
+                ax.plot(tr["t"], tr[f"est_{name}"], lw=1.2, label=label)
+        kinds = {label.split()[0] for label, tr in st.estimates.items() if f"est_{name}" in tr}
+        if "Takache" in kinds and name in truth:
+            ax.axhline(truth[name], color="k", ls="--", lw=0.8, label="plant (Table 1)")
+        ax.set_ylabel(name)
+        ax.set_xlabel("t [h]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
+    fig.suptitle("Adaptive MPC: the estimated parameters (seed 0), model units")
+    return fig
+
+
+def _pct(r: dict) -> str:
+    return f"{100 * r['share_mean']:.2f} ± {100 * r['share_sd']:.2f}"
+
+
+def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
+    """The page of the study (Markdown and HTML from one source).
+
+    Parameters
+    ----------
+    st : AdaptiveStudy
+        The study.
+    figs : dict of str to str
+        Figure paths relative to the page, by role (``shares``, and ``estimates`` with the adaptive rows).
+    """
+    s, opt = st.settings, st.optimum
+    doc = Document("pbrlab study adaptive: reaching the optimum without the right model")
+    doc.para(f"Closed loops on `daylight` under {100 * s.noise:g} % measurement noise, seeds 0..{s.seeds - 1}, "
+             f"Ts = {s.Ts:g} h. Net production = harvest + X(T) - X(0), the RK4 quadrature of the Table 1 plant "
+             f"under the D applied. Each share is of the optimum on the same case: the **dynamic optimum** of net "
+             f"production ({opt.net:.5f} kg m^-3 over {opt.t[-1] - opt.t[0]:g} h, IPOPT) for the rows on that case, "
+             f"the **periodic optimum per day** ({st.periodic_per_day:.6f} kg m^-3 d^-1, the 24 h periodic regime) "
+             f"for the rows on {s.es_days} days counted from day {s.es_first}. Mean ± sample standard deviation "
+             "over seeds (ddof = 1); the perfect-knowledge rows are one noise-free run.")
+    doc.image(figs["shares"], "Share of the optimum per controller (mean ± sd over seeds)")
+    doc.heading("Shares of the optimum")
+    doc.table(["controller", "case", "optimum", "runs", "share [%] mean ± sd", "min..max [%]", "washouts",
+               "lowest X, t > 0 [kg m^-3]"],
+              [[r["controller"], r["case"], r["optimum"], r["runs"], _pct(r),
+                f"{100 * r['share_min']:.2f}..{100 * r['share_max']:.2f}", r["washouts"], f"{r['X_min']:.4f}"]
+               for r in st.rows])
+    doc.heading("The adaptive MPC against the MPC of the same wrong model")
+    ad = [r for r in st.rows if r["group"] == "adaptive MPC"]
+    if st.adaptive is not None:
+        doc.para(f"Adaptive MPC rows {st.adaptive}; merge the adaptive MPC (issue 18 item 1) and run again.")
+    else:
+        doc.para(f"`AdaptiveMPC` (its default parameters to adapt) with the MPC's settings: {s.horizon:g} h horizon, "
+                 f"re-solved every {s.every} samples. Gain = its share minus the MPC's, seed by seed (same model "
+                 "error, same noise) [points of %]. Final estimates: mean ± sd over seeds at the end of the run.")
+        doc.table(["model error", "adaptive [%]", "MPC [%]", "gain mean [points]", "gain worst seed [points]",
+                   "D_raw outside bounds", "failed solves", "solve time mean / max [s]", "final estimates"],
+                  [[r["model"], _pct(r), _pct(next(m for m in st.rows if m["group"] == "economic MPC"
+                                                   and m["model"] == r["model"])),
+                    f"{r['vs_mpc_mean']:+.2f}", f"{r['vs_mpc_min']:+.2f}", r["D_raw_outside"], r["failures"],
+                    f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}",
+                    ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items())] for r in ad])
+        doc.image(figs["estimates"], "The adaptive MPC's estimated parameters over time (seed 0)")
+    doc.heading("Pump movement")
+    doc.para("Total variation of D, sum |D_k+1 - D_k| [h^-1] over the run (mean ± sd over seeds), as the "
+             "metrics of `pbrlab simulate` count it; the optimum's and the greedy follower's D replayed noise-free.")
+    doc.table(["controller", "case", "total variation of D [h^-1]"],
+              [[r["controller"], r["case"], f"{r['TV_mean']:.3f} ± {r['TV_sd']:.3f}"] for r in st.rows])
+    daily = st.es_daily
+    if daily:
+        doc.heading("The model-free optimizer, day by day")
+        labels = list(daily)
+        doc.table(["day"] + [f"{k} [% of the periodic optimum, mean]" for k in labels],
+                  [[d + 1] + [f"{100 * daily[k][d]:.2f}" for k in labels] for d in range(s.es_days)])
+    doc.heading("Timing")
+    doc.para(", ".join(f"{k} {v:.1f} s" for k, v in st.seconds.items()) + ".")
+    doc.heading("Files")
+    doc.para("`adaptive.csv` (one row per controller: shares as fractions, total variation [h^-1], gains "
+             "[points]); `adaptive.json` (the settings, the optima, every row, every MPC run's figures and the "
+             "optimizer's daily shares); `figures/`.")
+    return doc
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    """The rows' :data:`CSV_COLUMNS` as CSV (absent figures empty).
+
+    Parameters
+    ----------
+    rows : list of dict
+        :attr:`pbrlab.study.adaptive.AdaptiveStudy.rows`.
+    path : Path
+        The file (written whole; the caller writes into a temporary folder).
+    """
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, CSV_COLUMNS, restval="", extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = print, *, seeds: int = 20,
+                  workers: int = 1, fast: bool = False) -> Path:
+    """The ``pbrlab study adaptive`` command: compute, draw and write the study into ``out``; return it.
+
+    Parameters
+    ----------
+    out : str or Path, optional
+        Output folder (default ``results/adaptive``), replaced whole or left untouched.
+    say : callable
+        Progress lines.
+    seeds : int
+        Noise seeds per controller (a count, >= 1).
+    workers : int
+        Processes for the MPC runs (a count, >= 1).
+    fast : bool
+        The small version of :meth:`pbrlab.study.adaptive.AdaptiveSettings.fast` (short horizons).
+
+    Raises
+    ------
+    ValueError
+        One line: a bad folder or count (the CLI prints it and exits with status 2).
+    """
+    for name, v in (("seeds", seeds), ("workers", workers)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    if not isinstance(fast, bool):
+        raise TypeError(f"fast must be True or False, got {fast!r}")
+    out = Path("results/adaptive" if out is None else out)
+    check_output_dir(out)
+    settings = AdaptiveSettings.fast(seeds) if fast else AdaptiveSettings(seeds=seeds)
+    with output_dir(out) as tmp:
+        st = run_adaptive(settings, workers=workers, say=say)
+        (tmp / "figures").mkdir()
+        figs = {"shares": "figures/shares.png", "estimates": "figures/estimates.png"}
+        save(share_figure(st), tmp / figs["shares"])
+        if st.adaptive is None:
+            save(estimates_figure(st), tmp / figs["estimates"])
+        doc = adaptive_document(st, figs)
+        (tmp / "adaptive.md").write_text(doc.markdown())
+        (tmp / "adaptive.html").write_text(doc.html())
+        write_csv(st.rows, tmp / "adaptive.csv")
+        data = {"settings": dataclasses.asdict(st.settings), "optimum_net": st.optimum.net,
+                "periodic_per_day": st.periodic_per_day, "adaptive": st.adaptive or "ran", "rows": st.rows,
+                "runs": st.runs, "es_daily": st.es_daily, "seconds": st.seconds}
+        (tmp / "adaptive.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
+    for r in st.rows:
+        say(f"{r['controller']} ({r['case']}): {_pct(r)} % of the {r['optimum']} optimum, TV of D "
+            f"{r['TV_mean']:.3f} h^-1, {r['washouts']} washouts")
+    if st.adaptive is not None:
+        say(f"adaptive MPC {st.adaptive}")
+    say(f"adaptive study in {out}")
+    return out
+
+
+__all__ = ["CSV_COLUMNS", "adaptive_document", "adaptive_main", "estimates_figure", "share_figure", "write_csv"]
