@@ -433,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", metavar="DIR", help="output folder (default results/adaptive)")
     q.add_argument("--seeds", type=int, default=20, help="noise seeds per controller (default 20)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
-    q.add_argument("--fast", action="store_true", help="a small version for a smoke test (8 h, 4 days)")
+    q.add_argument("--fast", action="store_true", help="a small version for a smoke test (12 h, 4 days)")
     q.set_defaults(func=_cmd_study_adaptive)
     add_live_commands(sub)
     add_fit_commands(sub)

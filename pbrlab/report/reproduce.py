@@ -206,6 +206,11 @@ def build_report(study: PaperStudy, figs: list[str], plot_seconds: float, beyond
              "Table 1 plant (`pbrlab design`), the simplified model fitted to it (`pbrlab fit`) and the economic "
              "MPC run on the fitted model beside the unfitted one, is `pbrlab study calibration --out "
              "results/calibration` (its page: `results/calibration/calibration.html`).")
+    doc.para("How close each controller gets to the optimum when its model is wrong: the paper's laws, the iP at "
+             "the paper's and at the attainable reference, the greedy follower, the economic MPC and the adaptive "
+             "MPC at each model error, and the model-free optimizer over ten days, with error bars over seeds, the "
+             "adaptive MPC's parameter estimates and each controller's pump movement. This too is a study of its "
+             "own, `pbrlab study adaptive --out results/adaptive` (its page: `results/adaptive/adaptive.html`).")
 
     doc.heading("Timing")
     doc.para(timing(study, beyond, plot_seconds, detail=True) + ".")

@@ -118,15 +118,15 @@ class AdaptiveSettings:
 
     @classmethod
     def fast(cls, seeds: int = 2) -> AdaptiveSettings:
-        """A small version for a smoke test: 8 h of ``daylight``, 4 h MPC horizon re-solved every 10 samples,
-        the optimizer on 4 days counted from day 3.
+        """A small version for a smoke test: 12 h of ``daylight`` (the night and the morning), a 6 h MPC horizon
+        re-solved every 10 samples, the optimizer on 4 days counted from day 3.
 
         Parameters
         ----------
         seeds : int
             Noise seeds per controller (a count, >= 1).
         """
-        return cls(seeds=seeds, duration=8.0, horizon=4.0, every=10, es_days=4, es_first=3)
+        return cls(seeds=seeds, duration=12.0, horizon=6.0, every=10, es_days=4, es_first=3)
 
     @property
     def mpc(self) -> MPCSettings:
@@ -157,12 +157,12 @@ def adaptive_mpc(scenario: Scenario, model: GrowthModel, s: MPCSettings):
     model : TakacheModel or SimplifiedModel
         The model the MPC starts from.
     s : MPCSettings
-        Ts [h], horizon [h], every (a count) and noise (a fraction of X).
+        Ts [h], horizon [h], every and n_sub (counts) and noise (a fraction of X), as the MPC's.
     """
     cls = adaptive_class()
     if cls is None:
         raise RuntimeError(NOT_AVAILABLE)
-    return cls(model, light=scenario, Ts=s.Ts, horizon=s.horizon, every=s.every, noise=s.noise)
+    return cls(model, light=scenario, Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
 
 
 def _sd(v: np.ndarray) -> float:
