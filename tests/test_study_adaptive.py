@@ -186,6 +186,8 @@ def test_the_optimizer_beats_the_paper_reference_and_the_ip_holds_it(fast):
     assert by["iP, paper's reference 0.175"]["share_mean"] == pytest.approx(held, abs=0.01)
     assert by["model-free optimizer (extremum seeking)"]["share_min"] > by["iP, paper's reference 0.175"]["share_max"]
     assert len(data["es_daily"]["model-free optimizer (extremum seeking)"]) == s["es_days"]
+    es = by["model-free optimizer (extremum seeking)"]
+    assert es["goal"] == (es["share_mean"] >= 0.95)  # issue 18: >= 95 % of the periodic optimum per day
 
 
 @pytest.mark.slow
@@ -203,6 +205,8 @@ def test_adaptive_rows_pair_with_the_mpc_and_draw_the_estimates(fast):
         assert r["vs_mpc_min"] == pytest.approx(min(gain), rel=1e-9, abs=1e-12)
         assert set(r["estimates"]) == ({"mu0", "mu_r"} if label.startswith("simplified") else {"K", "Phi"})
         assert base["runs"] == r["runs"] == SEEDS and r["D_raw_outside"] == 0
+        # issue 18: >= 97 %, never below the MPC on average, no seed more than 1 point below it
+        assert r["goal"] == (r["share_mean"] >= 0.97 and min(gain) >= -1.0 and np.mean(gain) >= 0.0)
     assert "The adaptive MPC against the MPC of the same wrong model" in page and NOT_AVAILABLE not in page
 
 

@@ -17,13 +17,21 @@ from matplotlib.figure import Figure
 
 from ..io import check_output_dir, output_dir
 from ..models import TakacheModel
-from ..study.adaptive import AdaptiveSettings, AdaptiveStudy, run_adaptive
+from ..study.adaptive import (
+    GOAL_ADAPTIVE,
+    GOAL_OPTIMIZER,
+    GOAL_WORST_SEED,
+    AdaptiveSettings,
+    AdaptiveStudy,
+    run_adaptive,
+)
 from .document import Document
 from .figures import save
 
 CSV_COLUMNS = ("controller", "group", "case", "optimum", "runs", "share_mean", "share_sd", "share_min", "share_max",
-               "TV_mean", "TV_sd", "washouts", "X_min", "vs_mpc_mean", "vs_mpc_min")
-"""Columns of ``adaptive.csv``, one row per controller (shares as fractions, TV [h^-1], gains [points])."""
+               "TV_mean", "TV_sd", "washouts", "X_min", "vs_mpc_mean", "vs_mpc_min", "goal")
+"""Columns of ``adaptive.csv``, one row per controller (shares as fractions, TV [h^-1], gains [points], issue 18's
+goal met where it sets one)."""
 _COLORS = {"paper's model-based law": "tab:orange", "iP": "tab:green", "perfect knowledge": "tab:gray",
            "economic MPC": "tab:blue", "adaptive MPC": "tab:purple", "model-free optimizer": "tab:red"}
 
@@ -123,14 +131,18 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     else:
         doc.para(f"`AdaptiveMPC` (its default parameters to adapt) with the MPC's settings: {s.horizon:g} h horizon, "
                  f"re-solved every {s.every} samples. Gain = its share minus the MPC's, seed by seed (same model "
-                 "error, same noise) [points of %]. Final estimates: mean ± sd over seeds at the end of the run.")
+                 "error, same noise) [points of %]. Final estimates: mean ± sd over seeds at the end of the run. "
+                 f"Issue 18's goal: >= {100 * GOAL_ADAPTIVE:g} % of the optimum, a mean gain >= 0, no seed more "
+                 f"than {-GOAL_WORST_SEED:g} point below the MPC, no washout, the MPC's own move (D_raw) in the "
+                 "bounds.")
         doc.table(["model error", "adaptive [%]", "MPC [%]", "gain mean [points]", "gain worst seed [points]",
-                   "D_raw outside bounds", "failed solves", "solve time mean / max [s]", "final estimates"],
+                   "D_raw outside bounds", "failed solves", "solve time mean / max [s]", "final estimates", "goal"],
                   [[r["model"], _pct(r), _pct(next(m for m in st.rows if m["group"] == "economic MPC"
                                                    and m["model"] == r["model"])),
                     f"{r['vs_mpc_mean']:+.2f}", f"{r['vs_mpc_min']:+.2f}", r["D_raw_outside"], r["failures"],
                     f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}",
-                    ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items())] for r in ad])
+                    ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items()),
+                    "met" if r["goal"] else "not met"] for r in ad])
         doc.image(figs["estimates"], "The adaptive MPC's estimated parameters over time (seed 0)")
     doc.heading("Pump movement")
     doc.para("Total variation of D, sum |D_k+1 - D_k| [h^-1] over the run (mean ± sd over seeds), as the "
@@ -140,6 +152,10 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     daily = st.es_daily
     if daily:
         doc.heading("The model-free optimizer, day by day")
+        es = next(r for r in st.rows if "goal" in r and r["optimum"] == "periodic")
+        doc.para(f"Issue 18's goal, >= {100 * GOAL_OPTIMIZER:g} % of the periodic optimum per day over days "
+                 f"{s.es_first}-{s.es_days} (mean over seeds): {'met' if es['goal'] else 'not met'} "
+                 f"({_pct(es)} %).")
         labels = list(daily)
         doc.table(["day"] + [f"{k} [% of the periodic optimum, mean]" for k in labels],
                   [[d + 1] + [f"{100 * daily[k][d]:.2f}" for k in labels] for d in range(s.es_days)])

@@ -66,6 +66,14 @@ NOT_AVAILABLE = "not available: pbrlab.optimal.adaptive.AdaptiveMPC is not in th
 """What the adaptive rows say when the adaptive MPC is missing."""
 MAX_DAYS = 1000
 """Most days of the model-free optimizer's run (a count)."""
+GOAL_ADAPTIVE = 0.97
+"""Issue 18's goal for the adaptive MPC at each model error: its mean share of the dynamic optimum (a fraction),
+with a mean gain over the MPC >= 0 and no seed more than :data:`GOAL_WORST_SEED` below it, no washout and its
+own move within the bounds."""
+GOAL_WORST_SEED = -1.0
+"""The adaptive MPC's least gain over the MPC in any seed [points of %] (issue 18)."""
+GOAL_OPTIMIZER = 0.95
+"""Issue 18's goal for the model-free optimizer: its mean share of the periodic optimum per day (a fraction)."""
 
 
 @dataclass(frozen=True)
@@ -188,6 +196,7 @@ def _batch(sc: Scenario, kind: str, s: AdaptiveSettings, **columns: float) -> tu
     n = s.seeds
     res = simulate_batch({"controller": [kind] * n, "seed": np.arange(n), "noise": np.full(n, s.noise),
                           **{k: np.full(n, v) for k, v in columns.items()}}, sc, Ts=s.Ts, record=True)
+    assert res.D is not None and res.X is not None  # record=True keeps them
     return res.D[:, :-1], res.X, res.metrics
 
 
@@ -268,7 +277,9 @@ def mpc_rows(label: str, group: str, case: str, mpc: dict, optimum_net: float, p
         if paired is not None:
             base = {x["seed"]: x["net"] / optimum_net for x in paired["runs"] if x["model"] == r["model"]}
             gain = 100 * (share - np.array([base[x["seed"]] for x in mine]))
-            more |= {"vs_mpc_mean": float(gain.mean()), "vs_mpc_min": float(gain.min())}
+            more |= {"vs_mpc_mean": float(gain.mean()), "vs_mpc_min": float(gain.min()),
+                     "goal": bool(share.mean() >= GOAL_ADAPTIVE and gain.mean() >= 0.0 and gain.min() >= GOAL_WORST_SEED
+                                  and r["washouts"] == 0 and r["D_raw_outside"] == 0)}
             names = sorted({k for x in mine for k in x["estimates"]})
             more["estimates"] = {k: (float(np.mean([x["estimates"][k] for x in mine])),
                                      _sd(np.array([x["estimates"][k] for x in mine]))) for k in names}
@@ -303,8 +314,9 @@ def es_rows(s: AdaptiveSettings, say: Callable[[str], None]) -> tuple[float, lis
         D, X, m = _batch(sc, kind, s)
         net = np.array([[0.0] + [_net(p, d) for p in ends] for d in D])  # from t = 0 to the end of each day
         share = (net[:, -1] - net[:, s.es_first - 1]) / (counted * per_day)
+        goal = {"goal": bool(share.mean() >= GOAL_OPTIMIZER)} if kind == "extremum-seeking" else {}
         rows.append(_row(label, group, case, "periodic", share, m["total_variation_D"], int(np.sum(m["washout"])),
-                         float(X[:, 1:].min())))
+                         float(X[:, 1:].min()), **goal))
         daily[label] = (np.diff(net, axis=1) / per_day).mean(axis=0).tolist()
     return per_day, rows, daily
 
@@ -327,7 +339,8 @@ class AdaptiveStudy:
         ``TV_mean``, ``TV_sd`` (total variation of D [h^-1]), ``washouts`` (a count), ``X_min`` (lowest X over
         t > 0 [kg m^-3]); the MPC rows their solver counters, the adaptive rows ``vs_mpc_mean`` and
         ``vs_mpc_min`` (per-seed gain over the MPC of the same model [points]) and ``estimates`` (per
-        parameter: mean and sd over seeds of its final estimate, model units).
+        parameter: mean and sd over seeds of its final estimate, model units); the adaptive rows and the
+        optimizer's ``goal`` (issue 18's goal met: :data:`GOAL_ADAPTIVE`, :data:`GOAL_OPTIMIZER`).
     adaptive : str or None
         None if the adaptive MPC ran, else why its rows are missing.
     estimates : dict
@@ -406,5 +419,6 @@ def run_adaptive(settings: AdaptiveSettings | None = None, *, workers: int = 1,
                          trajectories=traj, es_daily=daily, seconds=seconds)
 
 
-__all__ = ["ERROR", "MAX_DAYS", "MODEL_ERRORS", "NOT_AVAILABLE", "PLANT", "SCENARIO", "AdaptiveSettings",
-           "AdaptiveStudy", "adaptive_class", "adaptive_mpc", "daylight_rows", "es_rows", "mpc_rows", "run_adaptive"]
+__all__ = ["ERROR", "GOAL_ADAPTIVE", "GOAL_OPTIMIZER", "GOAL_WORST_SEED", "MAX_DAYS", "MODEL_ERRORS", "NOT_AVAILABLE",
+           "PLANT", "SCENARIO", "AdaptiveSettings", "AdaptiveStudy", "adaptive_class", "adaptive_mpc", "daylight_rows",
+           "es_rows", "mpc_rows", "run_adaptive"]
