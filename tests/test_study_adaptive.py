@@ -111,7 +111,8 @@ def fast(tmp_path_factory):
 @pytest.mark.slow
 def test_fast_study_writes_its_folder_and_one_row_per_controller(fast):
     data, table, page, out = fast
-    for rel in ("adaptive.md", "adaptive.html", "adaptive.json", "adaptive.csv", "figures/shares.png"):
+    for rel in ("adaptive.md", "adaptive.html", "adaptive.json", "adaptive.csv", "figures/shares.png",
+                "figures/trajectories.png"):
         assert (out / rel).is_file(), rel
     rows = data["rows"]
     names = [r["controller"] for r in rows]

@@ -64,6 +64,35 @@ def share_figure(st: AdaptiveStudy) -> Figure:
     return fig
 
 
+SHOWN = ("dynamic optimum", "greedy follower", "iP, attainable reference", "model-based, mu0=0.14",
+         "MPC, simplified mu0=0.14", "adaptive MPC, simplified mu0=0.14")
+"""The controllers of :func:`trajectory_figure` (those the study ran)."""
+
+
+def trajectory_figure(st: AdaptiveStudy) -> Figure:
+    """X(t) and D(t) of seed 0 for the controllers of :data:`SHOWN` on the ``daylight`` case.
+
+    Parameters
+    ----------
+    st : AdaptiveStudy
+        The study, computed (:func:`pbrlab.study.adaptive.run_adaptive`).
+    """
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax = fig.subplots(2, 1, sharex=True)
+    for name in (n for n in SHOWN if n in st.trajectories):
+        t, X, D = st.trajectories[name]
+        ax[0].plot(t, X, lw=1.0, label=name)
+        ax[1].step(t[:-1], D, where="post", lw=1.0, label=name)
+    ax[0].set_ylabel("X [kg m$^{-3}$]")
+    ax[1].set_ylabel("D [h$^{-1}$]")
+    ax[1].set_xlabel("t [h]")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    fig.suptitle(f"daylight, seed 0, {100 * st.settings.noise:g} % noise: biomass and pump")
+    return fig
+
+
 def estimates_figure(st: AdaptiveStudy) -> Figure:
     """The adaptive MPC's parameter estimates over time (seed 0), one panel per parameter, one line per model
     error; Table 1's value (the plant's) dashed where the parameter is the plant's.
@@ -106,7 +135,8 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     st : AdaptiveStudy
         The study.
     figs : dict of str to str
-        Figure paths relative to the page, by role (``shares``, and ``estimates`` with the adaptive rows).
+        Figure paths relative to the page, by role (``shares``, ``trajectories``, and ``estimates`` with the
+        adaptive rows).
     """
     s, opt = st.settings, st.optimum
     doc = Document("pbrlab study adaptive: reaching the optimum without the right model")
@@ -124,6 +154,8 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
               [[r["controller"], r["case"], r["optimum"], r["runs"], _pct(r),
                 f"{100 * r['share_min']:.2f}..{100 * r['share_max']:.2f}", r["washouts"], f"{r['X_min']:.4f}"]
                for r in st.rows])
+    doc.image(figs["trajectories"], "X(t) and D(t) of seed 0: the optimum, the greedy follower, the iP at the "
+              "attainable reference, the paper's law and the MPCs with the simplified model at mu0 = 0.14")
     doc.heading("The adaptive MPC against the MPC of the same wrong model")
     ad = [r for r in st.rows if r["group"] == "adaptive MPC"]
     if st.adaptive is not None:
@@ -217,8 +249,10 @@ def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = pr
     with output_dir(out) as tmp:
         st = run_adaptive(settings, workers=workers, say=say)
         (tmp / "figures").mkdir()
-        figs = {"shares": "figures/shares.png", "estimates": "figures/estimates.png"}
+        figs = {"shares": "figures/shares.png", "trajectories": "figures/trajectories.png",
+                "estimates": "figures/estimates.png"}
         save(share_figure(st), tmp / figs["shares"])
+        save(trajectory_figure(st), tmp / figs["trajectories"])
         if st.adaptive is None:
             save(estimates_figure(st), tmp / figs["estimates"])
         doc = adaptive_document(st, figs)
@@ -238,4 +272,5 @@ def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = pr
     return out
 
 
-__all__ = ["CSV_COLUMNS", "adaptive_document", "adaptive_main", "estimates_figure", "share_figure", "write_csv"]
+__all__ = ["CSV_COLUMNS", "SHOWN", "adaptive_document", "adaptive_main", "estimates_figure", "share_figure",
+           "trajectory_figure", "write_csv"]

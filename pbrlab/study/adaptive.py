@@ -348,7 +348,8 @@ class AdaptiveStudy:
     runs : dict
         Every MPC run's figures: ``mpc`` and ``adaptive`` (:func:`pbrlab.study.economic.mpc_study`'s runs).
     trajectories : dict
-        Seed 0's (t [h], X [kg m^-3], D [h^-1]) per controller of the ``daylight`` case.
+        Seed 0's (t [h] shape (n+1,), X [kg m^-3] shape (n+1,), D [h^-1] shape (n,)) per controller of the
+        ``daylight`` case (the MPCs' labelled "MPC, <model>" and "adaptive MPC, <model>").
     es_daily : dict
         Per controller of the optimizer's case: the mean share of each day of the periodic optimum.
     seconds : dict
@@ -410,9 +411,10 @@ def run_adaptive(settings: AdaptiveSettings | None = None, *, workers: int = 1,
     per_day, es, daily = es_rows(s, note)
     rows += es
     seconds["model-free optimizer"] = time.perf_counter() - t0
-    for label, tr in mpc["trajectories"].items():
-        if tr is not None:
-            traj[f"MPC, {label}"] = (np.array(tr["t"]), np.array(tr["X"]), np.array(tr["D"]))
+    for name, study in (("MPC", mpc), ("adaptive MPC", adapted)):
+        for label, tr in ({} if study is None else study["trajectories"]).items():
+            if tr is not None:
+                traj[f"{name}, {label}"] = (np.array(tr["t"]), np.array(tr["X"]), np.array(tr["D"][:-1]))
     return AdaptiveStudy(settings=s, optimum=opt, periodic_per_day=per_day, rows=rows, adaptive=why,
                          estimates=estimates, runs={"mpc": mpc["runs"], "adaptive": None if adapted is None
                                                     else adapted["runs"]},
