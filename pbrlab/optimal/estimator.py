@@ -204,13 +204,16 @@ class BiasEKF:
             self.rejected += 1
             return False
         K = self.cov[:, 0] / S
-        IKH = np.eye(2) - np.outer(K, [1.0, 0.0])
+        IKH = np.eye(K.size) - np.outer(K, np.eye(K.size)[0])
         self.cov = IKH @ self.cov @ IKH.T + self.R * np.outer(K, K)
-        z = self.z + K * nu
-        self.z = np.array([min(max(z[0], XI_MIN), XI_MAX), min(max(z[1], -self.b_max), self.b_max)])
+        self.z = self._bound(self.z + K * nu)
         self.rejects = 0
         self.used += 1
         return True
+
+    def _bound(self, z: np.ndarray) -> np.ndarray:
+        """The state z held in its box: ln X within [XI_MIN, XI_MAX], |b| <= b_max."""
+        return np.array([min(max(z[0], XI_MIN), XI_MAX), min(max(z[1], -self.b_max), self.b_max)])
 
     def update(self, t: float, y: float, D_prev: float) -> tuple[float, float]:
         """Predict to t [h] under the D held since the last update [h^-1], then use y [kg m^-3].

@@ -133,6 +133,8 @@ class EconomicMPC:
 
     diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed", "D_raw")
     """Attributes :func:`pbrlab.simulate` records at every sample."""
+    estimator_settings = SETTINGS
+    """The keyword settings ``estimator`` may give (those of its estimator, less noise and h_max)."""
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
                  horizon: float = 24.0, every: int = 1, bounds: Bounds | None = None, n_sub: int | None = None,
@@ -171,31 +173,48 @@ class EconomicMPC:
                            else checks.positive("time_limit", time_limit, "s"))
         self.noise = check_noise_fraction(noise)
         if estimator is not None:
-            checks.instance("estimator", estimator, dict, f"a dict of settings of BiasEKF ({', '.join(SETTINGS)})")
+            checks.instance("estimator", estimator, dict,
+                            f"a dict of settings of the estimator ({', '.join(self.estimator_settings)})")
         _probe(forecast)
         self.light = forecast
         est = dict(estimator or {})
         for key in est:
             if key in ("noise", "h_max"):
                 raise ValueError(f"estimator must not set {key} (the MPC sets it: noise={noise!r}, h_max = Ts / n_sub)")
-            if key not in SETTINGS:
-                raise ValueError(f"estimator has no setting {key!r}; allowed: {', '.join(SETTINGS)}")
-        self.estimator = BiasEKF(self.model, self.light, h_max=self.Ts / self.n_sub, noise=self.noise, **est)
+            if key not in self.estimator_settings:
+                raise ValueError(f"estimator has no setting {key!r}; allowed: {', '.join(self.estimator_settings)}")
+        self.estimator = self._estimator(est)
         self._build()
         self.reset()
 
+    def _estimator(self, settings: dict) -> BiasEKF:
+        """The state estimator, from the checked keyword settings (a subclass may give its own)."""
+        return BiasEKF(self.model, self.light, h_max=self.Ts / self.n_sub, noise=self.noise, **settings)
+
     # -- the NLP, built once ------------------------------------------------------------------------------
+    def _intervals(self, xi: ca.MX, D: ca.MX, Q: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """(ln X at the ends, int X dt, extra NLP parameters) of the N intervals from the rows xi, D (1 x N), Q.
+
+        The model's packed parameters are numbers here; a subclass may make some of them NLP parameters
+        (the third output, a column appended to the NLP's parameters; empty here).
+        """
+        ends, area = interval_function(self.P_model, self.n_sub, self.Ts / self.n_sub).map(self.N)(xi, D, Q)
+        return ends, area, ca.MX.sym("theta", 0)
+
+    def _extra_values(self) -> np.ndarray:
+        """The values of the extra NLP parameters of :meth:`_intervals` at this solve (none here)."""
+        return np.zeros(0)
+
     def _build(self) -> None:
         N, ns = self.N, self.n_sub
         self._nq = 2 * ns + 1
-        Phi = interval_function(self.P_model, ns, self.Ts / ns).map(N)
         xi0, b = ca.MX.sym("xi0"), ca.MX.sym("b")
         Q = ca.MX.sym("q", self._nq, N)
         w, e = ca.MX.sym("w", N), ca.MX.sym("e", N)
         xi, D = ca.MX.sym("xi", N), ca.MX.sym("D", N)
-        ends, area = Phi(ca.vertcat(xi0, xi[: N - 1]).T, (D - b).T, Q)
+        ends, area, theta = self._intervals(ca.vertcat(xi0, xi[: N - 1]).T, (D - b).T, Q)
         J = ca.dot(w * D, area.T) + ca.dot(e, ca.exp(xi))
-        nlp = {"x": ca.vertcat(xi, D), "f": -J, "g": xi - ends.T, "p": ca.vertcat(xi0, b, ca.vec(Q), w, e)}
+        nlp = {"x": ca.vertcat(xi, D), "f": -J, "g": xi - ends.T, "p": ca.vertcat(xi0, b, ca.vec(Q), w, e, theta)}
         base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.tol,
                 "ipopt.acceptable_tol": 100.0 * self.tol, "ipopt.max_iter": self.max_iter,
                 "ipopt.max_cpu_time": self.time_limit, "ipopt.max_wall_time": self.time_limit,
@@ -325,7 +344,7 @@ class EconomicMPC:
             self._fail("bad estimate")
             return None
         w, e, lo, hi = self._weights(t)
-        p = np.concatenate([[xi0, b], q.ravel(), w, e])
+        p = np.concatenate([[xi0, b], q.ravel(), w, e, self._extra_values()])
         lbx = np.concatenate([np.full(self.N, XI_MIN), lo])
         ubx = np.concatenate([np.full(self.N, math.log(X_MAX)), hi])
         start = time.perf_counter()

@@ -1,0 +1,156 @@
+"""An adaptive economic MPC: the model's parameters estimated online with the state, and used by the NLP.
+
+:class:`AdaptiveMPC` is :class:`pbrlab.optimal.mpc.EconomicMPC` (the same receding-horizon problem of
+net production, multiple shooting with IPOPT, warm starts, safe holds, counters and pickling) whose
+model is corrected online: instead of an additive growth bias, the estimator
+(:class:`pbrlab.optimal.param_estimator.ParamEKF`, an extended Kalman filter on (ln X, ln p)) estimates
+some of the model's parameters p with the state, and the NLP takes ln p as NLP parameters (the packed
+model as CasADi expressions of them, :func:`~pbrlab.optimal.param_estimator.packed_symbolic`, in the
+simulator's step :func:`~pbrlab.optimal.shooting.interval_function`): it is built once, and each solve
+uses the latest good estimate. By default the simplified model (Table 2) adapts ``mu0`` and ``mu_r``,
+the Takache model (Table 1) ``K`` and ``Phi``.
+
+An estimate that is not finite or that leaves its box (``spread`` times the model's value either
+way) is never used: the estimator puts back the last good parameters and counts an alarm
+(:attr:`AdaptiveMPC.alarms`); the NLP never sees nan. No excitation is added: the light's day and
+night and the MPC's own moves are what the parameters are learned from (the benchmark reports the
+pump movement beside the non-adaptive MPC's).
+
+Per sample :func:`pbrlab.simulate` records EconomicMPC's diagnostics and ``est_<name>`` per adapted
+parameter (in the unit of its field). Units: t [h], X [kg m^-3], D [h^-1].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..control import Bounds, Sample
+from ..models import GrowthModel
+from ..reference import check_plant
+from .estimator import SETTINGS
+from .mpc import EconomicMPC
+from .param_estimator import PARAM_SETTINGS, ParamEKF, check_adapt, packed_symbolic
+from .shooting import interval_function
+
+HORIZON = 24.0
+"""Default prediction horizon [h] (the day/night light: a whole day)."""
+EVERY = 5
+"""Default re-solve period (a count of samples)."""
+ESTIMATOR_SETTINGS = tuple(k for k in SETTINGS if k not in ("q_b", "sd_b0", "b_max")) + PARAM_SETTINGS
+"""The keyword settings of :class:`~pbrlab.optimal.param_estimator.ParamEKF` the ``estimator`` dict may give."""
+
+
+class AdaptiveMPC(EconomicMPC):
+    """Economic MPC whose model's parameters are estimated online with the state (module docstring).
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel
+        The model it predicts with; its values of the adapted parameters are the estimator's prior.
+    adapt : sequence of str, optional
+        The parameters to estimate (default ``("mu0", "mu_r")`` for the simplified model, ``("K", "Phi")``
+        for the Takache model); each a field of the model's parameters that is > 0 and nonnegative by
+        its rule.
+    light : callable or Scenario
+        The light forecast q0(t) [µmol m^-2 s^-1] of t [h], vectorized, or a scenario (its ``light``).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
+    horizon : float, optional
+        Prediction horizon [h], a whole number of Ts (default :data:`HORIZON`).
+    every : int, optional
+        Re-solve every this many samples (default :data:`EVERY`).
+    noise : float, optional
+        Measurement noise the estimator assumes (a fraction of X; default ``config`` ``loop.noise``).
+    end : float, optional
+        Known end of the run [h] (default: always receding).
+    n_sub, safe_D, max_iter, tol, time_limit
+        As :class:`~pbrlab.optimal.mpc.EconomicMPC`'s.
+    estimator : dict, optional
+        Keyword settings of :class:`~pbrlab.optimal.param_estimator.ParamEKF` (:data:`ESTIMATOR_SETTINGS`).
+
+    Raises
+    ------
+    TypeError
+        One line naming an argument of the wrong type.
+    ValueError
+        One line naming a bad argument, e.g. a parameter to adapt that the model lacks (with the
+        names allowed).
+    """
+
+    estimator_settings = ESTIMATOR_SETTINGS
+
+    def __init__(self, model: GrowthModel | None, *, adapt: Sequence[str] | None = None, light: Callable | object,
+                 bounds: Bounds | None = None, Ts: float | None = None, horizon: float | None = None,
+                 every: int | None = None, noise: float | None = None, end: float | None = None,
+                 n_sub: int | None = None, safe_D: float | None = None, max_iter: int = 200, tol: float = 1e-8,
+                 time_limit: float | None = None, estimator: dict | None = None) -> None:
+        model, _ = check_plant(model, "model")
+        self.names = check_adapt(model.params, adapt)
+        self.base = model.params
+        self.diagnostics = EconomicMPC.diagnostics + tuple(f"est_{n}" for n in self.names)
+        super().__init__(light, model, Ts=Ts, horizon=HORIZON if horizon is None else horizon,
+                         every=EVERY if every is None else every, bounds=bounds, n_sub=n_sub, end=end, noise=noise,
+                         safe_D=safe_D, max_iter=max_iter, tol=tol, time_limit=time_limit, estimator=estimator)
+
+    def _estimator(self, settings: dict) -> ParamEKF:
+        return ParamEKF(self.model, self.light, adapt=self.names, h_max=self.Ts / self.n_sub, noise=self.noise,
+                        **settings)
+
+    def _intervals(self, xi: ca.MX, D: ca.MX, Q: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """The intervals on the packed model whose adapted entries are exp of the NLP parameters ln p."""
+        th = ca.SX.sym("theta", len(self.names))
+        P = packed_symbolic(self.base, {n: ca.exp(th[i]) for i, n in enumerate(self.names)})
+        Phi = interval_function(P, self.n_sub, self.Ts / self.n_sub, theta=th).map(self.N)
+        theta = ca.MX.sym("theta", len(self.names))
+        ends, area = Phi(xi, D, Q, ca.repmat(theta, 1, self.N))
+        return ends, area, theta
+
+    def _extra_values(self) -> np.ndarray:
+        return self._theta
+
+    def reset(self) -> None:
+        """Forget the estimates (back to the model's parameters), the plan and the counters (as at t = 0)."""
+        super().reset()
+        self._theta = self.estimator.good.copy()
+        self.P_model = self.estimator.packed(self._theta)
+        for n in self.names:
+            setattr(self, f"est_{n}", math.nan)
+
+    @property
+    def estimates(self) -> dict[str, float]:
+        """The current estimate of each adapted parameter (in the unit of its field)."""
+        return self.estimator.estimates
+
+    @property
+    def alarms(self) -> int:
+        """Updates whose parameter estimate was not finite or left its box (the last good one was kept)."""
+        return self.estimator.alarms
+
+    def _solve(self, t: float, xi0: float, b: float) -> float | None:
+        good = self.estimator.good
+        if np.all(np.isfinite(good)):  # always so (ParamEKF keeps its last good estimate); a guard
+            self._theta = good.copy()
+            self.P_model = self.estimator.packed(self._theta)
+        return super()._solve(t, xi0, b)
+
+    def step(self, sample: Sample) -> float:
+        """Estimate state and parameters, re-solve if due, and return D [h^-1] for [t, t + Ts) (never raises).
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement: t [h], y [kg m^-3]; ``u_prev`` [h^-1] if the pump reports it.
+        """
+        D = super().step(sample)
+        for n, v in self.estimator.estimates.items():
+            setattr(self, f"est_{n}", v)
+        return D
+
+
+__all__ = ["ESTIMATOR_SETTINGS", "EVERY", "HORIZON", "AdaptiveMPC"]

@@ -1,0 +1,296 @@
+"""A joint state and parameter estimator for the adaptive MPC: an extended Kalman filter on (ln X, ln theta).
+
+The filter's state is z = (xi, th_1..th_p): xi = ln X [ln kg m^-3] and th_j = ln p_j, the logarithm of
+p of the model's parameters (each in the unit of its field), which follow a random walk:
+
+    d xi / dt = mu(X, q0(t); p) - D,        d th_j / dt = w_j.
+
+The prediction over an interval is the simulator's own step (:func:`pbrlab.models.flow.flow`, RK4 in
+ln X) on the model packed at the current p (:func:`pbrlab.models.kernels.pack`, the one reader of the
+parameter dataclasses, derived products included); its Jacobian in z is a central difference of that
+step (step :data:`~pbrlab.optimal.estimator.FD_STEP`), as :class:`~pbrlab.optimal.estimator.BiasEKF`'s.
+The measurement update, the gate, re-acquisition and the clock are BiasEKF's (this class is one); a
+re-acquisition restarts ln X from the measurement and keeps the parameters it has learned.
+
+The parameters are held within a box of ``spread`` times their prior either way. An estimate that is
+not finite, or that reaches the box (a divergence: the data ask for a model the box calls
+implausible), is not used: the filter puts back the last good parameters with their prior
+covariance and counts an ``alarm``; :attr:`ParamEKF.good` (what the MPC reads) is always finite.
+
+:func:`packed_symbolic` is the packed layout with some fields as CasADi expressions: the MPC's NLP
+takes the parameters as NLP parameters through it (and :mod:`pbrlab.fit.predict` builds its
+predictor on it). Units: t [h], X and y [kg m^-3], D [h^-1].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .. import checks
+from ..models import PlantParams, SimplifiedParams
+from ..models import kernels as K
+from ..models.flow import flow
+from ..reference import check_plant
+from ..sampling import stage_light
+from .estimator import FD_STEP, HOLD_RATE, XI_MAX, XI_MIN, BiasEKF
+
+Params = PlantParams | SimplifiedParams
+
+DEFAULT_ADAPT: dict[type, tuple[str, ...]] = {SimplifiedParams: ("mu0", "mu_r"), PlantParams: ("K", "Phi")}
+"""The parameters adapted by default, by the model's parameter class."""
+PARAM_SETTINGS = ("q_theta", "sd_theta0", "spread")
+"""The keyword settings of :class:`ParamEKF` besides BiasEKF's (less its bias settings)."""
+_LAYOUT = {PlantParams: (K.TAKACHE, K.PLANT_INDEX), SimplifiedParams: (K.SIMPLIFIED, K.SIMPLIFIED_INDEX)}
+
+
+def log_field(cls: type, name: str) -> bool:
+    """Whether field ``name`` of the parameter class ``cls`` is nonnegative by its rule (then estimated in ln p).
+
+    Parameters
+    ----------
+    cls : type
+        :class:`~pbrlab.models.PlantParams` or :class:`~pbrlab.models.SimplifiedParams`.
+    name : str
+        One of its fields.
+    """
+    field = next(f for f in dataclasses.fields(cls) if f.name == name)
+    low = field.metadata["rule"].get("low")
+    return low is not None and low >= 0.0
+
+
+def packed_symbolic(base: Params, values: dict[str, Any]) -> ca.SX:
+    """The packed layout of :func:`pbrlab.models.kernels.pack` with the fields of ``values`` as expressions.
+
+    The derived products of :data:`pbrlab.models.kernels.DERIVED` are formed by the same functions, on
+    the expressions.
+
+    Parameters
+    ----------
+    base : PlantParams or SimplifiedParams
+        The value of every field not in ``values``.
+    values : dict of str to casadi.SX
+        Field name -> its expression (in the unit of the field).
+
+    Returns
+    -------
+    casadi.SX, shape (NPACK, 1)
+    """
+    kind, index = _LAYOUT[type(base)]
+    fields: dict[str, object] = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    fields.update(values)
+    view = types.SimpleNamespace(**fields)
+    for name, fn in K.DERIVED[type(base)].items():
+        fields[name] = fn(view)
+    entries: list[Any] = [0.0] * K.NPACK
+    entries[0] = kind
+    for name, i in index.items():
+        entries[i] = fields[name]
+    return ca.vertcat(*entries)
+
+
+def adaptable(params: Params) -> tuple[str, ...]:
+    """The fields of ``params`` that may be adapted: nonnegative by their rule and > 0 here (ln p is finite).
+
+    Parameters
+    ----------
+    params : PlantParams or SimplifiedParams
+        The model's parameters.
+    """
+    return tuple(f.name for f in dataclasses.fields(params)
+                 if log_field(type(params), f.name) and getattr(params, f.name) > 0.0)
+
+
+def check_adapt(params: Params, adapt: object) -> tuple[str, ...]:
+    """The names to adapt as a tuple (None: :data:`DEFAULT_ADAPT`); ValueError naming one the model lacks.
+
+    Parameters
+    ----------
+    params : PlantParams or SimplifiedParams
+        The model's parameters.
+    adapt : sequence of str, optional
+        Names of fields of ``params`` (:func:`adaptable`), each once, at least one.
+    """
+    allowed = adaptable(params)
+    if adapt is None:
+        return DEFAULT_ADAPT[type(params)]
+    if isinstance(adapt, str) or not isinstance(adapt, Sequence):
+        raise TypeError(f"adapt must be a sequence of parameter names, got {checks.show(adapt)}")
+    if not adapt:
+        raise ValueError(f"adapt must name at least one parameter; allowed: {', '.join(allowed)}")
+    out: list[str] = []
+    for name in adapt:
+        if not isinstance(name, str):
+            raise TypeError(f"adapt must hold parameter names (strings), got {checks.show(name)}")
+        if name not in allowed:
+            raise ValueError(f"adapt: the {type(params).__name__} model has no adaptable parameter {name!r}; "
+                             f"allowed: {', '.join(allowed)}")
+        if name in out:
+            raise ValueError(f"adapt names {name!r} twice")
+        out.append(name)
+    return tuple(out)
+
+
+class ParamEKF(BiasEKF):
+    """Extended Kalman filter on (ln X, ln p) of a model and a known light (module docstring).
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel
+        The model it predicts with; its values of the adapted parameters are the prior.
+    light : callable
+        q0(t) [µmol m^-2 s^-1] of t [h], vectorized.
+    adapt : sequence of str, optional
+        The parameters to estimate (:func:`check_adapt`; default :data:`DEFAULT_ADAPT`).
+    h_max, noise, q_xi, sd_xi0, X0, gate, max_rejects, max_gap
+        As :class:`~pbrlab.optimal.estimator.BiasEKF`'s.
+    q_theta : float
+        Process noise intensity on each ln p [h^-1] (variance per hour).
+    sd_theta0 : float
+        Prior standard deviation of each ln p (dimensionless).
+    spread : float
+        Each p is held within [prior / spread, prior spread] (dimensionless, > 1).
+    """
+
+    def __init__(self, model: Any, light: Callable, *, adapt: Sequence[str] | None = None, h_max: float | None = None,
+                 noise: float | None = None, q_xi: float = 1e-6, sd_xi0: float = 0.1, X0: float = 0.2,
+                 gate: float = 6.0, max_rejects: int = 5, max_gap: float = 24.0, q_theta: float = 1e-4,
+                 sd_theta0: float = 0.3, spread: float = 4.0) -> None:
+        model, _ = check_plant(model, "model")
+        self.params: Params = model.params
+        self.names = check_adapt(self.params, adapt)
+        self.q_theta = checks.positive("q_theta", q_theta, "h^-1")
+        self.sd_theta0 = checks.positive("sd_theta0", sd_theta0)
+        self.spread = checks.real("spread", spread, low=1.0, low_open=True)
+        self.prior = np.log([getattr(self.params, n) for n in self.names])
+        super().__init__(model, light, h_max=h_max, noise=noise, q_xi=q_xi, sd_xi0=sd_xi0, X0=X0, gate=gate,
+                         max_rejects=max_rejects, max_gap=max_gap)
+        p = len(self.names)
+        self.P0 = np.diag([self.P0[0, 0], *([self.sd_theta0 ** 2] * p)])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the prior parameters, no estimate of X until the next :meth:`update`."""
+        super().reset()
+        self.z = np.concatenate([[math.log(self.X0)], self.prior])
+        self.cov = self.P0.copy()
+        self.good = self.prior.copy()
+        self.alarms = 0
+
+    @property
+    def bias(self) -> float:
+        """No additive bias: 0.0 [h^-1] (the model is corrected through its parameters)."""
+        return 0.0
+
+    @property
+    def estimates(self) -> dict[str, float]:
+        """The last good estimate of each adapted parameter (in the unit of its field)."""
+        return {n: math.exp(v) for n, v in zip(self.names, self.good, strict=True)}
+
+    def packed(self, theta: np.ndarray) -> np.ndarray:
+        """The packed model at ln p = ``theta`` (shape (p,)), every other field as the model's.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (p,)
+            ln of the adapted parameters (each in the unit of its field).
+        """
+        values = {n: math.exp(float(v)) for n, v in zip(self.names, theta, strict=True)}
+        return K.pack(dataclasses.replace(self.params, **values))
+
+    def _step_at(self, xi: float, theta: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
+        return math.log(max(flow(math.exp(xi), D, q, h, self.packed(theta)), 1e-300))
+
+    def predict(self, t0: float, dt: float, D: float) -> None:
+        """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X at the estimated p).
+
+        Parameters
+        ----------
+        t0 : float
+            Start of the interval [h].
+        dt : float
+            Its length [h], > 0.
+        D : float
+            Dilution rate held over it [h^-1].
+        """
+        n = max(1, math.ceil(dt / self.h_max - 1e-9))
+        q = stage_light(self.light, np.array([t0]), dt, n)[0]
+        h = dt / n
+        m = self.z.size
+        Q = np.diag([self.q_xi, *([self.q_theta] * (m - 1))]) * dt
+        hold = np.diag([(HOLD_RATE * dt) ** 2, *([0.0] * (m - 1))])
+        if not (np.all(np.isfinite(q)) and math.isfinite(D) and np.all(np.isfinite(self.z))):
+            self.cov = self.cov + Q + hold  # no prediction: z kept
+            return
+        xi, th = float(self.z[0]), self.z[1:].copy()
+        try:
+            f = self._step_at(xi, th, D, q, h)
+            F = np.eye(m)
+            e = FD_STEP
+            F[0, 0] = (self._step_at(xi + e, th, D, q, h) - self._step_at(xi - e, th, D, q, h)) / (2 * e)
+            for j in range(m - 1):
+                dj = np.zeros(m - 1)
+                dj[j] = e
+                F[0, 1 + j] = (self._step_at(xi, th + dj, D, q, h) - self._step_at(xi, th - dj, D, q, h)) / (2 * e)
+        except ValueError:  # a parameter the dataclass refuses (overflow of exp): no prediction
+            self.cov = self.cov + Q + hold
+            return
+        if not (math.isfinite(f) and np.all(np.isfinite(F))):
+            self.cov = self.cov + Q + hold
+            return
+        self.z = np.concatenate([[min(max(f, XI_MIN), XI_MAX)], th])
+        self.cov = F @ self.cov @ F.T + Q
+
+    def _start(self, xi: float) -> None:
+        theta = self.z[1:] if np.all(np.isfinite(self.z[1:])) else self.good
+        cov = self.cov[1:, 1:] if np.all(np.isfinite(self.cov)) else self.P0[1:, 1:]
+        self.z = np.concatenate([[xi], theta])
+        self.cov = self.P0.copy()
+        self.cov[1:, 1:] = cov
+        self.rejects = 0
+        self.started = True
+
+    def _bound(self, z: np.ndarray) -> np.ndarray:
+        span = math.log(self.spread)
+        th = np.clip(z[1:], self.prior - span, self.prior + span)
+        return np.concatenate([[min(max(z[0], XI_MIN), XI_MAX)], th])
+
+    def update(self, t: float, y: float, D_prev: float) -> tuple[float, float]:
+        """BiasEKF's update, then the check of the parameters (module docstring): the bias is 0.0.
+
+        Parameters
+        ----------
+        t : float
+            Time of the sample [h].
+        y : float
+            Measured biomass [kg m^-3].
+        D_prev : float
+            Dilution rate held since the previous update [h^-1].
+
+        Returns
+        -------
+        tuple of float
+            Estimates of X [kg m^-3] and the bias, 0.0 [h^-1].
+        """
+        out = super().update(t, y, D_prev)
+        th = self.z[1:]
+        span = math.log(self.spread) * (1.0 - 1e-9)
+        if np.all(np.isfinite(th)) and np.all(np.isfinite(self.cov)) and np.all(np.abs(th - self.prior) < span):
+            self.good = th.copy()
+        else:
+            self.alarms += 1
+            xi = self.z[0] if math.isfinite(self.z[0]) else math.log(self.X0)
+            cov_xi = self.cov[0, 0] if math.isfinite(self.cov[0, 0]) else self.P0[0, 0]
+            self.z = np.concatenate([[xi], self.good])
+            self.cov = self.P0.copy()
+            self.cov[0, 0] = cov_xi
+        return out
+
+
+__all__ = ["DEFAULT_ADAPT", "PARAM_SETTINGS", "ParamEKF", "adaptable", "check_adapt", "log_field", "packed_symbolic"]
