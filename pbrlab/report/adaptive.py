@@ -21,6 +21,7 @@ from ..study.adaptive import (
     GOAL_ADAPTIVE,
     GOAL_OPTIMIZER,
     GOAL_WORST_SEED,
+    TIE,
     AdaptiveSettings,
     AdaptiveStudy,
     run_adaptive,
@@ -127,6 +128,10 @@ def _pct(r: dict) -> str:
     return f"{100 * r['share_mean']:.2f} ± {100 * r['share_sd']:.2f}"
 
 
+def _points(x: float) -> str:
+    return f"{0.0 if abs(x) < 0.005 else x:+.2f}"  # no "-0.00"
+
+
 def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     """The page of the study (Markdown and HTML from one source).
 
@@ -164,14 +169,15 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
         doc.para(f"`AdaptiveMPC` (its default parameters to adapt) with the MPC's settings: {s.horizon:g} h horizon, "
                  f"re-solved every {s.every} samples. Gain = its share minus the MPC's, seed by seed (same model "
                  "error, same noise) [points of %]. Final estimates: mean ± sd over seeds at the end of the run. "
-                 f"Issue 18's goal: >= {100 * GOAL_ADAPTIVE:g} % of the optimum, a mean gain >= 0, no seed more "
+                 f"Issue 18's goal: >= {100 * GOAL_ADAPTIVE:g} % of the optimum, a mean gain >= 0 (above "
+                 f"-{TIE:g}: the solvers' tolerance), no seed more "
                  f"than {-GOAL_WORST_SEED:g} point below the MPC, no washout, the MPC's own move (D_raw) in the "
                  "bounds.")
         doc.table(["model error", "adaptive [%]", "MPC [%]", "gain mean [points]", "gain worst seed [points]",
                    "D_raw outside bounds", "failed solves", "solve time mean / max [s]", "final estimates", "goal"],
                   [[r["model"], _pct(r), _pct(next(m for m in st.rows if m["group"] == "economic MPC"
                                                    and m["model"] == r["model"])),
-                    f"{r['vs_mpc_mean']:+.2f}", f"{r['vs_mpc_min']:+.2f}", r["D_raw_outside"], r["failures"],
+                    _points(r["vs_mpc_mean"]), _points(r["vs_mpc_min"]), r["D_raw_outside"], r["failures"],
                     f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}",
                     ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items()),
                     "met" if r["goal"] else "not met"] for r in ad])
