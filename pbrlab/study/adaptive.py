@@ -405,7 +405,8 @@ def run_adaptive(settings: AdaptiveSettings | None = None, *, workers: int = 1,
     why, estimates, adapted = (None if adaptive_class() is not None else NOT_AVAILABLE), {}, None
     if why is None:
         note(f"adaptive MPC: {len(MODEL_ERRORS)} models x {s.seeds} seeds ...")
-        adapted = mpc_study(s.mpc, opt.net, workers=workers, say=say, models=dict(MODEL_ERRORS), make=adaptive_mpc)
+        adapted = mpc_study(s.mpc, opt.net, workers=workers, say=lambda m: note(f"adaptive {m}"),
+                            models=dict(MODEL_ERRORS), make=adaptive_mpc)
         rows += mpc_rows("adaptive MPC", "adaptive MPC", case, adapted, opt.net, paired=mpc)
         estimates = {k: {n: v for n, v in tr.items() if n == "t" or n.startswith("est_")}
                      for k, tr in adapted["trajectories"].items() if tr is not None}
