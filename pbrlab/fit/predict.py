@@ -19,7 +19,6 @@ import dataclasses
 import math
 import types
 from collections.abc import Sequence
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -27,7 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
 from ..models import PlantParams, SimplifiedParams
-from ..models import kernels as K
+from ..optimal.param_estimator import log_field
+from ..optimal.param_estimator import packed_symbolic as symbolic_pack
 from ..optimal.shooting import MAX_NLP_SUBSTEPS, interval_function
 from ..sampling import default_n_sub
 from .experiment import MAX_SAMPLES
@@ -40,8 +40,6 @@ FITTABLE: dict[str, tuple[str, ...]] = {m: tuple(f.name for f in dataclasses.fie
 """Model name -> the fields of its parameter dataclass a fit may estimate (every field, in the dataclass' order)."""
 HELD = types.SimpleNamespace(piecewise_constant=True)
 """The light of a fit as :func:`pbrlab.sampling.default_n_sub` reads it: held over each interval."""
-_INDEX = {"takache": K.PLANT_INDEX, "simplified": K.SIMPLIFIED_INDEX}
-_KIND = {"takache": K.TAKACHE, "simplified": K.SIMPLIFIED}
 
 
 def check_model(model: object) -> str:
@@ -113,9 +111,7 @@ def transform(model: str, name: str) -> str:
         A field of the model's parameter dataclass (:data:`FITTABLE`).
     """
     check_names(model, [name])
-    field = next(f for f in dataclasses.fields(MODELS[model]) if f.name == name)
-    low = field.metadata["rule"].get("low")
-    return "log" if low is not None and low >= 0.0 else "identity"
+    return "log" if log_field(MODELS[model], name) else "identity"
 
 
 def to_fit(model: str, names: Sequence[str], values: Sequence[float]) -> NDArray[np.float64]:
@@ -175,17 +171,8 @@ def packed_symbolic(model: str, names: Sequence[str], base: Params, theta: ca.SX
     -------
     casadi.SX, shape (NPACK, 1)
     """
-    values: dict[str, object] = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
-    for i, name in enumerate(names):
-        values[name] = ca.exp(theta[i]) if transform(model, name) == "log" else theta[i]
-    view = types.SimpleNamespace(**values)
-    for name, fn in K.DERIVED[type(base)].items():
-        values[name] = fn(view)
-    entries: list[Any] = [0.0] * K.NPACK
-    entries[0] = _KIND[model]
-    for name, i in _INDEX[model].items():
-        entries[i] = values[name]
-    return ca.vertcat(*entries)
+    return symbolic_pack(base, {name: ca.exp(theta[i]) if transform(model, name) == "log" else theta[i]
+                                for i, name in enumerate(names)})
 
 
 def substeps(Ts: float, n_sub: int | None = None) -> int:

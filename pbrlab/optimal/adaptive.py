@@ -2,8 +2,8 @@
 
 :class:`AdaptiveMPC` is :class:`pbrlab.optimal.mpc.EconomicMPC` (the same receding-horizon problem of
 net production, multiple shooting with IPOPT, warm starts, safe holds, counters and pickling) whose
-model is corrected online: instead of an additive growth bias, the estimator
-(:class:`pbrlab.optimal.param_estimator.ParamEKF`, an extended Kalman filter on (ln X, ln p)) estimates
+model is corrected online: beside the additive growth bias, the estimator
+(:class:`pbrlab.optimal.param_estimator.ParamEKF`, an extended Kalman filter on (ln X, b, ln p)) estimates
 some of the model's parameters p with the state, and the NLP takes ln p as NLP parameters (the packed
 model as CasADi expressions of them, :func:`~pbrlab.optimal.param_estimator.packed_symbolic`, in the
 simulator's step :func:`~pbrlab.optimal.shooting.interval_function`): it is built once, and each solve
@@ -40,7 +40,7 @@ HORIZON = 24.0
 """Default prediction horizon [h] (the day/night light: a whole day)."""
 EVERY = 5
 """Default re-solve period (a count of samples)."""
-ESTIMATOR_SETTINGS = tuple(k for k in SETTINGS if k not in ("q_b", "sd_b0", "b_max")) + PARAM_SETTINGS
+ESTIMATOR_SETTINGS = SETTINGS + PARAM_SETTINGS
 """The keyword settings of :class:`~pbrlab.optimal.param_estimator.ParamEKF` the ``estimator`` dict may give."""
 
 

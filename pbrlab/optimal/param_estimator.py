@@ -1,9 +1,14 @@
 """A joint state and parameter estimator for the adaptive MPC: an extended Kalman filter on (ln X, ln theta).
 
-The filter's state is z = (xi, th_1..th_p): xi = ln X [ln kg m^-3] and th_j = ln p_j, the logarithm of
-p of the model's parameters (each in the unit of its field), which follow a random walk:
+The filter's state is z = (xi, b, th_1..th_p): xi = ln X [ln kg m^-3], an additive growth bias b
+[h^-1] as :class:`~pbrlab.optimal.estimator.BiasEKF`'s (by default only for the simplified model,
+:data:`DEFAULT_BIAS`) and th_j = ln p_j, the logarithm of p of the model's parameters (each in the unit
+of its field); b and th follow random walks:
 
-    d xi / dt = mu(X, q0(t); p) - D,        d th_j / dt = w_j.
+    d xi / dt = mu(X, q0(t); p) + b - D,        d b / dt = w_b,        d th_j / dt = w_j.
+
+The bias takes the part of the model's error that no parameter explains (by default it walks faster:
+``q_b`` 1e-3 h^-3 against ``q_theta`` 1e-4 h^-1 on ln p).
 
 The prediction over an interval is the simulator's own step (:func:`pbrlab.models.flow.flow`, RK4 in
 ln X) on the model packed at the current p (:func:`pbrlab.models.kernels.pack`, the one reader of the
@@ -45,7 +50,10 @@ Params = PlantParams | SimplifiedParams
 
 DEFAULT_ADAPT: dict[type, tuple[str, ...]] = {SimplifiedParams: ("mu0", "mu_r"), PlantParams: ("K", "Phi")}
 """The parameters adapted by default, by the model's parameter class."""
-PARAM_SETTINGS = ("q_theta", "sd_theta0", "spread")
+DEFAULT_BIAS: dict[type, bool] = {SimplifiedParams: True, PlantParams: False}
+"""Whether the filter estimates an additive growth bias by default, by the model's parameter class: the
+simplified model's structure is not the plant's (an error no parameter explains), the Takache model's is."""
+PARAM_SETTINGS = ("bias", "q_theta", "sd_theta0", "spread")
 """The keyword settings of :class:`ParamEKF` besides BiasEKF's (less its bias settings)."""
 _LAYOUT = {PlantParams: (K.TAKACHE, K.PLANT_INDEX), SimplifiedParams: (K.SIMPLIFIED, K.SIMPLIFIED_INDEX)}
 
@@ -148,8 +156,10 @@ class ParamEKF(BiasEKF):
         q0(t) [µmol m^-2 s^-1] of t [h], vectorized.
     adapt : sequence of str, optional
         The parameters to estimate (:func:`check_adapt`; default :data:`DEFAULT_ADAPT`).
-    h_max, noise, q_xi, sd_xi0, X0, gate, max_rejects, max_gap
-        As :class:`~pbrlab.optimal.estimator.BiasEKF`'s.
+    h_max, noise, q_xi, q_b, sd_xi0, sd_b0, b_max, X0, gate, max_rejects, max_gap
+        As :class:`~pbrlab.optimal.estimator.BiasEKF`'s (q_b [h^-3], sd_b0 and b_max [h^-1]).
+    bias : bool, optional
+        Estimate the additive growth bias b as well (default :data:`DEFAULT_BIAS`: for the simplified model).
     q_theta : float
         Process noise intensity on each ln p [h^-1] (variance per hour).
     sd_theta0 : float
@@ -159,34 +169,38 @@ class ParamEKF(BiasEKF):
     """
 
     def __init__(self, model: Any, light: Callable, *, adapt: Sequence[str] | None = None, h_max: float | None = None,
-                 noise: float | None = None, q_xi: float = 1e-6, sd_xi0: float = 0.1, X0: float = 0.2,
-                 gate: float = 6.0, max_rejects: int = 5, max_gap: float = 24.0, q_theta: float = 1e-4,
-                 sd_theta0: float = 0.3, spread: float = 4.0) -> None:
+                 noise: float | None = None, q_xi: float = 1e-6, q_b: float = 1e-3, sd_xi0: float = 0.1,
+                 sd_b0: float = 0.02, b_max: float = 0.2, X0: float = 0.2, gate: float = 6.0, max_rejects: int = 5,
+                 max_gap: float = 24.0, bias: bool | None = None, q_theta: float = 1e-4, sd_theta0: float = 0.5,
+                 spread: float = 6.0) -> None:
         model, _ = check_plant(model, "model")
         self.params: Params = model.params
         self.names = check_adapt(self.params, adapt)
+        self.with_bias = DEFAULT_BIAS[type(self.params)] if bias is None else checks.flag("bias", bias)
         self.q_theta = checks.positive("q_theta", q_theta, "h^-1")
         self.sd_theta0 = checks.positive("sd_theta0", sd_theta0)
         self.spread = checks.real("spread", spread, low=1.0, low_open=True)
         self.prior = np.log([getattr(self.params, n) for n in self.names])
-        super().__init__(model, light, h_max=h_max, noise=noise, q_xi=q_xi, sd_xi0=sd_xi0, X0=X0, gate=gate,
-                         max_rejects=max_rejects, max_gap=max_gap)
+        self._k = 2 if self.with_bias else 1  # where ln p starts in z
+        super().__init__(model, light, h_max=h_max, noise=noise, q_xi=q_xi, q_b=q_b, sd_xi0=sd_xi0, sd_b0=sd_b0,
+                         b_max=b_max, X0=X0, gate=gate, max_rejects=max_rejects, max_gap=max_gap)
         p = len(self.names)
-        self.P0 = np.diag([self.P0[0, 0], *([self.sd_theta0 ** 2] * p)])
+        self.P0 = np.diag([*np.diag(self.P0)[: self._k], *([self.sd_theta0 ** 2] * p)])
+        self._q = np.array([self.q_xi, self.q_b][: self._k] + [self.q_theta] * p)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the prior parameters, no estimate of X until the next :meth:`update`."""
         super().reset()
-        self.z = np.concatenate([[math.log(self.X0)], self.prior])
+        self.z = np.concatenate([[math.log(self.X0)], [0.0] * (self._k - 1), self.prior])
         self.cov = self.P0.copy()
         self.good = self.prior.copy()
         self.alarms = 0
 
     @property
     def bias(self) -> float:
-        """No additive bias: 0.0 [h^-1] (the model is corrected through its parameters)."""
-        return 0.0
+        """Estimate of the additive growth bias b [h^-1] (0.0 without one: ``bias=False``)."""
+        return float(self.z[1]) if self.with_bias else 0.0
 
     @property
     def estimates(self) -> dict[str, float]:
@@ -204,8 +218,9 @@ class ParamEKF(BiasEKF):
         values = {n: math.exp(float(v)) for n, v in zip(self.names, theta, strict=True)}
         return K.pack(dataclasses.replace(self.params, **values))
 
-    def _step_at(self, xi: float, theta: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
-        return math.log(max(flow(math.exp(xi), D, q, h, self.packed(theta)), 1e-300))
+    def _step_at(self, z: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
+        b = z[1] if self.with_bias else 0.0
+        return math.log(max(flow(math.exp(z[0]), D - b, q, h, self.packed(z[self._k:])), 1e-300))
 
     def predict(self, t0: float, dt: float, D: float) -> None:
         """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X at the estimated p).
@@ -223,43 +238,50 @@ class ParamEKF(BiasEKF):
         q = stage_light(self.light, np.array([t0]), dt, n)[0]
         h = dt / n
         m = self.z.size
-        Q = np.diag([self.q_xi, *([self.q_theta] * (m - 1))]) * dt
-        hold = np.diag([(HOLD_RATE * dt) ** 2, *([0.0] * (m - 1))])
-        if not (np.all(np.isfinite(q)) and math.isfinite(D) and np.all(np.isfinite(self.z))):
+        Q = np.diag(self._q) * dt
+        hold = np.zeros((m, m))
+        hold[0, 0] = (HOLD_RATE * dt) ** 2
+        z = self.z.copy()
+        if not (np.all(np.isfinite(q)) and math.isfinite(D) and np.all(np.isfinite(z))):
             self.cov = self.cov + Q + hold  # no prediction: z kept
             return
-        xi, th = float(self.z[0]), self.z[1:].copy()
         try:
-            f = self._step_at(xi, th, D, q, h)
+            f = self._step_at(z, D, q, h)
             F = np.eye(m)
-            e = FD_STEP
-            F[0, 0] = (self._step_at(xi + e, th, D, q, h) - self._step_at(xi - e, th, D, q, h)) / (2 * e)
-            for j in range(m - 1):
-                dj = np.zeros(m - 1)
-                dj[j] = e
-                F[0, 1 + j] = (self._step_at(xi, th + dj, D, q, h) - self._step_at(xi, th - dj, D, q, h)) / (2 * e)
+            for j in range(m):
+                dj = np.zeros(m)
+                dj[j] = FD_STEP
+                F[0, j] = (self._step_at(z + dj, D, q, h) - self._step_at(z - dj, D, q, h)) / (2 * FD_STEP)
         except ValueError:  # a parameter the dataclass refuses (overflow of exp): no prediction
             self.cov = self.cov + Q + hold
             return
         if not (math.isfinite(f) and np.all(np.isfinite(F))):
             self.cov = self.cov + Q + hold
             return
-        self.z = np.concatenate([[min(max(f, XI_MIN), XI_MAX)], th])
+        z[0] = min(max(f, XI_MIN), XI_MAX)
+        self.z = z
         self.cov = F @ self.cov @ F.T + Q
 
     def _start(self, xi: float) -> None:
-        theta = self.z[1:] if np.all(np.isfinite(self.z[1:])) else self.good
-        cov = self.cov[1:, 1:] if np.all(np.isfinite(self.cov)) else self.P0[1:, 1:]
-        self.z = np.concatenate([[xi], theta])
+        k = self._k
+        finite = bool(np.all(np.isfinite(self.z[k:])))
+        self.alarms += not finite  # a restart from a non-finite estimate: the last good one
+        theta = self.z[k:] if finite else self.good
+        cov = self.cov[k:, k:] if np.all(np.isfinite(self.cov)) else self.P0[k:, k:]
+        self.z = np.concatenate([[xi], [0.0] * (k - 1), theta])
         self.cov = self.P0.copy()
-        self.cov[1:, 1:] = cov
+        self.cov[k:, k:] = cov
         self.rejects = 0
         self.started = True
 
     def _bound(self, z: np.ndarray) -> np.ndarray:
         span = math.log(self.spread)
-        th = np.clip(z[1:], self.prior - span, self.prior + span)
-        return np.concatenate([[min(max(z[0], XI_MIN), XI_MAX)], th])
+        out = np.clip(z, -np.inf, np.inf)
+        out[0] = min(max(z[0], XI_MIN), XI_MAX)
+        if self.with_bias:
+            out[1] = min(max(z[1], -self.b_max), self.b_max)
+        out[self._k:] = np.clip(z[self._k:], self.prior - span, self.prior + span)
+        return out
 
     def update(self, t: float, y: float, D_prev: float) -> tuple[float, float]:
         """BiasEKF's update, then the check of the parameters (module docstring): the bias is 0.0.
@@ -278,19 +300,21 @@ class ParamEKF(BiasEKF):
         tuple of float
             Estimates of X [kg m^-3] and the bias, 0.0 [h^-1].
         """
-        out = super().update(t, y, D_prev)
-        th = self.z[1:]
+        super().update(t, y, D_prev)
+        k = self._k
+        th = self.z[k:]
         span = math.log(self.spread) * (1.0 - 1e-9)
-        if np.all(np.isfinite(th)) and np.all(np.isfinite(self.cov)) and np.all(np.abs(th - self.prior) < span):
+        if np.all(np.isfinite(self.z)) and np.all(np.isfinite(self.cov)) and np.all(np.abs(th - self.prior) < span):
             self.good = th.copy()
-        else:
+        else:  # hold the last good parameters, restart their covariance (and the bias) from the prior
             self.alarms += 1
             xi = self.z[0] if math.isfinite(self.z[0]) else math.log(self.X0)
             cov_xi = self.cov[0, 0] if math.isfinite(self.cov[0, 0]) else self.P0[0, 0]
-            self.z = np.concatenate([[xi], self.good])
+            self.z = np.concatenate([[xi], [0.0] * (k - 1), self.good])
             self.cov = self.P0.copy()
             self.cov[0, 0] = cov_xi
-        return out
+        return self.X, self.bias
 
 
-__all__ = ["DEFAULT_ADAPT", "PARAM_SETTINGS", "ParamEKF", "adaptable", "check_adapt", "log_field", "packed_symbolic"]
+__all__ = ["DEFAULT_ADAPT", "DEFAULT_BIAS", "PARAM_SETTINGS", "ParamEKF", "adaptable", "check_adapt", "log_field",
+           "packed_symbolic"]
