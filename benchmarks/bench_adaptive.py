@@ -24,6 +24,7 @@ be shared: compare times from one run only.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -90,19 +91,17 @@ def main() -> None:
           f"{args.workers} worker(s)")
     jobs = [(s, seed, w) for s in specs for seed in range(args.seeds) for w in ("plain", "adaptive")]
     t0 = time.perf_counter()
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as ex:
-            runs = list(ex.map(run, jobs))
-    else:
-        runs = [run(j) for j in jobs]
-    print(f"{len(runs)} closed loops in {time.perf_counter() - t0:.0f} s")
     print(f"{'model':22s} {'seed':>4s} {'MPC':>8s} {'share %':>8s} {'TV(D)':>6s} {'X_min':>6s} {'out':>3s} "
-          f"{'solve mean/max [s]':>18s} {'fail':>4s} {'alarm':>5s}  estimates")
-    for r in runs:
-        est = " ".join(f"{k}={v:.4g}" for k, v in r["estimates"].items())
-        print(f"{r['label']:22s} {r['seed']:4d} {r['which']:>8s} {100 * r['net'] / opt:8.2f} {r['tv']:6.2f} "
-              f"{r['X_min']:6.3f} {r['outside']:3d} {r['t_mean']:8.3f} / {r['t_max']:7.3f} {r['failures']:4d} "
-              f"{r['alarms']:5d}  {est}")
+          f"{'solve mean/max [s]':>18s} {'fail':>4s} {'alarm':>5s}  estimates", flush=True)
+    runs = []
+    with ProcessPoolExecutor(args.workers) if args.workers > 1 else contextlib.nullcontext() as ex:
+        for r in (ex.map(run, jobs) if ex is not None else map(run, jobs)):
+            runs.append(r)
+            est = " ".join(f"{k}={v:.4g}" for k, v in r["estimates"].items())
+            print(f"{r['label']:22s} {r['seed']:4d} {r['which']:>8s} {100 * r['net'] / opt:8.2f} {r['tv']:6.2f} "
+                  f"{r['X_min']:6.3f} {r['outside']:3d} {r['t_mean']:8.3f} / {r['t_max']:7.3f} {r['failures']:4d} "
+                  f"{r['alarms']:5d}  {est}", flush=True)
+    print(f"{len(runs)} closed loops in {time.perf_counter() - t0:.0f} s")
     print(f"\nper model over {args.seeds} seed(s); goals: adaptive >= 97 %, mean >= non-adaptive, no seed more than "
           f"1 point below it, no washout (X > {WASHOUT_X:g}), D within bounds, solve time < Ts / 4 = {900 * TS:g} s")
     ok_all = True
