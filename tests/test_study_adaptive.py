@@ -205,6 +205,7 @@ def test_adaptive_rows_pair_with_the_mpc_and_draw_the_estimates(fast):
         assert r["vs_mpc_mean"] == pytest.approx(np.mean(gain), rel=1e-9, abs=1e-12)
         assert r["vs_mpc_min"] == pytest.approx(min(gain), rel=1e-9, abs=1e-12)
         assert set(r["estimates"]) == ({"mu0", "mu_r"} if label.startswith("simplified") else {"K", "Phi"})
+        assert r["alarms"] == sum(x["alarms"] for x in data["runs"]["adaptive"] if x["model"] == label)
         assert base["runs"] == r["runs"] == SEEDS and r["D_raw_outside"] == 0
         # issue 18: >= 97 %, never below the MPC on average, no seed more than 1 point below it
         # (a mean gain within a hundredth of a point of 0 is a tie: the solvers' tolerance)

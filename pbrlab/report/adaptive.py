@@ -174,10 +174,11 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
                  f"than {-GOAL_WORST_SEED:g} point below the MPC, no washout, the MPC's own move (D_raw) in the "
                  "bounds.")
         doc.table(["model error", "adaptive [%]", "MPC [%]", "gain mean [points]", "gain worst seed [points]",
-                   "D_raw outside bounds", "failed solves", "solve time mean / max [s]", "final estimates", "goal"],
+                   "D_raw outside bounds", "failed solves", "estimator alarms",
+                   f"solve time mean / max [s] (Ts / 4 = {900 * s.Ts:g} s)", "final estimates", "goal"],
                   [[r["model"], _pct(r), _pct(next(m for m in st.rows if m["group"] == "economic MPC"
                                                    and m["model"] == r["model"])),
-                    _points(r["vs_mpc_mean"]), _points(r["vs_mpc_min"]), r["D_raw_outside"], r["failures"],
+                    _points(r["vs_mpc_mean"]), _points(r["vs_mpc_min"]), r["D_raw_outside"], r["failures"], r["alarms"],
                     f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}",
                     ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items()),
                     "met" if r["goal"] else "not met"] for r in ad])

@@ -284,6 +284,7 @@ def mpc_rows(label: str, group: str, case: str, mpc: dict, optimum_net: float, p
                      "goal": bool(share.mean() >= GOAL_ADAPTIVE and gain.mean() > -TIE and gain.min() >= GOAL_WORST_SEED
                                   and r["washouts"] == 0 and r["D_raw_outside"] == 0)}
             names = sorted({k for x in mine for k in x["estimates"]})
+            more["alarms"] = sum(x["alarms"] for x in mine)
             more["estimates"] = {k: (float(np.mean([x["estimates"][k] for x in mine])),
                                      _sd(np.array([x["estimates"][k] for x in mine]))) for k in names}
         out.append(_row(f"{label}, {r['model']}", group, case, "dynamic", share,
@@ -341,7 +342,8 @@ class AdaptiveStudy:
         ``share_mean``, ``share_sd`` (ddof = 1), ``share_min``, ``share_max`` (fractions of that optimum),
         ``TV_mean``, ``TV_sd`` (total variation of D [h^-1]), ``washouts`` (a count), ``X_min`` (lowest X over
         t > 0 [kg m^-3]); the MPC rows their solver counters, the adaptive rows ``vs_mpc_mean`` and
-        ``vs_mpc_min`` (per-seed gain over the MPC of the same model [points]) and ``estimates`` (per
+        ``vs_mpc_min`` (per-seed gain over the MPC of the same model [points]), ``alarms`` (the estimator's,
+        summed over seeds: updates it refused, holding the last good parameters) and ``estimates`` (per
         parameter: mean and sd over seeds of its final estimate, model units); the adaptive rows and the
         optimizer's ``goal`` (issue 18's goal met: :data:`GOAL_ADAPTIVE`, :data:`GOAL_OPTIMIZER`).
     adaptive : str or None

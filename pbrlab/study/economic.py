@@ -138,7 +138,7 @@ def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = N
     make : callable, optional
         ``make(scenario, model, s)`` -> the controller, an MPC with ``bounds``, the counters and diagnostics of
         :class:`~pbrlab.optimal.mpc.EconomicMPC` (default :func:`economic_mpc`); its ``estimates`` (a dict of
-        parameter estimates, if it has one) are kept at the end of the run.
+        parameter estimates) and ``alarms`` (a count), if it has them, are kept at the end of the run.
     """
     sc = _scenario(s)
     c = (economic_mpc if make is None else make)(sc, _model(label, s) if model is None else model, s)
@@ -159,6 +159,7 @@ def mpc_run(label: str, seed: int, s: MPCSettings, model: GrowthModel | None = N
             "solve_time_max": float(np.max(c.solve_times)), "wall": wall,
             "total_variation_D": run_metrics(tr, sc.phases()).total_variation_D,
             "estimates": {k: float(v) for k, v in getattr(c, "estimates", {}).items()},
+            "alarms": int(getattr(c, "alarms", 0)),
             "trajectory": {"t": tr.t.tolist(), "X": tr.X.tolist(), "D": tr.D.tolist(),
                            **{k: list(map(float, v)) for k, v in tr.extras.items()}} if seed == 0 else None}
 
