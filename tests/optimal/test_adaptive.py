@@ -75,6 +75,7 @@ def _truth_run(plant, ekf, hours=60.0, Ts=0.1, seed=3):
     return est
 
 
+@pytest.mark.slow
 def test_the_ekf_recovers_the_plants_K_and_Phi_from_30_percent_off():
     """Truth: Table 1; the EKF's model has K and Phi +30 %, no bias. After 60 h both are within 5 % of Table 1."""
     p = PlantParams()
@@ -87,6 +88,7 @@ def test_the_ekf_recovers_the_plants_K_and_Phi_from_30_percent_off():
     assert ekf.alarms == 0
 
 
+@pytest.mark.slow
 def test_with_a_bias_the_ekf_still_moves_K_and_Phi_most_of_the_way():
     """The bias takes part of the error (it walks faster): after 60 h each error is a third smaller than the prior's."""
     p = PlantParams()
@@ -139,6 +141,7 @@ def test_the_mpc_never_feeds_nan_to_the_nlp(half_day):
     assert all(math.isfinite(getattr(c, f"est_{n}")) for n in c.names)
 
 
+@pytest.mark.slow
 def test_with_the_plants_parameters_it_plays_the_non_adaptive_mpc(half_day):
     """No noise, model = plant, no bias: the estimates stay at Table 1, and the NLP with ln K, ln Phi as
     parameters gives the moves of EconomicMPC's NLP with them as numbers (to IPOPT's tolerance)."""
@@ -155,10 +158,15 @@ def test_with_the_plants_parameters_it_plays_the_non_adaptive_mpc(half_day):
     assert a.failures == 0 and a.alarms == 0
 
 
-def test_it_keeps_the_controller_protocol_and_pickles_small(half_day):
-    c = AdaptiveMPC(SimplifiedModel(mu0=0.21), light=half_day, Ts=TS, horizon=2.0, every=2)
-    check_controller(c, Ts=TS)
+@pytest.mark.slow
+def test_it_keeps_the_controller_protocol():
+    c = AdaptiveMPC(SimplifiedModel(mu0=0.14), light=get_scenario("daylight"), Ts=0.1, horizon=1.0, every=5)
+    check_controller(c, Ts=0.1)
     assert c.diagnostics == EconomicMPC.diagnostics + ("est_mu0", "est_mu_r")
+
+
+def test_a_pickled_controller_is_small_and_restores_the_same_moves(half_day):
+    c = AdaptiveMPC(SimplifiedModel(mu0=0.21), light=half_day, Ts=TS, horizon=2.0, every=2)
     for k in range(3):
         c.step(Sample(t=k * TS, y=0.17 + 0.002 * k, y_ref=0.175, u_prev=None))
     blob = pickle.dumps(c)
