@@ -69,6 +69,7 @@ nav:
   - Fitting a model to data: fit.md
   - Stability margins: margins.md
   - Designing a calibration experiment: design.md
+  - The adaptive economic MPC: adaptive-mpc.md
   - The live dashboard: dashboard.md
   - Figures of pbrlab reproduce: figures.md
   - API reference:

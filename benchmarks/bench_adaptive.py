@@ -12,8 +12,9 @@ mu0, mu_r for the simplified model, K, Phi for the Takache model) on the same no
 
 Printed per run: net production as a share of the dynamic optimum (:func:`pbrlab.optimal.solve` on the
 same grid) [%], the pump movement (total variation of D [h^-1]), the lowest X after t = 0 [kg m^-3],
-the samples whose move before the clip left the bounds, solve time per solving step mean / max [s]
-beside Ts / 4 [s], failed steps, the estimator's alarms and the final estimates. Then, per model over the
+the samples whose move before the clip (IPOPT's own value, within its bound relaxation) left the
+bounds, solve time per solving step mean / max [s], failed steps, the estimator's alarms and the
+final estimates. Then, per model over the
 seeds: mean +- sd (ddof 1) and min of both shares, the mean and the worst seed of the difference
 (adaptive - non-adaptive) [points], and the goals (>= 97 %, never below on average, no seed more than
 1 point below, no washout, D within bounds, solve time < Ts / 4). No dither is added: the pump
@@ -68,8 +69,10 @@ def run(args: tuple[str, int, str]) -> dict:
     X, H = evaluate(make_problem(sc, "net", Ts=TS), tr.D[:-1])
     raw = np.asarray(tr.extras["D_raw"], dtype=float)
     outside = int(np.sum((raw < c.bounds.D_min) | (raw > c.bounds.D_max) | ~np.isfinite(raw)))
+    excess = float(np.nanmax(np.maximum(c.bounds.D_min - raw, raw - c.bounds.D_max), initial=0.0))
     return {"label": label, "seed": seed, "which": which, "net": float(H + X[-1] - X[0]),
             "tv": float(np.abs(np.diff(tr.D)).sum()), "X_min": float(tr.X[1:].min()), "outside": outside,
+            "excess": max(excess, 0.0),
             "t_mean": float(np.mean(c.solve_times)), "t_max": float(np.max(c.solve_times)), "failures": c.failures,
             "alarms": getattr(c, "alarms", 0), "estimates": getattr(c, "estimates", {}), "wall": wall}
 
@@ -113,6 +116,7 @@ def main() -> None:
         sd = (lambda s: float(s.std(ddof=1)) if s.size > 1 else 0.0)
         washout = any(r["X_min"] < WASHOUT_X for r in a)
         outside = sum(r["outside"] for r in a)
+        excess = max(r["excess"] for r in a)
         t_max = max(r["t_max"] for r in a)
         goals = {">=97%": sa.min() >= 97.0, "mean>=plain": d.mean() >= 0.0, "seed>-1pt": d.min() >= -1.0,
                  "no washout": not washout, "D in bounds": outside == 0, "solve<Ts/4": t_max < 900 * TS}
@@ -122,7 +126,8 @@ def main() -> None:
               f"{d.min():+5.2f} points | TV(D) {np.mean([r['tv'] for r in a]):.2f} vs "
               f"{np.mean([r['tv'] for r in p]):.2f} | solve mean/max {np.mean([r['t_mean'] for r in a]):.3f} / "
               f"{t_max:.3f} s vs {np.mean([r['t_mean'] for r in p]):.3f} / {max(r['t_max'] for r in p):.3f} s | "
-              f"alarms {sum(r['alarms'] for r in a)}")
+              f"alarms {sum(r['alarms'] for r in a)} | move before the clip outside the bounds: {outside} samples, "
+              f"by at most {excess:.1e} h^-1")
         print("    goals: " + ", ".join(f"{k} {'met' if v else 'MISSED'}" for k, v in goals.items()))
     print("all goals met" if ok_all else "some goals missed")
 
