@@ -276,7 +276,7 @@ class ParamEKF(BiasEKF):
 
     def _bound(self, z: np.ndarray) -> np.ndarray:
         span = math.log(self.spread)
-        out = np.clip(z, -np.inf, np.inf)
+        out = np.array(z, dtype=float)
         out[0] = min(max(z[0], XI_MIN), XI_MAX)
         if self.with_bias:
             out[1] = min(max(z[1], -self.b_max), self.b_max)
