@@ -86,6 +86,14 @@ def test_a_failed_study_leaves_nothing_on_disk(tmp_path, capsys, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_without_casadi_the_command_names_the_extra(tmp_path):
+    from tests.test_cli_extras import run_without
+
+    out = run_without(("casadi",), ["study", "adaptive", "--fast", "--out", "o"], tmp_path)
+    assert out["rc"] == 2 and out["err"].strip().endswith("pip install 'pbrlab[optimal]'"), out
+    assert len(out["err"].strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []
+
+
 def test_the_reproduce_report_links_the_study():
     import inspect
 

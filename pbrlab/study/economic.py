@@ -117,7 +117,17 @@ def _model(label: str, s: MPCSettings):
 
 def economic_mpc(scenario, model: GrowthModel, s: MPCSettings) -> EconomicMPC:
     """The :class:`~pbrlab.optimal.mpc.EconomicMPC` of ``model`` on ``scenario``'s light with the settings ``s``
-    (the default ``make`` of :func:`mpc_run`)."""
+    (the default ``make`` of :func:`mpc_run`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its light is the forecast.
+    model : TakacheModel or SimplifiedModel
+        The model it predicts with.
+    s : MPCSettings
+        Ts [h], horizon [h], every and n_sub (counts), noise (a fraction of X).
+    """
     return EconomicMPC(scenario, model, Ts=s.Ts, horizon=s.horizon, every=s.every, n_sub=s.n_sub, noise=s.noise)
 
 
