@@ -429,7 +429,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--seeds", type=int, default=5, help="noise seeds per MPC model (default 5)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.set_defaults(func=_cmd_study_calibration)
-    q = st.add_parser("adaptive", help="every controller's share of the optimum, the adaptive MPC at each model error")
+    q = st.add_parser("adaptive", help="every controller's share of the optimum, the adaptive MPC at each model "
+                      "error (~70 CPU min at 20 seeds)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/adaptive)")
     q.add_argument("--seeds", type=int, default=20, help="noise seeds per controller (default 20)")
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
