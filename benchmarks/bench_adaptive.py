@@ -14,12 +14,11 @@ Printed per run: net production as a share of the dynamic optimum (:func:`pbrlab
 same grid) [%], the pump movement (total variation of D [h^-1]), the lowest X after t = 0 [kg m^-3],
 the samples whose move before the clip (IPOPT's own value, within its bound relaxation) left the
 bounds, solve time per solving step mean / max [s], failed steps, the estimator's alarms and the
-final estimates. Then, per model over the
-seeds: mean +- sd (ddof 1) and min of both shares, the mean and the worst seed of the difference
-(adaptive - non-adaptive) [points], and the goals (>= 97 %, never below on average, no seed more than
-1 point below, no washout, D within bounds, solve time < Ts / 4). No dither is added: the pump
-movement is the only excitation, and it is printed beside the non-adaptive MPC's. The machine may
-be shared: compare times from one run only.
+final estimates. Then, per model over the seeds: mean +- sd (ddof 1) and min of both shares, the mean
+and the worst seed of the difference (adaptive - non-adaptive) [points], and the goals (>= 97 %, never
+below on average, no seed more than 1 point below, no washout, D within bounds, solve time < Ts / 4).
+No dither is added: the pump movement is the only excitation, and it is printed beside the non-adaptive
+MPC's. The machine may be shared: compare times from one run only.
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 
 :class:`AdaptiveMPC` is :class:`pbrlab.optimal.mpc.EconomicMPC` (the same receding-horizon problem of
 net production, multiple shooting with IPOPT, warm starts, safe holds, counters and pickling) whose
-model is corrected online: beside the additive growth bias, the estimator
-(:class:`pbrlab.optimal.param_estimator.ParamEKF`, an extended Kalman filter on (ln X, b, ln p)) estimates
-some of the model's parameters p with the state, and the NLP takes ln p as NLP parameters (the packed
+model is corrected online: the estimator (:class:`pbrlab.optimal.param_estimator.ParamEKF`, an
+extended Kalman filter on (ln X, b, ln p), the growth bias b by default only for the simplified model)
+estimates some of the model's parameters p with the state, and the NLP takes ln p as NLP parameters (the packed
 model as CasADi expressions of them, :func:`~pbrlab.optimal.param_estimator.packed_symbolic`, in the
 simulator's step :func:`~pbrlab.optimal.shooting.interval_function`): it is built once, and each solve
 uses the latest good estimate. By default the simplified model (Table 2) adapts ``mu0`` and ``mu_r``,
