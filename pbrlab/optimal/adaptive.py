@@ -33,7 +33,7 @@ from ..models import GrowthModel
 from ..reference import check_plant
 from .estimator import SETTINGS
 from .mpc import EconomicMPC
-from .param_estimator import PARAM_SETTINGS, ParamEKF, check_adapt, packed_symbolic
+from .param_estimator import PARAM_SETTINGS, ParamEKF, check_adapt, packed_symbolic, params_of
 from .shooting import interval_function
 
 HORIZON = 24.0
@@ -84,6 +84,7 @@ class AdaptiveMPC(EconomicMPC):
     """
 
     estimator_settings = ESTIMATOR_SETTINGS
+    estimator: ParamEKF
 
     def __init__(self, model: GrowthModel | None, *, adapt: Sequence[str] | None = None, light: Callable | object,
                  bounds: Bounds | None = None, Ts: float | None = None, horizon: float | None = None,
@@ -91,8 +92,8 @@ class AdaptiveMPC(EconomicMPC):
                  n_sub: int | None = None, safe_D: float | None = None, max_iter: int = 200, tol: float = 1e-8,
                  time_limit: float | None = None, estimator: dict | None = None) -> None:
         model, _ = check_plant(model, "model")
-        self.names = check_adapt(model.params, adapt)
-        self.base = model.params
+        self.base = params_of(model)
+        self.names = check_adapt(self.base, adapt)
         self.diagnostics = EconomicMPC.diagnostics + tuple(f"est_{n}" for n in self.names)
         super().__init__(light, model, Ts=Ts, horizon=HORIZON if horizon is None else horizon,
                          every=EVERY if every is None else every, bounds=bounds, n_sub=n_sub, end=end, noise=noise,

@@ -131,9 +131,9 @@ class EconomicMPC:
         not a whole number of Ts or has more than :data:`MAX_INTERVALS` intervals, n_sub too large, ...).
     """
 
-    diagnostics = ("X_est", "bias_est", "solve_time", "solve_failed", "D_raw")
+    diagnostics: tuple[str, ...] = ("X_est", "bias_est", "solve_time", "solve_failed", "D_raw")
     """Attributes :func:`pbrlab.simulate` records at every sample."""
-    estimator_settings = SETTINGS
+    estimator_settings: tuple[str, ...] = SETTINGS
     """The keyword settings ``estimator`` may give (those of its estimator, less noise and h_max)."""
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,

@@ -103,6 +103,17 @@ def packed_symbolic(base: Params, values: dict[str, Any]) -> ca.SX:
     return ca.vertcat(*entries)
 
 
+def params_of(model: object) -> Params:
+    """The parameters of a built-in model (TypeError for any other, :func:`pbrlab.reference.check_plant`).
+
+    Parameters
+    ----------
+    model : TakacheModel or SimplifiedModel, optional
+        The model (None: Table 1).
+    """
+    return check_plant(model, "model")[0].params  # type: ignore[attr-defined]  # a PackedModel: it has params
+
+
 def adaptable(params: Params) -> tuple[str, ...]:
     """The fields of ``params`` that may be adapted: nonnegative by their rule and > 0 here (ln p is finite).
 
@@ -173,8 +184,7 @@ class ParamEKF(BiasEKF):
                  sd_b0: float = 0.02, b_max: float = 0.2, X0: float = 0.2, gate: float = 6.0, max_rejects: int = 5,
                  max_gap: float = 24.0, bias: bool | None = None, q_theta: float = 1e-4, sd_theta0: float = 0.5,
                  spread: float = 6.0) -> None:
-        model, _ = check_plant(model, "model")
-        self.params: Params = model.params
+        self.params: Params = params_of(model)
         self.names = check_adapt(self.params, adapt)
         self.with_bias = DEFAULT_BIAS[type(self.params)] if bias is None else checks.flag("bias", bias)
         self.q_theta = checks.positive("q_theta", q_theta, "h^-1")
@@ -216,7 +226,7 @@ class ParamEKF(BiasEKF):
             ln of the adapted parameters (each in the unit of its field).
         """
         values = {n: math.exp(float(v)) for n, v in zip(self.names, theta, strict=True)}
-        return K.pack(dataclasses.replace(self.params, **values))
+        return K.pack(dataclasses.replace(self.params, **values))  # type: ignore[arg-type]  # fields of params
 
     def _step_at(self, z: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
         b = z[1] if self.with_bias else 0.0
@@ -317,4 +327,4 @@ class ParamEKF(BiasEKF):
 
 
 __all__ = ["DEFAULT_ADAPT", "DEFAULT_BIAS", "PARAM_SETTINGS", "ParamEKF", "adaptable", "check_adapt", "log_field",
-           "packed_symbolic"]
+           "packed_symbolic", "params_of"]
