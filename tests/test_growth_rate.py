@@ -93,16 +93,18 @@ def test_the_registry_and_the_checks():
     assert law.tunings == ("mu_ref", "K_mu", "tau_mu") and registry.unit("mu_ref") == "h^-1"
     with pytest.raises(TypeError, match="mu_ref"):
         GrowthRateController(mu_ref=True)
-    with pytest.raises(ValueError, match="K_mu"):
+    with pytest.raises(ValueError, match=r"^K_mu must be finite and > 0, got 0.0$"):  # no dangling unit
         GrowthRateController(K_mu=0.0)
-    with pytest.raises(ValueError, match="tau_mu"):
+    with pytest.raises(ValueError, match="> 0 dimensionless$"):
+        simulate_batch({"controller": [NAME], "K_mu": [0.0]}, constant_light())
+    with pytest.raises(ValueError, match=r"^tau_mu must be a whole number .* got tau_mu = 0.25 h$"):  # one name
         GrowthRateController(tau_mu=0.25)
     with pytest.raises(ValueError, match="tau_mu"):
         simulate_batch({"controller": [NAME], "tau_mu": [0.25]}, constant_light())
 
 
 @pytest.mark.slow
-def test_the_linearization_is_the_compiled_steps_and_its_gain_margin_is_one_plus_one_over_K():
+def test_the_linearization_is_the_compiled_steps():
     control = pytest.importorskip("control")
     from pbrlab.control.growth_rate import mu_linearization
     from pbrlab.interop import lti
@@ -123,9 +125,6 @@ def test_the_linearization_is_the_compiled_steps_and_its_gain_margin_is_one_plus
     pulse[0] = 1.0
     _, h = control.forced_response(control.tf(list(num), list(den), Ts), U=pulse)
     np.testing.assert_allclose(response, h, rtol=0, atol=1e-6 * np.abs(h).max())
-    for K in (1.0, 4.0, 8.0):  # an algebraic loop of gain K (g - 1) under a pump gain g: margin 1 + 1/K
-        gm = lti.law_loop(NAME, 600.0, 0.38, mu_ref=mu_ref, K_mu=K).margins()["gain_margin"]
-        assert gm == pytest.approx(1.0 + 1.0 / K, rel=0.03)
 
 
 class MiscalibratedPump:
@@ -141,11 +140,31 @@ class MiscalibratedPump:
         return self.g * self.inner.step(dataclasses.replace(sample, u_prev=None))
 
 
+def pump_run(g, K_mu):
+    """The plant's mu over the last 60 h of 150 h behind the miscalibrated pump (the last 30 h, the 30 h before)."""
+    tr = simulate(constant_light(hours=150.0), MiscalibratedPump(g, K_mu), noise=0.0)
+    mu = PLANT.specific_growth_rate(tr.X, tr.q0)
+    return mu[-300:], mu[-600:-300]
+
+
 @pytest.mark.parametrize("K_mu, g, settles", [(4.0, 1.1, True), (4.0, 1.2, True), (8.0, 1.1, False),
                                                (4.0, 1.3, False)])
-def test_a_pump_stronger_than_1_plus_1_over_K_makes_the_loop_oscillate(K_mu, g, settles):
-    tr = simulate(constant_light(hours=150.0), MiscalibratedPump(g, K_mu), noise=0.0)
-    mu = PLANT.specific_growth_rate(tr.X, tr.q0)[-300:]  # the last 30 h
+def test_a_pump_much_stronger_than_commanded_makes_the_loop_oscillate(K_mu, g, settles):
+    mu, _ = pump_run(g, K_mu)
     assert (np.ptp(mu) < 1e-3) == settles
     if settles:  # biased: mu_hat = mu + (1 - g) D, so the culture settles at mu = g mu_ref
         assert mu[-1] == pytest.approx(g * 0.045, rel=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("K_mu", [4.0, 8.0])
+def test_the_sampled_loops_gain_margin_is_where_a_simulated_pump_starts_to_oscillate(K_mu):
+    # the margin of the linearization closed by lti (the sampled loop with the estimator's window), not the
+    # static 1 + 1/K_mu: the nonlinear closed loop behind a pump 2 % below it rings down, 2 % above it does not
+    lti = pytest.importorskip("pbrlab.interop.lti")
+    gm = lti.law_loop(NAME, 600.0, 0.38, mu_ref=0.045, K_mu=K_mu).margins()["gain_margin"]
+    last, before = pump_run(0.98 * gm, K_mu)
+    assert np.ptp(last) < 0.5 * np.ptp(before)  # decays
+    last, before = pump_run(1.02 * gm, K_mu)
+    assert np.ptp(last) > 0.99 * np.ptp(before) and np.ptp(last) > 1e-2  # a limit cycle
+    assert abs(gm - (1.0 + 1.0 / K_mu)) > 0.001  # the static approximation is not the margin

@@ -31,11 +31,13 @@ held where mu_ref lies below the largest mu (that of a thin culture at the light
 washes out, as any chemostat at D > mu_max.
 
 Robustness: the estimator adds the D the law commands, so a pump that delivers g times that D biases mu_hat
-by (1 - g) D and closes an algebraic loop of gain K_mu (g - 1): the loop's gain margin is 1 + 1/K_mu
-whatever the window (:func:`mu_linearization` with :func:`pbrlab.interop.lti.law_loop`; 1.25 at the default
-K_mu = 4: a pump 25 % stronger than it is told makes the loop oscillate). A larger K_mu tracks faster (8
-halves the lag after the paper's light step) with less margin; feed the measured flow as ``Sample.u_prev``
-where there is a flow meter.
+by (1 - g) D and closes an algebraic loop of gain K_mu (g - 1). Alone, that loop would give a gain margin of
+1 + 1/K_mu (the static approximation: the estimator's filter and the culture's own response neglected). The
+sampled loop's margin, its linearization (:func:`mu_linearization`) closed by
+:func:`pbrlab.interop.lti.law_loop`, is a little different: 2.015, 1.229 and 1.098 at K_mu = 1, 4 and 8 (q0 =
+600, mu_ref = 0.045 h^-1, tau_mu = 3 h, Ts = 0.1 h), and a simulated pump that strong makes the loop oscillate
+(tests/test_growth_rate.py). A larger K_mu tracks faster (8 halves the lag after the paper's light step) with
+less margin; feed the measured flow as ``Sample.u_prev`` where there is a flow meter.
 
 Start-up and bad samples
 ------------------------
@@ -141,12 +143,14 @@ class GrowthRateController:
         mu_ref = config.get(f"{NAME}.mu_ref", mu_ref)
         self._profile = mu_ref if callable(mu_ref) else None
         self.mu_ref = mu_ref if callable(mu_ref) else checks.positive("mu_ref", mu_ref, "h^-1")
-        self.K_mu = checks.positive("K_mu", config.get(f"{NAME}.K_mu", K_mu), "")
+        self.K_mu = checks.positive("K_mu", config.get(f"{NAME}.K_mu", K_mu))
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        tau = checks.positive("tau_mu", config.get(f"{NAME}.tau_mu", tau_mu), "h")
         try:
-            self.n = window(config.get(f"{NAME}.tau_mu", tau_mu), self.Ts)
-        except ValueError as exc:  # the iP's rule of the window, named for this argument
-            raise ValueError(f"tau_mu: {exc}") from None
+            self.n = window(tau, self.Ts)
+        except ValueError:  # the iP's rule of the window, said of this argument
+            raise ValueError(f"tau_mu must be a whole number from 2 to {MAX_WINDOW} of sampling periods Ts = "
+                             f"{self.Ts:g} h, got tau_mu = {tau:g} h") from None
         self.tau_mu = self.n * self.Ts
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
                                                                         "a pbrlab.control.Bounds")
@@ -243,7 +247,7 @@ LAW = Law(
     name=NAME, description="model-free specific-growth-rate control: D = mu_ref + K_mu (mu_ref - mu_hat), "
                            "mu_hat the algebraic estimate of d ln y/dt + D",
     params=(Tuning("mu_ref", 0.05, "h^-1", "positive", "--mu-ref", "reference of the specific growth rate"),
-            Tuning("K_mu", 4.0, "-", "positive", "--K-mu", "gain on the error of the specific growth rate"),
+            Tuning("K_mu", 4.0, "dimensionless", "positive", "--K-mu", "gain on the error of the specific growth rate"),
             Tuning("tau_mu", 3.0, "h", "positive", "--tau-mu",
                    "estimation window of mu (a whole number >= 2 of Ts)")),
     cls=GrowthRateController, step=mu_law_step, reset=mu_law_reset, n_fp=2, n_ip=1,
