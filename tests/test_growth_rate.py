@@ -107,7 +107,6 @@ def test_the_registry_and_the_checks():
 def test_the_linearization_is_the_compiled_steps():
     control = pytest.importorskip("control")
     from pbrlab.control.growth_rate import mu_linearization
-    from pbrlab.interop import lti
 
     mu_ref, Ts = 0.045, 0.1
     X, num, den, rec = mu_linearization(600.0, 0.38, Ts, lambda x: float(PLANT.specific_growth_rate(x, 600.0)),

@@ -73,3 +73,19 @@ def test_the_study_tracks_mu_on_case_1():
     assert np.all(st.backlight.ratio > 0.997)
     assert [r["electricity"] for r in st.value] == [0.05, 0.15, 0.30]
     assert all(r["optimum"]["value"] >= max(h["value"] for h in r["fixed"].values()) for r in st.value)
+    # the gain of control is a difference of values (a ratio blows up where the held value is near 0)
+    assert all(r["gain"][k] == r["optimum"]["value"] - h["value"] for r in st.value for k, h in r["fixed"].items())
+    # the value curves are net_value at X*(q0), the margins the lti loop's at the first phase
+    from pbrlab.light_value import Prices, net_value
+    from pbrlab.setpoint import optimal_setpoint
+
+    q = st.value_curves["q0"]
+    np.testing.assert_array_equal(st.value_curves["0.3"],
+                                  net_value(optimal_setpoint(PLANT, q).X, q, Prices(electricity=0.3), PLANT))
+    lti = pytest.importorskip("pbrlab.interop.lti")
+    for K, gm in st.mu_law["margins"].items():
+        assert gm == lti.law_loop("growth-rate", 600.0, 0.38, mu_ref=st.mu_ref[0], K_mu=K).margins()["gain_margin"]
+    from pbrlab.report.light import light_document
+
+    text = light_document(st, {"backlight": "b.png", "value": "v.png", "mu": "m.png"}).markdown()
+    assert f"L = {PLANT.params.L:g} m" in text and f"{gm:.3f}" in text and "1.125" not in text

@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from .. import config
 from ..io import check_output_dir, output_dir
-from ..study.light import LightStudy, run_light
+from ..models import TakacheModel
+from ..study.light import FAST_K_MU, LightStudy, run_light
 from .document import Document
 from .figures import save
 
@@ -80,6 +82,15 @@ def mu_figure(st: LightStudy) -> Figure:
     return fig
 
 
+def _margins(st: LightStudy) -> str:
+    m = st.mu_law["margins"]
+    if any(v is None for v in m.values()):
+        return "their gain margins need python-control (pip install 'pbrlab[lti]')"
+    return ("the gain margins of the sampled loop (pbrlab.interop.lti, at q0 = "
+            f"{st.mu_law['q0']:g} and the first mu_ref) are " + " and ".join(f"{v:.3f}" for v in m.values())
+            + ": a pump that much stronger than commanded makes the loop oscillate")
+
+
 def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     """The page of the study (Markdown and HTML from one source).
 
@@ -104,15 +115,17 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     p = st.prices
     doc.heading("The value of light as an actuator")
     doc.para(f"Net value = biomass price x L x r_X - electricity price x q0 / (1000 eta), per m^2 of lit face and "
-             f"hour (per m^3 of culture: divided by L = 0.05 m); biomass {p.biomass:g} cu/kg, LEDs {p.efficiency:g} "
-             "µmol/J, LED range 100..1000 µmol m^-2 s^-1. With light control: the optimum over (X, q0); "
-             "without: X*(q0) at q0 held at 600 (the paper's) or 1000 (the LEDs' top).")
+             f"hour (per m^3 of culture: divided by L = {TakacheModel().params.L:g} m); biomass {p.biomass:g} cu/kg, "
+             f"LEDs {p.efficiency:g} µmol/J, LED range {config.get('light.q0_min'):g}.."
+             f"{config.get('light.q0_max'):g} µmol m^-2 s^-1. With light control: the optimum over (X, q0); "
+             f"without: X*(q0) at q0 held at {' or '.join(st.value[0]['fixed'])}. The gain of control is the "
+             "optimum's value less the held light's.")
     rows = []
     for r in st.value:
         o = r["optimum"]
         rows.append([f"{r['electricity']:g}", f"{o['q0']:.0f}", f"{o['X']:.4f}", f"{o['D']:.4f}", f"{o['power']:.0f}",
                      f"{o['value']:.4f}", f"{o['value_volume']:.3f}",
-                     *[f"{h['value']:.4f} ({r['gain_pct'][k]:+.1f} %)" for k, h in r["fixed"].items()]])
+                     *[f"{h['value']:.4f} ({r['gain'][k]:+.4f})" for k, h in r["fixed"].items()]])
     doc.table(["electricity [cu/kWh]", "q0 opt [µmol m^-2 s^-1]", "X opt [kg m^-3]", "D opt [h^-1]",
                "LED power [W m^-2]", "value [cu m^-2 h^-1]", "value [cu m^-3 h^-1]",
                *[f"held at {k} [cu m^-2 h^-1] (gain of control)" for k in st.value[0]["fixed"]]], rows)
@@ -122,8 +135,7 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
              f"mu(0.17, 100) = {st.mu_ref[1]:.5f} h^-1 (the plant's mu at the paper's X references). The "
              "growth-rate law (model-free: mu_hat the algebraic estimate of d ln y/dt + D over "
              f"{st.mu_law['tau_mu']:g} h, D = mu_ref + K_mu (mu_ref - mu_hat)) tracks mu_ref at its default "
-             f"K_mu = {st.mu_law['K_mu']:g} (gain margin 1 + 1/K_mu = {1 + 1 / st.mu_law['K_mu']:.3g}) and at "
-             "a faster K_mu = 8 (margin 1.125: a pump 12.5 % stronger than commanded makes it oscillate); "
+             f"K_mu = {st.mu_law['K_mu']:g} and at a faster K_mu = {FAST_K_MU:g}; {_margins(st)}; "
              "the paper's iP regulates X on the X references "
              f"and is scored on the same figures. {100 * st.noise:g} % noise, {st.seeds} seeds (mean ± sd, ddof = 1); "
              "IAE_mu = int |mu - mu_ref| dt on the plant's true mu; offset over the last 5 h of each phase.")

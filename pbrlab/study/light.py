@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,9 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import checks, config
-from ..control.growth_rate import GrowthRateController
-from ..light_value import BacklightSetpoint, Prices, backlight_setpoint, fixed_light, optimal_light
-from ..metrics import LAST_HOURS
+from ..control.growth_rate import NAME, GrowthRateController
+from ..light_value import BacklightSetpoint, Prices, backlight_setpoint, fixed_light, net_value, optimal_light
+from ..metrics import LAST_HOURS, run_metrics
 from ..models import TakacheModel
 from ..registry import get_kind
 from ..scenarios import StepProfile, get_scenario
@@ -45,7 +46,26 @@ CASE1 = "light-step"
 MAX_SEEDS = 10_000
 """Most noise seeds of the case-1 runs (a count)."""
 FAST_K_MU = 8.0
-"""The faster gain of the growth-rate law run beside its default [-] (gain margin 1 + 1/K_mu = 1.125)."""
+"""The faster gain of the growth-rate law run beside its default [-] (less gain margin: :func:`gain_margin`)."""
+
+
+def gain_margin(K_mu: float, q0: float, mu_ref: float) -> float | None:
+    """The gain margin of the growth-rate loop [-] (:func:`pbrlab.interop.lti.law_loop`), None without python-control.
+
+    Parameters
+    ----------
+    K_mu : float
+        The law's gain [-].
+    q0 : float
+        Light [µmol m^-2 s^-1].
+    mu_ref : float
+        Reference [h^-1].
+    """
+    try:
+        from ..interop import lti
+    except ModuleNotFoundError:
+        return None
+    return float(lti.law_loop(NAME, q0, 1.0, mu_ref=mu_ref, K_mu=K_mu).margins()["gain_margin"])
 
 
 def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float, float], tuple[float]]:
@@ -78,8 +98,8 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
 
     The true mu_k = mu(X_k, q0_k) of the plant at each sample, e = mu - mu_ref:
 
-    * ``IAE_mu`` = int |e| dt [-] (h^-1 x h), trapezoid on the samples of the phase (as
-      :mod:`pbrlab.metrics` integrates);
+    * ``IAE_mu`` = int |e| dt [-] (h^-1 x h), trapezoid on the samples of the phase: the IAE of
+      :func:`pbrlab.metrics.run_metrics` on the run with mu in place of X and mu_ref in place of y_ref;
     * ``offset_mu`` = mean e over the last ``last_hours`` of the phase [h^-1], ``offset_mu_pct`` = 100
       offset / mu_ref there [%];
     * ``X_end`` = X at the phase's last sample [kg m^-3].
@@ -106,15 +126,16 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
     t, X, q0 = np.asarray(tr.t), np.asarray(tr.X), np.asarray(tr.q0)
     mu = plant.specific_growth_rate(X, q0)
     edges = [float(t[0]), *[s for s in ref.times if t[0] < s < t[-1]], float(t[-1])]
+    as_mu = dataclasses.replace(tr, X=mu, y=mu, y_ref=ref(t))  # metrics' integrals of the error, on mu
+    iae = [p.IAE for p in run_metrics(as_mu, list(zip(edges[:-1], edges[1:]))).phases]
     out: dict[str, list[float]] = {k: [] for k in ("start", "end", "IAE_mu", "offset_mu", "offset_mu_pct", "X_end")}
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b, iae_p in zip(edges[:-1], edges[1:], iae):
         r = float(ref(np.array([a]))[0])  # the phase's reference (a step profile is constant within it)
         inside = (t >= a) & (t <= b)  # the phase's intervals: the sample at b closes the last one
-        e = mu[inside] - r
         last = (t >= max(a, b - w)) & (t < b)
         out["start"].append(a)
         out["end"].append(b)
-        out["IAE_mu"].append(float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * np.diff(t[inside]))))
+        out["IAE_mu"].append(float(iae_p))
         out["offset_mu"].append(float(np.mean(mu[last] - r)))
         out["offset_mu_pct"].append(100.0 * out["offset_mu"][-1] / r)
         out["X_end"].append(float(X[inside][-1]))
@@ -130,10 +151,11 @@ class LightStudy:
     backlight : BacklightSetpoint
         At :data:`LIGHTS`.
     backlight_range : BacklightSetpoint
-        Over 100..1000 µmol m^-2 s^-1 (19 lights, geometric).
+        Over the LED range ``config`` ``light.q0_min`` .. ``light.q0_max`` (19 lights, geometric).
     value : list of dict
         One row per electricity price: the optimum and the fixed lights (:class:`~pbrlab.light_value.LightOptimum`
-        fields), and the gain of light control.
+        fields), and the gain of light control, the optimum's value less the held light's [cu m^-2 h^-1]
+        (a difference: the held value may be near 0 or negative).
     prices : Prices
         The biomass price and LED efficiency used (electricity varies).
     mu_ref : (float, float)
@@ -148,7 +170,8 @@ class LightStudy:
         ``q0`` [µmol m^-2 s^-1] (a grid of the LED range) and, per electricity price (its str), the net value
         v*(q0) of X*(q0) [cu m^-2 h^-1].
     mu_law : dict
-        The growth-rate law's tunings (``K_mu`` [-], ``tau_mu`` [h]).
+        The growth-rate law's tunings (``K_mu`` [-], ``tau_mu`` [h]) and ``margins``: the loop's gain margin
+        [-] at each K_mu run, at the first phase's light ``q0`` and mu_ref (None without python-control).
     noise, seeds : float, int
         The case-1 runs' noise (a fraction of X) and seed count.
     seconds : float
@@ -164,7 +187,7 @@ class LightStudy:
     runs: dict[str, Trajectory] = field(default_factory=dict)
     mu_runs: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     value_curves: dict[str, Any] = field(default_factory=dict)
-    mu_law: dict[str, float] = field(default_factory=dict)
+    mu_law: dict[str, Any] = field(default_factory=dict)
     noise: float = 0.0
     seeds: int = 1
     seconds: float = 0.0
@@ -191,8 +214,7 @@ def value_rows(prices: Prices | None = None, electricity: tuple[float, ...] = EL
         best = optimal_light(p)
         held = {f"{q:g}": vars(fixed_light(float(q), p)) for q in fixed}
         rows.append({"electricity": float(pe), "optimum": vars(best), "fixed": held,
-                     "gain_pct": {k: 100.0 * (best.value / h["value"] - 1.0) if h["value"] > 0 else float("nan")
-                                  for k, h in held.items()}})
+                     "gain": {k: best.value - h["value"] for k, h in held.items()}})
     return rows
 
 
@@ -220,20 +242,20 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     t0 = time.perf_counter()
     plant = TakacheModel()
     bl = backlight_setpoint(LIGHTS, plant)
-    rng = backlight_setpoint(np.geomspace(100.0, 1000.0, 19), plant)
+    rng = backlight_setpoint(np.geomspace(config.get("light.q0_min"), config.get("light.q0_max"), 19), plant)
     say("back-light rule: P_gamma / P* = " + ", ".join(f"{r:.4f} at {q:g}" for q, r in zip(bl.q0, bl.ratio)))
     rows = value_rows()
     grid = np.linspace(config.get("light.q0_min"), config.get("light.q0_max"), 46)
-    P = optimal_setpoint(plant, grid).P
+    X_opt = optimal_setpoint(plant, grid).X
     curves: dict[str, Any] = {"q0": grid}
     for pe in ELECTRICITY_PRICES:
-        p = Prices(electricity=pe)
-        curves[f"{pe:g}"] = p.biomass * plant.params.L * P - p.light_cost(grid)
+        curves[f"{pe:g}"] = net_value(X_opt, grid, Prices(electricity=pe), plant)
     say("net value of light: " + ", ".join(f"q0* = {r['optimum']['q0']:.0f} at {r['electricity']:g}/kWh"
                                             for r in rows))
     mu_ref, times = case1_mu_references(plant)
     prof = StepProfile(mu_ref, times)
     sc = get_scenario(CASE1)
+    q_first = float(sc.light(np.array([0.0]))[0])
     law = GrowthRateController(mu_ref=prof)
     designs = {f"growth-rate K_mu={law.K_mu:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
                f"growth-rate K_mu={FAST_K_MU:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof, K_mu=FAST_K_MU),
@@ -254,9 +276,10 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
         say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
                       mu_rows=mu_rows, runs=runs, mu_runs=mu_runs, value_curves=curves, noise=noise,
-                      mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu},
+                      mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu, "q0": q_first,
+                              "margins": {K: gain_margin(K, q_first, mu_ref[0]) for K in (law.K_mu, FAST_K_MU)}},
                       seeds=seeds, seconds=time.perf_counter() - t0)
 
 
 __all__ = ["CASE1", "ELECTRICITY_PRICES", "FAST_K_MU", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
-           "mu_figures", "run_light", "value_rows"]
+           "gain_margin", "mu_figures", "run_light", "value_rows"]
