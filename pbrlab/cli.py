@@ -23,7 +23,7 @@ from .cli_fit import add_commands as add_fit_commands
 from .cli_live import CommandError, add_controller_arguments, file_record, make_controller, model_flag, number
 from .cli_live import add_commands as add_live_commands
 from .control import Bounds
-from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed
+from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed, get_kind
 
 MAX_POINTS = 100_000
 """Most q0 values `pbrlab setpoints` computes in one call."""
@@ -208,10 +208,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if files:  # the run's settings record the files' paths and digests beside the parameters
         tr = dataclasses.replace(tr, settings=dataclasses.replace(tr.settings, extra={**tr.settings.extra, **files}))
     metrics = run_metrics(tr, scenario.phases()).to_dict()
+    regulates = get_kind(args.controller).regulates
+    if regulates == "mu":  # the X figures score a reference this law never sees: its own on the plant's true mu
+        from .study.light import mu_figures
+
+        metrics["mu_tracking"] = mu_figures(tr, controller.mu_ref, None if plant is None else plant.growth_model())
+    if regulates != "X":
+        metrics["regulates"] = regulates
     with output_dir(out) as tmp:
         write_run(tr, metrics, tmp)
     if args.json:
         print(json.dumps(to_jsonable(metrics), indent=2))
+    elif regulates != "X":
+        print(f"{tr.scenario}, {args.controller}: regulates {regulates}, not X: the X-tracking figures (IAE, "
+              f"offset and settling on the scenario's X reference) do not apply; washout {metrics['washout']}")
+        m = metrics.get("mu_tracking", {})
+        for i, a in enumerate(m.get("start", [])):
+            print(f"  {a:g}-{m['end'][i]:g} h, mu_ref {controller.mu_ref:g} h^-1: IAE_mu {m['IAE_mu'][i]:.4f}, "
+                  f"mu offset {m['offset_mu_pct'][i]:+.3f} % (the plant's true mu), X at the end "
+                  f"{m['X_end'][i]:.4f} kg m^-3")
     else:
         print(f"{tr.scenario}, {args.controller}: IAE {metrics['IAE'] * 1e3:.2f} g m^-3 h, "
               f"washout {metrics['washout']}")

@@ -167,3 +167,27 @@ def test_the_sampled_loops_gain_margin_is_where_a_simulated_pump_starts_to_oscil
     last, before = pump_run(1.02 * gm, K_mu)
     assert np.ptp(last) > 0.99 * np.ptp(before) and np.ptp(last) > 1e-2  # a limit cycle
     assert abs(gm - (1.0 + 1.0 / K_mu)) > 0.001  # the static approximation is not the margin
+
+
+def test_simulate_from_the_cli_scores_mu_not_the_x_reference(tmp_path, capsys):
+    import json
+
+    from pbrlab.cli import main
+    from pbrlab.scenarios import get_scenario
+    from pbrlab.study.light import mu_figures
+
+    out = tmp_path / "run"
+    argv = ["simulate", "light-step", "--controller", NAME, "--mu-ref", "0.045", "--out", str(out)]
+    assert main([*argv, "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    # the figures of the plant's true mu against mu_ref, those of the same run from the library
+    tr = simulate(get_scenario("light-step"), GrowthRateController(mu_ref=0.045), seed=0)
+    assert printed["regulates"] == "mu" and printed["mu_tracking"] == mu_figures(tr, 0.045)
+    saved = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert saved["mu_tracking"] == printed["mu_tracking"]
+    assert main([*argv[:-1], str(tmp_path / "text")]) == 0
+    text = capsys.readouterr().out
+    assert "do not apply" in text and f"IAE_mu {printed['mu_tracking']['IAE_mu'][0]:.4f}" in text
+    assert "  phase " not in text and " IAE 3" not in text.replace("IAE_mu", "")  # no X-tracking figure printed
+    assert main(["simulate", "light-step", "--controller", "model-free", "--out", str(tmp_path / "mf")]) == 0
+    assert "  phase 0-30 h" in capsys.readouterr().out  # what that assert looks for, with a law of X

@@ -252,7 +252,7 @@ LAW = Law(
                    "estimation window of mu (a whole number >= 2 of Ts)")),
     cls=GrowthRateController, step=mu_law_step, reset=mu_law_reset, n_fp=2, n_ip=1,
     pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("mu_est", F_EST),
-    settings=_settings, linearization=mu_linearization)
+    settings=_settings, linearization=mu_linearization, regulates="mu")
 """Specific-growth-rate control as a controller kind."""
 
 __all__ = ["LAW", "NAME", "GrowthRateController", "mu_law_reset", "mu_law_step", "mu_linearization"]

@@ -165,6 +165,9 @@ class Law:
         (for :mod:`pbrlab.interop.lti`); None: not offered.
     make_controller : callable or None
         ``(Ts, bounds, model, tunings) -> controller``; None: ``cls(Ts=Ts, bounds=bounds, **tunings)``.
+    regulates : str
+        The variable the law regulates: ``"X"`` (on the scenario's X reference: the X-tracking figures of
+        :mod:`pbrlab.metrics` score it) or another name (``"mu"``: those figures do not apply).
     """
 
     name: str
@@ -183,6 +186,7 @@ class Law:
     settings: Callable[[Any], dict[str, object]] | None = None
     linearization: Callable[..., tuple[Any, Any, Any, Any]] | None = None
     make_controller: Callable[..., Any] | None = None
+    regulates: str = "X"
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):

@@ -30,10 +30,10 @@ from .. import checks, config
 from ..control.growth_rate import NAME, GrowthRateController
 from ..light_value import BacklightSetpoint, Prices, backlight_setpoint, fixed_light, net_value, optimal_light
 from ..metrics import LAST_HOURS, run_metrics
-from ..models import TakacheModel
+from ..models import GrowthModel, TakacheModel
 from ..registry import get_kind
 from ..scenarios import StepProfile, get_scenario
-from ..setpoint import optimal_setpoint
+from ..setpoint import check_model, optimal_setpoint
 from ..simulate import Trajectory, simulate
 
 LIGHTS = (100.0, 600.0, 1000.0)
@@ -92,7 +92,7 @@ def case1_mu_references(plant: TakacheModel | None = None) -> tuple[tuple[float,
     return (float(mu[0]), float(mu[1])), (float(t_step),)
 
 
-def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
+def mu_figures(tr: Trajectory, mu_ref: Any, plant: GrowthModel | None = None,
                last_hours: float | None = None) -> dict[str, list[float]]:
     """Figures of mu tracking, per phase of the run, from its trajectory and the plant's mu(X, q0).
 
@@ -110,8 +110,8 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
         The run (t [h], X [kg m^-3], q0 [µmol m^-2 s^-1]).
     mu_ref : StepProfile or float
         The mu reference [h^-1]; its switching times split the run into phases.
-    plant : TakacheModel, optional
-        The plant the run used (Table 1 by default).
+    plant : GrowthModel, optional
+        The plant the run used (Table 1 by default; a TakacheModel or SimplifiedModel).
     last_hours : float, optional
         Window of the offset [h] (default :data:`pbrlab.metrics.LAST_HOURS`, 5 h).
 
@@ -120,7 +120,7 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: TakacheModel | None = None,
     dict of str to list of float
         ``start``, ``end`` [h] and each figure, one entry per phase.
     """
-    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, "a TakacheModel")
+    plant = TakacheModel() if plant is None else check_model(plant, "plant")
     ref = mu_ref if isinstance(mu_ref, StepProfile) else StepProfile((checks.real("mu_ref", mu_ref, "h^-1"),))
     w = checks.positive("last_hours", LAST_HOURS if last_hours is None else last_hours, "h")
     t, X, q0 = np.asarray(tr.t), np.asarray(tr.X), np.asarray(tr.q0)

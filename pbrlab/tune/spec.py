@@ -428,6 +428,9 @@ class _Reader(SpecReader):
             where = f"[[design]] #{i}"
             self.table(where, entry, None)
             kind = self.kind(f"{where} kind", entry.get("kind"))
+            if KINDS[kind].regulates != "X":  # the objectives score the tracking of the scenario's X reference
+                self.fail(f"{where} kind", f"{kind!r} regulates {KINDS[kind].regulates}, not X, and tune scores "
+                          "the tracking of the X reference: not offered for this kind")
             names = KINDS[kind].tunings
             searchable = names + (tuple(f"model.{f.name}" for f in dataclasses.fields(SimplifiedParams))
                                   if uses_model(kind) else ())

@@ -79,6 +79,7 @@ BAD = {
     "draws physics": ("draws/plant.K", {"uniform": [-10.0, 110.0]}, "PlantParams.K must be finite and > 0"),
     "no design": ("design", [], "at least one [[design]] entry is required"),
     "kind": ("design/0/kind", "lqr", "kind: must be one of"),
+    "a kind that regulates mu": ("design/1/kind", "growth-rate", "kind: 'growth-rate' regulates mu, not X"),
     "search name": ("design/0/search/lam", [0.5, 2.0], "cannot be searched for kind 'model-free'"),
     "box across zero": ("design/0/search/a", [-0.5, 0.5], "needs lo < hi of one sign"),
     "fixed and searched": ("design/0/search/tau", [1.0, 2.0], "tau is also fixed in the entry"),
