@@ -34,10 +34,11 @@ Robustness: the estimator adds the D the law commands, so a pump that delivers g
 by (1 - g) D and closes an algebraic loop of gain K_mu (g - 1). Alone, that loop would give a gain margin of
 1 + 1/K_mu (the static approximation: the estimator's filter and the culture's own response neglected). The
 sampled loop's margin, its linearization (:func:`mu_linearization`) closed by
-:func:`pbrlab.interop.lti.law_loop`, is a little different: 2.015, 1.229 and 1.098 at K_mu = 1, 4 and 8 (q0 =
-600, mu_ref = 0.045 h^-1, tau_mu = 3 h, Ts = 0.1 h); behind a simulated pump 2 % weaker than that the loop rings
-down, 2 % stronger it settles into a limit cycle. A larger K_mu tracks faster (8 halves the lag after the paper's light step) with
-less margin; feed the measured flow as ``Sample.u_prev`` where there is a flow meter.
+:func:`pbrlab.interop.lti.law_loop`, is a little different: 2.015, 1.229 and 1.098 at K_mu = 1, 4 and 8
+(q0 = 600, mu_ref = 0.045 h^-1, tau_mu = 3 h, Ts = 0.1 h); behind a simulated pump 2 % weaker than that the
+loop rings down, 2 % stronger it settles into a limit cycle. A larger K_mu tracks faster (8 halves the lag
+after the paper's light step) with less margin; feed the measured flow as ``Sample.u_prev`` where there is a
+flow meter.
 
 Start-up and bad samples
 ------------------------
