@@ -8,7 +8,9 @@ On the first call of any stand-in (or the first use of a ufunc's attribute, or n
 type), :func:`load`:
 
 1. sets the compile cache's folder (:func:`pbrlab.numba_cache.numba_cache_dir`), then imports numba and
-   makes its cache saves safe for several processes (:func:`pbrlab.numba_cache.lock_cache_writes`);
+   makes its cache saves safe for several processes (:func:`pbrlab.numba_cache.lock_cache_writes`; on a
+   numba that mend was not checked on, a warning and a cache folder of the process,
+   :func:`pbrlab.numba_cache.private_cache`);
 2. builds the real dispatcher of every lazy ``njit`` stand-in registered so far (cheap: numba compiles,
    or loads from its cache, at the first call) and puts each one back in place of its stand-in in the
    globals of every loaded module of pbrlab (and in their module-level dicts), so that numba, which
@@ -158,12 +160,13 @@ def load() -> ModuleType:
         return _numba
     with _LOCK:
         if _numba is None:
-            from .numba_cache import lock_cache_writes, numba_cache_dir
+            from .numba_cache import lock_cache_writes, numba_cache_dir, private_cache
 
             numba_cache_dir()
             import numba
 
-            lock_cache_writes()  # several processes may compile into one cache at once
+            if not lock_cache_writes():  # several processes may compile into one cache at once
+                private_cache()  # a numba the lock was not checked on: warned, a folder of this process
 
             _numba = numba
             globals()["prange"] = numba.prange

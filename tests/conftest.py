@@ -22,17 +22,46 @@ The workers share the package's numba cache, as a user's ``pbrlab sweep --worker
 made safe for processes that compile at once by :func:`pbrlab.numba_cache.lock_cache_writes` (before it, two
 workers on a cold cache left the kernel of ``optics_ufunc`` compiled by one and its gufunc wrapper by the
 other, and every later process that loaded them died of a segmentation fault; tests/test_numba_cache_race.py
-holds the mend).
+holds the mend). On a numba that mend refuses (:func:`pbrlab.numba_cache.refusal`), each worker compiles
+into a cache of its own instead (:func:`worker_numba_cache`, set here before a test runs, unless the caller set
+``NUMBA_CACHE_DIR``; a test's child processes inherit their worker's, so two children of one test that
+compile at once still share one, unlocked: pbrlab warns so).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
 TESTS = Path(__file__).resolve().parent
+
+
+def worker_numba_cache(environ: Mapping[str, str], refused: str | None) -> str | None:
+    """The ``NUMBA_CACHE_DIR`` an xdist worker is to set (``refused``: why pbrlab's lock is not installed), else None.
+
+    None unless in a worker (``PYTEST_XDIST_WORKER``), with ``NUMBA_CACHE_DIR`` unset and the lock refused.
+    """
+    worker = environ.get("PYTEST_XDIST_WORKER")
+    if not worker or environ.get("NUMBA_CACHE_DIR") or refused is None:
+        return None
+    tree = hashlib.sha256(str(TESTS.parent).encode()).hexdigest()[:12]  # one cache per checkout and worker
+    return os.path.join(tempfile.gettempdir(), f"pbrlab-test-numba-{tree}", worker)
+
+
+if os.environ.get("PYTEST_XDIST_WORKER") and not os.environ.get("NUMBA_CACHE_DIR"):
+    from pbrlab import numba_cache  # imports numba (only in a worker): the refusal reads its methods
+
+    _FOLDER = worker_numba_cache(os.environ, numba_cache.refusal())
+    if _FOLDER is not None:
+        from numba.core import config
+
+        os.environ["NUMBA_CACHE_DIR"] = config.CACHE_DIR = _FOLDER
 
 SLOW: frozenset[str] = frozenset({
     # measured: ``pytest -m "" --durations`` and the wall time between tests of one full run, on this 2-core
