@@ -34,7 +34,9 @@ in SIMD lanes, the measurement), on the grid and stage light of :func:`pbrlab.si
 kernel of :mod:`pbrlab.interop._gym_kernel` (:class:`Reactors`) drives it for any number of reactors, each on
 its own scenario and time, in groups that share a scenario row and a sample
 (:class:`pbrlab.interop.gym_vector.PBRVectorEnv` steps N at once). The checks of the envs' arguments and
-options are in :mod:`pbrlab.interop._gym_checks`; every name of both stays importable from here.
+options are in :mod:`pbrlab.interop._gym_checks`; every name of both modules' ``__all__`` stays importable from
+here, as before the split (the kernel's ``LANES``, ``step_parallel`` and ``step_serial`` too, outside this
+module's ``__all__``, as they were).
 """
 
 from __future__ import annotations
@@ -70,7 +72,10 @@ from ._gym_checks import (
     check_X0,
     packed_plant,
 )
+from ._gym_kernel import LANES as LANES  # the kernel's names, module-level here before the split
 from ._gym_kernel import OBSERVATION, Reactors, Tables, make_tables, plan_groups, scenario_case
+from ._gym_kernel import step_parallel as step_parallel
+from ._gym_kernel import step_serial as step_serial
 
 DAY = 24.0
 """Length of a day [h]: the observation's time of day is t mod DAY."""
