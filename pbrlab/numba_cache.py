@@ -127,12 +127,13 @@ def numba_cache_dir() -> str | None:
 def _lock_opens(path: str) -> bool:
     """Whether the lock file ``path`` can be opened for writing (made if missing) now.
 
-    filelock takes a lock file it cannot open for a lock another process holds and retries until its
-    timeout: a folder where it cannot be made (read-only, or a lock file of another user) would hold every
-    save :data:`LOCK_TIMEOUT` before skipping it. Opened here first, such a folder is known at once. On
-    Windows a lock file that another process holds or is deleting may refuse access (EACCES) for a
-    moment: there a PermissionError is taken for contention and left to filelock's retries (not tested
-    on Windows).
+    filelock retries some failures to open its file as if the lock were held (4.x on POSIX: ENOENT in a
+    folder that exists, read as a file its holder just removed; on Windows: any refused access), so a
+    folder where the file cannot be made would hold every save :data:`LOCK_TIMEOUT` before skipping it
+    (others, such as EACCES on another user's file, it raises, depending on its version). Opened here
+    first, such a folder is known at once. On Windows a lock file that another process holds or is
+    deleting may refuse access (EACCES) for a moment: there a PermissionError is taken for contention and
+    left to filelock's retries (not tested on Windows).
     """
     try:
         os.close(os.open(path, os.O_RDWR | os.O_CREAT, 0o666))
