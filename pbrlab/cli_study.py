@@ -1,0 +1,109 @@
+"""The ``pbrlab study`` commands: the studies past the paper (economic, calibration, adaptive, light).
+
+Thin like :mod:`pbrlab.cli`: parses, calls :mod:`pbrlab.report`, prints. A user's mistake prints one line
+``pbrlab: error: ...`` and exits with status 2, with nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .cli_base import MAX_STUDY_SEEDS, MAX_WORKERS, UsageError, _output_path, _Parser
+from .cli_live import model_flag
+
+
+def _study_counts(args: argparse.Namespace) -> None:
+    """The one rule for ``--seeds`` and ``--workers`` of ``pbrlab study economic``, ``calibration`` and ``adaptive``."""
+    if not 1 <= args.seeds <= MAX_STUDY_SEEDS:
+        raise UsageError(f"--seeds must be an integer from 1 to {MAX_STUDY_SEEDS}, got {args.seeds}")
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise UsageError(f"--workers must be an integer from 1 to {MAX_WORKERS}, got {args.workers}")
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    from .report.economic import economic_main
+
+    _study_counts(args)
+    model_flag("--model", args.model)  # checked before any work
+    out = _output_path("results/economic" if args.out is None else args.out)
+    try:
+        economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers, model=args.model,
+                      say=lambda m: print(f"pbrlab study economic: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"report: {out / 'economic.html'} (and economic.md)")
+    return 0
+
+
+def _cmd_study_light(args: argparse.Namespace) -> int:
+    from .report.light import light_main
+
+    _study_counts(args)
+    out = _output_path("results/light" if args.out is None else args.out)
+    try:
+        light_main(out, seeds=args.seeds, say=lambda m: print(f"pbrlab study light: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"report: {out / 'light.html'} (and light.md)")
+    return 0
+
+
+def _cmd_study_calibration(args: argparse.Namespace) -> int:
+    from .report.calibration import calibration_main
+
+    _study_counts(args)
+    out = _output_path("results/calibration" if args.out is None else args.out)
+    try:
+        calibration_main(out, seeds=args.seeds, workers=args.workers,
+                         say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
+    except (ValueError, RuntimeError) as exc:  # a bad folder or count; a fit or design that found no solution
+        raise UsageError(f"study calibration: {exc}") from None
+    print(f"report: {out / 'calibration.html'} (and calibration.md)")
+    return 0
+
+
+def _cmd_study_adaptive(args: argparse.Namespace) -> int:
+    from .report.adaptive import adaptive_main
+
+    _study_counts(args)
+    out = _output_path("results/adaptive" if args.out is None else args.out)
+    try:
+        adaptive_main(out, seeds=args.seeds, workers=args.workers, fast=args.fast,
+                      say=lambda m: print(f"pbrlab study adaptive: {m}", file=sys.stderr, flush=True))
+    except ValueError as exc:
+        raise UsageError(f"study adaptive: {exc}") from None
+    print(f"report: {out / 'adaptive.html'} (and adaptive.md)")
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Add ``study`` and its four studies to the ``pbrlab`` parser's subcommands."""
+    p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
+    st = p.add_subparsers(dest="study", metavar="economic|calibration|adaptive|light", required=True,
+                          parser_class=_Parser)
+    q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
+    q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
+                   "(default examples/tune.toml)")
+    q.add_argument("--seeds", type=int, default=20, help="noise seeds per MPC model (default 20)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.add_argument("--model", metavar="MODEL.toml", help="a model file the MPC also runs with (beside the plant "
+                   "and the three simplified models)")
+    q.set_defaults(func=_cmd_study)
+    q = st.add_parser("calibration", help="the economic MPC on a model fitted to a designed experiment (~5 min)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/calibration)")
+    q.add_argument("--seeds", type=int, default=5, help="noise seeds per MPC model (default 5)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.set_defaults(func=_cmd_study_calibration)
+    q = st.add_parser("adaptive", help="every controller's share of the optimum, the adaptive MPC at each model "
+                      "error (~70 CPU min at 20 seeds)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/adaptive)")
+    q.add_argument("--seeds", type=int, default=20, help="noise seeds per controller (default 20)")
+    q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
+    q.add_argument("--fast", action="store_true", help="a small version for a smoke test (12 h, 4 days)")
+    q.set_defaults(func=_cmd_study_adaptive)
+    q = st.add_parser("light", help="the back-light rule, the value of light, mu tracking on case 1 (~10 s)")
+    q.add_argument("--out", metavar="DIR", help="output folder (default results/light)")
+    q.add_argument("--seeds", type=int, default=5, help="noise seeds of the case-1 runs (default 5)")
+    q.set_defaults(func=_cmd_study_light, workers=1)
