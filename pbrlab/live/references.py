@@ -18,7 +18,9 @@ with the controller (:class:`Checkpoint`) so that a resume goes on with it. The 
 ``attainable``
     The attainable reference (:func:`pbrlab.reference.attainable_reference`) computed online, one interval at a
     time: it starts at the first good biomass sample and moves each interval as close to X*(q0(t_k+1)) as the
-    pump bounds let the culture follow, under the forecast light (below); y_ref_dot is its slope.
+    pump bounds let the culture follow, under the forecast light (below); y_ref_dot is its slope. After missed
+    ticks it replays the intervals missed, at most :data:`CATCH_UP` of them (20) within one tick; after a longer
+    gap it starts again from the culture's sample.
 ``mpc``
     The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, ``model``, ``horizon``, ``every``, ``noise``)
     plans D itself: the runtime's controller is not stepped (an operator's reference takes over from the MPC:
@@ -32,6 +34,12 @@ measured light up to the last tick, and beyond it the light measured a whole num
 clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``: ``q_night`` 100, ``q_peak``
 1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on the plant's clock (t = 0 is
 midnight). A tick without a light reading leaves a hole that the clear-sky shape fills.
+
+The light is gated (:func:`gate_light`) before it is used or remembered: a reading a little below 0 (a PAR
+sensor in the dark reads slightly negative, down to :data:`LIGHT_DARK` µmol m^-2 s^-1) counts as 0; one that is
+not finite, lower, or above :data:`~pbrlab.models.Q0_MAX` counts as no reading (a ``light-bad`` alarm, once per
+streak), so it never enters the forecast's memory. A reference that cannot be computed at a tick holds like a
+controller error (hold, then the safe D; one alarm per streak), it never stops the loop.
 """
 
 from __future__ import annotations
@@ -48,12 +56,13 @@ from numpy.typing import ArrayLike, NDArray
 from .. import checks
 from ..control import Bounds, Controller
 from ..modelfile import read_model
-from ..models import X_MAX, GrowthModel, TakacheModel
+from ..models import Q0_MAX, X_MAX, GrowthModel, TakacheModel
 from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
 from ..setpoint import optimal_setpoint
 
-__all__ = ["KINDS", "SHAPES", "Checkpoint", "LightForecast", "ReferenceSource", "ReferenceSpec", "parse_reference"]
+__all__ = ["KINDS", "LIGHT_DARK", "SHAPES", "Checkpoint", "LightForecast", "ReferenceSource", "ReferenceSpec",
+           "gate_light", "parse_reference"]
 
 KINDS = ("constant", "schedule", "optimal", "attainable", "mpc")
 """The kinds of reference of ``[reference] kind``."""
@@ -61,6 +70,11 @@ SHAPES = ("steps", "ramps")
 """The shapes of a schedule."""
 MAX_POINTS = 100_000
 """Most points of a schedule (a count)."""
+CATCH_UP = 20
+"""Most intervals [count] the attainable reference replays at one tick after missed ticks (a clock gap); after a
+longer gap it starts again from the culture's sample."""
+LIGHT_DARK = -10.0
+"""The lowest light reading [µmol m^-2 s^-1] read as darkness (0); below it a reading is bad."""
 _USES_MODEL = ("optimal", "attainable", "mpc")
 _KEYS = {"constant": {"value"}, "schedule": {"times", "values", "shape"}, "optimal": {"model"},
          "attainable": {"model", "clear_sky"}, "mpc": {"model", "clear_sky", "horizon", "every", "noise"}}
@@ -241,6 +255,30 @@ def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
     return ReferenceSpec(**kw)
 
 
+def gate_light(q0: float) -> tuple[float, bool]:
+    """The light a reference uses [µmol m^-2 s^-1] of a reading q0, and whether the reading was bad.
+
+    Parameters
+    ----------
+    q0 : float
+        The light reading [µmol m^-2 s^-1] (nan: none).
+
+    Returns
+    -------
+    (float, bool)
+        q0 within [0, Q0_MAX]; 0 for q0 in [LIGHT_DARK, 0); nan (and True) for a reading that is not finite or
+        lies below LIGHT_DARK or above Q0_MAX; nan (and False) for none.
+    """
+    if isinstance(q0, bool) or not isinstance(q0, int | float):
+        return math.nan, True
+    q = float(q0)
+    if math.isnan(q):
+        return math.nan, False
+    if not math.isfinite(q) or q < LIGHT_DARK or q > Q0_MAX:
+        return math.nan, True
+    return max(q, 0.0), False
+
+
 class LightForecast:
     """The light forecast q0(t) [µmol m^-2 s^-1] from the light the runtime measured (see the module docstring).
 
@@ -286,8 +324,10 @@ class LightForecast:
         return self.k_first is not None and self.k_last is not None and self.k_last - self.k_first >= self.day
 
     def _at(self, kk: NDArray[np.int64]) -> NDArray[np.float64]:
-        ok = (kk >= (self.k_first or 0)) & (kk <= (self.k_last or -1)) & (kk > (self.k_last or 0) - self._buf.size)
         out = np.full(kk.shape, np.nan)
+        if self.k_first is None or self.k_last is None:
+            return out
+        ok = (kk >= self.k_first) & (kk <= self.k_last) & (kk > self.k_last - self._buf.size)
         out[ok] = self._buf[kk[ok] % self._buf.size]
         return out
 
@@ -425,16 +465,25 @@ class ReferenceSource:
             return self.optimal(q0), 0.0
         if k == "attainable":
             assert self.forecast is not None  # set for every kind that needs the light
-            stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
-            if stale and math.isfinite(self.X_att) and self.t_att < t < self.t_att + 2 * self.forecast.period:
-                for _ in range(round((t - self.t_att) / self.Ts)):  # ticks missed since: at most 2 days of them
-                    self.X_att, self.t_att = self._attain(self.t_att), self.t_att + self.Ts
-                stale = abs(t - self.t_att) > 1e-6 * self.Ts
-            if stale:
-                if not math.isfinite(y) or y <= 0.0:
-                    return math.nan, math.nan
-                self.X_att, self.t_att = float(y), t  # (re)started from the culture
-            X = self.X_att
-            self.X_att, self.t_att = self._attain(t), t + self.Ts  # where it goes by the next tick
-            return X, (self.X_att - X) / self.Ts
+            try:
+                return self._attainable(t, y)
+            except Exception:
+                self.X_att = self.t_att = math.nan  # restarts from the culture at the next tick
+                raise
         return math.nan, math.nan  # mpc: plans D, no reference
+
+    def _attainable(self, t: float, y: float) -> tuple[float, float]:
+        """(y_ref, y_ref_dot) of ``attainable`` at the tick t [h] from the good biomass sample y [kg m^-3]."""
+        stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
+        missed = round((t - self.t_att) / self.Ts) if math.isfinite(self.t_att) else -1
+        if stale and math.isfinite(self.X_att) and 0 < missed <= CATCH_UP:
+            for _ in range(missed):  # the ticks missed since, at most CATCH_UP of them
+                self.X_att, self.t_att = self._attain(self.t_att), self.t_att + self.Ts
+            stale = abs(t - self.t_att) > 1e-6 * self.Ts
+        if stale:
+            if not math.isfinite(y) or y <= 0.0:
+                return math.nan, math.nan
+            self.X_att, self.t_att = float(y), t  # (re)started from the culture
+        X = self.X_att
+        self.X_att, self.t_att = self._attain(t), t + self.Ts  # where it goes by the next tick
+        return X, (self.X_att - X) / self.Ts

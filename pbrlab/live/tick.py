@@ -24,7 +24,7 @@ from ..control import Controller, Sample
 from .config import RuntimeConfig
 from .gate import Gate, Hold, Notice, Verdict
 from .historian import MODES
-from .references import ReferenceSource, ReferenceSpec
+from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
@@ -129,6 +129,8 @@ class TickState:
         with its state (the measured light, the attainable trajectory, the MPC); None for a plain number.
     error_streak : bool
         The controller (or the reference) failed on the last usable tick (its alarm was raised).
+    light_streak : bool
+        The last tick's light reading was bad (its ``light-bad`` alarm was raised).
     manual_D : OperatorAction or None
         An operator's manual D (:class:`pbrlab.live.runtime.OperatorAction`) to write at this tick.
     verdicts : dict of str to int
@@ -149,6 +151,7 @@ class TickState:
     ref_override: float | None = field(default=None, init=False)
     reference: ReferenceSource | None = field(default=None, init=False)
     error_streak: bool = field(default=False, init=False)
+    light_streak: bool = field(default=False, init=False)
     manual_D: Any = field(default=None, init=False)
     verdicts: dict[str, int] = field(default_factory=dict, init=False)
 
@@ -301,8 +304,14 @@ def decide(readings: Readings, state: TickState) -> Decision:
             s.mode = str(r.mode)
         s.mode_seen = str(r.mode)
     src = s.reference
+    q0, bad_light = gate_light(r.q0)  # the light the reference and the controller see (nan: none, or bad)
+    if bad_light and not s.light_streak:
+        notices.append(Notice("light-bad", 500, f"the light reads {r.q0!r} µmol m^-2 s^-1: not used, not "
+                                                 "remembered (until a good reading)"[:300]))
+    s.light_streak = bad_light
     if src is not None:
-        src.observe(k, r.q0)
+        src.observe(k, q0)
+    ref_error: Exception | None = None
     y_ref, y_ref_dot = r.reference, r.reference_rate
     if math.isfinite(y_ref):
         if math.isfinite(s.ref_seen) and y_ref != s.ref_seen:
@@ -311,7 +320,10 @@ def decide(readings: Readings, state: TickState) -> Decision:
     if math.isfinite(y_ref) and (src is None or src.follows_node):
         pass  # the plant's reference node
     elif src is not None and not src.follows_node and s.ref_override is None:  # computed here
-        y_ref, y_ref_dot = src.at(t, r.q0, r.y if v.usable else math.nan)
+        try:
+            y_ref, y_ref_dot = src.at(t, q0, r.y if v.usable else math.nan)
+        except Exception as exc:  # noqa: BLE001 - a live loop never dies of a reference it cannot compute
+            y_ref, y_ref_dot, ref_error = math.nan, 0.0, exc
     else:  # no (good) reference node: the operator's, the config's, or the last one the node showed
         y_ref = next((x for x in (s.ref_override, s.fallback, s.ref_seen) if x is not None and math.isfinite(x)),
                      math.nan)
@@ -320,7 +332,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
         y_ref_dot = 0.0
     current = _finite(r.current)
     prior = current if current is not None else s.applied  # D applied over the last interval
-    sample = Sample(t, r.y, y_ref, y_ref_dot, r.q0, None if s.fresh else prior)
+    sample = Sample(t, r.y, y_ref, y_ref_dot, q0, None if s.fresh else prior)
     D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
     planner = src.mpc if src is not None and s.mpc_plans else None  # the MPC plans D: the controller is not stepped
     if v.usable and planner is None and not math.isfinite(y_ref):
@@ -328,7 +340,9 @@ def decide(readings: Readings, state: TickState) -> Decision:
         if not s.error_streak:
             notices.append(Notice("no-reference", 700, "the reference node reads Bad and no fallback is known"
                                   if src is None or src.follows_node else
-                                  f"the {src.kind} reference cannot be computed at this tick (no light or biomass)"))
+                                  f"the {src.kind} reference cannot be computed at this tick (no light or biomass)"
+                                  if ref_error is None else f"the {src.kind} reference cannot be computed at this "
+                                  f"tick: {type(ref_error).__name__}: {ref_error}"[:300]))
         s.error_streak = True
     elif v.usable:
         stepper = s.controller if planner is None else planner
