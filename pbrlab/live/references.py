@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
 from ..control import Bounds, Controller
-from ..modelfile import read_model
+from ..modelfile import file_sha256, read_model
 from ..models import Q0_MAX, X_MAX, GrowthModel, TakacheModel
 from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
@@ -84,15 +84,16 @@ def _fail(where: str, exc: Exception) -> ValueError:
     return ValueError(f"{where}{exc}") if where else ValueError(str(exc))
 
 
-def _model(path: str | Path | None) -> tuple[GrowthModel, str]:
-    """The growth model of a model file (Table 1 for None) and how to name it; ValueError (one line) if unusable."""
+def _model(path: str | Path | None) -> tuple[GrowthModel, str, str | None]:
+    """The growth model of a model file (Table 1 for None), how to name it and the file's SHA-256 (None for
+    Table 1); ValueError (one line) if unusable."""
     if path is None:
-        return TakacheModel(), "Table 1"
+        return TakacheModel(), "Table 1", None
     if not isinstance(path, str | Path) or not str(path).strip():
         raise ValueError(f"reference.model must be the path of a model file, got {checks.show(path)}")
     try:
-        return read_model(path).growth_model(), str(path)
-    except ValueError as exc:  # ModelFileError: one line naming the file and the key
+        return read_model(path).growth_model(), str(path), file_sha256(path)
+    except (ValueError, OSError) as exc:  # ModelFileError: one line naming the file and the key
         raise ValueError(f"reference.model: not a usable model file: {exc}") from None
 
 
@@ -141,6 +142,9 @@ class ReferenceSpec:
     noise: float | None = None
     growth: GrowthModel | None = field(default=None, repr=False, compare=False)
     """The model read from ``model`` (Table 1 for None), for the kinds that use one; set by the constructor."""
+    model_sha256: str | None = field(default=None, repr=False)
+    """The SHA-256 of the ``model`` file as it was read (None: Table 1); set by the constructor. Compared with the
+    rest of the spec, so that a resume after the file changed starts the reference again on the new model."""
 
     def __post_init__(self) -> None:
         try:
@@ -167,7 +171,8 @@ class ReferenceSpec:
             raise ValueError("reference.kind = 'mpc' needs casadi, which is not installed: "
                              "pip install 'pbrlab[optimal]'")
         if k in _USES_MODEL and self.growth is None:
-            growth, name = _model(self.model)
+            growth, name, sha = _model(self.model)
+            object.__setattr__(self, "model_sha256", sha)
             probe = optimal_setpoint(growth, np.array([self.clear_sky.q_peak, 1000.0])).X
             if not np.any(probe > 0.0):
                 raise ValueError(f"reference.model: {name} keeps no culture at q0 = {self.clear_sky.q_peak:g} or "

@@ -472,7 +472,11 @@ def _resume_reference(L: _Loop, source: Any) -> None:
     now = L.s.reference
     if now is None or not now.stateful:
         return
-    if source is not None and getattr(source, "spec", None) == now.spec:
+    try:  # the spec and the model file's hash (a checkpoint of an older pbrlab has none: a new start)
+        same = source is not None and source.spec == now.spec
+    except AttributeError:
+        same = False
+    if same:
         L.s.reference = source
         return
     why = "the checkpoint has none" if source is None else f"the checkpoint's is {source.spec.describe()}"

@@ -100,3 +100,47 @@ def test_the_attainable_catch_up_after_a_gap_is_bounded(monkeypatch):
     calls.clear()
     X, _ = src.at((k + 5) * TS, 600.0, 0.3)  # a short gap (4 ticks missed) is replayed, then one interval
     assert len(calls) == 4 + 1 and X != 0.3
+
+
+# -- resume and the operator's reference, through the runtime (the in-memory plant) --------------------------------
+
+def _run(tmp_path, spec, *, ticks, resume=False, plant=None, operator=None, hours=2.0):
+    import asyncio
+    import dataclasses
+
+    from pbrlab import get_scenario
+    from pbrlab.live.historian import Historian
+    from pbrlab.live.memory import MemoryPlant, MemoryTransport
+    from pbrlab.live.runtime import run
+
+    sc = dataclasses.replace(get_scenario("daylight"), duration=hours)
+    plant = plant or MemoryPlant(sc, noise=0.0, seed=3)
+    tr = MemoryTransport(plant, names=("biomass", "d_target", "clock", "light", "d_current"))
+    h = Historian(tmp_path / "run.sqlite", meta={}, resume=resume)
+    try:
+        s = asyncio.run(asyncio.wait_for(run(tr, get_kind("model-free").make(), h, RuntimeConfig(reference=spec),
+                                             ticks=ticks, resume=resume, operator=operator), 300.0))
+        return s, h, plant
+    finally:
+        h.close()
+
+
+def test_a_resume_after_the_model_file_changed_starts_the_reference_again(tmp_path):
+    from pathlib import Path
+
+    from pbrlab.live.historian import RunLog
+
+    text = (Path(__file__).parents[2] / "examples" / "model-k130.toml").read_text(encoding="utf-8")
+    m = tmp_path / "m.toml"
+    m.write_text(text, encoding="utf-8")
+    spec = ReferenceSpec("attainable", model=str(m))
+    assert spec == ReferenceSpec("attainable", model=str(m))  # the same file: the same spec (a resume goes on)
+    _, _, plant = _run(tmp_path, spec, ticks=3)  # then K 156 -> 160 µmol m^-2 s^-1 (within its interval)
+    m.write_text(text.replace("K = 156.0", "K = 160.0"), encoding="utf-8")
+    spec2 = ReferenceSpec("attainable", model=str(m))
+    assert spec2 != spec
+    s, _, _ = _run(tmp_path, spec2, ticks=2, resume=True, plant=plant)
+    with RunLog(tmp_path / "run.sqlite") as log:
+        audit = log.audit()
+    assert s.resumed == "restored"
+    assert [a.new for a in audit if a.action == "reference"] == ["attainable reference started from scratch"]
