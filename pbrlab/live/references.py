@@ -358,10 +358,13 @@ class LightForecast:
 
 @dataclass
 class Checkpoint:
-    """What a tick checkpoints when the reference has a state: the controller and the :class:`ReferenceSource`."""
+    """What a tick checkpoints when the reference has a state or the operator set one: the controller, the
+    :class:`ReferenceSource` (None: a reference without state) and the operator's reference [kg m^-3] (None:
+    none)."""
 
     controller: Controller
-    reference: ReferenceSource
+    reference: ReferenceSource | None
+    ref_override: float | None = None
 
 
 class ReferenceSource:

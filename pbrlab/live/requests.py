@@ -138,7 +138,7 @@ def check_request(who: object, action: object, value: object) -> tuple[str, str,
         One of :data:`ACTIONS`.
     value : str or float
         For ``"mode"``: ``"auto"`` or ``"manual"``; for ``"reference"``: y_ref in (0, :data:`X_MAX_REFERENCE`]
-        [kg m^-3] (a number, or a string holding one).
+        [kg m^-3] (a number, or a string holding one), or ``"auto"`` (back to the runtime's own reference).
 
     Returns
     -------
@@ -153,6 +153,8 @@ def check_request(who: object, action: object, value: object) -> tuple[str, str,
         if value not in MODES:
             raise ValueError(f"mode = {value!r} is not allowed; allowed: {', '.join(MODES)}")
         return who.strip(), action, str(value)
+    if value == "auto":  # back to the computed or configured reference
+        return who.strip(), action, "auto"
     try:
         if isinstance(value, bool):
             raise TypeError

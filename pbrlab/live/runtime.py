@@ -23,7 +23,9 @@ It stops with ``stopped="plant-finished"`` (no alarm) when the plant publishes t
 The reference is the plant's reference node, or one the runtime computes itself (``RuntimeConfig.reference`` a
 :class:`~pbrlab.live.references.ReferenceSpec`: a constant, a schedule, X*(q0) of the measured light, the
 attainable reference, or an economic MPC that plans D itself); its state is part of the pure decision and of
-the checkpoint (:class:`~pbrlab.live.references.Checkpoint`), so a resume goes on with it.
+the checkpoint (:class:`~pbrlab.live.references.Checkpoint`), so a resume goes on with it. So is the operator's
+reference (the action ``reference`` with a number); ``reference`` with the value ``"auto"`` gives it up (back to
+the computed or configured reference).
 
 A controller that raises (or returns a non-finite D) is answered like a bad sample (hold, then safe D) with a
 ``controller-error`` alarm: the loop never dies of it. In ``manual`` mode the runtime writes nothing; the
@@ -76,7 +78,8 @@ class OperatorAction:
         What to change: the mode (``"auto"`` / ``"manual"``), the reference y_ref [kg m^-3], or D [h^-1]
         written by hand (manual mode only).
     value : float or str
-        The new value: the mode's name, y_ref [kg m^-3] or D [h^-1].
+        The new value: the mode's name, y_ref [kg m^-3] (``"auto"``: back to the computed or configured
+        reference) or D [h^-1].
     who : str
         The operator's name (written to the audit log).
     request : int, optional
@@ -94,7 +97,7 @@ class OperatorAction:
             raise ValueError(f"action = {self.action!r} is not allowed; allowed: {', '.join(ACTIONS)}")
         if self.action == "mode" and self.value not in MODES:
             raise ValueError(f"mode = {self.value!r} is not allowed; allowed: {', '.join(MODES)}")
-        if self.action == "reference":
+        if self.action == "reference" and self.value != "auto":
             _num("reference", self.value, lo=0.0, lo_open=True, unit="kg m^-3")
         if self.action == "manual-D":
             _num("manual-D", self.value, lo=0.0, unit="h^-1")
@@ -444,13 +447,17 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
     if ck is not None and ck[1] is not None and clock - ck[0].t <= cfg.resume_window + 1e-9 * cfg.Ts:
         restored = pickle.loads(ck[1])  # our own historian's checkpoint (pickle.dumps of the controller)
         source = None
+        override = None
         if isinstance(restored, Checkpoint):  # the controller with the state of a computed reference
-            restored, source = restored.controller, restored.reference
+            restored, source, override = restored.controller, restored.reference, restored.ref_override
         if type(restored) is not type(L.s.controller):
             raise ValueError(f"the historian's checkpoint is a {type(restored).__name__}, not a {name}; "
                              "resume with the controller that wrote it")
         L.controller = L.s.controller = restored
         _resume_reference(L, source)
+        L.s.ref_override = override
+        if override is not None:
+            L.log.info("resume: the operator's reference %.6g kg m^-3 holds", override)
         L.s.applied = None if math.isnan(rec.D_applied) else float(rec.D_applied)
         L.s.fresh = False
         L.s.mode = rec.mode if rec.mode in MODES else "auto"
@@ -574,6 +581,10 @@ async def _operator(L: _Loop, k: int, t: float) -> None:
             old, L.s.mode = L.s.mode, str(a.value)
             L.s.mode_seen = L.s.mode
             L.audit(k, t, a.who, "mode", old, L.s.mode, a.request)
+        elif a.action == "reference" and a.value == "auto":
+            old, L.s.ref_override = L.s.ref_override, None
+            L.audit(k, t, a.who, "reference", old, f"auto ({_named(L) or L.s.fallback or 'the reference node'})",
+                    a.request)
         elif a.action == "reference":
             old = L.s.ref_seen if math.isfinite(L.s.ref_seen) else (L.s.ref_override or L.s.fallback or _named(L))
             code = 0
@@ -710,7 +721,9 @@ def _record(L: _Loop, d: Decision, out: Settled, rds: Readings, y_source: str | 
     s = L.s
     try:
         ref = s.reference
-        state = pickle.dumps(Checkpoint(s.controller, ref) if ref is not None and ref.stateful else s.controller)
+        keep = ref if ref is not None and ref.stateful else None
+        state = pickle.dumps(Checkpoint(s.controller, keep, s.ref_override)
+                             if keep is not None or s.ref_override is not None else s.controller)
     except Exception as exc:  # noqa: BLE001 - a user's controller that cannot be pickled runs without checkpoints
         state = None
         if not L.unpicklable:

@@ -144,3 +144,32 @@ def test_a_resume_after_the_model_file_changed_starts_the_reference_again(tmp_pa
         audit = log.audit()
     assert s.resumed == "restored"
     assert [a.new for a in audit if a.action == "reference"] == ["attainable reference started from scratch"]
+
+
+def _queue(*actions):
+    import asyncio
+
+    q: asyncio.Queue = asyncio.Queue()
+    for a in actions:
+        q.put_nowait(a)
+    return q
+
+
+def test_the_operators_reference_holds_across_a_resume_and_auto_gives_it_back(tmp_path):
+    from pbrlab.live.historian import RunLog
+    from pbrlab.live.requests import check_request
+    from pbrlab.live.runtime import OperatorAction
+
+    spec = ReferenceSpec("optimal")
+    _, _, plant = _run(tmp_path, spec, ticks=3, operator=_queue(OperatorAction("reference", 0.3, "ann")))
+    _run(tmp_path, spec, ticks=2, resume=True, plant=plant)  # a restart: the operator's reference holds
+    assert check_request("ann", "reference", "auto") == ("ann", "reference", "auto")  # the dashboard's request
+    _run(tmp_path, spec, ticks=2, resume=True, plant=plant, operator=_queue(OperatorAction("reference", "auto", "ann")))
+    with RunLog(tmp_path / "run.sqlite") as log:
+        rows, audit = log.ticks(), log.audit()
+    b = RuntimeConfig().safety.bounds
+    want = [optimal_setpoint(TakacheModel(), np.array([r.q0]), D_min=b.D_min, D_max=b.D_max).X[0] for r in rows]
+    assert [r.y_ref for r in rows][:5] == [0.3] * 5  # three ticks, then two after the restart
+    np.testing.assert_array_equal([r.y_ref for r in rows][5:], want[5:])  # X*(q0) again
+    ops = [(a.old, a.new) for a in audit if a.action == "reference" and a.who == "ann"]
+    assert ops[-1][0] == "0.3" and ops[-1][1].startswith("auto (optimal: X*(q0)")
