@@ -194,9 +194,10 @@ def create_app(db: str | Path, *, allow_writes: bool = False, password_hash: str
             failures.append(now)
             return _error(401, "wrong or missing password")
         value = body.get("value")
-        if body.get("action") == "reference" and (isinstance(value, bool) or not isinstance(value, int | float)):
+        if body.get("action") == "reference" and value != "auto" and (isinstance(value, bool)
+                                                                     or not isinstance(value, int | float)):
             return _error(400, f"reference = {show(value)} is not allowed; allowed: a JSON number in kg m^-3 "
-                          "(not a string, not a bool)")
+                          "(not a string, not a bool), or \"auto\" (back to the runtime's own reference)")
         try:
             who, action, value = live_requests.check_request(body.get("who"), body.get("action"), value)
         except ValueError as exc:

@@ -17,7 +17,7 @@ from ..control import Bounds
 from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
 from ..models import X_MAX
-from .references import ReferenceSpec, parse_reference
+from .references import ReferenceSpec, day_ticks, parse_reference
 
 __all__ = ["GateConfig", "RuntimeConfig", "SafetyConfig", "load_runtime_config"]
 
@@ -162,7 +162,8 @@ class RuntimeConfig:
         A number: y_ref [kg m^-3] when the transport maps no reference node (or it reads Bad). A
         :class:`~pbrlab.live.references.ReferenceSpec` (``[reference]`` in RUNTIME.toml): a constant (a fallback
         behind the node, like a number), a schedule, ``optimal`` X*(q0), ``attainable`` or ``mpc``, which the
-        runtime computes itself and follows whatever the node says. None: the node is required.
+        runtime computes itself: they ignore the plant's reference node (an operator's reference wins over
+        them). None: the node is required.
     wait_timeout : float or None
         How long the clock may go without an update before the run stops as ``clock-stopped`` [s of wall time],
         > 0. Every newer clock reading restarts the wait, and once the clock has moved the limit is at least
@@ -197,7 +198,9 @@ class RuntimeConfig:
         _num("resume_window", self.resume_window, lo=0.0, unit="h")
         if not isinstance(self.reference, ReferenceSpec):
             _num("reference", self.reference, lo=0.0, lo_open=True, unit="kg m^-3", none=True)
-        elif self.reference.kind == "mpc":
+        elif self.reference.kind in ("attainable", "mpc"):
+            day_ticks(self.reference.clear_sky.period, self.Ts)
+        if isinstance(self.reference, ReferenceSpec) and self.reference.kind == "mpc":
             n = round(self.reference.horizon / self.Ts)
             if n < 1 or abs(n * self.Ts - self.reference.horizon) > 1e-9 * self.reference.horizon:
                 raise ValueError(f"reference.horizon must be a whole number of Ts = {self.Ts:g} h, got "

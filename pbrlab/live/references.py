@@ -73,6 +73,11 @@ MAX_POINTS = 100_000
 CATCH_UP = 20
 """Most intervals [count] the attainable reference replays at one tick after missed ticks (a clock gap); after a
 longer gap it starts again from the culture's sample."""
+MAX_PERIOD = 48.0
+"""Longest ``[reference.clear_sky] period`` [h] (a day of the plant's light)."""
+MAX_DAY_TICKS = 100_000
+"""Most ticks of one ``period`` [count]: the forecast remembers two days of light, 16 bytes a tick of a day, in
+memory and in every checkpoint (1.4 MB at Ts = 1 s and 24 h)."""
 LIGHT_DARK = -10.0
 """The lowest light reading [µmol m^-2 s^-1] read as darkness (0); below it a reading is bad."""
 _USES_MODEL = ("optimal", "attainable", "mpc")
@@ -163,6 +168,8 @@ class ReferenceSpec:
         if k == "schedule":
             self._check_schedule()
         checks.instance("reference.clear_sky", self.clear_sky, DaylightProfile, "a DaylightProfile")
+        checks.real("reference.clear_sky.period", self.clear_sky.period, "h", low=0.0, low_open=True,
+                    high=MAX_PERIOD)
         checks.real("reference.horizon", self.horizon, "h", low=0.0, low_open=True, high=24.0 * 365)
         checks.integer("reference.every", self.every, low=1, high=10**6)
         if self.noise is not None:
@@ -183,7 +190,8 @@ class ReferenceSpec:
         rule = "a list of numbers"
         for name in ("times", "values"):
             v = getattr(self, name)
-            if not isinstance(v, list | tuple) or not v:
+            if not isinstance(v, list | tuple) or not v or any(isinstance(e, bool) or not isinstance(e, int | float)
+                                                              for e in v):
                 raise ValueError(f"reference.{name} must be {rule} (at least one), got {checks.show(v)}")
         t = checks.reals("reference.times", self.times, "h", low=0.0, max_size=MAX_POINTS)
         x = checks.reals("reference.values", self.values, "kg m^-3", low=0.0, low_open=True, high=X_MAX,
@@ -254,7 +262,7 @@ def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
         try:
             kw["clear_sky"] = DaylightProfile(**sky)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"reference.clear_sky.{exc}") from None
+            raise ValueError(f"reference.clear_sky: {exc}") from None
     if isinstance(kw.get("model"), str) and base is not None and not Path(kw["model"]).is_absolute():
         kw["model"] = str(base / kw["model"])
     return ReferenceSpec(**kw)
@@ -284,6 +292,16 @@ def gate_light(q0: float) -> tuple[float, bool]:
     return max(q, 0.0), False
 
 
+def day_ticks(period: float, Ts: float) -> int:
+    """The ticks of one forecast day [count]; ValueError unless Ts <= period [h] and it is <= MAX_DAY_TICKS."""
+    n = round(period / Ts)
+    if period < Ts * (1 - 1e-9) or n > MAX_DAY_TICKS:
+        raise ValueError(f"reference.clear_sky.period must be in [Ts, {MAX_DAY_TICKS} Ts] = [{Ts:g}, "
+                         f"{MAX_DAY_TICKS * Ts:g}] h (the forecast remembers two days of light, by tick), got "
+                         f"{period:g} h")
+    return max(1, n)
+
+
 class LightForecast:
     """The light forecast q0(t) [µmol m^-2 s^-1] from the light the runtime measured (see the module docstring).
 
@@ -292,14 +310,14 @@ class LightForecast:
     Ts : float
         Sampling period [h], > 0.
     clear_sky : DaylightProfile
-        The forecast until a full day has been measured.
+        The forecast until a full day has been measured; its period [h] in [Ts, MAX_DAY_TICKS Ts].
     """
 
     def __init__(self, Ts: float, clear_sky: DaylightProfile) -> None:
         self.Ts = checks.positive("Ts", Ts, "h")
         self.clear_sky = checks.instance("clear_sky", clear_sky, DaylightProfile, "a DaylightProfile")
         self.period = float(clear_sky.period)
-        self.day = max(1, round(self.period / self.Ts))
+        self.day = day_ticks(self.period, self.Ts)
         self._buf = np.full(2 * self.day + 2, np.nan)  # a ring of the last two days, by tick
         self.reset()
 

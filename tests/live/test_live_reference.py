@@ -69,7 +69,12 @@ def test_a_schedule_reads_from_the_runtime_toml(tmp_path):
     ('kind = "constant"', "reference.value must be given"),
     ('kind = "mpc"\nhorizon = 0', "reference.horizon must be"),
     ('kind = "mpc"\nhorizon = 2.05', "reference.horizon must be a whole number of Ts = 0.1 h, got 2.05 h"),
-    ('kind = "mpc"\nclear_sky = { q_night = 2000 }', "reference.clear_sky."),
+    ('kind = "mpc"\nclear_sky = { q_night = 2000 }', "reference.clear_sky: "),
+    ('kind = "attainable"\nclear_sky = { sunrise = 20 }', "reference.clear_sky: need 0 <= sunrise"),
+    ('kind = "attainable"\nclear_sky = { period = 1e7 }', "reference.clear_sky.period must be"),
+    ('kind = "attainable"\nclear_sky = { period = 0.05, sunrise = 0.01, sunset = 0.02 }',
+     "reference.clear_sky.period must be in [Ts, 100000 Ts] = [0.1, 10000] h"),
+    ('kind = "schedule"\ntimes = [[0.0]]\nvalues = [0.3]', "reference.times must be a list of numbers"),
 ])
 def test_bad_references_are_one_line_naming_the_value(tmp_path, text, message):
     write(tmp_path, 'format = 1\nmodel = "takache"\n[params]\nK = "a lot"\n', "bad.toml")
@@ -289,9 +294,10 @@ def test_the_mpc_plans_D_and_a_resume_goes_on_with_its_plan(tmp_path):
     np.testing.assert_array_equal([r.diag["X_est"] for r in rows], [r.diag["X_est"] for r in whole])
 
 
-def test_the_reference_mode_is_recorded_in_words_for_the_dashboard():
+def test_the_reference_mode_is_recorded_in_words_for_the_dashboard(tmp_path):
     from pbrlab.cli_live import reference_mode
     from pbrlab.dashboard.app import STATIC
+    from pbrlab.dashboard.data import check_historian
 
     assert reference_mode(None) == "the plant's reference node"
     assert reference_mode(0.38) == "the plant's reference node, else constant 0.38 kg m^-3"
@@ -303,7 +309,9 @@ def test_the_reference_mode_is_recorded_in_words_for_the_dashboard():
                                                            "forecast: yesterday's measured light")
     # the page shows the historian's meta "reference" (pbrlab control writes it) beside the run
     assert 'id="reference-mode"' in (STATIC / "index.html").read_text(encoding="utf-8")
-    assert "m.reference" in (STATIC / "app.js").read_text(encoding="utf-8")
+    words = reference_mode(ReferenceSpec("optimal"))
+    Historian(tmp_path / "h.sqlite", meta={"reference": words}).close()
+    assert check_historian(tmp_path / "h.sqlite")["reference"] == words  # the meta of the dashboard's /api/info
 
 
 def test_optimal_reads_its_model_file_relative_to_the_runtime_toml(tmp_path):
