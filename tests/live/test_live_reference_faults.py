@@ -173,3 +173,13 @@ def test_the_operators_reference_holds_across_a_resume_and_auto_gives_it_back(tm
     np.testing.assert_array_equal([r.y_ref for r in rows][5:], want[5:])  # X*(q0) again
     ops = [(a.old, a.new) for a in audit if a.action == "reference" and a.who == "ann"]
     assert ops[-1][0] == "0.3" and ops[-1][1].startswith("auto (optimal: X*(q0)")
+
+
+@pytest.mark.slow
+def test_the_mpc_does_not_take_a_light_of_1e9():
+    st = TickState(get_kind("model-free").make(), RuntimeConfig(reference=ReferenceSpec("mpc", horizon=2.0)))
+    ds = _ticks(st, [600.0, 1e9, 600.0])
+    assert [n.code for n in ds[1].notices][:1] == ["light-bad"]
+    f = st.reference.forecast
+    assert f.k_last == 2 and np.all(np.isnan(f._buf) | (f._buf == 600.0))  # the MPC's forecast never saw it
+    assert all(d.diag["solve_failed"] == 0.0 for d in ds)
