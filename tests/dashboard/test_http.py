@@ -195,6 +195,9 @@ def test_a_reference_given_as_a_string_or_a_bool_is_refused(dashboard, run):
         assert status == 400 and "JSON number" in body["error"], (value, body)
     assert history(run.path) == []
     assert post(dashboard.url, {"who": "ann", "action": "reference", "value": 0.2, "password": PASSWORD})[0] == 201
+    # "auto": back to the runtime's own reference (pbrlab.live.runtime.OperatorAction)
+    assert post(dashboard.url, {"who": "ann", "action": "reference", "value": "auto", "password": PASSWORD})[0] == 201
+    assert [(r.action, r.value) for r in pending(run.path)] == [("reference", 0.2), ("reference", "auto")]
 
 
 def test_rows_and_stream_say_whether_a_runtime_writes(tmp_path):
