@@ -28,18 +28,21 @@ with the controller (:class:`Checkpoint`) so that a resume goes on with it. The 
     and solve time are the tick's diagnostics.
     A failed solve holds the MPC's safe D (the last plan's move, else D_min) and raises an ``mpc-failed`` alarm.
 
-The forecast light (:class:`LightForecast`) of ``attainable`` and ``mpc`` is what the runtime measured: the
-measured light up to the last tick, and beyond it the light measured a whole number of days before
-(yesterday's light as tomorrow's forecast) once a full day (``period`` h) has been measured; until then a
-clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``: ``q_night`` 100, ``q_peak``
-1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on the plant's clock (t = 0 is
-midnight). A tick without a light reading leaves a hole that the clear-sky shape fills.
+The forecast light (:class:`~pbrlab.live.forecast.LightForecast`) of ``attainable`` and ``mpc`` is what the
+runtime measured: the measured light up to the last tick, and beyond it the light measured a whole number of
+days before (yesterday's light as tomorrow's forecast) once a full day (``period`` h, at most
+:data:`~pbrlab.live.forecast.MAX_PERIOD` = 48 h and :data:`~pbrlab.live.forecast.MAX_DAY_TICKS` ticks) has been
+measured; until then a clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``:
+``q_night`` 100, ``q_peak`` 1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on
+the plant's clock (t = 0 is midnight). A tick without a light reading leaves a hole that the clear-sky shape
+fills.
 
-The light is gated (:func:`gate_light`) before it is used or remembered: a reading a little below 0 (a PAR
-sensor in the dark reads slightly negative, down to :data:`LIGHT_DARK` µmol m^-2 s^-1) counts as 0; one that is
-not finite, lower, or above :data:`~pbrlab.models.Q0_MAX` counts as no reading (a ``light-bad`` alarm, once per
-streak), so it never enters the forecast's memory. A reference that cannot be computed at a tick holds like a
-controller error (hold, then the safe D; one alarm per streak), it never stops the loop.
+The light is gated (:func:`~pbrlab.live.forecast.gate_light`) before it is used or remembered: a reading a
+little below 0 (a PAR sensor in the dark reads slightly negative, down to
+:data:`~pbrlab.live.forecast.LIGHT_DARK` = -10 µmol m^-2 s^-1) counts as 0; one that is not finite, lower, or
+above :data:`~pbrlab.models.Q0_MAX` counts as no reading (a ``light-bad`` alarm, once per streak), so it never
+enters the forecast's memory. A reference that cannot be computed at a tick holds like a controller error
+(hold, then the safe D; one ``no-reference`` alarm per streak), it never stops the loop.
 """
 
 from __future__ import annotations
@@ -56,13 +59,14 @@ from numpy.typing import ArrayLike, NDArray
 from .. import checks
 from ..control import Bounds, Controller
 from ..modelfile import file_sha256, read_model
-from ..models import Q0_MAX, X_MAX, GrowthModel, TakacheModel
+from ..models import X_MAX, GrowthModel, TakacheModel
 from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
 from ..setpoint import optimal_setpoint
+from .forecast import LIGHT_DARK, MAX_DAY_TICKS, MAX_PERIOD, LightForecast, day_ticks, gate_light
 
-__all__ = ["KINDS", "LIGHT_DARK", "SHAPES", "Checkpoint", "LightForecast", "ReferenceSource", "ReferenceSpec",
-           "gate_light", "parse_reference"]
+__all__ = ["KINDS", "LIGHT_DARK", "MAX_DAY_TICKS", "MAX_PERIOD", "SHAPES", "Checkpoint", "LightForecast",
+           "ReferenceSource", "ReferenceSpec", "day_ticks", "gate_light", "parse_reference"]
 
 KINDS = ("constant", "schedule", "optimal", "attainable", "mpc")
 """The kinds of reference of ``[reference] kind``."""
@@ -73,13 +77,6 @@ MAX_POINTS = 100_000
 CATCH_UP = 20
 """Most intervals [count] the attainable reference replays at one tick after missed ticks (a clock gap); after a
 longer gap it starts again from the culture's sample."""
-MAX_PERIOD = 48.0
-"""Longest ``[reference.clear_sky] period`` [h] (a day of the plant's light)."""
-MAX_DAY_TICKS = 100_000
-"""Most ticks of one ``period`` [count]: the forecast remembers two days of light, 16 bytes a tick of a day, in
-memory and in every checkpoint (1.4 MB at Ts = 1 s and 24 h)."""
-LIGHT_DARK = -10.0
-"""The lowest light reading [µmol m^-2 s^-1] read as darkness (0); below it a reading is bad."""
 _USES_MODEL = ("optimal", "attainable", "mpc")
 _KEYS = {"constant": {"value"}, "schedule": {"times", "values", "shape"}, "optimal": {"model"},
          "attainable": {"model", "clear_sky"}, "mpc": {"model", "clear_sky", "horizon", "every", "noise"}}
@@ -266,112 +263,6 @@ def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
     if isinstance(kw.get("model"), str) and base is not None and not Path(kw["model"]).is_absolute():
         kw["model"] = str(base / kw["model"])
     return ReferenceSpec(**kw)
-
-
-def gate_light(q0: float) -> tuple[float, bool]:
-    """The light a reference uses [µmol m^-2 s^-1] of a reading q0, and whether the reading was bad.
-
-    Parameters
-    ----------
-    q0 : float
-        The light reading [µmol m^-2 s^-1] (nan: none).
-
-    Returns
-    -------
-    (float, bool)
-        q0 within [0, Q0_MAX]; 0 for q0 in [LIGHT_DARK, 0); nan (and True) for a reading that is not finite or
-        lies below LIGHT_DARK or above Q0_MAX; nan (and False) for none.
-    """
-    if isinstance(q0, bool) or not isinstance(q0, int | float):
-        return math.nan, True
-    q = float(q0)
-    if math.isnan(q):
-        return math.nan, False
-    if not math.isfinite(q) or q < LIGHT_DARK or q > Q0_MAX:
-        return math.nan, True
-    return max(q, 0.0), False
-
-
-def day_ticks(period: float, Ts: float) -> int:
-    """The ticks of one forecast day [count]; ValueError unless Ts <= period [h] and it is <= MAX_DAY_TICKS."""
-    n = round(period / Ts)
-    if period < Ts * (1 - 1e-9) or n > MAX_DAY_TICKS:
-        raise ValueError(f"reference.clear_sky.period must be in [Ts, {MAX_DAY_TICKS} Ts] = [{Ts:g}, "
-                         f"{MAX_DAY_TICKS * Ts:g}] h (the forecast remembers two days of light, by tick), got "
-                         f"{period:g} h")
-    return max(1, n)
-
-
-class LightForecast:
-    """The light forecast q0(t) [µmol m^-2 s^-1] from the light the runtime measured (see the module docstring).
-
-    Parameters
-    ----------
-    Ts : float
-        Sampling period [h], > 0.
-    clear_sky : DaylightProfile
-        The forecast until a full day has been measured; its period [h] in [Ts, MAX_DAY_TICKS Ts].
-    """
-
-    def __init__(self, Ts: float, clear_sky: DaylightProfile) -> None:
-        self.Ts = checks.positive("Ts", Ts, "h")
-        self.clear_sky = checks.instance("clear_sky", clear_sky, DaylightProfile, "a DaylightProfile")
-        self.period = float(clear_sky.period)
-        self.day = day_ticks(self.period, self.Ts)
-        self._buf = np.full(2 * self.day + 2, np.nan)  # a ring of the last two days, by tick
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget every measurement."""
-        self._buf[:] = np.nan
-        self.k_first: int | None = None
-        self.k_last: int | None = None
-
-    def record(self, k: int, q0: float) -> None:
-        """Remember the light q0 [µmol m^-2 s^-1] measured at tick k [count] (nan: none; k only moves forward)."""
-        if self.k_last is not None and k <= self.k_last:
-            if k == self.k_last and math.isfinite(q0):
-                self._buf[k % self._buf.size] = q0
-            return
-        n = self._buf.size
-        if self.k_last is not None:  # ticks in between (missed) have no light
-            for j in range(self.k_last + 1, min(k, self.k_last + 1 + n)):
-                self._buf[j % n] = np.nan
-        self._buf[k % n] = q0 if math.isfinite(q0) else np.nan
-        self.k_first = k if self.k_first is None else self.k_first
-        self.k_last = k
-
-    @property
-    def day_seen(self) -> bool:
-        """Whether a full day has been measured."""
-        return self.k_first is not None and self.k_last is not None and self.k_last - self.k_first >= self.day
-
-    def _at(self, kk: NDArray[np.int64]) -> NDArray[np.float64]:
-        out = np.full(kk.shape, np.nan)
-        if self.k_first is None or self.k_last is None:
-            return out
-        ok = (kk >= self.k_first) & (kk <= self.k_last) & (kk > self.k_last - self._buf.size)
-        out[ok] = self._buf[kk[ok] % self._buf.size]
-        return out
-
-    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
-        """q0 at the times t [h] (any shape): measured up to the last tick, then yesterday's (or a clear sky)."""
-        t = np.asarray(t, dtype=float)
-        sky = np.asarray(self.clear_sky(t), dtype=float)
-        if self.k_last is None:
-            return sky
-        t_last = self.k_last * self.Ts
-        back = np.where(t > t_last + 1e-9 * self.Ts, np.ceil((t - t_last) / self.period - 1e-9), 0.0)
-        if not self.day_seen:
-            back = np.where(back > 0, np.inf, back)  # the future: clear sky until a day has been seen
-        ts = t - np.where(np.isfinite(back), back, 0.0) * self.period
-        kf = ts / self.Ts
-        k0 = np.floor(kf + 1e-9).astype(np.int64)
-        frac = np.clip(kf - k0, 0.0, 1.0)
-        a, b = self._at(k0), self._at(k0 + 1)
-        b = np.where(np.isfinite(b) & (frac > 1e-9), b, a)
-        q = (1.0 - frac) * a + frac * b
-        return np.where(np.isfinite(back) & np.isfinite(q), q, sky)
 
 
 @dataclass
