@@ -73,7 +73,9 @@ class Readings:
     source : float
         Source time of y on the run's clock [h] (nan: unknown).
     q0 : float
-        Incident light [µmol m^-2 s^-1] (nan: none).
+        Incident light [µmol m^-2 s^-1] (nan: none). :func:`decide` gates it
+        (:func:`pbrlab.live.forecast.gate_light`): the controller's sample and the reference see -10..0 as 0
+        and a bad reading as none (a ``light-bad`` alarm); the historian records the reading as read.
     reference : float
         y_ref as the reference node shows it [kg m^-3] (nan: no node, or not Good).
     reference_rate : float
