@@ -18,7 +18,9 @@ with the controller (:class:`Checkpoint`) so that a resume goes on with it. The 
 ``attainable``
     The attainable reference (:func:`pbrlab.reference.attainable_reference`) computed online, one interval at a
     time: it starts at the first good biomass sample and moves each interval as close to X*(q0(t_k+1)) as the
-    pump bounds let the culture follow, under the forecast light (below); y_ref_dot is its slope.
+    pump bounds let the culture follow, under the forecast light (below); y_ref_dot is its slope. After missed
+    ticks it replays the intervals missed, at most :data:`CATCH_UP` of them (20) within one tick; after a longer
+    gap it starts again from the culture's sample.
 ``mpc``
     The economic MPC (:class:`pbrlab.optimal.mpc.EconomicMPC`, ``model``, ``horizon``, ``every``, ``noise``)
     plans D itself: the runtime's controller is not stepped (an operator's reference takes over from the MPC:
@@ -26,12 +28,21 @@ with the controller (:class:`Checkpoint`) so that a resume goes on with it. The 
     and solve time are the tick's diagnostics.
     A failed solve holds the MPC's safe D (the last plan's move, else D_min) and raises an ``mpc-failed`` alarm.
 
-The forecast light (:class:`LightForecast`) of ``attainable`` and ``mpc`` is what the runtime measured: the
-measured light up to the last tick, and beyond it the light measured a whole number of days before
-(yesterday's light as tomorrow's forecast) once a full day (``period`` h) has been measured; until then a
-clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``: ``q_night`` 100, ``q_peak``
-1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on the plant's clock (t = 0 is
-midnight). A tick without a light reading leaves a hole that the clear-sky shape fills.
+The forecast light (:class:`~pbrlab.live.forecast.LightForecast`) of ``attainable`` and ``mpc`` is what the
+runtime measured: the measured light up to the last tick, and beyond it the light measured a whole number of
+days before (yesterday's light as tomorrow's forecast) once a full day (``period`` h, at most
+:data:`~pbrlab.live.forecast.MAX_PERIOD` = 48 h and :data:`~pbrlab.live.forecast.MAX_DAY_TICKS` ticks) has been
+measured; until then a clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``:
+``q_night`` 100, ``q_peak`` 1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on
+the plant's clock (t = 0 is midnight). A tick without a light reading leaves a hole that the clear-sky shape
+fills.
+
+The light is gated (:func:`~pbrlab.live.forecast.gate_light`) before it is used or remembered: a reading a
+little below 0 (a PAR sensor in the dark reads slightly negative, down to
+:data:`~pbrlab.live.forecast.LIGHT_DARK` = -10 µmol m^-2 s^-1) counts as 0; one that is not finite, lower, or
+above :data:`~pbrlab.models.Q0_MAX` counts as no reading (a ``light-bad`` alarm, once per streak), so it never
+enters the forecast's memory. A reference that cannot be computed at a tick holds like a controller error
+(hold, then the safe D; one ``no-reference`` alarm per streak), it never stops the loop.
 """
 
 from __future__ import annotations
@@ -47,13 +58,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
 from ..control import Bounds, Controller
-from ..modelfile import read_model
+from ..modelfile import file_sha256, read_model
 from ..models import X_MAX, GrowthModel, TakacheModel
 from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
 from ..setpoint import optimal_setpoint
+from .forecast import LIGHT_DARK, MAX_DAY_TICKS, MAX_PERIOD, LightForecast, day_ticks, gate_light
 
-__all__ = ["KINDS", "SHAPES", "Checkpoint", "LightForecast", "ReferenceSource", "ReferenceSpec", "parse_reference"]
+__all__ = ["KINDS", "LIGHT_DARK", "MAX_DAY_TICKS", "MAX_PERIOD", "SHAPES", "Checkpoint", "LightForecast",
+           "ReferenceSource", "ReferenceSpec", "day_ticks", "gate_light", "parse_reference"]
 
 KINDS = ("constant", "schedule", "optimal", "attainable", "mpc")
 """The kinds of reference of ``[reference] kind``."""
@@ -61,6 +74,9 @@ SHAPES = ("steps", "ramps")
 """The shapes of a schedule."""
 MAX_POINTS = 100_000
 """Most points of a schedule (a count)."""
+CATCH_UP = 20
+"""Most intervals [count] the attainable reference replays at one tick after missed ticks (a clock gap); after a
+longer gap it starts again from the culture's sample."""
 _USES_MODEL = ("optimal", "attainable", "mpc")
 _KEYS = {"constant": {"value"}, "schedule": {"times", "values", "shape"}, "optimal": {"model"},
          "attainable": {"model", "clear_sky"}, "mpc": {"model", "clear_sky", "horizon", "every", "noise"}}
@@ -70,15 +86,16 @@ def _fail(where: str, exc: Exception) -> ValueError:
     return ValueError(f"{where}{exc}") if where else ValueError(str(exc))
 
 
-def _model(path: str | Path | None) -> tuple[GrowthModel, str]:
-    """The growth model of a model file (Table 1 for None) and how to name it; ValueError (one line) if unusable."""
+def _model(path: str | Path | None) -> tuple[GrowthModel, str, str | None]:
+    """The growth model of a model file (Table 1 for None), how to name it and the file's SHA-256 (None for
+    Table 1); ValueError (one line) if unusable."""
     if path is None:
-        return TakacheModel(), "Table 1"
+        return TakacheModel(), "Table 1", None
     if not isinstance(path, str | Path) or not str(path).strip():
         raise ValueError(f"reference.model must be the path of a model file, got {checks.show(path)}")
     try:
-        return read_model(path).growth_model(), str(path)
-    except ValueError as exc:  # ModelFileError: one line naming the file and the key
+        return read_model(path).growth_model(), str(path), file_sha256(path)
+    except (ValueError, OSError) as exc:  # ModelFileError: one line naming the file and the key
         raise ValueError(f"reference.model: not a usable model file: {exc}") from None
 
 
@@ -127,6 +144,9 @@ class ReferenceSpec:
     noise: float | None = None
     growth: GrowthModel | None = field(default=None, repr=False, compare=False)
     """The model read from ``model`` (Table 1 for None), for the kinds that use one; set by the constructor."""
+    model_sha256: str | None = field(default=None, repr=False)
+    """The SHA-256 of the ``model`` file as it was read (None: Table 1); set by the constructor. Compared with the
+    rest of the spec, so that a resume after the file changed starts the reference again on the new model."""
 
     def __post_init__(self) -> None:
         try:
@@ -145,6 +165,8 @@ class ReferenceSpec:
         if k == "schedule":
             self._check_schedule()
         checks.instance("reference.clear_sky", self.clear_sky, DaylightProfile, "a DaylightProfile")
+        checks.real("reference.clear_sky.period", self.clear_sky.period, "h", low=0.0, low_open=True,
+                    high=MAX_PERIOD)
         checks.real("reference.horizon", self.horizon, "h", low=0.0, low_open=True, high=24.0 * 365)
         checks.integer("reference.every", self.every, low=1, high=10**6)
         if self.noise is not None:
@@ -153,7 +175,8 @@ class ReferenceSpec:
             raise ValueError("reference.kind = 'mpc' needs casadi, which is not installed: "
                              "pip install 'pbrlab[optimal]'")
         if k in _USES_MODEL and self.growth is None:
-            growth, name = _model(self.model)
+            growth, name, sha = _model(self.model)
+            object.__setattr__(self, "model_sha256", sha)
             probe = optimal_setpoint(growth, np.array([self.clear_sky.q_peak, 1000.0])).X
             if not np.any(probe > 0.0):
                 raise ValueError(f"reference.model: {name} keeps no culture at q0 = {self.clear_sky.q_peak:g} or "
@@ -164,7 +187,8 @@ class ReferenceSpec:
         rule = "a list of numbers"
         for name in ("times", "values"):
             v = getattr(self, name)
-            if not isinstance(v, list | tuple) or not v:
+            if not isinstance(v, list | tuple) or not v or any(isinstance(e, bool) or not isinstance(e, int | float)
+                                                              for e in v):
                 raise ValueError(f"reference.{name} must be {rule} (at least one), got {checks.show(v)}")
         t = checks.reals("reference.times", self.times, "h", low=0.0, max_size=MAX_POINTS)
         x = checks.reals("reference.values", self.values, "kg m^-3", low=0.0, low_open=True, high=X_MAX,
@@ -235,88 +259,21 @@ def parse_reference(table: Any, base: Path | None = None) -> ReferenceSpec:
         try:
             kw["clear_sky"] = DaylightProfile(**sky)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"reference.clear_sky.{exc}") from None
+            raise ValueError(f"reference.clear_sky: {exc}") from None
     if isinstance(kw.get("model"), str) and base is not None and not Path(kw["model"]).is_absolute():
         kw["model"] = str(base / kw["model"])
     return ReferenceSpec(**kw)
 
 
-class LightForecast:
-    """The light forecast q0(t) [µmol m^-2 s^-1] from the light the runtime measured (see the module docstring).
-
-    Parameters
-    ----------
-    Ts : float
-        Sampling period [h], > 0.
-    clear_sky : DaylightProfile
-        The forecast until a full day has been measured.
-    """
-
-    def __init__(self, Ts: float, clear_sky: DaylightProfile) -> None:
-        self.Ts = checks.positive("Ts", Ts, "h")
-        self.clear_sky = checks.instance("clear_sky", clear_sky, DaylightProfile, "a DaylightProfile")
-        self.period = float(clear_sky.period)
-        self.day = max(1, round(self.period / self.Ts))
-        self._buf = np.full(2 * self.day + 2, np.nan)  # a ring of the last two days, by tick
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget every measurement."""
-        self._buf[:] = np.nan
-        self.k_first: int | None = None
-        self.k_last: int | None = None
-
-    def record(self, k: int, q0: float) -> None:
-        """Remember the light q0 [µmol m^-2 s^-1] measured at tick k [count] (nan: none; k only moves forward)."""
-        if self.k_last is not None and k <= self.k_last:
-            if k == self.k_last and math.isfinite(q0):
-                self._buf[k % self._buf.size] = q0
-            return
-        n = self._buf.size
-        if self.k_last is not None:  # ticks in between (missed) have no light
-            for j in range(self.k_last + 1, min(k, self.k_last + 1 + n)):
-                self._buf[j % n] = np.nan
-        self._buf[k % n] = q0 if math.isfinite(q0) else np.nan
-        self.k_first = k if self.k_first is None else self.k_first
-        self.k_last = k
-
-    @property
-    def day_seen(self) -> bool:
-        """Whether a full day has been measured."""
-        return self.k_first is not None and self.k_last is not None and self.k_last - self.k_first >= self.day
-
-    def _at(self, kk: NDArray[np.int64]) -> NDArray[np.float64]:
-        ok = (kk >= (self.k_first or 0)) & (kk <= (self.k_last or -1)) & (kk > (self.k_last or 0) - self._buf.size)
-        out = np.full(kk.shape, np.nan)
-        out[ok] = self._buf[kk[ok] % self._buf.size]
-        return out
-
-    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
-        """q0 at the times t [h] (any shape): measured up to the last tick, then yesterday's (or a clear sky)."""
-        t = np.asarray(t, dtype=float)
-        sky = np.asarray(self.clear_sky(t), dtype=float)
-        if self.k_last is None:
-            return sky
-        t_last = self.k_last * self.Ts
-        back = np.where(t > t_last + 1e-9 * self.Ts, np.ceil((t - t_last) / self.period - 1e-9), 0.0)
-        if not self.day_seen:
-            back = np.where(back > 0, np.inf, back)  # the future: clear sky until a day has been seen
-        ts = t - np.where(np.isfinite(back), back, 0.0) * self.period
-        kf = ts / self.Ts
-        k0 = np.floor(kf + 1e-9).astype(np.int64)
-        frac = np.clip(kf - k0, 0.0, 1.0)
-        a, b = self._at(k0), self._at(k0 + 1)
-        b = np.where(np.isfinite(b) & (frac > 1e-9), b, a)
-        q = (1.0 - frac) * a + frac * b
-        return np.where(np.isfinite(back) & np.isfinite(q), q, sky)
-
-
 @dataclass
 class Checkpoint:
-    """What a tick checkpoints when the reference has a state: the controller and the :class:`ReferenceSource`."""
+    """What a tick checkpoints when the reference has a state or the operator set one: the controller, the
+    :class:`ReferenceSource` (None: a reference without state) and the operator's reference [kg m^-3] (None:
+    none)."""
 
     controller: Controller
-    reference: ReferenceSource
+    reference: ReferenceSource | None
+    ref_override: float | None = None
 
 
 class ReferenceSource:
@@ -425,16 +382,25 @@ class ReferenceSource:
             return self.optimal(q0), 0.0
         if k == "attainable":
             assert self.forecast is not None  # set for every kind that needs the light
-            stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
-            if stale and math.isfinite(self.X_att) and self.t_att < t < self.t_att + 2 * self.forecast.period:
-                for _ in range(round((t - self.t_att) / self.Ts)):  # ticks missed since: at most 2 days of them
-                    self.X_att, self.t_att = self._attain(self.t_att), self.t_att + self.Ts
-                stale = abs(t - self.t_att) > 1e-6 * self.Ts
-            if stale:
-                if not math.isfinite(y) or y <= 0.0:
-                    return math.nan, math.nan
-                self.X_att, self.t_att = float(y), t  # (re)started from the culture
-            X = self.X_att
-            self.X_att, self.t_att = self._attain(t), t + self.Ts  # where it goes by the next tick
-            return X, (self.X_att - X) / self.Ts
+            try:
+                return self._attainable(t, y)
+            except Exception:
+                self.X_att = self.t_att = math.nan  # restarts from the culture at the next tick
+                raise
         return math.nan, math.nan  # mpc: plans D, no reference
+
+    def _attainable(self, t: float, y: float) -> tuple[float, float]:
+        """(y_ref, y_ref_dot) of ``attainable`` at the tick t [h] from the good biomass sample y [kg m^-3]."""
+        stale = not math.isfinite(self.X_att) or abs(t - self.t_att) > 1e-6 * self.Ts
+        missed = round((t - self.t_att) / self.Ts) if math.isfinite(self.t_att) else -1
+        if stale and math.isfinite(self.X_att) and 0 < missed <= CATCH_UP:
+            for _ in range(missed):  # the ticks missed since, at most CATCH_UP of them
+                self.X_att, self.t_att = self._attain(self.t_att), self.t_att + self.Ts
+            stale = abs(t - self.t_att) > 1e-6 * self.Ts
+        if stale:
+            if not math.isfinite(y) or y <= 0.0:
+                return math.nan, math.nan
+            self.X_att, self.t_att = float(y), t  # (re)started from the culture
+        X = self.X_att
+        self.X_att, self.t_att = self._attain(t), t + self.Ts  # where it goes by the next tick
+        return X, (self.X_att - X) / self.Ts
