@@ -51,24 +51,27 @@ def _options() -> dict[str, tuple[str, ...]]:
     return out
 
 
+def _defaults() -> dict[str, object]:
+    """The accepted run columns and their defaults now (one snapshot of the registered laws and the config)."""
+    plant, model = PlantParams(), SimplifiedParams()
+    return {"controller": None, "seed": config.get("loop.seed"), "noise": config.get("loop.noise"), "X0": None,
+            **{k: v[0] for k, v in _options().items()},
+            **{k: config.get(f"{law.name}.{k}") for law in LAWS for k in law.tunings},
+            **{f"plant.{k}": getattr(plant, k) for k in PLANT_FIELDS},
+            **{f"model.{k}": getattr(model, k) for k in MODEL_FIELDS}}
+
+
 class _RunColumns(Mapping):
     """The accepted run columns and their defaults (a live view of the registered laws)."""
 
-    def _table(self) -> dict[str, object]:
-        return {"controller": None, "seed": config.get("loop.seed"), "noise": config.get("loop.noise"), "X0": None,
-                **{k: v[0] for k, v in _options().items()},
-                **{k: config.get(f"{law.name}.{k}") for law in LAWS for k in law.tunings},
-                **{f"plant.{k}": getattr(PlantParams(), k) for k in PLANT_FIELDS},
-                **{f"model.{k}": getattr(SimplifiedParams(), k) for k in MODEL_FIELDS}}
-
     def __getitem__(self, name: str) -> object:
-        return self._table()[name]
+        return _defaults()[name]
 
     def __iter__(self) -> Iterator[str]:
-        return iter(self._table())
+        return iter(_defaults())
 
     def __len__(self) -> int:
-        return len(self._table())
+        return len(_defaults())
 
 
 RUN_COLUMNS: Mapping[str, object] = _RunColumns()
@@ -176,10 +179,11 @@ class BatchResult:
                           extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i))
 
 
-def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype) -> np.ndarray:
-    """The float column ``name`` (its default where absent); TypeError for bools, strings or other non-numbers."""
+def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype, defaults: Mapping[str, object]) -> np.ndarray:
+    """The float column ``name`` (its default in ``defaults`` where absent); TypeError for bools, strings or other
+    non-numbers."""
     if name not in runs:
-        return np.full(N, RUN_COLUMNS[name], dtype=dtype)
+        return np.full(N, defaults[name], dtype=dtype)
     return checks.numeric(f"run column {name!r}", runs[name]).astype(dtype).reshape(N)
 
 
@@ -190,16 +194,23 @@ def _check(name: str, v: np.ndarray, ok: np.ndarray, allowed: str) -> None:
         raise ValueError(f"run column {name!r}: {bad!r} is not allowed; {allowed}")
 
 
-def _names(runs: Mapping, name: str, allowed: tuple[str, ...], N: int) -> tuple[np.ndarray, np.ndarray]:
-    vals = np.asarray(runs.get(name, np.full(N, RUN_COLUMNS[name])), dtype=object).reshape(-1)
-    codes = np.array([allowed.index(str(v)) if str(v) in allowed else -1 for v in vals], dtype=np.int64)
+def _names(runs: Mapping, name: str, allowed: tuple[str, ...], N: int,
+           defaults: Mapping[str, object]) -> tuple[np.ndarray, np.ndarray]:
+    raw = np.asarray(runs[name]) if name in runs else np.full(N, defaults[name])
+    vals = raw.reshape(-1) if raw.dtype.kind == "U" else np.asarray(raw, dtype=object).reshape(-1)
+    names = vals if vals.dtype.kind == "U" else vals.astype(str)
+    # each distinct value looked up once (a column of N names holds a few)
+    uniq, inverse = np.unique(names, return_inverse=True)
+    codes = np.array([allowed.index(str(v)) if str(v) in allowed else -1 for v in uniq], dtype=np.int64)
+    codes = codes[np.asarray(inverse, np.int64).reshape(-1)]
     _check(name, vals, codes >= 0, f"choose from {', '.join(allowed)}")
-    return vals.astype(str), codes
+    return names, codes
 
 
-def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int) -> tuple[np.ndarray, dict]:
+def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int,
+            defaults: Mapping[str, object]) -> tuple[np.ndarray, dict]:
     """(N, NPACK) packed parameters and the columns; every distinct row is checked by the dataclass."""
-    cols = {k: _column(runs, f"{prefix}.{k}", N, float) for k in fields}
+    cols = {k: _column(runs, f"{prefix}.{k}", N, float, defaults) for k in fields}
     table = np.stack([cols[k] for k in fields], axis=1) if N else np.zeros((0, len(fields)))
     if N and np.all(table == table[0]):  # one parameter set (the common case): no sort of the rows
         rows, inverse = table[:1], np.zeros(N, np.int64)
@@ -232,7 +243,7 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
     bounds : Bounds
         The batch's bounds on D [h^-1].
     """
-    allowed = dict(RUN_COLUMNS)
+    allowed = _defaults()  # one snapshot, not a table per column
     options = _options()
     unknown = sorted(set(runs) - set(allowed))
     if unknown:
@@ -246,8 +257,8 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
         if np.ndim(col) != 1 or len(col) != N:
             raise ValueError(f"run column {name!r} must be 1-D with one entry per run ({N}), "
                              f"got shape {np.shape(col)}")
-    ctrl, codes = _names(runs, "controller", tuple(KINDS), N)
-    opt = {k: _names(runs, k, allowed_values, N)[0] for k, allowed_values in options.items()}
+    ctrl, codes = _names(runs, "controller", tuple(KINDS), N, allowed)
+    opt = {k: _names(runs, k, allowed_values, N, allowed)[0] for k, allowed_values in options.items()}
     seed_raw = np.asarray(runs.get("seed", np.full(N, config.get("loop.seed"), dtype=np.int64)))
     if N and seed_raw.dtype.kind not in "iu":
         raise ValueError(f"run column 'seed' must hold integers in [0, 2**63 - 1], got dtype {seed_raw.dtype}")
@@ -255,20 +266,20 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
         _check("seed", seed_raw, seed_raw <= SEED_MAX, "seeds are integers in [0, 2**63 - 1]")
     seed = seed_raw.astype(np.int64)
     _check("seed", seed, seed >= 0, "seeds are integers in [0, 2**63 - 1]")
-    noise = _column(runs, "noise", N, float)
+    noise = _column(runs, "noise", N, float, allowed)
     _check("noise", noise, np.isfinite(noise) & (noise >= 0) & (noise < NOISE_MAX),
            f"noise is a fraction of X in [0, {NOISE_MAX:g})")
-    X0 = np.full(N, X0_default) if "X0" not in runs else _column(runs, "X0", N, float)
+    X0 = np.full(N, X0_default) if "X0" not in runs else _column(runs, "X0", N, float, allowed)
     _check("X0", X0, np.isfinite(X0) & (X0 > 0) & (X0 <= X_MAX), f"X0 lies in (0, {X_MAX:g}] kg m^-3")
-    tune = {k: _column(runs, k, N, float) for k in TUNINGS}
+    tune = {k: _column(runs, k, N, float, allowed) for k in TUNINGS}
     for k, t in TUNINGS.items():
         ok = np.isfinite(tune[k]) & ((tune[k] > 0) if t.rule == "positive" else (tune[k] != 0))
         _check(k, tune[k], ok, f"must be finite and {'> 0' if t.rule == 'positive' else 'nonzero'} {t.unit}")
 
     out = loop.empty_runs(N)
     out.X0[:], out.noise[:], out.seed[:] = X0, noise, seed
-    out.plant[:], plant_cols = _packed(runs, "plant", PlantParams, PLANT_FIELDS, N)
-    model, model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N)
+    out.plant[:], plant_cols = _packed(runs, "plant", PlantParams, PLANT_FIELDS, N, allowed)
+    model, model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N, allowed)
     out.lim[:, loop.L_DMIN], out.lim[:, loop.L_DMAX] = bounds.D_min, bounds.D_max
     columns = {"controller": ctrl, "seed": seed, "noise": noise, "X0": X0, **opt, **tune, **plant_cols,
                **model_cols}
