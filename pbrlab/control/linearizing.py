@@ -27,7 +27,7 @@ from .base import JIT, Bounds, Sample, clip
 from .law import Law, Packed, Tuning, derivative, one_run
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def linearizing_law(mu, y, q0, y_ref, y_ref_dot, lam, last, D_min, D_max):
     """D [h^-1] of eq. (11) from mu(y, q0) [h^-1], with the rules for unusable samples.
 
@@ -44,7 +44,7 @@ def linearizing_law(mu, y, q0, y_ref, y_ref_dot, lam, last, D_min, D_max):
     return clip(mu + (lam * (y - y_ref) - y_ref_dot) / y, last, D_min, D_max)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def linearizing_step(y, q0, y_ref, y_ref_dot, lam, M, last, D_min, D_max):
     """:func:`linearizing_law` on the packed model M (:func:`pbrlab.models.kernels.pack`); q0 < 0 reads as 0."""
     q = max(q0, 0.0)

@@ -131,19 +131,36 @@ def fill_weights(n, Ts, trapezoid, c, d):
             d[j] = Ts / 6 * (s0 * (tau - s0) + 4 * (sm * (tau - sm)) + s1 * (tau - s1))
 
 
-@nb.njit(fastmath={"reassoc", "contract"}, **JIT)
-def _dot(w, v, start, m):
-    """sum_j w[j] v[start + j], j < m (reassociated, so it vectorizes)."""
-    acc = 0.0
-    for j in range(m):
-        acc += w[j] * v[start + j]
+@nb.njit(inline="always", **JIT)
+def _dot(w, sw, v, sv, m):
+    """sum_j w[sw + j] v[sv + j], j < m, in one fixed order: four partial sums over j mod 4, then (s0 + s1) + (s2 +
+    s3), then the tail. No reassociation is left to the compiler (no ``fastmath``), so the sum has the same bits
+    wherever it is compiled or inlined, and its four chains still run side by side."""
+    s0 = s1 = s2 = s3 = 0.0
+    q = m - (m & 3)  # m >= 0
+    for j in range(0, q, 4):
+        s0 += w[sw + j] * v[sv + j]
+        s1 += w[sw + j + 1] * v[sv + j + 1]
+        s2 += w[sw + j + 2] * v[sv + j + 2]
+        s3 += w[sw + j + 3] * v[sv + j + 3]
+    acc = (s0 + s1) + (s2 + s3)
+    for j in range(q, m):
+        acc += w[sw + j] * v[sv + j]
     return acc
+
+
+@nb.njit(inline="always", **JIT)
+def _estimate(y, sy, u, su, m, a, Ts, c, sc, d, sd):
+    """F_est = -(6/tau^3) (c . y + a d . u) [kg m^-3 h^-1] on m intervals: y from y[sy], u from u[su] (oldest
+    first), the weights c from c[sc] and d from d[sd]."""
+    tau = m * Ts
+    return -6.0 / (tau * tau * tau) * (_dot(c, sc, y, sy, m + 1) + a * _dot(d, sd, u, su, m))
 
 
 @nb.njit(**JIT)
 def algebraic_estimate(y, sy, u, su, m, a, Ts, c, d):
     """F_est = -(6/tau^3) (c . y + a d . u) [kg m^-3 h^-1] on m intervals, y from y[sy], u from u[su] (oldest first)."""
-    return -6.0 / (m * Ts) ** 3 * (_dot(c, y, sy, m + 1) + a * _dot(d, u, su, m))
+    return _estimate(y, sy, u, su, m, a, Ts, c, 0, d, 0)
 
 
 @nb.njit(**JIT)
@@ -185,7 +202,8 @@ def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapez
             applied = last
         buf[ou + ist[WU]] = applied
         buf[ou + ist[WU] + nw] = applied
-        ist[WU] = (ist[WU] + 1) % nw
+        w = ist[WU] + 1  # ring heads wrap by a compare, not an integer division (as % would)
+        ist[WU] = 0 if w >= nw else w
         ist[NU] = min(ist[NU] + 1, nw)
     buf[T_LAST] = t
     if not math.isfinite(y):
@@ -199,14 +217,17 @@ def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapez
     g = y_ref_dot - Kp * e
     buf[og + ist[WY]] = g
     buf[og + ist[WY] + nw + 1] = g
-    ist[WY] = (ist[WY] + 1) % (nw + 1)
+    w = ist[WY] + 1
+    ist[WY] = 0 if w > nw else w
     ist[NY] = min(ist[NY] + 1, nw + 1)
     m = ist[NU]
     if m < 2:
         buf[F_EST] = math.nan
         return last  # D_init at start-up; the held D after a restart
-    sy = oy + (ist[WY] - ist[NY]) % (nw + 1)
-    su = ou + (ist[WU] - m) % nw
+    sy = ist[WY] - ist[NY]  # (head - count) mod (nw + 1), and mod nw: both differences lie above -size
+    sy = oy + (sy + nw + 1 if sy < 0 else sy)
+    su = ist[WU] - m
+    su = ou + (su + nw if su < 0 else su)
     if closed_loop:
         sg = sy - oy + og
         inner = 0.0
@@ -220,7 +241,7 @@ def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapez
         if ist[WM] != m:
             fill_weights(m, Ts, trapezoid, buf[oc:oc + m + 1], buf[od:od + m])
             ist[WM] = m
-        F = algebraic_estimate(buf, sy, buf, su, m, a, Ts, buf[oc:], buf[od:])
+        F = _estimate(buf, sy, buf, su, m, a, Ts, buf, oc, buf, od)
     buf[F_EST] = F
     last = clip(-(F - y_ref_dot + Kp * e) / a, last, D_min, D_max)
     buf[LAST] = last

@@ -141,7 +141,7 @@ def optics(q0, P):
     return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], False)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def light_constants(q0, P):
     """(Ea, kappa, alpha) at q0 for the plant (kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa)."""
     if P[0] != TAKACHE:
@@ -222,14 +222,14 @@ def _thin_rate(X, q0, P, jo2):
     return (A * (1.0 - K * _thin(sK, RK, dL, E)) - B * _thin(sR, RR, dL, E)) * S
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def _haldane(X, q0, P):
     """mu [h^-1] of the simplified model (eqs. 12-13), scalar."""
     G = mean_light(X, q0, P)
     return P[M_MU0] * G / (P[M_KI] + G + G * G / P[M_KII]) - P[M_MUR]
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def mean_light(X, q0, P):
     """Beer-Lambert mean light G_bar = q0 (1 - exp(-k X L)) / (k X L) [µmol m^-2 s^-1] (eq. 13)."""
     x = -P[M_K] * X * P[M_L]
@@ -261,7 +261,7 @@ def rates(X, C, n, out, P, jo2):
 
 
 # -- scalar front ends (one light, one X) --------------------------------------------------------------------------
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
     KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
     if X * KL > 1.0:
@@ -275,7 +275,7 @@ def mean_oxygen_rate(X, q0, Ea, kappa, alpha, P):
     return _jo2(X, q0, Ea, kappa, alpha, P, True)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def mu_with(X, q0, Ea, kappa, alpha, P):
     """Specific growth rate mu [h^-1] of the packed model P, given its light constants at q0."""
     if P[0] == TAKACHE:
@@ -283,14 +283,14 @@ def mu_with(X, q0, Ea, kappa, alpha, P):
     return _haldane(X, q0, P)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def mu(X, q0, P):
     """Specific growth rate mu(X, q0) [h^-1] of the packed model P (X, q0 >= 0, not checked)."""
     Ea, kappa, alpha = light_constants(q0, P)
     return mu_with(X, q0, Ea, kappa, alpha, P)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def mu_checked(X, q0, P):
     """mu [h^-1] inside the domain 0 <= X <= X_MAX [kg m^-3], 0 <= q0 <= Q0_MAX [µmol m^-2 s^-1]; nan outside."""
     if 0.0 <= X <= X_MAX and 0.0 <= q0 <= Q0_MAX:
