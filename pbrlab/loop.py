@@ -318,9 +318,9 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
                 extra[f"{alias}_law"] = fn
             else:
                 imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
-        # the law's own dispatcher, not an inlined copy: inlined, LLVM's optimizations across the call gave other
-        # last bits (1e-15 in D for the iP) than the controller's step() gives a user's Python loop or the gym env
-        inline.append(f"_step{c} = _step{c}_law\n_reset{c} = _reset{c}_law")
+        # the step inlined (no call, no reference counts per sample); no law computes with fastmath, so the copy
+        # has the bits of the step a user's Python loop or the gym env calls (tests hold it)
+        inline.append(f"_step{c} = nb.njit(inline='always', **JIT)(_step{c}_law.py_func)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"            {kw} kd == {c}:\n                u = _step{c}(row(FS, g), row(IS, g), row(FPg, g), "

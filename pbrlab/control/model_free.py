@@ -163,7 +163,7 @@ def algebraic_estimate(y, sy, u, su, m, a, Ts, c, d):
     return _estimate(y, sy, u, su, m, a, Ts, c, 0, d, 0)
 
 
-@nb.njit(**JIT)
+@nb.njit(inline="always", **JIT)
 def ip_step(ist, buf, cap, y, t, u_prev, y_ref, y_ref_dot, a, Kp, Ts, nw, trapezoid, closed_loop, D_min, D_max):
     """One sample of the iP: update the window, estimate F, return D [h^-1] (the state is updated in place).
 

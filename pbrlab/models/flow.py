@@ -21,12 +21,13 @@ import math
 import numpy as np
 
 from .. import jit as nb
-from .kernels import C_Q, NLC, NPACK, put_rows, rates
+from .kernels import C_Q, NLC, NPACK, NSTAGE, put_rows, rates
 from .vmath import JIT, exp
 
-NWORK = 4
-"""Rows of the scratch ``work`` of :func:`advance`: stage X, rate, RK4 sum, light."""
-_Y, _M, _ACC, _QV = range(NWORK)
+NWORK = 4 + NSTAGE
+"""Rows of the scratch ``work`` of :func:`advance`: stage X, rate, RK4 sum, light, then the scratch of
+:func:`pbrlab.models.kernels.rates`."""
+_Y, _M, _ACC, _QV = range(4)
 
 
 @nb.njit(**JIT)
@@ -77,28 +78,28 @@ def advance(x, D, q_stage, h, P, lc, work, gn):
     gn : int
         Number of runs to advance.
     """
-    y, m, acc, qv = work[_Y], work[_M], work[_ACC], work[_QV]
+    y, m, acc, qv, S = work[_Y], work[_M], work[_ACC], work[_QV], work[4:]
     for j in range((q_stage.size - 1) // 2):
         qa, qm, qb = q_stage[2 * j], q_stage[2 * j + 1], q_stage[2 * j + 2]
         _refresh(qa, P, lc, qv, gn)
-        rates(x, lc, gn, m, P, False)
+        rates(x, lc, gn, m, P, False, S)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = k
             y[g] = x[g] * exp(0.5 * h * k)
         _refresh(qm, P, lc, qv, gn)
-        rates(y, lc, gn, m, P, False)
+        rates(y, lc, gn, m, P, False, S)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = acc[g] + 2.0 * k
             y[g] = x[g] * exp(0.5 * h * k)
-        rates(y, lc, gn, m, P, False)
+        rates(y, lc, gn, m, P, False, S)
         for g in range(gn):
             k = m[g] - D[g]
             acc[g] = acc[g] + 2.0 * k
             y[g] = x[g] * exp(h * k)
         _refresh(qb, P, lc, qv, gn)
-        rates(y, lc, gn, m, P, False)
+        rates(y, lc, gn, m, P, False, S)
         for g in range(gn):
             x[g] = x[g] * exp(h / 6.0 * (acc[g] + (m[g] - D[g])))
 

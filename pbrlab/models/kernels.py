@@ -179,10 +179,8 @@ def put_rows(C, q, P, n, jo2):
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
-def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
-    """The shared quantities of the depth average (see pbrlab.models.takache)."""
-    dL = X * KL
-    E = math.exp(-dL) if libm else exp(-dL)
+def _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR):
+    """sK, sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache)."""
     E2 = E * E
     f = Q2 / (AP2 - AM2 * E2)
     a2 = 2.0 * f * AP
@@ -191,17 +189,32 @@ def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
     sR = math.sqrt(KR * KR + s4ab)
     RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
     RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
+    return sK, sR, RK, RR
+
+
+@nb.njit(inline="always", **JIT)
+def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
+    """The shared quantities of the depth average (see pbrlab.models.takache)."""
+    dL = X * KL
+    E = math.exp(-dL) if libm else exp(-dL)
+    sK, sR, RK, RR = _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR)
     return dL, E, sK, sR, RK, RR
+
+
+@nb.njit(inline="always", **JIT)
+def _combine(lK, lR, dL, sK, sR, K, A, B, S):
+    """<J_O2> s on the usual branch from lK = log((1 - E) RK + E), lR = log((1 - E) RR + E)."""
+    inv = 1.0 / (dL * sK * sR)
+    I_K = (lK + dL) * sR * inv
+    I_R = (lR + dL) * sK * inv
+    return (A * (1.0 - K * I_K) - B * I_R) * S
 
 
 @nb.njit(inline="always", **JIT)
 def _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
     """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0), vectorizable."""
     dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, False)
-    inv = 1.0 / (dL * sK * sR)
-    I_K = (log((1.0 - E) * RK + E) + dL) * sR * inv
-    I_R = (log((1.0 - E) * RR + E) + dL) * sK * inv
-    return (A * (1.0 - K * I_K) - B * I_R) * S
+    return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, sK, sR, K, A, B, S)
 
 
 @nb.njit(**JIT)
@@ -244,17 +257,38 @@ def _scalar(X, q0, P, jo2):
     return _haldane(X, q0, P)
 
 
+NSTAGE = 5
+"""Rows of the scratch of :func:`rates` (one column per lane)."""
+
+
 @nb.njit(**JIT)
-def rates(X, C, n, out, P, jo2):
+def rates(X, C, n, out, P, jo2, S):
     """out[g] = mu (or <J_O2> when ``jo2``, as the columns were made) at X[g] from column g of C and P[g], g < n.
 
     Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
     lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
-    :func:`_scalar`, so each lane's result depends on its own column, model and X only.
+    :func:`_scalar`, so each lane's result depends on its own column, model and X only. The usual branch
+    is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and divisions; the two
+    logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same operations in the
+    same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
+    instead of waiting on one long chain of dependent operations.
     """
     for g in range(n):
-        out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g], C[C_2AL, g],
-                        C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+        S[0, g] = exp(-(X[g] * C[C_KL, g]))
+    for g in range(n):
+        E = S[0, g]
+        sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g], C[C_2AL, g],
+                                C[C_K, g], C[C_KR, g])
+        S[1, g] = (1.0 - E) * RK + E
+        S[2, g] = (1.0 - E) * RR + E
+        S[3, g] = sK
+        S[4, g] = sR
+    for g in range(n):
+        S[1, g] = log(S[1, g])
+        S[2, g] = log(S[2, g])
+    for g in range(n):
+        out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g], C[C_B, g],
+                          C[C_S, g])
     for g in range(n):
         if not (C[C_KIND, g] == TAKACHE and X[g] * C[C_KL, g] > 1.0):
             out[g] = _scalar(X[g], C[C_Q, g], P[g], jo2)
@@ -321,10 +355,11 @@ def _fill(what, X, q0, P, out, lo, hi):
     for g in range(W):
         Pw[g, :] = P
     r = np.empty(W)
+    S = np.empty((NSTAGE, W))
     for a in range(lo, hi, W):
         n = min(W, hi - a)
         put_rows(C, q0[a:a + n], Pw, n, jo2)
-        rates(X[a:a + n], C, n, r, Pw, jo2)
+        rates(X[a:a + n], C, n, r, Pw, jo2, S)
         for g in range(n):
             out[a + g] = r[g] * X[a + g] if what == RATE else r[g]
 
