@@ -180,10 +180,10 @@ class BatchResult:
 
 
 def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype, defaults: Mapping[str, object]) -> np.ndarray:
-    """The float column ``name`` (its default in ``defaults`` where absent); TypeError for bools, strings or other
-    non-numbers."""
+    """The float column ``name`` (its default in ``defaults`` where absent, as a read-only broadcast view: no memory
+    per run); TypeError for bools, strings or other non-numbers."""
     if name not in runs:
-        return np.full(N, defaults[name], dtype=dtype)
+        return np.broadcast_to(np.asarray(defaults[name], dtype=dtype), (N,))
     return checks.numeric(f"run column {name!r}", runs[name]).astype(dtype).reshape(N)
 
 
@@ -196,7 +196,10 @@ def _check(name: str, v: np.ndarray, ok: np.ndarray, allowed: str) -> None:
 
 def _names(runs: Mapping, name: str, allowed: tuple[str, ...], N: int,
            defaults: Mapping[str, object]) -> tuple[np.ndarray, np.ndarray]:
-    raw = np.asarray(runs[name]) if name in runs else np.full(N, defaults[name])
+    if name not in runs:  # the default: a broadcast view
+        return (np.broadcast_to(np.asarray(str(defaults[name])), (N,)),
+                np.broadcast_to(np.int64(allowed.index(str(defaults[name]))), (N,)))
+    raw = np.asarray(runs[name])
     vals = raw.reshape(-1) if raw.dtype.kind == "U" else np.asarray(raw, dtype=object).reshape(-1)
     names = vals if vals.dtype.kind == "U" else vals.astype(str)
     # each distinct value looked up once (a column of N names holds a few)
@@ -208,22 +211,109 @@ def _names(runs: Mapping, name: str, allowed: tuple[str, ...], N: int,
 
 
 def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int,
-            defaults: Mapping[str, object]) -> tuple[np.ndarray, dict]:
-    """(N, NPACK) packed parameters and the columns; every distinct row is checked by the dataclass."""
+            defaults: Mapping[str, object]) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The distinct packed parameter sets (M, NPACK), the set of each run (N,) and the columns; every distinct set
+    is checked by the dataclass."""
     cols = {k: _column(runs, f"{prefix}.{k}", N, float, defaults) for k in fields}
-    table = np.stack([cols[k] for k in fields], axis=1) if N else np.zeros((0, len(fields)))
-    if N and np.all(table == table[0]):  # one parameter set (the common case): no sort of the rows
-        rows, inverse = table[:1], np.zeros(N, np.int64)
+    given = [k for k in fields if f"{prefix}.{k}" in runs]  # only these can differ between runs
+    base = {k: float(cols[k][0]) if N else float(defaults[f"{prefix}.{k}"]) for k in fields}  # type: ignore[arg-type]
+    if not given or not N:
+        sets, inverse = [base], np.zeros(N, np.int64)
     else:
+        table = np.stack([cols[k] for k in given], axis=1)
         rows, inverse = np.unique(table, axis=0, return_inverse=True)
+        sets = [base | dict(zip(given, row.tolist())) for row in rows]
     packs = []
-    for row in rows:
+    for values in sets:
         try:
-            packs.append(pack(cls(**dict(zip(fields, row.tolist())))))
+            packs.append(pack(cls(**values)))
         except ValueError as exc:
             raise ValueError(f"run columns {prefix}.*: {exc}") from None
-    packed = np.stack(packs)[inverse.reshape(-1)] if N else np.zeros((0, len(pack(cls()))))
-    return packed, {f"{prefix}.{k}": v for k, v in cols.items()}
+    return np.stack(packs), np.asarray(inverse, np.int64).reshape(N), {f"{prefix}.{k}": v for k, v in cols.items()}
+
+
+@dataclass(frozen=True)
+class _Table:
+    """A checked run table: the filled-in columns and what packing any rows of it needs (:func:`_pack`)."""
+
+    columns: dict[str, np.ndarray]
+    codes: np.ndarray
+    plants: np.ndarray
+    plant_of: np.ndarray
+    models: np.ndarray
+    model_of: np.ndarray
+    Ts: float
+    n: int
+    bounds: Bounds
+
+    @property
+    def N(self) -> int:
+        return int(self.codes.size)
+
+
+def _table(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: float, bounds: Bounds) -> _Table:
+    """Check a run table (every column, every distinct parameter set) and fill in its defaults."""
+    allowed = _defaults()  # one snapshot, not a table per column
+    options = _options()
+    unknown = sorted(set(runs) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, "
+                         f"{', '.join([*options, *TUNINGS])}, plant.<PlantParams field>, "
+                         "model.<SimplifiedParams field>")
+    if "controller" not in runs:
+        raise ValueError(f"the run table needs a 'controller' column ({', '.join(KINDS)})")
+    N = np.asarray(runs["controller"]).reshape(-1).size
+    for name, col in runs.items():
+        if np.ndim(col) != 1 or len(col) != N:
+            raise ValueError(f"run column {name!r} must be 1-D with one entry per run ({N}), "
+                             f"got shape {np.shape(col)}")
+    ctrl, codes = _names(runs, "controller", tuple(KINDS), N, allowed)
+    opt = {k: _names(runs, k, allowed_values, N, allowed)[0] for k, allowed_values in options.items()}
+    if "seed" in runs:
+        seed_raw = np.asarray(runs["seed"])
+        if N and seed_raw.dtype.kind not in "iu":
+            raise ValueError(f"run column 'seed' must hold integers in [0, 2**63 - 1], got dtype {seed_raw.dtype}")
+        if N and seed_raw.dtype.kind == "u":
+            _check("seed", seed_raw, seed_raw <= SEED_MAX, "seeds are integers in [0, 2**63 - 1]")
+        seed = seed_raw.astype(np.int64)
+    else:
+        seed = np.broadcast_to(np.int64(config.get("loop.seed")), (N,))
+    _check("seed", seed, seed >= 0, "seeds are integers in [0, 2**63 - 1]")
+    noise = _column(runs, "noise", N, float, allowed)
+    _check("noise", noise, np.isfinite(noise) & (noise >= 0) & (noise < NOISE_MAX),
+           f"noise is a fraction of X in [0, {NOISE_MAX:g})")
+    X0 = np.broadcast_to(np.float64(X0_default), (N,)) if "X0" not in runs else _column(runs, "X0", N, float, allowed)
+    _check("X0", X0, np.isfinite(X0) & (X0 > 0) & (X0 <= X_MAX), f"X0 lies in (0, {X_MAX:g}] kg m^-3")
+    tune = {k: _column(runs, k, N, float, allowed) for k in TUNINGS}
+    for k, t in TUNINGS.items():
+        ok = np.isfinite(tune[k]) & ((tune[k] > 0) if t.rule == "positive" else (tune[k] != 0))
+        _check(k, tune[k], ok, f"must be finite and {'> 0' if t.rule == 'positive' else 'nonzero'} {t.unit}")
+    plants, plant_of, plant_cols = _packed(runs, "plant", PlantParams, PLANT_FIELDS, N, allowed)
+    models, model_of, model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N, allowed)
+    columns = {"controller": ctrl, "seed": seed, "noise": noise, "X0": X0, **opt, **tune, **plant_cols,
+               **model_cols}
+    return _Table(columns, np.asarray(codes), plants, plant_of, models, model_of, float(Ts), int(n), bounds)
+
+
+def _pack(tab: _Table, a: int, b: int) -> loop.Runs:
+    """Runs a..b-1 of a checked table, packed for :func:`pbrlab.loop.run_loops` (a ValueError names a run column
+    whose value its law cannot take)."""
+    N = b - a
+    out = loop.empty_runs(N)
+    c = tab.columns
+    out.X0[:], out.noise[:], out.seed[:] = c["X0"][a:b], c["noise"][a:b], c["seed"][a:b]
+    out.plant[:] = tab.plants[tab.plant_of[a:b]]
+    out.lim[:, loop.L_DMIN], out.lim[:, loop.L_DMAX] = tab.bounds.D_min, tab.bounds.D_max
+    codes = tab.codes[a:b]
+    for code, law in enumerate(LAWS):
+        rows = np.nonzero(codes == code)[0]
+        if rows.size == 0:
+            continue
+        cols = {k: v[a:b][rows] for k, v in c.items()}
+        if law.uses_model:
+            cols["model"] = tab.models[tab.model_of[a:b][rows]]
+        out.put(rows, code, law.pack_columns(cols, tab.Ts, tab.n, np.full(rows.size, tab.bounds.D_min)))
+    return out
 
 
 def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: float,
@@ -243,53 +333,14 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
     bounds : Bounds
         The batch's bounds on D [h^-1].
     """
-    allowed = _defaults()  # one snapshot, not a table per column
-    options = _options()
-    unknown = sorted(set(runs) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown run column {unknown[0]!r}; allowed: controller, seed, noise, X0, "
-                         f"{', '.join([*options, *TUNINGS])}, plant.<PlantParams field>, "
-                         "model.<SimplifiedParams field>")
-    if "controller" not in runs:
-        raise ValueError(f"the run table needs a 'controller' column ({', '.join(KINDS)})")
-    N = np.asarray(runs["controller"]).reshape(-1).size
-    for name, col in runs.items():
-        if np.ndim(col) != 1 or len(col) != N:
-            raise ValueError(f"run column {name!r} must be 1-D with one entry per run ({N}), "
-                             f"got shape {np.shape(col)}")
-    ctrl, codes = _names(runs, "controller", tuple(KINDS), N, allowed)
-    opt = {k: _names(runs, k, allowed_values, N, allowed)[0] for k, allowed_values in options.items()}
-    seed_raw = np.asarray(runs.get("seed", np.full(N, config.get("loop.seed"), dtype=np.int64)))
-    if N and seed_raw.dtype.kind not in "iu":
-        raise ValueError(f"run column 'seed' must hold integers in [0, 2**63 - 1], got dtype {seed_raw.dtype}")
-    if N and seed_raw.dtype.kind == "u":
-        _check("seed", seed_raw, seed_raw <= SEED_MAX, "seeds are integers in [0, 2**63 - 1]")
-    seed = seed_raw.astype(np.int64)
-    _check("seed", seed, seed >= 0, "seeds are integers in [0, 2**63 - 1]")
-    noise = _column(runs, "noise", N, float, allowed)
-    _check("noise", noise, np.isfinite(noise) & (noise >= 0) & (noise < NOISE_MAX),
-           f"noise is a fraction of X in [0, {NOISE_MAX:g})")
-    X0 = np.full(N, X0_default) if "X0" not in runs else _column(runs, "X0", N, float, allowed)
-    _check("X0", X0, np.isfinite(X0) & (X0 > 0) & (X0 <= X_MAX), f"X0 lies in (0, {X_MAX:g}] kg m^-3")
-    tune = {k: _column(runs, k, N, float, allowed) for k in TUNINGS}
-    for k, t in TUNINGS.items():
-        ok = np.isfinite(tune[k]) & ((tune[k] > 0) if t.rule == "positive" else (tune[k] != 0))
-        _check(k, tune[k], ok, f"must be finite and {'> 0' if t.rule == 'positive' else 'nonzero'} {t.unit}")
+    tab = _table(runs, Ts, n, X0_default, bounds)
+    return _pack(tab, 0, tab.N), tab.columns
 
-    out = loop.empty_runs(N)
-    out.X0[:], out.noise[:], out.seed[:] = X0, noise, seed
-    out.plant[:], plant_cols = _packed(runs, "plant", PlantParams, PLANT_FIELDS, N, allowed)
-    model, model_cols = _packed(runs, "model", SimplifiedParams, MODEL_FIELDS, N, allowed)
-    out.lim[:, loop.L_DMIN], out.lim[:, loop.L_DMAX] = bounds.D_min, bounds.D_max
-    columns = {"controller": ctrl, "seed": seed, "noise": noise, "X0": X0, **opt, **tune, **plant_cols,
-               **model_cols}
-    for code, law in enumerate(LAWS):
-        rows = np.nonzero(codes == code)[0]
-        if rows.size == 0:
-            continue
-        cols = {k: v[rows] for k, v in columns.items()} | ({"model": model[rows]} if law.uses_model else {})
-        out.put(rows, code, law.pack_columns(cols, Ts, n, np.full(rows.size, bounds.D_min)))
-    return out, columns
+
+PACK_BLOCK = 1 << 16
+"""Runs packed at once by :func:`simulate_batch` (the packed rows and the phase figures of a block: about 1 KiB a
+run); a table of more runs is packed block by block, so a law's refusal of a run column (a ValueError) may come
+after the blocks before it were simulated."""
 
 
 def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float | None = None,
@@ -338,25 +389,35 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     grid = sampling_grid(sc, Ts, n_sub)
     chunk = checks.integer("chunk", chunk, low=1)
     n = grid.n
-    packed, columns = pack_runs(runs, Ts, n, float(sc.X0), bounds)
-    N = packed.N
+    tab = _table(runs, Ts, n, float(sc.X0), bounds)
+    N = tab.N
     case = case_of(sc, grid, bounds)
-    out = np.empty((N, case.plan.n_phases, NFIG))
-    run_out = np.empty((N, NRUN))
     shape = (N, n + 1) if record else (1, 1)
     traj = tuple(np.full(shape, np.nan) for _ in range(4))
     step = max(1, min(int(chunk), NOISE_BUDGET // (n + 1)))  # the noise array stays under NOISE_BUDGET doubles
-    for a in range(0, N, step):
-        b = min(N, a + step)
-        part = packed.rows(a, b)
-        sl = slice(a, b) if record else slice(0, 1)
-        loop.run_loops(part, case, loop.noise_draws(part, n), record, out[a:b], run_out[a:b],
-                       tuple(arr[sl] for arr in traj))
-    metrics = whole_run(out, run_out, case.t, case.washout_x)
+    block = max(step, PACK_BLOCK // step * step)  # whole kernel chunks per packed block
+    metrics: dict[str, np.ndarray] = {}
+    packed = _pack(tab, 0, min(N, block))  # the first block packed before any run (all of a table up to a block)
+    for a0 in range(0, max(N, 1), block):
+        b0 = min(N, a0 + block)
+        if a0:
+            packed = _pack(tab, a0, b0)
+        out = np.empty((b0 - a0, case.plan.n_phases, NFIG))
+        run_out = np.empty((b0 - a0, NRUN))
+        for a in range(a0, b0, step):
+            b = min(b0, a + step)
+            part = packed.rows(a - a0, b - a0)
+            sl = slice(a, b) if record else slice(0, 1)
+            loop.run_loops(part, case, loop.noise_draws(part, n), record, out[a - a0:b - a0],
+                           run_out[a - a0:b - a0], tuple(arr[sl] for arr in traj))
+        for k, v in whole_run(out, run_out, case.t, case.washout_x).items():
+            if k not in metrics:
+                metrics[k] = np.empty(N, dtype=v.dtype)
+            metrics[k][a0:b0] = v
     rec = (lambda arr: arr) if record else (lambda arr: None)
     return BatchResult(metrics=metrics, t=case.t, q0=case.q0, y_ref=case.y_ref, X=rec(traj[0]), y=rec(traj[1]),
                        D=rec(traj[2]), F_est=rec(traj[3]), scenario=f"{sc.name}/v{sc.version}", Ts=Ts,
-                       n_sub=grid.n_sub, D_min=bounds.D_min, D_max=bounds.D_max, columns=columns)
+                       n_sub=grid.n_sub, D_min=bounds.D_min, D_max=bounds.D_max, columns=tab.columns)
 
 
 __all__ = ["CHUNK", "METRICS", "RUN_COLUMNS", "BatchResult", "pack_runs", "simulate_batch"]
