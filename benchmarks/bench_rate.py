@@ -142,6 +142,56 @@ def numba_threads() -> int:
     return int(jit.get_num_threads())
 
 
+def kernel_floor(X: Array, q0: Array, repeat: int) -> dict[str, float]:
+    """CPU ns per evaluation of the compiled kernels behind ``growth_rate``, one thread, best of ``repeat``: the light
+    constants of each entry (``put_rows``, a log, a square root and two divisions of q0), the rate given them
+    (``rates``: an exp, two logs, two square roots, six divisions, in SIMD lanes), and both together as the array
+    call runs them (``_fill``). The rate with its constants free is the floor of any array front end."""
+    from pbrlab import jit
+
+    jit.load()
+    import numba
+
+    from pbrlab.models import kernels as K
+
+    P = TakacheModel().packed
+    W = K.W
+
+    @numba.njit(cache=False, nogil=True, error_model="numpy")
+    def constants(q0, P, C):  # pragma: no cover - compiled
+        Pw = np.empty((W, P.size))
+        for g in range(W):
+            Pw[g, :] = P
+        for a in range(0, q0.size - W + 1, W):
+            K.put_rows(C, q0[a:a + W], Pw, W, False)
+
+    @numba.njit(cache=False, nogil=True, error_model="numpy")
+    def rate_only(X, q0, P, C, out):  # pragma: no cover - compiled
+        Pw = np.empty((W, P.size))
+        for g in range(W):
+            Pw[g, :] = P
+        S = np.empty((K.NSTAGE, W))
+        K.put_rows(C, q0[:W], Pw, W, False)  # one light's constants, kept
+        for a in range(0, X.size - W + 1, W):
+            K.rates(X[a:a + W], C, W, out[a:a + W], Pw, False, S)
+
+    n = X.size // W * W
+    C = np.empty((K.NLC, W))
+    out = np.empty(n)
+    calls = {"light constants (put_rows)": lambda: constants(q0[:n], P, C),
+             "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
+             "both, as the array call (_fill)": lambda: K._fill(K.MU, X[:n], q0[:n], P, out, 0, n)}
+    best = dict.fromkeys(calls, float("inf"))
+    for fn in calls.values():
+        fn()
+    for _ in range(repeat):
+        for name, fn in calls.items():
+            c0 = time.process_time()
+            fn()
+            best[name] = min(best[name], time.process_time() - c0)
+    return {name: v / n * 1e9 for name, v in best.items()}
+
+
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -220,6 +270,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"the public call's front end (domain checks, broadcasting, the output's allocation): {front * 1e3:.2f} ms "
           f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled formula")
     print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= {GOAL:g}x, issue 15)")
+    floor = kernel_floor(X, q0, a.repeat)
+    fig["kernel_cpu_ns"] = floor
+    gl_ns = next(r["cpu_ns_per_eval"] for r in rows if r["method"] == "lean GL-64")
+    print("the floor, one thread, CPU ns per evaluation of the compiled kernels: "
+          + "; ".join(f"{k} {v:.1f}" for k, v in floor.items())
+          + f"; lean GL-64 {gl_ns:.0f} (all threads). Ceiling of the CPU-time ratio: "
+          f"{gl_ns / floor['both, as the array call (_fill)']:.0f}x with these kernels, "
+          f"{gl_ns / floor['rate, constants given (rates)']:.0f}x were the light constants free")
     if a.json:
         print(json.dumps(fig))
     return fig
