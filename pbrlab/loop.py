@@ -1,36 +1,29 @@
 """The compiled sampled-data closed loop: the laws between two steps of the core, many runs at once.
 
-One engine serves every front end: :func:`pbrlab.simulate.simulate` (a single run of a
-built-in controller is a batch of one) and :func:`pbrlab.batch.simulate_batch`. Each run
-walks its own time loop in compiled code (numba); :func:`run_loops` takes runs GROUP at a
-time per thread (``prange``), their time loops in lockstep so that the independent
-exp/log/sqrt chains of the group overlap in the CPU pipeline. Nothing here is a formula of
-its own: what happens between two decisions (the pump's clip, the plant step in SIMD lanes, the
-measurement noise, the figures of :mod:`pbrlab.metrics`) is the core, :func:`pbrlab.core.actuate` and
-:func:`pbrlab.core.interval`, the very step a user's Python controller (:class:`pbrlab.core.Core`) and
-the Gymnasium envs drive; the controllers are the compiled steps of the registered laws
-(:mod:`pbrlab.control.law`, :data:`pbrlab.registry.LAWS`).
+One engine serves :func:`pbrlab.simulate.simulate` (a single run of a built-in controller is a batch of one)
+and :func:`pbrlab.batch.simulate_batch`. :func:`run_loops` takes runs GROUP at a time per thread
+(``prange``, one group a work item, so that a loaded machine's threads share the groups), their time loops
+in lockstep so that the independent exp/log/sqrt chains of the group overlap. What happens between two
+decisions (the pump's clip, the plant step in SIMD lanes, the measurement noise, the figures of
+:mod:`pbrlab.metrics`) is the core, :func:`pbrlab.core.actuate` and :func:`pbrlab.core.interval`, the very
+step a user's Python controller (:class:`pbrlab.core.Core`) and the Gymnasium envs drive; the controllers
+are the compiled steps of the registered laws (:mod:`pbrlab.control.law`, :data:`pbrlab.registry.LAWS`).
 
 Static dispatch
 ---------------
-numba calls a law's step only if it knows the function when it compiles the loop. The loop's
-source is therefore generated from the registered laws (:func:`dispatch_source`: one branch per
-law, on its code), written once to a file named by the digest of that source and imported
-(:func:`engine`), so numba compiles it once and caches it on disk like any module of pbrlab;
-registering a law changes the source, hence the file: the new set compiles once too. Every law's
-state is flat: a float and an int row per run in two arrays of the group.
+numba inlines a law's step only if it knows the function when it compiles the loop. The loop's source is
+therefore generated from the registered laws (:func:`dispatch_source`: one branch per law, on its code),
+written once to a file named by the digest of that source and imported (:func:`engine`), so numba compiles
+it once and caches it on disk; registering a law changes the source, hence the file. Every law's state is
+flat: a float and an int row per run in two arrays of the group. Per sample the loop touches only the
+group's own arrays (what is per run is copied into them once); the core's steps, the accumulators and the
+laws' steps are inlined (numba's IR inliner): a call or a view of a shared table costs atomic increfs and
+decrefs at every sample (issue 15). No law computes with ``fastmath``, so an inlined step has the bits of
+the step a Python loop calls (tests hold it).
 
-Per sample the loop touches only the group's own arrays: what is per run (the law's parameters, its
-bounds, the plant, the noise level) is copied into them once, the figures' accumulators are flat
-rows indexed by run and phase, and the core's steps and the accumulators are inlined (numba's IR
-inliner): a compiled call of its own, or a view of a shared table, costs atomic increfs and decrefs at
-every sample, which were most of the loop's time outside the plant step (issue 15). A law's step is
-called, not inlined: an inlined copy came out of LLVM with other last bits than the step a Python loop
-calls.
-
-At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop
-applies D = u clipped to the loop's bounds (the controller's own bounds act first) and
-holds it over [t_k, t_k+1); the iP is told the D applied.
+At sample k run i measures y = X (1 + noise_i eps_ik), its controller returns u, the loop applies D = u
+clipped to the loop's bounds (the controller's own bounds act first) and holds it over [t_k, t_k+1); the
+iP is told the D applied.
 """
 
 from __future__ import annotations
@@ -69,20 +62,16 @@ class Runs:
         Controller code (the index of its law in :data:`pbrlab.registry.LAWS`).
     plant : ndarray, shape (N, NPACK)
         Packed plant (:func:`pbrlab.models.kernels.pack`).
-    fp : ndarray, shape (N, W)
-        The law's float parameters (its own layout, :mod:`pbrlab.control.law`), zero-padded.
-    ip : ndarray of int, shape (N, V)
-        The law's int parameters, zero-padded.
+    fp, ip : ndarray, shape (N, W) and (N, V)
+        The law's float and int parameters (its own layout, :mod:`pbrlab.control.law`), zero-padded.
     n_fs, n_is : ndarray of int, shape (N,)
         Sizes of the law's float and int state.
     lim : ndarray, shape (N, 3)
         The controller's D_min, D_max and D_init [h^-1].
     diag : ndarray of int, shape (N,)
         Index in the float state of the diagnostic recorded with the trajectory (-1: none).
-    X0, noise : ndarray, shape (N,)
-        Initial biomass [kg m^-3]; noise standard deviation (fraction of X).
-    seed : ndarray of int, shape (N,)
-        Noise seed of each run.
+    X0, noise, seed : ndarray, shape (N,)
+        Initial biomass [kg m^-3]; noise standard deviation (fraction of X); noise seed (int).
     """
 
     kind: NDArray[np.int64]
@@ -103,27 +92,12 @@ class Runs:
         return int(self.kind.size)
 
     def rows(self, a: int, b: int) -> Runs:
-        """Runs a..b-1.
-
-        Parameters
-        ----------
-        a, b : int
-            First and one past the last run (counts).
-        """
+        """Runs a..b-1 (a, b: counts)."""
         return Runs(*(getattr(self, f)[a:b] for f in _FIELDS))
 
     def put(self, i: int | slice | NDArray[np.int64], code: int, packed) -> None:
-        """Write the rows ``i`` of one law (``code``) from its :class:`~pbrlab.control.law.Packed`.
-
-        Parameters
-        ----------
-        i : int, slice or ndarray of int
-            The rows.
-        code : int
-            The law's code.
-        packed : Packed
-            Its parameters and state sizes.
-        """
+        """Write the rows ``i`` (int, slice or int array) of the law of code ``code`` from its
+        :class:`~pbrlab.control.law.Packed` ``packed`` (its parameters and state sizes)."""
         law = LAWS[code]
         self.kind[i] = code
         self.fp[i, :law.n_fp] = packed.fp
@@ -137,13 +111,7 @@ _FIELDS = ("kind", "plant", "fp", "ip", "n_fs", "n_is", "lim", "diag", "X0", "no
 
 
 def empty_runs(N: int) -> Runs:
-    """N runs with every column zero (to be filled), sized for every registered law.
-
-    Parameters
-    ----------
-    N : int
-        Number of runs (a count).
-    """
+    """N runs (N: a count) with every column zero (to be filled), sized for every registered law."""
     W = max([law.n_fp for law in LAWS] + [1])
     V = max([law.n_ip for law in LAWS] + [1])
     return Runs(np.zeros(N, np.int64), np.zeros((N, NPACK)), np.zeros((N, W)), np.zeros((N, V), np.int64),
@@ -152,30 +120,14 @@ def empty_runs(N: int) -> Runs:
 
 
 def noise_stream(seed: int, noise: float, n: int) -> NDArray[np.float64]:
-    """eps (n+1,) of one run: ``numpy.random.default_rng(seed).standard_normal(n + 1)``, zeros when noise is 0.
-
-    Parameters
-    ----------
-    seed : int
-        The run's noise seed.
-    noise : float
-        Relative measurement noise [-] (only whether it is > 0 matters here).
-    n : int
-        Samples of the run [count]; the stream has n + 1 values.
-    """
+    """eps (n+1,) of one run: ``numpy.random.default_rng(seed).standard_normal(n + 1)``, zeros when its relative
+    noise [-] is 0 (only whether it is > 0 matters); n: samples of the run [count]."""
     return np.random.default_rng(int(seed)).standard_normal(n + 1) if noise > 0 else np.zeros(n + 1)
 
 
 def noise_draws(runs: Runs, n: int) -> NDArray[np.float64]:
-    """eps (N, n+1): :func:`noise_stream` of each run, bit for bit, drawn in compiled code (:mod:`pbrlab.noise`).
-
-    Parameters
-    ----------
-    runs : Runs
-        The runs (their seeds and noise levels).
-    n : int
-        Sample intervals per run (a count).
-    """
+    """eps (N, n+1): :func:`noise_stream` of each of ``runs`` (their seeds and noise levels), n intervals a run
+    [count], bit for bit, drawn in compiled code (:mod:`pbrlab.noise`)."""
     jit.load()  # numba, with its compile cache's folder set, before pbrlab.noise (compiled code) is imported
     from .noise import noise_draws as draws
 
@@ -438,14 +390,10 @@ class Case:
         Samples [h], light [µmol m^-2 s^-1], reference [kg m^-3] and its slope [kg m^-3 h^-1].
     q_stage : ndarray, shape (n, 2 n_sub + 1)
         Light at the RK4 half-substeps of each interval.
-    h : float
-        RK4 substep [h].
-    D_min, D_max : float
-        The loop's bounds on D [h^-1].
+    h, D_min, D_max, washout_x : float
+        RK4 substep [h]; the loop's bounds on D [h^-1]; washout level [kg m^-3].
     plan : Plan
         Phases of the figures.
-    washout_x : float
-        Washout level [kg m^-3].
     """
 
     t: NDArray[np.float64]
@@ -469,10 +417,17 @@ def run_loops(runs: Runs, case: Case, eps: NDArray, record: bool, out: NDArray, 
     if traj is None:
         traj = tuple(np.empty((1, 1)) for _ in range(4))
     pl = case.plan
-    engine().run(runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0,
-                 runs.noise, eps, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min,
-                 case.D_max, pl.r, pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail, pl.bounds,
-                 case.washout_x, bool(record), *traj, out, run_out)
+    mod = engine()
+    import numba  # loaded by engine()
+
+    old = numba.set_parallel_chunksize(1)  # one group a work item: no thread waits on a descheduled one's share
+    try:
+        mod.run(runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0,
+                runs.noise, eps, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min,
+                case.D_max, pl.r, pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail, pl.bounds,
+                case.washout_x, bool(record), *traj, out, run_out)
+    finally:
+        numba.set_parallel_chunksize(old)
 
 
 __all__ = ["GROUP", "NFIG", "NRUN", "Case", "Runs", "dispatch_source", "empty_runs", "engine", "noise_draws",
