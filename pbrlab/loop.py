@@ -418,17 +418,20 @@ def run_loops(runs: Runs, case: Case, eps: NDArray, record: bool, out: NDArray, 
         traj = tuple(np.empty((1, 1)) for _ in range(4))
     pl = case.plan
     mod = engine()
+    args = (runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0, runs.noise,
+            eps, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min, case.D_max, pl.r,
+            pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail, pl.bounds, case.washout_x, bool(record),
+            *traj, out, run_out)
+    if runs.N <= GROUP:  # one group (a simulate): no thread pool to wake, which a loaded machine makes slow
+        mod.group(0, *args)
+        return
     import numba  # loaded by engine()
 
     old = numba.set_parallel_chunksize(1)  # one group a work item: no thread waits on a descheduled one's share
     try:
-        mod.run(runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0,
-                runs.noise, eps, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot, case.h, case.D_min,
-                case.D_max, pl.r, pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail, pl.bounds,
-                case.washout_x, bool(record), *traj, out, run_out)
+        mod.run(*args)
     finally:
         numba.set_parallel_chunksize(old)
-
 
 __all__ = ["GROUP", "NFIG", "NRUN", "Case", "Runs", "dispatch_source", "empty_runs", "engine", "noise_draws",
            "noise_stream", "run_loops"]
