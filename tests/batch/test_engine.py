@@ -105,6 +105,28 @@ def test_a_run_does_not_depend_on_its_neighbours_or_the_chunking():
         np.testing.assert_array_equal(a.metrics[k], c.metrics[k])
 
 
+def test_a_table_packed_block_by_block_gives_the_same_runs(monkeypatch):
+    # simulate_batch packs a large table in blocks of PACK_BLOCK runs (memory); with blocks of 8 runs and kernel
+    # chunks of 3, every figure, trajectory and filled-in column is what one block gives
+    from pbrlab.batch import engine
+
+    rng = np.random.default_rng(5)
+    N = 21
+    runs = {"controller": rng.choice(["model-free", "model-based", "pi"], N), "seed": rng.integers(0, 1000, N),
+            "plant.Phi": rng.choice([0.9e-7, 1.0e-7], N), "tau": np.full(N, 1.0)}
+    a = simulate_batch(runs, record=True)
+    monkeypatch.setattr(engine, "PACK_BLOCK", 8)
+    b = simulate_batch(runs, record=True, chunk=3)
+    for k in METRICS:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+    for name in ("X", "y", "D", "F_est"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.columns.keys() == b.columns.keys()
+    for k in a.columns:
+        np.testing.assert_array_equal(a.columns[k], b.columns[k])
+    assert b.settings(17) == a.settings(17)  # a run of the third block says what produced it
+
+
 def test_bounds_and_no_trajectories_unless_asked():
     res = simulate_batch({"controller": ["pi", "model-based"]}, D_max=0.2, record=True)
     assert res.D.max() <= 0.2 and res.D.min() >= 0.0

@@ -140,3 +140,30 @@ def test_output_within_bounds_whatever_the_measurement(ys, y_ref):
         for k, y in enumerate(ys):
             D = ctrl.step(Sample(k * Ts, y, y_ref))
             assert math.isfinite(D) and 0.0 <= D <= 0.5
+
+
+def test_the_estimate_sums_in_its_one_fixed_order():
+    # F_est = -(6/tau^3) (c . y + a d . u), each dot product as four partial sums over j mod 4, then
+    # (s0 + s1) + (s2 + s3), then the tail (model_free._dot): Python's floats give those IEEE operations exactly,
+    # so the compiled estimate (called, and inlined in the engine) has these bits, not a compiler's reordering
+    from pbrlab.control.model_free import algebraic_estimate, estimator_weights
+
+    def dot(w, v):
+        s = [0.0, 0.0, 0.0, 0.0]
+        q = len(w) - len(w) % 4
+        for j in range(0, q, 4):
+            for i in range(4):
+                s[i] += w[j + i] * v[j + i]
+        acc = (s[0] + s[1]) + (s[2] + s[3])
+        for j in range(q, len(w)):
+            acc += w[j] * v[j]
+        return acc
+
+    rng = np.random.default_rng(7)
+    for n in (2, 3, 4, 5, 15, 17):
+        Ts, a = 0.1, -0.2
+        y, u = rng.uniform(0.1, 2.0, n + 1), rng.uniform(0.0, 0.5, n)
+        c, d = estimator_weights(n, Ts)
+        tau = n * Ts
+        want = -6.0 / (tau * tau * tau) * (dot(c.tolist(), y.tolist()) + a * dot(d.tolist(), u.tolist()))
+        assert algebraic_estimate(y, 0, u, 0, n, a, Ts, c, d) == want, n
