@@ -34,9 +34,9 @@ samples of the runs both simulated, the same seeds for every method. ``--memory`
 ``--million`` run the engine in a fresh subprocess (no trajectories, chunks of ``--chunk`` runs)
 and report its peak RSS (see ``procstats.peak_rss_mib``), and the peak after import and compilation
 alone. The last line splits the engine's metrics-only call (:func:`breakdown`): the compiled loop, of which
-the plant step alone (:func:`plant_only`, the engine's applied D replayed) and the rest (laws and
-figures), the noise draws, and the Python around them. The machine may be shared and noisy: compare
-ratios from one run.
+the plant step alone (:func:`plant_only`, the engine's applied D replayed), the laws' steps alone
+(:func:`laws_only`, the engine's y and D replayed) and the rest (figures and bookkeeping), the noise draws,
+and the Python around them. The machine may be shared and noisy: compare ratios from one run.
 """
 
 from __future__ import annotations
@@ -346,10 +346,80 @@ def plant_only(n_runs: int) -> Callable[[], float]:
     return call
 
 
+def laws_only(n_runs: int) -> Callable[[], float]:
+    """A compiled driver of the two laws' steps alone (inlined, as the engine inlines them), in groups of
+    :data:`pbrlab.loop.GROUP` runs on the engine's threads, fed the y and D the engine recorded for these runs: no
+    plant, noise or figures (but reads of the recorded arrays, which the engine does not do: an upper bound of the
+    laws' share). Returns the call that runs it once (compiled on the first call); it gives the sum of
+    the D [h^-1] the laws return."""
+    from pbrlab import jit, loop
+    from pbrlab.batch import pack_runs
+    from pbrlab.core import row
+    from pbrlab.registry import LAWS
+
+    jit.load()
+    import numba
+
+    codes = [[law.name for law in LAWS].index(k) for k in KINDS]
+    opts = dict(cache=False, nogil=True, error_model="numpy")
+    step_a, step_b = (numba.njit(inline="always", **opts)(LAWS[c].step.py_func) for c in codes)
+    reset_a, reset_b = (LAWS[c].reset for c in codes)
+    code_a = codes[0]
+
+    @numba.njit(**opts)
+    def group(i0, kind, FP, IP, NFS, NIS, LIM, Y, Dk, t, q, yr, yrd, out):  # pragma: no cover - compiled
+        G = loop.GROUP
+        gn = min(G, kind.size - i0)
+        FS = np.zeros((G, NFS[i0:i0 + gn].max()))
+        IS = np.zeros((G, max(1, NIS[i0:i0 + gn].max())), np.int64)
+        FPg, IPg = FP[i0:i0 + gn].copy(), IP[i0:i0 + gn].copy()
+        for g in range(gn):
+            init = min(max(LIM[i0 + g, 2], LIM[i0 + g, 0]), LIM[i0 + g, 1])
+            if kind[i0 + g] == code_a:
+                reset_a(FS[g], IS[g], FPg[g], IPg[g], init)
+            else:
+                reset_b(FS[g], IS[g], FPg[g], IPg[g], init)
+        Ts, acc = t[1] - t[0], 0.0
+        for k in range(t.size):
+            for g in range(gn):
+                i = i0 + g
+                u_prev = Dk[i, k - 1] if k > 0 else math.nan
+                lo, hi = LIM[i, 0], LIM[i, 1]
+                if kind[i] == code_a:
+                    acc += step_a(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[i, k], t[k], u_prev, q[k],
+                                  yr[k], yrd[k], Ts, lo, hi)
+                else:
+                    acc += step_b(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[i, k], t[k], u_prev, q[k],
+                                  yr[k], yrd[k], Ts, lo, hi)
+        out[i0 // G] = acc
+
+    @numba.njit(parallel=True, **opts)
+    def drive(kind, FP, IP, NFS, NIS, LIM, Y, Dk, t, q, yr, yrd, out):  # pragma: no cover - compiled
+        for grp in numba.prange((kind.size + loop.GROUP - 1) // loop.GROUP):
+            group(grp * loop.GROUP, kind, FP, IP, NFS, NIS, LIM, Y, Dk, t, q, yr, yrd, out)
+
+    from pbrlab.sampling import sampling_grid
+    from pbrlab.simulate import case_of
+
+    rec = engine_call(n_runs, True)
+    sc = get_scenario(SCENARIO, Ts=TS, bounds=Bounds())
+    case = case_of(sc, sampling_grid(sc, TS), Bounds())
+    r, _ = pack_runs(run_set(n_runs), TS, case.t.size - 1, float(sc.X0), Bounds())
+    Y, Dk = np.ascontiguousarray(rec.y), np.ascontiguousarray(rec.D)
+    out = np.zeros((n_runs + loop.GROUP - 1) // loop.GROUP)
+
+    def call() -> float:
+        drive(r.kind, r.fp, r.ip, r.n_fs, r.n_is, r.lim, Y, Dk, case.t, case.q0, case.y_ref, case.y_ref_dot, out)
+        return float(out.sum())
+
+    return call
+
+
 def breakdown(n_runs: int, repeat: int) -> dict:
     """Where the engine's metrics-only time goes, best of ``repeat``: the whole ``simulate_batch`` call, the
     compiled loop (:func:`pbrlab.loop.run_loops`), the noise draws (:func:`pbrlab.loop.noise_draws`), the
-    plant step alone (:func:`plant_only`); laws + figures = loop - plant; Python = call - loop - noise [s]."""
+    plant step alone (:func:`plant_only`), the laws' steps alone (:func:`laws_only`); laws + figures = loop -
+    plant, figures = laws + figures - laws; Python = call - loop - noise [s]."""
     from pbrlab import loop
 
     spent = {"loop": 0.0, "noise": 0.0}
@@ -364,9 +434,10 @@ def breakdown(n_runs: int, repeat: int) -> dict:
                 spent[name] += time.perf_counter() - t0
         return wrapped
 
-    best = {"call": math.inf, "loop": math.inf, "noise": math.inf, "plant": math.inf}
-    plant = plant_only(n_runs)
+    best = {"call": math.inf, "loop": math.inf, "noise": math.inf, "plant": math.inf, "laws": math.inf}
+    plant, laws = plant_only(n_runs), laws_only(n_runs)
     plant()  # compile
+    laws()
     loop.run_loops, loop.noise_draws = timed("loop", run_loops), timed("noise", noise_draws)
     try:
         for _ in range(repeat):
@@ -379,9 +450,13 @@ def breakdown(n_runs: int, repeat: int) -> dict:
             t0 = time.perf_counter()
             plant()
             best["plant"] = min(best["plant"], time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            laws()
+            best["laws"] = min(best["laws"], time.perf_counter() - t0)
     finally:
         loop.run_loops, loop.noise_draws = run_loops, noise_draws
     best["laws_figures"] = best["loop"] - best["plant"]
+    best["figures"] = best["laws_figures"] - best["laws"]
     best["python"] = best["call"] - best["loop"] - best["noise"]
     return best
 
@@ -534,7 +609,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"bit-identical: {noise['equal']}")
     print(f"where the time goes ({a.runs:,} runs, metrics only, best call of {a.repeat}): call {parts['call']:.3f} s ="
           f" compiled loop {parts['loop']:.3f} s (plant step alone {parts['plant']:.3f} s, laws + figures "
-          f"{parts['laws_figures']:.3f} s) + noise draws {parts['noise']:.3f} s + Python {parts['python']:.3f} s")
+          f"{parts['laws_figures']:.3f} s, of which the laws' steps alone {parts['laws']:.3f} s, the figures and the "
+          f"loop's bookkeeping {parts['figures']:.3f} s) + noise draws {parts['noise']:.3f} s + Python "
+          f"{parts['python']:.3f} s")
     if memory is not None:
         print(f"memory: {memory['runs']:,} runs without trajectories, peak RSS {memory['rss_peak_mib']:.0f} MiB "
               f"(goal <= {GOAL_MEMORY_MIB:.0f} MiB for 10^6 runs)")
