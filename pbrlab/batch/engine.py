@@ -216,7 +216,7 @@ def _packed(runs: Mapping, prefix: str, cls, fields: tuple[str, ...], N: int,
     is checked by the dataclass."""
     cols = {k: _column(runs, f"{prefix}.{k}", N, float, defaults) for k in fields}
     given = [k for k in fields if f"{prefix}.{k}" in runs]  # only these can differ between runs
-    base = {k: float(cols[k][0]) if N else float(defaults[f"{prefix}.{k}"]) for k in fields}  # type: ignore[arg-type]
+    base = {k: float(cols[k][0] if N else np.asarray(defaults[f"{prefix}.{k}"], dtype=float)) for k in fields}
     if not given or not N:
         sets, inverse = [base], np.zeros(N, np.int64)
     else:
