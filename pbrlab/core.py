@@ -78,6 +78,41 @@ def row(typingctx, a, i):
     return rt(a, i), codegen
 
 
+@nb.intrinsic
+def bare(typingctx, a):
+    """The array ``a`` without its reference count (the same data, shape and strides; no meminfo).
+
+    For the arrays a compiled time loop touches at every step: numba's IR inliner binds each array argument of an
+    inlined step to a variable of its own, with an atomic incref and decref per array and call; on a view without
+    meminfo both vanish. The view is valid while ``a`` lives (the caller keeps ``a`` itself, :func:`alive`).
+    """
+    from numba import types
+    from numba.np.arrayobj import make_array, populate_array
+
+    if not isinstance(a, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src = make_array(a)(context, builder, args[0])
+        out = make_array(a)(context, builder)
+        populate_array(out, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                       meminfo=None)
+        return out._getvalue()
+
+    return a(a), codegen
+
+
+@nb.intrinsic
+def alive(typingctx, a):
+    """Nothing; a use of ``a`` (any value), so that it lives (is not released) up to this point."""
+    from numba import types
+
+    def codegen(context, builder, signature, args):
+        return context.get_dummy_value()
+
+    return types.none(a), codegen
+
+
 @nb.njit(inline="always", **JIT)
 def measure(x, noise, eps):
     """The measurement y = X (1 + noise eps) [kg m^-3] of X [kg m^-3], noise a fraction of X, eps a standard normal
@@ -296,4 +331,4 @@ class Core:
         return np.ascontiguousarray(np.broadcast_to(a, (self.N,)))
 
 
-__all__ = ["Core", "actuate", "interval", "measure", "no_figures", "pump", "row"]
+__all__ = ["Core", "actuate", "alive", "bare", "interval", "measure", "no_figures", "pump", "row"]

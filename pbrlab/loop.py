@@ -143,7 +143,7 @@ import numpy as np
 
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
-from pbrlab.core import interval, measure, pump, row
+from pbrlab.core import alive, bare, interval, measure, pump, row
 from pbrlab.metrics import NACC, NRUN, plan_figures
 from pbrlab.models.flow import scratch
 from pbrlab.models.kernels import JIT
@@ -201,6 +201,18 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
         init = clip(LIM[i, 2], lo, lo, hi)
         kd = kd_g[g]
 {reset}
+    # what the time loop touches, as views without reference counts (no atomic operation per inlined step and
+    # array); ``own`` keeps the arrays themselves up to the end
+    own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R)
+    x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g = bare(x), bare(xa), bare(D), bare(Y), bare(kd_g), bare(lo_g), \
+        bare(hi_g), bare(nz_g), bare(dg_g)
+    FS, IS, FPg, IPg, Pg, lc, work, A, R = bare(FS), bare(IS), bare(FPg), bare(IPg), bare(Pg), bare(lc), \
+        bare(work), bare(A), bare(R)
+    t, q_samp, q_stage, y_ref, y_ref_dot, eps = bare(t), bare(q_samp), bare(q_stage), bare(y_ref), \
+        bare(y_ref_dot), bare(eps)
+    r, r_next, phase, first, closes, jump, tail = bare(r), bare(r_next), bare(phase), bare(first), bare(closes), \
+        bare(jump), bare(tail)
+    X_out, Y_out, D_out, F_out = bare(X_out), bare(Y_out), bare(D_out), bare(F_out)
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
         for g in range(gn):
@@ -225,6 +237,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):
             run_out[i0 + g, c] = R[g, c]
+    alive(own)
 
 
 @nb.njit(parallel=True, **JIT)
