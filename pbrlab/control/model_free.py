@@ -138,14 +138,17 @@ def _dot(w, sw, v, sv, m):
     wherever it is compiled or inlined, and its four chains still run side by side."""
     s0 = s1 = s2 = s3 = 0.0
     q = m - (m & 3)  # m >= 0
+    # the indices unsigned (all >= 0): no wrap-around of negative indices per load, the four chains side by side
+    a, b = np.uint64(sw), np.uint64(sv)
     for j in range(0, q, 4):
-        s0 += w[sw + j] * v[sv + j]
-        s1 += w[sw + j + 1] * v[sv + j + 1]
-        s2 += w[sw + j + 2] * v[sv + j + 2]
-        s3 += w[sw + j + 3] * v[sv + j + 3]
+        i, k = a + np.uint64(j), b + np.uint64(j)
+        s0 += w[i] * v[k]
+        s1 += w[i + np.uint64(1)] * v[k + np.uint64(1)]
+        s2 += w[i + np.uint64(2)] * v[k + np.uint64(2)]
+        s3 += w[i + np.uint64(3)] * v[k + np.uint64(3)]
     acc = (s0 + s1) + (s2 + s3)
     for j in range(q, m):
-        acc += w[sw + j] * v[sv + j]
+        acc += w[a + np.uint64(j)] * v[b + np.uint64(j)]
     return acc
 
 
