@@ -114,31 +114,47 @@ def params_of(model: object) -> Params:
     return check_plant(model, "model")[0].params  # type: ignore[attr-defined]  # a PackedModel: it has params
 
 
+#: The parameters it makes sense to estimate on line, per model: the kinetic and optical ones of Table 1
+#: (b, K, K_R, Phi, J_resp, rho_m) and Table 2 (mu0, mu_r, alpha_hat, Ea_hat, K_I, K_II). Not the geometry (L),
+#: the constants (M_x, a molar mass; nu_O2X, a stoichiometric coefficient), the fit's validity range
+#: (q0_fit_min, q0_fit_max), nor the signed coefficients of the Ea/Es laws (ln p is undefined for them).
+ESTIMABLE: dict[type, tuple[str, ...]] = {
+    PlantParams: ("b", "K", "K_R", "Phi", "J_resp", "rho_m"),
+    SimplifiedParams: ("mu0", "mu_r", "alpha_hat", "Ea_hat", "K_I", "K_II"),
+}
+
+
 def adaptable(params: Params) -> tuple[str, ...]:
-    """The fields of ``params`` that may be adapted: nonnegative by their rule and > 0 here (ln p is finite).
+    """The fields of ``params`` that may be adapted: in :data:`ESTIMABLE`, nonnegative by rule, > 0 here.
 
     Parameters
     ----------
     params : PlantParams or SimplifiedParams
         The model's parameters.
     """
-    return tuple(f.name for f in dataclasses.fields(params)
-                 if log_field(type(params), f.name) and getattr(params, f.name) > 0.0)
+    return tuple(n for n in ESTIMABLE[type(params)]
+                 if log_field(type(params), n) and getattr(params, n) > 0.0)
 
 
 def check_adapt(params: Params, adapt: object) -> tuple[str, ...]:
-    """The names to adapt as a tuple (None: :data:`DEFAULT_ADAPT`); ValueError naming one the model lacks.
+    """The names to adapt as a tuple of str (None: :data:`DEFAULT_ADAPT`); ValueError naming one not allowed.
 
     Parameters
     ----------
     params : PlantParams or SimplifiedParams
         The model's parameters.
-    adapt : sequence of str, optional
-        Names of fields of ``params`` (:func:`adaptable`), each once, at least one.
+    adapt : sequence of str or 1-d numpy array of str, optional
+        Names among :func:`adaptable`, each once, at least one (not one str, not bytes).
     """
     allowed = adaptable(params)
     if adapt is None:
         return DEFAULT_ADAPT[type(params)]
+    if isinstance(adapt, (bytes, bytearray)):
+        raise TypeError(f"adapt must be a sequence of parameter names (str), not bytes; allowed: {', '.join(allowed)}")
+    if isinstance(adapt, np.ndarray):
+        if adapt.ndim != 1 or adapt.dtype.kind != "U":
+            raise TypeError(f"adapt as an array must be 1-d of str, got dtype {adapt.dtype} and shape {adapt.shape}")
+        adapt = adapt.tolist()
     if isinstance(adapt, str) or not isinstance(adapt, Sequence):
         raise TypeError(f"adapt must be a sequence of parameter names, got {checks.show(adapt)}")
     if not adapt:
@@ -147,6 +163,7 @@ def check_adapt(params: Params, adapt: object) -> tuple[str, ...]:
     for name in adapt:
         if not isinstance(name, str):
             raise TypeError(f"adapt must hold parameter names (strings), got {checks.show(name)}")
+        name = str(name)  # np.str_ -> str
         if name not in allowed:
             raise ValueError(f"adapt: the {type(params).__name__} model has no adaptable parameter {name!r}; "
                              f"allowed: {', '.join(allowed)}")
@@ -214,8 +231,10 @@ class ParamEKF(BiasEKF):
 
     @property
     def estimates(self) -> dict[str, float]:
-        """The last good estimate of each adapted parameter (in the unit of its field)."""
-        return {n: math.exp(v) for n, v in zip(self.names, self.good, strict=True)}
+        """The last good estimate of each adapted parameter (in the unit of its field); at the prior, the model's
+        exact value (not exp(ln p), which may differ in the last bit)."""
+        return {n: getattr(self.params, n) if v == p0 else math.exp(v)
+                for n, v, p0 in zip(self.names, self.good, self.prior, strict=True)}
 
     def packed(self, theta: np.ndarray) -> np.ndarray:
         """The packed model at ln p = ``theta`` (shape (p,)), every other field as the model's.

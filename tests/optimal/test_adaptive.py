@@ -45,6 +45,35 @@ def test_bad_adapt_lists_are_one_line(adapt, exc, match):
         AdaptiveMPC(SimplifiedModel(), adapt=adapt, light=get_scenario("daylight"))
 
 
+@pytest.mark.parametrize("model, adapt", [(TakacheModel(), ["q0_fit_min"]), (TakacheModel(), ["M_x"]),
+                                          (TakacheModel(), ["L"]), (TakacheModel(), ["nu_O2X"]),
+                                          (SimplifiedModel(), ["L"])])
+def test_geometry_constants_and_fit_ranges_are_not_adaptable(model, adapt):
+    with pytest.raises(ValueError, match=rf"no adaptable parameter '{adapt[0]}'; allowed: "):
+        AdaptiveMPC(model, adapt=adapt, light=get_scenario("daylight"))
+
+
+def test_the_adaptable_parameters_are_the_kinetic_and_optical_ones_of_tables_1_and_2():
+    assert adaptable(TakacheModel().params) == ("b", "K", "K_R", "Phi", "J_resp", "rho_m")
+    assert adaptable(SimplifiedModel().params) == ("mu0", "mu_r", "alpha_hat", "Ea_hat", "K_I", "K_II")
+
+
+def test_bytes_are_refused_and_a_str_array_or_np_str_is_stored_as_plain_str():
+    with pytest.raises(TypeError, match="not bytes; allowed: mu0"):
+        ParamEKF(SimplifiedModel(), get_scenario("daylight").light, adapt=b"mu0")
+    with pytest.raises(TypeError, match="1-d of str"):
+        ParamEKF(SimplifiedModel(), get_scenario("daylight").light, adapt=np.array([["mu0"]]))
+    for adapt in (np.array(["mu0", "mu_r"]), [np.str_("mu0"), np.str_("mu_r")]):
+        names = ParamEKF(SimplifiedModel(), get_scenario("daylight").light, adapt=adapt).names
+        assert names == ("mu0", "mu_r") and all(type(n) is str for n in names)
+
+
+def test_at_the_prior_the_estimates_are_the_models_exact_values():
+    ekf = ParamEKF(SimplifiedModel(), get_scenario("daylight").light, adapt=["mu0", "mu_r"])
+    p = SimplifiedModel().params
+    assert ekf.estimates == {"mu0": p.mu0, "mu_r": p.mu_r}
+
+
 def test_bad_estimator_settings_name_the_allowed_ones():
     with pytest.raises(ValueError, match="estimator has no setting 'foo'; allowed: .*q_theta"):
         AdaptiveMPC(SimplifiedModel(), light=get_scenario("daylight"), estimator={"foo": 1})
