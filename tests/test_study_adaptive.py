@@ -11,7 +11,7 @@ from pbrlab import get_scenario
 from pbrlab.cli import main
 from pbrlab.optimal import evaluate, hold, make_problem, solve
 from pbrlab.reference import attainable_reference
-from pbrlab.report.adaptive import CSV_COLUMNS, adaptive_main
+from pbrlab.report.adaptive import CSV_COLUMNS, SMOKE, _pct, _spread, adaptive_main, write_csv
 from pbrlab.study.adaptive import MODEL_ERRORS, NOT_AVAILABLE, AdaptiveSettings, adaptive_class
 from pbrlab.study.economic import MODELS
 
@@ -33,6 +33,21 @@ def test_fast_settings_are_the_short_case():
     s = AdaptiveSettings.fast(3)
     assert (s.seeds, s.duration, s.es_days, s.es_first) == (3, 12.0, 4, 3)
     assert s.mpc.seeds == 3 and s.mpc.duration == 12.0 and s.mpc.horizon == s.horizon
+    assert s.smoke and not AdaptiveSettings().smoke  # --fast judges no goal
+
+
+def test_a_smoke_runs_csv_says_so_and_judges_no_goal(tmp_path):
+    rows = [{"controller": "a", "goal": None}, {"controller": "b"}]
+    write_csv(rows, tmp_path / "s.csv", smoke=True)
+    write_csv([{"controller": "a", "goal": True}], tmp_path / "f.csv")
+    smoke, full = (list(csv.DictReader(open(tmp_path / f))) for f in ("s.csv", "f.csv"))
+    assert [r["run"] for r in smoke] == [SMOKE, SMOKE] and SMOKE.startswith("--fast smoke run")
+    assert [r["goal"] for r in smoke] == ["not judged", ""] and (full[0]["run"], full[0]["goal"]) == ("full", "True")
+
+
+def test_one_run_has_no_spread():
+    assert _spread(91.234, 0.0, 1) == "91.23 (n = 1)" and _spread(91.234, 0.5, 2) == "91.23 ± 0.50"
+    assert _pct({"share_mean": 0.5, "share_sd": 0.0, "runs": 1}) == "50.00 (n = 1)"
 
 
 def test_model_errors_are_the_three_simplified_models_and_takache_off_by_30_percent():
@@ -196,7 +211,7 @@ def test_the_optimizer_beats_the_paper_reference_and_the_ip_holds_it(fast):
     assert by["model-free optimizer (extremum seeking)"]["share_min"] > by["iP, paper's reference 0.175"]["share_max"]
     assert len(data["es_daily"]["model-free optimizer (extremum seeking)"]) == s["es_days"]
     es = by["model-free optimizer (extremum seeking)"]
-    assert es["goal"] == (es["share_mean"] >= 0.95)  # issue 18: >= 95 % of the periodic optimum per day
+    assert es["goal"] is None and data["run"] == SMOKE  # a --fast run judges no goal
 
 
 @pytest.mark.slow
@@ -217,7 +232,8 @@ def test_adaptive_rows_pair_with_the_mpc_and_draw_the_estimates(fast):
         assert base["runs"] == r["runs"] == SEEDS and r["D_raw_outside"] == 0
         # issue 18: >= 97 %, never below the MPC on average, no seed more than 1 point below it
         # (a mean gain within a hundredth of a point of 0 is a tie: the solvers' tolerance)
-        assert r["goal"] == (r["share_mean"] >= 0.97 and min(gain) >= -1.0 and np.mean(gain) > -0.01)
+        assert r["goal"] is None  # a --fast smoke run: not judged
+    assert page.count("not judged (--fast)") == len(MODEL_ERRORS) and "smoke run: its goals are not judged" in page
     assert "The adaptive MPC against the MPC of the same wrong model" in page and NOT_AVAILABLE not in page
 
 
@@ -225,9 +241,12 @@ def test_adaptive_rows_pair_with_the_mpc_and_draw_the_estimates(fast):
 def test_without_the_adaptive_mpc_its_rows_say_so(tmp_path, monkeypatch):
     monkeypatch.setattr("pbrlab.study.adaptive.adaptive_class", lambda: None)
     monkeypatch.setattr(AdaptiveSettings, "fast", classmethod(lambda cls, seeds=1: cls(
-        seeds=seeds, duration=2.0, horizon=1.0, every=10, es_days=1, es_first=1)))
+        seeds=seeds, duration=2.0, horizon=1.0, every=10, es_days=1, es_first=1, smoke=True)))
     out = adaptive_main(tmp_path / "o", say=lambda m: None, seeds=1, fast=True)
     data = json.loads((out / "adaptive.json").read_text())
     assert data["adaptive"] == NOT_AVAILABLE and data["runs"]["adaptive"] is None
     assert not any(r["group"] == "adaptive MPC" for r in data["rows"])
-    assert NOT_AVAILABLE in (out / "adaptive.md").read_text() and not (out / "figures" / "estimates.png").exists()
+    page = (out / "adaptive.md").read_text()
+    assert NOT_AVAILABLE in page and not (out / "figures" / "estimates.png").exists()
+    assert "(n = 1)" in page and " ± 0.00" not in page  # one seed: no spread
+    assert data["run"] == SMOKE and "smoke run: its goals are not judged" in page

@@ -30,7 +30,7 @@ from .document import Document
 from .figures import save
 
 CSV_COLUMNS = ("controller", "group", "case", "optimum", "runs", "share_mean", "share_sd", "share_min", "share_max",
-               "TV_mean", "TV_sd", "washouts", "X_min", "vs_mpc_mean", "vs_mpc_min", "goal")
+               "TV_mean", "TV_sd", "washouts", "X_min", "vs_mpc_mean", "vs_mpc_min", "goal", "run")
 """Columns of ``adaptive.csv``, one row per controller (shares as fractions, TV [h^-1], gains [points], issue 18's
 goal met where it sets one)."""
 _COLORS = {"paper's model-based law": "tab:orange", "iP": "tab:green", "perfect knowledge": "tab:gray",
@@ -124,8 +124,21 @@ def estimates_figure(st: AdaptiveStudy) -> Figure:
     return fig
 
 
+SMOKE = "--fast smoke run: goals not judged"
+"""What the page, the .csv (column ``run``, and ``goal``) and the .json (``run``) say of a ``--fast`` run."""
+
+
+def _spread(mean: float, sd: float, runs: int, fmt: str = ".2f") -> str:
+    """mean ± sd, or "mean (n = 1)": the sd of one run is undefined."""
+    return f"{mean:{fmt}} ± {sd:{fmt}}" if runs > 1 else f"{mean:{fmt}} (n = 1)"
+
+
 def _pct(r: dict) -> str:
-    return f"{100 * r['share_mean']:.2f} ± {100 * r['share_sd']:.2f}"
+    return _spread(100 * r["share_mean"], 100 * r["share_sd"], r["runs"])
+
+
+def _goal(g: bool | None) -> str:
+    return "not judged (--fast)" if g is None else "met" if g else "not met"
 
 
 def _points(x: float) -> str:
@@ -145,6 +158,10 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     """
     s, opt = st.settings, st.optimum
     doc = Document("pbrlab study adaptive: reaching the optimum without the right model")
+    if s.smoke:
+        doc.para(f"**This is a `--fast` smoke run: its goals are not judged.** Its {opt.t[-1] - opt.t[0]:g} h case "
+                 "is degenerate (the optimum barely moves the pump, several rows reach 100 %); run without "
+                 "`--fast` for figures to judge.")
     doc.para(f"Closed loops on `daylight` under {100 * s.noise:g} % measurement noise, seeds 0..{s.seeds - 1}, "
              f"Ts = {s.Ts:g} h. Net production = harvest + X(T) - X(0), the RK4 quadrature of the Table 1 plant "
              f"under the D applied. Each share is of the optimum on the same case: the **dynamic optimum** of net "
@@ -180,20 +197,21 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
                                                    and m["model"] == r["model"])),
                     _points(r["vs_mpc_mean"]), _points(r["vs_mpc_min"]), r["D_raw_outside"], r["failures"], r["alarms"],
                     f"{r['solve_time_mean']:.3f} / {r['solve_time_max']:.3f}",
-                    ", ".join(f"{k} {m:.4g} ± {sd:.2g}" for k, (m, sd) in r["estimates"].items()),
-                    "met" if r["goal"] else "not met"] for r in ad])
+                    ", ".join(f"{k} " + (f"{m:.4g} ± {sd:.2g}" if r["runs"] > 1 else f"{m:.4g} (n = 1)")
+                              for k, (m, sd) in r["estimates"].items()),
+                    _goal(r["goal"])] for r in ad])
         doc.image(figs["estimates"], "The adaptive MPC's estimated parameters over time (seed 0)")
     doc.heading("Pump movement")
     doc.para("Total variation of D, sum |D_k+1 - D_k| [h^-1] over the run (mean ± sd over seeds), as the "
              "metrics of `pbrlab simulate` count it; the optimum's and the greedy follower's D replayed noise-free.")
     doc.table(["controller", "case", "total variation of D [h^-1]"],
-              [[r["controller"], r["case"], f"{r['TV_mean']:.3f} ± {r['TV_sd']:.3f}"] for r in st.rows])
+              [[r["controller"], r["case"], _spread(r["TV_mean"], r["TV_sd"], r["runs"], ".3f")] for r in st.rows])
     daily = st.es_daily
     if daily:
         doc.heading("The model-free optimizer, day by day")
         es = next(r for r in st.rows if "goal" in r and r["optimum"] == "periodic")
         doc.para(f"Issue 18's goal, >= {100 * GOAL_OPTIMIZER:g} % of the periodic optimum per day over days "
-                 f"{s.es_first}-{s.es_days} (mean over seeds): {'met' if es['goal'] else 'not met'} "
+                 f"{s.es_first}-{s.es_days} (mean over seeds): {_goal(es['goal'])} "
                  f"({_pct(es)} %).")
         labels = list(daily)
         doc.table(["day"] + [f"{k} [% of the periodic optimum, mean]" for k in labels],
@@ -207,8 +225,8 @@ def adaptive_document(st: AdaptiveStudy, figs: dict[str, str]) -> Document:
     return doc
 
 
-def write_csv(rows: list[dict], path: Path) -> None:
-    """The rows' :data:`CSV_COLUMNS` as CSV (absent figures empty).
+def write_csv(rows: list[dict], path: Path, smoke: bool = False) -> None:
+    """The rows' :data:`CSV_COLUMNS` as CSV (absent figures empty; ``run`` "full" or :data:`SMOKE`).
 
     Parameters
     ----------
@@ -216,11 +234,15 @@ def write_csv(rows: list[dict], path: Path) -> None:
         :attr:`pbrlab.study.adaptive.AdaptiveStudy.rows`.
     path : Path
         The file (written whole; the caller writes into a temporary folder).
+    smoke : bool
+        A ``--fast`` smoke run (its goals, None, are written "not judged").
     """
+    run = SMOKE if smoke else "full"
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, CSV_COLUMNS, restval="", extrasaction="ignore")
         w.writeheader()
-        w.writerows(rows)
+        w.writerows({**r, "run": run} | ({"goal": "not judged"} if "goal" in r and r["goal"] is None else {})
+                    for r in rows)
 
 
 def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = print, *, seeds: int = 20,
@@ -265,8 +287,9 @@ def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = pr
         doc = adaptive_document(st, figs)
         (tmp / "adaptive.md").write_text(doc.markdown())
         (tmp / "adaptive.html").write_text(doc.html())
-        write_csv(st.rows, tmp / "adaptive.csv")
-        data = {"settings": dataclasses.asdict(st.settings), "optimum_net": st.optimum.net,
+        write_csv(st.rows, tmp / "adaptive.csv", smoke=st.settings.smoke)
+        data = {"run": SMOKE if st.settings.smoke else "full", "settings": dataclasses.asdict(st.settings),
+                "optimum_net": st.optimum.net,
                 "periodic_per_day": st.periodic_per_day, "adaptive": st.adaptive or "ran", "rows": st.rows,
                 "runs": st.runs, "es_daily": st.es_daily, "seconds": st.seconds}
         (tmp / "adaptive.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
@@ -275,9 +298,11 @@ def adaptive_main(out: str | Path | None = None, say: Callable[[str], None] = pr
             f"{r['TV_mean']:.3f} h^-1, {r['washouts']} washouts")
     if st.adaptive is not None:
         say(f"adaptive MPC {st.adaptive}")
+    if st.settings.smoke:
+        say(SMOKE)
     say(f"adaptive study in {out}")
     return out
 
 
-__all__ = ["CSV_COLUMNS", "SHOWN", "adaptive_document", "adaptive_main", "estimates_figure", "share_figure",
+__all__ = ["CSV_COLUMNS", "SHOWN", "SMOKE", "adaptive_document", "adaptive_main", "estimates_figure", "share_figure",
            "trajectory_figure", "write_csv"]

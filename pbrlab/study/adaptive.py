@@ -103,6 +103,8 @@ class AdaptiveSettings:
         Days of the model-free optimizer's run (a count, 1 to :data:`MAX_DAYS`).
     es_first : int
         First day counted (1 is the first day of the run; at most ``es_days``).
+    smoke : bool
+        A smoke run (:meth:`fast`): its case is too short to judge issue 18's goals, so every ``goal`` is None.
     """
 
     seeds: int = 20
@@ -114,6 +116,7 @@ class AdaptiveSettings:
     n_sub: int = 1
     es_days: int = 10
     es_first: int = 3
+    smoke: bool = False
 
     def __post_init__(self) -> None:
         checks.integer("seeds", self.seeds, low=1)
@@ -126,18 +129,20 @@ class AdaptiveSettings:
         checks.integer("n_sub", self.n_sub, low=1)
         checks.integer("es_days", self.es_days, low=1, high=MAX_DAYS)
         checks.integer("es_first", self.es_first, low=1, high=self.es_days)
+        checks.flag("smoke", self.smoke)
 
     @classmethod
     def fast(cls, seeds: int = 2) -> AdaptiveSettings:
         """A small version for a smoke test: 12 h of ``daylight`` (the night and the morning), a 6 h MPC horizon
-        re-solved every 10 samples, the optimizer on 4 days counted from day 3.
+        re-solved every 10 samples, the optimizer on 4 days counted from day 3; a smoke run (no goal judged:
+        the 12 h case is degenerate, the optimum barely moves the pump).
 
         Parameters
         ----------
         seeds : int
             Noise seeds per controller (a count, >= 1).
         """
-        return cls(seeds=seeds, duration=12.0, horizon=6.0, every=10, es_days=4, es_first=3)
+        return cls(seeds=seeds, duration=12.0, horizon=6.0, every=10, es_days=4, es_first=3, smoke=True)
 
     @property
     def mpc(self) -> MPCSettings:
@@ -345,7 +350,7 @@ class AdaptiveStudy:
         ``vs_mpc_min`` (per-seed gain over the MPC of the same model [points]), ``alarms`` (the estimator's,
         summed over seeds: updates it refused, holding the last good parameters) and ``estimates`` (per
         parameter: mean and sd over seeds of its final estimate, model units); the adaptive rows and the
-        optimizer's ``goal`` (issue 18's goal met: :data:`GOAL_ADAPTIVE`, :data:`GOAL_OPTIMIZER`).
+        optimizer's ``goal`` (issue 18's goal met: :data:`GOAL_ADAPTIVE`, :data:`GOAL_OPTIMIZER`; None in a smoke run).
     adaptive : str or None
         None if the adaptive MPC ran, else why its rows are missing.
     estimates : dict
@@ -417,6 +422,10 @@ def run_adaptive(settings: AdaptiveSettings | None = None, *, workers: int = 1,
     per_day, es, daily = es_rows(s, note)
     rows += es
     seconds["model-free optimizer"] = time.perf_counter() - t0
+    if s.smoke:  # a smoke run judges no goal
+        for r in rows:
+            if "goal" in r:
+                r["goal"] = None
     for name, study in (("MPC", mpc), ("adaptive MPC", adapted)):
         for label, tr in ({} if study is None else study["trajectories"]).items():
             if tr is not None:
