@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+from typing import NoReturn
 
 import numpy as np
 
@@ -41,16 +43,25 @@ TS, HORIZON, EVERY, N_SUB, NOISE = 0.1, 24.0, 5, 1, 0.01
 DEFAULT_MODELS = "simplified:0.07,simplified:0.14,simplified:0.21,takache:+30,takache:-30"
 
 
+def fail(message: str) -> NoReturn:
+    """A user's mistake: one line on stderr, exit status 2."""
+    print(f"bench_adaptive: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def make_model(spec: str):
     """``simplified:MU0`` (Table 2 at mu0 [h^-1]) or ``takache:+P`` / ``takache:-P`` (K and Phi off by P %)."""
     kind, _, value = spec.partition(":")
-    if kind == "simplified":
-        return f"simplified mu0={float(value):g}", SimplifiedModel(mu0=float(value))
-    if kind == "takache":
-        f = 1.0 + float(value) / 100.0
-        p = PlantParams()
-        return f"takache K,Phi {float(value):+g} %", TakacheModel(K=p.K * f, Phi=p.Phi * f)
-    raise SystemExit(f"bench_adaptive: error: unknown model {spec!r} (simplified:MU0 or takache:+-P)")
+    try:
+        if kind == "simplified":
+            return f"simplified mu0={float(value):g}", SimplifiedModel(mu0=float(value))
+        if kind == "takache":
+            f = 1.0 + float(value) / 100.0
+            p = PlantParams()
+            return f"takache K,Phi {float(value):+g} %", TakacheModel(K=p.K * f, Phi=p.Phi * f)
+    except (TypeError, ValueError) as exc:
+        fail(f"bad model {spec!r} ({exc}); use simplified:MU0 or takache:+-P")
+    fail(f"unknown model {spec!r} (simplified:MU0 or takache:+-P)")
 
 
 def run(args: tuple[str, int, str]) -> dict:
@@ -83,7 +94,7 @@ def main() -> None:
     ap.add_argument("--models", default=DEFAULT_MODELS, help="comma-separated simplified:MU0 and takache:+-P")
     args = ap.parse_args()
     if args.seeds < 1 or args.workers < 1:
-        raise SystemExit("bench_adaptive: error: --seeds and --workers must be >= 1")
+        fail("--seeds and --workers must be >= 1")
     specs = args.models.split(",")
     for s in specs:
         make_model(s)

@@ -44,6 +44,7 @@ DENSE_RANGE = (5.0, 50.0)
 GL_CHUNK = 1024
 """Pairs per matrix product of the lean GL-64 (the fastest of 256..16384 measured here)."""
 GOAL = 50.0
+MIN_REPEAT = 3  # one round on a loaded machine once gave 0.0x: the headline is the best of at least three
 """Speed of the public growth_rate over the lean GL-64 asked by issue 15."""
 
 
@@ -196,7 +197,8 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=float, default=1e6, help="random (X, q0) pairs (default 10^6)")
-    ap.add_argument("--repeat", type=int, default=3, help="alternating rounds, best kept (default 3)")
+    ap.add_argument("--repeat", type=int, default=MIN_REPEAT,
+                    help=f"alternating rounds, best kept (default and least {MIN_REPEAT})")
     ap.add_argument("--quad-pairs", type=int, default=300, help="pairs checked against quad (default 300)")
     ap.add_argument("--dense-pairs", type=int, default=100, help="dense cultures checked against quad (default 100)")
     ap.add_argument("--chunk", type=int, default=GL_CHUNK, help=f"pairs per GL-64 product (default {GL_CHUNK})")
@@ -205,6 +207,8 @@ def parse(argv: Sequence[str] | None) -> argparse.Namespace:
     a.pairs = int(a.pairs)
     if min(a.pairs, a.repeat, a.quad_pairs, a.dense_pairs, a.chunk) < 1 or a.quad_pairs > a.pairs:
         ap.error("sizes must be >= 1, and --quad-pairs at most --pairs")
+    if a.repeat < MIN_REPEAT:
+        ap.error(f"--repeat must be >= {MIN_REPEAT} (the headline is the best of at least {MIN_REPEAT} rounds)")
     return a
 
 
@@ -216,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     dict
         ``rows``: per method its name, ``evals_per_s``, ``err`` (vs quad, X in [0.01, 5]),
         ``err_dense`` (X in [5, 50]) and ``vs_gl`` (speed over the lean GL-64); ``quad_evals_per_s``;
-        ``headline``: growth_rate's speed over the lean GL-64; ``pairs``, ``quad_pairs``.
+        ``headline``: growth_rate's speed over the lean GL-64; ``goal_met``: headline >= :data:`GOAL`;
+        ``pairs``, ``quad_pairs``.
     """
     a = parse(argv)
     m = TakacheModel()
@@ -253,7 +258,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
              "cpu_ns_per_eval": cpu[name] / a.pairs * 1e9, "cpu_vs_gl": cpu["lean GL-64"] / cpu[name]}
             for name, fn in fns.items()]
     fig = {"pairs": a.pairs, "quad_pairs": k, "rows": rows, "quad_evals_per_s": k / t_quad,
-           "headline": rows[0]["vs_gl"], "front_end_s": front, "public_s": best[rows[0]["method"]],
+           "headline": rows[0]["vs_gl"], "goal_met": bool(rows[0]["vs_gl"] >= GOAL),
+           "front_end_s": front, "public_s": best[rows[0]["method"]],
            "threads": numba_threads(), "loadavg": os.getloadavg()[0]}
 
     print(f"{a.pairs:,} (X, q0) pairs, X in {X_RANGE} kg m^-3, q0 in {Q0_RANGE} µmol m^-2 s^-1; best of "
@@ -269,7 +275,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x | — | — |")
     print(f"the public call's front end (domain checks, broadcasting, the output's allocation): {front * 1e3:.2f} ms "
           f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled formula")
-    print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64 (goal >= {GOAL:g}x, issue 15)")
+    print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64, best of {a.repeat} rounds "
+          f"(goal >= {GOAL:g}x, issue 15: {'met' if fig['goal_met'] else 'MISSED'})")
     floor = kernel_floor(X, q0, a.repeat)
     fig["kernel_cpu_ns"] = floor
     gl_ns = next(r["cpu_ns_per_eval"] for r in rows if r["method"] == "lean GL-64")

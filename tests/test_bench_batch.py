@@ -74,8 +74,10 @@ def test_bench_batch_quick(bench_batch, capsys):
 
 def test_bench_rate_quick(capsys):
     bench = load("bench_rate")
-    out = bench.main(["--pairs", "2000", "--repeat", "1", "--quad-pairs", "20", "--dense-pairs", "5"])
-    assert "headline:" in capsys.readouterr().out
+    out = bench.main(["--pairs", "2000", "--repeat", "3", "--quad-pairs", "20", "--dense-pairs", "5"])
+    head = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("headline:"))
+    assert out["goal_met"] == (out["headline"] >= bench.GOAL)
+    assert head.endswith("met)" if out["goal_met"] else "MISSED)")
     rows = {r["method"]: r for r in out["rows"]}
     cf, gl = rows["growth_rate (public, closed form)"], rows["lean GL-64"]
     # against quad at epsrel 1e-13: the closed form is exact up to rounding (1e-14 measured on 300 pairs);
@@ -85,6 +87,21 @@ def test_bench_rate_quick(capsys):
     # the lean GL-64 and the public GL-64 path are one quadrature rule: the same error to rounding
     assert rows["GL-64 via mean_oxygen_rate_quadrature"]["err"] == pytest.approx(gl["err"], rel=1e-3)
     assert out["headline"] == cf["vs_gl"] > 0 and gl["vs_gl"] == 1.0
+
+
+def test_bench_rate_refuses_fewer_than_three_rounds(capsys):
+    with pytest.raises(SystemExit) as exc:
+        load("bench_rate").main(["--pairs", "2000", "--repeat", "2"])
+    assert exc.value.code == 2 and "--repeat must be >= 3" in capsys.readouterr().err
+
+
+def test_bench_adaptive_refuses_a_bad_model_in_one_line(capsys):
+    bench = load("bench_adaptive")
+    for spec in ("simplified:abc", "foo:1", "simplified:-1"):
+        with pytest.raises(SystemExit) as exc:
+            bench.make_model(spec)
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and err.startswith("bench_adaptive: error: ") and err.count("\n") == 1
 
 
 def test_lean_gl64_is_the_public_rule():
