@@ -12,7 +12,7 @@ from pbrlab.cli import main
 from pbrlab.optimal import evaluate, hold, make_problem, solve
 from pbrlab.reference import attainable_reference
 from pbrlab.report.adaptive import CSV_COLUMNS, SMOKE, _pct, _spread, adaptive_main, write_csv
-from pbrlab.study.adaptive import MODEL_ERRORS, NOT_AVAILABLE, AdaptiveSettings, adaptive_class
+from pbrlab.study.adaptive import MODEL_ERRORS, NOT_AVAILABLE, AdaptiveSettings, adaptive_class, mpc_rows
 from pbrlab.study.economic import MODELS
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -43,6 +43,24 @@ def test_a_smoke_runs_csv_says_so_and_judges_no_goal(tmp_path):
     smoke, full = (list(csv.DictReader(open(tmp_path / f))) for f in ("s.csv", "f.csv"))
     assert [r["run"] for r in smoke] == [SMOKE, SMOKE] and SMOKE.startswith("--fast smoke run")
     assert [r["goal"] for r in smoke] == ["not judged", ""] and (full[0]["run"], full[0]["goal"]) == ("full", "True")
+
+
+@pytest.mark.parametrize("adaptive, plain, met", [([0.98, 0.99], [0.975, 0.985], True),  # >= 97 %, gains > 0
+                                                   ([0.96, 0.96], [0.90, 0.90], False),  # below 97 %
+                                                   ([0.99, 0.975], [0.97, 0.99], False),  # a seed 1.5 points below
+                                                   ([0.98, 0.98], [0.981, 0.981], False)])  # mean gain -0.1 point
+def test_the_adaptive_goal_of_issue_18_from_synthetic_runs(adaptive, plain, met):
+    """Issue 18: >= 97 % of the optimum on average, mean gain over the MPC > -0.01 point, no seed more than
+    1 point below it (the full study's rows; a --fast run sets them to None)."""
+    figs = {"D_raw_outside": 0, "failures": 0, "retries": 0, "solves": 1, "solve_time_mean": 0.1,
+            "solve_time_max": 0.1, "washouts": 0, "X_min": 0.2, "model": "m"}
+
+    def study(shares):
+        return {"rows": [figs], "runs": [{"model": "m", "seed": k, "net": v, "total_variation_D": 1.0,
+                                          "estimates": {"mu0": 0.1}, "alarms": 0} for k, v in enumerate(shares)]}
+    (row,) = mpc_rows("adaptive MPC", "adaptive MPC", "c", study(adaptive), 1.0, paired=study(plain))
+    assert row["goal"] is met
+    assert row["vs_mpc_min"] == pytest.approx(100 * min(a - b for a, b in zip(adaptive, plain, strict=True)))
 
 
 def test_one_run_has_no_spread():
