@@ -250,8 +250,8 @@ def test_adaptive_rows_pair_with_the_mpc_and_draw_the_estimates(fast):
         assert base["runs"] == r["runs"] == SEEDS and r["D_raw_outside"] == 0
         # issue 18: >= 97 %, never below the MPC on average, no seed more than 1 point below it
         # (a mean gain within a hundredth of a point of 0 is a tie: the solvers' tolerance)
-        assert r["goal"] is None  # a --fast smoke run: not judged
-    assert page.count("not judged (--fast)") == len(MODEL_ERRORS) and "smoke run: its goals are not judged" in page
+        assert r["goal"] is None  # a --fast smoke run: not judged (here and the optimizer's: + 1 below)
+    assert page.count("not judged (--fast)") == len(MODEL_ERRORS) + 1 and "smoke run: its goals are not judged" in page
     assert "The adaptive MPC against the MPC of the same wrong model" in page and NOT_AVAILABLE not in page
 
 
