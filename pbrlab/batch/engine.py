@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -111,7 +112,10 @@ class BatchResult:
     D_min, D_max : float
         Actuator bounds [h^-1].
     columns : dict of ndarray
-        The run table with every column filled in (defaults included), one entry per run.
+        The run table with every column filled in (defaults included), one entry per run. A column the
+        table gave is a copy of it (changing the input afterwards changes nothing here); a defaulted column
+        is a read-only broadcast view of its one value (no memory per run): ``np.array(res.columns[k])``
+        gives a writeable copy.
     """
 
     metrics: dict[str, np.ndarray]
@@ -200,7 +204,8 @@ def _names(runs: Mapping, name: str, allowed: tuple[str, ...], N: int,
         return (np.broadcast_to(np.asarray(str(defaults[name])), (N,)),
                 np.broadcast_to(np.int64(allowed.index(str(defaults[name]))), (N,)))
     raw = np.asarray(runs[name])
-    vals = raw.reshape(-1) if raw.dtype.kind == "U" else np.asarray(raw, dtype=object).reshape(-1)
+    # a copy (never a view of the caller's array: the result's columns must not change with it)
+    vals = raw.reshape(-1).copy() if raw.dtype.kind == "U" else np.asarray(raw, dtype=object).reshape(-1)
     names = vals if vals.dtype.kind == "U" else vals.astype(str)
     # each distinct value looked up once (a column of N names holds a few)
     uniq, inverse = np.unique(names, return_inverse=True)
@@ -304,16 +309,31 @@ def _pack(tab: _Table, a: int, b: int) -> loop.Runs:
     out.X0[:], out.noise[:], out.seed[:] = c["X0"][a:b], c["noise"][a:b], c["seed"][a:b]
     out.plant[:] = tab.plants[tab.plant_of[a:b]]
     out.lim[:, loop.L_DMIN], out.lim[:, loop.L_DMAX] = tab.bounds.D_min, tab.bounds.D_max
+    for rows, code, packed in _law_packs(tab, a, b):
+        out.put(rows, code, packed)
+    return out
+
+
+def _law_packs(tab: _Table, a: int, b: int) -> Iterator[tuple[np.ndarray, int, Any]]:
+    """For each law with runs in a..b-1: those rows (relative to a), its code and its
+    :class:`~pbrlab.control.law.Packed` (``law.pack_columns``; a ValueError names a run column it refuses)."""
     codes = tab.codes[a:b]
     for code, law in enumerate(LAWS):
         rows = np.nonzero(codes == code)[0]
         if rows.size == 0:
             continue
-        cols = {k: v[a:b][rows] for k, v in c.items()}
+        cols = {k: v[a:b][rows] for k, v in tab.columns.items()}
         if law.uses_model:
             cols["model"] = tab.models[tab.model_of[a:b][rows]]
-        out.put(rows, code, law.pack_columns(cols, tab.Ts, tab.n, np.full(rows.size, tab.bounds.D_min)))
-    return out
+        yield rows, code, law.pack_columns(cols, tab.Ts, tab.n, np.full(rows.size, tab.bounds.D_min))
+
+
+def _validate(tab: _Table, block: int) -> None:
+    """Every law's checks of its run columns (``law.pack_columns``) on all runs of a table, block by block, the
+    packed rows thrown away (memory of one block): a refusal comes before any run is simulated."""
+    for a in range(block, tab.N, block):
+        for _ in _law_packs(tab, a, min(tab.N, a + block)):
+            pass
 
 
 def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: float,
@@ -339,8 +359,9 @@ def pack_runs(runs: Mapping[str, ArrayLike], Ts: float, n: int, X0_default: floa
 
 PACK_BLOCK = 1 << 16
 """Runs packed at once by :func:`simulate_batch` (the packed rows and the phase figures of a block: about 1 KiB a
-run); a table of more runs is packed block by block, so a law's refusal of a run column (a ValueError) may come
-after the blocks before it were simulated."""
+run); a table of more runs is packed block by block. Every block's law columns are checked (``law.pack_columns``,
+its result thrown away) before the first run is simulated, so a law's refusal of a run column (a ValueError) comes
+before any simulation, whichever row holds it; the memory stays that of one block."""
 
 
 def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float | None = None,
@@ -352,9 +373,11 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     ----------
     runs : mapping of str to array_like
         The run table: 1-D columns of one length N, names from :data:`RUN_COLUMNS`.
-        ``controller`` (``"model-based"``, ``"model-free"`` or ``"pi"``) is required;
-        every other column has a default (Table 1, Table 2, the paper's tunings, 1 %
-        noise, seed 0).
+        ``controller`` (any registered kind, :data:`pbrlab.registry.KINDS`: ``"model-based"``,
+        ``"model-free"``, ``"pi"``, ``"extremum-seeking"``, ``"growth-rate"`` and any law registered
+        since) is required; every other column has a default (Table 1, Table 2, the paper's tunings,
+        1 % noise, seed 0). The columns are copied; those left to their default come back in
+        :attr:`BatchResult.columns` as read-only broadcast views.
     scenario : str or Scenario
         E.g. ``"light-step"`` (see :data:`pbrlab.scenarios.SCENARIOS`); a name is built for
         this Ts and these bounds (:func:`pbrlab.scenarios.get_scenario`).
@@ -398,6 +421,7 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     block = max(step, PACK_BLOCK // step * step)  # whole kernel chunks per packed block
     metrics: dict[str, np.ndarray] = {}
     packed = _pack(tab, 0, min(N, block))  # the first block packed before any run (all of a table up to a block)
+    _validate(tab, block)  # ...and the law columns of every other block checked: no refusal after a simulated run
     for a0 in range(0, max(N, 1), block):
         b0 = min(N, a0 + block)
         if a0:
