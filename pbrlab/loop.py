@@ -283,8 +283,8 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
                 extra[f"{alias}_law"] = fn
             else:
                 imports.append(f"from {w[0]} import {w[1]} as {alias}_law")
-        # the step inlined (no call, no reference counts per sample); no law computes with fastmath, so the copy
-        # has the bits of the step a user's Python loop or the gym env calls (tests hold it)
+        # the step inlined (no call, no reference counts per sample) under JIT; registry.register refuses a step of
+        # other fastmath/error_model, so the copy has the bits of the step a Python loop or the gym env calls
         inline.append(f"_step{c} = nb.njit(inline='always', **JIT)(_step{c}_law.py_func)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")

@@ -27,6 +27,7 @@ from . import checks, config
 from .control import extremum_seeking, growth_rate, linearizing, model_free, pi
 from .control.law import Law, Tuning
 from .models import PlantParams, SimplifiedParams
+from .models.kernels import JIT
 
 ControllerKind = Law
 """The former name of a controller kind (a :class:`~pbrlab.control.law.Law`)."""
@@ -47,9 +48,11 @@ def version() -> int:
 def register(law: Law) -> Law:
     """Add ``law`` to :data:`LAWS` (and so to :data:`KINDS`, :data:`TUNINGS`, every front end); return it.
 
-    Registering the same object again is a no-op. ValueError if another law has its name, or if one of
+    Registering the same object again is a no-op. ValueError if another law has its name, if one of
     its tunings shares a name with another law's tuning but not its default, unit and rule (a run
-    column means one thing).
+    column means one thing), or if its step is compiled with other arithmetic than the engine's
+    (``fastmath`` or ``error_model`` unlike :data:`pbrlab.models.kernels.JIT`): the engine inlines the
+    step into its loop, where the loop's options hold, so that copy could differ from ``law.step``.
 
     Parameters
     ----------
@@ -62,6 +65,11 @@ def register(law: Law) -> Law:
         return law
     if law.name in KINDS:
         raise ValueError(f"a controller kind {law.name!r} is already registered")
+    own, loop = _arithmetic(law.step), _arithmetic(JIT)
+    if own != loop:
+        raise ValueError(f"the step of {law.name!r} is compiled with fastmath={own[0]!r}, error_model={own[1]!r}; "
+                         f"the engine inlines it with fastmath={loop[0]!r}, error_model={loop[1]!r} "
+                         "(compile it with **pbrlab.models.kernels.JIT)")
     reserved = set(_BASE_COLUMNS) | {"model"}
     for t in law.params:
         other = TUNINGS.get(t.name)
@@ -82,6 +90,15 @@ def register(law: Law) -> Law:
     LAWS.append(law)
     _version[0] += 1
     return law
+
+
+def _arithmetic(step: Any) -> tuple[Any, str]:
+    """(fastmath, error_model) of a compiled step's options (numba's defaults where unset), or of an options dict;
+    pbrlab.jit's stand-in is read without loading numba."""
+    options = step if isinstance(step, dict) else getattr(step, "_options", None)
+    if not isinstance(options, dict):
+        options = getattr(step, "targetoptions", {})
+    return options.get("fastmath", False), options.get("error_model", "python")
 
 
 def unregister(name: str) -> None:

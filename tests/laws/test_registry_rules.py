@@ -42,3 +42,23 @@ def test_unregister_forgets_the_laws_defaults_and_register_brings_them_back():
         assert keys <= set(config.defaults)
     finally:
         registry.unregister(law.name)
+
+
+@pytest.mark.parametrize("options,shown", [
+    ({"fastmath": True, "error_model": "numpy"}, "fastmath=True"),
+    ({}, "error_model='python'"),  # numba's default: a step that raises where the inlined copy gives inf/nan
+])
+def test_a_step_compiled_with_other_arithmetic_than_the_engine_is_refused(options, shown):
+    # the engine inlines each law's step into its loop under pbrlab's JIT options (loop.dispatch_source), where the
+    # step's own fastmath / error_model do not hold: such a law could differ from its own step(), so it is refused
+    import numba as nb
+
+    step = nb.njit(**options)(toy_law.toy_step.py_func)
+    other = dataclasses.replace(toy_law.LAW, name="toy-fast", step=step)
+    with pytest.raises(ValueError, match=f"step of 'toy-fast' is compiled with .*{shown}") as exc:
+        registry.register(other)
+    assert "\n" not in str(exc.value)
+    assert "toy-fast" not in registry.KINDS
+    same = nb.njit(**toy_law.JIT_OPTIONS)(toy_law.toy_step.py_func)  # the engine's options: accepted
+    registry.register(dataclasses.replace(toy_law.LAW, name="toy-same", step=same))
+    registry.unregister("toy-same")

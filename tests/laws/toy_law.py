@@ -19,9 +19,11 @@ from pbrlab.control.base import clip
 from pbrlab.control.law import Law, Packed, Tuning, one_run
 
 NAME = "toy-p"
+JIT_OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
+"""The engine's arithmetic (pbrlab.models.kernels.JIT): registry.register refuses a step compiled otherwise."""
 
 
-@nb.njit(cache=True)
+@nb.njit(**JIT_OPTIONS)
 def toy_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
     """One sample: fs = [last D], fp = [kc, D0]."""
     if not (math.isfinite(y) and math.isfinite(y_ref)):
@@ -31,7 +33,7 @@ def toy_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_m
     return u
 
 
-@nb.njit(cache=True)
+@nb.njit(**JIT_OPTIONS)
 def toy_reset(fs, ist, fp, ip, D_init):
     """Start-up: D_init held."""
     fs[0] = D_init
