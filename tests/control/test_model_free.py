@@ -144,7 +144,7 @@ def test_output_within_bounds_whatever_the_measurement(ys, y_ref):
 
 def test_the_estimate_sums_in_its_one_fixed_order():
     # F_est = -(6/tau^3) (c . y + a d . u), each dot product as four partial sums over j mod 4, then
-    # (s0 + s1) + (s2 + s3), then the tail (model_free._dot): Python's floats give those IEEE operations exactly,
+    # (s0 + s1) + (s2 + s3), then the tail (estimator.ordered_dot): Python's floats give those IEEE operations exactly,
     # so the compiled estimate (called, and inlined in the engine) has these bits, not a compiler's reordering
     from pbrlab.control.model_free import algebraic_estimate, estimator_weights
 
