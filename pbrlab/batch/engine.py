@@ -331,7 +331,7 @@ def _law_packs(tab: _Table, a: int, b: int) -> Iterator[tuple[np.ndarray, int, A
 def _validate(tab: _Table, block: int) -> None:
     """Every law's checks of its run columns (``law.pack_columns``) on all runs of a table, block by block, the
     packed rows thrown away (memory of one block): a refusal comes before any run is simulated."""
-    for a in range(block, tab.N, block):
+    for a in range(0, tab.N, block):
         for _ in _law_packs(tab, a, min(tab.N, a + block)):
             pass
 
@@ -420,8 +420,9 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     step = max(1, min(int(chunk), NOISE_BUDGET // (n + 1)))  # the noise array stays under NOISE_BUDGET doubles
     block = max(step, PACK_BLOCK // step * step)  # whole kernel chunks per packed block
     metrics: dict[str, np.ndarray] = {}
+    if N > block:  # every block's law columns checked first, one block's memory at a time: no refusal after a run
+        _validate(tab, block)
     packed = _pack(tab, 0, min(N, block))  # the first block packed before any run (all of a table up to a block)
-    _validate(tab, block)  # ...and the law columns of every other block checked: no refusal after a simulated run
     for a0 in range(0, max(N, 1), block):
         b0 = min(N, a0 + block)
         if a0:
