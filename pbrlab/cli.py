@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli_base import MAX_WORKERS, UsageError, _output_path, _Parser
+from .cli_base import MAX_WORKERS, Parser, UsageError, output_path
 from .cli_design import add_commands as add_design_commands
 from .cli_fit import add_commands as add_fit_commands
 from .cli_live import CommandError, add_controller_arguments, file_record, make_controller, model_flag, number
@@ -164,7 +164,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         bounds = Bounds(args.D_min, args.D_max)
         plant, law_model = model_flag("--plant", args.plant), model_flag("--model", args.model_file)
         controller = make_controller(args, bounds, law_model)  # checks Ts and the tunings
-        out = _output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
+        out = output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
                       label=args.controller, plant=None if plant is None else plant.growth_model())
     except ValueError as exc:
@@ -205,7 +205,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .io import output_dir
 
-    out = _output_path(args.out)
+    out = output_path(args.out)
     from .report.reproduce import SWEEP_DIR, timing, write_reproduction
     from .study.beyond import run_beyond
     from .study.paper import run_study
@@ -287,9 +287,9 @@ def _sweep_out(text: str) -> Path:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``pbrlab`` command."""
-    parser = _Parser(prog="pbrlab", description="Photobioreactor control: models, "
+    parser = Parser(prog="pbrlab", description="Photobioreactor control: models, "
                      "controllers, closed-loop studies (Tebbani et al.).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("setpoints", help="productivity-optimal setpoints X*(q0), D*(q0) (Fig. 1)")
     g = p.add_mutually_exclusive_group()

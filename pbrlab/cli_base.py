@@ -20,12 +20,14 @@ class UsageError(Exception):
     """A bad command-line value: reported on one line, exit status 2."""
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one :class:`UsageError` line, not the usage block."""
+
     def error(self, message: str) -> NoReturn:  # one line, not the usage block
         raise UsageError(message)
 
 
-def _output_path(text: str) -> Path:
+def output_path(text: str) -> Path:
     """The --out folder, checked before any work (UsageError otherwise).
 
     The folder is assembled aside and renamed into place, so it cannot be the current folder or

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .cli_base import MAX_STUDY_SEEDS, MAX_WORKERS, UsageError, _output_path, _Parser
+from .cli_base import MAX_STUDY_SEEDS, MAX_WORKERS, Parser, UsageError, output_path
 from .cli_live import model_flag
 
 
@@ -26,7 +26,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     _study_counts(args)
     model_flag("--model", args.model)  # checked before any work
-    out = _output_path("results/economic" if args.out is None else args.out)
+    out = output_path("results/economic" if args.out is None else args.out)
     try:
         economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers, model=args.model,
                       say=lambda m: print(f"pbrlab study economic: {m}", file=sys.stderr, flush=True))
@@ -40,7 +40,7 @@ def _cmd_study_light(args: argparse.Namespace) -> int:
     from .report.light import light_main
 
     _study_counts(args)
-    out = _output_path("results/light" if args.out is None else args.out)
+    out = output_path("results/light" if args.out is None else args.out)
     try:
         light_main(out, seeds=args.seeds, say=lambda m: print(f"pbrlab study light: {m}", file=sys.stderr, flush=True))
     except ValueError as exc:
@@ -53,7 +53,7 @@ def _cmd_study_calibration(args: argparse.Namespace) -> int:
     from .report.calibration import calibration_main
 
     _study_counts(args)
-    out = _output_path("results/calibration" if args.out is None else args.out)
+    out = output_path("results/calibration" if args.out is None else args.out)
     try:
         calibration_main(out, seeds=args.seeds, workers=args.workers,
                          say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
@@ -67,7 +67,7 @@ def _cmd_study_adaptive(args: argparse.Namespace) -> int:
     from .report.adaptive import adaptive_main
 
     _study_counts(args)
-    out = _output_path("results/adaptive" if args.out is None else args.out)
+    out = output_path("results/adaptive" if args.out is None else args.out)
     try:
         adaptive_main(out, seeds=args.seeds, workers=args.workers, fast=args.fast,
                       say=lambda m: print(f"pbrlab study adaptive: {m}", file=sys.stderr, flush=True))
@@ -81,7 +81,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     """Add ``study`` and its four studies to the ``pbrlab`` parser's subcommands."""
     p = sub.add_parser("study", help="studies past the paper (minutes; not part of reproduce)")
     st = p.add_subparsers(dest="study", metavar="economic|calibration|adaptive|light", required=True,
-                          parser_class=_Parser)
+                          parser_class=Parser)
     q = st.add_parser("economic", help="the dynamic optimum, the economic MPC under noise, tuned designs (~15 min)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/economic)")
     q.add_argument("--tune", metavar="DIR|SPEC.toml", help="a finished tune's folder or a tune spec "
