@@ -141,11 +141,19 @@ class BiasEKF:
         """Estimate of the growth bias b [h^-1]."""
         return float(self.z[1])
 
-    def _step(self, xi: float, b: float, D: float, q: np.ndarray, h: float) -> float:
-        return math.log(max(flow(math.exp(xi), D - b, q, h, self.P_model), 1e-300))
+    def _step_at(self, z: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
+        """ln X at the end of the interval from the state z = (xi, b) [ln kg m^-3, h^-1]."""
+        return math.log(max(flow(math.exp(z[0]), D - z[1], q, h, self.P_model), 1e-300))
+
+    def _noise_rates(self) -> np.ndarray:
+        """The process noise per hour of each state (the diagonal of Q / dt)."""
+        return np.array([self.q_xi, self.q_b])
 
     def predict(self, t0: float, dt: float, D: float) -> None:
-        """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X, bias b).
+        """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X).
+
+        Only ln X moves; every other state (the bias, and a subclass's parameters) is a random walk, so the
+        Jacobian is the identity but for its first row (central differences of the step in each state).
 
         Parameters
         ----------
@@ -159,20 +167,29 @@ class BiasEKF:
         n = max(1, math.ceil(dt / self.h_max - 1e-9))
         q = stage_light(self.light, np.array([t0]), dt, n)[0]
         h = dt / n
-        xi, b = float(self.z[0]), float(self.z[1])
-        Q = np.diag([self.q_xi, self.q_b]) * dt
-        if not (np.all(np.isfinite(q)) and math.isfinite(D)):
-            self.cov = self.cov + Q + np.diag([(HOLD_RATE * dt) ** 2, 0.0])  # no prediction: z kept
+        m = self.z.size
+        Q = np.diag(self._noise_rates()) * dt
+        hold = np.zeros((m, m))
+        hold[0, 0] = (HOLD_RATE * dt) ** 2
+        z = self.z.copy()
+        if not (np.all(np.isfinite(q)) and math.isfinite(D) and np.all(np.isfinite(z))):
+            self.cov = self.cov + Q + hold  # no prediction: z kept
             return
-        f = self._step(xi, b, D, q, h)
-        e = FD_STEP
-        F = np.array([[(self._step(xi + e, b, D, q, h) - self._step(xi - e, b, D, q, h)) / (2 * e),
-                       (self._step(xi, b + e, D, q, h) - self._step(xi, b - e, D, q, h)) / (2 * e)],
-                      [0.0, 1.0]])
+        try:
+            f = self._step_at(z, D, q, h)
+            F = np.eye(m)
+            for j in range(m):
+                dj = np.zeros(m)
+                dj[j] = FD_STEP
+                F[0, j] = (self._step_at(z + dj, D, q, h) - self._step_at(z - dj, D, q, h)) / (2 * FD_STEP)
+        except ValueError:  # a parameter a subclass's dataclass refuses (overflow of exp): no prediction
+            self.cov = self.cov + Q + hold
+            return
         if not (math.isfinite(f) and np.all(np.isfinite(F))):
-            self.cov = self.cov + Q + np.diag([(HOLD_RATE * dt) ** 2, 0.0])
+            self.cov = self.cov + Q + hold
             return
-        self.z = np.array([min(max(f, XI_MIN), XI_MAX), b])
+        z[0] = min(max(f, XI_MIN), XI_MAX)
+        self.z = z
         self.cov = F @ self.cov @ F.T + Q
 
     def _start(self, xi: float) -> None:

@@ -43,8 +43,7 @@ from ..models import PlantParams, SimplifiedParams
 from ..models import kernels as K
 from ..models.flow import flow
 from ..reference import check_plant
-from ..sampling import stage_light
-from .estimator import FD_STEP, HOLD_RATE, XI_MAX, XI_MIN, BiasEKF
+from .estimator import XI_MAX, XI_MIN, BiasEKF
 
 Params = PlantParams | SimplifiedParams
 
@@ -251,45 +250,8 @@ class ParamEKF(BiasEKF):
         b = z[1] if self.with_bias else 0.0
         return math.log(max(flow(math.exp(z[0]), D - b, q, h, self.packed(z[self._k:])), 1e-300))
 
-    def predict(self, t0: float, dt: float, D: float) -> None:
-        """Move the estimate from t0 to t0 + dt [h] under the held D [h^-1] (RK4 in ln X at the estimated p).
-
-        Parameters
-        ----------
-        t0 : float
-            Start of the interval [h].
-        dt : float
-            Its length [h], > 0.
-        D : float
-            Dilution rate held over it [h^-1].
-        """
-        n = max(1, math.ceil(dt / self.h_max - 1e-9))
-        q = stage_light(self.light, np.array([t0]), dt, n)[0]
-        h = dt / n
-        m = self.z.size
-        Q = np.diag(self._q) * dt
-        hold = np.zeros((m, m))
-        hold[0, 0] = (HOLD_RATE * dt) ** 2
-        z = self.z.copy()
-        if not (np.all(np.isfinite(q)) and math.isfinite(D) and np.all(np.isfinite(z))):
-            self.cov = self.cov + Q + hold  # no prediction: z kept
-            return
-        try:
-            f = self._step_at(z, D, q, h)
-            F = np.eye(m)
-            for j in range(m):
-                dj = np.zeros(m)
-                dj[j] = FD_STEP
-                F[0, j] = (self._step_at(z + dj, D, q, h) - self._step_at(z - dj, D, q, h)) / (2 * FD_STEP)
-        except ValueError:  # a parameter the dataclass refuses (overflow of exp): no prediction
-            self.cov = self.cov + Q + hold
-            return
-        if not (math.isfinite(f) and np.all(np.isfinite(F))):
-            self.cov = self.cov + Q + hold
-            return
-        z[0] = min(max(f, XI_MIN), XI_MAX)
-        self.z = z
-        self.cov = F @ self.cov @ F.T + Q
+    def _noise_rates(self) -> np.ndarray:
+        return self._q
 
     def _start(self, xi: float) -> None:
         k = self._k
