@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 
 from .cli_base import MAX_STUDY_SEEDS, MAX_WORKERS, Parser, UsageError, output_path
 from .cli_live import model_flag
@@ -21,60 +22,51 @@ def _study_counts(args: argparse.Namespace) -> None:
         raise UsageError(f"--workers must be an integer from 1 to {MAX_WORKERS}, got {args.workers}")
 
 
+def _run(args: argparse.Namespace, name: str, main: Callable[..., object], errors: tuple[type[Exception], ...],
+         prefix: str, **kw: object) -> int:
+    """Check the counts and --out, run the study ``name`` through ``main``, report where its page is.
+
+    ``errors`` are the exceptions that are a user's mistake (one line with ``prefix``, exit status 2).
+    """
+    _study_counts(args)
+    out = output_path(f"results/{name}" if args.out is None else args.out)
+    try:
+        main(out, seeds=args.seeds, say=lambda m: print(f"pbrlab study {name}: {m}", file=sys.stderr, flush=True),
+             **kw)
+    except errors as exc:
+        raise UsageError(f"{prefix}{exc}") from None
+    print(f"report: {out / (name + '.html')} (and {name}.md)")
+    return 0
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     from .report.economic import economic_main
 
     _study_counts(args)
     model_flag("--model", args.model)  # checked before any work
-    out = output_path("results/economic" if args.out is None else args.out)
-    try:
-        economic_main(out, tune=args.tune, seeds=args.seeds, workers=args.workers, model=args.model,
-                      say=lambda m: print(f"pbrlab study economic: {m}", file=sys.stderr, flush=True))
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    print(f"report: {out / 'economic.html'} (and economic.md)")
-    return 0
+    return _run(args, "economic", economic_main, (ValueError,), "", tune=args.tune, workers=args.workers,
+                model=args.model)
 
 
 def _cmd_study_light(args: argparse.Namespace) -> int:
     from .report.light import light_main
 
-    _study_counts(args)
-    out = output_path("results/light" if args.out is None else args.out)
-    try:
-        light_main(out, seeds=args.seeds, say=lambda m: print(f"pbrlab study light: {m}", file=sys.stderr, flush=True))
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    print(f"report: {out / 'light.html'} (and light.md)")
-    return 0
+    return _run(args, "light", light_main, (ValueError,), "")
 
 
 def _cmd_study_calibration(args: argparse.Namespace) -> int:
     from .report.calibration import calibration_main
 
-    _study_counts(args)
-    out = output_path("results/calibration" if args.out is None else args.out)
-    try:
-        calibration_main(out, seeds=args.seeds, workers=args.workers,
-                         say=lambda m: print(f"pbrlab study calibration: {m}", file=sys.stderr, flush=True))
-    except (ValueError, RuntimeError) as exc:  # a bad folder or count; a fit or design that found no solution
-        raise UsageError(f"study calibration: {exc}") from None
-    print(f"report: {out / 'calibration.html'} (and calibration.md)")
-    return 0
+    # a bad folder or count; a fit or design that found no solution
+    return _run(args, "calibration", calibration_main, (ValueError, RuntimeError), "study calibration: ",
+                workers=args.workers)
 
 
 def _cmd_study_adaptive(args: argparse.Namespace) -> int:
     from .report.adaptive import adaptive_main
 
-    _study_counts(args)
-    out = output_path("results/adaptive" if args.out is None else args.out)
-    try:
-        adaptive_main(out, seeds=args.seeds, workers=args.workers, fast=args.fast,
-                      say=lambda m: print(f"pbrlab study adaptive: {m}", file=sys.stderr, flush=True))
-    except ValueError as exc:
-        raise UsageError(f"study adaptive: {exc}") from None
-    print(f"report: {out / 'adaptive.html'} (and adaptive.md)")
-    return 0
+    return _run(args, "adaptive", adaptive_main, (ValueError,), "study adaptive: ", workers=args.workers,
+                fast=args.fast)
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
