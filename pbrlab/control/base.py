@@ -38,6 +38,13 @@ class Sample:
     u_prev : float or None
         Dilution rate actually applied over the previous interval [h^-1], when the
         actuator reports it; None means "what the controller itself returned".
+    light_back : float or None
+        Measured light transmitted at the back of the culture, G(L) [µmol m^-2 s^-1] (a
+        photodiode behind the reactor); None when the reactor has no such sensor, nan when it
+        has one and this sample is missing or bad.
+    oxygen_rate : float or None
+        Measured oxygen production rate of the culture, <J_O2> X [mol m^-3 s^-1] (an off-gas or
+        dissolved-oxygen balance); None when not measured, nan when this sample is missing or bad.
     """
 
     t: float
@@ -46,6 +53,8 @@ class Sample:
     y_ref_dot: float = 0.0
     q0: float = math.nan
     u_prev: float | None = None
+    light_back: float | None = None
+    oxygen_rate: float | None = None
 
 
 @runtime_checkable
