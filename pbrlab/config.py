@@ -14,6 +14,8 @@ key                       value        meaning
 ``loop.seed``             0            noise seed
 ``loop.D_min``            0.0 h^-1     lower pump bound (the paper's 0)
 ``loop.D_max``            0.5 h^-1     upper pump bound (the paper's 0.5)
+``sensor.light_back``     0.02         back-light photodiode G(L): noise sd as a fraction of G(L) (a choice)
+``sensor.oxygen_rate``    0.05         oxygen production rate <J_O2> X: noise sd as a fraction (a choice)
 ``sampling.h_max``        0.05 h       longest RK4 sub-step under light that varies in an interval
 ``sampling.h_max_step``   0.1 h        longest RK4 sub-step under piecewise-constant light
 ``live.start_wait``       600 s        virtual reactor at a speed: longest hold of t = 0 for a first command
@@ -52,6 +54,8 @@ _BUILT_IN: dict[str, Any] = {
     "loop.seed": 0,
     "loop.D_min": 0.0,
     "loop.D_max": 0.5,
+    "sensor.light_back": 0.02,
+    "sensor.oxygen_rate": 0.05,
     "sampling.h_max": 0.05,
     "sampling.h_max_step": 0.1,
     "live.start_wait": 600.0,
