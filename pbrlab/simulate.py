@@ -47,7 +47,7 @@ beside it, and the same seed gives identical arrays.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +60,7 @@ from .models import GrowthModel, SimplifiedModel, TakacheModel
 from .registry import LAWS, check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
+from .sensors import check_sensor_noise, check_sensors, measured, sensor_draws, true_value
 from .trajectory import UNITS, RunSettings, Trajectory
 
 __all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "describe", "law_of", "run_settings",
@@ -216,17 +217,24 @@ class PlantStepper(Core):
 
 
 def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.Case, eps: NDArray,
-                 X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]]) -> None:
-    """The loop with the controllers stepped from Python on the core (:class:`PlantStepper`)."""
+                 X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]],
+                 sensors: tuple = (None, {}, {}, {})) -> None:
+    """The loop with the controllers stepped from Python on the core (:class:`PlantStepper`); ``sensors`` =
+    (the plant model, levels, draws (N, n+1) and the readings (N, n+1) to fill, by sensor name)."""
     plant = PlantStepper.of_runs(runs, case, eps)
+    model, levels, draws, S = sensors
     applied: list[float | None] = [None] * len(controllers)
     for c in controllers:
         c.reset()
     while True:
         k = plant.k
         X[:, k], Y[:, k] = plant.x, plant.y
+        for name, arr in S.items():  # each sensor's reading at t_k: from the true X(t_k) and q0(t_k)
+            arr[:, k] = measured(true_value(name, plant.x, case.q0[k], model), levels[name], draws[name][:, k])
+        extra = [{name: float(arr[i, k]) for name, arr in S.items()} for i in range(len(controllers))]
         u = np.array([float(c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
-                                          float(case.q0[k]), applied[i]))) for i, c in enumerate(controllers)])
+                                          float(case.q0[k]), applied[i], **extra[i])))
+                      for i, c in enumerate(controllers)])
         for i, c in enumerate(controllers):
             for name, arr in diag[i].items():
                 arr[k] = getattr(c, name)
@@ -240,7 +248,9 @@ def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.
 def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                   plant: GrowthModel | None = None, noise: float | Sequence[float] | None = None,
                   seed: int | Sequence[int] | None = None, Ts: float | None = None, bounds: Bounds | None = None,
-                  n_sub: int | None = None, labels: Sequence[str] | None = None) -> list[Trajectory]:
+                  n_sub: int | None = None, labels: Sequence[str] | None = None,
+                  sensors: Sequence[str] | None = None,
+                  sensor_noise: Mapping[str, float] | None = None) -> list[Trajectory]:
     """Run several closed loops of one scenario side by side.
 
     Parameters
@@ -265,6 +275,16 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
         piecewise-constant light, ceil(Ts / H_MAX) otherwise.
     labels : sequence of str, optional
         Names of the runs.
+    sensors : sequence of str, optional
+        What the plant measures besides y (:data:`pbrlab.sensors.SENSORS`): ``"light_back"``, the light
+        at the back G(L) [µmol m^-2 s^-1], and ``"oxygen_rate"``, <J_O2> X [mol m^-3 s^-1]. Each controller
+        gets their readings in its :class:`~pbrlab.control.Sample` (the fields of a sensor not asked for
+        stay None), and each trajectory carries them (``Trajectory.sensors``). Such runs step every
+        controller from Python (the compiled laws read y and q0 only); y, X and D are those of the run
+        without sensors, bit for bit (the sensors draw from streams of their own). Needs the Takache plant.
+    sensor_noise : mapping of str to float, optional
+        Noise sd of a sensor as a fraction of its value, in [0, 1) (default ``config`` ``sensor.<name>``:
+        0.02 for light_back, 0.05 for oxygen_rate).
 
     Returns
     -------
@@ -275,6 +295,10 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     noises = [check_noise(s) for s in _per_run(config.get("loop.noise", noise), N, "noise")]
     seeds = [check_seed(s) for s in _per_run(config.get("loop.seed", seed), N, "seed")]
     labels = list(labels) if labels is not None else [type(c).__name__ for c in controllers]
+    names = check_sensors(sensors)
+    levels = check_sensor_noise(names, sensor_noise)
+    if names and plant is not None and type(plant) is not TakacheModel:
+        raise ValueError(f"sensors {', '.join(names)} read the Takache plant; plant is a {type(plant).__name__}")
     for c in controllers:
         cTs = getattr(c, "Ts", None)
         if cTs is not None and abs(cTs - grid.Ts) > 1e-12 * grid.Ts:
@@ -283,7 +307,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)
     runs = _runs(scenario, P, noises, seeds)
-    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)])
+    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)]) and not names
     n = grid.n
     eps = loop.noise_draws(runs, n)
     X, Y, D, F = (np.full((N, n + 1), np.nan) for _ in range(4))
@@ -292,22 +316,29 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
         loop.run_loops(runs, case, eps, True, np.empty((N, case.plan.n_phases, NFIG)), np.empty((N, NRUN)),
                        (X, Y, D, F))
         diag = [{LAWS[runs.kind[i]].diagnostic[0]: F[i]} if runs.diag[i] >= 0 else {} for i in range(N)]
-    else:
-        _python_loop(controllers, runs, case, eps, X, Y, D, diag)
+    S: dict[str, NDArray] = {}
+    if not compiled:
+        S = {s: np.full((N, n + 1), np.nan) for s in names}
+        draws = [sensor_draws(seeds[i], names, levels, n) for i in range(N)]
+        _python_loop(controllers, runs, case, eps, X, Y, D, diag,
+                     (plant if plant is not None else TakacheModel(), levels,
+                      {s: np.stack([d[s] for d in draws]) for s in names}, S))
     name = f"{scenario.name}/v{scenario.version}"
     plant_params = dict(vars((plant or TakacheModel()).params))
     return [Trajectory(t=case.t, q0=case.q0, X=X[i], y=Y[i], y_ref=case.y_ref, D=D[i], extras=diag[i],
                        scenario=name, label=labels[i],
                        settings=run_settings(controllers[i], noise=noises[i], seed=seeds[i], Ts=grid.Ts,
                                              n_sub=grid.n_sub, bounds=bounds, X0=float(scenario.X0),
-                                             plant=plant_params))
+                                             plant=plant_params, sensors=levels),
+                       sensors={s: S[s][i] for s in names})
             for i in range(N)]
 
 
 def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel | None = None,
              noise: float | None = None, seed: int | None = None, Ts: float | None = None,
              bounds: Bounds | None = None,
-             n_sub: int | None = None, label: str | None = None) -> Trajectory:
+             n_sub: int | None = None, label: str | None = None, sensors: Sequence[str] | None = None,
+             sensor_noise: Mapping[str, float] | None = None) -> Trajectory:
     """Run one closed loop; see :func:`simulate_many` for the parameters.
 
     Parameters
@@ -330,6 +361,10 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
         RK4 substeps per interval (a count).
     label : str, optional
         Name of the run.
+    sensors : sequence of str, optional
+        Measurements besides y, e.g. ``("light_back", "oxygen_rate")`` (see :func:`simulate_many`).
+    sensor_noise : mapping of str to float, optional
+        Their noise levels, fractions of the value (default ``config`` ``sensor.<name>``).
 
     Returns
     -------
@@ -343,7 +378,8 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
     ((501,), 0.1699)
     """
     return simulate_many(scenario, [controller], plant=plant, noise=noise, seed=seed, Ts=Ts,
-                         bounds=bounds, n_sub=n_sub, labels=None if label is None else [label])[0]
+                         bounds=bounds, n_sub=n_sub, labels=None if label is None else [label], sensors=sensors,
+                         sensor_noise=sensor_noise)[0]
 
 
 def describe(controller: Controller) -> dict[str, object]:
@@ -375,7 +411,7 @@ def describe(controller: Controller) -> dict[str, object]:
 
 
 def run_settings(controller: Controller, *, noise: float, seed: int, Ts: float, n_sub: int, bounds: Bounds,
-                 X0: float, plant: dict[str, float]) -> RunSettings:
+                 X0: float, plant: dict[str, float], sensors: Mapping[str, float] | None = None) -> RunSettings:
     """The :class:`RunSettings` of one run of ``controller``.
 
     Parameters
@@ -396,8 +432,12 @@ def run_settings(controller: Controller, *, noise: float, seed: int, Ts: float, 
         Initial biomass [kg m^-3].
     plant : dict of str to float
         The plant's parameters.
+    sensors : mapping of str to float, optional
+        The sensors measured besides y and their noise levels (fractions), recorded as ``extra["sensors"]``
+        when there is any.
     """
     d = describe(controller)
     kind = str(d.pop("kind"))
     return RunSettings(controller=kind, tunings=d, noise=float(noise), seed=int(seed), Ts=float(Ts), n_sub=int(n_sub),
-                       D_min=bounds.D_min, D_max=bounds.D_max, X0=float(X0), plant=dict(plant))
+                       D_min=bounds.D_min, D_max=bounds.D_max, X0=float(X0), plant=dict(plant),
+                       extra={"sensors": dict(sensors)} if sensors else {})

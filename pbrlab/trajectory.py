@@ -16,8 +16,8 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 UNITS = {"t": "h", "q0": "umol m^-2 s^-1", "X": "kg m^-3", "y": "kg m^-3", "y_ref": "kg m^-3",
-         "D": "h^-1", "F_est": "kg m^-3 h^-1"}
-"""Unit of each trajectory column."""
+         "D": "h^-1", "F_est": "kg m^-3 h^-1", "light_back": "umol m^-2 s^-1", "oxygen_rate": "mol m^-3 s^-1"}
+"""Unit of each trajectory column (``light_back`` and ``oxygen_rate``: the sensors of :mod:`pbrlab.sensors`)."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,10 @@ class Trajectory:
         What produced the run, e.g. ``"model-based mu0=0.07"``.
     settings : RunSettings or dict
         What produced the run (:class:`RunSettings`; a mapping of noise, seed, Ts, controller, ...).
+    sensors : dict of ndarray
+        The readings of the sensors the run asked for besides y, by name (:data:`pbrlab.sensors.SENSORS`):
+        ``light_back``, G(L) [µmol m^-2 s^-1], and ``oxygen_rate``, <J_O2> X [mol m^-3 s^-1]; empty when none
+        was asked for (a column is present only when measured).
     """
 
     t: Array
@@ -123,6 +127,17 @@ class Trajectory:
     scenario: str = ""
     label: str = ""
     settings: Mapping[str, object] = field(default_factory=dict)
+    sensors: Mapping[str, Array] = field(default_factory=dict)
+
+    @property
+    def light_back(self) -> Array | None:
+        """The back-light readings G(L) [µmol m^-2 s^-1], None when not measured (read back from a file: an extra)."""
+        return self.sensors.get("light_back", self.extras.get("light_back"))
+
+    @property
+    def oxygen_rate(self) -> Array | None:
+        """The oxygen-rate readings <J_O2> X [mol m^-3 s^-1], None when not measured (from a file: an extra)."""
+        return self.sensors.get("oxygen_rate", self.extras.get("oxygen_rate"))
 
     @property
     def F_est(self) -> Array | None:
@@ -140,6 +155,6 @@ class Trajectory:
         return {k: UNITS.get(k, "") for k in self.columns()}
 
     def columns(self) -> dict[str, Array]:
-        """The arrays by column name, in file order: t, q0, X, y, y_ref, D, then extras."""
+        """The arrays by column name, in file order: t, q0, X, y, y_ref, D, then the sensors measured, then extras."""
         return {"t": self.t, "q0": self.q0, "X": self.X, "y": self.y, "y_ref": self.y_ref,
-                "D": self.D, **self.extras}
+                "D": self.D, **self.sensors, **self.extras}

@@ -35,8 +35,10 @@ from ..models.kernels import pack
 from ..registry import KINDS, LAWS, NOISE_MAX, SEED_MAX, TUNINGS
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import Scenario, get_scenario
+from ..sensors import check_sensors
 from ..simulate import case_of, run_settings
 from ..trajectory import RunSettings, Trajectory
+from .measured import PREFIX, readings, split_columns
 
 Array = NDArray[np.float64]
 
@@ -115,7 +117,10 @@ class BatchResult:
         The run table with every column filled in (defaults included), one entry per run. A column the
         table gave is a copy of it (changing the input afterwards changes nothing here); a defaulted column
         is a read-only broadcast view of its one value (no memory per run): ``np.array(res.columns[k])``
-        gives a writeable copy.
+        gives a writeable copy. ``sensor.<name>`` holds a measured sensor's noise level.
+    sensors : dict of ndarray, shape (N, n+1)
+        The readings of the sensors asked for (``light_back`` [µmol m^-2 s^-1], ``oxygen_rate``
+        [mol m^-3 s^-1], :mod:`pbrlab.sensors`), recorded runs only; empty when none was asked for.
     """
 
     metrics: dict[str, np.ndarray]
@@ -132,6 +137,7 @@ class BatchResult:
     D_min: float = 0.0
     D_max: float = 0.5
     columns: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    sensors: Mapping[str, Array] = dataclasses.field(default_factory=dict)
 
     @property
     def N(self) -> int:
@@ -165,7 +171,8 @@ class BatchResult:
         controller = law.make(Ts=self.Ts, bounds=Bounds(self.D_min, self.D_max), model=model, **values)
         return run_settings(controller, noise=c["noise"], seed=c["seed"], Ts=self.Ts, n_sub=self.n_sub,
                             bounds=Bounds(self.D_min, self.D_max), X0=c["X0"],
-                            plant={k: c[f"plant.{k}"] for k in PLANT_FIELDS})
+                            plant={k: c[f"plant.{k}"] for k in PLANT_FIELDS},
+                            sensors={s: float(c[PREFIX + s]) for s in self.sensors})
 
     def trajectory(self, i: int) -> Trajectory:
         """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``).
@@ -180,7 +187,8 @@ class BatchResult:
         law = KINDS[str(self.columns["controller"][i])]
         extras = {law.diagnostic[0]: self.F_est[i]} if law.diagnostic is not None else {}
         return Trajectory(t=self.t, q0=self.q0, X=self.X[i], y=self.y[i], y_ref=self.y_ref, D=self.D[i],
-                          extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i))
+                          extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i),
+                          sensors={s: v[i] for s, v in self.sensors.items()})
 
 
 def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype, defaults: Mapping[str, object]) -> np.ndarray:
@@ -366,7 +374,7 @@ before any simulation, whichever row holds it; the memory stays that of one bloc
 
 def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float | None = None,
                    *, D_min: float | None = None, D_max: float | None = None, n_sub: int | None = None,
-                   record: bool = False, chunk: int = CHUNK) -> BatchResult:
+                   record: bool = False, chunk: int = CHUNK, sensors: tuple[str, ...] | None = None) -> BatchResult:
     """Simulate N sampled-data closed loops of one scenario at once.
 
     Parameters
@@ -391,6 +399,12 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
         Keep the trajectories X, y, D, F_est (memory 32 N (n + 1) bytes).
     chunk : int
         Runs per kernel call (a count), >= 1.
+    sensors : sequence of str, optional
+        Measurements besides y to record (:data:`pbrlab.sensors.SENSORS`: ``"light_back"``, ``"oxygen_rate"``;
+        needs ``record=True``): computed after the loop from each run's true X and q0, with noise streams of
+        their own (:mod:`pbrlab.batch.measured`), so every other number is that of the batch without them.
+        A run column ``sensor.<name>`` sets a sensor's noise level per run (a fraction, default ``config``
+        ``sensor.<name>``). The compiled laws do not read them.
 
     Returns
     -------
@@ -411,8 +425,14 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     sc = get_scenario(scenario, Ts=Ts, bounds=bounds) if isinstance(scenario, str) else scenario
     grid = sampling_grid(sc, Ts, n_sub)
     chunk = checks.integer("chunk", chunk, low=1)
+    names = check_sensors(sensors)
+    if names and not record:
+        raise ValueError("sensors are measured on the recorded runs: pass record=True with sensors")
     n = grid.n
+    N_rows = np.asarray(runs["controller"]).reshape(-1).size if "controller" in runs else 0
+    runs, levels = split_columns(runs, names, N_rows)
     tab = _table(runs, Ts, n, float(sc.X0), bounds)
+    tab.columns.update({PREFIX + s: v for s, v in levels.items()})
     N = tab.N
     case = case_of(sc, grid, bounds)
     shape = (N, n + 1) if record else (1, 1)
@@ -439,10 +459,12 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
             if k not in metrics:
                 metrics[k] = np.empty(N, dtype=v.dtype)
             metrics[k][a0:b0] = v
+    measured = readings(names, traj[0], case.q0, tab.columns, PLANT_FIELDS, tab.plant_of) if names else {}
     rec = (lambda arr: arr) if record else (lambda arr: None)
     return BatchResult(metrics=metrics, t=case.t, q0=case.q0, y_ref=case.y_ref, X=rec(traj[0]), y=rec(traj[1]),
                        D=rec(traj[2]), F_est=rec(traj[3]), scenario=f"{sc.name}/v{sc.version}", Ts=Ts,
-                       n_sub=grid.n_sub, D_min=bounds.D_min, D_max=bounds.D_max, columns=tab.columns)
+                       n_sub=grid.n_sub, D_min=bounds.D_min, D_max=bounds.D_max, columns=tab.columns,
+                       sensors=measured)
 
 
 __all__ = ["CHUNK", "METRICS", "RUN_COLUMNS", "BatchResult", "pack_runs", "simulate_batch"]
