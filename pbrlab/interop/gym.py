@@ -10,7 +10,12 @@
 * **observation**: ``[y, q0, y_ref, time of day]``, a ``Box`` of float64 (the closed loop's own
   precision, so that an episode equals a :func:`pbrlab.simulate` run to the last bit): the measured
   biomass y = X (1 + noise eps) [kg m^-3], the incident light q0 [µmol m^-2 s^-1], the reference
-  [kg m^-3] and t mod 24 h [h];
+  [kg m^-3] and t mod 24 h [h]; with ``sensors=("light_back", "oxygen_rate")`` (either or both, the env
+  option of :mod:`pbrlab.sensors`) the readings of those sensors follow, in that order: G(L)
+  [µmol m^-2 s^-1] and <J_O2> X [mol m^-3 s^-1], each with its noise (``sensor_noise``) and its stream
+  of its own, the numbers of ``pbrlab.simulate(..., sensors=...)``; they are in ``info`` too (so
+  :class:`ControllerPolicy` hands them to its controller's Sample). Without ``sensors`` the observation
+  space is as it always was;
 * **reward** (``reward=``): ``"tracking"``, -|X - y_ref| / y_ref at the new sample (true X, not the
   measurement), or ``"productivity"``, the biomass harvested over the interval, D Ts (X_k + X_k+1) / 2
   [kg m^-3] (the harvest of :mod:`pbrlab.metrics`); both minus a washout penalty;
@@ -43,7 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -54,10 +59,11 @@ from numpy.typing import NDArray
 
 from ..control import Bounds, Controller, Sample
 from ..loop import noise_stream
-from ..models import Q0_MAX, X_MAX, PlantParams
+from ..models import Q0_MAX, X_MAX, PlantParams, TakacheModel
 from ..registry import NOISE_MAX, SEED_MAX
 from ..sampling import check_Ts
 from ..scenarios import SCENARIOS
+from ..sensors import check_sensor_noise, check_sensors, measured, sensor_draws, true_value
 from ..simulate import run_settings
 from ..trajectory import RunSettings
 from . import register_envs
@@ -147,14 +153,23 @@ def _range(name: str, r: Any, lo: float = -math.inf, hi: float = math.inf, *, lo
     return a, b
 
 
-def observation_space(bounds: Bounds) -> spaces.Box:
-    """The Box of one observation ``[y, q0, y_ref, time of day]`` (float64).
+SENSOR_LIMITS = {"light_back": 2.0 * Q0_MAX, "oxygen_rate": 1.0e3}
+"""Bound of the absolute value of each sensor's entry of the observation: G(L) <= q0 <= Q0_MAX before its noise;
+1e3 mol m^-3 s^-1 for the oxygen rate, some 10^6 times a culture's (2e-4 on Table 1's plant at 600 µmol m^-2 s^-1),
+as y's bound is far beyond any culture."""
+
+
+def observation_space(bounds: Bounds, sensors: Sequence[str] = ()) -> spaces.Box:
+    """The Box of one observation ``[y, q0, y_ref, time of day, *sensors]`` (float64).
 
     y lies within +-2 X_MAX (X_MAX = 1e4 kg m^-3, far beyond any culture; it may read < 0 under
-    noise), q0 within [0, Q0_MAX], y_ref within [0, X_MAX], the time of day within [0, 24] h.
+    noise), q0 within [0, Q0_MAX], y_ref within [0, X_MAX], the time of day within [0, 24] h; a sensor's
+    reading within +-:data:`SENSOR_LIMITS` (2 Q0_MAX for light_back, 1e3 mol m^-3 s^-1 for oxygen_rate).
     """
-    return spaces.Box(low=np.array([-2.0 * X_MAX, 0.0, 0.0, 0.0]), high=np.array([2.0 * X_MAX, Q0_MAX, X_MAX, DAY]),
-                      dtype=np.float64)
+    names = check_sensors(tuple(sensors))
+    lim = np.array([SENSOR_LIMITS[s] for s in names])
+    return spaces.Box(low=np.concatenate([[-2.0 * X_MAX, 0.0, 0.0, 0.0], -lim]),
+                      high=np.concatenate([[2.0 * X_MAX, Q0_MAX, X_MAX, DAY], lim]), dtype=np.float64)
 
 
 def action_space(bounds: Bounds) -> spaces.Box:
@@ -204,23 +219,33 @@ class PBREnv(gymnasium.Env):
         Reward lost per remaining step on washout (reward units), >= 0.
     render_mode : None
         No rendering.
+    sensors : sequence of str, optional
+        Sensors whose readings extend the observation (:data:`pbrlab.sensors.SENSORS`: ``"light_back"``,
+        ``"oxygen_rate"``; they read the Takache plant of the episode). Default none.
+    sensor_noise : mapping of str to float, optional
+        Their noise sd, fractions of the value in [0, 1) (default ``config`` ``sensor.<name>``).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, reward: str = "tracking", ranges: EnvRanges | None = None, Ts: float = 0.1,
-                 bounds: Bounds | None = None, washout_penalty: float = 1.0, render_mode: str | None = None) -> None:
+                 bounds: Bounds | None = None, washout_penalty: float = 1.0, render_mode: str | None = None,
+                 sensors: Sequence[str] | None = None, sensor_noise: Mapping[str, float] | None = None) -> None:
         self._productivity, self.washout_penalty, self.ranges, self.Ts, self.bounds = env_settings(
             "PBREnv", reward, washout_penalty, ranges, Ts, bounds, render_mode)
+        self.sensors = check_sensors(sensors)
+        self.sensor_noise = check_sensor_noise(self.sensors, sensor_noise)
         self.reward_kind = reward
         self.render_mode = None
         self.action_space = action_space(self.bounds)
-        self.observation_space = observation_space(self.bounds)
+        self.observation_space = observation_space(self.bounds, self.sensors)
         self._r = Reactors(1)
         self._idx = np.zeros(1, np.int64)
         self._plan = (self._idx, self._idx, np.ones(1, np.int64))  # plan_groups of one reactor: one group of one
         self._tables: Tables | None = None
         self._eps = np.zeros(1)
+        self._sensor_eps: dict[str, Array] = {}
+        self._model: TakacheModel | None = None
         self.episode: dict[str, Any] = {}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Array, dict]:
@@ -240,7 +265,21 @@ class PBREnv(gymnasium.Env):
                       packed_plant(plant)[None, :], self._eps[:1], self._tables)
         self.episode = {"scenario": self._tables.names[0], "noise": noise, "noise_seed": seed_n, "plant": plant,
                         "X0": X0, "Ts": self.Ts, "n": n}
-        return self._r.obs[0].copy(), self._info(None) | {"episode": dict(self.episode)}
+        if self.sensors:
+            self._model = TakacheModel(PlantParams(**plant))
+            self._sensor_eps = sensor_draws(seed_n, self.sensors, self.sensor_noise, n)
+        obs, readings = self._observe()
+        return obs, self._info(None) | readings | {"episode": dict(self.episode)}
+
+    def _observe(self) -> tuple[Array, dict[str, float]]:
+        """The observation at the current sample and the sensors' readings in it (by name)."""
+        if not self.sensors:
+            return self._r.obs[0].copy(), {}
+        k = int(self._r.k[0])
+        x, q = self._r.x[:1], float(cast(Tables, self._tables).q0[0, k])
+        readings = {s: float(measured(true_value(s, x, q, self._model), self.sensor_noise[s],
+                                      self._sensor_eps[s][k:k + 1])[0]) for s in self.sensors}
+        return np.concatenate([self._r.obs[0], list(readings.values())]), readings
 
     def run_settings(self, controller: Controller | None = None) -> RunSettings:
         """What produces the current episode, as :class:`~pbrlab.trajectory.RunSettings`: with the controller
@@ -257,9 +296,10 @@ class PBREnv(gymnasium.Env):
         kw = dict(noise=ep["noise"], seed=ep["noise_seed"], Ts=self.Ts, n_sub=int(self._tables.n_stage[0] - 1) // 2,
                   bounds=self.bounds, X0=ep["X0"], plant=dataclasses.asdict(PlantParams(**ep["plant"])))
         if controller is not None:
-            return run_settings(controller, **kw)
+            return run_settings(controller, **kw, sensors=self.sensor_noise)
         b = kw.pop("bounds")
-        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw)
+        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw,
+                           extra={"sensors": dict(self.sensor_noise)} if self.sensors else {})
 
     def _info(self, applied: float | None) -> dict[str, Any]:
         k = int(self._r.k[0])
@@ -280,18 +320,18 @@ class PBREnv(gymnasium.Env):
         k = int(r.k[0])
         r.step(self._idx, D, self._eps[k + 1:k + 2], self._tables, self.Ts, self.bounds, self._productivity,
                self.washout_penalty, False, self._plan)
-        return (r.obs[0].copy(), float(r.rew[0]), bool(r.term[0]), bool(r.trunc[0]),
-                self._info(float(r.applied[0])))
+        obs, readings = self._observe()
+        return obs, float(r.rew[0]), bool(r.term[0]), bool(r.trunc[0]), self._info(float(r.applied[0])) | readings
 
 
 # -- adapters ----------------------------------------------------------------------------------------------
 class ControllerPolicy:
     """A pbrlab controller as a policy: ``policy(obs, info=None) -> array([D])``.
 
-    The controller sees ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev)``: y, q0, y_ref from the
-    observation; t, y_ref_dot and the D applied from the env's ``info`` when it is passed (as
-    :class:`PBREnv` returns it), otherwise t = (calls since reset) Ts, y_ref_dot = 0 and
-    u_prev = None. A call with ``info["k"] == 0`` (the info of ``reset``) resets the controller.
+    The controller sees ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev, light_back, oxygen_rate)``: y, q0,
+    y_ref from the observation; t, y_ref_dot, the D applied and the sensors' readings (those the env
+    measures, else None) from the env's ``info`` when it is passed (as :class:`PBREnv` returns it),
+    otherwise t = (calls since reset) Ts, y_ref_dot = 0 and u_prev = None. A call with ``info["k"] == 0`` (the info of ``reset``) resets the controller.
 
     Parameters
     ----------
@@ -320,7 +360,7 @@ class ControllerPolicy:
         info = info or {}
         t = float(info.get("t", self._k * self.Ts))
         D = self.controller.step(Sample(t, float(o[0]), float(o[2]), float(info.get("y_ref_dot", 0.0)), float(o[1]),
-                                        info.get("D_applied")))
+                                        info.get("D_applied"), info.get("light_back"), info.get("oxygen_rate")))
         self._k += 1
         return np.array([float(D)])
 
@@ -370,7 +410,8 @@ class PolicyController:
         return self._last
 
 
-__all__ = ["DAY", "OBSERVATION", "OPTIONS", "PLANT_FIELDS", "REWARDS", "ControllerPolicy", "EnvRanges", "PBREnv",
+__all__ = ["DAY", "OBSERVATION", "OPTIONS", "PLANT_FIELDS", "REWARDS", "SENSOR_LIMITS", "ControllerPolicy", "EnvRanges",
+           "PBREnv",
            "PolicyController", "Reactors", "Tables", "action_space", "check_X0", "check_action", "check_bounds",
            "check_options", "check_reward", "draw_episodes", "env_settings", "make_tables", "observation_space",
            "packed_plant", "plan_groups", "scenario_case"]
