@@ -47,6 +47,24 @@ sampling), D = mu_ref: the chemostat at the reference, which drifts towards mu =
 non-finite mu_ref holds the last D. The D returned is clipped to the bounds; the estimator is fed the
 D applied (``Sample.u_prev`` when the actuator reports it, else the D returned).
 
+The oxygen route
+----------------
+Where the reactor measures its oxygen production rate (``Sample.oxygen_rate`` = <J_O2> X
+[mol m^-3 s^-1], :mod:`pbrlab.sensors`) and the controller is given the conversion of eq. (2),
+``oxygen_conversion`` = M_x / nu_O2-X x 3600 [kg mol^-1 s h^-1] (:func:`pbrlab.sensors.oxygen_conversion`
+of the plant; this module knows no model), each sample gives a second, undelayed reading of mu,
+
+    mu_O2 = oxygen_conversion x oxygen_rate / y,
+
+with the measured y as the X estimate. The two are fused by a scalar Kalman filter on mu, a random walk of
+``mu_drift`` [h^-1 h^-1/2] between samples: the y/D estimate is one measurement (variance
+s_y^2 12 / (n^3 Ts^2), s_y = ``y_noise``), mu_O2 the other (variance (s_O2^2 + s_y^2) mu_O2^2,
+s_O2 = ``oxygen_noise``: the two relative noises of its ratio); the law then runs on the fused estimate,
+D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is nan (a bad reading) updates the filter
+with the y/D estimate alone. Where the oxygen rate is absent (None: no sensor) the law is the y/D law above,
+bit for bit. The route is stepped from Python (the compiled engine's laws see y, D and q0 only):
+``simulate(..., sensors=("oxygen_rate",))``.
+
 The reference
 -------------
 In the compiled engine (``simulate_batch``, sweeps, tune) mu_ref is a constant tuning [h^-1]. The
@@ -72,6 +90,9 @@ from .law import Law, Packed, Tuning, one_run
 from .model_free import F_EST, MAX_WINDOW, N_INT, NU, buffer_size, estimator_weights, ip_step, reset_state, window
 
 NAME = "growth-rate"
+MU_DRIFT = 0.01
+"""Default ``mu_drift`` [h^-1 h^-1/2], the random walk of mu in the oxygen route's filter (a choice: see the test
+of the route on the paper's case 1)."""
 
 
 @nb.njit(**JIT)
@@ -124,11 +145,20 @@ class GrowthRateController:
         Sampling period [h], > 0 (default ``loop.Ts``).
     bounds : Bounds, optional
         Actuator bounds [h^-1] (default 0 <= D <= 0.5).
+    oxygen_conversion : float, optional
+        M_x / nu_O2-X x 3600 [kg mol^-1 s h^-1], > 0 (:func:`pbrlab.sensors.oxygen_conversion`): turns on the
+        oxygen route (module docstring) when samples carry ``oxygen_rate``. None (default): no oxygen route.
+    oxygen_noise : float, optional
+        Noise sd of the oxygen sensor, a fraction of its value in [0, 1) (default ``sensor.oxygen_rate``, 0.05).
+    y_noise : float, optional
+        Noise sd of y, a fraction of X in [0, 1) (default ``loop.noise``, 0.01).
+    mu_drift : float, optional
+        Random walk of mu in the filter [h^-1 h^-1/2], > 0 (default :data:`MU_DRIFT`).
 
     Attributes
     ----------
     mu_est : float
-        The last estimate of mu [h^-1] (nan before the first one).
+        The last estimate of mu [h^-1] (nan before the first one): the fused one in the oxygen route.
 
     Examples
     --------
@@ -140,7 +170,9 @@ class GrowthRateController:
     diagnostics = ("mu_est",)
 
     def __init__(self, mu_ref: float | Callable[[Any], Any] | None = None, K_mu: float | None = None,
-                 tau_mu: float | None = None, Ts: float | None = None, bounds: Bounds | None = None) -> None:
+                 tau_mu: float | None = None, Ts: float | None = None, bounds: Bounds | None = None,
+                 oxygen_conversion: float | None = None, oxygen_noise: float | None = None,
+                 y_noise: float | None = None, mu_drift: float | None = None) -> None:
         mu_ref = config.get(f"{NAME}.mu_ref", mu_ref)
         self._profile = mu_ref if callable(mu_ref) else None
         self.mu_ref = mu_ref if callable(mu_ref) else checks.positive("mu_ref", mu_ref, "h^-1")
@@ -159,16 +191,58 @@ class GrowthRateController:
         self._is = np.zeros(N_INT, np.int64)
         self._fp = np.array([math.nan if self._profile else self.mu_ref, self.K_mu])
         self._ip = np.array([self.n], np.int64)
+        self.oxygen_conversion = None if oxygen_conversion is None else checks.positive(
+            "oxygen_conversion", oxygen_conversion, "kg mol^-1 s h^-1")
+        self.oxygen_noise = checks.fraction("oxygen_noise", config.get("sensor.oxygen_rate", oxygen_noise),
+                                            high_open=True)
+        self.y_noise = checks.fraction("y_noise", config.get("loop.noise", y_noise), high_open=True)
+        self.mu_drift = checks.positive("mu_drift", MU_DRIFT if mu_drift is None else mu_drift, "h^-1 h^-1/2")
+        self._fused = math.nan
         self.reset()
 
     @property
     def mu_est(self) -> float:
         """The last estimate of mu [h^-1] (nan before the first one)."""
-        return float(self._fs[F_EST])
+        return self._fused if self._kf_on else float(self._fs[F_EST])
 
     def reset(self) -> None:
         """Empty the window and return to start-up."""
         mu_law_reset(self._fs, self._is, self._fp, self._ip, self.bounds.D_min)
+        self._kf_on, self._fused, self._P = False, math.nan, math.inf
+
+    def _kalman(self, z: float, R: float) -> None:
+        """One measurement z [h^-1] of variance R [h^-2] of the filter on mu."""
+        if not math.isfinite(z):
+            return
+        if not math.isfinite(self._fused):
+            self._fused, self._P = z, R
+            return
+        gain = self._P / (self._P + R) if self._P + R > 0.0 else 1.0
+        self._fused += gain * (z - self._fused)
+        self._P *= 1.0 - gain
+
+    def _oxygen_step(self, sample: Sample, u_prev: float) -> float:
+        """The oxygen route (module docstring): the y/D estimator's step, the filter, the law on the fused mu."""
+        b, n, last_at = self.bounds, self.n, buffer_size(self.n)
+        prev = float(self._fs[last_at])
+        mu_law_step(self._fs, self._is, self._fp, self._ip, float(sample.y), float(sample.t), u_prev,
+                    float(sample.q0), float(sample.y_ref), float(sample.y_ref_dot), self.Ts, b.D_min, b.D_max)
+        self._kf_on = True
+        self._P += self.mu_drift ** 2 * self.Ts
+        if self._is[NU] >= n:
+            self._kalman(float(self._fs[F_EST]), self.y_noise ** 2 * 12.0 / (n ** 3 * self.Ts ** 2))
+        y, o2 = float(sample.y), float(sample.oxygen_rate)  # type: ignore[arg-type]  # not None here
+        if y > 0.0 and math.isfinite(y):
+            z = self.oxygen_conversion * o2 / y  # type: ignore[operator]  # set in this route
+            self._kalman(z, (self.oxygen_noise ** 2 + self.y_noise ** 2) * z * z)
+        mu_ref, K = float(self._fp[0]), float(self._fp[1])
+        if not math.isfinite(mu_ref):
+            self._fs[last_at] = prev
+            return prev
+        u = mu_ref if not math.isfinite(self._fused) else mu_ref + K * (mu_ref - self._fused)
+        last = clip(u, prev, b.D_min, b.D_max)
+        self._fs[last_at] = last
+        return last
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one measurement sample.
@@ -181,6 +255,9 @@ class GrowthRateController:
         if self._profile is not None:
             self._fp[0] = float(self._profile(float(sample.t)))
         u_prev = math.nan if sample.u_prev is None else float(sample.u_prev)
+        if self.oxygen_conversion is not None and sample.oxygen_rate is not None:
+            return self._oxygen_step(sample, u_prev)
+        self._kf_on = False
         b = self.bounds
         return mu_law_step(self._fs, self._is, self._fp, self._ip, float(sample.y), float(sample.t), u_prev,
                            float(sample.q0), float(sample.y_ref), float(sample.y_ref_dot), self.Ts, b.D_min, b.D_max)
@@ -241,7 +318,11 @@ def mu_linearization(q0: float, y_ref: float, Ts: float, plant_mu, mu_ref: float
 
 def _settings(c: GrowthRateController) -> dict[str, object]:
     ref = c.mu_ref if c._profile is None else type(c._profile).__name__
-    return {"mu_ref": ref, "K_mu": c.K_mu, "tau_mu": c.tau_mu}
+    out: dict[str, object] = {"mu_ref": ref, "K_mu": c.K_mu, "tau_mu": c.tau_mu}
+    if c.oxygen_conversion is not None:
+        out.update(oxygen_conversion=c.oxygen_conversion, oxygen_noise=c.oxygen_noise, y_noise=c.y_noise,
+                   mu_drift=c.mu_drift)
+    return out
 
 
 LAW = Law(
