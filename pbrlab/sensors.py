@@ -94,7 +94,8 @@ def check_sensor_noise(sensors: tuple[str, ...], sensor_noise: Any) -> dict[str,
     """
     given = {} if sensor_noise is None else sensor_noise
     if not isinstance(given, Mapping):
-        raise TypeError(f"sensor_noise must be a mapping of sensor name to noise level, got {checks.show(sensor_noise)}")
+        raise TypeError(f"sensor_noise must be a mapping of sensor name to noise level, "
+                        f"got {checks.show(sensor_noise)}")
     for name in given:
         if name not in sensors:
             raise ValueError(f"sensor_noise: {name!r} is not a sensor asked for; asked: {', '.join(sensors) or 'none'}"
@@ -122,8 +123,8 @@ def true_value(name: str, X: ArrayLike, q0: ArrayLike, plant: TakacheModel | Non
         G(L) [µmol m^-2 s^-1] or <J_O2> X [mol m^-3 s^-1], shape ``broadcast(X, q0)``.
     """
     checks.choice("sensor", name, SENSORS)
-    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel,
-                                                                   "a TakacheModel (the sensors read the two-flux plant)")
+    what = "a TakacheModel (the sensors read the two-flux plant)"
+    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, what)
     if name == "light_back":
         return np.asarray(back_irradiance(X, q0, plant), dtype=float)
     return np.asarray(plant.mean_oxygen_rate(X, q0) * np.asarray(X, dtype=float), dtype=float)

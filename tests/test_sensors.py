@@ -21,10 +21,11 @@ def same(a, b):
     np.testing.assert_array_equal(a, b)  # nan == nan here
 
 
-def two_flux_back(X, q0, p=PlantParams()):
+def two_flux_back(X, q0):
     """G(z = L) of the paper's eq. (5) as printed: 2 q0 ((1+alpha) - (1-alpha)) / ((1+alpha)^2 e^{delta L}
     - (1-alpha)^2 e^{-delta L}), delta = X sqrt(Ea (Ea + 2 b Es)), alpha = sqrt(Ea / (Ea + 2 b Es)), with Table 1's
     fits of Ea(q0), Es(q0) (:func:`pbrlab.models.light.optical_properties`)."""
+    p = PlantParams()
     Ea, Es = optical_properties(q0, p)
     alpha = np.sqrt(Ea / (Ea + 2.0 * p.b * Es))
     dL = X * np.sqrt(Ea * (Ea + 2.0 * p.b * Es)) * p.L

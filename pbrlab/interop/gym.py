@@ -331,7 +331,8 @@ class ControllerPolicy:
     The controller sees ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev, light_back, oxygen_rate)``: y, q0,
     y_ref from the observation; t, y_ref_dot, the D applied and the sensors' readings (those the env
     measures, else None) from the env's ``info`` when it is passed (as :class:`PBREnv` returns it),
-    otherwise t = (calls since reset) Ts, y_ref_dot = 0 and u_prev = None. A call with ``info["k"] == 0`` (the info of ``reset``) resets the controller.
+    otherwise t = (calls since reset) Ts, y_ref_dot = 0 and u_prev = None. A call with ``info["k"] == 0`` (the
+    info of ``reset``) resets the controller.
 
     Parameters
     ----------

@@ -8,10 +8,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from pbrlab import ModelFreeController, TakacheModel, get_scenario, simulate
+from pbrlab.control import Bounds
 from pbrlab.control.growth_rate import GrowthRateController
 from pbrlab.interop import ENV_ID
 from pbrlab.interop.gym import ControllerPolicy, EnvRanges, PBREnv, observation_space
-from pbrlab.control import Bounds
 from pbrlab.sensors import oxygen_conversion
 
 BOTH = ("light_back", "oxygen_rate")
@@ -38,20 +38,20 @@ def test_an_episode_with_sensors_is_the_simulate_run_with_them(make):
     opts = {"noise": 0.02, "plant": {"K": 110.0, "Phi": 1.1e-7}, "noise_seed": 7}
     policy = ControllerPolicy(make())
     obs, info = env.reset(seed=3, options=opts)
-    O, D = [obs], []
+    seen, D = [obs], []
     for _ in range(10_000):  # bounded: the horizon is 500 steps
         obs, _, term, trunc, info = env.step(policy(obs, info))
-        O.append(obs), D.append(info["D_applied"])
+        seen.append(obs), D.append(info["D_applied"])
         if term or trunc:
             break
-    O = np.array(O)
+    obs_all = np.array(seen)
     tr = simulate(get_scenario("daylight"), make(), plant=TakacheModel(K=110.0, Phi=1.1e-7), noise=0.02, seed=7,
                   sensors=BOTH)
-    np.testing.assert_array_equal(O[:, 0], tr.y)
-    np.testing.assert_array_equal(O[:, 4], tr.light_back)
-    np.testing.assert_array_equal(O[:, 5], tr.oxygen_rate)
+    np.testing.assert_array_equal(obs_all[:, 0], tr.y)
+    np.testing.assert_array_equal(obs_all[:, 4], tr.light_back)
+    np.testing.assert_array_equal(obs_all[:, 5], tr.oxygen_rate)
     np.testing.assert_array_equal(D, tr.D[:-1])
-    assert env.run_settings(make()) == tr.settings and info["oxygen_rate"] == O[-1, 5]
+    assert env.run_settings(make()) == tr.settings and info["oxygen_rate"] == obs_all[-1, 5]
 
 
 @pytest.mark.parametrize("kw,exc,match", [
