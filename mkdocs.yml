@@ -70,6 +70,7 @@ nav:
   - Stability margins: margins.md
   - Designing a calibration experiment: design.md
   - Light, the back-light rule and mu control: light.md
+  - "The plant's sensors: back light and oxygen rate": sensors.md
   - The adaptive economic MPC: adaptive-mpc.md
   - Reaching the optimum without the right model: adaptive.md
   - The live dashboard: dashboard.md

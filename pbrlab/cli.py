@@ -166,7 +166,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         controller = make_controller(args, bounds, law_model)  # checks Ts and the tunings
         out = output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
-                      label=args.controller, plant=None if plant is None else plant.growth_model())
+                      label=args.controller, plant=None if plant is None else plant.growth_model(),
+                      sensors=None if args.sensors is None else tuple(args.sensors.split(",")))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     files = file_record(plant=plant, model=law_model)
@@ -315,6 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--D-max", dest="D_max", type=number, default=Bounds().D_max,
                    help=f"upper bound on D [h^-1] (default {Bounds().D_max:g})")
     p.add_argument("--plant", metavar="MODEL.toml", help="the plant: a model file (default Table 1)")
+    p.add_argument("--sensors", metavar="NAMES", help="measure these besides y, comma-separated: light_back, "
+                   "oxygen_rate (columns of trajectory.csv; noise sensor.<name> of pbrlab.config)")
     p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_simulate)

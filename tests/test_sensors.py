@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from pbrlab import ModelFreeController, PIController, SimplifiedModel, TakacheModel, get_scenario, simulate
 from pbrlab.batch import simulate_batch
+from pbrlab.cli import main
 from pbrlab.control import Sample
 from pbrlab.io import write_trajectory_csv
 from pbrlab.models.light import optical_properties
@@ -153,3 +156,22 @@ def test_the_conversion_is_table_1s_and_the_file_keeps_the_columns(tmp_path):
 def test_a_sample_with_a_bad_reading_is_nan_not_absent():
     s = Sample(t=0.0, y=0.2, y_ref=0.2, oxygen_rate=float("nan"))
     assert s.oxygen_rate != s.oxygen_rate and s.light_back is None
+
+
+def test_the_cli_writes_the_sensor_columns(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "light-step", "--sensors", "oxygen_rate,light_back", "--out", str(out)]) == 0
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header == ["t", "q0", "X", "y", "y_ref", "D", "light_back", "oxygen_rate", "F_est"]
+    assert json.loads((out / "metrics.json").read_text())["settings"]["sensors"] == {"light_back": 0.02,
+                                                                                      "oxygen_rate": 0.05}
+
+
+@pytest.mark.parametrize("names,needle", [("ph", "unknown sensor 'ph'; allowed: light_back, oxygen_rate"),
+                                          ("light_back,", "unknown sensor ''"),
+                                          ("light_back,light_back", "at most once")])
+def test_the_cli_refuses_a_bad_sensor_in_one_line_exit_2_nothing_written(names, needle, tmp_path, capsys):
+    assert main(["simulate", "light-step", "--sensors", names, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("pbrlab: error:") and needle in err
+    assert list(tmp_path.iterdir()) == []
