@@ -208,11 +208,11 @@ def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence
         r = np.asarray(rows)
         for s in sensors:
             out[s][r] = true_value(s, X[r], q0, plants[rows[0]])
-    for i in range(N):
-        eps = sensor_draws(int(seeds[i]), sensors, {s: float(levels[s][i]) for s in sensors}, m - 1)
-        for s in sensors:
-            out[s][i] = measured(out[s][i], levels[s][i], eps[s])
-    return out
+    eps = {s: np.empty((N, m)) for s in sensors}
+    for i in range(N):  # one Generator per run and sensor: its own stream
+        for s, e in sensor_draws(int(seeds[i]), sensors, {s: float(levels[s][i]) for s in sensors}, m - 1).items():
+            eps[s][i] = e
+    return {s: measured(out[s], levels[s][:, None], eps[s]) for s in sensors}
 
 
 def oxygen_conversion(plant: TakacheModel | None = None) -> float:

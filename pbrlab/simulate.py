@@ -42,7 +42,9 @@ Randomness
 ----------
 Run i draws its whole noise sequence up front, ``numpy.random.default_rng(seed_i)
 .standard_normal(n + 1)``: one seed always means one noise stream, whatever else runs
-beside it, and the same seed gives identical arrays.
+beside it, and the same seed gives identical arrays. The sensors besides y (``sensors=``, :mod:`pbrlab.sensors`)
+draw from streams of their own (``SeedSequence(seed_i, spawn_key=(1, j))``), so asking for them changes no other
+number of a run.
 """
 
 from __future__ import annotations

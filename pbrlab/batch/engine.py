@@ -396,7 +396,7 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     n_sub : int, optional
         RK4 substeps per interval (a count; default as :func:`pbrlab.simulate.simulate`).
     record : bool
-        Keep the trajectories X, y, D, F_est (memory 32 N (n + 1) bytes).
+        Keep the trajectories X, y, D, F_est (memory 32 N (n + 1) bytes, and 8 N (n + 1) more per sensor).
     chunk : int
         Runs per kernel call (a count), >= 1.
     sensors : sequence of str, optional
