@@ -169,7 +169,8 @@ def measured(true: ArrayLike, noise: ArrayLike, eps: ArrayLike) -> Array:
     """
     a, s, e = np.broadcast_arrays(np.asarray(true, dtype=float), np.asarray(noise, dtype=float),
                                   np.asarray(eps, dtype=float))
-    return np.asarray(measure(np.array(a), np.array(s), np.array(e)))
+    flat = (np.array(v, dtype=float).reshape(-1) for v in (a, s, e))  # one compiled signature: 1-D, C order
+    return np.asarray(measure(*flat)).reshape(a.shape)
 
 
 def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence[TakacheModel],

@@ -20,7 +20,7 @@ controller's bounds are the batch's.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -374,7 +374,7 @@ before any simulation, whichever row holds it; the memory stays that of one bloc
 
 def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "light-step", Ts: float | None = None,
                    *, D_min: float | None = None, D_max: float | None = None, n_sub: int | None = None,
-                   record: bool = False, chunk: int = CHUNK, sensors: tuple[str, ...] | None = None) -> BatchResult:
+                   record: bool = False, chunk: int = CHUNK, sensors: Sequence[str] | None = None) -> BatchResult:
     """Simulate N sampled-data closed loops of one scenario at once.
 
     Parameters
