@@ -175,3 +175,12 @@ def test_the_cli_refuses_a_bad_sensor_in_one_line_exit_2_nothing_written(names, 
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and err.startswith("pbrlab: error:") and needle in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_readings_read_back_as_extras_are_still_the_trajectorys_readings():
+    import dataclasses
+
+    tr = simulate(SC, Recorder(), seed=0, sensors=("oxygen_rate",))
+    back = dataclasses.replace(tr, sensors={}, extras={"oxygen_rate": tr.oxygen_rate})  # what a file reader builds
+    same(back.oxygen_rate, tr.oxygen_rate)
+    assert back.light_back is None and list(back.columns()) == list(tr.columns())
