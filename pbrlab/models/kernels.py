@@ -2,7 +2,7 @@
 
 Every path of pbrlab evaluates the kinetics here: the array methods of
 :class:`~pbrlab.models.TakacheModel` and :class:`~pbrlab.models.SimplifiedModel` (through
-:func:`evaluate`), the RK4 flow of :mod:`pbrlab.models.flow`, the model-based law and the batch
+:func:`pbrlab.models.fill.evaluate`), the RK4 flow of :mod:`pbrlab.models.flow`, the model-based law and the batch
 engine. The rate of many runs (or many array entries) is evaluated in SIMD lanes by
 :func:`rates`: a loop over lanes of plain arithmetic, with the exp and log of
 :mod:`pbrlab.models.vmath` (at most 1 ulp, vectorizable), so that LLVM runs 4 or 8 lanes per
@@ -109,9 +109,11 @@ C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_2Q, C_AP, C_CR, C_2AL, C_K, C_KR, C_A, C_B, C
 NLC = 14
 """Rows of a column of constants."""
 MU, RATE, JO2, GBAR = range(4)
-"""What :func:`evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1], G_bar."""
+"""What :func:`pbrlab.models.fill.evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1],
+G_bar [µmol m^-2 s^-1]."""
 W = 64
-"""Lanes: the array entries that :func:`evaluate` takes side by side (the runs of a group: pbrlab.loop.GROUP)."""
+"""Lanes: the array entries that :func:`pbrlab.models.fill.evaluate` takes side by side (the runs of a group:
+pbrlab.loop.GROUP)."""
 
 
 @nb.njit(inline="always", **JIT)
@@ -161,6 +163,15 @@ def _row_of(q0, Ea, kappa, alpha, P, jo2):
     return _plant_row(q0, Ea, kappa, alpha, P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], 1.0 if jo2 else P[P_CONV])
 
 
+@nb.njit(inline="always", **JIT)
+def _put(C, g, q0, kind, row):
+    """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`)."""
+    C[C_Q, g], C[C_KIND, g] = q0, kind
+    C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g] = row[0], row[1], row[2], row[3], row[4]
+    C[C_CR, g], C[C_2AL, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7], row[8]
+    C[C_A, g], C[C_B, g], C[C_S, g] = row[9], row[10], row[11]
+
+
 @nb.njit(**JIT)
 def put_rows(C, q, P, n, jo2):
     """Columns 0..n-1 of C (NLC, m): run g's packed model P[g] at its light q[g] (µmol m^-2 s^-1), in lanes.
@@ -170,11 +181,22 @@ def put_rows(C, q, P, n, jo2):
     """
     for g in range(n):
         Ea, kappa, alpha = _light_of(q[g], P[g], False)
-        row = _row_of(q[g], Ea, kappa, alpha, P[g], jo2)
-        C[C_Q, g], C[C_KIND, g] = q[g], P[g, 0]
-        C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g] = row[0], row[1], row[2], row[3], row[4]
-        C[C_CR, g], C[C_2AL, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7], row[8]
-        C[C_A, g], C[C_B, g], C[C_S, g] = row[9], row[10], row[11]
+        _put(C, g, q[g], P[g, 0], _row_of(q[g], Ea, kappa, alpha, P[g], jo2))
+
+
+@nb.njit(**JIT)
+def put_rows_of(C, q, P, n, jo2):
+    """:func:`put_rows` for one packed model P (1-D) shared by all n columns: the same bits, in SIMD lanes.
+
+    The parameters are read once, outside the loop over the lights, so that the loop is plain
+    arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes.
+    """
+    qmin, qmax, eai, eas, esi, ess, b = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
+    L, K, KR, C1, C2, kind = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[0]
+    scale = 1.0 if jo2 else P[P_CONV]
+    for g in range(n):
+        Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b, False)
+        _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
 
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
@@ -217,12 +239,11 @@ def _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
     return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, sK, sR, K, A, B, S)
 
 
-@nb.njit(**JIT)
-def _thin(s, R, dL, E):
-    """I(c) on the thin-culture branch dL <= 1, free of 0/0 (see pbrlab.models.takache)."""
+@nb.njit(inline="always", **JIT)
+def _thin(s, R, ex, E):
+    """I(c) on the thin-culture branch dL <= 1, free of 0/0, given ex = expm1(-dL) / (-dL) (see models.takache)."""
     x = (1.0 - E) * R / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
-    ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)
     return lr * ex * (R / s) / E
 
 
@@ -232,7 +253,8 @@ def _thin_rate(X, q0, P, jo2):
     Ea, kappa, alpha = _light_of(q0, P, True)
     KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
     dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, True)
-    return (A * (1.0 - K * _thin(sK, RK, dL, E)) - B * _thin(sR, RR, dL, E)) * S
+    ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)  # shared by I(K) and I(K_R)
+    return (A * (1.0 - K * _thin(sK, RK, ex, E)) - B * _thin(sR, RR, ex, E)) * S
 
 
 @nb.njit(inline="always", **JIT)
@@ -330,75 +352,6 @@ def mu_checked(X, q0, P):
     if 0.0 <= X <= X_MAX and 0.0 <= q0 <= Q0_MAX:
         return mu(X, q0, P)
     return math.nan
-
-
-# -- array front end ---------------------------------------------------------------------------------------------
-PAR_MIN = 8192
-"""Values from which :func:`evaluate` runs on all numba threads (fewer: one thread)."""
-_PAR_CHUNK = 4096
-
-
-@nb.njit(**JIT)
-def _fill(what, X, q0, P, out, lo, hi):
-    """out[lo:hi] = ``what`` at (X, q0)[lo:hi], flat arrays, W entries at a time in lanes.
-
-    Each chunk of W entries is one :func:`put_rows` (the columns of their lights) and one :func:`rates`,
-    the code of the plant step; every entry gets the bits of :func:`mu` (or :func:`mean_oxygen_rate`).
-    """
-    if what == GBAR:
-        for i in range(lo, hi):
-            out[i] = mean_light(X[i], q0[i], P)
-        return
-    jo2 = what == JO2
-    C = np.empty((NLC, W))
-    Pw = np.empty((W, P.size))
-    for g in range(W):
-        Pw[g, :] = P
-    r = np.empty(W)
-    S = np.empty((NSTAGE, W))
-    for a in range(lo, hi, W):
-        n = min(W, hi - a)
-        put_rows(C, q0[a:a + n], Pw, n, jo2)
-        rates(X[a:a + n], C, n, r, Pw, jo2, S)
-        for g in range(n):
-            out[a + g] = r[g] * X[a + g] if what == RATE else r[g]
-
-
-@nb.njit(parallel=True, **JIT)
-def _fill_parallel(what, X, q0, P, out):
-    n = X.size
-    for c in nb.prange((n + _PAR_CHUNK - 1) // _PAR_CHUNK):
-        _fill(what, X, q0, P, out, c * _PAR_CHUNK, min(n, (c + 1) * _PAR_CHUNK))
-
-
-def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """``what`` (:data:`MU`, :data:`RATE`, :data:`JO2` or :data:`GBAR`) of the packed model P over broadcast(X, q0).
-
-    Parameters
-    ----------
-    what : int
-        Which quantity, a dimensionless code: :data:`MU`, :data:`RATE`, :data:`JO2` or :data:`GBAR`.
-    X, q0 : ndarray of float
-        Biomass [kg m^-3] and incident light [µmol m^-2 s^-1], inside the model domain (not checked).
-    P : ndarray
-        Packed model (:func:`pack`; each entry in the unit given there).
-
-    Returns
-    -------
-    ndarray
-        Shape ``broadcast(X, q0)`` (a numpy scalar for scalar inputs); the bits of :func:`mu` at each entry.
-    """
-    shape = np.broadcast_shapes(np.shape(X), np.shape(q0))
-    n = math.prod(shape)
-    Xf = np.ascontiguousarray(np.broadcast_to(X, shape), dtype=np.float64).reshape(-1)
-    qf = np.ascontiguousarray(np.broadcast_to(q0, shape), dtype=np.float64).reshape(-1)
-    Pc = np.ascontiguousarray(P, dtype=np.float64)
-    out = np.empty(n)
-    if n < PAR_MIN:
-        _fill(what, Xf, qf, Pc, out, 0, n)
-    else:
-        _fill_parallel(what, Xf, qf, Pc, out)
-    return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 
 # -- ufuncs (numpy broadcasting over X and q0, the parameters as the core dimension) -------------------------------

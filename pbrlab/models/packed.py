@@ -8,7 +8,7 @@ from typing import Any, ClassVar, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import kernels
+from . import fill, kernels
 from .domain import as_state
 from .params import PlantParams, SimplifiedParams
 
@@ -39,7 +39,7 @@ class PackedModel:
 
     def _evaluate(self, what: int, X: ArrayLike, q0: ArrayLike) -> Array:
         X, q0 = as_state(X, q0)
-        return kernels.evaluate(what, X, q0, self._packed)
+        return fill.evaluate(what, X, q0, self._packed)
 
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture).

@@ -31,7 +31,7 @@ overflow or 0/0:
   uses E = exp(-delta L) and so survives any X (E may underflow to 0).
 
 The closed form is compiled once, in :mod:`pbrlab.models.kernels`; the array methods below are
-served by it (:func:`pbrlab.models.kernels.evaluate`: the flattened broadcast of X and q0 in SIMD
+served by it (:func:`pbrlab.models.fill.evaluate`: the flattened broadcast of X and q0 in SIMD
 lanes, on all numba threads for large inputs), with the bits of the scalar
 :func:`pbrlab.models.kernels.mu` at every entry.
 Gauss-Legendre and ``scipy.integrate.quad`` paths of the same average are kept as

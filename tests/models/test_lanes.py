@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel, flow, kernels
+from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams, TakacheModel, fill, flow, kernels
 from pbrlab.models.params import SECONDS_PER_HOUR
 
 
@@ -95,7 +95,7 @@ def test_array_api_gives_the_bits_of_the_scalar_kernel():
     rng = np.random.default_rng(3)
     for p in (PLANTS[0], PLANTS[2], SIMPLE[0]):
         m = (TakacheModel if isinstance(p, PlantParams) else SimplifiedModel)(p)
-        for n in (1, 63, 65, kernels.PAR_MIN + 100):  # one thread and the parallel chunks
+        for n in (1, 63, 65, fill.PAR_MIN + 100):  # one thread and the parallel chunks
             X, q = 10.0 ** rng.uniform(-4, 3, n), 10.0 ** rng.uniform(-1, 4, n)
             np.testing.assert_array_equal(m.specific_growth_rate(X, q), kernels.mu_ufunc(X, q, m.packed))
             np.testing.assert_array_equal(m.growth_rate(X, q), kernels.mu_ufunc(X, q, m.packed) * X)

@@ -1,0 +1,135 @@
+"""The array front end of the kernels: a quantity of one packed model over broadcast (X, q0), in lanes, on threads.
+
+:func:`evaluate` serves the array methods of :class:`~pbrlab.models.TakacheModel` and
+:class:`~pbrlab.models.SimplifiedModel`. It flattens the broadcast of X and q0 and hands it to
+:func:`fill`, which takes :data:`~pbrlab.models.kernels.W` entries at a time through the code of the
+plant step: the columns of their lights (:func:`~pbrlab.models.kernels.put_rows_of`, the one model's
+parameters read once, so that the loop over the lights runs in SIMD lanes) and the rate given them
+(:func:`~pbrlab.models.kernels.rates`). Every entry gets the bits of the scalar
+:func:`~pbrlab.models.kernels.mu` (or :func:`~pbrlab.models.kernels.mean_oxygen_rate`), whatever its
+neighbours, the chunking or the threads.
+
+Threads
+-------
+From :data:`PAR_MIN` entries the array is cut into pieces of at most :data:`PIECE` entries, handed to
+``numba.get_num_threads()`` Python threads as they come free (the compiled :func:`fill` releases the
+GIL). A thread the machine deschedules delays only the piece it holds, not a fixed half of the array,
+and a thread without work sleeps: nothing spins on a CPU after the call (numba's OpenMP pool, which
+this replaces, split the array in fixed halves and kept its threads spinning a few ms after every call,
+which on a shared machine cost as much CPU as the work itself).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from typing import Any
+
+import numpy as np
+
+from .. import jit as nb
+from .kernels import C_Q, GBAR, JO2, NLC, NSTAGE, RATE, W, mean_light, put_rows_of, rates
+from .vmath import JIT, as_int
+
+PAR_MIN = 8192
+"""Entries from which :func:`evaluate` runs on all numba threads (fewer: the calling thread alone)."""
+PIECE = 1 << 15
+"""Most entries of one piece of work of a thread (about 0.5 ms of it)."""
+
+
+@nb.njit(**JIT)
+def _same_lights(C, q, n):
+    """Whether columns 0..n-1 of C hold the lights q[:n], bit for bit."""
+    for g in range(n):
+        if as_int(C[C_Q, g]) != as_int(q[g]):
+            return False
+    return True
+
+
+@nb.njit(**JIT)
+def fill(what, X, q0, P, out, lo, hi):
+    """out[lo:hi] = ``what`` at (X, q0)[lo:hi] of the packed model P (flat float arrays), W entries at a time.
+
+    Each chunk of W entries is one :func:`~pbrlab.models.kernels.put_rows_of` (skipped when the chunk has
+    the lights of the chunk before, as a broadcast q0 has) and one :func:`~pbrlab.models.kernels.rates`.
+    """
+    if what == GBAR:
+        for i in range(lo, hi):
+            out[i] = mean_light(X[i], q0[i], P)
+        return
+    jo2 = what == JO2
+    C = np.empty((NLC, W))
+    Pw = np.broadcast_to(P, (W, P.size))  # the one model of every lane, as rates reads it (no copy)
+    S = np.empty((NSTAGE, W))
+    made = 0  # the columns of C that hold the lights of the last chunk
+    for a in range(lo, hi, W):
+        n = min(W, hi - a)
+        q = q0[a:a + n]
+        if n > made or not _same_lights(C, q, n):
+            put_rows_of(C, q, P, n, jo2)
+            made = n
+        r = out[a:a + n]
+        rates(X[a:a + n], C, n, r, Pw, jo2, S)
+        if what == RATE:
+            for g in range(n):
+                r[g] *= X[a + g]
+
+
+_LOCK = threading.Lock()
+_EXECUTOR: dict[tuple[int, int], Any] = {}  # (process id, threads) -> its thread pool
+
+
+def _executor(threads: int) -> Any:
+    """The pool of ``threads`` threads of this process (made on first use, again after a fork or a new count)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    key = (os.getpid(), threads)
+    with _LOCK:
+        pool = _EXECUTOR.get(key)
+        if pool is None:
+            for (pid, _), old in _EXECUTOR.items():
+                if pid == key[0]:
+                    old.shutdown(wait=False)
+            _EXECUTOR.clear()  # a forked child holds its parent's pool, whose threads it does not have
+            pool = _EXECUTOR[key] = ThreadPoolExecutor(threads, thread_name_prefix="pbrlab-rate")
+    return pool
+
+
+def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """``what`` (``MU``, ``RATE``, ``JO2`` or ``GBAR``) of the packed model P over broadcast(X, q0).
+
+    Parameters
+    ----------
+    what : int
+        Which quantity, a dimensionless code of :mod:`pbrlab.models.kernels`: ``MU`` (mu [h^-1]), ``RATE``
+        (r_X [kg m^-3 h^-1]), ``JO2`` (<J_O2> [mol kg^-1 s^-1]) or ``GBAR`` (G_bar [µmol m^-2 s^-1]).
+    X, q0 : ndarray of float
+        Biomass [kg m^-3] and incident light [µmol m^-2 s^-1], inside the model domain (not checked).
+    P : ndarray
+        Packed model (:func:`~pbrlab.models.kernels.pack`; each entry in the unit given there), shape (NPACK,).
+
+    Returns
+    -------
+    ndarray
+        Shape ``broadcast(X, q0)`` (a numpy scalar for scalar inputs); the bits of
+        :func:`~pbrlab.models.kernels.mu` (times X, or of ``mean_oxygen_rate``, ``mean_light``) at each entry.
+    """
+    shape = np.broadcast_shapes(np.shape(X), np.shape(q0))
+    n = math.prod(shape)
+    Xf = np.ascontiguousarray(np.broadcast_to(X, shape), dtype=np.float64).reshape(-1)
+    qf = np.ascontiguousarray(np.broadcast_to(q0, shape), dtype=np.float64).reshape(-1)
+    Pc = np.ascontiguousarray(P, dtype=np.float64)
+    out = np.empty(n)
+    threads = int(nb.get_num_threads()) if n >= PAR_MIN else 1
+    if threads == 1:
+        fill(what, Xf, qf, Pc, out, 0, n)
+    else:
+        piece = -(-min(PIECE, -(-n // threads)) // W) * W  # whole chunks of W, at least one piece a thread
+        pool = _executor(threads)
+        for job in [pool.submit(fill, what, Xf, qf, Pc, out, lo, min(n, lo + piece)) for lo in range(0, n, piece)]:
+            job.result()
+    return out.reshape(shape)[()] if shape == () else out.reshape(shape)
+
+
+__all__ = ["PAR_MIN", "PIECE", "evaluate", "fill"]
