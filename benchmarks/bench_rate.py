@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from pbrlab import TakacheModel
 from pbrlab.models import SECONDS_PER_HOUR, PlantParams
 from pbrlab.models.domain import as_state
+from pbrlab.models.kernels import W as W_LANES
 
 Array = NDArray[np.float64]
 
@@ -44,8 +45,12 @@ DENSE_RANGE = (5.0, 50.0)
 GL_CHUNK = 1024
 """Pairs per matrix product of the lean GL-64 (the fastest of 256..16384 measured here)."""
 GOAL = 50.0
-MIN_REPEAT = 3  # one round on a loaded machine once gave 0.0x: the headline is the best of at least three
 """Speed of the public growth_rate over the lean GL-64 asked by issue 15."""
+MIN_REPEAT = 3  # one round on a loaded machine once gave 0.0x: the headline is the best of at least three
+ONE_Q0 = 700.0
+"""The light of the second case, an X array at one q0 (a row of a setpoint map) [µmol m^-2 s^-1]."""
+ONE_THREAD = "the same compiled work, one thread (fill)"
+"""The row of the public call's kernels on the calling thread alone: the thread scaling, side by side."""
 
 
 def gl64_growth_rate(X: Array, q0: Array, p: PlantParams, chunk: int = GL_CHUNK) -> Array:
@@ -131,6 +136,7 @@ def methods(m: TakacheModel, chunk: int) -> dict[str, Callable[[Array, Array], A
         return out
 
     return {"growth_rate (public, closed form)": m.growth_rate,
+            ONE_THREAD: one_thread(m),
             "mean_oxygen_rate (public) x X": lambda X, q0: m.mean_oxygen_rate(X, q0) * (conv * X),
             "lean GL-64": lambda X, q0: gl64_growth_rate(X, q0, p, chunk),
             "GL-64 via mean_oxygen_rate_quadrature": gl_public}
@@ -144,15 +150,17 @@ def numba_threads() -> int:
 
 
 def kernel_floor(X: Array, q0: Array, repeat: int) -> dict[str, float]:
-    """CPU ns per evaluation of the compiled kernels behind ``growth_rate``, one thread, best of ``repeat``: the light
-    constants of each entry (``put_rows``, a log, a square root and two divisions of q0), the rate given them
-    (``rates``: an exp, two logs, two square roots, six divisions, in SIMD lanes), and both together as the array
-    call runs them (``_fill``). The rate with its constants free is the floor of any array front end."""
+    """CPU ns per evaluation of the compiled kernels behind ``growth_rate``, one thread (its own CPU time), best of
+    ``repeat``: the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of q0, in
+    SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD lanes;
+    the thin cultures, X kappa L <= 1, scalar with the C library's functions), and both together as one thread of
+    the array call runs them (``fill``). The rate with its constants free is the floor of any array front end."""
     from pbrlab import jit
 
     jit.load()
     import numba
 
+    from pbrlab.models import fill
     from pbrlab.models import kernels as K
 
     P = TakacheModel().packed
@@ -160,37 +168,47 @@ def kernel_floor(X: Array, q0: Array, repeat: int) -> dict[str, float]:
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
     def constants(q0, P, C):  # pragma: no cover - compiled
-        Pw = np.empty((W, P.size))
-        for g in range(W):
-            Pw[g, :] = P
         for a in range(0, q0.size - W + 1, W):
-            K.put_rows(C, q0[a:a + W], Pw, W, False)
+            K.put_rows_of(C, q0[a:a + W], P, W, False)
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
     def rate_only(X, q0, P, C, out):  # pragma: no cover - compiled
-        Pw = np.empty((W, P.size))
-        for g in range(W):
-            Pw[g, :] = P
+        Pw = np.broadcast_to(P, (W, P.size))
         S = np.empty((K.NSTAGE, W))
-        K.put_rows(C, q0[:W], Pw, W, False)  # one light's constants, kept
+        K.put_rows_of(C, q0[:W], P, W, False)  # one chunk's constants, kept
         for a in range(0, X.size - W + 1, W):
             K.rates(X[a:a + W], C, W, out[a:a + W], Pw, False, S)
 
     n = X.size // W * W
     C = np.empty((K.NLC, W))
     out = np.empty(n)
-    calls = {"light constants (put_rows)": lambda: constants(q0[:n], P, C),
+    thick = np.maximum(X[:n], 2.0 / (K.light_constants_ufunc(q0[:W], P)[1].min() * P[K.P_L]))
+    calls = {"light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
              "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
-             "both, as the array call (_fill)": lambda: K._fill(K.MU, X[:n], q0[:n], P, out, 0, n)}
+             "same, no thin culture": lambda: rate_only(thick, q0[:n], P, C, out),
+             "both, as one thread of the array call (fill)": lambda: fill.fill(K.RATE, X[:n], q0[:n], P, out, 0, n)}
     best = dict.fromkeys(calls, float("inf"))
     for fn in calls.values():
         fn()
     for _ in range(repeat):
         for name, fn in calls.items():
-            c0 = time.process_time()
+            c0 = time.thread_time()
             fn()
-            best[name] = min(best[name], time.process_time() - c0)
+            best[name] = min(best[name], time.thread_time() - c0)
     return {name: v / n * 1e9 for name, v in best.items()}
+
+
+def one_thread(m: TakacheModel) -> Callable[[Array, Array], Array]:
+    """The public call's compiled work on the calling thread alone (what the threads share): r_X of (X, q0)."""
+    from pbrlab.models import fill
+    from pbrlab.models import kernels as K
+
+    def run(X: Array, q0: Array) -> Array:
+        out = np.empty(X.size)
+        fill.fill(K.RATE, X, q0, m.packed, out, 0, X.size)
+        return out
+
+    return run
 
 
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -232,14 +250,27 @@ def main(argv: Sequence[str] | None = None) -> dict:
     best = dict.fromkeys(fns, float("inf"))
     cpu = dict.fromkeys(fns, float("inf"))
     out: dict[str, Array] = {}
-    for fn in fns.values():  # warm-up (first-call costs, e.g. a compile cache load), untimed
-        fn(X[:8], q0[:8])
+    q_one = np.full(a.pairs, ONE_Q0)
+    second = {"growth_rate(X, one q0)": lambda: m.growth_rate(X, ONE_Q0),
+              "lean GL-64 (X, one q0)": lambda: gl64_growth_rate(X, q_one, m.params, a.chunk)}
+    best2 = dict.fromkeys(second, float("inf"))
+    w = min(a.pairs, 20_000)  # warm-up (first-call costs: a compile cache load, the threads' start), untimed
+    for fn in fns.values():
+        fn(X[:w], q0[:w])
+    for fn2 in second.values():
+        fn2()
+    load0 = os.getloadavg()[0]
     for _ in range(a.repeat):
         for name, fn in fns.items():
             t0, c0 = time.perf_counter(), time.process_time()
             out[name] = fn(X, q0)
             best[name] = min(best[name], time.perf_counter() - t0)
             cpu[name] = min(cpu[name], time.process_time() - c0)
+        for name, fn2 in second.items():
+            t0 = time.perf_counter()
+            fn2()
+            best2[name] = min(best2[name], time.perf_counter() - t0)
+    load1 = os.getloadavg()[0]
     front = float("inf")
     for _ in range(a.repeat):  # what the public call does besides the formula: checks, broadcasting, allocation
         t0 = time.perf_counter()
@@ -260,12 +291,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
     fig = {"pairs": a.pairs, "quad_pairs": k, "rows": rows, "quad_evals_per_s": k / t_quad,
            "headline": rows[0]["vs_gl"], "goal_met": bool(rows[0]["vs_gl"] >= GOAL),
            "front_end_s": front, "public_s": best[rows[0]["method"]],
-           "threads": numba_threads(), "loadavg": os.getloadavg()[0]}
+           "threads": numba_threads(), "loadavg": (load0, load1),
+           "one_q0_vs_gl": best2["lean GL-64 (X, one q0)"] / best2["growth_rate(X, one q0)"],
+           "thread_speedup": best[ONE_THREAD] / best[rows[0]["method"]]}
 
     print(f"{a.pairs:,} (X, q0) pairs, X in {X_RANGE} kg m^-3, q0 in {Q0_RANGE} µmol m^-2 s^-1; best of "
           f"{a.repeat} alternating rounds; error vs quad (epsrel 1e-13) on {k} pairs and on {a.dense_pairs} "
           f"dense cultures, X in {DENSE_RANGE}")
-    print(f"load average {fig['loadavg']:.2f} (1 min), {os.cpu_count()} CPUs, numba threads {fig['threads']}")
+    print(f"load average (1 min) {load0:.2f} before the rounds, {load1:.2f} after; {os.cpu_count()} CPUs, numba "
+          f"threads {fig['threads']} (the machine may be shared: a load above the CPUs leaves the threads less)")
     print("| method | evaluations/s | max rel err vs quad | same, X in [5, 50] | speed vs lean GL-64 "
           "| CPU ns per evaluation (all threads) | CPU time vs lean GL-64 |")
     print("|---|---|---|---|---|---|---|")
@@ -277,14 +311,23 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled formula")
     print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64, best of {a.repeat} rounds "
           f"(goal >= {GOAL:g}x, issue 15: {'met' if fig['goal_met'] else 'MISSED'})")
+    print(f"second case (not the headline), an X array at one q0 = {ONE_Q0:g} µmol m^-2 s^-1 (a setpoint map's row; "
+          f"the light constants made once per chunk of {W_LANES}): growth_rate(X, {ONE_Q0:g}) = "
+          f"{fig['one_q0_vs_gl']:.1f}x the lean GL-64 on the same pairs, best of {a.repeat} rounds")
+    one = next(r for r in rows if r["method"] == ONE_THREAD)
+    print(f"thread scaling, side by side: the public call on {fig['threads']} threads is {fig['thread_speedup']:.2f}x "
+          f"(wall) its compiled work on one thread (ideal {fig['threads']} on an idle machine); CPU ns per evaluation "
+          f"{rows[0]['cpu_ns_per_eval']:.1f} (all threads) against {one['cpu_ns_per_eval']:.1f} (one)")
     floor = kernel_floor(X, q0, a.repeat)
     fig["kernel_cpu_ns"] = floor
-    gl_ns = next(r["cpu_ns_per_eval"] for r in rows if r["method"] == "lean GL-64")
-    print("the floor, one thread, CPU ns per evaluation of the compiled kernels: "
-          + "; ".join(f"{k} {v:.1f}" for k, v in floor.items())
-          + f"; lean GL-64 {gl_ns:.0f} (all threads). Ceiling of the CPU-time ratio: "
-          f"{gl_ns / floor['both, as the array call (_fill)']:.0f}x with these kernels, "
-          f"{gl_ns / floor['rate, constants given (rates)']:.0f}x were the light constants free")
+    gl_ns = best["lean GL-64"] / a.pairs * 1e9
+    both = floor["both, as one thread of the array call (fill)"]
+    fig["ceiling_idle"] = fig["threads"] * gl_ns / both
+    print("the floor, CPU ns per evaluation of the compiled kernels on one thread (its own CPU time, best of "
+          f"{a.repeat}): " + "; ".join(f"{k} {v:.1f}" for k, v in floor.items())
+          + f"; against the lean GL-64's {gl_ns:.0f} ns (wall) per evaluation. Ceiling of the headline with these "
+          f"kernels: {gl_ns / both:.0f}x on one thread, {fig['ceiling_idle']:.0f}x on {fig['threads']} idle threads "
+          f"({gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free)")
     if a.json:
         print(json.dumps(fig))
     return fig
