@@ -50,6 +50,9 @@ MIN_REPEAT = 3  # one round on a loaded machine once gave 0.0x: the headline is 
 ONE_Q0 = 700.0
 """The light of the second case, an X array at one q0 (a row of a setpoint map) [µmol m^-2 s^-1]."""
 ONE_THREAD = "the same compiled work, one thread (fill)"
+LEAN_ONE = "lean GL-64 (numpy, one thread)"
+FLOOR_PAIRS = 1 << 18
+"""Pairs of the floor's table (:func:`kernel_floor`)."""
 """The row of the public call's kernels on the calling thread alone: the thread scaling, side by side."""
 
 
@@ -149,12 +152,18 @@ def numba_threads() -> int:
     return int(jit.get_num_threads())
 
 
-def kernel_floor(X: Array, q0: Array, repeat: int) -> dict[str, float]:
-    """CPU ns per evaluation of the compiled kernels behind ``growth_rate``, one thread (its own CPU time), best of
-    ``repeat``: the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of q0, in
-    SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD lanes;
-    the thin cultures, X kappa L <= 1, scalar with the C library's functions), and both together as one thread of
-    the array call runs them (``fill``). The rate with its constants free is the floor of any array front end."""
+def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, float]:
+    """CPU ns per evaluation of the compiled kernels behind ``growth_rate`` and of the lean GL-64, each on one thread
+    (its own CPU time), alternating, best of ``repeat``, on the first :data:`FLOOR_PAIRS` pairs.
+
+    The kernels: the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of
+    q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD
+    lanes; the thin cultures, X kappa L <= 1, scalar with the C library's functions), the same without thin
+    cultures, and both together as one thread of the array call runs them (``fill``). The rate with its
+    constants free is the floor of any array front end. The lean GL-64 runs on the calling thread too (numpy's
+    exp and its product of 64 columns stay on one thread here: its process and thread CPU times agree), so the
+    ratios of this table hardly depend on the load.
+    """
     from pbrlab import jit
 
     jit.load()
@@ -179,14 +188,15 @@ def kernel_floor(X: Array, q0: Array, repeat: int) -> dict[str, float]:
         for a in range(0, X.size - W + 1, W):
             K.rates(X[a:a + W], C, W, out[a:a + W], Pw, False, S)
 
-    n = X.size // W * W
+    n = min(X.size, FLOOR_PAIRS) // W * W
     C = np.empty((K.NLC, W))
     out = np.empty(n)
     thick = np.maximum(X[:n], 2.0 / (K.light_constants_ufunc(q0[:W], P)[1].min() * P[K.P_L]))
     calls = {"light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
              "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
              "same, no thin culture": lambda: rate_only(thick, q0[:n], P, C, out),
-             "both, as one thread of the array call (fill)": lambda: fill.fill(K.RATE, X[:n], q0[:n], P, out, 0, n)}
+             "both, as one thread of the array call (fill)": lambda: fill.fill(K.RATE, X[:n], q0[:n], P, out, 0, n),
+             LEAN_ONE: lambda: gl64_growth_rate(X[:n], q0[:n], TakacheModel().params, chunk)}
     best = dict.fromkeys(calls, float("inf"))
     for fn in calls.values():
         fn()
@@ -318,16 +328,18 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"thread scaling, side by side: the public call on {fig['threads']} threads is {fig['thread_speedup']:.2f}x "
           f"(wall) its compiled work on one thread (ideal {fig['threads']} on an idle machine); CPU ns per evaluation "
           f"{rows[0]['cpu_ns_per_eval']:.1f} (all threads) against {one['cpu_ns_per_eval']:.1f} (one)")
-    floor = kernel_floor(X, q0, a.repeat)
+    floor = kernel_floor(X, q0, a.repeat, a.chunk)
     fig["kernel_cpu_ns"] = floor
-    gl_ns = best["lean GL-64"] / a.pairs * 1e9
+    gl_ns = floor[LEAN_ONE]
     both = floor["both, as one thread of the array call (fill)"]
-    fig["ceiling_idle"] = fig["threads"] * gl_ns / both
-    print("the floor, CPU ns per evaluation of the compiled kernels on one thread (its own CPU time, best of "
-          f"{a.repeat}): " + "; ".join(f"{k} {v:.1f}" for k, v in floor.items())
-          + f"; against the lean GL-64's {gl_ns:.0f} ns (wall) per evaluation. Ceiling of the headline with these "
-          f"kernels: {gl_ns / both:.0f}x on one thread, {fig['ceiling_idle']:.0f}x on {fig['threads']} idle threads "
-          f"({gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free)")
+    fig["ceiling_one"] = gl_ns / both
+    fig["ceiling_idle"] = fig["threads"] * fig["ceiling_one"]
+    print(f"the floor, CPU ns per evaluation on one thread (its own CPU time), alternating, best of {a.repeat}, "
+          f"{min(a.pairs, FLOOR_PAIRS):,} pairs: " + "; ".join(f"{k} {v:.1f}" for k, v in floor.items()))
+    print(f"ceiling of the headline with these kernels: {fig['ceiling_one']:.1f}x on one thread, "
+          f"{fig['ceiling_idle']:.1f}x on {fig['threads']} threads of an idle machine (perfect scaling); "
+          f"{gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free; "
+          f"goal {GOAL:g}x")
     if a.json:
         print(json.dumps(fig))
     return fig

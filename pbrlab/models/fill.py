@@ -11,12 +11,13 @@ neighbours, the chunking or the threads.
 
 Threads
 -------
-From :data:`PAR_MIN` entries the array is cut into pieces of at most :data:`PIECE` entries, handed to
-``numba.get_num_threads()`` Python threads as they come free (the compiled :func:`fill` releases the
-GIL). A thread the machine deschedules delays only the piece it holds, not a fixed half of the array,
-and a thread without work sleeps: nothing spins on a CPU after the call (numba's OpenMP pool, which
-this replaces, split the array in fixed halves and kept its threads spinning a few ms after every call,
-which on a shared machine cost as much CPU as the work itself).
+From :data:`PAR_MIN` entries the array is cut into pieces of at most :data:`PIECE` entries, claimed one
+at a time by the calling thread and ``numba.get_num_threads() - 1`` helper threads as they come free (the
+compiled :func:`fill` releases the GIL). A thread the machine deschedules delays only the piece it holds,
+not a fixed half of the array; a helper that a busy machine starts late finds the work done, and the
+call does not wait for it; a thread without work sleeps, so nothing spins on a CPU after the call.
+numba's OpenMP pool, which this replaces, split the array in fixed halves, waited for both, and kept its
+threads spinning some ms after every call (measured here: as much CPU as the work itself).
 """
 
 from __future__ import annotations
@@ -96,6 +97,35 @@ def _executor(threads: int) -> Any:
     return pool
 
 
+class _Pieces:
+    """The pieces of one call, claimed one at a time by whichever thread is free (the caller's among them)."""
+
+    def __init__(self, args: tuple, n: int, piece: int) -> None:
+        self.args, self.n, self.piece = args, n, piece
+        self.lock = threading.Lock()
+        self.next = 0
+        self.left = -(-n // piece)
+        self.done = threading.Event()
+        self.error: BaseException | None = None
+
+    def work(self) -> None:
+        """Fill pieces until none is left unclaimed (a thread that starts late finds none and returns)."""
+        while True:
+            with self.lock:
+                lo = self.next
+                if lo >= self.n:
+                    return
+                self.next = lo + self.piece
+            try:
+                fill(*self.args, lo, min(self.n, lo + self.piece))
+            except BaseException as e:  # handed to the caller; the count below still ends the wait
+                self.error = e
+            with self.lock:
+                self.left -= 1
+                if self.left == 0:
+                    self.done.set()
+
+
 def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndarray:
     """``what`` (``MU``, ``RATE``, ``JO2`` or ``GBAR``) of the packed model P over broadcast(X, q0).
 
@@ -126,9 +156,14 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
         fill(what, Xf, qf, Pc, out, 0, n)
     else:
         piece = -(-min(PIECE, -(-n // threads)) // W) * W  # whole chunks of W, at least one piece a thread
-        pool = _executor(threads)
-        for job in [pool.submit(fill, what, Xf, qf, Pc, out, lo, min(n, lo + piece)) for lo in range(0, n, piece)]:
-            job.result()
+        job = _Pieces((what, Xf, qf, Pc, out), n, piece)
+        pool = _executor(threads - 1)
+        for _ in range(threads - 1):
+            pool.submit(job.work)
+        job.work()  # the calling thread works too: a helper the machine does not run at once costs nothing
+        job.done.wait()  # the pieces still in the helpers' hands
+        if job.error is not None:
+            raise job.error
     return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 
