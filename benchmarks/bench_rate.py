@@ -208,6 +208,62 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     return {name: v / n * 1e9 for name, v in best.items()}
 
 
+AFTER_S = 0.05
+"""Sleep after a call during which :func:`cpu_after` reads the process's CPU time [s]."""
+
+
+def cpu_after(call: Callable[[], object], repeat: int) -> float:
+    """Least CPU ms the process burns while it sleeps :data:`AFTER_S` right after ``call`` (spinning threads)."""
+    least = float("inf")
+    for _ in range(repeat):
+        call()
+        c0 = time.process_time()
+        time.sleep(AFTER_S)
+        least = min(least, (time.process_time() - c0) * 1e3)
+    return least
+
+
+SHARE_S = 0.5
+"""Seconds of each measure of :func:`cpus_obtained`."""
+
+
+def cpus_obtained(busy: int, X: Array, q0: Array) -> float:
+    """CPUs the scheduler gives this process while ``busy`` threads run the compiled rate for :data:`SHARE_S` s.
+
+    With the kernel's autogroup scheduling (Linux, ``/proc/sys/kernel/sched_autogroup_enabled``), the threads of
+    a process share its group's fair share of a busy machine: a second thread then adds no CPU, whatever the code.
+    """
+    import threading
+
+    from pbrlab.models import fill
+    from pbrlab.models import kernels as K
+
+    P = TakacheModel().packed
+    outs = [np.empty(X.size) for _ in range(busy)]
+
+    def spin(i: int) -> None:
+        end = time.perf_counter() + SHARE_S
+        while time.perf_counter() < end:
+            fill.fill(K.RATE, X, q0, P, outs[i], 0, X.size)
+
+    threads = [threading.Thread(target=spin, args=(i,)) for i in range(busy)]
+    t0, c0 = time.perf_counter(), time.process_time()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return (time.process_time() - c0) / (time.perf_counter() - t0)
+
+
+def autogroup() -> str:
+    """The kernel's autogroup setting, as the file says it ("1", "0"), or "unknown"."""
+    try:
+        with open("/proc/sys/kernel/sched_autogroup_enabled") as f:
+            return f.read().strip()
+    except OSError:
+        return "unknown"
+
+
 def one_thread(m: TakacheModel) -> Callable[[Array, Array], Array]:
     """The public call's compiled work on the calling thread alone (what the threads share): r_X of (X, q0)."""
     from pbrlab.models import fill
@@ -325,9 +381,12 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"the light constants made once per chunk of {W_LANES}): growth_rate(X, {ONE_Q0:g}) = "
           f"{fig['one_q0_vs_gl']:.1f}x the lean GL-64 on the same pairs, best of {a.repeat} rounds")
     one = next(r for r in rows if r["method"] == ONE_THREAD)
+    fig["cpu_after_ms"] = cpu_after(lambda: m.growth_rate(X, q0), a.repeat)
     print(f"thread scaling, side by side: the public call on {fig['threads']} threads is {fig['thread_speedup']:.2f}x "
           f"(wall) its compiled work on one thread (ideal {fig['threads']} on an idle machine); CPU ns per evaluation "
-          f"{rows[0]['cpu_ns_per_eval']:.1f} (all threads) against {one['cpu_ns_per_eval']:.1f} (one)")
+          f"{rows[0]['cpu_ns_per_eval']:.1f} (all threads) against {one['cpu_ns_per_eval']:.1f} (one); CPU the "
+          f"process burns while it sleeps {AFTER_S * 1e3:.0f} ms right after a public call (threads spinning): "
+          f"{fig['cpu_after_ms']:.1f} ms")
     floor = kernel_floor(X, q0, a.repeat, a.chunk)
     fig["kernel_cpu_ns"] = floor
     gl_ns = floor[LEAN_ONE]
@@ -340,6 +399,19 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"{fig['ceiling_idle']:.1f}x on {fig['threads']} threads of an idle machine (perfect scaling); "
           f"{gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free; "
           f"goal {GOAL:g}x")
+    k = min(a.pairs, 1 << 16)
+    share = {b: cpus_obtained(b, X[:k], q0[:k]) for b in (1, fig["threads"], 1, fig["threads"])}
+    fig["cpus_obtained"] = share
+    print(f"CPUs the scheduler gives this process with 1 busy thread: {share[1]:.2f}; with {fig['threads']}: "
+          f"{share[fig['threads']]:.2f} (last of two alternating measures of {SHARE_S:g} s each; "
+          f"sched_autogroup_enabled = {autogroup()}: a process's threads share one group's fair share, so on a "
+          f"busy machine a second thread adds no CPU; idle, {fig['threads']} threads get {fig['threads']} CPUs)")
+    if not fig["goal_met"]:
+        print(f"why missed: one thread of these kernels is {fig['ceiling_one']:.1f}x the lean GL-64, so {GOAL:g}x "
+              "needs "
+              f"{GOAL / fig['ceiling_one']:.2f} threads' worth of CPU at perfect scaling; this run's call got "
+              f"{fig['thread_speedup']:.2f}x of one thread with the load at {load0:.1f}-{load1:.1f} on "
+              f"{os.cpu_count()} CPUs")
     if a.json:
         print(json.dumps(fig))
     return fig
