@@ -400,10 +400,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"{gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free; "
           f"goal {GOAL:g}x")
     k = min(a.pairs, 1 << 16)
-    share = {b: cpus_obtained(b, X[:k], q0[:k]) for b in (1, fig["threads"], 1, fig["threads"])}
+    share = {b: cpus_obtained(b, X[:k], q0[:k]) for b in (1, fig["threads"])}
     fig["cpus_obtained"] = share
     print(f"CPUs the scheduler gives this process with 1 busy thread: {share[1]:.2f}; with {fig['threads']}: "
-          f"{share[fig['threads']]:.2f} (last of two alternating measures of {SHARE_S:g} s each; "
+          f"{share[fig['threads']]:.2f} (one after the other, {SHARE_S:g} s each; "
           f"sched_autogroup_enabled = {autogroup()}: a process's threads share one group's fair share, so on a "
           f"busy machine a second thread adds no CPU; idle, {fig['threads']} threads get {fig['threads']} CPUs)")
     if not fig["goal_met"]:
