@@ -17,7 +17,8 @@ compiled :func:`fill` releases the GIL). A thread the machine deschedules delays
 not a fixed half of the array; a helper that a busy machine starts late finds the work done, and the
 call does not wait for it; a thread without work sleeps, so nothing spins on a CPU after the call.
 numba's OpenMP pool, which this replaces, split the array in fixed halves, waited for both, and kept its
-threads spinning some ms after every call (measured here: as much CPU as the work itself).
+threads spinning after every call (measured here: 5-12 ms of CPU after a call of 10^6 entries that costs
+about 15 ms of CPU; ``benchmarks/bench_rate.py`` prints what is left of it, 0.0-0.1 ms).
 """
 
 from __future__ import annotations
