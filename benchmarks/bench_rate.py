@@ -378,7 +378,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64, best of {a.repeat} rounds "
           f"(goal >= {GOAL:g}x, issue 15: {'met' if fig['goal_met'] else 'MISSED'})")
     print(f"second case (not the headline), an X array at one q0 = {ONE_Q0:g} µmol m^-2 s^-1 (a setpoint map's row; "
-          f"the light constants made once per chunk of {W_LANES}): growth_rate(X, {ONE_Q0:g}) = "
+          f"its light's constants made once per piece of work and reused by each chunk of {W_LANES} after): "
+          f"growth_rate(X, {ONE_Q0:g}) = "
           f"{fig['one_q0_vs_gl']:.1f}x the lean GL-64 on the same pairs, best of {a.repeat} rounds")
     one = next(r for r in rows if r["method"] == ONE_THREAD)
     fig["cpu_after_ms"] = cpu_after(lambda: m.growth_rate(X, q0), a.repeat)
