@@ -1,0 +1,191 @@
+"""The back-light rule as a controller: hold the light at the back of the culture G(L) by the dilution rate.
+
+A photodiode behind the reactor reads G(L) [µmol m^-2 s^-1] (``Sample.light_back``,
+:mod:`pbrlab.sensors`); the light q0 is fixed (not an actuator here). The controller holds G(L) at a
+target G_t by D, with no kinetic model in its law: at G_t = the compensation irradiance G_c the culture
+is at gamma = 1 (no dark zone, no light wasted; :mod:`pbrlab.models.backlight`), whose productivity
+is within 0.3 % of the setpoint map's (:func:`pbrlab.light_value.backlight_setpoint`).
+
+The law
+-------
+The light falls off exponentially through the culture, G(L) ~ q0 exp(-kappa X L), so the *optical
+depth* y = ln(q0 / G(L)) is close to kappa L X, and the mass balance dX/dt = (growth) - D X gives
+
+    dy/dt = kappa L (growth) - D y:
+
+the integrating process of :mod:`pbrlab.control.pi` with y in place of X. The controller is that PI
+(:func:`~pbrlab.control.pi.pi_step`, SIMC with conditional integration) on y, with the reference
+y_t = ln(q0 / G_t):
+
+    e = y - y_t = ln G_t - ln G_meas,    D = Kc e + I,    Kc = 1 / (y_t (tau_c + Ts/2)),
+    I += Kc Ts / (4 (tau_c + Ts/2)) e
+
+(e > 0: too little light at the back, a culture too dense, more dilution). The error reads the
+photodiode only (q0 cancels); q0 enters the gain schedule Kc alone. On Table 1 the loop gain
+X |d ln G(L)/dX| at gamma = 1 is 2.53, 4.13 and 4.57 at q0 = 100, 600 and 1000, and y_t is 2.54, 4.15
+and 4.60: the schedule is the SIMC rule of the true process within 1 %. The anti-windup is the PI's: the
+integral stops on a sample where the unsaturated D lies beyond a pump bound and the error pushes it
+further, and is kept within the bounds.
+
+The target
+----------
+``G_target`` is a number the operator gives [µmol m^-2 s^-1]. Its default (None) is the compensation
+irradiance of Table 1's kinetics (:func:`pbrlab.models.backlight.compensation_irradiance`) at the q0 of the
+first sample after :meth:`BacklightController.reset`, computed once and held for the run. Why once: G_c is a
+property of the strain's kinetics, which the operator takes from the literature (Table 1); it depends on
+q0 only through the acclimated absorption Ea(q0) (7.9 to 10.0 µmol m^-2 s^-1 over 100..1000), and
+recomputing it at each sample would put the kinetic model into the law. The law itself reads G(L) and q0
+only.
+
+Bad and absent samples
+----------------------
+* No photodiode (``Sample.light_back`` is None): ``ValueError`` at the first step (the controller cannot
+  run without the sensor; ask for it with ``simulate(..., sensors=("light_back",))``).
+* A reading that is nan, inf or <= 0, or a q0 that is not finite or lies at or below G_t (no culture can
+  transmit that much: the target cannot be held): the last D is held and the integral frozen (before any
+  good sample, D_init).
+* ``Sample.u_prev`` is not read: the integral is kept within the pump bounds instead.
+
+Units: D [h^-1], G(L), G_t and q0 [µmol m^-2 s^-1], tau_c and Ts [h].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import checks, config
+from .base import Bounds, Sample
+from .pi import INTEGRAL, LAST, pi_gain, pi_step
+
+TAU_C = 1.0
+"""Default closed-loop time constant [h] (that of the PI's default, ``pi.tau_c``: a choice)."""
+NO_SENSOR = ("BacklightController needs the back-light photodiode, but Sample.light_back is None (no such "
+             "sensor); run it with simulate(..., sensors=('light_back',))")
+"""The error of a step on a sample without the back-light sensor."""
+
+
+def default_target(q0: float) -> float:
+    """The default target: the compensation irradiance of Table 1 at q0 [µmol m^-2 s^-1].
+
+    Parameters
+    ----------
+    q0 : float
+        Incident light [µmol m^-2 s^-1], > 0 and finite.
+
+    Examples
+    --------
+    >>> round(default_target(600.0), 3)  # µmol m^-2 s^-1
+    9.448
+    """
+    from ..models.backlight import compensation_irradiance  # the one use of the model: a number, once
+
+    q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
+    return float(compensation_irradiance(q0))
+
+
+class BacklightController:
+    """Hold the back light G(L) at G_t by D: the PI of :mod:`pbrlab.control.pi` on ln(q0 / G(L)) (module docstring).
+
+    Parameters
+    ----------
+    G_target : float, optional
+        Target back light G_t [µmol m^-2 s^-1], > 0. Default: the compensation irradiance of Table 1 at
+        the first sample's q0 (:func:`default_target`), computed once per run.
+    tau_c : float, optional
+        Closed-loop time constant [h], > 0 (default :data:`TAU_C`, 1 h).
+    Ts : float, optional
+        Sampling period [h], > 0 (default ``config`` ``loop.Ts``).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5).
+    D_init : float, optional
+        Initial integral and D held before the first good sample [h^-1] (default D_min; clipped to the bounds).
+
+    Attributes
+    ----------
+    target : float
+        The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default.
+
+    Raises
+    ------
+    TypeError, ValueError
+        On a tuning that is not a number (bools included) or out of its range, bounds not a Bounds.
+
+    Examples
+    --------
+    >>> from pbrlab.control import Sample
+    >>> c = BacklightController(G_target=9.448)
+    >>> c.step(Sample(t=0.0, y=0.17, y_ref=0.0, q0=600.0, light_back=30.0))  # too much light: no dilution
+    0.0
+    >>> c.step(Sample(t=0.1, y=0.17, y_ref=0.0, q0=600.0, light_back=float("nan")))  # a bad reading: D held
+    0.0
+    """
+
+    diagnostics = ("target",)
+
+    def __init__(self, G_target: float | None = None, tau_c: float | None = None, Ts: float | None = None,
+                 bounds: Bounds | None = None, D_init: float | None = None) -> None:
+        self.G_target = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
+        self.tau_c = checks.positive("tau_c", TAU_C if tau_c is None else tau_c, "h")
+        self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
+                                                                        "a pbrlab.control.Bounds")
+        self.D_init = self.bounds.D_min if D_init is None else checks.real("D_init", D_init, "h^-1")
+        self._st = np.zeros(2)
+        self.target = math.nan
+        self.reset()
+
+    @property
+    def integral(self) -> float:
+        """The integral term [h^-1]."""
+        return float(self._st[INTEGRAL])
+
+    def gain(self, q0: float) -> float:
+        """Kc [h^-1 per unit of ln G] at the light q0 [µmol m^-2 s^-1] (nan before the target is known).
+
+        Parameters
+        ----------
+        q0 : float
+            Incident light [µmol m^-2 s^-1].
+        """
+        return float(pi_gain(math.log(float(q0) / self.target), self.tau_c, self.Ts))
+
+    def reset(self) -> None:
+        """Forget the run: the integral and the last D at D_init, the default target not yet computed."""
+        self._st[INTEGRAL] = self.bounds.clip(self.D_init, self.bounds.D_min)
+        self._st[LAST] = self._st[INTEGRAL]
+        self.target = math.nan if self.G_target is None else self.G_target
+
+    def step(self, sample: Sample) -> float:
+        """D [h^-1] for one sample (its ``light_back`` and ``q0`` are read; module docstring for bad ones).
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement: ``light_back`` G(L) and ``q0`` [µmol m^-2 s^-1].
+
+        Raises
+        ------
+        ValueError
+            On a sample without the sensor (``light_back`` None), or, with the default target, a first
+            sample whose q0 is not a finite positive number.
+        """
+        if sample.light_back is None:
+            raise ValueError(NO_SENSOR)
+        q0, G = float(sample.q0), float(sample.light_back)
+        if math.isnan(self.target):
+            if not (math.isfinite(q0) and q0 > 0.0):
+                raise ValueError(f"BacklightController: the default target is the compensation irradiance at the "
+                                 f"first sample's q0, which must be a finite number > 0 µmol m^-2 s^-1, got {q0!r}; "
+                                 "give G_target")
+            self.target = default_target(q0)
+        b = self.bounds
+        if not (math.isfinite(G) and G > 0.0 and math.isfinite(q0) and q0 > 0.0):
+            return float(self._st[LAST])
+        # the PI on the optical depth y = ln(q0/G); q0 <= G_t gives y_t <= 0, which pi_step refuses (D held)
+        return float(pi_step(self._st, math.log(q0 / G), math.log(q0 / self.target), self.tau_c, self.Ts,
+                             b.D_min, b.D_max))
+
+
+__all__ = ["NO_SENSOR", "TAU_C", "BacklightController", "default_target"]
