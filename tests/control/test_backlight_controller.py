@@ -58,9 +58,9 @@ def test_one_step_is_the_simc_pi_on_the_optical_depth():
     c = BacklightController(G_target=G_t, D_init=D0, Ts=Ts)
     e = math.log(G_t) - math.log(G)
     Kc = 1.0 / (math.log(q0 / G_t) * (TAU_C + Ts / 2))
-    I = D0 + Kc * Ts / (4.0 * (TAU_C + Ts / 2)) * e
-    assert c.step(_sample(G, q0)) == pytest.approx(Kc * e + I, rel=1e-12)
-    assert c.integral == pytest.approx(I, rel=1e-12)
+    integral = D0 + Kc * Ts / (4.0 * (TAU_C + Ts / 2)) * e
+    assert c.step(_sample(G, q0)) == pytest.approx(Kc * e + integral, rel=1e-12)
+    assert c.integral == pytest.approx(integral, rel=1e-12)
     assert c.gain(q0) == pytest.approx(Kc, rel=1e-12)
 
 
