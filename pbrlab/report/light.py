@@ -1,4 +1,5 @@
-"""The light study drawn and written: the back-light rule, the value of light, mu tracking (``pbrlab study light``)."""
+"""The light study drawn and written: the back-light rule (steady state and closed loop), the value of light, mu
+tracking (``pbrlab study light``)."""
 
 from __future__ import annotations
 
@@ -82,6 +83,70 @@ def mu_figure(st: LightStudy) -> Figure:
     return fig
 
 
+def loop_figure(st: LightStudy) -> Figure:
+    """The back-light controller in closed loop (seed 0): X(t) and D(t) at q0 = 600 and on daylight.
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study.
+    """
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(2, 2, sharex="col")
+    runs = st.loop["runs"]
+    row600 = next(r for r in st.loop["constant"] if r["q0"] == 600.0)
+    for name in ("backlight", "model-based"):
+        t, X, D, _ = runs[f"{name}, q0 = 600"]
+        axes[0, 0].plot(t, X, label=name)
+        axes[1, 0].step(t, D, where="post", label=name)
+    axes[0, 0].axhline(row600["X_gamma"], color="k", ls=":", label="X_gamma (G(L) = G_c)")
+    axes[0, 0].axhline(row600["X_opt"], color="k", ls="--", label="X*(600)")
+    for label, (t, X, D, _) in runs.items():
+        if label.endswith(", daylight"):
+            axes[0, 1].plot(t, X, label=label.removesuffix(", daylight"))
+            axes[1, 1].step(t[:len(D)], D, where="post", label=label.removesuffix(", daylight"))
+    axes[0, 0].set(ylabel="X [kg m^-3]", title="Constant light q0 = 600 µmol m^-2 s^-1")
+    axes[0, 1].set(ylabel="X [kg m^-3]", title="daylight")
+    for ax in axes[1]:
+        ax.set(xlabel="t [h]", ylabel="D [h^-1]")
+    for ax in axes.flat:
+        ax.legend(fontsize=7)
+    return fig
+
+
+def _loop_section(doc: Document, st: LightStudy, fig: str) -> None:
+    lp = st.loop
+    doc.heading("The back-light rule in closed loop")
+    doc.para("BacklightController (pbrlab.control.backlight): the PI of pbrlab.control.pi on the optical depth "
+             "ln(q0 / G(L)), G(L) read by the photodiode behind the reactor, e = ln G_t - ln G(L), by the dilution "
+             "rate with the light fixed; no kinetic model in its law. Its target G_t is the compensation irradiance "
+             "of Table 1 at the first sample's light, computed once. "
+             f"Photodiode noise {100 * lp['light_noise']:g} %, y noise {100 * lp['noise']:g} % (read by the "
+             f"model-based law), {lp['seeds']} seeds (mean ± sd, ddof = 1), X(0) = {lp['X0']:g} kg m^-3.")
+    doc.para(f"Constant light, {lp['hours']:g} h: P is the net production per hour over the last {lp['window']:g} h "
+             "(harvest + X(T) - X(T - window), RK4 quadrature under the D applied); X the mean over that window. "
+             "The model-based law holds X*(q0) (its reference). P_gamma and P* are the steady states at gamma = 1 "
+             "and on the setpoint map.")
+    rows = []
+    for r in lp["constant"]:
+        b, m = r["backlight"], r["model-based"]
+        rows.append([f"{r['q0']:g}", f"{r['X_gamma']:.4f}", f"{b['X']['mean']:.4f} ± {b['X']['sd']:.4f}",
+                     f"{r['P_gamma']:.5f}", f"{b['P']['mean']:.5f} ± {b['P']['sd']:.5f}",
+                     f"{m['X']['mean']:.4f}", f"{m['P']['mean']:.5f}", f"{r['P_opt']:.5f}",
+                     f"{100 * b['P']['mean'] / r['P_opt']:.2f}", f"{100 * b['P']['mean'] / m['P']['mean']:.2f}"])
+    doc.table(["q0 [µmol m^-2 s^-1]", "X_gamma [kg m^-3]", "X back-light loop [kg m^-3]", "P_gamma [kg m^-3 h^-1]",
+               "P back-light loop [kg m^-3 h^-1]", "X model-based on X* [kg m^-3]",
+               "P model-based on X* [kg m^-3 h^-1]", "P* [kg m^-3 h^-1]", "loop / P* [%]",
+               "loop / model-based [%]"], rows)
+    if lp["daylight"]:
+        doc.para(f"daylight (50 h): net production as a share of the dynamic optimum ({lp['optimum_net']:.4f} "
+                 "kg m^-3, IPOPT on the plant, no noise), as in pbrlab study adaptive; TV = sum |ΔD|.")
+        rows = [[r["design"] + ("" if r["G_target"] is None else f", G_t = {r['G_target']:.3f}"), f"{100 * r['share']['mean']:.2f} ± {100 * r['share']['sd']:.2f}",
+                 f"{r['TV']['mean']:.2f}", f"{r['X_min']:.4f}", f"{r['washouts']}"] for r in lp["daylight"]]
+        doc.table(["design", "share of the optimum [%]", "TV of D [h^-1]", "lowest X [kg m^-3]", "washouts"], rows)
+    doc.image(fig, "X(t) and D(t) of seed 0: at q0 = 600 and on daylight")
+
+
 def _margins(st: LightStudy) -> str:
     m = st.mu_law["margins"]
     if any(v is None for v in m.values()):
@@ -99,7 +164,7 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     st : LightStudy
         The study.
     figs : dict of str to str
-        Figure paths relative to the page, by role (``backlight``, ``value``, ``mu``).
+        Figure paths relative to the page, by role (``backlight``, ``value``, ``mu``, ``loop``).
     """
     doc = Document("pbrlab study light: the back-light rule, the value of light, specific-growth-rate control")
     b = st.backlight
@@ -147,6 +212,7 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
                          f"{r['X_end'][i]:.4f}"])
     doc.table(["design", "phase [h]", "IAE_mu [-]", "mu offset [%]", "X at the phase end [kg m^-3]"], rows)
     doc.image(figs["mu"], "mu(t) and X(t) of the first seed")
+    _loop_section(doc, st, figs["loop"])
     doc.para(f"Computed in {st.seconds:.1f} s.")
     return doc
 
@@ -175,20 +241,23 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
     with output_dir(out) as tmp:
         st = run_light(seeds=seeds, say=say)
         (tmp / "figures").mkdir()
-        figs = {"backlight": "figures/backlight.png", "value": "figures/value.png", "mu": "figures/mu.png"}
+        figs = {"backlight": "figures/backlight.png", "value": "figures/value.png", "mu": "figures/mu.png",
+                "loop": "figures/loop.png"}
         save(backlight_figure(st), tmp / figs["backlight"])
         save(value_figure(st), tmp / figs["value"])
         save(mu_figure(st), tmp / figs["mu"])
+        save(loop_figure(st), tmp / figs["loop"])
         doc = light_document(st, figs)
         (tmp / "light.md").write_text(doc.markdown())
         (tmp / "light.html").write_text(doc.html())
         b = st.backlight
         data = {"backlight": {k: np.asarray(getattr(b, k)).tolist() for k in vars(b)},
                 "value": st.value, "mu_ref": st.mu_ref, "mu": st.mu_rows, "noise": st.noise, "seeds": st.seeds,
-                "prices": vars(st.prices), "seconds": st.seconds}
+                "prices": vars(st.prices), "seconds": st.seconds,
+                "backlight_loop": {k: v for k, v in st.loop.items() if k != "runs"}}
         (tmp / "light.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     say(f"light study in {out}")
     return out
 
 
-__all__ = ["backlight_figure", "light_document", "light_main", "mu_figure", "value_figure"]
+__all__ = ["backlight_figure", "light_document", "light_main", "loop_figure", "mu_figure", "value_figure"]

@@ -12,8 +12,9 @@
   (:func:`case1_mu_references`). The model-free ``growth-rate`` law (:mod:`pbrlab.control.growth_rate`)
   tracks them, at its default gain and at :data:`FAST_K_MU`; the paper's iP, which regulates X on the X
   references, is scored on the same mu figures (:func:`mu_figures`) for comparison.
+* **The back-light rule in closed loop**: :func:`pbrlab.study.backlight.backlight_loop`.
 
-:func:`run_light` computes the three.
+:func:`run_light` computes the four.
 """
 
 from __future__ import annotations
@@ -35,16 +36,13 @@ from ..registry import get_kind
 from ..scenarios import StepProfile, get_scenario
 from ..setpoint import check_model, optimal_setpoint
 from ..simulate import Trajectory, simulate
+from .backlight import LIGHTS, MAX_SEEDS, backlight_loop
 
-LIGHTS = (100.0, 600.0, 1000.0)
-"""The lights of the back-light table [µmol m^-2 s^-1]."""
 ELECTRICITY_PRICES = (0.05, 0.15, 0.30)
 """The three electricity prices [cu kWh^-1]: cheap, the default, dear."""
 FIXED_LIGHTS = (600.0, 1000.0)
 """The lights held without light control [µmol m^-2 s^-1]: the paper's 600 and the LEDs' top."""
 CASE1 = "light-step"
-MAX_SEEDS = 10_000
-"""Most noise seeds of the case-1 runs (a count)."""
 FAST_K_MU = 8.0
 """The faster gain of the growth-rate law run beside its default [-] (less gain margin: :func:`gain_margin`)."""
 
@@ -172,8 +170,10 @@ class LightStudy:
     mu_law : dict
         The growth-rate law's tunings (``K_mu`` [-], ``tau_mu`` [h]) and ``margins``: the loop's gain margin
         [-] at each K_mu run, at the first phase's light ``q0`` and mu_ref (None without python-control).
+    loop : dict
+        The back-light controller in closed loop (:func:`pbrlab.study.backlight.backlight_loop`).
     noise, seeds : float, int
-        The case-1 runs' noise (a fraction of X) and seed count.
+        The case-1 runs' noise (a fraction of X) and seed count (the back-light loops' too).
     seconds : float
         Wall time [s].
     """
@@ -188,6 +188,7 @@ class LightStudy:
     mu_runs: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     value_curves: dict[str, Any] = field(default_factory=dict)
     mu_law: dict[str, Any] = field(default_factory=dict)
+    loop: dict[str, Any] = field(default_factory=dict)
     noise: float = 0.0
     seeds: int = 1
     seconds: float = 0.0
@@ -230,9 +231,9 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     Parameters
     ----------
     seeds : int
-        Noise seeds of the case-1 runs (a count, 1..MAX_SEEDS).
+        Noise seeds of the case-1 runs and of each case of the back-light loops (a count, 1..MAX_SEEDS).
     noise : float, optional
-        Measurement noise of the case-1 runs, a fraction of X (default ``config`` ``loop.noise``, 1 %).
+        Measurement noise of y in those runs, a fraction of X (default ``config`` ``loop.noise``, 1 %).
     say : callable, optional
         Progress lines.
     """
@@ -274,11 +275,12 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
             row[k], row[f"{k}_sd"] = _stats([f[k] for f in figs])
         mu_rows.append(row)
         say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
+    loop = backlight_loop(seeds=seeds, noise=noise, say=say)
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
                       mu_rows=mu_rows, runs=runs, mu_runs=mu_runs, value_curves=curves, noise=noise,
                       mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu, "q0": q_first,
                               "margins": {K: gain_margin(K, q_first, mu_ref[0]) for K in (law.K_mu, FAST_K_MU)}},
-                      seeds=seeds, seconds=time.perf_counter() - t0)
+                      loop=loop, seeds=seeds, seconds=time.perf_counter() - t0)
 
 
 __all__ = ["CASE1", "ELECTRICITY_PRICES", "FAST_K_MU", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
