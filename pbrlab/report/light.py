@@ -141,7 +141,8 @@ def _loop_section(doc: Document, st: LightStudy, fig: str) -> None:
     if lp["daylight"]:
         doc.para(f"daylight (50 h): net production as a share of the dynamic optimum ({lp['optimum_net']:.4f} "
                  "kg m^-3, IPOPT on the plant, no noise), as in pbrlab study adaptive; TV = sum |ΔD|.")
-        rows = [[r["design"] + ("" if r["G_target"] is None else f", G_t = {r['G_target']:.3f}"), f"{100 * r['share']['mean']:.2f} ± {100 * r['share']['sd']:.2f}",
+        rows = [[r["design"] + ("" if r["G_target"] is None else f", G_t = {r['G_target']:.3f}"),
+                 f"{100 * r['share']['mean']:.2f} ± {100 * r['share']['sd']:.2f}",
                  f"{r['TV']['mean']:.2f}", f"{r['X_min']:.4f}", f"{r['washouts']}"] for r in lp["daylight"]]
         doc.table(["design", "share of the optimum [%]", "TV of D [h^-1]", "lowest X [kg m^-3]", "washouts"], rows)
     doc.image(fig, "X(t) and D(t) of seed 0: at q0 = 600 and on daylight")
