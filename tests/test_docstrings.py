@@ -34,7 +34,7 @@ PUBLIC = ("pbrlab", "pbrlab.control", "pbrlab.batch", "pbrlab.registry", "pbrlab
           "pbrlab.fit.uncertainty", "pbrlab.fit.gauss_newton", "pbrlab.fit.result", "pbrlab.fit.synthetic",
           "pbrlab.fit.design", "pbrlab.study.calibration", "pbrlab.report.calibration",
           "pbrlab.models.backlight", "pbrlab.light_value", "pbrlab.control.growth_rate", "pbrlab.study.light",
-          "pbrlab.report.light")
+          "pbrlab.report.light", "pbrlab.control.backlight", "pbrlab.study.backlight")
 UNIT = re.compile(r"\[(?:-|[A-Za-zµ%°][^\]]*)\]|\b(?:dimensionless|fraction|count)\b")
 NUMERIC_TYPES = {"float", "int", "integer", "number", "scalar", "real", "integral", "numbers.real", "numbers.integral",
                  "array_like", "array-like", "arraylike", "ndarray", "np.ndarray", "numpy.ndarray", "nd_array",

@@ -131,8 +131,8 @@ def _loop_section(doc: Document, st: LightStudy, fig: str) -> None:
     for r in lp["constant"]:
         b, m = r["backlight"], r["model-based"]
         rows.append([f"{r['q0']:g}", f"{r['X_gamma']:.4f}", f"{b['X']['mean']:.4f} ± {b['X']['sd']:.4f}",
-                     f"{r['P_gamma']:.5f}", f"{b['P']['mean']:.5f} ± {b['P']['sd']:.5f}",
-                     f"{m['X']['mean']:.4f}", f"{m['P']['mean']:.5f}", f"{r['P_opt']:.5f}",
+                     f"{r['P_gamma']:.6f}", f"{b['P']['mean']:.6f} ± {b['P']['sd']:.6f}",
+                     f"{m['X']['mean']:.4f}", f"{m['P']['mean']:.6f}", f"{r['P_opt']:.6f}",
                      f"{100 * b['P']['mean'] / r['P_opt']:.2f}", f"{100 * b['P']['mean'] / m['P']['mean']:.2f}"])
     doc.table(["q0 [µmol m^-2 s^-1]", "X_gamma [kg m^-3]", "X back-light loop [kg m^-3]", "P_gamma [kg m^-3 h^-1]",
                "P back-light loop [kg m^-3 h^-1]", "X model-based on X* [kg m^-3]",
