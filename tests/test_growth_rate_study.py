@@ -87,5 +87,5 @@ def test_the_study_tracks_mu_on_case_1():
         assert gm == lti.law_loop("growth-rate", 600.0, 0.38, mu_ref=st.mu_ref[0], K_mu=K).margins()["gain_margin"]
     from pbrlab.report.light import light_document
 
-    text = light_document(st, {"backlight": "b.png", "value": "v.png", "mu": "m.png"}).markdown()
+    text = light_document(st, {"backlight": "b.png", "value": "v.png", "mu": "m.png", "loop": "l.png"}).markdown()
     assert f"L = {PLANT.params.L:g} m" in text and f"{gm:.3f}" in text and "1.125" not in text
