@@ -19,7 +19,7 @@ Needs the ``optimal`` extra (CasADi), imported where it is used. Drawn in :mod:`
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -123,7 +123,8 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
     s_G = checks.fraction("light_noise", config.get("sensor.light_back", light_noise), high_open=True)
     daylight = checks.instance("daylight", daylight, bool, "True or False")
     say = say or (lambda m: None)
-    plant, sens = TakacheModel(), {"sensors": ("light_back",), "sensor_noise": {"light_back": s_G}}
+    plant, no_sensor = TakacheModel(), cast(dict[str, Any], {})
+    sens: dict[str, Any] = {"sensors": ("light_back",), "sensor_noise": {"light_back": s_G}}
     ss = backlight_setpoint(LIGHTS, plant)
     out: dict[str, Any] = {"constant": [], "daylight": [], "runs": {}, "noise": noise, "light_noise": s_G,
                            "seeds": seeds, "hours": LOOP_HOURS, "window": LOOP_WINDOW,
@@ -134,7 +135,7 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
             ("G_c", "G_c"), ("X_gamma", "X"), ("D_gamma", "D"), ("P_gamma", "P"), ("X_opt", "X_opt"),
             ("P_opt", "P_opt"))}}
         for name, make, kw in (("backlight", BacklightController, sens), ("model-based", get_kind("model-based").make,
-                                                                           {})):
+                                                                           no_sensor)):
             figs: dict[str, list[float]] = {"X": [], "P": [], "D": []}
             for s in range(seeds):
                 tr = simulate(sc, make(), plant=plant, noise=noise, seed=s, **kw)
@@ -160,8 +161,8 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
         out["optimum_net"] = float(opt.net)
         designs = (("back-light rule (G_t = G_c at the first light)", sc, BacklightController, sens),
                    ("model-based law on X*(q0(t)) (daylight-followed)", get_scenario("daylight-followed"),
-                    get_kind("model-based").make, {}),
-                   ("model-based law at the paper's 0.175", sc, get_kind("model-based").make, {}))
+                    get_kind("model-based").make, no_sensor),
+                   ("model-based law at the paper's 0.175", sc, get_kind("model-based").make, no_sensor))
         for label, case, make, kw in designs:
             share, tv, X_min, G_t = [], [], [], None
             for s in range(seeds):
