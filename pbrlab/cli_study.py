@@ -95,7 +95,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--workers", type=int, default=1, help="processes for the MPC runs (default 1)")
     q.add_argument("--fast", action="store_true", help="a small version for a smoke test (12 h, 4 days)")
     q.set_defaults(func=_cmd_study_adaptive)
-    q = st.add_parser("light", help="the back-light rule, the value of light, mu tracking on case 1 (~10 s)")
+    q = st.add_parser("light", help="the back-light rule (steady state and closed loop), the value of light, "
+                      "mu tracking (~30 s)")
     q.add_argument("--out", metavar="DIR", help="output folder (default results/light)")
-    q.add_argument("--seeds", type=int, default=5, help="noise seeds of the case-1 runs (default 5)")
+    q.add_argument("--seeds", type=int, default=5, help="noise seeds of the case-1 runs and of each back-light loop "
+                   "(default 5)")
     q.set_defaults(func=_cmd_study_light, workers=1)

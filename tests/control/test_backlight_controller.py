@@ -125,3 +125,16 @@ def test_anti_windup_at_the_pump_bound():
 def test_bad_tunings_are_refused_up_front(kw, err, text):
     with pytest.raises(err, match=text):
         BacklightController(**kw)
+
+
+@pytest.mark.parametrize("q0", LIGHTS)
+def test_the_gain_schedule_is_the_loop_gain_of_the_plant(q0):
+    # the SIMC rule wants the process gain X |d ln G(L)/dX| at the target; the law uses y_t = ln(q0/G_t) in its
+    # place (module docstring: within 1 % on Table 1). The plant's gain by a central difference of G(L)
+    from pbrlab.models.backlight import back_irradiance
+
+    X, h = float(backlight_biomass(q0)), 1e-6
+    gain = -(math.log(back_irradiance(X * (1 + h), q0)) - math.log(back_irradiance(X * (1 - h), q0))) / (2 * h)
+    c = BacklightController()
+    c.step(_sample(5.0, q0=q0))
+    assert math.log(q0 / c.target) == pytest.approx(gain, rel=0.01)
