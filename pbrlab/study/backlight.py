@@ -118,6 +118,9 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
         [h^-1]; ``daylight``: rows of ``share`` of the dynamic optimum, ``TV`` of D [h^-1] and ``X_min``
         [kg m^-3]; ``optimum_net`` [kg m^-3]; ``runs``: seed 0's (t, X, D, light_back) of each case.
     """
+    from ..optimal import make_problem, solve  # here, before any work: the optimal extra (CasADi)
+    from .adaptive import _net, _replayed_tv
+
     seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
     noise = checks.fraction("noise", config.get("loop.noise", noise), high_open=True)
     s_G = checks.fraction("light_noise", config.get("sensor.light_back", light_noise), high_open=True)
@@ -151,9 +154,6 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
             f"({100 * row['backlight']['P']['mean'] / row['P_opt']:.2f} % of P*), model-based on X* "
             f"{100 * row['model-based']['P']['mean'] / row['P_opt']:.2f} %")
     if daylight:
-        from ..optimal import make_problem, solve
-        from .adaptive import _net, _replayed_tv
-
         sc = get_scenario(DAYLIGHT)
         say("dynamic optimum of daylight (IPOPT) ...")
         problem = make_problem(sc, "net", Ts=config.get("loop.Ts"))

@@ -241,6 +241,7 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
     noise = checks.fraction("noise", config.get("loop.noise", noise), high_open=True)
     say = say or (lambda m: None)
     t0 = time.perf_counter()
+    loop = backlight_loop(seeds=seeds, noise=noise, say=say)  # first: without the optimal extra, at once
     plant = TakacheModel()
     bl = backlight_setpoint(LIGHTS, plant)
     rng = backlight_setpoint(np.geomspace(config.get("light.q0_min"), config.get("light.q0_max"), 19), plant)
@@ -275,7 +276,6 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
             row[k], row[f"{k}_sd"] = _stats([f[k] for f in figs])
         mu_rows.append(row)
         say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
-    loop = backlight_loop(seeds=seeds, noise=noise, say=say)
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
                       mu_rows=mu_rows, runs=runs, mu_runs=mu_runs, value_curves=curves, noise=noise,
                       mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu, "q0": q_first,
