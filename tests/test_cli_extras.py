@@ -69,6 +69,7 @@ def test_a_missing_core_module_is_not_taken_for_an_extra(name):
     (["live", "certs", "--out", "lab"], ("asyncua", "cryptography"), "live"),
     (["dashboard", "run.sqlite"], ("starlette", "uvicorn"), "dashboard"),
     (["study", "economic", "--out", "eco"], ("casadi",), "optimal"),
+    (["study", "light", "--out", "li"], ("casadi",), "optimal"),  # its back-light loops: the dynamic optimum
     (["sweep", "examples/small.toml", "--dask", "tcp://127.0.0.1:1", "--out", "sw"], ("dask", "distributed"), "dask"),
 ])
 def test_a_command_whose_extra_is_missing_says_which_install_brings_it(argv, blocked, extra, tmp_path):
