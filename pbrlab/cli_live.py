@@ -86,7 +86,7 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
                            deadline=args.deadline, start_wait=args.start_wait, linger=args.linger, seed=args.seed,
                            noise=args.noise, Ts=args.Ts, faults=args.faults,
                            watchdog=None if args.watchdog == 0 else args.watchdog, safe_D=args.safe_D,
-                           security=security)
+                           security=security, forecast=args.forecast)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     plant = model_flag("--plant", args.plant)
@@ -367,6 +367,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--security", metavar="DIR", help="a folder made by `pbrlab live certs`: Basic256Sha256 "
                    "SignAndEncrypt, trusted client certificates, users")
     p.add_argument("--plant", metavar="MODEL.toml", help="the plant: a model file (default Table 1)")
+    p.add_argument("--forecast", type=number, metavar="H", help="publish the scenario's light over the next H hours "
+                   "as the array node Reactor/Light/Forecast (times [h] then lights), for a reference with "
+                   "forecast = \"node\" (default: not published)")
     p.set_defaults(func=_cmd_serve_plant)
 
     p = sub.add_parser("control", help="run a controller against a reactor over OPC UA, with a historian")

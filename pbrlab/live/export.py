@@ -10,6 +10,8 @@ written by the same :func:`pbrlab.io.write_trajectory_csv` from a :class:`pbrlab
   command (the written one, or the one before if the write was refused), as ``simulate``'s D is
   the actuator's; ``D_asked`` and ``D_written`` are in ``ticks.csv``.
 * ``F_est`` is there when the controller reported it (the model-free iP).
+* ``light_back`` [µmol m^-2 s^-1] and ``oxygen_rate`` [mol m^-3 s^-1] are there when the run measured them
+  (a sensor that was never mapped, or never read good, is not a column; a rejected sample is an empty cell).
 * A missed tick (an outage) is a row with t and nothing else, so the outage shows.
 
 Beside it: ``ticks.csv`` (every column of the historian's tick table, as stored; ``diag`` as
@@ -31,6 +33,7 @@ import numpy as np
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
 from ..trajectory import UNITS, RunSettings, Trajectory
 from .historian import SCHEMA_VERSION, RunLog, SchemaError
+from .nodes import SENSORS
 
 TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
 
@@ -75,6 +78,10 @@ def trajectory(log: RunLog) -> Trajectory:
 
     extra_names = [n for n in UNITS if n not in TRAJECTORY_BASE and any(n in tk.diag for tk in ticks)]
     extras = {n: np.array([tk.diag.get(n, math.nan) for tk in ticks], dtype=float) for n in extra_names}
+    for name in SENSORS:
+        v = col(name)
+        if np.any(np.isfinite(v)):
+            extras[name] = v
     return Trajectory(t=col("t"), q0=col("q0"), X=np.full(len(ticks), math.nan), y=col("y"), y_ref=col("y_ref"),
                       D=col("D_applied"), extras=extras, scenario=str(meta.get("scenario", "")),
                       label=str(meta.get("controller", "live")), settings=settings)

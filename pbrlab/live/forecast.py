@@ -5,6 +5,13 @@ far below 0 or above :data:`~pbrlab.models.Q0_MAX` is bad: no reading). :class:`
 of ``attainable`` and ``mpc`` (:mod:`pbrlab.live.references`): the light measured up to the last tick, and
 beyond it the light measured a whole number of days before once a full day has been measured; until then a
 clear-sky day. It remembers two days of light, one value a tick (:data:`MAX_DAY_TICKS` bounds a day).
+
+A plant may publish its own forecast (the ``light_forecast`` node: a Double array of 2 N numbers, N times [h, the
+plant's clock] then N lights [µmol m^-2 s^-1]). :func:`check_forecast` validates one reading of it: N in
+[2, :data:`MAX_FORECAST`], every number finite, the times strictly increasing, the first no later than the tick
+(it covers now), the last within :data:`FORECAST_REACH` h of it, each light within [LIGHT_DARK, Q0_MAX] (-10..0
+counts as 0). :meth:`LightForecast.use_node` gives a valid one to the forecast: over its span, after the last
+tick measured, it replaces yesterday's light (or the clear sky); outside its span those hold.
 """
 
 from __future__ import annotations
@@ -18,13 +25,18 @@ from .. import checks
 from ..models import Q0_MAX
 from ..scenarios import DaylightProfile
 
-__all__ = ["LIGHT_DARK", "MAX_DAY_TICKS", "MAX_PERIOD", "LightForecast", "day_ticks", "gate_light"]
+__all__ = ["FORECAST_REACH", "LIGHT_DARK", "MAX_DAY_TICKS", "MAX_FORECAST", "MAX_PERIOD", "LightForecast",
+           "check_forecast", "day_ticks", "gate_light"]
 
 MAX_PERIOD = 48.0
 """Longest ``[reference.clear_sky] period`` [h] (a day of the plant's light)."""
 MAX_DAY_TICKS = 100_000
 """Most ticks of one ``period`` [count]: the forecast remembers two days of light, 16 bytes a tick of a day, in
 memory and in every checkpoint (1.4 MB at Ts = 1 s and 24 h)."""
+MAX_FORECAST = 100_000
+"""Most points of a forecast node's reading [count]."""
+FORECAST_REACH = 1e4
+"""Farthest a forecast node's last time may lie past the tick [h]."""
 LIGHT_DARK = -10.0
 """The lowest light reading [µmol m^-2 s^-1] read as darkness (0); below it a reading is bad."""
 
@@ -51,6 +63,51 @@ def gate_light(q0: float) -> tuple[float, bool]:
     if not math.isfinite(q) or q < LIGHT_DARK or q > Q0_MAX:
         return math.nan, True
     return max(q, 0.0), False
+
+
+def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | str:
+    """The (times [h], light [µmol m^-2 s^-1]) of a forecast node's reading at the tick t [h], or why it is unusable.
+
+    Parameters
+    ----------
+    value : object
+        The reading's value: a sequence of 2 N numbers, N times [h, the plant's clock] then N lights
+        [µmol m^-2 s^-1] (see the module docstring).
+    t : float
+        The tick's time [h].
+
+    Returns
+    -------
+    tuple of ndarray, or str
+        The times (N,) and the lights (N,) (-10..0 read as 0); a one-line reason when the reading is not a usable
+        forecast.
+
+    Examples
+    --------
+    >>> check_forecast([0.0, 1.0, 500.0, 400.0], 0.5)
+    (array([0., 1.]), array([500., 400.]))
+    >>> check_forecast([1.0, 0.0, 500.0, 400.0], 0.0)
+    'the times are not strictly increasing'
+    """
+    if isinstance(value, str | bytes) or not isinstance(value, list | tuple | np.ndarray):
+        return f"not an array of numbers ({type(value).__name__})"
+    if any(isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer) for v in value):
+        return "not an array of numbers"
+    a = np.asarray(value, dtype=float)
+    n = a.size // 2
+    if a.ndim != 1 or a.size % 2 or not 2 <= n <= MAX_FORECAST:
+        return f"{a.size} numbers, not 2 N (N times, then N lights) with N in [2, {MAX_FORECAST}]"
+    if not np.all(np.isfinite(a)):
+        return "a number that is not finite"
+    times, light = a[:n], a[n:]
+    if np.any(np.diff(times) <= 0.0):
+        return "the times are not strictly increasing"
+    if times[0] > t + 1e-6 or times[-1] > t + FORECAST_REACH:
+        return (f"the times {times[0]:.6g}..{times[-1]:.6g} h do not start by the tick t = {t:.6g} h or reach past "
+                f"t + {FORECAST_REACH:g} h")
+    if np.any(light < LIGHT_DARK) or np.any(light > Q0_MAX):
+        return f"a light outside [{LIGHT_DARK:g}, {Q0_MAX:g}] µmol m^-2 s^-1"
+    return times, np.maximum(light, 0.0)
 
 
 def day_ticks(period: float, Ts: float) -> int:
@@ -87,6 +144,11 @@ class LightForecast:
         self._buf[:] = np.nan
         self.k_first: int | None = None
         self.k_last: int | None = None
+        self.node: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+
+    def use_node(self, node: tuple[NDArray[np.float64], NDArray[np.float64]] | None) -> None:
+        """Use the plant's forecast (times [h], light [µmol m^-2 s^-1]) of :func:`check_forecast`; None: none."""
+        self.node = node
 
     def record(self, k: int, q0: float) -> None:
         """Remember the light q0 [µmol m^-2 s^-1] measured at tick k [count] (nan: none; k only moves forward)."""
@@ -132,6 +194,12 @@ class LightForecast:
         a, b = self._at(k0), self._at(k0 + 1)
         b = np.where(np.isfinite(b) & (frac > 1e-9), b, a)
         q = (1.0 - frac) * a + frac * b
-        return np.where(np.isfinite(back) & np.isfinite(q), q, sky)
+        out = np.where(np.isfinite(back) & np.isfinite(q), q, sky)
+        node = getattr(self, "node", None)  # a checkpoint of an older pbrlab has none
+        if node is not None:
+            nt, nq = node
+            ahead = (t > t_last + 1e-9 * self.Ts) & (t >= nt[0]) & (t <= nt[-1])
+            out = np.where(ahead, np.interp(t, nt, nq), out)
+        return out
 
 

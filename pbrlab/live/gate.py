@@ -202,6 +202,43 @@ class Gate:
         return "good"
 
 
+def gate_sensor(value: float, status: int, age: float, stale_after: float) -> str | None:
+    """Why one reading of an extra sensor (``light_back``, ``oxygen_rate``) is not used, or None when it is good.
+
+    The same checks as the biomass's, first ones (a sensor the controller does not integrate needs no stuck or
+    Hampel test): ``bad-status`` (Bad, and Uncertain too: never taken for good), ``no-update`` (no finite value),
+    ``stale`` (source timestamp older than ``stale_after``).
+
+    Parameters
+    ----------
+    value : float
+        The reading [its unit] (nan: none).
+    status : int
+        Its OPC UA status code (0 = Good).
+    age : float
+        Age of its source timestamp at the tick [h] (nan: unknown, not judged).
+    stale_after : float
+        Largest age [h].
+
+    Returns
+    -------
+    str or None
+        A verdict of :data:`VERDICTS`, or None for a good reading.
+
+    Examples
+    --------
+    >>> gate_sensor(12.5, 0, 0.0, 0.2), gate_sensor(12.5, 0x40000000, 0.0, 0.2), gate_sensor(12.5, 0, 0.3, 0.2)
+    (None, 'bad-status', 'stale')
+    """
+    if severity(status) >= 1:
+        return "bad-status"
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        return "no-update"
+    if age > stale_after + 1e-9:  # 1e-9 h: the rounding of timestamps
+        return "stale"
+    return None
+
+
 class Hold:
     """The response while the controller cannot be used: hold D, then the safe D (see the module docstring).
 

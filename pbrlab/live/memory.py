@@ -33,7 +33,8 @@ from typing import cast
 from ..control import Bounds
 from ..scenarios import Scenario
 from ..simulate import PlantStepper
-from .nodes import NAMES
+from .nodes import NAMES, SENSORS
+from .sensors import BAD_NOT_SUPPORTED, PlantSensors, light_forecast
 from .transport import ConnectionLost, Reading
 
 __all__ = ["EPOCH", "MemoryPlant", "MemoryTransport", "NAMES", "BAD_OUT_OF_RANGE", "BAD_TYPE_MISMATCH"]
@@ -57,13 +58,18 @@ class MemoryPlant:
         As :class:`pbrlab.simulate.PlantStepper` (noise a fraction of X, Ts [h], bounds [h^-1]).
     epoch : datetime
         Source time of t = 0 (UTC, aware).
+    forecast : float, optional
+        Publish the scenario's light over the next ``forecast`` h as ``light_forecast``
+        (:func:`pbrlab.live.sensors.light_forecast`) [h]; None: it reads BadNotSupported.
     """
 
     def __init__(self, scenario: Scenario, *, noise: float = 0.01, seed: int = 0, Ts: float = 0.1,
                  bounds: Bounds | None = None, plant=None, n_sub: int | None = None,
-                 epoch: datetime = EPOCH) -> None:
+                 epoch: datetime = EPOCH, forecast: float | None = None) -> None:
         self.stepper = PlantStepper(scenario, plant=plant, noise=noise, seed=seed, Ts=Ts, bounds=bounds,
                                     n_sub=n_sub)
+        self.scenario, self.forecast = scenario, forecast
+        self.sensors = PlantSensors(plant, seed, len(self.stepper.case.t) - 1)
         self.bounds = bounds if bounds is not None else Bounds()
         self.epoch = epoch
         self.D = math.nan  # D in force (the last accepted TargetValue); nan before any
@@ -165,7 +171,12 @@ class MemoryPlant:
             return Reading(v, status, st, st)
 
         cur = r(self.last_applied) if math.isfinite(self.last_applied) else r(math.nan, BAD_WAITING)
-        return {"biomass": r(y), "light": r(q0), "reference": r(y_ref), "reference_rate": r(y_ref_dot),
+        extra = self.sensors.measure(self.k, self.stepper.X, q0)
+        sensors = {n: r(extra[n]) if self.sensors.available else r(math.nan, BAD_NOT_SUPPORTED) for n in SENSORS}
+        fc = (r(tuple(light_forecast(self.scenario, self.t, self.forecast, self.stepper.Ts)))
+              if self.forecast is not None else r(math.nan, BAD_NOT_SUPPORTED))
+        return {**sensors, "light_forecast": fc,
+                "biomass": r(y), "light": r(q0), "reference": r(y_ref), "reference_rate": r(y_ref_dot),
                 "d_current": cur, "d_target": r(self.D) if math.isfinite(self.D) else r(math.nan, BAD_WAITING),
                 "mode": r(self.mode), "clock": r(self.t), "tick": r(float(self.k)), "period": r(self.stepper.Ts),
                 "finished": r(float(self.stepper.done))}

@@ -32,14 +32,21 @@ from types import MappingProxyType
 
 from ..io import TomlSyntaxError, read_toml
 
-__all__ = ["REQUIRED", "OPTIONAL", "NAMES", "NodeMap", "BrowsePath", "NodeIdText", "DEFAULT_NODES", "load_nodes"]
+__all__ = ["REQUIRED", "OPTIONAL", "NAMES", "SENSORS", "NodeMap", "BrowsePath", "NodeIdText", "DEFAULT_NODES",
+           "load_nodes"]
 
 REQUIRED: tuple[str, ...] = ("biomass", "d_target", "clock")
 """Logical names every mapping must give."""
 OPTIONAL: tuple[str, ...] = ("light", "d_current", "reference", "reference_rate", "mode", "tick", "period",
-                              "finished")
+                              "finished", "light_back", "oxygen_rate", "light_forecast")
 """Logical names a mapping may give. ``finished`` is a Boolean node: False while the plant runs, True once it
-reached its horizon (no sample will follow the one published); a PLC without one simply does not map it."""
+reached its horizon (no sample will follow the one published); a PLC without one simply does not map it.
+``light_back`` (G(L) behind the culture [µmol m^-2 s^-1]) and ``oxygen_rate`` (<J_O2> X [mol m^-3 s^-1]) are
+measurements a reactor may have: not mapped, the controller's Sample says None. ``light_forecast`` is a Double
+array, N times [h, the plant's clock] then N lights [µmol m^-2 s^-1] (:func:`pbrlab.live.forecast.check_forecast`),
+read only by a reference with ``forecast = "node"``."""
+SENSORS: tuple[str, ...] = ("light_back", "oxygen_rate")
+"""The logical names of the extra measurements (the fields of :class:`pbrlab.control.Sample` they fill)."""
 NAMES: tuple[str, ...] = REQUIRED + OPTIONAL
 """Every logical name, required first."""
 
@@ -49,7 +56,9 @@ PATHS: dict[str, tuple[str, ...]] = {
     "biomass": ("Biomass", "SensorValue"), "light": ("Light", "SensorValue"),
     "d_target": ("DilutionRate", "TargetValue"), "d_current": ("DilutionRate", "CurrentValue"),
     "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
-    "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",), "finished": ("Finished",)}
+    "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",), "finished": ("Finished",),
+    "light_back": ("LightBack", "SensorValue"), "oxygen_rate": ("OxygenRate", "SensorValue"),
+    "light_forecast": ("Light", "Forecast")}
 """Browse path under Objects/Reactor of each logical name in the virtual reactor (the server builds them in this
 order)."""
 WRITABLE: tuple[str, ...] = ("d_target", "mode", "reference")

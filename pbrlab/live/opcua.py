@@ -77,9 +77,14 @@ def _reading(dv: ua.DataValue) -> Reading:
     status = int(dv.StatusCode.value) if dv.StatusCode is not None else 0
     raw = dv.Value.Value if dv.Value is not None else None
     if status >> 30 >= 2 or raw is None:
-        value: float | str = math.nan
+        value: float | str | tuple[float, ...] = math.nan
     elif isinstance(raw, str):
         value = raw
+    elif isinstance(raw, list | tuple):  # an array node (light_forecast): its numbers, checked by the reader
+        try:
+            value = tuple(float(v) for v in raw)
+        except (TypeError, ValueError):
+            value = math.nan
     else:
         try:
             value = float(raw)

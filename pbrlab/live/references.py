@@ -35,7 +35,10 @@ days before (yesterday's light as tomorrow's forecast) once a full day (``period
 measured; until then a clear-sky day (:class:`pbrlab.scenarios.DaylightProfile`, ``[reference.clear_sky]``:
 ``q_night`` 100, ``q_peak`` 1000 µmol m^-2 s^-1, ``sunrise`` 6 h, ``sunset`` 18 h, ``period`` 24 h by default), on
 the plant's clock (t = 0 is midnight). A tick without a light reading leaves a hole that the clear-sky shape
-fills.
+fills. With ``forecast = "node"`` the plant's own forecast (its ``light_forecast`` node, read at every tick and
+validated by :func:`~pbrlab.live.forecast.check_forecast`) replaces that memory over the future it covers; a
+reading that is Bad or fails the check is not used (the measured-light forecast holds) and raises one
+``forecast-bad`` alarm per streak.
 
 The light is gated (:func:`~pbrlab.live.forecast.gate_light`) before it is used or remembered: a reading a
 little below 0 (a PAR sensor in the dark reads slightly negative, down to
@@ -72,6 +75,9 @@ KINDS = ("constant", "schedule", "optimal", "attainable", "mpc")
 """The kinds of reference of ``[reference] kind``."""
 SHAPES = ("steps", "ramps")
 """The shapes of a schedule."""
+FORECASTS = ("measured", "node")
+"""Where the light forecast of ``attainable`` and ``mpc`` comes from: the light measured, or the plant's forecast
+node (``light_forecast``; the measured light where it is bad or does not reach)."""
 MAX_POINTS = 100_000
 """Most points of a schedule (a count)."""
 CATCH_UP = 20
@@ -79,7 +85,8 @@ CATCH_UP = 20
 longer gap it starts again from the culture's sample."""
 _USES_MODEL = ("optimal", "attainable", "mpc")
 _KEYS = {"constant": {"value"}, "schedule": {"times", "values", "shape"}, "optimal": {"model"},
-         "attainable": {"model", "clear_sky"}, "mpc": {"model", "clear_sky", "horizon", "every", "noise"}}
+         "attainable": {"model", "clear_sky", "forecast"},
+         "mpc": {"model", "clear_sky", "horizon", "every", "noise", "forecast"}}
 
 
 def _fail(where: str, exc: Exception) -> ValueError:
@@ -125,6 +132,9 @@ class ReferenceSpec:
         The MPC re-solves every this many ticks [count], >= 1.
     noise : float, optional
         The measurement noise the MPC's estimator assumes (a fraction of X; default ``config`` ``loop.noise``).
+    forecast : {"measured", "node"}
+        The light forecast of ``attainable`` and ``mpc``: the light measured (default), or the plant's forecast
+        node ``light_forecast`` where it is good (the measured light elsewhere).
 
     Raises
     ------
@@ -142,6 +152,7 @@ class ReferenceSpec:
     horizon: float = 24.0
     every: int = 1
     noise: float | None = None
+    forecast: str = "measured"
     growth: GrowthModel | None = field(default=None, repr=False, compare=False)
     """The model read from ``model`` (Table 1 for None), for the kinds that use one; set by the constructor."""
     model_sha256: str | None = field(default=None, repr=False)
@@ -169,6 +180,7 @@ class ReferenceSpec:
                     high=MAX_PERIOD)
         checks.real("reference.horizon", self.horizon, "h", low=0.0, low_open=True, high=24.0 * 365)
         checks.integer("reference.every", self.every, low=1, high=10**6)
+        checks.choice("reference.forecast", self.forecast, FORECASTS)
         if self.noise is not None:
             checks.real("reference.noise", self.noise, low=0.0, high=1.0, high_open=True)
         if k == "mpc" and importlib.util.find_spec("casadi") is None:
@@ -219,6 +231,8 @@ class ReferenceSpec:
         cs = self.clear_sky
         sky = (f"forecast: yesterday's measured light, until a day is seen a clear sky (night {cs.q_night:g}, noon "
                f"{cs.q_peak:g}, sun {cs.sunrise:g}-{cs.sunset:g} h)")
+        if self.forecast == "node":
+            sky = f"forecast: the plant's forecast node where good, else {sky[len('forecast: '):]}"
         if k == "attainable":
             return f"attainable: X*(q0) as closely as the culture can follow, model {model}; {sky}"
         return f"mpc: economic MPC plans D, horizon {self.horizon:g} h, model {model}; {sky}"

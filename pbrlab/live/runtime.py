@@ -50,6 +50,7 @@ from ..control import Controller
 from .config import RuntimeConfig, _int, _num
 from .gate import Notice
 from .historian import MODES, Alarm, Audit, HistorianProtocol, TickRecord, check_request_id, utc_now
+from .nodes import SENSORS
 from .references import Checkpoint
 from .tick import Decision, Readings, Settled, TickState, decide, settle, track
 from .transport import ConnectionLost, Reading, Transport, TransportError
@@ -57,8 +58,11 @@ from .transport import ConnectionLost, Reading, Transport, TransportError
 __all__ = ["OperatorAction", "RunSummary", "run", "track"]  # settings: pbrlab.live.config (imported here too)
 
 LOG = logging.getLogger("pbrlab.live")
-READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current", "mode")
+READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current", "mode", "light_back", "oxygen_rate")
 """The names read at each tick (those the transport maps)."""
+FORECAST = "light_forecast"
+"""The logical name of the plant's light forecast (an array), read at each tick by a reference with
+``forecast = "node"``."""
 FINISHED = "finished"
 """The logical name of the plant's "run ended" flag (a Boolean, True at its horizon), read when mapped."""
 FINISHED_POLL = 1.0
@@ -203,6 +207,8 @@ class _Loop:
         mapped = getattr(self.transport, "nodes", None)
         self.mapped = {n for n in (*READ, "period", FINISHED) if mapped is None or n in mapped}
         self.names = tuple(n for n in (*READ, FINISHED) if n in self.mapped)
+        if self.s.reference is not None and self.s.reference.spec.forecast == "node":
+            self.names = (*self.names, FORECAST) if mapped is None or FORECAST in mapped else self.names
         self.writable = {n for n in ("reference", "mode") if n in self.mapped}
 
     # -- helpers -----------------------------------------------------------------------------------------
@@ -408,6 +414,9 @@ async def run(transport: Transport, controller: Controller,
         if src is not None and src.kind in ("optimal", "attainable", "mpc") and "light" not in L.names:
             raise ValueError(f"the transport maps no light node; the {src.kind} reference needs the measured light "
                              "(map `light` in NODES.toml, or give a schedule or a constant reference)")
+        if src is not None and src.spec.forecast == "node" and FORECAST not in L.names:
+            raise ValueError(f"the transport maps no {FORECAST} node; the {src.kind} reference has forecast = "
+                             f"\"node\" (map {FORECAST} in NODES.toml, or use forecast = \"measured\")")
         return await _main(L, ticks, until, resume)
     finally:
         try:
@@ -644,11 +653,23 @@ def _readings(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> R
         source = t_c + (yb.source_time - clock.source_time).total_seconds() / 3600.0
     m = rd.get("mode")
     current = _good(rd.get("d_current"))
+    extra: dict[str, Any] = {}
+    for name in SENSORS:
+        rs = rd.get(name)
+        if rs is not None:
+            src = math.nan
+            if rs.source_time is not None and clock.source_time is not None:
+                src = t_c + (rs.source_time - clock.source_time).total_seconds() / 3600.0
+            extra[name] = (_value(rs), int(rs.status), src)
+    fc = rd.get(FORECAST)
+    if fc is not None:
+        extra.update(light_forecast=fc.value, forecast_status=int(fc.status))
     return Readings(k=L.k, t_clock=t_c, y=_value(yb), status=int(yb.status) if yb is not None else 0x80000000,
                     source=source, q0=_good(rd.get("light")), reference=_good(rd.get("reference")),
                     reference_rate=_good(rd.get("reference_rate")),
                     current=current if math.isfinite(current) else None,
-                    mode=str(m.value) if m is not None and m.quality == "good" and m.value in MODES else None)
+                    mode=str(m.value) if m is not None and m.quality == "good" and m.value in MODES else None,
+                    **extra)
 
 
 def _notify(L: _Loop, k: int, t: float, notices: tuple[Notice, ...],
@@ -733,7 +754,8 @@ def _record(L: _Loop, d: Decision, out: Settled, rds: Readings, y_source: str | 
     sm = d.sample
     rec = TickRecord(k=d.k, t=d.t, wall=utc_now(), y=rds.y, y_status=rds.status, y_source=y_source, q0=rds.q0,
                      y_ref=sm.y_ref, y_ref_dot=sm.y_ref_dot, verdict=d.verdict.verdict, D_asked=d.D_asked,
-                     D_applied=out.D_applied, D_written=out.D_written, mode=d.mode, response=d.response, diag=d.diag)
+                     D_applied=out.D_applied, D_written=out.D_written, mode=d.mode, response=d.response, diag=d.diag,
+                     **{n: math.nan if getattr(sm, n) is None else getattr(sm, n) for n in SENSORS})
     audit = [a if a.k is not None else replace(a, k=d.k, t=d.t) for a in L.pending_audit]  # start/resume: first tick
     L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=rds.current)
     L.alarms += len(L.pending_alarms)

@@ -5,8 +5,12 @@ Address space (namespace ``urn:pbrlab:virtual-reactor``, under Objects/Reactor):
 writable, EURange), DilutionRate/CurrentValue (D the pump applies [h^-1]), Reference/TargetValue (y_ref
 [kg m^-3], writable), Reference/Rate (y_ref_dot [kg m^-3 h^-1]), Mode ("auto" | "manual", writable), Clock
 (t [h]), Tick (k), SamplingPeriod (Ts [h]), Finished (Boolean: False while the plant runs, True once it reached its
-horizon). Every value of sample k carries SourceTimestamp = epoch + t_k; Clock and Tick are written last, and at
-the horizon Finished = True after them (stamped with the last sample's time): a client that reads Finished True
+horizon), LightBack/SensorValue (G(L) [µmol m^-2 s^-1]) and OxygenRate/SensorValue (<J_O2> X [mol m^-3 s^-1]),
+each with its own noise (:class:`pbrlab.live.sensors.PlantSensors`; BadNotSupported for a plant without them),
+and Light/Forecast (a Double array: the scenario's light over the next ``forecast`` h, N times [h] then N lights
+[µmol m^-2 s^-1], :func:`pbrlab.live.sensors.light_forecast`; BadNotSupported unless ``forecast`` is set).
+Every value of sample k carries SourceTimestamp = epoch + t_k; Clock and Tick are written last, and at the horizon
+Finished = True after them (stamped with the last sample's time): a client that reads Finished True
 knows that the sample it has is the last one. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
 Tick and SimTime) emitted by the Reactor object: ``watchdog``, ``watchdog-clear``, ``refused-write``,
 ``late-command``, ``deadline``, ``fault-start``, ``fault-end``, ``mode``, ``reference``, ``start``, ``horizon``.
@@ -55,8 +59,9 @@ from ..sampling import check_Ts, sampling_grid
 from ..scenarios import SCENARIOS, Scenario, get_scenario
 from ..simulate import PlantStepper
 from .faults import Fault, FaultPlan, Restart, load_faults
-from .nodes import PATHS, VIRTUAL_REACTOR_URI, WRITABLE
+from .nodes import PATHS, SENSORS, VIRTUAL_REACTOR_URI, WRITABLE
 from .security import SecurityConfig, apply_server_security, check_host, is_anonymous
+from .sensors import BAD_NOT_SUPPORTED, PlantSensors, light_forecast
 from .transport import is_loopback
 
 log = logging.getLogger("pbrlab.live")
@@ -77,6 +82,8 @@ def _status_name(code: int) -> str:
 SPEED_RANGE = (1e-3, 1e5)
 """Speeds allowed (simulated time per wall time): a Ts of 0.1 h then lasts 100 h to 3.6 ms of wall time (faster,
 the server could not publish each sample; slower, a run would never visibly tick)."""
+FORECAST_MAX = 100_000
+"""Most points of the published light forecast (a count)."""
 WALL_MAX_S = 1e6
 """Longest wall-time setting allowed (deadline, start_wait, linger) [s], about 11.6 days."""
 
@@ -122,6 +129,10 @@ class ServerConfig:
         Basic256Sha256 SignAndEncrypt, trusted client certificates, users; None: no security.
     bounds : Bounds
         Pump bounds [h^-1].
+    forecast : float, optional
+        Publish the scenario's light over the next ``forecast`` h at each sample as Reactor/Light/Forecast [h],
+        within [Ts, 1e4] and at most :data:`FORECAST_MAX` points of Ts; None (the default): the node reads
+        BadNotSupported.
     """
 
     endpoint: str = "opc.tcp://127.0.0.1:4840"
@@ -139,6 +150,7 @@ class ServerConfig:
     safe_D: float = 0.0
     security: SecurityConfig | None = None
     bounds: Bounds = field(default_factory=Bounds)
+    forecast: float | None = None
 
     def __post_init__(self) -> None:
         u: ParseResult | None = urlparse(self.endpoint) if isinstance(self.endpoint, str) else None
@@ -183,6 +195,8 @@ class ServerConfig:
         FaultPlan(faults, self.Ts)  # what only the sampling period decides (a delay of 0 samples), refused now
         if self.security is not None and not isinstance(self.security, SecurityConfig):
             raise ValueError(f"security must be a SecurityConfig, got {type(self.security).__name__}")
+        if self.forecast is not None:
+            real("forecast", self.forecast, "h", low=self.Ts, high=min(1e4, (FORECAST_MAX - 1) * self.Ts))
         sampling_grid(self.make_scenario(), self.Ts)
 
     @property
@@ -256,6 +270,8 @@ class VirtualReactor:
         self.config = cfg = config if config is not None else ServerConfig()
         self.stepper = PlantStepper(cfg.make_scenario(), plant=plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
                                     bounds=cfg.bounds)
+        self.scenario = cfg.make_scenario()
+        self.sensors = PlantSensors(plant, cfg.seed, len(self.stepper.case.t) - 1)
         self.fault_plan = FaultPlan(cast(tuple[Fault, ...], cfg.faults), cfg.Ts)  # a tuple once the config is built
         self.alarms: deque[AlarmRecord] = deque(maxlen=10_000)
         self.late = 0
@@ -398,7 +414,7 @@ class VirtualReactor:
         parents: dict[str, Any] = {}
         D, S, I64 = ua.VariantType.Double, ua.VariantType.String, ua.VariantType.Int64
         kinds = {"mode": (S, "auto"), "tick": (I64, 0), "period": (D, cfg.Ts),
-                 "finished": (ua.VariantType.Boolean, False)}
+                 "finished": (ua.VariantType.Boolean, False), "light_forecast": (D, [0.0, 0.0])}
         for name, path in PATHS.items():
             parent = reactor
             if len(path) == 2:
@@ -407,6 +423,8 @@ class VirtualReactor:
                 parent = parents[path[0]]
             vt, v0 = kinds.get(name, (D, 0.0))
             node = self._nodes[name] = await parent.add_variable(idx, path[-1], ua.Variant(v0, vt))
+            if name == "light_forecast":
+                await node.write_value_rank(ua.ValueRank.OneDimension)
             if name in WRITABLE:
                 await node.set_writable()
                 self._checks[(node.nodeid.NamespaceIndex, node.nodeid.Identifier)] = name
@@ -438,6 +456,14 @@ class VirtualReactor:
         for name, v in (("light", q0), ("reference", y_ref), ("reference_rate", y_ref_dot),
                         ("d_current", self._applied)):
             await self._write(name, v, D, k)
+        extra = self.sensors.measure(k, st.X, q0)
+        for name in SENSORS:
+            v = extra[name]
+            await self._write(name, v if self.sensors.available else None, D, k,
+                              0 if self.sensors.available else BAD_NOT_SUPPORTED)
+        hours = self.config.forecast
+        await self._write("light_forecast", None if hours is None else light_forecast(self.scenario, t, hours, st.Ts),
+                          D, k, 0 if hours is not None else BAD_NOT_SUPPORTED)
         await self._write("clock", t, D, k)
         await self._write("tick", k, ua.VariantType.Int64, k)
 

@@ -22,10 +22,13 @@ from typing import Any
 
 from ..control import Controller, Sample
 from .config import RuntimeConfig
-from .gate import Gate, Hold, Notice, Verdict
+from .forecast import check_forecast
+from .gate import Gate, Hold, Notice, Verdict, gate_sensor
 from .historian import MODES
+from .nodes import SENSORS
 from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
+from .transport import severity
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
 
@@ -84,6 +87,17 @@ class Readings:
         D the pump reports over the last interval [h^-1] (None: not measured).
     mode : str or None
         The mode the plant shows (``"auto"`` / ``"manual"``; None: no node, or not Good).
+    light_back, oxygen_rate : tuple of (float, int, float) or None
+        The reading of that sensor (G(L) [µmol m^-2 s^-1], <J_O2> X [mol m^-3 s^-1]): its value (nan: none),
+        status code and source time on the run's clock [h] (nan: unknown); None: the sensor is not mapped (the
+        Sample says None). :func:`decide` gates each (:func:`pbrlab.live.gate.gate_sensor`; light_back also
+        as a light, :func:`~pbrlab.live.forecast.gate_light`): a rejected one is nan in the Sample, with one
+        ``<name>-bad`` alarm per streak.
+    light_forecast : object
+        The value of the plant's forecast node (2 N numbers; None: not read). Used by a reference with
+        ``forecast = "node"`` when :func:`~pbrlab.live.forecast.check_forecast` accepts it.
+    forecast_status : int
+        The forecast reading's OPC UA status code (0 = Good).
     """
 
     k: int
@@ -96,6 +110,10 @@ class Readings:
     reference_rate: float = math.nan
     current: float | None = None
     mode: str | None = None
+    light_back: tuple[float, int, float] | None = None
+    oxygen_rate: tuple[float, int, float] | None = None
+    light_forecast: object = None
+    forecast_status: int = 0
 
 
 @dataclass
@@ -133,6 +151,10 @@ class TickState:
         The controller (or the reference) failed on the last usable tick (its alarm was raised).
     light_streak : bool
         The last tick's light reading was bad (its ``light-bad`` alarm was raised).
+    sensor_streak : dict of str to bool
+        The last tick's reading of that extra sensor was rejected (its ``<name>-bad`` alarm was raised).
+    forecast_streak : bool
+        The last tick's forecast node was unusable (its ``forecast-bad`` alarm was raised).
     manual_D : OperatorAction or None
         An operator's manual D (:class:`pbrlab.live.runtime.OperatorAction`) to write at this tick.
     verdicts : dict of str to int
@@ -154,6 +176,8 @@ class TickState:
     reference: ReferenceSource | None = field(default=None, init=False)
     error_streak: bool = field(default=False, init=False)
     light_streak: bool = field(default=False, init=False)
+    sensor_streak: dict[str, bool] = field(default_factory=dict, init=False)
+    forecast_streak: bool = field(default=False, init=False)
     manual_D: Any = field(default=None, init=False)
     verdicts: dict[str, int] = field(default_factory=dict, init=False)
 
@@ -276,6 +300,49 @@ def _mpc_notice(src: ReferenceSource, D: float) -> tuple[Notice, ...]:
                                       f"so far); it holds D = {D:.6g} h^-1"[:300]),)
 
 
+def _sensors(r: Readings, s: TickState, notices: list[Notice]) -> dict[str, float | None]:
+    """The Sample's light_back and oxygen_rate of one tick's readings: None unmapped, nan rejected (one alarm a
+    streak), else the value."""
+    out: dict[str, float | None] = {}
+    for name in SENSORS:
+        raw = getattr(r, name)
+        if raw is None:
+            out[name] = None
+            continue
+        value, status, source = raw
+        why = gate_sensor(value, status, r.t_clock - source if math.isfinite(source) else math.nan,
+                          s.cfg.stale_after)
+        if why is None and name == "light_back":
+            value, bad = gate_light(value)
+            why = "range" if bad else None
+        out[name] = float(value) if why is None else math.nan
+        if why is not None and not s.sensor_streak.get(name):
+            notices.append(Notice(f"{name}-bad", 400, f"the {name} reading is not used: {why} (value {value!r}, "
+                                                     f"status 0x{int(status) & 0xFFFFFFFF:08X}); the sample says "
+                                                     "nan until a good one"[:300]))
+        s.sensor_streak[name] = why is not None
+    return out
+
+
+def _use_forecast(r: Readings, s: TickState, src: ReferenceSource, t: float) -> tuple[Notice, ...]:
+    """Give the plant's forecast node to a reference with ``forecast = "node"`` (one alarm a streak of bad ones)."""
+    if src.forecast is None or src.spec.forecast != "node":
+        return ()
+    if severity(r.forecast_status) != 0:
+        got: object = f"status 0x{int(r.forecast_status) & 0xFFFFFFFF:08X}"
+    elif r.light_forecast is None:
+        got = "no reading"
+    else:
+        got = check_forecast(r.light_forecast, t)
+    bad = isinstance(got, str)
+    src.forecast.use_node(None if bad else got)  # type: ignore[arg-type]  # a (times, light) pair when not bad
+    first, s.forecast_streak = bad and not s.forecast_streak, bad
+    if not first:
+        return ()
+    return (Notice("forecast-bad", 500, f"the light_forecast node is not used ({got}); the forecast is the "
+                                        "measured light until a good one"[:300]),)
+
+
 def decide(readings: Readings, state: TickState) -> Decision:
     """The decision of one tick: quality gate, controller step, hold, safety layer (no I/O, no clock, no await).
 
@@ -312,7 +379,9 @@ def decide(readings: Readings, state: TickState) -> Decision:
                                                  "remembered (until a good reading)"[:300]))
     s.light_streak = bad_light
     if src is not None:
+        notices.extend(_use_forecast(r, s, src, t))
         src.observe(k, q0)
+    extra = _sensors(r, s, notices)
     ref_error: Exception | None = None
     y_ref, y_ref_dot = r.reference, r.reference_rate
     if math.isfinite(y_ref):
@@ -334,7 +403,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
         y_ref_dot = 0.0
     current = _finite(r.current)
     prior = current if current is not None else s.applied  # D applied over the last interval
-    sample = Sample(t, r.y, y_ref, y_ref_dot, q0, None if s.fresh else prior)
+    sample = Sample(t, r.y, y_ref, y_ref_dot, q0, None if s.fresh else prior, **extra)
     D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
     planner = src.mpc if src is not None and s.mpc_plans else None  # the MPC plans D: the controller is not stepped
     if v.usable and planner is None and not math.isfinite(y_ref):

@@ -57,9 +57,10 @@ class Reading:
 
     Parameters
     ----------
-    value : float or str
+    value : float, str or tuple of float
         The value in the node's unit [kg m^-3 for biomass, h^-1 for a dilution rate, h for the clock, ...];
-        nan when there is no value (a Bad status, no update); a str for a String node (``mode``).
+        nan when there is no value (a Bad status, no update); a str for a String node (``mode``); a tuple of
+        floats for an array node (``light_forecast``).
     status : int
         OPC UA StatusCode value [count: a 32-bit code] (0 = Good); ``status >> 30`` is the severity.
     source_time : datetime or None
@@ -68,7 +69,7 @@ class Reading:
         When the server last handled the value (UTC, timezone-aware); None when it gave none.
     """
 
-    value: float | str
+    value: float | str | tuple[float, ...]
     status: int
     source_time: datetime | None
     server_time: datetime | None

@@ -161,7 +161,7 @@ def other_files(tmp_path: Path) -> dict[str, Path]:
     with closing(sqlite3.connect(newer)) as conn:
         conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
     return {"not an SQLite database": text, "another application": foreign,
-            f"schema version {SCHEMA_VERSION + 1}; this pbrlab reads version {SCHEMA_VERSION}": newer}
+            f"schema version {SCHEMA_VERSION + 1}; this pbrlab reads versions 1 to {SCHEMA_VERSION}": newer}
 
 
 @pytest.mark.parametrize("opener", ["resume", "read"])

@@ -64,6 +64,11 @@ class TickRecord:
         Controller diagnostics, e.g. ``{"F_est": ...}`` [kg m^-3 h^-1].
     reason : str or None
         Why a tick was missed (None otherwise).
+    light_back : float
+        The back light G(L) of the tick's Sample [µmol m^-2 s^-1]; nan (NULL in the file) when the sensor is not
+        mapped or this reading was rejected (Bad, Uncertain, not finite, stale).
+    oxygen_rate : float
+        The oxygen production rate <J_O2> X of the tick's Sample [mol m^-3 s^-1]; nan as ``light_back``.
     """
 
     k: int
@@ -83,6 +88,8 @@ class TickRecord:
     response: str | None = "control"
     diag: Mapping[str, float] = field(default_factory=dict)
     reason: str | None = None
+    light_back: float = math.nan
+    oxygen_rate: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -190,14 +197,15 @@ def _nan(x: float | None) -> float:
 def _tick(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
     d = dict(row)
     for name in _FLOAT_FIELDS:
-        d[name] = _nan(d[name])
+        d[name] = _nan(d.get(name))  # a file of schema 1 has no light_back, oxygen_rate
     d["diag"] = {key: _nan(v) for key, v in json.loads(d["diag"] or "{}").items()}
     return TickRecord(**d)
 
 
 
 _TICK_FIELDS = [f.name for f in fields(TickRecord)]
-_FLOAT_FIELDS = {"t", "y", "q0", "y_ref", "y_ref_dot", "D_asked", "D_applied", "D_written"}
+_FLOAT_FIELDS = {"t", "y", "q0", "y_ref", "y_ref_dot", "D_asked", "D_applied", "D_written", "light_back",
+                 "oxygen_rate"}
 
 
 def _index(k: int | None) -> int | None:

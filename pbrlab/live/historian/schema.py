@@ -10,8 +10,12 @@ from pathlib import Path
 
 from .records import VERDICTS
 
-SCHEMA_VERSION = 1
-"""Version of the file's schema (``PRAGMA user_version``)."""
+SCHEMA_VERSION = 2
+"""Version of the file's schema (``PRAGMA user_version``). Version 2 added the columns ``light_back`` and
+``oxygen_rate`` at the end of ``ticks``; a file of version 1 is read as it is (those fields nan) and upgraded in
+place (the two columns added, NULL in its old rows) when a runtime resumes it (:func:`upgrade`)."""
+ADDED = {2: ("light_back", "oxygen_rate")}
+"""The columns of ``ticks`` each version added (at the end, REAL, NULL in older rows)."""
 APPLICATION_ID = 0x50425248
 """``PRAGMA application_id`` of a pbrlab historian ("PBRH")."""
 _TABLES = ("meta", "ticks", "checkpoints", "alarms", "audit")
@@ -23,7 +27,8 @@ CREATE TABLE ticks (
     y REAL, y_status INTEGER, y_source TEXT, q0 REAL, y_ref REAL, y_ref_dot REAL,
     verdict TEXT NOT NULL CHECK (verdict IN ({", ".join(repr(v) for v in (*VERDICTS, "missed"))})),
     D_asked REAL, D_applied REAL, D_written REAL,
-    mode TEXT CHECK (mode IS NULL OR mode IN ('auto', 'manual')), response TEXT, diag TEXT, reason TEXT);
+    mode TEXT CHECK (mode IS NULL OR mode IN ('auto', 'manual')), response TEXT, diag TEXT, reason TEXT,
+    light_back REAL, oxygen_rate REAL);
 CREATE TABLE checkpoints (k INTEGER PRIMARY KEY, state BLOB NOT NULL CHECK (typeof(state) = 'blob'));
 CREATE TABLE alarms (id INTEGER PRIMARY KEY, k INTEGER, t REAL, wall TEXT NOT NULL, code TEXT NOT NULL,
     severity INTEGER NOT NULL CHECK (severity BETWEEN 1 AND 1000), message TEXT NOT NULL);
@@ -53,9 +58,35 @@ def columns() -> dict[str, tuple[str, ...]]:
     return _COLUMNS
 
 
-def _damage(conn: sqlite3.Connection) -> str | None:
+def _columns_of(version: int) -> dict[str, tuple[str, ...]]:
+    """The columns of each table in a file of schema ``version``."""
+    later = {c for v, added in ADDED.items() if v > version for c in added}
+    return {t: tuple(c for c in cols if t != "ticks" or c not in later) for t, cols in columns().items()}
+
+
+def upgrade(conn: sqlite3.Connection) -> int:
+    """Bring a checked historian of an older schema to :data:`SCHEMA_VERSION`, in one transaction; the old version.
+
+    Only adds the columns of :data:`ADDED` (NULL in the rows there are): nothing stored is changed.
+
+    Parameters
+    ----------
+    conn : sqlite3.Connection
+        A read-write connection of :func:`open_checked` (autocommit mode).
+    """
+    version = int(conn.execute("PRAGMA user_version").fetchone()[0])
+    if version < SCHEMA_VERSION:
+        with transaction(conn):
+            for v in range(version + 1, SCHEMA_VERSION + 1):
+                for c in ADDED.get(v, ()):
+                    conn.execute(f"ALTER TABLE ticks ADD COLUMN {c} REAL")
+            conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+    return version
+
+
+def _damage(conn: sqlite3.Connection, version: int = SCHEMA_VERSION) -> str | None:
     """What is wrong with an open historian's tables (a column lost, renamed or added; a corrupted page), or None."""
-    for table, want in columns().items():
+    for table, want in _columns_of(version).items():
         have = tuple(r[1] for r in conn.execute(f"PRAGMA table_info({table})"))
         if have != want:
             lost = [c for c in want if c not in have]
@@ -103,13 +134,13 @@ def open_checked(path: Path, *, readonly: bool) -> sqlite3.Connection:
         if app != APPLICATION_ID:
             raise SchemaError(f"{str(path)!r} is not a pbrlab historian: an SQLite database of another "
                               f"application (application_id {app:#x})")
-        if version != SCHEMA_VERSION:
+        if not 1 <= version <= SCHEMA_VERSION:
             raise SchemaError(f"{str(path)!r} is a pbrlab historian of schema version {version}; this pbrlab "
-                              f"reads version {SCHEMA_VERSION}")
+                              f"reads versions 1 to {SCHEMA_VERSION}")
         missing = [t for t in _TABLES if t not in _tables(conn)]
         if missing:
             raise SchemaError(f"{str(path)!r} is a damaged pbrlab historian: table(s) {', '.join(missing)} missing")
-        damage = _damage(conn)
+        damage = _damage(conn, version)
         if damage is not None:
             raise SchemaError(f"{str(path)!r} is a damaged pbrlab historian: {damage}; nothing was read or written")
     except sqlite3.DatabaseError as exc:

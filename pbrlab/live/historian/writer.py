@@ -33,7 +33,7 @@ from .records import (
     utc_now,
 )
 from .requests import close_requests
-from .schema import _SCHEMA, open_checked, transaction
+from .schema import _SCHEMA, SCHEMA_VERSION, open_checked, transaction, upgrade
 
 try:
     import fcntl
@@ -210,6 +210,11 @@ class Historian(RunLog):
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")
             if exists:
+                old = upgrade(conn)  # a file of an older schema gets the new columns (nothing else changes)
+                if old != SCHEMA_VERSION:
+                    with transaction(conn):
+                        conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, "
+                                     "?, ?)", (None, None, utc_now(), "pbrlab", "schema", old, SCHEMA_VERSION))
                 self._merge_meta(conn)
         except BaseException:
             conn.close()
