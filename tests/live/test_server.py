@@ -160,11 +160,14 @@ def test_address_space_types_ranges_and_stamps():
             assert p.idx != 2 or await c.get_namespace_array()   # looked up by URI, whatever the index
             r0 = await p.read(*PATHS)
             types = {k: dv.Value.VariantType for k, dv in r0.items()}
-            assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64, "finished": ua.VariantType.Boolean}
+            assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64, "finished": ua.VariantType.Boolean,
+                             "light_forecast": ua.VariantType.Null}  # not published: BadNotSupported, no value
+            assert r0["light_forecast"].StatusCode.value == ua.StatusCodes.BadNotSupported
             assert r0["finished"].Value.Value is False
             assert r0["period"].Value.Value == 0.2 and r0["mode"].Value.Value == "auto"
             assert r0["light"].Value.Value == 600.0 and r0["reference"].Value.Value == 0.38
             assert {r0[k].SourceTimestamp for k in PATHS if k not in ("period", "mode", "d_target")} == {r.epoch}
+            assert r0["light_back"].Value.Value > 0 and r0["oxygen_rate"].Value.Value > 0
             eu = await p.n["d_target"].get_child(f"{p.idx}:EURange")
             rng = await eu.read_value()
             assert (rng.Low, rng.High) == (0.0, 0.5)
