@@ -1,4 +1,4 @@
-"""The plant's extra measurements (G(L), <J_O2> X) from the plants to the runtime's Sample, the historian and the export.
+"""The extra measurements (G(L), <J_O2> X) from the plants to the runtime's Sample, the historian and the export.
 
 References: G(L) is the plant's profile :meth:`TakacheModel.irradiance` at z = L, <J_O2> the plant's own Gauss
 quadrature over depth (:meth:`TakacheModel.mean_oxygen_rate_quadrature`), the noise ``numpy.random.default_rng(
