@@ -238,3 +238,32 @@ def test_the_reference_is_sent_as_a_number(browser, dashboard, run):
     assert send(d, "reference", "0.45", who="ann", password=PASSWORD) == 201
     assert [(r.action, r.value) for r in pending(run.path)] == [("reference", 0.45)]
     assert send(d, "reference", "", who="ann", password=PASSWORD) == 400     # empty: null, refused
+
+
+def test_the_auto_button_gives_the_reference_back_to_the_runtime(browser, dashboard, run, shots):
+    """The "reference: auto" button sends the string "auto" (pbrlab.live.runtime.OperatorAction gives up the
+    operator's reference), with the name and password like the other requests; without the password nothing."""
+    d = browser
+    d.get(dashboard.url)
+    wait_for(lambda: row_texts(d, "#n-ticks") == [str(N)], f"the {N} ticks of the run")
+    for css, v in (("#op-who", "ann"), ("#op-password", PASSWORD + "!")):
+        el = d.find_element("css selector", css)
+        el.clear()
+        el.send_keys(v)
+
+    def click_auto() -> int:
+        d.execute_script("document.getElementById('op-result').dataset.status = ''")
+        d.find_element("css selector", "#op-reference-auto").click()
+        return int(wait_for(lambda: d.execute_script("return document.getElementById('op-result').dataset.status"),
+                            "the answer to the request"))
+
+    assert click_auto() == 401 and pending(run.path) == []
+    el = d.find_element("css selector", "#op-password")
+    el.clear()
+    el.send_keys(PASSWORD)
+    assert send(d, "reference", "0.45", who="ann", password=PASSWORD) == 201
+    assert click_auto() == 201
+    assert [(r.who, r.action, r.value) for r in pending(run.path)] == [("ann", "reference", 0.45),
+                                                                        ("ann", "reference", "auto")]
+    assert "reference = auto" in text(d, "#op-result")
+    d.save_screenshot(str(shots / "dashboard-reference-auto.png"))

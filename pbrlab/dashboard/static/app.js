@@ -181,6 +181,8 @@
       const v = $("op-reference").valueAsNumber;
       send("reference", Number.isFinite(v) ? v : null);
     });
+    // "auto": back to the runtime's own reference (computed or configured), giving up an operator's override
+    $("op-reference-auto").addEventListener("click", () => send("reference", "auto"));
   }
   window.pbrlabDashboard = { state: S, charts, chartLength: () => charts.x.data[0].length };
   // polling starts once the settings are read and the page has loaded
