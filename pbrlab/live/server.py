@@ -462,8 +462,10 @@ class VirtualReactor:
             await self._write(name, v if self.sensors.available else None, D, k,
                               0 if self.sensors.available else BAD_NOT_SUPPORTED)
         hours = self.config.forecast
-        await self._write("light_forecast", None if hours is None else light_forecast(self.scenario, t, hours, st.Ts),
-                          D, k, 0 if hours is not None else BAD_NOT_SUPPORTED)
+        if hours is not None:
+            await self._write("light_forecast", light_forecast(self.scenario, t, hours, st.Ts), D, k)
+        elif k == 0:  # not published: BadNotSupported, once
+            await self._write("light_forecast", None, D, k, BAD_NOT_SUPPORTED)
         await self._write("clock", t, D, k)
         await self._write("tick", k, ua.VariantType.Int64, k)
 
