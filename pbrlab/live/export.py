@@ -16,7 +16,7 @@ written by the same :func:`pbrlab.io.write_trajectory_csv` from a :class:`pbrlab
 
 Beside it: ``ticks.csv`` (every column of the historian's tick table, as stored; ``diag`` as
 JSON), ``alarms.csv``, ``audit.csv`` and ``settings.json`` (the run's settings, the ``meta`` table,
-plus the schema version). The folder is written atomically by :func:`pbrlab.io.output_dir`.
+plus the file's schema version). The folder is written atomically by :func:`pbrlab.io.output_dir`.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
 from ..trajectory import UNITS, RunSettings, Trajectory
-from .historian import SCHEMA_VERSION, RunLog, SchemaError
+from .historian import RunLog, SchemaError
 from .nodes import SENSORS
 
 TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
@@ -136,7 +136,7 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
     ValueError
         One line: ``db`` does not exist, or ``out_dir`` cannot receive the output. Nothing is written.
     SchemaError
-        ``db`` is not a pbrlab historian of this schema version. Nothing is written.
+        ``db`` is not a pbrlab historian of a schema version this pbrlab reads. Nothing is written.
     """
     out = check_output_dir(out_dir)
     try:
@@ -144,7 +144,7 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
             write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
             for name in ("ticks", "alarms", "audit"):
                 _write_table(log, name, tmp / f"{name}.csv")
-            write_json({"schema_version": SCHEMA_VERSION, "settings": run_settings(log.meta).to_dict()},
+            write_json({"schema_version": log.schema_version, "settings": run_settings(log.meta).to_dict()},
                        tmp / "settings.json")
     except sqlite3.DatabaseError as exc:  # a page found damaged past the check at open (output_dir wrote nothing)
         raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: {exc}; nothing was written") from None

@@ -17,7 +17,7 @@ import pytest
 
 from pbrlab import get_scenario, run_metrics
 from pbrlab.live.export import export, read_trajectory
-from pbrlab.live.historian import Alarm, Audit, Historian, SchemaError, TickRecord, utc_now
+from pbrlab.live.historian import SCHEMA_VERSION, Alarm, Audit, Historian, SchemaError, TickRecord, utc_now
 
 N = 40
 Ts = 0.1
@@ -96,7 +96,7 @@ def test_tables_beside_the_trajectory(tmp_path):
     assert [(r["k"], r["action"], r["old"], r["new"]) for r in rows(out / "audit.csv")] == [
         ("", "start", "", ""), ("10", "reference", "0.3", "0.32")]
     settings = json.loads((out / "settings.json").read_text())
-    assert settings["schema_version"] == 1 and settings["settings"]["Ts"] == Ts
+    assert settings["schema_version"] == SCHEMA_VERSION and settings["settings"]["Ts"] == Ts
     assert settings["settings"]["endpoint"] == "opc.tcp://127.0.0.1:4840"
 
 

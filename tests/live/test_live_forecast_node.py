@@ -140,3 +140,26 @@ def test_serve_plant_publishes_the_sensors_and_the_forecast_over_opcua(tmp_path)
             eps = np.random.default_rng([SEED, i + 1]).standard_normal(31)[k]
             want_v = truth[name] * (1.0 + config.get(f"sensor.{name}") * eps)
             assert getattr(row, name) == pytest.approx(want_v, rel=1e-9)
+
+
+def test_the_opcua_transport_reads_an_array_node_as_a_tuple_and_a_bad_one_as_nan():
+    from tests.live.interop.tiny_reactor import TinyReactor, free_port
+
+    async def body():
+        srv = await TinyReactor(free_port()).start()
+        tr = OpcUaTransport(srv.endpoint, timeout=3.0)
+        try:
+            await tr.connect()
+            await srv.publish("light_forecast", [0.5, 1.0, 1.5, 600.0, 550.0, 500.0], 0.5)
+            good = (await tr.read(["light_forecast"]))["light_forecast"]
+            await srv.publish("light_forecast", [0.5, 1.0, 600.0, 550.0], 0.6, status=0x80000000)
+            bad = (await tr.read(["light_forecast"]))["light_forecast"]
+            return good, bad
+        finally:
+            await tr.close()
+            await srv.stop()
+
+    good, bad = asyncio.run(asyncio.wait_for(body(), 30))
+    assert good.value == (0.5, 1.0, 1.5, 600.0, 550.0, 500.0) and good.quality == "good"
+    assert check_forecast(good.value, 0.5)[1].tolist() == [600.0, 550.0, 500.0]
+    assert math.isnan(bad.value) and bad.quality == "bad"

@@ -9,6 +9,7 @@ time (``go``).
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import sqlite3
 from contextlib import closing
@@ -167,6 +168,10 @@ def test_a_historian_of_schema_1_is_read_and_upgraded_on_resume(tmp_path):
     with RunLog(path) as log:
         (row,) = log.ticks()
         assert row.y == 0.2 and math.isnan(row.light_back) and math.isnan(row.oxygen_rate)
+        assert log.schema_version == 1
+    out = export(path, tmp_path / "out")
+    assert json.loads((out / "settings.json").read_text())["schema_version"] == 1
+    assert "light_back" not in (out / "ticks.csv").read_text().splitlines()[0].split(",")
     with Historian(path, resume=True, meta={"controller": "pi"}) as h:
         h.record(TickRecord(k=1, t=0.1, wall=utc_now(), y=0.21, light_back=6.0, oxygen_rate=1e-4), state=b"s1")
         assert [(a.action, a.old, a.new) for a in h.audit()][-1:] == [("schema", 1, SCHEMA_VERSION)]

@@ -295,7 +295,9 @@ def test_default_mapping_against_the_virtual_reactor_in_lockstep():
                 c0 = await tr.wait_update("clock", None, timeout=5.0)
                 assert c0.value == 0.0 and c0.source_time == reactor.stamp(0)
                 s = await tr.read(NAMES)
-                assert all(r.quality == "good" for r in s.values()), {n: r.status for n, r in s.items()}
+                assert all(r.quality == "good" for n, r in s.items() if n != "light_forecast"), {
+                    n: r.status for n, r in s.items()}
+                assert s["light_forecast"].quality == "bad"  # not published without ServerConfig.forecast
                 assert s["biomass"].source_time == reactor.stamp(0) and s["tick"].value == 0.0
                 assert s["period"].value == cfg.Ts and s["mode"].value == "auto"
                 assert await tr.write("d_target", 9.0, source_time=c0.source_time) == BAD_OUT_OF_RANGE

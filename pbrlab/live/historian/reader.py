@@ -69,6 +69,11 @@ class RunLog:
             self._conn.execute("COMMIT")
 
     @property
+    def schema_version(self) -> int:
+        """The file's schema version (``PRAGMA user_version``: 1 or :data:`SCHEMA_VERSION`)."""
+        return int(self._conn.execute("PRAGMA user_version").fetchone()[0])
+
+    @property
     def meta(self) -> dict[str, object]:
         """The run's settings (JSON values decoded)."""
         return {k: json.loads(v) for k, v in self._conn.execute("SELECT key, value FROM meta ORDER BY key")}

@@ -33,6 +33,9 @@ LAYOUT = {
     "tick": ("Reactor/Tick", ua.VariantType.Int64, 0, False),
     "period": ("Reactor/SamplingPeriod", ua.VariantType.Double, 0.1, False),
     "finished": ("Reactor/Finished", ua.VariantType.Boolean, False, False),
+    "light_back": ("Reactor/LightBack/SensorValue", ua.VariantType.Double, 10.0, False),
+    "oxygen_rate": ("Reactor/OxygenRate/SensorValue", ua.VariantType.Double, 1e-4, False),
+    "light_forecast": ("Reactor/Light/Forecast", ua.VariantType.Double, [0.0, 1.0, 100.0, 100.0], False),
 }
 
 
