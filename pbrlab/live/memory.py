@@ -167,7 +167,7 @@ class MemoryPlant:
             y_ref, y_ref_dot = self.reference, 0.0
         st = self.stamp(self.t)
 
-        def r(v: float | str, status: int = 0) -> Reading:
+        def r(v: float | str | tuple[float, ...], status: int = 0) -> Reading:
             return Reading(v, status, st, st)
 
         cur = r(self.last_applied) if math.isfinite(self.last_applied) else r(math.nan, BAD_WAITING)
