@@ -1,7 +1,7 @@
 """The live runtime's own references on ``daylight`` over OPC UA: the MPC reference's share of the periodic optimum.
 
 Run:  python benchmarks/bench_live_reference.py [--days 5] [--first 2] [--kinds mpc,attainable,optimal]
-                                                [--every 1] [--seed 1]
+                                                [--every 1] [--seed 1] [--forecast measured,node]
 
 For each kind of ``[reference]`` (:mod:`pbrlab.live.references`) a virtual reactor (:mod:`pbrlab.live.server`, what
 ``pbrlab serve-plant --scenario daylight --lockstep`` serves; 1 % measurement noise, its default) plays ``--days``
@@ -12,7 +12,10 @@ itself). The D the pump applied over each interval (the historian's ``D_applied`
 harvest plus the biomass gained [kg m^-3], is set beside the periodic 24 h optimum's harvest per day
 (:func:`pbrlab.optimal.solve` of the ``"periodic"`` problem), as in ``bench_extremum_seeking.py``. Printed per kind:
 the share over days ``--first`` to the last, each day's share, the wall time per tick, the alarms, and (MPC) the
-solve time per tick (median and max).
+solve time per tick (median and max). ``--forecast node``: the reactor publishes the scenario's light over the
+next horizon + 1 h as its forecast node (``serve-plant --forecast``) and the reference uses it
+(``forecast = "node"``); a comma-separated list runs each, side by side. ``--peak Q``: the plant's days peak at Q
+µmol m^-2 s^-1 instead of 1000, so that the runtime's default clear sky (noon 1000) is wrong until a day was seen.
 """
 
 from __future__ import annotations
@@ -39,13 +42,15 @@ from pbrlab.live.runtime import run
 from pbrlab.live.server import ServerConfig, VirtualReactor
 from pbrlab.optimal import evaluate, make_problem, solve
 from pbrlab.registry import get_kind
+from pbrlab.scenarios import DaylightProfile, daylight
 
 TS = 0.1
 
 
 async def live(sc, spec: ReferenceSpec, db: Path, seed: int) -> tuple[float, object]:
     """One lockstep run of the whole scenario; (wall time [s], RunSummary)."""
-    cfg = ServerConfig(endpoint="opc.tcp://127.0.0.1:0", scenario=sc, lockstep=True, deadline=60.0, seed=seed)
+    cfg = ServerConfig(endpoint="opc.tcp://127.0.0.1:0", scenario=sc, lockstep=True, deadline=60.0, seed=seed,
+                       forecast=spec.horizon + 1.0 if spec.forecast == "node" else None)
     rcfg = RuntimeConfig(Ts=TS, reference=spec, wait_timeout=120.0)
     async with VirtualReactor(cfg) as reactor:
         t0 = time.perf_counter()
@@ -65,21 +70,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kinds", default="mpc", help="comma-separated kinds of reference")
     ap.add_argument("--every", type=int, default=1, help="the MPC re-solves every this many ticks")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--forecast", default="measured", help="comma-separated: measured (the runtime's own) or node")
+    ap.add_argument("--peak", type=float, help="the plant's noon light [µmol m^-2 s^-1] (default 1000, daylight's)")
     a = ap.parse_args(argv)
     if not 1 <= a.first <= a.days:
         ap.error("need 1 <= --first <= --days")
     logging.basicConfig(level=logging.ERROR)
     logging.getLogger("asyncua").setLevel(logging.CRITICAL)
     print("command:", shlex.join([Path(sys.executable).name, *sys.argv]))
-    base = get_scenario("daylight")
+    base = get_scenario("daylight") if a.peak is None else daylight(DaylightProfile(q_peak=a.peak))
     sc = dataclasses.replace(base, duration=24.0 * a.days)
     start = time.perf_counter()
     per_day = solve(make_problem(base, "periodic")).per_day
     ends = [make_problem(dataclasses.replace(sc, duration=24.0 * d), "net") for d in range(1, a.days + 1)]
-    print(f"daylight, {a.days} days, Ts = {TS:g} h, seed {a.seed}; periodic optimum {per_day:.6f} kg m^-3 per day "
-          f"(IPOPT, {time.perf_counter() - start:.1f} s); counted: days {a.first} to {a.days}")
-    for kind in a.kinds.split(","):
-        spec = ReferenceSpec(kind.strip(), every=a.every) if kind.strip() == "mpc" else ReferenceSpec(kind.strip())
+    noon = "" if a.peak is None else f" (noon {a.peak:g})"
+    print(f"daylight{noon}, {a.days} days, Ts = {TS:g} h, seed {a.seed}; periodic optimum {per_day:.6f} kg m^-3 "
+          f"per day (IPOPT, {time.perf_counter() - start:.1f} s); counted: days {a.first} to {a.days}")
+    runs = [(k.strip(), f.strip()) for k in a.kinds.split(",") for f in a.forecast.split(",")]
+    for kind, fc in runs:
+        extra = {"forecast": fc} if kind in ("attainable", "mpc") else {}
+        spec = ReferenceSpec(kind, every=a.every, **extra) if kind == "mpc" else ReferenceSpec(kind, **extra)
         with tempfile.TemporaryDirectory() as tmp:
             db = Path(tmp) / "run.sqlite"
             wall, s = asyncio.run(live(sc, spec, db, a.seed))
