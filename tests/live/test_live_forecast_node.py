@@ -71,7 +71,6 @@ def attainable_cfg() -> RuntimeConfig:
     return RuntimeConfig(reference=ReferenceSpec("attainable", forecast="node"))
 
 
-@pytest.mark.slow
 def test_a_bad_forecast_falls_back_with_one_alarm(tmp_path):
     scenario = replace(get_scenario("daylight"), duration=4.0)
     plant = MemoryPlant(scenario, seed=SEED, forecast=2.0)
@@ -102,6 +101,7 @@ def test_a_forecast_reference_needs_the_node_mapped(tmp_path):
         go(MemoryTransport(plant, names=names), get_kind("pi").make(), h, attainable_cfg(), ticks=2)
 
 
+@pytest.mark.slow
 def test_serve_plant_publishes_the_sensors_and_the_forecast_over_opcua(tmp_path):
     scenario = replace(get_scenario("daylight"), duration=3.0)
     Ts, noise, ticks = 0.1, 0.01, 4
@@ -142,6 +142,7 @@ def test_serve_plant_publishes_the_sensors_and_the_forecast_over_opcua(tmp_path)
             assert getattr(row, name) == pytest.approx(want_v, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_the_opcua_transport_reads_an_array_node_as_a_tuple_and_a_bad_one_as_nan():
     from tests.live.interop.tiny_reactor import TinyReactor, free_port
 
