@@ -30,6 +30,7 @@ from collections.abc import Callable, Iterable, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import cast
 
+from .. import checks
 from ..control import Bounds
 from ..scenarios import Scenario
 from ..simulate import PlantStepper
@@ -68,7 +69,8 @@ class MemoryPlant:
                  epoch: datetime = EPOCH, forecast: float | None = None) -> None:
         self.stepper = PlantStepper(scenario, plant=plant, noise=noise, seed=seed, Ts=Ts, bounds=bounds,
                                     n_sub=n_sub)
-        self.scenario, self.forecast = scenario, forecast
+        self.scenario = scenario
+        self.forecast = None if forecast is None else checks.real("forecast", forecast, "h", low=Ts, high=1e4)
         self.sensors = PlantSensors(plant, seed, len(self.stepper.case.t) - 1)
         self.bounds = bounds if bounds is not None else Bounds()
         self.epoch = epoch

@@ -181,6 +181,9 @@ class ReferenceSpec:
         checks.real("reference.horizon", self.horizon, "h", low=0.0, low_open=True, high=24.0 * 365)
         checks.integer("reference.every", self.every, low=1, high=10**6)
         checks.choice("reference.forecast", self.forecast, FORECASTS)
+        if self.forecast == "node" and k not in ("attainable", "mpc"):
+            raise ValueError(f"reference.forecast = 'node' is for kind = 'attainable' or 'mpc' (they use a light "
+                             f"forecast), not {k!r}")
         if self.noise is not None:
             checks.real("reference.noise", self.noise, low=0.0, high=1.0, high_open=True)
         if k == "mpc" and importlib.util.find_spec("casadi") is None:

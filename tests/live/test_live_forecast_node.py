@@ -164,3 +164,18 @@ def test_the_opcua_transport_reads_an_array_node_as_a_tuple_and_a_bad_one_as_nan
     assert good.value == (0.5, 1.0, 1.5, 600.0, 550.0, 500.0) and good.quality == "good"
     assert check_forecast(good.value, 0.5)[1].tolist() == [600.0, 550.0, 500.0]
     assert math.isnan(bad.value) and bad.quality == "bad"
+
+
+def test_the_runtime_config_takes_forecast_node_and_refuses_the_rest(tmp_path):
+    from pbrlab.live.config import load_runtime_config
+
+    f = tmp_path / "RUNTIME.toml"
+    f.write_text('[reference]\nkind = "attainable"\nforecast = "node"\n')
+    assert load_runtime_config(f).reference.forecast == "node"
+    for text, words in (('kind = "attainable"\nforecast = "nodes"', "reference.forecast"),
+                        ('kind = "optimal"\nforecast = "node"', "unknown key for kind = 'optimal'")):
+        f.write_text(f"[reference]\n{text}\n")
+        with pytest.raises(ValueError, match=words):
+            load_runtime_config(f)
+    with pytest.raises(ValueError, match="is for kind = 'attainable' or 'mpc'"):
+        ReferenceSpec("optimal", forecast="node")

@@ -464,6 +464,8 @@ def test_a_double_array_is_refused_with_a_message_that_names_the_array(caplog):
     (["--lockstep", "--deadline", "1e300"], "deadline must be finite and > 0 and <= 1e+06 s"),
     (["--start-wait", "-1"], "start_wait must be finite and >= 0"),
     (["--linger", "nan"], "linger must be finite"),
+    (["--forecast", "0.01"], "forecast must be finite and >= 0.1"),  # shorter than one sample
+    (["--forecast", "1e5"], "forecast must be finite and >= 0.1 and <= 9999.9 h"),  # 99999 points of Ts
 ])
 def test_serve_plant_refuses_nonsense_in_one_line(capsys, args, words):
     """Issue 16, items 13 and 15: one line, exit status 2 (before: accepted, or a UnicodeError traceback)."""
