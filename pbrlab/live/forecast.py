@@ -26,7 +26,7 @@ from ..models import Q0_MAX
 from ..scenarios import DaylightProfile
 
 __all__ = ["FORECAST_REACH", "LIGHT_DARK", "MAX_DAY_TICKS", "MAX_FORECAST", "MAX_PERIOD", "LightForecast",
-           "check_forecast", "day_ticks", "gate_light"]
+           "check_forecast", "day_ticks", "gate_light", "read_forecast"]
 
 MAX_PERIOD = 48.0
 """Longest ``[reference.clear_sky] period`` [h] (a day of the plant's light)."""
@@ -108,6 +108,30 @@ def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArra
     if np.any(light < LIGHT_DARK) or np.any(light > Q0_MAX):
         return f"a light outside [{LIGHT_DARK:g}, {Q0_MAX:g}] µmol m^-2 s^-1"
     return times, np.maximum(light, 0.0)
+
+
+def read_forecast(value: object, status: int, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | str:
+    """:func:`check_forecast` of a forecast node's reading, after its status: a status that is not Good is unusable.
+
+    Parameters
+    ----------
+    value : object
+        The reading's value (None: no reading).
+    status : int
+        Its OPC UA status code (0 = Good).
+    t : float
+        The tick's time [h].
+
+    Returns
+    -------
+    tuple of ndarray, or str
+        As :func:`check_forecast`.
+    """
+    if (int(status) & 0xFFFFFFFF) >> 30:
+        return f"status 0x{int(status) & 0xFFFFFFFF:08X}"
+    if value is None:
+        return "no reading"
+    return check_forecast(value, t)
 
 
 def day_ticks(period: float, Ts: float) -> int:

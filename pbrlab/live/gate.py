@@ -59,8 +59,10 @@ from __future__ import annotations
 import math
 import statistics
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 
+from .forecast import gate_light
 from .transport import severity
 
 VERDICTS = ("good", "bad-status", "no-update", "stale", "range", "stuck", "outlier")
@@ -237,6 +239,53 @@ def gate_sensor(value: float, status: int, age: float, stale_after: float) -> st
     if age > stale_after + 1e-9:  # 1e-9 h: the rounding of timestamps
         return "stale"
     return None
+
+
+def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, stale_after: float,
+                 streak: dict[str, bool]) -> tuple[dict[str, float | None], list[Notice]]:
+    """The Sample's fields of the extra sensors of one tick: None unmapped, nan rejected, else the value.
+
+    Each reading goes through :func:`gate_sensor`; ``light_back`` also through
+    :func:`~pbrlab.live.forecast.gate_light` (-10..0 reads 0; lower, or above 1e6, is rejected as ``range``). A
+    rejected reading raises one ``<name>-bad`` alarm at the first of a streak.
+
+    Parameters
+    ----------
+    raw : mapping of str to tuple of (float, int, float) or None
+        For each sensor (``light_back`` [µmol m^-2 s^-1], ``oxygen_rate`` [mol m^-3 s^-1]): its value, status code
+        and source time on the run's clock [h] (nan: unknown); None: not mapped.
+    t : float
+        The server's clock at the tick [h].
+    stale_after : float
+        Largest age of a source timestamp [h].
+    streak : dict of str to bool
+        Whether each sensor's last reading was rejected; updated in place.
+
+    Returns
+    -------
+    values : dict of str to float or None
+        The Sample's value of each sensor.
+    alarms : list of Notice
+        The ``<name>-bad`` alarms raised.
+    """
+    out: dict[str, float | None] = {}
+    alarms: list[Notice] = []
+    for name, reading in raw.items():
+        if reading is None:
+            out[name] = None
+            continue
+        value, status, source = reading
+        why = gate_sensor(value, status, t - source if math.isfinite(source) else math.nan, stale_after)
+        if why is None and name == "light_back":
+            value, bad = gate_light(value)
+            why = "range" if bad else None
+        out[name] = float(value) if why is None else math.nan
+        if why is not None and not streak.get(name):
+            alarms.append(Notice(f"{name}-bad", 400, f"the {name} reading is not used: {why} (value {value!r}, "
+                                                    f"status 0x{int(status) & 0xFFFFFFFF:08X}); the sample says "
+                                                    "nan until a good one"[:300]))
+        streak[name] = why is not None
+    return out, alarms
 
 
 class Hold:

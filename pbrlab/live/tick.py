@@ -22,13 +22,12 @@ from typing import Any
 
 from ..control import Controller, Sample
 from .config import RuntimeConfig
-from .forecast import check_forecast
-from .gate import Gate, Hold, Notice, Verdict, gate_sensor
+from .forecast import read_forecast
+from .gate import Gate, Hold, Notice, Verdict, gate_sensors
 from .historian import MODES
 from .nodes import SENSORS
 from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
-from .transport import severity
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
 
@@ -300,42 +299,13 @@ def _mpc_notice(src: ReferenceSource, D: float) -> tuple[Notice, ...]:
                                       f"so far); it holds D = {D:.6g} h^-1"[:300]),)
 
 
-def _sensors(r: Readings, s: TickState, notices: list[Notice]) -> dict[str, float | None]:
-    """The Sample's light_back and oxygen_rate of one tick's readings: None unmapped, nan rejected (one alarm a
-    streak), else the value."""
-    out: dict[str, float | None] = {}
-    for name in SENSORS:
-        raw = getattr(r, name)
-        if raw is None:
-            out[name] = None
-            continue
-        value, status, source = raw
-        why = gate_sensor(value, status, r.t_clock - source if math.isfinite(source) else math.nan,
-                          s.cfg.stale_after)
-        if why is None and name == "light_back":
-            value, bad = gate_light(value)
-            why = "range" if bad else None
-        out[name] = float(value) if why is None else math.nan
-        if why is not None and not s.sensor_streak.get(name):
-            notices.append(Notice(f"{name}-bad", 400, f"the {name} reading is not used: {why} (value {value!r}, "
-                                                     f"status 0x{int(status) & 0xFFFFFFFF:08X}); the sample says "
-                                                     "nan until a good one"[:300]))
-        s.sensor_streak[name] = why is not None
-    return out
-
-
 def _use_forecast(r: Readings, s: TickState, src: ReferenceSource, t: float) -> tuple[Notice, ...]:
     """Give the plant's forecast node to a reference with ``forecast = "node"`` (one alarm a streak of bad ones)."""
     if src.forecast is None or src.spec.forecast != "node":
         return ()
-    if severity(r.forecast_status) != 0:
-        got: object = f"status 0x{int(r.forecast_status) & 0xFFFFFFFF:08X}"
-    elif r.light_forecast is None:
-        got = "no reading"
-    else:
-        got = check_forecast(r.light_forecast, t)
+    got = read_forecast(r.light_forecast, r.forecast_status, t)
     bad = isinstance(got, str)
-    src.forecast.use_node(None if bad else got)  # type: ignore[arg-type]  # a (times, light) pair when not bad
+    src.forecast.use_node(None if isinstance(got, str) else got)
     first, s.forecast_streak = bad and not s.forecast_streak, bad
     if not first:
         return ()
@@ -381,7 +351,9 @@ def decide(readings: Readings, state: TickState) -> Decision:
     if src is not None:
         notices.extend(_use_forecast(r, s, src, t))
         src.observe(k, q0)
-    extra = _sensors(r, s, notices)
+    extra, sensor_notices = gate_sensors({n: getattr(r, n) for n in SENSORS}, r.t_clock, cfg.stale_after,
+                                         s.sensor_streak)
+    notices.extend(sensor_notices)
     ref_error: Exception | None = None
     y_ref, y_ref_dot = r.reference, r.reference_rate
     if math.isfinite(y_ref):
