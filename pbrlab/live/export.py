@@ -10,11 +10,13 @@ written by the same :func:`pbrlab.io.write_trajectory_csv` from a :class:`pbrlab
   command (the written one, or the one before if the write was refused), as ``simulate``'s D is
   the actuator's; ``D_asked`` and ``D_written`` are in ``ticks.csv``.
 * ``F_est`` is there when the controller reported it (the model-free iP).
+* ``light_back`` [µmol m^-2 s^-1] and ``oxygen_rate`` [mol m^-3 s^-1] are there when the run measured them
+  (a sensor that was never mapped, or never read good, is not a column; a rejected sample is an empty cell).
 * A missed tick (an outage) is a row with t and nothing else, so the outage shows.
 
 Beside it: ``ticks.csv`` (every column of the historian's tick table, as stored; ``diag`` as
 JSON), ``alarms.csv``, ``audit.csv`` and ``settings.json`` (the run's settings, the ``meta`` table,
-plus the schema version). The folder is written atomically by :func:`pbrlab.io.output_dir`.
+plus the file's schema version). The folder is written atomically by :func:`pbrlab.io.output_dir`.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ import numpy as np
 
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
 from ..trajectory import UNITS, RunSettings, Trajectory
-from .historian import SCHEMA_VERSION, RunLog, SchemaError
+from .historian import RunLog, SchemaError
+from .nodes import SENSORS
 
 TRAJECTORY_BASE = ("t", "q0", "X", "y", "y_ref", "D")
 
@@ -75,6 +78,10 @@ def trajectory(log: RunLog) -> Trajectory:
 
     extra_names = [n for n in UNITS if n not in TRAJECTORY_BASE and any(n in tk.diag for tk in ticks)]
     extras = {n: np.array([tk.diag.get(n, math.nan) for tk in ticks], dtype=float) for n in extra_names}
+    for name in SENSORS:
+        v = col(name)
+        if np.any(np.isfinite(v)):
+            extras[name] = v
     return Trajectory(t=col("t"), q0=col("q0"), X=np.full(len(ticks), math.nan), y=col("y"), y_ref=col("y_ref"),
                       D=col("D_applied"), extras=extras, scenario=str(meta.get("scenario", "")),
                       label=str(meta.get("controller", "live")), settings=settings)
@@ -129,7 +136,7 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
     ValueError
         One line: ``db`` does not exist, or ``out_dir`` cannot receive the output. Nothing is written.
     SchemaError
-        ``db`` is not a pbrlab historian of this schema version. Nothing is written.
+        ``db`` is not a pbrlab historian of a schema version this pbrlab reads. Nothing is written.
     """
     out = check_output_dir(out_dir)
     try:
@@ -137,7 +144,7 @@ def export(db: str | Path, out_dir: str | Path) -> Path:
             write_trajectory_csv(trajectory(log), tmp / "trajectory.csv")
             for name in ("ticks", "alarms", "audit"):
                 _write_table(log, name, tmp / f"{name}.csv")
-            write_json({"schema_version": SCHEMA_VERSION, "settings": run_settings(log.meta).to_dict()},
+            write_json({"schema_version": log.schema_version, "settings": run_settings(log.meta).to_dict()},
                        tmp / "settings.json")
     except sqlite3.DatabaseError as exc:  # a page found damaged past the check at open (output_dir wrote nothing)
         raise SchemaError(f"{str(db)!r} is a damaged pbrlab historian: {exc}; nothing was written") from None
