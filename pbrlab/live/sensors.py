@@ -12,9 +12,9 @@
 
 Each has its own relative noise, ``sensor.light_back`` (2 %) and ``sensor.oxygen_rate`` (5 %) of
 :mod:`pbrlab.config` by default, drawn as the biomass is (:func:`pbrlab.core.measure`: value (1 + sd eps)) from its
-own stream, ``numpy.random.default_rng([seed, 1])`` and ``[seed, 2]``, one standard normal draw per sample drawn
-up front: the biomass's stream (``default_rng(seed)``) is untouched, so y is bit for bit what it was without these
-sensors. A plant with no light profile (the simplified model) has neither: :attr:`PlantSensors.available` is
+own stream, the one :func:`pbrlab.sensors.sensor_draws` gives ``simulate(..., sensors=...)`` for the same seed (the
+true values are :func:`pbrlab.sensors.true_value`'s): the virtual reactor's readings of a run are simulate's, and
+the biomass's stream is untouched, so y is bit for bit what it was without these sensors. A plant with no light profile (the simplified model) has neither: :attr:`PlantSensors.available` is
 False and the servers publish them with a Bad status (BadNotSupported).
 
 :func:`light_forecast` is the value of the forecast node (``Reactor/Light/Forecast``): the scenario's light over
@@ -33,9 +33,8 @@ from .. import checks
 from ..config import get as get_default
 from ..core import measure
 from ..models import GrowthModel, TakacheModel
-from ..models.backlight import back_irradiance
 from ..scenarios import Scenario
-from .nodes import SENSORS
+from ..sensors import SENSORS, sensor_draws, true_value
 
 __all__ = ["BAD_NOT_SUPPORTED", "SENSORS", "PlantSensors", "light_forecast"]
 
@@ -51,7 +50,7 @@ class PlantSensors:
     plant : TakacheModel or SimplifiedModel, optional
         The plant's model; None: Table 1.
     seed : int
-        The run's noise seed (dimensionless); the sensors draw from ``default_rng([seed, 1])`` and ``[seed, 2]``.
+        The run's noise seed (dimensionless); the sensors draw as :func:`pbrlab.sensors.sensor_draws`.
     n : int
         Sample intervals of the run [count] (n + 1 draws a stream).
     light_back, oxygen_rate : float, optional
@@ -68,8 +67,7 @@ class PlantSensors:
         self.noise = {name: checks.real(f"sensor.{name}", get_default(f"sensor.{name}", v), low=0.0, high=1.0,
                                         high_open=True)
                       for name, v in (("light_back", light_back), ("oxygen_rate", oxygen_rate))}
-        self._eps = {name: np.random.default_rng([seed, i + 1]).standard_normal(n + 1)
-                     for i, name in enumerate(SENSORS)}
+        self._eps = sensor_draws(seed, SENSORS, self.noise, n)
 
     def truth(self, X: float, q0: float) -> dict[str, float]:
         """G(L) [µmol m^-2 s^-1] and <J_O2> X [mol m^-3 s^-1] without noise (nan for a plant without them).
@@ -85,8 +83,7 @@ class PlantSensors:
             return dict.fromkeys(SENSORS, math.nan)
         m = self.model
         assert isinstance(m, TakacheModel)  # available
-        return {"light_back": float(back_irradiance(X, q0, m)),
-                "oxygen_rate": float(m.mean_oxygen_rate(X, q0)) * float(X)}
+        return {name: float(true_value(name, X, q0, m)) for name in SENSORS}
 
     def measure(self, k: int, X: float, q0: float) -> dict[str, float]:
         """The measurements of sample k [count] of the state (X [kg m^-3], q0 [µmol m^-2 s^-1]): truth (1 + sd eps_k).

@@ -137,7 +137,7 @@ def test_serve_plant_publishes_the_sensors_and_the_forecast_over_opcua(tmp_path)
         X = row.y / (1.0 + noise * eps_y[k])
         truth = sensors.truth(X, row.q0)  # the light as published
         for i, name in enumerate(SENSORS):
-            eps = np.random.default_rng([SEED, i + 1]).standard_normal(31)[k]
+            eps = np.random.default_rng(np.random.SeedSequence(SEED, spawn_key=(1, i))).standard_normal(31)[k]
             want_v = truth[name] * (1.0 + config.get(f"sensor.{name}") * eps)
             assert getattr(row, name) == pytest.approx(want_v, rel=1e-9)
 

@@ -1,8 +1,9 @@
 """The extra measurements (G(L), <J_O2> X) from the plants to the runtime's Sample, the historian and the export.
 
 References: G(L) is the plant's profile :meth:`TakacheModel.irradiance` at z = L, <J_O2> the plant's own Gauss
-quadrature over depth (:meth:`TakacheModel.mean_oxygen_rate_quadrature`), the noise ``numpy.random.default_rng(
-[seed, 1 or 2])`` written here (the module's documented stream). The runtime runs are bounded in ticks and in wall
+quadrature over depth (:meth:`TakacheModel.mean_oxygen_rate_quadrature`), the noise
+``default_rng(SeedSequence(seed, spawn_key=(1, j)))`` written here (the documented stream of :mod:`pbrlab.sensors`,
+so the virtual reactor reads what ``simulate(..., sensors=...)`` reads). The runtime runs are bounded in ticks and in wall
 time (``go``).
 """
 
@@ -68,7 +69,8 @@ def test_the_sensors_measure_g_of_l_and_the_oxygen_rate_on_their_own_streams():
         assert truth["oxygen_rate"] == pytest.approx(J * X, rel=1e-9)
         got = s.measure(k, X, q0)
         for i, name in enumerate(SENSORS):
-            eps = np.random.default_rng([SEED, i + 1]).standard_normal(n + 1)[k]
+            ss = np.random.SeedSequence(SEED, spawn_key=(1, i))
+            eps = np.random.default_rng(ss).standard_normal(n + 1)[k]
             sd = config.get(f"sensor.{name}")
             assert got[name] == pytest.approx(truth[name] * (1 + sd * eps), rel=1e-14)
     # the biomass stream is untouched: the memory plant's y is the bare stepper's, bit for bit
@@ -85,6 +87,19 @@ def test_the_sensors_measure_g_of_l_and_the_oxygen_rate_on_their_own_streams():
     assert ys == ys0
     simple = MemoryPlant(scenario, seed=SEED, plant=SimplifiedModel()).readings()
     assert [simple[n].quality for n in SENSORS] == ["bad", "bad"]  # no light profile: BadNotSupported
+
+
+def test_the_virtual_reactor_reads_what_simulate_reads():
+    """The same seed, the same true state: the live plant's readings are simulate's, bit for bit."""
+    from pbrlab import simulate
+    from pbrlab.sensors import SENSORS as SIMULATED
+
+    assert SENSORS == SIMULATED
+    tr = simulate(get_scenario("light-step"), get_kind("pi").make(), seed=SEED, sensors=SENSORS)
+    s = PlantSensors(None, SEED, len(tr.t) - 1)
+    for k in range(len(tr.t)):
+        got = s.measure(k, float(tr.X[k]), float(tr.q0[k]))
+        assert got == {"light_back": float(tr.light_back[k]), "oxygen_rate": float(tr.oxygen_rate[k])}
 
 
 def test_the_sample_the_historian_and_the_export_carry_them(tmp_path):
