@@ -14,7 +14,8 @@ Each has its own relative noise, ``sensor.light_back`` (2 %) and ``sensor.oxygen
 :mod:`pbrlab.config` by default, drawn as the biomass is (:func:`pbrlab.core.measure`: value (1 + sd eps)) from its
 own stream, the one :func:`pbrlab.sensors.sensor_draws` gives ``simulate(..., sensors=...)`` for the same seed (the
 true values are :func:`pbrlab.sensors.true_value`'s): the virtual reactor's readings of a run are simulate's, and
-the biomass's stream is untouched, so y is bit for bit what it was without these sensors. A plant with no light profile (the simplified model) has neither: :attr:`PlantSensors.available` is
+the biomass's stream is untouched, so y is bit for bit what it was without these sensors. A plant with no
+light profile (the simplified model) has neither: :attr:`PlantSensors.available` is
 False and the servers publish them with a Bad status (BadNotSupported).
 
 :func:`light_forecast` is the value of the forecast node (``Reactor/Light/Forecast``): the scenario's light over

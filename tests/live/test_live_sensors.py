@@ -3,8 +3,8 @@
 References: G(L) is the plant's profile :meth:`TakacheModel.irradiance` at z = L, <J_O2> the plant's own Gauss
 quadrature over depth (:meth:`TakacheModel.mean_oxygen_rate_quadrature`), the noise
 ``default_rng(SeedSequence(seed, spawn_key=(1, j)))`` written here (the documented stream of :mod:`pbrlab.sensors`,
-so the virtual reactor reads what ``simulate(..., sensors=...)`` reads). The runtime runs are bounded in ticks and in wall
-time (``go``).
+so the virtual reactor reads what ``simulate(..., sensors=...)`` reads). The runtime runs are bounded in ticks and
+in wall time (``go``).
 """
 
 from __future__ import annotations
