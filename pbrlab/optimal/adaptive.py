@@ -94,7 +94,7 @@ class AdaptiveMPC(EconomicMPC):
         model, _ = check_plant(model, "model")
         self.base = params_of(model)
         self.names = check_adapt(self.base, adapt)
-        self.diagnostics = EconomicMPC.diagnostics + tuple(f"est_{n}" for n in self.names)
+        self.diagnostics = EconomicMPC.diagnostics + ("slope_est",) + tuple(f"est_{n}" for n in self.names)
         super().__init__(light, model, Ts=Ts, horizon=HORIZON if horizon is None else horizon,
                          every=EVERY if every is None else every, bounds=bounds, n_sub=n_sub, end=end, noise=noise,
                          safe_D=safe_D, max_iter=max_iter, tol=tol, time_limit=time_limit, estimator=estimator)
@@ -104,21 +104,33 @@ class AdaptiveMPC(EconomicMPC):
                         **settings)
 
     def _intervals(self, xi: ca.MX, D: ca.MX, Q: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
-        """The intervals on the packed model whose adapted entries are exp of the NLP parameters ln p."""
-        th = ca.SX.sym("theta", len(self.names))
+        """The intervals on the packed model whose adapted entries are exp of the NLP parameters ln p.
+
+        With the modifier's slope the NLP parameters are (ln p, b1, X_c): b1 (X - X_c) is held over each
+        interval at its value at the interval's start X, as the estimator holds it over its steps.
+        """
+        p = len(self.names)
+        th = ca.SX.sym("theta", p)
         P = packed_symbolic(self.base, {n: ca.exp(th[i]) for i, n in enumerate(self.names)})
         Phi = interval_function(P, self.n_sub, self.Ts / self.n_sub, theta=th).map(self.N)
-        theta = ca.MX.sym("theta", len(self.names))
-        ends, area = Phi(xi, D, Q, ca.repmat(theta, 1, self.N))
+        slope = self.estimator.with_slope
+        theta = ca.MX.sym("theta", p + 2 * slope)
+        if slope:
+            D = D - theta[p] * (ca.exp(xi) - theta[p + 1])
+        ends, area = Phi(xi, D, Q, ca.repmat(theta[:p], 1, self.N))
         return ends, area, theta
 
     def _extra_values(self) -> np.ndarray:
+        if self.estimator.with_slope:
+            return np.concatenate([self._theta, [self._slope, self.estimator.X_c]])
         return self._theta
 
     def reset(self) -> None:
         """Forget the estimates (back to the model's parameters), the plan and the counters (as at t = 0)."""
         super().reset()
         self._theta = self.estimator.good.copy()
+        self._slope = 0.0
+        self.slope_est = math.nan
         self.P_model = self.estimator.packed(self._theta)
         for n in self.names:
             setattr(self, f"est_{n}", math.nan)
@@ -138,6 +150,7 @@ class AdaptiveMPC(EconomicMPC):
         if np.all(np.isfinite(good)):  # always so (ParamEKF keeps its last good estimate); a guard
             self._theta = good.copy()
             self.P_model = self.estimator.packed(self._theta)
+        self._slope = self.estimator.slope if math.isfinite(self.estimator.slope) else 0.0
         return super()._solve(t, xi0, b)
 
     def step(self, sample: Sample) -> float:
@@ -149,6 +162,7 @@ class AdaptiveMPC(EconomicMPC):
             The measurement: t [h], y [kg m^-3]; ``u_prev`` [h^-1] if the pump reports it.
         """
         D = super().step(sample)
+        self.slope_est = self.estimator.slope
         for n, v in self.estimator.estimates.items():
             setattr(self, f"est_{n}", v)
         return D

@@ -1,14 +1,22 @@
 """A joint state and parameter estimator for the adaptive MPC: an extended Kalman filter on (ln X, ln theta).
 
-The filter's state is z = (xi, b, th_1..th_p): xi = ln X [ln kg m^-3], an additive growth bias b
+The filter's state is z = (xi, b, b1, th_1..th_p): xi = ln X [ln kg m^-3], an additive growth bias b
 [h^-1] as :class:`~pbrlab.optimal.estimator.BiasEKF`'s (by default only for the simplified model,
-:data:`DEFAULT_BIAS`) and th_j = ln p_j, the logarithm of p of the model's parameters (each in the unit
-of its field); b and th follow random walks:
+:data:`DEFAULT_BIAS`), the slope b1 [h^-1 (kg m^-3)^-1] of a first-order modifier in X (with the bias, by
+default for the simplified model, :data:`DEFAULT_SLOPE`) and th_j = ln p_j, the logarithm of p of the
+model's parameters (each in the unit of its field); b, b1 and th follow random walks:
 
-    d xi / dt = mu(X, q0(t); p) + b - D,        d b / dt = w_b,        d th_j / dt = w_j.
+    d xi / dt = mu(X, q0(t); p) + b + b1 (X - X_c) - D,    d b / dt = w_b,    d b1 / dt = w_1,    d th_j / dt = w_j.
 
-The bias takes the part of the model's error that no parameter explains (by default it walks faster:
-``q_b`` 1e-3 h^-3 against ``q_theta`` 1e-4 h^-1 on ln p).
+The modifier b + b1 (X - X_c) is modifier adaptation's first-order correction (Marchetti, Chachuat and
+Bonvin's output form) of the model's growth rate: b its level at X_c, b1 its X-slope. The economic plan
+rests on the X-slope of productivity at the operating point, which fitting the parameters to the growth
+level does not find for a model of the wrong structure (the simplified model); b1 is learned from X's
+own movement over the day under the MPC's plan (no dither is added). Over one step of the prediction
+the modifier is held at its value at the step's start X (the MPC's NLP holds it so over each interval).
+
+The bias and b1 take the part of the model's error that no parameter explains: without the slope b walks
+fast (``q_b`` :data:`Q_B` against ``q_theta`` 1e-4 h^-1 on ln p), with it slower (:data:`Q_B_SLOPE`).
 
 The prediction over an interval is the simulator's own step (:func:`pbrlab.models.flow.flow`, RK4 in
 ln X) on the model packed at the current p (:func:`pbrlab.models.kernels.pack`, the one reader of the
@@ -39,11 +47,12 @@ import casadi as ca
 import numpy as np
 
 from .. import checks
-from ..models import PlantParams, SimplifiedParams
+from ..models import X_MAX, PlantParams, SimplifiedParams
 from ..models import kernels as K
 from ..models.flow import flow
 from ..reference import check_plant
 from .estimator import XI_MAX, XI_MIN, BiasEKF
+from .problem import X_LOW
 
 Params = PlantParams | SimplifiedParams
 
@@ -52,7 +61,16 @@ DEFAULT_ADAPT: dict[type, tuple[str, ...]] = {SimplifiedParams: ("mu0", "mu_r"),
 DEFAULT_BIAS: dict[type, bool] = {SimplifiedParams: True, PlantParams: False}
 """Whether the filter estimates an additive growth bias by default, by the model's parameter class: the
 simplified model's structure is not the plant's (an error no parameter explains), the Takache model's is."""
-PARAM_SETTINGS = ("bias", "q_theta", "sd_theta0", "spread")
+DEFAULT_SLOPE: dict[type, bool] = {SimplifiedParams: True, PlantParams: False}
+"""Whether the filter estimates the modifier's slope b1 in X by default (with the bias), by the model's parameter
+class: the simplified model's X-slope of growth is not the plant's (the economic plan needs it right)."""
+Q_B = 1e-3
+"""Default process noise intensity on the bias b without the slope [h^-3]."""
+Q_B_SLOPE = 1e-4
+"""Default process noise intensity on the bias b with the slope [h^-3]: slower, so that b and b1 take what the
+adapted parameters do not, and the parameters the light-dependent part (the simplified model at mu0 = 0.07:
+96.2 % of the optimum at 1e-3, 99.4 % at 1e-4, 99.5 % at 2e-5, mean of 4 seeds of the benchmark)."""
+PARAM_SETTINGS = ("bias", "q_theta", "sd_theta0", "spread", "slope", "q_slope", "sd_slope0", "slope_max", "X_c")
 """The keyword settings of :class:`ParamEKF` besides BiasEKF's (less its bias settings)."""
 _LAYOUT = {PlantParams: (K.TAKACHE, K.PLANT_INDEX), SimplifiedParams: (K.SIMPLIFIED, K.SIMPLIFIED_INDEX)}
 
@@ -183,8 +201,10 @@ class ParamEKF(BiasEKF):
         q0(t) [µmol m^-2 s^-1] of t [h], vectorized.
     adapt : sequence of str, optional
         The parameters to estimate (:func:`check_adapt`; default :data:`DEFAULT_ADAPT`).
-    h_max, noise, q_xi, q_b, sd_xi0, sd_b0, b_max, X0, gate, max_rejects, max_gap
-        As :class:`~pbrlab.optimal.estimator.BiasEKF`'s (q_b [h^-3], sd_b0 and b_max [h^-1]).
+    h_max, noise, q_xi, sd_xi0, sd_b0, b_max, X0, gate, max_rejects, max_gap
+        As :class:`~pbrlab.optimal.estimator.BiasEKF`'s (sd_b0 and b_max [h^-1]).
+    q_b : float, optional
+        Process noise intensity on the bias [h^-3] (default :data:`Q_B_SLOPE` with the slope, else :data:`Q_B`).
     bias : bool, optional
         Estimate the additive growth bias b as well (default :data:`DEFAULT_BIAS`: for the simplified model).
     q_theta : float
@@ -193,26 +213,51 @@ class ParamEKF(BiasEKF):
         Prior standard deviation of each ln p (dimensionless).
     spread : float
         Each p is held within [prior / spread, prior spread] (dimensionless, > 1).
+    slope : bool, optional
+        Estimate the modifier's slope b1 in X as well (needs the bias): the model's growth rate reads
+        mu + b + b1 (X - X_c) (module docstring; default :data:`DEFAULT_SLOPE` where the bias is estimated).
+    q_slope : float
+        Process noise intensity on b1 [h^-3 (kg m^-3)^-2] (variance of b1 per hour).
+    sd_slope0 : float
+        Prior standard deviation of b1 [h^-1 (kg m^-3)^-1].
+    slope_max : float
+        |b1| is held at most this [h^-1 (kg m^-3)^-1].
+    X_c : float
+        The centre of the modifier [kg m^-3]: b is the correction of the growth rate at X = X_c.
     """
 
     def __init__(self, model: Any, light: Callable, *, adapt: Sequence[str] | None = None, h_max: float | None = None,
-                 noise: float | None = None, q_xi: float = 1e-6, q_b: float = 1e-3, sd_xi0: float = 0.1,
+                 noise: float | None = None, q_xi: float = 1e-6, q_b: float | None = None, sd_xi0: float = 0.1,
                  sd_b0: float = 0.02, b_max: float = 0.2, X0: float = 0.2, gate: float = 6.0, max_rejects: int = 5,
                  max_gap: float = 24.0, bias: bool | None = None, q_theta: float = 1e-4, sd_theta0: float = 0.5,
-                 spread: float = 6.0) -> None:
+                 spread: float = 6.0, slope: bool | None = None, q_slope: float = 1e-4, sd_slope0: float = 0.2,
+                 slope_max: float = 2.0, X_c: float = 0.3) -> None:
         self.params: Params = params_of(model)
         self.names = check_adapt(self.params, adapt)
         self.with_bias = DEFAULT_BIAS[type(self.params)] if bias is None else checks.flag("bias", bias)
+        if slope is None:
+            self.with_slope = DEFAULT_SLOPE[type(self.params)] and self.with_bias
+        else:
+            self.with_slope = checks.flag("slope", slope)
+        if self.with_slope and not self.with_bias:
+            raise ValueError("slope=True needs bias=True (the modifier is b + b1 (X - X_c))")
+        if q_b is None:
+            q_b = Q_B_SLOPE if self.with_slope else Q_B
+        self.q_slope = checks.positive("q_slope", q_slope, "h^-3 (kg m^-3)^-2")
+        self.sd_slope0 = checks.positive("sd_slope0", sd_slope0, "h^-1 (kg m^-3)^-1")
+        self.slope_max = checks.positive("slope_max", slope_max, "h^-1 (kg m^-3)^-1")
+        self.X_c = checks.real("X_c", X_c, "kg m^-3", low=X_LOW, high=X_MAX)
         self.q_theta = checks.positive("q_theta", q_theta, "h^-1")
         self.sd_theta0 = checks.positive("sd_theta0", sd_theta0)
         self.spread = checks.real("spread", spread, low=1.0, low_open=True)
         self.prior = np.log([getattr(self.params, n) for n in self.names])
-        self._k = 2 if self.with_bias else 1  # where ln p starts in z
+        self._k = 1 + self.with_bias + self.with_slope  # where ln p starts in z
         super().__init__(model, light, h_max=h_max, noise=noise, q_xi=q_xi, q_b=q_b, sd_xi0=sd_xi0, sd_b0=sd_b0,
                          b_max=b_max, X0=X0, gate=gate, max_rejects=max_rejects, max_gap=max_gap)
         p = len(self.names)
-        self.P0 = np.diag([*np.diag(self.P0)[: self._k], *([self.sd_theta0 ** 2] * p)])
-        self._q = np.array([self.q_xi, self.q_b][: self._k] + [self.q_theta] * p)
+        head = [self.P0[0, 0], self.P0[1, 1], self.sd_slope0 ** 2][: self._k]
+        self.P0 = np.diag([*head, *([self.sd_theta0 ** 2] * p)])
+        self._q = np.array([self.q_xi, self.q_b, self.q_slope][: self._k] + [self.q_theta] * p)
         self.reset()
 
     def reset(self) -> None:
@@ -227,6 +272,11 @@ class ParamEKF(BiasEKF):
     def bias(self) -> float:
         """Estimate of the additive growth bias b [h^-1] (0.0 without one: ``bias=False``)."""
         return float(self.z[1]) if self.with_bias else 0.0
+
+    @property
+    def slope(self) -> float:
+        """Estimate of the modifier's slope b1 in X [h^-1 (kg m^-3)^-1] (0.0 without one: ``slope=False``)."""
+        return float(self.z[2]) if self.with_slope else 0.0
 
     @property
     def estimates(self) -> dict[str, float]:
@@ -248,6 +298,8 @@ class ParamEKF(BiasEKF):
 
     def _step_at(self, z: np.ndarray, D: float, q: np.ndarray, h: float) -> float:
         b = z[1] if self.with_bias else 0.0
+        if self.with_slope:  # the modifier held at its value at the start of the step
+            b += z[2] * (math.exp(z[0]) - self.X_c)
         return math.log(max(flow(math.exp(z[0]), D - b, q, h, self.packed(z[self._k:])), 1e-300))
 
     def _noise_rates(self) -> np.ndarray:
@@ -271,6 +323,8 @@ class ParamEKF(BiasEKF):
         out[0] = min(max(z[0], XI_MIN), XI_MAX)
         if self.with_bias:
             out[1] = min(max(z[1], -self.b_max), self.b_max)
+        if self.with_slope:
+            out[2] = min(max(z[2], -self.slope_max), self.slope_max)
         out[self._k:] = np.clip(z[self._k:], self.prior - span, self.prior + span)
         return out
 
@@ -307,5 +361,5 @@ class ParamEKF(BiasEKF):
         return self.X, self.bias
 
 
-__all__ = ["DEFAULT_ADAPT", "DEFAULT_BIAS", "PARAM_SETTINGS", "ParamEKF", "adaptable", "check_adapt", "log_field",
-           "packed_symbolic", "params_of"]
+__all__ = ["DEFAULT_ADAPT", "DEFAULT_BIAS", "DEFAULT_SLOPE", "PARAM_SETTINGS", "Q_B", "Q_B_SLOPE", "ParamEKF",
+           "adaptable", "check_adapt", "log_field", "packed_symbolic", "params_of"]
