@@ -142,10 +142,11 @@ def test_a_non_finite_or_divergent_estimate_holds_the_last_good_one_and_counts_a
     for k in range(5):
         ekf.update(0.1 * k, 0.2, 0.02)
     good = ekf.good.copy()
-    ekf.z[2] = math.nan  # a non-finite parameter (however it came to be)
+    k = 1 + ekf.with_bias + ekf.with_slope  # where ln p starts in z
+    ekf.z[k] = math.nan  # a non-finite parameter (however it came to be)
     ekf.update(0.5, 0.2, 0.02)
     assert ekf.alarms == 1 and np.array_equal(ekf.good, good) and np.all(np.isfinite(ekf.z))
-    ekf.z[2] = ekf.prior[0] + 10.0  # far outside the box: held at its edge, which counts as divergence
+    ekf.z[k] = ekf.prior[0] + 10.0  # far outside the box: held at its edge, which counts as divergence
     ekf.update(0.6, 0.2, 0.02)
     assert ekf.alarms == 2 and np.array_equal(ekf.good, good)
     assert all(math.isfinite(v) for v in ekf.estimates.values())
@@ -191,7 +192,7 @@ def test_with_the_plants_parameters_it_plays_the_non_adaptive_mpc(half_day):
 def test_it_keeps_the_controller_protocol():
     c = AdaptiveMPC(SimplifiedModel(mu0=0.14), light=get_scenario("daylight"), Ts=0.1, horizon=1.0, every=5)
     check_controller(c, Ts=0.1)
-    assert c.diagnostics == EconomicMPC.diagnostics + ("est_mu0", "est_mu_r")
+    assert c.diagnostics == EconomicMPC.diagnostics + ("slope_est", "est_mu0", "est_mu_r")
 
 
 def test_a_pickled_controller_is_small_and_restores_the_same_moves(half_day):
