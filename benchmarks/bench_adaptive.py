@@ -7,8 +7,9 @@ Case: ``daylight`` (50 h, Ts = 0.1 h = 360 s), 1 % measurement noise, the settin
 predict with (the plant is always Table 1): the simplified model of Table 2 at mu0 = 0.07, 0.14, 0.21 h^-1
 (``simplified:MU0``), and the Takache model with K and Phi both off by +-30 % (``takache:+30``,
 ``takache:-30``). For each model and seed, one closed loop of :class:`pbrlab.optimal.mpc.EconomicMPC`
-(growth bias) and one of :class:`pbrlab.optimal.adaptive.AdaptiveMPC` (its default parameters:
-mu0, mu_r for the simplified model, K, Phi for the Takache model) on the same noise.
+(growth bias) and one of :class:`pbrlab.optimal.adaptive.AdaptiveMPC` (its defaults: mu0, mu_r and the
+first-order modifier b + b1 (X - X_c) of the growth rate for the simplified model, K, Phi for the Takache
+model) on the same noise.
 
 Printed per run: net production as a share of the dynamic optimum (:func:`pbrlab.optimal.solve` on the
 same grid) [%], the pump movement (total variation of D [h^-1]), the lowest X after t = 0 [kg m^-3],
@@ -17,8 +18,9 @@ bounds, solve time per solving step mean / max [s], failed steps, the estimator'
 final estimates. Then, per model over the seeds: mean +- sd (ddof 1) and min of both shares, the mean
 and the worst seed of the difference (adaptive - non-adaptive) [points], and the goals (>= 97 %, never
 below on average, no seed more than 1 point below, no washout, D within bounds, solve time < Ts / 4).
-No dither is added: the pump movement is the only excitation, and it is printed beside the non-adaptive
-MPC's. The machine may be shared: compare times from one run only.
+No dither is added: the MPC's own moves are the only excitation, and their pump movement is printed beside
+the non-adaptive MPC's. With the modifier, its final slope b1 is printed with the estimates.
+The machine may be shared: compare times from one run only.
 """
 
 from __future__ import annotations
@@ -64,6 +66,12 @@ def make_model(spec: str):
     fail(f"unknown model {spec!r} (simplified:MU0 or takache:+-P)")
 
 
+def slope_of(c) -> dict:
+    """The adaptive MPC's modifier slope b1 [h^-1 (kg m^-3)^-1] as an estimate, if it has one."""
+    est = getattr(c, "estimator", None)
+    return {"b1": est.slope} if getattr(est, "with_slope", False) else {}
+
+
 def run(args: tuple[str, int, str]) -> dict:
     """One closed loop: (model spec, seed, 'plain' or 'adaptive') -> its figures."""
     spec, seed, which = args
@@ -84,7 +92,7 @@ def run(args: tuple[str, int, str]) -> dict:
             "tv": float(np.abs(np.diff(tr.D)).sum()), "X_min": float(tr.X[1:].min()), "outside": outside,
             "excess": max(excess, 0.0),
             "t_mean": float(np.mean(c.solve_times)), "t_max": float(np.max(c.solve_times)), "failures": c.failures,
-            "alarms": getattr(c, "alarms", 0), "estimates": getattr(c, "estimates", {}), "wall": wall}
+            "alarms": getattr(c, "alarms", 0), "estimates": getattr(c, "estimates", {}) | slope_of(c), "wall": wall}
 
 
 def main() -> None:

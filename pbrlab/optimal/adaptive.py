@@ -10,14 +10,23 @@ simulator's step :func:`~pbrlab.optimal.shooting.interval_function`): it is buil
 uses the latest good estimate. By default the simplified model (Table 2) adapts ``mu0`` and ``mu_r``,
 the Takache model (Table 1) ``K`` and ``Phi``.
 
+For the simplified model the growth rate is corrected as well by a first-order modifier in X (modifier
+adaptation's output form): mu_model(X, q0; p) + b + b1 (X - X_c), the level b and the slope b1 states of
+the estimator (random walks), X_c fixed (``estimator={"X_c": ...}``, default 0.3 kg m^-3). b1 enters the
+NLP as a parameter beside ln p (and X_c), and the term b1 (X - X_c) is held over each interval at its
+value at the interval's start X. The economic plan rests on the model's X-slope of productivity at the
+operating point, which the parameters fitted to the growth level do not give for a model of the wrong
+structure; b1 supplies it (``estimator={"slope": False}`` turns it off).
+
 An estimate that is not finite or that leaves its box (``spread`` times the model's value either
 way) is never used: the estimator puts back the last good parameters and counts an alarm
 (:attr:`AdaptiveMPC.alarms`); the NLP never sees nan. No excitation is added: the light's day and
-night and the MPC's own moves are what the parameters are learned from (the benchmark reports the
+night and the MPC's own moves are what the parameters and b1 are learned from (the benchmark reports the
 pump movement beside the non-adaptive MPC's).
 
-Per sample :func:`pbrlab.simulate` records EconomicMPC's diagnostics and ``est_<name>`` per adapted
-parameter (in the unit of its field). Units: t [h], X [kg m^-3], D [h^-1].
+Per sample :func:`pbrlab.simulate` records EconomicMPC's diagnostics, ``slope_est`` (b1 [h^-1
+(kg m^-3)^-1], 0.0 without the modifier) and ``est_<name>`` per adapted parameter (in the unit of its
+field). Units: t [h], X [kg m^-3], D [h^-1].
 """
 
 from __future__ import annotations
@@ -72,7 +81,8 @@ class AdaptiveMPC(EconomicMPC):
     n_sub, safe_D, max_iter, tol, time_limit
         As :class:`~pbrlab.optimal.mpc.EconomicMPC`'s.
     estimator : dict, optional
-        Keyword settings of :class:`~pbrlab.optimal.param_estimator.ParamEKF` (:data:`ESTIMATOR_SETTINGS`).
+        Keyword settings of :class:`~pbrlab.optimal.param_estimator.ParamEKF` (:data:`ESTIMATOR_SETTINGS`;
+        the modifier's: ``slope``, ``q_slope``, ``sd_slope0``, ``slope_max``, ``X_c``).
 
     Raises
     ------

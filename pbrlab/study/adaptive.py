@@ -12,8 +12,9 @@ plant under the D applied: :func:`pbrlab.optimal.evaluate`, as in :mod:`pbrlab.s
 * the economic MPC (:func:`pbrlab.study.economic.mpc_study`) with the plant's model and with each model
   error of :data:`MODEL_ERRORS` (the simplified model at the three mu0, Table 1 with K and Phi both off by
   +30 % and by -30 %);
-* the adaptive economic MPC (:class:`pbrlab.optimal.adaptive.AdaptiveMPC`, its default parameters to adapt:
-  mu0 and mu_r of the simplified model, K and Phi of Table 1's) with each model error, on the same seeds,
+* the adaptive economic MPC (:class:`pbrlab.optimal.adaptive.AdaptiveMPC`, its defaults: mu0 and mu_r of
+  the simplified model with a first-order modifier of its growth rate in X, K and Phi of Table 1's) with
+  each model error, on the same seeds,
   through the same :func:`~pbrlab.study.economic.mpc_study`; its per-seed gain over the MPC is paired
   (same model error, same seed);
 
