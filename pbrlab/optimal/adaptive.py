@@ -94,6 +94,7 @@ class AdaptiveMPC(EconomicMPC):
     """
 
     estimator_settings = ESTIMATOR_SETTINGS
+    ipopt_options = {"ipopt.honor_original_bounds": "yes"}  # IPOPT's moves within the bounds, not its relaxed ones
     estimator: ParamEKF
 
     def __init__(self, model: GrowthModel | None, *, adapt: Sequence[str] | None = None, light: Callable | object,

@@ -135,6 +135,8 @@ class EconomicMPC:
     """Attributes :func:`pbrlab.simulate` records at every sample."""
     estimator_settings: tuple[str, ...] = SETTINGS
     """The keyword settings ``estimator`` may give (those of its estimator, less noise and h_max)."""
+    ipopt_options: dict = {}
+    """IPOPT options added to the solvers' (none here; a subclass may set some)."""
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
                  horizon: float = 24.0, every: int = 1, bounds: Bounds | None = None, n_sub: int | None = None,
@@ -218,7 +220,7 @@ class EconomicMPC:
         base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.tol,
                 "ipopt.acceptable_tol": 100.0 * self.tol, "ipopt.max_iter": self.max_iter,
                 "ipopt.max_cpu_time": self.time_limit, "ipopt.max_wall_time": self.time_limit,
-                "ipopt.hessian_approximation": "exact", "error_on_fail": False}
+                "ipopt.hessian_approximation": "exact", "error_on_fail": False} | self.ipopt_options
         warm = base | {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                        "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9}
         self._cold = ca.nlpsol("mpc_cold", "ipopt", nlp, base)
