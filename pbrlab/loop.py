@@ -150,6 +150,7 @@ from pbrlab.models.kernels import JIT
 
 {imports}
 GROUP = {group}
+NLAW = {nlaw}
 
 
 @nb.njit(**JIT)
@@ -174,6 +175,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     D = np.full(G, math.nan)
     Y = np.empty(G)
     kd_g = np.empty(G, np.int64)
+    U = np.full(G, math.nan)
     lo_g = np.empty(G)
     hi_g = np.empty(G)
     nz_g = np.empty(G)
@@ -201,11 +203,25 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
         init = clip(LIM[i, 2], lo, lo, hi)
         kd = kd_g[g]
 {reset}
+    # the lanes of each law, law by law: lanes[ls[c]:ls[c + 1]] are those of law c (a lane of no law: none)
+    ls = np.zeros(NLAW + 1, np.int64)
+    for g in range(gn):
+        if 0 <= kd_g[g] < NLAW:
+            ls[kd_g[g] + 1] += 1
+    for c in range(NLAW):
+        ls[c + 1] += ls[c]
+    lanes = np.empty(G, np.int64)
+    fill = ls[:NLAW].copy()
+    for g in range(gn):
+        if 0 <= kd_g[g] < NLAW:
+            lanes[fill[kd_g[g]]] = g
+            fill[kd_g[g]] += 1
     # what the time loop touches, as views without reference counts (no atomic operation per inlined step and
     # array); ``own`` keeps the arrays themselves up to the end
-    own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R)
+    own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R, U, ls, lanes)
     x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g = bare(x), bare(xa), bare(D), bare(Y), bare(kd_g), bare(lo_g), \
         bare(hi_g), bare(nz_g), bare(dg_g)
+    U, ls, lanes = bare(U), bare(ls), bare(lanes)
     FS, IS, FPg, IPg, Pg, lc, work, A, R = bare(FS), bare(IS), bare(FPg), bare(IPg), bare(Pg), bare(lc), \
         bare(work), bare(A), bare(R)
     t, q_samp, q_stage, y_ref, y_ref_dot, eps = bare(t), bare(q_samp), bare(q_stage), bare(y_ref), \
@@ -215,13 +231,12 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     X_out, Y_out, D_out, F_out = bare(X_out), bare(Y_out), bare(D_out), bare(F_out)
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
+        # law by law, each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps
+        # the lanes' independent chains (a lane of no law keeps u = nan: the pump gives D_min)
+{step}
         for g in range(gn):
             y = Y[g]
-            kd = kd_g[g]
-            lo, hi = lo_g[g], hi_g[g]
-            u = math.nan
-{step}
-            pump(k, g, u, D, x, D_min, D_max, True, A, R, nph, t, r, phase, first, closes, jump, tail)
+            pump(k, g, U[g], D, x, D_min, D_max, True, A, R, nph, t, r, phase, first, closes, jump, tail)
             if record:
                 i = i0 + g
                 X_out[i, k] = x[g]
@@ -288,16 +303,17 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         inline.append(f"_step{c} = nb.njit(inline='always', **JIT)(_step{c}_law.py_func)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
-        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(row(FS, g), row(IS, g), row(FPg, g), "
-                    f"row(IPg, g), y, tk, D[g], qk, rk, rdot, Ts, lo, hi)")
+        step.append(f"        for j in range(ls[{c}], ls[{c + 1}]):\n            g = lanes[j]\n"
+                    f"            U[g] = _step{c}(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[g], tk, D[g], qk, "
+                    f"rk, rdot, Ts, lo_g[g], hi_g[g])")
     if not laws:
-        reset, step = ["        pass"], ["            pass"]
+        reset, step = ["        pass"], ["        pass"]
     modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow",
                "pbrlab.models.kernels", "pbrlab.models.vmath", "pbrlab.models.domain",
                "pbrlab.models.params",  # inlined or baked in
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
     src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
-                           group=GROUP,
+                           group=GROUP, nlaw=len(laws),
                            reset="\n".join(reset), step="\n".join(step), sources=_fingerprint(modules))
     return src, extra
 
