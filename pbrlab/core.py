@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from . import checks
 from . import jit as nb
 from .control.base import clip
-from .metrics import plan_interval, plan_sample
+from .metrics import lane_sample, plan_interval, sample_at
 from .models.flow import advance, scratch
 from .models.kernels import JIT, NPACK
 
@@ -132,12 +132,21 @@ def no_figures():
 
 
 @nb.njit(inline="always", **JIT)
+def pump_at(k, g, u, D, x, D_min, D_max, A, R, nph, at):
+    """:func:`pump` with the figures kept, the plan's entries of sample k read beforehand (``at``:
+    :func:`pbrlab.metrics.sample_at` k, once for all lanes)."""
+    d = clip(u, D_min, D_min, D_max)
+    lane_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, at, D_min)
+    D[g] = d
+
+
+@nb.njit(inline="always", **JIT)
 def pump(k, g, u, D, x, D_min, D_max, figures, A, R, nph, t, r, phase, first, closes, jump, tail):
     """Lane g of :func:`actuate`: D[g] = u clipped to D_min..D_max [h^-1] (and sample k fed to the figures)."""
-    d = clip(u, D_min, D_min, D_max)
     if figures:
-        plan_sample(A, R, nph, g, k, x[g], d, D[g] if k > 0 else d, t, r, phase, first, closes, jump, tail, D_min)
-    D[g] = d
+        pump_at(k, g, u, D, x, D_min, D_max, A, R, nph, sample_at(k, t, r, phase, first, closes, jump, tail))
+    else:
+        D[g] = clip(u, D_min, D_min, D_max)
 
 
 @nb.njit(inline="always", **JIT)
@@ -331,4 +340,4 @@ class Core:
         return np.ascontiguousarray(np.broadcast_to(a, (self.N,)))
 
 
-__all__ = ["Core", "actuate", "alive", "bare", "interval", "measure", "no_figures", "pump", "row"]
+__all__ = ["Core", "actuate", "alive", "bare", "interval", "measure", "no_figures", "pump", "pump_at", "row"]

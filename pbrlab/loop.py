@@ -143,8 +143,8 @@ import numpy as np
 
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
-from pbrlab.core import alive, bare, interval, measure, pump, row
-from pbrlab.metrics import NACC, NRUN, plan_figures
+from pbrlab.core import alive, bare, interval, measure, pump_at, row
+from pbrlab.metrics import NACC, NRUN, interval_at, lane_interval, plan_figures, sample_at
 from pbrlab.models.flow import scratch
 from pbrlab.models.kernels import JIT
 
@@ -234,9 +234,14 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
         # law by law, each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps
         # the lanes' independent chains (a lane of no law keeps u = nan: the pump gives D_min)
 {step}
+        # the figures: interval k - 1 (which ends at this sample) and sample k, lane by lane, with what the plan says
+        # of them read once for all lanes; the core's interval (below) keeps none
+        at = sample_at(k, t, r, phase, first, closes, jump, tail)
+        iat = interval_at(k - 1, t, r, r_next, phase) if k > 0 else (-1, 0.0, 0.0, 0.0)
         for g in range(gn):
             y = Y[g]
-            pump(k, g, U[g], D, x, D_min, D_max, True, A, R, nph, t, r, phase, first, closes, jump, tail)
+            lane_interval(A, nph, g, xa[g], x[g], D[g], iat, D_min, D_max)
+            pump_at(k, g, U[g], D, x, D_min, D_max, A, R, nph, at)
             if record:
                 i = i0 + g
                 X_out[i, k] = x[g]
@@ -246,8 +251,8 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
                 D_out[i, k] = D[g]
         if k == n:
             break
-        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, True, A, nph, t,
-                 r, r_next, phase)
+        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, False, A, nph,
+                 t, r, r_next, phase)
     for g in range(gn):
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):

@@ -236,28 +236,55 @@ def make_plan(t: NDArray, y_ref: NDArray, phases: Sequence[tuple[float, float]])
 
 
 @nb.njit(inline="always", **_JIT)
-def plan_sample(A, R, n_phases, g, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
+def sample_at(k, t, r, phase, first, closes, jump, tail):
+    """What the plan says of sample k, the same for every run: (t_k [h], r_k [kg m^-3], its phase, first of it,
+    the phase it closes, jump counted, in the offset window). A driver of many runs reads it once per sample."""
+    return t[k], r[k], phase[k], first[k], closes[k], jump[k], tail[k]
+
+
+@nb.njit(inline="always", **_JIT)
+def lane_sample(A, R, n_phases, g, k, x, D, D_prev, at, D_min):
     """Feed sample k of run g (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to its accumulators: rows
-    g n_phases .. g n_phases + n_phases - 1 of A (one per phase) and row g of R."""
-    acc_run(R, g, k, t[k], x, D, D_min)
+    g n_phases .. g n_phases + n_phases - 1 of A (one per phase) and row g of R; ``at`` is :func:`sample_at` k."""
+    t_k, r_k, p, fst, c, jmp, tl = at
+    acc_run(R, g, k, t_k, x, D, D_min)
     j0 = g * n_phases
-    c = closes[k]
     if c >= 0:
         A[j0 + c, A_XMIN] = min(A[j0 + c, A_XMIN], x)
-    p = phase[k]
     if p >= 0:
-        if first[k]:
-            acc_start(A, j0 + p, x, r[k])
-        acc_sample(A, j0 + p, k, t[k], x, r[k], D, D_prev, jump[k], tail[k])
+        if fst:
+            acc_start(A, j0 + p, x, r_k)
+        acc_sample(A, j0 + p, k, t_k, x, r_k, D, D_prev, jmp, tl)
+
+
+@nb.njit(inline="always", **_JIT)
+def plan_sample(A, R, n_phases, g, k, x, D, D_prev, t, r, phase, first, closes, jump, tail, D_min):
+    """Feed sample k of run g (X [kg m^-3], D [h^-1] chosen there, D_prev before it) to its accumulators
+    (:func:`lane_sample` on :func:`sample_at` k)."""
+    lane_sample(A, R, n_phases, g, k, x, D, D_prev, sample_at(k, t, r, phase, first, closes, jump, tail), D_min)
+
+
+@nb.njit(inline="always", **_JIT)
+def interval_at(k, t, r, r_next, phase):
+    """What the plan says of interval k, the same for every run: (its phase, length [h], reference at its start and
+    at its end [kg m^-3])."""
+    return phase[k], t[k + 1] - t[k], r[k], r_next[k]
+
+
+@nb.njit(inline="always", **_JIT)
+def lane_interval(A, n_phases, g, x0, x1, D, at, D_min, D_max):
+    """Feed an interval of run g (X at both ends [kg m^-3], D held [h^-1]; ``at`` is its :func:`interval_at`) to the
+    accumulator of its phase (row g n_phases + phase of A)."""
+    p, dt, r0, r1 = at
+    if p >= 0:
+        acc_interval(A, g * n_phases + p, dt, x0, r0, x1, r1, D, D_min, D_max)
 
 
 @nb.njit(inline="always", **_JIT)
 def plan_interval(A, n_phases, g, k, x0, x1, D, t, r, r_next, phase, D_min, D_max):
-    """Feed interval k of run g (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase (row
-    g n_phases + phase[k] of A)."""
-    p = phase[k]
-    if p >= 0:
-        acc_interval(A, g * n_phases + p, t[k + 1] - t[k], x0, r[k], x1, r_next[k], D, D_min, D_max)
+    """Feed interval k of run g (X at both ends [kg m^-3], D held [h^-1]) to the accumulator of its phase
+    (:func:`lane_interval` on :func:`interval_at` k)."""
+    lane_interval(A, n_phases, g, x0, x1, D, interval_at(k, t, r, r_next, phase), D_min, D_max)
 
 
 @nb.njit(**_JIT)
