@@ -380,17 +380,19 @@ def laws_only(n_runs: int) -> Callable[[], float]:
             else:
                 reset_b(FS[g], IS[g], FPg[g], IPg[g], init)
         Ts, acc = t[1] - t[0], 0.0
-        for k in range(t.size):
+        for k in range(t.size):  # law by law, as the engine steps them
             for g in range(gn):
                 i = i0 + g
-                u_prev = Dk[i, k - 1] if k > 0 else math.nan
-                lo, hi = LIM[i, 0], LIM[i, 1]
                 if kind[i] == code_a:
+                    u_prev = Dk[i, k - 1] if k > 0 else math.nan
                     acc += step_a(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[i, k], t[k], u_prev, q[k],
-                                  yr[k], yrd[k], Ts, lo, hi)
-                else:
+                                  yr[k], yrd[k], Ts, LIM[i, 0], LIM[i, 1])
+            for g in range(gn):
+                i = i0 + g
+                if kind[i] != code_a:
+                    u_prev = Dk[i, k - 1] if k > 0 else math.nan
                     acc += step_b(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[i, k], t[k], u_prev, q[k],
-                                  yr[k], yrd[k], Ts, lo, hi)
+                                  yr[k], yrd[k], Ts, LIM[i, 0], LIM[i, 1])
         out[i0 // G] = acc
 
     @numba.njit(parallel=True, **opts)
@@ -459,6 +461,20 @@ def breakdown(n_runs: int, repeat: int) -> dict:
     best["figures"] = best["laws_figures"] - best["laws"]
     best["python"] = best["call"] - best["loop"] - best["noise"]
     return best
+
+
+def floor(parts: dict, n_runs: int, lean_per_run: float, wall: float) -> str:
+    """The line that says where each ns of a run-sample goes (wall time of the :func:`breakdown` parts over
+    ``n_runs`` x 501 samples) and what the headline goal asks of it, from the lean loop's time per run [s]."""
+    import numba
+
+    samples = n_runs * (round(get_scenario(SCENARIO).duration / TS) + 1)
+    ns = {k: parts[k] / samples * 1e9 for k in ("call", "plant", "laws", "figures", "noise", "python")}
+    goal = lean_per_run / GOAL_SPEEDUP * n_runs  # [s] for n_runs runs at the goal
+    return (f"floor (wall per run-sample, {numba.get_num_threads()} threads): call {ns['call']:.1f} ns = plant step "
+            f"{ns['plant']:.1f} + laws {ns['laws']:.1f} + figures and bookkeeping {ns['figures']:.1f} + noise "
+            f"{ns['noise']:.1f} + Python {ns['python']:.1f}; the goal {GOAL_SPEEDUP:.0f}x asks <= "
+            f"{goal / samples * 1e9:.1f} ns ({goal:.3f} s for {n_runs:,} runs; measured {wall:.3f} s)")
 
 
 # -- report ------------------------------------------------------------------------------------------------------
@@ -612,6 +628,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"{parts['laws_figures']:.3f} s, of which the laws' steps alone {parts['laws']:.3f} s, the figures and the "
           f"loop's bookkeeping {parts['figures']:.3f} s) + noise draws {parts['noise']:.3f} s + Python "
           f"{parts['python']:.3f} s")
+    print(floor(parts, a.runs, t_lean / a.subset_lean, t_met))
     if memory is not None:
         print(f"memory: {memory['runs']:,} runs without trajectories, peak RSS {memory['rss_peak_mib']:.0f} MiB "
               f"(goal <= {GOAL_MEMORY_MIB:.0f} MiB for 10^6 runs)")

@@ -13,7 +13,9 @@ Between two decisions of their controllers, what happens to a set of reactors is
 Three drivers call these two, and nothing else steps a plant:
 
 * the compiled loop of :mod:`pbrlab.loop` (``simulate`` of a registered law, ``simulate_batch``), on each
-  group of :data:`pbrlab.loop.GROUP` runs: a lane's law step, then its :func:`pump`; :func:`interval`;
+  group of :data:`pbrlab.loop.GROUP` runs: the lanes' law steps, then per lane the figures of the interval
+  that ends there (:func:`pbrlab.metrics.lane_interval`) and :func:`pump_at`; :func:`interval` without
+  figures (the same accumulators in the same order per lane as :func:`interval` with them, hence the same bits);
 * :class:`Core`, the same two steps from Python: the plant of a user's own controller in
   :func:`pbrlab.simulate.simulate` (:class:`pbrlab.simulate.PlantStepper`) and of the live virtual reactor;
 * the compiled kernel of the Gymnasium envs (:mod:`pbrlab.interop.gym`, ``gym_vector``), on each group

@@ -3,7 +3,10 @@
 One engine serves :func:`pbrlab.simulate.simulate` (a single run of a built-in controller is a batch of one)
 and :func:`pbrlab.batch.simulate_batch`. :func:`run_loops` takes runs GROUP at a time per thread
 (``prange``, one group a work item, so that a loaded machine's threads share the groups), their time loops
-in lockstep so that the independent exp/log/sqrt chains of the group overlap. What happens between two
+in lockstep so that the independent exp/log/sqrt chains of the group overlap. At each sample the laws step
+law by law (each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps the
+lanes' chains), then one loop over the lanes feeds the figures (the interval that ends there, then the
+sample, what the plan says of both read once for all lanes) and applies the pump. What happens between two
 decisions (the pump's clip, the plant step in SIMD lanes, the measurement noise, the figures of
 :mod:`pbrlab.metrics`) is the core, :func:`pbrlab.core.actuate` and :func:`pbrlab.core.interval`, the very
 step a user's Python controller (:class:`pbrlab.core.Core`) and the Gymnasium envs drive; the controllers
@@ -309,8 +312,8 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
         step.append(f"        for j in range(ls[{c}], ls[{c + 1}]):\n            g = lanes[j]\n"
-                    f"            U[g] = _step{c}(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[g], tk, D[g], qk, "
-                    f"rk, rdot, Ts, lo_g[g], hi_g[g])")
+                    f"            U[g] = _step{c}(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[g], tk, D[g], "
+                    f"qk, rk, rdot, Ts, lo_g[g], hi_g[g])")
     if not laws:
         reset, step = ["        pass"], ["        pass"]
     modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow",
