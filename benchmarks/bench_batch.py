@@ -36,7 +36,9 @@ and report its peak RSS (see ``procstats.peak_rss_mib``), and the peak after imp
 alone. The last line splits the engine's metrics-only call (:func:`breakdown`): the compiled loop, of which
 the plant step alone (:func:`plant_only`, the engine's applied D replayed), the laws' steps alone
 (:func:`laws_only`, the engine's y and D replayed) and the rest (figures and bookkeeping), the noise draws,
-and the Python around them. The machine may be shared and noisy: compare ratios from one run.
+and the Python around them; the floor line (:func:`floor`) gives the same parts in ns of wall time per
+run-sample, beside what the 3000x goal allows per run-sample at the lean loop's measured speed. The
+machine may be shared and noisy: compare ratios from one run.
 """
 
 from __future__ import annotations
