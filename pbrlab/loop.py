@@ -208,17 +208,14 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
 {reset}
     # the lanes of each law, law by law: lanes[ls[c]:ls[c + 1]] are those of law c (a lane of no law: none)
     ls = np.zeros(NLAW + 1, np.int64)
-    for g in range(gn):
-        if 0 <= kd_g[g] < NLAW:
-            ls[kd_g[g] + 1] += 1
-    for c in range(NLAW):
-        ls[c + 1] += ls[c]
     lanes = np.empty(G, np.int64)
-    fill = ls[:NLAW].copy()
-    for g in range(gn):
-        if 0 <= kd_g[g] < NLAW:
-            lanes[fill[kd_g[g]]] = g
-            fill[kd_g[g]] += 1
+    m = 0
+    for c in range(NLAW):
+        for g in range(gn):
+            if kd_g[g] == c:
+                lanes[m] = g
+                m += 1
+        ls[c + 1] = m
     # what the time loop touches, as views without reference counts (no atomic operation per inlined step and
     # array); ``own`` keeps the arrays themselves up to the end
     own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R, U, ls, lanes)
