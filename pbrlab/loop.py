@@ -3,7 +3,10 @@
 One engine serves :func:`pbrlab.simulate.simulate` (a single run of a built-in controller is a batch of one)
 and :func:`pbrlab.batch.simulate_batch`. :func:`run_loops` takes runs GROUP at a time per thread
 (``prange``, one group a work item, so that a loaded machine's threads share the groups), their time loops
-in lockstep so that the independent exp/log/sqrt chains of the group overlap. What happens between two
+in lockstep so that the independent exp/log/sqrt chains of the group overlap. At each sample the laws step
+law by law (each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps the
+lanes' chains), then one loop over the lanes feeds the figures (the interval that ends there, then the
+sample, what the plan says of both read once for all lanes) and applies the pump. What happens between two
 decisions (the pump's clip, the plant step in SIMD lanes, the measurement noise, the figures of
 :mod:`pbrlab.metrics`) is the core, :func:`pbrlab.core.actuate` and :func:`pbrlab.core.interval`, the very
 step a user's Python controller (:class:`pbrlab.core.Core`) and the Gymnasium envs drive; the controllers
@@ -143,13 +146,14 @@ import numpy as np
 
 from pbrlab import jit as nb
 from pbrlab.control.base import clip
-from pbrlab.core import alive, bare, interval, measure, pump, row
-from pbrlab.metrics import NACC, NRUN, plan_figures
+from pbrlab.core import alive, bare, interval, measure, pump_at, row
+from pbrlab.metrics import NACC, NRUN, interval_at, lane_interval, plan_figures, sample_at
 from pbrlab.models.flow import scratch
 from pbrlab.models.kernels import JIT
 
 {imports}
 GROUP = {group}
+NLAW = {nlaw}
 
 
 @nb.njit(**JIT)
@@ -174,6 +178,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     D = np.full(G, math.nan)
     Y = np.empty(G)
     kd_g = np.empty(G, np.int64)
+    U = np.full(G, math.nan)
     lo_g = np.empty(G)
     hi_g = np.empty(G)
     nz_g = np.empty(G)
@@ -201,11 +206,22 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
         init = clip(LIM[i, 2], lo, lo, hi)
         kd = kd_g[g]
 {reset}
+    # the lanes of each law, law by law: lanes[ls[c]:ls[c + 1]] are those of law c (a lane of no law: none)
+    ls = np.zeros(NLAW + 1, np.int64)
+    lanes = np.empty(G, np.int64)
+    m = 0
+    for c in range(NLAW):
+        for g in range(gn):
+            if kd_g[g] == c:
+                lanes[m] = g
+                m += 1
+        ls[c + 1] = m
     # what the time loop touches, as views without reference counts (no atomic operation per inlined step and
     # array); ``own`` keeps the arrays themselves up to the end
-    own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R)
+    own = (x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g, FS, IS, FPg, IPg, Pg, lc, work, A, R, U, ls, lanes)
     x, xa, D, Y, kd_g, lo_g, hi_g, nz_g, dg_g = bare(x), bare(xa), bare(D), bare(Y), bare(kd_g), bare(lo_g), \
         bare(hi_g), bare(nz_g), bare(dg_g)
+    U, ls, lanes = bare(U), bare(ls), bare(lanes)
     FS, IS, FPg, IPg, Pg, lc, work, A, R = bare(FS), bare(IS), bare(FPg), bare(IPg), bare(Pg), bare(lc), \
         bare(work), bare(A), bare(R)
     t, q_samp, q_stage, y_ref, y_ref_dot, eps = bare(t), bare(q_samp), bare(q_stage), bare(y_ref), \
@@ -215,13 +231,17 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
     X_out, Y_out, D_out, F_out = bare(X_out), bare(Y_out), bare(D_out), bare(F_out)
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
+        # law by law, each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps
+        # the lanes' independent chains (a lane of no law keeps u = nan: the pump gives D_min)
+{step}
+        # the figures: interval k - 1 (which ends at this sample) and sample k, lane by lane, with what the plan says
+        # of them read once for all lanes; the core's interval (below) keeps none
+        at = sample_at(k, t, r, phase, first, closes, jump, tail)
+        iat = interval_at(k - 1, t, r, r_next, phase) if k > 0 else (-1, 0.0, 0.0, 0.0)
         for g in range(gn):
             y = Y[g]
-            kd = kd_g[g]
-            lo, hi = lo_g[g], hi_g[g]
-            u = math.nan
-{step}
-            pump(k, g, u, D, x, D_min, D_max, True, A, R, nph, t, r, phase, first, closes, jump, tail)
+            lane_interval(A, nph, g, xa[g], x[g], D[g], iat, D_min, D_max)
+            pump_at(k, g, U[g], D, x, D_min, D_max, A, R, nph, at)
             if record:
                 i = i0 + g
                 X_out[i, k] = x[g]
@@ -231,8 +251,8 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, t, q_samp, q
                 D_out[i, k] = D[g]
         if k == n:
             break
-        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, True, A, nph, t,
-                 r, r_next, phase)
+        interval(k, D, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max, False, A, nph,
+                 t, r, r_next, phase)
     for g in range(gn):
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):
@@ -288,16 +308,17 @@ def dispatch_source(laws=None) -> tuple[str, dict[str, object]]:
         inline.append(f"_step{c} = nb.njit(inline='always', **JIT)(_step{c}_law.py_func)\n_reset{c} = _reset{c}_law")
         kw = "if" if c == 0 else "elif"
         reset.append(f"        {kw} kd == {c}:\n            _reset{c}(FS[g], IS[g], FPg[g], IPg[g], init)")
-        step.append(f"            {kw} kd == {c}:\n                u = _step{c}(row(FS, g), row(IS, g), row(FPg, g), "
-                    f"row(IPg, g), y, tk, D[g], qk, rk, rdot, Ts, lo, hi)")
+        step.append(f"        for j in range(ls[{c}], ls[{c + 1}]):\n            g = lanes[j]\n"
+                    f"            U[g] = _step{c}(row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[g], tk, D[g], "
+                    f"qk, rk, rdot, Ts, lo_g[g], hi_g[g])")
     if not laws:
-        reset, step = ["        pass"], ["            pass"]
+        reset, step = ["        pass"], ["        pass"]
     modules = ["pbrlab.loop", "pbrlab.core", "pbrlab.control.base", "pbrlab.metrics", "pbrlab.models.flow",
                "pbrlab.models.kernels", "pbrlab.models.vmath", "pbrlab.models.domain",
                "pbrlab.models.params",  # inlined or baked in
                *sorted({getattr(f, "py_func", f).__module__ for law in laws for f in (law.step, law.reset)})]
     src = _TEMPLATE.format(names=", ".join(law.name for law in laws), imports="\n".join(imports + inline),
-                           group=GROUP,
+                           group=GROUP, nlaw=len(laws),
                            reset="\n".join(reset), step="\n".join(step), sources=_fingerprint(modules))
     return src, extra
 
