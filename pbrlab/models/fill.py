@@ -16,6 +16,9 @@ at a time by the calling thread and ``numba.get_num_threads() - 1`` helper threa
 compiled :func:`fill` releases the GIL). A thread the machine deschedules delays only the piece it holds,
 not a fixed half of the array; a helper that a busy machine starts late finds the work done, and the
 call does not wait for it; a thread without work sleeps, so nothing spins on a CPU after the call.
+The helpers are one pool of the process, shared by the Python threads that call (each with its own
+numba thread count); where the pool takes no work (an ``atexit`` handler, after the interpreter began
+to shut down), the calling thread fills every piece itself.
 numba's OpenMP pool, which this replaces, split the array in fixed halves, waited for both, and kept its
 threads spinning after every call (measured here: 5-12 ms of CPU after a call of 10^6 entries that costs
 about 15 ms of CPU; ``benchmarks/bench_rate.py`` prints what is left of it, 0.0-0.1 ms).
@@ -79,23 +82,27 @@ def fill(what, X, q0, P, out, lo, hi):
 
 
 _LOCK = threading.Lock()
-_EXECUTOR: dict[tuple[int, int], Any] = {}  # (process id, threads) -> its thread pool
+_POOL: tuple[int, Any, int] | None = None  # (process id, its thread pool, the pool's threads)
 
 
-def _executor(threads: int) -> Any:
-    """The pool of ``threads`` threads of this process (made on first use, again after a fork or a new count)."""
-    from concurrent.futures import ThreadPoolExecutor
+def _executor() -> tuple[Any, int]:
+    """The helper threads of this process and how many there are (made on first use, again after a fork).
 
-    key = (os.getpid(), threads)
+    One pool serves every calling thread, whatever its ``numba.get_num_threads()`` (a count of each
+    Python thread): it has ``numba.config.NUMBA_NUM_THREADS - 1`` threads, the most any call can ask for,
+    started only as calls ask for them; a call hands work to at most its own count less one. A pool is
+    never shut down here (a call of another thread may be handing it work); a forked child, which has
+    its parent's pool but none of its threads, makes its own.
+    """
+    global _POOL
+    from concurrent.futures import ThreadPoolExecutor  # at interpreter shutdown: RuntimeError, see evaluate
+
+    pid = os.getpid()
     with _LOCK:
-        pool = _EXECUTOR.get(key)
-        if pool is None:
-            for (pid, _), old in _EXECUTOR.items():
-                if pid == key[0]:
-                    old.shutdown(wait=False)
-            _EXECUTOR.clear()  # a forked child holds its parent's pool, whose threads it does not have
-            pool = _EXECUTOR[key] = ThreadPoolExecutor(threads, thread_name_prefix="pbrlab-rate")
-    return pool
+        if _POOL is None or _POOL[0] != pid:
+            workers = max(1, int(nb.config.NUMBA_NUM_THREADS) - 1)
+            _POOL = (pid, ThreadPoolExecutor(workers, thread_name_prefix="pbrlab-rate"), workers)
+        return _POOL[1], _POOL[2]
 
 
 class _Pieces:
@@ -158,9 +165,12 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
     else:
         piece = -(-min(PIECE, -(-n // threads)) // W) * W  # whole chunks of W, at least one piece a thread
         job = _Pieces((what, Xf, qf, Pc, out), n, piece)
-        pool = _executor(threads - 1)
-        for _ in range(threads - 1):
-            pool.submit(job.work)
+        try:
+            pool, workers = _executor()
+            for _ in range(min(threads - 1, workers)):
+                pool.submit(job.work)
+        except RuntimeError:  # interpreter shutdown (an atexit handler) or a pool that takes no work
+            pass  # the calling thread claims whatever pieces no helper was handed
         job.work()  # the calling thread works too: a helper the machine does not run at once costs nothing
         job.done.wait()  # the pieces still in the helpers' hands
         if job.error is not None:

@@ -7,6 +7,9 @@ several, in pieces of any size.
 """
 
 import multiprocessing
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -101,3 +104,78 @@ def test_a_forked_child_makes_its_own_threads():
     ctx = multiprocessing.get_context("fork")
     with ctx.Pool(1) as pool:
         assert pool.apply_async(_child, (n,)).get(timeout=120)
+
+
+_SETUP = """
+import sys, threading
+import numpy as np
+from pbrlab import jit
+from pbrlab.models import PlantParams, fill, kernels
+assert jit.config.NUMBA_NUM_THREADS == 3, jit.config.NUMBA_NUM_THREADS
+P = kernels.pack(PlantParams())
+X = np.geomspace(1e-3, 30.0, 4 * fill.PAR_MIN)
+want = kernels.mu_ufunc(X, 600.0, P).view(np.int64)  # the scalar kernel at each entry
+
+def check(k):
+    got = fill.evaluate(kernels.MU, X, 600.0, P)
+    return "ok" if np.array_equal(got.view(np.int64), want) else f"bits differ on {k} threads"
+"""
+
+_RACE = _SETUP + """
+said = {}
+
+def calls(k):
+    jit.set_num_threads(k)  # numba's count is one of this Python thread
+    for _ in range(30):
+        try:
+            said[k] = check(jit.get_num_threads())
+        except Exception as e:
+            said[k] = repr(e)
+        if said[k] != "ok":
+            return
+
+threads = [threading.Thread(target=calls, args=(k,), daemon=True) for k in (2, 3)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join(timeout=60)
+print("hung" if any(t.is_alive() for t in threads) else sorted(said.items()))
+"""
+
+_AT_EXIT = _SETUP + """
+import atexit
+if sys.argv[1] == "pool":
+    print(check(3))  # the helper threads exist before the interpreter shuts down
+else:
+    fill.evaluate(kernels.MU, X[:10], 600.0, P)  # numba loaded, the helpers never asked for
+
+def at_exit():
+    try:
+        print("at exit", check(3))
+    except Exception as e:
+        print("at exit", repr(e))
+
+atexit.register(at_exit)
+"""
+
+
+def _run(code: str, *args: str) -> str:
+    """The output of ``code`` in a fresh interpreter with 3 numba threads (bounded: 180 s)."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="3")
+    done = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True,
+                          timeout=180)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout.strip()
+
+
+def test_threads_with_different_numba_thread_counts_share_the_helpers():
+    # each count once shut the other's pool down: "cannot schedule new futures after shutdown"
+    assert _run(_RACE) == "[(2, 'ok'), (3, 'ok')]"
+
+
+@pytest.mark.parametrize("before", ["pool", "no-pool"])
+def test_a_call_at_interpreter_shutdown_fills_on_the_calling_thread(before):
+    # the pool takes no work once the interpreter shuts down (or cannot be made: concurrent.futures
+    # registers its own exit hook on import); the call used to raise RuntimeError
+    want = "ok\nat exit ok" if before == "pool" else "at exit ok"
+    assert _run(_AT_EXIT, before) == want
