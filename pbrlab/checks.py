@@ -52,6 +52,9 @@ from numpy.typing import NDArray
 
 SIZE_MAX = 10**8
 """Default upper bound of a size or count argument (runs, samples, environments, sub-steps)."""
+NOISE_MAX = 1.0
+"""A measurement's noise sd must stay below this fraction of its value: at 1 a sixth of the readings would be < 0
+(the rule of :func:`noise_level`, for y and every sensor)."""
 
 
 class _Short(reprlib.Repr):
@@ -208,6 +211,53 @@ def fraction(name: str, value: Any, *, high_open: bool = False) -> float:
         Refuse 1.
     """
     return real(name, value, low=0.0, high=1.0, high_open=high_open)
+
+
+def noise_level(name: str, value: Any) -> float:
+    """A measurement's relative noise sd, a fraction of the value in [0, :data:`NOISE_MAX`); else TypeError / ValueError.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : float
+        The noise sd as a fraction of the measured value (dimensionless).
+    """
+    return real(name, value, "(a fraction of the value)", low=0.0, high=NOISE_MAX, high_open=True)
+
+
+def noise_levels(name: str, values: Any, *, shape: tuple[int, ...] | None = None) -> NDArray[np.float64]:
+    """The array form of :func:`noise_level` (one level per run, say).
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    values : array_like
+        Noise sds as fractions of the value (dimensionless).
+    shape : tuple of int, optional
+        The shape required.
+    """
+    return reals(name, values, "(a fraction of the value)", low=0.0, high=NOISE_MAX, high_open=True, shape=shape)
+
+
+def reading(name: str, value: Any) -> float:
+    """A measured value as a float, nan and inf allowed (a bad reading); a bool or a non-number is a TypeError.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : float
+        The reading (its sensor's unit).
+    """
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise _fail(TypeError, name, "a real number (nan for a bad reading)", value,
+                    " (a bool)" if isinstance(value, bool | np.bool_) else "")
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond the float range
+        return -math.inf if value < 0 else math.inf
 
 
 def integer(name: str, value: Any, *, low: int | None = None, high: int | None = SIZE_MAX) -> int:
@@ -405,5 +455,5 @@ def integers(name: str, values: Any, *, low: int | None = None, high: int | None
     return arr
 
 
-__all__ = ["SIZE_MAX", "choice", "flag", "fraction", "instance", "integer", "integers", "nonnegative", "nonzero",
-           "numeric", "positive", "real", "reals", "show"]
+__all__ = ["NOISE_MAX", "SIZE_MAX", "choice", "flag", "fraction", "instance", "integer", "integers", "noise_level",
+           "noise_levels", "nonnegative", "nonzero", "numeric", "positive", "reading", "real", "reals", "show"]

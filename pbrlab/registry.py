@@ -229,8 +229,8 @@ def code(name: str) -> int:
 
 NOISE_DEFAULT = config.get("loop.noise")
 """Measurement noise of a run that does not say (standard deviation as a fraction of X)."""
-NOISE_MAX = 1.0
-"""Noise must stay below this fraction of X: at 1 a sixth of the samples would read y < 0."""
+NOISE_MAX = checks.NOISE_MAX
+"""Noise must stay below this fraction of X (:data:`pbrlab.checks.NOISE_MAX`, the rule of every measurement)."""
 SEED_MAX = 2**63 - 1
 """Largest noise seed (seeds are stored as int64)."""
 
@@ -244,7 +244,7 @@ def check_noise(value: Any) -> float:
         Standard deviation of the noise, a fraction of X.
     """
     try:
-        return checks.real("noise", value, low=0.0, high=NOISE_MAX, high_open=True)
+        return checks.noise_level("noise", value)
     except (TypeError, ValueError):
         raise ValueError(f"noise must be a fraction of X in [0, {NOISE_MAX:g}), got {checks.show(value)}") from None
 

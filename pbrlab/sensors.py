@@ -33,17 +33,17 @@ from .core import measure
 from .models import TakacheModel
 from .models.backlight import back_irradiance
 from .models.kernels import P_CONV
+from .registry import NOISE_MAX, SEED_MAX
+from .trajectory import UNITS as _COLUMN_UNITS
 
 Array = NDArray[np.float64]
 
 SENSORS = ("light_back", "oxygen_rate")
 """The sensors a run may ask for, in the order of their columns."""
-UNITS = {"light_back": "umol m^-2 s^-1", "oxygen_rate": "mol m^-3 s^-1"}
-"""Unit of each sensor's value."""
+UNITS = {s: _COLUMN_UNITS[s] for s in SENSORS}
+"""Unit of each sensor's value (its trajectory column's, :data:`pbrlab.trajectory.UNITS`)."""
 SPAWN_KEY = 1
 """First entry of the spawn key of the sensors' noise streams in each run's ``SeedSequence``."""
-NOISE_MAX = 1.0
-"""A sensor's noise must stay below this fraction of its value (as y's: :data:`pbrlab.registry.NOISE_MAX`)."""
 
 
 def check_sensors(sensors: Any) -> tuple[str, ...]:
@@ -100,8 +100,7 @@ def check_sensor_noise(sensors: tuple[str, ...], sensor_noise: Any) -> dict[str,
         if name not in sensors:
             raise ValueError(f"sensor_noise: {name!r} is not a sensor asked for; asked: {', '.join(sensors) or 'none'}"
                              f" (allowed: {', '.join(SENSORS)})")
-    return {s: checks.real(f"sensor_noise[{s!r}]", given[s] if s in given else config.get(f"sensor.{s}"),
-                           "(a fraction of the value)", low=0.0, high=NOISE_MAX, high_open=True)
+    return {s: checks.noise_level(f"sensor_noise[{s!r}]", given[s] if s in given else config.get(f"sensor.{s}"))
             for s in sensors}
 
 
@@ -142,12 +141,27 @@ def sensor_draws(seed: int, sensors: tuple[str, ...], noise: Mapping[str, float]
     noise : mapping of str to float
         Each sensor's level (a fraction); a level of 0 gives zeros (no draw).
     n : int
-        Sample intervals of the run (a count).
+        Sample intervals of the run (a count), in [0, ``checks.SIZE_MAX``].
+
+    Raises
+    ------
+    ValueError
+        On an unknown sensor, a sensor without a level in ``noise``, a level outside [0, 1) or a bad n or seed.
+    TypeError
+        On a seed, n or level that is not an integer / a number (bools included).
     """
-    seed = checks.integer("seed", seed, low=0, high=2**63 - 1)
+    seed = checks.integer("seed", seed, low=0, high=SEED_MAX)
+    n = checks.integer("n", n, low=0, high=checks.SIZE_MAX)
+    names = check_sensors(sensors)
+    if not isinstance(noise, Mapping):
+        raise TypeError(f"noise must be a mapping of sensor name to noise level, got {checks.show(noise)}")
+    missing = [s for s in names if s not in noise]
+    if missing:
+        raise ValueError(f"noise: no level for the sensor {missing[0]!r}")
+    levels = {s: checks.noise_level(f"noise[{s!r}]", noise[s]) for s in names}
     out = {}
-    for s in sensors:
-        if noise[s] > 0.0:
+    for s in names:
+        if levels[s] > 0.0:
             ss = np.random.SeedSequence(seed, spawn_key=(SPAWN_KEY, SENSORS.index(s)))
             out[s] = np.random.default_rng(ss).standard_normal(n + 1)
         else:
@@ -163,12 +177,19 @@ def measured(true: ArrayLike, noise: ArrayLike, eps: ArrayLike) -> Array:
     true : array_like
         The true values (a sensor's unit).
     noise : array_like
-        The noise level, a fraction of the value.
+        The noise level, a fraction of the value in [0, 1).
     eps : array_like
         Standard normal draws; all three broadcast to one shape.
+
+    Raises
+    ------
+    ValueError
+        On a noise level outside [0, 1) or not finite, or shapes that do not broadcast.
+    TypeError
+        On entries that are not numbers (bools and strings included).
     """
-    a, s, e = np.broadcast_arrays(np.asarray(true, dtype=float), np.asarray(noise, dtype=float),
-                                  np.asarray(eps, dtype=float))
+    a, s, e = np.broadcast_arrays(checks.numeric("true", true), checks.noise_levels("noise", noise),
+                                  checks.numeric("eps", eps))
     flat = (np.array(v, dtype=float).reshape(-1) for v in (a, s, e))  # one compiled signature: 1-D, C order
     return np.asarray(measure(*flat)).reshape(a.shape)
 
@@ -188,20 +209,36 @@ def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence
     plants : sequence of TakacheModel
         The plant of each run (N entries).
     noise : mapping of str to array_like
-        Each sensor's level (a fraction): one value or one per run (N,).
+        Each sensor's level (a fraction in [0, 1)): one value or one per run (N,).
     seeds : array_like of int, shape (N,)
-        The runs' seeds.
+        The runs' seeds, integers in [0, 2**63 - 1].
 
     Returns
     -------
     dict of str to ndarray, shape (N, n+1)
         Each sensor's readings, in its unit (:data:`UNITS`).
     """
-    X = np.asarray(X, dtype=float)
+    sensors = check_sensors(sensors)
+    X = checks.numeric("X", X)
+    if X.ndim != 2 or X.shape[1] < 1:
+        raise ValueError(f"X must be 2-D (runs, samples) with at least one sample, got shape {X.shape}")
     N, m = X.shape
-    seeds = np.asarray(seeds).reshape(N)
+    q0 = checks.numeric("q0", q0, shape=(m,))
+    if isinstance(plants, str | bytes) or not isinstance(plants, Sequence) or len(plants) != N:
+        raise ValueError(f"plants must be a sequence of one TakacheModel per run ({N}), got {checks.show(plants)}")
+    for i, p in enumerate(plants):
+        checks.instance(f"plants[{i}]", p, TakacheModel, "a TakacheModel")
+    seeds = checks.integers("seeds", seeds, low=0, high=SEED_MAX, shape=(N,))
+    if not isinstance(noise, Mapping) or any(s not in noise for s in sensors):
+        raise ValueError(f"noise must map each sensor asked for ({', '.join(sensors)}) to its level, "
+                         f"got {checks.show(noise)}")
     out = {s: np.empty((N, m)) for s in sensors}
-    levels = {s: np.broadcast_to(np.asarray(noise[s], dtype=float), (N,)) for s in sensors}
+    levels = {}
+    for s in sensors:
+        lv = checks.noise_levels(f"noise[{s!r}]", noise[s])
+        if lv.shape not in ((), (N,)):
+            raise ValueError(f"noise[{s!r}] must be one level or one per run ({N}), got shape {lv.shape}")
+        levels[s] = np.broadcast_to(lv, (N,))
     groups: dict[int, list[int]] = {}
     for i, p in enumerate(plants):  # the runs of one plant at once (a batch holds a few distinct plants)
         groups.setdefault(id(p), []).append(i)

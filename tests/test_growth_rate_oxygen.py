@@ -50,7 +50,8 @@ def test_the_oxygen_reading_gives_mu_at_once_and_a_bad_one_is_skipped():
                                     ({"oxygen_conversion": True}, TypeError),
                                     ({"oxygen_conversion": math.nan}, ValueError),
                                     ({"oxygen_noise": 1.0}, ValueError), ({"y_noise": -0.1}, ValueError),
-                                    ({"mu_drift": 0.0}, ValueError), ({"mu_drift": "0.1"}, TypeError)])
+                                    ({"mu_drift": 0.0}, ValueError), ({"mu_drift": "0.1"}, TypeError),
+                                    ({"oxygen_floor": 0.0}, ValueError), ({"oxygen_floor": True}, TypeError)])
 def test_bad_tunings_of_the_route_are_one_clear_error(kw, exc):
     with pytest.raises(exc, match=next(iter(kw))):
         GrowthRateController(**kw)
@@ -72,3 +73,43 @@ def test_the_oxygen_sensor_tracks_mu_better_on_the_papers_case():
     # measured (5 seeds): IAE_mu per phase 0.260 / 0.174 without, 0.206 / 0.150 with the sensor (sum: 0.82x)
     assert np.all(with_o2 < without)  # every seed, every phase
     assert with_o2.sum(axis=1).mean() < 0.9 * without.sum(axis=1).mean()
+
+
+def _run(readings, y=0.5, mu_ref=0.03, **kw):
+    c = GrowthRateController(mu_ref=mu_ref, oxygen_conversion=CONV, **kw)
+    return c, [c.step(Sample(t=0.1 * k, y=y, y_ref=0.0, q0=600.0, oxygen_rate=o)) for k, o in enumerate(readings)]
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.0, -1e-4, math.inf, -math.inf, math.nan])
+def test_a_reading_not_finite_or_not_positive_is_skipped_like_nan(bad):
+    # review 3, finding 1: one zero reading took mu_hat = 0 with P = 0 and sent D to mu_ref (1 + K_mu) = 0.15
+    good = 0.03 * 0.5 / CONV  # the oxygen rate of mu = 0.03 h^-1 at X = 0.5 (eq. 2)
+    c, D = _run([bad] * 3 + [good] * 3)
+    assert D[:3] == [0.03] * 3  # nothing but the empty window: the chemostat at mu_ref
+    assert c.mu_est == pytest.approx(0.03, rel=1e-12) and D[-1] == pytest.approx(0.03, rel=1e-12)
+
+
+def test_a_tiny_reading_does_not_pin_the_filter():
+    # review 3, finding 1: 1e-300 gave a variance 0 (relative noise of ~0), P = 0: every later reading ignored
+    good = 0.03 * 0.5 / CONV
+    c, D = _run([1e-300] * 3 + [good] * 10)
+    assert c._P > 0.0
+    # the floor: each good reading now moves the estimate by gain P / (P + R) >= mu_drift^2 Ts / (that + R)
+    assert abs(c.mu_est - 0.03) < 1e-3 and abs(D[-1] - 0.03) < 5e-3
+    _, D0 = _run([good] * 13, oxygen_noise=0.0, y_noise=0.0)  # no relative noise: the floor alone
+    assert D0[-1] == pytest.approx(0.03, rel=1e-12)
+
+
+def test_the_floor_is_the_sensors_absolute_noise_in_the_variance():
+    good = 0.03 * 0.5 / CONV
+    c, _ = _run([good], oxygen_floor=2e-6)
+    z = 0.03
+    R = (c.oxygen_noise ** 2 + c.y_noise ** 2) * z * z + (CONV * 2e-6 / 0.5) ** 2  # module docstring
+    assert c._P == pytest.approx(R, rel=1e-12)  # the first reading starts the filter with its own variance
+
+
+@pytest.mark.parametrize("bad", [True, np.True_, "0.1"])
+def test_a_reading_that_is_not_a_number_is_a_type_error(bad):
+    c = GrowthRateController(mu_ref=0.03, oxygen_conversion=CONV)
+    with pytest.raises(TypeError, match="oxygen_rate"):
+        c.step(Sample(t=0.0, y=0.5, y_ref=0.0, q0=600.0, oxygen_rate=bad))

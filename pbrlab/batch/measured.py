@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
 from ..models import PlantParams, TakacheModel
-from ..sensors import NOISE_MAX, SENSORS, check_sensor_noise, measure_runs
+from ..sensors import SENSORS, check_sensor_noise, measure_runs
 
 PREFIX = "sensor."
 """Run columns of the sensors' noise levels: ``sensor.light_back``, ``sensor.oxygen_rate``."""
@@ -55,15 +55,7 @@ def split_columns(runs: Mapping[str, ArrayLike], sensors: tuple[str, ...],
         if s not in given:
             out[s] = np.broadcast_to(np.float64(levels[s]), (N,))
             continue
-        col = checks.numeric(f"run column {PREFIX + s!r}", given[s]).astype(float)
-        if col.ndim != 1 or col.size != N:
-            raise ValueError(f"run column {PREFIX + s!r} must be 1-D with one entry per run ({N}), "
-                             f"got shape {col.shape}")
-        bad = ~(np.isfinite(col) & (col >= 0.0) & (col < NOISE_MAX))
-        if bad.any():
-            raise ValueError(f"run column {PREFIX + s!r}: {checks.show(col[bad][0].item())} is not allowed; "
-                             f"a sensor's noise is a fraction of its value in [0, {NOISE_MAX:g})")
-        out[s] = col.copy()
+        out[s] = checks.noise_levels(f"run column {PREFIX + s!r}", given[s], shape=(N,)).copy()
     return rest, out
 
 

@@ -59,9 +59,12 @@ of the plant; this module knows no model), each sample gives a second, undelayed
 with the measured y as the X estimate. The two are fused by a scalar Kalman filter on mu, a random walk of
 ``mu_drift`` [h^-1 h^-1/2] between samples: the y/D estimate is one measurement (variance
 s_y^2 12 / (n^3 Ts^2), s_y = ``y_noise``), mu_O2 the other (variance (s_O2^2 + s_y^2) mu_O2^2,
-s_O2 = ``oxygen_noise``: the two relative noises of its ratio); the law then runs on the fused estimate,
-D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is nan (a bad reading) updates the filter
-with the y/D estimate alone. Where the oxygen rate is absent (None: no sensor) the law is the y/D law above,
+s_O2 = ``oxygen_noise``: the two relative noises of its ratio), plus a floor (c a / y)^2 from the sensor's
+absolute noise a = ``oxygen_floor`` [mol m^-3 s^-1] (c the conversion): a reading near zero is never taken as
+exact, so no single reading can pin the filter (P = 0) however small it is; the law then runs on the fused
+estimate, D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is not finite or <= 0 (a bad
+reading: a culture in the light produces oxygen; in the dark this route has only the y/D estimate) updates
+the filter with the y/D estimate alone. A reading that is not a number (a bool, a string) is a TypeError. Where the oxygen rate is absent (None: no sensor) the law is the y/D law above,
 bit for bit. The route is stepped from Python (the compiled engine's laws see y, D and q0 only):
 ``simulate(..., sensors=("oxygen_rate",))``.
 
@@ -93,6 +96,9 @@ NAME = "growth-rate"
 MU_DRIFT = 0.01
 """Default ``mu_drift`` [h^-1 h^-1/2], the random walk of mu in the oxygen route's filter (a choice: see the test
 of the route on the paper's case 1)."""
+OXYGEN_FLOOR = 1e-6
+"""Default ``oxygen_floor`` [mol m^-3 s^-1], the oxygen sensor's absolute noise sd in the route's filter (a choice:
+a twentieth of the relative noise of 5 % at the plant's ~2e-4 mol m^-3 s^-1, mu = 0.03 h^-1 at X = 0.5 kg m^-3)."""
 
 
 @nb.njit(**JIT)
@@ -154,6 +160,9 @@ class GrowthRateController:
         Noise sd of y, a fraction of X in [0, 1) (default ``loop.noise``, 0.01).
     mu_drift : float, optional
         Random walk of mu in the filter [h^-1 h^-1/2], > 0 (default :data:`MU_DRIFT`).
+    oxygen_floor : float, optional
+        Absolute noise sd of the oxygen sensor [mol m^-3 s^-1], > 0 (default :data:`OXYGEN_FLOOR`): the floor of
+        a reading's variance in the filter.
 
     Attributes
     ----------
@@ -172,7 +181,8 @@ class GrowthRateController:
     def __init__(self, mu_ref: float | Callable[[Any], Any] | None = None, K_mu: float | None = None,
                  tau_mu: float | None = None, Ts: float | None = None, bounds: Bounds | None = None,
                  oxygen_conversion: float | None = None, oxygen_noise: float | None = None,
-                 y_noise: float | None = None, mu_drift: float | None = None) -> None:
+                 y_noise: float | None = None, mu_drift: float | None = None,
+                 oxygen_floor: float | None = None) -> None:
         mu_ref = config.get(f"{NAME}.mu_ref", mu_ref)
         self._profile = mu_ref if callable(mu_ref) else None
         self.mu_ref = mu_ref if callable(mu_ref) else checks.positive("mu_ref", mu_ref, "h^-1")
@@ -193,10 +203,11 @@ class GrowthRateController:
         self._ip = np.array([self.n], np.int64)
         self.oxygen_conversion = None if oxygen_conversion is None else checks.positive(
             "oxygen_conversion", oxygen_conversion, "kg mol^-1 s h^-1")
-        self.oxygen_noise = checks.fraction("oxygen_noise", config.get("sensor.oxygen_rate", oxygen_noise),
-                                            high_open=True)
-        self.y_noise = checks.fraction("y_noise", config.get("loop.noise", y_noise), high_open=True)
+        self.oxygen_noise = checks.noise_level("oxygen_noise", config.get("sensor.oxygen_rate", oxygen_noise))
+        self.y_noise = checks.noise_level("y_noise", config.get("loop.noise", y_noise))
         self.mu_drift = checks.positive("mu_drift", MU_DRIFT if mu_drift is None else mu_drift, "h^-1 h^-1/2")
+        self.oxygen_floor = checks.positive("oxygen_floor", OXYGEN_FLOOR if oxygen_floor is None else oxygen_floor,
+                                            "mol m^-3 s^-1")
         self._fused = math.nan
         self.reset()
 
@@ -231,10 +242,12 @@ class GrowthRateController:
         self._P += self.mu_drift ** 2 * self.Ts
         if self._is[NU] >= n:
             self._kalman(float(self._fs[F_EST]), self.y_noise ** 2 * 12.0 / (n ** 3 * self.Ts ** 2))
-        y, o2 = float(sample.y), float(sample.oxygen_rate)  # type: ignore[arg-type]  # not None here
-        if y > 0.0 and math.isfinite(y):
-            z = self.oxygen_conversion * o2 / y  # type: ignore[operator]  # set in this route
-            self._kalman(z, (self.oxygen_noise ** 2 + self.y_noise ** 2) * z * z)
+        y, o2 = float(sample.y), checks.reading("oxygen_rate", sample.oxygen_rate)
+        if y > 0.0 and math.isfinite(y) and o2 > 0.0 and math.isfinite(o2):  # else a bad reading: y/D alone
+            c = float(self.oxygen_conversion)  # type: ignore[arg-type]  # set in this route
+            z = c * o2 / y
+            floor = (c * self.oxygen_floor / y) ** 2
+            self._kalman(z, (self.oxygen_noise ** 2 + self.y_noise ** 2) * z * z + floor)
         mu_ref, K = float(self._fp[0]), float(self._fp[1])
         if not math.isfinite(mu_ref):
             self._fs[last_at] = prev
@@ -321,7 +334,7 @@ def _settings(c: GrowthRateController) -> dict[str, object]:
     out: dict[str, object] = {"mu_ref": ref, "K_mu": c.K_mu, "tau_mu": c.tau_mu}
     if c.oxygen_conversion is not None:
         out.update(oxygen_conversion=c.oxygen_conversion, oxygen_noise=c.oxygen_noise, y_noise=c.y_noise,
-                   mu_drift=c.mu_drift)
+                   mu_drift=c.mu_drift, oxygen_floor=c.oxygen_floor)
     return out
 
 
@@ -337,4 +350,5 @@ LAW = Law(
     settings=_settings, linearization=mu_linearization, regulates="mu")
 """Specific-growth-rate control as a controller kind."""
 
-__all__ = ["LAW", "NAME", "GrowthRateController", "mu_law_reset", "mu_law_step", "mu_linearization"]
+__all__ = ["LAW", "MU_DRIFT", "NAME", "OXYGEN_FLOOR", "GrowthRateController", "mu_law_reset", "mu_law_step",
+           "mu_linearization"]
