@@ -131,10 +131,10 @@ def test_bad_sensor_arguments_are_one_clear_error(kw, exc, match):
 @pytest.mark.parametrize("runs,kw,exc,match", [
     ({"sensor.light_back": [0.1]}, {"record": True}, ValueError, "not a sensor asked for"),
     ({"sensor.ph": [0.1]}, {"record": True, "sensors": BOTH}, ValueError, "'sensor.ph' is not a sensor"),
-    ({"sensor.light_back": [-1.0]}, {"record": True, "sensors": BOTH}, ValueError, "fraction of its value"),
-    ({"sensor.light_back": [np.inf]}, {"record": True, "sensors": BOTH}, ValueError, "fraction of its value"),
+    ({"sensor.light_back": [-1.0]}, {"record": True, "sensors": BOTH}, ValueError, "fraction of the value"),
+    ({"sensor.light_back": [np.inf]}, {"record": True, "sensors": BOTH}, ValueError, "fraction of the value"),
     ({"sensor.light_back": [True]}, {"record": True, "sensors": BOTH}, TypeError, "sensor.light_back"),
-    ({"sensor.light_back": [0.1, 0.2]}, {"record": True, "sensors": BOTH}, ValueError, "one entry per run"),
+    ({"sensor.light_back": [0.1, 0.2]}, {"record": True, "sensors": BOTH}, ValueError, "must have shape"),
     ({}, {"sensors": BOTH}, ValueError, "record=True"),
     ({}, {"record": True, "sensors": ("ph",)}, ValueError, "unknown sensor 'ph'"),
 ])
