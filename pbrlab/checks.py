@@ -214,7 +214,7 @@ def fraction(name: str, value: Any, *, high_open: bool = False) -> float:
 
 
 def noise_level(name: str, value: Any) -> float:
-    """A measurement's relative noise sd, a fraction of the value in [0, :data:`NOISE_MAX`); else TypeError / ValueError.
+    """A measurement's relative noise sd, a fraction of the value in [0, :data:`NOISE_MAX`); else a Type/ValueError.
 
     Parameters
     ----------

@@ -77,3 +77,26 @@ def test_on_daylight_every_policy_is_below_the_dynamic_optimum():
 def test_bad_arguments_are_refused(kw, err):
     with pytest.raises(err):
         backlight_loop(**kw)
+
+
+def test_window_production_refuses_a_window_outside_the_run():
+    # review 3, finding 9: 15 h on a 10 h run wrapped k0 round to the end and returned 0.0061; -3 IndexError
+    from pbrlab import simulate
+    from pbrlab.optimal import Playback
+
+    sc = constant_light(600.0, 0.3, hours=10.0)
+    tr = simulate(sc, Playback(np.full(100, 0.03)), noise=0.0)
+    for hours, err in ((15.0, ValueError), (-3.0, ValueError), (0.0, ValueError), (0.15, ValueError),
+                       (True, TypeError)):
+        with pytest.raises(err, match="hours"):
+            window_production(sc, tr, hours)
+    with pytest.raises(TypeError, match="tr"):
+        window_production(sc, "run", 5.0)
+    assert window_production(sc, tr, 10.0) > 0.0  # the whole run is a window
+
+
+@pytest.mark.parametrize("args,err", [((-600.0, 0.3), ValueError), ((600.0, 0.3, -5.0), ValueError),
+                                      ((600.0, 0.0), ValueError), ((True, 0.3), TypeError)])
+def test_constant_light_refuses_bad_arguments(args, err):
+    with pytest.raises(err):
+        constant_light(*args)

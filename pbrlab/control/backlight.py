@@ -147,9 +147,22 @@ class BacklightController:
         Parameters
         ----------
         q0 : float
-            Incident light [µmol m^-2 s^-1].
+            Incident light [µmol m^-2 s^-1], > 0 and, once the target is known, > the target.
+
+        Raises
+        ------
+        TypeError
+            On a q0 that is not a real number (bools included).
+        ValueError
+            On a q0 <= 0 or not finite, or <= the target (the law holds D there: no gain).
         """
-        return float(pi_gain(math.log(float(q0) / self.target), self.tau_c, self.Ts))
+        q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
+        if math.isnan(self.target):
+            return math.nan
+        if not q0 > self.target:
+            raise ValueError(f"q0 must be above the target G_target = {self.target:g} µmol m^-2 s^-1 (the law holds "
+                             f"D at q0 <= G_target), got {checks.show(q0)}")
+        return float(pi_gain(math.log(q0 / self.target), self.tau_c, self.Ts))
 
     def reset(self) -> None:
         """Forget the run: the integral and the last D at D_init, the default target not yet computed."""
@@ -170,10 +183,12 @@ class BacklightController:
         ValueError
             On a sample without the sensor (``light_back`` None), or, with the default target, a first
             sample whose q0 is not a finite positive number.
+        TypeError
+            On a ``light_back`` that is not a number (a bool, a string); nan is a bad reading (D held).
         """
         if sample.light_back is None:
             raise ValueError(NO_SENSOR)
-        q0, G = float(sample.q0), float(sample.light_back)
+        q0, G = float(sample.q0), checks.reading("light_back", sample.light_back)
         if math.isnan(self.target):
             if not (math.isfinite(q0) and q0 > 0.0):
                 raise ValueError(f"BacklightController: the default target is the compensation irradiance at the "

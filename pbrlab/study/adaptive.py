@@ -209,12 +209,14 @@ def _batch(sc: Scenario, kind: str, s: AdaptiveSettings, **columns: float) -> tu
     return res.D[:, :-1], res.X, res.metrics
 
 
-def _net(problem, D: np.ndarray) -> float:
+def net_production(problem, D: np.ndarray) -> float:
+    """Net production [kg m^-3] (harvest + X(T) - X(0)) of D (>= problem.n,) [h^-1] on an optimal-control problem."""
     X, H = evaluate(problem, D[:problem.n])
     return float(H + X[-1] - X[0])
 
 
-def _replayed_tv(sc: Scenario, D: np.ndarray, Ts: float) -> float:
+def replayed_tv(sc: Scenario, D: np.ndarray, Ts: float) -> float:
+    """Total variation [h^-1] of D (n,) [h^-1] replayed without noise on the scenario sc at Ts [h]."""
     tr = simulate(sc, Playback(D), noise=0.0, Ts=Ts)
     return run_metrics(tr, sc.phases()).total_variation_D
 
@@ -243,15 +245,16 @@ def daylight_rows(s: AdaptiveSettings, say: Callable[[str], None]) -> tuple[Opti
     for label, group, case_sc, kind, cols in runs:
         say(f"{label}: {s.seeds} closed loops ...")
         D, X, m = _batch(case_sc, kind, s, **cols)
-        share = [_net(problem, d) / opt.net for d in D]
+        share = [net_production(problem, d) / opt.net for d in D]
         rows.append(_row(label, group, case, "dynamic", share, m["total_variation_D"], int(np.sum(m["washout"])),
                          float(X[:, 1:].min())))
         traj[label] = (problem.t, X[0], D[0])
     ref = attainable_reference(sc, Ts=s.Ts)
     rows.append(_row("greedy follower of X*(q0(t)) (no noise)", "perfect knowledge", case, "dynamic",
-                     _net(problem, ref.D) / opt.net, _replayed_tv(sc, ref.D, s.Ts), 0, float(ref.X[1:].min())))
+                     net_production(problem, ref.D) / opt.net, replayed_tv(sc, ref.D, s.Ts), 0,
+                     float(ref.X[1:].min())))
     rows.append(_row("dynamic optimum (no noise)", "perfect knowledge", case, "dynamic", 1.0,
-                     _replayed_tv(sc, opt.D, s.Ts), 0, float(opt.X[1:].min())))
+                     replayed_tv(sc, opt.D, s.Ts), 0, float(opt.X[1:].min())))
     traj["greedy follower"] = (ref.t, ref.X, ref.D)
     traj["dynamic optimum"] = (opt.t, opt.X, opt.D)
     return opt, rows, traj
@@ -322,7 +325,7 @@ def es_rows(s: AdaptiveSettings, say: Callable[[str], None]) -> tuple[float, lis
                                 "extremum-seeking"), ("iP, paper's reference 0.175", "iP", "model-free")):
         say(f"{label}: {s.seeds} closed loops of {s.es_days} days ...")
         D, X, m = _batch(sc, kind, s)
-        net = np.array([[0.0] + [_net(p, d) for p in ends] for d in D])  # from t = 0 to the end of each day
+        net = np.array([[0.0] + [net_production(p, d) for p in ends] for d in D])  # from t = 0 to each day's end
         share = (net[:, -1] - net[:, s.es_first - 1]) / (counted * per_day)
         goal = {"goal": bool(share.mean() >= GOAL_OPTIMIZER)} if kind == "extremum-seeking" else {}
         rows.append(_row(label, group, case, "periodic", share, m["total_variation_D"], int(np.sum(m["washout"])),
@@ -439,4 +442,4 @@ def run_adaptive(settings: AdaptiveSettings | None = None, *, workers: int = 1,
 
 __all__ = ["ERROR", "GOAL_ADAPTIVE", "GOAL_OPTIMIZER", "GOAL_WORST_SEED", "MAX_DAYS", "MODEL_ERRORS", "NOT_AVAILABLE",
            "PLANT", "SCENARIO", "TIE", "AdaptiveSettings", "AdaptiveStudy", "adaptive_class", "adaptive_mpc",
-           "daylight_rows", "es_rows", "mpc_rows", "run_adaptive"]
+           "daylight_rows", "es_rows", "mpc_rows", "net_production", "replayed_tv", "run_adaptive"]

@@ -55,8 +55,11 @@ def constant_light(q0: float, X_ref: float, hours: float = LOOP_HOURS) -> Scenar
     X_ref : float
         Reference [kg m^-3] (the back-light controller does not read it).
     hours : float
-        Horizon [h].
+        Horizon [h], > 0.
     """
+    q0 = checks.positive("q0", q0, "µmol m^-2 s^-1")
+    X_ref = checks.positive("X_ref", X_ref, "kg m^-3")
+    hours = checks.positive("hours", hours, "h")
     return dataclasses.replace(get_scenario(CASE), name=f"constant light {q0:g}", light=StepProfile((float(q0),)),
                                reference=StepProfile((float(X_ref),)), duration=float(hours),
                                description="constant light, the back-light study")
@@ -76,14 +79,27 @@ def window_production(sc: Scenario, tr: Trajectory, hours: float = LOOP_WINDOW) 
         The run.
     hours : float
         The window [h], a whole number of sampling periods within the run.
+
+    Raises
+    ------
+    ValueError
+        On a window that is not > 0, not a whole number of sampling periods or longer than the run.
     """
     from ..optimal import make_problem
-    from .adaptive import _net  # net production of a policy: the adaptive study's, here over the window
+    from .adaptive import net_production  # the adaptive study's, here over the window
 
+    sc = checks.instance("sc", sc, Scenario, "a pbrlab Scenario")
+    tr = checks.instance("tr", tr, Trajectory, "a pbrlab Trajectory")
+    hours = checks.positive("hours", hours, "h")
+    if tr.t.size < 2:
+        raise ValueError(f"tr must hold at least two samples, got {tr.t.size}")
     Ts = float(tr.t[1] - tr.t[0])
     k0 = int(round((tr.t[-1] - hours) / Ts))
+    if k0 < 0 or abs((tr.t[-1] - tr.t[k0]) - hours) > 1e-6 * hours:
+        raise ValueError(f"hours must be a whole number of sampling periods Ts = {Ts:g} h within the run "
+                         f"({float(tr.t[-1] - tr.t[0]):g} h), got {checks.show(hours)}")
     window = dataclasses.replace(sc, duration=float(tr.t[-1] - tr.t[k0]), X0=float(tr.X[k0]))
-    return _net(make_problem(window, "net", Ts=Ts), np.asarray(tr.D[k0:-1])) / float(hours)
+    return net_production(make_problem(window, "net", Ts=Ts), np.asarray(tr.D[k0:-1])) / float(hours)
 
 
 def _figures(values: list[float]) -> dict[str, float]:
@@ -119,11 +135,11 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
         [kg m^-3]; ``optimum_net`` [kg m^-3]; ``runs``: seed 0's (t, X, D, light_back) of each case.
     """
     from ..optimal import make_problem, solve  # here, before any work: the optimal extra (CasADi)
-    from .adaptive import _net, _replayed_tv
+    from .adaptive import net_production, replayed_tv
 
     seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
-    noise = checks.fraction("noise", config.get("loop.noise", noise), high_open=True)
-    s_G = checks.fraction("light_noise", config.get("sensor.light_back", light_noise), high_open=True)
+    noise = checks.noise_level("noise", config.get("loop.noise", noise))
+    s_G = checks.noise_level("light_noise", config.get("sensor.light_back", light_noise))
     daylight = checks.instance("daylight", daylight, bool, "True or False")
     say = say or (lambda m: None)
     plant, no_sensor = TakacheModel(), cast(dict[str, Any], {})
@@ -168,7 +184,7 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
             for s in range(seeds):
                 c = make()
                 tr = simulate(case, c, plant=plant, noise=noise, seed=s, **kw)
-                share.append(_net(problem, np.asarray(tr.D[:-1])) / opt.net)
+                share.append(net_production(problem, np.asarray(tr.D[:-1])) / opt.net)
                 tv.append(run_metrics(tr, case.phases()).total_variation_D)
                 X_min.append(float(tr.X[1:].min()))
                 G_t = getattr(c, "target", None)
@@ -179,7 +195,7 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
                                     "G_target": G_t})
             say(f"{label} on daylight: {100 * np.mean(share):.2f} % of the dynamic optimum")
         out["daylight"].append({"design": "dynamic optimum (no noise)", "share": _figures([1.0]), "TV": _figures(
-            [_replayed_tv(sc, opt.D, config.get("loop.Ts"))]), "X_min": float(opt.X[1:].min()), "washouts": 0,
+            [replayed_tv(sc, opt.D, config.get("loop.Ts"))]), "X_min": float(opt.X[1:].min()), "washouts": 0,
             "G_target": None})
         out["runs"]["dynamic optimum, daylight"] = (opt.t, opt.X, opt.D, None)
     return out

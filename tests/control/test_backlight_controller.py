@@ -138,3 +138,24 @@ def test_the_gain_schedule_is_the_loop_gain_of_the_plant(q0):
     c = BacklightController()
     c.step(_sample(5.0, q0=q0))
     assert math.log(q0 / c.target) == pytest.approx(gain, rel=0.01)
+
+
+@pytest.mark.parametrize("q0,err", [(0.0, ValueError), (-1.0, ValueError), (math.nan, ValueError),
+                                    (True, TypeError), ("600", TypeError), (5.0, ValueError)])
+def test_gain_refuses_a_bad_light(q0, err):
+    # review 3, finding 10: gain(0.0) was "math domain error", gain(True) a number; 5 is below the target 9.4
+    with pytest.raises(err, match="q0"):
+        BacklightController(G_target=9.4).gain(q0)
+
+
+def test_gain_is_the_simc_gain_on_the_optical_depth_and_nan_before_the_target():
+    assert math.isnan(BacklightController().gain(600.0))
+    c = BacklightController(G_target=9.4)
+    assert c.gain(600.0) == pytest.approx(1.0 / (math.log(600.0 / 9.4) * (c.tau_c + c.Ts / 2)), rel=1e-14)  # SIMC
+
+
+@pytest.mark.parametrize("bad", [True, np.True_, "30"])
+def test_a_reading_that_is_not_a_number_is_a_type_error(bad):
+    # review 3, finding 12: light_back=True was read as 1 (D = 0.5)
+    with pytest.raises(TypeError, match="light_back"):
+        BacklightController(G_target=9.4).step(_sample(bad))
