@@ -57,6 +57,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from .. import checks
 from ..control import Bounds, Controller, Sample
 from ..loop import noise_stream
 from ..models import Q0_MAX, X_MAX, PlantParams, TakacheModel
@@ -165,8 +166,16 @@ def observation_space(bounds: Bounds, sensors: Sequence[str] = ()) -> spaces.Box
     y lies within +-2 X_MAX (X_MAX = 1e4 kg m^-3, far beyond any culture; it may read < 0 under
     noise), q0 within [0, Q0_MAX], y_ref within [0, X_MAX], the time of day within [0, 24] h; a sensor's
     reading within +-:data:`SENSOR_LIMITS` (2 Q0_MAX for light_back, 1e3 mol m^-3 s^-1 for oxygen_rate).
+
+    Parameters
+    ----------
+    bounds : Bounds
+        The actuator's bounds [h^-1].
+    sensors : sequence of str, str or None
+        The sensors of :data:`pbrlab.sensors.SENSORS` observed (:func:`pbrlab.sensors.check_sensors`; None: none).
     """
-    names = check_sensors(tuple(sensors))
+    checks.instance("bounds", bounds, Bounds, "a pbrlab.control.Bounds")
+    names = check_sensors(sensors)
     lim = np.array([SENSOR_LIMITS[s] for s in names])
     return spaces.Box(low=np.concatenate([[-2.0 * X_MAX, 0.0, 0.0, 0.0], -lim]),
                       high=np.concatenate([[2.0 * X_MAX, Q0_MAX, X_MAX, DAY], lim]), dtype=np.float64)

@@ -62,3 +62,12 @@ def test_an_episode_with_sensors_is_the_simulate_run_with_them(make):
 def test_bad_sensor_options_are_one_clear_error(kw, exc, match):
     with pytest.raises(exc, match=match):
         PBREnv(**kw)
+
+
+def test_observation_space_takes_a_single_name_and_none():
+    # review 3, finding 10: a str was split into its letters ("unknown sensor 'l'"), None a TypeError
+    assert observation_space(Bounds(), "light_back") == observation_space(Bounds(), ("light_back",))
+    assert observation_space(Bounds(), None) == observation_space(Bounds())
+    assert observation_space(Bounds(), "light_back").shape == (5,)
+    with pytest.raises(TypeError, match="bounds"):
+        observation_space(None, ())
