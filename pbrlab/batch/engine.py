@@ -19,7 +19,6 @@ controller's bounds are the batch's.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,20 +29,18 @@ from numpy.typing import ArrayLike, NDArray
 from .. import checks, config, loop
 from ..control.base import Bounds
 from ..metrics import NFIG, NRUN, RUN_FIGURES, whole_run
-from ..models import X_MAX, PlantParams, SimplifiedModel, SimplifiedParams
+from ..models import X_MAX, PlantParams, SimplifiedParams
 from ..models.kernels import pack
 from ..registry import KINDS, LAWS, NOISE_MAX, SEED_MAX, TUNINGS
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import Scenario, get_scenario
 from ..sensors import check_sensors
-from ..simulate import case_of, run_settings
-from ..trajectory import RunSettings, Trajectory
+from ..simulate import case_of
 from .measured import PREFIX, readings, split_columns
+from .result import MODEL_FIELDS, PLANT_FIELDS, BatchResult
 
 Array = NDArray[np.float64]
 
-PLANT_FIELDS = tuple(f.name for f in dataclasses.fields(PlantParams))
-MODEL_FIELDS = tuple(f.name for f in dataclasses.fields(SimplifiedParams))
 
 
 def _options() -> dict[str, tuple[str, ...]]:
@@ -90,105 +87,6 @@ CHUNK = 4096
 """Runs per kernel call (fewer for long horizons, see NOISE_BUDGET)."""
 NOISE_BUDGET = 1 << 23
 """Most noise draws held at once (64 MiB): a kernel call takes at most NOISE_BUDGET / (n + 1) runs."""
-
-
-@dataclass(frozen=True)
-class BatchResult:
-    """The figures of N runs, and their trajectories if recorded.
-
-    Attributes
-    ----------
-    metrics : dict of ndarray
-        One array of length N per name of :data:`METRICS` (``washout`` is bool).
-    t, q0, y_ref : ndarray, shape (n+1,)
-        Sampling instants [h], light [µmol m^-2 s^-1] and reference [kg m^-3].
-    X, y, D, F_est : ndarray, shape (N, n+1), or None
-        True and measured biomass [kg m^-3], applied D [h^-1], the iP's estimate of F
-        [kg m^-3 h^-1] (nan for other controllers); None unless ``record=True``.
-    scenario : str
-        Name and version.
-    Ts : float
-        Sampling period [h].
-    n_sub : int
-        RK4 substeps per interval (a count).
-    D_min, D_max : float
-        Actuator bounds [h^-1].
-    columns : dict of ndarray
-        The run table with every column filled in (defaults included), one entry per run. A column the
-        table gave is a copy of it (changing the input afterwards changes nothing here); a defaulted column
-        is a read-only broadcast view of its one value (no memory per run): ``np.array(res.columns[k])``
-        gives a writeable copy. ``sensor.<name>`` holds a measured sensor's noise level.
-    sensors : dict of ndarray, shape (N, n+1)
-        The readings of the sensors asked for (``light_back`` [µmol m^-2 s^-1], ``oxygen_rate``
-        [mol m^-3 s^-1], :mod:`pbrlab.sensors`), recorded runs only; empty when none was asked for.
-    """
-
-    metrics: dict[str, np.ndarray]
-    t: Array
-    q0: Array
-    y_ref: Array
-    X: Array | None
-    y: Array | None
-    D: Array | None
-    F_est: Array | None
-    scenario: str
-    Ts: float
-    n_sub: int
-    D_min: float = 0.0
-    D_max: float = 0.5
-    columns: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    sensors: Mapping[str, Array] = dataclasses.field(default_factory=dict)
-
-    @property
-    def N(self) -> int:
-        """Number of runs."""
-        return int(self.metrics["IAE"].size)
-
-    def settings(self, i: int) -> dict[str, object]:
-        """What produced run i: controller and its tuning, seed, noise, X0, plant and model parameters, grid.
-
-        Parameters
-        ----------
-        i : int
-            Index of the run (a count from 0).
-        """
-        return self.run_settings(i).to_dict()
-
-    def run_settings(self, i: int) -> RunSettings:
-        """What produced run i, as a :class:`~pbrlab.trajectory.RunSettings` (that of ``simulate`` for that run).
-
-        Parameters
-        ----------
-        i : int
-            Index of the run (a count from 0).
-        """
-        i = checks.integer("i", i, low=0, high=self.N - 1)
-        c = {k: v[i].item() if isinstance(v[i], np.generic) else v[i] for k, v in self.columns.items()}
-        law = KINDS[str(c["controller"])]
-        values = {k: c[k] for k in (*law.tunings, *law.options)}
-        model = SimplifiedModel(SimplifiedParams(**{k: c[f"model.{k}"] for k in MODEL_FIELDS})) if law.uses_model \
-            else None
-        controller = law.make(Ts=self.Ts, bounds=Bounds(self.D_min, self.D_max), model=model, **values)
-        return run_settings(controller, noise=c["noise"], seed=c["seed"], Ts=self.Ts, n_sub=self.n_sub,
-                            bounds=Bounds(self.D_min, self.D_max), X0=c["X0"],
-                            plant={k: c[f"plant.{k}"] for k in PLANT_FIELDS},
-                            sensors={s: float(c[PREFIX + s]) for s in self.sensors})
-
-    def trajectory(self, i: int) -> Trajectory:
-        """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``).
-
-        Parameters
-        ----------
-        i : int
-            Index of the run (a count from 0).
-        """
-        if self.X is None:
-            raise ValueError("trajectories were not recorded; call simulate_batch(..., record=True)")
-        law = KINDS[str(self.columns["controller"][i])]
-        extras = {law.diagnostic[0]: self.F_est[i]} if law.diagnostic is not None else {}
-        return Trajectory(t=self.t, q0=self.q0, X=self.X[i], y=self.y[i], y_ref=self.y_ref, D=self.D[i],
-                          extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i),
-                          sensors={s: v[i] for s, v in self.sensors.items()})
 
 
 def _column(runs: Mapping[str, ArrayLike], name: str, N: int, dtype, defaults: Mapping[str, object]) -> np.ndarray:

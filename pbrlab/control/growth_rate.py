@@ -62,8 +62,8 @@ s_y^2 12 / (n^3 Ts^2), s_y = ``y_noise``), mu_O2 the other (variance (s_O2^2 + s
 s_O2 = ``oxygen_noise``: the two relative noises of its ratio), plus a floor (c a / y)^2 from the sensor's
 absolute noise a = ``oxygen_floor`` [mol m^-3 s^-1] (c the conversion): a reading near zero is never taken as
 exact, so no single reading can pin the filter (P = 0) however small it is (a tiny positive reading still says
-mu ~ 0 for its sample; the next good readings pull the estimate back at nearly full weight); the law then runs on the fused
-estimate, D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is not finite or <= 0 (a bad
+mu ~ 0 for its sample; the next good readings pull the estimate back at nearly full weight); the law then runs
+on the fused estimate, D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is not finite or <= 0 (a bad
 reading: a culture in the light produces oxygen; in the dark this route has only the y/D estimate) updates
 the filter with the y/D estimate alone. A reading that is not a number (a bool, a string) is a TypeError.
 Where the oxygen rate is absent (None: no sensor) the law is the y/D law above,
