@@ -9,7 +9,7 @@ import pytest
 
 from pbrlab import TakacheModel, get_scenario, simulate
 from pbrlab.control import Sample, check_controller
-from pbrlab.control.growth_rate import GrowthRateController
+from pbrlab.control.growth_rate import OXYGEN_FLOOR, GrowthRateController
 from pbrlab.scenarios import StepProfile
 from pbrlab.sensors import oxygen_conversion
 from pbrlab.study.light import CASE1, case1_mu_references, mu_figures
@@ -80,24 +80,23 @@ def _run(readings, y=0.5, mu_ref=0.03, **kw):
     return c, [c.step(Sample(t=0.1 * k, y=y, y_ref=0.0, q0=600.0, oxygen_rate=o)) for k, o in enumerate(readings)]
 
 
-@pytest.mark.parametrize("bad", [0.0, -0.0, -1e-4, math.inf, -math.inf, math.nan])
-def test_a_reading_not_finite_or_not_positive_is_skipped_like_nan(bad):
-    # review 3, finding 1: one zero reading took mu_hat = 0 with P = 0 and sent D to mu_ref (1 + K_mu) = 0.15
+@pytest.mark.parametrize("bad", [0.0, -0.0, -1e-4, 1e-300, OXYGEN_FLOOR, math.inf, -math.inf, math.nan])
+def test_a_reading_not_finite_or_not_above_the_floor_is_skipped_like_nan(bad):
+    # review 3, finding 1: one zero (or 1e-300) reading took mu_hat = 0 with P = 0 and sent D to mu_ref (1 + K_mu)
     good = 0.03 * 0.5 / CONV  # the oxygen rate of mu = 0.03 h^-1 at X = 0.5 (eq. 2)
     c, D = _run([bad] * 3 + [good] * 3)
     assert D[:3] == [0.03] * 3  # nothing but the empty window: the chemostat at mu_ref
     assert c.mu_est == pytest.approx(0.03, rel=1e-12) and D[-1] == pytest.approx(0.03, rel=1e-12)
+    _, D2 = _run([2 * OXYGEN_FLOOR])  # just above the floor: a reading
+    assert D2[0] > 0.03
 
 
-def test_a_tiny_reading_does_not_pin_the_filter():
-    # review 3, finding 1: 1e-300 gave a variance 0 (relative noise of ~0), P = 0: every later reading ignored
+def test_no_reading_pins_the_filter_even_without_relative_noise():
+    # review 3, finding 1: a variance (s_O2^2 + s_y^2) z^2 of 0 gave P = 0 (every later reading at full weight)
     good = 0.03 * 0.5 / CONV
-    c, D = _run([1e-300] * 3 + [good] * 10)
-    assert c._P > 0.0
-    # the floor: each good reading now moves the estimate by gain P / (P + R) >= mu_drift^2 Ts / (that + R)
-    assert abs(c.mu_est - 0.03) < 1e-3 and abs(D[-1] - 0.03) < 5e-3
-    _, D0 = _run([good] * 13, oxygen_noise=0.0, y_noise=0.0)  # no relative noise: the floor alone
-    assert D0[-1] == pytest.approx(0.03, rel=1e-12)
+    c, D = _run([good] * 5, oxygen_noise=0.0, y_noise=0.0)
+    floor = (CONV * OXYGEN_FLOOR / 0.5) ** 2  # the floor alone (module docstring)
+    assert 0.0 < c._P < floor and D[-1] == pytest.approx(0.03, rel=1e-12)
 
 
 def test_the_floor_is_the_sensors_absolute_noise_in_the_variance():

@@ -86,3 +86,14 @@ def test_units_and_the_noise_rule_are_written_once():
         rule(0.0)
         with pytest.raises(ValueError):
             rule(checks.NOISE_MAX)
+
+
+def test_a_reading_is_a_number_or_nan_never_a_bool():
+    assert checks.reading("r", 2) == 2.0 and math.isnan(checks.reading("r", math.nan))
+    assert checks.reading("r", 10**400) == math.inf  # beyond the float range
+    for bad in (True, np.False_, "1", None):
+        with pytest.raises(TypeError, match="r must be a real number"):
+            checks.reading("r", bad)
+    np.testing.assert_array_equal(checks.noise_levels("x", [0.0, 0.5]), [0.0, 0.5])
+    with pytest.raises(ValueError, match="x"):
+        checks.noise_levels("x", [0.1, 1.0])

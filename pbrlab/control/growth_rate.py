@@ -60,15 +60,14 @@ with the measured y as the X estimate. The two are fused by a scalar Kalman filt
 ``mu_drift`` [h^-1 h^-1/2] between samples: the y/D estimate is one measurement (variance
 s_y^2 12 / (n^3 Ts^2), s_y = ``y_noise``), mu_O2 the other (variance (s_O2^2 + s_y^2) mu_O2^2,
 s_O2 = ``oxygen_noise``: the two relative noises of its ratio), plus a floor (c a / y)^2 from the sensor's
-absolute noise a = ``oxygen_floor`` [mol m^-3 s^-1] (c the conversion): a reading near zero is never taken as
-exact, so no single reading can pin the filter (P = 0) however small it is (a tiny positive reading still says
-mu ~ 0 for its sample; the next good readings pull the estimate back at nearly full weight); the law then runs
-on the fused estimate, D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is not finite or <= 0 (a bad
-reading: a culture in the light produces oxygen; in the dark this route has only the y/D estimate) updates
-the filter with the y/D estimate alone. A reading that is not a number (a bool, a string) is a TypeError.
-Where the oxygen rate is absent (None: no sensor) the law is the y/D law above,
-bit for bit. The route is stepped from Python (the compiled engine's laws see y, D and q0 only):
-``simulate(..., sensors=("oxygen_rate",))``.
+absolute noise a = ``oxygen_floor`` [mol m^-3 s^-1] (c the conversion), so that no reading is ever taken as exact
+and none can pin the filter (P = 0), even with both relative noises 0; the law then runs on the fused estimate,
+D = mu_ref + K_mu (mu_ref - mu_hat). A sample whose oxygen reading is not finite or not above the floor a (zero,
+negative, or within one sd of zero: a dead sensor cannot be told from it, and a culture in the light
+produces oxygen; in the dark this route has only the y/D estimate) is a bad reading: it updates the filter with
+the y/D estimate alone. A reading that is not a number (a bool, a string) is a TypeError. Where the oxygen rate
+is absent (None: no sensor) the law is the y/D law above, bit for bit. The route is stepped from Python (the
+compiled engine's laws see y, D and q0 only): ``simulate(..., sensors=("oxygen_rate",))``.
 
 The reference
 -------------
@@ -164,7 +163,7 @@ class GrowthRateController:
         Random walk of mu in the filter [h^-1 h^-1/2], > 0 (default :data:`MU_DRIFT`).
     oxygen_floor : float, optional
         Absolute noise sd of the oxygen sensor [mol m^-3 s^-1], > 0 (default :data:`OXYGEN_FLOOR`): the floor of
-        a reading's variance in the filter.
+        a reading's variance in the filter; a reading not above it is a bad one (module docstring).
 
     Attributes
     ----------
@@ -245,7 +244,7 @@ class GrowthRateController:
         if self._is[NU] >= n:
             self._kalman(float(self._fs[F_EST]), self.y_noise ** 2 * 12.0 / (n ** 3 * self.Ts ** 2))
         y, o2 = float(sample.y), checks.reading("oxygen_rate", sample.oxygen_rate)
-        if y > 0.0 and math.isfinite(y) and o2 > 0.0 and math.isfinite(o2):  # else a bad reading: y/D alone
+        if y > 0.0 and math.isfinite(y) and self.oxygen_floor < o2 < math.inf:  # else a bad reading: y/D alone
             c = float(self.oxygen_conversion)  # type: ignore[arg-type]  # set in this route
             z = c * o2 / y
             floor = (c * self.oxygen_floor / y) ** 2
