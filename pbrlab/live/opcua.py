@@ -26,7 +26,7 @@ import inspect
 import itertools
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from datetime import UTC, datetime
 from typing import Any
 from urllib.parse import urlsplit
@@ -34,7 +34,7 @@ from urllib.parse import urlsplit
 from asyncua import Client, ua
 from asyncua.client.ua_client import UaClientState
 
-from pbrlab.live.nodes import DEFAULT_NODES, NAMES, WRITABLE, BrowsePath, NodeMap
+from pbrlab.live.nodes import DEFAULT_NODES, NAMES, OPTIONAL, WRITABLE, BrowsePath, NodeMap
 from pbrlab.live.transport import ConnectionLost, Reading, TransportError, is_loopback
 
 __all__ = ["OpcUaTransport", "is_loopback"]
@@ -132,6 +132,11 @@ class OpcUaTransport:
         Time allowed for connecting and for each request [s of wall time].
     insecure : bool
         Allow a non-loopback endpoint without security.
+    optional : collection of str or None
+        Mapped names the server may lack: one missing at the first :meth:`connect` is left out of :attr:`nodes`
+        (logged), not fatal. None: the :data:`~pbrlab.live.nodes.OPTIONAL` names when `nodes` is
+        :data:`~pbrlab.live.nodes.DEFAULT_NODES` (an older virtual reactor lacks the newer sensors), none for a
+        mapping the user wrote (a node mapped explicitly and missing is an error).
 
     Raises
     ------
@@ -140,7 +145,7 @@ class OpcUaTransport:
     """
 
     def __init__(self, endpoint: str, nodes: NodeMap = DEFAULT_NODES, *, security: Any = None,
-                 timeout: float = 5.0, insecure: bool = False) -> None:
+                 timeout: float = 5.0, insecure: bool = False, optional: Collection[str] | None = None) -> None:
         parts = urlsplit(endpoint) if isinstance(endpoint, str) else None
         if parts is None or parts.scheme != "opc.tcp" or not parts.hostname:
             raise ValueError(f"endpoint {endpoint!r} is not an OPC UA endpoint; allowed: opc.tcp://host:port")
@@ -157,11 +162,18 @@ class OpcUaTransport:
             raise ValueError(f"timeout = {timeout!r} is not allowed; allowed: a finite number of seconds > 0")
         if not isinstance(nodes, NodeMap):
             raise ValueError(f"nodes = {nodes!r} is not a NodeMap; allowed: pbrlab.live.nodes.load_nodes(...)")
+        if optional is None:
+            optional = OPTIONAL if nodes is DEFAULT_NODES else ()
+        if isinstance(optional, str) or not isinstance(optional, Collection) \
+                or any(n not in OPTIONAL for n in optional):
+            raise ValueError(f"optional = {optional!r} is not allowed; allowed: a collection of names of "
+                             f"pbrlab.live.nodes.OPTIONAL ({', '.join(OPTIONAL)})")
         if security is None and not insecure and not is_loopback(parts.hostname):
             raise ValueError(f"endpoint {_safe_url(endpoint)} is not loopback and no security is configured; "
                              "allowed: configure security, or insecure=True (--insecure) to accept the risk")
         self.endpoint = endpoint
         self.nodes = nodes
+        self._optional = frozenset(optional)
         self.security = security
         self.timeout = float(timeout)
         self._where = _safe_url(endpoint)
@@ -293,6 +305,7 @@ class OpcUaTransport:
         paths = [(n, t) for n, t in targets.items() if isinstance(t, BrowsePath)]
         ids: dict[str, ua.NodeId] = {}
         missing: list[str] = []
+        absent_names: list[str] = []  # names of the entries of `missing`, in order
         if paths:
             bpaths = []
             for _, bp in paths:
@@ -307,6 +320,7 @@ class OpcUaTransport:
                     ids[name] = ua.NodeId(tid.Identifier, tid.NamespaceIndex, tid.NodeIdType)
                 else:
                     missing.append(f"{name} ({bp})")
+                    absent_names.append(name)
         for name, t in targets.items():
             if isinstance(t, BrowsePath):
                 continue
@@ -315,6 +329,7 @@ class OpcUaTransport:
             if uri:
                 if uri not in uris:
                     missing.append(f"{name} ({t}: namespace not on the server)")
+                    absent_names.append(name)
                     continue
                 nid = ua.NodeId(nid.Identifier, uris.index(uri), nid.NodeIdType)
             ids[name] = ua.NodeId(nid.Identifier, nid.NamespaceIndex, nid.NodeIdType)
@@ -323,11 +338,20 @@ class OpcUaTransport:
         for name, dv in zip(checked, kinds):
             if dv.StatusCode is not None and not dv.StatusCode.is_good():
                 missing.append(f"{name} ({targets[name]}: {_status_text(dv.StatusCode.value)})")
+                absent_names.append(name)
                 ids.pop(name)
+        dropped = {n for n in absent_names if n in self._optional}
+        if dropped:
+            _log.warning("%s lacks optional node(s) %s: left out, not read", self._where,
+                         ", ".join(m for n, m in zip(absent_names, missing) if n in dropped))
+            missing = [m for n, m in zip(absent_names, missing) if n not in dropped]
+            self.nodes = NodeMap(self.nodes.namespace, {n: v for n, v in self.nodes.nodes.items() if n not in dropped})
+            targets = {n: t for n, t in targets.items() if n not in dropped}
         if missing:
             raise TransportError(f"{self._where}: mapped node(s) not on the server: {', '.join(missing)}")
-        types = {n: dv.Value.Value for n, dv in zip(checked, kinds)}
+        types = {n: dv.Value.Value for n, dv in zip(checked, kinds) if n in ids}
         await self._check_types(client, ids, types, targets)
+        self._optional = frozenset()  # the runtime reads what this connect found: from now on each is required
         self._ids = ids
         self._float = {n for n, t in types.items() if t == _FLOAT}
         self._names_of = {}

@@ -49,8 +49,9 @@ def free_port() -> int:
 class TinyReactor:
     """Start with ``await TinyReactor(port).start()``; ``await stop()`` at the end."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, names: tuple[str, ...] | None = None) -> None:
         self.port = port
+        self.names = tuple(LAYOUT) if names is None else names  # the nodes it has (an older server: fewer)
         self.endpoint = f"opc.tcp://127.0.0.1:{port}/"
         self.ids: dict[str, ua.NodeId] = {}
         self.written: list[tuple[str, ua.DataValue]] = []  # every accepted client write, as received
@@ -66,6 +67,8 @@ class TinyReactor:
         self.ns_index = idx
         folders: dict[str, object] = {"": server.nodes.objects}
         for name, (path, vtype, init, writable) in LAYOUT.items():
+            if name not in self.names:
+                continue
             *parents, leaf = path.split("/")
             parent = folders[""]
             for depth in range(len(parents)):
