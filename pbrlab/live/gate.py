@@ -242,10 +242,16 @@ def gate_sensor(value: float, status: int, age: float, stale_after: float) -> st
 
 
 def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, stale_after: float,
-                 streak: dict[str, bool]) -> tuple[dict[str, float | None], list[Notice]]:
+                 streak: dict[str, bool], last: dict[str, tuple[float, float]] | None = None,
+                 ) -> tuple[dict[str, float | None], list[Notice]]:
     """The Sample's fields of the extra sensors of one tick: None unmapped, nan rejected, else the value.
 
-    Each reading goes through :func:`gate_sensor`; ``light_back`` also through
+    Each reading goes through :func:`gate_sensor`, then, as the biomass's gate does, a repeated sample is
+    ``no-update`` (a controller that filters the reading, the oxygen route of
+    :class:`~pbrlab.control.growth_rate.GrowthRateController`, would fuse it again): a source time not newer than
+    that of the last reading used, or, with no source time (nan), the very value of the last reading used (a
+    measurement with noise never repeats bit for bit; without this a frozen sensor with no timestamps would be
+    used forever). ``light_back`` also goes through
     :func:`~pbrlab.live.forecast.gate_light` (-10..0 reads 0; lower, or above 1e6, is rejected as ``range``). A
     rejected reading raises one ``<name>-bad`` alarm at the first of a streak.
 
@@ -260,6 +266,9 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
         Largest age of a source timestamp [h].
     streak : dict of str to bool
         Whether each sensor's last reading was rejected; updated in place.
+    last : dict of str to tuple of (float, float) or None
+        Source time [h] (nan: unknown) and value of each sensor's last reading used; updated in place. None:
+        no memory (repeats are not detected).
 
     Returns
     -------
@@ -276,6 +285,13 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
             continue
         value, status, source = reading
         why = gate_sensor(value, status, t - source if math.isfinite(source) else math.nan, stale_after)
+        seen = None if last is None else last.get(name)
+        if why is None and seen is not None and (
+                not source > seen[0] + 1e-9 if math.isfinite(source) and math.isfinite(seen[0])  # 1e-9 h: rounding
+                else not math.isfinite(source) and value == seen[1]):
+            why = "no-update"
+        if why is None and last is not None:
+            last[name] = (float(source), float(value))
         if why is None and name == "light_back":
             value, bad = gate_light(value)
             why = "range" if bad else None

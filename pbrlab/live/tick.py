@@ -150,8 +150,9 @@ class TickState:
         The controller (or the reference) failed on the last usable tick (its alarm was raised).
     light_streak : bool
         The last tick's light reading was bad (its ``light-bad`` alarm was raised).
-    sensor_streak : dict of str to bool
-        The last tick's reading of that extra sensor was rejected (its ``<name>-bad`` alarm was raised).
+    sensor_streak, sensor_last : dict of str to bool, dict of str to tuple of (float, float)
+        The last tick's reading of that extra sensor was rejected (its ``<name>-bad`` alarm was raised); the source
+        time [h] and value of its last reading used (a repeat is ``no-update``, :func:`~pbrlab.live.gate.gate_sensors`).
     forecast_streak : bool
         The last tick's forecast node was unusable (its ``forecast-bad`` alarm was raised).
     manual_D : OperatorAction or None
@@ -176,6 +177,7 @@ class TickState:
     error_streak: bool = field(default=False, init=False)
     light_streak: bool = field(default=False, init=False)
     sensor_streak: dict[str, bool] = field(default_factory=dict, init=False)
+    sensor_last: dict[str, tuple[float, float]] = field(default_factory=dict, init=False)
     forecast_streak: bool = field(default=False, init=False)
     manual_D: Any = field(default=None, init=False)
     verdicts: dict[str, int] = field(default_factory=dict, init=False)
@@ -352,7 +354,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
         notices.extend(_use_forecast(r, s, src, t))
         src.observe(k, q0)
     extra, sensor_notices = gate_sensors({n: getattr(r, n) for n in SENSORS}, r.t_clock, cfg.stale_after,
-                                         s.sensor_streak)
+                                         s.sensor_streak, s.sensor_last)
     notices.extend(sensor_notices)
     ref_error: Exception | None = None
     y_ref, y_ref_dot = r.reference, r.reference_rate

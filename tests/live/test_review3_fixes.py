@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 
 import pytest
@@ -69,3 +70,37 @@ def test_optional_argument_is_checked():
     for bad in ("light_back", ("biomass",), 3):
         with pytest.raises(ValueError, match="optional"):
             OpcUaTransport("opc.tcp://127.0.0.1:4840", optional=bad)
+
+
+# -- finding 4: a repeated extra-sensor sample is no-update ------------------------------------------------
+
+
+def test_a_repeated_sensor_sample_is_not_used_again():
+    from pbrlab.live.gate import gate_sensors
+
+    streak: dict[str, bool] = {}
+    last: dict[str, tuple[float, float]] = {}
+    seen = []
+    for k in range(3):  # the same source time (0.0 h) read at three ticks: only the first is a sample
+        out, notes = gate_sensors({"oxygen_rate": (2e-4, 0, 0.0)}, 0.1 * k, 0.2, streak, last)
+        seen.append(out["oxygen_rate"])
+        assert [n.code for n in notes] == ([] if k != 1 else ["oxygen_rate-bad"])
+    assert seen[0] == 2e-4 and all(v != v for v in seen[1:])
+    out, notes = gate_sensors({"oxygen_rate": (2.1e-4, 0, 0.3)}, 0.3, 0.2, streak, last)  # a newer one
+    assert out["oxygen_rate"] == 2.1e-4 and not notes
+    # no source time (nan): the same value again is a frozen sensor; a different one is a new sample
+    values = [gate_sensors({"light_back": (v, 0, float("nan"))}, 1.0 + k, 0.2, streak, last)[0]["light_back"]
+              for k, v in enumerate((5.0, 5.0, 5.0, 6.0))]
+    assert values[0] == 5.0 and values[3] == 6.0 and all(v != v for v in values[1:3])
+    # without the memory (last=None) the old behaviour: nothing to compare with
+    assert gate_sensors({"oxygen_rate": (2e-4, 0, 0.0)}, 0.1, 0.2, {})[0]["oxygen_rate"] == 2e-4
+
+
+def test_decide_does_not_feed_a_repeated_oxygen_reading():
+    from tests.live.test_tick import rd, state, tick
+
+    s = state()
+    for k in range(3):  # a fresh biomass sample each tick, the oxygen reading stamped at 0 h each time
+        tick(s, dataclasses.replace(rd(k), oxygen_rate=(2e-4, 0, 0.0)))
+    got = [x.oxygen_rate for x in s.controller.samples]
+    assert got[0] == 2e-4 and len(got) == 3 and all(v != v for v in got[1:])
