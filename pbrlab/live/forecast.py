@@ -9,9 +9,12 @@ clear-sky day. It remembers two days of light, one value a tick (:data:`MAX_DAY_
 A plant may publish its own forecast (the ``light_forecast`` node: a Double array of 2 N numbers, N times [h, the
 plant's clock] then N lights [µmol m^-2 s^-1]). :func:`check_forecast` validates one reading of it: N in
 [2, :data:`MAX_FORECAST`], every number finite, the times strictly increasing, the first no later than the tick
-(it covers now), the last within :data:`FORECAST_REACH` h of it, each light within [LIGHT_DARK, Q0_MAX] (-10..0
-counts as 0). :meth:`LightForecast.use_node` gives a valid one to the forecast: over its span, after the last
-tick measured, it replaces yesterday's light (or the clear sky); outside its span those hold.
+(it covers now), the last after it (a forecast of the past is no forecast: a frozen node stops being used) and
+within :data:`FORECAST_REACH` h of it, each light within [LIGHT_DARK, Q0_MAX] (-10..0 counts as 0).
+:func:`read_forecast` also refuses a reading that is not Good or whose source timestamp is older than the
+runtime's ``stale_after`` (a node no longer published). :meth:`LightForecast.use_node` gives a valid one to the
+forecast: over its span, after the last tick measured, it replaces yesterday's light (or the clear sky); outside
+its span those hold.
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArra
         The reading's value: a sequence of 2 N numbers, N times [h, the plant's clock] then N lights
         [µmol m^-2 s^-1] (see the module docstring).
     t : float
-        The tick's time [h].
+        The tick's time [h], finite.
 
     Returns
     -------
@@ -82,13 +85,21 @@ def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArra
         The times (N,) and the lights (N,) (-10..0 read as 0); a one-line reason when the reading is not a usable
         forecast.
 
+    Raises
+    ------
+    TypeError, ValueError
+        `t` is not a finite number.
+
     Examples
     --------
     >>> check_forecast([0.0, 1.0, 500.0, 400.0], 0.5)
     (array([0., 1.]), array([500., 400.]))
     >>> check_forecast([1.0, 0.0, 500.0, 400.0], 0.0)
     'the times are not strictly increasing'
+    >>> check_forecast([0.0, 1.0, 500.0, 400.0], 50.0)
+    'the times 0..1 h end by the tick t = 50 h (a forecast of the past)'
     """
+    t = checks.real("t", t, "h")
     if isinstance(value, str | bytes) or not isinstance(value, list | tuple | np.ndarray):
         return f"not an array of numbers ({type(value).__name__})"
     if any(isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer) for v in value):
@@ -102,6 +113,8 @@ def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArra
     times, light = a[:n], a[n:]
     if np.any(np.diff(times) <= 0.0):
         return "the times are not strictly increasing"
+    if not times[-1] > t:
+        return f"the times {times[0]:.6g}..{times[-1]:.6g} h end by the tick t = {t:.6g} h (a forecast of the past)"
     if times[0] > t + 1e-6 or times[-1] > t + FORECAST_REACH:
         return (f"the times {times[0]:.6g}..{times[-1]:.6g} h do not start by the tick t = {t:.6g} h or reach past "
                 f"t + {FORECAST_REACH:g} h")
@@ -110,8 +123,12 @@ def check_forecast(value: object, t: float) -> tuple[NDArray[np.float64], NDArra
     return times, np.maximum(light, 0.0)
 
 
-def read_forecast(value: object, status: int, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | str:
-    """:func:`check_forecast` of a forecast node's reading, after its status: a status that is not Good is unusable.
+def read_forecast(value: object, status: int, t: float, source: float = math.nan,
+                  stale_after: float = math.inf) -> tuple[NDArray[np.float64], NDArray[np.float64]] | str:
+    """:func:`check_forecast` of a forecast node's reading, after its status and age.
+
+    A status that is not Good is unusable, and so is a reading whose source time is older than `stale_after` at
+    the tick (the node is no longer published: the runtime passes its ``stale_after``, the limit of every reading).
 
     Parameters
     ----------
@@ -120,15 +137,30 @@ def read_forecast(value: object, status: int, t: float) -> tuple[NDArray[np.floa
     status : int
         Its OPC UA status code (0 = Good).
     t : float
-        The tick's time [h].
+        The tick's time [h], finite.
+    source : float
+        The reading's source time on the run's clock [h] (nan: unknown, its age not judged).
+    stale_after : float
+        Largest age of the reading [h], > 0 (inf: not judged).
 
     Returns
     -------
     tuple of ndarray, or str
         As :func:`check_forecast`.
+
+    Examples
+    --------
+    >>> read_forecast([0.0, 9.0, 500.0, 400.0], 0, 1.0, source=0.5, stale_after=0.2)
+    'published at 0.5 h, 0.5 h before the tick (older than 0.2 h)'
     """
+    t = checks.real("t", t, "h")
+    if not (isinstance(source, float | np.floating) and math.isnan(source)):  # nan: unknown
+        source = checks.real("source", source, "h")
+    stale_after = checks.real("stale_after", stale_after, "h", low=0.0, low_open=True, finite=False)
     if (int(status) & 0xFFFFFFFF) >> 30:
         return f"status 0x{int(status) & 0xFFFFFFFF:08X}"
+    if math.isfinite(source) and t - source > stale_after + 1e-9:  # 1e-9 h: the rounding of timestamps
+        return f"published at {source:.6g} h, {t - source:.6g} h before the tick (older than {stale_after:g} h)"
     if value is None:
         return "no reading"
     return check_forecast(value, t)

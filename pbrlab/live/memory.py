@@ -30,12 +30,11 @@ from collections.abc import Callable, Iterable, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import cast
 
-from .. import checks
 from ..control import Bounds
 from ..scenarios import Scenario
 from ..simulate import PlantStepper
 from .nodes import NAMES, SENSORS
-from .sensors import BAD_NOT_SUPPORTED, PlantSensors, light_forecast
+from .sensors import BAD_NOT_SUPPORTED, PlantSensors, check_forecast_hours, light_forecast
 from .transport import ConnectionLost, Reading
 
 __all__ = ["EPOCH", "MemoryPlant", "MemoryTransport", "NAMES", "BAD_OUT_OF_RANGE", "BAD_TYPE_MISMATCH"]
@@ -70,7 +69,7 @@ class MemoryPlant:
         self.stepper = PlantStepper(scenario, plant=plant, noise=noise, seed=seed, Ts=Ts, bounds=bounds,
                                     n_sub=n_sub)
         self.scenario = scenario
-        self.forecast = None if forecast is None else checks.real("forecast", forecast, "h", low=Ts, high=1e4)
+        self.forecast = None if forecast is None else check_forecast_hours(forecast, self.stepper.Ts)
         self.sensors = PlantSensors(plant, seed, len(self.stepper.case.t) - 1)
         self.bounds = bounds if bounds is not None else Bounds()
         self.epoch = epoch

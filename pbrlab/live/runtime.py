@@ -654,16 +654,19 @@ def _readings(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> R
     m = rd.get("mode")
     current = _good(rd.get("d_current"))
     extra: dict[str, Any] = {}
+
+    def on_clock(r: Reading) -> float:  # a source time on the run's clock [h] (nan: unknown)
+        if r.source_time is None or clock.source_time is None:
+            return math.nan
+        return t_c + (r.source_time - clock.source_time).total_seconds() / 3600.0
+
     for name in SENSORS:
         rs = rd.get(name)
         if rs is not None:
-            src = math.nan
-            if rs.source_time is not None and clock.source_time is not None:
-                src = t_c + (rs.source_time - clock.source_time).total_seconds() / 3600.0
-            extra[name] = (_value(rs), int(rs.status), src)
+            extra[name] = (_value(rs), int(rs.status), on_clock(rs))
     fc = rd.get(FORECAST)
     if fc is not None:
-        extra.update(light_forecast=fc.value, forecast_status=int(fc.status))
+        extra.update(light_forecast=fc.value, forecast_status=int(fc.status), forecast_source=on_clock(fc))
     return Readings(k=L.k, t_clock=t_c, y=_value(yb), status=int(yb.status) if yb is not None else 0x80000000,
                     source=source, q0=_good(rd.get("light")), reference=_good(rd.get("reference")),
                     reference_rate=_good(rd.get("reference_rate")),

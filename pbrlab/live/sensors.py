@@ -31,13 +31,13 @@ import math
 import numpy as np
 
 from .. import checks
-from ..config import get as get_default
 from ..core import measure
 from ..models import GrowthModel, TakacheModel
 from ..scenarios import Scenario
-from ..sensors import SENSORS, sensor_draws, true_value
+from ..sensors import SENSORS, check_sensor_noise, sensor_draws, true_value
+from .forecast import FORECAST_REACH, MAX_FORECAST
 
-__all__ = ["BAD_NOT_SUPPORTED", "SENSORS", "PlantSensors", "light_forecast"]
+__all__ = ["BAD_NOT_SUPPORTED", "SENSORS", "PlantSensors", "check_forecast_hours", "light_forecast"]
 
 BAD_NOT_SUPPORTED = 0x803D0000
 """OPC UA BadNotSupported: the status of a sensor the plant does not have, or of a forecast not published."""
@@ -65,9 +65,9 @@ class PlantSensors:
         self.available = isinstance(self.model, TakacheModel)
         seed = checks.integer("seed", seed, low=0, high=2**63 - 1)
         n = checks.integer("n", n, low=0)
-        self.noise = {name: checks.real(f"sensor.{name}", get_default(f"sensor.{name}", v), low=0.0, high=1.0,
-                                        high_open=True)
-                      for name, v in (("light_back", light_back), ("oxygen_rate", oxygen_rate))}
+        given = {name: v for name, v in (("light_back", light_back), ("oxygen_rate", oxygen_rate)) if v is not None}
+        self.noise = check_sensor_noise(SENSORS, given)
+        self.n = n
         self._eps = sensor_draws(seed, SENSORS, self.noise, n)
 
     def truth(self, X: float, q0: float) -> dict[str, float]:
@@ -102,9 +102,46 @@ class PlantSensors:
         -------
         dict of str to float
             ``light_back`` [µmol m^-2 s^-1] and ``oxygen_rate`` [mol m^-3 s^-1] (nan for a plant without them).
+
+        Raises
+        ------
+        ValueError, TypeError
+            k not an integer in [0, n].
         """
+        k = checks.integer("k", k, low=0, high=self.n)
         return {name: float(measure(v, self.noise[name], float(self._eps[name][k])))
                 for name, v in self.truth(X, q0).items()}
+
+
+def check_forecast_hours(hours: float, Ts: float, name: str = "forecast") -> float:
+    """`hours` checked as the reach [h] of a published forecast: in [Ts, min(FORECAST_REACH, (MAX_FORECAST - 1) Ts)].
+
+    The bound keeps the node's points (one per Ts) within :data:`~pbrlab.live.forecast.MAX_FORECAST`, what
+    :func:`~pbrlab.live.forecast.check_forecast` accepts, and its end within
+    :data:`~pbrlab.live.forecast.FORECAST_REACH` h.
+
+    Parameters
+    ----------
+    hours : float
+        How far the forecast reaches [h].
+    Ts : float
+        The spacing of its points [h], > 0.
+    name : str
+        The argument's name in the message.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> check_forecast_hours(1e4, 0.1)
+    Traceback (most recent call last):
+    ...
+    ValueError: forecast must be finite and >= 0.1 and <= 9999.9 h, got 10000.0
+    """
+    Ts = checks.positive("Ts", Ts, "h")
+    return checks.real(name, hours, "h", low=Ts, high=min(FORECAST_REACH, (MAX_FORECAST - 1) * Ts))
 
 
 def light_forecast(scenario: Scenario, t: float, hours: float, Ts: float) -> list[float]:
@@ -117,15 +154,24 @@ def light_forecast(scenario: Scenario, t: float, hours: float, Ts: float) -> lis
     t : float
         The sample's time [h].
     hours : float
-        How far the forecast reaches [h], >= Ts.
+        How far the forecast reaches [h], in [Ts, min(FORECAST_REACH, (MAX_FORECAST - 1) Ts)]
+        (:func:`check_forecast_hours`).
     Ts : float
-        The spacing of its points [h] (the sampling period).
+        The spacing of its points [h] (the sampling period), > 0.
 
     Returns
     -------
     list of float
         2 N numbers: N times [h] then N lights [µmol m^-2 s^-1], N = round(hours / Ts) + 1.
+
+    Raises
+    ------
+    ValueError, TypeError
+        A bad argument (named).
     """
+    checks.instance("scenario", scenario, Scenario, "a Scenario")
+    t = checks.real("t", t, "h")
+    hours = check_forecast_hours(hours, Ts, "hours")
     n = int(round(hours / Ts)) + 1
     times = t + Ts * np.arange(n)
     light = np.asarray(scenario.light(times), dtype=float) * np.ones(n)

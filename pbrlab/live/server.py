@@ -61,7 +61,7 @@ from ..simulate import PlantStepper
 from .faults import Fault, FaultPlan, Restart, load_faults
 from .nodes import PATHS, SENSORS, VIRTUAL_REACTOR_URI, WRITABLE
 from .security import SecurityConfig, apply_server_security, check_host, is_anonymous
-from .sensors import BAD_NOT_SUPPORTED, PlantSensors, light_forecast
+from .sensors import BAD_NOT_SUPPORTED, PlantSensors, check_forecast_hours, light_forecast
 from .transport import is_loopback
 
 log = logging.getLogger("pbrlab.live")
@@ -82,8 +82,6 @@ def _status_name(code: int) -> str:
 SPEED_RANGE = (1e-3, 1e5)
 """Speeds allowed (simulated time per wall time): a Ts of 0.1 h then lasts 100 h to 3.6 ms of wall time (faster,
 the server could not publish each sample; slower, a run would never visibly tick)."""
-FORECAST_MAX = 100_000
-"""Most points of the published light forecast (a count)."""
 WALL_MAX_S = 1e6
 """Longest wall-time setting allowed (deadline, start_wait, linger) [s], about 11.6 days."""
 
@@ -131,7 +129,8 @@ class ServerConfig:
         Pump bounds [h^-1].
     forecast : float, optional
         Publish the scenario's light over the next ``forecast`` h at each sample as Reactor/Light/Forecast [h],
-        within [Ts, 1e4] and at most :data:`FORECAST_MAX` points of Ts; None (the default): the node reads
+        within [Ts, min(1e4, (MAX_FORECAST - 1) Ts)] (at most :data:`~pbrlab.live.forecast.MAX_FORECAST` points)
+        (:func:`pbrlab.live.sensors.check_forecast_hours`); None (the default): the node reads
         BadNotSupported.
     """
 
@@ -196,7 +195,7 @@ class ServerConfig:
         if self.security is not None and not isinstance(self.security, SecurityConfig):
             raise ValueError(f"security must be a SecurityConfig, got {type(self.security).__name__}")
         if self.forecast is not None:
-            real("forecast", self.forecast, "h", low=self.Ts, high=min(1e4, (FORECAST_MAX - 1) * self.Ts))
+            check_forecast_hours(self.forecast, self.Ts)
         sampling_grid(self.make_scenario(), self.Ts)
 
     @property

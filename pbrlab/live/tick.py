@@ -95,8 +95,8 @@ class Readings:
     light_forecast : object
         The value of the plant's forecast node (2 N numbers; None: not read). Used by a reference with
         ``forecast = "node"`` when :func:`~pbrlab.live.forecast.check_forecast` accepts it.
-    forecast_status : int
-        The forecast reading's OPC UA status code (0 = Good).
+    forecast_status, forecast_source : int, float
+        The forecast reading's OPC UA status code (0 = Good) and source time on the run's clock [h] (nan: unknown).
     """
 
     k: int
@@ -113,6 +113,7 @@ class Readings:
     oxygen_rate: tuple[float, int, float] | None = None
     light_forecast: object = None
     forecast_status: int = 0
+    forecast_source: float = math.nan
 
 
 @dataclass
@@ -305,7 +306,7 @@ def _use_forecast(r: Readings, s: TickState, src: ReferenceSource, t: float) -> 
     """Give the plant's forecast node to a reference with ``forecast = "node"`` (one alarm a streak of bad ones)."""
     if src.forecast is None or src.spec.forecast != "node":
         return ()
-    got = read_forecast(r.light_forecast, r.forecast_status, t)
+    got = read_forecast(r.light_forecast, r.forecast_status, t, r.forecast_source, s.cfg.stale_after)
     bad = isinstance(got, str)
     src.forecast.use_node(None if isinstance(got, str) else got)
     first, s.forecast_streak = bad and not s.forecast_streak, bad

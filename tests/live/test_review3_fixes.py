@@ -104,3 +104,109 @@ def test_decide_does_not_feed_a_repeated_oxygen_reading():
         tick(s, dataclasses.replace(rd(k), oxygen_rate=(2e-4, 0, 0.0)))
     got = [x.oxygen_rate for x in s.controller.samples]
     assert got[0] == 2e-4 and len(got) == 3 and all(v != v for v in got[1:])
+
+
+# -- finding 5: a forecast of the past, a nan tick time, a forecast no longer published -----------------------
+
+
+def test_a_forecast_entirely_in_the_past_is_refused():
+    from pbrlab.live.forecast import check_forecast
+
+    why = check_forecast([0.0, 1.0, 500.0, 400.0], 50.0)
+    assert isinstance(why, str) and "past" in why
+    assert isinstance(check_forecast([0.0, 1.0, 500.0, 400.0], 1.0), str)  # ends at the tick: nothing ahead
+    times, light = check_forecast([0.0, 1.0, 500.0, 400.0], 0.5)
+    assert list(times) == [0.0, 1.0] and list(light) == [500.0, 400.0]
+    for bad in (float("nan"), float("inf"), True, "0"):
+        with pytest.raises((TypeError, ValueError), match="^t "):
+            check_forecast([0.0, 1.0, 500.0, 400.0], bad)
+
+
+def test_a_forecast_published_long_ago_is_stale():
+    from pbrlab.live.forecast import read_forecast
+
+    value = [0.0, 9.0, 500.0, 400.0]
+    assert not isinstance(read_forecast(value, 0, 1.0, source=0.9, stale_after=0.2), str)
+    why = read_forecast(value, 0, 1.0, source=0.5, stale_after=0.2)
+    assert isinstance(why, str) and "older than 0.2 h" in why
+    assert not isinstance(read_forecast(value, 0, 1.0), str)  # no source time: age not judged
+    with pytest.raises(ValueError, match="stale_after"):
+        read_forecast(value, 0, 1.0, source=0.5, stale_after=0.0)
+
+
+def test_the_tick_does_not_use_a_frozen_forecast_node():
+    from pbrlab.live.config import RuntimeConfig
+    from pbrlab.live.references import ReferenceSpec
+    from pbrlab.live.tick import TickState, decide
+    from tests.live.test_tick import Fixed, rd
+
+    s = TickState(Fixed(), RuntimeConfig(Ts=0.1, reference=ReferenceSpec("attainable", forecast="node")))
+    value = tuple([0.0 + 0.1 * i for i in range(100)] + [500.0] * 100)
+    fresh = decide(dataclasses.replace(rd(1), light_forecast=value, forecast_source=0.1), s)
+    assert "forecast-bad" not in [n.code for n in fresh.notices]
+    old = decide(dataclasses.replace(rd(5), light_forecast=value, forecast_source=0.1), s)  # 0.4 h > 2 Ts
+    assert "forecast-bad" in [n.code for n in old.notices]
+
+
+# -- findings 10 and 11: light_forecast's arguments, PlantSensors.measure's k, the memory plant's forecast -----
+
+
+def test_light_forecast_checks_its_arguments():
+    from pbrlab.live.forecast import MAX_FORECAST
+    from pbrlab.live.sensors import light_forecast
+    from pbrlab.scenarios import get_scenario
+
+    sc = get_scenario("daylight")
+    for kw, name in ((dict(hours=-1.0), "hours"), (dict(hours=float("nan")), "hours"), (dict(Ts=0.0), "Ts"),
+                     (dict(hours=True), "hours"), (dict(t=float("nan")), "t"), (dict(hours=1e4), "hours")):
+        args = {"t": 0.0, "hours": 1.0, "Ts": 0.1, **kw}
+        with pytest.raises((TypeError, ValueError), match=f"^{name} "):
+            light_forecast(sc, **args)
+    with pytest.raises(TypeError, match="^scenario "):
+        light_forecast("daylight", 0.0, 1.0, 0.1)
+    longest = light_forecast(sc, 0.0, (MAX_FORECAST - 1) * 0.05, 0.05)  # the largest reach allowed at Ts
+    assert len(longest) == 2 * MAX_FORECAST
+
+
+def test_memory_plant_caps_its_forecast_as_the_server_does():
+    from pbrlab.live.forecast import MAX_FORECAST, check_forecast
+    from pbrlab.live.memory import MemoryPlant
+    from pbrlab.live.server import ServerConfig
+    from pbrlab.scenarios import get_scenario
+
+    sc = get_scenario("daylight")
+    with pytest.raises(ValueError, match="^forecast "):  # 1e4 h of 0.1 h: 100001 points, more than MAX_FORECAST
+        MemoryPlant(sc, forecast=1e4)
+    with pytest.raises(ValueError, match="^forecast "):
+        ServerConfig(scenario="daylight", forecast=1e4)
+    with pytest.raises(TypeError, match="^forecast "):
+        MemoryPlant(sc, forecast=True)
+    hours = (MAX_FORECAST - 1) * 0.1
+    plant = MemoryPlant(sc, forecast=hours)
+    value = plant.readings()["light_forecast"].value
+    assert len(value) == 2 * MAX_FORECAST and not isinstance(check_forecast(value, 0.0), str)
+
+
+def test_plant_sensors_refuse_a_sample_index_out_of_range():
+    from pbrlab.live.sensors import PlantSensors
+
+    ps = PlantSensors(None, 0, 10)
+    assert set(ps.measure(10, 0.5, 600.0)) == {"light_back", "oxygen_rate"}
+    for k in (-1, 11, 1.5, True):
+        with pytest.raises((TypeError, ValueError), match="^k "):
+            ps.measure(k, 0.5, 600.0)
+
+
+# -- finding 13: one constant, one noise rule, one list of sensors ---------------------------------------------
+
+
+def test_one_forecast_size_and_one_noise_rule():
+    import pbrlab.live.server as server
+    import pbrlab.sensors as sensors
+    from pbrlab.live.sensors import PlantSensors
+
+    assert not hasattr(server, "FORECAST_MAX")
+    for bad in (1.0, -0.1, float("nan")):  # the rule of pbrlab.sensors.check_sensor_noise: [0, NOISE_MAX)
+        with pytest.raises(ValueError, match="sensor_noise"):
+            PlantSensors(None, 0, 3, light_back=bad)
+    assert PlantSensors(None, 0, 3).noise == sensors.check_sensor_noise(sensors.SENSORS, None)
