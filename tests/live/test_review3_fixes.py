@@ -210,3 +210,56 @@ def test_one_forecast_size_and_one_noise_rule():
         with pytest.raises(ValueError, match="sensor_noise"):
             PlantSensors(None, 0, 3, light_back=bad)
     assert PlantSensors(None, 0, 3).noise == sensors.check_sensor_noise(sensors.SENSORS, None)
+
+
+# -- finding 8: a refused resume leaves the historian as it was ----------------------------------------------
+
+
+def _schema_1_file(path):
+    import sqlite3
+    from contextlib import closing
+
+    from pbrlab.live.historian import Historian, TickRecord, utc_now
+    from pbrlab.sensors import SENSORS
+
+    with Historian(path, meta={"controller": "pi"}) as h:
+        h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2), state=b"s0")
+    with closing(sqlite3.connect(path)) as conn:  # the file as pbrlab wrote it before the two sensor columns
+        for c in SENSORS:
+            conn.execute(f"ALTER TABLE ticks DROP COLUMN {c}")
+        conn.execute("PRAGMA user_version = 1")
+        conn.commit()
+
+
+def _state(path):
+    import sqlite3
+    from contextlib import closing
+
+    with closing(sqlite3.connect(path)) as conn:
+        return (conn.execute("PRAGMA user_version").fetchone()[0], conn.execute("SELECT * FROM audit").fetchall(),
+                sorted(conn.execute("SELECT * FROM meta").fetchall()))
+
+
+def test_a_resume_refused_before_its_first_write_keeps_the_file_s_schema(tmp_path):
+    from pbrlab.live.historian import SCHEMA_VERSION, DuplicateTickError, Historian, TickRecord, utc_now
+
+    path = tmp_path / "old.sqlite"
+    _schema_1_file(path)
+    before = _state(path)
+    assert before[0] == 1
+    with Historian(path, resume=True, meta={"controller": "ip"}) as h:  # opened, then refused: no upgrade
+        assert h.schema_version == 1 and h.last()[0].k == 0
+    before = _state(path)  # the changed setting is audited at the open (as before); the schema is still 1
+    assert before[0] == 1 and len(before[1]) == 1 and "setting:controller" in before[1][0]
+    with Historian(path, resume=True, meta={"controller": "ip"}) as h:  # a write that fails: rolled back whole
+        with pytest.raises(DuplicateTickError):
+            h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2), state=None)
+    assert _state(path) == before
+    with Historian(path, resume=True, meta={"controller": "ip"}) as h:  # the first write: all in one transaction
+        h.record(TickRecord(k=1, t=0.1, wall=utc_now(), y=0.21, light_back=6.0), state=b"s1")
+        assert [(a.action, a.old, a.new) for a in h.audit()] == [("setting:controller", '"pi"', '"ip"'),
+                                                                   ("schema", 1, SCHEMA_VERSION)]
+        h.record(TickRecord(k=2, t=0.2, wall=utc_now(), y=0.22), state=b"s2")
+        assert len(h.audit()) == 2  # done once
+    version, audit, meta = _state(path)
+    assert version == SCHEMA_VERSION and len(audit) == 2 and ("controller", '"ip"') in meta

@@ -5,6 +5,7 @@ Part of :mod:`pbrlab.live.historian`.
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 from pathlib import Path
 
@@ -64,7 +65,7 @@ def _columns_of(version: int) -> dict[str, tuple[str, ...]]:
     return {t: tuple(c for c in cols if t != "ticks" or c not in later) for t, cols in columns().items()}
 
 
-def upgrade(conn: sqlite3.Connection) -> int:
+def upgrade(conn: sqlite3.Connection, *, within: bool = False) -> int:
     """Bring a checked historian of an older schema to :data:`SCHEMA_VERSION`, in one transaction; the old version.
 
     Only adds the columns of :data:`ADDED` (NULL in the rows there are): nothing stored is changed.
@@ -73,10 +74,13 @@ def upgrade(conn: sqlite3.Connection) -> int:
     ----------
     conn : sqlite3.Connection
         A read-write connection of :func:`open_checked` (autocommit mode).
+    within : bool
+        The caller holds a transaction (:class:`transaction`) that the upgrade joins: it commits with the
+        caller's rows or not at all. False: the upgrade is its own transaction.
     """
     version = int(conn.execute("PRAGMA user_version").fetchone()[0])
     if version < SCHEMA_VERSION:
-        with transaction(conn):
+        with contextlib.nullcontext() if within else transaction(conn):
             for v in range(version + 1, SCHEMA_VERSION + 1):
                 for c in ADDED.get(v, ()):
                     conn.execute(f"ALTER TABLE ticks ADD COLUMN {c} REAL")

@@ -5,6 +5,7 @@ Part of :mod:`pbrlab.live.historian`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import operator
@@ -12,7 +13,7 @@ import os
 import re
 import secrets
 import sqlite3
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import cast
@@ -135,7 +136,9 @@ class Historian(RunLog):
         failed open leaves nothing half-written.
     resume : bool
         Open an existing historian to go on writing it. Without it an existing non-empty file is
-        refused (ValueError). With it a missing or empty file starts a new historian.
+        refused (ValueError). With it a missing or empty file starts a new historian; a file of an older
+        schema is upgraded (audited) in the transaction of the first write, so a resume refused before its
+        first tick leaves it readable by the pbrlab that wrote it.
     meta : mapping of str to object
         The run's settings (endpoint, controller, tuning, Ts, node map, ...), JSON-encodable; the
         pbrlab version is added. On resume a changed setting is overwritten and the change is
@@ -209,12 +212,8 @@ class Historian(RunLog):
         try:
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")
+            self._pending = exists  # the schema upgrade waits for the first write (_on_first_write)
             if exists:
-                old = upgrade(conn)  # a file of an older schema gets the new columns (nothing else changes)
-                if old != SCHEMA_VERSION:
-                    with transaction(conn):
-                        conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, "
-                                     "?, ?)", (None, None, utc_now(), "pbrlab", "schema", old, SCHEMA_VERSION))
                 self._merge_meta(conn)
         except BaseException:
             conn.close()
@@ -270,6 +269,26 @@ class Historian(RunLog):
             conn.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", changed.items())
             conn.executemany("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
                              [(None, None, wall, "pbrlab", f"setting:{k}", old.get(k), v) for k, v in changed.items()])
+
+    def _on_first_write(self, conn: sqlite3.Connection) -> None:
+        """Within the first write's transaction to a resumed file of an older schema: bring it to
+        :data:`SCHEMA_VERSION`, with its audit row. Done then, not when the file is opened, so that a resume
+        refused before its first tick leaves a file the pbrlab that wrote it still reads, and in that transaction,
+        so that a kill leaves the upgrade and its audit row together or neither."""
+        old = upgrade(conn, within=True)  # a file of an older schema gets the new columns (nothing else changes)
+        if old != SCHEMA_VERSION:
+            conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                         (None, None, utc_now(), "pbrlab", "schema", old, SCHEMA_VERSION))
+
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction; the first one to a resumed file also does :meth:`_on_first_write`."""
+        conn = self._conn
+        with transaction(conn):
+            if self._pending:
+                self._on_first_write(conn)
+            yield conn
+        self._pending = False
 
     def record(self, tick: TickRecord, *, state: bytes | None, alarms: Sequence[Alarm] = (),
                audit: Sequence[Audit] = (), applied_before: float | None = None) -> None:
@@ -368,7 +387,7 @@ class Historian(RunLog):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not settled (nothing of it was stored): {exc}") from None
         try:
-            with transaction(self._conn):
+            with self._transaction():
                 if missed is not None:
                     row = _tick_row(TickRecord(k=k, t=0.0, wall=utc_now(), verdict="missed", mode=None,
                                                response=None, reason=str(missed)))
@@ -409,7 +428,7 @@ class Historian(RunLog):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:
-            with transaction(conn):
+            with self._transaction():
                 conn.executemany(f"INSERT INTO ticks ({', '.join(_TICK_FIELDS)}) VALUES "
                                  f"({', '.join('?' * len(_TICK_FIELDS))})", rows)
                 if applied_before is not None and rows:
