@@ -46,7 +46,9 @@ measurements a reactor may have: not mapped, the controller's Sample says None. 
 array, N times [h, the plant's clock] then N lights [µmol m^-2 s^-1] (:func:`pbrlab.live.forecast.check_forecast`),
 read only by a reference with ``forecast = "node"``."""
 SENSORS: tuple[str, ...] = ("light_back", "oxygen_rate")
-"""The logical names of the extra measurements (the fields of :class:`pbrlab.control.Sample` they fill)."""
+"""The logical names of the extra measurements (the fields of :class:`pbrlab.control.Sample` they fill): those of
+:data:`pbrlab.sensors.SENSORS`, written again here because the runtime's side may not import pbrlab.sensors (it
+imports the plant's model, pbrlab.core: see ``.importlinter``); a test keeps the two equal."""
 NAMES: tuple[str, ...] = REQUIRED + OPTIONAL
 """Every logical name, required first."""
 

@@ -263,3 +263,12 @@ def test_a_resume_refused_before_its_first_write_keeps_the_file_s_schema(tmp_pat
         assert len(h.audit()) == 2  # done once
     version, audit, meta = _state(path)
     assert version == SCHEMA_VERSION and len(audit) == 2 and ("controller", '"ip"') in meta
+
+
+def test_the_live_sensor_names_are_pbrlab_sensors_names():
+    # pbrlab.live.nodes may not import pbrlab.sensors (the runtime never imports the plant's model: .importlinter)
+    import pbrlab.live.nodes as nodes
+    import pbrlab.sensors as sensors
+
+    assert nodes.SENSORS == sensors.SENSORS
+    assert set(nodes.SENSORS) <= set(nodes.OPTIONAL)
