@@ -3,7 +3,8 @@
 Two tiny synchronous objects, each with ``reset()`` and one ``step`` call:
 
 * :class:`Gate` classifies one biomass sample (value, status code, age of its source timestamp).
-* :class:`Hold` decides the response while no usable sample (or no usable controller output) comes.
+* :class:`Hold` decides the response while no usable sample (or no usable controller output) comes;
+  :func:`track` makes a controller follow the D an operator applies (manual mode).
 
 Verdicts, checked in this order (the first that applies is the verdict)
 ----------------------------------------------------------------------
@@ -62,6 +63,7 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from ..control import Controller, Sample
 from .forecast import gate_light
 from .transport import severity
 
@@ -302,6 +304,32 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
                                                     "nan until a good one"[:300]))
         streak[name] = why is not None
     return out, alarms
+
+
+def track(controller: Controller, sample: Sample, D: float) -> None:
+    """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
+
+    A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
+    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
+    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
+    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
+    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
+    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
+    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
+    with ``SafetyConfig.max_rate``).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller.
+    sample : Sample
+        The sample it was just stepped on.
+    D : float
+        The D the operator applies [h^-1].
+    """
+    own = getattr(controller, "track", None)
+    if callable(own):
+        own(sample, D)
 
 
 class Hold:

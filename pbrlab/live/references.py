@@ -67,6 +67,7 @@ from ..reference import attainable_reference
 from ..scenarios import DaylightProfile, Scenario, StepProfile
 from ..setpoint import optimal_setpoint
 from .forecast import LIGHT_DARK, MAX_DAY_TICKS, MAX_PERIOD, LightForecast, day_ticks, gate_light
+from .gate import Notice
 
 __all__ = ["KINDS", "LIGHT_DARK", "MAX_DAY_TICKS", "MAX_PERIOD", "SHAPES", "Checkpoint", "LightForecast",
            "ReferenceSource", "ReferenceSpec", "day_ticks", "gate_light", "parse_reference"]
@@ -345,6 +346,16 @@ class ReferenceSource:
         self.X_att = math.nan  # the attainable reference at t_att [kg m^-3] (the next tick's)
         self.t_att = math.nan
         self.mpc_streak = False
+
+    def mpc_notice(self, D: float) -> tuple[Notice, ...]:
+        """An ``mpc-failed`` alarm at the first failed step of the MPC in a row (it holds its safe D [h^-1])."""
+        mpc = self.mpc
+        failed = bool(getattr(mpc, "solve_failed", 0.0))
+        first, self.mpc_streak = failed and not self.mpc_streak, failed
+        if not first:
+            return ()
+        return (Notice("mpc-failed", 600, f"the economic MPC failed (status {mpc.last_status}, {mpc.failures} "
+                                          f"failures so far); it holds D = {D:.6g} h^-1"[:300]),)
 
     def observe(self, k: int, q0: float) -> None:
         """Record the light q0 [µmol m^-2 s^-1] measured at tick k [count]."""

@@ -23,39 +23,13 @@ from typing import Any
 from ..control import Controller, Sample
 from .config import RuntimeConfig
 from .forecast import read_forecast
-from .gate import Gate, Hold, Notice, Verdict, gate_sensors
+from .gate import Gate, Hold, Notice, Verdict, gate_sensors, track
 from .historian import MODES
 from .nodes import SENSORS
 from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
-
-
-def track(controller: Controller, sample: Sample, D: float) -> None:
-    """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
-
-    A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
-    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
-    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
-    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
-    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
-    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
-    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
-    with ``SafetyConfig.max_rate``).
-
-    Parameters
-    ----------
-    controller : Controller
-        The controller.
-    sample : Sample
-        The sample it was just stepped on.
-    D : float
-        The D the operator applies [h^-1].
-    """
-    own = getattr(controller, "track", None)
-    if callable(own):
-        own(sample, D)
 
 
 @dataclass(frozen=True)
@@ -291,17 +265,6 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
-def _mpc_notice(src: ReferenceSource, D: float) -> tuple[Notice, ...]:
-    """An ``mpc-failed`` alarm at the first failed step of the MPC in a row (it holds its safe D)."""
-    mpc = src.mpc
-    failed = bool(getattr(mpc, "solve_failed", 0.0))
-    first, src.mpc_streak = failed and not src.mpc_streak, failed
-    if not first:
-        return ()
-    return (Notice("mpc-failed", 600, f"the economic MPC failed (status {mpc.last_status}, {mpc.failures} failures "
-                                      f"so far); it holds D = {D:.6g} h^-1"[:300]),)
-
-
 def _use_forecast(r: Readings, s: TickState, src: ReferenceSource, t: float) -> tuple[Notice, ...]:
     """Give the plant's forecast node to a reference with ``forecast = "node"`` (one alarm a streak of bad ones)."""
     if src.forecast is None or src.spec.forecast != "node":
@@ -408,7 +371,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
             except Exception:  # noqa: BLE001
                 diag[name] = math.nan
         if planner is not None and src is not None:
-            notices.extend(_mpc_notice(src, D_asked))
+            notices.extend(src.mpc_notice(D_asked))
     notices.extend(v.alarms)
     manual, write = None, None
     if s.mode == "manual":
