@@ -272,3 +272,41 @@ def test_the_live_sensor_names_are_pbrlab_sensors_names():
 
     assert nodes.SENSORS == sensors.SENSORS
     assert set(nodes.SENSORS) <= set(nodes.OPTIONAL)
+
+
+def test_the_runtime_runs_against_a_server_without_the_optional_nodes(tmp_path):
+    from pbrlab.control import PIController
+    from pbrlab.live.config import RuntimeConfig
+    from pbrlab.live.historian import Historian
+    from pbrlab.live.runtime import run as run_live
+
+    ts = 0.1
+
+    async def body():
+        names = tuple(n for n in LAYOUT if n not in NEW)
+        srv = await TinyReactor(free_port(), names).start()
+        tr = OpcUaTransport(srv.endpoint, timeout=3.0)
+
+        async def plant():  # one sample a tick, the next once the runtime wrote its D (bounded waits)
+            for k in range(6):
+                for name, value in (("biomass", 0.4 + 1e-3 * k), ("tick", k), ("clock", k * ts)):
+                    await srv.publish(name, value, k * ts)
+                for _ in range(200):  # at most 10 s
+                    if sum(n == "d_target" for n, _ in srv.written) > k:
+                        break
+                    await asyncio.sleep(0.05)
+
+        feeder = asyncio.create_task(plant())
+        try:
+            with Historian(tmp_path / "run.sqlite", meta={}) as h:
+                summary = await run_live(tr, PIController(), h, RuntimeConfig(Ts=ts, reference=0.4), ticks=3)
+                rows = h.ticks()
+        finally:
+            feeder.cancel()
+            await tr.close()
+            await srv.stop()
+        return summary, rows
+
+    summary, rows = run(body(), 60.0)
+    assert summary.ticks == 3 and [r.verdict for r in rows] == ["good"] * 3
+    assert all(r.light_back != r.light_back and r.oxygen_rate != r.oxygen_rate for r in rows)  # not mapped: NULL
