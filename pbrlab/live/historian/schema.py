@@ -65,7 +65,7 @@ def _columns_of(version: int) -> dict[str, tuple[str, ...]]:
     return {t: tuple(c for c in cols if t != "ticks" or c not in later) for t, cols in columns().items()}
 
 
-def upgrade(conn: sqlite3.Connection, *, within: bool = False) -> int:
+def upgrade(conn: sqlite3.Connection, *, within: bool = False, audit_wall: str | None = None) -> int:
     """Bring a checked historian of an older schema to :data:`SCHEMA_VERSION`, in one transaction; the old version.
 
     Only adds the columns of :data:`ADDED` (NULL in the rows there are): nothing stored is changed.
@@ -77,6 +77,9 @@ def upgrade(conn: sqlite3.Connection, *, within: bool = False) -> int:
     within : bool
         The caller holds a transaction (:class:`transaction`) that the upgrade joins: it commits with the
         caller's rows or not at all. False: the upgrade is its own transaction.
+    audit_wall : str or None
+        With an upgrade, also write its audit row (action ``schema``, old and new version) at this wall time
+        (ISO 8601), in the same transaction; None: no row.
     """
     version = int(conn.execute("PRAGMA user_version").fetchone()[0])
     if version < SCHEMA_VERSION:
@@ -85,6 +88,9 @@ def upgrade(conn: sqlite3.Connection, *, within: bool = False) -> int:
                 for c in ADDED.get(v, ()):
                     conn.execute(f"ALTER TABLE ticks ADD COLUMN {c} REAL")
             conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            if audit_wall is not None:
+                conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                             (None, None, audit_wall, "pbrlab", "schema", version, SCHEMA_VERSION))
     return version
 
 

@@ -34,7 +34,7 @@ from .records import (
     utc_now,
 )
 from .requests import close_requests
-from .schema import _SCHEMA, SCHEMA_VERSION, open_checked, transaction, upgrade
+from .schema import _SCHEMA, open_checked, transaction, upgrade
 
 try:
     import fcntl
@@ -136,9 +136,8 @@ class Historian(RunLog):
         failed open leaves nothing half-written.
     resume : bool
         Open an existing historian to go on writing it. Without it an existing non-empty file is
-        refused (ValueError). With it a missing or empty file starts a new historian; a file of an older
-        schema is upgraded (audited) in the transaction of the first write, so a resume refused before its
-        first tick leaves it readable by the pbrlab that wrote it.
+        refused (ValueError). With it a missing or empty file starts a new historian; one of an older schema
+        is upgraded (audited) in the first write's transaction (a resume refused before it leaves it as it was).
     meta : mapping of str to object
         The run's settings (endpoint, controller, tuning, Ts, node map, ...), JSON-encodable; the
         pbrlab version is added. On resume a changed setting is overwritten and the change is
@@ -212,7 +211,7 @@ class Historian(RunLog):
         try:
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")
-            self._pending = exists  # the schema upgrade waits for the first write (_on_first_write)
+            self._pending = exists  # the schema upgrade waits for the first write (_transaction)
             if exists:
                 self._merge_meta(conn)
         except BaseException:
@@ -270,23 +269,14 @@ class Historian(RunLog):
             conn.executemany("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
                              [(None, None, wall, "pbrlab", f"setting:{k}", old.get(k), v) for k, v in changed.items()])
 
-    def _on_first_write(self, conn: sqlite3.Connection) -> None:
-        """Within the first write's transaction to a resumed file of an older schema: bring it to
-        :data:`SCHEMA_VERSION`, with its audit row. Done then, not when the file is opened, so that a resume
-        refused before its first tick leaves a file the pbrlab that wrote it still reads, and in that transaction,
-        so that a kill leaves the upgrade and its audit row together or neither."""
-        old = upgrade(conn, within=True)  # a file of an older schema gets the new columns (nothing else changes)
-        if old != SCHEMA_VERSION:
-            conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                         (None, None, utc_now(), "pbrlab", "schema", old, SCHEMA_VERSION))
-
     @contextlib.contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
-        """One write transaction; the first one to a resumed file also does :meth:`_on_first_write`."""
+        """One write transaction; the first to a resumed file of an older schema upgrades it (and audits that) within
+        it: a resume refused before its first tick leaves the file as it was, a kill leaves both or neither."""
         conn = self._conn
         with transaction(conn):
             if self._pending:
-                self._on_first_write(conn)
+                upgrade(conn, within=True, audit_wall=utc_now())
             yield conn
         self._pending = False
 
@@ -453,7 +443,6 @@ class Historian(RunLog):
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         except sqlite3.Error as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
-
 
 
 def _alarm_rows(alarms: Sequence[Alarm]) -> list[tuple]:
