@@ -3,7 +3,8 @@
 Two tiny synchronous objects, each with ``reset()`` and one ``step`` call:
 
 * :class:`Gate` classifies one biomass sample (value, status code, age of its source timestamp).
-* :class:`Hold` decides the response while no usable sample (or no usable controller output) comes.
+* :class:`Hold` decides the response while no usable sample (or no usable controller output) comes;
+  :func:`track` makes a controller follow the D an operator applies (manual mode).
 
 Verdicts, checked in this order (the first that applies is the verdict)
 ----------------------------------------------------------------------
@@ -62,6 +63,7 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from ..control import Controller, Sample
 from .forecast import gate_light
 from .transport import severity
 
@@ -242,10 +244,16 @@ def gate_sensor(value: float, status: int, age: float, stale_after: float) -> st
 
 
 def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, stale_after: float,
-                 streak: dict[str, bool]) -> tuple[dict[str, float | None], list[Notice]]:
+                 streak: dict[str, bool], last: dict[str, tuple[float, float]] | None = None,
+                 ) -> tuple[dict[str, float | None], list[Notice]]:
     """The Sample's fields of the extra sensors of one tick: None unmapped, nan rejected, else the value.
 
-    Each reading goes through :func:`gate_sensor`; ``light_back`` also through
+    Each reading goes through :func:`gate_sensor`, then, as the biomass's gate does, a repeated sample is
+    ``no-update`` (a controller that filters the reading, the oxygen route of
+    :class:`~pbrlab.control.growth_rate.GrowthRateController`, would fuse it again): a source time not newer than
+    that of the last reading used, or, with no source time (nan), the very value of the last reading used (a
+    measurement with noise never repeats bit for bit; without this a frozen sensor with no timestamps would be
+    used forever). ``light_back`` also goes through
     :func:`~pbrlab.live.forecast.gate_light` (-10..0 reads 0; lower, or above 1e6, is rejected as ``range``). A
     rejected reading raises one ``<name>-bad`` alarm at the first of a streak.
 
@@ -260,6 +268,9 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
         Largest age of a source timestamp [h].
     streak : dict of str to bool
         Whether each sensor's last reading was rejected; updated in place.
+    last : dict of str to tuple of (float, float) or None
+        Source time [h] (nan: unknown) and value of each sensor's last reading used; updated in place. None:
+        no memory (repeats are not detected).
 
     Returns
     -------
@@ -276,6 +287,13 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
             continue
         value, status, source = reading
         why = gate_sensor(value, status, t - source if math.isfinite(source) else math.nan, stale_after)
+        seen = None if last is None else last.get(name)
+        if why is None and seen is not None and (
+                not source > seen[0] + 1e-9 if math.isfinite(source) and math.isfinite(seen[0])  # 1e-9 h: rounding
+                else not math.isfinite(source) and value == seen[1]):
+            why = "no-update"
+        if why is None and last is not None:
+            last[name] = (float(source), float(value))
         if why is None and name == "light_back":
             value, bad = gate_light(value)
             why = "range" if bad else None
@@ -286,6 +304,32 @@ def gate_sensors(raw: Mapping[str, tuple[float, int, float] | None], t: float, s
                                                     "nan until a good one"[:300]))
         streak[name] = why is not None
     return out, alarms
+
+
+def track(controller: Controller, sample: Sample, D: float) -> None:
+    """Make ``controller`` follow D [h^-1] applied by someone else (manual mode), after it was stepped on ``sample``.
+
+    A controller with a ``track(sample, D)`` method is asked to do it. The iP needs nothing more: it was stepped
+    with u_prev = the applied D, so its estimate of F holds and its law answers the plant at the switch. The PI
+    (:meth:`pbrlab.control.PIController.track`) sets its integral so that its output would be D (I = D - Kc e,
+    clipped to its bounds), so that at the switch back to auto D moves only by Kc (e_new - e) + Kc Ts / Ti e_new
+    -- as long as D - Kc e lies within the bounds: the PI keeps its integral there (its anti-windup), so after a
+    manual stretch that drove the error far, the switch is not bumpless (``SafetyConfig.max_rate`` bounds the
+    step). The model-based law has no state: at the switch it gives the law's D for the sample (bound the step
+    with ``SafetyConfig.max_rate``).
+
+    Parameters
+    ----------
+    controller : Controller
+        The controller.
+    sample : Sample
+        The sample it was just stepped on.
+    D : float
+        The D the operator applies [h^-1].
+    """
+    own = getattr(controller, "track", None)
+    if callable(own):
+        own(sample, D)
 
 
 class Hold:

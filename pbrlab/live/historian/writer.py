@@ -5,6 +5,7 @@ Part of :mod:`pbrlab.live.historian`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import operator
@@ -12,7 +13,7 @@ import os
 import re
 import secrets
 import sqlite3
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import cast
@@ -33,7 +34,7 @@ from .records import (
     utc_now,
 )
 from .requests import close_requests
-from .schema import _SCHEMA, SCHEMA_VERSION, open_checked, transaction, upgrade
+from .schema import _SCHEMA, open_checked, transaction, upgrade
 
 try:
     import fcntl
@@ -135,7 +136,8 @@ class Historian(RunLog):
         failed open leaves nothing half-written.
     resume : bool
         Open an existing historian to go on writing it. Without it an existing non-empty file is
-        refused (ValueError). With it a missing or empty file starts a new historian.
+        refused (ValueError). With it a missing or empty file starts a new historian; one of an older schema
+        is upgraded (audited) in the first write's transaction (a resume refused before it leaves it as it was).
     meta : mapping of str to object
         The run's settings (endpoint, controller, tuning, Ts, node map, ...), JSON-encodable; the
         pbrlab version is added. On resume a changed setting is overwritten and the change is
@@ -209,12 +211,8 @@ class Historian(RunLog):
         try:
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA synchronous = FULL")
+            self._pending = exists  # the schema upgrade waits for the first write (_transaction)
             if exists:
-                old = upgrade(conn)  # a file of an older schema gets the new columns (nothing else changes)
-                if old != SCHEMA_VERSION:
-                    with transaction(conn):
-                        conn.execute("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, "
-                                     "?, ?)", (None, None, utc_now(), "pbrlab", "schema", old, SCHEMA_VERSION))
                 self._merge_meta(conn)
         except BaseException:
             conn.close()
@@ -270,6 +268,17 @@ class Historian(RunLog):
             conn.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", changed.items())
             conn.executemany("INSERT INTO audit (k, t, wall, who, action, old, new) VALUES (?, ?, ?, ?, ?, ?, ?)",
                              [(None, None, wall, "pbrlab", f"setting:{k}", old.get(k), v) for k, v in changed.items()])
+
+    @contextlib.contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction; the first to a resumed file of an older schema upgrades it (and audits that) within
+        it: a resume refused before its first tick leaves the file as it was, a kill leaves both or neither."""
+        conn = self._conn
+        with transaction(conn):
+            if self._pending:
+                upgrade(conn, within=True, audit_wall=utc_now())
+            yield conn
+        self._pending = False
 
     def record(self, tick: TickRecord, *, state: bytes | None, alarms: Sequence[Alarm] = (),
                audit: Sequence[Audit] = (), applied_before: float | None = None) -> None:
@@ -368,7 +377,7 @@ class Historian(RunLog):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not settled (nothing of it was stored): {exc}") from None
         try:
-            with transaction(self._conn):
+            with self._transaction():
                 if missed is not None:
                     row = _tick_row(TickRecord(k=k, t=0.0, wall=utc_now(), verdict="missed", mode=None,
                                                response=None, reason=str(missed)))
@@ -409,7 +418,7 @@ class Historian(RunLog):
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:
-            with transaction(conn):
+            with self._transaction():
                 conn.executemany(f"INSERT INTO ticks ({', '.join(_TICK_FIELDS)}) VALUES "
                                  f"({', '.join('?' * len(_TICK_FIELDS))})", rows)
                 if applied_before is not None and rows:
@@ -434,7 +443,6 @@ class Historian(RunLog):
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         except sqlite3.Error as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
-
 
 
 def _alarm_rows(alarms: Sequence[Alarm]) -> list[tuple]:
