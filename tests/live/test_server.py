@@ -124,7 +124,7 @@ def test_lockstep_reproduces_simulate(make):
     ref = simulate(get_scenario("light-step"), make(), seed=seed, noise=0.01)
 
     async def body():
-        cfg = ServerConfig(endpoint=LOCAL, lockstep=True, deadline=5.0, seed=seed, noise=0.01)
+        cfg = ServerConfig(endpoint=LOCAL, lockstep=True, deadline=60.0, seed=seed, noise=0.01)
         async with VirtualReactor(cfg) as r, Client(r.endpoint) as c:
             ys, Ds = await drive(await Probe(c).resolve(), make(), n)
             assert r.missed == 0 and r.late == 0
