@@ -175,7 +175,8 @@ def read_trajectory(folder: str | Path) -> Trajectory:
     data = {c: np.array([float(r[i]) if r[i] else math.nan for r in body], dtype=float) for i, c in enumerate(header)}
     settings_file = folder / "settings.json"
     settings = json.loads(settings_file.read_text())["settings"] if settings_file.exists() else {}
-    return Trajectory(**{c: data[c] for c in TRAJECTORY_BASE},
+    base: dict[str, Any] = {c: data[c] for c in TRAJECTORY_BASE}  # the arrays named by Trajectory's fields
+    return Trajectory(**base,
                       extras={c: v for c, v in data.items() if c not in TRAJECTORY_BASE},
                       scenario=str(settings.get("scenario", "")), label=str(_kind(settings.get("controller", ""))),
                       settings=settings)
