@@ -267,7 +267,7 @@ def oxygen_conversion(plant: TakacheModel | None = None) -> float:
     Examples
     --------
     >>> round(oxygen_conversion(), 4)  # Table 1: 0.024 / 1.183 x 3600
-    73.0346
+    73.0347
     """
     plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, "a TakacheModel")
     return float(plant.packed[P_CONV])

@@ -92,7 +92,7 @@ class PlantSensors:
         Parameters
         ----------
         k : int
-            Sample index, within [0, n] [count].
+            Sample index (a count), within [0, n].
         X : float
             Biomass [kg m^-3].
         q0 : float
