@@ -31,7 +31,8 @@ The target
 ----------
 ``G_target`` is a number the operator gives [µmol m^-2 s^-1]. Its default (None) is the compensation
 irradiance of Table 1's kinetics (:func:`pbrlab.models.backlight.compensation_irradiance`) at the q0 of the
-first sample after :meth:`BacklightController.reset`, computed once and held for the run. Why once: G_c is a
+first sample after :meth:`BacklightController.reset` with a finite q0 > 0 (D is held until then), computed
+once and held for the run. Why once: G_c is a
 property of the strain's kinetics, which the operator takes from the literature (Table 1); it depends on
 q0 only through the acclimated absorption Ea(q0) (7.9 to 10.0 µmol m^-2 s^-1 over 100..1000), and
 recomputing it at each sample would put the kinetic model into the law. The law itself reads G(L) and q0
@@ -181,8 +182,8 @@ class BacklightController:
         Raises
         ------
         ValueError
-            On a sample without the sensor (``light_back`` None), or, with the default target, a first
-            sample whose q0 is not a finite positive number.
+            On a sample without the sensor (``light_back`` None). With the default target, samples before
+            the first finite q0 > 0 hold D (the target is taken from that first good light).
         TypeError
             On a ``light_back`` that is not a number (a bool, a string); nan is a bad reading (D held).
         """
@@ -190,10 +191,8 @@ class BacklightController:
             raise ValueError(NO_SENSOR)
         q0, G = float(sample.q0), checks.reading("light_back", sample.light_back)
         if math.isnan(self.target):
-            if not (math.isfinite(q0) and q0 > 0.0):
-                raise ValueError(f"BacklightController: the default target is the compensation irradiance at the "
-                                 f"first sample's q0, which must be a finite number > 0 µmol m^-2 s^-1, got {q0!r}; "
-                                 "give G_target")
+            if not (math.isfinite(q0) and q0 > 0.0):  # no light yet to take the default target from: hold D
+                return float(self._st[LAST])
             self.target = default_target(q0)
         b = self.bounds
         if not (math.isfinite(G) and G > 0.0 and math.isfinite(q0) and q0 > 0.0):

@@ -102,8 +102,10 @@ def test_the_default_target_is_the_compensation_irradiance_at_the_first_light_on
     c.reset()
     c.step(_sample(5.0, q0=100.0))
     assert c.target == float(compensation_irradiance(100.0))
-    with pytest.raises(ValueError, match="give G_target"):
-        BacklightController().step(_sample(5.0, q0=math.nan))
+    late = BacklightController(D_init=0.1)  # no light yet: D held, the target taken from the first good light
+    assert late.step(_sample(5.0, q0=math.nan)) == 0.1 and math.isnan(late.target)
+    late.step(_sample(5.0, q0=1000.0))
+    assert late.target == float(compensation_irradiance(1000.0))
     assert BacklightController(G_target=8.0).target == 8.0
 
 
