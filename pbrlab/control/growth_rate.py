@@ -102,6 +102,16 @@ OXYGEN_FLOOR = 1e-6
 a twentieth of the relative noise of 5 % at the plant's ~2e-4 mol m^-3 s^-1, mu = 0.03 h^-1 at X = 0.5 kg m^-3)."""
 
 
+@nb.njit(inline="always", **JIT)
+def mu_law(mu_ref, K, mu_hat, known, last, D_min, D_max):
+    """The law on an estimate: D = mu_ref + K (mu_ref - mu_hat) [h^-1] where ``known``, else mu_ref; clipped to
+    [D_min, D_max]; a non-finite mu_ref holds the last D. Both routes (y/D alone, and fused with the oxygen rate)."""
+    if not math.isfinite(mu_ref):
+        return last
+    u = mu_ref + K * (mu_ref - mu_hat) if known else mu_ref
+    return clip(u, last, D_min, D_max)
+
+
 @nb.njit(**JIT)
 def mu_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max):
     """One sample of the mu law in the law signature (:mod:`pbrlab.control.law`).
@@ -117,14 +127,8 @@ def mu_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, 
     ly = math.log(y) if y > 0.0 else math.nan  # non-finite: the estimator restarts its window
     # the iP's step on d ln y/dt = mu - D (F = mu, a = -1, Kp = 0, unbounded): it returns its estimate of mu
     ip_step(ist, fs, n, ly, t, applied, 0.0, 0.0, -1.0, 0.0, Ts, n, False, False, -math.inf, math.inf)
-    mu_ref, K = fp[0], fp[1]
-    if not math.isfinite(mu_ref):
-        return last
-    if ist[NU] < n:  # the window is not full yet: the chemostat at the reference
-        u = mu_ref
-    else:
-        u = mu_ref + K * (mu_ref - fs[F_EST])
-    last = clip(u, last, D_min, D_max)
+    # the window not full yet: the chemostat at the reference
+    last = mu_law(fp[0], fp[1], fs[F_EST], ist[NU] >= n, last, D_min, D_max)
     fs[last_at] = last
     return last
 
@@ -249,12 +253,8 @@ class GrowthRateController:
             z = c * o2 / y
             floor = (c * self.oxygen_floor / y) ** 2
             self._kalman(z, (self.oxygen_noise ** 2 + self.y_noise ** 2) * z * z + floor)
-        mu_ref, K = float(self._fp[0]), float(self._fp[1])
-        if not math.isfinite(mu_ref):
-            self._fs[last_at] = prev
-            return prev
-        u = mu_ref if not math.isfinite(self._fused) else mu_ref + K * (mu_ref - self._fused)
-        last = clip(u, prev, b.D_min, b.D_max)
+        last = mu_law(float(self._fp[0]), float(self._fp[1]), self._fused, math.isfinite(self._fused), prev,
+                      b.D_min, b.D_max)
         self._fs[last_at] = last
         return last
 
