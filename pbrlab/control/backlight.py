@@ -57,7 +57,11 @@ import math
 import numpy as np
 
 from .. import checks, config
-from .base import Bounds, Sample
+from .. import jit as nb
+from ..models import TakacheModel
+from ..models.backlight import compensation
+from ..models.kernels import NPACK, pack
+from .base import JIT, Bounds, Sample
 from .pi import INTEGRAL, LAST, pi_gain, pi_step
 
 TAU_C = 1.0
@@ -65,6 +69,55 @@ TAU_C = 1.0
 NO_SENSOR = ("BacklightController needs the back-light photodiode, but Sample.light_back is None (no such "
              "sensor); run it with simulate(..., sensors=('light_back',))")
 """The error of a step on a sample without the back-light sensor."""
+
+
+TARGET = 2
+"""Entry of the target G_t [µmol m^-2 s^-1] in the float state [integral, last D, target] (nan: not known yet)."""
+FP_TARGET, FP_TAU, FP_PLANT = 0, 1, 2
+"""Entries of the packed parameters: G_target [µmol m^-2 s^-1] (nan: the default), tau_c [h], then Table 1's
+packed plant (:func:`pbrlab.models.kernels.pack`, :data:`~pbrlab.models.kernels.NPACK` entries), whose kinetics
+give the default target (:func:`pbrlab.models.backlight.compensation`)."""
+N_FP = FP_PLANT + NPACK
+"""Packed float parameters of a run [count]."""
+N_FS = 3
+"""Float state of a run [count]."""
+
+
+def table1() -> np.ndarray:
+    """Table 1's packed plant, the kinetics the default target is taken from (shape (NPACK,))."""
+    return pack(TakacheModel().params)
+
+
+@nb.njit(**JIT)
+def backlight_target(st, fp, q0):
+    """The target G_t in use [µmol m^-2 s^-1]: st[TARGET], or, while it is nan (the default) and q0 is finite and
+    > 0, the compensation irradiance of the packed plant fp[FP_PLANT:] at q0, stored there once; nan before."""
+    if math.isnan(st[TARGET]) and math.isfinite(q0) and q0 > 0.0:
+        st[TARGET] = compensation(q0, fp[FP_PLANT:])
+    return st[TARGET]
+
+
+@nb.njit(**JIT)
+def backlight_step(st, fp, q0, G, Ts, D_min, D_max):
+    """One sample of the back-light rule by D: D [h^-1], the state st = [integral, last D, target] updated.
+
+    q0 the incident light and G the photodiode's G(L) [µmol m^-2 s^-1]; fp = [G_target (nan: default), tau_c [h],
+    Table 1 packed]; Ts [h]; D_min, D_max [h^-1]. A bad G or q0 (not finite, <= 0), or no target yet, holds the
+    last D and freezes the integral; q0 <= G_t too (:func:`~pbrlab.control.pi.pi_step` refuses y_t <= 0).
+    """
+    target = backlight_target(st, fp, q0)
+    if math.isnan(target) or not (math.isfinite(G) and G > 0.0 and math.isfinite(q0) and q0 > 0.0):
+        return st[LAST]
+    # the PI on the optical depth y = ln(q0/G)
+    return pi_step(st, math.log(q0 / G), math.log(q0 / target), fp[FP_TAU], Ts, D_min, D_max)
+
+
+@nb.njit(**JIT)
+def backlight_reset(st, fp, D_init):
+    """Start-up: the integral and the last D at D_init [h^-1] (within the bounds), the target fp's (nan: default)."""
+    st[INTEGRAL] = D_init
+    st[LAST] = D_init
+    st[TARGET] = fp[FP_TARGET]
 
 
 def default_target(q0: float) -> float:
@@ -133,9 +186,14 @@ class BacklightController:
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
                                                                         "a pbrlab.control.Bounds")
         self.D_init = self.bounds.D_min if D_init is None else checks.real("D_init", D_init, "h^-1")
-        self._st = np.zeros(2)
-        self.target = math.nan
+        self._st = np.zeros(N_FS)
+        self._fp = np.concatenate([[math.nan if self.G_target is None else self.G_target, self.tau_c], table1()])
         self.reset()
+
+    @property
+    def target(self) -> float:
+        """The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default."""
+        return float(self._st[TARGET])
 
     @property
     def integral(self) -> float:
@@ -167,9 +225,7 @@ class BacklightController:
 
     def reset(self) -> None:
         """Forget the run: the integral and the last D at D_init, the default target not yet computed."""
-        self._st[INTEGRAL] = self.bounds.clip(self.D_init, self.bounds.D_min)
-        self._st[LAST] = self._st[INTEGRAL]
-        self.target = math.nan if self.G_target is None else self.G_target
+        backlight_reset(self._st, self._fp, self.bounds.clip(self.D_init, self.bounds.D_min))
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one sample (its ``light_back`` and ``q0`` are read; module docstring for bad ones).
@@ -189,17 +245,9 @@ class BacklightController:
         """
         if sample.light_back is None:
             raise ValueError(NO_SENSOR)
-        q0, G = float(sample.q0), checks.reading("light_back", sample.light_back)
-        if math.isnan(self.target):
-            if not (math.isfinite(q0) and q0 > 0.0):  # no light yet to take the default target from: hold D
-                return float(self._st[LAST])
-            self.target = default_target(q0)
+        G = checks.reading("light_back", sample.light_back)
         b = self.bounds
-        if not (math.isfinite(G) and G > 0.0 and math.isfinite(q0) and q0 > 0.0):
-            return float(self._st[LAST])
-        # the PI on the optical depth y = ln(q0/G); q0 <= G_t gives y_t <= 0, which pi_step refuses (D held)
-        return float(pi_step(self._st, math.log(q0 / G), math.log(q0 / self.target), self.tau_c, self.Ts,
-                             b.D_min, b.D_max))
+        return float(backlight_step(self._st, self._fp, float(sample.q0), G, self.Ts, b.D_min, b.D_max))
 
 
 __all__ = ["NO_SENSOR", "TAU_C", "BacklightController", "default_target"]

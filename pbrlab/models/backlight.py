@@ -26,15 +26,44 @@ Units: X [kg m^-3], q0 and every irradiance [µmol m^-2 s^-1].
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
-from . import light
+from .. import jit as nb
+from . import kernels, light
 from .domain import Q0_MAX, as_state
+from .kernels import JIT, P_K, P_KR, PLANT_INDEX, optics
 from .takache import TakacheModel
 
 Array = NDArray[np.float64]
+
+
+P_RHO, P_PHI, P_JRESP = (PLANT_INDEX[n] for n in ("rho_m", "Phi", "J_resp"))
+
+
+@nb.njit(**JIT)
+def compensation(q0, P):
+    """G_c [µmol m^-2 s^-1] of the packed plant P (:func:`pbrlab.models.kernels.pack`) at the light q0: the one
+    closed form (module docstring), used by :func:`compensation_irradiance` and by the compiled back-light laws."""
+    Ea = optics(q0, P)[0]
+    A = P[P_RHO] * P[P_PHI] * Ea
+    B, K, KR = P[P_JRESP], P[P_K], P[P_KR]
+    a1 = KR * (A * K - B)
+    root = math.sqrt(a1 * a1 + 4.0 * A * B * K * K * KR)
+    if a1 > 0.0:
+        return 2.0 * B * K * KR / (a1 + root)  # no cancellation
+    if A > 0.0:
+        return (root - a1) / (2.0 * A * K)  # no cancellation either
+    return math.inf
+
+
+@nb.guvectorize(["void(float64, float64[:], float64[:])"], "(),(n)->()", cache=True)
+def compensation_ufunc(q0, P, out):
+    """G_c [µmol m^-2 s^-1] elementwise (ufunc)."""
+    out[0] = compensation(q0, P)
 
 
 def _plant(plant: object) -> TakacheModel:
@@ -77,16 +106,7 @@ def compensation_irradiance(q0: ArrayLike, plant: TakacheModel | None = None) ->
     """
     m = _plant(plant)
     q0 = _light("q0", q0)
-    p = m.params
-    Ea, _ = light.optical_properties(q0, p)
-    A = p.rho_m * p.Phi * Ea
-    B = p.J_resp
-    a1 = p.K_R * (A * p.K - B)
-    root = np.sqrt(a1 * a1 + 4.0 * A * B * p.K * p.K * p.K_R)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        stable = 2.0 * B * p.K * p.K_R / (a1 + root)  # a1 > 0: no cancellation
-        usual = (root - a1) / (2.0 * A * p.K)  # a1 <= 0: no cancellation either
-    G = np.where(a1 > 0.0, stable, np.where(A > 0.0, usual, np.inf))
+    G = compensation_ufunc(np.asarray(q0, dtype=float), kernels.pack(m.params))
     return G[()] if G.ndim == 0 else G
 
 
