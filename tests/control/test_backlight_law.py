@@ -13,8 +13,18 @@ import numpy as np
 import pytest
 
 from pbrlab.control import Sample
-from pbrlab.control.backlight import (FP_PLANT, FP_TARGET, N_FP, N_FS, TARGET, BacklightController,
-                                      backlight_reset, backlight_step, backlight_target, table1)
+from pbrlab.control.backlight import (
+    FP_PLANT,
+    FP_TARGET,
+    N_FP,
+    N_FS,
+    TARGET,
+    BacklightController,
+    backlight_reset,
+    backlight_step,
+    backlight_target,
+    table1,
+)
 from pbrlab.control.pi import INTEGRAL, LAST
 from pbrlab.models.backlight import compensation, compensation_irradiance
 
