@@ -14,18 +14,33 @@ The :class:`~pbrlab.control.backlight.BacklightController` runs on the plant's p
   (``daylight-followed``) and at the paper's 0.175 kg m^-3.
 
 Needs the ``optimal`` extra (CasADi), imported where it is used. Drawn in :mod:`pbrlab.report.light`.
+
+The back-light rule by the LED (:func:`led_loop`, drawn by :func:`pbrlab.report.backlight.led_section`): the
+:class:`~pbrlab.control.backlight_led.BacklightLEDController` at the fixed dilution rates :data:`LED_DS` in the
+``led`` reactor (ambient light 0, the LED's range of ``config``) for :data:`LED_HOURS`, and on ``daylight`` with
+the LED as a supplement (range 0 .. q0_max) for :data:`LED_DAY_HOURS`. At constant D its productivity over the
+last :data:`LOOP_WINDOW` hours and the light it settles at are set beside the model's steady state at D fixed
+with G(L) = G_t (the reference, :func:`~pbrlab.control.backlight_led.led_schedule`'s brentq), the setpoint map's
+P*(q0) at the light it settles at, and the optimum of net value over (D, q0) of
+:func:`pbrlab.light_value.optimal_light` (the long-run optimum with light as an actuator: cheap, at steady
+state). On daylight, beside the back-light rule by D (no LED): the production per day over days 3 to the end,
+the LEDs' energy and the net value (:class:`pbrlab.light_value.Prices`); the dynamic optimum over (D, q_led)
+is not computed here (no cheap one).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, cast
 
 import numpy as np
 
 from .. import checks, config
+from ..control import LightBounds
 from ..control.backlight import BacklightController
-from ..light_value import backlight_setpoint
+from ..control.backlight_led import BacklightLEDController, led_schedule
+from ..light_value import KWH_PER_WATT_HOUR, Prices, backlight_setpoint, fixed_light, optimal_light
 from ..metrics import WASHOUT_X, run_metrics
 from ..models import TakacheModel
 from ..registry import get_kind
@@ -43,6 +58,14 @@ CASE = "light-step"
 """The scenario the constant-light cases are made from (its X0)."""
 MAX_SEEDS = 10_000
 """Most noise seeds per case (a count)."""
+LED_DS = (0.035, 0.045, 0.05)
+"""The fixed dilution rates of the LED loops [h^-1] (they settle near q0 = 120, 250 and 420 µmol m^-2 s^-1)."""
+LED_HOURS = 480.0
+"""Length of the constant-D LED loops [h]: the loop's inverse response makes it slow (days)."""
+LED_DAY_HOURS = 240.0
+"""Length of the daylight runs with the LED supplement [h] (10 days; counted from day 3)."""
+LED_DAY_D = 0.045
+"""The fixed D of the daylight runs [h^-1]."""
 
 
 def constant_light(q0: float, X_ref: float, hours: float = LOOP_HOURS) -> Scenario:
@@ -201,5 +224,133 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
     return out
 
 
-__all__ = ["DAYLIGHT", "LIGHTS", "LOOP_HOURS", "LOOP_WINDOW", "backlight_loop", "constant_light",
-           "window_production"]
+def led_production(tr: Trajectory, t0: float, t1: float) -> float:
+    """Net production per hour over [t0, t1] of a run [kg m^-3 h^-1]: (int D X dt + X(t1) - X(t0)) / (t1 - t0).
+
+    The harvest by the trapezoid rule on the samples under the D held over each interval (an error of order
+    Ts^2 X''; the runs here are near steady state or slow). t0, t1 [h] are sample times of the run.
+
+    Parameters
+    ----------
+    tr : Trajectory
+        The run.
+    t0, t1 : float
+        The window [h], t0 < t1, within the run.
+    """
+    tr = checks.instance("tr", tr, Trajectory, "a pbrlab Trajectory")
+    t0 = checks.real("t0", t0, "h")
+    t1 = checks.real("t1", t1, "h", low=t0, low_open=True)
+    k0, k1 = int(np.searchsorted(tr.t, t0 - 1e-9)), int(np.searchsorted(tr.t, t1 - 1e-9))
+    if k1 >= tr.t.size or k0 >= k1:
+        raise ValueError(f"the window [{t0:g}, {t1:g}] h must lie within the run (0 .. {float(tr.t[-1]):g} h)")
+    X, D, dt = np.asarray(tr.X[k0:k1 + 1]), np.asarray(tr.D[k0:k1]), np.diff(tr.t[k0:k1 + 1])
+    harvest = float(np.sum(D * 0.5 * (X[:-1] + X[1:]) * dt))
+    return (harvest + float(X[-1] - X[0])) / float(tr.t[k1] - tr.t[k0])
+
+
+def _led_scenario(hours: float) -> Scenario:
+    return dataclasses.replace(get_scenario("led"), duration=float(hours))
+
+
+def led_loop(*, seeds: int = 3, noise: float | None = None, light_noise: float | None = None,
+             daylight: bool = True, prices: Prices | None = None, say=None) -> dict[str, Any]:
+    """The back-light rule by the LED in closed loop, D fixed (module docstring).
+
+    Parameters
+    ----------
+    seeds : int
+        Noise seeds per case (a count, 1..MAX_SEEDS).
+    noise : float, optional
+        Noise of y, a fraction of X (default ``config`` ``loop.noise``; no law here reads y).
+    light_noise : float, optional
+        Noise of the photodiode, a fraction of G(L) (default ``config`` ``sensor.light_back``, 2 %).
+    daylight : bool
+        Also the ``daylight`` runs with the LED supplement.
+    prices : Prices, optional
+        Prices and LED efficiency of the net values (the ``config`` defaults).
+    say : callable, optional
+        Progress lines.
+
+    Returns
+    -------
+    dict
+        ``constant``: per D of :data:`LED_DS`, the reference (``q_ref`` [µmol m^-2 s^-1], ``X_ref`` [kg m^-3],
+        ``P_ref`` [kg m^-3 h^-1]), the loop's figures over seeds (``q``, ``X``, ``G`` over the window, ``P``,
+        ``value`` [cu m^-2 h^-1]), ``P_star`` (P*(q) at the light it settles at) and ``schedule``; ``optimum``
+        (:func:`~pbrlab.light_value.optimal_light`'s q0, X, D, P and value); ``daylight``: rows per design of
+        ``per_day`` [kg m^-3 d^-1], ``energy`` [kWh m^-2 d^-1] and ``value`` [cu m^-2 d^-1] over days 3 to the
+        end; ``runs``: seed 0's (t, X, q_led) of each case.
+    """
+    seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
+    noise = checks.noise_level("noise", config.get("loop.noise", noise))
+    s_G = checks.noise_level("light_noise", config.get("sensor.light_back", light_noise))
+    daylight = checks.instance("daylight", daylight, bool, "True or False")
+    prices = Prices() if prices is None else checks.instance("prices", prices, Prices, "a pbrlab.light_value.Prices")
+    say = say or (lambda m: None)
+    plant = TakacheModel()
+    L = float(plant.params.L)
+    sens: dict[str, Any] = {"sensors": ("light_back",), "sensor_noise": {"light_back": s_G}}
+    led = LightBounds()
+    opt = optimal_light(prices, plant)
+    out: dict[str, Any] = {"constant": [], "daylight": [], "runs": {}, "noise": noise, "light_noise": s_G,
+                           "seeds": seeds, "hours": LED_HOURS, "window": LOOP_WINDOW, "day_hours": LED_DAY_HOURS,
+                           "led": dataclasses.asdict(led), "prices": dataclasses.asdict(prices),
+                           "optimum": {k: float(getattr(opt, k)) for k in ("q0", "X", "D", "P", "value")}}
+    sc = _led_scenario(LED_HOURS)
+    for D in LED_DS:
+        figs: dict[str, list[float]] = {"q": [], "X": [], "G": [], "P": [], "value": []}
+        G_t = math.nan
+        for s in range(seeds):
+            c = BacklightLEDController(D_fixed=D, led=led)
+            tr = simulate(sc, c, plant=plant, noise=noise, seed=s, led=led, **sens)
+            last = (tr.t >= tr.t[-1] - LOOP_WINDOW - 1e-9) & (tr.t < tr.t[-1] - 1e-9)  # the window's intervals
+            q = float(np.mean(tr.q_led[last]))
+            P = led_production(tr, float(tr.t[-1]) - LOOP_WINDOW, float(tr.t[-1]))
+            figs["q"].append(q)
+            figs["X"].append(float(np.mean(tr.X[last])))
+            figs["G"].append(float(np.mean(tr.light_back[last])))
+            figs["P"].append(P)
+            figs["value"].append(prices.biomass * L * P - float(np.mean(prices.light_cost(tr.q_led[last]))))
+            G_t = c.target
+            if s == 0:
+                out["runs"][f"D = {D:g}"] = (tr.t, tr.X, tr.q_led)
+        ref = led_schedule(D, G_target=G_t)  # the model's steady state at D fixed with G(L) = G_t (brentq)
+        q_mean = float(np.mean(figs["q"]))
+        row = {"D": D, "G_t": G_t, "q_ref": ref.q_e, "X_ref": ref.X_e, "P_ref": D * ref.X_e,
+               "P_star": float(fixed_light(q_mean, prices, plant).P),
+               "schedule": {"Kc": ref.Kc, "Ti": ref.Ti, "theta": ref.theta, "K": ref.K, "z": ref.z},
+               **{k: _figures(v) for k, v in figs.items()}}
+        out["constant"].append(row)
+        say(f"LED loop at D = {D:g}: q settles at {q_mean:.1f} (reference {ref.q_e:.1f}), P = "
+            f"{row['P']['mean']:.5f} ({100 * row['P']['mean'] / row['P_star']:.2f} % of P*(q))")
+    if daylight:
+        sc = get_scenario(DAYLIGHT, hours=LED_DAY_HOURS)
+        sup = LightBounds(q_min=0.0, q_init=0.0)
+        designs = ((f"back-light rule by the LED, D = {LED_DAY_D:g} (LED supplement)",
+                    lambda: BacklightLEDController(D_fixed=LED_DAY_D, led=sup), sup),
+                   ("back-light rule by D (no LED)", BacklightController, None))
+        for label, make, bounds in designs:
+            per_day, energy, value = [], [], []
+            for s in range(seeds):
+                kw = dict(sens, led=bounds) if bounds is not None else sens
+                tr = simulate(sc, make(), plant=plant, noise=noise, seed=s, **kw)
+                t0, t1 = 48.0, float(tr.t[-1])
+                days = (t1 - t0) / 24.0
+                P = led_production(tr, t0, t1) * 24.0
+                ql = np.zeros(tr.t.size) if tr.q_led is None else np.asarray(tr.q_led)
+                k = (tr.t >= t0 - 1e-9) & (tr.t < t1 - 1e-9)
+                Ts = float(tr.t[1] - tr.t[0])
+                per_day.append(P)
+                energy.append(float(np.sum(prices.power(ql[k]))) * Ts * KWH_PER_WATT_HOUR / days)  # kWh m^-2 d^-1
+                value.append(prices.biomass * L * P - float(np.sum(prices.light_cost(ql[k]))) * Ts / days)
+                if s == 0:
+                    out["runs"][f"{label}, daylight"] = (tr.t, tr.X, ql)
+            out["daylight"].append({"design": label, "per_day": _figures(per_day), "energy": _figures(energy),
+                                    "value": _figures(value)})
+            say(f"{label} on daylight: {np.mean(per_day):.4f} kg m^-3 per day, {np.mean(energy):.3f} kWh m^-2 "
+                "per day")
+    return out
+
+
+__all__ = ["DAYLIGHT", "LED_DAY_D", "LED_DAY_HOURS", "LED_DS", "LED_HOURS", "LIGHTS", "LOOP_HOURS", "LOOP_WINDOW",
+           "backlight_loop", "constant_light", "led_loop", "led_production", "window_production"]

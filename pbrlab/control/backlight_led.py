@@ -1,0 +1,361 @@
+"""The back-light rule by the LED: hold the light at the back of the culture G(L) by the LED, D fixed.
+
+The reactor has an LED (:class:`~pbrlab.control.base.LightBounds`): the incident light is
+q0 = q_amb + q_led, the scenario's ambient light plus the LED's. The pump holds a fixed dilution rate
+``D_fixed`` [h^-1]; the LED is moved so that the photodiode behind the reactor (``Sample.light_back``)
+reads the target G_t (by default the compensation irradiance G_c of Table 1 at the first sample's light, as
+in :mod:`pbrlab.control.backlight`): gamma = 1 at the light where a culture diluted at D_fixed settles.
+
+The process, and why the loop is slow
+-------------------------------------
+With u = ln q0 and w = ln G(L) near a steady state (X_e, q_e) where mu(X_e, q_e) = D_fixed and
+G(L) = G_t, the mass balance d ln X/dt = mu(X, q0) - D and the two-flux profile give
+
+    d(dln X)/dt = -a dln X + k1 du,     dw = b du - c dln X,
+
+a = X |dmu/dX| [h^-1] (the culture's own return to its steady state), k1 = dmu/dln q0 at X fixed [h^-1],
+b = d ln G(L)/d ln q0 at X fixed (the light passing through: about 1.1-1.6) and c = -d ln G(L)/d ln X (about
+the optical depth ln(q0/G), 2.5-4.6). So
+
+    w(s) / u(s) = (b s + a b - c k1) / (s + a) = K (1 - s/z) / (1 + s/a),   K = b - c k1 / a,  z = (c k1 - a b) / b.
+
+On Table 1 at gamma = 1, c k1 > a b: the steady-state gain K is *negative* (-1.26 at q0 = 100, -0.32 at 600:
+more LED light grows a culture so much denser that less light reaches the back), while the first response is
+positive (+b): an inverse response, a zero in the right half-plane at z (0.034 h^-1 at q0 = 100, 0.010 h^-1 at
+600, 0.005 h^-1 at 800). No controller on G(L) alone can beat that zero: the loop must be slower than 1/z,
+i.e. days. (A fast loop on the first response's sign holds G(L) = G_t for a while, but its zero dynamics are
+that unstable mode: X drifts away until the LED saturates.)
+
+The law
+-------
+The PI of SIMC (Skogestad 2003) for a first-order process with inverse response, the zero taken as a delay
+T0 = 1/z, theta = T0 + Ts/2, on the error e = ln G - ln G_t (> 0: more light at the back than the target, so,
+by the steady-state sign, more light):
+
+    ln q0_des = Kc e + I,   Kc = tau_1 / (|K| (tau_c + theta)),   I += Kc Ts / Ti e,
+    tau_1 = 1/a,  tau_c = tau_ratio theta,  Ti = min(tau_1, 4 (tau_c + theta)),
+
+and q_led = q0_des - q_amb, with q_amb = q0 - q_led(last) the ambient light under the LED (the ambient's
+changes are fed forward: the loop sets the incident light, the LED makes up what the sun does not give). With
+tau_ratio = 1 (SIMC's choice tau_c = theta), Kc b = 1/(1 + tau_ratio) = 1/2 < 1: the first response, of the
+other sign, cannot run away.
+
+The gain schedule (a, b, c, k1, hence K, z, Kc and Ti) is the model's linearization at its steady state for
+D_fixed (:func:`led_schedule`): the light q_e where a culture at gamma = 1 grows at mu = D_fixed, found by
+brentq on mu(X_gamma(q), q) = D_fixed over the LED range of ``config`` (``light.q0_min`` .. ``q0_max``; an
+end of it when D_fixed lies outside what the range can hold), each derivative by a 4th-order central difference
+of Table 1's G(L) and mu. It is computed once, when the controller (or a run of the batch engine) is made, like
+the default target: the step itself reads G(L), q0 and the LED's light only.
+
+Anti-windup: the integral is kept within the logarithms of the incident light the LED's range allows this
+sample (ambient + q_min .. ambient + q_max, from ``z``'s ``Z_QMIN``, ``Z_QMAX`` in the compiled engine) and is
+not updated on a sample where the unsaturated output lies beyond what the LED can reach this sample (its rate
+limit, ``Z_QSTEP``) and the error pushes it further. The LED light returned lies in the range; the core applies
+the rate limit (:func:`~pbrlab.control.base.clip_light`). The integral starts at the first good sample's
+ln q0 (bumpless).
+
+Bad and absent samples: no photodiode (``light_back`` None) or no LED (``q_led`` None) is a ValueError at the
+first step (a configuration error). A reading that is nan, inf or <= 0, a q0 not finite or <= 0, or an
+LED light not known holds the LED (q_led nan: the core holds it) and freezes the integral; D is always
+D_fixed within the pump's bounds.
+
+Units: D [h^-1], G(L), G_t, q0 and q_led [µmol m^-2 s^-1], tau_c, theta, Ts [h].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import checks, config
+from .. import jit as nb
+from .backlight import FP_PLANT, N_FS, TARGET, backlight_target, table1
+from .base import JIT, Bounds, LightBounds, Move, Sample
+from .law import Law, Packed, Tuning, derivative, one_run
+
+NAME = "backlight-led"
+INTEGRAL, LAST_Q = 0, 1
+"""Entries of the float state [integral ln q0_des, last q_led, target] (the target at backlight.TARGET)."""
+FP_TARGET, FP_D = 0, 1
+"""G_target [µmol m^-2 s^-1] (nan: default) and D_fixed [h^-1] in the packed parameters."""
+FP_KC = FP_PLANT + table1().size
+FP_TI = FP_KC + 1
+N_FP = FP_TI + 1
+"""Kc [per unit of ln G] and Ti [h] follow Table 1's packed plant; N_FP parameters in all."""
+LOW = 1e-6
+"""Smallest incident light the integral is kept above [µmol m^-2 s^-1] (its logarithm must be finite)."""
+NO_SENSOR = ("BacklightLEDController needs the back-light photodiode, but Sample.light_back is None (no such "
+             "sensor); run it with simulate(..., sensors=('light_back',))")
+NO_LED = ("BacklightLEDController moves the LED, but Sample.q_led is None (the run has no LED); "
+          "pass led=LightBounds(...)")
+
+
+@dataclass(frozen=True)
+class LedSchedule:
+    """The LED loop's linearization at its steady state and the SIMC tuning from it (module docstring).
+
+    Attributes
+    ----------
+    q_e, X_e, G_t : float
+        Steady-state incident light [µmol m^-2 s^-1], biomass [kg m^-3] and back light [µmol m^-2 s^-1].
+    a, k1 : float
+        X |dmu/dX| and dmu/dln q0 [h^-1].
+    b, c : float
+        d ln G/d ln q0 and -d ln G/d ln X at the steady state [-].
+    K, z : float
+        Steady-state gain of ln G to ln q0 at D fixed [-] and the right-half-plane zero [h^-1].
+    theta, tau_1, tau_c : float
+        T0 + Ts/2, 1/a and tau_ratio theta [h].
+    Kc, Ti : float
+        Proportional gain [ln q0 per unit of ln G] and integral time [h].
+    """
+
+    q_e: float
+    X_e: float
+    G_t: float
+    a: float
+    k1: float
+    b: float
+    c: float
+    K: float
+    z: float
+    theta: float
+    tau_1: float
+    tau_c: float
+    Kc: float
+    Ti: float
+
+
+def led_schedule(D_fixed: float, Ts: float | None = None, tau_ratio: float = 1.0,
+                 G_target: float | None = None) -> LedSchedule:
+    """The gain schedule of the LED loop from Table 1 at its steady state for D_fixed (module docstring).
+
+    Parameters
+    ----------
+    D_fixed : float
+        The fixed dilution rate [h^-1], > 0.
+    Ts : float, optional
+        Sampling period [h] (default ``config`` ``loop.Ts``).
+    tau_ratio : float
+        tau_c / theta [-], > 0.
+    G_target : float, optional
+        Target back light [µmol m^-2 s^-1]; default G_c(q) at each light q (gamma = 1).
+
+    Raises
+    ------
+    ValueError
+        Where the linearization has no inverse response of the expected sign (K >= 0 or z <= 0): the schedule's
+        assumptions fail (not met on Table 1 in the LED range).
+    """
+    from scipy.optimize import brentq  # here: scipy.optimize is slow to import
+
+    from ..models import TakacheModel
+    from ..models.backlight import back_irradiance, backlight_biomass, compensation_irradiance
+
+    D = checks.positive("D_fixed", D_fixed, "h^-1")
+    Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+    r = checks.positive("tau_ratio", tau_ratio)
+    Gt = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
+    m = TakacheModel()
+
+    def target(q: float) -> float:
+        return float(compensation_irradiance(q)) if Gt is None else Gt
+
+    def gap(q: float) -> float:
+        return float(m.specific_growth_rate(backlight_biomass(q, G_back=target(q)), q)) - D
+
+    lo, hi = float(config.get("light.q0_min")), float(config.get("light.q0_max"))
+    lo = max(lo, 1.0)
+    if gap(lo) >= 0.0:
+        q = lo
+    elif gap(hi) <= 0.0:
+        q = hi
+    else:
+        q = float(brentq(gap, lo, hi, xtol=1e-9, rtol=1e-12))
+    X = float(backlight_biomass(q, G_back=target(q)))
+
+    def lnG_q(s: float) -> float:
+        return math.log(float(back_irradiance(X, math.exp(s))))
+
+    def lnG_X(s: float) -> float:
+        return math.log(float(back_irradiance(math.exp(s), q)))
+
+    def mu_q(s: float) -> float:
+        return float(m.specific_growth_rate(X, math.exp(s)))
+
+    a = -X * derivative(lambda x: float(m.specific_growth_rate(x, q)), X)
+    k1 = derivative(mu_q, math.log(q), 1e-3 / math.log(q))
+    b = derivative(lnG_q, math.log(q), 1e-3 / math.log(q))
+    c = -derivative(lnG_X, math.log(X), 1e-3 / abs(math.log(X)))
+    K = b - c * k1 / a
+    z = (c * k1 - a * b) / b
+    if not (K < 0.0 and z > 0.0 and a > 0.0):
+        raise ValueError(f"the LED loop's linearization at D_fixed = {D:g} h^-1 (q0 = {q:g}) has no inverse "
+                         f"response (K = {K:g}, z = {z:g} h^-1): its schedule does not apply")
+    theta = 1.0 / z + 0.5 * Ts
+    tau_1, tau_c = 1.0 / a, r * theta
+    Kc = tau_1 / (-K * (tau_c + theta))
+    Ti = min(tau_1, 4.0 * (tau_c + theta))
+    return LedSchedule(q_e=q, X_e=X, G_t=target(q), a=a, k1=k1, b=b, c=c, K=K, z=z, theta=theta, tau_1=tau_1,
+                       tau_c=tau_c, Kc=Kc, Ti=Ti)
+
+
+@nb.njit(**JIT)
+def led_step(st, fp, q0, G, q_prev, q_min, q_max, q_step, Ts, D_min, D_max):
+    """One sample of the back-light rule by the LED: (D [h^-1], q_led [µmol m^-2 s^-1], nan: hold the LED).
+
+    st = [integral ln q0_des (nan: not started), last q_led, target]; fp = [G_target (nan: default), D_fixed,
+    Table 1 packed, Kc, Ti]; q0 the incident light, G the photodiode's reading, q_prev the LED light applied
+    over the last interval, q_min, q_max the LED's range (nan: no LED) and q_step its most move this sample,
+    all [µmol m^-2 s^-1]; Ts [h]; D_min, D_max the pump's bounds [h^-1].
+    """
+    D = min(max(fp[FP_D], D_min), D_max)
+    target = backlight_target(st, fp, q0)
+    if not (math.isfinite(q_min) and math.isfinite(q_max) and math.isfinite(q_prev)):
+        return D, math.nan
+    if math.isnan(target) or not (math.isfinite(G) and G > 0.0 and math.isfinite(q0) and q0 > 0.0):
+        return D, math.nan
+    amb = max(q0 - q_prev, 0.0)  # the ambient light under the LED
+    lo = math.log(max(amb + q_min, LOW))
+    hi = math.log(max(amb + q_max, LOW))
+    reach_lo = math.log(max(amb + max(q_min, q_prev - q_step), LOW))
+    reach_hi = math.log(max(amb + min(q_max, q_prev + q_step), LOW))
+    if math.isnan(st[INTEGRAL]):
+        st[INTEGRAL] = min(max(math.log(q0), lo), hi)
+    e = math.log(G) - math.log(target)
+    Kc = fp[FP_KC]
+    trial = st[INTEGRAL] + Kc * Ts / fp[FP_TI] * e
+    if not math.isfinite(trial):
+        return D, math.nan
+    raw = Kc * e + trial
+    if not ((raw > reach_hi and e > 0.0) or (raw < reach_lo and e < 0.0)):
+        st[INTEGRAL] = min(max(trial, lo), hi)
+    u = min(max(Kc * e + st[INTEGRAL], lo), hi)
+    q = min(max(math.exp(u) - amb, q_min), q_max)
+    st[LAST_Q] = q
+    return D, q
+
+
+@nb.njit(**JIT)
+def led_reset(st, fp, q_init):
+    """Start-up: the integral not started, the last LED light q_init, the target fp's (nan: the default)."""
+    st[INTEGRAL] = math.nan
+    st[LAST_Q] = q_init
+    st[TARGET] = fp[FP_TARGET]
+
+
+def pack_params(G_target: float, D_fixed: float, sched: LedSchedule) -> np.ndarray:
+    """The packed parameters of one run (length :data:`N_FP`).
+
+    Parameters
+    ----------
+    G_target : float
+        Target [µmol m^-2 s^-1], nan for the default.
+    D_fixed : float
+        Fixed dilution rate [h^-1].
+    sched : LedSchedule
+        The gain schedule (:func:`led_schedule`).
+    """
+    return np.concatenate([[G_target, D_fixed], table1(), [sched.Kc, sched.Ti]])
+
+
+class BacklightLEDController:
+    """Hold the back light G(L) at G_t by the LED, D fixed: SIMC's PI for the inverse response (module docstring).
+
+    Parameters
+    ----------
+    D_fixed : float, optional
+        The dilution rate held [h^-1], > 0 (default ``config`` ``backlight-led.D_fixed``, 0.05).
+    tau_ratio : float, optional
+        Closed-loop time constant as a multiple of the delay theta [-], > 0 (default ``backlight-led.tau_ratio``, 1).
+    G_target : float, optional
+        Target back light [µmol m^-2 s^-1], > 0. Default: G_c of Table 1 at the first sample's q0, once per run.
+    Ts : float, optional
+        Sampling period [h], > 0 (default ``config`` ``loop.Ts``).
+    bounds : Bounds, optional
+        Pump bounds [h^-1] (default 0 <= D <= 0.5); D_fixed is held within them.
+    led : LightBounds, optional
+        The LED's range and rate the law's anti-windup reads (default ``LightBounds()``): those of the run's LED.
+
+    Attributes
+    ----------
+    schedule : LedSchedule
+        The gain schedule (:func:`led_schedule`).
+    target : float
+        The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default.
+
+    Examples
+    --------
+    >>> c = BacklightLEDController(D_fixed=0.045)
+    >>> m = c.step(Sample(t=0.0, y=0.2, y_ref=0.0, q0=300.0, light_back=30.0, q_led=300.0))
+    >>> m.D, m.q_led > 300.0  # too much light at the back: at D fixed, more light (the steady-state sign)
+    (0.045, True)
+    """
+
+    diagnostics = ("target",)
+
+    def __init__(self, D_fixed: float | None = None, tau_ratio: float | None = None, G_target: float | None = None,
+                 Ts: float | None = None, bounds: Bounds | None = None, led: LightBounds | None = None) -> None:
+        self.D_fixed = checks.positive("D_fixed", config.get(f"{NAME}.D_fixed", D_fixed), "h^-1")
+        self.tau_ratio = checks.positive("tau_ratio", config.get(f"{NAME}.tau_ratio", tau_ratio))
+        self.G_target = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
+        self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+        self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
+                                                                        "a pbrlab.control.Bounds")
+        self.led = LightBounds() if led is None else checks.instance("led", led, LightBounds,
+                                                                      "a pbrlab.control.LightBounds")
+        self.schedule = led_schedule(self.D_fixed, self.Ts, self.tau_ratio, self.G_target)
+        self._fp = pack_params(math.nan if self.G_target is None else self.G_target, self.D_fixed, self.schedule)
+        self._st = np.zeros(N_FS)
+        self.reset()
+
+    @property
+    def target(self) -> float:
+        """The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default."""
+        return float(self._st[TARGET])
+
+    @property
+    def integral(self) -> float:
+        """The integral term, ln of the incident light asked for [ln µmol m^-2 s^-1] (nan before the first one)."""
+        return float(self._st[INTEGRAL])
+
+    def reset(self) -> None:
+        """Forget the run: the integral not started, the default target not yet computed."""
+        led_reset(self._st, self._fp, self.led.q_init)
+
+    def step(self, sample: Sample) -> Move:
+        """The move for one sample: D_fixed and the LED light (nan: hold) [h^-1, µmol m^-2 s^-1].
+
+        Parameters
+        ----------
+        sample : Sample
+            The measurement: ``light_back`` G(L), ``q0`` (incident) and ``q_led`` [µmol m^-2 s^-1].
+
+        Raises
+        ------
+        ValueError
+            On a sample without the photodiode or without the LED (a run without them).
+        TypeError
+            On a ``light_back`` that is not a number; nan is a bad reading (the LED held).
+        """
+        if sample.light_back is None:
+            raise ValueError(NO_SENSOR)
+        if sample.q_led is None:
+            raise ValueError(NO_LED)
+        G = checks.reading("light_back", sample.light_back)
+        q_prev = checks.reading("q_led", sample.q_led)
+        b, led = self.bounds, self.led
+        D, q = led_step(self._st, self._fp, float(sample.q0), G, q_prev, led.q_min, led.q_max, led.rate * self.Ts,
+                        self.Ts, b.D_min, b.D_max)
+        return Move(float(D), float(q))
+
+
+def _settings(c: BacklightLEDController) -> dict[str, object]:
+    return {"D_fixed": c.D_fixed, "tau_ratio": c.tau_ratio, "G_target": c.G_target, "Kc": c.schedule.Kc,
+            "Ti": c.schedule.Ti, "q_e": c.schedule.q_e}
+
+
+__all__ = ["FP_KC", "FP_TI", "LOW", "NAME", "NO_LED", "NO_SENSOR", "N_FP", "BacklightLEDController", "LedSchedule",
+           "led_reset", "led_schedule", "led_step", "pack_params"]
