@@ -10,6 +10,11 @@ Between two decisions of their controllers, what happens to a set of reactors is
    (:func:`pbrlab.models.flow.advance`, D held), the interval fed to the figures, and the measurement
    at the new sample, y = X (1 + noise eps) (:func:`measure`, the one noise model).
 
+With an LED (light as a second actuator), each lane also holds ``ql``, its LED light [µmol m^-2 s^-1]: at
+sample k the light asked for goes through :func:`light_at` (:func:`pbrlab.control.base.clip_light`: a
+non-finite request holds, then the rate limit, then the range), and :func:`interval_led` adds it to the stage
+(ambient) light over the interval; a lane without an LED has ql = 0, the bits of :func:`interval`.
+
 Three drivers call these two, and nothing else steps a plant:
 
 * the compiled loop of :mod:`pbrlab.loop` (``simulate`` of a registered law, ``simulate_batch``), on each
@@ -41,9 +46,9 @@ from numpy.typing import NDArray
 
 from . import checks
 from . import jit as nb
-from .control.base import clip
+from .control.base import LightBounds, clip, clip_light
 from .metrics import lane_sample, plan_interval, sample_at
-from .models.flow import advance, scratch
+from .models.flow import advance, advance_led, scratch
 from .models.kernels import JIT, NPACK
 
 Array = NDArray[np.float64]
@@ -217,9 +222,29 @@ def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_
     A, nph, t, r, r_next, phase
         The accumulators, the number of phases and the arrays of the plan (see :func:`actuate`).
     """
+    _interval(k, D, D, False, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A,
+              nph, t, r, r_next, phase)
+
+
+@nb.njit(inline="always", **JIT)
+def interval_led(k, D, ql, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A, nph,
+                 t, r, r_next, phase):
+    """:func:`interval` of lanes with an LED: lane g sees the stage light + ql[g] [µmol m^-2 s^-1] (held over the
+    interval; 0 for a lane without an LED, which then has the bits of :func:`interval`)."""
+    _interval(k, D, ql, True, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A,
+              nph, t, r, r_next, phase)
+
+
+@nb.njit(inline="always", **JIT)
+def _interval(k, D, ql, lit, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A, nph,
+              t, r, r_next, phase):
+    """The body of :func:`interval` (``lit`` False: ql unread) and :func:`interval_led` (``lit`` True)."""
     for g in range(gn):
         xa[g] = x[g]
-    advance(x, D, q_stage, h, P, lc, work, gn)
+    if lit:
+        advance_led(x, D, ql, q_stage, h, P, lc, work, gn)
+    else:
+        advance(x, D, q_stage, h, P, lc, work, gn)
     for g in range(gn):
         if figures:
             plan_interval(A, nph, g, k, xa[g], x[g], D[g], t, r, r_next, phase, D_min, D_max)
@@ -233,16 +258,31 @@ def _start(x, y, X0, noise, eps):
         y[g] = measure(X0[g], noise[g], eps[g, 0])
 
 
+@nb.njit(inline="always", **JIT)
+def light_at(g, q, ql, q_lo, q_hi, q_step):
+    """Lane g's LED at a sample: ql[g] = q asked for [µmol m^-2 s^-1] through :func:`pbrlab.control.base.clip_light`
+    (a non-finite q holds ql[g]; then within ql[g] -/+ q_step, then within [q_lo, q_hi])."""
+    ql[g] = clip_light(q, ql[g], q_lo, q_hi, q_step)
+
+
 @nb.njit(**JIT)
-def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max, A, R, nph, t, r, r_next, phase,
-          first, closes, jump, tail):
-    """:func:`actuate` at sample k, then, if ``more``, :func:`interval` k, for every lane (figures not kept: the
-    stand-ins of :func:`no_figures`)."""
+def _step(k, more, u, D, x, xa, y, eps, noise, q_stage, h, P, lc, work, D_min, D_max, lit, qu, ql, q_lo, q_hi, q_step,
+          A, R, nph, t, r, r_next, phase, first, closes, jump, tail):
+    """:func:`actuate` at sample k (and, if ``lit``, each lane's LED, :func:`light_at`), then, if ``more``,
+    :func:`interval` k (:func:`interval_led` if ``lit``), for every lane (figures not kept: the stand-ins of
+    :func:`no_figures`)."""
     gn = x.size
     actuate(k, u, D, x, gn, D_min, D_max, False, A, R, nph, t, r, phase, first, closes, jump, tail)
+    if lit:
+        for g in range(gn):
+            light_at(g, qu[g], ql, q_lo, q_hi, q_step)
     if more:
-        interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, A, nph,
-                 t, r, r_next, phase)
+        if lit:
+            interval_led(k, D, ql, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max,
+                         False, A, nph, t, r, r_next, phase)
+        else:
+            interval(k, D, x, xa, y, eps, 0, k + 1, noise, q_stage[k], h, P, lc, work, gn, D_min, D_max, False, A,
+                     nph, t, r, r_next, phase)
 
 
 class Core:
@@ -261,15 +301,17 @@ class Core:
     t : ndarray, shape (n+1,)
         Sampling instants [h].
     q_stage : ndarray, shape (n, 2 n_sub + 1)
-        Light at the RK4 half-substeps of each interval [µmol m^-2 s^-1].
+        Light at the RK4 half-substeps of each interval [µmol m^-2 s^-1] (the ambient light when there is an LED).
     h : float
         RK4 substep [h].
     D_min, D_max : float
         The loop's pump bounds [h^-1].
+    led : LightBounds, optional
+        Each reactor's LED (the same bounds for all); None: no LED (the light is ``q_stage`` alone).
     """
 
     def __init__(self, X0: Array, noise: Array, eps: Array, P: Array, t: Array, q_stage: Array, h: float,
-                 D_min: float, D_max: float) -> None:
+                 D_min: float, D_max: float, led: LightBounds | None = None) -> None:
         X0 = checks.reals("X0", X0, "[kg m^-3]", low=0.0, low_open=True)
         if X0.ndim != 1:
             raise ValueError(f"X0 must be 1-D, one entry per reactor, got shape {X0.shape}")
@@ -288,10 +330,16 @@ class Core:
         self.times, self.q_stage, self.h = t, q_stage, checks.positive("h", h, "[h]")
         self.D_min = checks.real("D_min", D_min, "[h^-1]")
         self.D_max = checks.real("D_max", D_max, "[h^-1]", low=self.D_min)
+        if led is not None:
+            checks.instance("led", led, LightBounds, "a LightBounds (the LED) or None")
+        self.led = led
         self.n = n
         self.k = 0
         self.x, self.xa, self.y = np.empty(N), np.empty(N), np.empty(N)
         self.D = np.full(N, math.nan)
+        self.q_led = np.full(N, led.q_init if led is not None else 0.0)
+        """The LED light of each reactor [µmol m^-2 s^-1]: held over the last interval (q_init before the first);
+        0 without an LED."""
         self._lc, self._work = scratch(N)
         self._nofig = no_figures()
         _start(self.x, self.y, X0, self.noise, self.eps)
@@ -314,32 +362,60 @@ class Core:
         u : float or ndarray, shape (N,)
             D each controller asked for [h^-1].
         """
-        d = np.array(self.D)
-        _step(self.k, False, self._lanes(u), d, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage, self.h,
-              self.P, self._lc, self._work, self.D_min, self.D_max, *self._nofig)
-        return d
+        return self._move(False, u, None)[0]
 
-    def step(self, u: float | Array) -> Array:
+    def clip_led(self, q_led: float | Array | None) -> Array:
+        """The LED light [µmol m^-2 s^-1] each reactor would apply now for ``q_led`` (:meth:`step`), nothing moved;
+        zeros without an LED.
+
+        Parameters
+        ----------
+        q_led : float or ndarray, shape (N,), or None
+            LED light asked for [µmol m^-2 s^-1] (None or nan: hold).
+        """
+        return self._move(False, self.D_min, q_led)[1]
+
+    def step(self, u: float | Array, q_led: float | Array | None = None) -> Array:
         """Apply u [h^-1] (clipped, :meth:`clip`) over [t_k, t_k+1] and move to sample k+1; the D applied (N,).
 
         Parameters
         ----------
         u : float or ndarray, shape (N,)
             D each controller asked for [h^-1].
+        q_led : float or ndarray, shape (N,), optional
+            LED light asked for [µmol m^-2 s^-1] (None or a non-finite entry: hold the LED's light), applied
+            through :func:`pbrlab.control.base.clip_light` (rate limit over this interval, then range) and held
+            over it (:attr:`q_led`); the LED moves at most rate * Ts per sample (Ts = t[1] - t[0]). Only with an LED
+            (``led``); ValueError otherwise.
         """
         if self.done:
             raise RuntimeError(f"the plant is at its horizon t = {float(self.times[self.k]):g} h")
-        _step(self.k, True, self._lanes(u), self.D, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage,
-              self.h, self.P, self._lc, self._work, self.D_min, self.D_max, *self._nofig)
+        d = self._move(True, u, q_led)[0]
         self.k += 1
-        return self.D.copy()
+        return d
 
-    def _lanes(self, u: float | Array) -> Array:
-        """u as the N lanes of the asked D (TypeError for a non-number, ValueError for another shape)."""
-        a = checks.numeric("u", u)
+    def _move(self, more: bool, u: float | Array, q_led: float | Array | None) -> tuple[Array, Array]:
+        """The core's step at sample k (``more``: and the interval; otherwise on copies): (D, LED light) applied."""
+        lanes = self._lanes("u", u)
+        led = self.led
+        if led is None and q_led is not None:
+            raise ValueError("q_led: this plant has no LED (pass led=LightBounds(...))")
+        qu = self._lanes("q_led", math.nan if q_led is None else q_led)
+        D, ql = (self.D, self.q_led) if more else (np.array(self.D), np.array(self.q_led))
+        q_step = led.rate * float(self.times[1] - self.times[0]) if led is not None else 0.0  # rate * Ts
+        lo, hi = (led.q_min, led.q_max) if led is not None else (0.0, 0.0)
+        _step(self.k, more, lanes, D, self.x, self.xa, self.y, self.eps, self.noise, self.q_stage, self.h, self.P,
+              self._lc, self._work, self.D_min, self.D_max, led is not None, qu, ql, lo, hi, q_step, *self._nofig)
+        return D.copy(), ql.copy()
+
+    def _lanes(self, name: str, u: float | Array) -> Array:
+        """u as N lanes (TypeError for a non-number, ValueError for another shape)."""
+        a = checks.numeric(name, u)
         if a.shape not in ((), (self.N,)):
-            raise ValueError(f"u must be one D [h^-1] or one per reactor ({self.N}), got shape {a.shape}")
+            what = "one D [h^-1]" if name == "u" else "one light [µmol m^-2 s^-1]"
+            raise ValueError(f"{name} must be {what} or one per reactor ({self.N}), got shape {a.shape}")
         return np.ascontiguousarray(np.broadcast_to(a, (self.N,)))
 
 
-__all__ = ["Core", "actuate", "alive", "bare", "interval", "measure", "no_figures", "pump", "pump_at", "row"]
+__all__ = ["Core", "actuate", "alive", "bare", "interval", "interval_led", "light_at", "measure", "no_figures", "pump",
+           "pump_at", "row"]

@@ -30,6 +30,10 @@ Scenarios
     bounds and that (nominal) plant; the defaults are Ts = 0.1 h, 0 <= D <= 0.5 and Table 1.
     A sweep that varies the plant's parameters keeps the reference of the nominal plant: the
     operator designs the reference with the model they have, not with the true plant.
+``led`` (v1, past the paper: light as a second actuator)
+    A reactor lit by its LEDs alone: the ambient light is 0, so the incident light is the LED's
+    (``simulate(..., led=LightBounds(...))``; without an LED the culture gets no light and washes out);
+    y_ref = 0.175 kg m^-3 (the daylight case's), X(0) = 0.17 kg m^-3; 50 h.
 """
 
 from __future__ import annotations
@@ -264,6 +268,12 @@ def daylight(profile: DaylightProfile | None = None) -> Scenario:
                     description="day/night cycle (night 100, noon 1000, sun 6-18 h); y_ref 0.175")
 
 
+def led() -> Scenario:
+    """A reactor lit by its LEDs alone: ambient light 0 µmol m^-2 s^-1, y_ref 0.175 kg m^-3, 50 h."""
+    return Scenario("led", 1, StepProfile((0.0,)), StepProfile((0.175,)),
+                    description="LED-lit reactor: ambient light 0 (the LED's light is all); y_ref 0.175")
+
+
 @functools.lru_cache(maxsize=16)
 def _followed(Ts: float, bounds: Bounds, plant: TakacheModel) -> Scenario:
     base = daylight()
@@ -306,6 +316,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "light-step-model": _fixed(light_step_model),
     "daylight": _fixed(daylight),
     "daylight-followed": daylight_followed,
+    "led": _fixed(led),
 }
 """Named scenarios; each builder takes the run settings Ts [h], bounds and plant (most ignore them)."""
 

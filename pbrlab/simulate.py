@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import checks, config, loop
-from .control import Bounds, Controller, Sample
+from .control import Bounds, Controller, LightBounds, Move, Sample
 from .core import Core
 from .metrics import NFIG, NRUN, WASHOUT_X, make_plan
 from .models import GrowthModel, SimplifiedModel, TakacheModel
@@ -65,8 +65,8 @@ from .scenarios import Scenario
 from .sensors import check_sensor_noise, check_sensors, measured, sensor_draws, true_value
 from .trajectory import UNITS, RunSettings, Trajectory
 
-__all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "describe", "law_of", "run_settings",
-           "simulate", "simulate_many"]
+__all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "check_led", "describe", "law_of",
+           "run_settings", "simulate", "simulate_many"]
 
 
 def _per_run(value, n: int, name: str) -> list:
@@ -162,6 +162,8 @@ class PlantStepper(Core):
         Pump bounds on D [h^-1] (default 0 <= D <= 0.5).
     n_sub : int, optional
         RK4 substeps per interval (a count).
+    led : LightBounds, optional
+        The reactor's LED: its light is added to the scenario's (ambient) light; None (default): no LED.
 
     Examples
     --------
@@ -173,24 +175,26 @@ class PlantStepper(Core):
 
     def __init__(self, scenario: Scenario, *, plant: GrowthModel | None = None, noise: float | None = None,
                  seed: int | None = None, Ts: float | None = None, bounds: Bounds | None = None,
-                 n_sub: int | None = None) -> None:
+                 n_sub: int | None = None, led: LightBounds | None = None) -> None:
         grid = sampling_grid(scenario, check_Ts(config.get("loop.Ts", Ts)), _n_sub(n_sub))
         runs = _runs(scenario, packed_plant(plant), [check_noise(config.get("loop.noise", noise))],
                      [check_seed(config.get("loop.seed", seed))])
         case = case_of(scenario, grid, bounds if bounds is not None else Bounds())
-        self._setup(runs, case, loop.noise_draws(runs, grid.n))
+        self._setup(runs, case, loop.noise_draws(runs, grid.n), check_led(led))
 
     @classmethod
-    def of_runs(cls, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64]) -> PlantStepper:
-        """N packed runs side by side on ``case`` with their noise draws ``eps`` (N, n+1)."""
+    def of_runs(cls, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64],
+                led: LightBounds | None = None) -> PlantStepper:
+        """N packed runs side by side on ``case`` with their noise draws ``eps`` (N, n+1), each with the LED ``led``
+        (None: none)."""
         self = cls.__new__(cls)
-        self._setup(runs, case, eps)
+        self._setup(runs, case, eps, led)
         return self
 
-    def _setup(self, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64]) -> None:
+    def _setup(self, runs: loop.Runs, case: loop.Case, eps: NDArray[np.float64], led: LightBounds | None) -> None:
         self.runs, self.case = runs, case
         Core.__init__(self, runs.X0, runs.noise, eps, runs.plant, case.t, case.q_stage, case.h, case.D_min,
-                      case.D_max)
+                      case.D_max, led)
 
     @property
     def Ts(self) -> float:
@@ -207,23 +211,63 @@ class PlantStepper(Core):
         """Biomass of run 0 at t_k [kg m^-3]."""
         return float(self.x[0])
 
-    def measurement(self) -> tuple[float, float, float, float]:
-        """Run 0 at t_k: y [kg m^-3], q0 [µmol m^-2 s^-1], y_ref [kg m^-3], y_ref_dot [kg m^-3 h^-1]."""
-        k, c = self.k, self.case
-        return float(self.y[0]), float(c.q0[k]), float(c.y_ref[k]), float(c.y_ref_dot[k])
+    def incident(self) -> NDArray[np.float64]:
+        """The incident light of each run at t_k [µmol m^-2 s^-1]: the ambient light + the LED's (held over the last
+        interval), (N,)."""
+        q = self.case.q0[self.k]
+        return q + self.q_led if self.led is not None else np.full(self.N, q)
 
-    def advance(self, D: float | NDArray) -> float | NDArray[np.float64]:
-        """Hold D [h^-1] (clipped) over [t_k, t_k+1] and move to sample k+1; returns the D applied."""
-        d = self.step(D)
+    def measurement(self) -> tuple[float, float, float, float]:
+        """Run 0 at t_k: y [kg m^-3], incident q0 [µmol m^-2 s^-1], y_ref [kg m^-3], y_ref_dot [kg m^-3 h^-1]."""
+        k, c = self.k, self.case
+        return float(self.y[0]), float(self.incident()[0]), float(c.y_ref[k]), float(c.y_ref_dot[k])
+
+    def advance(self, D: float | NDArray, q_led: float | NDArray | None = None) -> float | NDArray[np.float64]:
+        """Hold D [h^-1] (clipped) over [t_k, t_k+1] and move to sample k+1; returns the D applied.
+
+        Parameters
+        ----------
+        D : float or ndarray, shape (N,)
+            Dilution rate asked for [h^-1].
+        q_led : float or ndarray, shape (N,), optional
+            LED light asked for [µmol m^-2 s^-1] (None or nan: hold; see :meth:`pbrlab.core.Core.step`).
+        """
+        d = self.step(D, q_led)
         return float(d[0]) if np.ndim(D) == 0 else d
+
+
+def check_led(led: object) -> LightBounds | None:
+    """``led`` if it is a :class:`~pbrlab.control.LightBounds` or None; TypeError otherwise.
+
+    Parameters
+    ----------
+    led : LightBounds or None
+        The LED actuator of a run.
+    """
+    if led is not None:
+        checks.instance("led", led, LightBounds, "a LightBounds (the LED actuator) or None")
+    return led  # type: ignore[return-value]
+
+
+def _decision(c: Controller, out: object, led: LightBounds | None) -> tuple[float, float]:
+    """(D, q_led) asked for by controller c's step result ``out``: a Move (only with an LED) or a D (the LED holds:
+    nan)."""
+    if isinstance(out, Move):
+        if led is None:
+            raise ValueError(f"{type(c).__name__} returned a Move (D and q_led), but the run has no LED "
+                             f"(pass led=LightBounds(...))")
+        return float(out.D), float(out.q_led)
+    return float(out), np.nan  # type: ignore[arg-type]
 
 
 def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.Case, eps: NDArray,
                  X: NDArray, Y: NDArray, D: NDArray, diag: list[dict[str, NDArray]],
-                 sensors: tuple = (None, {}, {}, {})) -> None:
+                 sensors: tuple = (None, {}, {}, {}), led: LightBounds | None = None,
+                 QL: NDArray | None = None) -> None:
     """The loop with the controllers stepped from Python on the core (:class:`PlantStepper`); ``sensors`` =
-    (the plant model, levels, draws (N, n+1) and the readings (N, n+1) to fill, by sensor name)."""
-    plant = PlantStepper.of_runs(runs, case, eps)
+    (the plant model, levels, draws (N, n+1) and the readings (N, n+1) to fill, by sensor name); with an LED
+    ``led``, QL (N, n+1) is filled with the LED light applied over each interval."""
+    plant = PlantStepper.of_runs(runs, case, eps, led)
     model, levels, draws, S = sensors
     applied: list[float | None] = [None] * len(controllers)
     for c in controllers:
@@ -231,19 +275,29 @@ def _python_loop(controllers: Sequence[Controller], runs: loop.Runs, case: loop.
     while True:
         k = plant.k
         X[:, k], Y[:, k] = plant.x, plant.y
-        for name, arr in S.items():  # each sensor's reading at t_k: from the true X(t_k) and q0(t_k)
-            arr[:, k] = measured(true_value(name, plant.x, case.q0[k], model), levels[name], draws[name][:, k])
+        q0 = plant.incident() if led is not None else case.q0[k]
+        for name, arr in S.items():  # each sensor's reading at t_k: from the true X(t_k) and incident q0(t_k)
+            arr[:, k] = measured(true_value(name, plant.x, q0, model), levels[name], draws[name][:, k])
         extra = [{name: float(arr[i, k]) for name, arr in S.items()} for i in range(len(controllers))]
-        u = np.array([float(c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
-                                          float(case.q0[k]), applied[i], **extra[i])))
-                      for i, c in enumerate(controllers)])
+        if led is not None:
+            for i in range(len(controllers)):
+                extra[i]["q_led"] = float(plant.q_led[i])
+        moves = [_decision(c, c.step(Sample(plant.t, float(Y[i, k]), float(case.y_ref[k]), float(case.y_ref_dot[k]),
+                                            float(np.broadcast_to(q0, (len(controllers),))[i]), applied[i],
+                                            **extra[i])), led)
+                 for i, c in enumerate(controllers)]
+        u, ql = np.array([m[0] for m in moves]), (np.array([m[1] for m in moves]) if led is not None else None)
         for i, c in enumerate(controllers):
             for name, arr in diag[i].items():
                 arr[k] = getattr(c, name)
         if plant.done:
             D[:, k] = plant.clip(u)
+            if QL is not None:
+                QL[:, k] = plant.clip_led(ql)
             break
-        D[:, k] = plant.step(u)
+        D[:, k] = plant.step(u, ql)
+        if QL is not None:
+            QL[:, k] = plant.q_led
         applied = [float(d) for d in D[:, k]]
 
 
@@ -252,7 +306,8 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                   seed: int | Sequence[int] | None = None, Ts: float | None = None, bounds: Bounds | None = None,
                   n_sub: int | None = None, labels: Sequence[str] | None = None,
                   sensors: Sequence[str] | None = None,
-                  sensor_noise: Mapping[str, float] | None = None) -> list[Trajectory]:
+                  sensor_noise: Mapping[str, float] | None = None,
+                  led: LightBounds | None = None) -> list[Trajectory]:
     """Run several closed loops of one scenario side by side.
 
     Parameters
@@ -287,6 +342,12 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     sensor_noise : mapping of str to float, optional
         Noise sd of a sensor as a fraction of its value, in [0, 1) (default ``config`` ``sensor.<name>``:
         0.02 for light_back, 0.05 for oxygen_rate).
+    led : LightBounds, optional
+        An LED in each reactor, a second actuator: the incident light is the scenario's (ambient) light + the
+        LED's q_led, held over each interval; a controller may return a :class:`~pbrlab.control.Move` (D, q_led)
+        or a plain D (the LED holds its light). Each controller's :class:`~pbrlab.control.Sample` carries
+        ``q_led`` (applied over the last interval) and the incident ``q0``; each trajectory ``q_led`` and the
+        incident ``q0``. None (default): no LED, the run as without this argument.
 
     Returns
     -------
@@ -299,6 +360,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     labels = list(labels) if labels is not None else [type(c).__name__ for c in controllers]
     names = check_sensors(sensors)
     levels = check_sensor_noise(names, sensor_noise)
+    led = check_led(led)
     if names and plant is not None and type(plant) is not TakacheModel:
         raise ValueError(f"sensors {', '.join(names)} read the Takache plant; plant is a {type(plant).__name__}")
     for c in controllers:
@@ -309,7 +371,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)
     runs = _runs(scenario, P, noises, seeds)
-    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)]) and not names
+    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)]) and not names and led is None
     n = grid.n
     eps = loop.noise_draws(runs, n)
     X, Y, D, F = (np.full((N, n + 1), np.nan) for _ in range(4))
@@ -319,20 +381,21 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
                        (X, Y, D, F))
         diag = [{LAWS[runs.kind[i]].diagnostic[0]: F[i]} if runs.diag[i] >= 0 else {} for i in range(N)]
     S: dict[str, NDArray] = {}
+    QL = np.full((N, n + 1), np.nan) if led is not None else None
     if not compiled:
         S = {s: np.full((N, n + 1), np.nan) for s in names}
         draws = [sensor_draws(seeds[i], names, levels, n) for i in range(N)]
         _python_loop(controllers, runs, case, eps, X, Y, D, diag,
                      (plant if plant is not None else TakacheModel(), levels,
-                      {s: np.stack([d[s] for d in draws]) for s in names}, S))
+                      {s: np.stack([d[s] for d in draws]) for s in names}, S), led, QL)
     name = f"{scenario.name}/v{scenario.version}"
     plant_params = dict(vars((plant or TakacheModel()).params))
-    return [Trajectory(t=case.t, q0=case.q0, X=X[i], y=Y[i], y_ref=case.y_ref, D=D[i], extras=diag[i],
-                       scenario=name, label=labels[i],
+    return [Trajectory(t=case.t, q0=case.q0 if QL is None else case.q0 + QL[i], X=X[i], y=Y[i], y_ref=case.y_ref,
+                       D=D[i], extras=diag[i], scenario=name, label=labels[i],
                        settings=run_settings(controllers[i], noise=noises[i], seed=seeds[i], Ts=grid.Ts,
                                              n_sub=grid.n_sub, bounds=bounds, X0=float(scenario.X0),
-                                             plant=plant_params, sensors=levels),
-                       sensors={s: S[s][i] for s in names})
+                                             plant=plant_params, sensors=levels, led=led),
+                       sensors={s: S[s][i] for s in names}, q_led=None if QL is None else QL[i])
             for i in range(N)]
 
 
@@ -340,7 +403,7 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
              noise: float | None = None, seed: int | None = None, Ts: float | None = None,
              bounds: Bounds | None = None,
              n_sub: int | None = None, label: str | None = None, sensors: Sequence[str] | None = None,
-             sensor_noise: Mapping[str, float] | None = None) -> Trajectory:
+             sensor_noise: Mapping[str, float] | None = None, led: LightBounds | None = None) -> Trajectory:
     """Run one closed loop; see :func:`simulate_many` for the parameters.
 
     Parameters
@@ -367,6 +430,8 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
         Measurements besides y, e.g. ``("light_back", "oxygen_rate")`` (see :func:`simulate_many`).
     sensor_noise : mapping of str to float, optional
         Their noise levels, fractions of the value (default ``config`` ``sensor.<name>``).
+    led : LightBounds, optional
+        An LED, a second actuator (see :func:`simulate_many`); None: no LED.
 
     Returns
     -------
@@ -381,7 +446,7 @@ def simulate(scenario: Scenario, controller: Controller, *, plant: GrowthModel |
     """
     return simulate_many(scenario, [controller], plant=plant, noise=noise, seed=seed, Ts=Ts,
                          bounds=bounds, n_sub=n_sub, labels=None if label is None else [label], sensors=sensors,
-                         sensor_noise=sensor_noise)[0]
+                         sensor_noise=sensor_noise, led=led)[0]
 
 
 def describe(controller: Controller) -> dict[str, object]:
@@ -413,7 +478,8 @@ def describe(controller: Controller) -> dict[str, object]:
 
 
 def run_settings(controller: Controller, *, noise: float, seed: int, Ts: float, n_sub: int, bounds: Bounds,
-                 X0: float, plant: dict[str, float], sensors: Mapping[str, float] | None = None) -> RunSettings:
+                 X0: float, plant: dict[str, float], sensors: Mapping[str, float] | None = None,
+                 led: LightBounds | None = None) -> RunSettings:
     """The :class:`RunSettings` of one run of ``controller``.
 
     Parameters
@@ -437,9 +503,11 @@ def run_settings(controller: Controller, *, noise: float, seed: int, Ts: float, 
     sensors : mapping of str to float, optional
         The sensors measured besides y and their noise levels (fractions), recorded as ``extra["sensors"]``
         when there is any.
+    led : LightBounds, optional
+        The run's LED (None: none).
     """
     d = describe(controller)
     kind = str(d.pop("kind"))
     return RunSettings(controller=kind, tunings=d, noise=float(noise), seed=int(seed), Ts=float(Ts), n_sub=int(n_sub),
                        D_min=bounds.D_min, D_max=bounds.D_max, X0=float(X0), plant=dict(plant),
-                       extra={"sensors": dict(sensors)} if sensors else {})
+                       extra={"sensors": dict(sensors)} if sensors else {}, led=led)

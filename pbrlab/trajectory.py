@@ -7,7 +7,7 @@ report); a live run's historian exports the same columns.
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -16,8 +16,10 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 UNITS = {"t": "h", "q0": "umol m^-2 s^-1", "X": "kg m^-3", "y": "kg m^-3", "y_ref": "kg m^-3",
-         "D": "h^-1", "F_est": "kg m^-3 h^-1", "light_back": "umol m^-2 s^-1", "oxygen_rate": "mol m^-3 s^-1"}
-"""Unit of each trajectory column (``light_back`` and ``oxygen_rate``: the sensors of :mod:`pbrlab.sensors`)."""
+         "D": "h^-1", "F_est": "kg m^-3 h^-1", "light_back": "umol m^-2 s^-1", "oxygen_rate": "mol m^-3 s^-1",
+         "q_led": "umol m^-2 s^-1"}
+"""Unit of each trajectory column (``light_back`` and ``oxygen_rate``: the sensors of :mod:`pbrlab.sensors`;
+``q_led``: the LED light of a run with an LED)."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,10 @@ class RunSettings(Mapping):
         The plant's parameters (fields of :class:`~pbrlab.models.PlantParams`), in their units.
     extra : mapping
         Anything else the producer records (a live run's endpoint, ...).
+    led : LightBounds or None
+        The run's LED (:class:`pbrlab.control.LightBounds`: q_min, q_max [µmol m^-2 s^-1], rate
+        [µmol m^-2 s^-1 h^-1], q_init [µmol m^-2 s^-1]), recorded as ``led`` in :meth:`to_dict`; None: no LED
+        (and no ``led`` entry).
     """
 
     controller: str
@@ -65,12 +71,15 @@ class RunSettings(Mapping):
     X0: float = float("nan")
     plant: Mapping[str, float] = field(default_factory=dict)
     extra: Mapping[str, Any] = field(default_factory=dict)
+    led: Any = None
 
     def to_dict(self) -> dict[str, Any]:
-        """The plain-dict form (JSON-ready): noise, seed, Ts, n_sub, D_min, D_max, X0, controller, plant, extras."""
+        """The plain-dict form (JSON-ready): noise, seed, Ts, n_sub, D_min, D_max, X0, controller, plant, extras
+        (and ``led``, the LED's bounds, for a run with an LED)."""
+        led = {} if self.led is None else {"led": asdict(self.led)}
         return {"noise": self.noise, "seed": self.seed, "Ts": self.Ts, "n_sub": self.n_sub, "D_min": self.D_min,
                 "D_max": self.D_max, "X0": self.X0, "controller": {"kind": self.controller, **self.tunings},
-                "plant": dict(self.plant), **self.extra}
+                "plant": dict(self.plant), **led, **self.extra}
 
     def __getitem__(self, key: str) -> Any:
         return self.to_dict()[key]
@@ -93,7 +102,7 @@ class Trajectory:
     t : ndarray
         Time [h].
     q0 : ndarray
-        Incident light at t_k [µmol m^-2 s^-1].
+        Incident light at t_k [µmol m^-2 s^-1]: with an LED, the ambient light + ``q_led`` (the light from t_k on).
     X : ndarray
         True biomass concentration [kg m^-3].
     y : ndarray
@@ -115,6 +124,9 @@ class Trajectory:
         The readings of the sensors the run asked for besides y, by name (:data:`pbrlab.sensors.SENSORS`):
         ``light_back``, G(L) [µmol m^-2 s^-1], and ``oxygen_rate``, <J_O2> X [mol m^-3 s^-1]; empty when none
         was asked for (a column is present only when measured).
+    q_led : ndarray or None
+        LED light applied over [t_k, t_k+1) [µmol m^-2 s^-1], like D (the last entry is what the LED would apply
+        for the controller's last request); None for a run without an LED.
     """
 
     t: Array
@@ -128,6 +140,7 @@ class Trajectory:
     label: str = ""
     settings: Mapping[str, object] = field(default_factory=dict)
     sensors: Mapping[str, Array] = field(default_factory=dict)
+    q_led: Array | None = None
 
     @property
     def light_back(self) -> Array | None:
@@ -155,6 +168,8 @@ class Trajectory:
         return {k: UNITS.get(k, "") for k in self.columns()}
 
     def columns(self) -> dict[str, Array]:
-        """The arrays by column name, in file order: t, q0, X, y, y_ref, D, then the sensors measured, then extras."""
+        """The arrays by column name, in file order: t, q0, X, y, y_ref, D, q_led (with an LED), then the sensors
+        measured, then extras."""
+        led = {} if self.q_led is None else {"q_led": self.q_led}
         return {"t": self.t, "q0": self.q0, "X": self.X, "y": self.y, "y_ref": self.y_ref,
-                "D": self.D, **self.sensors, **self.extras}
+                "D": self.D, **led, **self.sensors, **self.extras}

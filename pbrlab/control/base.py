@@ -4,15 +4,20 @@ A controller sees one :class:`Sample` per sampling instant and returns the dilut
 rate D [h^-1] to hold until the next one (zero-order hold). Every controller of
 pbrlab returns a finite D within its bounds, whatever the sample holds (nan and
 inf included).
+
+Light as a second actuator: a run with an LED (:class:`LightBounds`) adds the LED's light q_led
+[µmol m^-2 s^-1] to the scenario's (ambient) light, held over each sample interval like D. Its
+controller may return a :class:`Move` (D and q_led) instead of a plain D (the LED then holds its light);
+:func:`clip_light` is the one saturation of the LED (rate limit, then range).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
-from .. import checks
+from .. import checks, config
 from .. import jit as nb
 
 JIT = dict(cache=True, nogil=True, error_model="numpy")
@@ -45,6 +50,9 @@ class Sample:
     oxygen_rate : float or None
         Measured oxygen production rate of the culture, <J_O2> X [mol m^-3 s^-1] (an off-gas or
         dissolved-oxygen balance); None when not measured, nan when this sample is missing or bad.
+    q_led : float or None
+        The LED light applied over the last interval [µmol m^-2 s^-1] (at the first sample, the LED's
+        ``q_init``); None when the run has no LED. ``q0`` is then the incident light, ambient + LED.
     """
 
     t: float
@@ -55,6 +63,23 @@ class Sample:
     u_prev: float | None = None
     light_back: float | None = None
     oxygen_rate: float | None = None
+    q_led: float | None = None
+
+
+class Move(NamedTuple):
+    """What a controller of a run with an LED may return: the dilution rate and the LED light to hold.
+
+    Parameters
+    ----------
+    D : float
+        Dilution rate [h^-1].
+    q_led : float
+        LED light [µmol m^-2 s^-1] (nan: hold the LED's light); the LED applies it through
+        :meth:`LightBounds.clip` (rate limit, then range).
+    """
+
+    D: float
+    q_led: float
 
 
 @runtime_checkable
@@ -107,6 +132,67 @@ class Bounds:
             Dilution rate [h^-1] used when u is not finite.
         """
         return clip(float(u), float(fallback), self.D_min, self.D_max)
+
+
+@dataclass(frozen=True)
+class LightBounds:
+    """The LED actuator: its range, its rate limit and its light before the first sample.
+
+    The incident light of a run with an LED is q0(t) = q_amb(t) + q_led(t): the scenario's light is the
+    ambient one, and the LED adds q_led, held over each sample interval (zero-order hold, like D).
+
+    Parameters
+    ----------
+    q_min, q_max : float, optional
+        The LED's range [µmol m^-2 s^-1], 0 <= q_min < q_max (default ``config`` ``light.q0_min``, 100, and
+        ``light.q0_max``, 1000).
+    rate : float, optional
+        Rate limit [µmol m^-2 s^-1 h^-1], > 0: the LED moves at most ``rate * Ts`` per sample (default ``config``
+        ``light.q0_rate``, 500).
+    q_init : float, optional
+        LED light before the first sample [µmol m^-2 s^-1], q_min <= q_init <= q_max (default q_min).
+    """
+
+    q_min: float = None  # type: ignore[assignment]  # None: the config's default, set in __post_init__
+    q_max: float = None  # type: ignore[assignment]
+    rate: float = None  # type: ignore[assignment]
+    q_init: float = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        unit = "µmol m^-2 s^-1"
+        q_min = checks.nonnegative("q_min", config.get("light.q0_min", self.q_min), unit)
+        q_max = checks.real("q_max", config.get("light.q0_max", self.q_max), unit, low=q_min, low_open=True)
+        rate = checks.positive("rate", config.get("light.q0_rate", self.rate), "µmol m^-2 s^-1 h^-1")
+        q_init = q_min if self.q_init is None else checks.real("q_init", self.q_init, unit, low=q_min, high=q_max)
+        for name, v in (("q_min", q_min), ("q_max", q_max), ("rate", rate), ("q_init", q_init)):
+            object.__setattr__(self, name, v)
+
+    def clip(self, q: float, prev: float, Ts: float) -> float:
+        """The LED light applied [µmol m^-2 s^-1] when q is asked for after ``prev`` (:func:`clip_light`).
+
+        Parameters
+        ----------
+        q : float
+            LED light asked for [µmol m^-2 s^-1]; a non-finite q holds ``prev``.
+        prev : float
+            LED light applied over the last interval [µmol m^-2 s^-1].
+        Ts : float
+            Sampling period [h], > 0 (the LED moves at most ``rate * Ts``).
+        """
+        q = checks.reading("q", q)
+        prev = checks.real("prev", prev, "µmol m^-2 s^-1")
+        step = self.rate * checks.positive("Ts", Ts, "h")
+        return float(clip_light(q, prev, self.q_min, self.q_max, step))
+
+
+@nb.njit(**JIT)
+def clip_light(q, prev, lo, hi, step):
+    """The LED light applied: a non-finite q holds ``prev``, then q within prev -/+ step (the rate limit),
+    then within [lo, hi]; all [µmol m^-2 s^-1]. The one saturation of the LED."""
+    if not math.isfinite(q):
+        q = prev
+    q = min(max(q, prev - step), prev + step)
+    return min(max(q, lo), hi)
 
 
 @nb.njit(**JIT)

@@ -11,7 +11,9 @@ call of :func:`pbrlab.models.kernels.rates` over the group and one loop of exps
 (:func:`pbrlab.models.vmath.exp`), both vectorized. A run gets the same bits alone and in a group
 of any size. The core of N reactors (pbrlab.core: the compiled loop, a Python controller's plant, the
 Gymnasium envs), the attainable reference and the optimal control's shooting call it, with the scratch
-of :func:`scratch`. Units: X [kg m^-3], D [h^-1], h [h], q0 [µmol m^-2 s^-1].
+of :func:`scratch`. :func:`advance_led` is the same step with an LED's light added, lane by lane, to the stage
+light (q = q_stage[j] + ql[g]; ql = 0 gives the bits of :func:`advance`). Units: X [kg m^-3], D [h^-1], h [h],
+q0 [µmol m^-2 s^-1].
 """
 
 from __future__ import annotations
@@ -43,15 +45,44 @@ def scratch(G):
 
 
 @nb.njit(**JIT)
-def _refresh(q, P, lc, qv, gn):
-    """Make lc's columns 0..gn-1 the constants at light q unless they are (lc[C_Q] is the light they belong to)."""
+def _refresh(q, ql, lit, P, lc, qv, gn):
+    """Make lc's columns 0..gn-1 the constants at light q (+ ql[g] when ``lit``) unless they are (lc[C_Q] is the
+    light they belong to)."""
     stale = False
     for g in range(gn):
-        stale |= lc[C_Q, g] != q
+        qv[g] = q + ql[g] if lit else q
+        stale |= lc[C_Q, g] != qv[g]
     if stale:
-        for g in range(gn):
-            qv[g] = q
         put_rows(lc, qv, P, gn, False)
+
+
+@nb.njit(inline="always", **JIT)
+def _rk4(x, D, ql, lit, q_stage, h, P, lc, work, gn):
+    """:func:`advance` (``lit`` False: ql unread) and :func:`advance_led` (``lit`` True), the one RK4 step."""
+    y, m, acc, qv, S = work[_Y], work[_M], work[_ACC], work[_QV], work[4:]
+    for j in range((q_stage.size - 1) // 2):
+        qa, qm, qb = q_stage[2 * j], q_stage[2 * j + 1], q_stage[2 * j + 2]
+        _refresh(qa, ql, lit, P, lc, qv, gn)
+        rates(x, lc, gn, m, P, False, S)
+        for g in range(gn):
+            k = m[g] - D[g]
+            acc[g] = k
+            y[g] = x[g] * exp(0.5 * h * k)
+        _refresh(qm, ql, lit, P, lc, qv, gn)
+        rates(y, lc, gn, m, P, False, S)
+        for g in range(gn):
+            k = m[g] - D[g]
+            acc[g] = acc[g] + 2.0 * k
+            y[g] = x[g] * exp(0.5 * h * k)
+        rates(y, lc, gn, m, P, False, S)
+        for g in range(gn):
+            k = m[g] - D[g]
+            acc[g] = acc[g] + 2.0 * k
+            y[g] = x[g] * exp(h * k)
+        _refresh(qb, ql, lit, P, lc, qv, gn)
+        rates(y, lc, gn, m, P, False, S)
+        for g in range(gn):
+            x[g] = x[g] * exp(h / 6.0 * (acc[g] + (m[g] - D[g])))
 
 
 @nb.njit(**JIT)
@@ -78,30 +109,21 @@ def advance(x, D, q_stage, h, P, lc, work, gn):
     gn : int
         Number of runs to advance.
     """
-    y, m, acc, qv, S = work[_Y], work[_M], work[_ACC], work[_QV], work[4:]
-    for j in range((q_stage.size - 1) // 2):
-        qa, qm, qb = q_stage[2 * j], q_stage[2 * j + 1], q_stage[2 * j + 2]
-        _refresh(qa, P, lc, qv, gn)
-        rates(x, lc, gn, m, P, False, S)
-        for g in range(gn):
-            k = m[g] - D[g]
-            acc[g] = k
-            y[g] = x[g] * exp(0.5 * h * k)
-        _refresh(qm, P, lc, qv, gn)
-        rates(y, lc, gn, m, P, False, S)
-        for g in range(gn):
-            k = m[g] - D[g]
-            acc[g] = acc[g] + 2.0 * k
-            y[g] = x[g] * exp(0.5 * h * k)
-        rates(y, lc, gn, m, P, False, S)
-        for g in range(gn):
-            k = m[g] - D[g]
-            acc[g] = acc[g] + 2.0 * k
-            y[g] = x[g] * exp(h * k)
-        _refresh(qb, P, lc, qv, gn)
-        rates(y, lc, gn, m, P, False, S)
-        for g in range(gn):
-            x[g] = x[g] * exp(h / 6.0 * (acc[g] + (m[g] - D[g])))
+    _rk4(x, D, D, False, q_stage, h, P, lc, work, gn)
+
+
+@nb.njit(**JIT)
+def advance_led(x, D, ql, q_stage, h, P, lc, work, gn):
+    """:func:`advance` with each run's LED light added to the stage light: run g sees q_stage[j] + ql[g].
+
+    Parameters
+    ----------
+    x, D, q_stage, h, P, lc, work, gn
+        As :func:`advance`.
+    ql : ndarray, shape (G,)
+        LED light of each run held over the interval [µmol m^-2 s^-1], >= 0; 0 gives the bits of :func:`advance`.
+    """
+    _rk4(x, D, ql, True, q_stage, h, P, lc, work, gn)
 
 
 @nb.njit(**JIT)

@@ -1,0 +1,160 @@
+"""Light as a second actuator (issue 19 item 3): the LED of the core and of simulate's Python path."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from pbrlab import ModelFreeController, get_scenario, simulate
+from pbrlab.control import LightBounds, Move, Sample
+from pbrlab.control.base import clip_light
+from pbrlab.scenarios import Scenario, StepProfile
+from pbrlab.simulate import PlantStepper, simulate_many
+from tests.replay import QuadratureRate
+
+
+class Asks:
+    """D and an LED request per sample from fixed lists (a Move each; the last entries repeat); records samples."""
+
+    def __init__(self, D, q):
+        self.D, self.q, self.seen = list(D), list(q), []
+
+    def reset(self):
+        self.seen = []
+
+    def step(self, s: Sample):
+        k = len(self.seen)
+        self.seen.append(s)
+        return Move(self.D[min(k, len(self.D) - 1)], self.q[min(k, len(self.q) - 1)])
+
+
+class HoldD:
+    """A plain D, always the same (the LED then holds its light)."""
+
+    def __init__(self, D):
+        self.D = D
+
+    def reset(self):
+        pass
+
+    def step(self, s):
+        return self.D
+
+
+def _short(light=(600.0, 100.0)):
+    return Scenario("short", 1, StepProfile(light, (5.0,)), StepProfile((0.3,)), X0=0.2, duration=10.0)
+
+
+def test_light_bounds_defaults_and_checks():
+    lb = LightBounds()
+    assert (lb.q_min, lb.q_max, lb.rate, lb.q_init) == (100.0, 1000.0, 500.0, 100.0)  # config light.q0_*
+    assert LightBounds(q_min=0.0, q_max=50.0, q_init=20.0).q_init == 20.0
+    with pytest.raises(ValueError, match="q_max"):
+        LightBounds(q_min=500.0, q_max=400.0)
+    with pytest.raises(ValueError, match="q_min"):
+        LightBounds(q_min=-1.0)
+    with pytest.raises(ValueError, match="rate"):
+        LightBounds(rate=0.0)
+    with pytest.raises(ValueError, match="q_init"):
+        LightBounds(q_init=1200.0)
+    with pytest.raises(TypeError, match="q_max"):
+        LightBounds(q_max=True)
+    with pytest.raises(TypeError, match="led"):
+        simulate(_short(), HoldD(0.1), led=(100.0, 1000.0))
+
+
+def test_clip_light_rule():
+    # a non-finite request holds prev, then prev -/+ step, then the range
+    assert clip_light(math.nan, 300.0, 100.0, 1000.0, 50.0) == 300.0
+    assert clip_light(math.inf, 300.0, 100.0, 1000.0, 50.0) == 300.0
+    assert clip_light(900.0, 300.0, 100.0, 1000.0, 50.0) == 350.0
+    assert clip_light(0.0, 120.0, 100.0, 1000.0, 50.0) == 100.0
+    assert LightBounds().clip(2000.0, 990.0, 0.1) == 1000.0
+    with pytest.raises(TypeError, match="q"):
+        LightBounds().clip("600", 300.0, 0.1)
+
+
+def test_constant_led_is_the_summed_light_bit_for_bit():
+    # ambient 600 -> 100 plus an LED held at 300 from the start is the plant under 900 -> 400 without an LED
+    led = LightBounds(q_init=300.0)
+    a = simulate(_short(), Asks([0.08], [300.0]), led=led, noise=0.01, seed=3)
+    b = simulate(_short((900.0, 400.0)), HoldD(0.08), noise=0.01, seed=3)
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.y, b.y)
+    np.testing.assert_array_equal(a.q0, b.q0)
+    assert np.all(a.q_led == 300.0) and b.q_led is None
+
+
+@pytest.mark.slow  # 6 s
+def test_led_run_matches_solve_ivp_of_the_balance_under_the_summed_light():
+    # the LED ramps at its rate limit then holds; an independent integration (DOP853, rtol 1e-11, the rate by
+    # quadrature over depth) of dX/dt = (mu(X, q_amb + q_led[k]) - D[k]) X interval by interval
+    sc, led = _short(), LightBounds(q_init=100.0, rate=500.0)
+    tr = simulate(sc, Asks([0.05, 0.1, 0.15], [800.0]), led=led, noise=0.0)
+    mu = QuadratureRate().specific_growth_rate
+    x, X = sc.X0, [sc.X0]
+    for k in range(tr.t.size - 1):
+        q = float(sc.light(0.5 * (tr.t[k] + tr.t[k + 1]))) + tr.q_led[k]
+        f = (lambda s, z, q=q, d=tr.D[k]: (mu(z, q) - d) * z)
+        x = float(solve_ivp(f, (tr.t[k], tr.t[k + 1]), [x], method="DOP853", rtol=1e-11, atol=1e-14).y[0, -1])
+        X.append(x)
+    np.testing.assert_allclose(tr.X, X, rtol=1e-8, atol=0)
+    assert tr.q_led[0] == 150.0 and tr.q_led[13] == 800.0  # 100 + 50 per sample, then the request
+
+
+def test_rate_limit_range_and_bad_requests_hold():
+    rng = np.random.default_rng(0)
+    q = list(rng.uniform(-500.0, 2000.0, 101))
+    for k in (3, 10, 11, 40):
+        q[k] = [math.nan, math.inf, -math.inf, math.nan][(k // 3) % 4]
+    led = LightBounds(q_min=150.0, q_max=900.0, rate=300.0, q_init=400.0)
+    c = Asks([0.1], q)
+    tr = simulate(_short(), c, led=led, noise=0.01, Ts=0.1)
+    prev = np.concatenate([[400.0], tr.q_led[:-1]])
+    assert np.all(np.abs(tr.q_led - prev) <= 300.0 * 0.1 + 1e-9)
+    assert np.all((tr.q_led >= 150.0) & (tr.q_led <= 900.0))
+    for k in (3, 10, 11, 40):
+        assert tr.q_led[k] == prev[k]  # nan, inf: the LED holds
+    # the samples: q_led applied over the last interval, q0 incident = ambient + LED
+    seen = np.array([s.q_led for s in c.seen])
+    np.testing.assert_array_equal(seen, prev)
+    np.testing.assert_array_equal([s.q0 for s in c.seen], _short().light(tr.t) + prev)
+    np.testing.assert_array_equal(tr.q0, _short().light(tr.t) + tr.q_led)
+
+
+def test_a_plain_d_holds_the_led_and_a_move_needs_one():
+    tr = simulate(_short(), HoldD(0.1), led=LightBounds(q_init=250.0), noise=0.0)
+    assert np.all(tr.q_led == 250.0)
+    with pytest.raises(ValueError, match="Asks.*led=LightBounds"):
+        simulate(_short(), Asks([0.1], [300.0]))
+    no = simulate(_short(), HoldD(0.1), noise=0.0)
+    assert no.q_led is None and "led" not in no.settings and "q_led" not in no.columns()
+    assert tr.settings["led"] == {"q_min": 100.0, "q_max": 1000.0, "rate": 500.0, "q_init": 250.0}
+
+
+def test_a_compiled_law_in_a_led_run_holds_the_led():
+    sc = get_scenario("led")
+    assert float(sc.light(12.0)) == 0.0 and sc.name == "led"
+    tr = simulate(sc, ModelFreeController(), led=LightBounds(q_init=600.0), seed=0)
+    assert np.all(tr.q_led == 600.0) and np.all(np.isfinite(tr.X)) and tr.X[-1] > 0.1
+    ref = simulate(Scenario("c", 1, StepProfile((600.0,)), sc.reference, sc.X0, sc.duration), ModelFreeController(),
+                   seed=0)
+    np.testing.assert_array_equal(tr.X, ref.X)
+    np.testing.assert_array_equal(tr.D, ref.D)
+
+
+def test_plant_stepper_and_many_runs():
+    sc = _short()
+    p = PlantStepper(sc, seed=0, led=LightBounds(q_init=200.0, rate=100.0))
+    assert p.measurement()[1] == 800.0  # incident: 600 ambient + 200
+    p.advance(0.1, 900.0)
+    assert p.q_led[0] == 210.0 and p.measurement()[1] == 810.0
+    p.advance(0.1)  # hold
+    assert p.q_led[0] == 210.0
+    with pytest.raises(ValueError, match="q_led"):
+        PlantStepper(sc, seed=0).advance(0.1, 300.0)
+    with pytest.raises(ValueError, match="q_led"):
+        p.advance(0.1, [300.0, 400.0])
+    trs = simulate_many(sc, [Asks([0.1], [300.0]), HoldD(0.2)], led=LightBounds(), seed=[1, 2])
+    assert trs[0].q_led[-1] == 300.0 and np.all(trs[1].q_led == 100.0)
