@@ -84,6 +84,11 @@ FP_KC = FP_PLANT + table1().size
 FP_TI = FP_KC + 1
 N_FP = FP_TI + 1
 """Kc [per unit of ln G] and Ti [h] follow Table 1's packed plant; N_FP parameters in all."""
+D_FIXED = 0.045
+"""Default fixed dilution rate [h^-1] (a choice: the loop settles near q0 = 250 µmol m^-2 s^-1 in the ``led``
+reactor, where its inverse response is about 40 h; higher D settle at more light, more slowly)."""
+TAU_RATIO = 1.0
+"""Default tau_c / theta [-] (SIMC's choice tau_c = theta)."""
 LOW = 1e-6
 """Smallest incident light the integral is kept above [µmol m^-2 s^-1] (its logarithm must be finite)."""
 NO_SENSOR = ("BacklightLEDController needs the back-light photodiode, but Sample.light_back is None (no such "
@@ -232,8 +237,13 @@ def led_step(st, fp, q0, G, q_prev, q_min, q_max, q_step, Ts, D_min, D_max):
     raw = Kc * e + trial
     if not ((raw > reach_hi and e > 0.0) or (raw < reach_lo and e < 0.0)):
         st[INTEGRAL] = min(max(trial, lo), hi)
-    u = min(max(Kc * e + st[INTEGRAL], lo), hi)
-    q = min(max(math.exp(u) - amb, q_min), q_max)
+    u = Kc * e + st[INTEGRAL]
+    if u >= hi:  # at a bound: the bound itself (exp(ln q) need not give q back to the last bit)
+        q = q_max
+    elif u <= lo:
+        q = q_min
+    else:
+        q = min(max(math.exp(u) - amb, q_min), q_max)
     st[LAST_Q] = q
     return D, q
 
@@ -267,9 +277,9 @@ class BacklightLEDController:
     Parameters
     ----------
     D_fixed : float, optional
-        The dilution rate held [h^-1], > 0 (default ``config`` ``backlight-led.D_fixed``, 0.05).
+        The dilution rate held [h^-1], > 0 (default :data:`D_FIXED`, 0.045).
     tau_ratio : float, optional
-        Closed-loop time constant as a multiple of the delay theta [-], > 0 (default ``backlight-led.tau_ratio``, 1).
+        Closed-loop time constant as a multiple of the delay theta [-], > 0 (default :data:`TAU_RATIO`, 1).
     G_target : float, optional
         Target back light [µmol m^-2 s^-1], > 0. Default: G_c of Table 1 at the first sample's q0, once per run.
     Ts : float, optional
@@ -298,8 +308,8 @@ class BacklightLEDController:
 
     def __init__(self, D_fixed: float | None = None, tau_ratio: float | None = None, G_target: float | None = None,
                  Ts: float | None = None, bounds: Bounds | None = None, led: LightBounds | None = None) -> None:
-        self.D_fixed = checks.positive("D_fixed", config.get(f"{NAME}.D_fixed", D_fixed), "h^-1")
-        self.tau_ratio = checks.positive("tau_ratio", config.get(f"{NAME}.tau_ratio", tau_ratio))
+        self.D_fixed = checks.positive("D_fixed", D_FIXED if D_fixed is None else D_fixed, "h^-1")
+        self.tau_ratio = checks.positive("tau_ratio", TAU_RATIO if tau_ratio is None else tau_ratio)
         self.G_target = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,

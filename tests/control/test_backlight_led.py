@@ -56,12 +56,16 @@ def test_one_step_is_the_pi_in_ln_q0_with_the_ambient_fed_forward():
     c = BacklightLEDController(D_fixed=0.045, G_target=9.0)
     st, fp = _st(c)
     q0, q_prev, G = 500.0, 300.0, 12.0  # ambient 200 under an LED at 300
-    D, q = led_step(st, fp, q0, G, q_prev, 100.0, 1000.0, 50.0, 0.1, 0.0, 0.5)
+    D, q = led_step(st, fp, q0, G, q_prev, 100.0, 1000.0, 900.0, 0.1, 0.0, 0.5)  # no rate limit this sample
     e = math.log(G) - math.log(9.0)
     I = math.log(q0) + fp[FP_KC] * 0.1 / fp[FP_TI] * e
     assert D == 0.045 and st[INTEGRAL] == pytest.approx(I, rel=1e-14)
     assert q == pytest.approx(math.exp(fp[FP_KC] * e + I) - 200.0, rel=1e-12)
     assert q > q_prev  # more light at the back than the target: more light (the steady-state sign)
+    # beyond what the LED can reach this sample (its rate limit): the integral is frozen
+    st2, _ = _st(c)
+    led_step(st2, fp, q0, G, q_prev, 100.0, 1000.0, 10.0, 0.1, 0.0, 0.5)
+    assert st2[INTEGRAL] == math.log(q0)
 
 
 def test_the_integral_does_not_wind_up_at_the_led_bounds():
