@@ -324,7 +324,7 @@ def led_loop(*, seeds: int = 3, noise: float | None = None, light_noise: float |
         say(f"LED loop at D = {D:g}: q settles at {q_mean:.1f} (reference {ref.q_e:.1f}), P = "
             f"{row['P']['mean']:.5f} ({100 * row['P']['mean'] / row['P_star']:.2f} % of P*(q))")
     if daylight:
-        sc = get_scenario(DAYLIGHT, hours=LED_DAY_HOURS)
+        sc = dataclasses.replace(get_scenario(DAYLIGHT), duration=LED_DAY_HOURS)
         sup = LightBounds(q_min=0.0, q_init=0.0)
         designs = ((f"back-light rule by the LED, D = {LED_DAY_D:g} (LED supplement)",
                     lambda: BacklightLEDController(D_fixed=LED_DAY_D, led=sup), sup),

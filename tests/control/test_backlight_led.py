@@ -16,8 +16,17 @@ from scipy.optimize import brentq
 
 from pbrlab.control import Bounds, LightBounds, Move, Sample
 from pbrlab.control.backlight import N_FS, TARGET
-from pbrlab.control.backlight_led import (FP_KC, FP_TI, INTEGRAL, NO_LED, NO_SENSOR, BacklightLEDController,
-                                          led_reset, led_schedule, led_step)
+from pbrlab.control.backlight_led import (
+    FP_KC,
+    FP_TI,
+    INTEGRAL,
+    NO_LED,
+    NO_SENSOR,
+    BacklightLEDController,
+    led_reset,
+    led_schedule,
+    led_step,
+)
 from pbrlab.models import TakacheModel
 from pbrlab.models.backlight import back_irradiance, compensation_irradiance
 
@@ -58,9 +67,9 @@ def test_one_step_is_the_pi_in_ln_q0_with_the_ambient_fed_forward():
     q0, q_prev, G = 500.0, 300.0, 12.0  # ambient 200 under an LED at 300
     D, q = led_step(st, fp, q0, G, q_prev, 100.0, 1000.0, 900.0, 0.1, 0.0, 0.5)  # no rate limit this sample
     e = math.log(G) - math.log(9.0)
-    I = math.log(q0) + fp[FP_KC] * 0.1 / fp[FP_TI] * e
-    assert D == 0.045 and st[INTEGRAL] == pytest.approx(I, rel=1e-14)
-    assert q == pytest.approx(math.exp(fp[FP_KC] * e + I) - 200.0, rel=1e-12)
+    integral = math.log(q0) + fp[FP_KC] * 0.1 / fp[FP_TI] * e
+    assert D == 0.045 and st[INTEGRAL] == pytest.approx(integral, rel=1e-14)
+    assert q == pytest.approx(math.exp(fp[FP_KC] * e + integral) - 200.0, rel=1e-12)
     assert q > q_prev  # more light at the back than the target: more light (the steady-state sign)
     # beyond what the LED can reach this sample (its rate limit): the integral is frozen
     st2, _ = _st(c)
