@@ -3,8 +3,11 @@
 The reactor has an LED (:class:`~pbrlab.control.base.LightBounds`): the incident light is
 q0 = q_amb + q_led, the scenario's ambient light plus the LED's. The pump holds a fixed dilution rate
 ``D_fixed`` [h^-1]; the LED is moved so that the photodiode behind the reactor (``Sample.light_back``)
-reads the target G_t (by default the compensation irradiance G_c of Table 1 at the first sample's light, as
-in :mod:`pbrlab.control.backlight`): gamma = 1 at the light where a culture diluted at D_fixed settles.
+reads the target G_t: by default G_c of Table 1 at q_e, the light where a culture at gamma = 1 grows at
+mu = D_fixed (:func:`led_schedule`), so that the loop settles at gamma = 1 at the light it settles at. (The
+rule by D takes G_c at the first sample's light; here the first light is the LED's own ``q_init``, no
+information, and D_fixed sets the light the culture settles at: G_c(q_e) is known when the controller is made,
+from the model that gives the gain schedule, and packed as a number.)
 
 The process, and why the loop is slow
 -------------------------------------
@@ -281,7 +284,7 @@ class BacklightLEDController:
     tau_ratio : float, optional
         Closed-loop time constant as a multiple of the delay theta [-], > 0 (default :data:`TAU_RATIO`, 1).
     G_target : float, optional
-        Target back light [µmol m^-2 s^-1], > 0. Default: G_c of Table 1 at the first sample's q0, once per run.
+        Target back light [µmol m^-2 s^-1], > 0. Default: G_c of Table 1 at q_e (module docstring).
     Ts : float, optional
         Sampling period [h], > 0 (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
@@ -294,7 +297,7 @@ class BacklightLEDController:
     schedule : LedSchedule
         The gain schedule (:func:`led_schedule`).
     target : float
-        The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default.
+        The G_t in use [µmol m^-2 s^-1].
 
     Examples
     --------
@@ -317,13 +320,13 @@ class BacklightLEDController:
         self.led = LightBounds() if led is None else checks.instance("led", led, LightBounds,
                                                                       "a pbrlab.control.LightBounds")
         self.schedule = led_schedule(self.D_fixed, self.Ts, self.tau_ratio, self.G_target)
-        self._fp = pack_params(math.nan if self.G_target is None else self.G_target, self.D_fixed, self.schedule)
+        self._fp = pack_params(self.schedule.G_t, self.D_fixed, self.schedule)
         self._st = np.zeros(N_FS)
         self.reset()
 
     @property
     def target(self) -> float:
-        """The G_t in use [µmol m^-2 s^-1]; nan before the first step when it is the default."""
+        """The G_t in use [µmol m^-2 s^-1]."""
         return float(self._st[TARGET])
 
     @property
@@ -332,7 +335,7 @@ class BacklightLEDController:
         return float(self._st[INTEGRAL])
 
     def reset(self) -> None:
-        """Forget the run: the integral not started, the default target not yet computed."""
+        """Forget the run: the integral not started."""
         led_reset(self._st, self._fp, self.led.q_init)
 
     def step(self, sample: Sample) -> Move:

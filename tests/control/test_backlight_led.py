@@ -112,7 +112,9 @@ def test_the_controller_returns_a_move_and_is_the_step():
         assert isinstance(m, Move)
         ref = led_step(st, fp, q_prev + 50.0, G, q_prev, 100.0, 1000.0, 50.0, 0.1, 0.0, 0.5)
         assert (m.D, m.q_led) == pytest.approx(ref, nan_ok=True, rel=0, abs=0)
-    assert c.target == st[TARGET] == float(compensation_irradiance(first))  # the default: G_c at the first light
+    # the default target: G_c where a culture at gamma = 1 grows at D_fixed, whatever the first light
+    assert c.target == st[TARGET] == c.schedule.G_t == float(compensation_irradiance(c.schedule.q_e))
+    assert first != c.schedule.q_e
 
 
 def test_without_the_sensor_or_the_led_the_first_step_is_a_clear_error():
