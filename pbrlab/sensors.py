@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import checks, config
 from .core import measure
 from .models import TakacheModel
-from .models.backlight import back_irradiance
+from .models.backlight import back_irradiance, oxygen_rate_of
 from .models.kernels import P_CONV
 from .registry import NOISE_MAX, SEED_MAX
 from .trajectory import UNITS as _COLUMN_UNITS
@@ -124,9 +124,9 @@ def true_value(name: str, X: ArrayLike, q0: ArrayLike, plant: TakacheModel | Non
     checks.choice("sensor", name, SENSORS)
     what = "a TakacheModel (the sensors read the two-flux plant)"
     plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, what)
-    if name == "light_back":
+    if name == "light_back":  # both the compiled scalars the compiled loop's sensors call (pbrlab.models.backlight)
         return np.asarray(back_irradiance(X, q0, plant), dtype=float)
-    return np.asarray(plant.mean_oxygen_rate(X, q0) * np.asarray(X, dtype=float), dtype=float)
+    return np.asarray(oxygen_rate_of(X, q0, plant), dtype=float)
 
 
 def sensor_draws(seed: int, sensors: tuple[str, ...], noise: Mapping[str, float], n: int) -> dict[str, Array]:
@@ -169,6 +169,32 @@ def sensor_draws(seed: int, sensors: tuple[str, ...], noise: Mapping[str, float]
     return out
 
 
+def loop_draws(seeds: ArrayLike, levels: ArrayLike, n: int) -> tuple[Array, Array]:
+    """The draws of the sensors of N runs for the compiled loop: (light_back, oxygen_rate), each (N, n+1).
+
+    Run i's row of a sensor is its :func:`sensor_draws` stream (the same numbers ``simulate(..., sensors=...)``
+    measures with); a level that is not > 0 (0: no noise, nan: not read) gives zeros, no draw.
+
+    Parameters
+    ----------
+    seeds : array_like of int, shape (N,)
+        The runs' seeds, in [0, 2**63 - 1].
+    levels : array_like, shape (N, 2)
+        Each run's noise level of light_back and oxygen_rate (fractions in [0, 1); nan: the run does not read it).
+    n : int
+        Sample intervals of a run (a count).
+    """
+    seeds = checks.integers("seeds", seeds, low=0, high=SEED_MAX)
+    lv = checks.numeric("levels", levels, shape=(seeds.size, len(SENSORS)))
+    n = checks.integer("n", n, low=0, high=checks.SIZE_MAX)
+    out = tuple(np.zeros((seeds.size, n + 1)) for _ in SENSORS)
+    for i in range(seeds.size):
+        on = {s: float(lv[i, j]) for j, s in enumerate(SENSORS) if lv[i, j] > 0.0}
+        for s, e in sensor_draws(int(seeds[i]), tuple(on), on, n).items():
+            out[SENSORS.index(s)][i] = e
+    return out  # type: ignore[return-value]
+
+
 def measured(true: ArrayLike, noise: ArrayLike, eps: ArrayLike) -> Array:
     """true (1 + noise eps): the one noise model of the plant's measurements (:func:`pbrlab.core.measure`).
 
@@ -204,8 +230,8 @@ def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence
         The sensors asked for.
     X : ndarray, shape (N, n+1)
         True biomass of each run at the samples [kg m^-3].
-    q0 : ndarray, shape (n+1,)
-        Incident light at the samples [µmol m^-2 s^-1].
+    q0 : ndarray, shape (n+1,) or (N, n+1)
+        Incident light at the samples [µmol m^-2 s^-1], shared or per run (an LED's light added).
     plants : sequence of TakacheModel
         The plant of each run (N entries).
     noise : mapping of str to array_like
@@ -223,7 +249,10 @@ def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence
     if X.ndim != 2 or X.shape[1] < 1:
         raise ValueError(f"X must be 2-D (runs, samples) with at least one sample, got shape {X.shape}")
     N, m = X.shape
-    q0 = checks.numeric("q0", q0, shape=(m,))
+    q0 = checks.numeric("q0", q0)
+    if q0.shape not in ((m,), (N, m)):
+        raise ValueError(f"q0 must have shape ({m},) or ({N}, {m}) (one light for all runs or one per run), "
+                         f"got {q0.shape}")
     if isinstance(plants, str | bytes) or not isinstance(plants, Sequence) or len(plants) != N:
         raise ValueError(f"plants must be a sequence of one TakacheModel per run ({N}), got {checks.show(plants)}")
     for i, p in enumerate(plants):
@@ -245,7 +274,7 @@ def measure_runs(sensors: tuple[str, ...], X: Array, q0: Array, plants: Sequence
     for rows in groups.values():
         r = np.asarray(rows)
         for s in sensors:
-            out[s][r] = true_value(s, X[r], q0, plants[rows[0]])
+            out[s][r] = true_value(s, X[r], q0 if q0.ndim == 1 else q0[r], plants[rows[0]])
     eps = {s: np.empty((N, m)) for s in sensors}
     for i in range(N):  # one Generator per run and sensor: its own stream
         for s, e in sensor_draws(int(seeds[i]), sensors, {s: float(levels[s][i]) for s in sensors}, m - 1).items():
@@ -273,5 +302,6 @@ def oxygen_conversion(plant: TakacheModel | None = None) -> float:
     return float(plant.packed[P_CONV])
 
 
-__all__ = ["NOISE_MAX", "SENSORS", "SPAWN_KEY", "UNITS", "check_sensor_noise", "check_sensors", "measure_runs",
+__all__ = ["NOISE_MAX", "SENSORS", "SPAWN_KEY", "UNITS", "check_sensor_noise", "check_sensors", "loop_draws",
+           "measure_runs",
            "measured", "oxygen_conversion", "sensor_draws", "true_value"]

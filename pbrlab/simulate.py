@@ -62,7 +62,7 @@ from .models import GrowthModel, SimplifiedModel, TakacheModel
 from .registry import LAWS, check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
-from .sensors import check_sensor_noise, check_sensors, measured, sensor_draws, true_value
+from .sensors import SENSORS, check_sensor_noise, check_sensors, loop_draws, measured, sensor_draws, true_value
 from .trajectory import UNITS, RunSettings, Trajectory
 
 __all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "check_led", "describe", "law_of",
@@ -359,7 +359,9 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     seeds = [check_seed(s) for s in _per_run(config.get("loop.seed", seed), N, "seed")]
     labels = list(labels) if labels is not None else [type(c).__name__ for c in controllers]
     names = check_sensors(sensors)
-    levels = check_sensor_noise(names, sensor_noise)
+    read_by_laws = {s for c in controllers if law_of(c)[1] is not None for s in law_of(c)[1].sensors}
+    all_levels = check_sensor_noise(check_sensors(tuple(read_by_laws | set(names))), sensor_noise)
+    levels = {s: all_levels[s] for s in names}
     led = check_led(led)
     if names and plant is not None and type(plant) is not TakacheModel:
         raise ValueError(f"sensors {', '.join(names)} read the Takache plant; plant is a {type(plant).__name__}")
@@ -371,18 +373,31 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)
     runs = _runs(scenario, P, noises, seeds)
-    compiled = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)]) and not names and led is None
+    packed = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)])
+    # compiled (a batch of N) when every controller is a law's and each law reads the sensors asked for
+    compiled = packed and all(set(names) <= set(LAWS[k].sensors) for k in runs.kind)
+    read = sorted({s for k in runs.kind for s in LAWS[k].sensors}) if compiled else []
     n = grid.n
     eps = loop.noise_draws(runs, n)
     X, Y, D, F = (np.full((N, n + 1), np.nan) for _ in range(4))
     diag = [{name: np.full(n + 1, np.nan) for name in getattr(c, "diagnostics", ())} for c in controllers]
-    if compiled:
-        loop.run_loops(runs, case, eps, True, np.empty((N, case.plan.n_phases, NFIG)), np.empty((N, NRUN)),
-                       (X, Y, D, F))
-        diag = [{LAWS[runs.kind[i]].diagnostic[0]: F[i]} if runs.diag[i] >= 0 else {} for i in range(N)]
     S: dict[str, NDArray] = {}
     QL = np.full((N, n + 1), np.nan) if led is not None else None
-    if not compiled:
+    if compiled:
+        loop.put_led(runs, slice(None), led)
+        draws, sensor_traj = None, None
+        if read:
+            if plant is not None and type(plant) is not TakacheModel:
+                raise ValueError(f"sensors {', '.join(read)} read the Takache plant; plant is a {type(plant).__name__}")
+            for j, name in enumerate(SENSORS):
+                runs.sensor_noise[:, j] = [all_levels[name] if name in LAWS[k].sensors else 0.0 for k in runs.kind]
+            draws = loop_draws(runs.seed, runs.sensor_noise, n)
+            sensor_traj = (np.full((N, n + 1), np.nan), np.full((N, n + 1), np.nan))
+            S = {name: sensor_traj[SENSORS.index(name)] for name in names}
+        loop.run_loops(runs, case, eps, True, np.empty((N, case.plan.n_phases, NFIG)), np.empty((N, NRUN)),
+                       (X, Y, D, F), draws=draws, led_traj=QL, sensor_traj=sensor_traj)
+        diag = [{LAWS[runs.kind[i]].diagnostic[0]: F[i]} if runs.diag[i] >= 0 else {} for i in range(N)]
+    else:
         S = {s: np.full((N, n + 1), np.nan) for s in names}
         draws = [sensor_draws(seeds[i], names, levels, n) for i in range(N)]
         _python_loop(controllers, runs, case, eps, X, Y, D, diag,

@@ -34,8 +34,9 @@ from ..models.kernels import pack
 from ..registry import KINDS, LAWS, NOISE_MAX, SEED_MAX, TUNINGS
 from ..sampling import check_Ts, sampling_grid
 from ..scenarios import Scenario, get_scenario
-from ..sensors import check_sensors
+from ..sensors import SENSORS, check_sensors, loop_draws
 from ..simulate import case_of
+from .led import split_led
 from .measured import PREFIX, readings, split_columns
 from .result import MODEL_FIELDS, PLANT_FIELDS, BatchResult
 
@@ -220,6 +221,17 @@ def _pack(tab: _Table, a: int, b: int) -> loop.Runs:
     return out
 
 
+def _two_input(packed: loop.Runs, tab: _Table, a: int, b: int, led: np.ndarray | None,
+               levels: Mapping[str, np.ndarray]) -> None:
+    """Rows a..b-1's LED (``led`` (N, 4), None: none) and the noise levels of the sensors their laws read."""
+    if led is not None:
+        packed.led[:] = led[a:b]
+    for j, name in enumerate(SENSORS):
+        if name in levels:
+            reads = np.array([name in law.sensors for law in LAWS])[tab.codes[a:b]]
+            packed.sensor_noise[:, j] = np.where(reads, levels[name][a:b], 0.0)
+
+
 def _law_packs(tab: _Table, a: int, b: int) -> Iterator[tuple[np.ndarray, int, Any]]:
     """For each law with runs in a..b-1: those rows (relative to a), its code and its
     :class:`~pbrlab.control.law.Packed` (``law.pack_columns``; a ValueError names a run column it refuses)."""
@@ -302,7 +314,15 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
         needs ``record=True``): computed after the loop from each run's true X and q0, with noise streams of
         their own (:mod:`pbrlab.batch.measured`), so every other number is that of the batch without them.
         A run column ``sensor.<name>`` sets a sensor's noise level per run (a fraction, default ``config``
-        ``sensor.<name>``). The compiled laws do not read them.
+        ``sensor.<name>``). A law that reads a sensor (``Law.sensors``) gets its readings in the loop, from the
+        same streams, whatever is recorded (``sensor.<name>`` sets its level too).
+
+    Notes
+    -----
+    Light as a second actuator: the run columns ``q_led_init``, ``q_led_min``, ``q_led_max``
+    [µmol m^-2 s^-1] and ``q_led_rate`` [µmol m^-2 s^-1 h^-1] give a run an LED (:mod:`pbrlab.batch.led`; all
+    absent or nan: no LED), whose light adds to the scenario's; a two-input law moves it, any other law holds it
+    at q_led_init. ``BatchResult.q_led`` (recorded runs) holds the LED light applied over each interval.
 
     Returns
     -------
@@ -328,13 +348,19 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
         raise ValueError("sensors are measured on the recorded runs: pass record=True with sensors")
     n = grid.n
     N_rows = np.asarray(runs["controller"]).reshape(-1).size if "controller" in runs else 0
-    runs, levels = split_columns(runs, names, N_rows)
+    kinds = set(np.asarray(runs["controller"]).astype(str).reshape(-1)) if "controller" in runs else set()
+    read = {s for law in LAWS if law.name in kinds for s in law.sensors}  # the sensors the table's laws read
+    runs, led, led_cols = split_led(runs, N_rows)
+    runs, levels = split_columns(runs, check_sensors(tuple(read | set(names))), N_rows)
     tab = _table(runs, Ts, n, float(sc.X0), bounds)
     tab.columns.update({PREFIX + s: v for s, v in levels.items()})
+    tab.columns.update(led_cols)
     N = tab.N
     case = case_of(sc, grid, bounds)
     shape = (N, n + 1) if record else (1, 1)
     traj = tuple(np.full(shape, np.nan) for _ in range(4))
+    QL = np.full((N, n + 1), np.nan) if record and led is not None else None
+    led_int = np.full(N, np.nan)
     step = max(1, min(int(chunk), NOISE_BUDGET // (n + 1)))  # the noise array stays under NOISE_BUDGET doubles
     block = max(step, PACK_BLOCK // step * step)  # whole kernel chunks per packed block
     metrics: dict[str, np.ndarray] = {}
@@ -345,24 +371,30 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
         b0 = min(N, a0 + block)
         if a0:
             packed = _pack(tab, a0, b0)
+        _two_input(packed, tab, a0, b0, led, levels)
         out = np.empty((b0 - a0, case.plan.n_phases, NFIG))
         run_out = np.empty((b0 - a0, NRUN))
         for a in range(a0, b0, step):
             b = min(b0, a + step)
             part = packed.rows(a - a0, b - a0)
             sl = slice(a, b) if record else slice(0, 1)
+            draws = loop_draws(part.seed, part.sensor_noise, n) if read else None
             loop.run_loops(part, case, loop.noise_draws(part, n), record, out[a - a0:b - a0],
-                           run_out[a - a0:b - a0], tuple(arr[sl] for arr in traj))
+                           run_out[a - a0:b - a0], tuple(arr[sl] for arr in traj), draws=draws,
+                           led_traj=None if QL is None else QL[a:b], led_out=led_int[a:b])
         for k, v in whole_run(out, run_out, case.t, case.washout_x).items():
             if k not in metrics:
                 metrics[k] = np.empty(N, dtype=v.dtype)
             metrics[k][a0:b0] = v
-    measured = readings(names, traj[0], case.q0, tab.columns, PLANT_FIELDS, tab.plant_of) if names else {}
+    q_in = case.q0  # the light at each sample: ambient + the LED's held over the interval before it (q_led_init)
+    if QL is not None and led is not None:
+        q_in = case.q0 + np.nan_to_num(np.concatenate([led[:, :1], QL[:, :-1]], axis=1), nan=0.0)
+    measured = readings(names, traj[0], q_in, tab.columns, PLANT_FIELDS, tab.plant_of) if names else {}
     rec = (lambda arr: arr) if record else (lambda arr: None)
     return BatchResult(metrics=metrics, t=case.t, q0=case.q0, y_ref=case.y_ref, X=rec(traj[0]), y=rec(traj[1]),
                        D=rec(traj[2]), F_est=rec(traj[3]), scenario=f"{sc.name}/v{sc.version}", Ts=Ts,
                        n_sub=grid.n_sub, D_min=bounds.D_min, D_max=bounds.D_max, columns=tab.columns,
-                       sensors=measured)
+                       sensors=measured, q_led=QL)
 
 
 __all__ = ["CHUNK", "METRICS", "RUN_COLUMNS", "BatchResult", "pack_runs", "simulate_batch"]

@@ -70,8 +70,8 @@ def readings(sensors: tuple[str, ...], X: NDArray[np.float64], q0: NDArray[np.fl
         The sensors asked for.
     X : ndarray, shape (N, n+1)
         True biomass [kg m^-3].
-    q0 : ndarray, shape (n+1,)
-        Light [µmol m^-2 s^-1].
+    q0 : ndarray, shape (n+1,) or (N, n+1)
+        Incident light [µmol m^-2 s^-1] (per run with an LED).
     columns : mapping of str to ndarray
         The filled-in run table (``seed``, ``plant.<field>``, ``sensor.<name>``).
     plant_fields : tuple of str

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -10,7 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import checks
-from ..control.base import Bounds
+from ..control.base import Bounds, LightBounds
+from ..loop import LED_COLUMNS
 from ..models import PlantParams, SimplifiedModel, SimplifiedParams
 from ..registry import KINDS
 from ..simulate import run_settings
@@ -54,6 +56,9 @@ class BatchResult:
     sensors : dict of ndarray, shape (N, n+1)
         The readings of the sensors asked for (``light_back`` [µmol m^-2 s^-1], ``oxygen_rate``
         [mol m^-3 s^-1], :mod:`pbrlab.sensors`), recorded runs only; empty when none was asked for.
+    q_led : ndarray, shape (N, n+1), or None
+        The LED light applied over each interval [µmol m^-2 s^-1] (nan for a run without an LED); None unless
+        recorded with a run that has an LED (the ``q_led_*`` run columns).
     """
 
     metrics: dict[str, np.ndarray]
@@ -71,6 +76,7 @@ class BatchResult:
     D_max: float = 0.5
     columns: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
     sensors: Mapping[str, Array] = dataclasses.field(default_factory=dict)
+    q_led: Array | None = None
 
     @property
     def N(self) -> int:
@@ -105,7 +111,16 @@ class BatchResult:
         return run_settings(controller, noise=c["noise"], seed=c["seed"], Ts=self.Ts, n_sub=self.n_sub,
                             bounds=Bounds(self.D_min, self.D_max), X0=c["X0"],
                             plant={k: c[f"plant.{k}"] for k in PLANT_FIELDS},
-                            sensors={s: float(c[PREFIX + s]) for s in self.sensors})
+                            sensors={s: float(c[PREFIX + s]) for s in self.sensors}, led=self._led(c))
+
+    @staticmethod
+    def _led(c: Mapping[str, object]) -> LightBounds | None:
+        """The LED of a run from its filled-in columns (None: no LED)."""
+        vals = [c.get(k, math.nan) for k in LED_COLUMNS]
+        if not any(math.isfinite(float(v)) for v in vals):  # type: ignore[arg-type]
+            return None
+        q_init, q_min, q_max, rate = (float(v) for v in vals)  # type: ignore[arg-type]
+        return LightBounds(q_min=q_min, q_max=q_max, rate=rate, q_init=q_init)
 
     def trajectory(self, i: int) -> Trajectory:
         """Run i as a :class:`~pbrlab.trajectory.Trajectory`, with its settings (needs ``record=True``).
@@ -120,9 +135,12 @@ class BatchResult:
         i = checks.integer("i", i, low=0, high=self.N - 1)
         law = KINDS[str(self.columns["controller"][i])]
         extras = {law.diagnostic[0]: self.F_est[i]} if law.diagnostic is not None else {}
-        return Trajectory(t=self.t, q0=self.q0, X=self.X[i], y=self.y[i], y_ref=self.y_ref, D=self.D[i],
-                          extras=extras, scenario=self.scenario, label=f"run {i}", settings=self.settings(i),
-                          sensors={s: v[i] for s, v in self.sensors.items()})
+        lit = self.q_led is not None and bool(np.isfinite(self.q_led[i, 0]))
+        q_led = self.q_led[i] if lit else None  # type: ignore[index]
+        return Trajectory(t=self.t, q0=self.q0 if q_led is None else self.q0 + q_led, X=self.X[i], y=self.y[i],
+                          y_ref=self.y_ref, D=self.D[i], extras=extras, scenario=self.scenario, label=f"run {i}",
+                          settings=self.settings(i), sensors={s: v[i] for s, v in self.sensors.items()},
+                          q_led=q_led)
 
 
 __all__ = ["MODEL_FIELDS", "PLANT_FIELDS", "BatchResult"]

@@ -24,6 +24,21 @@ t [h] the sample time, u_prev [h^-1] the D applied over the last interval (nan a
 reference, Ts [h] the sampling period and D_min, D_max [h^-1] the controller's bounds. Both
 are numba functions defined at the top level of an importable module (the engine's dispatch
 imports them by name, so that it can be compiled once and cached on disk).
+
+Two-input laws (light as a second actuator) and laws that read sensors
+---------------------------------------------------------------------
+A law that declares ``actuators=("D", "q_led")`` or a sensor (``sensors``, a subset of :data:`LAW_SENSORS`)
+has the *extended* step::
+
+    step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max, z) -> (D, q_led)
+
+q0 is then the incident light (ambient + LED) and ``z`` a float array of :data:`NZ` entries: ``z[Z_LIGHT_BACK]``
+the back-light reading G(L) [µmol m^-2 s^-1] and ``z[Z_OXYGEN]`` the oxygen-rate reading <J_O2> X
+[mol m^-3 s^-1] (nan when bad; filled only for a sensor the law declares), ``z[Z_QLED]`` the LED light applied
+over the last interval [µmol m^-2 s^-1], ``z[Z_QMIN]``, ``z[Z_QMAX]`` the LED's range and ``z[Z_QSTEP]`` the most
+it may move this sample (rate x Ts) [µmol m^-2 s^-1], all nan in a run without an LED. A returned q_led of nan
+holds the LED (and is all a run without an LED reads); the D returned is finite, within D_min..D_max, whatever
+z holds. The reset is unchanged.
 """
 
 from __future__ import annotations
@@ -39,6 +54,14 @@ from numpy.typing import NDArray
 from .. import checks
 
 RULES = ("positive", "nonzero")
+ACTUATORS = ("D", "q_led")
+"""What a law may move: the pump's D and the LED's light."""
+LAW_SENSORS = ("light_back", "oxygen_rate")
+"""The sensors a law may read (those of :data:`pbrlab.sensors.SENSORS`, in their order)."""
+Z_LIGHT_BACK, Z_OXYGEN, Z_QLED, Z_QMIN, Z_QMAX, Z_QSTEP = range(6)
+"""Entries of the extended step's ``z`` (see the module docstring)."""
+NZ = 6
+"""Entries of ``z``."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +191,11 @@ class Law:
     regulates : str
         The variable the law regulates: ``"X"`` (on the scenario's X reference: the X-tracking figures of
         :mod:`pbrlab.metrics` score it) or another name (``"mu"``: those figures do not apply).
+    actuators : tuple of str
+        What the law moves: ``("D",)`` (default) or ``("D", "q_led")`` (the LED too, :data:`ACTUATORS`).
+    sensors : tuple of str
+        The sensors the law reads besides y and q0, a subset of :data:`LAW_SENSORS` (default none). A law with
+        either non-default has the extended step (module docstring).
     """
 
     name: str
@@ -187,8 +215,18 @@ class Law:
     linearization: Callable[..., tuple[Any, Any, Any, Any]] | None = None
     make_controller: Callable[..., Any] | None = None
     regulates: str = "X"
+    actuators: tuple[str, ...] = ("D",)
+    sensors: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        if not isinstance(self.actuators, tuple) or self.actuators not in (("D",), ACTUATORS):
+            raise ValueError(f"Law.actuators of {self.name!r} must be ('D',) or ('D', 'q_led'), "
+                             f"got {checks.show(self.actuators)}")
+        if (not isinstance(self.sensors, tuple) or any(s not in LAW_SENSORS for s in self.sensors)
+                or len(set(self.sensors)) != len(self.sensors)):
+            raise ValueError(f"Law.sensors of {self.name!r} must be a tuple of distinct names of "
+                             f"{', '.join(LAW_SENSORS)}, got {checks.show(self.sensors)}")
+        object.__setattr__(self, "sensors", tuple(s for s in LAW_SENSORS if s in self.sensors))
         if not isinstance(self.name, str) or not self.name or any(c.isspace() for c in self.name):
             raise ValueError(f"Law.name must be a non-empty string without spaces, got {checks.show(self.name)}")
         checks.integer("Law.n_fp", self.n_fp, low=0, high=10**6)
@@ -203,6 +241,11 @@ class Law:
         from .. import config
 
         config.register(self.name, {t.name: t.default for t in self.params})
+
+    @property
+    def extended(self) -> bool:
+        """True for a law with the extended step (it moves the LED or reads a sensor)."""
+        return self.actuators != ("D",) or bool(self.sensors)
 
     @property
     def tunings(self) -> tuple[str, ...]:
@@ -280,4 +323,5 @@ def derivative(f: Callable[[float], float], x: float, rel_step: float = EPS_X) -
     return (8.0 * (f(x + h) - f(x - h)) - (f(x + 2.0 * h) - f(x - 2.0 * h))) / (12.0 * h)
 
 
-__all__ = ["EPS_X", "RULES", "Law", "Packed", "Tuning", "derivative", "one_run"]
+__all__ = ["ACTUATORS", "EPS_X", "LAW_SENSORS", "NZ", "RULES", "Z_LIGHT_BACK", "Z_OXYGEN", "Z_QLED", "Z_QMAX",
+           "Z_QMIN", "Z_QSTEP", "Law", "Packed", "Tuning", "derivative", "one_run"]

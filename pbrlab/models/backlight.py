@@ -26,12 +26,16 @@ Units: X [kg m^-3], q0 and every irradiance [µmol m^-2 s^-1].
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import checks
+from .. import jit as nb
 from . import light
 from .domain import Q0_MAX, as_state
+from .kernels import JIT, P_L, light_constants, mean_oxygen_rate
 from .takache import TakacheModel
 
 Array = NDArray[np.float64]
@@ -90,6 +94,63 @@ def compensation_irradiance(q0: ArrayLike, plant: TakacheModel | None = None) ->
     return G[()] if G.ndim == 0 else G
 
 
+@nb.njit(**JIT)
+def back_light(X, q0, P):
+    """G(L) [µmol m^-2 s^-1] of the packed plant P at X [kg m^-3] under the incident q0 [µmol m^-2 s^-1]:
+    4 alpha q0 E / ((1 + alpha)^2 - (1 - alpha)^2 E^2), E = exp(-kappa X L) (eq. 5 at z = L). The one formula of
+    the back light: :func:`back_irradiance` and the compiled loop's sensor call it."""
+    Ea, kappa, alpha = light_constants(q0, P)
+    E = math.exp(-(X * (kappa * P[P_L])))
+    ap, am = 1.0 + alpha, 1.0 - alpha
+    return 4.0 * alpha * q0 * E / (ap * ap - am * am * E * E)
+
+
+@nb.njit(**JIT)
+def oxygen_reading(X, q0, P):
+    """The culture's oxygen production rate <J_O2> X [mol m^-3 s^-1] of the packed plant P at X [kg m^-3] under
+    q0 [µmol m^-2 s^-1] (:func:`pbrlab.models.kernels.mean_oxygen_rate` times X): what the oxygen sensor reads."""
+    Ea, kappa, alpha = light_constants(q0, P)
+    return mean_oxygen_rate(X, q0, Ea, kappa, alpha, P) * X
+
+
+@nb.njit(**JIT)
+def _each(oxygen, X, q0, P, out):
+    """out[i] = :func:`oxygen_reading` (``oxygen``) or :func:`back_light` of X[i], q0[i] (1-D arrays)."""
+    for i in range(out.size):
+        out[i] = oxygen_reading(X[i], q0[i], P) if oxygen else back_light(X[i], q0[i], P)
+
+
+def _lanes(oxygen: bool, X: Array, q0: Array, plant: TakacheModel) -> Array:
+    """:func:`oxygen_reading` (``oxygen``) or :func:`back_light` over ``broadcast(X, q0)``."""
+    Xb, qb = np.broadcast_arrays(X, q0)
+    out = np.empty(Xb.shape)
+    _each(oxygen, np.ascontiguousarray(Xb, dtype=float).reshape(-1), np.ascontiguousarray(qb, dtype=float).reshape(-1),
+          plant.packed, out.reshape(-1))
+    return out[()] if out.ndim == 0 else out
+
+
+def oxygen_rate_of(X: ArrayLike, q0: ArrayLike, plant: TakacheModel | None = None) -> Array:
+    """The culture's oxygen production rate <J_O2> X [mol m^-3 s^-1] (:func:`oxygen_reading` over arrays).
+
+    Parameters
+    ----------
+    X : array_like
+        Biomass concentration [kg m^-3], in [0, X_MAX].
+    q0 : array_like
+        Incident light [µmol m^-2 s^-1], in [0, Q0_MAX].
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+
+    Returns
+    -------
+    ndarray
+        Shape ``broadcast(X, q0)``.
+    """
+    m = _plant(plant)
+    X, q0 = as_state(X, q0)
+    return _lanes(True, X, q0, m)
+
+
 def back_irradiance(X: ArrayLike, q0: ArrayLike, plant: TakacheModel | None = None) -> Array:
     """The light transmitted at the back of the culture, G(L) of eq. (5) [µmol m^-2 s^-1].
 
@@ -111,7 +172,7 @@ def back_irradiance(X: ArrayLike, q0: ArrayLike, plant: TakacheModel | None = No
     """
     m = _plant(plant)
     X, q0 = as_state(X, q0)
-    return light.irradiance(m.params.L, X, q0, m.params)
+    return _lanes(False, X, q0, m)
 
 
 def backlight_biomass(q0: ArrayLike, plant: TakacheModel | None = None,
@@ -153,4 +214,5 @@ def backlight_biomass(q0: ArrayLike, plant: TakacheModel | None = None,
     return X[()] if X.ndim == 0 else X
 
 
-__all__ = ["back_irradiance", "backlight_biomass", "compensation_irradiance"]
+__all__ = ["back_irradiance", "back_light", "backlight_biomass", "compensation_irradiance", "oxygen_rate_of",
+           "oxygen_reading"]
