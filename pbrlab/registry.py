@@ -24,7 +24,7 @@ from collections.abc import Iterator, Mapping
 from typing import Any
 
 from . import checks, config
-from .control import extremum_seeking, growth_rate, linearizing, model_free, pi
+from .control import backlight, backlight_led, extremum_seeking, growth_rate, linearizing, model_free, pi
 from .control.law import Law, Tuning
 from .models import PlantParams, SimplifiedParams
 from .models.kernels import JIT
@@ -32,7 +32,8 @@ from .models.kernels import JIT
 ControllerKind = Law
 """The former name of a controller kind (a :class:`~pbrlab.control.law.Law`)."""
 
-BUILT_IN: tuple[Law, ...] = (linearizing.LAW, model_free.LAW, pi.LAW, extremum_seeking.LAW, growth_rate.LAW)
+BUILT_IN: tuple[Law, ...] = (linearizing.LAW, model_free.LAW, pi.LAW, extremum_seeking.LAW, growth_rate.LAW,
+                              backlight.LAW, backlight_led.LAW)
 """The laws of pbrlab itself."""
 LAWS: list[Law] = list(BUILT_IN)
 """The registered laws; a law's code in the compiled engine is its index here."""

@@ -62,6 +62,7 @@ from ..models import TakacheModel
 from ..models.backlight import compensation
 from ..models.kernels import NPACK, pack
 from .base import JIT, Bounds, Sample
+from .law import Z_LIGHT_BACK, Law, Packed, Tuning, one_run
 from .pi import INTEGRAL, LAST, pi_gain, pi_step
 
 TAU_C = 1.0
@@ -148,7 +149,7 @@ class BacklightController:
         Target back light G_t [µmol m^-2 s^-1], > 0. Default: the compensation irradiance of Table 1 at
         the first sample's q0 (:func:`default_target`), computed once per run.
     tau_c : float, optional
-        Closed-loop time constant [h], > 0 (default :data:`TAU_C`, 1 h).
+        Closed-loop time constant [h], > 0 (default ``config`` ``backlight.tau_c``, :data:`TAU_C` = 1 h).
     Ts : float, optional
         Sampling period [h], > 0 (default ``config`` ``loop.Ts``).
     bounds : Bounds, optional
@@ -181,7 +182,7 @@ class BacklightController:
     def __init__(self, G_target: float | None = None, tau_c: float | None = None, Ts: float | None = None,
                  bounds: Bounds | None = None, D_init: float | None = None) -> None:
         self.G_target = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
-        self.tau_c = checks.positive("tau_c", TAU_C if tau_c is None else tau_c, "h")
+        self.tau_c = checks.positive("tau_c", config.get("backlight.tau_c", tau_c), "h")
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
                                                                         "a pbrlab.control.Bounds")
@@ -250,4 +251,45 @@ class BacklightController:
         return float(backlight_step(self._st, self._fp, float(sample.q0), G, self.Ts, b.D_min, b.D_max))
 
 
-__all__ = ["NO_SENSOR", "TAU_C", "BacklightController", "default_target"]
+# -- the law ---------------------------------------------------------------------------------------------
+@nb.njit(**JIT)
+def backlight_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max, z):
+    """:func:`backlight_step` in the extended law signature (:mod:`pbrlab.control.law`): G(L) from
+    ``z[Z_LIGHT_BACK]``; the LED is not moved (nan)."""
+    return backlight_step(fs, fp, q0, z[Z_LIGHT_BACK], Ts, D_min, D_max), math.nan
+
+
+@nb.njit(**JIT)
+def backlight_law_reset(fs, ist, fp, ip, D_init):
+    """Start-up state (:func:`backlight_reset`)."""
+    backlight_reset(fs, fp, D_init)
+
+
+def _pack_controller(c: object) -> Packed | None:
+    if type(c) is not BacklightController:
+        return None
+    return one_run(c._fp, np.zeros(0, np.int64), N_FS, 0, c.D_init)
+
+
+def _pack_columns(columns, Ts, n, D_init) -> Packed:
+    N = D_init.size
+    fp = np.empty((N, N_FP))
+    fp[:, FP_TARGET] = math.nan
+    fp[:, FP_TAU] = np.asarray(columns["tau_c"], float)
+    fp[:, FP_PLANT:] = table1()
+    return Packed(fp, np.zeros((N, 0), np.int64), np.full(N, N_FS, np.int64), np.zeros(N, np.int64), D_init)
+
+
+LAW = Law(
+    name="backlight", description="the back-light rule by D: the PI on ln(q0/G(L)) holding G(L) at G_c of Table 1 "
+                                  "(light fixed; the photodiode behind the reactor)",
+    params=(Tuning("tau_c", TAU_C, "h", "positive", "--tau-c", "closed-loop time constant of the PI (SIMC)"),),
+    cls=BacklightController, step=backlight_law_step, reset=backlight_law_reset, n_fp=N_FP, n_ip=0,
+    pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("target", TARGET),
+    settings=lambda c: {"tau_c": c.tau_c, "G_target": c.G_target}, sensors=("light_back",))
+"""The back-light rule by D as a controller kind."""
+
+
+__all__ = ["FP_PLANT", "FP_TARGET", "FP_TAU", "LAW", "NO_SENSOR", "N_FP", "N_FS", "TARGET", "TAU_C",
+           "BacklightController", "backlight_law_reset", "backlight_law_step", "backlight_reset", "backlight_step",
+           "backlight_target", "default_target", "table1"]

@@ -76,7 +76,7 @@ from .. import checks, config
 from .. import jit as nb
 from .backlight import FP_PLANT, N_FS, TARGET, backlight_target, table1
 from .base import JIT, Bounds, LightBounds, Move, Sample
-from .law import Law, Packed, Tuning, derivative, one_run
+from .law import Z_LIGHT_BACK, Z_QLED, Z_QMAX, Z_QMIN, Z_QSTEP, Law, Packed, Tuning, derivative, one_run
 
 NAME = "backlight-led"
 INTEGRAL, LAST_Q = 0, 1
@@ -280,9 +280,10 @@ class BacklightLEDController:
     Parameters
     ----------
     D_fixed : float, optional
-        The dilution rate held [h^-1], > 0 (default :data:`D_FIXED`, 0.045).
+        The dilution rate held [h^-1], > 0 (default ``config`` ``backlight-led.D_fixed``, :data:`D_FIXED` = 0.045).
     tau_ratio : float, optional
-        Closed-loop time constant as a multiple of the delay theta [-], > 0 (default :data:`TAU_RATIO`, 1).
+        Closed-loop time constant as a multiple of the delay theta [-], > 0 (default ``config``
+        ``backlight-led.tau_ratio``, :data:`TAU_RATIO` = 1).
     G_target : float, optional
         Target back light [µmol m^-2 s^-1], > 0. Default: G_c of Table 1 at q_e (module docstring).
     Ts : float, optional
@@ -311,8 +312,8 @@ class BacklightLEDController:
 
     def __init__(self, D_fixed: float | None = None, tau_ratio: float | None = None, G_target: float | None = None,
                  Ts: float | None = None, bounds: Bounds | None = None, led: LightBounds | None = None) -> None:
-        self.D_fixed = checks.positive("D_fixed", D_FIXED if D_fixed is None else D_fixed, "h^-1")
-        self.tau_ratio = checks.positive("tau_ratio", TAU_RATIO if tau_ratio is None else tau_ratio)
+        self.D_fixed = checks.positive("D_fixed", config.get(f"{NAME}.D_fixed", D_fixed), "h^-1")
+        self.tau_ratio = checks.positive("tau_ratio", config.get(f"{NAME}.tau_ratio", tau_ratio))
         self.G_target = None if G_target is None else checks.positive("G_target", G_target, "µmol m^-2 s^-1")
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
@@ -370,5 +371,53 @@ def _settings(c: BacklightLEDController) -> dict[str, object]:
             "Ti": c.schedule.Ti, "q_e": c.schedule.q_e}
 
 
-__all__ = ["FP_KC", "FP_TI", "LOW", "NAME", "NO_LED", "NO_SENSOR", "N_FP", "BacklightLEDController", "LedSchedule",
-           "led_reset", "led_schedule", "led_step", "pack_params"]
+# -- the law ---------------------------------------------------------------------------------------------
+@nb.njit(**JIT)
+def led_law_step(fs, ist, fp, ip, y, t, u_prev, q0, y_ref, y_ref_dot, Ts, D_min, D_max, z):
+    """:func:`led_step` in the extended law signature (:mod:`pbrlab.control.law`): G(L), the LED's light, range and
+    step from ``z``."""
+    return led_step(fs, fp, q0, z[Z_LIGHT_BACK], z[Z_QLED], z[Z_QMIN], z[Z_QMAX], z[Z_QSTEP], Ts, D_min, D_max)
+
+
+@nb.njit(**JIT)
+def led_law_reset(fs, ist, fp, ip, D_init):
+    """Start-up state (:func:`led_reset`; the LED's light is read from ``z`` at each step)."""
+    led_reset(fs, fp, math.nan)
+
+
+def _pack_controller(c: object) -> Packed | None:
+    if type(c) is not BacklightLEDController:
+        return None
+    return one_run(c._fp, np.zeros(0, np.int64), N_FS, 0, min(max(c.D_fixed, c.bounds.D_min), c.bounds.D_max))
+
+
+def _pack_columns(columns, Ts, n, D_init) -> Packed:
+    D = np.asarray(columns["D_fixed"], float)
+    r = np.asarray(columns["tau_ratio"], float)
+    N = D.size
+    fp = np.empty((N, N_FP))
+    done: dict[tuple[float, float], np.ndarray] = {}
+    for i in range(N):
+        key = (float(D[i]), float(r[i]))
+        if key not in done:
+            sched = led_schedule(key[0], Ts, key[1])
+            done[key] = pack_params(sched.G_t, key[0], sched)
+        fp[i] = done[key]
+    return Packed(fp, np.zeros((N, 0), np.int64), np.full(N, N_FS, np.int64), np.zeros(N, np.int64), D_init)
+
+
+LAW = Law(
+    name=NAME, description="the back-light rule by the LED: D fixed, the LED moved by SIMC's PI for the inverse "
+                           "response of ln G(L) (the gain schedule from Table 1's steady state at D fixed)",
+    params=(Tuning("D_fixed", D_FIXED, "h^-1", "positive", "--D-fixed", "the dilution rate held"),
+            Tuning("tau_ratio", TAU_RATIO, "dimensionless", "positive", "--tau-ratio",
+                   "closed-loop time constant of the LED loop over its inverse-response delay")),
+    cls=BacklightLEDController, step=led_law_step, reset=led_law_reset, n_fp=N_FP, n_ip=0,
+    pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("target", TARGET),
+    settings=_settings, actuators=("D", "q_led"), sensors=("light_back",))
+"""The back-light rule by the LED as a controller kind."""
+
+
+__all__ = ["D_FIXED", "FP_KC", "FP_TI", "LAW", "LOW", "NAME", "NO_LED", "NO_SENSOR", "N_FP", "TAU_RATIO",
+           "BacklightLEDController", "LedSchedule", "led_law_reset", "led_law_step", "led_reset", "led_schedule",
+           "led_step", "pack_params"]

@@ -56,7 +56,8 @@ def led_section(doc: Document, led: dict[str, Any], figure: str | None = None) -
     doc.heading("The back-light rule by the LED")
     lb, o = led["led"], led["optimum"]
     doc.para("BacklightLEDController (pbrlab.control.backlight_led): D held fixed, the LED moved by SIMC's PI for "
-             "an inverse response on ln G(L) - ln G_t (G_t = G_c of Table 1 at the light q_e where a culture at gamma = 1 grows at D). At D fixed more "
+             "an inverse response on ln G(L) - ln G_t (G_t = G_c of Table 1 at the light q_e where a culture at "
+             "gamma = 1 grows at D). At D fixed more "
              "LED light first raises G(L), then grows a culture so much denser that less light reaches the back: "
              "the steady-state gain is negative and a zero in the right half-plane makes the loop slow (days). "
              f"The led reactor (ambient 0), LED {lb['q_min']:g} .. {lb['q_max']:g} µmol m^-2 s^-1, "
