@@ -87,9 +87,14 @@ def test_without_the_sensor_the_first_step_is_a_clear_error():
     c = BacklightController(G_target=9.0)
     with pytest.raises(ValueError, match="light_back"):
         c.step(_sample(None))
-    with pytest.raises(ValueError, match=r"sensors=\('light_back',\)"):
-        simulate(_constant(600.0, 1.0), BacklightController(), seed=0)
     assert "light_back" in NO_SENSOR
+    # a registered kind since the compiled loop carries sensors: simulate reads the photodiode the law declares
+    # (tests/control/test_backlight_kinds.py); stepped from Python without the sensor it is still this error
+    class Python(BacklightController):
+        pass
+
+    with pytest.raises(ValueError, match=r"sensors=\('light_back',\)"):
+        simulate(_constant(600.0, 1.0), Python(), seed=0)
 
 
 def test_the_default_target_is_the_compensation_irradiance_at_the_first_light_once():
