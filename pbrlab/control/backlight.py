@@ -286,7 +286,7 @@ LAW = Law(
     params=(Tuning("tau_c", TAU_C, "h", "positive", "--tau-c", "closed-loop time constant of the PI (SIMC)"),),
     cls=BacklightController, step=backlight_law_step, reset=backlight_law_reset, n_fp=N_FP, n_ip=0,
     pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("target", TARGET),
-    settings=lambda c: {"tau_c": c.tau_c, "G_target": c.G_target}, sensors=("light_back",))
+    settings=lambda c: {"tau_c": c.tau_c, "G_target": c.G_target}, sensors=("light_back",), regulates="light_back")
 """The back-light rule by D as a controller kind."""
 
 

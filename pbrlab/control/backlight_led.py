@@ -414,7 +414,7 @@ LAW = Law(
                    "closed-loop time constant of the LED loop over its inverse-response delay")),
     cls=BacklightLEDController, step=led_law_step, reset=led_law_reset, n_fp=N_FP, n_ip=0,
     pack_controller=_pack_controller, pack_columns=_pack_columns, diagnostic=("target", TARGET),
-    settings=_settings, actuators=("D", "q_led"), sensors=("light_back",))
+    settings=_settings, actuators=("D", "q_led"), sensors=("light_back",), regulates="light_back")
 """The back-light rule by the LED as a controller kind."""
 
 
