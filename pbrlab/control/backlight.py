@@ -40,8 +40,10 @@ only.
 
 Bad and absent samples
 ----------------------
-* No photodiode (``Sample.light_back`` is None): ``ValueError`` at the first step (the controller cannot
-  run without the sensor; ask for it with ``simulate(..., sensors=("light_back",))``).
+* No photodiode (``Sample.light_back`` is None, a controller stepped from Python without the sensor; the
+  registered kind ``backlight`` reads its own in the compiled loop): every sample is a bad reading (D held,
+  D_init before any good one), and a ``RuntimeWarning`` says so once per run (the protocol: a controller
+  returns a D whatever the sample holds).
 * A reading that is nan, inf or <= 0, or a q0 that is not finite or lies at or below G_t (no culture can
   transmit that much: the target cannot be held): the last D is held and the integral frozen (before any
   good sample, D_init).
@@ -53,6 +55,7 @@ Units: D [h^-1], G(L), G_t and q0 [µmol m^-2 s^-1], tau_c and Ts [h].
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -69,7 +72,7 @@ TAU_C = 1.0
 """Default closed-loop time constant [h] (that of the PI's default, ``pi.tau_c``: a choice)."""
 NO_SENSOR = ("BacklightController needs the back-light photodiode, but Sample.light_back is None (no such "
              "sensor); run it with simulate(..., sensors=('light_back',))")
-"""The error of a step on a sample without the back-light sensor."""
+"""The warning of a run stepped without the back-light sensor (D held)."""
 
 
 TARGET = 2
@@ -227,6 +230,7 @@ class BacklightController:
     def reset(self) -> None:
         """Forget the run: the integral and the last D at D_init, the default target not yet computed."""
         backlight_reset(self._st, self._fp, self.bounds.clip(self.D_init, self.bounds.D_min))
+        self._warned = False
 
     def step(self, sample: Sample) -> float:
         """D [h^-1] for one sample (its ``light_back`` and ``q0`` are read; module docstring for bad ones).
@@ -238,15 +242,19 @@ class BacklightController:
 
         Raises
         ------
-        ValueError
-            On a sample without the sensor (``light_back`` None). With the default target, samples before
-            the first finite q0 > 0 hold D (the target is taken from that first good light).
+        RuntimeWarning
+            On the first sample of a run without the sensor (``light_back`` None; D is held). With the default
+            target, samples before the first finite q0 > 0 hold D (the target is taken from that first good light).
         TypeError
             On a ``light_back`` that is not a number (a bool, a string); nan is a bad reading (D held).
         """
-        if sample.light_back is None:
-            raise ValueError(NO_SENSOR)
-        G = checks.reading("light_back", sample.light_back)
+        if sample.light_back is None:  # no such sensor: a bad reading at every sample (D held), said once a run
+            if not self._warned:
+                warnings.warn(NO_SENSOR, RuntimeWarning, stacklevel=2)
+                self._warned = True
+            G = math.nan
+        else:
+            G = checks.reading("light_back", sample.light_back)
         b = self.bounds
         return float(backlight_step(self._st, self._fp, float(sample.q0), G, self.Ts, b.D_min, b.D_max))
 

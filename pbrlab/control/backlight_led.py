@@ -57,8 +57,10 @@ limit, ``Z_QSTEP``) and the error pushes it further. The LED light returned lies
 the rate limit (:func:`~pbrlab.control.base.clip_light`). The integral starts at the first good sample's
 ln q0 (bumpless).
 
-Bad and absent samples: no photodiode (``light_back`` None) or no LED (``q_led`` None) is a ValueError at the
-first step (a configuration error). A reading that is nan, inf or <= 0, a q0 not finite or <= 0, or an
+Bad and absent samples: without an LED (``q_led`` None) the controller returns the plain D_fixed (the compiled
+step: q_led nan); without the photodiode (``light_back`` None) every sample is a bad reading; each is said once
+a run by a ``RuntimeWarning`` (the protocol: a controller returns a D whatever the sample holds). A reading
+that is nan, inf or <= 0, a q0 not finite or <= 0, or an
 LED light not known holds the LED (q_led nan: the core holds it) and freezes the integral; D is always
 D_fixed within the pump's bounds.
 
@@ -68,6 +70,7 @@ Units: D [h^-1], G(L), G_t, q0 and q_led [µmol m^-2 s^-1], tau_c, theta, Ts [h]
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,8 +99,8 @@ LOW = 1e-6
 """Smallest incident light the integral is kept above [µmol m^-2 s^-1] (its logarithm must be finite)."""
 NO_SENSOR = ("BacklightLEDController needs the back-light photodiode, but Sample.light_back is None (no such "
              "sensor); run it with simulate(..., sensors=('light_back',))")
-NO_LED = ("BacklightLEDController moves the LED, but Sample.q_led is None (the run has no LED); "
-          "pass led=LightBounds(...)")
+NO_LED = ("BacklightLEDController moves the LED, but Sample.q_led is None (the run has no LED): it holds D_fixed "
+          "alone; pass led=LightBounds(...)")
 
 
 @dataclass(frozen=True)
@@ -338,8 +341,14 @@ class BacklightLEDController:
     def reset(self) -> None:
         """Forget the run: the integral not started."""
         led_reset(self._st, self._fp, self.led.q_init)
+        self._warned: set[str] = set()
 
-    def step(self, sample: Sample) -> Move:
+    def _warn(self, text: str) -> None:
+        if text not in self._warned:
+            warnings.warn(text, RuntimeWarning, stacklevel=3)
+            self._warned.add(text)
+
+    def step(self, sample: Sample) -> Move | float:
         """The move for one sample: D_fixed and the LED light (nan: hold) [h^-1, µmol m^-2 s^-1].
 
         Parameters
@@ -347,20 +356,28 @@ class BacklightLEDController:
         sample : Sample
             The measurement: ``light_back`` G(L), ``q0`` (incident) and ``q_led`` [µmol m^-2 s^-1].
 
+        Returns
+        -------
+        Move or float
+            The move; in a run without an LED (``q_led`` None) the plain D_fixed (within the bounds), with a
+            ``RuntimeWarning`` once a run. Without the photodiode every sample is a bad reading (the LED held,
+            a ``RuntimeWarning`` once a run).
+
         Raises
         ------
-        ValueError
-            On a sample without the photodiode or without the LED (a run without them).
         TypeError
             On a ``light_back`` that is not a number; nan is a bad reading (the LED held).
         """
-        if sample.light_back is None:
-            raise ValueError(NO_SENSOR)
-        if sample.q_led is None:
-            raise ValueError(NO_LED)
-        G = checks.reading("light_back", sample.light_back)
-        q_prev = checks.reading("q_led", sample.q_led)
         b, led = self.bounds, self.led
+        if sample.q_led is None:  # no LED: D_fixed alone (a plain D), said once a run
+            self._warn(NO_LED)
+            return min(max(self.D_fixed, b.D_min), b.D_max)
+        if sample.light_back is None:  # no photodiode: a bad reading at every sample (the LED held)
+            self._warn(NO_SENSOR)
+            G = math.nan
+        else:
+            G = checks.reading("light_back", sample.light_back)
+        q_prev = checks.reading("q_led", sample.q_led)
         D, q = led_step(self._st, self._fp, float(sample.q0), G, q_prev, led.q_min, led.q_max, led.rate * self.Ts,
                         self.Ts, b.D_min, b.D_max)
         return Move(float(D), float(q))

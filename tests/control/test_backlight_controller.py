@@ -83,18 +83,27 @@ def test_a_bad_light_or_a_target_at_the_light_holds_d():
     assert c.step(_sample(5.0, q0=0.0)) == 0.07
 
 
-def test_without_the_sensor_the_first_step_is_a_clear_error():
-    c = BacklightController(G_target=9.0)
-    with pytest.raises(ValueError, match="light_back"):
-        c.step(_sample(None))
+def test_without_the_sensor_d_is_held_and_a_warning_says_so_once():
+    # the protocol (pbrlab.control.check): a D whatever the sample holds; the missing sensor said once a run
+    c = BacklightController(G_target=9.0, D_init=0.07)
+    with pytest.warns(RuntimeWarning, match=r"light_back.*sensors=\('light_back',\)"):
+        assert c.step(_sample(None)) == 0.07
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert c.step(_sample(None)) == 0.07  # said once
+    assert c.step(_sample(12.0)) < 0.07  # the first good reading moves the PI (more light than G_t: less D)
     assert "light_back" in NO_SENSOR
+
     # a registered kind since the compiled loop carries sensors: simulate reads the photodiode the law declares
-    # (tests/control/test_backlight_kinds.py); stepped from Python without the sensor it is still this error
+    # (tests/control/test_backlight_kinds.py); stepped from Python without the sensor, D is held at D_init
     class Python(BacklightController):
         pass
 
-    with pytest.raises(ValueError, match=r"sensors=\('light_back',\)"):
-        simulate(_constant(600.0, 1.0), Python(), seed=0)
+    with pytest.warns(RuntimeWarning, match="light_back"):
+        tr = simulate(_constant(600.0, 1.0), Python(D_init=0.1), seed=0)
+    assert np.all(tr.D[:-1] == 0.1)
 
 
 def test_the_default_target_is_the_compensation_irradiance_at_the_first_light_once():

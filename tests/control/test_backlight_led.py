@@ -117,12 +117,13 @@ def test_the_controller_returns_a_move_and_is_the_step():
     assert first != c.schedule.q_e
 
 
-def test_without_the_sensor_or_the_led_the_first_step_is_a_clear_error():
-    c = BacklightLEDController()
-    with pytest.raises(ValueError, match="light_back"):
-        c.step(Sample(t=0.0, y=0.2, y_ref=0.0, q0=300.0, q_led=300.0))
-    with pytest.raises(ValueError, match=r"led=LightBounds"):
-        c.step(Sample(t=0.0, y=0.2, y_ref=0.0, q0=300.0, light_back=5.0))
+def test_without_the_sensor_or_the_led_it_keeps_the_protocol_and_says_so():
+    c = BacklightLEDController(D_fixed=0.04)
+    with pytest.warns(RuntimeWarning, match="light_back"):
+        m = c.step(Sample(t=0.0, y=0.2, y_ref=0.0, q0=300.0, q_led=300.0))
+    assert m.D == 0.04 and math.isnan(m.q_led)  # no photodiode: the LED held
+    with pytest.warns(RuntimeWarning, match=r"led=LightBounds"):
+        assert c.step(Sample(t=0.0, y=0.2, y_ref=0.0, q0=300.0, light_back=5.0)) == 0.04  # no LED: a plain D
     assert "light_back" in NO_SENSOR and "LightBounds" in NO_LED
 
 
