@@ -38,6 +38,21 @@ q0 only through the acclimated absorption Ea(q0) (7.9 to 10.0 µmol m^-2 s^-1 ov
 recomputing it at each sample would put the kinetic model into the law. The law itself reads G(L) and q0
 only.
 
+The default is computed *in the compiled step* (:func:`backlight_target`), from Table 1's packed plant
+carried in the law's parameters, by :func:`pbrlab.models.backlight.compensation` (the one closed form of G_c,
+which :func:`~pbrlab.models.backlight.compensation_irradiance` also calls): the first light is known only
+when the run starts (a batch run or a sweep row has no controller object to ask, and a scenario's light may
+start at night), so it cannot be packed as a number beforehand. The Python controller steps that same
+compiled function on its own state, so both give the same bits.
+
+The compiled kind
+-----------------
+:data:`LAW` (``backlight``, tuning ``tau_c``) declares the sensor ``light_back``: the engine computes the
+photodiode's reading with simulate's noise stream and passes it in ``z[Z_LIGHT_BACK]``
+(:mod:`pbrlab.control.law`), so ``simulate``, ``simulate_batch``, sweeps and ``pbrlab simulate --controller
+backlight`` run it compiled. The operator's ``G_target`` travels from the controller object only (a batch run
+takes the default). It regulates G(L), not X: the X-tracking figures (and ``pbrlab tune``) do not apply.
+
 Bad and absent samples
 ----------------------
 * No photodiode (``Sample.light_back`` is None, a controller stepped from Python without the sensor; the
