@@ -47,17 +47,18 @@ MODEL_STEP = {"mu0": 0.18, "mu_r": 0.03, "alpha_hat": 0.6, "Ea_hat": 180.0, "K_I
               "L": 0.06}  # field -> its perturbed value, in the units of SimplifiedParams (defaults: Table 2)
 TUNING_STEP = {"lam": 2.0, "a": -0.3, "Kp": 3.0, "tau": 1.0, "tau_c": 0.5,  # h^-1, kg m^-3, h^-1, h, h
                "q_scale": 400.0, "es_period": 2.4, "es_step": 0.5,  # µmol m^-2 s^-1, h, fraction
-               "mu_ref": 0.03, "K_mu": 2.0, "tau_mu": 2.0}  # h^-1, -, h
+               "mu_ref": 0.03, "K_mu": 2.0, "tau_mu": 2.0,  # h^-1, -, h
+               "D_fixed": 0.03}  # h^-1 (backlight-led: on light-step, no LED, D_fixed alone)
 TUNING_KIND = {"lam": "model-based", "a": "model-free", "Kp": "model-free", "tau": "model-free", "tau_c": "pi",
                **{k: "extremum-seeking" for k in ("q_scale", "es_period", "es_step")},
-               **{k: "growth-rate" for k in ("mu_ref", "K_mu", "tau_mu")}}
+               **{k: "growth-rate" for k in ("mu_ref", "K_mu", "tau_mu")}, "D_fixed": "backlight-led"}
 KINDS = ("model-based", "model-free", "pi", "extremum-seeking", "growth-rate")
 # The optimizer's trials made short enough for three within the 6 h cases (es_period [h]), its setpoint nearly flat in
 # the light (q_scale [µmol m^-2 s^-1]) and its step small (es_step, a fraction), so that its iP regulates (D > 0)
 # after each trial. Its gain and least step act only on a secant that falls between the step bounds, which these
 # cases do not give: tests/control/test_extremum_seeking.py holds them to the single run on days of light.
 BASE = {"es_period": 2.0, "q_scale": 1e4, "es_step": 0.1}
-ELSEWHERE = {"es_gain", "es_min_step"}
+ELSEWHERE = {"es_gain", "es_min_step", "tau_ratio"}  # tau_ratio moves the LED only: tests/control/test_backlight_kinds
 NOISE = 0.02
 RTOL = 1e-9      # engine versus single run
 MOVES = 1e-5     # least max |X / X_nominal - 1| of a perturbation: 10^4 times RTOL
