@@ -26,7 +26,7 @@ from pbrlab.control import LinearizingController, ModelFreeController, PIControl
 from pbrlab.control.extremum_seeking import ExtremumSeekingController
 from pbrlab.control.growth_rate import GrowthRateController
 from pbrlab.models import PlantParams, SimplifiedModel, SimplifiedParams
-from pbrlab.registry import TUNINGS
+from pbrlab.registry import TUNINGS, get_kind
 from pbrlab.scenarios import DaylightProfile, Scenario, StepProfile
 from pbrlab.simulate import simulate
 
@@ -66,7 +66,7 @@ MOVES = 1e-5     # least max |X / X_nominal - 1| of a perturbation: 10^4 times R
 
 def _perturbations() -> list[tuple[str, str, str | None, object]]:
     """(label, controller kind, run column or None, value): the nominal runs, then one change each."""
-    out = [(f"nominal {k}", k, None, None) for k in KINDS]
+    out = [(f"nominal {k}", k, None, None) for k in (*KINDS, "backlight-led")]  # the last for D_fixed's move
     out += [(f"plant.{f} {k}", k, f"plant.{f}", v) for f, v in PLANT_STEP.items() for k in KINDS]
     out += [(f"model.{f}", "model-based", f"model.{f}", v) for f, v in MODEL_STEP.items()]
     out += [(f"{t}", TUNING_KIND[t], t, v) for t, v in TUNING_STEP.items()]
@@ -107,6 +107,8 @@ def _single_run(sc: Scenario, kind: str, column: str | None, value, Ts: float, n
         c = ExtremumSeekingController(Ts=Ts, **{**BASE, **tune})
     elif kind == "growth-rate":
         c = GrowthRateController(Ts=Ts, **tune)
+    elif kind == "backlight-led":
+        c = get_kind(kind).make(Ts=Ts, **tune)
     else:
         c = PIController(Ts=Ts, **tune)
     return simulate(sc, UserController(c), plant=plant, noise=noise, seed=seed, Ts=Ts)
