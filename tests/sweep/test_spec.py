@@ -249,7 +249,8 @@ ERRORS = [
     (("grid", "X0"), [2e4], r"\[grid\] X0: X0 must lie in \(0, 10000\] kg m\^-3, got 20000.0"),
     (("grid", "noise"), {"linspace": [0.0, 0.1, 10**8]}, r"linspace needs an integer n in \[1, 10000\]"),
     (("controller", 0, "kind"), ["pi"],
-     r"#1 kind: must be one of 'model-based', 'model-free', 'pi', 'extremum-seeking', 'growth-rate', 'backlight', 'backlight-led', got \['pi'\]"),
+     r"#1 kind: must be one of 'model-based', 'model-free', 'pi', 'extremum-seeking', 'growth-rate', 'backlight', "
+     r"'backlight-led', got \['pi'\]"),
     (("sweep", "name"), "../../etc", r"\[sweep\] name: must be at most 200 letters, digits"),
     (("sweep", "name"), "x" * 201, r"\[sweep\] name: must be at most 200 letters, .*got 'xxx"),
     (("sweep", "Ts"), -0.1, r"\[sweep\] Ts: must be > 0 h, got -0.1"),
@@ -261,7 +262,8 @@ ERRORS = [
     (("controller",), [], r"at least one \[\[controller\]\] entry is required"),
     (("controller",), {"kind": "pi"}, r"at least one \[\[controller\]\] entry is required"),
     (("controller", 0, "kind"), "mpc",
-     r"#1 kind: must be one of 'model-based', 'model-free', 'pi', 'extremum-seeking', 'growth-rate', 'backlight', 'backlight-led', got 'mpc'"),
+     r"#1 kind: must be one of 'model-based', 'model-free', 'pi', 'extremum-seeking', 'growth-rate', 'backlight', "
+     r"'backlight-led', got 'mpc'"),
     (("controller", 0, "lam"), 0.0, r"#1 lam: lam must be finite and > 0 h\^-1, got 0.0"),
     (("controller", 1, "tau_c"), [1.0, -1.0], r"#2 tau_c: tau_c must be finite and > 0 h, got -1.0"),
     (("controller", 1, "label"), "model-based", r"#2 label: 'model-based' is also the label of entry #1"),
