@@ -16,7 +16,7 @@ from scipy.optimize import brentq
 from pbrlab import get_scenario, simulate
 from pbrlab.models import TakacheModel
 from pbrlab.models.backlight import backlight_biomass
-from pbrlab.report.backlight import led_rows, led_section
+from pbrlab.report.backlight import led_figure, led_rows, led_section
 from pbrlab.report.document import Document
 from pbrlab.setpoint import optimal_setpoint
 from pbrlab.study import backlight as study
@@ -58,6 +58,8 @@ def test_the_noiseless_loop_settles_at_the_models_steady_state(monkeypatch):
     text = doc.markdown()
     assert "The back-light rule by the LED" in text and f"{q:.1f}" in text
     assert led_rows(out)[0]["q"] == row["q"]["mean"]
+    fig = led_figure(out)
+    assert len(fig.axes) == 2 and len(fig.axes[1].lines) == len(out["runs"]) == 1
 
 
 def test_the_production_of_a_constant_culture_is_d_x():
