@@ -351,17 +351,19 @@ def run_loops(runs: Runs, case: Case, eps: NDArray, record: bool, out: NDArray, 
     if draws is None:
         if any(LAWS[c].sensors for c in np.unique(runs.kind)):
             raise ValueError("a run's law reads sensors: pass their draws (pbrlab.sensors.loop_draws)")
-        draws = (one, one)
-    if sensor_traj is None and record and draws[0] is not one:
+        draws = (None, None)  # the loop compiled without the sensors (numba prunes their branches)
+    if sensor_traj is None and record and draws[0] is not None:
         sensor_traj = (np.empty(draws[0].shape), np.empty(draws[1].shape))  # the law's readings, not kept
     sb, so = sensor_traj if sensor_traj is not None else (one, one)
+    lit = runs.lit
     if led_traj is None:
-        if record and runs.lit:
+        if record and lit:
             raise ValueError("a run has an LED: pass led_traj (N, n+1) to record its light")
         led_traj = one
-    led_out = np.empty(runs.N) if led_out is None else led_out
+    led_out = np.full(runs.N, np.nan) if led_out is None else led_out
+    led = runs.led if lit else None  # None: the loop compiled without the LED (numba prunes its branches)
     args = (runs.kind, runs.plant, runs.fp, runs.ip, runs.n_fs, runs.n_is, runs.lim, runs.diag, runs.X0, runs.noise,
-            eps, runs.led, runs.sensor_noise, *draws, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot,
+            eps, led, runs.sensor_noise, *draws, case.t, case.q0, case.q_stage, case.y_ref, case.y_ref_dot,
             case.h, case.D_min, case.D_max, pl.r, pl.r_next, pl.phase, pl.first, pl.closes, pl.jump, pl.tail,
             pl.bounds, case.washout_x, bool(record), *traj, led_traj, sb, so, out, run_out, led_out)
     if runs.N <= GROUP:  # one group (a simulate): no thread pool to wake, which a loaded machine makes slow

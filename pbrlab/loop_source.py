@@ -5,7 +5,9 @@
 extended step (it moves the LED or reads a sensor, :mod:`pbrlab.control.law`) gets its ``z`` row filled
 before its step (:func:`law_step`). The LED of a lane (light as a second actuator): ``ql_g`` is its light,
 clipped at each sample by :func:`pbrlab.core.light_at` and added to the ambient light over the interval by
-:func:`pbrlab.core.interval_led`; a group without an LED takes :func:`pbrlab.core.interval`, today's step.
+:func:`pbrlab.core.interval_led`. ``LED`` (and a sensor's draws, ``SB``, ``SO``) is None when no run of the call has
+an LED (reads the sensor): numba compiles the loop for that type apart and prunes each ``LED is not None``
+branch, so the loop of runs without an LED is today's, compiled only when first called.
 """
 
 from __future__ import annotations
@@ -76,7 +78,6 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
     qint = np.zeros(G)
     Z = np.full((G, NZ), math.nan)
     sl_g = np.zeros((G, 2))
-    glit = False
     for g in range(gn):
         i = i0 + g
         x[g] = X0[i]
@@ -88,11 +89,11 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
         FPg[g, :] = FP[i]
         IPg[g, :] = IP[i]
         Pg[g, :] = P[i]
-        if math.isfinite(LED[i, 0]):
-            glit = True
-            lit_g[g] = True
-            ql_g[g], qlo_g[g], qhi_g[g], qst_g[g] = LED[i, 0], LED[i, 1], LED[i, 2], LED[i, 3] * Ts
-            Z[g, Z_QMIN], Z[g, Z_QMAX], Z[g, Z_QSTEP] = qlo_g[g], qhi_g[g], qst_g[g]
+        if LED is not None:  # (numba prunes every ``LED is not None`` branch from the loop of runs without an LED)
+            if math.isfinite(LED[i, 0]):
+                lit_g[g] = True
+                ql_g[g], qlo_g[g], qhi_g[g], qst_g[g] = LED[i, 0], LED[i, 1], LED[i, 2], LED[i, 3] * Ts
+                Z[g, Z_QMIN], Z[g, Z_QMAX], Z[g, Z_QSTEP] = qlo_g[g], qhi_g[g], qst_g[g]
         sl_g[g, 0], sl_g[g, 1] = SLV[i, 0], SLV[i, 1]
         lo, hi = lo_g[g], hi_g[g]
         init = clip(LIM[i, 2], lo, lo, hi)
@@ -126,7 +127,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
     X_out, Y_out, D_out, F_out = bare(X_out), bare(Y_out), bare(D_out), bare(F_out)
     for k in range(n + 1):
         rk, rdot, qk, tk = y_ref[k], y_ref_dot[k], q_samp[k], t[k]
-        if glit:  # the incident light at sample k: ambient + the LED's (held over the last interval)
+        if LED is not None:  # the incident light at sample k: ambient + the LED's (held over the last interval)
             for g in range(gn):
                 qin[g] = qk + ql_g[g] if lit_g[g] else qk
         # law by law, each law's lanes in a loop of their own: one loop holds one law's step, so the CPU overlaps
@@ -140,11 +141,12 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
             y = Y[g]
             lane_interval(A, nph, g, xa[g], x[g], D[g], iat, D_min, D_max)
             pump_at(k, g, U[g], D, x, D_min, D_max, A, R, nph, at)
-            if glit and lit_g[g]:
-                light_at(g, qu[g], ql_g, qlo_g[g], qhi_g[g], qst_g[g])
-                qu[g] = math.nan
-                if record:
-                    QL_out[i0 + g, k] = ql_g[g]
+            if LED is not None:
+                if lit_g[g]:
+                    light_at(g, qu[g], ql_g, qlo_g[g], qhi_g[g], qst_g[g])
+                    qu[g] = math.nan
+                    if record:
+                        QL_out[i0 + g, k] = ql_g[g]
             if record:
                 i = i0 + g
                 X_out[i, k] = x[g]
@@ -154,7 +156,7 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
                 D_out[i, k] = D[g]
         if k == n:
             break
-        if glit:
+        if LED is not None:
             for g in range(gn):
                 qint[g] += ql_g[g]
             interval_led(k, D, ql_g, x, xa, Y, eps, i0, k + 1, nz_g, q_stage[k], h, Pg, lc, work, gn, D_min, D_max,
@@ -166,7 +168,8 @@ def group(i0, kind, P, FP, IP, NFS, NIS, LIM, DIAG, X0, noise, eps, LED, SLV, SB
         plan_figures(A, g, t, bounds, Ts, washout_x, out, i0 + g)
         for c in range(NRUN):
             run_out[i0 + g, c] = R[g, c]
-        led_out[i0 + g] = qint[g] * Ts if lit_g[g] else math.nan
+        if LED is not None:
+            led_out[i0 + g] = qint[g] * Ts if lit_g[g] else math.nan
     alive(own)
 
 
@@ -195,15 +198,17 @@ def law_step(c: int, extended: bool, sensors: tuple[str, ...]) -> str:
     """
     head = f"        for j in range(ls[{c}], ls[{c + 1}]):\n            g = lanes[j]\n"
     args = "row(FS, g), row(IS, g), row(FPg, g), row(IPg, g), Y[g], tk, D[g], q, rk, rdot, Ts, lo_g[g], hi_g[g]"
+    q = "            q = qk\n            if LED is not None:\n                q = qin[g]"
     if not extended:
-        return head + f"            q = qin[g] if glit else qk\n            U[g] = _step{c}({args})"
-    body = ["            q = qin[g] if glit else qk", "            zr = row(Z, g)",
+        return head + f"{q}\n            U[g] = _step{c}({args})"
+    body = [q, "            zr = row(Z, g)",
             "            zr[Z_QLED] = ql_g[g] if lit_g[g] else math.nan"]
     for name, slot, fn, draws, rec, lv in (("light_back", "Z_LIGHT_BACK", "back_light", "SB", "SB_out", 0),
                                            ("oxygen_rate", "Z_OXYGEN", "oxygen_reading", "SO", "SO_out", 1)):
         if name in sensors:  # the reading at sample k from the true X and the incident light, its own stream
-            body += [f"            zr[{slot}] = measure({fn}(x[g], q, row(Pg, g)), sl_g[g, {lv}], {draws}[i0 + g, k])",
-                     f"            if record:\n                {rec}[i0 + g, k] = zr[{slot}]"]
+            read = f"measure({fn}(x[g], q, row(Pg, g)), sl_g[g, {lv}], {draws}[i0 + g, k])"
+            body += [f"            if {draws} is not None:", f"                zr[{slot}] = {read}",
+                     f"                if record:\n                    {rec}[i0 + g, k] = zr[{slot}]"]
     body.append(f"            U[g], qu[g] = _step{c}({args}, zr)")
     return head + "\n".join(body)
 
