@@ -17,7 +17,11 @@ noisy measurement, with the error e = X - y_ref:
 * ``harvested`` = int D X dt [kg m^-3] (biomass taken out per m^3 of reactor),
   ``productivity`` = harvested / phase length [kg m^-3 h^-1];
 * ``batch_time`` [h, whole run only]: length of the initial stretch with D = D_min;
-* ``washout``: X fell below ``washout_threshold`` (default 0.01 kg m^-3).
+* ``washout``: X fell below ``washout_threshold`` (default 0.01 kg m^-3);
+* ``q_led_mean`` [µmol m^-2 s^-1, whole run only]: the mean LED light of a run with an LED (light as a second
+  actuator), ``led_energy`` [kWh m^-2]: the electricity its LEDs drew over the run
+  (:meth:`pbrlab.light_value.Prices.power` of the light, at the ``config`` ``light.efficiency``); both nan
+  without an LED (:func:`led_figures`).
 
 A phase owns the sample intervals that start in [t_start, t_end); a reference step at
 a sampling instant belongs to the phase it starts. The run's integrals, pump movement
@@ -42,6 +46,7 @@ from numpy.typing import NDArray
 
 from . import config
 from . import jit as nb
+from .led_figures import led_figures, led_integral
 from .trajectory import Trajectory
 
 BAND = 0.02
@@ -349,6 +354,8 @@ class RunMetrics:
     batch_time: float
     washout: bool
     phases: tuple[PhaseMetrics, ...]
+    q_led_mean: float = math.nan
+    led_energy: float = math.nan
 
     def to_dict(self) -> dict:
         """Plain dict with the phases as a list of dicts."""
@@ -361,17 +368,19 @@ RUN_FIGURES = {
     "IAE": "kg m^-3 h", "ISE": "kg^2 m^-6 h", "offset": "kg m^-3", "offset_pct": "%",
     "reach_time": "h", "settling_time": "h", "total_variation_D": "h^-1", "time_at_bound": "h",
     "harvested": "kg m^-3", "productivity": "kg m^-3 h^-1", "batch_time": "h", "washout": "",
-    "X_min": "kg m^-3", "X_final": "kg m^-3",
+    "X_min": "kg m^-3", "X_final": "kg m^-3", "q_led_mean": "µmol m^-2 s^-1", "led_energy": "kWh m^-2",
 }
 """Per-run figures of the batch engine and their units. IAE, ISE, pump movement, time at a bound,
-harvest, productivity, batch time and washout are whole-run figures as in :func:`run_metrics`;
+harvest, productivity, batch time, washout and the LED's figures are whole-run figures as in :func:`run_metrics`;
 ``offset``, ``offset_pct``, ``reach_time`` and ``settling_time`` belong to the last phase."""
 
 
-def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT_X) -> dict[str, NDArray]:
+def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT_X,
+              led: NDArray | None = None) -> dict[str, NDArray]:
     """The :data:`RUN_FIGURES` of N runs from their phase figures ``out`` (N, P, NFIG) and ``run`` (N, NRUN).
 
-    Whole-run integrals, pump movement and harvest are sums over the phases; t [h] gives the horizon.
+    Whole-run integrals, pump movement and harvest are sums over the phases; t [h] gives the horizon; ``led`` (N,)
+    is the integral of each run's LED light [µmol m^-2 s^-1 h] (nan, or None for all: no LED).
     """
     s = out.sum(axis=1)
     harvested = s[:, F_HARV]
@@ -381,7 +390,8 @@ def whole_run(out: NDArray, run: NDArray, t: NDArray, washout_x: float = WASHOUT
             "reach_time": last[:, F_REACH], "settling_time": last[:, F_SETTLE], "total_variation_D": s[:, F_TV],
             "time_at_bound": s[:, F_BOUND], "harvested": harvested, "productivity": harvested / (t[-1] - t[0]),
             "batch_time": batch, "washout": run[:, R_XMIN] < washout_x, "X_min": run[:, R_XMIN],
-            "X_final": run[:, R_XFINAL]}
+            "X_final": run[:, R_XFINAL], **dict(zip(("q_led_mean", "led_energy"), led_figures(
+                np.full(run.shape[0], math.nan) if led is None else led, float(t[-1] - t[0]))))}
 
 
 def _bound(settings, name: str) -> float:
@@ -433,9 +443,11 @@ def run_metrics(tr: Trajectory, phases: Sequence[tuple[float, float]],
     out, run, plan = _figures(tr, phases, washout_threshold)
     ph = tuple(_phase(out[p], a, b, plan.r[int(np.searchsorted(plan.t, a - 1e-9 * tr.Ts))])
                for p, (a, b) in enumerate(phases))
-    w = whole_run(out[None], run[None], plan.t, washout_threshold)
+    led = np.array([math.nan if tr.q_led is None else led_integral(tr.q_led, tr.Ts)])
+    w = whole_run(out[None], run[None], plan.t, washout_threshold, led)
     return RunMetrics(
         label=tr.label, scenario=tr.scenario, IAE=float(w["IAE"][0]), ISE=float(w["ISE"][0]),
         total_variation_D=float(w["total_variation_D"][0]), time_at_bound=float(w["time_at_bound"][0]),
         harvested=float(w["harvested"][0]), productivity=float(w["productivity"][0]),
-        batch_time=float(w["batch_time"][0]), washout=bool(w["washout"][0]), phases=ph)
+        batch_time=float(w["batch_time"][0]), washout=bool(w["washout"][0]), phases=ph,
+        q_led_mean=float(w["q_led_mean"][0]), led_energy=float(w["led_energy"][0]))

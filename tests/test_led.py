@@ -158,3 +158,17 @@ def test_plant_stepper_and_many_runs():
         p.advance(0.1, [300.0, 400.0])
     trs = simulate_many(sc, [Asks([0.1], [300.0]), HoldD(0.2)], led=LightBounds(), seed=[1, 2])
     assert trs[0].q_led[-1] == 300.0 and np.all(trs[1].q_led == 100.0)
+
+
+def test_led_figures_of_a_run():
+    from pbrlab import config, run_metrics
+
+    sc = _short()
+    tr = simulate(sc, Asks([0.1], [900.0, 300.0, 700.0]), led=LightBounds(rate=1000.0), noise=0.0)
+    m = run_metrics(tr, sc.phases())
+    # the mean LED light over the intervals, and its electricity: power = q / efficiency [W m^-2] over the hours
+    np.testing.assert_allclose(m.q_led_mean, np.mean(tr.q_led[:-1]), rtol=1e-12)
+    eff = config.get("light.efficiency")
+    np.testing.assert_allclose(m.led_energy, np.sum(tr.q_led[:-1] / eff * tr.Ts) / 1000.0, rtol=1e-12)
+    no = run_metrics(simulate(sc, HoldD(0.1), noise=0.0), sc.phases())
+    assert math.isnan(no.q_led_mean) and math.isnan(no.led_energy)

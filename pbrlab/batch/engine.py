@@ -382,7 +382,7 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
             loop.run_loops(part, case, loop.noise_draws(part, n), record, out[a - a0:b - a0],
                            run_out[a - a0:b - a0], tuple(arr[sl] for arr in traj), draws=draws,
                            led_traj=None if QL is None else QL[a:b], led_out=led_int[a:b])
-        for k, v in whole_run(out, run_out, case.t, case.washout_x).items():
+        for k, v in whole_run(out, run_out, case.t, case.washout_x, led_int[a0:b0]).items():
             if k not in metrics:
                 metrics[k] = np.empty(N, dtype=v.dtype)
             metrics[k][a0:b0] = v

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pbrlab import get_scenario, registry, simulate
+from pbrlab import get_scenario, registry, run_metrics, simulate
 from pbrlab.batch import simulate_batch
 from pbrlab.control import LightBounds
 from pbrlab.control.base import clip_light
@@ -64,6 +64,12 @@ def test_a_batch_of_one_and_the_led_columns():
     np.testing.assert_array_equal(res.q_led[0], tr.q_led)
     assert np.all(res.q_led[1] == 300.0)  # a one-input law in a run with an LED: the LED holds
     assert np.all(np.isnan(res.q_led[2]))  # no LED: the light is the scenario's
+    m = run_metrics(tr, sc.phases())  # the batch's LED figures are those of the trajectory, bit for bit
+    assert res.metrics["q_led_mean"][0] == m.q_led_mean and res.metrics["led_energy"][0] == m.led_energy
+    assert np.isnan(res.metrics["q_led_mean"][2]) and np.isnan(res.metrics["led_energy"][2])
+    t0 = res.trajectory(0)
+    np.testing.assert_array_equal(t0.q0, tr.q0)
+    assert t0.settings["led"] == tr.settings["led"]
     no = simulate(sc, LedController(kq=1.0), seed=2)  # no LED: the request is not read
     np.testing.assert_array_equal(res.X[2], no.X)
     assert no.q_led is None
