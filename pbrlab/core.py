@@ -229,8 +229,8 @@ def interval(k, D, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_
 @nb.njit(inline="always", **JIT)
 def interval_led(k, D, ql, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A, nph,
                  t, r, r_next, phase):
-    """:func:`interval` of lanes with an LED: lane g sees the stage light + ql[g] [µmol m^-2 s^-1] (held over the
-    interval; 0 for a lane without an LED, which then has the bits of :func:`interval`)."""
+    """:func:`interval` of lanes with an LED: lane g sees the stage light + ql[g], its LED light in µmol m^-2 s^-1
+    (held over the interval; 0 for a lane without an LED, which then has the bits of :func:`interval`)."""
     _interval(k, D, ql, True, x, xa, y, eps, e0, ke, noise, q_stage, h, P, lc, work, gn, D_min, D_max, figures, A,
               nph, t, r, r_next, phase)
 

@@ -4,7 +4,7 @@ The public API is the ``__all__`` of the modules in :data:`PUBLIC`: each functio
 (its constructor's parameters) and each public method of those classes. numpydoc's validator
 finds a missing docstring (GL08) and a parameter without a description (PR07); this file adds a
 parameter of the signature left out of the docstring (PR01) and a documented parameter the
-signature does not have (PR02). A dataclass may document its fields (its constructor's
+signature does not have (PR02). A dataclass (or a NamedTuple) may document its fields (its constructor's
 parameters) under ``Attributes`` instead of ``Parameters``; a parameter named ``_x`` is not for
 users and need not be documented; a Protocol has no constructor to document.
 
@@ -101,7 +101,8 @@ def _problems(path: str) -> list[str]:
     params = [p for p in doc.signature_parameters if not p.startswith("_")]  # a `_field` is not for users
     if inspect.isclass(obj) and getattr(obj, "_is_protocol", False):
         params = []  # a Protocol is not constructed: no parameters
-    elif inspect.isclass(obj) and dataclasses.is_dataclass(obj):
+    elif inspect.isclass(obj) and (dataclasses.is_dataclass(obj) or (issubclass(obj, tuple)
+                                                                      and hasattr(obj, "_fields"))):
         attrs = {n: (t, d) for names, t, d in doc.doc["Attributes"] for n in names.split(", ")}
         errors += [("PR07", f'Attribute "{n}" has no description') for n, (_, d) in attrs.items()
                    if n in params and n not in documented and not "".join(d).strip()]

@@ -69,7 +69,7 @@ class Sample:
 class Move(NamedTuple):
     """What a controller of a run with an LED may return: the dilution rate and the LED light to hold.
 
-    Parameters
+    Attributes
     ----------
     D : float
         Dilution rate [h^-1].
