@@ -180,7 +180,7 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
                                                                            no_sensor)):
             figs: dict[str, list[float]] = {"X": [], "P": [], "D": []}
             for s in range(seeds):
-                tr = simulate(sc, make(), plant=plant, noise=noise, seed=s, **kw)
+                tr = simulate(sc, cast(Any, make()), plant=plant, noise=noise, seed=s, **kw)
                 last = tr.t >= tr.t[-1] - LOOP_WINDOW - 1e-9
                 figs["X"].append(float(np.mean(tr.X[last])))
                 figs["D"].append(float(np.mean(tr.D[last])))
@@ -302,21 +302,22 @@ def led_loop(*, seeds: int = 3, noise: float | None = None, light_noise: float |
         G_t = math.nan
         for s in range(seeds):
             c = BacklightLEDController(D_fixed=D, led=led)
-            tr = simulate(sc, c, plant=plant, noise=noise, seed=s, led=led, **sens)
+            tr = simulate(sc, cast(Any, c), plant=plant, noise=noise, seed=s, led=led, **sens)  # it returns a Move
+            ql = np.asarray(tr.q_led)
             last = (tr.t >= tr.t[-1] - LOOP_WINDOW - 1e-9) & (tr.t < tr.t[-1] - 1e-9)  # the window's intervals
-            q = float(np.mean(tr.q_led[last]))
+            q = float(np.mean(ql[last]))
             P = led_production(tr, float(tr.t[-1]) - LOOP_WINDOW, float(tr.t[-1]))
             figs["q"].append(q)
             figs["X"].append(float(np.mean(tr.X[last])))
-            figs["G"].append(float(np.mean(tr.light_back[last])))
+            figs["G"].append(float(np.mean(np.asarray(tr.light_back)[last])))
             figs["P"].append(P)
-            figs["value"].append(prices.biomass * L * P - float(np.mean(prices.light_cost(tr.q_led[last]))))
+            figs["value"].append(prices.biomass * L * P - float(np.mean(prices.light_cost(ql[last]))))
             G_t = c.target
             if s == 0:
                 out["runs"][f"D = {D:g}"] = (tr.t, tr.X, tr.q_led)
         ref = led_schedule(D, G_target=G_t)  # the model's steady state at D fixed with G(L) = G_t (brentq)
         q_mean = float(np.mean(figs["q"]))
-        row = {"D": D, "G_t": G_t, "q_ref": ref.q_e, "X_ref": ref.X_e, "P_ref": D * ref.X_e,
+        row: dict[str, Any] = {"D": D, "G_t": G_t, "q_ref": ref.q_e, "X_ref": ref.X_e, "P_ref": D * ref.X_e,
                "P_star": float(fixed_light(q_mean, prices, plant).P),
                "schedule": {"Kc": ref.Kc, "Ti": ref.Ti, "theta": ref.theta, "K": ref.K, "z": ref.z},
                **{k: _figures(v) for k, v in figs.items()}}
@@ -333,7 +334,7 @@ def led_loop(*, seeds: int = 3, noise: float | None = None, light_noise: float |
             per_day, energy, value = [], [], []
             for s in range(seeds):
                 kw = dict(sens, led=bounds) if bounds is not None else sens
-                tr = simulate(sc, make(), plant=plant, noise=noise, seed=s, **kw)
+                tr = simulate(sc, cast(Any, make()), plant=plant, noise=noise, seed=s, **kw)
                 t0, t1 = 48.0, float(tr.t[-1])
                 days = (t1 - t0) / 24.0
                 P = led_production(tr, t0, t1) * 24.0
