@@ -51,7 +51,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
 def _cmd_study_light(args: argparse.Namespace) -> int:
     from .report.light import light_main
 
-    return _run(args, "light", light_main, (ValueError,), "")
+    return _run(args, "light", light_main, (ValueError,), "", mpc=args.mpc)
 
 
 def _cmd_study_calibration(args: argparse.Namespace) -> int:
@@ -100,4 +100,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--out", metavar="DIR", help="output folder (default results/light)")
     q.add_argument("--seeds", type=int, default=5, help="noise seeds of the case-1 runs and of each back-light loop "
                    "(default 5)")
+    q.add_argument("--mpc", action="store_true", help="also run the two-input economic MPC in closed loop (minutes)")
     q.set_defaults(func=_cmd_study_light, workers=1)

@@ -15,11 +15,15 @@ def test_study_light_writes_the_report(tmp_path, capsys):
     assert cli.main(["study", "light", "--out", str(out), "--seeds", "2"]) == 0
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
         "figures", "light.html", "light.json", "light.md"]
-    assert sorted(p.name for p in (out / "figures").iterdir()) == ["backlight.png", "loop.png", "mu.png", "value.png"]
+    assert sorted(p.name for p in (out / "figures").iterdir()) == [
+        "actuator.png", "backlight.png", "loop.png", "mu.png", "value.png"]
     data = json.loads((out / "light.json").read_text())
     assert data["backlight"]["q0"] == [100.0, 600.0, 1000.0] and data["seeds"] == 2
     assert [r["electricity"] for r in data["value"]] == [0.05, 0.15, 0.3]
     assert "P_gamma / P*" in (out / "light.md").read_text()
+    assert [(r["case"], r["electricity"]) for r in data["actuator"]["periodic"]] == [
+        (c, e) for c in ("daylight", "led") for e in (0.05, 0.15, 0.3)]
+    assert [r["design"] for r in data["mu_case2"]] == [r["design"] for r in data["mu"]]
     assert "light.html" in capsys.readouterr().out
 
 

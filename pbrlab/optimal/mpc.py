@@ -40,6 +40,7 @@ is a few kB; :func:`copy.deepcopy` shares them.
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import time
 from collections import Counter
@@ -120,6 +121,11 @@ class EconomicMPC:
     estimator : dict, optional
         Keyword arguments of :class:`~pbrlab.optimal.estimator.BiasEKF` (:data:`~pbrlab.optimal.estimator.SETTINGS`;
         its ``noise`` and ``h_max`` come from here and may not be given).
+    led : LightBounds, optional
+        The LED as a second input: the MPC is then a :class:`~pbrlab.optimal.light_mpc.LightMPC`, ``light`` the
+        *ambient* light, and its steps return :class:`~pbrlab.control.Move` (D, q_led). None: D alone.
+    prices : Prices, optional
+        With ``led``: the prices of its net value (default ``Prices()``).
 
     Raises
     ------
@@ -138,11 +144,30 @@ class EconomicMPC:
     ipopt_options: dict = {}
     """IPOPT options added to the solvers' (none here; a subclass may set some)."""
 
+    two_input: type | None = None
+    """The two-input MPC, :class:`~pbrlab.optimal.light_mpc.LightMPC` (it registers itself as it loads, with
+    ``pbrlab.optimal``)."""
+
+    def __new__(cls, *args: object, led: object = None, **kwargs: object) -> EconomicMPC:
+        """A :attr:`two_input` MPC (both inputs) where ``led`` is given, else this class."""
+        if led is not None and cls is EconomicMPC:
+            if EconomicMPC.two_input is None:
+                raise RuntimeError("the two-input MPC is not loaded: import pbrlab.optimal")
+            return super().__new__(EconomicMPC.two_input)
+        return super().__new__(cls)
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.__signature__ = init_signature(cls)  # type: ignore[attr-defined]  # its own __init__'s, not __new__'s
+
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
                  horizon: float = 24.0, every: int = 1, bounds: Bounds | None = None, n_sub: int | None = None,
                  end: float | None = None, noise: float | None = None, safe_D: float | None = None,
                  max_iter: int = 200, tol: float = 1e-8, time_limit: float | None = None,
-                 estimator: dict | None = None) -> None:
+                 estimator: dict | None = None, led: object = None, prices: object = None) -> None:
+        if led is not None or prices is not None:
+            raise ValueError(f"led and prices make the two-input MPC (EconomicMPC(..., led=LightBounds(...)), "
+                             f"pbrlab.optimal.light_mpc.LightMPC); {type(self).__name__} takes neither")
         forecast = getattr(light, "light", light)
         if not callable(forecast):
             raise TypeError(f"light must be a function q0(t) [µmol m^-2 s^-1] or a scenario, got {checks.show(light)}")
@@ -217,6 +242,11 @@ class EconomicMPC:
         ends, area, theta = self._intervals(ca.vertcat(xi0, xi[: N - 1]).T, (D - b).T, Q)
         J = ca.dot(w * D, area.T) + ca.dot(e, ca.exp(xi))
         nlp = {"x": ca.vertcat(xi, D), "f": -J, "g": xi - ends.T, "p": ca.vertcat(xi0, b, ca.vec(Q), w, e, theta)}
+        self._lbg = self._ubg = 0.0
+        self._solvers(nlp)
+
+    def _solvers(self, nlp: dict) -> None:
+        """The cold and the warm-started IPOPT solvers of the NLP ``nlp``."""
         base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.tol,
                 "ipopt.acceptable_tol": 100.0 * self.tol, "ipopt.max_iter": self.max_iter,
                 "ipopt.max_cpu_time": self.time_limit, "ipopt.max_wall_time": self.time_limit,
@@ -268,13 +298,16 @@ class EconomicMPC:
         """IPOPT's status of the latest solve (None before the first)."""
         return getattr(self, "_last_status", None)
 
-    def _planned(self, t: float) -> float | None:
-        """The last good plan's move for the interval starting at t [h]; None if the plan does not cover it."""
+    def _planned(self, t: float, first: int = 0) -> float | None:
+        """The last good plan's move for the interval starting at t [h]; None if the plan does not cover it.
+
+        ``first``: where the input's block starts in the plan's moves (0: D; N: a second input's).
+        """
         if self._plan is None:
             return None
         j = round((t - self._plan[0]) / self.Ts)
         if 0 <= j < self.N and abs(t - self._plan[0] - j * self.Ts) <= 1e-6 * self.Ts:
-            return float(self._plan[1][j])
+            return float(self._plan[1][first + j])
         return None
 
     def _weights(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -313,7 +346,7 @@ class EconomicMPC:
         """One IPOPT call: (status, solution or None); an exception is a status."""
         try:
             kw = {} if duals is None else {"lam_x0": duals[0], "lam_g0": duals[1]}
-            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, **kw)
+            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **kw)
             status = str(solver.stats().get("return_status", "unknown"))
         except Exception as exc:  # noqa: BLE001 - the loop never sees a solver's exception
             status, sol = f"exception: {type(exc).__name__}", None
@@ -411,5 +444,13 @@ class EconomicMPC:
         self._last_D = self.bounds.clip(D, self.safe_D)
         return self._last_D
 
+
+def init_signature(cls: type) -> inspect.Signature:
+    """The signature of ``cls(...)``: that of its ``__init__`` less self (``__new__`` only dispatches)."""
+    sig = inspect.signature(cls.__init__)  # type: ignore[misc]
+    return sig.replace(parameters=list(sig.parameters.values())[1:])
+
+
+EconomicMPC.__signature__ = init_signature(EconomicMPC)  # type: ignore[attr-defined]
 
 __all__ = ["BAD_FORECAST", "MAX_INTERVALS", "TIMEOUTS", "EconomicMPC"]

@@ -114,6 +114,84 @@ def loop_figure(st: LightStudy) -> Figure:
     return fig
 
 
+def actuator_figure(st: LightStudy) -> Figure:
+    """The periodic regime with light control at each price: the LED's light and D over the day, both cases.
+
+    Parameters
+    ----------
+    st : LightStudy
+        The study (with its actuator rows).
+    """
+    plans = st.actuator["plans"]
+    cases = list(dict.fromkeys(k.split(", ")[0] for k in plans))
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    axes = fig.subplots(2, len(cases), sharex=True, squeeze=False)
+    for j, case in enumerate(cases):
+        for key, pl in plans.items():
+            if key.split(", ")[0] != case:
+                continue
+            price = key.split(", ")[1]
+            axes[0, j].step(pl["t"][:-1], pl["q_led"], where="post", label=f"q_led, {price} cu/kWh")
+            axes[1, j].step(pl["t"][:-1], pl["D"], where="post", label=f"{price} cu/kWh")
+        first = next(pl for k, pl in plans.items() if k.startswith(case + ", "))
+        if np.any(first["ambient"] > 0):
+            axes[0, j].plot(first["t"], first["ambient"], "k:", label="ambient")
+        axes[0, j].set(ylabel="light [µmol m^-2 s^-1]", title=f"{case}: the periodic 24 h optimum")
+        axes[1, j].set(xlabel="t [h]", ylabel="D [h^-1]")
+        for ax in axes[:, j]:
+            ax.legend(fontsize=7)
+    return fig
+
+
+def _brief(b: dict | None) -> str:
+    return "—" if b is None else f"{b['value_day']:.4f} ({b['q_led_mean']:.0f})"
+
+
+def _actuator_section(doc: Document, st: LightStudy, fig: str | None) -> None:
+    act = st.actuator
+    doc.heading("Light as an actuator, dynamic: the optimum over (D, q_led)")
+    doc.para("The incident light is q0 = ambient + q_led, both inputs held over each sample interval; the value per "
+             "m^2 of lit face is biomass price x L x net production - the LEDs' electricity (Prices.light_cost of "
+             "q_led; the ambient light is free), with the LED's range and its rate limit as constraints "
+             "(pbrlab.optimal.light, IPOPT on the simulator's RK4 step). daylight + LED: the day/night light with an "
+             f"LED supplement 0..{config.get('light.q0_max'):g}; led: the LED alone, "
+             f"{config.get('light.q0_min'):g}..{config.get('light.q0_max'):g} µmol m^-2 s^-1. The periodic 24 h "
+             "regime (X(24 h) = X(0)): value per day [cu m^-2 d^-1] and, in brackets, the mean LED light "
+             "[µmol m^-2 s^-1]; with light control, with the LED held at its best constant, without an LED.")
+    rows = [[r["case"], f"{r['electricity']:g}", _brief(r["control"]), _brief(r["best"]), _brief(r["none"]),
+             f"{r['gain_best']:+.4f}", "—" if r["gain_none"] is None else f"{r['gain_none']:+.4f}",
+             f"{r['control']['energy_day']:.3f}"] for r in act["periodic"]]
+    doc.table(["case", "electricity [cu/kWh]", "light control", "LED at its best constant", "no LED",
+               "gain over the constant [cu m^-2 d^-1]", "gain over no LED [cu m^-2 d^-1]",
+               "LED energy [kWh m^-2 d^-1]"], rows)
+    if fig is not None:
+        doc.image(fig, "The periodic optimum with light control: q_led(t) and D(t) over the day")
+    if "mpc" in act:
+        r0 = act["mpc"][0]
+        doc.para(f"The two-input economic MPC (EconomicMPC(..., led=, prices=)), horizon 24 h, re-solved every "
+                 f"0.5 h, in closed loop over each scenario's horizon from its X0 ({100 * st.noise:g} % noise, "
+                 f"{r0['seeds']} seed(s)), against the open-loop optimum of net value over the same horizon and "
+                 "X0 (its inputs replayed through the RK4 quadrature).")
+        doc.table(["case", "electricity [cu/kWh]", "optimum [cu m^-2]", "MPC's share [%]",
+                   "mean q_led MPC / optimum [µmol m^-2 s^-1]", "failed solves", "mean solve [s]"],
+                  [[r["case"], f"{r['electricity']:g}", f"{r['optimum']:.4f}",
+                    f"{100 * r['share']['mean']:.2f} ± {100 * r['share']['sd']:.2f}",
+                    f"{r['q_led_mean']:.0f} / {r['q_led_opt']:.0f}", f"{r['failures']}",
+                    f"{r['solve_time']:.2f}"] for r in act["mpc"]])
+
+
+def _case2_section(doc: Document, st: LightStudy) -> None:
+    doc.heading("Specific-growth-rate control on case 2")
+    doc.para("daylight (the paper's case 2, 50 h): mu_ref(t) = mu(0.175, q0(t)), the plant's mu at the paper's "
+             "X reference under the day/night light, so that holding mu is holding X at 0.175. The growth-rate "
+             "law tracks it (K_mu as on case 1); the paper's iP regulates X on X_ref = 0.175 and is scored on the "
+             "same figures; the offset is relative to the mean mu_ref over the last 5 h.")
+    rows = [[r["design"], f"{r['IAE_mu'][0]:.4f} ± {r['IAE_mu_sd'][0]:.4f}",
+             f"{r['offset_mu_pct'][0]:+.2f} ± {r['offset_mu_pct_sd'][0]:.2f}", f"{r['X_end'][0]:.4f}"]
+            for r in st.case2["rows"]]
+    doc.table(["design", "IAE_mu 0..50 h [-]", "mu offset [%]", "X at 50 h [kg m^-3]"], rows)
+
+
 def _loop_section(doc: Document, st: LightStudy, fig: str) -> None:
     lp = st.loop
     doc.heading("The back-light rule in closed loop")
@@ -165,7 +243,7 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     st : LightStudy
         The study.
     figs : dict of str to str
-        Figure paths relative to the page, by role (``backlight``, ``value``, ``mu``, ``loop``).
+        Figure paths relative to the page, by role (``backlight``, ``value``, ``mu``, ``loop``, ``actuator``).
     """
     doc = Document("pbrlab study light: the back-light rule, the value of light, specific-growth-rate control")
     b = st.backlight
@@ -213,12 +291,17 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
                          f"{r['X_end'][i]:.4f}"])
     doc.table(["design", "phase [h]", "IAE_mu [-]", "mu offset [%]", "X at the phase end [kg m^-3]"], rows)
     doc.image(figs["mu"], "mu(t) and X(t) of the first seed")
+    if st.case2:
+        _case2_section(doc, st)
     _loop_section(doc, st, figs["loop"])
+    if st.actuator:
+        _actuator_section(doc, st, figs.get("actuator"))
     doc.para(f"Computed in {st.seconds:.1f} s.")
     return doc
 
 
-def light_main(out: str | Path | None = None, say: Callable[[str], None] = print, *, seeds: int = 5) -> Path:
+def light_main(out: str | Path | None = None, say: Callable[[str], None] = print, *, seeds: int = 5,
+               mpc: bool = False) -> Path:
     """The ``pbrlab study light`` command: compute, draw and write the study into ``out``; return it.
 
     Parameters
@@ -229,6 +312,8 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
         Progress lines.
     seeds : int
         Noise seeds of the case-1 runs (a count, >= 1).
+    mpc : bool
+        Also run the two-input MPC in closed loop (one seed; minutes).
 
     Raises
     ------
@@ -240,10 +325,11 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
     out = Path("results/light" if out is None else out)
     check_output_dir(out)
     with output_dir(out) as tmp:
-        st = run_light(seeds=seeds, say=say)
+        st = run_light(seeds=seeds, mpc=mpc, say=say)
         (tmp / "figures").mkdir()
         figs = {"backlight": "figures/backlight.png", "value": "figures/value.png", "mu": "figures/mu.png",
-                "loop": "figures/loop.png"}
+                "loop": "figures/loop.png", "actuator": "figures/actuator.png"}
+        save(actuator_figure(st), tmp / figs["actuator"])
         save(backlight_figure(st), tmp / figs["backlight"])
         save(value_figure(st), tmp / figs["value"])
         save(mu_figure(st), tmp / figs["mu"])
@@ -255,10 +341,12 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
         data = {"backlight": {k: np.asarray(getattr(b, k)).tolist() for k in vars(b)},
                 "value": st.value, "mu_ref": st.mu_ref, "mu": st.mu_rows, "noise": st.noise, "seeds": st.seeds,
                 "prices": vars(st.prices), "seconds": st.seconds,
-                "backlight_loop": {k: v for k, v in st.loop.items() if k != "runs"}}
+                "backlight_loop": {k: v for k, v in st.loop.items() if k != "runs"}, "mu_case2": st.case2["rows"],
+                "actuator": {k: v for k, v in st.actuator.items() if k != "plans"}}
         (tmp / "light.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     say(f"light study in {out}")
     return out
 
 
-__all__ = ["backlight_figure", "light_document", "light_main", "loop_figure", "mu_figure", "value_figure"]
+__all__ = ["actuator_figure", "backlight_figure", "light_document", "light_main", "loop_figure", "mu_figure",
+           "value_figure"]

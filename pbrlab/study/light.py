@@ -12,9 +12,13 @@
   (:func:`case1_mu_references`). The model-free ``growth-rate`` law (:mod:`pbrlab.control.growth_rate`)
   tracks them, at its default gain and at :data:`FAST_K_MU`; the paper's iP, which regulates X on the X
   references, is scored on the same mu figures (:func:`mu_figures`) for comparison.
+* **The same on the paper's case 2** (``daylight``), mu_ref(t) = mu(0.175, q0(t)) (:func:`case2_mu_reference`),
+  the iP on the paper's X_ref = 0.175.
 * **The back-light rule in closed loop**: :func:`pbrlab.study.backlight.backlight_loop`.
+* **Light as an actuator, dynamic**: the optimum over (D, q_led) on ``daylight`` + LED and on ``led``
+  against the LED held, and the two-input MPC (:mod:`pbrlab.study.light_actuator`).
 
-:func:`run_light` computes the four.
+:func:`run_light` computes them.
 """
 
 from __future__ import annotations
@@ -33,16 +37,18 @@ from ..light_value import BacklightSetpoint, Prices, backlight_setpoint, fixed_l
 from ..metrics import LAST_HOURS, run_metrics
 from ..models import GrowthModel, TakacheModel
 from ..registry import get_kind
-from ..scenarios import StepProfile, get_scenario
+from ..scenarios import StepProfile, TabulatedProfile, get_scenario
 from ..setpoint import check_model, optimal_setpoint
 from ..simulate import Trajectory, simulate
 from .backlight import LIGHTS, MAX_SEEDS, backlight_loop
+from .light_actuator import mpc_rows, periodic_rows
 
 ELECTRICITY_PRICES = (0.05, 0.15, 0.30)
 """The three electricity prices [cu kWh^-1]: cheap, the default, dear."""
 FIXED_LIGHTS = (600.0, 1000.0)
 """The lights held without light control [µmol m^-2 s^-1]: the paper's 600 and the LEDs' top."""
 CASE1 = "light-step"
+CASE2 = "daylight"
 FAST_K_MU = 8.0
 """The faster gain of the growth-rate law run beside its default [-] (less gain margin: :func:`gain_margin`)."""
 
@@ -106,8 +112,9 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: GrowthModel | None = None,
     ----------
     tr : Trajectory
         The run (t [h], X [kg m^-3], q0 [µmol m^-2 s^-1]).
-    mu_ref : StepProfile or float
-        The mu reference [h^-1]; its switching times split the run into phases.
+    mu_ref : StepProfile, TabulatedProfile or float
+        The mu reference [h^-1]; a step profile's switching times split the run into phases (a tabulated
+        one makes one phase, and its offset is relative to its mean over the window).
     plant : GrowthModel, optional
         The plant the run used (Table 1 by default; a TakacheModel or SimplifiedModel).
     last_hours : float, optional
@@ -119,7 +126,8 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: GrowthModel | None = None,
         ``start``, ``end`` [h] and each figure, one entry per phase.
     """
     plant = TakacheModel() if plant is None else check_model(plant, "plant")
-    ref = mu_ref if isinstance(mu_ref, StepProfile) else StepProfile((checks.real("mu_ref", mu_ref, "h^-1"),))
+    ref = (mu_ref if isinstance(mu_ref, StepProfile | TabulatedProfile)
+           else StepProfile((checks.real("mu_ref", mu_ref, "h^-1"),)))
     w = checks.positive("last_hours", LAST_HOURS if last_hours is None else last_hours, "h")
     t, X, q0 = np.asarray(tr.t), np.asarray(tr.X), np.asarray(tr.q0)
     mu = plant.specific_growth_rate(X, q0)
@@ -128,9 +136,10 @@ def mu_figures(tr: Trajectory, mu_ref: Any, plant: GrowthModel | None = None,
     iae = [p.IAE for p in run_metrics(as_mu, list(zip(edges[:-1], edges[1:]))).phases]
     out: dict[str, list[float]] = {k: [] for k in ("start", "end", "IAE_mu", "offset_mu", "offset_mu_pct", "X_end")}
     for a, b, iae_p in zip(edges[:-1], edges[1:], iae):
-        r = float(ref(np.array([a]))[0])  # the phase's reference (a step profile is constant within it)
         inside = (t >= a) & (t <= b)  # the phase's intervals: the sample at b closes the last one
         last = (t >= max(a, b - w)) & (t < b)
+        r = (float(ref(np.array([a]))[0]) if isinstance(ref, StepProfile)  # constant within a phase
+             else float(np.mean(ref(t[last]))))  # a varying reference: its mean over the window
         out["start"].append(a)
         out["end"].append(b)
         out["IAE_mu"].append(float(iae_p))
@@ -172,6 +181,12 @@ class LightStudy:
         [-] at each K_mu run, at the first phase's light ``q0`` and mu_ref (None without python-control).
     loop : dict
         The back-light controller in closed loop (:func:`pbrlab.study.backlight.backlight_loop`).
+    case2 : dict
+        mu tracking on case 2 (``daylight``, mu_ref = :func:`case2_mu_reference`): ``rows``, ``runs``,
+        ``mu_runs`` as ``mu_rows``, ``runs``, ``mu_runs`` of case 1.
+    actuator : dict
+        Light as an actuator, dynamic (:mod:`pbrlab.study.light_actuator`): ``periodic`` and ``plans`` of
+        ``periodic_rows``, ``mpc`` of ``mpc_rows`` (each absent where not computed).
     noise, seeds : float, int
         The case-1 runs' noise (a fraction of X) and seed count (the back-light loops' too).
     seconds : float
@@ -191,6 +206,8 @@ class LightStudy:
     loop: dict[str, Any] = field(default_factory=dict)
     noise: float = 0.0
     seeds: int = 1
+    case2: dict[str, Any] = field(default_factory=dict)
+    actuator: dict[str, Any] = field(default_factory=dict)
     seconds: float = 0.0
 
 
@@ -219,13 +236,82 @@ def value_rows(prices: Prices | None = None, electricity: tuple[float, ...] = EL
     return rows
 
 
+def case2_mu_reference(plant: TakacheModel | None = None, Ts: float | None = None) -> TabulatedProfile:
+    """The mu reference of case 2: the plant's mu at the paper's X reference (0.175) under the daylight.
+
+    mu_ref(t) = mu(0.175, q0(t)) at the samples, linear in between: holding it is holding X at 0.175 (D = mu).
+
+    Parameters
+    ----------
+    plant : TakacheModel, optional
+        The plant (Table 1 by default).
+    Ts : float, optional
+        Sampling period of the knots [h] (default ``config`` ``loop.Ts``).
+    """
+    plant = TakacheModel() if plant is None else checks.instance("plant", plant, TakacheModel, "a TakacheModel")
+    Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
+    sc = get_scenario(CASE2)
+    t = np.linspace(0.0, sc.duration, round(sc.duration / Ts) + 1)
+    mu = plant.specific_growth_rate(sc.reference(t), sc.light(t))
+    return TabulatedProfile(tuple(t), tuple(mu))
+
+
+def mu_tracking(scenario: str, prof: Any, plant: TakacheModel, seeds: int, noise: float,
+                say=None) -> tuple[list[dict[str, Any]], dict[str, Trajectory], dict[str, NDArray[np.float64]]]:
+    """The growth-rate law at its default and at :data:`FAST_K_MU` on ``prof``, and the paper's iP on X_ref.
+
+    Parameters
+    ----------
+    scenario : str
+        The case's scenario (its light, X0 and X reference for the iP).
+    prof : StepProfile or TabulatedProfile
+        The mu reference [h^-1].
+    plant : TakacheModel
+        The plant.
+    seeds : int
+        Noise seeds (a count, >= 1).
+    noise : float
+        Measurement noise of y, a fraction of X.
+    say : callable, optional
+        Progress lines.
+
+    Returns
+    -------
+    rows, runs, mu_runs
+        Per design the mean and sd (ddof = 1) over seeds of each phase's :func:`mu_figures`; the first seed's
+        run and the plant's mu(X(t), q0(t)) [h^-1] along it.
+    """
+    say = say or (lambda m: None)
+    sc = get_scenario(scenario)
+    K = GrowthRateController(mu_ref=prof).K_mu
+    designs = {f"growth-rate K_mu={K:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
+               f"growth-rate K_mu={FAST_K_MU:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof, K_mu=FAST_K_MU),
+               "model-free iP (X_ref, the paper)": lambda: get_kind("model-free").make()}
+    mu_rows, runs, mu_runs = [], {}, {}
+    for name, make in designs.items():
+        figs = []
+        for s in range(seeds):
+            tr = simulate(sc, make(), plant=plant, noise=noise, seed=s)
+            if s == 0:
+                runs[name] = tr
+                mu_runs[name] = plant.specific_growth_rate(tr.X, tr.q0)
+            figs.append(mu_figures(tr, prof, plant))
+        row: dict[str, Any] = {"design": name, "start": figs[0]["start"], "end": figs[0]["end"]}
+        for k in ("IAE_mu", "offset_mu", "offset_mu_pct", "X_end"):
+            row[k], row[f"{k}_sd"] = _stats([f[k] for f in figs])
+        mu_rows.append(row)
+        say(f"{scenario}, {name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
+    return mu_rows, runs, mu_runs
+
+
 def _stats(values: list[list[float]]) -> tuple[list[float], list[float]]:
     a = np.asarray(values, dtype=float)
     sd = a.std(axis=0, ddof=1) if a.shape[0] > 1 else np.zeros(a.shape[1])
     return a.mean(axis=0).tolist(), sd.tolist()
 
 
-def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightStudy:
+def run_light(*, seeds: int = 5, noise: float | None = None, actuator_rows: bool = True, mpc: bool = False,
+              mpc_seeds: int = 1, say=None) -> LightStudy:
     """Compute the study.
 
     Parameters
@@ -234,10 +320,18 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
         Noise seeds of the case-1 runs and of each case of the back-light loops (a count, 1..MAX_SEEDS).
     noise : float, optional
         Measurement noise of y in those runs, a fraction of X (default ``config`` ``loop.noise``, 1 %).
+    actuator_rows : bool
+        The periodic optima over (D, q_led) (:func:`pbrlab.study.light_actuator.periodic_rows`, some 20 s).
+    mpc : bool
+        The two-input MPC in closed loop (:func:`pbrlab.study.light_actuator.mpc_rows`, minutes).
+    mpc_seeds : int
+        Its noise seeds per case and price (a count, >= 1).
     say : callable, optional
         Progress lines.
     """
     seeds = checks.integer("seeds", seeds, low=1, high=MAX_SEEDS)
+    actuator_rows, mpc = checks.flag("actuator_rows", actuator_rows), checks.flag("mpc", mpc)
+    mpc_seeds = checks.integer("mpc_seeds", mpc_seeds, low=1, high=MAX_SEEDS)
     noise = checks.fraction("noise", config.get("loop.noise", noise), high_open=True)
     say = say or (lambda m: None)
     t0 = time.perf_counter()
@@ -256,32 +350,23 @@ def run_light(*, seeds: int = 5, noise: float | None = None, say=None) -> LightS
                                             for r in rows))
     mu_ref, times = case1_mu_references(plant)
     prof = StepProfile(mu_ref, times)
-    sc = get_scenario(CASE1)
-    q_first = float(sc.light(np.array([0.0]))[0])
+    q_first = float(get_scenario(CASE1).light(np.array([0.0]))[0])
     law = GrowthRateController(mu_ref=prof)
-    designs = {f"growth-rate K_mu={law.K_mu:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof),
-               f"growth-rate K_mu={FAST_K_MU:g} (mu_ref)": lambda: GrowthRateController(mu_ref=prof, K_mu=FAST_K_MU),
-               "model-free iP (X_ref, the paper)": lambda: get_kind("model-free").make()}
-    mu_rows, runs, mu_runs = [], {}, {}
-    for name, make in designs.items():
-        figs = []
-        for s in range(seeds):
-            tr = simulate(sc, make(), plant=plant, noise=noise, seed=s)
-            if s == 0:
-                runs[name] = tr
-                mu_runs[name] = plant.specific_growth_rate(tr.X, tr.q0)
-            figs.append(mu_figures(tr, prof, plant))
-        row: dict[str, Any] = {"design": name, "start": figs[0]["start"], "end": figs[0]["end"]}
-        for k in ("IAE_mu", "offset_mu", "offset_mu_pct", "X_end"):
-            row[k], row[f"{k}_sd"] = _stats([f[k] for f in figs])
-        mu_rows.append(row)
-        say(f"{name}: IAE_mu " + ", ".join(f"{v:.4f}" for v in row["IAE_mu"]) + " per phase")
+    mu_rows, runs, mu_runs = mu_tracking(CASE1, prof, plant, seeds, noise, say)
+    case2 = mu_tracking(CASE2, case2_mu_reference(plant), plant, seeds, noise, say)
+    actuator: dict[str, Any] = {}
+    if actuator_rows:
+        actuator["periodic"], actuator["plans"] = periodic_rows(ELECTRICITY_PRICES, say=say)
+    if mpc:
+        actuator["mpc"] = mpc_rows(ELECTRICITY_PRICES, seeds=mpc_seeds, noise=noise, say=say)
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
                       mu_rows=mu_rows, runs=runs, mu_runs=mu_runs, value_curves=curves, noise=noise,
                       mu_law={"K_mu": law.K_mu, "tau_mu": law.tau_mu, "q0": q_first,
                               "margins": {K: gain_margin(K, q_first, mu_ref[0]) for K in (law.K_mu, FAST_K_MU)}},
-                      loop=loop, seeds=seeds, seconds=time.perf_counter() - t0)
+                      loop=loop, seeds=seeds, case2=dict(zip(("rows", "runs", "mu_runs"), case2)),
+                      actuator=actuator, seconds=time.perf_counter() - t0)
 
 
-__all__ = ["CASE1", "ELECTRICITY_PRICES", "FAST_K_MU", "FIXED_LIGHTS", "LIGHTS", "LightStudy", "case1_mu_references",
-           "gain_margin", "mu_figures", "run_light", "value_rows"]
+__all__ = ["CASE1", "CASE2", "ELECTRICITY_PRICES", "FAST_K_MU", "FIXED_LIGHTS", "LIGHTS", "LightStudy",
+           "case1_mu_references", "case2_mu_reference", "gain_margin", "mu_figures", "mu_tracking", "run_light",
+           "value_rows"]
