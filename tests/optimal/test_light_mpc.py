@@ -78,7 +78,6 @@ def test_its_steps_are_moves_within_the_leds_limits_and_a_bad_reading_holds():
         m = held
 
 
-@pytest.mark.slow
 def test_a_pickled_two_input_mpc_restores_the_same_moves(half_day):
     sc, pr, p, _ = half_day
     c = EconomicMPC(sc, Ts=TS, horizon=6.0, led=LED, prices=p)
