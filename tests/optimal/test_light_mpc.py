@@ -1,4 +1,4 @@
-"""The economic MPC with the LED as a second input: the open-loop optimum in closed loop, the LED's limits, the protocol."""
+"""The economic MPC with the LED as a second input: the open-loop optimum in closed loop, the LED's limits."""
 
 import dataclasses
 import math
