@@ -7,7 +7,7 @@ import pytest
 
 from pbrlab import TakacheModel
 from pbrlab.scenarios import StepProfile
-from pbrlab.study.light import case1_mu_references, mu_figures, run_light
+from pbrlab.study.light import case1_mu_references, case2_mu_reference, mu_figures, run_light
 from pbrlab.trajectory import Trajectory
 
 from .test_backlight import r_X
@@ -21,6 +21,16 @@ def test_case1_mu_references_are_the_plants_mu_at_the_papers_X_references():
     # the paper's text: y_ref 0.38 at q0 = 600, 0.17 at q0 = 100; mu = r_X / X by quadrature of eqs. 2-5
     assert mu1 == pytest.approx(r_X(0.38, 600.0) / 0.38, rel=1e-9)
     assert mu2 == pytest.approx(r_X(0.17, 100.0) / 0.17, rel=1e-9)
+
+
+def test_case2_mu_reference_is_the_plants_mu_at_0175_under_the_daylight():
+    ref = case2_mu_reference(Ts=0.1)
+    assert ref.knots[0] == 0.0 and ref.knots[-1] == 50.0 and len(ref.knots) == 501
+    # night (q0 = 100 until 6 h) and noon (q0 = 1000 at 12 h): mu = r_X / X by quadrature of eqs. 2-5
+    assert ref(np.array([3.0]))[0] == pytest.approx(r_X(0.175, 100.0) / 0.175, rel=1e-9)
+    assert ref(np.array([12.0]))[0] == pytest.approx(r_X(0.175, 1000.0) / 0.175, rel=1e-9)
+    f = mu_figures(_trajectory(np.full(61, 0.3)), ref, PLANT)  # a tabulated reference makes one phase
+    assert f["start"] == [0.0] and f["end"] == [6.0]
 
 
 def _trajectory(X, step=True):
@@ -59,7 +69,7 @@ def test_mu_figures_refuse_bad_arguments():
 
 @pytest.mark.slow
 def test_the_study_tracks_mu_on_case_1():
-    st = run_light(seeds=1, noise=0.0)
+    st = run_light(seeds=1, noise=0.0, actuator_rows=False)
     assert st.mu_ref == case1_mu_references()[0]
     row = {r["design"]: r for r in st.mu_rows}["growth-rate K_mu=8 (mu_ref)"]
     # without noise the fast law holds mu within 0.1 % of each reference over the last 5 h of each phase
@@ -68,8 +78,14 @@ def test_the_study_tracks_mu_on_case_1():
     assert slow["IAE_mu"][1] > row["IAE_mu"][1]  # the default gain tracks the light step more slowly
     # and so brings X to the paper's X references, which it never sees (mu(X) is monotone: one X per mu)
     assert row["X_end"][0] == pytest.approx(0.38, rel=1e-3) and row["X_end"][1] == pytest.approx(0.17, rel=1e-3)
-    noisy = run_light(seeds=2)  # under 1 % noise, the sample sd over seeds is reported
+    noisy = run_light(seeds=2, actuator_rows=False)  # under 1 % noise, the sample sd over seeds is reported
     assert all(sd > 0 for r in noisy.mu_rows for sd in r["IAE_mu_sd"])
+    # case 2: mu_ref(t) = mu(0.175, q0(t)); the fast law holds it, and so X near the paper's 0.175
+    case2 = {r["design"]: r for r in st.case2["rows"]}
+    assert list(case2) == list({r["design"]: r for r in st.mu_rows})
+    fast2 = case2["growth-rate K_mu=8 (mu_ref)"]
+    assert abs(fast2["offset_mu_pct"][0]) < 1.0 and fast2["X_end"][0] == pytest.approx(0.175, rel=0.01)
+    assert st.actuator == {}
     assert np.all(st.backlight.ratio > 0.997)
     assert [r["electricity"] for r in st.value] == [0.05, 0.15, 0.30]
     assert all(r["optimum"]["value"] >= max(h["value"] for h in r["fixed"].values()) for r in st.value)

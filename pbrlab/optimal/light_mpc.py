@@ -90,7 +90,8 @@ class LightMPC(EconomicMPC):
         super().__init__(light, model, **settings)  # type: ignore[arg-type]
 
     def _estimator(self, settings: dict) -> BiasEKF:
-        return BiasEKF(self.model, Incident(self.light), h_max=self.Ts / self.n_sub, noise=self.noise, **settings)
+        self._incident = Incident(self.light)  # the estimator's light (one object: copies and pickles keep it so)
+        return BiasEKF(self.model, self._incident, h_max=self.Ts / self.n_sub, noise=self.noise, **settings)
 
     def _build(self) -> None:
         N, ns = self.N, self.n_sub
@@ -136,7 +137,7 @@ class LightMPC(EconomicMPC):
         """Forget the estimate, the plan and the counters (as at t = 0); the LED at its ``q_init``."""
         super().reset()
         self._q_applied = self._last_q = self.led.q_init
-        self.estimator.light.q = self.led.q_init
+        self._incident.q = self.led.q_init
         self.q_led_raw = math.nan
 
     def step(self, sample: Sample) -> Move:  # type: ignore[override]
@@ -150,7 +151,7 @@ class LightMPC(EconomicMPC):
         """
         applied = _float(getattr(sample, "q_led", None))
         self._q_applied = applied if math.isfinite(applied) else self._last_q
-        self.estimator.light.q = self._q_applied
+        self._incident.q = self._q_applied
         D = super().step(sample)
         t = _float(sample.t)
         q = self._planned(t, self.N) if math.isfinite(t) else None

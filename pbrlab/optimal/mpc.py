@@ -242,7 +242,8 @@ class EconomicMPC:
         ends, area, theta = self._intervals(ca.vertcat(xi0, xi[: N - 1]).T, (D - b).T, Q)
         J = ca.dot(w * D, area.T) + ca.dot(e, ca.exp(xi))
         nlp = {"x": ca.vertcat(xi, D), "f": -J, "g": xi - ends.T, "p": ca.vertcat(xi0, b, ca.vec(Q), w, e, theta)}
-        self._lbg = self._ubg = 0.0
+        self._lbg: float | np.ndarray = 0.0
+        self._ubg: float | np.ndarray = 0.0
         self._solvers(nlp)
 
     def _solvers(self, nlp: dict) -> None:

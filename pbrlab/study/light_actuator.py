@@ -150,7 +150,7 @@ def mpc_rows(electricity: tuple[float, ...], *, seeds: int = 1, noise: float | N
                 mpc = EconomicMPC(sc, led=led, prices=p, horizon=MPC_HORIZON, every=MPC_EVERY, end=sc.duration,
                                   noise=noise)
                 tr = simulate(sc, mpc, led=led, noise=noise, seed=s)
-                plan = value_of(pr, tr.D[: pr.n], tr.q_led[: pr.n], p)
+                plan = value_of(pr, tr.D[: pr.n], np.asarray(tr.q_led)[: pr.n], p)
                 values.append(plan.value)
                 q_mean.append(plan.q_led_mean)
                 failures += mpc.failures
