@@ -80,11 +80,14 @@ def test_the_study_tracks_mu_on_case_1():
     assert row["X_end"][0] == pytest.approx(0.38, rel=1e-3) and row["X_end"][1] == pytest.approx(0.17, rel=1e-3)
     noisy = run_light(seeds=2, actuator_rows=False)  # under 1 % noise, the sample sd over seeds is reported
     assert all(sd > 0 for r in noisy.mu_rows for sd in r["IAE_mu_sd"])
-    # case 2: mu_ref(t) = mu(0.175, q0(t)); the fast law holds it, and so X near the paper's 0.175
+    # case 2: mu_ref(t) = mu(0.175, q0(t)) moves all day and the mu estimate lags it (tau_mu / 2), so a few %
+    # of mu offset remain; X still ends within 1 % of the paper's 0.175, which the law never sees
     case2 = {r["design"]: r for r in st.case2["rows"]}
     assert list(case2) == list({r["design"]: r for r in st.mu_rows})
     fast2 = case2["growth-rate K_mu=8 (mu_ref)"]
-    assert abs(fast2["offset_mu_pct"][0]) < 1.0 and fast2["X_end"][0] == pytest.approx(0.175, rel=0.01)
+    assert abs(fast2["offset_mu_pct"][0]) < 5.0 and fast2["X_end"][0] == pytest.approx(0.175, rel=0.01)
+    ip2 = case2["model-free iP (X_ref, the paper)"]  # holding X at 0.175 is holding mu at mu_ref
+    assert abs(ip2["offset_mu_pct"][0]) < 0.01 and ip2["IAE_mu"][0] < 0.1 * fast2["IAE_mu"][0]
     assert st.actuator == {}
     assert np.all(st.backlight.ratio > 0.997)
     assert [r["electricity"] for r in st.value] == [0.05, 0.15, 0.30]
