@@ -145,16 +145,11 @@ class EconomicMPC:
     """IPOPT options added to the solvers' (none here; a subclass may set some)."""
 
     two_input: type | None = None
-    """The two-input MPC, :class:`~pbrlab.optimal.light_mpc.LightMPC` (it registers itself as it loads, with
-    ``pbrlab.optimal``)."""
+    """The two-input MPC, :class:`~pbrlab.optimal.light_mpc.LightMPC` (registered as ``pbrlab.optimal`` loads)."""
 
     def __new__(cls, *args: object, led: object = None, **kwargs: object) -> EconomicMPC:
         """A :attr:`two_input` MPC (both inputs) where ``led`` is given, else this class."""
-        if led is not None and cls is EconomicMPC:
-            if EconomicMPC.two_input is None:
-                raise RuntimeError("the two-input MPC is not loaded: import pbrlab.optimal")
-            return super().__new__(EconomicMPC.two_input)
-        return super().__new__(cls)
+        return super().__new__(EconomicMPC.two_input or cls if led is not None and cls is EconomicMPC else cls)
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         super().__init_subclass__(**kwargs)
@@ -300,10 +295,7 @@ class EconomicMPC:
         return getattr(self, "_last_status", None)
 
     def _planned(self, t: float, first: int = 0) -> float | None:
-        """The last good plan's move for the interval starting at t [h]; None if the plan does not cover it.
-
-        ``first``: where the input's block starts in the plan's moves (0: D; N: a second input's).
-        """
+        """The last good plan's move (the input's block from ``first``) for [t, t + Ts); None if not covered."""
         if self._plan is None:
             return None
         j = round((t - self._plan[0]) / self.Ts)
