@@ -31,3 +31,22 @@ def test_light_control_is_worth_something_under_daylight_and_nothing_in_the_dark
     assert dark["control"]["value_day"] == pytest.approx(24.0 * ss.value, rel=1e-8)
     assert dark["best"]["value_day"] == pytest.approx(24.0 * ss.value, rel=1e-8)
     assert dark["none"] is None and dark["gain_none"] is None
+
+
+def test_the_pages_tables_of_the_actuator_rows():
+    """The report's section from rows of the study's shape: gains within 1e-8 of 0 read +0.0000, one seed n = 1."""
+    import types
+
+    from pbrlab.report.document import Document
+    from pbrlab.report.light import _actuator_section
+
+    brief = {"value_day": 1.5, "q_led_mean": 700.0, "energy_day": 7.0}
+    rows = [{"case": "led", "electricity": 0.15, "control": brief, "best": brief, "none": None,
+             "gain_best": -1e-9, "gain_none": None}]
+    mpc = [{"case": "led", "electricity": 0.15, "optimum": 3.06, "share": {"mean": 0.9966, "sd": 0.0},
+            "q_led_mean": 654.0, "q_led_opt": 676.0, "failures": 0, "solve_time": 1.2, "seeds": 1}]
+    doc = Document("t")
+    _actuator_section(doc, types.SimpleNamespace(actuator={"periodic": rows, "mpc": mpc}, noise=0.01), None)
+    text = doc.markdown()
+    assert "| led | 0.15 | 1.5000 (700) | 1.5000 (700) | — | +0.0000 | — | 7.000 |" in text
+    assert "| led | 0.15 | 3.0600 | 99.66 (n = 1) | 654 / 676 | 0 | 1.20 |" in text

@@ -143,6 +143,14 @@ def actuator_figure(st: LightStudy) -> Figure:
     return fig
 
 
+def _gain(v: float) -> str:
+    return f"{round(v, 4) + 0.0:+.4f}"  # + 0.0: a gain within the solver's tolerance of 0 reads +0.0000
+
+
+def _share(s: dict, seeds: int) -> str:
+    return f"{100 * s['mean']:.2f}" + (f" ± {100 * s['sd']:.2f}" if seeds > 1 else " (n = 1)")
+
+
 def _brief(b: dict | None) -> str:
     return "—" if b is None else f"{b['value_day']:.4f} ({b['q_led_mean']:.0f})"
 
@@ -159,7 +167,7 @@ def _actuator_section(doc: Document, st: LightStudy, fig: str | None) -> None:
              "regime (X(24 h) = X(0)): value per day [cu m^-2 d^-1] and, in brackets, the mean LED light "
              "[µmol m^-2 s^-1]; with light control, with the LED held at its best constant, without an LED.")
     rows = [[r["case"], f"{r['electricity']:g}", _brief(r["control"]), _brief(r["best"]), _brief(r["none"]),
-             f"{r['gain_best']:+.4f}", "—" if r["gain_none"] is None else f"{r['gain_none']:+.4f}",
+             _gain(r["gain_best"]), "—" if r["gain_none"] is None else _gain(r["gain_none"]),
              f"{r['control']['energy_day']:.3f}"] for r in act["periodic"]]
     doc.table(["case", "electricity [cu/kWh]", "light control", "LED at its best constant", "no LED",
                "gain over the constant [cu m^-2 d^-1]", "gain over no LED [cu m^-2 d^-1]",
@@ -175,7 +183,7 @@ def _actuator_section(doc: Document, st: LightStudy, fig: str | None) -> None:
         doc.table(["case", "electricity [cu/kWh]", "optimum [cu m^-2]", "MPC's share [%]",
                    "mean q_led MPC / optimum [µmol m^-2 s^-1]", "failed solves", "mean solve [s]"],
                   [[r["case"], f"{r['electricity']:g}", f"{r['optimum']:.4f}",
-                    f"{100 * r['share']['mean']:.2f} ± {100 * r['share']['sd']:.2f}",
+                    _share(r["share"], r["seeds"]),
                     f"{r['q_led_mean']:.0f} / {r['q_led_opt']:.0f}", f"{r['failures']}",
                     f"{r['solve_time']:.2f}"] for r in act["mpc"]])
 
