@@ -47,6 +47,18 @@ def test_the_periodic_optimum_in_the_dark_is_the_steady_state_optimum_of_light_v
         assert np.allclose(o.X, ss.X, rtol=1e-3)
 
 
+def test_the_net_optimum_started_on_the_steady_state_optimum_stays_there():
+    """From X*(q0*) with the LED at q0* (light_value.optimal_light), the optimum of net value over 12 h in the
+    dark is that steady state held: value per hour, D and q_led all the steady state's (a turnpike without ends,
+    since X(T) is valued like the harvest)."""
+    p = Prices()
+    ss = optimal_light(p)
+    sc = dataclasses.replace(_dark(12.0), X0=ss.X)
+    o = solve_light(make_problem(sc, "net", Ts=TS), LightBounds(q_init=ss.q0), p)
+    assert o.per_hour == pytest.approx(ss.value, rel=1e-9)
+    assert np.allclose(o.q_led, ss.q0, atol=0.5) and np.allclose(o.D, ss.D, rtol=1e-3)
+
+
 @pytest.fixture(scope="module")
 def morning():
     """daylight's first 12 h (night, then the morning) with an LED supplement from 0, cheap electricity."""
