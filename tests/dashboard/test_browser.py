@@ -133,7 +133,7 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     assert text(d, "#status") == "live"
     assert "light-step" in text(d, "#run") and "model-free" in text(d, "#run")
     assert_samples(d, N - 1)
-    assert chart_points(d) == [N, N, N]
+    assert chart_points(d) == [N, N, N, N]
     assert d.execute_script("return window.pbrlabDashboard.chartLength()") == N
     y = d.execute_script("return window.pbrlabDashboard.charts.x.data[2]")
     assert y == [tick(k).y for k in range(N)]
@@ -143,6 +143,9 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
     audit = row_texts(d, "#audit tbody tr")
     assert len(audit) == 2 and "ann reference 0.3000 0.3200" in audit[0] and "start" in audit[1]
     assert not d.find_element("css selector", "#operator").get_attribute("hidden")
+    # a run without the extra sensors and the LED draws the incident light only, and no oxygen chart
+    assert d.execute_script("return document.getElementById('chart-q').dataset.shown") == "q0"
+    assert d.find_element("css selector", "#chart-o").get_attribute("hidden") is not None
     d.save_screenshot(str(shots / "dashboard-run.png"))
 
     # the runtime goes on: five more ticks (one an outlier, with its alarm) appear without a reload
@@ -150,7 +153,7 @@ def test_page_shows_the_run_follows_it_and_guards_writes(browser, dashboard, run
         run.record(tick(k), state=None, alarms=alarms_of(k))
     wait_for(lambda: text(d, "#n-ticks") == str(N + 5), "the 5 new ticks")
     assert_samples(d, N + 4)
-    assert chart_points(d) == [N + 5] * 3
+    assert chart_points(d) == [N + 5] * 4
     assert len(row_texts(d, "#alarms tbody tr")) == n_alarms + sum(
         len(alarms_of(k)) for k in range(N, N + 5))
     assert text(d, "#last-k") == str(N + 4)
@@ -267,3 +270,35 @@ def test_the_auto_button_gives_the_reference_back_to_the_runtime(browser, dashbo
                                                                         ("ann", "reference", "auto")]
     assert "reference = auto" in text(d, "#op-result")
     d.save_screenshot(str(shots / "dashboard-reference-auto.png"))
+
+
+def test_the_back_light_the_oxygen_rate_and_the_led_are_drawn_when_recorded(browser, tmp_path, shots):
+    """Issue 19 items 1 and 3: a run that recorded G(L), the oxygen rate and the LED light shows them (the light
+    chart's series, the oxygen chart), each point the historian's value; one that did not, not (test above)."""
+    from dataclasses import replace
+
+    from pbrlab.dashboard import start_dashboard
+    from pbrlab.live.historian import Historian
+
+    n = 6
+    rows = [replace(tick(k), light_back=40.0 + k, oxygen_rate=1e-4 * (k + 1), q_led_asked=300.0 + 10 * k,
+                    q_led_applied=300.0 + 5 * k) for k in range(n)]
+    h = Historian(tmp_path / "led.sqlite", meta={"Ts": 0.1})
+    try:
+        for r in rows:
+            h.record(r, state=None)
+        with start_dashboard(h.path, poll=0.05) as dash:
+            d = browser
+            d.get(dash.url)
+            wait_for(lambda: row_texts(d, "#n-ticks") == [str(n)], f"the {n} ticks of the run")
+            shown = d.execute_script("return document.getElementById('chart-q').dataset.shown")
+            assert shown == "q0,G(L) back,LED asked,LED applied"
+            assert d.find_element("css selector", "#chart-o").get_attribute("hidden") is None
+            q = d.execute_script("return window.pbrlabDashboard.charts.q.data")
+            o = d.execute_script("return window.pbrlabDashboard.charts.o.data[1]")
+            for i, name in enumerate(("q0", "light_back", "q_led_asked", "q_led_applied"), start=1):
+                assert q[i] == [getattr(r, name) for r in rows], name
+            assert o == [r.oxygen_rate for r in rows]
+            d.save_screenshot(str(shots / "dashboard-led.png"))
+    finally:
+        h.close()

@@ -175,8 +175,8 @@ def test_a_historian_of_schema_1_is_read_and_upgraded_on_resume(tmp_path):
     path = tmp_path / "old.sqlite"
     with Historian(path, meta={"controller": "pi"}) as h:
         h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2, light_back=5.0), state=b"s0")
-    with closing(sqlite3.connect(path)) as conn:  # the file as pbrlab wrote it before the two columns
-        for c in SENSORS:
+    with closing(sqlite3.connect(path)) as conn:  # the file as pbrlab wrote it before the sensor (and LED) columns
+        for c in (*SENSORS, "q_led_asked", "q_led_applied"):
             conn.execute(f"ALTER TABLE ticks DROP COLUMN {c}")
         conn.execute("PRAGMA user_version = 1")
         conn.commit()

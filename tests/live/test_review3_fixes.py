@@ -224,8 +224,8 @@ def _schema_1_file(path):
 
     with Historian(path, meta={"controller": "pi"}) as h:
         h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2), state=b"s0")
-    with closing(sqlite3.connect(path)) as conn:  # the file as pbrlab wrote it before the two sensor columns
-        for c in SENSORS:
+    with closing(sqlite3.connect(path)) as conn:  # the file as pbrlab wrote it before the sensor (and LED) columns
+        for c in (*SENSORS, "q_led_asked", "q_led_applied"):
             conn.execute(f"ALTER TABLE ticks DROP COLUMN {c}")
         conn.execute("PRAGMA user_version = 1")
         conn.commit()

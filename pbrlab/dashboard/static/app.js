@@ -7,8 +7,8 @@
   const MAX_POINTS = 20000;  // points kept in the charts (the latest)
   const MAX_ROWS = 20;       // last samples in the table
   const MAX_EVENTS = 200;    // alarms and audit rows kept
-  const S = { t: [], X: [], y: [], y_ref: [], D_asked: [], D_applied: [], q0: [], last: [], alarms: [], audit: [],
-              requests: new Map(), nTicks: 0, lastK: -1, updates: 0, info: null, cursor: null, running: null,
+  const S = { t: [], X: [], y: [], y_ref: [], D_asked: [], D_applied: [], q0: [], light_back: [], q_led_asked: [],
+              q_led_applied: [], oxygen_rate: [], last: [], alarms: [], audit: [], requests: new Map(), present: {}, nTicks: 0, lastK: -1, updates: 0, info: null, cursor: null, running: null,
               open: false };
   const MISSING = "not recorded";  // a setting the historian lacks (the header never shows "?")
   const $ = (id) => document.getElementById(id);
@@ -41,31 +41,50 @@
   }
 
   const series = (label, stroke, dash) => ({ label, stroke, width: 1.5, dash, spanGaps: false, points: { show: false } });
-  function chart(id, lines, yLabel) {
+  function chart(id, lines, yLabel, values) {
     const el = $(id);
+    const y = values ? { label: yLabel, values, size: 70 } : { label: yLabel };
     const opts = { width: Math.max(300, el.clientWidth - 12), height: 230, scales: { x: { time: false } },
-                   series: [{ label: "t [h]" }, ...lines], axes: [{ label: "t [h]" }, { label: yLabel }] };
+                   series: [{ label: "t [h]" }, ...lines], axes: [{ label: "t [h]" }, y] };
     return new uPlot(opts, [[], ...lines.map(() => [])], el);
   }
   const charts = {
     x: chart("chart-x", [series("X", "#888", [6, 4]), series("y", "#1f5fbf"), series("y_ref", "#c0392b", [4, 3])],
              "kg m^-3"),
     d: chart("chart-d", [series("D asked", "#8e44ad", [4, 3]), series("D applied", "#1d7a46")], "h^-1"),
-    q: chart("chart-q", [series("q0", "#d68910")], "µmol m^-2 s^-1"),
+    q: chart("chart-q", [series("q0", "#d68910"), { ...series("G(L) back", "#5d6d7e", [2, 2]), show: false },
+                         { ...series("LED asked", "#8e44ad", [4, 3]), show: false },
+                         { ...series("LED applied", "#1d7a46"), show: false }], "µmol m^-2 s^-1"),
+    o: chart("chart-o", [series("oxygen rate", "#2874a6")], "mol m^-3 s^-1",
+             (u, ticks) => ticks.map((v) => v.toExponential(1))),  // rates of 1e-4: the default reads "0"
   };
+  // the measurements and the LED a run may lack: drawn (a series shown, the oxygen chart unhidden) once present
+  const OPTIONAL = { light_back: ["q", 2], q_led_asked: ["q", 3], q_led_applied: ["q", 4], oxygen_rate: ["o", 1] };
   function redraw() {
-    const data = { x: [S.t, S.X, S.y, S.y_ref], d: [S.t, S.D_asked, S.D_applied], q: [S.t, S.q0] };
+    const data = { x: [S.t, S.X, S.y, S.y_ref], d: [S.t, S.D_asked, S.D_applied],
+                   q: [S.t, S.q0, S.light_back, S.q_led_asked, S.q_led_applied], o: [S.t, S.oxygen_rate] };
     for (const [name, u] of Object.entries(charts)) {
       u.setData(data[name]);
       u.root.parentElement.dataset.points = String(u.data[0].length);
     }
+    for (const [key, [name, i]] of Object.entries(OPTIONAL)) {
+      if (!S.present[key] && S[key].some((v) => v !== null)) {
+        S.present[key] = true;
+        if (name === "o") {
+          $("chart-o").hidden = false;
+          charts.o.setSize({ width: Math.max(300, $("chart-o").clientWidth - 12), height: 230 });
+        } else charts[name].setSeries(i, { show: true });
+      }
+    }
+    $("chart-q").dataset.shown = charts.q.series.filter((x) => x.show).map((x) => x.label).slice(1).join(",");
   }
   window.addEventListener("resize", () => {
     for (const u of Object.values(charts)) u.setSize({ width: Math.max(300, u.root.parentElement.clientWidth - 12), height: 230 });
   });
 
   const verdictClass = (r) => r.verdict === "good" ? "verdict-good" : r.verdict === "missed" ? "verdict-missed" : "verdict-bad";
-  const SERIES = ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0"];
+  const SERIES = ["t", "X", "y", "y_ref", "D_asked", "D_applied", "q0", "light_back", "q_led_asked", "q_led_applied",
+                  "oxygen_rate"];
   function apply(msg) {
     S.cursor = msg.cursor;
     if (typeof msg.running === "boolean") S.running = msg.running;

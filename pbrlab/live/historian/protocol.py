@@ -27,7 +27,8 @@ class HistorianProtocol(Protocol):
         ...
 
     def record(self, tick: TickRecord, *, state: bytes | None, alarms: Sequence[Alarm] = (),
-               audit: Sequence[Audit] = (), applied_before: float | None = None) -> None:
+               audit: Sequence[Audit] = (), applied_before: float | None = None,
+               led_before: float | None = None) -> None:
         """Store one tick.
 
         Parameters
@@ -42,6 +43,9 @@ class HistorianProtocol(Protocol):
             Actions taken at it.
         applied_before : float, optional
             The D the pump reports over the interval before it [h^-1] (the D_applied of tick k - 1).
+        led_before : float, optional
+            The LED light the LED reports over the interval before it [µmol m^-2 s^-1] (the q_led_applied of
+            tick k - 1).
         """
         ...
 
@@ -65,7 +69,7 @@ class HistorianProtocol(Protocol):
         ...
 
     def settle(self, k: int, *, D_applied: float | None = None, missed: str | None = None,
-               alarms: Sequence[Alarm] = ()) -> None:
+               alarms: Sequence[Alarm] = (), q_led_applied: float | None = None) -> None:
         """Settle tick ``k``, recorded write-ahead, once the pump answered its command.
 
         Parameters
@@ -78,6 +82,8 @@ class HistorianProtocol(Protocol):
             Its command was never sent: the row becomes a missed one, with this reason.
         alarms : sequence of Alarm
             Alarms to store with it.
+        q_led_applied : float, optional
+            The LED light in force over its interval [µmol m^-2 s^-1] (a refused LED write: the one before).
         """
         ...
 

@@ -69,6 +69,12 @@ class TickRecord:
         mapped or this reading was rejected (Bad, Uncertain, not finite, stale).
     oxygen_rate : float
         The oxygen production rate <J_O2> X of the tick's Sample [mol m^-3 s^-1]; nan as ``light_back``.
+    q_led_asked : float
+        The LED light the controller asked for [t_k, t_k+1) [µmol m^-2 s^-1] (nan: a run without an LED, a
+        controller that returned a plain D, or one that was not stepped).
+    q_led_applied : float
+        The LED light in force over [t_k, t_k+1) [µmol m^-2 s^-1], after the safety layer: the one written and
+        accepted, else the one before (a refused write); nan in a run without an LED.
     """
 
     k: int
@@ -90,6 +96,8 @@ class TickRecord:
     reason: str | None = None
     light_back: float = math.nan
     oxygen_rate: float = math.nan
+    q_led_asked: float = math.nan
+    q_led_applied: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -197,7 +205,7 @@ def _nan(x: float | None) -> float:
 def _tick(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
     d = dict(row)
     for name in _FLOAT_FIELDS:
-        d[name] = _nan(d.get(name))  # a file of schema 1 has no light_back, oxygen_rate
+        d[name] = _nan(d.get(name))  # a file of an older schema lacks the columns of later ones
     d["diag"] = {key: _nan(v) for key, v in json.loads(d["diag"] or "{}").items()}
     return TickRecord(**d)
 
@@ -205,7 +213,7 @@ def _tick(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
 
 _TICK_FIELDS = [f.name for f in fields(TickRecord)]
 _FLOAT_FIELDS = {"t", "y", "q0", "y_ref", "y_ref_dot", "D_asked", "D_applied", "D_written", "light_back",
-                 "oxygen_rate"}
+                 "oxygen_rate", "q_led_asked", "q_led_applied"}
 
 
 def _index(k: int | None) -> int | None:

@@ -11,11 +11,13 @@ from pathlib import Path
 
 from .records import VERDICTS
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Version of the file's schema (``PRAGMA user_version``). Version 2 added the columns ``light_back`` and
-``oxygen_rate`` at the end of ``ticks``; a file of version 1 is read as it is (those fields nan) and upgraded in
-place (the two columns added, NULL in its old rows) when a runtime resumes it (:func:`upgrade`)."""
-ADDED = {2: ("light_back", "oxygen_rate")}
+``oxygen_rate`` at the end of ``ticks``, version 3 ``q_led_asked`` and ``q_led_applied`` (the LED light the
+controller asked and the one applied [µmol m^-2 s^-1], NULL in a run without an LED); a file of an older version
+is read as it is (those fields nan) and upgraded in place (the columns added, NULL in its old rows) when a runtime
+resumes it (:func:`upgrade`)."""
+ADDED = {2: ("light_back", "oxygen_rate"), 3: ("q_led_asked", "q_led_applied")}
 """The columns of ``ticks`` each version added (at the end, REAL, NULL in older rows)."""
 APPLICATION_ID = 0x50425248
 """``PRAGMA application_id`` of a pbrlab historian ("PBRH")."""
@@ -29,7 +31,7 @@ CREATE TABLE ticks (
     verdict TEXT NOT NULL CHECK (verdict IN ({", ".join(repr(v) for v in (*VERDICTS, "missed"))})),
     D_asked REAL, D_applied REAL, D_written REAL,
     mode TEXT CHECK (mode IS NULL OR mode IN ('auto', 'manual')), response TEXT, diag TEXT, reason TEXT,
-    light_back REAL, oxygen_rate REAL);
+    light_back REAL, oxygen_rate REAL, q_led_asked REAL, q_led_applied REAL);
 CREATE TABLE checkpoints (k INTEGER PRIMARY KEY, state BLOB NOT NULL CHECK (typeof(state) = 'blob'));
 CREATE TABLE alarms (id INTEGER PRIMARY KEY, k INTEGER, t REAL, wall TEXT NOT NULL, code TEXT NOT NULL,
     severity INTEGER NOT NULL CHECK (severity BETWEEN 1 AND 1000), message TEXT NOT NULL);

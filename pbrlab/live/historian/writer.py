@@ -281,7 +281,8 @@ class Historian(RunLog):
         self._pending = False
 
     def record(self, tick: TickRecord, *, state: bytes | None, alarms: Sequence[Alarm] = (),
-               audit: Sequence[Audit] = (), applied_before: float | None = None) -> None:
+               audit: Sequence[Audit] = (), applied_before: float | None = None,
+               led_before: float | None = None) -> None:
         """Store one tick in ONE durable transaction: its row, the checkpoint, its alarms and audit rows.
 
         A tick's ``D_applied`` is what the runtime knows when it records it (the D written and accepted);
@@ -302,6 +303,9 @@ class Historian(RunLog):
         applied_before : float, optional
             The D the pump reports it applied over the interval before this tick [h^-1]; stored as the
             ``D_applied`` of tick k - 1 when that row is a recorded tick (not a missed one).
+        led_before : float, optional
+            The LED light the LED reports it applied over the interval before this tick [µmol m^-2 s^-1]
+            (the ``light_applied`` node); stored as the ``q_led_applied`` of tick k - 1 likewise.
 
         Raises
         ------
@@ -315,14 +319,8 @@ class Historian(RunLog):
         if tick.mode not in MODES or tick.response not in RESPONSES:
             raise ValueError(f"tick k={tick.k}: mode {tick.mode!r} / response {tick.response!r}; allowed "
                              f"{', '.join(MODES)} / {', '.join(RESPONSES)}")
-        before = None
-        if applied_before is not None:
-            try:
-                before = float(applied_before)
-            except (TypeError, ValueError):
-                raise ValueError(f"tick k={tick.k}: applied_before {applied_before!r} is not a number") from None
-            before = before if math.isfinite(before) else None
-        self._write(tick.k, [tick], state, alarms, audit, before)
+        self._write(tick.k, [tick], state, alarms, audit, _before(tick.k, "applied_before", applied_before),
+                    _before(tick.k, "led_before", led_before))
 
     def record_missed(self, ks: Sequence[int], t: Sequence[float], reason: str, *, alarms: Sequence[Alarm] = (),
                       audit: Sequence[Audit] = ()) -> None:
@@ -354,7 +352,7 @@ class Historian(RunLog):
         self._write(rows[0].k if rows else None, rows, None, alarms, audit)
 
     def settle(self, k: int, *, D_applied: float | None = None, missed: str | None = None,
-               alarms: Sequence[Alarm] = ()) -> None:
+               alarms: Sequence[Alarm] = (), q_led_applied: float | None = None) -> None:
         """Settle tick ``k``, recorded write-ahead, once the pump answered its command; one transaction.
 
         Parameters
@@ -369,9 +367,12 @@ class Historian(RunLog):
             stepped on its sample).
         alarms : sequence of Alarm
             Alarms to store with it.
+        q_led_applied : float, optional
+            The LED light in force over its interval [µmol m^-2 s^-1] (its LED write was refused: the one before).
         """
         k = operator.index(k)
         before = None if D_applied is None or not math.isfinite(float(D_applied)) else float(D_applied)
+        led = None if q_led_applied is None or not math.isfinite(float(q_led_applied)) else float(q_led_applied)
         try:
             rows = _alarm_rows(alarms)
         except (TypeError, ValueError) as exc:
@@ -388,6 +389,9 @@ class Historian(RunLog):
                 elif D_applied is not None:
                     self._conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
                                        (before, k))
+                if missed is None and q_led_applied is not None:
+                    self._conn.execute("UPDATE ticks SET q_led_applied = ? WHERE k = ? AND verdict != 'missed'",
+                                       (led, k))
                 self._conn.executemany("INSERT INTO alarms (k, t, wall, code, severity, message) "
                                        "VALUES (?, ?, ?, ?, ?, ?)", rows)
         except sqlite3.Error as exc:
@@ -406,7 +410,8 @@ class Historian(RunLog):
         self._write(None, [], None, alarms, audit)
 
     def _write(self, k: int | None, ticks: Sequence[TickRecord], state: bytes | None, alarms: Sequence[Alarm],
-               audit: Sequence[Audit], applied_before: float | None = None) -> None:
+               audit: Sequence[Audit], applied_before: float | None = None,
+               led_before: float | None = None) -> None:
         conn = self._conn
         try:
             rows = [_tick_row(tk) for tk in ticks]
@@ -424,6 +429,9 @@ class Historian(RunLog):
                 if applied_before is not None and rows:
                     conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
                                  (applied_before, cast(int, rows[0][0]) - 1))
+                if led_before is not None and rows:
+                    conn.execute("UPDATE ticks SET q_led_applied = ? WHERE k = ? AND verdict != 'missed'",
+                                 (led_before, cast(int, rows[0][0]) - 1))
                 if state is not None:
                     conn.execute("INSERT INTO checkpoints (k, state) VALUES (?, ?)", (k, state))
                     conn.execute("DELETE FROM checkpoints WHERE k NOT IN (SELECT k FROM checkpoints ORDER BY k DESC "
@@ -443,6 +451,17 @@ class Historian(RunLog):
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         except sqlite3.Error as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
+
+
+def _before(k: int, name: str, value: float | None) -> float | None:
+    """A reading of what was applied over the interval before tick k, as a float; None: none (or not finite)."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"tick k={k}: {name} {value!r} is not a number") from None
+    return v if math.isfinite(v) else None
 
 
 def _alarm_rows(alarms: Sequence[Alarm]) -> list[tuple]:
