@@ -74,6 +74,15 @@ def _log_to_stderr() -> None:
     logging.getLogger("asyncua").setLevel(logging.CRITICAL)
 
 
+def _led(on: bool):
+    """The virtual reactor's LED for ``--led`` (the bounds of pbrlab.config ``light.*``), or None."""
+    if not on:
+        return None
+    from .control import LightBounds
+
+    return LightBounds()
+
+
 def _cmd_serve_plant(args: argparse.Namespace) -> int:
     import asyncio  # here, as in _cmd_control: asyncio (and ssl) cost the help of every command 0.03-0.05 s
 
@@ -86,7 +95,7 @@ def _cmd_serve_plant(args: argparse.Namespace) -> int:
                            deadline=args.deadline, start_wait=args.start_wait, linger=args.linger, seed=args.seed,
                            noise=args.noise, Ts=args.Ts, faults=args.faults,
                            watchdog=None if args.watchdog == 0 else args.watchdog, safe_D=args.safe_D,
-                           security=security, forecast=args.forecast)
+                           security=security, forecast=args.forecast, led=_led(args.led))
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     plant = model_flag("--plant", args.plant)
@@ -370,6 +379,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--forecast", type=number, metavar="H", help="publish the scenario's light over the next H hours "
                    "as the array node Reactor/Light/Forecast (times [h] then lights), for a reference with "
                    "forecast = \"node\" (default: not published)")
+    p.add_argument("--led", action="store_true", help="an LED reactor: Reactor/Light/Target (writable) adds the LED "
+                   "light to the scenario's (ambient) one within the LED range of pbrlab.config light.q0_min.."
+                   "q0_max, rate light.q0_rate; Reactor/Light/Applied reads it back (default: no LED)")
     p.set_defaults(func=_cmd_serve_plant)
 
     p = sub.add_parser("control", help="run a controller against a reactor over OPC UA, with a historian")

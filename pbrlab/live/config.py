@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from .. import checks
-from ..control import Bounds
+from ..config import get as get_default
+from ..control import Bounds, LightBounds
 from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
 from ..models import X_MAX
@@ -126,6 +127,12 @@ class SafetyConfig:
         Tolerance between D written and D reported [h^-1], >= 0.
     pump_ticks : int
         Consecutive disagreeing ticks that raise a pump-failure alarm [count], >= 1.
+    led : LightBounds or None
+        The LED, the second actuator (:class:`pbrlab.control.LightBounds`: range q_min..q_max [µmol m^-2 s^-1],
+        rate limit [µmol m^-2 s^-1 h^-1], q_init, its light before the first readback); the runtime writes the
+        ``light_target`` node. None (the default): no LED (nothing is written to the LED, as before). In RUNTIME.toml:
+        ``led = true`` and, optionally, ``q_led_min``, ``q_led_max``, ``q_led_rate``, ``q_led_init`` (defaults:
+        :mod:`pbrlab.config` ``light.q0_min``, ``light.q0_max``, ``light.q0_rate``; q_init: q_led_min).
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -134,6 +141,7 @@ class SafetyConfig:
     washout_D: float = 0.0
     pump_tol: float = 1e-6
     pump_ticks: int = 3
+    led: LightBounds | None = None
 
     def __post_init__(self) -> None:
         _checked(checks.instance, "safety.bounds", self.bounds, Bounds, "a pbrlab.control.Bounds")
@@ -142,6 +150,36 @@ class SafetyConfig:
         _num("safety.washout_D", self.washout_D, lo=0.0, unit="h^-1")
         _num("safety.pump_tol", self.pump_tol, lo=0.0, unit="h^-1")
         _int("safety.pump_ticks", self.pump_ticks, 1)
+        if self.led is not None:
+            _checked(checks.instance, "safety.led", self.led, LightBounds, "a pbrlab.control.LightBounds or None")
+
+
+LED_KEYS = {"q_led_min": "q_min", "q_led_max": "q_max", "q_led_rate": "rate", "q_led_init": "q_init"}
+"""The ``[safety]`` keys of the LED in RUNTIME.toml and the :class:`~pbrlab.control.LightBounds` field of each."""
+
+
+def _led(table: dict[str, Any]) -> LightBounds | None:
+    """The LED of a ``[safety]`` table (its ``led`` flag and ``q_led_*`` keys popped), checked; None: no LED."""
+    on = _checked(checks.flag, "safety.led", table.pop("led", False))
+    given = {k: table.pop(k) for k in LED_KEYS if k in table}
+    if given and not on:
+        raise ValueError(f"safety.{next(iter(given))} is an LED setting: it needs safety.led = true")
+    if not on:
+        return None
+    unit = "µmol m^-2 s^-1"
+    v = {k: _num(f"safety.{k}", given.get(k), lo=0.0, unit=unit if k != "q_led_rate" else f"{unit} h^-1",
+                 none=True) for k in LED_KEYS}
+    lo = get_default("light.q0_min", v["q_led_min"])
+    hi = get_default("light.q0_max", v["q_led_max"])
+    if not lo < hi:
+        raise ValueError(f"safety.q_led_max must be > q_led_min = {lo:g} {unit}, got {hi:g}")
+    _num("safety.q_led_rate", get_default("light.q0_rate", v["q_led_rate"]), lo=0.0, lo_open=True,
+         unit=f"{unit} h^-1")
+    q0 = v["q_led_init"]
+    if q0 is not None and not lo <= q0 <= hi:
+        raise ValueError(f"safety.q_led_init must be within [q_led_min, q_led_max] = [{lo:g}, {hi:g}] {unit}, "
+                         f"got {q0:g}")
+    return LightBounds(**{f: v[k] for k, f in LED_KEYS.items()})
 
 
 @dataclass(frozen=True)
@@ -262,9 +300,10 @@ def _from_mapping(data: Mapping[str, Any], base: Path | None = None) -> RuntimeC
     if isinstance(top.get("reference"), Mapping):
         top["reference"] = parse_reference(dict(top["reference"]), base)
     gate = GateConfig(**pick(top.pop("gate", {}), GateConfig, "gate"))
-    sk = pick(top.pop("safety", {}), SafetyConfig, "safety", ("D_min", "D_max"))
+    sk = pick(top.pop("safety", {}), SafetyConfig, "safety", ("D_min", "D_max", *LED_KEYS))
     if "bounds" in sk:
         raise ValueError("safety.bounds: give D_min and D_max [h^-1] instead")
+    sk["led"] = _led(sk)
     lim = {k: sk.pop(k) for k in ("D_min", "D_max") if k in sk}
     bounds = Bounds(**lim)
     try:

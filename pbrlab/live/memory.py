@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterable, Sequence
 from datetime import UTC, datetime, timedelta
 from typing import cast
 
-from ..control import Bounds
+from ..control import Bounds, LightBounds
 from ..scenarios import Scenario
 from ..simulate import PlantStepper
 from .nodes import NAMES, SENSORS
@@ -61,13 +61,20 @@ class MemoryPlant:
     forecast : float, optional
         Publish the scenario's light over the next ``forecast`` h as ``light_forecast``
         (:func:`pbrlab.live.sensors.light_forecast`) [h]; None: it reads BadNotSupported.
+    led : LightBounds, optional
+        The reactor's LED (:class:`pbrlab.control.LightBounds`): ``light_target`` is writable within its range, the
+        light in force is added to the scenario's (ambient) one through the LED's rate limit and range (the plant
+        of ``simulate(..., led=)``), ``light_applied`` reads the LED light applied over the last interval and
+        ``light`` the incident light. None: both LED nodes read BadNotSupported.
     """
 
     def __init__(self, scenario: Scenario, *, noise: float = 0.01, seed: int = 0, Ts: float = 0.1,
                  bounds: Bounds | None = None, plant=None, n_sub: int | None = None,
-                 epoch: datetime = EPOCH, forecast: float | None = None) -> None:
+                 epoch: datetime = EPOCH, forecast: float | None = None, led: LightBounds | None = None) -> None:
         self.stepper = PlantStepper(scenario, plant=plant, noise=noise, seed=seed, Ts=Ts, bounds=bounds,
-                                    n_sub=n_sub)
+                                    n_sub=n_sub, led=led)
+        self.led = led
+        self.q_led = math.nan  # the LED light in force (the last accepted light_target); nan: none (hold)
         self.scenario = scenario
         self.forecast = None if forecast is None else check_forecast_hours(forecast, self.stepper.Ts)
         self.sensors = PlantSensors(plant, seed, len(self.stepper.case.t) - 1)
@@ -156,7 +163,8 @@ class MemoryPlant:
             D = self.D if math.isfinite(self.D) else self.bounds.D_min
             if self.pump is not None:
                 D = self.pump(self.k, D)
-            self.applied.append(cast(float, self.stepper.advance(D)))  # a float D: a float
+            q_led = None if self.led is None else self.q_led  # nan: the LED holds
+            self.applied.append(cast(float, self.stepper.advance(D, q_led)))  # a float D: a float
             self.X.append(self.stepper.X)
         self._jump = 0
         return True
@@ -176,7 +184,10 @@ class MemoryPlant:
         sensors = {n: r(extra[n]) if self.sensors.available else r(math.nan, BAD_NOT_SUPPORTED) for n in SENSORS}
         fc = (r(tuple(light_forecast(self.scenario, self.t, self.forecast, self.stepper.Ts)))
               if self.forecast is not None else r(math.nan, BAD_NOT_SUPPORTED))
-        return {**sensors, "light_forecast": fc,
+        led = ({"light_target": r(self.q_led) if math.isfinite(self.q_led) else r(math.nan, BAD_WAITING),
+                "light_applied": r(float(self.stepper.q_led[0]))} if self.led is not None else
+               {n: r(math.nan, BAD_NOT_SUPPORTED) for n in ("light_target", "light_applied")})
+        return {**sensors, **led, "light_forecast": fc,
                 "biomass": r(y), "light": r(q0), "reference": r(y_ref), "reference_rate": r(y_ref_dot),
                 "d_current": cur, "d_target": r(self.D) if math.isfinite(self.D) else r(math.nan, BAD_WAITING),
                 "mode": r(self.mode), "clock": r(self.t), "tick": r(float(self.k)), "period": r(self.stepper.Ts),
@@ -259,14 +270,14 @@ class MemoryTransport:
         return out
 
     async def write(self, name: str, value: float | str, source_time: datetime | None = None) -> int:
-        """Write d_target (advances the plant, lockstep), reference or mode; returns the status code.
+        """Write d_target (advances the plant, lockstep), light_target, reference or mode; returns the status code.
 
         Parameters
         ----------
         name : str
             ``"d_target"``, ``"reference"`` or ``"mode"``.
         value : float or str
-            D [h^-1], y_ref [kg m^-3] or the mode.
+            D [h^-1], the LED light [µmol m^-2 s^-1], y_ref [kg m^-3] or the mode.
         source_time : datetime or None
             The sample a D answers (None: the current one).
         """
@@ -276,11 +287,18 @@ class MemoryTransport:
             if value not in ("auto", "manual"):
                 return BAD_OUT_OF_RANGE
             p.mode = str(value)
-        elif name in ("d_target", "reference"):
+        elif name in ("d_target", "reference", "light_target"):
             if isinstance(value, str | bool) or not isinstance(value, int | float):
                 return BAD_TYPE_MISMATCH
             v = float(value)
-            if name == "reference":
+            if name == "light_target":
+                if p.led is None:
+                    return BAD_NOT_SUPPORTED
+                if not (math.isfinite(v) and p.led.q_min <= v <= p.led.q_max):
+                    return BAD_OUT_OF_RANGE
+                self.writes.append((p.k, name, v))
+                p.q_led = v
+            elif name == "reference":
                 if not (math.isfinite(v) and v > 0):
                     return BAD_OUT_OF_RANGE
                 p.reference = v

@@ -38,13 +38,17 @@ __all__ = ["REQUIRED", "OPTIONAL", "NAMES", "SENSORS", "NodeMap", "BrowsePath", 
 REQUIRED: tuple[str, ...] = ("biomass", "d_target", "clock")
 """Logical names every mapping must give."""
 OPTIONAL: tuple[str, ...] = ("light", "d_current", "reference", "reference_rate", "mode", "tick", "period",
-                              "finished", "light_back", "oxygen_rate", "light_forecast")
+                              "finished", "light_back", "oxygen_rate", "light_forecast", "light_target",
+                              "light_applied")
 """Logical names a mapping may give. ``finished`` is a Boolean node: False while the plant runs, True once it
 reached its horizon (no sample will follow the one published); a PLC without one simply does not map it.
 ``light_back`` (G(L) behind the culture [µmol m^-2 s^-1]) and ``oxygen_rate`` (<J_O2> X [mol m^-3 s^-1]) are
 measurements a reactor may have: not mapped, the controller's Sample says None. ``light_forecast`` is a Double
 array, N times [h, the plant's clock] then N lights [µmol m^-2 s^-1] (:func:`pbrlab.live.forecast.check_forecast`),
-read only by a reference with ``forecast = "node"``."""
+read only by a reference with ``forecast = "node"``. ``light_target`` (writable Double [µmol m^-2 s^-1]) is the
+LED light the runtime asks for and ``light_applied`` (Double [µmol m^-2 s^-1]) the LED light the reactor reports it
+applied over the last interval (its readback, like ``d_current`` for the pump); ``light`` stays the incident light
+(ambient + LED). Both are used only by a runtime with an LED (``[safety] led = true``)."""
 SENSORS: tuple[str, ...] = ("light_back", "oxygen_rate")
 """The logical names of the extra measurements (the fields of :class:`pbrlab.control.Sample` they fill): those of
 :data:`pbrlab.sensors.SENSORS`, written again here because the runtime's side may not import pbrlab.sensors (it
@@ -60,10 +64,11 @@ PATHS: dict[str, tuple[str, ...]] = {
     "reference": ("Reference", "TargetValue"), "reference_rate": ("Reference", "Rate"), "mode": ("Mode",),
     "clock": ("Clock",), "tick": ("Tick",), "period": ("SamplingPeriod",), "finished": ("Finished",),
     "light_back": ("LightBack", "SensorValue"), "oxygen_rate": ("OxygenRate", "SensorValue"),
-    "light_forecast": ("Light", "Forecast")}
+    "light_forecast": ("Light", "Forecast"), "light_target": ("Light", "Target"),
+    "light_applied": ("Light", "Applied")}
 """Browse path under Objects/Reactor of each logical name in the virtual reactor (the server builds them in this
 order)."""
-WRITABLE: tuple[str, ...] = ("d_target", "mode", "reference")
+WRITABLE: tuple[str, ...] = ("d_target", "mode", "reference", "light_target")
 """Logical names a client may write (the others are read-only)."""
 
 _NODE_ID = re.compile(

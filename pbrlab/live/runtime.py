@@ -52,7 +52,7 @@ from .gate import Notice
 from .historian import MODES, Alarm, Audit, HistorianProtocol, TickRecord, check_request_id, utc_now
 from .nodes import SENSORS
 from .references import Checkpoint
-from .tick import Decision, Readings, Settled, TickState, decide, settle, track
+from .tick import Decision, Readings, Settled, TickState, decide, settle, settle_led, track
 from .transport import ConnectionLost, Reading, Transport, TransportError
 
 __all__ = ["OperatorAction", "RunSummary", "run", "track"]  # settings: pbrlab.live.config (imported here too)
@@ -63,6 +63,11 @@ READ = ("clock", "biomass", "light", "reference", "reference_rate", "d_current",
 FORECAST = "light_forecast"
 """The logical name of the plant's light forecast (an array), read at each tick by a reference with
 ``forecast = "node"``."""
+LED_TARGET, LED_APPLIED = "light_target", "light_applied"
+"""The logical names of the LED's command and of its readback (a runtime with an LED writes the one, reads the
+other when mapped)."""
+BAD_NOT_SENT = 0x80050000
+"""BadCommunicationError: the answer given to an LED write that could not be sent (the link failed)."""
 FINISHED = "finished"
 """The logical name of the plant's "run ended" flag (a Boolean, True at its horizon), read when mapped."""
 FINISHED_POLL = 1.0
@@ -205,8 +210,9 @@ class _Loop:
     def __post_init__(self) -> None:
         self.s = TickState(self.controller, self.cfg)
         mapped = getattr(self.transport, "nodes", None)
-        self.mapped = {n for n in (*READ, "period", FINISHED) if mapped is None or n in mapped}
-        self.names = tuple(n for n in (*READ, FINISHED) if n in self.mapped)
+        led = () if self.cfg.safety.led is None else (LED_TARGET, LED_APPLIED)
+        self.mapped = {n for n in (*READ, "period", FINISHED, *led) if mapped is None or n in mapped}
+        self.names = tuple(n for n in (*READ, FINISHED, *led[1:]) if n in self.mapped)
         if self.s.reference is not None and self.s.reference.spec.forecast == "node":
             self.names = (*self.names, FORECAST) if mapped is None or FORECAST in mapped else self.names
         self.writable = {n for n in ("reference", "mode") if n in self.mapped}
@@ -417,6 +423,9 @@ async def run(transport: Transport, controller: Controller,
         if src is not None and src.spec.forecast == "node" and FORECAST not in L.names:
             raise ValueError(f"the transport maps no {FORECAST} node; the {src.kind} reference has forecast = "
                              f"\"node\" (map {FORECAST} in NODES.toml, or use forecast = \"measured\")")
+        if config.safety.led is not None and LED_TARGET not in L.mapped:
+            raise ValueError(f"the transport maps no {LED_TARGET} node; the runtime config has an LED ([safety] led = "
+                             f"true): map {LED_TARGET} in NODES.toml, or drop the LED")
         return await _main(L, ticks, until, resume)
     finally:
         try:
@@ -468,6 +477,7 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
         if override is not None:
             L.log.info("resume: the operator's reference %.6g kg m^-3 holds", override)
         L.s.applied = None if math.isnan(rec.D_applied) else float(rec.D_applied)
+        L.s.led_applied = None if math.isnan(rec.q_led_applied) else float(rec.q_led_applied)
         L.s.fresh = False
         L.s.mode = rec.mode if rec.mode in MODES else "auto"
         L.audit(None, math.nan, "pbrlab", "resume", f"k={rec.k}", f"restored checkpoint of k={ck[0].k}")
@@ -672,7 +682,7 @@ def _readings(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) -> R
                     reference_rate=_good(rd.get("reference_rate")),
                     current=current if math.isfinite(current) else None,
                     mode=str(m.value) if m is not None and m.quality == "good" and m.value in MODES else None,
-                    **extra)
+                    q_led_applied=_good(rd.get(LED_APPLIED)), **extra)
 
 
 def _notify(L: _Loop, k: int, t: float, notices: tuple[Notice, ...],
@@ -713,8 +723,9 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
         _notify(L, k, t, out.notices, out.audits)
         _record(L, d, out, rds, y_source)
         return True
-    out = settle(s, d, 0)  # write-ahead: recorded as sent, settled below by the pump's answer
+    out = settle(s, d, 0)  # write-ahead: recorded as sent, settled below by the pump's and the LED's answers
     _record(L, d, out, rds, y_source)
+    led_code = None if d.q_led_write is None else await _write_led(L, d.q_led_write, clock)  # before D: lockstep
     try:
         code = await _write_D(L, d.write, clock, t)
     except _Late as exc:
@@ -726,11 +737,29 @@ async def _tick(L: _Loop, rd: dict[str, Reading], clock: Reading, t_c: float) ->
         L.missed += 1
         L.historian.settle(k, missed="connection lost", alarms=_take_alarms(L))
         return False
+    fix: dict[str, float] = {}
     if code != 0:
         refused = settle(s, d, code)
         _notify(L, k, t, refused.notices)
-        L.historian.settle(k, D_applied=refused.D_applied, alarms=_take_alarms(L))
+        fix["D_applied"] = refused.D_applied
+    q_led, led_notices = settle_led(s, d, led_code)  # after settle(): the LED's own answer has the last word
+    if led_notices:
+        _notify(L, k, t, led_notices)
+        fix["q_led_applied"] = q_led
+    if fix:
+        L.historian.settle(k, alarms=_take_alarms(L), **fix)
     return True
+
+
+async def _write_led(L: _Loop, q: float, clock: Reading) -> int:
+    """Write light_target [µmol m^-2 s^-1]; the answer's status code. A write the link could not carry (after its
+    reconnects) is answered :data:`BAD_NOT_SENT` and logged: the LED is the second actuator, its failure never
+    ends the loop (the tick's D is written next, which meets a dead link itself)."""
+    try:
+        return await L.call(lambda: L.transport.write(LED_TARGET, q, clock.source_time))
+    except TransportError as exc:
+        L.log.error("LED write of %.6g µmol m^-2 s^-1 not sent: %s", q, exc)
+        return BAD_NOT_SENT
 
 
 def _take_alarms(L: _Loop) -> list[Alarm]:
@@ -758,8 +787,11 @@ def _record(L: _Loop, d: Decision, out: Settled, rds: Readings, y_source: str | 
     rec = TickRecord(k=d.k, t=d.t, wall=utc_now(), y=rds.y, y_status=rds.status, y_source=y_source, q0=rds.q0,
                      y_ref=sm.y_ref, y_ref_dot=sm.y_ref_dot, verdict=d.verdict.verdict, D_asked=d.D_asked,
                      D_applied=out.D_applied, D_written=out.D_written, mode=d.mode, response=d.response, diag=d.diag,
+                     q_led_asked=d.q_led_asked, q_led_applied=out.q_led_applied,
                      **{n: math.nan if getattr(sm, n) is None else getattr(sm, n) for n in SENSORS})
     audit = [a if a.k is not None else replace(a, k=d.k, t=d.t) for a in L.pending_audit]  # start/resume: first tick
-    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=rds.current)
+    led_before = rds.q_led_applied if math.isfinite(rds.q_led_applied) else None
+    L.historian.record(rec, state=state, alarms=L.pending_alarms, audit=audit, applied_before=rds.current,
+                       **({} if led_before is None else {"led_before": led_before}))
     L.alarms += len(L.pending_alarms)
     L.pending_alarms, L.pending_audit = [], []

@@ -20,7 +20,14 @@ recovers nor breaks a run of disagreeing ticks, so one continuous fault raises o
 "recovered", failure ... The runtime feeds the controller the reported D (``Sample.u_prev``), never the
 one it asked for.
 
-The defaults (bounds 0..0.5 h^-1 as simulate's actuator, no rate limit, no washout guard, pump check on)
+**The LED** (a run with ``led``, :class:`pbrlab.control.LightBounds`): :meth:`Safety.light` gives the LED light
+to write from the one the controller asked (a :class:`pbrlab.control.Move`) through the LED's one saturation,
+:func:`pbrlab.control.base.clip_light` (rate limit ``rate * Ts`` around the light applied over the last interval,
+then the range [q_min, q_max]); alarm ``led-limit`` when it starts to bite. A bad decision -- a Move whose LED light
+is not finite -- holds the last good LED light (the one applied over the last interval), with one ``led-hold``
+alarm per streak; so does a tick on which the controller gave no LED light (a plain D, a hold, a safe D).
+
+The defaults (bounds 0..0.5 h^-1 as simulate's actuator, no rate limit, no washout guard, pump check on, no LED)
 leave a clean run unchanged.
 """
 
@@ -29,7 +36,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..control import Bounds
+from ..control import Bounds, LightBounds
 from .gate import Notice
 
 
@@ -71,19 +78,25 @@ class Safety:
         Tolerance between written and reported D [h^-1].
     pump_ticks : int
         Consecutive disagreeing ticks that make a pump failure (a count, >= 1).
+    led : LightBounds or None
+        The LED (range, rate limit); None: no LED.
     """
 
     def __init__(self, bounds: Bounds, Ts: float, max_rate: float | None = None, washout_X: float | None = None,
-                 washout_D: float = 0.0, pump_tol: float = 1e-6, pump_ticks: int = 3) -> None:
+                 washout_D: float = 0.0, pump_tol: float = 1e-6, pump_ticks: int = 3,
+                 led: LightBounds | None = None) -> None:
         self.bounds, self.Ts, self.max_rate = bounds, Ts, max_rate
         self.washout_X, self.washout_D = washout_X, washout_D
         self.pump_tol, self.pump_ticks = pump_tol, pump_ticks
+        self.led = led
         self.reset()
 
     def reset(self) -> None:
-        """Forget the episodes in progress (washout, rate limiting, pump disagreement)."""
+        """Forget the episodes in progress (washout, rate limiting, pump disagreement, LED limit and hold)."""
         self._washout = False
         self._rate = False
+        self._led_limit = False
+        self._led_hold = False
         self._pump_n = 0  # ticks in a row the pump did not follow; failed while >= pump_ticks
         self._pump_off = math.nan  # the D the pump last reported while it did not follow [h^-1]
 
@@ -138,6 +151,36 @@ class Safety:
             rules.append("bounds")
         alarms.extend(self._pump(written_prev, current))
         return Limited(clipped, tuple(dict.fromkeys(rules)), tuple(alarms))
+
+    def light(self, q: float, *, prev: float, asked: bool) -> Limited:
+        """The LED light to write [µmol m^-2 s^-1] for the one asked (``Limited.D`` holds it).
+
+        Parameters
+        ----------
+        q : float
+            LED light the controller asked [µmol m^-2 s^-1]; nan: hold ``prev``.
+        prev : float
+            LED light applied over the last interval [µmol m^-2 s^-1] (finite).
+        asked : bool
+            The controller returned a Move at this tick: a non-finite ``q`` is then a bad decision (``led-hold``).
+        """
+        if self.led is None:
+            raise ValueError("Safety.light: this safety layer has no LED (pass led=LightBounds(...))")
+        alarms: list[Notice] = []
+        bad = asked and not math.isfinite(q)
+        if bad and not self._led_hold:
+            alarms.append(Notice("led-hold", 600, f"the LED light asked is {q!r}: the last good LED light "
+                                                  f"{prev:.6g} µmol m^-2 s^-1 holds"))
+        self._led_hold = bad
+        out = self.led.clip(q, prev, self.Ts)  # the one saturation of the LED (pbrlab.control.base.clip_light)
+        limited = math.isfinite(q) and out != q
+        if limited and not self._led_limit:
+            b = self.led
+            alarms.append(Notice("led-limit", 300, f"LED light {q:.6g} limited to {out:.6g} µmol m^-2 s^-1 (range "
+                                                   f"[{b.q_min:g}, {b.q_max:g}], rate {b.rate:g} per h)"))
+        self._led_limit = limited
+        rules = ("led-hold",) if bad else ("led-limit",) if limited else ()
+        return Limited(out, rules, tuple(alarms))
 
     def _pump(self, written: float | None, current: float | None) -> list[Notice]:
         if written is None or current is None or not math.isfinite(written):

@@ -9,6 +9,10 @@ horizon), LightBack/SensorValue (G(L) [µmol m^-2 s^-1]) and OxygenRate/SensorVa
 each with its own noise (:class:`pbrlab.live.sensors.PlantSensors`; BadNotSupported for a plant without them),
 and Light/Forecast (a Double array: the scenario's light over the next ``forecast`` h, N times [h] then N lights
 [µmol m^-2 s^-1], :func:`pbrlab.live.sensors.light_forecast`; BadNotSupported unless ``forecast`` is set).
+With an LED (``led``, ``serve-plant --led``): Light/Target (the LED light asked [µmol m^-2 s^-1], writable, EURange
+the LED's range; it holds until the next accepted write) and Light/Applied (the LED light applied over the last
+interval, after the LED's rate limit and range), and Light/SensorValue is the incident light, the scenario's
+(ambient) light + the LED's; without one both read BadNotSupported and a write of Target is refused so.
 Every value of sample k carries SourceTimestamp = epoch + t_k; Clock and Tick are written last, and at the horizon
 Finished = True after them (stamped with the last sample's time): a client that reads Finished True
 knows that the sample it has is the last one. Alarms are events of type ``ReactorAlarmType`` (BaseEventType with Code,
@@ -52,7 +56,7 @@ from asyncua.crypto.permission_rules import UserRole
 
 from ..checks import real
 from ..config import get as get_default
-from ..control import Bounds
+from ..control import Bounds, LightBounds
 from ..models import X_MAX, GrowthModel
 from ..registry import check_noise, check_seed
 from ..sampling import check_Ts, sampling_grid
@@ -127,6 +131,8 @@ class ServerConfig:
         Basic256Sha256 SignAndEncrypt, trusted client certificates, users; None: no security.
     bounds : Bounds
         Pump bounds [h^-1].
+    led : LightBounds, optional
+        The reactor's LED (:class:`pbrlab.control.LightBounds`; the plant of ``simulate(..., led=)``); None: none.
     forecast : float, optional
         Publish the scenario's light over the next ``forecast`` h at each sample as Reactor/Light/Forecast [h],
         within [Ts, min(1e4, (MAX_FORECAST - 1) Ts)] (at most :data:`~pbrlab.live.forecast.MAX_FORECAST` points)
@@ -150,6 +156,7 @@ class ServerConfig:
     security: SecurityConfig | None = None
     bounds: Bounds = field(default_factory=Bounds)
     forecast: float | None = None
+    led: LightBounds | None = None
 
     def __post_init__(self) -> None:
         u: ParseResult | None = urlparse(self.endpoint) if isinstance(self.endpoint, str) else None
@@ -196,6 +203,8 @@ class ServerConfig:
             raise ValueError(f"security must be a SecurityConfig, got {type(self.security).__name__}")
         if self.forecast is not None:
             check_forecast_hours(self.forecast, self.Ts)
+        if self.led is not None and not isinstance(self.led, LightBounds):
+            raise ValueError(f"led must be a pbrlab.control.LightBounds or None, got {self.led!r}")
         sampling_grid(self.make_scenario(), self.Ts)
 
     @property
@@ -268,7 +277,8 @@ class VirtualReactor:
     def __init__(self, config: ServerConfig | None = None, *, plant: GrowthModel | None = None) -> None:
         self.config = cfg = config if config is not None else ServerConfig()
         self.stepper = PlantStepper(cfg.make_scenario(), plant=plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
-                                    bounds=cfg.bounds)
+                                    bounds=cfg.bounds, led=cfg.led)
+        self._q_led = math.nan  # the LED light asked (the last accepted Light/Target); nan: hold
         self.scenario = cfg.make_scenario()
         self.sensors = PlantSensors(plant, cfg.seed, len(self.stepper.case.t) - 1)
         self.fault_plan = FaultPlan(cast(tuple[Fault, ...], cfg.faults), cfg.Ts)  # a tuple once the config is built
@@ -428,8 +438,9 @@ class VirtualReactor:
                 await node.set_writable()
                 self._checks[(node.nodeid.NamespaceIndex, node.nodeid.Identifier)] = name
         lo, hi = cfg.bounds.D_min, cfg.bounds.D_max
+        led = () if cfg.led is None else (("light_target", (cfg.led.q_min, cfg.led.q_max)),)
         for name, rng in (("biomass", (0.0, X_MAX)), ("reference", (0.0, X_MAX)), ("d_target", (lo, hi)),
-                          ("d_current", (lo, hi))):
+                          ("d_current", (lo, hi)), *led):
             await self._nodes[name].add_property(idx, "EURange", ua.Range(*rng),
                                                  datatype=ua.NodeId(ua.ObjectIds.Range))
         etype = await server.create_custom_event_type(idx, ALARM_TYPE, ua.ObjectIds.BaseEventType,
@@ -460,6 +471,12 @@ class VirtualReactor:
             v = extra[name]
             await self._write(name, v if self.sensors.available else None, D, k,
                               0 if self.sensors.available else BAD_NOT_SUPPORTED)
+        for name, v in (("light_target", self._q_led), ("light_applied", float(st.q_led[0]))):
+            if self.config.led is None:
+                if k == 0:
+                    await self._write(name, None, D, k, BAD_NOT_SUPPORTED)
+            elif name == "light_applied" or math.isfinite(v):
+                await self._write(name, v, D, k)
         hours = self.config.forecast
         if hours is not None:
             await self._write("light_forecast", light_forecast(self.scenario, t, hours, st.Ts), D, k)
@@ -532,8 +549,13 @@ class VirtualReactor:
             if v not in ("auto", "manual"):
                 return await self._refuse(name, ua.StatusCodes.BadOutOfRange, f"{v!r} is not 'auto' or 'manual'")
             return None
+        if name == "light_target" and self.config.led is None:
+            return await self._refuse(name, ua.StatusCodes.BadNotSupported,
+                                      "this reactor has no LED (serve-plant --led)")
         lo, hi = (self.config.bounds.D_min, self.config.bounds.D_max) if name == "d_target" else (0.0, X_MAX)
-        if not (math.isfinite(v) and lo <= v <= hi and (name == "d_target" or v > 0)):
+        if name == "light_target":
+            lo, hi = self.config.led.q_min, self.config.led.q_max  # type: ignore[union-attr]  # an LED: checked above
+        if not (math.isfinite(v) and lo <= v <= hi and (name in ("d_target", "light_target") or v > 0)):
             return await self._refuse(name, ua.StatusCodes.BadOutOfRange, f"{v!r} outside [{lo:g}, {hi:g}]")
         if name == "d_target" and self.config.lockstep:
             if self.stepper.done:
@@ -560,6 +582,8 @@ class VirtualReactor:
                 self._tripped = False
                 await self._alarm("watchdog-clear", f"command D = {v:g} h^-1 received: watchdog cleared", 300)
             self._cmd.set()
+        elif name == "light_target":
+            self._q_led = float(v)
         elif name == "reference":
             self._op_ref = float(v)
             await self._alarm("reference", f"operator reference {v:g} kg m^-3", 200)
@@ -598,7 +622,8 @@ class VirtualReactor:
 
     async def _step(self) -> None:
         st = self.stepper
-        self._applied = cast(float, st.advance(self.fault_plan.pump(st.t, self._D)))  # a float D: a float
+        q_led = None if self.config.led is None else self._q_led
+        self._applied = cast(float, st.advance(self.fault_plan.pump(st.t, self._D), q_led))  # a float D: a float
         wd = self.config.watchdog
         if wd is not None and self._commanded and not self._tripped and st.t - self._last_write >= wd - 1e-9:
             self._tripped, self._D = True, float(self.config.safe_D)

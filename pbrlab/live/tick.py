@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..control import Controller, Sample
+from ..control import Controller, Move, Sample
 from .config import RuntimeConfig
 from .forecast import read_forecast
 from .gate import Gate, Hold, Notice, Verdict, gate_sensors, track
@@ -29,7 +29,7 @@ from .nodes import SENSORS
 from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
 
-__all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "track"]
+__all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "settle_led", "track"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,9 @@ class Readings:
         ``forecast = "node"`` when :func:`~pbrlab.live.forecast.check_forecast` accepts it.
     forecast_status, forecast_source : int, float
         The forecast reading's OPC UA status code (0 = Good) and source time on the run's clock [h] (nan: unknown).
+    q_led_applied : float
+        The LED light the reactor reports it applied over the last interval, a Good reading of ``light_applied``
+        [µmol m^-2 s^-1] (nan: none, or the run has no LED).
     """
 
     k: int
@@ -88,6 +91,7 @@ class Readings:
     light_forecast: object = None
     forecast_status: int = 0
     forecast_source: float = math.nan
+    q_led_applied: float = math.nan
 
 
 @dataclass
@@ -134,6 +138,9 @@ class TickState:
         An operator's manual D (:class:`pbrlab.live.runtime.OperatorAction`) to write at this tick.
     verdicts : dict of str to int
         Count of each gate verdict [count].
+    led_applied : float or None
+        The LED light in force over the last interval as the runtime knows it [µmol m^-2 s^-1] (the one written and
+        accepted; None: none yet, or the run has no LED).
     """
 
     controller: Controller
@@ -156,12 +163,13 @@ class TickState:
     forecast_streak: bool = field(default=False, init=False)
     manual_D: Any = field(default=None, init=False)
     verdicts: dict[str, int] = field(default_factory=dict, init=False)
+    led_applied: float | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         c, g, s = self.cfg, self.cfg.gate, self.cfg.safety
         self.gate = Gate(c.stale_after, g.stuck_n, g.hampel_window, g.hampel_k, g.y_range, g.accept_uncertain)
         self.hold = Hold(g.hold_max, s.bounds.clip(g.safe_D, s.bounds.D_min))
-        self.safety = Safety(s.bounds, c.Ts, s.max_rate, s.washout_X, s.washout_D, s.pump_tol, s.pump_ticks)
+        self.safety = Safety(s.bounds, c.Ts, s.max_rate, s.washout_X, s.washout_D, s.pump_tol, s.pump_ticks, s.led)
         if isinstance(c.reference, ReferenceSpec):
             self.reference = ReferenceSource(c.reference, c.Ts, s.bounds)
 
@@ -216,6 +224,13 @@ class Decision:
         refused in auto mode).
     error : BaseException or None
         What the controller raised (for the shell's log).
+    q_led_asked : float
+        The LED light the controller asked [µmol m^-2 s^-1] (nan: a run without an LED, a plain D, not stepped).
+    q_led_write : float or None
+        The LED light to write to ``light_target`` for [t_k, t_k+1) [µmol m^-2 s^-1], after the safety layer; None:
+        nothing to write (no LED, or manual mode: the LED holds).
+    q_led_prior : float or None
+        The LED light applied over the last interval [µmol m^-2 s^-1] (the Sample's q_led; None: no LED).
     """
 
     k: int
@@ -233,6 +248,9 @@ class Decision:
     notices: tuple[Notice, ...] = ()
     audits: tuple[tuple[str, str, object, object, int | None], ...] = ()
     error: BaseException | None = None
+    q_led_asked: float = math.nan
+    q_led_write: float | None = None
+    q_led_prior: float | None = None
 
 
 @dataclass(frozen=True)
@@ -252,6 +270,8 @@ class Settled:
         Audit rows ``(who, action, old, new, request)`` (the operator's manual D).
     error : BaseException or None
         What the controller's ``track`` raised (for the shell's log).
+    q_led_applied : float
+        The LED light in force over [t_k, t_k+1) as known now [µmol m^-2 s^-1] (nan: the run has no LED).
     """
 
     D_applied: float
@@ -259,6 +279,7 @@ class Settled:
     notices: tuple[Notice, ...] = ()
     audits: tuple[tuple[str, str, object, object, int | None], ...] = ()
     error: BaseException | None = None
+    q_led_applied: float = math.nan
 
 
 def _finite(x: float | None) -> float | None:
@@ -341,8 +362,14 @@ def decide(readings: Readings, state: TickState) -> Decision:
         y_ref_dot = 0.0
     current = _finite(r.current)
     prior = current if current is not None else s.applied  # D applied over the last interval
+    led = cfg.safety.led
+    q_prior = None if led is None else next(x for x in (_finite(r.q_led_applied), s.led_applied, led.q_init)
+                                            if x is not None)  # the LED applied over the last interval
+    if q_prior is not None:
+        extra["q_led"] = q_prior
     sample = Sample(t, r.y, y_ref, y_ref_dot, q0, None if s.fresh else prior, **extra)
     D_asked, diag, ok, why, error = math.nan, {}, False, v.verdict, None
+    q_asked, moved = math.nan, False
     planner = src.mpc if src is not None and s.mpc_plans else None  # the MPC plans D: the controller is not stepped
     if v.usable and planner is None and not math.isfinite(y_ref):
         why = "no reference"
@@ -356,12 +383,19 @@ def decide(readings: Readings, state: TickState) -> Decision:
     elif v.usable:
         stepper = s.controller if planner is None else planner
         try:
-            D_asked = float(stepper.step(sample))
+            out = stepper.step(sample)
+            if isinstance(out, Move):
+                if led is None:
+                    raise ValueError(f"{type(stepper).__name__} returned a Move (D and q_led), but the run has no LED "
+                                     "(set led = true in the runtime config's [safety]; Python: "
+                                     "SafetyConfig(led=LightBounds(...)))")
+                out, q_asked, moved = out.D, float(out.q_led), True
+            D_asked = float(out)
             if not math.isfinite(D_asked):
                 raise ValueError(f"step returned D = {D_asked!r}")
             ok, s.error_streak = True, False
         except Exception as exc:  # noqa: BLE001 - a live loop never dies of a controller's error
-            error = exc
+            error, q_asked, moved = exc, math.nan, False
             if not s.error_streak:
                 notices.append(Notice("controller-error", 700, f"{type(exc).__name__}: {exc}"[:300]))
             s.error_streak, why = True, "controller error"
@@ -373,7 +407,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
         if planner is not None and src is not None:
             notices.extend(src.mpc_notice(D_asked))
     notices.extend(v.alarms)
-    manual, write = None, None
+    manual, write, q_write = None, None, None
     if s.mode == "manual":
         response = "manual"
         notices.extend(s.hold.step(t, True, prior)[2])
@@ -390,9 +424,14 @@ def decide(readings: Readings, state: TickState) -> Decision:
                             D_prev=prior, written_prev=s.written, current=current)
         notices.extend((*held, *lim.alarms))
         write = lim.D
+        if q_prior is not None:  # the LED: the controller's light on a controlled tick, else the last one holds
+            ctl = response == "control"
+            lit = s.safety.light(q_asked if ctl else math.nan, prev=q_prior, asked=ctl and moved)
+            notices.extend(lit.alarms)
+            q_write = lit.D
     s.verdicts[v.verdict] = s.verdicts.get(v.verdict, 0) + 1
     return Decision(k, t, v, sample, D_asked, diag, response, s.mode, write, manual, prior, ok, tuple(notices),
-                    tuple(audits), error)
+                    tuple(audits), error, q_asked, q_write, q_prior)
 
 
 def settle(state: TickState, d: Decision, code: int | None) -> Settled:
@@ -441,4 +480,38 @@ def settle(state: TickState, d: Decision, code: int | None) -> Settled:
         D_applied, s.written = prior, None
     s.applied = None if math.isnan(D_applied) else D_applied
     s.fresh = False
-    return Settled(D_applied, D_written, tuple(notices), tuple(audits), error)
+    q_applied, _ = settle_led(s, d, None if d.q_led_write is None else 0)  # presumed accepted (write-ahead)
+    return Settled(D_applied, D_written, tuple(notices), tuple(audits), error, q_applied)
+
+
+def settle_led(state: TickState, d: Decision, code: int | None) -> tuple[float, tuple[Notice, ...]]:
+    """What the tick's LED write did once answered; updates ``state.led_applied``.
+
+    A refused write (or one that could not be sent) leaves the LED at the light before, with a ``led-write-refused``
+    alarm; the next tick writes its light again (the retry).
+
+    Parameters
+    ----------
+    state : TickState
+        The state :func:`decide` updated for ``d``.
+    d : Decision
+        The tick's decision.
+    code : int or None
+        The answer to the write of ``d.q_led_write`` [count: an OPC UA status code] (0 accepted; presumed 0 for
+        the write-ahead record); None when nothing was written.
+
+    Returns
+    -------
+    tuple of (float, tuple of Notice)
+        The LED light in force over [t_k, t_k+1) as known now [µmol m^-2 s^-1] (nan: no LED) and the alarms.
+    """
+    prior = math.nan if d.q_led_prior is None else d.q_led_prior
+    if d.q_led_write is None or code is None:
+        return prior, ()
+    if code == 0:
+        state.led_applied = d.q_led_write
+        return d.q_led_write, ()
+    state.led_applied = d.q_led_prior
+    return prior, (Notice("led-write-refused", 700, f"light_target = {d.q_led_write:.6g} µmol m^-2 s^-1 refused "
+                                                     f"(0x{code:08X}): the LED holds {prior:.6g}; written again at "
+                                                     "the next tick"),)
