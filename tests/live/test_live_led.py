@@ -232,3 +232,46 @@ def test_a_refused_led_write_raises_an_alarm_and_is_retried_at_the_next_tick(tmp
     assert [r.q_led_applied for r in rows[:9]] == [100.0] * 9  # the LED's light before (its q_init)
     assert [r.q_led_applied for r in rows[9:]] == asked[9:] and plant.q_led == asked[-1]
     assert all(r.response == "control" and r.D_applied == r.D_asked for r in rows)  # D goes on regardless
+
+
+# -- the virtual reactor's LED, over OPC UA -------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_the_virtual_reactor_s_led_through_the_runtime_reproduces_simulate(tmp_path):
+    """serve-plant --led in lockstep, the runtime through pbrlab's OPC UA transport with the default mapping: the
+    samples, D and the LED light equal simulate(..., led=)'s; a reactor without an LED refuses Light/Target
+    (BadNotSupported) and reads Light/Applied BadNotSupported."""
+    from asyncua import ua
+
+    from pbrlab.live.opcua import OpcUaTransport
+    from pbrlab.live.server import ServerConfig, VirtualReactor
+
+    led, n = LightBounds(), 25
+    ref_c, live_c = Sweep(), Sweep()
+    ref = simulate(get_scenario("light-step"), ref_c, seed=7, led=led)
+
+    async def body():
+        scfg = ServerConfig(endpoint="opc.tcp://127.0.0.1:0", lockstep=True, deadline=60.0, seed=7, led=led)
+        async with VirtualReactor(scfg) as reactor:
+            with Historian(tmp_path / "run.sqlite") as h:
+                cfg = RuntimeConfig(Ts=TS, reference=0.38, wait_timeout=30.0, safety=SafetyConfig(led=led))
+                await run(OpcUaTransport(reactor.endpoint), live_c, h, cfg, ticks=n)
+                rows = h.ticks()
+        async with VirtualReactor(ServerConfig(endpoint="opc.tcp://127.0.0.1:0", lockstep=True)) as plain:
+            tr = OpcUaTransport(plain.endpoint)
+            await tr.connect()
+            try:
+                got = (await tr.read(["light_applied"]))["light_applied"]
+                code = await tr.write("light_target", 500.0)
+            finally:
+                await tr.close()
+        return rows, got, code
+
+    rows, got, code = asyncio.run(asyncio.wait_for(body(), 240.0))  # a hang guard: 25 ticks take seconds
+    assert code == ua.StatusCodes.BadNotSupported and got.status == ua.StatusCodes.BadNotSupported
+    assert len(rows) == n
+    for name in ("y", "q0", "q_led"):
+        np.testing.assert_allclose([getattr(x, name) for x in live_c.samples],
+                                   [getattr(x, name) for x in ref_c.samples[:n]], rtol=0, atol=1e-9, err_msg=name)
+    np.testing.assert_allclose([r.D_applied for r in rows], ref.D[:n], rtol=0, atol=1e-9)
+    np.testing.assert_allclose([r.q_led_applied for r in rows], ref.q_led[:n], rtol=0, atol=1e-9)

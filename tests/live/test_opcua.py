@@ -295,7 +295,8 @@ def test_default_mapping_against_the_virtual_reactor_in_lockstep():
                 c0 = await tr.wait_update("clock", None, timeout=5.0)
                 assert c0.value == 0.0 and c0.source_time == reactor.stamp(0)
                 s = await tr.read(NAMES)
-                assert all(r.quality == "good" for n, r in s.items() if n != "light_forecast"), {
+                assert all(r.quality == "good" for n, r in s.items()  # the forecast and the LED: not served
+                           if n not in ("light_forecast", "light_target", "light_applied")), {
                     n: r.status for n, r in s.items()}
                 assert s["light_forecast"].quality == "bad"  # not published without ServerConfig.forecast
                 assert s["biomass"].source_time == reactor.stamp(0) and s["tick"].value == 0.0

@@ -161,7 +161,8 @@ def test_address_space_types_ranges_and_stamps():
             r0 = await p.read(*PATHS)
             types = {k: dv.Value.VariantType for k, dv in r0.items()}
             assert types == {**{k: D_ for k in PATHS}, "mode": S_, "tick": I64, "finished": ua.VariantType.Boolean,
-                             "light_forecast": ua.VariantType.Null}  # not published: BadNotSupported, no value
+                             "light_forecast": ua.VariantType.Null,  # not published: BadNotSupported, no value
+                             "light_target": ua.VariantType.Null, "light_applied": ua.VariantType.Null}  # no LED
             assert r0["light_forecast"].StatusCode.value == ua.StatusCodes.BadNotSupported
             assert r0["finished"].Value.Value is False
             assert r0["period"].Value.Value == 0.2 and r0["mode"].Value.Value == "auto"
