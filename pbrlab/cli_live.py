@@ -184,6 +184,8 @@ def _cmd_control(args: argparse.Namespace) -> int:
                 "runtime": str(args.runtime or "defaults"), "security": "on" if security else "off",
                 "reference": reference_mode(cfg.reference),
                 **file_record(model=law_model)}
+        if cfg.safety.led is not None:  # the LED's bounds (only then: an LED-less run's settings are as before)
+            meta["led"] = {f: getattr(cfg.safety.led, f) for f in ("q_min", "q_max", "rate", "q_init")}
         if args.resume:  # opened once the reactor answered (run() calls open_historian): checked now, not written
             RunLog(args.db).close()
             historian = None

@@ -12,6 +12,9 @@ written by the same :func:`pbrlab.io.write_trajectory_csv` from a :class:`pbrlab
 * ``F_est`` is there when the controller reported it (the model-free iP).
 * ``light_back`` [µmol m^-2 s^-1] and ``oxygen_rate`` [mol m^-3 s^-1] are there when the run measured them
   (a sensor that was never mapped, or never read good, is not a column; a rejected sample is an empty cell).
+* ``q_led`` [µmol m^-2 s^-1] is there for a run with an LED: ``q_led_applied``, the LED light in force over
+  [t_k, t_k+1) (as ``D``); ``q_led_asked`` is in ``ticks.csv``. ``q0`` is the light sensor's reading, the incident
+  light (ambient + the LED of the interval before).
 * A missed tick (an outage) is a row with t and nothing else, so the outage shows.
 
 Beside it: ``ticks.csv`` (every column of the historian's tick table, as stored; ``diag`` as
@@ -30,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ..control import LightBounds
 from ..io import check_output_dir, output_dir, write_json, write_trajectory_csv
 from ..trajectory import UNITS, RunSettings, Trajectory
 from .historian import RunLog, SchemaError
@@ -82,9 +86,11 @@ def trajectory(log: RunLog) -> Trajectory:
         v = col(name)
         if np.any(np.isfinite(v)):
             extras[name] = v
+    q_led = col("q_led_applied")
     return Trajectory(t=col("t"), q0=col("q0"), X=np.full(len(ticks), math.nan), y=col("y"), y_ref=col("y_ref"),
                       D=col("D_applied"), extras=extras, scenario=str(meta.get("scenario", "")),
-                      label=str(meta.get("controller", "live")), settings=settings)
+                      label=str(meta.get("controller", "live")), settings=settings,
+                      q_led=q_led if settings.led is not None or np.any(np.isfinite(q_led)) else None)
 
 
 def _number(v: Any) -> Any:
@@ -104,15 +110,17 @@ def run_settings(meta: dict) -> RunSettings:
     Parameters
     ----------
     meta : dict
-        The run's meta table (controller kind, Ts [h], tunings, endpoint, ...).
+        The run's meta table (controller kind, Ts [h], tunings, endpoint, the LED's bounds ``led``, ...).
     """
-    known = ("controller", "tunings", "Ts", "noise", "seed", "D_min", "D_max")
+    known = ("controller", "tunings", "Ts", "noise", "seed", "D_min", "D_max", "led")
     rest = {k: v for k, v in meta.items() if k not in known}
     tunings = meta.get("tunings") or {}
+    led = meta.get("led")
     return RunSettings(controller=str(meta.get("controller", "live")),
                        tunings={k: _number(v) for k, v in dict(tunings).items()},
                        Ts=float(_number(meta.get("Ts", math.nan))), D_min=float(_number(meta.get("D_min", math.nan))),
-                       D_max=float(_number(meta.get("D_max", math.nan))), extra=rest)
+                       D_max=float(_number(meta.get("D_max", math.nan))), extra=rest,
+                       led=LightBounds(**led) if isinstance(led, dict) else None)
 
 
 def export(db: str | Path, out_dir: str | Path) -> Path:
@@ -176,7 +184,7 @@ def read_trajectory(folder: str | Path) -> Trajectory:
     settings_file = folder / "settings.json"
     settings = json.loads(settings_file.read_text())["settings"] if settings_file.exists() else {}
     base: dict[str, Any] = {c: data[c] for c in TRAJECTORY_BASE}  # the arrays named by Trajectory's fields
-    return Trajectory(**base,
-                      extras={c: v for c, v in data.items() if c not in TRAJECTORY_BASE},
+    return Trajectory(**base, q_led=data.get("q_led"),  # the LED's light (a run with an LED), a field of its own
+                      extras={c: v for c, v in data.items() if c not in (*TRAJECTORY_BASE, "q_led")},
                       scenario=str(settings.get("scenario", "")), label=str(_kind(settings.get("controller", ""))),
                       settings=settings)

@@ -275,3 +275,26 @@ def test_the_virtual_reactor_s_led_through_the_runtime_reproduces_simulate(tmp_p
                                    [getattr(x, name) for x in ref_c.samples[:n]], rtol=0, atol=1e-9, err_msg=name)
     np.testing.assert_allclose([r.D_applied for r in rows], ref.D[:n], rtol=0, atol=1e-9)
     np.testing.assert_allclose([r.q_led_applied for r in rows], ref.q_led[:n], rtol=0, atol=1e-9)
+
+
+def test_log_export_carries_the_led(tmp_path):
+    """``pbrlab log export`` of an LED run: ticks.csv has q_led_asked and q_led_applied, trajectory.csv the column
+    q_led (the light applied, as D), read back as Trajectory.q_led; the settings name the LED's bounds."""
+    from pbrlab.live.export import read_trajectory, trajectory
+
+    led = LightBounds(q_min=100.0, q_max=1000.0, rate=500.0)
+    meta = {"controller": "sweep", "Ts": repr(TS), "led": {f: getattr(led, f) for f in ("q_min", "q_max", "rate",
+                                                                                        "q_init")}}
+    with Historian(tmp_path / "run.sqlite", meta=meta) as h:
+        _go(MemoryPlant(get_scenario("light-step"), seed=7, led=led), Sweep(), h,
+            RuntimeConfig(Ts=TS, reference=0.38, safety=SafetyConfig(led=led)), ticks=6)
+        rows = h.ticks()
+    out = export(tmp_path / "run.sqlite", tmp_path / "out")
+    back = read_trajectory(out)
+    assert back.q_led.tolist() == [r.q_led_applied for r in rows] and "q_led" not in back.extras
+    assert json.loads((out / "settings.json").read_text())["settings"]["led"] == meta["led"]
+    with RunLog(tmp_path / "run.sqlite") as log:
+        assert trajectory(log).settings.led == led
+    with Historian(tmp_path / "plain.sqlite") as h:  # a run without an LED: no q_led column, as before
+        h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2), state=None)
+    assert read_trajectory(export(tmp_path / "plain.sqlite", tmp_path / "out2")).q_led is None
