@@ -25,73 +25,13 @@ from .config import RuntimeConfig
 from .forecast import read_forecast
 from .gate import Gate, Hold, Notice, Verdict, gate_sensors, track
 from .historian import MODES
+from .led import settle_led
 from .nodes import SENSORS
+from .readings import Readings
 from .references import ReferenceSource, ReferenceSpec, gate_light
 from .safety import Safety
 
 __all__ = ["Readings", "TickState", "Decision", "Settled", "decide", "settle", "settle_led", "track"]
-
-
-@dataclass(frozen=True)
-class Readings:
-    """What one tick read from the plant, as plain values (the shell converts the transport's readings).
-
-    Parameters
-    ----------
-    k : int
-        Tick index, t = k Ts [count].
-    t_clock : float
-        The server's clock at the read [h].
-    y : float
-        Biomass [kg m^-3] (nan: none, or a Bad reading).
-    status : int
-        OPC UA status code of y [count: a 32-bit code] (0 = Good).
-    source : float
-        Source time of y on the run's clock [h] (nan: unknown).
-    q0 : float
-        Incident light [µmol m^-2 s^-1] (nan: none). :func:`decide` gates it
-        (:func:`pbrlab.live.forecast.gate_light`): the controller's sample and the reference see -10..0 as 0
-        and a bad reading as none (a ``light-bad`` alarm); the historian records the reading as read.
-    reference : float
-        y_ref as the reference node shows it [kg m^-3] (nan: no node, or not Good).
-    reference_rate : float
-        Its time derivative [kg m^-3 h^-1] (nan: none).
-    current : float or None
-        D the pump reports over the last interval [h^-1] (None: not measured).
-    mode : str or None
-        The mode the plant shows (``"auto"`` / ``"manual"``; None: no node, or not Good).
-    light_back, oxygen_rate : tuple of (float, int, float) or None
-        The reading of that sensor (G(L) [µmol m^-2 s^-1], <J_O2> X [mol m^-3 s^-1]): its value (nan: none),
-        status code and source time on the run's clock [h] (nan: unknown); None: the sensor is not mapped (the
-        Sample says None). :func:`decide` gates each (:func:`pbrlab.live.gate.gate_sensor`; light_back also
-        as a light, :func:`~pbrlab.live.forecast.gate_light`): a rejected one is nan in the Sample, with one
-        ``<name>-bad`` alarm per streak.
-    light_forecast : object
-        The value of the plant's forecast node (2 N numbers; None: not read). Used by a reference with
-        ``forecast = "node"`` when :func:`~pbrlab.live.forecast.check_forecast` accepts it.
-    forecast_status, forecast_source : int, float
-        The forecast reading's OPC UA status code (0 = Good) and source time on the run's clock [h] (nan: unknown).
-    q_led_applied : float
-        The LED light the reactor reports it applied over the last interval, a Good reading of ``light_applied``
-        [µmol m^-2 s^-1] (nan: none, or the run has no LED).
-    """
-
-    k: int
-    t_clock: float
-    y: float
-    status: int
-    source: float = math.nan
-    q0: float = math.nan
-    reference: float = math.nan
-    reference_rate: float = math.nan
-    current: float | None = None
-    mode: str | None = None
-    light_back: tuple[float, int, float] | None = None
-    oxygen_rate: tuple[float, int, float] | None = None
-    light_forecast: object = None
-    forecast_status: int = 0
-    forecast_source: float = math.nan
-    q_led_applied: float = math.nan
 
 
 @dataclass
@@ -383,7 +323,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
     elif v.usable:
         stepper = s.controller if planner is None else planner
         try:
-            out = stepper.step(sample)
+            out: Any = stepper.step(sample)  # a D, or a Move (D, q_led) in a run with an LED
             if isinstance(out, Move):
                 if led is None:
                     raise ValueError(f"{type(stepper).__name__} returned a Move (D and q_led), but the run has no LED "
@@ -482,36 +422,3 @@ def settle(state: TickState, d: Decision, code: int | None) -> Settled:
     s.fresh = False
     q_applied, _ = settle_led(s, d, None if d.q_led_write is None else 0)  # presumed accepted (write-ahead)
     return Settled(D_applied, D_written, tuple(notices), tuple(audits), error, q_applied)
-
-
-def settle_led(state: TickState, d: Decision, code: int | None) -> tuple[float, tuple[Notice, ...]]:
-    """What the tick's LED write did once answered; updates ``state.led_applied``.
-
-    A refused write (or one that could not be sent) leaves the LED at the light before, with a ``led-write-refused``
-    alarm; the next tick writes its light again (the retry).
-
-    Parameters
-    ----------
-    state : TickState
-        The state :func:`decide` updated for ``d``.
-    d : Decision
-        The tick's decision.
-    code : int or None
-        The answer to the write of ``d.q_led_write`` [count: an OPC UA status code] (0 accepted; presumed 0 for
-        the write-ahead record); None when nothing was written.
-
-    Returns
-    -------
-    tuple of (float, tuple of Notice)
-        The LED light in force over [t_k, t_k+1) as known now [µmol m^-2 s^-1] (nan: no LED) and the alarms.
-    """
-    prior = math.nan if d.q_led_prior is None else d.q_led_prior
-    if d.q_led_write is None or code is None:
-        return prior, ()
-    if code == 0:
-        state.led_applied = d.q_led_write
-        return d.q_led_write, ()
-    state.led_applied = d.q_led_prior
-    return prior, (Notice("led-write-refused", 700, f"light_target = {d.q_led_write:.6g} µmol m^-2 s^-1 refused "
-                                                     f"(0x{code:08X}): the LED holds {prior:.6g}; written again at "
-                                                     "the next tick"),)

@@ -1,4 +1,5 @@
-"""The records of a historian (a tick, an alarm, an audit row) and their row form in SQLite.
+"""The records of a historian (a tick, an alarm, an audit row), their row form in SQLite, and the checks of its
+settings and of the readings that correct an earlier row.
 
 Part of :mod:`pbrlab.live.historian` (the schema is in :mod:`.schema`, the writer in :mod:`.writer`).
 """
@@ -8,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import operator
+import re
 import sqlite3
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -229,3 +231,39 @@ def _tick_row(tk: TickRecord) -> list[object]:
     d["diag"] = json.dumps({str(key): _null(float(v)) for key, v in tk.diag.items()})
     return [d[n] for n in _TICK_FIELDS]
 
+
+_SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
+_URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
+
+
+def _check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
+    """The settings as JSON texts; ValueError naming a key that looks like a secret, or a bad value."""
+    out = {}
+    for key, value in meta.items():
+        name = f"{where}{key}"
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"historian setting {name!r}: a key must be a non-empty string")
+        if _SECRET.search(key):
+            raise ValueError(f"historian setting {name!r} looks like a secret; passwords, tokens and keys are "
+                             "never stored in the historian")
+        if isinstance(value, str) and _URL_PASSWORD.match(value):
+            raise ValueError(f"historian setting {name!r} holds a URL with a password; give the endpoint without it")
+        if isinstance(value, Mapping):
+            _check_meta(value, f"{name}.")
+        try:
+            out[key] = json.dumps(value, allow_nan=False, sort_keys=True)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"historian setting {name!r}: {exc} (allowed: str, finite numbers, lists, "
+                             "dicts)") from None
+    return out
+
+
+def _before(k: int, name: str, value: float | None) -> float | None:
+    """A reading of what was applied over the interval before tick k, as a float; None: none (or not finite)."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"tick k={k}: {name} {value!r} is not a number") from None
+    return v if math.isfinite(v) else None

@@ -10,7 +10,6 @@ import json
 import math
 import operator
 import os
-import re
 import secrets
 import sqlite3
 from collections.abc import Iterator, Mapping, Sequence
@@ -27,6 +26,8 @@ from .records import (
     Alarm,
     Audit,
     TickRecord,
+    _before,
+    _check_meta,
     _index,
     _null,
     _tick_row,
@@ -41,36 +42,8 @@ try:
 except ImportError:  # Windows: filelock's lock (no pid in the message)
     fcntl = None  # type: ignore[assignment]
 
-_SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
-_URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
-
-
 class DuplicateTickError(ValueError):
     """A tick index already in the historian (nothing of the refused tick is stored)."""
-
-
-
-def _check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
-    """The settings as JSON texts; ValueError naming a key that looks like a secret, or a bad value."""
-    out = {}
-    for key, value in meta.items():
-        name = f"{where}{key}"
-        if not isinstance(key, str) or not key:
-            raise ValueError(f"historian setting {name!r}: a key must be a non-empty string")
-        if _SECRET.search(key):
-            raise ValueError(f"historian setting {name!r} looks like a secret; passwords, tokens and keys are "
-                             "never stored in the historian")
-        if isinstance(value, str) and _URL_PASSWORD.match(value):
-            raise ValueError(f"historian setting {name!r} holds a URL with a password; give the endpoint without it")
-        if isinstance(value, Mapping):
-            _check_meta(value, f"{name}.")
-        try:
-            out[key] = json.dumps(value, allow_nan=False, sort_keys=True)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"historian setting {name!r}: {exc} (allowed: str, finite numbers, lists, "
-                             "dicts)") from None
-    return out
-
 
 
 class _WriterLock:
@@ -451,17 +424,6 @@ class Historian(RunLog):
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         except sqlite3.Error as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
-
-
-def _before(k: int, name: str, value: float | None) -> float | None:
-    """A reading of what was applied over the interval before tick k, as a float; None: none (or not finite)."""
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"tick k={k}: {name} {value!r} is not a number") from None
-    return v if math.isfinite(v) else None
 
 
 def _alarm_rows(alarms: Sequence[Alarm]) -> list[tuple]:
