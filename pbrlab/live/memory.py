@@ -163,8 +163,8 @@ class MemoryPlant:
             D = self.D if math.isfinite(self.D) else self.bounds.D_min
             if self.pump is not None:
                 D = self.pump(self.k, D)
-            q_led = None if self.led is None else self.q_led  # nan: the LED holds
-            self.applied.append(cast(float, self.stepper.advance(D, q_led)))  # a float D: a float
+            led = () if self.led is None else (self.q_led,)  # nan: the LED holds; no LED: the call as it was
+            self.applied.append(cast(float, self.stepper.advance(D, *led)))  # a float D: a float
             self.X.append(self.stepper.X)
         self._jump = 0
         return True

@@ -622,8 +622,9 @@ class VirtualReactor:
 
     async def _step(self) -> None:
         st = self.stepper
-        q_led = None if self.config.led is None else self._q_led
-        self._applied = cast(float, st.advance(self.fault_plan.pump(st.t, self._D), q_led))  # a float D: a float
+        D = self.fault_plan.pump(st.t, self._D)
+        led = () if self.config.led is None else (self._q_led,)  # no LED: the call of a run without one, as it was
+        self._applied = cast(float, st.advance(D, *led))  # a float D: a float
         wd = self.config.watchdog
         if wd is not None and self._commanded and not self._tripped and st.t - self._last_write >= wd - 1e-9:
             self._tripped, self._D = True, float(self.config.safe_D)

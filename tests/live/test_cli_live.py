@@ -332,6 +332,28 @@ def test_control_refuses_bad_input_in_one_line(tmp_path, plain_server, case):
     assert not list(tmp_path.glob("run.sqlite*"))  # refused before the first tick: no db left behind
 
 
+NO_LED_NODES = """namespace = "urn:pbrlab:virtual-reactor"
+[nodes]
+biomass = "Reactor/Biomass/SensorValue"
+d_target = "Reactor/DilutionRate/TargetValue"
+clock = "Reactor/Clock"
+reference = "Reactor/Reference/TargetValue"
+"""
+
+
+@pytest.mark.parametrize("case", ["led-key-without-led", "led-without-node"])
+def test_control_refuses_a_bad_led_setup_in_one_line(tmp_path, plain_server, case):
+    """Issue 19 item 3: an LED key without ``led = true``, or an LED run whose mapping has no light_target: one line,
+    status 2, no historian left."""
+    db, rt, nodes = tmp_path / "run.sqlite", tmp_path / "runtime.toml", tmp_path / "nodes.toml"
+    rt.write_text("[safety]\nq_led_max = 900.0\n" if case == "led-key-without-led" else "[safety]\nled = true\n")
+    nodes.write_text(NO_LED_NODES)
+    line = error_line(pbrlab("control", "--endpoint", plain_server, "--runtime", str(rt), "--config", str(nodes),
+                             "--db", str(db), "--ticks", "5"))
+    assert ("needs safety.led = true" if case == "led-key-without-led" else "maps no light_target") in line
+    assert not list(tmp_path.glob("run.sqlite*"))
+
+
 def test_missing_nodes_are_all_named(tmp_path, plain_server):
     """Status 2 and the error line names every missing node (and nothing else on stderr but that line)."""
     (tmp_path / "nodes.toml").write_text(MISSING_NODES)
