@@ -7,17 +7,14 @@ The LED's rules themselves (range, rate limit, hold on a bad decision) are the s
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Any
 
 from .gate import Notice
-
-if TYPE_CHECKING:
-    from .tick import Decision, TickState
 
 __all__ = ["settle_led"]
 
 
-def settle_led(state: TickState, d: Decision, code: int | None) -> tuple[float, tuple[Notice, ...]]:
+def settle_led(state: Any, d: Any, code: int | None) -> tuple[float, tuple[Notice, ...]]:
     """What the tick's LED write did once answered; updates ``state.led_applied``.
 
     A refused write (or one that could not be sent) leaves the LED at the light before, with a ``led-write-refused``
@@ -25,9 +22,10 @@ def settle_led(state: TickState, d: Decision, code: int | None) -> tuple[float, 
 
     Parameters
     ----------
-    state : TickState
-        The state :func:`decide` updated for ``d``.
-    d : Decision
+    state : pbrlab.live.tick.TickState
+        The state :func:`~pbrlab.live.tick.decide` updated for ``d`` (typed Any here: this module is imported by
+        :mod:`pbrlab.live.tick`, which it may not import back).
+    d : pbrlab.live.tick.Decision
         The tick's decision.
     code : int or None
         The answer to the write of ``d.q_led_write`` [count: an OPC UA status code] (0 accepted; presumed 0 for
