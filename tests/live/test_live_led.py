@@ -298,3 +298,28 @@ def test_log_export_carries_the_led(tmp_path):
     with Historian(tmp_path / "plain.sqlite") as h:  # a run without an LED: no q_led column, as before
         h.record(TickRecord(k=0, t=0.0, wall=utc_now(), y=0.2), state=None)
     assert read_trajectory(export(tmp_path / "plain.sqlite", tmp_path / "out2")).q_led is None
+
+
+def test_a_two_input_law_runs_live_as_simulate_runs_it_compiled(tmp_path):
+    """A registered two-input law (tests/laws/toy_led_law.py: the LED on the back-light reading) through the
+    runtime on the memory plant with an LED: its D, its LED light and the back light it read equal simulate(...,
+    led=, sensors=("light_back",))'s compiled run of the same kind."""
+    from pbrlab import registry
+
+    from ..laws import toy_led_law
+
+    led = LightBounds(q_min=50.0, q_max=900.0, rate=400.0, q_init=300.0)
+    sc, n = get_scenario("light-step"), 40
+    registry.register(toy_led_law.LAW)
+    try:
+        ref = simulate(sc, toy_led_law.LedController(), seed=4, led=led, sensors=("light_back",))
+        with Historian(tmp_path / "run.sqlite") as h:
+            _go(MemoryPlant(sc, seed=4, led=led), toy_led_law.LedController(), h,
+                RuntimeConfig(Ts=TS, reference=0.38, safety=SafetyConfig(led=led)), ticks=n)
+            rows = h.ticks()
+    finally:
+        registry.unregister(toy_led_law.NAME)
+    assert np.ptp([r.q_led_applied for r in rows]) > 1.0  # the LED did move
+    for got, want in (([r.D_applied for r in rows], ref.D[:n]), ([r.q_led_applied for r in rows], ref.q_led[:n]),
+                      ([r.light_back for r in rows], ref.sensors["light_back"][:n]), ([r.y for r in rows], ref.y[:n])):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
