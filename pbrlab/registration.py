@@ -21,10 +21,13 @@ from typing import Any
 
 ENV_ID = "pbrlab/PBR-v0"
 """Gymnasium id of :class:`~pbrlab.interop.gym.PBREnv` (vector entry point: PBRVectorEnv)."""
+LED_ENV_ID = "pbrlab/PBR-LED-v0"
+"""Gymnasium id of the env with an LED, a two-dimensional action (:func:`pbrlab.interop.gym.led_env`; vector entry
+point :func:`pbrlab.interop.gym_vector.led_vector_env`)."""
 
 
 def register_envs() -> bool:
-    """Register ``pbrlab/PBR-v0`` with Gymnasium if it is installed; True if it is registered.
+    """Register ``pbrlab/PBR-v0`` and ``pbrlab/PBR-LED-v0`` with Gymnasium if it is installed; True if they are.
 
     ``gymnasium.make("pbrlab/PBR-v0", reward="productivity")`` then builds a
     :class:`~pbrlab.interop.gym.PBREnv`, and ``gymnasium.make_vec("pbrlab/PBR-v0", num_envs=N,
@@ -39,6 +42,9 @@ def register_envs() -> bool:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(id=ENV_ID, entry_point="pbrlab.interop.gym:PBREnv",
                            vector_entry_point="pbrlab.interop.gym_vector:PBRVectorEnv")
+    if LED_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=LED_ENV_ID, entry_point="pbrlab.interop.gym:led_env",
+                           vector_entry_point="pbrlab.interop.gym_vector:led_vector_env")
     return True
 
 
@@ -100,4 +106,4 @@ def register_when_imported() -> bool:
     return False
 
 
-__all__ = ["ENV_ID", "register_envs", "register_when_imported"]
+__all__ = ["ENV_ID", "LED_ENV_ID", "register_envs", "register_when_imported"]

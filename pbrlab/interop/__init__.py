@@ -13,6 +13,6 @@ environments through :mod:`pbrlab.registration` (:func:`register_envs`).
 
 from __future__ import annotations
 
-from ..registration import ENV_ID, register_envs
+from ..registration import ENV_ID, LED_ENV_ID, register_envs
 
-__all__ = ["ENV_ID", "register_envs"]
+__all__ = ["ENV_ID", "LED_ENV_ID", "register_envs"]

@@ -15,12 +15,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import checks
-from ..control import Bounds
+from ..control import Bounds, LightBounds
+from ..light_value import Prices
 from ..models import X_MAX, PlantParams
 from ..models.kernels import pack
 from ..registry import check_noise, check_seed
 
-REWARDS = ("tracking", "productivity")
+REWARDS = ("tracking", "productivity", "net_value")
 """The rewards of an episode (see :mod:`pbrlab.interop.gym`)."""
 OPTIONS = ("scenario", "noise", "plant", "X0", "noise_seed")
 """Keys ``reset(options=...)`` accepts."""
@@ -31,9 +32,27 @@ Array = NDArray[np.float64]
 
 
 def check_reward(reward: Any, washout_penalty: Any) -> tuple[bool, float]:
-    """(productivity?, penalty) from the env arguments; ValueError naming a bad one."""
+    """(a harvest reward?, penalty) from the env arguments (``productivity`` and ``net_value`` reward the harvest);
+    ValueError naming a bad one."""
     checks.choice("reward", reward, REWARDS)
-    return reward == "productivity", checks.nonnegative("washout_penalty", washout_penalty, "(reward units per step)")
+    return reward != "tracking", checks.nonnegative("washout_penalty", washout_penalty, "(reward units per step)")
+
+
+def check_led(led: Any) -> LightBounds | None:
+    """``led`` (None: no LED); TypeError unless it is a :class:`~pbrlab.control.LightBounds`."""
+    if led is None:
+        return None
+    return checks.instance("led", led, LightBounds, "a pbrlab.control.LightBounds (the LED) or None")
+
+
+def check_prices(reward: str, prices: Any) -> Prices | None:
+    """The prices of the ``net_value`` reward (None: ``Prices()``, the config's); None for the other rewards, which
+    take none (ValueError if ``prices`` is given with them, TypeError unless it is a Prices)."""
+    if reward != "net_value":
+        if prices is not None:
+            raise ValueError(f"prices: only the net_value reward has prices; reward is {reward!r}")
+        return None
+    return Prices() if prices is None else checks.instance("prices", prices, Prices, "a pbrlab.light_value.Prices")
 
 
 def check_bounds(bounds: Any) -> Bounds:
@@ -52,7 +71,7 @@ def check_X0(X0: Any) -> float:
     return float(X0)
 
 
-def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) -> Array:
+def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str, unit: str = "[h^-1]") -> Array:
     """``action`` as a float64 array; ValueError unless it is a real (not bool) numeric array of one of ``shapes``
     with no nan (an infinity is kept as the largest float of its sign: the step clips it to the bound)."""
     try:
@@ -60,11 +79,11 @@ def check_action(action: Any, shapes: tuple[tuple[int, ...], ...], what: str) ->
     except (TypeError, ValueError):
         a = np.asarray(None)
     if a.dtype.kind not in "iuf" or a.shape not in shapes:
-        raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} [h^-1], "
+        raise ValueError(f"{what} must be a real numeric array of shape {' or '.join(map(str, shapes))} {unit}, "
                          f"got {action!r}")
     a = a.astype(float)
     if np.isnan(a).any():
-        raise ValueError(f"{what} must not be nan [h^-1] (+-inf read as the bounds), got {action!r}")
+        raise ValueError(f"{what} must not be nan {unit} (+-inf read as the bounds), got {action!r}")
     return np.where(np.isinf(a), np.copysign(np.finfo(float).max, a), a)  # the kernel clips it to the bound
 
 
@@ -99,5 +118,5 @@ def packed_plant(fields: Mapping[str, float]) -> Array:
     return pack(PlantParams(**fields))
 
 
-__all__ = ["OPTIONS", "PLANT_FIELDS", "REWARDS", "check_X0", "check_action", "check_bounds", "check_options",
-           "check_reward", "packed_plant"]
+__all__ = ["OPTIONS", "PLANT_FIELDS", "REWARDS", "check_X0", "check_action", "check_bounds", "check_led",
+           "check_options", "check_prices", "check_reward", "packed_plant"]

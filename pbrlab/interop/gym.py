@@ -7,6 +7,11 @@
   else, bools and strings included, is a ValueError); a value outside the bounds is clipped to them
   (+inf reads D_max, -inf D_min); nan is a ValueError (a policy that emits nan has failed: no D is
   made up for it);
+  with an LED (``led=LightBounds(...)``, :class:`pbrlab.control.LightBounds`; the id ``pbrlab/PBR-LED-v0``) the
+  action is ``(D, q_led)``, a ``Box([D_min, q_min], [D_max, q_max], (2,), float64)`` (h^-1, µmol m^-2 s^-1):
+  the LED light q_led is added to the scenario's (ambient) light and held over the interval, after the LED's
+  one saturation :func:`pbrlab.control.base.clip_light` (within the last q_led -/+ rate Ts, then within
+  [q_min, q_max]); an action of another shape or with a nan is a ValueError, +-inf reads the bound;
 * **observation**: ``[y, q0, y_ref, time of day]``, a ``Box`` of float64 (the closed loop's own
   precision, so that an episode equals a :func:`pbrlab.simulate` run to the last bit): the measured
   biomass y = X (1 + noise eps) [kg m^-3], the incident light q0 [µmol m^-2 s^-1], the reference
@@ -14,11 +19,17 @@
   option of :mod:`pbrlab.sensors`) the readings of those sensors follow, in that order: G(L)
   [µmol m^-2 s^-1] and <J_O2> X [mol m^-3 s^-1], each with its noise (``sensor_noise``) and its stream
   of its own, the numbers of ``pbrlab.simulate(..., sensors=...)``; they are in ``info`` too (so
-  :class:`ControllerPolicy` hands them to its controller's Sample). Without ``sensors`` the observation
-  space is as it always was;
+  :class:`ControllerPolicy` hands them to its controller's Sample). With an LED, q0 is the incident light
+  (ambient + LED, what the sensors read) and the entry ``q_led``, the LED light applied over the last interval
+  [µmol m^-2 s^-1] (``q_init`` at reset; in ``info`` too), follows the time of day, before the sensors. Without
+  ``sensors`` and ``led`` the observation space is as it always was;
 * **reward** (``reward=``): ``"tracking"``, -|X - y_ref| / y_ref at the new sample (true X, not the
   measurement), or ``"productivity"``, the biomass harvested over the interval, D Ts (X_k + X_k+1) / 2
-  [kg m^-3] (the harvest of :mod:`pbrlab.metrics`); both minus a washout penalty;
+  [kg m^-3] (the harvest of :mod:`pbrlab.metrics`), or ``"net_value"``, the biomass value of that harvest minus
+  the electricity of the LED over the interval, p_X L D Ts (X_k + X_k+1) / 2 - Ts light_cost(q_led) [cu m^-2 of
+  lit face] (:class:`pbrlab.light_value.Prices`: the biomass price p_X, and ``Prices.light_cost``, the one formula
+  of the LED's cost; L the episode plant's depth; only the LED's light costs, the ambient light is free: without
+  an LED it is the biomass value alone); each minus a washout penalty;
 * **termination**: washout, true X below :data:`pbrlab.metrics.WASHOUT_X` = 0.01 kg m^-3, with a
   reward of -``washout_penalty`` per step the episode had left (this one included), so that no
   policy gains by ending an episode early; **truncation** at the scenario's horizon.
@@ -48,7 +59,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -58,7 +69,8 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from .. import checks
-from ..control import Bounds, Controller, Sample
+from ..control import Bounds, Controller, LightBounds
+from ..light_value import Prices
 from ..loop import noise_stream
 from ..models import Q0_MAX, X_MAX, PlantParams, TakacheModel
 from ..registry import NOISE_MAX, SEED_MAX
@@ -68,24 +80,24 @@ from ..sensors import check_sensor_noise, check_sensors, measured, sensor_draws,
 from ..simulate import run_settings
 from ..trajectory import RunSettings
 from . import register_envs
+from ._gym_adapters import DAY, ControllerPolicy, PolicyController
 from ._gym_checks import (
     OPTIONS,
     PLANT_FIELDS,
     REWARDS,
     check_action,
     check_bounds,
+    check_led,
     check_options,
+    check_prices,
     check_reward,
     check_X0,
     packed_plant,
 )
 from ._gym_kernel import LANES as LANES  # the kernel's names, module-level here before the split
-from ._gym_kernel import OBSERVATION, Reactors, Tables, make_tables, plan_groups, scenario_case
+from ._gym_kernel import LED_OBSERVATION, OBSERVATION, Reactors, Tables, make_tables, plan_groups, scenario_case
 from ._gym_kernel import step_parallel as step_parallel
 from ._gym_kernel import step_serial as step_serial
-
-DAY = 24.0
-"""Length of a day [h]: the observation's time of day is t mod DAY."""
 
 Array = NDArray[np.float64]
 
@@ -160,12 +172,14 @@ SENSOR_LIMITS = {"light_back": 2.0 * Q0_MAX, "oxygen_rate": 1.0e3}
 as y's bound is far beyond any culture."""
 
 
-def observation_space(bounds: Bounds, sensors: Sequence[str] = ()) -> spaces.Box:
-    """The Box of one observation ``[y, q0, y_ref, time of day, *sensors]`` (float64).
+def observation_space(bounds: Bounds, sensors: Sequence[str] = (), led: LightBounds | None = None) -> spaces.Box:
+    """The Box of one observation ``[y, q0, y_ref, time of day, (q_led,) *sensors]`` (float64).
 
     y lies within +-2 X_MAX (X_MAX = 1e4 kg m^-3, far beyond any culture; it may read < 0 under
-    noise), q0 within [0, Q0_MAX], y_ref within [0, X_MAX], the time of day within [0, 24] h; a sensor's
-    reading within +-:data:`SENSOR_LIMITS` (2 Q0_MAX for light_back, 1e3 mol m^-3 s^-1 for oxygen_rate).
+    noise), q0 within [0, Q0_MAX] (with an LED, the incident light, within [0, Q0_MAX + q_max]), y_ref within
+    [0, X_MAX], the time of day within [0, 24] h, the LED light q_led within [q_min, q_max]; a sensor's
+    reading within +-:data:`SENSOR_LIMITS` (2 Q0_MAX for light_back, 1e3 mol m^-3 s^-1 for oxygen_rate; with an
+    LED 2 (Q0_MAX + q_max) for light_back).
 
     Parameters
     ----------
@@ -173,17 +187,38 @@ def observation_space(bounds: Bounds, sensors: Sequence[str] = ()) -> spaces.Box
         The actuator's bounds [h^-1].
     sensors : sequence of str, str or None
         The sensors of :data:`pbrlab.sensors.SENSORS` observed (:func:`pbrlab.sensors.check_sensors`; None: none).
+    led : LightBounds, optional
+        The LED (:class:`pbrlab.control.LightBounds`); None: no LED.
     """
     checks.instance("bounds", bounds, Bounds, "a pbrlab.control.Bounds")
     names = check_sensors(sensors)
-    lim = np.array([SENSOR_LIMITS[s] for s in names])
-    return spaces.Box(low=np.concatenate([[-2.0 * X_MAX, 0.0, 0.0, 0.0], -lim]),
-                      high=np.concatenate([[2.0 * X_MAX, Q0_MAX, X_MAX, DAY], lim]), dtype=np.float64)
+    led = check_led(led)
+    q_top = Q0_MAX if led is None else Q0_MAX + led.q_max
+    limits = SENSOR_LIMITS | {"light_back": 2.0 * q_top}  # G(L) <= q0, the incident light
+    lim = np.array([limits[s] for s in names])
+    lo, hi = [-2.0 * X_MAX, 0.0, 0.0, 0.0], [2.0 * X_MAX, q_top, X_MAX, DAY]
+    if led is not None:
+        lo, hi = lo + [led.q_min], hi + [led.q_max]
+    return spaces.Box(low=np.concatenate([lo, -lim]), high=np.concatenate([hi, lim]), dtype=np.float64)
 
 
-def action_space(bounds: Bounds) -> spaces.Box:
-    """The Box of one action, D in ``[D_min, D_max]`` [h^-1] (float64)."""
-    return spaces.Box(low=bounds.D_min, high=bounds.D_max, shape=(1,), dtype=np.float64)
+def action_space(bounds: Bounds, led: LightBounds | None = None) -> spaces.Box:
+    """The Box of one action: D in ``[D_min, D_max]`` [h^-1], or with an LED (D, q_led) in
+    ``[D_min, q_min] .. [D_max, q_max]`` [h^-1, µmol m^-2 s^-1] (float64).
+
+    Parameters
+    ----------
+    bounds : Bounds
+        The pump's bounds [h^-1].
+    led : LightBounds, optional
+        The LED (:class:`pbrlab.control.LightBounds`); None: no LED, a 1-D action.
+    """
+    checks.instance("bounds", bounds, Bounds, "a pbrlab.control.Bounds")
+    led = check_led(led)
+    if led is None:
+        return spaces.Box(low=bounds.D_min, high=bounds.D_max, shape=(1,), dtype=np.float64)
+    return spaces.Box(low=np.array([bounds.D_min, led.q_min]), high=np.array([bounds.D_max, led.q_max]),
+                      dtype=np.float64)
 
 
 def env_settings(owner: str, reward: Any, washout_penalty: Any, ranges: Any, Ts: Any, bounds: Any,
@@ -199,6 +234,19 @@ def env_settings(owner: str, reward: Any, washout_penalty: Any, ranges: Any, Ts:
     if not isinstance(ranges, EnvRanges):
         raise ValueError(f"ranges must be an EnvRanges, got {ranges!r}")
     return productivity, penalty, ranges, check_Ts(Ts), check_bounds(bounds)
+
+
+def harvest_worth(prices: Prices, plant: PlantParams) -> float:
+    """What the ``net_value`` reward pays for a harvest of 1 kg m^-3: p_X L [cu m^-2 of lit face per kg m^-3].
+
+    Parameters
+    ----------
+    prices : Prices
+        The biomass price p_X [cu kg^-1] (:class:`pbrlab.light_value.Prices`).
+    plant : PlantParams
+        The episode's plant (its depth L [m]).
+    """
+    return float(prices.biomass) * float(plant.L)
 
 
 def draw_episodes(rng: np.random.Generator, m: int, ranges: EnvRanges) -> dict[str, Any]:
@@ -233,22 +281,32 @@ class PBREnv(gymnasium.Env):
         ``"oxygen_rate"``; they read the Takache plant of the episode). Default none.
     sensor_noise : mapping of str to float, optional
         Their noise sd, fractions of the value in [0, 1) (default ``config`` ``sensor.<name>``).
+    led : LightBounds, optional
+        The LED (:class:`pbrlab.control.LightBounds`: range [µmol m^-2 s^-1], rate limit
+        [µmol m^-2 s^-1 h^-1], q_init): the action becomes (D, q_led) and the observation gains ``q_led``.
+        Default none (the env as it always was).
+    prices : Prices, optional
+        The prices of the ``"net_value"`` reward (:class:`pbrlab.light_value.Prices`; default ``Prices()``, the
+        config's); only with that reward.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
 
     def __init__(self, reward: str = "tracking", ranges: EnvRanges | None = None, Ts: float = 0.1,
                  bounds: Bounds | None = None, washout_penalty: float = 1.0, render_mode: str | None = None,
-                 sensors: Sequence[str] | None = None, sensor_noise: Mapping[str, float] | None = None) -> None:
+                 sensors: Sequence[str] | None = None, sensor_noise: Mapping[str, float] | None = None,
+                 led: LightBounds | None = None, prices: Prices | None = None) -> None:
         self._productivity, self.washout_penalty, self.ranges, self.Ts, self.bounds = env_settings(
             "PBREnv", reward, washout_penalty, ranges, Ts, bounds, render_mode)
         self.sensors = check_sensors(sensors)
         self.sensor_noise = check_sensor_noise(self.sensors, sensor_noise)
+        self.led = check_led(led)
+        self.prices = check_prices(reward, prices)
         self.reward_kind = reward
         self.render_mode = None
-        self.action_space = action_space(self.bounds)
-        self.observation_space = observation_space(self.bounds, self.sensors)
-        self._r = Reactors(1)
+        self.action_space = action_space(self.bounds, self.led)
+        self.observation_space = observation_space(self.bounds, self.sensors, self.led)
+        self._r = Reactors(1, lit=self.led is not None)
         self._idx = np.zeros(1, np.int64)
         self._plan = (self._idx, self._idx, np.ones(1, np.int64))  # plan_groups of one reactor: one group of one
         self._tables: Tables | None = None
@@ -271,7 +329,10 @@ class PBREnv(gymnasium.Env):
         n = int(self._tables.n[0])
         self._eps = noise_stream(seed_n, noise, n)
         self._r.start(self._idx, np.zeros(1, np.int64), np.array([X0]), np.array([noise]),
-                      packed_plant(plant)[None, :], self._eps[:1], self._tables)
+                      packed_plant(plant)[None, :], self._eps[:1], self._tables,
+                      self.led.q_init if self.led is not None else 0.0)
+        if self.prices is not None:  # net_value: the harvest [kg m^-3] at its value p_X L [cu m^-2 per kg m^-3]
+            self._r.worth[0] = harvest_worth(self.prices, PlantParams(**plant))
         self.episode = {"scenario": self._tables.names[0], "noise": noise, "noise_seed": seed_n, "plant": plant,
                         "X0": X0, "Ts": self.Ts, "n": n}
         if self.sensors:
@@ -285,7 +346,7 @@ class PBREnv(gymnasium.Env):
         if not self.sensors:
             return self._r.obs[0].copy(), {}
         k = int(self._r.k[0])
-        x, q = self._r.x[:1], float(cast(Tables, self._tables).q0[0, k])
+        x, q = self._r.x[:1], float(self._r.obs[0, 1])  # the incident light (ambient + LED)
         readings = {s: float(measured(true_value(s, x, q, self._model), self.sensor_noise[s],
                                       self._sensor_eps[s][k:k + 1])[0]) for s in self.sensors}
         return np.concatenate([self._r.obs[0], list(readings.values())]), readings
@@ -305,9 +366,9 @@ class PBREnv(gymnasium.Env):
         kw = dict(noise=ep["noise"], seed=ep["noise_seed"], Ts=self.Ts, n_sub=int(self._tables.n_stage[0] - 1) // 2,
                   bounds=self.bounds, X0=ep["X0"], plant=dataclasses.asdict(PlantParams(**ep["plant"])))
         if controller is not None:
-            return run_settings(controller, **kw, sensors=self.sensor_noise)
+            return run_settings(controller, **kw, sensors=self.sensor_noise, led=self.led)
         b = kw.pop("bounds")
-        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw,
+        return RunSettings(controller="policy", D_min=b.D_min, D_max=b.D_max, **kw, led=self.led,
                            extra={"sensors": dict(self.sensor_noise)} if self.sensors else {})
 
     def _info(self, applied: float | None) -> dict[str, Any]:
@@ -316,114 +377,61 @@ class PBREnv(gymnasium.Env):
         info = {"t": k * self.Ts, "k": k, "X": float(self._r.x[0]), "y_ref_dot": float(tables.y_ref_dot[0, k])}
         if applied is not None:
             info["D_applied"] = applied
+        if self.led is not None:
+            info[LED_OBSERVATION] = float(self._r.q_led[0])
         return info
 
     def step(self, action: Any) -> tuple[Array, float, bool, bool, dict]:
-        """Hold D = action over one interval; (observation, reward, terminated, truncated, info)."""
+        """Hold D = action (with an LED: (D, q_led) = action) over one interval; (observation, reward, terminated,
+        truncated, info)."""
         if self._tables is None:
             raise RuntimeError("call reset() before step()")
         r = self._r
         if r.term[0] or r.trunc[0]:
             raise RuntimeError("the episode has ended: call reset()")
-        D = check_action(action, ((1,), ()), "the action, one dilution rate D,").reshape(1)
+        if self.led is None:
+            D = check_action(action, ((1,), ()), "the action, one dilution rate D,").reshape(1)
+        else:
+            a = check_action(action, ((2,),), "the action, (D, q_led),", "[h^-1, µmol m^-2 s^-1]")
+            D, r.q_asked[0] = a[:1], a[1]
         k = int(r.k[0])
         r.step(self._idx, D, self._eps[k + 1:k + 2], self._tables, self.Ts, self.bounds, self._productivity,
-               self.washout_penalty, False, self._plan)
+               self.washout_penalty, False, self._plan, self.led)
+        if self.prices is not None and self.led is not None:
+            r.rew[0] -= self.Ts * float(self.prices.light_cost(r.q_led[0]))
         obs, readings = self._observe()
         return obs, float(r.rew[0]), bool(r.term[0]), bool(r.trunc[0]), self._info(float(r.applied[0])) | readings
 
 
-# -- adapters ----------------------------------------------------------------------------------------------
-class ControllerPolicy:
-    """A pbrlab controller as a policy: ``policy(obs, info=None) -> array([D])``.
-
-    The controller sees ``Sample(t, y, y_ref, y_ref_dot, q0, u_prev, light_back, oxygen_rate)``: y, q0,
-    y_ref from the observation; t, y_ref_dot, the D applied and the sensors' readings (those the env
-    measures, else None) from the env's ``info`` when it is passed (as :class:`PBREnv` returns it),
-    otherwise t = (calls since reset) Ts, y_ref_dot = 0 and u_prev = None. A call with ``info["k"] == 0`` (the
-    info of ``reset``) resets the controller.
-
-    Parameters
-    ----------
-    controller : Controller
-        Any object with ``reset()`` and ``step(sample) -> D`` [h^-1].
-    Ts : float, optional
-        Sampling period [h] of the clock kept without info (default the controller's ``Ts``, else 0.1).
-    """
-
-    def __init__(self, controller: Controller, Ts: float | None = None) -> None:
-        if not (callable(getattr(controller, "reset", None)) and callable(getattr(controller, "step", None))):
-            raise ValueError(f"a controller needs reset() and step(sample); {type(controller).__name__} lacks them")
-        self.controller = controller
-        self.Ts = check_Ts(Ts if Ts is not None else getattr(controller, "Ts", 0.1))
-        self._k = 0
-
-    def reset(self) -> None:
-        """Reset the controller and the clock."""
-        self.controller.reset()
-        self._k = 0
-
-    def __call__(self, obs: Any, info: Mapping[str, Any] | None = None) -> Array:
-        o = np.asarray(obs, dtype=float).reshape(-1)
-        if info is not None and info.get("k") == 0:
-            self.reset()
-        info = info or {}
-        t = float(info.get("t", self._k * self.Ts))
-        D = self.controller.step(Sample(t, float(o[0]), float(o[2]), float(info.get("y_ref_dot", 0.0)), float(o[1]),
-                                        info.get("D_applied"), info.get("light_back"), info.get("oxygen_rate")))
-        self._k += 1
-        return np.array([float(D)])
+LED_SCENARIOS = ("led", "daylight")
+"""The scenarios of ``pbrlab/PBR-LED-v0``'s episodes: the reactor lit by its LEDs alone (ambient light 0) and the
+day/night cycle with the LED as a supplement."""
 
 
-class PolicyController:
-    """A policy (a function of the observation) as a pbrlab controller, with ``reset()`` and ``step(sample)``.
-
-    ``step`` builds the observation ``[y, q0, y_ref, t mod 24 h]`` of :class:`PBREnv` from the sample,
-    calls ``policy(obs)`` and returns its first entry clipped to ``bounds``; a non-finite output
-    holds the last D (D_min at start). ``reset()`` calls ``policy.reset()`` when the policy has one.
-    So a policy trained in the environment can be simulated, swept and run live like any controller.
+def led_env(led: LightBounds | None = None, reward: str = "net_value", ranges: EnvRanges | None = None,
+            **kwargs: Any) -> PBREnv:
+    """The env of ``pbrlab/PBR-LED-v0``: a :class:`PBREnv` with an LED, a two-dimensional action (D, q_led).
 
     Parameters
     ----------
-    policy : callable
-        obs (ndarray of 4 float64) -> D [h^-1] (a number or an array whose first entry is D).
-    bounds : Bounds, optional
-        Bounds of the returned D [h^-1] (default 0 <= D <= 0.5).
+    led : LightBounds, optional
+        The LED (default ``LightBounds()``: the range and rate of ``config`` ``light.*``).
+    reward : {"tracking", "productivity", "net_value"}
+        The reward (default the net value: biomass value minus the LED's electricity [cu m^-2]).
+    ranges : EnvRanges, optional
+        What ``reset`` draws from (default :class:`EnvRanges` over :data:`LED_SCENARIOS`).
+    **kwargs
+        The other arguments of :class:`PBREnv` (Ts, bounds, sensors, prices, ...).
     """
-
-    def __init__(self, policy: Callable[[Array], Any], bounds: Bounds | None = None) -> None:
-        if not callable(policy):
-            raise ValueError(f"policy must be callable (obs -> D), got {policy!r}")
-        self.policy: Any = policy  # a callable, perhaps with reset()
-        self.bounds = bounds if bounds is not None else Bounds()
-        self._last = self.bounds.D_min
-
-    def reset(self) -> None:
-        """Reset the policy (if it can be) and the held D."""
-        if callable(getattr(self.policy, "reset", None)):
-            self.policy.reset()
-        self._last = self.bounds.D_min
-
-    def step(self, sample: Sample) -> float:
-        """D [h^-1] for one measurement sample.
-
-        Parameters
-        ----------
-        sample : Sample
-            The measurement (t [h], y [kg m^-3], y_ref [kg m^-3], q0 [µmol m^-2 s^-1], ...).
-        """
-        t = float(sample.t)
-        obs = np.array([float(sample.y), float(sample.q0), float(sample.y_ref), t % DAY if math.isfinite(t) else t])
-        a = np.asarray(self.policy(obs), dtype=float).reshape(-1)
-        u = float(a[0]) if a.size else math.nan
-        self._last = self.bounds.clip(u, self._last)
-        return self._last
+    return PBREnv(reward=reward, ranges=EnvRanges(scenarios=LED_SCENARIOS) if ranges is None else ranges,
+                  led=LightBounds() if led is None else led, **kwargs)
 
 
-__all__ = ["DAY", "OBSERVATION", "OPTIONS", "PLANT_FIELDS", "REWARDS", "SENSOR_LIMITS", "ControllerPolicy", "EnvRanges",
+__all__ = ["ControllerPolicy", "DAY", "EnvRanges", "LED_OBSERVATION", "LED_SCENARIOS", "OBSERVATION", "OPTIONS",
            "PBREnv",
-           "PolicyController", "Reactors", "Tables", "action_space", "check_X0", "check_action", "check_bounds",
-           "check_options", "check_reward", "draw_episodes", "env_settings", "make_tables", "observation_space",
+           "PLANT_FIELDS", "PolicyController", "REWARDS", "Reactors", "SENSOR_LIMITS", "Tables", "action_space",
+           "check_X0", "check_action", "check_bounds", "check_led", "check_options", "check_prices", "check_reward",
+           "draw_episodes", "env_settings", "harvest_worth", "led_env", "make_tables", "observation_space",
            "packed_plant", "plan_groups", "scenario_case"]
 
 register_envs()  # so that gymnasium.make("pbrlab.interop.gym:pbrlab/PBR-v0") works without `import pbrlab`

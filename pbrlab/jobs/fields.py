@@ -29,6 +29,11 @@ draws                   :meth:`SpecReader.distribution` (``{uniform = [lo, hi]}`
                         of a draw)
 tunings                 :meth:`SpecReader.tuning`: the rule of :data:`pbrlab.registry.TUNINGS`, then the
                         kind's own constructor at every Ts (a window rule, say)
+[led]                   :meth:`SpecReader.led`: the LED actuator (``q_min``, ``q_max``, ``rate``,
+                        ``q_init``; each a value or a list of values), the rules of
+                        :class:`~pbrlab.control.LightBounds` on every combination; the run columns
+                        :data:`LED_COLUMNS` (``q_led_min`` ...); defaults ``config "light.q0_min"``,
+                        ``"light.q0_max"``, ``"light.q0_rate"``; ``q_init`` absent: each run's q_min
 ======================  ================================================================================
 
 Every value is checked with :mod:`pbrlab.checks` (a bool or a string is no number); a failure is one
@@ -44,6 +49,7 @@ each name stays importable from here.
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from collections.abc import Mapping
@@ -53,12 +59,21 @@ import numpy as np
 
 from .. import config
 from ..checks import show
-from ..control import Bounds
+from ..control import Bounds, LightBounds
 from ..registry import KINDS, TUNINGS, check_noise, check_seed, get_kind
 from ..sampling import sampling_grid
 from ..scenarios import SCENARIOS, get_scenario
 from ._params import DISTRIBUTIONS, INTERVAL, NOMINAL, PARAMS, ParamFields
 from ._values import MAX_AXIS_VALUES, ValueReader
+
+LED_COLUMNS = {"q_min": "q_led_min", "q_max": "q_led_max", "rate": "q_led_rate", "q_init": "q_led_init"}
+"""The keys of a spec's ``[led]`` table (the fields of :class:`~pbrlab.control.LightBounds`) and the run column of
+each (:func:`pbrlab.batch.simulate_batch`'s: q_led_min, q_led_max, q_led_init [µmol m^-2 s^-1], q_led_rate
+[µmol m^-2 s^-1 h^-1])."""
+LED_UNITS = {"q_led_min": "µmol m^-2 s^-1", "q_led_max": "µmol m^-2 s^-1", "q_led_rate": "µmol m^-2 s^-1 h^-1",
+             "q_led_init": "µmol m^-2 s^-1"}
+"""The unit of each LED run column."""
+_LED_DEFAULTS = {"q_min": "light.q0_min", "q_max": "light.q0_max", "rate": "light.q0_rate"}
 
 NAME_MAX = 200
 """Most characters of a spec's name or a design's label (it names a folder)."""
@@ -299,6 +314,43 @@ class SpecReader(ParamFields):
         except ValueError as exc:
             self.fail(where, str(exc))
 
+    def led(self, where: str, v: Any, *, many: bool = True) -> dict[str, tuple[float, ...]]:
+        """The LED actuator of a ``[led]`` table: run column (:data:`LED_COLUMNS`) -> its distinct values.
+
+        Each key is a number or (``many``) a list of numbers, ``{linspace = ...}`` or ``{geomspace = ...}``
+        (:meth:`~pbrlab.jobs._values.ValueReader.values`); a key not given takes ``config "light.q0_min"``,
+        ``"light.q0_max"``, ``"light.q0_rate"``, and ``q_init`` not given is left out (each run starts at its
+        q_min). Every combination of the values must be a :class:`~pbrlab.control.LightBounds` (its rules are
+        linear in the fields, so the corners of the box are checked).
+
+        Parameters
+        ----------
+        where : str
+            The table (``[led]``).
+        v : object
+            Its value.
+        many : bool
+            Allow lists; else one number a key.
+        """
+        t = self.table(where, v, tuple(LED_COLUMNS))
+        out: dict[str, tuple[float, ...]] = {}
+        for key, column in LED_COLUMNS.items():
+            if key not in t and key not in _LED_DEFAULTS:
+                continue
+            w = self.key(where, key)
+            value = config.get(_LED_DEFAULTS[key], t.get(key)) if key in _LED_DEFAULTS else t[key]
+            out[column] = self.values(w, value) if many else (self.number(w, value),)
+        fields = {column: key for key, column in LED_COLUMNS.items()}
+        for corner in itertools.product(*(sorted({min(vals), max(vals)}) for vals in out.values())):
+            values = {fields[c]: x for c, x in zip(out, corner)}
+            try:
+                LightBounds(**values)
+            except (TypeError, ValueError) as exc:
+                combo = ", ".join(f"{k} = {fmt(x)}" for k, x in values.items())
+                self.fail(where, f"{combo} is not allowed: {exc}" if any(len(x) > 1 for x in out.values())
+                          else str(exc))
+        return out
+
     def kind(self, where: str, v: Any) -> str:
         """A controller kind of :data:`pbrlab.registry.KINDS` (read at each call: a registered law is one).
 
@@ -336,5 +388,5 @@ class SpecReader(ParamFields):
             self.fail(where, str(exc))
 
 
-__all__ = ["DISTRIBUTIONS", "INTERVAL", "MAX_AXIS_VALUES", "NAME_MAX", "NOMINAL", "PARAMS", "ParamFields", "SpecReader",
-           "ValueReader", "draw", "fmt", "n_seeds", "owner", "show"]
+__all__ = ["DISTRIBUTIONS", "INTERVAL", "LED_COLUMNS", "LED_UNITS", "MAX_AXIS_VALUES", "NAME_MAX", "NOMINAL", "PARAMS",
+           "ParamFields", "SpecReader", "ValueReader", "draw", "fmt", "n_seeds", "owner", "show"]

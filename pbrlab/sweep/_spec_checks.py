@@ -1,6 +1,6 @@
 """The checks behind :func:`pbrlab.sweep.spec.parse_spec`: every failure is one :class:`SpecError` line.
 
-The fields a sweep shares with a tune (name, scenarios, Ts, seeds, bounds, noise, draws, tunings)
+The fields a sweep shares with a tune (name, scenarios, Ts, seeds, bounds, noise, draws, tunings, [led])
 are those of :mod:`pbrlab.jobs.fields`, the one vocabulary of spec fields; this module composes them
 into a sweep's tables and adds what only a sweep has (the [grid] axes, the [[controller]] entries, the
 run and chunk counts). Each check names the key, the bad value and what is allowed, and runs before
@@ -34,7 +34,7 @@ DEFAULT_CHUNK = 4096
 DEFAULT_NOISE = config.get("loop.noise")
 """Measurement noise (fraction of X) of a sweep that does not sweep ``noise`` (the table of defaults')."""
 _SWEEP_KEYS = ("name", "scenario", "Ts", "seeds", "chunk", "seed", "D_min", "D_max", "plant", "model")
-_TOP_KEYS = ("sweep", "grid", "random", "controller")
+_TOP_KEYS = ("sweep", "grid", "random", "led", "controller")
 
 
 class SpecError(ValueError):
@@ -67,6 +67,9 @@ class Checked:
     samples : int
         Random samples (1 without [random]).
     entries : list of (kind, label or None, resolved label, tunings)
+    led : dict
+        The LED's run columns (:data:`pbrlab.jobs.fields.LED_COLUMNS`) -> distinct values, of ``[led]``
+        (:meth:`pbrlab.jobs.fields.SpecReader.led`); empty: the runs have no LED.
     files : dict
         ``plant_file`` / ``model_file`` -> :func:`pbrlab.modelfile.describe` of the model file read (path,
         sha256, model, changed fields), for the model files the spec names.
@@ -84,6 +87,7 @@ class Checked:
     samples: int
     entries: list[tuple[str, str | None, str, Tunings]]
     files: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    led: dict[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
 
 
 class Reader(SpecReader):
@@ -212,12 +216,14 @@ class Reader(SpecReader):
             table = dataclasses.asdict(PARAMS[key]())  # and is not swept: an axis of one value, like any other
             grid |= {f"{key}.{k}": (x,) for k, x in values.items()
                      if x != table[k] and f"{key}.{k}" not in grid and f"{key}.{k}" not in random}
+        led = self.led("[led]", data["led"]) if "led" in data else {}
         entries = self.controllers(data.get("controller"), Ts)
         n_combos = sum(math.prod(len(v) for _, v in e[3]) for e in entries)
-        sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()), samples, n_seeds(seeds)]
+        sizes = [len(scenarios), len(Ts), n_combos, math.prod(len(v) for v in grid.values()),
+                 math.prod(len(v) for v in led.values()), samples, n_seeds(seeds)]
         n_runs = math.prod(sizes)
         if n_runs > MAX_RUNS:
-            self.fail("sweep", f"{n_runs} runs (scenarios x Ts x controllers x grid x samples x seeds = "
+            self.fail("sweep", f"{n_runs} runs (scenarios x Ts x controllers x grid x led x samples x seeds = "
                                f"{' x '.join(map(str, sizes))}); at most {MAX_RUNS}")
         blocks = len(scenarios) * len(Ts)  # a chunk holds runs of one (scenario, Ts) block
         n_chunks = blocks * -(-(n_runs // blocks) // chunk)
@@ -225,7 +231,7 @@ class Reader(SpecReader):
             self.fail("[sweep] chunk", f"chunk = {chunk} cuts the {n_runs} runs into {n_chunks} chunk files; at most "
                                        f"{MAX_CHUNKS} (raise chunk)")
         files = {f"{key}_file": describe(mf) for key, mf in self.files.items()}  # as simulate records them
-        return Checked(name, scenarios, Ts, seeds, chunk, seed, bounds, grid, random, samples, entries, files)
+        return Checked(name, scenarios, Ts, seeds, chunk, seed, bounds, grid, random, samples, entries, files, led)
 
 
 __all__ = ["DEFAULT_CHUNK", "DEFAULT_NOISE", "MAX_AXIS_VALUES", "MAX_CHUNKS", "MAX_RUNS", "Checked", "Reader",

@@ -10,8 +10,15 @@ draws a field over the file's interval (:meth:`pbrlab.jobs.fields.SpecReader.nom
 decodes any slice of run ids into columns (:meth:`SweepSpec.rows`) from the run id alone (mixed radix), so a
 sweep of 10^7 runs is never materialized.
 
+``[led]`` gives the runs an LED actuator (:class:`pbrlab.control.LightBounds`): its keys ``q_min``, ``q_max``
+[µmol m^-2 s^-1], ``rate`` [µmol m^-2 s^-1 h^-1] and ``q_init`` [µmol m^-2 s^-1] take a value or a list to
+sweep (:meth:`pbrlab.jobs.fields.SpecReader.led`), and become the run columns ``q_led_min``, ``q_led_max``,
+``q_led_rate``, ``q_led_init`` of :func:`pbrlab.batch.simulate_batch` (``q_init`` not given: each run's
+``q_led_min``). A spec without ``[led]`` runs without an LED, as before.
+
 Row order, outermost to innermost: scenario, Ts, controller entry, that entry's tuning
-grid (in the order lam; a, Kp, tau; tau_c), grid axes (file order), random sample, seed.
+grid (in the order lam; a, Kp, tau; tau_c), grid axes (file order), the [led] axes (q_min, q_max, rate,
+q_init), random sample, seed.
 The random draws are made once, at parse time, with ``numpy.random.default_rng(seed)``:
 one block of ``samples`` uniform numbers per [random] axis, in file order.
 """
@@ -30,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from ..io import read_toml
-from ..jobs.fields import draw
+from ..jobs.fields import LED_COLUMNS, draw
 from ..registry import KINDS, TUNINGS
 from ._spec_checks import (
     DEFAULT_CHUNK,
@@ -211,7 +218,9 @@ class SweepSpec:
             the tunings of every kind in the sweep (the default on rows of other kinds: ``lam``
             [h^-1], ``a`` [kg m^-3], ``Kp`` [h^-1], ``tau`` [h], ``tau_c`` [h]; see
             :data:`pbrlab.registry.TUNINGS`), then each grid and random axis (``plant.<field>``,
-            ``model.<field>``, ``X0`` [kg m^-3]; units in :data:`pbrlab.registry.RUN_UNITS`).
+            ``model.<field>``, ``X0`` [kg m^-3]; units in :data:`pbrlab.registry.RUN_UNITS`) and, with
+            ``[led]``, the LED columns ``q_led_min``, ``q_led_max``, ``q_led_rate``, ``q_led_init``
+            [µmol m^-2 s^-1, the rate per h].
         """
         if not (isinstance(start, int | np.integer) and isinstance(stop, int | np.integer)
                 and 0 <= start <= stop <= self.n_runs):
@@ -246,6 +255,8 @@ class SweepSpec:
                 zip(self._grid, _digits(i_grid, [len(v) for _, v in self._grid]))}
         axes.update({a: self._draws[j][i_sample] for j, a in enumerate(self._random)})
         cols["noise"] = axes.pop("noise", cols["noise"])
+        if "q_led_min" in axes and "q_led_init" not in axes:  # an LED without q_init starts at its q_min
+            axes["q_led_init"] = axes["q_led_min"]
         return cols | tunings | axes
 
 
@@ -313,6 +324,9 @@ def _build(c: Checked) -> SweepSpec:
                              "grid": {a: list(v) for a, v in c.grid.items()}}
     if c.random:
         canon["random"] = {"samples": c.samples} | {a: {d: [lo, hi]} for a, (d, lo, hi) in c.random.items()}
+    if c.led:
+        keys = {column: key for key, column in LED_COLUMNS.items()}
+        canon["led"] = {keys[column]: list(v) for column, v in c.led.items()}
     canon["controller"] = [{"kind": kind} | ({"label": label} if label is not None else {})
                            | {t: list(v) for t, v in tunings} for kind, label, _, tunings in c.entries]
     text = json.dumps(canon, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
@@ -322,11 +336,12 @@ def _build(c: Checked) -> SweepSpec:
         draws[j] = draw(rng, dist, lo, hi, c.samples)
     draws.setflags(write=False)
     entries = tuple(_Entry(*e) for e in c.entries)
+    grid = c.grid | c.led  # the LED's columns are axes of the grid, innermost (no [grid] key has their names)
     n_runs = len(c.scenarios) * len(c.Ts) * sum(e.size for e in entries) \
-        * math.prod(len(v) for v in c.grid.values()) * c.samples * n_seeds(seeds)
+        * math.prod(len(v) for v in grid.values()) * c.samples * n_seeds(seeds)
     return SweepSpec(name=c.name, n_runs=n_runs, chunk_size=c.chunk, digest=hashlib.sha256(text.encode()).hexdigest(),
                      D_min=c.bounds.D_min, D_max=c.bounds.D_max, _canonical=text, _scenarios=c.scenarios, _Ts=c.Ts,
-                     _entries=entries, _grid=tuple((a, _frozen(v)) for a, v in c.grid.items()),
+                     _entries=entries, _grid=tuple((a, _frozen(v)) for a, v in grid.items()),
                      _random=tuple(c.random), _draws=draws,
                      _seeds=seeds if isinstance(seeds, range) else _frozen(seeds, np.int64), model_files=c.files)
 

@@ -49,13 +49,19 @@ class RunSet:
     validation: bool = False
 
     def table(self) -> dict[str, np.ndarray]:
-        """Seed and plant columns of one candidate's runs (seeds outer, draws inner), for one scenario."""
+        """Seed, plant and LED columns of one candidate's runs (seeds outer, then draws, then the LED's
+        combinations, :meth:`pbrlab.tune.spec.TuneSpec.led_columns`), for one scenario."""
         s = self.spec
         seeds = np.asarray(s.validation_seeds if self.validation else s.seeds, dtype=np.int64)
         draws = s.plant_draws(self.validation)
         n = s.validation_samples if self.validation else s.samples
         cols = {"seed": np.repeat(seeds, n)}
         cols |= {k: np.tile(v, seeds.size) for k, v in draws.items()}
+        led = s.led_columns()
+        if led:
+            K = next(iter(led.values())).size
+            cols = {k: np.repeat(v, K) for k, v in cols.items()}
+            cols |= {k: np.tile(v, seeds.size * n) for k, v in led.items()}
         return cols
 
     @property

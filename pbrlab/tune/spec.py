@@ -19,6 +19,9 @@ A spec is a TOML file (``pbrlab tune SPEC.toml``; see ``examples/tune.toml``)::
     samples = 4                               # draws for tuning
     validation_samples = 6                    # fresh draws for validation (another random stream)
     "plant.K" = { uniform = [100.0, 140.0] }  # [µmol m^-2 s^-1]
+    [led]                                     # optional: every run has an LED actuator (pbrlab.control.LightBounds)
+    q_min = 100.0                             # [µmol m^-2 s^-1]; a list crosses the runs with each value
+    q_max = 600.0
     [[design]]
     kind = "model-free"                       # tunings not searched keep their given or paper value
     tv_budget = 20.0                          # optional [h^-1]: mean total variation of D per run
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -48,7 +52,7 @@ import numpy as np
 from ..control import Bounds
 from ..control.model_free import MAX_WINDOW
 from ..io import read_toml
-from ..jobs.fields import SpecReader, draw, n_seeds, show
+from ..jobs.fields import LED_COLUMNS, SpecReader, draw, n_seeds, show
 from ..models import PlantParams, SimplifiedParams
 from ..registry import KINDS, TUNINGS, get_kind
 from ..scenarios import SCENARIOS, get_scenario
@@ -61,6 +65,7 @@ MAX_RUNS = 10**8
 """Most closed-loop runs of one tune (searches and validation together)."""
 MAX_SAMPLES = 10**6
 """Most plant draws of the tuning or of the validation runs."""
+_TOP_KEYS = ("tune", "draws", "led", "design")
 _TUNE_KEYS = ("name", "scenario", "Ts", "noise", "objective", "seeds", "validation_seeds", "generations", "popsize",
               "sigma0", "seed", "D_min", "D_max", "plant", "model")
 _DESIGN_KEYS = ("kind", "label", "search", "tv_budget", "pareto")
@@ -223,6 +228,9 @@ class TuneSpec:
     nominal : dict
         ``"plant"`` / ``"model"`` -> every field of the nominal plant / controller model [the field's unit], of
         ``[tune] plant`` / ``model`` (:meth:`pbrlab.jobs.fields.SpecReader.nominal`); absent: Table 1 / 2.
+    led : dict
+        The LED's run columns (:data:`pbrlab.jobs.fields.LED_COLUMNS`) -> distinct values, of ``[led]``
+        (:meth:`pbrlab.jobs.fields.SpecReader.led`); every candidate runs on each combination. Empty: no LED.
     """
 
     name: str
@@ -243,6 +251,7 @@ class TuneSpec:
     designs: tuple[Design, ...]
     digest: str = ""
     nominal: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    led: dict[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """The normalized spec, JSON-able; :func:`parse_tune_spec` rebuilds an equal spec from it."""
@@ -257,6 +266,9 @@ class TuneSpec:
         if self.draws:
             out["draws"] = {"samples": self.samples, "validation_samples": self.validation_samples} | {
                 k: {d: [lo, hi]} for k, (d, lo, hi) in self.draws.items()}
+        if self.led:
+            keys = {column: key for key, column in LED_COLUMNS.items()}
+            out["led"] = {keys[column]: list(v) for column, v in self.led.items()}
         out["design"] = [{"kind": d.kind, "label": d.label, **d.fixed,
                           "search": {p.name: [p.lo, p.hi] for p in d.params}}
                          | ({"tv_budget": d.tv_budget} if d.tv_budget is not None else {})
@@ -280,8 +292,19 @@ class TuneSpec:
         fixed = {f"{key}.{k}": np.full(n, x) for key, values in self.nominal.items() for k, x in values.items()}
         return fixed | {k: draw(rng, dist, lo, hi, n) for k, (dist, lo, hi) in self.draws.items()}
 
+    def led_columns(self) -> dict[str, np.ndarray]:
+        """The LED's run columns, one entry per combination of the ``[led]`` values (the last key innermost);
+        ``q_led_init`` is each combination's ``q_led_min`` where ``[led]`` gives no q_init. Empty without an LED."""
+        if not self.led:
+            return {}
+        combos = np.array(list(itertools.product(*self.led.values())), dtype=float).reshape(-1, len(self.led))
+        cols = {column: combos[:, j].copy() for j, column in enumerate(self.led)}
+        if "q_led_init" not in cols:
+            cols["q_led_init"] = cols["q_led_min"].copy()
+        return cols
+
     def runs_per_candidate(self, validation: bool = False) -> int:
-        """Closed-loop runs that evaluate one candidate (a count): scenarios x seeds x draws.
+        """Closed-loop runs that evaluate one candidate (a count): scenarios x seeds x draws x LED combinations.
 
         Parameters
         ----------
@@ -289,7 +312,8 @@ class TuneSpec:
             Count the validation runs instead of the tuning runs.
         """
         seeds = self.validation_seeds if validation else self.seeds
-        return len(self.scenarios) * n_seeds(seeds) * (self.validation_samples if validation else self.samples)
+        return len(self.scenarios) * n_seeds(seeds) * (self.validation_samples if validation else self.samples) \
+            * math.prod(len(v) for v in self.led.values())
 
 
 def _range_dict(r: range) -> dict[str, int]:
@@ -360,7 +384,7 @@ class _Reader(SpecReader):
     what = "tune"
 
     def spec(self, data: Any) -> TuneSpec:
-        self.table("top level", data, ("tune", "draws", "design"))
+        self.table("top level", data, _TOP_KEYS)
         t = self.table("[tune]", data.get("tune", {}), _TUNE_KEYS)
         name = self.name("[tune] name", t.get("name", Path(self.source).stem))
         if "scenario" not in t:
@@ -385,10 +409,11 @@ class _Reader(SpecReader):
         bounds = self.bounds("[tune]", t)
         nominal = self.nominal("[tune]", t)
         draws, samples, vsamples = self.draws(data.get("draws"))
+        led = self.led("[led]", data["led"]) if "led" in data else {}
         horizon = min(((s, float(get_scenario(s).duration)) for s in scen), key=lambda p: p[1])
         designs = self.designs(data.get("design"), Ts, horizon)
         spec = TuneSpec(name, scen, Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
-                        bounds, draws, samples, vsamples, designs, nominal=nominal)
+                        bounds, draws, samples, vsamples, designs, nominal=nominal, led=led)
         pop = popsize or max(4 + int(3 * math.log(max(len(d.params) for d in designs))), 2)
         total = sum(len(d.budgets()) * (generations * pop * spec.runs_per_candidate()
                                         + spec.runs_per_candidate(True)) for d in designs)
