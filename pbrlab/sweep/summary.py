@@ -23,6 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..io import replace_atomically, to_jsonable
+from ..jobs.fields import LED_UNITS
 from ..registry import RUN_UNITS
 
 STATS = ("n", "offset_pct_mean", "offset_pct_std", "offset_pct_min", "offset_pct_max", "offset_pct_p5",
@@ -42,8 +43,9 @@ MAX_LEVELS = 25
 BINS = 10
 """Number of equal-width bins of such an axis."""
 
-_AXIS_UNITS = {"Ts": "h"}
-"""Units of the sweep-level columns that are not run columns of :data:`pbrlab.registry.RUN_UNITS`."""
+_AXIS_UNITS = {"Ts": "h", **LED_UNITS}
+"""Units of the sweep-level columns that are not run columns of :data:`pbrlab.registry.RUN_UNITS` (the LED's
+columns, where the registry does not list them)."""
 _METRICS_USED = ("offset_pct", "IAE", "total_variation_D", "washout")
 
 

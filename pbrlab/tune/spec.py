@@ -411,7 +411,7 @@ class _Reader(SpecReader):
         draws, samples, vsamples = self.draws(data.get("draws"))
         led = self.led("[led]", data["led"]) if "led" in data else {}
         horizon = min(((s, float(get_scenario(s).duration)) for s in scen), key=lambda p: p[1])
-        designs = self.designs(data.get("design"), Ts, horizon)
+        designs = self.designs(data.get("design"), Ts, horizon, objective)
         spec = TuneSpec(name, scen, Ts, noise, objective, seeds, val, generations, popsize, sigma0, seed,
                         bounds, draws, samples, vsamples, designs, nominal=nominal, led=led)
         pop = popsize or max(4 + int(3 * math.log(max(len(d.params) for d in designs))), 2)
@@ -445,7 +445,7 @@ class _Reader(SpecReader):
         self.combinations("[draws]", {k: (lo, hi) for k, (_, lo, hi) in out.items()})
         return out, samples, vsamples
 
-    def designs(self, v: Any, Ts: float, horizon: tuple[str, float]) -> tuple[Design, ...]:
+    def designs(self, v: Any, Ts: float, horizon: tuple[str, float], objective: str) -> tuple[Design, ...]:
         if not isinstance(v, list) or not v:
             self.fail("[[design]]", f"at least one [[design]] entry is required (an array of tables), got {show(v)}")
         out: list[Design] = []
@@ -453,9 +453,9 @@ class _Reader(SpecReader):
             where = f"[[design]] #{i}"
             self.table(where, entry, None)
             kind = self.kind(f"{where} kind", entry.get("kind"))
-            if KINDS[kind].regulates != "X":  # the objectives score the tracking of the scenario's X reference
-                self.fail(f"{where} kind", f"{kind!r} regulates {KINDS[kind].regulates}, not X, and tune scores "
-                          "the tracking of the X reference: not offered for this kind")
+            if KINDS[kind].regulates != "X" and objective == "IAE":  # IAE scores the tracking of the X reference
+                self.fail(f"{where} kind", f"{kind!r} regulates {KINDS[kind].regulates}, not X, and the objective "
+                          "'IAE' scores the tracking of the X reference: use objective = 'lost_productivity'")
             names = KINDS[kind].tunings
             searchable = names + (tuple(f"model.{f.name}" for f in dataclasses.fields(SimplifiedParams))
                                   if uses_model(kind) else ())
