@@ -57,9 +57,6 @@ class Tables:
         RK4 substep [h].
     X0 : ndarray, shape (S,)
         Scenario's initial biomass [kg m^-3].
-    dt : ndarray, shape (S, n_max)
-        Length of each sample interval [h] (t_k+1 - t_k of the grid: the LED's rate limit is rate dt, as in
-        :class:`pbrlab.core.Core`).
     """
 
     names: tuple[str, ...]
@@ -71,7 +68,6 @@ class Tables:
     n_stage: NDArray[np.int64]
     h: Array
     X0: Array
-    dt: Array
 
 
 @functools.lru_cache(maxsize=64)
@@ -102,13 +98,11 @@ def make_tables(scenarios: list[str | Scenario], Ts: float, bounds: Bounds) -> T
     L = np.array([c.q_stage.shape[1] for _, c in pairs], np.int64)
     q0, yr, yd = (np.zeros((S, n.max() + 1)) for _ in range(3))
     qs = np.zeros((S, n.max(), L.max()))
-    dt = np.zeros((S, n.max()))
     for s, (_, c) in enumerate(pairs):
         q0[s, :n[s] + 1], yr[s, :n[s] + 1], yd[s, :n[s] + 1] = c.q0, c.y_ref, c.y_ref_dot
         qs[s, :n[s], :L[s]] = c.q_stage
-        dt[s, :n[s]] = np.diff(c.t)
     return Tables(tuple(f"{sc.name}/v{sc.version}" for sc, _ in pairs), n, q0, yr, yd, qs, L,
-                  np.array([c.h for _, c in pairs]), np.array([float(sc.X0) for sc, _ in pairs]), dt)
+                  np.array([c.h for _, c in pairs]), np.array([float(sc.X0) for sc, _ in pairs]))
 
 
 
@@ -153,7 +147,7 @@ def plan_groups(idx, scen, k, width):
 @nb.njit(**JIT)
 def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, eps, x, k, scen, noise, P, lc, lanes, Ps,
            lcs, work, acc, applied, n, q0, y_ref, q_stage, n_stage, h, Ts, D_min, D_max, productivity, penalty, obs,
-           rew, term, trunc, lit, qu, ql, q_lo, q_hi, rate, dt, worth):
+           rew, term, trunc, lit, qu, ql, q_lo, q_hi, q_step, worth):
     """Reactors order[a:a+gn] (one scenario row and sample) over one interval by the core (:mod:`pbrlab.core`):
     their lanes gathered, stepped, scattered back; their observations and rewards (the env's own figures: the
     core is given the stand-ins of :func:`pbrlab.core.no_figures`, ``fA`` ..., for the figures it does not keep).
@@ -161,7 +155,7 @@ def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, ep
     are copied entry by entry: a slice (a view) takes and drops a reference to its array, atomic operations
     that the threads contend for. With ``lit`` each reactor has an LED: qu the light asked, ql the light applied
     (in: over the last interval; out: over this one), through :func:`pbrlab.core.light_at` (range q_lo..q_hi,
-    rate limit ``rate`` [µmol m^-2 s^-1 h^-1] times the interval's length dt); the productivity reward is
+    rate limit q_step = rate Ts per sample, as :class:`pbrlab.core.Core` has it); the productivity reward is
     ``worth[i]`` times the harvest (1: the harvest)."""
     us, xs, xas, ys, ns, Ds = lanes[_U], lanes[_X], lanes[_XA], lanes[_Y], lanes[_NZ], lanes[_DA]
     qus, qls = lanes[_QU], lanes[_QL]
@@ -182,7 +176,6 @@ def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, ep
     b = a + gn
     actuate(kk, us[a:b], Ds[a:b], xs[a:b], gn, D_min, D_max, False, fA, fR, fn, ft, fr, fph, ffi, fcl, fju, fta)
     if lit:
-        q_step = rate * dt[s, kk]
         for g in range(a, b):
             light_at(g, qus[g], qls, q_lo, q_hi, q_step)
         interval_led(kk, Ds[a:b], qls[a:b], xs[a:b], xas[a:b], ys[a:b], lanes.T, a, _E, ns[a:b],
@@ -286,14 +279,14 @@ class Reactors:
         """
         if self.lit != (led is not None):
             raise ValueError("led: the bounds of the reactors' LED, given exactly when they have one")
-        q_lo, q_hi, rate = (led.q_min, led.q_max, led.rate) if led is not None else (0.0, 0.0, 0.0)
+        q_lo, q_hi, q_step = (led.q_min, led.q_max, led.rate * Ts) if led is not None else (0.0, 0.0, 0.0)
         kernel = step_parallel if parallel else step_serial
         order, start, length = plan if plan is not None else plan_groups(idx, self.scen, self.k, tables.q0.shape[1])
         kernel(order, start, length, D, eps, self.x, self.k, self.scen, self.noise, self.P, self.lc, self.lanes,
                self.Ps, self.lcs, self.work, self.acc, self.applied,
                tables.n, tables.q0, tables.y_ref, tables.q_stage, tables.n_stage, tables.h, Ts,
                bounds.D_min, bounds.D_max, productivity, penalty, self.obs, self.rew, self.term, self.trunc,
-               self.lit, self.q_asked, self.q_led, q_lo, q_hi, rate, tables.dt, self.worth)
+               self.lit, self.q_asked, self.q_led, q_lo, q_hi, q_step, self.worth)
 
 
 __all__ = ["LANES", "LED_OBSERVATION", "OBSERVATION", "Reactors", "Tables", "make_tables", "plan_groups",

@@ -26,14 +26,14 @@ class Ramp:
     """A controller of D and the LED: D fixed, the LED asked to climb past its top, with nan (hold) now and then."""
 
     def __init__(self) -> None:
-        self.k = 0
+        self._k = 0
 
     def reset(self) -> None:
-        self.k = 0
+        self._k = 0
 
     def step(self, sample) -> Move:
-        self.k += 1
-        q = math.nan if self.k % 7 == 0 else 100.0 + 90.0 * self.k
+        self._k += 1
+        q = math.nan if self._k % 7 == 0 else 100.0 + 90.0 * self._k
         return Move(0.06, q)
 
 
@@ -111,7 +111,7 @@ def test_bad_led_arguments_and_actions_are_one_clear_error():
         PBREnv(reward="tracking", prices=Prices())
     env = PBREnv(led=LED)
     env.reset(seed=0)
-    for bad in ([0.1], [0.1, math.nan], [[0.1, 200.0]], [True, 200.0]):
+    for bad in ([0.1], [0.1, math.nan], [[0.1, 200.0]], ["0.1", "200"], [True, False]):
         with pytest.raises(ValueError, match=r"\(D, q_led\)"):
             env.step(np.array(bad))
     with pytest.raises(ValueError, match="no LED"):

@@ -216,7 +216,7 @@ def _set(data: dict, path: tuple, value) -> dict:
 
 
 ERRORS = [
-    (("extra",), 1, r"^spec: top level: unknown key 'extra'; allowed keys: sweep, grid, random, controller"),
+    (("extra",), 1, r"^spec: top level: unknown key 'extra'; allowed keys: sweep, grid, random, led, controller"),
     (("sweep", "Tss"), 0.1, r"\[sweep\]: unknown key 'Tss'; allowed keys: name, scenario, Ts"),
     (("grid", "plant.KK"), 1.0, r'\[grid\] "plant.KK": unknown key; allowed keys: noise, X0, plant.<field> \(L, b'),
     (("grid", "lam"), 1.0, r"\[grid\] lam: lam is a tuning of model-based controllers"),
@@ -265,7 +265,7 @@ ERRORS = [
     (("controller", 0, "lam"), 0.0, r"#1 lam: lam must be finite and > 0 h\^-1, got 0.0"),
     (("controller", 1, "tau_c"), [1.0, -1.0], r"#2 tau_c: tau_c must be finite and > 0 h, got -1.0"),
     (("controller", 1, "label"), "model-based", r"#2 label: 'model-based' is also the label of entry #1"),
-    (("sweep", "seeds"), 10**8, r"spec: sweep: 600000000 runs .* = 1 x 1 x 2 x 3 x 1 x 100000000\); at most"),
+    (("sweep", "seeds"), 10**8, r"spec: sweep: 600000000 runs .* = 1 x 1 x 2 x 3 x 1 x 1 x 100000000\); at most"),
 ]
 
 
