@@ -203,7 +203,8 @@ class PBRVectorEnv(VectorEnv):
         """Start an episode in every reactor; (observations (N, 4), info {})."""
         super().reset(seed=seed)
         if self.sensors and (seed is not None or self._sensor_rng is None):  # the sensors' stream of its own
-            self._sensor_rng = np.random.default_rng(self.np_random.bit_generator.seed_seq.spawn(1)[0])
+            seq = cast(np.random.SeedSequence, self.np_random.bit_generator.seed_seq)  # gymnasium's: a SeedSequence
+            self._sensor_rng = np.random.default_rng(seq.spawn(1)[0])
         opts = check_options(options, VECTOR_OPTIONS)
         self._start(self._all, opts)
         self._autoreset[:] = False
