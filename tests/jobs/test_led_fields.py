@@ -100,3 +100,18 @@ def test_a_tune_crosses_every_candidate_run_with_the_led_combinations():
     np.testing.assert_array_equal(lit["q_led_max"], np.tile([400.0, 900.0], m))
     np.testing.assert_array_equal(lit["q_led_init"], lit["q_led_min"])
     assert set(LED_COLUMNS.values()) <= set(lit)
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_a_bad_led_table_is_one_line_and_exit_2_from_the_cli(command, tmp_path, capsys):
+    from pbrlab.cli import main
+
+    text = (ROOT / "examples" / ("small.toml" if command == "sweep" else "tune-small.toml")).read_text()
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text + "\n[led]\nq_min = 300.0\nq_max = 200.0\n")
+    assert main([command, str(spec), "--out", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert captured.out == "" and len(lines) == 1 and lines[0].startswith("pbrlab: error: "), captured.err
+    assert "[led]" in lines[0] and "q_max" in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]  # nothing written
