@@ -119,6 +119,8 @@ SLOW: frozenset[str] = frozenset({
     "optimal/test_optimal.py::test_replay_through_simulate",  # 8 s
     "sweep/test_cli_sweep.py::test_ctrl_c_exits_130_and_keeps_finished_chunks_for_resume",  # 14 s
     "sweep/test_cli_sweep.py::test_sweep_writes_the_default_folder_then_refuses_to_overwrite_it",  # 29 s
+    "sweep/test_led_sweep.py::test_the_rows_are_the_same_in_workers_and_on_dask",  # 13 s, 20 s
+    "sweep/test_led_sweep.py::test_the_tuner_tunes_a_two_input_law_with_an_led",  # 7 s
     "sweep/test_runner.py::test_a_failed_chunk_stops_the_workers_and_raises_its_error",  # 12 s
     "sweep/test_runner.py::test_a_killed_worker_ends_the_sweep_with_one_line",  # 10 s
     "sweep/test_runner.py::test_dask_cluster_gives_the_rows_of_local_mode",  # 29 s

@@ -19,7 +19,7 @@ from ..laws.toy_led_law import NAME
 
 ROOT = Path(__file__).resolve().parents[2]
 SPEC = {"sweep": {"name": "led", "scenario": "led", "Ts": 0.1, "seeds": 2, "chunk": 3},
-        "led": {"q_max": [400.0, 800.0], "q_init": 300.0, "rate": 300.0},
+        "led": {"q_max": [150.0, 800.0], "rate": 300.0},
         "controller": [{"kind": NAME, "kq": [2.0, 6.0]}, {"kind": "pi"}]}
 
 
@@ -46,8 +46,8 @@ def test_a_sweep_runs_a_two_input_law_across_led_settings(tmp_path):
         ref = simulate_batch(cols, "led", 0.1)
         assert table["IAE"][i] == ref.metrics["IAE"][0] and table["X_final"][i] == ref.metrics["X_final"][0]
     toy_rows = [i for i, c in enumerate(table["controller"]) if c == NAME]
-    by_top = {q: [table["X_final"][i] for i in toy_rows if table["q_led_max"][i] == q] for q in (400.0, 800.0)}
-    assert by_top[400.0] != by_top[800.0]  # the LED's range reaches the engine
+    by_top = {q: [table["X_final"][i] for i in toy_rows if table["q_led_max"][i] == q] for q in (150.0, 800.0)}
+    assert by_top[150.0] != by_top[800.0]  # the LED's range reaches the engine
 
 
 @pytest.mark.parametrize("mode", ["workers", "dask"])
