@@ -22,6 +22,7 @@ from ..core import actuate, interval, interval_led, light_at, measure, no_figure
 from ..loop import GROUP
 from ..metrics import A_HARV, NACC, WASHOUT_X, acc_interval
 from ..models import PlantParams
+from ..models.backlight import back_light, oxygen_reading
 from ..models.flow import scratch
 from ..models.kernels import JIT, NPACK, pack
 from ..sampling import sampling_grid
@@ -213,6 +214,16 @@ def _group(a, gn, order, fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta, D, ep
 
 
 @nb.njit(**JIT)
+def true_readings(oxygen, x, q, P, out):
+    """out[i] = the true reading of reactor i's sensor: its oxygen rate <J_O2> X [mol m^-3 s^-1] (``oxygen``) or
+    its back light G(L) [µmol m^-2 s^-1], at X = x[i] [kg m^-3] under the incident q[i] [µmol m^-2 s^-1], of its
+    packed plant P[i] (the compiled formulas of :mod:`pbrlab.models.backlight` that
+    :func:`pbrlab.sensors.true_value` serves)."""
+    for i in range(x.size):
+        out[i] = oxygen_reading(x[i], q[i], P[i]) if oxygen else back_light(x[i], q[i], P[i])
+
+
+@nb.njit(**JIT)
 def step_serial(order, start, length, *args):
     """:func:`_group` for every group of :func:`plan_groups`, one after the other."""
     fA, fR, fn, ft, fr, frn, fph, ffi, fcl, fju, fta = no_figures()
@@ -290,4 +301,4 @@ class Reactors:
 
 
 __all__ = ["LANES", "LED_OBSERVATION", "OBSERVATION", "Reactors", "Tables", "make_tables", "plan_groups",
-           "scenario_case", "step_parallel", "step_serial"]
+           "scenario_case", "step_parallel", "step_serial", "true_readings"]

@@ -40,8 +40,9 @@ from numpy.typing import NDArray
 from .. import checks
 from ..control import Bounds, LightBounds
 from ..light_value import Prices
-from ..models import PlantParams, TakacheModel
-from ..sensors import check_sensor_noise, check_sensors, measured, true_value
+from ..models import PlantParams
+from ..sensors import check_sensor_noise, check_sensors, measured
+from ._gym_kernel import true_readings
 from .gym import (
     LED_SCENARIOS,
     EnvRanges,
@@ -125,7 +126,6 @@ class PBRVectorEnv(VectorEnv):
         self._names: list[Any] = list(self.ranges.scenarios)
         self._tables: Tables = make_tables(self._names, self.Ts, self.bounds)
         self._r = Reactors(self.num_envs, lit=self.led is not None)
-        self._models: list[TakacheModel | None] = [None] * self.num_envs  # each reactor's plant, for its sensors
         self._levels = np.array([[self.sensor_noise[s]] for s in self.sensors]).reshape(len(self.sensors), 1)
         self._sensor_rng: np.random.Generator | None = None
         self._all = np.arange(self.num_envs)
@@ -180,13 +180,8 @@ class PBRVectorEnv(VectorEnv):
             X0 = np.full(m, float(opts["X0"]))
         eps0 = self.np_random.standard_normal(m)
         self._r.start(idx, scen, X0, noise, P, eps0, self._tables, self.led.q_init if self.led is not None else 0.0)
-        if self.sensors or self.prices is not None:
-            params = [PlantParams(**p) for p in plants]
-            if self.prices is not None:  # net_value: the harvest [kg m^-3] at its value p_X L
-                self._r.worth[idx] = [harvest_worth(self.prices, p) for p in params]
-            if self.sensors:
-                for i, p in zip(idx.tolist(), params):
-                    self._models[i] = TakacheModel(p)
+        if self.prices is not None:  # net_value: the harvest [kg m^-3] at its value p_X L
+            self._r.worth[idx] = [harvest_worth(self.prices, PlantParams(**p)) for p in plants]
 
     def _observations(self) -> Array:
         """The observations of every reactor at its current sample: the core's, then the sensors' readings (their
@@ -195,8 +190,10 @@ class PBRVectorEnv(VectorEnv):
             return self._r.obs.copy()
         r, N = self._r, self.num_envs
         eps = cast(np.random.Generator, self._sensor_rng).standard_normal((len(self.sensors), N))
-        true = np.array([[float(true_value(s, r.x[i], r.obs[i, 1], self._models[i])) for i in range(N)]
-                         for s in self.sensors])
+        true = np.empty((len(self.sensors), N))
+        q = np.ascontiguousarray(r.obs[:, 1])  # the incident light (ambient + LED)
+        for j, s in enumerate(self.sensors):
+            true_readings(s == "oxygen_rate", r.x, q, r.P, true[j])
         return np.concatenate([r.obs, measured(true, self._levels, eps).T], axis=1)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Array, dict]:
