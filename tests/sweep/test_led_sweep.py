@@ -78,3 +78,12 @@ def test_the_tuner_tunes_a_two_input_law_with_an_led(tmp_path):
     best = res.summary["designs"][0]["validation"][1]["params"]
     assert 0.5 <= best["kq"] <= 8.0 and best["Dc"] == 0.05
     assert res.runs > 0 and spec.to_dict()["led"]["q_max"] == [800.0]
+
+
+def test_the_example_led_sweep_parses_with_its_led_axis():
+    from pbrlab.sweep.spec import load_spec
+
+    spec = load_spec(ROOT / "examples" / "led.toml")
+    assert spec.n_runs == 2 * 4 * 2 and spec.axes == ["q_led_init"]
+    rows = spec.rows(0, spec.n_runs)
+    assert sorted(set(rows["q_led_init"])) == [200.0, 400.0, 600.0, 800.0] and set(rows["q_led_max"]) == {1000.0}

@@ -127,3 +127,12 @@ def test_a_huge_integer_is_named_in_one_line_not_spelled_out():
     spec["tune"]["seeds"] = 10**5000
     with pytest.raises(TuneSpecError, match=r"^spec: \[tune\] seeds: .*got <an integer of about 5000 digits>$"):
         parse_tune_spec(spec)
+
+
+def test_a_kind_that_regulates_mu_is_tuned_on_lost_productivity_only():
+    data = _set(small(), "design/1/kind", "growth-rate")
+    _set(data, "design/1/search", {"K_mu": [1.0, 8.0]})
+    with pytest.raises(TuneSpecError, match="use objective = 'lost_productivity'"):
+        parse_tune_spec(data)
+    spec = parse_tune_spec(_set(data, "tune/objective", "lost_productivity"))
+    assert spec.designs[1].kind == "growth-rate" and spec.designs[1].params[0].name == "K_mu"
