@@ -98,6 +98,7 @@ from ._gym_kernel import LANES as LANES  # the kernel's names, module-level here
 from ._gym_kernel import LED_OBSERVATION, OBSERVATION, Reactors, Tables, make_tables, plan_groups, scenario_case
 from ._gym_kernel import step_parallel as step_parallel
 from ._gym_kernel import step_serial as step_serial
+from ._gym_kernel import true_readings as true_readings
 
 Array = NDArray[np.float64]
 

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("gymnasium")
 
-from pbrlab.interop import _gym_checks, _gym_kernel, gym  # noqa: E402
+from pbrlab.interop import _gym_adapters, _gym_checks, _gym_kernel, gym  # noqa: E402
 
 # the module-level public names of pbrlab/interop/gym.py before the split (its source at commit 0a2d24c^)
 BEFORE = ["Array", "ControllerPolicy", "DAY", "EnvRanges", "LANES", "OBSERVATION", "OPTIONS", "PBREnv", "PLANT_FIELDS",
@@ -16,7 +16,7 @@ BEFORE = ["Array", "ControllerPolicy", "DAY", "EnvRanges", "LANES", "OBSERVATION
 
 
 def test_every_name_of_the_split_modules_is_the_same_object_in_gym() -> None:
-    for module in (_gym_kernel, _gym_checks):
+    for module in (_gym_kernel, _gym_checks, _gym_adapters):
         missing = [name for name in module.__all__ if getattr(gym, name, None) is not getattr(module, name)]
         assert missing == [], f"{module.__name__}: {missing}"
 
