@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from .. import config
+from .. import checks, config
 from ..io import check_output_dir, output_dir
 from ..models import TakacheModel
 from ..study.light import FAST_K_MU, LightStudy, run_light
+from .backlight import led_figure, led_rows, led_section
 from .document import Document
 from .figures import save
 
@@ -304,6 +305,8 @@ def light_document(st: LightStudy, figs: dict[str, str]) -> Document:
     _loop_section(doc, st, figs["loop"])
     if st.actuator:
         _actuator_section(doc, st, figs.get("actuator"))
+    if "led_loop" in st.actuator:
+        led_section(doc, st.actuator["led_loop"], figs.get("led"))
     doc.para(f"Computed in {st.seconds:.1f} s.")
     return doc
 
@@ -328,16 +331,16 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
     ValueError
         One line: a bad folder or count (the CLI prints it and exits with status 2).
     """
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
+    seeds = checks.integer("seeds", seeds, low=1)
     out = Path("results/light" if out is None else out)
     check_output_dir(out)
     with output_dir(out) as tmp:
         st = run_light(seeds=seeds, mpc=mpc, say=say)
         (tmp / "figures").mkdir()
         figs = {"backlight": "figures/backlight.png", "value": "figures/value.png", "mu": "figures/mu.png",
-                "loop": "figures/loop.png", "actuator": "figures/actuator.png"}
+                "loop": "figures/loop.png", "actuator": "figures/actuator.png", "led": "figures/led.png"}
         save(actuator_figure(st), tmp / figs["actuator"])
+        save(led_figure(st.actuator["led_loop"]), tmp / figs["led"])
         save(backlight_figure(st), tmp / figs["backlight"])
         save(value_figure(st), tmp / figs["value"])
         save(mu_figure(st), tmp / figs["mu"])
@@ -350,7 +353,9 @@ def light_main(out: str | Path | None = None, say: Callable[[str], None] = print
                 "value": st.value, "mu_ref": st.mu_ref, "mu": st.mu_rows, "noise": st.noise, "seeds": st.seeds,
                 "prices": vars(st.prices), "seconds": st.seconds,
                 "backlight_loop": {k: v for k, v in st.loop.items() if k != "runs"}, "mu_case2": st.case2["rows"],
-                "actuator": {k: v for k, v in st.actuator.items() if k != "plans"}}
+                "actuator": {k: v for k, v in st.actuator.items() if k not in ("plans", "led_loop")},
+                "led_loop": {"constant": led_rows(st.actuator["led_loop"]),
+                             "daylight": st.actuator["led_loop"].get("daylight")}}
         (tmp / "light.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
     say(f"light study in {out}")
     return out

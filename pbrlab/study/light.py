@@ -40,7 +40,7 @@ from ..registry import get_kind
 from ..scenarios import StepProfile, TabulatedProfile, get_scenario
 from ..setpoint import check_model, optimal_setpoint
 from ..simulate import Trajectory, simulate
-from .backlight import LIGHTS, MAX_SEEDS, backlight_loop
+from .backlight import LIGHTS, MAX_SEEDS, backlight_loop, led_loop
 from .light_actuator import mpc_rows, periodic_rows
 
 ELECTRICITY_PRICES = (0.05, 0.15, 0.30)
@@ -186,7 +186,8 @@ class LightStudy:
         ``mu_runs`` as ``mu_rows``, ``runs``, ``mu_runs`` of case 1.
     actuator : dict
         Light as an actuator, dynamic (:mod:`pbrlab.study.light_actuator`): ``periodic`` and ``plans`` of
-        ``periodic_rows``, ``mpc`` of ``mpc_rows`` (each absent where not computed).
+        ``periodic_rows``, ``led_loop`` (the back-light rule by the LED, :func:`pbrlab.study.backlight.led_loop`),
+        ``mpc`` of ``mpc_rows`` (each absent where not computed).
     noise, seeds : float, int
         The case-1 runs' noise (a fraction of X) and seed count (the back-light loops' too).
     seconds : float
@@ -357,6 +358,7 @@ def run_light(*, seeds: int = 5, noise: float | None = None, actuator_rows: bool
     actuator: dict[str, Any] = {}
     if actuator_rows:
         actuator["periodic"], actuator["plans"] = periodic_rows(ELECTRICITY_PRICES, say=say)
+        actuator["led_loop"] = led_loop(seeds=seeds, noise=noise, say=say)
     if mpc:
         actuator["mpc"] = mpc_rows(ELECTRICITY_PRICES, seeds=mpc_seeds, noise=noise, say=say)
     return LightStudy(backlight=bl, backlight_range=rng, value=rows, prices=Prices(), mu_ref=mu_ref,
