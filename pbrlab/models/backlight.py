@@ -124,8 +124,8 @@ def _lanes(oxygen: bool, X: Array, q0: Array, plant: TakacheModel) -> Array:
     """:func:`oxygen_reading` (``oxygen``) or :func:`back_light` over ``broadcast(X, q0)``."""
     Xb, qb = np.broadcast_arrays(X, q0)
     out = np.empty(Xb.shape)
-    _each(oxygen, np.ascontiguousarray(Xb, dtype=float).reshape(-1), np.ascontiguousarray(qb, dtype=float).reshape(-1),
-          plant.packed, out.reshape(-1))
+    _each(oxygen, np.array(Xb, dtype=float).reshape(-1), np.array(qb, dtype=float).reshape(-1), plant.packed,
+          out.reshape(-1))  # copies: a broadcast view is read-only
     return out[()] if out.ndim == 0 else out
 
 
