@@ -172,3 +172,35 @@ def test_led_figures_of_a_run():
     np.testing.assert_allclose(m.led_energy, np.sum(tr.q_led[:-1] / eff * tr.Ts) / 1000.0, rtol=1e-12)
     no = run_metrics(simulate(sc, HoldD(0.1), noise=0.0), sc.phases())
     assert math.isnan(no.q_led_mean) and math.isnan(no.led_energy)
+
+
+def test_batch_led_columns_are_checked_and_filled():
+    from pbrlab.batch.led import split_led
+
+    rest, led, cols = split_led({"controller": ["pi", "pi"], "q_led_init": [300.0, np.nan]}, 2)
+    assert "q_led_init" not in rest and np.isnan(led[1]).all()
+    np.testing.assert_array_equal(led[0], [300.0, 100.0, 1000.0, 500.0])  # LightBounds' defaults (config)
+    assert split_led({"controller": ["pi"]}, 1)[1] is None
+    with pytest.raises(ValueError, match="q_led_max"):
+        split_led({"q_led_min": [500.0], "q_led_max": [400.0]}, 1)
+    with pytest.raises(ValueError, match="q_led_init"):
+        split_led({"q_led_init": [50.0]}, 1)
+    with pytest.raises(ValueError, match="q_led_rate"):
+        split_led({"q_led_rate": [0.0]}, 1)
+    with pytest.raises(TypeError, match="q_led_init"):
+        split_led({"q_led_init": [True]}, 1)
+    with pytest.raises(ValueError, match="q_led_min"):
+        split_led({"q_led_min": [1.0, 2.0]}, 1)
+
+
+def test_batch_sensors_read_the_incident_light_of_a_led_run():
+    from pbrlab import PIController
+    from pbrlab.batch import simulate_batch
+
+    sc, led = _short(), LightBounds(q_init=250.0)
+    tr = simulate(sc, PIController(), seed=1, led=led, sensors=("light_back", "oxygen_rate"))
+    res = simulate_batch({"controller": ["pi"], "seed": [1], "q_led_init": [250.0]}, sc, record=True,
+                         sensors=("light_back", "oxygen_rate"))
+    np.testing.assert_array_equal(res.X[0], tr.X)
+    for s in ("light_back", "oxygen_rate"):
+        np.testing.assert_array_equal(res.sensors[s][0], tr.sensors[s])
