@@ -54,10 +54,10 @@ class RunSettings(Mapping):
         The plant's parameters (fields of :class:`~pbrlab.models.PlantParams`), in their units.
     extra : mapping
         Anything else the producer records (a live run's endpoint, ...).
-    led : LightBounds or None
-        The run's LED (:class:`pbrlab.control.LightBounds`: q_min, q_max [µmol m^-2 s^-1], rate
-        [µmol m^-2 s^-1 h^-1], q_init [µmol m^-2 s^-1]), recorded as ``led`` in :meth:`to_dict`; None: no LED
-        (and no ``led`` entry).
+    led : LightBounds, mapping or None
+        The run's LED (:class:`pbrlab.control.LightBounds`, or the mapping of its fields read back from a file:
+        q_min, q_max [µmol m^-2 s^-1], rate [µmol m^-2 s^-1 h^-1], q_init [µmol m^-2 s^-1]), recorded as ``led``
+        in :meth:`to_dict`; None: no LED (and no ``led`` entry).
     """
 
     controller: str
@@ -76,7 +76,7 @@ class RunSettings(Mapping):
     def to_dict(self) -> dict[str, Any]:
         """The plain-dict form (JSON-ready): noise, seed, Ts, n_sub, D_min, D_max, X0, controller, plant, extras
         (and ``led``, the LED's bounds, for a run with an LED)."""
-        led = {} if self.led is None else {"led": asdict(self.led)}
+        led = {} if self.led is None else {"led": dict(self.led) if isinstance(self.led, Mapping) else asdict(self.led)}
         return {"noise": self.noise, "seed": self.seed, "Ts": self.Ts, "n_sub": self.n_sub, "D_min": self.D_min,
                 "D_max": self.D_max, "X0": self.X0, "controller": {"kind": self.controller, **self.tunings},
                 "plant": dict(self.plant), **led, **self.extra}
