@@ -16,13 +16,15 @@ def test_study_light_writes_the_report(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == [
         "figures", "light.html", "light.json", "light.md"]
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
-        "actuator.png", "backlight.png", "loop.png", "mu.png", "value.png"]
+        "actuator.png", "backlight.png", "led.png", "loop.png", "mu.png", "value.png"]
     data = json.loads((out / "light.json").read_text())
     assert data["backlight"]["q0"] == [100.0, 600.0, 1000.0] and data["seeds"] == 2
     assert [r["electricity"] for r in data["value"]] == [0.05, 0.15, 0.3]
     assert "P_gamma / P*" in (out / "light.md").read_text()
     assert [(r["case"], r["electricity"]) for r in data["actuator"]["periodic"]] == [
         (c, e) for c in ("daylight", "led") for e in (0.05, 0.15, 0.3)]
+    assert [r["D"] for r in data["led_loop"]["constant"]] == [0.035, 0.045, 0.05]
+    assert "The back-light rule by the LED" in (out / "light.md").read_text()
     assert [r["design"] for r in data["mu_case2"]] == [r["design"] for r in data["mu"]]
     assert "light.html" in capsys.readouterr().out
 
