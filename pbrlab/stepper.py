@@ -47,7 +47,7 @@ def check_n_sub(n_sub: object) -> int | None:
 def packed_plant(plant: GrowthModel | None) -> NDArray[np.float64]:
     """The packed parameters of a plant the compiled step can run (Table 1 by default); ValueError otherwise."""
     plant = plant if plant is not None else TakacheModel()
-    if type(plant) not in (TakacheModel, SimplifiedModel):
+    if not isinstance(plant, (TakacheModel, SimplifiedModel)) or type(plant) not in (TakacheModel, SimplifiedModel):
         raise ValueError(f"plant must be a TakacheModel or a SimplifiedModel (the compiled plant step), "
                          f"got {type(plant).__name__}")
     return plant.packed
