@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 
 from .. import jit as nb
-from .kernels import C_Q, GBAR, JO2, NLC, NSTAGE, RATE, W, mean_light, put_rows_of, rates
+from .domain import as_state
+from .kernels import C_Q, GBAR, JO2, NLC, NSTAGE, RATE, W, in_domain, mean_light, put_rows_of, rates
 from .vmath import JIT, as_int
 
 PAR_MIN = 8192
@@ -53,16 +54,28 @@ def _same_lights(C, q, n):
 
 
 @nb.njit(**JIT)
+def _outside(X, q, n):
+    """How many of the entries (X[g], q[g]), g < n, lie outside the model domain (:func:`~kernels.in_domain`)."""
+    bad = 0
+    for g in range(n):
+        bad += 1 - int(in_domain(X[g], q[g]))
+    return bad
+
+
+@nb.njit(**JIT)
 def fill(what, X, q0, P, out, lo, hi):
     """out[lo:hi] = ``what`` at (X, q0)[lo:hi] of the packed model P (flat float arrays), W entries at a time.
 
     Each chunk of W entries is one :func:`~pbrlab.models.kernels.put_rows_of` (skipped when the chunk has
     the lights of the chunk before, as a broadcast q0 has) and one :func:`~pbrlab.models.kernels.rates`.
+    Returns how many of the entries lie outside the model domain (their out is then meaningless): the
+    domain check of the array API, made on each chunk while it is in the cache.
     """
+    bad = 0
     if what == GBAR:
         for i in range(lo, hi):
             out[i] = mean_light(X[i], q0[i], P)
-        return
+        return _outside(X[lo:hi], q0[lo:hi], hi - lo)
     jo2 = what == JO2
     C = np.empty((NLC, W))
     Pw = np.broadcast_to(P, (W, P.size))  # the one model of every lane, as rates reads it (no copy)
@@ -71,14 +84,17 @@ def fill(what, X, q0, P, out, lo, hi):
     for a in range(lo, hi, W):
         n = min(W, hi - a)
         q = q0[a:a + n]
+        x = X[a:a + n]
+        bad += _outside(x, q, n)
         if n > made or not _same_lights(C, q, n):
             put_rows_of(C, q, P, n, jo2)
             made = n
         r = out[a:a + n]
-        rates(X[a:a + n], C, n, r, Pw, jo2, S)
+        rates(x, C, n, r, Pw, jo2, S)
         if what == RATE:
             for g in range(n):
-                r[g] *= X[a + g]
+                r[g] *= x[g]
+    return bad
 
 
 _LOCK = threading.Lock()
@@ -115,6 +131,7 @@ class _Pieces:
         self.left = -(-n // piece)
         self.done = threading.Event()
         self.error: BaseException | None = None
+        self.bad = 0  # entries outside the model domain, summed over the pieces
 
     def work(self) -> None:
         """Fill pieces until none is left unclaimed (a thread that starts late finds none and returns)."""
@@ -124,11 +141,13 @@ class _Pieces:
                 if lo >= self.n:
                     return
                 self.next = lo + self.piece
+            bad = 0
             try:
-                fill(*self.args, lo, min(self.n, lo + self.piece))
+                bad = fill(*self.args, lo, min(self.n, lo + self.piece))
             except BaseException as e:  # handed to the caller; the count below still ends the wait
                 self.error = e
             with self.lock:
+                self.bad += bad
                 self.left -= 1
                 if self.left == 0:
                     self.done.set()
@@ -142,8 +161,11 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
     what : int
         Which quantity, a dimensionless code of :mod:`pbrlab.models.kernels`: ``MU`` (mu [h^-1]), ``RATE``
         (r_X [kg m^-3 h^-1]), ``JO2`` (<J_O2> [mol kg^-1 s^-1]) or ``GBAR`` (G_bar [µmol m^-2 s^-1]).
-    X, q0 : ndarray of float
-        Biomass [kg m^-3] and incident light [µmol m^-2 s^-1], inside the model domain (not checked).
+    X, q0 : array_like of float
+        Biomass [kg m^-3] and incident light [µmol m^-2 s^-1], each inside the model domain
+        (:func:`~pbrlab.models.domain.as_state`: 0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX). The compiled loop checks
+        each chunk as it evaluates it (one pass over the data, not three more); where an entry lies outside,
+        :func:`~pbrlab.models.domain.as_state` then raises its ValueError, naming the first such entry.
     P : ndarray
         Packed model (:func:`~pbrlab.models.kernels.pack`; each entry in the unit given there), shape (NPACK,).
 
@@ -153,7 +175,8 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
         Shape ``broadcast(X, q0)`` (a numpy scalar for scalar inputs); the bits of
         :func:`~pbrlab.models.kernels.mu` (times X, or of ``mean_oxygen_rate``, ``mean_light``) at each entry.
     """
-    shape = np.broadcast_shapes(np.shape(X), np.shape(q0))
+    X, q0 = np.asarray(X, dtype=float), np.asarray(q0, dtype=float)  # as as_state converts them
+    shape = np.broadcast_shapes(X.shape, q0.shape)
     n = math.prod(shape)
     Xf = np.ascontiguousarray(np.broadcast_to(X, shape), dtype=np.float64).reshape(-1)
     qf = np.ascontiguousarray(np.broadcast_to(q0, shape), dtype=np.float64).reshape(-1)
@@ -161,7 +184,7 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
     out = np.empty(n)
     threads = int(nb.get_num_threads()) if n >= PAR_MIN else 1
     if threads == 1:
-        fill(what, Xf, qf, Pc, out, 0, n)
+        bad = fill(what, Xf, qf, Pc, out, 0, n)
     else:
         piece = -(-min(PIECE, -(-n // threads)) // W) * W  # whole chunks of W, at least one piece a thread
         job = _Pieces((what, Xf, qf, Pc, out), n, piece)
@@ -175,6 +198,9 @@ def evaluate(what: int, X: np.ndarray, q0: np.ndarray, P: np.ndarray) -> np.ndar
         job.done.wait()  # the pieces still in the helpers' hands
         if job.error is not None:
             raise job.error
+        bad = job.bad
+    if bad or n == 0:  # an empty broadcast checks nothing in the loop: its inputs are checked here
+        as_state(X, q0)  # raises, naming the first entry outside the domain
     return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 

@@ -31,8 +31,10 @@ per-X part (:func:`rates`) is an exp, two logs, two square roots and four divisi
 
 The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
 (delta L > 1) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
-(delta L <= 1, log1p and expm1) and the simplified model are scalar, with the C library's functions
-throughout, as the growth rates were computed before the lanes (bit for bit).
+(delta L <= 1) takes the same column of its light, then the C library's exp, log1p and expm1, one lane at a
+time (:func:`rates` redoes the few such lanes; its formula divides by E and by 1 - E, so an ulp of E would
+cost several of mu: with the C library's exp it stays as the branch was before the lanes, within 1e-13 of
+:mod:`pbrlab.optimal.rate`). The simplified model is scalar, with the C library's expm1.
 Units: X [kg m^-3], q0 [µmol m^-2 s^-1], mu [h^-1], <J_O2> [mol kg^-1 s^-1].
 """
 
@@ -117,30 +119,29 @@ pbrlab.loop.GROUP)."""
 
 
 @nb.njit(inline="always", **JIT)
-def _fit(q0, qmin, qmax, eai, eas, esi, ess, libm):
-    """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax] (``libm``: the C library's log)."""
-    c = min(max(q0, qmin), qmax)
-    lq = math.log(c) if libm else log(c)
+def _fit(q0, qmin, qmax, eai, eas, esi, ess):
+    """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax]."""
+    lq = log(min(max(q0, qmin), qmax))
     return eai + eas * lq, esi + ess * lq
 
 
 @nb.njit(inline="always", **JIT)
-def _light(q0, qmin, qmax, eai, eas, esi, ess, b, libm):
+def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
     """(Ea, kappa, alpha): kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
-    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess, libm)
+    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess)
     kappa = math.sqrt(Ea * (Ea + (2.0 * b) * Es))
     return Ea, kappa, Ea / kappa
 
 
 @nb.njit(inline="always", **JIT)
-def _light_of(q0, P, libm):
-    return _light(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B], libm)
+def _light_of(q0, P):
+    return _light(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B])
 
 
 @nb.njit(**JIT)
 def optics(q0, P):
     """(Ea, Es) [m^2 kg^-1] of the Table 1 fits at q0, held outside [q0_fit_min, q0_fit_max]."""
-    return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], False)
+    return _fit(q0, P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS])
 
 
 @nb.njit(inline="always", **JIT)
@@ -148,7 +149,7 @@ def light_constants(q0, P):
     """(Ea, kappa, alpha) at q0 for the plant (kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa)."""
     if P[0] != TAKACHE:
         return 0.0, 0.0, 0.0
-    return _light_of(q0, P, False)
+    return _light_of(q0, P)
 
 
 @nb.njit(inline="always", **JIT)
@@ -180,7 +181,7 @@ def put_rows(C, q, P, n, jo2):
     holds its light and kind only (its rate is scalar: :func:`rates`).
     """
     for g in range(n):
-        Ea, kappa, alpha = _light_of(q[g], P[g], False)
+        Ea, kappa, alpha = _light_of(q[g], P[g])
         _put(C, g, q[g], P[g, 0], _row_of(q[g], Ea, kappa, alpha, P[g], jo2))
 
 
@@ -195,7 +196,7 @@ def put_rows_of(C, q, P, n, jo2):
     L, K, KR, C1, C2, kind = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[0]
     scale = 1.0 if jo2 else P[P_CONV]
     for g in range(n):
-        Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b, False)
+        Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
         _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
 
 
@@ -216,7 +217,7 @@ def _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR):
 
 @nb.njit(inline="always", **JIT)
 def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
-    """The shared quantities of the depth average (see pbrlab.models.takache)."""
+    """The shared quantities of the depth average (see pbrlab.models.takache); ``libm``: the C library's exp."""
     dL = X * KL
     E = math.exp(-dL) if libm else exp(-dL)
     sK, sR, RK, RR = _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR)
@@ -248,10 +249,12 @@ def _thin(s, R, ex, E):
 
 
 @nb.njit(**JIT)
-def _thin_rate(X, q0, P, jo2):
-    """<J_O2> s of the plant on the thin-culture branch, scalar, with the C library's exp and log throughout."""
-    Ea, kappa, alpha = _light_of(q0, P, True)
-    KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
+def _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
+    """<J_O2> s of the plant on the thin-culture branch dL <= 1 from the column of its light (:func:`_plant_row`).
+
+    Called by a lane of :func:`rates` and by the scalar :func:`mu` with the same column (same bits), with the C
+    library's exp, log1p and expm1.
+    """
     dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, True)
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)  # shared by I(K) and I(K_R)
     return (A * (1.0 - K * _thin(sK, RK, ex, E)) - B * _thin(sR, RR, ex, E)) * S
@@ -269,14 +272,6 @@ def mean_light(X, q0, P):
     """Beer-Lambert mean light G_bar = q0 (1 - exp(-k X L)) / (k X L) [µmol m^-2 s^-1] (eq. 13)."""
     x = -P[M_K] * X * P[M_L]
     return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
-
-
-@nb.njit(**JIT)
-def _scalar(X, q0, P, jo2):
-    """The slow path of a lane: the thin branch (dL <= 1) of the plant, or the simplified model."""
-    if P[0] == TAKACHE:
-        return _thin_rate(X, q0, P, jo2)
-    return _haldane(X, q0, P)
 
 
 NSTAGE = 5
@@ -312,8 +307,11 @@ def rates(X, C, n, out, P, jo2, S):
         out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g], C[C_B, g],
                           C[C_S, g])
     for g in range(n):
-        if not (C[C_KIND, g] == TAKACHE and X[g] * C[C_KL, g] > 1.0):
-            out[g] = _scalar(X[g], C[C_Q, g], P[g], jo2)
+        if C[C_KIND, g] != TAKACHE:
+            out[g] = _haldane(X[g], C[C_Q, g], P[g])
+        elif not X[g] * C[C_KL, g] > 1.0:
+            out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g],
+                                C[C_2AL, g], C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
 
 
 # -- scalar front ends (one light, one X) --------------------------------------------------------------------------
@@ -322,7 +320,7 @@ def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
     KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
     if X * KL > 1.0:
         return _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
-    return _thin_rate(X, q0, P, jo2)
+    return _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
 
 
 @nb.njit(**JIT)
@@ -347,9 +345,15 @@ def mu(X, q0, P):
 
 
 @nb.njit(inline="always", **JIT)
+def in_domain(X, q0):
+    """Whether 0 <= X <= X_MAX [kg m^-3] and 0 <= q0 <= Q0_MAX [µmol m^-2 s^-1] (nan is outside; no branch)."""
+    return (X >= 0.0) & (X <= X_MAX) & (q0 >= 0.0) & (q0 <= Q0_MAX)
+
+
+@nb.njit(inline="always", **JIT)
 def mu_checked(X, q0, P):
-    """mu [h^-1] inside the domain 0 <= X <= X_MAX [kg m^-3], 0 <= q0 <= Q0_MAX [µmol m^-2 s^-1]; nan outside."""
-    if 0.0 <= X <= X_MAX and 0.0 <= q0 <= Q0_MAX:
+    """mu [h^-1] inside the domain (:func:`in_domain`); nan outside."""
+    if in_domain(X, q0):
         return mu(X, q0, P)
     return math.nan
 

@@ -9,7 +9,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import fill, kernels
-from .domain import as_state
 from .params import PlantParams, SimplifiedParams
 
 Array = NDArray[np.float64]
@@ -38,8 +37,7 @@ class PackedModel:
         return self._packed
 
     def _evaluate(self, what: int, X: ArrayLike, q0: ArrayLike) -> Array:
-        X, q0 = as_state(X, q0)
-        return fill.evaluate(what, X, q0, self._packed)
+        return fill.evaluate(what, X, q0, self._packed)  # checks the domain as it goes (as_state's errors)
 
     def specific_growth_rate(self, X: ArrayLike, q0: ArrayLike) -> Array:
         """mu = r_X / X [h^-1], finite at X = 0 (the limit of a thin culture).

@@ -16,6 +16,7 @@ import pytest
 
 from pbrlab import jit
 from pbrlab.models import PlantParams, SimplifiedParams, TakacheModel, fill, kernels
+from pbrlab.models.domain import as_state
 
 MODELS = [PlantParams(), PlantParams(b=0.3, L=0.1), PlantParams(q0_fit_min=50.0, q0_fit_max=2000.0, J_resp=1e-3),
           SimplifiedParams()]
@@ -179,3 +180,36 @@ def test_a_call_at_interpreter_shutdown_fills_on_the_calling_thread(before):
     # registers its own exit hook on import); the call used to raise RuntimeError
     want = "ok\nat exit ok" if before == "pool" else "at exit ok"
     assert _run(_AT_EXIT, before) == want
+
+
+def _message(X, q):
+    with pytest.raises(ValueError) as e:
+        as_state(X, q)
+    return str(e.value)
+
+
+@pytest.mark.parametrize("at", [0, 70, fill.PAR_MIN + 2 * kernels.W + 3])  # first chunk, a later one, the ragged tail
+@pytest.mark.parametrize("bad", [-1e-300, np.nan, np.inf, 2e4, 2e6])
+def test_an_entry_outside_the_domain_raises_as_state_s_error_wherever_it_lies(at, bad, monkeypatch):
+    monkeypatch.setattr(fill, "PIECE", 5 * kernels.W)  # the tail is a helper thread's piece
+    n = fill.PAR_MIN + 2 * kernels.W + 5
+    P = kernels.pack(PlantParams())
+    for which in (0, 1):
+        if which == 1 and bad == 2e4:
+            continue  # 2e4 lies inside the domain of q0
+        X, q = np.linspace(0.01, 5.0, n), np.linspace(50.0, 1500.0, n)
+        (X, q)[which][at] = bad
+        for what in (kernels.MU, kernels.RATE, kernels.JO2, kernels.GBAR):
+            with pytest.raises(ValueError) as e:
+                fill.evaluate(what, X, q, P)
+            assert str(e.value) == _message(X, q)
+        with pytest.raises(ValueError, match="must lie in"):
+            TakacheModel().growth_rate(X[:at + 1], q[:at + 1])  # one thread
+
+
+def test_an_empty_broadcast_still_checks_its_inputs():
+    P = kernels.pack(PlantParams())
+    assert fill.evaluate(kernels.RATE, np.ones(0), 500.0, P).shape == (0,)
+    with pytest.raises(ValueError) as e:
+        fill.evaluate(kernels.RATE, np.ones(0), -1.0, P)
+    assert str(e.value) == _message(np.ones(0), -1.0)
