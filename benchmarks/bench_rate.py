@@ -156,7 +156,8 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     """CPU ns per evaluation of the compiled kernels behind ``growth_rate`` and of the lean GL-64, each on one thread
     (its own CPU time), alternating, best of ``repeat``, on the first :data:`FLOOR_PAIRS` pairs.
 
-    The kernels: the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of
+    The kernels: the domain check of each entry (0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX, made by ``fill`` on each
+    chunk), the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of
     q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD
     lanes; the thin cultures, X kappa L <= 1, scalar with the C library's functions), the same without thin
     cultures, and both together as one thread of the array call runs them (``fill``). The rate with its
@@ -181,6 +182,13 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
             K.put_rows_of(C, q0[a:a + W], P, W, False)
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
+    def check(X, q0):  # pragma: no cover - compiled
+        bad = 0
+        for a in range(0, X.size - W + 1, W):
+            bad += fill._outside(X[a:a + W], q0[a:a + W], W)
+        return bad
+
+    @numba.njit(cache=False, nogil=True, error_model="numpy")
     def rate_only(X, q0, P, C, out):  # pragma: no cover - compiled
         Pw = np.broadcast_to(P, (W, P.size))
         S = np.empty((K.NSTAGE, W))
@@ -192,7 +200,8 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     C = np.empty((K.NLC, W))
     out = np.empty(n)
     thick = np.maximum(X[:n], 2.0 / (K.light_constants_ufunc(q0[:W], P)[1].min() * P[K.P_L]))
-    calls = {"light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
+    calls = {"domain check (in the loop, chunk by chunk)": lambda: check(X[:n], q0[:n]),
+             "light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
              "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
              "same, no thin culture": lambda: rate_only(thick, q0[:n], P, C, out),
              "both, as one thread of the array call (fill)": lambda: fill.fill(K.RATE, X[:n], q0[:n], P, out, 0, n),
@@ -337,12 +346,17 @@ def main(argv: Sequence[str] | None = None) -> dict:
             fn2()
             best2[name] = min(best2[name], time.perf_counter() - t0)
     load1 = os.getloadavg()[0]
-    front = float("inf")
-    for _ in range(a.repeat):  # what the public call does besides the formula: checks, broadcasting, allocation
+    front = sep = float("inf")
+    for _ in range(a.repeat):  # what the public call does besides the compiled loop: conversion, broadcast, allocation
         t0 = time.perf_counter()
-        Xc, qc = as_state(X, q0)
-        np.empty(np.broadcast_shapes(Xc.shape, qc.shape))
+        Xc, qc = np.asarray(X, dtype=float), np.asarray(q0, dtype=float)
+        shape = np.broadcast_shapes(Xc.shape, qc.shape)
+        np.ascontiguousarray(np.broadcast_to(Xc, shape)), np.ascontiguousarray(np.broadcast_to(qc, shape))
+        np.empty(shape)
         front = min(front, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        as_state(X, q0)  # the domain check as a separate numpy pass, as the call made it before
+        sep = min(sep, time.perf_counter() - t0)
     k = a.quad_pairs
     t0 = time.perf_counter()
     ref = quad_growth_rate(m, X[:k], q0[:k])
@@ -356,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
             for name, fn in fns.items()]
     fig = {"pairs": a.pairs, "quad_pairs": k, "rows": rows, "quad_evals_per_s": k / t_quad,
            "headline": rows[0]["vs_gl"], "goal_met": bool(rows[0]["vs_gl"] >= GOAL),
-           "front_end_s": front, "public_s": best[rows[0]["method"]],
+           "front_end_s": front, "separate_check_s": sep, "public_s": best[rows[0]["method"]],
            "threads": numba_threads(), "loadavg": (load0, load1),
            "one_q0_vs_gl": best2["lean GL-64 (X, one q0)"] / best2["growth_rate(X, one q0)"],
            "thread_speedup": best[ONE_THREAD] / best[rows[0]["method"]]}
@@ -373,8 +387,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
         print(f"| {r['method']} | {r['evals_per_s']:.3g} | {r['err']:.1e} | {r['err_dense']:.1e} | {r['vs_gl']:.3g}x "
               f"| {r['cpu_ns_per_eval']:.3g} | {r['cpu_vs_gl']:.3g}x |")
     print(f"| scipy quad (reference) | {k / t_quad:.3g} | — | — | {k / t_quad / gl_rate:.1e}x | — | — |")
-    print(f"the public call's front end (domain checks, broadcasting, the output's allocation): {front * 1e3:.2f} ms "
-          f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled formula")
+    print(f"the public call's front end (conversion, broadcasting, the output's allocation): {front * 1e3:.2f} ms "
+          f"of its {fig['public_s'] * 1e3:.1f} ms; the rest is the compiled loop, whose domain check is in the floor "
+          f"below (the same check as a separate numpy pass, as_state: {sep * 1e3:.2f} ms)")
     print(f"headline: public growth_rate = {fig['headline']:.1f}x the lean GL-64, best of {a.repeat} rounds "
           f"(goal >= {GOAL:g}x, issue 15: {'met' if fig['goal_met'] else 'MISSED'})")
     print(f"second case (not the headline), an X array at one q0 = {ONE_Q0:g} µmol m^-2 s^-1 (a setpoint map's row; "

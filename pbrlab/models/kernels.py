@@ -284,10 +284,10 @@ def rates(X, C, n, out, P, jo2, S):
 
     Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
     lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
-    :func:`_scalar`, so each lane's result depends on its own column, model and X only. The usual branch
-    is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and divisions; the two
-    logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same operations in the
-    same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
+    :func:`_thin_rate` or :func:`_haldane`, so each lane's result depends on its own column, model and X
+    only. The usual branch is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and
+    divisions; the two logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same
+    operations in the same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
     instead of waiting on one long chain of dependent operations.
     """
     for g in range(n):
