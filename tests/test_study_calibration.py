@@ -84,8 +84,18 @@ def test_settings_are_checked():
 
 
 @pytest.mark.slow
-def test_calibration_main_writes_the_page(tmp_path):
+def test_calibration_main_writes_the_page(tmp_path, short, monkeypatch):
+    """calibration_main asks run_calibration for the study of its settings, then draws and writes it. The study is
+    the module's, computed once: run_calibration(SHORT) is deterministic, and the module's fixture made that call."""
+    asked = []
+
+    def the_same_study(settings, *, workers=1, say=None):
+        asked.append((settings, workers))
+        return short
+
+    monkeypatch.setattr("pbrlab.study.calibration.run_calibration", the_same_study)
     out = calibration_main(tmp_path / "cal", say=lambda m: None, settings=SHORT)
+    assert asked == [(SHORT, 1)]
     for name in ("calibration.md", "calibration.html", "calibration.json", "figures/design.png", "figures/fit.png",
                  "figures/shares.png"):
         assert (out / name).is_file(), name

@@ -135,7 +135,7 @@ def test_designed_experiment_narrows_the_widest_interval_at_least_twice():
     assert d.X.min() >= d.X_min * (1 - 1e-6)
 
 
-def test_cli_design_writes_the_sequence_and_prints_the_table(tmp_path, capsys):
+def test_cli_design_writes_the_sequence_and_prints_the_table(tmp_path, capsys, small):
     out = tmp_path / "d"
     rc = main(["design", "--model", "simplified", "--params", "mu0,mu_r", "--hours", "10", "--Ts", "0.5",
                "--segments", "4", "--starts", "2", "--seed", "1", "--out", str(out), "--quiet"])
@@ -145,7 +145,7 @@ def test_cli_design_writes_the_sequence_and_prints_the_table(tmp_path, capsys):
     with open(out / "design.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert list(rows[0]) == ["t", "D", "q0"] and len(rows) == 21
-    d = design("simplified", ["mu0", "mu_r"], 10.0, **SMALL)
+    d = small  # design("simplified", ["mu0", "mu_r"], 10.0, **SMALL), the command's settings, made once per module
     np.testing.assert_array_equal([float(r["D"]) for r in rows[:-1]], d.D)
     np.testing.assert_array_equal([float(r["t"]) for r in rows], d.t)
     assert (out / "reference.csv").is_file() and (out / "summary.json").is_file()

@@ -1,8 +1,10 @@
 """The closed-form growth rates, point by point, against adaptive quadrature over the whole model domain.
 
 The reference integrates the paper's local laws over the depth with ``scipy.integrate.quad`` at
-epsrel 1e-13: eq. (4) of the two-flux light of eq. (5) for the plant (through the public
-``TakacheModel.irradiance`` and ``local_oxygen_rate``), and the Beer-Lambert integrand of eq. (13)
+epsrel 1e-13: eq. (4) of the two-flux light of eq. (5) for the plant (the formulas of the public
+``TakacheModel.irradiance`` and ``local_oxygen_rate``, their constants of (X, q0) taken from the public
+``light.two_flux_constants`` and ``optical_properties`` once per point rather than at each of quad's
+nodes; a test holds this integrand to the two public methods), and the Beer-Lambert integrand of eq. (13)
 for the simplified model. The depth is split at half-decades, from 1e-9 L to L, so that quad
 resolves the lit layer, of depth 1/delta down to 4e-7 m at X_MAX, wherever it lies.
 (``TakacheModel.mean_oxygen_rate_quadrature(method="quad")`` splits only at 3/delta and misses the
@@ -24,7 +26,7 @@ import pytest
 from scipy import integrate
 
 from pbrlab import SimplifiedModel, TakacheModel
-from pbrlab.models import Q0_MAX, SECONDS_PER_HOUR, X_MAX
+from pbrlab.models import Q0_MAX, SECONDS_PER_HOUR, X_MAX, light
 
 EPSREL = 1e-13
 TOL = 1e-13
@@ -61,9 +63,38 @@ def _depth_average(f, L: float) -> tuple[float, float]:
     return total / L, err / L
 
 
+def _plant_integrand(X: float, q0: float):
+    """J_O2(z) [mol kg^-1 s^-1] of eq. (4) at the two-flux light G(z) of eq. (5), z [m]: the formulas of
+    ``TakacheModel.local_oxygen_rate(TakacheModel.irradiance(z, X, q0), q0)`` (light.irradiance), in the same
+    order, with the constants of (X, q0) computed once by the public light functions."""
+    p = M.params
+    kappa, alpha = (float(v) for v in light.two_flux_constants(q0, p))
+    Ea = float(light.optical_properties(q0, p)[0])
+    delta = X * kappa
+    den = (1.0 + alpha) ** 2 - (1.0 - alpha) ** 2 * math.exp(-2.0 * delta * p.L)
+
+    def J(z: float) -> float:
+        G = 2.0 * q0 * ((1.0 + alpha) * math.exp(-delta * z) - (1.0 - alpha) * math.exp(-delta * (2.0 * p.L - z))) / den
+        return p.rho_m * p.K / (p.K + G) * p.Phi * Ea * G - p.J_resp * p.K_R / (p.K_R + G)
+
+    return J
+
+
 def _plant_reference(X: float, q0: float) -> tuple[float, float]:
     """<J_O2> [mol kg^-1 s^-1] by quadrature of eq. (4) over the two-flux light G(z) of eq. (5)."""
-    return _depth_average(lambda z: float(M.local_oxygen_rate(M.irradiance(z, X, q0), q0)), M.params.L)
+    return _depth_average(_plant_integrand(X, q0), M.params.L)
+
+
+def test_the_integrand_is_the_public_local_rate_at_the_public_irradiance():
+    """At the surface, a depth inside the first piece (1e-9 L), L/3, L/2 and the back, at every point: the public
+    methods, to rounding (numpy's exp and the C library's may differ in the last bit), relative to the scale of
+    the rate's terms."""
+    p = M.params
+    z = np.array([0.0, 1.3e-11 * p.L, p.L / 3.0, 0.5 * p.L, p.L])
+    for x, q in zip(X_PTS, Q0_PTS):
+        want = M.local_oxygen_rate(M.irradiance(z, x, q), q)
+        got = np.array([_plant_integrand(float(x), float(q))(float(v)) for v in z])
+        np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14 * (np.abs(want).max() + 2.0 * p.J_resp))
 
 
 def _mean_light_reference(X: float, q0: float) -> tuple[float, float]:
