@@ -23,7 +23,7 @@ from .cli_fit import add_commands as add_fit_commands
 from .cli_live import CommandError, add_controller_arguments, file_record, make_controller, model_flag, number
 from .cli_live import add_commands as add_live_commands
 from .cli_study import add_commands as add_study_commands
-from .control import Bounds
+from .control import Bounds, LightBounds
 from .registry import NOISE_DEFAULT, NOISE_MAX, check_noise, check_seed, get_kind
 
 MAX_POINTS = 100_000
@@ -148,6 +148,31 @@ def _cmd_setpoints(args: argparse.Namespace) -> int:
     return 0
 
 
+LED_FLAGS = (("--led-min", "q_min", "lowest LED light [µmol m^-2 s^-1]", "light.q0_min"),
+             ("--led-max", "q_max", "highest LED light [µmol m^-2 s^-1]", "light.q0_max"),
+             ("--led-rate", "rate", "LED rate limit [µmol m^-2 s^-1 h^-1]", "light.q0_rate"),
+             ("--led-init", "q_init", "LED light before the first sample [µmol m^-2 s^-1]", None))
+"""The LED flags of ``pbrlab simulate``: flag, LightBounds field, help, default's config key."""
+
+
+def led_flags(args: argparse.Namespace):
+    """The run's LED (:class:`pbrlab.control.LightBounds`) from ``--led`` and the ``--led-*`` flags; None without
+    any (ValueError naming the flag for a bad value)."""
+    given = {field: getattr(args, field_dest(flag)) for flag, field, _, _ in LED_FLAGS
+             if getattr(args, field_dest(flag)) is not None}
+    if not args.led and not given:
+        return None
+    try:
+        return LightBounds(**given)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--led: {exc}") from None
+
+
+def field_dest(flag: str) -> str:
+    """The argparse destination of a flag (``--led-min`` -> ``led_min``)."""
+    return flag[2:].replace("-", "_")
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .io import output_dir, to_jsonable, write_run
     from .metrics import run_metrics
@@ -167,7 +192,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         out = output_path(f"{args.scenario}_{args.controller}" if args.out is None else args.out)
         tr = simulate(scenario, controller, noise=args.noise, seed=args.seed, Ts=args.Ts, bounds=bounds,
                       label=args.controller, plant=None if plant is None else plant.growth_model(),
-                      sensors=None if args.sensors is None else tuple(args.sensors.split(",")))
+                      sensors=None if args.sensors is None else tuple(args.sensors.split(",")), led=led_flags(args))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     files = file_record(plant=plant, model=law_model)
@@ -318,6 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", metavar="MODEL.toml", help="the plant: a model file (default Table 1)")
     p.add_argument("--sensors", metavar="NAMES", help="measure these besides y, comma-separated: light_back, "
                    "oxygen_rate (columns of trajectory.csv; noise sensor.<name> of pbrlab.config)")
+    p.add_argument("--led", action="store_true", help="the LED as a second actuator: the scenario's light is the "
+                   "ambient, the LED adds q_led (a column of trajectory.csv); implied by any --led-* flag")
+    for flag, _, text, key in LED_FLAGS:
+        p.add_argument(flag, dest=field_dest(flag), type=number, default=None,
+                       help=text + (f" (default config {key})" if key else " (default: the lowest)"))
     p.add_argument("--out", metavar="DIR", help="output folder (default SCENARIO_CONTROLLER)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
     p.set_defaults(func=_cmd_simulate)
