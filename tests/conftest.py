@@ -107,7 +107,6 @@ SLOW: frozenset[str] = frozenset({
     "live/test_server.py::test_refusals_are_per_item_and_emit_events",  # 19 s
     "live/test_server.py::test_speed_runs_the_clock_at_K_times_wall_time",  # 14 s
     "live/test_server.py::test_watchdog_puts_the_pump_to_safe_D",  # 15 s
-    "models/test_rate_reference.py::test_mean_oxygen_rate_against_quadrature",  # 25 s
     "optimal/test_mpc.py::test_a_pickled_controller_is_small_and_restores_the_same_moves",  # 7 s
     "optimal/test_mpc.py::test_a_solver_that_fails_holds_the_safe_D_and_is_counted",  # 6 s
     "optimal/test_mpc.py::test_every_m_samples_plays_the_plan_between_solves",  # 8 s
@@ -153,7 +152,6 @@ SLOW: frozenset[str] = frozenset({
     "test_bench_batch.py::test_bench_batch_quick",  # 40 s
     "test_economic.py::test_mpc_study_spread_lowest_X_and_raw_moves",  # 39 s
     "batch/test_every_parameter.py::test_engine_equals_single_run_for_every_parameter",  # 36 s
-    "models/test_rate_reference.py::test_growth_rates_against_quadrature",  # 31 s
     "test_contracts.py::test_contract_breaks_on_the_import_it_forbids",  # 28 s
     "test_readme.py::test_each_python_block_runs_on_its_own",  # 25 s
     "laws/test_toy_law.py::test_compiled_equals_the_python_loop_and_the_batch_row",  # 24 s
