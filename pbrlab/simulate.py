@@ -62,7 +62,7 @@ from .registry import LAWS, check_noise, check_seed
 from .sampling import check_Ts, sampling_grid
 from .scenarios import Scenario
 from .sensors import SENSORS, check_sensor_noise, check_sensors, loop_draws, sensor_draws
-from .stepper import PlantStepper, case_of, check_led, check_n_sub, packed_plant, python_loop, runs_of
+from .stepper import PlantStepper, bind_led, case_of, check_led, check_n_sub, packed_plant, python_loop, runs_of
 from .trajectory import UNITS, RunSettings, Trajectory
 
 __all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "check_led", "describe", "law_of",
@@ -170,6 +170,7 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
         cTs = getattr(c, "Ts", None)
         if cTs is not None and abs(cTs - grid.Ts) > 1e-12 * grid.Ts:
             raise ValueError(f"{type(c).__name__} was built for Ts = {cTs:g} h, the loop samples at {grid.Ts:g} h")
+    bind_led(controllers, led)  # the LED's bounds: the run's, on both paths
     P = packed_plant(plant)
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from . import checks, config, loop
 from .control import Bounds, Controller, LightBounds, Move, Sample
+from .control.law import bind_led
 from .core import Core
 from .metrics import WASHOUT_X, make_plan
 from .models import GrowthModel, SimplifiedModel, TakacheModel
@@ -25,7 +26,7 @@ from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
 from .sensors import measured, true_value
 
-__all__ = ["N_SUB_MAX", "PlantStepper", "case_of", "check_led", "check_n_sub", "decision", "packed_plant",
+__all__ = ["N_SUB_MAX", "PlantStepper", "bind_led", "case_of", "check_led", "check_n_sub", "decision", "packed_plant",
            "python_loop", "runs_of"]
 
 
@@ -190,7 +191,7 @@ def decision(c: Controller, out: object, led: LightBounds | None) -> tuple[float
         if led is None:
             raise ValueError(f"{type(c).__name__} returned a Move (D and q_led), but the run has no LED "
                              f"(pass led=LightBounds(...))")
-        return float(out.D), float(out.q_led)
+        return float(out.D), checks.reading("q_led", out.q_led)
     return float(out), np.nan  # type: ignore[arg-type]
 
 

@@ -79,7 +79,7 @@ from .. import checks, config
 from .. import jit as nb
 from .backlight import FP_PLANT, N_FS, TARGET, backlight_target, table1
 from .base import JIT, Bounds, LightBounds, Move, Sample
-from .law import Z_LIGHT_BACK, Z_QLED, Z_QMAX, Z_QMIN, Z_QSTEP, Law, Packed, Tuning, derivative, one_run
+from .law import Z_LIGHT_BACK, Z_QLED, Z_QMAX, Z_QMIN, Z_QSTEP, Law, Packed, Tuning, derivative, one_run, same_led
 
 NAME = "backlight-led"
 INTEGRAL, LAST_Q = 0, 1
@@ -294,7 +294,9 @@ class BacklightLEDController:
     bounds : Bounds, optional
         Pump bounds [h^-1] (default 0 <= D <= 0.5); D_fixed is held within them.
     led : LightBounds, optional
-        The LED's range and rate the law's anti-windup reads (default ``LightBounds()``): those of the run's LED.
+        The LED's range and rate the law's anti-windup reads. Default None: the run's LED, which
+        :func:`pbrlab.simulate` and the live runtime give it (:meth:`bind_led`); a controller stepped by hand,
+        unbound, uses ``LightBounds()``. Given, it must be the run's LED (ValueError otherwise).
 
     Attributes
     ----------
@@ -321,8 +323,8 @@ class BacklightLEDController:
         self.Ts = checks.positive("Ts", config.get("loop.Ts", Ts), "h")
         self.bounds = Bounds() if bounds is None else checks.instance("bounds", bounds, Bounds,
                                                                         "a pbrlab.control.Bounds")
-        self.led = LightBounds() if led is None else checks.instance("led", led, LightBounds,
-                                                                      "a pbrlab.control.LightBounds")
+        self.led = None if led is None else checks.instance("led", led, LightBounds, "a pbrlab.control.LightBounds")
+        self._run_led: LightBounds | None = None
         self.schedule = led_schedule(self.D_fixed, self.Ts, self.tau_ratio, self.G_target)
         self._fp = pack_params(self.schedule.G_t, self.D_fixed, self.schedule)
         self._st = np.zeros(N_FS)
@@ -338,9 +340,35 @@ class BacklightLEDController:
         """The integral term, ln of the incident light asked for [ln µmol m^-2 s^-1] (nan before the first one)."""
         return float(self._st[INTEGRAL])
 
+    @property
+    def led_in_use(self) -> LightBounds:
+        """The LED bounds the law reads: the run's (:meth:`bind_led`), else its own ``led``, else ``LightBounds()``."""
+        return self._run_led or self.led or LightBounds()
+
+    def bind_led(self, led: LightBounds | None) -> None:
+        """Run with the run's LED ``led`` (None: the run has none); :func:`pbrlab.simulate` and the live runtime
+        call it before the run.
+
+        Parameters
+        ----------
+        led : LightBounds or None
+            The run's LED.
+
+        Raises
+        ------
+        ValueError
+            When this controller was built with its own ``led`` and it is not ``led``.
+        TypeError
+            On a ``led`` that is neither a LightBounds nor None.
+        """
+        if led is not None:
+            checks.instance("led", led, LightBounds, "a pbrlab.control.LightBounds or None")
+        same_led(self, self.led, led)
+        self._run_led = led
+
     def reset(self) -> None:
         """Forget the run: the integral not started."""
-        led_reset(self._st, self._fp, self.led.q_init)
+        led_reset(self._st, self._fp, self.led_in_use.q_init)
         self._warned: set[str] = set()
 
     def _warn(self, text: str) -> None:
@@ -368,7 +396,7 @@ class BacklightLEDController:
         TypeError
             On a ``light_back`` that is not a number; nan is a bad reading (the LED held).
         """
-        b, led = self.bounds, self.led
+        b, led = self.bounds, self.led_in_use
         if sample.q_led is None:  # no LED: D_fixed alone (a plain D), said once a run
             self._warn(NO_LED)
             return min(max(self.D_fixed, b.D_min), b.D_max)

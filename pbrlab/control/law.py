@@ -44,7 +44,7 @@ z holds. The reset is unchanged.
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -323,5 +323,42 @@ def derivative(f: Callable[[float], float], x: float, rel_step: float = EPS_X) -
     return (8.0 * (f(x + h) - f(x - h)) - (f(x + 2.0 * h) - f(x - 2.0 * h))) / (12.0 * h)
 
 
+def same_led(controller: object, own: Any, run: Any) -> None:
+    """ValueError when a controller built with its own LED ``own`` runs with another LED ``run`` (the run's).
+
+    The LED's bounds have one source, the run's (``simulate(..., led=...)``, the live runtime's ``[safety]``
+    LED): a controller that reads them (``bind_led``) may have been built with its own only when it is the same.
+
+    Parameters
+    ----------
+    controller : object
+        The controller (named in the message).
+    own, run : LightBounds or None
+        The controller's own LED and the run's (None: not given / no LED).
+    """
+    if own is not None and run is not None and own != run:
+        raise ValueError(f"{type(controller).__name__} was built with led={own!r}, but the run's LED is {run!r}: "
+                         f"the LED has one set of bounds, the run's (build the controller with led=None)")
+
+
+def bind_led(controllers: Sequence[Any], led: Any) -> None:
+    """Give each controller that reads the LED's bounds (a ``bind_led`` method) the run's LED ``led``: the one
+    source of those bounds, in the compiled and the Python loop alike; ValueError (from the controller) where
+    one was built with another LED.
+
+    Parameters
+    ----------
+    controllers : sequence of Controller
+        The runs' controllers.
+    led : LightBounds or None
+        The run's LED (None: no LED).
+    """
+    for c in controllers:
+        bind = getattr(c, "bind_led", None)
+        if callable(bind):
+            bind(led)
+
+
 __all__ = ["ACTUATORS", "EPS_X", "LAW_SENSORS", "NZ", "RULES", "Z_LIGHT_BACK", "Z_OXYGEN", "Z_QLED", "Z_QMAX",
-           "Z_QMIN", "Z_QSTEP", "Law", "Packed", "Tuning", "derivative", "one_run"]
+           "Z_QMIN", "Z_QSTEP", "Law", "Packed", "Tuning", "bind_led", "derivative", "one_run",
+           "same_led"]

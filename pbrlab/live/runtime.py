@@ -47,6 +47,7 @@ from datetime import datetime, timedelta
 from typing import Any
 
 from ..control import Controller
+from ..control.law import bind_led
 from .config import RuntimeConfig, _int, _num
 from .gate import Notice
 from .historian import MODES, Alarm, Audit, HistorianProtocol, TickRecord, check_request_id, utc_now
@@ -403,6 +404,7 @@ async def run(transport: Transport, controller: Controller,
     if isinstance(cTs, int | float) and abs(cTs - config.Ts) > 1e-12 * config.Ts:
         raise ValueError(f"{type(controller).__name__} was built for Ts = {cTs:g} h, the runtime ticks at "
                          f"Ts = {config.Ts:g} h")
+    bind_led([controller], config.safety.led)  # the LED's bounds: the [safety] LED's (ValueError: another one)
     if ticks is not None:
         _int("ticks", ticks, 0)
     _num("until", until, lo=0.0, unit="h", none=True)
@@ -471,6 +473,7 @@ async def _start(L: _Loop, resume: bool) -> tuple[str, float]:
         if type(restored) is not type(L.s.controller):
             raise ValueError(f"the historian's checkpoint is a {type(restored).__name__}, not a {name}; "
                              "resume with the controller that wrote it")
+        bind_led([restored], cfg.safety.led)
         L.controller = L.s.controller = restored
         _resume_reference(L, source)
         L.s.ref_override = override

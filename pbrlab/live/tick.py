@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .. import checks
 from ..control import Controller, Move, Sample
 from .config import RuntimeConfig
 from .forecast import read_forecast
@@ -329,7 +330,7 @@ def decide(readings: Readings, state: TickState) -> Decision:
                     raise ValueError(f"{type(stepper).__name__} returned a Move (D and q_led), but the run has no LED "
                                      "(set led = true in the runtime config's [safety]; Python: "
                                      "SafetyConfig(led=LightBounds(...)))")
-                out, q_asked, moved = out.D, float(out.q_led), True
+                out, q_asked, moved = out.D, checks.reading("q_led", out.q_led), True
             D_asked = float(out)
             if not math.isfinite(D_asked):
                 raise ValueError(f"step returned D = {D_asked!r}")

@@ -250,7 +250,7 @@ class BiasEKF:
         tuple of float
             Estimates of X [kg m^-3] and of the bias b [h^-1].
         """
-        t, y = _float(t), _float(y)
+        t, y = as_float(t), as_float(y)
         if not math.isfinite(t):
             return self.X, self.bias
         if self.t is not None and self.started:
@@ -259,7 +259,7 @@ class BiasEKF:
                 self.started = False  # too long without a sample: start again from the next valid one
                 self.cov = self.P0.copy()
             elif dt > 0.0:
-                self.predict(self.t, dt, _float(D_prev))
+                self.predict(self.t, dt, as_float(D_prev))
         self._see(t)
         self.correct(y)
         return self.X, self.bias
@@ -287,11 +287,19 @@ class BiasEKF:
         self._see(t)
 
 
-def _float(v: object) -> float:
+def as_float(v: object) -> float:
+    """``float(v)``, or nan where v is not a number (a bad reading, not an error).
+
+    Parameters
+    ----------
+    v : object
+        A reading.
+    """
     try:
         return float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError, OverflowError):
         return math.nan
 
 
-__all__ = ["FD_STEP", "HOLD_RATE", "SETTINGS", "XI_MAX", "XI_MIN", "BiasEKF", "check_noise_fraction", "packed_of"]
+__all__ = ["FD_STEP", "HOLD_RATE", "SETTINGS", "XI_MAX", "XI_MIN", "BiasEKF", "as_float", "check_noise_fraction",
+           "packed_of"]

@@ -26,9 +26,10 @@ import casadi as ca
 import numpy as np
 
 from ..control import LightBounds, Move, Sample
+from ..control.law import same_led
 from ..light_value import Prices
 from ..models import GrowthModel
-from .estimator import BiasEKF, _float
+from .estimator import BiasEKF, as_float
 from .light import check_led, check_prices, depth_of
 from .mpc import EconomicMPC
 
@@ -133,6 +134,21 @@ class LightMPC(EconomicMPC):
         x0, _ = super()._guess(t, xi0, b, q + u0[:, None], lo[:N], hi[:N], warm=False)
         return np.concatenate([x0, u0]), None
 
+    def bind_led(self, led: LightBounds | None) -> None:
+        """Check the run's LED ``led`` (:func:`pbrlab.simulate` and the live runtime call it before the run).
+
+        Parameters
+        ----------
+        led : LightBounds or None
+            The run's LED.
+
+        Raises
+        ------
+        ValueError
+            When ``led`` is not None and not this MPC's ``led`` (the LED has one set of bounds, the run's).
+        """
+        same_led(self, self.led, led)
+
     def reset(self) -> None:
         """Forget the estimate, the plan and the counters (as at t = 0); the LED at its ``q_init``."""
         super().reset()
@@ -149,17 +165,15 @@ class LightMPC(EconomicMPC):
             As :meth:`EconomicMPC.step`; ``q_led`` the LED's light over the last interval (not a finite
             number: the LED's last move is taken as applied).
         """
-        applied = _float(getattr(sample, "q_led", None))
+        applied = as_float(getattr(sample, "q_led", None))
         self._q_applied = applied if math.isfinite(applied) else self._last_q
         self._incident.q = self._q_applied
         D = super().step(sample)
-        t = _float(sample.t)
+        t = as_float(sample.t)
         q = self._planned(t, self.N) if math.isfinite(t) else None
         self.q_led_raw = self._q_applied if q is None else q
         self._last_q = float(self.led.clip(self.q_led_raw, self._q_applied, self.Ts))
         return Move(D, self._last_q)
 
-
-EconomicMPC.two_input = LightMPC  # EconomicMPC(..., led=...) makes one
 
 __all__ = ["TAIL_WEIGHT", "Incident", "LightMPC"]

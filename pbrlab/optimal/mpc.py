@@ -55,7 +55,7 @@ from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
 from ..reference import check_bounds, check_plant
 from ..sampling import check_Ts, default_n_sub, stage_light
-from .estimator import SETTINGS, BiasEKF, _float, check_noise_fraction
+from .estimator import SETTINGS, BiasEKF, as_float, check_noise_fraction
 from .problem import MAX_ITER, X_LOW
 from .shooting import MAX_NLP_SUBSTEPS, SOLVED, XI_MIN, interval_function
 
@@ -144,12 +144,13 @@ class EconomicMPC:
     ipopt_options: dict = {}
     """IPOPT options added to the solvers' (none here; a subclass may set some)."""
 
-    two_input: type | None = None
-    """The two-input MPC, :class:`~pbrlab.optimal.light_mpc.LightMPC` (registered as ``pbrlab.optimal`` loads)."""
-
     def __new__(cls, *args: object, led: object = None, **kwargs: object) -> EconomicMPC:
-        """A :attr:`two_input` MPC (both inputs) where ``led`` is given, else this class."""
-        return super().__new__(EconomicMPC.two_input or cls if led is not None and cls is EconomicMPC else cls)
+        """A :class:`~pbrlab.optimal.light_mpc.LightMPC` (both inputs) where ``led`` is given, else this class."""
+        if led is not None and cls is EconomicMPC:
+            from .light_mpc import LightMPC  # lazily: light_mpc builds on this module
+
+            cls = LightMPC
+        return super().__new__(cls)
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         super().__init_subclass__(**kwargs)
@@ -405,8 +406,8 @@ class EconomicMPC:
             that is not a number counts as nan.
         """
         self.solve_time, self.solve_failed = math.nan, 0.0
-        applied = self.bounds.clip(_float(sample.u_prev), self._last_D)  # the pump's D, else the last one asked
-        t = _float(sample.t)
+        applied = self.bounds.clip(as_float(sample.u_prev), self._last_D)  # the pump's D, else the last one asked
+        t = as_float(sample.t)
         if not math.isfinite(t):
             D = self._last_D
         else:
@@ -415,7 +416,7 @@ class EconomicMPC:
             est = self.estimator
             saved = est.snapshot()
             try:
-                self.X_est, self.bias_est = est.update(t, _float(sample.y), applied)
+                self.X_est, self.bias_est = est.update(t, as_float(sample.y), applied)
                 ok = True
             except Exception as exc:  # noqa: BLE001 - the estimate is kept, the failure counted
                 est.restore(saved, t)  # the failed interval is not predicted again

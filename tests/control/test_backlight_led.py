@@ -57,7 +57,7 @@ def test_the_steady_state_gain_is_that_of_the_steady_state_map(D):
 
 def _st(c):
     st, fp = np.zeros(N_FS), c._fp.copy()
-    led_reset(st, fp, c.led.q_init)
+    led_reset(st, fp, c.led_in_use.q_init)
     return st, fp
 
 
@@ -136,4 +136,5 @@ def test_bad_tunings_are_refused_up_front(kw, err):
 
 
 def test_led_bounds_default():
-    assert BacklightLEDController().led == LightBounds()
+    c = BacklightLEDController()  # no LED of its own: the run's (bind_led), else the default
+    assert c.led is None and c.led_in_use == LightBounds()

@@ -87,3 +87,13 @@ def test_a_pickled_two_input_mpc_restores_the_same_moves(half_day):
         D, q = moves[-1]
     d = pickle.loads(pickle.dumps(c))
     assert d.step(_sample(3 * TS, x, D, q)) == c.step(_sample(3 * TS, x, D, q))
+
+
+def test_the_two_input_mpc_refuses_a_run_with_another_led():
+    """One source of the LED's bounds (review finding 1): the MPC's own led must be the run's."""
+    sc = get_scenario("daylight")
+    c = EconomicMPC(sc, Ts=TS, horizon=3.0, led=LED)
+    with pytest.raises(ValueError, match=r"LightMPC was built with led=LightBounds\(.*the run's LED is"):
+        simulate(sc, c, led=dataclasses.replace(LED, q_max=500.0), Ts=TS)
+    c.bind_led(LED)  # the same LED (or none given): fine
+    c.bind_led(None)
