@@ -37,9 +37,9 @@ from numpy.typing import ArrayLike, NDArray
 from .. import checks
 from ..control import LightBounds
 from ..light_value import Prices
-from ..models import X_MAX
+from ..models import Q0_MAX, X_MAX
 from ..sampling import MAX_SAMPLES
-from .problem import MAX_ITER, Problem, check_guess, check_problem
+from .problem import MAX_ITER, Problem, check_guess, check_policy, check_problem
 from .shooting import SOLVED, XI_MIN, forward, interval_function
 from .shooting import solve as solve_D
 
@@ -139,6 +139,26 @@ class LightPlan:
         return float(np.mean(self.q_led))
 
 
+def check_lit(problem: Problem, name: str, q_max: float) -> None:
+    """ValueError (naming ``name``) unless the ambient light of ``problem`` plus an LED light up to ``q_max``
+    [µmol m^-2 s^-1] stays within the model's range, <= :data:`pbrlab.models.Q0_MAX` at every RK4 stage.
+
+    Parameters
+    ----------
+    problem : Problem
+        Grid, ambient light and plant.
+    name : str
+        The argument's name in the message.
+    q_max : float
+        The most LED light [µmol m^-2 s^-1].
+    """
+    amb = float(np.max(problem.q_stage))
+    if not amb + q_max <= Q0_MAX:
+        raise ValueError(f"{name} = {q_max:g} µmol m^-2 s^-1 is not allowed: the ambient light (up to {amb:g}) plus "
+                         f"the LED's must stay <= Q0_MAX = {Q0_MAX:g} µmol m^-2 s^-1 (the model's range), i.e. "
+                         f"{name} <= {Q0_MAX - amb:g}")
+
+
 def lit(problem: Problem, q_led: ArrayLike) -> Problem:
     """``problem`` with the LED's light added to every RK4 stage of each interval (q0 = q_amb + q_led).
 
@@ -147,10 +167,13 @@ def lit(problem: Problem, q_led: ArrayLike) -> Problem:
     problem : Problem
         Grid, ambient light and plant.
     q_led : float or array_like, shape (n,)
-        LED light held over each interval [µmol m^-2 s^-1], >= 0 (a number: the same on every interval).
+        LED light held over each interval [µmol m^-2 s^-1], >= 0, the ambient plus it <= ``Q0_MAX``
+        (:func:`check_lit`; a number: the same on every interval).
     """
     check_problem(problem)
     q = checks.reals("q_led", q_led, "µmol m^-2 s^-1", low=0.0, max_size=MAX_SAMPLES).ravel()
+    if q.size:
+        check_lit(problem, "q_led", float(q.max()))
     if q.size not in (1, problem.n):
         raise ValueError(f"q_led must be one LED light or one per interval, shape ({problem.n},) "
                          f"[µmol m^-2 s^-1], got {q.size} values")
@@ -205,10 +228,11 @@ def value_of(problem: Problem, D: ArrayLike, q_led: ArrayLike, prices: Prices | 
     from .compare import evaluate
 
     prices = check_prices(prices)
+    D = check_policy(problem, D)
     shone = lit(problem, q_led)  # checks q_led
     q = np.broadcast_to(np.asarray(q_led, dtype=float).ravel(), (problem.n,)).copy()
-    X, H = evaluate(shone, np.asarray(D, dtype=float), X0)
-    return _plan(problem, "replay", np.asarray(D, dtype=float), q, X, H, prices, status="replay",
+    X, H = evaluate(shone, D, X0)
+    return _plan(problem, "replay", D, q, X, H, prices, status="replay",
                  method="RK4 replay", iterations=0, solve_time=0.0)
 
 
@@ -271,7 +295,8 @@ def solve_light(problem: Problem, led: LightBounds | None = None, prices: Prices
     TypeError
         On an argument of the wrong type.
     ValueError
-        On a bad setting or guess; with a held number, as :func:`pbrlab.optimal.solve`.
+        On a bad setting or guess; where the ambient light plus the LED's q_max (or the held number) exceeds
+        ``Q0_MAX`` (:func:`check_lit`); with a held number, as :func:`pbrlab.optimal.solve`.
     RuntimeError
         When IPOPT does not converge (one line with its status).
     """
@@ -280,11 +305,13 @@ def solve_light(problem: Problem, led: LightBounds | None = None, prices: Prices
     opts = _settings(tol, constr_tol, max_iter)
     if hold is not None and not isinstance(hold, str):
         q_fixed = checks.real("hold", hold, "µmol m^-2 s^-1", low=0.0)
+        check_lit(problem, "hold", q_fixed)
         o = solve_D(lit(problem, q_fixed), D0, tol=tol, constr_tol=constr_tol, max_iter=max_iter)
         return _plan(problem, "fixed", o.D, np.full(problem.n, q_fixed), o.X, o.harvested, prices, status=o.status,
                      method=o.method, iterations=o.iterations, solve_time=o.solve_time)
     if hold is not None:
         checks.choice("hold", hold, (BEST,))
+    check_lit(problem, "led.q_max", led.q_max)
     return _solve(problem, led, prices, hold or "free", check_guess(problem, D0), q_led0, opts)
 
 
@@ -365,4 +392,5 @@ def _reachable(led: LightBounds, step: float, n: int, objective: str) -> tuple[A
     return (np.maximum(led.q_min, led.q_init - step * k), np.minimum(led.q_max, led.q_init + step * k))
 
 
-__all__ = ["BEST", "LightPlan", "check_led", "check_prices", "depth_of", "lit", "replay", "solve_light", "value_of"]
+__all__ = ["BEST", "LightPlan", "check_led", "check_lit", "check_prices", "depth_of", "lit", "replay", "solve_light",
+           "value_of"]

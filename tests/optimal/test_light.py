@@ -10,7 +10,7 @@ pytest.importorskip("casadi")
 from pbrlab import get_scenario, simulate  # noqa: E402
 from pbrlab.control import LightBounds, Move  # noqa: E402
 from pbrlab.light_value import Prices, optimal_light  # noqa: E402
-from pbrlab.models import TakacheModel  # noqa: E402
+from pbrlab.models import Q0_MAX, TakacheModel  # noqa: E402
 from pbrlab.models.flow import flow  # noqa: E402
 from pbrlab.optimal import make_problem, solve  # noqa: E402
 from pbrlab.optimal.light import BEST, lit, replay, solve_light, value_of  # noqa: E402
@@ -141,6 +141,10 @@ def test_the_optimum_replayed_through_simulate_with_an_led_gives_its_states(morn
     ({"prices": 0.15}, TypeError, "prices"),
     ({"q_led0": [1.0, 2.0]}, ValueError, "q_led0"),
     ({"tol": 0.0}, ValueError, "tol"),
+    # review finding 8: up front, not inside IPOPT (ambient + LED within the model's range, models.Q0_MAX)
+    ({"hold": 1e300}, ValueError, "hold = 1e.300.*Q0_MAX"),
+    ({"hold": Q0_MAX}, ValueError, "hold .*Q0_MAX"),  # daylight's morning has ambient light above 0
+    ({"led": LightBounds(q_min=0.0, q_max=Q0_MAX - 1.0, q_init=0.0)}, ValueError, "led.q_max .*Q0_MAX"),
 ])
 def test_bad_arguments_are_one_clear_line(morning, kw, exc, match):
     _, pr, _, _, _ = morning
@@ -156,3 +160,9 @@ def test_bad_policies_are_one_clear_line(morning):
         value_of(pr, o.D, -o.q_led - 1.0)
     with pytest.raises(TypeError, match="problem"):
         solve_light("daylight")
+    with pytest.raises(TypeError, match="D"):  # review finding 7: strings were converted before any check
+        value_of(pr, [str(d) for d in o.D], o.q_led)
+    with pytest.raises(ValueError, match="D"):
+        value_of(pr, o.D[:-1], o.q_led)
+    with pytest.raises(ValueError, match="q_led .*Q0_MAX"):
+        value_of(pr, o.D, np.full(pr.n, Q0_MAX))
