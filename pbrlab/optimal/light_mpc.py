@@ -55,7 +55,7 @@ class Incident:
         return np.asarray(self.ambient(t), dtype=float) + self.q
 
 
-class LightMPC(EconomicMPC):
+class LightMPC(EconomicMPC, two_input=True):
     """The economic MPC over (D, q_led) (module docstring); built by ``EconomicMPC(..., led=...)``.
 
     Parameters

@@ -143,17 +143,21 @@ class EconomicMPC:
     """The keyword settings ``estimator`` may give (those of its estimator, less noise and h_max)."""
     ipopt_options: dict = {}
     """IPOPT options added to the solvers' (none here; a subclass may set some)."""
+    _two_input: type | None = None  # the subclass declared two_input=True (__init_subclass__)
 
     def __new__(cls, *args: object, led: object = None, **kwargs: object) -> EconomicMPC:
-        """A :class:`~pbrlab.optimal.light_mpc.LightMPC` (both inputs) where ``led`` is given, else this class."""
-        if led is not None and cls is EconomicMPC:
-            from .light_mpc import LightMPC  # lazily: light_mpc builds on this module
-
-            cls = LightMPC
+        """The two-input MPC (:class:`~pbrlab.optimal.light_mpc.LightMPC`) where ``led`` is given, else this class."""
+        two = EconomicMPC._two_input
+        if led is not None and cls is EconomicMPC and two is not None:
+            cls = two
         return super().__new__(cls)
 
-    def __init_subclass__(cls, **kwargs: object) -> None:
+    def __init_subclass__(cls, two_input: bool = False, **kwargs: object) -> None:
+        """A subclass declared ``two_input=True`` (LightMPC: its module is imported with pbrlab.optimal) is what
+        ``EconomicMPC(..., led=...)`` makes; a lazy import here instead would be an import cycle (.importlinter)."""
         super().__init_subclass__(**kwargs)
+        if two_input:
+            EconomicMPC._two_input = cls
         cls.__signature__ = init_signature(cls)  # type: ignore[attr-defined]  # its own __init__'s, not __new__'s
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
