@@ -55,7 +55,7 @@ from ..models import X_MAX, GrowthModel
 from ..models.flow import flow
 from ..reference import check_bounds, check_plant
 from ..sampling import check_Ts, default_n_sub, stage_light
-from .estimator import SETTINGS, BiasEKF, _float, check_noise_fraction
+from .estimator import SETTINGS, BiasEKF, as_float, check_noise_fraction
 from .problem import MAX_ITER, X_LOW
 from .shooting import MAX_NLP_SUBSTEPS, SOLVED, XI_MIN, interval_function
 
@@ -143,16 +143,21 @@ class EconomicMPC:
     """The keyword settings ``estimator`` may give (those of its estimator, less noise and h_max)."""
     ipopt_options: dict = {}
     """IPOPT options added to the solvers' (none here; a subclass may set some)."""
-
-    two_input: type | None = None
-    """The two-input MPC, :class:`~pbrlab.optimal.light_mpc.LightMPC` (registered as ``pbrlab.optimal`` loads)."""
+    _two_input: type | None = None  # the subclass declared two_input=True (__init_subclass__)
 
     def __new__(cls, *args: object, led: object = None, **kwargs: object) -> EconomicMPC:
-        """A :attr:`two_input` MPC (both inputs) where ``led`` is given, else this class."""
-        return super().__new__(EconomicMPC.two_input or cls if led is not None and cls is EconomicMPC else cls)
+        """The two-input MPC (:class:`~pbrlab.optimal.light_mpc.LightMPC`) where ``led`` is given, else this class."""
+        two = EconomicMPC._two_input
+        if led is not None and cls is EconomicMPC and two is not None:
+            cls = two
+        return super().__new__(cls)
 
-    def __init_subclass__(cls, **kwargs: object) -> None:
+    def __init_subclass__(cls, two_input: bool = False, **kwargs: object) -> None:
+        """A subclass declared ``two_input=True`` (LightMPC: its module is imported with pbrlab.optimal) is what
+        ``EconomicMPC(..., led=...)`` makes; a lazy import here instead would be an import cycle (.importlinter)."""
         super().__init_subclass__(**kwargs)
+        if two_input:
+            EconomicMPC._two_input = cls
         cls.__signature__ = init_signature(cls)  # type: ignore[attr-defined]  # its own __init__'s, not __new__'s
 
     def __init__(self, light: Callable | object, model: GrowthModel | None = None, *, Ts: float | None = None,
@@ -405,8 +410,8 @@ class EconomicMPC:
             that is not a number counts as nan.
         """
         self.solve_time, self.solve_failed = math.nan, 0.0
-        applied = self.bounds.clip(_float(sample.u_prev), self._last_D)  # the pump's D, else the last one asked
-        t = _float(sample.t)
+        applied = self.bounds.clip(as_float(sample.u_prev), self._last_D)  # the pump's D, else the last one asked
+        t = as_float(sample.t)
         if not math.isfinite(t):
             D = self._last_D
         else:
@@ -415,7 +420,7 @@ class EconomicMPC:
             est = self.estimator
             saved = est.snapshot()
             try:
-                self.X_est, self.bias_est = est.update(t, _float(sample.y), applied)
+                self.X_est, self.bias_est = est.update(t, as_float(sample.y), applied)
                 ok = True
             except Exception as exc:  # noqa: BLE001 - the estimate is kept, the failure counted
                 est.restore(saved, t)  # the failed interval is not predicted again
