@@ -55,6 +55,9 @@ SIZE_MAX = 10**8
 NOISE_MAX = 1.0
 """A measurement's noise sd must stay below this fraction of its value: at 1 a sixth of the readings would be < 0
 (the rule of :func:`noise_level`, for y and every sensor)."""
+Q0_MAX = 1e6
+"""Largest incident light accepted [µmol m^-2 s^-1]: some 500 times full sunlight (:data:`pbrlab.models.Q0_MAX`;
+here so that the layers under the models, the LED's bounds among them, check it too)."""
 
 
 class _Short(reprlib.Repr):
@@ -455,5 +458,6 @@ def integers(name: str, values: Any, *, low: int | None = None, high: int | None
     return arr
 
 
-__all__ = ["NOISE_MAX", "SIZE_MAX", "choice", "flag", "fraction", "instance", "integer", "integers", "noise_level",
-           "noise_levels", "nonnegative", "nonzero", "numeric", "positive", "reading", "real", "reals", "show"]
+__all__ = ["NOISE_MAX", "Q0_MAX", "SIZE_MAX", "choice", "flag", "fraction", "instance", "integer", "integers",
+           "noise_level", "noise_levels", "nonnegative", "nonzero", "numeric", "positive", "reading", "real", "reals",
+           "show"]

@@ -204,3 +204,32 @@ def test_batch_sensors_read_the_incident_light_of_a_led_run():
     np.testing.assert_array_equal(res.X[0], tr.X)
     for s in ("light_back", "oxygen_rate"):
         np.testing.assert_array_equal(res.sensors[s][0], tr.sensors[s])
+
+
+def test_the_led_range_stops_at_the_models_largest_light():
+    """Review 4 finding 2: an LED above Q0_MAX (the models' domain) gave all-nan X silently; it is refused."""
+    from pbrlab.models import Q0_MAX
+
+    assert LightBounds(q_min=0.0, q_max=Q0_MAX, q_init=Q0_MAX).q_max == Q0_MAX
+    for q_max in (1e300, math.inf, np.nextafter(Q0_MAX, math.inf)):
+        with pytest.raises(ValueError, match="q_max"):
+            LightBounds(q_max=q_max)
+    # the one check names what the caller names
+    with pytest.raises(ValueError, match="the LED's top"):
+        LightBounds.check(None, 2e6, None, None, names=("a", "the LED's top", "b", "c"))
+    assert LightBounds.check(None, None, None, None) == (100.0, 1000.0, 500.0, 100.0)  # config's defaults
+
+
+def test_batch_led_columns_refuse_inf_huge_and_2d():
+    """Review 4 findings 2, 3, 9: inf turned the run's LED off, 1e300 gave nan X, a 2-D column was flattened."""
+    from pbrlab.batch.led import split_led
+
+    for cols in ({"q_led_max": [math.inf, 500.0]}, {"q_led_init": [math.inf, math.nan]},
+                 {"q_led_max": [1e300, 1e300], "q_led_init": [1e300, 1e300]}):
+        with pytest.raises(ValueError, match="run column 'q_led_"):
+            split_led(cols, 2)
+    with pytest.raises(ValueError, match="1-D"):
+        split_led({"q_led_max": [[500.0, 600.0]]}, 2)
+    led = split_led({"q_led_max": [500.0, math.nan]}, 2)[1]  # only nan means "not given"
+    np.testing.assert_array_equal(led[0], [100.0, 100.0, 500.0, 500.0])
+    assert np.isnan(led[1]).all()

@@ -144,8 +144,8 @@ class LightBounds:
     Parameters
     ----------
     q_min, q_max : float, optional
-        The LED's range [µmol m^-2 s^-1], 0 <= q_min < q_max (default ``config`` ``light.q0_min``, 100, and
-        ``light.q0_max``, 1000).
+        The LED's range [µmol m^-2 s^-1], 0 <= q_min < q_max <= :data:`pbrlab.checks.Q0_MAX` (the largest light
+        the models accept; default ``config`` ``light.q0_min``, 100, and ``light.q0_max``, 1000).
     rate : float, optional
         Rate limit [µmol m^-2 s^-1 h^-1], > 0: the LED moves at most ``rate * Ts`` per sample (default ``config``
         ``light.q0_rate``, 500).
@@ -159,13 +159,45 @@ class LightBounds:
     q_init: float = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        unit = "µmol m^-2 s^-1"
-        q_min = checks.nonnegative("q_min", config.get("light.q0_min", self.q_min), unit)
-        q_max = checks.real("q_max", config.get("light.q0_max", self.q_max), unit, low=q_min, low_open=True)
-        rate = checks.positive("rate", config.get("light.q0_rate", self.rate), "µmol m^-2 s^-1 h^-1")
-        q_init = q_min if self.q_init is None else checks.real("q_init", self.q_init, unit, low=q_min, high=q_max)
-        for name, v in (("q_min", q_min), ("q_max", q_max), ("rate", rate), ("q_init", q_init)):
+        for name, v in zip(self.FIELDS, self.check(self.q_min, self.q_max, self.rate, self.q_init), strict=True):
             object.__setattr__(self, name, v)
+
+    FIELDS = ("q_min", "q_max", "rate", "q_init")
+    """The fields, in the order of :meth:`check`'s arguments."""
+
+    @staticmethod
+    def check(q_min: float | None, q_max: float | None, rate: float | None, q_init: float | None,
+              names: tuple[str, str, str, str] | None = None) -> tuple[float, float, float, float]:
+        """The LED's (q_min, q_max, rate, q_init), checked, None filled in: the one place of the LED's rules.
+
+        Parameters
+        ----------
+        q_min, q_max, rate, q_init : float or None
+            As the class's fields [µmol m^-2 s^-1; rate µmol m^-2 s^-1 h^-1]; None takes the default.
+        names : tuple of 4 str, optional
+            The name of each in an error's message (default :attr:`FIELDS`; a run table or a settings file
+            names its columns or keys).
+
+        Returns
+        -------
+        tuple of 4 float
+            (q_min, q_max, rate, q_init), defaults filled in.
+
+        Raises
+        ------
+        TypeError
+            On a value that is not a real number (a bool included).
+        ValueError
+            On a value that breaks the rules (0 <= q_min < q_max <= Q0_MAX, rate > 0, q_min <= q_init <= q_max,
+            all finite).
+        """
+        n_min, n_max, n_rate, n_init = LightBounds.FIELDS if names is None else names
+        unit = "µmol m^-2 s^-1"
+        lo = checks.nonnegative(n_min, config.get("light.q0_min", q_min), unit)
+        hi = checks.real(n_max, config.get("light.q0_max", q_max), unit, low=lo, low_open=True, high=checks.Q0_MAX)
+        step = checks.positive(n_rate, config.get("light.q0_rate", rate), "µmol m^-2 s^-1 h^-1")
+        q0 = lo if q_init is None else checks.real(n_init, q_init, unit, low=lo, high=hi)
+        return lo, hi, step, q0
 
     def clip(self, q: float, prev: float, Ts: float) -> float:
         """The LED light applied [µmol m^-2 s^-1] when q is asked for after ``prev`` (:func:`clip_light`).

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 from .. import checks
-from ..config import get as get_default
 from ..control import Bounds, LightBounds
 from ..io import TomlSyntaxError, read_toml
 from ..metrics import WASHOUT_X
@@ -166,20 +165,13 @@ def _led(table: dict[str, Any]) -> LightBounds | None:
         raise ValueError(f"safety.{next(iter(given))} is an LED setting: it needs safety.led = true")
     if not on:
         return None
-    unit = "µmol m^-2 s^-1"
-    v = {k: _num(f"safety.{k}", given.get(k), lo=0.0, unit=unit if k != "q_led_rate" else f"{unit} h^-1",
-                 none=True) for k in LED_KEYS}
-    lo = get_default("light.q0_min", v["q_led_min"])
-    hi = get_default("light.q0_max", v["q_led_max"])
-    if not lo < hi:
-        raise ValueError(f"safety.q_led_max must be > q_led_min = {lo:g} {unit}, got {hi:g}")
-    _num("safety.q_led_rate", get_default("light.q0_rate", v["q_led_rate"]), lo=0.0, lo_open=True,
-         unit=f"{unit} h^-1")
-    q0 = v["q_led_init"]
-    if q0 is not None and not lo <= q0 <= hi:
-        raise ValueError(f"safety.q_led_init must be within [q_led_min, q_led_max] = [{lo:g}, {hi:g}] {unit}, "
-                         f"got {q0:g}")
-    return LightBounds(**{f: v[k] for k, f in LED_KEYS.items()})
+    fields = {f: given.get(k) for k, f in LED_KEYS.items()}
+    names = {f: f"safety.{k}" for k, f in LED_KEYS.items()}
+    try:  # LightBounds' one check, naming the keys; a wrong type is a ValueError here too
+        LightBounds.check(*(fields[f] for f in LightBounds.FIELDS), names=tuple(names[f] for f in LightBounds.FIELDS))
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None
+    return LightBounds(**fields)
 
 
 @dataclass(frozen=True)

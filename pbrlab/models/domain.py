@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..checks import Q0_MAX
+
 X_MAX = 1e4
 """Largest biomass accepted [kg m^-3]: ten times the density of water, far beyond any culture."""
-Q0_MAX = 1e6
-"""Largest incident light accepted [µmol m^-2 s^-1]: some 500 times full sunlight."""
 
 
 def as_state(X: ArrayLike, q0: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

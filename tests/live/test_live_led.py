@@ -323,3 +323,10 @@ def test_a_two_input_law_runs_live_as_simulate_runs_it_compiled(tmp_path):
     for got, want in (([r.D_applied for r in rows], ref.D[:n]), ([r.q_led_applied for r in rows], ref.q_led[:n]),
                       ([r.light_back for r in rows], ref.sensors["light_back"][:n]), ([r.y for r in rows], ref.y[:n])):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+def test_the_led_keys_of_safety_stop_at_the_models_largest_light():
+    """Review 4 finding 2: safety.q_led_max above Q0_MAX was accepted; LightBounds' one check refuses it."""
+    for table in ({"led": True, "q_led_max": 1e300}, {"led": True, "q_led_max": 1e300, "q_led_init": 1e300}):
+        with pytest.raises(ValueError, match=r"safety\.q_led_max .*<= 1e\+06"):
+            _from_mapping({"safety": table})
