@@ -213,3 +213,18 @@ def test_kill_9_mid_stream_loses_no_committed_tick(tmp_path):
             assert sorted(cps) == ks and all(pickle.loads(cps[k])["k"] == k for k in ks)
             assert [a.k for a in log.alarms()] == [k for k in ks if k % 7 == 0]
             assert all(r.diag == {"F_est": float(r.k)} for r in log.ticks())
+
+
+def test_the_historian_modules_import_no_private_name_of_each_other():
+    """Review 4 (craft): writer.py imported records' ``_before``, ``_check_meta`` (and more); they are public now."""
+    import ast
+    from pathlib import Path
+
+    import pbrlab.live.historian as h
+
+    bad = []
+    for path in Path(h.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                bad += [f"{path.name}: {a.name}" for a in node.names if a.name.startswith("_")]
+    assert bad == []

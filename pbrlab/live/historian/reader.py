@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .records import Alarm, Audit, TickRecord, _nan, _tick
+from .records import Alarm, Audit, TickRecord, sql_nan, tick_of_row
 from .schema import open_checked
 
 
@@ -80,16 +80,16 @@ class RunLog:
 
     def ticks(self) -> list[TickRecord]:
         """Every tick row (missed ones included), in order of k."""
-        return [_tick(r) for r in self._conn.execute("SELECT * FROM ticks ORDER BY k")]
+        return [tick_of_row(r) for r in self._conn.execute("SELECT * FROM ticks ORDER BY k")]
 
     def alarms(self) -> list[Alarm]:
         """Every alarm, in the order recorded."""
-        return [Alarm(**{**dict(r), "t": _nan(r["t"])}) for r in
+        return [Alarm(**{**dict(r), "t": sql_nan(r["t"])}) for r in
                 self._conn.execute("SELECT k, t, wall, code, severity, message FROM alarms ORDER BY id")]
 
     def audit(self) -> list[Audit]:
         """Every audit row, in the order recorded."""
-        return [Audit(**{**dict(r), "t": _nan(r["t"])}) for r in
+        return [Audit(**{**dict(r), "t": sql_nan(r["t"])}) for r in
                 self._conn.execute("SELECT k, t, wall, who, action, old, new FROM audit ORDER BY id")]
 
     def checkpoints(self) -> dict[int, bytes]:
@@ -120,7 +120,7 @@ class RunLog:
         if row is None:
             return None
         state = self._conn.execute("SELECT state FROM checkpoints WHERE k = ?", (row["k"],)).fetchone()
-        return _tick(row), None if state is None else state[0]
+        return tick_of_row(row), None if state is None else state[0]
 
     def checkpoint(self) -> tuple[TickRecord, bytes] | None:
         """The latest checkpoint and the tick that stored it (what a resume restores), or None."""
@@ -130,5 +130,5 @@ class RunLog:
             return None
         d = dict(row)
         state = d.pop("_state")
-        return _tick(d), state
+        return tick_of_row(d), state
 

@@ -195,49 +195,92 @@ def check_request_id(i: object) -> int:
 _T = TypeVar("_T")
 
 
-def _null(x: _T | None) -> _T | None:
+def sql_null(x: _T | None) -> _T | None:
+    """``x`` as SQLite stores it: None for None or a nan float, ``x`` otherwise.
+
+    Parameters
+    ----------
+    x : object or None
+        A value of a row.
+    """
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else x
 
 
-def _nan(x: float | None) -> float:
+def sql_nan(x: float | None) -> float:
+    """A stored number as a float, nan for NULL (None); the inverse of :func:`sql_null`.
+
+    Parameters
+    ----------
+    x : float or None
+        A value of a row.
+    """
     return math.nan if x is None else float(x)
 
 
 
-def _tick(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
+def tick_of_row(row: sqlite3.Row | Mapping[str, Any]) -> TickRecord:
+    """The :class:`TickRecord` of a row of ``ticks`` (NULL as nan, diag from JSON; the inverse of :func:`tick_row`).
+
+    Parameters
+    ----------
+    row : sqlite3.Row or mapping of str to object
+        A row of ``ticks``.
+    """
     d = dict(row)
     for name in _FLOAT_FIELDS:
-        d[name] = _nan(d.get(name))  # a file of an older schema lacks the columns of later ones
-    d["diag"] = {key: _nan(v) for key, v in json.loads(d["diag"] or "{}").items()}
+        d[name] = sql_nan(d.get(name))  # a file of an older schema lacks the columns of later ones
+    d["diag"] = {key: sql_nan(v) for key, v in json.loads(d["diag"] or "{}").items()}
     return TickRecord(**d)
 
 
 
-_TICK_FIELDS = [f.name for f in fields(TickRecord)]
+TICK_FIELDS = [f.name for f in fields(TickRecord)]
+"""The columns of a row of ``ticks``, in order (the fields of :class:`TickRecord`)."""
 _FLOAT_FIELDS = {"t", "y", "q0", "y_ref", "y_ref_dot", "D_asked", "D_applied", "D_written", "light_back",
                  "oxygen_rate", "q_led_asked", "q_led_applied"}
 
 
-def _index(k: int | None) -> int | None:
+def sql_index(k: int | None) -> int | None:
+    """``k`` as a Python int (a numpy integer's too), None for None; TypeError on a non-integer.
+
+    Parameters
+    ----------
+    k : int or None
+        A tick index or a status code.
+    """
     return None if k is None else operator.index(k)
 
 
-def _tick_row(tk: TickRecord) -> list[object]:
-    """The values of one row of ``ticks``: numbers as Python int / float (numpy's too), nan as NULL, diag as JSON."""
-    d = {n: getattr(tk, n) for n in _TICK_FIELDS}
-    d["k"], d["y_status"] = operator.index(tk.k), _index(tk.y_status)
+def tick_row(tk: TickRecord) -> list[object]:
+    """The values of one row of ``ticks``: numbers as Python int / float (numpy's too), nan as NULL, diag as JSON.
+
+    Parameters
+    ----------
+    tk : TickRecord
+        The tick.
+    """
+    d = {n: getattr(tk, n) for n in TICK_FIELDS}
+    d["k"], d["y_status"] = operator.index(tk.k), sql_index(tk.y_status)
     for n in _FLOAT_FIELDS:
-        d[n] = _null(float(d[n]))
-    d["diag"] = json.dumps({str(key): _null(float(v)) for key, v in tk.diag.items()})
-    return [d[n] for n in _TICK_FIELDS]
+        d[n] = sql_null(float(d[n]))
+    d["diag"] = json.dumps({str(key): sql_null(float(v)) for key, v in tk.diag.items()})
+    return [d[n] for n in TICK_FIELDS]
 
 
 _SECRET = re.compile(r"passw|passphrase|pwd|secret|token|credential|private.?key|api.?key", re.IGNORECASE)
 _URL_PASSWORD = re.compile(r"^[a-z][a-z0-9+.-]*://[^/@\s]*:[^/@\s]*@", re.IGNORECASE)
 
 
-def _check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
-    """The settings as JSON texts; ValueError naming a key that looks like a secret, or a bad value."""
+def check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
+    """The settings as JSON texts; ValueError naming a key that looks like a secret, or a bad value.
+
+    Parameters
+    ----------
+    meta : mapping of str to object
+        The run's settings (str, finite numbers, lists, dicts).
+    where : str
+        The prefix of a nested key in a message (``"outer."``).
+    """
     out = {}
     for key, value in meta.items():
         name = f"{where}{key}"
@@ -249,7 +292,7 @@ def _check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
         if isinstance(value, str) and _URL_PASSWORD.match(value):
             raise ValueError(f"historian setting {name!r} holds a URL with a password; give the endpoint without it")
         if isinstance(value, Mapping):
-            _check_meta(value, f"{name}.")
+            check_meta(value, f"{name}.")
         try:
             out[key] = json.dumps(value, allow_nan=False, sort_keys=True)
         except (TypeError, ValueError) as exc:
@@ -258,8 +301,18 @@ def _check_meta(meta: Mapping[str, object], where: str = "") -> dict[str, str]:
     return out
 
 
-def _before(k: int, name: str, value: float | None) -> float | None:
-    """A reading of what was applied over the interval before tick k, as a float; None: none (or not finite)."""
+def before_reading(k: int, name: str, value: float | None) -> float | None:
+    """A reading of what was applied over the interval before tick k, as a float; None: none (or not finite).
+
+    Parameters
+    ----------
+    k : int
+        The tick (named in a message).
+    name : str
+        The reading's name (``applied_before`` or ``led_before``).
+    value : float or None
+        The reading [h^-1 or µmol m^-2 s^-1].
+    """
     if value is None:
         return None
     try:

@@ -23,7 +23,7 @@ APPLICATION_ID = 0x50425248
 """``PRAGMA application_id`` of a pbrlab historian ("PBRH")."""
 _TABLES = ("meta", "ticks", "checkpoints", "alarms", "audit")
 
-_SCHEMA = f"""
+SCHEMA = f"""
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE ticks (
     k INTEGER PRIMARY KEY CHECK (k >= 0), t REAL NOT NULL, wall TEXT NOT NULL,
@@ -50,11 +50,11 @@ _COLUMNS: dict[str, tuple[str, ...]] = {}
 
 
 def columns() -> dict[str, tuple[str, ...]]:
-    """The columns of each table of :data:`_SCHEMA`, in order (read from the schema itself, built in memory once)."""
+    """The columns of each table of :data:`SCHEMA`, in order (read from the schema itself, built in memory once)."""
     if not _COLUMNS:
         conn = sqlite3.connect(":memory:")
         try:
-            conn.executescript(_SCHEMA)
+            conn.executescript(SCHEMA)
             _COLUMNS.update({t: tuple(r[1] for r in conn.execute(f"PRAGMA table_info({t})")) for t in _TABLES})
         finally:
             conn.close()

@@ -20,22 +20,22 @@ from typing import cast
 from ..gate import RESPONSES
 from .reader import RunLog
 from .records import (
-    _TICK_FIELDS,
     MODES,
+    TICK_FIELDS,
     VERDICTS,
     Alarm,
     Audit,
     TickRecord,
-    _before,
-    _check_meta,
-    _index,
-    _null,
-    _tick_row,
+    before_reading,
+    check_meta,
     check_request_id,
+    sql_index,
+    sql_null,
+    tick_row,
     utc_now,
 )
 from .requests import close_requests
-from .schema import _SCHEMA, open_checked, transaction, upgrade
+from .schema import SCHEMA, open_checked, transaction, upgrade
 
 try:
     import fcntl
@@ -136,7 +136,7 @@ class Historian(RunLog):
             version = metadata.version("pbrlab")
         except metadata.PackageNotFoundError:
             version = "unknown"
-        self._meta = _check_meta({**(meta or {}), "pbrlab_version": version})
+        self._meta = check_meta({**(meta or {}), "pbrlab_version": version})
         self._resume = resume
         super().__init__(path)
 
@@ -198,7 +198,7 @@ class Historian(RunLog):
         try:
             conn = sqlite3.connect(tmp, isolation_level=None)
             try:
-                conn.executescript(_SCHEMA)
+                conn.executescript(SCHEMA)
                 conn.execute("BEGIN")
                 conn.executemany("INSERT INTO meta VALUES (?, ?)",
                                  [*self._meta.items(), ("created", json.dumps(utc_now()))])
@@ -292,8 +292,8 @@ class Historian(RunLog):
         if tick.mode not in MODES or tick.response not in RESPONSES:
             raise ValueError(f"tick k={tick.k}: mode {tick.mode!r} / response {tick.response!r}; allowed "
                              f"{', '.join(MODES)} / {', '.join(RESPONSES)}")
-        self._write(tick.k, [tick], state, alarms, audit, _before(tick.k, "applied_before", applied_before),
-                    _before(tick.k, "led_before", led_before))
+        self._write(tick.k, [tick], state, alarms, audit, before_reading(tick.k, "applied_before", applied_before),
+                    before_reading(tick.k, "led_before", led_before))
 
     def record_missed(self, ks: Sequence[int], t: Sequence[float], reason: str, *, alarms: Sequence[Alarm] = (),
                       audit: Sequence[Audit] = ()) -> None:
@@ -353,12 +353,12 @@ class Historian(RunLog):
         try:
             with self._transaction():
                 if missed is not None:
-                    row = _tick_row(TickRecord(k=k, t=0.0, wall=utc_now(), verdict="missed", mode=None,
+                    row = tick_row(TickRecord(k=k, t=0.0, wall=utc_now(), verdict="missed", mode=None,
                                                response=None, reason=str(missed)))
                     keep = ("k", "t")
-                    sets = [n for n in _TICK_FIELDS if n not in keep]
+                    sets = [n for n in TICK_FIELDS if n not in keep]
                     self._conn.execute(f"UPDATE ticks SET {', '.join(f'{n} = ?' for n in sets)} WHERE k = ?",
-                                       [v for n, v in zip(_TICK_FIELDS, row) if n not in keep] + [k])
+                                       [v for n, v in zip(TICK_FIELDS, row) if n not in keep] + [k])
                 elif D_applied is not None:
                     self._conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
                                        (before, k))
@@ -387,18 +387,18 @@ class Historian(RunLog):
                led_before: float | None = None) -> None:
         conn = self._conn
         try:
-            rows = [_tick_row(tk) for tk in ticks]
+            rows = [tick_row(tk) for tk in ticks]
             k = cast(int, rows[0][0]) if rows else k
             alarm_rows = _alarm_rows(alarms)
-            audit_rows = [(_index(a.k), _null(float(a.t)), a.wall, a.who, a.action, _null(a.old), _null(a.new))
-                          for a in audit]
+            audit_rows = [(sql_index(a.k), sql_null(float(a.t)), a.wall, a.who, a.action, sql_null(a.old),
+                           sql_null(a.new)) for a in audit]
             closes = [(check_request_id(a.request), a.result) for a in audit if a.request is not None]
         except (TypeError, ValueError) as exc:
             raise ValueError(f"tick k={k} not recorded (nothing of it was stored): {exc}") from None
         try:
             with self._transaction():
-                conn.executemany(f"INSERT INTO ticks ({', '.join(_TICK_FIELDS)}) VALUES "
-                                 f"({', '.join('?' * len(_TICK_FIELDS))})", rows)
+                conn.executemany(f"INSERT INTO ticks ({', '.join(TICK_FIELDS)}) VALUES "
+                                 f"({', '.join('?' * len(TICK_FIELDS))})", rows)
                 if applied_before is not None and rows:
                     conn.execute("UPDATE ticks SET D_applied = ? WHERE k = ? AND verdict != 'missed'",
                                  (applied_before, cast(int, rows[0][0]) - 1))
@@ -428,4 +428,5 @@ class Historian(RunLog):
 
 def _alarm_rows(alarms: Sequence[Alarm]) -> list[tuple]:
     """The rows of ``alarms`` in the ``alarms`` table (TypeError or ValueError for a bad field)."""
-    return [(_index(a.k), _null(float(a.t)), a.wall, a.code, operator.index(a.severity), a.message) for a in alarms]
+    return [(sql_index(a.k), sql_null(float(a.t)), a.wall, a.code, operator.index(a.severity), a.message)
+            for a in alarms]
