@@ -365,13 +365,22 @@ class Core:
         return self._move(False, u, None)[0]
 
     def clip_led(self, q_led: float | Array | None) -> Array:
-        """The LED light [µmol m^-2 s^-1] each reactor would apply now for ``q_led`` (:meth:`step`), nothing moved;
-        zeros without an LED.
+        """The LED light [µmol m^-2 s^-1] each reactor would apply now for ``q_led`` (:meth:`step`), nothing moved.
 
         Parameters
         ----------
         q_led : float or ndarray, shape (N,), or None
             LED light asked for [µmol m^-2 s^-1] (None or nan: hold).
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            The LED light applied [µmol m^-2 s^-1]; zeros for a plant without an LED and ``q_led`` None.
+
+        Raises
+        ------
+        ValueError
+            On a ``q_led`` given (not None) to a plant without an LED, or of another shape than () or (N,).
         """
         return self._move(False, self.D_min, q_led)[1]
 
