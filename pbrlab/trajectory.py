@@ -102,7 +102,11 @@ class Trajectory:
     t : ndarray
         Time [h].
     q0 : ndarray
-        Incident light at t_k [µmol m^-2 s^-1]: with an LED, the ambient light + ``q_led`` (the light from t_k on).
+        Incident light at t_k [µmol m^-2 s^-1], the light over [t_k, t_k+1): with an LED, the ambient light at t_k +
+        ``q_led[k]`` (the LED's light from t_k on, after the controller's move at t_k). Not the controller's
+        ``Sample.q0`` at t_k, which adds the LED's light over the interval before (``q_led[k-1]``, at k = 0 the
+        LED's ``q_init``): what the sensors saw at t_k. :attr:`pbrlab.batch.BatchResult.q0` is the ambient light
+        alone, and ``BatchResult.trajectory(i).q0`` is this one.
     X : ndarray
         True biomass concentration [kg m^-3].
     y : ndarray

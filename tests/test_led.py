@@ -233,3 +233,22 @@ def test_batch_led_columns_refuse_inf_huge_and_2d():
     led = split_led({"q_led_max": [500.0, math.nan]}, 2)[1]  # only nan means "not given"
     np.testing.assert_array_equal(led[0], [100.0, 100.0, 500.0, 500.0])
     assert np.isnan(led[1]).all()
+
+
+def test_the_three_q0_of_a_led_run_are_the_documented_ones():
+    """Review 4 finding 4: BatchResult.q0 is the ambient light; trajectory(i).q0 = simulate's Trajectory.q0 =
+    ambient + q_led[k]; Sample.q0 = ambient + the LED's light before (q_led[k-1], q_init at k = 0)."""
+    from pbrlab import PIController
+    from pbrlab.batch import simulate_batch
+
+    sc, led = _short(), LightBounds(q_init=250.0)
+    asks = Asks([0.03], [300.0, 420.0, 150.0, 900.0])
+    tr = simulate(sc, asks, led=led, noise=0.0)
+    ambient = sc.light(tr.t)
+    np.testing.assert_array_equal(tr.q0, ambient + tr.q_led)
+    seen = np.array([s.q0 for s in asks.seen])
+    np.testing.assert_array_equal(seen, ambient[:len(seen)] + np.concatenate([[250.0], tr.q_led[:len(seen) - 1]]))
+    res = simulate_batch({"controller": ["pi"], "seed": [1], "q_led_init": [250.0]}, sc, record=True)
+    np.testing.assert_array_equal(res.q0, ambient)
+    pi = simulate(sc, PIController(), seed=1, led=led)
+    np.testing.assert_array_equal(res.trajectory(0).q0, pi.q0)

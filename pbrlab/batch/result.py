@@ -36,7 +36,10 @@ class BatchResult:
     metrics : dict of ndarray
         One array of length N per name of :data:`pbrlab.batch.engine.METRICS` (``washout`` is bool).
     t, q0, y_ref : ndarray, shape (n+1,)
-        Sampling instants [h], light [µmol m^-2 s^-1] and reference [kg m^-3].
+        Sampling instants [h], the scenario's light at t_k [µmol m^-2 s^-1] and reference [kg m^-3]. ``q0`` is
+        the same for all runs: with an LED, the ambient light alone (without ``q_led``); a run's incident light
+        is ``trajectory(i).q0`` = q0 + q_led[i], that of :attr:`pbrlab.Trajectory.q0` (what
+        :func:`pbrlab.simulate` gives).
     X, y, D, F_est : ndarray, shape (N, n+1), or None
         True and measured biomass [kg m^-3], applied D [h^-1], the iP's estimate of F
         [kg m^-3 h^-1] (nan for other controllers); None unless ``record=True``.

@@ -52,7 +52,9 @@ class Sample:
         dissolved-oxygen balance); None when not measured, nan when this sample is missing or bad.
     q_led : float or None
         The LED light applied over the last interval [µmol m^-2 s^-1] (at the first sample, the LED's
-        ``q_init``); None when the run has no LED. ``q0`` is then the incident light, ambient + LED.
+        ``q_init``); None when the run has no LED. ``q0`` is then the incident light the sensors saw at t_k:
+        the ambient light at t_k + this ``q_led`` (the LED's light before the controller's move; the
+        trajectory's ``q0[k]`` adds the LED's light applied from t_k on instead, :class:`pbrlab.Trajectory`).
     """
 
     t: float
