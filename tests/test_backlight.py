@@ -140,3 +140,14 @@ def test_over_a_range_of_light():
     q0, X = 600.0, X_gamma_ref(600.0)
     mean_J = quad(lambda z: J(G_printed(z, X, q0), q0), 0.0, L, epsabs=0.0, epsrel=1e-12, limit=200)[0] / L
     assert float(backlight_setpoint(q0).P) == pytest.approx(mean_J * M_X * X / NU * 3600.0, rel=1e-9)
+
+
+def test_the_back_light_is_the_one_formula_of_g_at_z_equals_l():
+    """Review 4 finding 5: back_irradiance and light.irradiance(z = L) were two formulas of eq. (5), apart by up to
+    7e-14; both are now pbrlab.models.light.local_irradiance, hence equal bit for bit."""
+    from pbrlab.models import light
+
+    p = TakacheModel().params
+    X = np.linspace(0.0, 5.0, 101)[:, None]
+    q0 = np.array([0.0, 1.0, 50.0, 333.3, 1000.0, 2500.0])[None, :]
+    np.testing.assert_array_equal(back_irradiance(X, q0), light.irradiance(p.L, X, q0, p))

@@ -112,13 +112,11 @@ def compensation_irradiance(q0: ArrayLike, plant: TakacheModel | None = None) ->
 
 @nb.njit(**JIT)
 def back_light(X, q0, P):
-    """G(L) [µmol m^-2 s^-1] of the packed plant P at X [kg m^-3] under the incident q0 [µmol m^-2 s^-1]:
-    4 alpha q0 E / ((1 + alpha)^2 - (1 - alpha)^2 E^2), E = exp(-kappa X L) (eq. 5 at z = L). The one formula of
-    the back light: :func:`back_irradiance` and the compiled loop's sensor call it."""
+    """G(L) [µmol m^-2 s^-1] of the packed plant P at X [kg m^-3] under the incident q0 [µmol m^-2 s^-1]: eq. (5)
+    at z = L, :func:`pbrlab.models.light.local_irradiance` (the one formula of G, that of
+    :func:`pbrlab.models.light.irradiance` too). :func:`back_irradiance` and the compiled loop's sensor call it."""
     Ea, kappa, alpha = light_constants(q0, P)
-    E = math.exp(-(X * (kappa * P[P_L])))
-    ap, am = 1.0 + alpha, 1.0 - alpha
-    return 4.0 * alpha * q0 * E / (ap * ap - am * am * E * E)
+    return light.local_irradiance(P[P_L], X, q0, kappa, alpha, P[P_L])
 
 
 @nb.njit(**JIT)

@@ -11,9 +11,12 @@ light q0 and every irradiance in µmol m^-2 s^-1.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import jit as nb
 from . import kernels
 from .params import PlantParams
 
@@ -77,11 +80,26 @@ def irradiance(z: ArrayLike, X: ArrayLike, q0: ArrayLike, p: PlantParams) -> Arr
     ndarray
         G(z), shape of ``broadcast(z, X, q0)``.
     """
-    z = np.asarray(z, dtype=float)
-    q0 = np.asarray(q0, dtype=float)
-    kappa, alpha = two_flux_constants(q0, p)
-    delta = np.asarray(X, dtype=float) * kappa
-    den = (1.0 + alpha) ** 2 - (1.0 - alpha) ** 2 * np.exp(-2.0 * delta * p.L)
-    num = (1.0 + alpha) * np.exp(-delta * z) - (1.0 - alpha) * np.exp(-delta * (2.0 * p.L - z))
+    G = irradiance_ufunc(np.asarray(z, dtype=float), np.asarray(X, dtype=float), np.asarray(q0, dtype=float),
+                         kernels.pack(p))
+    return G
+
+
+@nb.njit(**kernels.JIT)
+def local_irradiance(z, X, q0, kappa, alpha, L):
+    """G(z) [µmol m^-2 s^-1] of eq. (5) at depth z [m] of a culture of depth L [m], X [kg m^-3], under q0
+    [µmol m^-2 s^-1], with the two-flux constants kappa [m^2 kg^-1] and alpha [-]: the one formula of G
+    (:func:`irradiance`, and :func:`pbrlab.models.backlight.back_light` at z = L)."""
+    delta = X * kappa
+    ap, am = 1.0 + alpha, 1.0 - alpha
+    den = ap * ap - am * am * math.exp(-2.0 * delta * L)
+    num = ap * math.exp(-delta * z) - am * math.exp(-delta * (2.0 * L - z))
     return 2.0 * q0 * num / den
+
+
+@nb.guvectorize(["void(float64, float64, float64, float64[:], float64[:])"], "(),(),(),(n)->()", cache=True)
+def irradiance_ufunc(z, X, q0, P, out):
+    """G(z) [µmol m^-2 s^-1] elementwise (ufunc) of the packed plant P (:func:`local_irradiance`)."""
+    Ea, kappa, alpha = kernels.light_constants(q0, P)
+    out[0] = local_irradiance(z, X, q0, kappa, alpha, P[kernels.P_L])
 
