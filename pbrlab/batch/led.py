@@ -57,8 +57,8 @@ def split_led(runs: Mapping[str, ArrayLike], N: int) -> tuple[dict[str, ArrayLik
     order = [LED_COLUMNS.index(f"q_led_{f.removeprefix('q_')}") for f in LightBounds.FIELDS]
     names = tuple(f"run column {LED_COLUMNS[j]!r}" for j in order)
     for i in np.flatnonzero(on):
-        args = [None if math.isnan(x) else x for x in led[i, order].tolist()]
-        led[i, order] = LightBounds.check(*args, names=names)  # type: ignore[arg-type]
+        q_min, q_max, rate, q_init = (None if math.isnan(x) else x for x in led[i, order].tolist())
+        led[i, order] = LightBounds.check(q_min, q_max, rate, q_init, names=names)
     return rest, (led if on.any() else None), {k: led[:, j] for j, k in enumerate(LED_COLUMNS)}
 
 
