@@ -55,7 +55,8 @@ def split_led(runs: Mapping[str, ArrayLike], N: int) -> tuple[dict[str, ArrayLik
                    axis=1)
     on = ~np.isnan(led).all(axis=1)  # only nan means "not given": an infinity is refused below
     order = [LED_COLUMNS.index(f"q_led_{f.removeprefix('q_')}") for f in LightBounds.FIELDS]
-    names = tuple(f"run column {LED_COLUMNS[j]!r}" for j in order)
+    n0, n1, n2, n3 = (f"run column {LED_COLUMNS[j]!r}" for j in order)
+    names = (n0, n1, n2, n3)
     for i in np.flatnonzero(on):
         q_min, q_max, rate, q_init = (None if math.isnan(x) else x for x in led[i, order].tolist())
         led[i, order] = LightBounds.check(q_min, q_max, rate, q_init, names=names)
