@@ -62,7 +62,17 @@ from .registry import LAWS, check_noise, check_seed
 from .sampling import check_Ts, sampling_grid
 from .scenarios import Scenario
 from .sensors import SENSORS, check_sensor_noise, check_sensors, loop_draws, sensor_draws
-from .stepper import PlantStepper, bind_led, case_of, check_led, check_n_sub, packed_plant, python_loop, runs_of
+from .stepper import (
+    PlantStepper,
+    bind_led,
+    case_of,
+    check_incident,
+    check_led,
+    check_n_sub,
+    packed_plant,
+    python_loop,
+    runs_of,
+)
 from .trajectory import UNITS, RunSettings, Trajectory
 
 __all__ = ["UNITS", "PlantStepper", "RunSettings", "Trajectory", "case_of", "check_led", "describe", "law_of",
@@ -174,6 +184,8 @@ def simulate_many(scenario: Scenario, controllers: Sequence[Controller], *,
     P = packed_plant(plant)
     bounds = bounds if bounds is not None else Bounds()
     case = case_of(scenario, grid, bounds)
+    if led is not None:
+        check_incident(case, led.q_max)
     runs = runs_of(scenario, P, noises, seeds)
     packed = all([_pack_controller(runs, i, c) for i, c in enumerate(controllers)])
     # compiled (a batch of N) when every controller is a law's and each law reads the sensors asked for

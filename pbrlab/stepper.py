@@ -20,7 +20,7 @@ from .control import Bounds, Controller, LightBounds, Move, Sample
 from .control.law import bind_led
 from .core import Core
 from .metrics import WASHOUT_X, make_plan
-from .models import GrowthModel, SimplifiedModel, TakacheModel
+from .models import Q0_MAX, GrowthModel, SimplifiedModel, TakacheModel
 from .registry import check_noise, check_seed
 from .sampling import Grid, check_Ts, sampling_grid, stage_light
 from .scenarios import Scenario
@@ -182,6 +182,24 @@ def check_led(led: object) -> LightBounds | None:
     if led is not None:
         checks.instance("led", led, LightBounds, "a LightBounds (the LED actuator) or None")
     return led  # type: ignore[return-value]
+
+
+def check_incident(case: loop.Case, q_max: float, name: str = "led.q_max") -> None:
+    """ValueError unless the ambient light's peak plus the LED's highest light stays within the models' domain.
+
+    Parameters
+    ----------
+    case : loop.Case
+        The runs' shared part (its stage lights are the ambient light [µmol m^-2 s^-1]).
+    q_max : float
+        The LED's highest light [µmol m^-2 s^-1].
+    name : str
+        How an error names ``q_max``.
+    """
+    peak = float(np.max(case.q_stage)) if case.q_stage.size else 0.0
+    if peak + q_max > Q0_MAX:
+        raise ValueError(f"{name} = {q_max:g} µmol m^-2 s^-1 with the scenario's ambient light up to {peak:g} gives "
+                         f"an incident light above {Q0_MAX:g} µmol m^-2 s^-1 (the models' domain)")
 
 
 def decision(c: Controller, out: object, led: LightBounds | None) -> tuple[float, float]:

@@ -252,3 +252,20 @@ def test_the_three_q0_of_a_led_run_are_the_documented_ones():
     np.testing.assert_array_equal(res.q0, ambient)
     pi = simulate(sc, PIController(), seed=1, led=led)
     np.testing.assert_array_equal(res.trajectory(0).q0, pi.q0)
+
+
+def test_an_led_that_would_light_past_the_models_domain_is_refused():
+    """The ambient light's peak + q_max > Q0_MAX (pbrlab.models.domain) is one ValueError, in simulate and in a batch
+    (the review's finding 2: light-step peaks at 600, so q_max = Q0_MAX - 100 passes LightBounds but not the run)."""
+    from pbrlab.batch import simulate_batch
+    from pbrlab.models import Q0_MAX
+    from pbrlab.registry import get_kind
+
+    led = LightBounds(q_min=0.0, q_max=Q0_MAX - 100.0, q_init=Q0_MAX - 100.0)
+    with pytest.raises(ValueError, match="incident light above"):
+        simulate(get_scenario("light-step"), get_kind("pi").make(), led=led)
+    with pytest.raises(ValueError, match="run column 'q_led_max'.*incident light above"):
+        simulate_batch({"controller": np.array(["pi", "pi"]), "q_led_max": np.array([500.0, Q0_MAX - 100.0])},
+                       "light-step")
+    ok = simulate(get_scenario("led"), get_kind("pi").make(), led=led)  # no ambient light: within the domain
+    assert np.all(np.isfinite(ok.X))

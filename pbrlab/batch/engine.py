@@ -36,6 +36,7 @@ from ..sampling import check_Ts, sampling_grid
 from ..scenarios import Scenario, get_scenario
 from ..sensors import SENSORS, check_sensors, loop_draws
 from ..simulate import case_of
+from ..stepper import check_incident
 from .led import split_led
 from .measured import PREFIX, readings, split_columns
 from .result import MODEL_FIELDS, PLANT_FIELDS, BatchResult
@@ -357,6 +358,9 @@ def simulate_batch(runs: Mapping[str, ArrayLike], scenario: str | Scenario = "li
     tab.columns.update(led_cols)
     N = tab.N
     case = case_of(sc, grid, bounds)
+    if led is not None:
+        on = ~np.isnan(led).all(axis=1)
+        check_incident(case, float(np.max(led[on, loop.LED_COLUMNS.index("q_led_max")])), "run column 'q_led_max'")
     shape = (N, n + 1) if record else (1, 1)
     traj = tuple(np.full(shape, np.nan) for _ in range(4))
     QL = np.full((N, n + 1), np.nan) if record and led is not None else None
