@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,10 +36,10 @@ from numpy.typing import ArrayLike, NDArray
 from .. import checks
 from ..control import LightBounds
 from ..light_value import Prices
-from ..models import Q0_MAX, X_MAX
+from ..models import Q0_MAX
 from ..sampling import MAX_SAMPLES
 from .problem import MAX_ITER, Problem, check_guess, check_policy, check_problem
-from .shooting import SOLVED, XI_MIN, forward, interval_function
+from .shooting import forward, interval_function, run_ipopt, xi_bounds
 from .shooting import solve as solve_D
 
 Array = NDArray[np.float64]
@@ -358,30 +357,20 @@ def _solve(problem: Problem, led: LightBounds, prices: Prices, hold: str, D0: Ar
     else:
         qg = qg[:1]
     solver = ca.nlpsol("optimum_light", "ipopt", {"x": ca.vertcat(xi, D, q), "f": -V, "g": ca.vertcat(*g)}, opts)
-    lo_xi, hi_xi = np.full(n + 1, XI_MIN), np.full(n + 1, math.log(X_MAX))
-    if obj != "periodic":
-        lo_xi[0] = hi_xi[0] = math.log(problem.X0)
+    lo_xi, hi_xi = xi_bounds(problem, obj)
     Xg = np.maximum(replay(problem, D0, np.broadcast_to(qg, (n,)) if m == 1 else qg), 1e-6)
     w0 = np.concatenate([np.clip(np.log(Xg), lo_xi, hi_xi), D0, qg])
     lbx = np.concatenate([lo_xi, np.full(n, problem.D_min), np.full(m, led.q_min)])
     ubx = np.concatenate([hi_xi, np.full(n, problem.D_max), np.full(m, led.q_max)])
-    start = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg))
-    elapsed = time.perf_counter() - start
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    if status not in SOLVED:
-        raise RuntimeError(f"IPOPT did not solve the {obj} problem over (D, q_led) on "
-                           f"{problem.scenario or 'this light'}: {status} after {stats.get('iter_count', '?')} "
-                           "iterations")
-    w = np.array(sol["x"]).ravel()
+    w, status, iterations, elapsed = run_ipopt(solver, w0, lbx, ubx, lbg, ubg, f"the {obj} problem over (D, q_led) "
+                                               f"on {problem.scenario or 'this light'}")
     Xo = np.exp(w[: n + 1])
     Do = np.clip(w[n + 1: 2 * n + 1], problem.D_min, problem.D_max)
     qo = np.broadcast_to(np.clip(w[2 * n + 1:], led.q_min, led.q_max), (n,)).copy()
     Qo = problem.q_stage.T + qo[None, :]
     Hq = float(np.dot(Do, np.array(Phi(np.log(Xo[:n])[None, :], Do[None, :], Qo)[1]).ravel()))
     return _plan(problem, hold, Do, qo, Xo, Hq, prices, status=status, method="multiple shooting, IPOPT",
-                 iterations=int(stats.get("iter_count", -1)), solve_time=elapsed)
+                 iterations=iterations, solve_time=elapsed)
 
 
 def _reachable(led: LightBounds, step: float, n: int, objective: str) -> tuple[Array, Array]:

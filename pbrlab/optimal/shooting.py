@@ -118,6 +118,48 @@ def forward(problem: Problem, D: ArrayLike, X0: float | None = None) -> np.ndarr
     return X
 
 
+def xi_bounds(problem: Problem, objective: str) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the shooting states xi_k = ln X_k, k = 0..n: [XI_MIN, ln X_MAX], xi_0 fixed at ln X0 unless the
+    objective is ``"periodic"`` (X0 free).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (its n and X0 [kg m^-3]).
+    objective : str
+        Its objective (``"net"``, ``"harvest"`` or ``"periodic"``).
+    """
+    lo, hi = np.full(problem.n + 1, XI_MIN), np.full(problem.n + 1, math.log(X_MAX))
+    if objective != "periodic":
+        lo[0] = hi[0] = math.log(problem.X0)
+    return lo, hi
+
+
+def run_ipopt(solver: ca.Function, w0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, lbg: list, ubg: list,
+              what: str) -> tuple[np.ndarray, str, int, float]:
+    """Solve an IPOPT NLP from w0: (w, status, iterations, seconds); RuntimeError naming ``what`` unless solved.
+
+    Parameters
+    ----------
+    solver : casadi.Function
+        The IPOPT solver (``casadi.nlpsol``).
+    w0, lbx, ubx : ndarray
+        Start and bounds of the decisions.
+    lbg, ubg : list of float
+        Bounds of the constraints.
+    what : str
+        The problem, as an error names it.
+    """
+    start = time.perf_counter()
+    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg))
+    elapsed = time.perf_counter() - start
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    if status not in SOLVED:
+        raise RuntimeError(f"IPOPT did not solve {what}: {status} after {stats.get('iter_count', '?')} iterations")
+    return np.array(sol["x"]).ravel(), status, int(stats.get("iter_count", -1)), elapsed
+
+
 def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, constr_tol: float = 1e-13,
           max_iter: int = 3000) -> Optimum:
     """The optimum of ``problem`` by direct multiple shooting (CasADi, IPOPT, exact Hessian).
@@ -183,24 +225,14 @@ def solve(problem: Problem, D0: ArrayLike | None = None, *, tol: float = 1e-10, 
             "ipopt.max_iter": int(max_iter), "ipopt.hessian_approximation": "exact"}
     nlp: dict[str, Any] = {"x": ca.vertcat(xi, D), "f": -J, "g": ca.vertcat(*g)}
     solver = ca.nlpsol("optimum", "ipopt", nlp, opts)
-    lo_xi = np.full(n + 1, XI_MIN)
-    hi_xi = np.full(n + 1, math.log(X_MAX))
-    if obj != "periodic":
-        lo_xi[0] = hi_xi[0] = math.log(problem.X0)
+    lo_xi, hi_xi = xi_bounds(problem, obj)
     Xg = np.maximum(forward(problem, D0), 1e-6)
     w0 = np.concatenate([np.clip(np.log(Xg), lo_xi, hi_xi), D0])
     lbx = np.concatenate([lo_xi, np.full(n, problem.D_min)])
     ubx = np.concatenate([hi_xi, np.full(n, problem.D_max)])
-    start = time.perf_counter()
-    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg))
-    elapsed = time.perf_counter() - start
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
-    if status not in SOLVED:
-        raise RuntimeError(f"IPOPT did not solve the {obj} problem on {problem.scenario or 'this light'}: "
-                           f"{status} after {stats.get('iter_count', '?')} iterations")
-    w = np.array(sol["x"]).ravel()
+    w, status, iterations, elapsed = run_ipopt(solver, w0, lbx, ubx, lbg, ubg,
+                                               f"the {obj} problem on {problem.scenario or 'this light'}")
     Xo, Do = np.exp(w[: n + 1]), np.clip(w[n + 1:], problem.D_min, problem.D_max)
     Hq = float(np.dot(Do, np.array(Phi(np.log(Xo[:n])[None, :], Do[None, :], problem.q_stage.T)[1]).ravel()))
     return make_optimum(problem, Do, Xo, Hq, status=status, method="multiple shooting, IPOPT",
-                        iterations=int(stats.get("iter_count", -1)), solve_time=elapsed)
+                        iterations=iterations, solve_time=elapsed)
