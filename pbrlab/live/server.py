@@ -276,6 +276,7 @@ class VirtualReactor:
 
     def __init__(self, config: ServerConfig | None = None, *, plant: GrowthModel | None = None) -> None:
         self.config = cfg = config if config is not None else ServerConfig()
+        self._plant = plant
         self.stepper = PlantStepper(cfg.make_scenario(), plant=plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
                                     bounds=cfg.bounds, led=cfg.led)
         self._q_led = math.nan  # the LED light asked (the last accepted Light/Target); nan: hold
@@ -363,6 +364,7 @@ class VirtualReactor:
         warning = exposure_warning(cfg)
         if warning is not None:
             log.warning(warning)
+        await asyncio.to_thread(self._warm)
         await self._build(server)
         self._install_hook(server)
         await self._publish()
@@ -373,6 +375,15 @@ class VirtualReactor:
                  "lockstep" if cfg.lockstep else f"speed {cfg.speed or 1.0:g}")
         await self._transitions()
         self._tasks.append(asyncio.create_task(self._run()))
+
+    def _warm(self) -> None:
+        """One step of a throwaway copy of the plant, before the server listens: the compiled step is built (or read
+        from numba's cache) now, not at the first tick, where it would stall the server's loop for seconds while a
+        client connects (on a cold cache and a loaded machine, past the client's connect timeout)."""
+        cfg = self.config
+        probe = PlantStepper(cfg.make_scenario(), plant=self._plant, noise=cfg.noise, seed=cfg.seed, Ts=cfg.Ts,
+                             bounds=cfg.bounds, led=cfg.led)
+        probe.advance(float(cfg.safe_D), *(() if cfg.led is None else (math.nan,)))
 
     async def stop(self) -> None:
         """Stop the clock and the server."""

@@ -210,7 +210,8 @@ def backlight_loop(*, seeds: int = 5, noise: float | None = None, light_noise: f
                 share.append(net_production(problem, np.asarray(tr.D[:-1])) / opt.net)
                 tv.append(run_metrics(tr, case.phases()).total_variation_D)
                 X_min.append(float(tr.X[1:].min()))
-                G_t = getattr(c, "target", None)
+                # the target the law used: its diagnostic column (a compiled run leaves the object's state untouched)
+                G_t = float(tr.extras["target"][-1]) if "target" in tr.extras else None
                 if s == 0:
                     out["runs"][f"{label}, daylight"] = (tr.t, tr.X, tr.D, tr.light_back)
             out["daylight"].append({"design": label, "share": _figures(share), "TV": _figures(tv),
