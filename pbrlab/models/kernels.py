@@ -27,7 +27,9 @@ Rows of constants
 The optics of the plant depend on q0 only; :func:`light_constants` returns them
 (Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]). What the rate needs of (q0, plant) is one column
 of :data:`NLC` values (:func:`put_rows`; rows ``C_*``), computed once per light, so that the
-per-X part (:func:`rates`) is an exp, two logs, two square roots and four divisions.
+per-X part (:func:`rates`) is an exp, two logs, two square roots and two divisions (besides the logs' own): the
+depth average is written times den = (1+alpha)^2 - (1-alpha)^2 E^2, which cancels from every ratio, and the ratios
+share their reciprocals.
 
 The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
 (delta L > 1) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
@@ -104,11 +106,12 @@ def pack(params: PlantParams | SimplifiedParams) -> np.ndarray:
 
 
 # -- the rows of constants of (q0, model) -------------------------------------------------------------------------
-C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_2Q, C_AP, C_CR, C_2AL, C_K, C_KR, C_A, C_B, C_S = range(14)
+C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_A2, C_GL, C_S4, C_K, C_KR, C_A, C_B, C_S = range(13)
 """Rows of a column of constants: the light q0 they belong to, the kind, then for the plant kappa L [m^2 kg^-1 m],
-(1 + alpha)^2, (1 - alpha)^2, 2 q0 [µmol m^-2 s^-1], 1 + alpha, (1 - alpha)/(1 + alpha), 2 alpha, K, K_R
-[µmol m^-2 s^-1], rho_m Phi K Ea, J_resp K_R [mol kg^-1 s^-1] and the scale s (CONV for mu [h^-1], 1 for <J_O2>)."""
-NLC = 14
+(1 + alpha)^2, (1 - alpha)^2, 4 q0 (1 + alpha), 4 alpha q0, 16 q0^2 (1 + alpha) (1 - alpha) [µmol m^-2 s^-1 and
+its square], K, K_R [µmol m^-2 s^-1], rho_m Phi K Ea, J_resp K_R [mol kg^-1 s^-1] and the scale s (CONV for mu
+[h^-1], 1 for <J_O2>): the depth average's a, G_L and 4 a b' of pbrlab.models.takache, each times den (or den^2)."""
+NLC = 13
 """Rows of a column of constants."""
 MU, RATE, JO2, GBAR = range(4)
 """What :func:`pbrlab.models.fill.evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1],
@@ -156,7 +159,8 @@ def light_constants(q0, P):
 def _plant_row(q0, Ea, kappa, alpha, L, K, KR, C1, C2, scale):
     """The plant's constants C_KL .. C_S of one light."""
     ap, am = 1.0 + alpha, 1.0 - alpha
-    return kappa * L, ap * ap, am * am, 2.0 * q0, ap, am / ap, 2.0 * alpha, K, KR, C1 * Ea, C2, scale
+    a = 4.0 * q0 * ap
+    return kappa * L, ap * ap, am * am, a, 4.0 * alpha * q0, (a * a) * (am / ap), K, KR, C1 * Ea, C2, scale
 
 
 @nb.njit(inline="always", **JIT)
@@ -168,9 +172,9 @@ def _row_of(q0, Ea, kappa, alpha, P, jo2):
 def _put(C, g, q0, kind, row):
     """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`)."""
     C[C_Q, g], C[C_KIND, g] = q0, kind
-    C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g] = row[0], row[1], row[2], row[3], row[4]
-    C[C_CR, g], C[C_2AL, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7], row[8]
-    C[C_A, g], C[C_B, g], C[C_S, g] = row[9], row[10], row[11]
+    C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g] = row[0], row[1], row[2], row[3], row[4]
+    C[C_S4, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7]
+    C[C_A, g], C[C_B, g], C[C_S, g] = row[8], row[9], row[10]
 
 
 @nb.njit(**JIT)
@@ -202,42 +206,46 @@ def put_rows_of(C, q, P, n, jo2):
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
-def _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR):
-    """sK, sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache)."""
+def _depth(E, AP2, AM2, A2, GL, S4, K, KR):
+    """den, den sK, den sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache).
+
+    With den = (1+alpha)^2 - (1-alpha)^2 E^2, the columns hold 2 a, G_L / E and 4 a b' / E^2 times den (or den^2),
+    so den cancels from RK and RR (one reciprocal serves both) and no division by den is made.
+    """
     E2 = E * E
-    f = Q2 / (AP2 - AM2 * E2)
-    a2 = 2.0 * f * AP
-    a2E, G_L, s4ab = a2 * E, A2L * f * E, a2 * a2 * CR * E2
-    sK = math.sqrt(K * K + s4ab)
-    sR = math.sqrt(KR * KR + s4ab)
-    RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
-    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
-    return sK, sR, RK, RR
+    den = AP2 - AM2 * E2
+    Kd, KRd, s4 = K * den, KR * den, S4 * E2
+    sK = math.sqrt(Kd * Kd + s4)
+    sR = math.sqrt(KRd * KRd + s4)
+    aE, G_L = A2 * E, GL * E
+    dK, dR = (G_L + Kd) * (A2 + Kd + sK), (G_L + KRd) * (A2 + KRd + sR)
+    r = 1.0 / (dK * dR)
+    return den, sK, sR, sK * (aE + Kd + sK) * dR * r, sR * (aE + KRd + sR) * dK * r
 
 
 @nb.njit(inline="always", **JIT)
-def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
+def _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, libm):
     """The shared quantities of the depth average (see pbrlab.models.takache); ``libm``: the C library's exp."""
     dL = X * KL
     E = math.exp(-dL) if libm else exp(-dL)
-    sK, sR, RK, RR = _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR)
-    return dL, E, sK, sR, RK, RR
+    den, sK, sR, RK, RR = _depth(E, AP2, AM2, A2, GL, S4, K, KR)
+    return dL, E, den, sK, sR, RK, RR
 
 
 @nb.njit(inline="always", **JIT)
-def _combine(lK, lR, dL, sK, sR, K, A, B, S):
-    """<J_O2> s on the usual branch from lK = log((1 - E) RK + E), lR = log((1 - E) RR + E)."""
-    inv = 1.0 / (dL * sK * sR)
-    I_K = (lK + dL) * sR * inv
-    I_R = (lR + dL) * sK * inv
+def _combine(lK, lR, dL, den, sK, sR, K, A, B, S):
+    """<J_O2> s on the usual branch from lK = log((1 - E) RK + E), lR = log((1 - E) RR + E) and den sK, den sR."""
+    r = den / (dL * sK * sR)
+    I_K = (lK + dL) * sR * r
+    I_R = (lR + dL) * sK * r
     return (A * (1.0 - K * I_K) - B * I_R) * S
 
 
 @nb.njit(inline="always", **JIT)
-def _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
+def _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
     """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0), vectorizable."""
-    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, False)
-    return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, sK, sR, K, A, B, S)
+    dL, E, den, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, False)
+    return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, den, sK, sR, K, A, B, S)
 
 
 @nb.njit(inline="always", **JIT)
@@ -249,15 +257,15 @@ def _thin(s, R, ex, E):
 
 
 @nb.njit(**JIT)
-def _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
+def _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
     """<J_O2> s of the plant on the thin-culture branch dL <= 1 from the column of its light (:func:`_plant_row`).
 
     Called by a lane of :func:`rates` and by the scalar :func:`mu` with the same column (same bits), with the C
     library's exp, log1p and expm1.
     """
-    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, True)
+    dL, E, den, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, True)
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)  # shared by I(K) and I(K_R)
-    return (A * (1.0 - K * _thin(sK, RK, ex, E)) - B * _thin(sR, RR, ex, E)) * S
+    return (A * (1.0 - K * _thin(sK / den, RK, ex, E)) - B * _thin(sR / den, RR, ex, E)) * S
 
 
 @nb.njit(inline="always", **JIT)
@@ -274,7 +282,7 @@ def mean_light(X, q0, P):
     return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
 
 
-NSTAGE = 5
+NSTAGE = 6
 """Rows of the scratch of :func:`rates` (one column per lane)."""
 
 
@@ -290,37 +298,43 @@ def rates(X, C, n, out, P, jo2, S):
     operations in the same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
     instead of waiting on one long chain of dependent operations.
     """
+    special = 0  # lanes of a thin culture or of the simplified model, counted in lanes
     for g in range(n):
-        S[0, g] = exp(-(X[g] * C[C_KL, g]))
+        dL = X[g] * C[C_KL, g]
+        S[0, g] = exp(-dL)
+        special += 0 if (dL > 1.0) & (C[C_KIND, g] == TAKACHE) else 1
     for g in range(n):
         E = S[0, g]
-        sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g], C[C_2AL, g],
-                                C[C_K, g], C[C_KR, g])
+        den, sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g], C[C_K, g],
+                                     C[C_KR, g])
         S[1, g] = (1.0 - E) * RK + E
         S[2, g] = (1.0 - E) * RR + E
         S[3, g] = sK
         S[4, g] = sR
+        S[5, g] = den
     for g in range(n):
         S[1, g] = log(S[1, g])
         S[2, g] = log(S[2, g])
     for g in range(n):
-        out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g], C[C_B, g],
-                          C[C_S, g])
+        out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[5, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g],
+                          C[C_B, g], C[C_S, g])
+    if special == 0:
+        return
     for g in range(n):
         if C[C_KIND, g] != TAKACHE:
             out[g] = _haldane(X[g], C[C_Q, g], P[g])
         elif not X[g] * C[C_KL, g] > 1.0:
-            out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g],
-                                C[C_2AL, g], C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+            out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
+                                C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
 
 
 # -- scalar front ends (one light, one X) --------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
 def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
-    KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
+    KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
     if X * KL > 1.0:
-        return _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
-    return _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
+        return _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
+    return _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
 
 
 @nb.njit(**JIT)

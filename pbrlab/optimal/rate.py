@@ -79,27 +79,32 @@ def mean_oxygen_rate(X, q0, P: Any):
     E = ca.exp(-dL)
     E2 = E * E
     ap, am = 1.0 + alpha, 1.0 - alpha
-    f = (2.0 * q0) / (ap * ap - (am * am) * E2)
-    a2 = 2.0 * f * ap
-    a2E = a2 * E
-    G_L = 2.0 * alpha * f * E
-    s4ab = a2 * a2 * (am / ap) * E2
+    a = 4.0 * q0 * ap  # the columns of kernels._plant_row: 2 a, G_L / E and 4 a b' / E^2, times den (or den^2)
+    GL = 4.0 * alpha * q0
+    S4 = (a * a) * (am / ap)
+    den = ap * ap - (am * am) * E2
     Kc, KR = P[K.P_K], P[K.P_KR]
-    sK = ca.sqrt(Kc * Kc + s4ab)
-    sR = ca.sqrt(KR * KR + s4ab)
-    RK = sK * (a2E + Kc + sK) / ((G_L + Kc) * (a2 + Kc + sK))
-    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
+    Kd, KRd, s4 = Kc * den, KR * den, S4 * E2
+    sK = ca.sqrt(Kd * Kd + s4)  # den sK, den sR
+    sR = ca.sqrt(KRd * KRd + s4)
+    aE, G_L = a * E, GL * E
+    dK, dR = (G_L + Kd) * (a + Kd + sK), (G_L + KRd) * (a + KRd + sR)
+    # the compiled reciprocal 1 / (dK dR), times both numerators; CasADi rewrites x * (1 / y) as x / y, which
+    # rounds otherwise: 2 / (2 y) is the same reciprocal bit for bit (2 y is exact), kept as a product
+    r = 2.0 / (2.0 * (dK * dR))
+    RK = sK * (aE + Kd + sK) * dR * r
+    RR = sR * (aE + KRd + sR) * dK * r
     # usual branch (dL > 1): evaluated at dL = 2 where not selected, so 1/dL stays finite
     dLu = ca.if_else(usual, dL, 2.0)
     Eu = ca.if_else(usual, E, np.exp(-2.0))
-    inv = 1.0 / (dLu * sK * sR)
-    IK_u = (ca.log((1.0 - Eu) * RK + Eu) + dLu) * sR * inv
-    IR_u = (ca.log((1.0 - Eu) * RR + Eu) + dLu) * sK * inv
+    ru = den / (dLu * sK * sR)
+    IK_u = (ca.log((1.0 - Eu) * RK + Eu) + dLu) * sR * ru
+    IR_u = (ca.log((1.0 - Eu) * RR + Eu) + dLu) * sK * ru
     # thin branch (dL <= 1): evaluated at dL = 1/2 where not selected, so 1/E stays finite
     dLt = ca.if_else(usual, 0.5, dL)
     Et = ca.if_else(usual, np.exp(-0.5), E)
-    IK_t = _thin(sK, RK, dLt, Et)
-    IR_t = _thin(sR, RR, dLt, Et)
+    IK_t = _thin(sK / den, RK, dLt, Et)
+    IR_t = _thin(sR / den, RR, dLt, Et)
     I_K = ca.if_else(usual, IK_u, IK_t)
     I_R = ca.if_else(usual, IR_u, IR_t)
     return P[K.P_C1] * Ea * (1.0 - Kc * I_K) - P[K.P_C2] * I_R
