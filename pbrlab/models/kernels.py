@@ -50,7 +50,7 @@ import numpy as np
 from .. import jit as nb
 from .domain import Q0_MAX, X_MAX
 from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
-from .vmath import JIT, exp, log
+from .vmath import EXP_NORMAL, JIT, exp, exp_normal, is_normal, log, log_normal
 
 TAKACHE, SIMPLIFIED = 0.0, 1.0
 """Kind codes in entry 0 of a packed model."""
@@ -129,11 +129,17 @@ def _fit(q0, qmin, qmax, eai, eas, esi, ess):
 
 
 @nb.njit(inline="always", **JIT)
-def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
-    """(Ea, kappa, alpha): kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
-    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess)
+def _light_lq(lq, eai, eas, esi, ess, b):
+    """(Ea, kappa, alpha) from lq = log of the clipped light: kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
+    Ea, Es = eai + eas * lq, esi + ess * lq
     kappa = math.sqrt(Ea * (Ea + (2.0 * b) * Es))
     return Ea, kappa, Ea / kappa
+
+
+@nb.njit(inline="always", **JIT)
+def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
+    """(Ea, kappa, alpha) at q0 (the fits of :func:`_fit`)."""
+    return _light_lq(log(min(max(q0, qmin), qmax)), eai, eas, esi, ess, b)
 
 
 @nb.njit(inline="always", **JIT)
@@ -194,14 +200,24 @@ def put_rows_of(C, q, P, n, jo2):
     """:func:`put_rows` for one packed model P (1-D) shared by all n columns: the same bits, in SIMD lanes.
 
     The parameters are read once, outside the loop over the lights, so that the loop is plain
-    arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes.
+    arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes. The log is
+    :func:`~pbrlab.models.vmath.log_normal`; a column whose clipped light is not a positive normal number
+    (nan, or a subnormal q0_fit_min) is made again with the full log.
     """
     qmin, qmax, eai, eas, esi, ess, b = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
     L, K, KR, C1, C2, kind = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[0]
     scale = 1.0 if jo2 else P[P_CONV]
+    odd = 0
     for g in range(n):
-        Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
+        qc = min(max(q[g], qmin), qmax)
+        odd += 0 if is_normal(qc) else 1
+        Ea, kappa, alpha = _light_lq(log_normal(qc), eai, eas, esi, ess, b)
         _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
+    if odd:
+        for g in range(n):
+            if not is_normal(min(max(q[g], qmin), qmax)):
+                Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
+                _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
 
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
@@ -299,10 +315,12 @@ def rates(X, C, n, out, P, jo2, S):
     instead of waiting on one long chain of dependent operations.
     """
     special = 0  # lanes of a thin culture or of the simplified model, counted in lanes
+    odd = 0  # lanes where exp_normal or log_normal does not hold
     for g in range(n):
         dL = X[g] * C[C_KL, g]
-        S[0, g] = exp(-dL)
+        S[0, g] = exp_normal(-dL)
         special += 0 if (dL > 1.0) & (C[C_KIND, g] == TAKACHE) else 1
+        odd += 0 if dL <= EXP_NORMAL else 1
     for g in range(n):
         E = S[0, g]
         den, sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g], C[C_K, g],
@@ -313,12 +331,14 @@ def rates(X, C, n, out, P, jo2, S):
         S[4, g] = sR
         S[5, g] = den
     for g in range(n):
-        S[1, g] = log(S[1, g])
-        S[2, g] = log(S[2, g])
+        yK, yR = S[1, g], S[2, g]
+        odd += 0 if is_normal(yK) & is_normal(yR) else 1
+        S[1, g] = log_normal(yK)
+        S[2, g] = log_normal(yR)
     for g in range(n):
         out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[5, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g],
                           C[C_B, g], C[C_S, g])
-    if special == 0:
+    if special == 0 and odd == 0:
         return
     for g in range(n):
         if C[C_KIND, g] != TAKACHE:
@@ -326,6 +346,9 @@ def rates(X, C, n, out, P, jo2, S):
         elif not X[g] * C[C_KL, g] > 1.0:
             out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
                                 C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+        elif odd:  # the usual branch with exp and log for every argument (a dense culture: E may underflow)
+            out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
+                            C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
 
 
 # -- scalar front ends (one light, one X) --------------------------------------------------------------------------

@@ -71,23 +71,43 @@ _X_HI, _X_LO = 710.0, -746.0  # beyond these exp is inf and 0; the scaling below
 
 
 @nb.njit(inline="always", **JIT)
-def exp(x):
-    """e**x for a float64 x, within 1 ulp (vectorizable: no call, no branch that LLVM cannot make a select)."""
-    xc = min(max(x, _X_LO), _X_HI)
-    t = xc * _INV_LN2 + _SHIFT
+def _exp_parts(x):
+    """(y, k) with e**x = y 2**k, y in [sqrt(1/2), sqrt(2)], for a finite x in [_X_LO, _X_HI]."""
+    t = x * _INV_LN2 + _SHIFT
     kf = t - _SHIFT  # k = round(x / ln 2)
     k = as_int(t) - _SHIFT_BITS
-    hi = xc - kf * _LN2_HI  # exact
+    hi = x - kf * _LN2_HI  # exact
     lo = kf * _LN2_LO
     r = hi - lo
     dr = (hi - r) - lo  # r + dr = x - k ln 2 to about 2**-100
     p = r * r * (_E2 + r * (_E3 + r * (_E4 + r * (_E5 + r * (_E6 + r * (_E7 + r * (_E8 + r * (
         _E9 + r * (_E10 + r * (_E11 + r * (_E12 + r * _E13)))))))))))
-    y = 1.0 + (r + (p + dr))
+    return 1.0 + (r + (p + dr)), k
+
+
+@nb.njit(inline="always", **JIT)
+def exp(x):
+    """e**x for a float64 x, within 1 ulp (vectorizable: no call, no branch that LLVM cannot make a select)."""
+    y, k = _exp_parts(min(max(x, _X_LO), _X_HI))
     k1 = k >> 1  # two powers of two, each a normal number, so that subnormal results round once
     k2 = k - k1
     y = y * as_float((k1 + 1023) << 52) * as_float((k2 + 1023) << 52)
     return y if x == x else x
+
+
+EXP_NORMAL = 708.0
+"""|x| up to which :func:`exp_normal` holds: e**x is a normal number there."""
+
+
+@nb.njit(inline="always", **JIT)
+def exp_normal(x):
+    """The bits of :func:`exp` for -EXP_NORMAL <= x <= EXP_NORMAL (meaningless elsewhere, nan included).
+
+    The same range reduction and polynomial, without the clamp, the nan test and the second power of
+    two that :func:`exp` needs for the other arguments (a caller tests the range and redoes the rest).
+    """
+    y, k = _exp_parts(x)
+    return y * as_float((k + 1023) << 52)
 
 
 # -- log ---------------------------------------------------------------------------------------------------------
@@ -103,10 +123,8 @@ _NAN = float("nan")
 
 
 @nb.njit(inline="always", **JIT)
-def log(x):
-    """Natural logarithm of a float64 x, within 1 ulp (vectorizable, as :func:`exp`)."""
-    sub = x < _TINY
-    xs = x * _TWO54 if sub else x
+def _log_of(xs, sub):
+    """log of x = xs (sub False) or of x = xs 2**-54 (sub True: xs = x 2**54, x subnormal), xs positive normal."""
     ix = as_int(xs)
     tmp = ix - _SQRT_HALF_BITS
     k = tmp >> 52  # x = 2**k z, z in [sqrt(1/2), sqrt(2))
@@ -118,10 +136,29 @@ def log(x):
     z2 = s * s
     w = z2 * z2
     R = z2 * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7))) + w * (_LG2 + w * (_LG4 + w * _LG6))
-    y = dk * _LN2_HI - ((hfsq - (s * (hfsq + R) + dk * _LN2_LO)) - f)
+    return dk * _LN2_HI - ((hfsq - (s * (hfsq + R) + dk * _LN2_LO)) - f)
+
+
+@nb.njit(inline="always", **JIT)
+def log(x):
+    """Natural logarithm of a float64 x, within 1 ulp (vectorizable, as :func:`exp`)."""
+    sub = x < _TINY
+    y = _log_of(x * _TWO54 if sub else x, sub)
     if not x > 0.0:
         y = -_INF if x == 0.0 else _NAN
     return x if x == _INF else y
 
 
-__all__ = ["JIT", "as_float", "as_int", "exp", "log"]
+@nb.njit(inline="always", **JIT)
+def log_normal(x):
+    """The bits of :func:`log` for a positive normal finite x (meaningless elsewhere: see :func:`is_normal`)."""
+    return _log_of(x, False)
+
+
+@nb.njit(inline="always", **JIT)
+def is_normal(x):
+    """Whether x is a positive normal finite float64, where :func:`log_normal` holds (nan: False; no branch)."""
+    return (x >= _TINY) & (x < _INF)
+
+
+__all__ = ["EXP_NORMAL", "JIT", "as_float", "as_int", "exp", "exp_normal", "is_normal", "log", "log_normal"]

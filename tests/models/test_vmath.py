@@ -9,7 +9,13 @@ import numba as nb
 import numpy as np
 import pytest
 
+from pbrlab import jit
 from pbrlab.models import vmath
+
+# numba code outside pbrlab that calls an inline="always" function of pbrlab must find numba loaded: typing a
+# lazy stand-in inside such a caller (jit.LazyDispatcher._numba_type_) inlines the callee's IR with its globals
+# unresolved (NameError: as_int), so this file, run alone, loads numba before compiling its loops
+jit.load()
 
 LONG = np.finfo(np.longdouble).nmant >= 63
 needs_long = pytest.mark.skipif(not LONG, reason="needs an extended-precision long double (x86)")
@@ -64,3 +70,30 @@ def test_special_values_as_the_c_library():
     with np.errstate(all="ignore"):
         np.testing.assert_array_equal(_exp(x), np.exp(x))
         np.testing.assert_array_equal(_log(y), np.log(y))
+
+
+@nb.njit
+def _normal_forms(x, y):
+    e, lg, ok = np.empty_like(x), np.empty_like(y), np.empty(y.size, dtype=np.bool_)
+    for i in range(x.size):
+        e[i] = vmath.exp_normal(x[i])
+    for i in range(y.size):
+        lg[i], ok[i] = vmath.log_normal(y[i]), vmath.is_normal(y[i])
+    return e, lg, ok
+
+
+def test_the_normal_forms_give_the_bits_of_exp_and_log_where_they_hold():
+    """exp_normal on [-EXP_NORMAL, EXP_NORMAL] and log_normal on the positive normal numbers are exp and log, bit
+    for bit (the lanes of kernels.rates use them there and redo every other lane with exp and log)."""
+    rng = np.random.default_rng(9)
+    E = vmath.EXP_NORMAL
+    x = np.concatenate([rng.uniform(-E, E, 300_000), [-E, E, 0.0, -0.0], np.arange(-1021, 1022) * np.log(2.0)])
+    y = np.concatenate([10.0 ** rng.uniform(-307.6, 308.2, 300_000), [np.finfo(float).tiny, np.finfo(float).max,
+                                                                     1.0, np.sqrt(0.5)]])
+    e, lg, ok = _normal_forms(x, y)
+    assert np.all(np.exp(-E) >= np.finfo(float).tiny) and np.isfinite(np.exp(E))  # e**x is normal on the range
+    np.testing.assert_array_equal(e, _exp(x))
+    np.testing.assert_array_equal(lg, _log(y))
+    assert ok.all()
+    odd = np.array([0.0, -0.0, -1.0, 5e-324, np.finfo(float).tiny * (1 - 2**-52), np.inf, -np.inf, np.nan])
+    assert not _normal_forms(x[:1], odd)[2].any()
