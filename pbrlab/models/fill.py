@@ -11,7 +11,8 @@ neighbours, the chunking or the threads.
 
 Threads
 -------
-From :data:`PAR_MIN` entries the array is cut into pieces of at most :data:`PIECE` entries, claimed one
+From :data:`PAR_MIN` entries the array is cut into pieces of at most :data:`PIECE` entries, shrinking to
+:data:`PIECE_MIN` as the work runs out (so that the threads end together), claimed one
 at a time by the calling thread and ``numba.get_num_threads() - 1`` helper threads as they come free (the
 compiled :func:`fill` releases the GIL). A thread the machine deschedules delays only the piece it holds,
 not a fixed half of the array; a helper that a busy machine starts late finds the work done, and the
@@ -43,6 +44,9 @@ PAR_MIN = 8192
 """Entries from which :func:`evaluate` runs on all numba threads (fewer: the calling thread alone)."""
 PIECE = 1 << 15
 """Most entries of one piece of work of a thread (about 0.5 ms of it)."""
+PIECE_MIN = 1 << 12
+"""Fewest entries of a piece, but for the last one: the pieces shrink as the work runs out (guided), so that the
+threads end within about one such piece (60 µs) of each other."""
 
 
 @nb.njit(**JIT)
@@ -81,19 +85,20 @@ def fill(what, X, q0, P, out, lo, hi):
     C = np.empty((NLC, W))
     Pw = np.broadcast_to(P, (W, P.size))  # the one model of every lane, as rates reads it (no copy)
     S = np.empty((NSTAGE, W))
-    made = 0  # the columns of C that hold the lights of the last chunk
+    made = 0  # the columns of C that hold the lights of the last chunk (and the model's rows: the first is widest)
+    times_x = what == RATE
     for a in range(lo, hi, W):
         n = min(W, hi - a)
         q = q0[a:a + n]
         x = X[a:a + n]
-        bad += _outside(x, q, n)
         if n > made or not _same_lights(C, q, n):
-            put_rows_of(C, q, P, n, jo2)
+            put_rows_of(C, q, P, n, jo2, made > 0)
             made = n
         r = out[a:a + n]
         rates(x, C, n, r, Pw, jo2, S)
-        if what == RATE:
-            for g in range(n):
+        for g in range(n):  # the domain check, and r_X = mu X, in one pass
+            bad += 1 - int(in_domain(x[g], q[g]))
+            if times_x:
                 r[g] *= x[g]
     return bad
 
@@ -123,13 +128,17 @@ def _executor() -> tuple[Any, int]:
 
 
 class _Pieces:
-    """The pieces of one call, claimed one at a time by whichever thread is free (the caller's among them)."""
+    """The pieces of one call, claimed one at a time by whichever thread is free (the caller's among them).
 
-    def __init__(self, args: tuple, n: int, piece: int) -> None:
-        self.args, self.n, self.piece = args, n, piece
+    A piece is a share of what is left unclaimed, 1 / (2 threads) of it, in whole chunks of W, within
+    [PIECE_MIN, piece] (guided scheduling): large while much is left, small at the end.
+    """
+
+    def __init__(self, args: tuple, n: int, piece: int, threads: int) -> None:
+        self.args, self.n, self.piece, self.share = args, n, piece, 2 * threads
         self.lock = threading.Lock()
         self.next = 0
-        self.left = -(-n // piece)
+        self.left = n  # entries not filled yet
         self.done = threading.Event()
         self.error: BaseException | None = None
         self.bad = 0  # entries outside the model domain, summed over the pieces
@@ -141,15 +150,18 @@ class _Pieces:
                 lo = self.next
                 if lo >= self.n:
                     return
-                self.next = lo + self.piece
+                size = -(-(self.n - lo) // self.share)
+                size = -(-min(self.piece, max(PIECE_MIN, size)) // W) * W
+                hi = min(self.n, lo + size)
+                self.next = hi
             bad = 0
             try:
-                bad = fill(*self.args, lo, min(self.n, lo + self.piece))
+                bad = fill(*self.args, lo, hi)
             except BaseException as e:  # handed to the caller; the count below still ends the wait
                 self.error = e
             with self.lock:
                 self.bad += bad
-                self.left -= 1
+                self.left -= hi - lo
                 if self.left == 0:
                     self.done.set()
 
@@ -189,7 +201,7 @@ def evaluate(what: int, X: ArrayLike, q0: ArrayLike, P: np.ndarray) -> np.ndarra
         bad = fill(what, Xf, qf, Pc, out, 0, n)
     else:
         piece = -(-min(PIECE, -(-n // threads)) // W) * W  # whole chunks of W, at least one piece a thread
-        job = _Pieces((what, Xf, qf, Pc, out), n, piece)
+        job = _Pieces((what, Xf, qf, Pc, out), n, piece, threads)
         try:
             pool, workers = _executor()
             for _ in range(min(threads - 1, workers)):
@@ -208,4 +220,4 @@ def evaluate(what: int, X: ArrayLike, q0: ArrayLike, P: np.ndarray) -> np.ndarra
     return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 
-__all__ = ["PAR_MIN", "PIECE", "evaluate", "fill"]
+__all__ = ["PAR_MIN", "PIECE", "PIECE_MIN", "evaluate", "fill"]

@@ -175,12 +175,14 @@ def _row_of(q0, Ea, kappa, alpha, P, jo2):
 
 
 @nb.njit(inline="always", **JIT)
-def _put(C, g, q0, kind, row):
-    """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`)."""
-    C[C_Q, g], C[C_KIND, g] = q0, kind
+def _put(C, g, q0, kind, row, model=True):
+    """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`); with ``model``
+    False, only the rows that depend on the light (C_Q, C_KL .. C_S4, C_A)."""
+    C[C_Q, g] = q0
     C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g] = row[0], row[1], row[2], row[3], row[4]
-    C[C_S4, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7]
-    C[C_A, g], C[C_B, g], C[C_S, g] = row[8], row[9], row[10]
+    C[C_S4, g], C[C_A, g] = row[5], row[8]
+    if model:
+        C[C_KIND, g], C[C_K, g], C[C_KR, g], C[C_B, g], C[C_S, g] = kind, row[6], row[7], row[9], row[10]
 
 
 @nb.njit(**JIT)
@@ -196,8 +198,11 @@ def put_rows(C, q, P, n, jo2):
 
 
 @nb.njit(**JIT)
-def put_rows_of(C, q, P, n, jo2):
+def put_rows_of(C, q, P, n, jo2, light_only=False):
     """:func:`put_rows` for one packed model P (1-D) shared by all n columns: the same bits, in SIMD lanes.
+
+    With ``light_only``, the rows of the model alone (C_KIND, C_K, C_KR, C_B, C_S) are taken as already made
+    in these columns by an earlier call with the same P and ``jo2``, and only the rows of the light are written.
 
     The parameters are read once, outside the loop over the lights, so that the loop is plain
     arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes. The log is
@@ -212,12 +217,12 @@ def put_rows_of(C, q, P, n, jo2):
         qc = min(max(q[g], qmin), qmax)
         odd += 0 if is_normal(qc) else 1
         Ea, kappa, alpha = _light_lq(log_normal(qc), eai, eas, esi, ess, b)
-        _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
+        _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
     if odd:
         for g in range(n):
             if not is_normal(min(max(q[g], qmin), qmax)):
                 Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
-                _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
+                _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
 
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
