@@ -32,8 +32,8 @@ depth average is written times den = (1+alpha)^2 - (1-alpha)^2 E^2, which cancel
 share their reciprocals.
 
 The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
-(delta L > 1) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
-(delta L <= 1) takes the same column of its light, then the C library's exp, log1p and expm1, one lane at a
+(delta L > THIN) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
+(delta L <= THIN) takes the same column of its light, then the C library's exp, log1p and expm1, one lane at a
 time (:func:`rates` redoes the few such lanes; its formula divides by E and by 1 - E, so an ulp of E would
 cost several of mu: with the C library's exp it stays as the branch was before the lanes, within 1e-13 of
 :mod:`pbrlab.optimal.rate`). The simplified model is scalar, with the C library's expm1.
@@ -119,6 +119,10 @@ G_bar [µmol m^-2 s^-1]."""
 W = 64
 """Lanes: the array entries that :func:`pbrlab.models.fill.evaluate` takes side by side (the runs of a group:
 pbrlab.loop.GROUP)."""
+THIN = 0.5
+"""delta L = X kappa L [-] at and below which the plant's rate takes the thin-culture form of
+:mod:`pbrlab.models.takache` (log1p, expm1); above it the usual form, which holds within 4e-15 of the scale of
+the rate's terms from delta L 0.1 up (against a 30-digit quadrature; below, its dL + log(...) cancels)."""
 
 
 @nb.njit(inline="always", **JIT)
@@ -264,14 +268,14 @@ def _combine(lK, lR, dL, den, sK, sR, K, A, B, S):
 
 @nb.njit(inline="always", **JIT)
 def _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
-    """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0), vectorizable."""
+    """<J_O2> s on the usual branch dL > THIN (any X: E may underflow to 0), vectorizable."""
     dL, E, den, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, False)
     return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, den, sK, sR, K, A, B, S)
 
 
 @nb.njit(inline="always", **JIT)
 def _thin(s, R, ex, E):
-    """I(c) on the thin-culture branch dL <= 1, free of 0/0, given ex = expm1(-dL) / (-dL) (see models.takache)."""
+    """I(c) on the thin-culture branch dL <= THIN, free of 0/0, given ex = expm1(-dL) / (-dL) (see models.takache)."""
     x = (1.0 - E) * R / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
     return lr * ex * (R / s) / E
@@ -279,7 +283,7 @@ def _thin(s, R, ex, E):
 
 @nb.njit(**JIT)
 def _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
-    """<J_O2> s of the plant on the thin-culture branch dL <= 1 from the column of its light (:func:`_plant_row`).
+    """<J_O2> s of the plant on the thin-culture branch dL <= THIN from the column of its light (:func:`_plant_row`).
 
     Called by a lane of :func:`rates` and by the scalar :func:`mu` with the same column (same bits), with the C
     library's exp, log1p and expm1.
@@ -312,7 +316,7 @@ def rates(X, C, n, out, P, jo2, S):
     """out[g] = mu (or <J_O2> when ``jo2``, as the columns were made) at X[g] from column g of C and P[g], g < n.
 
     Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
-    lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
+    lanes of a thin culture (X kappa L <= THIN) or of the simplified model are then redone by the scalar
     :func:`_thin_rate` or :func:`_haldane`, so each lane's result depends on its own column, model and X
     only. The usual branch is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and
     divisions; the two logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same
@@ -324,7 +328,7 @@ def rates(X, C, n, out, P, jo2, S):
     for g in range(n):
         dL = X[g] * C[C_KL, g]
         S[0, g] = exp_normal(-dL)
-        special += 0 if (dL > 1.0) & (C[C_KIND, g] == TAKACHE) else 1
+        special += 0 if (dL > THIN) & (C[C_KIND, g] == TAKACHE) else 1
         odd += 0 if dL <= EXP_NORMAL else 1
     for g in range(n):
         E = S[0, g]
@@ -348,7 +352,7 @@ def rates(X, C, n, out, P, jo2, S):
     for g in range(n):
         if C[C_KIND, g] != TAKACHE:
             out[g] = _haldane(X[g], C[C_Q, g], P[g])
-        elif not X[g] * C[C_KL, g] > 1.0:
+        elif not X[g] * C[C_KL, g] > THIN:
             out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
                                 C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
         elif odd:  # the usual branch with exp and log for every argument (a dense culture: E may underflow)
@@ -360,7 +364,7 @@ def rates(X, C, n, out, P, jo2, S):
 @nb.njit(inline="always", **JIT)
 def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
     KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
-    if X * KL > 1.0:
+    if X * KL > THIN:
         return _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
     return _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
 

@@ -52,7 +52,7 @@ def light_constants(q0, P: Any):
 
 
 def _thin(s, sR, dL, E):
-    """I(c) s on dL <= 1 (kernels._thin), with the 0/0 limits as branches."""
+    """I(c) s on dL <= kernels.THIN (kernels._thin), with the 0/0 limits as branches."""
     x = (1.0 - E) * sR / E
     x_safe = ca.if_else(x == 0.0, 1.0, x)
     lr = ca.if_else(x == 0.0, 1.0, ca.log1p(x_safe) / x_safe)
@@ -75,7 +75,7 @@ def mean_oxygen_rate(X, q0, P: Any):
     """
     Ea, kappa, alpha = light_constants(q0, P)
     dL = X * (kappa * P[K.P_L])
-    usual = dL > 1.0
+    usual = dL > K.THIN
     E = ca.exp(-dL)
     E2 = E * E
     ap, am = 1.0 + alpha, 1.0 - alpha
@@ -94,15 +94,15 @@ def mean_oxygen_rate(X, q0, P: Any):
     r = 2.0 / (2.0 * (dK * dR))
     RK = sK * (aE + Kd + sK) * dR * r
     RR = sR * (aE + KRd + sR) * dK * r
-    # usual branch (dL > 1): evaluated at dL = 2 where not selected, so 1/dL stays finite
+    # usual branch (dL > THIN): evaluated at dL = 2 where not selected, so 1/dL stays finite
     dLu = ca.if_else(usual, dL, 2.0)
     Eu = ca.if_else(usual, E, np.exp(-2.0))
     ru = den / (dLu * sK * sR)
     IK_u = (ca.log((1.0 - Eu) * RK + Eu) + dLu) * sR * ru
     IR_u = (ca.log((1.0 - Eu) * RR + Eu) + dLu) * sK * ru
-    # thin branch (dL <= 1): evaluated at dL = 1/2 where not selected, so 1/E stays finite
-    dLt = ca.if_else(usual, 0.5, dL)
-    Et = ca.if_else(usual, np.exp(-0.5), E)
+    # thin branch (dL <= THIN): evaluated at dL = THIN / 2 where not selected, so 1/E stays finite
+    dLt = ca.if_else(usual, 0.5 * K.THIN, dL)
+    Et = ca.if_else(usual, np.exp(-0.5 * K.THIN), E)
     IK_t = _thin(sK / den, RK, dLt, Et)
     IR_t = _thin(sR / den, RR, dLt, Et)
     I_K = ca.if_else(usual, IK_u, IK_t)
