@@ -157,9 +157,10 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     (its own CPU time), alternating, best of ``repeat``, on the first :data:`FLOOR_PAIRS` pairs.
 
     The kernels: the domain check of each entry (0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX, made by ``fill`` on each
-    chunk), the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of
-    q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD
-    lanes; the thin cultures, X kappa L <= 1, scalar with the C library's functions), the same without thin
+    chunk, in one pass with r_X = mu X), the light constants of each entry (``put_rows_of``: a log, a square root
+    and two divisions of q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, two
+    divisions, in SIMD lanes; the thin cultures, X kappa L <= kernels.THIN, scalar with the C library's functions),
+    the same without thin
     cultures, and both together as one thread of the array call runs them (``fill``). The rate with its
     constants free is the floor of any array front end. The lean GL-64 runs on the calling thread too (numpy's
     exp and its product of 64 columns stay on one thread here: its process and thread CPU times agree), so the
@@ -182,10 +183,12 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
             K.put_rows_of(C, q0[a:a + W], P, W, False)
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
-    def check(X, q0):  # pragma: no cover - compiled
+    def check(X, q0, out):  # pragma: no cover - compiled
         bad = 0
-        for a in range(0, X.size - W + 1, W):
-            bad += fill._outside(X[a:a + W], q0[a:a + W], W)
+        for a in range(0, X.size - W + 1, W):  # fill's pass after the rate of each chunk
+            for g in range(a, a + W):
+                bad += 1 - int(K.in_domain(X[g], q0[g]))
+                out[g] *= X[g]
         return bad
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
@@ -200,7 +203,7 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     C = np.empty((K.NLC, W))
     out = np.empty(n)
     thick = np.maximum(X[:n], 2.0 / (K.light_constants_ufunc(q0[:W], P)[1].min() * P[K.P_L]))
-    calls = {"domain check (in the loop, chunk by chunk)": lambda: check(X[:n], q0[:n]),
+    calls = {"domain check and r_X = mu X (in the loop, chunk by chunk)": lambda: check(X[:n], q0[:n], out),
              "light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
              "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
              "same, no thin culture": lambda: rate_only(thick, q0[:n], P, C, out),
