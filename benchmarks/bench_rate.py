@@ -158,7 +158,7 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
 
     The kernels: the domain check of each entry (0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX, made by ``fill`` on each
     chunk, in one pass with r_X = mu X), the light constants of each entry (``put_rows_of``: a log, a square root
-    and two divisions of q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, two
+    and two divisions of q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, three
     divisions, in SIMD lanes; the thin cultures, X kappa L <= kernels.THIN, scalar with the C library's functions),
     the same without thin
     cultures, and both together as one thread of the array call runs them (``fill``). The rate with its
@@ -179,16 +179,15 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
     def constants(q0, P, C):  # pragma: no cover - compiled
+        K.put_rows_of(C, q0[:W], P, W, False)  # as fill: the model's rows once, then each chunk's light rows
         for a in range(0, q0.size - W + 1, W):
-            K.put_rows_of(C, q0[a:a + W], P, W, False)
+            K.put_rows_of(C, q0[a:a + W], P, W, False, True)
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
     def check(X, q0, out):  # pragma: no cover - compiled
         bad = 0
         for a in range(0, X.size - W + 1, W):  # fill's pass after the rate of each chunk
-            for g in range(a, a + W):
-                bad += 1 - int(K.in_domain(X[g], q0[g]))
-                out[g] *= X[g]
+            bad += fill.finish(X[a:a + W], q0[a:a + W], out[a:a + W], W, True)
         return bad
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
@@ -416,7 +415,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"{min(a.pairs, FLOOR_PAIRS):,} pairs: " + "; ".join(f"{k} {v:.1f}" for k, v in floor.items()))
     print(f"ceiling of the headline with these kernels: {fig['ceiling_one']:.1f}x on one thread, "
           f"{fig['ceiling_idle']:.1f}x on {fig['threads']} threads of an idle machine (perfect scaling); "
-          f"{gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free; "
+          f"{gl_ns / (both - floor['light constants (put_rows_of)']):.0f}x a thread were the light constants free "
+          f"(fill less put_rows_of); "
           f"goal {GOAL:g}x")
     k = min(a.pairs, 1 << 16)
     share = {b: cpus_obtained(b, X[:k], q0[:k]) for b in (1, fig["threads"])}

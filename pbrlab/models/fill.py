@@ -58,12 +58,15 @@ def _same_lights(C, q, n):
     return True
 
 
-@nb.njit(**JIT)
-def _outside(X, q, n):
-    """How many of the entries (X[g], q[g]), g < n, lie outside the model domain (:func:`~kernels.in_domain`)."""
+@nb.njit(inline="always", **JIT)
+def finish(X, q, r, n, times_x):
+    """How many of the entries (X[g], q[g]), g < n, lie outside the model domain (:func:`~kernels.in_domain`);
+    with ``times_x``, r[g] *= X[g] in the same pass (r_X = mu X)."""
     bad = 0
     for g in range(n):
         bad += 1 - int(in_domain(X[g], q[g]))
+        if times_x:
+            r[g] *= X[g]
     return bad
 
 
@@ -80,7 +83,7 @@ def fill(what, X, q0, P, out, lo, hi):
     if what == GBAR:
         for i in range(lo, hi):
             out[i] = mean_light(X[i], q0[i], P)
-        return _outside(X[lo:hi], q0[lo:hi], hi - lo)
+        return finish(X[lo:hi], q0[lo:hi], out[lo:hi], hi - lo, False)
     jo2 = what == JO2
     C = np.empty((NLC, W))
     Pw = np.broadcast_to(P, (W, P.size))  # the one model of every lane, as rates reads it (no copy)
@@ -96,10 +99,7 @@ def fill(what, X, q0, P, out, lo, hi):
             made = n
         r = out[a:a + n]
         rates(x, C, n, r, Pw, jo2, S)
-        for g in range(n):  # the domain check, and r_X = mu X, in one pass
-            bad += 1 - int(in_domain(x[g], q[g]))
-            if times_x:
-                r[g] *= x[g]
+        bad += finish(x, q, r, n, times_x)  # the domain check, and r_X = mu X, in one pass
     return bad
 
 
@@ -220,4 +220,4 @@ def evaluate(what: int, X: ArrayLike, q0: ArrayLike, P: np.ndarray) -> np.ndarra
     return out.reshape(shape)[()] if shape == () else out.reshape(shape)
 
 
-__all__ = ["PAR_MIN", "PIECE", "PIECE_MIN", "evaluate", "fill"]
+__all__ = ["PAR_MIN", "PIECE", "PIECE_MIN", "evaluate", "fill", "finish"]

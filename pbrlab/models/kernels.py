@@ -27,9 +27,8 @@ Rows of constants
 The optics of the plant depend on q0 only; :func:`light_constants` returns them
 (Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]). What the rate needs of (q0, plant) is one column
 of :data:`NLC` values (:func:`put_rows`; rows ``C_*``), computed once per light, so that the
-per-X part (:func:`rates`) is an exp, two logs, two square roots and two divisions (besides the logs' own): the
-depth average is written times den = (1+alpha)^2 - (1-alpha)^2 E^2, which cancels from every ratio, and the ratios
-share their reciprocals.
+per-X part (:func:`rates`) is an exp, two logs, two square roots and three divisions (besides the logs' own): the
+depth average is written times den = (1+alpha)^2 - (1-alpha)^2 E^2, which cancels from every ratio.
 
 The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
 (delta L > THIN) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
@@ -126,9 +125,15 @@ the rate's terms from delta L 0.1 up (against a 30-digit quadrature; below, its 
 
 
 @nb.njit(inline="always", **JIT)
+def _clip(q0, qmin, qmax):
+    """q0 clipped to the fits' range [qmin, qmax] [µmol m^-2 s^-1]."""
+    return min(max(q0, qmin), qmax)
+
+
+@nb.njit(inline="always", **JIT)
 def _fit(q0, qmin, qmax, eai, eas, esi, ess):
     """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax]."""
-    lq = log(min(max(q0, qmin), qmax))
+    lq = log(_clip(q0, qmin, qmax))
     return eai + eas * lq, esi + ess * lq
 
 
@@ -143,7 +148,7 @@ def _light_lq(lq, eai, eas, esi, ess, b):
 @nb.njit(inline="always", **JIT)
 def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
     """(Ea, kappa, alpha) at q0 (the fits of :func:`_fit`)."""
-    return _light_lq(log(min(max(q0, qmin), qmax)), eai, eas, esi, ess, b)
+    return _light_lq(log(_clip(q0, qmin, qmax)), eai, eas, esi, ess, b)
 
 
 @nb.njit(inline="always", **JIT)
@@ -217,15 +222,16 @@ def put_rows_of(C, q, P, n, jo2, light_only=False):
     L, K, KR, C1, C2, kind = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[0]
     scale = 1.0 if jo2 else P[P_CONV]
     odd = 0
-    for g in range(n):
-        qc = min(max(q[g], qmin), qmax)
+    for g in range(n):  # in lanes, with log_normal
+        qc = _clip(q[g], qmin, qmax)
         odd += 0 if is_normal(qc) else 1
         Ea, kappa, alpha = _light_lq(log_normal(qc), eai, eas, esi, ess, b)
         _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
-    if odd:
+    if odd:  # the columns of an odd light again, with log
         for g in range(n):
-            if not is_normal(min(max(q[g], qmin), qmax)):
-                Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
+            qc = _clip(q[g], qmin, qmax)
+            if not is_normal(qc):
+                Ea, kappa, alpha = _light_lq(log(qc), eai, eas, esi, ess, b)
                 _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
 
 
@@ -235,7 +241,8 @@ def _depth(E, AP2, AM2, A2, GL, S4, K, KR):
     """den, den sK, den sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache).
 
     With den = (1+alpha)^2 - (1-alpha)^2 E^2, the columns hold 2 a, G_L / E and 4 a b' / E^2 times den (or den^2),
-    so den cancels from RK and RR (one reciprocal serves both) and no division by den is made.
+    so den cancels from RK and RR and no division by den is made. (One reciprocal of the product of both
+    denominators would save a division, but that product, about (K K_R)^2 den^4, overflows for K near 1e147.)
     """
     E2 = E * E
     den = AP2 - AM2 * E2
@@ -243,9 +250,9 @@ def _depth(E, AP2, AM2, A2, GL, S4, K, KR):
     sK = math.sqrt(Kd * Kd + s4)
     sR = math.sqrt(KRd * KRd + s4)
     aE, G_L = A2 * E, GL * E
-    dK, dR = (G_L + Kd) * (A2 + Kd + sK), (G_L + KRd) * (A2 + KRd + sR)
-    r = 1.0 / (dK * dR)
-    return den, sK, sR, sK * (aE + Kd + sK) * dR * r, sR * (aE + KRd + sR) * dK * r
+    RK = sK * (aE + Kd + sK) / ((G_L + Kd) * (A2 + Kd + sK))
+    RR = sR * (aE + KRd + sR) / ((G_L + KRd) * (A2 + KRd + sR))
+    return den, sK, sR, RK, RR
 
 
 @nb.njit(inline="always", **JIT)
@@ -315,13 +322,16 @@ NSTAGE = 6
 def rates(X, C, n, out, P, jo2, S):
     """out[g] = mu (or <J_O2> when ``jo2``, as the columns were made) at X[g] from column g of C and P[g], g < n.
 
-    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
-    lanes of a thin culture (X kappa L <= THIN) or of the simplified model are then redone by the scalar
-    :func:`_thin_rate` or :func:`_haldane`, so each lane's result depends on its own column, model and X
-    only. The usual branch is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and
-    divisions; the two logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same
-    operations in the same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
-    instead of waiting on one long chain of dependent operations.
+    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes). The usual branch is
+    :func:`_thick` cut into four loops over the lanes (the exp; the square roots and divisions; the two logs; the
+    combination), their intermediates in the scratch S (NSTAGE, >= n), with the exp and log of
+    :func:`~pbrlab.models.vmath.exp_normal` and :func:`~pbrlab.models.vmath.log_normal`: where their arguments are
+    ordinary ones these are the bits of ``exp`` and ``log``, so the same operations in the same order give the bits
+    of :func:`_thick`, but each loop's chain is short, so the CPU overlaps many lanes instead of waiting on one long
+    chain of dependent operations. The lanes are counted as they go; when none is special this is all. Otherwise a
+    scalar pass redoes, lane by lane, a thin culture (X kappa L <= THIN) with :func:`_thin_rate`, the simplified
+    model with :func:`_haldane`, and (when some lane's exp or log argument was not an ordinary one: delta L > 708,
+    a nan) the usual branch with :func:`_thick`, so each lane's result depends on its own column, model and X only.
     """
     special = 0  # lanes of a thin culture or of the simplified model, counted in lanes
     odd = 0  # lanes where exp_normal or log_normal does not hold

@@ -88,12 +88,8 @@ def mean_oxygen_rate(X, q0, P: Any):
     sK = ca.sqrt(Kd * Kd + s4)  # den sK, den sR
     sR = ca.sqrt(KRd * KRd + s4)
     aE, G_L = a * E, GL * E
-    dK, dR = (G_L + Kd) * (a + Kd + sK), (G_L + KRd) * (a + KRd + sR)
-    # the compiled reciprocal 1 / (dK dR), times both numerators; CasADi rewrites x * (1 / y) as x / y, which
-    # rounds otherwise: 2 / (2 y) is the same reciprocal bit for bit (2 y is exact), kept as a product
-    r = 2.0 / (2.0 * (dK * dR))
-    RK = sK * (aE + Kd + sK) * dR * r
-    RR = sR * (aE + KRd + sR) * dK * r
+    RK = sK * (aE + Kd + sK) / ((G_L + Kd) * (a + Kd + sK))
+    RR = sR * (aE + KRd + sR) / ((G_L + KRd) * (a + KRd + sR))
     # usual branch (dL > THIN): evaluated at dL = 2 where not selected, so 1/dL stays finite
     dLu = ca.if_else(usual, dL, 2.0)
     Eu = ca.if_else(usual, E, np.exp(-2.0))

@@ -19,7 +19,8 @@ from pbrlab.models import PlantParams, SimplifiedParams, TakacheModel, fill, ker
 from pbrlab.models.domain import as_state
 
 MODELS = [PlantParams(), PlantParams(b=0.3, L=0.1), PlantParams(q0_fit_min=50.0, q0_fit_max=2000.0, J_resp=1e-3),
-          SimplifiedParams()]
+          SimplifiedParams(),
+          PlantParams(q0_fit_min=5e-324, Es_slope=0.5)]  # a subnormal clipped light: put_rows_of's redo with log
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -43,13 +44,19 @@ def _want(what: int, X: np.ndarray, q: np.ndarray, P: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("p", MODELS, ids=range(len(MODELS)))
 def test_put_rows_of_gives_the_columns_of_put_rows(p):
     P = kernels.pack(p)
-    q = np.concatenate([[0.0, -0.0, 1e-3, 50.0, 2000.0, 1e6], np.geomspace(1.0, 3000.0, 58)])
+    q = np.concatenate([[0.0, -0.0, 1e-310, 1e-3, 50.0, 2000.0, 1e6], np.geomspace(1.0, 3000.0, 57)])
+    other = q[::-1].copy()  # the lights of an earlier chunk
     for jo2 in (False, True):
         for n in (1, 17, kernels.W):
             one, many = np.zeros((kernels.NLC, kernels.W)), np.zeros((kernels.NLC, kernels.W))
             kernels.put_rows_of(one, q[:n], P, n, jo2)
             kernels.put_rows(many, q[:n], np.tile(P, (n, 1)), n, jo2)
             np.testing.assert_array_equal(_bits(one), _bits(many))
+            # light_only: the model's rows kept from an earlier call, the light's rows written anew
+            again = np.zeros((kernels.NLC, kernels.W))
+            kernels.put_rows_of(again, other[:n], P, n, jo2)
+            kernels.put_rows_of(again, q[:n], P, n, jo2, True)
+            np.testing.assert_array_equal(_bits(again), _bits(many))
 
 
 @pytest.mark.parametrize("what", [kernels.MU, kernels.RATE, kernels.JO2])

@@ -153,3 +153,17 @@ def test_the_packed_layout_follows_the_dataclass_fields():
     p = PlantParams()
     assert kernels.pack(p)[kernels.P_C1] == p.rho_m * p.Phi * p.K
     assert kernels.pack(SimplifiedParams(alpha_hat=0.5, Ea_hat=100.0))[kernels.M_K] == 1.5 * 100.0 / 1.0
+
+
+@pytest.mark.parametrize("name", ["K", "K_R"])
+@pytest.mark.parametrize("value", [1e-160, 1e-100, 1e100, 1e153])
+def test_the_rate_is_finite_for_extreme_half_saturation_constants(name, value):
+    """K, K_R from 1e-160 to 1e153 (valid PlantParams; K^2 stays a normal number there, as in the formula before the
+    lanes): the rate is finite on the whole domain grid, in the array path and the scalar kernel alike. A shared
+    reciprocal of both depth-average denominators, about (K K_R)^2 den^4, overflowed there from K near 1e147."""
+    X, q = (a.ravel() for a in np.meshgrid(X_GRID, Q_GRID, indexing="ij"))
+    m = TakacheModel(**{name: value})
+    with np.errstate(all="ignore"):
+        mu = m.specific_growth_rate(X, q)
+    assert np.all(np.isfinite(mu)), (X[~np.isfinite(mu)][:3], q[~np.isfinite(mu)][:3])
+    np.testing.assert_array_equal(mu, kernels.mu_ufunc(X, q, m.packed))
