@@ -157,7 +157,7 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     (its own CPU time), alternating, best of ``repeat``, on the first :data:`FLOOR_PAIRS` pairs.
 
     The kernels: the domain check of each entry (0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX, made by ``fill`` on each
-    chunk, in one pass with r_X = mu X), the light constants of each entry (``put_rows_of``: a log, a square root
+    chunk, then r_X = mu X), the light constants of each entry (``put_rows_of``: a log, a square root
     and two divisions of q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, three
     divisions, in SIMD lanes; the thin cultures, X kappa L <= kernels.THIN, scalar with the C library's functions),
     the same without thin

@@ -61,11 +61,13 @@ def _same_lights(C, q, n):
 @nb.njit(inline="always", **JIT)
 def finish(X, q, r, n, times_x):
     """How many of the entries (X[g], q[g]), g < n, lie outside the model domain (:func:`~kernels.in_domain`);
-    with ``times_x``, r[g] *= X[g] in the same pass (r_X = mu X)."""
+    with ``times_x``, then r[g] *= X[g] (r_X = mu X). Two loops: a count alone vectorizes, a count beside a store
+    to r (which might alias X) does not (measured: 2.7 ns an entry in one loop, under 1 in two)."""
     bad = 0
     for g in range(n):
         bad += 1 - int(in_domain(X[g], q[g]))
-        if times_x:
+    if times_x:
+        for g in range(n):
             r[g] *= X[g]
     return bad
 
@@ -99,7 +101,7 @@ def fill(what, X, q0, P, out, lo, hi):
             made = n
         r = out[a:a + n]
         rates(x, C, n, r, Pw, jo2, S)
-        bad += finish(x, q, r, n, times_x)  # the domain check, and r_X = mu X, in one pass
+        bad += finish(x, q, r, n, times_x)  # the domain check, and r_X = mu X
     return bad
 
 
