@@ -118,10 +118,11 @@ G_bar [µmol m^-2 s^-1]."""
 W = 64
 """Lanes: the array entries that :func:`pbrlab.models.fill.evaluate` takes side by side (the runs of a group:
 pbrlab.loop.GROUP)."""
-THIN = 0.5
+THIN = 0.1
 """delta L = X kappa L [-] at and below which the plant's rate takes the thin-culture form of
-:mod:`pbrlab.models.takache` (log1p, expm1); above it the usual form, which holds within 4e-15 of the scale of
-the rate's terms from delta L 0.1 up (against a 30-digit quadrature; below, its dL + log(...) cancels)."""
+:mod:`pbrlab.models.takache` (log1p, expm1); above it the usual form, which holds within 3.5e-16 of the scale of
+the rate's terms from delta L 0.1 up (the thin form: 2.5e-16), against the closed form in 60 digits (mpmath, itself
+checked against a quadrature); below, its dL + log(...) cancels (4.9e-16 at 0.05-0.1, 2e-15 at 0.01-0.05)."""
 
 
 @nb.njit(inline="always", **JIT)

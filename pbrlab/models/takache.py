@@ -24,7 +24,7 @@ overflow or 0/0:
 * the negative root of the quadratic enters only through sums of positive
   terms, m = c + s and R = (2aE + m)/((G_L + c)(2a + m)), with the back-face
   light G_L = 4 alpha q0 E/den computed directly (never as a difference);
-* for delta L <= THIN (0.5, :data:`pbrlab.models.kernels.THIN`),
+* for delta L <= THIN (0.1, :data:`pbrlab.models.kernels.THIN`),
   I = log1p(x)/x * exprel(-delta L) * R/E with x = (1-E) s R/E, which has the
   exact limits X -> 0 (I = 1/(c + q0)) and q0 -> 0 (I = 1/c, respiration only, never nan);
 * for delta L > THIN, I = (delta L + log(E + (1-E) s R))/(delta L s), which only
