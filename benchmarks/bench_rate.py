@@ -157,9 +157,10 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     (its own CPU time), alternating, best of ``repeat``, on the first :data:`FLOOR_PAIRS` pairs.
 
     The kernels: the domain check of each entry (0 <= X <= X_MAX, 0 <= q0 <= Q0_MAX, made by ``fill`` on each
-    chunk), the light constants of each entry (``put_rows_of``: a log, a square root and two divisions of
-    q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, six divisions, in SIMD
-    lanes; the thin cultures, X kappa L <= 1, scalar with the C library's functions), the same without thin
+    chunk, then r_X = mu X), the light constants of each entry (``put_rows_of``: a log, a square root
+    and two divisions of q0, in SIMD lanes), the rate given them (``rates``: an exp, two logs, two square roots, three
+    divisions, in SIMD lanes; the thin cultures, X kappa L <= kernels.THIN, scalar with the C library's functions),
+    the same without thin
     cultures, and both together as one thread of the array call runs them (``fill``). The rate with its
     constants free is the floor of any array front end. The lean GL-64 runs on the calling thread too (numpy's
     exp and its product of 64 columns stay on one thread here: its process and thread CPU times agree), so the
@@ -178,14 +179,15 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
     def constants(q0, P, C):  # pragma: no cover - compiled
+        K.put_rows_of(C, q0[:W], P, W, False)  # as fill: the model's rows once, then each chunk's light rows
         for a in range(0, q0.size - W + 1, W):
-            K.put_rows_of(C, q0[a:a + W], P, W, False)
+            K.put_rows_of(C, q0[a:a + W], P, W, False, True)
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
-    def check(X, q0):  # pragma: no cover - compiled
+    def check(X, q0, out):  # pragma: no cover - compiled
         bad = 0
-        for a in range(0, X.size - W + 1, W):
-            bad += fill._outside(X[a:a + W], q0[a:a + W], W)
+        for a in range(0, X.size - W + 1, W):  # fill's pass after the rate of each chunk
+            bad += fill.finish(X[a:a + W], q0[a:a + W], out[a:a + W], W, True)
         return bad
 
     @numba.njit(cache=False, nogil=True, error_model="numpy")
@@ -200,7 +202,7 @@ def kernel_floor(X: Array, q0: Array, repeat: int, chunk: int) -> dict[str, floa
     C = np.empty((K.NLC, W))
     out = np.empty(n)
     thick = np.maximum(X[:n], 2.0 / (K.light_constants_ufunc(q0[:W], P)[1].min() * P[K.P_L]))
-    calls = {"domain check (in the loop, chunk by chunk)": lambda: check(X[:n], q0[:n]),
+    calls = {"domain check and r_X = mu X (in the loop, chunk by chunk)": lambda: check(X[:n], q0[:n], out),
              "light constants (put_rows_of)": lambda: constants(q0[:n], P, C),
              "rate, constants given (rates)": lambda: rate_only(X[:n], q0[:n], P, C, out),
              "same, no thin culture": lambda: rate_only(thick, q0[:n], P, C, out),
@@ -413,7 +415,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
           f"{min(a.pairs, FLOOR_PAIRS):,} pairs: " + "; ".join(f"{k} {v:.1f}" for k, v in floor.items()))
     print(f"ceiling of the headline with these kernels: {fig['ceiling_one']:.1f}x on one thread, "
           f"{fig['ceiling_idle']:.1f}x on {fig['threads']} threads of an idle machine (perfect scaling); "
-          f"{gl_ns / floor['rate, constants given (rates)']:.0f}x a thread were the light constants free; "
+          f"{gl_ns / (both - floor['light constants (put_rows_of)']):.0f}x a thread were the light constants free "
+          f"(fill less put_rows_of); "
           f"goal {GOAL:g}x")
     k = min(a.pairs, 1 << 16)
     share = {b: cpus_obtained(b, X[:k], q0[:k]) for b in (1, fig["threads"])}

@@ -27,11 +27,12 @@ Rows of constants
 The optics of the plant depend on q0 only; :func:`light_constants` returns them
 (Ea [m^2 kg^-1], kappa [m^2 kg^-1], alpha [-]). What the rate needs of (q0, plant) is one column
 of :data:`NLC` values (:func:`put_rows`; rows ``C_*``), computed once per light, so that the
-per-X part (:func:`rates`) is an exp, two logs, two square roots and four divisions.
+per-X part (:func:`rates`) is an exp, two logs, two square roots and three divisions (besides the logs' own): the
+depth average is written times den = (1+alpha)^2 - (1-alpha)^2 E^2, which cancels from every ratio.
 
 The closed form of the depth average is derived in :mod:`pbrlab.models.takache`. The usual branch
-(delta L > 1) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
-(delta L <= 1) takes the same column of its light, then the C library's exp, log1p and expm1, one lane at a
+(delta L > THIN) runs in lanes with the exp and log of :mod:`pbrlab.models.vmath`; the thin-culture branch
+(delta L <= THIN) takes the same column of its light, then the C library's exp, log1p and expm1, one lane at a
 time (:func:`rates` redoes the few such lanes; its formula divides by E and by 1 - E, so an ulp of E would
 cost several of mu: with the C library's exp it stays as the branch was before the lanes, within 1e-13 of
 :mod:`pbrlab.optimal.rate`). The simplified model is scalar, with the C library's expm1.
@@ -48,7 +49,7 @@ import numpy as np
 from .. import jit as nb
 from .domain import Q0_MAX, X_MAX
 from .params import SECONDS_PER_HOUR, PlantParams, SimplifiedParams
-from .vmath import JIT, exp, log
+from .vmath import EXP_NORMAL, JIT, exp, exp_normal, is_normal, log, log_normal
 
 TAKACHE, SIMPLIFIED = 0.0, 1.0
 """Kind codes in entry 0 of a packed model."""
@@ -104,11 +105,12 @@ def pack(params: PlantParams | SimplifiedParams) -> np.ndarray:
 
 
 # -- the rows of constants of (q0, model) -------------------------------------------------------------------------
-C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_2Q, C_AP, C_CR, C_2AL, C_K, C_KR, C_A, C_B, C_S = range(14)
+C_Q, C_KIND, C_KL, C_AP2, C_AM2, C_A2, C_GL, C_S4, C_K, C_KR, C_A, C_B, C_S = range(13)
 """Rows of a column of constants: the light q0 they belong to, the kind, then for the plant kappa L [m^2 kg^-1 m],
-(1 + alpha)^2, (1 - alpha)^2, 2 q0 [µmol m^-2 s^-1], 1 + alpha, (1 - alpha)/(1 + alpha), 2 alpha, K, K_R
-[µmol m^-2 s^-1], rho_m Phi K Ea, J_resp K_R [mol kg^-1 s^-1] and the scale s (CONV for mu [h^-1], 1 for <J_O2>)."""
-NLC = 14
+(1 + alpha)^2, (1 - alpha)^2, 4 q0 (1 + alpha), 4 alpha q0, 16 q0^2 (1 + alpha) (1 - alpha) [µmol m^-2 s^-1 and
+its square], K, K_R [µmol m^-2 s^-1], rho_m Phi K Ea, J_resp K_R [mol kg^-1 s^-1] and the scale s (CONV for mu
+[h^-1], 1 for <J_O2>): the depth average's a, G_L and 4 a b' of pbrlab.models.takache, each times den (or den^2)."""
+NLC = 13
 """Rows of a column of constants."""
 MU, RATE, JO2, GBAR = range(4)
 """What :func:`pbrlab.models.fill.evaluate` computes: mu [h^-1], r_X = mu X [kg m^-3 h^-1], <J_O2> [mol kg^-1 s^-1],
@@ -116,21 +118,38 @@ G_bar [µmol m^-2 s^-1]."""
 W = 64
 """Lanes: the array entries that :func:`pbrlab.models.fill.evaluate` takes side by side (the runs of a group:
 pbrlab.loop.GROUP)."""
+THIN = 0.1
+"""delta L = X kappa L [-] at and below which the plant's rate takes the thin-culture form of
+:mod:`pbrlab.models.takache` (log1p, expm1); above it the usual form, which holds within 3.5e-16 of the scale of
+the rate's terms from delta L 0.1 up (the thin form: 2.5e-16), against the closed form in 60 digits (mpmath, itself
+checked against a quadrature); below, its dL + log(...) cancels (4.9e-16 at 0.05-0.1, 2e-15 at 0.01-0.05)."""
+
+
+@nb.njit(inline="always", **JIT)
+def _clip(q0, qmin, qmax):
+    """q0 clipped to the fits' range [qmin, qmax] [µmol m^-2 s^-1]."""
+    return min(max(q0, qmin), qmax)
 
 
 @nb.njit(inline="always", **JIT)
 def _fit(q0, qmin, qmax, eai, eas, esi, ess):
     """(Ea, Es) of the Table 1 fits at q0 clipped to [qmin, qmax]."""
-    lq = log(min(max(q0, qmin), qmax))
+    lq = log(_clip(q0, qmin, qmax))
     return eai + eas * lq, esi + ess * lq
 
 
 @nb.njit(inline="always", **JIT)
-def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
-    """(Ea, kappa, alpha): kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
-    Ea, Es = _fit(q0, qmin, qmax, eai, eas, esi, ess)
+def _light_lq(lq, eai, eas, esi, ess, b):
+    """(Ea, kappa, alpha) from lq = log of the clipped light: kappa = sqrt(Ea (Ea + 2 b Es)), alpha = Ea / kappa."""
+    Ea, Es = eai + eas * lq, esi + ess * lq
     kappa = math.sqrt(Ea * (Ea + (2.0 * b) * Es))
     return Ea, kappa, Ea / kappa
+
+
+@nb.njit(inline="always", **JIT)
+def _light(q0, qmin, qmax, eai, eas, esi, ess, b):
+    """(Ea, kappa, alpha) at q0 (the fits of :func:`_fit`)."""
+    return _light_lq(log(_clip(q0, qmin, qmax)), eai, eas, esi, ess, b)
 
 
 @nb.njit(inline="always", **JIT)
@@ -156,7 +175,8 @@ def light_constants(q0, P):
 def _plant_row(q0, Ea, kappa, alpha, L, K, KR, C1, C2, scale):
     """The plant's constants C_KL .. C_S of one light."""
     ap, am = 1.0 + alpha, 1.0 - alpha
-    return kappa * L, ap * ap, am * am, 2.0 * q0, ap, am / ap, 2.0 * alpha, K, KR, C1 * Ea, C2, scale
+    a = 4.0 * q0 * ap
+    return kappa * L, ap * ap, am * am, a, 4.0 * alpha * q0, (a * a) * (am / ap), K, KR, C1 * Ea, C2, scale
 
 
 @nb.njit(inline="always", **JIT)
@@ -165,12 +185,14 @@ def _row_of(q0, Ea, kappa, alpha, P, jo2):
 
 
 @nb.njit(inline="always", **JIT)
-def _put(C, g, q0, kind, row):
-    """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`)."""
-    C[C_Q, g], C[C_KIND, g] = q0, kind
-    C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g] = row[0], row[1], row[2], row[3], row[4]
-    C[C_CR, g], C[C_2AL, g], C[C_K, g], C[C_KR, g] = row[5], row[6], row[7], row[8]
-    C[C_A, g], C[C_B, g], C[C_S, g] = row[9], row[10], row[11]
+def _put(C, g, q0, kind, row, model=True):
+    """Column g of C: the light q0, the kind and the plant's constants ``row`` (:func:`_plant_row`); with ``model``
+    False, only the rows that depend on the light (C_Q, C_KL .. C_S4, C_A)."""
+    C[C_Q, g] = q0
+    C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g] = row[0], row[1], row[2], row[3], row[4]
+    C[C_S4, g], C[C_A, g] = row[5], row[8]
+    if model:
+        C[C_KIND, g], C[C_K, g], C[C_KR, g], C[C_B, g], C[C_S, g] = kind, row[6], row[7], row[9], row[10]
 
 
 @nb.njit(**JIT)
@@ -186,78 +208,97 @@ def put_rows(C, q, P, n, jo2):
 
 
 @nb.njit(**JIT)
-def put_rows_of(C, q, P, n, jo2):
+def put_rows_of(C, q, P, n, jo2, light_only=False):
     """:func:`put_rows` for one packed model P (1-D) shared by all n columns: the same bits, in SIMD lanes.
 
+    With ``light_only``, the rows of the model alone (C_KIND, C_K, C_KR, C_B, C_S) are taken as already made
+    in these columns by an earlier call with the same P and ``jo2``, and only the rows of the light are written.
+
     The parameters are read once, outside the loop over the lights, so that the loop is plain
-    arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes.
+    arithmetic on q[g] (a log, a square root, two divisions) that LLVM vectorizes. The log is
+    :func:`~pbrlab.models.vmath.log_normal`; a column whose clipped light is not a positive normal number
+    (nan, or a subnormal q0_fit_min) is made again with the full log.
     """
     qmin, qmax, eai, eas, esi, ess, b = P[P_QMIN], P[P_QMAX], P[P_EAI], P[P_EAS], P[P_ESI], P[P_ESS], P[P_B]
     L, K, KR, C1, C2, kind = P[P_L], P[P_K], P[P_KR], P[P_C1], P[P_C2], P[0]
     scale = 1.0 if jo2 else P[P_CONV]
-    for g in range(n):
-        Ea, kappa, alpha = _light(q[g], qmin, qmax, eai, eas, esi, ess, b)
-        _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale))
+    odd = 0
+    for g in range(n):  # in lanes, with log_normal
+        qc = _clip(q[g], qmin, qmax)
+        odd += 0 if is_normal(qc) else 1
+        Ea, kappa, alpha = _light_lq(log_normal(qc), eai, eas, esi, ess, b)
+        _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
+    if odd:  # the columns of an odd light again, with log
+        for g in range(n):
+            qc = _clip(q[g], qmin, qmax)
+            if not is_normal(qc):
+                Ea, kappa, alpha = _light_lq(log(qc), eai, eas, esi, ess, b)
+                _put(C, g, q[g], kind, _plant_row(q[g], Ea, kappa, alpha, L, K, KR, C1, C2, scale), not light_only)
 
 
 # -- the rate of one X, given its column ----------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
-def _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR):
-    """sK, sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache)."""
+def _depth(E, AP2, AM2, A2, GL, S4, K, KR):
+    """den, den sK, den sR, RK, RR of the depth average from E = exp(-delta L) (see pbrlab.models.takache).
+
+    With den = (1+alpha)^2 - (1-alpha)^2 E^2, the columns hold 2 a, G_L / E and 4 a b' / E^2 times den (or den^2),
+    so den cancels from RK and RR and no division by den is made. (One reciprocal of the product of both
+    denominators would save a division, but that product, about (K K_R)^2 den^4, overflows for K near 1e147.)
+    """
     E2 = E * E
-    f = Q2 / (AP2 - AM2 * E2)
-    a2 = 2.0 * f * AP
-    a2E, G_L, s4ab = a2 * E, A2L * f * E, a2 * a2 * CR * E2
-    sK = math.sqrt(K * K + s4ab)
-    sR = math.sqrt(KR * KR + s4ab)
-    RK = sK * (a2E + K + sK) / ((G_L + K) * (a2 + K + sK))
-    RR = sR * (a2E + KR + sR) / ((G_L + KR) * (a2 + KR + sR))
-    return sK, sR, RK, RR
+    den = AP2 - AM2 * E2
+    Kd, KRd, s4 = K * den, KR * den, S4 * E2
+    sK = math.sqrt(Kd * Kd + s4)
+    sR = math.sqrt(KRd * KRd + s4)
+    aE, G_L = A2 * E, GL * E
+    RK = sK * (aE + Kd + sK) / ((G_L + Kd) * (A2 + Kd + sK))
+    RR = sR * (aE + KRd + sR) / ((G_L + KRd) * (A2 + KRd + sR))
+    return den, sK, sR, RK, RR
 
 
 @nb.njit(inline="always", **JIT)
-def _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, libm):
+def _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, libm):
     """The shared quantities of the depth average (see pbrlab.models.takache); ``libm``: the C library's exp."""
     dL = X * KL
     E = math.exp(-dL) if libm else exp(-dL)
-    sK, sR, RK, RR = _depth(E, AP2, AM2, Q2, AP, CR, A2L, K, KR)
-    return dL, E, sK, sR, RK, RR
+    den, sK, sR, RK, RR = _depth(E, AP2, AM2, A2, GL, S4, K, KR)
+    return dL, E, den, sK, sR, RK, RR
 
 
 @nb.njit(inline="always", **JIT)
-def _combine(lK, lR, dL, sK, sR, K, A, B, S):
-    """<J_O2> s on the usual branch from lK = log((1 - E) RK + E), lR = log((1 - E) RR + E)."""
-    inv = 1.0 / (dL * sK * sR)
-    I_K = (lK + dL) * sR * inv
-    I_R = (lR + dL) * sK * inv
+def _combine(lK, lR, dL, den, sK, sR, K, A, B, S):
+    """<J_O2> s on the usual branch from lK = log((1 - E) RK + E), lR = log((1 - E) RR + E) and den sK, den sR."""
+    r = den / (dL * sK * sR)
+    I_K = (lK + dL) * sR * r
+    I_R = (lR + dL) * sK * r
     return (A * (1.0 - K * I_K) - B * I_R) * S
 
 
 @nb.njit(inline="always", **JIT)
-def _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
-    """<J_O2> s on the usual branch dL > 1 (any X: E may underflow to 0), vectorizable."""
-    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, False)
-    return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, sK, sR, K, A, B, S)
+def _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
+    """<J_O2> s on the usual branch dL > THIN (any X: E may underflow to 0), vectorizable."""
+    dL, E, den, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, False)
+    return _combine(log((1.0 - E) * RK + E), log((1.0 - E) * RR + E), dL, den, sK, sR, K, A, B, S)
 
 
 @nb.njit(inline="always", **JIT)
 def _thin(s, R, ex, E):
-    """I(c) on the thin-culture branch dL <= 1, free of 0/0, given ex = expm1(-dL) / (-dL) (see models.takache)."""
+    """I(c) on the thin-culture branch dL <= THIN, free of 0/0, given ex = expm1(-dL) / (-dL) (see models.takache)."""
     x = (1.0 - E) * R / E
     lr = 1.0 if x == 0.0 else math.log1p(x) / x
     return lr * ex * (R / s) / E
 
 
 @nb.njit(**JIT)
-def _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S):
-    """<J_O2> s of the plant on the thin-culture branch dL <= 1 from the column of its light (:func:`_plant_row`).
+def _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S):
+    """<J_O2> s of the plant on the thin-culture branch dL <= THIN from the column of its light (:func:`_plant_row`).
 
     Called by a lane of :func:`rates` and by the scalar :func:`mu` with the same column (same bits), with the C
     library's exp, log1p and expm1.
     """
-    dL, E, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, True)
+    dL, E, den, sK, sR, RK, RR = _parts(X, KL, AP2, AM2, A2, GL, S4, K, KR, True)
     ex = 1.0 if dL == 0.0 else math.expm1(-dL) / (-dL)  # shared by I(K) and I(K_R)
-    return (A * (1.0 - K * _thin(sK, RK, ex, E)) - B * _thin(sR, RR, ex, E)) * S
+    return (A * (1.0 - K * _thin(sK / den, RK, ex, E)) - B * _thin(sR / den, RR, ex, E)) * S
 
 
 @nb.njit(inline="always", **JIT)
@@ -274,7 +315,7 @@ def mean_light(X, q0, P):
     return q0 * (1.0 if x == 0.0 else math.expm1(x) / x)
 
 
-NSTAGE = 5
+NSTAGE = 6
 """Rows of the scratch of :func:`rates` (one column per lane)."""
 
 
@@ -282,45 +323,61 @@ NSTAGE = 5
 def rates(X, C, n, out, P, jo2, S):
     """out[g] = mu (or <J_O2> when ``jo2``, as the columns were made) at X[g] from column g of C and P[g], g < n.
 
-    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes); the
-    lanes of a thin culture (X kappa L <= 1) or of the simplified model are then redone by the scalar
-    :func:`_thin_rate` or :func:`_haldane`, so each lane's result depends on its own column, model and X
-    only. The usual branch is :func:`_thick` cut into four loops over the lanes (the exp; the square roots and
-    divisions; the two logs; the combination), their intermediates in the scratch S (NSTAGE, >= n): the same
-    operations in the same order, hence the same bits, but each loop's chain is short, so the CPU overlaps many lanes
-    instead of waiting on one long chain of dependent operations.
+    Every lane takes the usual branch first (branch-free arithmetic that LLVM vectorizes). The usual branch is
+    :func:`_thick` cut into four loops over the lanes (the exp; the square roots and divisions; the two logs; the
+    combination), their intermediates in the scratch S (NSTAGE, >= n), with the exp and log of
+    :func:`~pbrlab.models.vmath.exp_normal` and :func:`~pbrlab.models.vmath.log_normal`: where their arguments are
+    ordinary ones these are the bits of ``exp`` and ``log``, so the same operations in the same order give the bits
+    of :func:`_thick`, but each loop's chain is short, so the CPU overlaps many lanes instead of waiting on one long
+    chain of dependent operations. The lanes are counted as they go; when none is special this is all. Otherwise a
+    scalar pass redoes, lane by lane, a thin culture (X kappa L <= THIN) with :func:`_thin_rate`, the simplified
+    model with :func:`_haldane`, and (when some lane's exp or log argument was not an ordinary one: delta L > 708,
+    a nan) the usual branch with :func:`_thick`, so each lane's result depends on its own column, model and X only.
     """
+    special = 0  # lanes of a thin culture or of the simplified model, counted in lanes
+    odd = 0  # lanes where exp_normal or log_normal does not hold
     for g in range(n):
-        S[0, g] = exp(-(X[g] * C[C_KL, g]))
+        dL = X[g] * C[C_KL, g]
+        S[0, g] = exp_normal(-dL)
+        special += 0 if (dL > THIN) & (C[C_KIND, g] == TAKACHE) else 1
+        odd += 0 if dL <= EXP_NORMAL else 1
     for g in range(n):
         E = S[0, g]
-        sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g], C[C_2AL, g],
-                                C[C_K, g], C[C_KR, g])
+        den, sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g], C[C_K, g],
+                                     C[C_KR, g])
         S[1, g] = (1.0 - E) * RK + E
         S[2, g] = (1.0 - E) * RR + E
         S[3, g] = sK
         S[4, g] = sR
+        S[5, g] = den
     for g in range(n):
-        S[1, g] = log(S[1, g])
-        S[2, g] = log(S[2, g])
+        yK, yR = S[1, g], S[2, g]
+        odd += 0 if is_normal(yK) & is_normal(yR) else 1
+        S[1, g] = log_normal(yK)
+        S[2, g] = log_normal(yR)
     for g in range(n):
-        out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g], C[C_B, g],
-                          C[C_S, g])
+        out[g] = _combine(S[1, g], S[2, g], X[g] * C[C_KL, g], S[5, g], S[3, g], S[4, g], C[C_K, g], C[C_A, g],
+                          C[C_B, g], C[C_S, g])
+    if special == 0 and odd == 0:
+        return
     for g in range(n):
         if C[C_KIND, g] != TAKACHE:
             out[g] = _haldane(X[g], C[C_Q, g], P[g])
-        elif not X[g] * C[C_KL, g] > 1.0:
-            out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_2Q, g], C[C_AP, g], C[C_CR, g],
-                                C[C_2AL, g], C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+        elif not X[g] * C[C_KL, g] > THIN:
+            out[g] = _thin_rate(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
+                                C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
+        elif odd:  # the usual branch with exp and log for every argument (a dense culture: E may underflow)
+            out[g] = _thick(X[g], C[C_KL, g], C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g],
+                            C[C_K, g], C[C_KR, g], C[C_A, g], C[C_B, g], C[C_S, g])
 
 
 # -- scalar front ends (one light, one X) --------------------------------------------------------------------------
 @nb.njit(inline="always", **JIT)
 def _jo2(X, q0, Ea, kappa, alpha, P, jo2):
-    KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
-    if X * KL > 1.0:
-        return _thick(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
-    return _thin_rate(X, KL, AP2, AM2, Q2, AP, CR, A2L, K, KR, A, B, S)
+    KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S = _row_of(q0, Ea, kappa, alpha, P, jo2)
+    if X * KL > THIN:
+        return _thick(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
+    return _thin_rate(X, KL, AP2, AM2, A2, GL, S4, K, KR, A, B, S)
 
 
 @nb.njit(**JIT)
