@@ -205,10 +205,10 @@ SLOW: frozenset[str] = frozenset({
 
 ONE_WORKER: frozenset[str] = frozenset({
     # the files (relative to tests/) whose module-scoped fixtures cost seconds to build
-    "dashboard/test_browser.py", "laws/test_toy_law.py", "live/test_cli_live.py", "live/test_export.py",
-    "live/test_security.py", "models/test_rate_reference.py", "optimal/test_mpc.py", "optimal/test_optimal.py",
-    "sweep/test_runner.py", "sweep/test_summary.py", "test_bench_batch.py", "test_economic.py",
-    "test_reference.py",
+    "dashboard/test_browser.py", "laws/test_toy_law.py", "laws/test_toy_led_law.py", "live/test_cli_live.py",
+    "live/test_export.py", "live/test_security.py", "models/test_rate_reference.py", "optimal/test_mpc.py",
+    "optimal/test_optimal.py", "sweep/test_runner.py", "sweep/test_summary.py", "test_bench_batch.py",
+    "test_economic.py", "test_reference.py",
 })
 """Files whose tests share one xdist worker (``--dist loadgroup``): ``xdist_group`` named by the file."""
 
@@ -261,3 +261,20 @@ def pytest_report_header(config: pytest.Config) -> str | None:
 # what the first example pays for (numba is loaded, and a compiled function built, on first use): off.
 settings.register_profile("pbrlab", deadline=None)
 settings.load_profile("pbrlab")
+
+
+WARM_MIN_TESTS = 1000
+"""A parallel run of at least this many tests first fills the numba cache (:mod:`tests.warm`): the full run."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _warm_numba_cache(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """In each xdist worker of a full run, before its first test: :func:`tests.warm.warm`, shared by the workers.
+
+    The workers of one run share the parent of their base temporary folders (``popen-gwN``), where the locks go.
+    """
+    if not os.environ.get("PYTEST_XDIST_WORKER") or len(request.session.items) < WARM_MIN_TESTS:
+        return
+    from tests import warm
+
+    warm.warm(tmp_path_factory.getbasetemp().parent / "numba-warm")

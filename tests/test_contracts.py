@@ -288,11 +288,17 @@ PRIVATE_CASES = {
 }
 
 
+@pytest.fixture(scope="module")
+def private_in_a_copy(tmp_path_factory) -> set[str]:
+    """What the rule finds in a copy of the tree before any injection: every copy_tree copy is the same files."""
+    return set(private_name_imports(copy_tree(tmp_path_factory.mktemp("pristine"))))
+
+
 @pytest.mark.parametrize("name", list(PRIVATE_CASES))
-def test_private_rule_catches_each_form(name, tmp_path):
+def test_private_rule_catches_each_form(name, tmp_path, private_in_a_copy):
     module, code, forbidden = PRIVATE_CASES[name]
     tree = copy_tree(tmp_path)
-    before = set(private_name_imports(tree))
+    before = private_in_a_copy
     line = inject(tree, module, code)
     new = set(private_name_imports(tree)) - before
     if forbidden:

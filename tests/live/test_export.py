@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from pbrlab import get_scenario, run_metrics
+from pbrlab.cli import main
 from pbrlab.live.export import export, read_trajectory
 from pbrlab.live.historian import SCHEMA_VERSION, Alarm, Audit, Historian, SchemaError, TickRecord, utc_now
 
@@ -35,13 +36,13 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory) -> dict[str, Path]:
-    """The output folders of actual `pbrlab simulate --out` runs, by controller."""
+    """The output folders of actual `pbrlab simulate --out` runs, by controller (the command's own main, in this
+    process: tests/test_startup.py runs `python -m pbrlab simulate` in a fresh interpreter)."""
     base = tmp_path_factory.mktemp("sim")
     out = {}
     for controller in ("model-free", "pi"):
         out[controller] = base / controller
-        subprocess.run([sys.executable, "-m", "pbrlab", "simulate", "light-step", "--controller", controller,
-                        "--out", str(out[controller])], check=True, capture_output=True, timeout=120)
+        assert main(["simulate", "light-step", "--controller", controller, "--out", str(out[controller])]) == 0
     return out
 
 
