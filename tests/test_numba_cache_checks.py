@@ -37,7 +37,11 @@ def numba_state(monkeypatch: pytest.MonkeyPatch) -> Any:
     monkeypatch.setattr(numba_cache, "_WARNED", False)
     monkeypatch.setattr(numba_cache, "_PRIVATE", None)
     for name in ("NUMBA_CACHE_DIR", numba_cache.PRIVATE_MARK):
-        monkeypatch.delenv(name, raising=False)
+        # set, then removed: monkeypatch restores a variable it found unset only if it recorded it (delenv of an
+        # unset one records nothing), and private_cache() sets both in os.environ: left set, every later child
+        # process of this worker got a fresh private cache (a cold compile of everything each)
+        monkeypatch.setenv(name, "")
+        monkeypatch.delenv(name)
     return config
 
 
