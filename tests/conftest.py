@@ -26,6 +26,10 @@ holds the mend). On a numba that mend refuses (:func:`pbrlab.numba_cache.refusal
 into a cache of its own instead (:func:`worker_numba_cache`, set here before a test runs, unless the caller set
 ``NUMBA_CACHE_DIR``; a test's child processes inherit their worker's, so two children of one test that
 compile at once still share one, unlocked: pbrlab warns so).
+
+A full run over workers (at least :data:`WARM_MIN_TESTS` tests) first fills that cache, once among the workers
+(:func:`_warm_numba_cache`, :mod:`tests.warm`): on a cold cache (a fresh clone) the workers and the child
+processes of their tests otherwise compiled the closed loop's signatures side by side, each for itself.
 """
 
 from __future__ import annotations
