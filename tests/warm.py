@@ -98,10 +98,15 @@ def _gym() -> None:
 
 
 TARGETS: dict[str, Callable[[], None]] = {
-    "loop": _loop, "loop-led": _loop_led, "loop-sensors": _loop_sensors, "loop-batch": _loop_batch,
-    "python-loop": _python_loop, "gym": _gym,
+    "loop-led": _loop_led, "loop": _loop, "loop-sensors": _loop_sensors, "gym": _gym, "python-loop": _python_loop,
+    "loop-batch": _loop_batch,
 }
-"""Name -> a call that compiles (or loads) one part of the package; the slowest first."""
+"""Name -> a call that compiles (or loads) one part of the package; the slowest first (measured alone on a cold
+cache: 83, 46, 44, 20, 5 and 24 s)."""
+
+AFTER: dict[str, tuple[str, ...]] = {"loop-batch": ("loop", "loop-sensors")}
+"""Name -> the targets it is to wait for: the parallel ``run`` calls the one-group function of the same signature,
+which it would otherwise compile again while another process compiles it."""
 
 
 def _run(name: str, fn: Callable[[], None], done: Path) -> None:
@@ -117,8 +122,8 @@ def _run(name: str, fn: Callable[[], None], done: Path) -> None:
 def warm(folder: Path, timeout: float = 1800.0) -> dict[str, float]:
     """Run every target of :data:`TARGETS` once among the processes that share ``folder``; seconds per target run here.
 
-    A target whose lock another process holds is left for later, then waited for (at most ``timeout`` s, a
-    hang guard: past it the target runs here as well).
+    A target whose lock another process holds, or one whose :data:`AFTER` targets are not done yet, is left for
+    later, then waited for (at most ``timeout`` s, a hang guard: past it the target runs here as well).
     """
     from filelock import FileLock, Timeout
 
@@ -127,6 +132,9 @@ def warm(folder: Path, timeout: float = 1800.0) -> dict[str, float]:
     later = []
     for name, fn in TARGETS.items():
         lock = FileLock(str(folder / f"{name}.lock"))
+        if not all((folder / f"{first}.done").exists() for first in AFTER.get(name, ())):
+            later.append((name, fn, lock))
+            continue
         try:
             lock.acquire(timeout=0)
         except Timeout:
@@ -138,7 +146,7 @@ def warm(folder: Path, timeout: float = 1800.0) -> dict[str, float]:
             spent[name] = time.monotonic() - t0
         finally:
             lock.release()
-    for name, fn, lock in later:
+    for name, fn, lock in later:  # in the order of TARGETS: a target after the ones it waits for
         try:
             lock.acquire(timeout=timeout)
         except Timeout:
