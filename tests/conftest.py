@@ -203,6 +203,36 @@ SLOW: frozenset[str] = frozenset({
     "fit/test_cli.py::test_output_folder_of_a_fit",  # 6 s
     "test_study_calibration.py::test_a_parameter_on_its_bound_is_kept_there_not_dropped",  # 5 s
     "optimal/test_bad_inputs.py::test_the_inputs_that_hung_fail_at_once",  # 5 s
+    # measured in a full run (pytest -m "" -n 2 --durations, the numba cache filled first by tests/warm.py, so that
+    # these figures are the tests' own, compiles of the laws registered from tests/laws aside), load 3-4 on 2 cores:
+    # the tests of more than 5 s added
+    "laws/test_toy_led_law.py::test_a_batch_of_one_and_the_led_columns",  # 78 s
+    "laws/test_toy_led_law.py::test_compiled_equals_the_python_loop_and_records_the_sensor",  # 76 s
+    "sweep/test_led_sweep.py::test_a_sweep_runs_a_two_input_law_across_led_settings",  # 73 s
+    "test_bench_batch.py::test_bench_rate_quick",  # 33 s
+    "optimal/test_light_mpc.py::test_the_mpc_with_a_known_end_replays_the_open_loop_optimum",  # 31 s
+    "optimal/test_adaptive.py::test_it_keeps_the_controller_protocol",  # 28 s
+    "test_light_value_cli.py::test_study_light_writes_the_report",  # 28 s
+    "live/test_live_reference.py::test_a_plant_without_reference_node_runs_the_light_step_case_on_a_schedule",  # 23 s
+    "fit/test_design.py::test_designed_experiment_narrows_the_widest_interval_at_least_twice",  # 20 s
+    "test_study_adaptive.py::test_fast_study_writes_its_folder_and_one_row_per_controller",  # 16 s
+    "laws/test_toy_law.py::test_lti_closes_the_loop_of_the_law",  # 15 s
+    "optimal/test_adaptive.py::test_with_the_plants_parameters_it_plays_the_non_adaptive_mpc",  # 14 s
+    "live/test_live_led.py::test_the_virtual_reactor_s_led_through_the_runtime_reproduces_simulate",  # 14 s
+    "live/test_live_reference.py::test_attainable_is_the_offline_attainable_reference_on_the_first_day",  # 12 s
+    "test_led.py::test_plant_stepper_and_many_runs",  # 11 s
+    "test_growth_rate_study.py::test_the_study_tracks_mu_on_case_1",  # 11 s
+    "live/test_review3_fixes.py::test_default_map_leaves_out_the_optional_nodes_an_older_server_lacks",  # 10 s
+    "live/test_review3_fixes.py::test_a_node_mapped_explicitly_and_missing_stays_fatal",  # 10 s
+    "fit/test_estimate.py::test_profiles_close_on_a_designed_experiment",  # 9 s
+    "test_study_calibration.py::test_the_fitted_model_is_the_best_explanation_of_the_designed_data",  # 7 s
+    "live/test_live_forecast_node.py::test_the_opcua_transport_reads_an_array_node_as_a_tuple_and_a_bad_one_as_nan",
+    "models/test_fill.py::test_repeated_lights_reuse_their_columns_with_the_same_bits",  # 7 s
+    "live/test_review3_fixes.py::test_the_runtime_runs_against_a_server_without_the_optional_nodes",  # 6 s
+    "live/test_live_reference.py::test_a_resume_goes_on_with_the_attainable_reference",  # 5 s
+    "test_light_actuator_study.py::test_light_control_is_worth_something_under_daylight_and_nothing_in_the_dark",  # 5 s
+    "optimal/test_light.py::test_light_control_beats_the_best_constant_and_no_led",  # 5 s
+    "test_simulate.py::test_one_core_stepped_from_python_gives_the_compiled_loops_bits",  # 5 s
 })
 """Slow tests: ``"path/of/file.py"`` (every test of that file, relative to tests/) or ``"path/of/file.py::name"``
 (``name`` is ``test`` or ``Class::test``, without parameters: every parameter set of it)."""
