@@ -339,8 +339,9 @@ def rates(X, C, n, out, P, jo2, S):
     for g in range(n):
         dL = X[g] * C[C_KL, g]
         S[0, g] = exp_normal(-dL)
-        special += 0 if (dL > THIN) & (C[C_KIND, g] == TAKACHE) else 1
-        odd += 0 if dL <= EXP_NORMAL else 1
+        plant = C[C_KIND, g] == TAKACHE
+        special += 0 if (dL > THIN) & plant else 1
+        odd += 0 if (dL <= EXP_NORMAL) | (not plant) else 1  # a simplified lane's column is no plant's: no redo
     for g in range(n):
         E = S[0, g]
         den, sK, sR, RK, RR = _depth(E, C[C_AP2, g], C[C_AM2, g], C[C_A2, g], C[C_GL, g], C[C_S4, g], C[C_K, g],
@@ -352,7 +353,7 @@ def rates(X, C, n, out, P, jo2, S):
         S[5, g] = den
     for g in range(n):
         yK, yR = S[1, g], S[2, g]
-        odd += 0 if is_normal(yK) & is_normal(yR) else 1
+        odd += 0 if (is_normal(yK) & is_normal(yR)) | (C[C_KIND, g] != TAKACHE) else 1
         S[1, g] = log_normal(yK)
         S[2, g] = log_normal(yR)
     for g in range(n):
