@@ -141,9 +141,7 @@ def warm(folder: Path, timeout: float = 1800.0) -> dict[str, float]:
             later.append((name, fn, lock))
             continue
         try:
-            t0 = time.monotonic()
-            _run(name, fn, folder / f"{name}.done")
-            spent[name] = time.monotonic() - t0
+            _timed(name, fn, folder, spent)
         finally:
             lock.release()
     for name, fn, lock in later:  # in the order of TARGETS: a target after the ones it waits for
@@ -152,10 +150,15 @@ def warm(folder: Path, timeout: float = 1800.0) -> dict[str, float]:
         except Timeout:
             pass
         try:
-            t0 = time.monotonic()
-            _run(name, fn, folder / f"{name}.done")
-            spent[name] = time.monotonic() - t0
+            _timed(name, fn, folder, spent)
         finally:
             if lock.is_locked:
                 lock.release()
     return spent
+
+
+def _timed(name: str, fn: Callable[[], None], folder: Path, spent: dict[str, float]) -> None:
+    """:func:`_run` of one target, its seconds put in ``spent``."""
+    t0 = time.monotonic()
+    _run(name, fn, folder / f"{name}.done")
+    spent[name] = time.monotonic() - t0
